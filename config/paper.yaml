@@ -1,0 +1,83 @@
+# Scenario and algorithm settings of the paper (§V, Table I) plus the decisions of SPEC.md.
+# SI units and linear powers unless a key says otherwise. Every value is validated on load.
+scenario:
+  wavelength_m: 0.01            # lambda (paper: f_c = 30 GHz, lambda = 0.01 m)
+  n_tx: 6                       # transmit MAs
+  n_rx: 6                       # receive MAs
+  n_pulses: 16                  # L pulses per CPI
+  pri_s: 1.0e-4                 # T_r, pulse repetition interval
+  p_max: 1.0                    # total transmit power budget
+  p_sen: 0.2                    # sensing power
+  noise_power: 1.0e-3           # sigma_n^2 at every receiver (BS, Eve, UEs)
+  rho_si: 0.002                 # residual self-interference factor
+  beta0: 2.0                    # reference gain at 1 m (SPEC §3)
+  path_loss_exponent: 2.0       # nu
+  target_reflection: 1.0        # xi
+  target_m: [8.0, 2.0, 0.0]
+  dl_users_m: [[4.0, 7.0, 0.0], [5.0, -7.0, 0.0]]
+  ul_users_m: [[-4.5, 6.0, 0.0], [-5.0, -6.0, 0.0]]
+  alpha_dl: [0.18, 0.16]        # path-loss coefficients of the DL array channels
+  alpha_ul: [0.20, 0.17]        # path-loss coefficients of the UL array channels
+  ul_power: [5.0e-5, 5.0e-5]    # p_j
+  eve_grid:                     # Eve's uncertainty region, discretised (x-major order)
+    x_m: [12.0, 16.0]
+    y_m: [-4.0, 4.0]
+    z_m: 0.0
+    nx: 4
+    ny: 4
+  delay_bins: [0, 1, 2, 3, 4, 5, 6]                               # pulse lags
+  doppler_bins_hz: [-1875.0, -1250.0, -625.0, 0.0, 625.0, 1250.0, 1875.0]
+  true_bin: [5, 0.0]            # (delay lag, Doppler Hz) of the target; also its echo's delay/Doppler
+  dummy_bin: [1, 1250.0]        # designed dummy DD bin
+  signals_before_cpi: cyclic    # cyclic | zero  (SPEC §4)
+  echo_tx_state: rx             # rx: steering at the receive pulse (paper) | tx: at transmission
+  code_seed: 42                 # probing code c[l] ~ exp(j U[0, 2pi)), default_rng(code_seed)
+
+geometry:
+  total_area_m2: 0.08           # A_t + A_r
+  region_gap_m: 0.02            # g between C_t and C_r
+  d_min_tx_m: 0.01
+  d_min_rx_m: 0.01
+  max_step_tx_m: 0.012          # Delta_t, pulse-to-pulse motion
+  max_step_rx_m: 0.012
+  tolerance_m: 1.0e-9
+
+sensing:
+  sinr_bs_min: 4.0              # Gamma_BS^sinr
+  sinr_dl_min: [0.10, 0.10]     # gamma_k^dl
+  beta_th: 2.0                  # detection threshold: mean + beta_th * std
+  guard: [1, 1]                 # guard half-widths (delay bins, Doppler bins)
+  ring: [2, 2]                  # ring depth outside the guard
+  omega: 0.7                    # local/global interference weight
+  epsilon: 1.0e-12
+
+evaluation:
+  trials_per_point: 50
+  seed: 2026
+
+optimizer:
+  seed: 42
+  random_starts: 2              # R
+  stage_iterations: {mws: 4, hc: 4, edd: 3, bcp: 3}
+  convergence_rtol: 1.0e-6
+  beam:
+    n_b: 5
+    powell_maxiter: 60
+  position:
+    step_m: 0.006
+    min_step_m: 0.001
+  penalties:
+    mu_bs: 1000.0
+    mu_dl: 500.0
+  weights:
+    lambda_bs_mws: 0.03
+    lambda_e_dom: 0.03
+    lambda_e_thr: 0.01
+    lambda_e_pk: 0.03
+    true_bin_penalty: 0.02
+    lambda_wc: 0.35
+    lambda_bs_dom: 0.08
+    lambda_bs_peak: 0.02
+    lambda_bs_thr: 0.05
+  preserve: {margin: 0.85, dominance: 0.85, threshold: 0.80, peak: 0.80}
+  rho_list: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]

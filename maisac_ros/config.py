@@ -1,0 +1,417 @@
+"""Scenario and algorithm settings: YAML -> validated, frozen dataclasses.
+
+`load_config()` reads `config/paper.yaml` (the paper's §V / Table I values plus SPEC.md's
+decisions), applies optional overrides, and validates every field: type, range, shape and
+consistency. Bad values raise `MaisacInputError` naming the dotted key and the allowed range.
+"""
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import yaml
+
+from .errors import MaisacInputError
+
+__all__ = [
+    'Scenario', 'GeometryConfig', 'SensingConfig', 'EvaluationConfig', 'OptimizerConfig',
+    'Config', 'load_config', 'default_config_path', 'config_from_dict',
+]
+
+
+def default_config_path() -> Path:
+    """`config/paper.yaml` of a source checkout, else of an installed share/maisac_ros."""
+    candidates = [
+        Path(__file__).resolve().parent.parent / 'config' / 'paper.yaml',
+        Path(sys.prefix) / 'share' / 'maisac_ros' / 'config' / 'paper.yaml',
+    ]
+    try:  # on a full ROS 2 install the ament index knows the share directory
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(Path(get_package_share_directory('maisac_ros')) / 'config' / 'paper.yaml')
+    except Exception:  # noqa: BLE001 - ament_index absent or package not installed
+        pass
+    for path in candidates:
+        if path.is_file():
+            return path
+    raise FileNotFoundError('config/paper.yaml not found in the checkout or share/maisac_ros')
+
+
+@dataclass(frozen=True)
+class Scenario:
+    wavelength_m: float
+    n_tx: int
+    n_rx: int
+    n_pulses: int
+    pri_s: float
+    p_max: float
+    p_sen: float
+    noise_power: float
+    rho_si: float
+    beta0: float
+    path_loss_exponent: float
+    target_reflection: float
+    target_m: np.ndarray          # (3,)
+    dl_users_m: np.ndarray        # (K_dl, 3)
+    ul_users_m: np.ndarray        # (K_ul, 3)
+    alpha_dl: np.ndarray          # (K_dl,)
+    alpha_ul: np.ndarray          # (K_ul,)
+    ul_power: np.ndarray          # (K_ul,)
+    eve_grid_m: np.ndarray        # (N_E, 3), x-major
+    delay_bins: np.ndarray        # (n_delay,) int pulse lags
+    doppler_bins_hz: np.ndarray   # (n_doppler,)
+    true_bin: tuple[int, float]   # (delay lag, Doppler Hz)
+    dummy_bin: tuple[int, float]
+    signals_before_cpi: str       # 'cyclic' | 'zero'
+    echo_tx_state: str            # 'rx' | 'tx'
+    code_seed: int
+
+    @property
+    def k_dl(self) -> int:
+        return self.dl_users_m.shape[0]
+
+    @property
+    def k_ul(self) -> int:
+        return self.ul_users_m.shape[0]
+
+    @property
+    def n_eve(self) -> int:
+        return self.eve_grid_m.shape[0]
+
+    def bin_index(self, dd_bin: tuple[int, float]) -> tuple[int, int]:
+        """(delay index, Doppler index) of a (lag, Hz) bin on the grid."""
+        di = int(np.flatnonzero(self.delay_bins == dd_bin[0])[0])
+        fi = int(np.flatnonzero(np.isclose(self.doppler_bins_hz, dd_bin[1]))[0])
+        return di, fi
+
+    @property
+    def true_index(self) -> tuple[int, int]:
+        return self.bin_index(self.true_bin)
+
+    @property
+    def dummy_index(self) -> tuple[int, int]:
+        return self.bin_index(self.dummy_bin)
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    total_area_m2: float
+    region_gap_m: float
+    d_min_tx_m: float
+    d_min_rx_m: float
+    max_step_tx_m: float
+    max_step_rx_m: float
+    tolerance_m: float
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    sinr_bs_min: float
+    sinr_dl_min: np.ndarray       # (K_dl,)
+    beta_th: float
+    guard: tuple[int, int]        # half-widths (delay bins, Doppler bins)
+    ring: tuple[int, int]         # depth of the sidelobe ring outside the guard
+    omega: float
+    epsilon: float
+
+
+@dataclass(frozen=True)
+class EvaluationConfig:
+    trials_per_point: int
+    seed: int
+
+
+@dataclass(frozen=True)
+class OptimizerConfig:
+    seed: int
+    random_starts: int
+    stage_iterations: Mapping[str, int]
+    convergence_rtol: float
+    n_b: int
+    powell_maxiter: int
+    step_m: float
+    min_step_m: float
+    mu_bs: float
+    mu_dl: float
+    weights: Mapping[str, float]
+    preserve: Mapping[str, float]
+    rho_list: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Config:
+    scenario: Scenario
+    geometry: GeometryConfig
+    sensing: SensingConfig
+    evaluation: EvaluationConfig
+    optimizer: OptimizerConfig
+    raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
+
+    @property
+    def sha256(self) -> str:
+        """Hash of the canonical (validated) settings: identifies designs made from them."""
+        text = json.dumps(self.raw, sort_keys=True, separators=(',', ':'))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+
+# ----------------------------------------------------------------------------- validation
+class _Section:
+    """Typed accessors over one YAML mapping that raise with the full dotted key."""
+
+    def __init__(self, data: Any, path: str):
+        if not isinstance(data, Mapping):
+            raise MaisacInputError(path, 'a mapping', type(data).__name__)
+        self.data = data
+        self.path = path
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        return f'{self.path}.{name}' if self.path else name
+
+    def get(self, name: str) -> Any:
+        if name not in self.data:
+            raise MaisacInputError(self.key(name), 'present', 'missing')
+        self.used.add(name)
+        return self.data[name]
+
+    def section(self, name: str) -> '_Section':
+        return _Section(self.get(name), self.key(name))
+
+    def number(self, name: str, lo: float = -math.inf, hi: float = math.inf,
+               lo_open: bool = False, hi_open: bool = False) -> float:
+        value = self.get(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise MaisacInputError(self.key(name), f'a finite number in {_range(lo, hi, lo_open, hi_open)}', value)
+        if (value < lo or (lo_open and value == lo) or value > hi or (hi_open and value == hi)):
+            raise MaisacInputError(self.key(name), f'in {_range(lo, hi, lo_open, hi_open)}', value)
+        return float(value)
+
+    def integer(self, name: str, lo: int = -sys.maxsize, hi: int = sys.maxsize) -> int:
+        value = self.get(name)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise MaisacInputError(self.key(name), f'an integer in [{lo}, {hi}]', value)
+        if not lo <= value <= hi:
+            raise MaisacInputError(self.key(name), f'an integer in [{lo}, {hi}]', value)
+        return int(value)
+
+    def choice(self, name: str, options: tuple[str, ...]) -> str:
+        value = self.get(name)
+        if value not in options:
+            raise MaisacInputError(self.key(name), 'one of ' + '|'.join(options), value)
+        return str(value)
+
+    def array(self, name: str, shape: tuple[int | None, ...], lo: float = -math.inf,
+              hi: float = math.inf, lo_open: bool = False) -> np.ndarray:
+        value = self.get(name)
+        want = 'x'.join('N' if s is None else str(s) for s in shape)
+        try:
+            arr = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise MaisacInputError(self.key(name), f'a numeric array of shape ({want})', value) from None
+        if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
+            raise MaisacInputError(self.key(name), f'a numeric array of shape ({want})', value)
+        if arr.size == 0:
+            raise MaisacInputError(self.key(name), 'non-empty', value)
+        if not np.all(np.isfinite(arr)) or np.any(arr < lo) or np.any(arr > hi) or (lo_open and np.any(arr == lo)):
+            raise MaisacInputError(self.key(name), f'finite values in {_range(lo, hi, lo_open, False)}', value)
+        arr.setflags(write=False)
+        return arr
+
+    def finish(self) -> None:
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise MaisacInputError(self.key(extra[0]), 'a known key of ' + (self.path or 'the config'), 'unknown key')
+
+
+def _range(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def _scenario(s: _Section) -> Scenario:
+    wavelength = s.number('wavelength_m', 0, 10, lo_open=True)
+    n_tx = s.integer('n_tx', 1, 64)
+    n_rx = s.integer('n_rx', 1, 64)
+    n_pulses = s.integer('n_pulses', 2, 4096)
+    pri = s.number('pri_s', 0, 1, lo_open=True)
+    p_max = s.number('p_max', 0, lo_open=True)
+    p_sen = s.number('p_sen', 0, p_max, lo_open=True, hi_open=True)
+    noise = s.number('noise_power', 0, lo_open=True)
+    rho_si = s.number('rho_si', 0, 1)
+    beta0 = s.number('beta0', 0, lo_open=True)
+    nu = s.number('path_loss_exponent', 0, 10, lo_open=True)
+    xi = s.number('target_reflection', 0, lo_open=True)
+    target = s.array('target_m', (3,))
+    if np.linalg.norm(target) == 0:
+        raise MaisacInputError(s.key('target_m'), 'away from the BS at the origin', target.tolist())
+    dl = s.array('dl_users_m', (None, 3))
+    ul = s.array('ul_users_m', (None, 3))
+    alpha_dl = s.array('alpha_dl', (dl.shape[0],), lo=0, lo_open=True)
+    alpha_ul = s.array('alpha_ul', (ul.shape[0],), lo=0, lo_open=True)
+    ul_power = s.array('ul_power', (ul.shape[0],), lo=0)
+    g = s.section('eve_grid')
+    x_lim = g.array('x_m', (2,))
+    y_lim = g.array('y_m', (2,))
+    z = g.number('z_m')
+    nx = g.integer('nx', 1, 100)
+    ny = g.integer('ny', 1, 100)
+    g.finish()
+    xs, ys = np.linspace(*x_lim, nx), np.linspace(*y_lim, ny)
+    eve = np.array([[x, y, z] for x in xs for y in ys])
+    if np.any(np.linalg.norm(eve - target, axis=1) == 0):
+        raise MaisacInputError(g.path, 'grid points distinct from the target', 'a point on the target')
+    eve.setflags(write=False)
+    delays = s.array('delay_bins', (None,), lo=0, hi=n_pulses - 1)
+    if np.any(delays != np.round(delays)) or len(np.unique(delays)) != delays.size:
+        raise MaisacInputError(s.key('delay_bins'), f'distinct integer lags in [0, {n_pulses - 1}]', delays.tolist())
+    delays = delays.astype(int)
+    delays.setflags(write=False)
+    dopplers = s.array('doppler_bins_hz', (None,), lo=-0.5 / pri, hi=0.5 / pri)
+    if len(np.unique(dopplers)) != dopplers.size:
+        raise MaisacInputError(s.key('doppler_bins_hz'), 'distinct values', dopplers.tolist())
+    bins = []
+    for name in ('true_bin', 'dummy_bin'):
+        pair = s.get(name)
+        ok = (isinstance(pair, (list, tuple)) and len(pair) == 2 and isinstance(pair[0], int)
+              and not isinstance(pair[0], bool) and isinstance(pair[1], (int, float)))
+        if not ok or pair[0] not in delays or not np.any(np.isclose(dopplers, pair[1])):
+            raise MaisacInputError(s.key(name), f'[lag, Doppler Hz] on the grid: lag in {delays.tolist()}, '
+                                   f'Doppler in {dopplers.tolist()}', pair)
+        bins.append((int(pair[0]), float(pair[1])))
+    if bins[0] == bins[1]:
+        raise MaisacInputError(s.key('dummy_bin'), 'different from true_bin', list(bins[1]))
+    scenario = Scenario(
+        wavelength_m=wavelength, n_tx=n_tx, n_rx=n_rx, n_pulses=n_pulses, pri_s=pri, p_max=p_max,
+        p_sen=p_sen, noise_power=noise, rho_si=rho_si, beta0=beta0, path_loss_exponent=nu,
+        target_reflection=xi, target_m=target, dl_users_m=dl, ul_users_m=ul, alpha_dl=alpha_dl,
+        alpha_ul=alpha_ul, ul_power=ul_power, eve_grid_m=eve, delay_bins=delays,
+        doppler_bins_hz=dopplers, true_bin=bins[0], dummy_bin=bins[1],
+        signals_before_cpi=s.choice('signals_before_cpi', ('cyclic', 'zero')),
+        echo_tx_state=s.choice('echo_tx_state', ('rx', 'tx')),
+        code_seed=s.integer('code_seed', 0, 2**63 - 1))
+    s.finish()
+    return scenario
+
+
+def _geometry(s: _Section) -> GeometryConfig:
+    cfg = GeometryConfig(
+        total_area_m2=s.number('total_area_m2', 0, 100, lo_open=True),
+        region_gap_m=s.number('region_gap_m', 0, 10),
+        d_min_tx_m=s.number('d_min_tx_m', 0, 10),
+        d_min_rx_m=s.number('d_min_rx_m', 0, 10),
+        max_step_tx_m=s.number('max_step_tx_m', 0, 10),
+        max_step_rx_m=s.number('max_step_rx_m', 0, 10),
+        tolerance_m=s.number('tolerance_m', 0, 1e-3))
+    s.finish()
+    return cfg
+
+
+def _pair(s: _Section, name: str, lo: int) -> tuple[int, int]:
+    value = s.get(name)
+    if (not isinstance(value, (list, tuple)) or len(value) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= lo for v in value)):
+        raise MaisacInputError(s.key(name), f'[delay bins, Doppler bins], integers >= {lo}', value)
+    return int(value[0]), int(value[1])
+
+
+def _sensing(s: _Section, k_dl: int) -> SensingConfig:
+    cfg = SensingConfig(
+        sinr_bs_min=s.number('sinr_bs_min', 0),
+        sinr_dl_min=s.array('sinr_dl_min', (k_dl,), lo=0),
+        beta_th=s.number('beta_th', 0, lo_open=True),
+        guard=_pair(s, 'guard', 0),
+        ring=_pair(s, 'ring', 1),
+        omega=s.number('omega', 0, 1),
+        epsilon=s.number('epsilon', 0, 1, lo_open=True))
+    s.finish()
+    return cfg
+
+
+def _optimizer(s: _Section) -> OptimizerConfig:
+    stages = s.section('stage_iterations')
+    iters = {name: stages.integer(name, 0, 1000) for name in ('mws', 'hc', 'edd', 'bcp')}
+    stages.finish()
+    beam = s.section('beam')
+    n_b = beam.integer('n_b', 1, 64)
+    powell = beam.integer('powell_maxiter', 1, 100000)
+    beam.finish()
+    pos = s.section('position')
+    step = pos.number('step_m', 0, 1, lo_open=True)
+    min_step = pos.number('min_step_m', 0, step, lo_open=True)
+    pos.finish()
+    pen = s.section('penalties')
+    mu_bs, mu_dl = pen.number('mu_bs', 0), pen.number('mu_dl', 0)
+    pen.finish()
+    w = s.section('weights')
+    weights = {name: w.number(name, 0) for name in (
+        'lambda_bs_mws', 'lambda_e_dom', 'lambda_e_thr', 'lambda_e_pk', 'true_bin_penalty',
+        'lambda_wc', 'lambda_bs_dom', 'lambda_bs_peak', 'lambda_bs_thr')}
+    w.finish()
+    p = s.section('preserve')
+    preserve = {name: p.number(name, 0, 1) for name in ('margin', 'dominance', 'threshold', 'peak')}
+    p.finish()
+    rho_list = s.array('rho_list', (None,), lo=0, hi=100, lo_open=True)
+    cfg = OptimizerConfig(
+        seed=s.integer('seed', 0, 2**63 - 1), random_starts=s.integer('random_starts', 1, 100),
+        stage_iterations=iters, convergence_rtol=s.number('convergence_rtol', 0, 1),
+        n_b=n_b, powell_maxiter=powell, step_m=step, min_step_m=min_step, mu_bs=mu_bs, mu_dl=mu_dl,
+        weights=weights, preserve=preserve, rho_list=tuple(float(r) for r in rho_list))
+    s.finish()
+    return cfg
+
+
+def _merge(base: dict, overrides: Mapping[str, Any]) -> dict:
+    """Apply {'scenario.p_sen': 0.3} style (dotted) or nested overrides to a copy of base."""
+    out = copy.deepcopy(base)
+    for key, value in overrides.items():
+        if isinstance(value, Mapping) and '.' not in key and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+            continue
+        node = out
+        parts = key.split('.')
+        for part in parts[:-1]:
+            if not isinstance(node.get(part), dict):
+                raise MaisacInputError(key, 'a key path that exists in the config', 'unknown section')
+            node = node[part]
+        node[parts[-1]] = value
+    return out
+
+
+def config_from_dict(data: Mapping[str, Any]) -> Config:
+    """Validate a config mapping (the parsed YAML) into a frozen `Config`."""
+    root = _Section(data, '')
+    scenario = _scenario(root.section('scenario'))
+    geometry = _geometry(root.section('geometry'))
+    sensing = _sensing(root.section('sensing'), scenario.k_dl)
+    ev = root.section('evaluation')
+    evaluation = EvaluationConfig(trials_per_point=ev.integer('trials_per_point', 1, 10**7),
+                                  seed=ev.integer('seed', 0, 2**63 - 1))
+    ev.finish()
+    optimizer = _optimizer(root.section('optimizer'))
+    if optimizer.n_b < scenario.k_dl + 2 or optimizer.n_b > scenario.n_tx:
+        raise MaisacInputError('optimizer.beam.n_b', f'in [K_dl + 2, N_tx] = [{scenario.k_dl + 2}, {scenario.n_tx}]',
+                               optimizer.n_b)
+    root.finish()
+    return Config(scenario, geometry, sensing, evaluation, optimizer, raw=json.loads(json.dumps(data)))
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
+    """Load and validate a YAML config (default `config/paper.yaml`), with optional overrides.
+
+    Overrides use dotted keys, e.g. ``{'scenario.p_sen': 0.3}``.
+    """
+    path = Path(path) if path is not None else default_config_path()
+    try:
+        data = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise MaisacInputError('config', 'a readable YAML file', f'{path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise MaisacInputError('config', 'valid YAML', f'{path}: {str(exc).splitlines()[0]}') from None
+    if overrides:
+        data = _merge(data, overrides)
+    return config_from_dict(data)
