@@ -1,0 +1,130 @@
+"""Delay-Doppler matched filtering (paper §III, SPEC §5).
+
+A(l_tau, f) = sum_l r[l] exp(-j 2pi f l T_r) conj(s_ref[l - l_tau]),  D = |A|^2,
+with s_ref = ||s_sen|| c and s_ref before the CPI its cyclic extension (or zero).
+
+* `dd_map` forms D from sampled observations (BS after combining, Eve) - what nodes and the
+  Monte-Carlo evaluation call.
+* `expected_map` is the closed form E{D} from an `ObservationModel`, vectorised over any
+  leading axes (Eve grid points, candidate designs).
+* `region_masks` gives the guard / ring / remainder partition around a bin, clipped at the edge.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+from .config import Scenario
+from .signals import ObservationModel
+
+__all__ = ['DDKernel', 'dd_map', 'expected_map', 'region_masks', 'RegionMasks']
+
+
+def _reference_matrix(code: np.ndarray, sc: Scenario) -> np.ndarray:
+    """phi[tau, f, l] = exp(-j2pi f l T) conj(c[l - tau]) (0 before the CPI in 'zero' mode)."""
+    L = sc.n_pulses
+    pulses = np.arange(L)
+    shifted = np.stack([np.roll(code, int(tau)) for tau in sc.delay_bins])       # c[(l - tau) mod L]
+    if sc.signals_before_cpi == 'zero':
+        shifted = shifted * (pulses[None, :] >= sc.delay_bins[:, None])
+    doppler = np.exp(-2j * np.pi * np.outer(sc.doppler_bins_hz, pulses) * sc.pri_s)  # (F, L)
+    return np.conj(shifted)[:, None, :] * doppler[None, :, :]
+
+
+def dd_map(samples: np.ndarray, code: np.ndarray, sc: Scenario) -> np.ndarray:
+    """Matched-filter DD power map of sampled observations.
+
+    Parameters
+    ----------
+    samples : (..., L) complex   r[l] (BS after the combiner, or Eve's z_E[l])
+    code : (L,) complex          probing code c[l]; s_ref = sqrt(P_sen) c
+
+    Returns
+    -------
+    (..., n_delay, n_doppler) float   D(l_tau, f), linear power
+    """
+    phi = _reference_matrix(code, sc)                                   # (D, F, L)
+    stat = np.sqrt(sc.p_sen) * np.einsum('...l,dfl->...df', samples, phi)
+    return np.abs(stat) ** 2
+
+
+@dataclass(frozen=True)
+class DDKernel:
+    """Code- and grid-dependent matrices of the closed-form maps (built once per code)."""
+    code: np.ndarray
+    phi: np.ndarray          # (L, D*F)   exp(-j2pi f l T) conj(c[l - tau])
+    ref_power: np.ndarray    # (L, D)     |phi|^2 (1, or 0 before the CPI in 'zero' mode)
+    cross: np.ndarray        # (L, D*F)   phi[(n + l0) mod L] conj(phi[n])
+    echo_code: np.ndarray    # (L,)       c[(l - l0) mod L]
+    shift: np.ndarray        # (L,)       (n + l0) mod L
+    shape: tuple[int, int]   # (D, F)
+    p_sen: float
+
+    @classmethod
+    def build(cls, code: np.ndarray, sc: Scenario) -> 'DDKernel':
+        phi = _reference_matrix(code, sc)                               # (D, F, L)
+        n_d, n_f, L = phi.shape
+        l0 = sc.true_bin[0]
+        shift = (np.arange(L) + l0) % L
+        flat = phi.reshape(n_d * n_f, L).T                              # (L, D*F)
+        return cls(code=np.asarray(code), phi=flat, ref_power=np.abs(phi[:, 0, :].T) ** 2,
+                   cross=flat[shift] * np.conj(flat), echo_code=np.roll(code, l0), shift=shift,
+                   shape=(n_d, n_f), p_sen=sc.p_sen)
+
+    @cached_property
+    def ref_energy(self) -> np.ndarray:
+        """(D,) sum_l |phi[tau, l]|^2 (L in 'cyclic' mode)."""
+        return self.ref_power.sum(axis=0)
+
+
+def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False) -> np.ndarray:
+    """Closed-form E{D(l_tau, f)} (SPEC §5) for every batch entry of `model`.
+
+    |E A|^2 from the probing-code part plus the variance of the symbol, UL and (optionally)
+    noise parts. A DL symbol enters both through the echo (at pulse n + l0) and the residual SI
+    (at pulse n); those two contributions add coherently before their power is taken.
+
+    Returns (..., n_delay, n_doppler) float.  `noise=False` gives the "noise-free" map of the
+    optimiser (only the sigma^2 term is dropped).
+    """
+    n_d, n_f = kernel.shape
+    p = kernel.p_sen
+    det = model.code_echo * kernel.echo_code
+    if model.code_direct is not None:
+        det = det + model.code_direct * kernel.code
+    mean = det @ kernel.phi                                             # (..., D*F)
+    power = p * np.abs(mean) ** 2
+    # per-pulse variance carried by each reference power |phi[tau, l]|^2
+    var_pulse = np.sum(np.abs(model.sym_echo) ** 2, axis=-2) + np.sum(np.abs(model.ul) ** 2, axis=-2)
+    if model.sym_direct is not None:
+        var_pulse = var_pulse + np.sum(np.abs(model.sym_direct) ** 2, axis=-2)
+    var_delay = var_pulse @ kernel.ref_power                            # (..., D)
+    if noise:
+        var_delay = var_delay + model.noise_power * kernel.ref_energy
+    out = power.reshape(power.shape[:-1] + (n_d, n_f)) + p * var_delay[..., :, None]
+    if model.sym_direct is not None:
+        # 2 Re sum_n E_k[(n + l0)] conj(S_k[n]) phi[(n + l0)] conj(phi[n])
+        pair = np.sum(model.sym_echo[..., kernel.shift] * np.conj(model.sym_direct), axis=-2)  # (..., L)
+        out = out + 2 * p * np.real(pair @ kernel.cross).reshape(pair.shape[:-1] + (n_d, n_f))
+    return out
+
+
+@dataclass(frozen=True)
+class RegionMasks:
+    """Boolean (n_delay, n_doppler) masks around one centre bin."""
+    guard: np.ndarray
+    ring: np.ndarray
+    remainder: np.ndarray
+
+
+def region_masks(center: tuple[int, int], shape: tuple[int, int], guard: tuple[int, int],
+                 ring: tuple[int, int]) -> RegionMasks:
+    """Guard |da| <= g_d, |db| <= g_f; ring inside |da| <= g_d + r_d, |db| <= g_f + r_f minus the guard;
+    remainder the rest. Index distances on the grid, clipped at its edges (no wrap)."""
+    da = np.abs(np.arange(shape[0]) - center[0])[:, None]
+    db = np.abs(np.arange(shape[1]) - center[1])[None, :]
+    in_guard = (da <= guard[0]) & (db <= guard[1])
+    in_outer = (da <= guard[0] + ring[0]) & (db <= guard[1] + ring[1])
+    return RegionMasks(guard=in_guard, ring=in_outer & ~in_guard, remainder=~in_outer)

@@ -1,0 +1,75 @@
+"""Named QoS profiles of the project — every publisher and subscriber uses one of these.
+
+Publishers and subscribers of one topic must use the same constant: a reliable subscriber does
+not match a best-effort publisher, and a transient-local subscriber gets no latched sample from a
+volatile publisher.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from rclpy.duration import Duration
+from rclpy.qos import (
+    QoSDurabilityPolicy,
+    QoSHistoryPolicy,
+    QoSLivelinessPolicy,
+    QoSProfile,
+    QoSReliabilityPolicy,
+)
+
+#: Per-pulse streams (pulses, antenna states, observations). Reliable, because a lost pulse
+#: corrupts the whole CPI's DD map; KEEP_LAST 1024 ≥ pulses per CPI times a few CPIs (paper:
+#: L = 16, so 64 CPIs; still several CPIs for L up to a few hundred), so a subscriber that falls
+#: behind during a full-speed burst keeps every pulse (RECIPES: depth 100 lost ~30 of 140
+#: messages played at full speed).
+PULSE_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1024,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+    liveliness=QoSLivelinessPolicy.AUTOMATIC,
+)
+
+#: The current design and the probing reference. Transient-local depth 1, latched: a node that
+#: starts (or restarts) after the design was published still receives the one in force.
+DESIGN_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+    liveliness=QoSLivelinessPolicy.AUTOMATIC,
+)
+
+#: Per-CPI reports (DD maps, detections, link reports, CPI status). One message per CPI per
+#: producer; reliable depth 100 covers a long burst of CPIs without loss for evaluation.
+REPORT_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+    liveliness=QoSLivelinessPolicy.AUTOMATIC,
+)
+
+
+def _duration_dict(duration: Duration) -> dict[str, int]:
+    sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
+    return {'sec': sec, 'nsec': nsec}
+
+
+def qos_to_dict(profile: QoSProfile) -> dict[str, Any]:
+    """One entry of rosbag2's ``offered_qos_profiles`` channel metadata (format version ≥ 9).
+
+    Policies are the rmw short names (``keep_last``, ``reliable``, ``transient_local``, ...),
+    durations ``{sec, nsec}``; dump a list of these as YAML for the MCAP channel metadata.
+    """
+    return {
+        'history': profile.history.name.lower(),
+        'depth': int(profile.depth),
+        'reliability': profile.reliability.name.lower(),
+        'durability': profile.durability.name.lower(),
+        'deadline': _duration_dict(profile.deadline),
+        'lifespan': _duration_dict(profile.lifespan),
+        'liveliness': profile.liveliness.name.lower(),
+        'liveliness_lease_duration': _duration_dict(profile.liveliness_lease_duration),
+        'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
+    }

@@ -1,0 +1,99 @@
+"""The one place that sets the project's ROS 2 environment (no rclpy import here).
+
+Every rclpy process of the project (nodes, CLI, tests, launchers) must run with
+``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``: without it, Kilted multicasts DDS discovery out of
+every network interface (``ROS_LOCALHOST_ONLY`` is ignored by Kilted). ``ROS_LOG_DIR`` keeps the
+per-process log files inside the project instead of ``~/.ros/log``. The Fast DDS profile shortens
+discovery of late joiners (≈ 3 s → < 1 s).
+
+Values already set by the user always win. Call :func:`apply_ros_environment` before
+``rclpy.init()`` in-process, or pass ``env=ros_environment()`` to a subprocess.
+"""
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+
+PACKAGE = 'maisac_ros'
+FASTDDS_PROFILE_NAME = 'fastdds_fast_discovery.xml'
+
+#: ROS_DOMAIN_ID values handed out by :func:`domain_id_for` (0 is the ROS default: avoided).
+DOMAIN_ID_MIN = 1
+DOMAIN_ID_MAX = 101
+
+
+def checkout_root() -> Path | None:
+    """Repository root when the package is imported from a git checkout, else None."""
+    root = Path(__file__).resolve().parent.parent
+    if (root / '.git').exists() and (root / PACKAGE).is_dir():
+        return root
+    return None
+
+
+def project_root() -> Path:
+    """The checkout root if running from one, else the current directory."""
+    return checkout_root() or Path.cwd()
+
+
+def fastdds_profile_path() -> Path | None:
+    """Path of the project's Fast DDS profile, or None if it cannot be found.
+
+    Looks in the checkout's ``config/`` first, then in the installed share directory
+    (``<prefix>/share/maisac_ros/config``).
+    """
+    candidates = []
+    root = checkout_root()
+    if root is not None:
+        candidates.append(root / 'config' / FASTDDS_PROFILE_NAME)
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config' / FASTDDS_PROFILE_NAME)
+    except Exception:  # not installed through ament (e.g. editable pip install): fall through
+        pass
+    candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'config' / FASTDDS_PROFILE_NAME)
+    for path in candidates:
+        if path.is_file():
+            return path
+    return None
+
+
+def ros_defaults() -> dict[str, str]:
+    """The project's default ROS environment variables."""
+    defaults = {
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'ROS_LOG_DIR': str(project_root() / '.ros' / 'log'),
+    }
+    profile = fastdds_profile_path()
+    if profile is not None:
+        defaults['FASTDDS_DEFAULT_PROFILES_FILE'] = str(profile)
+    return defaults
+
+
+def ros_environment(env: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Return a copy of ``env`` (default ``os.environ``) with the project's ROS defaults added.
+
+    Values already present in ``env`` are kept (user overrides win).
+    """
+    out = dict(os.environ if env is None else env)
+    for key, value in ros_defaults().items():
+        out.setdefault(key, value)
+    return out
+
+
+def apply_ros_environment() -> dict[str, str]:
+    """Set the project's ROS defaults on ``os.environ`` (setdefault) and create the log dir.
+
+    Must run before ``rclpy.init()``. Returns the variables now in force.
+    """
+    for key, value in ros_defaults().items():
+        os.environ.setdefault(key, value)
+    Path(os.environ['ROS_LOG_DIR']).mkdir(parents=True, exist_ok=True)
+    return {key: os.environ[key] for key in ros_defaults()}
+
+
+def domain_id_for(token: int) -> int:
+    """Map an integer (e.g. a pid) to a ROS_DOMAIN_ID in ``DOMAIN_ID_MIN..DOMAIN_ID_MAX``."""
+    span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1
+    return DOMAIN_ID_MIN + int(token) % span
