@@ -1,0 +1,9 @@
+# The probing code of one CPI, known to the BS and to Eve (SPEC §4). The sensing reference is
+# s_ref[l] = sensing_norm * code[l].
+
+std_msgs/Header header      # stamp = simulated start time of the CPI
+string design_id            # design the code belongs to
+uint32 cpi                  # coherent processing interval index, 0-based
+ComplexArray code           # unit-modulus probing code c[l], shape [L]
+float64 sensing_norm        # ||s_sen|| [sqrt(W)] = sqrt(P_sen)
+float64 pri_s               # pulse repetition interval T_r [s]
