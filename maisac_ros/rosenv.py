@@ -49,7 +49,8 @@ def fastdds_profile_path() -> Path | None:
         candidates.append(root / 'config' / FASTDDS_PROFILE_NAME)
     try:
         from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config' / FASTDDS_PROFILE_NAME)
+        share = Path(get_package_share_directory(PACKAGE))
+        candidates.append(share / 'config' / FASTDDS_PROFILE_NAME)
     except Exception:  # not installed through ament (e.g. editable pip install): fall through
         pass
     candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'config' / FASTDDS_PROFILE_NAME)
