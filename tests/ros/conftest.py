@@ -1,0 +1,48 @@
+"""Fixtures for the ROS 2 side: every test here runs on loopback, its own ROS_DOMAIN_ID, and
+logs into the project's .ros/log.
+
+No skipping: if rclpy or maisac_msgs is missing (msg_defs not built), these tests must fail.
+"""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from maisac_ros.rosenv import apply_ros_environment, domain_id_for, ros_environment
+
+#: Set MAISAC_TEST_DOMAIN_ID to pin the domain (e.g. in CI); else one derived from the pid,
+#: so parallel test runs on one machine stay apart.
+TEST_DOMAIN_ID = int(os.environ.get('MAISAC_TEST_DOMAIN_ID', domain_id_for(os.getpid())))
+
+
+@pytest.fixture(scope='session', autouse=True)
+def ros_env() -> dict[str, str]:
+    """Apply the project's ROS environment (plus a unique ROS_DOMAIN_ID) for the session.
+
+    Returns the environment to hand to subprocesses. os.environ is restored afterwards.
+    """
+    saved = dict(os.environ)
+    os.environ['ROS_DOMAIN_ID'] = str(TEST_DOMAIN_ID)
+    apply_ros_environment()
+    env = ros_environment()
+    assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    try:
+        yield env
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
+@pytest.fixture
+def rclpy_context():
+    """An initialised rclpy Context of its own, shut down after the test."""
+    import rclpy
+    from rclpy.context import Context
+
+    context = Context()
+    rclpy.init(context=context)
+    try:
+        yield context
+    finally:
+        context.try_shutdown()
