@@ -14,7 +14,7 @@ from .config import Config, Scenario, SensingConfig
 from .ddmap import region_masks
 from .signals import sensing_vector
 
-__all__ = ['Surrogates', 'surrogates', 'dl_sinr', 'threshold', 'MapRegions', 'map_regions']
+__all__ = ['Surrogates', 'surrogates', 'dl_sinr', 'dl_sinr_from_channels', 'threshold', 'MapRegions', 'map_regions']
 
 
 @dataclass(frozen=True)
@@ -90,12 +90,16 @@ class Surrogates:
 
 def dl_sinr(w: np.ndarray, p_tx: np.ndarray, sc: Scenario) -> np.ndarray:
     """SINR_k^dl(W, P_t[l]) of eq. (5): w (..., N_tx, K), p_tx (..., L, N_tx, 3) -> (..., L, K)."""
-    h = ch.dl_channels(p_tx, sc)                                     # (..., L, K, N)
-    gain = np.abs(np.conj(h) @ w[..., None, :, :]) ** 2              # (..., L, K, M): |h_k^H w_m|^2
+    return dl_sinr_from_channels(np.conj(ch.dl_channels(p_tx, sc)), w, sc)
+
+
+def dl_sinr_from_channels(dl_h: np.ndarray, w: np.ndarray, sc: Scenario) -> np.ndarray:
+    """Eq. (5) from h_dl,k^H per pulse: dl_h (..., L, K, N_tx), w (..., N_tx, K) -> (..., L, K)."""
+    gain = np.abs(dl_h @ w[..., None, :, :]) ** 2                   # (..., L, K, M): |h_k^H w_m|^2
     wanted = np.diagonal(gain, axis1=-2, axis2=-1)
     h_jk = ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)   # (K, J)
     ul_interf = np.sum(sc.ul_power * np.abs(h_jk) ** 2, axis=-1)                     # (K,)
-    sens = np.abs(np.conj(h) @ sensing_vector(sc)) ** 2              # |h^H s_sen c[l]|^2, |c| = 1
+    sens = np.abs(dl_h @ sensing_vector(sc)) ** 2                   # |h^H s_sen c[l]|^2, |c| = 1
     return wanted / (gain.sum(axis=-1) - wanted + ul_interf + sens + sc.noise_power)
 
 

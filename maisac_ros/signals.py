@@ -20,8 +20,8 @@ import numpy as np
 from . import channels as ch
 from .config import Scenario
 
-__all__ = ['probing_code', 'sensing_vector', 'echo_indices', 'ObservationModel', 'bs_observation',
-           'eve_observation', 'CpiSignals', 'transmit', 'propagate', 'synthesize_cpi', 'qpsk', 'complex_normal']
+__all__ = ['probing_code', 'sensing_vector', 'echo_indices', 'ObservationModel', 'PulseChannels',
+           'pulse_channels', 'bs_model', 'eve_model', 'bs_observation', 'eve_observation', 'CpiSignals', 'transmit', 'propagate', 'synthesize_cpi', 'qpsk', 'complex_normal']
 
 
 def probing_code(sc: Scenario) -> np.ndarray:
@@ -73,40 +73,57 @@ class ObservationModel:
     noise_power: float
 
 
-def bs_observation(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> ObservationModel:
-    """BS observation after the combiner u[l] = a_r / ||a_r||.
+@dataclass(frozen=True)
+class PulseChannels:
+    """Position-dependent per-pulse vectors of a trajectory (leading axes batch candidates).
 
-    w : (..., N_tx, K_dl); p_tx : (..., L, N_tx, 3); p_rx : (..., L, N_rx, 3).
+    a_t_h : (..., L, N_tx)     a_t^H(P_t[l]) toward the target
+    si : (..., L, N_tx)        u_BS[l]^H H_SI(P_t[l], P_r[l]), the combined residual SI row
+    ul_bs : (..., L, K_ul)     sqrt(p_j) u_BS[l]^H h_ul,j(P_r[l])
+    dl_h : (..., L, K_dl, N_tx) h_dl,k^H(P_t[l])
+    Changing one antenna at one pulse changes only that pulse's entries (the optimiser's
+    incremental candidate evaluation relies on this).
     """
+    a_t_h: np.ndarray
+    si: np.ndarray
+    ul_bs: np.ndarray
+    dl_h: np.ndarray
+
+
+def pulse_channels(p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> PulseChannels:
+    """Per-pulse channel vectors of (..., N_tx, 3) / (..., N_rx, 3) positions (any leading axes)."""
     u = ch.unit_vector(sc.target_m)
+    a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m))
+    comb_h = np.conj(ch.steering(p_rx, u, sc.wavelength_m)) / np.sqrt(sc.n_rx)    # u_BS^H, ||a_r|| = sqrt(N_rx)
+    si = np.einsum('...i,...in->...n', comb_h, ch.si_channel(p_tx, p_rx, sc))
+    ul_bs = np.sqrt(sc.ul_power) * np.einsum('...i,...ji->...j', comb_h, ch.ul_channels(p_rx, sc))
+    return PulseChannels(a_t_h, si, ul_bs, np.conj(ch.dl_channels(p_tx, sc)))
+
+
+def bs_model(pc: PulseChannels, w: np.ndarray, sc: Scenario) -> ObservationModel:
+    """BS observation after the combiner u[l] = a_r / ||a_r|| from per-pulse channels.
+
+    pc : PulseChannels with batch shape (...); w : (..., N_tx, K_dl) (broadcasts).
+    """
     _, valid, state = echo_indices(sc)
-    a_t = ch.steering(p_tx, u, sc.wavelength_m)                  # (..., L, N_tx)
-    a_r = ch.steering(p_rx, u, sc.wavelength_m)                  # (..., L, N_rx)
-    comb = a_r / np.sqrt(sc.n_rx)                                # u_BS[l], ||a_r|| = sqrt(N_rx)
-    s_sen = sensing_vector(sc)
-    # echo: alpha e^{j2pi f_D l T} (u^H a_r) a_t^H(P_t[state]) x[l - l0], u^H a_r = sqrt(N_rx)
-    a_t_h = np.conj(a_t[..., state, :])
+    a_t_h = pc.a_t_h[..., state, :]                              # echo steering state per receive pulse
+    # echo: alpha e^{j2pi f_D l T} (u^H a_r) a_t^H x[l - l0], u^H a_r = ||a_r|| = sqrt(N_rx)
     scale = ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * _doppler_phase(sc) * valid
+    s_sen = sensing_vector(sc)
     code_echo = scale * (a_t_h @ s_sen)
     sym_echo = np.swapaxes(scale[:, None] * (a_t_h @ w), -1, -2)
-    # residual SI u^H H_SI x[l]
-    h_si = ch.si_channel(p_tx, p_rx, sc)                        # (..., L, N_rx, N_tx)
-    q = np.einsum('...li,...lin->...ln', np.conj(comb), h_si)   # (..., L, N_tx)
-    code_direct = q @ s_sen
-    sym_direct = np.swapaxes(q @ w, -1, -2)
-    h_ul = ch.ul_channels(p_rx, sc)                             # (..., L, J, N_rx)
-    ul = np.sqrt(sc.ul_power)[:, None] * np.swapaxes(np.einsum('...li,...lji->...lj', np.conj(comb), h_ul), -1, -2)
-    return ObservationModel(code_echo, code_direct, sym_echo, sym_direct, ul, sc.noise_power)
+    return ObservationModel(code_echo, pc.si @ s_sen, sym_echo, np.swapaxes(pc.si @ w, -1, -2),
+                            np.swapaxes(pc.ul_bs, -1, -2), sc.noise_power)
 
 
-def eve_observation(w: np.ndarray, p_tx: np.ndarray, eve_m: np.ndarray, sc: Scenario) -> ObservationModel:
-    """Eve's scalar observation at each location.
+def eve_model(pc: PulseChannels, w: np.ndarray, eve_m: np.ndarray, sc: Scenario) -> ObservationModel:
+    """Eve's scalar observation at each location: batch shape (..., N_E).
 
-    w : (..., N_tx, K_dl); p_tx : (..., L, N_tx, 3); eve_m : (N_E, 3) -> batch shape (..., N_E).
+    Eve sees the echo through h_tar,E(p_E) a_t^H(P_t) x[l - l0] plus the UL users; nothing of
+    the Rx array.
     """
-    u = ch.unit_vector(sc.target_m)
     _, valid, state = echo_indices(sc)
-    a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m)[..., state, :])   # (..., L, N_tx)
+    a_t_h = pc.a_t_h[..., state, :]
     base = _doppler_phase(sc) * valid                                          # (L,)
     g_code = base * (a_t_h @ sensing_vector(sc))                               # (..., L)
     g_sym = np.swapaxes(base[:, None] * (a_t_h @ w), -1, -2)                   # (..., K, L)
@@ -117,6 +134,20 @@ def eve_observation(w: np.ndarray, p_tx: np.ndarray, eve_m: np.ndarray, sc: Scen
     sym_echo = h_te[:, None, None] * g_sym[..., None, :, :]
     ul = np.broadcast_to((np.sqrt(sc.ul_power) * h_je)[..., None], batch + (eve_m.shape[0], sc.k_ul, sc.n_pulses))
     return ObservationModel(code_echo, None, sym_echo, None, ul, sc.noise_power)
+
+
+def bs_observation(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> ObservationModel:
+    """BS observation model of a trajectory: w (..., N_tx, K); p_tx (..., L, N_tx, 3); p_rx (..., L, N_rx, 3)."""
+    return bs_model(pulse_channels(p_tx, p_rx, sc), w, sc)
+
+
+def eve_observation(w: np.ndarray, p_tx: np.ndarray, eve_m: np.ndarray, sc: Scenario) -> ObservationModel:
+    """Eve's observation model at eve_m (N_E, 3): batch shape (..., N_E). The Rx array plays no part."""
+    u = ch.unit_vector(sc.target_m)
+    a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m))
+    pc = PulseChannels(a_t_h, np.zeros_like(a_t_h), np.zeros(a_t_h.shape[:-1] + (sc.k_ul,)),
+                       np.zeros(a_t_h.shape[:-1] + (sc.k_dl, sc.n_tx)))
+    return eve_model(pc, w, eve_m, sc)
 
 
 # ----------------------------------------------------------------------------- synthesis
