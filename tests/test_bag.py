@@ -1,0 +1,348 @@
+"""MCAP bag core: schema text, round trip through mcap-ros2-support, and crash recovery."""
+from __future__ import annotations
+
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+from maisac_ros.rosenv import apply_ros_environment
+
+apply_ros_environment()   # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before any rclpy import
+
+import pytest  # noqa: E402
+import yaml  # noqa: E402
+from mcap.reader import make_reader  # noqa: E402
+from rclpy.serialization import serialize_message  # noqa: E402
+from sensor_msgs.msg import Imu  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
+
+from maisac_ros.bag import (SEPARATOR, BagWriter, bag_topics, decode_bag,  # noqa: E402
+                            qos_profiles_yaml, read_bag, recover_bag, ros2msg_schema_text)
+from maisac_ros.errors import MaisacInputError  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def imu(i: int) -> Imu:
+    m = Imu()
+    m.header.stamp.sec = i
+    m.header.stamp.nanosec = 1000 * i
+    m.header.frame_id = f'imu_{i}'
+    m.orientation.w = 1.0
+    m.linear_acceleration.z = 9.81 + i
+    m.angular_velocity_covariance[4] = 0.5 * i
+    return m
+
+
+def write_sample(path: Path, n: int = 30, **kwargs) -> list[tuple[str, bytes, int]]:
+    """n String and n Imu messages interleaved; returns [(topic, cdr, log_time_ns)]."""
+    sent = []
+    with BagWriter(path, **kwargs) as w:
+        w.register_topic('/chat', 'std_msgs/msg/String',
+                         qos_profiles=[{'depth': 7, 'durability': 'transient_local'}])
+        w.register_topic('/imu', 'sensor_msgs/msg/Imu')
+        for i in range(n):
+            for topic, msg in (('/chat', String(data=f'hello {i}')), ('/imu', imu(i))):
+                data = serialize_message(msg)
+                t = 1_000_000 * len(sent)
+                w.write(topic, data, t, t + 5)
+                sent.append((topic, data, t))
+        assert w.counts == {'/chat': n, '/imu': n}
+    return sent
+
+
+# --- schema text ------------------------------------------------------------------------------
+
+def test_schema_text_imu():
+    text = ros2msg_schema_text('sensor_msgs/msg/Imu')
+    share = Path(sys.prefix) / 'share'
+    assert text.startswith((share / 'sensor_msgs/msg/Imu.msg').read_text().rstrip('\n') + '\n')
+    for dep in ('std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Quaternion',
+                'geometry_msgs/Vector3'):
+        block = f'{SEPARATOR}\nMSG: {dep}\n'
+        assert text.count(block) == 1, dep
+        pkg, name = dep.split('/')
+        body = (share / pkg / 'msg' / f'{name}.msg').read_text().rstrip('\n') + '\n'
+        assert block + body in text
+    assert text.count('MSG: ') == 4 and len(SEPARATOR) == 80
+    assert ros2msg_schema_text('sensor_msgs/Imu') == text
+
+
+def test_schema_text_parsing_rules(tmp_path):
+    msg = tmp_path / 'share' / 'demo_msgs' / 'msg'
+    msg.mkdir(parents=True)
+    (msg / 'Thing.msg').write_text(textwrap.dedent('''\
+        # A thing. Part mentioned in a comment is not a dependency: Fake
+        int32 LIMIT=5        # constant
+        string NAME="a # b"  # string constant with a hash
+        Header header
+        Part[] parts
+        Part[3] fixed
+        demo_msgs/Part[<=2] bounded
+        string<=10 label
+        uint8[] raw
+        other_msgs/msg/Ext ext
+        float64 x 1.5  # default value
+        '''))
+    (msg / 'Part.msg').write_text('float32 w\nother_msgs/Ext ext\n')
+    other = tmp_path / 'share' / 'other_msgs' / 'msg'
+    other.mkdir(parents=True)
+    (other / 'Ext.msg').write_text('bool flag\n')
+    paths = [tmp_path, sys.prefix]
+    text = ros2msg_schema_text('demo_msgs/msg/Thing', paths)
+    share = Path(sys.prefix) / 'share'
+    header = (share / 'std_msgs/msg/Header.msg').read_text().rstrip('\n')
+    time = (share / 'builtin_interfaces/msg/Time.msg').read_text().rstrip('\n')
+    expected = ((msg / 'Thing.msg').read_text()
+                + f'{SEPARATOR}\nMSG: std_msgs/Header\n{header}\n'
+                + f'{SEPARATOR}\nMSG: builtin_interfaces/Time\n{time}\n'
+                + f'{SEPARATOR}\nMSG: demo_msgs/Part\nfloat32 w\nother_msgs/Ext ext\n'
+                + f'{SEPARATOR}\nMSG: other_msgs/Ext\nbool flag\n')
+    assert text == expected
+
+
+def test_schema_text_missing(tmp_path):
+    with pytest.raises(MaisacInputError, match='msg_type'):
+        ros2msg_schema_text('nope_msgs/msg/Nothing', [tmp_path])
+    with pytest.raises(MaisacInputError):
+        ros2msg_schema_text('justaname')
+
+
+def test_schema_search_paths_default(monkeypatch, tmp_path):
+    msg = tmp_path / 'share' / 'ament_pkg' / 'msg'
+    msg.mkdir(parents=True)
+    (msg / 'A.msg').write_text('int8 a\n')
+    monkeypatch.setenv('AMENT_PREFIX_PATH', os.pathsep.join(['/nonexistent', str(tmp_path)]))
+    assert ros2msg_schema_text('ament_pkg/msg/A') == 'int8 a\n'
+
+
+# --- QoS metadata -----------------------------------------------------------------------------
+
+def test_qos_yaml_like_rosbag2():
+    text = qos_profiles_yaml([{'history': 1, 'depth': 3, 'reliability': 'best_effort',
+                               'durability': 1, 'deadline': 1_500_000_000}])
+    assert text.startswith('- history: keep_last\n  depth: 3\n  reliability: best_effort\n')
+    (entry,) = yaml.safe_load(text)
+    assert list(entry) == ['history', 'depth', 'reliability', 'durability', 'deadline',
+                           'lifespan', 'liveliness', 'liveliness_lease_duration',
+                           'avoid_ros_namespace_conventions']
+    assert entry['durability'] == 'transient_local'
+    assert entry['deadline'] == {'sec': 1, 'nsec': 500_000_000}
+    assert entry['lifespan'] == {'sec': 0, 'nsec': 0}
+    assert entry['avoid_ros_namespace_conventions'] is False
+    assert qos_profiles_yaml([]) == ''
+    with pytest.raises(MaisacInputError):
+        qos_profiles_yaml([{'reliability': 'sometimes'}])
+    with pytest.raises(MaisacInputError):
+        qos_profiles_yaml([{'colour': 'red'}])
+
+
+# --- round trip -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+def test_round_trip(tmp_path, compression):
+    path = tmp_path / 'bag.mcap'
+    sent = write_sample(path, compression=compression, chunk_size=2048)
+    raw = list(read_bag(path))
+    assert [(m.topic, m.data, m.log_time_ns) for m in raw] == sent
+    assert all(m.publish_time_ns == m.log_time_ns + 5 for m in raw)
+    assert {m.msg_type for m in raw} == {'std_msgs/msg/String', 'sensor_msgs/msg/Imu'}
+
+    decoded = list(decode_bag(path))
+    assert len(decoded) == len(sent)
+    i_chat = i_imu = 0
+    for m in decoded:
+        if m.topic == '/chat':
+            assert m.data.data == f'hello {i_chat}'
+            i_chat += 1
+        else:
+            ref = imu(i_imu)
+            assert (m.data.header.stamp.sec, m.data.header.stamp.nanosec) == (i_imu, 1000 * i_imu)
+            assert m.data.header.frame_id == ref.header.frame_id
+            assert m.data.linear_acceleration.z == ref.linear_acceleration.z
+            assert (list(m.data.angular_velocity_covariance)
+                    == list(ref.angular_velocity_covariance))
+            assert m.data.orientation.w == 1.0
+            i_imu += 1
+    assert i_chat == i_imu == 30
+
+    with open(path, 'rb') as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+    assert header.profile == 'ros2'
+    assert summary.statistics.message_count == 60 and summary.statistics.chunk_count >= 2
+    assert {s.name: s.encoding for s in summary.schemas.values()} == {
+        'std_msgs/msg/String': 'ros2msg', 'sensor_msgs/msg/Imu': 'ros2msg'}
+    imu_schema = next(s for s in summary.schemas.values() if s.name == 'sensor_msgs/msg/Imu')
+    assert f'{SEPARATOR}\nMSG: std_msgs/Header\n' in imu_schema.data.decode()
+    assert {c.message_encoding for c in summary.channels.values()} == {'cdr'}
+
+    topics = bag_topics(path)
+    assert {t: v['count'] for t, v in topics.items()} == {'/chat': 30, '/imu': 30}
+    qos = yaml.safe_load(topics['/chat']['metadata']['offered_qos_profiles'])
+    assert qos[0]['depth'] == 7 and qos[0]['durability'] == 'transient_local'
+    assert topics['/imu']['metadata']['offered_qos_profiles'] == ''
+
+
+def test_chunk_accounting_when_registering_mid_chunk(tmp_path):
+    path = tmp_path / 'late.mcap'
+    imu_schema = len(ros2msg_schema_text('sensor_msgs/msg/Imu'))
+    with BagWriter(path, chunk_size=imu_schema // 2, sync_chunks=True) as w:
+        w.register_topic('/chat', 'std_msgs/msg/String')
+        w.write('/chat', serialize_message(String(data='a')), 0)
+        assert (w.chunks_written, w.messages_written) == (0, 0)
+        w.register_topic('/imu', 'sensor_msgs/msg/Imu')    # big schema: closes the chunk
+        assert (w.chunks_written, w.messages_written) == (1, 1)
+        w.write('/chat', serialize_message(String(data='b')), 1)
+        w.write('/imu', serialize_message(imu(0)), 2)
+        assert (w.chunks_written, w.messages_written) == (1, 1)
+    assert (w.chunks_written, w.messages_written) == (2, 3)     # close wrote the last chunk
+    msgs, report = recover_bag(path)
+    assert [m.log_time_ns for m in msgs] == [0, 1, 2] and report.complete_chunks == 2
+
+
+def test_writer_input_errors(tmp_path):
+    with pytest.raises(MaisacInputError, match='compression'):
+        BagWriter(tmp_path / 'x.mcap', compression='gzip')
+    with BagWriter(tmp_path / 'y.mcap') as w:
+        w.register_topic('/a', 'std_msgs/msg/String')
+        cid = w.register_topic('/a', 'std_msgs/msg/String')
+        assert w.register_topic('/a', 'std_msgs/String') == cid
+        with pytest.raises(MaisacInputError, match='/a'):
+            w.register_topic('/a', 'sensor_msgs/msg/Imu')
+        with pytest.raises(KeyError):
+            w.write('/b', b'', 0)
+    with pytest.raises(ValueError):
+        w.write('/a', serialize_message(String()), 0)
+
+
+# --- recovery ---------------------------------------------------------------------------------
+
+def _chunks(path: Path):
+    with open(path, 'rb') as f:
+        chunks = make_reader(f).get_summary().chunk_indexes
+    return sorted(chunks, key=lambda c: c.chunk_start_offset)
+
+
+def _expected_before(sent, chunks, cut):
+    """Messages of the chunks that end at or before byte `cut` (log times identify them)."""
+    done = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= cut]
+    keep = [m for m in sent if any(c.message_start_time <= m[2] <= c.message_end_time
+                                   for c in done)]
+    return done, keep
+
+
+def test_recover_finalised(tmp_path):
+    path = tmp_path / 'bag.mcap'
+    sent = write_sample(path, chunk_size=1024)
+    msgs, report = recover_bag(path)
+    assert [(m.topic, m.data, m.log_time_ns) for m in msgs] == sent
+    assert report.finalised and report.stop_reason == 'complete' and report.lost_bytes == 0
+    assert report.complete_chunks == len(_chunks(path)) and report.messages == 60
+    assert report.per_topic == {'/chat': 30, '/imu': 30}
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'none'])
+def test_recover_truncated(tmp_path, compression):
+    full = tmp_path / 'full.mcap'
+    sent = write_sample(full, compression=compression, chunk_size=1024)
+    chunks = _chunks(full)
+    assert len(chunks) >= 4
+    data = full.read_bytes()
+    c1, c2 = chunks[1], chunks[2]
+    cuts = [(c2.chunk_start_offset + c2.chunk_length // 2, True),   # torn chunk
+            (c2.chunk_start_offset + 5, True),                       # torn record header
+            (c2.chunk_start_offset + c2.chunk_length, False),        # chunk whole, no indexes
+            (c1.chunk_start_offset + c1.chunk_length + 3, True),     # torn message index
+            (chunks[-1].chunk_start_offset + chunks[-1].chunk_length + 1, True),
+            (len(data) - 3, True)]                                   # torn trailing magic
+    for cut, torn in cuts:
+        path = tmp_path / f'cut_{cut}.mcap'
+        path.write_bytes(data[:cut])
+        done, keep = _expected_before(sent, chunks, cut)
+        msgs, report = recover_bag(path)
+        assert [(m.topic, m.data, m.log_time_ns) for m in msgs] == keep, cut
+        assert report.complete_chunks == len(done) and report.messages == len(keep)
+        assert not report.finalised and report.file_bytes == cut
+        assert report.stop_reason == ('torn record' if torn else 'end of file')
+        assert (0 < report.lost_bytes < c2.chunk_length) if torn else report.lost_bytes == 0
+        assert report.recovered_bytes + report.lost_bytes == cut
+        assert f'recovered {len(keep)} messages' in str(report)
+
+
+def test_recover_corrupt_chunk_and_rewrite(tmp_path):
+    full = tmp_path / 'full.mcap'
+    sent = write_sample(full, compression='none', chunk_size=1024)
+    chunks = _chunks(full)
+    data = bytearray(full.read_bytes())
+    c2 = chunks[2]
+    data[c2.chunk_start_offset + c2.chunk_length - 10] ^= 0xFF    # inside the records: bad CRC
+    path = tmp_path / 'corrupt.mcap'
+    path.write_bytes(bytes(data))
+    done, keep = _expected_before(sent, chunks, c2.chunk_start_offset)
+    fixed = tmp_path / 'fixed.mcap'
+    msgs, report = recover_bag(path, out_path=fixed)
+    assert [(m.topic, m.data, m.log_time_ns) for m in msgs] == keep
+    assert report.complete_chunks == 2 and report.stop_reason.startswith('corrupt chunk')
+    assert [(m.topic, m.data, m.log_time_ns) for m in read_bag(fixed)] == keep
+    assert {m.msg_type for m in read_bag(fixed)} == {'std_msgs/msg/String', 'sensor_msgs/msg/Imu'}
+    assert bag_topics(fixed)['/chat']['metadata'] == bag_topics(full)['/chat']['metadata']
+
+
+CHILD = '''
+import pickle, sys, time
+from maisac_ros.bag import BagWriter
+out, payloads = sys.argv[1], pickle.load(open(sys.argv[2], 'rb'))
+w = BagWriter(out, compression='zstd', chunk_size=600, sync_chunks=True)
+w.register_topic('/chat', 'std_msgs/msg/String')
+i = 0
+while w.chunks_written < 3:
+    w.write('/chat', payloads[i], i); i += 1
+for _ in range(2):                        # these stay in the chunk in memory
+    w.write('/chat', payloads[i], i); i += 1
+assert w.chunks_written == 3
+print('READY', w.messages_written, w.chunks_written, i, flush=True)
+time.sleep(60)
+'''
+
+
+def test_recover_after_sigkill(tmp_path):
+    payloads = [serialize_message(String(data=f'message number {i:04d} ' + 'x' * 40))
+                for i in range(200)]
+    pfile = tmp_path / 'payloads.pkl'
+    pfile.write_bytes(pickle.dumps(payloads))
+    out = tmp_path / 'killed.mcap'
+    env = dict(os.environ,
+               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')]))
+    proc = subprocess.Popen([sys.executable, '-c', CHILD, str(out), str(pfile)], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        if not line.startswith('READY'):
+            proc.wait(timeout=30)
+            pytest.fail(f'writer child failed ({proc.returncode}): {proc.stderr.read()}')
+        _, synced, chunks, written = line.split()
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        proc.stdout.close()
+        proc.stderr.close()
+    assert proc.returncode == -signal.SIGKILL
+    synced, chunks, written = int(synced), int(chunks), int(written)
+    assert 0 < synced < written
+    msgs, report = recover_bag(out)
+    assert [m.data for m in msgs] == payloads[:synced]
+    assert [m.log_time_ns for m in msgs] == list(range(synced))
+    assert {(m.topic, m.msg_type) for m in msgs} == {('/chat', 'std_msgs/msg/String')}
+    assert report.complete_chunks == chunks and report.messages == synced
+    assert not report.finalised and report.stop_reason == 'end of file'
+    with pytest.raises(Exception):
+        list(read_bag(out))     # not finalised: the ordinary reader refuses it
