@@ -13,7 +13,9 @@ Third-party packages add detectors through the entry-point group ``maisac_ros.de
 subclass, constructed as ``cls(**params)``, or any other callable, called as
 ``factory(config, **params)``; either way the result must be a `Detector`. Entry points are
 loaded only when their detector is made, so a broken plug-in cannot break the others. A
-third-party name equal to a built-in one is ignored (with a warning): built-ins win.
+third-party name equal to a built-in one is ignored (with a warning): built-ins win. maisac_ros
+may declare its own built-ins in the group too (values under ``maisac_ros.``): those are the
+same objects and are skipped silently.
 """
 from __future__ import annotations
 
@@ -29,7 +31,8 @@ from .detectors import Detector, PaperDetector
 from .errors import MaisacInputError
 from .metrics import map_regions
 
-__all__ = ['ENTRY_POINT_GROUP', 'DetectorFactory', 'available_detectors', 'make_detector']
+__all__ = ['ENTRY_POINT_GROUP', 'DetectorFactory', 'available_detectors', 'builtin_detectors',
+           'make_detector', 'paper_factory']
 
 ENTRY_POINT_GROUP = 'maisac_ros.detectors'
 
@@ -51,7 +54,8 @@ def _check_params(name: str, target: Callable, params: dict[str, Any], skip: int
             raise MaisacInputError(f'{name} parameter', f'one of: {txt}', key)
 
 
-def _paper_factory(config: Config, **params: Any) -> Detector:
+def paper_factory(config: Config, **params: Any) -> Detector:
+    """The paper's rule for `config`'s scenario; params: beta_th (default sensing.beta_th)."""
     _check_params('paper', lambda beta_th=None: None, params)
     beta_th = params.get('beta_th', config.sensing.beta_th)
     regions = map_regions(config.scenario, config.sensing)
@@ -94,7 +98,7 @@ def _entry_point_factory(ep: EntryPoint) -> DetectorFactory:
 
 def builtin_detectors() -> dict[str, DetectorFactory]:
     """The built-in detectors' factories, by name."""
-    out: dict[str, DetectorFactory] = {'paper': _paper_factory}
+    out: dict[str, DetectorFactory] = {'paper': paper_factory}
     for cls in (CACFAR, OSCFAR, GOCFAR, ArgmaxDetector):
         out[cls.name] = _class_factory(cls)
     return out
@@ -106,7 +110,7 @@ def available_detectors() -> dict[str, DetectorFactory]:
     out = dict(builtins)
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in out:
-            if ep.name in builtins:
+            if ep.name in builtins and not ep.value.startswith('maisac_ros.'):
                 _log.warning('detector entry point %s = %s shadows a built-in: ignored',
                              ep.name, ep.value)
             continue    # same name twice on sys.path: the first one found wins

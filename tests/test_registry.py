@@ -113,7 +113,7 @@ def test_example_is_small():
     assert len(lines) <= 40
 
 
-def test_factory_entry_points_and_shadowing(config, plugin_path):
+def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):
     (plugin_path / 'other_plugins.py').write_text(
         'from maisac_ros.cfar import CACFAR\n'
         'def make(config, scale=1.0):\n'
@@ -123,8 +123,12 @@ def test_factory_entry_points_and_shadowing(config, plugin_path):
         '    return 42\n')
     _fake_dist(plugin_path, 'other_plugins', {
         'scaled_ca': 'other_plugins:make', 'broken': 'other_plugins:broken',
-        'missing': 'no_such_module:Thing', 'argmax': 'other_plugins:make'})
-    factories = available_detectors()
+        'missing': 'no_such_module:Thing', 'argmax': 'other_plugins:make',
+        'ca_cfar': 'maisac_ros.cfar:CACFAR'})      # as maisac_ros' own setup.py may declare
+    with caplog.at_level('WARNING', logger='maisac_ros.detector_registry'):
+        factories = available_detectors()
+    assert [r.getMessage() for r in caplog.records] == [
+        'detector entry point argmax = other_plugins:make shadows a built-in: ignored']
     assert {'scaled_ca', 'broken', 'missing', 'peak_to_median'} <= set(factories)
     assert make_detector('scaled_ca', config, scale=0.5).pfa == pytest.approx(5e-3)
     assert type(make_detector('argmax', config)) is ArgmaxDetector     # built-in wins
