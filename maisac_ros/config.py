@@ -12,6 +12,7 @@ import json
 import math
 import sys
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
 
@@ -90,11 +91,11 @@ class Scenario:
         fi = int(np.flatnonzero(np.isclose(self.doppler_bins_hz, dd_bin[1]))[0])
         return di, fi
 
-    @property
+    @cached_property
     def true_index(self) -> tuple[int, int]:
         return self.bin_index(self.true_bin)
 
-    @property
+    @cached_property
     def dummy_index(self) -> tuple[int, int]:
         return self.bin_index(self.dummy_bin)
 

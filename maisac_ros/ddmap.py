@@ -97,7 +97,17 @@ def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False)
     mean = det @ kernel.phi                                             # (..., D*F)
     power = p * np.abs(mean) ** 2
     # per-pulse variance carried by each reference power |phi[tau, l]|^2
-    var_pulse = np.sum(np.abs(model.sym_echo) ** 2, axis=-2) + np.sum(np.abs(model.ul) ** 2, axis=-2)
+    echo_var = np.sum(np.abs(model.sym_echo) ** 2, axis=-2)
+    ul_var = np.sum(np.abs(model.ul) ** 2, axis=-2)
+    if model.observer_gain is not None:
+        # the same echo at every observer up to |g|^2; UL and noise are per observer
+        echo = power.reshape(power.shape[:-1] + (n_d, n_f)) + p * (echo_var @ kernel.ref_power)[..., :, None]
+        floor = ul_var @ kernel.ref_power                               # (..., N_E, D)
+        if noise:
+            floor = floor + model.noise_power * kernel.ref_energy
+        gain = np.abs(model.observer_gain) ** 2
+        return gain[:, None, None] * echo[..., None, :, :] + p * floor[..., :, None]
+    var_pulse = echo_var + ul_var
     if model.sym_direct is not None:
         var_pulse = var_pulse + np.sum(np.abs(model.sym_direct) ** 2, axis=-2)
     var_delay = var_pulse @ kernel.ref_power                            # (..., D)

@@ -17,10 +17,11 @@ from .ddmap import DDKernel, expected_map
 from .errors import MaisacInputError
 from . import channels as ch
 from .geometry import Regions, check_constraints, random_static_layout, regions_for
-from .metrics import MapRegions, Surrogates, dl_sinr, map_regions, surrogates
-from .signals import bs_observation, eve_observation, probing_code
+from .metrics import MapRegions, Surrogates, dl_sinr_from_channels, surrogates
+from .signals import (EveChannels, PulseChannels, bs_model, eve_channels, eve_model, probing_code,
+                      pulse_channels)
 
-__all__ = ['Design', 'Analysis', 'analyse', 'design_report', 'initial_design', 'save_design', 'load_design',
+__all__ = ['Design', 'Analysis', 'analyse', 'analyse_channels', 'design_report', 'initial_design', 'save_design', 'load_design',
            'power_violation', 'SCHEMES']
 
 SCHEMES = ('proposed', 'b1', 'b2', 'b3')
@@ -54,6 +55,17 @@ class Analysis:
     surrogates: Surrogates
 
 
+def analyse_channels(pc: PulseChannels, w: np.ndarray, config: Config, kernel: DDKernel,
+                     regions: MapRegions | None = None, eve: EveChannels | None = None) -> Analysis:
+    """Maps and surrogates from per-pulse channel vectors; pc and w broadcast over batch axes."""
+    sc = config.scenario
+    eve = eve_channels(sc.eve_grid_m, sc) if eve is None else eve
+    bs = expected_map(bs_model(pc, w, sc), kernel)
+    eve_maps = expected_map(eve_model(pc, w, eve, sc), kernel)
+    sur = surrogates(bs, eve_maps, dl_sinr_from_channels(pc.dl_h, w, sc), config, regions)
+    return Analysis(bs, eve_maps, sur)
+
+
 def analyse(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, config: Config, kernel: DDKernel,
             regions: MapRegions | None = None, eve_m: np.ndarray | None = None) -> Analysis:
     """Maps and surrogates for a design or a batch.
@@ -62,11 +74,8 @@ def analyse(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, config: Config, k
     eve_m defaults to the configured Eve grid.
     """
     sc = config.scenario
-    eve = sc.eve_grid_m if eve_m is None else eve_m
-    bs = expected_map(bs_observation(w, p_tx, p_rx, sc), kernel)
-    eve_maps = expected_map(eve_observation(w, p_tx, eve, sc), kernel)
-    sur = surrogates(bs, eve_maps, dl_sinr(w, p_tx, sc), config, regions)
-    return Analysis(bs, eve_maps, sur)
+    eve = eve_channels(sc.eve_grid_m if eve_m is None else eve_m, sc)
+    return analyse_channels(pulse_channels(p_tx, p_rx, sc), w, config, kernel, regions, eve)
 
 
 def matched_beamformer(p_tx: np.ndarray, config: Config) -> np.ndarray:

@@ -141,8 +141,8 @@ def _random_points(region: Region, n: int, d_min: float, rng: np.random.Generato
     side = region.side_m
     capacity = (int(np.floor(side / d_min + 1e-12)) + 1) ** 2 if d_min > 0 else n
     if capacity < n:
-        raise MaisacInputError(field, f'large enough for {n} antennas at d_min = {d_min:g} m '
-                               f'(a {side:.4g} m square holds at most {capacity})', f'rho={field}')
+        raise MaisacInputError(field, f'large enough for {n} antennas at d_min = {d_min:g} m',
+                               f'a {side:.4g} m square, which holds at most {capacity}')
     for _ in range(50):
         pts: list[np.ndarray] = []
         for _ in range(attempts):

@@ -12,14 +12,18 @@ import numpy as np
 from . import channels as ch
 from .config import Config, Scenario, SensingConfig
 from .ddmap import region_masks
-from .signals import sensing_vector
+from .signals import memo, sensing_vector
 
 __all__ = ['Surrogates', 'surrogates', 'dl_sinr', 'dl_sinr_from_channels', 'threshold', 'MapRegions', 'map_regions']
 
 
 @dataclass(frozen=True)
 class MapRegions:
-    """Masks (n_delay, n_doppler) the surrogates and the paper's detectors use."""
+    """Masks (n_delay, n_doppler) the surrogates and the paper's detectors use.
+
+    The weight vectors over the flattened grid turn the surrogates' region statistics into
+    matrix products: interference_true @ map = omega mean_ring + (1 - omega) mean_remainder.
+    """
     true_guard: np.ndarray
     true_ring: np.ndarray
     true_rem: np.ndarray
@@ -28,26 +32,33 @@ class MapRegions:
     dum_rem: np.ndarray
     eve_off: np.ndarray    # Omega \ (G_true u G_dum): Eve's threshold / off-peak set
     bs_off: np.ndarray     # Omega \ G_true: the BS's
+    interference_true: np.ndarray   # (D*F,)
+    interference_dum: np.ndarray    # (D*F,)
+
+
+def _mean_weights(mask: np.ndarray) -> np.ndarray:
+    count = mask.sum()
+    return mask.ravel() / count if count else np.zeros(mask.size)
 
 
 def map_regions(sc: Scenario, sensing: SensingConfig) -> MapRegions:
     shape = (sc.delay_bins.size, sc.doppler_bins_hz.size)
     t = region_masks(sc.true_index, shape, sensing.guard, sensing.ring)
     d = region_masks(sc.dummy_index, shape, sensing.guard, sensing.ring)
+    om = sensing.omega
     return MapRegions(t.guard, t.ring, t.remainder, d.guard, d.ring, d.remainder,
-                      eve_off=~(t.guard | d.guard), bs_off=~t.guard)
-
-
-def _masked_mean(maps: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    if not mask.any():     # an empty region (tiny grid) contributes no interference
-        return np.zeros(maps.shape[:-2])
-    return maps[..., mask].mean(axis=-1)
+                      eve_off=~(t.guard | d.guard), bs_off=~t.guard,
+                      interference_true=om * _mean_weights(t.ring) + (1 - om) * _mean_weights(t.remainder),
+                      interference_dum=om * _mean_weights(d.ring) + (1 - om) * _mean_weights(d.remainder))
 
 
 def threshold(maps: np.ndarray, mask: np.ndarray, beta_th: float) -> np.ndarray:
     """Detection threshold mean + beta_th * std (population) over the masked cells: (...,)."""
-    cells = maps[..., mask]
-    return cells.mean(axis=-1) + beta_th * cells.std(axis=-1)
+    weights = _mean_weights(mask)
+    flat = maps.reshape(maps.shape[:-2] + (-1,))
+    mean = flat @ weights
+    var = np.maximum((flat - mean[..., None]) ** 2 @ weights, 0.0)
+    return mean + beta_th * np.sqrt(var)
 
 
 @dataclass(frozen=True)
@@ -97,8 +108,9 @@ def dl_sinr_from_channels(dl_h: np.ndarray, w: np.ndarray, sc: Scenario) -> np.n
     """Eq. (5) from h_dl,k^H per pulse: dl_h (..., L, K, N_tx), w (..., N_tx, K) -> (..., L, K)."""
     gain = np.abs(dl_h @ w[..., None, :, :]) ** 2                   # (..., L, K, M): |h_k^H w_m|^2
     wanted = np.diagonal(gain, axis1=-2, axis2=-1)
-    h_jk = ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)   # (K, J)
-    ul_interf = np.sum(sc.ul_power * np.abs(h_jk) ** 2, axis=-1)                     # (K,)
+    ul_interf = memo(sc, 'dl_ul_interference', lambda: np.sum(
+        sc.ul_power * np.abs(ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)) ** 2,
+        axis=-1))                                                    # (K,) sum_j p_j |h_jk|^2
     sens = np.abs(dl_h @ sensing_vector(sc)) ** 2                   # |h^H s_sen c[l]|^2, |c| = 1
     return wanted / (gain.sum(axis=-1) - wanted + ul_interf + sens + sc.noise_power)
 
@@ -111,26 +123,28 @@ def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, co
     """
     sc, sen = config.scenario, config.sensing
     reg = regions if regions is not None else map_regions(sc, sen)
-    eps, omega, sigma2 = sen.epsilon, sen.omega, sc.noise_power
+    eps, sigma2 = sen.epsilon, sc.noise_power
     ti, di = sc.true_index, sc.dummy_index
 
-    s_bs = bs_map[..., ti[0], ti[1]]
-    i_bs = omega * _masked_mean(bs_map, reg.true_ring) + (1 - omega) * _masked_mean(bs_map, reg.true_rem)
+    n_f = bs_map.shape[-1]
+    t_cell, d_cell = ti[0] * n_f + ti[1], di[0] * n_f + di[1]
+
+    bs = bs_map.reshape(bs_map.shape[:-2] + (-1,))
+    s_bs = bs[..., t_cell]
+    i_bs = bs @ reg.interference_true
     sinr_bs = s_bs / (i_bs + sigma2)
     eta_bs = threshold(bs_map, reg.bs_off, sen.beta_th)
-    s_bs_off = bs_map[..., reg.bs_off].max(axis=-1)
+    s_bs_off = bs[..., reg.bs_off.ravel()].max(axis=-1)
     xi = (s_bs - s_bs_off) / (s_bs + s_bs_off + eps)
     pi = s_bs_off / (s_bs + eps)
     theta = (s_bs - eta_bs) / (eta_bs + eps)
 
-    s_et = eve_maps[..., ti[0], ti[1]]
-    s_ed = eve_maps[..., di[0], di[1]]
-    i_et = omega * _masked_mean(eve_maps, reg.true_ring) + (1 - omega) * _masked_mean(eve_maps, reg.true_rem)
-    i_ed = omega * _masked_mean(eve_maps, reg.dum_ring) + (1 - omega) * _masked_mean(eve_maps, reg.dum_rem)
-    sinr_et = s_et / (i_et + sigma2)
-    sinr_ed = s_ed / (i_ed + sigma2)
+    eve = eve_maps.reshape(eve_maps.shape[:-2] + (-1,))
+    s_et, s_ed = eve[..., t_cell], eve[..., d_cell]
+    sinr_et = s_et / (eve @ reg.interference_true + sigma2)
+    sinr_ed = s_ed / (eve @ reg.interference_dum + sigma2)
     eta_e = threshold(eve_maps, reg.eve_off, sen.beta_th)
-    s_eoff = eve_maps[..., reg.eve_off].max(axis=-1)
+    s_eoff = eve[..., reg.eve_off.ravel()].max(axis=-1)
     psi = np.min(sinr_ed - sinr_et, axis=-1)
     dom = np.mean((s_ed - s_et) / (s_ed + s_et + eps), axis=-1)
     thr = np.mean((s_ed - eta_e) / (eta_e + eps), axis=-1)

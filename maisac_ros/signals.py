@@ -20,8 +20,17 @@ import numpy as np
 from . import channels as ch
 from .config import Scenario
 
-__all__ = ['probing_code', 'sensing_vector', 'echo_indices', 'ObservationModel', 'PulseChannels',
-           'pulse_channels', 'bs_model', 'eve_model', 'bs_observation', 'eve_observation', 'CpiSignals', 'transmit', 'propagate', 'synthesize_cpi', 'qpsk', 'complex_normal']
+__all__ = ['memo', 'probing_code', 'sensing_vector', 'echo_indices', 'ObservationModel', 'PulseChannels',
+           'pulse_channels', 'bs_model', 'EveChannels', 'eve_channels', 'eve_model', 'bs_observation', 'eve_observation', 'CpiSignals', 'transmit', 'propagate', 'synthesize_cpi', 'qpsk', 'complex_normal']
+
+
+def memo(sc: Scenario, key: str, make):
+    """Per-scenario memo of derived constants (a Scenario is immutable; the optimiser evaluates
+    the model hundreds of thousands of times, so these small arrays are built once)."""
+    cache = sc.__dict__.setdefault('_derived', {})
+    if key not in cache:
+        cache[key] = make()
+    return cache[key]
 
 
 def probing_code(sc: Scenario) -> np.ndarray:
@@ -32,7 +41,7 @@ def probing_code(sc: Scenario) -> np.ndarray:
 
 def sensing_vector(sc: Scenario) -> np.ndarray:
     """s_sen = sqrt(P_sen / N_tx) 1: (N_tx,) so ||s_sen||^2 = P_sen and s_ref = sqrt(P_sen) c."""
-    return np.full(sc.n_tx, np.sqrt(sc.p_sen / sc.n_tx), dtype=complex)
+    return memo(sc, 'sensing_vector', lambda: np.full(sc.n_tx, np.sqrt(sc.p_sen / sc.n_tx), dtype=complex))
 
 
 def echo_indices(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -42,16 +51,25 @@ def echo_indices(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     'cyclic' (signals before the CPI are its cyclic extension) and l >= l0 for 'zero'.
     state_pulse is l ('rx', the paper) or the transmit pulse ('tx').
     """
-    L, l0 = sc.n_pulses, sc.true_bin[0]
-    pulses = np.arange(L)
-    tx_pulse = (pulses - l0) % L
-    valid = np.ones(L, bool) if sc.signals_before_cpi == 'cyclic' else pulses >= l0
-    state = pulses if sc.echo_tx_state == 'rx' else tx_pulse
-    return tx_pulse, valid, state
+    def make():
+        L, l0 = sc.n_pulses, sc.true_bin[0]
+        pulses = np.arange(L)
+        tx_pulse = (pulses - l0) % L
+        valid = np.ones(L, bool) if sc.signals_before_cpi == 'cyclic' else pulses >= l0
+        state = pulses if sc.echo_tx_state == 'rx' else tx_pulse
+        return tx_pulse, valid, state
+    return memo(sc, 'echo_indices', make)
 
 
 def _doppler_phase(sc: Scenario) -> np.ndarray:
-    return np.exp(2j * np.pi * sc.true_bin[1] * np.arange(sc.n_pulses) * sc.pri_s)
+    """exp(j 2pi f_D l T_r) of the target's Doppler, (L,)."""
+    return memo(sc, 'doppler_phase', lambda: np.exp(2j * np.pi * sc.true_bin[1] * np.arange(sc.n_pulses) * sc.pri_s))
+
+
+def _bs_echo_scale(sc: Scenario) -> np.ndarray:
+    """alpha e^{j2pi f_D l T} sqrt(N_rx) per receive pulse, 0 where the echo does not exist."""
+    return memo(sc, 'bs_echo_scale', lambda: ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * _doppler_phase(sc)
+                 * echo_indices(sc)[1])
 
 
 @dataclass(frozen=True)
@@ -64,6 +82,10 @@ class ObservationModel:
     sym_direct : (..., K, L) coefficient of s_k[l] (BS residual SI)
     ul : (..., J, L)         coefficient of x_ul,j[l]
     noise_power : float      per-pulse noise variance of r[l]
+    observer_gain : (N_E,) or None
+        Several observers that see the same echo up to a complex gain (Eve at each grid point:
+        h_tar,E(p_E)). Then code_echo / sym_echo are for unit gain (no N_E axis) and the batch
+        gains a trailing N_E axis; ul carries the N_E axis itself. Direct terms must be None.
     """
     code_echo: np.ndarray
     code_direct: np.ndarray | None
@@ -71,6 +93,7 @@ class ObservationModel:
     sym_direct: np.ndarray | None
     ul: np.ndarray
     noise_power: float
+    observer_gain: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -108,7 +131,7 @@ def bs_model(pc: PulseChannels, w: np.ndarray, sc: Scenario) -> ObservationModel
     _, valid, state = echo_indices(sc)
     a_t_h = pc.a_t_h[..., state, :]                              # echo steering state per receive pulse
     # echo: alpha e^{j2pi f_D l T} (u^H a_r) a_t^H x[l - l0], u^H a_r = ||a_r|| = sqrt(N_rx)
-    scale = ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * _doppler_phase(sc) * valid
+    scale = _bs_echo_scale(sc)
     s_sen = sensing_vector(sc)
     code_echo = scale * (a_t_h @ s_sen)
     sym_echo = np.swapaxes(scale[:, None] * (a_t_h @ w), -1, -2)
@@ -116,8 +139,20 @@ def bs_model(pc: PulseChannels, w: np.ndarray, sc: Scenario) -> ObservationModel
                             np.swapaxes(pc.ul_bs, -1, -2), sc.noise_power)
 
 
-def eve_model(pc: PulseChannels, w: np.ndarray, eve_m: np.ndarray, sc: Scenario) -> ObservationModel:
-    """Eve's scalar observation at each location: batch shape (..., N_E).
+@dataclass(frozen=True)
+class EveChannels:
+    """Eve-location-dependent scalars: h_tar,E(p_E) (N_E,) and sqrt(p_j) h_jE(p_E) (N_E, K_ul)."""
+    target: np.ndarray
+    ul: np.ndarray
+
+
+def eve_channels(eve_m: np.ndarray, sc: Scenario) -> EveChannels:
+    h_je = ch.point_gain(sc.ul_users_m[None, :, :], eve_m[:, None, :], sc)
+    return EveChannels(ch.target_to_eve_gain(eve_m, sc), np.sqrt(sc.ul_power) * h_je)
+
+
+def eve_model(pc: PulseChannels, w: np.ndarray, eve: EveChannels, sc: Scenario) -> ObservationModel:
+    """Eve's scalar observation at each location (batch shape (..., N_E) via observer_gain).
 
     Eve sees the echo through h_tar,E(p_E) a_t^H(P_t) x[l - l0] plus the UL users; nothing of
     the Rx array.
@@ -127,13 +162,8 @@ def eve_model(pc: PulseChannels, w: np.ndarray, eve_m: np.ndarray, sc: Scenario)
     base = _doppler_phase(sc) * valid                                          # (L,)
     g_code = base * (a_t_h @ sensing_vector(sc))                               # (..., L)
     g_sym = np.swapaxes(base[:, None] * (a_t_h @ w), -1, -2)                   # (..., K, L)
-    h_te = ch.target_to_eve_gain(eve_m, sc)                                    # (N_E,)
-    h_je = ch.point_gain(sc.ul_users_m[None, :, :], eve_m[:, None, :], sc)     # (N_E, J)
-    batch = g_code.shape[:-1]
-    code_echo = h_te[:, None] * g_code[..., None, :]
-    sym_echo = h_te[:, None, None] * g_sym[..., None, :, :]
-    ul = np.broadcast_to((np.sqrt(sc.ul_power) * h_je)[..., None], batch + (eve_m.shape[0], sc.k_ul, sc.n_pulses))
-    return ObservationModel(code_echo, None, sym_echo, None, ul, sc.noise_power)
+    ul = np.broadcast_to(eve.ul[..., None], eve.ul.shape + (sc.n_pulses,))     # (N_E, J, L)
+    return ObservationModel(g_code, None, g_sym, None, ul, sc.noise_power, observer_gain=eve.target)
 
 
 def bs_observation(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> ObservationModel:
@@ -147,7 +177,7 @@ def eve_observation(w: np.ndarray, p_tx: np.ndarray, eve_m: np.ndarray, sc: Scen
     a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m))
     pc = PulseChannels(a_t_h, np.zeros_like(a_t_h), np.zeros(a_t_h.shape[:-1] + (sc.k_ul,)),
                        np.zeros(a_t_h.shape[:-1] + (sc.k_dl, sc.n_tx)))
-    return eve_model(pc, w, eve_m, sc)
+    return eve_model(pc, w, eve_channels(eve_m, sc), sc)
 
 
 # ----------------------------------------------------------------------------- synthesis
