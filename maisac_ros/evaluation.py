@@ -58,7 +58,8 @@ def monte_carlo(design: Design, config: Config, trials_per_point: int | None = N
     """Empirical detector outcomes of a design over the Eve grid.
 
     Trial t (0-based) belongs to grid point t // trials_per_point. Realisations are drawn in
-    batches from one `default_rng(seed)` stream, so results depend only on (design, seed, trials).
+    batches from one `default_rng(seed)` stream, so results depend only on (design, seed, trials,
+    batch): the batch size sets the draw order, so keep the default to reproduce a result.
     """
     sc, sen = config.scenario, config.sensing
     trials = trials_per_point or config.evaluation.trials_per_point
