@@ -1,0 +1,366 @@
+"""DD maps (paper §III, SPEC §4-§5): closed form vs Monte Carlo over the per-pulse synthesis,
+the matched filter vs a plain double loop, Doppler from motion, and the guard/ring/remainder regions.
+"""
+from __future__ import annotations
+
+import cmath
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from maisac_ros import channels as ch
+from maisac_ros.config import load_config
+from maisac_ros.ddmap import DDKernel, dd_map, expected_map, region_masks
+from maisac_ros.design import initial_design, matched_beamformer
+from maisac_ros.geometry import check_constraints, random_static_layout, regions_for
+from maisac_ros.signals import bs_observation, eve_observation, probing_code, propagate, synthesize_cpi
+
+STRESSED = {'scenario.rho_si': 0.2, 'scenario.ul_power': [2e-3, 1e-3], 'scenario.noise_power': 1e-2}
+
+
+def _config(mode='cyclic', state='rx', **extra):
+    return load_config(overrides={'scenario.signals_before_cpi': mode, 'scenario.echo_tx_state': state, **extra})
+
+
+def random_dynamic_design(cfg, seed, rho=0.5, step_m=2e-3):
+    """Random W at full power and a random walk of small per-pulse moves from a feasible static layout."""
+    sc = cfg.scenario
+    rng = np.random.default_rng(seed)
+    p_tx, p_rx = random_static_layout(cfg, regions_for(rho, cfg.geometry), rng)
+    walks = []
+    for p in (p_tx, p_rx):
+        steps = rng.uniform(-step_m, step_m, p.shape)
+        steps[..., 2] = 0.0
+        steps[0] = 0.0
+        walks.append(p + np.cumsum(steps, axis=0))
+    w = rng.standard_normal((sc.n_tx, sc.k_dl)) + 1j * rng.standard_normal((sc.n_tx, sc.k_dl))
+    w *= np.sqrt(sc.p_max - sc.p_sen) / np.linalg.norm(w)
+    return w, walks[0], walks[1]
+
+
+# ----------------------------------------------------------------------------- (a) closed form vs Monte Carlo
+def _z_scores(samples, expected):
+    n = samples.shape[0]
+    se = samples.std(axis=0, ddof=1) / np.sqrt(n)
+    return (samples.mean(axis=0) - expected) / se
+
+
+def _agrees(z):
+    """Mean within 3 SE of the closed form, judged over many bins at once.
+
+    With ~800 bins per map set, about 0.3 % of them exceed 3 SE by chance even when the closed
+    form is exact (the bin means are only asymptotically normal), so "every bin within 3 SE"
+    cannot hold as a statistical statement. We require almost every bin within 3 SE (<= 1.5 %
+    outside, expected ~0.3 %) and none beyond 5.5 SE; a wrong closed form fails both by far (see
+    the power checks below).
+    """
+    z = np.abs(np.concatenate([np.ravel(a) for a in z]))
+    return float(np.mean(z > 3)) <= 0.015 and float(z.max()) <= 5.5
+
+
+N_REAL = 4000
+
+
+@pytest.mark.parametrize('mode, state, extra', [
+    ('cyclic', 'rx', {}), ('zero', 'rx', {}), ('cyclic', 'rx', STRESSED), ('zero', 'tx', STRESSED),
+], ids=['cyclic', 'zero', 'cyclic-stressed', 'zero-txstate-stressed'])
+def test_expected_map_matches_mean_of_noisy_maps(mode, state, extra):
+    cfg = _config(mode, state, **extra)
+    sc = cfg.scenario
+    w, p_tx, p_rx = random_dynamic_design(cfg, seed=11)
+    code = probing_code(sc)
+    kernel = DDKernel.build(code, sc)
+    eve = sc.eve_grid_m
+    bs_model = bs_observation(w, p_tx, p_rx, sc)
+    eve_model = eve_observation(w, p_tx, eve, sc)
+    exp_bs = expected_map(bs_model, kernel, noise=True)
+    exp_eve = expected_map(eve_model, kernel, noise=True)
+    assert exp_bs.shape == (7, 7) and exp_eve.shape == (16, 7, 7)
+
+    sig = synthesize_cpi(w, p_tx, p_rx, code, sc, eve, np.random.default_rng(2024), n_real=N_REAL)
+    maps_bs = dd_map(sig.y_bs_comb, code, sc)                 # (T, 7, 7)
+    maps_eve = dd_map(sig.z_eve, code, sc)                    # (T, 16, 7, 7)
+    z_bs, z_eve = _z_scores(maps_bs, exp_bs), _z_scores(maps_eve, exp_eve)
+    assert _agrees([z_bs, z_eve]), (np.abs(z_bs).max(), np.abs(z_eve).max(), np.mean(np.abs(z_eve) > 3))
+    assert np.all(np.abs(z_bs) <= 4.0), np.abs(z_bs).max()   # the BS's 49 bins: every one within 4 SE
+
+    # power of the test: dropping the sigma^2 term is rejected on every bin of every map
+    assert np.abs(_z_scores(maps_eve, expected_map(eve_model, kernel, noise=False))).min() > 6
+    assert np.abs(_z_scores(maps_bs, expected_map(bs_model, kernel, noise=False))).min() > 6
+    if extra:
+        # ... and so is treating the echo and SI copies of a DL symbol as independent (no coherent cross term)
+        no_cross = expected_map(replace(bs_model, sym_direct=None), kernel, noise=True)
+        no_cross = no_cross + sc.p_sen * (np.sum(np.abs(bs_model.sym_direct) ** 2, axis=-2) @ kernel.ref_power)[:, None]
+        assert np.abs(_z_scores(maps_bs, no_cross)).max() > 8
+
+
+# ----------------------------------------------------------------------------- synthesis vs the paper's equations
+def _paper_signals(w, p_tx, p_rx, code, s_dl, x_ul, sc, eve):
+    """Noise-free y[l] (BS), z_E[l] and y_k[l] by scalar loops over eqs. (1), (4), the BS and Eve models."""
+    L, N, M = sc.n_pulses, sc.n_tx, sc.n_rx
+    lam, l0, f_d = sc.wavelength_m, sc.true_bin[0], sc.true_bin[1]
+    u = np.asarray(sc.target_m) / math.dist(sc.target_m, (0, 0, 0))
+    s_sen = [math.sqrt(sc.p_sen / N)] * N
+
+    def x_at(t, m):
+        if m < 0:
+            if sc.signals_before_cpi == 'zero':
+                return [0j] * N
+            m %= L
+        return [sum(w[n, k] * s_dl[t, m, k] for k in range(sc.k_dl)) + s_sen[n] * code[m] for n in range(N)]
+
+    def a(p):
+        return [cmath.exp(-2j * math.pi / lam * float(u @ p[n])) for n in range(p.shape[0])]
+
+    def pg(a_, b_):
+        d = math.dist(a_, b_)
+        return math.sqrt(sc.beta0) * d ** (-sc.path_loss_exponent / 2) * cmath.exp(-2j * math.pi * d / lam)
+
+    d_bt = math.dist(sc.target_m, (0, 0, 0))
+    alpha = sc.target_reflection * sc.beta0 * d_bt ** -sc.path_loss_exponent * cmath.exp(-4j * math.pi * d_bt / lam)
+    T = s_dl.shape[0]
+    y = np.zeros((T, L, M), complex)
+    z = np.zeros((T, eve.shape[0], L), complex)
+    y_ue = np.zeros((T, L, sc.k_dl), complex)
+    for t in range(T):
+        for l in range(L):
+            x_now, x_del = x_at(t, l), x_at(t, l - l0)
+            st = l if sc.echo_tx_state == 'rx' else (l - l0) % L
+            a_t, a_r = a(p_tx[st]), a(p_rx[l])
+            at_h_x = sum(a_t[n].conjugate() * x_del[n] for n in range(N))
+            dop = cmath.exp(2j * math.pi * f_d * l * sc.pri_s)
+            for i in range(M):
+                ul = sum(math.sqrt(sc.ul_power[j]) * sc.alpha_ul[j]
+                         * cmath.exp(2j * math.pi / lam * math.dist(p_rx[l, i], sc.ul_users_m[j])) * x_ul[t, l, j]
+                         for j in range(sc.k_ul))
+                si = sum(sc.rho_si * cmath.exp(-2j * math.pi / lam * math.dist(p_tx[l, n], p_rx[l, i])) * x_now[n]
+                         for n in range(N))
+                y[t, l, i] = ul + alpha * dop * a_r[i] * at_h_x + si
+            for r in range(eve.shape[0]):
+                d_te = math.dist(eve[r], sc.target_m)
+                h_te = (sc.target_reflection * sc.beta0 * (d_bt * d_te) ** (-sc.path_loss_exponent / 2)
+                        * cmath.exp(-2j * math.pi * (d_bt + d_te) / lam))
+                z[t, r, l] = dop * h_te * at_h_x + sum(math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], eve[r])
+                                                       * x_ul[t, l, j] for j in range(sc.k_ul))
+            for k in range(sc.k_dl):
+                h = [sc.alpha_dl[k] * cmath.exp(2j * math.pi / lam * math.dist(p_tx[l, n], sc.dl_users_m[k]))
+                     for n in range(N)]
+                y_ue[t, l, k] = (sum(h[n].conjugate() * x_now[n] for n in range(N))
+                                 + sum(math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], sc.dl_users_m[k])
+                                       * x_ul[t, l, j] for j in range(sc.k_ul)))
+    return y, z, y_ue
+
+
+@pytest.mark.parametrize('mode, state', [('cyclic', 'rx'), ('zero', 'rx'), ('cyclic', 'tx'), ('zero', 'tx')])
+def test_synthesis_follows_the_papers_per_pulse_equations(mode, state):
+    cfg = _config(mode, state, **{'scenario.rho_si': 0.05})
+    sc = cfg.scenario
+    w, p_tx, p_rx = random_dynamic_design(cfg, seed=3)
+    code = probing_code(sc)
+    eve = sc.eve_grid_m[[0, 7, 15]]
+    sig = synthesize_cpi(w, p_tx, p_rx, code, sc, eve, np.random.default_rng(1), n_real=2, noise=False)
+    y, z, y_ue = _paper_signals(w, p_tx, p_rx, code, sig.s_dl, sig.x_ul, sc, eve)
+    np.testing.assert_allclose(sig.y_bs, y, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(sig.z_eve, z, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(sig.y_ue, y_ue, rtol=0, atol=1e-12)
+    # target-matched combiner u_BS = a_r / ||a_r||
+    a_r = ch.steering(p_rx, ch.unit_vector(sc.target_m), sc.wavelength_m)
+    comb = np.einsum('li,tli->tl', np.conj(a_r) / np.linalg.norm(a_r, axis=-1, keepdims=True), y)
+    np.testing.assert_allclose(sig.y_bs_comb, comb, rtol=0, atol=1e-12)
+    # x[l] = W s[l] + s_sen c[l], E||x||^2 = ||W||_F^2 + P_sen
+    np.testing.assert_allclose(sig.x, sig.s_dl @ w.T + np.sqrt(sc.p_sen / sc.n_tx) * code[:, None], atol=1e-15)
+
+    # the linear-combination model the closed form is built on reproduces the same samples
+    L, l0 = sc.n_pulses, sc.true_bin[0]
+    lag = (np.arange(L) - l0) % L
+    for model, samples in ((bs_observation(w, p_tx, p_rx, sc), sig.y_bs_comb),
+                           (eve_observation(w, p_tx, eve, sc), sig.z_eve)):
+        r = model.code_echo * code[lag] + np.einsum('...kl,tlk->t...l', model.sym_echo, sig.s_dl[:, lag])
+        if getattr(model, 'observer_gain', None) is not None:      # common echo seen through h_tar,E per observer
+            r = model.observer_gain[:, None] * r[..., None, :]
+        r = r + np.einsum('...jl,tlj->t...l', model.ul, sig.x_ul)
+        if model.code_direct is not None:
+            r = r + model.code_direct * code + np.einsum('...kl,tlk->t...l', model.sym_direct, sig.s_dl)
+        np.testing.assert_allclose(r, samples, rtol=0, atol=1e-12)
+
+
+def test_noise_is_cn_with_the_configured_power():
+    cfg = _config(**{'scenario.noise_power': 0.5})
+    sc = cfg.scenario
+    w, p_tx, p_rx = random_dynamic_design(cfg, seed=4)
+    code = probing_code(sc)
+    clean = synthesize_cpi(w, p_tx, p_rx, code, sc, sc.eve_grid_m, np.random.default_rng(9), n_real=3000, noise=False)
+    y_bs, _, z_eve, y_ue = propagate(clean.x, clean.x_ul, p_tx, p_rx, sc, sc.eve_grid_m, np.random.default_rng(10))
+    for noise in (y_bs - clean.y_bs, z_eve - clean.z_eve, y_ue - clean.y_ue):
+        assert abs(np.mean(np.abs(noise) ** 2) - 0.5) < 0.01
+        assert abs(np.mean(noise.real ** 2) - np.mean(noise.imag ** 2)) < 0.01
+        assert abs(np.mean(noise)) < 0.01
+
+
+# ----------------------------------------------------------------------------- (b) dd_map vs a double loop
+@pytest.mark.parametrize('mode', ['cyclic', 'zero'])
+def test_dd_map_equals_a_double_loop(mode):
+    sc = _config(mode).scenario
+    rng = np.random.default_rng(8)
+    samples = rng.standard_normal((3, sc.n_pulses)) + 1j * rng.standard_normal((3, sc.n_pulses))
+    code = probing_code(sc)
+    L = sc.n_pulses
+
+    def s_ref(m):
+        if m < 0 and mode == 'zero':
+            return 0.0
+        return math.sqrt(sc.p_sen) * code[m % L]
+
+    got = dd_map(samples, code, sc)
+    assert got.shape == (3, 7, 7)
+    for b in range(3):
+        for di, tau in enumerate(sc.delay_bins):
+            for fi, f in enumerate(sc.doppler_bins_hz):
+                acc = 0j
+                for l in range(L):
+                    acc += samples[b, l] * cmath.exp(-2j * math.pi * f * l * sc.pri_s) * np.conj(s_ref(l - int(tau)))
+                assert abs(got[b, di, fi] - abs(acc) ** 2) < 1e-11 * max(1.0, abs(acc) ** 2)
+
+
+def test_probing_code_is_seeded_unit_modulus():
+    sc = load_config().scenario
+    c = probing_code(sc)
+    np.testing.assert_allclose(np.abs(c), 1.0, atol=1e-15)
+    expected = np.exp(2j * np.pi * np.random.default_rng(42).uniform(0.0, 1.0, 16))
+    np.testing.assert_allclose(c, expected, atol=1e-15)
+
+
+# ----------------------------------------------------------------------------- (c) static -> true bin
+@pytest.mark.parametrize('rho', [0.1, 0.5, 1.0])
+@pytest.mark.parametrize('seed', [42, 7])
+def test_static_design_peaks_on_the_true_bin_at_every_eve_point(rho, seed):
+    cfg = load_config()
+    sc = cfg.scenario
+    d = initial_design(cfg, rho, seed)
+    kernel = DDKernel.build(d.code, sc)
+    for noise in (False, True):
+        eve = expected_map(eve_observation(d.w, d.p_tx, sc.eve_grid_m, sc), kernel, noise=noise)
+        flat = eve.reshape(16, -1).argmax(axis=-1)
+        assert np.all(flat == sc.true_index[0] * 7 + sc.true_index[1])
+        assert sc.delay_bins[sc.true_index[0]] == 5 and sc.doppler_bins_hz[sc.true_index[1]] == 0.0
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_static_sensing_only_peaks_on_the_true_bin(seed):
+    cfg = load_config()
+    sc = cfg.scenario
+    p_tx, _ = random_static_layout(cfg, regions_for(0.5, cfg.geometry), np.random.default_rng(seed))
+    kernel = DDKernel.build(probing_code(sc), sc)
+    eve = expected_map(eve_observation(np.zeros((6, 2)), p_tx, sc.eve_grid_m, sc), kernel, noise=True)
+    assert np.all(eve.reshape(16, -1).argmax(axis=-1) == 5 * 7 + 3)
+
+
+# ----------------------------------------------------------------------------- (d) motion along u -> Doppler
+def _translated_design(cfg):
+    """Tx on a 3x2 grid (30 mm) in the middle of C_t translated along u by lambda * 1250 Hz * T_r per
+    pulse; Rx static on a grid in C_r; W matched to the mean DL channels."""
+    sc = cfg.scenario
+    reg = regions_for(0.5, cfg.geometry)
+    u = ch.unit_vector(sc.target_m)
+    step = sc.wavelength_m * 1250.0 * sc.pri_s                       # 1.25 mm per pulse
+    grid = np.array([[x, y, 0.0] for x in (-0.03, 0.0, 0.03) for y in (-0.015, 0.015)])
+    start_tx = reg.tx.center_m + grid - 7.5 * step * u
+    l = np.arange(sc.n_pulses)[:, None, None]
+    p_tx = start_tx[None] + l * step * u
+    p_rx = np.repeat((reg.rx.center_m + grid)[None], sc.n_pulses, axis=0)
+    static_tx = np.repeat(start_tx[None], sc.n_pulses, axis=0)
+    assert check_constraints(p_tx, p_rx, reg, cfg.geometry) == []
+    return matched_beamformer(p_tx, cfg), p_tx, static_tx, p_rx
+
+
+@pytest.mark.parametrize('mode', ['cyclic', 'zero'])
+def test_translation_along_u_moves_the_peak_to_1250_hz(mode):
+    cfg = _config(mode)
+    sc = cfg.scenario
+    w, p_tx, _, p_rx = _translated_design(cfg)
+    kernel = DDKernel.build(probing_code(sc), sc)
+    target = (list(sc.delay_bins).index(5), list(sc.doppler_bins_hz).index(1250.0))
+    eve = expected_map(eve_observation(w, p_tx, sc.eve_grid_m, sc), kernel)
+    bs = expected_map(bs_observation(w, p_tx, p_rx, sc), kernel)
+    for m in list(eve) + [bs]:
+        assert np.unravel_index(np.argmax(m), m.shape) == target
+
+
+@pytest.mark.parametrize('mode', ['cyclic', 'zero'])
+def test_translation_is_an_exact_doppler_shift_of_the_static_map(mode):
+    """The motion multiplies a_t^H by exp(j 2pi 1250 l T_r): A(tau, f) -> A(tau, f - 1250). Without SI
+    (which the motion changes too) the BS map is shifted exactly as well."""
+    cfg = _config(mode, **{'scenario.rho_si': 0.0})
+    sc = cfg.scenario
+    w, p_tx, static_tx, p_rx = _translated_design(cfg)
+    kernel = DDKernel.build(probing_code(sc), sc)
+    for f_map in (lambda p: expected_map(eve_observation(w, p, sc.eve_grid_m, sc), kernel, noise=True),
+                  lambda p: expected_map(bs_observation(w, p, p_rx, sc), kernel, noise=True)):
+        moving, static = f_map(p_tx), f_map(static_tx)
+        # Doppler columns f in {-625 .. 1875} equal the static columns f - 1250 in {-1875 .. 625}
+        np.testing.assert_allclose(moving[..., 2:], static[..., :5], rtol=1e-9, atol=1e-12 * static.max())
+
+
+# ----------------------------------------------------------------------------- (e) region masks
+TRUE_REGIONS = """
+.......
+.......
+RRRRRRR
+RRRRRRR
+RRGGGRR
+RRGGGRR
+RRGGGRR
+"""
+DUMMY_REGIONS = """
+..RRGGG
+..RRGGG
+..RRGGG
+..RRRRR
+..RRRRR
+.......
+.......
+"""
+
+
+def _hand(picture):
+    rows = np.array([list(r) for r in picture.split()])
+    return rows == 'G', rows == 'R', rows == '.'
+
+
+@pytest.mark.parametrize('center, picture, counts', [
+    ((5, 3), TRUE_REGIONS, (9, 26, 14)),       # true bin (5, 0 Hz)
+    ((1, 5), DUMMY_REGIONS, (9, 16, 24)),      # dummy bin (1, 1250 Hz)
+], ids=['true', 'dummy'])
+def test_region_masks_match_a_hand_count(center, picture, counts):
+    sc = load_config().scenario
+    assert center in (sc.true_index, sc.dummy_index)
+    m = region_masks(center, (7, 7), (1, 1), (2, 2))
+    guard, ring, rem = _hand(picture)
+    np.testing.assert_array_equal(m.guard, guard)
+    np.testing.assert_array_equal(m.ring, ring)
+    np.testing.assert_array_equal(m.remainder, rem)
+    assert (m.guard.sum(), m.ring.sum(), m.remainder.sum()) == counts
+    # a partition of the grid
+    total = m.guard.astype(int) + m.ring.astype(int) + m.remainder.astype(int)
+    assert np.all(total == 1)
+
+
+def test_region_masks_do_not_wrap():
+    m = region_masks((5, 3), (7, 7), (1, 1), (2, 2))
+    assert m.remainder[0, 3]          # 5 delay bins away (2 if the grid wrapped)
+    m = region_masks((1, 5), (7, 7), (1, 1), (2, 2))
+    assert m.remainder[1, 0]          # 5 Doppler bins away (2 if the grid wrapped)
+
+
+@pytest.mark.parametrize('guard, ring', [((0, 1), (1, 2)), ((1, 0), (2, 1)), ((2, 2), (1, 1))])
+def test_region_masks_other_sizes_against_a_loop(guard, ring):
+    for center in ((0, 0), (3, 3), (6, 2), (5, 3)):
+        m = region_masks(center, (7, 7), guard, ring)
+        for a in range(7):
+            for b in range(7):
+                da, db = abs(a - center[0]), abs(b - center[1])
+                g = da <= guard[0] and db <= guard[1]
+                r = not g and da <= guard[0] + ring[0] and db <= guard[1] + ring[1]
+                assert (m.guard[a, b], m.ring[a, b], m.remainder[a, b]) == (g, r, not g and not r)
