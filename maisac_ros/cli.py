@@ -17,6 +17,7 @@ from .errors import MaisacInputError
 
 COMMAND_MODULES = (
     'maisac_ros.commands.design',
+    'maisac_ros.commands.optimize',
 )
 
 

@@ -16,10 +16,12 @@ from functools import cached_property
 
 import numpy as np
 
+from ._array import abs2
 from .config import Scenario
 from .signals import ObservationModel
 
-__all__ = ['DDKernel', 'dd_map', 'expected_map', 'region_masks', 'RegionMasks']
+__all__ = ['DDKernel', 'dd_map', 'expected_map', 'expected_map_parts', 'SharedEchoMaps', 'region_masks',
+           'RegionMasks']
 
 
 def _reference_matrix(code: np.ndarray, sc: Scenario) -> np.ndarray:
@@ -31,6 +33,14 @@ def _reference_matrix(code: np.ndarray, sc: Scenario) -> np.ndarray:
         shifted = shifted * (pulses[None, :] >= sc.delay_bins[:, None])
     doppler = np.exp(-2j * np.pi * np.outer(sc.doppler_bins_hz, pulses) * sc.pri_s)  # (F, L)
     return np.conj(shifted)[:, None, :] * doppler[None, :, :]
+
+
+def _reference_power(sc: Scenario) -> np.ndarray:
+    """|phi[tau, l]|^2 as (L, D): exactly 1, or 0 before the CPI in 'zero' mode (|c| = 1)."""
+    pulses = np.arange(sc.n_pulses)[:, None]
+    if sc.signals_before_cpi == 'zero':
+        return (pulses >= sc.delay_bins[None, :]).astype(float)
+    return np.ones((sc.n_pulses, sc.delay_bins.size))
 
 
 def dd_map(samples: np.ndarray, code: np.ndarray, sc: Scenario) -> np.ndarray:
@@ -69,14 +79,54 @@ class DDKernel:
         l0 = sc.true_bin[0]
         shift = (np.arange(L) + l0) % L
         flat = phi.reshape(n_d * n_f, L).T                              # (L, D*F)
-        return cls(code=np.asarray(code), phi=flat, ref_power=np.abs(phi[:, 0, :].T) ** 2,
+        flat = np.ascontiguousarray(flat)
+        return cls(code=np.asarray(code), phi=flat, ref_power=_reference_power(sc),
                    cross=flat[shift] * np.conj(flat), echo_code=np.roll(code, l0), shift=shift,
                    shape=(n_d, n_f), p_sen=sc.p_sen)
+
+    @cached_property
+    def uniform_reference(self) -> bool:
+        """|phi|^2 is the same at every delay ('cyclic' mode): per-pulse floors are flat over the map."""
+        return bool(np.all(self.ref_power == self.ref_power[:, :1]))
 
     @cached_property
     def ref_energy(self) -> np.ndarray:
         """(D,) sum_l |phi[tau, l]|^2 (L in 'cyclic' mode)."""
         return self.ref_power.sum(axis=0)
+
+
+@dataclass(frozen=True)
+class SharedEchoMaps:
+    """Expected maps of observers that see one echo up to a gain (Eve over her grid):
+    map[..., r, :, :] = gain[r] * echo[..., :, :] + floor[..., r, :, None].
+
+    echo : (..., D, F)   map of the echo for unit observer gain
+    gain : (N_E,)        |h_tar,E(p_E)|^2
+    floor : (..., N_E, D) UL (+ noise) power per delay; the same for every delay in 'cyclic' mode
+    """
+    echo: np.ndarray
+    gain: np.ndarray
+    floor: np.ndarray
+    uniform_floor: bool = False   # floor the same at every delay (true by construction in 'cyclic' mode)
+
+    def materialize(self) -> np.ndarray:
+        """(..., N_E, D, F) maps."""
+        return self.gain[:, None, None] * self.echo[..., None, :, :] + self.floor[..., :, :, None]
+
+
+def expected_map_parts(model: ObservationModel, kernel: DDKernel, noise: bool = False) -> SharedEchoMaps:
+    """`expected_map` of a shared-echo model (observer_gain set) without materialising every map."""
+    if model.observer_gain is None or model.code_direct is not None or model.sym_direct is not None:
+        raise ValueError('expected_map_parts needs a shared-echo model (observer_gain, no direct terms)')
+    n_d, n_f = kernel.shape
+    p = kernel.p_sen
+    power = p * abs2((model.code_echo * kernel.echo_code) @ kernel.phi)
+    echo_var = np.sum(abs2(model.sym_echo), axis=-2)
+    echo = power.reshape(power.shape[:-1] + (n_d, n_f)) + p * (echo_var @ kernel.ref_power)[..., :, None]
+    floor = np.sum(abs2(model.ul), axis=-2) @ kernel.ref_power           # (..., N_E, D)
+    if noise:
+        floor = floor + model.noise_power * kernel.ref_energy
+    return SharedEchoMaps(echo, abs2(model.observer_gain), p * floor, uniform_floor=kernel.uniform_reference)
 
 
 def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False) -> np.ndarray:
@@ -89,27 +139,18 @@ def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False)
     Returns (..., n_delay, n_doppler) float.  `noise=False` gives the "noise-free" map of the
     optimiser (only the sigma^2 term is dropped).
     """
+    if model.observer_gain is not None:
+        return expected_map_parts(model, kernel, noise).materialize()
     n_d, n_f = kernel.shape
     p = kernel.p_sen
     det = model.code_echo * kernel.echo_code
     if model.code_direct is not None:
         det = det + model.code_direct * kernel.code
-    mean = det @ kernel.phi                                             # (..., D*F)
-    power = p * np.abs(mean) ** 2
+    power = p * abs2(det @ kernel.phi)                                  # (..., D*F)
     # per-pulse variance carried by each reference power |phi[tau, l]|^2
-    echo_var = np.sum(np.abs(model.sym_echo) ** 2, axis=-2)
-    ul_var = np.sum(np.abs(model.ul) ** 2, axis=-2)
-    if model.observer_gain is not None:
-        # the same echo at every observer up to |g|^2; UL and noise are per observer
-        echo = power.reshape(power.shape[:-1] + (n_d, n_f)) + p * (echo_var @ kernel.ref_power)[..., :, None]
-        floor = ul_var @ kernel.ref_power                               # (..., N_E, D)
-        if noise:
-            floor = floor + model.noise_power * kernel.ref_energy
-        gain = np.abs(model.observer_gain) ** 2
-        return gain[:, None, None] * echo[..., None, :, :] + p * floor[..., :, None]
-    var_pulse = echo_var + ul_var
+    var_pulse = np.sum(abs2(model.sym_echo), axis=-2) + np.sum(abs2(model.ul), axis=-2)
     if model.sym_direct is not None:
-        var_pulse = var_pulse + np.sum(np.abs(model.sym_direct) ** 2, axis=-2)
+        var_pulse = var_pulse + np.sum(abs2(model.sym_direct), axis=-2)
     var_delay = var_pulse @ kernel.ref_power                            # (..., D)
     if noise:
         var_delay = var_delay + model.noise_power * kernel.ref_energy

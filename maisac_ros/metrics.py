@@ -10,8 +10,9 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import channels as ch
+from ._array import abs2, matmul
 from .config import Config, Scenario, SensingConfig
-from .ddmap import region_masks
+from .ddmap import SharedEchoMaps, region_masks
 from .signals import memo, sensing_vector
 
 __all__ = ['Surrogates', 'surrogates', 'dl_sinr', 'dl_sinr_from_channels', 'threshold', 'MapRegions', 'map_regions']
@@ -106,20 +107,47 @@ def dl_sinr(w: np.ndarray, p_tx: np.ndarray, sc: Scenario) -> np.ndarray:
 
 def dl_sinr_from_channels(dl_h: np.ndarray, w: np.ndarray, sc: Scenario) -> np.ndarray:
     """Eq. (5) from h_dl,k^H per pulse: dl_h (..., L, K, N_tx), w (..., N_tx, K) -> (..., L, K)."""
-    gain = np.abs(dl_h @ w[..., None, :, :]) ** 2                   # (..., L, K, M): |h_k^H w_m|^2
+    gain = abs2(matmul(dl_h, w) if w.ndim == 2 else dl_h @ w[..., None, :, :])   # (..., L, K, M): |h_k^H w_m|^2
     wanted = np.diagonal(gain, axis1=-2, axis2=-1)
     ul_interf = memo(sc, 'dl_ul_interference', lambda: np.sum(
         sc.ul_power * np.abs(ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)) ** 2,
         axis=-1))                                                    # (K,) sum_j p_j |h_jk|^2
-    sens = np.abs(dl_h @ sensing_vector(sc)) ** 2                   # |h^H s_sen c[l]|^2, |c| = 1
+    sens = abs2(dl_h @ sensing_vector(sc))                          # |h^H s_sen c[l]|^2, |c| = 1
     return wanted / (gain.sum(axis=-1) - wanted + ul_interf + sens + sc.noise_power)
+
+
+def _eve_stats(eve_maps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: float) -> tuple[np.ndarray, ...]:
+    """Per Eve point: S_true, S_dum, I_true, I_dum, eta (dummy threshold), strongest off-bin cell.
+
+    From (..., N_E, D, F) maps, or - by linearity, without forming every map - from a
+    `SharedEchoMaps` whose floor is the same in every cell: map_r = g_r E + f_r, so means are
+    g_r mean(E) + f_r (times the weights' sum), the std is g_r std(E) and the max g_r max(E) + f_r.
+    """
+    if isinstance(eve_maps, SharedEchoMaps):
+        if not eve_maps.uniform_floor:
+            eve_maps = eve_maps.materialize()
+        else:
+            echo = eve_maps.echo.reshape(eve_maps.echo.shape[:-2] + (-1,))[..., None, :]   # (..., 1, D*F)
+            g, f = eve_maps.gain, eve_maps.floor[..., 0]
+            off = reg.eve_off.ravel()
+            w_off = _mean_weights(reg.eve_off)
+            mean = echo @ w_off
+            std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, 0.0))
+            return (g * echo[..., t_cell] + f, g * echo[..., d_cell] + f,
+                    g * (echo @ reg.interference_true) + f * reg.interference_true.sum(),
+                    g * (echo @ reg.interference_dum) + f * reg.interference_dum.sum(),
+                    g * (mean + beta_th * std) + f, g * echo[..., off].max(axis=-1) + f)
+    eve = eve_maps.reshape(eve_maps.shape[:-2] + (-1,))
+    return (eve[..., t_cell], eve[..., d_cell], eve @ reg.interference_true, eve @ reg.interference_dum,
+            threshold(eve_maps, reg.eve_off, beta_th), eve[..., reg.eve_off.ravel()].max(axis=-1))
 
 
 def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, config: Config,
                regions: MapRegions | None = None) -> Surrogates:
     """All surrogates from noise-free expected maps.
 
-    bs_map : (..., D, F); eve_maps : (..., N_E, D, F); sinr_dl : (..., L, K).
+    bs_map : (..., D, F); eve_maps : (..., N_E, D, F) or a `ddmap.SharedEchoMaps` of them;
+    sinr_dl : (..., L, K).
     """
     sc, sen = config.scenario, config.sensing
     reg = regions if regions is not None else map_regions(sc, sen)
@@ -139,12 +167,9 @@ def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, co
     pi = s_bs_off / (s_bs + eps)
     theta = (s_bs - eta_bs) / (eta_bs + eps)
 
-    eve = eve_maps.reshape(eve_maps.shape[:-2] + (-1,))
-    s_et, s_ed = eve[..., t_cell], eve[..., d_cell]
-    sinr_et = s_et / (eve @ reg.interference_true + sigma2)
-    sinr_ed = s_ed / (eve @ reg.interference_dum + sigma2)
-    eta_e = threshold(eve_maps, reg.eve_off, sen.beta_th)
-    s_eoff = eve[..., reg.eve_off.ravel()].max(axis=-1)
+    s_et, s_ed, i_et, i_ed, eta_e, s_eoff = _eve_stats(eve_maps, reg, t_cell, d_cell, sen.beta_th)
+    sinr_et = s_et / (i_et + sigma2)
+    sinr_ed = s_ed / (i_ed + sigma2)
     psi = np.min(sinr_ed - sinr_et, axis=-1)
     dom = np.mean((s_ed - s_et) / (s_ed + s_et + eps), axis=-1)
     thr = np.mean((s_ed - eta_e) / (eta_e + eps), axis=-1)

@@ -27,10 +27,10 @@ from scipy.optimize import minimize
 
 from . import channels as ch
 from .config import Config
-from .design import Analysis, Design, design_report, initial_design
+from .design import Design, design_report, initial_design
 from .errors import MaisacInputError
 from .metrics import Surrogates
-from .objective import RX, TX, Evaluator, Moves
+from .objective import RX, TX, Evaluator, Moves, single_threaded_blas
 from .signals import PulseChannels
 
 __all__ = ['StageSpec', 'stage_spec', 'optimize', 'beamspace', 'OptimizerOptions', 'SCHEME_STAGES']
@@ -107,21 +107,17 @@ class State:
     p_tx: np.ndarray
     p_rx: np.ndarray
     pc: PulseChannels
-    analysis: Analysis
+    surrogates: Surrogates
     phi: float
     search: float
     violation: float
 
-    @property
-    def surrogates(self) -> Surrogates:
-        return self.analysis.surrogates
-
 
 def make_state(ev: Evaluator, spec: StageSpec, w, p_tx, p_rx, pc=None) -> State:
     pc = ev.channels(p_tx, p_rx) if pc is None else pc
-    a = ev.analyse(pc, w)
-    phi, search, viol = score(spec, a.surrogates, ev.config)
-    return State(w, p_tx, p_rx, pc, a, float(phi), float(search), float(viol))
+    sur = ev.surrogates(pc, w)
+    phi, search, viol = score(spec, sur, ev.config)
+    return State(w, p_tx, p_rx, pc, sur, float(phi), float(search), float(viol))
 
 
 def rescore(ev: Evaluator, spec: StageSpec, state: State) -> State:
@@ -171,10 +167,10 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
         nonlocal best, n_eval
         n_eval += 1
         w = to_w(x)
-        a = ev.analyse(state.pc, w)
-        phi, search, viol = score(spec, a.surrogates, config)
+        sur = ev.surrogates(state.pc, w)
+        phi, search, viol = score(spec, sur, config)
         if better(search, viol, best.search, best.violation):
-            best = State(w, state.p_tx, state.p_rx, state.pc, a, float(phi), float(search), float(viol))
+            best = State(w, state.p_tx, state.p_rx, state.pc, sur, float(phi), float(search), float(viol))
         return -float(search)
 
     # the paper's 60 Powell iterations per update; xtol = 1e-3 on C (|C| ~ 0.1-1) is 10x scipy's
@@ -198,15 +194,14 @@ def all_moves(state: State, step_m: float, arrays: tuple[int, ...] = (TX, RX)) -
     return Moves(*(np.concatenate([getattr(p, f) for p in parts]) for f in ('array', 'antenna', 'pulse', 'position')))
 
 
-def _apply(ev: Evaluator, spec: StageSpec, state: State, moves: Moves, i: int, a: Analysis) -> State:
+def _apply(ev: Evaluator, spec: StageSpec, state: State, moves: Moves, i: int, sur: Surrogates) -> State:
     p_tx, p_rx = state.p_tx.copy(), state.p_rx.copy()
     target = p_tx if moves.array[i] == TX else p_rx
     target[moves.pulse[i], moves.antenna[i]] = moves.position[i]
-    pc = ev.moved_channels(state.pc, state.p_tx, state.p_rx, moves.take(slice(i, i + 1)))
-    pc = PulseChannels(*(x[0] for x in (pc.a_t_h, pc.si, pc.ul_bs, pc.dl_h)))
-    analysis = Analysis(a.bs_map[i], a.eve_maps[i], a.surrogates.take(i))
-    phi, search, viol = score(spec, analysis.surrogates, ev.config)
-    return State(state.w, p_tx, p_rx, pc, analysis, float(phi), float(search), float(viol))
+    pc = ev.channels(p_tx, p_rx)
+    chosen = sur.take(i)
+    phi, search, viol = score(spec, chosen, ev.config)
+    return State(state.w, p_tx, p_rx, pc, chosen, float(phi), float(search), float(viol))
 
 
 def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: int,
@@ -229,7 +224,7 @@ def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: in
         if len(moves):
             a = ev.sweep(state.pc, state.w, state.p_tx, state.p_rx, moves)
             n_eval += len(moves)
-            _, search, viol = score(spec, a.surrogates, ev.config)
+            _, search, viol = score(spec, a, ev.config)
             good = np.flatnonzero(better(search, viol, state.search, state.violation))
             order = good[np.argsort(-rank_key(search[good], viol[good]), kind='stable')]
             if order.size:
@@ -245,7 +240,7 @@ def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: in
                     continue
                 a = ev.sweep(state.pc, state.w, state.p_tx, state.p_rx, cand)
                 n_eval += len(cand)
-                _, search, viol = score(spec, a.surrogates, ev.config)
+                _, search, viol = score(spec, a, ev.config)
                 ok = np.flatnonzero(better(search, viol, state.search, state.violation))
                 if not ok.size:
                     break
@@ -321,6 +316,12 @@ def optimize(config: Config, scheme: str, rho: float, seed: int | None = None,
     """
     if scheme not in SCHEME_STAGES:
         raise MaisacInputError('scheme', 'one of ' + '|'.join(SCHEME_STAGES), scheme)
+    with single_threaded_blas():
+        return _optimize(config, scheme, rho, seed, progress, opts, init)
+
+
+def _optimize(config: Config, scheme: str, rho: float, seed: int | None, progress: ProgressFn | None,
+              opts: OptimizerOptions | None, init: Design | None) -> Design:
     opt = config.optimizer
     seed = opt.seed if seed is None else int(seed)
     opts = opts or OptimizerOptions()

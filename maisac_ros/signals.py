@@ -18,10 +18,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import channels as ch
+from ._array import matmul
 from .config import Scenario
 
 __all__ = ['memo', 'probing_code', 'sensing_vector', 'echo_indices', 'ObservationModel', 'PulseChannels',
-           'pulse_channels', 'bs_model', 'EveChannels', 'eve_channels', 'eve_model', 'bs_observation', 'eve_observation', 'CpiSignals', 'transmit', 'propagate', 'synthesize_cpi', 'qpsk', 'complex_normal']
+           'pulse_channels', 'bs_echo_scale', 'eve_echo_scale', 'bs_model', 'EveChannels', 'eve_channels', 'eve_model', 'bs_observation', 'eve_observation', 'CpiSignals', 'transmit', 'propagate', 'synthesize_cpi', 'qpsk', 'complex_normal']
 
 
 def memo(sc: Scenario, key: str, make):
@@ -61,12 +62,17 @@ def echo_indices(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return memo(sc, 'echo_indices', make)
 
 
+def eve_echo_scale(sc: Scenario) -> np.ndarray:
+    """e^{j2pi f_D l T} per receive pulse, 0 where the echo does not exist (Eve's unit-gain echo)."""
+    return memo(sc, 'eve_echo_scale', lambda: _doppler_phase(sc) * echo_indices(sc)[1])
+
+
 def _doppler_phase(sc: Scenario) -> np.ndarray:
     """exp(j 2pi f_D l T_r) of the target's Doppler, (L,)."""
     return memo(sc, 'doppler_phase', lambda: np.exp(2j * np.pi * sc.true_bin[1] * np.arange(sc.n_pulses) * sc.pri_s))
 
 
-def _bs_echo_scale(sc: Scenario) -> np.ndarray:
+def bs_echo_scale(sc: Scenario) -> np.ndarray:
     """alpha e^{j2pi f_D l T} sqrt(N_rx) per receive pulse, 0 where the echo does not exist."""
     return memo(sc, 'bs_echo_scale', lambda: ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * _doppler_phase(sc)
                  * echo_indices(sc)[1])
@@ -103,14 +109,14 @@ class PulseChannels:
     a_t_h : (..., L, N_tx)     a_t^H(P_t[l]) toward the target
     si : (..., L, N_tx)        u_BS[l]^H H_SI(P_t[l], P_r[l]), the combined residual SI row
     ul_bs : (..., L, K_ul)     sqrt(p_j) u_BS[l]^H h_ul,j(P_r[l])
-    dl_h : (..., L, K_dl, N_tx) h_dl,k^H(P_t[l])
+    dl_h : (..., L, K_dl, N_tx) h_dl,k^H(P_t[l])  (None where only the maps are needed)
     Changing one antenna at one pulse changes only that pulse's entries (the optimiser's
     incremental candidate evaluation relies on this).
     """
     a_t_h: np.ndarray
     si: np.ndarray
     ul_bs: np.ndarray
-    dl_h: np.ndarray
+    dl_h: np.ndarray | None
 
 
 def pulse_channels(p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> PulseChannels:
@@ -128,14 +134,14 @@ def bs_model(pc: PulseChannels, w: np.ndarray, sc: Scenario) -> ObservationModel
 
     pc : PulseChannels with batch shape (...); w : (..., N_tx, K_dl) (broadcasts).
     """
-    _, valid, state = echo_indices(sc)
+    _, _, state = echo_indices(sc)
     a_t_h = pc.a_t_h[..., state, :]                              # echo steering state per receive pulse
     # echo: alpha e^{j2pi f_D l T} (u^H a_r) a_t^H x[l - l0], u^H a_r = ||a_r|| = sqrt(N_rx)
-    scale = _bs_echo_scale(sc)
+    scale = bs_echo_scale(sc)
     s_sen = sensing_vector(sc)
     code_echo = scale * (a_t_h @ s_sen)
-    sym_echo = np.swapaxes(scale[:, None] * (a_t_h @ w), -1, -2)
-    return ObservationModel(code_echo, pc.si @ s_sen, sym_echo, np.swapaxes(pc.si @ w, -1, -2),
+    sym_echo = np.swapaxes(scale[:, None] * matmul(a_t_h, w), -1, -2)
+    return ObservationModel(code_echo, pc.si @ s_sen, sym_echo, np.swapaxes(matmul(pc.si, w), -1, -2),
                             np.swapaxes(pc.ul_bs, -1, -2), sc.noise_power)
 
 
@@ -157,11 +163,11 @@ def eve_model(pc: PulseChannels, w: np.ndarray, eve: EveChannels, sc: Scenario) 
     Eve sees the echo through h_tar,E(p_E) a_t^H(P_t) x[l - l0] plus the UL users; nothing of
     the Rx array.
     """
-    _, valid, state = echo_indices(sc)
+    _, _, state = echo_indices(sc)
     a_t_h = pc.a_t_h[..., state, :]
-    base = _doppler_phase(sc) * valid                                          # (L,)
+    base = eve_echo_scale(sc)                                                  # (L,)
     g_code = base * (a_t_h @ sensing_vector(sc))                               # (..., L)
-    g_sym = np.swapaxes(base[:, None] * (a_t_h @ w), -1, -2)                   # (..., K, L)
+    g_sym = np.swapaxes(base[:, None] * matmul(a_t_h, w), -1, -2)                   # (..., K, L)
     ul = np.broadcast_to(eve.ul[..., None], eve.ul.shape + (sc.n_pulses,))     # (N_E, J, L)
     return ObservationModel(g_code, None, g_sym, None, ul, sc.noise_power, observer_gain=eve.target)
 

@@ -1,0 +1,83 @@
+"""`maisac optimize` (one design) and `maisac reproduce` (the paper's Fig. 2 and Fig. 3)."""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+from tqdm import tqdm
+
+from ..cli import config_from_args, parse_overrides
+from ..design import save_design
+from ..errors import MaisacInputError
+from ..optimizer import SCHEME_STAGES, optimize
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser('optimize', help='design W and the MA trajectories for one scheme and rho')
+    p.add_argument('--scheme', default='proposed', help='proposed | b1 | b2 | b3 (default proposed)')
+    p.add_argument('--rho', type=float, required=True, help='area ratio A_r / A_t, in (0, 100]')
+    p.add_argument('--seed', type=int, default=None, help='initialisation/optimiser seed (default optimizer.seed)')
+    p.add_argument('-o', '--output', required=True, metavar='D.npz')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=cmd_optimize)
+
+    p = sub.add_parser('reproduce', help="the paper's Fig. 2 and Fig. 3: designs, Monte Carlo, figures, tables")
+    p.add_argument('figure', nargs='?', default='all', choices=('fig2', 'fig3', 'all'))
+    p.add_argument('--out', required=True, metavar='DIR')
+    p.add_argument('--rho-list', type=float, nargs='+', default=None, help='default optimizer.rho_list')
+    p.add_argument('--jobs', type=int, default=None, help='parallel design processes (default: cores)')
+    p.add_argument('--trials', type=int, default=None, help='realisations per Eve grid point (default 50)')
+    p.add_argument('--seed', type=int, default=None, help='optimiser seed (default optimizer.seed)')
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=cmd_reproduce)
+
+
+class StageProgress:
+    """tqdm bar over the AO iterations of a scheme's stages: stage, iteration, objective."""
+
+    def __init__(self, config, scheme: str, disable: bool):
+        it = config.optimizer.stage_iterations
+        total = {'proposed': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],
+                 'b2': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],
+                 'b3': it['hc'] + it['edd'] + it['bcp'], 'b1': 0}[scheme]
+        self.bar = tqdm(total=total, desc=scheme, unit='it', disable=disable, leave=False)
+
+    def __call__(self, stage: str, iteration: int, objective: float) -> None:
+        self.bar.set_postfix_str(f'{stage} #{iteration} obj={objective:.4f}')
+        self.bar.update(1)
+
+    def close(self) -> None:
+        self.bar.close()
+
+
+def cmd_optimize(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    if args.scheme not in SCHEME_STAGES:
+        raise MaisacInputError('--scheme', 'one of ' + '|'.join(SCHEME_STAGES), args.scheme)
+    progress = StageProgress(config, args.scheme, args.quiet)
+    started = time.perf_counter()
+    try:
+        design = optimize(config, args.scheme, args.rho, args.seed, progress=progress)
+    finally:
+        progress.close()
+    save_design(args.output, design)
+    m = design.metrics
+    print(f'wrote {args.output}: scheme {args.scheme}, rho={args.rho:g}, {time.perf_counter() - started:.1f} s, '
+          f'{m.get("evaluations", 0)} evaluations')
+    print(f'  Psi_E={m["psi_eve"]:.4f}  Delta dom/thr/pk={m["delta_dom"]:.3f}/{m["delta_thr"]:.3f}/'
+          f'{m["delta_pk"]:.3f}  SINR_BS={m["sinr_bs_true"]:.3f}  min SINR_DL={min(map(min, m["sinr_dl"])):.3f}  '
+          f'feasible={m["feasible"]}')
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from ..reproduce import reproduce
+    config = config_from_args(args)
+    jobs = args.jobs or os.cpu_count() or 1
+    if jobs < 1:
+        raise MaisacInputError('--jobs', 'an integer >= 1', args.jobs)
+    reproduce(config, args.figure, args.out, rho_list=args.rho_list, jobs=jobs, trials=args.trials,
+              seed=args.seed, quiet=args.quiet, overrides=parse_overrides(args.set or []),
+              config_path=args.config)
+    return 0
