@@ -35,6 +35,8 @@ class MapRegions:
     bs_off: np.ndarray     # Omega \ G_true: the BS's
     interference_true: np.ndarray   # (D*F,)
     interference_dum: np.ndarray    # (D*F,)
+    eve_off_weights: np.ndarray     # (D*F,) 1/|set| on Eve's off set, 0 elsewhere
+    bs_off_weights: np.ndarray      # (D*F,) likewise for the BS
 
 
 def _mean_weights(mask: np.ndarray) -> np.ndarray:
@@ -50,12 +52,16 @@ def map_regions(sc: Scenario, sensing: SensingConfig) -> MapRegions:
     return MapRegions(t.guard, t.ring, t.remainder, d.guard, d.ring, d.remainder,
                       eve_off=~(t.guard | d.guard), bs_off=~t.guard,
                       interference_true=om * _mean_weights(t.ring) + (1 - om) * _mean_weights(t.remainder),
-                      interference_dum=om * _mean_weights(d.ring) + (1 - om) * _mean_weights(d.remainder))
+                      interference_dum=om * _mean_weights(d.ring) + (1 - om) * _mean_weights(d.remainder),
+                      eve_off_weights=_mean_weights(~(t.guard | d.guard)), bs_off_weights=_mean_weights(~t.guard))
 
 
-def threshold(maps: np.ndarray, mask: np.ndarray, beta_th: float) -> np.ndarray:
-    """Detection threshold mean + beta_th * std (population) over the masked cells: (...,)."""
-    weights = _mean_weights(mask)
+def threshold(maps: np.ndarray, mask: np.ndarray, beta_th: float, weights: np.ndarray | None = None) -> np.ndarray:
+    """Detection threshold mean + beta_th * std (population) over the masked cells: (...,).
+
+    `weights` = the mask's mean weights, if the caller has them precomputed (hot paths).
+    """
+    weights = _mean_weights(mask) if weights is None else weights
     flat = maps.reshape(maps.shape[:-2] + (-1,))
     mean = flat @ weights
     var = np.maximum((flat - mean[..., None]) ** 2 @ weights, 0.0)
@@ -95,6 +101,11 @@ class Surrogates:
         """Plain lists/floats for a single design (design-file metrics, CLI JSON)."""
         return {f.name: np.asarray(getattr(self, f.name)).tolist() for f in fields(self)}
 
+    @classmethod
+    def stack(cls, items: list['Surrogates']) -> 'Surrogates':
+        """A batch from single-design surrogates (leading axis = item)."""
+        return cls(**{f.name: np.stack([np.asarray(getattr(s, f.name)) for s in items]) for f in fields(cls)})
+
     def take(self, index) -> 'Surrogates':
         """The surrogates of batch entry `index`."""
         return Surrogates(**{f.name: np.asarray(getattr(self, f.name))[index] for f in fields(self)})
@@ -130,7 +141,7 @@ def _eve_stats(eve_maps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: flo
             echo = eve_maps.echo.reshape(eve_maps.echo.shape[:-2] + (-1,))[..., None, :]   # (..., 1, D*F)
             g, f = eve_maps.gain, eve_maps.floor[..., 0]
             off = reg.eve_off.ravel()
-            w_off = _mean_weights(reg.eve_off)
+            w_off = reg.eve_off_weights
             mean = echo @ w_off
             std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, 0.0))
             return (g * echo[..., t_cell] + f, g * echo[..., d_cell] + f,
@@ -139,7 +150,7 @@ def _eve_stats(eve_maps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: flo
                     g * (mean + beta_th * std) + f, g * echo[..., off].max(axis=-1) + f)
     eve = eve_maps.reshape(eve_maps.shape[:-2] + (-1,))
     return (eve[..., t_cell], eve[..., d_cell], eve @ reg.interference_true, eve @ reg.interference_dum,
-            threshold(eve_maps, reg.eve_off, beta_th), eve[..., reg.eve_off.ravel()].max(axis=-1))
+            threshold(eve_maps, reg.eve_off, beta_th, reg.eve_off_weights), eve[..., reg.eve_off.ravel()].max(axis=-1))
 
 
 def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, config: Config,
@@ -161,7 +172,7 @@ def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, co
     s_bs = bs[..., t_cell]
     i_bs = bs @ reg.interference_true
     sinr_bs = s_bs / (i_bs + sigma2)
-    eta_bs = threshold(bs_map, reg.bs_off, sen.beta_th)
+    eta_bs = threshold(bs_map, reg.bs_off, sen.beta_th, reg.bs_off_weights)
     s_bs_off = bs[..., reg.bs_off.ravel()].max(axis=-1)
     xi = (s_bs - s_bs_off) / (s_bs + s_bs_off + eps)
     pi = s_bs_off / (s_bs + eps)
@@ -171,10 +182,11 @@ def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, co
     sinr_et = s_et / (i_et + sigma2)
     sinr_ed = s_ed / (i_ed + sigma2)
     psi = np.min(sinr_ed - sinr_et, axis=-1)
-    dom = np.mean((s_ed - s_et) / (s_ed + s_et + eps), axis=-1)
-    thr = np.mean((s_ed - eta_e) / (eta_e + eps), axis=-1)
-    pk = np.mean((s_ed - s_eoff) / (s_ed + s_eoff + eps), axis=-1)
-    crossing = np.mean(np.maximum((s_et - eta_e) / (eta_e + eps), 0.0), axis=-1)
+    inv_n = 1.0 / s_et.shape[-1]                   # grid averages (sum * 1/N_E: fewer calls than np.mean)
+    dom = ((s_ed - s_et) / (s_ed + s_et + eps)).sum(axis=-1) * inv_n
+    thr = ((s_ed - eta_e) / (eta_e + eps)).sum(axis=-1) * inv_n
+    pk = ((s_ed - s_eoff) / (s_ed + s_eoff + eps)).sum(axis=-1) * inv_n
+    crossing = np.maximum((s_et - eta_e) / (eta_e + eps), 0.0).sum(axis=-1) * inv_n
 
     v_bs = np.maximum(sen.sinr_bs_min - sinr_bs, 0.0)
     v_dl = np.sum(np.maximum(sen.sinr_dl_min - sinr_dl, 0.0), axis=(-2, -1))

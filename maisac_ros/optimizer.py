@@ -18,7 +18,9 @@ rescaling.
 from __future__ import annotations
 
 import logging
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Callable
 
@@ -205,7 +207,7 @@ def _apply(ev: Evaluator, spec: StageSpec, state: State, moves: Moves, i: int, s
 
 
 def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: int,
-                    chunk: int = 32, max_chunks: int = 6) -> tuple[State, int]:
+                    chunk: int = 32, max_chunks: int = 6, how: str = 'incremental') -> tuple[State, int]:
     """Feasible coordinate search over the trajectories with step halving (6 mm -> 1 mm).
 
     One sweep evaluates all 4 L (N_tx + N_rx) moves of the current step as one batch from the
@@ -222,7 +224,7 @@ def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: in
         moves = moves.take(ev.move_feasible(state.p_tx, state.p_rx, moves))
         kept = 0
         if len(moves):
-            a = ev.sweep(state.pc, state.w, state.p_tx, state.p_rx, moves)
+            a = score_moves(ev, state, moves, how)
             n_eval += len(moves)
             _, search, viol = score(spec, a, ev.config)
             good = np.flatnonzero(better(search, viol, state.search, state.violation))
@@ -238,7 +240,7 @@ def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: in
                 cand = cand.take(ev.move_feasible(state.p_tx, state.p_rx, cand))
                 if not len(cand):
                     continue
-                a = ev.sweep(state.pc, state.w, state.p_tx, state.p_rx, cand)
+                a = score_moves(ev, state, cand, how)
                 n_eval += len(cand)
                 _, search, viol = score(spec, a, ev.config)
                 ok = np.flatnonzero(better(search, viol, state.search, state.violation))
@@ -259,6 +261,25 @@ def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: in
 class OptimizerOptions:
     max_sweeps: int = 8          # position sweeps per AO iteration (N_sw)
     move_positions: bool = True  # False: W only (benchmark 3)
+    # how a sweep's candidates are scored: 'incremental' (batched, only the moved pulse's
+    # contribution recomputed), 'batched' (batched full recomputation) or 'loop' (one candidate
+    # at a time, full recomputation) - the same numbers, for benchmarks
+    evaluation: str = 'incremental'
+    workers: int = 1             # processes for the R independent warm starts
+
+
+def score_moves(ev: Evaluator, state: State, moves: Moves, how: str) -> Surrogates:
+    """Surrogates of each candidate move from the current design."""
+    if how in ('incremental', 'batched'):
+        return ev.sweep(state.pc, state.w, state.p_tx, state.p_rx, moves, incremental=how == 'incremental')
+    if how != 'loop':
+        raise ValueError(f'unknown evaluation mode {how}')
+    out = []
+    for i in range(len(moves)):
+        p_tx, p_rx = state.p_tx.copy(), state.p_rx.copy()
+        (p_tx if moves.array[i] == TX else p_rx)[moves.pulse[i], moves.antenna[i]] = moves.position[i]
+        out.append(ev.surrogates(ev.channels(p_tx, p_rx), state.w))
+    return Surrogates.stack(out)
 
 
 @dataclass
@@ -279,7 +300,7 @@ def run_stage(ev: Evaluator, spec: StageSpec, state: State, iterations: int, rng
         state, n = beam_update(ev, spec, state, rng)
         runlog.evaluations += n
         if opts.move_positions:
-            state, n = position_update(ev, spec, state, opts.max_sweeps)
+            state, n = position_update(ev, spec, state, opts.max_sweeps, how=opts.evaluation)
             runlog.evaluations += n
         s = state.surrogates
         runlog.history.append({
@@ -295,6 +316,19 @@ def run_stage(ev: Evaluator, spec: StageSpec, state: State, iterations: int, rng
         if converged:
             break
     return state
+
+
+def _warm_start(job: tuple, progress: ProgressFn | None = None) -> tuple[State, list, int]:
+    """One MWS start (its own seeded stream, so the result does not depend on how starts are run)."""
+    config, stage, rho, seed, start, design, opts = job
+    with single_threaded_blas():
+        ev = Evaluator(config, design.code, rho)
+        spec = stage_spec(stage)
+        runlog = RunLog()
+        state = make_state(ev, spec, design.w, design.p_tx, design.p_rx)
+        state = run_stage(ev, spec, state, config.optimizer.stage_iterations['mws'],
+                          np.random.default_rng([seed, 7919, start]), opts, runlog, progress, start=start)
+    return state, runlog.history, runlog.evaluations
 
 
 SCHEME_STAGES = {
@@ -329,7 +363,7 @@ def _optimize(config: Config, scheme: str, rho: float, seed: int | None, progres
     runlog = RunLog()
     if scheme == 'b1':
         return replace(init, scheme='b1')
-    rng = np.random.default_rng([seed, 7919])
+    rng = np.random.default_rng([seed, 7919])          # stages after the warm starts
     ev = Evaluator(config, init.code, rho)
     iters = opt.stage_iterations
     if scheme == 'b3':
@@ -339,13 +373,23 @@ def _optimize(config: Config, scheme: str, rho: float, seed: int | None, progres
                           replace(opts, move_positions=False), runlog, progress)
     else:
         first = 'mws' if scheme == 'proposed' else 'b2_mws'
-        spec = stage_spec(first)
         starts = [init] + [initial_design(config, rho, int(s)) for s in
                            np.random.default_rng([seed, 104729]).integers(0, 2**31, opt.random_starts - 1)]
+        jobs = [(config, first, rho, seed, r, d, opts) for r, d in enumerate(starts)]
+        if opts.workers > 1 and len(starts) > 1:
+            # the R starts are independent: run them side by side, report their progress as they end
+            ctx = multiprocessing.get_context('fork')
+            with ProcessPoolExecutor(max_workers=min(opts.workers, len(starts)), mp_context=ctx) as pool:
+                results = list(pool.map(_warm_start, jobs))
+        else:
+            results = [_warm_start(job, progress) for job in jobs]
         best = None
-        for r, start_design in enumerate(starts):
-            state = make_state(ev, spec, start_design.w, start_design.p_tx, start_design.p_rx)
-            state = run_stage(ev, spec, state, iters['mws'], rng, opts, runlog, progress, start=r)
+        for state, history, evaluations in results:
+            if opts.workers > 1 and progress:
+                for h in history:
+                    progress(h['stage'], h['iteration'], h['objective'])
+            runlog.history.extend(history)
+            runlog.evaluations += evaluations
             if best is None or better(state.search, state.violation, best.search, best.violation):
                 best = state
         state = best

@@ -10,7 +10,7 @@ from tqdm import tqdm
 from ..cli import config_from_args, parse_overrides
 from ..design import save_design
 from ..errors import MaisacInputError
-from ..optimizer import SCHEME_STAGES, optimize
+from ..optimizer import SCHEME_STAGES, OptimizerOptions, optimize
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,6 +19,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--rho', type=float, required=True, help='area ratio A_r / A_t, in (0, 100]')
     p.add_argument('--seed', type=int, default=None, help='initialisation/optimiser seed (default optimizer.seed)')
     p.add_argument('-o', '--output', required=True, metavar='D.npz')
+    p.add_argument('--jobs', type=int, default=None,
+                   help='processes for the independent warm starts (default: min(cores, R))')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_optimize)
 
@@ -55,10 +57,14 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.scheme not in SCHEME_STAGES:
         raise MaisacInputError('--scheme', 'one of ' + '|'.join(SCHEME_STAGES), args.scheme)
+    jobs = args.jobs if args.jobs is not None else min(os.cpu_count() or 1, config.optimizer.random_starts)
+    if jobs < 1:
+        raise MaisacInputError('--jobs', 'an integer >= 1', args.jobs)
     progress = StageProgress(config, args.scheme, args.quiet)
     started = time.perf_counter()
     try:
-        design = optimize(config, args.scheme, args.rho, args.seed, progress=progress)
+        design = optimize(config, args.scheme, args.rho, args.seed, progress=progress,
+                          opts=OptimizerOptions(workers=jobs))
     finally:
         progress.close()
     save_design(args.output, design)
