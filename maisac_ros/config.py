@@ -11,7 +11,7 @@ import hashlib
 import json
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
 from typing import Any, Mapping
@@ -154,11 +154,25 @@ class Config:
     optimizer: OptimizerConfig
     raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
 
-    @property
+    @cached_property
     def sha256(self) -> str:
-        """Hash of the canonical (validated) settings: identifies designs made from them."""
-        text = json.dumps(self.raw, sort_keys=True, separators=(',', ':'))
+        """Hash of the validated settings (typed values, so `1` and `1.0` for a float agree):
+        identifies the designs made from them."""
+        sections = {f.name: _canonical(getattr(self, f.name)) for f in fields(self) if f.name != 'raw'}
+        text = json.dumps(sections, sort_keys=True, separators=(',', ':'))
         return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _canonical(value: Any) -> Any:
+    if hasattr(value, '__dataclass_fields__'):
+        return {f.name: _canonical(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, Mapping):
+        return {k: _canonical(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_canonical(v) for v in value]
+    return value
 
 
 # ----------------------------------------------------------------------------- validation
