@@ -23,7 +23,7 @@ from .errors import MaisacInputError
 from .evaluation import monte_carlo
 from .optimizer import optimize
 
-__all__ = ['reproduce', 'design_path', 'RESULT_KEYS']
+__all__ = ['reproduce', 'design_path', 'markdown_table', 'RESULT_KEYS']
 
 log = logging.getLogger(__name__)
 
@@ -125,19 +125,32 @@ def reproduce(config: Config, figure: str, out: str | Path, rho_list=None, jobs:
                'design_seconds': round(design_seconds, 2), 'total_seconds': round(total, 2),
                'designs_reused': len(reused), 'designs_computed': len(todo)}
     (out / 'run.json').write_text(json.dumps(summary, indent=1))
-    if not quiet:
-        _print_table(records)
-        print(f'{len(todo)} designs computed, {len(reused)} reused; {total:.1f} s in all; outputs in {out}')
+    _print_table(records)
+    print(f'{len(todo)} designs computed, {len(reused)} reused; {total:.1f} s in all; outputs in {out}')
     return records
 
 
 def _write_tables(out: Path, records: list[dict]) -> None:
     (out / 'results.json').write_text(json.dumps(records, indent=1))
+    (out / 'results.md').write_text(markdown_table(records))
     with open(out / 'results.csv', 'w', newline='') as fh:
         writer = csv.DictWriter(fh, fieldnames=list(RESULT_KEYS))
         writer.writeheader()
         for rec in records:
             writer.writerow({k: rec.get(k, '') for k in RESULT_KEYS})
+
+
+def markdown_table(records: list[dict]) -> str:
+    """The results as a Markdown table (written to results.md)."""
+    head = ('| scheme | rho | P(true) | P(dummy) | P(other) | P(none) | BS P_D | SINR_BS | Psi_E | min SINR_DL | s |\n'
+            '|---|---|---|---|---|---|---|---|---|---|---|\n')
+    rows = []
+    for r in sorted(records, key=lambda r: (r['rho'], SCHEMES.index(r['scheme']))):
+        rows.append(f'| {r["scheme"]} | {r["rho"]:.1f} | {r["p_eve_true"]:.3f} ± {r["p_eve_true_se"]:.3f} | '
+                    f'{r["p_eve_dummy"]:.3f} ± {r["p_eve_dummy_se"]:.3f} | {r["p_eve_other"]:.3f} | '
+                    f'{r["p_eve_none"]:.3f} | {r["p_bs_detect"]:.3f} | {r["sinr_bs_true"]:.2f} | '
+                    f'{r["psi_eve"]:.2f} | {r["min_sinr_dl"]:.3f} | {r["seconds"]:.1f} |')
+    return head + '\n'.join(rows) + '\n'
 
 
 def _print_table(records: list[dict]) -> None:
