@@ -6,7 +6,9 @@ from setuptools import find_packages, setup
 PACKAGE = 'maisac_ros'
 
 # ROS 2 nodes: `ros2 run maisac_ros <name>` finds these in lib/maisac_ros.
-NODES = []
+NODES = [
+    'recorder', 'player', 'rerun_viz',
+]
 
 setup(
     name=PACKAGE,

@@ -18,6 +18,7 @@ from .errors import MaisacInputError
 COMMAND_MODULES = (
     'maisac_ros.commands.design',
     'maisac_ros.commands.optimize',
+    'maisac_ros.commands.bags',
 )
 
 

@@ -1,0 +1,1 @@
+"""ROS 2 nodes of the emulator (thin adapters over the core)."""

@@ -1,0 +1,319 @@
+"""player: republish a recorded MCAP bag with its original timing (or as fast as consumers ack).
+
+    player --ros-args -p bag:=run.mcap [-p rate:=2.0] [-p topics:="['/maisac/obs/eve']"]
+           [-p exclude:="['/maisac/eve/*']"] [-p remap:="['/maisac/obs/eve:=/replay/obs/eve']"]
+           [-p loop:=true] [-p wait_for:="['/maisac/obs/eve']"] [-p min_subscribers:=1]
+
+Messages are published as the recorded CDR bytes (no decoding), in log-time order, message i at
+``start + (log_time_i - log_time_0) / rate``. Publishers use the recorded
+``offered_qos_profiles`` (reliability, durability), so a transient-local design stays latched
+for late joiners.
+
+``rate:=0`` plays as fast as the consumers allow, in lockstep with their CpiStatus reports: the
+bag's recorded ``/maisac/cpi_status`` messages mark when the consumers had finished CPI k in the
+original run; the player publishes everything recorded before that mark, then waits until
+``lockstep_count`` live CpiStatus messages for CPI k have arrived (or ``lockstep_timeout_s``:
+then lockstep is switched off with a warning and the rest is played flat out). The recorded
+CpiStatus topic itself is not replayed in this mode. A bag without CpiStatus is played flat out.
+(DDS acknowledgements are no substitute: Fast DDS acknowledges on its heartbeat period, ~3 s.)
+
+Before starting, the player waits (up to ``wait_timeout_s``) until every topic in ``wait_for``
+has at least ``min_subscribers`` subscriptions (default: until any played topic has), then
+``settle_s`` more so the consumers' other subscriptions match as well.
+"""
+from __future__ import annotations
+
+import fnmatch
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from maisac_ros.rosenv import apply_ros_environment
+
+import rclpy  # noqa: E402
+from rclpy.duration import Duration  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,  # noqa: E402
+                       QoSReliabilityPolicy)
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+
+from maisac_ros.bag import BagMessage, bag_topics, read_bag, recover_bag  # noqa: E402
+from maisac_ros.errors import MaisacInputError  # noqa: E402
+from maisac_ros.nodes.recorder import msg_class  # noqa: E402
+
+__all__ = ['PlayerNode', 'parse_remaps', 'select_topics', 'qos_from_metadata', 'main']
+
+#: Depth of replay publishers on volatile topics (= PULSE_QOS, ≥ any recorded publisher).
+PLAY_DEPTH = 1024
+
+
+def parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
+    """['/a:=/b', ...] -> {'/a': '/b'}."""
+    out = {}
+    for pair in pairs:
+        if not pair:
+            continue
+        src, sep, dst = pair.partition(':=')
+        if not sep or not src or not dst:
+            raise MaisacInputError('remap', "'FROM:=TO' topic pairs", pair)
+        out[src] = dst
+    return out
+
+
+def select_topics(available: Sequence[str], include: Sequence[str],
+                  exclude: Sequence[str]) -> list[str]:
+    """Topics matching any include pattern (all if none) and no exclude pattern (fnmatch)."""
+    include = [p for p in include if p]
+    exclude = [p for p in exclude if p]
+    out = []
+    for t in available:
+        if include and not any(fnmatch.fnmatchcase(t, p) for p in include):
+            continue
+        if any(fnmatch.fnmatchcase(t, p) for p in exclude):
+            continue
+        out.append(t)
+    return out
+
+
+def qos_from_metadata(metadata: dict[str, str]) -> QoSProfile:
+    """Replay QoS from rosbag2's ``offered_qos_profiles`` (first profile; reliable if unknown)."""
+    profiles = []
+    text = metadata.get('offered_qos_profiles', '')
+    if text:
+        try:
+            profiles = yaml.safe_load(text) or []
+        except yaml.YAMLError:
+            profiles = []
+    reliable = all(str(p.get('reliability', 'reliable')) != 'best_effort' for p in profiles)
+    durable = bool(profiles) and all(str(p.get('durability')) == 'transient_local'
+                                     for p in profiles)
+    depth = max([int(p.get('depth', 0) or 0) for p in profiles] + [0])
+    if not depth:
+        depth = 1 if durable else PLAY_DEPTH
+    return QoSProfile(
+        history=QoSHistoryPolicy.KEEP_LAST, depth=depth if durable else max(depth, PLAY_DEPTH),
+        reliability=QoSReliabilityPolicy.RELIABLE if reliable else QoSReliabilityPolicy.BEST_EFFORT,
+        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
+                    else QoSDurabilityPolicy.VOLATILE))
+
+
+@dataclass
+class _Out:
+    topic: str             # as recorded
+    name: str              # as published (after remapping)
+    publisher: Any
+    reliable: bool
+    published: int = 0
+
+
+def cpi_status_marks(bag: str | Path, topic: str) -> list[tuple[int, int]]:
+    """(log time of the first recorded CpiStatus of CPI k, k), by log time, once per CPI."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    first: dict[int, int] = {}
+    with open(bag, 'rb') as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
+            first.setdefault(int(msg.cpi), message.log_time)
+    return sorted((t, k) for k, t in first.items())
+
+
+class PlayerNode(Node):
+    """Publishes a bag's messages; call `play()` (blocking) after construction."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__('player', **kwargs)
+        d = self.declare_parameter
+        d('bag', '', ParameterDescriptor(description='MCAP file to play'))
+        d('rate', 1.0, ParameterDescriptor(
+            description='time factor (2 = twice as fast); 0 = as fast as consumers acknowledge'))
+        d('topics', [''], ParameterDescriptor(description='topics/patterns to play (all if empty)'))
+        d('exclude', [''], ParameterDescriptor(description='topics/patterns not to play'))
+        d('remap', [''], ParameterDescriptor(description="'FROM:=TO' topic renames"))
+        d('loop', False, ParameterDescriptor(description='play again from the start, forever'))
+        d('wait_for', [''], ParameterDescriptor(
+            description='topics that need min_subscribers each before starting '
+                        '(empty: any played topic)'))
+        d('min_subscribers', 1, ParameterDescriptor(description='subscriptions to wait for, >= 0'))
+        d('wait_timeout_s', 10.0, ParameterDescriptor(
+            description='give up waiting after this long and start anyway [s]; 0 = no wait'))
+        d('settle_s', 0.5, ParameterDescriptor(description='extra wait after the condition [s]'))
+        d('lockstep_topic', '/maisac/cpi_status', ParameterDescriptor(
+            description='rate 0: CpiStatus topic that paces the replay (recorded and live)'))
+        d('lockstep_count', 1, ParameterDescriptor(
+            description='rate 0: live CpiStatus messages per CPI to wait for, >= 1'))
+        d('lockstep_timeout_s', 5.0, ParameterDescriptor(
+            description='rate 0: give up lockstep when a CPI is not reported within this [s]'))
+        d('recover', False, ParameterDescriptor(
+            description='read an unfinalised bag (killed recorder) through recover_bag'))
+        g = lambda n: self.get_parameter(n).value  # noqa: E731
+        self.bag = Path(str(g('bag')))
+        if not self.bag.is_file():
+            raise MaisacInputError('bag', 'an existing .mcap file', str(self.bag))
+        self.rate = float(g('rate'))
+        if not (self.rate >= 0):
+            raise MaisacInputError('rate', 'a number >= 0 (0 = as fast as acknowledged)', self.rate)
+        self.loop = bool(g('loop'))
+        self.min_subscribers = int(g('min_subscribers'))
+        self.wait_timeout_s = float(g('wait_timeout_s'))
+        self.settle_s = float(g('settle_s'))
+        self.lockstep_topic = str(g('lockstep_topic'))
+        self.lockstep_count = max(int(g('lockstep_count')), 1)
+        self.lockstep_timeout_s = float(g('lockstep_timeout_s'))
+        self.recover = bool(g('recover'))
+        remaps = parse_remaps(g('remap'))
+
+        if self.recover:     # rewrite the complete chunks to a finalised temporary bag
+            self._tmp = tempfile.TemporaryDirectory(prefix='maisac_player_')
+            fixed = Path(self._tmp.name) / 'recovered.mcap'
+            _, rep = recover_bag(self.bag, out_path=fixed)
+            self.get_logger().info(str(rep))
+            self._source = fixed
+        else:
+            self._source = self.bag
+        info = bag_topics(self._source)
+        chosen = select_topics(sorted(info), g('topics'), g('exclude'))
+        self._barriers: list[tuple[int, int]] = []      # (log time of the mark, cpi)
+        self._live: dict[int, int] = {}                 # cpi -> live CpiStatus received
+        if self.rate == 0 and self.lockstep_topic in info:
+            self._barriers = cpi_status_marks(self._source, self.lockstep_topic)
+            chosen = [t for t in chosen if t != self.lockstep_topic]
+            from maisac_msgs.msg import CpiStatus
+            from maisac_ros.ros.qos import REPORT_QOS
+            self.create_subscription(CpiStatus, remaps.get(self.lockstep_topic,
+                                                           self.lockstep_topic),
+                                     self._on_status, REPORT_QOS)
+        self.outs: dict[str, _Out] = {}
+        for topic in chosen:
+            qos = qos_from_metadata(info[topic]['metadata'])
+            name = remaps.get(topic, topic)
+            pub = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
+            self.outs[topic] = _Out(topic, pub.topic_name, pub,
+                                    qos.reliability == QoSReliabilityPolicy.RELIABLE)
+        self.wait_for = [remaps.get(t, t) for t in g('wait_for') if t]
+        self.get_logger().info(
+            f'playing {len(self.outs)} topics of {self.bag} at rate '
+            + (f'{self.rate:g}' if self.rate > 0 else
+               f'max (lockstep on {len(self._barriers)} CpiStatus marks)' if self._barriers
+               else 'max')
+            + (', looping' if self.loop else ''))
+
+    # --- waiting --------------------------------------------------------------------------
+
+    def wait_for_subscribers(self) -> bool:
+        """True when the subscriber condition holds, False on timeout (or nothing to wait for)."""
+        if self.wait_timeout_s <= 0 or self.min_subscribers <= 0 or not self.outs:
+            return True
+        by_name = {o.name: o for o in self.outs.values()}
+        targets = [by_name[t] for t in self.wait_for if t in by_name]
+        missing = [t for t in self.wait_for if t not in by_name]
+        if missing:
+            self.get_logger().warning(f'wait_for topics not played: {missing}')
+        deadline = time.monotonic() + self.wait_timeout_s
+        while rclpy.ok(context=self.context):
+            counts = [o.publisher.get_subscription_count() for o in (targets or self.outs.values())]
+            ok = (all(c >= self.min_subscribers for c in counts) if targets
+                  else any(c >= self.min_subscribers for c in counts))
+            if ok:
+                time.sleep(self.settle_s)
+                return True
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f'no subscribers after {self.wait_timeout_s:g} s; starting anyway')
+                return False
+            time.sleep(0.02)
+        return False
+
+    # --- playing --------------------------------------------------------------------------
+
+    def _messages(self) -> Iterator[BagMessage]:
+        yield from read_bag(self._source)
+
+    def play(self) -> dict[str, int]:
+        """Publish until the bag ends (or forever with loop); returns published counts."""
+        self.wait_for_subscribers()
+        passes = 0
+        while rclpy.ok(context=self.context):
+            self._play_once()
+            passes += 1
+            if not self.loop:
+                break
+        self._drain()
+        counts = {o.topic: o.published for o in self.outs.values()}
+        self.get_logger().info(f'published {sum(counts.values())} messages in {passes} pass(es)')
+        return counts
+
+    def _on_status(self, msg: Any) -> None:
+        self._live[int(msg.cpi)] = self._live.get(int(msg.cpi), 0) + 1
+
+    def _await_cpi(self, cpi: int) -> None:
+        """Spin until `lockstep_count` live CpiStatus for `cpi` came, or give up lockstep."""
+        deadline = time.monotonic() + self.lockstep_timeout_s
+        while rclpy.ok(context=self.context) and self._live.get(cpi, 0) < self.lockstep_count:
+            if time.monotonic() > deadline:
+                self.get_logger().warning(
+                    f'no live CpiStatus for CPI {cpi} within {self.lockstep_timeout_s:g} s: '
+                    'lockstep off, playing the rest flat out')
+                self._barriers = []
+                return
+            rclpy.spin_once(self, timeout_sec=0.01)
+
+    def _play_once(self) -> None:
+        t0_bag = None
+        t0_wall = time.monotonic()
+        self._live.clear()
+        barriers = list(self._barriers)
+        b = 0
+        for m in self._messages():
+            if not rclpy.ok(context=self.context):
+                return
+            out = self.outs.get(m.topic)
+            if out is None:
+                continue
+            while self._barriers and b < len(barriers) and m.log_time_ns > barriers[b][0]:
+                self._await_cpi(barriers[b][1])
+                b += 1
+            if self.rate > 0:
+                if t0_bag is None:
+                    t0_bag = m.log_time_ns
+                    t0_wall = time.monotonic()
+                due = t0_wall + (m.log_time_ns - t0_bag) * 1e-9 / self.rate
+                delay = due - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            out.publisher.publish(m.data)
+            out.published += 1
+
+    def _drain(self, timeout_s: float = 5.0) -> None:
+        """Wait until every reliable topic's messages are acknowledged (bounded)."""
+        for out in self.outs.values():
+            if out.reliable and out.published:
+                out.publisher.wait_for_all_acked(Duration(seconds=timeout_s))
+
+
+def main(argv: list[str] | None = None) -> int:
+    apply_ros_environment()
+    args = sys.argv if argv is None else argv
+    try:
+        with rclpy.init(args=args):
+            node = PlayerNode()
+            node.play()
+            node.destroy_node()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except MaisacInputError as err:
+        print(f'player: error: {err}', file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

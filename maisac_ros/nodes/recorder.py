@@ -1,0 +1,475 @@
+"""recorder: every maisac topic (or a list) as raw CDR into one MCAP file (`maisac_ros.bag`).
+
+    recorder --ros-args -p output:=run.mcap [-p topics:="['/maisac/pulse']"] [-p compression:=lz4]
+
+The file follows rosbag2's MCAP ``ros2`` profile (schema ``ros2msg`` with dependencies, ``cdr``
+messages, log and publish times, channel metadata ``offered_qos_profiles``), so ``ros2 bag
+play``, rerun and Foxglove open it. Chunks are zstd- (or lz4-) compressed, flushed and fsynced
+when full and at least every ``flush_period_s``; SIGINT/SIGTERM finalise the file (summary,
+statistics, footer). After a SIGKILL every complete chunk is still readable with
+``maisac_ros.bag.recover_bag``; the side file ``<output>.counts`` (updated in place for every
+message, so it survives the kill in the page cache) tells how many messages were received, so
+`recovery_report` says how many were lost. On a clean stop the counts go to
+``<output>.report.json`` (received vs written per topic) and the side file is removed.
+
+Topics: the known maisac topics (`KNOWN_TOPICS`, plus ``/maisac/eve/<detector>/{dd_map,
+detection}`` for every registered detector) are subscribed at start with the project's QoS, so
+nothing published after the recorder is up is missed; other topics under ``prefix`` are found by
+polling the graph and subscribed with the offered QoS (rosbag2's adaptive rule).
+
+Executors: ``executor:=events`` (default, rclpy's EventsExecutor, ~5x faster) cannot pass
+MessageInfo to a callback in rclpy 9.1 (SystemError), so publish time = log time = reception
+time; ``executor:=single`` records the DDS source timestamp as publish time, at lower rates.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import mmap
+import struct
+import sys
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from maisac_ros.rosenv import apply_ros_environment
+
+__all__ = ['KNOWN_TOPICS', 'known_topics', 'CountLedger', 'read_ledger', 'recovery_report',
+           'RecorderNode', 'main']
+
+# --- rclpy-free helpers (used by `maisac recover` and the tests) -----------------------------
+
+#: The agreed topic names with their types and QoS class ('design' = transient-local).
+KNOWN_TOPICS: dict[str, tuple[str, str]] = {
+    '/maisac/design': ('maisac_msgs/msg/Design', 'design'),
+    '/maisac/probing_reference': ('maisac_msgs/msg/ProbingReference', 'design'),
+    '/maisac/pulse': ('maisac_msgs/msg/Pulse', 'pulse'),
+    '/maisac/ma_state': ('maisac_msgs/msg/MAState', 'pulse'),
+    '/maisac/obs/bs': ('maisac_msgs/msg/Observation', 'pulse'),
+    '/maisac/obs/eve': ('maisac_msgs/msg/Observation', 'pulse'),
+    '/maisac/obs/ue': ('maisac_msgs/msg/Observation', 'pulse'),
+    '/maisac/bs/dd_map': ('maisac_msgs/msg/DDMap', 'report'),
+    '/maisac/bs/detection': ('maisac_msgs/msg/Detection', 'report'),
+    '/maisac/link_report': ('maisac_msgs/msg/LinkReport', 'report'),
+    '/maisac/cpi_status': ('maisac_msgs/msg/CpiStatus', 'report'),
+    '/maisac/ready': ('std_msgs/msg/String', 'design'),
+}
+
+
+def known_topics(detectors: Sequence[str] | None = None) -> dict[str, tuple[str, str]]:
+    """`KNOWN_TOPICS` plus each detector's ``/maisac/eve/<name>/{dd_map,detection}``."""
+    if detectors is None:
+        from maisac_ros.detector_registry import available_detectors
+        detectors = sorted(available_detectors())
+    out = dict(KNOWN_TOPICS)
+    for name in detectors:
+        out[f'/maisac/eve/{name}/dd_map'] = ('maisac_msgs/msg/DDMap', 'report')
+        out[f'/maisac/eve/{name}/detection'] = ('maisac_msgs/msg/Detection', 'report')
+    return out
+
+
+class CountLedger:
+    """Per-topic message counters in a small memory-mapped side file.
+
+    Every update is a store into a shared file mapping: it is in the kernel's page cache at
+    once, so it survives a SIGKILL of the process (not a power cut). Layout (little-endian):
+    8-byte magic, uint32 slot count, uint32 used slots, then 256-byte slots of
+    (uint16 name length, name, ..., uint64 received at +240, uint64 in complete chunks at +248).
+    """
+    MAGIC = b'MSACCNT1'
+    SLOT = 256
+    SLOTS = 512
+    HEADER = 16
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        size = self.HEADER + self.SLOT * self.SLOTS
+        with open(self.path, 'wb') as f:
+            f.truncate(size)
+        self._f = open(self.path, 'r+b')
+        self._mm = mmap.mmap(self._f.fileno(), size)
+        self._mm[:8] = self.MAGIC
+        struct.pack_into('<II', self._mm, 8, self.SLOTS, 0)
+        self._slots: dict[str, int] = {}
+
+    def slot(self, topic: str) -> int:
+        """Offset of `topic`'s slot (added on first use)."""
+        off = self._slots.get(topic)
+        if off is not None:
+            return off
+        used = len(self._slots)
+        if used >= self.SLOTS:
+            raise RuntimeError('CountLedger: too many topics')
+        name = topic.encode('utf-8')[:230]
+        off = self.HEADER + used * self.SLOT
+        struct.pack_into('<H', self._mm, off, len(name))
+        self._mm[off + 2:off + 2 + len(name)] = name
+        struct.pack_into('<QQ', self._mm, off + 240, 0, 0)
+        struct.pack_into('<I', self._mm, 12, used + 1)      # publish the slot last
+        self._slots[topic] = off
+        return off
+
+    def set_received(self, off: int, n: int) -> None:
+        struct.pack_into('<Q', self._mm, off + 240, n)
+
+    def set_synced(self, off: int, n: int) -> None:
+        struct.pack_into('<Q', self._mm, off + 248, n)
+
+    def close(self, remove: bool = False) -> None:
+        if self._mm is not None:
+            self._mm.flush()
+            self._mm.close()
+            self._f.close()
+            self._mm = None
+        if remove:
+            self.path.unlink(missing_ok=True)
+
+
+def read_ledger(path: str | Path) -> dict[str, dict[str, int]]:
+    """{topic: {'received': n, 'in_complete_chunks': m}} from a `CountLedger` file."""
+    data = Path(path).read_bytes()
+    if data[:8] != CountLedger.MAGIC:
+        raise ValueError(f'{path} is not a recorder count file')
+    _, used = struct.unpack_from('<II', data, 8)
+    out = {}
+    for i in range(used):
+        off = CountLedger.HEADER + i * CountLedger.SLOT
+        (n,) = struct.unpack_from('<H', data, off)
+        name = data[off + 2:off + 2 + n].decode('utf-8', 'replace')
+        received, synced = struct.unpack_from('<QQ', data, off + 240)
+        out[name] = {'received': received, 'in_complete_chunks': synced}
+    return out
+
+
+def ledger_path(bag: str | Path) -> Path:
+    return Path(str(bag) + '.counts')
+
+
+def report_path(bag: str | Path) -> Path:
+    return Path(str(bag) + '.report.json')
+
+
+def recovery_report(bag: str | Path, out_path: str | Path | None = None) -> dict[str, Any]:
+    """Recover an (un)finalised bag and say per topic how many messages were lost.
+
+    lost = received by the recorder (its ``.counts`` side file, or the ``.report.json`` of a
+    clean stop) − recovered from the complete chunks. With `out_path`, the recovered messages
+    are written to a new finalised bag. Returns a JSON-able dict (see the keys).
+    """
+    from maisac_ros.bag import recover_bag
+
+    _, rep = recover_bag(bag, out_path=out_path)
+    received: dict[str, int] | None = None
+    source = None
+    if ledger_path(bag).is_file():
+        received = {t: v['received'] for t, v in read_ledger(ledger_path(bag)).items()}
+        source = str(ledger_path(bag))
+    elif report_path(bag).is_file():
+        data = json.loads(report_path(bag).read_text())
+        received = {t: v['received'] for t, v in data.get('topics', {}).items()}
+        source = str(report_path(bag))
+    topics = sorted(set(rep.per_topic) | set(received or {}))
+    per_topic = {}
+    for t in topics:
+        got = rep.per_topic.get(t, 0)
+        if not got and not (received or {}).get(t, 0):
+            continue
+        entry: dict[str, Any] = {'recovered': got}
+        if received is not None:
+            entry['received'] = received.get(t, 0)
+            entry['lost'] = max(received.get(t, 0) - got, 0)
+        per_topic[t] = entry
+    lost = None if received is None else sum(e['lost'] for e in per_topic.values())
+    return {'bag': str(bag), 'finalised': rep.finalised, 'complete_chunks': rep.complete_chunks,
+            'recovered': rep.messages, 'received': None if received is None else
+            sum(received.values()), 'lost': lost, 'counts_source': source,
+            'stop_reason': rep.stop_reason, 'recovered_bytes': rep.recovered_bytes,
+            'file_bytes': rep.file_bytes, 'topics': per_topic}
+
+
+# --- the node -------------------------------------------------------------------------------
+
+import rclpy  # noqa: E402
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,  # noqa: E402
+                       QoSReliabilityPolicy)
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+
+from maisac_ros.bag import BagWriter  # noqa: E402
+from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict  # noqa: E402
+
+QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
+#: Subscriber history depth for every recorded topic: ≥ the deepest publisher (PULSE_QOS).
+RECORD_DEPTH = max(PULSE_QOS.depth, 1024)
+
+
+def msg_class(msg_type: str) -> type:
+    """'pkg/msg/Type' -> the rosidl Python class."""
+    pkg, _, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)
+
+
+def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | None) -> QoSProfile:
+    """rosbag2's adaptive rule: reliable / transient-local only if every publisher offers it."""
+    if offered:
+        reliable = all(q.reliability == QoSReliabilityPolicy.RELIABLE for q in offered)
+        durable = all(q.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    else:
+        reliable = base is None or base.reliability == QoSReliabilityPolicy.RELIABLE
+        durable = base is not None and base.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
+    return QoSProfile(
+        history=QoSHistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+        reliability=QoSReliabilityPolicy.RELIABLE if reliable else QoSReliabilityPolicy.BEST_EFFORT,
+        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
+                    else QoSDurabilityPolicy.VOLATILE))
+
+
+@dataclass
+class _Topic:
+    name: str
+    msg_type: str
+    qos: QoSProfile
+    subscription: Any = None
+    slot: int = 0
+    received: int = 0
+    written: int = 0
+    pending: int = 0          # written into the chunk still in memory
+    synced: int = 0           # in complete chunks on disk
+    registered: bool = False
+    offered: list[dict] = field(default_factory=list)
+    n_publishers: int = -1
+
+
+class RecorderNode(Node):
+    """Raw subscriptions -> BagWriter; see the module docstring."""
+
+    def __init__(self, **kwargs: Any):
+        super().__init__('recorder', **kwargs)
+        d = self.declare_parameter
+        d('output', '', ParameterDescriptor(
+            description='MCAP file to write (default bags/maisac_<UTC time>.mcap)'))
+        d('topics', [''], ParameterDescriptor(
+            description='topics to record; empty = every topic under prefix'))
+        d('prefix', '/maisac', ParameterDescriptor(description='namespace recorded by default'))
+        d('compression', 'zstd', ParameterDescriptor(description="'zstd', 'lz4' or 'none'"))
+        d('chunk_size', 1024 * 1024, ParameterDescriptor(
+            description='uncompressed bytes per chunk [B], >= 1'))
+        d('flush_period_s', 1.0, ParameterDescriptor(
+            description='close, write and fsync the open chunk at least this often [s]; '
+                        '0 = only when full'))
+        d('discovery_period_s', 0.5, ParameterDescriptor(
+            description='graph polling period for new topics [s]'))
+        d('executor', 'events', ParameterDescriptor(
+            description="'events' (fast; publish time = reception time) or 'single' "
+                        '(publish time = DDS source timestamp)'))
+        g = self.get_parameter
+        output = g('output').value or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap',
+                                                   time.gmtime())
+        self.output = Path(output)
+        self.output.parent.mkdir(parents=True, exist_ok=True)
+        self.executor_kind = str(g('executor').value)
+        if self.executor_kind not in ('events', 'single'):
+            raise ValueError(f"executor must be 'events' or 'single', got {self.executor_kind!r}")
+        self.prefix = str(g('prefix').value).rstrip('/') or '/'
+        self.explicit = [t for t in g('topics').value if t]
+        period = float(g('flush_period_s').value)
+        self.writer = BagWriter(self.output, compression=str(g('compression').value),
+                                chunk_size=int(g('chunk_size').value), sync_chunks=True)
+        self.ledger = CountLedger(ledger_path(self.output))
+        self._topics: dict[str, _Topic] = {}
+        self._chunks = self.writer.chunks_written
+        self._last_flush = time.monotonic()
+        self._closed = False
+
+        known = known_topics()
+        wanted = self.explicit or [t for t in known if self._under_prefix(t)]
+        for topic in wanted:
+            if topic in known:
+                msg_type, cls = known[topic]
+                self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
+        self.create_timer(float(g('discovery_period_s').value), self._discover)
+        if period > 0:
+            self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
+        self._discover()
+        self.get_logger().info(
+            f'recording {len(self._topics)} topics to {self.output} '
+            f'({self.writer.compression}, executor {self.executor_kind})')
+
+    # --- subscriptions ------------------------------------------------------------------
+
+    def _under_prefix(self, topic: str) -> bool:
+        return self.prefix == '/' or topic == self.prefix or topic.startswith(self.prefix + '/')
+
+    def _subscribe(self, topic: str, msg_type: str, qos: QoSProfile) -> None:
+        st = self._topics.get(topic)
+        if st is None:
+            st = _Topic(topic, msg_type, qos, slot=self.ledger.slot(topic))
+            self._topics[topic] = st
+        elif st.subscription is not None:
+            self.destroy_subscription(st.subscription)
+        st.qos = qos
+        st.subscription = self.create_subscription(
+            msg_class(msg_type), topic, self._callback(st), qos, raw=True)
+
+    def _callback(self, st: _Topic):
+        writer, ledger, slot, topic = self.writer, self.ledger, st.slot, st.name
+        time_ns = time.time_ns
+
+        def on_message(data: bytes) -> None:
+            t = time_ns()
+            st.received += 1
+            ledger.set_received(slot, st.received)
+            self._write(st, data, t, t)
+
+        def on_message_info(data: bytes, info: Mapping[str, Any]) -> None:
+            st.received += 1
+            ledger.set_received(slot, st.received)
+            self._write(st, data, int(info.get('received_timestamp') or time_ns()),
+                        int(info.get('source_timestamp') or 0) or None)
+
+        del writer, topic
+        return on_message if self.executor_kind == 'events' else on_message_info
+
+    def _write(self, st: _Topic, data: bytes, log_ns: int, pub_ns: int | None) -> None:
+        if self._closed:
+            return
+        if not st.registered:
+            self._register(st)
+        self.writer.write(st.name, data, log_ns, pub_ns)
+        st.written += 1
+        st.pending += 1
+        if self.writer.chunks_written != self._chunks:
+            self._chunk_done()
+
+    def _register(self, st: _Topic) -> None:
+        """Add the channel at the first message, with the publishers' offered QoS."""
+        try:
+            infos = self.get_publishers_info_by_topic(st.name)
+        except Exception:   # graph query failure must not lose the message
+            infos = []
+        st.offered = [qos_to_dict(i.qos_profile) for i in infos] or [qos_to_dict(st.qos)]
+        self.writer.register_topic(st.name, st.msg_type, qos_profiles=st.offered)
+        st.registered = True
+        if self.writer.chunks_written != self._chunks:
+            self._chunk_done()
+
+    def _chunk_done(self) -> None:
+        self._chunks = self.writer.chunks_written
+        self._last_flush = time.monotonic()
+        for st in self._topics.values():
+            if st.pending:
+                st.synced += st.pending
+                st.pending = 0
+                self.ledger.set_synced(st.slot, st.synced)
+
+    def _maybe_flush(self, period_s: float) -> None:
+        if time.monotonic() - self._last_flush >= period_s:
+            if any(st.pending for st in self._topics.values()):
+                self.writer.flush()
+                self._chunk_done()
+            self._last_flush = time.monotonic()
+
+    def _discover(self) -> None:
+        """Subscribe to new topics; adapt a subscription whose QoS the publishers cannot serve."""
+        for topic, types in self.get_topic_names_and_types():
+            if not types:
+                continue
+            if self.explicit:
+                if topic not in self.explicit:
+                    continue
+            elif not self._under_prefix(topic):
+                continue
+            st = self._topics.get(topic)
+            if st is None:
+                if len(types) > 1:
+                    self.get_logger().warning(f'{topic} has several types {types}: {types[0]}')
+                offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
+                if not offered:
+                    continue      # a subscriber-only topic: nothing to record yet
+                self._subscribe(topic, types[0], subscription_qos(offered, None))
+                self.get_logger().info(f'recording {topic} [{types[0]}]')
+                continue
+            infos = self.get_publishers_info_by_topic(topic)
+            if len(infos) == st.n_publishers:
+                continue
+            st.n_publishers = len(infos)
+            if not infos:
+                continue
+            offered = [i.qos_profile for i in infos]
+            need = subscription_qos(offered, None)
+            too_strict = ((st.qos.reliability == QoSReliabilityPolicy.RELIABLE
+                           and need.reliability != QoSReliabilityPolicy.RELIABLE)
+                          or (st.qos.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
+                              and need.durability != QoSDurabilityPolicy.TRANSIENT_LOCAL))
+            if too_strict:
+                self.get_logger().warning(f'{topic}: publishers offer less than the subscribed '
+                                          'QoS; resubscribing with the offered one')
+                self._subscribe(topic, st.msg_type, need)
+
+    # --- report and shutdown ----------------------------------------------------------------
+
+    def report(self) -> dict[str, Any]:
+        """Messages received vs written per topic (written = in the bag)."""
+        topics = {t: {'msg_type': st.msg_type, 'received': st.received, 'written': st.written,
+                      'dropped': st.received - st.written, 'qos': st.offered}
+                  for t, st in sorted(self._topics.items())}
+        return {'bag': str(self.output), 'received': sum(v['received'] for v in topics.values()),
+                'written': sum(v['written'] for v in topics.values()),
+                'chunks': self.writer.chunks_written, 'topics': topics}
+
+    def close(self) -> dict[str, Any]:
+        """Finalise the bag, write the report, remove the counts side file; idempotent."""
+        if self._closed:
+            return self.report()
+        self._closed = True
+        self.writer.close()
+        for st in self._topics.values():
+            st.synced += st.pending
+            st.pending = 0
+        rep = self.report()
+        report_path(self.output).write_text(json.dumps(rep, indent=1))
+        self.ledger.close(remove=True)
+        # after SIGINT/SIGTERM the context is already shut down: log without /rosout
+        log = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name())
+        log.info(f'closed {self.output}: {rep["written"]}/{rep["received"]} messages written '
+                 f'in {rep["chunks"]} chunks')
+        for t, v in rep['topics'].items():
+            if v['received']:
+                log.info(f'  {t}: received {v["received"]}, written {v["written"]}')
+        return rep
+
+
+def make_executor(kind: str, context=None):
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
+
+
+def main(argv: list[str] | None = None) -> int:
+    apply_ros_environment()
+    args = sys.argv if argv is None else argv
+    node = None
+    try:
+        with rclpy.init(args=args):
+            node = RecorderNode()
+            executor = make_executor(node.executor_kind)
+            executor.add_node(node)
+            try:
+                while rclpy.ok():
+                    executor.spin_once(timeout_sec=0.1)   # EventsExecutor: no spin_until_future
+            finally:
+                node.close()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.close()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

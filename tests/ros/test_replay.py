@@ -1,0 +1,214 @@
+"""player node / maisac replay: original timing at a rate factor, remapping, topic selection,
+loop, waiting for subscribers, and rate 0 in lockstep with the consumers' CpiStatus."""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from maisac_ros.rosenv import project_root
+
+pytestmark = pytest.mark.ros
+
+T0 = 1_700_000_000_000_000_000
+L = 16
+
+
+def _obs(cpi: int, pulse: int):
+    from maisac_msgs.msg import Observation
+    from maisac_ros.ros.convert import complex_to_msg, header
+    z = complex_to_msg(complex(cpi, pulse))
+    return Observation(header=header(cpi * 0.0016 + pulse * 1e-4), cpi=cpi, pulse=pulse,
+                       n_pulses=L, observer='eve', observer_index=5, samples=z, combined=z,
+                       design_id='d0')
+
+
+def write_bag(path: Path, n_cpi: int, spacing_ns: int, with_status: bool = True) -> Path:
+    """n_cpi CPIs of L Eve observations `spacing_ns` apart, a latched design, and per CPI the
+    CpiStatus a consumer published after the CPI's last pulse."""
+    from maisac_msgs.msg import CpiStatus, Design
+    from rclpy.serialization import serialize_message
+
+    from maisac_ros.bag import BagWriter
+    from maisac_ros.ros.convert import header
+    from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict
+    with BagWriter(path) as w:
+        w.register_topic('/maisac/design', 'maisac_msgs/msg/Design',
+                         qos_profiles=[qos_to_dict(DESIGN_QOS)])
+        w.register_topic('/maisac/obs/eve', 'maisac_msgs/msg/Observation',
+                         qos_profiles=[qos_to_dict(PULSE_QOS)])
+        w.register_topic('/maisac/cpi_status', 'maisac_msgs/msg/CpiStatus',
+                         qos_profiles=[qos_to_dict(REPORT_QOS)])
+        w.write('/maisac/design', serialize_message(Design(design_id='d0')), T0)
+        t = T0
+        for cpi in range(n_cpi):
+            for pulse in range(L):
+                t += spacing_ns
+                w.write('/maisac/obs/eve', serialize_message(_obs(cpi, pulse)), t)
+            if with_status:
+                w.write('/maisac/cpi_status', serialize_message(CpiStatus(
+                    header=header(cpi * 0.0016), cpi=cpi, node='/eve', pulses_expected=L,
+                    pulses_received=L, complete=True)), t + spacing_ns // 2)
+    return path
+
+
+class Player:
+    def __init__(self, env, log: Path, *params: str):
+        args = [sys.executable, '-m', 'maisac_ros.nodes.player', '--ros-args']
+        for p in params:
+            args += ['-p', p]
+        self.log_path = log
+        self.log = open(log, 'w')
+        self.proc = subprocess.Popen(args, env=env, cwd=str(project_root()), stdout=self.log,
+                                     stderr=subprocess.STDOUT)
+
+    def wait(self, timeout=30.0) -> int:
+        try:
+            return self.proc.wait(timeout)
+        finally:
+            self.close()
+
+    def close(self):
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self.log.close()
+
+    def output(self) -> str:
+        return self.log_path.read_text()
+
+
+class Listener:
+    """In-process subscriber recording (arrival time, message) per topic."""
+
+    def __init__(self, context, topics: dict[str, type], name='replay_listener'):
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+        self.node = rclpy.create_node(name, context=context)
+        self.got: dict[str, list] = {t: [] for t in topics}
+        for topic, cls in topics.items():
+            qos = DESIGN_QOS if topic.endswith('design') else PULSE_QOS
+            self.node.create_subscription(
+                cls, topic, lambda m, t=topic: self.got[t].append((time.monotonic(), m)), qos)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+
+    def spin_until(self, cond, timeout=20.0):
+        deadline = time.monotonic() + timeout
+        while not cond() and time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.02)
+        return cond()
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def test_rate_remap_selection_waits_for_subscriber(ros_env, rclpy_context, tmp_path):
+    """Rate 2 halves the recorded 1.0 s; the player waits for the (late) subscriber."""
+    from maisac_msgs.msg import Design, Observation
+    bag = write_bag(tmp_path / 'b.mcap', n_cpi=3, spacing_ns=1_000_000_000 // 48)
+    player = Player(ros_env, tmp_path / 'player.log', f'bag:={bag}', 'rate:=2.0',
+                    "remap:=['/maisac/obs/eve:=/replay/obs/eve']",
+                    "exclude:=['/maisac/cpi_status']", "wait_for:=['/replay/obs/eve']",
+                    'wait_timeout_s:=30.0', 'settle_s:=0.3')
+    try:
+        time.sleep(2.0)                     # the player is up and waiting: nobody listens yet
+        assert player.proc.poll() is None
+        lst = Listener(rclpy_context, {'/replay/obs/eve': Observation, '/maisac/design': Design,
+                                       '/maisac/obs/eve': Observation})
+        try:
+            assert lst.spin_until(lambda: len(lst.got['/replay/obs/eve']) == 3 * L)
+            lst.spin_until(lambda: False, timeout=0.5)
+        finally:
+            lst.close()
+        assert player.wait() == 0, player.output()
+    finally:
+        player.close()
+    arrivals = lst.got['/replay/obs/eve']
+    assert [(m.cpi, m.pulse) for _, m in arrivals] == [(c, p) for c in range(3) for p in range(L)]
+    span = arrivals[-1][0] - arrivals[0][0]
+    recorded = (3 * L - 1) / 48
+    assert 0.8 * recorded / 2 < span < 1.3 * recorded / 2, span
+    assert [m.design_id for _, m in lst.got['/maisac/design']] == ['d0']   # latched, not remapped
+    assert lst.got['/maisac/obs/eve'] == []
+
+
+def test_loop_plays_again(ros_env, rclpy_context, tmp_path):
+    from maisac_msgs.msg import Observation
+    bag = write_bag(tmp_path / 'b.mcap', n_cpi=1, spacing_ns=5_000_000, with_status=False)
+    lst = Listener(rclpy_context, {'/maisac/obs/eve': Observation})
+    player = Player(ros_env, tmp_path / 'player.log', f'bag:={bag}', 'rate:=1.0', 'loop:=true',
+                    "topics:=['/maisac/obs/*']", 'settle_s:=0.3')
+    try:
+        assert lst.spin_until(lambda: len(lst.got['/maisac/obs/eve']) >= 3 * L)
+        assert player.proc.poll() is None              # still looping
+    finally:
+        player.close()
+        lst.close()
+    pulses = [m.pulse for _, m in lst.got['/maisac/obs/eve']][:3 * L]
+    assert pulses == list(range(L)) * 3
+
+
+def test_rate0_lockstep_on_cpi_status(ros_env, rclpy_context, tmp_path):
+    """Rate 0: CPI k+1 is sent only after the consumer reported CPI k (recorded marks)."""
+    from maisac_msgs.msg import CpiStatus, Observation
+
+    from maisac_ros.ros.qos import REPORT_QOS
+    n_cpi = 5
+    bag = write_bag(tmp_path / 'b.mcap', n_cpi=n_cpi, spacing_ns=50_000_000)   # 4 s recorded
+    lst = Listener(rclpy_context, {'/maisac/obs/eve': Observation}, name='lockstep_consumer')
+    status_pub = lst.node.create_publisher(CpiStatus, '/maisac/cpi_status', REPORT_QOS)
+    reported: list[tuple[float, int]] = []
+
+    def consume():
+        """Report CPI k once all its pulses came, 0.2 s later (a slow consumer)."""
+        per_cpi: dict[int, int] = {}
+        for _, m in lst.got['/maisac/obs/eve']:
+            per_cpi[m.cpi] = per_cpi.get(m.cpi, 0) + 1
+        for cpi in sorted(per_cpi):
+            if per_cpi[cpi] == L and cpi not in [c for _, c in reported]:
+                time.sleep(0.2)
+                status_pub.publish(CpiStatus(cpi=cpi, node='/lockstep_consumer',
+                                             pulses_expected=L, pulses_received=L, complete=True))
+                reported.append((time.monotonic(), cpi))
+        return len(reported) == n_cpi
+
+    player = Player(ros_env, tmp_path / 'player.log', f'bag:={bag}', 'rate:=0.0',
+                    "wait_for:=['/maisac/obs/eve']", 'settle_s:=0.5', 'lockstep_timeout_s:=10.0')
+    try:
+        t_start = time.monotonic()
+        assert lst.spin_until(consume, timeout=30)
+        assert player.wait() == 0, player.output()
+    finally:
+        player.close()
+        lst.close()
+    elapsed = time.monotonic() - t_start
+    assert 'lockstep on 5 CpiStatus marks' in player.output()
+    arrivals = lst.got['/maisac/obs/eve']
+    assert [(m.cpi, m.pulse) for _, m in arrivals] == [(c, p) for c in range(n_cpi)
+                                                        for p in range(L)]
+    done = dict((c, t) for t, c in reported)
+    for t, m in arrivals:                 # nothing of CPI k+1 before CPI k was reported
+        if m.cpi > 0:
+            assert t > done[m.cpi - 1]
+    assert elapsed < 4.0 + 3.0          # faster than the recorded 4 s + startup: not timed
+
+
+def test_cli_replay_rejects_bad_input(tmp_path, capsys):
+    from maisac_ros.cli import main
+    assert main(['replay', str(tmp_path / 'missing.mcap')]) == 2
+    bag = write_bag(tmp_path / 'b.mcap', 1, 1000)
+    assert main(['replay', str(bag), '--remap', 'nonsense']) == 2
+    assert main(['replay', str(bag), '--rate', '-1']) == 2
+    assert capsys.readouterr().err.count('maisac replay: error:') == 3

@@ -1,0 +1,143 @@
+"""rerun view of a bag (`maisac view`): the .rrd read back with rerun's chunk reader holds the
+DD maps, antenna points and scalars of every CPI, with values recomputed from the bag."""
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+
+from test_league import EVE_ACTUAL, LIVE_DETECTORS, synthetic_run
+
+
+def read_rrd(path):
+    """{entity path: [(cpi or None, {column: value}), ...]} with rerun.chunk.RrdReader."""
+    from rerun.chunk import RrdReader
+    out: dict[str, list] = {}
+    for chunk in RrdReader(str(path)).store().stream().to_chunks():
+        rb = chunk.to_record_batch()
+        cols = [n for n in rb.schema.names if ':' in n]
+        cpis = rb.column('cpi').to_pylist() if 'cpi' in rb.schema.names else [None] * rb.num_rows
+        data = {c: rb.column(c).to_pylist() for c in cols}
+        for i in range(rb.num_rows):
+            out.setdefault(chunk.entity_path, []).append(
+                (cpis[i], {c: data[c][i] for c in cols if data[c][i] is not None}))
+    return out
+
+
+@pytest.fixture(scope='module')
+def viewed(tmp_path_factory):
+    from maisac_ros.cli import main
+    tmp = tmp_path_factory.mktemp('viz')
+    run = synthetic_run(tmp / 'run.mcap', n_cpi=4)
+    assert main(['view', str(run.bag), '-o', str(tmp / 'run.rrd'), '--quiet']) == 0
+    return run, read_rrd(tmp / 'run.rrd')
+
+
+def _by_cpi(rows, column):
+    return {cpi: cols[column] for cpi, cols in rows if cpi is not None and column in cols}
+
+
+def test_maps_every_cpi_in_db(viewed):
+    from maisac_ros.bag import decode_bag
+    run, rrd = viewed
+    sent = {}
+    for m in decode_bag(run.bag):
+        if m.msg_type.endswith('/DDMap'):
+            key = 'bs' if m.data.observer == 'bs' else 'eve'
+            sent.setdefault(key, {})[m.data.cpi] = np.array(m.data.power).reshape(7, 7)
+    for observer in ('bs', 'eve'):
+        tensors = _by_cpi(rrd[f'/maps/{observer}/power_db'], 'Tensor:data')
+        assert sorted(tensors) == list(range(run.n_cpi))
+        for cpi, t in tensors.items():
+            t = t[0]
+            assert t['shape'] == [7, 7] and t['names'] == ['delay', 'doppler']
+            np.testing.assert_allclose(np.reshape(t['buffer'], (7, 7)),
+                                       10 * np.log10(sent[observer][cpi]), rtol=1e-12)
+        images = _by_cpi(rrd[f'/maps/{observer}/image'], 'Image:buffer')
+        assert sorted(images) == list(range(run.n_cpi))
+
+
+def test_antenna_points_every_pulse_inside_regions(viewed):
+    from maisac_ros.geometry import regions_for
+    run, rrd = viewed
+    L = run.config.scenario.n_pulses
+    regions = regions_for(run.design.rho, run.config.geometry)
+    for key, traj, region in (('tx', run.design.p_tx, regions.tx), ('rx', run.design.p_rx, regions.rx)):
+        rows = [(c, cols['Points2D:positions']) for c, cols in rrd[f'/antennas/{key}']]
+        assert len(rows) == run.n_cpi * L
+        assert sorted({c for c, _ in rows}) == list(range(run.n_cpi))
+        for i, (_, pos) in enumerate(rows):
+            np.testing.assert_allclose(np.array(pos), traj[i % L][:, :2], rtol=1e-6)
+            p = np.array(pos)
+            assert np.all((p[:, 0] >= region.x_lo - 1e-6) & (p[:, 0] <= region.x_hi + 1e-6))
+            assert np.all((p[:, 1] >= region.y_lo - 1e-6) & (p[:, 1] <= region.y_hi + 1e-6))
+    assert '/antennas/region_tx' in rrd and '/antennas/region_rx' in rrd
+
+
+def test_scalars_every_cpi(viewed):
+    from maisac_ros.bag import decode_bag
+    from maisac_ros.detectors import OUTCOMES
+    run, rrd = viewed
+    every = list(range(run.n_cpi))
+    for det in LIVE_DETECTORS:
+        assert sorted(_by_cpi(rrd[f'/decisions/eve/{det}'], 'Scalars:scalars')) == every
+        assert sorted(_by_cpi(rrd[f'/maps/eve/decision/{det}'], 'Points2D:positions')) == every
+    for path in ('/decisions/bs', '/decisions/bs_detected', '/link/sinr_db/measured/k0',
+                 '/link/sinr_db/measured/k1', '/link/sinr_db/design/k0', '/optimizer/psi_eve',
+                 '/optimizer/sinr_bs', '/optimizer/objective'):
+        assert sorted(_by_cpi(rrd[path], 'Scalars:scalars')) == every, path
+    decisions = {m.data.cpi: OUTCOMES.index(m.data.outcome) for m in decode_bag(run.bag)
+                 if m.topic == '/maisac/eve/paper/detection'}
+    logged = _by_cpi(rrd['/decisions/eve/paper'], 'Scalars:scalars')
+    assert {c: v[0] for c, v in logged.items()} == decisions
+    sinr = {m.data.cpi: 10 * math.log10(m.data.sinr_dl_measured[0]) for m in decode_bag(run.bag)
+            if m.topic == '/maisac/link_report'}
+    got = _by_cpi(rrd['/link/sinr_db/measured/k0'], 'Scalars:scalars')
+    assert {c: pytest.approx(v[0]) for c, v in got.items()} == sinr
+    psi = _by_cpi(rrd['/optimizer/psi_eve'], 'Scalars:scalars')
+    assert all(v[0] == pytest.approx(run.design.metrics['psi_eve']) for v in psi.values())
+
+
+def test_scene_static_and_actual_eve(viewed):
+    run, rrd = viewed
+    sc = run.config.scenario
+    for path in ('/scene/bs', '/scene/target', '/scene/dl_users', '/scene/ul_users',
+                 '/scene/eve_grid', '/maps/bs/bins/true', '/maps/eve/bins/dummy'):
+        assert path in rrd and rrd[path][0][0] is None, path       # static: no timeline
+    grid = np.array(rrd['/scene/eve_grid'][0][1]['Points2D:positions'])
+    np.testing.assert_allclose(grid, sc.eve_grid_m[:, :2], rtol=1e-6)
+    eve = rrd['/scene/eve']
+    assert len(eve) == 1      # one actual Eve, logged once
+    np.testing.assert_allclose(eve[0][1]['Points2D:positions'], [sc.eve_grid_m[EVE_ACTUAL, :2]],
+                               rtol=1e-6)
+
+
+def test_rrd_has_default_blueprint(viewed, tmp_path):
+    from rerun.chunk import RrdReader
+
+    from maisac_ros.config import load_config
+    from maisac_ros.viz import view_bag
+    run, _ = viewed
+    stats, _ = view_bag(run.bag, tmp_path / 'again.rrd', load_config())
+    assert stats.ignored == 0 and stats.maps == {'eve': set(range(run.n_cpi)),
+                                                 'bs': set(range(run.n_cpi))}
+    reader = RrdReader(str(tmp_path / 'again.rrd'))
+    assert len(reader.blueprints()) == 1 and len(reader.recordings()) == 1
+
+
+def test_logger_accepts_rclpy_style_arrays():
+    """rclpy gives array.array / numpy fields, mcap-ros2 gives lists: both are logged."""
+    import array
+
+    from maisac_ros.config import load_config
+    from maisac_ros.viz import RerunLogger, make_recording
+    hdr = NS(stamp=NS(sec=0, nanosec=1600))
+    rec = make_recording(recording_id='mem')
+    viz = RerunLogger(load_config(), rec)
+    msg = NS(header=hdr, cpi=0, observer='bs', observer_index=0, delays=array.array('i', range(7)),
+             dopplers_hz=np.linspace(-1875, 1875, 7), power=array.array('d', np.ones(49)))
+    assert viz.log_message('maisac_msgs/msg/DDMap', msg)
+    assert not viz.log_message('std_msgs/msg/String', NS(data='x'))
+    assert viz.stats.ignored == 1 and viz.stats.maps == {'bs': {0}}
