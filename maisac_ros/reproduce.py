@@ -166,7 +166,6 @@ def _fig2(out: Path, designs: dict, config: Config) -> None:
     from .plots import plot_map_panels
     sc = config.scenario
     maps, titles = [], []
-    names = {'b1': 'Benchmark 1', 'b2': 'Benchmark 2', 'b3': 'Benchmark 3', 'proposed': 'Proposed'}
     rho = min({r for _, r in designs}, key=lambda r: abs(r - FIG2_RHO))
     for scheme in ('b1', 'b2', 'b3', 'proposed'):
         d = designs[(scheme, rho)]
@@ -175,42 +174,38 @@ def _fig2(out: Path, designs: dict, config: Config) -> None:
         worst = int(np.argmin(s.sinr_eve_dummy - s.sinr_eve_true))
         maps.append(a.eve_maps[worst])
         p = sc.eve_grid_m[worst]
-        titles.append(f'{names[scheme]} (Eve at {p[0]:.1f}, {p[1]:.1f} m)')
+        titles.append(f'{SCHEME_LABELS[scheme]} (Eve at {p[0]:.1f}, {p[1]:.1f} m)')
     plot_map_panels(maps, titles, sc, out / 'fig2.png', common_reference=True, ncols=2,
                     suptitle=f"Eve's expected DD maps at rho = {rho:g} (worst-case grid point), common peak")
 
 
-def _fig3(out: Path, records: list[dict]) -> None:
+SCHEME_LABELS = {'b1': 'Benchmark 1', 'b2': 'Benchmark 2', 'b3': 'Benchmark 3', 'proposed': 'Proposed'}
+
+
+def _probability_plot(path: Path, title: str, ylabel: str, curves) -> None:
+    """One figure of probabilities vs rho with standard-error bars: curves = (records, key, style)."""
     import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
+    for recs, key, style in curves:
+        ax.errorbar([r['rho'] for r in recs], [r[key] for r in recs], [r[key + '_se'] for r in recs],
+                    capsize=3, **style)
+    ax.set_xlabel(r'$\rho = A_r / A_t$')
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _fig3(out: Path, records: list[dict]) -> None:
     by = {s: sorted((r for r in records if r['scheme'] == s), key=lambda r: r['rho']) for s in SCHEMES}
     prop = by['proposed']
-    rho = [r['rho'] for r in prop]
-    fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
-    ax.errorbar(rho, [r['p_eve_dummy'] for r in prop], [r['p_eve_dummy_se'] for r in prop], marker='o',
-                capsize=3, label='P(dummy)')
-    ax.errorbar(rho, [r['p_eve_true'] for r in prop], [r['p_eve_true_se'] for r in prop], marker='s',
-                capsize=3, label='P(true)')
-    ax.errorbar(rho, [r['p_bs_detect'] for r in prop], [r['p_bs_detect_se'] for r in prop], marker='^',
-                capsize=3, linestyle='--', label='BS $P_D$')
-    ax.set_xlabel(r'$\rho = A_r / A_t$')
-    ax.set_ylabel('probability')
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title("(a) proposed: Eve's decision probabilities")
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.savefig(out / 'fig3a.png', dpi=130)
-    plt.close(fig)
-    fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
-    labels = {'b1': 'Benchmark 1', 'b2': 'Benchmark 2', 'b3': 'Benchmark 3', 'proposed': 'Proposed'}
-    for scheme, marker in (('proposed', 'o'), ('b1', 's'), ('b2', '^'), ('b3', 'v')):
-        recs = by[scheme]
-        ax.errorbar([r['rho'] for r in recs], [r['p_eve_dummy'] for r in recs],
-                    [r['p_eve_dummy_se'] for r in recs], marker=marker, capsize=3, label=labels[scheme])
-    ax.set_xlabel(r'$\rho = A_r / A_t$')
-    ax.set_ylabel('P(dummy)  (Eve false alarm)')
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title('(b) Eve false-alarm probability')
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.savefig(out / 'fig3b.png', dpi=130)
-    plt.close(fig)
+    _probability_plot(out / 'fig3a.png', "(a) proposed: Eve's decision probabilities", 'probability', [
+        (prop, 'p_eve_dummy', {'marker': 'o', 'label': 'P(dummy)'}),
+        (prop, 'p_eve_true', {'marker': 's', 'label': 'P(true)'}),
+        (prop, 'p_bs_detect', {'marker': '^', 'linestyle': '--', 'label': 'BS $P_D$'})])
+    _probability_plot(out / 'fig3b.png', '(b) Eve false-alarm probability', 'P(dummy)  (Eve false alarm)', [
+        (by[s], 'p_eve_dummy', {'marker': m, 'label': SCHEME_LABELS[s]})
+        for s, m in (('proposed', 'o'), ('b1', 's'), ('b2', '^'), ('b3', 'v'))])
