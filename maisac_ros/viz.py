@@ -105,9 +105,10 @@ def default_blueprint():
                 rrb.Spatial2DView(name='Scene (BS, target, users, Eve) [m]', origin='/scene'),
                 rrb.Spatial2DView(name='Movable antennas per pulse [m]', origin='/antennas')),
             rrb.Vertical(
-                rrb.Spatial2DView(name='BS DD map [dB] (x Doppler, y delay)', origin='/maps/bs',
+                rrb.Spatial2DView(name='BS DD map [dB] (x Doppler [kHz], y delay)',
+                                  origin='/maps/bs',
                                   contents=['$origin/image', '$origin/bins/**']),
-                rrb.Spatial2DView(name="Eve's DD map [dB] + detectors' decisions",
+                rrb.Spatial2DView(name="Eve's DD map [dB] + detectors' decisions (kHz x delay)",
                                   origin='/maps/eve',
                                   contents=['$origin/image', '$origin/bins/**',
                                             '$origin/decision/**'])),
@@ -166,6 +167,7 @@ class RerunLogger:
         self._eve_positions: dict[int, tuple[float, float]] = {}
         self._eve_map_key: set[tuple[int, int]] = set()
         self._last_cpi = -1
+        self._flipped: set[str] = set()
         self._log_static()
 
     # --- time and helpers -----------------------------------------------------------------
@@ -178,6 +180,18 @@ class RerunLogger:
         if cpi > self._last_cpi:
             self._last_cpi = int(cpi)
             self._log_design_metrics()
+
+    def _flip_y(self, path: str) -> None:
+        """Metres with y up: the 2-D views draw y downwards (image convention), so every scene
+        and antenna entity gets a static mirror transform (the view origin's own would be ignored)."""
+        if path not in self._flipped:
+            self._flipped.add(path)
+            self.rec.log(path, self.rr.Transform3D(mat3x3=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]),
+                         static=True)
+
+    def _spatial(self, path: str, entity: Any, static: bool = False) -> None:
+        self._flip_y(path)
+        self.rec.log(path, entity, static=static)
 
     def _scalar(self, path: str, value: float) -> None:
         if value is not None and math.isfinite(float(value)):
@@ -193,20 +207,28 @@ class RerunLogger:
     def _log_static(self) -> None:
         rr, sc = self.rr, self.config.scenario
         log = self.rec.log
-        log('scene/bs', rr.Points2D([[0.0, 0.0]], radii=0.35, colors=C_BS, labels='BS',
+        self._spatial('scene/bs', rr.Points2D([[0.0, 0.0]], radii=0.35, colors=C_BS, labels='BS',
                                     show_labels=True), static=True)
-        log('scene/target', rr.Points2D(sc.target_m[None, :2], radii=0.35, colors=C_TARGET,
+        self._spatial('scene/target', rr.Points2D(sc.target_m[None, :2], radii=0.35, colors=C_TARGET,
                                         labels='target', show_labels=True), static=True)
-        log('scene/dl_users', rr.Points2D(sc.dl_users_m[:, :2], radii=0.3, colors=C_DL,
+        self._spatial('scene/dl_users', rr.Points2D(sc.dl_users_m[:, :2], radii=0.3, colors=C_DL,
                                           labels=[f'DL {k}' for k in range(sc.k_dl)],
                                           show_labels=True), static=True)
-        log('scene/ul_users', rr.Points2D(sc.ul_users_m[:, :2], radii=0.3, colors=C_UL,
+        self._spatial('scene/ul_users', rr.Points2D(sc.ul_users_m[:, :2], radii=0.3, colors=C_UL,
                                           labels=[f'UL {j}' for j in range(sc.k_ul)],
                                           show_labels=True), static=True)
-        log('scene/eve_grid', rr.Points2D(sc.eve_grid_m[:, :2], radii=0.12, colors=C_GRID),
+        self._spatial('scene/eve_grid', rr.Points2D(sc.eve_grid_m[:, :2], radii=0.12, colors=C_GRID),
             static=True)
-        n_d = sc.delay_bins.size
+        n_d, n_f = sc.delay_bins.size, sc.doppler_bins_hz.size
+        tick = (200, 200, 200)
         for observer in ('bs', 'eve'):
+            # axis ticks as labels beside the map: delay lags left, Dopplers below
+            log(f'maps/{observer}/bins/axes',
+                rr.Points2D([[-0.6, n_d - 1 - d + 0.5] for d in range(n_d)]
+                            + [[f + 0.5, n_d + 0.3] for f in range(n_f)],
+                            radii=0.02, colors=tick, show_labels=True,
+                            labels=[f'τ={int(v)}' for v in sc.delay_bins]
+                            + [f'{v / 1e3:.3g}' for v in sc.doppler_bins_hz]), static=True)
             boxes = [(sc.true_index, 'true', C_TRUE)]
             if observer == 'eve':
                 boxes.append((sc.dummy_index, 'dummy', C_DUMMY))
@@ -249,7 +271,7 @@ class RerunLogger:
         if msg.rho > 0:
             regs = regions_for(float(msg.rho), self.config.geometry)
             for key, reg, colour in (('tx', regs.tx, C_TX), ('rx', regs.rx, C_RX)):
-                self.rec.log(f'antennas/region_{key}',
+                self._spatial(f'antennas/region_{key}',
                              rr.Boxes2D(mins=[[reg.x_lo, reg.y_lo]], sizes=[[reg.side_m, reg.side_m]],
                                         colors=colour, radii=0.0004, labels=f'C_{key[0]}'))
         L, n_tx, n_rx = int(msg.n_pulses), int(msg.n_tx), int(msg.n_rx)
@@ -258,9 +280,9 @@ class RerunLogger:
         if L and tx.size == L * n_tx * 3 and rx.size == L * n_rx * 3:
             tx, rx = tx.reshape(L, n_tx, 3), rx.reshape(L, n_rx, 3)
             self._design_traj = (tx, rx)
-            self.rec.log('antennas/trajectory_tx', rr.LineStrips2D(
+            self._spatial('antennas/trajectory_tx', rr.LineStrips2D(
                 np.swapaxes(tx[..., :2], 0, 1), colors=C_TX, radii=0.0002))
-            self.rec.log('antennas/trajectory_rx', rr.LineStrips2D(
+            self._spatial('antennas/trajectory_rx', rr.LineStrips2D(
                 np.swapaxes(rx[..., :2], 0, 1), colors=C_RX, radii=0.0002))
 
     def _log_design_metrics(self) -> None:
@@ -276,9 +298,9 @@ class RerunLogger:
 
     def _log_antennas(self, tx: np.ndarray, rx: np.ndarray) -> None:
         rr = self.rr
-        self.rec.log('antennas/tx', rr.Points2D(tx[:, :2], radii=0.0012, colors=C_TX,
+        self._spatial('antennas/tx', rr.Points2D(tx[:, :2], radii=0.0012, colors=C_TX,
                                                 labels=[f't{i}' for i in range(len(tx))]))
-        self.rec.log('antennas/rx', rr.Points2D(rx[:, :2], radii=0.0012, colors=C_RX,
+        self._spatial('antennas/rx', rr.Points2D(rx[:, :2], radii=0.0012, colors=C_RX,
                                                 labels=[f'r{i}' for i in range(len(rx))]))
 
     def _on_Pulse(self, msg: Any) -> None:
@@ -303,7 +325,7 @@ class RerunLogger:
             pos = (float(sc.eve_grid_m[index, 0]), float(sc.eve_grid_m[index, 1]))
         if pos is not None and pos != self._eve_position:
             self._eve_position = pos
-            self.rec.log('scene/eve', self.rr.Points2D([pos], radii=0.35, colors=C_EVE,
+            self._spatial('scene/eve', self.rr.Points2D([pos], radii=0.35, colors=C_EVE,
                                                        labels=f'Eve (grid {index})',
                                                        show_labels=True))
 

@@ -65,7 +65,8 @@ def test_antenna_points_every_pulse_inside_regions(viewed):
     L = run.config.scenario.n_pulses
     regions = regions_for(run.design.rho, run.config.geometry)
     for key, traj, region in (('tx', run.design.p_tx, regions.tx), ('rx', run.design.p_rx, regions.rx)):
-        rows = [(c, cols['Points2D:positions']) for c, cols in rrd[f'/antennas/{key}']]
+        rows = [(c, cols['Points2D:positions']) for c, cols in rrd[f'/antennas/{key}']
+                if 'Points2D:positions' in cols]
         assert len(rows) == run.n_cpi * L
         assert sorted({c for c, _ in rows}) == list(range(run.n_cpi))
         for i, (_, pos) in enumerate(rows):
@@ -106,9 +107,13 @@ def test_scene_static_and_actual_eve(viewed):
     for path in ('/scene/bs', '/scene/target', '/scene/dl_users', '/scene/ul_users',
                  '/scene/eve_grid', '/maps/bs/bins/true', '/maps/eve/bins/dummy'):
         assert path in rrd and rrd[path][0][0] is None, path       # static: no timeline
-    grid = np.array(rrd['/scene/eve_grid'][0][1]['Points2D:positions'])
-    np.testing.assert_allclose(grid, sc.eve_grid_m[:, :2], rtol=1e-6)
-    eve = rrd['/scene/eve']
+    grid = [cols['Points2D:positions'] for _, cols in rrd['/scene/eve_grid']
+            if 'Points2D:positions' in cols]
+    np.testing.assert_allclose(grid[0], sc.eve_grid_m[:, :2], rtol=1e-6)
+    for path in ('/scene/bs', '/antennas/tx'):     # y up: a static mirror transform
+        mats = [cols for c, cols in rrd[path] if c is None and 'Transform3D:mat3x3' in cols]
+        assert mats and mats[0]['Transform3D:mat3x3'] == [[1, 0, 0, 0, -1, 0, 0, 0, 1]]
+    eve = [(c, cols) for c, cols in rrd['/scene/eve'] if 'Points2D:positions' in cols]
     assert len(eve) == 1      # one actual Eve, logged once
     np.testing.assert_allclose(eve[0][1]['Points2D:positions'], [sc.eve_grid_m[EVE_ACTUAL, :2]],
                                rtol=1e-6)
