@@ -415,18 +415,33 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
     return Config(scenario, geometry, sensing, evaluation, optimizer, raw=json.loads(json.dumps(data)))
 
 
-def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
-    """Load and validate a YAML config (default `config/paper.yaml`), with optional overrides.
-
-    Overrides use dotted keys, e.g. ``{'scenario.p_sen': 0.3}``.
-    """
-    path = Path(path) if path is not None else default_config_path()
+def _read_yaml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
+    """Parse a config file; `extends: other.yaml` (relative to the file) deep-merges it over another."""
     try:
         data = yaml.safe_load(path.read_text())
     except OSError as exc:
         raise MaisacInputError('config', 'a readable YAML file', f'{path}: {exc.strerror}') from None
     except yaml.YAMLError as exc:
         raise MaisacInputError('config', 'valid YAML', f'{path}: {str(exc).splitlines()[0]}') from None
+    if not isinstance(data, dict):
+        raise MaisacInputError('config', 'a YAML mapping', f'{path}')
+    base = data.pop('extends', None)
+    if base is None:
+        return data
+    base_path = (path.parent / str(base)).resolve()
+    if base_path in chain or base_path == path.resolve():
+        raise MaisacInputError('extends', 'a chain of config files without a cycle', str(base))
+    return _merge(_read_yaml(base_path, chain + (path.resolve(),)), data)
+
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
+    """Load and validate a YAML config (default `config/paper.yaml`), with optional overrides.
+
+    A file may start from another with `extends: paper.yaml` and give only what differs.
+    Overrides use dotted keys, e.g. ``{'scenario.p_sen': 0.3}``.
+    """
+    path = Path(path) if path is not None else default_config_path()
+    data = _read_yaml(path)
     if overrides:
         data = _merge(data, overrides)
     return config_from_dict(data)

@@ -144,3 +144,23 @@ def test_sha256_changes_with_an_override_and_is_stable_otherwise(cfg):
     changed = {load_config(overrides=o).sha256 for o in (
         {'scenario.p_sen': 0.3}, {'sensing.omega': 0.6}, {'evaluation.seed': 7}, {'scenario.n_pulses': 32})}
     assert cfg.sha256 not in changed and len(changed) == 4
+
+
+def test_extends_merges_a_partial_file_over_its_base(tmp_path):
+    from maisac_ros.config import default_config_path
+    base = default_config_path()
+    child = tmp_path / 'child.yaml'
+    child.write_text(f'extends: {base}\nscenario:\n  p_sen: 0.3\n')
+    cfg = load_config(child)
+    assert cfg.scenario.p_sen == 0.3 and cfg.scenario.n_tx == 6
+    assert cfg.sha256 == load_config(overrides={'scenario.p_sen': 0.3}).sha256
+    shipped = load_config(base.parent / 'bs_priority.yaml')
+    assert shipped.optimizer.weights['lambda_bs_thr'] == 5.0 and shipped.optimizer.preserve['margin'] == 0.3
+
+
+def test_extends_cycle_is_a_clear_error(tmp_path):
+    a, b = tmp_path / 'a.yaml', tmp_path / 'b.yaml'
+    a.write_text('extends: b.yaml\n')
+    b.write_text('extends: a.yaml\n')
+    with pytest.raises(MaisacInputError, match='extends'):
+        load_config(a)
