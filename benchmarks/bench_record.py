@@ -178,7 +178,7 @@ def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float,
         if 'recorder' in receivers:
             procs['recorder'] = subprocess.Popen(
                 [sys.executable, '-m', 'maisac_ros.nodes.recorder', '--ros-args',
-                 '-p', f'output:={bag}', '-p', "topics:=['" + "','".join(TOPICS) + "']"],
+                 '-p', f'output_file:={bag}', '-p', "topics:=['" + "','".join(TOPICS) + "']"],
                 env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         pub = subprocess.run(
             me + ['--role', 'publisher', '--messages', str(messages), '--subscribers',

@@ -36,6 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help='topics that need --min-subscribers each before starting '
                         '(default: any played topic)')
     p.add_argument('--min-subscribers', type=int, default=1)
+    p.add_argument('--ready-nodes', nargs='+', default=[], metavar='NODE',
+                   help='also wait for these nodes\' /maisac/ready announcements')
     p.add_argument('--wait-timeout', type=float, default=10.0, metavar='S',
                    help='start anyway after this long [s]; 0 = do not wait')
     p.add_argument('--recover', action='store_true', help='the bag is unfinalised (killed recorder)')
@@ -102,6 +104,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         Parameter('remap', value=strings(args.remap)), Parameter('loop', value=bool(args.loop)),
         Parameter('wait_for', value=strings(args.wait_for)),
         Parameter('min_subscribers', value=int(args.min_subscribers)),
+        Parameter('ready_nodes', value=strings(args.ready_nodes)),
         Parameter('wait_timeout_s', value=float(args.wait_timeout)),
         Parameter('recover', value=bool(args.recover)),
     ]

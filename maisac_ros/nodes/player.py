@@ -18,8 +18,10 @@ CpiStatus topic itself is not replayed in this mode. A bag without CpiStatus is 
 (DDS acknowledgements are no substitute: Fast DDS acknowledges on its heartbeat period, ~3 s.)
 
 Before starting, the player waits (up to ``wait_timeout_s``) until every topic in ``wait_for``
-has at least ``min_subscribers`` subscriptions (default: until any played topic has), then
-``settle_s`` more so the consumers' other subscriptions match as well.
+has at least ``min_subscribers`` subscriptions (default: until any played topic has) and every
+node in ``ready_nodes`` has announced itself on /maisac/ready (the emulator's handshake: a node
+does so once its input subscriptions are matched, so none of the first messages is lost), then
+``settle_s`` more.
 """
 from __future__ import annotations
 
@@ -145,6 +147,8 @@ class PlayerNode(Node):
         d('min_subscribers', 1, ParameterDescriptor(description='subscriptions to wait for, >= 0'))
         d('wait_timeout_s', 10.0, ParameterDescriptor(
             description='give up waiting after this long and start anyway [s]; 0 = no wait'))
+        d('ready_nodes', [''], ParameterDescriptor(
+            description='node names whose /maisac/ready announcement to wait for'))
         d('settle_s', 0.5, ParameterDescriptor(description='extra wait after the condition [s]'))
         d('lockstep_topic', '/maisac/cpi_status', ParameterDescriptor(
             description='rate 0: CpiStatus topic that paces the replay (recorded and live)'))
@@ -199,6 +203,15 @@ class PlayerNode(Node):
             self.outs[topic] = _Out(topic, pub.topic_name, pub,
                                     qos.reliability == QoSReliabilityPolicy.RELIABLE)
         self.wait_for = [remaps.get(t, t) for t in g('wait_for') if t]
+        self.ready_nodes = {n.rsplit('/', 1)[-1] for n in g('ready_nodes') if n}
+        self._ready_seen: set[str] = set()
+        if self.ready_nodes:
+            from std_msgs.msg import String
+
+            from maisac_ros.nodes.recorder import READY_QOS, READY_TOPIC
+            self.create_subscription(
+                String, READY_TOPIC,
+                lambda m: self._ready_seen.add(m.data.rsplit('/', 1)[-1]), READY_QOS)
         self.get_logger().info(
             f'playing {len(self.outs)} topics of {self.bag} at rate '
             + (f'{self.rate:g}' if self.rate > 0 else
@@ -210,7 +223,8 @@ class PlayerNode(Node):
 
     def wait_for_subscribers(self) -> bool:
         """True when the subscriber condition holds, False on timeout (or nothing to wait for)."""
-        if self.wait_timeout_s <= 0 or self.min_subscribers <= 0 or not self.outs:
+        if self.wait_timeout_s <= 0 or not self.outs or (self.min_subscribers <= 0
+                                                          and not self.ready_nodes):
             return True
         by_name = {o.name: o for o in self.outs.values()}
         targets = [by_name[t] for t in self.wait_for if t in by_name]
@@ -222,14 +236,20 @@ class PlayerNode(Node):
             counts = [o.publisher.get_subscription_count() for o in (targets or self.outs.values())]
             ok = (all(c >= self.min_subscribers for c in counts) if targets
                   else any(c >= self.min_subscribers for c in counts))
+            ok = ok and self.ready_nodes <= self._ready_seen
             if ok:
                 time.sleep(self.settle_s)
                 return True
             if time.monotonic() > deadline:
+                missing = sorted(self.ready_nodes - self._ready_seen)
                 self.get_logger().warning(
-                    f'no subscribers after {self.wait_timeout_s:g} s; starting anyway')
+                    f'subscribers/ready nodes missing after {self.wait_timeout_s:g} s'
+                    + (f' (not ready: {missing})' if missing else '') + '; starting anyway')
                 return False
-            time.sleep(0.02)
+            if self.ready_nodes:
+                rclpy.spin_once(self, timeout_sec=0.02)
+            else:
+                time.sleep(0.02)
         return False
 
     # --- playing --------------------------------------------------------------------------

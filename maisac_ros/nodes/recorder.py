@@ -1,16 +1,20 @@
 """recorder: every maisac topic (or a list) as raw CDR into one MCAP file (`maisac_ros.bag`).
 
-    recorder --ros-args -p output:=run.mcap [-p topics:="['/maisac/pulse']"] [-p compression:=lz4]
+    recorder --ros-args -p output_file:=run.mcap [-p topics:="['/maisac/pulse']"] [-p compression:=lz4]
 
 The file follows rosbag2's MCAP ``ros2`` profile (schema ``ros2msg`` with dependencies, ``cdr``
 messages, log and publish times, channel metadata ``offered_qos_profiles``), so ``ros2 bag
 play``, rerun and Foxglove open it. Chunks are zstd- (or lz4-) compressed, flushed and fsynced
 when full and at least every ``flush_period_s``; SIGINT/SIGTERM finalise the file (summary,
 statistics, footer). After a SIGKILL every complete chunk is still readable with
-``maisac_ros.bag.recover_bag``; the side file ``<output>.counts`` (updated in place for every
-message, so it survives the kill in the page cache) tells how many messages were received, so
-`recovery_report` says how many were lost. On a clean stop the counts go to
-``<output>.report.json`` (received vs written per topic) and the side file is removed.
+``maisac_ros.bag.recover_bag``; the side file ``<output_file>.counts`` (updated in place for
+every message, so it survives the kill in the page cache) tells how many messages were received,
+so `recovery_report` says how many were lost. On a clean stop the counts go to
+``<output_file>.report.json`` (received vs written per topic) and the side file is removed.
+
+Ready handshake (``maisac launch --record``): once every publisher on the graph of a recorded
+topic is matched and each of ``ready_topics`` has one, the recorder publishes its name on
+/maisac/ready, so bs_tx starts CPI 0 only when the recorder hears everything.
 
 Topics: the known maisac topics (`KNOWN_TOPICS`, plus ``/maisac/eve/<detector>/{dd_map,
 detection}`` for every registered detector) are subscribed at start with the project's QoS, so
@@ -197,11 +201,17 @@ from rclpy.node import Node  # noqa: E402
 from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,  # noqa: E402
                        QoSReliabilityPolicy)
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from std_msgs.msg import String  # noqa: E402
 
 from maisac_ros.bag import BagWriter  # noqa: E402
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict  # noqa: E402
 
 QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
+READY_TOPIC = '/maisac/ready'
+#: As nodes.common.READY_QOS: latched, deep enough to keep one announcement per node.
+READY_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=QoSReliabilityPolicy.RELIABLE,
+                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
 #: Subscriber history depth for every recorded topic: ≥ the deepest publisher (PULSE_QOS).
 RECORD_DEPTH = max(PULSE_QOS.depth, 1024)
 
@@ -249,7 +259,7 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any):
         super().__init__('recorder', **kwargs)
         d = self.declare_parameter
-        d('output', '', ParameterDescriptor(
+        d('output_file', '', ParameterDescriptor(
             description='MCAP file to write (default bags/maisac_<UTC time>.mcap)'))
         d('topics', [''], ParameterDescriptor(
             description='topics to record; empty = every topic under prefix'))
@@ -262,11 +272,14 @@ class RecorderNode(Node):
                         '0 = only when full'))
         d('discovery_period_s', 0.5, ParameterDescriptor(
             description='graph polling period for new topics [s]'))
+        d('ready_topics', ['/maisac/pulse'], ParameterDescriptor(
+            description='announce /maisac/ready once each of these has a matched publisher '
+                        '(and every publisher of a recorded topic is matched); [] = at once'))
         d('executor', 'events', ParameterDescriptor(
             description="'events' (fast; publish time = reception time) or 'single' "
                         '(publish time = DDS source timestamp)'))
         g = self.get_parameter
-        output = g('output').value or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap',
+        output = g('output_file').value or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap',
                                                    time.gmtime())
         self.output = Path(output)
         self.output.parent.mkdir(parents=True, exist_ok=True)
@@ -293,6 +306,10 @@ class RecorderNode(Node):
         self.create_timer(float(g('discovery_period_s').value), self._discover)
         if period > 0:
             self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
+        self.ready_topics = [t for t in g('ready_topics').value if t]
+        self._ready_pub = self.create_publisher(String, READY_TOPIC, READY_QOS)
+        self._ready_sent = False
+        self._ready_timer = self.create_timer(0.05, self._check_ready)
         self._discover()
         self.get_logger().info(
             f'recording {len(self._topics)} topics to {self.output} '
@@ -409,6 +426,22 @@ class RecorderNode(Node):
                                           'QoS; resubscribing with the offered one')
                 self._subscribe(topic, st.msg_type, need)
 
+    def _check_ready(self) -> None:
+        """Announce on /maisac/ready when the recorder is matched to every publisher it sees."""
+        if self._ready_sent:
+            return
+        for topic in self.ready_topics:
+            st = self._topics.get(topic)
+            if st is None or st.subscription.get_publisher_count() == 0:
+                return
+        for topic, st in self._topics.items():
+            if st.subscription.get_publisher_count() < self.count_publishers(topic):
+                return
+        self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
+        self._ready_sent = True
+        self._ready_timer.cancel()
+        self.get_logger().info('ready (every publisher of the recorded topics matched)')
+
     # --- report and shutdown ----------------------------------------------------------------
 
     def report(self) -> dict[str, Any]:
@@ -433,7 +466,7 @@ class RecorderNode(Node):
         report_path(self.output).write_text(json.dumps(rep, indent=1))
         self.ledger.close(remove=True)
         # after SIGINT/SIGTERM the context is already shut down: log without /rosout
-        log = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name())
+        log = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name() + '.report')
         log.info(f'closed {self.output}: {rep["written"]}/{rep["received"]} messages written '
                  f'in {rep["chunks"]} chunks')
         for t, v in rep['topics'].items():

@@ -1,6 +1,6 @@
 """rerun_viz: the live rerun view of the emulator (DD maps, antennas, decisions, SINRs).
 
-    rerun_viz --ros-args -p output:=run.rrd [-p spawn:=true] [-p serve:=true] [-p config:=paper.yaml]
+    rerun_viz --ros-args -p output_file:=run.rrd [-p spawn:=true] [-p serve:=true] [-p config:=paper.yaml]
 
 Subscribes to every known maisac topic (and any other under ``prefix`` found on the graph) and
 hands each message to `maisac_ros.viz.RerunLogger`, the same code ``maisac view BAG`` runs on a
@@ -33,7 +33,7 @@ class RerunVizNode(Node):
     def __init__(self, **kwargs: Any):
         super().__init__('rerun_viz', **kwargs)
         d = self.declare_parameter
-        d('output', '', ParameterDescriptor(description='.rrd file to save ("" = none)'))
+        d('output_file', '', ParameterDescriptor(description='.rrd file to save ("" = none)'))
         d('spawn', False, ParameterDescriptor(description='spawn a rerun viewer'))
         d('serve', False, ParameterDescriptor(description='serve the recording over gRPC'))
         d('config', '', ParameterDescriptor(description='scenario YAML (default config/paper.yaml)'))
@@ -44,8 +44,8 @@ class RerunVizNode(Node):
         self.prefix = str(g('prefix')).rstrip('/') or '/'
         self.rec = make_recording()
         blueprint = default_blueprint()
-        if g('output'):
-            self.rec.save(str(g('output')), default_blueprint=blueprint)
+        if g('output_file'):
+            self.rec.save(str(g('output_file')), default_blueprint=blueprint)
         if g('spawn'):
             from maisac_ros.commands.bags import rerun_cli_environment
             import os
@@ -61,7 +61,7 @@ class RerunVizNode(Node):
                 self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
         self.create_timer(float(g('discovery_period_s')), self._discover)
         self.get_logger().info(f'showing {len(self._subs)} topics'
-                               + (f', saving {g("output")}' if g('output') else ''))
+                               + (f', saving {g("output")}' if g('output_file') else ''))
 
     def _under_prefix(self, topic: str) -> bool:
         return self.prefix == '/' or topic.startswith(self.prefix + '/')

@@ -36,7 +36,7 @@ class Recorder:
         self.bag = bag
         self.log = open(bag.with_suffix('.log'), 'w')
         args = [sys.executable, '-m', 'maisac_ros.nodes.recorder', '--ros-args',
-                '-p', f'output:={bag}']
+                '-p', f'output_file:={bag}']
         for p in params:
             args += ['-p', p]
         self.proc = subprocess.Popen(args, env=env, cwd=str(project_root()), stdout=self.log,
