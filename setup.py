@@ -7,8 +7,11 @@ PACKAGE = 'maisac_ros'
 
 # ROS 2 nodes: `ros2 run maisac_ros <name>` finds these in lib/maisac_ros.
 NODES = [
+    'bs_tx', 'channel', 'eve_detector', 'bs_sensing', 'ue_rx', 'optimizer', 'monitor',
     'recorder', 'player', 'rerun_viz',
 ]
+# console script -> module under maisac_ros.nodes, where the two differ
+NODE_MODULES = {'optimizer': 'optimizer_node'}
 
 setup(
     name=PACKAGE,
@@ -28,7 +31,7 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': ['maisac = maisac_ros.cli:main'] + [
-            f'{name} = maisac_ros.nodes.{name}:main' for name in NODES
+            f'{name} = maisac_ros.nodes.{NODE_MODULES.get(name, name)}:main' for name in NODES
         ],
     },
 )

@@ -1,0 +1,56 @@
+"""bs_sensing: the BS's DD map per CPI (after the target-matched combiner) and its true-bin test.
+
+Per CPI: ``ddmap.dd_map(combined, code, scenario)`` and ``detectors.bs_detection`` — the BS tests
+its own hypothesis, D_BS(true bin) > mean + beta_th std over Omega \\ G_true (SPEC §6). The
+Detection's outcome is ``true`` (detected) or ``none``; ``detected_cells`` lists every bin above
+the threshold.
+"""
+from __future__ import annotations
+
+import numpy as np
+from maisac_msgs.msg import DDMap, Detection
+
+from ..ddmap import dd_map
+from ..detectors import NONE, TRUE, Decisions, PaperDetector, bs_detection
+from ..metrics import map_regions
+from ..ros import topics
+from .common import REPORT_WRITER_QOS, ClosedCpi, detection_to_msg, run_node
+from .eve_detector import PARAMS as EVE_PARAMS, SampledMapNode
+
+PARAMS = tuple(p for p in EVE_PARAMS if p.name in ('cpi_timeout_s', 'max_open_cpis'))
+
+
+class BsSensing(SampledMapNode):
+    observer = 'bs'
+    obs_topic = topics.OBS_BS
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__('bs_sensing', PARAMS, **node_kwargs)
+        sc, sen = self.config.scenario, self.config.sensing
+        self.regions = map_regions(sc, sen)
+        self.cells = PaperDetector(self.regions.bs_off, sen.beta_th)
+        self.pub_map = self.create_publisher(DDMap, topics.BS_DD_MAP, REPORT_WRITER_QOS)
+        self.pub_det = self.create_publisher(Detection, topics.BS_DETECTION, REPORT_WRITER_QOS)
+        self.announce_ready_when([self.sub_obs, self.sub_ref])
+
+    def process(self, c: ClosedCpi, samples: np.ndarray, code: np.ndarray, design_id: str) -> None:
+        sc, sen = self.config.scenario, self.config.sensing
+        power = dd_map(samples, code, sc)
+        self.pub_map.publish(self.map_msg(c, power, design_id, 0))
+        detected, eta = bs_detection(power, self.regions, sen.beta_th, sc.true_index)
+        ti = sc.true_index
+        n_f = sc.doppler_bins_hz.size
+        cells, _ = self.cells.detect(power)
+        dec = Decisions(cell=np.array(ti[0] * n_f + ti[1] if detected else -1),
+                        outcome=np.array(TRUE if detected else NONE), peak=np.array(power[ti]),
+                        threshold=np.array(eta), detected=cells)
+        self.pub_det.publish(detection_to_msg(dec, power, self.config, cpi=c.cpi, detector='paper',
+                                              observer='bs', complete=c.complete))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(BsSensing, argv, 'bs_sensing')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

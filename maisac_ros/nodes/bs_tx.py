@@ -1,0 +1,256 @@
+"""bs_tx: the BS transmitter — x[l] and the MA state of every pulse of every CPI.
+
+For CPI k it takes the design in force, calls ``emulation.transmit_cpi(design, config, seed, k)``
+(seeded DL symbols, x[l] = W s[l] + s_sen c[l]) and publishes the probing reference, then per
+pulse the MAState and the Pulse (x, DL symbols, state; the UL symbols are the channel's, so
+``ul_symbols`` is empty).
+
+Timing (parameter ``timing``):
+
+* ``lockstep`` — CPI k is sent only when a design with ``valid_from_cpi == k`` has arrived and
+  every node in ``consumers`` has published its CpiStatus for CPI k-1. Deterministic for a seed.
+* ``free`` — CPIs back to back with the latest design, as fast as possible (``rate_factor`` 0)
+  or paced at ``rate_factor`` x real time (CPI k due at k L T_r / rate_factor, its pulses back
+  to back).
+
+Before CPI 0 it waits until every node in ``ready_nodes`` has announced itself on
+/maisac/ready (its inputs are matched), then ``settle_s``. After ``n_cpis`` CPIs (0 = forever)
+it waits for the consumers' last statuses (at most ``drain_timeout_s``) and exits 0.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+from maisac_msgs.msg import CpiStatus, Design as DesignMsg, MAState, ProbingReference, Pulse
+from std_msgs.msg import String
+
+from ..emulation import transmit_cpi
+from ..ros import topics
+from ..ros.convert import FRAME_ID, MalformedMessage, complex_to_msg, header
+from ..ros.qos import DESIGN_QOS, PULSE_QOS
+from .common import COLLECTOR_QOS, READY_QOS, EmulatorNode, Param, msg_to_design, run_node
+from .wire import encode_ma_state, encode_pulse, sim_stamp
+
+#: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
+FULL_SPEED_SLICE_S = 0.005
+
+DEFAULT_CONSUMERS = ['channel', 'eve_detector', 'bs_sensing', 'ue_rx']
+
+PARAMS = (
+    Param('n_cpis', 20, 'CPIs to send, then exit 0; 0 = until stopped', lo=0, hi=2**31 - 1),
+    Param('rate_factor', 0.0, 'free mode: x real time (pulse every T_r / rate_factor); 0 = as fast as possible',
+          lo=0.0, hi=1e6, dynamic=True),
+    Param('consumers', DEFAULT_CONSUMERS, 'node names whose CpiStatus for CPI k-1 lockstep waits for'),
+    Param('ready_nodes', ['*consumers'], "node names that must announce /maisac/ready before CPI 0; "
+          "'*consumers' stands for the consumers list"),
+    Param('ready_timeout_s', 60.0, 'give up (exit 1) if the ready nodes or design 0 do not appear in time',
+          lo=0.1, hi=3600.0),
+    Param('lockstep_timeout_s', 60.0, 'lockstep: give up (exit 1) if CPI k-1 or design k does not come in time',
+          lo=0.1, hi=3600.0),
+    Param('settle_s', 0.25, 'pause after everyone is ready, for the last DDS matches', lo=0.0, hi=60.0),
+    Param('drain_timeout_s', 5.0, 'after the last CPI: wait at most this long for the final statuses',
+          lo=0.0, hi=3600.0),
+    Param('timing_log', '', "JSON-lines file of per-CPI send times (CLOCK_MONOTONIC) for benchmarks; '' = off"),
+)
+
+
+def _name(n: str) -> str:
+    return n.lstrip('/')
+
+
+class BsTx(EmulatorNode):
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__('bs_tx', PARAMS, **node_kwargs)
+        sc = self.config.scenario
+        self.consumers = sorted({_name(c) for c in self.p.consumers if c})
+        ready = []
+        for n in self.p.ready_nodes:
+            ready.extend(self.consumers if n == '*consumers' else [_name(n)])
+        self.ready_nodes = sorted(set(r for r in ready if r))
+        self.ready_seen: set[str] = set()
+        self.designs: dict[int, tuple[object, str]] = {}      # valid_from_cpi -> (Design, design_id)
+        self.latest: tuple[object, str] | None = None
+        self.done: dict[int, set[str]] = {}                   # cpi -> consumers that reported it
+        self.incomplete: list[tuple[int, str]] = []
+        self.next_cpi = 0
+        self.started_at: float | None = None                  # wall time when CPI 0 may start
+        self.waiting_since = time.monotonic()
+        self.t0: float | None = None                          # free mode pacing origin
+        self.finished_sending_at: float | None = None
+        self.sqrt_p_sen = float(np.sqrt(sc.p_sen))
+        self.empty_ul = np.zeros(0, complex)
+        self.timing_file = open(self.p.timing_log, 'a') if self.p.timing_log else None
+        self.pub_ref = self.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
+        self.pub_pulse = self.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
+        self.pub_state = self.create_publisher(MAState, topics.MA_STATE, PULSE_QOS)
+        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS)
+        self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS)
+        self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
+        self.timer = self.create_timer(self._period(), self.on_timer)
+        self.get_logger().info(f'{self.p.timing} mode, {self.p.n_cpis or "unbounded"} CPIs; consumers '
+                               f'{self.consumers}; waiting for {self.ready_nodes} and design 0')
+
+    def _period(self) -> float:
+        if self.p.timing == 'free' and self.p.rate_factor == 0:
+            return 0.0                        # every spin: a burst of CPIs (FULL_SPEED_SLICE_S)
+        if self.p.timing == 'free':
+            return 1e-3                       # every ms: the CPIs that are due
+        return 0.02
+
+    def on_parameter_changed(self, name: str, value) -> None:
+        if name == 'rate_factor':
+            self.t0 = None                    # re-anchor the pacing at the next CPI
+            self.timer.cancel()
+            self.timer = self.create_timer(self._period(), self.on_timer)
+
+    # --- inputs ----------------------------------------------------------------------
+    def on_design(self, msg: DesignMsg) -> None:
+        if self.latest is not None and msg.design_id == self.latest[1]:
+            entry = self.latest                                 # the same design again (lockstep)
+        else:
+            try:
+                design = msg_to_design(msg, self.config)
+            except MalformedMessage as err:
+                self.dropped('Design', err)
+                return
+            entry = (design, msg.design_id)
+        self.designs[int(msg.valid_from_cpi)] = entry
+        self.latest = entry
+        for k in [k for k in self.designs if k < self.next_cpi - 1]:
+            del self.designs[k]
+        self.try_send()
+
+    def on_status(self, msg: CpiStatus) -> None:
+        node = _name(msg.node)
+        if node not in self.consumers:
+            return
+        self.done.setdefault(int(msg.cpi), set()).add(node)
+        if not msg.complete:
+            self.incomplete.append((int(msg.cpi), node))
+        self.try_send()
+
+    def on_ready(self, msg: String) -> None:
+        self.ready_seen.add(_name(msg.data))
+        self.try_send()
+
+    # --- sending ---------------------------------------------------------------------
+    def _started(self) -> bool:
+        if self.started_at is not None:
+            return time.monotonic() >= self.started_at
+        if not set(self.ready_nodes) <= self.ready_seen or self.latest is None:
+            return False
+        self.started_at = time.monotonic() + self.p.settle_s
+        self.get_logger().info(f'all ready; starting in {self.p.settle_s:g} s')
+        return False
+
+    def _design_for(self, k: int):
+        if self.p.timing == 'lockstep':
+            return self.designs.get(k)
+        return self.latest
+
+    def _previous_done(self, k: int) -> bool:
+        return k == 0 or self.done.get(k - 1, set()) >= set(self.consumers)
+
+    def try_send(self) -> None:
+        if self.exit_code is not None or self.finished_sending_at is not None or not self._started():
+            return
+        if self.p.timing != 'lockstep':
+            return                                             # the timer paces free mode
+        while self.exit_code is None and self.finished_sending_at is None:
+            k = self.next_cpi
+            entry = self._design_for(k)
+            if entry is None or not self._previous_done(k):
+                return
+            self.send_cpi(k, *entry)
+
+    def send_cpi(self, k: int, design, design_id: str) -> None:
+        sc = self.config.scenario
+        L = sc.n_pulses
+        s_dl, x = transmit_cpi(design, self.config, self.p.seed, k)
+        self.pub_ref.publish(ProbingReference(
+            header=header(k * L * sc.pri_s), design_id=design_id, cpi=k, code=complex_to_msg(design.code),
+            sensing_norm=self.sqrt_p_sen, pri_s=sc.pri_s))
+        t_first = time.monotonic()
+        for l in range(L):
+            stamp = sim_stamp((k * L + l) * sc.pri_s)
+            tx, rx = design.p_tx[l], design.p_rx[l]
+            self.pub_state.publish(encode_ma_state(stamp=stamp, frame_id=FRAME_ID, cpi=k, pulse=l,
+                                                   design_id=design_id, tx=tx, rx=rx))
+            self.pub_pulse.publish(encode_pulse(stamp=stamp, frame_id=FRAME_ID, cpi=k, pulse=l, n_pulses=L,
+                                                design_id=design_id, x=x[l], dl_symbols=s_dl[l],
+                                                ul_symbols=self.empty_ul, tx=tx, rx=rx))
+        t_last = time.monotonic()
+        if self.timing_file is not None:
+            self.timing_file.write(json.dumps({'cpi': k, 'first_sent': t_first, 'last_sent': t_last,
+                                               'design_id': design_id}) + '\n')
+            self.timing_file.flush()
+        self.next_cpi = k + 1
+        self.waiting_since = t_last
+        if self.p.n_cpis and self.next_cpi >= self.p.n_cpis:
+            self.finished_sending_at = t_last
+            self.get_logger().info(f'sent {self.next_cpi} CPIs; waiting for the last statuses')
+
+    def on_timer(self) -> None:
+        now = time.monotonic()
+        if self.finished_sending_at is not None:
+            last = self.next_cpi - 1
+            if self.done.get(last, set()) >= set(self.consumers) or \
+                    now - self.finished_sending_at > self.p.drain_timeout_s:
+                missing = sorted(set(self.consumers) - self.done.get(last, set()))
+                if missing:
+                    self.get_logger().warning(f'no status for the last CPI {last} from {missing}')
+                if self.incomplete:
+                    self.get_logger().warning(f'{len(self.incomplete)} incomplete CPI reports, first: '
+                                              f'{self.incomplete[:5]}')
+                self.get_logger().info('done')
+                self.exit_code = 0
+            return
+        if not self._started():
+            if now - self.waiting_since > self.p.ready_timeout_s:
+                missing = sorted(set(self.ready_nodes) - self.ready_seen)
+                what = (f'nodes {missing} never announced ready' if missing else 'no design arrived')
+                self.get_logger().error(f'giving up after {self.p.ready_timeout_s:g} s: {what}')
+                self.exit_code = 1
+            return
+        if self.p.timing == 'lockstep':
+            self.try_send()
+            if self.exit_code is None and self.finished_sending_at is None and \
+                    now - self.waiting_since > self.p.lockstep_timeout_s:
+                k = self.next_cpi
+                missing = sorted(set(self.consumers) - self.done.get(k - 1, set())) if k else []
+                what = (f'no CpiStatus for CPI {k - 1} from {missing}' if missing
+                        else f'no design with valid_from_cpi={k}')
+                self.get_logger().error(f'lockstep stalled for {self.p.lockstep_timeout_s:g} s: {what}')
+                self.exit_code = 1
+            return
+        # free mode: send every CPI that is due (all of them at full speed: one per tick)
+        if self.latest is None:
+            return
+        if self.p.rate_factor == 0:
+            end = now + FULL_SPEED_SLICE_S            # then let the executor serve the subscriptions
+            while self.finished_sending_at is None and time.monotonic() < end:
+                self.send_cpi(self.next_cpi, *self.latest)
+            return
+        sc = self.config.scenario
+        if self.t0 is None:
+            self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
+        while self.finished_sending_at is None:
+            due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
+            if due > now:
+                break
+            self.send_cpi(self.next_cpi, *self.latest)
+
+    def destroy_node(self) -> None:
+        if self.timing_file is not None:
+            self.timing_file.close()
+        super().destroy_node()
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(BsTx, argv, 'bs_tx')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

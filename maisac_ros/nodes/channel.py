@@ -1,0 +1,126 @@
+"""channel: owns the scene and produces every receiver's observations with the core's model.
+
+It buffers a whole CPI of pulses (the echo at pulse l < l0 uses x[(l - l0) mod L], the cyclic
+extension), then calls ``emulation.channel_cpi(x, states, config_k, eve_k, seed, k)`` — seeded UL
+symbols and noise — with the antenna states received in the pulses, the scene of CPI k (target
+and users moved at constant velocity, see `scene`) and the actual Eve position (a parameter:
+by default point ``eve_grid_index`` of the uncertainty grid). It publishes per pulse Eve's, the
+BS's and each DL user's Observation.
+
+A CPI with lost or malformed pulses cannot be propagated faithfully: it is not processed, its
+CpiStatus says ``complete: false`` and how many pulses were missing.
+"""
+from __future__ import annotations
+
+import numpy as np
+from maisac_msgs.msg import Observation, ProbingReference, Pulse
+
+from ..design import Design
+from ..emulation import channel_cpi
+from ..ros import topics
+from ..ros.convert import FRAME_ID, MalformedMessage
+from ..ros.qos import DESIGN_QOS, PULSE_QOS
+from .common import ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, run_node
+from .scene import SceneMotion, motion_params
+from .wire import decode_pulse, encode_observation, peek_cpi, sim_stamp
+
+PARAMS = (
+    Param('eve_grid_index', 0, "Eve's actual location: this point of the uncertainty grid (x-major); "
+          "-1 = use eve_position_m", lo=-1, hi=10**6),
+    Param('eve_position_m', [14.0, 0.0, 0.0], "Eve's actual location (x, y, z) [m] when eve_grid_index = -1"),
+    *motion_params(with_eve=True),
+    Param('cpi_timeout_s', 2.0, 'close a CPI as incomplete after this long without a pulse for it [s]',
+          lo=0.01, hi=3600.0),
+    Param('max_open_cpis', 3, 'close CPI k as incomplete once pulses of CPI k + this arrive', lo=1, hi=1000),
+)
+
+
+class Channel(EmulatorNode):
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__('channel', PARAMS, **node_kwargs)
+        sc = self.config.scenario
+        n_e = sc.n_eve
+        if self.p.eve_grid_index >= n_e:
+            raise ParameterError('channel.eve_grid_index', f'-1 or an index in 0 .. {n_e - 1}', self.p.eve_grid_index)
+        if self.p.eve_grid_index >= 0:
+            self.eve0 = sc.eve_grid_m[self.p.eve_grid_index].copy()
+            self.eve_index = self.p.eve_grid_index
+        else:
+            if len(self.p.eve_position_m) != 3:
+                raise ParameterError('channel.eve_position_m', '3 numbers (x, y, z) [m]', self.p.eve_position_m)
+            self.eve0 = np.asarray(self.p.eve_position_m, float)
+            hit = np.flatnonzero(np.all(np.isclose(sc.eve_grid_m, self.eve0, atol=1e-12), axis=1))
+            self.eve_index = int(hit[0]) if hit.size else n_e      # n_e = off the grid
+        self.motion = SceneMotion.from_params(self.config, self.p, 'channel')
+        self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
+        self.assembler = CpiAssembler(sc.n_pulses, ('pulse',), self.p.max_open_cpis, self.p.cpi_timeout_s)
+        self.pub_bs = self.create_publisher(Observation, topics.OBS_BS, PULSE_QOS)
+        self.pub_eve = self.create_publisher(Observation, topics.OBS_EVE, PULSE_QOS)
+        self.pub_ue = self.create_publisher(Observation, topics.OBS_UE, PULSE_QOS)
+        sub = self.create_subscription(Pulse, topics.PULSE, self.on_pulse, PULSE_QOS, raw=True)
+        self.create_subscription(ProbingReference, topics.PROBING_REFERENCE,
+                                 lambda m: self.assembler.started(int(m.cpi)), DESIGN_QOS)
+        self.create_timer(0.1, self.on_timer)
+        self.announce_ready_when([sub])
+        self.origin = np.zeros(3)
+        self.get_logger().info(f'Eve at {self.eve0.tolist()} (grid index {self.eve_index}), '
+                               f'motion {"off" if self.motion.static and not self.motion.eve_mps.any() else "on"}')
+
+    def on_pulse(self, buf: bytes) -> None:
+        try:
+            p = decode_pulse(buf, **self.sizes)
+        except MalformedMessage as err:
+            self.dropped('Pulse', err)
+            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            return
+        self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
+
+    def on_timer(self) -> None:
+        self._handle(self.assembler.expire())
+
+    def _handle(self, closed: list[ClosedCpi]) -> None:
+        for c in closed:
+            if c.complete:
+                self.propagate(c)
+            self.publish_status(c)
+
+    def propagate(self, c: ClosedCpi) -> None:
+        sc = self.config.scenario
+        L = sc.n_pulses
+        pulses = c.parts['pulse']
+        x = np.stack([p.x for p in pulses])
+        p_tx = np.stack([p.tx for p in pulses])
+        p_rx = np.stack([p.rx for p in pulses])
+        design_id = pulses[0].design_id
+        k = c.cpi
+        config_k = self.motion.config_at(self.config, k)
+        eve_k = self.motion.eve_at(self.eve0, k)
+        # channel_cpi reads only the antenna trajectories of the design: the ones received
+        states = Design(w=np.zeros((sc.n_tx, sc.k_dl), complex), p_tx=p_tx, p_rx=p_rx,
+                        code=np.ones(L, complex), rho=0.0, scheme='received', seed=0, config_sha256='')
+        rx = channel_cpi(x, states, config_k, eve_k, self.p.seed, k)
+        z_eve, y_bs, y_comb, y_ue = rx['z_eve'][0], rx['y_bs'], rx['y_bs_comb'], rx['y_ue']
+        ue_pos = config_k.scenario.dl_users_m
+        stamps = [sim_stamp((k * L + l) * sc.pri_s) for l in range(L)]
+        common = dict(frame_id=FRAME_ID, cpi=k, n_pulses=L, design_id=design_id)
+        for l in range(L):                      # Eve first: her detection is the latency benchmark
+            self.pub_eve.publish(encode_observation(
+                stamp=stamps[l], pulse=l, observer='eve', observer_index=self.eve_index, position_m=eve_k,
+                samples=z_eve[l:l + 1], combined=z_eve[l], **common))
+        for l in range(L):
+            self.pub_bs.publish(encode_observation(
+                stamp=stamps[l], pulse=l, observer='bs', observer_index=0, position_m=self.origin,
+                samples=y_bs[l], combined=y_comb[l], **common))
+        for l in range(L):
+            for u in range(sc.k_dl):
+                self.pub_ue.publish(encode_observation(
+                    stamp=stamps[l], pulse=l, observer='ue', observer_index=u, position_m=ue_pos[u],
+                    samples=y_ue[l, u:u + 1], combined=y_ue[l, u], **common))
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Channel, argv, 'channel')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,576 @@
+"""What every emulator node shares: declared parameters, the ready handshake, per-CPI assembly
+with loss accounting, the message forms of designs and detections, and ``run_node``.
+
+No physics here: nodes call the core (`maisac_ros.emulation`, `ddmap`, `detectors`) on arrays
+assembled by :class:`CpiAssembler`.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+import yaml
+from maisac_msgs.msg import CpiStatus, Detection
+from maisac_msgs.msg import Design as DesignMsg
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+from std_msgs.msg import String
+
+from ..config import Config, load_config
+from ..design import Design
+from ..detectors import OUTCOMES, Decisions
+from ..errors import MaisacInputError
+from ..ros import topics
+from ..ros.convert import (MalformedMessage, complex_to_msg, header, msg_to_complex, positions_to_seq,
+                           seq_to_positions)
+from ..rosenv import apply_ros_environment
+
+__all__ = ['Param', 'ParameterError', 'EmulatorNode', 'CpiAssembler', 'ClosedCpi', 'run_node',
+           'design_to_msg', 'msg_to_design', 'design_id_of', 'detection_to_msg', 'cpi_end_stamp',
+           'COMMON_PARAMS', 'TIMING_MODES', 'READY_QOS', 'COLLECTOR_QOS', 'REPORT_WRITER_QOS']
+
+TIMING_MODES = ('lockstep', 'free')
+
+#: Parameters every emulator node declares (so one ``/**`` block of a params file fits all).
+#: ``seed`` drives the per-CPI streams of bs_tx (DL symbols) and channel (UL symbols, noise).
+class ParameterError(MaisacInputError):
+    """An invalid node parameter (wrong type, out of range, unknown name)."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """A node parameter: default, description, optional range/choices; read-only unless dynamic."""
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] | None = None
+    dynamic: bool = False
+
+    def descriptor(self) -> ParameterDescriptor:
+        d = ParameterDescriptor(description=self.description, read_only=not self.dynamic)
+        if isinstance(self.default, float):
+            d.dynamic_typing = True           # accept `-p x:=1` (an integer) for a float; coerced on read
+        if self.choices:
+            d.additional_constraints = 'one of: ' + ', '.join(self.choices)
+        if self.lo is not None or self.hi is not None:
+            if isinstance(self.default, bool):
+                pass
+            elif isinstance(self.default, int):
+                d.integer_range = [IntegerRange(from_value=int(self.lo if self.lo is not None else -2**63),
+                                                to_value=int(self.hi if self.hi is not None else 2**63 - 1), step=0)]
+            else:
+                d.floating_point_range = [FloatingPointRange(
+                    from_value=float(self.lo if self.lo is not None else -math.inf),
+                    to_value=float(self.hi if self.hi is not None else math.inf), step=0.0)]
+        return d
+
+    def allowed(self) -> str:
+        if self.choices:
+            return 'one of ' + '|'.join(self.choices)
+        kind = {bool: 'a bool', int: 'an integer', float: 'a number', str: 'a string'}.get(
+            type(self.default), f'a {type(self.default).__name__}')
+        if isinstance(self.default, list):
+            kind = 'a list of ' + ('strings' if self.default and isinstance(self.default[0], str) else 'numbers')
+        def num(v: float) -> str:
+            return str(int(v)) if isinstance(self.default, int) else f'{v:g}'
+        if self.lo is not None and self.hi is not None:
+            return f'{kind} in [{num(self.lo)}, {num(self.hi)}]'
+        if self.lo is not None:
+            return f'{kind} >= {num(self.lo)}'
+        if self.hi is not None:
+            return f'{kind} <= {num(self.hi)}'
+        return kind
+
+    def check(self, value: Any) -> str | None:
+        """None if ``value`` is allowed, else the reason (rclpy checks types and ranges too)."""
+        if self.choices and value not in self.choices:
+            return f'must be {self.allowed()} (got {value!r})'
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            if not math.isfinite(value):
+                return f'must be finite (got {value!r})'
+            if (self.lo is not None and value < self.lo) or (self.hi is not None and value > self.hi):
+                return f'must be {self.allowed()} (got {value!r})'
+        if isinstance(value, (list, tuple)) and any(isinstance(v, float) and not math.isfinite(v) for v in value):
+            return f'must hold finite values (got {list(value)!r})'
+        return None
+
+
+#: Parameters every emulator node declares (so one ``/**`` block of a params file fits all).
+COMMON_PARAMS = (
+    Param('config_file', '', "scenario YAML; '' = config/paper.yaml"),
+    Param('config_overrides', '', "YAML mapping of dotted config keys, e.g. '{scenario.p_sen: 0.3}'; '' = none"),
+    Param('timing', 'lockstep', 'lockstep: CPI k starts after every consumer finished CPI k-1 and design k '
+          'exists (deterministic); free: as fast as possible / at rate_factor, latest design', choices=TIMING_MODES),
+    Param('seed', 2026, 'run seed of the per-CPI DL/UL symbol and noise streams (bs_tx, channel)', lo=0, hi=2**63 - 1),
+)
+
+#: /maisac/ready: every node publishes one latched message; a reader must keep one per node, so
+#: its depth covers every node of a graph (a depth-1 reader would keep only the latest writer's).
+READY_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100, reliability=QoSReliabilityPolicy.RELIABLE,
+                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+#: Reader side of a collector of per-CPI reports (monitor, tests, benchmarks): REPORT_QOS's
+#: policies (compatible with its writers) but a deep queue, so that a burst of CPIs in free mode
+#: (5+ reports per CPI) is queued rather than overwritten while the collector catches up.
+COLLECTOR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100_000,
+                           reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+
+#: Writer side of the per-CPI reports (CpiStatus, DDMap, Detection, LinkReport) in the nodes:
+#: REPORT_QOS's policies with a deeper history. A consumer that falls behind in free mode closes
+#: many CPIs at once (timeouts); a reliable writer keeps only ``depth`` samples for repair, so
+#: with depth 100 a burst lost reports on the way (seen: 626 of 800 statuses arrived).
+REPORT_WRITER_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=5000,
+                               reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+
+_IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service')
+
+
+def cpi_end_stamp(config: Config, cpi: int) -> float:
+    """Simulated end of CPI ``cpi`` [s]: (cpi + 1) L T_r (msg_defs/README: stamps)."""
+    sc = config.scenario
+    return (cpi + 1) * sc.n_pulses * sc.pri_s
+
+
+# ---------------------------------------------------------------------------------------- node
+class EmulatorNode(Node):
+    """A node of the emulator: declared parameters, config, status publisher, ready handshake.
+
+    Subclasses call ``super().__init__(name, params)``; ``self.p`` holds the values,
+    ``self.config`` the validated scenario. Set ``self.exit_code`` to leave the spin loop.
+    """
+
+    def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
+        super().__init__(name, **node_kwargs)
+        self.exit_code: int | None = None
+        self._specs = {p.name: p for p in (*COMMON_PARAMS, *params)}
+        values = {}
+        for spec in self._specs.values():
+            values[spec.name] = self._declare(spec)
+        self._check_unknown_overrides()
+        self.p = SimpleNamespace(**values)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.config = self._load_config()
+        self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
+        self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
+        self._ready_timer = None
+        self._ready_sent = False
+        self._warned_at: dict[str, float] = {}
+
+    def warn_throttled(self, key: str, text: str, period_s: float = 1.0) -> None:
+        """A warning at most once per ``period_s`` per key. (rclpy's own throttling still inspects
+        the caller's frame - ~0.5 ms a call - so hot paths check the time first.)"""
+        now = time.monotonic()
+        if now - self._warned_at.get(key, -math.inf) >= period_s:
+            self._warned_at[key] = now
+            self.get_logger().warning(text)
+
+    # --- parameters --------------------------------------------------------------
+    def _declare(self, spec: Param) -> Any:
+        try:
+            value = self.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        except ParameterException as exc:
+            override = (getattr(self, '_parameter_overrides', {}) or {}).get(spec.name)
+            got = override.value if override is not None else _first_line(exc)
+            raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), got) from None
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), _first_line(exc)) from None
+        value = self.coerce(spec, value)
+        problem = spec.check(value)
+        if problem:
+            raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
+        return value
+
+    def coerce(self, spec: Param, value: Any) -> Any:
+        """rclpy value -> the spec's Python type (int -> float for float params; arrays -> lists)."""
+        if isinstance(spec.default, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
+            return float(value)
+        if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+            value = list(value)
+            if isinstance(spec.default, list) and spec.default and isinstance(spec.default[0], float):
+                value = [float(v) for v in value]
+        return value
+
+    def _check_unknown_overrides(self) -> None:
+        overrides = getattr(self, '_parameter_overrides', {}) or {}
+        unknown = sorted(k for k in overrides if k not in self._specs and k not in _IGNORED_OVERRIDES
+                         and not k.startswith('qos_overrides.'))
+        if unknown:
+            raise ParameterError(f'{self.get_name()}: unknown parameter {", ".join(unknown)}',
+                                 'one of: ' + ', '.join(self._specs))
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for prm in params:
+            spec = self._specs.get(prm.name)
+            if spec is None:
+                continue
+            if not spec.dynamic:
+                return SetParametersResult(successful=False, reason=f'{prm.name} is read-only')
+            try:
+                value = self.coerce(spec, prm.value)
+            except ParameterError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+            problem = spec.check(value)
+            if problem:
+                self.get_logger().warning(f'refused {prm.name}={prm.value!r}: {problem}')
+                return SetParametersResult(successful=False, reason=f'{prm.name} {problem}')
+        for prm in params:
+            if prm.name in self._specs:
+                value = self.coerce(self._specs[prm.name], prm.value)
+                setattr(self.p, prm.name, value)
+                self.on_parameter_changed(prm.name, value)
+        return SetParametersResult(successful=True)
+
+    def on_parameter_changed(self, name: str, value: Any) -> None:
+        """Hook for dynamic parameters (already validated)."""
+
+    def _load_config(self) -> Config:
+        overrides = {}
+        if self.p.config_overrides.strip():
+            try:
+                overrides = yaml.safe_load(self.p.config_overrides)
+            except yaml.YAMLError as exc:
+                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping',
+                                     str(exc).splitlines()[0]) from None
+            if not isinstance(overrides, dict):
+                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping',
+                                     self.p.config_overrides)
+        return load_config(self.p.config_file or None, overrides)
+
+    # --- ready handshake and status ----------------------------------------------
+    def announce_ready_when(self, inputs: Iterable[Any], also: Callable[[], bool] | None = None) -> None:
+        """Publish this node's name on /maisac/ready once every input subscription has a publisher."""
+        inputs = list(inputs)
+
+        def check() -> None:
+            if self._ready_sent:
+                return
+            if all(s.get_publisher_count() > 0 for s in inputs) and (also is None or also()):
+                self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
+                self._ready_sent = True
+                self._ready_timer.cancel()
+                self.get_logger().info(f'ready (inputs matched); CPU time {time.process_time():.2f} s')
+
+        self._ready_timer = self.create_timer(0.05, check)
+
+    def publish_status(self, closed: 'ClosedCpi') -> None:
+        self._status_pub.publish(CpiStatus(
+            header=header(cpi_end_stamp(self.config, closed.cpi)), cpi=closed.cpi,
+            node=self.get_fully_qualified_name(), pulses_expected=closed.expected,
+            pulses_received=closed.received, pulses_dropped_malformed=closed.malformed,
+            pulses_out_of_order=closed.out_of_order, complete=closed.complete))
+        if not closed.complete:
+            self.warn_throttled('incomplete', f'CPI {closed.cpi} incomplete: {closed.received}/{closed.expected} '
+                                f'pulses ({closed.malformed} malformed, {closed.out_of_order} out of order)')
+
+    def shutdown(self) -> None:
+        """Called once the spin loop has ended, before the node is destroyed (hook)."""
+
+    def dropped(self, what: str, err: Exception) -> None:
+        self.warn_throttled('malformed ' + what, f'dropped malformed {what}: {err}')
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+# ---------------------------------------------------------------------------------------- CPIs
+@dataclass
+class _OpenCpi:
+    cpi: int
+    parts: dict[str, list]                  # part -> L slots (None = missing)
+    malformed: int = 0
+    out_of_order: int = 0
+    last_index: dict[str, int] = field(default_factory=dict)
+    touched: float = field(default_factory=time.monotonic)
+
+
+@dataclass(frozen=True)
+class ClosedCpi:
+    """A CPI handed to the node: per part, the L slots (None where the message never came)."""
+    cpi: int
+    parts: dict[str, list]
+    expected: int
+    received: int              # pulses with every part present
+    malformed: int
+    out_of_order: int
+
+    @property
+    def complete(self) -> bool:
+        return self.received == self.expected
+
+    def present(self) -> np.ndarray:
+        """(L,) bool: pulses with every part."""
+        slots = list(self.parts.values())
+        return np.array([all(s[i] is not None for s in slots) for i in range(self.expected)], bool)
+
+
+class CpiAssembler:
+    """Collects per-pulse messages (one or more parts per pulse) into CPIs and accounts for losses.
+
+    * A CPI closes as soon as every part of every pulse is in (the normal, lockstep case).
+    * It closes incomplete once every part's stream has moved ``max_open`` CPIs past it (each
+      stream is in order: reliable DDS keeps one writer's order), or when nothing arrived for
+      it for ``timeout_s``, or when more than ``max_held`` CPIs are open.
+    * CPIs skipped entirely (no message at all, but a later one came, or ``started`` announced
+      them) are reported as closed with 0 pulses.
+    * A message for a closed CPI, or a duplicate, counts as out of order; malformed messages are
+      counted against their CPI when it can be read (else the next CPI to close).
+    """
+
+    def __init__(self, n_pulses: int, parts: Sequence[str], max_open: int = 3, timeout_s: float = 2.0,
+                 max_held: int = 1024):
+        self.n_pulses = int(n_pulses)
+        self.part_names = tuple(parts)
+        self.max_open = int(max_open)
+        self.timeout_s = float(timeout_s)
+        self.max_held = int(max_held)
+        self.open: dict[int, _OpenCpi] = {}
+        self.next_new = 0                   # every CPI below this was opened (or skipped) already
+        self.highest = {p: -1 for p in self.part_names}
+        self.closed: set[int] = set()
+        self._pending_malformed = 0
+        self._pending_late = 0
+
+    def _new(self, cpi: int) -> _OpenCpi:
+        return _OpenCpi(cpi, {p: [None] * self.n_pulses for p in self.part_names})
+
+    def _close(self, oc: _OpenCpi) -> ClosedCpi:
+        del self.open[oc.cpi]
+        self.closed.add(oc.cpi)
+        if len(self.closed) > 4096:
+            self.closed = {c for c in self.closed if c > oc.cpi - 1024}
+        slots = list(oc.parts.values())
+        received = sum(1 for i in range(self.n_pulses) if all(s[i] is not None for s in slots))
+        malformed, late = oc.malformed + self._pending_malformed, oc.out_of_order + self._pending_late
+        self._pending_malformed = self._pending_late = 0
+        return ClosedCpi(oc.cpi, oc.parts, self.n_pulses, received, malformed, late)
+
+    def _open_through(self, cpi: int) -> _OpenCpi | None:
+        if cpi in self.closed or (cpi < self.next_new and cpi not in self.open):
+            return None
+        while self.next_new <= cpi:
+            self.open[self.next_new] = self._new(self.next_new)
+            self.next_new += 1
+        return self.open.get(cpi)
+
+    def _moved_on(self, out: list[ClosedCpi]) -> None:
+        horizon = min(self.highest.values()) - self.max_open
+        for k in sorted(self.open):
+            if k <= horizon or len(self.open) > self.max_held:
+                out.append(self._close(self.open[k]))
+            else:
+                break
+
+    def add(self, cpi: int, pulse: int, part: str, value: Any) -> list[ClosedCpi]:
+        """Store one message; returns the CPIs this closed (usually none, or the completed one)."""
+        out: list[ClosedCpi] = []
+        oc = self._open_through(cpi)
+        if cpi > self.highest[part]:
+            self.highest[part] = cpi
+        if oc is None:
+            self._pending_late += 1
+            self._moved_on(out)
+            return out
+        slots = oc.parts[part]
+        if slots[pulse] is not None:
+            oc.out_of_order += 1              # duplicate
+        else:
+            if pulse < oc.last_index.get(part, -1):
+                oc.out_of_order += 1          # accepted, but counted: the stream reordered
+            oc.last_index[part] = pulse
+            slots[pulse] = value
+            oc.touched = time.monotonic()
+            if all(all(v is not None for v in s) for s in oc.parts.values()):
+                out.append(self._close(oc))
+        self._moved_on(out)
+        return out
+
+    def started(self, cpi: int) -> list[ClosedCpi]:
+        """bs_tx announced CPI ``cpi`` (its probing reference): CPIs up to it are expected, so
+        one whose every message was lost is still reported (closed by the timeout)."""
+        if cpi < self.next_new + 2 * self.max_held:
+            self._open_through(cpi)
+        return []
+
+    def malformed(self, cpi: int | None) -> list[ClosedCpi]:
+        """Count one malformed message (against ``cpi`` if readable)."""
+        oc = self._open_through(cpi) if cpi is not None and cpi <= self.next_new + 2 * self.max_held else None
+        if oc is None:
+            self._pending_malformed += 1
+        else:
+            oc.malformed += 1
+            oc.touched = time.monotonic()
+        return []
+
+    def expire(self, now: float | None = None) -> list[ClosedCpi]:
+        """Close CPIs that received nothing for ``timeout_s`` (call from a timer)."""
+        now = time.monotonic() if now is None else now
+        return [self._close(oc) for oc in sorted(list(self.open.values()), key=lambda o: o.cpi)
+                if now - oc.touched > self.timeout_s]
+
+
+# ---------------------------------------------------------------------------------------- messages
+def design_id_of(design: Design) -> str:
+    """A content id: the scheme and a hash of W, trajectories and code (same design -> same id)."""
+    h = hashlib.sha256()
+    for arr in (design.w, design.p_tx, design.p_rx, design.code):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return f'{design.scheme}-{h.hexdigest()[:12]}'
+
+
+def _violations(metrics: dict) -> list[str]:
+    out = []
+    for key, items in (metrics.get('violations') or {}).items():
+        out.extend(f'{key}: {item}' for item in items)
+    return out
+
+
+def design_to_msg(design: Design, *, valid_from_cpi: int, stamp_s: float, design_id: str | None = None):
+    """Design -> maisac_msgs/Design (metrics without the optimisation history)."""
+    metrics = {k: v for k, v in design.metrics.items() if k != 'history'}
+    return DesignMsg(
+        header=header(stamp_s), design_id=design_id or design_id_of(design), scheme=design.scheme,
+        rho=float(design.rho), valid_from_cpi=int(valid_from_cpi), w=complex_to_msg(design.w),
+        tx_trajectory_m=positions_to_seq(design.p_tx), rx_trajectory_m=positions_to_seq(design.p_rx),
+        n_pulses=design.p_tx.shape[0], n_tx=design.p_tx.shape[1], n_rx=design.p_rx.shape[1],
+        code=complex_to_msg(design.code), metrics_json=json.dumps(metrics),
+        feasible=bool(metrics.get('feasible', False)), violations=_violations(metrics),
+        config_sha256=design.config_sha256, seed=int(design.seed) % 2**32)
+
+
+def msg_to_design(msg, config: Config) -> Design:
+    """maisac_msgs/Design -> Design, shapes checked against the config (MalformedMessage)."""
+    sc = config.scenario
+    if (msg.n_pulses, msg.n_tx, msg.n_rx) != (sc.n_pulses, sc.n_tx, sc.n_rx):
+        raise MalformedMessage('Design', f'(L, n_tx, n_rx) = {(msg.n_pulses, msg.n_tx, msg.n_rx)} '
+                                         f'!= {(sc.n_pulses, sc.n_tx, sc.n_rx)}')
+    w = msg_to_complex(msg.w, (sc.n_tx, sc.k_dl), 'Design.w')
+    code = msg_to_complex(msg.code, (sc.n_pulses,), 'Design.code')
+    p_tx = seq_to_positions(msg.tx_trajectory_m, (sc.n_pulses, sc.n_tx), 'Design.tx_trajectory_m')
+    p_rx = seq_to_positions(msg.rx_trajectory_m, (sc.n_pulses, sc.n_rx), 'Design.rx_trajectory_m')
+    try:
+        metrics = json.loads(msg.metrics_json) if msg.metrics_json else {}
+    except json.JSONDecodeError as exc:
+        raise MalformedMessage('Design.metrics_json', f'not JSON: {exc}') from None
+    return Design(w=w, p_tx=p_tx, p_rx=p_rx, code=code, rho=float(msg.rho), scheme=msg.scheme,
+                  seed=int(msg.seed), config_sha256=msg.config_sha256, metrics=metrics)
+
+
+def detection_to_msg(dec: Decisions, power: np.ndarray, config: Config, *, cpi: int, detector: str,
+                     observer: str, complete: bool):
+    """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection."""
+    sc = config.scenario
+    n_f = sc.doppler_bins_hz.size
+    cell = int(dec.cell)
+    cells = np.argwhere(dec.detected).astype(np.uint32).ravel().tolist()
+    msg = Detection(header=header(cpi_end_stamp(config, cpi)), cpi=int(cpi), detector=detector,
+                    observer=observer, outcome=OUTCOMES[int(dec.outcome)], threshold=float(dec.threshold),
+                    detected_cells=cells, complete=bool(complete))
+    if cell < 0:
+        msg.delay_index = msg.doppler_index = -1
+        msg.delay_lag, msg.doppler_hz = 0, 0.0
+        msg.peak = float(np.max(power))
+    else:
+        di, fi = divmod(cell, n_f)
+        msg.delay_index, msg.doppler_index = int(di), int(fi)
+        msg.delay_lag, msg.doppler_hz = int(sc.delay_bins[di]), float(sc.doppler_bins_hz[fi])
+        msg.peak = float(dec.peak)
+    return msg
+
+
+# ---------------------------------------------------------------------------------------- main
+def _profiler(name: str) -> Callable[[], None] | None:
+    """With MAISAC_NODE_PROFILE=<dir>: profile the spin loop, dump <dir>/<name>-<pid>.prof at exit."""
+    import os
+    out = os.environ.get('MAISAC_NODE_PROFILE')
+    if not out:
+        return None
+    import cProfile
+    prof = cProfile.Profile()
+    prof.enable()
+
+    def stop() -> None:
+        prof.disable()
+        os.makedirs(out, exist_ok=True)
+        prof.dump_stats(os.path.join(out, f'{name}-{os.getpid()}.prof'))
+    return stop
+
+
+def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name: str = 'node') -> int:
+    """Entry point body of every node: ROS env, init, build, spin (EventsExecutor), clean exit.
+
+    SIGINT/SIGTERM ask the spin loop to stop (the node's ``exit_code`` becomes 0) and the node
+    and context are shut down in order — no traceback, no log to a dead context; a second signal
+    interrupts whatever runs. Returns 0 normally and on Ctrl-C/SIGTERM, 2 for invalid parameters
+    (one line on stderr), or the node's own ``exit_code``.
+    """
+    apply_ros_environment()                # LOCALHOST discovery, project log dir: before rclpy
+    import signal
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import remove_ros_args
+
+    args = list(sys.argv if argv is None else argv)
+    parser = argparse.ArgumentParser(prog=name, description=f'maisac_ros node {name} (configure with --ros-args)')
+    parser.parse_args(remove_ros_args(args=args)[1:])
+    holder: dict[str, Any] = {'node': None, 'signals': 0}
+
+    def on_signal(signum, frame) -> None:
+        holder['signals'] += 1
+        node = holder['node']
+        if holder['signals'] > 1 or node is None:
+            raise KeyboardInterrupt
+        if node.exit_code is None:
+            node.exit_code = 0
+
+    saved = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            try:
+                node = factory()
+            except MaisacInputError as err:
+                print(f'{name}: error: {err}', file=sys.stderr)
+                return 2
+            holder['node'] = node
+            executor = EventsExecutor()
+            executor.add_node(node)
+            profile = _profiler(name)
+            try:
+                # spin_once loop, not spin(): EventsExecutor.spin() can ignore SIGINT/SIGTERM (RECIPES).
+                while rclpy.ok() and node.exit_code is None:
+                    executor.spin_once(timeout_sec=0.1)
+            finally:
+                if profile is not None:
+                    profile()
+            code = int(node.exit_code or 0)
+            node.get_logger().info(f'exiting ({"signal" if holder["signals"] else "done"}); '
+                                   f'CPU time {time.process_time():.2f} s')
+            node.shutdown()
+            executor.remove_node(node)
+            node.destroy_node()
+            return code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)

@@ -1,0 +1,105 @@
+"""ue_rx: the DL users' receivers — measured SINR per user per CPI.
+
+Per CPI it pairs each user's L observations y_k[l] with the DL symbols s_k[l] the pulse carried
+and calls ``emulation.measured_dl_sinr(y, s)`` on the pulses that are complete; the LinkReport
+also carries the design's closed-form SINR (min over pulses, from the design's metrics).
+``sinr_dl_min_pulse`` is left empty: one pulse gives no SINR estimate.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from maisac_msgs.msg import Design as DesignMsg, LinkReport, Observation, ProbingReference, Pulse
+
+from ..emulation import measured_dl_sinr
+from ..ros import topics
+from ..ros.convert import MalformedMessage, header
+from ..ros.qos import DESIGN_QOS, PULSE_QOS
+from .common import REPORT_WRITER_QOS, ClosedCpi, CpiAssembler, EmulatorNode, Param, cpi_end_stamp, run_node
+from .wire import decode_observation, decode_pulse, peek_cpi
+
+PARAMS = (
+    Param('cpi_timeout_s', 2.0, 'close a CPI as incomplete after this long without a message for it [s]',
+          lo=0.01, hi=3600.0),
+    Param('max_open_cpis', 3, 'close CPI k as incomplete once messages of CPI k + this arrive', lo=1, hi=1000),
+)
+
+
+class UeRx(EmulatorNode):
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__('ue_rx', PARAMS, **node_kwargs)
+        sc = self.config.scenario
+        self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
+        self.parts = ('symbols',) + tuple(f'ue{k}' for k in range(sc.k_dl))
+        self.assembler = CpiAssembler(sc.n_pulses, self.parts, self.p.max_open_cpis, self.p.cpi_timeout_s)
+        self.design_sinr: dict[str, list[float]] = {}       # design_id -> min over pulses, per user
+        self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
+        sub_p = self.create_subscription(Pulse, topics.PULSE, self.on_pulse, PULSE_QOS, raw=True)
+        sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
+        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS)
+        self.create_subscription(ProbingReference, topics.PROBING_REFERENCE,
+                                 lambda m: self.assembler.started(int(m.cpi)), DESIGN_QOS)
+        self.create_timer(0.1, self.on_timer)
+        self.announce_ready_when([sub_p, sub_o])
+
+    def on_design(self, msg: DesignMsg) -> None:
+        if msg.design_id in self.design_sinr:
+            return
+        try:
+            sinr = np.asarray(json.loads(msg.metrics_json).get('sinr_dl', []), float)
+        except (ValueError, TypeError):
+            return
+        if sinr.ndim == 2 and sinr.shape[1] == self.config.scenario.k_dl:
+            self.design_sinr[msg.design_id] = sinr.min(axis=0).tolist()
+            if len(self.design_sinr) > 64:
+                self.design_sinr.pop(next(iter(self.design_sinr)))
+
+    def on_pulse(self, buf: bytes) -> None:
+        try:
+            p = decode_pulse(buf, **self.sizes)
+        except MalformedMessage as err:
+            self.dropped('Pulse', err)
+            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            return
+        self._handle(self.assembler.add(p.cpi, p.pulse, 'symbols', (p.dl_symbols, p.design_id)))
+
+    def on_obs(self, buf: bytes) -> None:
+        sc = self.config.scenario
+        try:
+            o = decode_observation(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            if o.observer_index >= sc.k_dl:
+                raise MalformedMessage('Observation.observer_index', f'{o.observer_index} is not a DL user '
+                                       f'(K_dl = {sc.k_dl})')
+        except MalformedMessage as err:
+            self.dropped('Observation', err)
+            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            return
+        self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
+
+    def on_timer(self) -> None:
+        self._handle(self.assembler.expire())
+
+    def _handle(self, closed: list[ClosedCpi]) -> None:
+        sc = self.config.scenario
+        for c in closed:
+            rows = np.flatnonzero(c.present())
+            design_id = next((s[1] for s in c.parts['symbols'] if s is not None), '')
+            measured: list[float] = []
+            if rows.size:
+                s = np.array([c.parts['symbols'][l][0] for l in rows])                    # (n, K)
+                y = np.array([[c.parts[f'ue{k}'][l] for k in range(sc.k_dl)] for l in rows])
+                measured = measured_dl_sinr(y, s).tolist()
+            self.pub.publish(LinkReport(
+                header=header(cpi_end_stamp(self.config, c.cpi)), cpi=c.cpi, design_id=design_id,
+                sinr_dl_measured=measured, sinr_dl_min_pulse=[],
+                sinr_dl_design=self.design_sinr.get(design_id, []), complete=c.complete))
+            self.publish_status(c)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(UeRx, argv, 'ue_rx')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,494 @@
+"""Fast CDR encode/decode of the per-pulse messages (Pulse, MAState, Observation).
+
+The per-pulse topics carry five messages per pulse; through rclpy's typed path each costs
+25-55 µs to build or deserialise plus as much again to convert to numpy, which caps the graph
+at a few thousand pulses/s. The nodes therefore publish pre-serialised CDR bytes
+(``publisher.publish(bytes)``) and subscribe with ``raw=True``, using this module. The bytes
+are exactly what rclpy produces for the same message (little-endian plain CDR, alignment
+relative to the payload after the 4-byte encapsulation header, strings with their NUL, no
+alignment before an empty sequence); ``tests/ros/test_nodes_wire.py`` checks both directions
+against ``rclpy.serialization``. Messages of every other type go through rclpy and
+:mod:`maisac_ros.ros.convert` as usual.
+
+Decoding validates like :mod:`maisac_ros.ros.convert` (lengths, shapes, finite values) and
+raises :class:`~maisac_ros.ros.convert.MalformedMessage` naming the field; trailing bytes are
+ignored (rclpy's own buffers may carry some).
+"""
+from __future__ import annotations
+
+import math
+import struct
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..ros.convert import MalformedMessage
+
+__all__ = ['PulseData', 'ObservationData', 'encode_pulse', 'encode_ma_state', 'encode_observation',
+           'decode_pulse', 'decode_observation', 'peek_cpi', 'sim_stamp']
+
+_ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR little-endian, no options
+_U32 = struct.Struct('<I')
+_STAMP = struct.Struct('<iI')
+
+
+def sim_stamp(t_s: float) -> tuple[int, int]:
+    """Simulated time [s] -> (sec, nanosec), rounded like ``convert.stamp_from_seconds``."""
+    return divmod(int(round(float(t_s) * 1e9)), 1_000_000_000)
+
+
+# --------------------------------------------------------------------------------- layouts
+class _Layout:
+    """Byte layout of one message for given string lengths and sequence counts.
+
+    Compiles to one ``struct.Struct`` (explicit pad bytes: CDR aligns relative to the payload
+    start) with the tuple positions of the named integers, of the count fields (checked on
+    decode) and of the float runs.
+    """
+
+    def __init__(self) -> None:
+        self.fmt = ['<']
+        self.pos = 0                                          # payload offset
+        self.items = 0                                        # values in the unpacked tuple
+        self.checks: list[tuple[int, int]] = []
+        self.ints: dict[str, int] = {}
+        self.floats: dict[str, tuple[int, int]] = {}          # name -> (item index, count)
+
+    def _pad(self, n: int) -> None:
+        pad = -self.pos % n
+        if pad:
+            self.fmt.append(f'{pad}x')
+            self.pos += pad
+
+    def u32(self, name: str | None = None, expect: int | None = None) -> None:
+        self._pad(4)
+        if name is not None:
+            self.ints[name] = self.items
+        if expect is not None:
+            self.checks.append((self.items, expect))
+        self.fmt.append('I')
+        self.pos += 4
+        self.items += 1
+
+    def stamp(self, name: str) -> None:
+        self._pad(4)
+        self.ints[name] = self.items
+        self.fmt.append('iI')
+        self.pos += 8
+        self.items += 2
+
+    def string(self, name: str, n_bytes: int) -> None:
+        """A string of ``n_bytes`` UTF-8 bytes; the NUL is added by struct's 's' padding."""
+        self.u32(expect=n_bytes + 1)
+        self.ints[name] = self.items
+        self.fmt.append(f'{n_bytes + 1}s')
+        self.pos += n_bytes + 1
+        self.items += 1
+
+    def f64seq(self, name: str, count: int) -> None:
+        self.u32(expect=count)
+        if count:
+            self._pad(8)
+            self.fmt.append(f'{count}d')
+        self.floats[name] = (self.items, count)
+        self.pos += 8 * count
+        self.items += count
+
+    def complex_1d(self, name: str, n: int) -> None:
+        self.u32(expect=1)                                    # len(shape)
+        self.u32(expect=n)                                    # shape[0]
+        self.f64seq(name + '.re', n)
+        self.f64seq(name + '.im', n)
+
+    def compile(self) -> '_Compiled':
+        return _Compiled(struct.Struct(''.join(self.fmt)), tuple(i for i, _ in self.checks),
+                         tuple(v for _, v in self.checks), self.ints, self.floats)
+
+
+@dataclass(frozen=True)
+class _Compiled:
+    st: struct.Struct
+    check_idx: tuple[int, ...]
+    check_want: tuple[int, ...]
+    ints: dict
+    floats: dict
+
+    def unpack(self, buf: bytes) -> tuple | None:
+        """The value tuple if ``buf`` has exactly this layout's counts and only finite floats."""
+        if len(buf) < 4 + self.st.size or buf[:2] != _ENCAPSULATION[:2]:
+            return None
+        t = self.st.unpack_from(buf, 4)
+        if tuple([t[i] for i in self.check_idx]) != self.check_want:
+            return None
+        total = 0.0
+        for i, count in self.floats.values():
+            total += sum(t[i:i + count])
+        if not math.isfinite(total):       # a NaN/Inf (or an overflow): let the exact path decide
+            return None
+        return t
+
+    def array(self, t: tuple, name: str) -> np.ndarray:
+        i, count = self.floats[name]
+        return np.array(t[i:i + count])
+
+    def complex(self, t: tuple, name: str) -> np.ndarray:
+        i, n = self.floats[name + '.re']
+        j, _ = self.floats[name + '.im']
+        out = np.empty(n, dtype=np.complex128)
+        out.real = t[i:i + n]
+        out.imag = t[j:j + n]
+        return out
+
+    def text(self, t: tuple, name: str) -> str:
+        return t[self.ints[name]][:-1].decode('utf-8', errors='replace')
+
+
+def _header(lay: _Layout, frame_n: int, prefix: str = '') -> None:
+    lay.stamp(prefix + 'stamp')
+    lay.string(prefix + 'frame_id', frame_n)
+
+
+def _ma_state_fields(lay: _Layout, frame_n: int, design_n: int, n_tx: int, n_rx: int, prefix: str = '') -> None:
+    _header(lay, frame_n, prefix)
+    lay.u32(prefix + 'cpi')
+    lay.u32(prefix + 'pulse')
+    lay.string(prefix + 'design_id', design_n)
+    lay.f64seq(prefix + 'tx', 3 * n_tx)
+    lay.f64seq(prefix + 'rx', 3 * n_rx)
+    lay.u32(expect=n_tx)
+    lay.u32(expect=n_rx)
+
+
+@lru_cache(maxsize=256)
+def _pulse_layout(frame_n: int, design_n: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> _Compiled:
+    lay = _Layout()
+    _header(lay, frame_n)
+    lay.u32('cpi')
+    lay.u32('pulse')
+    lay.u32('n_pulses')
+    lay.string('design_id', design_n)
+    lay.complex_1d('x', n_tx)
+    lay.complex_1d('dl', k_dl)
+    lay.complex_1d('ul', k_ul)
+    _ma_state_fields(lay, frame_n, design_n, n_tx, n_rx, 'state.')
+    return lay.compile()
+
+
+@lru_cache(maxsize=256)
+def _ma_state_layout(frame_n: int, design_n: int, n_tx: int, n_rx: int) -> _Compiled:
+    lay = _Layout()
+    _ma_state_fields(lay, frame_n, design_n, n_tx, n_rx)
+    return lay.compile()
+
+
+def _observation_prefix(frame_n: int, observer_n: int, n_samples: int) -> _Layout:
+    lay = _Layout()
+    _header(lay, frame_n)
+    lay.u32('cpi')
+    lay.u32('pulse')
+    lay.u32('n_pulses')
+    lay.string('observer', observer_n)
+    lay.u32('observer_index')
+    lay.f64seq('position', 3)
+    lay.complex_1d('samples', n_samples)
+    lay.complex_1d('combined', 1)
+    return lay
+
+
+@lru_cache(maxsize=256)
+def _observation_design_pos(frame_n: int, observer_n: int, n_samples: int) -> int:
+    """Payload offset of the design_id string (it follows every fixed-size field)."""
+    return _observation_prefix(frame_n, observer_n, n_samples).pos
+
+
+@lru_cache(maxsize=256)
+def _observation_layout(frame_n: int, observer_n: int, n_samples: int, design_n: int) -> _Compiled:
+    lay = _observation_prefix(frame_n, observer_n, n_samples)
+    lay.string('design_id', design_n)
+    return lay.compile()
+
+
+# --------------------------------------------------------------------------------- encoders
+def _cplx_values(z: np.ndarray) -> list:
+    """A 1-D ComplexArray's values in layout order: len(shape), shape[0], n, re..., n, im...."""
+    n = z.shape[0]
+    return [1, n, n, *z.real.tolist(), n, *z.imag.tolist()]
+
+
+def encode_ma_state(*, stamp: tuple[int, int], frame_id: str, cpi: int, pulse: int, design_id: str,
+                    tx: np.ndarray, rx: np.ndarray) -> bytes:
+    """MAState CDR bytes. tx (N_tx, 3), rx (N_rx, 3) [m]."""
+    fb, db = frame_id.encode(), design_id.encode()
+    n_tx, n_rx = tx.shape[0], rx.shape[0]
+    c = _ma_state_layout(len(fb), len(db), n_tx, n_rx)
+    return _ENCAPSULATION + c.st.pack(
+        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, len(db) + 1, db,
+        3 * n_tx, *tx.ravel().tolist(), 3 * n_rx, *rx.ravel().tolist(), n_tx, n_rx)
+
+
+def encode_pulse(*, stamp: tuple[int, int], frame_id: str, cpi: int, pulse: int, n_pulses: int,
+                 design_id: str, x: np.ndarray, dl_symbols: np.ndarray, ul_symbols: np.ndarray,
+                 tx: np.ndarray, rx: np.ndarray) -> bytes:
+    """Pulse CDR bytes with its MAState. x (N_tx,), symbols (K,) complex (1-D); tx/rx (N, 3) [m]."""
+    fb, db = frame_id.encode(), design_id.encode()
+    n_tx, n_rx = tx.shape[0], rx.shape[0]
+    if x.shape != (n_tx,):
+        raise ValueError(f'x has shape {x.shape} but there are {n_tx} transmit antennas')
+    c = _pulse_layout(len(fb), len(db), n_tx, n_rx, dl_symbols.shape[0], ul_symbols.shape[0])
+    return _ENCAPSULATION + c.st.pack(
+        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, n_pulses, len(db) + 1, db,
+        *_cplx_values(x), *_cplx_values(dl_symbols), *_cplx_values(ul_symbols),
+        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, len(db) + 1, db,
+        3 * n_tx, *tx.ravel().tolist(), 3 * n_rx, *rx.ravel().tolist(), n_tx, n_rx)
+
+
+def encode_observation(*, stamp: tuple[int, int], frame_id: str, cpi: int, pulse: int, n_pulses: int,
+                       observer: str, observer_index: int, position_m: np.ndarray, samples: np.ndarray,
+                       combined: complex, design_id: str) -> bytes:
+    """Observation CDR bytes. samples (N,) complex; combined: the scalar; position (3,) [m]."""
+    fb, ob, db = frame_id.encode(), observer.encode(), design_id.encode()
+    c = _observation_layout(len(fb), len(ob), samples.shape[0], len(db))
+    combined = complex(combined)
+    return _ENCAPSULATION + c.st.pack(
+        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, n_pulses, len(ob) + 1, ob, observer_index,
+        3, *position_m.tolist(), *_cplx_values(samples), 1, 1, 1, combined.real, 1, combined.imag,
+        len(db) + 1, db)
+
+
+# --------------------------------------------------------------------------------- decoders
+@dataclass(frozen=True)
+class PulseData:
+    """A decoded, validated Pulse (``ul_symbols`` may be empty: bs_tx does not draw them)."""
+    cpi: int
+    pulse: int
+    design_id: str
+    x: np.ndarray            # (N_tx,) complex
+    dl_symbols: np.ndarray   # (K_dl,) complex
+    ul_symbols: np.ndarray   # (K_ul,) or (0,) complex
+    tx: np.ndarray           # (N_tx, 3) [m]
+    rx: np.ndarray           # (N_rx, 3) [m]
+
+
+@dataclass(frozen=True)
+class ObservationData:
+    """A decoded, validated Observation."""
+    cpi: int
+    pulse: int
+    observer: str
+    observer_index: int
+    position_m: np.ndarray   # (3,) [m]
+    samples: np.ndarray      # (N,) complex
+    combined: complex
+    design_id: str
+
+
+def _check_index(what: str, pulse: int, n_pulses: int, expected_pulses: int) -> None:
+    if n_pulses != expected_pulses:
+        raise MalformedMessage(f'{what}.n_pulses', f'{n_pulses} != L = {expected_pulses}')
+    if pulse >= n_pulses:
+        raise MalformedMessage(f'{what}.pulse', f'{pulse} not in 0 .. {n_pulses - 1}')
+
+
+def _string_len(buf: bytes, payload_pos: int) -> tuple[int, int]:
+    """(byte count without the NUL, payload offset after it) of the string at payload_pos."""
+    payload_pos += -payload_pos % 4
+    (n,) = _U32.unpack_from(buf, 4 + payload_pos)
+    return n - 1, payload_pos + 4 + n
+
+
+def decode_pulse(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseData:
+    """Pulse CDR bytes -> :class:`PulseData`, checked against the scenario's sizes.
+
+    ``x`` must be (N_tx,), ``dl_symbols`` (K_dl,), ``ul_symbols`` (K_ul,) or empty (0,), the
+    state (N_tx, 3) / (N_rx, 3) with the pulse's own (cpi, pulse), every value finite.
+    Raises MalformedMessage naming the field otherwise.
+    """
+    try:
+        frame_n, pos = _string_len(buf, 8)                 # after the stamp
+        design_n, _ = _string_len(buf, pos + (-pos % 4) + 12)
+    except struct.error:
+        frame_n = design_n = -1
+    if frame_n >= 0 and design_n >= 0:
+        for ul in (0, k_ul):
+            c = _pulse_layout(frame_n, design_n, n_tx, n_rx, k_dl, ul)
+            t = c.unpack(buf)
+            if t is None:
+                continue
+            ints = c.ints
+            cpi, pulse = t[ints['cpi']], t[ints['pulse']]
+            if (t[ints['state.cpi']], t[ints['state.pulse']]) != (cpi, pulse):
+                break
+            _check_index('Pulse', pulse, t[ints['n_pulses']], n_pulses)
+            return PulseData(cpi, pulse, c.text(t, 'design_id'), c.complex(t, 'x'), c.complex(t, 'dl'),
+                             c.complex(t, 'ul'), c.array(t, 'state.tx').reshape(n_tx, 3),
+                             c.array(t, 'state.rx').reshape(n_rx, 3))
+    return _decode_pulse_exact(buf, n_pulses, n_tx, n_rx, k_dl, k_ul)
+
+
+def decode_observation(buf: bytes, *, n_pulses: int, n_samples: int | None = None,
+                       observer: str | None = None) -> ObservationData:
+    """Observation CDR bytes -> :class:`ObservationData`; ``samples`` (n_samples,) if given."""
+    try:
+        frame_n, pos = _string_len(buf, 8)
+        observer_n, pos = _string_len(buf, pos + (-pos % 4) + 12)
+    except struct.error:
+        frame_n = observer_n = -1
+    if frame_n >= 0 and observer_n >= 0 and n_samples is not None:
+        try:
+            design_n, _ = _string_len(buf, _observation_design_pos(frame_n, observer_n, n_samples))
+        except struct.error:
+            design_n = -1
+        if design_n >= 0:
+            c = _observation_layout(frame_n, observer_n, n_samples, design_n)
+            t = c.unpack(buf)
+            if t is not None:
+                _check_index('Observation', t[c.ints['pulse']], t[c.ints['n_pulses']], n_pulses)
+                who = c.text(t, 'observer')
+                if observer is not None and who != observer:
+                    raise MalformedMessage('Observation.observer', f'{who!r} != {observer!r}')
+                i, _ = c.floats['combined.re']
+                j, _ = c.floats['combined.im']
+                return ObservationData(t[c.ints['cpi']], t[c.ints['pulse']], who, t[c.ints['observer_index']],
+                                       c.array(t, 'position'), c.complex(t, 'samples'), complex(t[i], t[j]),
+                                       c.text(t, 'design_id'))
+    return _decode_observation_exact(buf, n_pulses, n_samples, observer)
+
+
+# --------------------------------------------------------------------------------- exact path
+class _Reader:
+    """Field-by-field CDR reader: slow, exact error messages; used when the fast layout misses."""
+    __slots__ = ('buf', 'pos', 'what')
+
+    def __init__(self, buf: bytes, what: str) -> None:
+        self.buf = buf
+        self.what = what
+        if len(buf) < 4 or bytes(buf[:2]) != b'\x00\x01':
+            raise MalformedMessage(what, 'not a little-endian CDR payload')
+        self.pos = 4
+
+    def _take(self, n: int, align: int, field: str) -> int:
+        self.pos += -(self.pos - 4) % align
+        start = self.pos
+        if start + n > len(self.buf):
+            raise MalformedMessage(f'{self.what}.{field}', 'truncated message')
+        self.pos += n
+        return start
+
+    def u32(self, field: str) -> int:
+        return _U32.unpack_from(self.buf, self._take(4, 4, field))[0]
+
+    def stamp(self, field: str) -> None:
+        self._take(8, 4, field)
+
+    def string(self, field: str) -> str:
+        n = self.u32(field)
+        start = self._take(n, 1, field)
+        if n == 0 or self.buf[start + n - 1] != 0:
+            raise MalformedMessage(f'{self.what}.{field}', 'string without its NUL terminator')
+        return bytes(self.buf[start:start + n - 1]).decode('utf-8', errors='replace')
+
+    def f64seq(self, field: str) -> np.ndarray:
+        n = self.u32(field)
+        if n == 0:
+            return np.empty(0)
+        start = self._take(8 * n, 8, field)
+        return np.frombuffer(self.buf, dtype='<f8', count=n, offset=start)
+
+    def u32seq(self, field: str) -> tuple[int, ...]:
+        n = self.u32(field)
+        start = self._take(4 * n, 1, field)
+        return struct.unpack_from(f'<{n}I', self.buf, start)
+
+    def finite(self, field: str, values: np.ndarray) -> np.ndarray:
+        if not np.isfinite(values).all():
+            bad = int(values.size - np.count_nonzero(np.isfinite(values)))
+            raise MalformedMessage(f'{self.what}.{field}', f'{bad} non-finite value(s) (NaN or Inf)')
+        return values
+
+    def complex_array(self, field: str, expected: tuple[int, ...] | None) -> np.ndarray:
+        shape = self.u32seq(field + '.shape')
+        re = self.f64seq(field + '.re')
+        im = self.f64seq(field + '.im')
+        name = f'{self.what}.{field}'
+        if not shape:
+            raise MalformedMessage(name, 'empty shape (a scalar is shape [1])')
+        n = int(np.prod(shape, dtype=np.int64))
+        if re.size != n or im.size != n:
+            raise MalformedMessage(name, f'len(re)={re.size}, len(im)={im.size}, but prod(shape {shape}) = {n}')
+        if expected is not None and tuple(shape) != expected:
+            raise MalformedMessage(name, f'shape {tuple(shape)} does not match expected {expected}')
+        self.finite(field + '.re', re)
+        self.finite(field + '.im', im)
+        return (re + 1j * im).reshape(shape)
+
+    def positions(self, field: str, n: int) -> np.ndarray:
+        values = self.f64seq(field)
+        if values.size != 3 * n:
+            raise MalformedMessage(f'{self.what}.{field}', f'length {values.size} does not fit shape ({n}, 3)')
+        return self.finite(field, values).reshape(n, 3)
+
+
+def _decode_pulse_exact(buf: bytes, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseData:
+    r = _Reader(buf, 'Pulse')
+    r.stamp('header.stamp')
+    r.string('header.frame_id')
+    cpi = r.u32('cpi')
+    pulse = r.u32('pulse')
+    n = r.u32('n_pulses')
+    design_id = r.string('design_id')
+    x = r.complex_array('x', (n_tx,))
+    dl = r.complex_array('dl_symbols', (k_dl,))
+    ul = r.complex_array('ul_symbols', None)
+    if ul.shape not in ((0,), (k_ul,)):
+        raise MalformedMessage('Pulse.ul_symbols', f'shape {ul.shape} is neither (0,) nor ({k_ul},)')
+    r.stamp('state.header.stamp')
+    r.string('state.header.frame_id')
+    s_cpi = r.u32('state.cpi')
+    s_pulse = r.u32('state.pulse')
+    r.string('state.design_id')
+    tx_flat = r.f64seq('state.tx_positions_m')
+    rx_flat = r.f64seq('state.rx_positions_m')
+    s_ntx = r.u32('state.n_tx')
+    s_nrx = r.u32('state.n_rx')
+    _check_index('Pulse', pulse, n, n_pulses)
+    if (s_cpi, s_pulse) != (cpi, pulse):
+        raise MalformedMessage('Pulse.state', f'(cpi, pulse) = {(s_cpi, s_pulse)} != {(cpi, pulse)}')
+    if (s_ntx, s_nrx) != (n_tx, n_rx):
+        raise MalformedMessage('Pulse.state', f'(n_tx, n_rx) = {(s_ntx, s_nrx)} != {(n_tx, n_rx)}')
+    for name, flat, count in (('tx_positions_m', tx_flat, n_tx), ('rx_positions_m', rx_flat, n_rx)):
+        if flat.size != 3 * count:
+            raise MalformedMessage(f'Pulse.state.{name}', f'length {flat.size} does not fit shape ({count}, 3)')
+        r.finite('state.' + name, flat)
+    return PulseData(cpi, pulse, design_id, x, dl, ul, tx_flat.reshape(n_tx, 3).copy(), rx_flat.reshape(n_rx, 3).copy())
+
+
+def _decode_observation_exact(buf: bytes, n_pulses: int, n_samples: int | None,
+                              observer: str | None) -> ObservationData:
+    r = _Reader(buf, 'Observation')
+    r.stamp('header.stamp')
+    r.string('header.frame_id')
+    cpi = r.u32('cpi')
+    pulse = r.u32('pulse')
+    n = r.u32('n_pulses')
+    who = r.string('observer')
+    index = r.u32('observer_index')
+    pos = r.positions('observer_position_m', 1)[0]
+    samples = r.complex_array('samples', None if n_samples is None else (n_samples,))
+    combined = r.complex_array('combined', (1,))
+    design_id = r.string('design_id')
+    _check_index('Observation', pulse, n, n_pulses)
+    if observer is not None and who != observer:
+        raise MalformedMessage('Observation.observer', f'{who!r} != {observer!r}')
+    return ObservationData(cpi, pulse, who, index, pos.copy(), samples.reshape(-1), complex(combined[0]), design_id)
+
+
+def peek_cpi(buf: bytes) -> int | None:
+    """The ``cpi`` field of a Pulse/Observation/MAState buffer, or None if unreadable (to count a
+    malformed message against its CPI)."""
+    try:
+        _, pos = _string_len(buf, 8)
+        pos += -pos % 4
+        return _U32.unpack_from(buf, 4 + pos)[0]
+    except (struct.error, TypeError):
+        return None

@@ -1,0 +1,176 @@
+"""The nodes' fast CDR path and per-CPI assembly, without processes.
+
+wire.py must produce what rclpy produces and read what rclpy writes (checked through
+rclpy.serialization both ways, with string lengths that exercise every alignment), and reject
+what convert.py rejects. CpiAssembler's accounting is checked on hand-made streams.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+
+from maisac_msgs.msg import MAState, Observation, Pulse
+from maisac_ros.nodes import wire
+from maisac_ros.nodes.common import CpiAssembler
+from maisac_ros.ros import convert
+from maisac_ros.ros.convert import MalformedMessage
+
+N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
+SIZES = dict(n_pulses=L, n_tx=N_TX, n_rx=N_RX, k_dl=K_DL, k_ul=K_UL)
+
+
+def _c(rng, n):
+    return rng.standard_normal(n) + 1j * rng.standard_normal(n)
+
+
+def _typed_pulse(rng, design_id='d', frame='bs', ul=0, cpi=3, pulse=5, t=0.0123):
+    x, dl, uls = _c(rng, N_TX), _c(rng, K_DL), _c(rng, ul)
+    tx, rx = rng.uniform(-0.1, 0.1, (N_TX, 3)), rng.uniform(-0.1, 0.1, (N_RX, 3))
+    state = convert.ma_state_to_msg(tx, rx, cpi=cpi, pulse=pulse, design_id=design_id, stamp_s=t)
+    state.header.frame_id = frame
+    msg = Pulse(header=convert.header(t, frame), cpi=cpi, pulse=pulse, n_pulses=L, design_id=design_id,
+                x=convert.complex_to_msg(x), dl_symbols=convert.complex_to_msg(dl),
+                ul_symbols=convert.complex_to_msg(uls), state=state)
+    return msg, (x, dl, uls, tx, rx)
+
+
+@pytest.mark.parametrize('design_id', ['', 'a', 'ab', 'abc', 'proposed-0123456789ab', 'é'])
+@pytest.mark.parametrize('ul', [0, K_UL])
+def test_pulse_bytes_equal_rclpy(design_id, ul):
+    rng = np.random.default_rng(len(design_id) + ul)
+    msg, (x, dl, uls, tx, rx) = _typed_pulse(rng, design_id, ul=ul)
+    stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+    data = wire.encode_pulse(stamp=stamp, frame_id='bs', cpi=3, pulse=5, n_pulses=L, design_id=design_id,
+                             x=x, dl_symbols=dl, ul_symbols=uls, tx=tx, rx=rx)
+    assert deserialize_message(data, Pulse) == msg
+    back = wire.decode_pulse(serialize_message(msg), **SIZES)
+    assert (back.cpi, back.pulse, back.design_id) == (3, 5, design_id)
+    for got, want in ((back.x, x), (back.dl_symbols, dl), (back.ul_symbols, uls), (back.tx, tx), (back.rx, rx)):
+        assert got.shape == want.shape and got.tobytes() == want.tobytes()
+
+
+def test_pulse_with_odd_state_strings_takes_the_exact_path():
+    rng = np.random.default_rng(1)
+    msg, (x, *_rest) = _typed_pulse(rng, 'abc')
+    msg.state.header.frame_id = 'another_frame'            # fast layout assumes the outer one
+    back = wire.decode_pulse(serialize_message(msg), **SIZES)
+    np.testing.assert_array_equal(back.x, x)
+
+
+@pytest.mark.parametrize('observer,n', [('bs', N_RX), ('eve', 1), ('ue', 1)])
+@pytest.mark.parametrize('design_id', ['', 'xy', 'proposed-0123456789ab'])
+def test_observation_bytes_equal_rclpy(observer, n, design_id):
+    rng = np.random.default_rng(n)
+    samples, pos = _c(rng, n), rng.standard_normal(3)
+    comb = complex(samples[0] * 0.5)
+    msg = Observation(header=convert.header(1.5), cpi=7, pulse=15, n_pulses=L, observer=observer,
+                      observer_index=3, observer_position_m=convert.float64_to_seq(pos),
+                      samples=convert.complex_to_msg(samples), combined=convert.complex_to_msg(comb),
+                      design_id=design_id)
+    data = wire.encode_observation(stamp=(1, 500_000_000), frame_id='bs', cpi=7, pulse=15, n_pulses=L,
+                                   observer=observer, observer_index=3, position_m=pos, samples=samples,
+                                   combined=comb, design_id=design_id)
+    assert deserialize_message(data, Observation) == msg
+    back = wire.decode_observation(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
+    assert (back.cpi, back.pulse, back.observer_index, back.design_id) == (7, 15, 3, design_id)
+    assert back.samples.tobytes() == samples.tobytes() and back.combined == comb
+    np.testing.assert_array_equal(back.position_m, pos)
+    assert wire.peek_cpi(data) == 7
+
+
+def test_ma_state_bytes_equal_rclpy():
+    rng = np.random.default_rng(2)
+    tx, rx = rng.random((N_TX, 3)), rng.random((N_RX, 3))
+    msg = convert.ma_state_to_msg(tx, rx, cpi=1, pulse=2, design_id='d-1', stamp_s=0.5)
+    data = wire.encode_ma_state(stamp=(0, 500_000_000), frame_id='bs', cpi=1, pulse=2, design_id='d-1', tx=tx, rx=rx)
+    assert deserialize_message(data, MAState) == msg
+
+
+def _bad(mutate):
+    msg, _ = _typed_pulse(np.random.default_rng(3), 'abc')
+    mutate(msg)
+    return serialize_message(msg)
+
+
+@pytest.mark.parametrize('mutate,field', [
+    (lambda m: m.x.re.pop(), 'Pulse.x'),                                   # wrong array length
+    (lambda m: m.x.im.__setitem__(2, float('nan')), 'Pulse.x'),            # NaN
+    (lambda m: m.dl_symbols.re.__setitem__(0, float('inf')), 'Pulse.dl_symbols'),
+    (lambda m: setattr(m, 'x', convert.complex_to_msg(np.ones(N_TX + 1))), 'Pulse.x'),   # wrong shape
+    (lambda m: setattr(m, 'ul_symbols', convert.complex_to_msg(np.ones(K_UL + 3))), 'Pulse.ul_symbols'),
+    (lambda m: m.state.tx_positions_m.pop(), 'Pulse.state.tx_positions_m'),
+    (lambda m: m.state.rx_positions_m.__setitem__(4, float('nan')), 'Pulse.state.rx_positions_m'),
+    (lambda m: setattr(m, 'pulse', L), 'Pulse.pulse'),
+    (lambda m: setattr(m, 'n_pulses', L + 1), 'Pulse.n_pulses'),
+    (lambda m: setattr(m.state, 'pulse', 0), 'Pulse.state'),
+])
+def test_malformed_pulse_rejected(mutate, field):
+    with pytest.raises(MalformedMessage) as err:
+        wire.decode_pulse(_bad(mutate), **SIZES)
+    assert err.value.field.startswith(field)
+
+
+def test_truncated_and_garbage_rejected():
+    good = _bad(lambda m: None)
+    for data in (good[:40], good[:-30], b'', b'\x01\x00\x00\x00' + good[4:], bytes(100)):
+        with pytest.raises(MalformedMessage):
+            wire.decode_pulse(data, **SIZES)
+    obs = wire.encode_observation(stamp=(0, 0), frame_id='bs', cpi=0, pulse=0, n_pulses=L, observer='eve',
+                                  observer_index=0, position_m=np.zeros(3), samples=np.ones(1), combined=1,
+                                  design_id='d')
+    for data in (obs[:-5], obs[:30]):
+        with pytest.raises(MalformedMessage):
+            wire.decode_observation(data, n_pulses=L, n_samples=1)
+    with pytest.raises(MalformedMessage, match='observer'):
+        wire.decode_observation(obs, n_pulses=L, n_samples=1, observer='bs')
+    with pytest.raises(MalformedMessage):
+        wire.decode_observation(obs, n_pulses=L, n_samples=6)
+
+
+# ------------------------------------------------------------------------------ CpiAssembler
+def _feed(asm, cpi, pulses, part='p'):
+    out = []
+    for l in pulses:
+        out += asm.add(cpi, l, part, (cpi, l))
+    return out
+
+
+def test_assembler_complete_cpis_close_at_once():
+    asm = CpiAssembler(4, ('p',))
+    assert _feed(asm, 0, range(3)) == []
+    (c,) = _feed(asm, 0, [3])
+    assert (c.cpi, c.received, c.complete, c.malformed, c.out_of_order) == (0, 4, True, 0, 0)
+    assert [v for v in c.parts['p']] == [(0, l) for l in range(4)]
+
+
+def test_assembler_losses_gaps_late_and_duplicates():
+    asm = CpiAssembler(4, ('p',), max_open=2)
+    _feed(asm, 0, [0, 1, 3])                       # pulse 2 of CPI 0 lost
+    out = _feed(asm, 1, [0, 0, 1, 2, 3])           # a duplicate; CPI 1 completes
+    assert [(c.cpi, c.received, c.out_of_order) for c in out] == [(1, 4, 1)]
+    out = _feed(asm, 3, [0])                       # CPI 2 skipped entirely; CPI 0 now 3 behind: closed
+    assert [(c.cpi, c.received, c.complete) for c in out] == [(0, 3, False)]
+    out = _feed(asm, 4, [0])
+    assert [(c.cpi, c.received) for c in out] == [(2, 0)]
+    out = _feed(asm, 0, [2])                       # too late: counted on the next CPI to close
+    out += _feed(asm, 3, [1, 2, 3])
+    assert [(c.cpi, c.complete, c.out_of_order) for c in out] == [(3, True, 1)]
+    asm.malformed(4)
+    asm.malformed(None)
+    (c,) = asm.expire(now=1e18)
+    assert (c.cpi, c.received, c.malformed) == (4, 1, 2)
+
+
+def test_assembler_two_streams_one_lagging():
+    """ue_rx: pulses run ahead of the channel's observations; CPIs wait for the slow stream."""
+    asm = CpiAssembler(2, ('sym', 'obs'), max_open=2)
+    out = []
+    for k in range(6):
+        out += _feed(asm, k, [0, 1], 'sym')
+    assert out == []                               # obs stream has not moved on: nothing closes
+    out = []
+    for k in range(6):
+        out += _feed(asm, k, [0, 1], 'obs')
+    assert [(c.cpi, c.complete) for c in out] == [(k, True) for k in range(6)]
+    assert all(c.present().all() for c in out)
