@@ -19,6 +19,7 @@ COMMAND_MODULES = (
     'maisac_ros.commands.design',
     'maisac_ros.commands.optimize',
     'maisac_ros.commands.bags',
+    'maisac_ros.commands.emulator',
 )
 
 

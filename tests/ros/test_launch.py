@@ -1,0 +1,265 @@
+"""`maisac launch` / `maisac demo` and launch/emulator.launch.py.
+
+* Ctrl-C (SIGINT to the launcher) stops the whole graph within 5 s, no process left behind;
+* a node failing at start-up or crashing mid-run stops the run, naming the node and status;
+* `maisac demo` prints the summary table and writes summary.json;
+* build_graph wires consumers / ready nodes / eve_<detector> names; --record adds the recorder;
+* the ros2 launch file builds the same graph (run against stand-ins of launch / launch_ros,
+  which are not on PyPI).
+"""
+from __future__ import annotations
+
+import importlib.util
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import types
+from pathlib import Path
+
+import pytest
+
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.launcher import STOP_TIMEOUT_S, GraphOptions, build_graph
+from maisac_ros.rosenv import project_root
+
+pytestmark = pytest.mark.ros
+
+MAISAC = [sys.executable, '-m', 'maisac_ros.cli']
+FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
+
+
+def _children(pid: int) -> list[int]:
+    out = []
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit():
+            try:
+                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry.name))
+    return out
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != 'Z'
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    out = []
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit() and int(entry.name) != os.getpid():
+            try:
+                if text.encode() in (entry / 'cmdline').read_bytes() and _alive(int(entry.name)):
+                    out.append(int(entry.name))
+            except OSError:
+                pass
+    return out
+
+
+def _start(args: list[str], run_dir: Path, env) -> subprocess.Popen:
+    return subprocess.Popen(MAISAC + ['launch', *args, '--quiet', '--output', str(run_dir)], env=env,
+                            cwd=str(project_root()), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+
+
+def _wait_streaming(proc: subprocess.Popen, run_dir: Path, timeout_s: float = 90) -> None:
+    deadline = time.monotonic() + timeout_s
+    log = run_dir / 'bs_tx.log'
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(f'launcher exited early ({proc.returncode}): {proc.stderr.read()[-3000:]}')
+        if log.is_file() and 'all ready' in log.read_text():
+            time.sleep(1.0)                       # CPIs are flowing
+            return
+        time.sleep(0.1)
+    raise AssertionError('the graph never started streaming')
+
+
+def _kill_all(proc: subprocess.Popen, run_dir: Path) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    for pid in _processes_mentioning(str(run_dir)):
+        os.kill(pid, signal.SIGKILL)
+
+
+def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
+    run_dir = tmp_path / 'run'
+    proc = _start(['--cpis', '0', *FAST], run_dir, ros_env)
+    try:
+        _wait_streaming(proc, run_dir)
+        children = _children(proc.pid)
+        assert len(children) == 7, children              # optimizer bs_tx channel eve bs ue monitor
+        t0 = time.monotonic()
+        os.kill(proc.pid, signal.SIGINT)                 # what Ctrl-C in the terminal sends
+        proc.wait(timeout=STOP_TIMEOUT_S + 2)
+        took = time.monotonic() - t0
+        err = proc.stderr.read()
+        assert took <= STOP_TIMEOUT_S, (took, err[-2000:])
+        assert proc.returncode == 130, err[-2000:]
+        assert 'interrupted' in err and 'stopped in' in err
+        assert not [p for p in children if _alive(p)], 'orphan node processes'
+        assert not _processes_mentioning(str(run_dir)), 'a process of the run is still alive'
+        assert 'escalating' not in err, err                # every node stopped on SIGINT itself
+    finally:
+        _kill_all(proc, run_dir)
+
+
+def test_node_failing_at_start_stops_the_run(tmp_path, ros_env):
+    run_dir = tmp_path / 'run'
+    proc = _start(['--cpis', '3', *FAST, '-p', 'channel.eve_grid_index=99'], run_dir, ros_env)
+    try:
+        _, err = proc.communicate(timeout=60)
+        assert proc.returncode == 1, err[-3000:]
+        assert "node 'channel' stopped with exit code 2" in err
+        assert 'channel.eve_grid_index: must be -1 or an index in 0 .. 15' in err     # its last log lines
+        assert not _processes_mentioning(str(run_dir))
+    finally:
+        _kill_all(proc, run_dir)
+
+
+def test_node_crash_mid_run_stops_the_run(tmp_path, ros_env):
+    run_dir = tmp_path / 'run'
+    proc = _start(['--cpis', '0', *FAST], run_dir, ros_env)
+    try:
+        _wait_streaming(proc, run_dir)
+        channel = [p for p in _children(proc.pid) if b'maisac_ros.nodes.channel' in
+                   Path(f'/proc/{p}/cmdline').read_bytes()]
+        assert len(channel) == 1
+        os.kill(channel[0], signal.SIGKILL)
+        _, err = proc.communicate(timeout=STOP_TIMEOUT_S + 10)
+        assert proc.returncode == 1
+        assert "node 'channel' stopped with signal SIGKILL; stopping the run" in err
+        assert not _processes_mentioning(str(run_dir))
+    finally:
+        _kill_all(proc, run_dir)
+
+
+def test_demo_prints_summary(tmp_path, ros_env):
+    from maisac_ros.config import load_config
+    from maisac_ros.design import initial_design, save_design
+    design = tmp_path / 'd.npz'
+    save_design(design, initial_design(load_config(), 0.2, 42))
+    out = tmp_path / 'demo'
+    r = subprocess.run(MAISAC + ['demo', '--cpis', '3', '--design', str(design), '--no-reoptimize', '--output', str(out)],
+                       env=ros_env, cwd=str(project_root()), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    for needle in ('Eve detector', 'paper', 'ca_cfar', 'BS  P_D =', 'measured SINR', 'pulses lost per consumer'):
+        assert needle in r.stdout, (needle, r.stdout)
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['cpis'] == 3 and summary['eve']['paper']['cpis'] == 3
+    assert sum(summary['eve']['paper'][o] for o in ('true', 'dummy', 'other', 'none')) == 3
+    assert all(v['pulses_lost'] == 0 for v in summary['nodes'].values())
+    assert (out / 'summary.txt').read_text().strip() in r.stdout
+
+
+def test_build_graph_wiring():
+    specs, params = build_graph(GraphOptions(detectors=['paper', 'os_cfar'], n_cpis=7, timing='free',
+                                             set_params={'channel': {'eve_grid_index': 3}}))
+    names = [s.name for s in specs]
+    assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_os_cfar', 'bs_sensing', 'ue_rx', 'monitor']
+    bs_tx = params['bs_tx']['ros__parameters']
+    assert bs_tx['consumers'] == ['channel', 'eve_paper', 'eve_os_cfar', 'bs_sensing', 'ue_rx']
+    assert bs_tx['ready_nodes'] == bs_tx['consumers'] + ['monitor'] and bs_tx['n_cpis'] == 7
+    assert params['eve_os_cfar']['ros__parameters']['detector'] == 'os_cfar'
+    assert params['monitor']['ros__parameters']['detectors'] == ['paper', 'os_cfar']
+    assert params['/**']['ros__parameters']['timing'] == 'free'
+    assert params['channel']['ros__parameters']['eve_grid_index'] == 3
+    cmd = specs[3].command(Path('/tmp/p.yaml'))
+    assert cmd[1:3] == ['-m', 'maisac_ros.nodes.eve_detector'] and '__node:=eve_paper' in cmd
+    with pytest.raises(MaisacInputError, match='a node of the graph'):
+        build_graph(GraphOptions(set_params={'chanel': {'x': 1}}))
+
+
+def test_record_adds_the_recorder(tmp_path):
+    if importlib.util.find_spec('maisac_ros.nodes.recorder') is None:
+        with pytest.raises(MaisacInputError, match='--record'):
+            build_graph(GraphOptions(record=tmp_path / 'out.mcap'))
+        return
+    specs, params = build_graph(GraphOptions(record=tmp_path / 'out.mcap'))
+    rec = specs[-1]
+    assert rec.name == 'recorder' and rec.ready
+    assert params['recorder']['ros__parameters']['output_file'] == str(tmp_path / 'out.mcap')
+    assert 'recorder' in params['bs_tx']['ros__parameters']['ready_nodes']
+
+
+# ------------------------------------------------------------------------------ ros2 launch file
+class _Recorder:
+    def __init__(self, *args, **kwargs):
+        self.args, self.kwargs = args, kwargs
+
+
+def _stub_launch_modules(monkeypatch, share: Path):
+    mods = {name: types.ModuleType(name) for name in
+            ('launch', 'launch.actions', 'launch.event_handlers', 'launch.substitutions', 'launch_ros',
+             'launch_ros.actions', 'ament_index_python', 'ament_index_python.packages')}
+    for name in ('DeclareLaunchArgument', 'LogInfo', 'OpaqueFunction', 'RegisterEventHandler',
+                 'SetEnvironmentVariable', 'Shutdown'):
+        setattr(mods['launch.actions'], name, type(name, (_Recorder,), {}))
+    mods['launch'].LaunchDescription = type('LaunchDescription', (_Recorder,), {})
+    mods['launch.event_handlers'].OnProcessExit = type('OnProcessExit', (_Recorder,), {})
+
+    class LaunchConfiguration:
+        values: dict[str, str] = {}
+
+        def __init__(self, name):
+            self.name = name
+
+        def perform(self, context):
+            return context[self.name]
+
+    mods['launch.substitutions'].LaunchConfiguration = LaunchConfiguration
+    mods['launch_ros.actions'].Node = type('Node', (_Recorder,), {})
+    mods['ament_index_python.packages'].get_package_share_directory = lambda pkg: str(share)
+    for name, mod in mods.items():
+        monkeypatch.setitem(sys.modules, name, mod)
+    return mods
+
+
+def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
+    mods = _stub_launch_modules(monkeypatch, project_root())
+    spec = importlib.util.spec_from_file_location('emulator_launch', project_root() / 'launch' / 'emulator.launch.py')
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    ld = module.generate_launch_description()
+    actions = ld.args[0]
+    declared = {a.args[0]: a.kwargs['default_value'] for a in actions
+                if type(a).__name__ == 'DeclareLaunchArgument'}
+    assert declared['params_file'] == str(project_root() / 'config' / 'emulator.yaml')
+    opaque = [a for a in actions if type(a).__name__ == 'OpaqueFunction'][0]
+    context = {'params_file': declared['params_file'], 'n_cpis': '5', 'timing': 'free',
+               'detectors': 'paper,argmax', 'monitor': ''}
+    out = opaque.kwargs['function'](context)
+    nodes = [a for a in out if type(a).__name__ == 'Node']
+    names = [n.kwargs['name'] for n in nodes]
+    assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx', 'monitor']
+    assert [n.kwargs['executable'] for n in nodes][3:5] == ['eve_detector', 'eve_detector']
+    by_name = {n.kwargs['name']: n.kwargs['parameters'] for n in nodes}
+    assert by_name['bs_tx'][0] == declared['params_file']
+    bs_tx = by_name['bs_tx'][1]
+    assert bs_tx['consumers'] == ['channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx']
+    assert bs_tx['n_cpis'] == 5 and bs_tx['timing'] == 'free' and 'monitor' in bs_tx['ready_nodes']
+    assert by_name['eve_argmax'][1]['detector'] == 'argmax'
+    handlers = [a for a in out if type(a).__name__ == 'RegisterEventHandler']
+    assert len(handlers) == len(nodes)
+    # a node exiting non-zero shuts the launch down, naming it
+    on_exit = handlers[2].args[0].kwargs['on_exit']
+    reply = on_exit(types.SimpleNamespace(returncode=3), None)
+    assert any(type(a).__name__ == 'Shutdown' for a in reply)
+    assert "'channel' exited with status 3" in reply[0].kwargs['msg']
+    # the run completes when bs_tx and the monitor have exited 0
+    assert handlers[1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None) is None
+    done = handlers[-1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None)
+    assert any(type(a).__name__ == 'Shutdown' for a in done)
+    env = {a.args[0]: a.args[1] for a in actions if type(a).__name__ == 'SetEnvironmentVariable'}
+    if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in os.environ:
+        assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
+    assert mods['launch'].LaunchDescription is type(ld)

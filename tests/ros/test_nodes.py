@@ -1,0 +1,384 @@
+"""The emulator's nodes as real processes (launcher, test-unique ROS_DOMAIN_ID, loopback only).
+
+* lockstep with a fixed design: every pulse arrives; Eve's DD maps and decisions (two
+  detectors), the BS map/detection and the UE SINRs equal `emulation.simulate_cpi` (1e-9);
+* the optimizer's design arrives before CPI 0 and every later one satisfies the constraints;
+* free mode at full speed reports its lost pulses (per CPI, per consumer) and never passes an
+  incomplete CPI off as complete;
+* malformed pulses/observations (wrong length, NaN, wrong shape) are counted and dropped, the
+  nodes stay alive;
+* invalid parameters are refused (exit 2 with one line; set-parameter rejected).
+"""
+from __future__ import annotations
+
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
+
+from maisac_msgs.msg import CpiStatus, DDMap, Design as DesignMsg, Detection, LinkReport, Observation, \
+    ProbingReference, Pulse
+from std_msgs.msg import String
+from maisac_ros.config import load_config
+from maisac_ros.design import design_report, initial_design, save_design
+from maisac_ros.detector_registry import make_detector
+from maisac_ros.detectors import OUTCOMES
+from maisac_ros.emulation import simulate_cpi, transmit_cpi
+from maisac_ros.launcher import GraphOptions, Launcher, build_graph
+from maisac_ros.nodes import wire
+from maisac_ros.nodes.common import COLLECTOR_QOS, READY_QOS, msg_to_design
+from maisac_ros.ros import convert, topics
+from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+from maisac_ros.rosenv import project_root
+
+pytestmark = pytest.mark.ros
+
+CONFIG = load_config()
+SC = CONFIG.scenario
+L = SC.n_pulses
+PROBE = 'test_probe'
+#: every published design, in order (transient-local like DESIGN_QOS, deep enough to keep them all)
+DESIGN_LOG_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
+                            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@pytest.fixture(scope='module')
+def fixed_design(tmp_path_factory):
+    """A feasible design (B1 at rho = 0.2) in a file, for runs that must not depend on the AO."""
+    design = initial_design(CONFIG, 0.2, 42)
+    assert design.metrics['feasible']
+    path = tmp_path_factory.mktemp('design') / 'b1_rho0.2.npz'
+    save_design(path, design)
+    return design, path
+
+
+class Probe:
+    """The test's own node: collects the graph's outputs; announces itself on /maisac/ready."""
+
+    def __init__(self, context, detectors=('paper',), pulses: bool = False):
+        self.node = rclpy.create_node(PROBE, context=context)
+        self.executor = EventsExecutor(context=context)
+        self.executor.add_node(self.node)
+        self.got: dict[str, list] = {k: [] for k in ('status', 'bs_map', 'bs_det', 'link', 'design', 'pulse',
+                                                     'ready')}
+        n = self.node
+        subs = []
+        for d in detectors:
+            self.got[f'map/{d}'], self.got[f'det/{d}'] = [], []
+            subs.append(n.create_subscription(DDMap, topics.eve_dd_map(d), self.got[f'map/{d}'].append, COLLECTOR_QOS))
+            subs.append(n.create_subscription(Detection, topics.eve_detection(d), self.got[f'det/{d}'].append,
+                                              COLLECTOR_QOS))
+        subs.append(n.create_subscription(CpiStatus, topics.CPI_STATUS, self.got['status'].append, COLLECTOR_QOS))
+        subs.append(n.create_subscription(DDMap, topics.BS_DD_MAP, self.got['bs_map'].append, COLLECTOR_QOS))
+        subs.append(n.create_subscription(Detection, topics.BS_DETECTION, self.got['bs_det'].append, COLLECTOR_QOS))
+        subs.append(n.create_subscription(LinkReport, topics.LINK_REPORT, self.got['link'].append, COLLECTOR_QOS))
+        n.create_subscription(DesignMsg, topics.DESIGN, lambda m: self.got['design'].append((time.monotonic(), m)),
+                              DESIGN_LOG_QOS)
+        n.create_subscription(String, topics.READY, lambda m: self.got['ready'].append(m.data), READY_QOS)
+        if pulses:
+            subs.append(n.create_subscription(Pulse, topics.PULSE, lambda b: self.got['pulse'].append(
+                (time.monotonic(), wire.decode_pulse(b, n_pulses=L, n_tx=SC.n_tx, n_rx=SC.n_rx, k_dl=SC.k_dl,
+                                                     k_ul=SC.k_ul))), COLLECTOR_QOS, raw=True))
+        self.subs = subs
+        self.ready_pub = n.create_publisher(String, topics.READY, READY_QOS)
+        self.announced = False
+
+    def spin(self, until, timeout_s: float, launcher: Launcher | None = None) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            self.executor.spin_once(timeout_sec=0.05)
+            if not self.announced and all(s.get_publisher_count() > 0 for s in self.subs):
+                self.ready_pub.publish(String(data='/' + PROBE))
+                self.announced = True
+            if launcher is not None:
+                state = launcher.poll()
+                assert state != 'failed', launcher.failure + _tails(launcher)
+            if until():
+                return
+        per_node: dict[str, int] = {}
+        for st in self.got['status']:
+            per_node[st.node] = per_node.get(st.node, 0) + 1
+        raise AssertionError(f'timed out after {timeout_s} s; got ' + str({k: len(v) for k, v in self.got.items()})
+                             + f'; statuses per node {per_node}' + (_tails(launcher) if launcher else ''))
+
+    def pump(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def statuses(self) -> dict[str, dict[int, CpiStatus]]:
+        out: dict[str, dict[int, CpiStatus]] = {}
+        for s in self.got['status']:
+            per = out.setdefault(s.node.lstrip('/'), {})
+            assert s.cpi not in per, f'{s.node} reported CPI {s.cpi} twice'
+            per[s.cpi] = s
+        return out
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+
+
+def _tails(launcher: Launcher) -> str:
+    return ''.join(f'\n--- {c.spec.name}:\n' + '\n'.join(c.tail) for c in launcher.children)
+
+
+def _graph(tmp_path, **kw) -> tuple[Launcher, dict]:
+    set_params = kw.pop('set_params', {})
+    opts = GraphOptions(monitor=False, extra_ready=[PROBE], set_params=set_params, **kw)
+    specs, params = build_graph(opts)
+    return Launcher(specs, params, tmp_path / 'run'), params
+
+
+# ---------------------------------------------------------------------------------------- tests
+def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
+    design, path = fixed_design
+    n_cpis, seed, eve_index, detectors = 4, 7, 5, ['paper', 'ca_cfar']
+    probe = Probe(rclpy_context, detectors, pulses=True)
+    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, seed=seed, detectors=detectors, set_params={
+        'optimizer': {'design_file': str(path), 'reoptimize': False},
+        'channel': {'eve_grid_index': eve_index}})
+    consumers = ['channel', 'eve_paper', 'eve_ca_cfar', 'bs_sensing', 'ue_rx']
+    try:
+        launcher.start()
+        probe.spin(lambda: all(len(probe.got[k]) >= n_cpis for k in ('map/paper', 'det/paper', 'map/ca_cfar',
+                                                                       'det/ca_cfar', 'bs_map', 'bs_det', 'link'))
+                   and len(probe.got['status']) >= n_cpis * len(consumers), 60, launcher)
+        probe.spin(lambda: launcher.poll() == 'done', 20, launcher)          # bs_tx exits 0 after the last CPI
+    finally:
+        launcher.stop()
+        probe.close()
+    # every pulse arrived, everywhere
+    pulses = [p for _, p in probe.got['pulse']]
+    assert sorted((p.cpi, p.pulse) for p in pulses) == [(k, l) for k in range(n_cpis) for l in range(L)]
+    statuses = probe.statuses()
+    assert sorted(statuses) == sorted(consumers)
+    for node, per in statuses.items():
+        assert sorted(per) == list(range(n_cpis)), node
+        for s in per.values():
+            assert (s.pulses_received, s.pulses_expected, s.complete) == (L, L, True), (node, s)
+            assert s.pulses_dropped_malformed == 0 and s.pulses_out_of_order == 0
+    # the core's CPI for the same design, seed and Eve position
+    eve_m = SC.eve_grid_m[eve_index]
+    dets = {'paper': None, 'ca_cfar': make_detector('ca_cfar', CONFIG)}
+    n_f = SC.doppler_bins_hz.size
+    for name, det in dets.items():
+        maps = {m.cpi: m for m in probe.got[f'map/{name}']}
+        decisions = {d.cpi: d for d in probe.got[f'det/{name}']}
+        for k in range(n_cpis):
+            ref = simulate_cpi(design, CONFIG, eve_m, seed, k, eve_detector=det)
+            got = convert.msg_to_ddmap(maps[k], (SC.delay_bins.size, n_f))
+            np.testing.assert_allclose(got.power, ref.eve_map[0], rtol=1e-9, atol=0)
+            assert maps[k].complete and maps[k].pulses_used == L and maps[k].observer_index == eve_index
+            d = decisions[k]
+            assert d.outcome == OUTCOMES[int(ref.eve.outcome[0])], (name, k)
+            cell = int(ref.eve.cell[0])
+            assert (d.delay_index * n_f + d.doppler_index if d.delay_index >= 0 else -1) == cell
+            assert list(d.detected_cells) == np.argwhere(ref.eve.detected[0]).ravel().tolist()
+            np.testing.assert_allclose(d.threshold, ref.eve.threshold[0], rtol=1e-9)
+            if name == 'paper':
+                bs_map = {m.cpi: m for m in probe.got['bs_map']}[k]
+                np.testing.assert_allclose(convert.msg_to_ddmap(bs_map).power, ref.bs_map, rtol=1e-9, atol=0)
+                bs = {m.cpi: m for m in probe.got['bs_det']}[k]
+                assert (bs.outcome == 'true') == ref.bs_detected
+                np.testing.assert_allclose(bs.threshold, ref.bs_threshold, rtol=1e-9)
+                link = {m.cpi: m for m in probe.got['link']}[k]
+                np.testing.assert_allclose(link.sinr_dl_measured, ref.sinr_dl_measured, rtol=1e-9)
+                np.testing.assert_allclose(link.sinr_dl_design, np.min(design.metrics['sinr_dl'], axis=0), rtol=1e-9)
+
+
+def test_optimizer_design_before_cpi0_and_feasible(tmp_path, rclpy_context):
+    """Warm-started designs every CPI (lockstep): design k arrives before CPI k and is feasible."""
+    n_cpis = 3
+    probe = Probe(rclpy_context, ['paper'], pulses=True)
+    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, detectors=['paper'], set_params={
+        'optimizer': {'initial_budget': 'init', 'rho': 0.2, 'reoptimize': True}})
+    try:
+        launcher.start()
+        probe.spin(lambda: len(probe.got['pulse']) >= n_cpis * L and len(probe.got['design']) >= n_cpis, 90, launcher)
+    finally:
+        launcher.stop()
+        probe.close()
+    designs = {m.valid_from_cpi: (t, m) for t, m in probe.got['design']}
+    first_pulse = {}
+    for t, p in probe.got['pulse']:
+        first_pulse.setdefault(p.cpi, t)
+        assert p.design_id == designs[p.cpi][1].design_id, f'CPI {p.cpi} sent with another design'
+    assert designs[0][0] < first_pulse[0], 'design 0 must arrive before CPI 0'
+    for k in range(n_cpis):
+        t, msg = designs[k]
+        assert msg.feasible and not list(msg.violations), (k, list(msg.violations))
+        report = design_report(msg_to_design(msg, CONFIG), CONFIG)     # checked independently here
+        assert report['feasible'], (k, {c: v for c, v in report['violations'].items() if v})
+        if k:
+            assert t < first_pulse[k]
+    assert designs[0][1].scheme == 'b1' and designs[1][1].scheme == 'proposed'
+
+
+@pytest.mark.slow
+def test_optimizer_full_ao_first_design(tmp_path, rclpy_context):
+    """The default first design: the full AO of the proposed scheme, published before CPI 0."""
+    probe = Probe(rclpy_context, ['paper'], pulses=True)
+    launcher, _ = _graph(tmp_path, n_cpis=1, detectors=['paper'], set_params={'optimizer': {'reoptimize': False}})
+    try:
+        launcher.start()
+        probe.spin(lambda: len(probe.got['pulse']) >= L, 180, launcher)
+    finally:
+        launcher.stop()
+        probe.close()
+    t, msg = probe.got['design'][0]
+    assert msg.valid_from_cpi == 0 and msg.scheme == 'proposed' and msg.feasible
+    assert t < probe.got['pulse'][0][0]
+    assert design_report(msg_to_design(msg, CONFIG), CONFIG)['feasible']
+
+
+def test_free_full_speed_reports_lost_pulses(tmp_path, rclpy_context, fixed_design):
+    """bs_tx at full speed outruns the channel (it publishes 4 observations per pulse it gets),
+    so reader queues overflow: the losses must show up, per CPI and per consumer."""
+    _, path = fixed_design
+    n_cpis = 800
+    consumers = ['channel', 'eve_paper', 'bs_sensing', 'ue_rx']
+    probe = Probe(rclpy_context, ['paper'])
+    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, timing='free', rate_factor=0.0, detectors=['paper'], set_params={
+        'optimizer': {'design_file': str(path), 'reoptimize': False},
+        **{c: {'cpi_timeout_s': 1.0} for c in consumers}})
+
+    def all_reported() -> bool:
+        per = {}
+        for s in probe.got['status']:
+            per.setdefault(s.node, set()).add(s.cpi)
+        return len(per) == len(consumers) and all(len(v) == n_cpis for v in per.values())
+
+    try:
+        launcher.start()
+        probe.spin(all_reported, 120, launcher)
+        probe.spin(lambda: launcher.poll() == 'done', 30, launcher)
+    finally:
+        launcher.stop()
+        probe.close()
+    statuses = probe.statuses()
+    lost = {}
+    for node, per in statuses.items():
+        assert sorted(per) == list(range(n_cpis)), node
+        for s in per.values():
+            assert s.pulses_expected == L and 0 <= s.pulses_received <= L
+            assert s.complete == (s.pulses_received == L), (node, s)
+        lost[node] = sum(L - s.pulses_received for s in per.values())
+    assert sum(lost.values()) > 0, f'no loss reported at full speed: {lost}'
+    print('lost pulses per consumer', lost)
+    eve = statuses['eve_paper']
+    for m in probe.got['map/paper']:
+        assert m.complete == (m.pulses_used == L)
+        assert m.pulses_used == eve[m.cpi].pulses_received and m.complete == eve[m.cpi].complete
+    for d in probe.got['det/paper']:
+        assert d.complete == eve[d.cpi].complete
+    # the channel never propagates an incomplete CPI: Eve gets no observation of those
+    ch = statuses['channel']
+    for m in probe.got['map/paper']:
+        assert ch[m.cpi].complete
+
+
+def _typed_pulse(design, x, s_dl, k, l, design_id):
+    state = convert.ma_state_to_msg(design.p_tx[l], design.p_rx[l], cpi=k, pulse=l, design_id=design_id,
+                                    stamp_s=(k * L + l) * SC.pri_s)
+    return Pulse(header=convert.header((k * L + l) * SC.pri_s), cpi=k, pulse=l, n_pulses=L, design_id=design_id,
+                 x=convert.complex_to_msg(x[l]), dl_symbols=convert.complex_to_msg(s_dl[l]),
+                 ul_symbols=convert.complex_to_msg(np.zeros(0, complex)), state=state)
+
+
+def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_design):
+    """The test plays bs_tx for channel + eve_paper and slips in bad pulses and a bad observation."""
+    design, _ = fixed_design
+    seed, design_id = 11, 'test-design'
+    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False, seed=seed))
+    specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
+    launcher = Launcher(specs, params, tmp_path / 'run')
+    probe = Probe(rclpy_context, ['paper'])
+    pub_pulse = probe.node.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
+    pub_obs = probe.node.create_publisher(Observation, topics.OBS_EVE, PULSE_QOS)
+    pub_ref = probe.node.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
+    try:
+        launcher.start()
+        probe.spin(lambda: {'/channel', '/eve_paper'} <= set(probe.got['ready']), 60, launcher)
+        time.sleep(0.3)
+        for k in range(2):
+            pub_ref.publish(ProbingReference(header=convert.header(k * L * SC.pri_s), design_id=design_id, cpi=k,
+                                             code=convert.complex_to_msg(design.code),
+                                             sensing_norm=float(np.sqrt(SC.p_sen)), pri_s=SC.pri_s))
+            s_dl, x = transmit_cpi(design, CONFIG, seed, k)
+            if k == 0:
+                bad_obs = Observation(header=convert.header(0.0), cpi=0, pulse=2, n_pulses=L, observer='eve',
+                                      observer_index=0, observer_position_m=[12.0, -4.0, 0.0],
+                                      samples=convert.complex_to_msg(np.array([np.nan + 0j])),
+                                      combined=convert.complex_to_msg(np.array([np.nan + 0j])), design_id=design_id)
+                pub_obs.publish(bad_obs)
+                probe.pump(0.3)                     # the bad observation is in before CPI 0 closes
+            for l in range(L):
+                if k == 0 and l in (3, 7, 9):
+                    bad = _typed_pulse(design, x, s_dl, k, l, design_id)
+                    if l == 3:
+                        bad.x.re.pop()                                  # wrong array length
+                    elif l == 7:
+                        bad.x.im[1] = float('nan')                      # NaN
+                    else:
+                        bad.x = convert.complex_to_msg(np.ones(SC.n_tx + 2, complex))   # wrong shape
+                    pub_pulse.publish(bad)
+                pub_pulse.publish(_typed_pulse(design, x, s_dl, k, l, design_id))
+        probe.spin(lambda: len(probe.got['map/paper']) >= 2 and len(probe.got['status']) >= 4, 30, launcher)
+        assert all(c.proc.poll() is None for c in launcher.children), 'a node died'
+    finally:
+        launcher.stop()
+        probe.close()
+    st = probe.statuses()
+    ch, eve = st['channel'], st['eve_paper']
+    assert (ch[0].pulses_received, ch[0].pulses_dropped_malformed, ch[0].complete) == (L, 3, True)
+    assert (ch[1].pulses_received, ch[1].pulses_dropped_malformed, ch[1].complete) == (L, 0, True)
+    assert (eve[0].pulses_received, eve[0].pulses_dropped_malformed, eve[0].complete) == (L, 1, True)
+    assert eve[1].pulses_dropped_malformed == 0
+    eve_m = SC.eve_grid_m[0]
+    for m in probe.got['map/paper']:
+        ref = simulate_cpi(design, CONFIG, eve_m, seed, m.cpi)
+        np.testing.assert_allclose(convert.msg_to_ddmap(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
+
+
+def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, '-m', f'maisac_ros.nodes.{module}', '--ros-args', *ros_args],
+                          env=env, cwd=str(project_root()), capture_output=True, text=True, timeout=60)
+
+
+@pytest.mark.parametrize('module,args,needle', [
+    ('bs_tx', ['-p', 'timing:=fast'], 'bs_tx.timing: must be one of lockstep|free'),
+    ('bs_tx', ['-p', 'rate_factor:=-1.0'], 'bs_tx.rate_factor: must be a number in [0, 1e+06]'),
+    ('bs_tx', ['-p', 'n_cpis:=many'], 'bs_tx.n_cpis: must be an integer'),
+    ('bs_tx', ['-p', 'rate_facter:=1.0'], 'bs_tx: unknown parameter rate_facter: must be one of: config_file'),
+    ('channel', ['-p', 'eve_grid_index:=99'], 'channel.eve_grid_index: must be -1 or an index in 0 .. 15'),
+    ('channel', ['-p', 'target_velocity_mps:=[1.0, 2.0]'], 'channel.target_velocity_mps: must be 3 numbers'),
+    ('eve_detector', ['-p', 'detector:=nonesuch'], 'eve_detector.detector: must be one of'),
+    ('optimizer_node', ['-p', 'scheme:=b9'], 'optimizer.scheme: must be one of proposed|b1|b2|b3'),
+    ('optimizer_node', ['-p', 'design_file:=/nonexistent.npz'], 'design file /nonexistent.npz: must be an existing file'),
+    ('ue_rx', ['-p', "config_overrides:='{scenario.p_sen: -1}'"], 'scenario.p_sen: must be'),
+])
+def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):
+    r = _node(module, *args, env=ros_env)
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    errors = [line for line in r.stderr.splitlines() if 'error' in line]
+    assert len(errors) == 1 and needle in errors[0], r.stderr[-2000:]
+
+
+def test_set_parameter_rejects_invalid(rclpy_context):
+    from maisac_ros.nodes.bs_tx import BsTx
+    node = BsTx(context=rclpy_context)
+    try:
+        assert not node.set_parameters([Parameter('rate_factor', value=-2.0)])[0].successful
+        assert not node.set_parameters([Parameter('rate_factor', value=float('nan'))])[0].successful
+        assert not node.set_parameters([Parameter('seed', value=5)])[0].successful       # read-only
+        assert node.set_parameters([Parameter('rate_factor', value=2.0)])[0].successful
+        assert node.p.rate_factor == 2.0 and node.p.seed == 2026
+    finally:
+        node.destroy_node()
