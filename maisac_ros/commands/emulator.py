@@ -182,7 +182,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     opt = params['optimizer']['ros__parameters']
     launcher = Launcher(specs, params, out / 'logs', echo=args.echo)
     first = ('design file ' + opt['design_file'] if opt.get('design_file') else
-             f'{opt.get("initial_budget", "full")} AO of {opt.get("scheme", "proposed")} (a full AO takes ~15 s)')
+             'the B1 initialisation' if opt.get('initial_budget') == 'init' else
+             f'the full AO of {opt.get("scheme", "proposed")} (~15 s)')
     launcher.message(f'{len(specs)} nodes, {n} CPIs; first design: {first}; logs in {out / "logs"}')
     seen = {'cpis': -1, 't': 0.0}
 

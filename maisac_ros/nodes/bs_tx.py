@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 from maisac_msgs.msg import CpiStatus, Design as DesignMsg, MAState, ProbingReference, Pulse
+from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from ..emulation import transmit_cpi
@@ -31,7 +32,7 @@ from ..ros import topics
 from ..ros.convert import FRAME_ID, MalformedMessage, complex_to_msg, header
 from ..ros.qos import DESIGN_QOS, PULSE_QOS
 from .common import COLLECTOR_QOS, READY_QOS, EmulatorNode, Param, msg_to_design, run_node
-from .wire import encode_ma_state, encode_pulse, sim_stamp
+from .wire import encode_ma_state, encode_pulse, peek_design, sim_stamp
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
 FULL_SPEED_SLICE_S = 0.005
@@ -85,7 +86,7 @@ class BsTx(EmulatorNode):
         self.pub_ref = self.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
         self.pub_pulse = self.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
         self.pub_state = self.create_publisher(MAState, topics.MA_STATE, PULSE_QOS)
-        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS)
+        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
         self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS)
         self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer)
@@ -106,17 +107,19 @@ class BsTx(EmulatorNode):
             self.timer = self.create_timer(self._period(), self.on_timer)
 
     # --- inputs ----------------------------------------------------------------------
-    def on_design(self, msg: DesignMsg) -> None:
-        if self.latest is not None and msg.design_id == self.latest[1]:
-            entry = self.latest                                 # the same design again (lockstep)
+    def on_design(self, buf: bytes) -> None:
+        peek = peek_design(buf)
+        if peek is not None and self.latest is not None and peek[0] == self.latest[1]:
+            entry, valid = self.latest, peek[1]                 # the same design again (lockstep)
         else:
             try:
+                msg = deserialize_message(buf, DesignMsg)
                 design = msg_to_design(msg, self.config)
             except MalformedMessage as err:
                 self.dropped('Design', err)
                 return
-            entry = (design, msg.design_id)
-        self.designs[int(msg.valid_from_cpi)] = entry
+            entry, valid = (design, msg.design_id), int(msg.valid_from_cpi)
+        self.designs[valid] = entry
         self.latest = entry
         for k in [k for k in self.designs if k < self.next_cpi - 1]:
             del self.designs[k]
@@ -172,15 +175,15 @@ class BsTx(EmulatorNode):
         self.pub_ref.publish(ProbingReference(
             header=header(k * L * sc.pri_s), design_id=design_id, cpi=k, code=complex_to_msg(design.code),
             sensing_norm=self.sqrt_p_sen, pri_s=sc.pri_s))
+        stamps = [sim_stamp((k * L + l) * sc.pri_s) for l in range(L)]
+        for l in range(L):                    # the states first: after the last pulse, bs_tx is idle
+            self.pub_state.publish(encode_ma_state(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l,
+                                                   design_id=design_id, tx=design.p_tx[l], rx=design.p_rx[l]))
         t_first = time.monotonic()
         for l in range(L):
-            stamp = sim_stamp((k * L + l) * sc.pri_s)
-            tx, rx = design.p_tx[l], design.p_rx[l]
-            self.pub_state.publish(encode_ma_state(stamp=stamp, frame_id=FRAME_ID, cpi=k, pulse=l,
-                                                   design_id=design_id, tx=tx, rx=rx))
-            self.pub_pulse.publish(encode_pulse(stamp=stamp, frame_id=FRAME_ID, cpi=k, pulse=l, n_pulses=L,
+            self.pub_pulse.publish(encode_pulse(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l, n_pulses=L,
                                                 design_id=design_id, x=x[l], dl_symbols=s_dl[l],
-                                                ul_symbols=self.empty_ul, tx=tx, rx=rx))
+                                                ul_symbols=self.empty_ul, tx=design.p_tx[l], rx=design.p_rx[l]))
         t_last = time.monotonic()
         if self.timing_file is not None:
             self.timing_file.write(json.dumps({'cpi': k, 'first_sent': t_first, 'last_sent': t_last,

@@ -62,8 +62,8 @@ class Param:
 
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(description=self.description, read_only=not self.dynamic)
-        if isinstance(self.default, float):
-            d.dynamic_typing = True           # accept `-p x:=1` (an integer) for a float; coerced on read
+        if isinstance(self.default, float) or self._float_list:
+            d.dynamic_typing = True           # accept `-p x:=1` / `[0, 1, 0]` (integers) for floats; coerced
         if self.choices:
             d.additional_constraints = 'one of: ' + ', '.join(self.choices)
         if self.lo is not None or self.hi is not None:
@@ -77,6 +77,10 @@ class Param:
                     from_value=float(self.lo if self.lo is not None else -math.inf),
                     to_value=float(self.hi if self.hi is not None else math.inf), step=0.0)]
         return d
+
+    @property
+    def _float_list(self) -> bool:
+        return isinstance(self.default, list) and bool(self.default) and isinstance(self.default[0], float)
 
     def allowed(self) -> str:
         if self.choices:
@@ -202,8 +206,11 @@ class EmulatorNode(Node):
             return float(value)
         if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
             value = list(value)
-            if isinstance(spec.default, list) and spec.default and isinstance(spec.default[0], float):
-                value = [float(v) for v in value]
+        if spec._float_list:
+            if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                                                  for v in value):
+                raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
+            value = [float(v) for v in value]
         return value
 
     def _check_unknown_overrides(self) -> None:
@@ -530,9 +537,15 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
 
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
+
     args = list(sys.argv if argv is None else argv)
     parser = argparse.ArgumentParser(prog=name, description=f'maisac_ros node {name} (configure with --ros-args)')
-    parser.parse_args(remove_ros_args(args=args)[1:])
+    try:
+        parser.parse_args(remove_ros_args(args=args)[1:])
+    except _impl.RCLInvalidROSArgsError as err:          # e.g. -p x:=[1, true]: rcl cannot parse it
+        print(f'{name}: error: invalid --ros-args: {_first_line(err)}', file=sys.stderr)
+        return 2
     holder: dict[str, Any] = {'node': None, 'signals': 0}
 
     def on_signal(signum, frame) -> None:

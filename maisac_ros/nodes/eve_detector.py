@@ -143,11 +143,11 @@ class EveDetector(SampledMapNode):
     def process(self, c: ClosedCpi, samples: np.ndarray, code: np.ndarray, design_id: str) -> None:
         sc = self.config.scenario
         power = dd_map(samples, code, sc)
-        index = next(o.observer_index for o in c.parts['obs'] if o is not None)
-        self.pub_map.publish(self.map_msg(c, power, design_id, index))
         dec = decide(self.detector, power, sc)
         self.pub_det.publish(detection_to_msg(dec, power, self.config, cpi=c.cpi, detector=self.p.detector,
-                                              observer='eve', complete=c.complete))
+                                              observer='eve', complete=c.complete))       # the latency path
+        index = next(o.observer_index for o in c.parts['obs'] if o is not None)
+        self.pub_map.publish(self.map_msg(c, power, design_id, index))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -5,7 +5,7 @@ statuses; keeps per CPI the Eve outcome of each detector, whether the BS detecte
 the measured DL SINR, each consumer's pulse accounting and the wall-clock (CLOCK_MONOTONIC)
 arrival of the Eve detections. With ``n_cpis`` > 0 it exits 0 once every result of CPIs
 0 .. n_cpis-1 is in (or ``timeout_s`` after the last one arrived). The summary JSON
-(``summary_file``) is rewritten every second and at the end.
+(``summary_file``) is rewritten every ``summary_period_s`` and at the end.
 """
 from __future__ import annotations
 
@@ -25,6 +25,8 @@ PARAMS = (
     Param('n_cpis', 20, 'exit 0 once all results of CPIs 0 .. n_cpis-1 arrived; 0 = until stopped',
           lo=0, hi=2**31 - 1),
     Param('summary_file', '', "write the summary JSON here; '' = only log it"),
+    Param('summary_period_s', 1.0, 'rewrite summary_file this often while running [s]; 0 = only at the end',
+          lo=0.0, hi=3600.0),
     Param('timeout_s', 10.0, 'with n_cpis: stop waiting this long after the last result arrived [s]',
           lo=0.1, hi=3600.0),
 )
@@ -75,7 +77,8 @@ class Monitor(EmulatorNode):
         subs.append(self.create_subscription(Detection, topics.BS_DETECTION, self.on_bs, COLLECTOR_QOS))
         subs.append(self.create_subscription(LinkReport, topics.LINK_REPORT, self.on_link, COLLECTOR_QOS))
         subs.append(self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS))
-        self.create_timer(1.0, self.on_timer)
+        self.last_write = time.monotonic()
+        self.create_timer(0.5, self.on_timer)
         self.announce_ready_when(subs)
 
     def _row(self, cpi: int) -> dict:
@@ -137,8 +140,10 @@ class Monitor(EmulatorNode):
         self.exit_code = 0
 
     def on_timer(self) -> None:
-        if self.dirty:
+        now = time.monotonic()
+        if self.dirty and self.p.summary_period_s > 0 and now - self.last_write >= self.p.summary_period_s:
             self.write()
+            self.last_write = now
         if self.p.n_cpis and self.per_cpi and time.monotonic() - self.last_arrival > self.p.timeout_s:
             self.finish(f'no result for {self.p.timeout_s:g} s')
 

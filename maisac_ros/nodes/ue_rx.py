@@ -11,13 +11,14 @@ import json
 
 import numpy as np
 from maisac_msgs.msg import Design as DesignMsg, LinkReport, Observation, ProbingReference, Pulse
+from rclpy.serialization import deserialize_message
 
 from ..emulation import measured_dl_sinr
 from ..ros import topics
 from ..ros.convert import MalformedMessage, header
 from ..ros.qos import DESIGN_QOS, PULSE_QOS
 from .common import REPORT_WRITER_QOS, ClosedCpi, CpiAssembler, EmulatorNode, Param, cpi_end_stamp, run_node
-from .wire import decode_observation, decode_pulse, peek_cpi
+from .wire import decode_observation, decode_pulse, peek_cpi, peek_design
 
 PARAMS = (
     Param('cpi_timeout_s', 2.0, 'close a CPI as incomplete after this long without a message for it [s]',
@@ -37,16 +38,18 @@ class UeRx(EmulatorNode):
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
         sub_p = self.create_subscription(Pulse, topics.PULSE, self.on_pulse, PULSE_QOS, raw=True)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
-        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS)
+        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
         self.create_subscription(ProbingReference, topics.PROBING_REFERENCE,
                                  lambda m: self.assembler.started(int(m.cpi)), DESIGN_QOS)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub_p, sub_o])
 
-    def on_design(self, msg: DesignMsg) -> None:
-        if msg.design_id in self.design_sinr:
-            return
+    def on_design(self, buf: bytes) -> None:
+        peek = peek_design(buf)
+        if peek is not None and peek[0] in self.design_sinr:
+            return                                          # the same design again (lockstep)
         try:
+            msg = deserialize_message(buf, DesignMsg)
             sinr = np.asarray(json.loads(msg.metrics_json).get('sinr_dl', []), float)
         except (ValueError, TypeError):
             return

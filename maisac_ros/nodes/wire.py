@@ -26,7 +26,7 @@ import numpy as np
 from ..ros.convert import MalformedMessage
 
 __all__ = ['PulseData', 'ObservationData', 'encode_pulse', 'encode_ma_state', 'encode_observation',
-           'decode_pulse', 'decode_observation', 'peek_cpi', 'sim_stamp']
+           'decode_pulse', 'decode_observation', 'peek_cpi', 'peek_design', 'sim_stamp']
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR little-endian, no options
 _U32 = struct.Struct('<I')
@@ -490,5 +490,21 @@ def peek_cpi(buf: bytes) -> int | None:
         _, pos = _string_len(buf, 8)
         pos += -pos % 4
         return _U32.unpack_from(buf, 4 + pos)[0]
+    except (struct.error, TypeError):
+        return None
+
+
+def peek_design(buf: bytes) -> tuple[str, int] | None:
+    """(design_id, valid_from_cpi) of a Design message's CDR bytes without deserialising it (the
+    optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those), or None."""
+    try:
+        _, pos = _string_len(buf, 8)                      # header.frame_id after the stamp
+        design_n, pos2 = _string_len(buf, pos)
+        start = 4 + pos + (-pos % 4) + 4
+        design_id = bytes(buf[start:start + design_n]).decode('utf-8', errors='replace')
+        _, pos3 = _string_len(buf, pos2)                  # scheme
+        pos3 += -pos3 % 8 + 8                             # rho (float64)
+        (valid,) = _U32.unpack_from(buf, 4 + pos3)
+        return design_id, valid
     except (struct.error, TypeError):
         return None

@@ -174,3 +174,15 @@ def test_assembler_two_streams_one_lagging():
         out += _feed(asm, k, [0, 1], 'obs')
     assert [(c.cpi, c.complete) for c in out] == [(k, True) for k in range(6)]
     assert all(c.present().all() for c in out)
+
+
+@pytest.mark.parametrize('design_id', ['x', 'b1-', 'proposed-0123456789ab'])
+@pytest.mark.parametrize('scheme', ['b1', 'proposed', 'abc'])
+def test_peek_design_reads_id_and_valid_from(design_id, scheme):
+    from maisac_ros.config import load_config
+    from maisac_ros.design import initial_design
+    from maisac_ros.nodes.common import design_to_msg
+    msg = design_to_msg(initial_design(load_config(), 0.2, 42), valid_from_cpi=77, stamp_s=0.5, design_id=design_id)
+    msg.scheme = scheme
+    assert wire.peek_design(serialize_message(msg)) == (design_id, 77)
+    assert wire.peek_design(b'\x00\x01\x00\x00') is None

@@ -1,0 +1,233 @@
+"""Emulator graph throughput and CPI latency against raw rclpy pub/sub, in one run.
+
+1. raw rclpy pub/sub for the Pulse message (its real size, ~570 B): one publisher process at full
+   speed -> one subscriber process (EventsExecutor), typed messages (rclpy deserialises into a
+   Pulse) and serialised bytes (``raw=True``, what the nodes' per-pulse subscriptions use).
+   Throughput = messages received / (last arrival - first arrival).
+2. the graph (`maisac_ros.launcher`, separate processes: optimizer with a fixed design, bs_tx,
+   channel, eve_paper, bs_sensing, ue_rx, monitor) in free mode: at full speed, and paced at
+   each ``--rates`` factor (x real time, 1 = 10k pulses/s). End-to-end pulses/s = pulses of the
+   CPIs Eve detected complete / (last Eve detection - first pulse sent). Lost pulses are what
+   the consumers report (CpiStatus).
+3. CPI latency in lockstep (fixed design, no optimisation): last pulse of CPI k sent (bs_tx's
+   timing log) -> Eve's detection of CPI k received (the monitor), CLOCK_MONOTONIC.
+
+Targets (issue 3): graph >= 50 % of the raw figure in free mode; CPI latency median <= 5 ms.
+Run: .venv/bin/python benchmarks/bench_graph.py [--raw-messages 30000] [--free-cpis 1000]
+     [--rates 0.05 0.1 0.2 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from maisac_ros.rosenv import domain_id_for, ros_environment  # noqa: E402
+
+RAW_SUB = r'''
+import json, sys, time
+from maisac_ros.rosenv import apply_ros_environment; apply_ros_environment()
+import rclpy
+from rclpy.experimental import EventsExecutor
+from maisac_msgs.msg import Pulse
+from maisac_ros.ros.qos import PULSE_QOS
+n, raw = int(sys.argv[1]), sys.argv[2] == 'bytes'
+rclpy.init()
+node = rclpy.create_node('bench_raw_sub')
+t = []
+node.create_subscription(Pulse, '/bench/pulse', lambda m: t.append(time.monotonic()), PULSE_QOS, raw=raw)
+ex = EventsExecutor(); ex.add_node(node)
+print('READY', flush=True)
+deadline = time.monotonic() + 120
+while len(t) < n and time.monotonic() < deadline:
+    ex.spin_once(timeout_sec=0.1)
+    if t and time.monotonic() - t[-1] > 2.0:
+        break
+print(json.dumps({'received': len(t), 'first': t[0] if t else 0, 'last': t[-1] if t else 0}), flush=True)
+'''
+
+RAW_PUB = r'''
+import sys, time
+from maisac_ros.rosenv import apply_ros_environment; apply_ros_environment()
+import numpy as np, rclpy
+from rclpy.serialization import serialize_message
+from maisac_msgs.msg import Pulse
+from maisac_ros.ros import convert
+from maisac_ros.ros.qos import PULSE_QOS
+n, raw = int(sys.argv[1]), sys.argv[2] == 'bytes'
+rng = np.random.default_rng(0)
+c = lambda k: rng.normal(size=k) + 1j * rng.normal(size=k)
+msg = Pulse(header=convert.header(1e-3), cpi=0, pulse=0, n_pulses=16, design_id='proposed-0123456789ab',
+            x=convert.complex_to_msg(c(6)), dl_symbols=convert.complex_to_msg(c(2)),
+            ul_symbols=convert.complex_to_msg(np.zeros(0, complex)),
+            state=convert.ma_state_to_msg(rng.normal(size=(6, 3)), rng.normal(size=(6, 3)), cpi=0, pulse=0,
+                                          design_id='proposed-0123456789ab', stamp_s=1e-3))
+data = serialize_message(msg)
+rclpy.init()
+node = rclpy.create_node('bench_raw_pub')
+pub = node.create_publisher(Pulse, '/bench/pulse', PULSE_QOS)
+deadline = time.monotonic() + 30
+while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+    time.sleep(0.01)
+time.sleep(0.5)
+t0 = time.monotonic()
+for i in range(n):
+    pub.publish(data if raw else msg)
+print(f'SENT {n} {time.monotonic() - t0:.4f} {len(data)}', flush=True)
+time.sleep(3.0)
+'''
+
+
+def raw_pubsub(n: int, kind: str, env: dict) -> dict:
+    sub = subprocess.Popen([sys.executable, '-c', RAW_SUB, str(n), kind], env=env, cwd=str(ROOT),
+                           stdout=subprocess.PIPE, text=True)
+    assert sub.stdout.readline().startswith('READY')
+    pub = subprocess.run([sys.executable, '-c', RAW_PUB, str(n), kind], env=env, cwd=str(ROOT),
+                         capture_output=True, text=True, timeout=180)
+    out, _ = sub.communicate(timeout=180)
+    res = json.loads(out.strip().splitlines()[-1])
+    _, sent, pub_s, size = pub.stdout.split()
+    rate = (res['received'] - 1) / (res['last'] - res['first']) if res['received'] > 1 else 0.0
+    return {'kind': kind, 'sent': int(sent), 'received': res['received'], 'bytes': int(size),
+            'publish_rate': int(sent) / float(pub_s), 'rate': rate}
+
+
+def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float) -> dict:
+    """One graph run; returns send/arrival times, the monitor's summary and the lost pulses."""
+    from maisac_ros.launcher import GraphOptions, run_graph
+    tag = f'{timing}_{rate:g}_{n_cpis}'
+    run = work / tag
+    timing_log = run / 'bs_tx_timing.jsonl'
+    summary = run / 'summary.json'
+    run.mkdir(parents=True, exist_ok=True)
+    opts = GraphOptions(n_cpis=n_cpis, timing=timing, rate_factor=rate, detectors=['paper'], summary_file=summary,
+                        set_params={'optimizer': {'design_file': str(design), 'reoptimize': False},
+                                    'bs_tx': {'timing_log': str(timing_log)},
+                                    'monitor': {'timeout_s': 3.0, 'summary_period_s': 0.0}})
+    with open(run / 'launcher.txt', 'w') as out:
+        code = run_graph(opts, run / 'logs', timeout_s=600, out=out)
+    if code != 0:
+        raise RuntimeError(f'graph run {tag} failed ({code}); see {run}')
+    sends = {r['cpi']: r for r in map(json.loads, timing_log.read_text().splitlines())}
+    s = json.loads(summary.read_text())
+    arrivals = {r['cpi']: r['eve']['paper'] for r in s['per_cpi'] if 'paper' in r['eve']}
+    return {'sends': sends, 'arrivals': arrivals, 'summary': s,
+            'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()}}
+
+
+def throughput(r: dict, L: int) -> dict:
+    sends, arr = r['sends'], r['arrivals']
+    complete = [k for k, a in arr.items() if a['complete']]
+    t0 = min(v['first_sent'] for v in sends.values())
+    t_send = max(v['last_sent'] for v in sends.values()) - t0
+    t_end = max(a['received_monotonic'] for a in arr.values()) - t0 if arr else float('nan')
+    return {'cpis_sent': len(sends), 'offered': len(sends) * L / t_send if t_send > 0 else float('inf'),
+            'eve_complete_cpis': len(complete), 'end_to_end': len(complete) * L / t_end if complete else 0.0,
+            'lost': r['lost']}
+
+
+def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
+    print(f'\n3. CPI latency, lockstep, fixed design ({n_cpis} CPIs): last pulse sent -> Eve detection received')
+    r = graph_run(work, design, n_cpis, 'lockstep', 0.0)
+    lat = np.array([(r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
+                    for k, s in r['sends'].items() if k in r['arrivals']])
+    per_cpi = np.diff(sorted(s['first_sent'] for s in r['sends'].values())) * 1e3
+    lm = {'median': float(np.median(lat)), 'p95': float(np.percentile(lat, 95)), 'max': float(lat.max()),
+          'n': int(lat.size), 'cpi_period_median_ms': float(np.median(per_cpi)), 'lost': r['lost']}
+    print(f'   median {lm["median"]:.2f} ms, p95 {lm["p95"]:.2f} ms, max {lm["max"]:.2f} ms over {lm["n"]} CPIs; '
+          f'lockstep CPI period {lm["cpi_period_median_ms"]:.2f} ms '
+          f'({L / lm["cpi_period_median_ms"] * 1e3:.0f} pulses/s)')
+    return lm
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--raw-messages', type=int, default=30000)
+    ap.add_argument('--free-cpis', type=int, default=1000, help='CPIs per free-mode run')
+    ap.add_argument('--rates', type=float, nargs='*', default=[0.05, 0.1, 0.2, 0.3],
+                    help='paced free-mode rate factors (x real time: 1 = 1/T_r = 10k pulses/s)')
+    ap.add_argument('--latency-cpis', type=int, default=300)
+    ap.add_argument('--parts', nargs='+', choices=('raw', 'free', 'latency'), default=['raw', 'free', 'latency'],
+                    help='run only these parts (the targets need all three)')
+    ap.add_argument('--json', default=str(ROOT / 'out' / 'bench_graph.json'))
+    args = ap.parse_args()
+
+    os.environ['ROS_DOMAIN_ID'] = os.environ.get('MAISAC_BENCH_DOMAIN_ID', str(domain_id_for(os.getpid() + 7)))
+    env = ros_environment()
+    env['PYTHONUNBUFFERED'] = '1'
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR')})
+    from maisac_ros.config import load_config
+    from maisac_ros.design import initial_design, save_design
+    config = load_config()
+    L = config.scenario.n_pulses
+    results: dict = {'machine': {'cpus': os.cpu_count(), 'load_avg_start': os.getloadavg()}}
+    print(f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, '
+          f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+
+    raw: dict = {}
+    free: dict = {}
+    lm: dict = {}
+    if 'raw' in args.parts:
+        print('\n1. raw rclpy pub/sub, one Pulse message per send, 1 publisher -> 1 subscriber process')
+    for kind in ('typed', 'bytes') if 'raw' in args.parts else ():
+        raw[kind] = r = raw_pubsub(args.raw_messages, kind, env)
+        print(f'   {kind:<6} {r["bytes"]} B: received {r["rate"]:8.0f} msg/s ({r["received"]}/{r["sent"]} '
+              f'arrived; publisher {r["publish_rate"]:.0f} msg/s)')
+    results['raw'] = raw
+
+    with tempfile.TemporaryDirectory(prefix='bench_graph_') as tmp:
+        work = Path(tmp)
+        design = work / 'design.npz'
+        save_design(design, initial_design(config, 0.2, 42))       # feasible B1: no optimisation in the loop
+
+        if 'free' in args.parts:
+            print(f'\n2. graph, free mode ({args.free_cpis} CPIs = {args.free_cpis * L} pulses per run)')
+        for rate in [0.0, *args.rates] if 'free' in args.parts else ():
+            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate), L)
+            free[rate] = t
+            label = 'full speed' if rate == 0 else f'x{rate:g} real time'
+            print(f'   {label:<16} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
+                  f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
+                  + ', '.join(f'{n} {v}' for n, v in sorted(t['lost'].items())))
+        results['free'] = {str(k): v for k, v in free.items()}
+
+        if 'latency' in args.parts:
+            lm = latency(work, design, args.latency_cpis, L)
+            results['latency_ms'] = lm
+
+    if set(args.parts) != {'raw', 'free', 'latency'}:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(results, indent=1))
+        print(f'\nwrote {args.json} (partial run: no targets)')
+        return 0
+    best_e2e = max(v['end_to_end'] for v in free.values())
+    lossless = [v['end_to_end'] for v in free.values() if not any(v['lost'].values())]
+    ratio = best_e2e / raw['typed']['rate']
+    results['targets'] = {
+        'graph_over_raw_typed': ratio, 'graph_over_raw_bytes': best_e2e / raw['bytes']['rate'],
+        'best_end_to_end': best_e2e, 'best_lossless_end_to_end': max(lossless) if lossless else 0.0,
+        'graph_ge_50pct_raw': ratio >= 0.5, 'latency_median_le_5ms': lm['median'] <= 5.0}
+    results['machine']['load_avg_end'] = os.getloadavg()
+    tg = results['targets']
+    print('\ntargets')
+    print(f'   graph >= 50 % of raw (free mode): best end to end {best_e2e:.0f} pulses/s = {100 * ratio:.0f} % of raw '
+          f'typed ({100 * tg["graph_over_raw_bytes"]:.0f} % of raw bytes); best lossless '
+          f'{tg["best_lossless_end_to_end"]:.0f} pulses/s -> {"PASS" if tg["graph_ge_50pct_raw"] else "FAIL"}')
+    print(f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}')
+    Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.json).write_text(json.dumps(results, indent=1))
+    print(f'\nwrote {args.json}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
