@@ -9,12 +9,18 @@ chunk). Phases, each with a fresh publisher:
 * flood, alone       : the publisher at full speed, one receiver at a time (raw, then recorder):
                        each receiver's capacity with a core to itself (the publisher has the other)
 * flood, together    : both receivers at once (3 busy processes on 2 cores)
-* paced              : both receivers at the graph's default rate; lost = published - received
+* paced              : both receivers at --pulse-rate (default 1000 pulses/s = 6000 msg/s, 40x
+                       the graph's default rate); lost = published - received
+* graph, default     : the real emulator graph (`maisac launch --record`, config/emulator.yaml:
+                       lockstep, per-CPI re-optimisation): lost = what the nodes published
+                       (n_cpis L per per-pulse topic, ...) - what the bag holds
+* graph, free        : the same graph in free timing at full speed (bs_tx ~7k pulses/s bursts),
+                       for information: the graph's own consumers drop pulses there too
 
 Throughput = messages received / (last arrival - first arrival); the recorder's from the log
 times in its bag. Target: recorder >= 80 % of the raw subscription, 0 messages lost paced.
 Run: .venv/bin/python benchmarks/bench_record.py [--messages 60000] [--pulse-rate 1000]
-     [--json benchmarks/results/bench_record.json]
+     [--graph-cpis 20] [--json benchmarks/results/bench_record.json]
 """
 from __future__ import annotations
 
@@ -37,6 +43,7 @@ TOPICS = {   # topic -> (type, messages per pulse)
     '/maisac/obs/ue': ('maisac_msgs/msg/Observation', 2),
 }
 PER_PULSE = sum(n for _, n in TOPICS.values())
+HISTORY = ['keep_all']        # set by --history
 
 
 def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
@@ -112,7 +119,7 @@ def role_raw(args) -> None:
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from maisac_ros.nodes.recorder import RECORD_DEPTH, msg_class, subscription_qos
+    from maisac_ros.nodes.recorder import msg_class, subscription_qos
     from maisac_ros.ros.qos import PULSE_QOS
     rclpy.init()
     node = rclpy.create_node('bench_raw')
@@ -126,8 +133,7 @@ def role_raw(args) -> None:
         state['n'] += 1
         state['bytes'] += len(data)
 
-    qos = subscription_qos(None, PULSE_QOS)
-    assert qos.depth == RECORD_DEPTH
+    qos = subscription_qos(None, PULSE_QOS, keep_all=args.history == 'keep_all')  # as the recorder's
     for topic, (ty, _) in TOPICS.items():
         node.create_subscription(msg_class(ty), topic, on_message, qos, raw=True)
     ex = EventsExecutor()
@@ -173,12 +179,14 @@ def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float,
     try:
         if 'raw' in receivers:
             procs['raw'] = subprocess.Popen(
-                me + ['--role', 'raw', '--messages', str(messages), '--timeout', '300'],
+                me + ['--role', 'raw', '--messages', str(messages), '--timeout', '300',
+                      '--history', HISTORY[0]],
                 env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         if 'recorder' in receivers:
             procs['recorder'] = subprocess.Popen(
                 [sys.executable, '-m', 'maisac_ros.nodes.recorder', '--ros-args',
-                 '-p', f'output_file:={bag}', '-p', "topics:=['" + "','".join(TOPICS) + "']"],
+                 '-p', f'output_file:={bag}', '-p', "topics:=['" + "','".join(TOPICS) + "']",
+                 '-p', f'history:={HISTORY[0]}'],
                 env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         pub = subprocess.run(
             me + ['--role', 'publisher', '--messages', str(messages), '--subscribers',
@@ -226,13 +234,17 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--role', choices=['driver', 'publisher', 'raw'], default='driver')
     parser.add_argument('--messages', type=int, default=60000, help='messages per flood phase')
-    parser.add_argument('--pulse-rate', type=float, default=None,
-                        help='pulses/s of the paced phase (default: the graph default, '
-                             'or 1000 if it is not known)')
+    parser.add_argument('--pulse-rate', type=float, default=1000.0,
+                        help='pulses/s of the paced phase')
+    parser.add_argument('--graph-cpis', type=int, default=20,
+                        help='CPIs of the graph phases (0 = skip them)')
     parser.add_argument('--paced-seconds', type=float, default=10.0)
     parser.add_argument('--subscribers', type=int, default=1)
     parser.add_argument('--timeout', type=float, default=120.0)
     parser.add_argument('--idle', type=float, default=3.0)
+    parser.add_argument('--history', choices=['keep_all', 'keep_last'], default='keep_all',
+                        help="subscriber history of the recorder and the raw subscription")
+    parser.add_argument('--phases', default='all', help="'all', or 'flood' (the flood phases only)")
     parser.add_argument('--json', default=None, help='write the results here')
     args = parser.parse_args()
     if args.role == 'publisher':
@@ -241,7 +253,8 @@ def main() -> None:
     if args.role == 'raw':
         return role_raw(args)
 
-    pulse_rate = args.pulse_rate or default_pulse_rate()
+    pulse_rate = args.pulse_rate
+    HISTORY[0] = args.history
     results = []
     with tempfile.TemporaryDirectory(prefix='bench_record_') as tmp:
         tmp = Path(tmp)
@@ -250,6 +263,9 @@ def main() -> None:
                   ('flood, together', ['raw', 'recorder'], args.messages, 0.0),
                   ('paced, together', ['raw', 'recorder'],
                    int(pulse_rate * args.paced_seconds) * PER_PULSE, pulse_rate)]
+        if args.phases == 'flood':
+            phases = phases[:3]
+            args.graph_cpis = 0
         for name, receivers, n, rate in phases:
             r = run_phase(name, receivers, n, rate, tmp)
             results.append(r)
@@ -260,32 +276,86 @@ def main() -> None:
                     line += (f' | {who}: {x["msgs_per_s"]:8.0f} msg/s {x["MB_per_s"]:6.2f} MB/s '
                              f'lost {x["lost"]}')
             print(line, flush=True)
+        graph = []
+        if args.graph_cpis > 0:
+            for timing in ('default', 'free'):
+                g = run_graph_phase(timing, args.graph_cpis if timing == 'default'
+                                    else 10 * args.graph_cpis, tmp)
+                graph.append(g)
+                print(f'graph, {timing:<15} {g["pulses"]} pulses at {g["pulses_per_s"]:7.0f} '
+                      f'pulses/s ({g["msgs_per_s"]:7.0f} msg/s) | recorder: written '
+                      f'{g["written"]}/{g["received"]} received, lost {g["lost"]} of '
+                      f'{g["published"]} published', flush=True)
     alone = results[1]['recorder']['msgs_per_s'] / results[0]['raw']['msgs_per_s']
     together = results[2]['recorder']['msgs_per_s'] / results[2]['raw']['msgs_per_s']
-    paced = results[3]
-    summary = {'recorder_vs_raw_alone': alone, 'recorder_vs_raw_together': together,
-               'paced_pulse_rate_hz': pulse_rate, 'paced_msgs_per_s': pulse_rate * PER_PULSE,
-               'paced_lost_recorder': paced['recorder']['lost'], 'paced_lost_raw': paced['raw']['lost'],
-               'phases': results}
-    print(f'recorder / raw subscription: {100 * alone:.0f} % (each alone), {100 * together:.0f} % '
-          f'(together) - target >= 80 %; paced at {pulse_rate:g} pulses/s '
-          f'({pulse_rate * PER_PULSE:g} msg/s): recorder lost {paced["recorder"]["lost"]}, '
-          f'raw lost {paced["raw"]["lost"]} (target 0)')
+    summary = {'history': args.history, 'recorder_vs_raw_alone': alone,
+               'recorder_vs_raw_together': together, 'phases': results, 'graph': graph}
+    print(f'recorder / raw subscription ({args.history}): {100 * alone:.0f} % (each alone), '
+          f'{100 * together:.0f} % (together) - target >= 80 %')
+    if len(results) > 3:
+        paced = results[3]
+        summary.update({'paced_pulse_rate_hz': pulse_rate, 'paced_msgs_per_s': pulse_rate * PER_PULSE,
+                        'paced_lost_recorder': paced['recorder']['lost'],
+                        'paced_lost_raw': paced['raw']['lost']})
+        print(f'paced at {pulse_rate:g} pulses/s ({pulse_rate * PER_PULSE:g} msg/s): recorder lost '
+              f'{paced["recorder"]["lost"]}, raw lost {paced["raw"]["lost"]} (target 0)')
+    for g in graph:
+        print(f'graph {g["timing"]}: {g["pulses_per_s"]:.0f} pulses/s, recorder lost {g["lost"]} '
+              f'of {g["published"]} messages the nodes published' + (' (target 0)' if
+                                                                    g['timing'] == 'default' else ''))
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=1))
 
 
-def default_pulse_rate() -> float:
-    """The graph's default pulse rate if the emulator declares one, else 1000 pulses/s."""
-    try:
-        from maisac_ros.nodes import bs_tx   # the emulator's transmitter node (issue 4)
-        for name in ('DEFAULT_PULSE_RATE_HZ', 'DEFAULT_RATE_HZ'):
-            if hasattr(bs_tx, name):
-                return float(getattr(bs_tx, name))
-    except Exception:
-        pass
-    return 1000.0
+def run_graph_phase(timing: str, n_cpis: int, tmp: Path) -> dict:
+    """The emulator graph with --record; lost = published by the nodes - in the bag.
+
+    Published counts are the graph's structure: bs_tx sends n_cpis L pulses and MA states; in
+    lockstep every consumer gets every pulse, so channel publishes n_cpis L BS/Eve observations
+    and n_cpis L K_dl UE ones, and each detector/BS/UE node one report per CPI. In free timing
+    the consumers themselves drop pulses, so only bs_tx's two topics are counted.
+    """
+    from maisac_ros.bag import read_bag
+    from maisac_ros.config import load_config
+    from maisac_ros.launcher import GraphOptions, run_graph
+    sc = load_config().scenario
+    L = sc.n_pulses
+    run_dir = tmp / f'graph_{timing}'
+    bag = run_dir / 'run.mcap'
+    os.environ.update(_env())
+    if timing == 'default':
+        opts = GraphOptions(n_cpis=n_cpis, record=bag)
+    else:
+        opts = GraphOptions(n_cpis=n_cpis, record=bag, timing='free', rate_factor=0.0,
+                            set_params={'optimizer': {'initial_budget': 'init', 'reoptimize': False,
+                                                      'require_feasible': False}})
+    with open(tmp / f'graph_{timing}.out', 'w') as out:
+        rc = run_graph(opts, run_dir, timeout_s=900, out=out)
+    if rc != 0:
+        raise RuntimeError(f'graph run failed ({rc}): see {run_dir}')
+    expected = {'/maisac/pulse': n_cpis * L, '/maisac/ma_state': n_cpis * L}
+    if timing == 'default':
+        expected.update({'/maisac/obs/bs': n_cpis * L, '/maisac/obs/eve': n_cpis * L,
+                         '/maisac/obs/ue': n_cpis * L * sc.k_dl, '/maisac/bs/dd_map': n_cpis,
+                         '/maisac/bs/detection': n_cpis, '/maisac/link_report': n_cpis,
+                         '/maisac/probing_reference': n_cpis})
+        for d in ('paper', 'ca_cfar'):
+            expected[f'/maisac/eve/{d}/dd_map'] = expected[f'/maisac/eve/{d}/detection'] = n_cpis
+    counts: dict[str, int] = {}
+    times = []
+    for m in read_bag(bag):
+        counts[m.topic] = counts.get(m.topic, 0) + 1
+        if m.topic == '/maisac/pulse':
+            times.append(m.log_time_ns)
+    report = json.loads(Path(str(bag) + '.report.json').read_text())
+    span = (times[-1] - times[0]) * 1e-9 if len(times) > 1 else float('nan')
+    total = sum(counts.values())
+    return {'timing': timing, 'n_cpis': n_cpis, 'pulses': counts.get('/maisac/pulse', 0),
+            'pulses_per_s': (len(times) - 1) / span, 'msgs_per_s': total / span, 'received': report['received'], 'written': report['written'],
+            'published': sum(expected.values()),
+            'lost': sum(max(n - counts.get(t, 0), 0) for t, n in expected.items()),
+            'per_topic': {t: {'published': n, 'in_bag': counts.get(t, 0)} for t, n in expected.items()}}
 
 
 if __name__ == '__main__':

@@ -138,9 +138,12 @@ def synthetic_run(path: Path, n_cpi: int = 6, seed: int = 11, eve_indices=None,
     published = []
     counts: dict[str, int] = {}
     base_ns = 1_700_000_000_000_000_000
+    from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics
+    from maisac_ros.ros.qos import qos_to_dict
+    known = known_topics()
     with BagWriter(path, chunk_size=64 * 1024) as w:
         for i, (topic, msg_type, msg, t) in enumerate(out):
-            w.register_topic(topic, msg_type)
+            w.register_topic(topic, msg_type, qos_profiles=[qos_to_dict(QOS_CLASSES[known[topic][1]])])
             cdr = serialize_message(msg)
             w.write(topic, cdr, base_ns + i * 100_000)       # 0.1 ms apart, in order
             published.append((topic, msg_type, cdr))

@@ -48,7 +48,7 @@ from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 
 from maisac_ros.bag import BagMessage, bag_topics, read_bag, recover_bag  # noqa: E402
 from maisac_ros.errors import MaisacInputError  # noqa: E402
-from maisac_ros.nodes.recorder import msg_class  # noqa: E402
+from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics, msg_class  # noqa: E402
 
 __all__ = ['PlayerNode', 'parse_remaps', 'select_topics', 'qos_from_metadata', 'main']
 
@@ -84,8 +84,9 @@ def select_topics(available: Sequence[str], include: Sequence[str],
     return out
 
 
-def qos_from_metadata(metadata: dict[str, str]) -> QoSProfile:
-    """Replay QoS from rosbag2's ``offered_qos_profiles`` (first profile; reliable if unknown)."""
+def qos_from_metadata(metadata: dict[str, str], fallback: QoSProfile | None = None) -> QoSProfile:
+    """Replay QoS from rosbag2's ``offered_qos_profiles``: reliable / transient-local if every
+    recorded publisher offered it; without the metadata `fallback` (else reliable, volatile)."""
     profiles = []
     text = metadata.get('offered_qos_profiles', '')
     if text:
@@ -93,6 +94,9 @@ def qos_from_metadata(metadata: dict[str, str]) -> QoSProfile:
             profiles = yaml.safe_load(text) or []
         except yaml.YAMLError:
             profiles = []
+    if not profiles and fallback is not None:
+        profiles = [{'reliability': fallback.reliability.name.lower(),
+                     'durability': fallback.durability.name.lower(), 'depth': fallback.depth}]
     reliable = all(str(p.get('reliability', 'reliable')) != 'best_effort' for p in profiles)
     durable = bool(profiles) and all(str(p.get('durability')) == 'transient_local'
                                      for p in profiles)
@@ -196,8 +200,10 @@ class PlayerNode(Node):
                                                            self.lockstep_topic),
                                      self._on_status, REPORT_QOS)
         self.outs: dict[str, _Out] = {}
+        known = known_topics()
         for topic in chosen:
-            qos = qos_from_metadata(info[topic]['metadata'])
+            fallback = QOS_CLASSES[known[topic][1]] if topic in known else None
+            qos = qos_from_metadata(info[topic]['metadata'], fallback)
             name = remaps.get(topic, topic)
             pub = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
             self.outs[topic] = _Out(topic, pub.topic_name, pub,

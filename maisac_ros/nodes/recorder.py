@@ -222,8 +222,14 @@ def msg_class(msg_type: str) -> type:
     return getattr(importlib.import_module(f'{pkg}.msg'), name)
 
 
-def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | None) -> QoSProfile:
-    """rosbag2's adaptive rule: reliable / transient-local only if every publisher offers it."""
+def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | None,
+                     keep_all: bool = False) -> QoSProfile:
+    """rosbag2's adaptive rule: reliable / transient-local only if every publisher offers it.
+
+    History KEEP_LAST `RECORD_DEPTH`, or KEEP_ALL: then a reliable reader acknowledges a sample
+    as soon as it is queued, so a burst longer than the publisher's history is buffered in the
+    recorder's memory instead of being overwritten while the recorder is busy.
+    """
     if offered:
         reliable = all(q.reliability == QoSReliabilityPolicy.RELIABLE for q in offered)
         durable = all(q.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL for q in offered)
@@ -231,7 +237,8 @@ def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | No
         reliable = base is None or base.reliability == QoSReliabilityPolicy.RELIABLE
         durable = base is not None and base.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
     return QoSProfile(
-        history=QoSHistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+        history=QoSHistoryPolicy.KEEP_ALL if keep_all else QoSHistoryPolicy.KEEP_LAST,
+        depth=RECORD_DEPTH,
         reliability=QoSReliabilityPolicy.RELIABLE if reliable else QoSReliabilityPolicy.BEST_EFFORT,
         durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
                     else QoSDurabilityPolicy.VOLATILE))
@@ -275,6 +282,9 @@ class RecorderNode(Node):
         d('ready_topics', ['/maisac/pulse'], ParameterDescriptor(
             description='announce /maisac/ready once each of these has a matched publisher '
                         '(and every publisher of a recorded topic is matched); [] = at once'))
+        d('history', 'keep_all', ParameterDescriptor(
+            description="subscriber history: 'keep_all' (bursts are buffered, not dropped) or "
+                        "'keep_last' (depth 1024)"))
         d('executor', 'events', ParameterDescriptor(
             description="'events' (fast; publish time = reception time) or 'single' "
                         '(publish time = DDS source timestamp)'))
@@ -287,6 +297,10 @@ class RecorderNode(Node):
         if self.executor_kind not in ('events', 'single'):
             raise ValueError(f"executor must be 'events' or 'single', got {self.executor_kind!r}")
         self.prefix = str(g('prefix').value).rstrip('/') or '/'
+        history = str(g('history').value)
+        if history not in ('keep_all', 'keep_last'):
+            raise ValueError(f"history must be 'keep_all' or 'keep_last', got {history!r}")
+        self.keep_all = history == 'keep_all'
         self.explicit = [t for t in g('topics').value if t]
         period = float(g('flush_period_s').value)
         self.writer = BagWriter(self.output, compression=str(g('compression').value),
@@ -302,7 +316,8 @@ class RecorderNode(Node):
         for topic in wanted:
             if topic in known:
                 msg_type, cls = known[topic]
-                self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
+                self._subscribe(topic, msg_type,
+                                subscription_qos(None, QOS_CLASSES[cls], self.keep_all))
         self.create_timer(float(g('discovery_period_s').value), self._discover)
         if period > 0:
             self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
@@ -406,7 +421,7 @@ class RecorderNode(Node):
                 offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
                 if not offered:
                     continue      # a subscriber-only topic: nothing to record yet
-                self._subscribe(topic, types[0], subscription_qos(offered, None))
+                self._subscribe(topic, types[0], subscription_qos(offered, None, self.keep_all))
                 self.get_logger().info(f'recording {topic} [{types[0]}]')
                 continue
             infos = self.get_publishers_info_by_topic(topic)
@@ -416,7 +431,7 @@ class RecorderNode(Node):
             if not infos:
                 continue
             offered = [i.qos_profile for i in infos]
-            need = subscription_qos(offered, None)
+            need = subscription_qos(offered, None, self.keep_all)
             too_strict = ((st.qos.reliability == QoSReliabilityPolicy.RELIABLE
                            and need.reliability != QoSReliabilityPolicy.RELIABLE)
                           or (st.qos.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL

@@ -1,6 +1,6 @@
 """rerun_viz: the live rerun view of the emulator (DD maps, antennas, decisions, SINRs).
 
-    rerun_viz --ros-args -p output_file:=run.rrd [-p spawn:=true] [-p serve:=true] [-p config:=paper.yaml]
+    rerun_viz --ros-args -p output_file:=run.rrd [-p spawn:=true] [-p serve:=true] [-p config_file:=paper.yaml]
 
 Subscribes to every known maisac topic (and any other under ``prefix`` found on the graph) and
 hands each message to `maisac_ros.viz.RerunLogger`, the same code ``maisac view BAG`` runs on a
@@ -36,11 +36,11 @@ class RerunVizNode(Node):
         d('output_file', '', ParameterDescriptor(description='.rrd file to save ("" = none)'))
         d('spawn', False, ParameterDescriptor(description='spawn a rerun viewer'))
         d('serve', False, ParameterDescriptor(description='serve the recording over gRPC'))
-        d('config', '', ParameterDescriptor(description='scenario YAML (default config/paper.yaml)'))
+        d('config_file', '', ParameterDescriptor(description="scenario YAML; '' = config/paper.yaml"))
         d('prefix', '/maisac', ParameterDescriptor(description='namespace to show'))
         d('discovery_period_s', 0.5, ParameterDescriptor(description='graph polling period [s]'))
         g = lambda n: self.get_parameter(n).value  # noqa: E731
-        self.config = load_config(g('config') or None)
+        self.config = load_config(g('config_file') or None)
         self.prefix = str(g('prefix')).rstrip('/') or '/'
         self.rec = make_recording()
         blueprint = default_blueprint()
@@ -61,7 +61,7 @@ class RerunVizNode(Node):
                 self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
         self.create_timer(float(g('discovery_period_s')), self._discover)
         self.get_logger().info(f'showing {len(self._subs)} topics'
-                               + (f', saving {g("output")}' if g('output_file') else ''))
+                               + (f', saving {g("output_file")}' if g('output_file') else ''))
 
     def _under_prefix(self, topic: str) -> bool:
         return self.prefix == '/' or topic.startswith(self.prefix + '/')

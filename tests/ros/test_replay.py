@@ -212,3 +212,20 @@ def test_cli_replay_rejects_bad_input(tmp_path, capsys):
     assert main(['replay', str(bag), '--remap', 'nonsense']) == 2
     assert main(['replay', str(bag), '--rate', '-1']) == 2
     assert capsys.readouterr().err.count('maisac replay: error:') == 3
+
+
+def test_replay_qos_from_metadata_and_fallback():
+    from rclpy.qos import QoSDurabilityPolicy as D, QoSReliabilityPolicy as R
+
+    from maisac_ros.bag import qos_profiles_yaml
+    from maisac_ros.nodes.player import qos_from_metadata
+    from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, qos_to_dict
+    latched = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml([qos_to_dict(DESIGN_QOS)])})
+    assert latched.durability == D.TRANSIENT_LOCAL and latched.depth == 1
+    stream = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml([qos_to_dict(PULSE_QOS)])})
+    assert stream.durability == D.VOLATILE and stream.depth >= 1024
+    mixed = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml(
+        [qos_to_dict(DESIGN_QOS), {'reliability': 'best_effort'}])})
+    assert mixed.reliability == R.BEST_EFFORT and mixed.durability == D.VOLATILE
+    assert qos_from_metadata({}, DESIGN_QOS).durability == D.TRANSIENT_LOCAL   # no metadata
+    assert qos_from_metadata({}).reliability == R.RELIABLE

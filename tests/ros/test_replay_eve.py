@@ -1,0 +1,193 @@
+"""Record a live run of the emulator graph (`maisac launch --record`), then replay Eve's inputs
+from the bag into fresh eve_detector nodes: their decisions equal the live run's, CPI by CPI.
+The example custom detector node (examples/custom_detector) runs side by side on the replayed
+stream. Also: the bag holds exactly what the graph published (an independent raw listener heard
+the same messages)."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from maisac_ros.rosenv import project_root
+
+pytestmark = pytest.mark.ros
+
+N_CPIS = 6
+DETECTORS = ('paper', 'ca_cfar')
+CUSTOM = 'peak_to_median'      # examples/custom_detector/peak_to_median_node.py
+#: The replay runs on topics of its own (inputs, CpiStatus, ready), so nothing else on the
+#: domain can reach the fresh detector nodes.
+RP = f'/replay{os.getpid()}'
+INPUTS = ('/maisac/obs/eve', '/maisac/probing_reference', '/maisac/cpi_status')
+ISOLATE = [a for t in INPUTS + ('/maisac/ready',) for a in ('-r', f'{t}:={RP}{t}')]
+FAST_DESIGN = {'initial_budget': 'init', 'reoptimize': False, 'require_feasible': False}
+
+
+@pytest.fixture(scope='module')
+def live(tmp_path_factory, ros_env):
+    """A recorded live run (plus what an independent raw listener received during it)."""
+    import threading
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.experimental import EventsExecutor
+
+    from maisac_ros.launcher import GraphOptions, run_graph
+    from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics, msg_class, subscription_qos
+    run_dir = tmp_path_factory.mktemp('live')
+    bag = run_dir / 'run.mcap'
+    # an independent listener: raw subscriptions to the same topics, in this process
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('independent_listener', context=context)
+    heard: dict[str, list[bytes]] = {}
+    for topic, (msg_type, cls) in known_topics(DETECTORS).items():
+        node.create_subscription(msg_class(msg_type), topic,
+                                 lambda data, t=topic: heard.setdefault(t, []).append(data),
+                                 subscription_qos(None, QOS_CLASSES[cls]), raw=True)
+    executor = EventsExecutor(context=context)
+    executor.add_node(node)
+    stop = threading.Event()
+
+    def spin():
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.05)
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    try:
+        time.sleep(1.0)
+        opts = GraphOptions(n_cpis=N_CPIS, record=bag, detectors=list(DETECTORS),
+                            set_params={'optimizer': dict(FAST_DESIGN)})
+        with open(run_dir / 'launch.out', 'w') as out:
+            rc = run_graph(opts, run_dir, timeout_s=120, out=out)
+        assert rc == 0, (run_dir / 'launch.out').read_text()
+        time.sleep(0.5)
+    finally:
+        stop.set()
+        thread.join(5)
+        node.destroy_node()
+        context.try_shutdown()
+    return bag, heard
+
+
+def _detections(messages):
+    """{detector: {cpi: (outcome, delay_index, doppler_index, threshold, peak, cells)}}"""
+    out: dict[str, dict[int, tuple]] = {}
+    for m in messages:
+        out.setdefault(m.detector, {})[m.cpi] = (m.outcome, m.delay_index, m.doppler_index,
+                                                 m.threshold, m.peak, list(m.detected_cells))
+    return out
+
+
+def test_bag_holds_exactly_what_the_graph_published(live):
+    from maisac_ros.bag import read_bag
+    bag, heard = live
+    recorded: dict[str, list[bytes]] = {}
+    for m in read_bag(bag):
+        recorded.setdefault(m.topic, []).append(m.data)
+    heard = {t: v for t, v in heard.items() if v}
+    assert set(recorded) >= set(heard)
+    for topic, msgs in heard.items():
+        if topic == '/maisac/ready':        # latched: the listener joined before some nodes
+            continue
+        assert sorted(recorded[topic]) == sorted(msgs), topic
+    L = 16
+    for topic in ('/maisac/pulse', '/maisac/ma_state', '/maisac/obs/bs', '/maisac/obs/eve'):
+        assert len(recorded[topic]) == N_CPIS * L, topic
+    assert len(recorded['/maisac/obs/ue']) == N_CPIS * L * 2
+    for d in DETECTORS:
+        assert len(recorded[f'/maisac/eve/{d}/detection']) == N_CPIS
+
+
+def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_path):
+    from maisac_msgs.msg import Detection
+    from rclpy.executors import SingleThreadedExecutor
+
+    from maisac_ros.bag import decode_bag
+    from maisac_ros.ros.qos import REPORT_QOS
+    bag, _ = live
+    live_dec = _detections(m.data for m in decode_bag(bag) if m.msg_type.endswith('/Detection')
+                           and m.data.observer == 'eve')
+    assert sorted(live_dec) == sorted(DETECTORS)
+    assert all(sorted(v) == list(range(N_CPIS)) for v in live_dec.values())
+
+    node = __import__('rclpy').create_node('replay_check', context=rclpy_context)
+    got = []
+    for d in DETECTORS + (CUSTOM,):
+        node.create_subscription(Detection, f'{RP}/{d}/detection', got.append, REPORT_QOS)
+    executor = SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    procs, logs = [], []
+    try:
+        for d in DETECTORS:     # fresh detector nodes, outputs remapped away from the live names
+            log = open(tmp_path / f'eve_{d}.log', 'w')
+            logs.append(log)
+            procs.append(subprocess.Popen(
+                [sys.executable, '-m', 'maisac_ros.nodes.eve_detector', '--ros-args',
+                 '-r', f'__node:=replay_eve_{d}', '-p', f'detector:={d}', *ISOLATE,
+                 '-r', f'/maisac/eve/{d}/detection:={RP}/{d}/detection',
+                 '-r', f'/maisac/eve/{d}/dd_map:={RP}/{d}/dd_map'],
+                env=ros_env, cwd=str(project_root()), stdout=log, stderr=subprocess.STDOUT))
+        log = open(tmp_path / 'custom.log', 'w')
+        logs.append(log)
+        procs.append(subprocess.Popen(
+            [sys.executable, str(project_root() / 'examples' / 'custom_detector' /
+                                 'peak_to_median_node.py'), '--ros-args',
+             *ISOLATE, '-r', f'/maisac/eve/{CUSTOM}/detection:={RP}/{CUSTOM}/detection'],
+            env=ros_env, cwd=str(project_root()), stdout=log, stderr=subprocess.STDOUT))
+        n_nodes = len(DETECTORS) + 1
+        player_log = open(tmp_path / 'player.log', 'w')
+        logs.append(player_log)
+        player = subprocess.Popen(
+            [sys.executable, '-m', 'maisac_ros.nodes.player', '--ros-args', '-p', f'bag:={bag}',
+             '-p', 'rate:=0.0', '-p', f'lockstep_count:={n_nodes}',
+             '-p', "topics:=['/maisac/obs/eve', '/maisac/probing_reference', '/maisac/cpi_status']",
+             '-p', "wait_for:=['/maisac/obs/eve', '/maisac/probing_reference']",
+             '-p', f'min_subscribers:={n_nodes}', '-p', 'wait_timeout_s:=30.0',
+             '-p', 'ready_nodes:=' + str([f'replay_eve_{d}' for d in DETECTORS] + [f'eve_{CUSTOM}']),
+             '-p', "remap:=['" + "', '".join(f'{t}:={RP}{t}' for t in INPUTS) + "']",
+             '-r', f'/maisac/ready:={RP}/maisac/ready'],
+            env=ros_env, cwd=str(project_root()), stdout=player_log, stderr=subprocess.STDOUT)
+        procs.append(player)
+        deadline = time.monotonic() + 60
+        while len(got) < N_CPIS * n_nodes and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert player.wait(30) == 0
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.terminate()
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    p.wait(10)
+        for log in logs:
+            log.close()
+        executor.shutdown()
+        node.destroy_node()
+    assert 'lockstep on' in (tmp_path / 'player.log').read_text()
+    replayed = _detections(got)
+    logs_text = '\n'.join(f'--- {f.name}\n' + f.read_text()[-2000:] for f in sorted(tmp_path.glob('*.log')))
+    custom = replayed.pop(CUSTOM, {})
+    assert replayed == live_dec, logs_text
+    # the custom node decided with its own detector on Eve's maps (rebuilt here from the bag)
+    sys.path.insert(0, str(project_root() / 'examples' / 'custom_detector'))
+    from example_det import PeakToMedianDetector
+
+    from maisac_ros.config import load_config
+    from maisac_ros.detectors import OUTCOMES, decide
+    from maisac_ros.league import eve_maps_from_bag
+    config = load_config()
+    maps = eve_maps_from_bag(bag, config)
+    dec = decide(PeakToMedianDetector(), maps.maps, config.scenario)
+    n_f = config.scenario.doppler_bins_hz.size
+    expected = {int(c): (OUTCOMES[int(o)], int(cell) // n_f if cell >= 0 else -1,
+                         int(cell) % n_f if cell >= 0 else -1)
+                for c, o, cell in zip(maps.cpis, dec.outcome, dec.cell)}
+    assert {c: v[:3] for c, v in custom.items()} == expected, logs_text
