@@ -43,7 +43,7 @@ TOPICS = {   # topic -> (type, messages per pulse)
     '/maisac/obs/ue': ('maisac_msgs/msg/Observation', 2),
 }
 PER_PULSE = sum(n for _, n in TOPICS.values())
-HISTORY = ['keep_all']        # set by --history
+HISTORY = ['keep_last']       # set by --history
 
 
 def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
@@ -92,7 +92,8 @@ def role_publisher(args) -> None:
             raise SystemExit('publisher: subscribers did not match')
         time.sleep(0.05)
     time.sleep(1.0)
-    sent, nbytes = 0, 0
+    from rclpy.subscription import RCLError      # rclpy re-exports the C extension's error
+    sent, nbytes, failed = 0, 0, 0
     t0 = time.perf_counter()
     for k in range(n_pulses):
         if args.pulse_rate > 0:
@@ -103,11 +104,16 @@ def role_publisher(args) -> None:
                     break
                 time.sleep(min(wait, 0.002))
         for topic, cdr in pulses[k % len(pulses)]:
-            pubs[topic].publish(cdr)
+            try:
+                pubs[topic].publish(cdr)
+            except RCLError:     # Fast DDS: history full of unacknowledged samples for 100 ms
+                failed += 1
+                continue
             sent += 1
             nbytes += len(cdr)
     t1 = time.perf_counter()
-    print(json.dumps({'sent': sent, 'bytes': nbytes, 'seconds': t1 - t0}), flush=True)
+    print(json.dumps({'sent': sent, 'bytes': nbytes, 'seconds': t1 - t0, 'publish_failed': failed}),
+          flush=True)
     time.sleep(1.0)
     node.destroy_node()
     rclpy.shutdown()
@@ -196,7 +202,8 @@ def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float,
             raise RuntimeError(pub.stdout + pub.stderr)
         sent = _json_line(pub.stdout)
         out = {'phase': name, 'pulse_rate_hz': pulse_rate, 'published': sent['sent'],
-               'publisher_msgs_per_s': sent['sent'] / sent['seconds']}
+               'publisher_msgs_per_s': sent['sent'] / sent['seconds'],
+               'publish_failed': sent['publish_failed']}
         if 'raw' in procs:
             text, _ = procs['raw'].communicate(timeout=120)
             r = _json_line(text)
@@ -242,7 +249,7 @@ def main() -> None:
     parser.add_argument('--subscribers', type=int, default=1)
     parser.add_argument('--timeout', type=float, default=120.0)
     parser.add_argument('--idle', type=float, default=3.0)
-    parser.add_argument('--history', choices=['keep_all', 'keep_last'], default='keep_all',
+    parser.add_argument('--history', choices=['keep_all', 'keep_last'], default='keep_last',
                         help="subscriber history of the recorder and the raw subscription")
     parser.add_argument('--phases', default='all', help="'all', or 'flood' (the flood phases only)")
     parser.add_argument('--json', default=None, help='write the results here')
@@ -270,6 +277,8 @@ def main() -> None:
             r = run_phase(name, receivers, n, rate, tmp)
             results.append(r)
             line = f'{name:<22} published {r["published"]:6d} ({r["publisher_msgs_per_s"]:8.0f}/s)'
+            if r['publish_failed']:
+                line += f' [{r["publish_failed"]} publish() failed: reader too slow]'
             for who in ('raw', 'recorder'):
                 if who in r:
                     x = r[who]
@@ -282,6 +291,9 @@ def main() -> None:
                 g = run_graph_phase(timing, args.graph_cpis if timing == 'default'
                                     else 10 * args.graph_cpis, tmp)
                 graph.append(g)
+                if 'error' in g:
+                    print(f'graph, {timing:<15} FAILED: {g["error"]}', flush=True)
+                    continue
                 print(f'graph, {timing:<15} {g["pulses"]} pulses at {g["pulses_per_s"]:7.0f} '
                       f'pulses/s ({g["msgs_per_s"]:7.0f} msg/s) | recorder: written '
                       f'{g["written"]}/{g["received"]} received, lost {g["lost"]} of '
@@ -299,7 +311,7 @@ def main() -> None:
                         'paced_lost_raw': paced['raw']['lost']})
         print(f'paced at {pulse_rate:g} pulses/s ({pulse_rate * PER_PULSE:g} msg/s): recorder lost '
               f'{paced["recorder"]["lost"]}, raw lost {paced["raw"]["lost"]} (target 0)')
-    for g in graph:
+    for g in (g for g in graph if 'error' not in g):
         print(f'graph {g["timing"]}: {g["pulses_per_s"]:.0f} pulses/s, recorder lost {g["lost"]} '
               f'of {g["published"]} messages the nodes published' + (' (target 0)' if
                                                                     g['timing'] == 'default' else ''))
@@ -332,8 +344,9 @@ def run_graph_phase(timing: str, n_cpis: int, tmp: Path) -> dict:
                                                       'require_feasible': False}})
     with open(tmp / f'graph_{timing}.out', 'w') as out:
         rc = run_graph(opts, run_dir, timeout_s=900, out=out)
-    if rc != 0:
-        raise RuntimeError(f'graph run failed ({rc}): see {run_dir}')
+    if rc != 0:      # a node of the graph failed (not the recorder's doing): say which
+        text = (tmp / f'graph_{timing}.out').read_text()
+        return {'timing': timing, 'n_cpis': n_cpis, 'error': f'graph exit {rc}: ' + text[-600:]}
     expected = {'/maisac/pulse': n_cpis * L, '/maisac/ma_state': n_cpis * L}
     if timing == 'default':
         expected.update({'/maisac/obs/bs': n_cpis * L, '/maisac/obs/eve': n_cpis * L,

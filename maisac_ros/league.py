@@ -272,7 +272,7 @@ def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path
     x = np.arange(len(names))
     width = 0.8 / len(OUTCOMES)
     colours = {'true': '#d62728', 'dummy': '#1f77b4', 'other': '#7f7f7f', 'none': '#2ca02c'}
-    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(names) + 2), 3.6), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(names) + 3), 3.6), constrained_layout=True)
     for j, o in enumerate(OUTCOMES):
         p = [e.probabilities[o] for e in result.entries]
         se = [e.standard_errors()[o] for e in result.entries]
@@ -281,7 +281,7 @@ def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path
     ax.set_xticks(x, names)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel('probability')
-    ax.legend(ncols=4, fontsize=8, loc='upper center', bbox_to_anchor=(0.5, 1.0))
+    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), frameon=False)
     ax.set_title(title or f'Detector league: {result.trials} trials ({result.cpis} CPIs)',
                  fontsize=10)
     ax.grid(axis='y', alpha=0.3)

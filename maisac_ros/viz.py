@@ -20,7 +20,8 @@ Entities (the default blueprint `default_blueprint` lays them out in four column
                     2 other, 3 none); ``decisions/bs_detected`` 1/0.
 * ``link/sinr_db/{measured,design}/k<k>``  per-user DL SINR [dB] per CPI (LinkReport).
 * ``optimizer/{objective,psi_eve,sinr_bs}``  metrics of the design in force, logged at every
-                    CPI (Design.metrics_json).
+                    CPI (Design.metrics_json; the objective is Phi of the scheme's last AO stage,
+                    recomputed from the design's surrogates when the JSON has none).
 """
 from __future__ import annotations
 
@@ -120,7 +121,7 @@ def default_blueprint():
                                                                   '$origin/bs_detected'])),
             rrb.Vertical(
                 rrb.TimeSeriesView(name='UE SINR [dB]', origin='/link'),
-                rrb.TimeSeriesView(name='Optimiser: objective', origin='/optimizer',
+                rrb.TimeSeriesView(name='Optimiser: objective (last AO stage)', origin='/optimizer',
                                    contents=['$origin/objective']),
                 rrb.TimeSeriesView(name='Optimiser: Psi_E, SINR_BS', origin='/optimizer',
                                    contents=['$origin/psi_eve', '$origin/sinr_bs'])),
@@ -263,6 +264,8 @@ class RerunLogger:
         objective = metrics.get('objective')
         if objective is None and metrics.get('history'):
             objective = metrics['history'][-1].get('objective')
+        if objective is None:
+            objective = self._final_stage_objective(str(msg.scheme), metrics)
         self._design_metrics = {k: float(v) for k, v in (('objective', objective),
                                                           ('psi_eve', metrics.get('psi_eve')),
                                                           ('sinr_bs', metrics.get('sinr_bs_true')))
@@ -284,6 +287,22 @@ class RerunLogger:
                 np.swapaxes(tx[..., :2], 0, 1), colors=C_TX, radii=0.0002))
             self._spatial('antennas/trajectory_rx', rr.LineStrips2D(
                 np.swapaxes(rx[..., :2], 0, 1), colors=C_RX, radii=0.0002))
+
+    def _final_stage_objective(self, scheme: str, metrics: dict) -> float | None:
+        """Phi of the scheme's last AO stage (proposed: BCP; b2, b3: their own) recomputed from
+        the design's surrogates in metrics_json; None for b1 (no AO) or missing surrogates."""
+        stage = {'proposed': 'bcp', 'b2': 'b2', 'b3': 'b3'}.get(scheme.lower())
+        if stage is None:
+            return None
+        from dataclasses import fields
+
+        from .metrics import Surrogates
+        from .optimizer import stage_objective
+        try:
+            s = Surrogates(**{f.name: np.asarray(metrics[f.name], float) for f in fields(Surrogates)})
+            return float(stage_objective(stage, s, self.config))
+        except (KeyError, TypeError, ValueError):
+            return None
 
     def _log_design_metrics(self) -> None:
         for key, value in self._design_metrics.items():

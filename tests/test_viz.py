@@ -146,3 +146,28 @@ def test_logger_accepts_rclpy_style_arrays():
     assert viz.log_message('maisac_msgs/msg/DDMap', msg)
     assert not viz.log_message('std_msgs/msg/String', NS(data='x'))
     assert viz.stats.ignored == 1 and viz.stats.maps == {'bs': {0}}
+
+
+def test_objective_recomputed_from_design_surrogates():
+    """No 'objective' in metrics_json: Phi_BCP from the surrogates (the paper's BCP weights)."""
+    import json
+
+    from maisac_ros.config import load_config
+    from maisac_ros.design import initial_design
+    from maisac_ros.viz import RerunLogger, make_recording
+    config = load_config()
+    design = initial_design(config, rho=1.0, seed=3)
+    m = design.metrics
+    w = config.optimizer.weights
+    by_hand = (w['lambda_wc'] * m['psi_eve'] + w['lambda_bs_dom'] * m['xi_bs']
+               - w['lambda_bs_peak'] * m['pi_bs'] + w['lambda_bs_thr'] * m['theta_bs'])
+    viz = RerunLogger(config, make_recording(recording_id='objective'))
+    msg = NS(header=NS(stamp=NS(sec=0, nanosec=0)), valid_from_cpi=0, scheme='proposed', rho=1.0,
+             metrics_json=json.dumps(m, default=float), n_pulses=0, n_tx=0, n_rx=0,
+             tx_trajectory_m=[], rx_trajectory_m=[])
+    assert viz.log_message('maisac_msgs/msg/Design', msg)
+    assert viz._design_metrics['objective'] == pytest.approx(by_hand, rel=1e-12)
+    assert viz._design_metrics['psi_eve'] == pytest.approx(m['psi_eve'])
+    msg.scheme = 'b1'                      # no AO: no objective
+    viz.log_message('maisac_msgs/msg/Design', msg)
+    assert 'objective' not in viz._design_metrics

@@ -226,9 +226,11 @@ def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | No
                      keep_all: bool = False) -> QoSProfile:
     """rosbag2's adaptive rule: reliable / transient-local only if every publisher offers it.
 
-    History KEEP_LAST `RECORD_DEPTH`, or KEEP_ALL: then a reliable reader acknowledges a sample
-    as soon as it is queued, so a burst longer than the publisher's history is buffered in the
-    recorder's memory instead of being overwritten while the recorder is busy.
+    History KEEP_LAST `RECORD_DEPTH` (default), or KEEP_ALL: then a burst longer than the
+    publisher's history is buffered by the reader instead of overwritten, but once the reader's
+    resource limits are reached it stops acknowledging, and a reliable KEEP_LAST publisher's
+    ``publish()`` blocks and fails ("cannot publish data", seen in bench_record): a recorder must
+    not do that to the graph, so KEEP_ALL is opt-in.
     """
     if offered:
         reliable = all(q.reliability == QoSReliabilityPolicy.RELIABLE for q in offered)
@@ -282,9 +284,10 @@ class RecorderNode(Node):
         d('ready_topics', ['/maisac/pulse'], ParameterDescriptor(
             description='announce /maisac/ready once each of these has a matched publisher '
                         '(and every publisher of a recorded topic is matched); [] = at once'))
-        d('history', 'keep_all', ParameterDescriptor(
-            description="subscriber history: 'keep_all' (bursts are buffered, not dropped) or "
-                        "'keep_last' (depth 1024)"))
+        d('history', 'keep_last', ParameterDescriptor(
+            description="subscriber history: 'keep_last' (depth 1024; never slows a publisher) or "
+                        "'keep_all' (a burst is buffered; but a full reader stops acknowledging and "
+                        "a reliable publisher's publish() can then fail)"))
         d('executor', 'events', ParameterDescriptor(
             description="'events' (fast; publish time = reception time) or 'single' "
                         '(publish time = DDS source timestamp)'))
