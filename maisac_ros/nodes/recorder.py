@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from maisac_ros.ros import topics
 from maisac_ros.rosenv import apply_ros_environment
 
 __all__ = ['KNOWN_TOPICS', 'known_topics', 'CountLedger', 'read_ledger', 'recovery_report',
@@ -45,20 +46,21 @@ __all__ = ['KNOWN_TOPICS', 'known_topics', 'CountLedger', 'read_ledger', 'recove
 
 # --- rclpy-free helpers (used by `maisac recover` and the tests) -----------------------------
 
-#: The agreed topic names with their types and QoS class ('design' = transient-local).
+#: The graph's topics (maisac_ros.ros.topics) with their types and QoS class
+#: ('design' = transient-local, 'pulse', 'report'; see maisac_ros.ros.qos).
 KNOWN_TOPICS: dict[str, tuple[str, str]] = {
-    '/maisac/design': ('maisac_msgs/msg/Design', 'design'),
-    '/maisac/probing_reference': ('maisac_msgs/msg/ProbingReference', 'design'),
-    '/maisac/pulse': ('maisac_msgs/msg/Pulse', 'pulse'),
-    '/maisac/ma_state': ('maisac_msgs/msg/MAState', 'pulse'),
-    '/maisac/obs/bs': ('maisac_msgs/msg/Observation', 'pulse'),
-    '/maisac/obs/eve': ('maisac_msgs/msg/Observation', 'pulse'),
-    '/maisac/obs/ue': ('maisac_msgs/msg/Observation', 'pulse'),
-    '/maisac/bs/dd_map': ('maisac_msgs/msg/DDMap', 'report'),
-    '/maisac/bs/detection': ('maisac_msgs/msg/Detection', 'report'),
-    '/maisac/link_report': ('maisac_msgs/msg/LinkReport', 'report'),
-    '/maisac/cpi_status': ('maisac_msgs/msg/CpiStatus', 'report'),
-    '/maisac/ready': ('std_msgs/msg/String', 'design'),
+    topics.DESIGN: ('maisac_msgs/msg/Design', 'design'),
+    topics.PROBING_REFERENCE: ('maisac_msgs/msg/ProbingReference', 'design'),
+    topics.PULSE: ('maisac_msgs/msg/Pulse', 'pulse'),
+    topics.MA_STATE: ('maisac_msgs/msg/MAState', 'pulse'),
+    topics.OBS_BS: ('maisac_msgs/msg/Observation', 'pulse'),
+    topics.OBS_EVE: ('maisac_msgs/msg/Observation', 'pulse'),
+    topics.OBS_UE: ('maisac_msgs/msg/Observation', 'pulse'),
+    topics.BS_DD_MAP: ('maisac_msgs/msg/DDMap', 'report'),
+    topics.BS_DETECTION: ('maisac_msgs/msg/Detection', 'report'),
+    topics.LINK_REPORT: ('maisac_msgs/msg/LinkReport', 'report'),
+    topics.CPI_STATUS: ('maisac_msgs/msg/CpiStatus', 'report'),
+    topics.READY: ('std_msgs/msg/String', 'design'),
 }
 
 
@@ -69,8 +71,8 @@ def known_topics(detectors: Sequence[str] | None = None) -> dict[str, tuple[str,
         detectors = sorted(available_detectors())
     out = dict(KNOWN_TOPICS)
     for name in detectors:
-        out[f'/maisac/eve/{name}/dd_map'] = ('maisac_msgs/msg/DDMap', 'report')
-        out[f'/maisac/eve/{name}/detection'] = ('maisac_msgs/msg/Detection', 'report')
+        out[topics.eve_dd_map(name)] = ('maisac_msgs/msg/DDMap', 'report')
+        out[topics.eve_detection(name)] = ('maisac_msgs/msg/Detection', 'report')
     return out
 
 
@@ -207,7 +209,7 @@ from maisac_ros.bag import BagWriter  # noqa: E402
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict  # noqa: E402
 
 QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
-READY_TOPIC = '/maisac/ready'
+READY_TOPIC = topics.READY
 #: As nodes.common.READY_QOS: latched, deep enough to keep one announcement per node.
 READY_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100,
                        reliability=QoSReliabilityPolicy.RELIABLE,
