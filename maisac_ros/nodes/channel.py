@@ -20,7 +20,8 @@ from ..emulation import channel_cpi
 from ..ros import topics
 from ..ros.convert import FRAME_ID, MalformedMessage
 from ..ros.qos import DESIGN_QOS, PULSE_QOS
-from .common import ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, run_node
+from .common import (ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, cpi_assembly_params,
+                     run_node)
 from .scene import SceneMotion, motion_params
 from .wire import decode_pulse, encode_observation, peek_cpi, sim_stamp
 
@@ -29,9 +30,7 @@ PARAMS = (
           "-1 = use eve_position_m", lo=-1, hi=10**6),
     Param('eve_position_m', [14.0, 0.0, 0.0], "Eve's actual location (x, y, z) [m] when eve_grid_index = -1"),
     *motion_params(with_eve=True),
-    Param('cpi_timeout_s', 2.0, 'close a CPI as incomplete after this long without a pulse for it [s]',
-          lo=0.01, hi=3600.0),
-    Param('max_open_cpis', 3, 'close CPI k as incomplete once pulses of CPI k + this arrive', lo=1, hi=1000),
+    *cpi_assembly_params('a pulse'),
 )
 
 

@@ -143,6 +143,14 @@ REPORT_WRITER_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=5000,
 _IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service')
 
 
+def cpi_assembly_params(what: str) -> tuple[Param, Param]:
+    """The two parameters of every node that assembles CPIs from per-pulse `what` messages."""
+    return (Param('cpi_timeout_s', 2.0, f'close a CPI as incomplete after this long without {what} for it [s]',
+                  lo=0.01, hi=3600.0),
+            Param('max_open_cpis', 3, f'close CPI k as incomplete once {what}s of CPI k + this arrive',
+                  lo=1, hi=1000))
+
+
 def cpi_end_stamp(config: Config, cpi: int) -> float:
     """Simulated end of CPI ``cpi`` [s]: (cpi + 1) L T_r (msg_defs/README: stamps)."""
     sc = config.scenario

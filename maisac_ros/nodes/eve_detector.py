@@ -22,7 +22,7 @@ from ..ros import topics
 from ..ros.convert import MalformedMessage, ddmap_to_msg, msg_to_complex
 from ..ros.qos import DESIGN_QOS, PULSE_QOS
 from .common import REPORT_WRITER_QOS, ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, \
-    cpi_end_stamp, detection_to_msg, run_node
+    cpi_assembly_params, cpi_end_stamp, detection_to_msg, run_node
 from .wire import decode_observation, peek_cpi
 
 PARAMS = (
@@ -31,10 +31,7 @@ PARAMS = (
     Param('detector_params', '', "JSON object of the detector's keyword parameters; '' = defaults"),
     Param('observer_index', -1, "process only Eve observations with this observer_index; -1 = any", lo=-1,
           hi=10**6),
-    Param('cpi_timeout_s', 2.0, 'close a CPI as incomplete after this long without an observation for it [s]',
-          lo=0.01, hi=3600.0),
-    Param('max_open_cpis', 3, 'close CPI k as incomplete once observations of CPI k + this arrive',
-          lo=1, hi=1000),
+    *cpi_assembly_params('an observation'),
 )
 
 

@@ -17,13 +17,12 @@ from ..emulation import measured_dl_sinr
 from ..ros import topics
 from ..ros.convert import MalformedMessage, header
 from ..ros.qos import DESIGN_QOS, PULSE_QOS
-from .common import REPORT_WRITER_QOS, ClosedCpi, CpiAssembler, EmulatorNode, Param, cpi_end_stamp, run_node
+from .common import (REPORT_WRITER_QOS, ClosedCpi, CpiAssembler, EmulatorNode, cpi_assembly_params,
+                     cpi_end_stamp, run_node)
 from .wire import decode_observation, decode_pulse, peek_cpi, peek_design
 
 PARAMS = (
-    Param('cpi_timeout_s', 2.0, 'close a CPI as incomplete after this long without a message for it [s]',
-          lo=0.01, hi=3600.0),
-    Param('max_open_cpis', 3, 'close CPI k as incomplete once messages of CPI k + this arrive', lo=1, hi=1000),
+    *cpi_assembly_params('a message'),
 )
 
 
