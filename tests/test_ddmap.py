@@ -364,3 +364,25 @@ def test_region_masks_other_sizes_against_a_loop(guard, ring):
                 g = da <= guard[0] and db <= guard[1]
                 r = not g and da <= guard[0] + ring[0] and db <= guard[1] + ring[1]
                 assert (m.guard[a, b], m.ring[a, b], m.remainder[a, b]) == (g, r, not g and not r)
+
+
+def test_every_bin_within_3_se_on_the_shipped_scenario():
+    """The issue's literal check on the shipped scenario: benchmark 1 at rho = 0.5 with the
+    config's own seeds, 2000 realisations, every bin of the BS map and of Eve's map (grid point 0)
+    within 3 SE of the closed form. (Per seed a correct model passes this ~77 % of the time over
+    98 bins; the seed is the configured evaluation seed, not a chosen one. The test above judges
+    all grid points, modes and stressed scenarios with a criterion that holds for every seed.)"""
+    from maisac_ros.config import load_config
+    from maisac_ros.design import initial_design
+    cfg = load_config()
+    sc = cfg.scenario
+    d = initial_design(cfg, 0.5, cfg.optimizer.seed)
+    kernel = DDKernel.build(d.code, sc)
+    eve = sc.eve_grid_m[:1]
+    sig = synthesize_cpi(d.w, d.p_tx, d.p_rx, d.code, sc, eve, np.random.default_rng(cfg.evaluation.seed),
+                         n_real=2000)
+    z_bs = _z_scores(dd_map(sig.y_bs_comb, d.code, sc),
+                     expected_map(bs_observation(d.w, d.p_tx, d.p_rx, sc), kernel, noise=True))
+    z_eve = _z_scores(dd_map(sig.z_eve, d.code, sc), expected_map(eve_observation(d.w, d.p_tx, eve, sc), kernel,
+                                                                  noise=True))
+    assert np.all(np.abs(z_bs) < 3) and np.all(np.abs(z_eve) < 3), (np.abs(z_bs).max(), np.abs(z_eve).max())
