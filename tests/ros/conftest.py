@@ -34,6 +34,26 @@ def ros_env() -> dict[str, str]:
         os.environ.update(saved)
 
 
+_MODULES_SEEN: list[str] = []
+
+
+@pytest.fixture(scope='module', autouse=True)
+def module_domain(request, ros_env) -> str:
+    """A ROS_DOMAIN_ID of each test module's own (next after the session's), so processes a
+    previous module left shutting down, or its transient-local samples, cannot reach this one.
+
+    Autouse and module-scoped: set before any module fixture starts nodes. Restored afterwards.
+    """
+    _MODULES_SEEN.append(request.module.__name__)
+    domain = str(domain_id_for(TEST_DOMAIN_ID + len(_MODULES_SEEN)))
+    saved_env, saved_dict = os.environ.get('ROS_DOMAIN_ID'), ros_env.get('ROS_DOMAIN_ID')
+    os.environ['ROS_DOMAIN_ID'] = ros_env['ROS_DOMAIN_ID'] = domain
+    try:
+        yield domain
+    finally:
+        os.environ['ROS_DOMAIN_ID'], ros_env['ROS_DOMAIN_ID'] = saved_env, saved_dict
+
+
 @pytest.fixture
 def rclpy_context():
     """An initialised rclpy Context of its own, shut down after the test."""
