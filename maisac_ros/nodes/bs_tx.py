@@ -24,6 +24,7 @@ import time
 
 import numpy as np
 from maisac_msgs.msg import CpiStatus, Design as DesignMsg, MAState, ProbingReference, Pulse
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
@@ -83,6 +84,7 @@ class BsTx(EmulatorNode):
         self.sqrt_p_sen = float(np.sqrt(sc.p_sen))
         self.empty_ul = np.zeros(0, complex)
         self.timing_file = open(self.p.timing_log, 'a') if self.p.timing_log else None
+        self.publish_failures = 0
         self.pub_ref = self.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
         self.pub_pulse = self.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
         self.pub_state = self.create_publisher(MAState, topics.MA_STATE, PULSE_QOS)
@@ -168,6 +170,19 @@ class BsTx(EmulatorNode):
                 return
             self.send_cpi(k, *entry)
 
+    def _publish(self, publisher, data: bytes) -> None:
+        """Publish one per-pulse message. In free mode at full speed a reliable reader that falls
+        far behind makes Fast DDS refuse the write ('cannot publish data'); that pulse is lost -
+        the consumers count it - and the run goes on instead of stopping."""
+        try:
+            publisher.publish(data)
+        except RCLError as err:
+            if self.p.timing != 'free':
+                raise
+            self.publish_failures += 1
+            self.get_logger().warning(f'pulse not sent ({err}); {self.publish_failures} so far',
+                                      throttle_duration_sec=2.0)
+
     def send_cpi(self, k: int, design, design_id: str) -> None:
         sc = self.config.scenario
         L = sc.n_pulses
@@ -177,13 +192,14 @@ class BsTx(EmulatorNode):
             sensing_norm=self.sqrt_p_sen, pri_s=sc.pri_s))
         stamps = [sim_stamp((k * L + l) * sc.pri_s) for l in range(L)]
         for l in range(L):                    # the states first: after the last pulse, bs_tx is idle
-            self.pub_state.publish(encode_ma_state(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l,
-                                                   design_id=design_id, tx=design.p_tx[l], rx=design.p_rx[l]))
+            self._publish(self.pub_state, encode_ma_state(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l,
+                                                          design_id=design_id, tx=design.p_tx[l], rx=design.p_rx[l]))
         t_first = time.monotonic()
         for l in range(L):
-            self.pub_pulse.publish(encode_pulse(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l, n_pulses=L,
-                                                design_id=design_id, x=x[l], dl_symbols=s_dl[l],
-                                                ul_symbols=self.empty_ul, tx=design.p_tx[l], rx=design.p_rx[l]))
+            self._publish(self.pub_pulse, encode_pulse(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l,
+                                                       n_pulses=L, design_id=design_id, x=x[l], dl_symbols=s_dl[l],
+                                                       ul_symbols=self.empty_ul, tx=design.p_tx[l],
+                                                       rx=design.p_rx[l]))
         t_last = time.monotonic()
         if self.timing_file is not None:
             self.timing_file.write(json.dumps({'cpi': k, 'first_sent': t_first, 'last_sent': t_last,

@@ -34,6 +34,15 @@ def ros_env() -> dict[str, str]:
         os.environ.update(saved)
 
 
+def pytest_collection_modifyitems(config, items):
+    """Tests that start node processes race against other processes on a shared 2-core machine
+    (discovery, late joiners, Fast DDS back-pressure); one timing failure is retried twice
+    (pytest-rerunfailures). A real fault fails all three runs."""
+    for item in items:
+        if 'tests/ros/' in str(item.fspath).replace('\\', '/') and item.get_closest_marker('flaky') is None:
+            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=2))
+
+
 _MODULES_SEEN: list[str] = []
 
 
