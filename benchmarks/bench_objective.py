@@ -20,7 +20,7 @@ import numpy as np
 from maisac_ros.config import load_config
 from maisac_ros.ddmap import DDKernel
 from maisac_ros.design import analyse, initial_design
-from maisac_ros.objective import TX, Evaluator, single_threaded_blas
+from maisac_ros.objective import Evaluator, single_threaded_blas
 from maisac_ros.optimizer import all_moves, make_state, stage_spec
 
 
@@ -49,9 +49,7 @@ def main() -> None:
     n = len(moves)
 
     def candidate(i: int) -> tuple[np.ndarray, np.ndarray]:
-        p_tx, p_rx = design.p_tx.copy(), design.p_rx.copy()
-        (p_tx if moves.array[i] == TX else p_rx)[moves.pulse[i], moves.antenna[i]] = moves.position[i]
-        return p_tx, p_rx
+        return moves.apply(i, design.p_tx, design.p_rx)
 
     def loop() -> None:
         for i in range(n):

@@ -55,6 +55,12 @@ class Moves:
     def take(self, index) -> 'Moves':
         return Moves(self.array[index], self.antenna[index], self.pulse[index], self.position[index])
 
+    def apply(self, i: int, p_tx: np.ndarray, p_rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of the trajectories (L, N, 3) with move i made."""
+        p_tx, p_rx = p_tx.copy(), p_rx.copy()
+        (p_tx if self.array[i] == TX else p_rx)[self.pulse[i], self.antenna[i]] = self.position[i]
+        return p_tx, p_rx
+
 
 class Evaluator:
     """Expected maps and surrogates for designs of one scenario, code and area ratio."""

@@ -17,7 +17,6 @@ rescaling.
 """
 from __future__ import annotations
 
-import logging
 import multiprocessing
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -36,8 +35,6 @@ from .objective import RX, TX, Evaluator, Moves, single_threaded_blas
 from .signals import PulseChannels
 
 __all__ = ['StageSpec', 'stage_spec', 'optimize', 'beamspace', 'OptimizerOptions', 'SCHEME_STAGES']
-
-log = logging.getLogger(__name__)
 
 ProgressFn = Callable[[str, int, float], None]
 PRESERVED = (('margin', 'psi_eve'), ('dominance', 'delta_dom'), ('threshold', 'delta_thr'), ('peak', 'delta_pk'))
@@ -197,9 +194,7 @@ def all_moves(state: State, step_m: float, arrays: tuple[int, ...] = (TX, RX)) -
 
 
 def _apply(ev: Evaluator, spec: StageSpec, state: State, moves: Moves, i: int, sur: Surrogates) -> State:
-    p_tx, p_rx = state.p_tx.copy(), state.p_rx.copy()
-    target = p_tx if moves.array[i] == TX else p_rx
-    target[moves.pulse[i], moves.antenna[i]] = moves.position[i]
+    p_tx, p_rx = moves.apply(i, state.p_tx, state.p_rx)
     pc = ev.channels(p_tx, p_rx)
     chosen = sur.take(i)
     phi, search, viol = score(spec, chosen, ev.config)
@@ -276,8 +271,7 @@ def score_moves(ev: Evaluator, state: State, moves: Moves, how: str) -> Surrogat
         raise ValueError(f'unknown evaluation mode {how}')
     out = []
     for i in range(len(moves)):
-        p_tx, p_rx = state.p_tx.copy(), state.p_rx.copy()
-        (p_tx if moves.array[i] == TX else p_rx)[moves.pulse[i], moves.antenna[i]] = moves.position[i]
+        p_tx, p_rx = moves.apply(i, state.p_tx, state.p_rx)
         out.append(ev.surrogates(ev.channels(p_tx, p_rx), state.w))
     return Surrogates.stack(out)
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import csv
 import json
-import logging
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -24,8 +23,6 @@ from .evaluation import monte_carlo
 from .optimizer import optimize
 
 __all__ = ['reproduce', 'design_path', 'markdown_table', 'RESULT_KEYS']
-
-log = logging.getLogger(__name__)
 
 FIG2_RHO = 0.5
 RESULT_KEYS = ('scheme', 'rho', 'p_eve_true', 'p_eve_true_se', 'p_eve_dummy', 'p_eve_dummy_se', 'p_eve_other',

@@ -28,6 +28,7 @@ def dynamic_design(overrides, seed=3):
 
 
 def apply_move(p_tx, p_rx, moves: Moves, i):
+    # written out here (not Moves.apply) so the test does not trust the code under test
     p_tx, p_rx = p_tx.copy(), p_rx.copy()
     (p_tx if moves.array[i] == TX else p_rx)[moves.pulse[i], moves.antenna[i]] = moves.position[i]
     return p_tx, p_rx

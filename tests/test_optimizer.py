@@ -39,7 +39,7 @@ def assert_feasible_from_file(path, config):
 def test_optimize_writes_feasible_designs(tmp_path, scheme):
     config = small_config()
     out = tmp_path / f'{scheme}.npz'
-    overrides = [f'--set=optimizer.stage_iterations={{mws: 2, hc: 2, edd: 1, bcp: 1}}',
+    overrides = ['--set=optimizer.stage_iterations={mws: 2, hc: 2, edd: 1, bcp: 1}',
                  '--set=optimizer.random_starts=1', '--set=optimizer.beam.powell_maxiter=4']
     assert main(overrides + ['optimize', '--scheme', scheme, '--rho', '0.5', '-o', str(out), '--quiet']) == 0
     d = assert_feasible_from_file(out, config)
