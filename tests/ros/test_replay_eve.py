@@ -27,8 +27,7 @@ ISOLATE = [a for t in INPUTS + ('/maisac/ready',) for a in ('-r', f'{t}:={RP}{t}
 FAST_DESIGN = {'initial_budget': 'init', 'reoptimize': False, 'require_feasible': False}
 
 
-@pytest.fixture(scope='module')
-def live(tmp_path_factory, ros_env):
+def _record_live_run(run_dir):
     """A recorded live run (plus what an independent raw listener received during it)."""
     import threading
 
@@ -38,7 +37,6 @@ def live(tmp_path_factory, ros_env):
 
     from maisac_ros.launcher import GraphOptions, run_graph
     from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics, msg_class, subscription_qos
-    run_dir = tmp_path_factory.mktemp('live')
     bag = run_dir / 'run.mcap'
     # an independent listener: raw subscriptions to the same topics, in this process
     context = Context()
@@ -74,6 +72,17 @@ def live(tmp_path_factory, ros_env):
     return bag, heard
 
 
+@pytest.fixture(scope='module')
+def live(tmp_path_factory, ros_env):
+    return _record_live_run(tmp_path_factory.mktemp('live'))
+
+
+@pytest.fixture
+def fresh_live(tmp_path, ros_env):
+    """A run of the test's own, so a retry after a start-up race records a new run."""
+    return _record_live_run(tmp_path)
+
+
 def _detections(messages):
     """{detector: {cpi: (outcome, delay_index, doppler_index, threshold, peak, cells)}}"""
     out: dict[str, dict[int, tuple]] = {}
@@ -83,9 +92,9 @@ def _detections(messages):
     return out
 
 
-def test_bag_holds_exactly_what_the_graph_published(live):
+def test_bag_holds_exactly_what_the_graph_published(fresh_live):
     from maisac_ros.bag import read_bag
-    bag, heard = live
+    bag, heard = fresh_live
     recorded: dict[str, list[bytes]] = {}
     for m in read_bag(bag):
         recorded.setdefault(m.topic, []).append(m.data)
