@@ -17,6 +17,7 @@ bs_tx:
   ros__parameters:
     n_cpis: 20                    # 0 = until stopped
     rate_factor: 0.0              # free mode: x real time; 0 = as fast as possible
+    max_cpis_in_flight: 4         # free mode flow control (CPIs ahead of the slowest consumer); 0 = flood
     consumers: [channel, eve_detector, bs_sensing, ue_rx]   # the launchers set the actual names
     ready_nodes: ['*consumers']   # must announce /maisac/ready before CPI 0
     ready_timeout_s: 120.0        # covers the first design's full AO (~15 s)

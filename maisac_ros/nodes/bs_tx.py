@@ -11,7 +11,14 @@ Timing (parameter ``timing``):
   every node in ``consumers`` has published its CpiStatus for CPI k-1. Deterministic for a seed.
 * ``free`` — CPIs back to back with the latest design, as fast as possible (``rate_factor`` 0)
   or paced at ``rate_factor`` x real time (CPI k due at k L T_r / rate_factor, its pulses back
-  to back).
+  to back). Flow control: CPI k goes out only once every consumer has reported some CPI
+  >= k - ``max_cpis_in_flight`` (its highest CpiStatus, so one lost status cannot stall the
+  run), which keeps the per-pulse queues far below their QoS depth: "as fast as possible" is
+  as fast as the slowest consumer, without loss. ``max_cpis_in_flight: 0`` turns it off — a
+  flood, in which consumers that fall behind lose pulses (and report them).
+
+The MAState topic repeats the state carried inside every Pulse, for tools that want only the
+antenna positions (rerun, bags); it is published only while it has a subscriber.
 
 Before CPI 0 it waits until every node in ``ready_nodes`` has announced itself on
 /maisac/ready (its inputs are matched), then ``settle_s``. After ``n_cpis`` CPIs (0 = forever)
@@ -49,8 +56,10 @@ PARAMS = (
           "'*consumers' stands for the consumers list"),
     Param('ready_timeout_s', 60.0, 'give up (exit 1) if the ready nodes or design 0 do not appear in time',
           lo=0.1, hi=3600.0),
-    Param('lockstep_timeout_s', 60.0, 'lockstep: give up (exit 1) if CPI k-1 or design k does not come in time',
-          lo=0.1, hi=3600.0),
+    Param('lockstep_timeout_s', 60.0, 'lockstep: give up (exit 1) if CPI k-1 or design k does not come in time; '
+          'free with flow control: if no consumer status opens the window in time', lo=0.1, hi=3600.0),
+    Param('max_cpis_in_flight', 4, 'free mode: send CPI k only when every consumer has reported a CPI >= k - '
+          'this; 0 = no flow control (consumers that fall behind lose pulses)', lo=0, hi=2**31 - 1),
     Param('settle_s', 0.25, 'pause after everyone is ready, for the last DDS matches', lo=0.0, hi=60.0),
     Param('drain_timeout_s', 5.0, 'after the last CPI: wait at most this long for the final statuses',
           lo=0.0, hi=3600.0),
@@ -75,6 +84,7 @@ class BsTx(EmulatorNode):
         self.designs: dict[int, tuple[object, str]] = {}      # valid_from_cpi -> (Design, design_id)
         self.latest: tuple[object, str] | None = None
         self.done: dict[int, set[str]] = {}                   # cpi -> consumers that reported it
+        self.reported = {c: -1 for c in self.consumers}      # consumer -> highest CPI it reported
         self.incomplete: list[tuple[int, str]] = []
         self.next_cpi = 0
         self.started_at: float | None = None                  # wall time when CPI 0 may start
@@ -96,10 +106,10 @@ class BsTx(EmulatorNode):
                                f'{self.consumers}; waiting for {self.ready_nodes} and design 0')
 
     def _period(self) -> float:
-        if self.p.timing == 'free' and self.p.rate_factor == 0:
-            return 0.0                        # every spin: a burst of CPIs (FULL_SPEED_SLICE_S)
+        if self.p.timing == 'free' and self.p.rate_factor == 0 and self.p.max_cpis_in_flight == 0:
+            return 0.0                        # a flood: every spin, a burst of CPIs (FULL_SPEED_SLICE_S)
         if self.p.timing == 'free':
-            return 1e-3                       # every ms: the CPIs that are due
+            return 1e-3                       # every ms: the CPIs that are due (statuses open the window)
         return 0.02
 
     def on_parameter_changed(self, name: str, value) -> None:
@@ -132,6 +142,7 @@ class BsTx(EmulatorNode):
         if node not in self.consumers:
             return
         self.done.setdefault(int(msg.cpi), set()).add(node)
+        self.reported[node] = max(self.reported[node], int(msg.cpi))
         if not msg.complete:
             self.incomplete.append((int(msg.cpi), node))
         self.try_send()
@@ -158,11 +169,18 @@ class BsTx(EmulatorNode):
     def _previous_done(self, k: int) -> bool:
         return k == 0 or self.done.get(k - 1, set()) >= set(self.consumers)
 
+    def _window_open(self, k: int) -> bool:
+        """Free-mode flow control: every consumer has reported a CPI >= k - max_cpis_in_flight."""
+        window = self.p.max_cpis_in_flight
+        return window == 0 or not self.consumers or k - window <= min(self.reported.values())
+
     def try_send(self) -> None:
         if self.exit_code is not None or self.finished_sending_at is not None or not self._started():
             return
         if self.p.timing != 'lockstep':
-            return                                             # the timer paces free mode
+            if self.p.rate_factor == 0 and self.p.max_cpis_in_flight:
+                self._send_free()                              # a status opened the window
+            return                                             # else the timer paces free mode
         while self.exit_code is None and self.finished_sending_at is None:
             k = self.next_cpi
             entry = self._design_for(k)
@@ -191,9 +209,11 @@ class BsTx(EmulatorNode):
             header=header(k * L * sc.pri_s), design_id=design_id, cpi=k, code=complex_to_msg(design.code),
             sensing_norm=self.sqrt_p_sen, pri_s=sc.pri_s))
         stamps = [sim_stamp((k * L + l) * sc.pri_s) for l in range(L)]
-        for l in range(L):                    # the states first: after the last pulse, bs_tx is idle
-            self._publish(self.pub_state, encode_ma_state(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l,
-                                                          design_id=design_id, tx=design.p_tx[l], rx=design.p_rx[l]))
+        if self.pub_state.get_subscription_count():        # the states first: then bs_tx is idle
+            for l in range(L):
+                self._publish(self.pub_state, encode_ma_state(
+                    stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l, design_id=design_id,
+                    tx=design.p_tx[l], rx=design.p_rx[l]))
         t_first = time.monotonic()
         for l in range(L):
             self._publish(self.pub_pulse, encode_pulse(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l,
@@ -203,7 +223,8 @@ class BsTx(EmulatorNode):
         t_last = time.monotonic()
         if self.timing_file is not None:
             self.timing_file.write(json.dumps({'cpi': k, 'first_sent': t_first, 'last_sent': t_last,
-                                               'design_id': design_id}) + '\n')
+                                               'design_id': design_id,
+                                               'slowest_reported': min(self.reported.values(), default=-1)}) + '\n')
             self.timing_file.flush()
         self.next_cpi = k + 1
         self.waiting_since = t_last
@@ -244,21 +265,34 @@ class BsTx(EmulatorNode):
                 self.get_logger().error(f'lockstep stalled for {self.p.lockstep_timeout_s:g} s: {what}')
                 self.exit_code = 1
             return
-        # free mode: send every CPI that is due (all of them at full speed: one per tick)
+        # free mode: send every CPI that is due (at full speed: all that the window allows)
         if self.latest is None:
             return
         if self.p.rate_factor == 0:
-            end = now + FULL_SPEED_SLICE_S            # then let the executor serve the subscriptions
-            while self.finished_sending_at is None and time.monotonic() < end:
+            self._send_free()
+        else:
+            sc = self.config.scenario
+            if self.t0 is None:
+                self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
+            while self.finished_sending_at is None and self._window_open(self.next_cpi):
+                due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
+                if due > now:
+                    break
                 self.send_cpi(self.next_cpi, *self.latest)
-            return
-        sc = self.config.scenario
-        if self.t0 is None:
-            self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
-        while self.finished_sending_at is None:
-            due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
-            if due > now:
-                break
+        if self.finished_sending_at is None and not self._window_open(self.next_cpi) and \
+                now - self.waiting_since > self.p.lockstep_timeout_s:
+            behind = sorted(c for c, k in self.reported.items()
+                            if k < self.next_cpi - self.p.max_cpis_in_flight)
+            self.get_logger().error(f'flow control stalled for {self.p.lockstep_timeout_s:g} s: no CpiStatus for '
+                                    f'CPI {self.next_cpi - self.p.max_cpis_in_flight} or later from {behind}')
+            self.exit_code = 1
+
+    def _send_free(self) -> None:
+        """Full speed: CPIs back to back while the flow-control window is open, for at most
+        FULL_SPEED_SLICE_S per call (then the executor serves the subscriptions)."""
+        end = time.monotonic() + FULL_SPEED_SLICE_S
+        while self.finished_sending_at is None and self.latest is not None and \
+                self._window_open(self.next_cpi) and time.monotonic() < end:
             self.send_cpi(self.next_cpi, *self.latest)
 
     def destroy_node(self) -> None:

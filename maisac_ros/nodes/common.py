@@ -291,7 +291,8 @@ class EmulatorNode(Node):
             pulses_out_of_order=closed.out_of_order, complete=closed.complete))
         if not closed.complete:
             self.warn_throttled('incomplete', f'CPI {closed.cpi} incomplete: {closed.received}/{closed.expected} '
-                                f'pulses ({closed.malformed} malformed, {closed.out_of_order} out of order)')
+                                f'pulses ({closed.malformed} malformed, {closed.out_of_order} out of order; missing per part '
+                                f'{closed.missing()})')
 
     def shutdown(self) -> None:
         """Called once the spin loop has ended, before the node is destroyed (hook)."""
@@ -310,6 +311,7 @@ def _first_line(exc: BaseException) -> str:
 class _OpenCpi:
     cpi: int
     parts: dict[str, list]                  # part -> L slots (None = missing)
+    filled: int = 0                         # slots not None, over every part
     malformed: int = 0
     out_of_order: int = 0
     last_index: dict[str, int] = field(default_factory=dict)
@@ -329,6 +331,11 @@ class ClosedCpi:
     @property
     def complete(self) -> bool:
         return self.received == self.expected
+
+    def missing(self) -> dict[str, int]:
+        """Per part, how many of the L pulses never came (parts with none missing left out)."""
+        gaps = {p: sum(v is None for v in slots) for p, slots in self.parts.items()}
+        return {p: n for p, n in gaps.items() if n}
 
     def present(self) -> np.ndarray:
         """(L,) bool: pulses with every part."""
@@ -353,6 +360,7 @@ class CpiAssembler:
                  max_held: int = 1024):
         self.n_pulses = int(n_pulses)
         self.part_names = tuple(parts)
+        self.n_slots = self.n_pulses * len(self.part_names)
         self.max_open = int(max_open)
         self.timeout_s = float(timeout_s)
         self.max_held = int(max_held)
@@ -411,8 +419,9 @@ class CpiAssembler:
                 oc.out_of_order += 1          # accepted, but counted: the stream reordered
             oc.last_index[part] = pulse
             slots[pulse] = value
+            oc.filled += 1
             oc.touched = time.monotonic()
-            if all(all(v is not None for v in s) for s in oc.parts.values()):
+            if oc.filled == self.n_slots:
                 out.append(self._close(oc))
         self._moved_on(out)
         return out
@@ -512,13 +521,17 @@ def detection_to_msg(dec: Decisions, power: np.ndarray, config: Config, *, cpi: 
 
 # ---------------------------------------------------------------------------------------- main
 def _profiler(name: str) -> Callable[[], None] | None:
-    """With MAISAC_NODE_PROFILE=<dir>: profile the spin loop, dump <dir>/<name>-<pid>.prof at exit."""
+    """With MAISAC_NODE_PROFILE=<dir>: profile the spin loop, dump <dir>/<name>-<pid>.prof at exit.
+
+    The clock is the spin thread's CPU time, not wall time: on a busy machine the other nodes'
+    preemption would otherwise swamp the figures (and DDS's own threads are not counted).
+    """
     import os
     out = os.environ.get('MAISAC_NODE_PROFILE')
     if not out:
         return None
     import cProfile
-    prof = cProfile.Profile()
+    prof = cProfile.Profile(time.thread_time)
     prof.enable()
 
     def stop() -> None:

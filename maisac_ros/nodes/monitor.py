@@ -70,6 +70,7 @@ class Monitor(EmulatorNode):
         self.detectors = [d for d in self.p.detectors if d]
         self.per_cpi: dict[int, dict] = {}
         self.statuses: dict[str, dict[int, dict]] = {}
+        self.results_through = 0                    # CPIs 0 .. results_through-1 have every result
         self.last_arrival = time.monotonic()
         self.dirty = False
         subs = [self.create_subscription(Detection, topics.eve_detection(d),
@@ -116,7 +117,9 @@ class Monitor(EmulatorNode):
 
     def check_done(self) -> None:
         n = self.p.n_cpis
-        if n and self.exit_code is None and all(self._complete(k) for k in range(n)):
+        while self.results_through < n and self._complete(self.results_through):
+            self.results_through += 1           # a watermark: each CPI is checked once it is in
+        if n and self.exit_code is None and self.results_through == n:
             self.finish('all results in')
 
     def summary(self) -> dict:

@@ -11,6 +11,7 @@
 """
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -239,14 +240,14 @@ def test_optimizer_full_ao_first_design(tmp_path, rclpy_context):
 
 
 def test_free_full_speed_reports_lost_pulses(tmp_path, rclpy_context, fixed_design):
-    """bs_tx at full speed outruns the channel (it publishes 4 observations per pulse it gets),
-    so reader queues overflow: the losses must show up, per CPI and per consumer."""
+    """bs_tx at full speed without flow control outruns the channel (it publishes 4 observations
+    per pulse it gets), so reader queues overflow: the losses must show up, per CPI and per consumer."""
     _, path = fixed_design
     n_cpis = 800
     consumers = ['channel', 'eve_paper', 'bs_sensing', 'ue_rx']
     probe = Probe(rclpy_context, ['paper'])
     launcher, _ = _graph(tmp_path, n_cpis=n_cpis, timing='free', rate_factor=0.0, detectors=['paper'], set_params={
-        'optimizer': {'design_file': str(path), 'reoptimize': False},
+        'optimizer': {'design_file': str(path), 'reoptimize': False}, 'bs_tx': {'max_cpis_in_flight': 0},
         **{c: {'cpi_timeout_s': 1.0} for c in consumers}})
 
     def all_reported() -> bool:
@@ -282,6 +283,37 @@ def test_free_full_speed_reports_lost_pulses(tmp_path, rclpy_context, fixed_desi
     ch = statuses['channel']
     for m in probe.got['map/paper']:
         assert ch[m.cpi].complete
+
+
+def test_free_full_speed_with_flow_control_loses_nothing(tmp_path, rclpy_context, fixed_design):
+    """The default free mode (max_cpis_in_flight 4): as fast as the slowest consumer, every CPI
+    complete at every consumer, and bs_tx never more than the window ahead of any of them."""
+    _, path = fixed_design
+    n_cpis, window = 400, 4
+    consumers = ['channel', 'eve_paper', 'bs_sensing', 'ue_rx']
+    timing_log = tmp_path / 'timing.jsonl'
+    probe = Probe(rclpy_context, ['paper'])
+    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, timing='free', rate_factor=0.0, detectors=['paper'], set_params={
+        'optimizer': {'design_file': str(path), 'reoptimize': False},
+        'bs_tx': {'max_cpis_in_flight': window, 'timing_log': str(timing_log)}})
+    try:
+        launcher.start()
+        probe.spin(lambda: launcher.poll() == 'done', 120, launcher)
+    finally:
+        launcher.stop()
+        probe.close()
+    statuses = probe.statuses()
+    assert sorted(statuses) == sorted(consumers)
+    for node, per in statuses.items():
+        assert sorted(per) == list(range(n_cpis)), node
+        assert all(s.complete and s.pulses_received == L for s in per.values()), node
+    assert sorted(d.cpi for d in probe.got['det/paper']) == list(range(n_cpis))
+    # CPI k left bs_tx only once the slowest consumer had reported CPI k - window or later
+    sends = {r['cpi']: r for r in map(json.loads, timing_log.read_text().splitlines())}
+    assert sorted(sends) == list(range(n_cpis))
+    assert all(k - window <= r['slowest_reported'] < k for k, r in sends.items()), \
+        [(k, r['slowest_reported']) for k, r in sends.items() if not k - window <= r['slowest_reported'] < k][:5]
+    assert max(k - r['slowest_reported'] for k, r in sends.items()) == window   # it did run ahead
 
 
 def _typed_pulse(design, x, s_dl, k, l, design_id):
