@@ -4,6 +4,7 @@ from __future__ import annotations
 import os
 import pickle
 import signal
+import struct
 import subprocess
 import sys
 import textwrap
@@ -221,6 +222,210 @@ def test_writer_input_errors(tmp_path):
         w.write('/a', serialize_message(String()), 0)
 
 
+# --- the packed-record fast path against mcap's own Writer ------------------------------------
+
+def _stream(n: int, seed: int = 0) -> list[tuple[str, str, bytes, int, int]]:
+    """(topic, type, cdr, log_ns, publish_ns): three topics, two types, jittered log times
+    (not monotonic, as reception times of several subscriptions need not be)."""
+    import random
+    rnd = random.Random(seed)
+    out = []
+    for i in range(n):
+        if i % 3 == 2:
+            topic, ty, msg = '/imu', 'sensor_msgs/msg/Imu', imu(i)
+        else:
+            topic, ty = ('/chat', '/chat2')[i % 3], 'std_msgs/msg/String'
+            msg = String(data=f'm{i} ' + 'y' * rnd.randrange(60))
+        t = 1_700_000_000_000_000_000 + 1000 * i + rnd.randrange(-3000, 3000)
+        out.append((topic, ty, serialize_message(msg), t, t + rnd.randrange(10_000)))
+    return out
+
+
+def _write_both(stream, lib_path: Path, fast_path: Path, compression: str, chunk_size: int,
+                flush_every: int = 0, empty_channel: bool = True):
+    """The same calls through mcap.writer.Writer (as BagWriter used it before) and BagWriter
+    (alternating write() and message_writer()); topics registered at their first message."""
+    from mcap.writer import CompressionType, Writer
+    kind = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
+            'none': CompressionType.NONE}[compression]
+    with open(lib_path, 'wb') as f:
+        lib = Writer(f, chunk_size=chunk_size, compression=kind)
+        lib.start(profile='ros2', library='maisac_ros.bag')
+        with BagWriter(fast_path, compression=compression, chunk_size=chunk_size) as w:
+            schemas, channels, writers = {}, {}, {}
+            for i, (topic, ty, data, t, p) in enumerate(stream):
+                if topic not in channels:
+                    text = ros2msg_schema_text(ty)
+                    if ty not in schemas:
+                        schemas[ty] = lib.register_schema(ty, 'ros2msg', text.encode())
+                    qos = [{'depth': i + 1}]
+                    channels[topic] = lib.register_channel(
+                        topic, 'cdr', schemas[ty], {'offered_qos_profiles': qos_profiles_yaml(qos)})
+                    assert w.register_topic(topic, ty, text, qos_profiles=qos) == channels[topic]
+                    writers[topic] = w.message_writer(topic)
+                lib.add_message(channels[topic], t, data, p)
+                if i % 2:
+                    w.write(topic, data, t, p)
+                else:
+                    writers[topic](data, t, p)
+                if flush_every and i % flush_every == flush_every - 1:
+                    lib.flush()
+                    w.flush()
+            if empty_channel:        # a channel without messages: only in the summary
+                sid = lib.register_schema('std_msgs/msg/Bool', 'ros2msg',
+                                          ros2msg_schema_text('std_msgs/msg/Bool').encode())
+                lib.register_channel('/never', 'cdr', sid, {'offered_qos_profiles': ''})
+                w.register_topic('/never', 'std_msgs/msg/Bool')
+        lib.finish()
+
+
+@pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
+@pytest.mark.parametrize('chunk_size,flush_every', [(1, 0), (700, 0), (4096, 37), (1 << 20, 0)])
+def test_fast_path_writes_what_mcap_writer_writes(tmp_path, compression, chunk_size, flush_every):
+    """Byte for byte the file of mcap's Writer (mcap 1.6 as pinned): header, schemas and
+    channels in the chunks, chunk records and compression, MessageIndex records, DataEnd,
+    the summary groups, summary offsets, footer CRC. (A newer mcap that changes its layout
+    makes this fail: then the semantic checks below still say whether the file is right.)"""
+    stream = _stream(900, seed=chunk_size)
+    lib, fast = tmp_path / 'lib.mcap', tmp_path / 'fast.mcap'
+    _write_both(stream, lib, fast, compression, chunk_size, flush_every)
+    a, b = lib.read_bytes(), fast.read_bytes()
+    assert len(a) == len(b) and a == b
+
+
+def _mcap_view(path: Path):
+    """Everything a reader sees: header, messages in file order and log-time order, channels."""
+    with open(path, 'rb') as f:
+        reader = make_reader(f)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        in_file = [(c.topic, s.name, m.channel_id, m.sequence, m.log_time, m.publish_time, m.data)
+                   for s, c, m in reader.iter_messages(log_time_order=False)]
+        by_time = [(c.topic, m.log_time, m.data) for s, c, m in reader.iter_messages()]
+        only_imu = [m.log_time for _, _, m in reader.iter_messages(topics=['/imu'])]
+    channels = {c.id: (c.topic, c.message_encoding, summary.schemas[c.schema_id].name,
+                       dict(c.metadata)) for c in summary.channels.values()}
+    return header, in_file, by_time, only_imu, channels
+
+
+def test_fast_path_round_trip_equals_mcap_writer(tmp_path):
+    """Read back: the same messages, times, sequence, channels and schemas as mcap's Writer's
+    file, and both equal what was written."""
+    stream = _stream(2000, seed=3)
+    lib, fast = tmp_path / 'lib.mcap', tmp_path / 'fast.mcap'
+    _write_both(stream, lib, fast, 'zstd', 2048, flush_every=101)
+    got_lib, got_fast = _mcap_view(lib), _mcap_view(fast)
+    assert got_fast == got_lib
+    header, in_file, by_time, only_imu, channels = got_fast
+    assert header.profile == 'ros2' and header.library == 'maisac_ros.bag'
+    assert [(t, ty, d, lt, pt) for t, ty, _, _, lt, pt, d in in_file] == stream
+    assert [(t, lt, d) for t, lt, d in by_time] == sorted(
+        ((t, lt, d) for t, _, d, lt, _ in stream), key=lambda x: x[1])
+    assert only_imu == sorted(lt for t, _, _, lt, _ in stream if t == '/imu')
+    assert {v[0] for v in channels.values()} == {'/chat', '/chat2', '/imu', '/never'}
+    assert all(v[1] == 'cdr' for v in channels.values())
+    assert channels[1][3]['offered_qos_profiles'].startswith('- history: keep_last\n  depth: 1\n')
+    # our own readers and mcap-ros2-support read it the same way
+    assert [(m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(fast)] == \
+        [(m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(lib)]
+    decoded = [m.data for m in decode_bag(fast) if m.topic == '/imu']
+    assert sorted(d.header.frame_id for d in decoded) == sorted(f'imu_{i}' for i in range(2, 2000, 3))
+
+
+def test_summary_statistics_and_message_indexes(tmp_path):
+    """Statistics, chunk indexes and every MessageIndex entry checked against the data."""
+    import zlib
+
+    from mcap.records import MessageIndex
+    from mcap.stream_reader import breakup_chunk
+
+    from maisac_ros.bag import _parse_record
+    stream = _stream(1500, seed=7)
+    path = tmp_path / 'bag.mcap'
+    chunk_calls = []
+    with BagWriter(path, chunk_size=3000, on_chunk=lambda: chunk_calls.append(1)) as w:
+        for topic, ty, *_ in stream:
+            if topic not in w.counts:
+                w.register_topic(topic, ty)
+        writers = {t: w.message_writer(t) for t in w.counts}
+        for i, (topic, _, data, t, p) in enumerate(stream):
+            writers[topic](data, t, p)
+            assert w.messages_written + w.pending_messages == i + 1
+    assert len(chunk_calls) == w.chunks_written and w.messages_written == len(stream)
+    per_topic = {t: [x for x in stream if x[0] == t] for t in ('/chat', '/chat2', '/imu')}
+    with open(path, 'rb') as f:
+        summary = make_reader(f).get_summary()
+    stats = summary.statistics
+    ids = {c.topic: c.id for c in summary.channels.values()}
+    assert stats.message_count == len(stream) and stats.chunk_count == w.chunks_written > 10
+    assert (stats.schema_count, stats.channel_count) == (2, 3)
+    assert stats.channel_message_counts == {ids[t]: len(v) for t, v in per_topic.items()}
+    assert stats.message_start_time == min(x[3] for x in stream)
+    assert stats.message_end_time == max(x[3] for x in stream)
+
+    # walk the file: every chunk against its ChunkIndex, every MessageIndex entry against the
+    # Message record at its offset in the uncompressed chunk
+    data = path.read_bytes()
+    indexes = sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
+    seen = []
+    for ci in indexes:
+        records, at = [], ci.chunk_start_offset
+        while at < ci.chunk_start_offset + ci.chunk_length + ci.message_index_length:
+            (length,) = struct.unpack_from('<Q', data, at + 1)
+            records.append(_parse_record(data[at:at + 9], data[at + 9:at + 9 + length]))
+            at += 9 + length
+        chunk, msg_indexes = records[0], records[1:]
+        assert ci.compression == 'zstd' and ci.compressed_size == len(chunk.data)
+        raw = __import__('zstandard').decompress(chunk.data)
+        assert len(raw) == ci.uncompressed_size == chunk.uncompressed_size
+        assert zlib.crc32(raw) == chunk.uncompressed_crc
+        messages = [r for r in breakup_chunk(chunk) if type(r).__name__ == 'Message']
+        assert ci.message_start_time == chunk.message_start_time == min(m.log_time for m in messages)
+        assert ci.message_end_time == chunk.message_end_time == max(m.log_time for m in messages)
+        assert all(isinstance(r, MessageIndex) for r in msg_indexes)
+        assert {r.channel_id for r in msg_indexes} == {m.channel_id for m in messages}
+        assert set(ci.message_index_offsets) == {r.channel_id for r in msg_indexes}
+        at = ci.chunk_start_offset + ci.chunk_length
+        for r in msg_indexes:       # offsets in the ChunkIndex point at the MessageIndex records
+            assert ci.message_index_offsets[r.channel_id] == at
+            at += 9 + 6 + 16 * len(r.records)
+        assert at == ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
+        n = 0
+        for r in msg_indexes:
+            for log_time, offset in r.records:
+                opcode, length = struct.unpack_from('<BQ', raw, offset)
+                cid, _, lt, _ = struct.unpack_from('<HIQQ', raw, offset + 9)
+                assert (opcode, cid, lt) == (0x05, r.channel_id, log_time)
+                seen.append((cid, lt, raw[offset + 31:offset + 9 + length]))
+                n += 1
+        assert n == len(messages)
+    by_id = {v: k for k, v in ids.items()}
+    assert sorted(seen) == sorted((ids[t], lt, d) for t, _, d, lt, _ in stream)
+    assert {by_id[c] for c, _, _ in seen} == set(per_topic)
+
+
+def test_fast_path_refuses_bad_input_and_keeps_the_file_valid(tmp_path):
+    path = tmp_path / 'bad.mcap'
+    w = BagWriter(path, chunk_size=1 << 20)
+    w.register_topic('/chat', 'std_msgs/msg/String')
+    write = w.message_writer('/chat')
+    good = serialize_message(String(data='ok'))
+    write(good, 5, 6)
+    with pytest.raises(TypeError):
+        write('not bytes', 7, 7)            # the record header is taken back
+    with pytest.raises(struct.error):
+        write(good, -1, 7)                  # times are u64
+    with pytest.raises(KeyError):
+        w.message_writer('/nope')
+    write(good, 8, 9)
+    assert w.counts == {'/chat': 2} and w.pending_messages == 2
+    w.close()
+    with pytest.raises(ValueError):
+        write(good, 10, 10)
+    assert [(m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(path)] == [
+        (good, 5, 6), (good, 8, 9)]
+
+
 # --- recovery ---------------------------------------------------------------------------------
 
 def _chunks(path: Path):
@@ -297,21 +502,23 @@ def test_recover_corrupt_chunk_and_rewrite(tmp_path):
 CHILD = '''
 import pickle, sys, time
 from maisac_ros.bag import BagWriter
-out, payloads = sys.argv[1], pickle.load(open(sys.argv[2], 'rb'))
+out, payloads, fast = sys.argv[1], pickle.load(open(sys.argv[2], 'rb')), sys.argv[3] == 'fast'
 w = BagWriter(out, compression='zstd', chunk_size=600, sync_chunks=True)
 w.register_topic('/chat', 'std_msgs/msg/String')
+write = w.message_writer('/chat') if fast else lambda data, t, _: w.write('/chat', data, t)
 i = 0
 while w.chunks_written < 3:
-    w.write('/chat', payloads[i], i); i += 1
+    write(payloads[i], i, i); i += 1
 for _ in range(2):                        # these stay in the chunk in memory
-    w.write('/chat', payloads[i], i); i += 1
-assert w.chunks_written == 3
+    write(payloads[i], i, i); i += 1
+assert w.chunks_written == 3 and w.pending_messages >= 2
 print('READY', w.messages_written, w.chunks_written, i, flush=True)
 time.sleep(60)
 '''
 
 
-def test_recover_after_sigkill(tmp_path):
+@pytest.mark.parametrize('path', ['write', 'fast'])
+def test_recover_after_sigkill(tmp_path, path):
     payloads = [serialize_message(String(data=f'message number {i:04d} ' + 'x' * 40))
                 for i in range(200)]
     pfile = tmp_path / 'payloads.pkl'
@@ -319,7 +526,7 @@ def test_recover_after_sigkill(tmp_path):
     out = tmp_path / 'killed.mcap'
     env = dict(os.environ,
                PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')]))
-    proc = subprocess.Popen([sys.executable, '-c', CHILD, str(out), str(pfile)], env=env,
+    proc = subprocess.Popen([sys.executable, '-c', CHILD, str(out), str(pfile), path], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()
