@@ -94,6 +94,40 @@ def apply_ros_environment() -> dict[str, str]:
     return {key: os.environ[key] for key in ros_defaults()}
 
 
+#: Scheduling policy of node processes: ``batch`` (default) or ``other`` (Linux's normal policy).
+SCHED_POLICY_ENV = 'MAISAC_SCHED_POLICY'
+
+
+def prepare_node_process() -> dict[str, str]:
+    """Entry of every node process: :func:`apply_ros_environment`, then the scheduling policy.
+
+    Node processes run ``SCHED_BATCH`` unless ``MAISAC_SCHED_POLICY=other``: every DDS write wakes
+    the reader's threads, and under the normal policy a woken reader preempts the writer in the
+    middle of its burst of per-pulse messages, so each message costs two context switches
+    (measured: ~9 involuntary switches per pulse in the channel). A batch thread is not
+    preempted by wake-ups, the readers take the burst in one go, and the graph moves ~30 % more
+    pulses per second on two cores (``benchmarks/bench_graph.py``). Any process may select it
+    (no privilege). Set here before rclpy starts its threads (they inherit it), and on the threads
+    already running (numpy's BLAS pool).
+    """
+    env = apply_ros_environment()
+    policy = os.environ.get(SCHED_POLICY_ENV, 'batch')
+    if policy not in ('batch', 'other'):
+        print(f'{SCHED_POLICY_ENV}: must be batch or other, got {policy!r}; keeping the default policy',
+              file=sys.stderr)
+    elif policy == 'batch' and hasattr(os, 'SCHED_BATCH'):
+        try:
+            threads = [int(t) for t in os.listdir('/proc/self/task')]
+        except OSError:
+            threads = [0]
+        for tid in threads:
+            try:
+                os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
+            except OSError:               # e.g. a sandbox without the syscall: run as is
+                pass
+    return env
+
+
 def domain_id_for(token: int) -> int:
     """Map an integer (e.g. a pid) to a ROS_DOMAIN_ID in ``DOMAIN_ID_MIN..DOMAIN_ID_MAX``."""
     span = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1

@@ -35,7 +35,7 @@ from ..errors import MaisacInputError
 from ..ros import topics
 from ..ros.convert import (MalformedMessage, complex_to_msg, header, msg_to_complex, positions_to_seq,
                            seq_to_positions)
-from ..rosenv import apply_ros_environment
+from ..rosenv import prepare_node_process
 
 __all__ = ['Param', 'ParameterError', 'EmulatorNode', 'CpiAssembler', 'ClosedCpi', 'run_node',
            'design_to_msg', 'msg_to_design', 'design_id_of', 'detection_to_msg', 'cpi_end_stamp',
@@ -549,7 +549,7 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
     interrupts whatever runs. Returns 0 normally and on Ctrl-C/SIGTERM, 2 for invalid parameters
     (one line on stderr), or the node's own ``exit_code``.
     """
-    apply_ros_environment()                # LOCALHOST discovery, project log dir: before rclpy
+    prepare_node_process()                 # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
     import signal
 
     import rclpy

@@ -36,7 +36,7 @@ from typing import Any
 
 import yaml
 
-from maisac_ros.rosenv import apply_ros_environment
+from maisac_ros.rosenv import prepare_node_process
 
 import rclpy  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
@@ -326,7 +326,7 @@ class PlayerNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    apply_ros_environment()
+    prepare_node_process()
     args = sys.argv if argv is None else argv
     try:
         with rclpy.init(args=args):

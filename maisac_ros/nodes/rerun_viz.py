@@ -21,7 +21,7 @@ from rcl_interfaces.msg import ParameterDescriptor
 from maisac_ros.config import load_config
 from maisac_ros.nodes.recorder import (QOS_CLASSES, known_topics, make_executor, msg_class,
                                        subscription_qos)
-from maisac_ros.rosenv import apply_ros_environment
+from maisac_ros.rosenv import prepare_node_process
 from maisac_ros.viz import RerunLogger, default_blueprint, make_recording
 
 __all__ = ['RerunVizNode', 'main']
@@ -90,7 +90,7 @@ class RerunVizNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    apply_ros_environment()
+    prepare_node_process()
     args = sys.argv if argv is None else argv
     node = None
     try:

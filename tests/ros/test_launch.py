@@ -98,6 +98,10 @@ def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
         _wait_streaming(proc, run_dir)
         children = _children(proc.pid)
         assert len(children) == 7, children              # optimizer bs_tx channel eve bs ue monitor
+        # every node and its DDS threads run SCHED_BATCH (rosenv.prepare_node_process)
+        for pid in children:
+            for tid in os.listdir(f'/proc/{pid}/task'):
+                assert os.sched_getscheduler(int(tid)) == os.SCHED_BATCH, (pid, tid)
         t0 = time.monotonic()
         os.kill(proc.pid, signal.SIGINT)                 # what Ctrl-C in the terminal sends
         proc.wait(timeout=STOP_TIMEOUT_S + 2)
