@@ -5,16 +5,19 @@
    Pulse) and serialised bytes (``raw=True``, what the nodes' per-pulse subscriptions use).
    Throughput = messages received / (last arrival - first arrival).
 2. the graph (`maisac_ros.launcher`, separate processes: optimizer with a fixed design, bs_tx,
-   channel, eve_paper, bs_sensing, ue_rx, monitor) in free mode: at full speed, and paced at
-   each ``--rates`` factor (x real time, 1 = 10k pulses/s). End-to-end pulses/s = pulses of the
-   CPIs Eve detected complete / (last Eve detection - first pulse sent). Lost pulses are what
-   the consumers report (CpiStatus).
+   channel, eve_paper, bs_sensing, ue_rx, monitor) in free mode: at full speed with the default
+   flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer), at
+   full speed without it (a flood, for information: consumers lose pulses), and paced at each
+   ``--rates`` factor (x real time, 1 = 10k pulses/s). End-to-end pulses/s = pulses of the CPIs
+   Eve detected complete / (last Eve detection - first pulse sent). Lost pulses are what the
+   consumers report (CpiStatus); only runs without loss count for the target.
 3. CPI latency in lockstep (fixed design, no optimisation): last pulse of CPI k sent (bs_tx's
    timing log) -> Eve's detection of CPI k received (the monitor), CLOCK_MONOTONIC.
 
-Targets (issue 3): graph >= 50 % of the raw figure in free mode; CPI latency median <= 5 ms.
+Targets (issue 4): graph >= 50 % of the raw figure in free mode; CPI latency median <= 5 ms.
+Node processes run SCHED_BATCH (``MAISAC_SCHED_POLICY=other`` measures the normal policy).
 Run: .venv/bin/python benchmarks/bench_graph.py [--raw-messages 30000] [--free-cpis 1000]
-     [--rates 0.05 0.1 0.2 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
+     [--rates 0.1 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
 """
 from __future__ import annotations
 
@@ -31,7 +34,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from maisac_ros.rosenv import domain_id_for, ros_environment  # noqa: E402
+from maisac_ros.rosenv import SCHED_POLICY_ENV, domain_id_for, ros_environment  # noqa: E402
 
 RAW_SUB = r'''
 import json, sys, time
@@ -101,17 +104,19 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
             'publish_rate': int(sent) / float(pub_s), 'rate': rate}
 
 
-def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float) -> dict:
-    """One graph run; returns send/arrival times, the monitor's summary and the lost pulses."""
+def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, window: int | None = None) -> dict:
+    """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
+    window: bs_tx max_cpis_in_flight (None = the params file's)."""
     from maisac_ros.launcher import GraphOptions, run_graph
-    tag = f'{timing}_{rate:g}_{n_cpis}'
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}'
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
     run.mkdir(parents=True, exist_ok=True)
     opts = GraphOptions(n_cpis=n_cpis, timing=timing, rate_factor=rate, detectors=['paper'], summary_file=summary,
                         set_params={'optimizer': {'design_file': str(design), 'reoptimize': False},
-                                    'bs_tx': {'timing_log': str(timing_log)},
+                                    'bs_tx': {'timing_log': str(timing_log),
+                                              **({} if window is None else {'max_cpis_in_flight': window})},
                                     'monitor': {'timeout_s': 3.0, 'summary_period_s': 0.0}})
     with open(run / 'launcher.txt', 'w') as out:
         code = run_graph(opts, run / 'logs', timeout_s=600, out=out)
@@ -153,7 +158,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--raw-messages', type=int, default=30000)
     ap.add_argument('--free-cpis', type=int, default=1000, help='CPIs per free-mode run')
-    ap.add_argument('--rates', type=float, nargs='*', default=[0.05, 0.1, 0.2, 0.3],
+    ap.add_argument('--rates', type=float, nargs='*', default=[0.1, 0.3],
                     help='paced free-mode rate factors (x real time: 1 = 1/T_r = 10k pulses/s)')
     ap.add_argument('--latency-cpis', type=int, default=300)
     ap.add_argument('--parts', nargs='+', choices=('raw', 'free', 'latency'), default=['raw', 'free', 'latency'],
@@ -171,7 +176,7 @@ def main() -> int:
     L = config.scenario.n_pulses
     results: dict = {'machine': {'cpus': os.cpu_count(), 'load_avg_start': os.getloadavg()}}
     print(f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, '
-          f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}')
+          f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; node scheduling {os.environ.get(SCHED_POLICY_ENV, "batch")}')
 
     raw: dict = {}
     free: dict = {}
@@ -191,14 +196,15 @@ def main() -> int:
 
         if 'free' in args.parts:
             print(f'\n2. graph, free mode ({args.free_cpis} CPIs = {args.free_cpis * L} pulses per run)')
-        for rate in [0.0, *args.rates] if 'free' in args.parts else ():
-            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate), L)
-            free[rate] = t
-            label = 'full speed' if rate == 0 else f'x{rate:g} real time'
-            print(f'   {label:<16} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
+        runs = [('full speed', 0.0, None), ('full speed, flood', 0.0, 0), *((f'x{r:g} real time', r, None)
+                                                                          for r in args.rates)]
+        for label, rate, window in runs if 'free' in args.parts else ():
+            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window), L)
+            free[label] = t
+            print(f'   {label:<18} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
                   f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
                   + ', '.join(f'{n} {v}' for n, v in sorted(t['lost'].items())))
-        results['free'] = {str(k): v for k, v in free.items()}
+        results['free'] = free
 
         if 'latency' in args.parts:
             lm = latency(work, design, args.latency_cpis, L)
@@ -209,19 +215,19 @@ def main() -> int:
         Path(args.json).write_text(json.dumps(results, indent=1))
         print(f'\nwrote {args.json} (partial run: no targets)')
         return 0
-    best_e2e = max(v['end_to_end'] for v in free.values())
     lossless = [v['end_to_end'] for v in free.values() if not any(v['lost'].values())]
+    best_e2e = max(lossless) if lossless else 0.0
     ratio = best_e2e / raw['typed']['rate']
     results['targets'] = {
         'graph_over_raw_typed': ratio, 'graph_over_raw_bytes': best_e2e / raw['bytes']['rate'],
-        'best_end_to_end': best_e2e, 'best_lossless_end_to_end': max(lossless) if lossless else 0.0,
+        'best_lossless_end_to_end': best_e2e, 'best_end_to_end_any': max(v['end_to_end'] for v in free.values()),
         'graph_ge_50pct_raw': ratio >= 0.5, 'latency_median_le_5ms': lm['median'] <= 5.0}
     results['machine']['load_avg_end'] = os.getloadavg()
     tg = results['targets']
     print('\ntargets')
-    print(f'   graph >= 50 % of raw (free mode): best end to end {best_e2e:.0f} pulses/s = {100 * ratio:.0f} % of raw '
-          f'typed ({100 * tg["graph_over_raw_bytes"]:.0f} % of raw bytes); best lossless '
-          f'{tg["best_lossless_end_to_end"]:.0f} pulses/s -> {"PASS" if tg["graph_ge_50pct_raw"] else "FAIL"}')
+    print(f'   graph >= 50 % of raw (free mode): best lossless end to end {best_e2e:.0f} pulses/s = '
+          f'{100 * ratio:.0f} % of raw typed ({100 * tg["graph_over_raw_bytes"]:.0f} % of raw bytes) -> '
+          f'{"PASS" if tg["graph_ge_50pct_raw"] else "FAIL"}')
     print(f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}')
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=1))
