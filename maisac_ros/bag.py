@@ -333,6 +333,12 @@ class BagWriter:
                 for topic, (cid, _) in self._channels.items()}
 
     @property
+    def chunked_counts(self) -> dict[str, int]:
+        """Messages per topic in the chunks already handed to the file."""
+        return {topic: self._message_counts.get(cid, 0)
+                for topic, (cid, _) in self._channels.items()}
+
+    @property
     def message_count(self) -> int:
         return sum(self.counts.values())
 

@@ -38,7 +38,7 @@ from .errors import MaisacInputError
 from .rosenv import project_root, ros_environment
 
 __all__ = ['ProcessSpec', 'GraphOptions', 'Launcher', 'build_graph', 'default_params_path', 'recorder_spec',
-           'run_graph', 'STOP_TIMEOUT_S']
+           'graph_publishers', 'ready_publishers_param', 'MODULE_PUBLISHES', 'run_graph', 'STOP_TIMEOUT_S']
 
 STOP_TIMEOUT_S = 5.0
 _SIGINT_GRACE_S = 3.0           # SIGINT -> SIGTERM
@@ -104,11 +104,59 @@ class GraphOptions:
 
 
 def recorder_spec(path: Path) -> ProcessSpec:
-    """The recorder node for ``--record`` (maisac_ros.nodes.recorder, when that feature exists)."""
+    """The recorder node for ``--record`` (maisac_ros.nodes.recorder, when that feature exists).
+
+    ``ready=True``: bs_tx waits for its /maisac/ready before CPI 0; `build_graph` sets its
+    ``ready_publishers`` to every publisher of the graph (`graph_publishers`), so it announces
+    only once it is matched to all of them.
+    """
     if importlib.util.find_spec('maisac_ros.nodes.recorder') is None:
         raise MaisacInputError('--record', 'available once the recorder node (maisac_ros.nodes.recorder) '
                                'is installed', str(path))
     return ProcessSpec('recorder', 'recorder', params={'output_file': str(path)}, ready=True)
+
+
+#: The maisac topics each emulator node module publishes (its constructor creates these
+#: publishers; every EmulatorNode also has /maisac/ready and /maisac/cpi_status). An Eve
+#: detector's two topics depend on its ``detector`` parameter. tests/ros/test_replay_eve.py
+#: compares this with the publishers a live graph shows, node by node.
+_EMULATOR_NODE_TOPICS = ('/maisac/ready', '/maisac/cpi_status')
+MODULE_PUBLISHES: dict[str, tuple[str, ...]] = {
+    'optimizer_node': ('/maisac/design',),
+    'bs_tx': ('/maisac/probing_reference', '/maisac/pulse', '/maisac/ma_state'),
+    'channel': ('/maisac/obs/bs', '/maisac/obs/eve', '/maisac/obs/ue'),
+    'eve_detector': (),             # + /maisac/eve/<detector>/{dd_map,detection}
+    'bs_sensing': ('/maisac/bs/dd_map', '/maisac/bs/detection'),
+    'ue_rx': ('/maisac/link_report',),
+    'monitor': (),
+}
+
+
+def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -> dict[str, list[str]]:
+    """{topic: [node names]}: who publishes what in a graph of emulator nodes (`MODULE_PUBLISHES`).
+
+    `params` is the effective params dict of `build_graph` (for each Eve detector node's
+    ``detector``; default: the spec's own params). Processes of other modules (the recorder,
+    extra specs) are not emulator nodes and are left out.
+    """
+    from .ros import topics
+    out: dict[str, list[str]] = {}
+    for s in specs:
+        if s.module not in MODULE_PUBLISHES:
+            continue
+        published = list(MODULE_PUBLISHES[s.module]) + list(_EMULATOR_NODE_TOPICS)
+        if s.module == 'eve_detector':
+            node_params = ((params or {}).get(s.name, {}).get(ROS_PARAMS) or s.params)
+            detector = str(node_params.get('detector', 'paper'))
+            published += [topics.eve_dd_map(detector), topics.eve_detection(detector)]
+        for topic in published:
+            out.setdefault(topic, []).append(s.name)
+    return out
+
+
+def ready_publishers_param(publishers: dict[str, list[str]]) -> list[str]:
+    """The recorder's ``ready_publishers`` parameter: ``['TOPIC=NODE,NODE', ...]``."""
+    return [f'{topic}={",".join(nodes)}' for topic, nodes in sorted(publishers.items())]
 
 
 def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tuple[list[ProcessSpec], dict]:
@@ -175,6 +223,13 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
                 params['summary_file'] = str(options.summary_file)
         params.update(options.set_params.get(s.name, {}))
         out[s.name] = {ROS_PARAMS: params}
+    for s in specs:       # the recorder waits for every publisher of the graph it records
+        rec = out[s.name][ROS_PARAMS]
+        if s.module == 'recorder' and 'ready_publishers' not in rec:
+            pubs = graph_publishers(specs, out)
+            only = [t for t in rec.get('topics', []) if t]
+            rec['ready_publishers'] = ready_publishers_param(
+                {t: n for t, n in pubs.items() if not only or t in only})
     unknown = sorted(set(options.set_params) - set(names))
     if unknown:
         raise MaisacInputError('-p NODE.PARAM=VALUE', 'a node of the graph: ' + ', '.join(names), ', '.join(unknown))

@@ -343,7 +343,8 @@ def test_summary_statistics_and_message_indexes(tmp_path):
     stream = _stream(1500, seed=7)
     path = tmp_path / 'bag.mcap'
     chunk_calls = []
-    with BagWriter(path, chunk_size=3000, on_chunk=lambda: chunk_calls.append(1)) as w:
+    with BagWriter(path, chunk_size=3000,
+                   on_chunk=lambda: chunk_calls.append(dict(w.chunked_counts))) as w:
         for topic, ty, *_ in stream:
             if topic not in w.counts:
                 w.register_topic(topic, ty)
@@ -352,6 +353,8 @@ def test_summary_statistics_and_message_indexes(tmp_path):
             writers[topic](data, t, p)
             assert w.messages_written + w.pending_messages == i + 1
     assert len(chunk_calls) == w.chunks_written and w.messages_written == len(stream)
+    assert chunk_calls[-1] == w.counts == w.chunked_counts       # close wrote the last chunk
+    assert all(sum(c.values()) < len(stream) for c in chunk_calls[:-1])
     per_topic = {t: [x for x in stream if x[0] == t] for t in ('/chat', '/chat2', '/imu')}
     with open(path, 'rb') as f:
         summary = make_reader(f).get_summary()

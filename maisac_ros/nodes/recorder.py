@@ -12,9 +12,15 @@ every message, so it survives the kill in the page cache) tells how many message
 so `recovery_report` says how many were lost. On a clean stop the counts go to
 ``<output_file>.report.json`` (received vs written per topic) and the side file is removed.
 
-Ready handshake (``maisac launch --record``): once every publisher on the graph of a recorded
-topic is matched and each of ``ready_topics`` has one, the recorder publishes its name on
-/maisac/ready, so bs_tx starts CPI 0 only when the recorder hears everything.
+Ready handshake (``maisac launch --record``): the recorder publishes its name on /maisac/ready
+once (1) each ``ready_publishers`` entry ``TOPIC=NODE,...`` is met: the named nodes' publishers
+on TOPIC are discovered and the subscription is matched to every publisher the graph shows on
+it, (2) every publisher the graph shows on any recorded topic is matched, and (3) each of
+``ready_topics`` has a matched publisher. The launcher lists every publisher of its graph in
+``ready_publishers`` (`maisac_ros.launcher.graph_publishers`: per-pulse, latched and per-CPI
+topics) and puts the recorder into bs_tx's ready_nodes, so CPI 0 starts only once the recorder
+is matched to all of them: (2) alone is not enough, as a publisher the recorder has not
+discovered yet is not counted. Until ready it logs every 5 s what it still waits for.
 
 Topics: the known maisac topics (`KNOWN_TOPICS`, plus ``/maisac/eve/<detector>/{dd_map,
 detection}`` for every registered detector) are subscribed at start with the project's QoS, so
@@ -83,6 +89,8 @@ class CountLedger:
     once, so it survives a SIGKILL of the process (not a power cut). Layout (little-endian):
     8-byte magic, uint32 slot count, uint32 used slots, then 256-byte slots of
     (uint16 name length, name, ..., uint64 received at +240, uint64 in complete chunks at +248).
+    `counters` is the file as native uint64 words (this format is written on little-endian
+    hosts only): ``counters[received_index(slot)] = n`` is the per-message update, one store.
     """
     MAGIC = b'MSACCNT1'
     SLOT = 256
@@ -90,6 +98,8 @@ class CountLedger:
     HEADER = 16
 
     def __init__(self, path: str | Path):
+        if sys.byteorder != 'little':
+            raise RuntimeError('CountLedger: little-endian hosts only')
         self.path = Path(path)
         size = self.HEADER + self.SLOT * self.SLOTS
         with open(self.path, 'wb') as f:
@@ -99,6 +109,12 @@ class CountLedger:
         self._mm[:8] = self.MAGIC
         struct.pack_into('<II', self._mm, 8, self.SLOTS, 0)
         self._slots: dict[str, int] = {}
+        self.counters = memoryview(self._mm).cast('Q')
+
+    @staticmethod
+    def received_index(off: int) -> int:
+        """Index into `counters` of a slot's received count."""
+        return (off + 240) // 8
 
     def slot(self, topic: str) -> int:
         """Offset of `topic`'s slot (added on first use)."""
@@ -117,14 +133,18 @@ class CountLedger:
         self._slots[topic] = off
         return off
 
+    def received(self, off: int) -> int:
+        return self.counters[(off + 240) // 8]
+
     def set_received(self, off: int, n: int) -> None:
-        struct.pack_into('<Q', self._mm, off + 240, n)
+        self.counters[(off + 240) // 8] = n
 
     def set_synced(self, off: int, n: int) -> None:
-        struct.pack_into('<Q', self._mm, off + 248, n)
+        self.counters[(off + 248) // 8] = n
 
     def close(self, remove: bool = False) -> None:
         if self._mm is not None:
+            self.counters.release()
             self._mm.flush()
             self._mm.close()
             self._f.close()
@@ -255,13 +275,56 @@ class _Topic:
     qos: QoSProfile
     subscription: Any = None
     slot: int = 0
-    received: int = 0
-    written: int = 0
-    pending: int = 0          # written into the chunk still in memory
+    received: int = 0         # snapshot at close (live: the ledger's counter)
     synced: int = 0           # in complete chunks on disk
     registered: bool = False
     offered: list[dict] = field(default_factory=list)
     n_publishers: int = -1
+
+
+def parse_ready_publishers(entries: Sequence[str]) -> dict[str, list[str]]:
+    """``['TOPIC=NODE[,NODE...]', ...]`` (the ``ready_publishers`` parameter) -> {topic: nodes}."""
+    out: dict[str, list[str]] = {}
+    for entry in entries:
+        if not entry:
+            continue
+        topic, sep, nodes = entry.partition('=')
+        names = [n.strip().lstrip('/') for n in nodes.split(',') if n.strip()]
+        if not sep or not topic.startswith('/') or not names:
+            raise ValueError(f"ready_publishers entries are 'TOPIC=NODE[,NODE...]', got {entry!r}")
+        out.setdefault(topic.strip(), []).extend(n for n in names if n not in out.get(topic, []))
+    return out
+
+
+def unmatched_publishers(node: Node, subscriptions: Mapping[str, Any],
+                         expected: Mapping[str, Sequence[str]]) -> list[str]:
+    """What keeps `node` from hearing every publisher it expects; [] once it hears them all.
+
+    For each topic: every node in ``expected[topic]`` has a publisher on it in the graph, and
+    the topic's subscription is matched to as many publishers as the graph shows on the topic
+    (so to the expected ones too). A publisher the graph does not show yet cannot be counted,
+    which is why the expected nodes are named: counting what the graph shows is not enough
+    while the graph is still being discovered.
+    """
+    missing = []
+    for topic, nodes in expected.items():
+        sub = subscriptions.get(topic)
+        if sub is None:
+            missing.append(f'{topic}: not subscribed yet')
+            continue
+        infos = node.get_publishers_info_by_topic(topic)
+        present = set()
+        for i in infos:
+            present.add(i.node_name)
+            present.add(f'{i.node_namespace.rstrip("/")}/{i.node_name}'.lstrip('/'))
+        absent = [n for n in nodes if n not in present]
+        if absent:
+            missing.append(f'{topic}: no publisher of {", ".join(absent)} discovered yet')
+            continue
+        matched = sub.get_publisher_count()
+        if matched < len(infos):
+            missing.append(f'{topic}: matched {matched} of {len(infos)} publishers')
+    return missing
 
 
 class RecorderNode(Node):
@@ -286,6 +349,10 @@ class RecorderNode(Node):
         d('ready_topics', ['/maisac/pulse'], ParameterDescriptor(
             description='announce /maisac/ready once each of these has a matched publisher '
                         '(and every publisher of a recorded topic is matched); [] = at once'))
+        d('ready_publishers', [''], ParameterDescriptor(
+            description="'TOPIC=NODE[,NODE...]' entries: also wait until each named node's "
+                        'publisher on TOPIC is discovered and every publisher of TOPIC is '
+                        'matched (maisac launch --record lists the whole graph); [] = none'))
         d('history', 'keep_last', ParameterDescriptor(
             description="subscriber history: 'keep_last' (depth 1024; never slows a publisher) or "
                         "'keep_all' (a burst is buffered; but a full reader stops acknowledging and "
@@ -307,14 +374,15 @@ class RecorderNode(Node):
             raise ValueError(f"history must be 'keep_all' or 'keep_last', got {history!r}")
         self.keep_all = history == 'keep_all'
         self.explicit = [t for t in g('topics').value if t]
+        self.ready_publishers = parse_ready_publishers(g('ready_publishers').value)
         period = float(g('flush_period_s').value)
-        self.writer = BagWriter(self.output, compression=str(g('compression').value),
-                                chunk_size=int(g('chunk_size').value), sync_chunks=True)
-        self.ledger = CountLedger(ledger_path(self.output))
         self._topics: dict[str, _Topic] = {}
-        self._chunks = self.writer.chunks_written
-        self._last_flush = time.monotonic()
         self._closed = False
+        self.writer = BagWriter(self.output, compression=str(g('compression').value),
+                                chunk_size=int(g('chunk_size').value), sync_chunks=True,
+                                on_chunk=self._chunk_done)
+        self.ledger = CountLedger(ledger_path(self.output))
+        self._last_flush = time.monotonic()
 
         known = known_topics()
         wanted = self.explicit or [t for t in known if self._under_prefix(t)]
@@ -323,12 +391,17 @@ class RecorderNode(Node):
                 msg_type, cls = known[topic]
                 self._subscribe(topic, msg_type,
                                 subscription_qos(None, QOS_CLASSES[cls], self.keep_all))
+        unrecorded = sorted(t for t in self.ready_publishers if not self._wanted(t))
+        if unrecorded:
+            raise ValueError(f'ready_publishers names topics that are not recorded: {unrecorded}')
         self.create_timer(float(g('discovery_period_s').value), self._discover)
         if period > 0:
             self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
         self.ready_topics = [t for t in g('ready_topics').value if t]
         self._ready_pub = self.create_publisher(String, READY_TOPIC, READY_QOS)
         self._ready_sent = False
+        self._ready_since = time.monotonic()
+        self._ready_logged = self._ready_since
         self._ready_timer = self.create_timer(0.05, self._check_ready)
         self._discover()
         self.get_logger().info(
@@ -339,6 +412,9 @@ class RecorderNode(Node):
 
     def _under_prefix(self, topic: str) -> bool:
         return self.prefix == '/' or topic == self.prefix or topic.startswith(self.prefix + '/')
+
+    def _wanted(self, topic: str) -> bool:
+        return topic in self.explicit if self.explicit else self._under_prefix(topic)
 
     def _subscribe(self, topic: str, msg_type: str, qos: QoSProfile) -> None:
         st = self._topics.get(topic)
@@ -352,34 +428,42 @@ class RecorderNode(Node):
             msg_class(msg_type), topic, self._callback(st), qos, raw=True)
 
     def _callback(self, st: _Topic):
-        writer, ledger, slot, topic = self.writer, self.ledger, st.slot, st.name
+        """The subscription callback of one topic: count (in the ledger), then hand the CDR to
+        the writer's bound fast path (`BagWriter.message_writer`); the channel is registered at
+        the first message, when the publishers' offered QoS is known."""
+        counters, i = self.ledger.counters, self.ledger.received_index(st.slot)
         time_ns = time.time_ns
+        write = self.writer.message_writer(st.name) if st.registered else None
+
+        def first_message() -> Any:
+            if self._closed:
+                return None
+            self._register(st)
+            return self.writer.message_writer(st.name)
 
         def on_message(data: bytes) -> None:
+            nonlocal write
             t = time_ns()
-            st.received += 1
-            ledger.set_received(slot, st.received)
-            self._write(st, data, t, t)
+            counters[i] += 1
+            if write is None:
+                write = first_message()
+                if write is None:
+                    return
+            if not self._closed:
+                write(data, t, t)
 
         def on_message_info(data: bytes, info: Mapping[str, Any]) -> None:
-            st.received += 1
-            ledger.set_received(slot, st.received)
-            self._write(st, data, int(info.get('received_timestamp') or time_ns()),
-                        int(info.get('source_timestamp') or 0) or None)
+            nonlocal write
+            counters[i] += 1
+            if write is None:
+                write = first_message()
+                if write is None:
+                    return
+            if not self._closed:
+                t = int(info.get('received_timestamp') or time_ns())
+                write(data, t, int(info.get('source_timestamp') or 0) or t)
 
-        del writer, topic
         return on_message if self.executor_kind == 'events' else on_message_info
-
-    def _write(self, st: _Topic, data: bytes, log_ns: int, pub_ns: int | None) -> None:
-        if self._closed:
-            return
-        if not st.registered:
-            self._register(st)
-        self.writer.write(st.name, data, log_ns, pub_ns)
-        st.written += 1
-        st.pending += 1
-        if self.writer.chunks_written != self._chunks:
-            self._chunk_done()
 
     def _register(self, st: _Topic) -> None:
         """Add the channel at the first message, with the publishers' offered QoS."""
@@ -390,34 +474,26 @@ class RecorderNode(Node):
         st.offered = [qos_to_dict(i.qos_profile) for i in infos] or [qos_to_dict(st.qos)]
         self.writer.register_topic(st.name, st.msg_type, qos_profiles=st.offered)
         st.registered = True
-        if self.writer.chunks_written != self._chunks:
-            self._chunk_done()
 
     def _chunk_done(self) -> None:
-        self._chunks = self.writer.chunks_written
+        """BagWriter.on_chunk: a chunk is on disk (fsynced); update the ledger's counts."""
         self._last_flush = time.monotonic()
-        for st in self._topics.values():
-            if st.pending:
-                st.synced += st.pending
-                st.pending = 0
-                self.ledger.set_synced(st.slot, st.synced)
+        for topic, n in self.writer.chunked_counts.items():
+            st = self._topics.get(topic)
+            if st is not None and n != st.synced:
+                st.synced = n
+                self.ledger.set_synced(st.slot, n)
 
     def _maybe_flush(self, period_s: float) -> None:
         if time.monotonic() - self._last_flush >= period_s:
-            if any(st.pending for st in self._topics.values()):
+            if not self._closed and self.writer.pending_messages:
                 self.writer.flush()
-                self._chunk_done()
             self._last_flush = time.monotonic()
 
     def _discover(self) -> None:
         """Subscribe to new topics; adapt a subscription whose QoS the publishers cannot serve."""
         for topic, types in self.get_topic_names_and_types():
-            if not types:
-                continue
-            if self.explicit:
-                if topic not in self.explicit:
-                    continue
-            elif not self._under_prefix(topic):
+            if not types or not self._wanted(topic):
                 continue
             st = self._topics.get(topic)
             if st is None:
@@ -446,29 +522,54 @@ class RecorderNode(Node):
                                           'QoS; resubscribing with the offered one')
                 self._subscribe(topic, st.msg_type, need)
 
+    def not_ready(self) -> list[str]:
+        """Why the recorder may not announce ready yet ([] = it hears every publisher)."""
+        missing = [f'{t}: no matched publisher' for t in self.ready_topics
+                   if (st := self._topics.get(t)) is None or st.subscription.get_publisher_count() == 0]
+        subs = {t: st.subscription for t, st in self._topics.items()}
+        missing += unmatched_publishers(self, subs, self.ready_publishers)
+        for topic, st in self._topics.items():
+            if topic in self.ready_publishers:
+                continue
+            matched, graph = st.subscription.get_publisher_count(), self.count_publishers(topic)
+            if matched < graph:
+                missing.append(f'{topic}: matched {matched} of {graph} publishers')
+        return missing
+
     def _check_ready(self) -> None:
-        """Announce on /maisac/ready when the recorder is matched to every publisher it sees."""
+        """Announce on /maisac/ready once the recorder is matched to every publisher it expects
+        (``ready_publishers``), every publisher it sees, and one of each ``ready_topics``."""
         if self._ready_sent:
             return
-        for topic in self.ready_topics:
-            st = self._topics.get(topic)
-            if st is None or st.subscription.get_publisher_count() == 0:
-                return
-        for topic, st in self._topics.items():
-            if st.subscription.get_publisher_count() < self.count_publishers(topic):
-                return
+        missing = self.not_ready()
+        if missing:
+            now = time.monotonic()
+            if now - self._ready_logged >= 5.0:
+                self._ready_logged = now
+                self.get_logger().info(f'not ready after {now - self._ready_since:.0f} s: '
+                                       + '; '.join(missing))
+            return
         self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
         self._ready_sent = True
         self._ready_timer.cancel()
-        self.get_logger().info('ready (every publisher of the recorded topics matched)')
+        n = sum(len(v) for v in self.ready_publishers.values())
+        self.get_logger().info(f'ready after {time.monotonic() - self._ready_since:.2f} s (every '
+                               f'publisher of the recorded topics matched; {n} expected ones)')
 
     # --- report and shutdown ----------------------------------------------------------------
 
+    def _received(self, st: _Topic) -> int:
+        return st.received if self._closed else self.ledger.received(st.slot)
+
     def report(self) -> dict[str, Any]:
         """Messages received vs written per topic (written = in the bag)."""
-        topics = {t: {'msg_type': st.msg_type, 'received': st.received, 'written': st.written,
-                      'dropped': st.received - st.written, 'qos': st.offered}
-                  for t, st in sorted(self._topics.items())}
+        written = self.writer.counts
+        topics = {}
+        for t, st in sorted(self._topics.items()):
+            received = self._received(st)
+            topics[t] = {'msg_type': st.msg_type, 'received': received,
+                         'written': written.get(t, 0), 'dropped': received - written.get(t, 0),
+                         'qos': st.offered}
         return {'bag': str(self.output), 'received': sum(v['received'] for v in topics.values()),
                 'written': sum(v['written'] for v in topics.values()),
                 'chunks': self.writer.chunks_written, 'topics': topics}
@@ -477,11 +578,10 @@ class RecorderNode(Node):
         """Finalise the bag, write the report, remove the counts side file; idempotent."""
         if self._closed:
             return self.report()
+        for st in self._topics.values():
+            st.received = self.ledger.received(st.slot)
         self._closed = True
         self.writer.close()
-        for st in self._topics.values():
-            st.synced += st.pending
-            st.pending = 0
         rep = self.report()
         report_path(self.output).write_text(json.dumps(rep, indent=1))
         self.ledger.close(remove=True)

@@ -193,6 +193,19 @@ def test_record_adds_the_recorder(tmp_path):
     assert rec.name == 'recorder' and rec.ready
     assert params['recorder']['ros__parameters']['output_file'] == str(tmp_path / 'out.mcap')
     assert 'recorder' in params['bs_tx']['ros__parameters']['ready_nodes']
+    # the recorder waits for every publisher of the graph (tests/ros/test_replay_eve.py checks
+    # the table against a live graph)
+    from maisac_ros.nodes.recorder import parse_ready_publishers
+    wait = parse_ready_publishers(params['recorder']['ros__parameters']['ready_publishers'])
+    nodes = [s.name for s in specs if s.name != 'recorder']
+    assert sorted(wait['/maisac/ready']) == sorted(wait['/maisac/cpi_status']) == sorted(nodes)
+    assert wait['/maisac/pulse'] == wait['/maisac/ma_state'] == wait['/maisac/probing_reference'] == ['bs_tx']
+    assert wait['/maisac/obs/eve'] == ['channel'] and wait['/maisac/design'] == ['optimizer']
+    assert wait['/maisac/eve/ca_cfar/detection'] == ['eve_ca_cfar'] and wait['/maisac/link_report'] == ['ue_rx']
+    assert len(wait) == 16              # 12 graph topics + 2 x 2 detector topics (paper, ca_cfar)
+    _, only = build_graph(GraphOptions(record=tmp_path / 'o.mcap',
+                                       set_params={'recorder': {'topics': ['/maisac/pulse']}}))
+    assert only['recorder']['ros__parameters']['ready_publishers'] == ['/maisac/pulse=bs_tx']
 
 
 # ------------------------------------------------------------------------------ ros2 launch file

@@ -27,39 +27,62 @@ ISOLATE = [a for t in INPUTS + ('/maisac/ready',) for a in ('-r', f'{t}:={RP}{t}
 FAST_DESIGN = {'initial_budget': 'init', 'reoptimize': False, 'require_feasible': False}
 
 
+LISTENER = 'independent_listener'
+
+
 def _record_live_run(run_dir):
-    """A recorded live run (plus what an independent raw listener received during it)."""
+    """A recorded live run, plus what an independent raw listener received during it and the
+    publishers of the graph as the listener saw them once CPI 0 had started.
+
+    Neither may miss a first message: bs_tx starts CPI 0 only after both the recorder and the
+    listener have announced on /maisac/ready, and each announces only once it is matched to
+    every publisher of the graph (`launcher.graph_publishers`), latched, per-pulse and per-CPI.
+    """
     import threading
 
     import rclpy
     from rclpy.context import Context
     from rclpy.experimental import EventsExecutor
+    from std_msgs.msg import String
 
-    from maisac_ros.launcher import GraphOptions, run_graph
-    from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics, msg_class, subscription_qos
+    from maisac_ros.launcher import GraphOptions, build_graph, graph_publishers, run_graph
+    from maisac_ros.nodes.recorder import (QOS_CLASSES, READY_QOS, known_topics, msg_class,
+                                           subscription_qos, unmatched_publishers)
     bag = run_dir / 'run.mcap'
+    opts = GraphOptions(n_cpis=N_CPIS, record=bag, detectors=list(DETECTORS),
+                        set_params={'optimizer': dict(FAST_DESIGN)}, extra_ready=[LISTENER])
+    specs, params = build_graph(opts)
+    expected = graph_publishers(specs, params)
+    ready_nodes = params['bs_tx']['ros__parameters']['ready_nodes']    # what bs_tx waits for
     # an independent listener: raw subscriptions to the same topics, in this process
     context = Context()
     rclpy.init(context=context)
-    node = rclpy.create_node('independent_listener', context=context)
+    node = rclpy.create_node(LISTENER, context=context)
     heard: dict[str, list[bytes]] = {}
-    for topic, (msg_type, cls) in known_topics(DETECTORS).items():
-        node.create_subscription(msg_class(msg_type), topic,
-                                 lambda data, t=topic: heard.setdefault(t, []).append(data),
-                                 subscription_qos(None, QOS_CLASSES[cls]), raw=True)
+    subs = {topic: node.create_subscription(
+                msg_class(msg_type), topic, lambda data, t=topic: heard.setdefault(t, []).append(data),
+                subscription_qos(None, QOS_CLASSES[cls]), raw=True)
+            for topic, (msg_type, cls) in known_topics(DETECTORS).items()}
+    ready_pub = node.create_publisher(String, '/maisac/ready', READY_QOS)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
     stop = threading.Event()
+    seen = {'ready_after_s': None, 'graph': None}
 
     def spin():
+        t0 = time.monotonic()
         while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
+            executor.spin_once(timeout_sec=0.02)
+            if seen['ready_after_s'] is None and not unmatched_publishers(node, subs, expected):
+                ready_pub.publish(String(data=node.get_fully_qualified_name()))
+                seen['ready_after_s'] = time.monotonic() - t0
+            if seen['graph'] is None and heard.get('/maisac/pulse'):     # CPI 0 has started
+                seen['graph'] = {t: sorted(i.node_name for i in node.get_publishers_info_by_topic(t)
+                                           if i.node_name not in (LISTENER, 'recorder'))
+                                 for t, _ in node.get_topic_names_and_types() if t.startswith('/maisac/')}
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
-        time.sleep(1.0)
-        opts = GraphOptions(n_cpis=N_CPIS, record=bag, detectors=list(DETECTORS),
-                            set_params={'optimizer': dict(FAST_DESIGN)})
         with open(run_dir / 'launch.out', 'w') as out:
             rc = run_graph(opts, run_dir, timeout_s=120, out=out)
         assert rc == 0, (run_dir / 'launch.out').read_text()
@@ -69,7 +92,8 @@ def _record_live_run(run_dir):
         thread.join(5)
         node.destroy_node()
         context.try_shutdown()
-    return bag, heard
+    assert seen['ready_after_s'] is not None
+    return bag, heard, {t: sorted(v) for t, v in expected.items()}, seen['graph'], ready_nodes
 
 
 @pytest.fixture(scope='module')
@@ -94,22 +118,39 @@ def _detections(messages):
 
 def test_bag_holds_exactly_what_the_graph_published(fresh_live):
     from maisac_ros.bag import read_bag
-    bag, heard = fresh_live
+    bag, heard, expected_publishers, graph, ready_nodes = fresh_live
+    assert 'recorder' in ready_nodes and LISTENER in ready_nodes
+    # the publishers the recorder and the listener waited for are the graph's, node by node
+    assert {t: v for t, v in graph.items() if v} == expected_publishers
     recorded: dict[str, list[bytes]] = {}
     for m in read_bag(bag):
         recorded.setdefault(m.topic, []).append(m.data)
     heard = {t: v for t, v in heard.items() if v}
-    assert set(recorded) >= set(heard)
+    assert set(recorded) == set(heard)
     for topic, msgs in heard.items():
-        if topic == '/maisac/ready':        # latched: the listener joined before some nodes
+        if topic == '/maisac/ready':    # the recorder's own message: no wire padding in its copy
             continue
         assert sorted(recorded[topic]) == sorted(msgs), topic
     L = 16
     for topic in ('/maisac/pulse', '/maisac/ma_state', '/maisac/obs/bs', '/maisac/obs/eve'):
         assert len(recorded[topic]) == N_CPIS * L, topic
     assert len(recorded['/maisac/obs/ue']) == N_CPIS * L * 2
+    for topic in ('/maisac/bs/dd_map', '/maisac/bs/detection', '/maisac/link_report',
+                  '/maisac/probing_reference'):
+        assert len(recorded[topic]) == N_CPIS, topic
     for d in DETECTORS:
         assert len(recorded[f'/maisac/eve/{d}/detection']) == N_CPIS
+        assert len(recorded[f'/maisac/eve/{d}/dd_map']) == N_CPIS
+    # the latched design chain from design 0 (published before CPI 0): D_k+1 when CPI k starts
+    from maisac_msgs.msg import Design
+    from rclpy.serialization import deserialize_message
+    from std_msgs.msg import String
+    valid = [deserialize_message(d, Design).valid_from_cpi for d in recorded['/maisac/design']]
+    assert sorted(valid) == list(range(N_CPIS + 1))
+    # the ready announcements bs_tx waited for, the recorder's and the listener's included
+    ready = {t: sorted(deserialize_message(d, String).data.lstrip('/') for d in v)
+             for t, v in (('bag', recorded['/maisac/ready']), ('listener', heard['/maisac/ready']))}
+    assert ready['bag'] == ready['listener'] == sorted(ready_nodes)
 
 
 def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_path):
@@ -118,7 +159,7 @@ def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_pat
 
     from maisac_ros.bag import decode_bag
     from maisac_ros.ros.qos import REPORT_QOS
-    bag, _ = live
+    bag = live[0]
     live_dec = _detections(m.data for m in decode_bag(bag) if m.msg_type.endswith('/Detection')
                            and m.data.observer == 'eve')
     assert sorted(live_dec) == sorted(DETECTORS)
