@@ -14,7 +14,9 @@ from ..ddmap import dd_map
 from ..detectors import NONE, TRUE, Decisions, PaperDetector, bs_detection
 from ..metrics import map_regions
 from ..ros import topics
-from .common import REPORT_WRITER_QOS, ClosedCpi, detection_to_msg, run_node
+from ..ros.convert import detection_to_msg
+from ..ros.qos import REPORT_WRITER_QOS
+from .common import ClosedCpi, run_node
 from .eve_detector import PARAMS as EVE_PARAMS, SampledMapNode
 
 PARAMS = tuple(p for p in EVE_PARAMS if p.name in ('cpi_timeout_s', 'max_open_cpis'))

@@ -37,9 +37,9 @@ from std_msgs.msg import String
 
 from ..emulation import transmit_cpi
 from ..ros import topics
-from ..ros.convert import FRAME_ID, MalformedMessage, complex_to_msg, header
-from ..ros.qos import DESIGN_QOS, PULSE_QOS
-from .common import COLLECTOR_QOS, READY_QOS, EmulatorNode, Param, msg_to_design, run_node
+from ..ros.convert import FRAME_ID, MalformedMessage, complex_to_msg, header, msg_to_design
+from ..ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
+from .common import EmulatorNode, Param, run_node
 from .wire import encode_ma_state, encode_pulse, peek_design, sim_stamp
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.

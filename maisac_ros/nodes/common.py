@@ -7,8 +7,6 @@ assembled by :class:`CpiAssembler`.
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
 import math
 import sys
 import time
@@ -19,27 +17,22 @@ from typing import Any
 
 import numpy as np
 import yaml
-from maisac_msgs.msg import CpiStatus, Detection
-from maisac_msgs.msg import Design as DesignMsg
+from maisac_msgs.msg import CpiStatus
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import String
 
 from ..config import Config, load_config
-from ..design import Design
-from ..detectors import OUTCOMES, Decisions
 from ..errors import MaisacInputError
 from ..ros import topics
-from ..ros.convert import (MalformedMessage, complex_to_msg, header, msg_to_complex, positions_to_seq,
-                           seq_to_positions)
+from ..ros.convert import cpi_end_stamp, header
+from ..ros.qos import READY_QOS, REPORT_WRITER_QOS
 from ..rosenv import prepare_node_process
 
 __all__ = ['Param', 'ParameterError', 'EmulatorNode', 'CpiAssembler', 'ClosedCpi', 'run_node',
-           'design_to_msg', 'msg_to_design', 'design_id_of', 'detection_to_msg', 'cpi_end_stamp',
-           'COMMON_PARAMS', 'TIMING_MODES', 'READY_QOS', 'COLLECTOR_QOS', 'REPORT_WRITER_QOS']
+           'cpi_assembly_params', 'COMMON_PARAMS', 'TIMING_MODES']
 
 TIMING_MODES = ('lockstep', 'free')
 
@@ -122,24 +115,6 @@ COMMON_PARAMS = (
     Param('seed', 2026, 'run seed of the per-CPI DL/UL symbol and noise streams (bs_tx, channel)', lo=0, hi=2**63 - 1),
 )
 
-#: /maisac/ready: every node publishes one latched message; a reader must keep one per node, so
-#: its depth covers every node of a graph (a depth-1 reader would keep only the latest writer's).
-READY_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100, reliability=QoSReliabilityPolicy.RELIABLE,
-                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-
-#: Reader side of a collector of per-CPI reports (monitor, tests, benchmarks): REPORT_QOS's
-#: policies (compatible with its writers) but a deep queue, so that a burst of CPIs in free mode
-#: (5+ reports per CPI) is queued rather than overwritten while the collector catches up.
-COLLECTOR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100_000,
-                           reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
-
-#: Writer side of the per-CPI reports (CpiStatus, DDMap, Detection, LinkReport) in the nodes:
-#: REPORT_QOS's policies with a deeper history. A consumer that falls behind in free mode closes
-#: many CPIs at once (timeouts); a reliable writer keeps only ``depth`` samples for repair, so
-#: with depth 100 a burst lost reports on the way (seen: 626 of 800 statuses arrived).
-REPORT_WRITER_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=5000,
-                               reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
-
 _IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service')
 
 
@@ -149,12 +124,6 @@ def cpi_assembly_params(what: str) -> tuple[Param, Param]:
                   lo=0.01, hi=3600.0),
             Param('max_open_cpis', 3, f'close CPI k as incomplete once {what}s of CPI k + this arrive',
                   lo=1, hi=1000))
-
-
-def cpi_end_stamp(config: Config, cpi: int) -> float:
-    """Simulated end of CPI ``cpi`` [s]: (cpi + 1) L T_r (msg_defs/README: stamps)."""
-    sc = config.scenario
-    return (cpi + 1) * sc.n_pulses * sc.pri_s
 
 
 # ---------------------------------------------------------------------------------------- node
@@ -448,75 +417,6 @@ class CpiAssembler:
         now = time.monotonic() if now is None else now
         return [self._close(oc) for oc in sorted(list(self.open.values()), key=lambda o: o.cpi)
                 if now - oc.touched > self.timeout_s]
-
-
-# ---------------------------------------------------------------------------------------- messages
-def design_id_of(design: Design) -> str:
-    """A content id: the scheme and a hash of W, trajectories and code (same design -> same id)."""
-    h = hashlib.sha256()
-    for arr in (design.w, design.p_tx, design.p_rx, design.code):
-        h.update(np.ascontiguousarray(arr).tobytes())
-    return f'{design.scheme}-{h.hexdigest()[:12]}'
-
-
-def _violations(metrics: dict) -> list[str]:
-    out = []
-    for key, items in (metrics.get('violations') or {}).items():
-        out.extend(f'{key}: {item}' for item in items)
-    return out
-
-
-def design_to_msg(design: Design, *, valid_from_cpi: int, stamp_s: float, design_id: str | None = None):
-    """Design -> maisac_msgs/Design (metrics without the optimisation history)."""
-    metrics = {k: v for k, v in design.metrics.items() if k != 'history'}
-    return DesignMsg(
-        header=header(stamp_s), design_id=design_id or design_id_of(design), scheme=design.scheme,
-        rho=float(design.rho), valid_from_cpi=int(valid_from_cpi), w=complex_to_msg(design.w),
-        tx_trajectory_m=positions_to_seq(design.p_tx), rx_trajectory_m=positions_to_seq(design.p_rx),
-        n_pulses=design.p_tx.shape[0], n_tx=design.p_tx.shape[1], n_rx=design.p_rx.shape[1],
-        code=complex_to_msg(design.code), metrics_json=json.dumps(metrics),
-        feasible=bool(metrics.get('feasible', False)), violations=_violations(metrics),
-        config_sha256=design.config_sha256, seed=int(design.seed) % 2**32)
-
-
-def msg_to_design(msg, config: Config) -> Design:
-    """maisac_msgs/Design -> Design, shapes checked against the config (MalformedMessage)."""
-    sc = config.scenario
-    if (msg.n_pulses, msg.n_tx, msg.n_rx) != (sc.n_pulses, sc.n_tx, sc.n_rx):
-        raise MalformedMessage('Design', f'(L, n_tx, n_rx) = {(msg.n_pulses, msg.n_tx, msg.n_rx)} '
-                                         f'!= {(sc.n_pulses, sc.n_tx, sc.n_rx)}')
-    w = msg_to_complex(msg.w, (sc.n_tx, sc.k_dl), 'Design.w')
-    code = msg_to_complex(msg.code, (sc.n_pulses,), 'Design.code')
-    p_tx = seq_to_positions(msg.tx_trajectory_m, (sc.n_pulses, sc.n_tx), 'Design.tx_trajectory_m')
-    p_rx = seq_to_positions(msg.rx_trajectory_m, (sc.n_pulses, sc.n_rx), 'Design.rx_trajectory_m')
-    try:
-        metrics = json.loads(msg.metrics_json) if msg.metrics_json else {}
-    except json.JSONDecodeError as exc:
-        raise MalformedMessage('Design.metrics_json', f'not JSON: {exc}') from None
-    return Design(w=w, p_tx=p_tx, p_rx=p_rx, code=code, rho=float(msg.rho), scheme=msg.scheme,
-                  seed=int(msg.seed), config_sha256=msg.config_sha256, metrics=metrics)
-
-
-def detection_to_msg(dec: Decisions, power: np.ndarray, config: Config, *, cpi: int, detector: str,
-                     observer: str, complete: bool):
-    """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection."""
-    sc = config.scenario
-    n_f = sc.doppler_bins_hz.size
-    cell = int(dec.cell)
-    cells = np.argwhere(dec.detected).astype(np.uint32).ravel().tolist()
-    msg = Detection(header=header(cpi_end_stamp(config, cpi)), cpi=int(cpi), detector=detector,
-                    observer=observer, outcome=OUTCOMES[int(dec.outcome)], threshold=float(dec.threshold),
-                    detected_cells=cells, complete=bool(complete))
-    if cell < 0:
-        msg.delay_index = msg.doppler_index = -1
-        msg.delay_lag, msg.doppler_hz = 0, 0.0
-        msg.peak = float(np.max(power))
-    else:
-        di, fi = divmod(cell, n_f)
-        msg.delay_index, msg.doppler_index = int(di), int(fi)
-        msg.delay_lag, msg.doppler_hz = int(sc.delay_bins[di]), float(sc.doppler_bins_hz[fi])
-        msg.peak = float(dec.peak)
-    return msg
 
 
 # ---------------------------------------------------------------------------------------- main

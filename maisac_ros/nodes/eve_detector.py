@@ -19,10 +19,9 @@ from ..detector_registry import available_detectors, make_detector
 from ..detectors import decide
 from ..errors import MaisacInputError
 from ..ros import topics
-from ..ros.convert import MalformedMessage, ddmap_to_msg, msg_to_complex
-from ..ros.qos import DESIGN_QOS, PULSE_QOS
-from .common import REPORT_WRITER_QOS, ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, \
-    cpi_assembly_params, cpi_end_stamp, detection_to_msg, run_node
+from ..ros.convert import MalformedMessage, cpi_end_stamp, ddmap_to_msg, detection_to_msg, msg_to_complex
+from ..ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
+from .common import ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, cpi_assembly_params, run_node
 from .wire import decode_observation, peek_cpi
 
 PARAMS = (

@@ -18,7 +18,8 @@ from maisac_msgs.msg import CpiStatus, Detection, LinkReport
 
 from ..detectors import OUTCOMES
 from ..ros import topics
-from .common import COLLECTOR_QOS, EmulatorNode, Param, run_node
+from ..ros.qos import COLLECTOR_QOS
+from .common import EmulatorNode, Param, run_node
 
 PARAMS = (
     Param('detectors', ['paper'], 'Eve detectors whose /maisac/eve/<detector>/detection to collect'),

@@ -27,9 +27,9 @@ from ..config import load_config
 from ..design import SCHEMES, Design, design_report, initial_design, load_design
 from ..optimizer import OptimizerOptions, optimize
 from ..ros import topics
-from ..ros.convert import stamp_from_seconds
+from ..ros.convert import design_id_of, design_to_msg, stamp_from_seconds
 from ..ros.qos import DESIGN_QOS
-from .common import EmulatorNode, Param, design_id_of, design_to_msg, run_node
+from .common import EmulatorNode, Param, run_node
 from .scene import SceneMotion, motion_params
 
 STAGES = ('mws', 'hc', 'edd', 'bcp')

@@ -15,10 +15,9 @@ from rclpy.serialization import deserialize_message
 
 from ..emulation import measured_dl_sinr
 from ..ros import topics
-from ..ros.convert import MalformedMessage, header
-from ..ros.qos import DESIGN_QOS, PULSE_QOS
-from .common import (REPORT_WRITER_QOS, ClosedCpi, CpiAssembler, EmulatorNode, cpi_assembly_params,
-                     cpi_end_stamp, run_node)
+from ..ros.convert import MalformedMessage, cpi_end_stamp, header
+from ..ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
+from .common import ClosedCpi, CpiAssembler, EmulatorNode, cpi_assembly_params, run_node
 from .wire import decode_observation, decode_pulse, peek_cpi, peek_design
 
 PARAMS = (

@@ -3,7 +3,9 @@
 Complex arrays travel as :class:`maisac_msgs.msg.ComplexArray` (separate float64 real and
 imaginary parts, row-major, with the shape; SPEC §1), positions as flat ``float64[]`` of
 ``(..., 3)`` arrays in metres, DD maps as :class:`maisac_msgs.msg.DDMap`, simulated time as
-``builtin_interfaces/Time``.
+``builtin_interfaces/Time``; designs (:class:`~maisac_ros.design.Design` <-> ``Design``) and
+detections (``Decisions`` -> ``Detection``) too. The per-pulse messages have a faster codec of
+their own (:mod:`maisac_ros.nodes.wire`).
 
 Every ``msg_to_*`` function validates what it reads (lengths, shapes, finite values) and raises
 :class:`MalformedMessage` naming the field; callbacks catch it, count the drop and log it.
@@ -11,13 +13,20 @@ Every ``msg_to_*`` function validates what it reads (lengths, shapes, finite val
 from __future__ import annotations
 
 import array
+import hashlib
+import json
 from collections.abc import Sequence
 from typing import NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from maisac_msgs.msg import ComplexArray, DDMap, MAState
+from maisac_msgs.msg import ComplexArray, DDMap, Detection, MAState
+from maisac_msgs.msg import Design as DesignMsg
 from std_msgs.msg import Header
+
+from ..config import Config
+from ..design import Design
+from ..detectors import OUTCOMES, Decisions
 
 #: Frame of every position in the emulator: the BS at the origin (SPEC §2).
 FRAME_ID = 'bs'
@@ -234,3 +243,78 @@ def seconds_from_stamp(stamp: Time) -> float:
 def header(stamp_s: float, frame_id: str = FRAME_ID) -> Header:
     """std_msgs/Header stamped with simulated time [s]."""
     return Header(stamp=stamp_from_seconds(stamp_s), frame_id=frame_id)
+
+
+# ------------------------------------------------------------------ designs and detections
+def cpi_end_stamp(config: Config, cpi: int) -> float:
+    """Simulated end of CPI ``cpi`` [s]: (cpi + 1) L T_r (msg_defs/README: stamps)."""
+    sc = config.scenario
+    return (cpi + 1) * sc.n_pulses * sc.pri_s
+
+
+def design_id_of(design: Design) -> str:
+    """A content id: the scheme and a hash of W, trajectories and code (same design -> same id)."""
+    h = hashlib.sha256()
+    for arr in (design.w, design.p_tx, design.p_rx, design.code):
+        h.update(np.ascontiguousarray(arr).tobytes())
+    return f'{design.scheme}-{h.hexdigest()[:12]}'
+
+
+def _violations(metrics: dict) -> list[str]:
+    out = []
+    for key, items in (metrics.get('violations') or {}).items():
+        out.extend(f'{key}: {item}' for item in items)
+    return out
+
+
+def design_to_msg(design: Design, *, valid_from_cpi: int, stamp_s: float, design_id: str | None = None):
+    """Design -> maisac_msgs/Design (metrics without the optimisation history)."""
+    metrics = {k: v for k, v in design.metrics.items() if k != 'history'}
+    return DesignMsg(
+        header=header(stamp_s), design_id=design_id or design_id_of(design), scheme=design.scheme,
+        rho=float(design.rho), valid_from_cpi=int(valid_from_cpi), w=complex_to_msg(design.w),
+        tx_trajectory_m=positions_to_seq(design.p_tx), rx_trajectory_m=positions_to_seq(design.p_rx),
+        n_pulses=design.p_tx.shape[0], n_tx=design.p_tx.shape[1], n_rx=design.p_rx.shape[1],
+        code=complex_to_msg(design.code), metrics_json=json.dumps(metrics),
+        feasible=bool(metrics.get('feasible', False)), violations=_violations(metrics),
+        config_sha256=design.config_sha256, seed=int(design.seed) % 2**32)
+
+
+def msg_to_design(msg, config: Config) -> Design:
+    """maisac_msgs/Design -> Design, shapes checked against the config (MalformedMessage)."""
+    sc = config.scenario
+    if (msg.n_pulses, msg.n_tx, msg.n_rx) != (sc.n_pulses, sc.n_tx, sc.n_rx):
+        raise MalformedMessage('Design', f'(L, n_tx, n_rx) = {(msg.n_pulses, msg.n_tx, msg.n_rx)} '
+                                         f'!= {(sc.n_pulses, sc.n_tx, sc.n_rx)}')
+    w = msg_to_complex(msg.w, (sc.n_tx, sc.k_dl), 'Design.w')
+    code = msg_to_complex(msg.code, (sc.n_pulses,), 'Design.code')
+    p_tx = seq_to_positions(msg.tx_trajectory_m, (sc.n_pulses, sc.n_tx), 'Design.tx_trajectory_m')
+    p_rx = seq_to_positions(msg.rx_trajectory_m, (sc.n_pulses, sc.n_rx), 'Design.rx_trajectory_m')
+    try:
+        metrics = json.loads(msg.metrics_json) if msg.metrics_json else {}
+    except json.JSONDecodeError as exc:
+        raise MalformedMessage('Design.metrics_json', f'not JSON: {exc}') from None
+    return Design(w=w, p_tx=p_tx, p_rx=p_rx, code=code, rho=float(msg.rho), scheme=msg.scheme,
+                  seed=int(msg.seed), config_sha256=msg.config_sha256, metrics=metrics)
+
+
+def detection_to_msg(dec: Decisions, power: np.ndarray, config: Config, *, cpi: int, detector: str,
+                     observer: str, complete: bool):
+    """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection."""
+    sc = config.scenario
+    n_f = sc.doppler_bins_hz.size
+    cell = int(dec.cell)
+    cells = np.argwhere(dec.detected).astype(np.uint32).ravel().tolist()
+    msg = Detection(header=header(cpi_end_stamp(config, cpi)), cpi=int(cpi), detector=detector,
+                    observer=observer, outcome=OUTCOMES[int(dec.outcome)], threshold=float(dec.threshold),
+                    detected_cells=cells, complete=bool(complete))
+    if cell < 0:
+        msg.delay_index = msg.doppler_index = -1
+        msg.delay_lag, msg.doppler_hz = 0, 0.0
+        msg.peak = float(np.max(power))
+    else:
+        di, fi = divmod(cell, n_f)
+        msg.delay_index, msg.doppler_index = int(di), int(fi)
+        msg.delay_lag, msg.doppler_hz = int(sc.delay_bins[di]), float(sc.doppler_bins_hz[fi])
+        msg.peak = float(dec.peak)
+    return msg

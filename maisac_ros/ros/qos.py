@@ -51,6 +51,25 @@ REPORT_QOS = QoSProfile(
 )
 
 
+#: /maisac/ready: every node publishes one latched message; a reader must keep one per node, so
+#: its depth covers every node of a graph (a depth-1 reader would keep only the latest writer's).
+READY_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100, reliability=QoSReliabilityPolicy.RELIABLE,
+                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+
+#: Reader side of a collector of per-CPI reports (monitor, tests, benchmarks): REPORT_QOS's
+#: policies (compatible with its writers) but a deep queue, so that a burst of CPIs in free mode
+#: (5+ reports per CPI) is queued rather than overwritten while the collector catches up.
+COLLECTOR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100_000,
+                           reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+
+#: Writer side of the per-CPI reports (CpiStatus, DDMap, Detection, LinkReport) in the nodes:
+#: REPORT_QOS's policies with a deeper history. A consumer that falls behind in free mode closes
+#: many CPIs at once (timeouts); a reliable writer keeps only ``depth`` samples for repair, so
+#: with depth 100 a burst lost reports on the way (seen: 626 of 800 statuses arrived).
+REPORT_WRITER_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=5000,
+                               reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+
+
 def _duration_dict(duration: Duration) -> dict[str, int]:
     sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
     return {'sec': sec, 'nsec': nsec}

@@ -33,7 +33,8 @@ from maisac_ros.detectors import OUTCOMES
 from maisac_ros.emulation import simulate_cpi, transmit_cpi
 from maisac_ros.launcher import GraphOptions, Launcher, build_graph
 from maisac_ros.nodes import wire
-from maisac_ros.nodes.common import COLLECTOR_QOS, READY_QOS, msg_to_design
+from maisac_ros.ros.convert import msg_to_design
+from maisac_ros.ros.qos import COLLECTOR_QOS, READY_QOS
 from maisac_ros.ros import convert, topics
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
 from maisac_ros.rosenv import project_root

@@ -181,7 +181,7 @@ def test_assembler_two_streams_one_lagging():
 def test_peek_design_reads_id_and_valid_from(design_id, scheme):
     from maisac_ros.config import load_config
     from maisac_ros.design import initial_design
-    from maisac_ros.nodes.common import design_to_msg
+    from maisac_ros.ros.convert import design_to_msg
     msg = design_to_msg(initial_design(load_config(), 0.2, 42), valid_from_cpi=77, stamp_s=0.5, design_id=design_id)
     msg.scheme = scheme
     assert wire.peek_design(serialize_message(msg)) == (design_id, 77)
