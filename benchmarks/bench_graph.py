@@ -6,8 +6,9 @@
    Throughput = messages received / (last arrival - first arrival).
 2. the graph (`maisac_ros.launcher`, separate processes: optimizer with a fixed design, bs_tx,
    channel, eve_paper, bs_sensing, ue_rx, monitor) in free mode: at full speed with the default
-   flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer), at
-   full speed without it (a flood, for information: consumers lose pulses), and paced at each
+   flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer) and
+   the default ``cpu_affinity: auto``, the same without CPU pinning, at full speed without flow
+   control (a flood, for information: consumers lose pulses), and paced at each
    ``--rates`` factor (x real time, 1 = 10k pulses/s). End-to-end pulses/s = pulses of the CPIs
    Eve detected complete / (last Eve detection - first pulse sent). Lost pulses are what the
    consumers report (CpiStatus); only runs without loss count for the target.
@@ -104,16 +105,18 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
             'publish_rate': int(sent) / float(pub_s), 'rate': rate}
 
 
-def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, window: int | None = None) -> dict:
+def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, window: int | None = None,
+              affinity: str | None = None) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
-    window: bs_tx max_cpis_in_flight (None = the params file's)."""
+    window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
     from maisac_ros.launcher import GraphOptions, run_graph
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}'
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{affinity}'
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
     run.mkdir(parents=True, exist_ok=True)
     opts = GraphOptions(n_cpis=n_cpis, timing=timing, rate_factor=rate, detectors=['paper'], summary_file=summary,
+                        cpu_affinity=affinity,
                         set_params={'optimizer': {'design_file': str(design), 'reoptimize': False},
                                     'bs_tx': {'timing_log': str(timing_log),
                                               **({} if window is None else {'max_cpis_in_flight': window})},
@@ -196,12 +199,12 @@ def main() -> int:
 
         if 'free' in args.parts:
             print(f'\n2. graph, free mode ({args.free_cpis} CPIs = {args.free_cpis * L} pulses per run)')
-        runs = [('full speed', 0.0, None), ('full speed, flood', 0.0, 0), *((f'x{r:g} real time', r, None)
-                                                                          for r in args.rates)]
-        for label, rate, window in runs if 'free' in args.parts else ():
-            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window), L)
+        runs = [('full speed', 0.0, None, None), ('full speed, unpinned', 0.0, None, 'none'),
+                ('full speed, flood', 0.0, 0, None), *((f'x{r:g} real time', r, None, None) for r in args.rates)]
+        for label, rate, window, affinity in runs if 'free' in args.parts else ():
+            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity), L)
             free[label] = t
-            print(f'   {label:<18} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
+            print(f'   {label:<20} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
                   f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
                   + ', '.join(f'{n} {v}' for n, v in sorted(t['lost'].items())))
         results['free'] = free

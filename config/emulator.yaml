@@ -86,3 +86,5 @@ maisac_launch:
   ros__parameters:
     detectors: [paper, ca_cfar]   # one eve_<detector> node each
     monitor: true                 # start the monitor (summary of the run)
+    cpu_affinity: auto            # auto: channel + ue_rx on the first half of the CPUs, the other
+                                  # nodes on the second (tuned on 2 cores); none; or {node: [cpu, ...]}

@@ -6,7 +6,8 @@ config/emulator.yaml (or ``params_file:=...``). The run ends when bs_tx (and the
 after ``n_cpis`` CPIs, on Ctrl-C, or — with a message naming it — when any node exits non-zero.
 
 Arguments: params_file, n_cpis, timing (lockstep|free), detectors (comma-separated), monitor
-(true|false). Discovery stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
+(true|false). ``maisac_launch.cpu_affinity`` pins the nodes as `maisac launch` does (``taskset``
+prefixes; `maisac_ros.launcher.plan_cpu_affinity`). Discovery stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
 environment already says otherwise.
 """
 from __future__ import annotations
@@ -21,6 +22,8 @@ from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction, Regis
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from maisac_ros.launcher import ProcessSpec, plan_cpu_affinity
 
 PACKAGE = 'maisac_ros'
 ROS_PARAMS = 'ros__parameters'
@@ -51,9 +54,16 @@ def _nodes(context, *args, **kwargs):
     if n_text:
         bs_tx['n_cpis'] = mon['n_cpis'] = int(n_text)
 
+    modules = {'optimizer': 'optimizer_node', 'bs_tx': 'bs_tx', 'channel': 'channel',
+               **{e: 'eve_detector' for e in eves}, 'bs_sensing': 'bs_sensing', 'ue_rx': 'ue_rx',
+               **({'monitor': 'monitor'} if with_monitor else {})}
+    cpus = plan_cpu_affinity([ProcessSpec(n, m) for n, m in modules.items()], launch_cfg.get('cpu_affinity', 'auto'))
+
     def node(executable: str, name: str, extra: dict | None = None) -> Node:
+        pin = cpus.get(name)
         return Node(package=PACKAGE, executable=executable, name=name, output='screen', emulate_tty=True,
                     parameters=[params_file, {**common, **(extra or {})}],
+                    prefix=f'taskset -c {",".join(map(str, pin))}' if pin else None,
                     sigterm_timeout='3', sigkill_timeout='1')
 
     nodes = [node('optimizer', 'optimizer'), node('bs_tx', 'bs_tx', bs_tx), node('channel', 'channel')]

@@ -69,7 +69,8 @@ class ProcessSpec:
     name: node name (``__node:=``) and log name; module: under ``maisac_ros.nodes`` (or a full
     dotted module if it contains a dot); params: this node's parameters (merged over the params
     file's section ``section`` or ``name``); ready: bs_tx waits for its /maisac/ready before CPI 0;
-    completes: the run is done when every such process has exited 0.
+    completes: the run is done when every such process has exited 0; cpus: the CPUs the
+    process may run on (None = any; set by `build_graph` from ``maisac_launch.cpu_affinity``).
     """
     name: str
     module: str
@@ -78,6 +79,7 @@ class ProcessSpec:
     ready: bool = False
     completes: bool = False
     args: list[str] = field(default_factory=list)
+    cpus: tuple[int, ...] | None = None
 
     def command(self, params_file: Path) -> list[str]:
         module = self.module if '.' in self.module else f'maisac_ros.nodes.{self.module}'
@@ -101,6 +103,47 @@ class GraphOptions:
     set_params: dict[str, dict[str, Any]] = field(default_factory=dict)   # node -> {param: value}
     record: Path | None = None
     extra_ready: list[str] = field(default_factory=list)   # more /maisac/ready names bs_tx waits for
+    cpu_affinity: str | dict[str, list[int]] | None = None   # 'auto' | 'none' | {node: [cpu, ...]}
+
+
+#: ``cpu_affinity: auto``: these nodes share the first half of the CPUs, every other node of the
+#: graph the second half (extra processes such as the recorder are not pinned). Measured on 2
+#: cores (benchmarks/bench_graph.py): the channel and ue_rx exchange the most messages (two UE
+#: observations per pulse) and together weigh about what the other nodes weigh; a wake-up on the
+#: same core is far cheaper than one across cores in this VM. +30 % pulses/s over no pinning,
+#: better than the other splits tried (channel + Eve + BS, channel + BS, bs_tx + channel).
+AUTO_FIRST_HALF = ('channel', 'ue_rx')
+
+
+def plan_cpu_affinity(specs: Sequence[ProcessSpec], setting: Any,
+                      available: Sequence[int] | None = None) -> dict[str, tuple[int, ...]]:
+    """{node name: CPUs} for ``maisac_launch.cpu_affinity`` (see AUTO_FIRST_HALF for ``auto``).
+
+    ``setting``: ``'auto'``, ``'none'`` (no pinning) or a mapping node name -> list of CPU ids
+    (nodes not listed are not pinned). ``available``: the CPUs this process may use (default
+    ``os.sched_getaffinity(0)``). Raises MaisacInputError for an unknown node or CPU.
+    """
+    cpus = sorted(os.sched_getaffinity(0) if available is None else available)
+    field_name = f'{LAUNCH_SECTION}.cpu_affinity'
+    graph = [s.name for s in specs if s.module in MODULE_PUBLISHES]
+    if setting in (None, 'auto'):
+        if len(cpus) < 2:
+            return {}
+        first, second = tuple(cpus[:len(cpus) // 2]), tuple(cpus[len(cpus) // 2:])
+        return {n: first if n in AUTO_FIRST_HALF else second for n in graph}
+    if setting == 'none':
+        return {}
+    if not isinstance(setting, dict):
+        raise MaisacInputError(field_name, "'auto', 'none' or a mapping node -> list of CPU ids", setting)
+    names = {s.name for s in specs}
+    plan = {}
+    for node, ids in setting.items():
+        if node not in names:
+            raise MaisacInputError(f'{field_name}.{node}', 'a node of the graph: ' + ', '.join(sorted(names)), node)
+        if not isinstance(ids, list) or not ids or not all(isinstance(i, int) and i in cpus for i in ids):
+            raise MaisacInputError(f'{field_name}.{node}', f'a non-empty list of CPU ids among {cpus}', ids)
+        plan[node] = tuple(sorted(set(ids)))
+    return plan
 
 
 def recorder_spec(path: Path) -> ProcessSpec:
@@ -201,6 +244,11 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     names = [s.name for s in specs]
     if len(set(names)) != len(names):
         raise MaisacInputError('graph', 'distinct node names', names)
+    affinity = options.cpu_affinity if options.cpu_affinity is not None else launch.get('cpu_affinity', 'auto')
+    plan = plan_cpu_affinity(specs, affinity)
+    for s in specs:
+        if s.cpus is None and s.name in plan:
+            s.cpus = plan[s.name]
 
     consumers = [s.name for s in specs if s.module in ('channel', 'eve_detector', 'bs_sensing', 'ue_rx')]
     ready = [s.name for s in specs if s.ready] + list(options.extra_ready)
@@ -237,13 +285,18 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
 
 
 # ------------------------------------------------------------------------------------ processes
-def _die_with_parent() -> None:
-    """preexec_fn: the child gets SIGKILL if the launcher dies (Linux PR_SET_PDEATHSIG)."""
-    try:
-        libc = ctypes.CDLL('libc.so.6', use_errno=True)
-        libc.prctl(1, signal.SIGKILL)            # PR_SET_PDEATHSIG = 1
-    except OSError:
-        pass
+def _child_setup(cpus: tuple[int, ...] | None) -> Callable[[], None]:
+    """preexec_fn: the child gets SIGKILL if the launcher dies (Linux PR_SET_PDEATHSIG) and runs
+    on ``cpus`` (None = any)."""
+    def setup() -> None:
+        try:
+            libc = ctypes.CDLL('libc.so.6', use_errno=True)
+            libc.prctl(1, signal.SIGKILL)            # PR_SET_PDEATHSIG = 1
+        except OSError:
+            pass
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+    return setup
 
 
 def _describe(code: int) -> str:
@@ -305,7 +358,7 @@ class Launcher:
             log = open(self.run_dir / f'{spec.name}.log', 'w')
             proc = subprocess.Popen(spec.command(self.params_file), env=self.env, cwd=str(project_root()),
                                     stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    text=True, bufsize=1, start_new_session=True, preexec_fn=_die_with_parent)
+                                    text=True, bufsize=1, start_new_session=True, preexec_fn=_child_setup(spec.cpus))
             self.children.append(_Child(spec, proc, log, sys.stdout if self.echo else None))
 
     def poll(self) -> str | None:
@@ -407,4 +460,10 @@ def run_graph(options: GraphOptions, run_dir: Path, extra: Sequence[ProcessSpec]
     specs, params = build_graph(options, extra)
     launcher = Launcher(specs, params, run_dir, echo=echo, out=out)
     launcher.message(f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); logs in {run_dir}')
+    layout: dict[tuple[int, ...], list[str]] = {}
+    for s in specs:
+        if s.cpus:
+            layout.setdefault(s.cpus, []).append(s.name)
+    if layout:
+        launcher.message('CPUs: ' + '; '.join(f'{",".join(map(str, c))}: {" ".join(n)}' for c, n in layout.items()))
     return launcher.run(timeout_s=timeout_s, on_tick=on_tick)
