@@ -75,8 +75,8 @@ def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
 # --- roles (each runs in its own process) ----------------------------------------------------
 
 def role_publisher(args) -> None:
-    from maisac_ros.rosenv import apply_ros_environment
-    apply_ros_environment()
+    from maisac_ros.rosenv import prepare_node_process   # as every node process (SCHED_BATCH)
+    prepare_node_process()
     import rclpy
 
     from maisac_ros.nodes.recorder import msg_class
@@ -120,8 +120,8 @@ def role_publisher(args) -> None:
 
 
 def role_raw(args) -> None:
-    from maisac_ros.rosenv import apply_ros_environment
-    apply_ros_environment()
+    from maisac_ros.rosenv import prepare_node_process   # as every node process (SCHED_BATCH)
+    prepare_node_process()
     import rclpy
     from rclpy.experimental import EventsExecutor
 

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from maisac_ros.ros import topics
-from maisac_ros.rosenv import apply_ros_environment
+from maisac_ros.rosenv import prepare_node_process
 
 __all__ = ['KNOWN_TOPICS', 'known_topics', 'CountLedger', 'read_ledger', 'recovery_report',
            'RecorderNode', 'main']
@@ -603,7 +603,7 @@ def make_executor(kind: str, context=None):
 
 
 def main(argv: list[str] | None = None) -> int:
-    apply_ros_environment()
+    prepare_node_process()                 # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
     args = sys.argv if argv is None else argv
     node = None
     try:
