@@ -20,7 +20,7 @@ from ._array import abs2
 from .config import Scenario
 from .signals import ObservationModel
 
-__all__ = ['DDKernel', 'dd_map', 'expected_map', 'expected_map_parts', 'SharedEchoMaps', 'region_masks',
+__all__ = ['DDKernel', 'SampledMapReference', 'dd_map', 'expected_map', 'expected_map_parts', 'SharedEchoMaps', 'region_masks',
            'RegionMasks']
 
 
@@ -55,9 +55,26 @@ def dd_map(samples: np.ndarray, code: np.ndarray, sc: Scenario) -> np.ndarray:
     -------
     (..., n_delay, n_doppler) float   D(l_tau, f), linear power
     """
-    phi = _reference_matrix(code, sc)                                   # (D, F, L)
-    stat = np.sqrt(sc.p_sen) * np.einsum('...l,dfl->...df', samples, phi)
-    return np.abs(stat) ** 2
+    return SampledMapReference.build(code, sc).map(samples)
+
+
+@dataclass(frozen=True)
+class SampledMapReference:
+    """The reference of `dd_map` for one code and grid, built once: a receiver that sees many
+    CPIs with the same code (one design) pays one matrix product per map."""
+    phi: np.ndarray          # (L, D*F)   sqrt(P_sen) exp(-j2pi f l T) conj(c[l - tau])
+    shape: tuple[int, int]   # (D, F)
+
+    @classmethod
+    def build(cls, code: np.ndarray, sc: Scenario) -> 'SampledMapReference':
+        phi = _reference_matrix(code, sc)                                   # (D, F, L)
+        n_d, n_f, L = phi.shape
+        return cls(phi=np.sqrt(sc.p_sen) * phi.reshape(n_d * n_f, L).T, shape=(n_d, n_f))
+
+    def map(self, samples: np.ndarray) -> np.ndarray:
+        """(..., L) complex samples -> (..., D, F) linear power, as `dd_map`."""
+        stat = np.asarray(samples) @ self.phi
+        return (np.abs(stat) ** 2).reshape(*stat.shape[:-1], *self.shape)
 
 
 @dataclass(frozen=True)

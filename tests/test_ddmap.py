@@ -12,7 +12,7 @@ import pytest
 
 from maisac_ros import channels as ch
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import DDKernel, dd_map, expected_map, region_masks
+from maisac_ros.ddmap import DDKernel, SampledMapReference, dd_map, expected_map, region_masks
 from maisac_ros.design import initial_design, matched_beamformer
 from maisac_ros.geometry import check_constraints, random_static_layout, regions_for
 from maisac_ros.signals import bs_observation, eve_observation, probing_code, propagate, synthesize_cpi
@@ -222,6 +222,10 @@ def test_dd_map_equals_a_double_loop(mode):
                 for l in range(L):
                     acc += samples[b, l] * cmath.exp(-2j * math.pi * f * l * sc.pri_s) * np.conj(s_ref(l - int(tau)))
                 assert abs(got[b, di, fi] - abs(acc) ** 2) < 1e-11 * max(1.0, abs(acc) ** 2)
+    # one CPI (L,) and a reference built once (what the nodes keep per design) give the same maps
+    ref = SampledMapReference.build(code, sc)
+    np.testing.assert_allclose(dd_map(samples[1], code, sc), got[1], rtol=1e-12)
+    np.testing.assert_allclose(ref.map(samples[2]), got[2], rtol=1e-12)
 
 
 def test_probing_code_is_seeded_unit_modulus():

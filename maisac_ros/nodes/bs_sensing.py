@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from maisac_msgs.msg import DDMap, Detection
 
-from ..ddmap import dd_map
+from ..ddmap import SampledMapReference
 from ..detectors import NONE, TRUE, Decisions, PaperDetector, bs_detection
 from ..metrics import map_regions
 from ..ros import topics
@@ -35,9 +35,9 @@ class BsSensing(SampledMapNode):
         self.pub_det = self.create_publisher(Detection, topics.BS_DETECTION, REPORT_WRITER_QOS)
         self.announce_ready_when([self.sub_obs, self.sub_ref])
 
-    def process(self, c: ClosedCpi, samples: np.ndarray, code: np.ndarray, design_id: str) -> None:
+    def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc, sen = self.config.scenario, self.config.sensing
-        power = dd_map(samples, code, sc)
+        power = reference.map(samples)                                  # = ddmap.dd_map(samples, code, sc)
         self.pub_map.publish(self.map_msg(c, power, design_id, 0))
         detected, eta = bs_detection(power, self.regions, sen.beta_th, sc.true_index)
         ti = sc.true_index

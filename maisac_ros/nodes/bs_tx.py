@@ -106,10 +106,16 @@ class BsTx(EmulatorNode):
                                f'{self.consumers}; waiting for {self.ready_nodes} and design 0')
 
     def _period(self) -> float:
-        if self.p.timing == 'free' and self.p.rate_factor == 0 and self.p.max_cpis_in_flight == 0:
-            return 0.0                        # a flood: every spin, a burst of CPIs (FULL_SPEED_SLICE_S)
+        if self.p.timing == 'free' and self.p.rate_factor == 0:
+            if self.p.max_cpis_in_flight == 0:
+                return 0.0                    # a flood: every spin, a burst of CPIs (FULL_SPEED_SLICE_S)
+            # the consumers' statuses open the window and send (try_send); the timer only restarts
+            # a slice that ended with the window open (a window of CPIs takes ~2 ms, a slice 5 ms)
+            # and checks for a stall. (Not every ms: rclpy inspects a timer callback's signature
+            # on every call, ~50 µs.)
+            return 0.02
         if self.p.timing == 'free':
-            return 1e-3                       # every ms: the CPIs that are due (statuses open the window)
+            return 1e-3                       # every ms: the CPIs that are due
         return 0.02
 
     def on_parameter_changed(self, name: str, value) -> None:

@@ -10,11 +10,12 @@ e.g. ``-r __node:=eve_ca_cfar -p detector:=ca_cfar``) run side by side on one st
 from __future__ import annotations
 
 import json
+from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import DDMap, Detection, Observation, ProbingReference
 
-from ..ddmap import dd_map
+from ..ddmap import SampledMapReference
 from ..detector_registry import available_detectors, make_detector
 from ..detectors import decide
 from ..errors import MaisacInputError
@@ -34,6 +35,11 @@ PARAMS = (
 )
 
 
+class _Reference(NamedTuple):
+    code: np.ndarray                  # (L,) probing code of one design
+    reference: SampledMapReference    # dd_map's reference for it, built once
+
+
 class SampledMapNode(EmulatorNode):
     """Shared by eve_detector and bs_sensing: collect one observer's L samples, wait for the code."""
 
@@ -43,7 +49,7 @@ class SampledMapNode(EmulatorNode):
     def __init__(self, name: str, params, **node_kwargs) -> None:
         super().__init__(name, params, **node_kwargs)
         sc = self.config.scenario
-        self.codes: dict[str, np.ndarray] = {}               # design_id -> probing code
+        self.codes: dict[str, _Reference] = {}               # design_id -> probing code and its reference
         self.waiting: list[ClosedCpi] = []                   # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.p.max_open_cpis, self.p.cpi_timeout_s)
         self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
@@ -57,7 +63,9 @@ class SampledMapNode(EmulatorNode):
         except MalformedMessage as err:
             self.dropped('ProbingReference', err)
             return
-        self.codes[msg.design_id] = code
+        known = self.codes.get(msg.design_id)
+        if known is None or not np.array_equal(known.code, code):     # one per design, not per CPI
+            self.codes[msg.design_id] = _Reference(code, SampledMapReference.build(code, self.config.scenario))
         self.assembler.started(int(msg.cpi))
         if len(self.codes) > 64:
             self.codes.pop(next(iter(self.codes)))
@@ -88,8 +96,8 @@ class SampledMapNode(EmulatorNode):
                 self.publish_status(c)
                 continue
             design_id = obs[0].design_id
-            code = self.codes.get(design_id)
-            if code is None:
+            ref = self.codes.get(design_id)
+            if ref is None:
                 self.waiting.append(c)                      # the reference is on its way
                 if len(self.waiting) > 8:
                     lost = self.waiting.pop(0)
@@ -97,7 +105,7 @@ class SampledMapNode(EmulatorNode):
                     self.publish_status(lost)
                 continue
             samples = np.array([0j if o is None else o.combined for o in c.parts['obs']])
-            self.process(c, samples, code, design_id)
+            self.process(c, samples, ref.reference, design_id)
             self.publish_status(c)
 
     def map_msg(self, c: ClosedCpi, power: np.ndarray, design_id: str, observer_index: int) -> DDMap:
@@ -106,7 +114,8 @@ class SampledMapNode(EmulatorNode):
                             observer_index=observer_index, design_id=design_id, complete=c.complete,
                             pulses_used=c.received, stamp_s=cpi_end_stamp(self.config, c.cpi))
 
-    def process(self, c: ClosedCpi, samples: np.ndarray, code: np.ndarray, design_id: str) -> None:
+    def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
+        """One closed CPI: samples (L,) (0 where a pulse is missing) -> map, decision, publish."""
         raise NotImplementedError
 
 
@@ -136,9 +145,9 @@ class EveDetector(SampledMapNode):
     def accept(self, obs) -> bool:
         return self.p.observer_index < 0 or obs.observer_index == self.p.observer_index
 
-    def process(self, c: ClosedCpi, samples: np.ndarray, code: np.ndarray, design_id: str) -> None:
+    def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc = self.config.scenario
-        power = dd_map(samples, code, sc)
+        power = reference.map(samples)                                  # = ddmap.dd_map(samples, code, sc)
         dec = decide(self.detector, power, sc)
         self.pub_det.publish(detection_to_msg(dec, power, self.config, cpi=c.cpi, detector=self.p.detector,
                                               observer='eve', complete=c.complete))       # the latency path

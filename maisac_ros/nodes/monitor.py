@@ -131,7 +131,7 @@ class Monitor(EmulatorNode):
             path = Path(self.p.summary_file)
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(path.name + '.part')
-            tmp.write_text(json.dumps(self.summary(), indent=1))
+            tmp.write_text(json.dumps(self.summary()))      # no indent: the C encoder, ~10x faster
             tmp.replace(path)
         self.dirty = False
 

@@ -304,7 +304,7 @@ def detection_to_msg(dec: Decisions, power: np.ndarray, config: Config, *, cpi: 
     sc = config.scenario
     n_f = sc.doppler_bins_hz.size
     cell = int(dec.cell)
-    cells = np.argwhere(dec.detected).astype(np.uint32).ravel().tolist()
+    cells = array.array('I', np.argwhere(dec.detected).astype(np.uint32).ravel().tobytes())
     msg = Detection(header=header(cpi_end_stamp(config, cpi)), cpi=int(cpi), detector=detector,
                     observer=observer, outcome=OUTCOMES[int(dec.outcome)], threshold=float(dec.threshold),
                     detected_cells=cells, complete=bool(complete))
