@@ -144,17 +144,21 @@ def throughput(r: dict, L: int) -> dict:
 
 
 def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
+    """Lockstep CPI latency with the default CPU affinity, and unpinned for comparison."""
     print(f'\n3. CPI latency, lockstep, fixed design ({n_cpis} CPIs): last pulse sent -> Eve detection received')
-    r = graph_run(work, design, n_cpis, 'lockstep', 0.0)
-    lat = np.array([(r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
-                    for k, s in r['sends'].items() if k in r['arrivals']])
-    per_cpi = np.diff(sorted(s['first_sent'] for s in r['sends'].values())) * 1e3
-    lm = {'median': float(np.median(lat)), 'p95': float(np.percentile(lat, 95)), 'max': float(lat.max()),
-          'n': int(lat.size), 'cpi_period_median_ms': float(np.median(per_cpi)), 'lost': r['lost']}
-    print(f'   median {lm["median"]:.2f} ms, p95 {lm["p95"]:.2f} ms, max {lm["max"]:.2f} ms over {lm["n"]} CPIs; '
-          f'lockstep CPI period {lm["cpi_period_median_ms"]:.2f} ms '
-          f'({L / lm["cpi_period_median_ms"] * 1e3:.0f} pulses/s)')
-    return lm
+    out = {}
+    for label, affinity in (('default', None), ('unpinned', 'none')):
+        r = graph_run(work, design, n_cpis, 'lockstep', 0.0, affinity=affinity)
+        lat = np.array([(r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
+                        for k, s in r['sends'].items() if k in r['arrivals']])
+        per_cpi = np.diff(sorted(s['first_sent'] for s in r['sends'].values())) * 1e3
+        lm = {'median': float(np.median(lat)), 'p95': float(np.percentile(lat, 95)), 'max': float(lat.max()),
+              'n': int(lat.size), 'cpi_period_median_ms': float(np.median(per_cpi)), 'lost': r['lost']}
+        print(f'   {label:<9} median {lm["median"]:.2f} ms, p95 {lm["p95"]:.2f} ms, max {lm["max"]:.2f} ms over '
+              f'{lm["n"]} CPIs; lockstep CPI period {lm["cpi_period_median_ms"]:.2f} ms '
+              f'({L / lm["cpi_period_median_ms"] * 1e3:.0f} pulses/s)')
+        out[label] = lm
+    return {**out['default'], 'unpinned': out['unpinned']}
 
 
 def main() -> int:

@@ -86,5 +86,6 @@ maisac_launch:
   ros__parameters:
     detectors: [paper, ca_cfar]   # one eve_<detector> node each
     monitor: true                 # start the monitor (summary of the run)
-    cpu_affinity: auto            # auto: channel + ue_rx on the first half of the CPUs, the other
-                                  # nodes on the second (tuned on 2 cores); none; or {node: [cpu, ...]}
+    cpu_affinity: auto            # auto: in free timing, channel + ue_rx on the first half of the CPUs,
+                                  # the other nodes on the second (tuned on 2 cores); lockstep: none;
+                                  # none; or {node: [cpu, ...]}

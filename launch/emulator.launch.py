@@ -57,7 +57,9 @@ def _nodes(context, *args, **kwargs):
     modules = {'optimizer': 'optimizer_node', 'bs_tx': 'bs_tx', 'channel': 'channel',
                **{e: 'eve_detector' for e in eves}, 'bs_sensing': 'bs_sensing', 'ue_rx': 'ue_rx',
                **({'monitor': 'monitor'} if with_monitor else {})}
-    cpus = plan_cpu_affinity([ProcessSpec(n, m) for n, m in modules.items()], launch_cfg.get('cpu_affinity', 'auto'))
+    mode = timing or _section(data, '/**').get('timing', 'lockstep')
+    cpus = plan_cpu_affinity([ProcessSpec(n, m) for n, m in modules.items()], launch_cfg.get('cpu_affinity', 'auto'),
+                             mode)
 
     def node(executable: str, name: str, extra: dict | None = None) -> Node:
         pin = cpus.get(name)

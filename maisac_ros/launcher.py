@@ -106,28 +106,31 @@ class GraphOptions:
     cpu_affinity: str | dict[str, list[int]] | None = None   # 'auto' | 'none' | {node: [cpu, ...]}
 
 
-#: ``cpu_affinity: auto``: these nodes share the first half of the CPUs, every other node of the
-#: graph the second half (extra processes such as the recorder are not pinned). Measured on 2
-#: cores (benchmarks/bench_graph.py): the channel and ue_rx exchange the most messages (two UE
-#: observations per pulse) and together weigh about what the other nodes weigh; a wake-up on the
-#: same core is far cheaper than one across cores in this VM. +30 % pulses/s over no pinning,
-#: better than the other splits tried (channel + Eve + BS, channel + BS, bs_tx + channel).
+#: ``cpu_affinity: auto`` in free timing: these nodes share the first half of the CPUs, every other
+#: node of the graph the second half (extra processes such as the recorder are not pinned).
+#: Measured on 2 cores (benchmarks/bench_graph.py): the channel and ue_rx exchange the most
+#: messages (two UE observations per pulse) and together weigh about what the other nodes weigh;
+#: a wake-up on the same core is far cheaper than one across cores in this VM. +25-35 % pulses/s
+#: over no pinning, better than the other splits tried (channel + Eve + BS, channel + BS, bs_tx +
+#: channel). In lockstep one node at a time is busy: unpinned, it runs on whichever core is idle
+#: (CPI latency 4.3 vs 4.7 ms pinned), so ``auto`` pins nothing there.
 AUTO_FIRST_HALF = ('channel', 'ue_rx')
 
 
-def plan_cpu_affinity(specs: Sequence[ProcessSpec], setting: Any,
+def plan_cpu_affinity(specs: Sequence[ProcessSpec], setting: Any, timing: str = 'free',
                       available: Sequence[int] | None = None) -> dict[str, tuple[int, ...]]:
     """{node name: CPUs} for ``maisac_launch.cpu_affinity`` (see AUTO_FIRST_HALF for ``auto``).
 
-    ``setting``: ``'auto'``, ``'none'`` (no pinning) or a mapping node name -> list of CPU ids
-    (nodes not listed are not pinned). ``available``: the CPUs this process may use (default
-    ``os.sched_getaffinity(0)``). Raises MaisacInputError for an unknown node or CPU.
+    ``setting``: ``'auto'`` (pins in ``timing == 'free'`` only), ``'none'`` (no pinning) or a
+    mapping node name -> list of CPU ids (nodes not listed are not pinned). ``available``: the
+    CPUs this process may use (default ``os.sched_getaffinity(0)``). Raises MaisacInputError for
+    an unknown node or CPU.
     """
     cpus = sorted(os.sched_getaffinity(0) if available is None else available)
     field_name = f'{LAUNCH_SECTION}.cpu_affinity'
     graph = [s.name for s in specs if s.module in MODULE_PUBLISHES]
     if setting in (None, 'auto'):
-        if len(cpus) < 2:
+        if len(cpus) < 2 or timing != 'free':
             return {}
         first, second = tuple(cpus[:len(cpus) // 2]), tuple(cpus[len(cpus) // 2:])
         return {n: first if n in AUTO_FIRST_HALF else second for n in graph}
@@ -245,7 +248,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     if len(set(names)) != len(names):
         raise MaisacInputError('graph', 'distinct node names', names)
     affinity = options.cpu_affinity if options.cpu_affinity is not None else launch.get('cpu_affinity', 'auto')
-    plan = plan_cpu_affinity(specs, affinity)
+    plan = plan_cpu_affinity(specs, affinity, common.get('timing', 'lockstep'))
     for s in specs:
         if s.cpus is None and s.name in plan:
             s.cpus = plan[s.name]

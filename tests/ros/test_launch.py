@@ -98,17 +98,12 @@ def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
         _wait_streaming(proc, run_dir)
         children = _children(proc.pid)
         assert len(children) == 7, children              # optimizer bs_tx channel eve bs ue monitor
-        # every node and its DDS threads run SCHED_BATCH (rosenv.prepare_node_process), on the
-        # CPUs of cpu_affinity: auto
-        cpus = sorted(os.sched_getaffinity(0))
-        half = {'first': set(cpus[:len(cpus) // 2]), 'second': set(cpus[len(cpus) // 2:])}
+        # every node and its DDS threads run SCHED_BATCH (rosenv.prepare_node_process), and in
+        # lockstep cpu_affinity: auto pins nothing
         for pid in children:
-            cmd = Path(f'/proc/{pid}/cmdline').read_bytes()
-            side = 'first' if b'nodes.channel' in cmd or b'nodes.ue_rx' in cmd else 'second'
             for tid in os.listdir(f'/proc/{pid}/task'):
                 assert os.sched_getscheduler(int(tid)) == os.SCHED_BATCH, (pid, tid)
-                if len(cpus) >= 2:
-                    assert os.sched_getaffinity(int(tid)) == half[side], (cmd, tid)
+                assert os.sched_getaffinity(int(tid)) == os.sched_getaffinity(0), (pid, tid)
         t0 = time.monotonic()
         os.kill(proc.pid, signal.SIGINT)                 # what Ctrl-C in the terminal sends
         proc.wait(timeout=STOP_TIMEOUT_S + 2)
@@ -193,9 +188,10 @@ def test_build_graph_wiring():
 def test_cpu_affinity_plan():
     specs = [ProcessSpec(n, m) for n, m in (('optimizer', 'optimizer_node'), ('bs_tx', 'bs_tx'), ('channel', 'channel'),
                                             ('eve_paper', 'eve_detector'), ('ue_rx', 'ue_rx'), ('recorder', 'recorder'))]
-    plan = plan_cpu_affinity(specs, 'auto', available=[0, 1, 2, 3])
+    plan = plan_cpu_affinity(specs, 'auto', 'free', available=[0, 1, 2, 3])
     assert plan == {'optimizer': (2, 3), 'bs_tx': (2, 3), 'channel': (0, 1), 'eve_paper': (2, 3), 'ue_rx': (0, 1)}
-    assert plan_cpu_affinity(specs, 'auto', available=[5]) == {}                 # one CPU: nothing to split
+    assert plan_cpu_affinity(specs, 'auto', 'lockstep', available=[0, 1, 2, 3]) == {}   # one busy node at a time
+    assert plan_cpu_affinity(specs, 'auto', 'free', available=[5]) == {}         # one CPU: nothing to split
     assert plan_cpu_affinity(specs, 'none', available=[0, 1]) == {}
     assert plan_cpu_affinity(specs, {'channel': [1], 'recorder': [0, 0]}, available=[0, 1]) == \
         {'channel': (1,), 'recorder': (0,)}
@@ -289,9 +285,9 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     assert bs_tx['consumers'] == ['channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx']
     assert bs_tx['n_cpis'] == 5 and bs_tx['timing'] == 'free' and 'monitor' in bs_tx['ready_nodes']
     assert by_name['eve_argmax'][1]['detector'] == 'argmax'
-    # cpu_affinity: auto, as maisac launch: channel + ue_rx on the first half of the CPUs
+    # cpu_affinity: auto in free timing, as maisac launch: channel + ue_rx on the first half of the CPUs
     plan = plan_cpu_affinity([ProcessSpec(n, m) for n, m in zip(names, ['optimizer_node', 'bs_tx', 'channel',
-                              'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor'])], 'auto')
+                              'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor'])], 'auto', 'free')
     prefixes = {n.kwargs['name']: n.kwargs['prefix'] for n in nodes}
     assert prefixes == {n: (f'taskset -c {",".join(map(str, plan[n]))}' if n in plan else None) for n in names}
     if len(os.sched_getaffinity(0)) >= 2:

@@ -12,6 +12,7 @@
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 import time
@@ -299,6 +300,13 @@ def test_free_full_speed_with_flow_control_loses_nothing(tmp_path, rclpy_context
         'bs_tx': {'max_cpis_in_flight': window, 'timing_log': str(timing_log)}})
     try:
         launcher.start()
+        # free timing: cpu_affinity auto pins channel + ue_rx on the first half of the CPUs
+        cpus = sorted(os.sched_getaffinity(0))
+        if len(cpus) >= 2:
+            for c in launcher.children:
+                first = c.spec.name in ('channel', 'ue_rx')
+                want = cpus[:len(cpus) // 2] if first else cpus[len(cpus) // 2:]
+                assert sorted(os.sched_getaffinity(c.proc.pid)) == want, c.spec.name
         probe.spin(lambda: launcher.poll() == 'done', 120, launcher)
     finally:
         launcher.stop()
