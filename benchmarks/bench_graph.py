@@ -106,11 +106,11 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
 
 
 def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, window: int | None = None,
-              affinity: str | None = None) -> dict:
+              affinity: str | dict | None = None) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
     window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
     from maisac_ros.launcher import GraphOptions, run_graph
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{affinity}'
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{"map" if isinstance(affinity, dict) else affinity}'
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
@@ -144,10 +144,14 @@ def throughput(r: dict, L: int) -> dict:
 
 
 def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
-    """Lockstep CPI latency with the default CPU affinity, and unpinned for comparison."""
+    """Lockstep CPI latency with the default CPU affinity (lockstep: none), and pinned as free mode is."""
+    from maisac_ros.launcher import AUTO_FIRST_HALF
     print(f'\n3. CPI latency, lockstep, fixed design ({n_cpis} CPIs): last pulse sent -> Eve detection received')
+    cpus = sorted(os.sched_getaffinity(0))
+    pinned = {n: cpus[:len(cpus) // 2] if n in AUTO_FIRST_HALF else cpus[len(cpus) // 2:]
+              for n in ('optimizer', 'bs_tx', 'channel', 'eve_paper', 'bs_sensing', 'ue_rx', 'monitor')}
     out = {}
-    for label, affinity in (('default', None), ('unpinned', 'none')):
+    for label, affinity in (('default', None), ('pinned', pinned if len(cpus) >= 2 else 'none')):
         r = graph_run(work, design, n_cpis, 'lockstep', 0.0, affinity=affinity)
         lat = np.array([(r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
                         for k, s in r['sends'].items() if k in r['arrivals']])
@@ -158,7 +162,7 @@ def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
               f'{lm["n"]} CPIs; lockstep CPI period {lm["cpi_period_median_ms"]:.2f} ms '
               f'({L / lm["cpi_period_median_ms"] * 1e3:.0f} pulses/s)')
         out[label] = lm
-    return {**out['default'], 'unpinned': out['unpinned']}
+    return {**out['default'], 'pinned': out['pinned']}
 
 
 def main() -> int:
