@@ -7,7 +7,9 @@ the recorder's settings (zstd or --compression, 1 MiB chunks, fsync per chunk). 
 * ``mcap``   : ``mcap.writer.Writer.add_message`` (what BagWriter wrapped before: record objects
                and a MessageIndex entry per message);
 * ``write``  : ``BagWriter.write(topic, cdr, log_ns, publish_ns)`` (topic lookup, conversions);
-* ``fast``   : ``BagWriter.message_writer(topic)`` (the recorder's path: one bound call).
+* ``fast``   : ``BagWriter.message_writer(topic)`` (one bound call), fsync in the writing thread;
+* ``fastbg`` : the same with ``sync_thread=True`` (the recorder's settings: fsync in a
+               background thread, the writer only flushes each chunk to the kernel).
 
 Each writer runs --repeats times (interleaved); the median rate is reported with the ratio to
 ``mcap``. The files are checked to be byte-identical (same stream, same settings).
@@ -66,7 +68,8 @@ def run(kind: str, messages: list[tuple[str, bytes]], path: Path, compression: s
         w.finish()
         f.close()
     else:
-        w = BagWriter(path, compression=compression, sync_chunks=True)
+        w = BagWriter(path, compression=compression, sync_chunks=True,
+                      sync_thread=kind == 'fastbg')
         for topic, (ty, _) in TOPICS.items():
             w.register_topic(topic, ty)
         if kind == 'write':
@@ -88,7 +91,7 @@ def main() -> None:
     parser.add_argument('--compression', choices=['zstd', 'lz4', 'none'], default='zstd')
     args = parser.parse_args()
     messages = stream(args.messages)
-    kinds = ('mcap', 'write', 'fast')
+    kinds = ('mcap', 'write', 'fast', 'fastbg')
     seconds: dict[str, list[float]] = {k: [] for k in kinds}
     with tempfile.TemporaryDirectory(prefix='bench_bag_writer_') as tmp:
         files = {k: Path(tmp) / f'{k}.mcap' for k in kinds}

@@ -19,8 +19,10 @@ chunk). Phases, each with a fresh publisher:
 
 Throughput = messages received / (last arrival - first arrival); the recorder's from the log
 times in its bag. Target: recorder >= 80 % of the raw subscription, 0 messages lost paced.
+Every process starts like a node process (`rosenv.prepare_node_process`: SCHED_BATCH unless
+MAISAC_SCHED_POLICY=other), the publisher and the raw subscription too.
 Run: .venv/bin/python benchmarks/bench_record.py [--messages 60000] [--pulse-rate 1000]
-     [--graph-cpis 20] [--json benchmarks/results/bench_record.json]
+     [--graph-cpis 20] [--repeats 1] [--phases all|flood] [--json benchmarks/results/bench_record.json]
 """
 from __future__ import annotations
 
@@ -28,6 +30,7 @@ import argparse
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -252,6 +255,10 @@ def main() -> None:
     parser.add_argument('--history', choices=['keep_all', 'keep_last'], default='keep_last',
                         help="subscriber history of the recorder and the raw subscription")
     parser.add_argument('--phases', default='all', help="'all', or 'flood' (the flood phases only)")
+    parser.add_argument('--repeats', type=int, default=1,
+                        help='run the three flood phases this many times; the ratios are the '
+                             'medians (a flood phase lasts about a second: one disturbance on a '
+                             'shared 2-core machine moves one run a lot)')
     parser.add_argument('--json', default=None, help='write the results here')
     args = parser.parse_args()
     if args.role == 'publisher':
@@ -265,14 +272,15 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory(prefix='bench_record_') as tmp:
         tmp = Path(tmp)
-        phases = [('flood, raw alone', ['raw'], args.messages, 0.0),
-                  ('flood, recorder alone', ['recorder'], args.messages, 0.0),
-                  ('flood, together', ['raw', 'recorder'], args.messages, 0.0),
-                  ('paced, together', ['raw', 'recorder'],
-                   int(pulse_rate * args.paced_seconds) * PER_PULSE, pulse_rate)]
+        flood = [('flood, raw alone', ['raw'], args.messages, 0.0),
+                 ('flood, recorder alone', ['recorder'], args.messages, 0.0),
+                 ('flood, together', ['raw', 'recorder'], args.messages, 0.0)]
+        phases = flood * max(args.repeats, 1)
         if args.phases == 'flood':
-            phases = phases[:3]
             args.graph_cpis = 0
+        else:
+            phases.append(('paced, together', ['raw', 'recorder'],
+                           int(pulse_rate * args.paced_seconds) * PER_PULSE, pulse_rate))
         for name, receivers, n, rate in phases:
             r = run_phase(name, receivers, n, rate, tmp)
             results.append(r)
@@ -298,14 +306,21 @@ def main() -> None:
                       f'pulses/s ({g["msgs_per_s"]:7.0f} msg/s) | recorder: written '
                       f'{g["written"]}/{g["received"]} received, lost {g["lost"]} of '
                       f'{g["published"]} published', flush=True)
-    alone = results[1]['recorder']['msgs_per_s'] / results[0]['raw']['msgs_per_s']
-    together = results[2]['recorder']['msgs_per_s'] / results[2]['raw']['msgs_per_s']
+    rounds = [results[i:i + 3] for i in range(0, 3 * max(args.repeats, 1), 3)]
+    alone_all = [r[1]['recorder']['msgs_per_s'] / r[0]['raw']['msgs_per_s'] for r in rounds]
+    together_all = [r[2]['recorder']['msgs_per_s'] / r[2]['raw']['msgs_per_s'] for r in rounds]
+    alone, together = statistics.median(alone_all), statistics.median(together_all)
     summary = {'history': args.history, 'recorder_vs_raw_alone': alone,
-               'recorder_vs_raw_together': together, 'phases': results, 'graph': graph}
+               'recorder_vs_raw_together': together, 'alone_ratios': alone_all,
+               'together_ratios': together_all, 'phases': results, 'graph': graph}
+    if len(rounds) > 1:
+        print('recorder / raw per round: alone ' + ' '.join(f'{100 * a:.0f}' for a in alone_all)
+              + ' %, together ' + ' '.join(f'{100 * t:.0f}' for t in together_all) + ' %')
     print(f'recorder / raw subscription ({args.history}): {100 * alone:.0f} % (each alone), '
-          f'{100 * together:.0f} % (together) - target >= 80 %')
-    if len(results) > 3:
-        paced = results[3]
+          f'{100 * together:.0f} % (together)' + (f', medians of {len(rounds)}' if len(rounds) > 1
+                                                  else '') + ' - target >= 80 %')
+    if args.phases != 'flood':
+        paced = results[-1]
         summary.update({'paced_pulse_rate_hz': pulse_rate, 'paced_msgs_per_s': pulse_rate * PER_PULSE,
                         'paced_lost_recorder': paced['recorder']['lost'],
                         'paced_lost_raw': paced['raw']['lost']})

@@ -8,10 +8,12 @@ dependencies (`ros2msg_schema_text`); channel ``message_encoding='cdr'`` with me
 which ``ros2 bag play`` needs. `BagWriter` packs the Message records itself (the recorder's hot
 path) and writes, for the same calls, the bytes mcap's own ``Writer`` would write.
 
-Crash safety: with ``sync_chunks=True`` the writer flushes and fsyncs the file after every
-complete chunk, so a killed recorder leaves all complete chunks on disk; `recover_bag` reads
-such an unfinalised file (no summary/footer, maybe a torn last record) record by record and
-returns the messages of the complete chunks.
+Crash safety: with ``sync_chunks=True`` the writer hands every complete chunk to the kernel
+(flush) at once, so a killed recorder leaves all complete chunks in the file, and fsyncs it
+(in the writing thread, or with ``sync_thread=True`` in a background thread, so that the writer
+does not sleep in fsync), so they are on disk; `recover_bag` reads such an unfinalised file (no
+summary/footer, maybe a torn last record) record by record and returns the messages of the
+complete chunks.
 """
 from __future__ import annotations
 
@@ -21,6 +23,7 @@ import os
 import re
 import struct
 import sys
+import threading
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -257,6 +260,53 @@ def _compress(kind: str, data: bytearray) -> bytes | bytearray:
     return data
 
 
+class _BackgroundSync:
+    """fsync of one file descriptor in a daemon thread, on request (`BagWriter` sync_thread).
+
+    Requests while an fsync runs coalesce into one more fsync; `close` waits for the last one.
+    os.fsync releases the GIL, so the requesting thread keeps running meanwhile.
+    """
+
+    def __init__(self, fd: int):
+        self._fd = fd
+        self._cond = threading.Condition()
+        self.requested = 0
+        self.done = 0
+        self.error: OSError | None = None
+        self._stop = False
+        self._thread = threading.Thread(target=self._run, name='bag-fsync', daemon=True)
+        self._thread.start()
+
+    def request(self) -> None:
+        with self._cond:
+            self.requested += 1
+            self._cond.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while self.done == self.requested and not self._stop:
+                    self._cond.wait()
+                if self.done == self.requested:
+                    return
+                target = self.requested
+            try:
+                os.fsync(self._fd)
+            except OSError as err:
+                self.error = err
+            with self._cond:
+                self.done = target
+                self._cond.notify_all()
+
+    def close(self, raise_error: bool = True) -> None:
+        with self._cond:
+            self._stop = True
+            self._cond.notify()
+        self._thread.join()
+        if raise_error and self.error is not None:
+            raise self.error
+
+
 class BagWriter:
     """Writes raw CDR messages to an MCAP file (ros2 profile).
 
@@ -267,7 +317,12 @@ class BagWriter:
     chunk_size : int               uncompressed bytes per chunk before it is written
     sync_chunks : bool             flush and fsync after every complete chunk, so a killed
                                    process leaves every complete chunk on disk
-    on_chunk : callable | None     called after every chunk handed to the file (and fsynced)
+    sync_thread : bool             with sync_chunks: fsync in a background thread (the chunk is
+                                   flushed to the kernel at once, which is what survives a
+                                   SIGKILL; the fsync for a power cut follows within ~1 ms) so
+                                   the writing thread never sleeps in fsync; close() waits for it
+    on_chunk : callable | None     called after every chunk handed to the file (flushed to the
+                                   kernel with sync_chunks; fsynced too unless sync_thread)
 
     The file is what mcap's own ``Writer`` (mcap 1.6, default options: chunked, CRCs, every
     index, statistics, summary offsets, schemas and channels repeated in the summary) writes
@@ -283,7 +338,7 @@ class BagWriter:
 
     def __init__(self, path: str | Path, compression: str = 'zstd',
                  chunk_size: int = DEFAULT_CHUNK_SIZE, sync_chunks: bool = False,
-                 on_chunk: Callable[[], None] | None = None):
+                 on_chunk: Callable[[], None] | None = None, sync_thread: bool = False):
         if compression not in COMPRESSIONS:
             raise MaisacInputError('compression', "one of 'zstd', 'lz4', 'none'", compression)
         if int(chunk_size) < 1:
@@ -312,10 +367,14 @@ class BagWriter:
         self.messages_written = 0     # messages in chunks already handed to the file
         self.closed = False
         self._file = open(self.path, 'wb')
+        self._syncer: _BackgroundSync | None = None
+        self._fsyncs_closed = 0
         try:
             self._file.write(MCAP_MAGIC + _record(Header(profile='ros2', library='maisac_ros.bag')))
             self._pos = self._file.tell()
             self._sync()
+            if self.sync_chunks and sync_thread:
+                self._syncer = _BackgroundSync(self._file.fileno())
         except Exception:
             self._file.close()
             raise
@@ -495,8 +554,17 @@ class BagWriter:
             self.on_chunk()
 
     def _sync(self) -> None:
+        """Flush to the kernel, then fsync (here, or by the background thread)."""
         self._file.flush()
-        os.fsync(self._file.fileno())
+        if self._syncer is not None:
+            self._syncer.request()
+        else:
+            os.fsync(self._file.fileno())
+
+    @property
+    def fsyncs(self) -> int:
+        """fsyncs completed by the background thread (0 without sync_thread)."""
+        return self._syncer.done if self._syncer is not None else self._fsyncs_closed
 
     def flush(self) -> None:
         """Write the chunk in progress (if it holds messages) now, flush and fsync."""
@@ -514,9 +582,14 @@ class BagWriter:
             self.closed = True
             self._file.write(_record(DataEnd(data_section_crc=0)))
             self._file.write(self._summary_and_footer(self._file.tell()))
+            if self._syncer is not None:
+                self._syncer.close()          # its last fsync done (an fsync error is raised)
+                self._fsyncs_closed, self._syncer = self._syncer.done, None
             self._sync()
         finally:
             self.closed = True
+            if self._syncer is not None:
+                self._syncer.close(raise_error=False)
             self._file.close()
 
     def _summary_and_footer(self, summary_start: int) -> bytes:

@@ -407,6 +407,45 @@ def test_summary_statistics_and_message_indexes(tmp_path):
     assert {by_id[c] for c, _, _ in seen} == set(per_topic)
 
 
+def test_background_fsync(tmp_path, monkeypatch):
+    """sync_thread: every chunk is flushed to the kernel before on_chunk (what a SIGKILL
+    leaves), fsynced by the background thread, and the file is the same as without it."""
+    import threading
+    synced_by = []
+    real_fsync = os.fsync
+
+    def fsync(fd):
+        synced_by.append(threading.current_thread().name)
+        real_fsync(fd)
+    monkeypatch.setattr(os, 'fsync', fsync)
+    stream = _stream(600, seed=11)
+    files = {}
+    for threaded in (False, True):
+        path = tmp_path / f'{threaded}.mcap'
+        sizes = []
+        w = BagWriter(path, chunk_size=2000, sync_chunks=True, sync_thread=threaded,
+                      on_chunk=lambda: sizes.append(path.stat().st_size))
+        for topic, ty, data, t, p in stream:
+            if topic not in w.counts:
+                w.register_topic(topic, ty)
+            w.write(topic, data, t, p)
+        w.close()
+        chunks = w.chunks_written
+        assert len(sizes) == chunks > 5
+        # on_chunk came after the chunk and its message indexes were in the file
+        with open(path, 'rb') as f:
+            ends = sorted(c.chunk_start_offset + c.chunk_length for c in
+                          make_reader(f).get_summary().chunk_indexes)
+        assert all(size > end for size, end in zip(sizes, ends))
+        files[threaded] = path.read_bytes()
+        if threaded:
+            assert 1 <= w.fsyncs <= chunks + 1 and 'bag-fsync' in synced_by
+        else:
+            assert w.fsyncs == 0 and set(synced_by) == {threading.current_thread().name}
+        synced_by.clear()
+    assert files[True] == files[False]
+
+
 def test_fast_path_refuses_bad_input_and_keeps_the_file_valid(tmp_path):
     path = tmp_path / 'bad.mcap'
     w = BagWriter(path, chunk_size=1 << 20)
@@ -506,7 +545,7 @@ CHILD = '''
 import pickle, sys, time
 from maisac_ros.bag import BagWriter
 out, payloads, fast = sys.argv[1], pickle.load(open(sys.argv[2], 'rb')), sys.argv[3] == 'fast'
-w = BagWriter(out, compression='zstd', chunk_size=600, sync_chunks=True)
+w = BagWriter(out, compression='zstd', chunk_size=600, sync_chunks=True, sync_thread=fast)
 w.register_topic('/chat', 'std_msgs/msg/String')
 write = w.message_writer('/chat') if fast else lambda data, t, _: w.write('/chat', data, t)
 i = 0

@@ -4,9 +4,9 @@
 
 The file follows rosbag2's MCAP ``ros2`` profile (schema ``ros2msg`` with dependencies, ``cdr``
 messages, log and publish times, channel metadata ``offered_qos_profiles``), so ``ros2 bag
-play``, rerun and Foxglove open it. Chunks are zstd- (or lz4-) compressed, flushed and fsynced
-when full and at least every ``flush_period_s``; SIGINT/SIGTERM finalise the file (summary,
-statistics, footer). After a SIGKILL every complete chunk is still readable with
+play``, rerun and Foxglove open it. Chunks are zstd- (or lz4-) compressed and written when full
+and at least every ``flush_period_s`` (flushed to the kernel at once, fsynced by a background
+thread); SIGINT/SIGTERM finalise the file (summary, statistics, footer). After a SIGKILL every complete chunk is still readable with
 ``maisac_ros.bag.recover_bag``; the side file ``<output_file>.counts`` (updated in place for
 every message, so it survives the kill in the page cache) tells how many messages were received,
 so `recovery_report` says how many were lost. On a clean stop the counts go to
@@ -378,9 +378,12 @@ class RecorderNode(Node):
         period = float(g('flush_period_s').value)
         self._topics: dict[str, _Topic] = {}
         self._closed = False
+        # every chunk flushed to the kernel when complete (survives a SIGKILL), fsynced by a
+        # background thread, so the callbacks never sleep in fsync (under SCHED_BATCH a thread
+        # that sleeps waits for its next slice: ~8 ms per chunk lost in a flood)
         self.writer = BagWriter(self.output, compression=str(g('compression').value),
                                 chunk_size=int(g('chunk_size').value), sync_chunks=True,
-                                on_chunk=self._chunk_done)
+                                sync_thread=True, on_chunk=self._chunk_done)
         self.ledger = CountLedger(ledger_path(self.output))
         self._last_flush = time.monotonic()
 
