@@ -32,6 +32,7 @@ import time
 import numpy as np
 from maisac_msgs.msg import CpiStatus, Design as DesignMsg, MAState, ProbingReference, Pulse
 from rclpy._rclpy_pybind11 import RCLError
+from rclpy.duration import Duration
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
@@ -44,6 +45,8 @@ from .wire import encode_ma_state, encode_pulse, peek_design, sim_stamp
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
 FULL_SPEED_SLICE_S = 0.005
+#: At the end: how long to wait for the readers' acknowledgements, per publisher.
+ACK_TIMEOUT_S = 3.0
 
 DEFAULT_CONSUMERS = ['channel', 'eve_detector', 'bs_sensing', 'ue_rx']
 
@@ -250,6 +253,7 @@ class BsTx(EmulatorNode):
                 if self.incomplete:
                     self.get_logger().warning(f'{len(self.incomplete)} incomplete CPI reports, first: '
                                               f'{self.incomplete[:5]}')
+                self._wait_for_acks()
                 self.get_logger().info('done')
                 self.exit_code = 0
             return
@@ -300,6 +304,16 @@ class BsTx(EmulatorNode):
         while self.finished_sending_at is None and self.latest is not None and \
                 self._window_open(self.next_cpi) and time.monotonic() < end:
             self.send_cpi(self.next_cpi, *self.latest)
+
+    def _wait_for_acks(self) -> None:
+        """Before exiting: every reader (a recorder that is behind, too) has acknowledged every
+        pulse, state and reference. The consumers' statuses prove only that *they* are done; a
+        writer that exits takes its unacknowledged samples with it (seen: a bag 16 pulses short
+        under load). At most ACK_TIMEOUT_S per publisher; Fast DDS answers within a heartbeat."""
+        for pub in (self.pub_pulse, self.pub_state, self.pub_ref):
+            if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)):
+                self.get_logger().warning(f'{pub.topic_name}: not every reader acknowledged the last samples '
+                                          f'within {ACK_TIMEOUT_S:g} s')
 
     def destroy_node(self) -> None:
         if self.timing_file is not None:
