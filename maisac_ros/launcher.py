@@ -357,6 +357,13 @@ class Launcher:
         self.out.flush()
 
     def start(self) -> None:
+        layout: dict[tuple[int, ...], list[str]] = {}
+        for spec in self.specs:
+            if spec.cpus:
+                layout.setdefault(spec.cpus, []).append(spec.name)
+        if layout:
+            self.message('pinned: ' + '; '.join(f'CPU {",".join(map(str, c))}: {" ".join(n)}'
+                                                for c, n in layout.items()))
         for spec in self.specs:
             log = open(self.run_dir / f'{spec.name}.log', 'w')
             proc = subprocess.Popen(spec.command(self.params_file), env=self.env, cwd=str(project_root()),
@@ -463,10 +470,4 @@ def run_graph(options: GraphOptions, run_dir: Path, extra: Sequence[ProcessSpec]
     specs, params = build_graph(options, extra)
     launcher = Launcher(specs, params, run_dir, echo=echo, out=out)
     launcher.message(f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); logs in {run_dir}')
-    layout: dict[tuple[int, ...], list[str]] = {}
-    for s in specs:
-        if s.cpus:
-            layout.setdefault(s.cpus, []).append(s.name)
-    if layout:
-        launcher.message('CPUs: ' + '; '.join(f'{",".join(map(str, c))}: {" ".join(n)}' for c, n in layout.items()))
     return launcher.run(timeout_s=timeout_s, on_tick=on_tick)
