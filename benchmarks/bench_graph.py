@@ -145,13 +145,12 @@ def throughput(r: dict, L: int) -> dict:
 
 def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
     """Lockstep CPI latency with the default CPU affinity (lockstep: none), and pinned as free mode is."""
-    from maisac_ros.launcher import AUTO_FIRST_HALF
+    from maisac_ros.launcher import GraphOptions, build_graph
     print(f'\n3. CPI latency, lockstep, fixed design ({n_cpis} CPIs): last pulse sent -> Eve detection received')
-    cpus = sorted(os.sched_getaffinity(0))
-    pinned = {n: cpus[:len(cpus) // 2] if n in AUTO_FIRST_HALF else cpus[len(cpus) // 2:]
-              for n in ('optimizer', 'bs_tx', 'channel', 'eve_paper', 'bs_sensing', 'ue_rx', 'monitor')}
+    free_specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper']))   # the layout auto gives free mode
+    pinned = {s.name: list(s.cpus) for s in free_specs if s.cpus}
     out = {}
-    for label, affinity in (('default', None), ('pinned', pinned if len(cpus) >= 2 else 'none')):
+    for label, affinity in (('default', None), ('pinned', pinned or 'none')):
         r = graph_run(work, design, n_cpis, 'lockstep', 0.0, affinity=affinity)
         lat = np.array([(r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
                         for k, s in r['sends'].items() if k in r['arrivals']])
