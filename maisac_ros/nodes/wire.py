@@ -429,13 +429,16 @@ class _Reader:
         return self.finite(field, values).reshape(n, 3)
 
 
-def _decode_pulse_exact(buf: bytes, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseData:
-    r = _Reader(buf, 'Pulse')
+def _read_index(r: _Reader) -> tuple[int, int, int]:
+    """(cpi, pulse, n_pulses) after the header: the common start of Pulse and Observation."""
     r.stamp('header.stamp')
     r.string('header.frame_id')
-    cpi = r.u32('cpi')
-    pulse = r.u32('pulse')
-    n = r.u32('n_pulses')
+    return r.u32('cpi'), r.u32('pulse'), r.u32('n_pulses')
+
+
+def _decode_pulse_exact(buf: bytes, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseData:
+    r = _Reader(buf, 'Pulse')
+    cpi, pulse, n = _read_index(r)
     design_id = r.string('design_id')
     x = r.complex_array('x', (n_tx,))
     dl = r.complex_array('dl_symbols', (k_dl,))
@@ -466,11 +469,7 @@ def _decode_pulse_exact(buf: bytes, n_pulses: int, n_tx: int, n_rx: int, k_dl: i
 def _decode_observation_exact(buf: bytes, n_pulses: int, n_samples: int | None,
                               observer: str | None) -> ObservationData:
     r = _Reader(buf, 'Observation')
-    r.stamp('header.stamp')
-    r.string('header.frame_id')
-    cpi = r.u32('cpi')
-    pulse = r.u32('pulse')
-    n = r.u32('n_pulses')
+    cpi, pulse, n = _read_index(r)
     who = r.string('observer')
     index = r.u32('observer_index')
     pos = r.positions('observer_position_m', 1)[0]
