@@ -169,7 +169,7 @@ def recorder_spec(path: Path) -> ProcessSpec:
 _EMULATOR_NODE_TOPICS = ('/maisac/ready', '/maisac/cpi_status')
 MODULE_PUBLISHES: dict[str, tuple[str, ...]] = {
     'optimizer_node': ('/maisac/design',),
-    'bs_tx': ('/maisac/probing_reference', '/maisac/pulse', '/maisac/ma_state'),
+    'bs_tx': ('/maisac/probing_reference', '/maisac/dl_reference', '/maisac/pulse', '/maisac/ma_state'),
     'channel': ('/maisac/obs/bs', '/maisac/obs/eve', '/maisac/obs/ue'),
     'eve_detector': (),             # + /maisac/eve/<detector>/{dd_map,detection}
     'bs_sensing': ('/maisac/bs/dd_map', '/maisac/bs/detection'),

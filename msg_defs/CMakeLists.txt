@@ -11,6 +11,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MAState.msg"
   "msg/Pulse.msg"
   "msg/ProbingReference.msg"
+  "msg/DlReference.msg"
   "msg/Observation.msg"
   "msg/DDMap.msg"
   "msg/Detection.msg"

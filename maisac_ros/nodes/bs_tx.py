@@ -1,9 +1,9 @@
 """bs_tx: the BS transmitter — x[l] and the MA state of every pulse of every CPI.
 
 For CPI k it takes the design in force, calls ``emulation.transmit_cpi(design, config, seed, k)``
-(seeded DL symbols, x[l] = W s[l] + s_sen c[l]) and publishes the probing reference, then per
-pulse the MAState and the Pulse (x, DL symbols, state; the UL symbols are the channel's, so
-``ul_symbols`` is empty).
+(seeded DL symbols, x[l] = W s[l] + s_sen c[l]) and publishes the probing reference and the DL
+reference (the CPI's DL symbols, for ue_rx), then per pulse the MAState and the Pulse (x, DL
+symbols, state; the UL symbols are the channel's, so ``ul_symbols`` is empty).
 
 Timing (parameter ``timing``):
 
@@ -30,7 +30,7 @@ import json
 import time
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, Design as DesignMsg, MAState, ProbingReference, Pulse
+from maisac_msgs.msg import CpiStatus, Design as DesignMsg, DlReference, MAState, ProbingReference, Pulse
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.serialization import deserialize_message
@@ -99,6 +99,7 @@ class BsTx(EmulatorNode):
         self.timing_file = open(self.p.timing_log, 'a') if self.p.timing_log else None
         self.publish_failures = 0
         self.pub_ref = self.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
+        self.pub_dl_ref = self.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)
         self.pub_pulse = self.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
         self.pub_state = self.create_publisher(MAState, topics.MA_STATE, PULSE_QOS)
         self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
@@ -197,8 +198,8 @@ class BsTx(EmulatorNode):
                 return
             self.send_cpi(k, *entry)
 
-    def _publish(self, publisher, data: bytes) -> None:
-        """Publish one per-pulse message. In free mode at full speed a reliable reader that falls
+    def _publish(self, publisher, data) -> None:
+        """Publish one per-pulse (or DL reference) message. In free mode at full speed a reliable reader that falls
         far behind makes Fast DDS refuse the write ('cannot publish data'); that pulse is lost -
         the consumers count it - and the run goes on instead of stopping."""
         try:
@@ -217,6 +218,8 @@ class BsTx(EmulatorNode):
         self.pub_ref.publish(ProbingReference(
             header=header(k * L * sc.pri_s), design_id=design_id, cpi=k, code=complex_to_msg(design.code),
             sensing_norm=self.sqrt_p_sen, pri_s=sc.pri_s))
+        self._publish(self.pub_dl_ref, DlReference(header=header(k * L * sc.pri_s), design_id=design_id, cpi=k,
+                                                   symbols=complex_to_msg(s_dl)))
         stamps = [sim_stamp((k * L + l) * sc.pri_s) for l in range(L)]
         if self.pub_state.get_subscription_count():        # the states first: then bs_tx is idle
             for l in range(L):
@@ -310,7 +313,7 @@ class BsTx(EmulatorNode):
         pulse, state and reference. The consumers' statuses prove only that *they* are done; a
         writer that exits takes its unacknowledged samples with it (seen: a bag 16 pulses short
         under load). At most ACK_TIMEOUT_S per publisher; Fast DDS answers within a heartbeat."""
-        for pub in (self.pub_pulse, self.pub_state, self.pub_ref):
+        for pub in (self.pub_pulse, self.pub_state, self.pub_ref, self.pub_dl_ref):
             if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)):
                 self.get_logger().warning(f'{pub.topic_name}: not every reader acknowledged the last samples '
                                           f'within {ACK_TIMEOUT_S:g} s')

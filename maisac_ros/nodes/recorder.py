@@ -57,6 +57,7 @@ __all__ = ['KNOWN_TOPICS', 'known_topics', 'CountLedger', 'read_ledger', 'recove
 KNOWN_TOPICS: dict[str, tuple[str, str]] = {
     topics.DESIGN: ('maisac_msgs/msg/Design', 'design'),
     topics.PROBING_REFERENCE: ('maisac_msgs/msg/ProbingReference', 'design'),
+    topics.DL_REFERENCE: ('maisac_msgs/msg/DlReference', 'pulse'),
     topics.PULSE: ('maisac_msgs/msg/Pulse', 'pulse'),
     topics.MA_STATE: ('maisac_msgs/msg/MAState', 'pulse'),
     topics.OBS_BS: ('maisac_msgs/msg/Observation', 'pulse'),

@@ -1,8 +1,11 @@
 """ue_rx: the DL users' receivers — measured SINR per user per CPI.
 
-Per CPI it pairs each user's L observations y_k[l] with the DL symbols s_k[l] the pulse carried
+Per CPI it pairs each user's L observations y_k[l] with the DL symbols s_k[l] of the CPI's
+DlReference (bs_tx publishes it once per CPI: the known reference of a data-aided measurement)
 and calls ``emulation.measured_dl_sinr(y, s)`` on the pulses that are complete; the LinkReport
-also carries the design's closed-form SINR (min over pulses, from the design's metrics).
+also carries the design's closed-form SINR (min over pulses, from the design's metrics). The
+reference fills the ``symbols`` part of all L pulses at once, so a lost or malformed one leaves
+the CPI incomplete, like a lost observation.
 ``sinr_dl_min_pulse`` is left empty: one pulse gives no SINR estimate.
 """
 from __future__ import annotations
@@ -10,15 +13,15 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from maisac_msgs.msg import Design as DesignMsg, LinkReport, Observation, ProbingReference, Pulse
+from maisac_msgs.msg import Design as DesignMsg, DlReference, LinkReport, Observation, ProbingReference
 from rclpy.serialization import deserialize_message
 
 from ..emulation import measured_dl_sinr
 from ..ros import topics
-from ..ros.convert import MalformedMessage, cpi_end_stamp, header
+from ..ros.convert import MalformedMessage, cpi_end_stamp, header, msg_to_complex
 from ..ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from .common import ClosedCpi, CpiAssembler, EmulatorNode, cpi_assembly_params, run_node
-from .wire import decode_observation, decode_pulse, peek_cpi, peek_design
+from .wire import decode_observation, peek_cpi, peek_design
 
 PARAMS = (
     *cpi_assembly_params('a message'),
@@ -29,18 +32,17 @@ class UeRx(EmulatorNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('ue_rx', PARAMS, **node_kwargs)
         sc = self.config.scenario
-        self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
         self.parts = ('symbols',) + tuple(f'ue{k}' for k in range(sc.k_dl))
         self.assembler = CpiAssembler(sc.n_pulses, self.parts, self.p.max_open_cpis, self.p.cpi_timeout_s)
         self.design_sinr: dict[str, list[float]] = {}       # design_id -> min over pulses, per user
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
-        sub_p = self.create_subscription(Pulse, topics.PULSE, self.on_pulse, PULSE_QOS, raw=True)
+        sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
         self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
         self.create_subscription(ProbingReference, topics.PROBING_REFERENCE,
                                  lambda m: self.assembler.started(int(m.cpi)), DESIGN_QOS)
         self.create_timer(0.1, self.on_timer)
-        self.announce_ready_when([sub_p, sub_o])
+        self.announce_ready_when([sub_ref, sub_o])
 
     def on_design(self, buf: bytes) -> None:
         peek = peek_design(buf)
@@ -56,14 +58,17 @@ class UeRx(EmulatorNode):
             if len(self.design_sinr) > 64:
                 self.design_sinr.pop(next(iter(self.design_sinr)))
 
-    def on_pulse(self, buf: bytes) -> None:
+    def on_reference(self, msg: DlReference) -> None:
+        sc = self.config.scenario
         try:
-            p = decode_pulse(buf, **self.sizes)
+            s = msg_to_complex(msg.symbols, (sc.n_pulses, sc.k_dl), 'DlReference.symbols')
         except MalformedMessage as err:
-            self.dropped('Pulse', err)
-            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            self.dropped('DlReference', err)
+            self._handle(self.assembler.malformed(int(msg.cpi)))
             return
-        self._handle(self.assembler.add(p.cpi, p.pulse, 'symbols', (p.dl_symbols, p.design_id)))
+        k, design_id = int(msg.cpi), msg.design_id
+        for l in range(sc.n_pulses):
+            self._handle(self.assembler.add(k, l, 'symbols', (s[l], design_id)))
 
     def on_obs(self, buf: bytes) -> None:
         sc = self.config.scenario

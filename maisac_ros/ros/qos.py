@@ -17,8 +17,8 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 
-#: Per-pulse streams (pulses, antenna states, observations). Reliable, because a lost pulse
-#: corrupts the whole CPI's DD map; KEEP_LAST 1024 ≥ pulses per CPI times a few CPIs (paper:
+#: Per-pulse streams (pulses, antenna states, observations) and the per-CPI DL reference, whose
+#: every sample is needed too. Reliable, because a lost pulse corrupts the whole CPI's DD map; KEEP_LAST 1024 ≥ pulses per CPI times a few CPIs (paper:
 #: L = 16, so 64 CPIs; still several CPIs for L up to a few hundred), so a subscriber that falls
 #: behind during a full-speed burst keeps every pulse (RECIPES: depth 100 lost ~30 of 140
 #: messages played at full speed).

@@ -10,6 +10,7 @@ PREFIX = '/maisac'
 
 DESIGN = PREFIX + '/design'                        # Design            DESIGN_QOS (latched)
 PROBING_REFERENCE = PREFIX + '/probing_reference'  # ProbingReference  DESIGN_QOS (latched), one per CPI
+DL_REFERENCE = PREFIX + '/dl_reference'            # DlReference       PULSE_QOS, one per CPI
 PULSE = PREFIX + '/pulse'                          # Pulse             PULSE_QOS
 MA_STATE = PREFIX + '/ma_state'                    # MAState           PULSE_QOS
 OBS_BS = PREFIX + '/obs/bs'                        # Observation       PULSE_QOS

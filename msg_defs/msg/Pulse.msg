@@ -1,6 +1,6 @@
 # One transmitted pulse x[l] = W s[l] + s_sen c[l] and the emulator's ground truth for it.
-# The symbols are not known to real receivers; ue_rx and channel use them to synthesise
-# receptions (SPEC §4).
+# The symbols are ground truth, not known to real receivers (the DL users' receivers get
+# theirs per CPI from DlReference); the channel propagates x (SPEC §4).
 
 std_msgs/Header header      # stamp = simulated time of the pulse (cpi*L + l) * T_r
 uint32 cpi                  # coherent processing interval index, 0-based

@@ -220,9 +220,10 @@ def test_record_adds_the_recorder(tmp_path):
     nodes = [s.name for s in specs if s.name != 'recorder']
     assert sorted(wait['/maisac/ready']) == sorted(wait['/maisac/cpi_status']) == sorted(nodes)
     assert wait['/maisac/pulse'] == wait['/maisac/ma_state'] == wait['/maisac/probing_reference'] == ['bs_tx']
+    assert wait['/maisac/dl_reference'] == ['bs_tx']
     assert wait['/maisac/obs/eve'] == ['channel'] and wait['/maisac/design'] == ['optimizer']
     assert wait['/maisac/eve/ca_cfar/detection'] == ['eve_ca_cfar'] and wait['/maisac/link_report'] == ['ue_rx']
-    assert len(wait) == 16              # 12 graph topics + 2 x 2 detector topics (paper, ca_cfar)
+    assert len(wait) == 17              # 13 graph topics + 2 x 2 detector topics (paper, ca_cfar)
     _, only = build_graph(GraphOptions(record=tmp_path / 'o.mcap',
                                        set_params={'recorder': {'topics': ['/maisac/pulse']}}))
     assert only['recorder']['ros__parameters']['ready_publishers'] == ['/maisac/pulse=bs_tx']

@@ -58,6 +58,8 @@ def build(name: str, rng: np.random.Generator):
         return M.ProbingReference(header=hdr, design_id='d-1', cpi=2,
                                   code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
                                   sensing_norm=np.sqrt(0.2), pri_s=1e-4)
+    if name == 'DlReference':
+        return M.DlReference(header=hdr, design_id='d-1', cpi=2, symbols=convert.complex_to_msg(_c(rng, L, K_DL)))
     if name == 'Observation':
         return M.Observation(header=hdr, cpi=2, pulse=7, n_pulses=L, observer='bs',
                              observer_index=0, observer_position_m=[0.0, 0.0, 0.0],
@@ -93,7 +95,7 @@ def build(name: str, rng: np.random.Generator):
     raise KeyError(name)
 
 
-MESSAGE_TYPES = ['ComplexArray', 'MAState', 'Pulse', 'ProbingReference', 'Observation',
+MESSAGE_TYPES = ['ComplexArray', 'MAState', 'Pulse', 'ProbingReference', 'DlReference', 'Observation',
                  'DDMap', 'Detection', 'Design', 'LinkReport', 'CpiStatus']
 
 

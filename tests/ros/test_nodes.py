@@ -24,14 +24,14 @@ from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
-from maisac_msgs.msg import CpiStatus, DDMap, Design as DesignMsg, Detection, LinkReport, Observation, \
-    ProbingReference, Pulse
+from maisac_msgs.msg import CpiStatus, DDMap, Design as DesignMsg, Detection, DlReference, LinkReport, \
+    Observation, ProbingReference, Pulse
 from std_msgs.msg import String
 from maisac_ros.config import load_config
 from maisac_ros.design import design_report, initial_design, save_design
 from maisac_ros.detector_registry import make_detector
 from maisac_ros.detectors import OUTCOMES
-from maisac_ros.emulation import simulate_cpi, transmit_cpi
+from maisac_ros.emulation import measured_dl_sinr, simulate_cpi, transmit_cpi
 from maisac_ros.launcher import GraphOptions, Launcher, build_graph
 from maisac_ros.nodes import wire
 from maisac_ros.ros.convert import msg_to_design
@@ -386,6 +386,63 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
     for m in probe.got['map/paper']:
         ref = simulate_cpi(design, CONFIG, eve_m, seed, m.cpi)
         np.testing.assert_allclose(convert.msg_to_ddmap(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
+
+
+def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_context):
+    """ue_rx alone; the test plays bs_tx and the channel. CPI 0: a malformed DlReference (NaN) is
+    counted and dropped, the good one follows and the CPI completes. CPI 1: the reference comes
+    after all the observations. CPI 2: one user's observation of pulse 5 never comes. The measured
+    SINRs equal `emulation.measured_dl_sinr` on the same arrays."""
+    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False))
+    launcher = Launcher([s for s in specs if s.name == 'ue_rx'], params, tmp_path / 'run')
+    probe = Probe(rclpy_context, [])
+    pub_ref = probe.node.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)
+    pub_obs = probe.node.create_publisher(Observation, topics.OBS_UE, PULSE_QOS)
+    rng = np.random.default_rng(5)
+    K = SC.k_dl
+    s = {k: np.exp(0.5j * np.pi * rng.integers(0, 4, (L, K))) for k in range(3)}
+    y = {k: 0.7 * s[k] + 0.05 * (rng.normal(size=(L, K)) + 1j * rng.normal(size=(L, K))) for k in range(3)}
+
+    def reference(k, symbols):
+        return DlReference(header=convert.header(k * L * SC.pri_s), design_id=f'd{k}', cpi=k,
+                           symbols=convert.complex_to_msg(symbols))
+
+    def observations(k, skip=()):
+        for l in range(L):
+            for u in range(K):
+                if (l, u) not in skip:
+                    pub_obs.publish(wire.encode_observation(
+                        stamp=wire.sim_stamp((k * L + l) * SC.pri_s), frame_id='bs', cpi=k, pulse=l, n_pulses=L,
+                        observer='ue', observer_index=u, position_m=SC.dl_users_m[u], samples=y[k][l, u:u + 1],
+                        combined=y[k][l, u], design_id=f'd{k}'))
+    try:
+        launcher.start()
+        probe.spin(lambda: '/ue_rx' in probe.got['ready'], 60, launcher)
+        time.sleep(0.3)
+        bad = s[0].copy()
+        bad[4, 1] = np.nan
+        pub_ref.publish(reference(0, bad))
+        probe.pump(0.2)
+        pub_ref.publish(reference(0, s[0]))
+        observations(0)
+        observations(1)
+        probe.pump(0.3)
+        pub_ref.publish(reference(1, s[1]))
+        pub_ref.publish(reference(2, s[2]))
+        observations(2, skip={(5, 1)})
+        probe.spin(lambda: len(probe.got['link']) >= 3 and len(probe.got['status']) >= 3, 30, launcher)
+        assert launcher.children[0].proc.poll() is None, 'ue_rx died'
+    finally:
+        launcher.stop()
+        probe.close()
+    st = probe.statuses()['ue_rx']
+    assert [(st[k].pulses_received, st[k].pulses_dropped_malformed, st[k].complete) for k in range(3)] == \
+        [(L, 1, True), (L, 0, True), (L - 1, 0, False)]
+    link = {m.cpi: m for m in probe.got['link']}
+    present = np.arange(L) != 5
+    for k, rows in ((0, slice(None)), (1, slice(None)), (2, present)):
+        assert link[k].design_id == f'd{k}' and link[k].complete == (k < 2)
+        np.testing.assert_allclose(link[k].sinr_dl_measured, measured_dl_sinr(y[k][rows], s[k][rows]), rtol=1e-12)
 
 
 def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:

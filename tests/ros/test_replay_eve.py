@@ -136,7 +136,7 @@ def test_bag_holds_exactly_what_the_graph_published(fresh_live):
         assert len(recorded[topic]) == N_CPIS * L, topic
     assert len(recorded['/maisac/obs/ue']) == N_CPIS * L * 2
     for topic in ('/maisac/bs/dd_map', '/maisac/bs/detection', '/maisac/link_report',
-                  '/maisac/probing_reference'):
+                  '/maisac/probing_reference', '/maisac/dl_reference'):
         assert len(recorded[topic]) == N_CPIS, topic
     for d in DETECTORS:
         assert len(recorded[f'/maisac/eve/{d}/detection']) == N_CPIS
