@@ -38,7 +38,7 @@ class BsSensing(SampledMapNode):
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc, sen = self.config.scenario, self.config.sensing
         power = reference.map(samples)                                  # = ddmap.dd_map(samples, code, sc)
-        self.pub_map.publish(self.map_msg(c, power, design_id, 0))
+        self.publish_map(c, power, design_id, 0)
         detected, eta = bs_detection(power, self.regions, sen.beta_th, sc.true_index)
         ti = sc.true_index
         n_f = sc.doppler_bins_hz.size

@@ -108,11 +108,16 @@ class SampledMapNode(EmulatorNode):
             self.process(c, samples, ref.reference, design_id)
             self.publish_status(c)
 
-    def map_msg(self, c: ClosedCpi, power: np.ndarray, design_id: str, observer_index: int) -> DDMap:
+    def publish_map(self, c: ClosedCpi, power: np.ndarray, design_id: str, observer_index: int) -> None:
+        """The CPI's DDMap, only while someone subscribes (a viewer, a recorder, a test): the map is
+        the largest per-CPI message, and building and sending it costs as much as the detection."""
+        if not self.pub_map.get_subscription_count():
+            return
         sc = self.config.scenario
-        return ddmap_to_msg(power, sc.delay_bins, sc.doppler_bins_hz, cpi=c.cpi, observer=self.observer,
-                            observer_index=observer_index, design_id=design_id, complete=c.complete,
-                            pulses_used=c.received, stamp_s=cpi_end_stamp(self.config, c.cpi))
+        self.pub_map.publish(ddmap_to_msg(
+            power, sc.delay_bins, sc.doppler_bins_hz, cpi=c.cpi, observer=self.observer, observer_index=observer_index,
+            design_id=design_id, complete=c.complete, pulses_used=c.received,
+            stamp_s=cpi_end_stamp(self.config, c.cpi)))
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         """One closed CPI: samples (L,) (0 where a pulse is missing) -> map, decision, publish."""
@@ -152,7 +157,7 @@ class EveDetector(SampledMapNode):
         self.pub_det.publish(detection_to_msg(dec, power, self.config, cpi=c.cpi, detector=self.p.detector,
                                               observer='eve', complete=c.complete))       # the latency path
         index = next(o.observer_index for o in c.parts['obs'] if o is not None)
-        self.pub_map.publish(self.map_msg(c, power, design_id, index))
+        self.publish_map(c, power, design_id, index)
 
 
 def main(argv: list[str] | None = None) -> int:
