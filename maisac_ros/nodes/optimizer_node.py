@@ -11,7 +11,9 @@ A design is published only if it satisfies every constraint (``design_report(...
 an infeasible warm-start iterate is discarded and the previous feasible design republished.
 Designs go out on /maisac/design (transient-local) with ``valid_from_cpi``: design 0 at
 start-up, design k+1 when bs_tx starts CPI k (its probing reference arrives). In lockstep the
-next design is computed ahead, so the chain D_0, D_1, ... is deterministic for a seed.
+next design is computed ahead, so the chain D_0, D_1, ... is deterministic for a seed. In free
+timing a design that cannot change (``reoptimize: false`` or B1, static scene) is published once:
+the node then does not follow the CPIs at all.
 """
 from __future__ import annotations
 
@@ -71,7 +73,12 @@ class Optimizer(EmulatorNode):
         if self.p.design_file:
             self.design_file = load_design(self.p.design_file, self.config)   # bad file: exit 2
         self.pub = self.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
-        self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS)
+        # Free timing with a design that cannot change (no re-optimisation, or B1, in a static
+        # scene): design 0 is all there is to publish, so the node need not follow the CPIs.
+        self.fixed = self.p.timing == 'free' and (not self.p.reoptimize or self.p.scheme == 'b1') \
+            and self.motion.static
+        if not self.fixed:
+            self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS)
         self.current: Design | None = None            # the design last published
         self.last_valid = -1                          # its valid_from_cpi
         self.latest_ref = -1                          # the last CPI bs_tx started
@@ -83,7 +90,7 @@ class Optimizer(EmulatorNode):
         self._worker = threading.Thread(target=self._work, name='designs', daemon=True)
         self._worker.start()
         self._request(0, None)
-        self.create_timer(0.01, self.on_timer)
+        self.timer = self.create_timer(0.01, self.on_timer)
 
     # --- worker thread ---------------------------------------------------------------
     def _request(self, k: int, previous: Design | None) -> None:
@@ -163,6 +170,8 @@ class Optimizer(EmulatorNode):
             if 0 in self.ready:
                 self.publish(self.ready.pop(0), 0)
                 self._ahead()
+                if self.fixed:
+                    self.timer.cancel()
             return
         target = self.latest_ref + 1                  # bs_tx started CPI latest_ref: design for the next
         if target <= self.last_valid:
