@@ -488,10 +488,12 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
             holder['node'] = node
             executor = EventsExecutor()
             executor.add_node(node)
+            shut_down: list[bool] = []           # rclpy.ok() as a flag: it takes a lock, per message
+            node.context.on_shutdown(lambda: shut_down.append(True))
             profile = _profiler(name)
             try:
                 # spin_once loop, not spin(): EventsExecutor.spin() can ignore SIGINT/SIGTERM (RECIPES).
-                while rclpy.ok() and node.exit_code is None:
+                while not shut_down and node.exit_code is None:
                     executor.spin_once(timeout_sec=0.1)
             finally:
                 if profile is not None:
