@@ -41,7 +41,7 @@ from ..ros import topics
 from ..ros.convert import FRAME_ID, MalformedMessage, complex_to_msg, header, msg_to_design
 from ..ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from .common import EmulatorNode, Param, run_node
-from .wire import encode_ma_state, encode_pulse, peek_design, sim_stamp
+from .wire import encode_ma_states, encode_pulses, peek_design, sim_stamps
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
 FULL_SPEED_SLICE_S = 0.005
@@ -95,7 +95,7 @@ class BsTx(EmulatorNode):
         self.t0: float | None = None                          # free mode pacing origin
         self.finished_sending_at: float | None = None
         self.sqrt_p_sen = float(np.sqrt(sc.p_sen))
-        self.empty_ul = np.zeros(0, complex)
+        self.empty_ul = np.zeros((sc.n_pulses, 0), complex)
         self.timing_file = open(self.p.timing_log, 'a') if self.p.timing_log else None
         self.publish_failures = 0
         self.pub_ref = self.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
@@ -220,18 +220,16 @@ class BsTx(EmulatorNode):
             sensing_norm=self.sqrt_p_sen, pri_s=sc.pri_s))
         self._publish(self.pub_dl_ref, DlReference(header=header(k * L * sc.pri_s), design_id=design_id, cpi=k,
                                                    symbols=complex_to_msg(s_dl)))
-        stamps = [sim_stamp((k * L + l) * sc.pri_s) for l in range(L)]
+        pulses = np.arange(L)
+        common = dict(stamps=sim_stamps((k * L + pulses) * sc.pri_s), frame_id=FRAME_ID, cpi=k, pulses=pulses,
+                      design_id=design_id, tx=design.p_tx, rx=design.p_rx)
         if self.pub_state.get_subscription_count():        # the states first: then bs_tx is idle
-            for l in range(L):
-                self._publish(self.pub_state, encode_ma_state(
-                    stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l, design_id=design_id,
-                    tx=design.p_tx[l], rx=design.p_rx[l]))
+            for data in encode_ma_states(**common):
+                self._publish(self.pub_state, data)
+        pulse_bytes = encode_pulses(n_pulses=L, x=x, dl_symbols=s_dl, ul_symbols=self.empty_ul, **common)
         t_first = time.monotonic()
-        for l in range(L):
-            self._publish(self.pub_pulse, encode_pulse(stamp=stamps[l], frame_id=FRAME_ID, cpi=k, pulse=l,
-                                                       n_pulses=L, design_id=design_id, x=x[l], dl_symbols=s_dl[l],
-                                                       ul_symbols=self.empty_ul, tx=design.p_tx[l],
-                                                       rx=design.p_rx[l]))
+        for data in pulse_bytes:
+            self._publish(self.pub_pulse, data)
         t_last = time.monotonic()
         if self.timing_file is not None:
             self.timing_file.write(json.dumps({'cpi': k, 'first_sent': t_first, 'last_sent': t_last,

@@ -23,7 +23,7 @@ from ..ros.qos import DESIGN_QOS, PULSE_QOS
 from .common import (ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, cpi_assembly_params,
                      run_node)
 from .scene import SceneMotion, motion_params
-from .wire import decode_pulse, encode_observation, peek_cpi, sim_stamp
+from .wire import decode_pulse, encode_observations, peek_cpi, sim_stamps
 
 PARAMS = (
     Param('eve_grid_index', 0, "Eve's actual location: this point of the uncertainty grid (x-major); "
@@ -100,21 +100,21 @@ class Channel(EmulatorNode):
         rx = channel_cpi(x, states, config_k, eve_k, self.p.seed, k)
         z_eve, y_bs, y_comb, y_ue = rx['z_eve'][0], rx['y_bs'], rx['y_bs_comb'], rx['y_ue']
         ue_pos = config_k.scenario.dl_users_m
-        stamps = [sim_stamp((k * L + l) * sc.pri_s) for l in range(L)]
-        common = dict(frame_id=FRAME_ID, cpi=k, n_pulses=L, design_id=design_id)
-        for l in range(L):                      # Eve first: her detection is the latency benchmark
-            self.pub_eve.publish(encode_observation(
-                stamp=stamps[l], pulse=l, observer='eve', observer_index=self.eve_index, position_m=eve_k,
-                samples=z_eve[l:l + 1], combined=z_eve[l], **common))
-        for l in range(L):
-            self.pub_bs.publish(encode_observation(
-                stamp=stamps[l], pulse=l, observer='bs', observer_index=0, position_m=self.origin,
-                samples=y_bs[l], combined=y_comb[l], **common))
+        pulses = np.arange(L)
+        common = dict(stamps=sim_stamps((k * L + pulses) * sc.pri_s), frame_id=FRAME_ID, cpi=k, pulses=pulses,
+                      n_pulses=L, design_id=design_id)
+        for data in encode_observations(observer='eve', observer_index=self.eve_index, position_m=eve_k,
+                                        samples=z_eve[:, None], combined=z_eve, **common):
+            self.pub_eve.publish(data)          # Eve first: her detection is the latency benchmark
+        for data in encode_observations(observer='bs', observer_index=0, position_m=self.origin, samples=y_bs,
+                                        combined=y_comb, **common):
+            self.pub_bs.publish(data)
+        per_user = [encode_observations(observer='ue', observer_index=u, position_m=ue_pos[u],
+                                        samples=y_ue[:, u:u + 1], combined=y_ue[:, u], **common)
+                    for u in range(sc.k_dl)]
         for l in range(L):
             for u in range(sc.k_dl):
-                self.pub_ue.publish(encode_observation(
-                    stamp=stamps[l], pulse=l, observer='ue', observer_index=u, position_m=ue_pos[u],
-                    samples=y_ue[l, u:u + 1], combined=y_ue[l, u], **common))
+                self.pub_ue.publish(per_user[u][l])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,5 +1,8 @@
 """Fast CDR encode/decode of the per-pulse messages (Pulse, MAState, Observation).
 
+Encoding is per CPI: one numpy record per message (the layout below, as a structured dtype),
+all L messages of one kind filled in one pass, then sliced into bytes.
+
 The per-pulse topics carry five messages per pulse; through rclpy's typed path each costs
 25-55 µs to build or deserialise plus as much again to convert to numpy, which caps the graph
 at a few thousand pulses/s. The nodes therefore publish pre-serialised CDR bytes
@@ -25,8 +28,9 @@ import numpy as np
 
 from ..ros.convert import MalformedMessage
 
-__all__ = ['PulseData', 'ObservationData', 'encode_pulse', 'encode_ma_state', 'encode_observation',
-           'decode_pulse', 'decode_observation', 'peek_cpi', 'peek_design', 'sim_stamp']
+__all__ = ['PulseData', 'ObservationData', 'encode_pulses', 'encode_ma_states', 'encode_observations',
+           'encode_observation', 'decode_pulse', 'decode_observation', 'peek_cpi', 'peek_design', 'sim_stamp',
+           'sim_stamps']
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR little-endian, no options
 _U32 = struct.Struct('<I')
@@ -54,6 +58,12 @@ class _Layout:
         self.checks: list[tuple[int, int]] = []
         self.ints: dict[str, int] = {}
         self.floats: dict[str, tuple[int, int]] = {}          # name -> (item index, count)
+        # the same layout as numpy fields of one message row (offsets include the encapsulation)
+        self.fields: list[tuple[str, str | tuple, int]] = [('_encapsulation', 'V4', 0)]
+        self.constants: dict[str, int] = {}                   # count fields -> their value
+
+    def _field(self, name: str, fmt: str | tuple) -> None:
+        self.fields.append((name, fmt, 4 + self.pos))
 
     def _pad(self, n: int) -> None:
         pad = -self.pos % n
@@ -67,6 +77,10 @@ class _Layout:
             self.ints[name] = self.items
         if expect is not None:
             self.checks.append((self.items, expect))
+        field = name if name is not None else f'_count{self.items}'
+        self._field(field, '<u4')
+        if expect is not None:
+            self.constants[field] = expect
         self.fmt.append('I')
         self.pos += 4
         self.items += 1
@@ -74,6 +88,8 @@ class _Layout:
     def stamp(self, name: str) -> None:
         self._pad(4)
         self.ints[name] = self.items
+        self._field(name + '.sec', '<i4')
+        self.fields.append((name + '.nanosec', '<u4', 4 + self.pos + 4))
         self.fmt.append('iI')
         self.pos += 8
         self.items += 2
@@ -82,6 +98,7 @@ class _Layout:
         """A string of ``n_bytes`` UTF-8 bytes; the NUL is added by struct's 's' padding."""
         self.u32(expect=n_bytes + 1)
         self.ints[name] = self.items
+        self._field(name, f'S{n_bytes + 1}')
         self.fmt.append(f'{n_bytes + 1}s')
         self.pos += n_bytes + 1
         self.items += 1
@@ -90,6 +107,7 @@ class _Layout:
         self.u32(expect=count)
         if count:
             self._pad(8)
+            self._field(name, ('<f8', (count,)))
             self.fmt.append(f'{count}d')
         self.floats[name] = (self.items, count)
         self.pos += 8 * count
@@ -102,8 +120,11 @@ class _Layout:
         self.f64seq(name + '.im', n)
 
     def compile(self) -> '_Compiled':
+        names, formats, offsets = zip(*self.fields)
+        row = np.dtype({'names': list(names), 'formats': list(formats), 'offsets': list(offsets),
+                        'itemsize': 4 + self.pos})
         return _Compiled(struct.Struct(''.join(self.fmt)), tuple(i for i, _ in self.checks),
-                         tuple(v for _, v in self.checks), self.ints, self.floats)
+                         tuple(v for _, v in self.checks), self.ints, self.floats, row, self.constants)
 
 
 @dataclass(frozen=True)
@@ -113,6 +134,20 @@ class _Compiled:
     check_want: tuple[int, ...]
     ints: dict
     floats: dict
+    row: np.dtype                # one whole message (encapsulation included) as a numpy record
+    constants: dict              # its count fields -> value
+
+    def encode_rows(self, n: int, values: dict) -> list[bytes]:
+        """``n`` messages of this layout: ``values`` maps field names to scalars or arrays whose
+        first axis is the message (numpy broadcasting); count fields are filled in."""
+        rows = np.zeros(n, self.row)
+        rows['_encapsulation'] = np.frombuffer(_ENCAPSULATION, 'V4')[0]
+        for name, value in self.constants.items():
+            rows[name] = value
+        for name, value in values.items():
+            rows[name] = value
+        data, size = rows.tobytes(), self.row.itemsize
+        return [data[i * size:(i + 1) * size] for i in range(n)]
 
     def unpack(self, buf: bytes) -> tuple | None:
         """The value tuple if ``buf`` has exactly this layout's counts and only finite floats."""
@@ -210,50 +245,76 @@ def _observation_layout(frame_n: int, observer_n: int, n_samples: int, design_n:
 
 
 # --------------------------------------------------------------------------------- encoders
-def _cplx_values(z: np.ndarray) -> list:
-    """A 1-D ComplexArray's values in layout order: len(shape), shape[0], n, re..., n, im...."""
-    n = z.shape[0]
-    return [1, n, n, *z.real.tolist(), n, *z.imag.tolist()]
+# Batch encoders: one numpy record per message, a CPI's messages of one kind in one pass (the
+# per-message struct packing cost more than the publishing). Leading axis = message.
+
+def sim_stamps(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Simulated times [s] (n,) -> (sec, nanosec) arrays, rounded like `sim_stamp`."""
+    sec, nsec = np.divmod(np.round(np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64), 1_000_000_000)
+    return sec, nsec
 
 
-def encode_ma_state(*, stamp: tuple[int, int], frame_id: str, cpi: int, pulse: int, design_id: str,
-                    tx: np.ndarray, rx: np.ndarray) -> bytes:
-    """MAState CDR bytes. tx (N_tx, 3), rx (N_rx, 3) [m]."""
+def _stamp_values(prefix: str, stamps: tuple[np.ndarray, np.ndarray]) -> dict:
+    return {prefix + 'stamp.sec': stamps[0], prefix + 'stamp.nanosec': stamps[1]}
+
+
+def _complex_values(name: str, z: np.ndarray) -> dict:
+    """(n, m) complex -> the re/im runs of a 1-D ComplexArray field of length m (none if m = 0)."""
+    return {name + '.re': z.real, name + '.im': z.imag} if z.shape[-1] else {}
+
+
+def _ma_state_values(prefix: str, stamps, frame_id: bytes, cpi, pulses, design_id: bytes, tx, rx) -> dict:
+    n = tx.shape[0]
+    return {**_stamp_values(prefix, stamps), prefix + 'frame_id': frame_id, prefix + 'cpi': cpi,
+            prefix + 'pulse': pulses, prefix + 'design_id': design_id, prefix + 'tx': tx.reshape(n, -1),
+            prefix + 'rx': rx.reshape(n, -1)}
+
+
+def encode_ma_states(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cpi: int, pulses: np.ndarray,
+                     design_id: str, tx: np.ndarray, rx: np.ndarray) -> list[bytes]:
+    """MAState CDR bytes of n pulses. stamps (sec, nanosec) (n,) each, pulses (n,); tx (n, N_tx, 3),
+    rx (n, N_rx, 3) [m]."""
     fb, db = frame_id.encode(), design_id.encode()
-    n_tx, n_rx = tx.shape[0], rx.shape[0]
-    c = _ma_state_layout(len(fb), len(db), n_tx, n_rx)
-    return _ENCAPSULATION + c.st.pack(
-        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, len(db) + 1, db,
-        3 * n_tx, *tx.ravel().tolist(), 3 * n_rx, *rx.ravel().tolist(), n_tx, n_rx)
+    c = _ma_state_layout(len(fb), len(db), tx.shape[1], rx.shape[1])
+    return c.encode_rows(tx.shape[0], _ma_state_values('', stamps, fb, cpi, pulses, db, tx, rx))
 
 
-def encode_pulse(*, stamp: tuple[int, int], frame_id: str, cpi: int, pulse: int, n_pulses: int,
-                 design_id: str, x: np.ndarray, dl_symbols: np.ndarray, ul_symbols: np.ndarray,
-                 tx: np.ndarray, rx: np.ndarray) -> bytes:
-    """Pulse CDR bytes with its MAState. x (N_tx,), symbols (K,) complex (1-D); tx/rx (N, 3) [m]."""
+def encode_pulses(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cpi: int, pulses: np.ndarray,
+                  n_pulses: int, design_id: str, x: np.ndarray, dl_symbols: np.ndarray, ul_symbols: np.ndarray,
+                  tx: np.ndarray, rx: np.ndarray) -> list[bytes]:
+    """Pulse CDR bytes (each with its MAState) of n pulses. x (n, N_tx), symbols (n, K) complex
+    (K may be 0); tx (n, N_tx, 3), rx (n, N_rx, 3) [m]; stamps and pulses as `encode_ma_states`."""
     fb, db = frame_id.encode(), design_id.encode()
-    n_tx, n_rx = tx.shape[0], rx.shape[0]
-    if x.shape != (n_tx,):
-        raise ValueError(f'x has shape {x.shape} but there are {n_tx} transmit antennas')
-    c = _pulse_layout(len(fb), len(db), n_tx, n_rx, dl_symbols.shape[0], ul_symbols.shape[0])
-    return _ENCAPSULATION + c.st.pack(
-        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, n_pulses, len(db) + 1, db,
-        *_cplx_values(x), *_cplx_values(dl_symbols), *_cplx_values(ul_symbols),
-        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, len(db) + 1, db,
-        3 * n_tx, *tx.ravel().tolist(), 3 * n_rx, *rx.ravel().tolist(), n_tx, n_rx)
+    n, n_tx = tx.shape[:2]
+    if x.shape != (n, n_tx):
+        raise ValueError(f'x has shape {x.shape} but there are {n} pulses and {n_tx} transmit antennas')
+    c = _pulse_layout(len(fb), len(db), n_tx, rx.shape[1], dl_symbols.shape[1], ul_symbols.shape[1])
+    return c.encode_rows(n, {
+        **_stamp_values('', stamps), 'frame_id': fb, 'cpi': cpi, 'pulse': pulses, 'n_pulses': n_pulses,
+        'design_id': db, **_complex_values('x', x), **_complex_values('dl', dl_symbols),
+        **_complex_values('ul', ul_symbols), **_ma_state_values('state.', stamps, fb, cpi, pulses, db, tx, rx)})
 
 
-def encode_observation(*, stamp: tuple[int, int], frame_id: str, cpi: int, pulse: int, n_pulses: int,
-                       observer: str, observer_index: int, position_m: np.ndarray, samples: np.ndarray,
-                       combined: complex, design_id: str) -> bytes:
-    """Observation CDR bytes. samples (N,) complex; combined: the scalar; position (3,) [m]."""
+def encode_observations(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cpi: int, pulses: np.ndarray,
+                        n_pulses: int, observer: str, observer_index: int, position_m: np.ndarray,
+                        samples: np.ndarray, combined: np.ndarray, design_id: str) -> list[bytes]:
+    """Observation CDR bytes of n pulses of one observer. samples (n, N) complex, combined (n,)
+    complex, position (3,) [m]; stamps and pulses as `encode_ma_states`."""
     fb, ob, db = frame_id.encode(), observer.encode(), design_id.encode()
-    c = _observation_layout(len(fb), len(ob), samples.shape[0], len(db))
-    combined = complex(combined)
-    return _ENCAPSULATION + c.st.pack(
-        stamp[0], stamp[1], len(fb) + 1, fb, cpi, pulse, n_pulses, len(ob) + 1, ob, observer_index,
-        3, *position_m.tolist(), *_cplx_values(samples), 1, 1, 1, combined.real, 1, combined.imag,
-        len(db) + 1, db)
+    n, n_samples = samples.shape
+    c = _observation_layout(len(fb), len(ob), n_samples, len(db))
+    return c.encode_rows(n, {
+        **_stamp_values('', stamps), 'frame_id': fb, 'cpi': cpi, 'pulse': pulses, 'n_pulses': n_pulses,
+        'observer': ob, 'observer_index': observer_index, 'position': position_m,
+        **_complex_values('samples', samples), **_complex_values('combined', np.reshape(combined, (n, 1))),
+        'design_id': db})
+
+
+def encode_observation(*, stamp: tuple[int, int], pulse: int, samples: np.ndarray, combined: complex,
+                       **common) -> bytes:
+    """One Observation (tests, tools): `encode_observations` of a single pulse."""
+    return encode_observations(stamps=(np.array([stamp[0]]), np.array([stamp[1]])), pulses=np.array([pulse]),
+                               samples=np.reshape(samples, (1, -1)), combined=np.array([combined]), **common)[0]
 
 
 # --------------------------------------------------------------------------------- decoders

@@ -20,8 +20,8 @@ N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
 SIZES = dict(n_pulses=L, n_tx=N_TX, n_rx=N_RX, k_dl=K_DL, k_ul=K_UL)
 
 
-def _c(rng, n):
-    return rng.standard_normal(n) + 1j * rng.standard_normal(n)
+def _c(rng, shape):
+    return rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
 
 
 def _typed_pulse(rng, design_id='d', frame='bs', ul=0, cpi=3, pulse=5, t=0.0123):
@@ -41,8 +41,9 @@ def test_pulse_bytes_equal_rclpy(design_id, ul):
     rng = np.random.default_rng(len(design_id) + ul)
     msg, (x, dl, uls, tx, rx) = _typed_pulse(rng, design_id, ul=ul)
     stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-    data = wire.encode_pulse(stamp=stamp, frame_id='bs', cpi=3, pulse=5, n_pulses=L, design_id=design_id,
-                             x=x, dl_symbols=dl, ul_symbols=uls, tx=tx, rx=rx)
+    (data,) = wire.encode_pulses(stamps=(np.array([stamp[0]]), np.array([stamp[1]])), frame_id='bs', cpi=3,
+                                 pulses=np.array([5]), n_pulses=L, design_id=design_id, x=x[None],
+                                 dl_symbols=dl[None], ul_symbols=uls[None], tx=tx[None], rx=rx[None])
     assert deserialize_message(data, Pulse) == msg
     back = wire.decode_pulse(serialize_message(msg), **SIZES)
     assert (back.cpi, back.pulse, back.design_id) == (3, 5, design_id)
@@ -83,8 +84,39 @@ def test_ma_state_bytes_equal_rclpy():
     rng = np.random.default_rng(2)
     tx, rx = rng.random((N_TX, 3)), rng.random((N_RX, 3))
     msg = convert.ma_state_to_msg(tx, rx, cpi=1, pulse=2, design_id='d-1', stamp_s=0.5)
-    data = wire.encode_ma_state(stamp=(0, 500_000_000), frame_id='bs', cpi=1, pulse=2, design_id='d-1', tx=tx, rx=rx)
+    (data,) = wire.encode_ma_states(stamps=(np.array([0]), np.array([500_000_000])), frame_id='bs', cpi=1,
+                                    pulses=np.array([2]), design_id='d-1', tx=tx[None], rx=rx[None])
     assert deserialize_message(data, MAState) == msg
+
+
+def test_batch_encoders_equal_rclpy_message_by_message():
+    """One call encodes a CPI's messages of one kind; each equals rclpy's message for its pulse."""
+    rng = np.random.default_rng(4)
+    n, t = 5, 0.25 + 1e-4 * np.arange(5)
+    stamps, pulses = wire.sim_stamps(t), np.arange(3, 3 + n)
+    x, dl = _c(rng, (n, N_TX)), _c(rng, (n, K_DL))
+    tx, rx = rng.uniform(-0.1, 0.1, (n, N_TX, 3)), rng.uniform(-0.1, 0.1, (n, N_RX, 3))
+    y, pos = _c(rng, (n, N_RX)), rng.standard_normal(3)
+    got_pulses = wire.encode_pulses(stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, n_pulses=L, design_id='d-7',
+                                    x=x, dl_symbols=dl, ul_symbols=np.zeros((n, 0), complex), tx=tx, rx=rx)
+    got_states = wire.encode_ma_states(stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, design_id='d-7', tx=tx,
+                                       rx=rx)
+    got_obs = wire.encode_observations(stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, n_pulses=L,
+                                       observer='bs', observer_index=0, position_m=pos, samples=y,
+                                       combined=y[:, 2], design_id='d-7')
+    assert len(got_pulses) == len(got_states) == len(got_obs) == n
+    for i in range(n):
+        assert wire.sim_stamp(t[i]) == (stamps[0][i], stamps[1][i])
+        state = convert.ma_state_to_msg(tx[i], rx[i], cpi=9, pulse=int(pulses[i]), design_id='d-7', stamp_s=t[i])
+        assert deserialize_message(got_states[i], MAState) == state
+        assert deserialize_message(got_pulses[i], Pulse) == Pulse(
+            header=convert.header(t[i]), cpi=9, pulse=int(pulses[i]), n_pulses=L, design_id='d-7',
+            x=convert.complex_to_msg(x[i]), dl_symbols=convert.complex_to_msg(dl[i]),
+            ul_symbols=convert.complex_to_msg(np.zeros(0, complex)), state=state)
+        assert deserialize_message(got_obs[i], Observation) == Observation(
+            header=convert.header(t[i]), cpi=9, pulse=int(pulses[i]), n_pulses=L, observer='bs', observer_index=0,
+            observer_position_m=convert.float64_to_seq(pos), samples=convert.complex_to_msg(y[i]),
+            combined=convert.complex_to_msg(y[i, 2:3]), design_id='d-7')
 
 
 def _bad(mutate):
