@@ -5,7 +5,8 @@ DlReference (bs_tx publishes it once per CPI: the known reference of a data-aide
 and calls ``emulation.measured_dl_sinr(y, s)`` on the pulses that are complete; the LinkReport
 also carries the design's closed-form SINR (min over pulses, from the design's metrics). The
 reference fills the ``symbols`` part of all L pulses at once, so a lost or malformed one leaves
-the CPI incomplete, like a lost observation.
+the CPI incomplete, like a lost observation; it also announces the CPI (a CPI whose every
+observation was lost is still reported), so ue_rx needs no probing reference.
 ``sinr_dl_min_pulse`` is left empty: one pulse gives no SINR estimate.
 """
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from maisac_msgs.msg import Design as DesignMsg, DlReference, LinkReport, Observation, ProbingReference
+from maisac_msgs.msg import Design as DesignMsg, DlReference, LinkReport, Observation
 from rclpy.serialization import deserialize_message
 
 from ..emulation import measured_dl_sinr
@@ -39,8 +40,6 @@ class UeRx(EmulatorNode):
         sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
         self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
-        self.create_subscription(ProbingReference, topics.PROBING_REFERENCE,
-                                 lambda m: self.assembler.started(int(m.cpi)), DESIGN_QOS)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub_ref, sub_o])
 
