@@ -3,7 +3,8 @@
 1. raw rclpy pub/sub for the Pulse message (its real size, ~570 B): one publisher process at full
    speed -> one subscriber process (EventsExecutor), typed messages (rclpy deserialises into a
    Pulse) and serialised bytes (``raw=True``, what the nodes' per-pulse subscriptions use).
-   Throughput = messages received / (last arrival - first arrival).
+   Throughput = messages received / (last arrival - first arrival). Repeated ``--repeats`` times
+   (the host's speed drifts): the figure is the median.
 2. the graph (`maisac_ros.launcher`, separate processes: optimizer with a fixed design, bs_tx,
    channel, eve_paper, bs_sensing, ue_rx, monitor) in free mode: at full speed with the default
    flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer) and
@@ -11,13 +12,15 @@
    control (a flood, for information: consumers lose pulses), and paced at each
    ``--rates`` factor (x real time, 1 = 10k pulses/s). End-to-end pulses/s = pulses of the CPIs
    Eve detected complete / (last Eve detection - first pulse sent). Lost pulses are what the
-   consumers report (CpiStatus); only runs without loss count for the target.
+   consumers report (CpiStatus). The default full-speed run is repeated ``--repeats`` times,
+   interleaved with the raw runs; its median (runs without loss only) is the graph's figure.
 3. CPI latency in lockstep (fixed design, no optimisation): last pulse of CPI k sent (bs_tx's
    timing log) -> Eve's detection of CPI k received (the monitor), CLOCK_MONOTONIC.
 
-Targets (issue 4): graph >= 50 % of the raw figure in free mode; CPI latency median <= 5 ms.
+Targets (issue 4): graph >= 50 % of the raw typed figure in free mode (median over median); CPI
+latency median <= 5 ms.
 Node processes run SCHED_BATCH (``MAISAC_SCHED_POLICY=other`` measures the normal policy).
-Run: .venv/bin/python benchmarks/bench_graph.py [--raw-messages 30000] [--free-cpis 1000]
+Run: .venv/bin/python benchmarks/bench_graph.py [--repeats 3] [--raw-messages 30000] [--free-cpis 1000]
      [--rates 0.1 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
 """
 from __future__ import annotations
@@ -106,11 +109,11 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
 
 
 def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, window: int | None = None,
-              affinity: str | dict | None = None) -> dict:
+              affinity: str | dict | None = None, tag: str = '') -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
     window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
     from maisac_ros.launcher import GraphOptions, run_graph
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{"map" if isinstance(affinity, dict) else affinity}'
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{"map" if isinstance(affinity, dict) else affinity}{tag}'.replace(' ', '')
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
@@ -166,6 +169,7 @@ def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--repeats', type=int, default=3, help='raw runs and default full-speed graph runs (medians)')
     ap.add_argument('--raw-messages', type=int, default=30000)
     ap.add_argument('--free-cpis', type=int, default=1000, help='CPIs per free-mode run')
     ap.add_argument('--rates', type=float, nargs='*', default=[0.1, 0.3],
@@ -191,29 +195,56 @@ def main() -> int:
     raw: dict = {}
     free: dict = {}
     lm: dict = {}
-    if 'raw' in args.parts:
-        print('\n1. raw rclpy pub/sub, one Pulse message per send, 1 publisher -> 1 subscriber process')
-    for kind in ('typed', 'bytes') if 'raw' in args.parts else ():
-        raw[kind] = r = raw_pubsub(args.raw_messages, kind, env)
-        print(f'   {kind:<6} {r["bytes"]} B: received {r["rate"]:8.0f} msg/s ({r["received"]}/{r["sent"]} '
-              f'arrived; publisher {r["publish_rate"]:.0f} msg/s)')
-    results['raw'] = raw
+
+    def raw_round(i: int) -> None:
+        for kind in ('typed', 'bytes'):
+            r = raw_pubsub(args.raw_messages, kind, env)
+            raw.setdefault(kind, {'runs': []})['runs'].append(r)
+            print(f'   {kind:<6} {r["bytes"]} B, run {i + 1}: received {r["rate"]:8.0f} msg/s ({r["received"]}/'
+                  f'{r["sent"]} arrived; publisher {r["publish_rate"]:.0f} msg/s)')
 
     with tempfile.TemporaryDirectory(prefix='bench_graph_') as tmp:
         work = Path(tmp)
         design = work / 'design.npz'
         save_design(design, initial_design(config, 0.2, 42))       # feasible B1: no optimisation in the loop
 
-        if 'free' in args.parts:
-            print(f'\n2. graph, free mode ({args.free_cpis} CPIs = {args.free_cpis * L} pulses per run)')
-        runs = [('full speed', 0.0, None, None), ('full speed, unpinned', 0.0, None, 'none'),
-                ('full speed, flood', 0.0, 0, None), *((f'x{r:g} real time', r, None, None) for r in args.rates)]
-        for label, rate, window, affinity in runs if 'free' in args.parts else ():
-            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity), L)
-            free[label] = t
-            print(f'   {label:<20} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
+        def free_run(label: str, rate: float, window: int | None, affinity: str | None, tag: str = '') -> dict:
+            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag), L)
+            print(f'   {label + tag:<26} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
                   f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
                   + ', '.join(f'{n} {v}' for n, v in sorted(t['lost'].items())))
+            return t
+
+        if 'raw' in args.parts or 'free' in args.parts:
+            print('\n1./2. raw rclpy pub/sub (one Pulse message per send, 1 publisher -> 1 subscriber process) '
+                  f'and the graph at full speed, interleaved, {args.repeats} rounds; graph runs: free mode, '
+                  f'{args.free_cpis} CPIs = {args.free_cpis * L} pulses')
+        for i in range(args.repeats):
+            if 'raw' in args.parts:
+                raw_round(i)
+            if 'free' in args.parts:
+                free.setdefault('full speed', {'runs': []})['runs'].append(
+                    free_run('full speed', 0.0, None, None, f' (run {i + 1})'))
+        for kind, entry in raw.items():
+            entry['rate'] = float(np.median([r['rate'] for r in entry['runs']]))
+            entry['bytes'] = entry['runs'][0]['bytes']
+        if 'full speed' in free:
+            runs = free['full speed']['runs']
+            lossless = [r['end_to_end'] for r in runs if not any(r['lost'].values())]
+            free['full speed'].update(end_to_end=float(np.median(lossless)) if lossless else 0.0,
+                                      lossless_runs=len(lossless), lost={})
+        if raw:
+            print('   medians: raw typed {:.0f} msg/s, raw bytes {:.0f} msg/s'.format(
+                raw['typed']['rate'], raw['bytes']['rate'])
+                  + (f'; graph full speed {free["full speed"]["end_to_end"]:.0f} pulses/s '
+                     f'({free["full speed"]["lossless_runs"]}/{args.repeats} runs without loss)' if free else ''))
+        results['raw'] = raw
+        if 'free' in args.parts:
+            print('\n   other free-mode settings, for information')
+        runs = [('full speed, unpinned', 0.0, None, 'none'), ('full speed, flood', 0.0, 0, None),
+                *((f'x{r:g} real time', r, None, None) for r in args.rates)]
+        for label, rate, window, affinity in runs if 'free' in args.parts else ():
+            free[label] = free_run(label, rate, window, affinity)
         results['free'] = free
 
         if 'latency' in args.parts:
@@ -225,19 +256,22 @@ def main() -> int:
         Path(args.json).write_text(json.dumps(results, indent=1))
         print(f'\nwrote {args.json} (partial run: no targets)')
         return 0
-    lossless = [v['end_to_end'] for v in free.values() if not any(v['lost'].values())]
-    best_e2e = max(lossless) if lossless else 0.0
-    ratio = best_e2e / raw['typed']['rate']
+    graph = free['full speed']['end_to_end']
+    ratio = graph / raw['typed']['rate']
+    typed_runs = [r['rate'] for r in raw['typed']['runs']]
+    graph_runs = [r['end_to_end'] for r in free['full speed']['runs']]
     results['targets'] = {
-        'graph_over_raw_typed': ratio, 'graph_over_raw_bytes': best_e2e / raw['bytes']['rate'],
-        'best_lossless_end_to_end': best_e2e, 'best_end_to_end_any': max(v['end_to_end'] for v in free.values()),
+        'graph_over_raw_typed': ratio, 'graph_over_raw_bytes': graph / raw['bytes']['rate'],
+        'graph_full_speed_median': graph, 'ratio_range': [min(graph_runs) / max(typed_runs),
+                                                          max(graph_runs) / min(typed_runs)],
         'graph_ge_50pct_raw': ratio >= 0.5, 'latency_median_le_5ms': lm['median'] <= 5.0}
     results['machine']['load_avg_end'] = os.getloadavg()
     tg = results['targets']
     print('\ntargets')
-    print(f'   graph >= 50 % of raw (free mode): best lossless end to end {best_e2e:.0f} pulses/s = '
-          f'{100 * ratio:.0f} % of raw typed ({100 * tg["graph_over_raw_bytes"]:.0f} % of raw bytes) -> '
-          f'{"PASS" if tg["graph_ge_50pct_raw"] else "FAIL"}')
+    lo, hi = tg['ratio_range']
+    print(f'   graph >= 50 % of raw (free mode): median full speed {graph:.0f} pulses/s = {100 * ratio:.0f} % of '
+          f'the median raw typed {raw["typed"]["rate"]:.0f} msg/s (single runs: {100 * lo:.0f}-{100 * hi:.0f} %; '
+          f'{100 * tg["graph_over_raw_bytes"]:.0f} % of raw bytes) -> {"PASS" if tg["graph_ge_50pct_raw"] else "FAIL"}')
     print(f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}')
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=1))
