@@ -23,7 +23,7 @@ from ..ros import topics
 from ..ros.convert import MalformedMessage, cpi_end_stamp, ddmap_to_msg, detection_to_msg, msg_to_complex
 from ..ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from .common import ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, cpi_assembly_params, run_node
-from .wire import decode_observation, peek_cpi
+from .wire import decode_observation_scalar, peek_cpi
 
 PARAMS = (
     Param('detector', 'paper', 'detector name from the registry (paper, ca_cfar, os_cfar, go_cfar, argmax, '
@@ -77,7 +77,7 @@ class SampledMapNode(EmulatorNode):
 
     def on_obs(self, buf: bytes) -> None:
         try:
-            o = decode_observation(buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples,
+            o = decode_observation_scalar(buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples,
                                    observer=self.observer)
         except MalformedMessage as err:
             self.dropped('Observation', err)

@@ -22,7 +22,7 @@ from ..ros import topics
 from ..ros.convert import MalformedMessage, cpi_end_stamp, header, msg_to_complex
 from ..ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from .common import ClosedCpi, CpiAssembler, EmulatorNode, cpi_assembly_params, run_node
-from .wire import decode_observation, peek_cpi, peek_design
+from .wire import decode_observation_scalar, peek_cpi, peek_design
 
 PARAMS = (
     *cpi_assembly_params('a message'),
@@ -72,7 +72,7 @@ class UeRx(EmulatorNode):
     def on_obs(self, buf: bytes) -> None:
         sc = self.config.scenario
         try:
-            o = decode_observation(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            o = decode_observation_scalar(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
             if o.observer_index >= sc.k_dl:
                 raise MalformedMessage('Observation.observer_index', f'{o.observer_index} is not a DL user '
                                        f'(K_dl = {sc.k_dl})')

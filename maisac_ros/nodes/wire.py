@@ -23,13 +23,15 @@ import math
 import struct
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import numpy as np
 
 from ..ros.convert import MalformedMessage
 
 __all__ = ['PulseData', 'ObservationData', 'encode_pulses', 'encode_ma_states', 'encode_observations',
-           'encode_observation', 'decode_pulse', 'decode_observation', 'peek_cpi', 'peek_design', 'sim_stamp',
+           'encode_observation', 'decode_pulse', 'decode_observation', 'decode_observation_scalar',
+           'ObservationScalar', 'peek_cpi', 'peek_design', 'sim_stamp',
            'sim_stamps']
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR little-endian, no options
@@ -387,32 +389,66 @@ def decode_pulse(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, 
     return _decode_pulse_exact(buf, n_pulses, n_tx, n_rx, k_dl, k_ul)
 
 
-def decode_observation(buf: bytes, *, n_pulses: int, n_samples: int | None = None,
-                       observer: str | None = None) -> ObservationData:
-    """Observation CDR bytes -> :class:`ObservationData`; ``samples`` (n_samples,) if given."""
+class ObservationScalar(NamedTuple):
+    """What the DD-map and SINR consumers use of an Observation (checked like `decode_observation`)."""
+    cpi: int
+    pulse: int
+    observer_index: int
+    combined: complex
+    design_id: str
+
+
+def decode_observation_scalar(buf: bytes, *, n_pulses: int, n_samples: int, observer: str) -> ObservationScalar:
+    """Observation CDR bytes -> :class:`ObservationScalar`: every check of `decode_observation`
+    (lengths, finite values, index, observer), none of its arrays (the consumers' hot path)."""
+    fast = _fast_observation(buf, n_pulses, n_samples, observer)
+    if fast is None:
+        o = _decode_observation_exact(buf, n_pulses, n_samples, observer)
+        return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id)
+    c, t = fast
+    ints, (i, _), (j, _) = c.ints, c.floats['combined.re'], c.floats['combined.im']
+    return ObservationScalar(t[ints['cpi']], t[ints['pulse']], t[ints['observer_index']], complex(t[i], t[j]),
+                             c.text(t, 'design_id'))
+
+
+def _fast_observation(buf: bytes, n_pulses: int, n_samples: int | None,
+                      observer: str | None) -> tuple[_Compiled, tuple] | None:
+    """(layout, values) when ``buf`` has the expected layout and passes every check; None when the
+    exact reader must decide (another layout, a NaN, ...). Raises MalformedMessage for a bad
+    index or observer."""
+    if n_samples is None:
+        return None
     try:
         frame_n, pos = _string_len(buf, 8)
         observer_n, pos = _string_len(buf, pos + (-pos % 4) + 12)
+        design_n, _ = _string_len(buf, _observation_design_pos(frame_n, observer_n, n_samples))
     except struct.error:
-        frame_n = observer_n = -1
-    if frame_n >= 0 and observer_n >= 0 and n_samples is not None:
-        try:
-            design_n, _ = _string_len(buf, _observation_design_pos(frame_n, observer_n, n_samples))
-        except struct.error:
-            design_n = -1
-        if design_n >= 0:
-            c = _observation_layout(frame_n, observer_n, n_samples, design_n)
-            t = c.unpack(buf)
-            if t is not None:
-                _check_index('Observation', t[c.ints['pulse']], t[c.ints['n_pulses']], n_pulses)
-                who = c.text(t, 'observer')
-                if observer is not None and who != observer:
-                    raise MalformedMessage('Observation.observer', f'{who!r} != {observer!r}')
-                i, _ = c.floats['combined.re']
-                j, _ = c.floats['combined.im']
-                return ObservationData(t[c.ints['cpi']], t[c.ints['pulse']], who, t[c.ints['observer_index']],
-                                       c.array(t, 'position'), c.complex(t, 'samples'), complex(t[i], t[j]),
-                                       c.text(t, 'design_id'))
+        return None
+    if frame_n < 0 or observer_n < 0 or design_n < 0:
+        return None
+    c = _observation_layout(frame_n, observer_n, n_samples, design_n)
+    t = c.unpack(buf)
+    if t is None:
+        return None
+    _check_index('Observation', t[c.ints['pulse']], t[c.ints['n_pulses']], n_pulses)
+    if observer is not None:
+        who = c.text(t, 'observer')
+        if who != observer:
+            raise MalformedMessage('Observation.observer', f'{who!r} != {observer!r}')
+    return c, t
+
+
+def decode_observation(buf: bytes, *, n_pulses: int, n_samples: int | None = None,
+                       observer: str | None = None) -> ObservationData:
+    """Observation CDR bytes -> :class:`ObservationData`; ``samples`` (n_samples,) if given."""
+    fast = _fast_observation(buf, n_pulses, n_samples, observer)
+    if fast is not None:
+        c, t = fast
+        i, _ = c.floats['combined.re']
+        j, _ = c.floats['combined.im']
+        return ObservationData(t[c.ints['cpi']], t[c.ints['pulse']], c.text(t, 'observer'),
+                               t[c.ints['observer_index']], c.array(t, 'position'), c.complex(t, 'samples'),
+                               complex(t[i], t[j]), c.text(t, 'design_id'))
     return _decode_observation_exact(buf, n_pulses, n_samples, observer)
 
 

@@ -75,6 +75,8 @@ def test_observation_bytes_equal_rclpy(observer, n, design_id):
     assert deserialize_message(data, Observation) == msg
     back = wire.decode_observation(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
     assert (back.cpi, back.pulse, back.observer_index, back.design_id) == (7, 15, 3, design_id)
+    scalar = wire.decode_observation_scalar(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
+    assert scalar == (7, 15, 3, comb, design_id)
     assert back.samples.tobytes() == samples.tobytes() and back.combined == comb
     np.testing.assert_array_equal(back.position_m, pos)
     assert wire.peek_cpi(data) == 7
@@ -158,6 +160,16 @@ def test_truncated_and_garbage_rejected():
         wire.decode_observation(obs, n_pulses=L, n_samples=1, observer='bs')
     with pytest.raises(MalformedMessage):
         wire.decode_observation(obs, n_pulses=L, n_samples=6)
+    for data in (obs[:-5], obs[:30]):
+        with pytest.raises(MalformedMessage):
+            wire.decode_observation_scalar(data, n_pulses=L, n_samples=1, observer='eve')
+    nan = wire.encode_observation(stamp=(0, 0), frame_id='bs', cpi=0, pulse=0, n_pulses=L, observer='eve',
+                                  observer_index=0, position_m=np.zeros(3), samples=np.ones(1), combined=np.nan,
+                                  design_id='d')
+    with pytest.raises(MalformedMessage, match='combined'):
+        wire.decode_observation_scalar(nan, n_pulses=L, n_samples=1, observer='eve')
+    with pytest.raises(MalformedMessage, match='observer'):
+        wire.decode_observation_scalar(obs, n_pulses=L, n_samples=1, observer='ue')
 
 
 # ------------------------------------------------------------------------------ CpiAssembler
