@@ -41,7 +41,7 @@ from ..ros import topics
 from ..ros.convert import FRAME_ID, MalformedMessage, complex_to_msg, header, msg_to_design
 from ..ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from .common import EmulatorNode, Param, run_node
-from .wire import encode_ma_states, encode_pulses, peek_design, sim_stamps
+from .wire import decode_cpi_status, encode_ma_states, encode_pulses, peek_design, sim_stamps
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
 FULL_SPEED_SLICE_S = 0.005
@@ -103,7 +103,7 @@ class BsTx(EmulatorNode):
         self.pub_pulse = self.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
         self.pub_state = self.create_publisher(MAState, topics.MA_STATE, PULSE_QOS)
         self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
-        self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS)
+        self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS, raw=True)
         self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer)
         self.get_logger().info(f'{self.p.timing} mode, {self.p.n_cpis or "unbounded"} CPIs; consumers '
@@ -147,7 +147,12 @@ class BsTx(EmulatorNode):
             del self.designs[k]
         self.try_send()
 
-    def on_status(self, msg: CpiStatus) -> None:
+    def on_status(self, buf: bytes) -> None:
+        try:
+            msg = decode_cpi_status(buf)
+        except MalformedMessage as err:
+            self.dropped('CpiStatus', err)
+            return
         node = _name(msg.node)
         if node not in self.consumers:
             return

@@ -23,7 +23,7 @@ from ..ros.qos import DESIGN_QOS, PULSE_QOS
 from .common import (ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, cpi_assembly_params,
                      run_node)
 from .scene import SceneMotion, motion_params
-from .wire import decode_pulse, encode_observations, peek_cpi, sim_stamps
+from .wire import decode_pulse, encode_observations, peek_cpi, peek_reference, sim_stamps
 
 PARAMS = (
     Param('eve_grid_index', 0, "Eve's actual location: this point of the uncertainty grid (x-major); "
@@ -57,8 +57,7 @@ class Channel(EmulatorNode):
         self.pub_eve = self.create_publisher(Observation, topics.OBS_EVE, PULSE_QOS)
         self.pub_ue = self.create_publisher(Observation, topics.OBS_UE, PULSE_QOS)
         sub = self.create_subscription(Pulse, topics.PULSE, self.on_pulse, PULSE_QOS, raw=True)
-        self.create_subscription(ProbingReference, topics.PROBING_REFERENCE,
-                                 lambda m: self.assembler.started(int(m.cpi)), DESIGN_QOS)
+        self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_reference, DESIGN_QOS, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub])
         self.origin = np.zeros(3)
@@ -73,6 +72,14 @@ class Channel(EmulatorNode):
             self._handle(self.assembler.malformed(peek_cpi(buf)))
             return
         self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
+
+    def on_reference(self, buf: bytes) -> None:
+        """bs_tx started a CPI: expect it (so one whose every pulse is lost is still reported)."""
+        peek = peek_reference(buf)
+        if peek is None:
+            self.dropped('ProbingReference', MalformedMessage('ProbingReference', 'unreadable'))
+            return
+        self.assembler.started(peek[1])
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())

@@ -27,9 +27,10 @@ from std_msgs.msg import String
 from ..config import Config, load_config
 from ..errors import MaisacInputError
 from ..ros import topics
-from ..ros.convert import cpi_end_stamp, header
+from ..ros.convert import FRAME_ID, cpi_end_stamp
 from ..ros.qos import READY_QOS, REPORT_WRITER_QOS
 from ..rosenv import prepare_node_process
+from .wire import encode_cpi_status, sim_stamp
 
 __all__ = ['Param', 'ParameterError', 'EmulatorNode', 'CpiAssembler', 'ClosedCpi', 'run_node',
            'cpi_assembly_params', 'COMMON_PARAMS', 'TIMING_MODES']
@@ -253,8 +254,8 @@ class EmulatorNode(Node):
         self._ready_timer = self.create_timer(0.05, check)
 
     def publish_status(self, closed: 'ClosedCpi') -> None:
-        self._status_pub.publish(CpiStatus(
-            header=header(cpi_end_stamp(self.config, closed.cpi)), cpi=closed.cpi,
+        self._status_pub.publish(encode_cpi_status(
+            stamp=sim_stamp(cpi_end_stamp(self.config, closed.cpi)), frame_id=FRAME_ID, cpi=closed.cpi,
             node=self.get_fully_qualified_name(), pulses_expected=closed.expected,
             pulses_received=closed.received, pulses_dropped_malformed=closed.malformed,
             pulses_out_of_order=closed.out_of_order, complete=closed.complete))

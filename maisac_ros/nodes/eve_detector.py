@@ -14,6 +14,7 @@ from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import DDMap, Detection, Observation, ProbingReference
+from rclpy.serialization import deserialize_message
 
 from ..ddmap import SampledMapReference
 from ..detector_registry import available_detectors, make_detector
@@ -23,7 +24,7 @@ from ..ros import topics
 from ..ros.convert import MalformedMessage, cpi_end_stamp, ddmap_to_msg, detection_to_msg, msg_to_complex
 from ..ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from .common import ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, cpi_assembly_params, run_node
-from .wire import decode_observation_scalar, peek_cpi
+from .wire import decode_observation_scalar, peek_cpi, peek_reference
 
 PARAMS = (
     Param('detector', 'paper', 'detector name from the registry (paper, ca_cfar, os_cfar, go_cfar, argmax, '
@@ -53,20 +54,25 @@ class SampledMapNode(EmulatorNode):
         self.waiting: list[ClosedCpi] = []                   # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.p.max_open_cpis, self.p.cpi_timeout_s)
         self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
-        self.sub_ref = self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS)
+        self.sub_ref = self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS,
+                                                raw=True)
         self.create_timer(0.1, self.on_timer)
         self.n_samples = sc.n_rx if self.observer == 'bs' else 1
 
-    def on_ref(self, msg: ProbingReference) -> None:
-        try:
-            code = msg_to_complex(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
-        except MalformedMessage as err:
-            self.dropped('ProbingReference', err)
-            return
-        known = self.codes.get(msg.design_id)
-        if known is None or not np.array_equal(known.code, code):     # one per design, not per CPI
+    def on_ref(self, buf: bytes) -> None:
+        # one per CPI, but the code changes only with the design (design ids are content hashes):
+        # deserialise only a design's first reference
+        peek = peek_reference(buf)
+        if peek is None or peek[0] not in self.codes:
+            try:
+                msg = deserialize_message(buf, ProbingReference)
+                code = msg_to_complex(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
+            except (MalformedMessage, RuntimeError, ValueError) as err:
+                self.dropped('ProbingReference', err)
+                return
             self.codes[msg.design_id] = _Reference(code, SampledMapReference.build(code, self.config.scenario))
-        self.assembler.started(int(msg.cpi))
+            peek = (msg.design_id, int(msg.cpi))
+        self.assembler.started(peek[1])
         if len(self.codes) > 64:
             self.codes.pop(next(iter(self.codes)))
         waiting, self.waiting = self.waiting, []

@@ -31,7 +31,8 @@ from ..ros.convert import MalformedMessage
 
 __all__ = ['PulseData', 'ObservationData', 'encode_pulses', 'encode_ma_states', 'encode_observations',
            'encode_observation', 'decode_pulse', 'decode_observation', 'decode_observation_scalar',
-           'ObservationScalar', 'peek_cpi', 'peek_design', 'sim_stamp',
+           'ObservationScalar', 'encode_cpi_status', 'decode_cpi_status', 'CpiStatusData', 'peek_reference',
+           'peek_cpi', 'peek_design', 'sim_stamp',
            'sim_stamps']
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR little-endian, no options
@@ -103,6 +104,13 @@ class _Layout:
         self._field(name, f'S{n_bytes + 1}')
         self.fmt.append(f'{n_bytes + 1}s')
         self.pos += n_bytes + 1
+        self.items += 1
+
+    def u8(self, name: str) -> None:
+        self.ints[name] = self.items
+        self._field(name, '<u1')
+        self.fmt.append('B')
+        self.pos += 1
         self.items += 1
 
     def f64seq(self, name: str, count: int) -> None:
@@ -246,6 +254,21 @@ def _observation_layout(frame_n: int, observer_n: int, n_samples: int, design_n:
     return lay.compile()
 
 
+_STATUS_COUNTS = ('pulses_expected', 'pulses_received', 'pulses_dropped_malformed', 'pulses_out_of_order')
+
+
+@lru_cache(maxsize=256)
+def _cpi_status_layout(frame_n: int, node_n: int) -> _Compiled:
+    lay = _Layout()
+    _header(lay, frame_n)
+    lay.u32('cpi')
+    lay.string('node', node_n)
+    for name in _STATUS_COUNTS:
+        lay.u32(name)
+    lay.u8('complete')
+    return lay.compile()
+
+
 # --------------------------------------------------------------------------------- encoders
 # Batch encoders: one numpy record per message, a CPI's messages of one kind in one pass (the
 # per-message struct packing cost more than the publishing). Leading axis = message.
@@ -310,6 +333,16 @@ def encode_observations(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str,
         'observer': ob, 'observer_index': observer_index, 'position': position_m,
         **_complex_values('samples', samples), **_complex_values('combined', np.reshape(combined, (n, 1))),
         'design_id': db})
+
+
+def encode_cpi_status(*, stamp: tuple[int, int], frame_id: str, cpi: int, node: str, pulses_expected: int,
+                      pulses_received: int, pulses_dropped_malformed: int, pulses_out_of_order: int,
+                      complete: bool) -> bytes:
+    """CpiStatus CDR bytes (every consumer sends one per CPI; rclpy's typed path costs ~20 µs more)."""
+    fb, nb = frame_id.encode(), node.encode()
+    c = _cpi_status_layout(len(fb), len(nb))
+    return _ENCAPSULATION + c.st.pack(stamp[0], stamp[1], len(fb) + 1, fb, cpi, len(nb) + 1, nb, pulses_expected,
+                                      pulses_received, pulses_dropped_malformed, pulses_out_of_order, int(complete))
 
 
 def encode_observation(*, stamp: tuple[int, int], pulse: int, samples: np.ndarray, combined: complex,
@@ -586,6 +619,51 @@ def peek_cpi(buf: bytes) -> int | None:
         _, pos = _string_len(buf, 8)
         pos += -pos % 4
         return _U32.unpack_from(buf, 4 + pos)[0]
+    except (struct.error, TypeError):
+        return None
+
+
+class CpiStatusData(NamedTuple):
+    """A decoded CpiStatus (header left out)."""
+    cpi: int
+    node: str
+    pulses_expected: int
+    pulses_received: int
+    pulses_dropped_malformed: int
+    pulses_out_of_order: int
+    complete: bool
+
+
+def decode_cpi_status(buf: bytes) -> CpiStatusData:
+    """CpiStatus CDR bytes -> :class:`CpiStatusData`; MalformedMessage if they are not one."""
+    try:
+        frame_n, pos = _string_len(buf, 8)
+        node_n, _ = _string_len(buf, pos + (-pos % 4) + 4)
+    except (struct.error, TypeError):
+        raise MalformedMessage('CpiStatus', 'truncated message') from None
+    if frame_n < 0 or node_n < 0:
+        raise MalformedMessage('CpiStatus', 'string without its NUL terminator')
+    c = _cpi_status_layout(frame_n, node_n)
+    if len(buf) < 4 + c.st.size or buf[:2] != _ENCAPSULATION[:2]:
+        raise MalformedMessage('CpiStatus', f'{len(buf)} bytes, not a CpiStatus of this layout')
+    t = c.st.unpack_from(buf, 4)
+    if t[c.ints['complete']] > 1:
+        raise MalformedMessage('CpiStatus.complete', f'{t[c.ints["complete"]]} is not a bool')
+    return CpiStatusData(t[c.ints['cpi']], c.text(t, 'node'), *(t[c.ints[n]] for n in _STATUS_COUNTS),
+                         bool(t[c.ints['complete']]))
+
+
+def peek_reference(buf: bytes) -> tuple[str, int] | None:
+    """(design_id, cpi) of a ProbingReference's CDR bytes without deserialising its code (it comes
+    every CPI; the code changes only with the design), or None if unreadable."""
+    try:
+        _, pos = _string_len(buf, 8)                      # header.frame_id after the stamp
+        design_n, pos2 = _string_len(buf, pos)
+        start = 4 + pos + (-pos % 4) + 4
+        design_id = bytes(buf[start:start + design_n]).decode('utf-8', errors='replace')
+        pos2 += -pos2 % 4
+        (cpi,) = _U32.unpack_from(buf, 4 + pos2)
+        return design_id, cpi
     except (struct.error, TypeError):
         return None
 

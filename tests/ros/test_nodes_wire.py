@@ -230,3 +230,28 @@ def test_peek_design_reads_id_and_valid_from(design_id, scheme):
     msg.scheme = scheme
     assert wire.peek_design(serialize_message(msg)) == (design_id, 77)
     assert wire.peek_design(b'\x00\x01\x00\x00') is None
+
+
+@pytest.mark.parametrize('node', ['', '/a', '/channel', '/eve_paper', '/bs_sensing_2'])
+@pytest.mark.parametrize('complete', [True, False])
+def test_cpi_status_bytes_equal_rclpy(node, complete):
+    from maisac_msgs.msg import CpiStatus
+    msg = CpiStatus(header=convert.header(0.0032), cpi=77, node=node, pulses_expected=L, pulses_received=14,
+                    pulses_dropped_malformed=1, pulses_out_of_order=2, complete=complete)
+    data = wire.encode_cpi_status(stamp=(msg.header.stamp.sec, msg.header.stamp.nanosec), frame_id='bs', cpi=77,
+                                  node=node, pulses_expected=L, pulses_received=14, pulses_dropped_malformed=1,
+                                  pulses_out_of_order=2, complete=complete)
+    assert deserialize_message(data, CpiStatus) == msg
+    assert wire.decode_cpi_status(serialize_message(msg)) == (77, node, L, 14, 1, 2, complete)
+    for bad in (data[:20], data[:-3], b'', bytes(60)):
+        with pytest.raises(MalformedMessage):
+            wire.decode_cpi_status(bad)
+
+
+@pytest.mark.parametrize('design_id', ['', 'x', 'abc', 'proposed-0123456789ab'])
+def test_peek_reference_reads_design_and_cpi(design_id):
+    from maisac_msgs.msg import ProbingReference
+    msg = ProbingReference(header=convert.header(1.0), design_id=design_id, cpi=123,
+                           code=convert.complex_to_msg(np.exp(1j * np.arange(L))), sensing_norm=0.4, pri_s=1e-4)
+    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123)
+    assert wire.peek_reference(b'\x00\x01\x00\x00') is None
