@@ -374,12 +374,17 @@ class CpiAssembler:
     def add(self, cpi: int, pulse: int, part: str, value: Any) -> list[ClosedCpi]:
         """Store one message; returns the CPIs this closed (usually none, or the completed one)."""
         out: list[ClosedCpi] = []
+        n_open = len(self.open)
         oc = self._open_through(cpi)
+        # CPIs close for falling behind only when a stream moved on or a CPI was opened
+        moved = len(self.open) > n_open
         if cpi > self.highest[part]:
             self.highest[part] = cpi
+            moved = True
         if oc is None:
             self._pending_late += 1
-            self._moved_on(out)
+            if moved:
+                self._moved_on(out)
             return out
         slots = oc.parts[part]
         if slots[pulse] is not None:
@@ -393,7 +398,8 @@ class CpiAssembler:
             oc.touched = time.monotonic()
             if oc.filled == self.n_slots:
                 out.append(self._close(oc))
-        self._moved_on(out)
+        if moved:
+            self._moved_on(out)
         return out
 
     def started(self, cpi: int) -> list[ClosedCpi]:

@@ -1,4 +1,5 @@
-"""Fast CDR encode/decode of the per-pulse messages (Pulse, MAState, Observation).
+"""Fast CDR encode/decode of the per-pulse messages (Pulse, MAState, Observation) and of the
+per-CPI CpiStatus; header peeks of the ProbingReference and Design.
 
 Encoding is per CPI: one numpy record per message (the layout below, as a structured dtype),
 all L messages of one kind filled in one pass, then sliced into bytes.
@@ -7,10 +8,12 @@ The per-pulse topics carry five messages per pulse; through rclpy's typed path e
 25-55 µs to build or deserialise plus as much again to convert to numpy, which caps the graph
 at a few thousand pulses/s. The nodes therefore publish pre-serialised CDR bytes
 (``publisher.publish(bytes)``) and subscribe with ``raw=True``, using this module. The bytes
-are exactly what rclpy produces for the same message (little-endian plain CDR, alignment
-relative to the payload after the 4-byte encapsulation header, strings with their NUL, no
-alignment before an empty sequence); ``tests/ros/test_nodes_wire.py`` checks both directions
-against ``rclpy.serialization``. Messages of every other type go through rclpy and
+are what rclpy produces for the same message (little-endian plain CDR, alignment relative to
+the payload after the 4-byte encapsulation header, strings with their NUL, no alignment before
+an empty sequence; padding bytes are zero, rclpy leaves them as they were);
+``tests/ros/test_nodes_wire.py`` checks both directions against ``rclpy.serialization``. The
+statuses (every consumer, every CPI) and the probing reference (every CPI; its code changes
+only with the design) go the same way; messages of every other type go through rclpy and
 :mod:`maisac_ros.ros.convert` as usual.
 
 Decoding validates like :mod:`maisac_ros.ros.convert` (lengths, shapes, finite values) and
