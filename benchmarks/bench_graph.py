@@ -20,7 +20,7 @@
 Targets (issue 4): graph >= 50 % of the raw typed figure in free mode (median over median); CPI
 latency median <= 5 ms.
 Node processes run SCHED_BATCH (``MAISAC_SCHED_POLICY=other`` measures the normal policy).
-Run: .venv/bin/python benchmarks/bench_graph.py [--repeats 3] [--raw-messages 30000] [--free-cpis 1000]
+Run: .venv/bin/python benchmarks/bench_graph.py [--repeats 5] [--raw-messages 30000] [--free-cpis 1000]
      [--rates 0.1 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
 """
 from __future__ import annotations
@@ -169,7 +169,7 @@ def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--repeats', type=int, default=3, help='raw runs and default full-speed graph runs (medians)')
+    ap.add_argument('--repeats', type=int, default=5, help='raw runs and default full-speed graph runs (medians)')
     ap.add_argument('--raw-messages', type=int, default=30000)
     ap.add_argument('--free-cpis', type=int, default=1000, help='CPIs per free-mode run')
     ap.add_argument('--rates', type=float, nargs='*', default=[0.1, 0.3],
