@@ -656,16 +656,21 @@ def decode_cpi_status(buf: bytes) -> CpiStatusData:
                          bool(t[c.ints['complete']]))
 
 
+def _design_id_after_header(buf: bytes) -> tuple[str, int]:
+    """(design_id, payload offset after it) of a message whose first field after the header is
+    ``string design_id`` (ProbingReference, Design). Raises struct.error if truncated."""
+    _, pos = _string_len(buf, 8)                          # header.frame_id after the stamp
+    design_n, after = _string_len(buf, pos)
+    start = 4 + pos + (-pos % 4) + 4
+    return bytes(buf[start:start + design_n]).decode('utf-8', errors='replace'), after
+
+
 def peek_reference(buf: bytes) -> tuple[str, int] | None:
     """(design_id, cpi) of a ProbingReference's CDR bytes without deserialising its code (it comes
     every CPI; the code changes only with the design), or None if unreadable."""
     try:
-        _, pos = _string_len(buf, 8)                      # header.frame_id after the stamp
-        design_n, pos2 = _string_len(buf, pos)
-        start = 4 + pos + (-pos % 4) + 4
-        design_id = bytes(buf[start:start + design_n]).decode('utf-8', errors='replace')
-        pos2 += -pos2 % 4
-        (cpi,) = _U32.unpack_from(buf, 4 + pos2)
+        design_id, pos = _design_id_after_header(buf)
+        (cpi,) = _U32.unpack_from(buf, 4 + pos + (-pos % 4))
         return design_id, cpi
     except (struct.error, TypeError):
         return None
@@ -675,10 +680,7 @@ def peek_design(buf: bytes) -> tuple[str, int] | None:
     """(design_id, valid_from_cpi) of a Design message's CDR bytes without deserialising it (the
     optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those), or None."""
     try:
-        _, pos = _string_len(buf, 8)                      # header.frame_id after the stamp
-        design_n, pos2 = _string_len(buf, pos)
-        start = 4 + pos + (-pos % 4) + 4
-        design_id = bytes(buf[start:start + design_n]).decode('utf-8', errors='replace')
+        design_id, pos2 = _design_id_after_header(buf)
         _, pos3 = _string_len(buf, pos2)                  # scheme
         pos3 += -pos3 % 8 + 8                             # rho (float64)
         (valid,) = _U32.unpack_from(buf, 4 + pos3)
