@@ -35,6 +35,7 @@ from typing import Any, TextIO
 import yaml
 
 from .errors import MaisacInputError
+from .ros import topics
 from .rosenv import project_root, ros_environment
 
 __all__ = ['ProcessSpec', 'GraphOptions', 'Launcher', 'build_graph', 'default_params_path', 'recorder_spec',
@@ -166,14 +167,14 @@ def recorder_spec(path: Path) -> ProcessSpec:
 #: publishers; every EmulatorNode also has /maisac/ready and /maisac/cpi_status). An Eve
 #: detector's two topics depend on its ``detector`` parameter. tests/ros/test_replay_eve.py
 #: compares this with the publishers a live graph shows, node by node.
-_EMULATOR_NODE_TOPICS = ('/maisac/ready', '/maisac/cpi_status')
+_EMULATOR_NODE_TOPICS = (topics.READY, topics.CPI_STATUS)
 MODULE_PUBLISHES: dict[str, tuple[str, ...]] = {
-    'optimizer_node': ('/maisac/design',),
-    'bs_tx': ('/maisac/probing_reference', '/maisac/dl_reference', '/maisac/pulse', '/maisac/ma_state'),
-    'channel': ('/maisac/obs/bs', '/maisac/obs/eve', '/maisac/obs/ue'),
+    'optimizer_node': (topics.DESIGN,),
+    'bs_tx': (topics.PROBING_REFERENCE, topics.DL_REFERENCE, topics.PULSE, topics.MA_STATE),
+    'channel': (topics.OBS_BS, topics.OBS_EVE, topics.OBS_UE),
     'eve_detector': (),             # + /maisac/eve/<detector>/{dd_map,detection}
-    'bs_sensing': ('/maisac/bs/dd_map', '/maisac/bs/detection'),
-    'ue_rx': ('/maisac/link_report',),
+    'bs_sensing': (topics.BS_DD_MAP, topics.BS_DETECTION),
+    'ue_rx': (topics.LINK_REPORT,),
     'monitor': (),
 }
 
@@ -185,7 +186,6 @@ def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -
     ``detector``; default: the spec's own params). Processes of other modules (the recorder,
     extra specs) are not emulator nodes and are left out.
     """
-    from .ros import topics
     out: dict[str, list[str]] = {}
     for s in specs:
         if s.module not in MODULE_PUBLISHES:
