@@ -113,7 +113,8 @@ def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, w
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
     window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
     from maisac_ros.launcher import GraphOptions, run_graph
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{"map" if isinstance(affinity, dict) else affinity}{tag}'.replace(' ', '')
+    layout = 'map' if isinstance(affinity, dict) else affinity
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}{tag}'.replace(' ', '')
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'

@@ -204,9 +204,9 @@ class BsTx(EmulatorNode):
             self.send_cpi(k, *entry)
 
     def _publish(self, publisher, data) -> None:
-        """Publish one per-pulse (or DL reference) message. In free mode at full speed a reliable reader that falls
-        far behind makes Fast DDS refuse the write ('cannot publish data'); that pulse is lost -
-        the consumers count it - and the run goes on instead of stopping."""
+        """Publish one per-pulse message (or the DL reference). In free mode at full speed a
+        reliable reader that falls far behind makes Fast DDS refuse the write ('cannot publish
+        data'); that pulse is lost - the consumers count it - and the run goes on instead of stopping."""
         try:
             publisher.publish(data)
         except RCLError as err:
@@ -220,10 +220,11 @@ class BsTx(EmulatorNode):
         sc = self.config.scenario
         L = sc.n_pulses
         s_dl, x = transmit_cpi(design, self.config, self.p.seed, k)
-        self.pub_ref.publish(ProbingReference(
-            header=header(k * L * sc.pri_s), design_id=design_id, cpi=k, code=complex_to_msg(design.code),
-            sensing_norm=self.sqrt_p_sen, pri_s=sc.pri_s))
-        self._publish(self.pub_dl_ref, DlReference(header=header(k * L * sc.pri_s), design_id=design_id, cpi=k,
+        start = header(k * L * sc.pri_s)
+        self.pub_ref.publish(ProbingReference(header=start, design_id=design_id, cpi=k,
+                                              code=complex_to_msg(design.code), sensing_norm=self.sqrt_p_sen,
+                                              pri_s=sc.pri_s))
+        self._publish(self.pub_dl_ref, DlReference(header=start, design_id=design_id, cpi=k,
                                                    symbols=complex_to_msg(s_dl)))
         pulses = np.arange(L)
         common = dict(stamps=sim_stamps((k * L + pulses) * sc.pri_s), frame_id=FRAME_ID, cpi=k, pulses=pulses,

@@ -18,10 +18,10 @@ from rclpy.qos import (
 )
 
 #: Per-pulse streams (pulses, antenna states, observations) and the per-CPI DL reference, whose
-#: every sample is needed too. Reliable, because a lost pulse corrupts the whole CPI's DD map; KEEP_LAST 1024 ≥ pulses per CPI times a few CPIs (paper:
-#: L = 16, so 64 CPIs; still several CPIs for L up to a few hundred), so a subscriber that falls
-#: behind during a full-speed burst keeps every pulse (RECIPES: depth 100 lost ~30 of 140
-#: messages played at full speed).
+#: every sample is needed too. Reliable, because a lost pulse corrupts the whole CPI's DD map;
+#: KEEP_LAST 1024 ≥ pulses per CPI times a few CPIs (paper: L = 16, so 64 CPIs; still several
+#: CPIs for L up to a few hundred), so a subscriber that falls behind during a full-speed burst
+#: keeps every pulse (RECIPES: depth 100 lost ~30 of 140 messages played at full speed).
 PULSE_QOS = QoSProfile(
     history=QoSHistoryPolicy.KEEP_LAST,
     depth=1024,
