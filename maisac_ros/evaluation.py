@@ -71,7 +71,7 @@ def monte_carlo(design: Design, config: Config, trials_per_point: int | None = N
     total = trials * n_e
     counts = np.zeros((n_e, len(OUTCOMES)), dtype=int)
     bs_det = bs_true = 0
-    bs_detector = PaperDetector(regions.bs_off, sen.beta_th)
+    bs_detector = PaperDetector.for_bs(regions, sen.beta_th)
     for start in range(0, total, batch):
         idx = np.arange(start, min(start + batch, total))
         point = idx // trials

@@ -31,12 +31,12 @@ class MapRegions:
     dum_guard: np.ndarray
     dum_ring: np.ndarray
     dum_rem: np.ndarray
-    eve_off: np.ndarray    # Omega \ (G_true u G_dum): Eve's threshold / off-peak set
-    bs_off: np.ndarray     # Omega \ G_true: the BS's
+    off_both: np.ndarray   # Omega \ (G_true u G_dum): both detectors' threshold set, Eve's off-peak set
+    off_true: np.ndarray   # Omega \ G_true: the BS surrogates' threshold (Theta_BS) and off-peak set
     interference_true: np.ndarray   # (D*F,)
     interference_dum: np.ndarray    # (D*F,)
-    eve_off_weights: np.ndarray     # (D*F,) 1/|set| on Eve's off set, 0 elsewhere
-    bs_off_weights: np.ndarray      # (D*F,) likewise for the BS
+    off_both_weights: np.ndarray    # (D*F,) 1/|set| on off_both, 0 elsewhere
+    off_true_weights: np.ndarray    # (D*F,) likewise for off_true
 
 
 def _mean_weights(mask: np.ndarray) -> np.ndarray:
@@ -50,10 +50,10 @@ def map_regions(sc: Scenario, sensing: SensingConfig) -> MapRegions:
     d = region_masks(sc.dummy_index, shape, sensing.guard, sensing.ring)
     om = sensing.omega
     return MapRegions(t.guard, t.ring, t.remainder, d.guard, d.ring, d.remainder,
-                      eve_off=~(t.guard | d.guard), bs_off=~t.guard,
+                      off_both=~(t.guard | d.guard), off_true=~t.guard,
                       interference_true=om * _mean_weights(t.ring) + (1 - om) * _mean_weights(t.remainder),
                       interference_dum=om * _mean_weights(d.ring) + (1 - om) * _mean_weights(d.remainder),
-                      eve_off_weights=_mean_weights(~(t.guard | d.guard)), bs_off_weights=_mean_weights(~t.guard))
+                      off_both_weights=_mean_weights(~(t.guard | d.guard)), off_true_weights=_mean_weights(~t.guard))
 
 
 def threshold(maps: np.ndarray, mask: np.ndarray, beta_th: float, weights: np.ndarray | None = None) -> np.ndarray:
@@ -140,8 +140,8 @@ def _eve_stats(eve_maps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: flo
         else:
             echo = eve_maps.echo.reshape(eve_maps.echo.shape[:-2] + (-1,))[..., None, :]   # (..., 1, D*F)
             g, f = eve_maps.gain, eve_maps.floor[..., 0]
-            off = reg.eve_off.ravel()
-            w_off = reg.eve_off_weights
+            off = reg.off_both.ravel()
+            w_off = reg.off_both_weights
             mean = echo @ w_off
             std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, 0.0))
             return (g * echo[..., t_cell] + f, g * echo[..., d_cell] + f,
@@ -150,7 +150,7 @@ def _eve_stats(eve_maps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: flo
                     g * (mean + beta_th * std) + f, g * echo[..., off].max(axis=-1) + f)
     eve = eve_maps.reshape(eve_maps.shape[:-2] + (-1,))
     return (eve[..., t_cell], eve[..., d_cell], eve @ reg.interference_true, eve @ reg.interference_dum,
-            threshold(eve_maps, reg.eve_off, beta_th, reg.eve_off_weights), eve[..., reg.eve_off.ravel()].max(axis=-1))
+            threshold(eve_maps, reg.off_both, beta_th, reg.off_both_weights), eve[..., reg.off_both.ravel()].max(axis=-1))
 
 
 def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, config: Config,
@@ -172,8 +172,10 @@ def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, co
     s_bs = bs[..., t_cell]
     i_bs = bs @ reg.interference_true
     sinr_bs = s_bs / (i_bs + sigma2)
-    eta_bs = threshold(bs_map, reg.bs_off, sen.beta_th, reg.bs_off_weights)
-    s_bs_off = bs[..., reg.bs_off.ravel()].max(axis=-1)
+    # Theta_BS keeps the paper's eq.: the threshold over Omega \ G_true (the BS *detector* of
+    # `detectors.bs_detection` leaves the dummy's guard out too, as the paper's §V says)
+    eta_bs = threshold(bs_map, reg.off_true, sen.beta_th, reg.off_true_weights)
+    s_bs_off = bs[..., reg.off_true.ravel()].max(axis=-1)
     xi = (s_bs - s_bs_off) / (s_bs + s_bs_off + eps)
     pi = s_bs_off / (s_bs + eps)
     theta = (s_bs - eta_bs) / (eta_bs + eps)

@@ -57,7 +57,7 @@ def none_map():
 
 def test_off_set_is_31_cells(cfg):
     reg = map_regions(cfg.scenario, cfg.sensing)
-    assert reg.eve_off.sum() == 49 - 9 - 9 and reg.bs_off.sum() == 40
+    assert reg.off_both.sum() == 49 - 9 - 9 and reg.off_true.sum() == 40
 
 
 def test_dummy_strongest_above_threshold_is_dummy(cfg, eve_detector):
@@ -131,24 +131,35 @@ def test_classify(cfg):
 
 
 def test_bs_detection_rule(cfg):
-    """D_BS(true) > mean + beta std over Omega \\ G_true - the dummy guard is part of the BS's set."""
+    """D_BS(true) > mean + beta std over Omega \\ (G_true u G_dum): the paper's §V rule. The dummy the
+    BS planted (however strong) moves neither its threshold nor its decision."""
     reg = map_regions(cfg.scenario, cfg.sensing)
     m = np.ones((7, 7))
-    m[DUMMY] = 5.0
-    # BS set: 40 cells, 39 ones and one 5
-    mean = 44 / 40
-    eta = mean + 2 * math.sqrt(64 / 40 - mean ** 2)
+    m[DUMMY] = 50.0
+    off = (6, 0)                     # a cell outside both guards
+    m[off] = 5.0
+    # BS set: 31 cells, 30 ones and one 5
+    mean = 35 / 31
+    eta = mean + 2 * math.sqrt(55 / 31 - mean ** 2)
     for true_value, expected in ((3.0, True), (2.0, False), (eta * (1 + 1e-9), True), (eta * (1 - 1e-9), False)):
         m[TRUE] = true_value
         det, thr = bs_detection(m, reg, cfg.sensing.beta_th, cfg.scenario.true_index)
         assert bool(det) is expected, true_value
         np.testing.assert_allclose(float(thr), eta, rtol=1e-12)
-    # Eve's rule on the same map ignores the dummy guard: threshold 1, so 2.0 would be detected there
-    m[TRUE] = 2.0
-    eve_det, eve_eta = PaperDetector.for_eve(reg, cfg.sensing.beta_th).detect(m)
-    assert eve_det[TRUE]
-    np.testing.assert_allclose(float(eve_eta[TRUE]), 1.0, rtol=1e-12)
+    # the surrogate's set Omega \ G_true would hold the dummy: its threshold is far above the true bin
+    from maisac_ros.metrics import threshold
+    assert float(threshold(m, reg.off_true, cfg.sensing.beta_th)) > 10.0
+    # the BS's strongest detected cell: never in the dummy's guard, so the true bin beats the dummy...
+    m[TRUE] = 5.5
+    dec = decide(PaperDetector.for_bs(reg, cfg.sensing.beta_th), m, cfg.scenario)
+    assert OUTCOMES[int(dec.outcome)] == 'true'
+    assert not dec.detected[reg.dum_guard].any()
+    # ... but not a stronger cell elsewhere; Eve's rule (same threshold) picks the dummy
+    m[off] = 6.0
+    assert OUTCOMES[int(decide(PaperDetector.for_bs(reg, cfg.sensing.beta_th), m, cfg.scenario).outcome)] == 'other'
+    assert OUTCOMES[int(decide(PaperDetector.for_eve(reg, cfg.sensing.beta_th), m, cfg.scenario).outcome)] == 'dummy'
     # vectorised over leading axes
+    m[TRUE] = 2.0
     stack = np.stack([m, m * 0 + 1.0])
     det, thr = bs_detection(stack, reg, cfg.sensing.beta_th, cfg.scenario.true_index)
     assert det.tolist() == [False, False] and thr.shape == (2,)

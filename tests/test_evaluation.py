@@ -73,14 +73,13 @@ def _loop_monte_carlo(design, cfg, trials, seed):
 
     cells = [(a, b) for a in range(7) for b in range(7)]
     eve_off = [c for c in cells if not guard(c, t_idx) and not guard(c, d_idx)]
-    bs_off = [c for c in cells if not guard(c, t_idx)]
 
     def eta(m, off):
         v = np.array([m[c] for c in off])
         return v.mean() + beta * math.sqrt(np.mean((v - v.mean()) ** 2))
 
-    def strongest(m, thr):
-        above = [c for c in cells if m[c] > thr]
+    def strongest(m, thr, ignore=None):
+        above = [c for c in cells if m[c] > thr and not (ignore and guard(c, ignore))]
         if not above:
             return 'none'
         best = max(above, key=lambda c: m[c])
@@ -93,9 +92,9 @@ def _loop_monte_carlo(design, cfg, trials, seed):
         m = dd_map(sig.z_eve[t, r], design.code, sc)
         counts[r, OUTCOMES.index(strongest(m, eta(m, eve_off)))] += 1
         b = dd_map(sig.y_bs_comb[t], design.code, sc)
-        thr = eta(b, bs_off)
+        thr = eta(b, eve_off)                      # the BS leaves both guards out of its background
         bs_det += b[t_idx] > thr
-        bs_true += strongest(b, thr) == 'true'
+        bs_true += strongest(b, thr, ignore=d_idx) == 'true'   # ... and ignores the dummy it planted
     return counts, bs_det, bs_true
 
 

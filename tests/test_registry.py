@@ -33,7 +33,7 @@ def test_paper_factory_uses_scenario_regions(config):
     det = make_detector('paper', config)
     assert isinstance(det, PaperDetector)
     regions = map_regions(config.scenario, config.sensing)
-    np.testing.assert_array_equal(det.off_mask, regions.eve_off)
+    np.testing.assert_array_equal(det.off_mask, regions.off_both)
     assert det.beta_th == config.sensing.beta_th
     assert make_detector('paper', config, beta_th=3.0).beta_th == 3.0
 

@@ -1,9 +1,9 @@
 """bs_sensing: the BS's DD map per CPI (after the target-matched combiner) and its true-bin test.
 
 Per CPI: ``ddmap.dd_map(combined, code, scenario)`` and ``detectors.bs_detection`` — the BS tests
-its own hypothesis, D_BS(true bin) > mean + beta_th std over Omega \\ G_true (SPEC §6). The
-Detection's outcome is ``true`` (detected) or ``none``; ``detected_cells`` lists every bin above
-the threshold.
+its own hypothesis, D_BS(true bin) > mean + beta_th std over Omega \\ (G_true u G_dum) (the
+paper's §V rule; SPEC §5-§6). The Detection's outcome is ``true`` (detected) or ``none``;
+``detected_cells`` lists every bin above the threshold outside the dummy's guard.
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ class BsSensing(SampledMapNode):
         super().__init__('bs_sensing', PARAMS, **node_kwargs)
         sc, sen = self.config.scenario, self.config.sensing
         self.regions = map_regions(sc, sen)
-        self.cells = PaperDetector(self.regions.bs_off, sen.beta_th)
+        self.cells = PaperDetector.for_bs(self.regions, sen.beta_th)
         self.pub_map = self.create_publisher(DDMap, topics.BS_DD_MAP, REPORT_WRITER_QOS)
         self.pub_det = self.create_publisher(Detection, topics.BS_DETECTION, REPORT_WRITER_QOS)
         self.announce_ready_when([self.sub_obs, self.sub_ref])
