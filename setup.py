@@ -10,8 +10,6 @@ NODES = [
     'bs_tx', 'channel', 'eve_detector', 'bs_sensing', 'ue_rx', 'optimizer', 'monitor',
     'recorder', 'player', 'rerun_viz',
 ]
-# console script -> module under maisac_ros.nodes, where the two differ
-NODE_MODULES = {'optimizer': 'optimizer_node'}
 
 setup(
     name=PACKAGE,
@@ -30,8 +28,8 @@ setup(
     description='Privacy-aware FD monostatic MA-ISAC emulator (core + ROS 2 nodes).',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': ['maisac = maisac_ros.cli:main'] + [
-            f'{name} = maisac_ros.nodes.{NODE_MODULES.get(name, name)}:main' for name in NODES
+        'console_scripts': ['maisac = maisac_ros.commands.main:main'] + [
+            f'{name} = maisac_ros.nodes.{name}:main' for name in NODES
         ],
     },
 )

@@ -26,7 +26,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from maisac_ros.rosenv import apply_ros_environment  # noqa: E402
+from maisac_ros.ros.environment import apply_ros_environment  # noqa: E402
 
 apply_ros_environment()      # before rclpy (serialisation of the sample messages) is imported
 
@@ -41,14 +41,15 @@ def run(kind: str, messages: list[tuple[str, bytes]], path: Path, compression: s
     """Seconds to register the topics, write every message and close the file."""
     from bench_record import TOPICS
 
-    from maisac_ros.bag import BagWriter, ros2msg_schema_text
+    from maisac_ros.storage.schemas import ros2msg_schema_text
+    from maisac_ros.storage.writer import BagWriter
     t0 = time.perf_counter()
     if kind == 'mcap':
         from mcap.writer import CompressionType, Writer
         f = open(path, 'wb')
         w = Writer(f, compression={'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
                                    'none': CompressionType.NONE}[compression])
-        w.start(profile='ros2', library='maisac_ros.bag')
+        w.start(profile='ros2', library='maisac_ros.storage')
         schemas: dict[str, int] = {}
         ids = {}
         for topic, (ty, _) in TOPICS.items():

@@ -14,7 +14,7 @@ import argparse
 import time
 
 from maisac_ros.config import load_config
-from maisac_ros.optimizer import OptimizerOptions, optimize
+from maisac_ros.optim.optimizer import OptimizerOptions, optimize
 
 
 def main() -> None:

@@ -18,10 +18,11 @@ import time
 import numpy as np
 
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import DDKernel
-from maisac_ros.design import analyse, initial_design
-from maisac_ros.objective import Evaluator, single_threaded_blas
-from maisac_ros.optimizer import all_moves, make_state, stage_spec
+from maisac_ros.model.ddmap import DDKernel
+from maisac_ros.model.design import analyse, initial_design
+from maisac_ros.optim.evaluator import Evaluator, single_threaded_blas
+from maisac_ros.optim.positions import all_moves
+from maisac_ros.optim.stages import make_state, stage_spec
 
 
 def best_rate(fn, n_items: int, repeats: int, min_seconds: float = 0.5) -> float:

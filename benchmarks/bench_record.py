@@ -78,11 +78,11 @@ def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
 # --- roles (each runs in its own process) ----------------------------------------------------
 
 def role_publisher(args) -> None:
-    from maisac_ros.rosenv import prepare_node_process   # as every node process (SCHED_BATCH)
+    from maisac_ros.ros.environment import prepare_node_process
     prepare_node_process()
     import rclpy
 
-    from maisac_ros.nodes.recorder import msg_class
+    from maisac_ros.ros.convert import msg_class
     from maisac_ros.ros.qos import PULSE_QOS
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
@@ -95,7 +95,7 @@ def role_publisher(args) -> None:
             raise SystemExit('publisher: subscribers did not match')
         time.sleep(0.05)
     time.sleep(1.0)
-    from rclpy.subscription import RCLError      # rclpy re-exports the C extension's error
+    from rclpy.subscription import RCLError  # rclpy re-exports the C extension's error
     sent, nbytes, failed = 0, 0, 0
     t0 = time.perf_counter()
     for k in range(n_pulses):
@@ -123,13 +123,13 @@ def role_publisher(args) -> None:
 
 
 def role_raw(args) -> None:
-    from maisac_ros.rosenv import prepare_node_process   # as every node process (SCHED_BATCH)
+    from maisac_ros.ros.environment import prepare_node_process
     prepare_node_process()
     import rclpy
     from rclpy.experimental import EventsExecutor
 
-    from maisac_ros.nodes.recorder import msg_class, subscription_qos
-    from maisac_ros.ros.qos import PULSE_QOS
+    from maisac_ros.ros.convert import msg_class
+    from maisac_ros.ros.qos import PULSE_QOS, subscription_qos
     rclpy.init()
     node = rclpy.create_node('bench_raw')
     state = {'n': 0, 'bytes': 0, 'first': None, 'last': None}
@@ -164,7 +164,7 @@ def role_raw(args) -> None:
 # --- the driver ------------------------------------------------------------------------------
 
 def _env() -> dict[str, str]:
-    from maisac_ros.rosenv import domain_id_for, ros_environment
+    from maisac_ros.ros.environment import domain_id_for, ros_environment
     env = ros_environment()
     env['ROS_DOMAIN_ID'] = str(domain_id_for(os.getpid() + 7))
     env['PYTHONPATH'] = str(ROOT) + os.pathsep + env.get('PYTHONPATH', '')
@@ -227,7 +227,7 @@ def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float,
 
 
 def recorder_figures(bag: Path, published: int) -> dict:
-    from maisac_ros.bag import read_bag
+    from maisac_ros.storage.reader import read_bag
     report = json.loads(Path(str(bag) + '.report.json').read_text())
     times, nbytes = [], 0
     for m in read_bag(bag):
@@ -343,9 +343,9 @@ def run_graph_phase(timing: str, n_cpis: int, tmp: Path) -> dict:
     and n_cpis L K_dl UE ones, and each detector/BS/UE node one report per CPI. In free timing
     the consumers themselves drop pulses, so only bs_tx's two topics are counted.
     """
-    from maisac_ros.bag import read_bag
     from maisac_ros.config import load_config
-    from maisac_ros.launcher import GraphOptions, run_graph
+    from maisac_ros.ros.launcher import GraphOptions, run_graph
+    from maisac_ros.storage.reader import read_bag
     sc = load_config().scenario
     L = sc.n_pulses
     run_dir = tmp / f'graph_{timing}'

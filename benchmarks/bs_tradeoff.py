@@ -8,8 +8,8 @@ Run: .venv/bin/python benchmarks/bs_tradeoff.py   (about 1.5 min)
 from __future__ import annotations
 
 from maisac_ros.config import load_config
-from maisac_ros.evaluation import monte_carlo
-from maisac_ros.optimizer import OptimizerOptions, optimize
+from maisac_ros.optim.optimizer import OptimizerOptions, optimize
+from maisac_ros.simulation.monte_carlo import monte_carlo
 
 RELAXED = {f'optimizer.preserve.{k}': 0.3 for k in ('margin', 'dominance', 'threshold', 'peak')}
 NONE = {f'optimizer.preserve.{k}': 0.0 for k in ('margin', 'dominance', 'threshold', 'peak')}

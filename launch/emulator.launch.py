@@ -1,13 +1,13 @@
 """`ros2 launch maisac_ros emulator.launch.py` — the emulator graph on a full ROS 2 install.
 
-The same graph as `maisac launch` (maisac_ros/launcher.py): optimizer, bs_tx, channel, one
+The same graph as `maisac launch` (maisac_ros/ros/launcher.py): optimizer, bs_tx, channel, one
 eve_<detector> node per detector, bs_sensing, ue_rx and (optionally) the monitor, configured from
 config/emulator.yaml (or ``params_file:=...``). The run ends when bs_tx (and the monitor) finish
 after ``n_cpis`` CPIs, on Ctrl-C, or — with a message naming it — when any node exits non-zero.
 
 Arguments: params_file, n_cpis, timing (lockstep|free), detectors (comma-separated), monitor
 (true|false). ``maisac_launch.cpu_affinity`` pins the nodes as `maisac launch` does (``taskset``
-prefixes; `maisac_ros.launcher.plan_cpu_affinity`). Discovery stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
+prefixes; `maisac_ros.ros.launcher.plan_cpu_affinity`). Discovery stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
 environment already says otherwise.
 """
 from __future__ import annotations
@@ -16,14 +16,20 @@ import os
 
 import yaml
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction, RegisterEventHandler, \
-    SetEnvironmentVariable, Shutdown
+from launch.actions import (
+    DeclareLaunchArgument,
+    LogInfo,
+    OpaqueFunction,
+    RegisterEventHandler,
+    SetEnvironmentVariable,
+    Shutdown,
+)
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from maisac_ros.launcher import ProcessSpec, plan_cpu_affinity
+from launch import LaunchDescription
+from maisac_ros.ros.launcher import ProcessSpec, plan_cpu_affinity
 
 PACKAGE = 'maisac_ros'
 ROS_PARAMS = 'ros__parameters'
@@ -54,7 +60,7 @@ def _nodes(context, *args, **kwargs):
     if n_text:
         bs_tx['n_cpis'] = mon['n_cpis'] = int(n_text)
 
-    modules = {'optimizer': 'optimizer_node', 'bs_tx': 'bs_tx', 'channel': 'channel',
+    modules = {'optimizer': 'optimizer', 'bs_tx': 'bs_tx', 'channel': 'channel',
                **{e: 'eve_detector' for e in eves}, 'bs_sensing': 'bs_sensing', 'ue_rx': 'ue_rx',
                **({'monitor': 'monitor'} if with_monitor else {})}
     mode = timing or _section(data, '/**').get('timing', 'lockstep')
@@ -101,7 +107,7 @@ def _nodes(context, *args, **kwargs):
 def _ros_environment() -> list:
     """The project's ROS defaults (rosenv) for variables the user has not set."""
     try:
-        from maisac_ros.rosenv import ros_defaults
+        from maisac_ros.ros.environment import ros_defaults
         defaults = ros_defaults()
     except ImportError:
         defaults = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}

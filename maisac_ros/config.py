@@ -19,7 +19,8 @@ from typing import Any, Mapping
 import numpy as np
 import yaml
 
-from .errors import MaisacInputError
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.resources import require_shipped_config
 
 __all__ = [
     'Scenario', 'GeometryConfig', 'SensingConfig', 'EvaluationConfig', 'OptimizerConfig',
@@ -29,19 +30,7 @@ __all__ = [
 
 def default_config_path() -> Path:
     """`config/paper.yaml` of a source checkout, else of an installed share/maisac_ros."""
-    candidates = [
-        Path(__file__).resolve().parent.parent / 'config' / 'paper.yaml',
-        Path(sys.prefix) / 'share' / 'maisac_ros' / 'config' / 'paper.yaml',
-    ]
-    try:  # on a full ROS 2 install the ament index knows the share directory
-        from ament_index_python.packages import get_package_share_directory
-        candidates.append(Path(get_package_share_directory('maisac_ros')) / 'config' / 'paper.yaml')
-    except Exception:  # noqa: BLE001 - ament_index absent or package not installed
-        pass
-    for path in candidates:
-        if path.is_file():
-            return path
-    raise FileNotFoundError('config/paper.yaml not found in the checkout or share/maisac_ros')
+    return require_shipped_config('paper.yaml')
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from maisac_ros.rosenv import apply_ros_environment
+from maisac_ros.ros.environment import apply_ros_environment
 
 apply_ros_environment()   # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before any rclpy import
 
@@ -21,9 +21,12 @@ from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from maisac_ros.bag import (SEPARATOR, BagWriter, bag_topics, decode_bag,  # noqa: E402
-                            qos_profiles_yaml, read_bag, recover_bag, ros2msg_schema_text)
 from maisac_ros.errors import MaisacInputError  # noqa: E402
+from maisac_ros.storage.qos_metadata import qos_profiles_yaml
+from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag
+from maisac_ros.storage.recovery import recover_bag
+from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text
+from maisac_ros.storage.writer import BagWriter
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -250,7 +253,7 @@ def _write_both(stream, lib_path: Path, fast_path: Path, compression: str, chunk
             'none': CompressionType.NONE}[compression]
     with open(lib_path, 'wb') as f:
         lib = Writer(f, chunk_size=chunk_size, compression=kind)
-        lib.start(profile='ros2', library='maisac_ros.bag')
+        lib.start(profile='ros2', library='maisac_ros.storage')
         with BagWriter(fast_path, compression=compression, chunk_size=chunk_size) as w:
             schemas, channels, writers = {}, {}, {}
             for i, (topic, ty, data, t, p) in enumerate(stream):
@@ -317,7 +320,7 @@ def test_fast_path_round_trip_equals_mcap_writer(tmp_path):
     got_lib, got_fast = _mcap_view(lib), _mcap_view(fast)
     assert got_fast == got_lib
     header, in_file, by_time, only_imu, channels = got_fast
-    assert header.profile == 'ros2' and header.library == 'maisac_ros.bag'
+    assert header.profile == 'ros2' and header.library == 'maisac_ros.storage'
     assert [(t, ty, d, lt, pt) for t, ty, _, _, lt, pt, d in in_file] == stream
     assert [(t, lt, d) for t, lt, d in by_time] == sorted(
         ((t, lt, d) for t, _, d, lt, _ in stream), key=lambda x: x[1])
@@ -339,7 +342,7 @@ def test_summary_statistics_and_message_indexes(tmp_path):
     from mcap.records import MessageIndex
     from mcap.stream_reader import breakup_chunk
 
-    from maisac_ros.bag import _parse_record
+    from maisac_ros.storage.recovery import _parse_record
     stream = _stream(1500, seed=7)
     path = tmp_path / 'bag.mcap'
     chunk_calls = []
@@ -543,7 +546,7 @@ def test_recover_corrupt_chunk_and_rewrite(tmp_path):
 
 CHILD = '''
 import pickle, sys, time
-from maisac_ros.bag import BagWriter
+from maisac_ros.storage.writer import BagWriter
 out, payloads, fast = sys.argv[1], pickle.load(open(sys.argv[2], 'rb')), sys.argv[3] == 'fast'
 w = BagWriter(out, compression='zstd', chunk_size=600, sync_chunks=True, sync_thread=fast)
 w.register_topic('/chat', 'std_msgs/msg/String')

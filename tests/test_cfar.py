@@ -10,12 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.special import gammaln
 
-from maisac_ros.cfar import (CACFAR, GOCFAR, OSCFAR, ArgmaxDetector, ca_alpha, os_alpha, os_pfa,
-                             os_rank)
 from maisac_ros.config import load_config
-from maisac_ros.detectors import OUTCOMES, Detector, decide
+from maisac_ros.detectors.base import OUTCOMES, Detector, decide
+from maisac_ros.detectors.cfar import CACFAR, GOCFAR, OSCFAR, ArgmaxDetector, ca_alpha, os_alpha, os_pfa, os_rank
 from maisac_ros.errors import MaisacInputError
-
 
 # --- independent reference: one cell at a time -----------------------------------------------
 

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from maisac_ros import channels as ch
 from maisac_ros.config import load_config
+from maisac_ros.model import channels as ch
 
 
 @pytest.fixture(scope='module')

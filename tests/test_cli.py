@@ -2,21 +2,22 @@
 from __future__ import annotations
 
 import json
-from dataclasses import replace
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from maisac_ros.cli import main
+from maisac_ros.commands.main import main
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import DDKernel
-from maisac_ros.design import analyse, load_design, save_design
-from maisac_ros.evaluation import monte_carlo
-from maisac_ros.geometry import check_constraints, regions_for
-from maisac_ros.metrics import dl_sinr
+from maisac_ros.model.ddmap import DDKernel
+from maisac_ros.model.design import analyse
+from maisac_ros.model.geometry import check_constraints, regions_for
+from maisac_ros.model.surrogates import dl_sinr
+from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.storage.design_file import load_design, save_design
 
 CONSTRAINT_KEYS = ('1a', '1b', '1c', '1d', '1e', 'power', 'sinr_bs', 'sinr_dl')
 

@@ -10,12 +10,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from maisac_ros import channels as ch
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import DDKernel, SampledMapReference, dd_map, expected_map, region_masks
-from maisac_ros.design import initial_design, matched_beamformer
-from maisac_ros.geometry import check_constraints, random_static_layout, regions_for
-from maisac_ros.signals import bs_observation, eve_observation, probing_code, propagate, synthesize_cpi
+from maisac_ros.model import channels as ch
+from maisac_ros.model.ddmap import DDKernel, SampledMapReference, dd_map, expected_map, region_masks
+from maisac_ros.model.design import initial_design, matched_beamformer
+from maisac_ros.model.geometry import check_constraints, random_static_layout, regions_for
+from maisac_ros.model.signals import bs_observation, eve_observation, probing_code, propagate, synthesize_cpi
 
 STRESSED = {'scenario.rho_si': 0.2, 'scenario.ul_power': [2e-3, 1e-3], 'scenario.noise_power': 1e-2}
 
@@ -377,7 +377,7 @@ def test_every_bin_within_3_se_on_the_shipped_scenario():
     98 bins; the seed is the configured evaluation seed, not a chosen one. The test above judges
     all grid points, modes and stressed scenarios with a criterion that holds for every seed.)"""
     from maisac_ros.config import load_config
-    from maisac_ros.design import initial_design
+    from maisac_ros.model.design import initial_design
     cfg = load_config()
     sc = cfg.scenario
     d = initial_design(cfg, 0.5, cfg.optimizer.seed)

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from maisac_ros.config import load_config
-from maisac_ros.detectors import OUTCOMES, PaperDetector, bs_detection, classify, decide
-from maisac_ros.metrics import map_regions
+from maisac_ros.detectors.base import OUTCOMES, classify, decide
+from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.model.surrogates import map_regions
 
 TRUE, DUMMY = (5, 3), (1, 5)          # (5, 0 Hz), (1, 1250 Hz) as grid indices
 
@@ -147,7 +148,7 @@ def test_bs_detection_rule(cfg):
         assert bool(det) is expected, true_value
         np.testing.assert_allclose(float(thr), eta, rtol=1e-12)
     # the surrogate's set Omega \ G_true would hold the dummy: its threshold is far above the true bin
-    from maisac_ros.metrics import threshold
+    from maisac_ros.model.surrogates import threshold
     assert float(threshold(m, reg.off_true, cfg.sensing.beta_th)) > 10.0
     # the BS's strongest detected cell: never in the dummy's guard, so the true bin beats the dummy...
     m[TRUE] = 5.5

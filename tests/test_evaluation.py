@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import DDKernel, dd_map, expected_map
-from maisac_ros.design import initial_design
-from maisac_ros.evaluation import monte_carlo
-from maisac_ros.signals import eve_observation, synthesize_cpi
+from maisac_ros.model.ddmap import DDKernel, dd_map, expected_map
+from maisac_ros.model.design import initial_design
+from maisac_ros.model.signals import eve_observation, synthesize_cpi
+from maisac_ros.simulation.monte_carlo import monte_carlo
 
 OUTCOMES = ('true', 'dummy', 'other', 'none')
 

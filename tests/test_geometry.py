@@ -8,7 +8,7 @@ import pytest
 
 from maisac_ros.config import load_config
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.geometry import check_constraints, feasible, random_static_layout, regions_for
+from maisac_ros.model.geometry import check_constraints, feasible, random_static_layout, regions_for
 
 RHO = 0.5
 

@@ -14,12 +14,13 @@ import numpy as np
 import pytest
 
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import dd_map
-from maisac_ros.design import initial_design
-from maisac_ros.detector_registry import available_detectors, make_detector
-from maisac_ros.detectors import OUTCOMES, bs_detection, decide
-from maisac_ros.emulation import channel_cpi, measured_dl_sinr, simulate_cpi, transmit_cpi
-from maisac_ros.metrics import map_regions
+from maisac_ros.detectors.base import OUTCOMES, decide
+from maisac_ros.detectors.paper import bs_detection
+from maisac_ros.detectors.registry import available_detectors, make_detector
+from maisac_ros.model.ddmap import dd_map
+from maisac_ros.model.design import initial_design
+from maisac_ros.model.surrogates import map_regions
+from maisac_ros.simulation.cpi import channel_cpi, measured_dl_sinr, simulate_cpi, transmit_cpi
 
 EVE_ACTUAL = 5          # grid index of "the" Eve in the synthetic run
 LIVE_DETECTORS = ('paper', 'ca_cfar')
@@ -39,6 +40,7 @@ class SyntheticRun:
 
 def _detection_msg(det_name, dec, k, sc, cpi, t, observer='eve'):
     from maisac_msgs.msg import Detection
+
     from maisac_ros.ros.convert import header
     n_f = sc.doppler_bins_hz.size
     cell = int(np.asarray(dec.cell).ravel()[k])
@@ -62,13 +64,12 @@ def synthetic_run(path: Path, n_cpi: int = 6, seed: int = 11, eve_indices=None,
     ca_cfar) and Eve's map for EVE_ACTUAL; the BS map and decision; UE link reports; CPI status.
     `drop=(cpi, eve_index, pulse)` leaves out one Eve observation (an incomplete CPI).
     """
-    from maisac_msgs.msg import CpiStatus, Design as DesignMsg, LinkReport, Observation
-    from maisac_msgs.msg import ProbingReference
+    from maisac_msgs.msg import CpiStatus, LinkReport, Observation, ProbingReference
+    from maisac_msgs.msg import Design as DesignMsg
     from rclpy.serialization import serialize_message
 
-    from maisac_ros.bag import BagWriter
-    from maisac_ros.ros.convert import (complex_to_msg, ddmap_to_msg, float64_to_seq, header,
-                                        ma_state_to_msg)
+    from maisac_ros.ros.convert import complex_to_msg, ddmap_to_msg, float64_to_seq, header, ma_state_to_msg
+    from maisac_ros.storage.writer import BagWriter
 
     config = load_config()
     sc = config.scenario
@@ -138,8 +139,8 @@ def synthetic_run(path: Path, n_cpi: int = 6, seed: int = 11, eve_indices=None,
     published = []
     counts: dict[str, int] = {}
     base_ns = 1_700_000_000_000_000_000
-    from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics
-    from maisac_ros.ros.qos import qos_to_dict
+    from maisac_ros.ros.graph import known_topics
+    from maisac_ros.ros.qos import QOS_CLASSES, qos_to_dict
     known = known_topics()
     with BagWriter(path, chunk_size=64 * 1024) as w:
         for i, (topic, msg_type, msg, t) in enumerate(out):
@@ -157,7 +158,7 @@ def run(tmp_path_factory):
 
 
 def test_maps_match_library_reference(run):
-    from maisac_ros.league import eve_maps_from_bag
+    from maisac_ros.studies.league import eve_maps_from_bag
     maps = eve_maps_from_bag(run.bag, run.config)
     sc = run.config.scenario
     assert maps.maps.shape == (run.n_cpi * sc.n_eve, sc.delay_bins.size, sc.doppler_bins_hz.size)
@@ -168,7 +169,7 @@ def test_maps_match_library_reference(run):
 
 
 def test_paper_detector_outcomes_equal_simulate_cpi(run):
-    from maisac_ros.league import eve_maps_from_bag, run_league
+    from maisac_ros.studies.league import eve_maps_from_bag, run_league
     res = run_league(eve_maps_from_bag(run.bag, run.config), run.config, ['paper'])
     sc = run.config.scenario
     expected = {o: 0 for o in OUTCOMES}
@@ -184,7 +185,7 @@ def test_paper_detector_outcomes_equal_simulate_cpi(run):
 
 def test_every_registered_detector_counts_by_hand(run):
     """Each detector on maps formed by an explicit per-CPI loop (no league code)."""
-    from maisac_ros.league import eve_maps_from_bag, run_league
+    from maisac_ros.studies.league import eve_maps_from_bag, run_league
     res = run_league(eve_maps_from_bag(run.bag, run.config), run.config)
     assert [e.detector for e in res.entries] == sorted(available_detectors())
     sc = run.config.scenario
@@ -206,7 +207,7 @@ def test_every_registered_detector_counts_by_hand(run):
 @pytest.mark.parametrize('eve_index', [None, EVE_ACTUAL])
 def test_live_decisions_agree(run, eve_index):
     """Live decisions pair with their map's Eve index (through <ns>/dd_map) and agree."""
-    from maisac_ros.league import eve_maps_from_bag, run_league
+    from maisac_ros.studies.league import eve_maps_from_bag, run_league
     res = run_league(eve_maps_from_bag(run.bag, run.config, eve_index=eve_index), run.config)
     by = {e.detector: e for e in res.entries}
     for name in LIVE_DETECTORS:
@@ -218,7 +219,7 @@ def test_live_decisions_agree(run, eve_index):
 
 
 def test_incomplete_cpi_is_skipped(tmp_path):
-    from maisac_ros.league import eve_maps_from_bag
+    from maisac_ros.studies.league import eve_maps_from_bag
     r = synthetic_run(tmp_path / 'drop.mcap', n_cpi=2, eve_indices=[1, 2], drop=(1, 2, 7))
     maps = eve_maps_from_bag(r.bag, r.config)
     assert maps.skipped_incomplete == 1
@@ -226,7 +227,7 @@ def test_incomplete_cpi_is_skipped(tmp_path):
 
 
 def test_cli_league_writes_table_json_csv_png(run, tmp_path, capsys):
-    from maisac_ros.cli import main
+    from maisac_ros.commands.main import main
     assert main(['league', str(run.bag), '-o', str(tmp_path), '--detectors', 'paper', 'ca_cfar',
                  '--param', 'ca_cfar.pfa=0.001']) == 0
     text = capsys.readouterr().out
@@ -242,7 +243,7 @@ def test_cli_league_writes_table_json_csv_png(run, tmp_path, capsys):
 
 
 def test_cli_league_bad_input(tmp_path, run, capsys):
-    from maisac_ros.cli import main
+    from maisac_ros.commands.main import main
     assert main(['league', str(tmp_path / 'missing.mcap')]) == 2
     assert main(['league', str(run.bag), '--detectors', 'nope']) == 2
     assert main(['league', str(run.bag), '--param', 'pfa=1']) == 2

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from maisac_ros.config import load_config
-from maisac_ros.metrics import dl_sinr, map_regions, surrogates, threshold
+from maisac_ros.model.surrogates import dl_sinr, map_regions, surrogates, threshold
 
 FIELDS_SCALAR = ('s_bs_true', 'i_bs_true', 'sinr_bs_true', 'eta_bs', 's_bs_off', 'xi_bs', 'pi_bs', 'theta_bs',
                  'psi_eve', 'delta_dom', 'delta_thr', 'delta_pk', 'true_crossing', 'v_bs', 'v_dl')

@@ -5,11 +5,12 @@ import numpy as np
 import pytest
 
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import DDKernel
-from maisac_ros.design import analyse, initial_design
-from maisac_ros.geometry import feasible
-from maisac_ros.objective import TX, Evaluator, Moves
-from maisac_ros.optimizer import all_moves, make_state, stage_spec
+from maisac_ros.model.ddmap import DDKernel
+from maisac_ros.model.design import analyse, initial_design
+from maisac_ros.model.geometry import feasible
+from maisac_ros.optim.evaluator import TX, Evaluator, Moves
+from maisac_ros.optim.positions import all_moves
+from maisac_ros.optim.stages import make_state, stage_spec
 
 MODES = [{}, {'scenario.signals_before_cpi': 'zero'}, {'scenario.echo_tx_state': 'tx'},
          {'scenario.echo_tx_state': 'tx', 'scenario.signals_before_cpi': 'zero', 'scenario.rho_si': 0.2,

@@ -4,13 +4,16 @@ import itertools
 import numpy as np
 import pytest
 
-from maisac_ros.cli import main
+from maisac_ros.commands.main import main
 from maisac_ros.config import load_config
-from maisac_ros.ddmap import DDKernel
-from maisac_ros.design import analyse, initial_design, load_design
-from maisac_ros.geometry import check_constraints, regions_for
-from maisac_ros.metrics import dl_sinr
-from maisac_ros.optimizer import beamspace, better, optimize
+from maisac_ros.model.ddmap import DDKernel
+from maisac_ros.model.design import analyse, initial_design
+from maisac_ros.model.geometry import check_constraints, regions_for
+from maisac_ros.model.surrogates import dl_sinr
+from maisac_ros.optim.beam import beamspace
+from maisac_ros.optim.optimizer import optimize
+from maisac_ros.optim.stages import better
+from maisac_ros.storage.design_file import load_design
 
 # a reduced budget keeps the suite fast; the stage logic is the same as with Table I's budgets
 SMALL = {'optimizer.stage_iterations': {'mws': 2, 'hc': 2, 'edd': 1, 'bcp': 1},

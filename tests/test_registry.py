@@ -9,12 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from maisac_ros.cfar import CACFAR, GOCFAR, OSCFAR, ArgmaxDetector
 from maisac_ros.config import load_config
-from maisac_ros.detector_registry import ENTRY_POINT_GROUP, available_detectors, make_detector
-from maisac_ros.detectors import OUTCOMES, PaperDetector, decide
+from maisac_ros.detectors.base import OUTCOMES, decide
+from maisac_ros.detectors.cfar import CACFAR, GOCFAR, OSCFAR, ArgmaxDetector
+from maisac_ros.detectors.paper import PaperDetector
+from maisac_ros.detectors.registry import ENTRY_POINT_GROUP, available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.metrics import map_regions
+from maisac_ros.model.surrogates import map_regions
 
 EXAMPLE = Path(__file__).resolve().parent.parent / 'examples' / 'custom_detector'
 BUILTINS = {'paper', 'ca_cfar', 'os_cfar', 'go_cfar', 'argmax'}
@@ -115,7 +116,7 @@ def test_example_is_small():
 
 def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):
     (plugin_path / 'other_plugins.py').write_text(
-        'from maisac_ros.cfar import CACFAR\n'
+        'from maisac_ros.detectors.cfar import CACFAR\n'
         'def make(config, scale=1.0):\n'
         '    assert config is not None\n'
         '    return CACFAR(pfa=1e-2 * scale)\n'
@@ -124,8 +125,8 @@ def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):
     _fake_dist(plugin_path, 'other_plugins', {
         'scaled_ca': 'other_plugins:make', 'broken': 'other_plugins:broken',
         'missing': 'no_such_module:Thing', 'argmax': 'other_plugins:make',
-        'ca_cfar': 'maisac_ros.cfar:CACFAR'})      # as maisac_ros' own setup.py may declare
-    with caplog.at_level('WARNING', logger='maisac_ros.detector_registry'):
+        'ca_cfar': 'maisac_ros.detectors.cfar:CACFAR'})      # as maisac_ros' own setup.py may declare
+    with caplog.at_level('WARNING', logger='maisac_ros.detectors.registry'):
         factories = available_detectors()
     assert [r.getMessage() for r in caplog.records] == [
         'detector entry point argmax = other_plugins:make shadows a built-in: ignored']

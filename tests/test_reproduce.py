@@ -4,8 +4,8 @@ import json
 import pytest
 
 from maisac_ros.config import load_config
-from maisac_ros.design import load_design
-from maisac_ros.reproduce import RESULT_KEYS, reproduce
+from maisac_ros.storage.design_file import load_design
+from maisac_ros.studies.reproduce import RESULT_KEYS, reproduce
 
 SMALL = {'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1},
          'optimizer.random_starts': 1, 'optimizer.beam.powell_maxiter': 2}

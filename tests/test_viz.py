@@ -7,7 +7,6 @@ from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
-
 from test_league import EVE_ACTUAL, LIVE_DETECTORS, synthetic_run
 
 
@@ -28,7 +27,7 @@ def read_rrd(path):
 
 @pytest.fixture(scope='module')
 def viewed(tmp_path_factory):
-    from maisac_ros.cli import main
+    from maisac_ros.commands.main import main
     tmp = tmp_path_factory.mktemp('viz')
     run = synthetic_run(tmp / 'run.mcap', n_cpi=4)
     assert main(['view', str(run.bag), '-o', str(tmp / 'run.rrd'), '--quiet']) == 0
@@ -40,7 +39,7 @@ def _by_cpi(rows, column):
 
 
 def test_maps_every_cpi_in_db(viewed):
-    from maisac_ros.bag import decode_bag
+    from maisac_ros.storage.reader import decode_bag
     run, rrd = viewed
     sent = {}
     for m in decode_bag(run.bag):
@@ -60,7 +59,7 @@ def test_maps_every_cpi_in_db(viewed):
 
 
 def test_antenna_points_every_pulse_inside_regions(viewed):
-    from maisac_ros.geometry import regions_for
+    from maisac_ros.model.geometry import regions_for
     run, rrd = viewed
     L = run.config.scenario.n_pulses
     regions = regions_for(run.design.rho, run.config.geometry)
@@ -78,8 +77,8 @@ def test_antenna_points_every_pulse_inside_regions(viewed):
 
 
 def test_scalars_every_cpi(viewed):
-    from maisac_ros.bag import decode_bag
-    from maisac_ros.detectors import OUTCOMES
+    from maisac_ros.detectors.base import OUTCOMES
+    from maisac_ros.storage.reader import decode_bag
     run, rrd = viewed
     every = list(range(run.n_cpi))
     for det in LIVE_DETECTORS:
@@ -123,7 +122,7 @@ def test_rrd_has_default_blueprint(viewed, tmp_path):
     from rerun.chunk import RrdReader
 
     from maisac_ros.config import load_config
-    from maisac_ros.viz import view_bag
+    from maisac_ros.viz.rerun import view_bag
     run, _ = viewed
     stats, _ = view_bag(run.bag, tmp_path / 'again.rrd', load_config())
     assert stats.ignored == 0 and stats.maps == {'eve': set(range(run.n_cpi)),
@@ -137,7 +136,7 @@ def test_logger_accepts_rclpy_style_arrays():
     import array
 
     from maisac_ros.config import load_config
-    from maisac_ros.viz import RerunLogger, make_recording
+    from maisac_ros.viz.rerun import RerunLogger, make_recording
     hdr = NS(stamp=NS(sec=0, nanosec=1600))
     rec = make_recording(recording_id='mem')
     viz = RerunLogger(load_config(), rec)
@@ -153,8 +152,8 @@ def test_objective_recomputed_from_design_surrogates():
     import json
 
     from maisac_ros.config import load_config
-    from maisac_ros.design import initial_design
-    from maisac_ros.viz import RerunLogger, make_recording
+    from maisac_ros.model.design import initial_design
+    from maisac_ros.viz.rerun import RerunLogger, make_recording
     config = load_config()
     design = initial_design(config, rho=1.0, seed=3)
     m = design.metrics

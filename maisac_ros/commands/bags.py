@@ -16,8 +16,8 @@ from pathlib import Path
 
 import yaml
 
-from ..cli import config_from_args
-from ..errors import MaisacInputError
+from maisac_ros.commands.options import config_from_args
+from maisac_ros.errors import MaisacInputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -82,7 +82,7 @@ def _existing(path: str) -> Path:
 # --- replay -----------------------------------------------------------------------------------
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from ..rosenv import apply_ros_environment
+    from maisac_ros.ros.environment import apply_ros_environment
     bag = _existing(args.bag)
     if args.rate < 0:
         raise MaisacInputError('--rate', 'a number >= 0', args.rate)
@@ -91,7 +91,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
 
-    from ..nodes.player import PlayerNode, parse_remaps
+    from maisac_ros.nodes.player import PlayerNode, parse_remaps
     parse_remaps(args.remap)     # bad pairs fail before ROS starts
 
     def strings(values: list[str]) -> list[str]:
@@ -123,7 +123,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 def rerun_cli_environment() -> dict[str, str]:
     """Environment for a spawned rerun viewer: config/data in the project, analytics off."""
-    from ..rosenv import project_root
+    from maisac_ros.resources import project_root
     base = project_root() / '.rerun'
     config_home, data_home = base / 'config', base / 'data'
     (config_home / 'rerun').mkdir(parents=True, exist_ok=True)
@@ -135,7 +135,7 @@ def rerun_cli_environment() -> dict[str, str]:
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from ..viz import view_bag
+    from maisac_ros.viz.rerun import view_bag
     bag = _existing(args.bag)
     if not (args.output or args.spawn or args.serve):
         raise MaisacInputError('view', 'at least one of -o RUN.rrd, --spawn, --serve', None)
@@ -146,7 +146,7 @@ def cmd_view(args: argparse.Namespace) -> int:
     if not args.quiet and not args.recover:
         from tqdm import tqdm
 
-        from ..bag import bag_topics
+        from maisac_ros.storage.reader import bag_topics
         total = sum(v['count'] for v in bag_topics(bag).values())
         bar = tqdm(total=total, desc='view', unit='msg', leave=False)
     try:
@@ -186,7 +186,7 @@ def parse_detector_params(pairs: list[str]) -> dict[str, dict]:
 
 
 def cmd_league(args: argparse.Namespace) -> int:
-    from ..league import eve_maps_from_bag, league_table, run_league, save_league
+    from maisac_ros.studies.league import eve_maps_from_bag, league_table, run_league, save_league
     bag = _existing(args.bag)
     config = config_from_args(args)
     params = parse_detector_params(args.param)
@@ -208,7 +208,7 @@ def cmd_league(args: argparse.Namespace) -> int:
 # --- recover ----------------------------------------------------------------------------------
 
 def cmd_recover(args: argparse.Namespace) -> int:
-    from ..nodes.recorder import recovery_report
+    from maisac_ros.storage.ledger import recovery_report
     bag = _existing(args.bag)
     rep = recovery_report(bag, args.output)
     state = 'finalised' if rep['finalised'] else 'not finalised'

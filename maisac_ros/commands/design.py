@@ -7,13 +7,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cli import config_from_args
-from ..config import Config
-from ..ddmap import DDKernel
-from ..design import Design, analyse, design_report, initial_design, load_design, save_design
-from ..errors import MaisacInputError
-from ..evaluation import monte_carlo
-from ..plots import plot_map_panels
+from maisac_ros.commands.options import config_from_args
+from maisac_ros.config import Config
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.model.ddmap import DDKernel
+from maisac_ros.model.design import Design, analyse, design_report, initial_design
+from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.storage.design_file import load_design, save_design
+from maisac_ros.viz.figures import plot_map_panels
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from ..cli import parse_overrides
-from ..config import load_config
-from ..detectors import OUTCOMES
-from ..errors import MaisacInputError
-from ..launcher import GraphOptions, Launcher, build_graph
-from ..rosenv import project_root
+from maisac_ros.commands.options import parse_overrides
+from maisac_ros.config import load_config
+from maisac_ros.detectors.base import OUTCOMES
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.resources import project_root
+from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
 
 
 def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> None:

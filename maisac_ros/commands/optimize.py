@@ -7,10 +7,11 @@ import time
 
 from tqdm import tqdm
 
-from ..cli import config_from_args, parse_overrides
-from ..design import save_design
-from ..errors import MaisacInputError
-from ..optimizer import SCHEME_STAGES, OptimizerOptions, optimize
+from maisac_ros.commands.options import config_from_args, parse_overrides
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.optim.optimizer import OptimizerOptions, optimize
+from maisac_ros.optim.stages import SCHEME_STAGES
+from maisac_ros.storage.design_file import save_design
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -78,7 +79,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from ..reproduce import reproduce
+    from maisac_ros.studies.reproduce import reproduce
     config = config_from_args(args)
     jobs = args.jobs or os.cpu_count() or 1
     if jobs < 1:

@@ -10,14 +10,17 @@ from __future__ import annotations
 import numpy as np
 from maisac_msgs.msg import DDMap, Detection
 
-from ..ddmap import SampledMapReference
-from ..detectors import NONE, TRUE, Decisions, PaperDetector, bs_detection
-from ..metrics import map_regions
-from ..ros import topics
-from ..ros.convert import detection_to_msg
-from ..ros.qos import REPORT_WRITER_QOS
-from .common import ClosedCpi, run_node
-from .eve_detector import PARAMS as EVE_PARAMS, SampledMapNode
+from maisac_ros.detectors.base import NONE, TRUE, Decisions
+from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.model.ddmap import SampledMapReference
+from maisac_ros.model.surrogates import map_regions
+from maisac_ros.nodes.eve_detector import PARAMS as EVE_PARAMS
+from maisac_ros.ros import topics
+from maisac_ros.ros.convert import detection_to_msg
+from maisac_ros.ros.cpi_assembly import ClosedCpi
+from maisac_ros.ros.map_node import SampledMapNode
+from maisac_ros.ros.node import run_node
+from maisac_ros.ros.qos import REPORT_WRITER_QOS
 
 PARAMS = tuple(p for p in EVE_PARAMS if p.name in ('cpi_timeout_s', 'max_open_cpis'))
 

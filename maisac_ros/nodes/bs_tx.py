@@ -30,18 +30,27 @@ import json
 import time
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, Design as DesignMsg, DlReference, MAState, ProbingReference, Pulse
+from maisac_msgs.msg import CpiStatus, DlReference, MAState, ProbingReference, Pulse
+from maisac_msgs.msg import Design as DesignMsg
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.duration import Duration
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from ..emulation import transmit_cpi
-from ..ros import topics
-from ..ros.convert import FRAME_ID, MalformedMessage, complex_to_msg, header, msg_to_design
-from ..ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
-from .common import EmulatorNode, Param, run_node
-from .wire import decode_cpi_status, encode_ma_states, encode_pulses, peek_design, sim_stamps
+from maisac_ros.ros import topics
+from maisac_ros.ros.codec import (
+    MalformedMessage,
+    decode_cpi_status,
+    encode_ma_states,
+    encode_pulses,
+    peek_design,
+    sim_stamps,
+)
+from maisac_ros.ros.convert import FRAME_ID, complex_to_msg, header, msg_to_design
+from maisac_ros.ros.node import EmulatorNode, run_node
+from maisac_ros.ros.params import Param
+from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
+from maisac_ros.simulation.cpi import transmit_cpi
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
 FULL_SPEED_SLICE_S = 0.005

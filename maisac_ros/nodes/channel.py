@@ -15,15 +15,23 @@ from __future__ import annotations
 import numpy as np
 from maisac_msgs.msg import Observation, ProbingReference, Pulse
 
-from ..design import Design
-from ..emulation import channel_cpi
-from ..ros import topics
-from ..ros.convert import FRAME_ID, MalformedMessage
-from ..ros.qos import DESIGN_QOS, PULSE_QOS
-from .common import (ClosedCpi, CpiAssembler, EmulatorNode, Param, ParameterError, cpi_assembly_params,
-                     run_node)
-from .scene import SceneMotion, motion_params
-from .wire import decode_pulse, encode_observations, peek_cpi, peek_reference, sim_stamps
+from maisac_ros.model.design import Design
+from maisac_ros.model.scene import SceneMotion
+from maisac_ros.ros import topics
+from maisac_ros.ros.codec import (
+    MalformedMessage,
+    decode_pulse,
+    encode_observations,
+    peek_cpi,
+    peek_reference,
+    sim_stamps,
+)
+from maisac_ros.ros.convert import FRAME_ID
+from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.ros.node import EmulatorNode, run_node
+from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params, motion_params
+from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+from maisac_ros.simulation.cpi import channel_cpi
 
 PARAMS = (
     Param('eve_grid_index', 0, "Eve's actual location: this point of the uncertainty grid (x-major); "

@@ -16,10 +16,11 @@ from pathlib import Path
 import numpy as np
 from maisac_msgs.msg import CpiStatus, Detection, LinkReport
 
-from ..detectors import OUTCOMES
-from ..ros import topics
-from ..ros.qos import COLLECTOR_QOS
-from .common import EmulatorNode, Param, run_node
+from maisac_ros.detectors.base import OUTCOMES
+from maisac_ros.ros import topics
+from maisac_ros.ros.node import EmulatorNode, run_node
+from maisac_ros.ros.params import Param
+from maisac_ros.ros.qos import COLLECTOR_QOS
 
 PARAMS = (
     Param('detectors', ['paper'], 'Eve detectors whose /maisac/eve/<detector>/detection to collect'),

@@ -34,21 +34,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from maisac_ros.rosenv import prepare_node_process
-
 import rclpy  # noqa: E402
+import yaml
+from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
 from rclpy.duration import Duration  # noqa: E402
 from rclpy.executors import ExternalShutdownException  # noqa: E402
 from rclpy.node import Node  # noqa: E402
-from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,  # noqa: E402
-                       QoSReliabilityPolicy)
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy  # noqa: E402
 
-from maisac_ros.bag import BagMessage, bag_topics, read_bag, recover_bag  # noqa: E402
 from maisac_ros.errors import MaisacInputError  # noqa: E402
-from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics, msg_class  # noqa: E402
+from maisac_ros.ros import topics  # noqa: E402
+from maisac_ros.ros.convert import msg_class  # noqa: E402
+from maisac_ros.ros.environment import prepare_node_process
+from maisac_ros.ros.graph import known_topics  # noqa: E402
+from maisac_ros.ros.qos import QOS_CLASSES  # noqa: E402
+from maisac_ros.storage.reader import BagMessage, bag_topics, read_bag  # noqa: E402
+from maisac_ros.storage.recovery import recover_bag  # noqa: E402
 
 __all__ = ['PlayerNode', 'parse_remaps', 'select_topics', 'qos_from_metadata', 'main']
 
@@ -195,6 +196,7 @@ class PlayerNode(Node):
             self._barriers = cpi_status_marks(self._source, self.lockstep_topic)
             chosen = [t for t in chosen if t != self.lockstep_topic]
             from maisac_msgs.msg import CpiStatus
+
             from maisac_ros.ros.qos import REPORT_QOS
             self.create_subscription(CpiStatus, remaps.get(self.lockstep_topic,
                                                            self.lockstep_topic),
@@ -214,9 +216,9 @@ class PlayerNode(Node):
         if self.ready_nodes:
             from std_msgs.msg import String
 
-            from maisac_ros.nodes.recorder import READY_QOS, READY_TOPIC
+            from maisac_ros.ros.qos import READY_QOS
             self.create_subscription(
-                String, READY_TOPIC,
+                String, topics.READY,
                 lambda m: self._ready_seen.add(m.data.rsplit('/', 1)[-1]), READY_QOS)
         self.get_logger().info(
             f'playing {len(self.outs)} topics of {self.bag} at rate '

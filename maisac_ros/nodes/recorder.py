@@ -1,4 +1,4 @@
-"""recorder: every maisac topic (or a list) as raw CDR into one MCAP file (`maisac_ros.bag`).
+"""recorder: every maisac topic (or a list) as raw CDR into one MCAP file (`maisac_ros.storage.writer`).
 
     recorder --ros-args -p output_file:=run.mcap [-p topics:="['/maisac/pulse']"] [-p compression:=lz4]
 
@@ -7,7 +7,7 @@ messages, log and publish times, channel metadata ``offered_qos_profiles``), so 
 play``, rerun and Foxglove open it. Chunks are zstd- (or lz4-) compressed and written when full
 and at least every ``flush_period_s`` (flushed to the kernel at once, fsynced by a background
 thread); SIGINT/SIGTERM finalise the file (summary, statistics, footer). After a SIGKILL every complete chunk is still readable with
-``maisac_ros.bag.recover_bag``; the side file ``<output_file>.counts`` (updated in place for
+``maisac_ros.storage.recovery.recover_bag``; the side file ``<output_file>.counts`` (updated in place for
 every message, so it survives the kill in the page cache) tells how many messages were received,
 so `recovery_report` says how many were lost. On a clean stop the counts go to
 ``<output_file>.report.json`` (received vs written per topic) and the side file is removed.
@@ -17,7 +17,7 @@ once (1) each ``ready_publishers`` entry ``TOPIC=NODE,...`` is met: the named no
 on TOPIC are discovered and the subscription is matched to every publisher the graph shows on
 it, (2) every publisher the graph shows on any recorded topic is matched, and (3) each of
 ``ready_topics`` has a matched publisher. The launcher lists every publisher of its graph in
-``ready_publishers`` (`maisac_ros.launcher.graph_publishers`: per-pulse, latched and per-CPI
+``ready_publishers`` (`maisac_ros.ros.launcher.graph_publishers`: per-pulse, latched and per-CPI
 topics) and puts the recorder into bs_tx's ready_nodes, so CPI 0 starts only once the recorder
 is matched to all of them: (2) alone is not enough, as a publisher the recorder has not
 discovered yet is not counted. Until ready it logs every 5 s what it still waits for.
@@ -33,10 +33,7 @@ time; ``executor:=single`` records the DDS source timestamp as publish time, at 
 """
 from __future__ import annotations
 
-import importlib
 import json
-import mmap
-import struct
 import sys
 import time
 from collections.abc import Mapping, Sequence
@@ -44,229 +41,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from maisac_ros.ros import topics
-from maisac_ros.rosenv import prepare_node_process
-
-__all__ = ['KNOWN_TOPICS', 'known_topics', 'CountLedger', 'read_ledger', 'recovery_report',
-           'RecorderNode', 'main']
-
-# --- rclpy-free helpers (used by `maisac recover` and the tests) -----------------------------
-
-#: The graph's topics (maisac_ros.ros.topics) with their types and QoS class
-#: ('design' = transient-local, 'pulse', 'report'; see maisac_ros.ros.qos).
-KNOWN_TOPICS: dict[str, tuple[str, str]] = {
-    topics.DESIGN: ('maisac_msgs/msg/Design', 'design'),
-    topics.PROBING_REFERENCE: ('maisac_msgs/msg/ProbingReference', 'design'),
-    topics.DL_REFERENCE: ('maisac_msgs/msg/DlReference', 'pulse'),
-    topics.PULSE: ('maisac_msgs/msg/Pulse', 'pulse'),
-    topics.MA_STATE: ('maisac_msgs/msg/MAState', 'pulse'),
-    topics.OBS_BS: ('maisac_msgs/msg/Observation', 'pulse'),
-    topics.OBS_EVE: ('maisac_msgs/msg/Observation', 'pulse'),
-    topics.OBS_UE: ('maisac_msgs/msg/Observation', 'pulse'),
-    topics.BS_DD_MAP: ('maisac_msgs/msg/DDMap', 'report'),
-    topics.BS_DETECTION: ('maisac_msgs/msg/Detection', 'report'),
-    topics.LINK_REPORT: ('maisac_msgs/msg/LinkReport', 'report'),
-    topics.CPI_STATUS: ('maisac_msgs/msg/CpiStatus', 'report'),
-    topics.READY: ('std_msgs/msg/String', 'design'),
-}
-
-
-def known_topics(detectors: Sequence[str] | None = None) -> dict[str, tuple[str, str]]:
-    """`KNOWN_TOPICS` plus each detector's ``/maisac/eve/<name>/{dd_map,detection}``."""
-    if detectors is None:
-        from maisac_ros.detector_registry import available_detectors
-        detectors = sorted(available_detectors())
-    out = dict(KNOWN_TOPICS)
-    for name in detectors:
-        out[topics.eve_dd_map(name)] = ('maisac_msgs/msg/DDMap', 'report')
-        out[topics.eve_detection(name)] = ('maisac_msgs/msg/Detection', 'report')
-    return out
-
-
-class CountLedger:
-    """Per-topic message counters in a small memory-mapped side file.
-
-    Every update is a store into a shared file mapping: it is in the kernel's page cache at
-    once, so it survives a SIGKILL of the process (not a power cut). Layout (little-endian):
-    8-byte magic, uint32 slot count, uint32 used slots, then 256-byte slots of
-    (uint16 name length, name, ..., uint64 received at +240, uint64 in complete chunks at +248).
-    `counters` is the file as native uint64 words (this format is written on little-endian
-    hosts only): ``counters[received_index(slot)] = n`` is the per-message update, one store.
-    """
-    MAGIC = b'MSACCNT1'
-    SLOT = 256
-    SLOTS = 512
-    HEADER = 16
-
-    def __init__(self, path: str | Path):
-        if sys.byteorder != 'little':
-            raise RuntimeError('CountLedger: little-endian hosts only')
-        self.path = Path(path)
-        size = self.HEADER + self.SLOT * self.SLOTS
-        with open(self.path, 'wb') as f:
-            f.truncate(size)
-        self._f = open(self.path, 'r+b')
-        self._mm = mmap.mmap(self._f.fileno(), size)
-        self._mm[:8] = self.MAGIC
-        struct.pack_into('<II', self._mm, 8, self.SLOTS, 0)
-        self._slots: dict[str, int] = {}
-        self.counters = memoryview(self._mm).cast('Q')
-
-    @staticmethod
-    def received_index(off: int) -> int:
-        """Index into `counters` of a slot's received count."""
-        return (off + 240) // 8
-
-    def slot(self, topic: str) -> int:
-        """Offset of `topic`'s slot (added on first use)."""
-        off = self._slots.get(topic)
-        if off is not None:
-            return off
-        used = len(self._slots)
-        if used >= self.SLOTS:
-            raise RuntimeError('CountLedger: too many topics')
-        name = topic.encode('utf-8')[:230]
-        off = self.HEADER + used * self.SLOT
-        struct.pack_into('<H', self._mm, off, len(name))
-        self._mm[off + 2:off + 2 + len(name)] = name
-        struct.pack_into('<QQ', self._mm, off + 240, 0, 0)
-        struct.pack_into('<I', self._mm, 12, used + 1)      # publish the slot last
-        self._slots[topic] = off
-        return off
-
-    def received(self, off: int) -> int:
-        return self.counters[(off + 240) // 8]
-
-    def set_received(self, off: int, n: int) -> None:
-        self.counters[(off + 240) // 8] = n
-
-    def set_synced(self, off: int, n: int) -> None:
-        self.counters[(off + 248) // 8] = n
-
-    def close(self, remove: bool = False) -> None:
-        if self._mm is not None:
-            self.counters.release()
-            self._mm.flush()
-            self._mm.close()
-            self._f.close()
-            self._mm = None
-        if remove:
-            self.path.unlink(missing_ok=True)
-
-
-def read_ledger(path: str | Path) -> dict[str, dict[str, int]]:
-    """{topic: {'received': n, 'in_complete_chunks': m}} from a `CountLedger` file."""
-    data = Path(path).read_bytes()
-    if data[:8] != CountLedger.MAGIC:
-        raise ValueError(f'{path} is not a recorder count file')
-    _, used = struct.unpack_from('<II', data, 8)
-    out = {}
-    for i in range(used):
-        off = CountLedger.HEADER + i * CountLedger.SLOT
-        (n,) = struct.unpack_from('<H', data, off)
-        name = data[off + 2:off + 2 + n].decode('utf-8', 'replace')
-        received, synced = struct.unpack_from('<QQ', data, off + 240)
-        out[name] = {'received': received, 'in_complete_chunks': synced}
-    return out
-
-
-def ledger_path(bag: str | Path) -> Path:
-    return Path(str(bag) + '.counts')
-
-
-def report_path(bag: str | Path) -> Path:
-    return Path(str(bag) + '.report.json')
-
-
-def recovery_report(bag: str | Path, out_path: str | Path | None = None) -> dict[str, Any]:
-    """Recover an (un)finalised bag and say per topic how many messages were lost.
-
-    lost = received by the recorder (its ``.counts`` side file, or the ``.report.json`` of a
-    clean stop) − recovered from the complete chunks. With `out_path`, the recovered messages
-    are written to a new finalised bag. Returns a JSON-able dict (see the keys).
-    """
-    from maisac_ros.bag import recover_bag
-
-    _, rep = recover_bag(bag, out_path=out_path)
-    received: dict[str, int] | None = None
-    source = None
-    if ledger_path(bag).is_file():
-        received = {t: v['received'] for t, v in read_ledger(ledger_path(bag)).items()}
-        source = str(ledger_path(bag))
-    elif report_path(bag).is_file():
-        data = json.loads(report_path(bag).read_text())
-        received = {t: v['received'] for t, v in data.get('topics', {}).items()}
-        source = str(report_path(bag))
-    topics = sorted(set(rep.per_topic) | set(received or {}))
-    per_topic = {}
-    for t in topics:
-        got = rep.per_topic.get(t, 0)
-        if not got and not (received or {}).get(t, 0):
-            continue
-        entry: dict[str, Any] = {'recovered': got}
-        if received is not None:
-            entry['received'] = received.get(t, 0)
-            entry['lost'] = max(received.get(t, 0) - got, 0)
-        per_topic[t] = entry
-    lost = None if received is None else sum(e['lost'] for e in per_topic.values())
-    return {'bag': str(bag), 'finalised': rep.finalised, 'complete_chunks': rep.complete_chunks,
-            'recovered': rep.messages, 'received': None if received is None else
-            sum(received.values()), 'lost': lost, 'counts_source': source,
-            'stop_reason': rep.stop_reason, 'recovered_bytes': rep.recovered_bytes,
-            'file_bytes': rep.file_bytes, 'topics': per_topic}
-
-
-# --- the node -------------------------------------------------------------------------------
-
 import rclpy  # noqa: E402
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import (QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile,  # noqa: E402
-                       QoSReliabilityPolicy)
 from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
+from rclpy.executors import ExternalShutdownException  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
-from maisac_ros.bag import BagWriter  # noqa: E402
-from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict  # noqa: E402
-
-QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
-READY_TOPIC = topics.READY
-#: As nodes.common.READY_QOS: latched, deep enough to keep one announcement per node.
-READY_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100,
-                       reliability=QoSReliabilityPolicy.RELIABLE,
-                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
-#: Subscriber history depth for every recorded topic: ≥ the deepest publisher (PULSE_QOS).
-RECORD_DEPTH = max(PULSE_QOS.depth, 1024)
-
-
-def msg_class(msg_type: str) -> type:
-    """'pkg/msg/Type' -> the rosidl Python class."""
-    pkg, _, name = msg_type.split('/')
-    return getattr(importlib.import_module(f'{pkg}.msg'), name)
-
-
-def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | None,
-                     keep_all: bool = False) -> QoSProfile:
-    """rosbag2's adaptive rule: reliable / transient-local only if every publisher offers it.
-
-    History KEEP_LAST `RECORD_DEPTH` (default), or KEEP_ALL: then a burst longer than the
-    publisher's history is buffered by the reader instead of overwritten, but once the reader's
-    resource limits are reached it stops acknowledging, and a reliable KEEP_LAST publisher's
-    ``publish()`` blocks and fails ("cannot publish data", seen in bench_record): a recorder must
-    not do that to the graph, so KEEP_ALL is opt-in.
-    """
-    if offered:
-        reliable = all(q.reliability == QoSReliabilityPolicy.RELIABLE for q in offered)
-        durable = all(q.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL for q in offered)
-    else:
-        reliable = base is None or base.reliability == QoSReliabilityPolicy.RELIABLE
-        durable = base is not None and base.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
-    return QoSProfile(
-        history=QoSHistoryPolicy.KEEP_ALL if keep_all else QoSHistoryPolicy.KEEP_LAST,
-        depth=RECORD_DEPTH,
-        reliability=QoSReliabilityPolicy.RELIABLE if reliable else QoSReliabilityPolicy.BEST_EFFORT,
-        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
-                    else QoSDurabilityPolicy.VOLATILE))
+from maisac_ros.ros import topics
+from maisac_ros.ros.convert import msg_class  # noqa: E402
+from maisac_ros.ros.environment import prepare_node_process
+from maisac_ros.ros.graph import known_topics
+from maisac_ros.ros.node import make_executor  # noqa: E402
+from maisac_ros.ros.qos import (  # noqa: E402
+    QOS_CLASSES,
+    READY_QOS,
+    qos_to_dict,  # noqa: E402
+    subscription_qos,
+)
+from maisac_ros.storage.ledger import CountLedger, ledger_path, report_path
+from maisac_ros.storage.writer import BagWriter  # noqa: E402
 
 
 @dataclass
@@ -402,7 +196,7 @@ class RecorderNode(Node):
         if period > 0:
             self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
         self.ready_topics = [t for t in g('ready_topics').value if t]
-        self._ready_pub = self.create_publisher(String, READY_TOPIC, READY_QOS)
+        self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
         self._ready_sent = False
         self._ready_since = time.monotonic()
         self._ready_logged = self._ready_since
@@ -597,13 +391,6 @@ class RecorderNode(Node):
             if v['received']:
                 log.info(f'  {t}: received {v["received"]}, written {v["written"]}')
         return rep
-
-
-def make_executor(kind: str, context=None):
-    if kind == 'events':
-        from rclpy.experimental import EventsExecutor
-        return EventsExecutor(context=context)
-    return SingleThreadedExecutor(context=context)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -3,7 +3,7 @@
     rerun_viz --ros-args -p output_file:=run.rrd [-p spawn:=true] [-p serve:=true] [-p config_file:=paper.yaml]
 
 Subscribes to every known maisac topic (and any other under ``prefix`` found on the graph) and
-hands each message to `maisac_ros.viz.RerunLogger`, the same code ``maisac view BAG`` runs on a
+hands each message to `maisac_ros.viz.rerun.RerunLogger`, the same code ``maisac view BAG`` runs on a
 recorded bag, so the live and the offline views are identical. The recording is saved to
 ``output`` (.rrd) and/or sent to a spawned viewer or served over gRPC; SIGINT/SIGTERM flush it
 and write the .rrd footer.
@@ -14,15 +14,17 @@ import sys
 from typing import Any
 
 import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rcl_interfaces.msg import ParameterDescriptor
 
 from maisac_ros.config import load_config
-from maisac_ros.nodes.recorder import (QOS_CLASSES, known_topics, make_executor, msg_class,
-                                       subscription_qos)
-from maisac_ros.rosenv import prepare_node_process
-from maisac_ros.viz import RerunLogger, default_blueprint, make_recording
+from maisac_ros.ros.convert import msg_class
+from maisac_ros.ros.environment import prepare_node_process
+from maisac_ros.ros.graph import known_topics
+from maisac_ros.ros.node import make_executor
+from maisac_ros.ros.qos import QOS_CLASSES, subscription_qos
+from maisac_ros.viz.rerun import RerunLogger, default_blueprint, make_recording
 
 __all__ = ['RerunVizNode', 'main']
 
@@ -47,8 +49,9 @@ class RerunVizNode(Node):
         if g('output_file'):
             self.rec.save(str(g('output_file')), default_blueprint=blueprint)
         if g('spawn'):
-            from maisac_ros.commands.bags import rerun_cli_environment
             import os
+
+            from maisac_ros.commands.bags import rerun_cli_environment
             os.environ.update(rerun_cli_environment())
             self.rec.spawn(default_blueprint=blueprint)
         if g('serve'):

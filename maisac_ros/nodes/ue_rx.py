@@ -14,15 +14,18 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from maisac_msgs.msg import Design as DesignMsg, DlReference, LinkReport, Observation
+from maisac_msgs.msg import Design as DesignMsg
+from maisac_msgs.msg import DlReference, LinkReport, Observation
 from rclpy.serialization import deserialize_message
 
-from ..emulation import measured_dl_sinr
-from ..ros import topics
-from ..ros.convert import MalformedMessage, cpi_end_stamp, header, msg_to_complex
-from ..ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
-from .common import ClosedCpi, CpiAssembler, EmulatorNode, cpi_assembly_params, run_node
-from .wire import decode_observation_scalar, peek_cpi, peek_design
+from maisac_ros.ros import topics
+from maisac_ros.ros.codec import MalformedMessage, decode_observation_scalar, peek_cpi, peek_design
+from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex
+from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.ros.node import EmulatorNode, run_node
+from maisac_ros.ros.params import cpi_assembly_params
+from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
+from maisac_ros.simulation.cpi import measured_dl_sinr
 
 PARAMS = (
     *cpi_assembly_params('a message'),

@@ -3,9 +3,9 @@
 Complex arrays travel as :class:`maisac_msgs.msg.ComplexArray` (separate float64 real and
 imaginary parts, row-major, with the shape; SPEC §1), positions as flat ``float64[]`` of
 ``(..., 3)`` arrays in metres, DD maps as :class:`maisac_msgs.msg.DDMap`, simulated time as
-``builtin_interfaces/Time``; designs (:class:`~maisac_ros.design.Design` <-> ``Design``) and
+``builtin_interfaces/Time``; designs (:class:`~maisac_ros.model.design.Design` <-> ``Design``) and
 detections (``Decisions`` -> ``Detection``) too. The per-pulse messages have a faster codec of
-their own (:mod:`maisac_ros.nodes.wire`).
+their own (:mod:`maisac_ros.ros.codec`).
 
 Every ``msg_to_*`` function validates what it reads (lengths, shapes, finite values) and raises
 :class:`MalformedMessage` naming the field; callbacks catch it, count the drop and log it.
@@ -13,7 +13,7 @@ Every ``msg_to_*`` function validates what it reads (lengths, shapes, finite val
 from __future__ import annotations
 
 import array
-import hashlib
+import importlib
 import json
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -24,23 +24,15 @@ from maisac_msgs.msg import ComplexArray, DDMap, Detection, MAState
 from maisac_msgs.msg import Design as DesignMsg
 from std_msgs.msg import Header
 
-from ..config import Config
-from ..design import Design
-from ..detectors import OUTCOMES, Decisions
+from maisac_ros.config import Config
+from maisac_ros.detectors.base import OUTCOMES, Decisions
+from maisac_ros.model.design import Design
+from maisac_ros.ros.codec import MalformedMessage
 
 #: Frame of every position in the emulator: the BS at the origin (SPEC §2).
 FRAME_ID = 'bs'
 
 ShapeSpec = Sequence[int | None]
-
-
-class MalformedMessage(ValueError):
-    """A received message fails validation (length, shape, non-finite value)."""
-
-    def __init__(self, field: str, problem: str):
-        self.field = field
-        self.problem = problem
-        super().__init__(f'{field}: {problem}')
 
 
 # --- plain sequences ------------------------------------------------------------------------
@@ -252,14 +244,6 @@ def cpi_end_stamp(config: Config, cpi: int) -> float:
     return (cpi + 1) * sc.n_pulses * sc.pri_s
 
 
-def design_id_of(design: Design) -> str:
-    """A content id: the scheme and a hash of W, trajectories and code (same design -> same id)."""
-    h = hashlib.sha256()
-    for arr in (design.w, design.p_tx, design.p_rx, design.code):
-        h.update(np.ascontiguousarray(arr).tobytes())
-    return f'{design.scheme}-{h.hexdigest()[:12]}'
-
-
 def _violations(metrics: dict) -> list[str]:
     out = []
     for key, items in (metrics.get('violations') or {}).items():
@@ -271,7 +255,7 @@ def design_to_msg(design: Design, *, valid_from_cpi: int, stamp_s: float, design
     """Design -> maisac_msgs/Design (metrics without the optimisation history)."""
     metrics = {k: v for k, v in design.metrics.items() if k != 'history'}
     return DesignMsg(
-        header=header(stamp_s), design_id=design_id or design_id_of(design), scheme=design.scheme,
+        header=header(stamp_s), design_id=design_id or design.content_id, scheme=design.scheme,
         rho=float(design.rho), valid_from_cpi=int(valid_from_cpi), w=complex_to_msg(design.w),
         tx_trajectory_m=positions_to_seq(design.p_tx), rx_trajectory_m=positions_to_seq(design.p_rx),
         n_pulses=design.p_tx.shape[0], n_tx=design.p_tx.shape[1], n_rx=design.p_rx.shape[1],
@@ -318,3 +302,9 @@ def detection_to_msg(dec: Decisions, power: np.ndarray, config: Config, *, cpi: 
         msg.delay_lag, msg.doppler_hz = int(sc.delay_bins[di]), float(sc.doppler_bins_hz[fi])
         msg.peak = float(dec.peak)
     return msg
+
+
+def msg_class(msg_type: str) -> type:
+    """'pkg/msg/Type' -> the rosidl Python class."""
+    pkg, _, name = msg_type.split('/')
+    return getattr(importlib.import_module(f'{pkg}.msg'), name)

@@ -6,6 +6,7 @@ volatile publisher.
 """
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 from rclpy.duration import Duration
@@ -92,3 +93,34 @@ def qos_to_dict(profile: QoSProfile) -> dict[str, Any]:
         'liveliness_lease_duration': _duration_dict(profile.liveliness_lease_duration),
         'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
     }
+
+
+#: The QoS class of each topic of the graph (`maisac_ros.ros.graph.KNOWN_TOPICS`).
+QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
+
+#: Subscriber history depth for every recorded topic: ≥ the deepest publisher (PULSE_QOS).
+RECORD_DEPTH = max(PULSE_QOS.depth, 1024)
+
+
+def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | None,
+                     keep_all: bool = False) -> QoSProfile:
+    """rosbag2's adaptive rule: reliable / transient-local only if every publisher offers it.
+
+    History KEEP_LAST `RECORD_DEPTH` (default), or KEEP_ALL: then a burst longer than the
+    publisher's history is buffered by the reader instead of overwritten, but once the reader's
+    resource limits are reached it stops acknowledging, and a reliable KEEP_LAST publisher's
+    ``publish()`` blocks and fails ("cannot publish data", seen in bench_record): a recorder must
+    not do that to the graph, so KEEP_ALL is opt-in.
+    """
+    if offered:
+        reliable = all(q.reliability == QoSReliabilityPolicy.RELIABLE for q in offered)
+        durable = all(q.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL for q in offered)
+    else:
+        reliable = base is None or base.reliability == QoSReliabilityPolicy.RELIABLE
+        durable = base is not None and base.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
+    return QoSProfile(
+        history=QoSHistoryPolicy.KEEP_ALL if keep_all else QoSHistoryPolicy.KEEP_LAST,
+        depth=RECORD_DEPTH,
+        reliability=QoSReliabilityPolicy.RELIABLE if reliable else QoSReliabilityPolicy.BEST_EFFORT,
+        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
+                    else QoSDurabilityPolicy.VOLATILE))

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from maisac_ros.rosenv import project_root
+from maisac_ros.resources import project_root
 
 pytestmark = pytest.mark.ros
 
@@ -42,7 +42,8 @@ def test_colcon_install_layout(install):
         assert (share / f).is_file(), f
     site = next((install / 'lib').glob('python3*/site-packages'))
     assert (site / 'maisac_ros' / 'nodes' / 'bs_tx.py').is_file()
-    assert (site / 'maisac_ros' / 'launcher.py').is_file()
+    for module in ('ros/launcher.py', 'model/signals.py', 'storage/writer.py', 'commands/main.py'):
+        assert (site / 'maisac_ros' / module).is_file(), module
 
 
 def test_installed_executable_starts(install, ros_env):

@@ -22,12 +22,12 @@ from pathlib import Path
 import pytest
 
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.launcher import STOP_TIMEOUT_S, GraphOptions, ProcessSpec, build_graph, plan_cpu_affinity
-from maisac_ros.rosenv import project_root
+from maisac_ros.resources import project_root
+from maisac_ros.ros.launcher import STOP_TIMEOUT_S, GraphOptions, ProcessSpec, build_graph, plan_cpu_affinity
 
 pytestmark = pytest.mark.ros
 
-MAISAC = [sys.executable, '-m', 'maisac_ros.cli']
+MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
 
 
@@ -151,7 +151,8 @@ def test_node_crash_mid_run_stops_the_run(tmp_path, ros_env):
 
 def test_demo_prints_summary(tmp_path, ros_env):
     from maisac_ros.config import load_config
-    from maisac_ros.design import initial_design, save_design
+    from maisac_ros.model.design import initial_design
+    from maisac_ros.storage.design_file import save_design
     design = tmp_path / 'd.npz'
     save_design(design, initial_design(load_config(), 0.2, 42))
     out = tmp_path / 'demo'
@@ -186,7 +187,7 @@ def test_build_graph_wiring():
 
 
 def test_cpu_affinity_plan():
-    specs = [ProcessSpec(n, m) for n, m in (('optimizer', 'optimizer_node'), ('bs_tx', 'bs_tx'), ('channel', 'channel'),
+    specs = [ProcessSpec(n, m) for n, m in (('optimizer', 'optimizer'), ('bs_tx', 'bs_tx'), ('channel', 'channel'),
                                             ('eve_paper', 'eve_detector'), ('ue_rx', 'ue_rx'), ('recorder', 'recorder'))]
     plan = plan_cpu_affinity(specs, 'auto', 'free', available=[0, 1, 2, 3])
     assert plan == {'optimizer': (2, 3), 'bs_tx': (2, 3), 'channel': (0, 1), 'eve_paper': (2, 3), 'ue_rx': (0, 1)}
@@ -287,7 +288,7 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     assert bs_tx['n_cpis'] == 5 and bs_tx['timing'] == 'free' and 'monitor' in bs_tx['ready_nodes']
     assert by_name['eve_argmax'][1]['detector'] == 'argmax'
     # cpu_affinity: auto in free timing, as maisac launch: channel + ue_rx on the first half of the CPUs
-    plan = plan_cpu_affinity([ProcessSpec(n, m) for n, m in zip(names, ['optimizer_node', 'bs_tx', 'channel',
+    plan = plan_cpu_affinity([ProcessSpec(n, m) for n, m in zip(names, ['optimizer', 'bs_tx', 'channel',
                               'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor'])], 'auto', 'free')
     prefixes = {n.kwargs['name']: n.kwargs['prefix'] for n in nodes}
     assert prefixes == {n: (f'taskset -c {",".join(map(str, plan[n]))}' if n in plan else None) for n in names}

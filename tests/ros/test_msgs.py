@@ -13,13 +13,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from maisac_msgs import msg as M
 from rclpy.serialization import deserialize_message, serialize_message
 
-from maisac_msgs import msg as M
+from maisac_ros.resources import project_root
 from maisac_ros.ros import convert
-from maisac_ros.ros.convert import MalformedMessage
+from maisac_ros.ros.codec import MalformedMessage
+from maisac_ros.ros.environment import ros_environment
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict
-from maisac_ros.rosenv import project_root, ros_environment
 
 N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
 RNG_SEED = 7

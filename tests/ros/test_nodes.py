@@ -20,25 +20,25 @@ import time
 import numpy as np
 import pytest
 import rclpy
+from maisac_msgs.msg import CpiStatus, DDMap, Detection, DlReference, LinkReport, Observation, ProbingReference, Pulse
+from maisac_msgs.msg import Design as DesignMsg
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
-
-from maisac_msgs.msg import CpiStatus, DDMap, Design as DesignMsg, Detection, DlReference, LinkReport, \
-    Observation, ProbingReference, Pulse
 from std_msgs.msg import String
+
 from maisac_ros.config import load_config
-from maisac_ros.design import design_report, initial_design, save_design
-from maisac_ros.detector_registry import make_detector
-from maisac_ros.detectors import OUTCOMES
-from maisac_ros.emulation import measured_dl_sinr, simulate_cpi, transmit_cpi
-from maisac_ros.launcher import GraphOptions, Launcher, build_graph
-from maisac_ros.nodes import wire
-from maisac_ros.ros.convert import msg_to_design
-from maisac_ros.ros.qos import COLLECTOR_QOS, READY_QOS
+from maisac_ros.detectors.base import OUTCOMES
+from maisac_ros.detectors.registry import make_detector
+from maisac_ros.model.design import design_report, initial_design
+from maisac_ros.resources import project_root
+from maisac_ros.ros import codec as wire
 from maisac_ros.ros import convert, topics
-from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
-from maisac_ros.rosenv import project_root
+from maisac_ros.ros.convert import msg_to_design
+from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
+from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
+from maisac_ros.simulation.cpi import measured_dl_sinr, simulate_cpi, transmit_cpi
+from maisac_ros.storage.design_file import save_design
 
 pytestmark = pytest.mark.ros
 
@@ -458,8 +458,8 @@ def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:
     ('channel', ['-p', 'eve_grid_index:=99'], 'channel.eve_grid_index: must be -1 or an index in 0 .. 15'),
     ('channel', ['-p', 'target_velocity_mps:=[1.0, 2.0]'], 'channel.target_velocity_mps: must be 3 numbers'),
     ('eve_detector', ['-p', 'detector:=nonesuch'], 'eve_detector.detector: must be one of'),
-    ('optimizer_node', ['-p', 'scheme:=b9'], 'optimizer.scheme: must be one of proposed|b1|b2|b3'),
-    ('optimizer_node', ['-p', 'design_file:=/nonexistent.npz'], 'design file /nonexistent.npz: must be an existing file'),
+    ('optimizer', ['-p', 'scheme:=b9'], 'optimizer.scheme: must be one of proposed|b1|b2|b3'),
+    ('optimizer', ['-p', 'design_file:=/nonexistent.npz'], 'design file /nonexistent.npz: must be an existing file'),
     ('ue_rx', ['-p', "config_overrides:='{scenario.p_sen: -1}'"], 'scenario.p_sen: must be'),
 ])
 def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):

@@ -8,13 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from maisac_msgs.msg import MAState, Observation, Pulse
 from rclpy.serialization import deserialize_message, serialize_message
 
-from maisac_msgs.msg import MAState, Observation, Pulse
-from maisac_ros.nodes import wire
-from maisac_ros.nodes.common import CpiAssembler
+from maisac_ros.ros import codec as wire
 from maisac_ros.ros import convert
-from maisac_ros.ros.convert import MalformedMessage
+from maisac_ros.ros.codec import MalformedMessage
+from maisac_ros.ros.cpi_assembly import CpiAssembler
 
 N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
 SIZES = dict(n_pulses=L, n_tx=N_TX, n_rx=N_RX, k_dl=K_DL, k_ul=K_UL)
@@ -224,7 +224,7 @@ def test_assembler_two_streams_one_lagging():
 @pytest.mark.parametrize('scheme', ['b1', 'proposed', 'abc'])
 def test_peek_design_reads_id_and_valid_from(design_id, scheme):
     from maisac_ros.config import load_config
-    from maisac_ros.design import initial_design
+    from maisac_ros.model.design import initial_design
     from maisac_ros.ros.convert import design_to_msg
     msg = design_to_msg(initial_design(load_config(), 0.2, 42), valid_from_cpi=77, stamp_s=0.5, design_id=design_id)
     msg.scheme = scheme

@@ -17,7 +17,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # tests/: synthetic_run
 from test_league import EVE_ACTUAL, synthetic_run  # noqa: E402
 
-from maisac_ros.rosenv import project_root  # noqa: E402
+from maisac_ros.resources import project_root  # noqa: E402
 
 pytestmark = pytest.mark.ros
 SEP = '=' * 80
@@ -65,7 +65,10 @@ class Publishers:
 
     def __init__(self, context, topics):
         import rclpy
-        from maisac_ros.nodes.recorder import QOS_CLASSES, known_topics, msg_class
+
+        from maisac_ros.ros.convert import msg_class
+        from maisac_ros.ros.graph import known_topics
+        from maisac_ros.ros.qos import QOS_CLASSES
         known = known_topics()
         self.node = rclpy.create_node('record_test_pub', context=context)
         self.pubs = {}
@@ -121,7 +124,7 @@ def test_record_exact_and_rosbag2_layout(ros_env, rclpy_context, run, tmp_path, 
     from mcap_ros2.decoder import DecoderFactory
     from rclpy.serialization import deserialize_message
 
-    from maisac_ros.nodes.recorder import msg_class
+    from maisac_ros.ros.convert import msg_class
 
     bag = tmp_path / 'rec.mcap'
     compression = 'zstd' if sig == signal.SIGINT else 'lz4'
@@ -186,8 +189,8 @@ def test_record_exact_and_rosbag2_layout(ros_env, rclpy_context, run, tmp_path, 
 
 def test_kill9_recovers_complete_chunks_and_counts_lost(ros_env, rclpy_context, run, tmp_path):
     """SIGKILL with an open chunk: the complete chunks are recovered, the rest counted lost."""
-    from maisac_ros.cli import main as cli
-    from maisac_ros.nodes.recorder import read_ledger, recovery_report
+    from maisac_ros.commands.main import main as cli
+    from maisac_ros.storage.ledger import read_ledger, recovery_report
 
     bag = tmp_path / 'killed.mcap'
     rec = Recorder(ros_env, bag, 'chunk_size:=8192', 'flush_period_s:=0.0')
@@ -228,7 +231,7 @@ def test_kill9_recovers_complete_chunks_and_counts_lost(ros_env, rclpy_context, 
     assert rep['received'] == sent
     assert rep['recovered'] == c['in_complete_chunks']
     assert rep['lost'] == sent - rep['recovered'] > 0
-    from maisac_ros.bag import read_bag
+    from maisac_ros.storage.reader import read_bag
     recovered = [m.data for m in read_bag(tmp_path / 'fixed.mcap') if m.topic == '/maisac/obs/eve']
     assert len(recovered) == rep['recovered']            # a prefix: nothing missing in between
     assert all(same_cdr(a, b) for a, b in zip(recovered, stream))
@@ -256,6 +259,6 @@ def test_recorder_discovers_unknown_topic(ros_env, rclpy_context, tmp_path):
         assert rec.stop() == 0
     finally:
         rec.close()
-    from maisac_ros.bag import decode_bag
+    from maisac_ros.storage.reader import decode_bag
     msgs = [m.data.data for m in decode_bag(bag) if m.topic == '/maisac/extra/chatter']
     assert msgs == [f'm{i}' for i in range(20)]

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from maisac_ros.rosenv import project_root
+from maisac_ros.resources import project_root
 
 pytestmark = pytest.mark.ros
 
@@ -20,6 +20,7 @@ L = 16
 
 def _obs(cpi: int, pulse: int):
     from maisac_msgs.msg import Observation
+
     from maisac_ros.ros.convert import complex_to_msg, header
     z = complex_to_msg(complex(cpi, pulse))
     return Observation(header=header(cpi * 0.0016 + pulse * 1e-4), cpi=cpi, pulse=pulse,
@@ -33,9 +34,9 @@ def write_bag(path: Path, n_cpi: int, spacing_ns: int, with_status: bool = True)
     from maisac_msgs.msg import CpiStatus, Design
     from rclpy.serialization import serialize_message
 
-    from maisac_ros.bag import BagWriter
     from maisac_ros.ros.convert import header
     from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict
+    from maisac_ros.storage.writer import BagWriter
     with BagWriter(path) as w:
         w.register_topic('/maisac/design', 'maisac_msgs/msg/Design',
                          qos_profiles=[qos_to_dict(DESIGN_QOS)])
@@ -206,7 +207,7 @@ def test_rate0_lockstep_on_cpi_status(ros_env, rclpy_context, tmp_path):
 
 
 def test_cli_replay_rejects_bad_input(tmp_path, capsys):
-    from maisac_ros.cli import main
+    from maisac_ros.commands.main import main
     assert main(['replay', str(tmp_path / 'missing.mcap')]) == 2
     bag = write_bag(tmp_path / 'b.mcap', 1, 1000)
     assert main(['replay', str(bag), '--remap', 'nonsense']) == 2
@@ -215,11 +216,12 @@ def test_cli_replay_rejects_bad_input(tmp_path, capsys):
 
 
 def test_replay_qos_from_metadata_and_fallback():
-    from rclpy.qos import QoSDurabilityPolicy as D, QoSReliabilityPolicy as R
+    from rclpy.qos import QoSDurabilityPolicy as D
+    from rclpy.qos import QoSReliabilityPolicy as R
 
-    from maisac_ros.bag import qos_profiles_yaml
     from maisac_ros.nodes.player import qos_from_metadata
     from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, qos_to_dict
+    from maisac_ros.storage.qos_metadata import qos_profiles_yaml
     latched = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml([qos_to_dict(DESIGN_QOS)])})
     assert latched.durability == D.TRANSIENT_LOCAL and latched.depth == 1
     stream = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml([qos_to_dict(PULSE_QOS)])})

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from maisac_ros.rosenv import project_root
+from maisac_ros.resources import project_root
 
 pytestmark = pytest.mark.ros
 
@@ -45,9 +45,11 @@ def _record_live_run(run_dir):
     from rclpy.experimental import EventsExecutor
     from std_msgs.msg import String
 
-    from maisac_ros.launcher import GraphOptions, build_graph, graph_publishers, run_graph
-    from maisac_ros.nodes.recorder import (QOS_CLASSES, READY_QOS, known_topics, msg_class,
-                                           subscription_qos, unmatched_publishers)
+    from maisac_ros.nodes.recorder import unmatched_publishers
+    from maisac_ros.ros.convert import msg_class
+    from maisac_ros.ros.graph import known_topics
+    from maisac_ros.ros.launcher import GraphOptions, build_graph, graph_publishers, run_graph
+    from maisac_ros.ros.qos import QOS_CLASSES, READY_QOS, subscription_qos
     bag = run_dir / 'run.mcap'
     opts = GraphOptions(n_cpis=N_CPIS, record=bag, detectors=list(DETECTORS),
                         set_params={'optimizer': dict(FAST_DESIGN)}, extra_ready=[LISTENER])
@@ -117,7 +119,7 @@ def _detections(messages):
 
 
 def test_bag_holds_exactly_what_the_graph_published(fresh_live):
-    from maisac_ros.bag import read_bag
+    from maisac_ros.storage.reader import read_bag
     bag, heard, expected_publishers, graph, ready_nodes = fresh_live
     assert 'recorder' in ready_nodes and LISTENER in ready_nodes
     # the publishers the recorder and the listener waited for are the graph's, node by node
@@ -157,8 +159,8 @@ def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_pat
     from maisac_msgs.msg import Detection
     from rclpy.executors import SingleThreadedExecutor
 
-    from maisac_ros.bag import decode_bag
     from maisac_ros.ros.qos import REPORT_QOS
+    from maisac_ros.storage.reader import decode_bag
     bag = live[0]
     live_dec = _detections(m.data for m in decode_bag(bag) if m.msg_type.endswith('/Detection')
                            and m.data.observer == 'eve')
@@ -230,8 +232,8 @@ def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_pat
     from example_det import PeakToMedianDetector
 
     from maisac_ros.config import load_config
-    from maisac_ros.detectors import OUTCOMES, decide
-    from maisac_ros.league import eve_maps_from_bag
+    from maisac_ros.detectors.base import OUTCOMES, decide
+    from maisac_ros.studies.league import eve_maps_from_bag
     config = load_config()
     maps = eve_maps_from_bag(bag, config)
     dec = decide(PeakToMedianDetector(), maps.maps, config.scenario)

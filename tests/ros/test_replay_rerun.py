@@ -14,7 +14,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # tests/: synthet
 from test_league import EVE_ACTUAL, synthetic_run  # noqa: E402
 from test_viz import read_rrd  # noqa: E402
 
-from maisac_ros.rosenv import project_root  # noqa: E402
+from maisac_ros.resources import project_root  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -30,7 +30,7 @@ def _summary(rrd: dict) -> dict:
 
 
 def test_live_rerun_viz_equals_offline_view(ros_env, tmp_path):
-    from maisac_ros.cli import main
+    from maisac_ros.commands.main import main
     run = synthetic_run(tmp_path / 'run.mcap', n_cpi=3, eve_indices=[EVE_ACTUAL])
     assert main(['view', str(run.bag), '-o', str(tmp_path / 'offline.rrd'), '--quiet']) == 0
 

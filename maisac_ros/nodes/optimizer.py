@@ -1,0 +1,228 @@
+"""optimizer (console script and module): the design in force, once per CPI.
+
+The first design comes from the full AO of ``scheme`` at ``rho`` (``initial_budget: full``),
+from the seeded initialisation (``init``: benchmark 1, instant), or from ``design_file``. Then,
+if ``reoptimize``, every CPI's design is a warm start from the previous one —
+``optimizer.optimize(config_k, scheme, rho, seed, init=previous)`` with the small per-CPI stage
+budget of the ``warm_*`` parameters — for the scene of that CPI as the BS knows it: target and
+users at their positions (moved at constant velocity), Eve only through her uncertainty region.
+
+A design is published only if it satisfies every constraint (``design_report(...)['feasible']``);
+an infeasible warm-start iterate is discarded and the previous feasible design republished.
+Designs go out on /maisac/design (transient-local) with ``valid_from_cpi``: design 0 at
+start-up, design k+1 when bs_tx starts CPI k (its probing reference arrives). In lockstep the
+next design is computed ahead, so the chain D_0, D_1, ... is deterministic for a seed. In free
+timing a design that cannot change (``reoptimize: false`` or B1, static scene) is published once:
+the node then does not follow the CPIs at all.
+"""
+from __future__ import annotations
+
+import queue
+import threading
+import time
+
+import yaml
+from maisac_msgs.msg import Design as DesignMsg
+from maisac_msgs.msg import ProbingReference
+
+from maisac_ros.config import load_config
+from maisac_ros.model.design import SCHEMES, Design, design_report, initial_design
+from maisac_ros.model.scene import SceneMotion
+from maisac_ros.optim.optimizer import OptimizerOptions, optimize
+from maisac_ros.ros import topics
+from maisac_ros.ros.convert import design_to_msg, stamp_from_seconds
+from maisac_ros.ros.node import EmulatorNode, run_node
+from maisac_ros.ros.params import Param, motion_params
+from maisac_ros.ros.qos import DESIGN_QOS
+from maisac_ros.storage.design_file import load_design
+
+STAGES = ('mws', 'hc', 'edd', 'bcp')
+
+PARAMS = (
+    Param('scheme', 'proposed', 'design scheme', choices=SCHEMES),
+    Param('rho', 0.5, 'area ratio A_r / A_t', lo=1e-3, hi=100.0),
+    Param('design_seed', -1, 'optimiser seed; -1 = optimizer.seed of the config', lo=-1, hi=2**63 - 1),
+    Param('design_file', '', "first design from this .npz (SPEC §8); '' = compute it (initial_budget)"),
+    Param('initial_budget', 'full', 'first design: full = the whole AO of scheme; init = the seeded '
+          'initialisation (benchmark 1) as is', choices=('full', 'init')),
+    Param('reoptimize', True, 'warm-start a new design every CPI; false = keep the first design'),
+    Param('warm_stage', 'bcp', 'the AO stage run per CPI', choices=STAGES),
+    Param('warm_iterations', 1, 'AO iterations of warm_stage per CPI', lo=1, hi=1000),
+    Param('warm_powell_maxiter', 10, 'Powell iterations per beam update in a warm start', lo=1, hi=100000),
+    Param('warm_max_sweeps', 1, 'position sweeps per AO iteration in a warm start (0 = W only)', lo=0, hi=1000),
+    Param('require_feasible', True, 'exit 1 if the first design breaks a constraint'),
+    *motion_params(with_eve=False),
+)
+
+
+class Optimizer(EmulatorNode):
+    """Designs are computed in a worker thread (a full AO takes ~15 s, a warm start ~0.3 s), so the
+    executor stays responsive (Ctrl-C, discovery); a 10 ms timer publishes what it produced."""
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__('optimizer', PARAMS, **node_kwargs)
+        opt = self.config.optimizer
+        self.seed = opt.seed if self.p.design_seed < 0 else self.p.design_seed
+        self.motion = SceneMotion.from_params(self.config, self.p, 'optimizer')
+        stage_iters = {s: (self.p.warm_iterations if s == self.p.warm_stage else 0) for s in STAGES}
+        overrides = {'optimizer.stage_iterations': stage_iters, 'optimizer.random_starts': 1,
+                     'optimizer.beam.powell_maxiter': self.p.warm_powell_maxiter}
+        base = yaml.safe_load(self.p.config_overrides) if self.p.config_overrides.strip() else {}
+        self.warm_config = load_config(self.p.config_file or None, {**base, **overrides})
+        self.warm_opts = OptimizerOptions(max_sweeps=self.p.warm_max_sweeps,
+                                          move_positions=self.p.warm_max_sweeps > 0)
+        self.design_file = None
+        if self.p.design_file:
+            self.design_file = load_design(self.p.design_file, self.config)   # bad file: exit 2
+        self.pub = self.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
+        # Free timing with a design that cannot change (no re-optimisation, or B1, in a static
+        # scene): design 0 is all there is to publish, so the node need not follow the CPIs.
+        self.fixed = self.p.timing == 'free' and (not self.p.reoptimize or self.p.scheme == 'b1') \
+            and self.motion.static
+        if not self.fixed:
+            self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS)
+        self.current: Design | None = None            # the design last published
+        self.last_valid = -1                          # its valid_from_cpi
+        self.latest_ref = -1                          # the last CPI bs_tx started
+        self.ready: dict[int, Design] = {}            # computed, not yet published: valid_from_cpi -> design
+        self.job: int | None = None                   # the CPI the worker is computing a design for
+        self._msg_cache: tuple[str, DesignMsg] | None = None
+        self._jobs: queue.Queue = queue.Queue()
+        self._results: queue.Queue = queue.Queue()
+        self._worker = threading.Thread(target=self._work, name='designs', daemon=True)
+        self._worker.start()
+        self._request(0, None)
+        self.timer = self.create_timer(0.01, self.on_timer)
+
+    # --- worker thread ---------------------------------------------------------------
+    def _request(self, k: int, previous: Design | None) -> None:
+        self.job = k
+        self._jobs.put((k, previous))
+
+    def _work(self) -> None:
+        while True:
+            k, previous = self._jobs.get()
+            if k < 0:
+                return
+            try:
+                result = self.first_design() if previous is None else self.next_design(previous, k)
+            except Exception as exc:  # noqa: BLE001 - reported by the executor thread, which exits 1
+                result = exc
+            self._results.put((k, result))
+
+    def first_design(self) -> Design | str:
+        t = time.monotonic()
+        if self.design_file is not None:
+            design, how = self.design_file, f'from {self.p.design_file}'
+        elif self.p.initial_budget == 'init' or self.p.scheme == 'b1':
+            design, how = initial_design(self.config, self.p.rho, self.seed), 'initialisation (B1)'
+        else:
+            self.get_logger().info(f'full AO of {self.p.scheme} at rho={self.p.rho:g} (seed {self.seed}) ...')
+            design, how = optimize(self.config, self.p.scheme, self.p.rho, self.seed), f'full AO of {self.p.scheme}'
+        design = design.with_metrics({**design.metrics, **design_report(design, self.config)})
+        if not design.metrics['feasible']:
+            bad = {k: v for k, v in design.metrics['violations'].items() if v}
+            text = f'first design ({how}) breaks constraints: {bad}'
+            if self.p.require_feasible:
+                return text + ' (require_feasible is true: choose another rho, scheme or design file)'
+            self.get_logger().warning(text)
+        self.get_logger().info(f'design 0 {design.content_id}: {how}, {time.monotonic() - t:.1f} s')
+        return design
+
+    def next_design(self, previous: Design, k: int) -> Design:
+        """The design for CPI k: a warm start from ``previous`` in CPI k's scene, or ``previous``."""
+        config_k = self.motion.config_at(self.config, k)
+        if not self.p.reoptimize or self.p.scheme == 'b1':
+            if self.motion.static:
+                return previous
+            return previous.with_metrics(design_report(previous, config_k))
+        t = time.monotonic()
+        warm = self.motion.config_at(self.warm_config, k)
+        candidate = optimize(warm, self.p.scheme, self.p.rho, self.seed, opts=self.warm_opts, init=previous)
+        report = design_report(candidate, config_k)
+        if report['feasible']:
+            self.get_logger().debug(f'design {k}: warm start in {time.monotonic() - t:.2f} s')
+            return candidate.with_metrics({**candidate.metrics, **report})
+        bad = {kk: v for kk, v in report['violations'].items() if v}
+        self.get_logger().warning(f'design {k}: warm-start iterate infeasible ({bad}); keeping the previous one')
+        kept = previous.with_metrics(design_report(previous, config_k))
+        if not kept.metrics['feasible']:
+            self.get_logger().warning(f'design {k}: the previous design is infeasible in this scene too')
+        return kept
+
+    # --- executor thread -------------------------------------------------------------
+    def on_ref(self, msg: ProbingReference) -> None:
+        self.latest_ref = max(self.latest_ref, int(msg.cpi))
+        self.on_timer()
+
+    def on_timer(self) -> None:
+        while not self._results.empty():
+            k, result = self._results.get()
+            self.job = None
+            if isinstance(result, BaseException):
+                self.get_logger().error(f'design {k} failed: {type(result).__name__}: {result}')
+                self.exit_code = 1
+                return
+            if isinstance(result, str):
+                self.get_logger().error(result)
+                self.exit_code = 1
+                return
+            self.ready[k] = result
+        if self.current is None:
+            if 0 in self.ready:
+                self.publish(self.ready.pop(0), 0)
+                self._ahead()
+                if self.fixed:
+                    self.timer.cancel()
+            return
+        target = self.latest_ref + 1                  # bs_tx started CPI latest_ref: design for the next
+        if target <= self.last_valid:
+            return
+        if self.p.timing == 'lockstep':
+            k = self.last_valid + 1                   # the deterministic chain D_0, D_1, ...
+            if k in self.ready:
+                self.publish(self.ready.pop(k), k)
+                self._ahead()
+        elif self.job is None:                        # free: the latest design, for the CPI to come
+            if self.ready:
+                k = max(self.ready)
+                design = self.ready.pop(k)
+                self.ready.clear()
+                self.publish(design, max(k, self.last_valid + 1))
+            if self.latest_ref + 1 > self.last_valid:
+                self._request(self.latest_ref + 1, self.current)
+
+    def _ahead(self) -> None:
+        """Lockstep: compute the next design now, so it is ready when CPI k starts."""
+        if self.p.timing == 'lockstep' and self.exit_code is None:
+            self._request(self.last_valid + 1, self.current)
+
+    def publish(self, design: Design, k: int) -> None:
+        """Publish ``design`` as valid from CPI k. An unchanged design (same id and metrics) is
+        re-sent only in lockstep, where bs_tx waits for "design k" every CPI."""
+        sc = self.config.scenario
+        design_id = design.content_id
+        same = (self._msg_cache is not None and self._msg_cache[0] == design_id
+                and self.current is not None and self.current.metrics == design.metrics)
+        self.current, self.last_valid = design, k
+        if same and self.p.timing != 'lockstep':
+            return
+        if same:
+            msg = self._msg_cache[1]
+            msg.valid_from_cpi = k
+            msg.header.stamp = stamp_from_seconds(k * sc.n_pulses * sc.pri_s)
+        else:
+            msg = design_to_msg(design, valid_from_cpi=k, stamp_s=k * sc.n_pulses * sc.pri_s, design_id=design_id)
+            self._msg_cache = (design_id, msg)
+        self.pub.publish(msg)
+
+    def shutdown(self) -> None:
+        self._jobs.put((-1, None))          # a running AO is abandoned: the thread is a daemon
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_node(Optimizer, argv, 'optimizer')
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,105 @@
+"""The stages of the paper's §IV: objectives Phi_s, accept rule, search state."""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from maisac_ros.config import Config
+from maisac_ros.model.signals import PulseChannels
+from maisac_ros.model.surrogates import Surrogates
+from maisac_ros.optim.evaluator import Evaluator
+
+PRESERVED = (('margin', 'psi_eve'), ('dominance', 'delta_dom'), ('threshold', 'delta_thr'), ('peak', 'delta_pk'))
+
+
+@dataclass(frozen=True)
+class StageSpec:
+    name: str
+    hard: bool                                 # accept only BS/DL-feasible candidates
+    preserve_floor: dict | None = None         # surrogate name -> floor (BCP)
+    soft_dl_in_objective: bool = False         # MWS: mu_DL V_DL is part of Phi itself
+
+
+def stage_objective(name: str, s: Surrogates, config: Config) -> np.ndarray:
+    """Phi_s of the paper (and B2's BS-only objective), vectorised over the batch."""
+    w = config.optimizer.weights
+    if name == 'mws':
+        return s.psi_eve + w['lambda_bs_mws'] * np.log1p(s.sinr_bs_true) - config.optimizer.mu_dl * s.v_dl
+    if name == 'hc':
+        return s.psi_eve
+    if name in ('edd', 'b3'):
+        return (s.psi_eve + w['lambda_e_dom'] * s.delta_dom + w['lambda_e_thr'] * s.delta_thr
+                + w['lambda_e_pk'] * s.delta_pk - w['true_bin_penalty'] * s.true_crossing)
+    if name == 'bcp':
+        return (w['lambda_wc'] * s.psi_eve + w['lambda_bs_dom'] * s.xi_bs - w['lambda_bs_peak'] * s.pi_bs
+                + w['lambda_bs_thr'] * s.theta_bs)
+    if name in ('b2_mws', 'b2'):
+        return (np.log1p(s.sinr_bs_true) + w['lambda_bs_dom'] * s.xi_bs - w['lambda_bs_peak'] * s.pi_bs
+                + w['lambda_bs_thr'] * s.theta_bs)
+    raise ValueError(f'unknown stage {name}')
+
+
+def stage_spec(name: str, preserve_floor: dict | None = None) -> StageSpec:
+    soft = name in ('mws', 'b2_mws')
+    return StageSpec(name, hard=not soft, preserve_floor=preserve_floor, soft_dl_in_objective=name == 'mws')
+
+
+def score(spec: StageSpec, s: Surrogates, config: Config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(phi, search value, violation) for a batch. search = phi - soft penalties; hard stages also
+    return the constraint violation that their accept rule tests (0 = feasible)."""
+    opt = config.optimizer
+    phi = stage_objective(spec.name, s, config)
+    penalty = opt.mu_bs * s.v_bs + (0.0 if spec.soft_dl_in_objective else opt.mu_dl * s.v_dl)
+    violation = np.zeros_like(phi)
+    if spec.hard:
+        violation = s.v_bs + s.v_dl
+    if spec.preserve_floor:
+        short = sum(np.maximum(floor - getattr(s, key), 0.0) for key, floor in spec.preserve_floor.items())
+        violation = violation + short
+        penalty = penalty + opt.mu_bs * short
+    return phi, phi - penalty, violation
+
+
+def better(search_c: np.ndarray, viol_c: np.ndarray, search_0: float, viol_0: float) -> np.ndarray:
+    """Accept rule: feasibility first, then a strictly larger search value (1e-12 relative)."""
+    feas_c, feas_0 = viol_c <= 0, viol_0 <= 0
+    gain = search_c > search_0 + 1e-12 * max(abs(search_0), 1e-12)
+    return np.where(feas_0, feas_c & gain, feas_c | (viol_c < viol_0 * (1 - 1e-12)))
+
+
+def rank_key(search: np.ndarray, viol: np.ndarray) -> np.ndarray:
+    """A sortable scalar consistent with `better`: feasible ones by value, then by -violation."""
+    return np.where(viol <= 0, search, -1e18 - viol)
+
+
+@dataclass
+class State:
+    w: np.ndarray
+    p_tx: np.ndarray
+    p_rx: np.ndarray
+    pc: PulseChannels
+    surrogates: Surrogates
+    phi: float
+    search: float
+    violation: float
+
+
+def make_state(ev: Evaluator, spec: StageSpec, w, p_tx, p_rx, pc=None) -> State:
+    pc = ev.channels(p_tx, p_rx) if pc is None else pc
+    sur = ev.surrogates(pc, w)
+    phi, search, viol = score(spec, sur, ev.config)
+    return State(w, p_tx, p_rx, pc, sur, float(phi), float(search), float(viol))
+
+
+def rescore(ev: Evaluator, spec: StageSpec, state: State) -> State:
+    phi, search, viol = score(spec, state.surrogates, ev.config)
+    return replace(state, phi=float(phi), search=float(search), violation=float(viol))
+
+
+SCHEME_STAGES = {
+    'proposed': ('mws', 'hc', 'edd', 'bcp'),
+    'b1': (),
+    'b2': ('b2_mws', 'b2'),
+    'b3': ('b3',),
+}

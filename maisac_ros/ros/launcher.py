@@ -1,0 +1,464 @@
+"""Start the emulator graph as separate processes and stop it cleanly (``maisac launch`` / ``demo``).
+
+Each node runs as ``python -m maisac_ros.nodes.<module> --ros-args -r __node:=<name>
+--params-file <run>/params.yaml`` in its own process group (``setsid``), with the project's ROS
+environment (``rosenv.ros_environment()``: LOCALHOST discovery, project log dir). The launcher
+
+* writes one effective params file per run (config/emulator.yaml + options; one section per
+  actual node name — rcl params files have no partial-name wildcards);
+* forwards Ctrl-C / SIGTERM to every group, then SIGTERM, then SIGKILL: all gone within
+  ``STOP_TIMEOUT_S`` (5 s); children also get SIGKILL if the launcher itself dies
+  (``PR_SET_PDEATHSIG``), so no orphan survives;
+* stops the whole run, naming the node and its exit status, when any node exits non-zero (or
+  a node that should keep running exits at all);
+* finishes when the nodes marked ``completes`` (bs_tx, the monitor) exit 0.
+
+Other processes join through ``extra`` specs (e.g. the recorder for ``--record``).
+"""
+from __future__ import annotations
+
+import copy
+import ctypes
+import importlib.util
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, TextIO
+
+import yaml
+
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.resources import project_root, require_shipped_config
+from maisac_ros.ros import topics
+from maisac_ros.ros.environment import ros_environment
+
+__all__ = ['ProcessSpec', 'GraphOptions', 'Launcher', 'build_graph', 'default_params_path', 'recorder_spec',
+           'graph_publishers', 'ready_publishers_param', 'MODULE_PUBLISHES', 'run_graph', 'STOP_TIMEOUT_S']
+
+STOP_TIMEOUT_S = 5.0
+_SIGINT_GRACE_S = 3.0           # SIGINT -> SIGTERM
+_SIGTERM_GRACE_S = 1.5          # SIGTERM -> SIGKILL
+LAUNCH_SECTION = 'maisac_launch'
+ROS_PARAMS = 'ros__parameters'
+
+
+def default_params_path() -> Path:
+    """config/emulator.yaml of the checkout, else of the installed share directory."""
+    return require_shipped_config('emulator.yaml')
+
+
+@dataclass
+class ProcessSpec:
+    """One process of the graph.
+
+    name: node name (``__node:=``) and log name; module: under ``maisac_ros.nodes`` (or a full
+    dotted module if it contains a dot); params: this node's parameters (merged over the params
+    file's section ``section`` or ``name``); ready: bs_tx waits for its /maisac/ready before CPI 0;
+    completes: the run is done when every such process has exited 0; cpus: the CPUs the
+    process may run on (None = any; set by `build_graph` from ``maisac_launch.cpu_affinity``).
+    """
+    name: str
+    module: str
+    params: dict[str, Any] = field(default_factory=dict)
+    section: str | None = None
+    ready: bool = False
+    completes: bool = False
+    args: list[str] = field(default_factory=list)
+    cpus: tuple[int, ...] | None = None
+
+    def command(self, params_file: Path) -> list[str]:
+        module = self.module if '.' in self.module else f'maisac_ros.nodes.{self.module}'
+        return [sys.executable, '-m', module, *self.args, '--ros-args', '-r', f'__node:={self.name}',
+                '--params-file', str(params_file)]
+
+
+@dataclass
+class GraphOptions:
+    """What `maisac launch` / `demo` set on top of the params file (None = keep the file's value)."""
+    params_file: Path | None = None
+    n_cpis: int | None = None
+    timing: str | None = None
+    rate_factor: float | None = None
+    seed: int | None = None
+    detectors: list[str] | None = None
+    monitor: bool | None = None
+    summary_file: Path | None = None
+    config_file: str | None = None
+    config_overrides: str | None = None
+    set_params: dict[str, dict[str, Any]] = field(default_factory=dict)   # node -> {param: value}
+    record: Path | None = None
+    extra_ready: list[str] = field(default_factory=list)   # more /maisac/ready names bs_tx waits for
+    cpu_affinity: str | dict[str, list[int]] | None = None   # 'auto' | 'none' | {node: [cpu, ...]}
+
+
+#: ``cpu_affinity: auto`` in free timing: these nodes share the first half of the CPUs, every other
+#: node of the graph the second half (extra processes such as the recorder are not pinned).
+#: Measured on 2 cores (benchmarks/bench_graph.py): the channel and ue_rx exchange the most
+#: messages (two UE observations per pulse) and together weigh about what the other nodes weigh;
+#: a wake-up on the same core is far cheaper than one across cores in this VM. +25-35 % pulses/s
+#: over no pinning, better than the other splits tried (channel + Eve + BS, channel + BS, bs_tx +
+#: channel). In lockstep one node at a time is busy: unpinned, it runs on whichever core is idle
+#: (CPI latency 4.3 vs 4.7 ms pinned), so ``auto`` pins nothing there.
+AUTO_FIRST_HALF = ('channel', 'ue_rx')
+
+
+def plan_cpu_affinity(specs: Sequence[ProcessSpec], setting: Any, timing: str = 'free',
+                      available: Sequence[int] | None = None) -> dict[str, tuple[int, ...]]:
+    """{node name: CPUs} for ``maisac_launch.cpu_affinity`` (see AUTO_FIRST_HALF for ``auto``).
+
+    ``setting``: ``'auto'`` (pins in ``timing == 'free'`` only), ``'none'`` (no pinning) or a
+    mapping node name -> list of CPU ids (nodes not listed are not pinned). ``available``: the
+    CPUs this process may use (default ``os.sched_getaffinity(0)``). Raises MaisacInputError for
+    an unknown node or CPU.
+    """
+    cpus = sorted(os.sched_getaffinity(0) if available is None else available)
+    field_name = f'{LAUNCH_SECTION}.cpu_affinity'
+    graph = [s.name for s in specs if s.module in MODULE_PUBLISHES]
+    if setting in (None, 'auto'):
+        if len(cpus) < 2 or timing != 'free':
+            return {}
+        first, second = tuple(cpus[:len(cpus) // 2]), tuple(cpus[len(cpus) // 2:])
+        return {n: first if n in AUTO_FIRST_HALF else second for n in graph}
+    if setting == 'none':
+        return {}
+    if not isinstance(setting, dict):
+        raise MaisacInputError(field_name, "'auto', 'none' or a mapping node -> list of CPU ids", setting)
+    names = {s.name for s in specs}
+    plan = {}
+    for node, ids in setting.items():
+        if node not in names:
+            raise MaisacInputError(f'{field_name}.{node}', 'a node of the graph: ' + ', '.join(sorted(names)), node)
+        if not isinstance(ids, list) or not ids or not all(isinstance(i, int) and i in cpus for i in ids):
+            raise MaisacInputError(f'{field_name}.{node}', f'a non-empty list of CPU ids among {cpus}', ids)
+        plan[node] = tuple(sorted(set(ids)))
+    return plan
+
+
+def recorder_spec(path: Path) -> ProcessSpec:
+    """The recorder node for ``--record`` (maisac_ros.nodes.recorder, when that feature exists).
+
+    ``ready=True``: bs_tx waits for its /maisac/ready before CPI 0; `build_graph` sets its
+    ``ready_publishers`` to every publisher of the graph (`graph_publishers`), so it announces
+    only once it is matched to all of them.
+    """
+    if importlib.util.find_spec('maisac_ros.nodes.recorder') is None:
+        raise MaisacInputError('--record', 'available once the recorder node (maisac_ros.nodes.recorder) '
+                               'is installed', str(path))
+    return ProcessSpec('recorder', 'recorder', params={'output_file': str(path)}, ready=True)
+
+
+#: The maisac topics each emulator node module publishes (its constructor creates these
+#: publishers; every EmulatorNode also has /maisac/ready and /maisac/cpi_status). An Eve
+#: detector's two topics depend on its ``detector`` parameter. tests/ros/test_replay_eve.py
+#: compares this with the publishers a live graph shows, node by node.
+_EMULATOR_NODE_TOPICS = (topics.READY, topics.CPI_STATUS)
+MODULE_PUBLISHES: dict[str, tuple[str, ...]] = {
+    'optimizer': (topics.DESIGN,),
+    'bs_tx': (topics.PROBING_REFERENCE, topics.DL_REFERENCE, topics.PULSE, topics.MA_STATE),
+    'channel': (topics.OBS_BS, topics.OBS_EVE, topics.OBS_UE),
+    'eve_detector': (),             # + /maisac/eve/<detector>/{dd_map,detection}
+    'bs_sensing': (topics.BS_DD_MAP, topics.BS_DETECTION),
+    'ue_rx': (topics.LINK_REPORT,),
+    'monitor': (),
+}
+
+
+def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -> dict[str, list[str]]:
+    """{topic: [node names]}: who publishes what in a graph of emulator nodes (`MODULE_PUBLISHES`).
+
+    `params` is the effective params dict of `build_graph` (for each Eve detector node's
+    ``detector``; default: the spec's own params). Processes of other modules (the recorder,
+    extra specs) are not emulator nodes and are left out.
+    """
+    out: dict[str, list[str]] = {}
+    for s in specs:
+        if s.module not in MODULE_PUBLISHES:
+            continue
+        published = list(MODULE_PUBLISHES[s.module]) + list(_EMULATOR_NODE_TOPICS)
+        if s.module == 'eve_detector':
+            node_params = ((params or {}).get(s.name, {}).get(ROS_PARAMS) or s.params)
+            detector = str(node_params.get('detector', 'paper'))
+            published += [topics.eve_dd_map(detector), topics.eve_detection(detector)]
+        for topic in published:
+            out.setdefault(topic, []).append(s.name)
+    return out
+
+
+def ready_publishers_param(publishers: dict[str, list[str]]) -> list[str]:
+    """The recorder's ``ready_publishers`` parameter: ``['TOPIC=NODE,NODE', ...]``."""
+    return [f'{topic}={",".join(nodes)}' for topic, nodes in sorted(publishers.items())]
+
+
+def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tuple[list[ProcessSpec], dict]:
+    """The processes of one run and the effective params file (as a dict, one section per node)."""
+    path = Path(options.params_file) if options.params_file else default_params_path()
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except OSError as exc:
+        raise MaisacInputError('--params', 'a readable ROS 2 params YAML file', f'{path}: {exc.strerror}') from None
+    except yaml.YAMLError as exc:
+        raise MaisacInputError('--params', 'valid YAML', f'{path}: {str(exc).splitlines()[0]}') from None
+    if not isinstance(data, dict):
+        raise MaisacInputError('--params', 'a mapping of node names to ros__parameters', path)
+
+    def section(name: str) -> dict:
+        sec = data.get(name) or {}
+        if not isinstance(sec, dict) or not isinstance(sec.get(ROS_PARAMS, {}), dict):
+            raise MaisacInputError(f'--params {path}: {name}', 'a mapping with ros__parameters', sec)
+        return copy.deepcopy(sec.get(ROS_PARAMS, {}) or {})
+
+    launch = section(LAUNCH_SECTION)
+    common = section('/**')
+    for key, value in (('timing', options.timing), ('seed', options.seed), ('config_file', options.config_file),
+                       ('config_overrides', options.config_overrides)):
+        if value is not None:
+            common[key] = value
+    detectors = list(options.detectors if options.detectors is not None else launch.get('detectors', ['paper']))
+    if not detectors or len(set(detectors)) != len(detectors):
+        raise MaisacInputError('detectors', 'a non-empty list of distinct detector names', detectors)
+    with_monitor = options.monitor if options.monitor is not None else bool(launch.get('monitor', True))
+
+    specs = [ProcessSpec('optimizer', 'optimizer'), ProcessSpec('bs_tx', 'bs_tx', completes=True),
+             ProcessSpec('channel', 'channel', ready=True)]
+    specs += [ProcessSpec(f'eve_{d}', 'eve_detector', params={'detector': d}, section='eve_detector', ready=True)
+              for d in detectors]
+    specs += [ProcessSpec('bs_sensing', 'bs_sensing', ready=True), ProcessSpec('ue_rx', 'ue_rx', ready=True)]
+    if with_monitor:
+        specs.append(ProcessSpec('monitor', 'monitor', ready=True, completes=True))
+    if options.record is not None:
+        specs.append(recorder_spec(Path(options.record)))
+    specs += list(extra)
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise MaisacInputError('graph', 'distinct node names', names)
+    affinity = options.cpu_affinity if options.cpu_affinity is not None else launch.get('cpu_affinity', 'auto')
+    plan = plan_cpu_affinity(specs, affinity, common.get('timing', 'lockstep'))
+    for s in specs:
+        if s.cpus is None and s.name in plan:
+            s.cpus = plan[s.name]
+
+    consumers = [s.name for s in specs if s.module in ('channel', 'eve_detector', 'bs_sensing', 'ue_rx')]
+    ready = [s.name for s in specs if s.ready] + list(options.extra_ready)
+    out: dict[str, Any] = {'/**': {ROS_PARAMS: common}}
+    for s in specs:
+        params = section(s.section or s.name)
+        params.update(s.params)
+        if s.name == 'bs_tx':
+            params['consumers'] = consumers
+            params['ready_nodes'] = ready
+            if options.n_cpis is not None:
+                params['n_cpis'] = options.n_cpis
+            if options.rate_factor is not None:
+                params['rate_factor'] = float(options.rate_factor)
+        if s.name == 'monitor':
+            params['detectors'] = detectors
+            if options.n_cpis is not None:
+                params['n_cpis'] = options.n_cpis
+            if options.summary_file is not None:
+                params['summary_file'] = str(options.summary_file)
+        params.update(options.set_params.get(s.name, {}))
+        out[s.name] = {ROS_PARAMS: params}
+    for s in specs:       # the recorder waits for every publisher of the graph it records
+        rec = out[s.name][ROS_PARAMS]
+        if s.module == 'recorder' and 'ready_publishers' not in rec:
+            pubs = graph_publishers(specs, out)
+            only = [t for t in rec.get('topics', []) if t]
+            rec['ready_publishers'] = ready_publishers_param(
+                {t: n for t, n in pubs.items() if not only or t in only})
+    unknown = sorted(set(options.set_params) - set(names))
+    if unknown:
+        raise MaisacInputError('-p NODE.PARAM=VALUE', 'a node of the graph: ' + ', '.join(names), ', '.join(unknown))
+    return specs, out
+
+
+# ------------------------------------------------------------------------------------ processes
+def _child_setup(cpus: tuple[int, ...] | None) -> Callable[[], None]:
+    """preexec_fn: the child gets SIGKILL if the launcher dies (Linux PR_SET_PDEATHSIG) and runs
+    on ``cpus`` (None = any)."""
+    def setup() -> None:
+        try:
+            libc = ctypes.CDLL('libc.so.6', use_errno=True)
+            libc.prctl(1, signal.SIGKILL)            # PR_SET_PDEATHSIG = 1
+        except OSError:
+            pass
+        if cpus:
+            os.sched_setaffinity(0, cpus)
+    return setup
+
+
+def _describe(code: int) -> str:
+    if code < 0:
+        try:
+            return f'signal {signal.Signals(-code).name}'
+        except ValueError:
+            return f'signal {-code}'
+    return f'exit code {code}'
+
+
+class _Child:
+    def __init__(self, spec: ProcessSpec, proc: subprocess.Popen, log: TextIO, echo: TextIO | None) -> None:
+        self.spec = spec
+        self.proc = proc
+        self.tail: deque[str] = deque(maxlen=12)
+        self.thread = threading.Thread(target=self._pump, args=(log, echo), daemon=True)
+        self.thread.start()
+
+    def _pump(self, log: TextIO, echo: TextIO | None) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            log.write(line)
+            log.flush()
+            self.tail.append(line.rstrip())
+            if echo is not None:
+                echo.write(f'[{self.spec.name}] {line}')
+                echo.flush()
+        log.close()
+
+
+class Launcher:
+    """Runs a list of ProcessSpecs; ``run()`` blocks until done, a failure, or Ctrl-C.
+
+    Returns 0 (the ``completes`` processes exited 0), 1 (a node failed) or 130 (interrupted).
+    """
+
+    def __init__(self, specs: Sequence[ProcessSpec], params: dict, run_dir: Path, echo: bool = False,
+                 env: dict[str, str] | None = None, out: TextIO = sys.stderr) -> None:
+        self.specs = list(specs)
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.params_file = self.run_dir / 'params.yaml'
+        self.params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+        self.env = ros_environment(env)
+        self.env.setdefault('PYTHONUNBUFFERED', '1')
+        self.echo = echo
+        self.out = out
+        self.children: list[_Child] = []
+        self.failure: str | None = None
+        self._interrupted = False
+
+    def message(self, text: str) -> None:
+        self.out.write(f'maisac launch: {text}\n')
+        self.out.flush()
+
+    def start(self) -> None:
+        layout: dict[tuple[int, ...], list[str]] = {}
+        for spec in self.specs:
+            if spec.cpus:
+                layout.setdefault(spec.cpus, []).append(spec.name)
+        if layout:
+            self.message('pinned: ' + '; '.join(f'CPU {",".join(map(str, c))}: {" ".join(n)}'
+                                                for c, n in layout.items()))
+        for spec in self.specs:
+            log = open(self.run_dir / f'{spec.name}.log', 'w')
+            proc = subprocess.Popen(spec.command(self.params_file), env=self.env, cwd=str(project_root()),
+                                    stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                    text=True, bufsize=1, start_new_session=True, preexec_fn=_child_setup(spec.cpus))
+            self.children.append(_Child(spec, proc, log, sys.stdout if self.echo else None))
+
+    def poll(self) -> str | None:
+        """'done', 'failed' or None (still running); sets ``failure`` with the reason."""
+        completes = [c for c in self.children if c.spec.completes]
+        for c in self.children:
+            code = c.proc.poll()
+            if code is None:
+                continue
+            if code != 0:
+                self.failure = f'node {c.spec.name!r} stopped with {_describe(code)}'
+                return 'failed'
+            if not c.spec.completes:
+                self.failure = f'node {c.spec.name!r} exited on its own (status 0) before the run was complete'
+                return 'failed'
+        if completes and all(c.proc.poll() == 0 for c in completes):
+            return 'done'
+        return None
+
+    def stop(self) -> float:
+        """SIGINT every group, then SIGTERM, then SIGKILL; returns the seconds it took (<= 5)."""
+        t0 = time.monotonic()
+        for sig, grace in ((signal.SIGINT, _SIGINT_GRACE_S), (signal.SIGTERM, _SIGTERM_GRACE_S),
+                           (signal.SIGKILL, STOP_TIMEOUT_S - _SIGINT_GRACE_S - _SIGTERM_GRACE_S - 0.2)):
+            alive = [c for c in self.children if c.proc.poll() is None]
+            if not alive:
+                break
+            for c in alive:
+                try:
+                    os.killpg(c.proc.pid, sig)
+                except ProcessLookupError:
+                    pass
+            deadline = time.monotonic() + grace
+            while time.monotonic() < deadline and any(c.proc.poll() is None for c in alive):
+                time.sleep(0.02)
+            if sig != signal.SIGKILL and any(c.proc.poll() is None for c in alive):
+                names = [c.spec.name for c in alive if c.proc.poll() is None]
+                self.message(f'{names} still running after {signal.Signals(sig).name}: escalating')
+        for c in self.children:
+            try:
+                c.proc.wait(timeout=0.5)
+            except subprocess.TimeoutExpired:
+                pass
+            c.thread.join(timeout=0.5)
+        return time.monotonic() - t0
+
+    def _on_signal(self, signum, frame) -> None:
+        self._interrupted = True
+
+    def run(self, timeout_s: float | None = None, on_tick: Callable[[], None] | None = None) -> int:
+        main_thread = threading.current_thread() is threading.main_thread()
+        saved = {}
+        if main_thread:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                saved[sig] = signal.signal(sig, self._on_signal)
+        try:
+            self.start()
+            deadline = None if timeout_s is None else time.monotonic() + timeout_s
+            state = None
+            while state is None and not self._interrupted:
+                state = self.poll()
+                if state is None and deadline is not None and time.monotonic() > deadline:
+                    self.failure = f'the run did not finish within {timeout_s:g} s'
+                    state = 'failed'
+                if state is None:
+                    if on_tick is not None:
+                        on_tick()
+                    time.sleep(0.1)
+            if self._interrupted:
+                self.message('interrupted: stopping every node')
+                took = self.stop()
+                self.message(f'stopped in {took:.1f} s')
+                return 130
+            if state == 'failed':
+                self.message(f'{self.failure}; stopping the run')
+                bad = next((c for c in self.children if c.proc.poll() not in (None, 0)), None)
+                self.stop()
+                if bad is not None:
+                    time.sleep(0.05)
+                    lines = list(bad.tail)
+                    if lines:
+                        self.message(f'last lines of {bad.spec.name} ({self.run_dir / (bad.spec.name + ".log")}):')
+                        for line in lines:
+                            self.out.write(f'  | {line}\n')
+                return 1
+            self.stop()
+            return 0
+        finally:
+            if self.children and any(c.proc.poll() is None for c in self.children):
+                self.stop()
+            for sig, handler in saved.items():
+                signal.signal(sig, handler)
+
+
+def run_graph(options: GraphOptions, run_dir: Path, extra: Sequence[ProcessSpec] = (), echo: bool = False,
+              timeout_s: float | None = None, on_tick: Callable[[], None] | None = None,
+              out: TextIO = sys.stderr) -> int:
+    """Build and run the graph; the exit status of `maisac launch`."""
+    specs, params = build_graph(options, extra)
+    launcher = Launcher(specs, params, run_dir, echo=echo, out=out)
+    launcher.message(f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); logs in {run_dir}')
+    return launcher.run(timeout_s=timeout_s, on_tick=on_tick)

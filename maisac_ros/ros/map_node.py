@@ -1,0 +1,110 @@
+"""Base node of eve_detector and bs_sensing: collect one observer's L samples and the probing code."""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from maisac_msgs.msg import Observation, ProbingReference
+from rclpy.serialization import deserialize_message
+
+from maisac_ros.model.ddmap import SampledMapReference
+from maisac_ros.ros import topics
+from maisac_ros.ros.codec import MalformedMessage, decode_observation_scalar, peek_cpi, peek_reference
+from maisac_ros.ros.convert import cpi_end_stamp, ddmap_to_msg, msg_to_complex
+from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.ros.node import EmulatorNode
+from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+
+
+class _Reference(NamedTuple):
+    code: np.ndarray                  # (L,) probing code of one design
+    reference: SampledMapReference    # dd_map's reference for it, built once
+
+
+class SampledMapNode(EmulatorNode):
+    """Shared by eve_detector and bs_sensing: collect one observer's L samples, wait for the code."""
+
+    observer = 'eve'
+    obs_topic = topics.OBS_EVE
+
+    def __init__(self, name: str, params, **node_kwargs) -> None:
+        super().__init__(name, params, **node_kwargs)
+        sc = self.config.scenario
+        self.codes: dict[str, _Reference] = {}               # design_id -> probing code and its reference
+        self.waiting: list[ClosedCpi] = []                   # closed CPIs whose code has not come yet
+        self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.p.max_open_cpis, self.p.cpi_timeout_s)
+        self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
+        self.sub_ref = self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS,
+                                                raw=True)
+        self.create_timer(0.1, self.on_timer)
+        self.n_samples = sc.n_rx if self.observer == 'bs' else 1
+
+    def on_ref(self, buf: bytes) -> None:
+        # one per CPI, but the code changes only with the design (design ids are content hashes):
+        # deserialise only a design's first reference
+        peek = peek_reference(buf)
+        if peek is None or peek[0] not in self.codes:
+            try:
+                msg = deserialize_message(buf, ProbingReference)
+                code = msg_to_complex(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
+            except (MalformedMessage, RuntimeError, ValueError) as err:
+                self.dropped('ProbingReference', err)
+                return
+            self.codes[msg.design_id] = _Reference(code, SampledMapReference.build(code, self.config.scenario))
+            peek = (msg.design_id, int(msg.cpi))
+        self.assembler.started(peek[1])
+        if len(self.codes) > 64:
+            self.codes.pop(next(iter(self.codes)))
+        waiting, self.waiting = self.waiting, []
+        self._handle(waiting)
+
+    def accept(self, obs) -> bool:
+        return True
+
+    def on_obs(self, buf: bytes) -> None:
+        try:
+            o = decode_observation_scalar(buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples,
+                                   observer=self.observer)
+        except MalformedMessage as err:
+            self.dropped('Observation', err)
+            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            return
+        if self.accept(o):
+            self._handle(self.assembler.add(o.cpi, o.pulse, 'obs', o))
+
+    def on_timer(self) -> None:
+        self._handle(self.assembler.expire())
+
+    def _handle(self, closed: list[ClosedCpi]) -> None:
+        for c in closed:
+            obs = [o for o in c.parts['obs'] if o is not None]
+            if not obs:                                     # nothing arrived: only the status
+                self.publish_status(c)
+                continue
+            design_id = obs[0].design_id
+            ref = self.codes.get(design_id)
+            if ref is None:
+                self.waiting.append(c)                      # the reference is on its way
+                if len(self.waiting) > 8:
+                    lost = self.waiting.pop(0)
+                    self.get_logger().warning(f'CPI {lost.cpi}: no probing reference for its design; skipped')
+                    self.publish_status(lost)
+                continue
+            samples = np.array([0j if o is None else o.combined for o in c.parts['obs']])
+            self.process(c, samples, ref.reference, design_id)
+            self.publish_status(c)
+
+    def publish_map(self, c: ClosedCpi, power: np.ndarray, design_id: str, observer_index: int) -> None:
+        """The CPI's DDMap, only while someone subscribes (a viewer, a recorder, a test): the map is
+        the largest per-CPI message, and building and sending it costs as much as the detection."""
+        if not self.pub_map.get_subscription_count():
+            return
+        sc = self.config.scenario
+        self.pub_map.publish(ddmap_to_msg(
+            power, sc.delay_bins, sc.doppler_bins_hz, cpi=c.cpi, observer=self.observer, observer_index=observer_index,
+            design_id=design_id, complete=c.complete, pulses_used=c.received,
+            stamp_s=cpi_end_stamp(self.config, c.cpi)))
+
+    def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
+        """One closed CPI: samples (L,) (0 where a pulse is missing) -> map, decision, publish."""
+        raise NotImplementedError

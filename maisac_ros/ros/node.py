@@ -1,0 +1,285 @@
+"""What every emulator node shares: declared parameters, the ready handshake, per-CPI assembly
+with loss accounting, the message forms of designs and detections, and ``run_node``.
+
+No physics here: nodes call the core (`maisac_ros.simulation.cpi`, `model.ddmap`, `detectors`) on arrays
+assembled by :class:`CpiAssembler`.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from collections.abc import Callable, Iterable, Sequence
+from types import SimpleNamespace
+from typing import Any
+
+import yaml
+from maisac_msgs.msg import CpiStatus
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import ParameterException
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from std_msgs.msg import String
+
+from maisac_ros.config import Config, load_config
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.ros import topics
+from maisac_ros.ros.codec import encode_cpi_status, sim_stamp
+from maisac_ros.ros.convert import FRAME_ID, cpi_end_stamp
+from maisac_ros.ros.cpi_assembly import ClosedCpi
+from maisac_ros.ros.environment import prepare_node_process
+from maisac_ros.ros.params import COMMON_PARAMS, Param, ParameterError
+from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
+
+_IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service')
+
+
+# ---------------------------------------------------------------------------------------- node
+class EmulatorNode(Node):
+    """A node of the emulator: declared parameters, config, status publisher, ready handshake.
+
+    Subclasses call ``super().__init__(name, params)``; ``self.p`` holds the values,
+    ``self.config`` the validated scenario. Set ``self.exit_code`` to leave the spin loop.
+    """
+
+    def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
+        super().__init__(name, **node_kwargs)
+        self.exit_code: int | None = None
+        self._specs = {p.name: p for p in (*COMMON_PARAMS, *params)}
+        values = {}
+        for spec in self._specs.values():
+            values[spec.name] = self._declare(spec)
+        self._check_unknown_overrides()
+        self.p = SimpleNamespace(**values)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.config = self._load_config()
+        self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
+        self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
+        self._ready_timer = None
+        self._ready_sent = False
+        self._warned_at: dict[str, float] = {}
+
+    def warn_throttled(self, key: str, text: str, period_s: float = 1.0) -> None:
+        """A warning at most once per ``period_s`` per key. (rclpy's own throttling still inspects
+        the caller's frame - ~0.5 ms a call - so hot paths check the time first.)"""
+        now = time.monotonic()
+        if now - self._warned_at.get(key, -math.inf) >= period_s:
+            self._warned_at[key] = now
+            self.get_logger().warning(text)
+
+    # --- parameters --------------------------------------------------------------
+    def _declare(self, spec: Param) -> Any:
+        try:
+            value = self.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+        except ParameterException as exc:
+            override = (getattr(self, '_parameter_overrides', {}) or {}).get(spec.name)
+            got = override.value if override is not None else _first_line(exc)
+            raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), got) from None
+        except (TypeError, ValueError) as exc:
+            raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), _first_line(exc)) from None
+        value = self.coerce(spec, value)
+        problem = spec.check(value)
+        if problem:
+            raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
+        return value
+
+    def coerce(self, spec: Param, value: Any) -> Any:
+        """rclpy value -> the spec's Python type (int -> float for float params; arrays -> lists)."""
+        if isinstance(spec.default, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
+            return float(value)
+        if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+            value = list(value)
+        if spec._float_list:
+            if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                                                  for v in value):
+                raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
+            value = [float(v) for v in value]
+        return value
+
+    def _check_unknown_overrides(self) -> None:
+        overrides = getattr(self, '_parameter_overrides', {}) or {}
+        unknown = sorted(k for k in overrides if k not in self._specs and k not in _IGNORED_OVERRIDES
+                         and not k.startswith('qos_overrides.'))
+        if unknown:
+            raise ParameterError(f'{self.get_name()}: unknown parameter {", ".join(unknown)}',
+                                 'one of: ' + ', '.join(self._specs))
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        for prm in params:
+            spec = self._specs.get(prm.name)
+            if spec is None:
+                continue
+            if not spec.dynamic:
+                return SetParametersResult(successful=False, reason=f'{prm.name} is read-only')
+            try:
+                value = self.coerce(spec, prm.value)
+            except ParameterError as err:
+                return SetParametersResult(successful=False, reason=str(err))
+            problem = spec.check(value)
+            if problem:
+                self.get_logger().warning(f'refused {prm.name}={prm.value!r}: {problem}')
+                return SetParametersResult(successful=False, reason=f'{prm.name} {problem}')
+        for prm in params:
+            if prm.name in self._specs:
+                value = self.coerce(self._specs[prm.name], prm.value)
+                setattr(self.p, prm.name, value)
+                self.on_parameter_changed(prm.name, value)
+        return SetParametersResult(successful=True)
+
+    def on_parameter_changed(self, name: str, value: Any) -> None:
+        """Hook for dynamic parameters (already validated)."""
+
+    def _load_config(self) -> Config:
+        overrides = {}
+        if self.p.config_overrides.strip():
+            try:
+                overrides = yaml.safe_load(self.p.config_overrides)
+            except yaml.YAMLError as exc:
+                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping',
+                                     str(exc).splitlines()[0]) from None
+            if not isinstance(overrides, dict):
+                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping',
+                                     self.p.config_overrides)
+        return load_config(self.p.config_file or None, overrides)
+
+    # --- ready handshake and status ----------------------------------------------
+    def announce_ready_when(self, inputs: Iterable[Any], also: Callable[[], bool] | None = None) -> None:
+        """Publish this node's name on /maisac/ready once every input subscription has a publisher."""
+        inputs = list(inputs)
+
+        def check() -> None:
+            if self._ready_sent:
+                return
+            if all(s.get_publisher_count() > 0 for s in inputs) and (also is None or also()):
+                self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
+                self._ready_sent = True
+                self._ready_timer.cancel()
+                self.get_logger().info(f'ready (inputs matched); CPU time {time.process_time():.2f} s')
+
+        self._ready_timer = self.create_timer(0.05, check)
+
+    def publish_status(self, closed: 'ClosedCpi') -> None:
+        self._status_pub.publish(encode_cpi_status(
+            stamp=sim_stamp(cpi_end_stamp(self.config, closed.cpi)), frame_id=FRAME_ID, cpi=closed.cpi,
+            node=self.get_fully_qualified_name(), pulses_expected=closed.expected,
+            pulses_received=closed.received, pulses_dropped_malformed=closed.malformed,
+            pulses_out_of_order=closed.out_of_order, complete=closed.complete))
+        if not closed.complete:
+            self.warn_throttled('incomplete', f'CPI {closed.cpi} incomplete: {closed.received}/{closed.expected} '
+                                f'pulses ({closed.malformed} malformed, {closed.out_of_order} out of order; missing per part '
+                                f'{closed.missing()})')
+
+    def shutdown(self) -> None:
+        """Called once the spin loop has ended, before the node is destroyed (hook)."""
+
+    def dropped(self, what: str, err: Exception) -> None:
+        self.warn_throttled('malformed ' + what, f'dropped malformed {what}: {err}')
+
+
+def _first_line(exc: BaseException) -> str:
+    text = str(exc).strip().splitlines()
+    return text[0] if text else type(exc).__name__
+
+
+# ---------------------------------------------------------------------------------------- main
+def _profiler(name: str) -> Callable[[], None] | None:
+    """With MAISAC_NODE_PROFILE=<dir>: profile the spin loop, dump <dir>/<name>-<pid>.prof at exit.
+
+    The clock is the spin thread's CPU time, not wall time: on a busy machine the other nodes'
+    preemption would otherwise swamp the figures (and DDS's own threads are not counted).
+    """
+    import os
+    out = os.environ.get('MAISAC_NODE_PROFILE')
+    if not out:
+        return None
+    import cProfile
+    prof = cProfile.Profile(time.thread_time)
+    prof.enable()
+
+    def stop() -> None:
+        prof.disable()
+        os.makedirs(out, exist_ok=True)
+        prof.dump_stats(os.path.join(out, f'{name}-{os.getpid()}.prof'))
+    return stop
+
+
+def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name: str = 'node') -> int:
+    """Entry point body of every node: ROS env, init, build, spin (EventsExecutor), clean exit.
+
+    SIGINT/SIGTERM ask the spin loop to stop (the node's ``exit_code`` becomes 0) and the node
+    and context are shut down in order — no traceback, no log to a dead context; a second signal
+    interrupts whatever runs. Returns 0 normally and on Ctrl-C/SIGTERM, 2 for invalid parameters
+    (one line on stderr), or the node's own ``exit_code``.
+    """
+    prepare_node_process()                 # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
+    import signal
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.utilities import remove_ros_args
+
+    args = list(sys.argv if argv is None else argv)
+    parser = argparse.ArgumentParser(prog=name, description=f'maisac_ros node {name} (configure with --ros-args)')
+    try:
+        parser.parse_args(remove_ros_args(args=args)[1:])
+    except _impl.RCLInvalidROSArgsError as err:          # e.g. -p x:=[1, true]: rcl cannot parse it
+        print(f'{name}: error: invalid --ros-args: {_first_line(err)}', file=sys.stderr)
+        return 2
+    holder: dict[str, Any] = {'node': None, 'signals': 0}
+
+    def on_signal(signum, frame) -> None:
+        holder['signals'] += 1
+        node = holder['node']
+        if holder['signals'] > 1 or node is None:
+            raise KeyboardInterrupt
+        if node.exit_code is None:
+            node.exit_code = 0
+
+    saved = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        with rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO):
+            try:
+                node = factory()
+            except MaisacInputError as err:
+                print(f'{name}: error: {err}', file=sys.stderr)
+                return 2
+            holder['node'] = node
+            executor = EventsExecutor()
+            executor.add_node(node)
+            shut_down: list[bool] = []           # rclpy.ok() as a flag: it takes a lock, per message
+            node.context.on_shutdown(lambda: shut_down.append(True))
+            profile = _profiler(name)
+            try:
+                # spin_once loop, not spin(): EventsExecutor.spin() can ignore SIGINT/SIGTERM (RECIPES).
+                while not shut_down and node.exit_code is None:
+                    executor.spin_once(timeout_sec=0.1)
+            finally:
+                if profile is not None:
+                    profile()
+            code = int(node.exit_code or 0)
+            node.get_logger().info(f'exiting ({"signal" if holder["signals"] else "done"}); '
+                                   f'CPU time {time.process_time():.2f} s')
+            node.shutdown()
+            executor.remove_node(node)
+            node.destroy_node()
+            return code
+    except (KeyboardInterrupt, ExternalShutdownException):
+        return 0
+    finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
+
+
+def make_executor(kind: str, context=None):
+    """``'events'`` (rclpy's EventsExecutor, ~5x faster) or ``'single'`` (SingleThreadedExecutor)."""
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    from rclpy.executors import SingleThreadedExecutor
+    return SingleThreadedExecutor(context=context)

@@ -1,0 +1,87 @@
+"""One CPI of the emulator, split the way the ROS graph splits it (no ROS here).
+
+`bs_tx` draws the DL symbols and forms x[l]; `channel` draws the UL symbols and the noise
+and produces every receiver's samples; `eve_detector` and `bs_sensing` form DD maps and decide.
+Each part draws from its own seeded stream per CPI, so the graph and `simulate_cpi` (the
+library's reference for the same seed) produce identical numbers.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from maisac_ros.config import Config
+from maisac_ros.detectors.base import Decisions, Detector, decide
+from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.model.ddmap import dd_map
+from maisac_ros.model.design import Design
+from maisac_ros.model.signals import propagate, qpsk, transmit
+from maisac_ros.model.surrogates import map_regions
+
+__all__ = ['STREAM_TX', 'STREAM_CHANNEL', 'cpi_rng', 'transmit_cpi', 'channel_cpi', 'CpiResult', 'simulate_cpi',
+           'measured_dl_sinr']
+
+STREAM_TX, STREAM_CHANNEL = 1, 2
+
+
+def cpi_rng(seed: int, cpi: int, stream: int) -> np.random.Generator:
+    """The generator of one part (STREAM_TX | STREAM_CHANNEL) for one CPI of a seeded run."""
+    return np.random.default_rng([int(seed), int(cpi), int(stream)])
+
+
+def transmit_cpi(design: Design, config: Config, seed: int, cpi: int) -> tuple[np.ndarray, np.ndarray]:
+    """bs_tx's CPI: DL symbols s (L, K_dl) and transmitted x (L, N_tx)."""
+    sc = config.scenario
+    s_dl = qpsk(cpi_rng(seed, cpi, STREAM_TX), (sc.n_pulses, sc.k_dl))
+    return s_dl, transmit(design.w, design.code, s_dl, sc)
+
+
+def channel_cpi(x: np.ndarray, design: Design, config: Config, eve_m: np.ndarray, seed: int,
+                cpi: int) -> dict[str, np.ndarray]:
+    """channel's CPI: x (L, N_tx) -> UL symbols and the samples of BS, Eve (each row of eve_m) and UEs.
+
+    Returns x_ul (L, K_ul), y_bs (L, N_rx), y_bs_comb (L,), z_eve (N_E, L), y_ue (L, K_dl).
+    """
+    sc = config.scenario
+    rng = cpi_rng(seed, cpi, STREAM_CHANNEL)
+    x_ul = qpsk(rng, (sc.n_pulses, sc.k_ul))
+    y_bs, y_bs_comb, z_eve, y_ue = propagate(x[None], x_ul[None], design.p_tx, design.p_rx, sc,
+                                             np.atleast_2d(eve_m), rng)
+    return {'x_ul': x_ul, 'y_bs': y_bs[0], 'y_bs_comb': y_bs_comb[0], 'z_eve': z_eve[0], 'y_ue': y_ue[0]}
+
+
+def measured_dl_sinr(y_ue: np.ndarray, s_dl: np.ndarray) -> np.ndarray:
+    """Per-user SINR estimated from one CPI of received samples and the user's own symbols.
+
+    y_ue, s_dl : (L, K). The wanted gain is the least-squares fit of y_k onto s_k; the rest of
+    y_k is interference plus noise.
+    """
+    gain = np.sum(y_ue * np.conj(s_dl), axis=0) / np.sum(np.abs(s_dl) ** 2, axis=0)
+    residual = y_ue - gain * s_dl
+    return np.abs(gain) ** 2 * np.mean(np.abs(s_dl) ** 2, axis=0) / np.mean(np.abs(residual) ** 2, axis=0)
+
+
+@dataclass(frozen=True)
+class CpiResult:
+    eve_map: np.ndarray            # (N_E, D, F)
+    eve: Decisions
+    bs_map: np.ndarray             # (D, F)
+    bs_detected: bool
+    bs_threshold: float
+    sinr_dl_measured: np.ndarray   # (K_dl,)
+
+
+def simulate_cpi(design: Design, config: Config, eve_m: np.ndarray, seed: int, cpi: int,
+                 eve_detector: Detector | None = None) -> CpiResult:
+    """The whole graph's CPI in one call: what the nodes must reproduce for the same seed."""
+    sc, sen = config.scenario, config.sensing
+    regions = map_regions(sc, sen)
+    s_dl, x = transmit_cpi(design, config, seed, cpi)
+    rx = channel_cpi(x, design, config, eve_m, seed, cpi)
+    eve_map = dd_map(rx['z_eve'], design.code, sc)
+    detector = eve_detector or PaperDetector.for_eve(regions, sen.beta_th)
+    bs_map = dd_map(rx['y_bs_comb'], design.code, sc)
+    detected, eta = bs_detection(bs_map, regions, sen.beta_th, sc.true_index)
+    return CpiResult(eve_map, decide(detector, eve_map, sc), bs_map, bool(detected), float(eta),
+                     measured_dl_sinr(rx['y_ue'], s_dl))

@@ -1,0 +1,87 @@
+"""Monte-Carlo evaluation of a design over Eve's grid (SPEC §6).
+
+Each trial is one CPI realisation (fresh DL/UL symbols and noise, the design's code) observed
+by Eve at one grid point and by the BS; `trials` realisations per grid point, seeded.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from maisac_ros.config import Config
+from maisac_ros.detectors.base import OUTCOMES, TRUE, Detector, decide
+from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.model.ddmap import dd_map
+from maisac_ros.model.design import Design
+from maisac_ros.model.signals import synthesize_cpi
+from maisac_ros.model.surrogates import map_regions
+
+__all__ = ['MonteCarloResult', 'monte_carlo']
+
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    trials_per_point: int
+    n_points: int
+    eve_counts: np.ndarray          # (N_E, 4) counts of OUTCOMES per grid point
+    bs_detected: int                # trials with D_BS(true) > eta_BS
+    bs_strongest_true: int          # trials whose strongest detected BS cell is the true bin
+
+    @property
+    def n_trials(self) -> int:
+        return self.trials_per_point * self.n_points
+
+    def probabilities(self) -> dict[str, float]:
+        """P(true|dummy|other|none) for Eve, P_D for the BS, each with its standard error."""
+        n = self.n_trials
+        out: dict[str, float] = {}
+        totals = self.eve_counts.sum(axis=0)
+        for name, count in zip(OUTCOMES, totals):
+            p = count / n
+            out[f'p_eve_{name}'] = float(p)
+            out[f'p_eve_{name}_se'] = float(np.sqrt(p * (1 - p) / n))
+        for key, count in (('p_bs_detect', self.bs_detected), ('p_bs_strongest_true', self.bs_strongest_true)):
+            p = count / n
+            out[key] = float(p)
+            out[key + '_se'] = float(np.sqrt(p * (1 - p) / n))
+        out['trials'] = n
+        return out
+
+    def per_point(self) -> list[dict[str, float]]:
+        t = self.trials_per_point
+        return [{f'p_eve_{name}': float(c / t) for name, c in zip(OUTCOMES, row)} for row in self.eve_counts]
+
+
+def monte_carlo(design: Design, config: Config, trials_per_point: int | None = None,
+                seed: int | None = None, eve_detector: Detector | None = None,
+                batch: int = 400) -> MonteCarloResult:
+    """Empirical detector outcomes of a design over the Eve grid.
+
+    Trial t (0-based) belongs to grid point t // trials_per_point. Realisations are drawn in
+    batches from one `default_rng(seed)` stream, so results depend only on (design, seed, trials,
+    batch): the batch size sets the draw order, so keep the default to reproduce a result.
+    """
+    sc, sen = config.scenario, config.sensing
+    trials = trials_per_point or config.evaluation.trials_per_point
+    rng = np.random.default_rng(config.evaluation.seed if seed is None else seed)
+    regions = map_regions(sc, sen)
+    detector = eve_detector or PaperDetector.for_eve(regions, sen.beta_th)
+    eve = sc.eve_grid_m
+    n_e = eve.shape[0]
+    total = trials * n_e
+    counts = np.zeros((n_e, len(OUTCOMES)), dtype=int)
+    bs_det = bs_true = 0
+    bs_detector = PaperDetector.for_bs(regions, sen.beta_th)
+    for start in range(0, total, batch):
+        idx = np.arange(start, min(start + batch, total))
+        point = idx // trials
+        sig = synthesize_cpi(design.w, design.p_tx, design.p_rx, design.code, sc, eve, rng, n_real=idx.size)
+        z = sig.z_eve[np.arange(idx.size), point]                  # each trial's own grid point
+        eve_dec = decide(detector, dd_map(z, design.code, sc), sc)
+        np.add.at(counts, (point, eve_dec.outcome), 1)
+        bs_maps = dd_map(sig.y_bs_comb, design.code, sc)
+        det, _ = bs_detection(bs_maps, regions, sen.beta_th, sc.true_index)
+        bs_det += int(det.sum())
+        bs_true += int(np.sum(decide(bs_detector, bs_maps, sc).outcome == TRUE))
+    return MonteCarloResult(trials, n_e, counts, bs_det, bs_true)

@@ -1,0 +1,311 @@
+"""Detector league: replay one recorded bag through every registered Eve detector (no rclpy).
+
+Eve's DD maps are rebuilt from the bag itself, as the eve_detector node builds them: the Eve
+`Observation` messages (``observer == 'eve'``) of each (CPI, Eve grid index) give ``combined[l]``
+for l = 0..L-1, the CPI's probing code comes from its `ProbingReference` (or, failing that, the
+`Design` in force), and `ddmap.dd_map` forms the map. Every detector then decides on the same
+maps (`detectors.decide`), and the outcomes (true / dummy / other / none, SPEC §6) are counted:
+P(outcome) = count / trials, one trial per complete (CPI, Eve index) map. CPIs with missing
+pulses are skipped and counted.
+
+If the bag also holds live decisions (``Detection`` with ``observer == 'eve'``, e.g. from
+``/maisac/eve/<detector>/detection``), the league reports for each such detector how often its
+offline decision equals the live one (same decided cell).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maisac_ros.config import Config
+from maisac_ros.detectors.base import OUTCOMES, decide
+from maisac_ros.detectors.registry import available_detectors, make_detector
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.model.ddmap import dd_map
+
+__all__ = ['EveMaps', 'LeagueEntry', 'LeagueResult', 'eve_maps_from_messages', 'eve_maps_from_bag',
+           'run_league', 'league_table', 'save_league', 'plot_league']
+
+_log = logging.getLogger(__name__)
+
+
+def _arr(values: Any, dtype=float) -> np.ndarray:
+    return np.asarray(list(values) if isinstance(values, (list, tuple)) else values, dtype=dtype)
+
+
+def _complex(msg: Any) -> np.ndarray:
+    return _arr(msg.re) + 1j * _arr(msg.im)
+
+
+@dataclass
+class EveMaps:
+    """Eve's DD maps rebuilt from a bag: one per complete (CPI, Eve grid index)."""
+    maps: np.ndarray                 # (M, D, F) linear power
+    cpis: np.ndarray                 # (M,) int
+    eve_index: np.ndarray            # (M,) int, Eve grid index of each map
+    skipped_incomplete: int = 0      # (CPI, Eve index) groups with missing/duplicate pulses
+    skipped_no_code: int = 0         # groups whose CPI had no ProbingReference nor Design
+    live: dict[str, dict[tuple[int, int], int]] = field(default_factory=dict)
+    """Live Eve decisions in the bag: detector -> {(cpi, eve_index): flat cell or -1}."""
+    config_sha256: set[str] = field(default_factory=set)   # of the bag's designs
+
+
+def eve_maps_from_messages(messages: Iterable[tuple[str, str, Any]], config: Config,
+                           eve_index: int | None = None) -> EveMaps:
+    """Rebuild Eve's maps from decoded (topic, msg_type, msg) triples (e.g. `bag.decode_bag`).
+
+    Live decisions (Detection, observer 'eve') are matched to an Eve grid index through the DD
+    map their node published under the same namespace (``<ns>/dd_map`` beside
+    ``<ns>/detection``), or, without one, when the CPI has a single Eve index.
+
+    Parameters
+    ----------
+    messages : iterable of (topic, msg_type, message)   'maisac_msgs/msg/Observation', ...;
+                                                         other types are ignored
+    config : Config                               grid, L, T_r, P_sen
+    eve_index : int, optional                     keep only this Eve grid index
+    """
+    sc = config.scenario
+    L = sc.n_pulses
+    samples: dict[tuple[int, int], dict[int, complex]] = {}
+    duplicates: set[tuple[int, int]] = set()
+    codes: dict[int, np.ndarray] = {}
+    designs: list[tuple[int, np.ndarray]] = []
+    live_raw: list[tuple[str, str, int, int]] = []     # detector, namespace, cpi, cell
+    map_index: dict[tuple[str, int], int] = {}         # (namespace, cpi) -> Eve index
+    shas: set[str] = set()
+    n_f = sc.doppler_bins_hz.size
+    for topic, msg_type, msg in messages:
+        name = msg_type.rsplit('/', 1)[-1]
+        if name == 'Observation':
+            if str(msg.observer) != 'eve':
+                continue
+            idx = int(msg.observer_index)
+            if eve_index is not None and idx != eve_index:
+                continue
+            key = (int(msg.cpi), idx)
+            pulses = samples.setdefault(key, {})
+            l = int(msg.pulse)
+            if l in pulses:
+                duplicates.add(key)
+            combined = _complex(msg.combined)
+            pulses[l] = complex(combined[0]) if combined.size else complex('nan')
+        elif name == 'ProbingReference':
+            codes[int(msg.cpi)] = _complex(msg.code)
+        elif name == 'Design':
+            designs.append((int(msg.valid_from_cpi), _complex(msg.code)))
+            if msg.config_sha256:
+                shas.add(str(msg.config_sha256))
+        elif name == 'Detection' and str(msg.observer) == 'eve':
+            di, fi = int(msg.delay_index), int(msg.doppler_index)
+            cell = di * n_f + fi if di >= 0 and fi >= 0 else -1
+            live_raw.append((str(msg.detector), topic.rsplit('/', 1)[0], int(msg.cpi), cell))
+        elif name == 'DDMap' and str(msg.observer) == 'eve':
+            map_index[(topic.rsplit('/', 1)[0], int(msg.cpi))] = int(msg.observer_index)
+    designs.sort(key=lambda d: d[0])
+
+    def code_for(cpi: int) -> np.ndarray | None:
+        if cpi in codes:
+            return codes[cpi]
+        in_force = [c for start, c in designs if start <= cpi]
+        return in_force[-1] if in_force else None
+
+    keys, rows, skipped_incomplete, skipped_no_code = [], [], 0, 0
+    for key in sorted(samples):
+        pulses = samples[key]
+        if key in duplicates or sorted(pulses) != list(range(L)):
+            skipped_incomplete += 1
+            continue
+        code = code_for(key[0])
+        if code is None or code.size != L:
+            skipped_no_code += 1
+            continue
+        y = np.array([pulses[l] for l in range(L)])
+        if not np.all(np.isfinite(y)):
+            skipped_incomplete += 1
+            continue
+        keys.append(key)
+        rows.append((y, code))
+    if rows:
+        maps = np.stack([dd_map(y, code, sc) for y, code in rows])
+    else:
+        maps = np.zeros((0, sc.delay_bins.size, n_f))
+    cpis = np.array([k[0] for k in keys], int)
+    idx = np.array([k[1] for k in keys], int)
+    per_cpi: dict[int, list[int]] = {}
+    for c, i in keys:
+        per_cpi.setdefault(c, []).append(i)
+    live: dict[str, dict[tuple[int, int], int]] = {}
+    for det, ns, c, cell in live_raw:
+        i = map_index.get((ns, c))
+        if i is None and len(per_cpi.get(c, [])) == 1:
+            i = per_cpi[c][0]
+        if i is not None:
+            live.setdefault(det, {})[(c, i)] = cell
+    return EveMaps(maps, cpis, idx, skipped_incomplete, skipped_no_code, live, shas)
+
+
+def eve_maps_from_bag(bag: str | Path, config: Config, eve_index: int | None = None,
+                      recover: bool = False) -> EveMaps:
+    """`eve_maps_from_messages` over a bag (``recover=True`` reads an unfinalised one)."""
+    from maisac_ros.storage.reader import decode_bag
+    from maisac_ros.storage.recovery import recover_bag
+    if not Path(bag).is_file():
+        raise MaisacInputError('bag', 'an existing .mcap file', str(bag))
+    if recover:
+        import tempfile
+        with tempfile.TemporaryDirectory() as tmp:
+            fixed = Path(tmp) / 'recovered.mcap'
+            recover_bag(bag, out_path=fixed)
+            return eve_maps_from_messages(
+                ((m.topic, m.msg_type, m.data) for m in decode_bag(fixed)), config, eve_index)
+    return eve_maps_from_messages(((m.topic, m.msg_type, m.data) for m in decode_bag(bag)),
+                                  config, eve_index)
+
+
+@dataclass
+class LeagueEntry:
+    detector: str
+    counts: dict[str, int]                 # outcome -> count
+    trials: int
+    live_compared: int = 0                 # maps that also have a live decision in the bag
+    live_agree: int = 0                    # ... with the same decided cell
+
+    @property
+    def probabilities(self) -> dict[str, float]:
+        n = max(self.trials, 1)
+        return {o: self.counts[o] / n for o in OUTCOMES}
+
+    def standard_errors(self) -> dict[str, float]:
+        n = max(self.trials, 1)
+        return {o: math.sqrt(p * (1 - p) / n) for o, p in self.probabilities.items()}
+
+    def to_json(self) -> dict[str, Any]:
+        p, se = self.probabilities, self.standard_errors()
+        out: dict[str, Any] = {'detector': self.detector, 'trials': self.trials,
+                               'counts': dict(self.counts)}
+        out.update({f'p_{o}': p[o] for o in OUTCOMES})
+        out.update({f'p_{o}_se': se[o] for o in OUTCOMES})
+        out['live_compared'], out['live_agree'] = self.live_compared, self.live_agree
+        return out
+
+
+@dataclass
+class LeagueResult:
+    entries: list[LeagueEntry]
+    trials: int
+    cpis: int
+    eve_indices: list[int]
+    skipped_incomplete: int
+    skipped_no_code: int
+    bag: str = ''
+
+    def to_json(self) -> dict[str, Any]:
+        return {'bag': self.bag, 'trials': self.trials, 'cpis': self.cpis,
+                'eve_indices': self.eve_indices, 'skipped_incomplete': self.skipped_incomplete,
+                'skipped_no_code': self.skipped_no_code,
+                'detectors': [e.to_json() for e in self.entries]}
+
+
+def run_league(maps: EveMaps, config: Config, detectors: Sequence[str] | None = None,
+               params: Mapping[str, Mapping[str, Any]] | None = None) -> LeagueResult:
+    """Every detector (default: all of `available_detectors()`) on the same maps.
+
+    params : {detector: {param: value}}   passed to `make_detector`
+    """
+    names = sorted(available_detectors()) if detectors is None else list(detectors)
+    params = dict(params or {})
+    unknown = set(params) - set(names)
+    if unknown:
+        raise MaisacInputError('detector parameters', f'for detectors in the league ({names})',
+                               sorted(unknown))
+    entries = []
+    for name in names:
+        det = make_detector(name, config, **dict(params.get(name, {})))
+        counts = {o: 0 for o in OUTCOMES}
+        entry = LeagueEntry(name, counts, int(maps.maps.shape[0]))
+        if maps.maps.shape[0]:
+            dec = decide(det, maps.maps, config.scenario)
+            for code in np.asarray(dec.outcome).ravel():
+                counts[OUTCOMES[int(code)]] += 1
+            live = maps.live.get(name, {})
+            for k, (c, i) in enumerate(zip(maps.cpis, maps.eve_index)):
+                if (int(c), int(i)) in live:
+                    entry.live_compared += 1
+                    entry.live_agree += int(live[(int(c), int(i))] == int(dec.cell[k]))
+        entries.append(entry)
+    return LeagueResult(entries, int(maps.maps.shape[0]), int(np.unique(maps.cpis).size),
+                        sorted({int(i) for i in maps.eve_index}), maps.skipped_incomplete,
+                        maps.skipped_no_code)
+
+
+def league_table(result: LeagueResult) -> str:
+    """Plain-text table: one row per detector, P(outcome) with standard errors."""
+    head = f'{"detector":<16}' + ''.join(f'{"P(" + o + ")":>16}' for o in OUTCOMES) + \
+        f'{"live agree":>14}'
+    lines = [head, '-' * len(head)]
+    for e in result.entries:
+        p, se = e.probabilities, e.standard_errors()
+        live = f'{e.live_agree}/{e.live_compared}' if e.live_compared else '-'
+        lines.append(f'{e.detector:<16}' + ''.join(f'{p[o]:>9.3f} ±{se[o]:.3f}' for o in OUTCOMES)
+                     + f'{live:>14}')
+    lines.append(f'{result.trials} trials = {result.cpis} CPIs x Eve indices {result.eve_indices}'
+                 f'; skipped: {result.skipped_incomplete} incomplete, '
+                 f'{result.skipped_no_code} without a code')
+    return '\n'.join(lines)
+
+
+def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path:
+    """Grouped bar chart: P(true), P(dummy), P(other), P(none) per detector, with ±1 SE."""
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+
+    names = [e.detector for e in result.entries]
+    x = np.arange(len(names))
+    width = 0.8 / len(OUTCOMES)
+    colours = {'true': '#d62728', 'dummy': '#1f77b4', 'other': '#7f7f7f', 'none': '#2ca02c'}
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(names) + 3), 3.6), constrained_layout=True)
+    for j, o in enumerate(OUTCOMES):
+        p = [e.probabilities[o] for e in result.entries]
+        se = [e.standard_errors()[o] for e in result.entries]
+        ax.bar(x + (j - 1.5) * width, p, width, yerr=se, capsize=2, label=f'P({o})',
+               color=colours[o])
+    ax.set_xticks(x, names)
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel('probability')
+    ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), frameon=False)
+    ax.set_title(title or f'Detector league: {result.trials} trials ({result.cpis} CPIs)',
+                 fontsize=10)
+    ax.grid(axis='y', alpha=0.3)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path
+
+
+def save_league(result: LeagueResult, out_dir: str | Path, stem: str = 'league') -> dict[str, Path]:
+    """Write <stem>.json, <stem>.csv and <stem>.png into out_dir; returns the paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {'json': out / f'{stem}.json', 'csv': out / f'{stem}.csv', 'png': out / f'{stem}.png'}
+    paths['json'].write_text(json.dumps(result.to_json(), indent=1))
+    with open(paths['csv'], 'w', newline='') as f:
+        w = csv.writer(f)
+        w.writerow(['detector', 'trials'] + [f'p_{o}' for o in OUTCOMES]
+                   + [f'p_{o}_se' for o in OUTCOMES] + ['live_compared', 'live_agree'])
+        for e in result.entries:
+            p, se = e.probabilities, e.standard_errors()
+            w.writerow([e.detector, e.trials] + [f'{p[o]:.6g}' for o in OUTCOMES]
+                       + [f'{se[o]:.6g}' for o in OUTCOMES] + [e.live_compared, e.live_agree])
+    plot_league(result, paths['png'])
+    return paths

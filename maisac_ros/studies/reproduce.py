@@ -1,0 +1,209 @@
+"""Reproduce the paper's Fig. 2 and Fig. 3: designs for every (scheme, rho), Monte Carlo, figures.
+
+Designs for independent (scheme, rho) run in parallel processes; a design already on disk with
+the same config hash and seed is reused. Results go to `results.json` / `results.csv` (one
+record per (scheme, rho)) and to `fig2.png`, `fig3a.png`, `fig3b.png`.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from maisac_ros.config import Config
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.model.ddmap import DDKernel
+from maisac_ros.model.design import SCHEMES, analyse
+from maisac_ros.optim.optimizer import optimize
+from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.storage.design_file import load_design, save_design
+
+__all__ = ['reproduce', 'design_path', 'markdown_table', 'RESULT_KEYS']
+
+FIG2_RHO = 0.5
+RESULT_KEYS = ('scheme', 'rho', 'p_eve_true', 'p_eve_true_se', 'p_eve_dummy', 'p_eve_dummy_se', 'p_eve_other',
+               'p_eve_other_se', 'p_eve_none', 'p_eve_none_se', 'p_bs_detect', 'p_bs_detect_se',
+               'p_bs_strongest_true', 'sinr_bs_true', 'psi_eve', 'delta_dom', 'min_sinr_dl', 'feasible',
+               'design', 'seconds', 'reused')
+
+
+def design_path(out: Path, scheme: str, rho: float) -> Path:
+    return out / 'designs' / f'{scheme}_rho{rho:.3f}.npz'
+
+
+def _design_job(config: Config, scheme: str, rho: float, seed: int, path: str) -> tuple[str, float, str, float]:
+    """Worker: optimise and save one design; returns (scheme, rho, path, seconds)."""
+    started = time.perf_counter()
+    design = optimize(config, scheme, rho, seed)
+    save_design(path, design)
+    return scheme, rho, path, time.perf_counter() - started
+
+
+def _reusable(path: Path, config: Config, seed: int) -> bool:
+    if not path.is_file():
+        return False
+    try:
+        d = load_design(path, config)
+    except MaisacInputError:
+        return False
+    return d.config_sha256 == config.sha256 and d.seed == seed
+
+
+def reproduce(config: Config, figure: str, out: str | Path, rho_list=None, jobs: int = 1, trials: int | None = None,
+              seed: int | None = None, quiet: bool = False, overrides=None, config_path=None) -> list[dict]:
+    """Run the designs and evaluations for `figure` (fig2 | fig3 | all); returns the result records."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    seed = config.optimizer.seed if seed is None else int(seed)
+    rhos = [float(r) for r in (rho_list if rho_list is not None else config.optimizer.rho_list)]
+    for r in rhos:
+        if not (np.isfinite(r) and 0 < r <= 100):
+            raise MaisacInputError('--rho-list', 'numbers in (0, 100]', r)
+    if figure == 'fig2':
+        rhos = [FIG2_RHO]
+    elif figure == 'all' and not any(np.isclose(rhos, FIG2_RHO)):
+        rhos = sorted(rhos + [FIG2_RHO])
+    tasks = [(s, r) for r in rhos for s in SCHEMES]
+    started = time.perf_counter()
+    seconds: dict[tuple[str, float], float] = {}
+    reused: set[tuple[str, float]] = set()
+    todo = []
+    for scheme, rho in tasks:
+        path = design_path(out, scheme, rho)
+        if _reusable(path, config, seed):
+            reused.add((scheme, rho))
+            seconds[(scheme, rho)] = float(load_design(path).metrics.get('seconds', 0.0))
+        else:
+            todo.append((scheme, rho))
+    # slow schemes first so the pool stays busy to the end
+    todo.sort(key=lambda t: {'proposed': 0, 'b2': 1, 'b3': 2, 'b1': 3}[t[0]])
+    bar = tqdm(total=len(tasks), initial=len(reused), desc='designs', unit='design', disable=quiet)
+    if todo:
+        if jobs == 1:
+            for scheme, rho in todo:
+                _, _, _, sec = _design_job(config, scheme, rho, seed, str(design_path(out, scheme, rho)))
+                seconds[(scheme, rho)] = sec
+                bar.update(1)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as pool:
+                futures = [pool.submit(_design_job, config, s, r, seed, str(design_path(out, s, r))) for s, r in todo]
+                for fut in as_completed(futures):
+                    scheme, rho, _, sec = fut.result()
+                    seconds[(scheme, rho)] = sec
+                    bar.set_postfix_str(f'{scheme} rho={rho:g} {sec:.1f}s')
+                    bar.update(1)
+    bar.close()
+    design_seconds = time.perf_counter() - started
+
+    records, designs = [], {}
+    for scheme, rho in tqdm(tasks, desc='monte carlo', unit='design', disable=quiet, leave=False):
+        path = design_path(out, scheme, rho)
+        design = load_design(path, config)
+        designs[(scheme, rho)] = design
+        mc = monte_carlo(design, config, trials_per_point=trials).probabilities()
+        m = design.metrics
+        records.append({
+            'scheme': scheme, 'rho': rho, **{k: mc[k] for k in RESULT_KEYS if k in mc},
+            'sinr_bs_true': m['sinr_bs_true'], 'psi_eve': m['psi_eve'], 'delta_dom': m['delta_dom'],
+            'min_sinr_dl': float(np.min(m['sinr_dl'])), 'feasible': bool(m['feasible']),
+            'design': str(path.relative_to(out)), 'seconds': round(seconds[(scheme, rho)], 3),
+            'reused': (scheme, rho) in reused})
+    _write_tables(out, records)
+    if figure in ('fig2', 'all'):
+        _fig2(out, designs, config)
+    if figure in ('fig3', 'all'):
+        _fig3(out, records)
+    total = time.perf_counter() - started
+    summary = {'figure': figure, 'rho_list': rhos, 'seed': seed, 'jobs': jobs, 'config_sha256': config.sha256,
+               'design_seconds': round(design_seconds, 2), 'total_seconds': round(total, 2),
+               'designs_reused': len(reused), 'designs_computed': len(todo)}
+    (out / 'run.json').write_text(json.dumps(summary, indent=1))
+    _print_table(records)
+    print(f'{len(todo)} designs computed, {len(reused)} reused; {total:.1f} s in all; outputs in {out}')
+    return records
+
+
+def _write_tables(out: Path, records: list[dict]) -> None:
+    (out / 'results.json').write_text(json.dumps(records, indent=1))
+    (out / 'results.md').write_text(markdown_table(records))
+    with open(out / 'results.csv', 'w', newline='') as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(RESULT_KEYS))
+        writer.writeheader()
+        for rec in records:
+            writer.writerow({k: rec.get(k, '') for k in RESULT_KEYS})
+
+
+def markdown_table(records: list[dict]) -> str:
+    """The results as a Markdown table (written to results.md)."""
+    head = ('| scheme | rho | P(true) | P(dummy) | P(other) | P(none) | BS P_D | SINR_BS | Psi_E | min SINR_DL | s |\n'
+            '|---|---|---|---|---|---|---|---|---|---|---|\n')
+    rows = []
+    for r in sorted(records, key=lambda r: (r['rho'], SCHEMES.index(r['scheme']))):
+        rows.append(f'| {r["scheme"]} | {r["rho"]:.1f} | {r["p_eve_true"]:.3f} ± {r["p_eve_true_se"]:.3f} | '
+                    f'{r["p_eve_dummy"]:.3f} ± {r["p_eve_dummy_se"]:.3f} | {r["p_eve_other"]:.3f} | '
+                    f'{r["p_eve_none"]:.3f} | {r["p_bs_detect"]:.3f} | {r["sinr_bs_true"]:.2f} | '
+                    f'{r["psi_eve"]:.2f} | {r["min_sinr_dl"]:.3f} | {r["seconds"]:.1f} |')
+    return head + '\n'.join(rows) + '\n'
+
+
+def _print_table(records: list[dict]) -> None:
+    print(f'{"scheme":>9} {"rho":>5} {"P(true)":>8} {"P(dummy)":>9} {"P(other)":>9} {"P(none)":>8} '
+          f'{"BS P_D":>7} {"SINR_BS":>8} {"Psi_E":>8} {"minDL":>6} {"feas":>5} {"sec":>6}')
+    for r in sorted(records, key=lambda r: (r['rho'], SCHEMES.index(r['scheme']))):
+        print(f'{r["scheme"]:>9} {r["rho"]:5.2f} {r["p_eve_true"]:8.3f} {r["p_eve_dummy"]:9.3f} '
+              f'{r["p_eve_other"]:9.3f} {r["p_eve_none"]:8.3f} {r["p_bs_detect"]:7.3f} {r["sinr_bs_true"]:8.3f} '
+              f'{r["psi_eve"]:8.3f} {r["min_sinr_dl"]:6.2f} {str(r["feasible"]):>5} {r["seconds"]:6.1f}')
+
+
+def _fig2(out: Path, designs: dict, config: Config) -> None:
+    from maisac_ros.viz.figures import plot_map_panels
+    sc = config.scenario
+    maps, titles = [], []
+    rho = min({r for _, r in designs}, key=lambda r: abs(r - FIG2_RHO))
+    for scheme in ('b1', 'b2', 'b3', 'proposed'):
+        d = designs[(scheme, rho)]
+        a = analyse(d.w, d.p_tx, d.p_rx, config, DDKernel.build(d.code, sc))
+        s = a.surrogates
+        worst = int(np.argmin(s.sinr_eve_dummy - s.sinr_eve_true))
+        maps.append(a.eve_maps[worst])
+        p = sc.eve_grid_m[worst]
+        titles.append(f'{SCHEME_LABELS[scheme]} (Eve at {p[0]:.1f}, {p[1]:.1f} m)')
+    plot_map_panels(maps, titles, sc, out / 'fig2.png', common_reference=True, ncols=2,
+                    suptitle=f"Eve's expected DD maps at rho = {rho:g} (worst-case grid point), common peak")
+
+
+SCHEME_LABELS = {'b1': 'Benchmark 1', 'b2': 'Benchmark 2', 'b3': 'Benchmark 3', 'proposed': 'Proposed'}
+
+
+def _probability_plot(path: Path, title: str, ylabel: str, curves) -> None:
+    """One figure of probabilities vs rho with standard-error bars: curves = (records, key, style)."""
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
+    for recs, key, style in curves:
+        ax.errorbar([r['rho'] for r in recs], [r[key] for r in recs], [r[key + '_se'] for r in recs],
+                    capsize=3, **style)
+    ax.set_xlabel(r'$\rho = A_r / A_t$')
+    ax.set_ylabel(ylabel)
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
+def _fig3(out: Path, records: list[dict]) -> None:
+    by = {s: sorted((r for r in records if r['scheme'] == s), key=lambda r: r['rho']) for s in SCHEMES}
+    prop = by['proposed']
+    _probability_plot(out / 'fig3a.png', "(a) proposed: Eve's decision probabilities", 'probability', [
+        (prop, 'p_eve_dummy', {'marker': 'o', 'label': 'P(dummy)'}),
+        (prop, 'p_eve_true', {'marker': 's', 'label': 'P(true)'}),
+        (prop, 'p_bs_detect', {'marker': '^', 'linestyle': '--', 'label': 'BS $P_D$'})])
+    _probability_plot(out / 'fig3b.png', '(b) Eve false-alarm probability', 'P(dummy)  (Eve false alarm)', [
+        (by[s], 'p_eve_dummy', {'marker': m, 'label': SCHEME_LABELS[s]})
+        for s, m in (('proposed', 'o'), ('b1', 's'), ('b2', '^'), ('b3', 'v'))])

@@ -1,0 +1,454 @@
+"""rerun logging of the emulator's messages (no rclpy here): one core for the `rerun_viz` node
+and for ``maisac view BAG`` (offline, from a recorded MCAP).
+
+`RerunLogger.log_message(msg_type, msg)` takes a maisac_msgs message either as rclpy builds it
+or as mcap-ros2-support decodes it (both expose the fields as attributes; arrays may be lists,
+``array.array`` or numpy arrays) and logs it on two timelines: ``cpi`` (sequence) and ``sim``
+(simulated time from the header stamp, seconds).
+
+Entities (the default blueprint `default_blueprint` lays them out in four columns):
+
+* ``scene/*``      BS, target, DL/UL users, Eve grid (static, from the config), actual Eve
+                    (the grid index of Eve's DD map; its Observation position), metres, x-y.
+* ``antennas/*``   Tx/Rx regions C_t, C_r of the design in force (Boxes2D), Tx/Rx antenna
+                    positions per pulse (MAState), the design's trajectories (LineStrips2D).
+* ``maps/bs``, ``maps/eve``  DD map per CPI: ``power_db`` (Tensor, 10 log10 of the linear
+                    power, delay x Doppler) and ``image`` (viridis on [-30, 0] dB normalised to the
+                    map's peak, delay 0 at the bottom, like `maisac plot-maps`); static boxes at the
+                    true/dummy bins; the Eve detectors' decided bins as points.
+* ``decisions/eve/<detector>``, ``decisions/bs``  outcome code per CPI (0 true, 1 dummy,
+                    2 other, 3 none); ``decisions/bs_detected`` 1/0.
+* ``link/sinr_db/{measured,design}/k<k>``  per-user DL SINR [dB] per CPI (LinkReport).
+* ``optimizer/{objective,psi_eve,sinr_bs}``  metrics of the design in force, logged at every
+                    CPI (Design.metrics_json; the objective is Phi of the scheme's last AO stage,
+                    recomputed from the design's surrogates when the JSON has none).
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from maisac_ros.config import Config
+from maisac_ros.detectors.base import OUTCOMES
+from maisac_ros.model.geometry import regions_for
+
+__all__ = ['RerunLogger', 'VizStats', 'default_blueprint', 'make_recording', 'view_bag',
+           'outcome_code', 'map_image', 'DB_FLOOR']
+
+_log = logging.getLogger(__name__)
+
+DB_FLOOR = -30.0     # bottom of the normalised dB colour scale (as maisac_ros.viz.figures)
+APP_ID = 'maisac_ros'
+
+# colours (RGB)
+C_BS, C_TARGET, C_DL, C_UL = (80, 160, 255), (255, 80, 80), (80, 220, 120), (230, 200, 60)
+C_GRID, C_EVE, C_TX, C_RX = (170, 170, 170), (200, 60, 220), (255, 140, 0), (0, 190, 255)
+C_TRUE, C_DUMMY = (255, 60, 60), (255, 255, 255)
+DETECTOR_COLOURS = [(255, 255, 0), (255, 120, 0), (0, 255, 255), (255, 0, 255), (120, 255, 120),
+                    (255, 255, 255), (160, 120, 255)]
+
+
+def outcome_code(outcome: str) -> int:
+    """'true' | 'dummy' | 'other' | 'none' -> 0..3 (index into detectors.OUTCOMES)."""
+    try:
+        return OUTCOMES.index(str(outcome))
+    except ValueError:
+        return OUTCOMES.index('other')
+
+
+def _viridis(x: np.ndarray) -> np.ndarray:
+    from matplotlib import colormaps
+    return (colormaps['viridis'](np.clip(x, 0.0, 1.0))[..., :3] * 255).astype(np.uint8)
+
+
+def map_image(power: np.ndarray) -> np.ndarray:
+    """(D, F) linear power -> (D, F, 3) uint8 RGB: dB normalised to the peak on [-30, 0] dB,
+    viridis, rows flipped so delay index 0 is the bottom row."""
+    p = np.asarray(power, float)
+    peak = float(np.max(p)) if p.size else 0.0
+    with np.errstate(divide='ignore'):
+        db = 10 * np.log10(np.maximum(p, 0) / peak) if peak > 0 else np.full(p.shape, DB_FLOOR)
+    return _viridis((np.maximum(db, DB_FLOOR) - DB_FLOOR) / -DB_FLOOR)[::-1]
+
+
+def _arr(values: Any, dtype=float) -> np.ndarray:
+    return np.asarray(list(values) if isinstance(values, (list, tuple)) else values, dtype=dtype)
+
+
+def _stamp_s(msg: Any) -> float:
+    st = msg.header.stamp
+    return int(st.sec) + int(st.nanosec) * 1e-9
+
+
+def _type_name(msg_type: str) -> str:
+    return msg_type.rsplit('/', 1)[-1]
+
+
+def make_recording(application_id: str = APP_ID, recording_id: str | None = None):
+    """A new rerun RecordingStream (not the global one, so several can coexist)."""
+    import rerun as rr
+    return rr.RecordingStream(application_id, recording_id=recording_id)
+
+
+def default_blueprint():
+    """Four columns: scene + antennas | BS map + Eve map | decisions | link + optimiser."""
+    import rerun.blueprint as rrb
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(name='Scene (BS, target, users, Eve) [m]', origin='/scene'),
+                rrb.Spatial2DView(name='Movable antennas per pulse [m]', origin='/antennas')),
+            rrb.Vertical(
+                rrb.Spatial2DView(name='BS DD map [dB] (x Doppler [kHz], y delay)',
+                                  origin='/maps/bs',
+                                  contents=['$origin/image', '$origin/bins/**']),
+                rrb.Spatial2DView(name="Eve's DD map [dB] + detectors' decisions (kHz x delay)",
+                                  origin='/maps/eve',
+                                  contents=['$origin/image', '$origin/bins/**',
+                                            '$origin/decision/**'])),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name='Eve decisions (0 true, 1 dummy, 2 other, 3 none)',
+                                   origin='/decisions/eve'),
+                rrb.TimeSeriesView(name='BS detection (outcome code; detected 1/0)',
+                                   origin='/decisions', contents=['$origin/bs',
+                                                                  '$origin/bs_detected'])),
+            rrb.Vertical(
+                rrb.TimeSeriesView(name='UE SINR [dB]', origin='/link'),
+                rrb.TimeSeriesView(name='Optimiser: objective (last AO stage)', origin='/optimizer',
+                                   contents=['$origin/objective']),
+                rrb.TimeSeriesView(name='Optimiser: Psi_E, SINR_BS', origin='/optimizer',
+                                   contents=['$origin/psi_eve', '$origin/sinr_bs'])),
+            column_shares=[1.0, 1.0, 1.0, 1.0]),
+        collapse_panels=True)
+
+
+@dataclass
+class VizStats:
+    """What a logger has logged (for reports and tests)."""
+    messages: int = 0
+    ignored: int = 0
+    per_type: dict[str, int] = field(default_factory=dict)
+    cpis: set[int] = field(default_factory=set)
+    maps: dict[str, set[int]] = field(default_factory=dict)     # 'bs' / 'eve' -> CPIs
+    detections: dict[str, set[int]] = field(default_factory=dict)   # detector -> CPIs
+
+    def summary(self) -> dict[str, Any]:
+        return {'messages': self.messages, 'ignored': self.ignored, 'per_type': dict(self.per_type),
+                'cpis': len(self.cpis), 'maps': {k: len(v) for k, v in self.maps.items()},
+                'detections': {k: len(v) for k, v in self.detections.items()}}
+
+
+class RerunLogger:
+    """Logs maisac_msgs messages to a rerun recording (see the module docstring for entities).
+
+    Parameters
+    ----------
+    config : Config          scenario (scene, grid axes, true/dummy bins, region geometry)
+    recording : rerun.RecordingStream, optional   default: `make_recording()`
+    """
+
+    def __init__(self, config: Config, recording=None):
+        import rerun as rr
+        self.rr = rr
+        self.config = config
+        self.rec = recording if recording is not None else make_recording()
+        self.stats = VizStats()
+        self._detectors: list[str] = []
+        self._design_metrics: dict[str, float] = {}
+        self._design_traj: tuple[np.ndarray, np.ndarray] | None = None
+        self._seen_ma_state = False
+        self._eve_position: tuple[float, float] | None = None
+        self._eve_positions: dict[int, tuple[float, float]] = {}
+        self._eve_map_key: set[tuple[int, int]] = set()
+        self._last_cpi = -1
+        self._flipped: set[str] = set()
+        self._log_static()
+
+    # --- time and helpers -----------------------------------------------------------------
+
+    def _time(self, cpi: int, t_s: float | None) -> None:
+        self.rec.set_time('cpi', sequence=int(cpi))
+        if t_s is not None and math.isfinite(t_s):
+            self.rec.set_time('sim', duration=float(t_s))
+        self.stats.cpis.add(int(cpi))
+        if cpi > self._last_cpi:
+            self._last_cpi = int(cpi)
+            self._log_design_metrics()
+
+    def _flip_y(self, path: str) -> None:
+        """Metres with y up: the 2-D views draw y downwards (image convention), so every scene
+        and antenna entity gets a static mirror transform (the view origin's own would be ignored)."""
+        if path not in self._flipped:
+            self._flipped.add(path)
+            self.rec.log(path, self.rr.Transform3D(mat3x3=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]),
+                         static=True)
+
+    def _spatial(self, path: str, entity: Any, static: bool = False) -> None:
+        self._flip_y(path)
+        self.rec.log(path, entity, static=static)
+
+    def _scalar(self, path: str, value: float) -> None:
+        if value is not None and math.isfinite(float(value)):
+            self.rec.log(path, self.rr.Scalars([float(value)]))
+
+    def _cell_xy(self, di: int, fi: int) -> tuple[float, float]:
+        """Pixel centre of DD cell (delay index di, Doppler index fi) in the flipped image."""
+        n_d = self.config.scenario.delay_bins.size
+        return fi + 0.5, (n_d - 1 - di) + 0.5
+
+    # --- static scene -------------------------------------------------------------------------
+
+    def _log_static(self) -> None:
+        rr, sc = self.rr, self.config.scenario
+        log = self.rec.log
+        self._spatial('scene/bs', rr.Points2D([[0.0, 0.0]], radii=0.35, colors=C_BS, labels='BS',
+                                    show_labels=True), static=True)
+        self._spatial('scene/target', rr.Points2D(sc.target_m[None, :2], radii=0.35, colors=C_TARGET,
+                                        labels='target', show_labels=True), static=True)
+        self._spatial('scene/dl_users', rr.Points2D(sc.dl_users_m[:, :2], radii=0.3, colors=C_DL,
+                                          labels=[f'DL {k}' for k in range(sc.k_dl)],
+                                          show_labels=True), static=True)
+        self._spatial('scene/ul_users', rr.Points2D(sc.ul_users_m[:, :2], radii=0.3, colors=C_UL,
+                                          labels=[f'UL {j}' for j in range(sc.k_ul)],
+                                          show_labels=True), static=True)
+        self._spatial('scene/eve_grid', rr.Points2D(sc.eve_grid_m[:, :2], radii=0.12, colors=C_GRID),
+            static=True)
+        n_d, n_f = sc.delay_bins.size, sc.doppler_bins_hz.size
+        tick = (200, 200, 200)
+        for observer in ('bs', 'eve'):
+            # axis ticks as labels beside the map: delay lags left, Dopplers below
+            log(f'maps/{observer}/bins/axes',
+                rr.Points2D([[-0.6, n_d - 1 - d + 0.5] for d in range(n_d)]
+                            + [[f + 0.5, n_d + 0.3] for f in range(n_f)],
+                            radii=0.02, colors=tick, show_labels=True,
+                            labels=[f'τ={int(v)}' for v in sc.delay_bins]
+                            + [f'{v / 1e3:.3g}' for v in sc.doppler_bins_hz]), static=True)
+            boxes = [(sc.true_index, 'true', C_TRUE)]
+            if observer == 'eve':
+                boxes.append((sc.dummy_index, 'dummy', C_DUMMY))
+            for (di, fi), label, colour in boxes:
+                log(f'maps/{observer}/bins/{label}',
+                    rr.Boxes2D(mins=[[fi, n_d - 1 - di]], sizes=[[1, 1]], colors=colour,
+                               labels=label, show_labels=True, radii=0.04), static=True)
+
+    # --- dispatch -------------------------------------------------------------------------
+
+    def log_message(self, msg_type: str, msg: Any) -> bool:
+        """Log one message; returns False (and counts it as ignored) for types not shown."""
+        name = _type_name(msg_type)
+        handler = getattr(self, f'_on_{name}', None)
+        if handler is None:
+            self.stats.ignored += 1
+            return False
+        handler(msg)
+        self.stats.messages += 1
+        self.stats.per_type[name] = self.stats.per_type.get(name, 0) + 1
+        return True
+
+    # --- per message type -----------------------------------------------------------------
+
+    def _on_Design(self, msg: Any) -> None:
+        rr = self.rr
+        self._time(int(msg.valid_from_cpi), _stamp_s(msg))
+        try:
+            metrics = json.loads(msg.metrics_json) if msg.metrics_json else {}
+        except ValueError:
+            metrics = {}
+        objective = metrics.get('objective')
+        if objective is None and metrics.get('history'):
+            objective = metrics['history'][-1].get('objective')
+        if objective is None:
+            objective = self._final_stage_objective(str(msg.scheme), metrics)
+        self._design_metrics = {k: float(v) for k, v in (('objective', objective),
+                                                          ('psi_eve', metrics.get('psi_eve')),
+                                                          ('sinr_bs', metrics.get('sinr_bs_true')))
+                                if isinstance(v, (int, float))}
+        self._log_design_metrics()
+        if msg.rho > 0:
+            regs = regions_for(float(msg.rho), self.config.geometry)
+            for key, reg, colour in (('tx', regs.tx, C_TX), ('rx', regs.rx, C_RX)):
+                self._spatial(f'antennas/region_{key}',
+                             rr.Boxes2D(mins=[[reg.x_lo, reg.y_lo]], sizes=[[reg.side_m, reg.side_m]],
+                                        colors=colour, radii=0.0004, labels=f'C_{key[0]}'))
+        L, n_tx, n_rx = int(msg.n_pulses), int(msg.n_tx), int(msg.n_rx)
+        tx = _arr(msg.tx_trajectory_m)
+        rx = _arr(msg.rx_trajectory_m)
+        if L and tx.size == L * n_tx * 3 and rx.size == L * n_rx * 3:
+            tx, rx = tx.reshape(L, n_tx, 3), rx.reshape(L, n_rx, 3)
+            self._design_traj = (tx, rx)
+            self._spatial('antennas/trajectory_tx', rr.LineStrips2D(
+                np.swapaxes(tx[..., :2], 0, 1), colors=C_TX, radii=0.0002))
+            self._spatial('antennas/trajectory_rx', rr.LineStrips2D(
+                np.swapaxes(rx[..., :2], 0, 1), colors=C_RX, radii=0.0002))
+
+    def _final_stage_objective(self, scheme: str, metrics: dict) -> float | None:
+        """Phi of the scheme's last AO stage (proposed: BCP; b2, b3: their own) recomputed from
+        the design's surrogates in metrics_json; None for b1 (no AO) or missing surrogates."""
+        stage = {'proposed': 'bcp', 'b2': 'b2', 'b3': 'b3'}.get(scheme.lower())
+        if stage is None:
+            return None
+        from dataclasses import fields
+
+        from maisac_ros.model.surrogates import Surrogates
+        from maisac_ros.optim.stages import stage_objective
+        try:
+            s = Surrogates(**{f.name: np.asarray(metrics[f.name], float) for f in fields(Surrogates)})
+            return float(stage_objective(stage, s, self.config))
+        except (KeyError, TypeError, ValueError):
+            return None
+
+    def _log_design_metrics(self) -> None:
+        for key, value in self._design_metrics.items():
+            self._scalar(f'optimizer/{key}', value)
+
+    def _on_MAState(self, msg: Any) -> None:
+        self._seen_ma_state = True
+        self._time(int(msg.cpi), _stamp_s(msg))
+        tx = _arr(msg.tx_positions_m).reshape(-1, 3)
+        rx = _arr(msg.rx_positions_m).reshape(-1, 3)
+        self._log_antennas(tx, rx)
+
+    def _log_antennas(self, tx: np.ndarray, rx: np.ndarray) -> None:
+        rr = self.rr
+        self._spatial('antennas/tx', rr.Points2D(tx[:, :2], radii=0.0012, colors=C_TX,
+                                                labels=[f't{i}' for i in range(len(tx))]))
+        self._spatial('antennas/rx', rr.Points2D(rx[:, :2], radii=0.0012, colors=C_RX,
+                                                labels=[f'r{i}' for i in range(len(rx))]))
+
+    def _on_Pulse(self, msg: Any) -> None:
+        if not self._seen_ma_state:    # MAState topic absent: positions from the pulse itself
+            self._time(int(msg.cpi), _stamp_s(msg))
+            st = msg.state
+            self._log_antennas(_arr(st.tx_positions_m).reshape(-1, 3),
+                               _arr(st.rx_positions_m).reshape(-1, 3))
+
+    def _on_Observation(self, msg: Any) -> None:
+        """Remember each Eve grid index's position; the actual Eve is the one Eve's map is of."""
+        if str(msg.observer) != 'eve':
+            return
+        pos = _arr(msg.observer_position_m)
+        if pos.size >= 2:
+            self._eve_positions[int(msg.observer_index)] = (float(pos[0]), float(pos[1]))
+
+    def _log_actual_eve(self, index: int) -> None:
+        sc = self.config.scenario
+        pos = self._eve_positions.get(index)
+        if pos is None and 0 <= index < sc.n_eve:
+            pos = (float(sc.eve_grid_m[index, 0]), float(sc.eve_grid_m[index, 1]))
+        if pos is not None and pos != self._eve_position:
+            self._eve_position = pos
+            self._spatial('scene/eve', self.rr.Points2D([pos], radii=0.35, colors=C_EVE,
+                                                       labels=f'Eve (grid {index})',
+                                                       show_labels=True))
+
+    def _on_DDMap(self, msg: Any) -> None:
+        rr = self.rr
+        observer = 'bs' if str(msg.observer) == 'bs' else 'eve'
+        cpi = int(msg.cpi)
+        key = (cpi, int(msg.observer_index))
+        if observer == 'eve':          # every Eve detector node republishes the same map
+            if key in self._eve_map_key:
+                return
+            self._eve_map_key.add(key)
+        self._time(cpi, _stamp_s(msg))
+        if observer == 'eve':
+            self._log_actual_eve(int(msg.observer_index))
+        delays, dopplers = _arr(msg.delays, np.int64), _arr(msg.dopplers_hz)
+        power = _arr(msg.power).reshape(delays.size, dopplers.size)
+        with np.errstate(divide='ignore'):
+            db = 10 * np.log10(np.maximum(power, 1e-300))
+        self.rec.log(f'maps/{observer}/power_db', rr.Tensor(db, dim_names=('delay', 'doppler')))
+        self.rec.log(f'maps/{observer}/image', rr.Image(map_image(power)))
+        self._scalar(f'maps/{observer}/peak_db', float(np.max(db)))
+        self.stats.maps.setdefault(observer, set()).add(cpi)
+
+    def _on_Detection(self, msg: Any) -> None:
+        rr = self.rr
+        cpi = int(msg.cpi)
+        self._time(cpi, _stamp_s(msg))
+        code = outcome_code(msg.outcome)
+        if str(msg.observer) == 'bs':
+            self._scalar('decisions/bs', code)
+            self._scalar('decisions/bs_detected', 1.0 if str(msg.outcome) == 'true' else 0.0)
+            self.stats.detections.setdefault('bs', set()).add(cpi)
+            return
+        det = str(msg.detector) or 'detector'
+        if det not in self._detectors:
+            self._detectors.append(det)
+            colour = DETECTOR_COLOURS[(len(self._detectors) - 1) % len(DETECTOR_COLOURS)]
+            self.rec.log(f'decisions/eve/{det}', rr.SeriesPoints(colors=colour, names=det,
+                                                                 marker_sizes=3.0), static=True)
+        self._scalar(f'decisions/eve/{det}', code)
+        di, fi = int(msg.delay_index), int(msg.doppler_index)
+        colour = DETECTOR_COLOURS[self._detectors.index(det) % len(DETECTOR_COLOURS)]
+        points = [self._cell_xy(di, fi)] if di >= 0 and fi >= 0 else np.zeros((0, 2))
+        self.rec.log(f'maps/eve/decision/{det}', rr.Points2D(points, radii=0.18, colors=colour,
+                                                             labels=det))
+        self.stats.detections.setdefault(det, set()).add(cpi)
+
+    def _on_LinkReport(self, msg: Any) -> None:
+        self._time(int(msg.cpi), _stamp_s(msg))
+        for kind, values in (('measured', msg.sinr_dl_measured), ('design', msg.sinr_dl_design)):
+            for k, v in enumerate(_arr(values)):
+                if v > 0:
+                    self._scalar(f'link/sinr_db/{kind}/k{k}', 10 * math.log10(v))
+
+    def _on_CpiStatus(self, msg: Any) -> None:
+        self._time(int(msg.cpi), _stamp_s(msg))
+
+    def _on_ProbingReference(self, msg: Any) -> None:
+        self._time(int(msg.cpi), _stamp_s(msg))
+
+
+def view_bag(bag: str | Path, output: str | Path | None, config: Config, *, spawn: bool = False,
+             serve: bool = False, recover: bool = False,
+             progress: Any = None) -> tuple[VizStats, Any]:
+    """Log every message of an MCAP bag to rerun; save to `output` (.rrd) and/or spawn/serve.
+
+    With ``recover=True`` an unfinalised bag (killed recorder) is read with `recover_bag`.
+    Returns (stats, recording).
+    """
+    from maisac_ros.storage.reader import decode_bag
+
+    rec = make_recording(recording_id=Path(bag).stem)
+    blueprint = default_blueprint()
+    if output is not None:
+        Path(output).parent.mkdir(parents=True, exist_ok=True)
+        rec.save(str(output), default_blueprint=blueprint)
+    if spawn:
+        rec.spawn(default_blueprint=blueprint)
+    if serve:
+        url = rec.serve_grpc(default_blueprint=blueprint)
+        _log.info('serving the recording at %s', url)
+    logger = RerunLogger(config, rec)
+    messages: Iterable = decode_bag(bag) if not recover else _decoded_recovered(bag)
+    try:
+        for m in messages:
+            logger.log_message(m.msg_type, m.data)
+            if progress is not None:
+                progress(1)
+    finally:
+        rec.flush()
+        if not (spawn or serve):
+            rec.disconnect()     # writes the .rrd footer (rerun.chunk.RrdReader.store needs it)
+    return logger.stats, rec
+
+
+def _decoded_recovered(bag: str | Path):
+    """Decode the messages `recover_bag` finds (schemas from the file itself)."""
+    import tempfile
+
+    from maisac_ros.storage.reader import decode_bag
+    from maisac_ros.storage.recovery import recover_bag
+
+    with tempfile.TemporaryDirectory() as tmp:
+        fixed = Path(tmp) / 'recovered.mcap'
+        recover_bag(bag, out_path=fixed)
+        yield from decode_bag(fixed)
