@@ -1,4 +1,5 @@
 """ament_python package: `colcon build` installs nodes to lib/maisac_ros, config and launch to share."""
+
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -7,8 +8,16 @@ PACKAGE = 'maisac_ros'
 
 # ROS 2 nodes: `ros2 run maisac_ros <name>` finds these in lib/maisac_ros.
 NODES = [
-    'bs_tx', 'channel', 'eve_detector', 'bs_sensing', 'ue_rx', 'optimizer', 'monitor',
-    'recorder', 'player', 'rerun_viz',
+    'bs_tx',
+    'channel',
+    'eve_detector',
+    'bs_sensing',
+    'ue_rx',
+    'optimizer',
+    'monitor',
+    'recorder',
+    'player',
+    'rerun_viz',
 ]
 
 setup(
@@ -28,8 +37,7 @@ setup(
     description='Privacy-aware FD monostatic MA-ISAC emulator (core + ROS 2 nodes).',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': ['maisac = maisac_ros.commands.main:main'] + [
-            f'{name} = maisac_ros.nodes.{name}:main' for name in NODES
-        ],
+        'console_scripts': ['maisac = maisac_ros.commands.main:main']
+        + [f'{name} = maisac_ros.nodes.{name}:main' for name in NODES],
     },
 )

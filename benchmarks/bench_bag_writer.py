@@ -15,6 +15,7 @@ Each writer runs --repeats times (interleaved); the median rate is reported with
 ``mcap``. The files are checked to be byte-identical (same stream, same settings).
 Run: .venv/bin/python benchmarks/bench_bag_writer.py [--messages 200000] [--repeats 5]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,13 +27,14 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from maisac_ros.ros.environment import apply_ros_environment  # noqa: E402
+from maisac_ros.ros.environment import apply_ros_environment
 
-apply_ros_environment()      # before rclpy (serialisation of the sample messages) is imported
+apply_ros_environment()  # before rclpy (serialisation of the sample messages) is imported
 
 
 def stream(n: int) -> list[tuple[str, bytes]]:
     from bench_record import pulse_messages
+
     pulses = [m for k in range(64) for m in pulse_messages(k // 16, k % 16)]
     return [pulses[i % len(pulses)] for i in range(n)]
 
@@ -43,34 +45,39 @@ def run(kind: str, messages: list[tuple[str, bytes]], path: Path, compression: s
 
     from maisac_ros.storage.schemas import ros2msg_schema_text
     from maisac_ros.storage.writer import BagWriter
+
     t0 = time.perf_counter()
     if kind == 'mcap':
         from mcap.writer import CompressionType, Writer
+
         f = open(path, 'wb')
-        w = Writer(f, compression={'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-                                   'none': CompressionType.NONE}[compression])
+        w = Writer(
+            f,
+            compression={'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}[
+                compression
+            ],
+        )
         w.start(profile='ros2', library='maisac_ros.storage')
         schemas: dict[str, int] = {}
         ids = {}
         for topic, (ty, _) in TOPICS.items():
             if ty not in schemas:
                 schemas[ty] = w.register_schema(ty, 'ros2msg', ros2msg_schema_text(ty).encode())
-            ids[topic] = w.register_channel(topic, 'cdr', schemas[ty],
-                                            {'offered_qos_profiles': ''})
+            ids[topic] = w.register_channel(topic, 'cdr', schemas[ty], {'offered_qos_profiles': ''})
         add = w.add_message
         pos = f.tell()
         import os
+
         for i, (topic, data) in enumerate(messages):
             add(channel_id=ids[topic], log_time=i, data=data, publish_time=i)
-            if f.tell() != pos:          # a chunk went out: fsync it, as the recorder does
+            if f.tell() != pos:  # a chunk went out: fsync it, as the recorder does
                 f.flush()
                 os.fsync(f.fileno())
                 pos = f.tell()
         w.finish()
         f.close()
     else:
-        w = BagWriter(path, compression=compression, sync_chunks=True,
-                      sync_thread=kind == 'fastbg')
+        w = BagWriter(path, compression=compression, sync_chunks=True, sync_thread=kind == 'fastbg')
         for topic, (ty, _) in TOPICS.items():
             w.register_topic(topic, ty)
         if kind == 'write':
@@ -102,11 +109,14 @@ def main() -> None:
         same = len({files[k].read_bytes() for k in kinds}) == 1
     rate = {k: args.messages / statistics.median(v) for k, v in seconds.items()}
     mb = sum(len(d) for _, d in messages) / 1e6
-    print(f'{args.messages} messages ({mb:.1f} MB CDR), {args.compression}, 1 MiB chunks, fsync '
-          f'per chunk; median of {args.repeats}')
+    print(
+        f'{args.messages} messages ({mb:.1f} MB CDR), {args.compression}, 1 MiB chunks, fsync '
+        f'per chunk; median of {args.repeats}'
+    )
     for k in kinds:
-        print(f'  {k:<6} {rate[k]:9.0f} msg/s  {1e6 / rate[k]:5.2f} µs/msg  '
-              f'x{rate[k] / rate["mcap"]:.2f} vs mcap Writer')
+        print(
+            f'  {k:<6} {rate[k]:9.0f} msg/s  {1e6 / rate[k]:5.2f} µs/msg  x{rate[k] / rate["mcap"]:.2f} vs mcap Writer'
+        )
     print(f'  files byte-identical: {same}')
     if not same:
         raise SystemExit('the writers wrote different files')

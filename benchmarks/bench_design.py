@@ -8,6 +8,7 @@ this machine); the others one, so they compare the evaluation modes alone.
 Target (issue 3): one proposed design <= 10 s on this 2-core machine.
 Run: .venv/bin/python benchmarks/bench_design.py [--skip-loop]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,12 +33,17 @@ def main() -> None:
         m = design.metrics
         label = f'{mode}, {workers} proc'
         rows.append((label, seconds, m['evaluations'], m['psi_eve'], m['sinr_bs_true'], m['feasible']))
-        print(f'  {label:<20} {seconds:7.2f} s  {m["evaluations"]:7d} evaluations  Psi_E={m["psi_eve"]:.4f}  '
-              f'SINR_BS={m["sinr_bs_true"]:.3f}  feasible={m["feasible"]}', flush=True)
+        print(
+            f'  {label:<20} {seconds:7.2f} s  {m["evaluations"]:7d} evaluations  Psi_E={m["psi_eve"]:.4f}  '
+            f'SINR_BS={m["sinr_bs_true"]:.3f}  feasible={m["feasible"]}',
+            flush=True,
+        )
     base = rows[0][1]
-    print(f'one proposed design at rho={args.rho:g} (Table I budgets): {base:.2f} s '
-          f'(`maisac optimize` default: the R = {config.optimizer.random_starts} warm starts in parallel; '
-          f'target <= 10 s: {"met" if base <= 10 else "NOT met"})')
+    print(
+        f'one proposed design at rho={args.rho:g} (Table I budgets): {base:.2f} s '
+        f'(`maisac optimize` default: the R = {config.optimizer.random_starts} warm starts in parallel; '
+        f'target <= 10 s: {"met" if base <= 10 else "NOT met"})'
+    )
     one = rows[1][1]
     for label, seconds, *_ in rows[2:]:
         print(f'  {label} / incremental, 1 proc = {seconds / one:.1f}x slower')

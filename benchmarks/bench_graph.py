@@ -23,6 +23,7 @@ Node processes run SCHED_BATCH (``MAISAC_SCHED_POLICY=other`` measures the norma
 Run: .venv/bin/python benchmarks/bench_graph.py [--repeats 5] [--raw-messages 30000] [--free-cpis 1000]
      [--rates 0.1 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,7 +41,7 @@ sys.path.insert(0, str(ROOT))
 
 from maisac_ros.ros.environment import SCHED_POLICY_ENV, domain_id_for, ros_environment  # noqa: E402
 
-RAW_SUB = r'''
+RAW_SUB = r"""
 import json, sys, time
 from maisac_ros.ros.environment import apply_ros_environment; apply_ros_environment()
 import rclpy
@@ -60,9 +61,9 @@ while len(t) < n and time.monotonic() < deadline:
     if t and time.monotonic() - t[-1] > 2.0:
         break
 print(json.dumps({'received': len(t), 'first': t[0] if t else 0, 'last': t[-1] if t else 0}), flush=True)
-'''
+"""
 
-RAW_PUB = r'''
+RAW_PUB = r"""
 import sys, time
 from maisac_ros.ros.environment import apply_ros_environment; apply_ros_environment()
 import numpy as np, rclpy
@@ -91,40 +92,69 @@ for i in range(n):
     pub.publish(data if raw else msg)
 print(f'SENT {n} {time.monotonic() - t0:.4f} {len(data)}', flush=True)
 time.sleep(3.0)
-'''
+"""
 
 
 def raw_pubsub(n: int, kind: str, env: dict) -> dict:
-    sub = subprocess.Popen([sys.executable, '-c', RAW_SUB, str(n), kind], env=env, cwd=str(ROOT),
-                           stdout=subprocess.PIPE, text=True)
+    sub = subprocess.Popen(
+        [sys.executable, '-c', RAW_SUB, str(n), kind], env=env, cwd=str(ROOT), stdout=subprocess.PIPE, text=True
+    )
     assert sub.stdout.readline().startswith('READY')
-    pub = subprocess.run([sys.executable, '-c', RAW_PUB, str(n), kind], env=env, cwd=str(ROOT),
-                         capture_output=True, text=True, timeout=180)
+    pub = subprocess.run(
+        [sys.executable, '-c', RAW_PUB, str(n), kind],
+        env=env,
+        cwd=str(ROOT),
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
     out, _ = sub.communicate(timeout=180)
     res = json.loads(out.strip().splitlines()[-1])
     _, sent, pub_s, size = pub.stdout.split()
     rate = (res['received'] - 1) / (res['last'] - res['first']) if res['received'] > 1 else 0.0
-    return {'kind': kind, 'sent': int(sent), 'received': res['received'], 'bytes': int(size),
-            'publish_rate': int(sent) / float(pub_s), 'rate': rate}
+    return {
+        'kind': kind,
+        'sent': int(sent),
+        'received': res['received'],
+        'bytes': int(size),
+        'publish_rate': int(sent) / float(pub_s),
+        'rate': rate,
+    }
 
 
-def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, window: int | None = None,
-              affinity: str | dict | None = None, tag: str = '') -> dict:
+def graph_run(
+    work: Path,
+    design: Path,
+    n_cpis: int,
+    timing: str,
+    rate: float,
+    window: int | None = None,
+    affinity: str | dict | None = None,
+    tag: str = '',
+) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
     window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
     from maisac_ros.ros.launcher import GraphOptions, run_graph
+
     layout = 'map' if isinstance(affinity, dict) else affinity
     tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}{tag}'.replace(' ', '')
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
     run.mkdir(parents=True, exist_ok=True)
-    opts = GraphOptions(n_cpis=n_cpis, timing=timing, rate_factor=rate, detectors=['paper'], summary_file=summary,
-                        cpu_affinity=affinity,
-                        set_params={'optimizer': {'design_file': str(design), 'reoptimize': False},
-                                    'bs_tx': {'timing_log': str(timing_log),
-                                              **({} if window is None else {'max_cpis_in_flight': window})},
-                                    'monitor': {'timeout_s': 3.0, 'summary_period_s': 0.0}})
+    opts = GraphOptions(
+        n_cpis=n_cpis,
+        timing=timing,
+        rate_factor=rate,
+        detectors=['paper'],
+        summary_file=summary,
+        cpu_affinity=affinity,
+        set_params={
+            'optimizer': {'design_file': str(design), 'reoptimize': False},
+            'bs_tx': {'timing_log': str(timing_log), **({} if window is None else {'max_cpis_in_flight': window})},
+            'monitor': {'timeout_s': 3.0, 'summary_period_s': 0.0},
+        },
+    )
     with open(run / 'launcher.txt', 'w') as out:
         code = run_graph(opts, run / 'logs', timeout_s=600, out=out)
     if code != 0:
@@ -132,8 +162,12 @@ def graph_run(work: Path, design: Path, n_cpis: int, timing: str, rate: float, w
     sends = {r['cpi']: r for r in map(json.loads, timing_log.read_text().splitlines())}
     s = json.loads(summary.read_text())
     arrivals = {r['cpi']: r['eve']['paper'] for r in s['per_cpi'] if 'paper' in r['eve']}
-    return {'sends': sends, 'arrivals': arrivals, 'summary': s,
-            'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()}}
+    return {
+        'sends': sends,
+        'arrivals': arrivals,
+        'summary': s,
+        'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()},
+    }
 
 
 def throughput(r: dict, L: int) -> dict:
@@ -142,28 +176,46 @@ def throughput(r: dict, L: int) -> dict:
     t0 = min(v['first_sent'] for v in sends.values())
     t_send = max(v['last_sent'] for v in sends.values()) - t0
     t_end = max(a['received_monotonic'] for a in arr.values()) - t0 if arr else float('nan')
-    return {'cpis_sent': len(sends), 'offered': len(sends) * L / t_send if t_send > 0 else float('inf'),
-            'eve_complete_cpis': len(complete), 'end_to_end': len(complete) * L / t_end if complete else 0.0,
-            'lost': r['lost']}
+    return {
+        'cpis_sent': len(sends),
+        'offered': len(sends) * L / t_send if t_send > 0 else float('inf'),
+        'eve_complete_cpis': len(complete),
+        'end_to_end': len(complete) * L / t_end if complete else 0.0,
+        'lost': r['lost'],
+    }
 
 
 def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
     """Lockstep CPI latency with the default CPU affinity (lockstep: none), and pinned as free mode is."""
     from maisac_ros.ros.launcher import GraphOptions, build_graph
+
     print(f'\n3. CPI latency, lockstep, fixed design ({n_cpis} CPIs): last pulse sent -> Eve detection received')
-    free_specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper']))   # the layout auto gives free mode
+    free_specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper']))  # the layout auto gives free mode
     pinned = {s.name: list(s.cpus) for s in free_specs if s.cpus}
     out = {}
     for label, affinity in (('default', None), ('pinned', pinned or 'none')):
         r = graph_run(work, design, n_cpis, 'lockstep', 0.0, affinity=affinity)
-        lat = np.array([(r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
-                        for k, s in r['sends'].items() if k in r['arrivals']])
+        lat = np.array(
+            [
+                (r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
+                for k, s in r['sends'].items()
+                if k in r['arrivals']
+            ]
+        )
         per_cpi = np.diff(sorted(s['first_sent'] for s in r['sends'].values())) * 1e3
-        lm = {'median': float(np.median(lat)), 'p95': float(np.percentile(lat, 95)), 'max': float(lat.max()),
-              'n': int(lat.size), 'cpi_period_median_ms': float(np.median(per_cpi)), 'lost': r['lost']}
-        print(f'   {label:<9} median {lm["median"]:.2f} ms, p95 {lm["p95"]:.2f} ms, max {lm["max"]:.2f} ms over '
-              f'{lm["n"]} CPIs; lockstep CPI period {lm["cpi_period_median_ms"]:.2f} ms '
-              f'({L / lm["cpi_period_median_ms"] * 1e3:.0f} pulses/s)')
+        lm = {
+            'median': float(np.median(lat)),
+            'p95': float(np.percentile(lat, 95)),
+            'max': float(lat.max()),
+            'n': int(lat.size),
+            'cpi_period_median_ms': float(np.median(per_cpi)),
+            'lost': r['lost'],
+        }
+        print(
+            f'   {label:<9} median {lm["median"]:.2f} ms, p95 {lm["p95"]:.2f} ms, max {lm["max"]:.2f} ms over '
+            f'{lm["n"]} CPIs; lockstep CPI period {lm["cpi_period_median_ms"]:.2f} ms '
+            f'({L / lm["cpi_period_median_ms"] * 1e3:.0f} pulses/s)'
+        )
         out[label] = lm
     return {**out['default'], 'pinned': out['pinned']}
 
@@ -173,11 +225,21 @@ def main() -> int:
     ap.add_argument('--repeats', type=int, default=5, help='raw runs and default full-speed graph runs (medians)')
     ap.add_argument('--raw-messages', type=int, default=30000)
     ap.add_argument('--free-cpis', type=int, default=1000, help='CPIs per free-mode run')
-    ap.add_argument('--rates', type=float, nargs='*', default=[0.1, 0.3],
-                    help='paced free-mode rate factors (x real time: 1 = 1/T_r = 10k pulses/s)')
+    ap.add_argument(
+        '--rates',
+        type=float,
+        nargs='*',
+        default=[0.1, 0.3],
+        help='paced free-mode rate factors (x real time: 1 = 1/T_r = 10k pulses/s)',
+    )
     ap.add_argument('--latency-cpis', type=int, default=300)
-    ap.add_argument('--parts', nargs='+', choices=('raw', 'free', 'latency'), default=['raw', 'free', 'latency'],
-                    help='run only these parts (the targets need all three)')
+    ap.add_argument(
+        '--parts',
+        nargs='+',
+        choices=('raw', 'free', 'latency'),
+        default=['raw', 'free', 'latency'],
+        help='run only these parts (the targets need all three)',
+    )
     ap.add_argument('--json', default=str(ROOT / 'out' / 'bench_graph.json'))
     args = ap.parse_args()
 
@@ -188,11 +250,14 @@ def main() -> int:
     from maisac_ros.config import load_config
     from maisac_ros.model.design import initial_design
     from maisac_ros.storage.design_file import save_design
+
     config = load_config()
     L = config.scenario.n_pulses
     results: dict = {'machine': {'cpus': os.cpu_count(), 'load_avg_start': os.getloadavg()}}
-    print(f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, '
-          f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; node scheduling {os.environ.get(SCHED_POLICY_ENV, "batch")}')
+    print(
+        f'{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f}; ROS_DOMAIN_ID {env["ROS_DOMAIN_ID"]}, '
+        f'{env["ROS_AUTOMATIC_DISCOVERY_RANGE"]}; node scheduling {os.environ.get(SCHED_POLICY_ENV, "batch")}'
+    )
 
     raw: dict = {}
     free: dict = {}
@@ -202,49 +267,67 @@ def main() -> int:
         for kind in ('typed', 'bytes'):
             r = raw_pubsub(args.raw_messages, kind, env)
             raw.setdefault(kind, {'runs': []})['runs'].append(r)
-            print(f'   {kind:<6} {r["bytes"]} B, run {i + 1}: received {r["rate"]:8.0f} msg/s ({r["received"]}/'
-                  f'{r["sent"]} arrived; publisher {r["publish_rate"]:.0f} msg/s)')
+            print(
+                f'   {kind:<6} {r["bytes"]} B, run {i + 1}: received {r["rate"]:8.0f} msg/s ({r["received"]}/'
+                f'{r["sent"]} arrived; publisher {r["publish_rate"]:.0f} msg/s)'
+            )
 
     with tempfile.TemporaryDirectory(prefix='bench_graph_') as tmp:
         work = Path(tmp)
         design = work / 'design.npz'
-        save_design(design, initial_design(config, 0.2, 42))       # feasible B1: no optimisation in the loop
+        save_design(design, initial_design(config, 0.2, 42))  # feasible B1: no optimisation in the loop
 
         def free_run(label: str, rate: float, window: int | None, affinity: str | None, tag: str = '') -> dict:
             t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag), L)
-            print(f'   {label + tag:<26} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
-                  f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
-                  + ', '.join(f'{n} {v}' for n, v in sorted(t['lost'].items())))
+            print(
+                f'   {label + tag:<26} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
+                f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
+                + ', '.join(f'{n} {v}' for n, v in sorted(t['lost'].items()))
+            )
             return t
 
         if 'raw' in args.parts or 'free' in args.parts:
-            print('\n1./2. raw rclpy pub/sub (one Pulse message per send, 1 publisher -> 1 subscriber process) '
-                  f'and the graph at full speed, interleaved, {args.repeats} rounds; graph runs: free mode, '
-                  f'{args.free_cpis} CPIs = {args.free_cpis * L} pulses')
+            print(
+                '\n1./2. raw rclpy pub/sub (one Pulse message per send, 1 publisher -> 1 subscriber process) '
+                f'and the graph at full speed, interleaved, {args.repeats} rounds; graph runs: free mode, '
+                f'{args.free_cpis} CPIs = {args.free_cpis * L} pulses'
+            )
         for i in range(args.repeats):
             if 'raw' in args.parts:
                 raw_round(i)
             if 'free' in args.parts:
                 free.setdefault('full speed', {'runs': []})['runs'].append(
-                    free_run('full speed', 0.0, None, None, f' (run {i + 1})'))
-        for kind, entry in raw.items():
+                    free_run('full speed', 0.0, None, None, f' (run {i + 1})')
+                )
+        for _kind, entry in raw.items():
             entry['rate'] = float(np.median([r['rate'] for r in entry['runs']]))
             entry['bytes'] = entry['runs'][0]['bytes']
         if 'full speed' in free:
             runs = free['full speed']['runs']
             lossless = [r['end_to_end'] for r in runs if not any(r['lost'].values())]
-            free['full speed'].update(end_to_end=float(np.median(lossless)) if lossless else 0.0,
-                                      lossless_runs=len(lossless), lost={})
+            free['full speed'].update(
+                end_to_end=float(np.median(lossless)) if lossless else 0.0, lossless_runs=len(lossless), lost={}
+            )
         if raw:
-            print('   medians: raw typed {:.0f} msg/s, raw bytes {:.0f} msg/s'.format(
-                raw['typed']['rate'], raw['bytes']['rate'])
-                  + (f'; graph full speed {free["full speed"]["end_to_end"]:.0f} pulses/s '
-                     f'({free["full speed"]["lossless_runs"]}/{args.repeats} runs without loss)' if free else ''))
+            print(
+                '   medians: raw typed {:.0f} msg/s, raw bytes {:.0f} msg/s'.format(
+                    raw['typed']['rate'], raw['bytes']['rate']
+                )
+                + (
+                    f'; graph full speed {free["full speed"]["end_to_end"]:.0f} pulses/s '
+                    f'({free["full speed"]["lossless_runs"]}/{args.repeats} runs without loss)'
+                    if free
+                    else ''
+                )
+            )
         results['raw'] = raw
         if 'free' in args.parts:
             print('\n   other free-mode settings, for information')
-        runs = [('full speed, unpinned', 0.0, None, 'none'), ('full speed, flood', 0.0, 0, None),
-                *((f'x{r:g} real time', r, None, None) for r in args.rates)]
+        runs = [
+            ('full speed, unpinned', 0.0, None, 'none'),
+            ('full speed, flood', 0.0, 0, None),
+            *((f'x{r:g} real time', r, None, None) for r in args.rates),
+        ]
         for label, rate, window, affinity in runs if 'free' in args.parts else ():
             free[label] = free_run(label, rate, window, affinity)
         results['free'] = free
@@ -263,18 +346,25 @@ def main() -> int:
     typed_runs = [r['rate'] for r in raw['typed']['runs']]
     graph_runs = [r['end_to_end'] for r in free['full speed']['runs']]
     results['targets'] = {
-        'graph_over_raw_typed': ratio, 'graph_over_raw_bytes': graph / raw['bytes']['rate'],
-        'graph_full_speed_median': graph, 'ratio_range': [min(graph_runs) / max(typed_runs),
-                                                          max(graph_runs) / min(typed_runs)],
-        'graph_ge_50pct_raw': ratio >= 0.5, 'latency_median_le_5ms': lm['median'] <= 5.0}
+        'graph_over_raw_typed': ratio,
+        'graph_over_raw_bytes': graph / raw['bytes']['rate'],
+        'graph_full_speed_median': graph,
+        'ratio_range': [min(graph_runs) / max(typed_runs), max(graph_runs) / min(typed_runs)],
+        'graph_ge_50pct_raw': ratio >= 0.5,
+        'latency_median_le_5ms': lm['median'] <= 5.0,
+    }
     results['machine']['load_avg_end'] = os.getloadavg()
     tg = results['targets']
     print('\ntargets')
     lo, hi = tg['ratio_range']
-    print(f'   graph >= 50 % of raw (free mode): median full speed {graph:.0f} pulses/s = {100 * ratio:.0f} % of '
-          f'the median raw typed {raw["typed"]["rate"]:.0f} msg/s (single runs: {100 * lo:.0f}-{100 * hi:.0f} %; '
-          f'{100 * tg["graph_over_raw_bytes"]:.0f} % of raw bytes) -> {"PASS" if tg["graph_ge_50pct_raw"] else "FAIL"}')
-    print(f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}')
+    print(
+        f'   graph >= 50 % of raw (free mode): median full speed {graph:.0f} pulses/s = {100 * ratio:.0f} % of '
+        f'the median raw typed {raw["typed"]["rate"]:.0f} msg/s (single runs: {100 * lo:.0f}-{100 * hi:.0f} %; '
+        f'{100 * tg["graph_over_raw_bytes"]:.0f} % of raw bytes) -> {"PASS" if tg["graph_ge_50pct_raw"] else "FAIL"}'
+    )
+    print(
+        f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}'
+    )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=1))
     print(f'\nwrote {args.json}')

@@ -11,6 +11,7 @@
 Targets (issue 2): batch >= 50x loop and >= 20 000 candidate evaluations/s.
 Run: .venv/bin/python benchmarks/bench_objective.py
 """
+
 from __future__ import annotations
 
 import time
@@ -67,16 +68,22 @@ def main() -> None:
     single = best_rate(lambda: analyse(design.w, design.p_tx, design.p_rx, config, kernel), 1, 3)
     loop_rate = best_rate(loop, n, 2, min_seconds=0.1)
     batch_rate = best_rate(lambda: ev.sweep(state.pc, design.w, design.p_tx, design.p_rx, moves), n, 5)
-    print(f'objective ingredients: BS map + {config.scenario.n_eve} Eve maps '
-          f'({config.scenario.delay_bins.size}x{config.scenario.doppler_bins_hz.size}) + all surrogates')
+    print(
+        f'objective ingredients: BS map + {config.scenario.n_eve} Eve maps '
+        f'({config.scenario.delay_bins.size}x{config.scenario.doppler_bins_hz.size}) + all surrogates'
+    )
     print(f'  one design (design.analyse)          {single:10.0f} evaluations/s  ({1e6 / single:.0f} us each)')
     print(f'  per-candidate loop, {n} candidates  {loop_rate:10.0f} evaluations/s')
-    print(f'  batched incremental sweep, {n}      {batch_rate:10.0f} evaluations/s  '
-          f'({1e3 * n / batch_rate:.1f} ms per sweep)')
-    print(f'  batch / loop = {batch_rate / loop_rate:.1f}x   (target >= 50x; batch target >= 20000/s: '
-          f'{"met" if batch_rate >= 20000 else "NOT met"})')
+    print(
+        f'  batched incremental sweep, {n}      {batch_rate:10.0f} evaluations/s  '
+        f'({1e3 * n / batch_rate:.1f} ms per sweep)'
+    )
+    print(
+        f'  batch / loop = {batch_rate / loop_rate:.1f}x   (target >= 50x; batch target >= 20000/s: '
+        f'{"met" if batch_rate >= 20000 else "NOT met"})'
+    )
 
 
 if __name__ == '__main__':
-    with single_threaded_blas():   # as the optimiser runs (see objective.single_threaded_blas)
+    with single_threaded_blas():  # as the optimiser runs (see objective.single_threaded_blas)
         main()

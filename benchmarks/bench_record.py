@@ -24,6 +24,7 @@ MAISAC_SCHED_POLICY=other), the publisher and the raw subscription too.
 Run: .venv/bin/python benchmarks/bench_record.py [--messages 60000] [--pulse-rate 1000]
      [--graph-cpis 20] [--repeats 1] [--phases all|flood] [--json benchmarks/results/bench_record.json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,7 +39,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-TOPICS = {   # topic -> (type, messages per pulse)
+TOPICS = {  # topic -> (type, messages per pulse)
     '/maisac/pulse': ('maisac_msgs/msg/Pulse', 1),
     '/maisac/ma_state': ('maisac_msgs/msg/MAState', 1),
     '/maisac/obs/bs': ('maisac_msgs/msg/Observation', 1),
@@ -46,7 +47,7 @@ TOPICS = {   # topic -> (type, messages per pulse)
     '/maisac/obs/ue': ('maisac_msgs/msg/Observation', 2),
 }
 PER_PULSE = sum(n for _, n in TOPICS.values())
-HISTORY = ['keep_last']       # set by --history
+HISTORY = ['keep_last']  # set by --history
 
 
 def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
@@ -56,38 +57,82 @@ def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
     from rclpy.serialization import serialize_message
 
     from maisac_ros.ros.convert import complex_to_msg, float64_to_seq, header, ma_state_to_msg
+
     rng = np.random.default_rng([cpi, pulse])
     c = lambda *s: rng.normal(size=s) + 1j * rng.normal(size=s)  # noqa: E731
     t = (cpi * 16 + pulse) * 1e-4
-    st = ma_state_to_msg(rng.normal(size=(6, 3)) * 0.05, rng.normal(size=(6, 3)) * 0.05,
-                         cpi=cpi, pulse=pulse, design_id='bench', stamp_s=t)
-    out = [('/maisac/pulse', serialize_message(Pulse(
-        header=header(t), cpi=cpi, pulse=pulse, n_pulses=16, design_id='bench',
-        x=complex_to_msg(c(6)), dl_symbols=complex_to_msg(c(2)), ul_symbols=complex_to_msg(c(2)),
-        state=st))), ('/maisac/ma_state', serialize_message(st))]
-    for topic, observer, idx, n in (('/maisac/obs/bs', 'bs', 0, 6), ('/maisac/obs/eve', 'eve', 5, 1),
-                                    ('/maisac/obs/ue', 'ue', 0, 1), ('/maisac/obs/ue', 'ue', 1, 1)):
+    st = ma_state_to_msg(
+        rng.normal(size=(6, 3)) * 0.05,
+        rng.normal(size=(6, 3)) * 0.05,
+        cpi=cpi,
+        pulse=pulse,
+        design_id='bench',
+        stamp_s=t,
+    )
+    out = [
+        (
+            '/maisac/pulse',
+            serialize_message(
+                Pulse(
+                    header=header(t),
+                    cpi=cpi,
+                    pulse=pulse,
+                    n_pulses=16,
+                    design_id='bench',
+                    x=complex_to_msg(c(6)),
+                    dl_symbols=complex_to_msg(c(2)),
+                    ul_symbols=complex_to_msg(c(2)),
+                    state=st,
+                )
+            ),
+        ),
+        ('/maisac/ma_state', serialize_message(st)),
+    ]
+    for topic, observer, idx, n in (
+        ('/maisac/obs/bs', 'bs', 0, 6),
+        ('/maisac/obs/eve', 'eve', 5, 1),
+        ('/maisac/obs/ue', 'ue', 0, 1),
+        ('/maisac/obs/ue', 'ue', 1, 1),
+    ):
         s = complex_to_msg(c(n))
-        out.append((topic, serialize_message(Observation(
-            header=header(t), cpi=cpi, pulse=pulse, n_pulses=16, observer=observer,
-            observer_index=idx, observer_position_m=float64_to_seq([1.0, 2.0, 0.0]), samples=s,
-            combined=complex_to_msg(c(1)), design_id='bench'))))
+        out.append(
+            (
+                topic,
+                serialize_message(
+                    Observation(
+                        header=header(t),
+                        cpi=cpi,
+                        pulse=pulse,
+                        n_pulses=16,
+                        observer=observer,
+                        observer_index=idx,
+                        observer_position_m=float64_to_seq([1.0, 2.0, 0.0]),
+                        samples=s,
+                        combined=complex_to_msg(c(1)),
+                        design_id='bench',
+                    )
+                ),
+            )
+        )
     return out
 
 
 # --- roles (each runs in its own process) ----------------------------------------------------
 
+
 def role_publisher(args) -> None:
     from maisac_ros.ros.environment import prepare_node_process
+
     prepare_node_process()
     import rclpy
 
     from maisac_ros.ros.convert import msg_class
     from maisac_ros.ros.qos import PULSE_QOS
+
     rclpy.init()
     node = rclpy.create_node('bench_publisher')
     pubs = {t: node.create_publisher(msg_class(ty), t, PULSE_QOS) for t, (ty, _) in TOPICS.items()}
-    pulses = [pulse_messages(k // 16, k % 16) for k in range(64)]   # reused cyclically
+    pulses = [pulse_messages(k // 16, k % 16) for k in range(64)]  # reused cyclically
     n_pulses = args.messages // PER_PULSE
     deadline = time.monotonic() + 30
     while any(p.get_subscription_count() < args.subscribers for p in pubs.values()):
@@ -96,6 +141,7 @@ def role_publisher(args) -> None:
         time.sleep(0.05)
     time.sleep(1.0)
     from rclpy.subscription import RCLError  # rclpy re-exports the C extension's error
+
     sent, nbytes, failed = 0, 0, 0
     t0 = time.perf_counter()
     for k in range(n_pulses):
@@ -109,14 +155,13 @@ def role_publisher(args) -> None:
         for topic, cdr in pulses[k % len(pulses)]:
             try:
                 pubs[topic].publish(cdr)
-            except RCLError:     # Fast DDS: history full of unacknowledged samples for 100 ms
+            except RCLError:  # Fast DDS: history full of unacknowledged samples for 100 ms
                 failed += 1
                 continue
             sent += 1
             nbytes += len(cdr)
     t1 = time.perf_counter()
-    print(json.dumps({'sent': sent, 'bytes': nbytes, 'seconds': t1 - t0, 'publish_failed': failed}),
-          flush=True)
+    print(json.dumps({'sent': sent, 'bytes': nbytes, 'seconds': t1 - t0, 'publish_failed': failed}), flush=True)
     time.sleep(1.0)
     node.destroy_node()
     rclpy.shutdown()
@@ -124,12 +169,14 @@ def role_publisher(args) -> None:
 
 def role_raw(args) -> None:
     from maisac_ros.ros.environment import prepare_node_process
+
     prepare_node_process()
     import rclpy
     from rclpy.experimental import EventsExecutor
 
     from maisac_ros.ros.convert import msg_class
     from maisac_ros.ros.qos import PULSE_QOS, subscription_qos
+
     rclpy.init()
     node = rclpy.create_node('bench_raw')
     state = {'n': 0, 'bytes': 0, 'first': None, 'last': None}
@@ -156,15 +203,16 @@ def role_raw(args) -> None:
         if state['last'] is not None and time.monotonic() - state['last'] > args.idle:
             break
     span = (state['last'] - state['first']) if state['n'] > 1 else float('nan')
-    print(json.dumps({'received': state['n'], 'bytes': state['bytes'], 'seconds': span}),
-          flush=True)
+    print(json.dumps({'received': state['n'], 'bytes': state['bytes'], 'seconds': span}), flush=True)
     rclpy.shutdown()
 
 
 # --- the driver ------------------------------------------------------------------------------
 
+
 def _env() -> dict[str, str]:
     from maisac_ros.ros.environment import domain_id_for, ros_environment
+
     env = ros_environment()
     env['ROS_DOMAIN_ID'] = str(domain_id_for(os.getpid() + 7))
     env['PYTHONPATH'] = str(ROOT) + os.pathsep + env.get('PYTHONPATH', '')
@@ -178,8 +226,7 @@ def _json_line(text: str) -> dict:
     raise RuntimeError(f'no result in output:\n{text}')
 
 
-def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float,
-              tmp: Path) -> dict:
+def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float, tmp: Path) -> dict:
     """One publisher and the given receivers ('raw', 'recorder'); returns their figures."""
     env = _env()
     me = [sys.executable, str(Path(__file__).resolve())]
@@ -188,31 +235,70 @@ def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float,
     try:
         if 'raw' in receivers:
             procs['raw'] = subprocess.Popen(
-                me + ['--role', 'raw', '--messages', str(messages), '--timeout', '300',
-                      '--history', HISTORY[0]],
-                env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                me + ['--role', 'raw', '--messages', str(messages), '--timeout', '300', '--history', HISTORY[0]],
+                env=env,
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
         if 'recorder' in receivers:
             procs['recorder'] = subprocess.Popen(
-                [sys.executable, '-m', 'maisac_ros.nodes.recorder', '--ros-args',
-                 '-p', f'output_file:={bag}', '-p', "topics:=['" + "','".join(TOPICS) + "']",
-                 '-p', f'history:={HISTORY[0]}'],
-                env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                [
+                    sys.executable,
+                    '-m',
+                    'maisac_ros.nodes.recorder',
+                    '--ros-args',
+                    '-p',
+                    f'output_file:={bag}',
+                    '-p',
+                    "topics:=['" + "','".join(TOPICS) + "']",
+                    '-p',
+                    f'history:={HISTORY[0]}',
+                ],
+                env=env,
+                cwd=ROOT,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+            )
         pub = subprocess.run(
-            me + ['--role', 'publisher', '--messages', str(messages), '--subscribers',
-                  str(len(receivers)), '--pulse-rate', str(pulse_rate)],
-            env=env, cwd=ROOT, capture_output=True, text=True, timeout=600)
+            me
+            + [
+                '--role',
+                'publisher',
+                '--messages',
+                str(messages),
+                '--subscribers',
+                str(len(receivers)),
+                '--pulse-rate',
+                str(pulse_rate),
+            ],
+            env=env,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         if pub.returncode != 0:
             raise RuntimeError(pub.stdout + pub.stderr)
         sent = _json_line(pub.stdout)
-        out = {'phase': name, 'pulse_rate_hz': pulse_rate, 'published': sent['sent'],
-               'publisher_msgs_per_s': sent['sent'] / sent['seconds'],
-               'publish_failed': sent['publish_failed']}
+        out = {
+            'phase': name,
+            'pulse_rate_hz': pulse_rate,
+            'published': sent['sent'],
+            'publisher_msgs_per_s': sent['sent'] / sent['seconds'],
+            'publish_failed': sent['publish_failed'],
+        }
         if 'raw' in procs:
             text, _ = procs['raw'].communicate(timeout=120)
             r = _json_line(text)
-            out['raw'] = {'received': r['received'], 'msgs_per_s': r['received'] / r['seconds'],
-                          'MB_per_s': r['bytes'] / r['seconds'] / 1e6,
-                          'lost': sent['sent'] - r['received']}
+            out['raw'] = {
+                'received': r['received'],
+                'msgs_per_s': r['received'] / r['seconds'],
+                'MB_per_s': r['bytes'] / r['seconds'] / 1e6,
+                'lost': sent['sent'] - r['received'],
+            }
         if 'recorder' in procs:
             time.sleep(1.5)
             procs['recorder'].send_signal(signal.SIGINT)
@@ -228,37 +314,49 @@ def run_phase(name: str, receivers: list[str], messages: int, pulse_rate: float,
 
 def recorder_figures(bag: Path, published: int) -> dict:
     from maisac_ros.storage.reader import read_bag
+
     report = json.loads(Path(str(bag) + '.report.json').read_text())
     times, nbytes = [], 0
     for m in read_bag(bag):
         times.append(m.log_time_ns)
         nbytes += len(m.data)
     span = (max(times) - min(times)) * 1e-9 if len(times) > 1 else float('nan')
-    return {'received': report['received'], 'written': report['written'],
-            'msgs_per_s': len(times) / span, 'MB_per_s': nbytes / span / 1e6,
-            'lost': published - report['written'], 'file_MB': bag.stat().st_size / 1e6,
-            'cdr_MB': nbytes / 1e6}
+    return {
+        'received': report['received'],
+        'written': report['written'],
+        'msgs_per_s': len(times) / span,
+        'MB_per_s': nbytes / span / 1e6,
+        'lost': published - report['written'],
+        'file_MB': bag.stat().st_size / 1e6,
+        'cdr_MB': nbytes / 1e6,
+    }
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--role', choices=['driver', 'publisher', 'raw'], default='driver')
     parser.add_argument('--messages', type=int, default=60000, help='messages per flood phase')
-    parser.add_argument('--pulse-rate', type=float, default=1000.0,
-                        help='pulses/s of the paced phase')
-    parser.add_argument('--graph-cpis', type=int, default=20,
-                        help='CPIs of the graph phases (0 = skip them)')
+    parser.add_argument('--pulse-rate', type=float, default=1000.0, help='pulses/s of the paced phase')
+    parser.add_argument('--graph-cpis', type=int, default=20, help='CPIs of the graph phases (0 = skip them)')
     parser.add_argument('--paced-seconds', type=float, default=10.0)
     parser.add_argument('--subscribers', type=int, default=1)
     parser.add_argument('--timeout', type=float, default=120.0)
     parser.add_argument('--idle', type=float, default=3.0)
-    parser.add_argument('--history', choices=['keep_all', 'keep_last'], default='keep_last',
-                        help="subscriber history of the recorder and the raw subscription")
+    parser.add_argument(
+        '--history',
+        choices=['keep_all', 'keep_last'],
+        default='keep_last',
+        help='subscriber history of the recorder and the raw subscription',
+    )
     parser.add_argument('--phases', default='all', help="'all', or 'flood' (the flood phases only)")
-    parser.add_argument('--repeats', type=int, default=1,
-                        help='run the three flood phases this many times; the ratios are the '
-                             'medians (a flood phase lasts about a second: one disturbance on a '
-                             'shared 2-core machine moves one run a lot)')
+    parser.add_argument(
+        '--repeats',
+        type=int,
+        default=1,
+        help='run the three flood phases this many times; the ratios are the '
+        'medians (a flood phase lasts about a second: one disturbance on a '
+        'shared 2-core machine moves one run a lot)',
+    )
     parser.add_argument('--json', default=None, help='write the results here')
     args = parser.parse_args()
     if args.role == 'publisher':
@@ -272,15 +370,18 @@ def main() -> None:
     results = []
     with tempfile.TemporaryDirectory(prefix='bench_record_') as tmp:
         tmp = Path(tmp)
-        flood = [('flood, raw alone', ['raw'], args.messages, 0.0),
-                 ('flood, recorder alone', ['recorder'], args.messages, 0.0),
-                 ('flood, together', ['raw', 'recorder'], args.messages, 0.0)]
+        flood = [
+            ('flood, raw alone', ['raw'], args.messages, 0.0),
+            ('flood, recorder alone', ['recorder'], args.messages, 0.0),
+            ('flood, together', ['raw', 'recorder'], args.messages, 0.0),
+        ]
         phases = flood * max(args.repeats, 1)
         if args.phases == 'flood':
             args.graph_cpis = 0
         else:
-            phases.append(('paced, together', ['raw', 'recorder'],
-                           int(pulse_rate * args.paced_seconds) * PER_PULSE, pulse_rate))
+            phases.append(
+                ('paced, together', ['raw', 'recorder'], int(pulse_rate * args.paced_seconds) * PER_PULSE, pulse_rate)
+            )
         for name, receivers, n, rate in phases:
             r = run_phase(name, receivers, n, rate, tmp)
             results.append(r)
@@ -290,46 +391,69 @@ def main() -> None:
             for who in ('raw', 'recorder'):
                 if who in r:
                     x = r[who]
-                    line += (f' | {who}: {x["msgs_per_s"]:8.0f} msg/s {x["MB_per_s"]:6.2f} MB/s '
-                             f'lost {x["lost"]}')
+                    line += f' | {who}: {x["msgs_per_s"]:8.0f} msg/s {x["MB_per_s"]:6.2f} MB/s lost {x["lost"]}'
             print(line, flush=True)
         graph = []
         if args.graph_cpis > 0:
             for timing in ('default', 'free'):
-                g = run_graph_phase(timing, args.graph_cpis if timing == 'default'
-                                    else 10 * args.graph_cpis, tmp)
+                g = run_graph_phase(timing, args.graph_cpis if timing == 'default' else 10 * args.graph_cpis, tmp)
                 graph.append(g)
                 if 'error' in g:
                     print(f'graph, {timing:<15} FAILED: {g["error"]}', flush=True)
                     continue
-                print(f'graph, {timing:<15} {g["pulses"]} pulses at {g["pulses_per_s"]:7.0f} '
-                      f'pulses/s ({g["msgs_per_s"]:7.0f} msg/s) | recorder: written '
-                      f'{g["written"]}/{g["received"]} received, lost {g["lost"]} of '
-                      f'{g["published"]} published', flush=True)
-    rounds = [results[i:i + 3] for i in range(0, 3 * max(args.repeats, 1), 3)]
+                print(
+                    f'graph, {timing:<15} {g["pulses"]} pulses at {g["pulses_per_s"]:7.0f} '
+                    f'pulses/s ({g["msgs_per_s"]:7.0f} msg/s) | recorder: written '
+                    f'{g["written"]}/{g["received"]} received, lost {g["lost"]} of '
+                    f'{g["published"]} published',
+                    flush=True,
+                )
+    rounds = [results[i : i + 3] for i in range(0, 3 * max(args.repeats, 1), 3)]
     alone_all = [r[1]['recorder']['msgs_per_s'] / r[0]['raw']['msgs_per_s'] for r in rounds]
     together_all = [r[2]['recorder']['msgs_per_s'] / r[2]['raw']['msgs_per_s'] for r in rounds]
     alone, together = statistics.median(alone_all), statistics.median(together_all)
-    summary = {'history': args.history, 'recorder_vs_raw_alone': alone,
-               'recorder_vs_raw_together': together, 'alone_ratios': alone_all,
-               'together_ratios': together_all, 'phases': results, 'graph': graph}
+    summary = {
+        'history': args.history,
+        'recorder_vs_raw_alone': alone,
+        'recorder_vs_raw_together': together,
+        'alone_ratios': alone_all,
+        'together_ratios': together_all,
+        'phases': results,
+        'graph': graph,
+    }
     if len(rounds) > 1:
-        print('recorder / raw per round: alone ' + ' '.join(f'{100 * a:.0f}' for a in alone_all)
-              + ' %, together ' + ' '.join(f'{100 * t:.0f}' for t in together_all) + ' %')
-    print(f'recorder / raw subscription ({args.history}): {100 * alone:.0f} % (each alone), '
-          f'{100 * together:.0f} % (together)' + (f', medians of {len(rounds)}' if len(rounds) > 1
-                                                  else '') + ' - target >= 80 %')
+        print(
+            'recorder / raw per round: alone '
+            + ' '.join(f'{100 * a:.0f}' for a in alone_all)
+            + ' %, together '
+            + ' '.join(f'{100 * t:.0f}' for t in together_all)
+            + ' %'
+        )
+    print(
+        f'recorder / raw subscription ({args.history}): {100 * alone:.0f} % (each alone), '
+        f'{100 * together:.0f} % (together)'
+        + (f', medians of {len(rounds)}' if len(rounds) > 1 else '')
+        + ' - target >= 80 %'
+    )
     if args.phases != 'flood':
         paced = results[-1]
-        summary.update({'paced_pulse_rate_hz': pulse_rate, 'paced_msgs_per_s': pulse_rate * PER_PULSE,
-                        'paced_lost_recorder': paced['recorder']['lost'],
-                        'paced_lost_raw': paced['raw']['lost']})
-        print(f'paced at {pulse_rate:g} pulses/s ({pulse_rate * PER_PULSE:g} msg/s): recorder lost '
-              f'{paced["recorder"]["lost"]}, raw lost {paced["raw"]["lost"]} (target 0)')
+        summary.update(
+            {
+                'paced_pulse_rate_hz': pulse_rate,
+                'paced_msgs_per_s': pulse_rate * PER_PULSE,
+                'paced_lost_recorder': paced['recorder']['lost'],
+                'paced_lost_raw': paced['raw']['lost'],
+            }
+        )
+        print(
+            f'paced at {pulse_rate:g} pulses/s ({pulse_rate * PER_PULSE:g} msg/s): recorder lost '
+            f'{paced["recorder"]["lost"]}, raw lost {paced["raw"]["lost"]} (target 0)'
+        )
     for g in (g for g in graph if 'error' not in g):
-        print(f'graph {g["timing"]}: {g["pulses_per_s"]:.0f} pulses/s, recorder lost {g["lost"]} '
-              f'of {g["published"]} messages the nodes published' + (' (target 0)' if
-                                                                    g['timing'] == 'default' else ''))
+        print(
+            f'graph {g["timing"]}: {g["pulses_per_s"]:.0f} pulses/s, recorder lost {g["lost"]} '
+            f'of {g["published"]} messages the nodes published' + (' (target 0)' if g['timing'] == 'default' else '')
+        )
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(summary, indent=1))
@@ -346,6 +470,7 @@ def run_graph_phase(timing: str, n_cpis: int, tmp: Path) -> dict:
     from maisac_ros.config import load_config
     from maisac_ros.ros.launcher import GraphOptions, run_graph
     from maisac_ros.storage.reader import read_bag
+
     sc = load_config().scenario
     L = sc.n_pulses
     run_dir = tmp / f'graph_{timing}'
@@ -354,20 +479,31 @@ def run_graph_phase(timing: str, n_cpis: int, tmp: Path) -> dict:
     if timing == 'default':
         opts = GraphOptions(n_cpis=n_cpis, record=bag)
     else:
-        opts = GraphOptions(n_cpis=n_cpis, record=bag, timing='free', rate_factor=0.0,
-                            set_params={'optimizer': {'initial_budget': 'init', 'reoptimize': False,
-                                                      'require_feasible': False}})
+        opts = GraphOptions(
+            n_cpis=n_cpis,
+            record=bag,
+            timing='free',
+            rate_factor=0.0,
+            set_params={'optimizer': {'initial_budget': 'init', 'reoptimize': False, 'require_feasible': False}},
+        )
     with open(tmp / f'graph_{timing}.out', 'w') as out:
         rc = run_graph(opts, run_dir, timeout_s=900, out=out)
-    if rc != 0:      # a node of the graph failed (not the recorder's doing): say which
+    if rc != 0:  # a node of the graph failed (not the recorder's doing): say which
         text = (tmp / f'graph_{timing}.out').read_text()
         return {'timing': timing, 'n_cpis': n_cpis, 'error': f'graph exit {rc}: ' + text[-600:]}
     expected = {'/maisac/pulse': n_cpis * L, '/maisac/ma_state': n_cpis * L}
     if timing == 'default':
-        expected.update({'/maisac/obs/bs': n_cpis * L, '/maisac/obs/eve': n_cpis * L,
-                         '/maisac/obs/ue': n_cpis * L * sc.k_dl, '/maisac/bs/dd_map': n_cpis,
-                         '/maisac/bs/detection': n_cpis, '/maisac/link_report': n_cpis,
-                         '/maisac/probing_reference': n_cpis})
+        expected.update(
+            {
+                '/maisac/obs/bs': n_cpis * L,
+                '/maisac/obs/eve': n_cpis * L,
+                '/maisac/obs/ue': n_cpis * L * sc.k_dl,
+                '/maisac/bs/dd_map': n_cpis,
+                '/maisac/bs/detection': n_cpis,
+                '/maisac/link_report': n_cpis,
+                '/maisac/probing_reference': n_cpis,
+            }
+        )
         for d in ('paper', 'ca_cfar'):
             expected[f'/maisac/eve/{d}/dd_map'] = expected[f'/maisac/eve/{d}/detection'] = n_cpis
     counts: dict[str, int] = {}
@@ -379,11 +515,18 @@ def run_graph_phase(timing: str, n_cpis: int, tmp: Path) -> dict:
     report = json.loads(Path(str(bag) + '.report.json').read_text())
     span = (times[-1] - times[0]) * 1e-9 if len(times) > 1 else float('nan')
     total = sum(counts.values())
-    return {'timing': timing, 'n_cpis': n_cpis, 'pulses': counts.get('/maisac/pulse', 0),
-            'pulses_per_s': (len(times) - 1) / span, 'msgs_per_s': total / span, 'received': report['received'], 'written': report['written'],
-            'published': sum(expected.values()),
-            'lost': sum(max(n - counts.get(t, 0), 0) for t, n in expected.items()),
-            'per_topic': {t: {'published': n, 'in_bag': counts.get(t, 0)} for t, n in expected.items()}}
+    return {
+        'timing': timing,
+        'n_cpis': n_cpis,
+        'pulses': counts.get('/maisac/pulse', 0),
+        'pulses_per_s': (len(times) - 1) / span,
+        'msgs_per_s': total / span,
+        'received': report['received'],
+        'written': report['written'],
+        'published': sum(expected.values()),
+        'lost': sum(max(n - counts.get(t, 0), 0) for t, n in expected.items()),
+        'per_topic': {t: {'published': n, 'in_bag': counts.get(t, 0)} for t, n in expected.items()},
+    }
 
 
 if __name__ == '__main__':

@@ -5,6 +5,7 @@ With Table I's weights the proposed design deceives Eve but its BS detection pro
 the same 800-trial Monte Carlo for each: Psi_E, SINR_BS, Eve's P(true) / P(dummy), BS P_D.
 Run: .venv/bin/python benchmarks/bs_tradeoff.py   (about 1.5 min)
 """
+
 from __future__ import annotations
 
 from maisac_ros.config import load_config
@@ -17,23 +18,28 @@ SETTINGS = [
     ('none (Table I)', {}),
     ('lambda_BS,thr 0.05 -> 1', {'optimizer.weights.lambda_bs_thr': 1.0}),
     ('lambda_BS,thr -> 5', {'optimizer.weights.lambda_bs_thr': 5.0}),
-    ('lambda_BS,thr -> 5, preserve -> 0.3 each (config/bs_priority.yaml)',
-     {'optimizer.weights.lambda_bs_thr': 5.0, **RELAXED}),
+    (
+        'lambda_BS,thr -> 5, preserve -> 0.3 each (config/bs_priority.yaml)',
+        {'optimizer.weights.lambda_bs_thr': 5.0, **RELAXED},
+    ),
     ('lambda_BS,thr -> 20, no preserve', {'optimizer.weights.lambda_bs_thr': 20.0, **NONE}),
     ('Gamma_BS 4 -> 8 (constraint)', {'sensing.sinr_bs_min': 8.0}),
 ]
 
 
 def main(rho: float = 0.5) -> None:
-    print('| change to the optimiser\'s settings | Psi_E | SINR_BS | Eve P(true) | Eve P(dummy) | BS P_D |')
+    print("| change to the optimiser's settings | Psi_E | SINR_BS | Eve P(true) | Eve P(dummy) | BS P_D |")
     print('|---|---|---|---|---|---|')
     for label, overrides in SETTINGS:
         config = load_config(overrides=overrides)
         design = optimize(config, 'proposed', rho, opts=OptimizerOptions(workers=2))
         p = monte_carlo(design, config).probabilities()
         m = design.metrics
-        print(f'| {label} | {m["psi_eve"]:.2f} | {m["sinr_bs_true"]:.2f} | {p["p_eve_true"]:.3f} | '
-              f'{p["p_eve_dummy"]:.3f} | {p["p_bs_detect"]:.3f} |', flush=True)
+        print(
+            f'| {label} | {m["psi_eve"]:.2f} | {m["sinr_bs_true"]:.2f} | {p["p_eve_true"]:.3f} | '
+            f'{p["p_eve_dummy"]:.3f} | {p["p_bs_detect"]:.3f} |',
+            flush=True,
+        )
 
 
 if __name__ == '__main__':

@@ -7,9 +7,10 @@ after ``n_cpis`` CPIs, on Ctrl-C, or — with a message naming it — when any n
 
 Arguments: params_file, n_cpis, timing (lockstep|free), detectors (comma-separated), monitor
 (true|false). ``maisac_launch.cpu_affinity`` pins the nodes as `maisac launch` does (``taskset``
-prefixes; `maisac_ros.ros.launcher.plan_cpu_affinity`). Discovery stays on loopback (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the
-environment already says otherwise.
+prefixes; `maisac_ros.ros.launcher.plan_cpu_affinity`). Discovery stays on loopback
+(ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the environment already says otherwise.
 """
+
 from __future__ import annotations
 
 import os
@@ -45,7 +46,9 @@ def _nodes(context, *args, **kwargs):
         data = yaml.safe_load(fh) or {}
     launch_cfg = _section(data, 'maisac_launch')
     text = LaunchConfiguration('detectors').perform(context).strip()
-    detectors = [d.strip() for d in text.split(',') if d.strip()] if text else list(launch_cfg.get('detectors', ['paper']))
+    detectors = (
+        [d.strip() for d in text.split(',') if d.strip()] if text else list(launch_cfg.get('detectors', ['paper']))
+    )
     monitor_arg = LaunchConfiguration('monitor').perform(context).strip().lower()
     with_monitor = bool(launch_cfg.get('monitor', True)) if not monitor_arg else monitor_arg in ('1', 'true', 'yes')
     n_text = LaunchConfiguration('n_cpis').perform(context).strip()
@@ -60,23 +63,37 @@ def _nodes(context, *args, **kwargs):
     if n_text:
         bs_tx['n_cpis'] = mon['n_cpis'] = int(n_text)
 
-    modules = {'optimizer': 'optimizer', 'bs_tx': 'bs_tx', 'channel': 'channel',
-               **{e: 'eve_detector' for e in eves}, 'bs_sensing': 'bs_sensing', 'ue_rx': 'ue_rx',
-               **({'monitor': 'monitor'} if with_monitor else {})}
+    modules = {
+        'optimizer': 'optimizer',
+        'bs_tx': 'bs_tx',
+        'channel': 'channel',
+        **{e: 'eve_detector' for e in eves},
+        'bs_sensing': 'bs_sensing',
+        'ue_rx': 'ue_rx',
+        **({'monitor': 'monitor'} if with_monitor else {}),
+    }
     mode = timing or _section(data, '/**').get('timing', 'lockstep')
-    cpus = plan_cpu_affinity([ProcessSpec(n, m) for n, m in modules.items()], launch_cfg.get('cpu_affinity', 'auto'),
-                             mode)
+    cpus = plan_cpu_affinity(
+        [ProcessSpec(n, m) for n, m in modules.items()], launch_cfg.get('cpu_affinity', 'auto'), mode
+    )
 
     def node(executable: str, name: str, extra: dict | None = None) -> Node:
         pin = cpus.get(name)
-        return Node(package=PACKAGE, executable=executable, name=name, output='screen', emulate_tty=True,
-                    parameters=[params_file, {**common, **(extra or {})}],
-                    prefix=f'taskset -c {",".join(map(str, pin))}' if pin else None,
-                    sigterm_timeout='3', sigkill_timeout='1')
+        return Node(
+            package=PACKAGE,
+            executable=executable,
+            name=name,
+            output='screen',
+            emulate_tty=True,
+            parameters=[params_file, {**common, **(extra or {})}],
+            prefix=f'taskset -c {",".join(map(str, pin))}' if pin else None,
+            sigterm_timeout='3',
+            sigkill_timeout='1',
+        )
 
     nodes = [node('optimizer', 'optimizer'), node('bs_tx', 'bs_tx', bs_tx), node('channel', 'channel')]
     eve_params = _section(data, 'eve_detector')
-    nodes += [node('eve_detector', n, {**eve_params, 'detector': d}) for n, d in zip(eves, detectors)]
+    nodes += [node('eve_detector', n, {**eve_params, 'detector': d}) for n, d in zip(eves, detectors, strict=True)]
     nodes += [node('bs_sensing', 'bs_sensing'), node('ue_rx', 'ue_rx')]
     if with_monitor:
         nodes.append(node('monitor', 'monitor', mon))
@@ -88,19 +105,29 @@ def _nodes(context, *args, **kwargs):
         def handler(event, ctx):
             code = event.returncode
             if code != 0:
-                return [LogInfo(msg=f'maisac: node {name!r} exited with status {code}; stopping the run'),
-                        Shutdown(reason=f'{name} exited with status {code}')]
+                return [
+                    LogInfo(msg=f'maisac: node {name!r} exited with status {code}; stopping the run'),
+                    Shutdown(reason=f'{name} exited with status {code}'),
+                ]
             if name in finishers:
                 finished.add(name)
                 if finished >= finishers:
                     return [LogInfo(msg='maisac: run complete'), Shutdown(reason='run complete')]
                 return None
-            return [LogInfo(msg=f'maisac: node {name!r} exited before the run was complete; stopping'),
-                    Shutdown(reason=f'{name} exited early')]
+            return [
+                LogInfo(msg=f'maisac: node {name!r} exited before the run was complete; stopping'),
+                Shutdown(reason=f'{name} exited early'),
+            ]
+
         return handler
 
-    handlers = [RegisterEventHandler(OnProcessExit(target_action=n, on_exit=on_exit(nm)))
-                for n, nm in zip(nodes, ['optimizer', 'bs_tx', 'channel', *eves, 'bs_sensing', 'ue_rx', 'monitor'])]
+    handlers = [
+        RegisterEventHandler(OnProcessExit(target_action=n, on_exit=on_exit(nm)))
+        # the monitor's name is last: without it zip stops one short
+        for n, nm in zip(
+            nodes, ['optimizer', 'bs_tx', 'channel', *eves, 'bs_sensing', 'ue_rx', 'monitor'], strict=False
+        )
+    ]
     return [*nodes, *handlers]
 
 
@@ -108,6 +135,7 @@ def _ros_environment() -> list:
     """The project's ROS defaults (rosenv) for variables the user has not set."""
     try:
         from maisac_ros.ros.environment import ros_defaults
+
         defaults = ros_defaults()
     except ImportError:
         defaults = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
@@ -116,14 +144,20 @@ def _ros_environment() -> list:
 
 def generate_launch_description() -> LaunchDescription:
     share = get_package_share_directory(PACKAGE)
-    return LaunchDescription([
-        *_ros_environment(),
-        DeclareLaunchArgument('params_file', default_value=os.path.join(share, 'config', 'emulator.yaml'),
-                              description='ROS 2 params YAML of the graph'),
-        DeclareLaunchArgument('n_cpis', default_value='', description="CPIs to run ('' = the params file)"),
-        DeclareLaunchArgument('timing', default_value='', description="lockstep | free ('' = the params file)"),
-        DeclareLaunchArgument('detectors', default_value='',
-                              description="comma-separated Eve detectors ('' = the params file)"),
-        DeclareLaunchArgument('monitor', default_value='', description="true | false ('' = the params file)"),
-        OpaqueFunction(function=_nodes),
-    ])
+    return LaunchDescription(
+        [
+            *_ros_environment(),
+            DeclareLaunchArgument(
+                'params_file',
+                default_value=os.path.join(share, 'config', 'emulator.yaml'),
+                description='ROS 2 params YAML of the graph',
+            ),
+            DeclareLaunchArgument('n_cpis', default_value='', description="CPIs to run ('' = the params file)"),
+            DeclareLaunchArgument('timing', default_value='', description="lockstep | free ('' = the params file)"),
+            DeclareLaunchArgument(
+                'detectors', default_value='', description="comma-separated Eve detectors ('' = the params file)"
+            ),
+            DeclareLaunchArgument('monitor', default_value='', description="true | false ('' = the params file)"),
+            OpaqueFunction(function=_nodes),
+        ]
+    )

@@ -4,6 +4,7 @@
 decisions), applies optional overrides, and validates every field: type, range, shape and
 consistency. Bad values raise `MaisacInputError` naming the dotted key and the allowed range.
 """
+
 from __future__ import annotations
 
 import copy
@@ -11,10 +12,11 @@ import hashlib
 import json
 import math
 import sys
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 import numpy as np
 import yaml
@@ -23,8 +25,15 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import require_shipped_config
 
 __all__ = [
-    'Scenario', 'GeometryConfig', 'SensingConfig', 'EvaluationConfig', 'OptimizerConfig',
-    'Config', 'load_config', 'default_config_path', 'config_from_dict',
+    'Config',
+    'EvaluationConfig',
+    'GeometryConfig',
+    'OptimizerConfig',
+    'Scenario',
+    'SensingConfig',
+    'config_from_dict',
+    'default_config_path',
+    'load_config',
 ]
 
 
@@ -47,19 +56,19 @@ class Scenario:
     beta0: float
     path_loss_exponent: float
     target_reflection: float
-    target_m: np.ndarray          # (3,)
-    dl_users_m: np.ndarray        # (K_dl, 3)
-    ul_users_m: np.ndarray        # (K_ul, 3)
-    alpha_dl: np.ndarray          # (K_dl,)
-    alpha_ul: np.ndarray          # (K_ul,)
-    ul_power: np.ndarray          # (K_ul,)
-    eve_grid_m: np.ndarray        # (N_E, 3), x-major
-    delay_bins: np.ndarray        # (n_delay,) int pulse lags
-    doppler_bins_hz: np.ndarray   # (n_doppler,)
-    true_bin: tuple[int, float]   # (delay lag, Doppler Hz)
+    target_m: np.ndarray  # (3,)
+    dl_users_m: np.ndarray  # (K_dl, 3)
+    ul_users_m: np.ndarray  # (K_ul, 3)
+    alpha_dl: np.ndarray  # (K_dl,)
+    alpha_ul: np.ndarray  # (K_ul,)
+    ul_power: np.ndarray  # (K_ul,)
+    eve_grid_m: np.ndarray  # (N_E, 3), x-major
+    delay_bins: np.ndarray  # (n_delay,) int pulse lags
+    doppler_bins_hz: np.ndarray  # (n_doppler,)
+    true_bin: tuple[int, float]  # (delay lag, Doppler Hz)
     dummy_bin: tuple[int, float]
-    signals_before_cpi: str       # 'cyclic' | 'zero'
-    echo_tx_state: str            # 'rx' | 'tx'
+    signals_before_cpi: str  # 'cyclic' | 'zero'
+    echo_tx_state: str  # 'rx' | 'tx'
     code_seed: int
 
     @property
@@ -103,10 +112,10 @@ class GeometryConfig:
 @dataclass(frozen=True)
 class SensingConfig:
     sinr_bs_min: float
-    sinr_dl_min: np.ndarray       # (K_dl,)
+    sinr_dl_min: np.ndarray  # (K_dl,)
     beta_th: float
-    guard: tuple[int, int]        # half-widths (delay bins, Doppler bins)
-    ring: tuple[int, int]         # depth of the sidelobe ring outside the guard
+    guard: tuple[int, int]  # half-widths (delay bins, Doppler bins)
+    ring: tuple[int, int]  # depth of the sidelobe ring outside the guard
     omega: float
     epsilon: float
 
@@ -184,15 +193,16 @@ class _Section:
         self.used.add(name)
         return self.data[name]
 
-    def section(self, name: str) -> '_Section':
+    def section(self, name: str) -> _Section:
         return _Section(self.get(name), self.key(name))
 
-    def number(self, name: str, lo: float = -math.inf, hi: float = math.inf,
-               lo_open: bool = False, hi_open: bool = False) -> float:
+    def number(
+        self, name: str, lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False, hi_open: bool = False
+    ) -> float:
         value = self.get(name)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise MaisacInputError(self.key(name), f'a finite number in {_range(lo, hi, lo_open, hi_open)}', value)
-        if (value < lo or (lo_open and value == lo) or value > hi or (hi_open and value == hi)):
+        if value < lo or (lo_open and value == lo) or value > hi or (hi_open and value == hi):
             raise MaisacInputError(self.key(name), f'in {_range(lo, hi, lo_open, hi_open)}', value)
         return float(value)
 
@@ -210,15 +220,21 @@ class _Section:
             raise MaisacInputError(self.key(name), 'one of ' + '|'.join(options), value)
         return str(value)
 
-    def array(self, name: str, shape: tuple[int | None, ...], lo: float = -math.inf,
-              hi: float = math.inf, lo_open: bool = False) -> np.ndarray:
+    def array(
+        self,
+        name: str,
+        shape: tuple[int | None, ...],
+        lo: float = -math.inf,
+        hi: float = math.inf,
+        lo_open: bool = False,
+    ) -> np.ndarray:
         value = self.get(name)
         want = 'x'.join('N' if s is None else str(s) for s in shape)
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError):
             raise MaisacInputError(self.key(name), f'a numeric array of shape ({want})', value) from None
-        if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape)):
+        if arr.ndim != len(shape) or any(s is not None and a != s for a, s in zip(arr.shape, shape, strict=True)):
             raise MaisacInputError(self.key(name), f'a numeric array of shape ({want})', value)
         if arr.size == 0:
             raise MaisacInputError(self.key(name), 'non-empty', value)
@@ -234,7 +250,7 @@ class _Section:
 
 
 def _range(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
-    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+    return f'{"(" if lo_open else "["}{lo:g}, {hi:g}{")" if hi_open else "]"}'
 
 
 def _scenario(s: _Section) -> Scenario:
@@ -265,7 +281,7 @@ def _scenario(s: _Section) -> Scenario:
     nx = g.integer('nx', 1, 100)
     ny = g.integer('ny', 1, 100)
     g.finish()
-    xs, ys = np.linspace(*x_lim, nx), np.linspace(*y_lim, ny)
+    xs, ys = np.linspace(x_lim[0], x_lim[1], nx), np.linspace(y_lim[0], y_lim[1], ny)
     eve = np.array([[x, y, z] for x in xs for y in ys])
     if np.any(np.linalg.norm(eve - target, axis=1) == 0):
         raise MaisacInputError(g.path, 'grid points distinct from the target', 'a point on the target')
@@ -281,23 +297,50 @@ def _scenario(s: _Section) -> Scenario:
     bins = []
     for name in ('true_bin', 'dummy_bin'):
         pair = s.get(name)
-        ok = (isinstance(pair, (list, tuple)) and len(pair) == 2 and isinstance(pair[0], int)
-              and not isinstance(pair[0], bool) and isinstance(pair[1], (int, float)))
+        ok = (
+            isinstance(pair, (list, tuple))
+            and len(pair) == 2
+            and isinstance(pair[0], int)
+            and not isinstance(pair[0], bool)
+            and isinstance(pair[1], (int, float))
+        )
         if not ok or pair[0] not in delays or not np.any(np.isclose(dopplers, pair[1])):
-            raise MaisacInputError(s.key(name), f'[lag, Doppler Hz] on the grid: lag in {delays.tolist()}, '
-                                   f'Doppler in {dopplers.tolist()}', pair)
+            raise MaisacInputError(
+                s.key(name),
+                f'[lag, Doppler Hz] on the grid: lag in {delays.tolist()}, Doppler in {dopplers.tolist()}',
+                pair,
+            )
         bins.append((int(pair[0]), float(pair[1])))
     if bins[0] == bins[1]:
         raise MaisacInputError(s.key('dummy_bin'), 'different from true_bin', list(bins[1]))
     scenario = Scenario(
-        wavelength_m=wavelength, n_tx=n_tx, n_rx=n_rx, n_pulses=n_pulses, pri_s=pri, p_max=p_max,
-        p_sen=p_sen, noise_power=noise, rho_si=rho_si, beta0=beta0, path_loss_exponent=nu,
-        target_reflection=xi, target_m=target, dl_users_m=dl, ul_users_m=ul, alpha_dl=alpha_dl,
-        alpha_ul=alpha_ul, ul_power=ul_power, eve_grid_m=eve, delay_bins=delays,
-        doppler_bins_hz=dopplers, true_bin=bins[0], dummy_bin=bins[1],
+        wavelength_m=wavelength,
+        n_tx=n_tx,
+        n_rx=n_rx,
+        n_pulses=n_pulses,
+        pri_s=pri,
+        p_max=p_max,
+        p_sen=p_sen,
+        noise_power=noise,
+        rho_si=rho_si,
+        beta0=beta0,
+        path_loss_exponent=nu,
+        target_reflection=xi,
+        target_m=target,
+        dl_users_m=dl,
+        ul_users_m=ul,
+        alpha_dl=alpha_dl,
+        alpha_ul=alpha_ul,
+        ul_power=ul_power,
+        eve_grid_m=eve,
+        delay_bins=delays,
+        doppler_bins_hz=dopplers,
+        true_bin=bins[0],
+        dummy_bin=bins[1],
         signals_before_cpi=s.choice('signals_before_cpi', ('cyclic', 'zero')),
         echo_tx_state=s.choice('echo_tx_state', ('rx', 'tx')),
-        code_seed=s.integer('code_seed', 0, 2**63 - 1))
+        code_seed=s.integer('code_seed', 0, 2**63 - 1),
+    )
     s.finish()
     return scenario
 
@@ -310,15 +353,19 @@ def _geometry(s: _Section) -> GeometryConfig:
         d_min_rx_m=s.number('d_min_rx_m', 0, 10),
         max_step_tx_m=s.number('max_step_tx_m', 0, 10),
         max_step_rx_m=s.number('max_step_rx_m', 0, 10),
-        tolerance_m=s.number('tolerance_m', 0, 1e-3))
+        tolerance_m=s.number('tolerance_m', 0, 1e-3),
+    )
     s.finish()
     return cfg
 
 
 def _pair(s: _Section, name: str, lo: int) -> tuple[int, int]:
     value = s.get(name)
-    if (not isinstance(value, (list, tuple)) or len(value) != 2
-            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= lo for v in value)):
+    if (
+        not isinstance(value, (list, tuple))
+        or len(value) != 2
+        or not all(isinstance(v, int) and not isinstance(v, bool) and v >= lo for v in value)
+    ):
         raise MaisacInputError(s.key(name), f'[delay bins, Doppler bins], integers >= {lo}', value)
     return int(value[0]), int(value[1])
 
@@ -331,7 +378,8 @@ def _sensing(s: _Section, k_dl: int) -> SensingConfig:
         guard=_pair(s, 'guard', 0),
         ring=_pair(s, 'ring', 1),
         omega=s.number('omega', 0, 1),
-        epsilon=s.number('epsilon', 0, 1, lo_open=True))
+        epsilon=s.number('epsilon', 0, 1, lo_open=True),
+    )
     s.finish()
     return cfg
 
@@ -352,19 +400,40 @@ def _optimizer(s: _Section) -> OptimizerConfig:
     mu_bs, mu_dl = pen.number('mu_bs', 0), pen.number('mu_dl', 0)
     pen.finish()
     w = s.section('weights')
-    weights = {name: w.number(name, 0) for name in (
-        'lambda_bs_mws', 'lambda_e_dom', 'lambda_e_thr', 'lambda_e_pk', 'true_bin_penalty',
-        'lambda_wc', 'lambda_bs_dom', 'lambda_bs_peak', 'lambda_bs_thr')}
+    weights = {
+        name: w.number(name, 0)
+        for name in (
+            'lambda_bs_mws',
+            'lambda_e_dom',
+            'lambda_e_thr',
+            'lambda_e_pk',
+            'true_bin_penalty',
+            'lambda_wc',
+            'lambda_bs_dom',
+            'lambda_bs_peak',
+            'lambda_bs_thr',
+        )
+    }
     w.finish()
     p = s.section('preserve')
     preserve = {name: p.number(name, 0, 1) for name in ('margin', 'dominance', 'threshold', 'peak')}
     p.finish()
     rho_list = s.array('rho_list', (None,), lo=0, hi=100, lo_open=True)
     cfg = OptimizerConfig(
-        seed=s.integer('seed', 0, 2**63 - 1), random_starts=s.integer('random_starts', 1, 100),
-        stage_iterations=iters, convergence_rtol=s.number('convergence_rtol', 0, 1),
-        n_b=n_b, powell_maxiter=powell, step_m=step, min_step_m=min_step, mu_bs=mu_bs, mu_dl=mu_dl,
-        weights=weights, preserve=preserve, rho_list=tuple(float(r) for r in rho_list))
+        seed=s.integer('seed', 0, 2**63 - 1),
+        random_starts=s.integer('random_starts', 1, 100),
+        stage_iterations=iters,
+        convergence_rtol=s.number('convergence_rtol', 0, 1),
+        n_b=n_b,
+        powell_maxiter=powell,
+        step_m=step,
+        min_step_m=min_step,
+        mu_bs=mu_bs,
+        mu_dl=mu_dl,
+        weights=weights,
+        preserve=preserve,
+        rho_list=tuple(float(r) for r in rho_list),
+    )
     s.finish()
     return cfg
 
@@ -393,13 +462,15 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
     geometry = _geometry(root.section('geometry'))
     sensing = _sensing(root.section('sensing'), scenario.k_dl)
     ev = root.section('evaluation')
-    evaluation = EvaluationConfig(trials_per_point=ev.integer('trials_per_point', 1, 10**7),
-                                  seed=ev.integer('seed', 0, 2**63 - 1))
+    evaluation = EvaluationConfig(
+        trials_per_point=ev.integer('trials_per_point', 1, 10**7), seed=ev.integer('seed', 0, 2**63 - 1)
+    )
     ev.finish()
     optimizer = _optimizer(root.section('optimizer'))
     if optimizer.n_b < scenario.k_dl + 2 or optimizer.n_b > scenario.n_tx:
-        raise MaisacInputError('optimizer.beam.n_b', f'in [K_dl + 2, N_tx] = [{scenario.k_dl + 2}, {scenario.n_tx}]',
-                               optimizer.n_b)
+        raise MaisacInputError(
+            'optimizer.beam.n_b', f'in [K_dl + 2, N_tx] = [{scenario.k_dl + 2}, {scenario.n_tx}]', optimizer.n_b
+        )
     root.finish()
     return Config(scenario, geometry, sensing, evaluation, optimizer, raw=json.loads(json.dumps(data)))
 

@@ -4,6 +4,7 @@
 profile ship in ``config/`` of a source checkout and in ``<prefix>/share/maisac_ros/config`` of
 an install (colcon or pip); on a full ROS 2 install the ament index knows the share directory.
 """
+
 from __future__ import annotations
 
 import sys
@@ -34,8 +35,9 @@ def shipped_config(name: str) -> Path | None:
     candidates.append(Path(sys.prefix) / 'share' / PACKAGE / 'config' / name)
     try:  # on a full ROS 2 install the ament index knows the share directory
         from ament_index_python.packages import get_package_share_directory
+
         candidates.append(Path(get_package_share_directory(PACKAGE)) / 'config' / name)
-    except Exception:  # noqa: BLE001 - ament_index absent or the package not installed through it
+    except Exception:
         pass
     return next((path for path in candidates if path.is_file()), None)
 

@@ -1,4 +1,5 @@
 """MCAP bag core: schema text, round trip through mcap-ros2-support, and crash recovery."""
+
 from __future__ import annotations
 
 import os
@@ -12,21 +13,22 @@ from pathlib import Path
 
 from maisac_ros.ros.environment import apply_ros_environment
 
-apply_ros_environment()   # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before any rclpy import
+apply_ros_environment()  # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before any rclpy import
 
 import pytest  # noqa: E402
 import yaml  # noqa: E402
+from mcap.exceptions import McapError  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from maisac_ros.errors import MaisacInputError  # noqa: E402
-from maisac_ros.storage.qos_metadata import qos_profiles_yaml
-from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag
-from maisac_ros.storage.recovery import recover_bag
-from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text
-from maisac_ros.storage.writer import BagWriter
+from maisac_ros.storage.qos_metadata import qos_profiles_yaml  # noqa: E402
+from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag  # noqa: E402
+from maisac_ros.storage.recovery import recover_bag  # noqa: E402
+from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text  # noqa: E402
+from maisac_ros.storage.writer import BagWriter  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -46,8 +48,7 @@ def write_sample(path: Path, n: int = 30, **kwargs) -> list[tuple[str, bytes, in
     """n String and n Imu messages interleaved; returns [(topic, cdr, log_time_ns)]."""
     sent = []
     with BagWriter(path, **kwargs) as w:
-        w.register_topic('/chat', 'std_msgs/msg/String',
-                         qos_profiles=[{'depth': 7, 'durability': 'transient_local'}])
+        w.register_topic('/chat', 'std_msgs/msg/String', qos_profiles=[{'depth': 7, 'durability': 'transient_local'}])
         w.register_topic('/imu', 'sensor_msgs/msg/Imu')
         for i in range(n):
             for topic, msg in (('/chat', String(data=f'hello {i}')), ('/imu', imu(i))):
@@ -61,12 +62,12 @@ def write_sample(path: Path, n: int = 30, **kwargs) -> list[tuple[str, bytes, in
 
 # --- schema text ------------------------------------------------------------------------------
 
+
 def test_schema_text_imu():
     text = ros2msg_schema_text('sensor_msgs/msg/Imu')
     share = Path(sys.prefix) / 'share'
     assert text.startswith((share / 'sensor_msgs/msg/Imu.msg').read_text().rstrip('\n') + '\n')
-    for dep in ('std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Quaternion',
-                'geometry_msgs/Vector3'):
+    for dep in ('std_msgs/Header', 'builtin_interfaces/Time', 'geometry_msgs/Quaternion', 'geometry_msgs/Vector3'):
         block = f'{SEPARATOR}\nMSG: {dep}\n'
         assert text.count(block) == 1, dep
         pkg, name = dep.split('/')
@@ -79,7 +80,8 @@ def test_schema_text_imu():
 def test_schema_text_parsing_rules(tmp_path):
     msg = tmp_path / 'share' / 'demo_msgs' / 'msg'
     msg.mkdir(parents=True)
-    (msg / 'Thing.msg').write_text(textwrap.dedent('''\
+    (msg / 'Thing.msg').write_text(
+        textwrap.dedent("""\
         # A thing. Part mentioned in a comment is not a dependency: Fake
         int32 LIMIT=5        # constant
         string NAME="a # b"  # string constant with a hash
@@ -91,7 +93,8 @@ def test_schema_text_parsing_rules(tmp_path):
         uint8[] raw
         other_msgs/msg/Ext ext
         float64 x 1.5  # default value
-        '''))
+        """)
+    )
     (msg / 'Part.msg').write_text('float32 w\nother_msgs/Ext ext\n')
     other = tmp_path / 'share' / 'other_msgs' / 'msg'
     other.mkdir(parents=True)
@@ -101,11 +104,13 @@ def test_schema_text_parsing_rules(tmp_path):
     share = Path(sys.prefix) / 'share'
     header = (share / 'std_msgs/msg/Header.msg').read_text().rstrip('\n')
     time = (share / 'builtin_interfaces/msg/Time.msg').read_text().rstrip('\n')
-    expected = ((msg / 'Thing.msg').read_text()
-                + f'{SEPARATOR}\nMSG: std_msgs/Header\n{header}\n'
-                + f'{SEPARATOR}\nMSG: builtin_interfaces/Time\n{time}\n'
-                + f'{SEPARATOR}\nMSG: demo_msgs/Part\nfloat32 w\nother_msgs/Ext ext\n'
-                + f'{SEPARATOR}\nMSG: other_msgs/Ext\nbool flag\n')
+    expected = (
+        (msg / 'Thing.msg').read_text()
+        + f'{SEPARATOR}\nMSG: std_msgs/Header\n{header}\n'
+        + f'{SEPARATOR}\nMSG: builtin_interfaces/Time\n{time}\n'
+        + f'{SEPARATOR}\nMSG: demo_msgs/Part\nfloat32 w\nother_msgs/Ext ext\n'
+        + f'{SEPARATOR}\nMSG: other_msgs/Ext\nbool flag\n'
+    )
     assert text == expected
 
 
@@ -126,14 +131,24 @@ def test_schema_search_paths_default(monkeypatch, tmp_path):
 
 # --- QoS metadata -----------------------------------------------------------------------------
 
+
 def test_qos_yaml_like_rosbag2():
-    text = qos_profiles_yaml([{'history': 1, 'depth': 3, 'reliability': 'best_effort',
-                               'durability': 1, 'deadline': 1_500_000_000}])
+    text = qos_profiles_yaml(
+        [{'history': 1, 'depth': 3, 'reliability': 'best_effort', 'durability': 1, 'deadline': 1_500_000_000}]
+    )
     assert text.startswith('- history: keep_last\n  depth: 3\n  reliability: best_effort\n')
     (entry,) = yaml.safe_load(text)
-    assert list(entry) == ['history', 'depth', 'reliability', 'durability', 'deadline',
-                           'lifespan', 'liveliness', 'liveliness_lease_duration',
-                           'avoid_ros_namespace_conventions']
+    assert list(entry) == [
+        'history',
+        'depth',
+        'reliability',
+        'durability',
+        'deadline',
+        'lifespan',
+        'liveliness',
+        'liveliness_lease_duration',
+        'avoid_ros_namespace_conventions',
+    ]
     assert entry['durability'] == 'transient_local'
     assert entry['deadline'] == {'sec': 1, 'nsec': 500_000_000}
     assert entry['lifespan'] == {'sec': 0, 'nsec': 0}
@@ -146,6 +161,7 @@ def test_qos_yaml_like_rosbag2():
 
 
 # --- round trip -------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize('compression', ['zstd', 'lz4', 'none'])
 def test_round_trip(tmp_path, compression):
@@ -168,8 +184,7 @@ def test_round_trip(tmp_path, compression):
             assert (m.data.header.stamp.sec, m.data.header.stamp.nanosec) == (i_imu, 1000 * i_imu)
             assert m.data.header.frame_id == ref.header.frame_id
             assert m.data.linear_acceleration.z == ref.linear_acceleration.z
-            assert (list(m.data.angular_velocity_covariance)
-                    == list(ref.angular_velocity_covariance))
+            assert list(m.data.angular_velocity_covariance) == list(ref.angular_velocity_covariance)
             assert m.data.orientation.w == 1.0
             i_imu += 1
     assert i_chat == i_imu == 30
@@ -181,7 +196,9 @@ def test_round_trip(tmp_path, compression):
     assert header.profile == 'ros2'
     assert summary.statistics.message_count == 60 and summary.statistics.chunk_count >= 2
     assert {s.name: s.encoding for s in summary.schemas.values()} == {
-        'std_msgs/msg/String': 'ros2msg', 'sensor_msgs/msg/Imu': 'ros2msg'}
+        'std_msgs/msg/String': 'ros2msg',
+        'sensor_msgs/msg/Imu': 'ros2msg',
+    }
     imu_schema = next(s for s in summary.schemas.values() if s.name == 'sensor_msgs/msg/Imu')
     assert f'{SEPARATOR}\nMSG: std_msgs/Header\n' in imu_schema.data.decode()
     assert {c.message_encoding for c in summary.channels.values()} == {'cdr'}
@@ -200,12 +217,12 @@ def test_chunk_accounting_when_registering_mid_chunk(tmp_path):
         w.register_topic('/chat', 'std_msgs/msg/String')
         w.write('/chat', serialize_message(String(data='a')), 0)
         assert (w.chunks_written, w.messages_written) == (0, 0)
-        w.register_topic('/imu', 'sensor_msgs/msg/Imu')    # big schema: closes the chunk
+        w.register_topic('/imu', 'sensor_msgs/msg/Imu')  # big schema: closes the chunk
         assert (w.chunks_written, w.messages_written) == (1, 1)
         w.write('/chat', serialize_message(String(data='b')), 1)
         w.write('/imu', serialize_message(imu(0)), 2)
         assert (w.chunks_written, w.messages_written) == (1, 1)
-    assert (w.chunks_written, w.messages_written) == (2, 3)     # close wrote the last chunk
+    assert (w.chunks_written, w.messages_written) == (2, 3)  # close wrote the last chunk
     msgs, report = recover_bag(path)
     assert [m.log_time_ns for m in msgs] == [0, 1, 2] and report.complete_chunks == 2
 
@@ -227,10 +244,12 @@ def test_writer_input_errors(tmp_path):
 
 # --- the packed-record fast path against mcap's own Writer ------------------------------------
 
+
 def _stream(n: int, seed: int = 0) -> list[tuple[str, str, bytes, int, int]]:
     """(topic, type, cdr, log_ns, publish_ns): three topics, two types, jittered log times
     (not monotonic, as reception times of several subscriptions need not be)."""
     import random
+
     rnd = random.Random(seed)
     out = []
     for i in range(n):
@@ -244,13 +263,20 @@ def _stream(n: int, seed: int = 0) -> list[tuple[str, str, bytes, int, int]]:
     return out
 
 
-def _write_both(stream, lib_path: Path, fast_path: Path, compression: str, chunk_size: int,
-                flush_every: int = 0, empty_channel: bool = True):
+def _write_both(
+    stream,
+    lib_path: Path,
+    fast_path: Path,
+    compression: str,
+    chunk_size: int,
+    flush_every: int = 0,
+    empty_channel: bool = True,
+):
     """The same calls through mcap.writer.Writer (as BagWriter used it before) and BagWriter
     (alternating write() and message_writer()); topics registered at their first message."""
     from mcap.writer import CompressionType, Writer
-    kind = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4,
-            'none': CompressionType.NONE}[compression]
+
+    kind = {'zstd': CompressionType.ZSTD, 'lz4': CompressionType.LZ4, 'none': CompressionType.NONE}[compression]
     with open(lib_path, 'wb') as f:
         lib = Writer(f, chunk_size=chunk_size, compression=kind)
         lib.start(profile='ros2', library='maisac_ros.storage')
@@ -263,7 +289,8 @@ def _write_both(stream, lib_path: Path, fast_path: Path, compression: str, chunk
                         schemas[ty] = lib.register_schema(ty, 'ros2msg', text.encode())
                     qos = [{'depth': i + 1}]
                     channels[topic] = lib.register_channel(
-                        topic, 'cdr', schemas[ty], {'offered_qos_profiles': qos_profiles_yaml(qos)})
+                        topic, 'cdr', schemas[ty], {'offered_qos_profiles': qos_profiles_yaml(qos)}
+                    )
                     assert w.register_topic(topic, ty, text, qos_profiles=qos) == channels[topic]
                     writers[topic] = w.message_writer(topic)
                 lib.add_message(channels[topic], t, data, p)
@@ -274,9 +301,10 @@ def _write_both(stream, lib_path: Path, fast_path: Path, compression: str, chunk
                 if flush_every and i % flush_every == flush_every - 1:
                     lib.flush()
                     w.flush()
-            if empty_channel:        # a channel without messages: only in the summary
-                sid = lib.register_schema('std_msgs/msg/Bool', 'ros2msg',
-                                          ros2msg_schema_text('std_msgs/msg/Bool').encode())
+            if empty_channel:  # a channel without messages: only in the summary
+                sid = lib.register_schema(
+                    'std_msgs/msg/Bool', 'ros2msg', ros2msg_schema_text('std_msgs/msg/Bool').encode()
+                )
                 lib.register_channel('/never', 'cdr', sid, {'offered_qos_profiles': ''})
                 w.register_topic('/never', 'std_msgs/msg/Bool')
         lib.finish()
@@ -302,12 +330,16 @@ def _mcap_view(path: Path):
         reader = make_reader(f)
         header = reader.get_header()
         summary = reader.get_summary()
-        in_file = [(c.topic, s.name, m.channel_id, m.sequence, m.log_time, m.publish_time, m.data)
-                   for s, c, m in reader.iter_messages(log_time_order=False)]
+        in_file = [
+            (c.topic, s.name, m.channel_id, m.sequence, m.log_time, m.publish_time, m.data)
+            for s, c, m in reader.iter_messages(log_time_order=False)
+        ]
         by_time = [(c.topic, m.log_time, m.data) for s, c, m in reader.iter_messages()]
         only_imu = [m.log_time for _, _, m in reader.iter_messages(topics=['/imu'])]
-    channels = {c.id: (c.topic, c.message_encoding, summary.schemas[c.schema_id].name,
-                       dict(c.metadata)) for c in summary.channels.values()}
+    channels = {
+        c.id: (c.topic, c.message_encoding, summary.schemas[c.schema_id].name, dict(c.metadata))
+        for c in summary.channels.values()
+    }
     return header, in_file, by_time, only_imu, channels
 
 
@@ -322,15 +354,15 @@ def test_fast_path_round_trip_equals_mcap_writer(tmp_path):
     header, in_file, by_time, only_imu, channels = got_fast
     assert header.profile == 'ros2' and header.library == 'maisac_ros.storage'
     assert [(t, ty, d, lt, pt) for t, ty, _, _, lt, pt, d in in_file] == stream
-    assert [(t, lt, d) for t, lt, d in by_time] == sorted(
-        ((t, lt, d) for t, _, d, lt, _ in stream), key=lambda x: x[1])
+    assert [(t, lt, d) for t, lt, d in by_time] == sorted(((t, lt, d) for t, _, d, lt, _ in stream), key=lambda x: x[1])
     assert only_imu == sorted(lt for t, _, _, lt, _ in stream if t == '/imu')
     assert {v[0] for v in channels.values()} == {'/chat', '/chat2', '/imu', '/never'}
     assert all(v[1] == 'cdr' for v in channels.values())
     assert channels[1][3]['offered_qos_profiles'].startswith('- history: keep_last\n  depth: 1\n')
     # our own readers and mcap-ros2-support read it the same way
-    assert [(m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(fast)] == \
-        [(m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(lib)]
+    assert [(m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(fast)] == [
+        (m.topic, m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(lib)
+    ]
     decoded = [m.data for m in decode_bag(fast) if m.topic == '/imu']
     assert sorted(d.header.frame_id for d in decoded) == sorted(f'imu_{i}' for i in range(2, 2000, 3))
 
@@ -343,11 +375,11 @@ def test_summary_statistics_and_message_indexes(tmp_path):
     from mcap.stream_reader import breakup_chunk
 
     from maisac_ros.storage.recovery import _parse_record
+
     stream = _stream(1500, seed=7)
     path = tmp_path / 'bag.mcap'
     chunk_calls = []
-    with BagWriter(path, chunk_size=3000,
-                   on_chunk=lambda: chunk_calls.append(dict(w.chunked_counts))) as w:
+    with BagWriter(path, chunk_size=3000, on_chunk=lambda: chunk_calls.append(dict(w.chunked_counts))) as w:
         for topic, ty, *_ in stream:
             if topic not in w.counts:
                 w.register_topic(topic, ty)
@@ -356,7 +388,7 @@ def test_summary_statistics_and_message_indexes(tmp_path):
             writers[topic](data, t, p)
             assert w.messages_written + w.pending_messages == i + 1
     assert len(chunk_calls) == w.chunks_written and w.messages_written == len(stream)
-    assert chunk_calls[-1] == w.counts == w.chunked_counts       # close wrote the last chunk
+    assert chunk_calls[-1] == w.counts == w.chunked_counts  # close wrote the last chunk
     assert all(sum(c.values()) < len(stream) for c in chunk_calls[:-1])
     per_topic = {t: [x for x in stream if x[0] == t] for t in ('/chat', '/chat2', '/imu')}
     with open(path, 'rb') as f:
@@ -378,7 +410,7 @@ def test_summary_statistics_and_message_indexes(tmp_path):
         records, at = [], ci.chunk_start_offset
         while at < ci.chunk_start_offset + ci.chunk_length + ci.message_index_length:
             (length,) = struct.unpack_from('<Q', data, at + 1)
-            records.append(_parse_record(data[at:at + 9], data[at + 9:at + 9 + length]))
+            records.append(_parse_record(data[at : at + 9], data[at + 9 : at + 9 + length]))
             at += 9 + length
         chunk, msg_indexes = records[0], records[1:]
         assert ci.compression == 'zstd' and ci.compressed_size == len(chunk.data)
@@ -392,7 +424,7 @@ def test_summary_statistics_and_message_indexes(tmp_path):
         assert {r.channel_id for r in msg_indexes} == {m.channel_id for m in messages}
         assert set(ci.message_index_offsets) == {r.channel_id for r in msg_indexes}
         at = ci.chunk_start_offset + ci.chunk_length
-        for r in msg_indexes:       # offsets in the ChunkIndex point at the MessageIndex records
+        for r in msg_indexes:  # offsets in the ChunkIndex point at the MessageIndex records
             assert ci.message_index_offsets[r.channel_id] == at
             at += 9 + 6 + 16 * len(r.records)
         assert at == ci.chunk_start_offset + ci.chunk_length + ci.message_index_length
@@ -402,7 +434,7 @@ def test_summary_statistics_and_message_indexes(tmp_path):
                 opcode, length = struct.unpack_from('<BQ', raw, offset)
                 cid, _, lt, _ = struct.unpack_from('<HIQQ', raw, offset + 9)
                 assert (opcode, cid, lt) == (0x05, r.channel_id, log_time)
-                seen.append((cid, lt, raw[offset + 31:offset + 9 + length]))
+                seen.append((cid, lt, raw[offset + 31 : offset + 9 + length]))
                 n += 1
         assert n == len(messages)
     by_id = {v: k for k, v in ids.items()}
@@ -414,20 +446,27 @@ def test_background_fsync(tmp_path, monkeypatch):
     """sync_thread: every chunk is flushed to the kernel before on_chunk (what a SIGKILL
     leaves), fsynced by the background thread, and the file is the same as without it."""
     import threading
+
     synced_by = []
     real_fsync = os.fsync
 
     def fsync(fd):
         synced_by.append(threading.current_thread().name)
         real_fsync(fd)
+
     monkeypatch.setattr(os, 'fsync', fsync)
     stream = _stream(600, seed=11)
     files = {}
     for threaded in (False, True):
         path = tmp_path / f'{threaded}.mcap'
         sizes = []
-        w = BagWriter(path, chunk_size=2000, sync_chunks=True, sync_thread=threaded,
-                      on_chunk=lambda: sizes.append(path.stat().st_size))
+        w = BagWriter(
+            path,
+            chunk_size=2000,
+            sync_chunks=True,
+            sync_thread=threaded,
+            on_chunk=lambda: sizes.append(path.stat().st_size),
+        )
         for topic, ty, data, t, p in stream:
             if topic not in w.counts:
                 w.register_topic(topic, ty)
@@ -437,9 +476,8 @@ def test_background_fsync(tmp_path, monkeypatch):
         assert len(sizes) == chunks > 5
         # on_chunk came after the chunk and its message indexes were in the file
         with open(path, 'rb') as f:
-            ends = sorted(c.chunk_start_offset + c.chunk_length for c in
-                          make_reader(f).get_summary().chunk_indexes)
-        assert all(size > end for size, end in zip(sizes, ends))
+            ends = sorted(c.chunk_start_offset + c.chunk_length for c in make_reader(f).get_summary().chunk_indexes)
+        assert all(size > end for size, end in zip(sizes, ends, strict=True))
         files[threaded] = path.read_bytes()
         if threaded:
             assert 1 <= w.fsyncs <= chunks + 1 and 'bag-fsync' in synced_by
@@ -457,9 +495,9 @@ def test_fast_path_refuses_bad_input_and_keeps_the_file_valid(tmp_path):
     good = serialize_message(String(data='ok'))
     write(good, 5, 6)
     with pytest.raises(TypeError):
-        write('not bytes', 7, 7)            # the record header is taken back
+        write('not bytes', 7, 7)  # the record header is taken back
     with pytest.raises(struct.error):
-        write(good, -1, 7)                  # times are u64
+        write(good, -1, 7)  # times are u64
     with pytest.raises(KeyError):
         w.message_writer('/nope')
     write(good, 8, 9)
@@ -467,11 +505,11 @@ def test_fast_path_refuses_bad_input_and_keeps_the_file_valid(tmp_path):
     w.close()
     with pytest.raises(ValueError):
         write(good, 10, 10)
-    assert [(m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(path)] == [
-        (good, 5, 6), (good, 8, 9)]
+    assert [(m.data, m.log_time_ns, m.publish_time_ns) for m in read_bag(path)] == [(good, 5, 6), (good, 8, 9)]
 
 
 # --- recovery ---------------------------------------------------------------------------------
+
 
 def _chunks(path: Path):
     with open(path, 'rb') as f:
@@ -482,8 +520,7 @@ def _chunks(path: Path):
 def _expected_before(sent, chunks, cut):
     """Messages of the chunks that end at or before byte `cut` (log times identify them)."""
     done = [c for c in chunks if c.chunk_start_offset + c.chunk_length <= cut]
-    keep = [m for m in sent if any(c.message_start_time <= m[2] <= c.message_end_time
-                                   for c in done)]
+    keep = [m for m in sent if any(c.message_start_time <= m[2] <= c.message_end_time for c in done)]
     return done, keep
 
 
@@ -505,12 +542,14 @@ def test_recover_truncated(tmp_path, compression):
     assert len(chunks) >= 4
     data = full.read_bytes()
     c1, c2 = chunks[1], chunks[2]
-    cuts = [(c2.chunk_start_offset + c2.chunk_length // 2, True),   # torn chunk
-            (c2.chunk_start_offset + 5, True),                       # torn record header
-            (c2.chunk_start_offset + c2.chunk_length, False),        # chunk whole, no indexes
-            (c1.chunk_start_offset + c1.chunk_length + 3, True),     # torn message index
-            (chunks[-1].chunk_start_offset + chunks[-1].chunk_length + 1, True),
-            (len(data) - 3, True)]                                   # torn trailing magic
+    cuts = [
+        (c2.chunk_start_offset + c2.chunk_length // 2, True),  # torn chunk
+        (c2.chunk_start_offset + 5, True),  # torn record header
+        (c2.chunk_start_offset + c2.chunk_length, False),  # chunk whole, no indexes
+        (c1.chunk_start_offset + c1.chunk_length + 3, True),  # torn message index
+        (chunks[-1].chunk_start_offset + chunks[-1].chunk_length + 1, True),
+        (len(data) - 3, True),
+    ]  # torn trailing magic
     for cut, torn in cuts:
         path = tmp_path / f'cut_{cut}.mcap'
         path.write_bytes(data[:cut])
@@ -531,10 +570,10 @@ def test_recover_corrupt_chunk_and_rewrite(tmp_path):
     chunks = _chunks(full)
     data = bytearray(full.read_bytes())
     c2 = chunks[2]
-    data[c2.chunk_start_offset + c2.chunk_length - 10] ^= 0xFF    # inside the records: bad CRC
+    data[c2.chunk_start_offset + c2.chunk_length - 10] ^= 0xFF  # inside the records: bad CRC
     path = tmp_path / 'corrupt.mcap'
     path.write_bytes(bytes(data))
-    done, keep = _expected_before(sent, chunks, c2.chunk_start_offset)
+    _done, keep = _expected_before(sent, chunks, c2.chunk_start_offset)
     fixed = tmp_path / 'fixed.mcap'
     msgs, report = recover_bag(path, out_path=fixed)
     assert [(m.topic, m.data, m.log_time_ns) for m in msgs] == keep
@@ -544,7 +583,7 @@ def test_recover_corrupt_chunk_and_rewrite(tmp_path):
     assert bag_topics(fixed)['/chat']['metadata'] == bag_topics(full)['/chat']['metadata']
 
 
-CHILD = '''
+CHILD = """
 import pickle, sys, time
 from maisac_ros.storage.writer import BagWriter
 out, payloads, fast = sys.argv[1], pickle.load(open(sys.argv[2], 'rb')), sys.argv[3] == 'fast'
@@ -559,20 +598,23 @@ for _ in range(2):                        # these stay in the chunk in memory
 assert w.chunks_written == 3 and w.pending_messages >= 2
 print('READY', w.messages_written, w.chunks_written, i, flush=True)
 time.sleep(60)
-'''
+"""
 
 
 @pytest.mark.parametrize('path', ['write', 'fast'])
 def test_recover_after_sigkill(tmp_path, path):
-    payloads = [serialize_message(String(data=f'message number {i:04d} ' + 'x' * 40))
-                for i in range(200)]
+    payloads = [serialize_message(String(data=f'message number {i:04d} ' + 'x' * 40)) for i in range(200)]
     pfile = tmp_path / 'payloads.pkl'
     pfile.write_bytes(pickle.dumps(payloads))
     out = tmp_path / 'killed.mcap'
-    env = dict(os.environ,
-               PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')]))
-    proc = subprocess.Popen([sys.executable, '-c', CHILD, str(out), str(pfile), path], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')]))
+    proc = subprocess.Popen(
+        [sys.executable, '-c', CHILD, str(out), str(pfile), path],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         if not line.startswith('READY'):
@@ -596,5 +638,5 @@ def test_recover_after_sigkill(tmp_path, path):
     assert {(m.topic, m.msg_type) for m in msgs} == {('/chat', 'std_msgs/msg/String')}
     assert report.complete_chunks == chunks and report.messages == synced
     assert not report.finalised and report.stop_reason == 'end of file'
-    with pytest.raises(Exception):
-        list(read_bag(out))     # not finalised: the ordinary reader refuses it
+    with pytest.raises(McapError):
+        list(read_bag(out))  # not finalised: the ordinary reader refuses it

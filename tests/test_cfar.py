@@ -1,4 +1,5 @@
 """CFAR detectors against straightforward per-cell loops, closed-form Pfa, and Monte Carlo."""
+
 from __future__ import annotations
 
 import inspect
@@ -16,6 +17,7 @@ from maisac_ros.detectors.cfar import CACFAR, GOCFAR, OSCFAR, ArgmaxDetector, ca
 from maisac_ros.errors import MaisacInputError
 
 # --- independent reference: one cell at a time -----------------------------------------------
+
 
 def training_cells(m, i, j, guard, training):
     """[(Δd, Δf, value)] of the training cells of cell (i, j), clipped at the edge."""
@@ -38,8 +40,10 @@ def ca_ref_alpha(n, pfa):
 
 def os_ref_alpha(n, k, pfa):
     """Solve the Gamma-function form of the OS-CFAR Pfa by plain bisection."""
-    def log_pfa(a):   # Γ(N+1) Γ(N-k+1+a) / (Γ(N-k+1) Γ(N+1+a))
+
+    def log_pfa(a):  # Γ(N+1) Γ(N-k+1+a) / (Γ(N-k+1) Γ(N+1+a))
         return gammaln(n + 1) + gammaln(n - k + 1 + a) - gammaln(n - k + 1) - gammaln(n + 1 + a)
+
     lo, hi = 0.0, 1.0
     while log_pfa(hi) > math.log(pfa):
         hi *= 2
@@ -67,8 +71,7 @@ def ref_threshold(kind, m, guard, training, pfa, split='delay'):
             else:
                 halves = [[v for da, _, v in cells if da < 0], [v for da, _, v in cells if da > 0]]
                 if split == 'both':
-                    halves += [[v for _, db, v in cells if db < 0],
-                               [v for _, db, v in cells if db > 0]]
+                    halves += [[v for _, db, v in cells if db < 0], [v for _, db, v in cells if db > 0]]
                 terms = [ca_ref_alpha(len(h), pfa) * np.mean(h) for h in halves if h]
                 eta[i, j] = max(terms) if terms else np.inf
     return eta
@@ -82,10 +85,18 @@ MAKERS = {
 
 
 @settings(max_examples=30, deadline=None)
-@given(kind=st.sampled_from(sorted(MAKERS)), n_d=st.integers(1, 9), n_f=st.integers(1, 9),
-       gd=st.integers(0, 2), gf=st.integers(0, 2), td=st.integers(0, 3), tf=st.integers(1, 3),
-       pfa=st.sampled_from([1e-3, 1e-2, 0.1]), split=st.sampled_from(['delay', 'both']),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    kind=st.sampled_from(sorted(MAKERS)),
+    n_d=st.integers(1, 9),
+    n_f=st.integers(1, 9),
+    gd=st.integers(0, 2),
+    gf=st.integers(0, 2),
+    td=st.integers(0, 3),
+    tf=st.integers(1, 3),
+    pfa=st.sampled_from([1e-3, 1e-2, 0.1]),
+    split=st.sampled_from(['delay', 'both']),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_cfar_matches_per_cell_loop(kind, n_d, n_f, gd, gf, td, tf, pfa, split, seed):
     rng = np.random.default_rng(seed)
     maps = rng.exponential(size=(2, n_d, n_f))
@@ -128,17 +139,17 @@ def test_defaults():
         det = cls()
         assert (det.guard, det.training, det.pfa) == ((1, 1), (2, 2), 1e-2)
     assert CACFAR().counts((7, 7))[3, 3] == 40
-    assert CACFAR().counts((7, 7))[0, 0] == 12     # corner: clipped window, 16 - 4 guard
+    assert CACFAR().counts((7, 7))[0, 0] == 12  # corner: clipped window, 16 - 4 guard
 
 
 def test_names():
-    assert [c.name for c in (CACFAR, OSCFAR, GOCFAR, ArgmaxDetector)] == \
-        ['ca_cfar', 'os_cfar', 'go_cfar', 'argmax']
+    assert [c.name for c in (CACFAR, OSCFAR, GOCFAR, ArgmaxDetector)] == ['ca_cfar', 'os_cfar', 'go_cfar', 'argmax']
     for cls in (CACFAR, OSCFAR, GOCFAR, ArgmaxDetector):
         assert issubclass(cls, Detector)
 
 
 # --- scale factors ----------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize('n', [1, 5, 12, 40])
 @pytest.mark.parametrize('pfa', [1e-3, 1e-2, 0.2])
@@ -165,12 +176,13 @@ def test_os_pfa_k_equals_n_one_cell():
 
 # --- Monte Carlo false-alarm rate -----------------------------------------------------------
 
+
 def _interior_rate(det, n_maps=20, size=64, seed=123):
     rng = np.random.default_rng(seed)
     maps = rng.exponential(size=(n_maps, size, size))
     detected, _ = det.detect(maps)
     r = max(det.guard[0] + det.training[0], det.guard[1] + det.training[1])
-    return detected[:, r:size - r, r:size - r].mean()
+    return detected[:, r : size - r, r : size - r].mean()
 
 
 @pytest.mark.parametrize('pfa', [1e-2, 1e-3])
@@ -191,6 +203,7 @@ def test_go_cfar_empirical_pfa_is_conservative(split):
 
 
 # --- argmax ---------------------------------------------------------------------------------
+
 
 def test_argmax_picks_the_maximum():
     rng = np.random.default_rng(7)
@@ -234,9 +247,19 @@ def test_outcome_classification_with_cfar():
 
 # --- parameter validation -------------------------------------------------------------------
 
-@pytest.mark.parametrize('kwargs', [dict(pfa=0), dict(pfa=1.0), dict(pfa='x'),
-                                    dict(guard=(-1, 1)), dict(training=(0, 0)),
-                                    dict(training=(1.5, 1)), dict(guard=3)])
+
+@pytest.mark.parametrize(
+    'kwargs',
+    [
+        dict(pfa=0),
+        dict(pfa=1.0),
+        dict(pfa='x'),
+        dict(guard=(-1, 1)),
+        dict(training=(0, 0)),
+        dict(training=(1.5, 1)),
+        dict(guard=3),
+    ],
+)
 def test_bad_parameters(kwargs):
     with pytest.raises(MaisacInputError):
         CACFAR(**kwargs)

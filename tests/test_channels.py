@@ -1,4 +1,5 @@
 """Steering vectors, DL/UL/SI channels and SPEC §3 gains against per-element loops of the formulas."""
+
 from __future__ import annotations
 
 import cmath
@@ -20,13 +21,13 @@ def sc():
 @pytest.fixture(scope='module')
 def pos():
     rng = np.random.default_rng(5)
-    return rng.uniform(-0.15, 0.15, size=(3, 4, 6, 3))      # (batch, pulses, N, 3), z != 0 on purpose
+    return rng.uniform(-0.15, 0.15, size=(3, 4, 6, 3))  # (batch, pulses, N, 3), z != 0 on purpose
 
 
 def test_unit_vector_from_azimuth_and_elevation(sc):
     x, y, z = sc.target_m
-    theta = math.atan2(y, x)                                 # azimuth
-    phi = math.atan2(z, math.hypot(x, y))                    # elevation
+    theta = math.atan2(y, x)  # azimuth
+    phi = math.atan2(z, math.hypot(x, y))  # elevation
     u = [math.cos(phi) * math.cos(theta), math.cos(phi) * math.sin(theta), math.sin(phi)]
     np.testing.assert_allclose(ch.unit_vector(sc.target_m), u, rtol=0, atol=1e-15)
 
@@ -60,7 +61,7 @@ def test_dl_and_ul_channels_per_element(sc, pos):
 
 def test_si_channel_per_element(sc, pos):
     rng = np.random.default_rng(6)
-    p_rx = rng.uniform(-0.15, 0.15, size=pos.shape[:-2] + (5, 3))     # N_rx = 5 != N_tx to catch transposes
+    p_rx = rng.uniform(-0.15, 0.15, size=pos.shape[:-2] + (5, 3))  # N_rx = 5 != N_tx to catch transposes
     h = ch.si_channel(pos, p_rx, sc)
     assert h.shape == pos.shape[:-2] + (5, pos.shape[-2])
     for b, l in np.ndindex(*pos.shape[:-2]):
@@ -78,8 +79,9 @@ def test_point_gain(sc):
     assert g.shape == (5,)
     for i in range(5):
         d = math.dist(a[i], b[i])
-        expected = (math.sqrt(sc.beta0) * d ** (-sc.path_loss_exponent / 2)
-                    * cmath.exp(-2j * math.pi * d / sc.wavelength_m))
+        expected = (
+            math.sqrt(sc.beta0) * d ** (-sc.path_loss_exponent / 2) * cmath.exp(-2j * math.pi * d / sc.wavelength_m)
+        )
         assert abs(g[i] - expected) < 1e-10 * abs(expected)  # phase ~ 2pi d/lambda ~ 1e4 rad
     # |g|^2 = beta0 / d^nu: with nu = 2, beta0 = 2 at d = 1 m
     assert abs(abs(ch.point_gain(np.zeros(3), np.array([1.0, 0, 0]), sc)) ** 2 - 2.0) < 1e-12
@@ -87,8 +89,9 @@ def test_point_gain(sc):
 
 def test_bs_round_trip_gain(sc):
     d = math.dist(sc.target_m, (0, 0, 0))
-    expected = (sc.target_reflection * sc.beta0 * d ** (-sc.path_loss_exponent)
-                * cmath.exp(-4j * math.pi * d / sc.wavelength_m))
+    expected = (
+        sc.target_reflection * sc.beta0 * d ** (-sc.path_loss_exponent) * cmath.exp(-4j * math.pi * d / sc.wavelength_m)
+    )
     assert abs(ch.bs_round_trip_gain(sc) - expected) < 1e-14
 
 
@@ -100,8 +103,13 @@ def test_target_to_eve_gain(sc):
     nu = sc.path_loss_exponent
     for r in range(16):
         d_te = math.dist(eve[r], sc.target_m)
-        expected = (sc.target_reflection * sc.beta0 * d_bt ** (-nu / 2) * d_te ** (-nu / 2)
-                    * cmath.exp(-2j * math.pi * (d_bt + d_te) / sc.wavelength_m))
+        expected = (
+            sc.target_reflection
+            * sc.beta0
+            * d_bt ** (-nu / 2)
+            * d_te ** (-nu / 2)
+            * cmath.exp(-2j * math.pi * (d_bt + d_te) / sc.wavelength_m)
+        )
         assert abs(h[r] - expected) < 1e-10 * abs(expected)
 
 
@@ -109,9 +117,10 @@ def test_papers_path_loss_coefficients_match_beta0():
     """SPEC §3: alpha_k^dl, alpha_j^ul ~ sqrt(beta0 / d^nu) at the paper's user distances."""
     sc = load_config().scenario
     for users, alpha in ((sc.dl_users_m, sc.alpha_dl), (sc.ul_users_m, sc.alpha_ul)):
-        implied = alpha ** 2 * np.linalg.norm(users, axis=1) ** sc.path_loss_exponent
+        implied = alpha**2 * np.linalg.norm(users, axis=1) ** sc.path_loss_exponent
         np.testing.assert_allclose(implied, sc.beta0, rtol=0.15)
-    implied = np.concatenate([sc.alpha_dl ** 2 * np.sum(sc.dl_users_m ** 2, 1),
-                              sc.alpha_ul ** 2 * np.sum(sc.ul_users_m ** 2, 1)])
+    implied = np.concatenate(
+        [sc.alpha_dl**2 * np.sum(sc.dl_users_m**2, 1), sc.alpha_ul**2 * np.sum(sc.ul_users_m**2, 1)]
+    )
     np.testing.assert_allclose(implied, [2.106, 1.894, 2.25, 1.763], atol=2e-3)
     assert abs(implied.mean() - 2.0) < 0.01

@@ -1,4 +1,5 @@
 """`maisac init-design | evaluate | plot-maps` end to end, and one-line errors with exit status 2."""
+
 from __future__ import annotations
 
 import json
@@ -71,12 +72,22 @@ def test_init_design_then_evaluate_json_round_trip(tmp_path, capsys, design_file
     s = a.surrogates
     np.testing.assert_allclose(r['expected_map_bs'], a.bs_map, rtol=1e-12)
     np.testing.assert_allclose(r['expected_map_eve'], a.eve_maps, rtol=1e-12)
-    for key in ('sinr_bs_true', 'sinr_eve_true', 'sinr_eve_dummy', 'psi_eve', 'delta_dom', 'delta_thr', 'delta_pk',
-                'xi_bs', 'pi_bs', 'theta_bs'):
+    for key in (
+        'sinr_bs_true',
+        'sinr_eve_true',
+        'sinr_eve_dummy',
+        'psi_eve',
+        'delta_dom',
+        'delta_thr',
+        'delta_pk',
+        'xi_bs',
+        'pi_bs',
+        'theta_bs',
+    ):
         np.testing.assert_allclose(r[key], getattr(s, key), rtol=1e-12, err_msg=key)
     np.testing.assert_allclose(r['sinr_dl'], dl_sinr(d.w, d.p_tx, cfg.scenario), rtol=1e-12)
     np.testing.assert_allclose(r['power'], np.sum(np.abs(d.w) ** 2) + cfg.scenario.p_sen, rtol=1e-12)
-    np.testing.assert_allclose(r['power'], cfg.scenario.p_max, rtol=1e-12)     # matched W at full power
+    np.testing.assert_allclose(r['power'], cfg.scenario.p_max, rtol=1e-12)  # matched W at full power
     geometric = check_constraints(d.p_tx, d.p_rx, regions_for(d.rho, cfg.geometry), cfg.geometry)
     assert geometric == [] and all(r['violations'][k] == [] for k in ('1a', '1b', '1c', '1d', '1e'))
     assert bool(r['violations']['sinr_bs']) == bool(s.sinr_bs_true < cfg.sensing.sinr_bs_min)
@@ -101,7 +112,7 @@ def test_evaluate_with_trials_reports_probabilities(tmp_path, capsys, design_fil
 
 def test_plot_maps_writes_a_png(tmp_path, capsys, design_file):
     png = tmp_path / 'figs' / 'maps.png'
-    code, out, err = run(capsys, 'plot-maps', str(design_file), '-o', str(png))
+    code, _out, err = run(capsys, 'plot-maps', str(design_file), '-o', str(png))
     assert code == 0 and err == ''
     assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 1000
 
@@ -132,17 +143,18 @@ def _rewrite(src: Path, dst: Path, **changes) -> Path:
 def test_wrong_shape_design_exits_2(tmp_path, capsys, design_file):
     with np.load(design_file) as data:
         p_tx, w_re, w_im = data['P_tx'], data['W_re'], data['W_im']
-    five = _rewrite(design_file, tmp_path / 'n5.npz', P_tx=p_tx[:, :5])            # P_tx with N = 5, W with 6 rows
+    five = _rewrite(design_file, tmp_path / 'n5.npz', P_tx=p_tx[:, :5])  # P_tx with N = 5, W with 6 rows
     assert_one_line_error(*run(capsys, 'evaluate', str(five))[::2], 'n5.npz')
     both = _rewrite(design_file, tmp_path / 'n5b.npz', P_tx=p_tx[:, :5], W_re=w_re[:5], W_im=w_im[:5])
-    code, _, err = run(capsys, 'evaluate', str(both))                             # consistent, but not the config's N
+    code, _, err = run(capsys, 'evaluate', str(both))  # consistent, but not the config's N
     assert_one_line_error(code, err, 'W', '(6, 2)')
     flat = _rewrite(design_file, tmp_path / 'flat.npz', P_tx=p_tx.reshape(16, -1))
     assert_one_line_error(*run(capsys, 'evaluate', str(flat))[::2], 'P_tx')
     nan = p_tx.copy()
     nan[0, 0, 0] = np.nan
-    assert_one_line_error(*run(capsys, 'evaluate', str(_rewrite(design_file, tmp_path / 'nan.npz', P_tx=nan)))[::2],
-                          'finite')
+    assert_one_line_error(
+        *run(capsys, 'evaluate', str(_rewrite(design_file, tmp_path / 'nan.npz', P_tx=nan)))[::2], 'finite'
+    )
 
 
 @pytest.mark.parametrize('rho', ['-1', '0', 'nan', 'inf', '101'])
@@ -153,7 +165,7 @@ def test_bad_rho_exits_2(tmp_path, capsys, rho):
 
 
 def test_rho_not_a_number_exits_2_without_traceback(tmp_path, capsys):
-    with pytest.raises(SystemExit) as info:          # argparse's own usage error
+    with pytest.raises(SystemExit) as info:  # argparse's own usage error
         main(['init-design', '--rho', 'abc', '-o', str(tmp_path / 'd.npz')])
     assert info.value.code == 2
     err = capsys.readouterr().err
@@ -161,8 +173,9 @@ def test_rho_not_a_number_exits_2_without_traceback(tmp_path, capsys):
 
 
 def test_region_too_small_exits_2(tmp_path, capsys):
-    code, _, err = run(capsys, '--set', 'geometry.d_min_rx_m=0.05', 'init-design', '--rho', '0.1', '-o',
-                       str(tmp_path / 'd.npz'))
+    code, _, err = run(
+        capsys, '--set', 'geometry.d_min_rx_m=0.05', 'init-design', '--rho', '0.1', '-o', str(tmp_path / 'd.npz')
+    )
     assert_one_line_error(code, err, 'C_r', 'd_min')
 
 
@@ -176,7 +189,7 @@ def test_design_breaking_1a_is_evaluated_and_reported(tmp_path, capsys, design_f
     d = load_design(design_file, cfg)
     reg = regions_for(d.rho, cfg.geometry)
     p_tx = d.p_tx.copy()
-    p_tx[:, 0, 0] = reg.tx.x_hi + 0.003                 # antenna 0 parked 3 mm outside C_t at every pulse
+    p_tx[:, 0, 0] = reg.tx.x_hi + 0.003  # antenna 0 parked 3 mm outside C_t at every pulse
     bad = save_design(tmp_path / 'outside.npz', replace(d, p_tx=p_tx))
     out_json = tmp_path / 'outside.json'
     code, out, err = run(capsys, 'evaluate', str(bad), '--json', str(out_json))
@@ -192,8 +205,9 @@ def test_console_script(tmp_path):
     if not exe.is_file():
         pytest.skip('console script not installed in this environment')
     path = tmp_path / 'cs.npz'
-    done = subprocess.run([str(exe), 'init-design', '--rho', '0.3', '-o', str(path)], capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(
+        [str(exe), 'init-design', '--rho', '0.3', '-o', str(path)], capture_output=True, text=True, timeout=120
+    )
     assert done.returncode == 0, done.stderr
     assert path.is_file()
     done = subprocess.run([str(exe), 'evaluate', str(path)], capture_output=True, text=True, timeout=120)

@@ -1,4 +1,5 @@
 """The shipped config carries the paper's values; validation names the dotted key of a bad field."""
+
 from __future__ import annotations
 
 import copy
@@ -73,8 +74,8 @@ BAD_FIELDS = [
     ({'scenario.p_max': -1.0}, 'scenario.p_max'),
     ({'scenario.noise_power': -1e-3}, 'scenario.noise_power'),
     ({'scenario.ul_power': [5e-5, -5e-5]}, 'scenario.ul_power'),
-    ({'scenario.p_sen': 1.0}, 'scenario.p_sen'),               # p_sen == p_max
-    ({'scenario.p_sen': 1.5}, 'scenario.p_sen'),               # p_sen > p_max
+    ({'scenario.p_sen': 1.0}, 'scenario.p_sen'),  # p_sen == p_max
+    ({'scenario.p_sen': 1.5}, 'scenario.p_sen'),  # p_sen > p_max
     ({'scenario.dl_users_m': [[4.0, 7.0], [5.0, -7.0]]}, 'scenario.dl_users_m'),
     ({'scenario.dl_users_m': [4.0, 7.0, 0.0]}, 'scenario.dl_users_m'),
     ({'scenario.alpha_dl': [0.18]}, 'scenario.alpha_dl'),
@@ -83,9 +84,9 @@ BAD_FIELDS = [
     ({'scenario.n_tx': '6'}, 'scenario.n_tx'),
     ({'scenario.n_tx': True}, 'scenario.n_tx'),
     ({'scenario.true_bin': [5, 100.0]}, 'scenario.true_bin'),  # Doppler off the grid
-    ({'scenario.true_bin': [9, 0.0]}, 'scenario.true_bin'),    # lag off the grid
+    ({'scenario.true_bin': [9, 0.0]}, 'scenario.true_bin'),  # lag off the grid
     ({'scenario.dummy_bin': [1, 1000.0]}, 'scenario.dummy_bin'),
-    ({'scenario.foo': 1}, 'scenario.foo'),                      # unknown key
+    ({'scenario.foo': 1}, 'scenario.foo'),  # unknown key
     ({'sensing.bogus': 1}, 'sensing.bogus'),
     ({'scenario.eve_grid.nz': 1}, 'scenario.eve_grid.nz'),
     ({'scenario.signals_before_cpi': 'wrap'}, 'scenario.signals_before_cpi'),
@@ -94,12 +95,12 @@ BAD_FIELDS = [
     ({'sensing.beta_th': -2.0}, 'sensing.beta_th'),
     ({'sensing.omega': 1.5}, 'sensing.omega'),
     ({'sensing.omega': -0.1}, 'sensing.omega'),
-    ({'optimizer.beam.n_b': 3}, 'optimizer.beam.n_b'),          # < K_dl + 2
-    ({'optimizer.beam.n_b': 7}, 'optimizer.beam.n_b'),          # > N_tx
+    ({'optimizer.beam.n_b': 3}, 'optimizer.beam.n_b'),  # < K_dl + 2
+    ({'optimizer.beam.n_b': 7}, 'optimizer.beam.n_b'),  # > N_tx
 ]
 
 
-@pytest.mark.parametrize('override, key', BAD_FIELDS, ids=[f'{k}={list(o.values())[0]!r}' for o, k in BAD_FIELDS])
+@pytest.mark.parametrize('override, key', BAD_FIELDS, ids=[f'{k}={next(iter(o.values()))!r}' for o, k in BAD_FIELDS])
 def test_validation_names_the_dotted_key(override, key):
     with pytest.raises(MaisacInputError) as info:
         load_config(overrides=override)
@@ -133,21 +134,24 @@ def test_missing_key_is_named():
 def test_valid_overrides_are_applied():
     cfg = load_config(overrides={'scenario.p_sen': 0.3, 'sensing': {'omega': 0.5}})
     assert cfg.scenario.p_sen == 0.3 and cfg.sensing.omega == 0.5
-    assert cfg.sensing.beta_th == 2.0          # nested override keeps the rest of the section
+    assert cfg.sensing.beta_th == 2.0  # nested override keeps the rest of the section
 
 
 def test_sha256_changes_with_an_override_and_is_stable_otherwise(cfg):
     again = load_config()
     assert again.sha256 == cfg.sha256
     assert len(cfg.sha256) == 64 and int(cfg.sha256, 16) >= 0
-    assert load_config(overrides={'scenario.p_sen': 0.2}).sha256 == cfg.sha256   # same value, same hash
-    changed = {load_config(overrides=o).sha256 for o in (
-        {'scenario.p_sen': 0.3}, {'sensing.omega': 0.6}, {'evaluation.seed': 7}, {'scenario.n_pulses': 32})}
+    assert load_config(overrides={'scenario.p_sen': 0.2}).sha256 == cfg.sha256  # same value, same hash
+    changed = {
+        load_config(overrides=o).sha256
+        for o in ({'scenario.p_sen': 0.3}, {'sensing.omega': 0.6}, {'evaluation.seed': 7}, {'scenario.n_pulses': 32})
+    }
     assert cfg.sha256 not in changed and len(changed) == 4
 
 
 def test_extends_merges_a_partial_file_over_its_base(tmp_path):
     from maisac_ros.config import default_config_path
+
     base = default_config_path()
     child = tmp_path / 'child.yaml'
     child.write_text(f'extends: {base}\nscenario:\n  p_sen: 0.3\n')

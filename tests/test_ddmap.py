@@ -1,6 +1,7 @@
 """DD maps (paper §III, SPEC §4-§5): closed form vs Monte Carlo over the per-pulse synthesis,
 the matched filter vs a plain double loop, Doppler from motion, and the guard/ring/remainder regions.
 """
+
 from __future__ import annotations
 
 import cmath
@@ -63,9 +64,16 @@ def _agrees(z):
 N_REAL = 4000
 
 
-@pytest.mark.parametrize('mode, state, extra', [
-    ('cyclic', 'rx', {}), ('zero', 'rx', {}), ('cyclic', 'rx', STRESSED), ('zero', 'tx', STRESSED),
-], ids=['cyclic', 'zero', 'cyclic-stressed', 'zero-txstate-stressed'])
+@pytest.mark.parametrize(
+    'mode, state, extra',
+    [
+        ('cyclic', 'rx', {}),
+        ('zero', 'rx', {}),
+        ('cyclic', 'rx', STRESSED),
+        ('zero', 'tx', STRESSED),
+    ],
+    ids=['cyclic', 'zero', 'cyclic-stressed', 'zero-txstate-stressed'],
+)
 def test_expected_map_matches_mean_of_noisy_maps(mode, state, extra):
     cfg = _config(mode, state, **extra)
     sc = cfg.scenario
@@ -80,11 +88,11 @@ def test_expected_map_matches_mean_of_noisy_maps(mode, state, extra):
     assert exp_bs.shape == (7, 7) and exp_eve.shape == (16, 7, 7)
 
     sig = synthesize_cpi(w, p_tx, p_rx, code, sc, eve, np.random.default_rng(2024), n_real=N_REAL)
-    maps_bs = dd_map(sig.y_bs_comb, code, sc)                 # (T, 7, 7)
-    maps_eve = dd_map(sig.z_eve, code, sc)                    # (T, 16, 7, 7)
+    maps_bs = dd_map(sig.y_bs_comb, code, sc)  # (T, 7, 7)
+    maps_eve = dd_map(sig.z_eve, code, sc)  # (T, 16, 7, 7)
     z_bs, z_eve = _z_scores(maps_bs, exp_bs), _z_scores(maps_eve, exp_eve)
     assert _agrees([z_bs, z_eve]), (np.abs(z_bs).max(), np.abs(z_eve).max(), np.mean(np.abs(z_eve) > 3))
-    assert np.all(np.abs(z_bs) <= 4.0), np.abs(z_bs).max()   # the BS's 49 bins: every one within 4 SE
+    assert np.all(np.abs(z_bs) <= 4.0), np.abs(z_bs).max()  # the BS's 49 bins: every one within 4 SE
 
     # power of the test: dropping the sigma^2 term is rejected on every bin of every map
     assert np.abs(_z_scores(maps_eve, expected_map(eve_model, kernel, noise=False))).min() > 6
@@ -119,7 +127,7 @@ def _paper_signals(w, p_tx, p_rx, code, s_dl, x_ul, sc, eve):
         return math.sqrt(sc.beta0) * d ** (-sc.path_loss_exponent / 2) * cmath.exp(-2j * math.pi * d / lam)
 
     d_bt = math.dist(sc.target_m, (0, 0, 0))
-    alpha = sc.target_reflection * sc.beta0 * d_bt ** -sc.path_loss_exponent * cmath.exp(-4j * math.pi * d_bt / lam)
+    alpha = sc.target_reflection * sc.beta0 * d_bt**-sc.path_loss_exponent * cmath.exp(-4j * math.pi * d_bt / lam)
     T = s_dl.shape[0]
     y = np.zeros((T, L, M), complex)
     z = np.zeros((T, eve.shape[0], L), complex)
@@ -132,24 +140,38 @@ def _paper_signals(w, p_tx, p_rx, code, s_dl, x_ul, sc, eve):
             at_h_x = sum(a_t[n].conjugate() * x_del[n] for n in range(N))
             dop = cmath.exp(2j * math.pi * f_d * l * sc.pri_s)
             for i in range(M):
-                ul = sum(math.sqrt(sc.ul_power[j]) * sc.alpha_ul[j]
-                         * cmath.exp(2j * math.pi / lam * math.dist(p_rx[l, i], sc.ul_users_m[j])) * x_ul[t, l, j]
-                         for j in range(sc.k_ul))
-                si = sum(sc.rho_si * cmath.exp(-2j * math.pi / lam * math.dist(p_tx[l, n], p_rx[l, i])) * x_now[n]
-                         for n in range(N))
+                ul = sum(
+                    math.sqrt(sc.ul_power[j])
+                    * sc.alpha_ul[j]
+                    * cmath.exp(2j * math.pi / lam * math.dist(p_rx[l, i], sc.ul_users_m[j]))
+                    * x_ul[t, l, j]
+                    for j in range(sc.k_ul)
+                )
+                si = sum(
+                    sc.rho_si * cmath.exp(-2j * math.pi / lam * math.dist(p_tx[l, n], p_rx[l, i])) * x_now[n]
+                    for n in range(N)
+                )
                 y[t, l, i] = ul + alpha * dop * a_r[i] * at_h_x + si
             for r in range(eve.shape[0]):
                 d_te = math.dist(eve[r], sc.target_m)
-                h_te = (sc.target_reflection * sc.beta0 * (d_bt * d_te) ** (-sc.path_loss_exponent / 2)
-                        * cmath.exp(-2j * math.pi * (d_bt + d_te) / lam))
-                z[t, r, l] = dop * h_te * at_h_x + sum(math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], eve[r])
-                                                       * x_ul[t, l, j] for j in range(sc.k_ul))
+                h_te = (
+                    sc.target_reflection
+                    * sc.beta0
+                    * (d_bt * d_te) ** (-sc.path_loss_exponent / 2)
+                    * cmath.exp(-2j * math.pi * (d_bt + d_te) / lam)
+                )
+                z[t, r, l] = dop * h_te * at_h_x + sum(
+                    math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], eve[r]) * x_ul[t, l, j] for j in range(sc.k_ul)
+                )
             for k in range(sc.k_dl):
-                h = [sc.alpha_dl[k] * cmath.exp(2j * math.pi / lam * math.dist(p_tx[l, n], sc.dl_users_m[k]))
-                     for n in range(N)]
-                y_ue[t, l, k] = (sum(h[n].conjugate() * x_now[n] for n in range(N))
-                                 + sum(math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], sc.dl_users_m[k])
-                                       * x_ul[t, l, j] for j in range(sc.k_ul)))
+                h = [
+                    sc.alpha_dl[k] * cmath.exp(2j * math.pi / lam * math.dist(p_tx[l, n], sc.dl_users_m[k]))
+                    for n in range(N)
+                ]
+                y_ue[t, l, k] = sum(h[n].conjugate() * x_now[n] for n in range(N)) + sum(
+                    math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], sc.dl_users_m[k]) * x_ul[t, l, j]
+                    for j in range(sc.k_ul)
+                )
     return y, z, y_ue
 
 
@@ -175,10 +197,12 @@ def test_synthesis_follows_the_papers_per_pulse_equations(mode, state):
     # the linear-combination model the closed form is built on reproduces the same samples
     L, l0 = sc.n_pulses, sc.true_bin[0]
     lag = (np.arange(L) - l0) % L
-    for model, samples in ((bs_observation(w, p_tx, p_rx, sc), sig.y_bs_comb),
-                           (eve_observation(w, p_tx, eve, sc), sig.z_eve)):
+    for model, samples in (
+        (bs_observation(w, p_tx, p_rx, sc), sig.y_bs_comb),
+        (eve_observation(w, p_tx, eve, sc), sig.z_eve),
+    ):
         r = model.code_echo * code[lag] + np.einsum('...kl,tlk->t...l', model.sym_echo, sig.s_dl[:, lag])
-        if getattr(model, 'observer_gain', None) is not None:      # common echo seen through h_tar,E per observer
+        if getattr(model, 'observer_gain', None) is not None:  # common echo seen through h_tar,E per observer
             r = model.observer_gain[:, None] * r[..., None, :]
         r = r + np.einsum('...jl,tlj->t...l', model.ul, sig.x_ul)
         if model.code_direct is not None:
@@ -195,7 +219,7 @@ def test_noise_is_cn_with_the_configured_power():
     y_bs, _, z_eve, y_ue = propagate(clean.x, clean.x_ul, p_tx, p_rx, sc, sc.eve_grid_m, np.random.default_rng(10))
     for noise in (y_bs - clean.y_bs, z_eve - clean.z_eve, y_ue - clean.y_ue):
         assert abs(np.mean(np.abs(noise) ** 2) - 0.5) < 0.01
-        assert abs(np.mean(noise.real ** 2) - np.mean(noise.imag ** 2)) < 0.01
+        assert abs(np.mean(noise.real**2) - np.mean(noise.imag**2)) < 0.01
         assert abs(np.mean(noise)) < 0.01
 
 
@@ -268,7 +292,7 @@ def _translated_design(cfg):
     sc = cfg.scenario
     reg = regions_for(0.5, cfg.geometry)
     u = ch.unit_vector(sc.target_m)
-    step = sc.wavelength_m * 1250.0 * sc.pri_s                       # 1.25 mm per pulse
+    step = sc.wavelength_m * 1250.0 * sc.pri_s  # 1.25 mm per pulse
     grid = np.array([[x, y, 0.0] for x in (-0.03, 0.0, 0.03) for y in (-0.015, 0.015)])
     start_tx = reg.tx.center_m + grid - 7.5 * step * u
     l = np.arange(sc.n_pulses)[:, None, None]
@@ -300,8 +324,10 @@ def test_translation_is_an_exact_doppler_shift_of_the_static_map(mode):
     sc = cfg.scenario
     w, p_tx, static_tx, p_rx = _translated_design(cfg)
     kernel = DDKernel.build(probing_code(sc), sc)
-    for f_map in (lambda p: expected_map(eve_observation(w, p, sc.eve_grid_m, sc), kernel, noise=True),
-                  lambda p: expected_map(bs_observation(w, p, p_rx, sc), kernel, noise=True)):
+    for f_map in (
+        lambda p: expected_map(eve_observation(w, p, sc.eve_grid_m, sc), kernel, noise=True),
+        lambda p: expected_map(bs_observation(w, p, p_rx, sc), kernel, noise=True),
+    ):
         moving, static = f_map(p_tx), f_map(static_tx)
         # Doppler columns f in {-625 .. 1875} equal the static columns f - 1250 in {-1875 .. 625}
         np.testing.assert_allclose(moving[..., 2:], static[..., :5], rtol=1e-9, atol=1e-12 * static.max())
@@ -333,10 +359,14 @@ def _hand(picture):
     return rows == 'G', rows == 'R', rows == '.'
 
 
-@pytest.mark.parametrize('center, picture, counts', [
-    ((5, 3), TRUE_REGIONS, (9, 26, 14)),       # true bin (5, 0 Hz)
-    ((1, 5), DUMMY_REGIONS, (9, 16, 24)),      # dummy bin (1, 1250 Hz)
-], ids=['true', 'dummy'])
+@pytest.mark.parametrize(
+    'center, picture, counts',
+    [
+        ((5, 3), TRUE_REGIONS, (9, 26, 14)),  # true bin (5, 0 Hz)
+        ((1, 5), DUMMY_REGIONS, (9, 16, 24)),  # dummy bin (1, 1250 Hz)
+    ],
+    ids=['true', 'dummy'],
+)
 def test_region_masks_match_a_hand_count(center, picture, counts):
     sc = load_config().scenario
     assert center in (sc.true_index, sc.dummy_index)
@@ -353,9 +383,9 @@ def test_region_masks_match_a_hand_count(center, picture, counts):
 
 def test_region_masks_do_not_wrap():
     m = region_masks((5, 3), (7, 7), (1, 1), (2, 2))
-    assert m.remainder[0, 3]          # 5 delay bins away (2 if the grid wrapped)
+    assert m.remainder[0, 3]  # 5 delay bins away (2 if the grid wrapped)
     m = region_masks((1, 5), (7, 7), (1, 1), (2, 2))
-    assert m.remainder[1, 0]          # 5 Doppler bins away (2 if the grid wrapped)
+    assert m.remainder[1, 0]  # 5 Doppler bins away (2 if the grid wrapped)
 
 
 @pytest.mark.parametrize('guard, ring', [((0, 1), (1, 2)), ((1, 0), (2, 1)), ((2, 2), (1, 1))])
@@ -378,15 +408,17 @@ def test_every_bin_within_3_se_on_the_shipped_scenario():
     all grid points, modes and stressed scenarios with a criterion that holds for every seed.)"""
     from maisac_ros.config import load_config
     from maisac_ros.model.design import initial_design
+
     cfg = load_config()
     sc = cfg.scenario
     d = initial_design(cfg, 0.5, cfg.optimizer.seed)
     kernel = DDKernel.build(d.code, sc)
     eve = sc.eve_grid_m[:1]
-    sig = synthesize_cpi(d.w, d.p_tx, d.p_rx, d.code, sc, eve, np.random.default_rng(cfg.evaluation.seed),
-                         n_real=2000)
-    z_bs = _z_scores(dd_map(sig.y_bs_comb, d.code, sc),
-                     expected_map(bs_observation(d.w, d.p_tx, d.p_rx, sc), kernel, noise=True))
-    z_eve = _z_scores(dd_map(sig.z_eve, d.code, sc), expected_map(eve_observation(d.w, d.p_tx, eve, sc), kernel,
-                                                                  noise=True))
+    sig = synthesize_cpi(d.w, d.p_tx, d.p_rx, d.code, sc, eve, np.random.default_rng(cfg.evaluation.seed), n_real=2000)
+    z_bs = _z_scores(
+        dd_map(sig.y_bs_comb, d.code, sc), expected_map(bs_observation(d.w, d.p_tx, d.p_rx, sc), kernel, noise=True)
+    )
+    z_eve = _z_scores(
+        dd_map(sig.z_eve, d.code, sc), expected_map(eve_observation(d.w, d.p_tx, eve, sc), kernel, noise=True)
+    )
     assert np.all(np.abs(z_bs) < 3) and np.all(np.abs(z_eve) < 3), (np.abs(z_bs).max(), np.abs(z_eve).max())

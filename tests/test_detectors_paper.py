@@ -1,4 +1,5 @@
 """The paper's detection rule (SPEC §6) on hand-made 7x7 maps."""
+
 from __future__ import annotations
 
 import math
@@ -11,7 +12,7 @@ from maisac_ros.detectors.base import OUTCOMES, classify, decide
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
 from maisac_ros.model.surrogates import map_regions
 
-TRUE, DUMMY = (5, 3), (1, 5)          # (5, 0 Hz), (1, 1250 Hz) as grid indices
+TRUE, DUMMY = (5, 3), (1, 5)  # (5, 0 Hz), (1, 1250 Hz) as grid indices
 
 
 @pytest.fixture(scope='module')
@@ -92,11 +93,11 @@ def test_off_bin_strongest_is_other(cfg, eve_detector):
     m[DUMMY], m[TRUE], m[3, 0] = 5.0, 3.0, 10.0
     # threshold over the 31 off cells: 30 ones and one 10
     mean = 40 / 31
-    eta = mean + 2 * math.sqrt(130 / 31 - mean ** 2)
+    eta = mean + 2 * math.sqrt(130 / 31 - mean**2)
     d = decide(eve_detector, m, cfg.scenario)
     assert OUTCOMES[int(d.outcome)] == 'other' and int(d.cell) == _flat((3, 0))
     np.testing.assert_allclose(float(d.threshold), eta, rtol=1e-12)
-    assert d.detected[DUMMY] and not d.detected[TRUE]      # 5 > 4.47 > 3
+    assert d.detected[DUMMY] and not d.detected[TRUE]  # 5 > 4.47 > 3
 
 
 def test_guard_cell_next_to_the_true_bin_is_other(cfg, eve_detector):
@@ -137,11 +138,11 @@ def test_bs_detection_rule(cfg):
     reg = map_regions(cfg.scenario, cfg.sensing)
     m = np.ones((7, 7))
     m[DUMMY] = 50.0
-    off = (6, 0)                     # a cell outside both guards
+    off = (6, 0)  # a cell outside both guards
     m[off] = 5.0
     # BS set: 31 cells, 30 ones and one 5
     mean = 35 / 31
-    eta = mean + 2 * math.sqrt(55 / 31 - mean ** 2)
+    eta = mean + 2 * math.sqrt(55 / 31 - mean**2)
     for true_value, expected in ((3.0, True), (2.0, False), (eta * (1 + 1e-9), True), (eta * (1 - 1e-9), False)):
         m[TRUE] = true_value
         det, thr = bs_detection(m, reg, cfg.sensing.beta_th, cfg.scenario.true_index)
@@ -149,6 +150,7 @@ def test_bs_detection_rule(cfg):
         np.testing.assert_allclose(float(thr), eta, rtol=1e-12)
     # the surrogate's set Omega \ G_true would hold the dummy: its threshold is far above the true bin
     from maisac_ros.model.surrogates import threshold
+
     assert float(threshold(m, reg.off_true, cfg.sensing.beta_th)) > 10.0
     # the BS's strongest detected cell: never in the dummy's guard, so the true bin beats the dummy...
     m[TRUE] = 5.5

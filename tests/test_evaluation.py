@@ -1,4 +1,5 @@
 """Monte-Carlo evaluation (SPEC §6): seeding, probabilities, standard errors, and a known outcome."""
+
 from __future__ import annotations
 
 import math
@@ -44,11 +45,11 @@ def test_probabilities_and_standard_errors(cfg, design):
     r = monte_carlo(design, cfg, trials_per_point=30, seed=1)
     n = 30 * 16
     assert r.n_trials == n and r.eve_counts.shape == (16, 4)
-    assert np.all(r.eve_counts.sum(axis=1) == 30)          # every grid point gets its trials
+    assert np.all(r.eve_counts.sum(axis=1) == 30)  # every grid point gets its trials
     p = r.probabilities()
     assert p['trials'] == n
     assert math.isclose(sum(p[f'p_eve_{o}'] for o in OUTCOMES), 1.0, rel_tol=0, abs_tol=1e-12)
-    for o, count in zip(OUTCOMES, r.eve_counts.sum(axis=0)):
+    for o, count in zip(OUTCOMES, r.eve_counts.sum(axis=0), strict=True):
         assert p[f'p_eve_{o}'] == count / n
         assert math.isclose(p[f'p_eve_{o}_se'], math.sqrt(count / n * (1 - count / n) / n), rel_tol=1e-12)
     for key, count in (('p_bs_detect', r.bs_detected), ('p_bs_strongest_true', r.bs_strongest_true)):
@@ -92,9 +93,9 @@ def _loop_monte_carlo(design, cfg, trials, seed):
         m = dd_map(sig.z_eve[t, r], design.code, sc)
         counts[r, OUTCOMES.index(strongest(m, eta(m, eve_off)))] += 1
         b = dd_map(sig.y_bs_comb[t], design.code, sc)
-        thr = eta(b, eve_off)                      # the BS leaves both guards out of its background
+        thr = eta(b, eve_off)  # the BS leaves both guards out of its background
         bs_det += b[t_idx] > thr
-        bs_true += strongest(b, thr, ignore=d_idx) == 'true'   # ... and ignores the dummy it planted
+        bs_true += strongest(b, thr, ignore=d_idx) == 'true'  # ... and ignores the dummy it planted
     return counts, bs_det, bs_true
 
 
@@ -116,7 +117,7 @@ def test_true_bin_dominated_design_gives_p_true_near_1():
     flat = eve.reshape(16, -1)
     t_cell = sc.true_index[0] * 7 + sc.true_index[1]
     others = np.delete(flat, t_cell, axis=1)
-    assert np.all(flat[:, t_cell] > 3 * others.max(axis=1))       # dominated in expectation
+    assert np.all(flat[:, t_cell] > 3 * others.max(axis=1))  # dominated in expectation
     p = monte_carlo(d, cfg, trials_per_point=50, seed=3).probabilities()
     assert p['p_eve_true'] >= 0.99
     assert p['p_eve_dummy'] == 0.0

@@ -4,6 +4,7 @@
 `synthetic_run` writes a bag in the recorder's format from the seeded emulation streams (what the
 node graph publishes for the same seed); tests/test_viz.py uses it too.
 """
+
 from __future__ import annotations
 
 import json
@@ -22,7 +23,7 @@ from maisac_ros.model.design import initial_design
 from maisac_ros.model.surrogates import map_regions
 from maisac_ros.simulation.cpi import channel_cpi, measured_dl_sinr, simulate_cpi, transmit_cpi
 
-EVE_ACTUAL = 5          # grid index of "the" Eve in the synthetic run
+EVE_ACTUAL = 5  # grid index of "the" Eve in the synthetic run
 LIVE_DETECTORS = ('paper', 'ca_cfar')
 
 
@@ -34,30 +35,39 @@ class SyntheticRun:
     seed: int
     n_cpi: int
     eve_indices: list
-    counts: dict           # topic -> messages written
-    published: list        # (topic, msg_type, cdr) in order
+    counts: dict  # topic -> messages written
+    published: list  # (topic, msg_type, cdr) in order
 
 
 def _detection_msg(det_name, dec, k, sc, cpi, t, observer='eve'):
     from maisac_msgs.msg import Detection
 
     from maisac_ros.ros.convert import header
+
     n_f = sc.doppler_bins_hz.size
     cell = int(np.asarray(dec.cell).ravel()[k])
     di, fi = (cell // n_f, cell % n_f) if cell >= 0 else (-1, -1)
     cells = np.argwhere(np.asarray(dec.detected).reshape(-1, *dec.detected.shape[-2:])[k])
-    return Detection(header=header(t), cpi=cpi, detector=det_name, observer=observer,
-                     outcome=OUTCOMES[int(np.asarray(dec.outcome).ravel()[k])],
-                     delay_index=di, doppler_index=fi,
-                     delay_lag=int(sc.delay_bins[di]) if di >= 0 else 0,
-                     doppler_hz=float(sc.doppler_bins_hz[fi]) if fi >= 0 else 0.0,
-                     threshold=float(np.asarray(dec.threshold).ravel()[k]),
-                     peak=float(np.nan_to_num(np.asarray(dec.peak).ravel()[k])),
-                     detected_cells=[int(v) for v in cells.ravel()], complete=True)
+    return Detection(
+        header=header(t),
+        cpi=cpi,
+        detector=det_name,
+        observer=observer,
+        outcome=OUTCOMES[int(np.asarray(dec.outcome).ravel()[k])],
+        delay_index=di,
+        doppler_index=fi,
+        delay_lag=int(sc.delay_bins[di]) if di >= 0 else 0,
+        doppler_hz=float(sc.doppler_bins_hz[fi]) if fi >= 0 else 0.0,
+        threshold=float(np.asarray(dec.threshold).ravel()[k]),
+        peak=float(np.nan_to_num(np.asarray(dec.peak).ravel()[k])),
+        detected_cells=[int(v) for v in cells.ravel()],
+        complete=True,
+    )
 
 
-def synthetic_run(path: Path, n_cpi: int = 6, seed: int = 11, eve_indices=None,
-                  drop: tuple[int, int, int] | None = None) -> SyntheticRun:
+def synthetic_run(
+    path: Path, n_cpi: int = 6, seed: int = 11, eve_indices=None, drop: tuple[int, int, int] | None = None
+) -> SyntheticRun:
     """Write a bag like the recorder's for `n_cpi` CPIs of the seeded emulation.
 
     Eve observations for `eve_indices` (default: every grid point); live Eve decisions (paper,
@@ -78,75 +88,198 @@ def synthetic_run(path: Path, n_cpi: int = 6, seed: int = 11, eve_indices=None,
     eve_indices = list(range(sc.n_eve)) if eve_indices is None else list(eve_indices)
     regions = map_regions(sc, config.sensing)
     detectors = {n: make_detector(n, config) for n in LIVE_DETECTORS}
-    metrics = {'psi_eve': float(design.metrics['psi_eve']),
-               'sinr_bs_true': float(design.metrics['sinr_bs_true']), 'objective': 1.25}
-    out: list[tuple[str, str, object, float]] = []   # topic, type, msg, sim time [s]
+    metrics = {
+        'psi_eve': float(design.metrics['psi_eve']),
+        'sinr_bs_true': float(design.metrics['sinr_bs_true']),
+        'objective': 1.25,
+    }
+    out: list[tuple[str, str, object, float]] = []  # topic, type, msg, sim time [s]
     ty = 'maisac_msgs/msg/'
-    out.append(('/maisac/design', ty + 'Design', DesignMsg(
-        header=header(0.0), design_id='d0', scheme=design.scheme, rho=design.rho,
-        valid_from_cpi=0, w=complex_to_msg(design.w),
-        tx_trajectory_m=float64_to_seq(design.p_tx), rx_trajectory_m=float64_to_seq(design.p_rx),
-        n_pulses=L, n_tx=sc.n_tx, n_rx=sc.n_rx, code=complex_to_msg(design.code),
-        metrics_json=json.dumps(metrics), feasible=True, config_sha256=config.sha256,
-        seed=design.seed), 0.0))
+    out.append(
+        (
+            '/maisac/design',
+            ty + 'Design',
+            DesignMsg(
+                header=header(0.0),
+                design_id='d0',
+                scheme=design.scheme,
+                rho=design.rho,
+                valid_from_cpi=0,
+                w=complex_to_msg(design.w),
+                tx_trajectory_m=float64_to_seq(design.p_tx),
+                rx_trajectory_m=float64_to_seq(design.p_rx),
+                n_pulses=L,
+                n_tx=sc.n_tx,
+                n_rx=sc.n_rx,
+                code=complex_to_msg(design.code),
+                metrics_json=json.dumps(metrics),
+                feasible=True,
+                config_sha256=config.sha256,
+                seed=design.seed,
+            ),
+            0.0,
+        )
+    )
     for cpi in range(n_cpi):
         t0 = cpi * L * sc.pri_s
         t_end = t0 + L * sc.pri_s
-        out.append(('/maisac/probing_reference', ty + 'ProbingReference', ProbingReference(
-            header=header(t0), design_id='d0', cpi=cpi, code=complex_to_msg(design.code),
-            sensing_norm=float(np.sqrt(sc.p_sen)), pri_s=sc.pri_s), t0))
+        out.append(
+            (
+                '/maisac/probing_reference',
+                ty + 'ProbingReference',
+                ProbingReference(
+                    header=header(t0),
+                    design_id='d0',
+                    cpi=cpi,
+                    code=complex_to_msg(design.code),
+                    sensing_norm=float(np.sqrt(sc.p_sen)),
+                    pri_s=sc.pri_s,
+                ),
+                t0,
+            )
+        )
         s_dl, x = transmit_cpi(design, config, seed, cpi)
         rx = channel_cpi(x, design, config, sc.eve_grid_m, seed, cpi)
         for l in range(L):
             t = t0 + l * sc.pri_s
-            out.append(('/maisac/ma_state', ty + 'MAState', ma_state_to_msg(
-                design.p_tx[l], design.p_rx[l], cpi=cpi, pulse=l, design_id='d0', stamp_s=t), t))
+            out.append(
+                (
+                    '/maisac/ma_state',
+                    ty + 'MAState',
+                    ma_state_to_msg(design.p_tx[l], design.p_rx[l], cpi=cpi, pulse=l, design_id='d0', stamp_s=t),
+                    t,
+                )
+            )
             for r in eve_indices:
                 if drop == (cpi, r, l):
                     continue
                 z = complex_to_msg(rx['z_eve'][r, l])
-                out.append(('/maisac/obs/eve', ty + 'Observation', Observation(
-                    header=header(t), cpi=cpi, pulse=l, n_pulses=L, observer='eve',
-                    observer_index=r, observer_position_m=float64_to_seq(sc.eve_grid_m[r]),
-                    samples=z, combined=z, design_id='d0'), t))
+                out.append(
+                    (
+                        '/maisac/obs/eve',
+                        ty + 'Observation',
+                        Observation(
+                            header=header(t),
+                            cpi=cpi,
+                            pulse=l,
+                            n_pulses=L,
+                            observer='eve',
+                            observer_index=r,
+                            observer_position_m=float64_to_seq(sc.eve_grid_m[r]),
+                            samples=z,
+                            combined=z,
+                            design_id='d0',
+                        ),
+                        t,
+                    )
+                )
         eve_map = dd_map(rx['z_eve'][EVE_ACTUAL], design.code, sc)
         for name, det in detectors.items():
             dec = decide(det, eve_map[None], sc)
-            out.append((f'/maisac/eve/{name}/dd_map', ty + 'DDMap', ddmap_to_msg(
-                eve_map, sc.delay_bins, sc.doppler_bins_hz, cpi=cpi, observer='eve',
-                observer_index=EVE_ACTUAL, design_id='d0', pulses_used=L, stamp_s=t_end), t_end))
-            out.append((f'/maisac/eve/{name}/detection', ty + 'Detection',
-                        _detection_msg(name, dec, 0, sc, cpi, t_end), t_end))
+            out.append(
+                (
+                    f'/maisac/eve/{name}/dd_map',
+                    ty + 'DDMap',
+                    ddmap_to_msg(
+                        eve_map,
+                        sc.delay_bins,
+                        sc.doppler_bins_hz,
+                        cpi=cpi,
+                        observer='eve',
+                        observer_index=EVE_ACTUAL,
+                        design_id='d0',
+                        pulses_used=L,
+                        stamp_s=t_end,
+                    ),
+                    t_end,
+                )
+            )
+            out.append(
+                (f'/maisac/eve/{name}/detection', ty + 'Detection', _detection_msg(name, dec, 0, sc, cpi, t_end), t_end)
+            )
         bs_map = dd_map(rx['y_bs_comb'], design.code, sc)
         detected, eta = bs_detection(bs_map, regions, config.sensing.beta_th, sc.true_index)
-        out.append(('/maisac/bs/dd_map', ty + 'DDMap', ddmap_to_msg(
-            bs_map, sc.delay_bins, sc.doppler_bins_hz, cpi=cpi, observer='bs', design_id='d0',
-            pulses_used=L, stamp_s=t_end), t_end))
+        out.append(
+            (
+                '/maisac/bs/dd_map',
+                ty + 'DDMap',
+                ddmap_to_msg(
+                    bs_map,
+                    sc.delay_bins,
+                    sc.doppler_bins_hz,
+                    cpi=cpi,
+                    observer='bs',
+                    design_id='d0',
+                    pulses_used=L,
+                    stamp_s=t_end,
+                ),
+                t_end,
+            )
+        )
         from maisac_msgs.msg import Detection
-        out.append(('/maisac/bs/detection', ty + 'Detection', Detection(
-            header=header(t_end), cpi=cpi, detector='bs', observer='bs',
-            outcome='true' if detected else 'none', delay_index=sc.true_index[0] if detected else -1,
-            doppler_index=sc.true_index[1] if detected else -1, threshold=float(eta),
-            complete=True), t_end))
+
+        out.append(
+            (
+                '/maisac/bs/detection',
+                ty + 'Detection',
+                Detection(
+                    header=header(t_end),
+                    cpi=cpi,
+                    detector='bs',
+                    observer='bs',
+                    outcome='true' if detected else 'none',
+                    delay_index=sc.true_index[0] if detected else -1,
+                    doppler_index=sc.true_index[1] if detected else -1,
+                    threshold=float(eta),
+                    complete=True,
+                ),
+                t_end,
+            )
+        )
         sinr = measured_dl_sinr(rx['y_ue'], s_dl)
-        out.append(('/maisac/link_report', ty + 'LinkReport', LinkReport(
-            header=header(t_end), cpi=cpi, design_id='d0', sinr_dl_measured=float64_to_seq(sinr),
-            sinr_dl_min_pulse=float64_to_seq(sinr), sinr_dl_design=float64_to_seq(
-                np.min(np.asarray(design.metrics['sinr_dl']), axis=0)), complete=True), t_end))
-        out.append(('/maisac/cpi_status', ty + 'CpiStatus', CpiStatus(
-            header=header(t_end), cpi=cpi, node='/eve_detector', pulses_expected=L,
-            pulses_received=L, complete=True), t_end))
+        out.append(
+            (
+                '/maisac/link_report',
+                ty + 'LinkReport',
+                LinkReport(
+                    header=header(t_end),
+                    cpi=cpi,
+                    design_id='d0',
+                    sinr_dl_measured=float64_to_seq(sinr),
+                    sinr_dl_min_pulse=float64_to_seq(sinr),
+                    sinr_dl_design=float64_to_seq(np.min(np.asarray(design.metrics['sinr_dl']), axis=0)),
+                    complete=True,
+                ),
+                t_end,
+            )
+        )
+        out.append(
+            (
+                '/maisac/cpi_status',
+                ty + 'CpiStatus',
+                CpiStatus(
+                    header=header(t_end),
+                    cpi=cpi,
+                    node='/eve_detector',
+                    pulses_expected=L,
+                    pulses_received=L,
+                    complete=True,
+                ),
+                t_end,
+            )
+        )
     published = []
     counts: dict[str, int] = {}
     base_ns = 1_700_000_000_000_000_000
     from maisac_ros.ros.graph import known_topics
     from maisac_ros.ros.qos import QOS_CLASSES, qos_to_dict
+
     known = known_topics()
     with BagWriter(path, chunk_size=64 * 1024) as w:
-        for i, (topic, msg_type, msg, t) in enumerate(out):
+        for i, (topic, msg_type, msg, _) in enumerate(out):
             w.register_topic(topic, msg_type, qos_profiles=[qos_to_dict(QOS_CLASSES[known[topic][1]])])
             cdr = serialize_message(msg)
-            w.write(topic, cdr, base_ns + i * 100_000)       # 0.1 ms apart, in order
+            w.write(topic, cdr, base_ns + i * 100_000)  # 0.1 ms apart, in order
             published.append((topic, msg_type, cdr))
             counts[topic] = counts.get(topic, 0) + 1
     return SyntheticRun(Path(path), config, design, seed, n_cpi, eve_indices, counts, published)
@@ -159,17 +292,19 @@ def run(tmp_path_factory):
 
 def test_maps_match_library_reference(run):
     from maisac_ros.studies.league import eve_maps_from_bag
+
     maps = eve_maps_from_bag(run.bag, run.config)
     sc = run.config.scenario
     assert maps.maps.shape == (run.n_cpi * sc.n_eve, sc.delay_bins.size, sc.doppler_bins_hz.size)
     assert maps.skipped_incomplete == 0 and maps.skipped_no_code == 0
-    for k, (cpi, r) in enumerate(zip(maps.cpis, maps.eve_index)):
+    for k, (cpi, r) in enumerate(zip(maps.cpis, maps.eve_index, strict=True)):
         ref = simulate_cpi(run.design, run.config, sc.eve_grid_m, run.seed, int(cpi))
         np.testing.assert_allclose(maps.maps[k], ref.eve_map[r], rtol=1e-12, atol=0)
 
 
 def test_paper_detector_outcomes_equal_simulate_cpi(run):
     from maisac_ros.studies.league import eve_maps_from_bag, run_league
+
     res = run_league(eve_maps_from_bag(run.bag, run.config), run.config, ['paper'])
     sc = run.config.scenario
     expected = {o: 0 for o in OUTCOMES}
@@ -186,13 +321,14 @@ def test_paper_detector_outcomes_equal_simulate_cpi(run):
 def test_every_registered_detector_counts_by_hand(run):
     """Each detector on maps formed by an explicit per-CPI loop (no league code)."""
     from maisac_ros.studies.league import eve_maps_from_bag, run_league
+
     res = run_league(eve_maps_from_bag(run.bag, run.config), run.config)
     assert [e.detector for e in res.entries] == sorted(available_detectors())
     sc = run.config.scenario
     # independent maps: the double loop over (cpi, point) of the channel's samples
     maps = []
     for cpi in range(run.n_cpi):
-        s_dl, x = transmit_cpi(run.design, run.config, run.seed, cpi)
+        _s_dl, x = transmit_cpi(run.design, run.config, run.seed, cpi)
         z = channel_cpi(x, run.design, run.config, sc.eve_grid_m, run.seed, cpi)['z_eve']
         maps += [dd_map(z[r], run.design.code, sc) for r in range(sc.n_eve)]
     maps = np.stack(maps)
@@ -208,6 +344,7 @@ def test_every_registered_detector_counts_by_hand(run):
 def test_live_decisions_agree(run, eve_index):
     """Live decisions pair with their map's Eve index (through <ns>/dd_map) and agree."""
     from maisac_ros.studies.league import eve_maps_from_bag, run_league
+
     res = run_league(eve_maps_from_bag(run.bag, run.config, eve_index=eve_index), run.config)
     by = {e.detector: e for e in res.entries}
     for name in LIVE_DETECTORS:
@@ -220,16 +357,32 @@ def test_live_decisions_agree(run, eve_index):
 
 def test_incomplete_cpi_is_skipped(tmp_path):
     from maisac_ros.studies.league import eve_maps_from_bag
+
     r = synthetic_run(tmp_path / 'drop.mcap', n_cpi=2, eve_indices=[1, 2], drop=(1, 2, 7))
     maps = eve_maps_from_bag(r.bag, r.config)
     assert maps.skipped_incomplete == 1
-    assert sorted(zip(maps.cpis.tolist(), maps.eve_index.tolist())) == [(0, 1), (0, 2), (1, 1)]
+    assert sorted(zip(maps.cpis.tolist(), maps.eve_index.tolist(), strict=True)) == [(0, 1), (0, 2), (1, 1)]
 
 
 def test_cli_league_writes_table_json_csv_png(run, tmp_path, capsys):
     from maisac_ros.commands.main import main
-    assert main(['league', str(run.bag), '-o', str(tmp_path), '--detectors', 'paper', 'ca_cfar',
-                 '--param', 'ca_cfar.pfa=0.001']) == 0
+
+    assert (
+        main(
+            [
+                'league',
+                str(run.bag),
+                '-o',
+                str(tmp_path),
+                '--detectors',
+                'paper',
+                'ca_cfar',
+                '--param',
+                'ca_cfar.pfa=0.001',
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert 'paper' in text and 'ca_cfar' in text and 'P(dummy)' in text
     data = json.loads((tmp_path / 'league.json').read_text())
@@ -244,6 +397,7 @@ def test_cli_league_writes_table_json_csv_png(run, tmp_path, capsys):
 
 def test_cli_league_bad_input(tmp_path, run, capsys):
     from maisac_ros.commands.main import main
+
     assert main(['league', str(tmp_path / 'missing.mcap')]) == 2
     assert main(['league', str(run.bag), '--detectors', 'nope']) == 2
     assert main(['league', str(run.bag), '--param', 'pfa=1']) == 2

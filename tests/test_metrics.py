@@ -1,4 +1,5 @@
 """Surrogates of §III-§IV and the DL SINR of eq. (5) against straightforward per-point loops."""
+
 from __future__ import annotations
 
 import cmath
@@ -10,8 +11,23 @@ import pytest
 from maisac_ros.config import load_config
 from maisac_ros.model.surrogates import dl_sinr, map_regions, surrogates, threshold
 
-FIELDS_SCALAR = ('s_bs_true', 'i_bs_true', 'sinr_bs_true', 'eta_bs', 's_bs_off', 'xi_bs', 'pi_bs', 'theta_bs',
-                 'psi_eve', 'delta_dom', 'delta_thr', 'delta_pk', 'true_crossing', 'v_bs', 'v_dl')
+FIELDS_SCALAR = (
+    's_bs_true',
+    'i_bs_true',
+    'sinr_bs_true',
+    'eta_bs',
+    's_bs_off',
+    'xi_bs',
+    'pi_bs',
+    'theta_bs',
+    'psi_eve',
+    'delta_dom',
+    'delta_thr',
+    'delta_pk',
+    'true_crossing',
+    'v_bs',
+    'v_dl',
+)
 FIELDS_EVE = ('s_eve_true', 's_eve_dummy', 'sinr_eve_true', 'sinr_eve_dummy', 'eta_eve', 's_eve_off')
 
 
@@ -79,17 +95,30 @@ def reference_surrogates(bs, eve, sinr_dl, cfg):
     out.update({k: np.array(v) for k, v in per.items()})
     n_e = eve.shape[0]
     out['psi_eve'] = min(per['sinr_eve_dummy'][r] - per['sinr_eve_true'][r] for r in range(n_e))
-    out['delta_dom'] = sum((per['s_eve_dummy'][r] - per['s_eve_true'][r])
-                           / (per['s_eve_dummy'][r] + per['s_eve_true'][r] + eps) for r in range(n_e)) / n_e
-    out['delta_thr'] = sum((per['s_eve_dummy'][r] - per['eta_eve'][r]) / (per['eta_eve'][r] + eps)
-                           for r in range(n_e)) / n_e
-    out['delta_pk'] = sum((per['s_eve_dummy'][r] - per['s_eve_off'][r])
-                          / (per['s_eve_dummy'][r] + per['s_eve_off'][r] + eps) for r in range(n_e)) / n_e
-    out['true_crossing'] = sum(max((per['s_eve_true'][r] - per['eta_eve'][r]) / (per['eta_eve'][r] + eps), 0.0)
-                               for r in range(n_e)) / n_e
+    out['delta_dom'] = (
+        sum(
+            (per['s_eve_dummy'][r] - per['s_eve_true'][r]) / (per['s_eve_dummy'][r] + per['s_eve_true'][r] + eps)
+            for r in range(n_e)
+        )
+        / n_e
+    )
+    out['delta_thr'] = (
+        sum((per['s_eve_dummy'][r] - per['eta_eve'][r]) / (per['eta_eve'][r] + eps) for r in range(n_e)) / n_e
+    )
+    out['delta_pk'] = (
+        sum(
+            (per['s_eve_dummy'][r] - per['s_eve_off'][r]) / (per['s_eve_dummy'][r] + per['s_eve_off'][r] + eps)
+            for r in range(n_e)
+        )
+        / n_e
+    )
+    out['true_crossing'] = (
+        sum(max((per['s_eve_true'][r] - per['eta_eve'][r]) / (per['eta_eve'][r] + eps), 0.0) for r in range(n_e)) / n_e
+    )
     out['v_bs'] = max(sen.sinr_bs_min - out['sinr_bs_true'], 0.0)
-    out['v_dl'] = sum(max(sen.sinr_dl_min[k] - sinr_dl[l, k], 0.0)
-                      for l in range(sinr_dl.shape[0]) for k in range(sinr_dl.shape[1]))
+    out['v_dl'] = sum(
+        max(sen.sinr_dl_min[k] - sinr_dl[l, k], 0.0) for l in range(sinr_dl.shape[0]) for k in range(sinr_dl.shape[1])
+    )
     return out
 
 
@@ -100,12 +129,15 @@ def _random_inputs(rng, batch=()):
     bs[..., 5, 3] *= rng.uniform(0.5, 30, batch)
     eve[..., 1, 5] *= rng.uniform(0.5, 20, batch + (16,))
     eve[..., 5, 3] *= rng.uniform(0.5, 20, batch + (16,))
-    sinr_dl = rng.uniform(0.0, 0.3, batch + (16, 2))          # some below gamma = 0.1
+    sinr_dl = rng.uniform(0.0, 0.3, batch + (16, 2))  # some below gamma = 0.1
     return bs, eve, sinr_dl
 
 
-CONFIGS = [{}, {'sensing.omega': 0.2, 'sensing.beta_th': 1.0, 'scenario.noise_power': 1e-2},
-           {'sensing.omega': 1.0, 'sensing.sinr_bs_min': 50.0}]
+CONFIGS = [
+    {},
+    {'sensing.omega': 0.2, 'sensing.beta_th': 1.0, 'scenario.noise_power': 1e-2},
+    {'sensing.omega': 1.0, 'sensing.sinr_bs_min': 50.0},
+]
 
 
 @pytest.mark.parametrize('overrides', CONFIGS, ids=['paper', 'omega0.2-beta1-sigma1e-2', 'omega1'])
@@ -141,7 +173,7 @@ def test_sinr_has_sigma2_in_the_denominator():
     bs = np.zeros((7, 7))
     bs[5, 3] = 1.0
     s = surrogates(bs, np.zeros((16, 7, 7)), np.ones((16, 2)), cfg)
-    np.testing.assert_allclose(s.sinr_bs_true, 4.0)      # 1 / (0 + 0.25)
+    np.testing.assert_allclose(s.sinr_bs_true, 4.0)  # 1 / (0 + 0.25)
 
 
 def test_threshold_uses_the_population_std():
@@ -176,8 +208,10 @@ def reference_dl_sinr(w, p_tx, sc):
     out = np.zeros((L, sc.k_dl))
     for l in range(L):
         for k in range(sc.k_dl):
-            h = [sc.alpha_dl[k] * cmath.exp(2j * math.pi / lam * math.dist(p_tx[l, n], sc.dl_users_m[k]))
-                 for n in range(N)]
+            h = [
+                sc.alpha_dl[k] * cmath.exp(2j * math.pi / lam * math.dist(p_tx[l, n], sc.dl_users_m[k]))
+                for n in range(N)
+            ]
 
             def hw(vec):
                 return sum(h[n].conjugate() * vec[n] for n in range(N))
@@ -189,7 +223,7 @@ def reference_dl_sinr(w, p_tx, sc):
                 d = math.dist(sc.ul_users_m[j], sc.dl_users_m[k])
                 h_jk = math.sqrt(sc.beta0) * d ** (-sc.path_loss_exponent / 2) * cmath.exp(-2j * math.pi * d / lam)
                 ul += sc.ul_power[j] * abs(h_jk) ** 2
-            sensing = abs(hw([s_sen] * N)) ** 2           # |h^H s_sen c[l]|^2, |c[l]| = 1
+            sensing = abs(hw([s_sen] * N)) ** 2  # |h^H s_sen c[l]|^2, |c[l]| = 1
             out[l, k] = wanted / (multi_user + ul + sensing + sc.noise_power)
     return out
 

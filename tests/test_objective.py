@@ -1,4 +1,5 @@
 """Batched / incremental objective evaluation against per-candidate full recomputation."""
+
 from dataclasses import fields
 
 import numpy as np
@@ -12,9 +13,17 @@ from maisac_ros.optim.evaluator import TX, Evaluator, Moves
 from maisac_ros.optim.positions import all_moves
 from maisac_ros.optim.stages import make_state, stage_spec
 
-MODES = [{}, {'scenario.signals_before_cpi': 'zero'}, {'scenario.echo_tx_state': 'tx'},
-         {'scenario.echo_tx_state': 'tx', 'scenario.signals_before_cpi': 'zero', 'scenario.rho_si': 0.2,
-          'scenario.ul_power': [1e-2, 2e-2]}]
+MODES = [
+    {},
+    {'scenario.signals_before_cpi': 'zero'},
+    {'scenario.echo_tx_state': 'tx'},
+    {
+        'scenario.echo_tx_state': 'tx',
+        'scenario.signals_before_cpi': 'zero',
+        'scenario.rho_si': 0.2,
+        'scenario.ul_power': [1e-2, 2e-2],
+    },
+]
 
 
 def dynamic_design(overrides, seed=3):
@@ -74,10 +83,11 @@ def test_move_feasibility_matches_the_full_constraint_check():
     d = initial_design(cfg, 0.3, 11)
     ev = Evaluator(cfg, d.code, 0.3)
     state = make_state(ev, stage_spec('hc'), d.w, d.p_tx, d.p_rx)
-    for step in (0.006, 0.013):     # 13 mm > Delta = 12 mm: every move breaks (1b)/(1c)
+    for step in (0.006, 0.013):  # 13 mm > Delta = 12 mm: every move breaks (1b)/(1c)
         moves = all_moves(state, step)
         got = ev.move_feasible(d.p_tx, d.p_rx, moves)
-        want = np.array([feasible(*apply_move(d.p_tx, d.p_rx, moves, i), ev.regions, cfg.geometry)
-                         for i in range(len(moves))])
+        want = np.array(
+            [feasible(*apply_move(d.p_tx, d.p_rx, moves, i), ev.regions, cfg.geometry) for i in range(len(moves))]
+        )
         np.testing.assert_array_equal(got, want)
         assert want.any() == (step < cfg.geometry.max_step_tx_m)

@@ -1,4 +1,5 @@
 """The stage-wise AO: feasibility of saved designs, monotone stages, the accept rule, schemes."""
+
 import itertools
 
 import numpy as np
@@ -16,8 +17,11 @@ from maisac_ros.optim.stages import better
 from maisac_ros.storage.design_file import load_design
 
 # a reduced budget keeps the suite fast; the stage logic is the same as with Table I's budgets
-SMALL = {'optimizer.stage_iterations': {'mws': 2, 'hc': 2, 'edd': 1, 'bcp': 1},
-         'optimizer.random_starts': 1, 'optimizer.beam.powell_maxiter': 4}
+SMALL = {
+    'optimizer.stage_iterations': {'mws': 2, 'hc': 2, 'edd': 1, 'bcp': 1},
+    'optimizer.random_starts': 1,
+    'optimizer.beam.powell_maxiter': 4,
+}
 
 
 def small_config(**extra):
@@ -42,12 +46,15 @@ def assert_feasible_from_file(path, config):
 def test_optimize_writes_feasible_designs(tmp_path, scheme):
     config = small_config()
     out = tmp_path / f'{scheme}.npz'
-    overrides = ['--set=optimizer.stage_iterations={mws: 2, hc: 2, edd: 1, bcp: 1}',
-                 '--set=optimizer.random_starts=1', '--set=optimizer.beam.powell_maxiter=4']
+    overrides = [
+        '--set=optimizer.stage_iterations={mws: 2, hc: 2, edd: 1, bcp: 1}',
+        '--set=optimizer.random_starts=1',
+        '--set=optimizer.beam.powell_maxiter=4',
+    ]
     assert main(overrides + ['optimize', '--scheme', scheme, '--rho', '0.5', '-o', str(out), '--quiet']) == 0
     d = assert_feasible_from_file(out, config)
     assert d.scheme == scheme and d.metrics['feasible'] and d.config_sha256 == config.sha256
-    if scheme == 'b3':   # positions fixed at the initialisation
+    if scheme == 'b3':  # positions fixed at the initialisation
         init = initial_design(config, 0.5, config.optimizer.seed)
         np.testing.assert_array_equal(d.p_tx, init.p_tx)
         np.testing.assert_array_equal(d.p_rx, init.p_rx)
@@ -59,32 +66,34 @@ def test_full_budget_proposed_design_is_feasible_and_deceives(tmp_path):
     out = tmp_path / 'proposed.npz'
     assert main(['optimize', '--rho', '0.5', '-o', str(out), '--quiet']) == 0
     d = assert_feasible_from_file(out, config)
-    assert d.metrics['psi_eve'] > 0 and d.metrics['delta_dom'] > 0     # Eve's dummy beats her true bin
+    assert d.metrics['psi_eve'] > 0 and d.metrics['delta_dom'] > 0  # Eve's dummy beats her true bin
 
 
 def test_each_stage_never_lowers_its_objective_and_hard_stages_stay_feasible():
     config = small_config()
     d = optimize(config, 'proposed', 0.5)
     history = d.metrics['history']
-    assert [h['stage'] for h in history][0] == 'mws' and history[-1]['stage'] == 'bcp'
-    for (stage, start), rows in itertools.groupby(history, key=lambda h: (h['stage'], h['start'])):
+    assert next(h['stage'] for h in history) == 'mws' and history[-1]['stage'] == 'bcp'
+    for (stage, _start), rows in itertools.groupby(history, key=lambda h: (h['stage'], h['start'])):
         rows = list(rows)
         search = [h['search'] for h in rows]
-        assert all(b >= a - 1e-12 for a, b in zip(search, search[1:])), (stage, search)
+        assert all(b >= a - 1e-12 for a, b in itertools.pairwise(search)), (stage, search)
         if stage != 'mws' and rows[0]['feasible']:
             assert all(h['feasible'] for h in rows), stage
             phi = [h['objective'] for h in rows]
-            assert all(b >= a - 1e-12 for a, b in zip(phi, phi[1:])), (stage, phi)
+            assert all(b >= a - 1e-12 for a, b in itertools.pairwise(phi)), (stage, phi)
     assert d.metrics['feasible']
 
 
 def test_accept_rule_is_feasibility_first():
     # feasible incumbent: only feasible, strictly better candidates
-    np.testing.assert_array_equal(better(np.array([2.0, 0.5, 3.0]), np.array([0.0, 0.0, 0.1]), 1.0, 0.0),
-                                  [True, False, False])
+    np.testing.assert_array_equal(
+        better(np.array([2.0, 0.5, 3.0]), np.array([0.0, 0.0, 0.1]), 1.0, 0.0), [True, False, False]
+    )
     # infeasible incumbent: any feasible candidate, or a smaller violation
-    np.testing.assert_array_equal(better(np.array([-5.0, 9.0, 9.0]), np.array([0.0, 0.2, 0.6]), 1.0, 0.5),
-                                  [True, True, False])
+    np.testing.assert_array_equal(
+        better(np.array([-5.0, 9.0, 9.0]), np.array([0.0, 0.2, 0.6]), 1.0, 0.5), [True, True, False]
+    )
 
 
 def test_beamspace_is_orthonormal_and_spans_the_matched_directions():

@@ -1,4 +1,5 @@
 """Detector registry: built-ins, errors, and third-party entry points (faked dist-info)."""
+
 from __future__ import annotations
 
 import shutil
@@ -27,7 +28,7 @@ def config():
 
 
 def test_builtins_listed():
-    assert BUILTINS <= set(available_detectors())
+    assert set(available_detectors()) >= BUILTINS
 
 
 def test_paper_factory_uses_scenario_regions(config):
@@ -39,8 +40,9 @@ def test_paper_factory_uses_scenario_regions(config):
     assert make_detector('paper', config, beta_th=3.0).beta_th == 3.0
 
 
-@pytest.mark.parametrize('name,cls', [('ca_cfar', CACFAR), ('os_cfar', OSCFAR),
-                                      ('go_cfar', GOCFAR), ('argmax', ArgmaxDetector)])
+@pytest.mark.parametrize(
+    'name,cls', [('ca_cfar', CACFAR), ('os_cfar', OSCFAR), ('go_cfar', GOCFAR), ('argmax', ArgmaxDetector)]
+)
 def test_cfar_factories(config, name, cls):
     det = make_detector(name, config)
     assert type(det) is cls and det.name == name
@@ -72,6 +74,7 @@ def test_unknown_parameter(config):
 
 # --- third-party entry points ---------------------------------------------------------------
 
+
 def _fake_dist(root: Path, dist: str, entry_points: dict[str, str]) -> None:
     info = root / f'{dist}-0.0.dist-info'
     info.mkdir()
@@ -95,7 +98,7 @@ def plugin_path(tmp_path, monkeypatch):
 
 def test_example_plugin_found_and_runs(config, plugin_path):
     factories = available_detectors()
-    assert 'peak_to_median' in factories and BUILTINS <= set(factories)
+    assert 'peak_to_median' in factories and set(factories) >= BUILTINS
     det = make_detector('peak_to_median', config, ratio_db=6.0)
     assert det.name == 'peak_to_median' and det.ratio_db == 6.0
     sc = config.scenario
@@ -105,7 +108,7 @@ def test_example_plugin_found_and_runs(config, plugin_path):
     detected, eta = det.detect(maps)
     assert detected.shape == eta.shape == maps.shape
     median = np.median(maps.reshape(3, -1), axis=-1)
-    np.testing.assert_allclose(eta[:, 0, 0], median * 10 ** 0.6)
+    np.testing.assert_allclose(eta[:, 0, 0], median * 10**0.6)
     assert [OUTCOMES[o] for o in decide(det, maps, sc).outcome] == ['true'] * 3
 
 
@@ -121,20 +124,29 @@ def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):
         '    assert config is not None\n'
         '    return CACFAR(pfa=1e-2 * scale)\n'
         'def broken(config):\n'
-        '    return 42\n')
-    _fake_dist(plugin_path, 'other_plugins', {
-        'scaled_ca': 'other_plugins:make', 'broken': 'other_plugins:broken',
-        'missing': 'no_such_module:Thing', 'argmax': 'other_plugins:make',
-        'ca_cfar': 'maisac_ros.detectors.cfar:CACFAR'})      # as maisac_ros' own setup.py may declare
+        '    return 42\n'
+    )
+    _fake_dist(
+        plugin_path,
+        'other_plugins',
+        {
+            'scaled_ca': 'other_plugins:make',
+            'broken': 'other_plugins:broken',
+            'missing': 'no_such_module:Thing',
+            'argmax': 'other_plugins:make',
+            'ca_cfar': 'maisac_ros.detectors.cfar:CACFAR',
+        },
+    )  # as maisac_ros' own setup.py may declare
     with caplog.at_level('WARNING', logger='maisac_ros.detectors.registry'):
         factories = available_detectors()
     assert [r.getMessage() for r in caplog.records] == [
-        'detector entry point argmax = other_plugins:make shadows a built-in: ignored']
+        'detector entry point argmax = other_plugins:make shadows a built-in: ignored'
+    ]
     assert {'scaled_ca', 'broken', 'missing', 'peak_to_median'} <= set(factories)
     assert make_detector('scaled_ca', config, scale=0.5).pfa == pytest.approx(5e-3)
-    assert type(make_detector('argmax', config)) is ArgmaxDetector     # built-in wins
+    assert type(make_detector('argmax', config)) is ArgmaxDetector  # built-in wins
     with pytest.raises(TypeError, match='not a maisac_ros.detectors.Detector'):
         make_detector('broken', config)
     with pytest.raises(ModuleNotFoundError):
         make_detector('missing', config)
-    assert type(make_detector('ca_cfar', config)) is CACFAR              # others unaffected
+    assert type(make_detector('ca_cfar', config)) is CACFAR  # others unaffected

@@ -1,4 +1,5 @@
 """`maisac reproduce` on a reduced budget: files, record keys, parallel jobs, reuse on re-run."""
+
 import json
 
 import pytest
@@ -7,8 +8,11 @@ from maisac_ros.config import load_config
 from maisac_ros.storage.design_file import load_design
 from maisac_ros.studies.reproduce import RESULT_KEYS, reproduce
 
-SMALL = {'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1},
-         'optimizer.random_starts': 1, 'optimizer.beam.powell_maxiter': 2}
+SMALL = {
+    'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1},
+    'optimizer.random_starts': 1,
+    'optimizer.beam.powell_maxiter': 2,
+}
 
 
 @pytest.fixture(scope='module')
@@ -23,7 +27,8 @@ def test_outputs_and_records(run):
     config, out, records = run
     # 'all' adds rho = 0.5 for Fig. 2
     assert sorted({(r['scheme'], r['rho']) for r in records}) == sorted(
-        (s, rho) for s in ('proposed', 'b1', 'b2', 'b3') for rho in (0.3, 0.5))
+        (s, rho) for s in ('proposed', 'b1', 'b2', 'b3') for rho in (0.3, 0.5)
+    )
     saved = json.loads((out / 'results.json').read_text())
     assert saved == records
     header = (out / 'results.csv').read_text().splitlines()[0].split(',')

@@ -3,6 +3,7 @@
 Like every non-paper detector it sees only the maps (no true/dummy bin). Registered through the
 entry-point group ``maisac_ros.detectors`` (see pyproject.toml).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,6 +14,7 @@ from maisac_ros.errors import MaisacInputError
 
 class PeakToMedianDetector(Detector):
     """Detect cells with power > ratio · median(map); `ratio_db` in dB (power)."""
+
     name = 'peak_to_median'
 
     def __init__(self, ratio_db: float = 10.0):

@@ -6,6 +6,7 @@ PeakToMedianDetector (no install needed), side by side with the built-in detecto
 Same inputs as eve_detector (/maisac/obs/eve, /maisac/probing_reference); outputs
 /maisac/eve/peak_to_median/{dd_map,detection}; CpiStatus and /maisac/ready like every consumer.
 """
+
 import sys
 
 from example_det import PeakToMedianDetector
@@ -25,9 +26,12 @@ class PeakToMedianNode(EveDetector):
     """eve_detector's CPI assembly, map and decision; only the detector is ours."""
 
     def __init__(self) -> None:
-        SampledMapNode.__init__(self, 'eve_' + NAME, PARAMS + (
-            Param('ratio_db', 10.0, 'detect cells above the median by this ratio [dB]', lo=0.0),))
-        self.p.detector = NAME                                  # the name on its Detection messages
+        SampledMapNode.__init__(
+            self,
+            'eve_' + NAME,
+            PARAMS + (Param('ratio_db', 10.0, 'detect cells above the median by this ratio [dB]', lo=0.0),),
+        )
+        self.p.detector = NAME  # the name on its Detection messages
         self.detector = PeakToMedianDetector(self.p.ratio_db)
         self.pub_map = self.create_publisher(DDMap, topics.eve_dd_map(NAME), REPORT_QOS)
         self.pub_det = self.create_publisher(Detection, topics.eve_detection(NAME), REPORT_QOS)

@@ -1,4 +1,5 @@
 """`maisac init-design | evaluate | plot-maps`: make, score and draw design files."""
+
 from __future__ import annotations
 
 import argparse
@@ -31,7 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--json', metavar='OUT.json', help='write the full report as JSON')
     p.set_defaults(func=cmd_evaluate)
 
-    p = sub.add_parser('plot-maps', help="BS and Eve (worst-case grid point) DD maps in dB to a PNG")
+    p = sub.add_parser('plot-maps', help='BS and Eve (worst-case grid point) DD maps in dB to a PNG')
     p.add_argument('design', metavar='D.npz')
     p.add_argument('-o', '--output', required=True, metavar='maps.png')
     p.set_defaults(func=cmd_plot_maps)
@@ -45,8 +46,10 @@ def cmd_init_design(args: argparse.Namespace) -> int:
     design = initial_design(config, args.rho, seed)
     save_design(args.output, design)
     m = design.metrics
-    print(f'wrote {args.output}: scheme b1, rho={args.rho:g}, seed={seed}, '
-          f'SINR_BS={m["sinr_bs_true"]:.3f}, Psi_E={m["psi_eve"]:.3f}, feasible={m["feasible"]}')
+    print(
+        f'wrote {args.output}: scheme b1, rho={args.rho:g}, seed={seed}, '
+        f'SINR_BS={m["sinr_bs_true"]:.3f}, Psi_E={m["psi_eve"]:.3f}, feasible={m["feasible"]}'
+    )
     return 0
 
 
@@ -56,13 +59,34 @@ def evaluation_report(design: Design, config: Config, trials: int | None = None,
     a = analyse(design.w, design.p_tx, design.p_rx, config, kernel)
     metrics = design_report(design, config)
     report = {
-        'scheme': design.scheme, 'rho': design.rho, 'seed': design.seed,
-        'config_sha256': design.config_sha256, 'config_matches': design.config_sha256 == config.sha256,
-        'delays': config.scenario.delay_bins.tolist(), 'dopplers_hz': config.scenario.doppler_bins_hz.tolist(),
-        'expected_map_bs': a.bs_map.tolist(), 'expected_map_eve': a.eve_maps.tolist(),
-        **{k: metrics[k] for k in ('sinr_bs_true', 'sinr_eve_true', 'sinr_eve_dummy', 'psi_eve', 'delta_dom',
-                                   'delta_thr', 'delta_pk', 'xi_bs', 'pi_bs', 'theta_bs', 'sinr_dl',
-                                   'violations', 'feasible', 'power')},
+        'scheme': design.scheme,
+        'rho': design.rho,
+        'seed': design.seed,
+        'config_sha256': design.config_sha256,
+        'config_matches': design.config_sha256 == config.sha256,
+        'delays': config.scenario.delay_bins.tolist(),
+        'dopplers_hz': config.scenario.doppler_bins_hz.tolist(),
+        'expected_map_bs': a.bs_map.tolist(),
+        'expected_map_eve': a.eve_maps.tolist(),
+        **{
+            k: metrics[k]
+            for k in (
+                'sinr_bs_true',
+                'sinr_eve_true',
+                'sinr_eve_dummy',
+                'psi_eve',
+                'delta_dom',
+                'delta_thr',
+                'delta_pk',
+                'xi_bs',
+                'pi_bs',
+                'theta_bs',
+                'sinr_dl',
+                'violations',
+                'feasible',
+                'power',
+            )
+        },
         'min_sinr_dl': float(np.min(a.surrogates.sinr_dl)),
     }
     if trials is not None:
@@ -79,20 +103,26 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     design = load_design(args.design, config)
     r = evaluation_report(design, config, args.trials, args.seed)
     n_bad = {k: len(v) for k, v in r['violations'].items() if v}
-    print(f'design {args.design}: scheme {r["scheme"]}, rho={r["rho"]:g}, seed={r["seed"]}'
-          + ('' if r['config_matches'] else '  (made with a different config)'))
+    print(
+        f'design {args.design}: scheme {r["scheme"]}, rho={r["rho"]:g}, seed={r["seed"]}'
+        + ('' if r['config_matches'] else '  (made with a different config)')
+    )
     print(f'  SINR_BS (true bin)   {r["sinr_bs_true"]:9.4f}   (>= {config.sensing.sinr_bs_min:g})')
     print(f'  min SINR_DL          {r["min_sinr_dl"]:9.4f}   (>= {np.min(config.sensing.sinr_dl_min):g})')
     print(f'  ||W||^2 + P_sen      {r["power"]:9.4f}   (<= {config.scenario.p_max:g})')
     print(f'  Psi_E (worst margin) {r["psi_eve"]:9.4f}')
     print(f'  Delta dom/thr/pk     {r["delta_dom"]:.4f} / {r["delta_thr"]:.4f} / {r["delta_pk"]:.4f}')
     print(f'  Xi/Pi/Theta (BS)     {r["xi_bs"]:.4f} / {r["pi_bs"]:.4f} / {r["theta_bs"]:.4f}')
-    print('  constraints          ' + ('all satisfied' if not n_bad else
-                                      'VIOLATED ' + ', '.join(f'{k}: {v}' for k, v in n_bad.items())))
+    print(
+        '  constraints          '
+        + ('all satisfied' if not n_bad else 'VIOLATED ' + ', '.join(f'{k}: {v}' for k, v in n_bad.items()))
+    )
     if args.trials is not None:
-        print(f'  Monte Carlo ({r["trials"]} trials): Eve P(true)={r["p_eve_true"]:.3f}±{r["p_eve_true_se"]:.3f} '
-              f'P(dummy)={r["p_eve_dummy"]:.3f}±{r["p_eve_dummy_se"]:.3f} P(other)={r["p_eve_other"]:.3f} '
-              f'P(none)={r["p_eve_none"]:.3f}; BS P_D={r["p_bs_detect"]:.3f}±{r["p_bs_detect_se"]:.3f}')
+        print(
+            f'  Monte Carlo ({r["trials"]} trials): Eve P(true)={r["p_eve_true"]:.3f}±{r["p_eve_true_se"]:.3f} '
+            f'P(dummy)={r["p_eve_dummy"]:.3f}±{r["p_eve_dummy_se"]:.3f} P(other)={r["p_eve_other"]:.3f} '
+            f'P(none)={r["p_eve_none"]:.3f}; BS P_D={r["p_bs_detect"]:.3f}±{r["p_bs_detect_se"]:.3f}'
+        )
     if args.json:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(r, indent=1))
@@ -113,8 +143,12 @@ def cmd_plot_maps(args: argparse.Namespace) -> int:
     a = analyse(design.w, design.p_tx, design.p_rx, config, kernel)
     r = worst_eve_point(design, config)
     p = config.scenario.eve_grid_m[r]
-    plot_map_panels([a.bs_map, a.eve_maps[r]], ['BS', f'Eve at ({p[0]:.2f}, {p[1]:.2f}) m (worst case)'],
-                    config.scenario, args.output,
-                    suptitle=f'{design.scheme}, rho={design.rho:g}: expected noise-free DD maps')
+    plot_map_panels(
+        [a.bs_map, a.eve_maps[r]],
+        ['BS', f'Eve at ({p[0]:.2f}, {p[1]:.2f}) m (worst case)'],
+        config.scenario,
+        args.output,
+        suptitle=f'{design.scheme}, rho={design.rho:g}: expected noise-free DD maps',
+    )
     print(f'wrote {args.output}')
     return 0

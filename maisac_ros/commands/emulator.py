@@ -10,6 +10,7 @@
 The global ``--config`` / ``--set`` reach every node (parameters ``config_file`` /
 ``config_overrides``); ``-p NODE.PARAM=VALUE`` sets any node parameter.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,21 +32,35 @@ from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
 def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> None:
     g = p.add_argument_group('graph')
     g.add_argument('--params', metavar='FILE', help='ROS 2 params YAML (default config/emulator.yaml)')
-    g.add_argument('--cpis', type=int, default=cpis_default, metavar='N',
-                   help='CPIs to run; 0 = until Ctrl-C (default: '
-                   + ('n_cpis of the params file, 20' if cpis_default is None else str(cpis_default)) + ')')
+    g.add_argument(
+        '--cpis',
+        type=int,
+        default=cpis_default,
+        metavar='N',
+        help='CPIs to run; 0 = until Ctrl-C (default: '
+        + ('n_cpis of the params file, 20' if cpis_default is None else str(cpis_default))
+        + ')',
+    )
     g.add_argument('--timing', choices=('lockstep', 'free'), help='lockstep (default) or free')
     g.add_argument('--rate-factor', type=float, metavar='R', help='free mode: x real time; 0 = as fast as possible')
     g.add_argument('--seed', type=int, help='run seed of the symbol and noise streams')
-    g.add_argument('--detectors', nargs='+', metavar='NAME', help='Eve detectors, one node each (default paper ca_cfar)')
+    g.add_argument(
+        '--detectors', nargs='+', metavar='NAME', help='Eve detectors, one node each (default paper ca_cfar)'
+    )
     g.add_argument('--eve-index', type=int, metavar='I', help="Eve's actual location: grid point I")
     g.add_argument('--design', metavar='D.npz', help='first design from a design file (skips the full AO)')
     g.add_argument('--scheme', choices=('proposed', 'b1', 'b2', 'b3'), help='design scheme (default proposed)')
     g.add_argument('--rho', type=float, help='area ratio A_r / A_t (default 0.5)')
     g.add_argument('--budget', choices=('full', 'init'), help='first design: full AO or the initialisation')
     g.add_argument('--no-reoptimize', action='store_true', help='keep the first design (no per-CPI warm start)')
-    g.add_argument('-p', '--param', action='append', default=[], metavar='NODE.PARAM=VALUE',
-                   help='set a node parameter (YAML value), e.g. -p channel.eve_velocity_mps=[0,1,0]')
+    g.add_argument(
+        '-p',
+        '--param',
+        action='append',
+        default=[],
+        metavar='NODE.PARAM=VALUE',
+        help='set a node parameter (YAML value), e.g. -p channel.eve_velocity_mps=[0,1,0]',
+    )
     g.add_argument('--record', metavar='OUT.mcap', help='also record the topics (recorder node)')
     g.add_argument('--output', metavar='DIR', help='run directory: params.yaml and one log per node')
     g.add_argument('--timeout', type=float, metavar='S', help='stop (status 1) if the run takes longer')
@@ -63,15 +78,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_demo)
 
 
-def graph_options(args: argparse.Namespace, monitor: bool | None = None,
-                  summary_file: Path | None = None) -> GraphOptions:
+def graph_options(
+    args: argparse.Namespace, monitor: bool | None = None, summary_file: Path | None = None
+) -> GraphOptions:
     """argparse namespace -> GraphOptions (the global --config/--set become node parameters)."""
     if args.cpis is not None and args.cpis < 0:
         raise MaisacInputError('--cpis', 'an integer >= 0', args.cpis)
     if args.rate_factor is not None and not args.rate_factor >= 0:
         raise MaisacInputError('--rate-factor', 'a number >= 0', args.rate_factor)
     overrides = parse_overrides(args.set or [])
-    config = load_config(args.config, overrides)          # validate here: one clear error, not 8
+    config = load_config(args.config, overrides)  # validate here: one clear error, not 8
     set_params: dict[str, dict] = {}
     for item in args.param:
         key, sep, value = item.partition('=')
@@ -97,11 +113,19 @@ def graph_options(args: argparse.Namespace, monitor: bool | None = None,
     if not opt:
         del set_params['optimizer']
     return GraphOptions(
-        params_file=Path(args.params) if args.params else None, n_cpis=args.cpis, timing=args.timing,
-        rate_factor=args.rate_factor, seed=args.seed, detectors=args.detectors, monitor=monitor,
-        summary_file=summary_file, set_params=set_params, record=Path(args.record) if args.record else None,
+        params_file=Path(args.params) if args.params else None,
+        n_cpis=args.cpis,
+        timing=args.timing,
+        rate_factor=args.rate_factor,
+        seed=args.seed,
+        detectors=args.detectors,
+        monitor=monitor,
+        summary_file=summary_file,
+        set_params=set_params,
+        record=Path(args.record) if args.record else None,
         config_file=str(Path(args.config).resolve()) if args.config else None,
-        config_overrides=yaml.safe_dump(overrides, default_flow_style=True).strip() if overrides else None)
+        config_overrides=yaml.safe_dump(overrides, default_flow_style=True).strip() if overrides else None,
+    )
 
 
 def _run_dir(args: argparse.Namespace, default: Path) -> Path:
@@ -113,8 +137,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
     specs, params = build_graph(opts)
     run_dir = _run_dir(args, project_root() / '.ros' / 'launch' / time.strftime('%Y%m%d_%H%M%S'))
     launcher = Launcher(specs, params, run_dir, echo=not args.quiet)
-    launcher.message(f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); '
-                     f'params and logs in {run_dir}; Ctrl-C stops')
+    launcher.message(
+        f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); params and logs in {run_dir}; Ctrl-C stops'
+    )
     code = launcher.run(timeout_s=args.timeout)
     if code == 0:
         launcher.message('run complete')
@@ -132,36 +157,54 @@ def summary_table(summary: dict, params: dict) -> str:
     ch = params.get('channel', {}).get('ros__parameters', {})
     common = params.get('/**', {}).get('ros__parameters', {})
     scheme = opt.get('scheme', 'proposed')
-    first = (opt.get('design_file') or ('the B1 initialisation' if opt.get('initial_budget') == 'init'
-                                        else f'the full AO of {scheme}'))
+    first = opt.get('design_file') or (
+        'the B1 initialisation' if opt.get('initial_budget') == 'init' else f'the full AO of {scheme}'
+    )
     then = f'a warm start of {scheme} every CPI' if opt.get('reoptimize', True) else 'kept for every CPI'
-    lines = [f'{summary["cpis"]} CPIs, {common.get("timing", "lockstep")}, seed {common.get("seed")}, rho '
-             f'{opt.get("rho", 0.5)}, Eve at grid point {ch.get("eve_grid_index", 0)}',
-             f'design: {first}, then {then}', '']
-    lines.append(f'{"Eve detector":<14}{"CPIs":>6}' + ''.join(f'{o:>8}' for o in OUTCOMES)
-                 + f'{"P(true)":>10}{"P(dummy)":>10}')
+    lines = [
+        f'{summary["cpis"]} CPIs, {common.get("timing", "lockstep")}, seed {common.get("seed")}, rho '
+        f'{opt.get("rho", 0.5)}, Eve at grid point {ch.get("eve_grid_index", 0)}',
+        f'design: {first}, then {then}',
+        '',
+    ]
+    lines.append(
+        f'{"Eve detector":<14}{"CPIs":>6}' + ''.join(f'{o:>8}' for o in OUTCOMES) + f'{"P(true)":>10}{"P(dummy)":>10}'
+    )
     for d in summary['detectors']:
         e = summary['eve'][d]
         n = max(e['cpis'], 1)
-        lines.append(f'{d:<14}{e["cpis"]:>6}' + ''.join(f'{e[o]:>8}' for o in OUTCOMES)
-                     + f'{e["true"] / n:>10.3f}{e["dummy"] / n:>10.3f}')
+        lines.append(
+            f'{d:<14}{e["cpis"]:>6}'
+            + ''.join(f'{e[o]:>8}' for o in OUTCOMES)
+            + f'{e["true"] / n:>10.3f}{e["dummy"] / n:>10.3f}'
+        )
     bs = summary['bs']
-    lines += ['', f'BS  P_D = {bs["p_d"]:.3f} ({bs["detected"]}/{bs["cpis"]} CPIs: D_BS(true bin) above eta_BS)'
-              if bs['p_d'] is not None else 'BS  no detections received', '']
+    lines += [
+        '',
+        f'BS  P_D = {bs["p_d"]:.3f} ({bs["detected"]}/{bs["cpis"]} CPIs: D_BS(true bin) above eta_BS)'
+        if bs['p_d'] is not None
+        else 'BS  no detections received',
+        '',
+    ]
     ue = summary['ue']
     lines.append(f'{"DL user":<9}{"measured SINR (mean)":>26}{"design SINR (min over pulses)":>34}')
     design_sinr = ue['sinr_dl_design_min'] or [float('nan')] * len(ue['sinr_dl_mean'])
-    for k, (m, d) in enumerate(zip(ue['sinr_dl_mean'], design_sinr)):
+    for k, (m, d) in enumerate(zip(ue['sinr_dl_mean'], design_sinr, strict=True)):
         lines.append(f'{k:<9}{m:>14.3f} ({_db(m)}){d:>20.3f} ({_db(d)})')
     lines.append('')
     lost = {n: v['pulses_lost'] for n, v in summary['nodes'].items()}
     bad = {n: v['malformed'] for n, v in summary['nodes'].items() if v['malformed']}
-    lines.append('pulses lost per consumer: ' + ', '.join(f'{n} {v}' for n, v in lost.items())
-                 + (f'; malformed: {bad}' if bad else ''))
+    lines.append(
+        'pulses lost per consumer: '
+        + ', '.join(f'{n} {v}' for n, v in lost.items())
+        + (f'; malformed: {bad}' if bad else '')
+    )
     rows = summary['per_cpi']
     if rows and len(rows) <= 50:
-        lines += ['', f'{"CPI":>4}  {"design":<20}' + ''.join(f'{d:>10}' for d in summary['detectors'])
-                  + f'{"BS":>6}  SINR_DL']
+        lines += [
+            '',
+            f'{"CPI":>4}  {"design":<20}' + ''.join(f'{d:>10}' for d in summary['detectors']) + f'{"BS":>6}  SINR_DL',
+        ]
         for r in rows:
             eve = ''.join(f'{r["eve"].get(d, {}).get("outcome", "-"):>10}' for d in summary['detectors'])
             bs_txt = 'det' if r.get('bs', {}).get('detected') else '-'
@@ -181,9 +224,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise MaisacInputError('--cpis', 'an integer >= 1 for the demo', 0)
     opt = params['optimizer']['ros__parameters']
     launcher = Launcher(specs, params, out / 'logs', echo=args.echo)
-    first = ('design file ' + opt['design_file'] if opt.get('design_file') else
-             'the B1 initialisation' if opt.get('initial_budget') == 'init' else
-             f'the full AO of {opt.get("scheme", "proposed")} (~15 s)')
+    first = (
+        'design file ' + opt['design_file']
+        if opt.get('design_file')
+        else 'the B1 initialisation'
+        if opt.get('initial_budget') == 'init'
+        else f'the full AO of {opt.get("scheme", "proposed")} (~15 s)'
+    )
     launcher.message(f'{len(specs)} nodes, {n} CPIs; first design: {first}; logs in {out / "logs"}')
     seen = {'cpis': -1, 't': 0.0}
 

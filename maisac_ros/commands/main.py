@@ -4,6 +4,7 @@ Sub-commands live in `maisac_ros.commands.*`; each module has `register(subparse
 its parsers and sets `func(args) -> int`. Bad input (MaisacInputError) prints one line and
 exits with status 2.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,8 +24,12 @@ COMMAND_MODULES = (
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog='maisac', description=__doc__.splitlines()[0])
     parser.add_argument('--config', metavar='FILE', help='scenario YAML (default: config/paper.yaml)')
-    parser.add_argument('--set', action='append', metavar='KEY=VALUE',
-                        help='override a config value, e.g. --set scenario.p_sen=0.3 (repeatable)')
+    parser.add_argument(
+        '--set',
+        action='append',
+        metavar='KEY=VALUE',
+        help='override a config value, e.g. --set scenario.p_sen=0.3 (repeatable)',
+    )
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)

@@ -1,4 +1,5 @@
 """`maisac optimize` (one design) and `maisac reproduce` (the paper's Fig. 2 and Fig. 3)."""
+
 from __future__ import annotations
 
 import argparse
@@ -20,8 +21,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--rho', type=float, required=True, help='area ratio A_r / A_t, in (0, 100]')
     p.add_argument('--seed', type=int, default=None, help='initialisation/optimiser seed (default optimizer.seed)')
     p.add_argument('-o', '--output', required=True, metavar='D.npz')
-    p.add_argument('--jobs', type=int, default=None,
-                   help='processes for the independent warm starts (default: min(cores, R))')
+    p.add_argument(
+        '--jobs', type=int, default=None, help='processes for the independent warm starts (default: min(cores, R))'
+    )
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_optimize)
 
@@ -41,9 +43,12 @@ class StageProgress:
 
     def __init__(self, config, scheme: str, disable: bool):
         it = config.optimizer.stage_iterations
-        total = {'proposed': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],
-                 'b2': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],
-                 'b3': it['hc'] + it['edd'] + it['bcp'], 'b1': 0}[scheme]
+        total = {
+            'proposed': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],
+            'b2': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],
+            'b3': it['hc'] + it['edd'] + it['bcp'],
+            'b1': 0,
+        }[scheme]
         self.bar = tqdm(total=total, desc=scheme, unit='it', disable=disable, leave=False)
 
     def __call__(self, stage: str, iteration: int, objective: float) -> None:
@@ -64,27 +69,42 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     progress = StageProgress(config, args.scheme, args.quiet)
     started = time.perf_counter()
     try:
-        design = optimize(config, args.scheme, args.rho, args.seed, progress=progress,
-                          opts=OptimizerOptions(workers=jobs))
+        design = optimize(
+            config, args.scheme, args.rho, args.seed, progress=progress, opts=OptimizerOptions(workers=jobs)
+        )
     finally:
         progress.close()
     save_design(args.output, design)
     m = design.metrics
-    print(f'wrote {args.output}: scheme {args.scheme}, rho={args.rho:g}, {time.perf_counter() - started:.1f} s, '
-          f'{m.get("evaluations", 0)} evaluations')
-    print(f'  Psi_E={m["psi_eve"]:.4f}  Delta dom/thr/pk={m["delta_dom"]:.3f}/{m["delta_thr"]:.3f}/'
-          f'{m["delta_pk"]:.3f}  SINR_BS={m["sinr_bs_true"]:.3f}  min SINR_DL={min(map(min, m["sinr_dl"])):.3f}  '
-          f'feasible={m["feasible"]}')
+    print(
+        f'wrote {args.output}: scheme {args.scheme}, rho={args.rho:g}, {time.perf_counter() - started:.1f} s, '
+        f'{m.get("evaluations", 0)} evaluations'
+    )
+    print(
+        f'  Psi_E={m["psi_eve"]:.4f}  Delta dom/thr/pk={m["delta_dom"]:.3f}/{m["delta_thr"]:.3f}/'
+        f'{m["delta_pk"]:.3f}  SINR_BS={m["sinr_bs_true"]:.3f}  min SINR_DL={min(map(min, m["sinr_dl"])):.3f}  '
+        f'feasible={m["feasible"]}'
+    )
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from maisac_ros.studies.reproduce import reproduce
+
     config = config_from_args(args)
     jobs = args.jobs or os.cpu_count() or 1
     if jobs < 1:
         raise MaisacInputError('--jobs', 'an integer >= 1', args.jobs)
-    reproduce(config, args.figure, args.out, rho_list=args.rho_list, jobs=jobs, trials=args.trials,
-              seed=args.seed, quiet=args.quiet, overrides=parse_overrides(args.set or []),
-              config_path=args.config)
+    reproduce(
+        config,
+        args.figure,
+        args.out,
+        rho_list=args.rho_list,
+        jobs=jobs,
+        trials=args.trials,
+        seed=args.seed,
+        quiet=args.quiet,
+        overrides=parse_overrides(args.set or []),
+        config_path=args.config,
+    )
     return 0

@@ -1,4 +1,5 @@
 """Global options of the `maisac` command line: --config and --set."""
+
 from __future__ import annotations
 
 import argparse

@@ -4,6 +4,7 @@ The public API for detector authors (a plug-in subclasses `Detector`; see
 examples/custom_detector/): `Detector`, `Decisions`, `decide`, `classify`, `OUTCOMES`, and the
 built-in `PaperDetector`.
 """
+
 from maisac_ros.detectors.base import OUTCOMES, Decisions, Detector, classify, decide
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
 

@@ -5,6 +5,7 @@ threshold it applied; `decide` picks the strongest detected cell (or none) and `
 names it against the scenario's true and dummy bins. Only the paper's rule may use knowledge of
 the true/dummy bins (its threshold excludes their guards); every other detector must not.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ TRUE, DUMMY, OTHER, NONE = range(4)
 
 class Detector:
     """Interface: subclasses set `name` and implement `detect`. Must be stateless between maps."""
+
     name = 'detector'
 
     def detect(self, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -31,11 +33,12 @@ class Detector:
 @dataclass(frozen=True)
 class Decisions:
     """Per map (leading axes of the input): chosen cell (flat index, -1 = none), outcome code, etc."""
-    cell: np.ndarray        # (...,) int, flat index d * F + f, or -1
-    outcome: np.ndarray     # (...,) int index into OUTCOMES
-    peak: np.ndarray        # (...,) power of the chosen cell (nan for none)
-    threshold: np.ndarray   # (...,) threshold at the chosen cell (at the map maximum for none)
-    detected: np.ndarray    # (..., D, F) bool
+
+    cell: np.ndarray  # (...,) int, flat index d * F + f, or -1
+    outcome: np.ndarray  # (...,) int index into OUTCOMES
+    peak: np.ndarray  # (...,) power of the chosen cell (nan for none)
+    threshold: np.ndarray  # (...,) threshold at the chosen cell (at the map maximum for none)
+    detected: np.ndarray  # (..., D, F) bool
 
 
 def classify(cell: np.ndarray, sc: Scenario) -> np.ndarray:

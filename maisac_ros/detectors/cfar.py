@@ -38,10 +38,12 @@ square-law detected complex Gaussian noise):
 `ArgmaxDetector` detects exactly the global maximum of each map (threshold = that maximum,
 broadcast; the first cell in C order wins a tie).
 """
+
 from __future__ import annotations
 
 import math
 from functools import lru_cache
+from typing import ClassVar
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
@@ -51,8 +53,7 @@ from scipy.optimize import brentq
 from maisac_ros.detectors.base import Detector
 from maisac_ros.errors import MaisacInputError
 
-__all__ = ['CACFAR', 'OSCFAR', 'GOCFAR', 'ArgmaxDetector', 'ca_alpha', 'os_alpha', 'os_rank',
-           'os_pfa']
+__all__ = ['CACFAR', 'GOCFAR', 'OSCFAR', 'ArgmaxDetector', 'ca_alpha', 'os_alpha', 'os_pfa', 'os_rank']
 
 DEFAULT_GUARD = (1, 1)
 DEFAULT_TRAINING = (2, 2)
@@ -60,6 +61,7 @@ DEFAULT_PFA = 1e-2
 
 
 # --- scale factors ----------------------------------------------------------------------------
+
 
 def ca_alpha(n_train: np.ndarray | int, pfa: float) -> np.ndarray:
     """CA-CFAR scale α = N (pfa^(-1/N) − 1) for N exponential training cells (inf for N = 0)."""
@@ -93,12 +95,13 @@ def os_alpha(n_train: int, k: int, pfa: float) -> float:
         return math.log(os_pfa(alpha, n_train, k)) - target
 
     hi = 1.0
-    while f(hi) > 0:   # log Pfa decreases monotonically from 0 (α = 0) to −inf
+    while f(hi) > 0:  # log Pfa decreases monotonically from 0 (α = 0) to −inf
         hi *= 2.0
     return float(brentq(f, 0.0, hi, xtol=1e-12, rtol=1e-12))
 
 
 # --- geometry ---------------------------------------------------------------------------------
+
 
 def _pair(value, field: str, lo: int) -> tuple[int, int]:
     try:
@@ -127,7 +130,7 @@ def _kernel(guard: tuple[int, int], training: tuple[int, int], region: str) -> n
     rd, rf = gd + td, gf + tf
     dd, df = np.meshgrid(np.arange(-rd, rd + 1), np.arange(-rf, rf + 1), indexing='ij')
     train = ~((np.abs(dd) <= gd) & (np.abs(df) <= gf))
-    part = {'all': True, 'd-': dd < 0, 'd+': dd > 0, 'f-': df < 0, 'f+': df > 0}[region]
+    part = {'all': np.ones_like(train), 'd-': dd < 0, 'd+': dd > 0, 'f-': df < 0, 'f+': df > 0}[region]
     return (train & part).astype(float)
 
 
@@ -138,8 +141,7 @@ def _window_sum(maps: np.ndarray, kernel: np.ndarray) -> np.ndarray:
 
 
 @lru_cache(maxsize=64)
-def _counts(shape: tuple[int, int], guard: tuple[int, int], training: tuple[int, int],
-            region: str) -> np.ndarray:
+def _counts(shape: tuple[int, int], guard: tuple[int, int], training: tuple[int, int], region: str) -> np.ndarray:
     """Number of training cells of `region` inside the grid, per cell: (D, F) int."""
     c = _window_sum(np.ones(shape), _kernel(guard, training, region))
     c = np.rint(c).astype(int)
@@ -156,10 +158,15 @@ def _as_maps(maps: np.ndarray) -> np.ndarray:
 
 class _WindowCFAR(Detector):
     """Shared parameters and validation of the sliding-window CFAR detectors."""
+
     name = 'cfar'
 
-    def __init__(self, guard: tuple[int, int] = DEFAULT_GUARD,
-                 training: tuple[int, int] = DEFAULT_TRAINING, pfa: float = DEFAULT_PFA):
+    def __init__(
+        self,
+        guard: tuple[int, int] = DEFAULT_GUARD,
+        training: tuple[int, int] = DEFAULT_TRAINING,
+        pfa: float = DEFAULT_PFA,
+    ):
         self.guard = _pair(guard, f'{self.name}.guard', 0)
         self.training = _pair(training, f'{self.name}.training', 0)
         if self.training == (0, 0):
@@ -167,8 +174,7 @@ class _WindowCFAR(Detector):
         self.pfa = _check_pfa(pfa, f'{self.name}.pfa')
 
     def __repr__(self) -> str:
-        return (f'{type(self).__name__}(guard={self.guard}, training={self.training}, '
-                f'pfa={self.pfa:g})')
+        return f'{type(self).__name__}(guard={self.guard}, training={self.training}, pfa={self.pfa:g})'
 
     def counts(self, shape: tuple[int, int]) -> np.ndarray:
         """Training cells per cell on a (D, F) grid (after clipping at the edge)."""
@@ -177,6 +183,7 @@ class _WindowCFAR(Detector):
 
 class CACFAR(_WindowCFAR):
     """Cell-averaging CFAR: threshold = α(N)·mean of the training cells (module docstring)."""
+
     name = 'ca_cfar'
 
     def detect(self, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -190,12 +197,17 @@ class CACFAR(_WindowCFAR):
 
 class GOCFAR(_WindowCFAR):
     """Greatest-of CFAR: max over window halves of α(N_h)·mean_h (module docstring)."""
-    name = 'go_cfar'
-    SPLITS = {'delay': ('d-', 'd+'), 'both': ('d-', 'd+', 'f-', 'f+')}
 
-    def __init__(self, guard: tuple[int, int] = DEFAULT_GUARD,
-                 training: tuple[int, int] = DEFAULT_TRAINING, pfa: float = DEFAULT_PFA,
-                 split: str = 'delay'):
+    name = 'go_cfar'
+    SPLITS: ClassVar[dict[str, tuple[str, ...]]] = {'delay': ('d-', 'd+'), 'both': ('d-', 'd+', 'f-', 'f+')}
+
+    def __init__(
+        self,
+        guard: tuple[int, int] = DEFAULT_GUARD,
+        training: tuple[int, int] = DEFAULT_TRAINING,
+        pfa: float = DEFAULT_PFA,
+        split: str = 'delay',
+    ):
         super().__init__(guard, training, pfa)
         if split not in self.SPLITS:
             raise MaisacInputError(f'{self.name}.split', "one of 'delay', 'both'", split)
@@ -215,26 +227,29 @@ class GOCFAR(_WindowCFAR):
             with np.errstate(divide='ignore', invalid='ignore'):
                 term = np.where(n > 0, ca_alpha(n, self.pfa) * total / np.maximum(n, 1), -np.inf)
             eta = np.maximum(eta, term)
-        eta = np.where(np.isneginf(eta), np.inf, eta)   # no non-empty half: never detected
+        eta = np.where(np.isneginf(eta), np.inf, eta)  # no non-empty half: never detected
         return maps > eta, eta
 
 
 class OSCFAR(_WindowCFAR):
     """Ordered-statistic CFAR: threshold = α(N, k)·(k-th smallest training cell)."""
+
     name = 'os_cfar'
 
-    def __init__(self, guard: tuple[int, int] = DEFAULT_GUARD,
-                 training: tuple[int, int] = DEFAULT_TRAINING, pfa: float = DEFAULT_PFA,
-                 rank_fraction: float = 0.75):
+    def __init__(
+        self,
+        guard: tuple[int, int] = DEFAULT_GUARD,
+        training: tuple[int, int] = DEFAULT_TRAINING,
+        pfa: float = DEFAULT_PFA,
+        rank_fraction: float = 0.75,
+    ):
         super().__init__(guard, training, pfa)
         try:
             frac = float(rank_fraction)
         except (TypeError, ValueError):
-            raise MaisacInputError(f'{self.name}.rank_fraction', 'a number in (0, 1]',
-                                   rank_fraction) from None
+            raise MaisacInputError(f'{self.name}.rank_fraction', 'a number in (0, 1]', rank_fraction) from None
         if not 0.0 < frac <= 1.0:
-            raise MaisacInputError(f'{self.name}.rank_fraction', 'a number in (0, 1]',
-                                   rank_fraction)
+            raise MaisacInputError(f'{self.name}.rank_fraction', 'a number in (0, 1]', rank_fraction)
         self.rank_fraction = frac
 
     def __repr__(self) -> str:
@@ -244,8 +259,7 @@ class OSCFAR(_WindowCFAR):
         """Per cell (D, F): rank k (1-based, 0 if no training cell) and scale α."""
         n = self.counts(shape)
         k = np.vectorize(lambda m: os_rank(int(m), self.rank_fraction), otypes=[int])(n)
-        alpha = np.vectorize(lambda m, kk: os_alpha(int(m), int(kk), self.pfa),
-                             otypes=[float])(n, k)
+        alpha = np.vectorize(lambda m, kk: os_alpha(int(m), int(kk), self.pfa), otypes=[float])(n, k)
         return k, alpha
 
     def detect(self, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -254,7 +268,7 @@ class OSCFAR(_WindowCFAR):
         (gd, gf), (td, tf) = self.guard, self.training
         rd, rf = gd + td, gf + tf
         pad = [(0, 0)] * (maps.ndim - 2) + [(rd, rd), (rf, rf)]
-        padded = np.pad(maps, pad, constant_values=np.inf)      # outside the grid: sorts last
+        padded = np.pad(maps, pad, constant_values=np.inf)  # outside the grid: sorts last
         win = sliding_window_view(padded, (2 * rd + 1, 2 * rf + 1), axis=(-2, -1))
         train = _kernel(self.guard, self.training, 'all').astype(bool).ravel()
         cells = win.reshape(win.shape[:-2] + (-1,))[..., train]  # (..., D, F, N_max)
@@ -269,6 +283,7 @@ class OSCFAR(_WindowCFAR):
 
 class ArgmaxDetector(Detector):
     """Detects only the global maximum of each map; threshold = that maximum (one detection)."""
+
     name = 'argmax'
 
     def __repr__(self) -> str:
@@ -280,5 +295,5 @@ class ArgmaxDetector(Detector):
         best = np.argmax(flat, axis=-1)
         detected = np.zeros(flat.shape, bool)
         np.put_along_axis(detected, best[..., None], True, axis=-1)
-        peak = np.take_along_axis(flat, best[..., None], axis=-1)     # (..., 1)
+        peak = np.take_along_axis(flat, best[..., None], axis=-1)  # (..., 1)
         return detected.reshape(maps.shape), np.broadcast_to(peak[..., None], maps.shape)

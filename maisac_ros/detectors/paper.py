@@ -1,4 +1,5 @@
 """The paper's detection rules (§V, docs/model.md §5-§6): Eve's threshold detector and the BS's test."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,6 +14,7 @@ class PaperDetector(Detector):
     `ignore` : (D, F) bool or None   cells that are never detected (the BS leaves out the dummy's
     guard: it planted the dummy and knows it is not a target).
     """
+
     name = 'paper'
 
     def __init__(self, off_mask: np.ndarray, beta_th: float, ignore: np.ndarray | None = None):
@@ -21,11 +23,11 @@ class PaperDetector(Detector):
         self.ignore = None if ignore is None else np.asarray(ignore, bool)
 
     @classmethod
-    def for_eve(cls, regions: MapRegions, beta_th: float) -> 'PaperDetector':
+    def for_eve(cls, regions: MapRegions, beta_th: float) -> PaperDetector:
         return cls(regions.off_both, beta_th)
 
     @classmethod
-    def for_bs(cls, regions: MapRegions, beta_th: float) -> 'PaperDetector':
+    def for_bs(cls, regions: MapRegions, beta_th: float) -> PaperDetector:
         """The BS's rule: the same threshold as Eve's, and nothing detected in the dummy's guard."""
         return cls(regions.off_both, beta_th, ignore=regions.dum_guard)
 
@@ -38,8 +40,9 @@ class PaperDetector(Detector):
         return detected, eta
 
 
-def bs_detection(maps: np.ndarray, regions: MapRegions, beta_th: float,
-                 true_index: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+def bs_detection(
+    maps: np.ndarray, regions: MapRegions, beta_th: float, true_index: tuple[int, int]
+) -> tuple[np.ndarray, np.ndarray]:
     """The BS's own test (paper §V): D_BS(true) > mean + beta_th std over Omega \\ (G_true u G_dum).
 
     The background estimate leaves out both guards: the BS knows where it planted the dummy.

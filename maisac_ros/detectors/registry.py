@@ -17,6 +17,7 @@ third-party name equal to a built-in one is ignored (with a warning): built-ins 
 may declare its own built-ins in the group too (values under ``maisac_ros.``): those are the
 same objects and are skipped silently.
 """
+
 from __future__ import annotations
 
 import inspect
@@ -32,8 +33,14 @@ from maisac_ros.detectors.paper import PaperDetector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.surrogates import map_regions
 
-__all__ = ['ENTRY_POINT_GROUP', 'DetectorFactory', 'available_detectors', 'builtin_detectors',
-           'make_detector', 'paper_factory']
+__all__ = [
+    'ENTRY_POINT_GROUP',
+    'DetectorFactory',
+    'available_detectors',
+    'builtin_detectors',
+    'make_detector',
+    'paper_factory',
+]
 
 ENTRY_POINT_GROUP = 'maisac_ros.detectors'
 
@@ -47,8 +54,9 @@ def _check_params(name: str, target: Callable, params: dict[str, Any], skip: int
     sig = inspect.signature(target)
     if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
         return
-    allowed = [p.name for p in list(sig.parameters.values())[skip:]
-               if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+    allowed = [
+        p.name for p in list(sig.parameters.values())[skip:] if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
+    ]
     for key in params:
         if key not in allowed:
             txt = ', '.join(allowed) if allowed else 'none'
@@ -88,8 +96,9 @@ def _entry_point_factory(ep: EntryPoint) -> DetectorFactory:
         else:
             raise TypeError(f'entry point {ep.name} = {ep.value} is not callable')
         if not isinstance(det, Detector):
-            raise TypeError(f'entry point {ep.name} = {ep.value} returned {type(det).__name__}, '
-                            'not a maisac_ros.detectors.Detector')
+            raise TypeError(
+                f'entry point {ep.name} = {ep.value} returned {type(det).__name__}, not a maisac_ros.detectors.Detector'
+            )
         return det
 
     factory.__name__ = f'make_{ep.name}'
@@ -112,9 +121,8 @@ def available_detectors() -> dict[str, DetectorFactory]:
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in out:
             if ep.name in builtins and not ep.value.startswith('maisac_ros.'):
-                _log.warning('detector entry point %s = %s shadows a built-in: ignored',
-                             ep.name, ep.value)
-            continue    # same name twice on sys.path: the first one found wins
+                _log.warning('detector entry point %s = %s shadows a built-in: ignored', ep.name, ep.value)
+            continue  # same name twice on sys.path: the first one found wins
         out[ep.name] = _entry_point_factory(ep)
     return out
 

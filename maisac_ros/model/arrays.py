@@ -1,4 +1,5 @@
 """Two array helpers the hot paths share."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,4 +15,4 @@ def matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def abs2(z: np.ndarray) -> np.ndarray:
     """|z|^2 without the square root of np.abs."""
-    return z.real ** 2 + z.imag ** 2
+    return z.real**2 + z.imag**2

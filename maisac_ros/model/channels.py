@@ -3,14 +3,24 @@
 All functions broadcast over leading axes of the position arrays (candidates, pulses).
 Positions in metres, wavelength in metres; returned channels are complex.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 from maisac_ros.config import Scenario
 
-__all__ = ['distance', 'unit_vector', 'steering', 'dl_channels', 'ul_channels', 'si_channel', 'point_gain',
-           'bs_round_trip_gain', 'target_to_eve_gain']
+__all__ = [
+    'bs_round_trip_gain',
+    'distance',
+    'dl_channels',
+    'point_gain',
+    'si_channel',
+    'steering',
+    'target_to_eve_gain',
+    'ul_channels',
+    'unit_vector',
+]
 
 
 def distance(a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
@@ -33,10 +43,9 @@ def steering(positions_m: np.ndarray, direction: np.ndarray, wavelength_m: float
     return np.exp(-2j * np.pi / wavelength_m * (positions_m @ direction))
 
 
-def _array_channel(positions_m: np.ndarray, users_m: np.ndarray, alpha: np.ndarray,
-                   wavelength_m: float) -> np.ndarray:
+def _array_channel(positions_m: np.ndarray, users_m: np.ndarray, alpha: np.ndarray, wavelength_m: float) -> np.ndarray:
     # paper: h = alpha [exp(+j 2pi/lambda ||p_n - q||)]_n (spherical wave, exact distance)
-    dist = distance(positions_m[..., None, :, :], users_m[:, None, :])                  # (..., K, N)
+    dist = distance(positions_m[..., None, :, :], users_m[:, None, :])  # (..., K, N)
     return alpha[:, None] * np.exp(2j * np.pi / wavelength_m * dist)
 
 
@@ -65,8 +74,9 @@ def point_gain(a_m: np.ndarray, b_m: np.ndarray, sc: Scenario) -> np.ndarray:
 def bs_round_trip_gain(sc: Scenario) -> complex:
     """alpha = xi beta0 d_BT^(-nu) exp(-j 4pi d_BT / lambda)."""
     d = float(np.linalg.norm(sc.target_m))
-    return complex(sc.target_reflection * sc.beta0 * d ** (-sc.path_loss_exponent)
-                   * np.exp(-4j * np.pi * d / sc.wavelength_m))
+    return complex(
+        sc.target_reflection * sc.beta0 * d ** (-sc.path_loss_exponent) * np.exp(-4j * np.pi * d / sc.wavelength_m)
+    )
 
 
 def target_to_eve_gain(eve_m: np.ndarray, sc: Scenario) -> np.ndarray:
@@ -77,5 +87,10 @@ def target_to_eve_gain(eve_m: np.ndarray, sc: Scenario) -> np.ndarray:
     d_bt = float(np.linalg.norm(sc.target_m))
     d_te = distance(eve_m, sc.target_m)
     nu = sc.path_loss_exponent
-    return (sc.target_reflection * sc.beta0 * d_bt ** (-nu / 2) * d_te ** (-nu / 2)
-            * np.exp(-2j * np.pi * (d_bt + d_te) / sc.wavelength_m))
+    return (
+        sc.target_reflection
+        * sc.beta0
+        * d_bt ** (-nu / 2)
+        * d_te ** (-nu / 2)
+        * np.exp(-2j * np.pi * (d_bt + d_te) / sc.wavelength_m)
+    )

@@ -9,6 +9,7 @@ with s_ref = ||s_sen|| c and s_ref before the CPI its cyclic extension (or zero)
   leading axes (Eve grid points, candidate designs).
 * `region_masks` gives the guard / ring / remainder partition around a bin, clipped at the edge.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -20,15 +21,23 @@ from maisac_ros.config import Scenario
 from maisac_ros.model.arrays import abs2
 from maisac_ros.model.signals import ObservationModel
 
-__all__ = ['DDKernel', 'SampledMapReference', 'dd_map', 'expected_map', 'expected_map_parts', 'SharedEchoMaps', 'region_masks',
-           'RegionMasks']
+__all__ = [
+    'DDKernel',
+    'RegionMasks',
+    'SampledMapReference',
+    'SharedEchoMaps',
+    'dd_map',
+    'expected_map',
+    'expected_map_parts',
+    'region_masks',
+]
 
 
 def _reference_matrix(code: np.ndarray, sc: Scenario) -> np.ndarray:
     """phi[tau, f, l] = exp(-j2pi f l T) conj(c[l - tau]) (0 before the CPI in 'zero' mode)."""
     L = sc.n_pulses
     pulses = np.arange(L)
-    shifted = np.stack([np.roll(code, int(tau)) for tau in sc.delay_bins])       # c[(l - tau) mod L]
+    shifted = np.stack([np.roll(code, int(tau)) for tau in sc.delay_bins])  # c[(l - tau) mod L]
     if sc.signals_before_cpi == 'zero':
         shifted = shifted * (pulses[None, :] >= sc.delay_bins[:, None])
     doppler = np.exp(-2j * np.pi * np.outer(sc.doppler_bins_hz, pulses) * sc.pri_s)  # (F, L)
@@ -62,12 +71,13 @@ def dd_map(samples: np.ndarray, code: np.ndarray, sc: Scenario) -> np.ndarray:
 class SampledMapReference:
     """The reference of `dd_map` for one code and grid, built once: a receiver that sees many
     CPIs with the same code (one design) pays one matrix product per map."""
-    phi: np.ndarray          # (L, D*F)   sqrt(P_sen) exp(-j2pi f l T) conj(c[l - tau])
-    shape: tuple[int, int]   # (D, F)
+
+    phi: np.ndarray  # (L, D*F)   sqrt(P_sen) exp(-j2pi f l T) conj(c[l - tau])
+    shape: tuple[int, int]  # (D, F)
 
     @classmethod
-    def build(cls, code: np.ndarray, sc: Scenario) -> 'SampledMapReference':
-        phi = _reference_matrix(code, sc)                                   # (D, F, L)
+    def build(cls, code: np.ndarray, sc: Scenario) -> SampledMapReference:
+        phi = _reference_matrix(code, sc)  # (D, F, L)
         n_d, n_f, L = phi.shape
         return cls(phi=np.sqrt(sc.p_sen) * phi.reshape(n_d * n_f, L).T, shape=(n_d, n_f))
 
@@ -80,26 +90,34 @@ class SampledMapReference:
 @dataclass(frozen=True)
 class DDKernel:
     """Code- and grid-dependent matrices of the closed-form maps (built once per code)."""
+
     code: np.ndarray
-    phi: np.ndarray          # (L, D*F)   exp(-j2pi f l T) conj(c[l - tau])
-    ref_power: np.ndarray    # (L, D)     |phi|^2 (1, or 0 before the CPI in 'zero' mode)
-    cross: np.ndarray        # (L, D*F)   phi[(n + l0) mod L] conj(phi[n])
-    echo_code: np.ndarray    # (L,)       c[(l - l0) mod L]
-    shift: np.ndarray        # (L,)       (n + l0) mod L
-    shape: tuple[int, int]   # (D, F)
+    phi: np.ndarray  # (L, D*F)   exp(-j2pi f l T) conj(c[l - tau])
+    ref_power: np.ndarray  # (L, D)     |phi|^2 (1, or 0 before the CPI in 'zero' mode)
+    cross: np.ndarray  # (L, D*F)   phi[(n + l0) mod L] conj(phi[n])
+    echo_code: np.ndarray  # (L,)       c[(l - l0) mod L]
+    shift: np.ndarray  # (L,)       (n + l0) mod L
+    shape: tuple[int, int]  # (D, F)
     p_sen: float
 
     @classmethod
-    def build(cls, code: np.ndarray, sc: Scenario) -> 'DDKernel':
-        phi = _reference_matrix(code, sc)                               # (D, F, L)
+    def build(cls, code: np.ndarray, sc: Scenario) -> DDKernel:
+        phi = _reference_matrix(code, sc)  # (D, F, L)
         n_d, n_f, L = phi.shape
         l0 = sc.true_bin[0]
         shift = (np.arange(L) + l0) % L
-        flat = phi.reshape(n_d * n_f, L).T                              # (L, D*F)
+        flat = phi.reshape(n_d * n_f, L).T  # (L, D*F)
         flat = np.ascontiguousarray(flat)
-        return cls(code=np.asarray(code), phi=flat, ref_power=_reference_power(sc),
-                   cross=flat[shift] * np.conj(flat), echo_code=np.roll(code, l0), shift=shift,
-                   shape=(n_d, n_f), p_sen=sc.p_sen)
+        return cls(
+            code=np.asarray(code),
+            phi=flat,
+            ref_power=_reference_power(sc),
+            cross=flat[shift] * np.conj(flat),
+            echo_code=np.roll(code, l0),
+            shift=shift,
+            shape=(n_d, n_f),
+            p_sen=sc.p_sen,
+        )
 
     @cached_property
     def uniform_reference(self) -> bool:
@@ -121,10 +139,11 @@ class SharedEchoMaps:
     gain : (N_E,)        |h_tar,E(p_E)|^2
     floor : (..., N_E, D) UL (+ noise) power per delay; the same for every delay in 'cyclic' mode
     """
+
     echo: np.ndarray
     gain: np.ndarray
     floor: np.ndarray
-    uniform_floor: bool = False   # floor the same at every delay (true by construction in 'cyclic' mode)
+    uniform_floor: bool = False  # floor the same at every delay (true by construction in 'cyclic' mode)
 
     def materialize(self) -> np.ndarray:
         """(..., N_E, D, F) maps."""
@@ -140,7 +159,7 @@ def expected_map_parts(model: ObservationModel, kernel: DDKernel, noise: bool = 
     power = p * abs2((model.code_echo * kernel.echo_code) @ kernel.phi)
     echo_var = np.sum(abs2(model.sym_echo), axis=-2)
     echo = power.reshape(power.shape[:-1] + (n_d, n_f)) + p * (echo_var @ kernel.ref_power)[..., :, None]
-    floor = np.sum(abs2(model.ul), axis=-2) @ kernel.ref_power           # (..., N_E, D)
+    floor = np.sum(abs2(model.ul), axis=-2) @ kernel.ref_power  # (..., N_E, D)
     if noise:
         floor = floor + model.noise_power * kernel.ref_energy
     return SharedEchoMaps(echo, abs2(model.observer_gain), p * floor, uniform_floor=kernel.uniform_reference)
@@ -163,12 +182,12 @@ def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False)
     det = model.code_echo * kernel.echo_code
     if model.code_direct is not None:
         det = det + model.code_direct * kernel.code
-    power = p * abs2(det @ kernel.phi)                                  # (..., D*F)
+    power = p * abs2(det @ kernel.phi)  # (..., D*F)
     # per-pulse variance carried by each reference power |phi[tau, l]|^2
     var_pulse = np.sum(abs2(model.sym_echo), axis=-2) + np.sum(abs2(model.ul), axis=-2)
     if model.sym_direct is not None:
         var_pulse = var_pulse + np.sum(abs2(model.sym_direct), axis=-2)
-    var_delay = var_pulse @ kernel.ref_power                            # (..., D)
+    var_delay = var_pulse @ kernel.ref_power  # (..., D)
     if noise:
         var_delay = var_delay + model.noise_power * kernel.ref_energy
     out = power.reshape(power.shape[:-1] + (n_d, n_f)) + p * var_delay[..., :, None]
@@ -182,13 +201,15 @@ def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False)
 @dataclass(frozen=True)
 class RegionMasks:
     """Boolean (n_delay, n_doppler) masks around one centre bin."""
+
     guard: np.ndarray
     ring: np.ndarray
     remainder: np.ndarray
 
 
-def region_masks(center: tuple[int, int], shape: tuple[int, int], guard: tuple[int, int],
-                 ring: tuple[int, int]) -> RegionMasks:
+def region_masks(
+    center: tuple[int, int], shape: tuple[int, int], guard: tuple[int, int], ring: tuple[int, int]
+) -> RegionMasks:
     """Guard |da| <= g_d, |db| <= g_f; ring inside |da| <= g_d + r_d, |db| <= g_f + r_f minus the guard;
     remainder the rest. Index distances on the grid, clipped at its edges (no wrap)."""
     da = np.abs(np.arange(shape[0]) - center[0])[:, None]

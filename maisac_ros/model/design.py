@@ -3,6 +3,7 @@
 `analyse` computes the expected BS/Eve maps and all surrogates of a design - or of a batch
 of candidate designs stacked on leading axes - in one vectorised pass.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -31,6 +32,7 @@ SCHEMES = ('proposed', 'b1', 'b2', 'b3')
 @dataclass(frozen=True)
 class Design:
     """W : (N_tx, K_dl) complex; p_tx : (L, N_tx, 3), p_rx : (L, N_rx, 3) [m]; code : (L,) complex."""
+
     w: np.ndarray
     p_tx: np.ndarray
     p_rx: np.ndarray
@@ -41,7 +43,7 @@ class Design:
     config_sha256: str
     metrics: dict = field(default_factory=dict, compare=False)
 
-    def with_metrics(self, metrics: dict) -> 'Design':
+    def with_metrics(self, metrics: dict) -> Design:
         return replace(self, metrics=metrics)
 
     @property
@@ -59,13 +61,20 @@ class Analysis:
 
     bs_map : (..., D, F) and eve_maps : (..., N_E, D, F), noise-free (sigma^2 term dropped).
     """
+
     bs_map: np.ndarray
     eve_maps: np.ndarray
     surrogates: Surrogates
 
 
-def analyse_channels(pc: PulseChannels, w: np.ndarray, config: Config, kernel: DDKernel,
-                     regions: MapRegions | None = None, eve: EveChannels | None = None) -> Analysis:
+def analyse_channels(
+    pc: PulseChannels,
+    w: np.ndarray,
+    config: Config,
+    kernel: DDKernel,
+    regions: MapRegions | None = None,
+    eve: EveChannels | None = None,
+) -> Analysis:
     """Maps and surrogates from per-pulse channel vectors; pc and w broadcast over batch axes."""
     sc = config.scenario
     eve = eve_channels(sc.eve_grid_m, sc) if eve is None else eve
@@ -75,8 +84,15 @@ def analyse_channels(pc: PulseChannels, w: np.ndarray, config: Config, kernel: D
     return Analysis(bs, eve_maps, sur)
 
 
-def analyse(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, config: Config, kernel: DDKernel,
-            regions: MapRegions | None = None, eve_m: np.ndarray | None = None) -> Analysis:
+def analyse(
+    w: np.ndarray,
+    p_tx: np.ndarray,
+    p_rx: np.ndarray,
+    config: Config,
+    kernel: DDKernel,
+    regions: MapRegions | None = None,
+    eve_m: np.ndarray | None = None,
+) -> Analysis:
     """Maps and surrogates for a design or a batch.
 
     w : (..., N_tx, K); p_tx : (..., L, N_tx, 3); p_rx : (..., L, N_rx, 3); leading axes broadcast.
@@ -90,8 +106,8 @@ def analyse(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, config: Config, k
 def matched_beamformer(p_tx: np.ndarray, config: Config) -> np.ndarray:
     """W = [h_1 ... h_K] matched to the pulse-mean DL channels, ||W||_F^2 = P_max - P_sen."""
     sc = config.scenario
-    h_mean = ch.dl_channels(p_tx, sc).mean(axis=-3)                  # (..., K, N_tx)
-    w = np.swapaxes(h_mean, -1, -2)                                   # UE sees h^H w: w ~ h
+    h_mean = ch.dl_channels(p_tx, sc).mean(axis=-3)  # (..., K, N_tx)
+    w = np.swapaxes(h_mean, -1, -2)  # UE sees h^H w: w ~ h
     norm = np.sqrt(np.sum(np.abs(w) ** 2, axis=(-2, -1), keepdims=True))
     return w * np.sqrt(sc.p_max - sc.p_sen) / norm
 
@@ -100,9 +116,16 @@ def initial_design(config: Config, rho: float, seed: int, scheme: str = 'b1') ->
     """Benchmark 1 / every scheme's start: seeded random static feasible layout, matched W."""
     regions = regions_for(rho, config.geometry)
     p_tx, p_rx = random_static_layout(config, regions, np.random.default_rng(seed))
-    design = Design(w=matched_beamformer(p_tx, config), p_tx=p_tx, p_rx=p_rx,
-                    code=probing_code(config.scenario), rho=float(rho), scheme=scheme, seed=int(seed),
-                    config_sha256=config.sha256)
+    design = Design(
+        w=matched_beamformer(p_tx, config),
+        p_tx=p_tx,
+        p_rx=p_rx,
+        code=probing_code(config.scenario),
+        rho=float(rho),
+        scheme=scheme,
+        seed=int(seed),
+        config_sha256=config.sha256,
+    )
     return design.with_metrics(design_report(design, config))
 
 
@@ -131,9 +154,11 @@ def _violation_summary(design: Design, config: Config, sur: Surrogates, geometri
     out = {c: [str(v) for v in geometric if v.constraint == c] for c in ('1a', '1b', '1c', '1d', '1e')}
     pv = float(power_violation(design.w, config))
     out['power'] = [f'||W||^2 + P_sen exceeds P_max by {pv:.3g}'] if pv > 0 else []
-    out['sinr_bs'] = ([f'SINR_BS {float(sur.sinr_bs_true):.4g} < {config.sensing.sinr_bs_min:g}']
-                      if float(sur.v_bs) > 0 else [])
+    out['sinr_bs'] = (
+        [f'SINR_BS {float(sur.sinr_bs_true):.4g} < {config.sensing.sinr_bs_min:g}'] if float(sur.v_bs) > 0 else []
+    )
     low = np.argwhere(sur.sinr_dl < config.sensing.sinr_dl_min[None, :] * (1 - 1e-12))
-    out['sinr_dl'] = [f'SINR_DL user {k} pulse {l}: {sur.sinr_dl[l, k]:.4g} < {config.sensing.sinr_dl_min[k]:g}'
-                      for l, k in low]
+    out['sinr_dl'] = [
+        f'SINR_DL user {k} pulse {l}: {sur.sinr_dl[l, k]:.4g} < {config.sensing.sinr_dl_min[k]:g}' for l, k in low
+    ]
     return out

@@ -2,6 +2,7 @@
 
 Positions are arrays of shape (..., L, N, 3) in metres (leading axes batch candidates).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -11,8 +12,16 @@ import numpy as np
 from maisac_ros.config import Config, GeometryConfig
 from maisac_ros.errors import MaisacInputError
 
-__all__ = ['Region', 'Regions', 'regions_for', 'Violation', 'check_constraints',
-           'constraint_violations', 'random_static_layout', 'CONSTRAINTS']
+__all__ = [
+    'CONSTRAINTS',
+    'Region',
+    'Regions',
+    'Violation',
+    'check_constraints',
+    'constraint_violations',
+    'random_static_layout',
+    'regions_for',
+]
 
 #: Constraint labels of the paper's (1a)-(1e); '1a' covers both arrays' regions.
 CONSTRAINTS = {
@@ -27,6 +36,7 @@ CONSTRAINTS = {
 @dataclass(frozen=True)
 class Region:
     """Axis-aligned square in the z = 0 plane: x in [x_lo, x_hi], y in [y_lo, y_hi] [m]."""
+
     x_lo: float
     x_hi: float
     y_lo: float
@@ -44,7 +54,7 @@ class Region:
         """(...,) distance [m] by which each (..., 3) position lies outside the region (0 inside)."""
         dx = np.maximum(np.maximum(self.x_lo - positions[..., 0], positions[..., 0] - self.x_hi), 0.0)
         dy = np.maximum(np.maximum(self.y_lo - positions[..., 1], positions[..., 1] - self.y_hi), 0.0)
-        return np.sqrt(dx ** 2 + dy ** 2 + positions[..., 2] ** 2)
+        return np.sqrt(dx**2 + dy**2 + positions[..., 2] ** 2)
 
 
 @dataclass(frozen=True)
@@ -61,21 +71,26 @@ def regions_for(rho: float, geometry: GeometryConfig) -> Regions:
     area_t = geometry.total_area_m2 / (1 + rho)
     area_r = geometry.total_area_m2 * rho / (1 + rho)
     s_t, s_r, g = np.sqrt(area_t), np.sqrt(area_r), geometry.region_gap_m
-    return Regions(tx=Region(-s_t / 2, s_t / 2, g / 2, g / 2 + s_t),
-                   rx=Region(-s_r / 2, s_r / 2, -g / 2 - s_r, -g / 2), rho=float(rho))
+    return Regions(
+        tx=Region(-s_t / 2, s_t / 2, g / 2, g / 2 + s_t),
+        rx=Region(-s_r / 2, s_r / 2, -g / 2 - s_r, -g / 2),
+        rho=float(rho),
+    )
 
 
 @dataclass(frozen=True)
 class Violation:
-    constraint: str     # '1a' .. '1e'
-    array: str          # 'tx' | 'rx'
-    pulse: int          # pulse l (for 1b/1c: the move from l to l+1)
-    antennas: tuple     # (n,) for 1a-1c, (n, m) for 1d/1e
-    amount_m: float     # by how much the constraint is broken [m]
+    constraint: str  # '1a' .. '1e'
+    array: str  # 'tx' | 'rx'
+    pulse: int  # pulse l (for 1b/1c: the move from l to l+1)
+    antennas: tuple  # (n,) for 1a-1c, (n, m) for 1d/1e
+    amount_m: float  # by how much the constraint is broken [m]
 
     def __str__(self) -> str:
-        return (f'({self.constraint}) {CONSTRAINTS[self.constraint]}: {self.array} antenna(s) '
-                f'{self.antennas} at pulse {self.pulse}, off by {self.amount_m:.3g} m')
+        return (
+            f'({self.constraint}) {CONSTRAINTS[self.constraint]}: {self.array} antenna(s) '
+            f'{self.antennas} at pulse {self.pulse}, off by {self.amount_m:.3g} m'
+        )
 
 
 def _pair_distances(p: np.ndarray) -> np.ndarray:
@@ -83,8 +98,9 @@ def _pair_distances(p: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p[..., :, None, :] - p[..., None, :, :], axis=-1)
 
 
-def constraint_violations(p_tx: np.ndarray, p_rx: np.ndarray, regions: Regions,
-                          geometry: GeometryConfig) -> dict[str, np.ndarray]:
+def constraint_violations(
+    p_tx: np.ndarray, p_rx: np.ndarray, regions: Regions, geometry: GeometryConfig
+) -> dict[str, np.ndarray]:
     """Vectorised amounts [m] by which (1a)-(1e) are broken, 0 where satisfied (before tolerance).
 
     Parameters
@@ -115,34 +131,38 @@ def feasible(p_tx: np.ndarray, p_rx: np.ndarray, regions: Regions, geometry: Geo
     tol = geometry.tolerance_m
     v = constraint_violations(p_tx, p_rx, regions, geometry)
     ok = np.ones(p_tx.shape[:-3], dtype=bool)
-    for key, amount in v.items():
+    for _key, amount in v.items():
         axes = tuple(range(p_tx.ndim - 3, amount.ndim))
         ok &= np.all(amount <= tol, axis=axes)
     return ok
 
 
-def check_constraints(p_tx: np.ndarray, p_rx: np.ndarray, regions: Regions,
-                      geometry: GeometryConfig) -> list[Violation]:
+def check_constraints(
+    p_tx: np.ndarray, p_rx: np.ndarray, regions: Regions, geometry: GeometryConfig
+) -> list[Violation]:
     """Every violated constraint of one trajectory pair, with where it fails and by how much."""
     tol = geometry.tolerance_m
     found = []
     for key, amount in constraint_violations(p_tx, p_rx, regions, geometry).items():
         constraint = key[:2]
         array = key[3:] if key.startswith('1a') else ('tx' if key in ('1b', '1d') else 'rx')
-        for idx in zip(*np.nonzero(amount > tol)):
-            found.append(Violation(constraint, array, int(idx[0]), tuple(int(i) for i in idx[1:]),
-                                   float(amount[idx])))
+        for idx in zip(*np.nonzero(amount > tol), strict=True):
+            found.append(Violation(constraint, array, int(idx[0]), tuple(int(i) for i in idx[1:]), float(amount[idx])))
     return found
 
 
-def _random_points(region: Region, n: int, d_min: float, rng: np.random.Generator,
-                   field: str, attempts: int = 20000) -> np.ndarray:
+def _random_points(
+    region: Region, n: int, d_min: float, rng: np.random.Generator, field: str, attempts: int = 20000
+) -> np.ndarray:
     """n points uniform in the region with pairwise spacing >= d_min (random sequential addition)."""
     side = region.side_m
     capacity = (int(np.floor(side / d_min + 1e-12)) + 1) ** 2 if d_min > 0 else n
     if capacity < n:
-        raise MaisacInputError(field, f'large enough for {n} antennas at d_min = {d_min:g} m',
-                               f'a {side:.4g} m square, which holds at most {capacity}')
+        raise MaisacInputError(
+            field,
+            f'large enough for {n} antennas at d_min = {d_min:g} m',
+            f'a {side:.4g} m square, which holds at most {capacity}',
+        )
     for _ in range(50):
         pts: list[np.ndarray] = []
         for _ in range(attempts):
@@ -151,8 +171,9 @@ def _random_points(region: Region, n: int, d_min: float, rng: np.random.Generato
                 pts.append(cand)
                 if len(pts) == n:
                     return np.array(pts)
-    raise MaisacInputError(field, f'a region where {n} antennas fit at spacing {d_min:g} m by random placement',
-                           'placement failed')
+    raise MaisacInputError(
+        field, f'a region where {n} antennas fit at spacing {d_min:g} m by random placement', 'placement failed'
+    )
 
 
 def random_static_layout(config: Config, regions: Regions, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:

@@ -4,6 +4,7 @@ Positions are held for a whole CPI and move once per CPI: p(k) = p(0) + v t_k wi
 t_k = k * cpi_period_s (default L T_r, back-to-back CPIs). Only the geometry moves; the
 target's DD bin (delay lag, Doppler) stays the configured one (SPEC §4).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -26,21 +27,23 @@ def velocities(name: str, values: list[float], n: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class SceneMotion:
-    target_mps: np.ndarray        # (3,)
-    dl_users_mps: np.ndarray      # (K_dl, 3)
-    ul_users_mps: np.ndarray      # (K_ul, 3)
-    eve_mps: np.ndarray           # (3,)
+    target_mps: np.ndarray  # (3,)
+    dl_users_mps: np.ndarray  # (K_dl, 3)
+    ul_users_mps: np.ndarray  # (K_ul, 3)
+    eve_mps: np.ndarray  # (3,)
     cpi_period_s: float
 
     @classmethod
-    def from_params(cls, config: Config, p, node: str) -> 'SceneMotion':
+    def from_params(cls, config: Config, p, node: str) -> SceneMotion:
         sc = config.scenario
         period = p.cpi_period_s if p.cpi_period_s > 0 else sc.n_pulses * sc.pri_s
-        return cls(velocities(f'{node}.target_velocity_mps', p.target_velocity_mps, 1)[0],
-                   velocities(f'{node}.dl_users_velocity_mps', p.dl_users_velocity_mps, sc.k_dl),
-                   velocities(f'{node}.ul_users_velocity_mps', p.ul_users_velocity_mps, sc.k_ul),
-                   velocities(f'{node}.eve_velocity_mps', getattr(p, 'eve_velocity_mps', [0.0, 0.0, 0.0]), 1)[0],
-                   float(period))
+        return cls(
+            velocities(f'{node}.target_velocity_mps', p.target_velocity_mps, 1)[0],
+            velocities(f'{node}.dl_users_velocity_mps', p.dl_users_velocity_mps, sc.k_dl),
+            velocities(f'{node}.ul_users_velocity_mps', p.ul_users_velocity_mps, sc.k_ul),
+            velocities(f'{node}.eve_velocity_mps', getattr(p, 'eve_velocity_mps', [0.0, 0.0, 0.0]), 1)[0],
+            float(period),
+        )
 
     @property
     def static(self) -> bool:
@@ -52,9 +55,12 @@ class SceneMotion:
             return config
         t = cpi * self.cpi_period_s
         sc = config.scenario
-        moved = replace(sc, target_m=sc.target_m + self.target_mps * t,
-                        dl_users_m=sc.dl_users_m + self.dl_users_mps * t,
-                        ul_users_m=sc.ul_users_m + self.ul_users_mps * t)
+        moved = replace(
+            sc,
+            target_m=sc.target_m + self.target_mps * t,
+            dl_users_m=sc.dl_users_m + self.dl_users_mps * t,
+            ul_users_m=sc.ul_users_m + self.ul_users_mps * t,
+        )
         return replace(config, scenario=moved)
 
     def eve_at(self, eve0_m: np.ndarray, cpi: int) -> np.ndarray:

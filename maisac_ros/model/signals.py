@@ -11,6 +11,7 @@ Two views of the same model:
 
 Indexing: pulses l = 0..L-1; delay l0 and Doppler f_D are the true target's bin.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -21,8 +22,29 @@ from maisac_ros.config import Scenario
 from maisac_ros.model import channels as ch
 from maisac_ros.model.arrays import matmul
 
-__all__ = ['memo', 'probing_code', 'sensing_vector', 'echo_indices', 'ObservationModel', 'PulseChannels',
-           'pulse_channels', 'bs_echo_scale', 'eve_echo_scale', 'bs_model', 'EveChannels', 'eve_channels', 'eve_model', 'bs_observation', 'eve_observation', 'CpiSignals', 'transmit', 'propagate', 'synthesize_cpi', 'qpsk', 'complex_normal']
+__all__ = [
+    'CpiSignals',
+    'EveChannels',
+    'ObservationModel',
+    'PulseChannels',
+    'bs_echo_scale',
+    'bs_model',
+    'bs_observation',
+    'complex_normal',
+    'echo_indices',
+    'eve_channels',
+    'eve_echo_scale',
+    'eve_model',
+    'eve_observation',
+    'memo',
+    'probing_code',
+    'propagate',
+    'pulse_channels',
+    'qpsk',
+    'sensing_vector',
+    'synthesize_cpi',
+    'transmit',
+]
 
 
 def memo(sc: Scenario, key: str, make):
@@ -52,6 +74,7 @@ def echo_indices(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     'cyclic' (signals before the CPI are its cyclic extension) and l >= l0 for 'zero'.
     state_pulse is l ('rx', the paper) or the transmit pulse ('tx').
     """
+
     def make():
         L, l0 = sc.n_pulses, sc.true_bin[0]
         pulses = np.arange(L)
@@ -59,6 +82,7 @@ def echo_indices(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         valid = np.ones(L, bool) if sc.signals_before_cpi == 'cyclic' else pulses >= l0
         state = pulses if sc.echo_tx_state == 'rx' else tx_pulse
         return tx_pulse, valid, state
+
     return memo(sc, 'echo_indices', make)
 
 
@@ -74,8 +98,11 @@ def _doppler_phase(sc: Scenario) -> np.ndarray:
 
 def bs_echo_scale(sc: Scenario) -> np.ndarray:
     """alpha e^{j2pi f_D l T} sqrt(N_rx) per receive pulse, 0 where the echo does not exist."""
-    return memo(sc, 'bs_echo_scale', lambda: ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * _doppler_phase(sc)
-                 * echo_indices(sc)[1])
+    return memo(
+        sc,
+        'bs_echo_scale',
+        lambda: ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * _doppler_phase(sc) * echo_indices(sc)[1],
+    )
 
 
 @dataclass(frozen=True)
@@ -93,6 +120,7 @@ class ObservationModel:
         h_tar,E(p_E)). Then code_echo / sym_echo are for unit gain (no N_E axis) and the batch
         gains a trailing N_E axis; ul carries the N_E axis itself. Direct terms must be None.
     """
+
     code_echo: np.ndarray
     code_direct: np.ndarray | None
     sym_echo: np.ndarray
@@ -109,21 +137,22 @@ class PulseChannels:
     a_t_h : (..., L, N_tx)     a_t^H(P_t[l]) toward the target
     si : (..., L, N_tx)        u_BS[l]^H H_SI(P_t[l], P_r[l]), the combined residual SI row
     ul_bs : (..., L, K_ul)     sqrt(p_j) u_BS[l]^H h_ul,j(P_r[l])
-    dl_h : (..., L, K_dl, N_tx) h_dl,k^H(P_t[l])  (None where only the maps are needed)
+    dl_h : (..., L, K_dl, N_tx) h_dl,k^H(P_t[l])
     Changing one antenna at one pulse changes only that pulse's entries (the optimiser's
     incremental candidate evaluation relies on this).
     """
+
     a_t_h: np.ndarray
     si: np.ndarray
     ul_bs: np.ndarray
-    dl_h: np.ndarray | None
+    dl_h: np.ndarray
 
 
 def pulse_channels(p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> PulseChannels:
     """Per-pulse channel vectors of (..., N_tx, 3) / (..., N_rx, 3) positions (any leading axes)."""
     u = ch.unit_vector(sc.target_m)
     a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m))
-    comb_h = np.conj(ch.steering(p_rx, u, sc.wavelength_m)) / np.sqrt(sc.n_rx)    # u_BS^H, ||a_r|| = sqrt(N_rx)
+    comb_h = np.conj(ch.steering(p_rx, u, sc.wavelength_m)) / np.sqrt(sc.n_rx)  # u_BS^H, ||a_r|| = sqrt(N_rx)
     si = np.einsum('...i,...in->...n', comb_h, ch.si_channel(p_tx, p_rx, sc))
     ul_bs = np.sqrt(sc.ul_power) * np.einsum('...i,...ji->...j', comb_h, ch.ul_channels(p_rx, sc))
     return PulseChannels(a_t_h, si, ul_bs, np.conj(ch.dl_channels(p_tx, sc)))
@@ -135,19 +164,26 @@ def bs_model(pc: PulseChannels, w: np.ndarray, sc: Scenario) -> ObservationModel
     pc : PulseChannels with batch shape (...); w : (..., N_tx, K_dl) (broadcasts).
     """
     _, _, state = echo_indices(sc)
-    a_t_h = pc.a_t_h[..., state, :]                              # echo steering state per receive pulse
+    a_t_h = pc.a_t_h[..., state, :]  # echo steering state per receive pulse
     # echo: alpha e^{j2pi f_D l T} (u^H a_r) a_t^H x[l - l0], u^H a_r = ||a_r|| = sqrt(N_rx)
     scale = bs_echo_scale(sc)
     s_sen = sensing_vector(sc)
     code_echo = scale * (a_t_h @ s_sen)
     sym_echo = np.swapaxes(scale[:, None] * matmul(a_t_h, w), -1, -2)
-    return ObservationModel(code_echo, pc.si @ s_sen, sym_echo, np.swapaxes(matmul(pc.si, w), -1, -2),
-                            np.swapaxes(pc.ul_bs, -1, -2), sc.noise_power)
+    return ObservationModel(
+        code_echo,
+        pc.si @ s_sen,
+        sym_echo,
+        np.swapaxes(matmul(pc.si, w), -1, -2),
+        np.swapaxes(pc.ul_bs, -1, -2),
+        sc.noise_power,
+    )
 
 
 @dataclass(frozen=True)
 class EveChannels:
     """Eve-location-dependent scalars: h_tar,E(p_E) (N_E,) and sqrt(p_j) h_jE(p_E) (N_E, K_ul)."""
+
     target: np.ndarray
     ul: np.ndarray
 
@@ -165,10 +201,10 @@ def eve_model(pc: PulseChannels, w: np.ndarray, eve: EveChannels, sc: Scenario) 
     """
     _, _, state = echo_indices(sc)
     a_t_h = pc.a_t_h[..., state, :]
-    base = eve_echo_scale(sc)                                                  # (L,)
-    g_code = base * (a_t_h @ sensing_vector(sc))                               # (..., L)
-    g_sym = np.swapaxes(base[:, None] * matmul(a_t_h, w), -1, -2)                   # (..., K, L)
-    ul = np.broadcast_to(eve.ul[..., None], eve.ul.shape + (sc.n_pulses,))     # (N_E, J, L)
+    base = eve_echo_scale(sc)  # (L,)
+    g_code = base * (a_t_h @ sensing_vector(sc))  # (..., L)
+    g_sym = np.swapaxes(base[:, None] * matmul(a_t_h, w), -1, -2)  # (..., K, L)
+    ul = np.broadcast_to(eve.ul[..., None], eve.ul.shape + (sc.n_pulses,))  # (N_E, J, L)
     return ObservationModel(g_code, None, g_sym, None, ul, sc.noise_power, observer_gain=eve.target)
 
 
@@ -181,8 +217,12 @@ def eve_observation(w: np.ndarray, p_tx: np.ndarray, eve_m: np.ndarray, sc: Scen
     """Eve's observation model at eve_m (N_E, 3): batch shape (..., N_E). The Rx array plays no part."""
     u = ch.unit_vector(sc.target_m)
     a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m))
-    pc = PulseChannels(a_t_h, np.zeros_like(a_t_h), np.zeros(a_t_h.shape[:-1] + (sc.k_ul,)),
-                       np.zeros(a_t_h.shape[:-1] + (sc.k_dl, sc.n_tx)))
+    pc = PulseChannels(
+        a_t_h,
+        np.zeros_like(a_t_h),
+        np.zeros(a_t_h.shape[:-1] + (sc.k_ul,)),
+        np.zeros(a_t_h.shape[:-1] + (sc.k_dl, sc.n_tx)),
+    )
     return eve_model(pc, w, eve_channels(eve_m, sc), sc)
 
 
@@ -209,6 +249,7 @@ class CpiSignals:
     z_eve : (T, N_E, L)     Eve's observations at each requested location
     y_ue : (T, L, K_dl)     each DL user's received y_k[l]
     """
+
     x: np.ndarray
     s_dl: np.ndarray
     x_ul: np.ndarray
@@ -223,8 +264,15 @@ def transmit(w: np.ndarray, code: np.ndarray, s_dl: np.ndarray, sc: Scenario) ->
     return s_dl @ w.T + code[:, None] * sensing_vector(sc)
 
 
-def propagate(x: np.ndarray, x_ul: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario,
-              eve_m: np.ndarray, rng: np.random.Generator | None) -> tuple[np.ndarray, ...]:
+def propagate(
+    x: np.ndarray,
+    x_ul: np.ndarray,
+    p_tx: np.ndarray,
+    p_rx: np.ndarray,
+    sc: Scenario,
+    eve_m: np.ndarray,
+    rng: np.random.Generator | None,
+) -> tuple[np.ndarray, ...]:
     """Channel: transmitted x (T, L, N_tx) and UL symbols (T, L, K_ul) -> every receiver's samples.
 
     p_tx : (L, N_tx, 3); p_rx : (L, N_rx, 3); eve_m : (N_E, 3). rng draws the noise in the order
@@ -233,21 +281,22 @@ def propagate(x: np.ndarray, x_ul: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarra
     """
     u = ch.unit_vector(sc.target_m)
     tx_pulse, valid, state = echo_indices(sc)
-    x_echo = x[:, tx_pulse, :] * valid[:, None]                            # x[l - l0]
-    a_t = ch.steering(p_tx, u, sc.wavelength_m)                            # (L, N_tx)
-    a_r = ch.steering(p_rx, u, sc.wavelength_m)                            # (L, N_rx)
-    delayed_tx = np.einsum('ln,tln->tl', np.conj(a_t[state]), x_echo)      # a_t^H(P_t) x[l - l0]
+    x_echo = x[:, tx_pulse, :] * valid[:, None]  # x[l - l0]
+    a_t = ch.steering(p_tx, u, sc.wavelength_m)  # (L, N_tx)
+    a_r = ch.steering(p_rx, u, sc.wavelength_m)  # (L, N_rx)
+    delayed_tx = np.einsum('ln,tln->tl', np.conj(a_t[state]), x_echo)  # a_t^H(P_t) x[l - l0]
     dop = _doppler_phase(sc)
     ul_amp = np.sqrt(sc.ul_power)
-    h_ul = ch.ul_channels(p_rx, sc)                                        # (L, J, N_rx)
-    y_bs = (np.einsum('lji,tlj->tli', h_ul, ul_amp * x_ul)
-            + ch.bs_round_trip_gain(sc) * (dop * delayed_tx)[..., None] * a_r
-            + np.einsum('lin,tln->tli', ch.si_channel(p_tx, p_rx, sc), x))
-    h_te = ch.target_to_eve_gain(eve_m, sc)                                # (N_E,)
+    h_ul = ch.ul_channels(p_rx, sc)  # (L, J, N_rx)
+    y_bs = (
+        np.einsum('lji,tlj->tli', h_ul, ul_amp * x_ul)
+        + ch.bs_round_trip_gain(sc) * (dop * delayed_tx)[..., None] * a_r
+        + np.einsum('lin,tln->tli', ch.si_channel(p_tx, p_rx, sc), x)
+    )
+    h_te = ch.target_to_eve_gain(eve_m, sc)  # (N_E,)
     h_je = ch.point_gain(sc.ul_users_m[None, :, :], eve_m[:, None, :], sc)  # (N_E, J)
-    z_eve = (h_te[None, :, None] * (dop * delayed_tx)[:, None, :]
-             + np.einsum('ej,tlj->tel', h_je * ul_amp, x_ul))
-    h_dl = ch.dl_channels(p_tx, sc)                                        # (L, K, N_tx)
+    z_eve = h_te[None, :, None] * (dop * delayed_tx)[:, None, :] + np.einsum('ej,tlj->tel', h_je * ul_amp, x_ul)
+    h_dl = ch.dl_channels(p_tx, sc)  # (L, K, N_tx)
     h_jk = ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)  # (K, J)
     y_ue = np.einsum('lkn,tln->tlk', np.conj(h_dl), x) + np.einsum('kj,tlj->tlk', h_jk * ul_amp, x_ul)
     if rng is not None:
@@ -258,9 +307,17 @@ def propagate(x: np.ndarray, x_ul: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarra
     return y_bs, y_bs_comb, z_eve, y_ue
 
 
-def synthesize_cpi(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, code: np.ndarray, sc: Scenario,
-                   eve_m: np.ndarray, rng: np.random.Generator, n_real: int = 1,
-                   noise: bool = True) -> CpiSignals:
+def synthesize_cpi(
+    w: np.ndarray,
+    p_tx: np.ndarray,
+    p_rx: np.ndarray,
+    code: np.ndarray,
+    sc: Scenario,
+    eve_m: np.ndarray,
+    rng: np.random.Generator,
+    n_real: int = 1,
+    noise: bool = True,
+) -> CpiSignals:
     """Draw `n_real` realisations of one CPI from the full per-pulse model (fresh symbols and noise).
 
     w : (N_tx, K_dl); p_tx : (L, N_tx, 3); p_rx : (L, N_rx, 3); code : (L,); eve_m : (N_E, 3).

@@ -3,6 +3,7 @@
 Everything is vectorised over leading batch axes (candidate designs). Eve quantities carry an
 extra Eve-grid axis before the map axes.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -15,7 +16,7 @@ from maisac_ros.model.arrays import abs2, matmul
 from maisac_ros.model.ddmap import SharedEchoMaps, region_masks
 from maisac_ros.model.signals import memo, sensing_vector
 
-__all__ = ['Surrogates', 'surrogates', 'dl_sinr', 'dl_sinr_from_channels', 'threshold', 'MapRegions', 'map_regions']
+__all__ = ['MapRegions', 'Surrogates', 'dl_sinr', 'dl_sinr_from_channels', 'map_regions', 'surrogates', 'threshold']
 
 
 @dataclass(frozen=True)
@@ -25,18 +26,19 @@ class MapRegions:
     The weight vectors over the flattened grid turn the surrogates' region statistics into
     matrix products: interference_true @ map = omega mean_ring + (1 - omega) mean_remainder.
     """
+
     true_guard: np.ndarray
     true_ring: np.ndarray
     true_rem: np.ndarray
     dum_guard: np.ndarray
     dum_ring: np.ndarray
     dum_rem: np.ndarray
-    off_both: np.ndarray   # Omega \ (G_true u G_dum): both detectors' threshold set, Eve's off-peak set
-    off_true: np.ndarray   # Omega \ G_true: the BS surrogates' threshold (Theta_BS) and off-peak set
-    interference_true: np.ndarray   # (D*F,)
-    interference_dum: np.ndarray    # (D*F,)
-    off_both_weights: np.ndarray    # (D*F,) 1/|set| on off_both, 0 elsewhere
-    off_true_weights: np.ndarray    # (D*F,) likewise for off_true
+    off_both: np.ndarray  # Omega \ (G_true u G_dum): both detectors' threshold set, Eve's off-peak set
+    off_true: np.ndarray  # Omega \ G_true: the BS surrogates' threshold (Theta_BS) and off-peak set
+    interference_true: np.ndarray  # (D*F,)
+    interference_dum: np.ndarray  # (D*F,)
+    off_both_weights: np.ndarray  # (D*F,) 1/|set| on off_both, 0 elsewhere
+    off_true_weights: np.ndarray  # (D*F,) likewise for off_true
 
 
 def _mean_weights(mask: np.ndarray) -> np.ndarray:
@@ -49,11 +51,20 @@ def map_regions(sc: Scenario, sensing: SensingConfig) -> MapRegions:
     t = region_masks(sc.true_index, shape, sensing.guard, sensing.ring)
     d = region_masks(sc.dummy_index, shape, sensing.guard, sensing.ring)
     om = sensing.omega
-    return MapRegions(t.guard, t.ring, t.remainder, d.guard, d.ring, d.remainder,
-                      off_both=~(t.guard | d.guard), off_true=~t.guard,
-                      interference_true=om * _mean_weights(t.ring) + (1 - om) * _mean_weights(t.remainder),
-                      interference_dum=om * _mean_weights(d.ring) + (1 - om) * _mean_weights(d.remainder),
-                      off_both_weights=_mean_weights(~(t.guard | d.guard)), off_true_weights=_mean_weights(~t.guard))
+    return MapRegions(
+        t.guard,
+        t.ring,
+        t.remainder,
+        d.guard,
+        d.ring,
+        d.remainder,
+        off_both=~(t.guard | d.guard),
+        off_true=~t.guard,
+        interference_true=om * _mean_weights(t.ring) + (1 - om) * _mean_weights(t.remainder),
+        interference_dum=om * _mean_weights(d.ring) + (1 - om) * _mean_weights(d.remainder),
+        off_both_weights=_mean_weights(~(t.guard | d.guard)),
+        off_true_weights=_mean_weights(~t.guard),
+    )
 
 
 def threshold(maps: np.ndarray, mask: np.ndarray, beta_th: float, weights: np.ndarray | None = None) -> np.ndarray:
@@ -74,6 +85,7 @@ class Surrogates:
 
     Eve fields with a trailing N_E axis are per grid point; the rest are scalars per design.
     """
+
     s_bs_true: np.ndarray
     i_bs_true: np.ndarray
     sinr_bs_true: np.ndarray
@@ -82,18 +94,18 @@ class Surrogates:
     xi_bs: np.ndarray
     pi_bs: np.ndarray
     theta_bs: np.ndarray
-    s_eve_true: np.ndarray       # (..., N_E)
-    s_eve_dummy: np.ndarray      # (..., N_E)
-    sinr_eve_true: np.ndarray    # (..., N_E)
-    sinr_eve_dummy: np.ndarray   # (..., N_E)
-    eta_eve: np.ndarray          # (..., N_E)  dummy-detection threshold
-    s_eve_off: np.ndarray        # (..., N_E)  strongest off-bin competitor
+    s_eve_true: np.ndarray  # (..., N_E)
+    s_eve_dummy: np.ndarray  # (..., N_E)
+    sinr_eve_true: np.ndarray  # (..., N_E)
+    sinr_eve_dummy: np.ndarray  # (..., N_E)
+    eta_eve: np.ndarray  # (..., N_E)  dummy-detection threshold
+    s_eve_off: np.ndarray  # (..., N_E)  strongest off-bin competitor
     psi_eve: np.ndarray
     delta_dom: np.ndarray
     delta_thr: np.ndarray
     delta_pk: np.ndarray
-    true_crossing: np.ndarray    # mean_r [(S_E^true - eta_E) / (eta_E + eps)]_+ (EDD penalty)
-    sinr_dl: np.ndarray          # (..., L, K_dl)
+    true_crossing: np.ndarray  # mean_r [(S_E^true - eta_E) / (eta_E + eps)]_+ (EDD penalty)
+    sinr_dl: np.ndarray  # (..., L, K_dl)
     v_bs: np.ndarray
     v_dl: np.ndarray
 
@@ -102,11 +114,11 @@ class Surrogates:
         return {f.name: np.asarray(getattr(self, f.name)).tolist() for f in fields(self)}
 
     @classmethod
-    def stack(cls, items: list['Surrogates']) -> 'Surrogates':
+    def stack(cls, items: list[Surrogates]) -> Surrogates:
         """A batch from single-design surrogates (leading axis = item)."""
         return cls(**{f.name: np.stack([np.asarray(getattr(s, f.name)) for s in items]) for f in fields(cls)})
 
-    def take(self, index) -> 'Surrogates':
+    def take(self, index) -> Surrogates:
         """The surrogates of batch entry `index`."""
         return Surrogates(**{f.name: np.asarray(getattr(self, f.name))[index] for f in fields(self)})
 
@@ -118,16 +130,22 @@ def dl_sinr(w: np.ndarray, p_tx: np.ndarray, sc: Scenario) -> np.ndarray:
 
 def dl_sinr_from_channels(dl_h: np.ndarray, w: np.ndarray, sc: Scenario) -> np.ndarray:
     """Eq. (5) from h_dl,k^H per pulse: dl_h (..., L, K, N_tx), w (..., N_tx, K) -> (..., L, K)."""
-    gain = abs2(matmul(dl_h, w) if w.ndim == 2 else dl_h @ w[..., None, :, :])   # (..., L, K, M): |h_k^H w_m|^2
+    gain = abs2(matmul(dl_h, w) if w.ndim == 2 else dl_h @ w[..., None, :, :])  # (..., L, K, M): |h_k^H w_m|^2
     wanted = np.diagonal(gain, axis1=-2, axis2=-1)
-    ul_interf = memo(sc, 'dl_ul_interference', lambda: np.sum(
-        sc.ul_power * np.abs(ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)) ** 2,
-        axis=-1))                                                    # (K,) sum_j p_j |h_jk|^2
-    sens = abs2(dl_h @ sensing_vector(sc))                          # |h^H s_sen c[l]|^2, |c| = 1
+    ul_interf = memo(
+        sc,
+        'dl_ul_interference',
+        lambda: np.sum(
+            sc.ul_power * np.abs(ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)) ** 2, axis=-1
+        ),
+    )  # (K,) sum_j p_j |h_jk|^2
+    sens = abs2(dl_h @ sensing_vector(sc))  # |h^H s_sen c[l]|^2, |c| = 1
     return wanted / (gain.sum(axis=-1) - wanted + ul_interf + sens + sc.noise_power)
 
 
-def _eve_stats(eve_maps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: float) -> tuple[np.ndarray, ...]:
+def _eve_stats(
+    eve_maps: np.ndarray | SharedEchoMaps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: float
+) -> tuple[np.ndarray, ...]:
     """Per Eve point: S_true, S_dum, I_true, I_dum, eta (dummy threshold), strongest off-bin cell.
 
     From (..., N_E, D, F) maps, or - by linearity, without forming every map - from a
@@ -138,23 +156,38 @@ def _eve_stats(eve_maps, reg: MapRegions, t_cell: int, d_cell: int, beta_th: flo
         if not eve_maps.uniform_floor:
             eve_maps = eve_maps.materialize()
         else:
-            echo = eve_maps.echo.reshape(eve_maps.echo.shape[:-2] + (-1,))[..., None, :]   # (..., 1, D*F)
+            echo = eve_maps.echo.reshape(eve_maps.echo.shape[:-2] + (-1,))[..., None, :]  # (..., 1, D*F)
             g, f = eve_maps.gain, eve_maps.floor[..., 0]
             off = reg.off_both.ravel()
             w_off = reg.off_both_weights
             mean = echo @ w_off
             std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, 0.0))
-            return (g * echo[..., t_cell] + f, g * echo[..., d_cell] + f,
-                    g * (echo @ reg.interference_true) + f * reg.interference_true.sum(),
-                    g * (echo @ reg.interference_dum) + f * reg.interference_dum.sum(),
-                    g * (mean + beta_th * std) + f, g * echo[..., off].max(axis=-1) + f)
+            return (
+                g * echo[..., t_cell] + f,
+                g * echo[..., d_cell] + f,
+                g * (echo @ reg.interference_true) + f * reg.interference_true.sum(),
+                g * (echo @ reg.interference_dum) + f * reg.interference_dum.sum(),
+                g * (mean + beta_th * std) + f,
+                g * echo[..., off].max(axis=-1) + f,
+            )
     eve = eve_maps.reshape(eve_maps.shape[:-2] + (-1,))
-    return (eve[..., t_cell], eve[..., d_cell], eve @ reg.interference_true, eve @ reg.interference_dum,
-            threshold(eve_maps, reg.off_both, beta_th, reg.off_both_weights), eve[..., reg.off_both.ravel()].max(axis=-1))
+    return (
+        eve[..., t_cell],
+        eve[..., d_cell],
+        eve @ reg.interference_true,
+        eve @ reg.interference_dum,
+        threshold(eve_maps, reg.off_both, beta_th, reg.off_both_weights),
+        eve[..., reg.off_both.ravel()].max(axis=-1),
+    )
 
 
-def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, config: Config,
-               regions: MapRegions | None = None) -> Surrogates:
+def surrogates(
+    bs_map: np.ndarray,
+    eve_maps: np.ndarray | SharedEchoMaps,
+    sinr_dl: np.ndarray,
+    config: Config,
+    regions: MapRegions | None = None,
+) -> Surrogates:
     """All surrogates from noise-free expected maps.
 
     bs_map : (..., D, F); eve_maps : (..., N_E, D, F) or a `ddmap.SharedEchoMaps` of them;
@@ -184,7 +217,7 @@ def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, co
     sinr_et = s_et / (i_et + sigma2)
     sinr_ed = s_ed / (i_ed + sigma2)
     psi = np.min(sinr_ed - sinr_et, axis=-1)
-    inv_n = 1.0 / s_et.shape[-1]                   # grid averages (sum * 1/N_E: fewer calls than np.mean)
+    inv_n = 1.0 / s_et.shape[-1]  # grid averages (sum * 1/N_E: fewer calls than np.mean)
     dom = ((s_ed - s_et) / (s_ed + s_et + eps)).sum(axis=-1) * inv_n
     thr = ((s_ed - eta_e) / (eta_e + eps)).sum(axis=-1) * inv_n
     pk = ((s_ed - s_eoff) / (s_ed + s_eoff + eps)).sum(axis=-1) * inv_n
@@ -192,5 +225,27 @@ def surrogates(bs_map: np.ndarray, eve_maps: np.ndarray, sinr_dl: np.ndarray, co
 
     v_bs = np.maximum(sen.sinr_bs_min - sinr_bs, 0.0)
     v_dl = np.sum(np.maximum(sen.sinr_dl_min - sinr_dl, 0.0), axis=(-2, -1))
-    return Surrogates(s_bs, i_bs, sinr_bs, eta_bs, s_bs_off, xi, pi, theta, s_et, s_ed, sinr_et, sinr_ed,
-                      eta_e, s_eoff, psi, dom, thr, pk, crossing, sinr_dl, v_bs, v_dl)
+    return Surrogates(
+        s_bs,
+        i_bs,
+        sinr_bs,
+        eta_bs,
+        s_bs_off,
+        xi,
+        pi,
+        theta,
+        s_et,
+        s_ed,
+        sinr_et,
+        sinr_ed,
+        eta_e,
+        s_eoff,
+        psi,
+        dom,
+        thr,
+        pk,
+        crossing,
+        sinr_dl,
+        v_bs,
+        v_dl,
+    )

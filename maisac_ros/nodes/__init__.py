@@ -7,6 +7,7 @@ Importing this package applies the project's ROS environment (``ROS_AUTOMATIC_DI
 LOCALHOST``, project log dir, Fast DDS profile; user values win) before any node module
 imports rclpy.
 """
+
 from maisac_ros.ros.environment import apply_ros_environment
 
 apply_ros_environment()

@@ -5,6 +5,7 @@ its own hypothesis, D_BS(true bin) > mean + beta_th std over Omega \\ (G_true u 
 paper's §V rule; SPEC §5-§6). The Detection's outcome is ``true`` (detected) or ``none``;
 ``detected_cells`` lists every bin above the threshold outside the dummy's guard.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -40,17 +41,22 @@ class BsSensing(SampledMapNode):
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc, sen = self.config.scenario, self.config.sensing
-        power = reference.map(samples)                                  # = ddmap.dd_map(samples, code, sc)
+        power = reference.map(samples)  # = ddmap.dd_map(samples, code, sc)
         self.publish_map(c, power, design_id, 0)
         detected, eta = bs_detection(power, self.regions, sen.beta_th, sc.true_index)
         ti = sc.true_index
         n_f = sc.doppler_bins_hz.size
         cells, _ = self.cells.detect(power)
-        dec = Decisions(cell=np.array(ti[0] * n_f + ti[1] if detected else -1),
-                        outcome=np.array(TRUE if detected else NONE), peak=np.array(power[ti]),
-                        threshold=np.array(eta), detected=cells)
-        self.pub_det.publish(detection_to_msg(dec, power, self.config, cpi=c.cpi, detector='paper',
-                                              observer='bs', complete=c.complete))
+        dec = Decisions(
+            cell=np.array(ti[0] * n_f + ti[1] if detected else -1),
+            outcome=np.array(TRUE if detected else NONE),
+            peak=np.array(power[ti]),
+            threshold=np.array(eta),
+            detected=cells,
+        )
+        self.pub_det.publish(
+            detection_to_msg(dec, power, self.config, cpi=c.cpi, detector='paper', observer='bs', complete=c.complete)
+        )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,6 +24,7 @@ Before CPI 0 it waits until every node in ``ready_nodes`` has announced itself o
 /maisac/ready (its inputs are matched), then ``settle_s``. After ``n_cpis`` CPIs (0 = forever)
 it waits for the consumers' last statuses (at most ``drain_timeout_s``) and exits 0.
 """
+
 from __future__ import annotations
 
 import json
@@ -61,20 +62,47 @@ DEFAULT_CONSUMERS = ['channel', 'eve_detector', 'bs_sensing', 'ue_rx']
 
 PARAMS = (
     Param('n_cpis', 20, 'CPIs to send, then exit 0; 0 = until stopped', lo=0, hi=2**31 - 1),
-    Param('rate_factor', 0.0, 'free mode: x real time (pulse every T_r / rate_factor); 0 = as fast as possible',
-          lo=0.0, hi=1e6, dynamic=True),
+    Param(
+        'rate_factor',
+        0.0,
+        'free mode: x real time (pulse every T_r / rate_factor); 0 = as fast as possible',
+        lo=0.0,
+        hi=1e6,
+        dynamic=True,
+    ),
     Param('consumers', DEFAULT_CONSUMERS, 'node names whose CpiStatus for CPI k-1 lockstep waits for'),
-    Param('ready_nodes', ['*consumers'], "node names that must announce /maisac/ready before CPI 0; "
-          "'*consumers' stands for the consumers list"),
-    Param('ready_timeout_s', 60.0, 'give up (exit 1) if the ready nodes or design 0 do not appear in time',
-          lo=0.1, hi=3600.0),
-    Param('lockstep_timeout_s', 60.0, 'lockstep: give up (exit 1) if CPI k-1 or design k does not come in time; '
-          'free with flow control: if no consumer status opens the window in time', lo=0.1, hi=3600.0),
-    Param('max_cpis_in_flight', 4, 'free mode: send CPI k only when every consumer has reported a CPI >= k - '
-          'this; 0 = no flow control (consumers that fall behind lose pulses)', lo=0, hi=2**31 - 1),
+    Param(
+        'ready_nodes',
+        ['*consumers'],
+        "node names that must announce /maisac/ready before CPI 0; '*consumers' stands for the consumers list",
+    ),
+    Param(
+        'ready_timeout_s',
+        60.0,
+        'give up (exit 1) if the ready nodes or design 0 do not appear in time',
+        lo=0.1,
+        hi=3600.0,
+    ),
+    Param(
+        'lockstep_timeout_s',
+        60.0,
+        'lockstep: give up (exit 1) if CPI k-1 or design k does not come in time; '
+        'free with flow control: if no consumer status opens the window in time',
+        lo=0.1,
+        hi=3600.0,
+    ),
+    Param(
+        'max_cpis_in_flight',
+        4,
+        'free mode: send CPI k only when every consumer has reported a CPI >= k - '
+        'this; 0 = no flow control (consumers that fall behind lose pulses)',
+        lo=0,
+        hi=2**31 - 1,
+    ),
     Param('settle_s', 0.25, 'pause after everyone is ready, for the last DDS matches', lo=0.0, hi=60.0),
-    Param('drain_timeout_s', 5.0, 'after the last CPI: wait at most this long for the final statuses',
-          lo=0.0, hi=3600.0),
+    Param(
+        'drain_timeout_s', 5.0, 'after the last CPI: wait at most this long for the final statuses', lo=0.0, hi=3600.0
+    ),
     Param('timing_log', '', "JSON-lines file of per-CPI send times (CLOCK_MONOTONIC) for benchmarks; '' = off"),
 )
 
@@ -93,15 +121,15 @@ class BsTx(EmulatorNode):
             ready.extend(self.consumers if n == '*consumers' else [_name(n)])
         self.ready_nodes = sorted(set(r for r in ready if r))
         self.ready_seen: set[str] = set()
-        self.designs: dict[int, tuple[object, str]] = {}      # valid_from_cpi -> (Design, design_id)
+        self.designs: dict[int, tuple[object, str]] = {}  # valid_from_cpi -> (Design, design_id)
         self.latest: tuple[object, str] | None = None
-        self.done: dict[int, set[str]] = {}                   # cpi -> consumers that reported it
-        self.reported = {c: -1 for c in self.consumers}      # consumer -> highest CPI it reported
+        self.done: dict[int, set[str]] = {}  # cpi -> consumers that reported it
+        self.reported = {c: -1 for c in self.consumers}  # consumer -> highest CPI it reported
         self.incomplete: list[tuple[int, str]] = []
         self.next_cpi = 0
-        self.started_at: float | None = None                  # wall time when CPI 0 may start
+        self.started_at: float | None = None  # wall time when CPI 0 may start
         self.waiting_since = time.monotonic()
-        self.t0: float | None = None                          # free mode pacing origin
+        self.t0: float | None = None  # free mode pacing origin
         self.finished_sending_at: float | None = None
         self.sqrt_p_sen = float(np.sqrt(sc.p_sen))
         self.empty_ul = np.zeros((sc.n_pulses, 0), complex)
@@ -115,25 +143,27 @@ class BsTx(EmulatorNode):
         self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS, raw=True)
         self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer)
-        self.get_logger().info(f'{self.p.timing} mode, {self.p.n_cpis or "unbounded"} CPIs; consumers '
-                               f'{self.consumers}; waiting for {self.ready_nodes} and design 0')
+        self.get_logger().info(
+            f'{self.p.timing} mode, {self.p.n_cpis or "unbounded"} CPIs; consumers '
+            f'{self.consumers}; waiting for {self.ready_nodes} and design 0'
+        )
 
     def _period(self) -> float:
         if self.p.timing == 'free' and self.p.rate_factor == 0:
             if self.p.max_cpis_in_flight == 0:
-                return 0.0                    # a flood: every spin, a burst of CPIs (FULL_SPEED_SLICE_S)
+                return 0.0  # a flood: every spin, a burst of CPIs (FULL_SPEED_SLICE_S)
             # the consumers' statuses open the window and send (try_send); the timer only restarts
             # a slice that ended with the window open (a window of CPIs takes ~2 ms, a slice 5 ms)
             # and checks for a stall. (Not every ms: rclpy inspects a timer callback's signature
             # on every call, ~50 µs.)
             return 0.02
         if self.p.timing == 'free':
-            return 1e-3                       # every ms: the CPIs that are due
+            return 1e-3  # every ms: the CPIs that are due
         return 0.02
 
     def on_parameter_changed(self, name: str, value) -> None:
         if name == 'rate_factor':
-            self.t0 = None                    # re-anchor the pacing at the next CPI
+            self.t0 = None  # re-anchor the pacing at the next CPI
             self.timer.cancel()
             self.timer = self.create_timer(self._period(), self.on_timer)
 
@@ -141,7 +171,7 @@ class BsTx(EmulatorNode):
     def on_design(self, buf: bytes) -> None:
         peek = peek_design(buf)
         if peek is not None and self.latest is not None and peek[0] == self.latest[1]:
-            entry, valid = self.latest, peek[1]                 # the same design again (lockstep)
+            entry, valid = self.latest, peek[1]  # the same design again (lockstep)
         else:
             try:
                 msg = deserialize_message(buf, DesignMsg)
@@ -203,8 +233,8 @@ class BsTx(EmulatorNode):
             return
         if self.p.timing != 'lockstep':
             if self.p.rate_factor == 0 and self.p.max_cpis_in_flight:
-                self._send_free()                              # a status opened the window
-            return                                             # else the timer paces free mode
+                self._send_free()  # a status opened the window
+            return  # else the timer paces free mode
         while self.exit_code is None and self.finished_sending_at is None:
             k = self.next_cpi
             entry = self._design_for(k)
@@ -222,23 +252,39 @@ class BsTx(EmulatorNode):
             if self.p.timing != 'free':
                 raise
             self.publish_failures += 1
-            self.get_logger().warning(f'pulse not sent ({err}); {self.publish_failures} so far',
-                                      throttle_duration_sec=2.0)
+            self.get_logger().warning(
+                f'pulse not sent ({err}); {self.publish_failures} so far', throttle_duration_sec=2.0
+            )
 
     def send_cpi(self, k: int, design, design_id: str) -> None:
         sc = self.config.scenario
         L = sc.n_pulses
         s_dl, x = transmit_cpi(design, self.config, self.p.seed, k)
         start = header(k * L * sc.pri_s)
-        self.pub_ref.publish(ProbingReference(header=start, design_id=design_id, cpi=k,
-                                              code=complex_to_msg(design.code), sensing_norm=self.sqrt_p_sen,
-                                              pri_s=sc.pri_s))
-        self._publish(self.pub_dl_ref, DlReference(header=start, design_id=design_id, cpi=k,
-                                                   symbols=complex_to_msg(s_dl)))
+        self.pub_ref.publish(
+            ProbingReference(
+                header=start,
+                design_id=design_id,
+                cpi=k,
+                code=complex_to_msg(design.code),
+                sensing_norm=self.sqrt_p_sen,
+                pri_s=sc.pri_s,
+            )
+        )
+        self._publish(
+            self.pub_dl_ref, DlReference(header=start, design_id=design_id, cpi=k, symbols=complex_to_msg(s_dl))
+        )
         pulses = np.arange(L)
-        common = dict(stamps=sim_stamps((k * L + pulses) * sc.pri_s), frame_id=FRAME_ID, cpi=k, pulses=pulses,
-                      design_id=design_id, tx=design.p_tx, rx=design.p_rx)
-        if self.pub_state.get_subscription_count():        # the states first: then bs_tx is idle
+        common = dict(
+            stamps=sim_stamps((k * L + pulses) * sc.pri_s),
+            frame_id=FRAME_ID,
+            cpi=k,
+            pulses=pulses,
+            design_id=design_id,
+            tx=design.p_tx,
+            rx=design.p_rx,
+        )
+        if self.pub_state.get_subscription_count():  # the states first: then bs_tx is idle
             for data in encode_ma_states(**common):
                 self._publish(self.pub_state, data)
         pulse_bytes = encode_pulses(n_pulses=L, x=x, dl_symbols=s_dl, ul_symbols=self.empty_ul, **common)
@@ -247,9 +293,18 @@ class BsTx(EmulatorNode):
             self._publish(self.pub_pulse, data)
         t_last = time.monotonic()
         if self.timing_file is not None:
-            self.timing_file.write(json.dumps({'cpi': k, 'first_sent': t_first, 'last_sent': t_last,
-                                               'design_id': design_id,
-                                               'slowest_reported': min(self.reported.values(), default=-1)}) + '\n')
+            self.timing_file.write(
+                json.dumps(
+                    {
+                        'cpi': k,
+                        'first_sent': t_first,
+                        'last_sent': t_last,
+                        'design_id': design_id,
+                        'slowest_reported': min(self.reported.values(), default=-1),
+                    }
+                )
+                + '\n'
+            )
             self.timing_file.flush()
         self.next_cpi = k + 1
         self.waiting_since = t_last
@@ -261,14 +316,17 @@ class BsTx(EmulatorNode):
         now = time.monotonic()
         if self.finished_sending_at is not None:
             last = self.next_cpi - 1
-            if self.done.get(last, set()) >= set(self.consumers) or \
-                    now - self.finished_sending_at > self.p.drain_timeout_s:
+            if (
+                self.done.get(last, set()) >= set(self.consumers)
+                or now - self.finished_sending_at > self.p.drain_timeout_s
+            ):
                 missing = sorted(set(self.consumers) - self.done.get(last, set()))
                 if missing:
                     self.get_logger().warning(f'no status for the last CPI {last} from {missing}')
                 if self.incomplete:
-                    self.get_logger().warning(f'{len(self.incomplete)} incomplete CPI reports, first: '
-                                              f'{self.incomplete[:5]}')
+                    self.get_logger().warning(
+                        f'{len(self.incomplete)} incomplete CPI reports, first: {self.incomplete[:5]}'
+                    )
                 self._wait_for_acks()
                 self.get_logger().info('done')
                 self.exit_code = 0
@@ -276,18 +334,22 @@ class BsTx(EmulatorNode):
         if not self._started():
             if now - self.waiting_since > self.p.ready_timeout_s:
                 missing = sorted(set(self.ready_nodes) - self.ready_seen)
-                what = (f'nodes {missing} never announced ready' if missing else 'no design arrived')
+                what = f'nodes {missing} never announced ready' if missing else 'no design arrived'
                 self.get_logger().error(f'giving up after {self.p.ready_timeout_s:g} s: {what}')
                 self.exit_code = 1
             return
         if self.p.timing == 'lockstep':
             self.try_send()
-            if self.exit_code is None and self.finished_sending_at is None and \
-                    now - self.waiting_since > self.p.lockstep_timeout_s:
+            if (
+                self.exit_code is None
+                and self.finished_sending_at is None
+                and now - self.waiting_since > self.p.lockstep_timeout_s
+            ):
                 k = self.next_cpi
                 missing = sorted(set(self.consumers) - self.done.get(k - 1, set())) if k else []
-                what = (f'no CpiStatus for CPI {k - 1} from {missing}' if missing
-                        else f'no design with valid_from_cpi={k}')
+                what = (
+                    f'no CpiStatus for CPI {k - 1} from {missing}' if missing else f'no design with valid_from_cpi={k}'
+                )
                 self.get_logger().error(f'lockstep stalled for {self.p.lockstep_timeout_s:g} s: {what}')
                 self.exit_code = 1
             return
@@ -305,20 +367,28 @@ class BsTx(EmulatorNode):
                 if due > now:
                     break
                 self.send_cpi(self.next_cpi, *self.latest)
-        if self.finished_sending_at is None and not self._window_open(self.next_cpi) and \
-                now - self.waiting_since > self.p.lockstep_timeout_s:
-            behind = sorted(c for c, k in self.reported.items()
-                            if k < self.next_cpi - self.p.max_cpis_in_flight)
-            self.get_logger().error(f'flow control stalled for {self.p.lockstep_timeout_s:g} s: no CpiStatus for '
-                                    f'CPI {self.next_cpi - self.p.max_cpis_in_flight} or later from {behind}')
+        if (
+            self.finished_sending_at is None
+            and not self._window_open(self.next_cpi)
+            and now - self.waiting_since > self.p.lockstep_timeout_s
+        ):
+            behind = sorted(c for c, k in self.reported.items() if k < self.next_cpi - self.p.max_cpis_in_flight)
+            self.get_logger().error(
+                f'flow control stalled for {self.p.lockstep_timeout_s:g} s: no CpiStatus for '
+                f'CPI {self.next_cpi - self.p.max_cpis_in_flight} or later from {behind}'
+            )
             self.exit_code = 1
 
     def _send_free(self) -> None:
         """Full speed: CPIs back to back while the flow-control window is open, for at most
         FULL_SPEED_SLICE_S per call (then the executor serves the subscriptions)."""
         end = time.monotonic() + FULL_SPEED_SLICE_S
-        while self.finished_sending_at is None and self.latest is not None and \
-                self._window_open(self.next_cpi) and time.monotonic() < end:
+        while (
+            self.finished_sending_at is None
+            and self.latest is not None
+            and self._window_open(self.next_cpi)
+            and time.monotonic() < end
+        ):
             self.send_cpi(self.next_cpi, *self.latest)
 
     def _wait_for_acks(self) -> None:
@@ -328,8 +398,9 @@ class BsTx(EmulatorNode):
         under load). At most ACK_TIMEOUT_S per publisher; Fast DDS answers within a heartbeat."""
         for pub in (self.pub_pulse, self.pub_state, self.pub_ref, self.pub_dl_ref):
             if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)):
-                self.get_logger().warning(f'{pub.topic_name}: not every reader acknowledged the last samples '
-                                          f'within {ACK_TIMEOUT_S:g} s')
+                self.get_logger().warning(
+                    f'{pub.topic_name}: not every reader acknowledged the last samples within {ACK_TIMEOUT_S:g} s'
+                )
 
     def destroy_node(self) -> None:
         if self.timing_file is not None:

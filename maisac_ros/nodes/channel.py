@@ -10,6 +10,7 @@ BS's and each DL user's Observation.
 A CPI with lost or malformed pulses cannot be propagated faithfully: it is not processed, its
 CpiStatus says ``complete: false`` and how many pulses were missing.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,8 +35,13 @@ from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
 from maisac_ros.simulation.cpi import channel_cpi
 
 PARAMS = (
-    Param('eve_grid_index', 0, "Eve's actual location: this point of the uncertainty grid (x-major); "
-          "-1 = use eve_position_m", lo=-1, hi=10**6),
+    Param(
+        'eve_grid_index',
+        0,
+        "Eve's actual location: this point of the uncertainty grid (x-major); -1 = use eve_position_m",
+        lo=-1,
+        hi=10**6,
+    ),
     Param('eve_position_m', [14.0, 0.0, 0.0], "Eve's actual location (x, y, z) [m] when eve_grid_index = -1"),
     *motion_params(with_eve=True),
     *cpi_assembly_params('a pulse'),
@@ -57,7 +63,7 @@ class Channel(EmulatorNode):
                 raise ParameterError('channel.eve_position_m', '3 numbers (x, y, z) [m]', self.p.eve_position_m)
             self.eve0 = np.asarray(self.p.eve_position_m, float)
             hit = np.flatnonzero(np.all(np.isclose(sc.eve_grid_m, self.eve0, atol=1e-12), axis=1))
-            self.eve_index = int(hit[0]) if hit.size else n_e      # n_e = off the grid
+            self.eve_index = int(hit[0]) if hit.size else n_e  # n_e = off the grid
         self.motion = SceneMotion.from_params(self.config, self.p, 'channel')
         self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
         self.assembler = CpiAssembler(sc.n_pulses, ('pulse',), self.p.max_open_cpis, self.p.cpi_timeout_s)
@@ -69,8 +75,10 @@ class Channel(EmulatorNode):
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub])
         self.origin = np.zeros(3)
-        self.get_logger().info(f'Eve at {self.eve0.tolist()} (grid index {self.eve_index}), '
-                               f'motion {"off" if self.motion.static and not self.motion.eve_mps.any() else "on"}')
+        self.get_logger().info(
+            f'Eve at {self.eve0.tolist()} (grid index {self.eve_index}), '
+            f'motion {"off" if self.motion.static and not self.motion.eve_mps.any() else "on"}'
+        )
 
     def on_pulse(self, buf: bytes) -> None:
         try:
@@ -101,32 +109,61 @@ class Channel(EmulatorNode):
     def propagate(self, c: ClosedCpi) -> None:
         sc = self.config.scenario
         L = sc.n_pulses
-        pulses = c.parts['pulse']
-        x = np.stack([p.x for p in pulses])
-        p_tx = np.stack([p.tx for p in pulses])
-        p_rx = np.stack([p.rx for p in pulses])
-        design_id = pulses[0].design_id
+        received = c.parts['pulse']
+        x = np.stack([p.x for p in received])
+        p_tx = np.stack([p.tx for p in received])
+        p_rx = np.stack([p.rx for p in received])
+        design_id = received[0].design_id
         k = c.cpi
         config_k = self.motion.config_at(self.config, k)
         eve_k = self.motion.eve_at(self.eve0, k)
         # channel_cpi reads only the antenna trajectories of the design: the ones received
-        states = Design(w=np.zeros((sc.n_tx, sc.k_dl), complex), p_tx=p_tx, p_rx=p_rx,
-                        code=np.ones(L, complex), rho=0.0, scheme='received', seed=0, config_sha256='')
+        states = Design(
+            w=np.zeros((sc.n_tx, sc.k_dl), complex),
+            p_tx=p_tx,
+            p_rx=p_rx,
+            code=np.ones(L, complex),
+            rho=0.0,
+            scheme='received',
+            seed=0,
+            config_sha256='',
+        )
         rx = channel_cpi(x, states, config_k, eve_k, self.p.seed, k)
         z_eve, y_bs, y_comb, y_ue = rx['z_eve'][0], rx['y_bs'], rx['y_bs_comb'], rx['y_ue']
         ue_pos = config_k.scenario.dl_users_m
         pulses = np.arange(L)
-        common = dict(stamps=sim_stamps((k * L + pulses) * sc.pri_s), frame_id=FRAME_ID, cpi=k, pulses=pulses,
-                      n_pulses=L, design_id=design_id)
-        for data in encode_observations(observer='eve', observer_index=self.eve_index, position_m=eve_k,
-                                        samples=z_eve[:, None], combined=z_eve, **common):
-            self.pub_eve.publish(data)          # Eve first: her detection is the latency benchmark
-        for data in encode_observations(observer='bs', observer_index=0, position_m=self.origin, samples=y_bs,
-                                        combined=y_comb, **common):
+        common = dict(
+            stamps=sim_stamps((k * L + pulses) * sc.pri_s),
+            frame_id=FRAME_ID,
+            cpi=k,
+            pulses=pulses,
+            n_pulses=L,
+            design_id=design_id,
+        )
+        for data in encode_observations(
+            observer='eve',
+            observer_index=self.eve_index,
+            position_m=eve_k,
+            samples=z_eve[:, None],
+            combined=z_eve,
+            **common,
+        ):
+            self.pub_eve.publish(data)  # Eve first: her detection is the latency benchmark
+        for data in encode_observations(
+            observer='bs', observer_index=0, position_m=self.origin, samples=y_bs, combined=y_comb, **common
+        ):
             self.pub_bs.publish(data)
-        per_user = [encode_observations(observer='ue', observer_index=u, position_m=ue_pos[u],
-                                        samples=y_ue[:, u:u + 1], combined=y_ue[:, u], **common)
-                    for u in range(sc.k_dl)]
+        per_user = [
+            encode_observations(
+                observer='ue',
+                observer_index=u,
+                position_m=ue_pos[u],
+                samples=y_ue[:, u : u + 1],
+                combined=y_ue[:, u],
+                **common,
+            )
+            for u in range(sc.k_dl)
+        ]
         for l in range(L):
             for u in range(sc.k_dl):
                 self.pub_ue.publish(per_user[u][l])

@@ -7,6 +7,7 @@ came enters as 0 and the map is flagged incomplete), then
 Outputs go to /maisac/eve/<detector>/{dd_map,detection}, so several detectors (one node each,
 e.g. ``-r __node:=eve_ca_cfar -p detector:=ca_cfar``) run side by side on one stream.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,11 +28,11 @@ from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params
 from maisac_ros.ros.qos import REPORT_WRITER_QOS
 
 PARAMS = (
-    Param('detector', 'paper', 'detector name from the registry (paper, ca_cfar, os_cfar, go_cfar, argmax, '
-          'or a plug-in)'),
+    Param(
+        'detector', 'paper', 'detector name from the registry (paper, ca_cfar, os_cfar, go_cfar, argmax, or a plug-in)'
+    ),
     Param('detector_params', '', "JSON object of the detector's keyword parameters; '' = defaults"),
-    Param('observer_index', -1, "process only Eve observations with this observer_index; -1 = any", lo=-1,
-          hi=10**6),
+    Param('observer_index', -1, 'process only Eve observations with this observer_index; -1 = any', lo=-1, hi=10**6),
     *cpi_assembly_params('an observation'),
 )
 
@@ -41,8 +42,9 @@ class EveDetector(SampledMapNode):
         super().__init__('eve_detector', PARAMS, **node_kwargs)
         name = self.p.detector
         if name not in available_detectors():
-            raise ParameterError(f'{self.get_name()}.detector', 'one of ' + ', '.join(sorted(available_detectors())),
-                                 name)
+            raise ParameterError(
+                f'{self.get_name()}.detector', 'one of ' + ', '.join(sorted(available_detectors())), name
+            )
         try:
             params = json.loads(self.p.detector_params) if self.p.detector_params.strip() else {}
         except json.JSONDecodeError as exc:
@@ -52,8 +54,9 @@ class EveDetector(SampledMapNode):
         try:
             self.detector = make_detector(name, self.config, **params)
         except (MaisacInputError, TypeError, ValueError) as exc:
-            raise ParameterError(f'{self.get_name()}.detector_params', f'valid parameters of {name}', str(exc)) \
-                from None
+            raise ParameterError(
+                f'{self.get_name()}.detector_params', f'valid parameters of {name}', str(exc)
+            ) from None
         self.pub_map = self.create_publisher(DDMap, topics.eve_dd_map(name), REPORT_WRITER_QOS)
         self.pub_det = self.create_publisher(Detection, topics.eve_detection(name), REPORT_WRITER_QOS)
         self.announce_ready_when([self.sub_obs, self.sub_ref])
@@ -64,10 +67,13 @@ class EveDetector(SampledMapNode):
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc = self.config.scenario
-        power = reference.map(samples)                                  # = ddmap.dd_map(samples, code, sc)
+        power = reference.map(samples)  # = ddmap.dd_map(samples, code, sc)
         dec = decide(self.detector, power, sc)
-        self.pub_det.publish(detection_to_msg(dec, power, self.config, cpi=c.cpi, detector=self.p.detector,
-                                              observer='eve', complete=c.complete))       # the latency path
+        self.pub_det.publish(
+            detection_to_msg(
+                dec, power, self.config, cpi=c.cpi, detector=self.p.detector, observer='eve', complete=c.complete
+            )
+        )  # the latency path
         index = next(o.observer_index for o in c.parts['obs'] if o is not None)
         self.publish_map(c, power, design_id, index)
 

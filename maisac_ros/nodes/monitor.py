@@ -7,6 +7,7 @@ arrival of the Eve detections. With ``n_cpis`` > 0 it exits 0 once every result 
 0 .. n_cpis-1 is in (or ``timeout_s`` after the last one arrived). The summary JSON
 (``summary_file``) is rewritten every ``summary_period_s`` and at the end.
 """
+
 from __future__ import annotations
 
 import json
@@ -24,13 +25,18 @@ from maisac_ros.ros.qos import COLLECTOR_QOS
 
 PARAMS = (
     Param('detectors', ['paper'], 'Eve detectors whose /maisac/eve/<detector>/detection to collect'),
-    Param('n_cpis', 20, 'exit 0 once all results of CPIs 0 .. n_cpis-1 arrived; 0 = until stopped',
-          lo=0, hi=2**31 - 1),
+    Param('n_cpis', 20, 'exit 0 once all results of CPIs 0 .. n_cpis-1 arrived; 0 = until stopped', lo=0, hi=2**31 - 1),
     Param('summary_file', '', "write the summary JSON here; '' = only log it"),
-    Param('summary_period_s', 1.0, 'rewrite summary_file this often while running [s]; 0 = only at the end',
-          lo=0.0, hi=3600.0),
-    Param('timeout_s', 10.0, 'with n_cpis: stop waiting this long after the last result arrived [s]',
-          lo=0.1, hi=3600.0),
+    Param(
+        'summary_period_s',
+        1.0,
+        'rewrite summary_file this often while running [s]; 0 = only at the end',
+        lo=0.0,
+        hi=3600.0,
+    ),
+    Param(
+        'timeout_s', 10.0, 'with n_cpis: stop waiting this long after the last result arrived [s]', lo=0.1, hi=3600.0
+    ),
 )
 
 
@@ -49,18 +55,29 @@ def summarise(per_cpi: dict[int, dict], statuses: dict[str, dict[int, dict]], de
     for node, per in sorted(statuses.items()):
         rows = list(per.values())
         nodes[node] = {
-            'cpis': len(rows), 'incomplete': sum(1 for r in rows if not r['complete']),
-            'pulses_expected': sum(r['expected'] for r in rows), 'pulses_received': sum(r['received'] for r in rows),
+            'cpis': len(rows),
+            'incomplete': sum(1 for r in rows if not r['complete']),
+            'pulses_expected': sum(r['expected'] for r in rows),
+            'pulses_received': sum(r['received'] for r in rows),
             'pulses_lost': sum(r['expected'] - r['received'] for r in rows),
-            'malformed': sum(r['malformed'] for r in rows), 'out_of_order': sum(r['out_of_order'] for r in rows)}
+            'malformed': sum(r['malformed'] for r in rows),
+            'out_of_order': sum(r['out_of_order'] for r in rows),
+        }
     return {
-        'cpis': len(cpis), 'detectors': detectors, 'eve': eve,
-        'bs': {'cpis': len(bs), 'detected': int(sum(b['detected'] for b in bs)),
-               'p_d': float(np.mean([b['detected'] for b in bs])) if bs else None},
-        'ue': {'cpis': int(sinr.shape[0]) if sinr.size else 0,
-               'sinr_dl_mean': sinr.mean(axis=0).tolist() if sinr.size else [],
-               'sinr_dl_mean_db': (10 * np.log10(sinr.mean(axis=0))).tolist() if sinr.size else [],
-               'sinr_dl_design_min': np.min(design, axis=0).tolist() if design else []},
+        'cpis': len(cpis),
+        'detectors': detectors,
+        'eve': eve,
+        'bs': {
+            'cpis': len(bs),
+            'detected': int(sum(b['detected'] for b in bs)),
+            'p_d': float(np.mean([b['detected'] for b in bs])) if bs else None,
+        },
+        'ue': {
+            'cpis': int(sinr.shape[0]) if sinr.size else 0,
+            'sinr_dl_mean': sinr.mean(axis=0).tolist() if sinr.size else [],
+            'sinr_dl_mean_db': (10 * np.log10(sinr.mean(axis=0))).tolist() if sinr.size else [],
+            'sinr_dl_design_min': np.min(design, axis=0).tolist() if design else [],
+        },
         'nodes': nodes,
         'per_cpi': [{'cpi': k, **per_cpi[k]} for k in cpis],
     }
@@ -72,11 +89,15 @@ class Monitor(EmulatorNode):
         self.detectors = [d for d in self.p.detectors if d]
         self.per_cpi: dict[int, dict] = {}
         self.statuses: dict[str, dict[int, dict]] = {}
-        self.results_through = 0                    # CPIs 0 .. results_through-1 have every result
+        self.results_through = 0  # CPIs 0 .. results_through-1 have every result
         self.last_arrival = time.monotonic()
         self.dirty = False
-        subs = [self.create_subscription(Detection, topics.eve_detection(d),
-                                         lambda m, d=d: self.on_eve(d, m), COLLECTOR_QOS) for d in self.detectors]
+        subs = [
+            self.create_subscription(
+                Detection, topics.eve_detection(d), lambda m, d=d: self.on_eve(d, m), COLLECTOR_QOS
+            )
+            for d in self.detectors
+        ]
         subs.append(self.create_subscription(Detection, topics.BS_DETECTION, self.on_bs, COLLECTOR_QOS))
         subs.append(self.create_subscription(LinkReport, topics.LINK_REPORT, self.on_link, COLLECTOR_QOS))
         subs.append(self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS))
@@ -91,8 +112,13 @@ class Monitor(EmulatorNode):
 
     def on_eve(self, detector: str, m: Detection) -> None:
         row = self._row(m.cpi)
-        row['eve'][detector] = {'outcome': m.outcome, 'delay_lag': m.delay_lag, 'doppler_hz': m.doppler_hz,
-                                'complete': m.complete, 'received_monotonic': time.monotonic()}
+        row['eve'][detector] = {
+            'outcome': m.outcome,
+            'delay_lag': m.delay_lag,
+            'doppler_hz': m.doppler_hz,
+            'complete': m.complete,
+            'received_monotonic': time.monotonic(),
+        }
         self.check_done()
 
     def on_bs(self, m: Detection) -> None:
@@ -109,18 +135,28 @@ class Monitor(EmulatorNode):
 
     def on_status(self, m: CpiStatus) -> None:
         self.statuses.setdefault(m.node.lstrip('/'), {})[int(m.cpi)] = {
-            'expected': m.pulses_expected, 'received': m.pulses_received, 'malformed': m.pulses_dropped_malformed,
-            'out_of_order': m.pulses_out_of_order, 'complete': m.complete}
+            'expected': m.pulses_expected,
+            'received': m.pulses_received,
+            'malformed': m.pulses_dropped_malformed,
+            'out_of_order': m.pulses_out_of_order,
+            'complete': m.complete,
+        }
         self.dirty = True
 
     def _complete(self, k: int) -> bool:
         row = self.per_cpi.get(k)
-        return bool(row) and 'bs' in row and 'sinr_dl' in row and all(d in row['eve'] for d in self.detectors)
+        return (
+            row is not None
+            and bool(row)
+            and 'bs' in row
+            and 'sinr_dl' in row
+            and all(d in row['eve'] for d in self.detectors)
+        )
 
     def check_done(self) -> None:
         n = self.p.n_cpis
         while self.results_through < n and self._complete(self.results_through):
-            self.results_through += 1           # a watermark: each CPI is checked once it is in
+            self.results_through += 1  # a watermark: each CPI is checked once it is in
         if n and self.exit_code is None and self.results_through == n:
             self.finish('all results in')
 
@@ -132,7 +168,7 @@ class Monitor(EmulatorNode):
             path = Path(self.p.summary_file)
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(path.name + '.part')
-            tmp.write_text(json.dumps(self.summary()))      # no indent: the C encoder, ~10x faster
+            tmp.write_text(json.dumps(self.summary()))  # no indent: the C encoder, ~10x faster
             tmp.replace(path)
         self.dirty = False
 
@@ -140,8 +176,9 @@ class Monitor(EmulatorNode):
         self.write()
         s = self.summary()
         eve = ', '.join(f'{d}: ' + '/'.join(f'{o} {s["eve"][d][o]}' for o in OUTCOMES) for d in self.detectors)
-        self.get_logger().info(f'{why}: {s["cpis"]} CPIs; Eve {eve}; BS P_D {s["bs"]["p_d"]}; '
-                               f'UE SINR {s["ue"]["sinr_dl_mean"]}')
+        self.get_logger().info(
+            f'{why}: {s["cpis"]} CPIs; Eve {eve}; BS P_D {s["bs"]["p_d"]}; UE SINR {s["ue"]["sinr_dl_mean"]}'
+        )
         self.exit_code = 0
 
     def on_timer(self) -> None:

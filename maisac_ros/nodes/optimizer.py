@@ -15,6 +15,7 @@ next design is computed ahead, so the chain D_0, D_1, ... is deterministic for a
 timing a design that cannot change (``reoptimize: false`` or B1, static scene) is published once:
 the node then does not follow the CPIs at all.
 """
+
 from __future__ import annotations
 
 import queue
@@ -43,8 +44,12 @@ PARAMS = (
     Param('rho', 0.5, 'area ratio A_r / A_t', lo=1e-3, hi=100.0),
     Param('design_seed', -1, 'optimiser seed; -1 = optimizer.seed of the config', lo=-1, hi=2**63 - 1),
     Param('design_file', '', "first design from this .npz (SPEC §8); '' = compute it (initial_budget)"),
-    Param('initial_budget', 'full', 'first design: full = the whole AO of scheme; init = the seeded '
-          'initialisation (benchmark 1) as is', choices=('full', 'init')),
+    Param(
+        'initial_budget',
+        'full',
+        'first design: full = the whole AO of scheme; init = the seeded initialisation (benchmark 1) as is',
+        choices=('full', 'init'),
+    ),
     Param('reoptimize', True, 'warm-start a new design every CPI; false = keep the first design'),
     Param('warm_stage', 'bcp', 'the AO stage run per CPI', choices=STAGES),
     Param('warm_iterations', 1, 'AO iterations of warm_stage per CPI', lo=1, hi=1000),
@@ -65,27 +70,28 @@ class Optimizer(EmulatorNode):
         self.seed = opt.seed if self.p.design_seed < 0 else self.p.design_seed
         self.motion = SceneMotion.from_params(self.config, self.p, 'optimizer')
         stage_iters = {s: (self.p.warm_iterations if s == self.p.warm_stage else 0) for s in STAGES}
-        overrides = {'optimizer.stage_iterations': stage_iters, 'optimizer.random_starts': 1,
-                     'optimizer.beam.powell_maxiter': self.p.warm_powell_maxiter}
+        overrides = {
+            'optimizer.stage_iterations': stage_iters,
+            'optimizer.random_starts': 1,
+            'optimizer.beam.powell_maxiter': self.p.warm_powell_maxiter,
+        }
         base = yaml.safe_load(self.p.config_overrides) if self.p.config_overrides.strip() else {}
         self.warm_config = load_config(self.p.config_file or None, {**base, **overrides})
-        self.warm_opts = OptimizerOptions(max_sweeps=self.p.warm_max_sweeps,
-                                          move_positions=self.p.warm_max_sweeps > 0)
+        self.warm_opts = OptimizerOptions(max_sweeps=self.p.warm_max_sweeps, move_positions=self.p.warm_max_sweeps > 0)
         self.design_file = None
         if self.p.design_file:
-            self.design_file = load_design(self.p.design_file, self.config)   # bad file: exit 2
+            self.design_file = load_design(self.p.design_file, self.config)  # bad file: exit 2
         self.pub = self.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
         # Free timing with a design that cannot change (no re-optimisation, or B1, in a static
         # scene): design 0 is all there is to publish, so the node need not follow the CPIs.
-        self.fixed = self.p.timing == 'free' and (not self.p.reoptimize or self.p.scheme == 'b1') \
-            and self.motion.static
+        self.fixed = self.p.timing == 'free' and (not self.p.reoptimize or self.p.scheme == 'b1') and self.motion.static
         if not self.fixed:
             self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS)
-        self.current: Design | None = None            # the design last published
-        self.last_valid = -1                          # its valid_from_cpi
-        self.latest_ref = -1                          # the last CPI bs_tx started
-        self.ready: dict[int, Design] = {}            # computed, not yet published: valid_from_cpi -> design
-        self.job: int | None = None                   # the CPI the worker is computing a design for
+        self.current: Design | None = None  # the design last published
+        self.last_valid = -1  # its valid_from_cpi
+        self.latest_ref = -1  # the last CPI bs_tx started
+        self.ready: dict[int, Design] = {}  # computed, not yet published: valid_from_cpi -> design
+        self.job: int | None = None  # the CPI the worker is computing a design for
         self._msg_cache: tuple[str, DesignMsg] | None = None
         self._jobs: queue.Queue = queue.Queue()
         self._results: queue.Queue = queue.Queue()
@@ -104,9 +110,10 @@ class Optimizer(EmulatorNode):
             k, previous = self._jobs.get()
             if k < 0:
                 return
+            result: Design | str | Exception
             try:
                 result = self.first_design() if previous is None else self.next_design(previous, k)
-            except Exception as exc:  # noqa: BLE001 - reported by the executor thread, which exits 1
+            except Exception as exc:
                 result = exc
             self._results.put((k, result))
 
@@ -175,15 +182,15 @@ class Optimizer(EmulatorNode):
                 if self.fixed:
                     self.timer.cancel()
             return
-        target = self.latest_ref + 1                  # bs_tx started CPI latest_ref: design for the next
+        target = self.latest_ref + 1  # bs_tx started CPI latest_ref: design for the next
         if target <= self.last_valid:
             return
         if self.p.timing == 'lockstep':
-            k = self.last_valid + 1                   # the deterministic chain D_0, D_1, ...
+            k = self.last_valid + 1  # the deterministic chain D_0, D_1, ...
             if k in self.ready:
                 self.publish(self.ready.pop(k), k)
                 self._ahead()
-        elif self.job is None:                        # free: the latest design, for the CPI to come
+        elif self.job is None:  # free: the latest design, for the CPI to come
             if self.ready:
                 k = max(self.ready)
                 design = self.ready.pop(k)
@@ -202,12 +209,17 @@ class Optimizer(EmulatorNode):
         re-sent only in lockstep, where bs_tx waits for "design k" every CPI."""
         sc = self.config.scenario
         design_id = design.content_id
-        same = (self._msg_cache is not None and self._msg_cache[0] == design_id
-                and self.current is not None and self.current.metrics == design.metrics)
+        same = (
+            self._msg_cache is not None
+            and self._msg_cache[0] == design_id
+            and self.current is not None
+            and self.current.metrics == design.metrics
+        )
         self.current, self.last_valid = design, k
         if same and self.p.timing != 'lockstep':
             return
         if same:
+            assert self._msg_cache is not None  # set with self.current
             msg = self._msg_cache[1]
             msg.valid_from_cpi = k
             msg.header.stamp = stamp_from_seconds(k * sc.n_pulses * sc.pri_s)
@@ -217,7 +229,7 @@ class Optimizer(EmulatorNode):
         self.pub.publish(msg)
 
     def shutdown(self) -> None:
-        self._jobs.put((-1, None))          # a running AO is abandoned: the thread is a daemon
+        self._jobs.put((-1, None))  # a running AO is abandoned: the thread is a daemon
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,6 +23,7 @@ node in ``ready_nodes`` has announced itself on /maisac/ready (the emulator's ha
 does so once its input subscriptions are matched, so none of the first messages is lost), then
 ``settle_s`` more.
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -34,24 +35,25 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import rclpy  # noqa: E402
+import rclpy
 import yaml
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
-from rclpy.duration import Duration  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy  # noqa: E402
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.publisher import Publisher
+from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
-from maisac_ros.errors import MaisacInputError  # noqa: E402
-from maisac_ros.ros import topics  # noqa: E402
-from maisac_ros.ros.convert import msg_class  # noqa: E402
+from maisac_ros.errors import MaisacInputError
+from maisac_ros.ros import topics
+from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.environment import prepare_node_process
-from maisac_ros.ros.graph import known_topics  # noqa: E402
-from maisac_ros.ros.qos import QOS_CLASSES  # noqa: E402
-from maisac_ros.storage.reader import BagMessage, bag_topics, read_bag  # noqa: E402
-from maisac_ros.storage.recovery import recover_bag  # noqa: E402
+from maisac_ros.ros.graph import known_topics
+from maisac_ros.ros.qos import QOS_CLASSES
+from maisac_ros.storage.reader import BagMessage, bag_topics, read_bag
+from maisac_ros.storage.recovery import recover_bag
 
-__all__ = ['PlayerNode', 'parse_remaps', 'select_topics', 'qos_from_metadata', 'main']
+__all__ = ['PlayerNode', 'main', 'parse_remaps', 'qos_from_metadata', 'select_topics']
 
 #: Depth of replay publishers on volatile topics (= PULSE_QOS, ≥ any recorded publisher).
 PLAY_DEPTH = 1024
@@ -70,8 +72,7 @@ def parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
     return out
 
 
-def select_topics(available: Sequence[str], include: Sequence[str],
-                  exclude: Sequence[str]) -> list[str]:
+def select_topics(available: Sequence[str], include: Sequence[str], exclude: Sequence[str]) -> list[str]:
     """Topics matching any include pattern (all if none) and no exclude pattern (fnmatch)."""
     include = [p for p in include if p]
     exclude = [p for p in exclude if p]
@@ -88,7 +89,7 @@ def select_topics(available: Sequence[str], include: Sequence[str],
 def qos_from_metadata(metadata: dict[str, str], fallback: QoSProfile | None = None) -> QoSProfile:
     """Replay QoS from rosbag2's ``offered_qos_profiles``: reliable / transient-local if every
     recorded publisher offered it; without the metadata `fallback` (else reliable, volatile)."""
-    profiles = []
+    profiles: list[dict[str, Any]] = []
     text = metadata.get('offered_qos_profiles', '')
     if text:
         try:
@@ -96,25 +97,30 @@ def qos_from_metadata(metadata: dict[str, str], fallback: QoSProfile | None = No
         except yaml.YAMLError:
             profiles = []
     if not profiles and fallback is not None:
-        profiles = [{'reliability': fallback.reliability.name.lower(),
-                     'durability': fallback.durability.name.lower(), 'depth': fallback.depth}]
+        profiles = [
+            {
+                'reliability': fallback.reliability.name.lower(),
+                'durability': fallback.durability.name.lower(),
+                'depth': fallback.depth,
+            }
+        ]
     reliable = all(str(p.get('reliability', 'reliable')) != 'best_effort' for p in profiles)
-    durable = bool(profiles) and all(str(p.get('durability')) == 'transient_local'
-                                     for p in profiles)
+    durable = bool(profiles) and all(str(p.get('durability')) == 'transient_local' for p in profiles)
     depth = max([int(p.get('depth', 0) or 0) for p in profiles] + [0])
     if not depth:
         depth = 1 if durable else PLAY_DEPTH
     return QoSProfile(
-        history=QoSHistoryPolicy.KEEP_LAST, depth=depth if durable else max(depth, PLAY_DEPTH),
+        history=QoSHistoryPolicy.KEEP_LAST,
+        depth=depth if durable else max(depth, PLAY_DEPTH),
         reliability=QoSReliabilityPolicy.RELIABLE if reliable else QoSReliabilityPolicy.BEST_EFFORT,
-        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
-                    else QoSDurabilityPolicy.VOLATILE))
+        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable else QoSDurabilityPolicy.VOLATILE),
+    )
 
 
 @dataclass
 class _Out:
-    topic: str             # as recorded
-    name: str              # as published (after remapping)
+    topic: str  # as recorded
+    name: str  # as published (after remapping)
     publisher: Any
     reliable: bool
     published: int = 0
@@ -140,29 +146,54 @@ class PlayerNode(Node):
         super().__init__('player', **kwargs)
         d = self.declare_parameter
         d('bag', '', ParameterDescriptor(description='MCAP file to play'))
-        d('rate', 1.0, ParameterDescriptor(
-            description='time factor (2 = twice as fast); 0 = as fast as consumers acknowledge'))
+        d(
+            'rate',
+            1.0,
+            ParameterDescriptor(description='time factor (2 = twice as fast); 0 = as fast as consumers acknowledge'),
+        )
         d('topics', [''], ParameterDescriptor(description='topics/patterns to play (all if empty)'))
         d('exclude', [''], ParameterDescriptor(description='topics/patterns not to play'))
         d('remap', [''], ParameterDescriptor(description="'FROM:=TO' topic renames"))
         d('loop', False, ParameterDescriptor(description='play again from the start, forever'))
-        d('wait_for', [''], ParameterDescriptor(
-            description='topics that need min_subscribers each before starting '
-                        '(empty: any played topic)'))
+        d(
+            'wait_for',
+            [''],
+            ParameterDescriptor(
+                description='topics that need min_subscribers each before starting (empty: any played topic)'
+            ),
+        )
         d('min_subscribers', 1, ParameterDescriptor(description='subscriptions to wait for, >= 0'))
-        d('wait_timeout_s', 10.0, ParameterDescriptor(
-            description='give up waiting after this long and start anyway [s]; 0 = no wait'))
-        d('ready_nodes', [''], ParameterDescriptor(
-            description='node names whose /maisac/ready announcement to wait for'))
+        d(
+            'wait_timeout_s',
+            10.0,
+            ParameterDescriptor(description='give up waiting after this long and start anyway [s]; 0 = no wait'),
+        )
+        d(
+            'ready_nodes',
+            [''],
+            ParameterDescriptor(description='node names whose /maisac/ready announcement to wait for'),
+        )
         d('settle_s', 0.5, ParameterDescriptor(description='extra wait after the condition [s]'))
-        d('lockstep_topic', '/maisac/cpi_status', ParameterDescriptor(
-            description='rate 0: CpiStatus topic that paces the replay (recorded and live)'))
-        d('lockstep_count', 1, ParameterDescriptor(
-            description='rate 0: live CpiStatus messages per CPI to wait for, >= 1'))
-        d('lockstep_timeout_s', 5.0, ParameterDescriptor(
-            description='rate 0: give up lockstep when a CPI is not reported within this [s]'))
-        d('recover', False, ParameterDescriptor(
-            description='read an unfinalised bag (killed recorder) through recover_bag'))
+        d(
+            'lockstep_topic',
+            '/maisac/cpi_status',
+            ParameterDescriptor(description='rate 0: CpiStatus topic that paces the replay (recorded and live)'),
+        )
+        d(
+            'lockstep_count',
+            1,
+            ParameterDescriptor(description='rate 0: live CpiStatus messages per CPI to wait for, >= 1'),
+        )
+        d(
+            'lockstep_timeout_s',
+            5.0,
+            ParameterDescriptor(description='rate 0: give up lockstep when a CPI is not reported within this [s]'),
+        )
+        d(
+            'recover',
+            False,
+            ParameterDescriptor(description='read an unfinalised bag (killed recorder) through recover_bag'),
+        )
         g = lambda n: self.get_parameter(n).value  # noqa: E731
         self.bag = Path(str(g('bag')))
         if not self.bag.is_file():
@@ -180,7 +211,7 @@ class PlayerNode(Node):
         self.recover = bool(g('recover'))
         remaps = parse_remaps(g('remap'))
 
-        if self.recover:     # rewrite the complete chunks to a finalised temporary bag
+        if self.recover:  # rewrite the complete chunks to a finalised temporary bag
             self._tmp = tempfile.TemporaryDirectory(prefix='maisac_player_')
             fixed = Path(self._tmp.name) / 'recovered.mcap'
             _, rep = recover_bag(self.bag, out_path=fixed)
@@ -190,26 +221,26 @@ class PlayerNode(Node):
             self._source = self.bag
         info = bag_topics(self._source)
         chosen = select_topics(sorted(info), g('topics'), g('exclude'))
-        self._barriers: list[tuple[int, int]] = []      # (log time of the mark, cpi)
-        self._live: dict[int, int] = {}                 # cpi -> live CpiStatus received
+        self._barriers: list[tuple[int, int]] = []  # (log time of the mark, cpi)
+        self._live: dict[int, int] = {}  # cpi -> live CpiStatus received
         if self.rate == 0 and self.lockstep_topic in info:
             self._barriers = cpi_status_marks(self._source, self.lockstep_topic)
             chosen = [t for t in chosen if t != self.lockstep_topic]
             from maisac_msgs.msg import CpiStatus
 
             from maisac_ros.ros.qos import REPORT_QOS
-            self.create_subscription(CpiStatus, remaps.get(self.lockstep_topic,
-                                                           self.lockstep_topic),
-                                     self._on_status, REPORT_QOS)
+
+            self.create_subscription(
+                CpiStatus, remaps.get(self.lockstep_topic, self.lockstep_topic), self._on_status, REPORT_QOS
+            )
         self.outs: dict[str, _Out] = {}
         known = known_topics()
         for topic in chosen:
             fallback = QOS_CLASSES[known[topic][1]] if topic in known else None
             qos = qos_from_metadata(info[topic]['metadata'], fallback)
             name = remaps.get(topic, topic)
-            pub = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
-            self.outs[topic] = _Out(topic, pub.topic_name, pub,
-                                    qos.reliability == QoSReliabilityPolicy.RELIABLE)
+            pub: Publisher = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
+            self.outs[topic] = _Out(topic, pub.topic_name, pub, qos.reliability == QoSReliabilityPolicy.RELIABLE)
         self.wait_for = [remaps.get(t, t) for t in g('wait_for') if t]
         self.ready_nodes = {n.rsplit('/', 1)[-1] for n in g('ready_nodes') if n}
         self._ready_seen: set[str] = set()
@@ -217,22 +248,27 @@ class PlayerNode(Node):
             from std_msgs.msg import String
 
             from maisac_ros.ros.qos import READY_QOS
+
             self.create_subscription(
-                String, topics.READY,
-                lambda m: self._ready_seen.add(m.data.rsplit('/', 1)[-1]), READY_QOS)
+                String, topics.READY, lambda m: self._ready_seen.add(m.data.rsplit('/', 1)[-1]), READY_QOS
+            )
         self.get_logger().info(
             f'playing {len(self.outs)} topics of {self.bag} at rate '
-            + (f'{self.rate:g}' if self.rate > 0 else
-               f'max (lockstep on {len(self._barriers)} CpiStatus marks)' if self._barriers
-               else 'max')
-            + (', looping' if self.loop else ''))
+            + (
+                f'{self.rate:g}'
+                if self.rate > 0
+                else f'max (lockstep on {len(self._barriers)} CpiStatus marks)'
+                if self._barriers
+                else 'max'
+            )
+            + (', looping' if self.loop else '')
+        )
 
     # --- waiting --------------------------------------------------------------------------
 
     def wait_for_subscribers(self) -> bool:
         """True when the subscriber condition holds, False on timeout (or nothing to wait for)."""
-        if self.wait_timeout_s <= 0 or not self.outs or (self.min_subscribers <= 0
-                                                          and not self.ready_nodes):
+        if self.wait_timeout_s <= 0 or not self.outs or (self.min_subscribers <= 0 and not self.ready_nodes):
             return True
         by_name = {o.name: o for o in self.outs.values()}
         targets = [by_name[t] for t in self.wait_for if t in by_name]
@@ -242,8 +278,11 @@ class PlayerNode(Node):
         deadline = time.monotonic() + self.wait_timeout_s
         while rclpy.ok(context=self.context):
             counts = [o.publisher.get_subscription_count() for o in (targets or self.outs.values())]
-            ok = (all(c >= self.min_subscribers for c in counts) if targets
-                  else any(c >= self.min_subscribers for c in counts))
+            ok = (
+                all(c >= self.min_subscribers for c in counts)
+                if targets
+                else any(c >= self.min_subscribers for c in counts)
+            )
             ok = ok and self.ready_nodes <= self._ready_seen
             if ok:
                 time.sleep(self.settle_s)
@@ -252,7 +291,9 @@ class PlayerNode(Node):
                 missing = sorted(self.ready_nodes - self._ready_seen)
                 self.get_logger().warning(
                     f'subscribers/ready nodes missing after {self.wait_timeout_s:g} s'
-                    + (f' (not ready: {missing})' if missing else '') + '; starting anyway')
+                    + (f' (not ready: {missing})' if missing else '')
+                    + '; starting anyway'
+                )
                 return False
             if self.ready_nodes:
                 rclpy.spin_once(self, timeout_sec=0.02)
@@ -289,7 +330,8 @@ class PlayerNode(Node):
             if time.monotonic() > deadline:
                 self.get_logger().warning(
                     f'no live CpiStatus for CPI {cpi} within {self.lockstep_timeout_s:g} s: '
-                    'lockstep off, playing the rest flat out')
+                    'lockstep off, playing the rest flat out'
+                )
                 self._barriers = []
                 return
             rclpy.spin_once(self, timeout_sec=0.01)

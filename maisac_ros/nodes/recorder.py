@@ -6,9 +6,10 @@ The file follows rosbag2's MCAP ``ros2`` profile (schema ``ros2msg`` with depend
 messages, log and publish times, channel metadata ``offered_qos_profiles``), so ``ros2 bag
 play``, rerun and Foxglove open it. Chunks are zstd- (or lz4-) compressed and written when full
 and at least every ``flush_period_s`` (flushed to the kernel at once, fsynced by a background
-thread); SIGINT/SIGTERM finalise the file (summary, statistics, footer). After a SIGKILL every complete chunk is still readable with
-``maisac_ros.storage.recovery.recover_bag``; the side file ``<output_file>.counts`` (updated in place for
-every message, so it survives the kill in the page cache) tells how many messages were received,
+thread); SIGINT/SIGTERM finalise the file (summary, statistics, footer). After a SIGKILL every
+complete chunk is still readable with ``maisac_ros.storage.recovery.recover_bag``; the side file
+``<output_file>.counts`` (updated in place for every message, so it survives the kill in the page
+cache) tells how many messages were received,
 so `recovery_report` says how many were lost. On a clean stop the counts go to
 ``<output_file>.report.json`` (received vs written per topic) and the side file is removed.
 
@@ -31,6 +32,7 @@ Executors: ``executor:=events`` (default, rclpy's EventsExecutor, ~5x faster) ca
 MessageInfo to a callback in rclpy 9.1 (SystemError), so publish time = log time = reception
 time; ``executor:=single`` records the DDS source timestamp as publish time, at lower rates.
 """
+
 from __future__ import annotations
 
 import json
@@ -41,26 +43,26 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import rclpy  # noqa: E402
-from rcl_interfaces.msg import ParameterDescriptor  # noqa: E402
-from rclpy.executors import ExternalShutdownException  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy  # noqa: E402
-from std_msgs.msg import String  # noqa: E402
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
+from std_msgs.msg import String
 
 from maisac_ros.ros import topics
-from maisac_ros.ros.convert import msg_class  # noqa: E402
+from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.graph import known_topics
-from maisac_ros.ros.node import make_executor  # noqa: E402
-from maisac_ros.ros.qos import (  # noqa: E402
+from maisac_ros.ros.node import make_executor
+from maisac_ros.ros.qos import (
     QOS_CLASSES,
     READY_QOS,
-    qos_to_dict,  # noqa: E402
+    qos_to_dict,
     subscription_qos,
 )
 from maisac_ros.storage.ledger import CountLedger, ledger_path, report_path
-from maisac_ros.storage.writer import BagWriter  # noqa: E402
+from maisac_ros.storage.writer import BagWriter
 
 
 @dataclass
@@ -70,8 +72,8 @@ class _Topic:
     qos: QoSProfile
     subscription: Any = None
     slot: int = 0
-    received: int = 0         # snapshot at close (live: the ledger's counter)
-    synced: int = 0           # in complete chunks on disk
+    received: int = 0  # snapshot at close (live: the ledger's counter)
+    synced: int = 0  # in complete chunks on disk
     registered: bool = False
     offered: list[dict] = field(default_factory=list)
     n_publishers: int = -1
@@ -91,8 +93,9 @@ def parse_ready_publishers(entries: Sequence[str]) -> dict[str, list[str]]:
     return out
 
 
-def unmatched_publishers(node: Node, subscriptions: Mapping[str, Any],
-                         expected: Mapping[str, Sequence[str]]) -> list[str]:
+def unmatched_publishers(
+    node: Node, subscriptions: Mapping[str, Any], expected: Mapping[str, Sequence[str]]
+) -> list[str]:
     """What keeps `node` from hearing every publisher it expects; [] once it hears them all.
 
     For each topic: every node in ``expected[topic]`` has a publisher on it in the graph, and
@@ -128,36 +131,59 @@ class RecorderNode(Node):
     def __init__(self, **kwargs: Any):
         super().__init__('recorder', **kwargs)
         d = self.declare_parameter
-        d('output_file', '', ParameterDescriptor(
-            description='MCAP file to write (default bags/maisac_<UTC time>.mcap)'))
-        d('topics', [''], ParameterDescriptor(
-            description='topics to record; empty = every topic under prefix'))
+        d(
+            'output_file',
+            '',
+            ParameterDescriptor(description='MCAP file to write (default bags/maisac_<UTC time>.mcap)'),
+        )
+        d('topics', [''], ParameterDescriptor(description='topics to record; empty = every topic under prefix'))
         d('prefix', '/maisac', ParameterDescriptor(description='namespace recorded by default'))
         d('compression', 'zstd', ParameterDescriptor(description="'zstd', 'lz4' or 'none'"))
-        d('chunk_size', 1024 * 1024, ParameterDescriptor(
-            description='uncompressed bytes per chunk [B], >= 1'))
-        d('flush_period_s', 1.0, ParameterDescriptor(
-            description='close, write and fsync the open chunk at least this often [s]; '
-                        '0 = only when full'))
-        d('discovery_period_s', 0.5, ParameterDescriptor(
-            description='graph polling period for new topics [s]'))
-        d('ready_topics', ['/maisac/pulse'], ParameterDescriptor(
-            description='announce /maisac/ready once each of these has a matched publisher '
-                        '(and every publisher of a recorded topic is matched); [] = at once'))
-        d('ready_publishers', [''], ParameterDescriptor(
-            description="'TOPIC=NODE[,NODE...]' entries: also wait until each named node's "
-                        'publisher on TOPIC is discovered and every publisher of TOPIC is '
-                        'matched (maisac launch --record lists the whole graph); [] = none'))
-        d('history', 'keep_last', ParameterDescriptor(
-            description="subscriber history: 'keep_last' (depth 1024; never slows a publisher) or "
-                        "'keep_all' (a burst is buffered; but a full reader stops acknowledging and "
-                        "a reliable publisher's publish() can then fail)"))
-        d('executor', 'events', ParameterDescriptor(
-            description="'events' (fast; publish time = reception time) or 'single' "
-                        '(publish time = DDS source timestamp)'))
+        d('chunk_size', 1024 * 1024, ParameterDescriptor(description='uncompressed bytes per chunk [B], >= 1'))
+        d(
+            'flush_period_s',
+            1.0,
+            ParameterDescriptor(
+                description='close, write and fsync the open chunk at least this often [s]; 0 = only when full'
+            ),
+        )
+        d('discovery_period_s', 0.5, ParameterDescriptor(description='graph polling period for new topics [s]'))
+        d(
+            'ready_topics',
+            ['/maisac/pulse'],
+            ParameterDescriptor(
+                description='announce /maisac/ready once each of these has a matched publisher '
+                '(and every publisher of a recorded topic is matched); [] = at once'
+            ),
+        )
+        d(
+            'ready_publishers',
+            [''],
+            ParameterDescriptor(
+                description="'TOPIC=NODE[,NODE...]' entries: also wait until each named node's "
+                'publisher on TOPIC is discovered and every publisher of TOPIC is '
+                'matched (maisac launch --record lists the whole graph); [] = none'
+            ),
+        )
+        d(
+            'history',
+            'keep_last',
+            ParameterDescriptor(
+                description="subscriber history: 'keep_last' (depth 1024; never slows a publisher) or "
+                "'keep_all' (a burst is buffered; but a full reader stops acknowledging and "
+                "a reliable publisher's publish() can then fail)"
+            ),
+        )
+        d(
+            'executor',
+            'events',
+            ParameterDescriptor(
+                description="'events' (fast; publish time = reception time) or 'single' "
+                '(publish time = DDS source timestamp)'
+            ),
+        )
         g = self.get_parameter
-        output = g('output_file').value or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap',
-                                                   time.gmtime())
+        output = g('output_file').value or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap', time.gmtime())
         self.output = Path(output)
         self.output.parent.mkdir(parents=True, exist_ok=True)
         self.executor_kind = str(g('executor').value)
@@ -176,9 +202,14 @@ class RecorderNode(Node):
         # every chunk flushed to the kernel when complete (survives a SIGKILL), fsynced by a
         # background thread, so the callbacks never sleep in fsync (under SCHED_BATCH a thread
         # that sleeps waits for its next slice: ~8 ms per chunk lost in a flood)
-        self.writer = BagWriter(self.output, compression=str(g('compression').value),
-                                chunk_size=int(g('chunk_size').value), sync_chunks=True,
-                                sync_thread=True, on_chunk=self._chunk_done)
+        self.writer = BagWriter(
+            self.output,
+            compression=str(g('compression').value),
+            chunk_size=int(g('chunk_size').value),
+            sync_chunks=True,
+            sync_thread=True,
+            on_chunk=self._chunk_done,
+        )
         self.ledger = CountLedger(ledger_path(self.output))
         self._last_flush = time.monotonic()
 
@@ -187,8 +218,7 @@ class RecorderNode(Node):
         for topic in wanted:
             if topic in known:
                 msg_type, cls = known[topic]
-                self._subscribe(topic, msg_type,
-                                subscription_qos(None, QOS_CLASSES[cls], self.keep_all))
+                self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls], self.keep_all))
         unrecorded = sorted(t for t in self.ready_publishers if not self._wanted(t))
         if unrecorded:
             raise ValueError(f'ready_publishers names topics that are not recorded: {unrecorded}')
@@ -204,7 +234,8 @@ class RecorderNode(Node):
         self._discover()
         self.get_logger().info(
             f'recording {len(self._topics)} topics to {self.output} '
-            f'({self.writer.compression}, executor {self.executor_kind})')
+            f'({self.writer.compression}, executor {self.executor_kind})'
+        )
 
     # --- subscriptions ------------------------------------------------------------------
 
@@ -222,8 +253,7 @@ class RecorderNode(Node):
         elif st.subscription is not None:
             self.destroy_subscription(st.subscription)
         st.qos = qos
-        st.subscription = self.create_subscription(
-            msg_class(msg_type), topic, self._callback(st), qos, raw=True)
+        st.subscription = self.create_subscription(msg_class(msg_type), topic, self._callback(st), qos, raw=True)
 
     def _callback(self, st: _Topic):
         """The subscription callback of one topic: count (in the ledger), then hand the CDR to
@@ -267,7 +297,7 @@ class RecorderNode(Node):
         """Add the channel at the first message, with the publishers' offered QoS."""
         try:
             infos = self.get_publishers_info_by_topic(st.name)
-        except Exception:   # graph query failure must not lose the message
+        except Exception:  # graph query failure must not lose the message
             infos = []
         st.offered = [qos_to_dict(i.qos_profile) for i in infos] or [qos_to_dict(st.qos)]
         self.writer.register_topic(st.name, st.msg_type, qos_profiles=st.offered)
@@ -299,7 +329,7 @@ class RecorderNode(Node):
                     self.get_logger().warning(f'{topic} has several types {types}: {types[0]}')
                 offered = [i.qos_profile for i in self.get_publishers_info_by_topic(topic)]
                 if not offered:
-                    continue      # a subscriber-only topic: nothing to record yet
+                    continue  # a subscriber-only topic: nothing to record yet
                 self._subscribe(topic, types[0], subscription_qos(offered, None, self.keep_all))
                 self.get_logger().info(f'recording {topic} [{types[0]}]')
                 continue
@@ -311,19 +341,26 @@ class RecorderNode(Node):
                 continue
             offered = [i.qos_profile for i in infos]
             need = subscription_qos(offered, None, self.keep_all)
-            too_strict = ((st.qos.reliability == QoSReliabilityPolicy.RELIABLE
-                           and need.reliability != QoSReliabilityPolicy.RELIABLE)
-                          or (st.qos.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
-                              and need.durability != QoSDurabilityPolicy.TRANSIENT_LOCAL))
+            too_strict = (
+                st.qos.reliability == QoSReliabilityPolicy.RELIABLE
+                and need.reliability != QoSReliabilityPolicy.RELIABLE
+            ) or (
+                st.qos.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
+                and need.durability != QoSDurabilityPolicy.TRANSIENT_LOCAL
+            )
             if too_strict:
-                self.get_logger().warning(f'{topic}: publishers offer less than the subscribed '
-                                          'QoS; resubscribing with the offered one')
+                self.get_logger().warning(
+                    f'{topic}: publishers offer less than the subscribed QoS; resubscribing with the offered one'
+                )
                 self._subscribe(topic, st.msg_type, need)
 
     def not_ready(self) -> list[str]:
         """Why the recorder may not announce ready yet ([] = it hears every publisher)."""
-        missing = [f'{t}: no matched publisher' for t in self.ready_topics
-                   if (st := self._topics.get(t)) is None or st.subscription.get_publisher_count() == 0]
+        missing = [
+            f'{t}: no matched publisher'
+            for t in self.ready_topics
+            if (st := self._topics.get(t)) is None or st.subscription.get_publisher_count() == 0
+        ]
         subs = {t: st.subscription for t, st in self._topics.items()}
         missing += unmatched_publishers(self, subs, self.ready_publishers)
         for topic, st in self._topics.items():
@@ -344,15 +381,16 @@ class RecorderNode(Node):
             now = time.monotonic()
             if now - self._ready_logged >= 5.0:
                 self._ready_logged = now
-                self.get_logger().info(f'not ready after {now - self._ready_since:.0f} s: '
-                                       + '; '.join(missing))
+                self.get_logger().info(f'not ready after {now - self._ready_since:.0f} s: ' + '; '.join(missing))
             return
         self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
         self._ready_sent = True
         self._ready_timer.cancel()
         n = sum(len(v) for v in self.ready_publishers.values())
-        self.get_logger().info(f'ready after {time.monotonic() - self._ready_since:.2f} s (every '
-                               f'publisher of the recorded topics matched; {n} expected ones)')
+        self.get_logger().info(
+            f'ready after {time.monotonic() - self._ready_since:.2f} s (every '
+            f'publisher of the recorded topics matched; {n} expected ones)'
+        )
 
     # --- report and shutdown ----------------------------------------------------------------
 
@@ -365,12 +403,20 @@ class RecorderNode(Node):
         topics = {}
         for t, st in sorted(self._topics.items()):
             received = self._received(st)
-            topics[t] = {'msg_type': st.msg_type, 'received': received,
-                         'written': written.get(t, 0), 'dropped': received - written.get(t, 0),
-                         'qos': st.offered}
-        return {'bag': str(self.output), 'received': sum(v['received'] for v in topics.values()),
-                'written': sum(v['written'] for v in topics.values()),
-                'chunks': self.writer.chunks_written, 'topics': topics}
+            topics[t] = {
+                'msg_type': st.msg_type,
+                'received': received,
+                'written': written.get(t, 0),
+                'dropped': received - written.get(t, 0),
+                'qos': st.offered,
+            }
+        return {
+            'bag': str(self.output),
+            'received': sum(v['received'] for v in topics.values()),
+            'written': sum(v['written'] for v in topics.values()),
+            'chunks': self.writer.chunks_written,
+            'topics': topics,
+        }
 
     def close(self) -> dict[str, Any]:
         """Finalise the bag, write the report, remove the counts side file; idempotent."""
@@ -385,8 +431,7 @@ class RecorderNode(Node):
         self.ledger.close(remove=True)
         # after SIGINT/SIGTERM the context is already shut down: log without /rosout
         log = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name() + '.report')
-        log.info(f'closed {self.output}: {rep["written"]}/{rep["received"]} messages written '
-                 f'in {rep["chunks"]} chunks')
+        log.info(f'closed {self.output}: {rep["written"]}/{rep["received"]} messages written in {rep["chunks"]} chunks')
         for t, v in rep['topics'].items():
             if v['received']:
                 log.info(f'  {t}: received {v["received"]}, written {v["written"]}')
@@ -394,7 +439,7 @@ class RecorderNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    prepare_node_process()                 # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
+    prepare_node_process()  # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
     args = sys.argv if argv is None else argv
     node = None
     try:
@@ -404,7 +449,7 @@ def main(argv: list[str] | None = None) -> int:
             executor.add_node(node)
             try:
                 while rclpy.ok():
-                    executor.spin_once(timeout_sec=0.1)   # EventsExecutor: no spin_until_future
+                    executor.spin_once(timeout_sec=0.1)  # EventsExecutor: no spin_until_future
             finally:
                 node.close()
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -8,6 +8,7 @@ recorded bag, so the live and the offline views are identical. The recording is 
 ``output`` (.rrd) and/or sent to a spawned viewer or served over gRPC; SIGINT/SIGTERM flush it
 and write the .rrd footer.
 """
+
 from __future__ import annotations
 
 import sys
@@ -52,6 +53,7 @@ class RerunVizNode(Node):
             import os
 
             from maisac_ros.commands.bags import rerun_cli_environment
+
             os.environ.update(rerun_cli_environment())
             self.rec.spawn(default_blueprint=blueprint)
         if g('serve'):
@@ -63,8 +65,9 @@ class RerunVizNode(Node):
             if self._under_prefix(topic):
                 self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
         self.create_timer(float(g('discovery_period_s')), self._discover)
-        self.get_logger().info(f'showing {len(self._subs)} topics'
-                               + (f', saving {g("output_file")}' if g('output_file') else ''))
+        self.get_logger().info(
+            f'showing {len(self._subs)} topics' + (f', saving {g("output_file")}' if g('output_file') else '')
+        )
 
     def _under_prefix(self, topic: str) -> bool:
         return self.prefix == '/' or topic.startswith(self.prefix + '/')
@@ -73,8 +76,9 @@ class RerunVizNode(Node):
         def on_message(msg: Any, msg_type: str = msg_type) -> None:
             try:
                 self.viz.log_message(msg_type, msg)
-            except (ValueError, TypeError) as err:     # malformed message: count and go on
+            except (ValueError, TypeError) as err:  # malformed message: count and go on
                 self.get_logger().warning(f'{topic}: not shown ({err})')
+
         self._subs[topic] = self.create_subscription(msg_class(msg_type), topic, on_message, qos)
 
     def _discover(self) -> None:

@@ -9,6 +9,7 @@ the CPI incomplete, like a lost observation; it also announces the CPI (a CPI wh
 observation was lost is still reported), so ue_rx needs no probing reference.
 ``sinr_dl_min_pulse`` is left empty: one pulse gives no SINR estimate.
 """
+
 from __future__ import annotations
 
 import json
@@ -27,9 +28,7 @@ from maisac_ros.ros.params import cpi_assembly_params
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from maisac_ros.simulation.cpi import measured_dl_sinr
 
-PARAMS = (
-    *cpi_assembly_params('a message'),
-)
+PARAMS = (*cpi_assembly_params('a message'),)
 
 
 class UeRx(EmulatorNode):
@@ -38,7 +37,7 @@ class UeRx(EmulatorNode):
         sc = self.config.scenario
         self.parts = ('symbols',) + tuple(f'ue{k}' for k in range(sc.k_dl))
         self.assembler = CpiAssembler(sc.n_pulses, self.parts, self.p.max_open_cpis, self.p.cpi_timeout_s)
-        self.design_sinr: dict[str, list[float]] = {}       # design_id -> min over pulses, per user
+        self.design_sinr: dict[str, list[float]] = {}  # design_id -> min over pulses, per user
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
         sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
@@ -49,7 +48,7 @@ class UeRx(EmulatorNode):
     def on_design(self, buf: bytes) -> None:
         peek = peek_design(buf)
         if peek is not None and peek[0] in self.design_sinr:
-            return                                          # the same design again (lockstep)
+            return  # the same design again (lockstep)
         try:
             msg = deserialize_message(buf, DesignMsg)
             sinr = np.asarray(json.loads(msg.metrics_json).get('sinr_dl', []), float)
@@ -77,8 +76,9 @@ class UeRx(EmulatorNode):
         try:
             o = decode_observation_scalar(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
             if o.observer_index >= sc.k_dl:
-                raise MalformedMessage('Observation.observer_index', f'{o.observer_index} is not a DL user '
-                                       f'(K_dl = {sc.k_dl})')
+                raise MalformedMessage(
+                    'Observation.observer_index', f'{o.observer_index} is not a DL user (K_dl = {sc.k_dl})'
+                )
         except MalformedMessage as err:
             self.dropped('Observation', err)
             self._handle(self.assembler.malformed(peek_cpi(buf)))
@@ -95,13 +95,20 @@ class UeRx(EmulatorNode):
             design_id = next((s[1] for s in c.parts['symbols'] if s is not None), '')
             measured: list[float] = []
             if rows.size:
-                s = np.array([c.parts['symbols'][l][0] for l in rows])                    # (n, K)
+                s = np.array([c.parts['symbols'][l][0] for l in rows])  # (n, K)
                 y = np.array([[c.parts[f'ue{k}'][l] for k in range(sc.k_dl)] for l in rows])
                 measured = measured_dl_sinr(y, s).tolist()
-            self.pub.publish(LinkReport(
-                header=header(cpi_end_stamp(self.config, c.cpi)), cpi=c.cpi, design_id=design_id,
-                sinr_dl_measured=measured, sinr_dl_min_pulse=[],
-                sinr_dl_design=self.design_sinr.get(design_id, []), complete=c.complete))
+            self.pub.publish(
+                LinkReport(
+                    header=header(cpi_end_stamp(self.config, c.cpi)),
+                    cpi=c.cpi,
+                    design_id=design_id,
+                    sinr_dl_measured=measured,
+                    sinr_dl_min_pulse=[],
+                    sinr_dl_design=self.design_sinr.get(design_id, []),
+                    complete=c.complete,
+                )
+            )
             self.publish_status(c)
 
 

@@ -1,4 +1,5 @@
 """The beam block of the AO: W = B(P) C, Powell over the stacked real/imaginary parts of C."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,10 @@ def beamspace(p_tx: np.ndarray, config: Config, rng: np.random.Generator) -> np.
     positions, completed with seeded random directions (SPEC §7)."""
     sc, n_b = config.scenario, config.optimizer.n_b
     mean_pos = p_tx.mean(axis=0)
-    cols = [ch.steering(mean_pos, ch.unit_vector(sc.target_m), sc.wavelength_m),
-            np.full(sc.n_tx, 1 / np.sqrt(sc.n_tx), dtype=complex)]
+    cols = [
+        ch.steering(mean_pos, ch.unit_vector(sc.target_m), sc.wavelength_m),
+        np.full(sc.n_tx, 1 / np.sqrt(sc.n_tx), dtype=complex),
+    ]
     cols += list(ch.dl_channels(mean_pos, sc))
     extra = n_b - len(cols)
     if extra > 0:

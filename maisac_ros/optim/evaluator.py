@@ -9,6 +9,7 @@ and evaluates expected maps + surrogates for
 All three go through `design.analyse_channels` (the same maps and surrogates as
 `design.analyse`), so they agree to rounding.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ from maisac_ros.model.signals import (
 )
 from maisac_ros.model.surrogates import Surrogates, dl_sinr_from_channels, map_regions, surrogates
 
-__all__ = ['Moves', 'Evaluator', 'single_threaded_blas']
+__all__ = ['Evaluator', 'Moves', 'single_threaded_blas']
 
 
 def single_threaded_blas():
@@ -47,21 +48,23 @@ def single_threaded_blas():
     """
     return threadpool_limits(limits=1, user_api='blas')
 
+
 TX, RX = 0, 1
 
 
 @dataclass(frozen=True)
 class Moves:
     """A batch of candidate moves: antenna `antenna` of array `array` (0 Tx, 1 Rx) at `pulse` to `position`."""
-    array: np.ndarray      # (B,) int
-    antenna: np.ndarray    # (B,) int
-    pulse: np.ndarray      # (B,) int
-    position: np.ndarray   # (B, 3) [m]
+
+    array: np.ndarray  # (B,) int
+    antenna: np.ndarray  # (B,) int
+    pulse: np.ndarray  # (B,) int
+    position: np.ndarray  # (B, 3) [m]
 
     def __len__(self) -> int:
         return self.array.size
 
-    def take(self, index) -> 'Moves':
+    def take(self, index) -> Moves:
         return Moves(self.array[index], self.antenna[index], self.pulse[index], self.position[index])
 
     def apply(self, i: int, p_tx: np.ndarray, p_rx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -81,7 +84,7 @@ class Evaluator:
         self.map_regions = map_regions(self.sc, config.sensing)
         self.regions: Regions = regions_for(rho, config.geometry)
         self.eve = eve_channels(self.sc.eve_grid_m, self.sc)
-        self._echo_pulse_of_state = np.argsort(echo_indices(self.sc)[2])   # inverse of the state map
+        self._echo_pulse_of_state = np.argsort(echo_indices(self.sc)[2])  # inverse of the state map
 
     def channels(self, p_tx: np.ndarray, p_rx: np.ndarray) -> PulseChannels:
         return pulse_channels(p_tx, p_rx, self.sc)
@@ -103,10 +106,10 @@ class Evaluator:
         u = unit_vector(sc.target_m)
         p, n, pos = moves.pulse, moves.antenna, moves.position
         a_t_h, si, ul_bs, dl_h = (x[p].copy() for x in (pc.a_t_h, pc.si, pc.ul_bs, pc.dl_h))
-        comb_h = np.conj(steering(p_rx[p], u, sc.wavelength_m)) / np.sqrt(sc.n_rx)      # (B, N_rx)
+        comb_h = np.conj(steering(p_rx[p], u, sc.wavelength_m)) / np.sqrt(sc.n_rx)  # (B, N_rx)
         t = np.flatnonzero(moves.array == TX)
         if t.size:
-            nt, new = n[t], pos[t][:, None, :]                                          # (b, 1, 3)
+            nt, new = n[t], pos[t][:, None, :]  # (b, 1, 3)
             a_t_h[t, nt] = np.conj(steering(new, u, sc.wavelength_m))[:, 0]
             dl_h[t, :, nt] = np.conj(dl_channels(new, sc))[:, :, 0]
             si[t, nt] = np.einsum('bi,bi->b', comb_h[t], si_channel(new, p_rx[p[t]], sc)[:, :, 0])
@@ -114,7 +117,7 @@ class Evaluator:
         if r.size:
             ir, old_pos, new = n[r], p_rx[p[r], n[r]][:, None, :], pos[r][:, None, :]
             old_c = comb_h[r, ir][:, None]
-            new_c = np.conj(steering(new, u, sc.wavelength_m)) / np.sqrt(sc.n_rx)       # (b, 1)
+            new_c = np.conj(steering(new, u, sc.wavelength_m)) / np.sqrt(sc.n_rx)  # (b, 1)
             tx_at = p_tx[p[r]]
             si[r] += new_c * si_channel(tx_at, new, sc)[:, 0, :] - old_c * si_channel(tx_at, old_pos, sc)[:, 0, :]
             amp = np.sqrt(sc.ul_power)
@@ -132,8 +135,15 @@ class Evaluator:
             out.append(arr)
         return PulseChannels(*out)
 
-    def sweep(self, pc: PulseChannels, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray,
-              moves: Moves, incremental: bool = True) -> Surrogates:
+    def sweep(
+        self,
+        pc: PulseChannels,
+        w: np.ndarray,
+        p_tx: np.ndarray,
+        p_rx: np.ndarray,
+        moves: Moves,
+        incremental: bool = True,
+    ) -> Surrogates:
         """Surrogates of every candidate move from the base design, as one batch.
 
         incremental=True updates the base maps by the moved pulse's contribution only (a move
@@ -148,54 +158,69 @@ class Evaluator:
         b = np.arange(batch_size)
         fresh = self._fresh(pc, p_tx, p_rx, moves)
         p = moves.pulse
-        r = self._echo_pulse_of_state[p]          # receive pulse whose echo uses pulse p's Tx state
-        n1 = (r - sc.true_bin[0]) % sc.n_pulses   # symbol index whose echo arrives at pulse r
+        r = self._echo_pulse_of_state[p]  # receive pulse whose echo uses pulse p's Tx state
+        n1 = (r - sc.true_bin[0]) % sc.n_pulses  # symbol index whose echo arrives at pulse r
         s_sen = sensing_vector(sc)
         bsm = bs_model(pc, w, sc)
-        a_s = fresh.a_t_h @ s_sen                  # (B,)   a_t^H s_sen at the new state
-        a_w = matmul(fresh.a_t_h, w)               # (B, K) a_t^H W
+        assert bsm.code_direct is not None and bsm.sym_direct is not None  # the BS sees its residual SI
+        a_s = fresh.a_t_h @ s_sen  # (B,)   a_t^H s_sen at the new state
+        a_w = matmul(fresh.a_t_h, w)  # (B, K) a_t^H W
         scale = bs_echo_scale(sc)[r]
-        e_sym = scale[:, None] * a_w               # new BS echo row at receive pulse r
-        d_sym = matmul(fresh.si, w)                # new BS direct (SI) row at pulse p
+        e_sym = scale[:, None] * a_w  # new BS echo row at receive pulse r
+        d_sym = matmul(fresh.si, w)  # new BS direct (SI) row at pulse p
         # |E A|^2: the code part changes at pulse r (echo) and pulse p (SI)
         det = bsm.code_echo * k.echo_code + bsm.code_direct * k.code
-        mean = (det @ k.phi)[None, :] + (((scale * a_s - bsm.code_echo[r]) * k.echo_code[r])[:, None] * k.phi[r]
-                                         + ((fresh.si @ s_sen - bsm.code_direct[p]) * k.code[p])[:, None] * k.phi[p])
+        mean = (det @ k.phi)[None, :] + (
+            ((scale * a_s - bsm.code_echo[r]) * k.echo_code[r])[:, None] * k.phi[r]
+            + ((fresh.si @ s_sen - bsm.code_direct[p]) * k.code[p])[:, None] * k.phi[p]
+        )
         var_pulse = np.sum(abs2(bsm.sym_echo) + abs2(bsm.sym_direct), axis=0) + np.sum(abs2(bsm.ul), axis=0)
         d_var_r = np.sum(abs2(e_sym), axis=-1) - np.sum(abs2(bsm.sym_echo[:, r]), axis=0)
-        d_var_p = (np.sum(abs2(d_sym), axis=-1) - np.sum(abs2(bsm.sym_direct[:, p]), axis=0)
-                   + np.sum(abs2(fresh.ul_bs), axis=-1) - np.sum(abs2(bsm.ul[:, p]), axis=0))
-        var_delay = (var_pulse @ k.ref_power)[None, :] + d_var_r[:, None] * k.ref_power[r] \
-            + d_var_p[:, None] * k.ref_power[p]
+        d_var_p = (
+            np.sum(abs2(d_sym), axis=-1)
+            - np.sum(abs2(bsm.sym_direct[:, p]), axis=0)
+            + np.sum(abs2(fresh.ul_bs), axis=-1)
+            - np.sum(abs2(bsm.ul[:, p]), axis=0)
+        )
+        var_delay = (
+            (var_pulse @ k.ref_power)[None, :] + d_var_r[:, None] * k.ref_power[r] + d_var_p[:, None] * k.ref_power[p]
+        )
         # echo x SI cross term: pair[n] = sum_k E_k[n + l0] conj(S_k[n]) changes at n1 and at p
-        pair = np.sum(bsm.sym_echo[:, k.shift] * np.conj(bsm.sym_direct), axis=0)       # (L,)
+        pair = np.sum(bsm.sym_echo[:, k.shift] * np.conj(bsm.sym_direct), axis=0)  # (L,)
         s_at_n1 = np.where((n1 == p)[:, None], d_sym, bsm.sym_direct[:, n1].T)
         new_n1 = np.sum(e_sym * np.conj(s_at_n1), axis=-1)
         e_at_p = np.where((k.shift[p] == r)[:, None], e_sym, bsm.sym_echo[:, k.shift[p]].T)
         new_p = np.sum(e_at_p * np.conj(d_sym), axis=-1)
-        cross = (pair @ k.cross)[None, :] + (new_n1 - pair[n1])[:, None] * k.cross[n1] \
+        cross = (
+            (pair @ k.cross)[None, :]
+            + (new_n1 - pair[n1])[:, None] * k.cross[n1]
             + np.where((p != n1)[:, None], (new_p - pair[p])[:, None] * k.cross[p], 0.0)
+        )
         n_d, n_f = k.shape
-        bs = (k.p_sen * (abs2(mean) + 2 * np.real(cross))).reshape(batch_size, n_d, n_f) \
-            + k.p_sen * var_delay[:, :, None]
+        bs = (k.p_sen * (abs2(mean) + 2 * np.real(cross))).reshape(batch_size, n_d, n_f) + k.p_sen * var_delay[
+            :, :, None
+        ]
         # Eve: only the echo (unit observer gain) changes, at receive pulse r
         evm = eve_model(pc, w, self.eve, sc)
         base = eve_echo_scale(sc)[r]
-        mean_e = ((evm.code_echo * k.echo_code) @ k.phi)[None, :] \
-            + ((base * a_s - evm.code_echo[r]) * k.echo_code[r])[:, None] * k.phi[r]
-        echo_var = np.sum(abs2(evm.sym_echo), axis=0)                                   # (L,)
+        mean_e = ((evm.code_echo * k.echo_code) @ k.phi)[None, :] + ((base * a_s - evm.code_echo[r]) * k.echo_code[r])[
+            :, None
+        ] * k.phi[r]
+        echo_var = np.sum(abs2(evm.sym_echo), axis=0)  # (L,)
         d_echo_var = np.sum(abs2(base[:, None] * a_w), axis=-1) - echo_var[r]
         echo_delay = (echo_var @ k.ref_power)[None, :] + d_echo_var[:, None] * k.ref_power[r]
         echo = k.p_sen * (abs2(mean_e).reshape(batch_size, n_d, n_f) + echo_delay[:, :, None])
         shared = expected_map_parts(evm, k)
-        eve = SharedEchoMaps(echo, shared.gain, np.broadcast_to(shared.floor, (batch_size,) + shared.floor.shape),
-                             shared.uniform_floor)
+        eve = SharedEchoMaps(
+            echo, shared.gain, np.broadcast_to(shared.floor, (batch_size,) + shared.floor.shape), shared.uniform_floor
+        )
         sinr_dl = np.repeat(dl_sinr_from_channels(pc.dl_h, w, sc)[None], batch_size, axis=0)
         sinr_dl[b, p] = dl_sinr_from_channels(fresh.dl_h, w, sc)
         return surrogates(bs, eve, sinr_dl, self.config, self.map_regions)
 
-    def _sweep_full(self, pc: PulseChannels, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray,
-                    moves: Moves) -> Surrogates:
+    def _sweep_full(
+        self, pc: PulseChannels, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, moves: Moves
+    ) -> Surrogates:
         sc = self.sc
         batch = self.moved_channels(pc, p_tx, p_rx, moves)
         bs = expected_map(bs_model(batch, w, sc), self.kernel)
@@ -216,14 +241,15 @@ class Evaluator:
         ok = np.ones(len(moves), dtype=bool)
         L = p_tx.shape[0]
         for array, traj, region, d_min, step in (
-                (TX, p_tx, self.regions.tx, geo.d_min_tx_m, geo.max_step_tx_m),
-                (RX, p_rx, self.regions.rx, geo.d_min_rx_m, geo.max_step_rx_m)):
+            (TX, p_tx, self.regions.tx, geo.d_min_tx_m, geo.max_step_tx_m),
+            (RX, p_rx, self.regions.rx, geo.d_min_rx_m, geo.max_step_rx_m),
+        ):
             sel = np.flatnonzero(moves.array == array)
             if sel.size == 0:
                 continue
             pos, n, l = moves.position[sel], moves.antenna[sel], moves.pulse[sel]
             good = region.outside_m(pos) <= tol
-            others = traj[l]                                               # (b, N, 3)
+            others = traj[l]  # (b, N, 3)
             dist = np.linalg.norm(others - pos[:, None, :], axis=-1)
             dist[np.arange(sel.size), n] = np.inf
             good &= dist.min(axis=-1) >= d_min - tol

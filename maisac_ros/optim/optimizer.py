@@ -15,13 +15,14 @@ Inside every search the soft penalties mu_BS V_BS + mu_DL V_DL steer Powell towa
 Every candidate position satisfies (1a)-(1e) by construction; ||W||^2 <= P_max - P_sen by
 rescaling.
 """
+
 from __future__ import annotations
 
 import multiprocessing
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
-from typing import Callable
 
 import numpy as np
 
@@ -39,13 +40,13 @@ ProgressFn = Callable[[str, int, float], None]
 # ----------------------------------------------------------------------------- stages and schemes
 @dataclass(frozen=True)
 class OptimizerOptions:
-    max_sweeps: int = 8          # position sweeps per AO iteration (N_sw)
+    max_sweeps: int = 8  # position sweeps per AO iteration (N_sw)
     move_positions: bool = True  # False: W only (benchmark 3)
     # how a sweep's candidates are scored: 'incremental' (batched, only the moved pulse's
     # contribution recomputed), 'batched' (batched full recomputation) or 'loop' (one candidate
     # at a time, full recomputation) - the same numbers, for benchmarks
     evaluation: str = 'incremental'
-    workers: int = 1             # processes for the R independent warm starts
+    workers: int = 1  # processes for the R independent warm starts
 
 
 @dataclass
@@ -55,8 +56,17 @@ class RunLog:
     started: float = field(default_factory=time.perf_counter)
 
 
-def run_stage(ev: Evaluator, spec: StageSpec, state: State, iterations: int, rng: np.random.Generator,
-              opts: OptimizerOptions, runlog: RunLog, progress: ProgressFn | None, start: int = 0) -> State:
+def run_stage(
+    ev: Evaluator,
+    spec: StageSpec,
+    state: State,
+    iterations: int,
+    rng: np.random.Generator,
+    opts: OptimizerOptions,
+    runlog: RunLog,
+    progress: ProgressFn | None,
+    start: int = 0,
+) -> State:
     """AO iterations of one stage until the budget or a relative improvement < convergence_rtol."""
     state = rescore(ev, spec, state)
     rtol = ev.config.optimizer.convergence_rtol
@@ -69,16 +79,24 @@ def run_stage(ev: Evaluator, spec: StageSpec, state: State, iterations: int, rng
             state, n = position_update(ev, spec, state, opts.max_sweeps, how=opts.evaluation)
             runlog.evaluations += n
         s = state.surrogates
-        runlog.history.append({
-            'stage': spec.name, 'start': start, 'iteration': it + 1, 'objective': state.phi,
-            'search': state.search, 'feasible': bool(state.violation <= 0),
-            'psi_eve': float(s.psi_eve), 'sinr_bs': float(s.sinr_bs_true),
-            'min_sinr_dl': float(np.min(s.sinr_dl)), 'evaluations': runlog.evaluations,
-            'seconds': time.perf_counter() - runlog.started})
+        runlog.history.append(
+            {
+                'stage': spec.name,
+                'start': start,
+                'iteration': it + 1,
+                'objective': state.phi,
+                'search': state.search,
+                'feasible': bool(state.violation <= 0),
+                'psi_eve': float(s.psi_eve),
+                'sinr_bs': float(s.sinr_bs_true),
+                'min_sinr_dl': float(np.min(s.sinr_dl)),
+                'evaluations': runlog.evaluations,
+                'seconds': time.perf_counter() - runlog.started,
+            }
+        )
         if progress:
             progress(spec.name, it + 1, state.phi)
-        converged = (before_feasible == (state.violation <= 0)
-                     and state.search - before < rtol * max(abs(before), 1e-12))
+        converged = before_feasible == (state.violation <= 0) and state.search - before < rtol * max(abs(before), 1e-12)
         if converged:
             break
     return state
@@ -92,14 +110,29 @@ def _warm_start(job: tuple, progress: ProgressFn | None = None) -> tuple[State, 
         spec = stage_spec(stage)
         runlog = RunLog()
         state = make_state(ev, spec, design.w, design.p_tx, design.p_rx)
-        state = run_stage(ev, spec, state, config.optimizer.stage_iterations['mws'],
-                          np.random.default_rng([seed, 7919, start]), opts, runlog, progress, start=start)
+        state = run_stage(
+            ev,
+            spec,
+            state,
+            config.optimizer.stage_iterations['mws'],
+            np.random.default_rng([seed, 7919, start]),
+            opts,
+            runlog,
+            progress,
+            start=start,
+        )
     return state, runlog.history, runlog.evaluations
 
 
-def optimize(config: Config, scheme: str, rho: float, seed: int | None = None,
-             progress: ProgressFn | None = None, opts: OptimizerOptions | None = None,
-             init: Design | None = None) -> Design:
+def optimize(
+    config: Config,
+    scheme: str,
+    rho: float,
+    seed: int | None = None,
+    progress: ProgressFn | None = None,
+    opts: OptimizerOptions | None = None,
+    init: Design | None = None,
+) -> Design:
     """Design for a scheme (proposed | b1 | b2 | b3) at area ratio rho (SPEC §7).
 
     All schemes start from the same seeded initialisation (`initial_design(config, rho, seed)`),
@@ -112,8 +145,15 @@ def optimize(config: Config, scheme: str, rho: float, seed: int | None = None,
         return _optimize(config, scheme, rho, seed, progress, opts, init)
 
 
-def _optimize(config: Config, scheme: str, rho: float, seed: int | None, progress: ProgressFn | None,
-              opts: OptimizerOptions | None, init: Design | None) -> Design:
+def _optimize(
+    config: Config,
+    scheme: str,
+    rho: float,
+    seed: int | None,
+    progress: ProgressFn | None,
+    opts: OptimizerOptions | None,
+    init: Design | None,
+) -> Design:
     opt = config.optimizer
     seed = opt.seed if seed is None else int(seed)
     opts = opts or OptimizerOptions()
@@ -121,18 +161,28 @@ def _optimize(config: Config, scheme: str, rho: float, seed: int | None, progres
     runlog = RunLog()
     if scheme == 'b1':
         return replace(init, scheme='b1')
-    rng = np.random.default_rng([seed, 7919])          # stages after the warm starts
+    rng = np.random.default_rng([seed, 7919])  # stages after the warm starts
     ev = Evaluator(config, init.code, rho)
     iters = opt.stage_iterations
     if scheme == 'b3':
         spec = stage_spec('b3')
         state = make_state(ev, spec, init.w, init.p_tx, init.p_rx)
-        state = run_stage(ev, spec, state, iters['hc'] + iters['edd'] + iters['bcp'], rng,
-                          replace(opts, move_positions=False), runlog, progress)
+        state = run_stage(
+            ev,
+            spec,
+            state,
+            iters['hc'] + iters['edd'] + iters['bcp'],
+            rng,
+            replace(opts, move_positions=False),
+            runlog,
+            progress,
+        )
     else:
         first = 'mws' if scheme == 'proposed' else 'b2_mws'
-        starts = [init] + [initial_design(config, rho, int(s)) for s in
-                           np.random.default_rng([seed, 104729]).integers(0, 2**31, opt.random_starts - 1)]
+        starts = [init] + [
+            initial_design(config, rho, int(s))
+            for s in np.random.default_rng([seed, 104729]).integers(0, 2**31, opt.random_starts - 1)
+        ]
         jobs = [(config, first, rho, seed, r, d, opts) for r, d in enumerate(starts)]
         if opts.workers > 1 and len(starts) > 1:
             # the R starts are independent: run them side by side, report their progress as they end
@@ -150,10 +200,12 @@ def _optimize(config: Config, scheme: str, rho: float, seed: int | None, progres
             runlog.evaluations += evaluations
             if best is None or better(state.search, state.violation, best.search, best.violation):
                 best = state
+        assert best is not None  # R >= 1 starts
         state = best
         if scheme == 'b2':
-            state = run_stage(ev, stage_spec('b2'), state, iters['hc'] + iters['edd'] + iters['bcp'], rng,
-                              opts, runlog, progress)
+            state = run_stage(
+                ev, stage_spec('b2'), state, iters['hc'] + iters['edd'] + iters['bcp'], rng, opts, runlog, progress
+            )
         else:
             state = run_stage(ev, stage_spec('hc'), state, iters['hc'], rng, opts, runlog, progress)
             state = run_stage(ev, stage_spec('edd'), state, iters['edd'], rng, opts, runlog, progress)
@@ -163,8 +215,16 @@ def _optimize(config: Config, scheme: str, rho: float, seed: int | None, progres
                 ref = float(getattr(s, attr))
                 floors[attr] = ref - (1 - opt.preserve[key]) * abs(ref)
             state = run_stage(ev, stage_spec('bcp', floors), state, iters['bcp'], rng, opts, runlog, progress)
-    design = Design(w=state.w, p_tx=state.p_tx, p_rx=state.p_rx, code=init.code, rho=float(rho), scheme=scheme,
-                    seed=seed, config_sha256=config.sha256)
+    design = Design(
+        w=state.w,
+        p_tx=state.p_tx,
+        p_rx=state.p_rx,
+        code=init.code,
+        rho=float(rho),
+        scheme=scheme,
+        seed=seed,
+        config_sha256=config.sha256,
+    )
     metrics = design_report(design, config)
     metrics['history'] = runlog.history
     metrics['evaluations'] = runlog.evaluations

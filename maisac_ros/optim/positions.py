@@ -1,4 +1,5 @@
 """The position block of the AO: feasible +-x/+-y single-antenna moves with step halving."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,8 +18,7 @@ def all_moves(state: State, step_m: float, arrays: tuple[int, ...] = (TX, RX)) -
         if array not in arrays:
             continue
         L, n = traj.shape[:2]
-        l_idx, n_idx, d_idx = np.meshgrid(np.arange(L), np.arange(n), np.arange(4), indexing='ij')
-        l_idx, n_idx, d_idx = l_idx.ravel(), n_idx.ravel(), d_idx.ravel()
+        l_idx, n_idx, d_idx = (g.ravel() for g in np.meshgrid(np.arange(L), np.arange(n), np.arange(4), indexing='ij'))
         parts.append(Moves(np.full(l_idx.size, array), n_idx, l_idx, traj[l_idx, n_idx] + dirs[d_idx]))
     return Moves(*(np.concatenate([getattr(p, f) for p in parts]) for f in ('array', 'antenna', 'pulse', 'position')))
 
@@ -31,8 +31,15 @@ def _apply(ev: Evaluator, spec: StageSpec, state: State, moves: Moves, i: int, s
     return State(state.w, p_tx, p_rx, pc, chosen, float(phi), float(search), float(viol))
 
 
-def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: int,
-                    chunk: int = 32, max_chunks: int = 6, how: str = 'incremental') -> tuple[State, int]:
+def position_update(
+    ev: Evaluator,
+    spec: StageSpec,
+    state: State,
+    max_sweeps: int,
+    chunk: int = 32,
+    max_chunks: int = 6,
+    how: str = 'incremental',
+) -> tuple[State, int]:
     """Feasible coordinate search over the trajectories with step halving (6 mm -> 1 mm).
 
     One sweep evaluates all 4 L (N_tx + N_rx) moves of the current step as one batch from the
@@ -59,7 +66,7 @@ def position_update(ev: Evaluator, spec: StageSpec, state: State, max_sweeps: in
                 kept += 1
             rest = order[1:]
             for c in range(max_chunks):
-                cand = moves.take(rest[c * chunk:(c + 1) * chunk])
+                cand = moves.take(rest[c * chunk : (c + 1) * chunk])
                 if not len(cand):
                     break
                 cand = cand.take(ev.move_feasible(state.p_tx, state.p_rx, cand))

@@ -1,4 +1,5 @@
 """The stages of the paper's §IV: objectives Phi_s, accept rule, search state."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
@@ -16,9 +17,9 @@ PRESERVED = (('margin', 'psi_eve'), ('dominance', 'delta_dom'), ('threshold', 'd
 @dataclass(frozen=True)
 class StageSpec:
     name: str
-    hard: bool                                 # accept only BS/DL-feasible candidates
-    preserve_floor: dict | None = None         # surrogate name -> floor (BCP)
-    soft_dl_in_objective: bool = False         # MWS: mu_DL V_DL is part of Phi itself
+    hard: bool  # accept only BS/DL-feasible candidates
+    preserve_floor: dict | None = None  # surrogate name -> floor (BCP)
+    soft_dl_in_objective: bool = False  # MWS: mu_DL V_DL is part of Phi itself
 
 
 def stage_objective(name: str, s: Surrogates, config: Config) -> np.ndarray:
@@ -29,14 +30,27 @@ def stage_objective(name: str, s: Surrogates, config: Config) -> np.ndarray:
     if name == 'hc':
         return s.psi_eve
     if name in ('edd', 'b3'):
-        return (s.psi_eve + w['lambda_e_dom'] * s.delta_dom + w['lambda_e_thr'] * s.delta_thr
-                + w['lambda_e_pk'] * s.delta_pk - w['true_bin_penalty'] * s.true_crossing)
+        return (
+            s.psi_eve
+            + w['lambda_e_dom'] * s.delta_dom
+            + w['lambda_e_thr'] * s.delta_thr
+            + w['lambda_e_pk'] * s.delta_pk
+            - w['true_bin_penalty'] * s.true_crossing
+        )
     if name == 'bcp':
-        return (w['lambda_wc'] * s.psi_eve + w['lambda_bs_dom'] * s.xi_bs - w['lambda_bs_peak'] * s.pi_bs
-                + w['lambda_bs_thr'] * s.theta_bs)
+        return (
+            w['lambda_wc'] * s.psi_eve
+            + w['lambda_bs_dom'] * s.xi_bs
+            - w['lambda_bs_peak'] * s.pi_bs
+            + w['lambda_bs_thr'] * s.theta_bs
+        )
     if name in ('b2_mws', 'b2'):
-        return (np.log1p(s.sinr_bs_true) + w['lambda_bs_dom'] * s.xi_bs - w['lambda_bs_peak'] * s.pi_bs
-                + w['lambda_bs_thr'] * s.theta_bs)
+        return (
+            np.log1p(s.sinr_bs_true)
+            + w['lambda_bs_dom'] * s.xi_bs
+            - w['lambda_bs_peak'] * s.pi_bs
+            + w['lambda_bs_thr'] * s.theta_bs
+        )
     raise ValueError(f'unknown stage {name}')
 
 
@@ -61,7 +75,7 @@ def score(spec: StageSpec, s: Surrogates, config: Config) -> tuple[np.ndarray, n
     return phi, phi - penalty, violation
 
 
-def better(search_c: np.ndarray, viol_c: np.ndarray, search_0: float, viol_0: float) -> np.ndarray:
+def better(search_c: np.ndarray | float, viol_c: np.ndarray | float, search_0: float, viol_0: float) -> np.ndarray:
     """Accept rule: feasibility first, then a strictly larger search value (1e-12 relative)."""
     feas_c, feas_0 = viol_c <= 0, viol_0 <= 0
     gain = search_c > search_0 + 1e-12 * max(abs(search_0), 1e-12)

@@ -20,6 +20,7 @@ Decoding validates like :mod:`maisac_ros.ros.convert` (lengths, shapes, finite v
 raises :class:`MalformedMessage` naming the field; trailing bytes are
 ignored (rclpy's own buffers may carry some).
 """
+
 from __future__ import annotations
 
 import math
@@ -30,11 +31,26 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ['PulseData', 'ObservationData', 'encode_pulses', 'encode_ma_states', 'encode_observations',
-           'encode_observation', 'decode_pulse', 'decode_observation', 'decode_observation_scalar',
-           'ObservationScalar', 'encode_cpi_status', 'decode_cpi_status', 'CpiStatusData', 'peek_reference',
-           'peek_cpi', 'peek_design', 'sim_stamp',
-           'sim_stamps']
+__all__ = [
+    'CpiStatusData',
+    'ObservationData',
+    'ObservationScalar',
+    'PulseData',
+    'decode_cpi_status',
+    'decode_observation',
+    'decode_observation_scalar',
+    'decode_pulse',
+    'encode_cpi_status',
+    'encode_ma_states',
+    'encode_observation',
+    'encode_observations',
+    'encode_pulses',
+    'peek_cpi',
+    'peek_design',
+    'peek_reference',
+    'sim_stamp',
+    'sim_stamps',
+]
 
 
 class MalformedMessage(ValueError):
@@ -46,14 +62,14 @@ class MalformedMessage(ValueError):
         super().__init__(f'{field}: {problem}')
 
 
-_ENCAPSULATION = b'\x00\x01\x00\x00'        # CDR little-endian, no options
+_ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR little-endian, no options
 _U32 = struct.Struct('<I')
 _STAMP = struct.Struct('<iI')
 
 
 def sim_stamp(t_s: float) -> tuple[int, int]:
     """Simulated time [s] -> (sec, nanosec), rounded like ``convert.stamp_from_seconds``."""
-    return divmod(int(round(float(t_s) * 1e9)), 1_000_000_000)
+    return divmod(round(float(t_s) * 1e9), 1_000_000_000)
 
 
 # --------------------------------------------------------------------------------- layouts
@@ -67,14 +83,14 @@ class _Layout:
 
     def __init__(self) -> None:
         self.fmt = ['<']
-        self.pos = 0                                          # payload offset
-        self.items = 0                                        # values in the unpacked tuple
+        self.pos = 0  # payload offset
+        self.items = 0  # values in the unpacked tuple
         self.checks: list[tuple[int, int]] = []
         self.ints: dict[str, int] = {}
-        self.floats: dict[str, tuple[int, int]] = {}          # name -> (item index, count)
+        self.floats: dict[str, tuple[int, int]] = {}  # name -> (item index, count)
         # the same layout as numpy fields of one message row (offsets include the encapsulation)
         self.fields: list[tuple[str, str | tuple, int]] = [('_encapsulation', 'V4', 0)]
-        self.constants: dict[str, int] = {}                   # count fields -> their value
+        self.constants: dict[str, int] = {}  # count fields -> their value
 
     def _field(self, name: str, fmt: str | tuple) -> None:
         self.fields.append((name, fmt, 4 + self.pos))
@@ -135,17 +151,25 @@ class _Layout:
         self.items += count
 
     def complex_1d(self, name: str, n: int) -> None:
-        self.u32(expect=1)                                    # len(shape)
-        self.u32(expect=n)                                    # shape[0]
+        self.u32(expect=1)  # len(shape)
+        self.u32(expect=n)  # shape[0]
         self.f64seq(name + '.re', n)
         self.f64seq(name + '.im', n)
 
-    def compile(self) -> '_Compiled':
-        names, formats, offsets = zip(*self.fields)
-        row = np.dtype({'names': list(names), 'formats': list(formats), 'offsets': list(offsets),
-                        'itemsize': 4 + self.pos})
-        return _Compiled(struct.Struct(''.join(self.fmt)), tuple(i for i, _ in self.checks),
-                         tuple(v for _, v in self.checks), self.ints, self.floats, row, self.constants)
+    def compile(self) -> _Compiled:
+        names, formats, offsets = zip(*self.fields, strict=True)
+        row = np.dtype(
+            {'names': list(names), 'formats': list(formats), 'offsets': list(offsets), 'itemsize': 4 + self.pos}
+        )
+        return _Compiled(
+            struct.Struct(''.join(self.fmt)),
+            tuple(i for i, _ in self.checks),
+            tuple(v for _, v in self.checks),
+            self.ints,
+            self.floats,
+            row,
+            self.constants,
+        )
 
 
 @dataclass(frozen=True)
@@ -155,8 +179,8 @@ class _Compiled:
     check_want: tuple[int, ...]
     ints: dict
     floats: dict
-    row: np.dtype                # one whole message (encapsulation included) as a numpy record
-    constants: dict              # its count fields -> value
+    row: np.dtype  # one whole message (encapsulation included) as a numpy record
+    constants: dict  # its count fields -> value
 
     def encode_rows(self, n: int, values: dict) -> list[bytes]:
         """``n`` messages of this layout: ``values`` maps field names to scalars or arrays whose
@@ -168,7 +192,7 @@ class _Compiled:
         for name, value in values.items():
             rows[name] = value
         data, size = rows.tobytes(), self.row.itemsize
-        return [data[i * size:(i + 1) * size] for i in range(n)]
+        return [data[i * size : (i + 1) * size] for i in range(n)]
 
     def unpack(self, buf: bytes) -> tuple | None:
         """The value tuple if ``buf`` has exactly this layout's counts and only finite floats."""
@@ -179,21 +203,21 @@ class _Compiled:
             return None
         total = 0.0
         for i, count in self.floats.values():
-            total += sum(t[i:i + count])
-        if not math.isfinite(total):       # a NaN/Inf (or an overflow): let the exact path decide
+            total += sum(t[i : i + count])
+        if not math.isfinite(total):  # a NaN/Inf (or an overflow): let the exact path decide
             return None
         return t
 
     def array(self, t: tuple, name: str) -> np.ndarray:
         i, count = self.floats[name]
-        return np.array(t[i:i + count])
+        return np.array(t[i : i + count])
 
     def complex(self, t: tuple, name: str) -> np.ndarray:
         i, n = self.floats[name + '.re']
         j, _ = self.floats[name + '.im']
         out = np.empty(n, dtype=np.complex128)
-        out.real = t[i:i + n]
-        out.imag = t[j:j + n]
+        out.real = t[i : i + n]
+        out.imag = t[j : j + n]
         return out
 
     def text(self, t: tuple, name: str) -> str:
@@ -284,6 +308,7 @@ def _cpi_status_layout(frame_n: int, node_n: int) -> _Compiled:
 # Batch encoders: one numpy record per message, a CPI's messages of one kind in one pass (the
 # per-message struct packing cost more than the publishing). Leading axis = message.
 
+
 def sim_stamps(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Simulated times [s] (n,) -> (sec, nanosec) arrays, rounded like `sim_stamp`."""
     sec, nsec = np.divmod(np.round(np.asarray(t_s, dtype=np.float64) * 1e9).astype(np.int64), 1_000_000_000)
@@ -301,13 +326,27 @@ def _complex_values(name: str, z: np.ndarray) -> dict:
 
 def _ma_state_values(prefix: str, stamps, frame_id: bytes, cpi, pulses, design_id: bytes, tx, rx) -> dict:
     n = tx.shape[0]
-    return {**_stamp_values(prefix, stamps), prefix + 'frame_id': frame_id, prefix + 'cpi': cpi,
-            prefix + 'pulse': pulses, prefix + 'design_id': design_id, prefix + 'tx': tx.reshape(n, -1),
-            prefix + 'rx': rx.reshape(n, -1)}
+    return {
+        **_stamp_values(prefix, stamps),
+        prefix + 'frame_id': frame_id,
+        prefix + 'cpi': cpi,
+        prefix + 'pulse': pulses,
+        prefix + 'design_id': design_id,
+        prefix + 'tx': tx.reshape(n, -1),
+        prefix + 'rx': rx.reshape(n, -1),
+    }
 
 
-def encode_ma_states(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cpi: int, pulses: np.ndarray,
-                     design_id: str, tx: np.ndarray, rx: np.ndarray) -> list[bytes]:
+def encode_ma_states(
+    *,
+    stamps: tuple[np.ndarray, np.ndarray],
+    frame_id: str,
+    cpi: int,
+    pulses: np.ndarray,
+    design_id: str,
+    tx: np.ndarray,
+    rx: np.ndarray,
+) -> list[bytes]:
     """MAState CDR bytes of n pulses. stamps (sec, nanosec) (n,) each, pulses (n,); tx (n, N_tx, 3),
     rx (n, N_rx, 3) [m]."""
     fb, db = frame_id.encode(), design_id.encode()
@@ -315,9 +354,20 @@ def encode_ma_states(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cp
     return c.encode_rows(tx.shape[0], _ma_state_values('', stamps, fb, cpi, pulses, db, tx, rx))
 
 
-def encode_pulses(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cpi: int, pulses: np.ndarray,
-                  n_pulses: int, design_id: str, x: np.ndarray, dl_symbols: np.ndarray, ul_symbols: np.ndarray,
-                  tx: np.ndarray, rx: np.ndarray) -> list[bytes]:
+def encode_pulses(
+    *,
+    stamps: tuple[np.ndarray, np.ndarray],
+    frame_id: str,
+    cpi: int,
+    pulses: np.ndarray,
+    n_pulses: int,
+    design_id: str,
+    x: np.ndarray,
+    dl_symbols: np.ndarray,
+    ul_symbols: np.ndarray,
+    tx: np.ndarray,
+    rx: np.ndarray,
+) -> list[bytes]:
     """Pulse CDR bytes (each with its MAState) of n pulses. x (n, N_tx), symbols (n, K) complex
     (K may be 0); tx (n, N_tx, 3), rx (n, N_rx, 3) [m]; stamps and pulses as `encode_ma_states`."""
     fb, db = frame_id.encode(), design_id.encode()
@@ -325,67 +375,129 @@ def encode_pulses(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cpi: 
     if x.shape != (n, n_tx):
         raise ValueError(f'x has shape {x.shape} but there are {n} pulses and {n_tx} transmit antennas')
     c = _pulse_layout(len(fb), len(db), n_tx, rx.shape[1], dl_symbols.shape[1], ul_symbols.shape[1])
-    return c.encode_rows(n, {
-        **_stamp_values('', stamps), 'frame_id': fb, 'cpi': cpi, 'pulse': pulses, 'n_pulses': n_pulses,
-        'design_id': db, **_complex_values('x', x), **_complex_values('dl', dl_symbols),
-        **_complex_values('ul', ul_symbols), **_ma_state_values('state.', stamps, fb, cpi, pulses, db, tx, rx)})
+    return c.encode_rows(
+        n,
+        {
+            **_stamp_values('', stamps),
+            'frame_id': fb,
+            'cpi': cpi,
+            'pulse': pulses,
+            'n_pulses': n_pulses,
+            'design_id': db,
+            **_complex_values('x', x),
+            **_complex_values('dl', dl_symbols),
+            **_complex_values('ul', ul_symbols),
+            **_ma_state_values('state.', stamps, fb, cpi, pulses, db, tx, rx),
+        },
+    )
 
 
-def encode_observations(*, stamps: tuple[np.ndarray, np.ndarray], frame_id: str, cpi: int, pulses: np.ndarray,
-                        n_pulses: int, observer: str, observer_index: int, position_m: np.ndarray,
-                        samples: np.ndarray, combined: np.ndarray, design_id: str) -> list[bytes]:
+def encode_observations(
+    *,
+    stamps: tuple[np.ndarray, np.ndarray],
+    frame_id: str,
+    cpi: int,
+    pulses: np.ndarray,
+    n_pulses: int,
+    observer: str,
+    observer_index: int,
+    position_m: np.ndarray,
+    samples: np.ndarray,
+    combined: np.ndarray,
+    design_id: str,
+) -> list[bytes]:
     """Observation CDR bytes of n pulses of one observer. samples (n, N) complex, combined (n,)
     complex, position (3,) [m]; stamps and pulses as `encode_ma_states`."""
     fb, ob, db = frame_id.encode(), observer.encode(), design_id.encode()
     n, n_samples = samples.shape
     c = _observation_layout(len(fb), len(ob), n_samples, len(db))
-    return c.encode_rows(n, {
-        **_stamp_values('', stamps), 'frame_id': fb, 'cpi': cpi, 'pulse': pulses, 'n_pulses': n_pulses,
-        'observer': ob, 'observer_index': observer_index, 'position': position_m,
-        **_complex_values('samples', samples), **_complex_values('combined', np.reshape(combined, (n, 1))),
-        'design_id': db})
+    return c.encode_rows(
+        n,
+        {
+            **_stamp_values('', stamps),
+            'frame_id': fb,
+            'cpi': cpi,
+            'pulse': pulses,
+            'n_pulses': n_pulses,
+            'observer': ob,
+            'observer_index': observer_index,
+            'position': position_m,
+            **_complex_values('samples', samples),
+            **_complex_values('combined', np.reshape(combined, (n, 1))),
+            'design_id': db,
+        },
+    )
 
 
-def encode_cpi_status(*, stamp: tuple[int, int], frame_id: str, cpi: int, node: str, pulses_expected: int,
-                      pulses_received: int, pulses_dropped_malformed: int, pulses_out_of_order: int,
-                      complete: bool) -> bytes:
+def encode_cpi_status(
+    *,
+    stamp: tuple[int, int],
+    frame_id: str,
+    cpi: int,
+    node: str,
+    pulses_expected: int,
+    pulses_received: int,
+    pulses_dropped_malformed: int,
+    pulses_out_of_order: int,
+    complete: bool,
+) -> bytes:
     """CpiStatus CDR bytes (every consumer sends one per CPI; rclpy's typed path costs ~20 µs more)."""
     fb, nb = frame_id.encode(), node.encode()
     c = _cpi_status_layout(len(fb), len(nb))
-    return _ENCAPSULATION + c.st.pack(stamp[0], stamp[1], len(fb) + 1, fb, cpi, len(nb) + 1, nb, pulses_expected,
-                                      pulses_received, pulses_dropped_malformed, pulses_out_of_order, int(complete))
+    return _ENCAPSULATION + c.st.pack(
+        stamp[0],
+        stamp[1],
+        len(fb) + 1,
+        fb,
+        cpi,
+        len(nb) + 1,
+        nb,
+        pulses_expected,
+        pulses_received,
+        pulses_dropped_malformed,
+        pulses_out_of_order,
+        int(complete),
+    )
 
 
-def encode_observation(*, stamp: tuple[int, int], pulse: int, samples: np.ndarray, combined: complex,
-                       **common) -> bytes:
+def encode_observation(
+    *, stamp: tuple[int, int], pulse: int, samples: np.ndarray, combined: complex, **common
+) -> bytes:
     """One Observation (tests, tools): `encode_observations` of a single pulse."""
-    return encode_observations(stamps=(np.array([stamp[0]]), np.array([stamp[1]])), pulses=np.array([pulse]),
-                               samples=np.reshape(samples, (1, -1)), combined=np.array([combined]), **common)[0]
+    return encode_observations(
+        stamps=(np.array([stamp[0]]), np.array([stamp[1]])),
+        pulses=np.array([pulse]),
+        samples=np.reshape(samples, (1, -1)),
+        combined=np.array([combined]),
+        **common,
+    )[0]
 
 
 # --------------------------------------------------------------------------------- decoders
 @dataclass(frozen=True)
 class PulseData:
     """A decoded, validated Pulse (``ul_symbols`` may be empty: bs_tx does not draw them)."""
+
     cpi: int
     pulse: int
     design_id: str
-    x: np.ndarray            # (N_tx,) complex
-    dl_symbols: np.ndarray   # (K_dl,) complex
-    ul_symbols: np.ndarray   # (K_ul,) or (0,) complex
-    tx: np.ndarray           # (N_tx, 3) [m]
-    rx: np.ndarray           # (N_rx, 3) [m]
+    x: np.ndarray  # (N_tx,) complex
+    dl_symbols: np.ndarray  # (K_dl,) complex
+    ul_symbols: np.ndarray  # (K_ul,) or (0,) complex
+    tx: np.ndarray  # (N_tx, 3) [m]
+    rx: np.ndarray  # (N_rx, 3) [m]
 
 
 @dataclass(frozen=True)
 class ObservationData:
     """A decoded, validated Observation."""
+
     cpi: int
     pulse: int
     observer: str
     observer_index: int
-    position_m: np.ndarray   # (3,) [m]
-    samples: np.ndarray      # (N,) complex
+    position_m: np.ndarray  # (3,) [m]
+    samples: np.ndarray  # (N,) complex
     combined: complex
     design_id: str
 
@@ -412,7 +524,7 @@ def decode_pulse(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, 
     Raises MalformedMessage naming the field otherwise.
     """
     try:
-        frame_n, pos = _string_len(buf, 8)                 # after the stamp
+        frame_n, pos = _string_len(buf, 8)  # after the stamp
         design_n, _ = _string_len(buf, pos + (-pos % 4) + 12)
     except struct.error:
         frame_n = design_n = -1
@@ -427,14 +539,22 @@ def decode_pulse(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, 
             if (t[ints['state.cpi']], t[ints['state.pulse']]) != (cpi, pulse):
                 break
             _check_index('Pulse', pulse, t[ints['n_pulses']], n_pulses)
-            return PulseData(cpi, pulse, c.text(t, 'design_id'), c.complex(t, 'x'), c.complex(t, 'dl'),
-                             c.complex(t, 'ul'), c.array(t, 'state.tx').reshape(n_tx, 3),
-                             c.array(t, 'state.rx').reshape(n_rx, 3))
+            return PulseData(
+                cpi,
+                pulse,
+                c.text(t, 'design_id'),
+                c.complex(t, 'x'),
+                c.complex(t, 'dl'),
+                c.complex(t, 'ul'),
+                c.array(t, 'state.tx').reshape(n_tx, 3),
+                c.array(t, 'state.rx').reshape(n_rx, 3),
+            )
     return _decode_pulse_exact(buf, n_pulses, n_tx, n_rx, k_dl, k_ul)
 
 
 class ObservationScalar(NamedTuple):
     """What the DD-map and SINR consumers use of an Observation (checked like `decode_observation`)."""
+
     cpi: int
     pulse: int
     observer_index: int
@@ -451,12 +571,14 @@ def decode_observation_scalar(buf: bytes, *, n_pulses: int, n_samples: int, obse
         return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id)
     c, t = fast
     ints, (i, _), (j, _) = c.ints, c.floats['combined.re'], c.floats['combined.im']
-    return ObservationScalar(t[ints['cpi']], t[ints['pulse']], t[ints['observer_index']], complex(t[i], t[j]),
-                             c.text(t, 'design_id'))
+    return ObservationScalar(
+        t[ints['cpi']], t[ints['pulse']], t[ints['observer_index']], complex(t[i], t[j]), c.text(t, 'design_id')
+    )
 
 
-def _fast_observation(buf: bytes, n_pulses: int, n_samples: int | None,
-                      observer: str | None) -> tuple[_Compiled, tuple] | None:
+def _fast_observation(
+    buf: bytes, n_pulses: int, n_samples: int | None, observer: str | None
+) -> tuple[_Compiled, tuple] | None:
     """(layout, values) when ``buf`` has the expected layout and passes every check; None when the
     exact reader must decide (another layout, a NaN, ...). Raises MalformedMessage for a bad
     index or observer."""
@@ -482,23 +604,32 @@ def _fast_observation(buf: bytes, n_pulses: int, n_samples: int | None,
     return c, t
 
 
-def decode_observation(buf: bytes, *, n_pulses: int, n_samples: int | None = None,
-                       observer: str | None = None) -> ObservationData:
+def decode_observation(
+    buf: bytes, *, n_pulses: int, n_samples: int | None = None, observer: str | None = None
+) -> ObservationData:
     """Observation CDR bytes -> :class:`ObservationData`; ``samples`` (n_samples,) if given."""
     fast = _fast_observation(buf, n_pulses, n_samples, observer)
     if fast is not None:
         c, t = fast
         i, _ = c.floats['combined.re']
         j, _ = c.floats['combined.im']
-        return ObservationData(t[c.ints['cpi']], t[c.ints['pulse']], c.text(t, 'observer'),
-                               t[c.ints['observer_index']], c.array(t, 'position'), c.complex(t, 'samples'),
-                               complex(t[i], t[j]), c.text(t, 'design_id'))
+        return ObservationData(
+            t[c.ints['cpi']],
+            t[c.ints['pulse']],
+            c.text(t, 'observer'),
+            t[c.ints['observer_index']],
+            c.array(t, 'position'),
+            c.complex(t, 'samples'),
+            complex(t[i], t[j]),
+            c.text(t, 'design_id'),
+        )
     return _decode_observation_exact(buf, n_pulses, n_samples, observer)
 
 
 # --------------------------------------------------------------------------------- exact path
 class _Reader:
     """Field-by-field CDR reader: slow, exact error messages; used when the fast layout misses."""
+
     __slots__ = ('buf', 'pos', 'what')
 
     def __init__(self, buf: bytes, what: str) -> None:
@@ -527,7 +658,7 @@ class _Reader:
         start = self._take(n, 1, field)
         if n == 0 or self.buf[start + n - 1] != 0:
             raise MalformedMessage(f'{self.what}.{field}', 'string without its NUL terminator')
-        return bytes(self.buf[start:start + n - 1]).decode('utf-8', errors='replace')
+        return bytes(self.buf[start : start + n - 1]).decode('utf-8', errors='replace')
 
     def f64seq(self, field: str) -> np.ndarray:
         n = self.u32(field)
@@ -607,8 +738,9 @@ def _decode_pulse_exact(buf: bytes, n_pulses: int, n_tx: int, n_rx: int, k_dl: i
     return PulseData(cpi, pulse, design_id, x, dl, ul, tx_flat.reshape(n_tx, 3).copy(), rx_flat.reshape(n_rx, 3).copy())
 
 
-def _decode_observation_exact(buf: bytes, n_pulses: int, n_samples: int | None,
-                              observer: str | None) -> ObservationData:
+def _decode_observation_exact(
+    buf: bytes, n_pulses: int, n_samples: int | None, observer: str | None
+) -> ObservationData:
     r = _Reader(buf, 'Observation')
     cpi, pulse, n = _read_index(r)
     who = r.string('observer')
@@ -636,6 +768,7 @@ def peek_cpi(buf: bytes) -> int | None:
 
 class CpiStatusData(NamedTuple):
     """A decoded CpiStatus (header left out)."""
+
     cpi: int
     node: str
     pulses_expected: int
@@ -660,17 +793,19 @@ def decode_cpi_status(buf: bytes) -> CpiStatusData:
     t = c.st.unpack_from(buf, 4)
     if t[c.ints['complete']] > 1:
         raise MalformedMessage('CpiStatus.complete', f'{t[c.ints["complete"]]} is not a bool')
-    return CpiStatusData(t[c.ints['cpi']], c.text(t, 'node'), *(t[c.ints[n]] for n in _STATUS_COUNTS),
-                         bool(t[c.ints['complete']]))
+    expected, received, malformed, out_of_order = (t[c.ints[n]] for n in _STATUS_COUNTS)
+    return CpiStatusData(
+        t[c.ints['cpi']], c.text(t, 'node'), expected, received, malformed, out_of_order, bool(t[c.ints['complete']])
+    )
 
 
 def _design_id_after_header(buf: bytes) -> tuple[str, int]:
     """(design_id, payload offset after it) of a message whose first field after the header is
     ``string design_id`` (ProbingReference, Design). Raises struct.error if truncated."""
-    _, pos = _string_len(buf, 8)                          # header.frame_id after the stamp
+    _, pos = _string_len(buf, 8)  # header.frame_id after the stamp
     design_n, after = _string_len(buf, pos)
     start = 4 + pos + (-pos % 4) + 4
-    return bytes(buf[start:start + design_n]).decode('utf-8', errors='replace'), after
+    return bytes(buf[start : start + design_n]).decode('utf-8', errors='replace'), after
 
 
 def peek_reference(buf: bytes) -> tuple[str, int] | None:
@@ -689,8 +824,8 @@ def peek_design(buf: bytes) -> tuple[str, int] | None:
     optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those), or None."""
     try:
         design_id, pos2 = _design_id_after_header(buf)
-        _, pos3 = _string_len(buf, pos2)                  # scheme
-        pos3 += -pos3 % 8 + 8                             # rho (float64)
+        _, pos3 = _string_len(buf, pos2)  # scheme
+        pos3 += -pos3 % 8 + 8  # rho (float64)
         (valid,) = _U32.unpack_from(buf, 4 + pos3)
         return design_id, valid
     except (struct.error, TypeError):

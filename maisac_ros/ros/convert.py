@@ -10,6 +10,7 @@ their own (:mod:`maisac_ros.ros.codec`).
 Every ``msg_to_*`` function validates what it reads (lengths, shapes, finite values) and raises
 :class:`MalformedMessage` naming the field; callbacks catch it, count the drop and log it.
 """
+
 from __future__ import annotations
 
 import array
@@ -37,6 +38,7 @@ ShapeSpec = Sequence[int | None]
 
 # --- plain sequences ------------------------------------------------------------------------
 
+
 def _float64_seq(values: np.ndarray | Sequence[float]) -> array.array:
     """Flatten (row-major) into the ``array.array('d')`` rosidl stores ``float64[]`` as."""
     flat = np.ascontiguousarray(values, dtype=np.float64).ravel()
@@ -49,7 +51,7 @@ def _check_shape(field: str, shape: tuple[int, ...], expected: ShapeSpec | None)
     if expected is None:
         return
     exp = tuple(expected)
-    ok = len(shape) == len(exp) and all(e is None or int(e) == s for s, e in zip(shape, exp))
+    ok = len(shape) == len(exp) and all(e is None or int(e) == s for s, e in zip(shape, exp, strict=True))
     if not ok:
         want = '(' + ', '.join('*' if e is None else str(e) for e in exp) + ')'
         raise MalformedMessage(field, f'shape {shape} does not match expected {want}')
@@ -67,8 +69,9 @@ def float64_to_seq(values: np.ndarray | Sequence[float]) -> array.array:
     return _float64_seq(values)
 
 
-def seq_to_float64(values: Sequence[float], expected_shape: ShapeSpec | None = None,
-                   field: str = 'float64[]') -> np.ndarray:
+def seq_to_float64(
+    values: Sequence[float], expected_shape: ShapeSpec | None = None, field: str = 'float64[]'
+) -> np.ndarray:
     """A ``float64[]`` field -> finite float64 array, reshaped to ``expected_shape``.
 
     ``expected_shape`` may hold one ``-1`` or ``None`` entry for a free dimension (the others
@@ -89,6 +92,7 @@ def seq_to_float64(values: Sequence[float], expected_shape: ShapeSpec | None = N
 
 # --- complex arrays -------------------------------------------------------------------------
 
+
 def complex_to_msg(arr: np.ndarray | complex | Sequence[complex]) -> ComplexArray:
     """A complex (or real) array -> ComplexArray, row-major; a scalar becomes shape [1]."""
     a = np.atleast_1d(np.asarray(arr))
@@ -100,8 +104,9 @@ def complex_to_msg(arr: np.ndarray | complex | Sequence[complex]) -> ComplexArra
     return msg
 
 
-def msg_to_complex(msg: ComplexArray, expected_shape: ShapeSpec | None = None,
-                   field: str = 'ComplexArray') -> np.ndarray:
+def msg_to_complex(
+    msg: ComplexArray, expected_shape: ShapeSpec | None = None, field: str = 'ComplexArray'
+) -> np.ndarray:
     """ComplexArray -> complex128 array of ``msg.shape``.
 
     Parameters
@@ -125,8 +130,7 @@ def msg_to_complex(msg: ComplexArray, expected_shape: ShapeSpec | None = None,
         raise MalformedMessage(field, 'empty shape (a scalar is shape [1])')
     n = int(np.prod(shape, dtype=np.int64))
     if re.size != n or im.size != n:
-        raise MalformedMessage(
-            field, f'len(re)={re.size}, len(im)={im.size}, but prod(shape {shape}) = {n}')
+        raise MalformedMessage(field, f'len(re)={re.size}, len(im)={im.size}, but prod(shape {shape}) = {n}')
     _check_shape(field, shape, expected_shape)
     _finite(field + '.re', re)
     _finite(field + '.im', im)
@@ -138,6 +142,7 @@ def msg_to_complex(msg: ComplexArray, expected_shape: ShapeSpec | None = None,
 
 # --- positions ------------------------------------------------------------------------------
 
+
 def positions_to_seq(positions_m: np.ndarray) -> array.array:
     """Positions ``(..., 3)`` [m] -> flat row-major ``float64[]``."""
     p = np.asarray(positions_m, dtype=np.float64)
@@ -146,8 +151,9 @@ def positions_to_seq(positions_m: np.ndarray) -> array.array:
     return _float64_seq(p)
 
 
-def seq_to_positions(values: Sequence[float], leading_shape: ShapeSpec = (None,),
-                     field: str = 'positions_m') -> np.ndarray:
+def seq_to_positions(
+    values: Sequence[float], leading_shape: ShapeSpec = (None,), field: str = 'positions_m'
+) -> np.ndarray:
     """Flat ``float64[]`` [m] -> finite array of shape ``leading_shape + (3,)``.
 
     ``leading_shape`` is e.g. ``(n_tx,)`` for one pulse or ``(L, n_tx)`` for a trajectory; one
@@ -156,19 +162,25 @@ def seq_to_positions(values: Sequence[float], leading_shape: ShapeSpec = (None,)
     return seq_to_float64(values, tuple(leading_shape) + (3,), field)
 
 
-def ma_state_to_msg(tx_positions_m: np.ndarray, rx_positions_m: np.ndarray, *, cpi: int,
-                    pulse: int, design_id: str, stamp_s: float) -> MAState:
+def ma_state_to_msg(
+    tx_positions_m: np.ndarray, rx_positions_m: np.ndarray, *, cpi: int, pulse: int, design_id: str, stamp_s: float
+) -> MAState:
     """Antenna positions at one pulse (``(N_tx, 3)``, ``(N_rx, 3)`` [m]) -> MAState."""
     tx = np.asarray(tx_positions_m, dtype=np.float64).reshape(-1, 3)
     rx = np.asarray(rx_positions_m, dtype=np.float64).reshape(-1, 3)
     return MAState(
-        header=header(stamp_s), cpi=int(cpi), pulse=int(pulse), design_id=design_id,
-        tx_positions_m=positions_to_seq(tx), rx_positions_m=positions_to_seq(rx),
-        n_tx=tx.shape[0], n_rx=rx.shape[0])
+        header=header(stamp_s),
+        cpi=int(cpi),
+        pulse=int(pulse),
+        design_id=design_id,
+        tx_positions_m=positions_to_seq(tx),
+        rx_positions_m=positions_to_seq(rx),
+        n_tx=tx.shape[0],
+        n_rx=rx.shape[0],
+    )
 
 
-def msg_to_ma_state(msg: MAState, n_tx: int | None = None,
-                    n_rx: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+def msg_to_ma_state(msg: MAState, n_tx: int | None = None, n_rx: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """MAState -> ``(tx (N_tx, 3), rx (N_rx, 3))`` [m], checked against n_tx/n_rx fields."""
     if n_tx is not None and msg.n_tx != n_tx:
         raise MalformedMessage('MAState.n_tx', f'{msg.n_tx} != expected {n_tx}')
@@ -181,29 +193,46 @@ def msg_to_ma_state(msg: MAState, n_tx: int | None = None,
 
 # --- DD maps --------------------------------------------------------------------------------
 
+
 class DDMapArrays(NamedTuple):
     """A DD map read from a message."""
 
-    power: np.ndarray        # (n_delay, n_doppler) float, linear
-    delays: np.ndarray       # (n_delay,) int, pulse lags
+    power: np.ndarray  # (n_delay, n_doppler) float, linear
+    delays: np.ndarray  # (n_delay,) int, pulse lags
     dopplers_hz: np.ndarray  # (n_doppler,) float [Hz]
 
 
-def ddmap_to_msg(power: np.ndarray, delays: Sequence[int], dopplers_hz: Sequence[float], *,
-                 cpi: int, observer: str, observer_index: int = 0, design_id: str = '',
-                 complete: bool = True, pulses_used: int = 0, stamp_s: float = 0.0) -> DDMap:
+def ddmap_to_msg(
+    power: np.ndarray,
+    delays: Sequence[int] | np.ndarray,
+    dopplers_hz: Sequence[float] | np.ndarray,
+    *,
+    cpi: int,
+    observer: str,
+    observer_index: int = 0,
+    design_id: str = '',
+    complete: bool = True,
+    pulses_used: int = 0,
+    stamp_s: float = 0.0,
+) -> DDMap:
     """DD map ``power`` (n_delay, n_doppler), linear, with its axes -> DDMap message."""
     p = np.asarray(power, dtype=np.float64)
     d = np.asarray(delays)
     f = np.asarray(dopplers_hz, dtype=np.float64)
     if p.shape != (d.size, f.size):
-        raise ValueError(f'power shape {p.shape} != (len(delays), len(dopplers)) = '
-                         f'({d.size}, {f.size})')
+        raise ValueError(f'power shape {p.shape} != (len(delays), len(dopplers)) = ({d.size}, {f.size})')
     return DDMap(
-        header=header(stamp_s), cpi=int(cpi), observer=observer,
-        observer_index=int(observer_index), design_id=design_id,
-        delays=array.array('i', d.astype(np.int32).tolist()), dopplers_hz=_float64_seq(f),
-        power=_float64_seq(p), complete=bool(complete), pulses_used=int(pulses_used))
+        header=header(stamp_s),
+        cpi=int(cpi),
+        observer=observer,
+        observer_index=int(observer_index),
+        design_id=design_id,
+        delays=array.array('i', d.astype(np.int32).tolist()),
+        dopplers_hz=_float64_seq(f),
+        power=_float64_seq(p),
+        complete=bool(complete),
+        pulses_used=int(pulses_used),
+    )
 
 
 def msg_to_ddmap(msg: DDMap, expected_shape: tuple[int, int] | None = None) -> DDMapArrays:
@@ -219,11 +248,12 @@ def msg_to_ddmap(msg: DDMap, expected_shape: tuple[int, int] | None = None) -> D
 
 # --- time -----------------------------------------------------------------------------------
 
+
 def stamp_from_seconds(t_s: float) -> Time:
     """Simulated time [s] (>= 0) -> builtin_interfaces/Time, rounded to the nanosecond."""
     if not np.isfinite(t_s) or t_s < 0:
         raise ValueError(f'simulated time must be finite and >= 0, got {t_s!r}')
-    sec, nsec = divmod(int(round(float(t_s) * 1e9)), 1_000_000_000)
+    sec, nsec = divmod(round(float(t_s) * 1e9), 1_000_000_000)
     return Time(sec=sec, nanosec=nsec)
 
 
@@ -245,7 +275,7 @@ def cpi_end_stamp(config: Config, cpi: int) -> float:
 
 
 def _violations(metrics: dict) -> list[str]:
-    out = []
+    out: list[str] = []
     for key, items in (metrics.get('violations') or {}).items():
         out.extend(f'{key}: {item}' for item in items)
     return out
@@ -255,21 +285,33 @@ def design_to_msg(design: Design, *, valid_from_cpi: int, stamp_s: float, design
     """Design -> maisac_msgs/Design (metrics without the optimisation history)."""
     metrics = {k: v for k, v in design.metrics.items() if k != 'history'}
     return DesignMsg(
-        header=header(stamp_s), design_id=design_id or design.content_id, scheme=design.scheme,
-        rho=float(design.rho), valid_from_cpi=int(valid_from_cpi), w=complex_to_msg(design.w),
-        tx_trajectory_m=positions_to_seq(design.p_tx), rx_trajectory_m=positions_to_seq(design.p_rx),
-        n_pulses=design.p_tx.shape[0], n_tx=design.p_tx.shape[1], n_rx=design.p_rx.shape[1],
-        code=complex_to_msg(design.code), metrics_json=json.dumps(metrics),
-        feasible=bool(metrics.get('feasible', False)), violations=_violations(metrics),
-        config_sha256=design.config_sha256, seed=int(design.seed) % 2**32)
+        header=header(stamp_s),
+        design_id=design_id or design.content_id,
+        scheme=design.scheme,
+        rho=float(design.rho),
+        valid_from_cpi=int(valid_from_cpi),
+        w=complex_to_msg(design.w),
+        tx_trajectory_m=positions_to_seq(design.p_tx),
+        rx_trajectory_m=positions_to_seq(design.p_rx),
+        n_pulses=design.p_tx.shape[0],
+        n_tx=design.p_tx.shape[1],
+        n_rx=design.p_rx.shape[1],
+        code=complex_to_msg(design.code),
+        metrics_json=json.dumps(metrics),
+        feasible=bool(metrics.get('feasible', False)),
+        violations=_violations(metrics),
+        config_sha256=design.config_sha256,
+        seed=int(design.seed) % 2**32,
+    )
 
 
 def msg_to_design(msg, config: Config) -> Design:
     """maisac_msgs/Design -> Design, shapes checked against the config (MalformedMessage)."""
     sc = config.scenario
     if (msg.n_pulses, msg.n_tx, msg.n_rx) != (sc.n_pulses, sc.n_tx, sc.n_rx):
-        raise MalformedMessage('Design', f'(L, n_tx, n_rx) = {(msg.n_pulses, msg.n_tx, msg.n_rx)} '
-                                         f'!= {(sc.n_pulses, sc.n_tx, sc.n_rx)}')
+        raise MalformedMessage(
+            'Design', f'(L, n_tx, n_rx) = {(msg.n_pulses, msg.n_tx, msg.n_rx)} != {(sc.n_pulses, sc.n_tx, sc.n_rx)}'
+        )
     w = msg_to_complex(msg.w, (sc.n_tx, sc.k_dl), 'Design.w')
     code = msg_to_complex(msg.code, (sc.n_pulses,), 'Design.code')
     p_tx = seq_to_positions(msg.tx_trajectory_m, (sc.n_pulses, sc.n_tx), 'Design.tx_trajectory_m')
@@ -278,20 +320,37 @@ def msg_to_design(msg, config: Config) -> Design:
         metrics = json.loads(msg.metrics_json) if msg.metrics_json else {}
     except json.JSONDecodeError as exc:
         raise MalformedMessage('Design.metrics_json', f'not JSON: {exc}') from None
-    return Design(w=w, p_tx=p_tx, p_rx=p_rx, code=code, rho=float(msg.rho), scheme=msg.scheme,
-                  seed=int(msg.seed), config_sha256=msg.config_sha256, metrics=metrics)
+    return Design(
+        w=w,
+        p_tx=p_tx,
+        p_rx=p_rx,
+        code=code,
+        rho=float(msg.rho),
+        scheme=msg.scheme,
+        seed=int(msg.seed),
+        config_sha256=msg.config_sha256,
+        metrics=metrics,
+    )
 
 
-def detection_to_msg(dec: Decisions, power: np.ndarray, config: Config, *, cpi: int, detector: str,
-                     observer: str, complete: bool):
+def detection_to_msg(
+    dec: Decisions, power: np.ndarray, config: Config, *, cpi: int, detector: str, observer: str, complete: bool
+):
     """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection."""
     sc = config.scenario
     n_f = sc.doppler_bins_hz.size
     cell = int(dec.cell)
     cells = array.array('I', np.argwhere(dec.detected).astype(np.uint32).ravel().tobytes())
-    msg = Detection(header=header(cpi_end_stamp(config, cpi)), cpi=int(cpi), detector=detector,
-                    observer=observer, outcome=OUTCOMES[int(dec.outcome)], threshold=float(dec.threshold),
-                    detected_cells=cells, complete=bool(complete))
+    msg = Detection(
+        header=header(cpi_end_stamp(config, cpi)),
+        cpi=int(cpi),
+        detector=detector,
+        observer=observer,
+        outcome=OUTCOMES[int(dec.outcome)],
+        threshold=float(dec.threshold),
+        detected_cells=cells,
+        complete=bool(complete),
+    )
     if cell < 0:
         msg.delay_index = msg.doppler_index = -1
         msg.delay_lag, msg.doppler_hz = 0, 0.0

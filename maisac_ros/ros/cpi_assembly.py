@@ -1,4 +1,5 @@
 """Per-CPI assembly of per-pulse messages with loss accounting (pure Python, no rclpy)."""
+
 from __future__ import annotations
 
 import time
@@ -13,8 +14,8 @@ import numpy as np
 @dataclass
 class _OpenCpi:
     cpi: int
-    parts: dict[str, list]                  # part -> L slots (None = missing)
-    filled: int = 0                         # slots not None, over every part
+    parts: dict[str, list]  # part -> L slots (None = missing)
+    filled: int = 0  # slots not None, over every part
     malformed: int = 0
     out_of_order: int = 0
     last_index: dict[str, int] = field(default_factory=dict)
@@ -24,10 +25,11 @@ class _OpenCpi:
 @dataclass(frozen=True)
 class ClosedCpi:
     """A CPI handed to the node: per part, the L slots (None where the message never came)."""
+
     cpi: int
     parts: dict[str, list]
     expected: int
-    received: int              # pulses with every part present
+    received: int  # pulses with every part present
     malformed: int
     out_of_order: int
 
@@ -59,8 +61,9 @@ class CpiAssembler:
       counted against their CPI when it can be read (else the next CPI to close).
     """
 
-    def __init__(self, n_pulses: int, parts: Sequence[str], max_open: int = 3, timeout_s: float = 2.0,
-                 max_held: int = 1024):
+    def __init__(
+        self, n_pulses: int, parts: Sequence[str], max_open: int = 3, timeout_s: float = 2.0, max_held: int = 1024
+    ):
         self.n_pulses = int(n_pulses)
         self.part_names = tuple(parts)
         self.n_slots = self.n_pulses * len(self.part_names)
@@ -68,7 +71,7 @@ class CpiAssembler:
         self.timeout_s = float(timeout_s)
         self.max_held = int(max_held)
         self.open: dict[int, _OpenCpi] = {}
-        self.next_new = 0                   # every CPI below this was opened (or skipped) already
+        self.next_new = 0  # every CPI below this was opened (or skipped) already
         self.highest = {p: -1 for p in self.part_names}
         self.closed: set[int] = set()
         self._pending_malformed = 0
@@ -121,10 +124,10 @@ class CpiAssembler:
             return out
         slots = oc.parts[part]
         if slots[pulse] is not None:
-            oc.out_of_order += 1              # duplicate
+            oc.out_of_order += 1  # duplicate
         else:
             if pulse < oc.last_index.get(part, -1):
-                oc.out_of_order += 1          # accepted, but counted: the stream reordered
+                oc.out_of_order += 1  # accepted, but counted: the stream reordered
             oc.last_index[part] = pulse
             slots[pulse] = value
             oc.filled += 1
@@ -155,5 +158,8 @@ class CpiAssembler:
     def expire(self, now: float | None = None) -> list[ClosedCpi]:
         """Close CPIs that received nothing for ``timeout_s`` (call from a timer)."""
         now = time.monotonic() if now is None else now
-        return [self._close(oc) for oc in sorted(list(self.open.values()), key=lambda o: o.cpi)
-                if now - oc.touched > self.timeout_s]
+        return [
+            self._close(oc)
+            for oc in sorted(list(self.open.values()), key=lambda o: o.cpi)
+            if now - oc.touched > self.timeout_s
+        ]

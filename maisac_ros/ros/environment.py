@@ -9,8 +9,10 @@ discovery of late joiners (≈ 3 s → < 1 s).
 Values already set by the user always win. Call :func:`apply_ros_environment` before
 ``rclpy.init()`` in-process, or pass ``env=ros_environment()`` to a subprocess.
 """
+
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 from collections.abc import Mapping
@@ -83,18 +85,17 @@ def prepare_node_process() -> dict[str, str]:
     env = apply_ros_environment()
     policy = os.environ.get(SCHED_POLICY_ENV, 'batch')
     if policy not in ('batch', 'other'):
-        print(f'{SCHED_POLICY_ENV}: must be batch or other, got {policy!r}; keeping the default policy',
-              file=sys.stderr)
+        print(
+            f'{SCHED_POLICY_ENV}: must be batch or other, got {policy!r}; keeping the default policy', file=sys.stderr
+        )
     elif policy == 'batch' and hasattr(os, 'SCHED_BATCH'):
         try:
             threads = [int(t) for t in os.listdir('/proc/self/task')]
         except OSError:
             threads = [0]
         for tid in threads:
-            try:
+            with contextlib.suppress(OSError):  # e.g. a sandbox without the syscall: run as is
                 os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
-            except OSError:               # e.g. a sandbox without the syscall: run as is
-                pass
     return env
 
 

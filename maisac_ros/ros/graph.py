@@ -1,4 +1,5 @@
 """The emulator graph's topics with their message types and QoS classes."""
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -28,6 +29,7 @@ def known_topics(detectors: Sequence[str] | None = None) -> dict[str, tuple[str,
     """`KNOWN_TOPICS` plus each detector's ``/maisac/eve/<name>/{dd_map,detection}``."""
     if detectors is None:
         from maisac_ros.detectors.registry import available_detectors
+
         detectors = sorted(available_detectors())
     out = dict(KNOWN_TOPICS)
     for name in detectors:

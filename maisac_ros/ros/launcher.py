@@ -15,8 +15,10 @@ environment (``rosenv.ros_environment()``: LOCALHOST discovery, project log dir)
 
 Other processes join through ``extra`` specs (e.g. the recorder for ``--record``).
 """
+
 from __future__ import annotations
 
+import contextlib
 import copy
 import ctypes
 import importlib.util
@@ -39,12 +41,23 @@ from maisac_ros.resources import project_root, require_shipped_config
 from maisac_ros.ros import topics
 from maisac_ros.ros.environment import ros_environment
 
-__all__ = ['ProcessSpec', 'GraphOptions', 'Launcher', 'build_graph', 'default_params_path', 'recorder_spec',
-           'graph_publishers', 'ready_publishers_param', 'MODULE_PUBLISHES', 'run_graph', 'STOP_TIMEOUT_S']
+__all__ = [
+    'MODULE_PUBLISHES',
+    'STOP_TIMEOUT_S',
+    'GraphOptions',
+    'Launcher',
+    'ProcessSpec',
+    'build_graph',
+    'default_params_path',
+    'graph_publishers',
+    'ready_publishers_param',
+    'recorder_spec',
+    'run_graph',
+]
 
 STOP_TIMEOUT_S = 5.0
-_SIGINT_GRACE_S = 3.0           # SIGINT -> SIGTERM
-_SIGTERM_GRACE_S = 1.5          # SIGTERM -> SIGKILL
+_SIGINT_GRACE_S = 3.0  # SIGINT -> SIGTERM
+_SIGTERM_GRACE_S = 1.5  # SIGTERM -> SIGKILL
 LAUNCH_SECTION = 'maisac_launch'
 ROS_PARAMS = 'ros__parameters'
 
@@ -64,6 +77,7 @@ class ProcessSpec:
     completes: the run is done when every such process has exited 0; cpus: the CPUs the
     process may run on (None = any; set by `build_graph` from ``maisac_launch.cpu_affinity``).
     """
+
     name: str
     module: str
     params: dict[str, Any] = field(default_factory=dict)
@@ -75,13 +89,23 @@ class ProcessSpec:
 
     def command(self, params_file: Path) -> list[str]:
         module = self.module if '.' in self.module else f'maisac_ros.nodes.{self.module}'
-        return [sys.executable, '-m', module, *self.args, '--ros-args', '-r', f'__node:={self.name}',
-                '--params-file', str(params_file)]
+        return [
+            sys.executable,
+            '-m',
+            module,
+            *self.args,
+            '--ros-args',
+            '-r',
+            f'__node:={self.name}',
+            '--params-file',
+            str(params_file),
+        ]
 
 
 @dataclass
 class GraphOptions:
     """What `maisac launch` / `demo` set on top of the params file (None = keep the file's value)."""
+
     params_file: Path | None = None
     n_cpis: int | None = None
     timing: str | None = None
@@ -92,10 +116,10 @@ class GraphOptions:
     summary_file: Path | None = None
     config_file: str | None = None
     config_overrides: str | None = None
-    set_params: dict[str, dict[str, Any]] = field(default_factory=dict)   # node -> {param: value}
+    set_params: dict[str, dict[str, Any]] = field(default_factory=dict)  # node -> {param: value}
     record: Path | None = None
-    extra_ready: list[str] = field(default_factory=list)   # more /maisac/ready names bs_tx waits for
-    cpu_affinity: str | dict[str, list[int]] | None = None   # 'auto' | 'none' | {node: [cpu, ...]}
+    extra_ready: list[str] = field(default_factory=list)  # more /maisac/ready names bs_tx waits for
+    cpu_affinity: str | dict[str, list[int]] | None = None  # 'auto' | 'none' | {node: [cpu, ...]}
 
 
 #: ``cpu_affinity: auto`` in free timing: these nodes share the first half of the CPUs, every other
@@ -109,8 +133,9 @@ class GraphOptions:
 AUTO_FIRST_HALF = ('channel', 'ue_rx')
 
 
-def plan_cpu_affinity(specs: Sequence[ProcessSpec], setting: Any, timing: str = 'free',
-                      available: Sequence[int] | None = None) -> dict[str, tuple[int, ...]]:
+def plan_cpu_affinity(
+    specs: Sequence[ProcessSpec], setting: Any, timing: str = 'free', available: Sequence[int] | None = None
+) -> dict[str, tuple[int, ...]]:
     """{node name: CPUs} for ``maisac_launch.cpu_affinity`` (see AUTO_FIRST_HALF for ``auto``).
 
     ``setting``: ``'auto'`` (pins in ``timing == 'free'`` only), ``'none'`` (no pinning) or a
@@ -124,7 +149,7 @@ def plan_cpu_affinity(specs: Sequence[ProcessSpec], setting: Any, timing: str = 
     if setting in (None, 'auto'):
         if len(cpus) < 2 or timing != 'free':
             return {}
-        first, second = tuple(cpus[:len(cpus) // 2]), tuple(cpus[len(cpus) // 2:])
+        first, second = tuple(cpus[: len(cpus) // 2]), tuple(cpus[len(cpus) // 2 :])
         return {n: first if n in AUTO_FIRST_HALF else second for n in graph}
     if setting == 'none':
         return {}
@@ -149,8 +174,9 @@ def recorder_spec(path: Path) -> ProcessSpec:
     only once it is matched to all of them.
     """
     if importlib.util.find_spec('maisac_ros.nodes.recorder') is None:
-        raise MaisacInputError('--record', 'available once the recorder node (maisac_ros.nodes.recorder) '
-                               'is installed', str(path))
+        raise MaisacInputError(
+            '--record', 'available once the recorder node (maisac_ros.nodes.recorder) is installed', str(path)
+        )
     return ProcessSpec('recorder', 'recorder', params={'output_file': str(path)}, ready=True)
 
 
@@ -163,7 +189,7 @@ MODULE_PUBLISHES: dict[str, tuple[str, ...]] = {
     'optimizer': (topics.DESIGN,),
     'bs_tx': (topics.PROBING_REFERENCE, topics.DL_REFERENCE, topics.PULSE, topics.MA_STATE),
     'channel': (topics.OBS_BS, topics.OBS_EVE, topics.OBS_UE),
-    'eve_detector': (),             # + /maisac/eve/<detector>/{dd_map,detection}
+    'eve_detector': (),  # + /maisac/eve/<detector>/{dd_map,detection}
     'bs_sensing': (topics.BS_DD_MAP, topics.BS_DETECTION),
     'ue_rx': (topics.LINK_REPORT,),
     'monitor': (),
@@ -183,7 +209,7 @@ def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -
             continue
         published = list(MODULE_PUBLISHES[s.module]) + list(_EMULATOR_NODE_TOPICS)
         if s.module == 'eve_detector':
-            node_params = ((params or {}).get(s.name, {}).get(ROS_PARAMS) or s.params)
+            node_params = (params or {}).get(s.name, {}).get(ROS_PARAMS) or s.params
             detector = str(node_params.get('detector', 'paper'))
             published += [topics.eve_dd_map(detector), topics.eve_detection(detector)]
         for topic in published:
@@ -216,8 +242,12 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
 
     launch = section(LAUNCH_SECTION)
     common = section('/**')
-    for key, value in (('timing', options.timing), ('seed', options.seed), ('config_file', options.config_file),
-                       ('config_overrides', options.config_overrides)):
+    for key, value in (
+        ('timing', options.timing),
+        ('seed', options.seed),
+        ('config_file', options.config_file),
+        ('config_overrides', options.config_overrides),
+    ):
         if value is not None:
             common[key] = value
     detectors = list(options.detectors if options.detectors is not None else launch.get('detectors', ['paper']))
@@ -225,10 +255,15 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
         raise MaisacInputError('detectors', 'a non-empty list of distinct detector names', detectors)
     with_monitor = options.monitor if options.monitor is not None else bool(launch.get('monitor', True))
 
-    specs = [ProcessSpec('optimizer', 'optimizer'), ProcessSpec('bs_tx', 'bs_tx', completes=True),
-             ProcessSpec('channel', 'channel', ready=True)]
-    specs += [ProcessSpec(f'eve_{d}', 'eve_detector', params={'detector': d}, section='eve_detector', ready=True)
-              for d in detectors]
+    specs = [
+        ProcessSpec('optimizer', 'optimizer'),
+        ProcessSpec('bs_tx', 'bs_tx', completes=True),
+        ProcessSpec('channel', 'channel', ready=True),
+    ]
+    specs += [
+        ProcessSpec(f'eve_{d}', 'eve_detector', params={'detector': d}, section='eve_detector', ready=True)
+        for d in detectors
+    ]
     specs += [ProcessSpec('bs_sensing', 'bs_sensing', ready=True), ProcessSpec('ue_rx', 'ue_rx', ready=True)]
     if with_monitor:
         specs.append(ProcessSpec('monitor', 'monitor', ready=True, completes=True))
@@ -265,13 +300,12 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
                 params['summary_file'] = str(options.summary_file)
         params.update(options.set_params.get(s.name, {}))
         out[s.name] = {ROS_PARAMS: params}
-    for s in specs:       # the recorder waits for every publisher of the graph it records
+    for s in specs:  # the recorder waits for every publisher of the graph it records
         rec = out[s.name][ROS_PARAMS]
         if s.module == 'recorder' and 'ready_publishers' not in rec:
             pubs = graph_publishers(specs, out)
             only = [t for t in rec.get('topics', []) if t]
-            rec['ready_publishers'] = ready_publishers_param(
-                {t: n for t, n in pubs.items() if not only or t in only})
+            rec['ready_publishers'] = ready_publishers_param({t: n for t, n in pubs.items() if not only or t in only})
     unknown = sorted(set(options.set_params) - set(names))
     if unknown:
         raise MaisacInputError('-p NODE.PARAM=VALUE', 'a node of the graph: ' + ', '.join(names), ', '.join(unknown))
@@ -282,14 +316,16 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
 def _child_setup(cpus: tuple[int, ...] | None) -> Callable[[], None]:
     """preexec_fn: the child gets SIGKILL if the launcher dies (Linux PR_SET_PDEATHSIG) and runs
     on ``cpus`` (None = any)."""
+
     def setup() -> None:
         try:
             libc = ctypes.CDLL('libc.so.6', use_errno=True)
-            libc.prctl(1, signal.SIGKILL)            # PR_SET_PDEATHSIG = 1
+            libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
         except OSError:
             pass
         if cpus:
             os.sched_setaffinity(0, cpus)
+
     return setup
 
 
@@ -328,8 +364,15 @@ class Launcher:
     Returns 0 (the ``completes`` processes exited 0), 1 (a node failed) or 130 (interrupted).
     """
 
-    def __init__(self, specs: Sequence[ProcessSpec], params: dict, run_dir: Path, echo: bool = False,
-                 env: dict[str, str] | None = None, out: TextIO = sys.stderr) -> None:
+    def __init__(
+        self,
+        specs: Sequence[ProcessSpec],
+        params: dict,
+        run_dir: Path,
+        echo: bool = False,
+        env: dict[str, str] | None = None,
+        out: TextIO = sys.stderr,
+    ) -> None:
         self.specs = list(specs)
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -353,13 +396,23 @@ class Launcher:
             if spec.cpus:
                 layout.setdefault(spec.cpus, []).append(spec.name)
         if layout:
-            self.message('pinned: ' + '; '.join(f'CPU {",".join(map(str, c))}: {" ".join(n)}'
-                                                for c, n in layout.items()))
+            self.message(
+                'pinned: ' + '; '.join(f'CPU {",".join(map(str, c))}: {" ".join(n)}' for c, n in layout.items())
+            )
         for spec in self.specs:
             log = open(self.run_dir / f'{spec.name}.log', 'w')
-            proc = subprocess.Popen(spec.command(self.params_file), env=self.env, cwd=str(project_root()),
-                                    stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                                    text=True, bufsize=1, start_new_session=True, preexec_fn=_child_setup(spec.cpus))
+            proc = subprocess.Popen(
+                spec.command(self.params_file),
+                env=self.env,
+                cwd=str(project_root()),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                text=True,
+                bufsize=1,
+                start_new_session=True,
+                preexec_fn=_child_setup(spec.cpus),  # noqa: PLW1509 - prctl + affinity only, no locks taken
+            )
             self.children.append(_Child(spec, proc, log, sys.stdout if self.echo else None))
 
     def poll(self) -> str | None:
@@ -382,16 +435,17 @@ class Launcher:
     def stop(self) -> float:
         """SIGINT every group, then SIGTERM, then SIGKILL; returns the seconds it took (<= 5)."""
         t0 = time.monotonic()
-        for sig, grace in ((signal.SIGINT, _SIGINT_GRACE_S), (signal.SIGTERM, _SIGTERM_GRACE_S),
-                           (signal.SIGKILL, STOP_TIMEOUT_S - _SIGINT_GRACE_S - _SIGTERM_GRACE_S - 0.2)):
+        for sig, grace in (
+            (signal.SIGINT, _SIGINT_GRACE_S),
+            (signal.SIGTERM, _SIGTERM_GRACE_S),
+            (signal.SIGKILL, STOP_TIMEOUT_S - _SIGINT_GRACE_S - _SIGTERM_GRACE_S - 0.2),
+        ):
             alive = [c for c in self.children if c.proc.poll() is None]
             if not alive:
                 break
             for c in alive:
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     os.killpg(c.proc.pid, sig)
-                except ProcessLookupError:
-                    pass
             deadline = time.monotonic() + grace
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in alive):
                 time.sleep(0.02)
@@ -399,10 +453,8 @@ class Launcher:
                 names = [c.spec.name for c in alive if c.proc.poll() is None]
                 self.message(f'{names} still running after {signal.Signals(sig).name}: escalating')
         for c in self.children:
-            try:
+            with contextlib.suppress(subprocess.TimeoutExpired):
                 c.proc.wait(timeout=0.5)
-            except subprocess.TimeoutExpired:
-                pass
             c.thread.join(timeout=0.5)
         return time.monotonic() - t0
 
@@ -454,9 +506,15 @@ class Launcher:
                 signal.signal(sig, handler)
 
 
-def run_graph(options: GraphOptions, run_dir: Path, extra: Sequence[ProcessSpec] = (), echo: bool = False,
-              timeout_s: float | None = None, on_tick: Callable[[], None] | None = None,
-              out: TextIO = sys.stderr) -> int:
+def run_graph(
+    options: GraphOptions,
+    run_dir: Path,
+    extra: Sequence[ProcessSpec] = (),
+    echo: bool = False,
+    timeout_s: float | None = None,
+    on_tick: Callable[[], None] | None = None,
+    out: TextIO = sys.stderr,
+) -> int:
     """Build and run the graph; the exit status of `maisac launch`."""
     specs, params = build_graph(options, extra)
     launcher = Launcher(specs, params, run_dir, echo=echo, out=out)

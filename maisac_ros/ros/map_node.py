@@ -1,10 +1,12 @@
 """Base node of eve_detector and bs_sensing: collect one observer's L samples and the probing code."""
+
 from __future__ import annotations
 
 from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import Observation, ProbingReference
+from rclpy.publisher import Publisher
 from rclpy.serialization import deserialize_message
 
 from maisac_ros.model.ddmap import SampledMapReference
@@ -17,25 +19,27 @@ from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
 
 
 class _Reference(NamedTuple):
-    code: np.ndarray                  # (L,) probing code of one design
-    reference: SampledMapReference    # dd_map's reference for it, built once
+    code: np.ndarray  # (L,) probing code of one design
+    reference: SampledMapReference  # dd_map's reference for it, built once
 
 
 class SampledMapNode(EmulatorNode):
     """Shared by eve_detector and bs_sensing: collect one observer's L samples, wait for the code."""
 
+    pub_map: Publisher  # the subclass's DDMap publisher
     observer = 'eve'
     obs_topic = topics.OBS_EVE
 
     def __init__(self, name: str, params, **node_kwargs) -> None:
         super().__init__(name, params, **node_kwargs)
         sc = self.config.scenario
-        self.codes: dict[str, _Reference] = {}               # design_id -> probing code and its reference
-        self.waiting: list[ClosedCpi] = []                   # closed CPIs whose code has not come yet
+        self.codes: dict[str, _Reference] = {}  # design_id -> probing code and its reference
+        self.waiting: list[ClosedCpi] = []  # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.p.max_open_cpis, self.p.cpi_timeout_s)
         self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
-        self.sub_ref = self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS,
-                                                raw=True)
+        self.sub_ref = self.create_subscription(
+            ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS, raw=True
+        )
         self.create_timer(0.1, self.on_timer)
         self.n_samples = sc.n_rx if self.observer == 'bs' else 1
 
@@ -63,8 +67,9 @@ class SampledMapNode(EmulatorNode):
 
     def on_obs(self, buf: bytes) -> None:
         try:
-            o = decode_observation_scalar(buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples,
-                                   observer=self.observer)
+            o = decode_observation_scalar(
+                buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples, observer=self.observer
+            )
         except MalformedMessage as err:
             self.dropped('Observation', err)
             self._handle(self.assembler.malformed(peek_cpi(buf)))
@@ -78,13 +83,13 @@ class SampledMapNode(EmulatorNode):
     def _handle(self, closed: list[ClosedCpi]) -> None:
         for c in closed:
             obs = [o for o in c.parts['obs'] if o is not None]
-            if not obs:                                     # nothing arrived: only the status
+            if not obs:  # nothing arrived: only the status
                 self.publish_status(c)
                 continue
             design_id = obs[0].design_id
             ref = self.codes.get(design_id)
             if ref is None:
-                self.waiting.append(c)                      # the reference is on its way
+                self.waiting.append(c)  # the reference is on its way
                 if len(self.waiting) > 8:
                     lost = self.waiting.pop(0)
                     self.get_logger().warning(f'CPI {lost.cpi}: no probing reference for its design; skipped')
@@ -100,10 +105,20 @@ class SampledMapNode(EmulatorNode):
         if not self.pub_map.get_subscription_count():
             return
         sc = self.config.scenario
-        self.pub_map.publish(ddmap_to_msg(
-            power, sc.delay_bins, sc.doppler_bins_hz, cpi=c.cpi, observer=self.observer, observer_index=observer_index,
-            design_id=design_id, complete=c.complete, pulses_used=c.received,
-            stamp_s=cpi_end_stamp(self.config, c.cpi)))
+        self.pub_map.publish(
+            ddmap_to_msg(
+                power,
+                sc.delay_bins,
+                sc.doppler_bins_hz,
+                cpi=c.cpi,
+                observer=self.observer,
+                observer_index=observer_index,
+                design_id=design_id,
+                complete=c.complete,
+                pulses_used=c.received,
+                stamp_s=cpi_end_stamp(self.config, c.cpi),
+            )
+        )
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         """One closed CPI: samples (L,) (0 where a pulse is missing) -> map, decision, publish."""

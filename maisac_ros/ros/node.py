@@ -4,6 +4,7 @@ with loss accounting, the message forms of designs and detections, and ``run_nod
 No physics here: nodes call the core (`maisac_ros.simulation.cpi`, `model.ddmap`, `detectors`) on arrays
 assembled by :class:`CpiAssembler`.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -20,6 +21,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.timer import Timer
 from std_msgs.msg import String
 
 from maisac_ros.config import Config, load_config
@@ -56,7 +58,7 @@ class EmulatorNode(Node):
         self.config = self._load_config()
         self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
         self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
-        self._ready_timer = None
+        self._ready_timer: Timer | None = None
         self._ready_sent = False
         self._warned_at: dict[str, float] = {}
 
@@ -93,19 +95,24 @@ class EmulatorNode(Node):
         if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
             value = list(value)
         if spec._float_list:
-            if not isinstance(value, list) or any(isinstance(v, bool) or not isinstance(v, (int, float))
-                                                  for v in value):
+            if not isinstance(value, list) or any(
+                isinstance(v, bool) or not isinstance(v, (int, float)) for v in value
+            ):
                 raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
             value = [float(v) for v in value]
         return value
 
     def _check_unknown_overrides(self) -> None:
         overrides = getattr(self, '_parameter_overrides', {}) or {}
-        unknown = sorted(k for k in overrides if k not in self._specs and k not in _IGNORED_OVERRIDES
-                         and not k.startswith('qos_overrides.'))
+        unknown = sorted(
+            k
+            for k in overrides
+            if k not in self._specs and k not in _IGNORED_OVERRIDES and not k.startswith('qos_overrides.')
+        )
         if unknown:
-            raise ParameterError(f'{self.get_name()}: unknown parameter {", ".join(unknown)}',
-                                 'one of: ' + ', '.join(self._specs))
+            raise ParameterError(
+                f'{self.get_name()}: unknown parameter {", ".join(unknown)}', 'one of: ' + ', '.join(self._specs)
+            )
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         for prm in params:
@@ -138,11 +145,11 @@ class EmulatorNode(Node):
             try:
                 overrides = yaml.safe_load(self.p.config_overrides)
             except yaml.YAMLError as exc:
-                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping',
-                                     str(exc).splitlines()[0]) from None
+                raise ParameterError(
+                    f'{self.get_name()}.config_overrides', 'a YAML mapping', str(exc).splitlines()[0]
+                ) from None
             if not isinstance(overrides, dict):
-                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping',
-                                     self.p.config_overrides)
+                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping', self.p.config_overrides)
         return load_config(self.p.config_file or None, overrides)
 
     # --- ready handshake and status ----------------------------------------------
@@ -156,21 +163,33 @@ class EmulatorNode(Node):
             if all(s.get_publisher_count() > 0 for s in inputs) and (also is None or also()):
                 self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
                 self._ready_sent = True
-                self._ready_timer.cancel()
+                if self._ready_timer is not None:
+                    self._ready_timer.cancel()
                 self.get_logger().info(f'ready (inputs matched); CPU time {time.process_time():.2f} s')
 
         self._ready_timer = self.create_timer(0.05, check)
 
-    def publish_status(self, closed: 'ClosedCpi') -> None:
-        self._status_pub.publish(encode_cpi_status(
-            stamp=sim_stamp(cpi_end_stamp(self.config, closed.cpi)), frame_id=FRAME_ID, cpi=closed.cpi,
-            node=self.get_fully_qualified_name(), pulses_expected=closed.expected,
-            pulses_received=closed.received, pulses_dropped_malformed=closed.malformed,
-            pulses_out_of_order=closed.out_of_order, complete=closed.complete))
+    def publish_status(self, closed: ClosedCpi) -> None:
+        self._status_pub.publish(
+            encode_cpi_status(
+                stamp=sim_stamp(cpi_end_stamp(self.config, closed.cpi)),
+                frame_id=FRAME_ID,
+                cpi=closed.cpi,
+                node=self.get_fully_qualified_name(),
+                pulses_expected=closed.expected,
+                pulses_received=closed.received,
+                pulses_dropped_malformed=closed.malformed,
+                pulses_out_of_order=closed.out_of_order,
+                complete=closed.complete,
+            )
+        )
         if not closed.complete:
-            self.warn_throttled('incomplete', f'CPI {closed.cpi} incomplete: {closed.received}/{closed.expected} '
-                                f'pulses ({closed.malformed} malformed, {closed.out_of_order} out of order; missing per part '
-                                f'{closed.missing()})')
+            self.warn_throttled(
+                'incomplete',
+                f'CPI {closed.cpi} incomplete: {closed.received}/{closed.expected} '
+                f'pulses ({closed.malformed} malformed, {closed.out_of_order} out of order; missing per part '
+                f'{closed.missing()})',
+            )
 
     def shutdown(self) -> None:
         """Called once the spin loop has ended, before the node is destroyed (hook)."""
@@ -192,10 +211,12 @@ def _profiler(name: str) -> Callable[[], None] | None:
     preemption would otherwise swamp the figures (and DDS's own threads are not counted).
     """
     import os
+
     out = os.environ.get('MAISAC_NODE_PROFILE')
     if not out:
         return None
     import cProfile
+
     prof = cProfile.Profile(time.thread_time)
     prof.enable()
 
@@ -203,6 +224,7 @@ def _profiler(name: str) -> Callable[[], None] | None:
         prof.disable()
         os.makedirs(out, exist_ok=True)
         prof.dump_stats(os.path.join(out, f'{name}-{os.getpid()}.prof'))
+
     return stop
 
 
@@ -214,7 +236,7 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
     interrupts whatever runs. Returns 0 normally and on Ctrl-C/SIGTERM, 2 for invalid parameters
     (one line on stderr), or the node's own ``exit_code``.
     """
-    prepare_node_process()                 # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
+    prepare_node_process()  # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
     import signal
 
     import rclpy
@@ -228,7 +250,7 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
     parser = argparse.ArgumentParser(prog=name, description=f'maisac_ros node {name} (configure with --ros-args)')
     try:
         parser.parse_args(remove_ros_args(args=args)[1:])
-    except _impl.RCLInvalidROSArgsError as err:          # e.g. -p x:=[1, true]: rcl cannot parse it
+    except _impl.RCLInvalidROSArgsError as err:  # e.g. -p x:=[1, true]: rcl cannot parse it
         print(f'{name}: error: invalid --ros-args: {_first_line(err)}', file=sys.stderr)
         return 2
     holder: dict[str, Any] = {'node': None, 'signals': 0}
@@ -252,7 +274,7 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
             holder['node'] = node
             executor = EventsExecutor()
             executor.add_node(node)
-            shut_down: list[bool] = []           # rclpy.ok() as a flag: it takes a lock, per message
+            shut_down: list[bool] = []  # rclpy.ok() as a flag: it takes a lock, per message
             node.context.on_shutdown(lambda: shut_down.append(True))
             profile = _profiler(name)
             try:
@@ -263,8 +285,9 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
                 if profile is not None:
                     profile()
             code = int(node.exit_code or 0)
-            node.get_logger().info(f'exiting ({"signal" if holder["signals"] else "done"}); '
-                                   f'CPU time {time.process_time():.2f} s')
+            node.get_logger().info(
+                f'exiting ({"signal" if holder["signals"] else "done"}); CPU time {time.process_time():.2f} s'
+            )
             node.shutdown()
             executor.remove_node(node)
             node.destroy_node()
@@ -280,6 +303,8 @@ def make_executor(kind: str, context=None):
     """``'events'`` (rclpy's EventsExecutor, ~5x faster) or ``'single'`` (SingleThreadedExecutor)."""
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
+
         return EventsExecutor(context=context)
     from rclpy.executors import SingleThreadedExecutor
+
     return SingleThreadedExecutor(context=context)

@@ -1,4 +1,5 @@
 """Declared node parameters: `Param` (default, description, range) and the sets every node shares."""
+
 from __future__ import annotations
 
 import math
@@ -21,6 +22,7 @@ class ParameterError(MaisacInputError):
 @dataclass(frozen=True)
 class Param:
     """A node parameter: default, description, optional range/choices; read-only unless dynamic."""
+
     name: str
     default: Any
     description: str
@@ -32,19 +34,28 @@ class Param:
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(description=self.description, read_only=not self.dynamic)
         if isinstance(self.default, float) or self._float_list:
-            d.dynamic_typing = True           # accept `-p x:=1` / `[0, 1, 0]` (integers) for floats; coerced
+            d.dynamic_typing = True  # accept `-p x:=1` / `[0, 1, 0]` (integers) for floats; coerced
         if self.choices:
             d.additional_constraints = 'one of: ' + ', '.join(self.choices)
         if self.lo is not None or self.hi is not None:
             if isinstance(self.default, bool):
                 pass
             elif isinstance(self.default, int):
-                d.integer_range = [IntegerRange(from_value=int(self.lo if self.lo is not None else -2**63),
-                                                to_value=int(self.hi if self.hi is not None else 2**63 - 1), step=0)]
+                d.integer_range = [
+                    IntegerRange(
+                        from_value=int(self.lo if self.lo is not None else -(2**63)),
+                        to_value=int(self.hi if self.hi is not None else 2**63 - 1),
+                        step=0,
+                    )
+                ]
             else:
-                d.floating_point_range = [FloatingPointRange(
-                    from_value=float(self.lo if self.lo is not None else -math.inf),
-                    to_value=float(self.hi if self.hi is not None else math.inf), step=0.0)]
+                d.floating_point_range = [
+                    FloatingPointRange(
+                        from_value=float(self.lo if self.lo is not None else -math.inf),
+                        to_value=float(self.hi if self.hi is not None else math.inf),
+                        step=0.0,
+                    )
+                ]
         return d
 
     @property
@@ -55,11 +66,14 @@ class Param:
         if self.choices:
             return 'one of ' + '|'.join(self.choices)
         kind = {bool: 'a bool', int: 'an integer', float: 'a number', str: 'a string'}.get(
-            type(self.default), f'a {type(self.default).__name__}')
+            type(self.default), f'a {type(self.default).__name__}'
+        )
         if isinstance(self.default, list):
             kind = 'a list of ' + ('strings' if self.default and isinstance(self.default[0], str) else 'numbers')
+
         def num(v: float) -> str:
             return str(int(v)) if isinstance(self.default, int) else f'{v:g}'
+
         if self.lo is not None and self.hi is not None:
             return f'{kind} in [{num(self.lo)}, {num(self.hi)}]'
         if self.lo is not None:
@@ -86,29 +100,47 @@ class Param:
 COMMON_PARAMS = (
     Param('config_file', '', "scenario YAML; '' = config/paper.yaml"),
     Param('config_overrides', '', "YAML mapping of dotted config keys, e.g. '{scenario.p_sen: 0.3}'; '' = none"),
-    Param('timing', 'lockstep', 'lockstep: CPI k starts after every consumer finished CPI k-1 and design k '
-          'exists (deterministic); free: as fast as possible / at rate_factor, latest design', choices=TIMING_MODES),
+    Param(
+        'timing',
+        'lockstep',
+        'lockstep: CPI k starts after every consumer finished CPI k-1 and design k '
+        'exists (deterministic); free: as fast as possible / at rate_factor, latest design',
+        choices=TIMING_MODES,
+    ),
     Param('seed', 2026, 'run seed of the per-CPI DL/UL symbol and noise streams (bs_tx, channel)', lo=0, hi=2**63 - 1),
 )
 
 
 def cpi_assembly_params(what: str) -> tuple[Param, Param]:
     """The two parameters of every node that assembles CPIs from per-pulse `what` messages."""
-    return (Param('cpi_timeout_s', 2.0, f'close a CPI as incomplete after this long without {what} for it [s]',
-                  lo=0.01, hi=3600.0),
-            Param('max_open_cpis', 3, f'close CPI k as incomplete once {what}s of CPI k + this arrive',
-                  lo=1, hi=1000))
+    return (
+        Param(
+            'cpi_timeout_s',
+            2.0,
+            f'close a CPI as incomplete after this long without {what} for it [s]',
+            lo=0.01,
+            hi=3600.0,
+        ),
+        Param('max_open_cpis', 3, f'close CPI k as incomplete once {what}s of CPI k + this arrive', lo=1, hi=1000),
+    )
 
 
 def motion_params(with_eve: bool):
     """The motion parameters (channel: with Eve's velocity; optimizer: without - it does not know her)."""
     from maisac_ros.ros.params import Param
+
     params = [
         Param('target_velocity_mps', [0.0, 0.0, 0.0], 'target velocity (vx, vy, vz) [m/s], applied per CPI'),
-        Param('dl_users_velocity_mps', [0.0, 0.0, 0.0],
-              'DL users velocity [m/s]: 3 values (all users) or 3 K_dl values (user-major)'),
-        Param('ul_users_velocity_mps', [0.0, 0.0, 0.0],
-              'UL users velocity [m/s]: 3 values (all users) or 3 K_ul values (user-major)'),
+        Param(
+            'dl_users_velocity_mps',
+            [0.0, 0.0, 0.0],
+            'DL users velocity [m/s]: 3 values (all users) or 3 K_dl values (user-major)',
+        ),
+        Param(
+            'ul_users_velocity_mps',
+            [0.0, 0.0, 0.0],
+            'UL users velocity [m/s]: 3 values (all users) or 3 K_ul values (user-major)',
+        ),
         Param('cpi_period_s', 0.0, 'simulated time between CPI starts for the motion [s]; 0 = L T_r', lo=0.0),
     ]
     if with_eve:

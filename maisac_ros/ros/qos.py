@@ -4,6 +4,7 @@ Publishers and subscribers of one topic must use the same constant: a reliable s
 not match a best-effort publisher, and a transient-local subscriber gets no latched sample from a
 volatile publisher.
 """
+
 from __future__ import annotations
 
 from collections.abc import Sequence
@@ -54,21 +55,33 @@ REPORT_QOS = QoSProfile(
 
 #: /maisac/ready: every node publishes one latched message; a reader must keep one per node, so
 #: its depth covers every node of a graph (a depth-1 reader would keep only the latest writer's).
-READY_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100, reliability=QoSReliabilityPolicy.RELIABLE,
-                       durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+READY_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=100,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 #: Reader side of a collector of per-CPI reports (monitor, tests, benchmarks): REPORT_QOS's
 #: policies (compatible with its writers) but a deep queue, so that a burst of CPIs in free mode
 #: (5+ reports per CPI) is queued rather than overwritten while the collector catches up.
-COLLECTOR_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=100_000,
-                           reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+COLLECTOR_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=100_000,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
 
 #: Writer side of the per-CPI reports (CpiStatus, DDMap, Detection, LinkReport) in the nodes:
 #: REPORT_QOS's policies with a deeper history. A consumer that falls behind in free mode closes
 #: many CPIs at once (timeouts); a reliable writer keeps only ``depth`` samples for repair, so
 #: with depth 100 a burst lost reports on the way (seen: 626 of 800 statuses arrived).
-REPORT_WRITER_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=5000,
-                               reliability=QoSReliabilityPolicy.RELIABLE, durability=QoSDurabilityPolicy.VOLATILE)
+REPORT_WRITER_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=5000,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
 
 
 def _duration_dict(duration: Duration) -> dict[str, int]:
@@ -102,8 +115,9 @@ QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
 RECORD_DEPTH = max(PULSE_QOS.depth, 1024)
 
 
-def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | None,
-                     keep_all: bool = False) -> QoSProfile:
+def subscription_qos(
+    offered: Sequence[QoSProfile] | None, base: QoSProfile | None, keep_all: bool = False
+) -> QoSProfile:
     """rosbag2's adaptive rule: reliable / transient-local only if every publisher offers it.
 
     History KEEP_LAST `RECORD_DEPTH` (default), or KEEP_ALL: then a burst longer than the
@@ -122,5 +136,5 @@ def subscription_qos(offered: Sequence[QoSProfile] | None, base: QoSProfile | No
         history=QoSHistoryPolicy.KEEP_ALL if keep_all else QoSHistoryPolicy.KEEP_LAST,
         depth=RECORD_DEPTH,
         reliability=QoSReliabilityPolicy.RELIABLE if reliable else QoSReliabilityPolicy.BEST_EFFORT,
-        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable
-                    else QoSDurabilityPolicy.VOLATILE))
+        durability=(QoSDurabilityPolicy.TRANSIENT_LOCAL if durable else QoSDurabilityPolicy.VOLATILE),
+    )

@@ -5,6 +5,7 @@ and produces every receiver's samples; `eve_detector` and `bs_sensing` form DD m
 Each part draws from its own seeded stream per CPI, so the graph and `simulate_cpi` (the
 library's reference for the same seed) produce identical numbers.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -19,8 +20,16 @@ from maisac_ros.model.design import Design
 from maisac_ros.model.signals import propagate, qpsk, transmit
 from maisac_ros.model.surrogates import map_regions
 
-__all__ = ['STREAM_TX', 'STREAM_CHANNEL', 'cpi_rng', 'transmit_cpi', 'channel_cpi', 'CpiResult', 'simulate_cpi',
-           'measured_dl_sinr']
+__all__ = [
+    'STREAM_CHANNEL',
+    'STREAM_TX',
+    'CpiResult',
+    'channel_cpi',
+    'cpi_rng',
+    'measured_dl_sinr',
+    'simulate_cpi',
+    'transmit_cpi',
+]
 
 STREAM_TX, STREAM_CHANNEL = 1, 2
 
@@ -37,8 +46,9 @@ def transmit_cpi(design: Design, config: Config, seed: int, cpi: int) -> tuple[n
     return s_dl, transmit(design.w, design.code, s_dl, sc)
 
 
-def channel_cpi(x: np.ndarray, design: Design, config: Config, eve_m: np.ndarray, seed: int,
-                cpi: int) -> dict[str, np.ndarray]:
+def channel_cpi(
+    x: np.ndarray, design: Design, config: Config, eve_m: np.ndarray, seed: int, cpi: int
+) -> dict[str, np.ndarray]:
     """channel's CPI: x (L, N_tx) -> UL symbols and the samples of BS, Eve (each row of eve_m) and UEs.
 
     Returns x_ul (L, K_ul), y_bs (L, N_rx), y_bs_comb (L,), z_eve (N_E, L), y_ue (L, K_dl).
@@ -46,8 +56,9 @@ def channel_cpi(x: np.ndarray, design: Design, config: Config, eve_m: np.ndarray
     sc = config.scenario
     rng = cpi_rng(seed, cpi, STREAM_CHANNEL)
     x_ul = qpsk(rng, (sc.n_pulses, sc.k_ul))
-    y_bs, y_bs_comb, z_eve, y_ue = propagate(x[None], x_ul[None], design.p_tx, design.p_rx, sc,
-                                             np.atleast_2d(eve_m), rng)
+    y_bs, y_bs_comb, z_eve, y_ue = propagate(
+        x[None], x_ul[None], design.p_tx, design.p_rx, sc, np.atleast_2d(eve_m), rng
+    )
     return {'x_ul': x_ul, 'y_bs': y_bs[0], 'y_bs_comb': y_bs_comb[0], 'z_eve': z_eve[0], 'y_ue': y_ue[0]}
 
 
@@ -64,16 +75,17 @@ def measured_dl_sinr(y_ue: np.ndarray, s_dl: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class CpiResult:
-    eve_map: np.ndarray            # (N_E, D, F)
+    eve_map: np.ndarray  # (N_E, D, F)
     eve: Decisions
-    bs_map: np.ndarray             # (D, F)
+    bs_map: np.ndarray  # (D, F)
     bs_detected: bool
     bs_threshold: float
-    sinr_dl_measured: np.ndarray   # (K_dl,)
+    sinr_dl_measured: np.ndarray  # (K_dl,)
 
 
-def simulate_cpi(design: Design, config: Config, eve_m: np.ndarray, seed: int, cpi: int,
-                 eve_detector: Detector | None = None) -> CpiResult:
+def simulate_cpi(
+    design: Design, config: Config, eve_m: np.ndarray, seed: int, cpi: int, eve_detector: Detector | None = None
+) -> CpiResult:
     """The whole graph's CPI in one call: what the nodes must reproduce for the same seed."""
     sc, sen = config.scenario, config.sensing
     regions = map_regions(sc, sen)
@@ -83,5 +95,6 @@ def simulate_cpi(design: Design, config: Config, eve_m: np.ndarray, seed: int, c
     detector = eve_detector or PaperDetector.for_eve(regions, sen.beta_th)
     bs_map = dd_map(rx['y_bs_comb'], design.code, sc)
     detected, eta = bs_detection(bs_map, regions, sen.beta_th, sc.true_index)
-    return CpiResult(eve_map, decide(detector, eve_map, sc), bs_map, bool(detected), float(eta),
-                     measured_dl_sinr(rx['y_ue'], s_dl))
+    return CpiResult(
+        eve_map, decide(detector, eve_map, sc), bs_map, bool(detected), float(eta), measured_dl_sinr(rx['y_ue'], s_dl)
+    )

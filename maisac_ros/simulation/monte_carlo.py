@@ -3,6 +3,7 @@
 Each trial is one CPI realisation (fresh DL/UL symbols and noise, the design's code) observed
 by Eve at one grid point and by the BS; `trials` realisations per grid point, seeded.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -24,9 +25,9 @@ __all__ = ['MonteCarloResult', 'monte_carlo']
 class MonteCarloResult:
     trials_per_point: int
     n_points: int
-    eve_counts: np.ndarray          # (N_E, 4) counts of OUTCOMES per grid point
-    bs_detected: int                # trials with D_BS(true) > eta_BS
-    bs_strongest_true: int          # trials whose strongest detected BS cell is the true bin
+    eve_counts: np.ndarray  # (N_E, 4) counts of OUTCOMES per grid point
+    bs_detected: int  # trials with D_BS(true) > eta_BS
+    bs_strongest_true: int  # trials whose strongest detected BS cell is the true bin
 
     @property
     def n_trials(self) -> int:
@@ -37,7 +38,7 @@ class MonteCarloResult:
         n = self.n_trials
         out: dict[str, float] = {}
         totals = self.eve_counts.sum(axis=0)
-        for name, count in zip(OUTCOMES, totals):
+        for name, count in zip(OUTCOMES, totals, strict=True):
             p = count / n
             out[f'p_eve_{name}'] = float(p)
             out[f'p_eve_{name}_se'] = float(np.sqrt(p * (1 - p) / n))
@@ -50,12 +51,19 @@ class MonteCarloResult:
 
     def per_point(self) -> list[dict[str, float]]:
         t = self.trials_per_point
-        return [{f'p_eve_{name}': float(c / t) for name, c in zip(OUTCOMES, row)} for row in self.eve_counts]
+        return [
+            {f'p_eve_{name}': float(c / t) for name, c in zip(OUTCOMES, row, strict=True)} for row in self.eve_counts
+        ]
 
 
-def monte_carlo(design: Design, config: Config, trials_per_point: int | None = None,
-                seed: int | None = None, eve_detector: Detector | None = None,
-                batch: int = 400) -> MonteCarloResult:
+def monte_carlo(
+    design: Design,
+    config: Config,
+    trials_per_point: int | None = None,
+    seed: int | None = None,
+    eve_detector: Detector | None = None,
+    batch: int = 400,
+) -> MonteCarloResult:
     """Empirical detector outcomes of a design over the Eve grid.
 
     Trial t (0-based) belongs to grid point t // trials_per_point. Realisations are drawn in
@@ -77,7 +85,7 @@ def monte_carlo(design: Design, config: Config, trials_per_point: int | None = N
         idx = np.arange(start, min(start + batch, total))
         point = idx // trials
         sig = synthesize_cpi(design.w, design.p_tx, design.p_rx, design.code, sc, eve, rng, n_real=idx.size)
-        z = sig.z_eve[np.arange(idx.size), point]                  # each trial's own grid point
+        z = sig.z_eve[np.arange(idx.size), point]  # each trial's own grid point
         eve_dec = decide(detector, dd_map(z, design.code, sc), sc)
         np.add.at(counts, (point, eve_dec.outcome), 1)
         bs_maps = dd_map(sig.y_bs_comb, design.code, sc)

@@ -1,4 +1,5 @@
 """A design's `.npz` file (docs/model.md §8): atomic write, checked read."""
+
 from __future__ import annotations
 
 import json
@@ -12,8 +13,7 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import SCHEMES, Design
 
 # ----------------------------------------------------------------------------- files
-_FIELDS = ('W_re', 'W_im', 'P_tx', 'P_rx', 'code_re', 'code_im', 'rho', 'scheme', 'seed',
-           'config_sha256', 'metrics')
+_FIELDS = ('W_re', 'W_im', 'P_tx', 'P_rx', 'code_re', 'code_im', 'rho', 'scheme', 'seed', 'config_sha256', 'metrics')
 
 
 def save_design(path: str | Path, design: Design) -> Path:
@@ -22,10 +22,20 @@ def save_design(path: str | Path, design: Design) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + '.part')
     with open(tmp, 'wb') as fh:
-        np.savez(fh, W_re=design.w.real, W_im=design.w.imag, P_tx=design.p_tx, P_rx=design.p_rx,
-                 code_re=design.code.real, code_im=design.code.imag, rho=np.float64(design.rho),
-                 scheme=np.str_(design.scheme), seed=np.int64(design.seed),
-                 config_sha256=np.str_(design.config_sha256), metrics=np.str_(json.dumps(design.metrics)))
+        np.savez(
+            fh,
+            W_re=design.w.real,
+            W_im=design.w.imag,
+            P_tx=design.p_tx,
+            P_rx=design.p_rx,
+            code_re=design.code.real,
+            code_im=design.code.imag,
+            rho=np.float64(design.rho),
+            scheme=np.str_(design.scheme),
+            seed=np.int64(design.seed),
+            config_sha256=np.str_(design.config_sha256),
+            metrics=np.str_(json.dumps(design.metrics)),
+        )
     tmp.replace(path)
     return path
 
@@ -38,8 +48,9 @@ def load_design(path: str | Path, config: Config | None = None) -> Design:
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in _FIELDS if k not in data.files]
             if missing:
-                raise MaisacInputError(name, f'an .npz with the SPEC §8 fields ({", ".join(_FIELDS)})',
-                                       f'missing {", ".join(missing)}')
+                raise MaisacInputError(
+                    name, f'an .npz with the SPEC §8 fields ({", ".join(_FIELDS)})', f'missing {", ".join(missing)}'
+                )
             arrays = {k: data[k] for k in _FIELDS}
     except MaisacInputError:
         raise
@@ -52,9 +63,17 @@ def load_design(path: str | Path, config: Config | None = None) -> Design:
         code = arrays['code_re'].astype(float) + 1j * arrays['code_im'].astype(float)
         p_tx, p_rx = arrays['P_tx'].astype(float), arrays['P_rx'].astype(float)
         metrics = json.loads(str(arrays['metrics']))
-        design = Design(w=w, p_tx=p_tx, p_rx=p_rx, code=code, rho=float(arrays['rho']),
-                        scheme=str(arrays['scheme']), seed=int(arrays['seed']),
-                        config_sha256=str(arrays['config_sha256']), metrics=metrics)
+        design = Design(
+            w=w,
+            p_tx=p_tx,
+            p_rx=p_rx,
+            code=code,
+            rho=float(arrays['rho']),
+            scheme=str(arrays['scheme']),
+            seed=int(arrays['seed']),
+            config_sha256=str(arrays['config_sha256']),
+            metrics=metrics,
+        )
     except (ValueError, TypeError) as exc:
         raise MaisacInputError(name, 'fields of the SPEC §8 types', str(exc)) from None
     _check_shapes(design, name, config)
@@ -69,8 +88,12 @@ def _check_shapes(d: Design, name: str, config: Config | None) -> None:
     need(d.w.ndim == 2, 'W', 'a 2-D (N_tx, K_dl) array', d.w.shape)
     need(d.p_tx.ndim == 3 and d.p_tx.shape[-1] == 3, 'P_tx', 'an (L, N_tx, 3) array', d.p_tx.shape)
     need(d.p_rx.ndim == 3 and d.p_rx.shape[-1] == 3, 'P_rx', 'an (L, N_rx, 3) array', d.p_rx.shape)
-    need(d.code.ndim == 1 and d.code.shape[0] == d.p_tx.shape[0], 'code', f'an (L,) = ({d.p_tx.shape[0]},) array',
-         d.code.shape)
+    need(
+        d.code.ndim == 1 and d.code.shape[0] == d.p_tx.shape[0],
+        'code',
+        f'an (L,) = ({d.p_tx.shape[0]},) array',
+        d.code.shape,
+    )
     need(d.p_rx.shape[0] == d.p_tx.shape[0], 'P_rx', f'L = {d.p_tx.shape[0]} pulses like P_tx', d.p_rx.shape)
     need(d.w.shape[0] == d.p_tx.shape[1], 'W', f'N_tx = {d.p_tx.shape[1]} rows like P_tx', d.w.shape)
     for fld, arr in (('W', d.w), ('P_tx', d.p_tx), ('P_rx', d.p_rx), ('code', d.code)):

@@ -1,4 +1,5 @@
 """The recorder's count ledger (messages received per topic) and the recovery report built from it."""
+
 from __future__ import annotations
 
 import json
@@ -19,6 +20,7 @@ class CountLedger:
     `counters` is the file as native uint64 words (this format is written on little-endian
     hosts only): ``counters[received_index(slot)] = n`` is the per-message update, one store.
     """
+
     MAGIC = b'MSACCNT1'
     SLOT = 256
     SLOTS = 512
@@ -33,6 +35,7 @@ class CountLedger:
             f.truncate(size)
         self._f = open(self.path, 'r+b')
         self._mm = mmap.mmap(self._f.fileno(), size)
+        self._closed = False
         self._mm[:8] = self.MAGIC
         struct.pack_into('<II', self._mm, 8, self.SLOTS, 0)
         self._slots: dict[str, int] = {}
@@ -54,9 +57,9 @@ class CountLedger:
         name = topic.encode('utf-8')[:230]
         off = self.HEADER + used * self.SLOT
         struct.pack_into('<H', self._mm, off, len(name))
-        self._mm[off + 2:off + 2 + len(name)] = name
+        self._mm[off + 2 : off + 2 + len(name)] = name
         struct.pack_into('<QQ', self._mm, off + 240, 0, 0)
-        struct.pack_into('<I', self._mm, 12, used + 1)      # publish the slot last
+        struct.pack_into('<I', self._mm, 12, used + 1)  # publish the slot last
         self._slots[topic] = off
         return off
 
@@ -70,12 +73,12 @@ class CountLedger:
         self.counters[(off + 248) // 8] = n
 
     def close(self, remove: bool = False) -> None:
-        if self._mm is not None:
+        if not self._closed:
             self.counters.release()
             self._mm.flush()
             self._mm.close()
             self._f.close()
-            self._mm = None
+            self._closed = True
         if remove:
             self.path.unlink(missing_ok=True)
 
@@ -90,7 +93,7 @@ def read_ledger(path: str | Path) -> dict[str, dict[str, int]]:
     for i in range(used):
         off = CountLedger.HEADER + i * CountLedger.SLOT
         (n,) = struct.unpack_from('<H', data, off)
-        name = data[off + 2:off + 2 + n].decode('utf-8', 'replace')
+        name = data[off + 2 : off + 2 + n].decode('utf-8', 'replace')
         received, synced = struct.unpack_from('<QQ', data, off + 240)
         out[name] = {'received': received, 'in_complete_chunks': synced}
     return out
@@ -135,8 +138,16 @@ def recovery_report(bag: str | Path, out_path: str | Path | None = None) -> dict
             entry['lost'] = max(received.get(t, 0) - got, 0)
         per_topic[t] = entry
     lost = None if received is None else sum(e['lost'] for e in per_topic.values())
-    return {'bag': str(bag), 'finalised': rep.finalised, 'complete_chunks': rep.complete_chunks,
-            'recovered': rep.messages, 'received': None if received is None else
-            sum(received.values()), 'lost': lost, 'counts_source': source,
-            'stop_reason': rep.stop_reason, 'recovered_bytes': rep.recovered_bytes,
-            'file_bytes': rep.file_bytes, 'topics': per_topic}
+    return {
+        'bag': str(bag),
+        'finalised': rep.finalised,
+        'complete_chunks': rep.complete_chunks,
+        'recovered': rep.messages,
+        'received': None if received is None else sum(received.values()),
+        'lost': lost,
+        'counts_source': source,
+        'stop_reason': rep.stop_reason,
+        'recovered_bytes': rep.recovered_bytes,
+        'file_bytes': rep.file_bytes,
+        'topics': per_topic,
+    }

@@ -1,4 +1,5 @@
 """rosbag2's ``offered_qos_profiles`` channel metadata (YAML) from QoS dicts."""
+
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
@@ -6,24 +7,13 @@ from typing import Any
 
 import yaml
 
-try:                      # the compressions mcap's own reader and writer use
-    import zstandard
-except ImportError:       # pragma: no cover - zstandard is in requirements.lock
-    zstandard = None
-try:
-    import lz4.frame
-except ImportError:       # pragma: no cover
-    lz4 = None
 from maisac_ros.errors import MaisacInputError
 
 _QOS_ENUMS = {
     'history': {0: 'system_default', 1: 'keep_last', 2: 'keep_all', 3: 'unknown'},
-    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown',
-                    4: 'best_available'},
-    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown',
-                   4: 'best_available'},
-    'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown',
-                   5: 'best_available'},
+    'reliability': {0: 'system_default', 1: 'reliable', 2: 'best_effort', 3: 'unknown', 4: 'best_available'},
+    'durability': {0: 'system_default', 1: 'transient_local', 2: 'volatile', 3: 'unknown', 4: 'best_available'},
+    'liveliness': {0: 'system_default', 1: 'automatic', 3: 'manual_by_topic', 4: 'unknown', 5: 'best_available'},
 }
 
 
@@ -31,36 +21,42 @@ _QOS_DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
 
 
 #: rclpy's default publisher profile (depth 10, reliable, volatile); durations 0 = unspecified.
-DEFAULT_QOS = {'history': 'keep_last', 'depth': 10, 'reliability': 'reliable',
-               'durability': 'volatile', 'deadline': 0, 'lifespan': 0, 'liveliness': 'automatic',
-               'liveliness_lease_duration': 0, 'avoid_ros_namespace_conventions': False}
+DEFAULT_QOS = {
+    'history': 'keep_last',
+    'depth': 10,
+    'reliability': 'reliable',
+    'durability': 'volatile',
+    'deadline': 0,
+    'lifespan': 0,
+    'liveliness': 'automatic',
+    'liveliness_lease_duration': 0,
+    'avoid_ros_namespace_conventions': False,
+}
 
 
 def _qos_entry(profile: Mapping[str, Any]) -> dict[str, Any]:
     unknown = set(profile) - set(DEFAULT_QOS)
     if unknown:
-        raise MaisacInputError('qos_profiles', f'keys among {sorted(DEFAULT_QOS)}',
-                               sorted(unknown))
+        raise MaisacInputError('qos_profiles', f'keys among {sorted(DEFAULT_QOS)}', sorted(unknown))
     p = {**DEFAULT_QOS, **profile}
     out: dict[str, Any] = {}
-    for key in DEFAULT_QOS:        # rosbag2's key order
+    for key in DEFAULT_QOS:  # rosbag2's key order
         value = p[key]
         if key in _QOS_ENUMS:
             names = _QOS_ENUMS[key]
-            if hasattr(value, 'value') and not isinstance(value, str):   # an rclpy enum
+            if hasattr(value, 'value') and not isinstance(value, str):  # an rclpy enum
                 value = value.value
             if isinstance(value, str):
                 value = value.lower()
             elif int(value) in names:
                 value = names[int(value)]
             if value not in names.values():
-                raise MaisacInputError(f'qos_profiles.{key}', f'one of {sorted(names.values())}',
-                                       p[key])
+                raise MaisacInputError(f'qos_profiles.{key}', f'one of {sorted(names.values())}', p[key])
         elif key in _QOS_DURATIONS:
             if isinstance(value, Mapping):
                 value = {'sec': int(value['sec']), 'nsec': int(value['nsec'])}
             else:
-                ns = int(value)   # nanoseconds
+                ns = int(value)  # nanoseconds
                 value = {'sec': ns // 1_000_000_000, 'nsec': ns % 1_000_000_000}
         elif key == 'depth':
             value = int(value)

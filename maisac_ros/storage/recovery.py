@@ -1,4 +1,5 @@
 """Recovering an unfinalised MCAP bag (a killed recorder): every complete chunk, and what was lost."""
+
 from __future__ import annotations
 
 import io
@@ -23,15 +24,16 @@ _log = logging.getLogger(__name__)
 @dataclass
 class RecoveryReport:
     """What `recover_bag` found in a (possibly unfinalised) MCAP file."""
+
     path: str
     file_bytes: int
-    recovered_bytes: int = 0       # offset just after the last complete, valid record
+    recovered_bytes: int = 0  # offset just after the last complete, valid record
     complete_chunks: int = 0
     messages: int = 0
-    finalised: bool = False        # footer and trailing magic present
-    stop_reason: str = ''          # 'complete', 'end of file', 'torn record', 'corrupt chunk', ...
+    finalised: bool = False  # footer and trailing magic present
+    stop_reason: str = ''  # 'complete', 'end of file', 'torn record', 'corrupt chunk', ...
     torn_opcode: int | None = None  # opcode of the incomplete/corrupt record, if any
-    orphan_messages: int = 0       # messages whose channel was never seen (skipped)
+    orphan_messages: int = 0  # messages whose channel was never seen (skipped)
     per_topic: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -41,9 +43,11 @@ class RecoveryReport:
 
     def __str__(self) -> str:
         state = 'finalised' if self.finalised else 'not finalised'
-        return (f'{self.path}: {state}; recovered {self.messages} messages in '
-                f'{self.complete_chunks} complete chunks ({self.recovered_bytes}/'
-                f'{self.file_bytes} bytes, {self.lost_bytes} lost; stop: {self.stop_reason})')
+        return (
+            f'{self.path}: {state}; recovered {self.messages} messages in '
+            f'{self.complete_chunks} complete chunks ({self.recovered_bytes}/'
+            f'{self.file_bytes} bytes, {self.lost_bytes} lost; stop: {self.stop_reason})'
+        )
 
 
 def _parse_record(header: bytes, body: bytes):
@@ -52,8 +56,9 @@ def _parse_record(header: bytes, body: bytes):
     return next(iter(reader.records))
 
 
-def recover_bag(path: str | Path, out_path: str | Path | None = None,
-                compression: str = 'zstd') -> tuple[list[BagMessage], RecoveryReport]:
+def recover_bag(
+    path: str | Path, out_path: str | Path | None = None, compression: str = 'zstd'
+) -> tuple[list[BagMessage], RecoveryReport]:
     """Messages of the complete records of an MCAP file, finalised or not.
 
     Reads records sequentially from the start and stops at the first incomplete record (a
@@ -82,8 +87,7 @@ def recover_bag(path: str | Path, out_path: str | Path | None = None,
                     report.orphan_messages += 1
                     continue
                 sc = schemas.get(ch.schema_id)
-                messages.append(BagMessage(ch.topic, sc.name if sc else '', rec.data,
-                                           rec.log_time, rec.publish_time))
+                messages.append(BagMessage(ch.topic, sc.name if sc else '', rec.data, rec.log_time, rec.publish_time))
                 report.per_topic[ch.topic] = report.per_topic.get(ch.topic, 0) + 1
                 n += 1
         return n
@@ -110,7 +114,7 @@ def recover_bag(path: str | Path, out_path: str | Path | None = None,
                 record = _parse_record(header, body)
                 if isinstance(record, Chunk):
                     inner = breakup_chunk(record, validate_crc=True)
-            except Exception as err:   # garbage where a record should be: stop here
+            except Exception as err:  # garbage where a record should be: stop here
                 kind = 'chunk' if opcode == Opcode.CHUNK else 'record'
                 report.stop_reason, report.torn_opcode = f'corrupt {kind} ({err})', opcode
                 break
@@ -127,7 +131,7 @@ def recover_bag(path: str | Path, out_path: str | Path | None = None,
                 report.stop_reason = 'complete' if report.finalised else 'torn record'
                 break
             elif not in_summary:
-                take([record])      # unchunked schema / channel / message records
+                take([record])  # unchunked schema / channel / message records
             report.recovered_bytes = f.tell()
     report.messages = len(messages)
     _log.info('%s', report)
@@ -137,14 +141,18 @@ def recover_bag(path: str | Path, out_path: str | Path | None = None,
     return messages, report
 
 
-def _rewrite(messages: list[BagMessage], schemas: dict[int, Schema], channels: dict[int, Channel],
-             out_path: Path, compression: str) -> None:
+def _rewrite(
+    messages: list[BagMessage],
+    schemas: dict[int, Schema],
+    channels: dict[int, Channel],
+    out_path: Path,
+    compression: str,
+) -> None:
     with BagWriter(out_path, compression=compression) as w:
         for ch in channels.values():
             sc = schemas.get(ch.schema_id)
             if sc is not None and ch.topic not in w.counts:
-                w.register_topic(ch.topic, sc.name, sc.data.decode('utf-8'),
-                                 metadata=dict(ch.metadata))
+                w.register_topic(ch.topic, sc.name, sc.data.decode('utf-8'), metadata=dict(ch.metadata))
         for m in messages:
             if m.topic in w.counts:
                 w.write(m.topic, m.data, m.log_time_ns, m.publish_time_ns)

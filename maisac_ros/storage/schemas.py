@@ -1,4 +1,5 @@
 """`ros2msg` schema text of a message type (the `.msg` file and its dependencies), as rosbag2 writes it."""
+
 from __future__ import annotations
 
 import os
@@ -7,23 +8,33 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-try:                      # the compressions mcap's own reader and writer use
-    import zstandard
-except ImportError:       # pragma: no cover - zstandard is in requirements.lock
-    zstandard = None
-try:
-    import lz4.frame
-except ImportError:       # pragma: no cover
-    lz4 = None
 from maisac_ros.errors import MaisacInputError
 
 SEPARATOR = '=' * 80
 
 
 #: Primitive field types of ROS 2 .msg files (plus ROS 1's time/duration, which need no .msg).
-BUILTIN_TYPES = frozenset({
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
-    'uint32', 'int64', 'uint64', 'string', 'wstring', 'time', 'duration'})
+BUILTIN_TYPES = frozenset(
+    {
+        'bool',
+        'byte',
+        'char',
+        'float32',
+        'float64',
+        'int8',
+        'uint8',
+        'int16',
+        'uint16',
+        'int32',
+        'uint32',
+        'int64',
+        'uint64',
+        'string',
+        'wstring',
+        'time',
+        'duration',
+    }
+)
 
 
 _TYPE_RE = re.compile(r'^(?P<base>[A-Za-z][\w/]*)(?:<=\d+)?(?:\[(?:<=)?\d*\])?$')
@@ -51,15 +62,18 @@ def _msg_file(pkg: str, name: str, search_paths: Sequence[str | Path]) -> Path:
         path = Path(prefix) / 'share' / pkg / 'msg' / f'{name}.msg'
         if path.is_file():
             return path
-    raise MaisacInputError('msg_type', 'a type whose .msg is under <prefix>/share/<pkg>/msg/ for '
-                           f'a prefix in {[str(p) for p in search_paths]}', f'{pkg}/msg/{name}')
+    raise MaisacInputError(
+        'msg_type',
+        f'a type whose .msg is under <prefix>/share/<pkg>/msg/ for a prefix in {[str(p) for p in search_paths]}',
+        f'{pkg}/msg/{name}',
+    )
 
 
 def msg_dependencies(text: str, pkg: str) -> list[str]:
     """Non-builtin field types of a .msg text as 'pkg/Type', in order of first use."""
     deps: list[str] = []
     for line in text.splitlines():
-        line = line.split('#', 1)[0].strip()    # the type token comes first and has no '#'
+        line = line.split('#', 1)[0].strip()  # the type token comes first and has no '#'
         if not line:
             continue
         token = line.split()[0]
@@ -102,7 +116,8 @@ def ros2msg_schema_text(msg_type: str, search_paths: Sequence[str | Path] | None
         if not root:
             order.append(key)
         for dep in msg_dependencies(text, p):
-            visit(*dep.split('/'), root=False)
+            dep_pkg, dep_name = dep.split('/')
+            visit(dep_pkg, dep_name, root=False)
 
     visit(pkg, name, root=True)
     parts = [texts[f'{pkg}/{name}'].rstrip('\n') + '\n']

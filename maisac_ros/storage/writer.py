@@ -15,6 +15,7 @@ does not sleep in fsync), so they are on disk; `recover_bag` reads such an unfin
 summary/footer, maybe a torn last record) record by record and returns the messages of the
 complete chunks.
 """
+
 from __future__ import annotations
 
 import logging
@@ -26,18 +27,12 @@ from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import lz4.frame  # the compressions of mcap's own reader and writer (mcap depends on both)
+import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Schema, Statistics, SummaryOffset
 
-try:                      # the compressions mcap's own reader and writer use
-    import zstandard
-except ImportError:       # pragma: no cover - zstandard is in requirements.lock
-    zstandard = None
-try:
-    import lz4.frame
-except ImportError:       # pragma: no cover
-    lz4 = None
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.storage.qos_metadata import qos_profiles_yaml
 from maisac_ros.storage.schemas import ros2msg_schema_text, split_type
@@ -52,7 +47,7 @@ MCAP_MAGIC = b'\x89MCAP0\r\n'
 COMPRESSIONS = {'zstd': 'zstd', 'lz4': 'lz4', 'none': ''}
 
 
-DEFAULT_CHUNK_SIZE = 1024 * 1024   # bytes of uncompressed records per chunk (mcap's default)
+DEFAULT_CHUNK_SIZE = 1024 * 1024  # bytes of uncompressed records per chunk (mcap's default)
 
 
 #: A Message record's header: opcode 0x05, record length (u64), then the record's own fields
@@ -60,7 +55,7 @@ DEFAULT_CHUNK_SIZE = 1024 * 1024   # bytes of uncompressed records per chunk (mc
 _MESSAGE_HEADER = struct.Struct('<BQHIQQ')
 
 
-_MESSAGE_FIELDS = 2 + 4 + 8 + 8       # bytes of the record before its data
+_MESSAGE_FIELDS = 2 + 4 + 8 + 8  # bytes of the record before its data
 
 
 _OP_MESSAGE = int(Opcode.MESSAGE)
@@ -167,23 +162,26 @@ class BagWriter:
     5 µs per message building a record object and its index entry; this path about 1 µs.
     """
 
-    def __init__(self, path: str | Path, compression: str = 'zstd',
-                 chunk_size: int = DEFAULT_CHUNK_SIZE, sync_chunks: bool = False,
-                 on_chunk: Callable[[], None] | None = None, sync_thread: bool = False):
+    def __init__(
+        self,
+        path: str | Path,
+        compression: str = 'zstd',
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+        sync_chunks: bool = False,
+        on_chunk: Callable[[], None] | None = None,
+        sync_thread: bool = False,
+    ):
         if compression not in COMPRESSIONS:
             raise MaisacInputError('compression', "one of 'zstd', 'lz4', 'none'", compression)
         if int(chunk_size) < 1:
             raise MaisacInputError('chunk_size', 'an integer >= 1 (bytes)', chunk_size)
-        if compression == 'zstd' and zstandard is None or compression == 'lz4' and lz4 is None:
-            raise MaisacInputError('compression', 'a compression whose Python package is installed',
-                                   compression)
         self.path = Path(path)
         self.compression = compression
         self.chunk_size = int(chunk_size)
         self.sync_chunks = bool(sync_chunks)
         self.on_chunk = on_chunk
-        self._schemas: dict[str, int] = {}                 # 'pkg/msg/Type' -> schema id
-        self._channels: dict[str, tuple[int, str]] = {}    # topic -> (channel id, type)
+        self._schemas: dict[str, int] = {}  # 'pkg/msg/Type' -> schema id
+        self._channels: dict[str, tuple[int, str]] = {}  # topic -> (channel id, type)
         self._schema_records: list[Schema] = []
         self._channel_records: list[Channel] = []
         # the open chunk: its records, and per channel [log, offset, log, offset, ...]
@@ -191,11 +189,11 @@ class BagWriter:
         self._index: dict[int, list[int]] = {}
         # the file so far
         self._chunk_indexes: list[ChunkIndex] = []
-        self._message_counts: dict[int, int] = {}          # per channel, closed chunks (statistics)
+        self._message_counts: dict[int, int] = {}  # per channel, closed chunks (statistics)
         self._start_time = 0
         self._end_time = 0
         self.chunks_written = 0
-        self.messages_written = 0     # messages in chunks already handed to the file
+        self.messages_written = 0  # messages in chunks already handed to the file
         self.closed = False
         self._file = open(self.path, 'wb')
         self._syncer: _BackgroundSync | None = None
@@ -210,7 +208,7 @@ class BagWriter:
             self._file.close()
             raise
 
-    def __enter__(self) -> 'BagWriter':
+    def __enter__(self) -> BagWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -219,14 +217,15 @@ class BagWriter:
     @property
     def counts(self) -> dict[str, int]:
         """Messages written per topic (including those of the chunk still in memory)."""
-        return {topic: self._message_counts.get(cid, 0) + len(self._index[cid]) // 2
-                for topic, (cid, _) in self._channels.items()}
+        return {
+            topic: self._message_counts.get(cid, 0) + len(self._index[cid]) // 2
+            for topic, (cid, _) in self._channels.items()
+        }
 
     @property
     def chunked_counts(self) -> dict[str, int]:
         """Messages per topic in the chunks already handed to the file."""
-        return {topic: self._message_counts.get(cid, 0)
-                for topic, (cid, _) in self._channels.items()}
+        return {topic: self._message_counts.get(cid, 0) for topic, (cid, _) in self._channels.items()}
 
     @property
     def message_count(self) -> int:
@@ -237,10 +236,15 @@ class BagWriter:
         """Messages in the chunk still in memory."""
         return sum(len(flat) for flat in self._index.values()) // 2
 
-    def register_topic(self, topic: str, msg_type: str, schema_text: str | None = None,
-                       qos_profiles: list[dict] | None = None,
-                       search_paths: Sequence[str | Path] | None = None,
-                       metadata: Mapping[str, str] | None = None) -> int:
+    def register_topic(
+        self,
+        topic: str,
+        msg_type: str,
+        schema_text: str | None = None,
+        qos_profiles: list[dict] | None = None,
+        search_paths: Sequence[str | Path] | None = None,
+        metadata: Mapping[str, str] | None = None,
+    ) -> int:
         """Add a topic (schema shared per type); returns its channel id.
 
         schema_text defaults to `ros2msg_schema_text(msg_type, search_paths)`; qos_profiles
@@ -261,16 +265,21 @@ class BagWriter:
             return cid
         meta = {'offered_qos_profiles': qos_profiles_yaml(qos_profiles or []), **(metadata or {})}
         if full_type not in self._schemas:
-            text = (ros2msg_schema_text(full_type, search_paths) if schema_text is None
-                    else schema_text)
-            schema = Schema(id=len(self._schema_records) + 1, data=text.encode('utf-8'),
-                            encoding='ros2msg', name=full_type)
+            text = ros2msg_schema_text(full_type, search_paths) if schema_text is None else schema_text
+            schema = Schema(
+                id=len(self._schema_records) + 1, data=text.encode('utf-8'), encoding='ros2msg', name=full_type
+            )
             self._schema_records.append(schema)
             self._schemas[full_type] = schema.id
             self._buf += _record(schema)
             self._maybe_finish_chunk()
-        channel = Channel(id=len(self._channel_records) + 1, topic=topic, message_encoding='cdr',
-                          metadata=meta, schema_id=self._schemas[full_type])
+        channel = Channel(
+            id=len(self._channel_records) + 1,
+            topic=topic,
+            message_encoding='cdr',
+            metadata=meta,
+            schema_id=self._schemas[full_type],
+        )
         self._channel_records.append(channel)
         self._channels[topic] = (channel.id, full_type)
         self._index[channel.id] = []
@@ -278,8 +287,9 @@ class BagWriter:
         self._maybe_finish_chunk()
         return channel.id
 
-    def write(self, topic: str, cdr_bytes: bytes, log_time_ns: int,
-              publish_time_ns: int | None = None, sequence: int = 0) -> None:
+    def write(
+        self, topic: str, cdr_bytes: bytes, log_time_ns: int, publish_time_ns: int | None = None, sequence: int = 0
+    ) -> None:
         """Append one serialised message; publish time defaults to the log time."""
         if self.closed:
             raise ValueError('write to a closed BagWriter')
@@ -291,8 +301,9 @@ class BagWriter:
         publish_time_ns = log_time_ns if publish_time_ns is None else int(publish_time_ns)
         data = bytes(cdr_bytes)
         buf = self._buf
-        record = _MESSAGE_HEADER.pack(_OP_MESSAGE, _MESSAGE_FIELDS + len(data), cid,
-                                      int(sequence), log_time_ns, publish_time_ns)
+        record = _MESSAGE_HEADER.pack(
+            _OP_MESSAGE, _MESSAGE_FIELDS + len(data), cid, int(sequence), log_time_ns, publish_time_ns
+        )
         flat = self._index[cid]
         flat.append(log_time_ns)
         flat.append(len(buf))
@@ -324,7 +335,7 @@ class BagWriter:
             extend(pack(op, fields + len(data), cid, 0, log_time_ns, publish_time_ns))
             try:
                 extend(data)
-            except TypeError:            # not a buffer: take the record header back
+            except TypeError:  # not a buffer: take the record header back
                 del buf[offset:]
                 raise
             append(log_time_ns)
@@ -344,8 +355,7 @@ class BagWriter:
         """Compress the open chunk and write it with its MessageIndex records (if it holds
         messages: a chunk of schema/channel records only stays open, as in mcap's Writer)."""
         # channels in the order of their first message in the chunk (as mcap's Writer)
-        indexed = sorted(((cid, flat) for cid, flat in self._index.items() if flat),
-                         key=lambda item: item[1][1])
+        indexed = sorted(((cid, flat) for cid, flat in self._index.items() if flat), key=lambda item: item[1][1])
         if not indexed:
             return
         data = self._buf
@@ -353,8 +363,16 @@ class BagWriter:
         start = min(min(flat[0::2]) for _, flat in indexed)
         end = max(max(flat[0::2]) for _, flat in indexed)
         compressed = _compress(self.compression, data)
-        chunk = _record(Chunk(compression=COMPRESSIONS[self.compression], data=compressed, message_start_time=start, message_end_time=end,
-                              uncompressed_crc=zlib.crc32(data), uncompressed_size=len(data)))
+        chunk = _record(
+            Chunk(
+                compression=COMPRESSIONS[self.compression],
+                data=compressed if isinstance(compressed, bytes) else bytes(compressed),
+                message_start_time=start,
+                message_end_time=end,
+                uncompressed_crc=zlib.crc32(data),
+                uncompressed_size=len(data),
+            )
+        )
         chunk_start = self._pos
         indexes, offsets, at = [], {}, chunk_start + len(chunk)
         for cid, flat in indexed:
@@ -365,18 +383,25 @@ class BagWriter:
         self._file.write(chunk)
         self._file.write(b''.join(indexes))
         self._pos = at
-        self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_start,
-            chunk_length=len(chunk), message_index_offsets=offsets,
-            message_index_length=at - chunk_start - len(chunk),
-            compression=COMPRESSIONS[self.compression], compressed_size=len(compressed),
-            uncompressed_size=len(data)))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=chunk_start,
+                chunk_length=len(chunk),
+                message_index_offsets=offsets,
+                message_index_length=at - chunk_start - len(chunk),
+                compression=COMPRESSIONS[self.compression],
+                compressed_size=len(compressed),
+                uncompressed_size=len(data),
+            )
+        )
         self._start_time = start if self.chunks_written == 0 else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
         for cid, flat in indexed:
             self._message_counts[cid] = self._message_counts.get(cid, 0) + len(flat) // 2
             flat.clear()
-        data.clear()                 # in place: message_writer closures hold this buffer
+        data.clear()  # in place: message_writer closures hold this buffer
         self.chunks_written += 1
         self.messages_written += n_messages
         if self.sync_chunks:
@@ -414,7 +439,7 @@ class BagWriter:
             self._file.write(_record(DataEnd(data_section_crc=0)))
             self._file.write(self._summary_and_footer(self._file.tell()))
             if self._syncer is not None:
-                self._syncer.close()          # its last fsync done (an fsync error is raised)
+                self._syncer.close()  # its last fsync done (an fsync error is raised)
                 self._fsyncs_closed, self._syncer = self._syncer.done, None
             self._sync()
         finally:
@@ -426,29 +451,36 @@ class BagWriter:
     def _summary_and_footer(self, summary_start: int) -> bytes:
         """Summary section (groups and offsets as mcap's Writer.finish), footer, magic."""
         stats = Statistics(
-            attachment_count=0, channel_count=len(self._channel_records),
-            channel_message_counts=dict(self._message_counts), chunk_count=self.chunks_written,
-            message_count=sum(self._message_counts.values()), metadata_count=0,
-            message_start_time=self._start_time, message_end_time=self._end_time,
-            schema_count=len(self._schema_records))
-        groups = [(Opcode.SCHEMA, self._schema_records), (Opcode.CHANNEL, self._channel_records),
-                  (Opcode.STATISTICS, [stats]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
-                  (Opcode.ATTACHMENT_INDEX, []), (Opcode.METADATA_INDEX, [])]
+            attachment_count=0,
+            channel_count=len(self._channel_records),
+            channel_message_counts=dict(self._message_counts),
+            chunk_count=self.chunks_written,
+            message_count=sum(self._message_counts.values()),
+            metadata_count=0,
+            message_start_time=self._start_time,
+            message_end_time=self._end_time,
+            schema_count=len(self._schema_records),
+        )
+        groups: list[tuple[Opcode, Sequence[Any]]] = [
+            (Opcode.SCHEMA, self._schema_records),
+            (Opcode.CHANNEL, self._channel_records),
+            (Opcode.STATISTICS, [stats]),
+            (Opcode.CHUNK_INDEX, self._chunk_indexes),
+            (Opcode.ATTACHMENT_INDEX, []),
+            (Opcode.METADATA_INDEX, []),
+        ]
         parts: list[bytes] = []
         offsets: list[SummaryOffset] = []
         at = summary_start
         for opcode, records in groups:
             group = b''.join(_record(r) for r in records)
-            offsets.append(SummaryOffset(group_opcode=opcode, group_start=at,
-                                         group_length=len(group)))
+            offsets.append(SummaryOffset(group_opcode=opcode, group_start=at, group_length=len(group)))
             parts.append(group)
             at += len(group)
         offset_start = at
         parts.extend(_record(o) for o in offsets)
         summary = b''.join(parts)
         crc = zlib.crc32(summary)
-        crc = zlib.crc32(struct.pack('<BQQQ', Opcode.FOOTER, 8 + 8 + 4, summary_start,
-                                     offset_start), crc)
-        footer = _record(Footer(summary_start=summary_start, summary_offset_start=offset_start,
-                                summary_crc=crc))
+        crc = zlib.crc32(struct.pack('<BQQQ', Opcode.FOOTER, 8 + 8 + 4, summary_start, offset_start), crc)
+        footer = _record(Footer(summary_start=summary_start, summary_offset_start=offset_start, summary_crc=crc))
         return summary + footer + MCAP_MAGIC

@@ -12,6 +12,7 @@ If the bag also holds live decisions (``Detection`` with ``observer == 'eve'``, 
 ``/maisac/eve/<detector>/detection``), the league reports for each such detector how often its
 offline decision equals the live one (same decided cell).
 """
+
 from __future__ import annotations
 
 import csv
@@ -31,8 +32,17 @@ from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import dd_map
 
-__all__ = ['EveMaps', 'LeagueEntry', 'LeagueResult', 'eve_maps_from_messages', 'eve_maps_from_bag',
-           'run_league', 'league_table', 'save_league', 'plot_league']
+__all__ = [
+    'EveMaps',
+    'LeagueEntry',
+    'LeagueResult',
+    'eve_maps_from_bag',
+    'eve_maps_from_messages',
+    'league_table',
+    'plot_league',
+    'run_league',
+    'save_league',
+]
 
 _log = logging.getLogger(__name__)
 
@@ -48,18 +58,20 @@ def _complex(msg: Any) -> np.ndarray:
 @dataclass
 class EveMaps:
     """Eve's DD maps rebuilt from a bag: one per complete (CPI, Eve grid index)."""
-    maps: np.ndarray                 # (M, D, F) linear power
-    cpis: np.ndarray                 # (M,) int
-    eve_index: np.ndarray            # (M,) int, Eve grid index of each map
-    skipped_incomplete: int = 0      # (CPI, Eve index) groups with missing/duplicate pulses
-    skipped_no_code: int = 0         # groups whose CPI had no ProbingReference nor Design
+
+    maps: np.ndarray  # (M, D, F) linear power
+    cpis: np.ndarray  # (M,) int
+    eve_index: np.ndarray  # (M,) int, Eve grid index of each map
+    skipped_incomplete: int = 0  # (CPI, Eve index) groups with missing/duplicate pulses
+    skipped_no_code: int = 0  # groups whose CPI had no ProbingReference nor Design
     live: dict[str, dict[tuple[int, int], int]] = field(default_factory=dict)
     """Live Eve decisions in the bag: detector -> {(cpi, eve_index): flat cell or -1}."""
-    config_sha256: set[str] = field(default_factory=set)   # of the bag's designs
+    config_sha256: set[str] = field(default_factory=set)  # of the bag's designs
 
 
-def eve_maps_from_messages(messages: Iterable[tuple[str, str, Any]], config: Config,
-                           eve_index: int | None = None) -> EveMaps:
+def eve_maps_from_messages(
+    messages: Iterable[tuple[str, str, Any]], config: Config, eve_index: int | None = None
+) -> EveMaps:
     """Rebuild Eve's maps from decoded (topic, msg_type, msg) triples (e.g. `bag.decode_bag`).
 
     Live decisions (Detection, observer 'eve') are matched to an Eve grid index through the DD
@@ -79,8 +91,8 @@ def eve_maps_from_messages(messages: Iterable[tuple[str, str, Any]], config: Con
     duplicates: set[tuple[int, int]] = set()
     codes: dict[int, np.ndarray] = {}
     designs: list[tuple[int, np.ndarray]] = []
-    live_raw: list[tuple[str, str, int, int]] = []     # detector, namespace, cpi, cell
-    map_index: dict[tuple[str, int], int] = {}         # (namespace, cpi) -> Eve index
+    live_raw: list[tuple[str, str, int, int]] = []  # detector, namespace, cpi, cell
+    map_index: dict[tuple[str, int], int] = {}  # (namespace, cpi) -> Eve index
     shas: set[str] = set()
     n_f = sc.doppler_bins_hz.size
     for topic, msg_type, msg in messages:
@@ -88,10 +100,10 @@ def eve_maps_from_messages(messages: Iterable[tuple[str, str, Any]], config: Con
         if name == 'Observation':
             if str(msg.observer) != 'eve':
                 continue
-            idx = int(msg.observer_index)
-            if eve_index is not None and idx != eve_index:
+            observer = int(msg.observer_index)
+            if eve_index is not None and observer != eve_index:
                 continue
-            key = (int(msg.cpi), idx)
+            key = (int(msg.cpi), observer)
             pulses = samples.setdefault(key, {})
             l = int(msg.pulse)
             if l in pulses:
@@ -134,50 +146,46 @@ def eve_maps_from_messages(messages: Iterable[tuple[str, str, Any]], config: Con
             continue
         keys.append(key)
         rows.append((y, code))
-    if rows:
-        maps = np.stack([dd_map(y, code, sc) for y, code in rows])
-    else:
-        maps = np.zeros((0, sc.delay_bins.size, n_f))
+    maps = np.stack([dd_map(y, code, sc) for y, code in rows]) if rows else np.zeros((0, sc.delay_bins.size, n_f))
     cpis = np.array([k[0] for k in keys], int)
     idx = np.array([k[1] for k in keys], int)
     per_cpi: dict[int, list[int]] = {}
-    for c, i in keys:
-        per_cpi.setdefault(c, []).append(i)
+    for c, k in keys:
+        per_cpi.setdefault(c, []).append(k)
     live: dict[str, dict[tuple[int, int], int]] = {}
     for det, ns, c, cell in live_raw:
-        i = map_index.get((ns, c))
-        if i is None and len(per_cpi.get(c, [])) == 1:
-            i = per_cpi[c][0]
-        if i is not None:
-            live.setdefault(det, {})[(c, i)] = cell
+        found = map_index.get((ns, c))
+        if found is None and len(per_cpi.get(c, [])) == 1:
+            found = per_cpi[c][0]
+        if found is not None:
+            live.setdefault(det, {})[(c, found)] = cell
     return EveMaps(maps, cpis, idx, skipped_incomplete, skipped_no_code, live, shas)
 
 
-def eve_maps_from_bag(bag: str | Path, config: Config, eve_index: int | None = None,
-                      recover: bool = False) -> EveMaps:
+def eve_maps_from_bag(bag: str | Path, config: Config, eve_index: int | None = None, recover: bool = False) -> EveMaps:
     """`eve_maps_from_messages` over a bag (``recover=True`` reads an unfinalised one)."""
     from maisac_ros.storage.reader import decode_bag
     from maisac_ros.storage.recovery import recover_bag
+
     if not Path(bag).is_file():
         raise MaisacInputError('bag', 'an existing .mcap file', str(bag))
     if recover:
         import tempfile
+
         with tempfile.TemporaryDirectory() as tmp:
             fixed = Path(tmp) / 'recovered.mcap'
             recover_bag(bag, out_path=fixed)
-            return eve_maps_from_messages(
-                ((m.topic, m.msg_type, m.data) for m in decode_bag(fixed)), config, eve_index)
-    return eve_maps_from_messages(((m.topic, m.msg_type, m.data) for m in decode_bag(bag)),
-                                  config, eve_index)
+            return eve_maps_from_messages(((m.topic, m.msg_type, m.data) for m in decode_bag(fixed)), config, eve_index)
+    return eve_maps_from_messages(((m.topic, m.msg_type, m.data) for m in decode_bag(bag)), config, eve_index)
 
 
 @dataclass
 class LeagueEntry:
     detector: str
-    counts: dict[str, int]                 # outcome -> count
+    counts: dict[str, int]  # outcome -> count
     trials: int
-    live_compared: int = 0                 # maps that also have a live decision in the bag
-    live_agree: int = 0                    # ... with the same decided cell
+    live_compared: int = 0  # maps that also have a live decision in the bag
+    live_agree: int = 0  # ... with the same decided cell
 
     @property
     def probabilities(self) -> dict[str, float]:
@@ -190,8 +198,7 @@ class LeagueEntry:
 
     def to_json(self) -> dict[str, Any]:
         p, se = self.probabilities, self.standard_errors()
-        out: dict[str, Any] = {'detector': self.detector, 'trials': self.trials,
-                               'counts': dict(self.counts)}
+        out: dict[str, Any] = {'detector': self.detector, 'trials': self.trials, 'counts': dict(self.counts)}
         out.update({f'p_{o}': p[o] for o in OUTCOMES})
         out.update({f'p_{o}_se': se[o] for o in OUTCOMES})
         out['live_compared'], out['live_agree'] = self.live_compared, self.live_agree
@@ -209,14 +216,23 @@ class LeagueResult:
     bag: str = ''
 
     def to_json(self) -> dict[str, Any]:
-        return {'bag': self.bag, 'trials': self.trials, 'cpis': self.cpis,
-                'eve_indices': self.eve_indices, 'skipped_incomplete': self.skipped_incomplete,
-                'skipped_no_code': self.skipped_no_code,
-                'detectors': [e.to_json() for e in self.entries]}
+        return {
+            'bag': self.bag,
+            'trials': self.trials,
+            'cpis': self.cpis,
+            'eve_indices': self.eve_indices,
+            'skipped_incomplete': self.skipped_incomplete,
+            'skipped_no_code': self.skipped_no_code,
+            'detectors': [e.to_json() for e in self.entries],
+        }
 
 
-def run_league(maps: EveMaps, config: Config, detectors: Sequence[str] | None = None,
-               params: Mapping[str, Mapping[str, Any]] | None = None) -> LeagueResult:
+def run_league(
+    maps: EveMaps,
+    config: Config,
+    detectors: Sequence[str] | None = None,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+) -> LeagueResult:
     """Every detector (default: all of `available_detectors()`) on the same maps.
 
     params : {detector: {param: value}}   passed to `make_detector`
@@ -225,8 +241,7 @@ def run_league(maps: EveMaps, config: Config, detectors: Sequence[str] | None = 
     params = dict(params or {})
     unknown = set(params) - set(names)
     if unknown:
-        raise MaisacInputError('detector parameters', f'for detectors in the league ({names})',
-                               sorted(unknown))
+        raise MaisacInputError('detector parameters', f'for detectors in the league ({names})', sorted(unknown))
     entries = []
     for name in names:
         det = make_detector(name, config, **dict(params.get(name, {})))
@@ -237,35 +252,41 @@ def run_league(maps: EveMaps, config: Config, detectors: Sequence[str] | None = 
             for code in np.asarray(dec.outcome).ravel():
                 counts[OUTCOMES[int(code)]] += 1
             live = maps.live.get(name, {})
-            for k, (c, i) in enumerate(zip(maps.cpis, maps.eve_index)):
+            for k, (c, i) in enumerate(zip(maps.cpis, maps.eve_index, strict=True)):
                 if (int(c), int(i)) in live:
                     entry.live_compared += 1
                     entry.live_agree += int(live[(int(c), int(i))] == int(dec.cell[k]))
         entries.append(entry)
-    return LeagueResult(entries, int(maps.maps.shape[0]), int(np.unique(maps.cpis).size),
-                        sorted({int(i) for i in maps.eve_index}), maps.skipped_incomplete,
-                        maps.skipped_no_code)
+    return LeagueResult(
+        entries,
+        int(maps.maps.shape[0]),
+        int(np.unique(maps.cpis).size),
+        sorted({int(i) for i in maps.eve_index}),
+        maps.skipped_incomplete,
+        maps.skipped_no_code,
+    )
 
 
 def league_table(result: LeagueResult) -> str:
     """Plain-text table: one row per detector, P(outcome) with standard errors."""
-    head = f'{"detector":<16}' + ''.join(f'{"P(" + o + ")":>16}' for o in OUTCOMES) + \
-        f'{"live agree":>14}'
+    head = f'{"detector":<16}' + ''.join(f'{"P(" + o + ")":>16}' for o in OUTCOMES) + f'{"live agree":>14}'
     lines = [head, '-' * len(head)]
     for e in result.entries:
         p, se = e.probabilities, e.standard_errors()
         live = f'{e.live_agree}/{e.live_compared}' if e.live_compared else '-'
-        lines.append(f'{e.detector:<16}' + ''.join(f'{p[o]:>9.3f} ±{se[o]:.3f}' for o in OUTCOMES)
-                     + f'{live:>14}')
-    lines.append(f'{result.trials} trials = {result.cpis} CPIs x Eve indices {result.eve_indices}'
-                 f'; skipped: {result.skipped_incomplete} incomplete, '
-                 f'{result.skipped_no_code} without a code')
+        lines.append(f'{e.detector:<16}' + ''.join(f'{p[o]:>9.3f} ±{se[o]:.3f}' for o in OUTCOMES) + f'{live:>14}')
+    lines.append(
+        f'{result.trials} trials = {result.cpis} CPIs x Eve indices {result.eve_indices}'
+        f'; skipped: {result.skipped_incomplete} incomplete, '
+        f'{result.skipped_no_code} without a code'
+    )
     return '\n'.join(lines)
 
 
 def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path:
     """Grouped bar chart: P(true), P(dummy), P(other), P(none) per detector, with ±1 SE."""
     import matplotlib
+
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
@@ -277,14 +298,12 @@ def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path
     for j, o in enumerate(OUTCOMES):
         p = [e.probabilities[o] for e in result.entries]
         se = [e.standard_errors()[o] for e in result.entries]
-        ax.bar(x + (j - 1.5) * width, p, width, yerr=se, capsize=2, label=f'P({o})',
-               color=colours[o])
+        ax.bar(x + (j - 1.5) * width, p, width, yerr=se, capsize=2, label=f'P({o})', color=colours[o])
     ax.set_xticks(x, names)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel('probability')
     ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), frameon=False)
-    ax.set_title(title or f'Detector league: {result.trials} trials ({result.cpis} CPIs)',
-                 fontsize=10)
+    ax.set_title(title or f'Detector league: {result.trials} trials ({result.cpis} CPIs)', fontsize=10)
     ax.grid(axis='y', alpha=0.3)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -301,11 +320,19 @@ def save_league(result: LeagueResult, out_dir: str | Path, stem: str = 'league')
     paths['json'].write_text(json.dumps(result.to_json(), indent=1))
     with open(paths['csv'], 'w', newline='') as f:
         w = csv.writer(f)
-        w.writerow(['detector', 'trials'] + [f'p_{o}' for o in OUTCOMES]
-                   + [f'p_{o}_se' for o in OUTCOMES] + ['live_compared', 'live_agree'])
+        w.writerow(
+            ['detector', 'trials']
+            + [f'p_{o}' for o in OUTCOMES]
+            + [f'p_{o}_se' for o in OUTCOMES]
+            + ['live_compared', 'live_agree']
+        )
         for e in result.entries:
             p, se = e.probabilities, e.standard_errors()
-            w.writerow([e.detector, e.trials] + [f'{p[o]:.6g}' for o in OUTCOMES]
-                       + [f'{se[o]:.6g}' for o in OUTCOMES] + [e.live_compared, e.live_agree])
+            w.writerow(
+                [e.detector, e.trials]
+                + [f'{p[o]:.6g}' for o in OUTCOMES]
+                + [f'{se[o]:.6g}' for o in OUTCOMES]
+                + [e.live_compared, e.live_agree]
+            )
     plot_league(result, paths['png'])
     return paths

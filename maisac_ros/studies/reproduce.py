@@ -4,6 +4,7 @@ Designs for independent (scheme, rho) run in parallel processes; a design alread
 the same config hash and seed is reused. Results go to `results.json` / `results.csv` (one
 record per (scheme, rho)) and to `fig2.png`, `fig3a.png`, `fig3b.png`.
 """
+
 from __future__ import annotations
 
 import csv
@@ -23,13 +24,32 @@ from maisac_ros.optim.optimizer import optimize
 from maisac_ros.simulation.monte_carlo import monte_carlo
 from maisac_ros.storage.design_file import load_design, save_design
 
-__all__ = ['reproduce', 'design_path', 'markdown_table', 'RESULT_KEYS']
+__all__ = ['RESULT_KEYS', 'design_path', 'markdown_table', 'reproduce']
 
 FIG2_RHO = 0.5
-RESULT_KEYS = ('scheme', 'rho', 'p_eve_true', 'p_eve_true_se', 'p_eve_dummy', 'p_eve_dummy_se', 'p_eve_other',
-               'p_eve_other_se', 'p_eve_none', 'p_eve_none_se', 'p_bs_detect', 'p_bs_detect_se',
-               'p_bs_strongest_true', 'sinr_bs_true', 'psi_eve', 'delta_dom', 'min_sinr_dl', 'feasible',
-               'design', 'seconds', 'reused')
+RESULT_KEYS = (
+    'scheme',
+    'rho',
+    'p_eve_true',
+    'p_eve_true_se',
+    'p_eve_dummy',
+    'p_eve_dummy_se',
+    'p_eve_other',
+    'p_eve_other_se',
+    'p_eve_none',
+    'p_eve_none_se',
+    'p_bs_detect',
+    'p_bs_detect_se',
+    'p_bs_strongest_true',
+    'sinr_bs_true',
+    'psi_eve',
+    'delta_dom',
+    'min_sinr_dl',
+    'feasible',
+    'design',
+    'seconds',
+    'reused',
+)
 
 
 def design_path(out: Path, scheme: str, rho: float) -> Path:
@@ -54,8 +74,18 @@ def _reusable(path: Path, config: Config, seed: int) -> bool:
     return d.config_sha256 == config.sha256 and d.seed == seed
 
 
-def reproduce(config: Config, figure: str, out: str | Path, rho_list=None, jobs: int = 1, trials: int | None = None,
-              seed: int | None = None, quiet: bool = False, overrides=None, config_path=None) -> list[dict]:
+def reproduce(
+    config: Config,
+    figure: str,
+    out: str | Path,
+    rho_list=None,
+    jobs: int = 1,
+    trials: int | None = None,
+    seed: int | None = None,
+    quiet: bool = False,
+    overrides=None,
+    config_path=None,
+) -> list[dict]:
     """Run the designs and evaluations for `figure` (fig2 | fig3 | all); returns the result records."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -107,21 +137,38 @@ def reproduce(config: Config, figure: str, out: str | Path, rho_list=None, jobs:
         designs[(scheme, rho)] = design
         mc = monte_carlo(design, config, trials_per_point=trials).probabilities()
         m = design.metrics
-        records.append({
-            'scheme': scheme, 'rho': rho, **{k: mc[k] for k in RESULT_KEYS if k in mc},
-            'sinr_bs_true': m['sinr_bs_true'], 'psi_eve': m['psi_eve'], 'delta_dom': m['delta_dom'],
-            'min_sinr_dl': float(np.min(m['sinr_dl'])), 'feasible': bool(m['feasible']),
-            'design': str(path.relative_to(out)), 'seconds': round(seconds[(scheme, rho)], 3),
-            'reused': (scheme, rho) in reused})
+        records.append(
+            {
+                'scheme': scheme,
+                'rho': rho,
+                **{k: mc[k] for k in RESULT_KEYS if k in mc},
+                'sinr_bs_true': m['sinr_bs_true'],
+                'psi_eve': m['psi_eve'],
+                'delta_dom': m['delta_dom'],
+                'min_sinr_dl': float(np.min(m['sinr_dl'])),
+                'feasible': bool(m['feasible']),
+                'design': str(path.relative_to(out)),
+                'seconds': round(seconds[(scheme, rho)], 3),
+                'reused': (scheme, rho) in reused,
+            }
+        )
     _write_tables(out, records)
     if figure in ('fig2', 'all'):
         _fig2(out, designs, config)
     if figure in ('fig3', 'all'):
         _fig3(out, records)
     total = time.perf_counter() - started
-    summary = {'figure': figure, 'rho_list': rhos, 'seed': seed, 'jobs': jobs, 'config_sha256': config.sha256,
-               'design_seconds': round(design_seconds, 2), 'total_seconds': round(total, 2),
-               'designs_reused': len(reused), 'designs_computed': len(todo)}
+    summary = {
+        'figure': figure,
+        'rho_list': rhos,
+        'seed': seed,
+        'jobs': jobs,
+        'config_sha256': config.sha256,
+        'design_seconds': round(design_seconds, 2),
+        'total_seconds': round(total, 2),
+        'designs_reused': len(reused),
+        'designs_computed': len(todo),
+    }
     (out / 'run.json').write_text(json.dumps(summary, indent=1))
     _print_table(records)
     print(f'{len(todo)} designs computed, {len(reused)} reused; {total:.1f} s in all; outputs in {out}')
@@ -140,28 +187,37 @@ def _write_tables(out: Path, records: list[dict]) -> None:
 
 def markdown_table(records: list[dict]) -> str:
     """The results as a Markdown table (written to results.md)."""
-    head = ('| scheme | rho | P(true) | P(dummy) | P(other) | P(none) | BS P_D | SINR_BS | Psi_E | min SINR_DL | s |\n'
-            '|---|---|---|---|---|---|---|---|---|---|---|\n')
+    head = (
+        '| scheme | rho | P(true) | P(dummy) | P(other) | P(none) | BS P_D | SINR_BS | Psi_E | min SINR_DL | s |\n'
+        '|---|---|---|---|---|---|---|---|---|---|---|\n'
+    )
     rows = []
     for r in sorted(records, key=lambda r: (r['rho'], SCHEMES.index(r['scheme']))):
-        rows.append(f'| {r["scheme"]} | {r["rho"]:.1f} | {r["p_eve_true"]:.3f} ± {r["p_eve_true_se"]:.3f} | '
-                    f'{r["p_eve_dummy"]:.3f} ± {r["p_eve_dummy_se"]:.3f} | {r["p_eve_other"]:.3f} | '
-                    f'{r["p_eve_none"]:.3f} | {r["p_bs_detect"]:.3f} | {r["sinr_bs_true"]:.2f} | '
-                    f'{r["psi_eve"]:.2f} | {r["min_sinr_dl"]:.3f} | {r["seconds"]:.1f} |')
+        rows.append(
+            f'| {r["scheme"]} | {r["rho"]:.1f} | {r["p_eve_true"]:.3f} ± {r["p_eve_true_se"]:.3f} | '
+            f'{r["p_eve_dummy"]:.3f} ± {r["p_eve_dummy_se"]:.3f} | {r["p_eve_other"]:.3f} | '
+            f'{r["p_eve_none"]:.3f} | {r["p_bs_detect"]:.3f} | {r["sinr_bs_true"]:.2f} | '
+            f'{r["psi_eve"]:.2f} | {r["min_sinr_dl"]:.3f} | {r["seconds"]:.1f} |'
+        )
     return head + '\n'.join(rows) + '\n'
 
 
 def _print_table(records: list[dict]) -> None:
-    print(f'{"scheme":>9} {"rho":>5} {"P(true)":>8} {"P(dummy)":>9} {"P(other)":>9} {"P(none)":>8} '
-          f'{"BS P_D":>7} {"SINR_BS":>8} {"Psi_E":>8} {"minDL":>6} {"feas":>5} {"sec":>6}')
+    print(
+        f'{"scheme":>9} {"rho":>5} {"P(true)":>8} {"P(dummy)":>9} {"P(other)":>9} {"P(none)":>8} '
+        f'{"BS P_D":>7} {"SINR_BS":>8} {"Psi_E":>8} {"minDL":>6} {"feas":>5} {"sec":>6}'
+    )
     for r in sorted(records, key=lambda r: (r['rho'], SCHEMES.index(r['scheme']))):
-        print(f'{r["scheme"]:>9} {r["rho"]:5.2f} {r["p_eve_true"]:8.3f} {r["p_eve_dummy"]:9.3f} '
-              f'{r["p_eve_other"]:9.3f} {r["p_eve_none"]:8.3f} {r["p_bs_detect"]:7.3f} {r["sinr_bs_true"]:8.3f} '
-              f'{r["psi_eve"]:8.3f} {r["min_sinr_dl"]:6.2f} {str(r["feasible"]):>5} {r["seconds"]:6.1f}')
+        print(
+            f'{r["scheme"]:>9} {r["rho"]:5.2f} {r["p_eve_true"]:8.3f} {r["p_eve_dummy"]:9.3f} '
+            f'{r["p_eve_other"]:9.3f} {r["p_eve_none"]:8.3f} {r["p_bs_detect"]:7.3f} {r["sinr_bs_true"]:8.3f} '
+            f'{r["psi_eve"]:8.3f} {r["min_sinr_dl"]:6.2f} {r["feasible"]!s:>5} {r["seconds"]:6.1f}'
+        )
 
 
 def _fig2(out: Path, designs: dict, config: Config) -> None:
     from maisac_ros.viz.figures import plot_map_panels
+
     sc = config.scenario
     maps, titles = [], []
     rho = min({r for _, r in designs}, key=lambda r: abs(r - FIG2_RHO))
@@ -173,8 +229,15 @@ def _fig2(out: Path, designs: dict, config: Config) -> None:
         maps.append(a.eve_maps[worst])
         p = sc.eve_grid_m[worst]
         titles.append(f'{SCHEME_LABELS[scheme]} (Eve at {p[0]:.1f}, {p[1]:.1f} m)')
-    plot_map_panels(maps, titles, sc, out / 'fig2.png', common_reference=True, ncols=2,
-                    suptitle=f"Eve's expected DD maps at rho = {rho:g} (worst-case grid point), common peak")
+    plot_map_panels(
+        maps,
+        titles,
+        sc,
+        out / 'fig2.png',
+        common_reference=True,
+        ncols=2,
+        suptitle=f"Eve's expected DD maps at rho = {rho:g} (worst-case grid point), common peak",
+    )
 
 
 SCHEME_LABELS = {'b1': 'Benchmark 1', 'b2': 'Benchmark 2', 'b3': 'Benchmark 3', 'proposed': 'Proposed'}
@@ -183,10 +246,12 @@ SCHEME_LABELS = {'b1': 'Benchmark 1', 'b2': 'Benchmark 2', 'b3': 'Benchmark 3', 
 def _probability_plot(path: Path, title: str, ylabel: str, curves) -> None:
     """One figure of probabilities vs rho with standard-error bars: curves = (records, key, style)."""
     import matplotlib.pyplot as plt
+
     fig, ax = plt.subplots(figsize=(5, 3.6), constrained_layout=True)
     for recs, key, style in curves:
-        ax.errorbar([r['rho'] for r in recs], [r[key] for r in recs], [r[key + '_se'] for r in recs],
-                    capsize=3, **style)
+        ax.errorbar(
+            [r['rho'] for r in recs], [r[key] for r in recs], [r[key + '_se'] for r in recs], capsize=3, **style
+        )
     ax.set_xlabel(r'$\rho = A_r / A_t$')
     ax.set_ylabel(ylabel)
     ax.set_ylim(-0.02, 1.02)
@@ -200,10 +265,22 @@ def _probability_plot(path: Path, title: str, ylabel: str, curves) -> None:
 def _fig3(out: Path, records: list[dict]) -> None:
     by = {s: sorted((r for r in records if r['scheme'] == s), key=lambda r: r['rho']) for s in SCHEMES}
     prop = by['proposed']
-    _probability_plot(out / 'fig3a.png', "(a) proposed: Eve's decision probabilities", 'probability', [
-        (prop, 'p_eve_dummy', {'marker': 'o', 'label': 'P(dummy)'}),
-        (prop, 'p_eve_true', {'marker': 's', 'label': 'P(true)'}),
-        (prop, 'p_bs_detect', {'marker': '^', 'linestyle': '--', 'label': 'BS $P_D$'})])
-    _probability_plot(out / 'fig3b.png', '(b) Eve false-alarm probability', 'P(dummy)  (Eve false alarm)', [
-        (by[s], 'p_eve_dummy', {'marker': m, 'label': SCHEME_LABELS[s]})
-        for s, m in (('proposed', 'o'), ('b1', 's'), ('b2', '^'), ('b3', 'v'))])
+    _probability_plot(
+        out / 'fig3a.png',
+        "(a) proposed: Eve's decision probabilities",
+        'probability',
+        [
+            (prop, 'p_eve_dummy', {'marker': 'o', 'label': 'P(dummy)'}),
+            (prop, 'p_eve_true', {'marker': 's', 'label': 'P(true)'}),
+            (prop, 'p_bs_detect', {'marker': '^', 'linestyle': '--', 'label': 'BS $P_D$'}),
+        ],
+    )
+    _probability_plot(
+        out / 'fig3b.png',
+        '(b) Eve false-alarm probability',
+        'P(dummy)  (Eve false alarm)',
+        [
+            (by[s], 'p_eve_dummy', {'marker': m, 'label': SCHEME_LABELS[s]})
+            for s, m in (('proposed', 'o'), ('b1', 's'), ('b2', '^'), ('b3', 'v'))
+        ],
+    )

@@ -1,18 +1,19 @@
 """Static figures (matplotlib, headless): DD maps in dB with the true and dummy bins marked."""
+
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import matplotlib
 
 matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from maisac_ros.config import Scenario  # noqa: E402
+from maisac_ros.config import Scenario
 
-__all__ = ['to_db', 'draw_dd_map', 'plot_map_panels']
+__all__ = ['draw_dd_map', 'plot_map_panels', 'to_db']
 
 DB_RANGE = (-30.0, 0.0)
 
@@ -25,9 +26,15 @@ def to_db(power: np.ndarray, reference: float) -> np.ndarray:
 
 def draw_dd_map(ax, power: np.ndarray, sc: Scenario, reference: float, title: str):
     """One DD map (delay rows x Doppler columns) in dB on the common [-30, 0] dB scale."""
-    img = ax.imshow(to_db(power, reference), origin='lower', aspect='auto', cmap='viridis',
-                    vmin=DB_RANGE[0], vmax=DB_RANGE[1],
-                    extent=(-0.5, sc.doppler_bins_hz.size - 0.5, -0.5, sc.delay_bins.size - 0.5))
+    img = ax.imshow(
+        to_db(power, reference),
+        origin='lower',
+        aspect='auto',
+        cmap='viridis',
+        vmin=DB_RANGE[0],
+        vmax=DB_RANGE[1],
+        extent=(-0.5, sc.doppler_bins_hz.size - 0.5, -0.5, sc.delay_bins.size - 0.5),
+    )
     ax.set_xticks(range(sc.doppler_bins_hz.size), [f'{f:g}' for f in sc.doppler_bins_hz], rotation=45, fontsize=7)
     ax.set_yticks(range(sc.delay_bins.size), [str(d) for d in sc.delay_bins], fontsize=7)
     ax.set_xlabel('Doppler [Hz]')
@@ -39,21 +46,28 @@ def draw_dd_map(ax, power: np.ndarray, sc: Scenario, reference: float, title: st
     return img
 
 
-def plot_map_panels(maps: Sequence[np.ndarray], titles: Sequence[str], sc: Scenario, path: str | Path,
-                    suptitle: str = '', common_reference: bool = False, ncols: int | None = None) -> Path:
+def plot_map_panels(
+    maps: Sequence[np.ndarray],
+    titles: Sequence[str],
+    sc: Scenario,
+    path: str | Path,
+    suptitle: str = '',
+    common_reference: bool = False,
+    ncols: int | None = None,
+) -> Path:
     """Panels of DD maps to one PNG. Each map is normalised by its own peak, or all by the common peak."""
     n = len(maps)
     ncols = ncols or n
     nrows = int(np.ceil(n / ncols))
-    fig, axes = plt.subplots(nrows, ncols, figsize=(3.6 * ncols, 3.2 * nrows), squeeze=False,
-                             constrained_layout=True)
+    fig, axes = plt.subplots(nrows, ncols, figsize=(3.6 * ncols, 3.2 * nrows), squeeze=False, constrained_layout=True)
     common = max(float(np.max(m)) for m in maps)
     img = None
-    for ax, power, title in zip(axes.flat, maps, titles):
+    for ax, power, title in zip(list(axes.flat)[:n], maps, titles, strict=True):
         img = draw_dd_map(ax, power, sc, common if common_reference else float(np.max(power)), title)
     for ax in list(axes.flat)[n:]:
         ax.axis('off')
-    fig.colorbar(img, ax=axes, label='dB (normalised)', shrink=0.85)
+    if img is not None:
+        fig.colorbar(img, ax=axes, label='dB (normalised)', shrink=0.85)
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     path = Path(path)

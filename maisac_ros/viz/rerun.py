@@ -23,6 +23,7 @@ Entities (the default blueprint `default_blueprint` lays them out in four column
                     CPI (Design.metrics_json; the objective is Phi of the scheme's last AO stage,
                     recomputed from the design's surrogates when the JSON has none).
 """
+
 from __future__ import annotations
 
 import json
@@ -39,20 +40,35 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.model.geometry import regions_for
 
-__all__ = ['RerunLogger', 'VizStats', 'default_blueprint', 'make_recording', 'view_bag',
-           'outcome_code', 'map_image', 'DB_FLOOR']
+__all__ = [
+    'DB_FLOOR',
+    'RerunLogger',
+    'VizStats',
+    'default_blueprint',
+    'make_recording',
+    'map_image',
+    'outcome_code',
+    'view_bag',
+]
 
 _log = logging.getLogger(__name__)
 
-DB_FLOOR = -30.0     # bottom of the normalised dB colour scale (as maisac_ros.viz.figures)
+DB_FLOOR = -30.0  # bottom of the normalised dB colour scale (as maisac_ros.viz.figures)
 APP_ID = 'maisac_ros'
 
 # colours (RGB)
 C_BS, C_TARGET, C_DL, C_UL = (80, 160, 255), (255, 80, 80), (80, 220, 120), (230, 200, 60)
 C_GRID, C_EVE, C_TX, C_RX = (170, 170, 170), (200, 60, 220), (255, 140, 0), (0, 190, 255)
 C_TRUE, C_DUMMY = (255, 60, 60), (255, 255, 255)
-DETECTOR_COLOURS = [(255, 255, 0), (255, 120, 0), (0, 255, 255), (255, 0, 255), (120, 255, 120),
-                    (255, 255, 255), (160, 120, 255)]
+DETECTOR_COLOURS = [
+    (255, 255, 0),
+    (255, 120, 0),
+    (0, 255, 255),
+    (255, 0, 255),
+    (120, 255, 120),
+    (255, 255, 255),
+    (160, 120, 255),
+]
 
 
 def outcome_code(outcome: str) -> int:
@@ -65,6 +81,7 @@ def outcome_code(outcome: str) -> int:
 
 def _viridis(x: np.ndarray) -> np.ndarray:
     from matplotlib import colormaps
+
     return (colormaps['viridis'](np.clip(x, 0.0, 1.0))[..., :3] * 255).astype(np.uint8)
 
 
@@ -94,55 +111,77 @@ def _type_name(msg_type: str) -> str:
 def make_recording(application_id: str = APP_ID, recording_id: str | None = None):
     """A new rerun RecordingStream (not the global one, so several can coexist)."""
     import rerun as rr
+
     return rr.RecordingStream(application_id, recording_id=recording_id)
 
 
 def default_blueprint():
     """Four columns: scene + antennas | BS map + Eve map | decisions | link + optimiser."""
     import rerun.blueprint as rrb
+
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial2DView(name='Scene (BS, target, users, Eve) [m]', origin='/scene'),
-                rrb.Spatial2DView(name='Movable antennas per pulse [m]', origin='/antennas')),
+                rrb.Spatial2DView(name='Movable antennas per pulse [m]', origin='/antennas'),
+            ),
             rrb.Vertical(
-                rrb.Spatial2DView(name='BS DD map [dB] (x Doppler [kHz], y delay)',
-                                  origin='/maps/bs',
-                                  contents=['$origin/image', '$origin/bins/**']),
-                rrb.Spatial2DView(name="Eve's DD map [dB] + detectors' decisions (kHz x delay)",
-                                  origin='/maps/eve',
-                                  contents=['$origin/image', '$origin/bins/**',
-                                            '$origin/decision/**'])),
+                rrb.Spatial2DView(
+                    name='BS DD map [dB] (x Doppler [kHz], y delay)',
+                    origin='/maps/bs',
+                    contents=['$origin/image', '$origin/bins/**'],
+                ),
+                rrb.Spatial2DView(
+                    name="Eve's DD map [dB] + detectors' decisions (kHz x delay)",
+                    origin='/maps/eve',
+                    contents=['$origin/image', '$origin/bins/**', '$origin/decision/**'],
+                ),
+            ),
             rrb.Vertical(
-                rrb.TimeSeriesView(name='Eve decisions (0 true, 1 dummy, 2 other, 3 none)',
-                                   origin='/decisions/eve'),
-                rrb.TimeSeriesView(name='BS detection (outcome code; detected 1/0)',
-                                   origin='/decisions', contents=['$origin/bs',
-                                                                  '$origin/bs_detected'])),
+                rrb.TimeSeriesView(name='Eve decisions (0 true, 1 dummy, 2 other, 3 none)', origin='/decisions/eve'),
+                rrb.TimeSeriesView(
+                    name='BS detection (outcome code; detected 1/0)',
+                    origin='/decisions',
+                    contents=['$origin/bs', '$origin/bs_detected'],
+                ),
+            ),
             rrb.Vertical(
                 rrb.TimeSeriesView(name='UE SINR [dB]', origin='/link'),
-                rrb.TimeSeriesView(name='Optimiser: objective (last AO stage)', origin='/optimizer',
-                                   contents=['$origin/objective']),
-                rrb.TimeSeriesView(name='Optimiser: Psi_E, SINR_BS', origin='/optimizer',
-                                   contents=['$origin/psi_eve', '$origin/sinr_bs'])),
-            column_shares=[1.0, 1.0, 1.0, 1.0]),
-        collapse_panels=True)
+                rrb.TimeSeriesView(
+                    name='Optimiser: objective (last AO stage)', origin='/optimizer', contents=['$origin/objective']
+                ),
+                rrb.TimeSeriesView(
+                    name='Optimiser: Psi_E, SINR_BS',
+                    origin='/optimizer',
+                    contents=['$origin/psi_eve', '$origin/sinr_bs'],
+                ),
+            ),
+            column_shares=[1.0, 1.0, 1.0, 1.0],
+        ),
+        collapse_panels=True,
+    )
 
 
 @dataclass
 class VizStats:
     """What a logger has logged (for reports and tests)."""
+
     messages: int = 0
     ignored: int = 0
     per_type: dict[str, int] = field(default_factory=dict)
     cpis: set[int] = field(default_factory=set)
-    maps: dict[str, set[int]] = field(default_factory=dict)     # 'bs' / 'eve' -> CPIs
-    detections: dict[str, set[int]] = field(default_factory=dict)   # detector -> CPIs
+    maps: dict[str, set[int]] = field(default_factory=dict)  # 'bs' / 'eve' -> CPIs
+    detections: dict[str, set[int]] = field(default_factory=dict)  # detector -> CPIs
 
     def summary(self) -> dict[str, Any]:
-        return {'messages': self.messages, 'ignored': self.ignored, 'per_type': dict(self.per_type),
-                'cpis': len(self.cpis), 'maps': {k: len(v) for k, v in self.maps.items()},
-                'detections': {k: len(v) for k, v in self.detections.items()}}
+        return {
+            'messages': self.messages,
+            'ignored': self.ignored,
+            'per_type': dict(self.per_type),
+            'cpis': len(self.cpis),
+            'maps': {k: len(v) for k, v in self.maps.items()},
+            'detections': {k: len(v) for k, v in self.detections.items()},
+        }
 
 
 class RerunLogger:
@@ -156,6 +195,7 @@ class RerunLogger:
 
     def __init__(self, config: Config, recording=None):
         import rerun as rr
+
         self.rr = rr
         self.config = config
         self.rec = recording if recording is not None else make_recording()
@@ -187,8 +227,7 @@ class RerunLogger:
         and antenna entity gets a static mirror transform (the view origin's own would be ignored)."""
         if path not in self._flipped:
             self._flipped.add(path)
-            self.rec.log(path, self.rr.Transform3D(mat3x3=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]),
-                         static=True)
+            self.rec.log(path, self.rr.Transform3D(mat3x3=[[1, 0, 0], [0, -1, 0], [0, 0, 1]]), static=True)
 
     def _spatial(self, path: str, entity: Any, static: bool = False) -> None:
         self._flip_y(path)
@@ -208,35 +247,68 @@ class RerunLogger:
     def _log_static(self) -> None:
         rr, sc = self.rr, self.config.scenario
         log = self.rec.log
-        self._spatial('scene/bs', rr.Points2D([[0.0, 0.0]], radii=0.35, colors=C_BS, labels='BS',
-                                    show_labels=True), static=True)
-        self._spatial('scene/target', rr.Points2D(sc.target_m[None, :2], radii=0.35, colors=C_TARGET,
-                                        labels='target', show_labels=True), static=True)
-        self._spatial('scene/dl_users', rr.Points2D(sc.dl_users_m[:, :2], radii=0.3, colors=C_DL,
-                                          labels=[f'DL {k}' for k in range(sc.k_dl)],
-                                          show_labels=True), static=True)
-        self._spatial('scene/ul_users', rr.Points2D(sc.ul_users_m[:, :2], radii=0.3, colors=C_UL,
-                                          labels=[f'UL {j}' for j in range(sc.k_ul)],
-                                          show_labels=True), static=True)
-        self._spatial('scene/eve_grid', rr.Points2D(sc.eve_grid_m[:, :2], radii=0.12, colors=C_GRID),
-            static=True)
+        self._spatial(
+            'scene/bs', rr.Points2D([[0.0, 0.0]], radii=0.35, colors=C_BS, labels='BS', show_labels=True), static=True
+        )
+        self._spatial(
+            'scene/target',
+            rr.Points2D(sc.target_m[None, :2], radii=0.35, colors=C_TARGET, labels='target', show_labels=True),
+            static=True,
+        )
+        self._spatial(
+            'scene/dl_users',
+            rr.Points2D(
+                sc.dl_users_m[:, :2],
+                radii=0.3,
+                colors=C_DL,
+                labels=[f'DL {k}' for k in range(sc.k_dl)],
+                show_labels=True,
+            ),
+            static=True,
+        )
+        self._spatial(
+            'scene/ul_users',
+            rr.Points2D(
+                sc.ul_users_m[:, :2],
+                radii=0.3,
+                colors=C_UL,
+                labels=[f'UL {j}' for j in range(sc.k_ul)],
+                show_labels=True,
+            ),
+            static=True,
+        )
+        self._spatial('scene/eve_grid', rr.Points2D(sc.eve_grid_m[:, :2], radii=0.12, colors=C_GRID), static=True)
         n_d, n_f = sc.delay_bins.size, sc.doppler_bins_hz.size
         tick = (200, 200, 200)
         for observer in ('bs', 'eve'):
             # axis ticks as labels beside the map: delay lags left, Dopplers below
-            log(f'maps/{observer}/bins/axes',
-                rr.Points2D([[-0.6, n_d - 1 - d + 0.5] for d in range(n_d)]
-                            + [[f + 0.5, n_d + 0.3] for f in range(n_f)],
-                            radii=0.02, colors=tick, show_labels=True,
-                            labels=[f'τ={int(v)}' for v in sc.delay_bins]
-                            + [f'{v / 1e3:.3g}' for v in sc.doppler_bins_hz]), static=True)
+            log(
+                f'maps/{observer}/bins/axes',
+                rr.Points2D(
+                    [[-0.6, n_d - 1 - d + 0.5] for d in range(n_d)] + [[f + 0.5, n_d + 0.3] for f in range(n_f)],
+                    radii=0.02,
+                    colors=tick,
+                    show_labels=True,
+                    labels=[f'τ={int(v)}' for v in sc.delay_bins] + [f'{v / 1e3:.3g}' for v in sc.doppler_bins_hz],
+                ),
+                static=True,
+            )
             boxes = [(sc.true_index, 'true', C_TRUE)]
             if observer == 'eve':
                 boxes.append((sc.dummy_index, 'dummy', C_DUMMY))
             for (di, fi), label, colour in boxes:
-                log(f'maps/{observer}/bins/{label}',
-                    rr.Boxes2D(mins=[[fi, n_d - 1 - di]], sizes=[[1, 1]], colors=colour,
-                               labels=label, show_labels=True, radii=0.04), static=True)
+                log(
+                    f'maps/{observer}/bins/{label}',
+                    rr.Boxes2D(
+                        mins=[[fi, n_d - 1 - di]],
+                        sizes=[[1, 1]],
+                        colors=colour,
+                        labels=label,
+                        show_labels=True,
+                        radii=0.04,
+                    ),
+                    static=True,
+                )
 
     # --- dispatch -------------------------------------------------------------------------
 
@@ -266,27 +338,41 @@ class RerunLogger:
             objective = metrics['history'][-1].get('objective')
         if objective is None:
             objective = self._final_stage_objective(str(msg.scheme), metrics)
-        self._design_metrics = {k: float(v) for k, v in (('objective', objective),
-                                                          ('psi_eve', metrics.get('psi_eve')),
-                                                          ('sinr_bs', metrics.get('sinr_bs_true')))
-                                if isinstance(v, (int, float))}
+        self._design_metrics = {
+            k: float(v)
+            for k, v in (
+                ('objective', objective),
+                ('psi_eve', metrics.get('psi_eve')),
+                ('sinr_bs', metrics.get('sinr_bs_true')),
+            )
+            if isinstance(v, (int, float))
+        }
         self._log_design_metrics()
         if msg.rho > 0:
             regs = regions_for(float(msg.rho), self.config.geometry)
             for key, reg, colour in (('tx', regs.tx, C_TX), ('rx', regs.rx, C_RX)):
-                self._spatial(f'antennas/region_{key}',
-                             rr.Boxes2D(mins=[[reg.x_lo, reg.y_lo]], sizes=[[reg.side_m, reg.side_m]],
-                                        colors=colour, radii=0.0004, labels=f'C_{key[0]}'))
+                self._spatial(
+                    f'antennas/region_{key}',
+                    rr.Boxes2D(
+                        mins=[[reg.x_lo, reg.y_lo]],
+                        sizes=[[reg.side_m, reg.side_m]],
+                        colors=colour,
+                        radii=0.0004,
+                        labels=f'C_{key[0]}',
+                    ),
+                )
         L, n_tx, n_rx = int(msg.n_pulses), int(msg.n_tx), int(msg.n_rx)
         tx = _arr(msg.tx_trajectory_m)
         rx = _arr(msg.rx_trajectory_m)
         if L and tx.size == L * n_tx * 3 and rx.size == L * n_rx * 3:
             tx, rx = tx.reshape(L, n_tx, 3), rx.reshape(L, n_rx, 3)
             self._design_traj = (tx, rx)
-            self._spatial('antennas/trajectory_tx', rr.LineStrips2D(
-                np.swapaxes(tx[..., :2], 0, 1), colors=C_TX, radii=0.0002))
-            self._spatial('antennas/trajectory_rx', rr.LineStrips2D(
-                np.swapaxes(rx[..., :2], 0, 1), colors=C_RX, radii=0.0002))
+            self._spatial(
+                'antennas/trajectory_tx', rr.LineStrips2D(np.swapaxes(tx[..., :2], 0, 1), colors=C_TX, radii=0.0002)
+            )
+            self._spatial(
+                'antennas/trajectory_rx', rr.LineStrips2D(np.swapaxes(rx[..., :2], 0, 1), colors=C_RX, radii=0.0002)
+            )
 
     def _final_stage_objective(self, scheme: str, metrics: dict) -> float | None:
         """Phi of the scheme's last AO stage (proposed: BCP; b2, b3: their own) recomputed from
@@ -298,6 +384,7 @@ class RerunLogger:
 
         from maisac_ros.model.surrogates import Surrogates
         from maisac_ros.optim.stages import stage_objective
+
         try:
             s = Surrogates(**{f.name: np.asarray(metrics[f.name], float) for f in fields(Surrogates)})
             return float(stage_objective(stage, s, self.config))
@@ -317,17 +404,18 @@ class RerunLogger:
 
     def _log_antennas(self, tx: np.ndarray, rx: np.ndarray) -> None:
         rr = self.rr
-        self._spatial('antennas/tx', rr.Points2D(tx[:, :2], radii=0.0012, colors=C_TX,
-                                                labels=[f't{i}' for i in range(len(tx))]))
-        self._spatial('antennas/rx', rr.Points2D(rx[:, :2], radii=0.0012, colors=C_RX,
-                                                labels=[f'r{i}' for i in range(len(rx))]))
+        self._spatial(
+            'antennas/tx', rr.Points2D(tx[:, :2], radii=0.0012, colors=C_TX, labels=[f't{i}' for i in range(len(tx))])
+        )
+        self._spatial(
+            'antennas/rx', rr.Points2D(rx[:, :2], radii=0.0012, colors=C_RX, labels=[f'r{i}' for i in range(len(rx))])
+        )
 
     def _on_Pulse(self, msg: Any) -> None:
-        if not self._seen_ma_state:    # MAState topic absent: positions from the pulse itself
+        if not self._seen_ma_state:  # MAState topic absent: positions from the pulse itself
             self._time(int(msg.cpi), _stamp_s(msg))
             st = msg.state
-            self._log_antennas(_arr(st.tx_positions_m).reshape(-1, 3),
-                               _arr(st.rx_positions_m).reshape(-1, 3))
+            self._log_antennas(_arr(st.tx_positions_m).reshape(-1, 3), _arr(st.rx_positions_m).reshape(-1, 3))
 
     def _on_Observation(self, msg: Any) -> None:
         """Remember each Eve grid index's position; the actual Eve is the one Eve's map is of."""
@@ -344,16 +432,17 @@ class RerunLogger:
             pos = (float(sc.eve_grid_m[index, 0]), float(sc.eve_grid_m[index, 1]))
         if pos is not None and pos != self._eve_position:
             self._eve_position = pos
-            self._spatial('scene/eve', self.rr.Points2D([pos], radii=0.35, colors=C_EVE,
-                                                       labels=f'Eve (grid {index})',
-                                                       show_labels=True))
+            self._spatial(
+                'scene/eve',
+                self.rr.Points2D([pos], radii=0.35, colors=C_EVE, labels=f'Eve (grid {index})', show_labels=True),
+            )
 
     def _on_DDMap(self, msg: Any) -> None:
         rr = self.rr
         observer = 'bs' if str(msg.observer) == 'bs' else 'eve'
         cpi = int(msg.cpi)
         key = (cpi, int(msg.observer_index))
-        if observer == 'eve':          # every Eve detector node republishes the same map
+        if observer == 'eve':  # every Eve detector node republishes the same map
             if key in self._eve_map_key:
                 return
             self._eve_map_key.add(key)
@@ -383,14 +472,14 @@ class RerunLogger:
         if det not in self._detectors:
             self._detectors.append(det)
             colour = DETECTOR_COLOURS[(len(self._detectors) - 1) % len(DETECTOR_COLOURS)]
-            self.rec.log(f'decisions/eve/{det}', rr.SeriesPoints(colors=colour, names=det,
-                                                                 marker_sizes=3.0), static=True)
+            self.rec.log(
+                f'decisions/eve/{det}', rr.SeriesPoints(colors=colour, names=det, marker_sizes=3.0), static=True
+            )
         self._scalar(f'decisions/eve/{det}', code)
         di, fi = int(msg.delay_index), int(msg.doppler_index)
         colour = DETECTOR_COLOURS[self._detectors.index(det) % len(DETECTOR_COLOURS)]
         points = [self._cell_xy(di, fi)] if di >= 0 and fi >= 0 else np.zeros((0, 2))
-        self.rec.log(f'maps/eve/decision/{det}', rr.Points2D(points, radii=0.18, colors=colour,
-                                                             labels=det))
+        self.rec.log(f'maps/eve/decision/{det}', rr.Points2D(points, radii=0.18, colors=colour, labels=det))
         self.stats.detections.setdefault(det, set()).add(cpi)
 
     def _on_LinkReport(self, msg: Any) -> None:
@@ -407,9 +496,16 @@ class RerunLogger:
         self._time(int(msg.cpi), _stamp_s(msg))
 
 
-def view_bag(bag: str | Path, output: str | Path | None, config: Config, *, spawn: bool = False,
-             serve: bool = False, recover: bool = False,
-             progress: Any = None) -> tuple[VizStats, Any]:
+def view_bag(
+    bag: str | Path,
+    output: str | Path | None,
+    config: Config,
+    *,
+    spawn: bool = False,
+    serve: bool = False,
+    recover: bool = False,
+    progress: Any = None,
+) -> tuple[VizStats, Any]:
     """Log every message of an MCAP bag to rerun; save to `output` (.rrd) and/or spawn/serve.
 
     With ``recover=True`` an unfinalised bag (killed recorder) is read with `recover_bag`.
@@ -437,7 +533,7 @@ def view_bag(bag: str | Path, output: str | Path | None, config: Config, *, spaw
     finally:
         rec.flush()
         if not (spawn or serve):
-            rec.disconnect()     # writes the .rrd footer (rerun.chunk.RrdReader.store needs it)
+            rec.disconnect()  # writes the .rrd footer (rerun.chunk.RrdReader.store needs it)
     return logger.stats, rec
 
 

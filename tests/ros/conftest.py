@@ -3,6 +3,7 @@ logs into the project's .ros/log.
 
 No skipping: if rclpy or maisac_msgs is missing (msg_defs not built), these tests must fail.
 """
+
 from __future__ import annotations
 
 import os
@@ -35,12 +36,17 @@ def ros_env() -> dict[str, str]:
 
 
 def pytest_collection_modifyitems(config, items):
-    """Tests that start node processes race against other processes on a shared 2-core machine
-    (discovery, late joiners, Fast DDS back-pressure); one timing failure is retried twice
-    (pytest-rerunfailures). A real fault fails all three runs."""
+    """Only tests marked ``timing_sensitive(reason=...)`` are retried (twice, pytest-rerunfailures):
+    they race other processes on a shared 2-core machine (discovery, late joiners, back-pressure,
+    wall-clock bounds), and the reason says which. A real fault fails all three runs; a test
+    without the mark is never retried, so a race there shows."""
     for item in items:
-        if 'tests/ros/' in str(item.fspath).replace('\\', '/') and item.get_closest_marker('flaky') is None:
-            item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=2))
+        mark = item.get_closest_marker('timing_sensitive')
+        if mark is None:
+            continue
+        if not mark.kwargs.get('reason'):
+            raise pytest.UsageError(f'{item.nodeid}: timing_sensitive needs reason="why it is"')
+        item.add_marker(pytest.mark.flaky(reruns=2, reruns_delay=2))
 
 
 _MODULES_SEEN: list[str] = []

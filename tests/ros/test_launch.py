@@ -7,6 +7,7 @@
 * the ros2 launch file builds the same graph (run against stand-ins of launch / launch_ros,
   which are not on PyPI).
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -18,6 +19,7 @@ import sys
 import time
 import types
 from pathlib import Path
+from typing import ClassVar
 
 import pytest
 
@@ -26,6 +28,13 @@ from maisac_ros.resources import project_root
 from maisac_ros.ros.launcher import STOP_TIMEOUT_S, GraphOptions, ProcessSpec, build_graph, plan_cpu_affinity
 
 pytestmark = pytest.mark.ros
+
+#: Why a test that starts the graph may be retried (tests/ros/conftest.py).
+STARTS_GRAPH = (
+    'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
+    "exceed the test's wait"
+)
+
 
 MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
@@ -65,9 +74,15 @@ def _processes_mentioning(text: str) -> list[int]:
 
 
 def _start(args: list[str], run_dir: Path, env) -> subprocess.Popen:
-    return subprocess.Popen(MAISAC + ['launch', *args, '--quiet', '--output', str(run_dir)], env=env,
-                            cwd=str(project_root()), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+    return subprocess.Popen(
+        MAISAC + ['launch', *args, '--quiet', '--output', str(run_dir)],
+        env=env,
+        cwd=str(project_root()),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _wait_streaming(proc: subprocess.Popen, run_dir: Path, timeout_s: float = 90) -> None:
@@ -77,7 +92,7 @@ def _wait_streaming(proc: subprocess.Popen, run_dir: Path, timeout_s: float = 90
         if proc.poll() is not None:
             raise AssertionError(f'launcher exited early ({proc.returncode}): {proc.stderr.read()[-3000:]}')
         if log.is_file() and 'all ready' in log.read_text():
-            time.sleep(1.0)                       # CPIs are flowing
+            time.sleep(1.0)  # CPIs are flowing
             return
         time.sleep(0.1)
     raise AssertionError('the graph never started streaming')
@@ -91,13 +106,16 @@ def _kill_all(proc: subprocess.Popen, run_dir: Path) -> None:
         os.kill(pid, signal.SIGKILL)
 
 
+@pytest.mark.timing_sensitive(
+    reason='asserts a wall-clock bound (every process gone within 5 s) on a shared 2-core machine'
+)
 def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
     run_dir = tmp_path / 'run'
     proc = _start(['--cpis', '0', *FAST], run_dir, ros_env)
     try:
         _wait_streaming(proc, run_dir)
         children = _children(proc.pid)
-        assert len(children) == 7, children              # optimizer bs_tx channel eve bs ue monitor
+        assert len(children) == 7, children  # optimizer bs_tx channel eve bs ue monitor
         # every node and its DDS threads run SCHED_BATCH (rosenv.prepare_node_process), and in
         # lockstep cpu_affinity: auto pins nothing
         for pid in children:
@@ -105,7 +123,7 @@ def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
                 assert os.sched_getscheduler(int(tid)) == os.SCHED_BATCH, (pid, tid)
                 assert os.sched_getaffinity(int(tid)) == os.sched_getaffinity(0), (pid, tid)
         t0 = time.monotonic()
-        os.kill(proc.pid, signal.SIGINT)                 # what Ctrl-C in the terminal sends
+        os.kill(proc.pid, signal.SIGINT)  # what Ctrl-C in the terminal sends
         proc.wait(timeout=STOP_TIMEOUT_S + 2)
         took = time.monotonic() - t0
         err = proc.stderr.read()
@@ -114,7 +132,7 @@ def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
         assert 'interrupted' in err and 'stopped in' in err
         assert not [p for p in children if _alive(p)], 'orphan node processes'
         assert not _processes_mentioning(str(run_dir)), 'a process of the run is still alive'
-        assert 'escalating' not in err, err                # every node stopped on SIGINT itself
+        assert 'escalating' not in err, err  # every node stopped on SIGINT itself
     finally:
         _kill_all(proc, run_dir)
 
@@ -126,19 +144,21 @@ def test_node_failing_at_start_stops_the_run(tmp_path, ros_env):
         _, err = proc.communicate(timeout=60)
         assert proc.returncode == 1, err[-3000:]
         assert "node 'channel' stopped with exit code 2" in err
-        assert 'channel.eve_grid_index: must be -1 or an index in 0 .. 15' in err     # its last log lines
+        assert 'channel.eve_grid_index: must be -1 or an index in 0 .. 15' in err  # its last log lines
         assert not _processes_mentioning(str(run_dir))
     finally:
         _kill_all(proc, run_dir)
 
 
+@pytest.mark.timing_sensitive(reason="kills a node mid-run: when 'mid-run' falls depends on start-up time under load")
 def test_node_crash_mid_run_stops_the_run(tmp_path, ros_env):
     run_dir = tmp_path / 'run'
     proc = _start(['--cpis', '0', *FAST], run_dir, ros_env)
     try:
         _wait_streaming(proc, run_dir)
-        channel = [p for p in _children(proc.pid) if b'maisac_ros.nodes.channel' in
-                   Path(f'/proc/{p}/cmdline').read_bytes()]
+        channel = [
+            p for p in _children(proc.pid) if b'maisac_ros.nodes.channel' in Path(f'/proc/{p}/cmdline').read_bytes()
+        ]
         assert len(channel) == 1
         os.kill(channel[0], signal.SIGKILL)
         _, err = proc.communicate(timeout=STOP_TIMEOUT_S + 10)
@@ -149,15 +169,23 @@ def test_node_crash_mid_run_stops_the_run(tmp_path, ros_env):
         _kill_all(proc, run_dir)
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_demo_prints_summary(tmp_path, ros_env):
     from maisac_ros.config import load_config
     from maisac_ros.model.design import initial_design
     from maisac_ros.storage.design_file import save_design
+
     design = tmp_path / 'd.npz'
     save_design(design, initial_design(load_config(), 0.2, 42))
     out = tmp_path / 'demo'
-    r = subprocess.run(MAISAC + ['demo', '--cpis', '3', '--design', str(design), '--no-reoptimize', '--output', str(out)],
-                       env=ros_env, cwd=str(project_root()), capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        MAISAC + ['demo', '--cpis', '3', '--design', str(design), '--no-reoptimize', '--output', str(out)],
+        env=ros_env,
+        cwd=str(project_root()),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     for needle in ('Eve detector', 'paper', 'ca_cfar', 'BS  P_D =', 'measured SINR', 'pulses lost per consumer'):
         assert needle in r.stdout, (needle, r.stdout)
@@ -169,8 +197,11 @@ def test_demo_prints_summary(tmp_path, ros_env):
 
 
 def test_build_graph_wiring():
-    specs, params = build_graph(GraphOptions(detectors=['paper', 'os_cfar'], n_cpis=7, timing='free',
-                                             set_params={'channel': {'eve_grid_index': 3}}))
+    specs, params = build_graph(
+        GraphOptions(
+            detectors=['paper', 'os_cfar'], n_cpis=7, timing='free', set_params={'channel': {'eve_grid_index': 3}}
+        )
+    )
     names = [s.name for s in specs]
     assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_os_cfar', 'bs_sensing', 'ue_rx', 'monitor']
     bs_tx = params['bs_tx']['ros__parameters']
@@ -187,15 +218,26 @@ def test_build_graph_wiring():
 
 
 def test_cpu_affinity_plan():
-    specs = [ProcessSpec(n, m) for n, m in (('optimizer', 'optimizer'), ('bs_tx', 'bs_tx'), ('channel', 'channel'),
-                                            ('eve_paper', 'eve_detector'), ('ue_rx', 'ue_rx'), ('recorder', 'recorder'))]
+    specs = [
+        ProcessSpec(n, m)
+        for n, m in (
+            ('optimizer', 'optimizer'),
+            ('bs_tx', 'bs_tx'),
+            ('channel', 'channel'),
+            ('eve_paper', 'eve_detector'),
+            ('ue_rx', 'ue_rx'),
+            ('recorder', 'recorder'),
+        )
+    ]
     plan = plan_cpu_affinity(specs, 'auto', 'free', available=[0, 1, 2, 3])
     assert plan == {'optimizer': (2, 3), 'bs_tx': (2, 3), 'channel': (0, 1), 'eve_paper': (2, 3), 'ue_rx': (0, 1)}
-    assert plan_cpu_affinity(specs, 'auto', 'lockstep', available=[0, 1, 2, 3]) == {}   # one busy node at a time
-    assert plan_cpu_affinity(specs, 'auto', 'free', available=[5]) == {}         # one CPU: nothing to split
+    assert plan_cpu_affinity(specs, 'auto', 'lockstep', available=[0, 1, 2, 3]) == {}  # one busy node at a time
+    assert plan_cpu_affinity(specs, 'auto', 'free', available=[5]) == {}  # one CPU: nothing to split
     assert plan_cpu_affinity(specs, 'none', available=[0, 1]) == {}
-    assert plan_cpu_affinity(specs, {'channel': [1], 'recorder': [0, 0]}, available=[0, 1]) == \
-        {'channel': (1,), 'recorder': (0,)}
+    assert plan_cpu_affinity(specs, {'channel': [1], 'recorder': [0, 0]}, available=[0, 1]) == {
+        'channel': (1,),
+        'recorder': (0,),
+    }
     with pytest.raises(MaisacInputError, match=r'maisac_launch.cpu_affinity.channel: .*CPU ids among \[0, 1\]'):
         plan_cpu_affinity(specs, {'channel': [7]}, available=[0, 1])
     with pytest.raises(MaisacInputError, match='maisac_launch.cpu_affinity.nobody: .*a node of the graph'):
@@ -217,6 +259,7 @@ def test_record_adds_the_recorder(tmp_path):
     # the recorder waits for every publisher of the graph (tests/ros/test_replay_eve.py checks
     # the table against a live graph)
     from maisac_ros.nodes.recorder import parse_ready_publishers
+
     wait = parse_ready_publishers(params['recorder']['ros__parameters']['ready_publishers'])
     nodes = [s.name for s in specs if s.name != 'recorder']
     assert sorted(wait['/maisac/ready']) == sorted(wait['/maisac/cpi_status']) == sorted(nodes)
@@ -224,9 +267,10 @@ def test_record_adds_the_recorder(tmp_path):
     assert wait['/maisac/dl_reference'] == ['bs_tx']
     assert wait['/maisac/obs/eve'] == ['channel'] and wait['/maisac/design'] == ['optimizer']
     assert wait['/maisac/eve/ca_cfar/detection'] == ['eve_ca_cfar'] and wait['/maisac/link_report'] == ['ue_rx']
-    assert len(wait) == 17              # 13 graph topics + 2 x 2 detector topics (paper, ca_cfar)
-    _, only = build_graph(GraphOptions(record=tmp_path / 'o.mcap',
-                                       set_params={'recorder': {'topics': ['/maisac/pulse']}}))
+    assert len(wait) == 17  # 13 graph topics + 2 x 2 detector topics (paper, ca_cfar)
+    _, only = build_graph(
+        GraphOptions(record=tmp_path / 'o.mcap', set_params={'recorder': {'topics': ['/maisac/pulse']}})
+    )
     assert only['recorder']['ros__parameters']['ready_publishers'] == ['/maisac/pulse=bs_tx']
 
 
@@ -237,17 +281,33 @@ class _Recorder:
 
 
 def _stub_launch_modules(monkeypatch, share: Path):
-    mods = {name: types.ModuleType(name) for name in
-            ('launch', 'launch.actions', 'launch.event_handlers', 'launch.substitutions', 'launch_ros',
-             'launch_ros.actions', 'ament_index_python', 'ament_index_python.packages')}
-    for name in ('DeclareLaunchArgument', 'LogInfo', 'OpaqueFunction', 'RegisterEventHandler',
-                 'SetEnvironmentVariable', 'Shutdown'):
+    mods = {
+        name: types.ModuleType(name)
+        for name in (
+            'launch',
+            'launch.actions',
+            'launch.event_handlers',
+            'launch.substitutions',
+            'launch_ros',
+            'launch_ros.actions',
+            'ament_index_python',
+            'ament_index_python.packages',
+        )
+    }
+    for name in (
+        'DeclareLaunchArgument',
+        'LogInfo',
+        'OpaqueFunction',
+        'RegisterEventHandler',
+        'SetEnvironmentVariable',
+        'Shutdown',
+    ):
         setattr(mods['launch.actions'], name, type(name, (_Recorder,), {}))
     mods['launch'].LaunchDescription = type('LaunchDescription', (_Recorder,), {})
     mods['launch.event_handlers'].OnProcessExit = type('OnProcessExit', (_Recorder,), {})
 
     class LaunchConfiguration:
-        values: dict[str, str] = {}
+        values: ClassVar[dict[str, str]] = {}
 
         def __init__(self, name):
             self.name = name
@@ -270,12 +330,16 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     spec.loader.exec_module(module)
     ld = module.generate_launch_description()
     actions = ld.args[0]
-    declared = {a.args[0]: a.kwargs['default_value'] for a in actions
-                if type(a).__name__ == 'DeclareLaunchArgument'}
+    declared = {a.args[0]: a.kwargs['default_value'] for a in actions if type(a).__name__ == 'DeclareLaunchArgument'}
     assert declared['params_file'] == str(project_root() / 'config' / 'emulator.yaml')
-    opaque = [a for a in actions if type(a).__name__ == 'OpaqueFunction'][0]
-    context = {'params_file': declared['params_file'], 'n_cpis': '5', 'timing': 'free',
-               'detectors': 'paper,argmax', 'monitor': ''}
+    opaque = next(a for a in actions if type(a).__name__ == 'OpaqueFunction')
+    context = {
+        'params_file': declared['params_file'],
+        'n_cpis': '5',
+        'timing': 'free',
+        'detectors': 'paper,argmax',
+        'monitor': '',
+    }
     out = opaque.kwargs['function'](context)
     nodes = [a for a in out if type(a).__name__ == 'Node']
     names = [n.kwargs['name'] for n in nodes]
@@ -288,8 +352,18 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     assert bs_tx['n_cpis'] == 5 and bs_tx['timing'] == 'free' and 'monitor' in bs_tx['ready_nodes']
     assert by_name['eve_argmax'][1]['detector'] == 'argmax'
     # cpu_affinity: auto in free timing, as maisac launch: channel + ue_rx on the first half of the CPUs
-    plan = plan_cpu_affinity([ProcessSpec(n, m) for n, m in zip(names, ['optimizer', 'bs_tx', 'channel',
-                              'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor'])], 'auto', 'free')
+    plan = plan_cpu_affinity(
+        [
+            ProcessSpec(n, m)
+            for n, m in zip(
+                names,
+                ['optimizer', 'bs_tx', 'channel', 'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor'],
+                strict=True,
+            )
+        ],
+        'auto',
+        'free',
+    )
     prefixes = {n.kwargs['name']: n.kwargs['prefix'] for n in nodes}
     assert prefixes == {n: (f'taskset -c {",".join(map(str, plan[n]))}' if n in plan else None) for n in names}
     if len(os.sched_getaffinity(0)) >= 2:

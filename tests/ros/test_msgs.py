@@ -1,5 +1,6 @@
 """maisac_msgs: every message type round-trips through CDR; convert.py validates; two processes
 exchange Pulse messages over loopback; the project's ROS environment is applied."""
+
 from __future__ import annotations
 
 import json
@@ -26,7 +27,7 @@ N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
 RNG_SEED = 7
 
 # Values that a lossy text or float32 path would change.
-AWKWARD = np.array([0.0, -0.0, 1e-300, -1e300, 5e-324, np.pi, -1 / 3, 2.0 ** 52 + 1])
+AWKWARD = np.array([0.0, -0.0, 1e-300, -1e300, 5e-324, np.pi, -1 / 3, 2.0**52 + 1])
 
 
 def _c(rng: np.random.Generator, *shape: int) -> np.ndarray:
@@ -38,9 +39,14 @@ def _c(rng: np.random.Generator, *shape: int) -> np.ndarray:
 
 
 def _state(rng: np.random.Generator) -> M.MAState:
-    return convert.ma_state_to_msg(rng.uniform(-0.1, 0.1, (N_TX, 3)),
-                                   rng.uniform(-0.1, 0.1, (N_RX, 3)),
-                                   cpi=3, pulse=5, design_id='d-1', stamp_s=0.0123)
+    return convert.ma_state_to_msg(
+        rng.uniform(-0.1, 0.1, (N_TX, 3)),
+        rng.uniform(-0.1, 0.1, (N_RX, 3)),
+        cpi=3,
+        pulse=5,
+        design_id='d-1',
+        stamp_s=0.0123,
+    )
 
 
 def build(name: str, rng: np.random.Generator):
@@ -51,53 +57,127 @@ def build(name: str, rng: np.random.Generator):
     if name == 'MAState':
         return _state(rng)
     if name == 'Pulse':
-        return M.Pulse(header=hdr, cpi=2, pulse=7, n_pulses=L, design_id='d-1',
-                       x=convert.complex_to_msg(_c(rng, N_TX)),
-                       dl_symbols=convert.complex_to_msg(_c(rng, K_DL)),
-                       ul_symbols=convert.complex_to_msg(_c(rng, K_UL)), state=_state(rng))
+        return M.Pulse(
+            header=hdr,
+            cpi=2,
+            pulse=7,
+            n_pulses=L,
+            design_id='d-1',
+            x=convert.complex_to_msg(_c(rng, N_TX)),
+            dl_symbols=convert.complex_to_msg(_c(rng, K_DL)),
+            ul_symbols=convert.complex_to_msg(_c(rng, K_UL)),
+            state=_state(rng),
+        )
     if name == 'ProbingReference':
-        return M.ProbingReference(header=hdr, design_id='d-1', cpi=2,
-                                  code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
-                                  sensing_norm=np.sqrt(0.2), pri_s=1e-4)
+        return M.ProbingReference(
+            header=hdr,
+            design_id='d-1',
+            cpi=2,
+            code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
+            sensing_norm=np.sqrt(0.2),
+            pri_s=1e-4,
+        )
     if name == 'DlReference':
         return M.DlReference(header=hdr, design_id='d-1', cpi=2, symbols=convert.complex_to_msg(_c(rng, L, K_DL)))
     if name == 'Observation':
-        return M.Observation(header=hdr, cpi=2, pulse=7, n_pulses=L, observer='bs',
-                             observer_index=0, observer_position_m=[0.0, 0.0, 0.0],
-                             samples=convert.complex_to_msg(_c(rng, N_RX)),
-                             combined=convert.complex_to_msg(_c(rng, 1)), design_id='d-1')
+        return M.Observation(
+            header=hdr,
+            cpi=2,
+            pulse=7,
+            n_pulses=L,
+            observer='bs',
+            observer_index=0,
+            observer_position_m=[0.0, 0.0, 0.0],
+            samples=convert.complex_to_msg(_c(rng, N_RX)),
+            combined=convert.complex_to_msg(_c(rng, 1)),
+            design_id='d-1',
+        )
     if name == 'DDMap':
-        return convert.ddmap_to_msg(rng.random((7, 7)), np.arange(7),
-                                    625.0 * np.arange(-3, 4), cpi=2, observer='eve',
-                                    observer_index=11, design_id='d-1', complete=False,
-                                    pulses_used=15, stamp_s=1.6e-3)
+        return convert.ddmap_to_msg(
+            rng.random((7, 7)),
+            np.arange(7),
+            625.0 * np.arange(-3, 4),
+            cpi=2,
+            observer='eve',
+            observer_index=11,
+            design_id='d-1',
+            complete=False,
+            pulses_used=15,
+            stamp_s=1.6e-3,
+        )
     if name == 'Detection':
-        return M.Detection(header=hdr, cpi=2, detector='paper', observer='eve', outcome='dummy',
-                           delay_index=1, doppler_index=5, delay_lag=1, doppler_hz=1250.0,
-                           threshold=0.25, peak=1.5, detected_cells=[1, 5, 5, 3],
-                           complete=True)
+        return M.Detection(
+            header=hdr,
+            cpi=2,
+            detector='paper',
+            observer='eve',
+            outcome='dummy',
+            delay_index=1,
+            doppler_index=5,
+            delay_lag=1,
+            doppler_hz=1250.0,
+            threshold=0.25,
+            peak=1.5,
+            detected_cells=[1, 5, 5, 3],
+            complete=True,
+        )
     if name == 'Design':
-        return M.Design(header=hdr, design_id='d-1', scheme='proposed', rho=0.5,
-                        valid_from_cpi=4, w=convert.complex_to_msg(_c(rng, N_TX, K_DL)),
-                        tx_trajectory_m=convert.positions_to_seq(rng.random((L, N_TX, 3))),
-                        rx_trajectory_m=convert.positions_to_seq(rng.random((L, N_RX, 3))),
-                        n_pulses=L, n_tx=N_TX, n_rx=N_RX,
-                        code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
-                        metrics_json=json.dumps({'sinr_bs': 5.1}), feasible=False,
-                        violations=['V_DL k=1', 'd_min tx'], config_sha256='ab' * 32, seed=42)
+        return M.Design(
+            header=hdr,
+            design_id='d-1',
+            scheme='proposed',
+            rho=0.5,
+            valid_from_cpi=4,
+            w=convert.complex_to_msg(_c(rng, N_TX, K_DL)),
+            tx_trajectory_m=convert.positions_to_seq(rng.random((L, N_TX, 3))),
+            rx_trajectory_m=convert.positions_to_seq(rng.random((L, N_RX, 3))),
+            n_pulses=L,
+            n_tx=N_TX,
+            n_rx=N_RX,
+            code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
+            metrics_json=json.dumps({'sinr_bs': 5.1}),
+            feasible=False,
+            violations=['V_DL k=1', 'd_min tx'],
+            config_sha256='ab' * 32,
+            seed=42,
+        )
     if name == 'LinkReport':
-        return M.LinkReport(header=hdr, cpi=2, design_id='d-1', sinr_dl_measured=[0.3, 0.2],
-                            sinr_dl_min_pulse=[0.1, 0.05], sinr_dl_design=[0.31, 0.19],
-                            complete=True)
+        return M.LinkReport(
+            header=hdr,
+            cpi=2,
+            design_id='d-1',
+            sinr_dl_measured=[0.3, 0.2],
+            sinr_dl_min_pulse=[0.1, 0.05],
+            sinr_dl_design=[0.31, 0.19],
+            complete=True,
+        )
     if name == 'CpiStatus':
-        return M.CpiStatus(header=hdr, cpi=2, node='/bs_rx', pulses_expected=L,
-                           pulses_received=14, pulses_dropped_malformed=1,
-                           pulses_out_of_order=1, complete=False)
+        return M.CpiStatus(
+            header=hdr,
+            cpi=2,
+            node='/bs_rx',
+            pulses_expected=L,
+            pulses_received=14,
+            pulses_dropped_malformed=1,
+            pulses_out_of_order=1,
+            complete=False,
+        )
     raise KeyError(name)
 
 
-MESSAGE_TYPES = ['ComplexArray', 'MAState', 'Pulse', 'ProbingReference', 'DlReference', 'Observation',
-                 'DDMap', 'Detection', 'Design', 'LinkReport', 'CpiStatus']
+MESSAGE_TYPES = [
+    'ComplexArray',
+    'MAState',
+    'Pulse',
+    'ProbingReference',
+    'DlReference',
+    'Observation',
+    'DDMap',
+    'Detection',
+    'Design',
+    'LinkReport',
+    'CpiStatus',
+]
 
 
 def _complex_fields(msg, prefix=''):
@@ -135,7 +215,7 @@ def test_complex_roundtrip_shape_and_order():
     z = np.arange(24).reshape(2, 3, 4) * (1 - 0.5j)
     msg = convert.complex_to_msg(z)
     assert list(msg.shape) == [2, 3, 4]
-    assert list(msg.re) == z.real.ravel().tolist()      # row-major
+    assert list(msg.re) == z.real.ravel().tolist()  # row-major
     back = convert.msg_to_complex(msg, expected_shape=(2, None, 4))
     np.testing.assert_array_equal(back, z)
     assert list(convert.complex_to_msg(1 + 2j).shape) == [1]
@@ -160,7 +240,7 @@ def test_convert_rejects_wrong_length_and_shape():
     with pytest.raises(MalformedMessage, match='shape'):
         convert.msg_to_complex(convert.complex_to_msg(np.ones(4, complex)), expected_shape=(6,))
     with pytest.raises(MalformedMessage):
-        convert.msg_to_complex(M.ComplexArray())          # unset field: empty shape
+        convert.msg_to_complex(M.ComplexArray())  # unset field: empty shape
     with pytest.raises(MalformedMessage, match='MAState.tx_positions_m'):
         state = _state(np.random.default_rng(0))
         state.tx_positions_m.pop()
@@ -179,8 +259,7 @@ def test_ddmap_and_positions_roundtrip():
     np.testing.assert_array_equal(back.power, power)
     np.testing.assert_array_equal(back.delays, np.arange(7))
     traj = rng.random((L, N_TX, 3))
-    np.testing.assert_array_equal(
-        convert.seq_to_positions(convert.positions_to_seq(traj), (L, N_TX)), traj)
+    np.testing.assert_array_equal(convert.seq_to_positions(convert.positions_to_seq(traj), (L, N_TX)), traj)
     tx, rx = convert.msg_to_ma_state(_state(rng), n_tx=N_TX, n_rx=N_RX)
     assert tx.shape == (N_TX, 3) and rx.shape == (N_RX, 3)
 
@@ -212,8 +291,11 @@ def test_ros_environment_defaults_and_overrides(tmp_path):
     env = ros_environment(user)
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'SUBNET'
     assert env['ROS_LOG_DIR'] == str(tmp_path) and env['X'] == '1'
-    assert user == {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET', 'ROS_LOG_DIR': str(tmp_path),
-                    'X': '1'}                                 # input not modified
+    assert user == {
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'SUBNET',
+        'ROS_LOG_DIR': str(tmp_path),
+        'X': '1',
+    }  # input not modified
 
 
 def test_session_environment_applied(ros_env):
@@ -247,7 +329,7 @@ def test_in_process_pub_sub_design_latched(rclpy_context):
         node.destroy_node()
 
 
-SUBSCRIBER = r'''
+SUBSCRIBER = r"""
 import json, os, sys, time
 import rclpy
 from maisac_msgs.msg import Pulse
@@ -274,7 +356,7 @@ while len(got) < n_expected and time.monotonic() < deadline:
 print('RESULT ' + json.dumps(got), flush=True)
 node.destroy_node()
 rclpy.shutdown()
-'''
+"""
 
 
 def _lines(stream, q):
@@ -293,18 +375,24 @@ def _wait_line(q, prefix, timeout_s):
         if line is None:
             break
         if line.startswith(prefix):
-            return line[len(prefix):].strip()
+            return line[len(prefix) :].strip()
     raise AssertionError(f'subscriber did not print {prefix!r} within {timeout_s} s')
 
 
 @pytest.mark.ros
+@pytest.mark.timing_sensitive(reason='two processes must discover each other on loopback (0.3-3 s, ROS recipes)')
 def test_two_process_pulses_arrive(ros_env, rclpy_context):
     import rclpy
 
     n, topic, timeout_s = 50, 'pulses_test', 30.0
-    proc = subprocess.Popen([sys.executable, '-c', SUBSCRIBER, str(n), topic, str(timeout_s)],
-                            env=ros_env, cwd=str(project_root()), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, '-c', SUBSCRIBER, str(n), topic, str(timeout_s)],
+        env=ros_env,
+        cwd=str(project_root()),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     lines: queue.Queue = queue.Queue()
     threading.Thread(target=_lines, args=(proc.stdout, lines), daemon=True).start()
     node = rclpy.create_node('pulse_talker', context=rclpy_context)
@@ -334,5 +422,5 @@ def test_two_process_pulses_arrive(ros_env, rclpy_context):
         node.destroy_node()
     assert proc.returncode == 0, proc.stderr.read()
     assert [g['pulse'] for g in got] == list(range(n))
-    for g, x in zip(got, sent):
+    for g, x in zip(got, sent, strict=True):
         np.testing.assert_array_equal(np.array(g['re']) + 1j * np.array(g['im']), x)

@@ -9,6 +9,7 @@
   nodes stay alive;
 * invalid parameters are refused (exit 2 with one line; set-parameter rejected).
 """
+
 from __future__ import annotations
 
 import json
@@ -42,13 +43,24 @@ from maisac_ros.storage.design_file import save_design
 
 pytestmark = pytest.mark.ros
 
+#: Why a test that starts the graph may be retried (tests/ros/conftest.py).
+STARTS_GRAPH = (
+    'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
+    "exceed the test's wait"
+)
+
+
 CONFIG = load_config()
 SC = CONFIG.scenario
 L = SC.n_pulses
 PROBE = 'test_probe'
 #: every published design, in order (transient-local like DESIGN_QOS, deep enough to keep them all)
-DESIGN_LOG_QOS = QoSProfile(history=QoSHistoryPolicy.KEEP_LAST, depth=1000, reliability=QoSReliabilityPolicy.RELIABLE,
-                            durability=QoSDurabilityPolicy.TRANSIENT_LOCAL)
+DESIGN_LOG_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=1000,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+)
 
 
 @pytest.fixture(scope='module')
@@ -68,26 +80,38 @@ class Probe:
         self.node = rclpy.create_node(PROBE, context=context)
         self.executor = EventsExecutor(context=context)
         self.executor.add_node(self.node)
-        self.got: dict[str, list] = {k: [] for k in ('status', 'bs_map', 'bs_det', 'link', 'design', 'pulse',
-                                                     'ready')}
+        self.got: dict[str, list] = {k: [] for k in ('status', 'bs_map', 'bs_det', 'link', 'design', 'pulse', 'ready')}
         n = self.node
         subs = []
         for d in detectors:
             self.got[f'map/{d}'], self.got[f'det/{d}'] = [], []
             subs.append(n.create_subscription(DDMap, topics.eve_dd_map(d), self.got[f'map/{d}'].append, COLLECTOR_QOS))
-            subs.append(n.create_subscription(Detection, topics.eve_detection(d), self.got[f'det/{d}'].append,
-                                              COLLECTOR_QOS))
+            subs.append(
+                n.create_subscription(Detection, topics.eve_detection(d), self.got[f'det/{d}'].append, COLLECTOR_QOS)
+            )
         subs.append(n.create_subscription(CpiStatus, topics.CPI_STATUS, self.got['status'].append, COLLECTOR_QOS))
         subs.append(n.create_subscription(DDMap, topics.BS_DD_MAP, self.got['bs_map'].append, COLLECTOR_QOS))
         subs.append(n.create_subscription(Detection, topics.BS_DETECTION, self.got['bs_det'].append, COLLECTOR_QOS))
         subs.append(n.create_subscription(LinkReport, topics.LINK_REPORT, self.got['link'].append, COLLECTOR_QOS))
-        n.create_subscription(DesignMsg, topics.DESIGN, lambda m: self.got['design'].append((time.monotonic(), m)),
-                              DESIGN_LOG_QOS)
+        n.create_subscription(
+            DesignMsg, topics.DESIGN, lambda m: self.got['design'].append((time.monotonic(), m)), DESIGN_LOG_QOS
+        )
         n.create_subscription(String, topics.READY, lambda m: self.got['ready'].append(m.data), READY_QOS)
         if pulses:
-            subs.append(n.create_subscription(Pulse, topics.PULSE, lambda b: self.got['pulse'].append(
-                (time.monotonic(), wire.decode_pulse(b, n_pulses=L, n_tx=SC.n_tx, n_rx=SC.n_rx, k_dl=SC.k_dl,
-                                                     k_ul=SC.k_ul))), COLLECTOR_QOS, raw=True))
+            subs.append(
+                n.create_subscription(
+                    Pulse,
+                    topics.PULSE,
+                    lambda b: self.got['pulse'].append(
+                        (
+                            time.monotonic(),
+                            wire.decode_pulse(b, n_pulses=L, n_tx=SC.n_tx, n_rx=SC.n_rx, k_dl=SC.k_dl, k_ul=SC.k_ul),
+                        )
+                    ),
+                    COLLECTOR_QOS,
+                    raw=True,
+                )
+            )
         self.subs = subs
         self.ready_pub = n.create_publisher(String, topics.READY, READY_QOS)
         self.announced = False
@@ -107,8 +131,12 @@ class Probe:
         per_node: dict[str, int] = {}
         for st in self.got['status']:
             per_node[st.node] = per_node.get(st.node, 0) + 1
-        raise AssertionError(f'timed out after {timeout_s} s; got ' + str({k: len(v) for k, v in self.got.items()})
-                             + f'; statuses per node {per_node}' + (_tails(launcher) if launcher else ''))
+        raise AssertionError(
+            f'timed out after {timeout_s} s; got '
+            + str({k: len(v) for k, v in self.got.items()})
+            + f'; statuses per node {per_node}'
+            + (_tails(launcher) if launcher else '')
+        )
 
     def pump(self, seconds: float) -> None:
         end = time.monotonic() + seconds
@@ -140,20 +168,36 @@ def _graph(tmp_path, **kw) -> tuple[Launcher, dict]:
 
 
 # ---------------------------------------------------------------------------------------- tests
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
     design, path = fixed_design
     n_cpis, seed, eve_index, detectors = 4, 7, 5, ['paper', 'ca_cfar']
     probe = Probe(rclpy_context, detectors, pulses=True)
-    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, seed=seed, detectors=detectors, set_params={
-        'optimizer': {'design_file': str(path), 'reoptimize': False},
-        'channel': {'eve_grid_index': eve_index}})
+    launcher, _ = _graph(
+        tmp_path,
+        n_cpis=n_cpis,
+        seed=seed,
+        detectors=detectors,
+        set_params={
+            'optimizer': {'design_file': str(path), 'reoptimize': False},
+            'channel': {'eve_grid_index': eve_index},
+        },
+    )
     consumers = ['channel', 'eve_paper', 'eve_ca_cfar', 'bs_sensing', 'ue_rx']
     try:
         launcher.start()
-        probe.spin(lambda: all(len(probe.got[k]) >= n_cpis for k in ('map/paper', 'det/paper', 'map/ca_cfar',
-                                                                       'det/ca_cfar', 'bs_map', 'bs_det', 'link'))
-                   and len(probe.got['status']) >= n_cpis * len(consumers), 60, launcher)
-        probe.spin(lambda: launcher.poll() == 'done', 20, launcher)          # bs_tx exits 0 after the last CPI
+        probe.spin(
+            lambda: (
+                all(
+                    len(probe.got[k]) >= n_cpis
+                    for k in ('map/paper', 'det/paper', 'map/ca_cfar', 'det/ca_cfar', 'bs_map', 'bs_det', 'link')
+                )
+                and len(probe.got['status']) >= n_cpis * len(consumers)
+            ),
+            60,
+            launcher,
+        )
+        probe.spin(lambda: launcher.poll() == 'done', 20, launcher)  # bs_tx exits 0 after the last CPI
     finally:
         launcher.stop()
         probe.close()
@@ -196,12 +240,17 @@ def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
                 np.testing.assert_allclose(link.sinr_dl_design, np.min(design.metrics['sinr_dl'], axis=0), rtol=1e-9)
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_optimizer_design_before_cpi0_and_feasible(tmp_path, rclpy_context):
     """Warm-started designs every CPI (lockstep): design k arrives before CPI k and is feasible."""
     n_cpis = 3
     probe = Probe(rclpy_context, ['paper'], pulses=True)
-    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, detectors=['paper'], set_params={
-        'optimizer': {'initial_budget': 'init', 'rho': 0.2, 'reoptimize': True}})
+    launcher, _ = _graph(
+        tmp_path,
+        n_cpis=n_cpis,
+        detectors=['paper'],
+        set_params={'optimizer': {'initial_budget': 'init', 'rho': 0.2, 'reoptimize': True}},
+    )
     try:
         launcher.start()
         probe.spin(lambda: len(probe.got['pulse']) >= n_cpis * L and len(probe.got['design']) >= n_cpis, 90, launcher)
@@ -217,7 +266,7 @@ def test_optimizer_design_before_cpi0_and_feasible(tmp_path, rclpy_context):
     for k in range(n_cpis):
         t, msg = designs[k]
         assert msg.feasible and not list(msg.violations), (k, list(msg.violations))
-        report = design_report(msg_to_design(msg, CONFIG), CONFIG)     # checked independently here
+        report = design_report(msg_to_design(msg, CONFIG), CONFIG)  # checked independently here
         assert report['feasible'], (k, {c: v for c, v in report['violations'].items() if v})
         if k:
             assert t < first_pulse[k]
@@ -225,6 +274,7 @@ def test_optimizer_design_before_cpi0_and_feasible(tmp_path, rclpy_context):
 
 
 @pytest.mark.slow
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_optimizer_full_ao_first_design(tmp_path, rclpy_context):
     """The default first design: the full AO of the proposed scheme, published before CPI 0."""
     probe = Probe(rclpy_context, ['paper'], pulses=True)
@@ -241,6 +291,9 @@ def test_optimizer_full_ao_first_design(tmp_path, rclpy_context):
     assert design_report(msg_to_design(msg, CONFIG), CONFIG)['feasible']
 
 
+@pytest.mark.timing_sensitive(
+    reason="a flood in free timing must lose pulses, and how many depends on the machine's load"
+)
 def test_free_full_speed_reports_lost_pulses(tmp_path, rclpy_context, fixed_design):
     """bs_tx at full speed without flow control outruns the channel (it publishes 4 observations
     per pulse it gets), so reader queues overflow: the losses must show up, per CPI and per consumer."""
@@ -248,9 +301,18 @@ def test_free_full_speed_reports_lost_pulses(tmp_path, rclpy_context, fixed_desi
     n_cpis = 800
     consumers = ['channel', 'eve_paper', 'bs_sensing', 'ue_rx']
     probe = Probe(rclpy_context, ['paper'])
-    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, timing='free', rate_factor=0.0, detectors=['paper'], set_params={
-        'optimizer': {'design_file': str(path), 'reoptimize': False}, 'bs_tx': {'max_cpis_in_flight': 0},
-        **{c: {'cpi_timeout_s': 1.0} for c in consumers}})
+    launcher, _ = _graph(
+        tmp_path,
+        n_cpis=n_cpis,
+        timing='free',
+        rate_factor=0.0,
+        detectors=['paper'],
+        set_params={
+            'optimizer': {'design_file': str(path), 'reoptimize': False},
+            'bs_tx': {'max_cpis_in_flight': 0},
+            **{c: {'cpi_timeout_s': 1.0} for c in consumers},
+        },
+    )
 
     def all_reported() -> bool:
         per = {}
@@ -287,6 +349,7 @@ def test_free_full_speed_reports_lost_pulses(tmp_path, rclpy_context, fixed_desi
         assert ch[m.cpi].complete
 
 
+@pytest.mark.timing_sensitive(reason='free timing at full speed on a shared 2-core machine (back-pressure timing)')
 def test_free_full_speed_with_flow_control_loses_nothing(tmp_path, rclpy_context, fixed_design):
     """The default free mode (max_cpis_in_flight 4): as fast as the slowest consumer, every CPI
     complete at every consumer, and bs_tx never more than the window ahead of any of them."""
@@ -295,9 +358,17 @@ def test_free_full_speed_with_flow_control_loses_nothing(tmp_path, rclpy_context
     consumers = ['channel', 'eve_paper', 'bs_sensing', 'ue_rx']
     timing_log = tmp_path / 'timing.jsonl'
     probe = Probe(rclpy_context, ['paper'])
-    launcher, _ = _graph(tmp_path, n_cpis=n_cpis, timing='free', rate_factor=0.0, detectors=['paper'], set_params={
-        'optimizer': {'design_file': str(path), 'reoptimize': False},
-        'bs_tx': {'max_cpis_in_flight': window, 'timing_log': str(timing_log)}})
+    launcher, _ = _graph(
+        tmp_path,
+        n_cpis=n_cpis,
+        timing='free',
+        rate_factor=0.0,
+        detectors=['paper'],
+        set_params={
+            'optimizer': {'design_file': str(path), 'reoptimize': False},
+            'bs_tx': {'max_cpis_in_flight': window, 'timing_log': str(timing_log)},
+        },
+    )
     try:
         launcher.start()
         # free timing: cpu_affinity auto pins channel + ue_rx on the first half of the CPUs
@@ -305,7 +376,7 @@ def test_free_full_speed_with_flow_control_loses_nothing(tmp_path, rclpy_context
         if len(cpus) >= 2:
             for c in launcher.children:
                 first = c.spec.name in ('channel', 'ue_rx')
-                want = cpus[:len(cpus) // 2] if first else cpus[len(cpus) // 2:]
+                want = cpus[: len(cpus) // 2] if first else cpus[len(cpus) // 2 :]
                 assert sorted(os.sched_getaffinity(c.proc.pid)) == want, c.spec.name
         probe.spin(lambda: launcher.poll() == 'done', 120, launcher)
     finally:
@@ -320,19 +391,30 @@ def test_free_full_speed_with_flow_control_loses_nothing(tmp_path, rclpy_context
     # CPI k left bs_tx only once the slowest consumer had reported CPI k - window or later
     sends = {r['cpi']: r for r in map(json.loads, timing_log.read_text().splitlines())}
     assert sorted(sends) == list(range(n_cpis))
-    assert all(k - window <= r['slowest_reported'] < k for k, r in sends.items()), \
-        [(k, r['slowest_reported']) for k, r in sends.items() if not k - window <= r['slowest_reported'] < k][:5]
-    assert max(k - r['slowest_reported'] for k, r in sends.items()) == window   # it did run ahead
+    assert all(k - window <= r['slowest_reported'] < k for k, r in sends.items()), [
+        (k, r['slowest_reported']) for k, r in sends.items() if not k - window <= r['slowest_reported'] < k
+    ][:5]
+    assert max(k - r['slowest_reported'] for k, r in sends.items()) == window  # it did run ahead
 
 
 def _typed_pulse(design, x, s_dl, k, l, design_id):
-    state = convert.ma_state_to_msg(design.p_tx[l], design.p_rx[l], cpi=k, pulse=l, design_id=design_id,
-                                    stamp_s=(k * L + l) * SC.pri_s)
-    return Pulse(header=convert.header((k * L + l) * SC.pri_s), cpi=k, pulse=l, n_pulses=L, design_id=design_id,
-                 x=convert.complex_to_msg(x[l]), dl_symbols=convert.complex_to_msg(s_dl[l]),
-                 ul_symbols=convert.complex_to_msg(np.zeros(0, complex)), state=state)
+    state = convert.ma_state_to_msg(
+        design.p_tx[l], design.p_rx[l], cpi=k, pulse=l, design_id=design_id, stamp_s=(k * L + l) * SC.pri_s
+    )
+    return Pulse(
+        header=convert.header((k * L + l) * SC.pri_s),
+        cpi=k,
+        pulse=l,
+        n_pulses=L,
+        design_id=design_id,
+        x=convert.complex_to_msg(x[l]),
+        dl_symbols=convert.complex_to_msg(s_dl[l]),
+        ul_symbols=convert.complex_to_msg(np.zeros(0, complex)),
+        state=state,
+    )
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_design):
     """The test plays bs_tx for channel + eve_paper and slips in bad pulses and a bad observation."""
     design, _ = fixed_design
@@ -349,26 +431,41 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
         probe.spin(lambda: {'/channel', '/eve_paper'} <= set(probe.got['ready']), 60, launcher)
         time.sleep(0.3)
         for k in range(2):
-            pub_ref.publish(ProbingReference(header=convert.header(k * L * SC.pri_s), design_id=design_id, cpi=k,
-                                             code=convert.complex_to_msg(design.code),
-                                             sensing_norm=float(np.sqrt(SC.p_sen)), pri_s=SC.pri_s))
+            pub_ref.publish(
+                ProbingReference(
+                    header=convert.header(k * L * SC.pri_s),
+                    design_id=design_id,
+                    cpi=k,
+                    code=convert.complex_to_msg(design.code),
+                    sensing_norm=float(np.sqrt(SC.p_sen)),
+                    pri_s=SC.pri_s,
+                )
+            )
             s_dl, x = transmit_cpi(design, CONFIG, seed, k)
             if k == 0:
-                bad_obs = Observation(header=convert.header(0.0), cpi=0, pulse=2, n_pulses=L, observer='eve',
-                                      observer_index=0, observer_position_m=[12.0, -4.0, 0.0],
-                                      samples=convert.complex_to_msg(np.array([np.nan + 0j])),
-                                      combined=convert.complex_to_msg(np.array([np.nan + 0j])), design_id=design_id)
+                bad_obs = Observation(
+                    header=convert.header(0.0),
+                    cpi=0,
+                    pulse=2,
+                    n_pulses=L,
+                    observer='eve',
+                    observer_index=0,
+                    observer_position_m=[12.0, -4.0, 0.0],
+                    samples=convert.complex_to_msg(np.array([np.nan + 0j])),
+                    combined=convert.complex_to_msg(np.array([np.nan + 0j])),
+                    design_id=design_id,
+                )
                 pub_obs.publish(bad_obs)
-                probe.pump(0.3)                     # the bad observation is in before CPI 0 closes
+                probe.pump(0.3)  # the bad observation is in before CPI 0 closes
             for l in range(L):
                 if k == 0 and l in (3, 7, 9):
                     bad = _typed_pulse(design, x, s_dl, k, l, design_id)
                     if l == 3:
-                        bad.x.re.pop()                                  # wrong array length
+                        bad.x.re.pop()  # wrong array length
                     elif l == 7:
-                        bad.x.im[1] = float('nan')                      # NaN
+                        bad.x.im[1] = float('nan')  # NaN
                     else:
-                        bad.x = convert.complex_to_msg(np.ones(SC.n_tx + 2, complex))   # wrong shape
+                        bad.x = convert.complex_to_msg(np.ones(SC.n_tx + 2, complex))  # wrong shape
                     pub_pulse.publish(bad)
                 pub_pulse.publish(_typed_pulse(design, x, s_dl, k, l, design_id))
         probe.spin(lambda: len(probe.got['map/paper']) >= 2 and len(probe.got['status']) >= 4, 30, launcher)
@@ -388,6 +485,7 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
         np.testing.assert_allclose(convert.msg_to_ddmap(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_context):
     """ue_rx alone; the test plays bs_tx and the channel. CPI 0: a malformed DlReference (NaN) is
     counted and dropped, the good one follows and the CPI completes. CPI 1: the reference comes
@@ -404,17 +502,30 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     y = {k: 0.7 * s[k] + 0.05 * (rng.normal(size=(L, K)) + 1j * rng.normal(size=(L, K))) for k in range(3)}
 
     def reference(k, symbols):
-        return DlReference(header=convert.header(k * L * SC.pri_s), design_id=f'd{k}', cpi=k,
-                           symbols=convert.complex_to_msg(symbols))
+        return DlReference(
+            header=convert.header(k * L * SC.pri_s), design_id=f'd{k}', cpi=k, symbols=convert.complex_to_msg(symbols)
+        )
 
     def observations(k, skip=()):
         for l in range(L):
             for u in range(K):
                 if (l, u) not in skip:
-                    pub_obs.publish(wire.encode_observation(
-                        stamp=wire.sim_stamp((k * L + l) * SC.pri_s), frame_id='bs', cpi=k, pulse=l, n_pulses=L,
-                        observer='ue', observer_index=u, position_m=SC.dl_users_m[u], samples=y[k][l, u:u + 1],
-                        combined=y[k][l, u], design_id=f'd{k}'))
+                    pub_obs.publish(
+                        wire.encode_observation(
+                            stamp=wire.sim_stamp((k * L + l) * SC.pri_s),
+                            frame_id='bs',
+                            cpi=k,
+                            pulse=l,
+                            n_pulses=L,
+                            observer='ue',
+                            observer_index=u,
+                            position_m=SC.dl_users_m[u],
+                            samples=y[k][l, u : u + 1],
+                            combined=y[k][l, u],
+                            design_id=f'd{k}',
+                        )
+                    )
+
     try:
         launcher.start()
         probe.spin(lambda: '/ue_rx' in probe.got['ready'], 60, launcher)
@@ -436,8 +547,11 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
         launcher.stop()
         probe.close()
     st = probe.statuses()['ue_rx']
-    assert [(st[k].pulses_received, st[k].pulses_dropped_malformed, st[k].complete) for k in range(3)] == \
-        [(L, 1, True), (L, 0, True), (L - 1, 0, False)]
+    assert [(st[k].pulses_received, st[k].pulses_dropped_malformed, st[k].complete) for k in range(3)] == [
+        (L, 1, True),
+        (L, 0, True),
+        (L - 1, 0, False),
+    ]
     link = {m.cpi: m for m in probe.got['link']}
     present = np.arange(L) != 5
     for k, rows in ((0, slice(None)), (1, slice(None)), (2, present)):
@@ -446,22 +560,35 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
 
 
 def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, '-m', f'maisac_ros.nodes.{module}', '--ros-args', *ros_args],
-                          env=env, cwd=str(project_root()), capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [sys.executable, '-m', f'maisac_ros.nodes.{module}', '--ros-args', *ros_args],
+        env=env,
+        cwd=str(project_root()),
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
-@pytest.mark.parametrize('module,args,needle', [
-    ('bs_tx', ['-p', 'timing:=fast'], 'bs_tx.timing: must be one of lockstep|free'),
-    ('bs_tx', ['-p', 'rate_factor:=-1.0'], 'bs_tx.rate_factor: must be a number in [0, 1e+06]'),
-    ('bs_tx', ['-p', 'n_cpis:=many'], 'bs_tx.n_cpis: must be an integer'),
-    ('bs_tx', ['-p', 'rate_facter:=1.0'], 'bs_tx: unknown parameter rate_facter: must be one of: config_file'),
-    ('channel', ['-p', 'eve_grid_index:=99'], 'channel.eve_grid_index: must be -1 or an index in 0 .. 15'),
-    ('channel', ['-p', 'target_velocity_mps:=[1.0, 2.0]'], 'channel.target_velocity_mps: must be 3 numbers'),
-    ('eve_detector', ['-p', 'detector:=nonesuch'], 'eve_detector.detector: must be one of'),
-    ('optimizer', ['-p', 'scheme:=b9'], 'optimizer.scheme: must be one of proposed|b1|b2|b3'),
-    ('optimizer', ['-p', 'design_file:=/nonexistent.npz'], 'design file /nonexistent.npz: must be an existing file'),
-    ('ue_rx', ['-p', "config_overrides:='{scenario.p_sen: -1}'"], 'scenario.p_sen: must be'),
-])
+@pytest.mark.parametrize(
+    'module,args,needle',
+    [
+        ('bs_tx', ['-p', 'timing:=fast'], 'bs_tx.timing: must be one of lockstep|free'),
+        ('bs_tx', ['-p', 'rate_factor:=-1.0'], 'bs_tx.rate_factor: must be a number in [0, 1e+06]'),
+        ('bs_tx', ['-p', 'n_cpis:=many'], 'bs_tx.n_cpis: must be an integer'),
+        ('bs_tx', ['-p', 'rate_facter:=1.0'], 'bs_tx: unknown parameter rate_facter: must be one of: config_file'),
+        ('channel', ['-p', 'eve_grid_index:=99'], 'channel.eve_grid_index: must be -1 or an index in 0 .. 15'),
+        ('channel', ['-p', 'target_velocity_mps:=[1.0, 2.0]'], 'channel.target_velocity_mps: must be 3 numbers'),
+        ('eve_detector', ['-p', 'detector:=nonesuch'], 'eve_detector.detector: must be one of'),
+        ('optimizer', ['-p', 'scheme:=b9'], 'optimizer.scheme: must be one of proposed|b1|b2|b3'),
+        (
+            'optimizer',
+            ['-p', 'design_file:=/nonexistent.npz'],
+            'design file /nonexistent.npz: must be an existing file',
+        ),
+        ('ue_rx', ['-p', "config_overrides:='{scenario.p_sen: -1}'"], 'scenario.p_sen: must be'),
+    ],
+)
 def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):
     r = _node(module, *args, env=ros_env)
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
@@ -471,11 +598,12 @@ def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):
 
 def test_set_parameter_rejects_invalid(rclpy_context):
     from maisac_ros.nodes.bs_tx import BsTx
+
     node = BsTx(context=rclpy_context)
     try:
         assert not node.set_parameters([Parameter('rate_factor', value=-2.0)])[0].successful
         assert not node.set_parameters([Parameter('rate_factor', value=float('nan'))])[0].successful
-        assert not node.set_parameters([Parameter('seed', value=5)])[0].successful       # read-only
+        assert not node.set_parameters([Parameter('seed', value=5)])[0].successful  # read-only
         assert node.set_parameters([Parameter('rate_factor', value=2.0)])[0].successful
         assert node.p.rate_factor == 2.0 and node.p.seed == 2026
     finally:

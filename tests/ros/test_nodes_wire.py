@@ -4,6 +4,7 @@ wire.py must produce what rclpy produces and read what rclpy writes (checked thr
 rclpy.serialization both ways, with string lengths that exercise every alignment), and reject
 what convert.py rejects. CpiAssembler's accounting is checked on hand-made streams.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,9 +30,17 @@ def _typed_pulse(rng, design_id='d', frame='bs', ul=0, cpi=3, pulse=5, t=0.0123)
     tx, rx = rng.uniform(-0.1, 0.1, (N_TX, 3)), rng.uniform(-0.1, 0.1, (N_RX, 3))
     state = convert.ma_state_to_msg(tx, rx, cpi=cpi, pulse=pulse, design_id=design_id, stamp_s=t)
     state.header.frame_id = frame
-    msg = Pulse(header=convert.header(t, frame), cpi=cpi, pulse=pulse, n_pulses=L, design_id=design_id,
-                x=convert.complex_to_msg(x), dl_symbols=convert.complex_to_msg(dl),
-                ul_symbols=convert.complex_to_msg(uls), state=state)
+    msg = Pulse(
+        header=convert.header(t, frame),
+        cpi=cpi,
+        pulse=pulse,
+        n_pulses=L,
+        design_id=design_id,
+        x=convert.complex_to_msg(x),
+        dl_symbols=convert.complex_to_msg(dl),
+        ul_symbols=convert.complex_to_msg(uls),
+        state=state,
+    )
     return msg, (x, dl, uls, tx, rx)
 
 
@@ -41,9 +50,19 @@ def test_pulse_bytes_equal_rclpy(design_id, ul):
     rng = np.random.default_rng(len(design_id) + ul)
     msg, (x, dl, uls, tx, rx) = _typed_pulse(rng, design_id, ul=ul)
     stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-    (data,) = wire.encode_pulses(stamps=(np.array([stamp[0]]), np.array([stamp[1]])), frame_id='bs', cpi=3,
-                                 pulses=np.array([5]), n_pulses=L, design_id=design_id, x=x[None],
-                                 dl_symbols=dl[None], ul_symbols=uls[None], tx=tx[None], rx=rx[None])
+    (data,) = wire.encode_pulses(
+        stamps=(np.array([stamp[0]]), np.array([stamp[1]])),
+        frame_id='bs',
+        cpi=3,
+        pulses=np.array([5]),
+        n_pulses=L,
+        design_id=design_id,
+        x=x[None],
+        dl_symbols=dl[None],
+        ul_symbols=uls[None],
+        tx=tx[None],
+        rx=rx[None],
+    )
     assert deserialize_message(data, Pulse) == msg
     back = wire.decode_pulse(serialize_message(msg), **SIZES)
     assert (back.cpi, back.pulse, back.design_id) == (3, 5, design_id)
@@ -54,7 +73,7 @@ def test_pulse_bytes_equal_rclpy(design_id, ul):
 def test_pulse_with_odd_state_strings_takes_the_exact_path():
     rng = np.random.default_rng(1)
     msg, (x, *_rest) = _typed_pulse(rng, 'abc')
-    msg.state.header.frame_id = 'another_frame'            # fast layout assumes the outer one
+    msg.state.header.frame_id = 'another_frame'  # fast layout assumes the outer one
     back = wire.decode_pulse(serialize_message(msg), **SIZES)
     np.testing.assert_array_equal(back.x, x)
 
@@ -65,13 +84,31 @@ def test_observation_bytes_equal_rclpy(observer, n, design_id):
     rng = np.random.default_rng(n)
     samples, pos = _c(rng, n), rng.standard_normal(3)
     comb = complex(samples[0] * 0.5)
-    msg = Observation(header=convert.header(1.5), cpi=7, pulse=15, n_pulses=L, observer=observer,
-                      observer_index=3, observer_position_m=convert.float64_to_seq(pos),
-                      samples=convert.complex_to_msg(samples), combined=convert.complex_to_msg(comb),
-                      design_id=design_id)
-    data = wire.encode_observation(stamp=(1, 500_000_000), frame_id='bs', cpi=7, pulse=15, n_pulses=L,
-                                   observer=observer, observer_index=3, position_m=pos, samples=samples,
-                                   combined=comb, design_id=design_id)
+    msg = Observation(
+        header=convert.header(1.5),
+        cpi=7,
+        pulse=15,
+        n_pulses=L,
+        observer=observer,
+        observer_index=3,
+        observer_position_m=convert.float64_to_seq(pos),
+        samples=convert.complex_to_msg(samples),
+        combined=convert.complex_to_msg(comb),
+        design_id=design_id,
+    )
+    data = wire.encode_observation(
+        stamp=(1, 500_000_000),
+        frame_id='bs',
+        cpi=7,
+        pulse=15,
+        n_pulses=L,
+        observer=observer,
+        observer_index=3,
+        position_m=pos,
+        samples=samples,
+        combined=comb,
+        design_id=design_id,
+    )
     assert deserialize_message(data, Observation) == msg
     back = wire.decode_observation(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
     assert (back.cpi, back.pulse, back.observer_index, back.design_id) == (7, 15, 3, design_id)
@@ -86,8 +123,15 @@ def test_ma_state_bytes_equal_rclpy():
     rng = np.random.default_rng(2)
     tx, rx = rng.random((N_TX, 3)), rng.random((N_RX, 3))
     msg = convert.ma_state_to_msg(tx, rx, cpi=1, pulse=2, design_id='d-1', stamp_s=0.5)
-    (data,) = wire.encode_ma_states(stamps=(np.array([0]), np.array([500_000_000])), frame_id='bs', cpi=1,
-                                    pulses=np.array([2]), design_id='d-1', tx=tx[None], rx=rx[None])
+    (data,) = wire.encode_ma_states(
+        stamps=(np.array([0]), np.array([500_000_000])),
+        frame_id='bs',
+        cpi=1,
+        pulses=np.array([2]),
+        design_id='d-1',
+        tx=tx[None],
+        rx=rx[None],
+    )
     assert deserialize_message(data, MAState) == msg
 
 
@@ -99,26 +143,63 @@ def test_batch_encoders_equal_rclpy_message_by_message():
     x, dl = _c(rng, (n, N_TX)), _c(rng, (n, K_DL))
     tx, rx = rng.uniform(-0.1, 0.1, (n, N_TX, 3)), rng.uniform(-0.1, 0.1, (n, N_RX, 3))
     y, pos = _c(rng, (n, N_RX)), rng.standard_normal(3)
-    got_pulses = wire.encode_pulses(stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, n_pulses=L, design_id='d-7',
-                                    x=x, dl_symbols=dl, ul_symbols=np.zeros((n, 0), complex), tx=tx, rx=rx)
-    got_states = wire.encode_ma_states(stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, design_id='d-7', tx=tx,
-                                       rx=rx)
-    got_obs = wire.encode_observations(stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, n_pulses=L,
-                                       observer='bs', observer_index=0, position_m=pos, samples=y,
-                                       combined=y[:, 2], design_id='d-7')
+    got_pulses = wire.encode_pulses(
+        stamps=stamps,
+        frame_id='bs',
+        cpi=9,
+        pulses=pulses,
+        n_pulses=L,
+        design_id='d-7',
+        x=x,
+        dl_symbols=dl,
+        ul_symbols=np.zeros((n, 0), complex),
+        tx=tx,
+        rx=rx,
+    )
+    got_states = wire.encode_ma_states(
+        stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, design_id='d-7', tx=tx, rx=rx
+    )
+    got_obs = wire.encode_observations(
+        stamps=stamps,
+        frame_id='bs',
+        cpi=9,
+        pulses=pulses,
+        n_pulses=L,
+        observer='bs',
+        observer_index=0,
+        position_m=pos,
+        samples=y,
+        combined=y[:, 2],
+        design_id='d-7',
+    )
     assert len(got_pulses) == len(got_states) == len(got_obs) == n
     for i in range(n):
         assert wire.sim_stamp(t[i]) == (stamps[0][i], stamps[1][i])
         state = convert.ma_state_to_msg(tx[i], rx[i], cpi=9, pulse=int(pulses[i]), design_id='d-7', stamp_s=t[i])
         assert deserialize_message(got_states[i], MAState) == state
         assert deserialize_message(got_pulses[i], Pulse) == Pulse(
-            header=convert.header(t[i]), cpi=9, pulse=int(pulses[i]), n_pulses=L, design_id='d-7',
-            x=convert.complex_to_msg(x[i]), dl_symbols=convert.complex_to_msg(dl[i]),
-            ul_symbols=convert.complex_to_msg(np.zeros(0, complex)), state=state)
+            header=convert.header(t[i]),
+            cpi=9,
+            pulse=int(pulses[i]),
+            n_pulses=L,
+            design_id='d-7',
+            x=convert.complex_to_msg(x[i]),
+            dl_symbols=convert.complex_to_msg(dl[i]),
+            ul_symbols=convert.complex_to_msg(np.zeros(0, complex)),
+            state=state,
+        )
         assert deserialize_message(got_obs[i], Observation) == Observation(
-            header=convert.header(t[i]), cpi=9, pulse=int(pulses[i]), n_pulses=L, observer='bs', observer_index=0,
-            observer_position_m=convert.float64_to_seq(pos), samples=convert.complex_to_msg(y[i]),
-            combined=convert.complex_to_msg(y[i, 2:3]), design_id='d-7')
+            header=convert.header(t[i]),
+            cpi=9,
+            pulse=int(pulses[i]),
+            n_pulses=L,
+            observer='bs',
+            observer_index=0,
+            observer_position_m=convert.float64_to_seq(pos),
+            samples=convert.complex_to_msg(y[i]),
+            combined=convert.complex_to_msg(y[i, 2:3]),
+            design_id='d-7',
+        )
 
 
 def _bad(mutate):
@@ -127,18 +208,21 @@ def _bad(mutate):
     return serialize_message(msg)
 
 
-@pytest.mark.parametrize('mutate,field', [
-    (lambda m: m.x.re.pop(), 'Pulse.x'),                                   # wrong array length
-    (lambda m: m.x.im.__setitem__(2, float('nan')), 'Pulse.x'),            # NaN
-    (lambda m: m.dl_symbols.re.__setitem__(0, float('inf')), 'Pulse.dl_symbols'),
-    (lambda m: setattr(m, 'x', convert.complex_to_msg(np.ones(N_TX + 1))), 'Pulse.x'),   # wrong shape
-    (lambda m: setattr(m, 'ul_symbols', convert.complex_to_msg(np.ones(K_UL + 3))), 'Pulse.ul_symbols'),
-    (lambda m: m.state.tx_positions_m.pop(), 'Pulse.state.tx_positions_m'),
-    (lambda m: m.state.rx_positions_m.__setitem__(4, float('nan')), 'Pulse.state.rx_positions_m'),
-    (lambda m: setattr(m, 'pulse', L), 'Pulse.pulse'),
-    (lambda m: setattr(m, 'n_pulses', L + 1), 'Pulse.n_pulses'),
-    (lambda m: setattr(m.state, 'pulse', 0), 'Pulse.state'),
-])
+@pytest.mark.parametrize(
+    'mutate,field',
+    [
+        (lambda m: m.x.re.pop(), 'Pulse.x'),  # wrong array length
+        (lambda m: m.x.im.__setitem__(2, float('nan')), 'Pulse.x'),  # NaN
+        (lambda m: m.dl_symbols.re.__setitem__(0, float('inf')), 'Pulse.dl_symbols'),
+        (lambda m: setattr(m, 'x', convert.complex_to_msg(np.ones(N_TX + 1))), 'Pulse.x'),  # wrong shape
+        (lambda m: setattr(m, 'ul_symbols', convert.complex_to_msg(np.ones(K_UL + 3))), 'Pulse.ul_symbols'),
+        (lambda m: m.state.tx_positions_m.pop(), 'Pulse.state.tx_positions_m'),
+        (lambda m: m.state.rx_positions_m.__setitem__(4, float('nan')), 'Pulse.state.rx_positions_m'),
+        (lambda m: setattr(m, 'pulse', L), 'Pulse.pulse'),
+        (lambda m: setattr(m, 'n_pulses', L + 1), 'Pulse.n_pulses'),
+        (lambda m: setattr(m.state, 'pulse', 0), 'Pulse.state'),
+    ],
+)
 def test_malformed_pulse_rejected(mutate, field):
     with pytest.raises(MalformedMessage) as err:
         wire.decode_pulse(_bad(mutate), **SIZES)
@@ -150,9 +234,19 @@ def test_truncated_and_garbage_rejected():
     for data in (good[:40], good[:-30], b'', b'\x01\x00\x00\x00' + good[4:], bytes(100)):
         with pytest.raises(MalformedMessage):
             wire.decode_pulse(data, **SIZES)
-    obs = wire.encode_observation(stamp=(0, 0), frame_id='bs', cpi=0, pulse=0, n_pulses=L, observer='eve',
-                                  observer_index=0, position_m=np.zeros(3), samples=np.ones(1), combined=1,
-                                  design_id='d')
+    obs = wire.encode_observation(
+        stamp=(0, 0),
+        frame_id='bs',
+        cpi=0,
+        pulse=0,
+        n_pulses=L,
+        observer='eve',
+        observer_index=0,
+        position_m=np.zeros(3),
+        samples=np.ones(1),
+        combined=1,
+        design_id='d',
+    )
     for data in (obs[:-5], obs[:30]):
         with pytest.raises(MalformedMessage):
             wire.decode_observation(data, n_pulses=L, n_samples=1)
@@ -163,9 +257,19 @@ def test_truncated_and_garbage_rejected():
     for data in (obs[:-5], obs[:30]):
         with pytest.raises(MalformedMessage):
             wire.decode_observation_scalar(data, n_pulses=L, n_samples=1, observer='eve')
-    nan = wire.encode_observation(stamp=(0, 0), frame_id='bs', cpi=0, pulse=0, n_pulses=L, observer='eve',
-                                  observer_index=0, position_m=np.zeros(3), samples=np.ones(1), combined=np.nan,
-                                  design_id='d')
+    nan = wire.encode_observation(
+        stamp=(0, 0),
+        frame_id='bs',
+        cpi=0,
+        pulse=0,
+        n_pulses=L,
+        observer='eve',
+        observer_index=0,
+        position_m=np.zeros(3),
+        samples=np.ones(1),
+        combined=np.nan,
+        design_id='d',
+    )
     with pytest.raises(MalformedMessage, match='combined'):
         wire.decode_observation_scalar(nan, n_pulses=L, n_samples=1, observer='eve')
     with pytest.raises(MalformedMessage, match='observer'):
@@ -190,14 +294,14 @@ def test_assembler_complete_cpis_close_at_once():
 
 def test_assembler_losses_gaps_late_and_duplicates():
     asm = CpiAssembler(4, ('p',), max_open=2)
-    _feed(asm, 0, [0, 1, 3])                       # pulse 2 of CPI 0 lost
-    out = _feed(asm, 1, [0, 0, 1, 2, 3])           # a duplicate; CPI 1 completes
+    _feed(asm, 0, [0, 1, 3])  # pulse 2 of CPI 0 lost
+    out = _feed(asm, 1, [0, 0, 1, 2, 3])  # a duplicate; CPI 1 completes
     assert [(c.cpi, c.received, c.out_of_order) for c in out] == [(1, 4, 1)]
-    out = _feed(asm, 3, [0])                       # CPI 2 skipped entirely; CPI 0 now 3 behind: closed
+    out = _feed(asm, 3, [0])  # CPI 2 skipped entirely; CPI 0 now 3 behind: closed
     assert [(c.cpi, c.received, c.complete) for c in out] == [(0, 3, False)]
     out = _feed(asm, 4, [0])
     assert [(c.cpi, c.received) for c in out] == [(2, 0)]
-    out = _feed(asm, 0, [2])                       # too late: counted on the next CPI to close
+    out = _feed(asm, 0, [2])  # too late: counted on the next CPI to close
     out += _feed(asm, 3, [1, 2, 3])
     assert [(c.cpi, c.complete, c.out_of_order) for c in out] == [(3, True, 1)]
     asm.malformed(4)
@@ -212,7 +316,7 @@ def test_assembler_two_streams_one_lagging():
     out = []
     for k in range(6):
         out += _feed(asm, k, [0, 1], 'sym')
-    assert out == []                               # obs stream has not moved on: nothing closes
+    assert out == []  # obs stream has not moved on: nothing closes
     out = []
     for k in range(6):
         out += _feed(asm, k, [0, 1], 'obs')
@@ -226,6 +330,7 @@ def test_peek_design_reads_id_and_valid_from(design_id, scheme):
     from maisac_ros.config import load_config
     from maisac_ros.model.design import initial_design
     from maisac_ros.ros.convert import design_to_msg
+
     msg = design_to_msg(initial_design(load_config(), 0.2, 42), valid_from_cpi=77, stamp_s=0.5, design_id=design_id)
     msg.scheme = scheme
     assert wire.peek_design(serialize_message(msg)) == (design_id, 77)
@@ -236,11 +341,28 @@ def test_peek_design_reads_id_and_valid_from(design_id, scheme):
 @pytest.mark.parametrize('complete', [True, False])
 def test_cpi_status_bytes_equal_rclpy(node, complete):
     from maisac_msgs.msg import CpiStatus
-    msg = CpiStatus(header=convert.header(0.0032), cpi=77, node=node, pulses_expected=L, pulses_received=14,
-                    pulses_dropped_malformed=1, pulses_out_of_order=2, complete=complete)
-    data = wire.encode_cpi_status(stamp=(msg.header.stamp.sec, msg.header.stamp.nanosec), frame_id='bs', cpi=77,
-                                  node=node, pulses_expected=L, pulses_received=14, pulses_dropped_malformed=1,
-                                  pulses_out_of_order=2, complete=complete)
+
+    msg = CpiStatus(
+        header=convert.header(0.0032),
+        cpi=77,
+        node=node,
+        pulses_expected=L,
+        pulses_received=14,
+        pulses_dropped_malformed=1,
+        pulses_out_of_order=2,
+        complete=complete,
+    )
+    data = wire.encode_cpi_status(
+        stamp=(msg.header.stamp.sec, msg.header.stamp.nanosec),
+        frame_id='bs',
+        cpi=77,
+        node=node,
+        pulses_expected=L,
+        pulses_received=14,
+        pulses_dropped_malformed=1,
+        pulses_out_of_order=2,
+        complete=complete,
+    )
     assert deserialize_message(data, CpiStatus) == msg
     assert wire.decode_cpi_status(serialize_message(msg)) == (77, node, L, 14, 1, 2, complete)
     for bad in (data[:20], data[:-3], b'', bytes(60)):
@@ -251,7 +373,14 @@ def test_cpi_status_bytes_equal_rclpy(node, complete):
 @pytest.mark.parametrize('design_id', ['', 'x', 'abc', 'proposed-0123456789ab'])
 def test_peek_reference_reads_design_and_cpi(design_id):
     from maisac_msgs.msg import ProbingReference
-    msg = ProbingReference(header=convert.header(1.0), design_id=design_id, cpi=123,
-                           code=convert.complex_to_msg(np.exp(1j * np.arange(L))), sensing_norm=0.4, pri_s=1e-4)
+
+    msg = ProbingReference(
+        header=convert.header(1.0),
+        design_id=design_id,
+        cpi=123,
+        code=convert.complex_to_msg(np.exp(1j * np.arange(L))),
+        sensing_norm=0.4,
+        pri_s=1e-4,
+    )
     assert wire.peek_reference(serialize_message(msg)) == (design_id, 123)
     assert wire.peek_reference(b'\x00\x01\x00\x00') is None

@@ -1,6 +1,7 @@
 """recorder node: a run published over ROS is recorded exactly (counts and content), in rosbag2's
 MCAP layout, finalised on SIGINT/SIGTERM; after SIGKILL the complete chunks are recovered and the
 lost messages counted."""
+
 from __future__ import annotations
 
 import json
@@ -14,19 +15,26 @@ import numpy as np
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))   # tests/: synthetic_run
-from test_league import EVE_ACTUAL, synthetic_run  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: synthetic_run
+from test_league import EVE_ACTUAL, synthetic_run
 
-from maisac_ros.resources import project_root  # noqa: E402
+from maisac_ros.resources import project_root
 
 pytestmark = pytest.mark.ros
+#: Why a test that starts the graph may be retried (tests/ros/conftest.py).
+STARTS_GRAPH = (
+    'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
+    "exceed the test's wait"
+)
+
+
 SEP = '=' * 80
 
 
 def same_cdr(received: bytes, sent: bytes) -> bool:
     """Equal CDR up to the zero padding Fast DDS appends to a 4-byte boundary on the wire."""
-    pad = received[len(sent):]
-    return received[:len(sent)] == sent and len(pad) < 4 and not any(pad)
+    pad = received[len(sent) :]
+    return received[: len(sent)] == sent and len(pad) < 4 and not any(pad)
 
 
 class Recorder:
@@ -35,12 +43,10 @@ class Recorder:
     def __init__(self, env, bag: Path, *params: str):
         self.bag = bag
         self.log = open(bag.with_suffix('.log'), 'w')
-        args = [sys.executable, '-m', 'maisac_ros.nodes.recorder', '--ros-args',
-                '-p', f'output_file:={bag}']
+        args = [sys.executable, '-m', 'maisac_ros.nodes.recorder', '--ros-args', '-p', f'output_file:={bag}']
         for p in params:
             args += ['-p', p]
-        self.proc = subprocess.Popen(args, env=env, cwd=str(project_root()), stdout=self.log,
-                                     stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(args, env=env, cwd=str(project_root()), stdout=self.log, stderr=subprocess.STDOUT)
 
     def stop(self, sig=signal.SIGINT, timeout=20.0) -> int:
         if self.proc.poll() is None:
@@ -69,13 +75,13 @@ class Publishers:
         from maisac_ros.ros.convert import msg_class
         from maisac_ros.ros.graph import known_topics
         from maisac_ros.ros.qos import QOS_CLASSES
+
         known = known_topics()
         self.node = rclpy.create_node('record_test_pub', context=context)
         self.pubs = {}
         for topic, msg_type in topics.items():
             cls = known.get(topic, (msg_type, 'report'))[1]
-            self.pubs[topic] = self.node.create_publisher(msg_class(msg_type), topic,
-                                                          QOS_CLASSES[cls])
+            self.pubs[topic] = self.node.create_publisher(msg_class(msg_type), topic, QOS_CLASSES[cls])
 
     def wait_matched(self, timeout=15.0):
         deadline = time.monotonic() + timeout
@@ -93,8 +99,7 @@ class Publishers:
 @pytest.fixture(scope='module')
 def run(tmp_path_factory):
     """A short seeded run (3 CPIs, the actual Eve only) as published CDR messages."""
-    return synthetic_run(tmp_path_factory.mktemp('record_src') / 'src.mcap', n_cpi=3,
-                         eve_indices=[EVE_ACTUAL])
+    return synthetic_run(tmp_path_factory.mktemp('record_src') / 'src.mcap', n_cpi=3, eve_indices=[EVE_ACTUAL])
 
 
 def _publish_run(run, context, pace_s=0.0):
@@ -106,7 +111,7 @@ def _publish_run(run, context, pace_s=0.0):
             pubs.pubs[topic].publish(cdr)
             if pace_s:
                 time.sleep(pace_s)
-        time.sleep(1.0)            # let the last messages arrive
+        time.sleep(1.0)  # let the last messages arrive
     finally:
         pubs.close()
 
@@ -119,6 +124,7 @@ def _expected(run):
 
 
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM])
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_record_exact_and_rosbag2_layout(ros_env, rclpy_context, run, tmp_path, sig):
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
@@ -154,10 +160,11 @@ def test_record_exact_and_rosbag2_layout(ros_env, rclpy_context, run, tmp_path, 
     assert {t: len(v) for t, v in got.items()} == {t: len(v) for t, v in expected.items()}
     types = {t: ty for t, ty, _ in run.published}
     for topic in expected:
-        assert all(same_cdr(a, b) for a, b in zip(got[topic], expected[topic])), topic
+        assert all(same_cdr(a, b) for a, b in zip(got[topic], expected[topic], strict=True)), topic
         cls = msg_class(types[topic])
-        assert ([deserialize_message(a, cls) for a in got[topic]]
-                == [deserialize_message(b, cls) for b in expected[topic]]), topic
+        assert [deserialize_message(a, cls) for a in got[topic]] == [
+            deserialize_message(b, cls) for b in expected[topic]
+        ], topic
 
     # rosbag2's MCAP layout
     assert header.profile == 'ros2'
@@ -173,8 +180,7 @@ def test_record_exact_and_rosbag2_layout(ros_env, rclpy_context, run, tmp_path, 
         assert ch.message_encoding == 'cdr'
         qos = yaml.safe_load(ch.metadata['offered_qos_profiles'])
         assert len(qos) == 1 and qos[0]['reliability'] == 'reliable'
-        want = 'transient_local' if ch.topic in ('/maisac/design',
-                                                 '/maisac/probing_reference') else 'volatile'
+        want = 'transient_local' if ch.topic in ('/maisac/design', '/maisac/probing_reference') else 'volatile'
         assert qos[0]['durability'] == want, ch.topic
 
     # the report: received vs written per topic
@@ -183,10 +189,13 @@ def test_record_exact_and_rosbag2_layout(ros_env, rclpy_context, run, tmp_path, 
         assert report['topics'][topic]['received'] == len(msgs)
         assert report['topics'][topic]['written'] == len(msgs)
     assert report['received'] == report['written'] == len(run.published)
-    assert not Path(str(bag) + '.counts').exists()          # removed on a clean stop
+    assert not Path(str(bag) + '.counts').exists()  # removed on a clean stop
     assert f'{len(run.published)}/{len(run.published)} messages written' in rec.output()
 
 
+@pytest.mark.timing_sensitive(
+    reason='SIGKILL at a moment chosen by wall time: the chunks complete by then depend on the load'
+)
 def test_kill9_recovers_complete_chunks_and_counts_lost(ros_env, rclpy_context, run, tmp_path):
     """SIGKILL with an open chunk: the complete chunks are recovered, the rest counted lost."""
     from maisac_ros.commands.main import main as cli
@@ -202,9 +211,10 @@ def test_kill9_recovers_complete_chunks_and_counts_lost(ros_env, rclpy_context, 
         sent = 0
 
         def counts():
-            return read_ledger(Path(str(bag) + '.counts')).get('/maisac/obs/eve',
-                                                                {'received': 0,
-                                                                 'in_complete_chunks': 0})
+            return read_ledger(Path(str(bag) + '.counts')).get(
+                '/maisac/obs/eve', {'received': 0, 'in_complete_chunks': 0}
+            )
+
         for cdr in stream:
             pubs.pubs['/maisac/obs/eve'].publish(cdr)
             sent += 1
@@ -213,7 +223,7 @@ def test_kill9_recovers_complete_chunks_and_counts_lost(ros_env, rclpy_context, 
         deadline = time.monotonic() + 10
         while counts()['received'] < sent and time.monotonic() < deadline:
             time.sleep(0.05)
-        while counts()['in_complete_chunks'] == counts()['received']:   # open chunk non-empty
+        while counts()['in_complete_chunks'] == counts()['received']:  # open chunk non-empty
             pubs.pubs['/maisac/obs/eve'].publish(stream[sent % len(stream)])
             stream.append(stream[sent % len(stream)])
             sent += 1
@@ -232,12 +242,14 @@ def test_kill9_recovers_complete_chunks_and_counts_lost(ros_env, rclpy_context, 
     assert rep['recovered'] == c['in_complete_chunks']
     assert rep['lost'] == sent - rep['recovered'] > 0
     from maisac_ros.storage.reader import read_bag
+
     recovered = [m.data for m in read_bag(tmp_path / 'fixed.mcap') if m.topic == '/maisac/obs/eve']
-    assert len(recovered) == rep['recovered']            # a prefix: nothing missing in between
-    assert all(same_cdr(a, b) for a, b in zip(recovered, stream))
+    assert len(recovered) == rep['recovered']  # a prefix: nothing missing in between
+    assert all(same_cdr(a, b) for a, b in zip(recovered, stream, strict=False))
     assert cli(['recover', str(bag)]) == 0
 
 
+@pytest.mark.timing_sensitive(reason='the recorder polls the graph for new topics: discovery time under load')
 def test_recorder_discovers_unknown_topic(ros_env, rclpy_context, tmp_path):
     """A topic under the prefix that is not in the known list is found on the graph."""
     from std_msgs.msg import String
@@ -246,6 +258,7 @@ def test_recorder_discovers_unknown_topic(ros_env, rclpy_context, tmp_path):
     rec = Recorder(ros_env, bag, 'discovery_period_s:=0.2')
     try:
         import rclpy
+
         node = rclpy.create_node('disc_pub', context=rclpy_context)
         pub = node.create_publisher(String, '/maisac/extra/chatter', 10)
         deadline = time.monotonic() + 15
@@ -260,5 +273,6 @@ def test_recorder_discovers_unknown_topic(ros_env, rclpy_context, tmp_path):
     finally:
         rec.close()
     from maisac_ros.storage.reader import decode_bag
+
     msgs = [m.data.data for m in decode_bag(bag) if m.topic == '/maisac/extra/chatter']
     assert msgs == [f'm{i}' for i in range(20)]

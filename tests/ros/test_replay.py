@@ -1,5 +1,6 @@
 """player node / maisac replay: original timing at a rate factor, remapping, topic selection,
 loop, waiting for subscribers, and rate 0 in lockstep with the consumers' CpiStatus."""
+
 from __future__ import annotations
 
 import signal
@@ -15,6 +16,13 @@ from maisac_ros.resources import project_root
 pytestmark = pytest.mark.ros
 
 T0 = 1_700_000_000_000_000_000
+#: Why a test that starts the graph may be retried (tests/ros/conftest.py).
+STARTS_GRAPH = (
+    'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
+    "exceed the test's wait"
+)
+
+
 L = 16
 
 
@@ -22,10 +30,19 @@ def _obs(cpi: int, pulse: int):
     from maisac_msgs.msg import Observation
 
     from maisac_ros.ros.convert import complex_to_msg, header
+
     z = complex_to_msg(complex(cpi, pulse))
-    return Observation(header=header(cpi * 0.0016 + pulse * 1e-4), cpi=cpi, pulse=pulse,
-                       n_pulses=L, observer='eve', observer_index=5, samples=z, combined=z,
-                       design_id='d0')
+    return Observation(
+        header=header(cpi * 0.0016 + pulse * 1e-4),
+        cpi=cpi,
+        pulse=pulse,
+        n_pulses=L,
+        observer='eve',
+        observer_index=5,
+        samples=z,
+        combined=z,
+        design_id='d0',
+    )
 
 
 def write_bag(path: Path, n_cpi: int, spacing_ns: int, with_status: bool = True) -> Path:
@@ -37,13 +54,11 @@ def write_bag(path: Path, n_cpi: int, spacing_ns: int, with_status: bool = True)
     from maisac_ros.ros.convert import header
     from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict
     from maisac_ros.storage.writer import BagWriter
+
     with BagWriter(path) as w:
-        w.register_topic('/maisac/design', 'maisac_msgs/msg/Design',
-                         qos_profiles=[qos_to_dict(DESIGN_QOS)])
-        w.register_topic('/maisac/obs/eve', 'maisac_msgs/msg/Observation',
-                         qos_profiles=[qos_to_dict(PULSE_QOS)])
-        w.register_topic('/maisac/cpi_status', 'maisac_msgs/msg/CpiStatus',
-                         qos_profiles=[qos_to_dict(REPORT_QOS)])
+        w.register_topic('/maisac/design', 'maisac_msgs/msg/Design', qos_profiles=[qos_to_dict(DESIGN_QOS)])
+        w.register_topic('/maisac/obs/eve', 'maisac_msgs/msg/Observation', qos_profiles=[qos_to_dict(PULSE_QOS)])
+        w.register_topic('/maisac/cpi_status', 'maisac_msgs/msg/CpiStatus', qos_profiles=[qos_to_dict(REPORT_QOS)])
         w.write('/maisac/design', serialize_message(Design(design_id='d0')), T0)
         t = T0
         for cpi in range(n_cpi):
@@ -51,9 +66,20 @@ def write_bag(path: Path, n_cpi: int, spacing_ns: int, with_status: bool = True)
                 t += spacing_ns
                 w.write('/maisac/obs/eve', serialize_message(_obs(cpi, pulse)), t)
             if with_status:
-                w.write('/maisac/cpi_status', serialize_message(CpiStatus(
-                    header=header(cpi * 0.0016), cpi=cpi, node='/eve', pulses_expected=L,
-                    pulses_received=L, complete=True)), t + spacing_ns // 2)
+                w.write(
+                    '/maisac/cpi_status',
+                    serialize_message(
+                        CpiStatus(
+                            header=header(cpi * 0.0016),
+                            cpi=cpi,
+                            node='/eve',
+                            pulses_expected=L,
+                            pulses_received=L,
+                            complete=True,
+                        )
+                    ),
+                    t + spacing_ns // 2,
+                )
     return path
 
 
@@ -64,8 +90,7 @@ class Player:
             args += ['-p', p]
         self.log_path = log
         self.log = open(log, 'w')
-        self.proc = subprocess.Popen(args, env=env, cwd=str(project_root()), stdout=self.log,
-                                     stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(args, env=env, cwd=str(project_root()), stdout=self.log, stderr=subprocess.STDOUT)
 
     def wait(self, timeout=30.0) -> int:
         try:
@@ -95,12 +120,12 @@ class Listener:
         from rclpy.executors import SingleThreadedExecutor
 
         from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+
         self.node = rclpy.create_node(name, context=context)
         self.got: dict[str, list] = {t: [] for t in topics}
         for topic, cls in topics.items():
             qos = DESIGN_QOS if topic.endswith('design') else PULSE_QOS
-            self.node.create_subscription(
-                cls, topic, lambda m, t=topic: self.got[t].append((time.monotonic(), m)), qos)
+            self.node.create_subscription(cls, topic, lambda m, t=topic: self.got[t].append((time.monotonic(), m)), qos)
         self.executor = SingleThreadedExecutor(context=context)
         self.executor.add_node(self.node)
 
@@ -115,19 +140,29 @@ class Listener:
         self.node.destroy_node()
 
 
+@pytest.mark.timing_sensitive(reason="checks the replay's timing (rate) against wall time on a shared machine")
 def test_rate_remap_selection_waits_for_subscriber(ros_env, rclpy_context, tmp_path):
     """Rate 2 halves the recorded 1.0 s; the player waits for the (late) subscriber."""
     from maisac_msgs.msg import Design, Observation
+
     bag = write_bag(tmp_path / 'b.mcap', n_cpi=3, spacing_ns=1_000_000_000 // 48)
-    player = Player(ros_env, tmp_path / 'player.log', f'bag:={bag}', 'rate:=2.0',
-                    "remap:=['/maisac/obs/eve:=/replay/obs/eve']",
-                    "exclude:=['/maisac/cpi_status']", "wait_for:=['/replay/obs/eve']",
-                    'wait_timeout_s:=30.0', 'settle_s:=0.3')
+    player = Player(
+        ros_env,
+        tmp_path / 'player.log',
+        f'bag:={bag}',
+        'rate:=2.0',
+        "remap:=['/maisac/obs/eve:=/replay/obs/eve']",
+        "exclude:=['/maisac/cpi_status']",
+        "wait_for:=['/replay/obs/eve']",
+        'wait_timeout_s:=30.0',
+        'settle_s:=0.3',
+    )
     try:
-        time.sleep(2.0)                     # the player is up and waiting: nobody listens yet
+        time.sleep(2.0)  # the player is up and waiting: nobody listens yet
         assert player.proc.poll() is None
-        lst = Listener(rclpy_context, {'/replay/obs/eve': Observation, '/maisac/design': Design,
-                                       '/maisac/obs/eve': Observation})
+        lst = Listener(
+            rclpy_context, {'/replay/obs/eve': Observation, '/maisac/design': Design, '/maisac/obs/eve': Observation}
+        )
         try:
             assert lst.spin_until(lambda: len(lst.got['/replay/obs/eve']) == 3 * L)
             lst.spin_until(lambda: False, timeout=0.5)
@@ -141,33 +176,44 @@ def test_rate_remap_selection_waits_for_subscriber(ros_env, rclpy_context, tmp_p
     span = arrivals[-1][0] - arrivals[0][0]
     recorded = (3 * L - 1) / 48
     assert 0.8 * recorded / 2 < span < 1.3 * recorded / 2, span
-    assert [m.design_id for _, m in lst.got['/maisac/design']] == ['d0']   # latched, not remapped
+    assert [m.design_id for _, m in lst.got['/maisac/design']] == ['d0']  # latched, not remapped
     assert lst.got['/maisac/obs/eve'] == []
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_loop_plays_again(ros_env, rclpy_context, tmp_path):
     from maisac_msgs.msg import Observation
+
     bag = write_bag(tmp_path / 'b.mcap', n_cpi=1, spacing_ns=5_000_000, with_status=False)
     lst = Listener(rclpy_context, {'/maisac/obs/eve': Observation})
-    player = Player(ros_env, tmp_path / 'player.log', f'bag:={bag}', 'rate:=1.0', 'loop:=true',
-                    "topics:=['/maisac/obs/*']", 'settle_s:=0.3')
+    player = Player(
+        ros_env,
+        tmp_path / 'player.log',
+        f'bag:={bag}',
+        'rate:=1.0',
+        'loop:=true',
+        "topics:=['/maisac/obs/*']",
+        'settle_s:=0.3',
+    )
     try:
         assert lst.spin_until(lambda: len(lst.got['/maisac/obs/eve']) >= 3 * L)
-        assert player.proc.poll() is None              # still looping
+        assert player.proc.poll() is None  # still looping
     finally:
         player.close()
         lst.close()
-    pulses = [m.pulse for _, m in lst.got['/maisac/obs/eve']][:3 * L]
+    pulses = [m.pulse for _, m in lst.got['/maisac/obs/eve']][: 3 * L]
     assert pulses == list(range(L)) * 3
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_rate0_lockstep_on_cpi_status(ros_env, rclpy_context, tmp_path):
     """Rate 0: CPI k+1 is sent only after the consumer reported CPI k (recorded marks)."""
     from maisac_msgs.msg import CpiStatus, Observation
 
     from maisac_ros.ros.qos import REPORT_QOS
+
     n_cpi = 5
-    bag = write_bag(tmp_path / 'b.mcap', n_cpi=n_cpi, spacing_ns=50_000_000)   # 4 s recorded
+    bag = write_bag(tmp_path / 'b.mcap', n_cpi=n_cpi, spacing_ns=50_000_000)  # 4 s recorded
     lst = Listener(rclpy_context, {'/maisac/obs/eve': Observation}, name='lockstep_consumer')
     status_pub = lst.node.create_publisher(CpiStatus, '/maisac/cpi_status', REPORT_QOS)
     reported: list[tuple[float, int]] = []
@@ -180,13 +226,21 @@ def test_rate0_lockstep_on_cpi_status(ros_env, rclpy_context, tmp_path):
         for cpi in sorted(per_cpi):
             if per_cpi[cpi] == L and cpi not in [c for _, c in reported]:
                 time.sleep(0.2)
-                status_pub.publish(CpiStatus(cpi=cpi, node='/lockstep_consumer',
-                                             pulses_expected=L, pulses_received=L, complete=True))
+                status_pub.publish(
+                    CpiStatus(cpi=cpi, node='/lockstep_consumer', pulses_expected=L, pulses_received=L, complete=True)
+                )
                 reported.append((time.monotonic(), cpi))
         return len(reported) == n_cpi
 
-    player = Player(ros_env, tmp_path / 'player.log', f'bag:={bag}', 'rate:=0.0',
-                    "wait_for:=['/maisac/obs/eve']", 'settle_s:=0.5', 'lockstep_timeout_s:=10.0')
+    player = Player(
+        ros_env,
+        tmp_path / 'player.log',
+        f'bag:={bag}',
+        'rate:=0.0',
+        "wait_for:=['/maisac/obs/eve']",
+        'settle_s:=0.5',
+        'lockstep_timeout_s:=10.0',
+    )
     try:
         t_start = time.monotonic()
         assert lst.spin_until(consume, timeout=30)
@@ -197,17 +251,17 @@ def test_rate0_lockstep_on_cpi_status(ros_env, rclpy_context, tmp_path):
     elapsed = time.monotonic() - t_start
     assert 'lockstep on 5 CpiStatus marks' in player.output()
     arrivals = lst.got['/maisac/obs/eve']
-    assert [(m.cpi, m.pulse) for _, m in arrivals] == [(c, p) for c in range(n_cpi)
-                                                        for p in range(L)]
+    assert [(m.cpi, m.pulse) for _, m in arrivals] == [(c, p) for c in range(n_cpi) for p in range(L)]
     done = dict((c, t) for t, c in reported)
-    for t, m in arrivals:                 # nothing of CPI k+1 before CPI k was reported
+    for t, m in arrivals:  # nothing of CPI k+1 before CPI k was reported
         if m.cpi > 0:
             assert t > done[m.cpi - 1]
-    assert elapsed < 4.0 + 3.0          # faster than the recorded 4 s + startup: not timed
+    assert elapsed < 4.0 + 3.0  # faster than the recorded 4 s + startup: not timed
 
 
 def test_cli_replay_rejects_bad_input(tmp_path, capsys):
     from maisac_ros.commands.main import main
+
     assert main(['replay', str(tmp_path / 'missing.mcap')]) == 2
     bag = write_bag(tmp_path / 'b.mcap', 1, 1000)
     assert main(['replay', str(bag), '--remap', 'nonsense']) == 2
@@ -222,12 +276,14 @@ def test_replay_qos_from_metadata_and_fallback():
     from maisac_ros.nodes.player import qos_from_metadata
     from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, qos_to_dict
     from maisac_ros.storage.qos_metadata import qos_profiles_yaml
+
     latched = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml([qos_to_dict(DESIGN_QOS)])})
     assert latched.durability == D.TRANSIENT_LOCAL and latched.depth == 1
     stream = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml([qos_to_dict(PULSE_QOS)])})
     assert stream.durability == D.VOLATILE and stream.depth >= 1024
-    mixed = qos_from_metadata({'offered_qos_profiles': qos_profiles_yaml(
-        [qos_to_dict(DESIGN_QOS), {'reliability': 'best_effort'}])})
+    mixed = qos_from_metadata(
+        {'offered_qos_profiles': qos_profiles_yaml([qos_to_dict(DESIGN_QOS), {'reliability': 'best_effort'}])}
+    )
     assert mixed.reliability == R.BEST_EFFORT and mixed.durability == D.VOLATILE
-    assert qos_from_metadata({}, DESIGN_QOS).durability == D.TRANSIENT_LOCAL   # no metadata
+    assert qos_from_metadata({}, DESIGN_QOS).durability == D.TRANSIENT_LOCAL  # no metadata
     assert qos_from_metadata({}).reliability == R.RELIABLE

@@ -3,6 +3,7 @@ from the bag into fresh eve_detector nodes: their decisions equal the live run's
 The example custom detector node (examples/custom_detector) runs side by side on the replayed
 stream. Also: the bag holds exactly what the graph published (an independent raw listener heard
 the same messages)."""
+
 from __future__ import annotations
 
 import os
@@ -16,9 +17,16 @@ from maisac_ros.resources import project_root
 
 pytestmark = pytest.mark.ros
 
+#: Why a test that starts the graph may be retried (tests/ros/conftest.py).
+STARTS_GRAPH = (
+    'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
+    "exceed the test's wait"
+)
+
+
 N_CPIS = 6
 DETECTORS = ('paper', 'ca_cfar')
-CUSTOM = 'peak_to_median'      # examples/custom_detector/peak_to_median_node.py
+CUSTOM = 'peak_to_median'  # examples/custom_detector/peak_to_median_node.py
 #: The replay runs on topics of its own (inputs, CpiStatus, ready), so nothing else on the
 #: domain can reach the fresh detector nodes.
 RP = f'/replay{os.getpid()}'
@@ -50,21 +58,33 @@ def _record_live_run(run_dir):
     from maisac_ros.ros.graph import known_topics
     from maisac_ros.ros.launcher import GraphOptions, build_graph, graph_publishers, run_graph
     from maisac_ros.ros.qos import QOS_CLASSES, READY_QOS, subscription_qos
+
     bag = run_dir / 'run.mcap'
-    opts = GraphOptions(n_cpis=N_CPIS, record=bag, detectors=list(DETECTORS),
-                        set_params={'optimizer': dict(FAST_DESIGN)}, extra_ready=[LISTENER])
+    opts = GraphOptions(
+        n_cpis=N_CPIS,
+        record=bag,
+        detectors=list(DETECTORS),
+        set_params={'optimizer': dict(FAST_DESIGN)},
+        extra_ready=[LISTENER],
+    )
     specs, params = build_graph(opts)
     expected = graph_publishers(specs, params)
-    ready_nodes = params['bs_tx']['ros__parameters']['ready_nodes']    # what bs_tx waits for
+    ready_nodes = params['bs_tx']['ros__parameters']['ready_nodes']  # what bs_tx waits for
     # an independent listener: raw subscriptions to the same topics, in this process
     context = Context()
     rclpy.init(context=context)
     node = rclpy.create_node(LISTENER, context=context)
     heard: dict[str, list[bytes]] = {}
-    subs = {topic: node.create_subscription(
-                msg_class(msg_type), topic, lambda data, t=topic: heard.setdefault(t, []).append(data),
-                subscription_qos(None, QOS_CLASSES[cls]), raw=True)
-            for topic, (msg_type, cls) in known_topics(DETECTORS).items()}
+    subs = {
+        topic: node.create_subscription(
+            msg_class(msg_type),
+            topic,
+            lambda data, t=topic: heard.setdefault(t, []).append(data),
+            subscription_qos(None, QOS_CLASSES[cls]),
+            raw=True,
+        )
+        for topic, (msg_type, cls) in known_topics(DETECTORS).items()
+    }
     ready_pub = node.create_publisher(String, '/maisac/ready', READY_QOS)
     executor = EventsExecutor(context=context)
     executor.add_node(node)
@@ -78,10 +98,17 @@ def _record_live_run(run_dir):
             if seen['ready_after_s'] is None and not unmatched_publishers(node, subs, expected):
                 ready_pub.publish(String(data=node.get_fully_qualified_name()))
                 seen['ready_after_s'] = time.monotonic() - t0
-            if seen['graph'] is None and heard.get('/maisac/pulse'):     # CPI 0 has started
-                seen['graph'] = {t: sorted(i.node_name for i in node.get_publishers_info_by_topic(t)
-                                           if i.node_name not in (LISTENER, 'recorder'))
-                                 for t, _ in node.get_topic_names_and_types() if t.startswith('/maisac/')}
+            if seen['graph'] is None and heard.get('/maisac/pulse'):  # CPI 0 has started
+                seen['graph'] = {
+                    t: sorted(
+                        i.node_name
+                        for i in node.get_publishers_info_by_topic(t)
+                        if i.node_name not in (LISTENER, 'recorder')
+                    )
+                    for t, _ in node.get_topic_names_and_types()
+                    if t.startswith('/maisac/')
+                }
+
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
     try:
@@ -113,13 +140,21 @@ def _detections(messages):
     """{detector: {cpi: (outcome, delay_index, doppler_index, threshold, peak, cells)}}"""
     out: dict[str, dict[int, tuple]] = {}
     for m in messages:
-        out.setdefault(m.detector, {})[m.cpi] = (m.outcome, m.delay_index, m.doppler_index,
-                                                 m.threshold, m.peak, list(m.detected_cells))
+        out.setdefault(m.detector, {})[m.cpi] = (
+            m.outcome,
+            m.delay_index,
+            m.doppler_index,
+            m.threshold,
+            m.peak,
+            list(m.detected_cells),
+        )
     return out
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_bag_holds_exactly_what_the_graph_published(fresh_live):
     from maisac_ros.storage.reader import read_bag
+
     bag, heard, expected_publishers, graph, ready_nodes = fresh_live
     assert 'recorder' in ready_nodes and LISTENER in ready_nodes
     # the publishers the recorder and the listener waited for are the graph's, node by node
@@ -130,15 +165,20 @@ def test_bag_holds_exactly_what_the_graph_published(fresh_live):
     heard = {t: v for t, v in heard.items() if v}
     assert set(recorded) == set(heard)
     for topic, msgs in heard.items():
-        if topic == '/maisac/ready':    # the recorder's own message: no wire padding in its copy
+        if topic == '/maisac/ready':  # the recorder's own message: no wire padding in its copy
             continue
         assert sorted(recorded[topic]) == sorted(msgs), topic
     L = 16
     for topic in ('/maisac/pulse', '/maisac/ma_state', '/maisac/obs/bs', '/maisac/obs/eve'):
         assert len(recorded[topic]) == N_CPIS * L, topic
     assert len(recorded['/maisac/obs/ue']) == N_CPIS * L * 2
-    for topic in ('/maisac/bs/dd_map', '/maisac/bs/detection', '/maisac/link_report',
-                  '/maisac/probing_reference', '/maisac/dl_reference'):
+    for topic in (
+        '/maisac/bs/dd_map',
+        '/maisac/bs/detection',
+        '/maisac/link_report',
+        '/maisac/probing_reference',
+        '/maisac/dl_reference',
+    ):
         assert len(recorded[topic]) == N_CPIS, topic
     for d in DETECTORS:
         assert len(recorded[f'/maisac/eve/{d}/detection']) == N_CPIS
@@ -147,23 +187,29 @@ def test_bag_holds_exactly_what_the_graph_published(fresh_live):
     from maisac_msgs.msg import Design
     from rclpy.serialization import deserialize_message
     from std_msgs.msg import String
+
     valid = [deserialize_message(d, Design).valid_from_cpi for d in recorded['/maisac/design']]
     assert sorted(valid) == list(range(N_CPIS + 1))
     # the ready announcements bs_tx waited for, the recorder's and the listener's included
-    ready = {t: sorted(deserialize_message(d, String).data.lstrip('/') for d in v)
-             for t, v in (('bag', recorded['/maisac/ready']), ('listener', heard['/maisac/ready']))}
+    ready = {
+        t: sorted(deserialize_message(d, String).data.lstrip('/') for d in v)
+        for t, v in (('bag', recorded['/maisac/ready']), ('listener', heard['/maisac/ready']))
+    }
     assert ready['bag'] == ready['listener'] == sorted(ready_nodes)
 
 
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_path):
     from maisac_msgs.msg import Detection
     from rclpy.executors import SingleThreadedExecutor
 
     from maisac_ros.ros.qos import REPORT_QOS
     from maisac_ros.storage.reader import decode_bag
+
     bag = live[0]
-    live_dec = _detections(m.data for m in decode_bag(bag) if m.msg_type.endswith('/Detection')
-                           and m.data.observer == 'eve')
+    live_dec = _detections(
+        m.data for m in decode_bag(bag) if m.msg_type.endswith('/Detection') and m.data.observer == 'eve'
+    )
     assert sorted(live_dec) == sorted(DETECTORS)
     assert all(sorted(v) == list(range(N_CPIS)) for v in live_dec.values())
 
@@ -175,35 +221,85 @@ def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_pat
     executor.add_node(node)
     procs, logs = [], []
     try:
-        for d in DETECTORS:     # fresh detector nodes, outputs remapped away from the live names
+        for d in DETECTORS:  # fresh detector nodes, outputs remapped away from the live names
             log = open(tmp_path / f'eve_{d}.log', 'w')
             logs.append(log)
-            procs.append(subprocess.Popen(
-                [sys.executable, '-m', 'maisac_ros.nodes.eve_detector', '--ros-args',
-                 '-r', f'__node:=replay_eve_{d}', '-p', f'detector:={d}', *ISOLATE,
-                 '-r', f'/maisac/eve/{d}/detection:={RP}/{d}/detection',
-                 '-r', f'/maisac/eve/{d}/dd_map:={RP}/{d}/dd_map'],
-                env=ros_env, cwd=str(project_root()), stdout=log, stderr=subprocess.STDOUT))
+            procs.append(
+                subprocess.Popen(
+                    [
+                        sys.executable,
+                        '-m',
+                        'maisac_ros.nodes.eve_detector',
+                        '--ros-args',
+                        '-r',
+                        f'__node:=replay_eve_{d}',
+                        '-p',
+                        f'detector:={d}',
+                        *ISOLATE,
+                        '-r',
+                        f'/maisac/eve/{d}/detection:={RP}/{d}/detection',
+                        '-r',
+                        f'/maisac/eve/{d}/dd_map:={RP}/{d}/dd_map',
+                    ],
+                    env=ros_env,
+                    cwd=str(project_root()),
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                )
+            )
         log = open(tmp_path / 'custom.log', 'w')
         logs.append(log)
-        procs.append(subprocess.Popen(
-            [sys.executable, str(project_root() / 'examples' / 'custom_detector' /
-                                 'peak_to_median_node.py'), '--ros-args',
-             *ISOLATE, '-r', f'/maisac/eve/{CUSTOM}/detection:={RP}/{CUSTOM}/detection'],
-            env=ros_env, cwd=str(project_root()), stdout=log, stderr=subprocess.STDOUT))
+        procs.append(
+            subprocess.Popen(
+                [
+                    sys.executable,
+                    str(project_root() / 'examples' / 'custom_detector' / 'peak_to_median_node.py'),
+                    '--ros-args',
+                    *ISOLATE,
+                    '-r',
+                    f'/maisac/eve/{CUSTOM}/detection:={RP}/{CUSTOM}/detection',
+                ],
+                env=ros_env,
+                cwd=str(project_root()),
+                stdout=log,
+                stderr=subprocess.STDOUT,
+            )
+        )
         n_nodes = len(DETECTORS) + 1
         player_log = open(tmp_path / 'player.log', 'w')
         logs.append(player_log)
         player = subprocess.Popen(
-            [sys.executable, '-m', 'maisac_ros.nodes.player', '--ros-args', '-p', f'bag:={bag}',
-             '-p', 'rate:=0.0', '-p', f'lockstep_count:={n_nodes}',
-             '-p', "topics:=['/maisac/obs/eve', '/maisac/probing_reference', '/maisac/cpi_status']",
-             '-p', "wait_for:=['/maisac/obs/eve', '/maisac/probing_reference']",
-             '-p', f'min_subscribers:={n_nodes}', '-p', 'wait_timeout_s:=30.0',
-             '-p', 'ready_nodes:=' + str([f'replay_eve_{d}' for d in DETECTORS] + [f'eve_{CUSTOM}']),
-             '-p', "remap:=['" + "', '".join(f'{t}:={RP}{t}' for t in INPUTS) + "']",
-             '-r', f'/maisac/ready:={RP}/maisac/ready'],
-            env=ros_env, cwd=str(project_root()), stdout=player_log, stderr=subprocess.STDOUT)
+            [
+                sys.executable,
+                '-m',
+                'maisac_ros.nodes.player',
+                '--ros-args',
+                '-p',
+                f'bag:={bag}',
+                '-p',
+                'rate:=0.0',
+                '-p',
+                f'lockstep_count:={n_nodes}',
+                '-p',
+                "topics:=['/maisac/obs/eve', '/maisac/probing_reference', '/maisac/cpi_status']",
+                '-p',
+                "wait_for:=['/maisac/obs/eve', '/maisac/probing_reference']",
+                '-p',
+                f'min_subscribers:={n_nodes}',
+                '-p',
+                'wait_timeout_s:=30.0',
+                '-p',
+                'ready_nodes:=' + str([f'replay_eve_{d}' for d in DETECTORS] + [f'eve_{CUSTOM}']),
+                '-p',
+                "remap:=['" + "', '".join(f'{t}:={RP}{t}' for t in INPUTS) + "']",
+                '-r',
+                f'/maisac/ready:={RP}/maisac/ready',
+            ],
+            env=ros_env,
+            cwd=str(project_root()),
+            stdout=player_log,
+            stderr=subprocess.STDOUT,
+        )
         procs.append(player)
         deadline = time.monotonic() + 60
         while len(got) < N_CPIS * n_nodes and time.monotonic() < deadline:
@@ -234,11 +330,13 @@ def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_pat
     from maisac_ros.config import load_config
     from maisac_ros.detectors.base import OUTCOMES, decide
     from maisac_ros.studies.league import eve_maps_from_bag
+
     config = load_config()
     maps = eve_maps_from_bag(bag, config)
     dec = decide(PeakToMedianDetector(), maps.maps, config.scenario)
     n_f = config.scenario.doppler_bins_hz.size
-    expected = {int(c): (OUTCOMES[int(o)], int(cell) // n_f if cell >= 0 else -1,
-                         int(cell) % n_f if cell >= 0 else -1)
-                for c, o, cell in zip(maps.cpis, dec.outcome, dec.cell)}
+    expected = {
+        int(c): (OUTCOMES[int(o)], int(cell) // n_f if cell >= 0 else -1, int(cell) % n_f if cell >= 0 else -1)
+        for c, o, cell in zip(maps.cpis, dec.outcome, dec.cell, strict=True)
+    }
     assert {c: v[:3] for c, v in custom.items()} == expected, logs_text
