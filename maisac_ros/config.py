@@ -37,6 +37,10 @@ __all__ = [
 ]
 
 
+#: The stages of the paper's AO (§IV), in order; `optimizer.stage_iterations` has one budget each.
+AO_STAGES = ('mws', 'hc', 'edd', 'bcp')
+
+
 def default_config_path() -> Path:
     """`config/paper.yaml` of a source checkout, else of an installed share/maisac_ros."""
     return require_shipped_config('paper.yaml')
@@ -70,6 +74,11 @@ class Scenario:
     signals_before_cpi: str  # 'cyclic' | 'zero'
     echo_tx_state: str  # 'rx' | 'tx'
     code_seed: int
+
+    @property
+    def beam_budget(self) -> float:
+        """||W||_F^2 allowed for the DL beams: P_max - P_sen (the sensing vector takes P_sen)."""
+        return self.p_max - self.p_sen
 
     @property
     def k_dl(self) -> int:
@@ -386,7 +395,7 @@ def _sensing(s: _Section, k_dl: int) -> SensingConfig:
 
 def _optimizer(s: _Section) -> OptimizerConfig:
     stages = s.section('stage_iterations')
-    iters = {name: stages.integer(name, 0, 1000) for name in ('mws', 'hc', 'edd', 'bcp')}
+    iters = {name: stages.integer(name, 0, 1000) for name in AO_STAGES}
     stages.finish()
     beam = s.section('beam')
     n_b = beam.integer('n_b', 1, 64)

@@ -109,7 +109,7 @@ def matched_beamformer(p_tx: np.ndarray, config: Config) -> np.ndarray:
     h_mean = ch.dl_channels(p_tx, sc).mean(axis=-3)  # (..., K, N_tx)
     w = np.swapaxes(h_mean, -1, -2)  # UE sees h^H w: w ~ h
     norm = np.sqrt(np.sum(np.abs(w) ** 2, axis=(-2, -1), keepdims=True))
-    return w * np.sqrt(sc.p_max - sc.p_sen) / norm
+    return w * np.sqrt(sc.beam_budget) / norm
 
 
 def initial_design(config: Config, rho: float, seed: int, scheme: str = 'b1') -> Design:
@@ -132,7 +132,7 @@ def initial_design(config: Config, rho: float, seed: int, scheme: str = 'b1') ->
 def power_violation(w: np.ndarray, config: Config) -> np.ndarray:
     """[||W||_F^2 + P_sen - P_max]_+ (..., ) with a relative tolerance of 1e-9."""
     sc = config.scenario
-    excess = np.sum(np.abs(w) ** 2, axis=(-2, -1)) + sc.p_sen - sc.p_max
+    excess = np.sum(np.abs(w) ** 2, axis=(-2, -1)) - sc.beam_budget
     return np.where(excess > 1e-9 * sc.p_max, excess, 0.0)
 
 

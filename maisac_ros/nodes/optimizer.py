@@ -26,7 +26,7 @@ import yaml
 from maisac_msgs.msg import Design as DesignMsg
 from maisac_msgs.msg import ProbingReference
 
-from maisac_ros.config import load_config
+from maisac_ros.config import AO_STAGES, load_config
 from maisac_ros.model.design import SCHEMES, Design, design_report, initial_design
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.optim.optimizer import OptimizerOptions, optimize
@@ -36,8 +36,6 @@ from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param, motion_params
 from maisac_ros.ros.qos import DESIGN_QOS
 from maisac_ros.storage.design_file import load_design
-
-STAGES = ('mws', 'hc', 'edd', 'bcp')
 
 PARAMS = (
     Param('scheme', 'proposed', 'design scheme', choices=SCHEMES),
@@ -51,7 +49,7 @@ PARAMS = (
         choices=('full', 'init'),
     ),
     Param('reoptimize', True, 'warm-start a new design every CPI; false = keep the first design'),
-    Param('warm_stage', 'bcp', 'the AO stage run per CPI', choices=STAGES),
+    Param('warm_stage', 'bcp', 'the AO stage run per CPI', choices=AO_STAGES),
     Param('warm_iterations', 1, 'AO iterations of warm_stage per CPI', lo=1, hi=1000),
     Param('warm_powell_maxiter', 10, 'Powell iterations per beam update in a warm start', lo=1, hi=100000),
     Param('warm_max_sweeps', 1, 'position sweeps per AO iteration in a warm start (0 = W only)', lo=0, hi=1000),
@@ -69,7 +67,7 @@ class Optimizer(EmulatorNode):
         opt = self.config.optimizer
         self.seed = opt.seed if self.p.design_seed < 0 else self.p.design_seed
         self.motion = SceneMotion.from_params(self.config, self.p, 'optimizer')
-        stage_iters = {s: (self.p.warm_iterations if s == self.p.warm_stage else 0) for s in STAGES}
+        stage_iters = {s: (self.p.warm_iterations if s == self.p.warm_stage else 0) for s in AO_STAGES}
         overrides = {
             'optimizer.stage_iterations': stage_iters,
             'optimizer.random_starts': 1,

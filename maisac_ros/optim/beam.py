@@ -30,7 +30,7 @@ def beamspace(p_tx: np.ndarray, config: Config, rng: np.random.Generator) -> np.
 
 
 def _power_limit(w: np.ndarray, config: Config) -> np.ndarray:
-    budget = config.scenario.p_max - config.scenario.p_sen
+    budget = config.scenario.beam_budget
     power = float(np.sum(np.abs(w) ** 2))
     return w * np.sqrt(budget / power) if power > budget else w
 

@@ -6,7 +6,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from maisac_ros.config import Config
+from maisac_ros.config import AO_STAGES, Config
 from maisac_ros.model.signals import PulseChannels
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.evaluator import Evaluator
@@ -111,8 +111,9 @@ def rescore(ev: Evaluator, spec: StageSpec, state: State) -> State:
     return replace(state, phi=float(phi), search=float(search), violation=float(viol))
 
 
+#: The stages each scheme runs, in order (b1 is the initialisation as is).
 SCHEME_STAGES = {
-    'proposed': ('mws', 'hc', 'edd', 'bcp'),
+    'proposed': AO_STAGES,
     'b1': (),
     'b2': ('b2_mws', 'b2'),
     'b3': ('b3',),

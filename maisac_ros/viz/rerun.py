@@ -377,13 +377,15 @@ class RerunLogger:
     def _final_stage_objective(self, scheme: str, metrics: dict) -> float | None:
         """Phi of the scheme's last AO stage (proposed: BCP; b2, b3: their own) recomputed from
         the design's surrogates in metrics_json; None for b1 (no AO) or missing surrogates."""
-        stage = {'proposed': 'bcp', 'b2': 'b2', 'b3': 'b3'}.get(scheme.lower())
-        if stage is None:
-            return None
         from dataclasses import fields
 
         from maisac_ros.model.surrogates import Surrogates
-        from maisac_ros.optim.stages import stage_objective
+        from maisac_ros.optim.stages import SCHEME_STAGES, stage_objective
+
+        stages = SCHEME_STAGES.get(scheme.lower())
+        if not stages:
+            return None
+        stage = stages[-1]
 
         try:
             s = Surrogates(**{f.name: np.asarray(metrics[f.name], float) for f in fields(Surrogates)})
