@@ -1,24 +1,17 @@
 """ament_python package: `colcon build` installs nodes to lib/maisac_ros, config and launch to share."""
 
+import os
+import sys
 from glob import glob
 
 from setuptools import find_packages, setup
 
 PACKAGE = 'maisac_ros'
 
-# ROS 2 nodes: `ros2 run maisac_ros <name>` finds these in lib/maisac_ros.
-NODES = [
-    'bs_tx',
-    'channel',
-    'eve_detector',
-    'bs_sensing',
-    'ue_rx',
-    'optimizer',
-    'monitor',
-    'recorder',
-    'player',
-    'rerun_viz',
-]
+# ROS 2 nodes: `ros2 run maisac_ros <name>` finds these in lib/maisac_ros. The graph is described
+# once, in maisac_ros/ros/graph.py (pure Python: importable before the package is installed).
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from maisac_ros.ros.graph import console_scripts  # noqa: E402
 
 setup(
     name=PACKAGE,
@@ -37,7 +30,6 @@ setup(
     description='Privacy-aware FD monostatic MA-ISAC emulator (core + ROS 2 nodes).',
     license='Apache-2.0',
     entry_points={
-        'console_scripts': ['maisac = maisac_ros.commands.main:main']
-        + [f'{name} = maisac_ros.nodes.{name}:main' for name in NODES],
+        'console_scripts': ['maisac = maisac_ros.commands.main:main', *console_scripts()],
     },
 )

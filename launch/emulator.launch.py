@@ -1,8 +1,9 @@
 """`ros2 launch maisac_ros emulator.launch.py` — the emulator graph on a full ROS 2 install.
 
-The same graph as `maisac launch` (maisac_ros/ros/launcher.py): optimizer, bs_tx, channel, one
-eve_<detector> node per detector, bs_sensing, ue_rx and (optionally) the monitor, configured from
-config/emulator.yaml (or ``params_file:=...``). The run ends when bs_tx (and the monitor) finish
+The same graph as `maisac launch`: the processes and parameters of
+`maisac_ros.ros.launcher.build_graph` (optimizer, bs_tx, channel, one eve_<detector> node per
+detector, bs_sensing, ue_rx and, optionally, the monitor; described in maisac_ros/ros/graph.py),
+configured from config/emulator.yaml (or ``params_file:=...``). The run ends when bs_tx (and the monitor) finish
 after ``n_cpis`` CPIs, on Ctrl-C, or — with a message naming it — when any node exits non-zero.
 
 Arguments: params_file, n_cpis, timing (lockstep|free), detectors (comma-separated), monitor
@@ -14,9 +15,10 @@ prefixes; `maisac_ros.ros.launcher.plan_cpu_affinity`). Discovery stays on loopb
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
-import yaml
 from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
 from launch.actions import (
     DeclareLaunchArgument,
     LogInfo,
@@ -29,76 +31,42 @@ from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from launch import LaunchDescription
-from maisac_ros.ros.launcher import ProcessSpec, plan_cpu_affinity
+from maisac_ros.ros.environment import ros_defaults
+from maisac_ros.ros.launcher import ROS_PARAMS, GraphOptions, build_graph
 
 PACKAGE = 'maisac_ros'
-ROS_PARAMS = 'ros__parameters'
-
-
-def _section(data: dict, name: str) -> dict:
-    return dict((data.get(name) or {}).get(ROS_PARAMS) or {})
 
 
 def _nodes(context, *args, **kwargs):
-    params_file = LaunchConfiguration('params_file').perform(context)
-    with open(params_file) as fh:
-        data = yaml.safe_load(fh) or {}
-    launch_cfg = _section(data, 'maisac_launch')
+    """The processes `maisac launch` would start (`build_graph`), as launch_ros Nodes."""
     text = LaunchConfiguration('detectors').perform(context).strip()
-    detectors = (
-        [d.strip() for d in text.split(',') if d.strip()] if text else list(launch_cfg.get('detectors', ['paper']))
-    )
     monitor_arg = LaunchConfiguration('monitor').perform(context).strip().lower()
-    with_monitor = bool(launch_cfg.get('monitor', True)) if not monitor_arg else monitor_arg in ('1', 'true', 'yes')
     n_text = LaunchConfiguration('n_cpis').perform(context).strip()
     timing = LaunchConfiguration('timing').perform(context).strip()
-    common = {'timing': timing} if timing else {}
-
-    eves = [f'eve_{d}' for d in detectors]
-    consumers = ['channel', *eves, 'bs_sensing', 'ue_rx']
-    ready = consumers + (['monitor'] if with_monitor else [])
-    bs_tx = {'consumers': consumers, 'ready_nodes': ready}
-    mon = {'detectors': detectors}
-    if n_text:
-        bs_tx['n_cpis'] = mon['n_cpis'] = int(n_text)
-
-    modules = {
-        'optimizer': 'optimizer',
-        'bs_tx': 'bs_tx',
-        'channel': 'channel',
-        **{e: 'eve_detector' for e in eves},
-        'bs_sensing': 'bs_sensing',
-        'ue_rx': 'ue_rx',
-        **({'monitor': 'monitor'} if with_monitor else {}),
-    }
-    mode = timing or _section(data, '/**').get('timing', 'lockstep')
-    cpus = plan_cpu_affinity(
-        [ProcessSpec(n, m) for n, m in modules.items()], launch_cfg.get('cpu_affinity', 'auto'), mode
+    options = GraphOptions(
+        params_file=Path(LaunchConfiguration('params_file').perform(context)),
+        n_cpis=int(n_text) if n_text else None,
+        timing=timing or None,
+        detectors=[d.strip() for d in text.split(',') if d.strip()] if text else None,
+        monitor=monitor_arg in ('1', 'true', 'yes') if monitor_arg else None,
     )
-
-    def node(executable: str, name: str, extra: dict | None = None) -> Node:
-        pin = cpus.get(name)
-        return Node(
+    specs, params = build_graph(options)
+    common = params['/**'][ROS_PARAMS]
+    nodes = [
+        Node(
             package=PACKAGE,
-            executable=executable,
-            name=name,
+            executable=spec.module,
+            name=spec.name,
             output='screen',
             emulate_tty=True,
-            parameters=[params_file, {**common, **(extra or {})}],
-            prefix=f'taskset -c {",".join(map(str, pin))}' if pin else None,
+            parameters=[{**common, **params[spec.name][ROS_PARAMS]}],
+            prefix=f'taskset -c {",".join(map(str, spec.cpus))}' if spec.cpus else None,
             sigterm_timeout='3',
             sigkill_timeout='1',
         )
-
-    nodes = [node('optimizer', 'optimizer'), node('bs_tx', 'bs_tx', bs_tx), node('channel', 'channel')]
-    eve_params = _section(data, 'eve_detector')
-    nodes += [node('eve_detector', n, {**eve_params, 'detector': d}) for n, d in zip(eves, detectors, strict=True)]
-    nodes += [node('bs_sensing', 'bs_sensing'), node('ue_rx', 'ue_rx')]
-    if with_monitor:
-        nodes.append(node('monitor', 'monitor', mon))
-
-    finishers = {'bs_tx'} | ({'monitor'} if with_monitor else set())
+        for spec in specs
+    ]
+    finishers = {spec.name for spec in specs if spec.completes}
     finished: set[str] = set()
 
     def on_exit(name: str):
@@ -122,24 +90,15 @@ def _nodes(context, *args, **kwargs):
         return handler
 
     handlers = [
-        RegisterEventHandler(OnProcessExit(target_action=n, on_exit=on_exit(nm)))
-        # the monitor's name is last: without it zip stops one short
-        for n, nm in zip(
-            nodes, ['optimizer', 'bs_tx', 'channel', *eves, 'bs_sensing', 'ue_rx', 'monitor'], strict=False
-        )
+        RegisterEventHandler(OnProcessExit(target_action=node, on_exit=on_exit(spec.name)))
+        for node, spec in zip(nodes, specs, strict=True)
     ]
     return [*nodes, *handlers]
 
 
 def _ros_environment() -> list:
-    """The project's ROS defaults (rosenv) for variables the user has not set."""
-    try:
-        from maisac_ros.ros.environment import ros_defaults
-
-        defaults = ros_defaults()
-    except ImportError:
-        defaults = {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}
-    return [SetEnvironmentVariable(k, v) for k, v in defaults.items() if k not in os.environ]
+    """The project's ROS defaults (LOCALHOST discovery, ...) for variables the user has not set."""
+    return [SetEnvironmentVariable(k, v) for k, v in ros_defaults().items() if k not in os.environ]
 
 
 def generate_launch_description() -> LaunchDescription:

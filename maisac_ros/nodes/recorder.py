@@ -23,7 +23,7 @@ topics) and puts the recorder into bs_tx's ready_nodes, so CPI 0 starts only onc
 is matched to all of them: (2) alone is not enough, as a publisher the recorder has not
 discovered yet is not counted. Until ready it logs every 5 s what it still waits for.
 
-Topics: the known maisac topics (`KNOWN_TOPICS`, plus ``/maisac/eve/<detector>/{dd_map,
+Topics: the known maisac topics (`maisac_ros.ros.graph.TOPICS`, plus ``/maisac/eve/<detector>/{dd_map,
 detection}`` for every registered detector) are subscribed at start with the project's QoS, so
 nothing published after the recorder is up is missed; other topics under ``prefix`` are found by
 polling the graph and subscribed with the offered QoS (rosbag2's adaptive rule).

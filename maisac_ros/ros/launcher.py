@@ -40,9 +40,9 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import project_root, require_shipped_config
 from maisac_ros.ros import topics
 from maisac_ros.ros.environment import ros_environment
+from maisac_ros.ros.graph import EVE_OUTPUTS, GRAPH_NODES, node_spec
 
 __all__ = [
-    'MODULE_PUBLISHES',
     'STOP_TIMEOUT_S',
     'GraphOptions',
     'Launcher',
@@ -60,6 +60,10 @@ _SIGINT_GRACE_S = 3.0  # SIGINT -> SIGTERM
 _SIGTERM_GRACE_S = 1.5  # SIGTERM -> SIGKILL
 LAUNCH_SECTION = 'maisac_launch'
 ROS_PARAMS = 'ros__parameters'
+
+
+#: Modules of the emulator graph's nodes (processes of other modules are extras: the recorder, ...).
+_GRAPH_MODULES = frozenset(node.name for node in GRAPH_NODES)
 
 
 def default_params_path() -> Path:
@@ -145,7 +149,7 @@ def plan_cpu_affinity(
     """
     cpus = sorted(os.sched_getaffinity(0) if available is None else available)
     field_name = f'{LAUNCH_SECTION}.cpu_affinity'
-    graph = [s.name for s in specs if s.module in MODULE_PUBLISHES]
+    graph = [s.name for s in specs if s.module in _GRAPH_MODULES]
     if setting in (None, 'auto'):
         if len(cpus) < 2 or timing != 'free':
             return {}
@@ -180,24 +184,8 @@ def recorder_spec(path: Path) -> ProcessSpec:
     return ProcessSpec('recorder', 'recorder', params={'output_file': str(path)}, ready=True)
 
 
-#: The maisac topics each emulator node module publishes (its constructor creates these
-#: publishers; every EmulatorNode also has /maisac/ready and /maisac/cpi_status). An Eve
-#: detector's two topics depend on its ``detector`` parameter. tests/ros/test_replay_eve.py
-#: compares this with the publishers a live graph shows, node by node.
-_EMULATOR_NODE_TOPICS = (topics.READY, topics.CPI_STATUS)
-MODULE_PUBLISHES: dict[str, tuple[str, ...]] = {
-    'optimizer': (topics.DESIGN,),
-    'bs_tx': (topics.PROBING_REFERENCE, topics.DL_REFERENCE, topics.PULSE, topics.MA_STATE),
-    'channel': (topics.OBS_BS, topics.OBS_EVE, topics.OBS_UE),
-    'eve_detector': (),  # + /maisac/eve/<detector>/{dd_map,detection}
-    'bs_sensing': (topics.BS_DD_MAP, topics.BS_DETECTION),
-    'ue_rx': (topics.LINK_REPORT,),
-    'monitor': (),
-}
-
-
 def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -> dict[str, list[str]]:
-    """{topic: [node names]}: who publishes what in a graph of emulator nodes (`MODULE_PUBLISHES`).
+    """{topic: [node names]}: who publishes what in a graph of emulator nodes (`graph.GRAPH_NODES`).
 
     `params` is the effective params dict of `build_graph` (for each Eve detector node's
     ``detector``; default: the spec's own params). Processes of other modules (the recorder,
@@ -205,13 +193,14 @@ def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -
     """
     out: dict[str, list[str]] = {}
     for s in specs:
-        if s.module not in MODULE_PUBLISHES:
+        if s.module not in _GRAPH_MODULES:
             continue
-        published = list(MODULE_PUBLISHES[s.module]) + list(_EMULATOR_NODE_TOPICS)
-        if s.module == 'eve_detector':
+        node = node_spec(s.module)
+        published = list(node.publishes)
+        if node.per_detector:
             node_params = (params or {}).get(s.name, {}).get(ROS_PARAMS) or s.params
-            detector = str(node_params.get('detector', 'paper'))
-            published += [topics.eve_dd_map(detector), topics.eve_detection(detector)]
+            namespace = topics.eve_namespace(str(node_params.get('detector', 'paper')))
+            published += [f'{namespace}/{leaf}' for leaf in EVE_OUTPUTS]
         for topic in published:
             out.setdefault(topic, []).append(s.name)
     return out
@@ -255,18 +244,17 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
         raise MaisacInputError('detectors', 'a non-empty list of distinct detector names', detectors)
     with_monitor = options.monitor if options.monitor is not None else bool(launch.get('monitor', True))
 
-    specs = [
-        ProcessSpec('optimizer', 'optimizer'),
-        ProcessSpec('bs_tx', 'bs_tx', completes=True),
-        ProcessSpec('channel', 'channel', ready=True),
-    ]
-    specs += [
-        ProcessSpec(f'eve_{d}', 'eve_detector', params={'detector': d}, section='eve_detector', ready=True)
-        for d in detectors
-    ]
-    specs += [ProcessSpec('bs_sensing', 'bs_sensing', ready=True), ProcessSpec('ue_rx', 'ue_rx', ready=True)]
-    if with_monitor:
-        specs.append(ProcessSpec('monitor', 'monitor', ready=True, completes=True))
+    specs: list[ProcessSpec] = []
+    for node in GRAPH_NODES:
+        if node.optional and not with_monitor:
+            continue
+        if node.per_detector:
+            specs += [
+                ProcessSpec(f'eve_{d}', node.name, params={'detector': d}, section=node.name, ready=node.ready)
+                for d in detectors
+            ]
+        else:
+            specs.append(ProcessSpec(node.name, node.name, ready=node.ready, completes=node.completes))
     if options.record is not None:
         specs.append(recorder_spec(Path(options.record)))
     specs += list(extra)
@@ -279,7 +267,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
         if s.cpus is None and s.name in plan:
             s.cpus = plan[s.name]
 
-    consumers = [s.name for s in specs if s.module in ('channel', 'eve_detector', 'bs_sensing', 'ue_rx')]
+    consumers = [s.name for s in specs if s.module in _GRAPH_MODULES and node_spec(s.module).consumer]
     ready = [s.name for s in specs if s.ready] + list(options.extra_ready)
     out: dict[str, Any] = {'/**': {ROS_PARAMS: common}}
     for s in specs:

@@ -108,7 +108,7 @@ def qos_to_dict(profile: QoSProfile) -> dict[str, Any]:
     }
 
 
-#: The QoS class of each topic of the graph (`maisac_ros.ros.graph.KNOWN_TOPICS`).
+#: The QoS class of each topic of the graph (`maisac_ros.ros.graph.TOPICS`).
 QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
 
 #: Subscriber history depth for every recorded topic: ≥ the deepest publisher (PULSE_QOS).

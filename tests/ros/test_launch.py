@@ -346,11 +346,11 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx', 'monitor']
     assert [n.kwargs['executable'] for n in nodes][3:5] == ['eve_detector', 'eve_detector']
     by_name = {n.kwargs['name']: n.kwargs['parameters'] for n in nodes}
-    assert by_name['bs_tx'][0] == declared['params_file']
-    bs_tx = by_name['bs_tx'][1]
+    bs_tx = by_name['bs_tx'][0]
     assert bs_tx['consumers'] == ['channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx']
     assert bs_tx['n_cpis'] == 5 and bs_tx['timing'] == 'free' and 'monitor' in bs_tx['ready_nodes']
-    assert by_name['eve_argmax'][1]['detector'] == 'argmax'
+    assert by_name['eve_argmax'][0]['detector'] == 'argmax'
+    assert by_name['channel'][0]['eve_grid_index'] == 0  # the params file's section, merged
     # cpu_affinity: auto in free timing, as maisac launch: channel + ue_rx on the first half of the CPUs
     plan = plan_cpu_affinity(
         [
