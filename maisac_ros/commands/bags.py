@@ -124,6 +124,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from rclpy.parameter import Parameter
 
     from maisac_ros.nodes.player import PlayerNode, parse_remaps
+    from maisac_ros.ros.node import make_executor
 
     parse_remaps(args.remap)  # bad pairs fail before ROS starts
 
@@ -146,7 +147,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     try:
         with rclpy.init(args=['maisac-replay']):
             node = PlayerNode(parameter_overrides=overrides)
+            executor = make_executor(node.executor_kind)
+            executor.add_node(node)
             counts = node.play()
+            executor.remove_node(node)
             node.destroy_node()
     except ExternalShutdownException:
         return 130
@@ -157,22 +161,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 # --- view -------------------------------------------------------------------------------------
 
 
-def rerun_cli_environment() -> dict[str, str]:
-    """Environment for a spawned rerun viewer: config/data in the project, analytics off."""
-    from maisac_ros.resources import project_root
-
-    base = project_root() / '.rerun'
-    config_home, data_home = base / 'config', base / 'data'
-    (config_home / 'rerun').mkdir(parents=True, exist_ok=True)
-    data_home.mkdir(parents=True, exist_ok=True)
-    analytics = config_home / 'rerun' / 'analytics.json'
-    if not analytics.is_file():
-        analytics.write_text(json.dumps({'analytics_enabled': False}))
-    return {'XDG_CONFIG_HOME': str(config_home), 'XDG_DATA_HOME': str(data_home)}
-
-
 def cmd_view(args: argparse.Namespace) -> int:
-    from maisac_ros.viz.rerun import view_bag
+    from maisac_ros.viz.rerun import rerun_cli_environment, view_bag
 
     bag = _existing(args.bag)
     if not (args.output or args.spawn or args.serve):

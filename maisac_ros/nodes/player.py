@@ -35,20 +35,17 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import rclpy
 import yaml
-from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.duration import Duration
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.ros import topics
 from maisac_ros.ros.convert import msg_class
-from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.graph import known_topics
+from maisac_ros.ros.node import ParamNode, run_node
+from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import QOS_CLASSES
 from maisac_ros.storage.reader import BagMessage, bag_topics, read_bag
 from maisac_ros.storage.recovery import recover_bag
@@ -139,77 +136,44 @@ def cpi_status_marks(bag: str | Path, topic: str) -> list[tuple[int, int]]:
     return sorted((t, k) for k, t in first.items())
 
 
-class PlayerNode(Node):
-    """Publishes a bag's messages; call `play()` (blocking) after construction."""
+PARAMS = (
+    Param('bag', '', 'MCAP file to play'),
+    Param('rate', 1.0, 'time factor (2 = twice as fast); 0 = as fast as consumers acknowledge', lo=0.0),
+    Param('topics', [''], 'topics/patterns to play (all if empty)'),
+    Param('exclude', [''], 'topics/patterns not to play'),
+    Param('remap', [''], "'FROM:=TO' topic renames"),
+    Param('loop', False, 'play again from the start, forever'),
+    Param('wait_for', [''], 'topics that need min_subscribers each before starting (empty: any played topic)'),
+    Param('min_subscribers', 1, 'subscriptions to wait for', lo=0, hi=10**6),
+    Param('wait_timeout_s', 10.0, 'give up waiting after this long and start anyway [s]; 0 = no wait', lo=0.0),
+    Param('ready_nodes', [''], 'node names whose /maisac/ready announcement to wait for'),
+    Param('settle_s', 0.5, 'extra wait after the condition [s]', lo=0.0, hi=3600.0),
+    Param('lockstep_topic', '/maisac/cpi_status', 'rate 0: CpiStatus topic that paces the replay (recorded and live)'),
+    Param('lockstep_count', 1, 'rate 0: live CpiStatus messages per CPI to wait for', lo=1, hi=10**6),
+    Param('lockstep_timeout_s', 5.0, 'rate 0: give up lockstep when a CPI is not reported within this [s]', lo=0.0),
+    Param('recover', False, 'read an unfinalised bag (killed recorder) through recover_bag'),
+)
+
+
+class PlayerNode(ParamNode):
+    """Publishes a bag's messages; `run()` (called by `run_node`) plays it and returns."""
 
     def __init__(self, **kwargs: Any):
-        super().__init__('player', **kwargs)
-        d = self.declare_parameter
-        d('bag', '', ParameterDescriptor(description='MCAP file to play'))
-        d(
-            'rate',
-            1.0,
-            ParameterDescriptor(description='time factor (2 = twice as fast); 0 = as fast as consumers acknowledge'),
-        )
-        d('topics', [''], ParameterDescriptor(description='topics/patterns to play (all if empty)'))
-        d('exclude', [''], ParameterDescriptor(description='topics/patterns not to play'))
-        d('remap', [''], ParameterDescriptor(description="'FROM:=TO' topic renames"))
-        d('loop', False, ParameterDescriptor(description='play again from the start, forever'))
-        d(
-            'wait_for',
-            [''],
-            ParameterDescriptor(
-                description='topics that need min_subscribers each before starting (empty: any played topic)'
-            ),
-        )
-        d('min_subscribers', 1, ParameterDescriptor(description='subscriptions to wait for, >= 0'))
-        d(
-            'wait_timeout_s',
-            10.0,
-            ParameterDescriptor(description='give up waiting after this long and start anyway [s]; 0 = no wait'),
-        )
-        d(
-            'ready_nodes',
-            [''],
-            ParameterDescriptor(description='node names whose /maisac/ready announcement to wait for'),
-        )
-        d('settle_s', 0.5, ParameterDescriptor(description='extra wait after the condition [s]'))
-        d(
-            'lockstep_topic',
-            '/maisac/cpi_status',
-            ParameterDescriptor(description='rate 0: CpiStatus topic that paces the replay (recorded and live)'),
-        )
-        d(
-            'lockstep_count',
-            1,
-            ParameterDescriptor(description='rate 0: live CpiStatus messages per CPI to wait for, >= 1'),
-        )
-        d(
-            'lockstep_timeout_s',
-            5.0,
-            ParameterDescriptor(description='rate 0: give up lockstep when a CPI is not reported within this [s]'),
-        )
-        d(
-            'recover',
-            False,
-            ParameterDescriptor(description='read an unfinalised bag (killed recorder) through recover_bag'),
-        )
-        g = lambda n: self.get_parameter(n).value  # noqa: E731
-        self.bag = Path(str(g('bag')))
+        super().__init__('player', PARAMS, **kwargs)
+        p = self.p
+        self.bag = Path(p.bag)
         if not self.bag.is_file():
-            raise MaisacInputError('bag', 'an existing .mcap file', str(self.bag))
-        self.rate = float(g('rate'))
-        if not (self.rate >= 0):
-            raise MaisacInputError('rate', 'a number >= 0 (0 = as fast as acknowledged)', self.rate)
-        self.loop = bool(g('loop'))
-        self.min_subscribers = int(g('min_subscribers'))
-        self.wait_timeout_s = float(g('wait_timeout_s'))
-        self.settle_s = float(g('settle_s'))
-        self.lockstep_topic = str(g('lockstep_topic'))
-        self.lockstep_count = max(int(g('lockstep_count')), 1)
-        self.lockstep_timeout_s = float(g('lockstep_timeout_s'))
-        self.recover = bool(g('recover'))
-        remaps = parse_remaps(g('remap'))
+            raise self.invalid('bag', 'an existing .mcap file', p.bag)
+        self.rate = p.rate
+        self.loop = p.loop
+        self.min_subscribers = p.min_subscribers
+        self.wait_timeout_s = p.wait_timeout_s
+        self.settle_s = p.settle_s
+        self.lockstep_topic = p.lockstep_topic
+        self.lockstep_count = p.lockstep_count
+        self.lockstep_timeout_s = p.lockstep_timeout_s
+        self.recover = p.recover
+        remaps = parse_remaps(p.remap)
 
         if self.recover:  # rewrite the complete chunks to a finalised temporary bag
             self._tmp = tempfile.TemporaryDirectory(prefix='maisac_player_')
@@ -220,7 +184,7 @@ class PlayerNode(Node):
         else:
             self._source = self.bag
         info = bag_topics(self._source)
-        chosen = select_topics(sorted(info), g('topics'), g('exclude'))
+        chosen = select_topics(sorted(info), p.topics, p.exclude)
         self._barriers: list[tuple[int, int]] = []  # (log time of the mark, cpi)
         self._live: dict[int, int] = {}  # cpi -> live CpiStatus received
         if self.rate == 0 and self.lockstep_topic in info:
@@ -241,8 +205,8 @@ class PlayerNode(Node):
             name = remaps.get(topic, topic)
             pub: Publisher = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
             self.outs[topic] = _Out(topic, pub.topic_name, pub, qos.reliability == QoSReliabilityPolicy.RELIABLE)
-        self.wait_for = [remaps.get(t, t) for t in g('wait_for') if t]
-        self.ready_nodes = {n.rsplit('/', 1)[-1] for n in g('ready_nodes') if n}
+        self.wait_for = [remaps.get(t, t) for t in p.wait_for if t]
+        self.ready_nodes = {n.rsplit('/', 1)[-1] for n in p.ready_nodes if n}
         self._ready_seen: set[str] = set()
         if self.ready_nodes:
             from std_msgs.msg import String
@@ -276,7 +240,7 @@ class PlayerNode(Node):
         if missing:
             self.get_logger().warning(f'wait_for topics not played: {missing}')
         deadline = time.monotonic() + self.wait_timeout_s
-        while rclpy.ok(context=self.context):
+        while self.running:
             counts = [o.publisher.get_subscription_count() for o in (targets or self.outs.values())]
             ok = (
                 all(c >= self.min_subscribers for c in counts)
@@ -296,7 +260,7 @@ class PlayerNode(Node):
                 )
                 return False
             if self.ready_nodes:
-                rclpy.spin_once(self, timeout_sec=0.02)
+                self.spin_once(timeout_sec=0.02)
             else:
                 time.sleep(0.02)
         return False
@@ -306,11 +270,16 @@ class PlayerNode(Node):
     def _messages(self) -> Iterator[BagMessage]:
         yield from read_bag(self._source)
 
+    def run(self) -> int:
+        """`run_node`'s body: play the bag (and loop if asked), then return 0."""
+        self.play()
+        return 0
+
     def play(self) -> dict[str, int]:
         """Publish until the bag ends (or forever with loop); returns published counts."""
         self.wait_for_subscribers()
         passes = 0
-        while rclpy.ok(context=self.context):
+        while self.running:
             self._play_once()
             passes += 1
             if not self.loop:
@@ -326,7 +295,7 @@ class PlayerNode(Node):
     def _await_cpi(self, cpi: int) -> None:
         """Spin until `lockstep_count` live CpiStatus for `cpi` came, or give up lockstep."""
         deadline = time.monotonic() + self.lockstep_timeout_s
-        while rclpy.ok(context=self.context) and self._live.get(cpi, 0) < self.lockstep_count:
+        while self.running and self._live.get(cpi, 0) < self.lockstep_count:
             if time.monotonic() > deadline:
                 self.get_logger().warning(
                     f'no live CpiStatus for CPI {cpi} within {self.lockstep_timeout_s:g} s: '
@@ -334,7 +303,7 @@ class PlayerNode(Node):
                 )
                 self._barriers = []
                 return
-            rclpy.spin_once(self, timeout_sec=0.01)
+            self.spin_once(timeout_sec=0.01)
 
     def _play_once(self) -> None:
         t0_bag = None
@@ -343,7 +312,7 @@ class PlayerNode(Node):
         barriers = list(self._barriers)
         b = 0
         for m in self._messages():
-            if not rclpy.ok(context=self.context):
+            if not self.running:
                 return
             out = self.outs.get(m.topic)
             if out is None:
@@ -370,19 +339,7 @@ class PlayerNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    prepare_node_process()
-    args = sys.argv if argv is None else argv
-    try:
-        with rclpy.init(args=args):
-            node = PlayerNode()
-            node.play()
-            node.destroy_node()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except MaisacInputError as err:
-        print(f'player: error: {err}', file=sys.stderr)
-        return 2
-    return 0
+    return run_node(PlayerNode, argv, 'player')
 
 
 if __name__ == '__main__':

@@ -44,17 +44,15 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import String
 
 from maisac_ros.ros import topics
 from maisac_ros.ros.convert import msg_class
-from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.graph import known_topics
-from maisac_ros.ros.node import make_executor
+from maisac_ros.ros.node import ParamNode, run_node
+from maisac_ros.ros.params import Param, ParameterError
 from maisac_ros.ros.qos import (
     QOS_CLASSES,
     READY_QOS,
@@ -62,7 +60,7 @@ from maisac_ros.ros.qos import (
     subscription_qos,
 )
 from maisac_ros.storage.ledger import CountLedger, ledger_path, report_path
-from maisac_ros.storage.writer import BagWriter
+from maisac_ros.storage.writer import COMPRESSIONS, BagWriter
 
 
 @dataclass
@@ -88,7 +86,7 @@ def parse_ready_publishers(entries: Sequence[str]) -> dict[str, list[str]]:
         topic, sep, nodes = entry.partition('=')
         names = [n.strip().lstrip('/') for n in nodes.split(',') if n.strip()]
         if not sep or not topic.startswith('/') or not names:
-            raise ValueError(f"ready_publishers entries are 'TOPIC=NODE[,NODE...]', got {entry!r}")
+            raise ParameterError('recorder.ready_publishers', "'TOPIC=NODE[,NODE...]' entries", entry)
         out.setdefault(topic.strip(), []).extend(n for n in names if n not in out.get(topic, []))
     return out
 
@@ -125,78 +123,57 @@ def unmatched_publishers(
     return missing
 
 
-class RecorderNode(Node):
-    """Raw subscriptions -> BagWriter; see the module docstring."""
+PARAMS = (
+    Param('output_file', '', 'MCAP file to write (default bags/maisac_<UTC time>.mcap)'),
+    Param('topics', [''], 'topics to record; empty = every topic under prefix'),
+    Param('prefix', '/maisac', 'namespace recorded by default'),
+    Param('compression', 'zstd', 'chunk compression', choices=tuple(COMPRESSIONS)),
+    Param('chunk_size', 1024 * 1024, 'uncompressed bytes per chunk [B]', lo=1, hi=2**31),
+    Param('flush_period_s', 1.0, 'write and fsync the open chunk at least this often [s]; 0 = when full', lo=0.0),
+    Param('discovery_period_s', 0.5, 'graph polling period for new topics [s]', lo=0.01, hi=3600.0),
+    Param(
+        'ready_topics',
+        ['/maisac/pulse'],
+        'announce /maisac/ready once each of these has a matched publisher '
+        '(and every publisher of a recorded topic is matched); [] = at once',
+    ),
+    Param(
+        'ready_publishers',
+        [''],
+        "'TOPIC=NODE[,NODE...]' entries: also wait until each named node's publisher on TOPIC is discovered "
+        'and every publisher of TOPIC is matched (maisac launch --record lists the whole graph); [] = none',
+    ),
+    Param(
+        'history',
+        'keep_last',
+        "subscriber history: 'keep_last' (depth 1024; never slows a publisher) or 'keep_all' (a burst is "
+        "buffered; but a full reader stops acknowledging and a reliable publisher's publish() can then fail)",
+        choices=('keep_last', 'keep_all'),
+    ),
+    Param(
+        'executor',
+        'events',
+        "'events' (fast; publish time = reception time) or 'single' (publish time = DDS source timestamp)",
+        choices=('events', 'single'),
+    ),
+)
+
+
+class RecorderNode(ParamNode):
+    """Raw subscriptions -> BagWriter; see the module docstring. `shutdown` finalises the bag."""
 
     def __init__(self, **kwargs: Any):
-        super().__init__('recorder', **kwargs)
-        d = self.declare_parameter
-        d(
-            'output_file',
-            '',
-            ParameterDescriptor(description='MCAP file to write (default bags/maisac_<UTC time>.mcap)'),
-        )
-        d('topics', [''], ParameterDescriptor(description='topics to record; empty = every topic under prefix'))
-        d('prefix', '/maisac', ParameterDescriptor(description='namespace recorded by default'))
-        d('compression', 'zstd', ParameterDescriptor(description="'zstd', 'lz4' or 'none'"))
-        d('chunk_size', 1024 * 1024, ParameterDescriptor(description='uncompressed bytes per chunk [B], >= 1'))
-        d(
-            'flush_period_s',
-            1.0,
-            ParameterDescriptor(
-                description='close, write and fsync the open chunk at least this often [s]; 0 = only when full'
-            ),
-        )
-        d('discovery_period_s', 0.5, ParameterDescriptor(description='graph polling period for new topics [s]'))
-        d(
-            'ready_topics',
-            ['/maisac/pulse'],
-            ParameterDescriptor(
-                description='announce /maisac/ready once each of these has a matched publisher '
-                '(and every publisher of a recorded topic is matched); [] = at once'
-            ),
-        )
-        d(
-            'ready_publishers',
-            [''],
-            ParameterDescriptor(
-                description="'TOPIC=NODE[,NODE...]' entries: also wait until each named node's "
-                'publisher on TOPIC is discovered and every publisher of TOPIC is '
-                'matched (maisac launch --record lists the whole graph); [] = none'
-            ),
-        )
-        d(
-            'history',
-            'keep_last',
-            ParameterDescriptor(
-                description="subscriber history: 'keep_last' (depth 1024; never slows a publisher) or "
-                "'keep_all' (a burst is buffered; but a full reader stops acknowledging and "
-                "a reliable publisher's publish() can then fail)"
-            ),
-        )
-        d(
-            'executor',
-            'events',
-            ParameterDescriptor(
-                description="'events' (fast; publish time = reception time) or 'single' "
-                '(publish time = DDS source timestamp)'
-            ),
-        )
-        g = self.get_parameter
-        output = g('output_file').value or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap', time.gmtime())
+        super().__init__('recorder', PARAMS, **kwargs)
+        p = self.p
+        output = p.output_file or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap', time.gmtime())
         self.output = Path(output)
         self.output.parent.mkdir(parents=True, exist_ok=True)
-        self.executor_kind = str(g('executor').value)
-        if self.executor_kind not in ('events', 'single'):
-            raise ValueError(f"executor must be 'events' or 'single', got {self.executor_kind!r}")
-        self.prefix = str(g('prefix').value).rstrip('/') or '/'
-        history = str(g('history').value)
-        if history not in ('keep_all', 'keep_last'):
-            raise ValueError(f"history must be 'keep_all' or 'keep_last', got {history!r}")
-        self.keep_all = history == 'keep_all'
-        self.explicit = [t for t in g('topics').value if t]
-        self.ready_publishers = parse_ready_publishers(g('ready_publishers').value)
-        period = float(g('flush_period_s').value)
+        self.executor_kind = p.executor
+        self.prefix = p.prefix.rstrip('/') or '/'
+        self.keep_all = p.history == 'keep_all'
+        self.explicit = [t for t in p.topics if t]
+        self.ready_publishers = parse_ready_publishers(p.ready_publishers)
+        period = p.flush_period_s
         self._topics: dict[str, _Topic] = {}
         self._closed = False
         # every chunk flushed to the kernel when complete (survives a SIGKILL), fsynced by a
@@ -204,8 +181,8 @@ class RecorderNode(Node):
         # that sleeps waits for its next slice: ~8 ms per chunk lost in a flood)
         self.writer = BagWriter(
             self.output,
-            compression=str(g('compression').value),
-            chunk_size=int(g('chunk_size').value),
+            compression=p.compression,
+            chunk_size=p.chunk_size,
             sync_chunks=True,
             sync_thread=True,
             on_chunk=self._chunk_done,
@@ -221,11 +198,11 @@ class RecorderNode(Node):
                 self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls], self.keep_all))
         unrecorded = sorted(t for t in self.ready_publishers if not self._wanted(t))
         if unrecorded:
-            raise ValueError(f'ready_publishers names topics that are not recorded: {unrecorded}')
-        self.create_timer(float(g('discovery_period_s').value), self._discover)
+            raise self.invalid('ready_publishers', 'topics that are recorded', unrecorded)
+        self.create_timer(p.discovery_period_s, self._discover)
         if period > 0:
             self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
-        self.ready_topics = [t for t in g('ready_topics').value if t]
+        self.ready_topics = [t for t in p.ready_topics if t]
         self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
         self._ready_sent = False
         self._ready_since = time.monotonic()
@@ -418,6 +395,9 @@ class RecorderNode(Node):
             'topics': topics,
         }
 
+    def shutdown(self) -> None:
+        self.close()
+
     def close(self) -> dict[str, Any]:
         """Finalise the bag, write the report, remove the counts side file; idempotent."""
         if self._closed:
@@ -439,25 +419,7 @@ class RecorderNode(Node):
 
 
 def main(argv: list[str] | None = None) -> int:
-    prepare_node_process()  # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
-    args = sys.argv if argv is None else argv
-    node = None
-    try:
-        with rclpy.init(args=args):
-            node = RecorderNode()
-            executor = make_executor(node.executor_kind)
-            executor.add_node(node)
-            try:
-                while rclpy.ok():
-                    executor.spin_once(timeout_sec=0.1)  # EventsExecutor: no spin_until_future
-            finally:
-                node.close()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-    return 0
+    return run_node(RecorderNode, argv, 'recorder')
 
 
 if __name__ == '__main__':

@@ -11,52 +11,47 @@ and write the .rrd footer.
 
 from __future__ import annotations
 
+import os
 import sys
 from typing import Any
 
-import rclpy
-from rcl_interfaces.msg import ParameterDescriptor
-from rclpy.executors import ExternalShutdownException
-from rclpy.node import Node
-
 from maisac_ros.config import load_config
 from maisac_ros.ros.convert import msg_class
-from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.graph import known_topics
-from maisac_ros.ros.node import make_executor
+from maisac_ros.ros.node import ParamNode, run_node
+from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import QOS_CLASSES, subscription_qos
-from maisac_ros.viz.rerun import RerunLogger, default_blueprint, make_recording
+from maisac_ros.viz.rerun import RerunLogger, default_blueprint, make_recording, rerun_cli_environment
 
 __all__ = ['RerunVizNode', 'main']
 
 
-class RerunVizNode(Node):
-    """Every maisac message -> RerunLogger.log_message."""
+PARAMS = (
+    Param('output_file', '', ".rrd file to save ('' = none)"),
+    Param('spawn', False, 'spawn a rerun viewer'),
+    Param('serve', False, 'serve the recording over gRPC'),
+    Param('config_file', '', "scenario YAML; '' = config/paper.yaml"),
+    Param('prefix', '/maisac', 'namespace to show'),
+    Param('discovery_period_s', 0.5, 'graph polling period [s]', lo=0.01, hi=3600.0),
+)
+
+
+class RerunVizNode(ParamNode):
+    """Every maisac message -> RerunLogger.log_message; `shutdown` flushes the recording."""
 
     def __init__(self, **kwargs: Any):
-        super().__init__('rerun_viz', **kwargs)
-        d = self.declare_parameter
-        d('output_file', '', ParameterDescriptor(description='.rrd file to save ("" = none)'))
-        d('spawn', False, ParameterDescriptor(description='spawn a rerun viewer'))
-        d('serve', False, ParameterDescriptor(description='serve the recording over gRPC'))
-        d('config_file', '', ParameterDescriptor(description="scenario YAML; '' = config/paper.yaml"))
-        d('prefix', '/maisac', ParameterDescriptor(description='namespace to show'))
-        d('discovery_period_s', 0.5, ParameterDescriptor(description='graph polling period [s]'))
-        g = lambda n: self.get_parameter(n).value  # noqa: E731
-        self.config = load_config(g('config_file') or None)
-        self.prefix = str(g('prefix')).rstrip('/') or '/'
+        super().__init__('rerun_viz', PARAMS, **kwargs)
+        p = self.p
+        self.config = load_config(p.config_file or None)
+        self.prefix = p.prefix.rstrip('/') or '/'
         self.rec = make_recording()
         blueprint = default_blueprint()
-        if g('output_file'):
-            self.rec.save(str(g('output_file')), default_blueprint=blueprint)
-        if g('spawn'):
-            import os
-
-            from maisac_ros.commands.bags import rerun_cli_environment
-
-            os.environ.update(rerun_cli_environment())
+        if p.output_file:
+            self.rec.save(p.output_file, default_blueprint=blueprint)
+        if p.spawn:
+            os.environ.update(rerun_cli_environment())  # the spawned viewer inherits it
             self.rec.spawn(default_blueprint=blueprint)
-        if g('serve'):
+        if p.serve:
             url = self.rec.serve_grpc(default_blueprint=blueprint)
             self.get_logger().info(f'serving the recording at {url}')
         self.viz = RerunLogger(self.config, self.rec)
@@ -64,9 +59,9 @@ class RerunVizNode(Node):
         for topic, (msg_type, cls) in known_topics().items():
             if self._under_prefix(topic):
                 self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
-        self.create_timer(float(g('discovery_period_s')), self._discover)
+        self.create_timer(p.discovery_period_s, self._discover)
         self.get_logger().info(
-            f'showing {len(self._subs)} topics' + (f', saving {g("output_file")}' if g('output_file') else '')
+            f'showing {len(self._subs)} topics' + (f', saving {p.output_file}' if p.output_file else '')
         )
 
     def _under_prefix(self, topic: str) -> bool:
@@ -91,28 +86,16 @@ class RerunVizNode(Node):
             if offered:
                 self._subscribe(topic, types[0], subscription_qos(offered, None))
 
+    def shutdown(self) -> None:
+        self.close()
+
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
 
 
 def main(argv: list[str] | None = None) -> int:
-    prepare_node_process()
-    args = sys.argv if argv is None else argv
-    node = None
-    try:
-        with rclpy.init(args=args):
-            node = RerunVizNode()
-            executor = make_executor('events')
-            executor.add_node(node)
-            while rclpy.ok():
-                executor.spin_once(timeout_sec=0.1)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.close()
-    return 0
+    return run_node(RerunVizNode, argv, 'rerun_viz')
 
 
 if __name__ == '__main__':

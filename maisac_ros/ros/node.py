@@ -1,8 +1,14 @@
-"""What every emulator node shares: declared parameters, the ready handshake, per-CPI assembly
-with loss accounting, the message forms of designs and detections, and ``run_node``.
+"""The base nodes and their entry point.
 
-No physics here: nodes call the core (`maisac_ros.simulation.cpi`, `model.ddmap`, `detectors`) on arrays
-assembled by :class:`CpiAssembler`.
+* `ParamNode`: declared, validated parameters (`maisac_ros.ros.params.Param`), a one-line error
+  for a bad one, ``exit_code`` to leave the spin loop and a ``shutdown`` hook. The tool nodes
+  (recorder, player, rerun view) are ParamNodes.
+* `EmulatorNode`: a ParamNode of the graph: the shared parameters (`COMMON_PARAMS`), the
+  validated scenario, the ready handshake and the per-CPI status.
+* `run_node`: the ``main`` of every node: ROS environment, init, build, spin, clean exit.
+
+No physics here: nodes call the core (`maisac_ros.simulation.cpi`, `model.ddmap`, `detectors`)
+on arrays assembled by `maisac_ros.ros.cpi_assembly.CpiAssembler`.
 """
 
 from __future__ import annotations
@@ -34,33 +40,49 @@ from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.params import COMMON_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
 
-_IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service')
+#: Overrides a node may get without declaring them: rclpy's own, and the graph's shared ``/**``
+#: block (`COMMON_PARAMS`), which a params file hands to every node, tool nodes included.
+_IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service', *(p.name for p in COMMON_PARAMS))
 
 
 # ---------------------------------------------------------------------------------------- node
-class EmulatorNode(Node):
-    """A node of the emulator: declared parameters, config, status publisher, ready handshake.
+class ParamNode(Node):
+    """A node with declared, validated parameters.
 
-    Subclasses call ``super().__init__(name, params)``; ``self.p`` holds the values,
-    ``self.config`` the validated scenario. Set ``self.exit_code`` to leave the spin loop.
+    Subclasses call ``super().__init__(name, params)``; ``self.p`` holds the values (an invalid
+    or unknown parameter raises `ParameterError`: `run_node` prints it on one line, exit 2).
+    Set ``self.exit_code`` to leave the spin loop; ``running`` is false once it is set or the
+    context is shut down (for nodes that loop themselves, as the player does).
     """
+
+    #: `run_node`'s executor: 'events' (rclpy's EventsExecutor) or 'single'
+    executor_kind = 'events'
 
     def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
         super().__init__(name, **node_kwargs)
         self.exit_code: int | None = None
-        self._specs = {p.name: p for p in (*COMMON_PARAMS, *params)}
+        self._specs = {p.name: p for p in params}
         values = {}
         for spec in self._specs.values():
             values[spec.name] = self._declare(spec)
         self._check_unknown_overrides()
         self.p = SimpleNamespace(**values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.config = self._load_config()
-        self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
-        self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
-        self._ready_timer: Timer | None = None
-        self._ready_sent = False
         self._warned_at: dict[str, float] = {}
+
+    @property
+    def running(self) -> bool:
+        return self.exit_code is None and self.context.ok()
+
+    def spin_once(self, timeout_sec: float) -> None:
+        """One turn of the executor `run_node` added this node to (for nodes that loop in `run`)."""
+        if self.executor is None:
+            raise RuntimeError(f'{self.get_name()}: not added to an executor (start it with run_node)')
+        self.executor.spin_once(timeout_sec=timeout_sec)
+
+    def invalid(self, param: str, allowed: str, got: Any) -> ParameterError:
+        """The one-line error of a parameter whose value fails a check beyond its `Param` range."""
+        return ParameterError(f'{self.get_name()}.{param}', allowed, got)
 
     def warn_throttled(self, key: str, text: str, period_s: float = 1.0) -> None:
         """A warning at most once per ``period_s`` per key. (rclpy's own throttling still inspects
@@ -139,6 +161,22 @@ class EmulatorNode(Node):
     def on_parameter_changed(self, name: str, value: Any) -> None:
         """Hook for dynamic parameters (already validated)."""
 
+    def shutdown(self) -> None:
+        """Called once the spin loop has ended, before the node is destroyed (hook)."""
+
+
+class EmulatorNode(ParamNode):
+    """A node of the emulator graph: `ParamNode` with `COMMON_PARAMS`, the validated scenario
+    (``self.config``), the /maisac/ready handshake and the per-CPI CpiStatus."""
+
+    def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
+        super().__init__(name, (*COMMON_PARAMS, *params), **node_kwargs)
+        self.config = self._load_config()
+        self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
+        self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
+        self._ready_timer: Timer | None = None
+        self._ready_sent = False
+
     def _load_config(self) -> Config:
         overrides = {}
         if self.p.config_overrides.strip():
@@ -191,9 +229,6 @@ class EmulatorNode(Node):
                 f'{closed.missing()})',
             )
 
-    def shutdown(self) -> None:
-        """Called once the spin loop has ended, before the node is destroyed (hook)."""
-
     def dropped(self, what: str, err: Exception) -> None:
         self.warn_throttled('malformed ' + what, f'dropped malformed {what}: {err}')
 
@@ -228,20 +263,22 @@ def _profiler(name: str) -> Callable[[], None] | None:
     return stop
 
 
-def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name: str = 'node') -> int:
-    """Entry point body of every node: ROS env, init, build, spin (EventsExecutor), clean exit.
+def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None, name: str = 'node') -> int:
+    """Entry point body of every node: ROS env, init, build, spin, clean exit.
 
+    The node is spun by its ``executor_kind`` until its ``exit_code`` is set, or, if it has a
+    ``run()`` method (the player), that is called instead and returns the exit code. Then its
+    ``shutdown()`` hook runs (the recorder finalises its bag there).
     SIGINT/SIGTERM ask the spin loop to stop (the node's ``exit_code`` becomes 0) and the node
     and context are shut down in order — no traceback, no log to a dead context; a second signal
     interrupts whatever runs. Returns 0 normally and on Ctrl-C/SIGTERM, 2 for invalid parameters
-    (one line on stderr), or the node's own ``exit_code``.
+    or input (one line on stderr), or the node's own ``exit_code``.
     """
     prepare_node_process()  # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
     import signal
 
     import rclpy
     from rclpy.executors import ExternalShutdownException
-    from rclpy.experimental import EventsExecutor
     from rclpy.impl.implementation_singleton import rclpy_implementation as _impl
     from rclpy.signals import SignalHandlerOptions
     from rclpy.utilities import remove_ros_args
@@ -272,12 +309,21 @@ def run_node(factory: Callable[[], Any], argv: Sequence[str] | None = None, name
                 print(f'{name}: error: {err}', file=sys.stderr)
                 return 2
             holder['node'] = node
-            executor = EventsExecutor()
+            executor = make_executor(node.executor_kind)
             executor.add_node(node)
             shut_down: list[bool] = []  # rclpy.ok() as a flag: it takes a lock, per message
             node.context.on_shutdown(lambda: shut_down.append(True))
             profile = _profiler(name)
             try:
+                run = getattr(node, 'run', None)
+                if run is not None:
+                    try:
+                        code = run()
+                    except MaisacInputError as err:
+                        print(f'{name}: error: {err}', file=sys.stderr)
+                        node.exit_code = 2
+                    else:
+                        node.exit_code = node.exit_code if node.exit_code is not None else int(code or 0)
                 # spin_once loop, not spin(): EventsExecutor.spin() can ignore SIGINT/SIGTERM (RECIPES).
                 while not shut_down and node.exit_code is None:
                     executor.spin_once(timeout_sec=0.1)

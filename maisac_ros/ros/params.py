@@ -13,8 +13,6 @@ from maisac_ros.errors import MaisacInputError
 TIMING_MODES = ('lockstep', 'free')
 
 
-#: Parameters every emulator node declares (so one ``/**`` block of a params file fits all).
-#: ``seed`` drives the per-CPI streams of bs_tx (DL symbols) and channel (UL symbols, noise).
 class ParameterError(MaisacInputError):
     """An invalid node parameter (wrong type, out of range, unknown name)."""
 

@@ -39,6 +39,7 @@ import numpy as np
 from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.model.geometry import regions_for
+from maisac_ros.resources import project_root
 
 __all__ = [
     'DB_FLOOR',
@@ -106,6 +107,18 @@ def _stamp_s(msg: Any) -> float:
 
 def _type_name(msg_type: str) -> str:
     return msg_type.rsplit('/', 1)[-1]
+
+
+def rerun_cli_environment() -> dict[str, str]:
+    """Environment for a spawned rerun viewer: config/data in the project, analytics off."""
+    base = project_root() / '.rerun'
+    config_home, data_home = base / 'config', base / 'data'
+    (config_home / 'rerun').mkdir(parents=True, exist_ok=True)
+    data_home.mkdir(parents=True, exist_ok=True)
+    analytics = config_home / 'rerun' / 'analytics.json'
+    if not analytics.is_file():
+        analytics.write_text(json.dumps({'analytics_enabled': False}))
+    return {'XDG_CONFIG_HOME': str(config_home), 'XDG_DATA_HOME': str(data_home)}
 
 
 def make_recording(application_id: str = APP_ID, recording_id: str | None = None):

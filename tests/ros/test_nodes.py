@@ -587,6 +587,14 @@ def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:
             'design file /nonexistent.npz: must be an existing file',
         ),
         ('ue_rx', ['-p', "config_overrides:='{scenario.p_sen: -1}'"], 'scenario.p_sen: must be'),
+        # the tool nodes: the same declared parameters and one-line errors
+        ('recorder', ['-p', 'compression:=gzip'], 'recorder.compression: must be one of zstd|lz4|none'),
+        ('recorder', ['-p', 'chunk_size:=0'], 'recorder.chunk_size: must be an integer in [1, 2147483648]'),
+        ('recorder', ['-p', "ready_publishers:=['pulse']"], "recorder.ready_publishers: must be 'TOPIC=NODE"),
+        ('recorder', ['-p', 'executer:=single'], 'recorder: unknown parameter executer'),
+        ('player', ['-p', 'bag:=/nonexistent.mcap'], 'player.bag: must be an existing .mcap file'),
+        ('player', ['-p', 'rate:=-2.0'], 'player.rate: must be a number >= 0'),
+        ('rerun_viz', ['-p', 'discovery_period_s:=0.0'], 'rerun_viz.discovery_period_s: must be a number in'),
     ],
 )
 def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):
