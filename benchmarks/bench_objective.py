@@ -6,7 +6,7 @@
 * single  : `design.analyse` of one design from its trajectories (all channels recomputed)
 * loop    : the straightforward way to score a sweep - every candidate trajectory built in full
             and passed to `design.analyse` one at a time
-* batch   : `objective.Evaluator.sweep` - the whole sweep as one batch, only the moved pulse's
+* batch   : `optim.evaluator.Evaluator.sweep` - the whole sweep as one batch, only the moved pulse's
             channel vectors recomputed, Eve's 16 maps kept in shared-echo form
 Targets (issue 2): batch >= 50x loop and >= 20 000 candidate evaluations/s.
 Run: .venv/bin/python benchmarks/bench_objective.py

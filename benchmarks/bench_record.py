@@ -19,7 +19,7 @@ chunk). Phases, each with a fresh publisher:
 
 Throughput = messages received / (last arrival - first arrival); the recorder's from the log
 times in its bag. Target: recorder >= 80 % of the raw subscription, 0 messages lost paced.
-Every process starts like a node process (`rosenv.prepare_node_process`: SCHED_BATCH unless
+Every process starts like a node process (`ros.environment.prepare_node_process`: SCHED_BATCH unless
 MAISAC_SCHED_POLICY=other), the publisher and the raw subscription too.
 Run: .venv/bin/python benchmarks/bench_record.py [--messages 60000] [--pulse-rate 1000]
      [--graph-cpis 20] [--repeats 1] [--phases all|flood] [--json benchmarks/results/bench_record.json]

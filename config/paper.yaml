@@ -1,4 +1,4 @@
-# Scenario and algorithm settings of the paper (§V, Table I) plus the decisions of SPEC.md.
+# Scenario and algorithm settings of the paper (§V, Table I) plus the decisions of docs/model.md.
 # SI units and linear powers unless a key says otherwise. Every value is validated on load.
 scenario:
   wavelength_m: 0.01            # lambda (paper: f_c = 30 GHz, lambda = 0.01 m)
@@ -10,7 +10,7 @@ scenario:
   p_sen: 0.2                    # sensing power
   noise_power: 1.0e-3           # sigma_n^2 at every receiver (BS, Eve, UEs)
   rho_si: 0.002                 # residual self-interference factor
-  beta0: 2.0                    # reference gain at 1 m (SPEC §3)
+  beta0: 2.0                    # reference gain at 1 m (docs/model.md §3)
   path_loss_exponent: 2.0       # nu
   target_reflection: 1.0        # xi
   target_m: [8.0, 2.0, 0.0]
@@ -29,7 +29,7 @@ scenario:
   doppler_bins_hz: [-1875.0, -1250.0, -625.0, 0.0, 625.0, 1250.0, 1875.0]
   true_bin: [5, 0.0]            # (delay lag, Doppler Hz) of the target; also its echo's delay/Doppler
   dummy_bin: [1, 1250.0]        # designed dummy DD bin
-  signals_before_cpi: cyclic    # cyclic | zero  (SPEC §4)
+  signals_before_cpi: cyclic    # cyclic | zero  (docs/model.md §4)
   echo_tx_state: rx             # rx: steering at the receive pulse (paper) | tx: at transmission
   code_seed: 42                 # probing code c[l] ~ exp(j U[0, 2pi)), default_rng(code_seed)
 

@@ -1,8 +1,21 @@
-"""maisac_ros: privacy-aware full-duplex monostatic ISAC with movable antennas.
+"""maisac_ros: privacy-aware full-duplex monostatic ISAC with movable antennas, and its ROS 2 emulator.
 
-The core (everything importable without ROS) is plain numpy/scipy: `config`, `geometry`,
-`channels`, `signals`, `ddmap`, `metrics`, `detectors`, `evaluation`, `design`, `optimizer`.
-ROS 2 nodes live in `maisac_ros.nodes` and are thin adapters over the core.
+Layers, lowest first (a module imports only from its own layer or lower ones):
+
+* `config`, `errors`, `resources` — the validated scenario, the one error type, shipped files;
+* `model` — the physics of the paper's §II-§III: geometry, channels, per-pulse signals, DD maps,
+  surrogates, designs;
+* `detectors` — DD-map detectors (the paper's rules, CFARs, argmax, plug-ins);
+* `simulation` — realisations: one CPI as the graph computes it, Monte-Carlo evaluation;
+* `optim` — the stage-wise AO of the paper's §IV and the benchmark schemes;
+* `storage` — files: design `.npz`, MCAP bags (writer, reader, recovery, the recorder's ledger);
+* `viz` — static figures and rerun views;
+* `studies` — multi-design studies: the paper's figures, the detector league;
+* `ros` — ROS 2 plumbing: the graph's description, topics, QoS, CDR codec, base nodes, launcher;
+* `nodes` — one ROS 2 node per module, each a thin adapter over the layers below;
+* `commands` — the `maisac` command line.
+
+Everything below `ros` is importable without rclpy.
 """
 
 __version__ = '0.1.0'

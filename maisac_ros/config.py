@@ -1,7 +1,7 @@
 """Scenario and algorithm settings: YAML -> validated, frozen dataclasses.
 
-`load_config()` reads `config/paper.yaml` (the paper's §V / Table I values plus SPEC.md's
-decisions), applies optional overrides, and validates every field: type, range, shape and
+`load_config()` reads `config/paper.yaml` (the paper's §V / Table I values plus the decisions of
+docs/model.md), applies optional overrides, and validates every field: type, range, shape and
 consistency. Bad values raise `MaisacInputError` naming the dotted key and the allowed range.
 """
 
@@ -368,7 +368,7 @@ def _geometry(s: _Section) -> GeometryConfig:
     return cfg
 
 
-def _pair(s: _Section, name: str, lo: int) -> tuple[int, int]:
+def _half_widths(s: _Section, name: str, lo: int) -> tuple[int, int]:
     value = s.get(name)
     if (
         not isinstance(value, (list, tuple))
@@ -384,8 +384,8 @@ def _sensing(s: _Section, k_dl: int) -> SensingConfig:
         sinr_bs_min=s.number('sinr_bs_min', 0),
         sinr_dl_min=s.array('sinr_dl_min', (k_dl,), lo=0),
         beta_th=s.number('beta_th', 0, lo_open=True),
-        guard=_pair(s, 'guard', 0),
-        ring=_pair(s, 'ring', 1),
+        guard=_half_widths(s, 'guard', 0),
+        ring=_half_widths(s, 'ring', 1),
         omega=s.number('omega', 0, 1),
         epsilon=s.number('epsilon', 0, 1, lo_open=True),
     )

@@ -1,4 +1,4 @@
-"""Steering vectors, DL/UL/SI channels and SPEC §3 gains against per-element loops of the formulas."""
+"""Steering vectors, DL/UL/SI channels and docs/model.md §3 gains against per-element loops of the formulas."""
 
 from __future__ import annotations
 
@@ -114,7 +114,7 @@ def test_target_to_eve_gain(sc):
 
 
 def test_papers_path_loss_coefficients_match_beta0():
-    """SPEC §3: alpha_k^dl, alpha_j^ul ~ sqrt(beta0 / d^nu) at the paper's user distances."""
+    """docs/model.md §3: alpha_k^dl, alpha_j^ul ~ sqrt(beta0 / d^nu) at the paper's user distances."""
     sc = load_config().scenario
     for users, alpha in ((sc.dl_users_m, sc.alpha_dl), (sc.ul_users_m, sc.alpha_ul)):
         implied = alpha**2 * np.linalg.norm(users, axis=1) ** sc.path_loss_exponent

@@ -33,7 +33,7 @@ def test_shipped_config_has_the_papers_values(cfg):
     assert sc.true_bin == (5, 0.0) and sc.dummy_bin == (1, 1250.0)
     np.testing.assert_array_equal(sc.delay_bins, np.arange(7))
     np.testing.assert_array_equal(sc.doppler_bins_hz, [-1875, -1250, -625, 0, 625, 1250, 1875])
-    # Doppler spacing 1/(L T_r) = 625 Hz (SPEC §4)
+    # Doppler spacing 1/(L T_r) = 625 Hz (docs/model.md §4)
     np.testing.assert_allclose(np.diff(sc.doppler_bins_hz), 1 / (sc.n_pulses * sc.pri_s))
     assert sc.true_index == (5, 3) and sc.dummy_index == (1, 5)
     assert sc.signals_before_cpi == 'cyclic' and sc.echo_tx_state == 'rx' and sc.code_seed == 42

@@ -1,4 +1,4 @@
-"""DD maps (paper §III, SPEC §4-§5): closed form vs Monte Carlo over the per-pulse synthesis,
+"""DD maps (paper §III, docs/model.md §4-§5): closed form vs Monte Carlo over the per-pulse synthesis,
 the matched filter vs a plain double loop, Doppler from motion, and the guard/ring/remainder regions.
 """
 

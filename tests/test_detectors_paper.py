@@ -1,4 +1,4 @@
-"""The paper's detection rule (SPEC §6) on hand-made 7x7 maps."""
+"""The paper's detection rule (docs/model.md §6) on hand-made 7x7 maps."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Monte-Carlo evaluation (SPEC §6): seeding, probabilities, standard errors, and a known outcome."""
+"""Monte-Carlo evaluation (docs/model.md §6): seeding, probabilities, standard errors, and a known outcome."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""MA regions (SPEC §2), the constraint checker for (1a)-(1e), and seeded feasible layouts."""
+"""MA regions (docs/model.md §2), the constraint checker for (1a)-(1e), and seeded feasible layouts."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Detector league on a recorded-format bag, against the library's reference CPI
-(`emulation.simulate_cpi`) and against each detector run directly on independently formed maps.
+(`simulation.cpi.simulate_cpi`) and against each detector run directly on independently formed maps.
 
 `synthetic_run` writes a bag in the recorder's format from the seeded emulation streams (what the
 node graph publishes for the same seed); tests/test_viz.py uses it too.

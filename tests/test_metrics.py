@@ -32,7 +32,7 @@ FIELDS_EVE = ('s_eve_true', 's_eve_dummy', 'sinr_eve_true', 'sinr_eve_dummy', 'e
 
 
 def _cells(center, guard, ring, n_d=7, n_f=7):
-    """Guard / ring / remainder cell lists around a centre, by the SPEC §5 rule (no wrap)."""
+    """Guard / ring / remainder cell lists around a centre, by the docs/model.md §5 rule (no wrap)."""
     g, r, q = [], [], []
     for a in range(n_d):
         for b in range(n_f):

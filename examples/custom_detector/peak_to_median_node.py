@@ -31,8 +31,8 @@ class PeakToMedianNode(EveDetector):
             'eve_' + NAME,
             PARAMS + (Param('ratio_db', 10.0, 'detect cells above the median by this ratio [dB]', lo=0.0),),
         )
-        self.p.detector = NAME  # the name on its Detection messages
-        self.detector = PeakToMedianDetector(self.p.ratio_db)
+        self.params.detector = NAME  # the name on its Detection messages
+        self.detector = PeakToMedianDetector(self.params.ratio_db)
         self.pub_map = self.create_publisher(DDMap, topics.eve_dd_map(NAME), REPORT_QOS)
         self.pub_det = self.create_publisher(Detection, topics.eve_detection(NAME), REPORT_QOS)
         self.announce_ready_when([self.sub_obs, self.sub_ref])

@@ -1,0 +1,1 @@
+"""The `maisac` command line (`main`), one module per group of sub-commands."""

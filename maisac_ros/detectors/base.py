@@ -1,4 +1,4 @@
-"""DD-map detectors: a small interface, the paper's rules (SPEC §6), and outcome classification.
+"""DD-map detectors: a small interface, the paper's rules (docs/model.md §6), and outcome classification.
 
 A detector turns power maps (..., D, F) into a boolean map of detected cells and the
 threshold it applied; `decide` picks the strongest detected cell (or none) and `classify`

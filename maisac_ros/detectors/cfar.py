@@ -1,4 +1,4 @@
-"""2-D CFAR detectors on delay-Doppler power maps (SPEC §6: alternative detectors).
+"""2-D CFAR detectors on delay-Doppler power maps (docs/model.md §6: alternative detectors).
 
 Every detector here sees only the maps: none knows where the true or dummy bin is. All are
 vectorised over leading batch axes: ``detect(maps (..., D, F))`` returns
@@ -103,7 +103,7 @@ def os_alpha(n_train: int, k: int, pfa: float) -> float:
 # --- geometry ---------------------------------------------------------------------------------
 
 
-def _pair(value, field: str, lo: int) -> tuple[int, int]:
+def _half_widths(value, field: str, lo: int) -> tuple[int, int]:
     try:
         a, b = (int(v) for v in value)
         ok = all(float(v) == int(v) for v in value)
@@ -167,8 +167,8 @@ class _WindowCFAR(Detector):
         training: tuple[int, int] = DEFAULT_TRAINING,
         pfa: float = DEFAULT_PFA,
     ):
-        self.guard = _pair(guard, f'{self.name}.guard', 0)
-        self.training = _pair(training, f'{self.name}.training', 0)
+        self.guard = _half_widths(guard, f'{self.name}.guard', 0)
+        self.training = _half_widths(training, f'{self.name}.training', 0)
         if self.training == (0, 0):
             raise MaisacInputError(f'{self.name}.training', 'not (0, 0)', training)
         self.pfa = _check_pfa(pfa, f'{self.name}.pfa')

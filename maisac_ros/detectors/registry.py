@@ -2,7 +2,7 @@
 
 Every entry is a factory ``factory(config: Config, **params) -> Detector``. Built-ins:
 
-* ``paper`` — the paper's rule (SPEC §6), the only detector that uses the scenario's true/dummy
+* ``paper`` — the paper's rule (docs/model.md §6), the only detector that uses the scenario's true/dummy
   bins: ``PaperDetector.for_eve(map_regions(config.scenario, config.sensing), beta_th)`` with
   ``beta_th`` defaulting to ``config.sensing.beta_th``;
 * ``ca_cfar``, ``os_cfar``, ``go_cfar``, ``argmax`` — `maisac_ros.detectors.cfar`, built from ``params``

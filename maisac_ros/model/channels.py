@@ -1,4 +1,4 @@
-"""Steering vectors and channels of the paper's §II-A with SPEC §3's gains.
+"""Steering vectors and channels of the paper's §II-A with docs/model.md §3's gains.
 
 All functions broadcast over leading axes of the position arrays (candidates, pulses).
 Positions in metres, wavelength in metres; returned channels are complex.

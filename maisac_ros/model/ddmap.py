@@ -1,4 +1,4 @@
-"""Delay-Doppler matched filtering (paper §III, SPEC §5).
+"""Delay-Doppler matched filtering (paper §III, docs/model.md §5).
 
 A(l_tau, f) = sum_l r[l] exp(-j 2pi f l T_r) conj(s_ref[l - l_tau]),  D = |A|^2,
 with s_ref = ||s_sen|| c and s_ref before the CPI its cyclic extension (or zero).
@@ -166,7 +166,7 @@ def expected_map_parts(model: ObservationModel, kernel: DDKernel, noise: bool = 
 
 
 def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False) -> np.ndarray:
-    """Closed-form E{D(l_tau, f)} (SPEC §5) for every batch entry of `model`.
+    """Closed-form E{D(l_tau, f)} (docs/model.md §5) for every batch entry of `model`.
 
     |E A|^2 from the probing-code part plus the variance of the symbol, UL and (optionally)
     noise parts. A DL symbol enters both through the echo (at pulse n + l0) and the residual SI

@@ -1,4 +1,4 @@
-"""MA regions, the constraints (1a)-(1e), and seeded feasible layouts (SPEC §2).
+"""MA regions, the constraints (1a)-(1e), and seeded feasible layouts (docs/model.md §2).
 
 Positions are arrays of shape (..., L, N, 3) in metres (leading axes batch candidates).
 """
@@ -65,7 +65,7 @@ class Regions:
 
 
 def regions_for(rho: float, geometry: GeometryConfig) -> Regions:
-    """C_t, C_r for area ratio rho = A_r / A_t with A_t + A_r = total area (SPEC §2)."""
+    """C_t, C_r for area ratio rho = A_r / A_t with A_t + A_r = total area (docs/model.md §2)."""
     if not (isinstance(rho, (int, float)) and np.isfinite(rho) and 0 < rho <= 100):
         raise MaisacInputError('rho', 'a number in (0, 100]', rho)
     area_t = geometry.total_area_m2 / (1 + rho)
@@ -177,7 +177,7 @@ def _random_points(
 
 
 def random_static_layout(config: Config, regions: Regions, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """Seeded random feasible positions, the same at every pulse (SPEC §7 initialisation).
+    """Seeded random feasible positions, the same at every pulse (docs/model.md §7 initialisation).
 
     Returns
     -------

@@ -2,12 +2,13 @@
 
 Positions are held for a whole CPI and move once per CPI: p(k) = p(0) + v t_k with
 t_k = k * cpi_period_s (default L T_r, back-to-back CPIs). Only the geometry moves; the
-target's DD bin (delay lag, Doppler) stays the configured one (SPEC §4).
+target's DD bin (delay lag, Doppler) stays the configured one (docs/model.md §4).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -34,14 +35,15 @@ class SceneMotion:
     cpi_period_s: float
 
     @classmethod
-    def from_params(cls, config: Config, p, node: str) -> SceneMotion:
+    def from_params(cls, config: Config, params: Any, node: str) -> SceneMotion:
+        """From a node's motion parameters (`maisac_ros.ros.params.motion_params`); node names errors."""
         sc = config.scenario
-        period = p.cpi_period_s if p.cpi_period_s > 0 else sc.n_pulses * sc.pri_s
+        period = params.cpi_period_s if params.cpi_period_s > 0 else sc.n_pulses * sc.pri_s
         return cls(
-            velocities(f'{node}.target_velocity_mps', p.target_velocity_mps, 1)[0],
-            velocities(f'{node}.dl_users_velocity_mps', p.dl_users_velocity_mps, sc.k_dl),
-            velocities(f'{node}.ul_users_velocity_mps', p.ul_users_velocity_mps, sc.k_ul),
-            velocities(f'{node}.eve_velocity_mps', getattr(p, 'eve_velocity_mps', [0.0, 0.0, 0.0]), 1)[0],
+            velocities(f'{node}.target_velocity_mps', params.target_velocity_mps, 1)[0],
+            velocities(f'{node}.dl_users_velocity_mps', params.dl_users_velocity_mps, sc.k_dl),
+            velocities(f'{node}.ul_users_velocity_mps', params.ul_users_velocity_mps, sc.k_ul),
+            velocities(f'{node}.eve_velocity_mps', getattr(params, 'eve_velocity_mps', [0.0, 0.0, 0.0]), 1)[0],
             float(period),
         )
 

@@ -1,4 +1,4 @@
-"""Per-pulse signal model of the paper's §II-B (SPEC §4).
+"""Per-pulse signal model of the paper's §II-B (docs/model.md §4).
 
 Two views of the same model:
 
@@ -7,7 +7,7 @@ Two views of the same model:
   from the full channel matrices. The ROS channel node and the Monte-Carlo evaluation call it.
 * `bs_observation` / `eve_observation` write each scalar observation as a linear combination
   r[l] = a[l] c[(l-l0)] + b[l] c[l] + sum_k E_k[l] s_k[(l-l0)] + S_k[l] s_k[l] + sum_j U_j[l] x_j[l]
-  + noise, the form the closed-form expected DD maps (`ddmap.expected_map`) are computed from.
+  + noise, the form the closed-form expected DD maps (`model.ddmap.expected_map`) are computed from.
 
 Indexing: pulses l = 0..L-1; delay l0 and Doppler f_D are the true target's bin.
 """

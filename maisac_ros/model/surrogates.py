@@ -190,7 +190,7 @@ def surrogates(
 ) -> Surrogates:
     """All surrogates from noise-free expected maps.
 
-    bs_map : (..., D, F); eve_maps : (..., N_E, D, F) or a `ddmap.SharedEchoMaps` of them;
+    bs_map : (..., D, F); eve_maps : (..., N_E, D, F) or a `model.ddmap.SharedEchoMaps` of them;
     sinr_dl : (..., L, K).
     """
     sc, sen = config.scenario, config.sensing

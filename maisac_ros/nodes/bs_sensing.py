@@ -1,8 +1,8 @@
 """bs_sensing: the BS's DD map per CPI (after the target-matched combiner) and its true-bin test.
 
-Per CPI: ``ddmap.dd_map(combined, code, scenario)`` and ``detectors.bs_detection`` — the BS tests
+Per CPI: ``model.ddmap.dd_map(combined, code, scenario)`` and ``detectors.bs_detection`` — the BS tests
 its own hypothesis, D_BS(true bin) > mean + beta_th std over Omega \\ (G_true u G_dum) (the
-paper's §V rule; SPEC §5-§6). The Detection's outcome is ``true`` (detected) or ``none``;
+paper's §V rule; docs/model.md §5-§6). The Detection's outcome is ``true`` (detected) or ``none``;
 ``detected_cells`` lists every bin above the threshold outside the dummy's guard.
 """
 

@@ -1,6 +1,6 @@
 """bs_tx: the BS transmitter — x[l] and the MA state of every pulse of every CPI.
 
-For CPI k it takes the design in force, calls ``emulation.transmit_cpi(design, config, seed, k)``
+For CPI k it takes the design in force, calls ``simulation.cpi.transmit_cpi(design, config, seed, k)``
 (seeded DL symbols, x[l] = W s[l] + s_sen c[l]) and publishes the probing reference and the DL
 reference (the CPI's DL symbols, for ue_rx), then per pulse the MAState and the Pulse (x, DL
 symbols, state; the UL symbols are the channel's, so ``ul_symbols`` is empty).
@@ -115,9 +115,9 @@ class BsTx(EmulatorNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('bs_tx', PARAMS, **node_kwargs)
         sc = self.config.scenario
-        self.consumers = sorted({_name(c) for c in self.p.consumers if c})
+        self.consumers = sorted({_name(c) for c in self.params.consumers if c})
         ready = []
-        for n in self.p.ready_nodes:
+        for n in self.params.ready_nodes:
             ready.extend(self.consumers if n == '*consumers' else [_name(n)])
         self.ready_nodes = sorted(set(r for r in ready if r))
         self.ready_seen: set[str] = set()
@@ -133,7 +133,7 @@ class BsTx(EmulatorNode):
         self.finished_sending_at: float | None = None
         self.sqrt_p_sen = float(np.sqrt(sc.p_sen))
         self.empty_ul = np.zeros((sc.n_pulses, 0), complex)
-        self.timing_file = open(self.p.timing_log, 'a') if self.p.timing_log else None
+        self.timing_file = open(self.params.timing_log, 'a') if self.params.timing_log else None
         self.publish_failures = 0
         self.pub_ref = self.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
         self.pub_dl_ref = self.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)
@@ -144,20 +144,20 @@ class BsTx(EmulatorNode):
         self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer)
         self.get_logger().info(
-            f'{self.p.timing} mode, {self.p.n_cpis or "unbounded"} CPIs; consumers '
+            f'{self.params.timing} mode, {self.params.n_cpis or "unbounded"} CPIs; consumers '
             f'{self.consumers}; waiting for {self.ready_nodes} and design 0'
         )
 
     def _period(self) -> float:
-        if self.p.timing == 'free' and self.p.rate_factor == 0:
-            if self.p.max_cpis_in_flight == 0:
+        if self.params.timing == 'free' and self.params.rate_factor == 0:
+            if self.params.max_cpis_in_flight == 0:
                 return 0.0  # a flood: every spin, a burst of CPIs (FULL_SPEED_SLICE_S)
             # the consumers' statuses open the window and send (try_send); the timer only restarts
             # a slice that ended with the window open (a window of CPIs takes ~2 ms, a slice 5 ms)
             # and checks for a stall. (Not every ms: rclpy inspects a timer callback's signature
             # on every call, ~50 µs.)
             return 0.02
-        if self.p.timing == 'free':
+        if self.params.timing == 'free':
             return 1e-3  # every ms: the CPIs that are due
         return 0.02
 
@@ -211,12 +211,12 @@ class BsTx(EmulatorNode):
             return time.monotonic() >= self.started_at
         if not set(self.ready_nodes) <= self.ready_seen or self.latest is None:
             return False
-        self.started_at = time.monotonic() + self.p.settle_s
-        self.get_logger().info(f'all ready; starting in {self.p.settle_s:g} s')
+        self.started_at = time.monotonic() + self.params.settle_s
+        self.get_logger().info(f'all ready; starting in {self.params.settle_s:g} s')
         return False
 
     def _design_for(self, k: int):
-        if self.p.timing == 'lockstep':
+        if self.params.timing == 'lockstep':
             return self.designs.get(k)
         return self.latest
 
@@ -225,14 +225,14 @@ class BsTx(EmulatorNode):
 
     def _window_open(self, k: int) -> bool:
         """Free-mode flow control: every consumer has reported a CPI >= k - max_cpis_in_flight."""
-        window = self.p.max_cpis_in_flight
+        window = self.params.max_cpis_in_flight
         return window == 0 or not self.consumers or k - window <= min(self.reported.values())
 
     def try_send(self) -> None:
         if self.exit_code is not None or self.finished_sending_at is not None or not self._started():
             return
-        if self.p.timing != 'lockstep':
-            if self.p.rate_factor == 0 and self.p.max_cpis_in_flight:
+        if self.params.timing != 'lockstep':
+            if self.params.rate_factor == 0 and self.params.max_cpis_in_flight:
                 self._send_free()  # a status opened the window
             return  # else the timer paces free mode
         while self.exit_code is None and self.finished_sending_at is None:
@@ -249,7 +249,7 @@ class BsTx(EmulatorNode):
         try:
             publisher.publish(data)
         except RCLError as err:
-            if self.p.timing != 'free':
+            if self.params.timing != 'free':
                 raise
             self.publish_failures += 1
             self.get_logger().warning(
@@ -259,7 +259,7 @@ class BsTx(EmulatorNode):
     def send_cpi(self, k: int, design, design_id: str) -> None:
         sc = self.config.scenario
         L = sc.n_pulses
-        s_dl, x = transmit_cpi(design, self.config, self.p.seed, k)
+        s_dl, x = transmit_cpi(design, self.config, self.params.seed, k)
         start = header(k * L * sc.pri_s)
         self.pub_ref.publish(
             ProbingReference(
@@ -308,7 +308,7 @@ class BsTx(EmulatorNode):
             self.timing_file.flush()
         self.next_cpi = k + 1
         self.waiting_since = t_last
-        if self.p.n_cpis and self.next_cpi >= self.p.n_cpis:
+        if self.params.n_cpis and self.next_cpi >= self.params.n_cpis:
             self.finished_sending_at = t_last
             self.get_logger().info(f'sent {self.next_cpi} CPIs; waiting for the last statuses')
 
@@ -318,7 +318,7 @@ class BsTx(EmulatorNode):
             last = self.next_cpi - 1
             if (
                 self.done.get(last, set()) >= set(self.consumers)
-                or now - self.finished_sending_at > self.p.drain_timeout_s
+                or now - self.finished_sending_at > self.params.drain_timeout_s
             ):
                 missing = sorted(set(self.consumers) - self.done.get(last, set()))
                 if missing:
@@ -332,50 +332,50 @@ class BsTx(EmulatorNode):
                 self.exit_code = 0
             return
         if not self._started():
-            if now - self.waiting_since > self.p.ready_timeout_s:
+            if now - self.waiting_since > self.params.ready_timeout_s:
                 missing = sorted(set(self.ready_nodes) - self.ready_seen)
                 what = f'nodes {missing} never announced ready' if missing else 'no design arrived'
-                self.get_logger().error(f'giving up after {self.p.ready_timeout_s:g} s: {what}')
+                self.get_logger().error(f'giving up after {self.params.ready_timeout_s:g} s: {what}')
                 self.exit_code = 1
             return
-        if self.p.timing == 'lockstep':
+        if self.params.timing == 'lockstep':
             self.try_send()
             if (
                 self.exit_code is None
                 and self.finished_sending_at is None
-                and now - self.waiting_since > self.p.lockstep_timeout_s
+                and now - self.waiting_since > self.params.lockstep_timeout_s
             ):
                 k = self.next_cpi
                 missing = sorted(set(self.consumers) - self.done.get(k - 1, set())) if k else []
                 what = (
                     f'no CpiStatus for CPI {k - 1} from {missing}' if missing else f'no design with valid_from_cpi={k}'
                 )
-                self.get_logger().error(f'lockstep stalled for {self.p.lockstep_timeout_s:g} s: {what}')
+                self.get_logger().error(f'lockstep stalled for {self.params.lockstep_timeout_s:g} s: {what}')
                 self.exit_code = 1
             return
         # free mode: send every CPI that is due (at full speed: all that the window allows)
         if self.latest is None:
             return
-        if self.p.rate_factor == 0:
+        if self.params.rate_factor == 0:
             self._send_free()
         else:
             sc = self.config.scenario
             if self.t0 is None:
-                self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
+                self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
             while self.finished_sending_at is None and self._window_open(self.next_cpi):
-                due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.p.rate_factor
+                due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
                 if due > now:
                     break
                 self.send_cpi(self.next_cpi, *self.latest)
         if (
             self.finished_sending_at is None
             and not self._window_open(self.next_cpi)
-            and now - self.waiting_since > self.p.lockstep_timeout_s
+            and now - self.waiting_since > self.params.lockstep_timeout_s
         ):
-            behind = sorted(c for c, k in self.reported.items() if k < self.next_cpi - self.p.max_cpis_in_flight)
+            behind = sorted(c for c, k in self.reported.items() if k < self.next_cpi - self.params.max_cpis_in_flight)
             self.get_logger().error(
-                f'flow control stalled for {self.p.lockstep_timeout_s:g} s: no CpiStatus for '
-                f'CPI {self.next_cpi - self.p.max_cpis_in_flight} or later from {behind}'
+                f'flow control stalled for {self.params.lockstep_timeout_s:g} s: no CpiStatus for '
+                f'CPI {self.next_cpi - self.params.max_cpis_in_flight} or later from {behind}'
             )
             self.exit_code = 1
 

@@ -1,7 +1,7 @@
 """channel: owns the scene and produces every receiver's observations with the core's model.
 
 It buffers a whole CPI of pulses (the echo at pulse l < l0 uses x[(l - l0) mod L], the cyclic
-extension), then calls ``emulation.channel_cpi(x, states, config_k, eve_k, seed, k)`` — seeded UL
+extension), then calls ``simulation.cpi.channel_cpi(x, states, config_k, eve_k, seed, k)`` — seeded UL
 symbols and noise — with the antenna states received in the pulses, the scene of CPI k (target
 and users moved at constant velocity, see `scene`) and the actual Eve position (a parameter:
 by default point ``eve_grid_index`` of the uncertainty grid). It publishes per pulse Eve's, the
@@ -53,20 +53,22 @@ class Channel(EmulatorNode):
         super().__init__('channel', PARAMS, **node_kwargs)
         sc = self.config.scenario
         n_e = sc.n_eve
-        if self.p.eve_grid_index >= n_e:
-            raise ParameterError('channel.eve_grid_index', f'-1 or an index in 0 .. {n_e - 1}', self.p.eve_grid_index)
-        if self.p.eve_grid_index >= 0:
-            self.eve0 = sc.eve_grid_m[self.p.eve_grid_index].copy()
-            self.eve_index = self.p.eve_grid_index
+        if self.params.eve_grid_index >= n_e:
+            raise ParameterError(
+                'channel.eve_grid_index', f'-1 or an index in 0 .. {n_e - 1}', self.params.eve_grid_index
+            )
+        if self.params.eve_grid_index >= 0:
+            self.eve0 = sc.eve_grid_m[self.params.eve_grid_index].copy()
+            self.eve_index = self.params.eve_grid_index
         else:
-            if len(self.p.eve_position_m) != 3:
-                raise ParameterError('channel.eve_position_m', '3 numbers (x, y, z) [m]', self.p.eve_position_m)
-            self.eve0 = np.asarray(self.p.eve_position_m, float)
+            if len(self.params.eve_position_m) != 3:
+                raise ParameterError('channel.eve_position_m', '3 numbers (x, y, z) [m]', self.params.eve_position_m)
+            self.eve0 = np.asarray(self.params.eve_position_m, float)
             hit = np.flatnonzero(np.all(np.isclose(sc.eve_grid_m, self.eve0, atol=1e-12), axis=1))
             self.eve_index = int(hit[0]) if hit.size else n_e  # n_e = off the grid
-        self.motion = SceneMotion.from_params(self.config, self.p, 'channel')
+        self.motion = SceneMotion.from_params(self.config, self.params, 'channel')
         self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
-        self.assembler = CpiAssembler(sc.n_pulses, ('pulse',), self.p.max_open_cpis, self.p.cpi_timeout_s)
+        self.assembler = CpiAssembler(sc.n_pulses, ('pulse',), self.params.max_open_cpis, self.params.cpi_timeout_s)
         self.pub_bs = self.create_publisher(Observation, topics.OBS_BS, PULSE_QOS)
         self.pub_eve = self.create_publisher(Observation, topics.OBS_EVE, PULSE_QOS)
         self.pub_ue = self.create_publisher(Observation, topics.OBS_UE, PULSE_QOS)
@@ -128,7 +130,7 @@ class Channel(EmulatorNode):
             seed=0,
             config_sha256='',
         )
-        rx = channel_cpi(x, states, config_k, eve_k, self.p.seed, k)
+        rx = channel_cpi(x, states, config_k, eve_k, self.params.seed, k)
         z_eve, y_bs, y_comb, y_ue = rx['z_eve'][0], rx['y_bs'], rx['y_bs_comb'], rx['y_ue']
         ue_pos = config_k.scenario.dl_users_m
         pulses = np.arange(L)

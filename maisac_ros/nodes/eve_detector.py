@@ -1,7 +1,7 @@
 """eve_detector: Eve's DD map per CPI from her observations and the public probing reference,
 and one detector's decision on it.
 
-Per CPI: ``ddmap.dd_map(samples, code, scenario)`` on her L observations (a pulse that never
+Per CPI: ``model.ddmap.dd_map(samples, code, scenario)`` on her L observations (a pulse that never
 came enters as 0 and the map is flagged incomplete), then
 ``detectors.decide(make_detector(detector, config, **detector_params), map, scenario)``.
 Outputs go to /maisac/eve/<detector>/{dd_map,detection}, so several detectors (one node each,
@@ -40,17 +40,17 @@ PARAMS = (
 class EveDetector(SampledMapNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('eve_detector', PARAMS, **node_kwargs)
-        name = self.p.detector
+        name = self.params.detector
         if name not in available_detectors():
             raise ParameterError(
                 f'{self.get_name()}.detector', 'one of ' + ', '.join(sorted(available_detectors())), name
             )
         try:
-            params = json.loads(self.p.detector_params) if self.p.detector_params.strip() else {}
+            params = json.loads(self.params.detector_params) if self.params.detector_params.strip() else {}
         except json.JSONDecodeError as exc:
             raise ParameterError(f'{self.get_name()}.detector_params', 'a JSON object', str(exc)) from None
         if not isinstance(params, dict):
-            raise ParameterError(f'{self.get_name()}.detector_params', 'a JSON object', self.p.detector_params)
+            raise ParameterError(f'{self.get_name()}.detector_params', 'a JSON object', self.params.detector_params)
         try:
             self.detector = make_detector(name, self.config, **params)
         except (MaisacInputError, TypeError, ValueError) as exc:
@@ -63,7 +63,7 @@ class EveDetector(SampledMapNode):
         self.get_logger().info(f'detector {name} {params or ""} -> {topics.eve_namespace(name)}')
 
     def accept(self, obs) -> bool:
-        return self.p.observer_index < 0 or obs.observer_index == self.p.observer_index
+        return self.params.observer_index < 0 or obs.observer_index == self.params.observer_index
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc = self.config.scenario
@@ -71,7 +71,7 @@ class EveDetector(SampledMapNode):
         dec = decide(self.detector, power, sc)
         self.pub_det.publish(
             detection_to_msg(
-                dec, power, self.config, cpi=c.cpi, detector=self.p.detector, observer='eve', complete=c.complete
+                dec, power, self.config, cpi=c.cpi, detector=self.params.detector, observer='eve', complete=c.complete
             )
         )  # the latency path
         index = next(o.observer_index for o in c.parts['obs'] if o is not None)

@@ -86,7 +86,7 @@ def summarise(per_cpi: dict[int, dict], statuses: dict[str, dict[int, dict]], de
 class Monitor(EmulatorNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('monitor', PARAMS, **node_kwargs)
-        self.detectors = [d for d in self.p.detectors if d]
+        self.detectors = [d for d in self.params.detectors if d]
         self.per_cpi: dict[int, dict] = {}
         self.statuses: dict[str, dict[int, dict]] = {}
         self.results_through = 0  # CPIs 0 .. results_through-1 have every result
@@ -154,7 +154,7 @@ class Monitor(EmulatorNode):
         )
 
     def check_done(self) -> None:
-        n = self.p.n_cpis
+        n = self.params.n_cpis
         while self.results_through < n and self._complete(self.results_through):
             self.results_through += 1  # a watermark: each CPI is checked once it is in
         if n and self.exit_code is None and self.results_through == n:
@@ -164,8 +164,8 @@ class Monitor(EmulatorNode):
         return summarise(self.per_cpi, self.statuses, self.detectors)
 
     def write(self) -> None:
-        if self.p.summary_file:
-            path = Path(self.p.summary_file)
+        if self.params.summary_file:
+            path = Path(self.params.summary_file)
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_name(path.name + '.part')
             tmp.write_text(json.dumps(self.summary()))  # no indent: the C encoder, ~10x faster
@@ -183,11 +183,11 @@ class Monitor(EmulatorNode):
 
     def on_timer(self) -> None:
         now = time.monotonic()
-        if self.dirty and self.p.summary_period_s > 0 and now - self.last_write >= self.p.summary_period_s:
+        if self.dirty and self.params.summary_period_s > 0 and now - self.last_write >= self.params.summary_period_s:
             self.write()
             self.last_write = now
-        if self.p.n_cpis and self.per_cpi and time.monotonic() - self.last_arrival > self.p.timeout_s:
-            self.finish(f'no result for {self.p.timeout_s:g} s')
+        if self.params.n_cpis and self.per_cpi and time.monotonic() - self.last_arrival > self.params.timeout_s:
+            self.finish(f'no result for {self.params.timeout_s:g} s')
 
 
 def main(argv: list[str] | None = None) -> int:

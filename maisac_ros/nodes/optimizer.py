@@ -3,7 +3,7 @@
 The first design comes from the full AO of ``scheme`` at ``rho`` (``initial_budget: full``),
 from the seeded initialisation (``init``: benchmark 1, instant), or from ``design_file``. Then,
 if ``reoptimize``, every CPI's design is a warm start from the previous one —
-``optimizer.optimize(config_k, scheme, rho, seed, init=previous)`` with the small per-CPI stage
+``optim.optimizer.optimize(config_k, scheme, rho, seed, init=previous)`` with the small per-CPI stage
 budget of the ``warm_*`` parameters — for the scene of that CPI as the BS knows it: target and
 users at their positions (moved at constant velocity), Eve only through her uncertainty region.
 
@@ -41,7 +41,7 @@ PARAMS = (
     Param('scheme', 'proposed', 'design scheme', choices=SCHEMES),
     Param('rho', 0.5, 'area ratio A_r / A_t', lo=1e-3, hi=100.0),
     Param('design_seed', -1, 'optimiser seed; -1 = optimizer.seed of the config', lo=-1, hi=2**63 - 1),
-    Param('design_file', '', "first design from this .npz (SPEC §8); '' = compute it (initial_budget)"),
+    Param('design_file', '', "first design from this .npz (docs/model.md §8); '' = compute it (initial_budget)"),
     Param(
         'initial_budget',
         'full',
@@ -65,24 +65,30 @@ class Optimizer(EmulatorNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('optimizer', PARAMS, **node_kwargs)
         opt = self.config.optimizer
-        self.seed = opt.seed if self.p.design_seed < 0 else self.p.design_seed
-        self.motion = SceneMotion.from_params(self.config, self.p, 'optimizer')
-        stage_iters = {s: (self.p.warm_iterations if s == self.p.warm_stage else 0) for s in AO_STAGES}
+        self.seed = opt.seed if self.params.design_seed < 0 else self.params.design_seed
+        self.motion = SceneMotion.from_params(self.config, self.params, 'optimizer')
+        stage_iters = {s: (self.params.warm_iterations if s == self.params.warm_stage else 0) for s in AO_STAGES}
         overrides = {
             'optimizer.stage_iterations': stage_iters,
             'optimizer.random_starts': 1,
-            'optimizer.beam.powell_maxiter': self.p.warm_powell_maxiter,
+            'optimizer.beam.powell_maxiter': self.params.warm_powell_maxiter,
         }
-        base = yaml.safe_load(self.p.config_overrides) if self.p.config_overrides.strip() else {}
-        self.warm_config = load_config(self.p.config_file or None, {**base, **overrides})
-        self.warm_opts = OptimizerOptions(max_sweeps=self.p.warm_max_sweeps, move_positions=self.p.warm_max_sweeps > 0)
+        base = yaml.safe_load(self.params.config_overrides) if self.params.config_overrides.strip() else {}
+        self.warm_config = load_config(self.params.config_file or None, {**base, **overrides})
+        self.warm_opts = OptimizerOptions(
+            max_sweeps=self.params.warm_max_sweeps, move_positions=self.params.warm_max_sweeps > 0
+        )
         self.design_file = None
-        if self.p.design_file:
-            self.design_file = load_design(self.p.design_file, self.config)  # bad file: exit 2
+        if self.params.design_file:
+            self.design_file = load_design(self.params.design_file, self.config)  # bad file: exit 2
         self.pub = self.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
         # Free timing with a design that cannot change (no re-optimisation, or B1, in a static
         # scene): design 0 is all there is to publish, so the node need not follow the CPIs.
-        self.fixed = self.p.timing == 'free' and (not self.p.reoptimize or self.p.scheme == 'b1') and self.motion.static
+        self.fixed = (
+            self.params.timing == 'free'
+            and (not self.params.reoptimize or self.params.scheme == 'b1')
+            and self.motion.static
+        )
         if not self.fixed:
             self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS)
         self.current: Design | None = None  # the design last published
@@ -118,17 +124,20 @@ class Optimizer(EmulatorNode):
     def first_design(self) -> Design | str:
         t = time.monotonic()
         if self.design_file is not None:
-            design, how = self.design_file, f'from {self.p.design_file}'
-        elif self.p.initial_budget == 'init' or self.p.scheme == 'b1':
-            design, how = initial_design(self.config, self.p.rho, self.seed), 'initialisation (B1)'
+            design, how = self.design_file, f'from {self.params.design_file}'
+        elif self.params.initial_budget == 'init' or self.params.scheme == 'b1':
+            design, how = initial_design(self.config, self.params.rho, self.seed), 'initialisation (B1)'
         else:
-            self.get_logger().info(f'full AO of {self.p.scheme} at rho={self.p.rho:g} (seed {self.seed}) ...')
-            design, how = optimize(self.config, self.p.scheme, self.p.rho, self.seed), f'full AO of {self.p.scheme}'
+            self.get_logger().info(f'full AO of {self.params.scheme} at rho={self.params.rho:g} (seed {self.seed}) ...')
+            design, how = (
+                optimize(self.config, self.params.scheme, self.params.rho, self.seed),
+                f'full AO of {self.params.scheme}',
+            )
         design = design.with_metrics({**design.metrics, **design_report(design, self.config)})
         if not design.metrics['feasible']:
             bad = {k: v for k, v in design.metrics['violations'].items() if v}
             text = f'first design ({how}) breaks constraints: {bad}'
-            if self.p.require_feasible:
+            if self.params.require_feasible:
                 return text + ' (require_feasible is true: choose another rho, scheme or design file)'
             self.get_logger().warning(text)
         self.get_logger().info(f'design 0 {design.content_id}: {how}, {time.monotonic() - t:.1f} s')
@@ -137,13 +146,13 @@ class Optimizer(EmulatorNode):
     def next_design(self, previous: Design, k: int) -> Design:
         """The design for CPI k: a warm start from ``previous`` in CPI k's scene, or ``previous``."""
         config_k = self.motion.config_at(self.config, k)
-        if not self.p.reoptimize or self.p.scheme == 'b1':
+        if not self.params.reoptimize or self.params.scheme == 'b1':
             if self.motion.static:
                 return previous
             return previous.with_metrics(design_report(previous, config_k))
         t = time.monotonic()
         warm = self.motion.config_at(self.warm_config, k)
-        candidate = optimize(warm, self.p.scheme, self.p.rho, self.seed, opts=self.warm_opts, init=previous)
+        candidate = optimize(warm, self.params.scheme, self.params.rho, self.seed, opts=self.warm_opts, init=previous)
         report = design_report(candidate, config_k)
         if report['feasible']:
             self.get_logger().debug(f'design {k}: warm start in {time.monotonic() - t:.2f} s')
@@ -183,7 +192,7 @@ class Optimizer(EmulatorNode):
         target = self.latest_ref + 1  # bs_tx started CPI latest_ref: design for the next
         if target <= self.last_valid:
             return
-        if self.p.timing == 'lockstep':
+        if self.params.timing == 'lockstep':
             k = self.last_valid + 1  # the deterministic chain D_0, D_1, ...
             if k in self.ready:
                 self.publish(self.ready.pop(k), k)
@@ -199,7 +208,7 @@ class Optimizer(EmulatorNode):
 
     def _ahead(self) -> None:
         """Lockstep: compute the next design now, so it is ready when CPI k starts."""
-        if self.p.timing == 'lockstep' and self.exit_code is None:
+        if self.params.timing == 'lockstep' and self.exit_code is None:
             self._request(self.last_valid + 1, self.current)
 
     def publish(self, design: Design, k: int) -> None:
@@ -214,7 +223,7 @@ class Optimizer(EmulatorNode):
             and self.current.metrics == design.metrics
         )
         self.current, self.last_valid = design, k
-        if same and self.p.timing != 'lockstep':
+        if same and self.params.timing != 'lockstep':
             return
         if same:
             assert self._msg_cache is not None  # set with self.current

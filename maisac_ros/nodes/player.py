@@ -160,20 +160,20 @@ class PlayerNode(ParamNode):
 
     def __init__(self, **kwargs: Any):
         super().__init__('player', PARAMS, **kwargs)
-        p = self.p
-        self.bag = Path(p.bag)
+        params = self.params
+        self.bag = Path(params.bag)
         if not self.bag.is_file():
-            raise self.invalid('bag', 'an existing .mcap file', p.bag)
-        self.rate = p.rate
-        self.loop = p.loop
-        self.min_subscribers = p.min_subscribers
-        self.wait_timeout_s = p.wait_timeout_s
-        self.settle_s = p.settle_s
-        self.lockstep_topic = p.lockstep_topic
-        self.lockstep_count = p.lockstep_count
-        self.lockstep_timeout_s = p.lockstep_timeout_s
-        self.recover = p.recover
-        remaps = parse_remaps(p.remap)
+            raise self.invalid('bag', 'an existing .mcap file', params.bag)
+        self.rate = params.rate
+        self.loop = params.loop
+        self.min_subscribers = params.min_subscribers
+        self.wait_timeout_s = params.wait_timeout_s
+        self.settle_s = params.settle_s
+        self.lockstep_topic = params.lockstep_topic
+        self.lockstep_count = params.lockstep_count
+        self.lockstep_timeout_s = params.lockstep_timeout_s
+        self.recover = params.recover
+        remaps = parse_remaps(params.remap)
 
         if self.recover:  # rewrite the complete chunks to a finalised temporary bag
             self._tmp = tempfile.TemporaryDirectory(prefix='maisac_player_')
@@ -184,7 +184,7 @@ class PlayerNode(ParamNode):
         else:
             self._source = self.bag
         info = bag_topics(self._source)
-        chosen = select_topics(sorted(info), p.topics, p.exclude)
+        chosen = select_topics(sorted(info), params.topics, params.exclude)
         self._barriers: list[tuple[int, int]] = []  # (log time of the mark, cpi)
         self._live: dict[int, int] = {}  # cpi -> live CpiStatus received
         if self.rate == 0 and self.lockstep_topic in info:
@@ -205,8 +205,8 @@ class PlayerNode(ParamNode):
             name = remaps.get(topic, topic)
             pub: Publisher = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
             self.outs[topic] = _Out(topic, pub.topic_name, pub, qos.reliability == QoSReliabilityPolicy.RELIABLE)
-        self.wait_for = [remaps.get(t, t) for t in p.wait_for if t]
-        self.ready_nodes = {n.rsplit('/', 1)[-1] for n in p.ready_nodes if n}
+        self.wait_for = [remaps.get(t, t) for t in params.wait_for if t]
+        self.ready_nodes = {n.rsplit('/', 1)[-1] for n in params.ready_nodes if n}
         self._ready_seen: set[str] = set()
         if self.ready_nodes:
             from std_msgs.msg import String

@@ -164,16 +164,16 @@ class RecorderNode(ParamNode):
 
     def __init__(self, **kwargs: Any):
         super().__init__('recorder', PARAMS, **kwargs)
-        p = self.p
-        output = p.output_file or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap', time.gmtime())
+        params = self.params
+        output = params.output_file or time.strftime('bags/maisac_%Y%m%d_%H%M%S.mcap', time.gmtime())
         self.output = Path(output)
         self.output.parent.mkdir(parents=True, exist_ok=True)
-        self.executor_kind = p.executor
-        self.prefix = p.prefix.rstrip('/') or '/'
-        self.keep_all = p.history == 'keep_all'
-        self.explicit = [t for t in p.topics if t]
-        self.ready_publishers = parse_ready_publishers(p.ready_publishers)
-        period = p.flush_period_s
+        self.executor_kind = params.executor
+        self.prefix = params.prefix.rstrip('/') or '/'
+        self.keep_all = params.history == 'keep_all'
+        self.explicit = [t for t in params.topics if t]
+        self.ready_publishers = parse_ready_publishers(params.ready_publishers)
+        period = params.flush_period_s
         self._topics: dict[str, _Topic] = {}
         self._closed = False
         # every chunk flushed to the kernel when complete (survives a SIGKILL), fsynced by a
@@ -181,8 +181,8 @@ class RecorderNode(ParamNode):
         # that sleeps waits for its next slice: ~8 ms per chunk lost in a flood)
         self.writer = BagWriter(
             self.output,
-            compression=p.compression,
-            chunk_size=p.chunk_size,
+            compression=params.compression,
+            chunk_size=params.chunk_size,
             sync_chunks=True,
             sync_thread=True,
             on_chunk=self._chunk_done,
@@ -199,10 +199,10 @@ class RecorderNode(ParamNode):
         unrecorded = sorted(t for t in self.ready_publishers if not self._wanted(t))
         if unrecorded:
             raise self.invalid('ready_publishers', 'topics that are recorded', unrecorded)
-        self.create_timer(p.discovery_period_s, self._discover)
+        self.create_timer(params.discovery_period_s, self._discover)
         if period > 0:
             self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
-        self.ready_topics = [t for t in p.ready_topics if t]
+        self.ready_topics = [t for t in params.ready_topics if t]
         self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
         self._ready_sent = False
         self._ready_since = time.monotonic()

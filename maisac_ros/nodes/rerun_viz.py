@@ -41,17 +41,17 @@ class RerunVizNode(ParamNode):
 
     def __init__(self, **kwargs: Any):
         super().__init__('rerun_viz', PARAMS, **kwargs)
-        p = self.p
-        self.config = load_config(p.config_file or None)
-        self.prefix = p.prefix.rstrip('/') or '/'
+        params = self.params
+        self.config = load_config(params.config_file or None)
+        self.prefix = params.prefix.rstrip('/') or '/'
         self.rec = make_recording()
         blueprint = default_blueprint()
-        if p.output_file:
-            self.rec.save(p.output_file, default_blueprint=blueprint)
-        if p.spawn:
+        if params.output_file:
+            self.rec.save(params.output_file, default_blueprint=blueprint)
+        if params.spawn:
             os.environ.update(rerun_cli_environment())  # the spawned viewer inherits it
             self.rec.spawn(default_blueprint=blueprint)
-        if p.serve:
+        if params.serve:
             url = self.rec.serve_grpc(default_blueprint=blueprint)
             self.get_logger().info(f'serving the recording at {url}')
         self.viz = RerunLogger(self.config, self.rec)
@@ -59,9 +59,9 @@ class RerunVizNode(ParamNode):
         for topic, (msg_type, cls) in known_topics().items():
             if self._under_prefix(topic):
                 self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
-        self.create_timer(p.discovery_period_s, self._discover)
+        self.create_timer(params.discovery_period_s, self._discover)
         self.get_logger().info(
-            f'showing {len(self._subs)} topics' + (f', saving {p.output_file}' if p.output_file else '')
+            f'showing {len(self._subs)} topics' + (f', saving {params.output_file}' if params.output_file else '')
         )
 
     def _under_prefix(self, topic: str) -> bool:

@@ -2,7 +2,7 @@
 
 Per CPI it pairs each user's L observations y_k[l] with the DL symbols s_k[l] of the CPI's
 DlReference (bs_tx publishes it once per CPI: the known reference of a data-aided measurement)
-and calls ``emulation.measured_dl_sinr(y, s)`` on the pulses that are complete; the LinkReport
+and calls ``simulation.cpi.measured_dl_sinr(y, s)`` on the pulses that are complete; the LinkReport
 also carries the design's closed-form SINR (min over pulses, from the design's metrics). The
 reference fills the ``symbols`` part of all L pulses at once, so a lost or malformed one leaves
 the CPI incomplete, like a lost observation; it also announces the CPI (a CPI whose every
@@ -36,7 +36,7 @@ class UeRx(EmulatorNode):
         super().__init__('ue_rx', PARAMS, **node_kwargs)
         sc = self.config.scenario
         self.parts = ('symbols',) + tuple(f'ue{k}' for k in range(sc.k_dl))
-        self.assembler = CpiAssembler(sc.n_pulses, self.parts, self.p.max_open_cpis, self.p.cpi_timeout_s)
+        self.assembler = CpiAssembler(sc.n_pulses, self.parts, self.params.max_open_cpis, self.params.cpi_timeout_s)
         self.design_sinr: dict[str, list[float]] = {}  # design_id -> min over pulses, per user
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
         sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)

@@ -14,7 +14,7 @@ from maisac_ros.optim.stages import StageSpec, State, better, score
 # ----------------------------------------------------------------------------- beam block
 def beamspace(p_tx: np.ndarray, config: Config, rng: np.random.Generator) -> np.ndarray:
     """B(P): (N_tx, N_b) orthonormal basis of [a_t(theta_tar), 1/sqrt(N), h_dl,k] at the pulse-mean
-    positions, completed with seeded random directions (SPEC §7)."""
+    positions, completed with seeded random directions (docs/model.md §7)."""
     sc, n_b = config.scenario, config.optimizer.n_b
     mean_pos = p_tx.mean(axis=0)
     cols = [

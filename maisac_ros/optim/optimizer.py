@@ -1,4 +1,4 @@
-"""Stage-wise alternating optimisation of the paper's §IV (SPEC §7) and the benchmark schemes.
+"""Stage-wise alternating optimisation of the paper's §IV (docs/model.md §7) and the benchmark schemes.
 
 The design alternates a beam block (W = B(P) C, Powell over the stacked real/imaginary parts
 of C) and a position block (feasible +-x/+-y single-antenna moves with step halving). Stages
@@ -133,7 +133,7 @@ def optimize(
     opts: OptimizerOptions | None = None,
     init: Design | None = None,
 ) -> Design:
-    """Design for a scheme (proposed | b1 | b2 | b3) at area ratio rho (SPEC §7).
+    """Design for a scheme (proposed | b1 | b2 | b3) at area ratio rho (docs/model.md §7).
 
     All schemes start from the same seeded initialisation (`initial_design(config, rho, seed)`),
     which is benchmark 1 as is. Returns the design with every surrogate, its constraint status

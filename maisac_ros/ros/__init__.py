@@ -1,5 +1,7 @@
-"""ROS 2 side of maisac_ros: QoS profiles (`qos`) and message <-> numpy conversion (`convert`).
+"""ROS 2 plumbing of the emulator: the graph's description (`graph`, `topics`), QoS (`qos`), the CDR
+codec (`codec`), message <-> array conversion (`convert`), the base nodes and their entry point
+(`node`, `params`, `map_node`, `cpi_assembly`), the process environment and the launcher.
 
-Importing these modules needs rclpy and the built ``maisac_msgs`` package; the numerical core
-never imports them.
+`qos`, `convert`, `node`, `params` and `map_node` import rclpy and the built ``maisac_msgs``;
+`graph`, `topics`, `codec`, `cpi_assembly`, `environment` and `launcher` do not.
 """

@@ -1,7 +1,7 @@
 """The one module converting maisac_msgs messages <-> numpy arrays.
 
 Complex arrays travel as :class:`maisac_msgs.msg.ComplexArray` (separate float64 real and
-imaginary parts, row-major, with the shape; SPEC §1), positions as flat ``float64[]`` of
+imaginary parts, row-major, with the shape; docs/model.md §1), positions as flat ``float64[]`` of
 ``(..., 3)`` arrays in metres, DD maps as :class:`maisac_msgs.msg.DDMap`, simulated time as
 ``builtin_interfaces/Time``; designs (:class:`~maisac_ros.model.design.Design` <-> ``Design``) and
 detections (``Decisions`` -> ``Detection``) too. The per-pulse messages have a faster codec of
@@ -30,7 +30,7 @@ from maisac_ros.detectors.base import OUTCOMES, Decisions
 from maisac_ros.model.design import Design
 from maisac_ros.ros.codec import MalformedMessage
 
-#: Frame of every position in the emulator: the BS at the origin (SPEC §2).
+#: Frame of every position in the emulator: the BS at the origin (docs/model.md §2).
 FRAME_ID = 'bs'
 
 ShapeSpec = Sequence[int | None]

@@ -75,12 +75,10 @@ def prepare_node_process() -> dict[str, str]:
 
     Node processes run ``SCHED_BATCH`` unless ``MAISAC_SCHED_POLICY=other``: every DDS write wakes
     the reader's threads, and under the normal policy a woken reader preempts the writer in the
-    middle of its burst of per-pulse messages, so each message costs two context switches
-    (measured: ~9 involuntary switches per pulse in the channel). A batch thread is not
-    preempted by wake-ups, the readers take the burst in one go, and the graph moves ~30 % more
-    pulses per second on two cores (``benchmarks/bench_graph.py``). Any process may select it
-    (no privilege). Set here before rclpy starts its threads (they inherit it), and on the threads
-    already running (numpy's BLAS pool).
+    middle of its burst of per-pulse messages, so each message costs two context switches. A batch
+    thread is not preempted by wake-ups and the readers take the burst in one go (the gain is in
+    docs/ros.md, Performance). Any process may select it (no privilege). Set here before rclpy
+    starts its threads (they inherit it), and on the threads already running (numpy's BLAS pool).
     """
     env = apply_ros_environment()
     policy = os.environ.get(SCHED_POLICY_ENV, 'batch')

@@ -4,7 +4,7 @@ what each publishes and subscribes).
 Everything else is derived from these two tables: the console scripts (`setup.py`), the
 processes and parameters `maisac launch` starts (`maisac_ros.ros.launcher.build_graph`), the
 launch file (`launch/emulator.launch.py` calls `build_graph`), the publishers the recorder waits
-for (`launcher.graph_publishers`), and the topics the recorder, the player and the rerun view
+for (`ros.launcher.graph_publishers`), and the topics the recorder, the player and the rerun view
 know (`known_topics`). Pure Python (no rclpy): `setup.py` imports it.
 
 Topic names are the constants of `maisac_ros.ros.topics`; an Eve detector's outputs live under

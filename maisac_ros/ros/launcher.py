@@ -2,7 +2,7 @@
 
 Each node runs as ``python -m maisac_ros.nodes.<module> --ros-args -r __node:=<name>
 --params-file <run>/params.yaml`` in its own process group (``setsid``), with the project's ROS
-environment (``rosenv.ros_environment()``: LOCALHOST discovery, project log dir). The launcher
+environment (``ros.environment.ros_environment()``: LOCALHOST discovery, project log dir). The launcher
 
 * writes one effective params file per run (config/emulator.yaml + options; one section per
   actual node name — rcl params files have no partial-name wildcards);
@@ -127,13 +127,11 @@ class GraphOptions:
 
 
 #: ``cpu_affinity: auto`` in free timing: these nodes share the first half of the CPUs, every other
-#: node of the graph the second half (extra processes such as the recorder are not pinned).
-#: Measured on 2 cores (benchmarks/bench_graph.py): the channel and ue_rx exchange the most
-#: messages (two UE observations per pulse) and together weigh about what the other nodes weigh;
-#: a wake-up on the same core is far cheaper than one across cores in this VM. +25-35 % pulses/s
-#: over no pinning, better than the other splits tried (channel + Eve + BS, channel + BS, bs_tx +
-#: channel). In lockstep one node at a time is busy: unpinned, it runs on whichever core is idle
-#: (CPI latency 4.3 vs 4.7 ms pinned), so ``auto`` pins nothing there.
+#: node of the graph the second half (extra processes such as the recorder are not pinned). The
+#: channel and ue_rx exchange the most messages (two UE observations per pulse) and together weigh
+#: about what the other nodes weigh, and a wake-up on the same core is far cheaper than one across
+#: cores. In lockstep one node at a time is busy and runs best on whichever core is idle, so
+#: ``auto`` pins nothing there. (The measurements behind the split: docs/ros.md, Performance.)
 AUTO_FIRST_HALF = ('channel', 'ue_rx')
 
 

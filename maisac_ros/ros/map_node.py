@@ -35,7 +35,7 @@ class SampledMapNode(EmulatorNode):
         sc = self.config.scenario
         self.codes: dict[str, _Reference] = {}  # design_id -> probing code and its reference
         self.waiting: list[ClosedCpi] = []  # closed CPIs whose code has not come yet
-        self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.p.max_open_cpis, self.p.cpi_timeout_s)
+        self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.params.max_open_cpis, self.params.cpi_timeout_s)
         self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
         self.sub_ref = self.create_subscription(
             ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS, raw=True

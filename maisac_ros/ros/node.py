@@ -49,7 +49,7 @@ _IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service', *(p.name
 class ParamNode(Node):
     """A node with declared, validated parameters.
 
-    Subclasses call ``super().__init__(name, params)``; ``self.p`` holds the values (an invalid
+    Subclasses call ``super().__init__(name, params)``; ``self.params`` holds the values (an invalid
     or unknown parameter raises `ParameterError`: `run_node` prints it on one line, exit 2).
     Set ``self.exit_code`` to leave the spin loop; ``running`` is false once it is set or the
     context is shut down (for nodes that loop themselves, as the player does).
@@ -66,7 +66,7 @@ class ParamNode(Node):
         for spec in self._specs.values():
             values[spec.name] = self._declare(spec)
         self._check_unknown_overrides()
-        self.p = SimpleNamespace(**values)
+        self.params = SimpleNamespace(**values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._warned_at: dict[str, float] = {}
 
@@ -154,7 +154,7 @@ class ParamNode(Node):
         for prm in params:
             if prm.name in self._specs:
                 value = self.coerce(self._specs[prm.name], prm.value)
-                setattr(self.p, prm.name, value)
+                setattr(self.params, prm.name, value)
                 self.on_parameter_changed(prm.name, value)
         return SetParametersResult(successful=True)
 
@@ -179,16 +179,18 @@ class EmulatorNode(ParamNode):
 
     def _load_config(self) -> Config:
         overrides = {}
-        if self.p.config_overrides.strip():
+        if self.params.config_overrides.strip():
             try:
-                overrides = yaml.safe_load(self.p.config_overrides)
+                overrides = yaml.safe_load(self.params.config_overrides)
             except yaml.YAMLError as exc:
                 raise ParameterError(
                     f'{self.get_name()}.config_overrides', 'a YAML mapping', str(exc).splitlines()[0]
                 ) from None
             if not isinstance(overrides, dict):
-                raise ParameterError(f'{self.get_name()}.config_overrides', 'a YAML mapping', self.p.config_overrides)
-        return load_config(self.p.config_file or None, overrides)
+                raise ParameterError(
+                    f'{self.get_name()}.config_overrides', 'a YAML mapping', self.params.config_overrides
+                )
+        return load_config(self.params.config_file or None, overrides)
 
     # --- ready handshake and status ----------------------------------------------
     def announce_ready_when(self, inputs: Iterable[Any], also: Callable[[], bool] | None = None) -> None:

@@ -1,4 +1,4 @@
-"""Monte-Carlo evaluation of a design over Eve's grid (SPEC §6).
+"""Monte-Carlo evaluation of a design over Eve's grid (docs/model.md §6).
 
 Each trial is one CPI realisation (fresh DL/UL symbols and noise, the design's code) observed
 by Eve at one grid point and by the BS; `trials` realisations per grid point, seeded.

@@ -17,7 +17,7 @@ _FIELDS = ('W_re', 'W_im', 'P_tx', 'P_rx', 'code_re', 'code_im', 'rho', 'scheme'
 
 
 def save_design(path: str | Path, design: Design) -> Path:
-    """Write a design as one `.npz` (SPEC §8). Atomic: a partial file never replaces a good one."""
+    """Write a design as one `.npz` (docs/model.md §8). Atomic: a partial file never replaces a good one."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + '.part')
@@ -49,7 +49,9 @@ def load_design(path: str | Path, config: Config | None = None) -> Design:
             missing = [k for k in _FIELDS if k not in data.files]
             if missing:
                 raise MaisacInputError(
-                    name, f'an .npz with the SPEC §8 fields ({", ".join(_FIELDS)})', f'missing {", ".join(missing)}'
+                    name,
+                    f'an .npz with the docs/model.md §8 fields ({", ".join(_FIELDS)})',
+                    f'missing {", ".join(missing)}',
                 )
             arrays = {k: data[k] for k in _FIELDS}
     except MaisacInputError:
@@ -75,34 +77,34 @@ def load_design(path: str | Path, config: Config | None = None) -> Design:
             metrics=metrics,
         )
     except (ValueError, TypeError) as exc:
-        raise MaisacInputError(name, 'fields of the SPEC §8 types', str(exc)) from None
+        raise MaisacInputError(name, 'fields of the docs/model.md §8 types', str(exc)) from None
     _check_shapes(design, name, config)
     return design
 
 
 def _check_shapes(d: Design, name: str, config: Config | None) -> None:
-    def need(cond: bool, fld: str, allowed: str, got: object) -> None:
+    def require(cond: bool, fld: str, allowed: str, got: object) -> None:
         if not cond:
             raise MaisacInputError(f'{name}: {fld}', allowed, got)
 
-    need(d.w.ndim == 2, 'W', 'a 2-D (N_tx, K_dl) array', d.w.shape)
-    need(d.p_tx.ndim == 3 and d.p_tx.shape[-1] == 3, 'P_tx', 'an (L, N_tx, 3) array', d.p_tx.shape)
-    need(d.p_rx.ndim == 3 and d.p_rx.shape[-1] == 3, 'P_rx', 'an (L, N_rx, 3) array', d.p_rx.shape)
-    need(
+    require(d.w.ndim == 2, 'W', 'a 2-D (N_tx, K_dl) array', d.w.shape)
+    require(d.p_tx.ndim == 3 and d.p_tx.shape[-1] == 3, 'P_tx', 'an (L, N_tx, 3) array', d.p_tx.shape)
+    require(d.p_rx.ndim == 3 and d.p_rx.shape[-1] == 3, 'P_rx', 'an (L, N_rx, 3) array', d.p_rx.shape)
+    require(
         d.code.ndim == 1 and d.code.shape[0] == d.p_tx.shape[0],
         'code',
         f'an (L,) = ({d.p_tx.shape[0]},) array',
         d.code.shape,
     )
-    need(d.p_rx.shape[0] == d.p_tx.shape[0], 'P_rx', f'L = {d.p_tx.shape[0]} pulses like P_tx', d.p_rx.shape)
-    need(d.w.shape[0] == d.p_tx.shape[1], 'W', f'N_tx = {d.p_tx.shape[1]} rows like P_tx', d.w.shape)
+    require(d.p_rx.shape[0] == d.p_tx.shape[0], 'P_rx', f'L = {d.p_tx.shape[0]} pulses like P_tx', d.p_rx.shape)
+    require(d.w.shape[0] == d.p_tx.shape[1], 'W', f'N_tx = {d.p_tx.shape[1]} rows like P_tx', d.w.shape)
     for fld, arr in (('W', d.w), ('P_tx', d.p_tx), ('P_rx', d.p_rx), ('code', d.code)):
-        need(bool(np.all(np.isfinite(arr))), fld, 'finite values', 'NaN or Inf')
-    need(bool(np.allclose(np.abs(d.code), 1.0, atol=1e-9)), 'code', 'unit-modulus entries', 'non-unit values')
-    need(d.scheme in SCHEMES, 'scheme', 'one of ' + '|'.join(SCHEMES), d.scheme)
-    need(np.isfinite(d.rho) and d.rho > 0, 'rho', 'a positive number', d.rho)
+        require(bool(np.all(np.isfinite(arr))), fld, 'finite values', 'NaN or Inf')
+    require(bool(np.allclose(np.abs(d.code), 1.0, atol=1e-9)), 'code', 'unit-modulus entries', 'non-unit values')
+    require(d.scheme in SCHEMES, 'scheme', 'one of ' + '|'.join(SCHEMES), d.scheme)
+    require(np.isfinite(d.rho) and d.rho > 0, 'rho', 'a positive number', d.rho)
     if config is not None:
         sc = config.scenario
         want = {'W': (sc.n_tx, sc.k_dl), 'P_tx': (sc.n_pulses, sc.n_tx, 3), 'P_rx': (sc.n_pulses, sc.n_rx, 3)}
         for fld, arr in (('W', d.w), ('P_tx', d.p_tx), ('P_rx', d.p_rx)):
-            need(arr.shape == want[fld], fld, f'shape {want[fld]} for the loaded config', arr.shape)
+            require(arr.shape == want[fld], fld, f'shape {want[fld]} for the loaded config', arr.shape)

@@ -1,0 +1,1 @@
+"""Studies over many designs or a whole bag: the paper's figures (`reproduce`), the detector league."""

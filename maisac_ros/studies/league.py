@@ -3,8 +3,8 @@
 Eve's DD maps are rebuilt from the bag itself, as the eve_detector node builds them: the Eve
 `Observation` messages (``observer == 'eve'``) of each (CPI, Eve grid index) give ``combined[l]``
 for l = 0..L-1, the CPI's probing code comes from its `ProbingReference` (or, failing that, the
-`Design` in force), and `ddmap.dd_map` forms the map. Every detector then decides on the same
-maps (`detectors.decide`), and the outcomes (true / dummy / other / none, SPEC §6) are counted:
+`Design` in force), and `model.ddmap.dd_map` forms the map. Every detector then decides on the same
+maps (`detectors.decide`), and the outcomes (true / dummy / other / none, docs/model.md §6) are counted:
 P(outcome) = count / trials, one trial per complete (CPI, Eve index) map. CPIs with missing
 pulses are skipped and counted.
 

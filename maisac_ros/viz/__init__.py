@@ -1,0 +1,1 @@
+"""Pictures: static matplotlib figures (`figures`) and rerun recordings (`rerun`)."""

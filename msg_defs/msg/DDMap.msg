@@ -1,4 +1,4 @@
-# A delay-Doppler statistic D(l_tau, f) = |A(l_tau, f)|^2 of one CPI (SPEC §5).
+# A delay-Doppler statistic D(l_tau, f) = |A(l_tau, f)|^2 of one CPI (docs/model.md §5).
 
 std_msgs/Header header      # stamp = simulated end time of the CPI
 uint32 cpi                  # coherent processing interval index, 0-based

@@ -1,4 +1,4 @@
-# A complete design (any scheme), the message form of the design file (SPEC §8).
+# A complete design (any scheme), the message form of the design file (docs/model.md §8).
 # Published transient-local: the current design is always available to late joiners.
 
 std_msgs/Header header      # stamp = simulated time the design was issued

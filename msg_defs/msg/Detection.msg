@@ -1,4 +1,4 @@
-# The decision of one detector on one DD map (SPEC §6).
+# The decision of one detector on one DD map (docs/model.md §6).
 
 std_msgs/Header header      # stamp = simulated end time of the CPI
 uint32 cpi                  # coherent processing interval index, 0-based

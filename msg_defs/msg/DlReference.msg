@@ -1,5 +1,5 @@
 # The DL data symbols of one CPI, as the DL users' receivers know them: ue_rx measures each
-# user's SINR data-aided, with these symbols as the known reference (SPEC §4). Published by
+# user's SINR data-aided, with these symbols as the known reference (docs/model.md §4). Published by
 # bs_tx once per CPI, before the CPI's pulses; the same symbols ride in every Pulse as ground
 # truth.
 

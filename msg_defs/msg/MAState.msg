@@ -1,5 +1,5 @@
 # Movable-antenna state at one pulse: positions of every transmit and receive antenna.
-# Positions are in the BS frame (BS at the origin, arrays in the plane z = 0), SPEC §2.
+# Positions are in the BS frame (BS at the origin, arrays in the plane z = 0), docs/model.md §2.
 
 std_msgs/Header header      # stamp = simulated time of the pulse; frame_id = "bs"
 uint32 cpi                  # coherent processing interval index, 0-based

@@ -5,7 +5,7 @@
 #   "eve" : Eve's scalar observation y_E[l], shape [1]
 #   "ue"  : DL user k's scalar reception y_k[l], shape [1]
 # combined: the scalar the DD statistic is formed from, shape [1]:
-#   "bs"  : u_BS[l]^H y[l] with the target-matched combiner u_BS[l] = a_r / ||a_r|| (SPEC §5)
+#   "bs"  : u_BS[l]^H y[l] with the target-matched combiner u_BS[l] = a_r / ||a_r|| (docs/model.md §5)
 #   "eve", "ue" : equal to samples
 # Amplitudes in [sqrt(W)].
 

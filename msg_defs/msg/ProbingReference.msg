@@ -1,4 +1,4 @@
-# The probing code of one CPI, known to the BS and to Eve (SPEC §4). The sensing reference is
+# The probing code of one CPI, known to the BS and to Eve (docs/model.md §4). The sensing reference is
 # s_ref[l] = sensing_norm * code[l].
 
 std_msgs/Header header      # stamp = simulated start time of the CPI

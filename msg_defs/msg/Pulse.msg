@@ -1,6 +1,6 @@
 # One transmitted pulse x[l] = W s[l] + s_sen c[l] and the emulator's ground truth for it.
 # The symbols are ground truth, not known to real receivers (the DL users' receivers get
-# theirs per CPI from DlReference); the channel propagates x (SPEC §4).
+# theirs per CPI from DlReference); the channel propagates x (docs/model.md §4).
 
 std_msgs/Header header      # stamp = simulated time of the pulse (cpi*L + l) * T_r
 uint32 cpi                  # coherent processing interval index, 0-based

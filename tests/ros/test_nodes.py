@@ -1,7 +1,7 @@
 """The emulator's nodes as real processes (launcher, test-unique ROS_DOMAIN_ID, loopback only).
 
 * lockstep with a fixed design: every pulse arrives; Eve's DD maps and decisions (two
-  detectors), the BS map/detection and the UE SINRs equal `emulation.simulate_cpi` (1e-9);
+  detectors), the BS map/detection and the UE SINRs equal `simulation.cpi.simulate_cpi` (1e-9);
 * the optimizer's design arrives before CPI 0 and every later one satisfies the constraints;
 * free mode at full speed reports its lost pulses (per CPI, per consumer) and never passes an
   incomplete CPI off as complete;
@@ -490,7 +490,7 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     """ue_rx alone; the test plays bs_tx and the channel. CPI 0: a malformed DlReference (NaN) is
     counted and dropped, the good one follows and the CPI completes. CPI 1: the reference comes
     after all the observations. CPI 2: one user's observation of pulse 5 never comes. The measured
-    SINRs equal `emulation.measured_dl_sinr` on the same arrays."""
+    SINRs equal `simulation.cpi.measured_dl_sinr` on the same arrays."""
     specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False))
     launcher = Launcher([s for s in specs if s.name == 'ue_rx'], params, tmp_path / 'run')
     probe = Probe(rclpy_context, [])

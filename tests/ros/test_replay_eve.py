@@ -44,7 +44,7 @@ def _record_live_run(run_dir):
 
     Neither may miss a first message: bs_tx starts CPI 0 only after both the recorder and the
     listener have announced on /maisac/ready, and each announces only once it is matched to
-    every publisher of the graph (`launcher.graph_publishers`), latched, per-pulse and per-CPI.
+    every publisher of the graph (`ros.launcher.graph_publishers`), latched, per-pulse and per-CPI.
     """
     import threading
 
