@@ -1,1 +1,2 @@
-"""Files: design `.npz` (docs/model.md §8) and MCAP bags (writer, reader, recovery, the recorder's ledger), without rclpy."""
+"""Files: design `.npz` (docs/model.md §8) and MCAP bags (writer, reader, recovery, the recorder's
+ledger), without rclpy."""
