@@ -34,6 +34,7 @@ __all__ = [
     'config_from_dict',
     'default_config_path',
     'load_config',
+    'with_overrides',
 ]
 
 
@@ -514,3 +515,8 @@ def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | N
     if overrides:
         data = _merge(data, overrides)
     return config_from_dict(data)
+
+
+def with_overrides(config: Config, overrides: Mapping[str, Any]) -> Config:
+    """`config` with dotted-key overrides (as `load_config` takes them) applied and validated again."""
+    return config_from_dict(_merge(dict(config.raw), overrides))

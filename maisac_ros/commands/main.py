@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     'maisac_ros.commands.optimize',
     'maisac_ros.commands.bags',
     'maisac_ros.commands.emulator',
+    'maisac_ros.commands.sweep',
 )
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import time
 
 from tqdm import tqdm
@@ -31,9 +32,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('figure', nargs='?', default='all', choices=('fig2', 'fig3', 'all'))
     p.add_argument('--out', required=True, metavar='DIR')
     p.add_argument('--rho-list', type=float, nargs='+', default=None, help='default optimizer.rho_list')
-    p.add_argument('--jobs', type=int, default=None, help='parallel design processes (default: cores)')
+    p.add_argument(
+        '--jobs', type=int, default=None, help='local Dask cluster size (default: cores); 1 = serial, no cluster'
+    )
+    p.add_argument(
+        '--scheduler',
+        metavar='tcp://HOST:PORT',
+        default=None,
+        help='run the designs on the workers of this Dask scheduler (started with `dask scheduler`)',
+    )
     p.add_argument('--trials', type=int, default=None, help='realisations per Eve grid point (default 50)')
     p.add_argument('--seed', type=int, default=None, help='optimiser seed (default optimizer.seed)')
+    p.add_argument(
+        '--seeds',
+        type=int,
+        default=None,
+        metavar='N',
+        help='Fig. 3 over N seeds (seed, seed + 1, ...): mean and min-max band, the acceptance list '
+        'over seeds (acceptance.md)',
+    )
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_reproduce)
 
@@ -89,22 +106,52 @@ def cmd_optimize(args: argparse.Namespace) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
+    from distributed import KilledWorker
+
+    from maisac_ros.studies.executor import execution_spec
     from maisac_ros.studies.reproduce import reproduce
 
     config = config_from_args(args)
-    jobs = args.jobs or os.cpu_count() or 1
-    if jobs < 1:
-        raise MaisacInputError('--jobs', 'an integer >= 1', args.jobs)
-    reproduce(
-        config,
-        args.figure,
-        args.out,
-        rho_list=args.rho_list,
-        jobs=jobs,
-        trials=args.trials,
-        seed=args.seed,
-        quiet=args.quiet,
-        overrides=parse_overrides(args.set or []),
-        config_path=args.config,
+    spec = execution_spec(args.scheduler, args.jobs, workers_option='--jobs')
+    try:
+        if args.seeds is not None:
+            return _reproduce_over_seeds(args, config, spec)
+        reproduce(
+            config,
+            args.figure,
+            args.out,
+            rho_list=args.rho_list,
+            jobs=spec.local_workers(),
+            trials=args.trials,
+            seed=args.seed,
+            quiet=args.quiet,
+            overrides=parse_overrides(args.set or []),
+            config_path=args.config,
+            scheduler=spec.scheduler,
+        )
+    except KilledWorker as exc:
+        print(f'maisac reproduce: error: {exc} (the designs finished so far are in {args.out})', file=sys.stderr)
+        return 1
+    return 0
+
+
+def _reproduce_over_seeds(args: argparse.Namespace, config, spec) -> int:
+    from maisac_ros.studies.over_seeds import acceptance_markdown, reproduce_over_seeds
+
+    if not 1 <= args.seeds <= 10000:
+        raise MaisacInputError('--seeds', 'a number of seeds in [1, 10000]', args.seeds)
+    first = config.optimizer.seed if args.seed is None else args.seed
+    if first < 0:
+        raise MaisacInputError('--seed', 'a non-negative integer', first)
+    seeds = tuple(range(first, first + args.seeds))
+    result = reproduce_over_seeds(
+        config, args.figure, args.out, seeds, rho_list=args.rho_list, trials=args.trials, spec=spec, quiet=args.quiet
+    )
+    s = result['summary']
+    print(acceptance_markdown(result['acceptance']), end='')
+    where = f' on {s.executor}' if s.computed else ''
+    print(
+        f'{len(s.rows)} tasks (seeds {seeds[0]}-{seeds[-1]}): {s.computed} computed, {s.reused} reused; '
+        f'{result["seconds"]:.1f} s{where}; outputs in {args.out}'
     )
     return 0

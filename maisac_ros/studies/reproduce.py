@@ -1,7 +1,8 @@
 """Reproduce the paper's Fig. 2 and Fig. 3: designs for every (scheme, rho), Monte Carlo, figures.
 
-Designs for independent (scheme, rho) run in parallel processes; a design already on disk with
-the same config hash and seed is reused. Results go to `results.json` / `results.csv` (one
+Designs for independent (scheme, rho) run as tasks of `studies.executor` (a local Dask cluster,
+an external scheduler, or serially); a design already on disk with the same config hash and seed
+is reused. Results go to `results.json` / `results.csv` (one
 record per (scheme, rho)) and to `fig2.png`, `fig3a.png`, `fig3b.png`.
 """
 
@@ -10,7 +11,6 @@ from __future__ import annotations
 import csv
 import json
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -23,10 +23,12 @@ from maisac_ros.model.design import SCHEMES, analyse
 from maisac_ros.optim.optimizer import optimize
 from maisac_ros.simulation.monte_carlo import monte_carlo
 from maisac_ros.storage.design_file import load_design, save_design
+from maisac_ros.studies.executor import ExecutionSpec, TaskRunner
 
 __all__ = ['RESULT_KEYS', 'design_path', 'markdown_table', 'reproduce']
 
 FIG2_RHO = 0.5
+SCHEMES_BY_COST = ('proposed', 'b2', 'b3', 'b1')  # slowest design first
 RESULT_KEYS = (
     'scheme',
     'rho',
@@ -56,12 +58,13 @@ def design_path(out: Path, scheme: str, rho: float) -> Path:
     return out / 'designs' / f'{scheme}_rho{rho:.3f}.npz'
 
 
-def _design_job(config: Config, scheme: str, rho: float, seed: int, path: str) -> tuple[str, float, str, float]:
-    """Worker: optimise and save one design; returns (scheme, rho, path, seconds)."""
+def _design_job(job: tuple[Config, str, float, int]) -> tuple[str, float, object, float]:
+    """Task: optimise one design (config, scheme, rho, seed); returns (scheme, rho, design, seconds).
+    The client saves it: a worker on another host need not see the output directory."""
+    config, scheme, rho, seed = job
     started = time.perf_counter()
     design = optimize(config, scheme, rho, seed)
-    save_design(path, design)
-    return scheme, rho, path, time.perf_counter() - started
+    return scheme, rho, design, time.perf_counter() - started
 
 
 def _reusable(path: Path, config: Config, seed: int) -> bool:
@@ -85,8 +88,13 @@ def reproduce(
     quiet: bool = False,
     overrides=None,
     config_path=None,
+    scheduler: str | None = None,
 ) -> list[dict]:
-    """Run the designs and evaluations for `figure` (fig2 | fig3 | all); returns the result records."""
+    """Run the designs and evaluations for `figure` (fig2 | fig3 | all); returns the result records.
+
+    The designs run on `studies.executor`: serially for jobs = 1, else on a local Dask cluster of
+    `jobs` workers, or on the external scheduler `scheduler` ('tcp://HOST:PORT').
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     seed = config.optimizer.seed if seed is None else int(seed)
@@ -111,22 +119,22 @@ def reproduce(
         else:
             todo.append((scheme, rho))
     # slow schemes first so the pool stays busy to the end
-    todo.sort(key=lambda t: {'proposed': 0, 'b2': 1, 'b3': 2, 'b1': 3}[t[0]])
+    todo.sort(key=lambda t: SCHEMES_BY_COST.index(t[0]))
     bar = tqdm(total=len(tasks), initial=len(reused), desc='designs', unit='design', disable=quiet)
+    executor = 'nothing to run'
     if todo:
-        if jobs == 1:
-            for scheme, rho in todo:
-                _, _, _, sec = _design_job(config, scheme, rho, seed, str(design_path(out, scheme, rho)))
+        spec = ExecutionSpec(scheduler=scheduler, workers=None if scheduler else jobs).for_tasks(len(todo))
+        with TaskRunner(spec, name='maisac-reproduce') as runner:
+            executor = runner.description
+            # the key names the config too: two runs on one shared scheduler never share a task by mistake
+            jobs_list = [(f'{config.sha256[:16]}-{s}-rho{r:.6g}-s{seed}', (config, s, r, seed)) for s, r in todo]
+            for _, (scheme, rho, design, sec) in runner.run(
+                _design_job, jobs_list, priority=lambda job: -SCHEMES_BY_COST.index(job[1])
+            ):
+                save_design(design_path(out, scheme, rho), design)
                 seconds[(scheme, rho)] = sec
+                bar.set_postfix_str(f'{scheme} rho={rho:g} {sec:.1f}s')
                 bar.update(1)
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as pool:
-                futures = [pool.submit(_design_job, config, s, r, seed, str(design_path(out, s, r))) for s, r in todo]
-                for fut in as_completed(futures):
-                    scheme, rho, _, sec = fut.result()
-                    seconds[(scheme, rho)] = sec
-                    bar.set_postfix_str(f'{scheme} rho={rho:g} {sec:.1f}s')
-                    bar.update(1)
     bar.close()
     design_seconds = time.perf_counter() - started
 
@@ -163,6 +171,7 @@ def reproduce(
         'rho_list': rhos,
         'seed': seed,
         'jobs': jobs,
+        'executor': executor,
         'config_sha256': config.sha256,
         'design_seconds': round(design_seconds, 2),
         'total_seconds': round(total, 2),

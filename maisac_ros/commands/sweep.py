@@ -1,0 +1,82 @@
+"""`maisac sweep`: a grid of config overrides x seeds x schemes, one design + Monte Carlo per task."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from maisac_ros.commands.options import config_from_args, parse_overrides
+from maisac_ros.model.design import SCHEMES
+from maisac_ros.studies.executor import execution_spec
+from maisac_ros.studies.sweep import parse_grid, parse_schemes, parse_seeds, plan_sweep, prepare_out_dir, run_sweep
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        'sweep',
+        help='grid of config overrides x seeds x schemes: designs + Monte Carlo on Dask',
+        description='Every (grid point, seed, scheme) is one task: the design (optimize) and its '
+        'Monte-Carlo evaluation. Results go to DIR/results.json and results.csv as '
+        'tasks finish; a re-run computes only what DIR does not hold yet.',
+    )
+    p.add_argument(
+        '--grid',
+        action='append',
+        metavar='KEY=V1,V2,...',
+        help='one axis: a dotted config key and its values (YAML), e.g. scenario.p_sen=0.1,0.2; '
+        'rho=0.3,0.5 (or optimizer.rho_list=...) is the rho axis (default: optimizer.rho_list); '
+        'repeatable, the grid is the product of the axes',
+    )
+    p.add_argument(
+        '--seeds',
+        metavar='SEEDS',
+        default=None,
+        help='optimiser seeds: A-B, A,B,... or both, e.g. 0-19 (default: optimizer.seed)',
+    )
+    p.add_argument('--schemes', default=','.join(SCHEMES), help=f'comma-separated (default {",".join(SCHEMES)})')
+    p.add_argument('--out', required=True, metavar='DIR', help='sweep directory (created; re-use it to resume)')
+    p.add_argument(
+        '--scheduler',
+        metavar='tcp://HOST:PORT',
+        default=None,
+        help='run on the workers of this Dask scheduler (started with `dask scheduler`)',
+    )
+    p.add_argument(
+        '--workers',
+        type=int,
+        default=None,
+        help='local cluster size (default: the cores of this machine); 1 = serial, no cluster',
+    )
+    p.add_argument('--quiet', action='store_true', help='no progress bar')
+    p.set_defaults(func=cmd_sweep)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    config = config_from_args(args)
+    # everything is checked before a cluster starts: the axes, every grid point's config, the output
+    axes = parse_grid(args.grid or [], config)
+    seeds = parse_seeds(args.seeds) if args.seeds is not None else (config.optimizer.seed,)
+    schemes = parse_schemes(args.schemes)
+    spec = execution_spec(args.scheduler, args.workers)
+    plan = plan_sweep(config, axes, seeds, schemes)
+    out = prepare_out_dir(args.out)
+    from distributed import KilledWorker
+
+    try:
+        summary = run_sweep(
+            plan,
+            out,
+            spec,
+            quiet=args.quiet,
+            extra_manifest={'config': args.config, 'set': parse_overrides(args.set or [])},
+        )
+    except KilledWorker as exc:
+        print(f'maisac sweep: error: {exc} (the tasks finished so far are in {out})', file=sys.stderr)
+        return 1
+    print(
+        f'{len(plan.tasks)} tasks ({len(plan.tasks) // (len(seeds) * len(schemes))} grid points x {len(seeds)} '
+        f'seeds x {len(schemes)} schemes): {summary.computed} computed, {summary.reused} already in {out}; '
+        f'{summary.seconds:.1f} s' + (f' on {summary.executor}' if summary.computed else '')
+    )
+    print(f'results: {out / "results.json"}, {out / "results.csv"}')
+    return 0

@@ -1,0 +1,118 @@
+"""Sweeps on Dask: serial == local cluster == external scheduler + 2 workers, byte for byte; a worker
+killed mid-task loses and duplicates nothing; `reproduce` on the external scheduler.
+
+The external cluster is the venv's own `dask scheduler` and `dask worker` commands, started here as
+subprocesses on 127.0.0.1 and torn down after.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from pathlib import Path
+
+import pytest
+
+from maisac_ros.config import load_config
+from maisac_ros.studies.executor import ExecutionSpec, SubprocessCluster
+from maisac_ros.studies.sweep import SweepStore, parse_grid, plan_sweep, run_sweep
+
+pytestmark = pytest.mark.slow
+
+SMALL = {
+    'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1},
+    'optimizer.random_starts': 1,
+    'optimizer.beam.powell_maxiter': 2,
+    'evaluation.trials_per_point': 4,
+}
+
+
+@pytest.fixture(scope='module')
+def cluster(tmp_path_factory):
+    with SubprocessCluster(2, tmp_path_factory.mktemp('dask')) as c:
+        yield c
+
+
+def small_plan(seeds=(0, 1), schemes=('proposed', 'b2', 'b1')):
+    base = load_config(overrides=SMALL)
+    return plan_sweep(base, parse_grid(['scenario.p_sen=0.15,0.2', 'rho=0.5'], base), seeds, schemes)
+
+
+@pytest.fixture(scope='module')
+def serial(tmp_path_factory):
+    out = tmp_path_factory.mktemp('serial')
+    summary = run_sweep(small_plan(), out, ExecutionSpec(workers=1), quiet=True)
+    assert summary.computed == 12
+    return out
+
+
+def task_results(out: Path) -> dict:
+    return {p.name: json.loads(p.read_text())['result'] for p in sorted((out / 'tasks').iterdir())}
+
+
+def test_local_cluster_equals_serial_to_the_byte(serial, tmp_path):
+    summary = run_sweep(small_plan(), tmp_path, ExecutionSpec(workers=2), quiet=True)
+    assert summary.computed == 12 and summary.executor == 'local cluster, 2 workers'
+    for name in ('results.json', 'results.csv'):
+        assert (tmp_path / name).read_bytes() == (serial / name).read_bytes(), name
+    assert task_results(tmp_path) == task_results(serial)
+
+
+def test_external_scheduler_equals_serial_to_the_byte(serial, cluster, tmp_path):
+    summary = run_sweep(small_plan(), tmp_path, ExecutionSpec(scheduler=cluster.address), quiet=True)
+    assert summary.computed == 12 and summary.executor == f'{cluster.address}, 2 workers'
+    for name in ('results.json', 'results.csv'):
+        assert (tmp_path / name).read_bytes() == (serial / name).read_bytes(), name
+    assert task_results(tmp_path) == task_results(serial)
+    # both workers took part
+    workers = {json.loads(p.read_text())['worker'] for p in (tmp_path / 'tasks').iterdir()}
+    assert len(workers) == 2
+
+
+def test_a_worker_killed_mid_task_loses_and_duplicates_nothing(serial, cluster, tmp_path):
+    killed: dict = {}
+
+    def kill_a_busy_worker(task, outcome):
+        if killed:
+            return
+        # the scheduler's view: which worker runs which task right now; kill one that is busy
+        processing = {w: keys for w, keys in cluster.client.processing().items() if keys}
+        pids = cluster.worker_pids()
+        worker = sorted(processing)[0]
+        killed.update(worker=worker, pid=pids[worker], keys=set(processing[worker]))
+        os.kill(pids[worker], signal.SIGKILL)
+
+    plan = small_plan()
+    summary = run_sweep(
+        plan, tmp_path, ExecutionSpec(scheduler=cluster.address), quiet=True, on_outcome=kill_a_busy_worker
+    )
+    assert killed, 'no worker was killed'
+    assert summary.computed == len(plan.tasks) == 12
+    # every task once, nothing more: one record file per key, one row per task, the serial table
+    assert sorted(p.name for p in (tmp_path / 'tasks').iterdir()) == sorted(f'{t.key}.json' for t in plan.tasks)
+    for name in ('results.json', 'results.csv'):
+        assert (tmp_path / name).read_bytes() == (serial / name).read_bytes(), name
+    # the tasks the dead worker held were finished by another process
+    store = SweepStore(tmp_path)
+    lost = [t for t in plan.tasks if f'maisac-sweep-{t.key}' in killed['keys']]
+    assert lost
+    for t in lost:
+        assert not json.loads(store.record_path(t.key).read_text())['worker'].endswith(f':{killed["pid"]}')
+    # the nanny restarts the worker: the cluster is whole again for the next test
+    cluster.client.wait_for_workers(2, timeout=120)
+
+
+def test_reproduce_runs_on_the_external_scheduler(cluster, tmp_path):
+    from maisac_ros.studies.reproduce import reproduce
+
+    config = load_config(overrides=SMALL)
+    remote = reproduce(
+        config, 'fig3', tmp_path / 'remote', rho_list=[0.4], trials=4, quiet=True, scheduler=cluster.address
+    )
+    local = reproduce(config, 'fig3', tmp_path / 'serial', rho_list=[0.4], jobs=1, trials=4, quiet=True)
+    drop = {'seconds', 'design'}
+    assert [{k: v for k, v in r.items() if k not in drop} for r in remote] == [
+        {k: v for k, v in r.items() if k not in drop} for r in local
+    ]
+    assert json.loads((tmp_path / 'remote' / 'run.json').read_text())['executor'] == f'{cluster.address}, 2 workers'
