@@ -20,6 +20,7 @@ from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.ros import topics
 from maisac_ros.ros.codec import (
+    PULSE_TYPE,
     MalformedMessage,
     decode_pulse,
     encode_observations,
@@ -87,7 +88,7 @@ class Channel(EmulatorNode):
             p = decode_pulse(buf, **self.sizes)
         except MalformedMessage as err:
             self.dropped('Pulse', err)
-            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            self._handle(self.assembler.malformed(peek_cpi(buf, PULSE_TYPE)))
             return
         self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
 

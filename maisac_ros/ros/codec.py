@@ -1,9 +1,6 @@
 """Fast CDR encode/decode of the per-pulse messages (Pulse, MAState, Observation) and of the
 per-CPI CpiStatus; header peeks of the ProbingReference and Design.
 
-Encoding is per CPI: one numpy record per message (the layout below, as a structured dtype),
-all L messages of one kind filled in one pass, then sliced into bytes.
-
 The per-pulse topics carry five messages per pulse; through rclpy's typed path each costs
 25-55 µs to build or deserialise plus as much again to convert to numpy, which caps the graph
 at a few thousand pulses/s. The nodes therefore publish pre-serialised CDR bytes
@@ -11,46 +8,83 @@ at a few thousand pulses/s. The nodes therefore publish pre-serialised CDR bytes
 are what rclpy produces for the same message (little-endian plain CDR, alignment relative to
 the payload after the 4-byte encapsulation header, strings with their NUL, no alignment before
 an empty sequence; padding bytes are zero, rclpy leaves them as they were);
-``tests/ros/test_nodes_wire.py`` checks both directions against ``rclpy.serialization``. The
-statuses (every consumer, every CPI) and the probing reference (every CPI; its code changes
-only with the design) go the same way; messages of every other type go through rclpy and
-:mod:`maisac_ros.ros.convert` as usual.
+``tests/ros/test_nodes_wire.py`` checks both directions against ``rclpy.serialization`` for
+every message of maisac_msgs. The statuses (every consumer, every CPI) and the probing
+reference (every CPI; its code changes only with the design) go the same way; messages of
+every other type go through rclpy and :mod:`maisac_ros.ros.convert` as usual.
 
-Decoding validates like :mod:`maisac_ros.ros.convert` (lengths, shapes, finite values) and
-raises :class:`MalformedMessage` naming the field; trailing bytes are
-ignored (rclpy's own buffers may carry some).
+Layouts come from the .msg files (:class:`~maisac_ros.storage.msg_definitions.MsgDefinitions`,
+by default the installed ones): a layout is compiled for a message type and its variable sizes
+(string byte lengths, sequence counts; fixed contents such as a ComplexArray's shape ``[n]``)
+into one ``struct.Struct`` (explicit pad bytes) and the same bytes as a numpy record dtype.
+Its field names are the .msg field paths (``header.stamp.sec``, ``x.re``,
+``state.tx_positions_m``); a count on the wire is ``<path>#count``. A field added to a .msg
+needs no edit here: it is encoded as its default (zero, empty, or the .msg default) until an
+encoder fills it, and skipped by the decoders until one reads it.
+
+Encoding is per CPI: one numpy record per message, all L messages of one kind filled in one
+pass, then sliced into bytes. Decoding reads the buffer's string lengths (and the counts of
+the sequences whose size is not expected) by walking the definition, takes the layout compiled
+for them (remembered by buffer length, so the hot path reads none), checks every count and
+fixed content and that every float is finite in one ``unpack``, and otherwise hands the buffer
+to a field-by-field reader that names what is wrong. Decoding validates like
+:mod:`maisac_ros.ros.convert` (lengths, shapes, finite values) and raises
+:class:`MalformedMessage` naming the field; trailing bytes are ignored (rclpy's own buffers may
+carry some).
 """
 
 from __future__ import annotations
 
 import math
 import struct
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from operator import itemgetter
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from maisac_ros.storage.msg_definitions import MsgDefinitions, MsgField
+
 __all__ = [
+    'CPI_STATUS_TYPE',
+    'DESIGN_TYPE',
+    'MA_STATE_TYPE',
+    'OBSERVATION_TYPE',
+    'PROBING_REFERENCE_TYPE',
+    'PULSE_TYPE',
+    'Codec',
     'CpiStatusData',
+    'MalformedMessage',
     'ObservationData',
     'ObservationScalar',
     'PulseData',
     'decode_cpi_status',
+    'decode_message',
     'decode_observation',
     'decode_observation_scalar',
     'decode_pulse',
     'encode_cpi_status',
     'encode_ma_states',
+    'encode_message',
     'encode_observation',
     'encode_observations',
     'encode_pulses',
+    'installed',
     'peek_cpi',
     'peek_design',
     'peek_reference',
     'sim_stamp',
     'sim_stamps',
 ]
+
+PULSE_TYPE = 'maisac_msgs/msg/Pulse'
+MA_STATE_TYPE = 'maisac_msgs/msg/MAState'
+OBSERVATION_TYPE = 'maisac_msgs/msg/Observation'
+CPI_STATUS_TYPE = 'maisac_msgs/msg/CpiStatus'
+PROBING_REFERENCE_TYPE = 'maisac_msgs/msg/ProbingReference'
+DESIGN_TYPE = 'maisac_msgs/msg/Design'
 
 
 class MalformedMessage(ValueError):
@@ -64,249 +98,12 @@ class MalformedMessage(ValueError):
 
 _ENCAPSULATION = b'\x00\x01\x00\x00'  # CDR little-endian, no options
 _U32 = struct.Struct('<I')
-_STAMP = struct.Struct('<iI')
+_CACHE_LIMIT = 256  # layouts remembered per reader (string lengths seen); cleared beyond
 
 
 def sim_stamp(t_s: float) -> tuple[int, int]:
     """Simulated time [s] -> (sec, nanosec), rounded like ``convert.stamp_from_seconds``."""
     return divmod(round(float(t_s) * 1e9), 1_000_000_000)
-
-
-# --------------------------------------------------------------------------------- layouts
-class _Layout:
-    """Byte layout of one message for given string lengths and sequence counts.
-
-    Compiles to one ``struct.Struct`` (explicit pad bytes: CDR aligns relative to the payload
-    start) with the tuple positions of the named integers, of the count fields (checked on
-    decode) and of the float runs.
-    """
-
-    def __init__(self) -> None:
-        self.fmt = ['<']
-        self.pos = 0  # payload offset
-        self.items = 0  # values in the unpacked tuple
-        self.checks: list[tuple[int, int]] = []
-        self.ints: dict[str, int] = {}
-        self.floats: dict[str, tuple[int, int]] = {}  # name -> (item index, count)
-        # the same layout as numpy fields of one message row (offsets include the encapsulation)
-        self.fields: list[tuple[str, str | tuple, int]] = [('_encapsulation', 'V4', 0)]
-        self.constants: dict[str, int] = {}  # count fields -> their value
-
-    def _field(self, name: str, fmt: str | tuple) -> None:
-        self.fields.append((name, fmt, 4 + self.pos))
-
-    def _pad(self, n: int) -> None:
-        pad = -self.pos % n
-        if pad:
-            self.fmt.append(f'{pad}x')
-            self.pos += pad
-
-    def u32(self, name: str | None = None, expect: int | None = None) -> None:
-        self._pad(4)
-        if name is not None:
-            self.ints[name] = self.items
-        if expect is not None:
-            self.checks.append((self.items, expect))
-        field = name if name is not None else f'_count{self.items}'
-        self._field(field, '<u4')
-        if expect is not None:
-            self.constants[field] = expect
-        self.fmt.append('I')
-        self.pos += 4
-        self.items += 1
-
-    def stamp(self, name: str) -> None:
-        self._pad(4)
-        self.ints[name] = self.items
-        self._field(name + '.sec', '<i4')
-        self.fields.append((name + '.nanosec', '<u4', 4 + self.pos + 4))
-        self.fmt.append('iI')
-        self.pos += 8
-        self.items += 2
-
-    def string(self, name: str, n_bytes: int) -> None:
-        """A string of ``n_bytes`` UTF-8 bytes; the NUL is added by struct's 's' padding."""
-        self.u32(expect=n_bytes + 1)
-        self.ints[name] = self.items
-        self._field(name, f'S{n_bytes + 1}')
-        self.fmt.append(f'{n_bytes + 1}s')
-        self.pos += n_bytes + 1
-        self.items += 1
-
-    def u8(self, name: str) -> None:
-        self.ints[name] = self.items
-        self._field(name, '<u1')
-        self.fmt.append('B')
-        self.pos += 1
-        self.items += 1
-
-    def f64seq(self, name: str, count: int) -> None:
-        self.u32(expect=count)
-        if count:
-            self._pad(8)
-            self._field(name, ('<f8', (count,)))
-            self.fmt.append(f'{count}d')
-        self.floats[name] = (self.items, count)
-        self.pos += 8 * count
-        self.items += count
-
-    def complex_1d(self, name: str, n: int) -> None:
-        self.u32(expect=1)  # len(shape)
-        self.u32(expect=n)  # shape[0]
-        self.f64seq(name + '.re', n)
-        self.f64seq(name + '.im', n)
-
-    def compile(self) -> _Compiled:
-        names, formats, offsets = zip(*self.fields, strict=True)
-        row = np.dtype(
-            {'names': list(names), 'formats': list(formats), 'offsets': list(offsets), 'itemsize': 4 + self.pos}
-        )
-        return _Compiled(
-            struct.Struct(''.join(self.fmt)),
-            tuple(i for i, _ in self.checks),
-            tuple(v for _, v in self.checks),
-            self.ints,
-            self.floats,
-            row,
-            self.constants,
-        )
-
-
-@dataclass(frozen=True)
-class _Compiled:
-    st: struct.Struct
-    check_idx: tuple[int, ...]
-    check_want: tuple[int, ...]
-    ints: dict
-    floats: dict
-    row: np.dtype  # one whole message (encapsulation included) as a numpy record
-    constants: dict  # its count fields -> value
-
-    def encode_rows(self, n: int, values: dict) -> list[bytes]:
-        """``n`` messages of this layout: ``values`` maps field names to scalars or arrays whose
-        first axis is the message (numpy broadcasting); count fields are filled in."""
-        rows = np.zeros(n, self.row)
-        rows['_encapsulation'] = np.frombuffer(_ENCAPSULATION, 'V4')[0]
-        for name, value in self.constants.items():
-            rows[name] = value
-        for name, value in values.items():
-            rows[name] = value
-        data, size = rows.tobytes(), self.row.itemsize
-        return [data[i * size : (i + 1) * size] for i in range(n)]
-
-    def unpack(self, buf: bytes) -> tuple | None:
-        """The value tuple if ``buf`` has exactly this layout's counts and only finite floats."""
-        if len(buf) < 4 + self.st.size or buf[:2] != _ENCAPSULATION[:2]:
-            return None
-        t = self.st.unpack_from(buf, 4)
-        if tuple([t[i] for i in self.check_idx]) != self.check_want:
-            return None
-        total = 0.0
-        for i, count in self.floats.values():
-            total += sum(t[i : i + count])
-        if not math.isfinite(total):  # a NaN/Inf (or an overflow): let the exact path decide
-            return None
-        return t
-
-    def array(self, t: tuple, name: str) -> np.ndarray:
-        i, count = self.floats[name]
-        return np.array(t[i : i + count])
-
-    def complex(self, t: tuple, name: str) -> np.ndarray:
-        i, n = self.floats[name + '.re']
-        j, _ = self.floats[name + '.im']
-        out = np.empty(n, dtype=np.complex128)
-        out.real = t[i : i + n]
-        out.imag = t[j : j + n]
-        return out
-
-    def text(self, t: tuple, name: str) -> str:
-        return t[self.ints[name]][:-1].decode('utf-8', errors='replace')
-
-
-def _header(lay: _Layout, frame_n: int, prefix: str = '') -> None:
-    lay.stamp(prefix + 'stamp')
-    lay.string(prefix + 'frame_id', frame_n)
-
-
-def _ma_state_fields(lay: _Layout, frame_n: int, design_n: int, n_tx: int, n_rx: int, prefix: str = '') -> None:
-    _header(lay, frame_n, prefix)
-    lay.u32(prefix + 'cpi')
-    lay.u32(prefix + 'pulse')
-    lay.string(prefix + 'design_id', design_n)
-    lay.f64seq(prefix + 'tx', 3 * n_tx)
-    lay.f64seq(prefix + 'rx', 3 * n_rx)
-    lay.u32(expect=n_tx)
-    lay.u32(expect=n_rx)
-
-
-@lru_cache(maxsize=256)
-def _pulse_layout(frame_n: int, design_n: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> _Compiled:
-    lay = _Layout()
-    _header(lay, frame_n)
-    lay.u32('cpi')
-    lay.u32('pulse')
-    lay.u32('n_pulses')
-    lay.string('design_id', design_n)
-    lay.complex_1d('x', n_tx)
-    lay.complex_1d('dl', k_dl)
-    lay.complex_1d('ul', k_ul)
-    _ma_state_fields(lay, frame_n, design_n, n_tx, n_rx, 'state.')
-    return lay.compile()
-
-
-@lru_cache(maxsize=256)
-def _ma_state_layout(frame_n: int, design_n: int, n_tx: int, n_rx: int) -> _Compiled:
-    lay = _Layout()
-    _ma_state_fields(lay, frame_n, design_n, n_tx, n_rx)
-    return lay.compile()
-
-
-def _observation_prefix(frame_n: int, observer_n: int, n_samples: int) -> _Layout:
-    lay = _Layout()
-    _header(lay, frame_n)
-    lay.u32('cpi')
-    lay.u32('pulse')
-    lay.u32('n_pulses')
-    lay.string('observer', observer_n)
-    lay.u32('observer_index')
-    lay.f64seq('position', 3)
-    lay.complex_1d('samples', n_samples)
-    lay.complex_1d('combined', 1)
-    return lay
-
-
-@lru_cache(maxsize=256)
-def _observation_design_pos(frame_n: int, observer_n: int, n_samples: int) -> int:
-    """Payload offset of the design_id string (it follows every fixed-size field)."""
-    return _observation_prefix(frame_n, observer_n, n_samples).pos
-
-
-@lru_cache(maxsize=256)
-def _observation_layout(frame_n: int, observer_n: int, n_samples: int, design_n: int) -> _Compiled:
-    lay = _observation_prefix(frame_n, observer_n, n_samples)
-    lay.string('design_id', design_n)
-    return lay.compile()
-
-
-_STATUS_COUNTS = ('pulses_expected', 'pulses_received', 'pulses_dropped_malformed', 'pulses_out_of_order')
-
-
-@lru_cache(maxsize=256)
-def _cpi_status_layout(frame_n: int, node_n: int) -> _Compiled:
-    lay = _Layout()
-    _header(lay, frame_n)
-    lay.u32('cpi')
-    lay.string('node', node_n)
-    for name in _STATUS_COUNTS:
-        lay.u32(name)
-    lay.u8('complete')
-    return lay.compile()
-
-
-# --------------------------------------------------------------------------------- encoders
-# Batch encoders: one numpy record per message, a CPI's messages of one kind in one pass (the
-# per-message struct packing cost more than the publishing). Leading axis = message.
 
 
 def sim_stamps(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -315,165 +112,772 @@ def sim_stamps(t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return sec, nsec
 
 
+# ------------------------------------------------------------------------- compiled layouts
+#: CDR primitive -> (struct code, numpy code, size = alignment in bytes)
+_PRIMITIVES: dict[str, tuple[str, str, int]] = {
+    'bool': ('B', 'u1', 1),
+    'byte': ('B', 'u1', 1),
+    'char': ('B', 'u1', 1),
+    'int8': ('b', 'i1', 1),
+    'uint8': ('B', 'u1', 1),
+    'int16': ('h', '<i2', 2),
+    'uint16': ('H', '<u2', 2),
+    'int32': ('i', '<i4', 4),
+    'uint32': ('I', '<u4', 4),
+    'int64': ('q', '<i8', 8),
+    'uint64': ('Q', '<u8', 8),
+    'float32': ('f', '<f4', 4),
+    'float64': ('d', '<f8', 8),
+}
+_FLOATS = frozenset({'float32', 'float64'})
+
+Sizes = Mapping[str, int]
+Fixed = Mapping[str, Any]
+
+
+class _Need(Exception):
+    """Probing: the size of the string or sequence at ``path`` (count at payload ``pos``) is
+    needed to go on; ``element_size`` bounds the count by the buffer's length."""
+
+    def __init__(self, path: str, pos: int, element_size: int, is_string: bool) -> None:
+        self.path, self.pos, self.element_size, self.is_string = path, pos, element_size, is_string
+
+
+class _Stop(Exception):
+    """Probing: every target field is laid out; the rest is not needed."""
+
+
+class _BoundExceeded(ValueError):
+    """A count read from a buffer exceeds its .msg bound (a malformed message)."""
+
+
+def _default_value(field: MsgField) -> Any:
+    """The .msg default of a primitive or string field as a value (tuple for arrays), or None."""
+    text = field.default
+    if text is None:
+        return None
+    if field.type == 'string':
+        if field.array is not None:
+            raise ValueError(f'default of the string array {field.name!r} is not supported by the codec')
+        text = text.strip()
+        if len(text) >= 2 and text[0] == text[-1] and text[0] in '"\'':
+            text = text[1:-1]
+        return text.encode('utf-8')
+    if field.type not in _PRIMITIVES:
+        return None
+
+    def one(token: str) -> Any:
+        token = token.strip()
+        if field.type == 'bool':
+            return int(token.lower() in ('true', '1'))
+        if field.type in _FLOATS:
+            return float(token)
+        try:
+            return int(token)
+        except ValueError:  # 0x.., 0b.., 0o..
+            return int(token, 0)
+
+    if field.array is None:
+        return one(text)
+    return tuple(one(t) for t in text.strip().strip('[]').split(',') if t.strip())
+
+
+class _Builder:
+    """Walks a message definition for given sizes and fixed contents, laying out its bytes.
+
+    ``sizes`` maps the path of a string to its byte count (no NUL) and of a sequence to its
+    element count; ``fixed`` maps a path to contents that are encoded as constants and checked
+    on decode (a primitive's value, a string, an array's elements; a fixed sequence's count is
+    its length). A string or sequence found in neither is empty, or with ``probe`` raises
+    `_Need` (its size is to be read from a buffer). With ``targets`` the walk stops (`_Stop`)
+    once those paths are laid out.
+    """
+
+    def __init__(
+        self,
+        definitions: MsgDefinitions,
+        msg_type: str,
+        sizes: Sizes,
+        fixed: Fixed,
+        *,
+        probe: bool = False,
+        targets: Sequence[str] = (),
+    ) -> None:
+        self.definitions = definitions
+        self.msg_type = msg_type
+        self.sizes, self.fixed, self.probe = sizes, fixed, probe
+        self.pending = set(targets)
+        self.unused = set(sizes) | set(fixed)
+        # struct tokens: (format, first item, items, bytes); pads cover no item
+        self.tokens: list[tuple[str, int, int, int]] = []
+        self.pos = 0  # payload offset
+        self.item_names: list[str] = []  # one per value of the unpacked tuple
+        self.checks: list[tuple[int, Any]] = []
+        self.runs: dict[str, tuple[int, int]] = {}  # array path -> (first item, count)
+        self.float_runs: list[tuple[int, int]] = []  # item ranges holding floats
+        # the same layout as numpy fields of one message row (offsets include the encapsulation)
+        self.fields: list[tuple[str, Any, int]] = [('_encapsulation', 'V4', 0)]
+        self.constants: dict[str, Any] = {}  # numpy field -> value filled in on encode
+        self.complete = True
+        try:
+            self._message(msg_type, '')
+        except _Stop:
+            self.complete = False
+        if self.pending:
+            raise ValueError(f'{msg_type} has no field(s) {sorted(self.pending)} (peeked)')
+        if self.complete and self.unused:
+            raise ValueError(f'{msg_type} has no field(s) {sorted(self.unused)} (layout sizes/fixed contents)')
+
+    # ---------------------------------------------------------------------------- helpers
+    def _pad(self, n: int) -> None:
+        pad = -self.pos % n
+        if pad:
+            self.tokens.append((f'{pad}x', len(self.item_names), 0, pad))
+            self.pos += pad
+
+    def _reached(self, path: str) -> None:
+        if self.pending:
+            self.pending.discard(path)
+            if not self.pending:
+                raise _Stop
+
+    def _take(self, table: Mapping[str, Any], path: str) -> Any:
+        self.unused.discard(path)
+        return table[path]
+
+    def _count(self, path: str, n: int) -> None:
+        """A uint32 count on the wire (of a sequence, or a string's bytes with the NUL)."""
+        self._pad(4)
+        name = path + '#count'
+        idx = len(self.item_names)
+        self.item_names.append(name)
+        self.fields.append((name, '<u4', 4 + self.pos))
+        self.tokens.append(('I', idx, 1, 4))
+        self.pos += 4
+        self.checks.append((idx, n))
+        self.constants[name] = n
+
+    def _size(self, path: str, element_size: int, is_string: bool, default: int | None) -> int:
+        """The size given for ``path``; else read from the buffer (probing) or the default's."""
+        if path in self.sizes:
+            return int(self._take(self.sizes, path))
+        if self.probe:
+            self._pad(4)
+            raise _Need(path, self.pos, element_size, is_string)
+        return 0 if default is None else default
+
+    # --------------------------------------------------------------------------- the walk
+    def _message(self, msg_type: str, prefix: str) -> None:
+        for field in self.definitions.get(msg_type).fields:
+            self._field(field, prefix + field.name)
+
+    def _field(self, field: MsgField, path: str) -> None:
+        primitive = field.type in _PRIMITIVES
+        if field.type in ('wstring', 'time', 'duration'):
+            raise ValueError(f'{self.msg_type}: field {path!r} of type {field.type!r} is not supported by the codec')
+        default = _default_value(field)
+        if field.array is None:
+            if primitive:
+                self._primitive(path, field.type, None, default)
+            elif field.type == 'string':
+                self._string(path, field.string_bound, default)
+            else:
+                self._message(field.type, path + '.')
+                self._reached(path)
+            return
+        if field.array == 'fixed':
+            assert field.length is not None
+            n = field.length
+            if path in self.sizes and self._take(self.sizes, path) != n:
+                raise ValueError(f'{self.msg_type}: {path!r} is a fixed array of {n}, not {self.sizes[path]}')
+        else:
+            if primitive and path in self.fixed:
+                n = len(self.fixed[path])
+            else:
+                element = _PRIMITIVES[field.type][2] if primitive else 1
+                n = self._size(path, element, False, None if default is None else len(default))
+            if field.length is not None and n > field.length:
+                raise _BoundExceeded(f'{self.msg_type}.{path}: {n} elements, bound {field.length}')
+            self._count(path, n)
+        if primitive:
+            self._primitive(path, field.type, n, default)
+        elif field.type == 'string':
+            for i in range(n):
+                self._string(f'{path}[{i}]', field.string_bound, None)
+            self._reached(path)
+        else:
+            for i in range(n):
+                self._message(field.type, f'{path}[{i}].')
+            self._reached(path)
+
+    def _primitive(self, path: str, type_: str, count: int | None, default: Any) -> None:
+        code, np_code, size = _PRIMITIVES[type_]
+        n = 1 if count is None else count
+        if n:  # no alignment before an empty sequence
+            self._pad(size)
+        start = len(self.item_names)
+        if count is None:
+            self.item_names.append(path)
+            self.fields.append((path, np_code, 4 + self.pos))
+        else:
+            self.item_names.extend(f'{path}[{k}]' for k in range(n))
+            self.runs[path] = (start, n)
+            if n:
+                self.fields.append((path, (np_code, (n,)), 4 + self.pos))
+        if n:
+            self.tokens.append((f'{n}{code}', start, n, n * size))
+            self.pos += n * size
+            if type_ in _FLOATS:
+                self.float_runs.append((start, start + n))
+        checked = path in self.fixed
+        value = self._take(self.fixed, path) if checked else default
+        if not checked and count is not None and value is not None and len(value) != n:
+            value = None  # a sequence's default of another length than the one laid out
+        if value is not None:
+            values = (value,) if count is None else tuple(value)
+            if len(values) != n:
+                raise ValueError(f'{self.msg_type}: {path!r} has {n} elements, its fixed contents {len(values)}')
+            if checked:
+                self.checks.extend((start + k, v) for k, v in enumerate(values))
+            if n:
+                self.constants[path] = value
+        self._reached(path)
+
+    def _string(self, path: str, bound: int | None, default: bytes | None) -> None:
+        checked = path in self.fixed
+        if checked:
+            value = self._take(self.fixed, path)
+            raw = value.encode('utf-8') if isinstance(value, str) else bytes(value)
+            data: bytes | None = raw
+            n = len(raw)
+        else:
+            n = self._size(path, 1, True, None if default is None else len(default))
+            data = default if default is not None and len(default) == n else None
+        if bound is not None and n > bound:
+            raise _BoundExceeded(f'{self.msg_type}.{path}: {n} bytes, bound {bound}')
+        self._count(path, n + 1)
+        idx = len(self.item_names)
+        self.item_names.append(path)
+        self.fields.append((path, f'S{n + 1}', 4 + self.pos))
+        self.tokens.append((f'{n + 1}s', idx, 1, n + 1))  # struct pads with zeros: the NUL
+        self.pos += n + 1
+        if data is not None:
+            self.constants[path] = data
+            if checked:
+                self.checks.append((idx, data + b'\x00'))
+        self._reached(path)
+
+
+class _Compiled:
+    """One compiled layout: ``struct`` for the payload, the numpy record of a whole message.
+
+    ``index`` maps each value of the unpacked tuple by name (a scalar's or string's path,
+    ``<path>#count``, an array element ``<path>[k]``); ``runs`` an array's path to
+    (first index, count).
+    """
+
+    def __init__(self, b: _Builder) -> None:
+        self.msg_type = b.msg_type
+        self.st = struct.Struct('<' + ''.join(token for token, *_ in b.tokens))
+        self._tokens = tuple(b.tokens)
+        self.size = b.pos  # payload bytes
+        self.index = {name: i for i, name in enumerate(b.item_names)}
+        self.item_names = tuple(b.item_names)
+        self.runs = dict(b.runs)
+        self._empty_runs = frozenset(path for path, (_, count) in b.runs.items() if count == 0)
+        self._float_slices = tuple(slice(i, j) for i, j in b.float_runs)
+        check_idx = tuple(i for i, _ in b.checks)
+        want = tuple(v for _, v in b.checks)
+        # itemgetter of one index returns the value itself, of several a tuple
+        self._check_want: Any = want[0] if len(want) == 1 else want
+        self._check: Callable[[tuple], Any] | None = itemgetter(*check_idx) if check_idx else None
+        names, formats, offsets = zip(*b.fields, strict=True)
+        self.row = np.dtype(
+            {'names': list(names), 'formats': list(formats), 'offsets': list(offsets), 'itemsize': 4 + b.pos}
+        )
+        assert self.row.fields is not None
+        self._fields = self.row.fields
+        template = np.zeros(1, self.row)
+        template['_encapsulation'] = np.frombuffer(_ENCAPSULATION, 'V4')[0]
+        for name, value in b.constants.items():
+            template[name] = value
+        self._template = template
+        self._getters: dict[tuple[str, ...], Callable[[tuple], tuple]] = {}
+
+    # ---------------------------------------------------------------------------- encode
+    def encode_rows(self, n: int, values: Mapping[str, Any]) -> list[bytes]:
+        """``n`` messages of this layout: ``values`` maps field paths to scalars or arrays whose
+        first axis is the message (numpy broadcasting); counts and fixed contents are filled in,
+        every other field is its default. Values of empty arrays are ignored."""
+        rows = self._template.repeat(n)
+        for name, value in values.items():
+            if name in self._fields:
+                rows[name] = value
+            elif name not in self._empty_runs:
+                raise KeyError(f'{self.msg_type} (this layout) has no field {name!r}')
+        data, size = rows.tobytes(), self.row.itemsize
+        return [data[i * size : (i + 1) * size] for i in range(n)]
+
+    def packer(self, names: tuple[str, ...]) -> Callable[..., bytes]:
+        """Function: the values of the fields ``names``, as positional arguments (scalars,
+        strings as bytes, array elements ``<path>[k]``) -> one message's bytes; counts and fixed
+        contents are filled in, every other field is its default.
+
+        The function is generated (like `collections.namedtuple`'s): one ``struct.pack`` call
+        with the constants written in, as fast as a hand-written one.
+        """
+        unknown = set(names) - set(self.index)
+        if unknown:
+            raise KeyError(f'{self.msg_type} (this layout) has no field(s) {sorted(unknown)}')
+        template = self.st.unpack_from(self._template.tobytes(), 4)  # constants and defaults
+        given = {name: k for k, name in enumerate(names)}
+        scope: dict[str, Any] = {'encapsulation': _ENCAPSULATION, 'pack': self.st.pack}
+        args = []
+        for i, name in enumerate(self.item_names):
+            if name in given:
+                args.append(f'v{given[name]}')
+            elif type(template[i]) in (int, bytes):  # written in exactly
+                args.append(repr(template[i]))
+            else:
+                scope[f'c{i}'] = template[i]
+                args.append(f'c{i}')
+        params = ', '.join(f'v{k}' for k in range(len(names)))
+        return eval(f'lambda {params}: encapsulation + pack({", ".join(args)})', scope)
+
+    # ---------------------------------------------------------------------------- decode
+    def unpack(self, buf: bytes) -> tuple | None:
+        """The value tuple if ``buf`` has exactly this layout's counts and fixed contents and
+        only finite floats; else None (the exact reader decides)."""
+        if len(buf) < 4 + self.size or buf[:2] != _ENCAPSULATION[:2]:
+            return None
+        t = self.st.unpack_from(buf, 4)
+        if self._check is not None and self._check(t) != self._check_want:
+            return None
+        total = 0.0
+        for run in self._float_slices:
+            total += sum(t[run])
+        if not math.isfinite(total):  # a NaN/Inf (or an overflow): let the exact path decide
+            return None
+        return t
+
+    def getter(self, names: tuple[str, ...]) -> Callable[[tuple], tuple]:
+        """Function: unpacked tuple -> the values named (paths, ``<path>[k]``; strings raw)."""
+        get = self._getters.get(names)
+        if get is None:
+            idx = [self.index[name] for name in names]
+            one = itemgetter(*idx)
+            get = self._getters[names] = (lambda t: (one(t),)) if len(idx) == 1 else one
+        return get
+
+    def array(self, t: tuple, path: str) -> np.ndarray:
+        i, count = self.runs[path]
+        return np.array(t[i : i + count])
+
+    def complex(self, t: tuple, path: str) -> np.ndarray:
+        """A 1-D ComplexArray field ``path`` as complex128 (n,)."""
+        i, n = self.runs[path + '.re']
+        j, _ = self.runs[path + '.im']
+        out = np.empty(n, dtype=np.complex128)
+        out.real = t[i : i + n]
+        out.imag = t[j : j + n]
+        return out
+
+    def text(self, t: tuple, path: str) -> str:
+        return _text(t[self.index[path]])
+
+
+def _text(raw: bytes) -> str:
+    """A string item as unpacked (its NUL included) -> str."""
+    return raw[:-1].decode('utf-8', errors='replace')
+
+
+def _spec(mapping: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
+    """A sizes/fixed mapping as a hashable key."""
+    return tuple(sorted(mapping.items()))
+
+
+@lru_cache(maxsize=512)
+def _compile(definitions: MsgDefinitions, msg_type: str, sizes: tuple, fixed: tuple) -> _Compiled:
+    """The layout of ``msg_type`` for ``sizes`` and ``fixed`` (as `_spec` tuples)."""
+    return _Compiled(_Builder(definitions, msg_type, dict(sizes), dict(fixed)))
+
+
+class _Probe:
+    """Reads from a buffer the sizes a layout needs beyond the given ones (string lengths, the
+    counts of unsized sequences), walking the definition, and returns the layout for them.
+
+    The payload offset of each count depends only on the counts before it, so each step is
+    remembered by the tuple of counts read so far. With ``targets`` the layout covers the
+    message only up to those fields (a peek).
+    """
+
+    def __init__(
+        self, definitions: MsgDefinitions, msg_type: str, sizes: Sizes, fixed: Fixed, targets: Sequence[str] = ()
+    ) -> None:
+        self.definitions, self.msg_type, self.targets = definitions, msg_type, tuple(targets)
+        self.sizes, self.fixed = dict(sizes), dict(fixed)
+        self._steps: dict[tuple[int, ...], tuple[str, int, int, int] | _Compiled] = {}
+
+    def layout(self, buf: bytes) -> _Compiled | None:
+        """The layout of ``buf``, or None if it is truncated or its counts are impossible."""
+        steps = self._steps
+        if len(steps) > _CACHE_LIMIT:
+            steps.clear()
+        read: tuple[int, ...] = ()
+        try:
+            step = steps.get(read) or self._step(read)
+            while step.__class__ is tuple:
+                _, count_at, element_size, is_string = step
+                n = _U32.unpack_from(buf, count_at)[0] - is_string  # a string's count has its NUL
+                if n < 0 or count_at + 4 + n * element_size > len(buf):
+                    return None
+                read += (n,)
+                step = steps.get(read) or self._step(read)
+        except (struct.error, _BoundExceeded):
+            return None
+        return step  # type: ignore[return-value]
+
+    def _step(self, read: tuple[int, ...]) -> tuple[str, int, int, int] | _Compiled:
+        sizes = dict(self.sizes)
+        for k, n in enumerate(read):
+            before = self._steps[read[:k]]
+            assert not isinstance(before, _Compiled)
+            sizes[before[0]] = n
+        try:
+            b = _Builder(self.definitions, self.msg_type, sizes, self.fixed, probe=True, targets=self.targets)
+            step: tuple[str, int, int, int] | _Compiled = _Compiled(b)
+        except _Need as need:  # (path, buffer offset of its count, element bytes, 1 for a string)
+            step = (need.path, 4 + need.pos, need.element_size, int(need.is_string))
+        self._steps[read] = step
+        return step
+
+
+class _FastReader:
+    """Decodes one message type with expected sequence sizes (one or more alternatives) and any
+    string lengths. The layout last used for a buffer length is tried first: its checks (every
+    count) prove a match, so the hot path reads no count beforehand."""
+
+    def __init__(self, definitions: MsgDefinitions, msg_type: str, alternatives: Sequence[tuple[Sizes, Fixed]]):
+        self._probes = [_Probe(definitions, msg_type, sizes, fixed) for sizes, fixed in alternatives]
+        self._by_length: dict[int, _Compiled] = {}
+
+    def unpack(self, buf: bytes) -> tuple[_Compiled, tuple] | None:
+        """(layout, values) if ``buf`` fits an alternative and passes its checks, else None."""
+        c = self._by_length.get(len(buf))
+        if c is not None:
+            t = c.unpack(buf)
+            if t is not None:
+                return c, t
+        for probe in self._probes:
+            c = probe.layout(buf)
+            if c is None:
+                continue
+            t = c.unpack(buf)
+            if t is not None:
+                if len(self._by_length) > _CACHE_LIMIT:
+                    self._by_length.clear()
+                self._by_length[len(buf)] = c
+                return c, t
+        return None
+
+
+class _Peeker:
+    """Reads the scalar/string fields ``targets`` of a message (strings raw) without the rest."""
+
+    def __init__(self, definitions: MsgDefinitions, msg_type: str, targets: tuple[str, ...]) -> None:
+        self._probe = _Probe(definitions, msg_type, {}, {}, targets)
+        self._targets = targets
+
+    def __call__(self, buf: bytes) -> tuple | None:
+        """The values, or None if ``buf`` is unreadable."""
+        try:
+            c = self._probe.layout(buf)
+            if c is None or buf[:2] != _ENCAPSULATION[:2]:
+                return None
+            return c.getter(self._targets)(c.st.unpack_from(buf, 4))
+        except (struct.error, TypeError):
+            return None
+
+
+# ------------------------------------------------------------------------- generic messages
+def _flatten(value: Mapping[str, Any], prefix: str, values: dict, sizes: dict) -> None:
+    for key, v in value.items():
+        path = prefix + key
+        if isinstance(v, Mapping):
+            _flatten(v, path + '.', values, sizes)
+        elif isinstance(v, str | bytes):
+            data = v.encode('utf-8') if isinstance(v, str) else v
+            values[path], sizes[path] = data, len(data)
+        elif isinstance(v, list | tuple) and v and isinstance(v[0], Mapping | str | bytes):
+            sizes[path] = len(v)
+            for i, element in enumerate(v):
+                _flatten({f'{key}[{i}]': element}, prefix, values, sizes)
+        else:
+            a = np.asarray(v)
+            if a.ndim:
+                sizes[path] = a.size
+                if a.size:
+                    values[path] = a.reshape(1, -1)
+            else:
+                values[path] = a
+
+
+def _field_at(defs: MsgDefinitions, msg_type: str, path: str) -> MsgField | None:
+    """The field a path names ('a.b[2].c'), or None if there is none."""
+    field = None
+    current = msg_type
+    for part in path.split('.'):
+        name = part.split('[', 1)[0]
+        try:
+            field = defs.get(current).field(name)
+        except KeyError:
+            return None
+        current = field.type
+    return field
+
+
+def _drop_fixed_arrays(defs: MsgDefinitions, msg_type: str, sizes: dict[str, int]) -> dict[str, int]:
+    """Sizes without the strings'/sequences' entries of fixed arrays whose length matches."""
+    out = {}
+    for path, n in sizes.items():
+        field = _field_at(defs, msg_type, path)
+        if field is not None and field.array == 'fixed' and '[' not in path.rsplit('.', 1)[-1]:
+            if n != field.length:
+                raise ValueError(f'{msg_type}: {path!r} is a fixed array of {field.length}, got {n} values')
+            continue
+        out[path] = n
+    return out
+
+
+class _Reader:
+    """Field-by-field CDR reader over a definition: slow, exact error messages; used when the
+    fast layout misses."""
+
+    __slots__ = ('buf', 'pos', 'what')
+
+    def __init__(self, buf: bytes, what: str) -> None:
+        self.buf = buf
+        self.what = what
+        if len(buf) < 4 or bytes(buf[:2]) != b'\x00\x01':
+            raise MalformedMessage(what, 'not a little-endian CDR payload')
+        self.pos = 4
+
+    def _take(self, n: int, align: int, field: str) -> int:
+        self.pos += -(self.pos - 4) % align
+        start = self.pos
+        if start + n > len(self.buf):
+            raise MalformedMessage(f'{self.what}.{field}', 'truncated message')
+        self.pos += n
+        return start
+
+    def u32(self, field: str) -> int:
+        return _U32.unpack_from(self.buf, self._take(4, 4, field))[0]
+
+    def string(self, field: str) -> str:
+        n = self.u32(field)
+        start = self._take(n, 1, field)
+        if n == 0 or self.buf[start + n - 1] != 0:
+            raise MalformedMessage(f'{self.what}.{field}', 'string without its NUL terminator')
+        return bytes(self.buf[start : start + n - 1]).decode('utf-8', errors='replace')
+
+    def primitives(self, type_: str, n: int, field: str) -> np.ndarray:
+        _, np_code, size = _PRIMITIVES[type_]
+        if n == 0:
+            out = np.empty(0, dtype=np_code)
+        else:
+            out = np.frombuffer(self.buf, dtype=np_code, count=n, offset=self._take(size * n, size, field))
+        return out != 0 if type_ == 'bool' else out
+
+    def message(self, defs: MsgDefinitions, msg_type: str, prefix: str) -> dict[str, Any]:
+        out: dict[str, Any] = {}
+        for f in defs.get(msg_type).fields:
+            path = prefix + f.name
+            if f.array is None:
+                out[f.name] = self._single(defs, f, path)
+                continue
+            if f.array == 'fixed':
+                assert f.length is not None
+                n = f.length
+            else:
+                n = self.u32(path)
+                if f.length is not None and n > f.length:
+                    raise MalformedMessage(f'{self.what}.{path}', f'{n} elements, bound {f.length}')
+            if f.type in _PRIMITIVES:
+                out[f.name] = self.primitives(f.type, n, path)
+            else:
+                if n > len(self.buf):
+                    raise MalformedMessage(f'{self.what}.{path}', 'truncated message')
+                out[f.name] = [self._single(defs, f, f'{path}[{i}]') for i in range(n)]
+        return out
+
+    def _single(self, defs: MsgDefinitions, f: MsgField, path: str) -> Any:
+        if f.type in _PRIMITIVES:
+            value = self.primitives(f.type, 1, path)[0]
+            return bool(value) if f.type == 'bool' else value.item()
+        if f.type == 'string':
+            return self.string(path)
+        if f.type == 'wstring':
+            raise ValueError(f'{self.what}.{path}: wstring is not supported by the codec')
+        return self.message(defs, f.type, path + '.')
+
+    # -------------------------------------------------------------- checks of the content
+    def finite(self, field: str, values: np.ndarray) -> np.ndarray:
+        if not np.isfinite(values).all():
+            bad = int(values.size - np.count_nonzero(np.isfinite(values)))
+            raise MalformedMessage(f'{self.what}.{field}', f'{bad} non-finite value(s) (NaN or Inf)')
+        return values
+
+    def complex_array(self, value: Mapping[str, Any], field: str, expected: tuple[int, ...] | None) -> np.ndarray:
+        """A decoded ComplexArray -> complex array of its shape, checked."""
+        shape = tuple(int(s) for s in value['shape'])
+        re, im = value['re'], value['im']
+        name = f'{self.what}.{field}'
+        if not shape:
+            raise MalformedMessage(name, 'empty shape (a scalar is shape [1])')
+        n = int(np.prod(shape, dtype=np.int64))
+        if re.size != n or im.size != n:
+            raise MalformedMessage(name, f'len(re)={re.size}, len(im)={im.size}, but prod(shape {shape}) = {n}')
+        if expected is not None and shape != expected:
+            raise MalformedMessage(name, f'shape {shape} does not match expected {expected}')
+        self.finite(field + '.re', re)
+        self.finite(field + '.im', im)
+        return (re + 1j * im).reshape(shape)
+
+    def positions(self, values: np.ndarray, field: str, n: int) -> np.ndarray:
+        if values.size != 3 * n:
+            raise MalformedMessage(f'{self.what}.{field}', f'length {values.size} does not fit shape ({n}, 3)')
+        return self.finite(field, values).reshape(n, 3).copy()
+
+
+_STATUS_COUNTS = ('pulses_expected', 'pulses_received', 'pulses_dropped_malformed', 'pulses_out_of_order')
+_STATUS_ENCODED = (
+    'header.stamp.sec',
+    'header.stamp.nanosec',
+    'header.frame_id',
+    'cpi',
+    'node',
+    *_STATUS_COUNTS,
+    'complete',
+)
+
+# ------------------------------------------------------------------------- layout specs
+# What the nodes send: the sizes and fixed contents of each layout (everything else follows
+# from the .msg files).
+
+
+def _complex_1d(sizes: dict, fixed: dict, path: str, n: int) -> None:
+    """A ComplexArray field of shape [n]."""
+    fixed[path + '.shape'] = (n,)
+    sizes[path + '.re'] = sizes[path + '.im'] = n
+
+
+def _ma_state_spec(sizes: dict, fixed: dict, prefix: str, n_tx: int, n_rx: int) -> None:
+    sizes[prefix + 'tx_positions_m'] = 3 * n_tx
+    sizes[prefix + 'rx_positions_m'] = 3 * n_rx
+    fixed[prefix + 'n_tx'] = n_tx
+    fixed[prefix + 'n_rx'] = n_rx
+
+
+def _pulse_spec(n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> tuple[dict, dict]:
+    sizes: dict[str, int] = {}
+    fixed: dict[str, Any] = {}
+    _complex_1d(sizes, fixed, 'x', n_tx)
+    _complex_1d(sizes, fixed, 'dl_symbols', k_dl)
+    _complex_1d(sizes, fixed, 'ul_symbols', k_ul)
+    _ma_state_spec(sizes, fixed, 'state.', n_tx, n_rx)
+    return sizes, fixed
+
+
+def _observation_spec(n_samples: int) -> tuple[dict, dict]:
+    sizes: dict[str, int] = {'observer_position_m': 3}
+    fixed: dict[str, Any] = {}
+    _complex_1d(sizes, fixed, 'samples', n_samples)
+    _complex_1d(sizes, fixed, 'combined', 1)
+    return sizes, fixed
+
+
+def _strings(**byte_counts: int) -> dict[str, int]:
+    """String sizes by path; ``__`` in a keyword stands for the path's dot."""
+    return {name.replace('__', '.'): n for name, n in byte_counts.items()}
+
+
+@lru_cache(maxsize=256)
+def _pulse_layout(
+    defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int
+) -> _Compiled:
+    sizes, fixed = _pulse_spec(n_tx, n_rx, k_dl, k_ul)
+    sizes |= _strings(
+        header__frame_id=frame_n, design_id=design_n, state__header__frame_id=frame_n, state__design_id=design_n
+    )
+    return _compile(defs, PULSE_TYPE, _spec(sizes), _spec(fixed))
+
+
+@lru_cache(maxsize=256)
+def _ma_state_layout(defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: int, n_rx: int) -> _Compiled:
+    sizes: dict[str, int] = _strings(header__frame_id=frame_n, design_id=design_n)
+    fixed: dict[str, Any] = {}
+    _ma_state_spec(sizes, fixed, '', n_tx, n_rx)
+    return _compile(defs, MA_STATE_TYPE, _spec(sizes), _spec(fixed))
+
+
+@lru_cache(maxsize=256)
+def _observation_layout(
+    defs: MsgDefinitions, frame_n: int, observer_n: int, n_samples: int, design_n: int
+) -> _Compiled:
+    sizes, fixed = _observation_spec(n_samples)
+    sizes |= _strings(header__frame_id=frame_n, observer=observer_n, design_id=design_n)
+    return _compile(defs, OBSERVATION_TYPE, _spec(sizes), _spec(fixed))
+
+
+@lru_cache(maxsize=256)
+def _cpi_status_packer(defs: MsgDefinitions, frame_n: int, node_n: int) -> Callable[..., bytes]:
+    c = _compile(defs, CPI_STATUS_TYPE, _spec(_strings(header__frame_id=frame_n, node=node_n)), ())
+    return c.packer(_STATUS_ENCODED)
+
+
+@lru_cache(maxsize=64)
+def _pulse_reader(defs: MsgDefinitions, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> _FastReader:
+    """Pulses with no UL symbols (bs_tx draws none) or K_UL of them."""
+    return _FastReader(defs, PULSE_TYPE, [_pulse_spec(n_tx, n_rx, k_dl, ul) for ul in dict.fromkeys((0, k_ul))])
+
+
+@lru_cache(maxsize=64)
+def _observation_reader(defs: MsgDefinitions, n_samples: int) -> _FastReader:
+    return _FastReader(defs, OBSERVATION_TYPE, [_observation_spec(n_samples)])
+
+
+@lru_cache(maxsize=4)
+def _cpi_status_reader(defs: MsgDefinitions) -> _FastReader:
+    return _FastReader(defs, CPI_STATUS_TYPE, [({}, {})])
+
+
+# --------------------------------------------------------------------------------- encoders
+# Batch encoders: one numpy record per message, a CPI's messages of one kind in one pass (the
+# per-message struct packing cost more than the publishing). Leading axis = message.
+
+
 def _stamp_values(prefix: str, stamps: tuple[np.ndarray, np.ndarray]) -> dict:
-    return {prefix + 'stamp.sec': stamps[0], prefix + 'stamp.nanosec': stamps[1]}
+    return {prefix + 'header.stamp.sec': stamps[0], prefix + 'header.stamp.nanosec': stamps[1]}
 
 
-def _complex_values(name: str, z: np.ndarray) -> dict:
+def _complex_values(path: str, z: np.ndarray) -> dict:
     """(n, m) complex -> the re/im runs of a 1-D ComplexArray field of length m (none if m = 0)."""
-    return {name + '.re': z.real, name + '.im': z.imag} if z.shape[-1] else {}
+    return {path + '.re': z.real, path + '.im': z.imag} if z.shape[-1] else {}
 
 
 def _ma_state_values(prefix: str, stamps, frame_id: bytes, cpi, pulses, design_id: bytes, tx, rx) -> dict:
     n = tx.shape[0]
     return {
         **_stamp_values(prefix, stamps),
-        prefix + 'frame_id': frame_id,
+        prefix + 'header.frame_id': frame_id,
         prefix + 'cpi': cpi,
         prefix + 'pulse': pulses,
         prefix + 'design_id': design_id,
-        prefix + 'tx': tx.reshape(n, -1),
-        prefix + 'rx': rx.reshape(n, -1),
+        prefix + 'tx_positions_m': tx.reshape(n, -1),
+        prefix + 'rx_positions_m': rx.reshape(n, -1),
     }
 
 
-def encode_ma_states(
-    *,
-    stamps: tuple[np.ndarray, np.ndarray],
-    frame_id: str,
-    cpi: int,
-    pulses: np.ndarray,
-    design_id: str,
-    tx: np.ndarray,
-    rx: np.ndarray,
-) -> list[bytes]:
-    """MAState CDR bytes of n pulses. stamps (sec, nanosec) (n,) each, pulses (n,); tx (n, N_tx, 3),
-    rx (n, N_rx, 3) [m]."""
-    fb, db = frame_id.encode(), design_id.encode()
-    c = _ma_state_layout(len(fb), len(db), tx.shape[1], rx.shape[1])
-    return c.encode_rows(tx.shape[0], _ma_state_values('', stamps, fb, cpi, pulses, db, tx, rx))
-
-
-def encode_pulses(
-    *,
-    stamps: tuple[np.ndarray, np.ndarray],
-    frame_id: str,
-    cpi: int,
-    pulses: np.ndarray,
-    n_pulses: int,
-    design_id: str,
-    x: np.ndarray,
-    dl_symbols: np.ndarray,
-    ul_symbols: np.ndarray,
-    tx: np.ndarray,
-    rx: np.ndarray,
-) -> list[bytes]:
-    """Pulse CDR bytes (each with its MAState) of n pulses. x (n, N_tx), symbols (n, K) complex
-    (K may be 0); tx (n, N_tx, 3), rx (n, N_rx, 3) [m]; stamps and pulses as `encode_ma_states`."""
-    fb, db = frame_id.encode(), design_id.encode()
-    n, n_tx = tx.shape[:2]
-    if x.shape != (n, n_tx):
-        raise ValueError(f'x has shape {x.shape} but there are {n} pulses and {n_tx} transmit antennas')
-    c = _pulse_layout(len(fb), len(db), n_tx, rx.shape[1], dl_symbols.shape[1], ul_symbols.shape[1])
-    return c.encode_rows(
-        n,
-        {
-            **_stamp_values('', stamps),
-            'frame_id': fb,
-            'cpi': cpi,
-            'pulse': pulses,
-            'n_pulses': n_pulses,
-            'design_id': db,
-            **_complex_values('x', x),
-            **_complex_values('dl', dl_symbols),
-            **_complex_values('ul', ul_symbols),
-            **_ma_state_values('state.', stamps, fb, cpi, pulses, db, tx, rx),
-        },
-    )
-
-
-def encode_observations(
-    *,
-    stamps: tuple[np.ndarray, np.ndarray],
-    frame_id: str,
-    cpi: int,
-    pulses: np.ndarray,
-    n_pulses: int,
-    observer: str,
-    observer_index: int,
-    position_m: np.ndarray,
-    samples: np.ndarray,
-    combined: np.ndarray,
-    design_id: str,
-) -> list[bytes]:
-    """Observation CDR bytes of n pulses of one observer. samples (n, N) complex, combined (n,)
-    complex, position (3,) [m]; stamps and pulses as `encode_ma_states`."""
-    fb, ob, db = frame_id.encode(), observer.encode(), design_id.encode()
-    n, n_samples = samples.shape
-    c = _observation_layout(len(fb), len(ob), n_samples, len(db))
-    return c.encode_rows(
-        n,
-        {
-            **_stamp_values('', stamps),
-            'frame_id': fb,
-            'cpi': cpi,
-            'pulse': pulses,
-            'n_pulses': n_pulses,
-            'observer': ob,
-            'observer_index': observer_index,
-            'position': position_m,
-            **_complex_values('samples', samples),
-            **_complex_values('combined', np.reshape(combined, (n, 1))),
-            'design_id': db,
-        },
-    )
-
-
-def encode_cpi_status(
-    *,
-    stamp: tuple[int, int],
-    frame_id: str,
-    cpi: int,
-    node: str,
-    pulses_expected: int,
-    pulses_received: int,
-    pulses_dropped_malformed: int,
-    pulses_out_of_order: int,
-    complete: bool,
-) -> bytes:
-    """CpiStatus CDR bytes (every consumer sends one per CPI; rclpy's typed path costs ~20 µs more)."""
-    fb, nb = frame_id.encode(), node.encode()
-    c = _cpi_status_layout(len(fb), len(nb))
-    return _ENCAPSULATION + c.st.pack(
-        stamp[0],
-        stamp[1],
-        len(fb) + 1,
-        fb,
-        cpi,
-        len(nb) + 1,
-        nb,
-        pulses_expected,
-        pulses_received,
-        pulses_dropped_malformed,
-        pulses_out_of_order,
-        int(complete),
-    )
-
-
-def encode_observation(
-    *, stamp: tuple[int, int], pulse: int, samples: np.ndarray, combined: complex, **common
-) -> bytes:
-    """One Observation (tests, tools): `encode_observations` of a single pulse."""
-    return encode_observations(
-        stamps=(np.array([stamp[0]]), np.array([stamp[1]])),
-        pulses=np.array([pulse]),
-        samples=np.reshape(samples, (1, -1)),
-        combined=np.array([combined]),
-        **common,
-    )[0]
-
-
-# --------------------------------------------------------------------------------- decoders
 @dataclass(frozen=True)
 class PulseData:
     """A decoded, validated Pulse (``ul_symbols`` may be empty: bs_tx does not draw them)."""
@@ -509,47 +913,7 @@ def _check_index(what: str, pulse: int, n_pulses: int, expected_pulses: int) -> 
         raise MalformedMessage(f'{what}.pulse', f'{pulse} not in 0 .. {n_pulses - 1}')
 
 
-def _string_len(buf: bytes, payload_pos: int) -> tuple[int, int]:
-    """(byte count without the NUL, payload offset after it) of the string at payload_pos."""
-    payload_pos += -payload_pos % 4
-    (n,) = _U32.unpack_from(buf, 4 + payload_pos)
-    return n - 1, payload_pos + 4 + n
-
-
-def decode_pulse(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseData:
-    """Pulse CDR bytes -> :class:`PulseData`, checked against the scenario's sizes.
-
-    ``x`` must be (N_tx,), ``dl_symbols`` (K_dl,), ``ul_symbols`` (K_ul,) or empty (0,), the
-    state (N_tx, 3) / (N_rx, 3) with the pulse's own (cpi, pulse), every value finite.
-    Raises MalformedMessage naming the field otherwise.
-    """
-    try:
-        frame_n, pos = _string_len(buf, 8)  # after the stamp
-        design_n, _ = _string_len(buf, pos + (-pos % 4) + 12)
-    except struct.error:
-        frame_n = design_n = -1
-    if frame_n >= 0 and design_n >= 0:
-        for ul in (0, k_ul):
-            c = _pulse_layout(frame_n, design_n, n_tx, n_rx, k_dl, ul)
-            t = c.unpack(buf)
-            if t is None:
-                continue
-            ints = c.ints
-            cpi, pulse = t[ints['cpi']], t[ints['pulse']]
-            if (t[ints['state.cpi']], t[ints['state.pulse']]) != (cpi, pulse):
-                break
-            _check_index('Pulse', pulse, t[ints['n_pulses']], n_pulses)
-            return PulseData(
-                cpi,
-                pulse,
-                c.text(t, 'design_id'),
-                c.complex(t, 'x'),
-                c.complex(t, 'dl'),
-                c.complex(t, 'ul'),
-                c.array(t, 'state.tx').reshape(n_tx, 3),
-                c.array(t, 'state.rx').reshape(n_rx, 3),
-            )
-    return _decode_pulse_exact(buf, n_pulses, n_tx, n_rx, k_dl, k_ul)
+_PULSE_INDEX = ('cpi', 'pulse', 'n_pulses', 'state.cpi', 'state.pulse')
 
 
 class ObservationScalar(NamedTuple):
@@ -562,41 +926,22 @@ class ObservationScalar(NamedTuple):
     design_id: str
 
 
-def decode_observation_scalar(buf: bytes, *, n_pulses: int, n_samples: int, observer: str) -> ObservationScalar:
-    """Observation CDR bytes -> :class:`ObservationScalar`: every check of `decode_observation`
-    (lengths, finite values, index, observer), none of its arrays (the consumers' hot path)."""
-    fast = _fast_observation(buf, n_pulses, n_samples, observer)
-    if fast is None:
-        o = _decode_observation_exact(buf, n_pulses, n_samples, observer)
-        return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id)
-    c, t = fast
-    ints, (i, _), (j, _) = c.ints, c.floats['combined.re'], c.floats['combined.im']
-    return ObservationScalar(
-        t[ints['cpi']], t[ints['pulse']], t[ints['observer_index']], complex(t[i], t[j]), c.text(t, 'design_id')
-    )
+_OBSERVATION_SCALAR = ('cpi', 'pulse', 'observer_index', 'combined.re[0]', 'combined.im[0]', 'design_id')
 
 
 def _fast_observation(
-    buf: bytes, n_pulses: int, n_samples: int | None, observer: str | None
+    buf: bytes, defs: MsgDefinitions, n_pulses: int, n_samples: int | None, observer: str | None
 ) -> tuple[_Compiled, tuple] | None:
     """(layout, values) when ``buf`` has the expected layout and passes every check; None when the
     exact reader must decide (another layout, a NaN, ...). Raises MalformedMessage for a bad
     index or observer."""
     if n_samples is None:
         return None
-    try:
-        frame_n, pos = _string_len(buf, 8)
-        observer_n, pos = _string_len(buf, pos + (-pos % 4) + 12)
-        design_n, _ = _string_len(buf, _observation_design_pos(frame_n, observer_n, n_samples))
-    except struct.error:
+    fast = _observation_reader(defs, n_samples).unpack(buf)
+    if fast is None:
         return None
-    if frame_n < 0 or observer_n < 0 or design_n < 0:
-        return None
-    c = _observation_layout(frame_n, observer_n, n_samples, design_n)
-    t = c.unpack(buf)
-    if t is None:
-        return None
-    _check_index('Observation', t[c.ints['pulse']], t[c.ints['n_pulses']], n_pulses)
+    c, t = fast
+    _check_index('Observation', t[c.index['pulse']], t[c.index['n_pulses']], n_pulses)
     if observer is not None:
         who = c.text(t, 'observer')
         if who != observer:
@@ -604,168 +949,51 @@ def _fast_observation(
     return c, t
 
 
-def decode_observation(
-    buf: bytes, *, n_pulses: int, n_samples: int | None = None, observer: str | None = None
-) -> ObservationData:
-    """Observation CDR bytes -> :class:`ObservationData`; ``samples`` (n_samples,) if given."""
-    fast = _fast_observation(buf, n_pulses, n_samples, observer)
-    if fast is not None:
-        c, t = fast
-        i, _ = c.floats['combined.re']
-        j, _ = c.floats['combined.im']
-        return ObservationData(
-            t[c.ints['cpi']],
-            t[c.ints['pulse']],
-            c.text(t, 'observer'),
-            t[c.ints['observer_index']],
-            c.array(t, 'position'),
-            c.complex(t, 'samples'),
-            complex(t[i], t[j]),
-            c.text(t, 'design_id'),
-        )
-    return _decode_observation_exact(buf, n_pulses, n_samples, observer)
-
-
-# --------------------------------------------------------------------------------- exact path
-class _Reader:
-    """Field-by-field CDR reader: slow, exact error messages; used when the fast layout misses."""
-
-    __slots__ = ('buf', 'pos', 'what')
-
-    def __init__(self, buf: bytes, what: str) -> None:
-        self.buf = buf
-        self.what = what
-        if len(buf) < 4 or bytes(buf[:2]) != b'\x00\x01':
-            raise MalformedMessage(what, 'not a little-endian CDR payload')
-        self.pos = 4
-
-    def _take(self, n: int, align: int, field: str) -> int:
-        self.pos += -(self.pos - 4) % align
-        start = self.pos
-        if start + n > len(self.buf):
-            raise MalformedMessage(f'{self.what}.{field}', 'truncated message')
-        self.pos += n
-        return start
-
-    def u32(self, field: str) -> int:
-        return _U32.unpack_from(self.buf, self._take(4, 4, field))[0]
-
-    def stamp(self, field: str) -> None:
-        self._take(8, 4, field)
-
-    def string(self, field: str) -> str:
-        n = self.u32(field)
-        start = self._take(n, 1, field)
-        if n == 0 or self.buf[start + n - 1] != 0:
-            raise MalformedMessage(f'{self.what}.{field}', 'string without its NUL terminator')
-        return bytes(self.buf[start : start + n - 1]).decode('utf-8', errors='replace')
-
-    def f64seq(self, field: str) -> np.ndarray:
-        n = self.u32(field)
-        if n == 0:
-            return np.empty(0)
-        start = self._take(8 * n, 8, field)
-        return np.frombuffer(self.buf, dtype='<f8', count=n, offset=start)
-
-    def u32seq(self, field: str) -> tuple[int, ...]:
-        n = self.u32(field)
-        start = self._take(4 * n, 1, field)
-        return struct.unpack_from(f'<{n}I', self.buf, start)
-
-    def finite(self, field: str, values: np.ndarray) -> np.ndarray:
-        if not np.isfinite(values).all():
-            bad = int(values.size - np.count_nonzero(np.isfinite(values)))
-            raise MalformedMessage(f'{self.what}.{field}', f'{bad} non-finite value(s) (NaN or Inf)')
-        return values
-
-    def complex_array(self, field: str, expected: tuple[int, ...] | None) -> np.ndarray:
-        shape = self.u32seq(field + '.shape')
-        re = self.f64seq(field + '.re')
-        im = self.f64seq(field + '.im')
-        name = f'{self.what}.{field}'
-        if not shape:
-            raise MalformedMessage(name, 'empty shape (a scalar is shape [1])')
-        n = int(np.prod(shape, dtype=np.int64))
-        if re.size != n or im.size != n:
-            raise MalformedMessage(name, f'len(re)={re.size}, len(im)={im.size}, but prod(shape {shape}) = {n}')
-        if expected is not None and tuple(shape) != expected:
-            raise MalformedMessage(name, f'shape {tuple(shape)} does not match expected {expected}')
-        self.finite(field + '.re', re)
-        self.finite(field + '.im', im)
-        return (re + 1j * im).reshape(shape)
-
-    def positions(self, field: str, n: int) -> np.ndarray:
-        values = self.f64seq(field)
-        if values.size != 3 * n:
-            raise MalformedMessage(f'{self.what}.{field}', f'length {values.size} does not fit shape ({n}, 3)')
-        return self.finite(field, values).reshape(n, 3)
-
-
-def _read_index(r: _Reader) -> tuple[int, int, int]:
-    """(cpi, pulse, n_pulses) after the header: the common start of Pulse and Observation."""
-    r.stamp('header.stamp')
-    r.string('header.frame_id')
-    return r.u32('cpi'), r.u32('pulse'), r.u32('n_pulses')
-
-
-def _decode_pulse_exact(buf: bytes, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseData:
+def _decode_pulse_exact(
+    buf: bytes, defs: MsgDefinitions, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int
+) -> PulseData:
     r = _Reader(buf, 'Pulse')
-    cpi, pulse, n = _read_index(r)
-    design_id = r.string('design_id')
-    x = r.complex_array('x', (n_tx,))
-    dl = r.complex_array('dl_symbols', (k_dl,))
-    ul = r.complex_array('ul_symbols', None)
+    m = r.message(defs, PULSE_TYPE, '')
+    cpi, pulse, state = m['cpi'], m['pulse'], m['state']
+    x = r.complex_array(m['x'], 'x', (n_tx,))
+    dl = r.complex_array(m['dl_symbols'], 'dl_symbols', (k_dl,))
+    ul = r.complex_array(m['ul_symbols'], 'ul_symbols', None)
     if ul.shape not in ((0,), (k_ul,)):
         raise MalformedMessage('Pulse.ul_symbols', f'shape {ul.shape} is neither (0,) nor ({k_ul},)')
-    r.stamp('state.header.stamp')
-    r.string('state.header.frame_id')
-    s_cpi = r.u32('state.cpi')
-    s_pulse = r.u32('state.pulse')
-    r.string('state.design_id')
-    tx_flat = r.f64seq('state.tx_positions_m')
-    rx_flat = r.f64seq('state.rx_positions_m')
-    s_ntx = r.u32('state.n_tx')
-    s_nrx = r.u32('state.n_rx')
-    _check_index('Pulse', pulse, n, n_pulses)
-    if (s_cpi, s_pulse) != (cpi, pulse):
-        raise MalformedMessage('Pulse.state', f'(cpi, pulse) = {(s_cpi, s_pulse)} != {(cpi, pulse)}')
-    if (s_ntx, s_nrx) != (n_tx, n_rx):
-        raise MalformedMessage('Pulse.state', f'(n_tx, n_rx) = {(s_ntx, s_nrx)} != {(n_tx, n_rx)}')
-    for name, flat, count in (('tx_positions_m', tx_flat, n_tx), ('rx_positions_m', rx_flat, n_rx)):
-        if flat.size != 3 * count:
-            raise MalformedMessage(f'Pulse.state.{name}', f'length {flat.size} does not fit shape ({count}, 3)')
-        r.finite('state.' + name, flat)
-    return PulseData(cpi, pulse, design_id, x, dl, ul, tx_flat.reshape(n_tx, 3).copy(), rx_flat.reshape(n_rx, 3).copy())
+    _check_index('Pulse', pulse, m['n_pulses'], n_pulses)
+    if (state['cpi'], state['pulse']) != (cpi, pulse):
+        raise MalformedMessage('Pulse.state', f'(cpi, pulse) = {(state["cpi"], state["pulse"])} != {(cpi, pulse)}')
+    if (state['n_tx'], state['n_rx']) != (n_tx, n_rx):
+        raise MalformedMessage('Pulse.state', f'(n_tx, n_rx) = {(state["n_tx"], state["n_rx"])} != {(n_tx, n_rx)}')
+    tx = r.positions(state['tx_positions_m'], 'state.tx_positions_m', n_tx)
+    rx = r.positions(state['rx_positions_m'], 'state.rx_positions_m', n_rx)
+    return PulseData(cpi, pulse, m['design_id'], x, dl, ul, tx, rx)
 
 
 def _decode_observation_exact(
-    buf: bytes, n_pulses: int, n_samples: int | None, observer: str | None
+    buf: bytes, defs: MsgDefinitions, n_pulses: int, n_samples: int | None, observer: str | None
 ) -> ObservationData:
     r = _Reader(buf, 'Observation')
-    cpi, pulse, n = _read_index(r)
-    who = r.string('observer')
-    index = r.u32('observer_index')
-    pos = r.positions('observer_position_m', 1)[0]
-    samples = r.complex_array('samples', None if n_samples is None else (n_samples,))
-    combined = r.complex_array('combined', (1,))
-    design_id = r.string('design_id')
-    _check_index('Observation', pulse, n, n_pulses)
-    if observer is not None and who != observer:
-        raise MalformedMessage('Observation.observer', f'{who!r} != {observer!r}')
-    return ObservationData(cpi, pulse, who, index, pos.copy(), samples.reshape(-1), complex(combined[0]), design_id)
+    m = r.message(defs, OBSERVATION_TYPE, '')
+    pos = r.positions(m['observer_position_m'], 'observer_position_m', 1)[0]
+    samples = r.complex_array(m['samples'], 'samples', None if n_samples is None else (n_samples,))
+    combined = r.complex_array(m['combined'], 'combined', (1,))
+    _check_index('Observation', m['pulse'], m['n_pulses'], n_pulses)
+    if observer is not None and m['observer'] != observer:
+        raise MalformedMessage('Observation.observer', f'{m["observer"]!r} != {observer!r}')
+    return ObservationData(
+        m['cpi'],
+        m['pulse'],
+        m['observer'],
+        m['observer_index'],
+        pos,
+        samples.reshape(-1),
+        complex(combined[0]),
+        m['design_id'],
+    )
 
 
-def peek_cpi(buf: bytes) -> int | None:
-    """The ``cpi`` field of a Pulse/Observation/MAState buffer, or None if unreadable (to count a
-    malformed message against its CPI)."""
-    try:
-        _, pos = _string_len(buf, 8)
-        pos += -pos % 4
-        return _U32.unpack_from(buf, 4 + pos)[0]
-    except (struct.error, TypeError):
-        return None
-
-
+# --------------------------------------------------------------------------------- per CPI
 class CpiStatusData(NamedTuple):
     """A decoded CpiStatus (header left out)."""
 
@@ -778,55 +1006,314 @@ class CpiStatusData(NamedTuple):
     complete: bool
 
 
-def decode_cpi_status(buf: bytes) -> CpiStatusData:
-    """CpiStatus CDR bytes -> :class:`CpiStatusData`; MalformedMessage if they are not one."""
-    try:
-        frame_n, pos = _string_len(buf, 8)
-        node_n, _ = _string_len(buf, pos + (-pos % 4) + 4)
-    except (struct.error, TypeError):
-        raise MalformedMessage('CpiStatus', 'truncated message') from None
-    if frame_n < 0 or node_n < 0:
-        raise MalformedMessage('CpiStatus', 'string without its NUL terminator')
-    c = _cpi_status_layout(frame_n, node_n)
-    if len(buf) < 4 + c.st.size or buf[:2] != _ENCAPSULATION[:2]:
-        raise MalformedMessage('CpiStatus', f'{len(buf)} bytes, not a CpiStatus of this layout')
-    t = c.st.unpack_from(buf, 4)
-    if t[c.ints['complete']] > 1:
-        raise MalformedMessage('CpiStatus.complete', f'{t[c.ints["complete"]]} is not a bool')
-    expected, received, malformed, out_of_order = (t[c.ints[n]] for n in _STATUS_COUNTS)
-    return CpiStatusData(
-        t[c.ints['cpi']], c.text(t, 'node'), expected, received, malformed, out_of_order, bool(t[c.ints['complete']])
-    )
+_STATUS_DECODED = ('cpi', 'node', *_STATUS_COUNTS, 'complete')
 
 
-def _design_id_after_header(buf: bytes) -> tuple[str, int]:
-    """(design_id, payload offset after it) of a message whose first field after the header is
-    ``string design_id`` (ProbingReference, Design). Raises struct.error if truncated."""
-    _, pos = _string_len(buf, 8)  # header.frame_id after the stamp
-    design_n, after = _string_len(buf, pos)
-    start = 4 + pos + (-pos % 4) + 4
-    return bytes(buf[start : start + design_n]).decode('utf-8', errors='replace'), after
+class Codec:
+    """The fast CDR codec over one set of .msg definitions (the module's functions are those of
+    `installed`, over the installed .msg files; tests build one over modified files)."""
+
+    def __init__(self, definitions: MsgDefinitions) -> None:
+        self.definitions = definitions
+        self._peekers: dict[tuple[str, tuple[str, ...]], _Peeker] = {}
+
+    def _peek(self, buf: bytes, msg_type: str, targets: tuple[str, ...]) -> tuple | None:
+        peeker = self._peekers.get((msg_type, targets))
+        if peeker is None:
+            peeker = self._peekers[msg_type, targets] = _Peeker(self.definitions, msg_type, targets)
+        return peeker(buf)
+
+    def encode_message(self, msg_type: str, value: Mapping[str, Any]) -> bytes:
+        """CDR bytes of any message from nested values, through the same layouts as the fast encoders.
+
+        ``value`` maps field names to values: a nested message as a mapping, a string as str,
+        a primitive array as a sequence or 1-D array, an array of strings or messages as a list.
+        Fields left out take their .msg default (zero, empty). Fixed arrays' sizes are checked.
+        """
+        defs = self.definitions
+        values: dict[str, Any] = {}
+        sizes: dict[str, int] = {}
+        _flatten(value, '', values, sizes)
+        c = _Compiled(_Builder(defs, msg_type, _drop_fixed_arrays(defs, msg_type, sizes), {}))
+        return c.encode_rows(1, values)[0]
+
+    def decode_message(self, buf: bytes, msg_type: str) -> dict[str, Any]:
+        """Any message's CDR bytes -> nested values (as `encode_message` takes them; primitive
+        arrays as numpy arrays, bools as bool). Raises MalformedMessage naming a truncated field or
+        a string without its NUL."""
+        defs = self.definitions
+        return _Reader(buf, msg_type.rsplit('/', 1)[-1]).message(defs, msg_type, '')
+
+    # ------------------------------------------------------------------------- exact reader
+
+    def encode_ma_states(
+        self,
+        *,
+        stamps: tuple[np.ndarray, np.ndarray],
+        frame_id: str,
+        cpi: int,
+        pulses: np.ndarray,
+        design_id: str,
+        tx: np.ndarray,
+        rx: np.ndarray,
+    ) -> list[bytes]:
+        """MAState CDR bytes of n pulses. stamps (sec, nanosec) (n,) each, pulses (n,); tx (n, N_tx, 3),
+        rx (n, N_rx, 3) [m]."""
+        fb, db = frame_id.encode(), design_id.encode()
+        c = _ma_state_layout(self.definitions, len(fb), len(db), tx.shape[1], rx.shape[1])
+        return c.encode_rows(tx.shape[0], _ma_state_values('', stamps, fb, cpi, pulses, db, tx, rx))
+
+    def encode_pulses(
+        self,
+        *,
+        stamps: tuple[np.ndarray, np.ndarray],
+        frame_id: str,
+        cpi: int,
+        pulses: np.ndarray,
+        n_pulses: int,
+        design_id: str,
+        x: np.ndarray,
+        dl_symbols: np.ndarray,
+        ul_symbols: np.ndarray,
+        tx: np.ndarray,
+        rx: np.ndarray,
+    ) -> list[bytes]:
+        """Pulse CDR bytes (each with its MAState) of n pulses. x (n, N_tx), symbols (n, K) complex
+        (K may be 0); tx (n, N_tx, 3), rx (n, N_rx, 3) [m]; stamps and pulses as `encode_ma_states`."""
+        fb, db = frame_id.encode(), design_id.encode()
+        n, n_tx = tx.shape[:2]
+        if x.shape != (n, n_tx):
+            raise ValueError(f'x has shape {x.shape} but there are {n} pulses and {n_tx} transmit antennas')
+        c = _pulse_layout(
+            self.definitions,
+            len(fb),
+            len(db),
+            n_tx,
+            rx.shape[1],
+            dl_symbols.shape[1],
+            ul_symbols.shape[1],
+        )
+        return c.encode_rows(
+            n,
+            {
+                **_stamp_values('', stamps),
+                'header.frame_id': fb,
+                'cpi': cpi,
+                'pulse': pulses,
+                'n_pulses': n_pulses,
+                'design_id': db,
+                **_complex_values('x', x),
+                **_complex_values('dl_symbols', dl_symbols),
+                **_complex_values('ul_symbols', ul_symbols),
+                **_ma_state_values('state.', stamps, fb, cpi, pulses, db, tx, rx),
+            },
+        )
+
+    def encode_observations(
+        self,
+        *,
+        stamps: tuple[np.ndarray, np.ndarray],
+        frame_id: str,
+        cpi: int,
+        pulses: np.ndarray,
+        n_pulses: int,
+        observer: str,
+        observer_index: int,
+        position_m: np.ndarray,
+        samples: np.ndarray,
+        combined: np.ndarray,
+        design_id: str,
+    ) -> list[bytes]:
+        """Observation CDR bytes of n pulses of one observer. samples (n, N) complex, combined (n,)
+        complex, position (3,) [m]; stamps and pulses as `encode_ma_states`."""
+        fb, ob, db = frame_id.encode(), observer.encode(), design_id.encode()
+        n, n_samples = samples.shape
+        c = _observation_layout(self.definitions, len(fb), len(ob), n_samples, len(db))
+        return c.encode_rows(
+            n,
+            {
+                **_stamp_values('', stamps),
+                'header.frame_id': fb,
+                'cpi': cpi,
+                'pulse': pulses,
+                'n_pulses': n_pulses,
+                'observer': ob,
+                'observer_index': observer_index,
+                'observer_position_m': position_m,
+                **_complex_values('samples', samples),
+                **_complex_values('combined', np.reshape(combined, (n, 1))),
+                'design_id': db,
+            },
+        )
+
+    def encode_cpi_status(
+        self,
+        *,
+        stamp: tuple[int, int],
+        frame_id: str,
+        cpi: int,
+        node: str,
+        pulses_expected: int,
+        pulses_received: int,
+        pulses_dropped_malformed: int,
+        pulses_out_of_order: int,
+        complete: bool,
+    ) -> bytes:
+        """CpiStatus CDR bytes (every consumer sends one per CPI; rclpy's typed path costs ~20 µs more)."""
+        fb, nb = frame_id.encode(), node.encode()
+        return _cpi_status_packer(self.definitions, len(fb), len(nb))(
+            stamp[0],
+            stamp[1],
+            fb,
+            cpi,
+            nb,
+            pulses_expected,
+            pulses_received,
+            pulses_dropped_malformed,
+            pulses_out_of_order,
+            int(complete),
+        )
+
+    def encode_observation(
+        self, *, stamp: tuple[int, int], pulse: int, samples: np.ndarray, combined: complex, **common
+    ) -> bytes:
+        """One Observation (tests, tools): `encode_observations` of a single pulse."""
+        return self.encode_observations(
+            stamps=(np.array([stamp[0]]), np.array([stamp[1]])),
+            pulses=np.array([pulse]),
+            samples=np.reshape(samples, (1, -1)),
+            combined=np.array([combined]),
+            **common,
+        )[0]
+
+    # --------------------------------------------------------------------------------- decoders
+
+    def decode_pulse(
+        self,
+        buf: bytes,
+        *,
+        n_pulses: int,
+        n_tx: int,
+        n_rx: int,
+        k_dl: int,
+        k_ul: int,
+    ) -> PulseData:
+        """Pulse CDR bytes -> :class:`PulseData`, checked against the scenario's sizes.
+
+        ``x`` must be (N_tx,), ``dl_symbols`` (K_dl,), ``ul_symbols`` (K_ul,) or empty (0,), the
+        state (N_tx, 3) / (N_rx, 3) with the pulse's own (cpi, pulse), every value finite.
+        Raises MalformedMessage naming the field otherwise.
+        """
+        defs = self.definitions
+        fast = _pulse_reader(defs, n_tx, n_rx, k_dl, k_ul).unpack(buf)
+        if fast is not None:
+            c, t = fast
+            cpi, pulse, n, s_cpi, s_pulse = c.getter(_PULSE_INDEX)(t)
+            if (s_cpi, s_pulse) == (cpi, pulse):
+                _check_index('Pulse', pulse, n, n_pulses)
+                return PulseData(
+                    cpi,
+                    pulse,
+                    c.text(t, 'design_id'),
+                    c.complex(t, 'x'),
+                    c.complex(t, 'dl_symbols'),
+                    c.complex(t, 'ul_symbols'),
+                    c.array(t, 'state.tx_positions_m').reshape(n_tx, 3),
+                    c.array(t, 'state.rx_positions_m').reshape(n_rx, 3),
+                )
+        return _decode_pulse_exact(buf, defs, n_pulses, n_tx, n_rx, k_dl, k_ul)
+
+    def decode_observation_scalar(
+        self, buf: bytes, *, n_pulses: int, n_samples: int, observer: str
+    ) -> ObservationScalar:
+        """Observation CDR bytes -> :class:`ObservationScalar`: every check of `decode_observation`
+        (lengths, finite values, index, observer), none of its arrays (the consumers' hot path)."""
+        defs = self.definitions
+        fast = _fast_observation(buf, defs, n_pulses, n_samples, observer)
+        if fast is None:
+            o = _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
+            return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id)
+        c, t = fast
+        cpi, pulse, index, re, im, design_id = c.getter(_OBSERVATION_SCALAR)(t)
+        return ObservationScalar(cpi, pulse, index, complex(re, im), _text(design_id))
+
+    def decode_observation(
+        self,
+        buf: bytes,
+        *,
+        n_pulses: int,
+        n_samples: int | None = None,
+        observer: str | None = None,
+    ) -> ObservationData:
+        """Observation CDR bytes -> :class:`ObservationData`; ``samples`` (n_samples,) if given."""
+        defs = self.definitions
+        fast = _fast_observation(buf, defs, n_pulses, n_samples, observer)
+        if fast is not None:
+            c, t = fast
+            i, _ = c.runs['combined.re']
+            j, _ = c.runs['combined.im']
+            return ObservationData(
+                t[c.index['cpi']],
+                t[c.index['pulse']],
+                c.text(t, 'observer'),
+                t[c.index['observer_index']],
+                c.array(t, 'observer_position_m'),
+                c.complex(t, 'samples'),
+                complex(t[i], t[j]),
+                c.text(t, 'design_id'),
+            )
+        return _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
+
+    # --------------------------------------------------------------------------------- exact path
+
+    def decode_cpi_status(self, buf: bytes) -> CpiStatusData:
+        """CpiStatus CDR bytes -> :class:`CpiStatusData`; MalformedMessage if they are not one."""
+        defs = self.definitions
+        fast = _cpi_status_reader(defs).unpack(buf)
+        if fast is None:
+            m = _Reader(buf, 'CpiStatus').message(defs, CPI_STATUS_TYPE, '')  # names what is wrong
+            values = tuple(m[name] for name in _STATUS_DECODED)
+        else:
+            c, t = fast
+            cpi, node, *counts, complete = c.getter(_STATUS_DECODED)(t)
+            if complete > 1:
+                raise MalformedMessage('CpiStatus.complete', f'{complete} is not a bool')
+            values = (cpi, _text(node), *counts, complete)
+        cpi, node, expected, received, malformed, out_of_order, complete = values
+        return CpiStatusData(cpi, node, expected, received, malformed, out_of_order, bool(complete))
+
+    def peek_cpi(self, buf: bytes, msg_type: str = OBSERVATION_TYPE) -> int | None:
+        """The ``cpi`` field of a message's CDR bytes (default an Observation's), or None if
+        unreadable (to count a malformed message against its CPI)."""
+        found = self._peek(buf, msg_type, ('cpi',))
+        return None if found is None else found[0]
+
+    def peek_reference(self, buf: bytes) -> tuple[str, int] | None:
+        """(design_id, cpi) of a ProbingReference's CDR bytes without deserialising its code (it comes
+        every CPI; the code changes only with the design), or None if unreadable."""
+        found = self._peek(buf, PROBING_REFERENCE_TYPE, ('design_id', 'cpi'))
+        return None if found is None else (_text(found[0]), found[1])
+
+    def peek_design(self, buf: bytes) -> tuple[str, int] | None:
+        """(design_id, valid_from_cpi) of a Design message's CDR bytes without deserialising it (the
+        optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those), or None."""
+        found = self._peek(buf, DESIGN_TYPE, ('design_id', 'valid_from_cpi'))
+        return None if found is None else (_text(found[0]), found[1])
 
 
-def peek_reference(buf: bytes) -> tuple[str, int] | None:
-    """(design_id, cpi) of a ProbingReference's CDR bytes without deserialising its code (it comes
-    every CPI; the code changes only with the design), or None if unreadable."""
-    try:
-        design_id, pos = _design_id_after_header(buf)
-        (cpi,) = _U32.unpack_from(buf, 4 + pos + (-pos % 4))
-        return design_id, cpi
-    except (struct.error, TypeError):
-        return None
-
-
-def peek_design(buf: bytes) -> tuple[str, int] | None:
-    """(design_id, valid_from_cpi) of a Design message's CDR bytes without deserialising it (the
-    optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those), or None."""
-    try:
-        design_id, pos2 = _design_id_after_header(buf)
-        _, pos3 = _string_len(buf, pos2)  # scheme
-        pos3 += -pos3 % 8 + 8  # rho (float64)
-        (valid,) = _U32.unpack_from(buf, 4 + pos3)
-        return design_id, valid
-    except (struct.error, TypeError):
-        return None
+#: The codec over this environment's .msg files (read on first use of each type).
+installed = Codec(MsgDefinitions())
+encode_message = installed.encode_message
+decode_message = installed.decode_message
+encode_ma_states = installed.encode_ma_states
+encode_pulses = installed.encode_pulses
+encode_observations = installed.encode_observations
+encode_cpi_status = installed.encode_cpi_status
+encode_observation = installed.encode_observation
+decode_pulse = installed.decode_pulse
+decode_observation_scalar = installed.decode_observation_scalar
+decode_observation = installed.decode_observation
+decode_cpi_status = installed.decode_cpi_status
+peek_cpi = installed.peek_cpi
+peek_reference = installed.peek_reference
+peek_design = installed.peek_design
