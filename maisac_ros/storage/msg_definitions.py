@@ -10,7 +10,7 @@ Parsed here: one field per line, ``type name [default]``; the type is a primitiv
 (`PRIMITIVE_TYPES`), ``string`` / ``wstring`` (optionally bounded, ``string<=N``), or another
 message (``pkg/Type``, a bare ``Type`` of the same package, ``Header`` = ``std_msgs/Header``),
 optionally an array: ``T[]`` (sequence), ``T[<=N]`` (bounded sequence), ``T[N]`` (fixed size).
-Constants (``TYPE NAME=value``) are parsed and kept apart: they are not serialised.
+Constants (``TYPE NAME=value``) are kept apart: they are not serialised.
 """
 
 from __future__ import annotations
@@ -54,8 +54,6 @@ _TYPE_RE = re.compile(
     r'^(?P<base>[A-Za-z][\w/]*)(?:<=(?P<string_bound>\d+))?'
     r'(?:\[(?P<array>(?:<=)?\d*)\])?$'
 )
-_CONSTANT_RE = re.compile(r'^(?P<name>[A-Za-z]\w*)\s*=\s*(?P<value>.*)$')
-_FIELD_RE = re.compile(r'^(?P<name>[a-z]\w*)(?:\s+(?P<default>.+))?$')
 
 
 def default_search_paths() -> list[str]:
@@ -143,19 +141,6 @@ class MsgDefinition:
         raise KeyError(f'{self.msg_type} has no field {name!r}')
 
 
-def _strip_comment(line: str) -> str:
-    """The line without its ``#`` comment; a ``#`` inside a quoted default is kept."""
-    quote = None
-    for i, ch in enumerate(line):
-        if quote is None and ch == '#':
-            return line[:i].strip()
-        if quote is None and ch in '"\'':
-            quote = ch
-        elif ch == quote:
-            quote = None
-    return line.strip()
-
-
 def _resolve(base: str, pkg: str) -> str:
     """A field's type token (no array suffix) -> primitive name or 'pkg/msg/Type'."""
     if base in BUILTIN_TYPES:
@@ -172,27 +157,27 @@ def _resolve(base: str, pkg: str) -> str:
 def parse_msg(text: str, msg_type: str) -> MsgDefinition:
     """Parse the text of the .msg file of ``msg_type`` ('pkg/msg/Type' or 'pkg/Type').
 
-    Raises ValueError naming the line if a line is neither a field nor a constant.
+    Lines are read as rosidl_adapter reads them (tests/ros/test_codec_from_msg.py compares the
+    two on every installed .msg): a ``#`` starts a comment, a line with ``=`` after its type is
+    a constant. Raises ValueError naming a line that is neither a field nor a constant.
     """
     pkg, name = split_type(msg_type)
     fields: list[MsgField] = []
     constants: list[MsgConstant] = []
-    for raw in text.splitlines():
-        line = _strip_comment(raw)
+    for raw in text.replace('\t', ' ').splitlines():
+        line = raw.split('#', 1)[0].strip()  # as rosidl: a '#' anywhere starts a comment
         if not line:
             continue
         token, _, rest = line.partition(' ')
-        m = _TYPE_RE.match(token)
-        if m is None:
-            raise ValueError(f'cannot parse field type {token!r} in {pkg}/msg/{name} line {raw!r}')
         rest = rest.strip()
-        constant = _CONSTANT_RE.match(rest)
-        if constant is not None and m.group('array') is None:
-            constants.append(MsgConstant(constant.group('name'), m.group('base'), constant.group('value').strip()))
+        m = _TYPE_RE.match(token)
+        if m is None or not rest:
+            raise ValueError(f'cannot parse {pkg}/msg/{name} line {raw!r}')
+        if '=' in rest:  # as rosidl: a constant
+            constant, _, value = rest.partition('=')
+            constants.append(MsgConstant(constant.strip(), m.group('base'), value.strip()))
             continue
-        field = _FIELD_RE.match(rest)
-        if field is None:
-            raise ValueError(f'cannot parse field name in {pkg}/msg/{name} line {raw!r}')
+        field_name, _, default = rest.partition(' ')
         array_spec, array, length = m.group('array'), None, None
         if array_spec is not None:
             array = 'fixed' if array_spec and not array_spec.startswith('<=') else 'sequence'
@@ -201,12 +186,12 @@ def parse_msg(text: str, msg_type: str) -> MsgDefinition:
         bound = m.group('string_bound')
         fields.append(
             MsgField(
-                name=field.group('name'),
+                name=field_name,
                 type=_resolve(m.group('base'), pkg),
                 array=array,
                 length=length,
                 string_bound=None if bound is None else int(bound),
-                default=field.group('default'),
+                default=default.strip() or None,
             )
         )
     return MsgDefinition(f'{pkg}/msg/{name}', tuple(fields), tuple(constants))
