@@ -130,6 +130,8 @@ _PRIMITIVES: dict[str, tuple[str, str, int]] = {
     'float64': ('d', '<f8', 8),
 }
 _FLOATS = frozenset({'float32', 'float64'})
+#: What rosidl gives a message with no fields (IDL structures need a member): one uint8.
+_EMPTY_MESSAGE_MEMBER = MsgField('structure_needs_at_least_one_member', 'uint8')
 
 Sizes = Mapping[str, int]
 Fixed = Mapping[str, Any]
@@ -224,9 +226,9 @@ class _Builder:
         except _Stop:
             self.complete = False
         if self.pending:
-            raise ValueError(f'{msg_type} has no field(s) {sorted(self.pending)} (peeked)')
+            raise KeyError(f'{msg_type} has no field(s) {sorted(self.pending)} (peeked)')
         if self.complete and self.unused:
-            raise ValueError(f'{msg_type} has no field(s) {sorted(self.unused)} (layout sizes/fixed contents)')
+            raise KeyError(f'{msg_type} has no field(s) {sorted(self.unused)} (layout sizes/fixed contents)')
 
     # ---------------------------------------------------------------------------- helpers
     def _pad(self, n: int) -> None:
@@ -268,7 +270,7 @@ class _Builder:
 
     # --------------------------------------------------------------------------- the walk
     def _message(self, msg_type: str, prefix: str) -> None:
-        for field in self.definitions.get(msg_type).fields:
+        for field in self.definitions.get(msg_type).fields or (_EMPTY_MESSAGE_MEMBER,):
             self._field(field, prefix + field.name)
 
     def _field(self, field: MsgField, path: str) -> None:
@@ -690,7 +692,7 @@ class _Reader:
 
     def message(self, defs: MsgDefinitions, msg_type: str, prefix: str) -> dict[str, Any]:
         out: dict[str, Any] = {}
-        for f in defs.get(msg_type).fields:
+        for f in defs.get(msg_type).fields or (_EMPTY_MESSAGE_MEMBER,):
             path = prefix + f.name
             if f.array is None:
                 out[f.name] = self._single(defs, f, path)
