@@ -613,6 +613,6 @@ def test_set_parameter_rejects_invalid(rclpy_context):
         assert not node.set_parameters([Parameter('rate_factor', value=float('nan'))])[0].successful
         assert not node.set_parameters([Parameter('seed', value=5)])[0].successful  # read-only
         assert node.set_parameters([Parameter('rate_factor', value=2.0)])[0].successful
-        assert node.p.rate_factor == 2.0 and node.p.seed == 2026
+        assert node.params.rate_factor == 2.0 and node.params.seed == 2026
     finally:
         node.destroy_node()
