@@ -453,7 +453,7 @@ class _Compiled:
         if len(buf) < 4 + self.size or buf[:2] != _ENCAPSULATION[:2]:
             return None
         t = self.st.unpack_from(buf, 4)
-        if self._check is not None and self._check(t) != self._check_want:
+        if not self.counts_match(t):
             return None
         total = 0.0
         for run in self._float_slices:
@@ -461,6 +461,10 @@ class _Compiled:
         if not math.isfinite(total):  # a NaN/Inf (or an overflow): let the exact path decide
             return None
         return t
+
+    def counts_match(self, t: tuple) -> bool:
+        """True if the unpacked ``t`` has this layout's counts and fixed contents."""
+        return self._check is None or self._check(t) == self._check_want
 
     def getter(self, names: tuple[str, ...]) -> Callable[[tuple], tuple]:
         """Function: unpacked tuple -> the values named (paths, ``<path>[k]``; strings raw)."""
@@ -584,19 +588,37 @@ class _FastReader:
 
 
 class _Peeker:
-    """Reads the scalar/string fields ``targets`` of a message (strings raw) without the rest."""
+    """Reads the scalar/string fields ``targets`` of a message (strings raw) without the rest.
+
+    Like `_FastReader`, the prefix layout last seen for a buffer length is tried first (its
+    count checks prove it fits), else the counts are read by walking the definition.
+    """
 
     def __init__(self, definitions: MsgDefinitions, msg_type: str, targets: tuple[str, ...]) -> None:
         self._probe = _Probe(definitions, msg_type, {}, {}, targets)
         self._targets = targets
+        self._by_length: dict[int, tuple[_Compiled, Callable[[tuple], tuple]]] = {}
 
     def __call__(self, buf: bytes) -> tuple | None:
         """The values, or None if ``buf`` is unreadable."""
         try:
-            c = self._probe.layout(buf)
-            if c is None or buf[:2] != _ENCAPSULATION[:2]:
+            if buf[:2] != _ENCAPSULATION[:2]:
                 return None
-            return c.getter(self._targets)(c.st.unpack_from(buf, 4))
+            known = self._by_length.get(len(buf))
+            if known is not None:
+                c, get = known
+                t = c.st.unpack_from(buf, 4)
+                if c.counts_match(t):
+                    return get(t)
+            found = self._probe.layout(buf)
+            if found is None:
+                return None
+            get = found.getter(self._targets)
+            t = found.st.unpack_from(buf, 4)
+            if len(self._by_length) > _CACHE_LIMIT:
+                self._by_length.clear()
+            self._by_length[len(buf)] = (found, get)
+            return get(t)
         except (struct.error, TypeError):
             return None
 
@@ -1017,13 +1039,10 @@ class Codec:
 
     def __init__(self, definitions: MsgDefinitions) -> None:
         self.definitions = definitions
-        self._peekers: dict[tuple[str, tuple[str, ...]], _Peeker] = {}
-
-    def _peek(self, buf: bytes, msg_type: str, targets: tuple[str, ...]) -> tuple | None:
-        peeker = self._peekers.get((msg_type, targets))
-        if peeker is None:
-            peeker = self._peekers[msg_type, targets] = _Peeker(self.definitions, msg_type, targets)
-        return peeker(buf)
+        # peekers read nothing before their first message
+        self._cpi_peekers: dict[str, _Peeker] = {}
+        self._reference_peeker = _Peeker(definitions, PROBING_REFERENCE_TYPE, ('design_id', 'cpi'))
+        self._design_peeker = _Peeker(definitions, DESIGN_TYPE, ('design_id', 'valid_from_cpi'))
 
     def encode_message(self, msg_type: str, value: Mapping[str, Any]) -> bytes:
         """CDR bytes of any message from nested values, through the same layouts as the fast encoders.
@@ -1287,19 +1306,22 @@ class Codec:
     def peek_cpi(self, buf: bytes, msg_type: str = OBSERVATION_TYPE) -> int | None:
         """The ``cpi`` field of a message's CDR bytes (default an Observation's), or None if
         unreadable (to count a malformed message against its CPI)."""
-        found = self._peek(buf, msg_type, ('cpi',))
+        peeker = self._cpi_peekers.get(msg_type)
+        if peeker is None:
+            peeker = self._cpi_peekers[msg_type] = _Peeker(self.definitions, msg_type, ('cpi',))
+        found = peeker(buf)
         return None if found is None else found[0]
 
     def peek_reference(self, buf: bytes) -> tuple[str, int] | None:
         """(design_id, cpi) of a ProbingReference's CDR bytes without deserialising its code (it comes
         every CPI; the code changes only with the design), or None if unreadable."""
-        found = self._peek(buf, PROBING_REFERENCE_TYPE, ('design_id', 'cpi'))
+        found = self._reference_peeker(buf)
         return None if found is None else (_text(found[0]), found[1])
 
     def peek_design(self, buf: bytes) -> tuple[str, int] | None:
         """(design_id, valid_from_cpi) of a Design message's CDR bytes without deserialising it (the
         optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those), or None."""
-        found = self._peek(buf, DESIGN_TYPE, ('design_id', 'valid_from_cpi'))
+        found = self._design_peeker(buf)
         return None if found is None else (_text(found[0]), found[1])
 
 
