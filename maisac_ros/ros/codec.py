@@ -8,10 +8,11 @@ at a few thousand pulses/s. The nodes therefore publish pre-serialised CDR bytes
 are what rclpy produces for the same message (little-endian plain CDR, alignment relative to
 the payload after the 4-byte encapsulation header, strings with their NUL, no alignment before
 an empty sequence; padding bytes are zero, rclpy leaves them as they were);
-``tests/ros/test_nodes_wire.py`` checks both directions against ``rclpy.serialization`` for
-every message of maisac_msgs. The statuses (every consumer, every CPI) and the probing
-reference (every CPI; its code changes only with the design) go the same way; messages of
-every other type go through rclpy and :mod:`maisac_ros.ros.convert` as usual.
+``tests/ros/test_nodes_wire.py`` checks both directions against ``rclpy.serialization``,
+``tests/ros/test_codec_from_msg.py`` every message of maisac_msgs. The statuses (every
+consumer, every CPI) and the probing reference (every CPI; its code changes only with the
+design) go the same way; messages of every other type go through rclpy and
+:mod:`maisac_ros.ros.convert` as usual.
 
 Layouts come from the .msg files (:class:`~maisac_ros.storage.msg_definitions.MsgDefinitions`,
 by default the installed ones): a layout is compiled for a message type and its variable sizes
@@ -20,7 +21,9 @@ into one ``struct.Struct`` (explicit pad bytes) and the same bytes as a numpy re
 Its field names are the .msg field paths (``header.stamp.sec``, ``x.re``,
 ``state.tx_positions_m``); a count on the wire is ``<path>#count``. A field added to a .msg
 needs no edit here: it is encoded as its default (zero, empty, or the .msg default) until an
-encoder fills it, and skipped by the decoders until one reads it.
+encoder fills it, and skipped by the decoders until one reads it. The module's functions are
+those of `installed`, the :class:`Codec` over the installed .msg files; a `Codec` over other
+files (``Codec(MsgDefinitions([prefix, ...]))``) is how the tests try modified ones.
 
 Encoding is per CPI: one numpy record per message, all L messages of one kind filled in one
 pass, then sliced into bytes. Decoding reads the buffer's string lengths (and the counts of
