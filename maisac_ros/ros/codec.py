@@ -649,33 +649,6 @@ def _flatten(value: Mapping[str, Any], prefix: str, values: dict, sizes: dict) -
                 values[path] = a
 
 
-def _field_at(defs: MsgDefinitions, msg_type: str, path: str) -> MsgField | None:
-    """The field a path names ('a.b[2].c'), or None if there is none."""
-    field = None
-    current = msg_type
-    for part in path.split('.'):
-        name = part.split('[', 1)[0]
-        try:
-            field = defs.get(current).field(name)
-        except KeyError:
-            return None
-        current = field.type
-    return field
-
-
-def _drop_fixed_arrays(defs: MsgDefinitions, msg_type: str, sizes: dict[str, int]) -> dict[str, int]:
-    """Sizes without the strings'/sequences' entries of fixed arrays whose length matches."""
-    out = {}
-    for path, n in sizes.items():
-        field = _field_at(defs, msg_type, path)
-        if field is not None and field.array == 'fixed' and '[' not in path.rsplit('.', 1)[-1]:
-            if n != field.length:
-                raise ValueError(f'{msg_type}: {path!r} is a fixed array of {field.length}, got {n} values')
-            continue
-        out[path] = n
-    return out
-
-
 class _Reader:
     """Field-by-field CDR reader over a definition: slow, exact error messages; used when the
     fast layout misses."""
@@ -1058,7 +1031,7 @@ class Codec:
         values: dict[str, Any] = {}
         sizes: dict[str, int] = {}
         _flatten(value, '', values, sizes)
-        c = _Compiled(_Builder(defs, msg_type, _drop_fixed_arrays(defs, msg_type, sizes), {}))
+        c = _Compiled(_Builder(defs, msg_type, sizes, {}))
         return c.encode_rows(1, values)[0]
 
     def decode_message(self, buf: bytes, msg_type: str) -> dict[str, Any]:
