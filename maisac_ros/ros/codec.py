@@ -626,7 +626,7 @@ class _Peeker:
             return None
 
 
-# ------------------------------------------------------------------------- generic messages
+# ------------------------------------------------------------------------- any message; the exact reader
 def _flatten(value: Mapping[str, Any], prefix: str, values: dict, sizes: dict) -> None:
     for key, v in value.items():
         path = prefix + key
@@ -851,9 +851,7 @@ def _cpi_status_reader(defs: MsgDefinitions) -> _FastReader:
     return _FastReader(defs, CPI_STATUS_TYPE, [({}, {})])
 
 
-# --------------------------------------------------------------------------------- encoders
-# Batch encoders: one numpy record per message, a CPI's messages of one kind in one pass (the
-# per-message struct packing cost more than the publishing). Leading axis = message.
+# ------------------------------------------------------------------------- encoder values
 
 
 def _stamp_values(prefix: str, stamps: tuple[np.ndarray, np.ndarray]) -> dict:
@@ -878,6 +876,7 @@ def _ma_state_values(prefix: str, stamps, frame_id: bytes, cpi, pulses, design_i
     }
 
 
+# ------------------------------------------------------------------------- decoded data
 @dataclass(frozen=True)
 class PulseData:
     """A decoded, validated Pulse (``ul_symbols`` may be empty: bs_tx does not draw them)."""
@@ -993,7 +992,6 @@ def _decode_observation_exact(
     )
 
 
-# --------------------------------------------------------------------------------- per CPI
 class CpiStatusData(NamedTuple):
     """A decoded CpiStatus (header left out)."""
 
@@ -1020,6 +1018,7 @@ class Codec:
         self._reference_peeker = _Peeker(definitions, PROBING_REFERENCE_TYPE, ('design_id', 'cpi'))
         self._design_peeker = _Peeker(definitions, DESIGN_TYPE, ('design_id', 'valid_from_cpi'))
 
+    # ------------------------------------------------------------------ any message
     def encode_message(self, msg_type: str, value: Mapping[str, Any]) -> bytes:
         """CDR bytes of any message from nested values, through the same layouts as the fast encoders.
 
@@ -1041,8 +1040,9 @@ class Codec:
         defs = self.definitions
         return _Reader(buf, msg_type.rsplit('/', 1)[-1]).message(defs, msg_type, '')
 
-    # ------------------------------------------------------------------------- exact reader
-
+    # ------------------------------------------------------------------- batch encoders
+    # One numpy record per message, a CPI's messages of one kind in one pass (the per-message
+    # struct packing cost more than the publishing). Leading axis = message.
     def encode_ma_states(
         self,
         *,
@@ -1183,8 +1183,7 @@ class Codec:
             **common,
         )[0]
 
-    # --------------------------------------------------------------------------------- decoders
-
+    # ------------------------------------------------------------------------- decoders
     def decode_pulse(
         self,
         buf: bytes,
@@ -1260,8 +1259,6 @@ class Codec:
                 c.text(t, 'design_id'),
             )
         return _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
-
-    # --------------------------------------------------------------------------------- exact path
 
     def decode_cpi_status(self, buf: bytes) -> CpiStatusData:
         """CpiStatus CDR bytes -> :class:`CpiStatusData`; MalformedMessage if they are not one."""
