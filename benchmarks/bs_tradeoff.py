@@ -1,8 +1,10 @@
 """Eve deception vs the BS's own detection test: the proposed design under changed BCP settings.
 
-With Table I's weights the proposed design deceives Eve but its BS detection probability is low
-(the dummy peak is in the BS's map too). This prints, for rho = 0.5, one design per setting and
-the same 800-trial Monte Carlo for each: Psi_E, SINR_BS, Eve's P(true) / P(dummy), BS P_D.
+With Table I's weights the proposed design meets SINR_BS >= 4 with almost no margin and its BS
+detection probability (the paper's §V detector) sits near 0.9. This prints, for rho = 0.5, one
+design per setting of the BCP stage and the BS constraint, and the same 800-trial Monte Carlo for
+each: Psi_E, SINR_BS, Eve's P(true) / P(dummy), BS P_D — how much deception each step of BS margin
+costs (README, "Reproducing the paper").
 Run: .venv/bin/python benchmarks/bs_tradeoff.py   (about 1.5 min)
 """
 
@@ -17,9 +19,9 @@ NONE = {f'optimizer.preserve.{k}': 0.0 for k in ('margin', 'dominance', 'thresho
 SETTINGS = [
     ('none (Table I)', {}),
     ('lambda_BS,thr 0.05 -> 1', {'optimizer.weights.lambda_bs_thr': 1.0}),
-    ('lambda_BS,thr -> 5', {'optimizer.weights.lambda_bs_thr': 5.0}),
+    ('lambda_BS,thr -> 5 (config/bs_margin.yaml)', {'optimizer.weights.lambda_bs_thr': 5.0}),
     (
-        'lambda_BS,thr -> 5, preserve -> 0.3 each (config/bs_priority.yaml)',
+        'lambda_BS,thr -> 5, preserve -> 0.3 each',
         {'optimizer.weights.lambda_bs_thr': 5.0, **RELAXED},
     ),
     ('lambda_BS,thr -> 20, no preserve', {'optimizer.weights.lambda_bs_thr': 20.0, **NONE}),
