@@ -158,8 +158,10 @@ def test_extends_merges_a_partial_file_over_its_base(tmp_path):
     cfg = load_config(child)
     assert cfg.scenario.p_sen == 0.3 and cfg.scenario.n_tx == 6
     assert cfg.sha256 == load_config(overrides={'scenario.p_sen': 0.3}).sha256
-    shipped = load_config(base.parent / 'bs_priority.yaml')
-    assert shipped.optimizer.weights['lambda_bs_thr'] == 5.0 and shipped.optimizer.preserve['margin'] == 0.3
+    shipped = load_config(base.parent / 'bs_margin.yaml')
+    assert shipped.optimizer.weights['lambda_bs_thr'] == 5.0
+    # only that weight differs from the paper's settings
+    assert shipped.sha256 == load_config(overrides={'optimizer.weights.lambda_bs_thr': 5.0}).sha256
 
 
 def test_extends_cycle_is_a_clear_error(tmp_path):
