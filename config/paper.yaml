@@ -56,6 +56,8 @@ evaluation:
   seed: 2026
 
 optimizer:
+  method: paper                 # paper: the paper's AO (Powell beam block + coordinate moves, §IV) |
+                                # gradient: the same stages by L-BFGS on analytic gradients (docs/optimizer_methods.md)
   seed: 42
   random_starts: 2              # R
   stage_iterations: {mws: 4, hc: 4, edd: 3, bcp: 3}
@@ -81,3 +83,15 @@ optimizer:
     lambda_bs_thr: 0.05
   preserve: {margin: 0.85, dominance: 0.85, threshold: 0.80, peak: 0.80}
   rho_list: [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0]
+  gradient:                     # optimizer.method: gradient only (maisac_ros/optim/gradient_method.py)
+    iterations: {mws: 80, hc: 40, edd: 60, bcp: 40}   # L-BFGS iterations per stage (a stage with
+                                # stage_iterations 0 is skipped, as in the paper's AO)
+    rounds: 3                   # augmented-Lagrangian rounds (multiplier updates + 1)
+    psi_temperature: 0.02       # soft-min of Psi_E over Eve's grid: T = 0.02 max(|Psi_E|, 1) at the stage start
+    peak_order: 16.0            # p-norm soft-max of the off-peak cells (>= the max)
+    hinge_temperature: 0.05     # softplus of the EDD true-bin crossing
+    sharpen: 3.0                # per round: temperatures / 3, peak order x 3
+    penalty: 100.0              # mu of the augmented Lagrangian on the normalised constraints
+    margin: 1.0e-3              # constraints enforced with this relative margin on the safe side
+    memory: 10                  # L-BFGS correction pairs
+    replan_penalty: 1.0e+4      # mu of a warm replan (optimizer node, one round from the previous design)

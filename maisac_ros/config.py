@@ -151,6 +151,8 @@ class OptimizerConfig:
     weights: Mapping[str, float]
     preserve: Mapping[str, float]
     rho_list: tuple[float, ...]
+    method: str = 'paper'  # 'paper' | 'gradient' (optim/gradient_method.py)
+    gradient: Mapping[str, Any] = field(default_factory=dict)  # the gradient method's settings
 
 
 @dataclass(frozen=True)
@@ -429,6 +431,8 @@ def _optimizer(s: _Section) -> OptimizerConfig:
     preserve = {name: p.number(name, 0, 1) for name in ('margin', 'dominance', 'threshold', 'peak')}
     p.finish()
     rho_list = s.array('rho_list', (None,), lo=0, hi=100, lo_open=True)
+    method = s.choice('method', OPTIMIZER_METHODS)
+    gradient = _gradient(s.section('gradient'))
     cfg = OptimizerConfig(
         seed=s.integer('seed', 0, 2**63 - 1),
         random_starts=s.integer('random_starts', 1, 100),
@@ -443,9 +447,37 @@ def _optimizer(s: _Section) -> OptimizerConfig:
         weights=weights,
         preserve=preserve,
         rho_list=tuple(float(r) for r in rho_list),
+        method=method,
+        gradient=gradient,
     )
     s.finish()
     return cfg
+
+
+#: optimizer.method: the paper's AO (Powell beam block + coordinate moves) or the same stages by
+#: L-BFGS on analytic gradients (maisac_ros/optim/gradient_method.py).
+OPTIMIZER_METHODS = ('paper', 'gradient')
+
+
+def _gradient(g: _Section) -> dict[str, Any]:
+    """optimizer.gradient: budgets and smoothing of the gradient method (optim.GradientSettings)."""
+    its = g.section('iterations')
+    iterations = {name: its.integer(name, 0, 100000) for name in AO_STAGES}
+    its.finish()
+    out = {
+        'iterations': iterations,
+        'rounds': g.integer('rounds', 1, 100),
+        'psi_temperature': g.number('psi_temperature', 0, 10),
+        'peak_order': g.number('peak_order', 1, 1e4),
+        'hinge_temperature': g.number('hinge_temperature', 0, 10),
+        'sharpen': g.number('sharpen', 1, 100),
+        'penalty': g.number('penalty', 0, 1e9, lo_open=True),
+        'margin': g.number('margin', 0, 0.5),
+        'memory': g.integer('memory', 1, 100),
+        'replan_penalty': g.number('replan_penalty', 0, 1e12, lo_open=True),
+    }
+    g.finish()
+    return out
 
 
 def _merge(base: dict, overrides: Mapping[str, Any]) -> dict:

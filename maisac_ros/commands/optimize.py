@@ -60,6 +60,11 @@ class StageProgress:
 
     def __init__(self, config, scheme: str, disable: bool):
         it = config.optimizer.stage_iterations
+        if config.optimizer.method == 'gradient':  # one L-BFGS solve per stage (and per start)
+            r = config.optimizer.random_starts
+            total = {'proposed': r + 3, 'b2': r + 1, 'b3': 1, 'b1': 0}[scheme]
+            self.bar = tqdm(total=total, desc=scheme, unit='stage', disable=disable, leave=False)
+            return
         total = {
             'proposed': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],
             'b2': config.optimizer.random_starts * it['mws'] + it['hc'] + it['edd'] + it['bcp'],

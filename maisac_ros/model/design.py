@@ -136,16 +136,25 @@ def power_violation(w: np.ndarray, config: Config) -> np.ndarray:
     return np.where(excess > 1e-9 * sc.p_max, excess, 0.0)
 
 
-def design_report(design: Design, config: Config) -> dict:
-    """Metrics JSON of a design: every surrogate plus its constraint status."""
+def design_report(
+    design: Design, config: Config, kernel: DDKernel | None = None, surrogates: Surrogates | None = None
+) -> dict:
+    """Metrics JSON of a design: every surrogate plus its constraint status.
+
+    kernel : the code's DD kernel if the caller has it (a replan loop checks one code's designs
+    every CPI); surrogates : the design's exact surrogates in `config`'s scene if the caller has
+    computed them (the gradient replan's `forward` with EXACT smoothing: `analyse`'s numbers, tested
+    to 1e-9) - the constraint checks below run on them all the same.
+    """
     sc = config.scenario
-    kernel = DDKernel.build(design.code, sc)
-    a = analyse(design.w, design.p_tx, design.p_rx, config, kernel)
+    if surrogates is None:
+        kernel = DDKernel.build(design.code, sc) if kernel is None else kernel
+        surrogates = analyse(design.w, design.p_tx, design.p_rx, config, kernel).surrogates
     regions: Regions = regions_for(design.rho, config.geometry)
     violations = check_constraints(design.p_tx, design.p_rx, regions, config.geometry)
-    metrics = a.surrogates.to_json()
+    metrics = surrogates.to_json()
     metrics['power'] = float(np.sum(np.abs(design.w) ** 2) + sc.p_sen)
-    metrics['violations'] = _violation_summary(design, config, a.surrogates, violations)
+    metrics['violations'] = _violation_summary(design, config, surrogates, violations)
     metrics['feasible'] = not any(metrics['violations'].values())
     return metrics
 

@@ -31,8 +31,18 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import Design, design_report, initial_design
 from maisac_ros.optim.beam import beam_update
 from maisac_ros.optim.evaluator import Evaluator, single_threaded_blas
+from maisac_ros.optim.gradient_method import Point, optimize_gradient
 from maisac_ros.optim.positions import position_update
-from maisac_ros.optim.stages import PRESERVED, SCHEME_STAGES, StageSpec, State, better, make_state, rescore, stage_spec
+from maisac_ros.optim.stages import (
+    SCHEME_STAGES,
+    StageSpec,
+    State,
+    better,
+    make_state,
+    preserve_floors,
+    rescore,
+    stage_spec,
+)
 
 ProgressFn = Callable[[str, int, float], None]
 
@@ -161,6 +171,11 @@ def _optimize(
     runlog = RunLog()
     if scheme == 'b1':
         return replace(init, scheme='b1')
+    if opt.method == 'gradient':
+        point, runlog.history, runlog.evaluations = optimize_gradient(
+            config, scheme, rho, init, _starts(config, scheme, rho, seed, init), progress
+        )
+        return _finish(config, scheme, rho, seed, init, point, runlog)
     rng = np.random.default_rng([seed, 7919])  # stages after the warm starts
     ev = Evaluator(config, init.code, rho)
     iters = opt.stage_iterations
@@ -179,10 +194,7 @@ def _optimize(
         )
     else:
         first = 'mws' if scheme == 'proposed' else 'b2_mws'
-        starts = [init] + [
-            initial_design(config, rho, int(s))
-            for s in np.random.default_rng([seed, 104729]).integers(0, 2**31, opt.random_starts - 1)
-        ]
+        starts = _starts(config, scheme, rho, seed, init)
         jobs = [(config, first, rho, seed, r, d, opts) for r, d in enumerate(starts)]
         if opts.workers > 1 and len(starts) > 1:
             # the R starts are independent: run them side by side, report their progress as they end
@@ -209,12 +221,23 @@ def _optimize(
         else:
             state = run_stage(ev, stage_spec('hc'), state, iters['hc'], rng, opts, runlog, progress)
             state = run_stage(ev, stage_spec('edd'), state, iters['edd'], rng, opts, runlog, progress)
-            s = state.surrogates
-            floors = {}
-            for key, attr in PRESERVED:
-                ref = float(getattr(s, attr))
-                floors[attr] = ref - (1 - opt.preserve[key]) * abs(ref)
+            floors = preserve_floors(state.surrogates, config)
             state = run_stage(ev, stage_spec('bcp', floors), state, iters['bcp'], rng, opts, runlog, progress)
+    return _finish(config, scheme, rho, seed, init, state, runlog)
+
+
+def _starts(config: Config, scheme: str, rho: float, seed: int, init: Design) -> list[Design]:
+    """The R warm starts of MWS (B2's soft stage): the shared initialisation and R - 1 seeded layouts."""
+    if scheme == 'b3':
+        return [init]
+    seeds = np.random.default_rng([seed, 104729]).integers(0, 2**31, config.optimizer.random_starts - 1)
+    return [init] + [initial_design(config, rho, int(s)) for s in seeds]
+
+
+def _finish(
+    config: Config, scheme: str, rho: float, seed: int, init: Design, state: State | Point, runlog: RunLog
+) -> Design:
+    """The design of the final state (either method's: w, p_tx, p_rx) with its report and history."""
     design = Design(
         w=state.w,
         p_tx=state.p_tx,
@@ -228,5 +251,6 @@ def _optimize(
     metrics = design_report(design, config)
     metrics['history'] = runlog.history
     metrics['evaluations'] = runlog.evaluations
+    metrics['method'] = config.optimizer.method
     metrics['seconds'] = time.perf_counter() - runlog.started
     return design.with_metrics(metrics)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
+from typing import cast
 
 import numpy as np
 
@@ -22,36 +24,58 @@ class StageSpec:
     soft_dl_in_objective: bool = False  # MWS: mu_DL V_DL is part of Phi itself
 
 
+#: The terms the stage objectives combine: each a function of the surrogates.
+STAGE_TERMS: dict[str, Callable[[Surrogates], np.ndarray]] = {
+    'psi_eve': lambda s: s.psi_eve,
+    'log1p_sinr_bs': lambda s: np.log1p(s.sinr_bs_true),
+    'v_dl': lambda s: s.v_dl,
+    'delta_dom': lambda s: s.delta_dom,
+    'delta_thr': lambda s: s.delta_thr,
+    'delta_pk': lambda s: s.delta_pk,
+    'true_crossing': lambda s: s.true_crossing,
+    'xi_bs': lambda s: s.xi_bs,
+    'pi_bs': lambda s: s.pi_bs,
+    'theta_bs': lambda s: s.theta_bs,
+}
+
+
+def stage_weights(name: str, config: Config) -> dict[str, float]:
+    """Phi_s of the paper (and B2's BS-only objective) as weights of STAGE_TERMS: the one place
+    both design methods read a stage objective from."""
+    w = config.optimizer.weights
+    bs_terms = {'xi_bs': w['lambda_bs_dom'], 'pi_bs': -w['lambda_bs_peak'], 'theta_bs': w['lambda_bs_thr']}
+    if name == 'mws':
+        return {'psi_eve': 1.0, 'log1p_sinr_bs': w['lambda_bs_mws'], 'v_dl': -config.optimizer.mu_dl}
+    if name == 'hc':
+        return {'psi_eve': 1.0}
+    if name in ('edd', 'b3'):
+        return {
+            'psi_eve': 1.0,
+            'delta_dom': w['lambda_e_dom'],
+            'delta_thr': w['lambda_e_thr'],
+            'delta_pk': w['lambda_e_pk'],
+            'true_crossing': -w['true_bin_penalty'],
+        }
+    if name == 'bcp':
+        return {'psi_eve': w['lambda_wc'], **bs_terms}
+    if name in ('b2_mws', 'b2'):
+        return {'log1p_sinr_bs': 1.0, **bs_terms}
+    raise ValueError(f'unknown stage {name}')
+
+
 def stage_objective(name: str, s: Surrogates, config: Config) -> np.ndarray:
     """Phi_s of the paper (and B2's BS-only objective), vectorised over the batch."""
-    w = config.optimizer.weights
-    if name == 'mws':
-        return s.psi_eve + w['lambda_bs_mws'] * np.log1p(s.sinr_bs_true) - config.optimizer.mu_dl * s.v_dl
-    if name == 'hc':
-        return s.psi_eve
-    if name in ('edd', 'b3'):
-        return (
-            s.psi_eve
-            + w['lambda_e_dom'] * s.delta_dom
-            + w['lambda_e_thr'] * s.delta_thr
-            + w['lambda_e_pk'] * s.delta_pk
-            - w['true_bin_penalty'] * s.true_crossing
-        )
-    if name == 'bcp':
-        return (
-            w['lambda_wc'] * s.psi_eve
-            + w['lambda_bs_dom'] * s.xi_bs
-            - w['lambda_bs_peak'] * s.pi_bs
-            + w['lambda_bs_thr'] * s.theta_bs
-        )
-    if name in ('b2_mws', 'b2'):
-        return (
-            np.log1p(s.sinr_bs_true)
-            + w['lambda_bs_dom'] * s.xi_bs
-            - w['lambda_bs_peak'] * s.pi_bs
-            + w['lambda_bs_thr'] * s.theta_bs
-        )
-    raise ValueError(f'unknown stage {name}')
+    total = sum(weight * STAGE_TERMS[term](s) for term, weight in stage_weights(name, config).items())
+    return cast(np.ndarray, total)  # a sum of arrays: never the empty sum 0 (every stage has terms)
+
+
+def preserve_floors(s: Surrogates, config: Config) -> dict[str, float]:
+    """BCP's floors m_ref - (1 - p)|m_ref| of the preserved metrics at their EDD values m_ref."""
+    floors = {}
+    for key, attr in PRESERVED:
+        ref = float(getattr(s, attr))
+        floors[attr] = ref - (1 - config.optimizer.preserve[key]) * abs(ref)
+    return floors
 
 
 def stage_spec(name: str, preserve_floor: dict | None = None) -> StageSpec:
