@@ -68,6 +68,7 @@ optimizer:
     warm_iterations: 1
     warm_powell_maxiter: 10
     warm_max_sweeps: 1
+    warm_gradient_iterations: 3   # L-BFGS iterations per CPI when optimizer.method is gradient
     require_feasible: true
     target_velocity_mps: [0.0, 0.0, 0.0]   # the scene the BS knows: keep equal to channel's
     dl_users_velocity_mps: [0.0, 0.0, 0.0]

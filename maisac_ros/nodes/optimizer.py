@@ -6,6 +6,10 @@ if ``reoptimize``, every CPI's design is a warm start from the previous one —
 ``optim.optimizer.optimize(config_k, scheme, rho, seed, init=previous)`` with the small per-CPI stage
 budget of the ``warm_*`` parameters — for the scene of that CPI as the BS knows it: target and
 users at their positions (moved at constant velocity), Eve only through her uncertainty region.
+With ``optimizer.method: gradient`` the warm start is ``optim.gradient_method.replan``
+(``warm_gradient_iterations`` L-BFGS iterations of ``warm_stage``; its multipliers and curvature
+carry over from CPI to CPI). At shutdown the node logs how many replans kept the previous design
+and the replans' latency.
 
 A design is published only if it satisfies every constraint (``design_report(...)['feasible']``);
 an infeasible warm-start iterate is discarded and the previous feasible design republished.
@@ -22,14 +26,15 @@ import queue
 import threading
 import time
 
-import yaml
+import numpy as np
 from maisac_msgs.msg import Design as DesignMsg
 from maisac_msgs.msg import ProbingReference
 
-from maisac_ros.config import AO_STAGES, load_config
+from maisac_ros.config import AO_STAGES
 from maisac_ros.model.design import SCHEMES, Design, design_report, initial_design
 from maisac_ros.model.scene import SceneMotion
-from maisac_ros.optim.optimizer import OptimizerOptions, optimize
+from maisac_ros.optim.optimizer import optimize
+from maisac_ros.optim.warm import WarmBudget, WarmReplanner
 from maisac_ros.ros import topics
 from maisac_ros.ros.convert import design_to_msg, stamp_from_seconds
 from maisac_ros.ros.node import EmulatorNode, run_node
@@ -53,13 +58,20 @@ PARAMS = (
     Param('warm_iterations', 1, 'AO iterations of warm_stage per CPI', lo=1, hi=1000),
     Param('warm_powell_maxiter', 10, 'Powell iterations per beam update in a warm start', lo=1, hi=100000),
     Param('warm_max_sweeps', 1, 'position sweeps per AO iteration in a warm start (0 = W only)', lo=0, hi=1000),
+    Param(
+        'warm_gradient_iterations',
+        3,
+        'L-BFGS iterations of a warm replan when optimizer.method is gradient',
+        lo=1,
+        hi=100000,
+    ),
     Param('require_feasible', True, 'exit 1 if the first design breaks a constraint'),
     *motion_params(with_eve=False),
 )
 
 
 class Optimizer(EmulatorNode):
-    """Designs are computed in a worker thread (a full AO takes ~15 s, a warm start ~0.3 s), so the
+    """Designs are computed in a worker thread (a full AO takes ~10 s, a paper warm start ~0.3 s), so the
     executor stays responsive (Ctrl-C, discovery); a 10 ms timer publishes what it produced."""
 
     def __init__(self, **node_kwargs) -> None:
@@ -67,16 +79,18 @@ class Optimizer(EmulatorNode):
         opt = self.config.optimizer
         self.seed = opt.seed if self.params.design_seed < 0 else self.params.design_seed
         self.motion = SceneMotion.from_params(self.config, self.params, 'optimizer')
-        stage_iters = {s: (self.params.warm_iterations if s == self.params.warm_stage else 0) for s in AO_STAGES}
-        overrides = {
-            'optimizer.stage_iterations': stage_iters,
-            'optimizer.random_starts': 1,
-            'optimizer.beam.powell_maxiter': self.params.warm_powell_maxiter,
-        }
-        base = yaml.safe_load(self.params.config_overrides) if self.params.config_overrides.strip() else {}
-        self.warm_config = load_config(self.params.config_file or None, {**base, **overrides})
-        self.warm_opts = OptimizerOptions(
-            max_sweeps=self.params.warm_max_sweeps, move_positions=self.params.warm_max_sweeps > 0
+        self.warm = WarmReplanner(
+            self.config,
+            self.params.scheme,
+            self.params.rho,
+            self.seed,
+            WarmBudget(
+                stage=self.params.warm_stage,
+                iterations=self.params.warm_iterations,
+                powell_maxiter=self.params.warm_powell_maxiter,
+                max_sweeps=self.params.warm_max_sweeps,
+                gradient_iterations=self.params.warm_gradient_iterations,
+            ),
         )
         self.design_file = None
         if self.params.design_file:
@@ -97,6 +111,8 @@ class Optimizer(EmulatorNode):
         self.ready: dict[int, Design] = {}  # computed, not yet published: valid_from_cpi -> design
         self.job: int | None = None  # the CPI the worker is computing a design for
         self._msg_cache: tuple[str, DesignMsg] | None = None
+        self.replan_seconds: list[float] = []  # each warm replan's wall time (next_design)
+        self.fresh = 0  # published designs with a new W / trajectories
         self._jobs: queue.Queue = queue.Queue()
         self._results: queue.Queue = queue.Queue()
         self._worker = threading.Thread(target=self._work, name='designs', daemon=True)
@@ -150,19 +166,15 @@ class Optimizer(EmulatorNode):
             if self.motion.static:
                 return previous
             return previous.with_metrics(design_report(previous, config_k))
-        t = time.monotonic()
-        warm = self.motion.config_at(self.warm_config, k)
-        candidate = optimize(warm, self.params.scheme, self.params.rho, self.seed, opts=self.warm_opts, init=previous)
-        report = design_report(candidate, config_k)
-        if report['feasible']:
-            self.get_logger().debug(f'design {k}: warm start in {time.monotonic() - t:.2f} s')
-            return candidate.with_metrics({**candidate.metrics, **report})
-        bad = {kk: v for kk, v in report['violations'].items() if v}
-        self.get_logger().warning(f'design {k}: warm-start iterate infeasible ({bad}); keeping the previous one')
-        kept = previous.with_metrics(design_report(previous, config_k))
-        if not kept.metrics['feasible']:
-            self.get_logger().warning(f'design {k}: the previous design is infeasible in this scene too')
-        return kept
+        step = self.warm.next(previous, config_k)
+        self.replan_seconds.append(step.seconds)
+        if step.fresh:
+            self.get_logger().debug(f'design {k}: warm start in {step.seconds * 1e3:.1f} ms')
+        else:
+            self.get_logger().warning(f'design {k}: {step.reason}; keeping the previous one')
+            if not step.design.metrics['feasible']:
+                self.get_logger().warning(f'design {k}: the previous design is infeasible in this scene too')
+        return step.design
 
     # --- executor thread -------------------------------------------------------------
     def on_ref(self, msg: ProbingReference) -> None:
@@ -216,13 +228,10 @@ class Optimizer(EmulatorNode):
         re-sent only in lockstep, where bs_tx waits for "design k" every CPI."""
         sc = self.config.scenario
         design_id = design.content_id
-        same = (
-            self._msg_cache is not None
-            and self._msg_cache[0] == design_id
-            and self.current is not None
-            and self.current.metrics == design.metrics
-        )
+        same_id = self._msg_cache is not None and self._msg_cache[0] == design_id
+        same = same_id and self.current is not None and self.current.metrics == design.metrics
         self.current, self.last_valid = design, k
+        self.fresh += not same_id
         if same and self.params.timing != 'lockstep':
             return
         if same:
@@ -237,6 +246,14 @@ class Optimizer(EmulatorNode):
 
     def shutdown(self) -> None:
         self._jobs.put((-1, None))  # a running AO is abandoned: the thread is a daemon
+        if self.replan_seconds:
+            ms = np.array(self.replan_seconds) * 1e3
+            self.get_logger().info(
+                f'{self.config.optimizer.method} warm replans: {ms.size} ({self.warm.fallbacks} kept the previous '
+                f'design); {self.fresh - 1} new designs published after design 0, for {self.latest_ref + 1} CPIs '
+                f'started; replan median {np.median(ms):.2f} ms, p90 {np.percentile(ms, 90):.2f} ms, '
+                f'max {ms.max():.2f} ms'
+            )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -32,6 +32,7 @@ from maisac_ros.config import load_config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.detectors.registry import make_detector
 from maisac_ros.model.design import design_report, initial_design
+from maisac_ros.model.scene import SceneMotion
 from maisac_ros.resources import project_root
 from maisac_ros.ros import codec as wire
 from maisac_ros.ros import convert, topics
@@ -271,6 +272,46 @@ def test_optimizer_design_before_cpi0_and_feasible(tmp_path, rclpy_context):
         if k:
             assert t < first_pulse[k]
     assert designs[0][1].scheme == 'b1' and designs[1][1].scheme == 'proposed'
+
+
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
+def test_gradient_optimizer_replans_every_cpi_feasibly(tmp_path, rclpy_context):
+    """optimizer.method: gradient in the node: a full gradient design, then a warm replan per CPI
+    (lockstep) while the target and the users move; every published design is feasible."""
+    n_cpis = 4
+    probe = Probe(rclpy_context, ['paper'], pulses=True)
+    motion = {'target_velocity_mps': [0.0, 2.0, 0.0], 'dl_users_velocity_mps': [0.5, 0.0, 0.0]}
+    launcher, _ = _graph(
+        tmp_path,
+        n_cpis=n_cpis,
+        detectors=['paper'],
+        config_overrides='{optimizer.method: gradient}',
+        set_params={
+            'optimizer': {'reoptimize': True, **json.loads(json.dumps(motion))},
+            'channel': json.loads(json.dumps(motion)),
+        },  # copies: no YAML aliases
+    )
+    try:
+        launcher.start()
+        probe.spin(lambda: len(probe.got['pulse']) >= n_cpis * L and len(probe.got['design']) >= n_cpis, 90, launcher)
+    finally:
+        launcher.stop()
+        probe.close()
+    designs = {m.valid_from_cpi: m for _, m in probe.got['design']}
+    ids = {designs[k].design_id for k in range(n_cpis)}
+    assert len(ids) > 1, 'the replans changed nothing'
+    for k in range(n_cpis):
+        msg = designs[k]
+        assert msg.scheme == 'proposed' and msg.feasible, (k, list(msg.violations))
+        scene = SceneMotion(
+            np.array(motion['target_velocity_mps']),
+            np.array([motion['dl_users_velocity_mps']] * 2),
+            np.zeros((2, 3)),
+            np.zeros(3),
+            L * SC.pri_s,
+        ).config_at(CONFIG, k)
+        report = design_report(msg_to_design(msg, CONFIG), scene)  # in CPI k's scene, checked here
+        assert report['feasible'], (k, {c: v for c, v in report['violations'].items() if v})
 
 
 @pytest.mark.slow
