@@ -1,38 +1,51 @@
-"""Wall time of one proposed design (rho = 0.5, Table I budgets) with and without fast evaluation.
+"""Wall time and quality of proposed designs: the paper's method and the gradient method side by side.
 
+Part 1 (issue 3): one paper-method design at rho = 0.5 (Table I budgets) with and without fast
+evaluation:
 * incremental : position sweeps as one batch, only the moved pulse's contribution recomputed
 * batched     : position sweeps as one batch, every candidate's per-pulse model recomputed
 * loop        : incremental and batched evaluation switched off - one candidate at a time
 The first run uses two processes for the independent warm starts (as `maisac optimize` does on
 this machine); the others one, so they compare the evaluation modes alone.
 Target (issue 3): one proposed design <= 10 s on this 2-core machine.
-Run: .venv/bin/python benchmarks/bench_design.py [--skip-loop]
+
+Part 2 (issue 14): `optimizer.method: paper` against `gradient` (one process each), at
+rho = 0.5 and, with --sweep, over optimizer.rho_list and --seeds: time, Psi_E, the Delta
+metrics, SINR_BS, min SINR_DL, feasibility, and how many of Psi_E / Delta_dom / Delta_thr /
+Delta_pk the gradient design matches or beats. Target: a gradient design at rho = 0.5 in
+<= 1 s with Psi_E, the Delta metrics and every constraint at least as good as the paper's.
+
+Times are wall time and this process's CPU time (the part the host's other load does not add),
+medians over --repeats identical runs.
+Run: .venv/bin/python benchmarks/bench_design.py [--skip-modes] [--skip-loop] [--sweep] [--seeds 42 1 2]
+     [--repeats 3] [--json rows.json] [--gradient-config config/gradient_balanced.yaml] [--paper-rows rows.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import time
+
+import numpy as np
+from tqdm import tqdm
 
 from maisac_ros.config import load_config
 from maisac_ros.optim.optimizer import OptimizerOptions, optimize
 
+QUALITY = ('psi_eve', 'delta_dom', 'delta_thr', 'delta_pk')
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--skip-loop', action='store_true', help='leave out the slow one-at-a-time run')
-    parser.add_argument('--rho', type=float, default=0.5)
-    args = parser.parse_args()
-    config = load_config()
-    runs = [('incremental', 2), ('incremental', 1), ('batched', 1)] + ([] if args.skip_loop else [('loop', 1)])
+
+def evaluation_modes(config, rho: float, skip_loop: bool) -> None:
+    runs = [('incremental', 2), ('incremental', 1), ('batched', 1)] + ([] if skip_loop else [('loop', 1)])
     rows = []
     for mode, workers in runs:
         started = time.perf_counter()
-        design = optimize(config, 'proposed', args.rho, opts=OptimizerOptions(evaluation=mode, workers=workers))
+        design = optimize(config, 'proposed', rho, opts=OptimizerOptions(evaluation=mode, workers=workers))
         seconds = time.perf_counter() - started
         m = design.metrics
         label = f'{mode}, {workers} proc'
-        rows.append((label, seconds, m['evaluations'], m['psi_eve'], m['sinr_bs_true'], m['feasible']))
+        rows.append((label, seconds))
         print(
             f'  {label:<20} {seconds:7.2f} s  {m["evaluations"]:7d} evaluations  Psi_E={m["psi_eve"]:.4f}  '
             f'SINR_BS={m["sinr_bs_true"]:.3f}  feasible={m["feasible"]}',
@@ -40,13 +53,143 @@ def main() -> None:
         )
     base = rows[0][1]
     print(
-        f'one proposed design at rho={args.rho:g} (Table I budgets): {base:.2f} s '
+        f'one proposed design at rho={rho:g} (Table I budgets): {base:.2f} s '
         f'(`maisac optimize` default: the R = {config.optimizer.random_starts} warm starts in parallel; '
         f'target <= 10 s: {"met" if base <= 10 else "NOT met"})'
     )
     one = rows[1][1]
-    for label, seconds, *_ in rows[2:]:
+    for label, seconds in rows[2:]:
         print(f'  {label} / incremental, 1 proc = {seconds / one:.1f}x slower')
+
+
+def design_row(config, rho: float, seed: int, repeats: int = 1) -> dict:
+    """One design's quality, its wall time and CPU time (medians over `repeats` identical runs)."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        started, cpu0 = time.perf_counter(), time.process_time()
+        d = optimize(config, 'proposed', rho, seed)
+        wall.append(time.perf_counter() - started)
+        cpu.append(time.process_time() - cpu0)
+    m = d.metrics
+    return {
+        'seconds': float(np.median(wall)),
+        'cpu_seconds': float(np.median(cpu)),
+        'evaluations': m['evaluations'],
+        'feasible': m['feasible'],
+        'sinr_bs': m['sinr_bs_true'],
+        'min_sinr_dl': float(np.min(m['sinr_dl'])),
+        'power': m['power'],
+        **{k: m[k] for k in QUALITY},
+    }
+
+
+def fmt(r: dict) -> str:
+    return (
+        f'{r["seconds"]:6.2f} s (CPU {r.get("cpu_seconds", float("nan")):6.2f} s)  Psi_E {r["psi_eve"]:7.3f}  '
+        f'dom {r["delta_dom"]:6.3f}  thr {r["delta_thr"]:6.3f}  pk {r["delta_pk"]:6.3f}  '
+        f'SINR_BS {r["sinr_bs"]:6.3f}  minDL {r["min_sinr_dl"]:5.3f}  '
+        f'{"feasible" if r["feasible"] else "INFEASIBLE"}'
+    )
+
+
+def compare(
+    rhos: list[float],
+    seeds: list[int],
+    out: str | None,
+    repeats: int = 1,
+    gradient_config: str | None = None,
+    paper_rows: str | None = None,
+) -> None:
+    configs = {
+        'paper': load_config(overrides={'optimizer.method': 'paper'}),
+        'gradient': load_config(gradient_config, {'optimizer.method': 'gradient'}),
+    }
+    known = {}
+    if paper_rows:  # the paper method's rows of an earlier run (same rho, seed)
+        with open(paper_rows) as fh:
+            known = {(r['rho'], r['seed']): r['paper'] for r in json.load(fh)}
+    rows = []
+    for rho in rhos:
+        for seed in seeds:
+            # interleaved, so host noise hits both methods alike
+            row = {'rho': rho, 'seed': seed}
+            for method, cfg in configs.items():
+                if method == 'paper' and (rho, seed) in known:
+                    row[method] = known[rho, seed]
+                    continue
+                row[method] = design_row(cfg, rho, seed, repeats)
+            rows.append(row)
+            p, g = row['paper'], row['gradient']
+            wins = sum(g[k] >= p[k] for k in QUALITY)
+            tqdm.write(f'rho={rho:<4g} seed={seed:<3d} paper    {fmt(p)}')
+            tqdm.write(
+                f'{"":18s} gradient {fmt(g)}   {wins}/4 metrics >= paper, {p["seconds"] / g["seconds"]:.0f}x faster'
+            )
+    if out:
+        with open(out, 'w') as fh:
+            json.dump(rows, fh, indent=1)
+    print('\nsummary (medians over the runs above):')
+    for method in ('paper', 'gradient'):
+        t = np.median([r[method]['seconds'] for r in rows])
+        c = np.median([r[method].get('cpu_seconds', np.nan) for r in rows])
+        feas = sum(r[method]['feasible'] for r in rows)
+        qs = '  '.join(f'{k} {np.median([r[method][k] for r in rows]):7.3f}' for k in QUALITY)
+        print(f'  {method:<9} {t:6.2f} s (CPU {c:6.2f} s)  {qs}  feasible {feas}/{len(rows)}')
+    for k in QUALITY:
+        ratio = [r['gradient'][k] - r['paper'][k] for r in rows]
+        better = sum(x >= 0 for x in ratio)
+        print(f'  {k:<10} gradient - paper: median {np.median(ratio):+.3f}, gradient >= paper in {better}/{len(rows)}')
+    speed = [r['paper']['seconds'] / r['gradient']['seconds'] for r in rows]
+    all4 = sum(all(r['gradient'][k] >= r['paper'][k] for k in QUALITY) for r in rows)
+    print(
+        f'  speed-up paper / gradient: median {np.median(speed):.0f}x; gradient >= paper on all four metrics '
+        f'in {all4}/{len(rows)}; every gradient design feasible: {all(r["gradient"]["feasible"] for r in rows)}'
+    )
+    at = [r for r in rows if r['rho'] == 0.5]
+    if at:
+        ok = all(
+            r['gradient']['seconds'] <= 1.0
+            and r['gradient']['feasible']
+            and all(r['gradient'][k] >= r['paper'][k] for k in QUALITY)
+            for r in at
+        )
+        ok_cpu = all(
+            r['gradient'].get('cpu_seconds', np.inf) <= 1.0
+            and r['gradient']['feasible']
+            and all(r['gradient'][k] >= r['paper'][k] for k in QUALITY)
+            for r in at
+        )
+        print(
+            f'target (rho = 0.5: gradient <= 1 s, feasible, Psi_E and Delta >= paper): {"met" if ok else "NOT met"} '
+            f'by wall time, {"met" if ok_cpu else "NOT met"} by CPU time'
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--skip-modes', action='store_true', help="leave out part 1 (the paper method's modes)")
+    parser.add_argument('--skip-loop', action='store_true', help='leave out the slow one-at-a-time run')
+    parser.add_argument('--rho', type=float, default=0.5)
+    parser.add_argument('--sweep', action='store_true', help='part 2 over optimizer.rho_list, not rho alone')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[42])
+    parser.add_argument('--json', default=None, help='also write part 2 rows to this JSON file')
+    parser.add_argument('--repeats', type=int, default=1, help='part 2: runs per design, median times')
+    parser.add_argument(
+        '--gradient-config',
+        default=None,
+        metavar='FILE',
+        help='config of the gradient side (e.g. config/gradient_balanced.yaml; default paper.yaml)',
+    )
+    parser.add_argument(
+        '--paper-rows', default=None, metavar='JSON', help="reuse the paper method's rows of an earlier --json output"
+    )
+    args = parser.parse_args()
+    config = load_config()
+    if not args.skip_modes:
+        evaluation_modes(config, args.rho, args.skip_loop)
+    rhos = list(config.optimizer.rho_list) if args.sweep else [args.rho]
+    print(f'\npaper vs gradient method (one process each), rho {rhos}, seeds {args.seeds}:')
+    compare(rhos, args.seeds, args.json, args.repeats, args.gradient_config, args.paper_rows)
 
 
 if __name__ == '__main__':
