@@ -128,6 +128,9 @@ class SensingConfig:
     ring: tuple[int, int]  # depth of the sidelobe ring outside the guard
     omega: float
     epsilon: float
+    # Eve's matched-filter reference (docs/model.md §9): 'code' (the paper: she knows c) or
+    # 'direct' (her own direct-path channel). Changes no design, so it stays out of the hash.
+    eve_reference: str = field(default='code', metadata={'hashed': False})
 
 
 @dataclass(frozen=True)
@@ -175,7 +178,7 @@ class Config:
 
 def _canonical(value: Any) -> Any:
     if hasattr(value, '__dataclass_fields__'):
-        return {f.name: _canonical(getattr(value, f.name)) for f in fields(value)}
+        return {f.name: _canonical(getattr(value, f.name)) for f in fields(value) if f.metadata.get('hashed', True)}
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, Mapping):
@@ -391,6 +394,7 @@ def _sensing(s: _Section, k_dl: int) -> SensingConfig:
         ring=_half_widths(s, 'ring', 1),
         omega=s.number('omega', 0, 1),
         epsilon=s.number('epsilon', 0, 1, lo_open=True),
+        eve_reference=s.choice('eve_reference', ('code', 'direct')),
     )
     s.finish()
     return cfg

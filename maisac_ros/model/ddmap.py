@@ -5,6 +5,8 @@ with s_ref = ||s_sen|| c and s_ref before the CPI its cyclic extension (or zero)
 
 * `dd_map` forms D from sampled observations (BS after combining, Eve) - what nodes and the
   Monte-Carlo evaluation call.
+* `dd_map_with_reference` forms D with an arbitrary per-pulse reference in place of s_ref (the
+  reference-channel Eve of docs/model.md §9 correlates with her direct-path samples r_E[l]).
 * `expected_map` is the closed form E{D} from an `ObservationModel`, vectorised over any
   leading axes (Eve grid points, candidate designs).
 * `region_masks` gives the guard / ring / remainder partition around a bin, clipped at the edge.
@@ -27,6 +29,7 @@ __all__ = [
     'SampledMapReference',
     'SharedEchoMaps',
     'dd_map',
+    'dd_map_with_reference',
     'expected_map',
     'expected_map_parts',
     'region_masks',
@@ -65,6 +68,33 @@ def dd_map(samples: np.ndarray, code: np.ndarray, sc: Scenario) -> np.ndarray:
     (..., n_delay, n_doppler) float   D(l_tau, f), linear power
     """
     return SampledMapReference.build(code, sc).map(samples)
+
+
+def dd_map_with_reference(samples: np.ndarray, reference: np.ndarray, sc: Scenario) -> np.ndarray:
+    """Matched-filter DD power map with a per-pulse reference of the observer's own.
+
+    A(l_tau, f) = sum_l r[l] exp(-j2pi f l T_r) conj(ref[l - l_tau]), ref[l - l_tau] the cyclic
+    extension ref[(l - l_tau) mod L] (or 0 for l < l_tau when nothing was sent before the CPI,
+    ``signals_before_cpi: zero``), as s_ref in `dd_map` (docs/model.md §4, §9).
+
+    Parameters
+    ----------
+    samples : (..., L) complex     r[l], sqrt(W)
+    reference : (..., L) complex   ref[l], sqrt(W); leading axes broadcast against samples'
+
+    Returns
+    -------
+    (..., n_delay, n_doppler) float   D(l_tau, f), linear power [W^2]
+    """
+    L = sc.n_pulses
+    pulses = np.arange(L)
+    lagged = (pulses[None, :] - sc.delay_bins[:, None]) % L  # (D, L): (l - l_tau) mod L
+    shifted = np.asarray(reference)[..., lagged]  # (..., D, L)
+    if sc.signals_before_cpi == 'zero':
+        shifted = shifted * (pulses[None, :] >= sc.delay_bins[:, None])
+    doppler = np.exp(-2j * np.pi * np.outer(pulses, sc.doppler_bins_hz) * sc.pri_s)  # (L, F)
+    stat = (np.asarray(samples)[..., None, :] * np.conj(shifted)) @ doppler  # (..., D, F)
+    return abs2(stat)
 
 
 @dataclass(frozen=True)

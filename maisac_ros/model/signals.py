@@ -36,6 +36,7 @@ __all__ = [
     'eve_echo_scale',
     'eve_model',
     'eve_observation',
+    'eve_reference',
     'memo',
     'probing_code',
     'propagate',
@@ -328,3 +329,37 @@ def synthesize_cpi(
     x = transmit(w, code, s_dl, sc)
     y_bs, y_bs_comb, z_eve, y_ue = propagate(x, x_ul, p_tx, p_rx, sc, eve_m, rng if noise else None)
     return CpiSignals(x, s_dl, x_ul, y_bs, y_bs_comb, z_eve, y_ue)
+
+
+def eve_reference(
+    x: np.ndarray, p_tx: np.ndarray, eve_m: np.ndarray, sc: Scenario, rng: np.random.Generator | None = None
+) -> np.ndarray:
+    """A reference-channel Eve's direct-path samples r_E[l] = g_BE a_t^H(P_t[l]; u_E) x[l] + n_ref[l]
+    (docs/model.md §9).
+
+    u_E is the unit vector from the BS origin toward Eve, a_t the far-field steering of the
+    transmit array in the antenna state of pulse l (the direct path has no delay), g_BE the
+    point-to-point gain over ||p_E|| and n_ref ~ CN(0, sigma^2), drawn from ``rng`` (None: the
+    noise-free samples).
+
+    Parameters
+    ----------
+    x : (..., L, N_tx) complex      transmitted x[l], sqrt(W)
+    p_tx : (L, N_tx, 3)             transmit antenna positions per pulse [m]
+    eve_m : (..., 3)                Eve's positions [m]; their leading axes broadcast against x's
+                                    (x[:, None] with eve_m (N_E, 3) gives every grid point per
+                                    realisation, x (T, ...) with eve_m (T, 3) one point per realisation)
+
+    Returns
+    -------
+    (broadcast leading axes..., L) complex, sqrt(W)
+    """
+    eve_m = np.asarray(eve_m, dtype=float)
+    u_e = ch.unit_vector(eve_m)  # (..., 3)
+    # a_t^H(P_t[l]; u_E) = exp(+j 2pi/lambda u_E^T p_t,n[l]): (..., L, N_tx)
+    a_t_h = np.exp(2j * np.pi / sc.wavelength_m * np.einsum('lnk,...k->...ln', p_tx, u_e))
+    g_be = ch.point_gain(np.zeros(3), eve_m, sc)  # (...,)
+    r = g_be[..., None] * np.einsum('...ln,...ln->...l', a_t_h, x)
+    if rng is not None:
+        r = r + complex_normal(rng, r.shape, sc.noise_power)
+    return r

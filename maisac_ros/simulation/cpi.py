@@ -3,7 +3,10 @@
 `bs_tx` draws the DL symbols and forms x[l]; `channel` draws the UL symbols and the noise
 and produces every receiver's samples; `eve_detector` and `bs_sensing` form DD maps and decide.
 Each part draws from its own seeded stream per CPI, so the graph and `simulate_cpi` (the
-library's reference for the same seed) produce identical numbers.
+library's reference for the same seed) produce identical numbers. The channel also forms Eve's
+direct-path reference samples r_E[l] (docs/model.md §9), their noise from a stream of their own
+(STREAM_EVE_REFERENCE), so every other number is the same with or without them;
+``sensing.eve_reference`` chooses which reference Eve's map is formed with.
 """
 
 from __future__ import annotations
@@ -15,27 +18,29 @@ import numpy as np
 from maisac_ros.config import Config
 from maisac_ros.detectors.base import Decisions, Detector, decide
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
-from maisac_ros.model.ddmap import dd_map
+from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import Design
-from maisac_ros.model.signals import propagate, qpsk, transmit
+from maisac_ros.model.signals import eve_reference, propagate, qpsk, transmit
 from maisac_ros.model.surrogates import map_regions
 
 __all__ = [
     'STREAM_CHANNEL',
+    'STREAM_EVE_REFERENCE',
     'STREAM_TX',
     'CpiResult',
     'channel_cpi',
     'cpi_rng',
+    'eve_map',
     'measured_dl_sinr',
     'simulate_cpi',
     'transmit_cpi',
 ]
 
-STREAM_TX, STREAM_CHANNEL = 1, 2
+STREAM_TX, STREAM_CHANNEL, STREAM_EVE_REFERENCE = 1, 2, 3
 
 
 def cpi_rng(seed: int, cpi: int, stream: int) -> np.random.Generator:
-    """The generator of one part (STREAM_TX | STREAM_CHANNEL) for one CPI of a seeded run."""
+    """The generator of one part (STREAM_TX | STREAM_CHANNEL | STREAM_EVE_REFERENCE) for one CPI of a seeded run."""
     return np.random.default_rng([int(seed), int(cpi), int(stream)])
 
 
@@ -51,15 +56,43 @@ def channel_cpi(
 ) -> dict[str, np.ndarray]:
     """channel's CPI: x (L, N_tx) -> UL symbols and the samples of BS, Eve (each row of eve_m) and UEs.
 
-    Returns x_ul (L, K_ul), y_bs (L, N_rx), y_bs_comb (L,), z_eve (N_E, L), y_ue (L, K_dl).
+    Returns x_ul (L, K_ul), y_bs (L, N_rx), y_bs_comb (L,), z_eve (N_E, L), y_ue (L, K_dl) and
+    r_eve (N_E, L), Eve's direct-path reference samples (docs/model.md §9).
     """
     sc = config.scenario
     rng = cpi_rng(seed, cpi, STREAM_CHANNEL)
     x_ul = qpsk(rng, (sc.n_pulses, sc.k_ul))
-    y_bs, y_bs_comb, z_eve, y_ue = propagate(
-        x[None], x_ul[None], design.p_tx, design.p_rx, sc, np.atleast_2d(eve_m), rng
-    )
-    return {'x_ul': x_ul, 'y_bs': y_bs[0], 'y_bs_comb': y_bs_comb[0], 'z_eve': z_eve[0], 'y_ue': y_ue[0]}
+    eve_m = np.atleast_2d(eve_m)
+    y_bs, y_bs_comb, z_eve, y_ue = propagate(x[None], x_ul[None], design.p_tx, design.p_rx, sc, eve_m, rng)
+    r_eve = eve_reference(x, design.p_tx, eve_m, sc, cpi_rng(seed, cpi, STREAM_EVE_REFERENCE))
+    return {
+        'x_ul': x_ul,
+        'y_bs': y_bs[0],
+        'y_bs_comb': y_bs_comb[0],
+        'z_eve': z_eve[0],
+        'y_ue': y_ue[0],
+        'r_eve': r_eve,
+    }
+
+
+def eve_map(z_eve: np.ndarray, r_eve: np.ndarray | None, code: np.ndarray, config: Config) -> np.ndarray:
+    """Eve's DD map with the reference ``sensing.eve_reference`` names (docs/model.md §9).
+
+    Parameters
+    ----------
+    z_eve : (..., L) complex          her surveillance samples
+    r_eve : (..., L) complex or None  her direct-path reference samples (used by ``direct``)
+    code : (L,) complex               the probing code (used by ``code``)
+
+    Returns
+    -------
+    (..., n_delay, n_doppler) float   D(l_tau, f), linear power
+    """
+    if config.sensing.eve_reference == 'direct':
+        if r_eve is None:
+            raise ValueError('the reference-channel Eve needs her direct-path samples r_eve')
+        return dd_map_with_reference(z_eve, r_eve, config.scenario)
+    return dd_map(z_eve, code, config.scenario)
 
 
 def measured_dl_sinr(y_ue: np.ndarray, s_dl: np.ndarray) -> np.ndarray:
@@ -91,10 +124,15 @@ def simulate_cpi(
     regions = map_regions(sc, sen)
     s_dl, x = transmit_cpi(design, config, seed, cpi)
     rx = channel_cpi(x, design, config, eve_m, seed, cpi)
-    eve_map = dd_map(rx['z_eve'], design.code, sc)
+    eve_power = eve_map(rx['z_eve'], rx['r_eve'], design.code, config)
     detector = eve_detector or PaperDetector.for_eve(regions, sen.beta_th)
     bs_map = dd_map(rx['y_bs_comb'], design.code, sc)
     detected, eta = bs_detection(bs_map, regions, sen.beta_th, sc.true_index)
     return CpiResult(
-        eve_map, decide(detector, eve_map, sc), bs_map, bool(detected), float(eta), measured_dl_sinr(rx['y_ue'], s_dl)
+        eve_power,
+        decide(detector, eve_power, sc),
+        bs_map,
+        bool(detected),
+        float(eta),
+        measured_dl_sinr(rx['y_ue'], s_dl),
     )

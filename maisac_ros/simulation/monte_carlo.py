@@ -2,6 +2,13 @@
 
 Each trial is one CPI realisation (fresh DL/UL symbols and noise, the design's code) observed
 by Eve at one grid point and by the BS; `trials` realisations per grid point, seeded.
+
+Eve's reference follows ``sensing.eve_reference`` (docs/model.md §9): ``code`` - the paper's
+Eve, who correlates with s_ref = sqrt(P_sen) c; ``direct`` - a passive radar that correlates
+with her own direct-path samples r_E[l] (no closed form: this Monte Carlo is its evaluation).
+The reference noise comes from a stream of its own, so both Eves see the same CPIs (the same
+symbols and surveillance noise) and every number of the ``code`` Eve and of the BS is the same
+whichever Eve is chosen.
 """
 
 from __future__ import annotations
@@ -15,10 +22,13 @@ from maisac_ros.detectors.base import OUTCOMES, TRUE, Detector, decide
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
 from maisac_ros.model.ddmap import dd_map
 from maisac_ros.model.design import Design
-from maisac_ros.model.signals import synthesize_cpi
+from maisac_ros.model.signals import eve_reference, synthesize_cpi
 from maisac_ros.model.surrogates import map_regions
+from maisac_ros.simulation.cpi import eve_map
 
-__all__ = ['MonteCarloResult', 'monte_carlo']
+__all__ = ['EVE_REFERENCE_STREAM', 'MonteCarloResult', 'monte_carlo']
+
+EVE_REFERENCE_STREAM = 1  # default_rng([seed, EVE_REFERENCE_STREAM]) draws the direct-path reference noise
 
 
 @dataclass(frozen=True)
@@ -28,6 +38,7 @@ class MonteCarloResult:
     eve_counts: np.ndarray  # (N_E, 4) counts of OUTCOMES per grid point
     bs_detected: int  # trials with D_BS(true) > eta_BS
     bs_strongest_true: int  # trials whose strongest detected BS cell is the true bin
+    eve_reference: str = 'code'  # the Eve the counts describe (sensing.eve_reference)
 
     @property
     def n_trials(self) -> int:
@@ -69,10 +80,15 @@ def monte_carlo(
     Trial t (0-based) belongs to grid point t // trials_per_point. Realisations are drawn in
     batches from one `default_rng(seed)` stream, so results depend only on (design, seed, trials,
     batch): the batch size sets the draw order, so keep the default to reproduce a result.
+    With ``sensing.eve_reference: direct`` Eve's reference noise is drawn from
+    ``default_rng([seed, EVE_REFERENCE_STREAM])``, one (L,) row per trial in trial order.
     """
     sc, sen = config.scenario, config.sensing
     trials = trials_per_point or config.evaluation.trials_per_point
-    rng = np.random.default_rng(config.evaluation.seed if seed is None else seed)
+    seed = config.evaluation.seed if seed is None else seed
+    rng = np.random.default_rng(seed)
+    direct = sen.eve_reference == 'direct'
+    reference_rng = np.random.default_rng([seed, EVE_REFERENCE_STREAM]) if direct else None
     regions = map_regions(sc, sen)
     detector = eve_detector or PaperDetector.for_eve(regions, sen.beta_th)
     eve = sc.eve_grid_m
@@ -86,10 +102,11 @@ def monte_carlo(
         point = idx // trials
         sig = synthesize_cpi(design.w, design.p_tx, design.p_rx, design.code, sc, eve, rng, n_real=idx.size)
         z = sig.z_eve[np.arange(idx.size), point]  # each trial's own grid point
-        eve_dec = decide(detector, dd_map(z, design.code, sc), sc)
+        r_e = eve_reference(sig.x, design.p_tx, eve[point], sc, reference_rng) if direct else None
+        eve_dec = decide(detector, eve_map(z, r_e, design.code, config), sc)
         np.add.at(counts, (point, eve_dec.outcome), 1)
         bs_maps = dd_map(sig.y_bs_comb, design.code, sc)
         det, _ = bs_detection(bs_maps, regions, sen.beta_th, sc.true_index)
         bs_det += int(det.sum())
         bs_true += int(np.sum(decide(bs_detector, bs_maps, sc).outcome == TRUE))
-    return MonteCarloResult(trials, n_e, counts, bs_det, bs_true)
+    return MonteCarloResult(trials, n_e, counts, bs_det, bs_true, sen.eve_reference)
