@@ -7,6 +7,7 @@ her Monte-Carlo probabilities against an independent straightforward implementat
 from __future__ import annotations
 
 import cmath
+import json
 import math
 
 import numpy as np
@@ -284,3 +285,78 @@ def test_the_option_changes_no_design_hash():
     assert load_config().sensing.eve_reference == 'code'  # the paper's Eve is the default
     # a setting that does change designs still changes the hash
     assert _config(**{'sensing.beta_th': 2.5}).sha256 != direct_cfg.sha256
+
+
+# ----------------------------------------------------------------------------- CLI and reproduce
+def test_evaluate_keeps_its_keys_and_the_same_keys_describe_the_reference_channel_eve(tmp_path, capsys):
+    from maisac_ros.commands.main import main
+    from maisac_ros.storage.design_file import load_design
+
+    design = tmp_path / 'b1.npz'
+    assert main(['init-design', '--rho', '0.5', '-o', str(design)]) == 0
+    reports = {}
+    for reference in ('code', 'direct'):
+        out = tmp_path / f'{reference}.json'
+        argv = ['--set', f'sensing.eve_reference={reference}', 'evaluate', str(design), '--trials', '5']
+        assert main([*argv, '--seed', '3', '--json', str(out)]) == 0
+        reports[reference] = json.loads(out.read_text())
+    text = capsys.readouterr().out
+    assert 'Monte Carlo (80 trials): Eve' in text and 'Monte Carlo (80 trials, reference-channel Eve): Eve' in text
+    code, direct = reports['code'], reports['direct']
+    assert set(code) == set(direct) and (code['eve_reference'], direct['eve_reference']) == ('code', 'direct')
+    cfg = _config()
+    want = monte_carlo(load_design(design, cfg), cfg, trials_per_point=5, seed=3).probabilities()
+    for key, value in want.items():
+        assert direct[key] == value, key
+    assert direct['p_bs_detect'] == code['p_bs_detect']  # the same CPIs: only Eve's reference differs
+    assert direct['expected_map_eve'] == code['expected_map_eve']  # the surrogates stay the paper's
+
+
+def test_bad_reference_option_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
+    from maisac_ros.commands.main import main
+
+    assert main(['--set', 'sensing.eve_reference=both', 'evaluate', str(tmp_path / 'missing.npz')]) == 2
+    err = capsys.readouterr().err
+    assert err.count('\n') == 1 and 'Traceback' not in err
+    assert err.startswith('maisac evaluate: error: sensing.eve_reference') and 'code|direct' in err
+
+
+def test_reproduce_with_the_reference_channel_eve_reuses_the_designs(tmp_path):
+    from maisac_ros.storage.design_file import load_design
+    from maisac_ros.studies.reproduce import reproduce
+
+    small = {
+        'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1},
+        'optimizer.random_starts': 1,
+        'optimizer.beam.powell_maxiter': 2,
+    }
+    code_cfg = load_config(overrides=small)
+    direct_cfg = load_config(overrides={**small, 'sensing.eve_reference': 'direct'})
+    code = reproduce(code_cfg, 'fig2', tmp_path, jobs=1, trials=4, quiet=True)
+    direct = reproduce(direct_cfg, 'fig2', tmp_path, jobs=1, trials=4, quiet=True)
+    assert all(r['reused'] for r in direct) and not any(r['reused'] for r in code)
+    assert {r['eve_reference'] for r in code} == {'code'} and {r['eve_reference'] for r in direct} == {'direct'}
+    assert json.loads((tmp_path / 'results.json').read_text()) == code  # the paper Eve's results stay
+    assert json.loads((tmp_path / 'results_direct.json').read_text()) == direct
+    assert json.loads((tmp_path / 'run_direct.json').read_text())['eve_reference'] == 'direct'
+    assert (tmp_path / 'fig2_direct.png').read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
+    for c, d in zip(code, direct, strict=True):
+        assert (c['scheme'], c['rho'], c['design']) == (d['scheme'], d['rho'], d['design'])
+        assert c['p_bs_detect'] == d['p_bs_detect']
+        p = monte_carlo(load_design(tmp_path / d['design'], direct_cfg), direct_cfg, trials_per_point=4)
+        assert d['p_eve_dummy'] == p.probabilities()['p_eve_dummy']
+
+
+def test_mean_maps_of_the_code_eve_tend_to_the_closed_form():
+    from maisac_ros.model.ddmap import DDKernel, expected_map
+    from maisac_ros.model.signals import eve_observation
+    from maisac_ros.simulation.monte_carlo import mean_eve_maps
+
+    cfg = _config(reference='code')
+    sc = cfg.scenario
+    d = _walk_design(cfg, seed=9)
+    got = mean_eve_maps(d, cfg, np.array([2, 11]), n_real=4000, seed=4)
+    want = expected_map(eve_observation(d.w, d.p_tx, sc.eve_grid_m[[2, 11]], sc), DDKernel.build(d.code, sc), True)
+    np.testing.assert_allclose(got, want, rtol=0.12)
+    direct = mean_eve_maps(d, _config(), np.array([2, 11]), n_real=50, seed=4)
+    assert direct.shape == want.shape and not np.allclose(direct / direct.max(), want / want.max(), rtol=0.12)

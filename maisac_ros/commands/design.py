@@ -92,6 +92,8 @@ def evaluation_report(design: Design, config: Config, trials: int | None = None,
     if trials is not None:
         if trials < 1:
             raise MaisacInputError('--trials', 'an integer >= 1', trials)
+        # the Monte-Carlo Eve is sensing.eve_reference's; the surrogates above are the paper's
+        report['eve_reference'] = config.sensing.eve_reference
         mc = monte_carlo(design, config, trials_per_point=trials, seed=seed)
         report.update(mc.probabilities())
         report['per_point'] = mc.per_point()
@@ -119,7 +121,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     if args.trials is not None:
         print(
-            f'  Monte Carlo ({r["trials"]} trials): Eve P(true)={r["p_eve_true"]:.3f}±{r["p_eve_true_se"]:.3f} '
+            f'  Monte Carlo ({r["trials"]} trials{EVE_LABELS[r["eve_reference"]]}): '
+            f'Eve P(true)={r["p_eve_true"]:.3f}±{r["p_eve_true_se"]:.3f} '
             f'P(dummy)={r["p_eve_dummy"]:.3f}±{r["p_eve_dummy_se"]:.3f} P(other)={r["p_eve_other"]:.3f} '
             f'P(none)={r["p_eve_none"]:.3f}; BS P_D={r["p_bs_detect"]:.3f}±{r["p_bs_detect_se"]:.3f}'
         )
@@ -128,6 +131,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         Path(args.json).write_text(json.dumps(r, indent=1))
         print(f'  wrote {args.json}')
     return 0
+
+
+# how `evaluate` names the Monte-Carlo Eve (the paper's needs no label)
+EVE_LABELS = {'code': '', 'direct': ', reference-channel Eve'}
 
 
 def worst_eve_point(design: Design, config: Config) -> int:

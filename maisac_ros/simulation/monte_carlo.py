@@ -26,7 +26,7 @@ from maisac_ros.model.signals import eve_reference, synthesize_cpi
 from maisac_ros.model.surrogates import map_regions
 from maisac_ros.simulation.cpi import eve_map
 
-__all__ = ['EVE_REFERENCE_STREAM', 'MonteCarloResult', 'monte_carlo']
+__all__ = ['EVE_REFERENCE_STREAM', 'MonteCarloResult', 'mean_eve_maps', 'monte_carlo']
 
 EVE_REFERENCE_STREAM = 1  # default_rng([seed, EVE_REFERENCE_STREAM]) draws the direct-path reference noise
 
@@ -110,3 +110,26 @@ def monte_carlo(
         bs_det += int(det.sum())
         bs_true += int(np.sum(decide(bs_detector, bs_maps, sc).outcome == TRUE))
     return MonteCarloResult(trials, n_e, counts, bs_det, bs_true, sen.eve_reference)
+
+
+def mean_eve_maps(
+    design: Design, config: Config, points: np.ndarray, n_real: int = 400, seed: int | None = None
+) -> np.ndarray:
+    """Monte-Carlo mean of Eve's noisy DD map at grid points, for the Eve ``sensing.eve_reference``
+    names (the reference-channel Eve's has no closed form; the code Eve's tends to the closed form
+    ``expected_map(..., noise=True)``).
+
+    points : (P,) int grid indices. ``n_real`` realisations, all observed at every point, from
+    ``default_rng(seed)`` (default evaluation.seed) and the reference stream as `monte_carlo`.
+    Returns (P, D, F) linear power.
+    """
+    sc = config.scenario
+    seed = config.evaluation.seed if seed is None else seed
+    eve = sc.eve_grid_m[np.asarray(points, dtype=int)]
+    sig = synthesize_cpi(
+        design.w, design.p_tx, design.p_rx, design.code, sc, eve, np.random.default_rng(seed), n_real=n_real
+    )
+    r_e = None
+    if config.sensing.eve_reference == 'direct':
+        r_e = eve_reference(sig.x[:, None], design.p_tx, eve, sc, np.random.default_rng([seed, EVE_REFERENCE_STREAM]))
+    return eve_map(sig.z_eve, r_e, design.code, config).mean(axis=0)

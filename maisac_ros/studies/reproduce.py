@@ -4,6 +4,12 @@ Designs for independent (scheme, rho) run as tasks of `studies.executor` (a loca
 an external scheduler, or serially); a design already on disk with the same config hash and seed
 is reused. Results go to `results.json` / `results.csv` (one
 record per (scheme, rho)) and to `fig2.png`, `fig3a.png`, `fig3b.png`.
+
+With ``sensing.eve_reference: direct`` (the reference-channel Eve, docs/model.md §9; it changes
+no design, so the designs on disk are reused) the Monte Carlo is that Eve's, every record says
+so (``eve_reference``), and the outputs are named ``*_direct`` beside the paper Eve's:
+`results_direct.json` ..., `fig2_direct.png` (her Monte-Carlo mean maps: no closed form),
+`fig3a_direct.png`, `fig3b_direct.png`.
 """
 
 from __future__ import annotations
@@ -21,17 +27,19 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import SCHEMES, analyse
 from maisac_ros.optim.optimizer import optimize
-from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.simulation.monte_carlo import mean_eve_maps, monte_carlo
 from maisac_ros.storage.design_file import load_design, save_design
 from maisac_ros.studies.executor import ExecutionSpec, TaskRunner
 
-__all__ = ['RESULT_KEYS', 'design_path', 'markdown_table', 'reproduce']
+__all__ = ['RESULT_KEYS', 'design_path', 'markdown_table', 'output_suffix', 'reproduce']
 
 FIG2_RHO = 0.5
 SCHEMES_BY_COST = ('proposed', 'b2', 'b3', 'b1')  # slowest design first
+FIG2_DIRECT_REALISATIONS = 400  # noisy maps averaged per panel of fig2_direct.png
 RESULT_KEYS = (
     'scheme',
     'rho',
+    'eve_reference',
     'p_eve_true',
     'p_eve_true_se',
     'p_eve_dummy',
@@ -52,6 +60,12 @@ RESULT_KEYS = (
     'seconds',
     'reused',
 )
+
+
+def output_suffix(config: Config) -> str:
+    """'' for the paper's Eve, '_direct' for the reference-channel Eve: both sets of results can
+    sit beside one set of designs."""
+    return '' if config.sensing.eve_reference == 'code' else '_' + config.sensing.eve_reference
 
 
 def design_path(out: Path, scheme: str, rho: float) -> Path:
@@ -149,6 +163,7 @@ def reproduce(
             {
                 'scheme': scheme,
                 'rho': rho,
+                'eve_reference': config.sensing.eve_reference,
                 **{k: mc[k] for k in RESULT_KEYS if k in mc},
                 'sinr_bs_true': m['sinr_bs_true'],
                 'psi_eve': m['psi_eve'],
@@ -160,11 +175,12 @@ def reproduce(
                 'reused': (scheme, rho) in reused,
             }
         )
-    _write_tables(out, records)
+    suffix = output_suffix(config)
+    _write_tables(out, records, suffix)
     if figure in ('fig2', 'all'):
-        _fig2(out, designs, config)
+        _fig2(out, designs, config, suffix)
     if figure in ('fig3', 'all'):
-        _fig3(out, records)
+        _fig3(out, records, suffix)
     total = time.perf_counter() - started
     summary = {
         'figure': figure,
@@ -172,22 +188,24 @@ def reproduce(
         'seed': seed,
         'jobs': jobs,
         'executor': executor,
+        'eve_reference': config.sensing.eve_reference,
         'config_sha256': config.sha256,
         'design_seconds': round(design_seconds, 2),
         'total_seconds': round(total, 2),
         'designs_reused': len(reused),
         'designs_computed': len(todo),
     }
-    (out / 'run.json').write_text(json.dumps(summary, indent=1))
+    (out / f'run{suffix}.json').write_text(json.dumps(summary, indent=1))
     _print_table(records)
-    print(f'{len(todo)} designs computed, {len(reused)} reused; {total:.1f} s in all; outputs in {out}')
+    eve = '' if not suffix else f'; {config.sensing.eve_reference}-reference Eve, outputs *{suffix}'
+    print(f'{len(todo)} designs computed, {len(reused)} reused; {total:.1f} s in all{eve}; outputs in {out}')
     return records
 
 
-def _write_tables(out: Path, records: list[dict]) -> None:
-    (out / 'results.json').write_text(json.dumps(records, indent=1))
-    (out / 'results.md').write_text(markdown_table(records))
-    with open(out / 'results.csv', 'w', newline='') as fh:
+def _write_tables(out: Path, records: list[dict], suffix: str = '') -> None:
+    (out / f'results{suffix}.json').write_text(json.dumps(records, indent=1))
+    (out / f'results{suffix}.md').write_text(markdown_table(records))
+    with open(out / f'results{suffix}.csv', 'w', newline='') as fh:
         writer = csv.DictWriter(fh, fieldnames=list(RESULT_KEYS))
         writer.writeheader()
         for rec in records:
@@ -224,10 +242,13 @@ def _print_table(records: list[dict]) -> None:
         )
 
 
-def _fig2(out: Path, designs: dict, config: Config) -> None:
+def _fig2(out: Path, designs: dict, config: Config, suffix: str = '') -> None:
+    """Eve's maps at rho = 0.5, worst-case grid point of each design: the paper Eve's expected
+    maps, or (reference-channel Eve, no closed form) the mean of her noisy maps there."""
     from maisac_ros.viz.figures import plot_map_panels
 
     sc = config.scenario
+    direct = config.sensing.eve_reference == 'direct'
     maps, titles = [], []
     rho = min({r for _, r in designs}, key=lambda r: abs(r - FIG2_RHO))
     for scheme in ('b1', 'b2', 'b3', 'proposed'):
@@ -235,17 +256,25 @@ def _fig2(out: Path, designs: dict, config: Config) -> None:
         a = analyse(d.w, d.p_tx, d.p_rx, config, DDKernel.build(d.code, sc))
         s = a.surrogates
         worst = int(np.argmin(s.sinr_eve_dummy - s.sinr_eve_true))
-        maps.append(a.eve_maps[worst])
+        if direct:
+            maps.append(mean_eve_maps(d, config, np.array([worst]), n_real=FIG2_DIRECT_REALISATIONS)[0])
+        else:
+            maps.append(a.eve_maps[worst])
         p = sc.eve_grid_m[worst]
         titles.append(f'{SCHEME_LABELS[scheme]} (Eve at {p[0]:.1f}, {p[1]:.1f} m)')
+    what = (
+        f"reference-channel Eve's mean DD maps ({FIG2_DIRECT_REALISATIONS} noisy CPIs)"
+        if direct
+        else "Eve's expected DD maps"
+    )
     plot_map_panels(
         maps,
         titles,
         sc,
-        out / 'fig2.png',
+        out / f'fig2{suffix}.png',
         common_reference=True,
         ncols=2,
-        suptitle=f"Eve's expected DD maps at rho = {rho:g} (worst-case grid point), common peak",
+        suptitle=f'{what} at rho = {rho:g} (worst-case grid point), common peak',
     )
 
 
@@ -271,12 +300,12 @@ def _probability_plot(path: Path, title: str, ylabel: str, curves) -> None:
     plt.close(fig)
 
 
-def _fig3(out: Path, records: list[dict]) -> None:
+def _fig3(out: Path, records: list[dict], suffix: str = '') -> None:
     by = {s: sorted((r for r in records if r['scheme'] == s), key=lambda r: r['rho']) for s in SCHEMES}
     prop = by['proposed']
     _probability_plot(
-        out / 'fig3a.png',
-        "(a) proposed: Eve's decision probabilities",
+        out / f'fig3a{suffix}.png',
+        "(a) proposed: Eve's decision probabilities" + (' (reference-channel Eve)' if suffix else ''),
         'probability',
         [
             (prop, 'p_eve_dummy', {'marker': 'o', 'label': 'P(dummy)'}),
@@ -285,8 +314,8 @@ def _fig3(out: Path, records: list[dict]) -> None:
         ],
     )
     _probability_plot(
-        out / 'fig3b.png',
-        '(b) Eve false-alarm probability',
+        out / f'fig3b{suffix}.png',
+        '(b) Eve false-alarm probability' + (' (reference-channel Eve)' if suffix else ''),
         'P(dummy)  (Eve false alarm)',
         [
             (by[s], 'p_eve_dummy', {'marker': m, 'label': SCHEME_LABELS[s]})
