@@ -262,11 +262,7 @@ def _fig2(out: Path, designs: dict, config: Config, suffix: str = '') -> None:
             maps.append(a.eve_maps[worst])
         p = sc.eve_grid_m[worst]
         titles.append(f'{SCHEME_LABELS[scheme]} (Eve at {p[0]:.1f}, {p[1]:.1f} m)')
-    what = (
-        f"reference-channel Eve's mean DD maps ({FIG2_DIRECT_REALISATIONS} noisy CPIs)"
-        if direct
-        else "Eve's expected DD maps"
-    )
+    what = f'Reference-channel Eve, mean of {FIG2_DIRECT_REALISATIONS} maps' if direct else "Eve's expected DD maps"
     plot_map_panels(
         maps,
         titles,
