@@ -50,7 +50,7 @@ sensing:
   ring: [2, 2]                  # ring depth outside the guard
   omega: 0.7                    # local/global interference weight
   epsilon: 1.0e-12
-  eve_reference: code           # Eve's reference: code (paper: she knows c) | direct (her direct-path channel, SPEC §9)
+  eve_reference: code           # Eve's reference: code (paper: she knows c) | direct (her direct-path channel, docs/model.md §9)
 
 evaluation:
   trials_per_point: 50

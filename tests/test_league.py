@@ -1,5 +1,6 @@
 """Detector league on a recorded-format bag, against the library's reference CPI
-(`simulation.cpi.simulate_cpi`) and against each detector run directly on independently formed maps.
+(`simulation.cpi.simulate_cpi`) and against each detector run directly on independently formed maps,
+for both Eves: the code-aware one and the reference-channel one (docs/model.md §9).
 
 `synthetic_run` writes a bag in the recorder's format from the seeded emulation streams (what the
 node graph publishes for the same seed); tests/test_viz.py uses it too.
@@ -18,13 +19,15 @@ from maisac_ros.config import load_config
 from maisac_ros.detectors.base import OUTCOMES, decide
 from maisac_ros.detectors.paper import bs_detection
 from maisac_ros.detectors.registry import available_detectors, make_detector
-from maisac_ros.model.ddmap import dd_map
+from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import initial_design
 from maisac_ros.model.surrogates import map_regions
 from maisac_ros.simulation.cpi import channel_cpi, measured_dl_sinr, simulate_cpi, transmit_cpi
 
 EVE_ACTUAL = 5  # grid index of "the" Eve in the synthetic run
 LIVE_DETECTORS = ('paper', 'ca_cfar')
+LIVE_DIRECT = ('paper',)  # live decisions of the reference-channel Eve in the synthetic run
+DIRECT = load_config(overrides={'sensing.eve_reference': 'direct'})
 
 
 @dataclass
@@ -39,7 +42,7 @@ class SyntheticRun:
     published: list  # (topic, msg_type, cdr) in order
 
 
-def _detection_msg(det_name, dec, k, sc, cpi, t, observer='eve'):
+def _detection_msg(det_name, dec, k, sc, cpi, t, observer='eve', reference='code'):
     from maisac_msgs.msg import Detection
 
     from maisac_ros.ros.convert import header
@@ -62,17 +65,25 @@ def _detection_msg(det_name, dec, k, sc, cpi, t, observer='eve'):
         peak=float(np.nan_to_num(np.asarray(dec.peak).ravel()[k])),
         detected_cells=[int(v) for v in cells.ravel()],
         complete=True,
+        reference=reference,
     )
 
 
 def synthetic_run(
-    path: Path, n_cpi: int = 6, seed: int = 11, eve_indices=None, drop: tuple[int, int, int] | None = None
+    path: Path,
+    n_cpi: int = 6,
+    seed: int = 11,
+    eve_indices=None,
+    drop: tuple[int, int, int] | None = None,
+    with_reference: bool = True,
 ) -> SyntheticRun:
     """Write a bag like the recorder's for `n_cpi` CPIs of the seeded emulation.
 
-    Eve observations for `eve_indices` (default: every grid point); live Eve decisions (paper,
-    ca_cfar) and Eve's map for EVE_ACTUAL; the BS map and decision; UE link reports; CPI status.
-    `drop=(cpi, eve_index, pulse)` leaves out one Eve observation (an incomplete CPI).
+    Eve observations for `eve_indices` (default: every grid point), with her direct-path reference
+    samples unless ``with_reference`` is False (a bag from before the field); live Eve decisions
+    (paper, ca_cfar; the reference-channel Eve's paper rule) and both Eves' maps for EVE_ACTUAL;
+    the BS map and decision; UE link reports; CPI status. `drop=(cpi, eve_index, pulse)` leaves
+    out one Eve observation (an incomplete CPI).
     """
     from maisac_msgs.msg import CpiStatus, LinkReport, Observation, ProbingReference
     from maisac_msgs.msg import Design as DesignMsg
@@ -154,6 +165,7 @@ def synthetic_run(
                 if drop == (cpi, r, l):
                     continue
                 z = complex_to_msg(rx['z_eve'][r, l])
+                extra = {'reference': complex_to_msg(rx['r_eve'][r, l])} if with_reference else {}
                 out.append(
                     (
                         '/maisac/obs/eve',
@@ -169,6 +181,7 @@ def synthetic_run(
                             samples=z,
                             combined=z,
                             design_id='d0',
+                            **extra,
                         ),
                         t,
                     )
@@ -197,6 +210,31 @@ def synthetic_run(
             out.append(
                 (f'/maisac/eve/{name}/detection', ty + 'Detection', _detection_msg(name, dec, 0, sc, cpi, t_end), t_end)
             )
+        direct_map = dd_map_with_reference(rx['z_eve'][EVE_ACTUAL], rx['r_eve'][EVE_ACTUAL], sc)
+        for name in LIVE_DIRECT if with_reference else ():
+            dec = decide(detectors[name], direct_map[None], sc)
+            ns = f'/maisac/eve/{name}_direct'
+            out.append(
+                (
+                    f'{ns}/dd_map',
+                    ty + 'DDMap',
+                    ddmap_to_msg(
+                        direct_map,
+                        sc.delay_bins,
+                        sc.doppler_bins_hz,
+                        cpi=cpi,
+                        observer='eve',
+                        observer_index=EVE_ACTUAL,
+                        design_id='d0',
+                        pulses_used=L,
+                        stamp_s=t_end,
+                        reference='direct',
+                    ),
+                    t_end,
+                )
+            )
+            det_msg = _detection_msg(name, dec, 0, sc, cpi, t_end, reference='direct')
+            out.append((f'{ns}/detection', ty + 'Detection', det_msg, t_end))
         bs_map = dd_map(rx['y_bs_comb'], design.code, sc)
         detected, eta = bs_detection(bs_map, regions, config.sensing.beta_th, sc.true_index)
         out.append(
@@ -318,26 +356,53 @@ def test_paper_detector_outcomes_equal_simulate_cpi(run):
     assert abs(sum(entry.probabilities.values()) - 1) < 1e-12
 
 
+def test_direct_maps_match_library_reference(run):
+    from maisac_ros.studies.league import eve_maps_from_bag
+
+    maps = eve_maps_from_bag(run.bag, run.config)
+    sc = run.config.scenario
+    assert maps.direct_maps.shape == maps.maps.shape and maps.skipped_no_reference == 0
+    np.testing.assert_array_equal(maps.direct_cpis, maps.cpis)
+    for k, (cpi, r) in enumerate(zip(maps.direct_cpis, maps.direct_eve_index, strict=True)):
+        ref = simulate_cpi(run.design, DIRECT, sc.eve_grid_m, run.seed, int(cpi))
+        np.testing.assert_allclose(maps.direct_maps[k], ref.eve_map[r], rtol=1e-12, atol=0)
+        assert not np.allclose(maps.direct_maps[k], maps.maps[k])
+
+
 def test_every_registered_detector_counts_by_hand(run):
-    """Each detector on maps formed by an explicit per-CPI loop (no league code)."""
+    """Each detector, on either Eve's maps formed by an explicit per-CPI loop (no league code)."""
     from maisac_ros.studies.league import eve_maps_from_bag, run_league
 
     res = run_league(eve_maps_from_bag(run.bag, run.config), run.config)
-    assert [e.detector for e in res.entries] == sorted(available_detectors())
+    names = sorted(available_detectors())
+    assert [e.label for e in res.entries] == names + [n + '_direct' for n in names]
+    assert [e.reference for e in res.entries] == ['code'] * len(names) + ['direct'] * len(names)
+    assert res.trials == res.trials_direct == run.n_cpi * run.config.scenario.n_eve
     sc = run.config.scenario
     # independent maps: the double loop over (cpi, point) of the channel's samples
-    maps = []
+    maps: dict[str, list] = {'code': [], 'direct': []}
     for cpi in range(run.n_cpi):
         _s_dl, x = transmit_cpi(run.design, run.config, run.seed, cpi)
-        z = channel_cpi(x, run.design, run.config, sc.eve_grid_m, run.seed, cpi)['z_eve']
-        maps += [dd_map(z[r], run.design.code, sc) for r in range(sc.n_eve)]
-    maps = np.stack(maps)
+        rx = channel_cpi(x, run.design, run.config, sc.eve_grid_m, run.seed, cpi)
+        maps['code'] += [dd_map(rx['z_eve'][r], run.design.code, sc) for r in range(sc.n_eve)]
+        maps['direct'] += [dd_map_with_reference(rx['z_eve'][r], rx['r_eve'][r], sc) for r in range(sc.n_eve)]
     for entry in res.entries:
         det = make_detector(entry.detector, run.config)
         expected = {o: 0 for o in OUTCOMES}
-        for m in maps:
+        for m in maps[entry.reference]:
             expected[OUTCOMES[int(decide(det, m[None], sc).outcome[0])]] += 1
-        assert entry.counts == expected, entry.detector
+        assert entry.counts == expected, entry.label
+
+
+def test_a_bag_without_reference_samples_has_only_the_code_aware_eve(tmp_path):
+    from maisac_ros.studies.league import eve_maps_from_bag, league_table, run_league
+
+    r = synthetic_run(tmp_path / 'old.mcap', n_cpi=2, eve_indices=[1, 2], with_reference=False)
+    maps = eve_maps_from_bag(r.bag, r.config)
+    assert maps.direct_maps.shape[0] == 0 and maps.skipped_no_reference == 4
+    res = run_league(maps, r.config, ['paper'])
+    assert [e.label for e in res.entries] == ['paper'] and res.trials_direct == 0
+    assert 'no reference-channel Eve' in league_table(res)
 
 
 @pytest.mark.parametrize('eve_index', [None, EVE_ACTUAL])
@@ -346,11 +411,11 @@ def test_live_decisions_agree(run, eve_index):
     from maisac_ros.studies.league import eve_maps_from_bag, run_league
 
     res = run_league(eve_maps_from_bag(run.bag, run.config, eve_index=eve_index), run.config)
-    by = {e.detector: e for e in res.entries}
-    for name in LIVE_DETECTORS:
-        assert by[name].live_compared == run.n_cpi
-        assert by[name].live_agree == run.n_cpi
-    assert by['os_cfar'].live_compared == 0
+    by = {e.label: e for e in res.entries}
+    for name in (*LIVE_DETECTORS, *(n + '_direct' for n in LIVE_DIRECT)):
+        assert by[name].live_compared == run.n_cpi, name
+        assert by[name].live_agree == run.n_cpi, name
+    assert by['os_cfar'].live_compared == 0 and by['ca_cfar_direct'].live_compared == 0
     n_points = 1 if eve_index is not None else run.config.scenario.n_eve
     assert res.trials == run.n_cpi * n_points
 
@@ -384,11 +449,13 @@ def test_cli_league_writes_table_json_csv_png(run, tmp_path, capsys):
         == 0
     )
     text = capsys.readouterr().out
-    assert 'paper' in text and 'ca_cfar' in text and 'P(dummy)' in text
+    assert 'paper' in text and 'ca_cfar' in text and 'P(dummy)' in text and 'ca_cfar_direct' in text
     data = json.loads((tmp_path / 'league.json').read_text())
-    assert [d['detector'] for d in data['detectors']] == ['paper', 'ca_cfar']
+    assert [d['detector'] for d in data['detectors']] == ['paper', 'ca_cfar', 'paper', 'ca_cfar']
+    assert [d['eve'] for d in data['detectors']] == ['paper', 'ca_cfar', 'paper_direct', 'ca_cfar_direct']
     for d in data['detectors']:
-        assert sum(d['counts'].values()) == d['trials'] == data['trials']
+        trials = data['trials'] if d['reference'] == 'code' else data['trials_direct']
+        assert sum(d['counts'].values()) == d['trials'] == trials
         assert abs(sum(d[f'p_{o}'] for o in OUTCOMES) - 1) < 1e-12
     assert (tmp_path / 'league.csv').read_text().startswith('detector,trials,p_true')
     png = (tmp_path / 'league.png').read_bytes()

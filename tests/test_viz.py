@@ -8,7 +8,7 @@ from types import SimpleNamespace as NS
 
 import numpy as np
 import pytest
-from test_league import EVE_ACTUAL, LIVE_DETECTORS, synthetic_run
+from test_league import EVE_ACTUAL, LIVE_DETECTORS, LIVE_DIRECT, synthetic_run
 
 
 def read_rrd(path):
@@ -49,9 +49,10 @@ def test_maps_every_cpi_in_db(viewed):
     sent = {}
     for m in decode_bag(run.bag):
         if m.msg_type.endswith('/DDMap'):
-            key = 'bs' if m.data.observer == 'bs' else 'eve'
+            key = 'bs' if m.data.observer == 'bs' else 'eve_direct' if m.data.reference == 'direct' else 'eve'
             sent.setdefault(key, {})[m.data.cpi] = np.array(m.data.power).reshape(7, 7)
-    for observer in ('bs', 'eve'):
+    assert not np.allclose(sent['eve'][0], sent['eve_direct'][0])  # the two Eves' maps of one CPI
+    for observer in ('bs', 'eve', 'eve_direct'):
         tensors = _by_cpi(rrd[f'/maps/{observer}/power_db'], 'Tensor:data')
         assert sorted(tensors) == list(range(run.n_cpi))
         for cpi, t in tensors.items():
@@ -89,6 +90,18 @@ def test_scalars_every_cpi(viewed):
     for det in LIVE_DETECTORS:
         assert sorted(_by_cpi(rrd[f'/decisions/eve/{det}'], 'Scalars:scalars')) == every
         assert sorted(_by_cpi(rrd[f'/maps/eve/decision/{det}'], 'Points2D:positions')) == every
+    for det in LIVE_DIRECT:  # the reference-channel Eve's decisions, on her own map
+        assert sorted(_by_cpi(rrd[f'/decisions/eve/{det}_direct'], 'Scalars:scalars')) == every
+        assert sorted(_by_cpi(rrd[f'/maps/eve_direct/decision/{det}_direct'], 'Points2D:positions')) == every
+    # Eve's direct-path reference power, every pulse of every CPI, per grid index
+    L = run.config.scenario.n_pulses
+    sent_ref = [
+        10 * math.log10(m.data.reference.re[0] ** 2 + m.data.reference.im[0] ** 2)
+        for m in decode_bag(run.bag)
+        if m.topic == '/maisac/obs/eve' and m.data.observer_index == EVE_ACTUAL
+    ]
+    logged_ref = [cols['Scalars:scalars'][0] for _, cols in rrd[f'/observations/eve/reference_db/{EVE_ACTUAL}']]
+    assert len(sent_ref) == run.n_cpi * L and logged_ref == pytest.approx(sent_ref)
     for path in (
         '/decisions/bs',
         '/decisions/bs_detected',
@@ -149,7 +162,8 @@ def test_rrd_has_default_blueprint(viewed, tmp_path):
 
     run, _ = viewed
     stats, _ = view_bag(run.bag, tmp_path / 'again.rrd', load_config())
-    assert stats.ignored == 0 and stats.maps == {'eve': set(range(run.n_cpi)), 'bs': set(range(run.n_cpi))}
+    every = set(range(run.n_cpi))
+    assert stats.ignored == 0 and stats.maps == {'eve': every, 'eve_direct': every, 'bs': every}
     reader = RrdReader(str(tmp_path / 'again.rrd'))
     assert len(reader.blueprints()) == 1 and len(reader.recordings()) == 1
 

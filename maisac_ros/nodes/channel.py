@@ -5,7 +5,8 @@ extension), then calls ``simulation.cpi.channel_cpi(x, states, config_k, eve_k, 
 symbols and noise — with the antenna states received in the pulses, the scene of CPI k (target
 and users moved at constant velocity, see `scene`) and the actual Eve position (a parameter:
 by default point ``eve_grid_index`` of the uncertainty grid). It publishes per pulse Eve's, the
-BS's and each DL user's Observation.
+BS's and each DL user's Observation; Eve's carries her direct-path reference sample r_E[l] too
+(``reference``, docs/model.md §9), for an Eve that correlates with it instead of the code.
 
 A CPI with lost or malformed pulses cannot be propagated faithfully: it is not processed, its
 CpiStatus says ``complete: false`` and how many pulses were missing.
@@ -133,6 +134,7 @@ class Channel(EmulatorNode):
         )
         rx = channel_cpi(x, states, config_k, eve_k, self.params.seed, k)
         z_eve, y_bs, y_comb, y_ue = rx['z_eve'][0], rx['y_bs'], rx['y_bs_comb'], rx['y_ue']
+        r_eve = rx['r_eve'][0]
         ue_pos = config_k.scenario.dl_users_m
         pulses = np.arange(L)
         common = dict(
@@ -149,6 +151,7 @@ class Channel(EmulatorNode):
             position_m=eve_k,
             samples=z_eve[:, None],
             combined=z_eve,
+            reference=r_eve[:, None],
             **common,
         ):
             self.pub_eve.publish(data)  # Eve first: her detection is the latency benchmark

@@ -1,10 +1,15 @@
-"""eve_detector: Eve's DD map per CPI from her observations and the public probing reference,
-and one detector's decision on it.
+"""eve_detector: Eve's DD map per CPI from her observations and a reference, and one detector's
+decision on it.
 
-Per CPI: ``model.ddmap.dd_map(samples, code, scenario)`` on her L observations (a pulse that never
-came enters as 0 and the map is flagged incomplete), then
+The reference (``eve_reference``, docs/model.md §9): ``code`` - the paper's Eve, who knows the
+public probing code: ``model.ddmap.dd_map(samples, code, scenario)`` on her L observations; ``direct`` -
+a passive radar that does not know the code and correlates with the direct-path samples r_E[l]
+her Observations carry: ``model.ddmap.dd_map_with_reference(samples, r_E, scenario)`` (no probing
+reference needed); ``config`` (default) - the config's ``sensing.eve_reference``. A pulse that
+never came enters as 0 and the map is flagged incomplete. Then
 ``detectors.decide(make_detector(detector, config, **detector_params), map, scenario)``.
-Outputs go to /maisac/eve/<detector>/{dd_map,detection}, so several detectors (one node each,
+Outputs go to /maisac/eve/<label>/{dd_map,detection}, label = ``topics.eve_label(detector,
+reference)`` (``paper``, ``paper_direct``, ...), so several detectors and both Eves (one node each,
 e.g. ``-r __node:=eve_ca_cfar -p detector:=ca_cfar``) run side by side on one stream.
 """
 
@@ -18,7 +23,7 @@ from maisac_msgs.msg import DDMap, Detection
 from maisac_ros.detectors.base import decide
 from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.model.ddmap import SampledMapReference
+from maisac_ros.model.ddmap import SampledMapReference, dd_map_with_reference
 from maisac_ros.ros import topics
 from maisac_ros.ros.convert import detection_to_msg
 from maisac_ros.ros.cpi_assembly import ClosedCpi
@@ -33,6 +38,13 @@ PARAMS = (
     ),
     Param('detector_params', '', "JSON object of the detector's keyword parameters; '' = defaults"),
     Param('observer_index', -1, 'process only Eve observations with this observer_index; -1 = any', lo=-1, hi=10**6),
+    Param(
+        'eve_reference',
+        'config',
+        "Eve's matched-filter reference: code (the probing code), direct (her direct-path samples in "
+        'the Observations), config (sensing.eve_reference)',
+        choices=('config', 'code', 'direct'),
+    ),
     *cpi_assembly_params('an observation'),
 )
 
@@ -57,25 +69,48 @@ class EveDetector(SampledMapNode):
             raise ParameterError(
                 f'{self.get_name()}.detector_params', f'valid parameters of {name}', str(exc)
             ) from None
-        self.pub_map = self.create_publisher(DDMap, topics.eve_dd_map(name), REPORT_WRITER_QOS)
-        self.pub_det = self.create_publisher(Detection, topics.eve_detection(name), REPORT_WRITER_QOS)
+        choice = self.params.eve_reference
+        self.reference = self.config.sensing.eve_reference if choice == 'config' else choice
+        self.uses_code = self.reference == 'code'
+        label = topics.eve_label(name, self.reference)
+        self.pub_map = self.create_publisher(DDMap, topics.eve_dd_map(label), REPORT_WRITER_QOS)
+        self.pub_det = self.create_publisher(Detection, topics.eve_detection(label), REPORT_WRITER_QOS)
         self.announce_ready_when([self.sub_obs, self.sub_ref])
-        self.get_logger().info(f'detector {name} {params or ""} -> {topics.eve_namespace(name)}')
+        self.get_logger().info(
+            f'detector {name} {params or ""}, {self.reference} reference -> {topics.eve_namespace(label)}'
+        )
 
     def accept(self, obs) -> bool:
         return self.params.observer_index < 0 or obs.observer_index == self.params.observer_index
 
+    def reject(self, obs) -> str | None:
+        if not self.uses_code and obs.reference is None:
+            return 'reference: no direct-path sample (the reference-channel Eve needs one per pulse)'
+        return None
+
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
-        sc = self.config.scenario
-        power = reference.map(samples)  # = ddmap.dd_map(samples, code, sc)
-        dec = decide(self.detector, power, sc)
+        self._decide(c, reference.map(samples), design_id)  # = ddmap.dd_map(samples, code, sc)
+
+    def process_without_code(self, c: ClosedCpi, samples: np.ndarray, design_id: str) -> None:
+        r_e = np.array([0j if o is None else o.reference for o in c.parts['obs']])  # 0 where a pulse is missing
+        self._decide(c, dd_map_with_reference(samples, r_e, self.config.scenario), design_id)
+
+    def _decide(self, c: ClosedCpi, power: np.ndarray, design_id: str) -> None:
+        dec = decide(self.detector, power, self.config.scenario)
         self.pub_det.publish(
             detection_to_msg(
-                dec, power, self.config, cpi=c.cpi, detector=self.params.detector, observer='eve', complete=c.complete
+                dec,
+                power,
+                self.config,
+                cpi=c.cpi,
+                detector=self.params.detector,
+                observer='eve',
+                complete=c.complete,
+                reference=self.reference,
             )
         )  # the latency path
         index = next(o.observer_index for o in c.parts['obs'] if o is not None)
-        self.publish_map(c, power, design_id, index)
+        self.publish_map(c, power, design_id, index, self.reference)
 
 
 def main(argv: list[str] | None = None) -> int:

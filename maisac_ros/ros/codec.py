@@ -788,11 +788,13 @@ def _pulse_spec(n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> tuple[dict, dict]
     return sizes, fixed
 
 
-def _observation_spec(n_samples: int) -> tuple[dict, dict]:
+def _observation_spec(n_samples: int, n_reference: int) -> tuple[dict, dict]:
+    """``n_reference``: 1 for Eve's direct-path sample (docs/model.md §9), 0 for the BS's and UEs'."""
     sizes: dict[str, int] = {'observer_position_m': 3}
     fixed: dict[str, Any] = {}
     _complex_1d(sizes, fixed, 'samples', n_samples)
     _complex_1d(sizes, fixed, 'combined', 1)
+    _complex_1d(sizes, fixed, 'reference', n_reference)
     return sizes, fixed
 
 
@@ -822,9 +824,9 @@ def _ma_state_layout(defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: in
 
 @lru_cache(maxsize=256)
 def _observation_layout(
-    defs: MsgDefinitions, frame_n: int, observer_n: int, n_samples: int, design_n: int
+    defs: MsgDefinitions, frame_n: int, observer_n: int, n_samples: int, design_n: int, n_reference: int
 ) -> _Compiled:
-    sizes, fixed = _observation_spec(n_samples)
+    sizes, fixed = _observation_spec(n_samples, n_reference)
     sizes |= _strings(header__frame_id=frame_n, observer=observer_n, design_id=design_n)
     return _compile(defs, OBSERVATION_TYPE, _spec(sizes), _spec(fixed))
 
@@ -843,7 +845,8 @@ def _pulse_reader(defs: MsgDefinitions, n_tx: int, n_rx: int, k_dl: int, k_ul: i
 
 @lru_cache(maxsize=64)
 def _observation_reader(defs: MsgDefinitions, n_samples: int) -> _FastReader:
-    return _FastReader(defs, OBSERVATION_TYPE, [_observation_spec(n_samples)])
+    """Observations with Eve's reference sample or none (shape [0])."""
+    return _FastReader(defs, OBSERVATION_TYPE, [_observation_spec(n_samples, n) for n in (1, 0)])
 
 
 @lru_cache(maxsize=4)
@@ -903,6 +906,7 @@ class ObservationData:
     samples: np.ndarray  # (N,) complex
     combined: complex
     design_id: str
+    reference: complex | None = None  # Eve's direct-path sample r_E[l]; None for BS, UE
 
 
 def _check_index(what: str, pulse: int, n_pulses: int, expected_pulses: int) -> None:
@@ -923,9 +927,19 @@ class ObservationScalar(NamedTuple):
     observer_index: int
     combined: complex
     design_id: str
+    reference: complex | None = None  # Eve's direct-path sample r_E[l]; None for BS, UE
 
 
 _OBSERVATION_SCALAR = ('cpi', 'pulse', 'observer_index', 'combined.re[0]', 'combined.im[0]', 'design_id')
+
+
+def _reference_value(c: _Compiled, t: tuple) -> complex | None:
+    """The reference sample of a fast-decoded Observation (None when its layout has none)."""
+    i, n = c.runs['reference.re']
+    if not n:
+        return None
+    j, _ = c.runs['reference.im']
+    return complex(t[i], t[j])
 
 
 def _fast_observation(
@@ -977,6 +991,12 @@ def _decode_observation_exact(
     pos = r.positions(m['observer_position_m'], 'observer_position_m', 1)[0]
     samples = r.complex_array(m['samples'], 'samples', None if n_samples is None else (n_samples,))
     combined = r.complex_array(m['combined'], 'combined', (1,))
+    reference = None
+    if len(m['reference']['shape']) or m['reference']['re'].size or m['reference']['im'].size:
+        ref = r.complex_array(m['reference'], 'reference', None)  # unset (shape []): a typed message without it
+        if ref.size > 1:
+            raise MalformedMessage('Observation.reference', f'shape {ref.shape}: one sample or none')
+        reference = complex(ref.reshape(-1)[0]) if ref.size else None
     _check_index('Observation', m['pulse'], m['n_pulses'], n_pulses)
     if observer is not None and m['observer'] != observer:
         raise MalformedMessage('Observation.observer', f'{m["observer"]!r} != {observer!r}')
@@ -989,6 +1009,7 @@ def _decode_observation_exact(
         samples.reshape(-1),
         complex(combined[0]),
         m['design_id'],
+        reference,
     )
 
 
@@ -1120,12 +1141,15 @@ class Codec:
         samples: np.ndarray,
         combined: np.ndarray,
         design_id: str,
+        reference: np.ndarray | None = None,
     ) -> list[bytes]:
         """Observation CDR bytes of n pulses of one observer. samples (n, N) complex, combined (n,)
-        complex, position (3,) [m]; stamps and pulses as `encode_ma_states`."""
+        complex, reference (n, 1) complex (Eve's direct-path samples) or None (shape [0]: BS, UE),
+        position (3,) [m]; stamps and pulses as `encode_ma_states`."""
         fb, ob, db = frame_id.encode(), observer.encode(), design_id.encode()
         n, n_samples = samples.shape
-        c = _observation_layout(self.definitions, len(fb), len(ob), n_samples, len(db))
+        reference = np.zeros((n, 0), complex) if reference is None else np.reshape(reference, (n, -1))
+        c = _observation_layout(self.definitions, len(fb), len(ob), n_samples, len(db), reference.shape[1])
         return c.encode_rows(
             n,
             {
@@ -1140,6 +1164,7 @@ class Codec:
                 **_complex_values('samples', samples),
                 **_complex_values('combined', np.reshape(combined, (n, 1))),
                 'design_id': db,
+                **_complex_values('reference', reference),
             },
         )
 
@@ -1172,7 +1197,14 @@ class Codec:
         )
 
     def encode_observation(
-        self, *, stamp: tuple[int, int], pulse: int, samples: np.ndarray, combined: complex, **common
+        self,
+        *,
+        stamp: tuple[int, int],
+        pulse: int,
+        samples: np.ndarray,
+        combined: complex,
+        reference: complex | None = None,
+        **common,
     ) -> bytes:
         """One Observation (tests, tools): `encode_observations` of a single pulse."""
         return self.encode_observations(
@@ -1180,6 +1212,7 @@ class Codec:
             pulses=np.array([pulse]),
             samples=np.reshape(samples, (1, -1)),
             combined=np.array([combined]),
+            reference=None if reference is None else np.array([[reference]]),
             **common,
         )[0]
 
@@ -1228,10 +1261,10 @@ class Codec:
         fast = _fast_observation(buf, defs, n_pulses, n_samples, observer)
         if fast is None:
             o = _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
-            return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id)
+            return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id, o.reference)
         c, t = fast
         cpi, pulse, index, re, im, design_id = c.getter(_OBSERVATION_SCALAR)(t)
-        return ObservationScalar(cpi, pulse, index, complex(re, im), _text(design_id))
+        return ObservationScalar(cpi, pulse, index, complex(re, im), _text(design_id), _reference_value(c, t))
 
     def decode_observation(
         self,
@@ -1257,6 +1290,7 @@ class Codec:
                 c.complex(t, 'samples'),
                 complex(t[i], t[j]),
                 c.text(t, 'design_id'),
+                _reference_value(c, t),
             )
         return _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
 

@@ -214,8 +214,12 @@ def ddmap_to_msg(
     complete: bool = True,
     pulses_used: int = 0,
     stamp_s: float = 0.0,
+    reference: str = 'code',
 ) -> DDMap:
-    """DD map ``power`` (n_delay, n_doppler), linear, with its axes -> DDMap message."""
+    """DD map ``power`` (n_delay, n_doppler), linear, with its axes -> DDMap message.
+
+    reference: what the matched filter correlated with - 'code' (s_ref) or 'direct' (Eve's
+    direct-path samples, docs/model.md §9)."""
     p = np.asarray(power, dtype=np.float64)
     d = np.asarray(delays)
     f = np.asarray(dopplers_hz, dtype=np.float64)
@@ -232,6 +236,7 @@ def ddmap_to_msg(
         power=_float64_seq(p),
         complete=bool(complete),
         pulses_used=int(pulses_used),
+        reference=reference,
     )
 
 
@@ -334,9 +339,18 @@ def msg_to_design(msg, config: Config) -> Design:
 
 
 def detection_to_msg(
-    dec: Decisions, power: np.ndarray, config: Config, *, cpi: int, detector: str, observer: str, complete: bool
+    dec: Decisions,
+    power: np.ndarray,
+    config: Config,
+    *,
+    cpi: int,
+    detector: str,
+    observer: str,
+    complete: bool,
+    reference: str = 'code',
 ):
-    """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection."""
+    """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection (``reference``
+    as `ddmap_to_msg`'s)."""
     sc = config.scenario
     n_f = sc.doppler_bins_hz.size
     cell = int(dec.cell)
@@ -350,6 +364,7 @@ def detection_to_msg(
         threshold=float(dec.threshold),
         detected_cells=cells,
         complete=bool(complete),
+        reference=reference,
     )
     if cell < 0:
         msg.delay_index = msg.doppler_index = -1

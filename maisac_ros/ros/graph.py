@@ -182,14 +182,17 @@ def console_scripts() -> list[str]:
 
 
 def known_topics(detectors: Sequence[str] | None = None) -> dict[str, tuple[str, str]]:
-    """{topic: (msg_type, QoS class)}: `TOPICS` plus each detector's ``/maisac/eve/<name>/...``
-    (default: every registered detector)."""
+    """{topic: (msg_type, QoS class)}: `TOPICS` plus each detector's ``/maisac/eve/<label>/...``
+    for both Eves (labels ``<name>`` and ``<name>_direct``, `topics.eve_label`; default: every
+    registered detector). A name that is already a ``_direct`` label stands for itself."""
     if detectors is None:
         from maisac_ros.detectors.registry import available_detectors
 
         detectors = sorted(available_detectors())
     out = {name: (t.msg_type, t.qos) for name, t in TOPICS.items()}
     for name in detectors:
-        for leaf, t in EVE_OUTPUTS.items():
-            out[f'{topics.eve_namespace(name)}/{leaf}'] = (t.msg_type, t.qos)
+        labels = [name] if topics.split_eve_label(name)[1] else [name, topics.eve_label(name, 'direct')]
+        for label in labels:
+            for leaf, t in EVE_OUTPUTS.items():
+                out[f'{topics.eve_namespace(label)}/{leaf}'] = (t.msg_type, t.qos)
     return out

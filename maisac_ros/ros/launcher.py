@@ -197,7 +197,8 @@ def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -
         published = list(node.publishes)
         if node.per_detector:
             node_params = (params or {}).get(s.name, {}).get(ROS_PARAMS) or s.params
-            namespace = topics.eve_namespace(str(node_params.get('detector', 'paper')))
+            label = topics.eve_label(str(node_params.get('detector', 'paper')), str(node_params.get('eve_reference')))
+            namespace = topics.eve_namespace(label)
             published += [f'{namespace}/{leaf}' for leaf in EVE_OUTPUTS]
         for topic in published:
             out.setdefault(topic, []).append(s.name)
@@ -207,6 +208,20 @@ def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -
 def ready_publishers_param(publishers: dict[str, list[str]]) -> list[str]:
     """The recorder's ``ready_publishers`` parameter: ``['TOPIC=NODE,NODE', ...]``."""
     return [f'{topic}={",".join(nodes)}' for topic, nodes in sorted(publishers.items())]
+
+
+def _config_of(common: dict):
+    """The scenario config the graph's nodes will load (their shared config_file / config_overrides)."""
+    from maisac_ros.config import load_config
+
+    text = str(common.get('config_overrides') or '')
+    try:
+        overrides = yaml.safe_load(text) if text.strip() else None
+    except yaml.YAMLError as exc:
+        raise MaisacInputError('config_overrides', 'a YAML mapping', str(exc).splitlines()[0]) from None
+    if overrides is not None and not isinstance(overrides, dict):
+        raise MaisacInputError('config_overrides', 'a YAML mapping', text)
+    return load_config(common.get('config_file') or None, overrides)
 
 
 def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tuple[list[ProcessSpec], dict]:
@@ -237,9 +252,17 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     ):
         if value is not None:
             common[key] = value
-    detectors = list(options.detectors if options.detectors is not None else launch.get('detectors', ['paper']))
+    requested = list(options.detectors if options.detectors is not None else launch.get('detectors', ['paper']))
+    # Eve labels: 'paper' is the paper rule on the config's Eve (sensing.eve_reference), 'paper_direct'
+    # the paper rule of the reference-channel Eve whatever the config says (docs/model.md §9)
+    default_reference = _config_of(common).sensing.eve_reference
+    eves = []
+    for label in requested:
+        detector, reference = topics.split_eve_label(str(label))
+        eves.append((detector, reference or default_reference))
+    detectors = [topics.eve_label(d, r) for d, r in eves]
     if not detectors or len(set(detectors)) != len(detectors):
-        raise MaisacInputError('detectors', 'a non-empty list of distinct detector names', detectors)
+        raise MaisacInputError('detectors', 'a non-empty list of distinct detector names', requested)
     with_monitor = options.monitor if options.monitor is not None else bool(launch.get('monitor', True))
 
     specs: list[ProcessSpec] = []
@@ -248,8 +271,14 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
             continue
         if node.per_detector:
             specs += [
-                ProcessSpec(f'eve_{d}', node.name, params={'detector': d}, section=node.name, ready=node.ready)
-                for d in detectors
+                ProcessSpec(
+                    f'eve_{topics.eve_label(d, r)}',
+                    node.name,
+                    params={'detector': d, 'eve_reference': r},
+                    section=node.name,
+                    ready=node.ready,
+                )
+                for d, r in eves
             ]
         else:
             specs.append(ProcessSpec(node.name, node.name, ready=node.ready, completes=node.completes))

@@ -1,4 +1,5 @@
-"""Base node of eve_detector and bs_sensing: collect one observer's L samples and the probing code."""
+"""Base node of eve_detector and bs_sensing: collect one observer's L samples and the probing code
+(a reference-channel Eve, docs/model.md §9, needs no code: her reference rides in her Observations)."""
 
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ class SampledMapNode(EmulatorNode):
     pub_map: Publisher  # the subclass's DDMap publisher
     observer = 'eve'
     obs_topic = topics.OBS_EVE
+    uses_code = True  # False: process() gets no code reference and nothing waits for one
 
     def __init__(self, name: str, params, **node_kwargs) -> None:
         super().__init__(name, params, **node_kwargs)
@@ -65,6 +67,10 @@ class SampledMapNode(EmulatorNode):
     def accept(self, obs) -> bool:
         return True
 
+    def reject(self, obs) -> str | None:
+        """Why a well-formed observation cannot be used (counted as malformed), or None."""
+        return None
+
     def on_obs(self, buf: bytes) -> None:
         try:
             o = decode_observation_scalar(
@@ -73,6 +79,11 @@ class SampledMapNode(EmulatorNode):
         except MalformedMessage as err:
             self.dropped('Observation', err)
             self._handle(self.assembler.malformed(peek_cpi(buf)))
+            return
+        problem = self.reject(o)
+        if problem is not None:
+            self.dropped('Observation', MalformedMessage('Observation', problem))
+            self._handle(self.assembler.malformed(o.cpi))
             return
         if self.accept(o):
             self._handle(self.assembler.add(o.cpi, o.pulse, 'obs', o))
@@ -87,8 +98,8 @@ class SampledMapNode(EmulatorNode):
                 self.publish_status(c)
                 continue
             design_id = obs[0].design_id
-            ref = self.codes.get(design_id)
-            if ref is None:
+            ref = self.codes.get(design_id) if self.uses_code else None
+            if ref is None and self.uses_code:
                 self.waiting.append(c)  # the reference is on its way
                 if len(self.waiting) > 8:
                     lost = self.waiting.pop(0)
@@ -96,10 +107,15 @@ class SampledMapNode(EmulatorNode):
                     self.publish_status(lost)
                 continue
             samples = np.array([0j if o is None else o.combined for o in c.parts['obs']])
-            self.process(c, samples, ref.reference, design_id)
+            if ref is None:  # a node that does not use the code: its reference is in its observations
+                self.process_without_code(c, samples, design_id)
+            else:
+                self.process(c, samples, ref.reference, design_id)
             self.publish_status(c)
 
-    def publish_map(self, c: ClosedCpi, power: np.ndarray, design_id: str, observer_index: int) -> None:
+    def publish_map(
+        self, c: ClosedCpi, power: np.ndarray, design_id: str, observer_index: int, reference: str = 'code'
+    ) -> None:
         """The CPI's DDMap, only while someone subscribes (a viewer, a recorder, a test): the map is
         the largest per-CPI message, and building and sending it costs as much as the detection."""
         if not self.pub_map.get_subscription_count():
@@ -117,9 +133,15 @@ class SampledMapNode(EmulatorNode):
                 complete=c.complete,
                 pulses_used=c.received,
                 stamp_s=cpi_end_stamp(self.config, c.cpi),
+                reference=reference,
             )
         )
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         """One closed CPI: samples (L,) (0 where a pulse is missing) -> map, decision, publish."""
+        raise NotImplementedError
+
+    def process_without_code(self, c: ClosedCpi, samples: np.ndarray, design_id: str) -> None:
+        """`process` of a node that does not use the code (``uses_code`` False): its reference is
+        in its observations (``c.parts['obs']``)."""
         raise NotImplementedError

@@ -27,8 +27,28 @@ PER_PULSE = (PULSE, MA_STATE, OBS_BS, OBS_EVE, OBS_UE)
 PER_CPI = (BS_DD_MAP, BS_DETECTION, LINK_REPORT, CPI_STATUS)
 
 
+#: The reference-channel Eve's label suffix (docs/model.md §9): ``paper_direct`` is the paper's
+#: rule on the maps she forms with her direct-path samples instead of the probing code.
+DIRECT_SUFFIX = '_direct'
+
+
+def eve_label(detector: str, reference: str) -> str:
+    """The name one Eve goes by (node ``eve_<label>``, namespace, league row): the detector for the
+    paper's code-aware Eve, ``<detector>_direct`` for the reference-channel Eve."""
+    return detector + DIRECT_SUFFIX if reference == 'direct' else detector
+
+
+def split_eve_label(label: str) -> tuple[str, str | None]:
+    """(detector, reference) of a label: ``paper_direct`` -> ('paper', 'direct'); ``paper`` ->
+    ('paper', None), the reference left to the node (its ``eve_reference`` parameter)."""
+    if label.endswith(DIRECT_SUFFIX) and len(label) > len(DIRECT_SUFFIX):
+        return label[: -len(DIRECT_SUFFIX)], 'direct'
+    return label, None
+
+
 def eve_namespace(detector: str) -> str:
-    """Namespace of one Eve detector's outputs: several detectors run side by side on one stream."""
+    """Namespace of one Eve detector's outputs (``detector`` is an `eve_label`): several detectors,
+    and both Eves, run side by side on one stream."""
     if not detector or not detector.replace('_', '').isalnum():
         raise ValueError(f'detector name must be alphanumeric/underscore, got {detector!r}')
     return f'{PREFIX}/eve/{detector}'

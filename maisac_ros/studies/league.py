@@ -8,6 +8,12 @@ maps (`detectors.decide`), and the outcomes (true / dummy / other / none, docs/m
 P(outcome) = count / trials, one trial per complete (CPI, Eve index) map. CPIs with missing
 pulses are skipped and counted.
 
+Both Eves (docs/model.md §9): the code-aware Eve above, and - when the Eve Observations carry her
+direct-path reference samples (``reference``, as the channel node publishes them) - the
+reference-channel Eve, whose maps are ``ddmap.dd_map_with_reference(combined, reference)`` of the
+same CPIs. Every detector decides on both; the reference-channel Eve's rows are labelled
+``<detector>_direct`` (`topics.eve_label`).
+
 If the bag also holds live decisions (``Detection`` with ``observer == 'eve'``, e.g. from
 ``/maisac/eve/<detector>/detection``), the league reports for each such detector how often its
 offline decision equals the live one (same decided cell).
@@ -30,7 +36,8 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES, decide
 from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.model.ddmap import dd_map
+from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
+from maisac_ros.ros.topics import eve_label
 
 __all__ = [
     'EveMaps',
@@ -65,8 +72,21 @@ class EveMaps:
     skipped_incomplete: int = 0  # (CPI, Eve index) groups with missing/duplicate pulses
     skipped_no_code: int = 0  # groups whose CPI had no ProbingReference nor Design
     live: dict[str, dict[tuple[int, int], int]] = field(default_factory=dict)
-    """Live Eve decisions in the bag: detector -> {(cpi, eve_index): flat cell or -1}."""
+    """Live Eve decisions in the bag: Eve label (`topics.eve_label`) -> {(cpi, eve_index): flat cell or -1}."""
     config_sha256: set[str] = field(default_factory=set)  # of the bag's designs
+    # the reference-channel Eve's maps: complete groups whose every pulse carries her reference
+    direct_maps: np.ndarray | None = None  # (M', D, F) linear power
+    direct_cpis: np.ndarray | None = None  # (M',) int
+    direct_eve_index: np.ndarray | None = None  # (M',) int
+    skipped_no_reference: int = 0  # complete groups with a pulse without a reference sample
+
+    def by_reference(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        """{'code': (maps, cpis, eve_index), 'direct': ... when the bag has the reference samples}."""
+        out = {'code': (self.maps, self.cpis, self.eve_index)}
+        if self.direct_maps is not None and self.direct_maps.shape[0]:
+            assert self.direct_cpis is not None and self.direct_eve_index is not None
+            out['direct'] = (self.direct_maps, self.direct_cpis, self.direct_eve_index)
+        return out
 
 
 def eve_maps_from_messages(
@@ -88,6 +108,7 @@ def eve_maps_from_messages(
     sc = config.scenario
     L = sc.n_pulses
     samples: dict[tuple[int, int], dict[int, complex]] = {}
+    references: dict[tuple[int, int], dict[int, complex]] = {}  # Eve's direct-path samples
     duplicates: set[tuple[int, int]] = set()
     codes: dict[int, np.ndarray] = {}
     designs: list[tuple[int, np.ndarray]] = []
@@ -110,6 +131,10 @@ def eve_maps_from_messages(
                 duplicates.add(key)
             combined = _complex(msg.combined)
             pulses[l] = complex(combined[0]) if combined.size else complex('nan')
+            ref = getattr(msg, 'reference', None)  # absent in bags recorded before the field existed
+            ref_values = _complex(ref) if ref is not None else np.zeros(0)
+            if ref_values.size == 1:
+                references.setdefault(key, {})[l] = complex(ref_values[0])
         elif name == 'ProbingReference':
             codes[int(msg.cpi)] = _complex(msg.code)
         elif name == 'Design':
@@ -119,7 +144,8 @@ def eve_maps_from_messages(
         elif name == 'Detection' and str(msg.observer) == 'eve':
             di, fi = int(msg.delay_index), int(msg.doppler_index)
             cell = di * n_f + fi if di >= 0 and fi >= 0 else -1
-            live_raw.append((str(msg.detector), topic.rsplit('/', 1)[0], int(msg.cpi), cell))
+            label = eve_label(str(msg.detector), str(getattr(msg, 'reference', '')))
+            live_raw.append((label, topic.rsplit('/', 1)[0], int(msg.cpi), cell))
         elif name == 'DDMap' and str(msg.observer) == 'eve':
             map_index[(topic.rsplit('/', 1)[0], int(msg.cpi))] = int(msg.observer_index)
     designs.sort(key=lambda d: d[0])
@@ -131,11 +157,21 @@ def eve_maps_from_messages(
         return in_force[-1] if in_force else None
 
     keys, rows, skipped_incomplete, skipped_no_code = [], [], 0, 0
+    direct_keys, direct_rows, skipped_no_reference = [], [], 0
     for key in sorted(samples):
         pulses = samples[key]
         if key in duplicates or sorted(pulses) != list(range(L)):
             skipped_incomplete += 1
             continue
+        y_all = np.array([pulses[l] for l in range(L)])
+        ref = references.get(key, {})
+        if sorted(ref) == list(range(L)) and np.all(np.isfinite(y_all)):
+            r_e = np.array([ref[l] for l in range(L)])
+            if np.all(np.isfinite(r_e)):
+                direct_keys.append(key)
+                direct_rows.append((y_all, r_e))
+        else:
+            skipped_no_reference += 1
         code = code_for(key[0])
         if code is None or code.size != L:
             skipped_no_code += 1
@@ -146,11 +182,13 @@ def eve_maps_from_messages(
             continue
         keys.append(key)
         rows.append((y, code))
-    maps = np.stack([dd_map(y, code, sc) for y, code in rows]) if rows else np.zeros((0, sc.delay_bins.size, n_f))
+    empty = np.zeros((0, sc.delay_bins.size, n_f))
+    maps = np.stack([dd_map(y, code, sc) for y, code in rows]) if rows else empty
+    direct = np.stack([dd_map_with_reference(y, r, sc) for y, r in direct_rows]) if direct_rows else empty
     cpis = np.array([k[0] for k in keys], int)
     idx = np.array([k[1] for k in keys], int)
     per_cpi: dict[int, list[int]] = {}
-    for c, k in keys:
+    for c, k in sorted(set(keys) | set(direct_keys)):
         per_cpi.setdefault(c, []).append(k)
     live: dict[str, dict[tuple[int, int], int]] = {}
     for det, ns, c, cell in live_raw:
@@ -159,7 +197,19 @@ def eve_maps_from_messages(
             found = per_cpi[c][0]
         if found is not None:
             live.setdefault(det, {})[(c, found)] = cell
-    return EveMaps(maps, cpis, idx, skipped_incomplete, skipped_no_code, live, shas)
+    return EveMaps(
+        maps,
+        cpis,
+        idx,
+        skipped_incomplete,
+        skipped_no_code,
+        live,
+        shas,
+        direct_maps=direct,
+        direct_cpis=np.array([k[0] for k in direct_keys], int),
+        direct_eve_index=np.array([k[1] for k in direct_keys], int),
+        skipped_no_reference=skipped_no_reference,
+    )
 
 
 def eve_maps_from_bag(bag: str | Path, config: Config, eve_index: int | None = None, recover: bool = False) -> EveMaps:
@@ -186,6 +236,12 @@ class LeagueEntry:
     trials: int
     live_compared: int = 0  # maps that also have a live decision in the bag
     live_agree: int = 0  # ... with the same decided cell
+    reference: str = 'code'  # the Eve: 'code' (knows the probing code) | 'direct' (reference channel)
+
+    @property
+    def label(self) -> str:
+        """``<detector>`` or ``<detector>_direct`` (`topics.eve_label`)."""
+        return eve_label(self.detector, self.reference)
 
     @property
     def probabilities(self) -> dict[str, float]:
@@ -198,7 +254,13 @@ class LeagueEntry:
 
     def to_json(self) -> dict[str, Any]:
         p, se = self.probabilities, self.standard_errors()
-        out: dict[str, Any] = {'detector': self.detector, 'trials': self.trials, 'counts': dict(self.counts)}
+        out: dict[str, Any] = {
+            'detector': self.detector,
+            'reference': self.reference,
+            'eve': self.label,
+            'trials': self.trials,
+            'counts': dict(self.counts),
+        }
         out.update({f'p_{o}': p[o] for o in OUTCOMES})
         out.update({f'p_{o}_se': se[o] for o in OUTCOMES})
         out['live_compared'], out['live_agree'] = self.live_compared, self.live_agree
@@ -214,15 +276,19 @@ class LeagueResult:
     skipped_incomplete: int
     skipped_no_code: int
     bag: str = ''
+    trials_direct: int = 0  # the reference-channel Eve's maps (0: the bag has no reference samples)
+    skipped_no_reference: int = 0
 
     def to_json(self) -> dict[str, Any]:
         return {
             'bag': self.bag,
             'trials': self.trials,
+            'trials_direct': self.trials_direct,
             'cpis': self.cpis,
             'eve_indices': self.eve_indices,
             'skipped_incomplete': self.skipped_incomplete,
             'skipped_no_code': self.skipped_no_code,
+            'skipped_no_reference': self.skipped_no_reference,
             'detectors': [e.to_json() for e in self.entries],
         }
 
@@ -233,65 +299,84 @@ def run_league(
     detectors: Sequence[str] | None = None,
     params: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> LeagueResult:
-    """Every detector (default: all of `available_detectors()`) on the same maps.
+    """Every detector (default: all of `available_detectors()`) on the same maps, for each Eve the
+    bag has maps of (the code-aware Eve's rows first, then the reference-channel Eve's).
 
-    params : {detector: {param: value}}   passed to `make_detector`
+    params : {detector: {param: value}}   passed to `make_detector` (the same for both Eves)
     """
     names = sorted(available_detectors()) if detectors is None else list(detectors)
     params = dict(params or {})
     unknown = set(params) - set(names)
     if unknown:
         raise MaisacInputError('detector parameters', f'for detectors in the league ({names})', sorted(unknown))
+    eves = maps.by_reference()
     entries = []
-    for name in names:
-        det = make_detector(name, config, **dict(params.get(name, {})))
-        counts = {o: 0 for o in OUTCOMES}
-        entry = LeagueEntry(name, counts, int(maps.maps.shape[0]))
-        if maps.maps.shape[0]:
-            dec = decide(det, maps.maps, config.scenario)
-            for code in np.asarray(dec.outcome).ravel():
-                counts[OUTCOMES[int(code)]] += 1
-            live = maps.live.get(name, {})
-            for k, (c, i) in enumerate(zip(maps.cpis, maps.eve_index, strict=True)):
-                if (int(c), int(i)) in live:
-                    entry.live_compared += 1
-                    entry.live_agree += int(live[(int(c), int(i))] == int(dec.cell[k]))
-        entries.append(entry)
+    for reference, (eve_maps, cpis, eve_index) in eves.items():
+        for name in names:
+            det = make_detector(name, config, **dict(params.get(name, {})))
+            counts = {o: 0 for o in OUTCOMES}
+            entry = LeagueEntry(name, counts, int(eve_maps.shape[0]), reference=reference)
+            if eve_maps.shape[0]:
+                dec = decide(det, eve_maps, config.scenario)
+                for code in np.asarray(dec.outcome).ravel():
+                    counts[OUTCOMES[int(code)]] += 1
+                live = maps.live.get(entry.label, {})
+                for k, (c, i) in enumerate(zip(cpis, eve_index, strict=True)):
+                    if (int(c), int(i)) in live:
+                        entry.live_compared += 1
+                        entry.live_agree += int(live[(int(c), int(i))] == int(dec.cell[k]))
+            entries.append(entry)
+    all_cpis = np.concatenate([c for _, c, _ in eves.values()])
+    all_points = np.concatenate([i for _, _, i in eves.values()])
     return LeagueResult(
         entries,
         int(maps.maps.shape[0]),
-        int(np.unique(maps.cpis).size),
-        sorted({int(i) for i in maps.eve_index}),
+        int(np.unique(all_cpis).size),
+        sorted({int(i) for i in all_points}),
         maps.skipped_incomplete,
         maps.skipped_no_code,
+        trials_direct=int(eves['direct'][0].shape[0]) if 'direct' in eves else 0,
+        skipped_no_reference=maps.skipped_no_reference,
     )
 
 
 def league_table(result: LeagueResult) -> str:
-    """Plain-text table: one row per detector, P(outcome) with standard errors."""
-    head = f'{"detector":<16}' + ''.join(f'{"P(" + o + ")":>16}' for o in OUTCOMES) + f'{"live agree":>14}'
+    """Plain-text table: one row per (Eve, detector), P(outcome) with standard errors."""
+    head = f'{"detector":<20}{"Eve":>10}' + ''.join(f'{"P(" + o + ")":>16}' for o in OUTCOMES) + f'{"live agree":>14}'
     lines = [head, '-' * len(head)]
     for e in result.entries:
         p, se = e.probabilities, e.standard_errors()
         live = f'{e.live_agree}/{e.live_compared}' if e.live_compared else '-'
-        lines.append(f'{e.detector:<16}' + ''.join(f'{p[o]:>9.3f} ±{se[o]:.3f}' for o in OUTCOMES) + f'{live:>14}')
+        lines.append(
+            f'{e.label:<20}{e.reference:>10}' + ''.join(f'{p[o]:>9.3f} ±{se[o]:.3f}' for o in OUTCOMES) + f'{live:>14}'
+        )
+    direct = (
+        f'; reference-channel Eve (direct): {result.trials_direct} trials'
+        if result.trials_direct
+        else '; no reference-channel Eve (the bag has no direct-path reference samples)'
+    )
     lines.append(
-        f'{result.trials} trials = {result.cpis} CPIs x Eve indices {result.eve_indices}'
-        f'; skipped: {result.skipped_incomplete} incomplete, '
-        f'{result.skipped_no_code} without a code'
+        f'code-aware Eve (code): {result.trials} trials = {result.cpis} CPIs x Eve indices {result.eve_indices}'
+        + direct
+        + f'; skipped: {result.skipped_incomplete} incomplete, '
+        f'{result.skipped_no_code} without a code, {result.skipped_no_reference} without reference samples'
     )
     return '\n'.join(lines)
 
 
 def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path:
-    """Grouped bar chart: P(true), P(dummy), P(other), P(none) per detector, with ±1 SE."""
+    """Grouped bar chart: P(true), P(dummy), P(other), P(none) per detector and Eve, with ±1 SE
+    (the reference-channel Eve's bars after a gap, labelled ``<detector>_direct``)."""
     import matplotlib
 
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    names = [e.detector for e in result.entries]
-    x = np.arange(len(names))
+    names = [e.label for e in result.entries]
+    # a gap of one group between the code-aware Eve's detectors and the reference-channel Eve's
+    x = np.arange(len(names)) + np.cumsum(
+        [0] + [int(a.reference != b.reference) for a, b in zip(result.entries, result.entries[1:], strict=False)]
+    )
     width = 0.8 / len(OUTCOMES)
     colours = {'true': '#d62728', 'dummy': '#1f77b4', 'other': '#7f7f7f', 'none': '#2ca02c'}
     fig, ax = plt.subplots(figsize=(max(5.0, 1.3 * len(names) + 3), 3.6), constrained_layout=True)
@@ -299,11 +384,12 @@ def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path
         p = [e.probabilities[o] for e in result.entries]
         se = [e.standard_errors()[o] for e in result.entries]
         ax.bar(x + (j - 1.5) * width, p, width, yerr=se, capsize=2, label=f'P({o})', color=colours[o])
-    ax.set_xticks(x, names)
+    ax.set_xticks(x, names, rotation=30 if result.trials_direct else 0, fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel('probability')
     ax.legend(fontsize=8, loc='upper left', bbox_to_anchor=(1.01, 1.0), frameon=False)
-    ax.set_title(title or f'Detector league: {result.trials} trials ({result.cpis} CPIs)', fontsize=10)
+    eves = f'; reference-channel Eve: {result.trials_direct}' if result.trials_direct else ''
+    ax.set_title(title or f'Detector league: {result.trials} trials ({result.cpis} CPIs){eves}', fontsize=10)
     ax.grid(axis='y', alpha=0.3)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -324,7 +410,7 @@ def save_league(result: LeagueResult, out_dir: str | Path, stem: str = 'league')
             ['detector', 'trials']
             + [f'p_{o}' for o in OUTCOMES]
             + [f'p_{o}_se' for o in OUTCOMES]
-            + ['live_compared', 'live_agree']
+            + ['live_compared', 'live_agree', 'reference']
         )
         for e in result.entries:
             p, se = e.probabilities, e.standard_errors()
@@ -332,7 +418,7 @@ def save_league(result: LeagueResult, out_dir: str | Path, stem: str = 'league')
                 [e.detector, e.trials]
                 + [f'{p[o]:.6g}' for o in OUTCOMES]
                 + [f'{se[o]:.6g}' for o in OUTCOMES]
-                + [e.live_compared, e.live_agree]
+                + [e.live_compared, e.live_agree, e.reference]
             )
     plot_league(result, paths['png'])
     return paths

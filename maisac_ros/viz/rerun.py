@@ -12,12 +12,17 @@ Entities (the default blueprint `default_blueprint` lays them out in four column
                     (the grid index of Eve's DD map; its Observation position), metres, x-y.
 * ``antennas/*``   Tx/Rx regions C_t, C_r of the design in force (Boxes2D), Tx/Rx antenna
                     positions per pulse (MAState), the design's trajectories (LineStrips2D).
-* ``maps/bs``, ``maps/eve``  DD map per CPI: ``power_db`` (Tensor, 10 log10 of the linear
-                    power, delay x Doppler) and ``image`` (viridis on [-30, 0] dB normalised to the
-                    map's peak, delay 0 at the bottom, like `maisac plot-maps`); static boxes at the
-                    true/dummy bins; the Eve detectors' decided bins as points.
-* ``decisions/eve/<detector>``, ``decisions/bs``  outcome code per CPI (0 true, 1 dummy,
-                    2 other, 3 none); ``decisions/bs_detected`` 1/0.
+* ``maps/bs``, ``maps/eve``, ``maps/eve_direct``  DD map per CPI (``eve_direct``: the
+                    reference-channel Eve's, DDMap.reference 'direct', docs/model.md §9):
+                    ``power_db`` (Tensor, 10 log10 of the linear power, delay x Doppler) and
+                    ``image`` (viridis on [-30, 0] dB normalised to the map's peak, delay 0 at the
+                    bottom, like `maisac plot-maps`); static boxes at the true/dummy bins; the Eve
+                    detectors' decided bins as points.
+* ``decisions/eve/<label>``, ``decisions/bs``  outcome code per CPI (0 true, 1 dummy,
+                    2 other, 3 none; label ``<detector>`` or ``<detector>_direct``);
+                    ``decisions/bs_detected`` 1/0.
+* ``observations/eve/reference_db/<index>``  Eve's direct-path reference power |r_E[l]|^2 [dB]
+                    per pulse (Observation.reference), per Eve grid index.
 * ``link/sinr_db/{measured,design}/k<k>``  per-user DL SINR [dB] per CPI (LinkReport).
 * ``optimizer/{objective,psi_eve,sinr_bs}``  metrics of the design in force, logged at every
                     CPI (Design.metrics_json; the objective is Phi of the scheme's last AO stage,
@@ -40,6 +45,7 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.model.geometry import regions_for
 from maisac_ros.resources import project_root
+from maisac_ros.ros.topics import eve_label
 
 __all__ = [
     'DB_FLOOR',
@@ -149,9 +155,15 @@ def default_blueprint():
                     origin='/maps/eve',
                     contents=['$origin/image', '$origin/bins/**', '$origin/decision/**'],
                 ),
+                rrb.Spatial2DView(
+                    name="Reference-channel Eve's DD map [dB] + decisions (kHz x delay)",
+                    origin='/maps/eve_direct',
+                    contents=['$origin/image', '$origin/bins/**', '$origin/decision/**'],
+                ),
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(name='Eve decisions (0 true, 1 dummy, 2 other, 3 none)', origin='/decisions/eve'),
+                rrb.TimeSeriesView(name="Eve's direct-path reference power [dB]", origin='/observations/eve'),
                 rrb.TimeSeriesView(
                     name='BS detection (outcome code; detected 1/0)',
                     origin='/decisions',
@@ -219,7 +231,7 @@ class RerunLogger:
         self._seen_ma_state = False
         self._eve_position: tuple[float, float] | None = None
         self._eve_positions: dict[int, tuple[float, float]] = {}
-        self._eve_map_key: set[tuple[int, int]] = set()
+        self._eve_map_key: set[tuple[str, int, int]] = set()
         self._last_cpi = -1
         self._flipped: set[str] = set()
         self._log_static()
@@ -293,7 +305,7 @@ class RerunLogger:
         self._spatial('scene/eve_grid', rr.Points2D(sc.eve_grid_m[:, :2], radii=0.12, colors=C_GRID), static=True)
         n_d, n_f = sc.delay_bins.size, sc.doppler_bins_hz.size
         tick = (200, 200, 200)
-        for observer in ('bs', 'eve'):
+        for observer in ('bs', 'eve', 'eve_direct'):
             # axis ticks as labels beside the map: delay lags left, Dopplers below
             log(
                 f'maps/{observer}/bins/axes',
@@ -307,7 +319,7 @@ class RerunLogger:
                 static=True,
             )
             boxes = [(sc.true_index, 'true', C_TRUE)]
-            if observer == 'eve':
+            if observer != 'bs':
                 boxes.append((sc.dummy_index, 'dummy', C_DUMMY))
             for (di, fi), label, colour in boxes:
                 log(
@@ -433,12 +445,19 @@ class RerunLogger:
             self._log_antennas(_arr(st.tx_positions_m).reshape(-1, 3), _arr(st.rx_positions_m).reshape(-1, 3))
 
     def _on_Observation(self, msg: Any) -> None:
-        """Remember each Eve grid index's position; the actual Eve is the one Eve's map is of."""
+        """Remember each Eve grid index's position (the actual Eve is the one Eve's map is of);
+        log her direct-path reference power per pulse."""
         if str(msg.observer) != 'eve':
             return
         pos = _arr(msg.observer_position_m)
         if pos.size >= 2:
             self._eve_positions[int(msg.observer_index)] = (float(pos[0]), float(pos[1]))
+        ref = getattr(msg, 'reference', None)  # absent in bags recorded before the field existed
+        if ref is not None and len(ref.re) == 1 and len(ref.im) == 1:
+            power = float(ref.re[0]) ** 2 + float(ref.im[0]) ** 2
+            if power > 0:
+                self._time(int(msg.cpi), _stamp_s(msg))
+                self._scalar(f'observations/eve/reference_db/{int(msg.observer_index)}', 10 * math.log10(power))
 
     def _log_actual_eve(self, index: int) -> None:
         sc = self.config.scenario
@@ -454,15 +473,15 @@ class RerunLogger:
 
     def _on_DDMap(self, msg: Any) -> None:
         rr = self.rr
-        observer = 'bs' if str(msg.observer) == 'bs' else 'eve'
+        observer = 'bs' if str(msg.observer) == 'bs' else _eve_maps(msg)
         cpi = int(msg.cpi)
-        key = (cpi, int(msg.observer_index))
-        if observer == 'eve':  # every Eve detector node republishes the same map
+        key = (observer, cpi, int(msg.observer_index))
+        if observer != 'bs':  # every Eve detector node of one Eve republishes the same map
             if key in self._eve_map_key:
                 return
             self._eve_map_key.add(key)
         self._time(cpi, _stamp_s(msg))
-        if observer == 'eve':
+        if observer != 'bs':
             self._log_actual_eve(int(msg.observer_index))
         delays, dopplers = _arr(msg.delays, np.int64), _arr(msg.dopplers_hz)
         power = _arr(msg.power).reshape(delays.size, dopplers.size)
@@ -483,7 +502,7 @@ class RerunLogger:
             self._scalar('decisions/bs_detected', 1.0 if str(msg.outcome) == 'true' else 0.0)
             self.stats.detections.setdefault('bs', set()).add(cpi)
             return
-        det = str(msg.detector) or 'detector'
+        det = eve_label(str(msg.detector) or 'detector', str(getattr(msg, 'reference', '')))
         if det not in self._detectors:
             self._detectors.append(det)
             colour = DETECTOR_COLOURS[(len(self._detectors) - 1) % len(DETECTOR_COLOURS)]
@@ -494,7 +513,9 @@ class RerunLogger:
         di, fi = int(msg.delay_index), int(msg.doppler_index)
         colour = DETECTOR_COLOURS[self._detectors.index(det) % len(DETECTOR_COLOURS)]
         points = [self._cell_xy(di, fi)] if di >= 0 and fi >= 0 else np.zeros((0, 2))
-        self.rec.log(f'maps/eve/decision/{det}', rr.Points2D(points, radii=0.18, colors=colour, labels=det))
+        self.rec.log(
+            f'maps/{_eve_maps(msg)}/decision/{det}', rr.Points2D(points, radii=0.18, colors=colour, labels=det)
+        )
         self.stats.detections.setdefault(det, set()).add(cpi)
 
     def _on_LinkReport(self, msg: Any) -> None:
@@ -509,6 +530,11 @@ class RerunLogger:
 
     def _on_ProbingReference(self, msg: Any) -> None:
         self._time(int(msg.cpi), _stamp_s(msg))
+
+
+def _eve_maps(msg: Any) -> str:
+    """'eve' or 'eve_direct': whose map an Eve DDMap / Detection is (its ``reference``)."""
+    return 'eve_direct' if str(getattr(msg, 'reference', '')) == 'direct' else 'eve'
 
 
 def view_bag(

@@ -91,6 +91,7 @@ def build(name: str, rng: np.random.Generator):
             samples=convert.complex_to_msg(_c(rng, N_RX)),
             combined=convert.complex_to_msg(_c(rng, 1)),
             design_id='d-1',
+            reference=convert.complex_to_msg(np.zeros(0, complex)),  # the BS has no reference channel
         )
     if name == 'DDMap':
         return convert.ddmap_to_msg(
@@ -104,6 +105,7 @@ def build(name: str, rng: np.random.Generator):
             complete=False,
             pulses_used=15,
             stamp_s=1.6e-3,
+            reference='direct',  # the reference-channel Eve's map
         )
     if name == 'Detection':
         return M.Detection(
@@ -120,6 +122,7 @@ def build(name: str, rng: np.random.Generator):
             peak=1.5,
             detected_cells=[1, 5, 5, 3],
             complete=True,
+            reference='direct',
         )
     if name == 'Design':
         return M.Design(

@@ -1,7 +1,8 @@
 """The emulator's nodes as real processes (launcher, test-unique ROS_DOMAIN_ID, loopback only).
 
 * lockstep with a fixed design: every pulse arrives; Eve's DD maps and decisions (two
-  detectors), the BS map/detection and the UE SINRs equal `simulation.cpi.simulate_cpi` (1e-9);
+  detectors, and the paper rule of the reference-channel Eve), the BS map/detection and the UE
+  SINRs equal `simulation.cpi.simulate_cpi` (1e-9) with the matching `sensing.eve_reference`;
 * the optimizer's design arrives before CPI 0 and every later one satisfies the constraints;
 * free mode at full speed reports its lost pulses (per CPI, per consumer) and never passes an
   incomplete CPI off as complete;
@@ -172,7 +173,8 @@ def _graph(tmp_path, **kw) -> tuple[Launcher, dict]:
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
     design, path = fixed_design
-    n_cpis, seed, eve_index, detectors = 4, 7, 5, ['paper', 'ca_cfar']
+    # paper_direct: the paper rule on the reference-channel Eve's maps (docs/model.md §9)
+    n_cpis, seed, eve_index, detectors = 4, 7, 5, ['paper', 'ca_cfar', 'paper_direct']
     probe = Probe(rclpy_context, detectors, pulses=True)
     launcher, _ = _graph(
         tmp_path,
@@ -184,14 +186,24 @@ def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
             'channel': {'eve_grid_index': eve_index},
         },
     )
-    consumers = ['channel', 'eve_paper', 'eve_ca_cfar', 'bs_sensing', 'ue_rx']
+    consumers = ['channel', 'eve_paper', 'eve_ca_cfar', 'eve_paper_direct', 'bs_sensing', 'ue_rx']
     try:
         launcher.start()
         probe.spin(
             lambda: (
                 all(
                     len(probe.got[k]) >= n_cpis
-                    for k in ('map/paper', 'det/paper', 'map/ca_cfar', 'det/ca_cfar', 'bs_map', 'bs_det', 'link')
+                    for k in (
+                        'map/paper',
+                        'det/paper',
+                        'map/ca_cfar',
+                        'det/ca_cfar',
+                        'map/paper_direct',
+                        'det/paper_direct',
+                        'bs_map',
+                        'bs_det',
+                        'link',
+                    )
                 )
                 and len(probe.got['status']) >= n_cpis * len(consumers)
             ),
@@ -214,16 +226,25 @@ def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
             assert s.pulses_dropped_malformed == 0 and s.pulses_out_of_order == 0
     # the core's CPI for the same design, seed and Eve position
     eve_m = SC.eve_grid_m[eve_index]
-    dets = {'paper': None, 'ca_cfar': make_detector('ca_cfar', CONFIG)}
+    direct = load_config(overrides={'sensing.eve_reference': 'direct'})
+    dets = {
+        'paper': (None, CONFIG),
+        'ca_cfar': (make_detector('ca_cfar', CONFIG), CONFIG),
+        'paper_direct': (None, direct),
+    }
     n_f = SC.doppler_bins_hz.size
-    for name, det in dets.items():
+    code_maps = {m.cpi: m for m in probe.got['map/paper']}
+    for name, (det, config) in dets.items():
         maps = {m.cpi: m for m in probe.got[f'map/{name}']}
         decisions = {d.cpi: d for d in probe.got[f'det/{name}']}
         for k in range(n_cpis):
-            ref = simulate_cpi(design, CONFIG, eve_m, seed, k, eve_detector=det)
+            ref = simulate_cpi(design, config, eve_m, seed, k, eve_detector=det)
             got = convert.msg_to_ddmap(maps[k], (SC.delay_bins.size, n_f))
-            np.testing.assert_allclose(got.power, ref.eve_map[0], rtol=1e-9, atol=0)
+            np.testing.assert_allclose(got.power, ref.eve_map[0], rtol=1e-9, atol=0, err_msg=f'{name} CPI {k}')
             assert maps[k].complete and maps[k].pulses_used == L and maps[k].observer_index == eve_index
+            assert maps[k].reference == decisions[k].reference == config.sensing.eve_reference
+            if name == 'paper_direct':  # her own map, not the code-aware Eve's
+                assert not np.allclose(got.power, convert.msg_to_ddmap(code_maps[k]).power)
             d = decisions[k]
             assert d.outcome == OUTCOMES[int(ref.eve.outcome[0])], (name, k)
             cell = int(ref.eve.cell[0])
@@ -621,6 +642,16 @@ def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:
         ('channel', ['-p', 'eve_grid_index:=99'], 'channel.eve_grid_index: must be -1 or an index in 0 .. 15'),
         ('channel', ['-p', 'target_velocity_mps:=[1.0, 2.0]'], 'channel.target_velocity_mps: must be 3 numbers'),
         ('eve_detector', ['-p', 'detector:=nonesuch'], 'eve_detector.detector: must be one of'),
+        (
+            'eve_detector',
+            ['-p', 'eve_reference:=codebook'],
+            'eve_detector.eve_reference: must be one of config|code|direct',
+        ),
+        (
+            'eve_detector',
+            ['-p', "config_overrides:='{sensing.eve_reference: both}'"],
+            'sensing.eve_reference: must be one of code|direct',
+        ),
         ('optimizer', ['-p', 'scheme:=b9'], 'optimizer.scheme: must be one of proposed|b1|b2|b3'),
         (
             'optimizer',

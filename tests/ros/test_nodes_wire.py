@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from maisac_msgs.msg import MAState, Observation, Pulse
+from maisac_msgs.msg import ComplexArray, MAState, Observation, Pulse
 from rclpy.serialization import deserialize_message, serialize_message
 
 from maisac_ros.ros import codec as wire
@@ -84,6 +84,7 @@ def test_observation_bytes_equal_rclpy(observer, n, design_id):
     rng = np.random.default_rng(n)
     samples, pos = _c(rng, n), rng.standard_normal(3)
     comb = complex(samples[0] * 0.5)
+    ref = complex(_c(rng, 1)[0]) if observer == 'eve' else None  # Eve's direct-path sample
     msg = Observation(
         header=convert.header(1.5),
         cpi=7,
@@ -95,6 +96,7 @@ def test_observation_bytes_equal_rclpy(observer, n, design_id):
         samples=convert.complex_to_msg(samples),
         combined=convert.complex_to_msg(comb),
         design_id=design_id,
+        reference=convert.complex_to_msg(np.zeros(0, complex) if ref is None else np.array([ref])),
     )
     data = wire.encode_observation(
         stamp=(1, 500_000_000),
@@ -108,12 +110,13 @@ def test_observation_bytes_equal_rclpy(observer, n, design_id):
         samples=samples,
         combined=comb,
         design_id=design_id,
+        reference=ref,
     )
     assert deserialize_message(data, Observation) == msg
     back = wire.decode_observation(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
-    assert (back.cpi, back.pulse, back.observer_index, back.design_id) == (7, 15, 3, design_id)
+    assert (back.cpi, back.pulse, back.observer_index, back.design_id, back.reference) == (7, 15, 3, design_id, ref)
     scalar = wire.decode_observation_scalar(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
-    assert scalar == (7, 15, 3, comb, design_id)
+    assert scalar == (7, 15, 3, comb, design_id, ref)
     assert back.samples.tobytes() == samples.tobytes() and back.combined == comb
     np.testing.assert_array_equal(back.position_m, pos)
     assert wire.peek_cpi(data) == 7
@@ -199,7 +202,61 @@ def test_batch_encoders_equal_rclpy_message_by_message():
             samples=convert.complex_to_msg(y[i]),
             combined=convert.complex_to_msg(y[i, 2:3]),
             design_id='d-7',
+            reference=convert.complex_to_msg(np.zeros(0, complex)),
         )
+    got_eve = wire.encode_observations(
+        stamps=stamps,
+        frame_id='bs',
+        cpi=9,
+        pulses=pulses,
+        n_pulses=L,
+        observer='eve',
+        observer_index=4,
+        position_m=pos,
+        samples=y[:, :1],
+        combined=y[:, 0],
+        design_id='d-7',
+        reference=y[:, 3:4],
+    )
+    for i in range(n):
+        assert deserialize_message(got_eve[i], Observation).reference == convert.complex_to_msg(y[i, 3:4])
+        back = wire.decode_observation_scalar(got_eve[i], n_pulses=L, n_samples=1, observer='eve')
+        assert back.reference == y[i, 3] and back.combined == y[i, 0]
+
+
+def _eve_observation(**changes) -> Observation:
+    msg = Observation(
+        header=convert.header(0.5),
+        cpi=2,
+        pulse=3,
+        n_pulses=L,
+        observer='eve',
+        observer_index=1,
+        observer_position_m=convert.float64_to_seq(np.array([14.0, 0.0, 0.0])),
+        samples=convert.complex_to_msg(np.array([1 + 2j])),
+        combined=convert.complex_to_msg(np.array([1 + 2j])),
+        design_id='d',
+        reference=convert.complex_to_msg(np.array([0.5 - 1j])),
+    )
+    for key, value in changes.items():
+        setattr(msg, key, value)
+    return msg
+
+
+def test_observation_reference_unset_or_empty_reads_as_none_and_bad_ones_are_rejected():
+    # a typed message that leaves the field unset (shape []) and one with no sample (shape [0])
+    unset = serialize_message(_eve_observation(reference=ComplexArray()))
+    with_ref = serialize_message(_eve_observation())
+    without = serialize_message(_eve_observation(reference=convert.complex_to_msg(np.zeros(0, complex))))
+    for data in (unset, without):
+        for decode in (wire.decode_observation, wire.decode_observation_scalar):
+            assert decode(data, n_pulses=L, n_samples=1, observer='eve').reference is None
+    assert wire.decode_observation_scalar(with_ref, n_pulses=L, n_samples=1, observer='eve').reference == 0.5 - 1j
+    two = serialize_message(_eve_observation(reference=convert.complex_to_msg(np.array([1.0, 2.0]))))
+    nan = serialize_message(_eve_observation(reference=convert.complex_to_msg(np.array([complex('nan')]))))
+    for data in (two, nan):
+        with pytest.raises(MalformedMessage, match='reference'):
+            wire.decode_observation_scalar(data, n_pulses=L, n_samples=1, observer='eve')
 
 
 def _bad(mutate):
