@@ -375,7 +375,7 @@ def test_every_registered_detector_counts_by_hand(run):
 
     res = run_league(eve_maps_from_bag(run.bag, run.config), run.config)
     names = sorted(available_detectors())
-    assert [e.label for e in res.entries] == names + [n + '_direct' for n in names]
+    assert [e.label for e in res.entries] == names + [n + ' (direct)' for n in names]
     assert [e.reference for e in res.entries] == ['code'] * len(names) + ['direct'] * len(names)
     assert res.trials == res.trials_direct == run.n_cpi * run.config.scenario.n_eve
     sc = run.config.scenario
@@ -411,11 +411,11 @@ def test_live_decisions_agree(run, eve_index):
     from maisac_ros.studies.league import eve_maps_from_bag, run_league
 
     res = run_league(eve_maps_from_bag(run.bag, run.config, eve_index=eve_index), run.config)
-    by = {e.label: e for e in res.entries}
-    for name in (*LIVE_DETECTORS, *(n + '_direct' for n in LIVE_DIRECT)):
-        assert by[name].live_compared == run.n_cpi, name
-        assert by[name].live_agree == run.n_cpi, name
-    assert by['os_cfar'].live_compared == 0 and by['ca_cfar_direct'].live_compared == 0
+    by = {(e.detector, e.reference): e for e in res.entries}
+    for key in (*((n, 'code') for n in LIVE_DETECTORS), *((n, 'direct') for n in LIVE_DIRECT)):
+        assert by[key].live_compared == run.n_cpi, key
+        assert by[key].live_agree == run.n_cpi, key
+    assert by['os_cfar', 'code'].live_compared == 0 and by['ca_cfar', 'direct'].live_compared == 0
     n_points = 1 if eve_index is not None else run.config.scenario.n_eve
     assert res.trials == run.n_cpi * n_points
 
@@ -449,10 +449,10 @@ def test_cli_league_writes_table_json_csv_png(run, tmp_path, capsys):
         == 0
     )
     text = capsys.readouterr().out
-    assert 'paper' in text and 'ca_cfar' in text and 'P(dummy)' in text and 'ca_cfar_direct' in text
+    assert 'paper' in text and 'ca_cfar' in text and 'P(dummy)' in text and 'ca_cfar (direct)' in text
     data = json.loads((tmp_path / 'league.json').read_text())
     assert [d['detector'] for d in data['detectors']] == ['paper', 'ca_cfar', 'paper', 'ca_cfar']
-    assert [d['eve'] for d in data['detectors']] == ['paper', 'ca_cfar', 'paper_direct', 'ca_cfar_direct']
+    assert [d['reference'] for d in data['detectors']] == ['code', 'code', 'direct', 'direct']
     for d in data['detectors']:
         trials = data['trials'] if d['reference'] == 'code' else data['trials_direct']
         assert sum(d['counts'].values()) == d['trials'] == trials

@@ -91,8 +91,8 @@ def test_scalars_every_cpi(viewed):
         assert sorted(_by_cpi(rrd[f'/decisions/eve/{det}'], 'Scalars:scalars')) == every
         assert sorted(_by_cpi(rrd[f'/maps/eve/decision/{det}'], 'Points2D:positions')) == every
     for det in LIVE_DIRECT:  # the reference-channel Eve's decisions, on her own map
-        assert sorted(_by_cpi(rrd[f'/decisions/eve/{det}_direct'], 'Scalars:scalars')) == every
-        assert sorted(_by_cpi(rrd[f'/maps/eve_direct/decision/{det}_direct'], 'Points2D:positions')) == every
+        assert sorted(_by_cpi(rrd[f'/decisions/eve_direct/{det}'], 'Scalars:scalars')) == every
+        assert sorted(_by_cpi(rrd[f'/maps/eve_direct/decision/{det}'], 'Points2D:positions')) == every
     # Eve's direct-path reference power, every pulse of every CPI, per grid index
     L = run.config.scenario.n_pulses
     sent_ref = [

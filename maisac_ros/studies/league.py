@@ -11,8 +11,8 @@ pulses are skipped and counted.
 Both Eves (docs/model.md §9): the code-aware Eve above, and - when the Eve Observations carry her
 direct-path reference samples (``reference``, as the channel node publishes them) - the
 reference-channel Eve, whose maps are ``ddmap.dd_map_with_reference(combined, reference)`` of the
-same CPIs. Every detector decides on both; the reference-channel Eve's rows are labelled
-``<detector>_direct`` (`topics.eve_label`).
+same CPIs. Every detector decides on both; each row says which Eve (``reference``: code |
+direct).
 
 If the bag also holds live decisions (``Detection`` with ``observer == 'eve'``, e.g. from
 ``/maisac/eve/<detector>/detection``), the league reports for each such detector how often its
@@ -37,7 +37,6 @@ from maisac_ros.detectors.base import OUTCOMES, decide
 from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
-from maisac_ros.ros.topics import eve_label
 
 __all__ = [
     'EveMaps',
@@ -71,8 +70,8 @@ class EveMaps:
     eve_index: np.ndarray  # (M,) int, Eve grid index of each map
     skipped_incomplete: int = 0  # (CPI, Eve index) groups with missing/duplicate pulses
     skipped_no_code: int = 0  # groups whose CPI had no ProbingReference nor Design
-    live: dict[str, dict[tuple[int, int], int]] = field(default_factory=dict)
-    """Live Eve decisions in the bag: Eve label (`topics.eve_label`) -> {(cpi, eve_index): flat cell or -1}."""
+    live: dict[tuple[str, str], dict[tuple[int, int], int]] = field(default_factory=dict)
+    """Live Eve decisions in the bag: (detector, reference) -> {(cpi, eve_index): flat cell or -1}."""
     config_sha256: set[str] = field(default_factory=set)  # of the bag's designs
     # the reference-channel Eve's maps: complete groups whose every pulse carries her reference
     direct_maps: np.ndarray | None = None  # (M', D, F) linear power
@@ -112,7 +111,7 @@ def eve_maps_from_messages(
     duplicates: set[tuple[int, int]] = set()
     codes: dict[int, np.ndarray] = {}
     designs: list[tuple[int, np.ndarray]] = []
-    live_raw: list[tuple[str, str, int, int]] = []  # detector, namespace, cpi, cell
+    live_raw: list[tuple[tuple[str, str], str, int, int]] = []  # (detector, reference), namespace, cpi, cell
     map_index: dict[tuple[str, int], int] = {}  # (namespace, cpi) -> Eve index
     shas: set[str] = set()
     n_f = sc.doppler_bins_hz.size
@@ -144,8 +143,8 @@ def eve_maps_from_messages(
         elif name == 'Detection' and str(msg.observer) == 'eve':
             di, fi = int(msg.delay_index), int(msg.doppler_index)
             cell = di * n_f + fi if di >= 0 and fi >= 0 else -1
-            label = eve_label(str(msg.detector), str(getattr(msg, 'reference', '')))
-            live_raw.append((label, topic.rsplit('/', 1)[0], int(msg.cpi), cell))
+            eve = (str(msg.detector), 'direct' if str(getattr(msg, 'reference', '')) == 'direct' else 'code')
+            live_raw.append((eve, topic.rsplit('/', 1)[0], int(msg.cpi), cell))
         elif name == 'DDMap' and str(msg.observer) == 'eve':
             map_index[(topic.rsplit('/', 1)[0], int(msg.cpi))] = int(msg.observer_index)
     designs.sort(key=lambda d: d[0])
@@ -190,7 +189,7 @@ def eve_maps_from_messages(
     per_cpi: dict[int, list[int]] = {}
     for c, k in sorted(set(keys) | set(direct_keys)):
         per_cpi.setdefault(c, []).append(k)
-    live: dict[str, dict[tuple[int, int], int]] = {}
+    live: dict[tuple[str, str], dict[tuple[int, int], int]] = {}
     for det, ns, c, cell in live_raw:
         found = map_index.get((ns, c))
         if found is None and len(per_cpi.get(c, [])) == 1:
@@ -240,8 +239,8 @@ class LeagueEntry:
 
     @property
     def label(self) -> str:
-        """``<detector>`` or ``<detector>_direct`` (`topics.eve_label`)."""
-        return eve_label(self.detector, self.reference)
+        """The row's name in tables and charts: the detector, marked for the reference-channel Eve."""
+        return self.detector if self.reference == 'code' else f'{self.detector} (direct)'
 
     @property
     def probabilities(self) -> dict[str, float]:
@@ -257,7 +256,6 @@ class LeagueEntry:
         out: dict[str, Any] = {
             'detector': self.detector,
             'reference': self.reference,
-            'eve': self.label,
             'trials': self.trials,
             'counts': dict(self.counts),
         }
@@ -320,7 +318,7 @@ def run_league(
                 dec = decide(det, eve_maps, config.scenario)
                 for code in np.asarray(dec.outcome).ravel():
                     counts[OUTCOMES[int(code)]] += 1
-                live = maps.live.get(entry.label, {})
+                live = maps.live.get((name, reference), {})
                 for k, (c, i) in enumerate(zip(cpis, eve_index, strict=True)):
                     if (int(c), int(i)) in live:
                         entry.live_compared += 1

@@ -18,9 +18,9 @@ Entities (the default blueprint `default_blueprint` lays them out in four column
                     ``image`` (viridis on [-30, 0] dB normalised to the map's peak, delay 0 at the
                     bottom, like `maisac plot-maps`); static boxes at the true/dummy bins; the Eve
                     detectors' decided bins as points.
-* ``decisions/eve/<label>``, ``decisions/bs``  outcome code per CPI (0 true, 1 dummy,
-                    2 other, 3 none; label ``<detector>`` or ``<detector>_direct``);
-                    ``decisions/bs_detected`` 1/0.
+* ``decisions/eve/<detector>``, ``decisions/eve_direct/<detector>`` (the reference-channel
+                    Eve's), ``decisions/bs``  outcome code per CPI (0 true, 1 dummy, 2 other,
+                    3 none); ``decisions/bs_detected`` 1/0.
 * ``observations/eve/reference_db/<index>``  Eve's direct-path reference power |r_E[l]|^2 [dB]
                     per pulse (Observation.reference), per Eve grid index.
 * ``link/sinr_db/{measured,design}/k<k>``  per-user DL SINR [dB] per CPI (LinkReport).
@@ -45,7 +45,6 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.model.geometry import regions_for
 from maisac_ros.resources import project_root
-from maisac_ros.ros.topics import eve_label
 
 __all__ = [
     'DB_FLOOR',
@@ -163,6 +162,7 @@ def default_blueprint():
             ),
             rrb.Vertical(
                 rrb.TimeSeriesView(name='Eve decisions (0 true, 1 dummy, 2 other, 3 none)', origin='/decisions/eve'),
+                rrb.TimeSeriesView(name='Reference-channel Eve decisions', origin='/decisions/eve_direct'),
                 rrb.TimeSeriesView(name="Eve's direct-path reference power [dB]", origin='/observations/eve'),
                 rrb.TimeSeriesView(
                     name='BS detection (outcome code; detected 1/0)',
@@ -225,7 +225,7 @@ class RerunLogger:
         self.config = config
         self.rec = recording if recording is not None else make_recording()
         self.stats = VizStats()
-        self._detectors: list[str] = []
+        self._detectors: list[tuple[str, str]] = []  # (whose maps: 'eve' | 'eve_direct', detector)
         self._design_metrics: dict[str, float] = {}
         self._design_traj: tuple[np.ndarray, np.ndarray] | None = None
         self._seen_ma_state = False
@@ -502,21 +502,21 @@ class RerunLogger:
             self._scalar('decisions/bs_detected', 1.0 if str(msg.outcome) == 'true' else 0.0)
             self.stats.detections.setdefault('bs', set()).add(cpi)
             return
-        det = eve_label(str(msg.detector) or 'detector', str(getattr(msg, 'reference', '')))
-        if det not in self._detectors:
-            self._detectors.append(det)
+        det = str(msg.detector) or 'detector'
+        eve = _eve_maps(msg)
+        if (eve, det) not in self._detectors:
+            self._detectors.append((eve, det))
             colour = DETECTOR_COLOURS[(len(self._detectors) - 1) % len(DETECTOR_COLOURS)]
+            name = det if eve == 'eve' else f'{det} (direct)'
             self.rec.log(
-                f'decisions/eve/{det}', rr.SeriesPoints(colors=colour, names=det, marker_sizes=3.0), static=True
+                f'decisions/{eve}/{det}', rr.SeriesPoints(colors=colour, names=name, marker_sizes=3.0), static=True
             )
-        self._scalar(f'decisions/eve/{det}', code)
+        self._scalar(f'decisions/{eve}/{det}', code)
         di, fi = int(msg.delay_index), int(msg.doppler_index)
-        colour = DETECTOR_COLOURS[self._detectors.index(det) % len(DETECTOR_COLOURS)]
+        colour = DETECTOR_COLOURS[self._detectors.index((eve, det)) % len(DETECTOR_COLOURS)]
         points = [self._cell_xy(di, fi)] if di >= 0 and fi >= 0 else np.zeros((0, 2))
-        self.rec.log(
-            f'maps/{_eve_maps(msg)}/decision/{det}', rr.Points2D(points, radii=0.18, colors=colour, labels=det)
-        )
-        self.stats.detections.setdefault(det, set()).add(cpi)
+        self.rec.log(f'maps/{eve}/decision/{det}', rr.Points2D(points, radii=0.18, colors=colour, labels=det))
+        self.stats.detections.setdefault(det if eve == 'eve' else f'{det} (direct)', set()).add(cpi)
 
     def _on_LinkReport(self, msg: Any) -> None:
         self._time(int(msg.cpi), _stamp_s(msg))
