@@ -19,8 +19,8 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import Design, initial_design
 from maisac_ros.model.geometry import random_static_layout, regions_for
-from maisac_ros.model.signals import complex_normal, eve_reference, probing_code, synthesize_cpi
-from maisac_ros.simulation.cpi import STREAM_EVE_REFERENCE, channel_cpi, cpi_rng, simulate_cpi, transmit_cpi
+from maisac_ros.model.signals import complex_normal, eve_reference, probing_code, qpsk, synthesize_cpi
+from maisac_ros.simulation.cpi import STREAM_CHANNEL, channel_cpi, cpi_rng, simulate_cpi, transmit_cpi
 from maisac_ros.simulation.monte_carlo import monte_carlo
 
 OUTCOMES = ('true', 'dummy', 'other', 'none')
@@ -92,7 +92,7 @@ def test_direct_reference_follows_the_per_pulse_equation():
             np.testing.assert_allclose(got[t, e], want, rtol=0, atol=1e-11 * np.abs(want).max())
     # one point per realisation: the same samples
     paired = eve_reference(sig.x, d.p_tx, eve[[2, 0, 3]], sc)
-    np.testing.assert_array_equal(paired, got[np.arange(3), [2, 0, 3]])
+    np.testing.assert_allclose(paired, got[np.arange(3), [2, 0, 3]], rtol=1e-13)
 
 
 def test_direct_reference_noise_is_cn_with_the_configured_power():
@@ -144,7 +144,12 @@ def test_reference_eve_statistic_of_a_cpi_equals_a_double_loop(mode):
     res = simulate_cpi(d, cfg, eve, seed, cpi)
     _, x = transmit_cpi(d, cfg, seed, cpi)
     rx = channel_cpi(x, d, cfg, eve, seed, cpi)
-    noise = complex_normal(cpi_rng(seed, cpi, STREAM_EVE_REFERENCE), (2, sc.n_pulses), sc.noise_power)
+    # the channel's stream in its documented order: UL symbols, BS / Eve / UE noise, reference noise
+    rng = cpi_rng(seed, cpi, STREAM_CHANNEL)
+    qpsk(rng, (sc.n_pulses, sc.k_ul))
+    for shape in ((1, sc.n_pulses, sc.n_rx), (1, 2, sc.n_pulses), (1, sc.n_pulses, sc.k_dl)):
+        complex_normal(rng, shape, sc.noise_power)
+    noise = complex_normal(rng, (2, sc.n_pulses), sc.noise_power)
     for e in range(2):
         r_e = _loop_reference(x, d.p_tx, eve[e], sc) + noise[e]
         np.testing.assert_allclose(rx['r_eve'][e], r_e, rtol=0, atol=1e-11 * np.abs(r_e).max())

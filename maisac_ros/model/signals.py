@@ -355,11 +355,13 @@ def eve_reference(
     (broadcast leading axes..., L) complex, sqrt(W)
     """
     eve_m = np.asarray(eve_m, dtype=float)
-    u_e = ch.unit_vector(eve_m)  # (..., 3)
-    # a_t^H(P_t[l]; u_E) = exp(+j 2pi/lambda u_E^T p_t,n[l]): (..., L, N_tx)
-    a_t_h = np.exp(2j * np.pi / sc.wavelength_m * np.einsum('lnk,...k->...ln', p_tx, u_e))
-    g_be = ch.point_gain(np.zeros(3), eve_m, sc)  # (...,)
-    r = g_be[..., None] * np.einsum('...ln,...ln->...l', a_t_h, x)
+    d_be = np.sqrt(np.sum(eve_m**2, axis=-1))  # ||p_E|| (...,)
+    u_e = eve_m / d_be[..., None]
+    # a_t^H(P_t[l]; u_E) = exp(+j 2pi/lambda u_E^T p_t,n[l]); one GEMM for every pulse, antenna, point
+    phase = p_tx.reshape(-1, 3) @ u_e.reshape(-1, 3).T  # (L N_tx, P)
+    a_t_h = np.exp((2j * np.pi / sc.wavelength_m) * phase).T.reshape(u_e.shape[:-1] + p_tx.shape[:2])
+    g_be = np.sqrt(sc.beta0) * d_be ** (-sc.path_loss_exponent / 2) * np.exp(-2j * np.pi * d_be / sc.wavelength_m)
+    r = g_be[..., None] * np.sum(a_t_h * x, axis=-1)
     if rng is not None:
         r = r + complex_normal(rng, r.shape, sc.noise_power)
     return r

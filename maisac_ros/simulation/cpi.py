@@ -4,8 +4,8 @@
 and produces every receiver's samples; `eve_detector` and `bs_sensing` form DD maps and decide.
 Each part draws from its own seeded stream per CPI, so the graph and `simulate_cpi` (the
 library's reference for the same seed) produce identical numbers. The channel also forms Eve's
-direct-path reference samples r_E[l] (docs/model.md §9), their noise from a stream of their own
-(STREAM_EVE_REFERENCE), so every other number is the same with or without them;
+direct-path reference samples r_E[l] (docs/model.md §9), their noise drawn after every other draw
+of its stream, so every other number is the same with or without them;
 ``sensing.eve_reference`` chooses which reference Eve's map is formed with.
 """
 
@@ -25,7 +25,6 @@ from maisac_ros.model.surrogates import map_regions
 
 __all__ = [
     'STREAM_CHANNEL',
-    'STREAM_EVE_REFERENCE',
     'STREAM_TX',
     'CpiResult',
     'channel_cpi',
@@ -36,11 +35,11 @@ __all__ = [
     'transmit_cpi',
 ]
 
-STREAM_TX, STREAM_CHANNEL, STREAM_EVE_REFERENCE = 1, 2, 3
+STREAM_TX, STREAM_CHANNEL = 1, 2
 
 
 def cpi_rng(seed: int, cpi: int, stream: int) -> np.random.Generator:
-    """The generator of one part (STREAM_TX | STREAM_CHANNEL | STREAM_EVE_REFERENCE) for one CPI of a seeded run."""
+    """The generator of one part (STREAM_TX | STREAM_CHANNEL) for one CPI of a seeded run."""
     return np.random.default_rng([int(seed), int(cpi), int(stream)])
 
 
@@ -57,14 +56,15 @@ def channel_cpi(
     """channel's CPI: x (L, N_tx) -> UL symbols and the samples of BS, Eve (each row of eve_m) and UEs.
 
     Returns x_ul (L, K_ul), y_bs (L, N_rx), y_bs_comb (L,), z_eve (N_E, L), y_ue (L, K_dl) and
-    r_eve (N_E, L), Eve's direct-path reference samples (docs/model.md §9).
+    r_eve (N_E, L), Eve's direct-path reference samples (docs/model.md §9). Draw order of the
+    channel's stream: UL symbols, the noise of `propagate` (BS, Eve, UE), then the reference noise.
     """
     sc = config.scenario
     rng = cpi_rng(seed, cpi, STREAM_CHANNEL)
     x_ul = qpsk(rng, (sc.n_pulses, sc.k_ul))
     eve_m = np.atleast_2d(eve_m)
     y_bs, y_bs_comb, z_eve, y_ue = propagate(x[None], x_ul[None], design.p_tx, design.p_rx, sc, eve_m, rng)
-    r_eve = eve_reference(x, design.p_tx, eve_m, sc, cpi_rng(seed, cpi, STREAM_EVE_REFERENCE))
+    r_eve = eve_reference(x, design.p_tx, eve_m, sc, rng)  # after every other draw: nothing else moves
     return {
         'x_ul': x_ul,
         'y_bs': y_bs[0],
