@@ -50,6 +50,10 @@ PARAMS = (
 
 
 class EveDetector(SampledMapNode):
+    #: the Eve this node is, from ``eve_reference`` in __init__ ('code' for a subclass that sets
+    #: itself up without it, as examples/custom_detector's node)
+    reference = 'code'
+
     def __init__(self, **node_kwargs) -> None:
         super().__init__('eve_detector', PARAMS, **node_kwargs)
         name = self.params.detector
