@@ -788,13 +788,15 @@ def _pulse_spec(n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> tuple[dict, dict]
     return sizes, fixed
 
 
-def _observation_spec(n_samples: int, n_reference: int) -> tuple[dict, dict]:
-    """``n_reference``: 1 for Eve's direct-path sample (docs/model.md §9), 0 for the BS's and UEs'."""
+def _observation_spec(n_samples: int, n_reference: int | None = None) -> tuple[dict, dict]:
+    """``n_reference``: 1 for Eve's direct-path sample (docs/model.md §9), 0 for the BS's and UEs';
+    None (the readers): its sizes are read from the buffer and checked by `_reference_value`."""
     sizes: dict[str, int] = {'observer_position_m': 3}
     fixed: dict[str, Any] = {}
     _complex_1d(sizes, fixed, 'samples', n_samples)
     _complex_1d(sizes, fixed, 'combined', 1)
-    _complex_1d(sizes, fixed, 'reference', n_reference)
+    if n_reference is not None:
+        _complex_1d(sizes, fixed, 'reference', n_reference)
     return sizes, fixed
 
 
@@ -845,8 +847,8 @@ def _pulse_reader(defs: MsgDefinitions, n_tx: int, n_rx: int, k_dl: int, k_ul: i
 
 @lru_cache(maxsize=64)
 def _observation_reader(defs: MsgDefinitions, n_samples: int) -> _FastReader:
-    """Observations with Eve's reference sample or none (shape [0])."""
-    return _FastReader(defs, OBSERVATION_TYPE, [_observation_spec(n_samples, n) for n in (1, 0)])
+    """Observations with any reference (Eve's one sample, none, unset): `_reference_value` checks it."""
+    return _FastReader(defs, OBSERVATION_TYPE, [_observation_spec(n_samples)])
 
 
 @lru_cache(maxsize=4)
@@ -933,13 +935,18 @@ class ObservationScalar(NamedTuple):
 _OBSERVATION_SCALAR = ('cpi', 'pulse', 'observer_index', 'combined.re[0]', 'combined.im[0]', 'design_id')
 
 
-def _reference_value(c: _Compiled, t: tuple) -> complex | None:
-    """The reference sample of a fast-decoded Observation (None when its layout has none)."""
-    i, n = c.runs['reference.re']
-    if not n:
-        return None
-    j, _ = c.runs['reference.im']
-    return complex(t[i], t[j])
+def _reference_value(c: _Compiled, t: tuple) -> tuple[bool, complex | None]:
+    """(readable here, sample) of a fast-decoded Observation's reference: one sample, none (shape
+    [0]) or unset (shape [], a typed message without it); anything else is left to the exact
+    reader, which names what is wrong."""
+    i, dims = c.runs['reference.shape']
+    j, n = c.runs['reference.re']
+    k, m = c.runs['reference.im']
+    if dims == 0 and n == m == 0:
+        return True, None
+    if dims != 1 or not t[i] == n == m or n > 1:
+        return False, None
+    return True, (complex(t[j], t[k]) if n else None)
 
 
 def _fast_observation(
@@ -951,7 +958,7 @@ def _fast_observation(
     if n_samples is None:
         return None
     fast = _observation_reader(defs, n_samples).unpack(buf)
-    if fast is None:
+    if fast is None or not _reference_value(*fast)[0]:
         return None
     c, t = fast
     _check_index('Observation', t[c.index['pulse']], t[c.index['n_pulses']], n_pulses)
@@ -1264,7 +1271,7 @@ class Codec:
             return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id, o.reference)
         c, t = fast
         cpi, pulse, index, re, im, design_id = c.getter(_OBSERVATION_SCALAR)(t)
-        return ObservationScalar(cpi, pulse, index, complex(re, im), _text(design_id), _reference_value(c, t))
+        return ObservationScalar(cpi, pulse, index, complex(re, im), _text(design_id), _reference_value(c, t)[1])
 
     def decode_observation(
         self,
@@ -1290,7 +1297,7 @@ class Codec:
                 c.complex(t, 'samples'),
                 complex(t[i], t[j]),
                 c.text(t, 'design_id'),
-                _reference_value(c, t),
+                _reference_value(c, t)[1],
             )
         return _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
 

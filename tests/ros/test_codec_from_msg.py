@@ -258,8 +258,26 @@ def test_fast_paths_taken_for_any_strings(frame, design, observer, node, seed):
         assert (o.cpi, o.pulse, o.observer, o.observer_index, o.design_id) == (5, 3, observer, 2, design)
         assert o.samples.tobytes() == y.tobytes() and o.combined == y[1]
         scalar = codec.decode_observation_scalar(obs, n_pulses=L, n_samples=N_RX, observer=observer)
-        assert scalar == (5, 3, 2, y[1], design)
+        assert scalar == (5, 3, 2, y[1], design, None)
         assert codec.peek_cpi(obs) == 5
+        # Eve's, with her direct-path reference sample (docs/model.md §9)
+        eve = codec.encode_observation(
+            stamp=(1, 2),
+            frame_id=frame,
+            cpi=5,
+            pulse=3,
+            n_pulses=L,
+            observer=observer,
+            observer_index=2,
+            position_m=np.array([1.0, 2.0, 3.0]),
+            samples=y[:1],
+            combined=y[0],
+            design_id=design,
+            reference=y[2],
+        )
+        scalar = codec.decode_observation_scalar(eve, n_pulses=L, n_samples=1, observer=observer)
+        assert scalar == (5, 3, 2, y[0], design, y[2])
+        assert codec.decode_observation(eve, n_pulses=L, n_samples=1, observer=observer).reference == y[2]
         status = codec.encode_cpi_status(
             stamp=(1, 2),
             frame_id=frame,
@@ -299,6 +317,7 @@ def test_fast_decoders_with_rclpy_bytes(no_exact_path):
         3,
         1 + 2j,
         'proposed-1',
+        None,  # the reference left unset by the typed message
     )
     status = CpiStatus(
         header=convert.header(0.1), cpi=2, node='/n', pulses_expected=L, pulses_received=L, complete=True
@@ -377,8 +396,8 @@ def _with_run_id(text: str) -> str:
 
 @pytest.fixture
 def modified(tmp_path) -> tuple[codec.Codec, list[Path]]:
-    """maisac_msgs with a run_id after every header and an Observation carrying a reference
-    ComplexArray before its design_id, under tmp_path/share; std_msgs from the venv."""
+    """maisac_msgs with a run_id after every header and an Observation carrying one more
+    ComplexArray (``spare``) before its design_id, under tmp_path/share; std_msgs from the venv."""
     share = tmp_path / 'share' / 'maisac_msgs' / 'msg'
     share.mkdir(parents=True)
     for path in MSG_DEFS.glob('*.msg'):
@@ -386,7 +405,7 @@ def modified(tmp_path) -> tuple[codec.Codec, list[Path]]:
     for path in share.glob('*.msg'):
         path.write_text(_with_run_id(path.read_text()))
     obs = share / 'Observation.msg'
-    obs.write_text(obs.read_text().replace('string design_id', 'ComplexArray reference  # issue 10\nstring design_id'))
+    obs.write_text(obs.read_text().replace('string design_id', 'ComplexArray spare  # a new field\nstring design_id'))
     prefixes = [tmp_path, Path(sys.prefix)]
     return codec.Codec(MsgDefinitions(prefixes)), prefixes
 
@@ -432,6 +451,7 @@ def test_added_and_removed_fields_compile_to_the_independent_writers_bytes(tmp_p
             'samples': _complex(samples),
             'combined': _complex(samples[:1]),
             'design_id': 'd-1',
+            'reference': _complex(samples[:1]),
         }
         want = cdr_write(prefixes, codec.OBSERVATION_TYPE, value)
         assert modified_codec.encode_message(codec.OBSERVATION_TYPE, value) == want
@@ -454,7 +474,7 @@ def test_added_and_removed_fields_compile_to_the_independent_writers_bytes(tmp_p
 
 def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
     """The node-facing encoders write the new fields as defaults (run_id '', an empty
-    reference), the decoders and peeks read messages that carry them, on the fast path."""
+    ComplexArray), the decoders and peeks read messages that carry them, on the fast path."""
     mc, prefixes = modified
     rng = np.random.default_rng(6)
     y = rng.standard_normal(1) + 1j * rng.standard_normal(1)
@@ -470,8 +490,9 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         'observer_position_m': position.tolist(),
         'samples': _complex(y),
         'combined': _complex(y),
-        'reference': {'shape': [], 're': [], 'im': []},
+        'spare': {'shape': [], 're': [], 'im': []},
         'design_id': 'd-7',
+        'reference': _complex(np.zeros(0)),  # none: what the codec writes when it is not given
     }
     ours = mc.encode_observation(
         stamp=(1, 500),
@@ -559,9 +580,12 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
 
     monkeypatch.setattr(codec._Reader, 'message', refuse)
     carried = cdr_write(
-        prefixes, codec.OBSERVATION_TYPE, {**obs_value, 'run_id': 'run-7', 'reference': _complex(np.ones(4))}
+        prefixes,
+        codec.OBSERVATION_TYPE,
+        {**obs_value, 'run_id': 'run-7', 'spare': _complex(np.ones(4)), 'reference': _complex(np.array([0.5j]))},
     )
-    assert mc.decode_observation_scalar(carried, n_pulses=L, n_samples=1, observer='eve') == (7, 15, 3, y[0], 'd-7')
+    scalar = mc.decode_observation_scalar(carried, n_pulses=L, n_samples=1, observer='eve')
+    assert scalar == (7, 15, 3, y[0], 'd-7', 0.5j)
     o = mc.decode_observation(carried, n_pulses=L, n_samples=1, observer='eve')
     assert o.position_m.tolist() == position.tolist() and o.samples.tolist() == y.tolist()
     assert mc.peek_cpi(carried) == 7
