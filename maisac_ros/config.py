@@ -23,6 +23,7 @@ import yaml
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import require_shipped_config
+from maisac_ros.yamlio import load_yaml
 
 __all__ = [
     'Config',
@@ -524,7 +525,7 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
 def _read_yaml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     """Parse a config file; `extends: other.yaml` (relative to the file) deep-merges it over another."""
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except OSError as exc:
         raise MaisacInputError('config', 'a readable YAML file', f'{path}: {exc.strerror}') from None
     except yaml.YAMLError as exc:

@@ -41,6 +41,7 @@ from maisac_ros.resources import project_root, require_shipped_config
 from maisac_ros.ros import topics
 from maisac_ros.ros.environment import ros_environment
 from maisac_ros.ros.graph import EVE_OUTPUTS, GRAPH_NODES, node_spec
+from maisac_ros.yamlio import load_yaml
 
 __all__ = [
     'STOP_TIMEOUT_S',
@@ -216,7 +217,7 @@ def _config_of(common: dict):
 
     text = str(common.get('config_overrides') or '')
     try:
-        overrides = yaml.safe_load(text) if text.strip() else None
+        overrides = load_yaml(text) if text.strip() else None
     except yaml.YAMLError as exc:
         raise MaisacInputError('config_overrides', 'a YAML mapping', str(exc).splitlines()[0]) from None
     if overrides is not None and not isinstance(overrides, dict):
@@ -228,7 +229,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     """The processes of one run and the effective params file (as a dict, one section per node)."""
     path = Path(options.params_file) if options.params_file else default_params_path()
     try:
-        data = yaml.safe_load(path.read_text()) or {}
+        data = load_yaml(path.read_text()) or {}
     except OSError as exc:
         raise MaisacInputError('--params', 'a readable ROS 2 params YAML file', f'{path}: {exc.strerror}') from None
     except yaml.YAMLError as exc:

@@ -39,6 +39,7 @@ from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.params import COMMON_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
+from maisac_ros.yamlio import load_yaml
 
 #: Overrides a node may get without declaring them: rclpy's own, and the graph's shared ``/**``
 #: block (`COMMON_PARAMS`), which a params file hands to every node, tool nodes included.
@@ -181,7 +182,7 @@ class EmulatorNode(ParamNode):
         overrides = {}
         if self.params.config_overrides.strip():
             try:
-                overrides = yaml.safe_load(self.params.config_overrides)
+                overrides = load_yaml(self.params.config_overrides)
             except yaml.YAMLError as exc:
                 raise ParameterError(
                     f'{self.get_name()}.config_overrides', 'a YAML mapping', str(exc).splitlines()[0]
