@@ -11,6 +11,7 @@ import numpy as np
 from maisac_ros.config import Config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import SCHEMES, Design
+from maisac_ros.storage.atomic import atomic_output
 
 # ----------------------------------------------------------------------------- files
 _FIELDS = ('W_re', 'W_im', 'P_tx', 'P_rx', 'code_re', 'code_im', 'rho', 'scheme', 'seed', 'config_sha256', 'metrics')
@@ -19,9 +20,7 @@ _FIELDS = ('W_re', 'W_im', 'P_tx', 'P_rx', 'code_re', 'code_im', 'rho', 'scheme'
 def save_design(path: str | Path, design: Design) -> Path:
     """Write a design as one `.npz` (docs/model.md §8). Atomic: a partial file never replaces a good one."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + '.part')
-    with open(tmp, 'wb') as fh:
+    with atomic_output(path) as tmp, open(tmp, 'wb') as fh:
         np.savez(
             fh,
             W_re=design.w.real,
@@ -36,7 +35,6 @@ def save_design(path: str | Path, design: Design) -> Path:
             config_sha256=np.str_(design.config_sha256),
             metrics=np.str_(json.dumps(design.metrics)),
         )
-    tmp.replace(path)
     return path
 
 

@@ -12,6 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from maisac_ros.config import Scenario
+from maisac_ros.storage.atomic import atomic_output
 
 __all__ = ['draw_dd_map', 'plot_map_panels', 'to_db']
 
@@ -71,7 +72,9 @@ def plot_map_panels(
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=120)
+    finally:
+        plt.close(fig)
     return path
