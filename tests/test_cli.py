@@ -165,11 +165,8 @@ def test_bad_rho_exits_2(tmp_path, capsys, rho):
 
 
 def test_rho_not_a_number_exits_2_without_traceback(tmp_path, capsys):
-    with pytest.raises(SystemExit) as info:  # argparse's own usage error
-        main(['init-design', '--rho', 'abc', '-o', str(tmp_path / 'd.npz')])
-    assert info.value.code == 2
-    err = capsys.readouterr().err
-    assert 'Traceback' not in err and '--rho' in err.strip().splitlines()[-1]
+    code, _, err = run(capsys, 'init-design', '--rho', 'abc', '-o', str(tmp_path / 'd.npz'))  # a usage error
+    assert_one_line_error(code, err, 'argument --rho', '(0, 100]', "'abc'")
 
 
 def test_region_too_small_exits_2(tmp_path, capsys):

@@ -3,51 +3,62 @@
 from __future__ import annotations
 
 import argparse
-import json
-from pathlib import Path
 
 import numpy as np
 
-from maisac_ros.commands.options import config_from_args
+from maisac_ros.commands.options import (
+    config_from_args,
+    existing_file,
+    image_file,
+    output_file,
+    positive_int,
+    rho_value,
+    seed_int,
+    shown,
+    warn,
+)
 from maisac_ros.config import Config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import Design, analyse, design_report, initial_design
 from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.storage.atomic import write_json_atomic
 from maisac_ros.storage.design_file import load_design, save_design
 from maisac_ros.viz.figures import plot_map_panels
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('init-design', help='seeded static random feasible layout + matched W (benchmark 1)')
-    p.add_argument('--rho', type=float, required=True, help='area ratio A_r / A_t, in (0, 100]')
-    p.add_argument('--seed', type=int, default=None, help='layout seed (default: optimizer.seed)')
-    p.add_argument('-o', '--output', required=True, metavar='D.npz')
+    p.add_argument('--rho', type=rho_value, required=True, help='area ratio A_r / A_t, in (0, 100]')
+    p.add_argument('--seed', type=seed_int, default=None, help='layout seed (default: optimizer.seed)')
+    p.add_argument('-o', '--output', type=output_file('.npz'), required=True, metavar='D.npz')
     p.set_defaults(func=cmd_init_design)
 
     p = sub.add_parser('evaluate', help='surrogates, constraints and (with --trials) Monte-Carlo detection')
-    p.add_argument('design', metavar='D.npz')
-    p.add_argument('--trials', type=int, default=None, help='noise realisations per Eve grid point')
-    p.add_argument('--seed', type=int, default=None, help='Monte-Carlo seed (default: evaluation.seed)')
-    p.add_argument('--json', metavar='OUT.json', help='write the full report as JSON')
+    p.add_argument('design', type=existing_file, metavar='D.npz')
+    p.add_argument('--trials', type=positive_int, default=None, help='noise realisations per Eve grid point')
+    p.add_argument(
+        '--seed', type=seed_int, default=None, help='Monte-Carlo seed, with --trials (default: evaluation.seed)'
+    )
+    p.add_argument('--json', type=output_file('.json'), metavar='OUT.json', help='write the full report as JSON')
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser('plot-maps', help='BS and Eve (worst-case grid point) DD maps in dB to a PNG')
-    p.add_argument('design', metavar='D.npz')
-    p.add_argument('-o', '--output', required=True, metavar='maps.png')
+    p.add_argument('design', type=existing_file, metavar='D.npz')
+    p.add_argument(
+        '-o', '--output', type=image_file, required=True, metavar='maps.png', help='.png, .pdf, .svg, ... (matplotlib)'
+    )
     p.set_defaults(func=cmd_plot_maps)
 
 
 def cmd_init_design(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     seed = config.optimizer.seed if args.seed is None else args.seed
-    if seed < 0:
-        raise MaisacInputError('--seed', 'a non-negative integer', seed)
     design = initial_design(config, args.rho, seed)
     save_design(args.output, design)
     m = design.metrics
     print(
-        f'wrote {args.output}: scheme b1, rho={args.rho:g}, seed={seed}, '
+        f'wrote {shown(args.output)}: scheme b1, rho={args.rho:g}, seed={seed}, '
         f'SINR_BS={m["sinr_bs_true"]:.3f}, Psi_E={m["psi_eve"]:.3f}, feasible={m["feasible"]}'
     )
     return 0
@@ -101,12 +112,16 @@ def evaluation_report(design: Design, config: Config, trials: int | None = None,
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    if args.seed is not None and args.trials is None:
+        raise MaisacInputError('--seed', 'given with --trials (it seeds the Monte Carlo)', args.seed)
     config = config_from_args(args)
     design = load_design(args.design, config)
+    if design.config_sha256 != config.sha256:
+        warn('evaluate', config_mismatch(args.design, design, config) + '; evaluating it under the loaded config')
     r = evaluation_report(design, config, args.trials, args.seed)
     n_bad = {k: len(v) for k, v in r['violations'].items() if v}
     print(
-        f'design {args.design}: scheme {r["scheme"]}, rho={r["rho"]:g}, seed={r["seed"]}'
+        f'design {shown(args.design)}: scheme {r["scheme"]}, rho={r["rho"]:g}, seed={r["seed"]}'
         + ('' if r['config_matches'] else '  (made with a different config)')
     )
     print(f'  SINR_BS (true bin)   {r["sinr_bs_true"]:9.4f}   (>= {config.sensing.sinr_bs_min:g})')
@@ -127,10 +142,17 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             f'P(none)={r["p_eve_none"]:.3f}; BS P_D={r["p_bs_detect"]:.3f}±{r["p_bs_detect_se"]:.3f}'
         )
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(r, indent=1))
-        print(f'  wrote {args.json}')
+        write_json_atomic(args.json, r)
+        print(f'  wrote {shown(args.json)}')
     return 0
+
+
+def config_mismatch(path, design: Design, config: Config) -> str:
+    """The warning/error text of a design made with another config than the loaded one."""
+    return (
+        f'design {shown(path)} was made with another config (config_sha256 {design.config_sha256[:12]}, '
+        f'the loaded config is {config.sha256[:12]})'
+    )
 
 
 # how `evaluate` names the Monte-Carlo Eve (the paper's needs no label)
@@ -157,5 +179,5 @@ def cmd_plot_maps(args: argparse.Namespace) -> int:
         args.output,
         suptitle=f'{design.scheme}, rho={design.rho:g}: expected noise-free DD maps',
     )
-    print(f'wrote {args.output}')
+    print(f'wrote {shown(args.output)}')
     return 0

@@ -1,8 +1,9 @@
 """`maisac` command line: one sub-command per task, each a thin layer over the core.
 
 Sub-commands live in `maisac_ros.commands.*`; each module has `register(subparsers)` that adds
-its parsers and sets `func(args) -> int`. Bad input (MaisacInputError) prints one line and
-exits with status 2.
+its parsers and sets `func(args) -> int`. Bad input prints one line and exits with status 2:
+an argument that fails its type (`maisac_ros.commands.options`) while the command line is
+parsed, before anything runs, or a MaisacInputError raised by the command.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import argparse
 import importlib
 import sys
 
+from maisac_ros.commands.options import CommandLineParser, config_override, existing_file
 from maisac_ros.errors import MaisacInputError
 
 COMMAND_MODULES = (
@@ -23,13 +25,16 @@ COMMAND_MODULES = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog='maisac', description=__doc__.splitlines()[0])
-    parser.add_argument('--config', metavar='FILE', help='scenario YAML (default: config/paper.yaml)')
+    parser = CommandLineParser(prog='maisac', description=__doc__.splitlines()[0])
+    parser.add_argument(
+        '--config', metavar='FILE', type=existing_file, help='scenario YAML (default: config/paper.yaml)'
+    )
     parser.add_argument(
         '--set',
         action='append',
+        type=config_override,
         metavar='KEY=VALUE',
-        help='override a config value, e.g. --set scenario.p_sen=0.3 (repeatable)',
+        help='override a config value, e.g. --set scenario.p_sen=0.3 (repeatable; YAML values, 1e-3 is a number)',
     )
     sub = parser.add_subparsers(dest='command', required=True, metavar='COMMAND')
     for name in COMMAND_MODULES:
@@ -38,8 +43,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run one command; returns its exit status (2 for bad input, with one line on stderr)."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as done:  # a usage error (one line, status 2) or --help (status 0)
+        return done.code if isinstance(done.code, int) else int(done.code is not None) * 2
     try:
         return int(args.func(args) or 0)
     except MaisacInputError as err:

@@ -1,25 +1,304 @@
-"""Global options of the `maisac` command line: --config and --set."""
+"""What every `maisac` command shares: the parser, the argument types, --config and --set.
+
+* `CommandLineParser`: argparse with a one-line error (``maisac CMD: error: argument X: ...``,
+  exit status 2), the same shape as a `MaisacInputError`.
+* Argument types (``type=`` of ``add_argument``), checked while the command line is parsed, so
+  before any work starts: numbers with their allowed range (`integer`, `number` and the
+  common ones `positive_int`, `non_negative_int`, `seed_int`, `positive_float`,
+  `non_negative_float`, `rho_value`), input files (`existing_file`) and outputs (`output_file`,
+  `output_dir`: the folder is writable, the suffix is one the writer knows).
+* Paths mean what the user typed from where they typed it: each path type returns the
+  absolute path against the caller's working directory (no symlink resolution), once, so the
+  nodes of a launch get absolute paths whatever their own working directory. `shown` prints a
+  path as the user would type it (relative when under the working directory).
+* `--set KEY=VALUE` (`config_override`) with YAML values as a user means them
+  (`maisac_ros.yamlio`: ``1e-3`` is a number).
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
+import os
+import sys
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
 
 import yaml
 
 from maisac_ros.config import Config, load_config
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.yamlio import load_yaml
+
+__all__ = [
+    'CommandLineParser',
+    'absolute_path',
+    'check_output_dir',
+    'check_output_file',
+    'config_from_args',
+    'config_override',
+    'existing_file',
+    'integer',
+    'non_negative_float',
+    'non_negative_int',
+    'number',
+    'output_dir',
+    'output_file',
+    'parse_overrides',
+    'positive_float',
+    'positive_int',
+    'rho_value',
+    'seed_int',
+    'shown',
+    'yaml_value',
+]
+
+SEED_MAX = 2**63 - 1
 
 
-def parse_overrides(pairs: list[str]) -> dict:
-    """`--set scenario.p_sen=0.3` pairs -> {'scenario.p_sen': 0.3} (values parsed as YAML)."""
+class CommandLineParser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line, ``<prog>: error: <message>``, exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f'{self.prog}: error: {" ".join(message.split())}\n')
+
+
+def _invalid(allowed: str, got: object) -> argparse.ArgumentTypeError:
+    return argparse.ArgumentTypeError(f'must be {allowed} (got {got!r})')
+
+
+# ------------------------------------------------------------------------------------ numbers
+def integer(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
+    """An argument type: an integer in [lo, hi] (None = unbounded on that side)."""
+    if lo is not None and hi is not None:
+        allowed = f'an integer in [{lo}, {hi}]'
+    elif lo is not None:
+        allowed = f'an integer >= {lo}'
+    elif hi is not None:
+        allowed = f'an integer <= {hi}'
+    else:
+        allowed = 'an integer'
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text.strip())
+        except ValueError:
+            raise _invalid(allowed, text) from None
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            raise _invalid(allowed, text)
+        return value
+
+    parse.__name__ = 'integer'
+    return parse
+
+
+def number(
+    lo: float = -math.inf, hi: float = math.inf, lo_open: bool = False, hi_open: bool = False
+) -> Callable[[str], float]:
+    """An argument type: a finite number in the interval lo..hi (open or closed ends)."""
+    if math.isinf(lo) and math.isinf(hi):
+        allowed = 'a finite number'
+    elif math.isinf(hi):
+        allowed = f'a number {">" if lo_open else ">="} {lo:g}'
+    elif math.isinf(lo):
+        allowed = f'a number {"<" if hi_open else "<="} {hi:g}'
+    else:
+        allowed = f'a number in {"(" if lo_open else "["}{lo:g}, {hi:g}{")" if hi_open else "]"}'
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text.strip())
+        except ValueError:
+            raise _invalid(allowed, text) from None
+        if (
+            not math.isfinite(value)
+            or value < lo
+            or (lo_open and value == lo)
+            or value > hi
+            or (hi_open and value == hi)
+        ):
+            raise _invalid(allowed, text)
+        return value
+
+    parse.__name__ = 'number'
+    return parse
+
+
+positive_int = integer(1)
+non_negative_int = integer(0)
+seed_int = integer(0, SEED_MAX)
+positive_float = number(0.0, lo_open=True)
+non_negative_float = number(0.0)
+#: The area ratio A_r / A_t (`maisac_ros.model.geometry.regions_for`).
+rho_value = number(0.0, 100.0, lo_open=True)
+
+
+# ------------------------------------------------------------------------------------ paths
+def absolute_path(text: str | os.PathLike) -> Path:
+    """``text`` against the current working directory (``~`` expanded, symlinks kept)."""
+    return Path(os.path.abspath(os.path.expanduser(os.fspath(text))))
+
+
+def shown(path: str | os.PathLike) -> str:
+    """A path as the user would type it here: relative when under the working directory."""
+    path = absolute_path(path)
+    try:
+        return str(path.relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
+def existing_file(text: str) -> Path:
+    """An argument type: an existing file (not a folder); its absolute path."""
+    path = absolute_path(text)
+    if path.is_dir():
+        raise _invalid('a file, not a folder', text)
+    if not path.is_file():
+        raise _invalid('an existing file', text)
+    if not os.access(path, os.R_OK):
+        raise _invalid('a readable file', text)
+    return path
+
+
+def _writable_folder_problem(folder: Path) -> str | None:
+    """None if files can be created in ``folder`` (made if missing), else why not.
+
+    Tried for real in the nearest folder that exists (a probe file created and removed): the
+    only check that also holds for root, read-only mounts and ACLs.
+    """
+    existing = folder
+    while not existing.exists():
+        if existing.is_symlink():
+            return f'{existing} is a broken symbolic link'
+        existing = existing.parent
+    if not existing.is_dir():
+        return f'{existing} is a file, not a folder'
+    probe = existing / f'.maisac-write-probe-{os.getpid()}'
+    try:
+        probe.touch(exist_ok=False)
+    except OSError as exc:
+        return f'{existing} is not writable ({exc.strerror})'
+    probe.unlink()
+    return None
+
+
+def _output_file_problem(path: Path, suffixes: Sequence[str], typed: str) -> tuple[str, str] | None:
+    """None if ``path`` can be written as a file with one of ``suffixes``, else (allowed, got);
+    ``typed``: the path as the user gave it."""
+    if suffixes and path.suffix.lower() not in suffixes:
+        return 'a file name ending in ' + ' or '.join(suffixes), typed
+    if path.is_dir():
+        return 'a file path, not a folder', typed
+    problem = _writable_folder_problem(path.parent)
+    return None if problem is None else ('a path in a writable folder', problem)
+
+
+def _output_dir_problem(path: Path, typed: str) -> tuple[str, str] | None:
+    """None if ``path`` is (or can be made) a writable folder, else (allowed, got)."""
+    if path.exists() and not path.is_dir():
+        return 'a folder, not a file', typed
+    problem = _writable_folder_problem(path)
+    return None if problem is None else ('a writable folder', problem)
+
+
+def check_output_file(path: str | os.PathLike, field: str, suffixes: Sequence[str] = ()) -> Path:
+    """``path`` made absolute; MaisacInputError unless it can be written (see `output_file`)."""
+    typed, path = str(path), absolute_path(path)
+    problem = _output_file_problem(path, tuple(s.lower() for s in suffixes), typed)
+    if problem:
+        raise MaisacInputError(field, *problem)
+    return path
+
+
+def check_output_dir(path: str | os.PathLike, field: str) -> Path:
+    """``path`` made absolute; MaisacInputError unless it is (or can be made) a writable folder."""
+    typed, path = str(path), absolute_path(path)
+    problem = _output_dir_problem(path, typed)
+    if problem:
+        raise MaisacInputError(field, *problem)
+    return path
+
+
+def output_file(*suffixes: str) -> Callable[[str], Path]:
+    """An argument type: a file to write, in a writable folder (made when missing), with one of
+    ``suffixes`` (e.g. ``'.npz'``; none = any); its absolute path."""
+    wanted = tuple(s.lower() for s in suffixes)
+
+    def parse(text: str) -> Path:
+        path = absolute_path(text)
+        problem = _output_file_problem(path, wanted, text)
+        if problem:
+            raise _invalid(*problem)
+        return path
+
+    parse.__name__ = 'output_file'
+    return parse
+
+
+def output_dir(text: str) -> Path:
+    """An argument type: a folder to write into (made when missing); its absolute path."""
+    path = absolute_path(text)
+    problem = _output_dir_problem(path, text)
+    if problem:
+        raise _invalid(*problem)
+    return path
+
+
+def image_suffixes() -> tuple[str, ...]:
+    """The file suffixes matplotlib can write (``.png``, ``.pdf``, ``.svg``, ...)."""
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    return tuple(sorted(f'.{ext}' for ext in FigureCanvasBase.get_supported_filetypes()))
+
+
+def image_file(text: str) -> Path:
+    """An argument type: an image to write, with a suffix matplotlib knows; its absolute path."""
+    return output_file(*image_suffixes())(text)
+
+
+# ------------------------------------------------------------------------------ YAML values
+def yaml_value(text: str, field: str) -> Any:
+    """A value typed on the command line, parsed as YAML (``1e-3`` a number: `load_yaml`)."""
+    try:
+        return load_yaml(text)
+    except yaml.YAMLError as exc:
+        raise MaisacInputError(field, 'a valid YAML value', f'{text!r}: {str(exc).splitlines()[0]}') from None
+
+
+def key_value(text: str, field: str, key_form: str, dotted: bool) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, YAML value); ``dotted``: the key must be ``A.B`` (two non-empty parts)."""
+    key, sep, value = text.partition('=')
+    key = key.strip()
+    head, dot, tail = key.partition('.')
+    if not sep or not key or (dotted and not (dot and head and tail)):
+        raise MaisacInputError(field, key_form, text)
+    return key, yaml_value(value, f'{field} {key}')
+
+
+def config_override(text: str) -> tuple[str, Any]:
+    """An argument type for ``--set KEY=VALUE``: (dotted config key, YAML value)."""
+    try:
+        return key_value(text, '--set', 'KEY=VALUE with a config key, e.g. scenario.p_sen=0.3', dotted=False)
+    except MaisacInputError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix('--set: ')) from None
+
+
+def parse_overrides(pairs: Iterable[str | tuple[str, Any]]) -> dict:
+    """``--set`` values (parsed pairs or ``'scenario.p_sen=0.3'`` strings) -> {'scenario.p_sen': 0.3}."""
     out = {}
     for pair in pairs:
-        key, sep, value = pair.partition('=')
-        if not sep or not key:
-            raise MaisacInputError('--set', 'KEY=VALUE with a dotted config key', pair)
-        out[key.strip()] = yaml.safe_load(value)
+        key, value = (
+            key_value(pair, '--set', 'KEY=VALUE with a config key', dotted=False) if isinstance(pair, str) else pair
+        )
+        out[key] = value
     return out
 
 
 def config_from_args(args: argparse.Namespace) -> Config:
     return load_config(args.config, parse_overrides(args.set or []))
+
+
+def warn(command: str, text: str) -> None:
+    """One ``maisac CMD: warning: ...`` line on stderr (the run goes on)."""
+    print(f'maisac {command}: warning: {text}', file=sys.stderr)

@@ -20,6 +20,7 @@ import numpy as np
 from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES, TRUE, Detector, decide
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import dd_map
 from maisac_ros.model.design import Design
 from maisac_ros.model.signals import eve_reference, synthesize_cpi
@@ -84,7 +85,9 @@ def monte_carlo(
     ``default_rng([seed, EVE_REFERENCE_STREAM])``, one (L,) row per trial in trial order.
     """
     sc, sen = config.scenario, config.sensing
-    trials = trials_per_point or config.evaluation.trials_per_point
+    trials = config.evaluation.trials_per_point if trials_per_point is None else trials_per_point
+    if isinstance(trials, bool) or not isinstance(trials, (int, np.integer)) or trials < 1:
+        raise MaisacInputError('trials per Eve grid point', 'an integer >= 1', trials)
     seed = config.evaluation.seed if seed is None else seed
     rng = np.random.default_rng(seed)
     direct = sen.eve_reference == 'direct'
