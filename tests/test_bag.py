@@ -17,7 +17,6 @@ apply_ros_environment()  # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before any rc
 
 import pytest  # noqa: E402
 import yaml  # noqa: E402
-from mcap.exceptions import McapError  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from rclpy.serialization import serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
@@ -638,5 +637,5 @@ def test_recover_after_sigkill(tmp_path, path):
     assert {(m.topic, m.msg_type) for m in msgs} == {('/chat', 'std_msgs/msg/String')}
     assert report.complete_chunks == chunks and report.messages == synced
     assert not report.finalised and report.stop_reason == 'end of file'
-    with pytest.raises(McapError):
-        list(read_bag(out))  # not finalised: the ordinary reader refuses it
+    with pytest.raises(MaisacInputError, match='not finalised.*maisac recover'):
+        list(read_bag(out))  # not finalised: the ordinary reader refuses it, and says what to do

@@ -16,7 +16,7 @@ PACKAGE = REPO / 'maisac_ros'
 
 #: Lowest first; a module may import from its own layer and the ones before it (maisac_ros/__init__.py).
 LAYERS = (
-    ('config', 'errors', 'resources', 'yamlio'),
+    ('config', 'errors', 'paths', 'resources', 'yamlio'),
     ('model',),
     ('detectors',),
     ('simulation',),

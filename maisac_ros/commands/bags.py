@@ -10,23 +10,33 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 from pathlib import Path
 
-import yaml
-
-from maisac_ros.commands.options import config_from_args
+from maisac_ros.commands.options import (
+    check_output_dir,
+    config_from_args,
+    existing_file,
+    key_value,
+    non_negative_float,
+    non_negative_int,
+    output_dir,
+    output_file,
+    shown,
+    warn,
+)
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.storage.atomic import write_json_atomic
+from maisac_ros.storage.reader import check_bag
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('replay', help='republish a recorded bag with its timing (player node)')
-    p.add_argument('bag', metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
     p.add_argument(
         '--rate',
-        type=float,
+        type=non_negative_float,
         default=1.0,
         help='time factor (2 = twice as fast); 0 = as fast as consumers allow (lockstep on their CpiStatus)',
     )
@@ -45,7 +55,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar='TOPIC',
         help='topics that need --min-subscribers each before starting (default: any played topic)',
     )
-    p.add_argument('--min-subscribers', type=int, default=1)
+    p.add_argument('--min-subscribers', type=non_negative_int, default=1)
     p.add_argument(
         '--ready-nodes',
         nargs='+',
@@ -55,7 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         '--wait-timeout',
-        type=float,
+        type=non_negative_float,
         default=10.0,
         metavar='S',
         help='start anyway after this long [s]; 0 = do not wait',
@@ -64,8 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_replay)
 
     p = sub.add_parser('view', help='rerun view of a bag: DD maps, antennas, decisions, SINRs')
-    p.add_argument('bag', metavar='BAG.mcap')
-    p.add_argument('-o', '--output', metavar='RUN.rrd', help='save the recording (.rrd)')
+    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('-o', '--output', type=output_file('.rrd'), metavar='RUN.rrd', help='save the recording (.rrd)')
     p.add_argument('--spawn', action='store_true', help='open a rerun viewer')
     p.add_argument('--serve', action='store_true', help='serve the recording over gRPC for a viewer (until Ctrl-C)')
     p.add_argument('--recover', action='store_true', help='the bag is unfinalised (killed recorder)')
@@ -73,10 +83,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser('league', help="every registered detector on one bag's Eve observations")
-    p.add_argument('bag', metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
     p.add_argument(
         '-o',
         '--output',
+        type=output_dir,
         metavar='DIR',
         default=None,
         help='write league.json, league.csv, league.png here (default: next to the bag)',
@@ -91,22 +102,22 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar='DETECTOR.KEY=VALUE',
         help='detector parameter, e.g. ca_cfar.pfa=1e-3 (repeatable)',
     )
-    p.add_argument('--eve-index', type=int, default=None, help='only this Eve grid index')
+    p.add_argument('--eve-index', type=non_negative_int, default=None, help='only this Eve grid index')
     p.add_argument('--recover', action='store_true', help='the bag is unfinalised (killed recorder)')
     p.set_defaults(func=cmd_league)
 
     p = sub.add_parser('recover', help='recover an unfinalised bag; count lost messages')
-    p.add_argument('bag', metavar='BAG.mcap')
-    p.add_argument('-o', '--output', metavar='FIXED.mcap', help='write the recovered messages')
-    p.add_argument('--json', metavar='OUT.json', help='write the report as JSON')
+    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument(
+        '-o', '--output', type=output_file('.mcap'), metavar='FIXED.mcap', help='write the recovered messages'
+    )
+    p.add_argument('--json', type=output_file('.json'), metavar='OUT.json', help='write the report as JSON')
     p.set_defaults(func=cmd_recover)
 
 
-def _existing(path: str) -> Path:
-    p = Path(path)
-    if not p.is_file():
-        raise MaisacInputError('BAG', 'an existing .mcap file', path)
-    return p
+def _bag(args: argparse.Namespace) -> Path:
+    """The bag argument, checked: an MCAP file, finalised unless ``--recover`` is given."""
+    return check_bag(args.bag, finalised=not getattr(args, 'recover', False))
 
 
 # --- replay -----------------------------------------------------------------------------------
@@ -115,18 +126,27 @@ def _existing(path: str) -> Path:
 def cmd_replay(args: argparse.Namespace) -> int:
     from maisac_ros.ros.environment import apply_ros_environment
 
-    bag = _existing(args.bag)
-    if args.rate < 0:
-        raise MaisacInputError('--rate', 'a number >= 0', args.rate)
+    bag = _bag(args)
     apply_ros_environment()
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
 
-    from maisac_ros.nodes.player import PlayerNode, parse_remaps
+    from maisac_ros.nodes.player import PlayerNode, parse_remaps, select_topics
     from maisac_ros.ros.node import make_executor
 
-    parse_remaps(args.remap)  # bad pairs fail before ROS starts
+    remaps = parse_remaps(args.remap)  # bad pairs fail before ROS starts
+    if not args.recover:  # (an unfinalised bag's topics are known only once it is recovered)
+        from maisac_ros.storage.reader import bag_topics
+
+        in_bag = sorted(bag_topics(bag))
+        if not select_topics(in_bag, args.topics, args.exclude):
+            raise MaisacInputError(
+                '--topics/--exclude', 'a selection of at least one topic of the bag: ' + ', '.join(in_bag), str(bag)
+            )
+        unknown = sorted(set(remaps) - set(in_bag))
+        if unknown:
+            raise MaisacInputError('--remap', 'FROM topics of the bag: ' + ', '.join(in_bag), ', '.join(unknown))
 
     def strings(values: list[str]) -> list[str]:
         return list(values) or ['']
@@ -154,7 +174,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             node.destroy_node()
     except ExternalShutdownException:
         return 130
-    print(f'replayed {sum(counts.values())} messages on {len(counts)} topics from {bag}')
+    print(f'replayed {sum(counts.values())} messages on {len(counts)} topics from {shown(bag)}')
     return 0
 
 
@@ -164,9 +184,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_view(args: argparse.Namespace) -> int:
     from maisac_ros.viz.rerun import rerun_cli_environment, view_bag
 
-    bag = _existing(args.bag)
     if not (args.output or args.spawn or args.serve):
-        raise MaisacInputError('view', 'at least one of -o RUN.rrd, --spawn, --serve', None)
+        raise MaisacInputError('view', 'given at least one of -o RUN.rrd, --spawn, --serve', 'none')
+    bag = _bag(args)
     config = config_from_args(args)
     if args.spawn:
         os.environ.update(rerun_cli_environment())  # the spawned viewer inherits it
@@ -193,11 +213,11 @@ def cmd_view(args: argparse.Namespace) -> int:
             bar.close()
     s = stats.summary()
     print(
-        f'{bag}: logged {s["messages"]} messages ({s["ignored"]} not shown) over {s["cpis"]} '
+        f'{shown(bag)}: logged {s["messages"]} messages ({s["ignored"]} not shown) over {s["cpis"]} '
         f'CPIs; maps {s["maps"]}, decisions {s["detections"]}'
     )
     if args.output:
-        print(f'wrote {args.output}')
+        print(f'wrote {shown(args.output)}')
     if args.serve:
         print('serving; Ctrl-C to stop')
         try:
@@ -213,36 +233,44 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 
 def parse_detector_params(pairs: list[str]) -> dict[str, dict]:
-    """['ca_cfar.pfa=1e-3'] -> {'ca_cfar': {'pfa': 0.001}} (values parsed as YAML)."""
+    """['ca_cfar.pfa=1e-3'] -> {'ca_cfar': {'pfa': 0.001}} (values parsed as YAML, 1e-3 a number)."""
     out: dict[str, dict] = {}
     for pair in pairs:
-        key, sep, value = pair.partition('=')
-        det, dot, name = key.partition('.')
-        if not sep or not dot or not det or not name:
-            raise MaisacInputError('--param', 'DETECTOR.KEY=VALUE', pair)
-        out.setdefault(det.strip(), {})[name.strip()] = yaml.safe_load(value)
+        key, value = key_value(pair, '--param', 'DETECTOR.KEY=VALUE', dotted=True)
+        det, _, name = key.partition('.')
+        out.setdefault(det.strip(), {})[name.strip()] = value
     return out
 
 
 def cmd_league(args: argparse.Namespace) -> int:
-    from maisac_ros.studies.league import eve_maps_from_bag, league_table, run_league, save_league
+    from maisac_ros.studies.league import check_league, eve_maps_from_bag, league_table, run_league, save_league
 
-    bag = _existing(args.bag)
+    bag = _bag(args)
     config = config_from_args(args)
     params = parse_detector_params(args.param)
+    if args.eve_index is not None and args.eve_index >= config.scenario.n_eve:
+        raise MaisacInputError('--eve-index', f'an Eve grid index in 0 .. {config.scenario.n_eve - 1}', args.eve_index)
+    check_league(config, args.detectors, params)  # names and parameters, before the bag is read
+    out_dir = args.output or check_output_dir(bag.parent / (bag.stem + '_league'), '-o (default: beside the bag)')
     maps = eve_maps_from_bag(bag, config, eve_index=args.eve_index, recover=args.recover)
     if maps.config_sha256 and config.sha256 not in maps.config_sha256:
-        print(f"warning: the bag's designs were made for another config ({sorted(maps.config_sha256)})")
+        warn(
+            'league',
+            f"the bag's designs were made with another config (config_sha256 "
+            f'{", ".join(sorted(s[:12] for s in maps.config_sha256))}, the loaded config is {config.sha256[:12]})',
+        )
     if maps.maps.shape[0] == 0:
+        where = '' if args.eve_index is None else f' at Eve grid index {args.eve_index}'
         raise MaisacInputError(
-            'BAG', 'a bag with complete CPIs of Eve observations (/maisac/obs/eve) and their probing code', str(bag)
+            'BAG',
+            f'a bag with complete CPIs of Eve observations (/maisac/obs/eve){where} and their probing code',
+            shown(bag),
         )
     result = run_league(maps, config, args.detectors, params)
     result.bag = str(bag)
     print(league_table(result))
-    out_dir = Path(args.output) if args.output else bag.parent / (bag.stem + '_league')
     paths = save_league(result, out_dir)
-    print('wrote ' + ', '.join(str(p) for p in paths.values()))
+    print('wrote ' + ', '.join(shown(p) for p in paths.values()))
     return 0
 
 
@@ -252,19 +280,21 @@ def cmd_league(args: argparse.Namespace) -> int:
 def cmd_recover(args: argparse.Namespace) -> int:
     from maisac_ros.storage.ledger import recovery_report
 
-    bag = _existing(args.bag)
+    bag = check_bag(args.bag, finalised=False)
+    if args.output is not None and args.output.exists() and args.output.samefile(bag):
+        raise MaisacInputError('-o', 'another file than the bag being recovered', shown(args.output))
     rep = recovery_report(bag, args.output)
     state = 'finalised' if rep['finalised'] else 'not finalised'
     lost = 'unknown (no .counts or .report.json beside the bag)' if rep['lost'] is None else str(rep['lost'])
     print(
-        f'{bag}: {state}; recovered {rep["recovered"]} messages in {rep["complete_chunks"]} '
+        f'{shown(bag)}: {state}; recovered {rep["recovered"]} messages in {rep["complete_chunks"]} '
         f'complete chunks; received {rep["received"]}; lost {lost} (stop: {rep["stop_reason"]})'
     )
     for topic, v in rep['topics'].items():
         extra = f', received {v["received"]}, lost {v["lost"]}' if 'lost' in v else ''
         print(f'  {topic}: recovered {v["recovered"]}{extra}')
     if args.output:
-        print(f'wrote {args.output}')
+        print(f'wrote {shown(args.output)}')
     if args.json:
-        Path(args.json).write_text(json.dumps(rep, indent=1))
+        write_json_atomic(args.json, rep)
     return 0

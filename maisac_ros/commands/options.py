@@ -7,10 +7,10 @@
   common ones `positive_int`, `non_negative_int`, `seed_int`, `positive_float`,
   `non_negative_float`, `rho_value`), input files (`existing_file`) and outputs (`output_file`,
   `output_dir`: the folder is writable, the suffix is one the writer knows).
-* Paths mean what the user typed from where they typed it: each path type returns the
-  absolute path against the caller's working directory (no symlink resolution), once, so the
-  nodes of a launch get absolute paths whatever their own working directory. `shown` prints a
-  path as the user would type it (relative when under the working directory).
+* Paths mean what the user typed from where they typed it (`maisac_ros.paths`): each path type
+  returns the absolute path against the caller's working directory (no symlink resolution),
+  once, so the nodes of a launch get absolute paths whatever their own working directory.
+  `shown` prints a path as the user would type it (relative when under the working directory).
 * `--set KEY=VALUE` (`config_override`) with YAML values as a user means them
   (`maisac_ros.yamlio`: ``1e-3`` is a number).
 """
@@ -29,6 +29,7 @@ import yaml
 
 from maisac_ros.config import Config, load_config
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.paths import absolute_path, shown
 from maisac_ros.yamlio import load_yaml
 
 __all__ = [
@@ -135,20 +136,6 @@ rho_value = number(0.0, 100.0, lo_open=True)
 
 
 # ------------------------------------------------------------------------------------ paths
-def absolute_path(text: str | os.PathLike) -> Path:
-    """``text`` against the current working directory (``~`` expanded, symlinks kept)."""
-    return Path(os.path.abspath(os.path.expanduser(os.fspath(text))))
-
-
-def shown(path: str | os.PathLike) -> str:
-    """A path as the user would type it here: relative when under the working directory."""
-    path = absolute_path(path)
-    try:
-        return str(path.relative_to(Path.cwd()))
-    except ValueError:
-        return str(path)
-
-
 def existing_file(text: str) -> Path:
     """An argument type: an existing file (not a folder); its absolute path."""
     path = absolute_path(text)

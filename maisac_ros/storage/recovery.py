@@ -15,6 +15,7 @@ from mcap.records import Channel, Chunk, DataEnd, Footer, Message, Schema
 from mcap.stream_reader import StreamReader, breakup_chunk
 
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.storage.atomic import atomic_output
 from maisac_ros.storage.reader import BagMessage
 from maisac_ros.storage.writer import MCAP_MAGIC, BagWriter
 
@@ -35,6 +36,8 @@ class RecoveryReport:
     torn_opcode: int | None = None  # opcode of the incomplete/corrupt record, if any
     orphan_messages: int = 0  # messages whose channel was never seen (skipped)
     per_topic: dict[str, int] = field(default_factory=dict)
+    compressions: dict[str, int] = field(default_factory=dict)  # complete chunks per compression ('' = none)
+    encodings: dict[str, str] = field(default_factory=dict)  # topic -> its channel's message encoding
 
     @property
     def lost_bytes(self) -> int:
@@ -81,6 +84,7 @@ def recover_bag(
                 schemas[rec.id] = rec
             elif isinstance(rec, Channel):
                 channels[rec.id] = rec
+                report.encodings[rec.topic] = rec.message_encoding
             elif isinstance(rec, Message):
                 ch = channels.get(rec.channel_id)
                 if ch is None:
@@ -120,6 +124,7 @@ def recover_bag(
                 break
             if isinstance(record, Chunk):
                 report.complete_chunks += 1
+                report.compressions[record.compression] = report.compressions.get(record.compression, 0) + 1
                 take(inner)
             elif isinstance(record, DataEnd):
                 in_summary = True
@@ -148,7 +153,8 @@ def _rewrite(
     out_path: Path,
     compression: str,
 ) -> None:
-    with BagWriter(out_path, compression=compression) as w:
+    """The recovered messages as a finalised bag, written atomically (a failure leaves no bag)."""
+    with atomic_output(out_path) as tmp, BagWriter(tmp, compression=compression) as w:
         for ch in channels.values():
             sc = schemas.get(ch.schema_id)
             if sc is not None and ch.topic not in w.counts:

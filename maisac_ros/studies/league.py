@@ -22,7 +22,6 @@ offline decision equals the live one (same decided cell).
 from __future__ import annotations
 
 import csv
-import json
 import logging
 import math
 from collections.abc import Iterable, Mapping, Sequence
@@ -37,6 +36,7 @@ from maisac_ros.detectors.base import OUTCOMES, decide
 from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
+from maisac_ros.storage.atomic import atomic_output, write_json_atomic
 
 __all__ = [
     'EveMaps',
@@ -291,6 +291,33 @@ class LeagueResult:
         }
 
 
+def check_league(
+    config: Config,
+    detectors: Sequence[str] | None = None,
+    params: Mapping[str, Mapping[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """The league's detectors, built: {name: detector}. MaisacInputError for an unknown or
+    repeated name, parameters of a detector not in the league, or a parameter a detector refuses.
+
+    detectors : names (default: all of `available_detectors()`)
+    params : {detector: {param: value}}   passed to `make_detector`
+    """
+    known = sorted(available_detectors())
+    names = known if detectors is None else list(detectors)
+    for name in names:
+        if name not in known:
+            raise MaisacInputError('--detectors', 'registered detectors: ' + ', '.join(known), name)
+    if len(set(names)) != len(names):
+        raise MaisacInputError('--detectors', 'distinct detector names', ' '.join(names))
+    params = dict(params or {})
+    unknown = sorted(set(params) - set(names))
+    if unknown:
+        raise MaisacInputError(
+            '--param', f'DETECTOR.KEY=VALUE for a detector of the league ({", ".join(names)})', unknown
+        )
+    return {name: make_detector(name, config, **dict(params.get(name, {}))) for name in names}
+
+
 def run_league(
     maps: EveMaps,
     config: Config,
@@ -300,18 +327,14 @@ def run_league(
     """Every detector (default: all of `available_detectors()`) on the same maps, for each Eve the
     bag has maps of (the code-aware Eve's rows first, then the reference-channel Eve's).
 
-    params : {detector: {param: value}}   passed to `make_detector` (the same for both Eves)
+    params : {detector: {param: value}}   passed to `make_detector` (the same for both Eves;
+                                          checked by `check_league`)
     """
-    names = sorted(available_detectors()) if detectors is None else list(detectors)
-    params = dict(params or {})
-    unknown = set(params) - set(names)
-    if unknown:
-        raise MaisacInputError('detector parameters', f'for detectors in the league ({names})', sorted(unknown))
+    built = check_league(config, detectors, params)
     eves = maps.by_reference()
     entries = []
     for reference, (eve_maps, cpis, eve_index) in eves.items():
-        for name in names:
-            det = make_detector(name, config, **dict(params.get(name, {})))
+        for name, det in built.items():
             counts = {o: 0 for o in OUTCOMES}
             entry = LeagueEntry(name, counts, int(eve_maps.shape[0]), reference=reference)
             if eve_maps.shape[0]:
@@ -390,9 +413,11 @@ def plot_league(result: LeagueResult, path: str | Path, title: str = '') -> Path
     ax.set_title(title or f'Detector league: {result.trials} trials ({result.cpis} CPIs){eves}', fontsize=10)
     ax.grid(axis='y', alpha=0.3)
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=130)
+    finally:
+        plt.close(fig)
     return path
 
 
@@ -401,8 +426,8 @@ def save_league(result: LeagueResult, out_dir: str | Path, stem: str = 'league')
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     paths = {'json': out / f'{stem}.json', 'csv': out / f'{stem}.csv', 'png': out / f'{stem}.png'}
-    paths['json'].write_text(json.dumps(result.to_json(), indent=1))
-    with open(paths['csv'], 'w', newline='') as f:
+    write_json_atomic(paths['json'], result.to_json())
+    with atomic_output(paths['csv']) as tmp, open(tmp, 'w', newline='') as f:
         w = csv.writer(f)
         w.writerow(
             ['detector', 'trials']

@@ -34,6 +34,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -45,6 +46,7 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.model.geometry import regions_for
 from maisac_ros.resources import project_root
+from maisac_ros.storage.atomic import temporary_sibling
 
 __all__ = [
     'DB_FLOOR',
@@ -556,9 +558,11 @@ def view_bag(
 
     rec = make_recording(recording_id=Path(bag).stem)
     blueprint = default_blueprint()
+    partial = None  # the .rrd is written beside `output` and renamed once complete (storage.atomic)
     if output is not None:
         Path(output).parent.mkdir(parents=True, exist_ok=True)
-        rec.save(str(output), default_blueprint=blueprint)
+        partial = temporary_sibling(output)
+        rec.save(str(partial), default_blueprint=blueprint)
     if spawn:
         rec.spawn(default_blueprint=blueprint)
     if serve:
@@ -571,10 +575,16 @@ def view_bag(
             logger.log_message(m.msg_type, m.data)
             if progress is not None:
                 progress(1)
-    finally:
-        rec.flush()
-        if not (spawn or serve):
-            rec.disconnect()  # writes the .rrd footer (rerun.chunk.RrdReader.store needs it)
+    except BaseException:
+        rec.disconnect()
+        if partial is not None:
+            partial.unlink(missing_ok=True)
+        raise
+    rec.flush()
+    if not (spawn or serve):
+        rec.disconnect()  # writes the .rrd footer (rerun.chunk.RrdReader.store needs it)
+    if partial is not None and output is not None:
+        os.replace(partial, output)
     return logger.stats, rec
 
 
