@@ -9,7 +9,17 @@ import time
 
 from tqdm import tqdm
 
-from maisac_ros.commands.options import config_from_args, parse_overrides
+from maisac_ros.commands.options import (
+    config_from_args,
+    integer,
+    output_dir,
+    output_file,
+    parse_overrides,
+    positive_int,
+    rho_value,
+    seed_int,
+    shown,
+)
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.optim.optimizer import OptimizerOptions, optimize
 from maisac_ros.optim.stages import SCHEME_STAGES
@@ -18,22 +28,32 @@ from maisac_ros.storage.design_file import save_design
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('optimize', help='design W and the MA trajectories for one scheme and rho')
-    p.add_argument('--scheme', default='proposed', help='proposed | b1 | b2 | b3 (default proposed)')
-    p.add_argument('--rho', type=float, required=True, help='area ratio A_r / A_t, in (0, 100]')
-    p.add_argument('--seed', type=int, default=None, help='initialisation/optimiser seed (default optimizer.seed)')
-    p.add_argument('-o', '--output', required=True, metavar='D.npz')
     p.add_argument(
-        '--jobs', type=int, default=None, help='processes for the independent warm starts (default: min(cores, R))'
+        '--scheme', default='proposed', choices=tuple(SCHEME_STAGES), help='proposed | b1 | b2 | b3 (default proposed)'
+    )
+    p.add_argument('--rho', type=rho_value, required=True, help='area ratio A_r / A_t, in (0, 100]')
+    p.add_argument('--seed', type=seed_int, default=None, help='initialisation/optimiser seed (default optimizer.seed)')
+    p.add_argument('-o', '--output', type=output_file('.npz'), required=True, metavar='D.npz')
+    p.add_argument(
+        '--jobs',
+        type=positive_int,
+        default=None,
+        help='processes for the independent warm starts (default: min(cores, R))',
     )
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_optimize)
 
     p = sub.add_parser('reproduce', help="the paper's Fig. 2 and Fig. 3: designs, Monte Carlo, figures, tables")
     p.add_argument('figure', nargs='?', default='all', choices=('fig2', 'fig3', 'all'))
-    p.add_argument('--out', required=True, metavar='DIR')
-    p.add_argument('--rho-list', type=float, nargs='+', default=None, help='default optimizer.rho_list')
+    p.add_argument('--out', type=output_dir, required=True, metavar='DIR')
     p.add_argument(
-        '--jobs', type=int, default=None, help='local Dask cluster size (default: cores); 1 = serial, no cluster'
+        '--rho-list', type=rho_value, nargs='+', default=None, help='default optimizer.rho_list (fig3 and all)'
+    )
+    p.add_argument(
+        '--jobs',
+        type=positive_int,
+        default=None,
+        help='local Dask cluster size (default: cores); 1 = serial, no cluster',
     )
     p.add_argument(
         '--scheduler',
@@ -41,11 +61,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=None,
         help='run the designs on the workers of this Dask scheduler (started with `dask scheduler`)',
     )
-    p.add_argument('--trials', type=int, default=None, help='realisations per Eve grid point (default 50)')
-    p.add_argument('--seed', type=int, default=None, help='optimiser seed (default optimizer.seed)')
+    p.add_argument('--trials', type=positive_int, default=None, help='realisations per Eve grid point (default 50)')
+    p.add_argument('--seed', type=seed_int, default=None, help='optimiser seed (default optimizer.seed)')
     p.add_argument(
         '--seeds',
-        type=int,
+        type=integer(1, 10000),
         default=None,
         metavar='N',
         help='Fig. 3 over N seeds (seed, seed + 1, ...): mean and min-max band, the acceptance list '
@@ -83,11 +103,7 @@ class StageProgress:
 
 def cmd_optimize(args: argparse.Namespace) -> int:
     config = config_from_args(args)
-    if args.scheme not in SCHEME_STAGES:
-        raise MaisacInputError('--scheme', 'one of ' + '|'.join(SCHEME_STAGES), args.scheme)
     jobs = args.jobs if args.jobs is not None else min(os.cpu_count() or 1, config.optimizer.random_starts)
-    if jobs < 1:
-        raise MaisacInputError('--jobs', 'an integer >= 1', args.jobs)
     progress = StageProgress(config, args.scheme, args.quiet)
     started = time.perf_counter()
     try:
@@ -99,7 +115,7 @@ def cmd_optimize(args: argparse.Namespace) -> int:
     save_design(args.output, design)
     m = design.metrics
     print(
-        f'wrote {args.output}: scheme {args.scheme}, rho={args.rho:g}, {time.perf_counter() - started:.1f} s, '
+        f'wrote {shown(args.output)}: scheme {args.scheme}, rho={args.rho:g}, {time.perf_counter() - started:.1f} s, '
         f'{m.get("evaluations", 0)} evaluations'
     )
     print(
@@ -114,8 +130,10 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from distributed import KilledWorker
 
     from maisac_ros.studies.executor import execution_spec
-    from maisac_ros.studies.reproduce import reproduce
+    from maisac_ros.studies.reproduce import FIG2_RHO, reproduce
 
+    if args.figure == 'fig2' and args.rho_list is not None:
+        raise MaisacInputError('--rho-list', f'given with fig3 or all (fig2 is at rho = {FIG2_RHO:g})', args.rho_list)
     config = config_from_args(args)
     spec = execution_spec(args.scheduler, args.jobs, workers_option='--jobs')
     try:
@@ -143,11 +161,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 def _reproduce_over_seeds(args: argparse.Namespace, config, spec) -> int:
     from maisac_ros.studies.over_seeds import acceptance_markdown, reproduce_over_seeds
 
-    if not 1 <= args.seeds <= 10000:
-        raise MaisacInputError('--seeds', 'a number of seeds in [1, 10000]', args.seeds)
     first = config.optimizer.seed if args.seed is None else args.seed
-    if first < 0:
-        raise MaisacInputError('--seed', 'a non-negative integer', first)
     seeds = tuple(range(first, first + args.seeds))
     result = reproduce_over_seeds(
         config, args.figure, args.out, seeds, rho_list=args.rho_list, trials=args.trials, spec=spec, quiet=args.quiet

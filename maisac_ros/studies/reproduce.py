@@ -15,7 +15,6 @@ so (``eve_reference``), and the outputs are named ``*_direct`` beside the paper 
 from __future__ import annotations
 
 import csv
-import json
 import time
 from pathlib import Path
 
@@ -28,6 +27,7 @@ from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import SCHEMES, analyse
 from maisac_ros.optim.optimizer import optimize
 from maisac_ros.simulation.monte_carlo import mean_eve_maps, monte_carlo
+from maisac_ros.storage.atomic import atomic_output, write_json_atomic, write_text_atomic
 from maisac_ros.storage.design_file import load_design, save_design
 from maisac_ros.studies.executor import ExecutionSpec, TaskRunner
 
@@ -108,14 +108,24 @@ def reproduce(
 
     The designs run on `studies.executor`: serially for jobs = 1, else on a local Dask cluster of
     `jobs` workers, or on the external scheduler `scheduler` ('tcp://HOST:PORT').
+    Every argument is checked before the first design starts; every output file is written
+    atomically (`maisac_ros.storage.atomic`), so a run that fails leaves the previous results whole.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    if figure not in ('fig2', 'fig3', 'all'):
+        raise MaisacInputError('figure', 'fig2, fig3 or all', figure)
+    if trials is not None and (isinstance(trials, bool) or not isinstance(trials, int) or trials < 1):
+        raise MaisacInputError('--trials', 'an integer >= 1', trials)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise MaisacInputError('--jobs', 'an integer >= 1', jobs)
     seed = config.optimizer.seed if seed is None else int(seed)
+    if not 0 <= seed < 2**63:
+        raise MaisacInputError('--seed', 'an integer in [0, 2^63 - 1]', seed)
     rhos = [float(r) for r in (rho_list if rho_list is not None else config.optimizer.rho_list)]
     for r in rhos:
         if not (np.isfinite(r) and 0 < r <= 100):
             raise MaisacInputError('--rho-list', 'numbers in (0, 100]', r)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
     if figure == 'fig2':
         rhos = [FIG2_RHO]
     elif figure == 'all' and not any(np.isclose(rhos, FIG2_RHO)):
@@ -195,7 +205,7 @@ def reproduce(
         'designs_reused': len(reused),
         'designs_computed': len(todo),
     }
-    (out / f'run{suffix}.json').write_text(json.dumps(summary, indent=1))
+    write_json_atomic(out / f'run{suffix}.json', summary)
     _print_table(records)
     eve = '' if not suffix else f'; {config.sensing.eve_reference}-reference Eve, outputs *{suffix}'
     print(f'{len(todo)} designs computed, {len(reused)} reused; {total:.1f} s in all{eve}; outputs in {out}')
@@ -203,9 +213,9 @@ def reproduce(
 
 
 def _write_tables(out: Path, records: list[dict], suffix: str = '') -> None:
-    (out / f'results{suffix}.json').write_text(json.dumps(records, indent=1))
-    (out / f'results{suffix}.md').write_text(markdown_table(records))
-    with open(out / f'results{suffix}.csv', 'w', newline='') as fh:
+    write_json_atomic(out / f'results{suffix}.json', records)
+    write_text_atomic(out / f'results{suffix}.md', markdown_table(records))
+    with atomic_output(out / f'results{suffix}.csv') as tmp, open(tmp, 'w', newline='') as fh:
         writer = csv.DictWriter(fh, fieldnames=list(RESULT_KEYS))
         writer.writeheader()
         for rec in records:
@@ -292,8 +302,11 @@ def _probability_plot(path: Path, title: str, ylabel: str, curves) -> None:
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=130)
+    finally:
+        plt.close(fig)
 
 
 def _fig3(out: Path, records: list[dict], suffix: str = '') -> None:
