@@ -9,32 +9,55 @@
 
 The global ``--config`` / ``--set`` reach every node (parameters ``config_file`` /
 ``config_overrides``); ``-p NODE.PARAM=VALUE`` sets any node parameter.
+
+Before any node starts, every argument and every node's parameters are checked as the nodes
+would check them (`maisac_ros.commands.preflight`), the first design is loaded or (when it needs
+no AO) made and checked against ``require_feasible``, and every path is made absolute against
+the caller's working directory: bad input is one line and exit status 2, in a second, with
+nothing started and nothing written.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import time
 from pathlib import Path
 
 import numpy as np
 import yaml
 
-from maisac_ros.commands.options import parse_overrides
-from maisac_ros.config import load_config
+from maisac_ros.commands.options import (
+    existing_file,
+    key_value,
+    non_negative_float,
+    non_negative_int,
+    output_dir,
+    output_file,
+    parse_overrides,
+    positive_float,
+    seed_int,
+    shown,
+    warn,
+)
+from maisac_ros.config import Config, load_config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.paths import absolute_path
 from maisac_ros.resources import project_root
-from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
+from maisac_ros.ros.launcher import ROS_PARAMS, GraphOptions, Launcher, ProcessSpec, build_graph
+from maisac_ros.storage.atomic import write_text_atomic
 
 
 def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> None:
     g = p.add_argument_group('graph')
-    g.add_argument('--params', metavar='FILE', help='ROS 2 params YAML (default config/emulator.yaml)')
+    g.add_argument(
+        '--params', type=existing_file, metavar='FILE', help='ROS 2 params YAML (default config/emulator.yaml)'
+    )
     g.add_argument(
         '--cpis',
-        type=int,
+        type=non_negative_int,
         default=cpis_default,
         metavar='N',
         help='CPIs to run; 0 = until Ctrl-C (default: '
@@ -42,17 +65,37 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
         + ')',
     )
     g.add_argument('--timing', choices=('lockstep', 'free'), help='lockstep (default) or free')
-    g.add_argument('--rate-factor', type=float, metavar='R', help='free mode: x real time; 0 = as fast as possible')
-    g.add_argument('--seed', type=int, help='run seed of the symbol and noise streams')
+    g.add_argument(
+        '--rate-factor',
+        type=non_negative_float,
+        metavar='R',
+        help='free mode: x real time; 0 = as fast as possible',
+    )
+    g.add_argument('--seed', type=seed_int, help='run seed of the symbol and noise streams')
     g.add_argument(
         '--detectors', nargs='+', metavar='NAME', help='Eve detectors, one node each (default paper ca_cfar)'
     )
-    g.add_argument('--eve-index', type=int, metavar='I', help="Eve's actual location: grid point I")
-    g.add_argument('--design', metavar='D.npz', help='first design from a design file (skips the full AO)')
+    g.add_argument('--eve-index', type=non_negative_int, metavar='I', help="Eve's actual location: grid point I")
+    g.add_argument(
+        '--design',
+        type=existing_file,
+        metavar='D.npz',
+        help="first design from a design file (skips the full AO; rho = the design's)",
+    )
+    g.add_argument(
+        '--force',
+        action='store_true',
+        help='accept a --design made with another config (config_sha256 differs from the loaded config)',
+    )
     g.add_argument('--scheme', choices=('proposed', 'b1', 'b2', 'b3'), help='design scheme (default proposed)')
-    g.add_argument('--rho', type=float, help='area ratio A_r / A_t (default 0.5)')
+    g.add_argument('--rho', type=positive_float, help='area ratio A_r / A_t (default 0.5)')
     g.add_argument('--budget', choices=('full', 'init'), help='first design: full AO or the initialisation')
     g.add_argument('--no-reoptimize', action='store_true', help='keep the first design (no per-CPI warm start)')
+    g.add_argument(
+        '--allow-infeasible',
+        action='store_true',
+        help='run even if the first design breaks a constraint (optimizer.require_feasible=false)',
+    )
     g.add_argument(
         '-p',
         '--param',
@@ -61,9 +104,11 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
         metavar='NODE.PARAM=VALUE',
         help='set a node parameter (YAML value), e.g. -p channel.eve_velocity_mps=[0,1,0]',
     )
-    g.add_argument('--record', metavar='OUT.mcap', help='also record the topics (recorder node)')
-    g.add_argument('--output', metavar='DIR', help='run directory: params.yaml and one log per node')
-    g.add_argument('--timeout', type=float, metavar='S', help='stop (status 1) if the run takes longer')
+    g.add_argument(
+        '--record', type=output_file('.mcap'), metavar='OUT.mcap', help='also record the topics (recorder node)'
+    )
+    g.add_argument('--output', type=output_dir, metavar='DIR', help='run directory: params.yaml and one log per node')
+    g.add_argument('--timeout', type=positive_float, metavar='S', help='stop (status 1) if the run takes longer')
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -80,40 +125,46 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def graph_options(
     args: argparse.Namespace, monitor: bool | None = None, summary_file: Path | None = None
-) -> GraphOptions:
-    """argparse namespace -> GraphOptions (the global --config/--set become node parameters)."""
-    if args.cpis is not None and args.cpis < 0:
-        raise MaisacInputError('--cpis', 'an integer >= 0', args.cpis)
-    if args.rate_factor is not None and not args.rate_factor >= 0:
-        raise MaisacInputError('--rate-factor', 'a number >= 0', args.rate_factor)
+) -> tuple[GraphOptions, Config, dict[tuple[str, str], str]]:
+    """argparse namespace -> (GraphOptions, the loaded config, the ``-p`` values as typed); the
+    global --config/--set become node parameters. Every path in it is absolute (the argument
+    types made them so)."""
     overrides = parse_overrides(args.set or [])
     config = load_config(args.config, overrides)  # validate here: one clear error, not 8
+    if args.detectors:
+        from maisac_ros.detectors.registry import available_detectors
+
+        known = sorted(available_detectors())
+        for name in args.detectors:
+            if name not in known:
+                raise MaisacInputError('--detectors', 'one of the registered detectors: ' + ', '.join(known), name)
     set_params: dict[str, dict] = {}
+    typed: dict[tuple[str, str], str] = {}
     for item in args.param:
-        key, sep, value = item.partition('=')
-        node, dot, name = key.partition('.')
-        if not sep or not dot or not node or not name:
-            raise MaisacInputError('-p', 'NODE.PARAM=VALUE', item)
-        set_params.setdefault(node.strip(), {})[name.strip()] = yaml.safe_load(value)
+        key, value = key_value(item, '-p', 'NODE.PARAM=VALUE', dotted=True, text_fallback=True)
+        node, _, name = key.partition('.')
+        set_params.setdefault(node.strip(), {})[name.strip()] = value
+        typed[(node.strip(), name.strip())] = item.partition('=')[2]
     opt = set_params.setdefault('optimizer', {})
     for key, value in (('scheme', args.scheme), ('rho', args.rho), ('initial_budget', args.budget)):
         if value is not None:
             opt[key] = value
     if args.design:
-        path = Path(args.design).resolve()
-        if not path.is_file():
-            raise MaisacInputError('--design', 'an existing design file', args.design)
-        opt['design_file'] = str(path)
+        if args.budget is not None:
+            raise MaisacInputError(
+                '--budget', 'left out with --design (the design file is the first design)', args.budget
+            )
+        opt['design_file'] = str(args.design)
     if args.no_reoptimize:
         opt['reoptimize'] = False
+    if args.allow_infeasible:
+        opt['require_feasible'] = False
     if args.eve_index is not None:
-        if not 0 <= args.eve_index < config.scenario.n_eve:
-            raise MaisacInputError('--eve-index', f'an index in 0 .. {config.scenario.n_eve - 1}', args.eve_index)
         set_params.setdefault('channel', {})['eve_grid_index'] = args.eve_index
     if not opt:
         del set_params['optimizer']
-    return GraphOptions(
-        params_file=Path(args.params) if args.params else None,
+    options = GraphOptions(
+        params_file=args.params,
         n_cpis=args.cpis,
         timing=args.timing,
         rate_factor=args.rate_factor,
@@ -122,23 +173,95 @@ def graph_options(
         monitor=monitor,
         summary_file=summary_file,
         set_params=set_params,
-        record=Path(args.record) if args.record else None,
-        config_file=str(Path(args.config).resolve()) if args.config else None,
+        record=args.record,
+        config_file=str(args.config) if args.config else None,
         config_overrides=yaml.safe_dump(overrides, default_flow_style=True).strip() if overrides else None,
     )
+    return options, config, typed
+
+
+def checked_graph(
+    args: argparse.Namespace, monitor: bool | None = None, summary_file: Path | None = None
+) -> tuple[list[ProcessSpec], dict]:
+    """The run's processes and effective params, checked before anything starts (exit 2 else):
+
+    every node's parameters (`maisac_ros.commands.preflight.check_graph`, paths made absolute),
+    ``--rate-factor`` only in free timing, and the first design: a design file is loaded with the
+    config (made with another config: refused unless ``--force``), gives its rho to the
+    optimiser (another ``--rho`` is refused), and a first design that needs no AO (design file,
+    ``--budget init``, scheme b1) is checked against ``require_feasible`` here.
+    """
+    from maisac_ros.commands.preflight import check_graph
+
+    options, config, typed = graph_options(args, monitor, summary_file)
+    specs, params = build_graph(options)
+    common = params['/**'][ROS_PARAMS]
+    if args.rate_factor is not None and common.get('timing', 'lockstep') != 'free':
+        raise MaisacInputError('--rate-factor', 'given with --timing free (lockstep paces itself)', args.rate_factor)
+    values = check_graph(specs, params, config, typed)
+    opt = values.get('optimizer')
+    if opt is not None:
+        _check_first_design(args, opt, params['optimizer'][ROS_PARAMS], config)
+    return specs, params
+
+
+def _check_first_design(args: argparse.Namespace, opt, opt_params: dict, config: Config) -> None:
+    """The optimiser's first design, as far as it can be known without running the AO."""
+    from maisac_ros.nodes.optimizer import REQUIRE_FEASIBLE_HINT, broken_constraints, instant_first_design
+    from maisac_ros.storage.design_file import load_design
+
+    design = None
+    if opt.design_file:
+        field = '--design' if args.design else 'optimizer.design_file'
+        design = load_design(opt.design_file, config)
+        if design.config_sha256 != config.sha256:
+            text = (
+                f'{shown(opt.design_file)} was made with another config (config_sha256 {design.config_sha256[:12]}, '
+                f'the loaded config is {config.sha256[:12]})'
+            )
+            if not args.force:
+                raise MaisacInputError(field, 'a design made with the loaded config (--force: use it anyway)', text)
+            warn(args.command, text + '; used anyway (--force)')
+        given_rho = args.rho if args.rho is not None else _explicit(args.param, 'optimizer.rho')
+        if given_rho is not None and not math.isclose(float(given_rho), design.rho, rel_tol=1e-12):
+            raise MaisacInputError('--rho', f"the design's rho = {design.rho:g} with {field} (or no --rho)", given_rho)
+        opt_params['rho'] = opt.rho = design.rho  # the warm starts work at the design's rho
+    first = instant_first_design(opt, config, design)
+    if first is not None and opt.require_feasible:
+        made, how = first
+        bad = broken_constraints(made, config)
+        if bad:
+            counts = '; '.join(f'{v[0]}' + (f' (and {len(v) - 1} more)' if len(v) > 1 else '') for v in bad.values())
+            raise MaisacInputError(
+                f'first design ({how}, rho={opt.rho:g})',
+                f'feasible while optimizer.require_feasible is true: {REQUIRE_FEASIBLE_HINT}',
+                counts,
+            )
+
+
+def _explicit(pairs: list[str], key: str):
+    """The value of ``-p key=VALUE`` if given (the last one), else None."""
+    found = None
+    for item in pairs:
+        k, value = key_value(item, '-p', 'NODE.PARAM=VALUE', dotted=True, text_fallback=True)
+        if k == key:
+            found = value
+    return found
 
 
 def _run_dir(args: argparse.Namespace, default: Path) -> Path:
-    return Path(args.output) if args.output else default
+    """The run directory, absolute (the nodes read its params.yaml from the project root)."""
+    return args.output if args.output else absolute_path(default)
 
 
 def cmd_launch(args: argparse.Namespace) -> int:
-    opts = graph_options(args)
-    specs, params = build_graph(opts)
     run_dir = _run_dir(args, project_root() / '.ros' / 'launch' / time.strftime('%Y%m%d_%H%M%S'))
+    specs, params = checked_graph(args)
     launcher = Launcher(specs, params, run_dir, echo=not args.quiet)
     launcher.message(
-        f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); params and logs in {run_dir}; Ctrl-C stops'
+        f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); params and logs in {run_dir}'
+        + (f'; recording to {args.record}' if args.record else '')
+        + '; Ctrl-C stops'
     )
     code = launcher.run(timeout_s=args.timeout)
     if code == 0:
@@ -214,15 +337,16 @@ def summary_table(summary: dict, params: dict) -> str:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    out = _run_dir(args, Path('out') / 'demo')
-    summary_path = (out / 'summary.json').resolve()
-    summary_path.unlink(missing_ok=True)
-    opts = graph_options(args, monitor=True, summary_file=summary_path)
-    specs, params = build_graph(opts)
-    n = params['monitor']['ros__parameters']['n_cpis']
-    if n == 0:
+    if args.cpis == 0:
         raise MaisacInputError('--cpis', 'an integer >= 1 for the demo', 0)
-    opt = params['optimizer']['ros__parameters']
+    out = _run_dir(args, Path('out') / 'demo')
+    summary_path = out / 'summary.json'
+    specs, params = checked_graph(args, monitor=True, summary_file=summary_path)
+    n = params['monitor'][ROS_PARAMS]['n_cpis']
+    if n == 0:
+        raise MaisacInputError('--cpis', 'an integer >= 1 for the demo (the params file says n_cpis: 0)', 0)
+    summary_path.unlink(missing_ok=True)  # only now: a run with bad input leaves the last summary
+    opt = params['optimizer'][ROS_PARAMS]
     launcher = Launcher(specs, params, out / 'logs', echo=args.echo)
     first = (
         'design file ' + opt['design_file']
@@ -231,7 +355,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         if opt.get('initial_budget') == 'init'
         else f'the full AO of {opt.get("scheme", "proposed")} (~15 s)'
     )
-    launcher.message(f'{len(specs)} nodes, {n} CPIs; first design: {first}; logs in {out / "logs"}')
+    launcher.message(
+        f'{len(specs)} nodes, {n} CPIs; first design: {first}; logs in {out / "logs"}'
+        + (f'; recording to {args.record}' if args.record else '')
+    )
     seen = {'cpis': -1, 't': 0.0}
 
     def progress() -> None:
@@ -255,7 +382,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         return 1
     summary = json.loads(summary_path.read_text())
     table = summary_table(summary, params)
-    (out / 'summary.txt').write_text(table + '\n')
+    write_text_atomic(out / 'summary.txt', table + '\n')
     print(table)
-    print(f'\nwrote {summary_path} and {out / "summary.txt"}')
+    print(f'\nwrote {shown(summary_path)} and {shown(out / "summary.txt")}')
     return 0

@@ -253,14 +253,23 @@ def yaml_value(text: str, field: str) -> Any:
         raise MaisacInputError(field, 'a valid YAML value', f'{text!r}: {str(exc).splitlines()[0]}') from None
 
 
-def key_value(text: str, field: str, key_form: str, dotted: bool) -> tuple[str, Any]:
-    """``KEY=VALUE`` -> (key, YAML value); ``dotted``: the key must be ``A.B`` (two non-empty parts)."""
+def key_value(text: str, field: str, key_form: str, dotted: bool, text_fallback: bool = False) -> tuple[str, Any]:
+    """``KEY=VALUE`` -> (key, YAML value); ``dotted``: the key must be ``A.B`` (two non-empty parts).
+
+    ``text_fallback``: a value that is not valid YAML is the text itself (for node parameters,
+    whose declared type then decides: a string parameter takes it as typed).
+    """
     key, sep, value = text.partition('=')
     key = key.strip()
     head, dot, tail = key.partition('.')
     if not sep or not key or (dotted and not (dot and head and tail)):
         raise MaisacInputError(field, key_form, text)
-    return key, yaml_value(value, f'{field} {key}')
+    try:
+        return key, yaml_value(value, f'{field} {key}')
+    except MaisacInputError:
+        if text_fallback:
+            return key, value
+        raise
 
 
 def config_override(text: str) -> tuple[str, Any]:

@@ -103,7 +103,9 @@ PARAMS = (
     Param(
         'drain_timeout_s', 5.0, 'after the last CPI: wait at most this long for the final statuses', lo=0.0, hi=3600.0
     ),
-    Param('timing_log', '', "JSON-lines file of per-CPI send times (CLOCK_MONOTONIC) for benchmarks; '' = off"),
+    Param(
+        'timing_log', '', "JSON-lines file of per-CPI send times (CLOCK_MONOTONIC) for benchmarks; '' = off", path='out'
+    ),
 )
 
 

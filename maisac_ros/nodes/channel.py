@@ -14,9 +14,12 @@ CpiStatus says ``complete: false`` and how many pulses were missing.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from maisac_msgs.msg import Observation, ProbingReference, Pulse
 
+from maisac_ros.config import Config
 from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.ros import topics
@@ -50,21 +53,25 @@ PARAMS = (
 )
 
 
+def check_params(values: Any, config: Config, name: str = 'channel') -> None:
+    """The checks beyond each Param's own range (the node's and `maisac launch`'s, before it starts)."""
+    n_e = config.scenario.n_eve
+    if values.eve_grid_index >= n_e:
+        raise ParameterError(f'{name}.eve_grid_index', f'-1 or an index in 0 .. {n_e - 1}', values.eve_grid_index)
+    if values.eve_grid_index < 0 and len(values.eve_position_m) != 3:
+        raise ParameterError(f'{name}.eve_position_m', '3 numbers (x, y, z) [m]', values.eve_position_m)
+
+
 class Channel(EmulatorNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('channel', PARAMS, **node_kwargs)
         sc = self.config.scenario
         n_e = sc.n_eve
-        if self.params.eve_grid_index >= n_e:
-            raise ParameterError(
-                'channel.eve_grid_index', f'-1 or an index in 0 .. {n_e - 1}', self.params.eve_grid_index
-            )
+        check_params(self.params, self.config, self.get_name())
         if self.params.eve_grid_index >= 0:
             self.eve0 = sc.eve_grid_m[self.params.eve_grid_index].copy()
             self.eve_index = self.params.eve_grid_index
         else:
-            if len(self.params.eve_position_m) != 3:
-                raise ParameterError('channel.eve_position_m', '3 numbers (x, y, z) [m]', self.params.eve_position_m)
             self.eve0 = np.asarray(self.params.eve_position_m, float)
             hit = np.flatnonzero(np.all(np.isclose(sc.eve_grid_m, self.eve0, atol=1e-12), axis=1))
             self.eve_index = int(hit[0]) if hit.size else n_e  # n_e = off the grid

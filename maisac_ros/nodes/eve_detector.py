@@ -16,11 +16,13 @@ e.g. ``-r __node:=eve_ca_cfar -p detector:=ca_cfar``) run side by side on one st
 from __future__ import annotations
 
 import json
+from typing import Any
 
 import numpy as np
 from maisac_msgs.msg import DDMap, Detection
 
-from maisac_ros.detectors.base import decide
+from maisac_ros.config import Config
+from maisac_ros.detectors.base import Detector, decide
 from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import SampledMapReference, dd_map_with_reference
@@ -49,6 +51,29 @@ PARAMS = (
 )
 
 
+def build_detector(values: Any, config: Config, node: str) -> tuple[Detector, dict[str, Any]]:
+    """The node's detector from its ``detector`` and ``detector_params`` (JSON) parameters, and
+    those parameters; ParameterError naming ``node.param`` (the node's and `maisac launch`'s check)."""
+    name = values.detector
+    if name not in available_detectors():
+        raise ParameterError(f'{node}.detector', 'one of ' + ', '.join(sorted(available_detectors())), name)
+    try:
+        params = json.loads(values.detector_params) if values.detector_params.strip() else {}
+    except json.JSONDecodeError as exc:
+        raise ParameterError(f'{node}.detector_params', 'a JSON object', str(exc)) from None
+    if not isinstance(params, dict):
+        raise ParameterError(f'{node}.detector_params', 'a JSON object', values.detector_params)
+    try:
+        return make_detector(name, config, **params), params
+    except (MaisacInputError, TypeError, ValueError) as exc:
+        raise ParameterError(f'{node}.detector_params', f'valid parameters of {name}', str(exc)) from None
+
+
+def check_params(values: Any, config: Config, name: str = 'eve_detector') -> None:
+    """The checks beyond each Param's own range (`maisac launch` runs them before it starts)."""
+    build_detector(values, config, name)
+
+
 class EveDetector(SampledMapNode):
     #: the Eve this node is, from ``eve_reference`` in __init__ ('code' for a subclass that sets
     #: itself up without it, as examples/custom_detector's node)
@@ -57,22 +82,7 @@ class EveDetector(SampledMapNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('eve_detector', PARAMS, **node_kwargs)
         name = self.params.detector
-        if name not in available_detectors():
-            raise ParameterError(
-                f'{self.get_name()}.detector', 'one of ' + ', '.join(sorted(available_detectors())), name
-            )
-        try:
-            params = json.loads(self.params.detector_params) if self.params.detector_params.strip() else {}
-        except json.JSONDecodeError as exc:
-            raise ParameterError(f'{self.get_name()}.detector_params', 'a JSON object', str(exc)) from None
-        if not isinstance(params, dict):
-            raise ParameterError(f'{self.get_name()}.detector_params', 'a JSON object', self.params.detector_params)
-        try:
-            self.detector = make_detector(name, self.config, **params)
-        except (MaisacInputError, TypeError, ValueError) as exc:
-            raise ParameterError(
-                f'{self.get_name()}.detector_params', f'valid parameters of {name}', str(exc)
-            ) from None
+        self.detector, params = build_detector(self.params, self.config, self.get_name())
         choice = self.params.eve_reference
         self.reference = self.config.sensing.eve_reference if choice == 'config' else choice
         self.uses_code = self.reference == 'code'

@@ -26,7 +26,7 @@ from maisac_ros.ros.qos import COLLECTOR_QOS
 PARAMS = (
     Param('detectors', ['paper'], 'Eve detectors whose /maisac/eve/<detector>/detection to collect'),
     Param('n_cpis', 20, 'exit 0 once all results of CPIs 0 .. n_cpis-1 arrived; 0 = until stopped', lo=0, hi=2**31 - 1),
-    Param('summary_file', '', "write the summary JSON here; '' = only log it"),
+    Param('summary_file', '', "write the summary JSON here; '' = only log it", path='out'),
     Param(
         'summary_period_s',
         1.0,

@@ -25,12 +25,13 @@ from __future__ import annotations
 import queue
 import threading
 import time
+from typing import Any
 
 import numpy as np
 from maisac_msgs.msg import Design as DesignMsg
 from maisac_msgs.msg import ProbingReference
 
-from maisac_ros.config import AO_STAGES
+from maisac_ros.config import AO_STAGES, Config
 from maisac_ros.model.design import SCHEMES, Design, design_report, initial_design
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.optim.optimizer import optimize
@@ -46,7 +47,12 @@ PARAMS = (
     Param('scheme', 'proposed', 'design scheme', choices=SCHEMES),
     Param('rho', 0.5, 'area ratio A_r / A_t', lo=1e-3, hi=100.0),
     Param('design_seed', -1, 'optimiser seed; -1 = optimizer.seed of the config', lo=-1, hi=2**63 - 1),
-    Param('design_file', '', "first design from this .npz (docs/model.md §8); '' = compute it (initial_budget)"),
+    Param(
+        'design_file',
+        '',
+        "first design from this .npz (docs/model.md §8); '' = compute it (initial_budget)",
+        path='in',
+    ),
     Param(
         'initial_budget',
         'full',
@@ -69,6 +75,34 @@ PARAMS = (
     *motion_params(with_eve=False),
 )
 
+#: What to do when the first design breaks a constraint and ``require_feasible`` is true.
+REQUIRE_FEASIBLE_HINT = (
+    'choose another rho, scheme or design file, or run it anyway: maisac launch/demo --allow-infeasible '
+    '(= -p optimizer.require_feasible=false; ros2 run: -p require_feasible:=false)'
+)
+
+
+def design_seed(values: Any, config: Config) -> int:
+    """The optimiser seed: ``design_seed``, or the config's ``optimizer.seed`` when it is -1."""
+    return config.optimizer.seed if values.design_seed < 0 else int(values.design_seed)
+
+
+def instant_first_design(values: Any, config: Config, from_file: Design | None) -> tuple[Design, str] | None:
+    """The first design when it needs no AO - the loaded ``design_file`` or the seeded
+    initialisation (``initial_budget: init`` or scheme b1) - and how it was made; None for a full AO.
+    (The node's first design and `maisac launch`'s check before the graph starts.)"""
+    if from_file is not None:
+        return from_file, f'from {values.design_file}'
+    if values.initial_budget == 'init' or values.scheme == 'b1':
+        return initial_design(config, values.rho, design_seed(values, config)), 'initialisation (B1)'
+    return None
+
+
+def broken_constraints(design: Design, config: Config) -> dict[str, list]:
+    """{constraint: violations} of a design under ``config`` (empty: feasible)."""
+    report = design_report(design, config)
+    return {k: v for k, v in report['violations'].items() if v}
+
 
 class Optimizer(EmulatorNode):
     """Designs are computed in a worker thread (a full AO takes ~10 s, a paper warm start ~0.3 s), so the
@@ -76,8 +110,7 @@ class Optimizer(EmulatorNode):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('optimizer', PARAMS, **node_kwargs)
-        opt = self.config.optimizer
-        self.seed = opt.seed if self.params.design_seed < 0 else self.params.design_seed
+        self.seed = design_seed(self.params, self.config)
         self.motion = SceneMotion.from_params(self.config, self.params, 'optimizer')
         self.warm = WarmReplanner(
             self.config,
@@ -95,6 +128,11 @@ class Optimizer(EmulatorNode):
         self.design_file = None
         if self.params.design_file:
             self.design_file = load_design(self.params.design_file, self.config)  # bad file: exit 2
+            if self.design_file.config_sha256 != self.config.sha256:
+                self.get_logger().warning(
+                    f'{self.params.design_file} was made with another config (config_sha256 '
+                    f'{self.design_file.config_sha256[:12]}, this config {self.config.sha256[:12]})'
+                )
         self.pub = self.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
         # Free timing with a design that cannot change (no re-optimisation, or B1, in a static
         # scene): design 0 is all there is to publish, so the node need not follow the CPIs.
@@ -139,10 +177,9 @@ class Optimizer(EmulatorNode):
 
     def first_design(self) -> Design | str:
         t = time.monotonic()
-        if self.design_file is not None:
-            design, how = self.design_file, f'from {self.params.design_file}'
-        elif self.params.initial_budget == 'init' or self.params.scheme == 'b1':
-            design, how = initial_design(self.config, self.params.rho, self.seed), 'initialisation (B1)'
+        instant = instant_first_design(self.params, self.config, self.design_file)
+        if instant is not None:
+            design, how = instant
         else:
             self.get_logger().info(f'full AO of {self.params.scheme} at rho={self.params.rho:g} (seed {self.seed}) ...')
             design, how = (
@@ -154,7 +191,7 @@ class Optimizer(EmulatorNode):
             bad = {k: v for k, v in design.metrics['violations'].items() if v}
             text = f'first design ({how}) breaks constraints: {bad}'
             if self.params.require_feasible:
-                return text + ' (require_feasible is true: choose another rho, scheme or design file)'
+                return f'{text}; require_feasible is true: {REQUIRE_FEASIBLE_HINT}'
             self.get_logger().warning(text)
         self.get_logger().info(f'design 0 {design.content_id}: {how}, {time.monotonic() - t:.1f} s')
         return design

@@ -137,7 +137,7 @@ def cpi_status_marks(bag: str | Path, topic: str) -> list[tuple[int, int]]:
 
 
 PARAMS = (
-    Param('bag', '', 'MCAP file to play'),
+    Param('bag', '', 'MCAP file to play', path='in'),
     Param('rate', 1.0, 'time factor (2 = twice as fast); 0 = as fast as consumers acknowledge', lo=0.0),
     Param('topics', [''], 'topics/patterns to play (all if empty)'),
     Param('exclude', [''], 'topics/patterns not to play'),

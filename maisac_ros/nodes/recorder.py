@@ -124,7 +124,7 @@ def unmatched_publishers(
 
 
 PARAMS = (
-    Param('output_file', '', 'MCAP file to write (default bags/maisac_<UTC time>.mcap)'),
+    Param('output_file', '', 'MCAP file to write (default bags/maisac_<UTC time>.mcap)', path='out'),
     Param('topics', [''], 'topics to record; empty = every topic under prefix'),
     Param('prefix', '/maisac', 'namespace recorded by default'),
     Param('compression', 'zstd', 'chunk compression', choices=tuple(COMPRESSIONS)),

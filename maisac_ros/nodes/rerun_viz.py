@@ -27,7 +27,7 @@ __all__ = ['RerunVizNode', 'main']
 
 
 PARAMS = (
-    Param('output_file', '', ".rrd file to save ('' = none)"),
+    Param('output_file', '', ".rrd file to save ('' = none)", path='out'),
     Param('spawn', False, 'spawn a rerun viewer'),
     Param('serve', False, 'serve the recording over gRPC'),
     Param('config_file', '', "scenario YAML; '' = config/paper.yaml"),

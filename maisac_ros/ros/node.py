@@ -43,7 +43,7 @@ from maisac_ros.yamlio import load_yaml
 
 #: Overrides a node may get without declaring them: rclpy's own, and the graph's shared ``/**``
 #: block (`COMMON_PARAMS`), which a params file hands to every node, tool nodes included.
-_IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service', *(p.name for p in COMMON_PARAMS))
+IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service', *(p.name for p in COMMON_PARAMS))
 
 
 # ---------------------------------------------------------------------------------------- node
@@ -110,27 +110,15 @@ class ParamNode(Node):
         return value
 
     def coerce(self, spec: Param, value: Any) -> Any:
-        """rclpy value -> the spec's Python type (int -> float for float params; arrays -> lists)."""
-        if isinstance(spec.default, float):
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
-            return float(value)
-        if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
-            value = list(value)
-        if spec._float_list:
-            if not isinstance(value, list) or any(
-                isinstance(v, bool) or not isinstance(v, (int, float)) for v in value
-            ):
-                raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
-            value = [float(v) for v in value]
-        return value
+        """rclpy value -> the spec's Python type (`Param.coerce`)."""
+        return spec.coerce(value, f'{self.get_name()}.{spec.name}')
 
     def _check_unknown_overrides(self) -> None:
         overrides = getattr(self, '_parameter_overrides', {}) or {}
         unknown = sorted(
             k
             for k in overrides
-            if k not in self._specs and k not in _IGNORED_OVERRIDES and not k.startswith('qos_overrides.')
+            if k not in self._specs and k not in IGNORED_OVERRIDES and not k.startswith('qos_overrides.')
         )
         if unknown:
             raise ParameterError(

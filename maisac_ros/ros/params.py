@@ -19,7 +19,12 @@ class ParameterError(MaisacInputError):
 
 @dataclass(frozen=True)
 class Param:
-    """A node parameter: default, description, optional range/choices; read-only unless dynamic."""
+    """A node parameter: default, description, optional range/choices; read-only unless dynamic.
+
+    ``path``: a file path, ``'in'`` (read: must exist) or ``'out'`` (written); `maisac launch`
+    makes such a value absolute against the caller's working directory before any node starts
+    (the nodes run in the project root) and checks it (`maisac_ros.commands.preflight`).
+    """
 
     name: str
     default: Any
@@ -28,6 +33,7 @@ class Param:
     hi: float | None = None
     choices: tuple[str, ...] | None = None
     dynamic: bool = False
+    path: str | None = None
 
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(description=self.description, read_only=not self.dynamic)
@@ -80,6 +86,44 @@ class Param:
             return f'{kind} <= {num(self.hi)}'
         return kind
 
+    def coerce(self, value: Any, field: str) -> Any:
+        """A value as rclpy hands it -> the spec's Python type (int -> float for float params;
+        arrays -> lists); ParameterError naming ``field`` if it cannot be."""
+        if isinstance(self.default, float):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ParameterError(field, self.allowed(), value)
+            return float(value)
+        if isinstance(value, (list, tuple)) or type(value).__name__ == 'array':
+            value = list(value)
+        if self._float_list:
+            if not isinstance(value, list) or any(
+                isinstance(v, bool) or not isinstance(v, (int, float)) for v in value
+            ):
+                raise ParameterError(field, self.allowed(), value)
+            value = [float(v) for v in value]
+        return value
+
+    def validate(self, value: Any, field: str) -> Any:
+        """A value from a params file or ``-p`` (no rclpy): the type rclpy would accept, coerced
+        (`coerce`) and in range (`check`); ParameterError naming ``field`` otherwise."""
+        default = self.default
+        if isinstance(default, bool):
+            ok = isinstance(value, bool)
+        elif isinstance(default, int):
+            ok = isinstance(value, int) and not isinstance(value, bool)
+        elif isinstance(default, str):
+            ok = isinstance(value, str)
+        elif isinstance(default, list) and default and isinstance(default[0], str):
+            ok = isinstance(value, list) and all(isinstance(v, str) for v in value)
+        else:
+            ok = True  # floats and float lists: `coerce` checks them
+        if not ok:
+            raise ParameterError(field, self.allowed(), value)
+        value = self.coerce(value, field)
+        if self.check(value):
+            raise ParameterError(field, self.allowed(), value)
+        return value
+
     def check(self, value: Any) -> str | None:
         """None if ``value`` is allowed, else the reason (rclpy checks types and ranges too)."""
         if self.choices and value not in self.choices:
@@ -96,7 +140,7 @@ class Param:
 
 #: Parameters every emulator node declares (so one ``/**`` block of a params file fits all).
 COMMON_PARAMS = (
-    Param('config_file', '', "scenario YAML; '' = config/paper.yaml"),
+    Param('config_file', '', "scenario YAML; '' = config/paper.yaml", path='in'),
     Param('config_overrides', '', "YAML mapping of dotted config keys, e.g. '{scenario.p_sen: 0.3}'; '' = none"),
     Param(
         'timing',

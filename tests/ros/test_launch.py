@@ -138,16 +138,24 @@ def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
 
 
 def test_node_failing_at_start_stops_the_run(tmp_path, ros_env):
+    """The launcher (not the CLI, which refuses this parameter before starting anything:
+    test_launch_refuses_bad_input_before_any_node_starts) stops the run when a node fails."""
+    from maisac_ros.ros.launcher import run_graph
+
     run_dir = tmp_path / 'run'
-    proc = _start(['--cpis', '3', *FAST, '-p', 'channel.eve_grid_index=99'], run_dir, ros_env)
-    try:
-        _, err = proc.communicate(timeout=60)
-        assert proc.returncode == 1, err[-3000:]
-        assert "node 'channel' stopped with exit code 2" in err
-        assert 'channel.eve_grid_index: must be -1 or an index in 0 .. 15' in err  # its last log lines
-        assert not _processes_mentioning(str(run_dir))
-    finally:
-        _kill_all(proc, run_dir)
+    options = GraphOptions(
+        n_cpis=3,
+        detectors=['paper'],
+        set_params={'optimizer': {'initial_budget': 'init', 'rho': 0.2}, 'channel': {'eve_grid_index': 99}},
+    )
+    out = tmp_path / 'launcher.txt'
+    with open(out, 'w') as fh:
+        code = run_graph(options, run_dir, timeout_s=60, out=fh)
+    err = out.read_text()
+    assert code == 1, err[-3000:]
+    assert "node 'channel' stopped with exit code 2" in err
+    assert 'channel.eve_grid_index: must be -1 or an index in 0 .. 15' in err  # its last log lines
+    assert not _processes_mentioning(str(run_dir))
 
 
 @pytest.mark.timing_sensitive(reason="kills a node mid-run: when 'mid-run' falls depends on start-up time under load")

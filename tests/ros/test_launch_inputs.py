@@ -1,0 +1,271 @@
+"""`maisac launch` / `demo` with bad input, and from another folder with relative paths.
+
+Bad input (any argument, any node parameter, the first design) is refused by the CLI before any
+node starts: exit status 2, exactly one stderr line (with 'error'), no node log in the run
+directory, and the good files that were there before (params.yaml of an earlier run, a bag, the
+demo's summary.json) unchanged. A run started from another folder with relative paths reads and
+writes where the caller means (real processes).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import pytest
+
+from maisac_ros.commands.main import main
+from maisac_ros.config import load_config
+from maisac_ros.model.design import initial_design
+from maisac_ros.resources import project_root
+from maisac_ros.storage.bag_info import bag_info
+from maisac_ros.storage.design_file import save_design
+
+pytestmark = pytest.mark.ros
+
+MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
+FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
+GOOD = b'a good file from an earlier run\n'
+
+
+def _maisac(args: list[str], cwd: Path, env: dict, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run(MAISAC + args, cwd=str(cwd), env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def _in_process(capsys, args: list[str]) -> subprocess.CompletedProcess:
+    """`maisac ARGS` in this process (the checks start no process; nothing to wait for)."""
+    code = main(args)
+    out, err = capsys.readouterr()
+    return subprocess.CompletedProcess(args, code, out, err)
+
+
+def assert_one_line_error(r: subprocess.CompletedProcess, *needles: str) -> str:
+    assert r.returncode == 2, (r.returncode, r.stderr[-3000:])
+    lines = [line for line in r.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1, r.stderr
+    line = lines[0]
+    assert 'error' in line and 'Traceback' not in r.stderr, line
+    for needle in needles:
+        assert needle in line, (needle, line)
+    return line
+
+
+@pytest.fixture(scope='module')
+def files(tmp_path_factory) -> dict[str, Path]:
+    """Design files (feasible at rho 0.2, infeasible at 0.5, made with another config), a corrupt
+    one, a folder, params files (bad YAML, an unknown parameter)."""
+    root = tmp_path_factory.mktemp('inputs')
+    config = load_config()
+    good = save_design(root / 'good.npz', initial_design(config, 0.2, 42))
+    infeasible = save_design(root / 'infeasible.npz', initial_design(config, 0.5, 42))
+    other = load_config(overrides={'scenario.p_sen': 0.3})
+    assert other.sha256 != config.sha256
+    other_config = save_design(root / 'other_config.npz', initial_design(other, 0.2, 42))
+    garbage = root / 'garbage.npz'
+    garbage.write_bytes(b'not a zip file')
+    (root / 'folder.npz').mkdir()
+    bad_yaml = root / 'bad.yaml'
+    bad_yaml.write_text('bs_tx: {ros__parameters: [1\n')
+    unknown = root / 'unknown.yaml'
+    unknown.write_text('bs_tx:\n  ros__parameters:\n    n_cpiz: 3\n')
+    exponent = root / 'exponent.yaml'  # YAML 1.1 reads 1e-3 as a string: these are numbers here
+    exponent.write_text('channel:\n  ros__parameters:\n    cpi_timeout_s: 2e0\n')
+    plain = root / 'plain.txt'
+    plain.write_text('x')
+    return {
+        'good': good,
+        'infeasible': infeasible,
+        'other': other_config,
+        'garbage': garbage,
+        'folder': root / 'folder.npz',
+        'missing': root / 'missing.npz',
+        'bad_yaml': bad_yaml,
+        'unknown': unknown,
+        'exponent': exponent,
+        'file': plain,
+    }
+
+
+#: (global options, launch options, what the one line must name)
+BAD_LAUNCH = [
+    ([], ['--cpis', '-1'], ['--cpis', '>= 0']),
+    ([], ['--cpis', 'x'], ['--cpis']),
+    ([], ['--timing', 'free', '--rate-factor', 'nan'], ['--rate-factor']),
+    ([], ['--timing', 'free', '--rate-factor', '-1'], ['--rate-factor', '>= 0']),
+    ([], ['--rate-factor', '2'], ['--rate-factor', '--timing free']),
+    ([], ['--timing', 'fast'], ['--timing']),
+    ([], ['--seed', '-1'], ['--seed', '[0, ']),
+    ([], ['--rho', '0'], ['--rho', '> 0']),
+    ([], ['--rho', 'nan'], ['--rho']),
+    ([], ['--budget', 'init', '--rho', '0.0005'], ['optimizer.rho', '[0.001, 100]']),
+    ([], ['--detectors', 'nope'], ['--detectors', 'paper', "'nope'"]),
+    ([], ['--detectors', 'paper', 'paper'], ['distinct']),
+    ([], ['--budget', 'init', '--eve-index', '16'], ['eve_grid_index', '0 .. 15']),
+    ([], ['--eve-index', '-2'], ['--eve-index']),
+    ([], ['--scheme', 'b1'], ['require_feasible', '--allow-infeasible', 'SINR_BS 3.559 < 4']),
+    ([], ['--budget', 'init', '--rho', '0.5'], ['require_feasible', '--allow-infeasible']),
+    ([], ['--scheme', 'b9'], ['--scheme']),
+    ([], ['--design', '{infeasible}'], ['require_feasible', '--allow-infeasible']),
+    ([], ['--design', '{other}'], ['--design', 'another config', '--force']),
+    (['--set', 'scenario.p_sen=0.3'], ['--design', '{good}'], ['--design', 'another config']),
+    ([], ['--design', '{good}', '--rho', '0.3'], ['--rho', '0.2']),
+    ([], ['--design', '{good}', '-p', 'optimizer.rho=0.3'], ['--rho', '0.2']),
+    ([], ['--design', '{good}', '--budget', 'init'], ['--budget', '--design']),
+    ([], ['--design', '{missing}'], ['--design', 'an existing file']),
+    ([], ['--design', '{garbage}'], ['garbage.npz', 'corrupt']),
+    ([], ['--design', '{folder}'], ['--design', 'not a folder']),
+    ([], ['--params', '{missing}'], ['--params']),
+    ([], ['--params', '{bad_yaml}'], ['--params', 'valid YAML']),
+    ([], ['--params', '{unknown}'], ['bs_tx', 'unknown parameter n_cpiz']),
+    (['--config', '{missing}'], [], ['--config']),
+    (['--set', 'scenario.p_sen=1.5'], [], ['scenario.p_sen', '(0, 1)']),
+    (['--set', 'scenario.nope=1'], [], ['scenario.nope', 'known key']),
+    (['--set', 'scenario.p_sen'], [], ['--set', 'KEY=VALUE']),
+    (['--set', 'scenario.p_sen=[1'], [], ['--set', 'valid YAML']),
+    ([], ['-p', 'channel.eve_grid_index=99'], ['channel.eve_grid_index', '0 .. 15']),
+    ([], ['-p', 'channel.nope=1'], ['channel: unknown parameter nope']),
+    ([], ['-p', 'nobody.x=1'], ['a node of the graph', 'nobody']),
+    ([], ['-p', 'bs_tx'], ['-p', 'NODE.PARAM=VALUE']),
+    ([], ['-p', 'bs_tx.n_cpis=abc'], ['bs_tx.n_cpis', 'an integer']),
+    ([], ['-p', 'bs_tx.rate_factor=-1'], ['bs_tx.rate_factor']),
+    ([], ['-p', 'channel.cpi_timeout_s=.nan'], ['channel.cpi_timeout_s']),
+    ([], ['-p', 'optimizer.scheme=b7'], ['optimizer.scheme', 'proposed']),
+    ([], ['-p', 'optimizer.design_file={missing}'], ['optimizer.design_file', 'an existing file']),
+    (
+        [],
+        ['--detectors', 'ca_cfar', '-p', 'eve_ca_cfar.detector_params={"pfa": 2}'],
+        ['eve_ca_cfar.detector_params', 'pfa', '(0, 1)'],
+    ),
+    ([], ['-p', 'eve_paper.detector_params={"nope": 1}', '--detectors', 'paper'], ['eve_paper.detector_params']),
+    ([], ['-p', 'eve_paper.detector_params=[1', '--detectors', 'paper'], ['eve_paper.detector_params', 'JSON']),
+    ([], ['--record', '{tmp}/x.rrd'], ['--record', '.mcap']),
+    ([], ['--record', '{file}/x.mcap'], ['--record', 'is a file, not a folder']),
+    ([], ['--output', '{file}'], ['--output', 'a folder, not a file']),
+    ([], ['--timeout', '0'], ['--timeout', '> 0']),
+    ([], ['--timeout', '-5'], ['--timeout']),
+    ([], ['--bogus'], ['unrecognized arguments: --bogus']),
+]
+
+
+def _fill(args: list[str], files: dict[str, Path], tmp: Path) -> list[str]:
+    """'{good}' -> the path of files['good'], '{tmp}' -> tmp (other braces are kept)."""
+    names = {'tmp': tmp, **files}
+    return [re.sub(r'\{(\w+)\}', lambda m: str(names.get(m[1], m[0])), a) for a in args]
+
+
+@pytest.mark.parametrize('pre,args,needles', BAD_LAUNCH, ids=lambda v: ' '.join(v) if isinstance(v, list) else None)
+def test_launch_refuses_bad_input_before_any_node_starts(tmp_path, monkeypatch, capsys, files, pre, args, needles):
+    run_dir = tmp_path / 'run'
+    run_dir.mkdir()
+    (run_dir / 'params.yaml').write_bytes(GOOD)  # an earlier run's
+    bag = tmp_path / 'good.mcap'
+    bag.write_bytes(GOOD)
+    extra = [] if '--output' in args else ['--output', str(run_dir)]
+    extra += [] if '--record' in args else ['--record', str(bag)]
+    monkeypatch.chdir(tmp_path)
+    argv = [*_fill(pre, files, tmp_path), 'launch', *_fill(args, files, tmp_path), *extra, '--quiet']
+    assert_one_line_error(_in_process(capsys, argv), *needles)
+    assert (run_dir / 'params.yaml').read_bytes() == GOOD and bag.read_bytes() == GOOD
+    assert not list(run_dir.glob('*.log')), 'a node was started'
+
+
+def test_launch_refuses_unwritable_outputs(tmp_path, capsys, unwritable_dir):
+    for args, needle in (
+        (['--record', str(unwritable_dir / 'r.mcap')], '--record'),
+        (['--output', str(unwritable_dir / 'run')], '--output'),
+        (['-p', f'monitor.summary_file={unwritable_dir / "s.json"}'], 'monitor.summary_file'),
+        (['-p', f'bs_tx.timing_log={unwritable_dir / "t.jsonl"}'], 'bs_tx.timing_log'),
+    ):
+        assert_one_line_error(_in_process(capsys, ['launch', *FAST, *args, '--quiet']), needle, 'not writable')
+
+
+def test_demo_with_bad_input_keeps_the_last_summary(tmp_path, capsys, files):
+    out = tmp_path / 'demo'
+    out.mkdir()
+    for name in ('summary.json', 'summary.txt'):
+        (out / name).write_bytes(GOOD)
+    for args, needle in (
+        (['--cpis', '0'], '--cpis'),
+        (['--scheme', 'b1'], 'require_feasible'),
+        (['--detectors', 'nope'], '--detectors'),
+        (['--design', str(files['other'])], 'another config'),
+    ):
+        assert_one_line_error(_in_process(capsys, ['demo', *args, '--output', str(out)]), needle)
+        assert (out / 'summary.json').read_bytes() == GOOD and (out / 'summary.txt').read_bytes() == GOOD
+        assert not (out / 'logs').exists()
+
+
+def test_launch_from_another_folder_with_relative_paths(tmp_path, ros_env, files):
+    """cd elsewhere && maisac launch with a relative --output, --record, --params, --design and
+    a relative path parameter: everything lands in (and is read from) the caller's folder, and
+    a stale run directory of the same name in the project root is not touched."""
+    here = tmp_path / 'elsewhere'
+    here.mkdir()
+    (here / 'designs').mkdir()
+    (here / 'designs' / 'infeasible.npz').write_bytes(files['infeasible'].read_bytes())
+    (here / 'p.yaml').write_bytes(files['exponent'].read_bytes())  # a params file with 2e0
+    name = f'out-{uuid.uuid4().hex[:8]}'
+    decoy = project_root() / name  # what a relative --output meant for the nodes before
+    decoy.mkdir()
+    (decoy / 'params.yaml').write_text('garbage: [\n')
+    try:
+        r = _maisac(
+            [
+                '--set',
+                'optimizer.convergence_rtol=1e-6',  # = the shipped 1.0e-6 (YAML 1.1 would read a string)
+                'launch',
+                '--cpis',
+                '2',
+                '--detectors',
+                'paper',
+                '--design',
+                'designs/infeasible.npz',
+                '--allow-infeasible',  # the b1 layout at rho 0.5 misses SINR_BS >= 4: run it anyway
+                '--no-reoptimize',
+                '--params',
+                'p.yaml',
+                '--output',
+                name,
+                '--record',
+                'bags/run.mcap',
+                '-p',
+                'bs_tx.timing_log=timing.jsonl',
+                '--timeout',
+                '90',
+                '--quiet',
+            ],
+            here,
+            ros_env,
+        )
+        assert r.returncode == 0, r.stderr[-3000:]
+        assert (decoy / 'params.yaml').read_text() == 'garbage: [\n'
+        assert sorted(p.name for p in decoy.iterdir()) == ['params.yaml']
+    finally:
+        for p in decoy.iterdir():
+            p.unlink()
+        decoy.rmdir()
+    run_dir = here / name
+    assert f'params and logs in {run_dir}' in r.stderr
+    assert f'recording to {here / "bags" / "run.mcap"}' in r.stderr  # the log names where it lands
+    import yaml
+
+    params = yaml.safe_load((run_dir / 'params.yaml').read_text())
+    assert params['optimizer']['ros__parameters']['design_file'] == str(here / 'designs' / 'infeasible.npz')
+    assert params['optimizer']['ros__parameters']['rho'] == 0.5  # the design's
+    assert params['recorder']['ros__parameters']['output_file'] == str(here / 'bags' / 'run.mcap')
+    assert params['bs_tx']['ros__parameters']['timing_log'] == str(here / 'timing.jsonl')
+    assert params['channel']['ros__parameters']['cpi_timeout_s'] == 2.0
+    assert params['/**']['ros__parameters']['config_overrides'] == '{optimizer.convergence_rtol: 1.0e-06}'
+    log = (run_dir / 'optimizer.log').read_text()
+    assert 'breaks constraints' in log and 'infeasible.npz' in log  # warned, not refused
+    info = bag_info(here / 'bags' / 'run.mcap')
+    counts = {t.topic: t.count for t in info.topics}
+    sc = load_config().scenario
+    assert info.finalised and counts['/maisac/pulse'] == 2 * sc.n_pulses
+    assert counts['/maisac/eve/paper/detection'] == 2
+    timing = [json.loads(line) for line in (here / 'timing.jsonl').read_text().splitlines()]
+    assert [t['cpi'] for t in timing] == [0, 1]
