@@ -306,7 +306,7 @@ def check_league(
     names = known if detectors is None else list(detectors)
     for name in names:
         if name not in known:
-            raise MaisacInputError('--detectors', 'registered detectors: ' + ', '.join(known), name)
+            raise MaisacInputError('--detectors', 'one of the registered detectors: ' + ', '.join(known), name)
     if len(set(names)) != len(names):
         raise MaisacInputError('--detectors', 'distinct detector names', ' '.join(names))
     params = dict(params or {})
