@@ -21,6 +21,7 @@ COMMAND_MODULES = (
     'maisac_ros.commands.bags',
     'maisac_ros.commands.emulator',
     'maisac_ros.commands.sweep',
+    'maisac_ros.commands.inspection',
 )
 
 
@@ -49,13 +50,14 @@ def main(argv: list[str] | None = None) -> int:
         args = parser.parse_args(argv)
     except SystemExit as done:  # a usage error (one line, status 2) or --help (status 0)
         return done.code if isinstance(done.code, int) else int(done.code is not None) * 2
+    command = ' '.join(filter(None, (args.command, getattr(args, 'verb', None))))
     try:
         return int(args.func(args) or 0)
     except MaisacInputError as err:
-        print(f'maisac {args.command}: error: {err}', file=sys.stderr)
+        print(f'maisac {command}: error: {err}', file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f'maisac {args.command}: interrupted', file=sys.stderr)
+        print(f'maisac {command}: interrupted', file=sys.stderr)
         return 130
 
 
