@@ -120,6 +120,7 @@ def bag(tmp_path_factory):
         (['view', '{bag}', '-o', 'run.rrd', '--quiet'], 'run.rrd'),
         (['league', '{bag}', '-o', 'league'], 'league/league.json'),
         (['recover', '{bag}', '--json', 'recover.json'], 'recover.json'),
+        (['bag', 'info', '{bag}', '--json', 'info.json'], 'info.json'),
     ],
     ids=lambda v: v[0] if isinstance(v, list) and v[0] != '--set' else None,
 )

@@ -10,6 +10,7 @@ import time
 from tqdm import tqdm
 
 from maisac_ros.commands.options import (
+    choice,
     config_from_args,
     integer,
     output_dir,
@@ -29,7 +30,7 @@ from maisac_ros.storage.design_file import save_design
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('optimize', help='design W and the MA trajectories for one scheme and rho')
     p.add_argument(
-        '--scheme', default='proposed', choices=tuple(SCHEME_STAGES), help='proposed | b1 | b2 | b3 (default proposed)'
+        '--scheme', default='proposed', type=choice(*SCHEME_STAGES), help='proposed | b1 | b2 | b3 (default proposed)'
     )
     p.add_argument('--rho', type=rho_value, required=True, help='area ratio A_r / A_t, in (0, 100]')
     p.add_argument('--seed', type=seed_int, default=None, help='initialisation/optimiser seed (default optimizer.seed)')

@@ -37,6 +37,7 @@ __all__ = [
     'absolute_path',
     'check_output_dir',
     'check_output_file',
+    'choice',
     'config_from_args',
     'config_override',
     'existing_file',
@@ -126,6 +127,18 @@ def number(
     return parse
 
 
+def choice(*options: str) -> Callable[[str], str]:
+    """An argument type: one of ``options`` (``must be one of a|b|c``, as the config's choices say)."""
+
+    def parse(text: str) -> str:
+        if text not in options:
+            raise _invalid('one of ' + '|'.join(options), text)
+        return text
+
+    parse.__name__ = 'choice'
+    return parse
+
+
 positive_int = integer(1)
 non_negative_int = integer(0)
 seed_int = integer(0, SEED_MAX)
@@ -178,7 +191,7 @@ def _output_file_problem(path: Path, suffixes: Sequence[str], typed: str) -> tup
     if path.is_dir():
         return 'a file path, not a folder', typed
     problem = _writable_folder_problem(path.parent)
-    return None if problem is None else ('a path in a writable folder', problem)
+    return None if problem is None else ('a path in a writable folder', f'{typed}: {problem}')
 
 
 def _output_dir_problem(path: Path, typed: str) -> tuple[str, str] | None:
@@ -186,7 +199,7 @@ def _output_dir_problem(path: Path, typed: str) -> tuple[str, str] | None:
     if path.exists() and not path.is_dir():
         return 'a folder, not a file', typed
     problem = _writable_folder_problem(path)
-    return None if problem is None else ('a writable folder', problem)
+    return None if problem is None else ('a writable folder', f'{typed}: {problem}')
 
 
 def check_output_file(path: str | os.PathLike, field: str, suffixes: Sequence[str] = ()) -> Path:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from maisac_ros.commands.options import config_from_args, parse_overrides
+from maisac_ros.commands.options import config_from_args, output_dir, parse_overrides, positive_int
 from maisac_ros.model.design import SCHEMES
 from maisac_ros.studies.executor import execution_spec
 from maisac_ros.studies.sweep import parse_grid, parse_schemes, parse_seeds, plan_sweep, prepare_out_dir, run_sweep
@@ -34,7 +34,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help='optimiser seeds: A-B, A,B,... or both, e.g. 0-19 (default: optimizer.seed)',
     )
     p.add_argument('--schemes', default=','.join(SCHEMES), help=f'comma-separated (default {",".join(SCHEMES)})')
-    p.add_argument('--out', required=True, metavar='DIR', help='sweep directory (created; re-use it to resume)')
+    p.add_argument(
+        '--out', type=output_dir, required=True, metavar='DIR', help='sweep directory (created; re-use it to resume)'
+    )
     p.add_argument(
         '--scheduler',
         metavar='tcp://HOST:PORT',
@@ -43,7 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         '--workers',
-        type=int,
+        type=positive_int,
         default=None,
         help='local cluster size (default: the cores of this machine); 1 = serial, no cluster',
     )

@@ -29,6 +29,7 @@ import numpy as np
 from maisac_ros.config import Config, with_overrides
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import SCHEMES
+from maisac_ros.storage.atomic import atomic_output, write_text_atomic
 from maisac_ros.storage.design_file import load_design
 from maisac_ros.studies.executor import ExecutionSpec
 from maisac_ros.studies.sweep import RHO_KEY, GridAxis, SweepStore, plan_sweep, prepare_out_dir, run_sweep
@@ -179,8 +180,11 @@ def _band_plot(path: Path, title: str, ylabel: str, curves, n_seeds: int) -> Non
     ax.set_title(f'{title}\nmean over {n_seeds} seeds, band: min-max', fontsize=9)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
+    try:
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, dpi=130)
+    finally:
+        plt.close(fig)
 
 
 def _fig3_seeds(out: Path, spread: Sequence[Mapping], n_seeds: int) -> None:
@@ -260,9 +264,10 @@ def reproduce_over_seeds(
     summary = run_sweep(plan, sweep_dir, spec, quiet=quiet)
     spread = seed_spread(summary.rows)
     acc = acceptance_over_seeds(summary.rows, seeds, rhos)
-    (out / 'seeds_summary.json').write_text(json.dumps(spread, indent=1) + '\n')
-    (out / 'results_seeds.md').write_text(_spread_markdown(spread))
-    (out / 'acceptance.json').write_text(
+    write_text_atomic(out / 'seeds_summary.json', json.dumps(spread, indent=1) + '\n')
+    write_text_atomic(out / 'results_seeds.md', _spread_markdown(spread))
+    write_text_atomic(
+        out / 'acceptance.json',
         json.dumps(
             {
                 k: {
@@ -274,9 +279,9 @@ def reproduce_over_seeds(
             },
             indent=1,
         )
-        + '\n'
+        + '\n',
     )
-    (out / 'acceptance.md').write_text(acceptance_markdown(acc))
+    write_text_atomic(out / 'acceptance.md', acceptance_markdown(acc))
     _fig3_seeds(out, spread, len(seeds))
     if figure == 'all':
         store = SweepStore(sweep_dir)
@@ -284,7 +289,8 @@ def reproduce_over_seeds(
         designs = {k: load_design(store.design_path(t.key), t.config) for k, t in first.items()}
         _fig2(out, designs, config)
     total = time.perf_counter() - started
-    (out / 'run_seeds.json').write_text(
+    write_text_atomic(
+        out / 'run_seeds.json',
         json.dumps(
             {
                 'figure': figure,
@@ -299,6 +305,6 @@ def reproduce_over_seeds(
             },
             indent=1,
         )
-        + '\n'
+        + '\n',
     )
     return {'spread': spread, 'acceptance': acc, 'rows': summary.rows, 'summary': summary, 'seconds': total}

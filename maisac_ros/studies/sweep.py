@@ -58,8 +58,10 @@ from maisac_ros.model.design import SCHEMES, Design
 from maisac_ros.optim.evaluator import single_threaded_blas
 from maisac_ros.optim.optimizer import optimize
 from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.storage.atomic import write_text_atomic
 from maisac_ros.storage.design_file import load_design, save_design
 from maisac_ros.studies.executor import ExecutionSpec, TaskRunner
+from maisac_ros.yamlio import load_yaml
 
 __all__ = [
     'METRIC_KEYS',
@@ -189,7 +191,7 @@ def parse_grid(specs: Sequence[str], base: Config, option: str = '--grid') -> li
         if any(not t for t in texts):
             raise MaisacInputError(f'{option} {key}', 'comma-separated values, none empty', values_text)
         try:
-            values = tuple(yaml.safe_load(t) for t in texts)
+            values = tuple(load_yaml(t) for t in texts)
         except yaml.YAMLError as exc:
             raise MaisacInputError(
                 f'{option} {key}', 'values in YAML syntax', f'{values_text}: {str(exc).splitlines()[0]}'
@@ -379,11 +381,8 @@ def run_task(task: SweepTask) -> TaskOutcome:
 
 
 # ----------------------------------------------------------------------------- files
-def _write_atomic(path: Path, text: str) -> None:
-    # a temporary name of this process: two sweeps writing one directory never mix their bytes
-    tmp = path.with_name(f'{path.name}.{os.getpid()}.part')
-    tmp.write_text(text)
-    tmp.replace(path)
+# Every file is written with storage.atomic.write_text_atomic: a temporary name of this process,
+# so two sweeps writing one directory never mix their bytes.
 
 
 def prepare_out_dir(out: str | Path, option: str = '--out') -> Path:
@@ -454,7 +453,7 @@ class SweepStore:
             'cpu_seconds': round(outcome.cpu_seconds, 3),
             'worker': outcome.worker,
         }
-        _write_atomic(self.record_path(task.key), json.dumps(stored, indent=1))
+        write_text_atomic(self.record_path(task.key), json.dumps(stored, indent=1))
         return stored
 
 
@@ -479,13 +478,13 @@ def _csv_cell(value: Any) -> str:
 
 def write_table(out: Path, columns: Sequence[str], rows: Sequence[Mapping[str, Any]]) -> None:
     """``results.json`` and ``results.csv`` (floats at full precision: repr round-trips), atomically."""
-    _write_atomic(out / 'results.json', json.dumps(list(rows), indent=1) + '\n')
+    write_text_atomic(out / 'results.json', json.dumps(list(rows), indent=1) + '\n')
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator='\n')
     writer.writerow(columns)
     for row in rows:
         writer.writerow([_csv_cell(row[c]) for c in columns])
-    _write_atomic(out / 'results.csv', buf.getvalue())
+    write_text_atomic(out / 'results.csv', buf.getvalue())
 
 
 # ----------------------------------------------------------------------------- the sweep
@@ -581,5 +580,5 @@ def run_sweep(
                 **(dict(extra_manifest) if extra_manifest else {}),
                 'runs': previous_runs + [run],
             }
-            _write_atomic(manifest_path, json.dumps(manifest, indent=1, default=str))
+            write_text_atomic(manifest_path, json.dumps(manifest, indent=1, default=str))
     return SweepSummary(table, computed, reused, seconds, executor)
