@@ -88,9 +88,10 @@ def _lines(value: Any, indent: int, max_items: int) -> list[str]:
                 if len(items) > max_items:
                     out.append(f'{pad}- ... ({len(items) - max_items} more, {len(items)} in all)')
                 continue
-            shown = ', '.join(_scalar(v.item() if hasattr(v, 'item') else v) for v in items[:max_items])
-            more = f', ... ({len(items)} in all)' if len(items) > max_items else ''
-            out.append(f'{pad}{name}: [{shown}{more}]')
+            parts = [_scalar(v.item() if hasattr(v, 'item') else v) for v in items[:max_items]]
+            if len(items) > max_items:
+                parts.append(f'... ({len(items)} in all)')
+            out.append(f'{pad}{name}: [{", ".join(parts)}]')
             continue
         out.append(f'{pad}{name}: {_scalar(field)}')
     return out

@@ -676,6 +676,20 @@ def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):
     assert len(errors) == 1 and needle in errors[0], r.stderr[-2000:]
 
 
+def test_infeasible_first_design_says_how_to_run_it_anyway(ros_env, tmp_path):
+    """require_feasible (the default) stops the optimizer node, and its error says how to run
+    the design anyway; with require_feasible:=false it runs (a warning)."""
+    from maisac_ros.config import load_config
+    from maisac_ros.model.design import initial_design
+    from maisac_ros.storage.design_file import save_design
+
+    design = save_design(tmp_path / 'b1.npz', initial_design(load_config(), 0.5, 42))  # SINR_BS 3.56 < 4
+    r = _node('optimizer', '-p', f'design_file:={design}', env=ros_env)
+    assert r.returncode == 1, r.stderr[-2000:]
+    assert 'breaks constraints' in r.stderr and 'SINR_BS 3.559 < 4' in r.stderr
+    assert '--allow-infeasible' in r.stderr and 'require_feasible:=false' in r.stderr
+
+
 def test_set_parameter_rejects_invalid(rclpy_context):
     from maisac_ros.nodes.bs_tx import BsTx
 
