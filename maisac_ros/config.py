@@ -22,6 +22,7 @@ import numpy as np
 import yaml
 
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.paths import shown
 from maisac_ros.resources import require_shipped_config
 from maisac_ros.yamlio import load_yaml
 
@@ -527,11 +528,11 @@ def _read_yaml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
     try:
         data = load_yaml(path.read_text())
     except OSError as exc:
-        raise MaisacInputError('config', 'a readable YAML file', f'{path}: {exc.strerror}') from None
+        raise MaisacInputError('config', 'a readable YAML file', f'{shown(path)}: {exc.strerror}') from None
     except yaml.YAMLError as exc:
-        raise MaisacInputError('config', 'valid YAML', f'{path}: {str(exc).splitlines()[0]}') from None
+        raise MaisacInputError('config', 'valid YAML', f'{shown(path)}: {str(exc).splitlines()[0]}') from None
     if not isinstance(data, dict):
-        raise MaisacInputError('config', 'a YAML mapping', f'{path}')
+        raise MaisacInputError('config', 'a YAML mapping', shown(path))
     base = data.pop('extends', None)
     if base is None:
         return data

@@ -168,6 +168,8 @@ def worst_eve_point(design: Design, config: Config) -> int:
 def cmd_plot_maps(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     design = load_design(args.design, config)
+    if design.config_sha256 != config.sha256:
+        warn('plot-maps', config_mismatch(args.design, design, config) + '; its maps under the loaded config')
     kernel = DDKernel.build(design.code, config.scenario)
     a = analyse(design.w, design.p_tx, design.p_rx, config, kernel)
     r = worst_eve_point(design, config)

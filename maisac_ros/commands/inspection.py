@@ -201,7 +201,7 @@ def cmd_topic_echo(args: argparse.Namespace) -> int:
 
     topic = topic_name(args.topic)
     if args.once and args.count is not None and args.count != 1:
-        raise MaisacInputError('--once', 'not combined with --count N (it means --count 1)', args.count)
+        raise MaisacInputError('--once', 'left out with --count N (it means --count 1)', args.count)
     wanted = 1 if args.once else args.count
     with ros_node('maisac_topic_echo') as node:
         msg_type = _wait_for_type(node, topic, args.timeout)

@@ -170,15 +170,15 @@ def _writable_folder_problem(folder: Path) -> str | None:
     existing = folder
     while not existing.exists():
         if existing.is_symlink():
-            return f'{existing} is a broken symbolic link'
+            return f'{shown(existing)} is a broken symbolic link'
         existing = existing.parent
     if not existing.is_dir():
-        return f'{existing} is a file, not a folder'
+        return f'{shown(existing)} is a file, not a folder'
     probe = existing / f'.maisac-write-probe-{os.getpid()}'
     try:
         probe.touch(exist_ok=False)
     except OSError as exc:
-        return f'{existing} is not writable ({exc.strerror})'
+        return f'{shown(existing)} is not writable ({exc.strerror})'
     probe.unlink()
     return None
 
@@ -187,7 +187,8 @@ def _output_file_problem(path: Path, suffixes: Sequence[str], typed: str) -> tup
     """None if ``path`` can be written as a file with one of ``suffixes``, else (allowed, got);
     ``typed``: the path as the user gave it."""
     if suffixes and path.suffix.lower() not in suffixes:
-        return 'a file name ending in ' + ' or '.join(suffixes), typed
+        kinds = ' or '.join(suffixes) if len(suffixes) <= 3 else 'one of ' + ', '.join(suffixes)
+        return f'a file name ending in {kinds}', typed
     if path.is_dir():
         return 'a file path, not a folder', typed
     problem = _writable_folder_problem(path.parent)
@@ -249,7 +250,9 @@ def image_suffixes() -> tuple[str, ...]:
     """The file suffixes matplotlib can write (``.png``, ``.pdf``, ``.svg``, ...)."""
     from matplotlib.backend_bases import FigureCanvasBase
 
-    return tuple(sorted(f'.{ext}' for ext in FigureCanvasBase.get_supported_filetypes()))
+    common = ('.png', '.pdf', '.svg')  # first in messages
+    others = sorted(f'.{ext}' for ext in FigureCanvasBase.get_supported_filetypes() if f'.{ext}' not in common)
+    return common + tuple(others)
 
 
 def image_file(text: str) -> Path:
@@ -289,8 +292,8 @@ def config_override(text: str) -> tuple[str, Any]:
     """An argument type for ``--set KEY=VALUE``: (dotted config key, YAML value)."""
     try:
         return key_value(text, '--set', 'KEY=VALUE with a config key, e.g. scenario.p_sen=0.3', dotted=False)
-    except MaisacInputError as err:
-        raise argparse.ArgumentTypeError(str(err).removeprefix('--set: ')) from None
+    except MaisacInputError as err:  # argparse says 'argument --set: ' itself
+        raise argparse.ArgumentTypeError(str(err).removeprefix('--set').removeprefix(':').strip()) from None
 
 
 def parse_overrides(pairs: Iterable[str | tuple[str, Any]]) -> dict:

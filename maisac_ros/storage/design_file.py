@@ -11,6 +11,7 @@ import numpy as np
 from maisac_ros.config import Config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import SCHEMES, Design
+from maisac_ros.paths import shown
 from maisac_ros.storage.atomic import atomic_output
 
 # ----------------------------------------------------------------------------- files
@@ -41,7 +42,7 @@ def save_design(path: str | Path, design: Design) -> Path:
 def load_design(path: str | Path, config: Config | None = None) -> Design:
     """Read and check a design file; a corrupt or wrong-shape file raises MaisacInputError."""
     path = Path(path)
-    name = f'design file {path}'
+    name = f'design file {shown(path)}'
     try:
         with np.load(path, allow_pickle=False) as data:
             missing = [k for k in _FIELDS if k not in data.files]
