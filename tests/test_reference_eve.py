@@ -320,10 +320,11 @@ def test_evaluate_keeps_its_keys_and_the_same_keys_describe_the_reference_channe
 def test_bad_reference_option_on_the_command_line_is_one_line_exit_2(tmp_path, capsys):
     from maisac_ros.commands.main import main
 
-    assert main(['--set', 'sensing.eve_reference=both', 'evaluate', str(tmp_path / 'missing.npz')]) == 2
+    out = tmp_path / 'd.npz'  # (a missing input file would be the error: arguments are checked first)
+    assert main(['--set', 'sensing.eve_reference=both', 'init-design', '--rho', '0.5', '-o', str(out)]) == 2
     err = capsys.readouterr().err
-    assert err.count('\n') == 1 and 'Traceback' not in err
-    assert err.startswith('maisac evaluate: error: sensing.eve_reference') and 'code|direct' in err
+    assert err.count('\n') == 1 and 'Traceback' not in err and not out.exists()
+    assert err.startswith('maisac init-design: error: sensing.eve_reference') and 'code|direct' in err
 
 
 def test_reproduce_with_the_reference_channel_eve_reuses_the_designs(tmp_path):

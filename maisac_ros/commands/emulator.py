@@ -133,11 +133,16 @@ def graph_options(
     config = load_config(args.config, overrides)  # validate here: one clear error, not 8
     if args.detectors:
         from maisac_ros.detectors.registry import available_detectors
+        from maisac_ros.ros.topics import DIRECT_SUFFIX, split_eve_label
 
         known = sorted(available_detectors())
         for name in args.detectors:
-            if name not in known:
-                raise MaisacInputError('--detectors', 'one of the registered detectors: ' + ', '.join(known), name)
+            if split_eve_label(name)[0] not in known:
+                raise MaisacInputError(
+                    '--detectors',
+                    f'registered detectors ({", ".join(known)}), each also as <name>{DIRECT_SUFFIX}',
+                    name,
+                )
     set_params: dict[str, dict] = {}
     typed: dict[tuple[str, str], str] = {}
     for item in args.param:
