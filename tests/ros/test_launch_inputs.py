@@ -269,3 +269,34 @@ def test_launch_from_another_folder_with_relative_paths(tmp_path, ros_env, files
     assert counts['/maisac/eve/paper/detection'] == 2
     timing = [json.loads(line) for line in (here / 'timing.jsonl').read_text().splitlines()]
     assert [t['cpi'] for t in timing] == [0, 1]
+
+
+def test_good_input_passes_the_checks(tmp_path, monkeypatch, files):
+    """What the checks accept (no process started): both Eves' labels, a typed JSON string
+    parameter, --force for another config's design, --allow-infeasible, the design's rho."""
+    from maisac_ros.commands.emulator import checked_graph
+    from maisac_ros.commands.main import build_parser
+
+    monkeypatch.chdir(tmp_path)
+    args = build_parser().parse_args(
+        [
+            'launch',
+            '--detectors',
+            'paper',
+            'ca_cfar_direct',
+            '-p',
+            'eve_ca_cfar_direct.detector_params={"pfa": 1e-3}',
+            '--design',
+            str(files['other']),
+            '--force',
+            '--allow-infeasible',
+            '--output',
+            'run',
+        ]
+    )
+    specs, params = checked_graph(args)
+    assert [s.name for s in specs if s.module == 'eve_detector'] == ['eve_paper', 'eve_ca_cfar_direct']
+    assert params['eve_ca_cfar_direct']['ros__parameters']['detector_params'] == '{"pfa": 1e-3}'
+    opt = params['optimizer']['ros__parameters']
+    assert opt['design_file'] == str(files['other']) and opt['rho'] == 0.2 and opt['require_feasible'] is False
+    assert not (tmp_path / 'run').exists()  # nothing written by the checks
