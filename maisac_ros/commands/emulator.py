@@ -140,9 +140,11 @@ def graph_options(
             if split_eve_label(name)[0] not in known:
                 raise MaisacInputError(
                     '--detectors',
-                    f'registered detectors ({", ".join(known)}), each also as <name>{DIRECT_SUFFIX}',
+                    f'one of {", ".join(known)} (or <name>{DIRECT_SUFFIX}: the reference-channel Eve)',
                     name,
                 )
+    if args.eve_index is not None and args.eve_index >= config.scenario.n_eve:
+        raise MaisacInputError('--eve-index', f'an Eve grid index in 0 .. {config.scenario.n_eve - 1}', args.eve_index)
     set_params: dict[str, dict] = {}
     typed: dict[tuple[str, str], str] = {}
     for item in args.param:

@@ -104,7 +104,7 @@ BAD_LAUNCH = [
     ([], ['--budget', 'init', '--rho', '0.0005'], ['optimizer.rho', '[0.001, 100]']),
     ([], ['--detectors', 'nope'], ['--detectors', 'paper', "'nope'"]),
     ([], ['--detectors', 'paper', 'paper'], ['distinct']),
-    ([], ['--budget', 'init', '--eve-index', '16'], ['eve_grid_index', '0 .. 15']),
+    ([], ['--budget', 'init', '--eve-index', '16'], ['--eve-index', '0 .. 15']),
     ([], ['--eve-index', '-2'], ['--eve-index']),
     ([], ['--scheme', 'b1'], ['require_feasible', '--allow-infeasible', 'SINR_BS 3.559 < 4']),
     ([], ['--budget', 'init', '--rho', '0.5'], ['require_feasible', '--allow-infeasible']),
