@@ -78,6 +78,7 @@ __all__ = [
     'peek_cpi',
     'peek_design',
     'peek_reference',
+    'run_id_reader',
     'sim_stamp',
     'sim_stamps',
 ]
@@ -759,6 +760,34 @@ _STATUS_ENCODED = (
     *_STATUS_COUNTS,
     'complete',
 )
+#: Filled in by encode_cpi_status when the .msg has them (a Codec over older .msg files, e.g.
+#: a bag's schemas, has neither; their values must then be the defaults).
+_STATUS_EXTRA = ('run_id', 'foreign_messages')
+
+
+def _has_field(defs: MsgDefinitions, msg_type: str, path: str) -> bool:
+    """True if ``msg_type`` has the (dotted, nested) field ``path``."""
+    *parents, leaf = path.split('.')
+    for name in parents:
+        try:
+            msg_type = defs.get(msg_type).field(name).type
+        except KeyError:
+            return False
+    return any(f.name == leaf for f in defs.get(msg_type).fields)
+
+
+def _run_sizes(defs: MsgDefinitions, msg_type: str, prefixes: Sequence[str], run_n: int) -> dict[str, int]:
+    """The size of every ``<prefix>run_id`` string: none needed for '' (its default), but a
+    non-empty run id on a definition without the field is a KeyError naming it."""
+    if not run_n:
+        return {}
+    out = {}
+    for prefix in prefixes:
+        if not _has_field(defs, msg_type, prefix + 'run_id'):
+            raise KeyError(f'{msg_type} has no field {prefix + "run_id"!r} (a run id was given)')
+        out[prefix + 'run_id'] = run_n
+    return out
+
 
 # ------------------------------------------------------------------------- layout specs
 # What the nodes send: the sizes and fixed contents of each layout (everything else follows
@@ -807,18 +836,22 @@ def _strings(**byte_counts: int) -> dict[str, int]:
 
 @lru_cache(maxsize=256)
 def _pulse_layout(
-    defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int
+    defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int, run_n: int = 0
 ) -> _Compiled:
     sizes, fixed = _pulse_spec(n_tx, n_rx, k_dl, k_ul)
     sizes |= _strings(
         header__frame_id=frame_n, design_id=design_n, state__header__frame_id=frame_n, state__design_id=design_n
     )
+    sizes |= _run_sizes(defs, PULSE_TYPE, ('', 'state.'), run_n)
     return _compile(defs, PULSE_TYPE, _spec(sizes), _spec(fixed))
 
 
 @lru_cache(maxsize=256)
-def _ma_state_layout(defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: int, n_rx: int) -> _Compiled:
+def _ma_state_layout(
+    defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: int, n_rx: int, run_n: int = 0
+) -> _Compiled:
     sizes: dict[str, int] = _strings(header__frame_id=frame_n, design_id=design_n)
+    sizes |= _run_sizes(defs, MA_STATE_TYPE, ('',), run_n)
     fixed: dict[str, Any] = {}
     _ma_state_spec(sizes, fixed, '', n_tx, n_rx)
     return _compile(defs, MA_STATE_TYPE, _spec(sizes), _spec(fixed))
@@ -826,17 +859,29 @@ def _ma_state_layout(defs: MsgDefinitions, frame_n: int, design_n: int, n_tx: in
 
 @lru_cache(maxsize=256)
 def _observation_layout(
-    defs: MsgDefinitions, frame_n: int, observer_n: int, n_samples: int, design_n: int, n_reference: int
+    defs: MsgDefinitions,
+    frame_n: int,
+    observer_n: int,
+    n_samples: int,
+    design_n: int,
+    n_reference: int,
+    run_n: int = 0,
 ) -> _Compiled:
     sizes, fixed = _observation_spec(n_samples, n_reference)
     sizes |= _strings(header__frame_id=frame_n, observer=observer_n, design_id=design_n)
+    sizes |= _run_sizes(defs, OBSERVATION_TYPE, ('',), run_n)
     return _compile(defs, OBSERVATION_TYPE, _spec(sizes), _spec(fixed))
 
 
 @lru_cache(maxsize=256)
-def _cpi_status_packer(defs: MsgDefinitions, frame_n: int, node_n: int) -> Callable[..., bytes]:
-    c = _compile(defs, CPI_STATUS_TYPE, _spec(_strings(header__frame_id=frame_n, node=node_n)), ())
-    return c.packer(_STATUS_ENCODED)
+def _cpi_status_packer(
+    defs: MsgDefinitions, frame_n: int, node_n: int, run_n: int = 0
+) -> tuple[Callable[..., bytes], bool]:
+    """(packer of `_STATUS_ENCODED` [+ `_STATUS_EXTRA`], whether the .msg has the extra fields)."""
+    sizes = _strings(header__frame_id=frame_n, node=node_n) | _run_sizes(defs, CPI_STATUS_TYPE, ('',), run_n)
+    c = _compile(defs, CPI_STATUS_TYPE, _spec(sizes), ())
+    extended = all(f in c.index for f in _STATUS_EXTRA)
+    return c.packer(_STATUS_ENCODED + (_STATUS_EXTRA if extended else ())), extended
 
 
 @lru_cache(maxsize=64)
@@ -859,6 +904,11 @@ def _cpi_status_reader(defs: MsgDefinitions) -> _FastReader:
 # ------------------------------------------------------------------------- encoder values
 
 
+def _run_values(prefix: str, run_id: bytes) -> dict:
+    """The run id's value, if any ('' is the layout's default: no value, no field needed)."""
+    return {prefix + 'run_id': run_id} if run_id else {}
+
+
 def _stamp_values(prefix: str, stamps: tuple[np.ndarray, np.ndarray]) -> dict:
     return {prefix + 'header.stamp.sec': stamps[0], prefix + 'header.stamp.nanosec': stamps[1]}
 
@@ -868,9 +918,12 @@ def _complex_values(path: str, z: np.ndarray) -> dict:
     return {path + '.re': z.real, path + '.im': z.imag} if z.shape[-1] else {}
 
 
-def _ma_state_values(prefix: str, stamps, frame_id: bytes, cpi, pulses, design_id: bytes, tx, rx) -> dict:
+def _ma_state_values(
+    prefix: str, stamps, frame_id: bytes, cpi, pulses, design_id: bytes, tx, rx, run_id: bytes = b''
+) -> dict:
     n = tx.shape[0]
     return {
+        **_run_values(prefix, run_id),
         **_stamp_values(prefix, stamps),
         prefix + 'header.frame_id': frame_id,
         prefix + 'cpi': cpi,
@@ -894,6 +947,7 @@ class PulseData:
     ul_symbols: np.ndarray  # (K_ul,) or (0,) complex
     tx: np.ndarray  # (N_tx, 3) [m]
     rx: np.ndarray  # (N_rx, 3) [m]
+    run_id: str = ''  # of the Pulse (its state's must be the same)
 
 
 @dataclass(frozen=True)
@@ -909,6 +963,7 @@ class ObservationData:
     combined: complex
     design_id: str
     reference: complex | None = None  # Eve's direct-path sample r_E[l]; None for BS, UE
+    run_id: str = ''
 
 
 def _check_index(what: str, pulse: int, n_pulses: int, expected_pulses: int) -> None:
@@ -930,6 +985,13 @@ class ObservationScalar(NamedTuple):
     combined: complex
     design_id: str
     reference: complex | None = None  # Eve's direct-path sample r_E[l]; None for BS, UE
+    run_id: str = ''
+
+
+def _run_of(c: _Compiled, t: tuple, prefix: str = '') -> str:
+    """The run id of a decoded tuple ('' if the layout's .msg has no run id)."""
+    i = c.index.get(prefix + 'run_id')
+    return '' if i is None else _text(t[i])
 
 
 _OBSERVATION_SCALAR = ('cpi', 'pulse', 'observer_index', 'combined.re[0]', 'combined.im[0]', 'design_id')
@@ -987,7 +1049,10 @@ def _decode_pulse_exact(
         raise MalformedMessage('Pulse.state', f'(n_tx, n_rx) = {(state["n_tx"], state["n_rx"])} != {(n_tx, n_rx)}')
     tx = r.positions(state['tx_positions_m'], 'state.tx_positions_m', n_tx)
     rx = r.positions(state['rx_positions_m'], 'state.rx_positions_m', n_rx)
-    return PulseData(cpi, pulse, m['design_id'], x, dl, ul, tx, rx)
+    run_id = m.get('run_id', '')
+    if state.get('run_id', '') != run_id:
+        raise MalformedMessage('Pulse.state.run_id', f"{state.get('run_id', '')!r} != the pulse's {run_id!r}")
+    return PulseData(cpi, pulse, m['design_id'], x, dl, ul, tx, rx, run_id)
 
 
 def _decode_observation_exact(
@@ -1017,6 +1082,7 @@ def _decode_observation_exact(
         complex(combined[0]),
         m['design_id'],
         reference,
+        m.get('run_id', ''),
     )
 
 
@@ -1030,6 +1096,8 @@ class CpiStatusData(NamedTuple):
     pulses_dropped_malformed: int
     pulses_out_of_order: int
     complete: bool
+    run_id: str = ''
+    foreign_messages: int = 0  # messages of other runs the node dropped so far
 
 
 _STATUS_DECODED = ('cpi', 'node', *_STATUS_COUNTS, 'complete')
@@ -1041,10 +1109,19 @@ class Codec:
 
     def __init__(self, definitions: MsgDefinitions) -> None:
         self.definitions = definitions
-        # peekers read nothing before their first message
-        self._cpi_peekers: dict[str, _Peeker] = {}
-        self._reference_peeker = _Peeker(definitions, PROBING_REFERENCE_TYPE, ('design_id', 'cpi'))
-        self._design_peeker = _Peeker(definitions, DESIGN_TYPE, ('design_id', 'valid_from_cpi'))
+        # peekers are made at their first message (no .msg file is read before)
+        self._peekers: dict[tuple[str, tuple[str, ...]], _Peeker] = {}
+        self._run_readers: dict[str, Callable[[bytes], bytes | None] | None] = {}
+
+    def _peeker(self, msg_type: str, targets: tuple[str, ...], with_run: bool = False) -> _Peeker:
+        """The peeker of ``targets`` (and ``run_id`` if asked and the .msg has it)."""
+        key = (msg_type, targets)
+        peeker = self._peekers.get(key)
+        if peeker is None:
+            if with_run and _has_field(self.definitions, msg_type, 'run_id'):
+                targets = (*targets, 'run_id')
+            peeker = self._peekers[key] = _Peeker(self.definitions, msg_type, targets)
+        return peeker
 
     # ------------------------------------------------------------------ any message
     def encode_message(self, msg_type: str, value: Mapping[str, Any]) -> bytes:
@@ -1081,12 +1158,13 @@ class Codec:
         design_id: str,
         tx: np.ndarray,
         rx: np.ndarray,
+        run_id: str = '',
     ) -> list[bytes]:
         """MAState CDR bytes of n pulses. stamps (sec, nanosec) (n,) each, pulses (n,); tx (n, N_tx, 3),
-        rx (n, N_rx, 3) [m]."""
-        fb, db = frame_id.encode(), design_id.encode()
-        c = _ma_state_layout(self.definitions, len(fb), len(db), tx.shape[1], rx.shape[1])
-        return c.encode_rows(tx.shape[0], _ma_state_values('', stamps, fb, cpi, pulses, db, tx, rx))
+        rx (n, N_rx, 3) [m]; ``run_id`` the run's (storage/runs.py)."""
+        fb, db, rb = frame_id.encode(), design_id.encode(), run_id.encode()
+        c = _ma_state_layout(self.definitions, len(fb), len(db), tx.shape[1], rx.shape[1], len(rb))
+        return c.encode_rows(tx.shape[0], _ma_state_values('', stamps, fb, cpi, pulses, db, tx, rx, rb))
 
     def encode_pulses(
         self,
@@ -1102,10 +1180,12 @@ class Codec:
         ul_symbols: np.ndarray,
         tx: np.ndarray,
         rx: np.ndarray,
+        run_id: str = '',
     ) -> list[bytes]:
         """Pulse CDR bytes (each with its MAState) of n pulses. x (n, N_tx), symbols (n, K) complex
-        (K may be 0); tx (n, N_tx, 3), rx (n, N_rx, 3) [m]; stamps and pulses as `encode_ma_states`."""
-        fb, db = frame_id.encode(), design_id.encode()
+        (K may be 0); tx (n, N_tx, 3), rx (n, N_rx, 3) [m]; stamps, pulses and run id as
+        `encode_ma_states` (the state carries the same run id)."""
+        fb, db, rb = frame_id.encode(), design_id.encode(), run_id.encode()
         n, n_tx = tx.shape[:2]
         if x.shape != (n, n_tx):
             raise ValueError(f'x has shape {x.shape} but there are {n} pulses and {n_tx} transmit antennas')
@@ -1117,10 +1197,12 @@ class Codec:
             rx.shape[1],
             dl_symbols.shape[1],
             ul_symbols.shape[1],
+            len(rb),
         )
         return c.encode_rows(
             n,
             {
+                **_run_values('', rb),
                 **_stamp_values('', stamps),
                 'header.frame_id': fb,
                 'cpi': cpi,
@@ -1130,7 +1212,7 @@ class Codec:
                 **_complex_values('x', x),
                 **_complex_values('dl_symbols', dl_symbols),
                 **_complex_values('ul_symbols', ul_symbols),
-                **_ma_state_values('state.', stamps, fb, cpi, pulses, db, tx, rx),
+                **_ma_state_values('state.', stamps, fb, cpi, pulses, db, tx, rx, rb),
             },
         )
 
@@ -1149,17 +1231,19 @@ class Codec:
         combined: np.ndarray,
         design_id: str,
         reference: np.ndarray | None = None,
+        run_id: str = '',
     ) -> list[bytes]:
         """Observation CDR bytes of n pulses of one observer. samples (n, N) complex, combined (n,)
         complex, reference (n, 1) complex (Eve's direct-path samples) or None (shape [0]: BS, UE),
-        position (3,) [m]; stamps and pulses as `encode_ma_states`."""
-        fb, ob, db = frame_id.encode(), observer.encode(), design_id.encode()
+        position (3,) [m]; stamps, pulses and run id as `encode_ma_states`."""
+        fb, ob, db, rb = frame_id.encode(), observer.encode(), design_id.encode(), run_id.encode()
         n, n_samples = samples.shape
         reference = np.zeros((n, 0), complex) if reference is None else np.reshape(reference, (n, -1))
-        c = _observation_layout(self.definitions, len(fb), len(ob), n_samples, len(db), reference.shape[1])
+        c = _observation_layout(self.definitions, len(fb), len(ob), n_samples, len(db), reference.shape[1], len(rb))
         return c.encode_rows(
             n,
             {
+                **_run_values('', rb),
                 **_stamp_values('', stamps),
                 'header.frame_id': fb,
                 'cpi': cpi,
@@ -1187,10 +1271,15 @@ class Codec:
         pulses_dropped_malformed: int,
         pulses_out_of_order: int,
         complete: bool,
+        run_id: str = '',
+        foreign_messages: int = 0,
     ) -> bytes:
-        """CpiStatus CDR bytes (every consumer sends one per CPI; rclpy's typed path costs ~20 µs more)."""
-        fb, nb = frame_id.encode(), node.encode()
-        return _cpi_status_packer(self.definitions, len(fb), len(nb))(
+        """CpiStatus CDR bytes (every consumer sends one per CPI; rclpy's typed path costs ~20 µs more).
+        ``run_id`` and ``foreign_messages`` are written if the .msg has them (else they must be
+        '' and 0)."""
+        fb, nb, rb = frame_id.encode(), node.encode(), run_id.encode()
+        pack, extended = _cpi_status_packer(self.definitions, len(fb), len(nb), len(rb))
+        values = (
             stamp[0],
             stamp[1],
             fb,
@@ -1202,6 +1291,11 @@ class Codec:
             pulses_out_of_order,
             int(complete),
         )
+        if extended:
+            return pack(*values, rb, foreign_messages)
+        if foreign_messages:  # a .msg without the run fields
+            raise KeyError(f'{CPI_STATUS_TYPE} has no field foreign_messages (a count was given)')
+        return pack(*values)
 
     def encode_observation(
         self,
@@ -1247,16 +1341,19 @@ class Codec:
             cpi, pulse, n, s_cpi, s_pulse = c.getter(_PULSE_INDEX)(t)
             if (s_cpi, s_pulse) == (cpi, pulse):
                 _check_index('Pulse', pulse, n, n_pulses)
-                return PulseData(
-                    cpi,
-                    pulse,
-                    c.text(t, 'design_id'),
-                    c.complex(t, 'x'),
-                    c.complex(t, 'dl_symbols'),
-                    c.complex(t, 'ul_symbols'),
-                    c.array(t, 'state.tx_positions_m').reshape(n_tx, 3),
-                    c.array(t, 'state.rx_positions_m').reshape(n_rx, 3),
-                )
+                run_id = _run_of(c, t)
+                if _run_of(c, t, 'state.') == run_id:
+                    return PulseData(
+                        cpi,
+                        pulse,
+                        c.text(t, 'design_id'),
+                        c.complex(t, 'x'),
+                        c.complex(t, 'dl_symbols'),
+                        c.complex(t, 'ul_symbols'),
+                        c.array(t, 'state.tx_positions_m').reshape(n_tx, 3),
+                        c.array(t, 'state.rx_positions_m').reshape(n_rx, 3),
+                        run_id,
+                    )
         return _decode_pulse_exact(buf, defs, n_pulses, n_tx, n_rx, k_dl, k_ul)
 
     def decode_observation_scalar(
@@ -1268,10 +1365,12 @@ class Codec:
         fast = _fast_observation(buf, defs, n_pulses, n_samples, observer)
         if fast is None:
             o = _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
-            return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id, o.reference)
+            return ObservationScalar(o.cpi, o.pulse, o.observer_index, o.combined, o.design_id, o.reference, o.run_id)
         c, t = fast
         cpi, pulse, index, re, im, design_id = c.getter(_OBSERVATION_SCALAR)(t)
-        return ObservationScalar(cpi, pulse, index, complex(re, im), _text(design_id), _reference_value(c, t)[1])
+        return ObservationScalar(
+            cpi, pulse, index, complex(re, im), _text(design_id), _reference_value(c, t)[1], _run_of(c, t)
+        )
 
     def decode_observation(
         self,
@@ -1298,6 +1397,7 @@ class Codec:
                 complex(t[i], t[j]),
                 c.text(t, 'design_id'),
                 _reference_value(c, t)[1],
+                _run_of(c, t),
             )
         return _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
 
@@ -1308,35 +1408,83 @@ class Codec:
         if fast is None:
             m = _Reader(buf, 'CpiStatus').message(defs, CPI_STATUS_TYPE, '')  # names what is wrong
             values = tuple(m[name] for name in _STATUS_DECODED)
+            run_id, foreign = m.get('run_id', ''), m.get('foreign_messages', 0)
         else:
             c, t = fast
             cpi, node, *counts, complete = c.getter(_STATUS_DECODED)(t)
             if complete > 1:
                 raise MalformedMessage('CpiStatus.complete', f'{complete} is not a bool')
             values = (cpi, _text(node), *counts, complete)
+            run_id = _run_of(c, t)
+            i = c.index.get('foreign_messages')
+            foreign = 0 if i is None else t[i]
         cpi, node, expected, received, malformed, out_of_order, complete = values
-        return CpiStatusData(cpi, node, expected, received, malformed, out_of_order, bool(complete))
+        return CpiStatusData(cpi, node, expected, received, malformed, out_of_order, bool(complete), run_id, foreign)
 
     def peek_cpi(self, buf: bytes, msg_type: str = OBSERVATION_TYPE) -> int | None:
         """The ``cpi`` field of a message's CDR bytes (default an Observation's), or None if
         unreadable (to count a malformed message against its CPI)."""
-        peeker = self._cpi_peekers.get(msg_type)
-        if peeker is None:
-            peeker = self._cpi_peekers[msg_type] = _Peeker(self.definitions, msg_type, ('cpi',))
-        found = peeker(buf)
+        found = self._peeker(msg_type, ('cpi',))(buf)
         return None if found is None else found[0]
 
-    def peek_reference(self, buf: bytes) -> tuple[str, int] | None:
-        """(design_id, cpi) of a ProbingReference's CDR bytes without deserialising its code (it comes
-        every CPI; the code changes only with the design), or None if unreadable."""
-        found = self._reference_peeker(buf)
-        return None if found is None else (_text(found[0]), found[1])
+    def peek_reference(self, buf: bytes) -> tuple[str, int, str] | None:
+        """(design_id, cpi, run_id) of a ProbingReference's CDR bytes without deserialising its code
+        (it comes every CPI; the code changes only with the design), or None if unreadable."""
+        found = self._peeker(PROBING_REFERENCE_TYPE, ('design_id', 'cpi'), with_run=True)(buf)
+        return None if found is None else (_text(found[0]), found[1], _text(found[2]) if len(found) > 2 else '')
 
-    def peek_design(self, buf: bytes) -> tuple[str, int] | None:
-        """(design_id, valid_from_cpi) of a Design message's CDR bytes without deserialising it (the
-        optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those), or None."""
-        found = self._design_peeker(buf)
-        return None if found is None else (_text(found[0]), found[1])
+    def peek_design(self, buf: bytes) -> tuple[str, int, str] | None:
+        """(design_id, valid_from_cpi, run_id) of a Design message's CDR bytes without deserialising
+        it (the optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those),
+        or None."""
+        found = self._peeker(DESIGN_TYPE, ('design_id', 'valid_from_cpi'), with_run=True)(buf)
+        return None if found is None else (_text(found[0]), found[1], _text(found[2]) if len(found) > 2 else '')
+
+    def run_id_reader(self, msg_type: str) -> Callable[[bytes], bytes | None] | None:
+        """A function: CDR bytes of ``msg_type`` -> its ``run_id`` (raw bytes, no NUL; None if
+        unreadable), or None if the type has no run id (the recorder's per-message check).
+
+        A run id right after a std_msgs/Header (every maisac message) is read at its offset,
+        which depends only on the frame_id's length: ~0.3 µs, no layout needed; elsewhere a peek.
+        """
+        if msg_type in self._run_readers:
+            return self._run_readers[msg_type]
+        reader: Callable[[bytes], bytes | None] | None = None
+        try:
+            fields = self.definitions.get(msg_type).fields
+        except Exception:  # a type whose .msg is not here: no run id to read
+            fields = ()
+        names = [f.name for f in fields]
+        if 'run_id' in names:
+            if names[:2] == ['header', 'run_id'] and fields[0].type == 'std_msgs/msg/Header':
+                reader = _run_id_after_header
+            else:
+                peeker = self._peeker(msg_type, ('run_id',))
+
+                def reader(buf: bytes) -> bytes | None:
+                    found = peeker(buf)
+                    return None if found is None else found[0][:-1]
+
+        self._run_readers[msg_type] = reader
+        return reader
+
+
+def _run_id_after_header(buf: bytes) -> bytes | None:
+    """The run_id string after a std_msgs/Header: stamp (8 bytes), frame_id (count, bytes with
+    NUL), pad to 4, run_id (count, bytes with NUL). None if the bytes do not hold it."""
+    try:
+        if buf[:2] != _ENCAPSULATION[:2]:
+            return None
+        frame = _U32.unpack_from(buf, 12)[0]
+        pos = 16 + frame
+        pos += -(pos - 4) % 4
+        n = _U32.unpack_from(buf, pos)[0]
+        end = pos + 3 + n  # the NUL's offset
+        if n == 0 or end >= len(buf) or buf[end] != 0:
+            return None
+        return bytes(buf[pos + 4 : end])
+    except struct.error:
+        return None
 
 
 #: The codec over this environment's .msg files (read on first use of each type).
@@ -1355,3 +1503,4 @@ decode_cpi_status = installed.decode_cpi_status
 peek_cpi = installed.peek_cpi
 peek_reference = installed.peek_reference
 peek_design = installed.peek_design
+run_id_reader = installed.run_id_reader

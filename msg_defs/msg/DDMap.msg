@@ -1,6 +1,7 @@
 # A delay-Doppler statistic D(l_tau, f) = |A(l_tau, f)|^2 of one CPI (docs/model.md §5).
 
 std_msgs/Header header      # stamp = simulated end time of the CPI
+string run_id               # the run that published it (storage/runs.py); '' = an unbound node's
 uint32 cpi                  # coherent processing interval index, 0-based
 string observer             # "bs" | "eve"
 uint32 observer_index       # Eve: grid point index; BS: 0

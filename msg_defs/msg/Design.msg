@@ -2,6 +2,7 @@
 # Published transient-local: the current design is always available to late joiners.
 
 std_msgs/Header header      # stamp = simulated time the design was issued
+string run_id               # the run that published it (storage/runs.py); '' = an unbound node's
 string design_id            # unique id of the design
 string scheme               # "B1" | "B2" | "B3" | "proposed" | ...
 float64 rho                 # receive/transmit area split rho (A_r = 0.08 rho/(1+rho)) [-]

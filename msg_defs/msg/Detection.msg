@@ -1,6 +1,7 @@
 # The decision of one detector on one DD map (docs/model.md §6).
 
 std_msgs/Header header      # stamp = simulated end time of the CPI
+string run_id               # the run that published it (storage/runs.py); '' = an unbound node's
 uint32 cpi                  # coherent processing interval index, 0-based
 string detector             # detector name, e.g. "paper", "ca_cfar", "os_cfar", "argmax"
 string observer             # "bs" | "eve"

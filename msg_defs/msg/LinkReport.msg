@@ -1,6 +1,7 @@
 # Downlink link quality of one CPI, measured by the UE receivers and predicted by the design.
 
 std_msgs/Header header          # stamp = simulated end time of the CPI
+string run_id                   # the run that published it (storage/runs.py); '' = an unbound node's
 uint32 cpi                      # coherent processing interval index, 0-based
 string design_id                # design in force during the CPI
 float64[] sinr_dl_measured      # [linear] per DL user k, measured SINR averaged over the CPI, length K_dl

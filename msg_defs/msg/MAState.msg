@@ -2,6 +2,7 @@
 # Positions are in the BS frame (BS at the origin, arrays in the plane z = 0), docs/model.md §2.
 
 std_msgs/Header header      # stamp = simulated time of the pulse; frame_id = "bs"
+string run_id               # the run that published it (storage/runs.py); '' = an unbound node's
 uint32 cpi                  # coherent processing interval index, 0-based
 uint32 pulse                # pulse index l within the CPI, 0 .. n_pulses-1
 string design_id            # design these positions come from

@@ -14,6 +14,7 @@
 # Amplitudes in [sqrt(W)].
 
 std_msgs/Header header          # stamp = simulated time of the pulse
+string run_id                   # the run that published it (storage/runs.py); '' = an unbound node's
 uint32 cpi                      # coherent processing interval index, 0-based
 uint32 pulse                    # pulse index l within the CPI, 0 .. n_pulses-1
 uint32 n_pulses                 # pulses per CPI, L

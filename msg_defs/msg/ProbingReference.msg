@@ -2,6 +2,7 @@
 # s_ref[l] = sensing_norm * code[l].
 
 std_msgs/Header header      # stamp = simulated start time of the CPI
+string run_id               # the run that published it (storage/runs.py); '' = an unbound node's
 string design_id            # design the code belongs to
 uint32 cpi                  # coherent processing interval index, 0-based
 ComplexArray code           # unit-modulus probing code c[l], shape [L]

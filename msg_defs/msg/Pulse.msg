@@ -3,6 +3,7 @@
 # theirs per CPI from DlReference); the channel propagates x (docs/model.md §4).
 
 std_msgs/Header header      # stamp = simulated time of the pulse (cpi*L + l) * T_r
+string run_id               # the run that published it (storage/runs.py); '' = an unbound node's
 uint32 cpi                  # coherent processing interval index, 0-based
 uint32 pulse                # pulse index l within the CPI, 0 .. n_pulses-1
 uint32 n_pulses             # pulses per CPI, L

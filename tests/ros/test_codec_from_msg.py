@@ -6,7 +6,7 @@ against an independent CDR writer for .msg files that differ from the installed 
   own type description) encode to what rclpy deserialises to the same message and decode from
   rclpy's bytes to the same values; the default message of every installed type too.
 - The fast paths are the ones taken for well-formed messages (not the exact reader).
-- Modified .msg files (a ``string run_id`` after every header, as issue 11 plans, a
+- Modified .msg files (a ``string session`` after every header, where issue 11 put run_id, a
   ComplexArray added to Observation as issue 10 may, a field removed) compile to the bytes a
   straightforward CDR writer in this file produces, with no edit to the codec; a field the
   codec fills that is removed fails loudly.
@@ -207,10 +207,10 @@ _NAMES = st.text(st.characters(blacklist_categories=('Cs',), blacklist_character
 
 
 @settings(max_examples=60, deadline=None)
-@given(frame=_NAMES, design=_NAMES, observer=_NAMES, node=_NAMES, seed=st.integers(0, 2**32 - 1))
-def test_fast_paths_taken_for_any_strings(frame, design, observer, node, seed):
+@given(frame=_NAMES, design=_NAMES, observer=_NAMES, node=_NAMES, run=_NAMES, seed=st.integers(0, 2**32 - 1))
+def test_fast_paths_taken_for_any_strings(frame, design, observer, node, run, seed):
     """Well-formed Pulse, Observation, CpiStatus bytes (any string lengths, so every alignment)
-    take the fast decoders, and the peeks read them."""
+    take the fast decoders, and the peeks (and the recorder's run id reader) read them."""
     rng = np.random.default_rng(seed)
     with pytest.MonkeyPatch.context() as mp:  # (a function-scoped fixture does not mix with @given)
 
@@ -234,9 +234,11 @@ def test_fast_paths_taken_for_any_strings(frame, design, observer, node, seed):
             ul_symbols=ul,
             tx=tx,
             rx=rx,
+            run_id=run,
         )
         p = codec.decode_pulse(pulse, **SIZES)
-        assert (p.cpi, p.pulse, p.design_id) == (4, 9, design)
+        assert (p.cpi, p.pulse, p.design_id, p.run_id) == (4, 9, design, run)
+        assert codec.run_id_reader(codec.PULSE_TYPE)(pulse) == run.encode()
         assert p.x.tobytes() == x[0].tobytes() and p.ul_symbols.tobytes() == ul[0].tobytes()
         assert p.tx.tobytes() == tx[0].tobytes() and p.rx.tobytes() == rx[0].tobytes()
         assert codec.peek_cpi(pulse, codec.PULSE_TYPE) == 4
@@ -253,12 +255,21 @@ def test_fast_paths_taken_for_any_strings(frame, design, observer, node, seed):
             samples=y,
             combined=y[1],
             design_id=design,
+            run_id=run,
         )
         o = codec.decode_observation(obs, n_pulses=L, n_samples=N_RX, observer=observer)
-        assert (o.cpi, o.pulse, o.observer, o.observer_index, o.design_id) == (5, 3, observer, 2, design)
+        assert (o.cpi, o.pulse, o.observer, o.observer_index, o.design_id, o.run_id) == (
+            5,
+            3,
+            observer,
+            2,
+            design,
+            run,
+        )
         assert o.samples.tobytes() == y.tobytes() and o.combined == y[1]
         scalar = codec.decode_observation_scalar(obs, n_pulses=L, n_samples=N_RX, observer=observer)
-        assert scalar == (5, 3, 2, y[1], design, None)
+        assert scalar == (5, 3, 2, y[1], design, None, run)
+        assert codec.run_id_reader(codec.OBSERVATION_TYPE)(obs) == run.encode()
         assert codec.peek_cpi(obs) == 5
         # Eve's, with her direct-path reference sample (docs/model.md §9)
         eve = codec.encode_observation(
@@ -274,9 +285,10 @@ def test_fast_paths_taken_for_any_strings(frame, design, observer, node, seed):
             combined=y[0],
             design_id=design,
             reference=y[2],
+            run_id=run,
         )
         scalar = codec.decode_observation_scalar(eve, n_pulses=L, n_samples=1, observer=observer)
-        assert scalar == (5, 3, 2, y[0], design, y[2])
+        assert scalar == (5, 3, 2, y[0], design, y[2], run)
         assert codec.decode_observation(eve, n_pulses=L, n_samples=1, observer=observer).reference == y[2]
         status = codec.encode_cpi_status(
             stamp=(1, 2),
@@ -288,8 +300,11 @@ def test_fast_paths_taken_for_any_strings(frame, design, observer, node, seed):
             pulses_dropped_malformed=2,
             pulses_out_of_order=1,
             complete=True,
+            run_id=run,
+            foreign_messages=11,
         )
-        assert codec.decode_cpi_status(status) == (8, node, L, 3, 2, 1, True)
+        assert codec.decode_cpi_status(status) == (8, node, L, 3, 2, 1, True, run, 11)
+        assert codec.run_id_reader(codec.CPI_STATUS_TYPE)(status) == run.encode()
 
 
 def test_fast_decoders_with_rclpy_bytes(no_exact_path):
@@ -318,11 +333,23 @@ def test_fast_decoders_with_rclpy_bytes(no_exact_path):
         1 + 2j,
         'proposed-1',
         None,  # the reference left unset by the typed message
+        '',
+    )
+    msg.run_id = 'r-1'
+    assert codec.decode_observation_scalar(serialize_message(msg), n_pulses=L, n_samples=1, observer='eve').run_id == (
+        'r-1'
     )
     status = CpiStatus(
-        header=convert.header(0.1), cpi=2, node='/n', pulses_expected=L, pulses_received=L, complete=True
+        header=convert.header(0.1),
+        run_id='r-2',
+        cpi=2,
+        node='/n',
+        pulses_expected=L,
+        pulses_received=L,
+        foreign_messages=5,
+        complete=True,
     )
-    assert codec.decode_cpi_status(serialize_message(status)) == (2, '/n', L, L, 0, 0, True)
+    assert codec.decode_cpi_status(serialize_message(status)) == (2, '/n', L, L, 0, 0, True, 'r-2', 5)
 
 
 # ------------------------------------------------------------------------------ modified .msg
@@ -389,21 +416,21 @@ def cdr_write(prefixes: list[Path], msg_type: str, value: dict) -> bytes:
     return bytes(out)
 
 
-def _with_run_id(text: str) -> str:
-    """issue 11: a ``string run_id`` right after the header."""
-    return text.replace('std_msgs/Header header', 'std_msgs/Header header\nstring run_id  # which run', 1)
+def _with_session(text: str) -> str:
+    """A ``string session`` added right after the header (where issue 11 put ``run_id``)."""
+    return text.replace('std_msgs/Header header', 'std_msgs/Header header\nstring session  # a new field', 1)
 
 
 @pytest.fixture
 def modified(tmp_path) -> tuple[codec.Codec, list[Path]]:
-    """maisac_msgs with a run_id after every header and an Observation carrying one more
+    """maisac_msgs with a session after every header and an Observation carrying one more
     ComplexArray (``spare``) before its design_id, under tmp_path/share; std_msgs from the venv."""
     share = tmp_path / 'share' / 'maisac_msgs' / 'msg'
     share.mkdir(parents=True)
     for path in MSG_DEFS.glob('*.msg'):
         shutil.copy(path, share / path.name)
     for path in share.glob('*.msg'):
-        path.write_text(_with_run_id(path.read_text()))
+        path.write_text(_with_session(path.read_text()))
     obs = share / 'Observation.msg'
     obs.write_text(obs.read_text().replace('string design_id', 'ComplexArray spare  # a new field\nstring design_id'))
     prefixes = [tmp_path, Path(sys.prefix)]
@@ -425,21 +452,22 @@ def test_added_and_removed_fields_compile_to_the_independent_writers_bytes(tmp_p
     share = tmp_path / 'share' / 'maisac_msgs' / 'msg'
     share.mkdir(parents=True)
     shutil.copy(MSG_DEFS / 'ComplexArray.msg', share)
-    text = _with_run_id((MSG_DEFS / 'Observation.msg').read_text())
+    text = _with_session((MSG_DEFS / 'Observation.msg').read_text())
     text = text.replace('float64[] observer_position_m', '')  # removed
     text = text.replace('uint32 observer_index', 'uint32 observer_index\nint16[] taps\nbool ok\nfloat32 gain')
     (share / 'Observation.msg').write_text(text)
     prefixes = [tmp_path, Path(sys.prefix)]
     modified_codec = codec.Codec(MsgDefinitions(prefixes))
     rng = np.random.default_rng(5)
-    for run_id, taps, samples in (
+    for session, taps, samples in (
         ('', [], np.zeros(0)),
         ('r', [-3], rng.standard_normal(1)),
         ('run-12', [1, 2, 3], rng.standard_normal(5) + 1j),
     ):
         value = {
             'header': _header(4, 99, 'frame'),
-            'run_id': run_id,
+            'run_id': '',
+            'session': session,
             'cpi': 3,
             'pulse': 1,
             'n_pulses': L,
@@ -473,8 +501,9 @@ def test_added_and_removed_fields_compile_to_the_independent_writers_bytes(tmp_p
 
 
 def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
-    """The node-facing encoders write the new fields as defaults (run_id '', an empty
-    ComplexArray), the decoders and peeks read messages that carry them, on the fast path."""
+    """The node-facing encoders write the new fields as defaults (session '', an empty
+    ComplexArray) and the run id they are given, the decoders and peeks read messages that carry
+    them, on the fast path."""
     mc, prefixes = modified
     rng = np.random.default_rng(6)
     y = rng.standard_normal(1) + 1j * rng.standard_normal(1)
@@ -482,6 +511,7 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
     obs_value = {
         'header': _header(1, 500, 'bs'),
         'run_id': '',
+        'session': '',
         'cpi': 7,
         'pulse': 15,
         'n_pulses': L,
@@ -513,7 +543,8 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
     tx, rx = rng.random((N_TX, 3)), rng.random((N_RX, 3))
     state = {
         'header': _header(2, 0),
-        'run_id': 'run-7',
+        'run_id': '',
+        'session': 'run-7',
         'cpi': 4,
         'pulse': 9,
         'design_id': 'd-7',
@@ -524,7 +555,8 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
     }
     pulse_value = {
         'header': _header(2, 0),
-        'run_id': 'run-7',
+        'run_id': '',
+        'session': 'run-7',
         'cpi': 4,
         'pulse': 9,
         'n_pulses': L,
@@ -546,19 +578,24 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         ul_symbols=np.zeros((1, 0), complex),
         tx=tx[None],
         rx=rx[None],
+        run_id='run-7',
     )
     assert ours == cdr_write(
-        prefixes, codec.PULSE_TYPE, {**pulse_value, 'run_id': '', 'state': {**state, 'run_id': ''}}
+        prefixes,
+        codec.PULSE_TYPE,
+        {**pulse_value, 'run_id': 'run-7', 'session': '', 'state': {**state, 'run_id': 'run-7', 'session': ''}},
     )
     status_value = {
         'header': _header(0, 3200000),
         'run_id': '',
+        'session': '',
         'cpi': 77,
         'node': '/eve_paper',
         'pulses_expected': L,
         'pulses_received': 14,
         'pulses_dropped_malformed': 1,
         'pulses_out_of_order': 2,
+        'foreign_messages': 0,
         'complete': False,
     }
     status = mc.encode_cpi_status(
@@ -571,8 +608,12 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         pulses_dropped_malformed=1,
         pulses_out_of_order=2,
         complete=False,
+        run_id='run-7',
+        foreign_messages=3,
     )
-    assert status == cdr_write(prefixes, codec.CPI_STATUS_TYPE, status_value)
+    assert status == cdr_write(
+        prefixes, codec.CPI_STATUS_TYPE, {**status_value, 'run_id': 'run-7', 'foreign_messages': 3}
+    )
 
     # messages that carry the new fields, read on the fast path
     def refuse(*args, **kwargs):
@@ -582,39 +623,40 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
     carried = cdr_write(
         prefixes,
         codec.OBSERVATION_TYPE,
-        {**obs_value, 'run_id': 'run-7', 'spare': _complex(np.ones(4)), 'reference': _complex(np.array([0.5j]))},
+        {
+            **obs_value,
+            'run_id': 'r-6',
+            'session': 'run-7',
+            'spare': _complex(np.ones(4)),
+            'reference': _complex(np.array([0.5j])),
+        },
     )
     scalar = mc.decode_observation_scalar(carried, n_pulses=L, n_samples=1, observer='eve')
-    assert scalar == (7, 15, 3, y[0], 'd-7', 0.5j)
+    assert scalar == (7, 15, 3, y[0], 'd-7', 0.5j, 'r-6')
     o = mc.decode_observation(carried, n_pulses=L, n_samples=1, observer='eve')
     assert o.position_m.tolist() == position.tolist() and o.samples.tolist() == y.tolist()
     assert mc.peek_cpi(carried) == 7
     p = mc.decode_pulse(cdr_write(prefixes, codec.PULSE_TYPE, pulse_value), **SIZES)
     assert (p.cpi, p.pulse, p.design_id) == (4, 9, 'd-7')
     assert p.x.tolist() == x.tolist() and p.tx.tolist() == tx.tolist() and p.ul_symbols.shape == (0,)
-    assert mc.decode_cpi_status(cdr_write(prefixes, codec.CPI_STATUS_TYPE, {**status_value, 'run_id': 'run-7'})) == (
-        77,
-        '/eve_paper',
-        L,
-        14,
-        1,
-        2,
-        False,
-    )
+    carried = cdr_write(prefixes, codec.CPI_STATUS_TYPE, {**status_value, 'run_id': 'r-8', 'session': 'run-7'})
+    assert mc.decode_cpi_status(carried) == (77, '/eve_paper', L, 14, 1, 2, False, 'r-8', 0)
     code = np.exp(1j * np.arange(L))
     reference = {
         'header': _header(1, 0),
-        'run_id': 'run-7',
+        'run_id': 'r-9',
+        'session': 'run-7',
         'design_id': 'proposed-3',
         'cpi': 123,
         'code': _complex(code),
         'sensing_norm': 0.4,
         'pri_s': 1e-4,
     }
-    assert mc.peek_reference(cdr_write(prefixes, codec.PROBING_REFERENCE_TYPE, reference)) == ('proposed-3', 123)
+    assert mc.peek_reference(cdr_write(prefixes, codec.PROBING_REFERENCE_TYPE, reference)) == ('proposed-3', 123, 'r-9')
     design = {
         'header': _header(1, 0),
-        'run_id': 'run-7',
+        'run_id': 'r-10',
+        'session': 'run-7',
         'design_id': 'proposed-3',
         'scheme': 'proposed',
         'rho': 0.5,
@@ -632,7 +674,7 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         'config_sha256': 'ab',
         'seed': 42,
     }
-    assert mc.peek_design(cdr_write(prefixes, codec.DESIGN_TYPE, design)) == ('proposed-3', 77)
+    assert mc.peek_design(cdr_write(prefixes, codec.DESIGN_TYPE, design)) == ('proposed-3', 77, 'r-10')
     monkeypatch.undo()  # the generic decoder is the field-by-field reader
     assert _plain(mc.decode_message(cdr_write(prefixes, codec.DESIGN_TYPE, design), codec.DESIGN_TYPE)) == {
         **design,

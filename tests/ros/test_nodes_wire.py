@@ -25,13 +25,15 @@ def _c(rng, shape):
     return rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
 
 
-def _typed_pulse(rng, design_id='d', frame='bs', ul=0, cpi=3, pulse=5, t=0.0123):
+def _typed_pulse(rng, design_id='d', frame='bs', ul=0, cpi=3, pulse=5, t=0.0123, run_id=''):
     x, dl, uls = _c(rng, N_TX), _c(rng, K_DL), _c(rng, ul)
     tx, rx = rng.uniform(-0.1, 0.1, (N_TX, 3)), rng.uniform(-0.1, 0.1, (N_RX, 3))
     state = convert.ma_state_to_msg(tx, rx, cpi=cpi, pulse=pulse, design_id=design_id, stamp_s=t)
     state.header.frame_id = frame
+    state.run_id = run_id
     msg = Pulse(
         header=convert.header(t, frame),
+        run_id=run_id,
         cpi=cpi,
         pulse=pulse,
         n_pulses=L,
@@ -46,9 +48,10 @@ def _typed_pulse(rng, design_id='d', frame='bs', ul=0, cpi=3, pulse=5, t=0.0123)
 
 @pytest.mark.parametrize('design_id', ['', 'a', 'ab', 'abc', 'proposed-0123456789ab', 'é'])
 @pytest.mark.parametrize('ul', [0, K_UL])
-def test_pulse_bytes_equal_rclpy(design_id, ul):
+@pytest.mark.parametrize('run_id', ['', 'r', '20261215-004312-3fa2c1'])
+def test_pulse_bytes_equal_rclpy(design_id, ul, run_id):
     rng = np.random.default_rng(len(design_id) + ul)
-    msg, (x, dl, uls, tx, rx) = _typed_pulse(rng, design_id, ul=ul)
+    msg, (x, dl, uls, tx, rx) = _typed_pulse(rng, design_id, ul=ul, run_id=run_id)
     stamp = (msg.header.stamp.sec, msg.header.stamp.nanosec)
     (data,) = wire.encode_pulses(
         stamps=(np.array([stamp[0]]), np.array([stamp[1]])),
@@ -62,31 +65,41 @@ def test_pulse_bytes_equal_rclpy(design_id, ul):
         ul_symbols=uls[None],
         tx=tx[None],
         rx=rx[None],
+        run_id=run_id,
     )
     assert deserialize_message(data, Pulse) == msg
     back = wire.decode_pulse(serialize_message(msg), **SIZES)
-    assert (back.cpi, back.pulse, back.design_id) == (3, 5, design_id)
+    assert (back.cpi, back.pulse, back.design_id, back.run_id) == (3, 5, design_id, run_id)
     for got, want in ((back.x, x), (back.dl_symbols, dl), (back.ul_symbols, uls), (back.tx, tx), (back.rx, rx)):
         assert got.shape == want.shape and got.tobytes() == want.tobytes()
 
 
 def test_pulse_with_odd_state_strings_takes_the_exact_path():
     rng = np.random.default_rng(1)
-    msg, (x, *_rest) = _typed_pulse(rng, 'abc')
+    msg, (x, *_rest) = _typed_pulse(rng, 'abc', run_id='r1')
     msg.state.header.frame_id = 'another_frame'  # fast layout assumes the outer one
     back = wire.decode_pulse(serialize_message(msg), **SIZES)
     np.testing.assert_array_equal(back.x, x)
+    assert back.run_id == 'r1'
+    msg.state.run_id = 'r2'  # a pulse whose state claims another run: malformed, on either path
+    with pytest.raises(MalformedMessage, match='Pulse.state.run_id'):
+        wire.decode_pulse(serialize_message(msg), **SIZES)
+    msg.state.header.frame_id = 'bs'
+    with pytest.raises(MalformedMessage, match='Pulse.state.run_id'):
+        wire.decode_pulse(serialize_message(msg), **SIZES)
 
 
 @pytest.mark.parametrize('observer,n', [('bs', N_RX), ('eve', 1), ('ue', 1)])
 @pytest.mark.parametrize('design_id', ['', 'xy', 'proposed-0123456789ab'])
-def test_observation_bytes_equal_rclpy(observer, n, design_id):
+@pytest.mark.parametrize('run_id', ['', 'ru', '20261215-004312-3fa2c1'])
+def test_observation_bytes_equal_rclpy(observer, n, design_id, run_id):
     rng = np.random.default_rng(n)
     samples, pos = _c(rng, n), rng.standard_normal(3)
     comb = complex(samples[0] * 0.5)
     ref = complex(_c(rng, 1)[0]) if observer == 'eve' else None  # Eve's direct-path sample
     msg = Observation(
         header=convert.header(1.5),
+        run_id=run_id,
         cpi=7,
         pulse=15,
         n_pulses=L,
@@ -111,12 +124,21 @@ def test_observation_bytes_equal_rclpy(observer, n, design_id):
         combined=comb,
         design_id=design_id,
         reference=ref,
+        run_id=run_id,
     )
     assert deserialize_message(data, Observation) == msg
     back = wire.decode_observation(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
-    assert (back.cpi, back.pulse, back.observer_index, back.design_id, back.reference) == (7, 15, 3, design_id, ref)
+    assert (back.cpi, back.pulse, back.observer_index, back.design_id, back.reference, back.run_id) == (
+        7,
+        15,
+        3,
+        design_id,
+        ref,
+        run_id,
+    )
     scalar = wire.decode_observation_scalar(serialize_message(msg), n_pulses=L, n_samples=n, observer=observer)
-    assert scalar == (7, 15, 3, comb, design_id, ref)
+    assert scalar == (7, 15, 3, comb, design_id, ref, run_id)
+    assert wire.run_id_reader(wire.OBSERVATION_TYPE)(serialize_message(msg)) == run_id.encode()
     assert back.samples.tobytes() == samples.tobytes() and back.combined == comb
     np.testing.assert_array_equal(back.position_m, pos)
     assert wire.peek_cpi(data) == 7
@@ -126,7 +148,9 @@ def test_ma_state_bytes_equal_rclpy():
     rng = np.random.default_rng(2)
     tx, rx = rng.random((N_TX, 3)), rng.random((N_RX, 3))
     msg = convert.ma_state_to_msg(tx, rx, cpi=1, pulse=2, design_id='d-1', stamp_s=0.5)
+    msg.run_id = 'run-x'
     (data,) = wire.encode_ma_states(
+        run_id='run-x',
         stamps=(np.array([0]), np.array([500_000_000])),
         frame_id='bs',
         cpi=1,
@@ -140,6 +164,7 @@ def test_ma_state_bytes_equal_rclpy():
 
 def test_batch_encoders_equal_rclpy_message_by_message():
     """One call encodes a CPI's messages of one kind; each equals rclpy's message for its pulse."""
+    RUN = '20261215-004312-3fa2c1'  # noqa: N806
     rng = np.random.default_rng(4)
     n, t = 5, 0.25 + 1e-4 * np.arange(5)
     stamps, pulses = wire.sim_stamps(t), np.arange(3, 3 + n)
@@ -153,6 +178,7 @@ def test_batch_encoders_equal_rclpy_message_by_message():
         pulses=pulses,
         n_pulses=L,
         design_id='d-7',
+        run_id=RUN,
         x=x,
         dl_symbols=dl,
         ul_symbols=np.zeros((n, 0), complex),
@@ -160,7 +186,7 @@ def test_batch_encoders_equal_rclpy_message_by_message():
         rx=rx,
     )
     got_states = wire.encode_ma_states(
-        stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, design_id='d-7', tx=tx, rx=rx
+        stamps=stamps, frame_id='bs', cpi=9, pulses=pulses, design_id='d-7', tx=tx, rx=rx, run_id=RUN
     )
     got_obs = wire.encode_observations(
         stamps=stamps,
@@ -174,14 +200,17 @@ def test_batch_encoders_equal_rclpy_message_by_message():
         samples=y,
         combined=y[:, 2],
         design_id='d-7',
+        run_id=RUN,
     )
     assert len(got_pulses) == len(got_states) == len(got_obs) == n
     for i in range(n):
         assert wire.sim_stamp(t[i]) == (stamps[0][i], stamps[1][i])
         state = convert.ma_state_to_msg(tx[i], rx[i], cpi=9, pulse=int(pulses[i]), design_id='d-7', stamp_s=t[i])
+        state.run_id = RUN
         assert deserialize_message(got_states[i], MAState) == state
         assert deserialize_message(got_pulses[i], Pulse) == Pulse(
             header=convert.header(t[i]),
+            run_id=RUN,
             cpi=9,
             pulse=int(pulses[i]),
             n_pulses=L,
@@ -193,6 +222,7 @@ def test_batch_encoders_equal_rclpy_message_by_message():
         )
         assert deserialize_message(got_obs[i], Observation) == Observation(
             header=convert.header(t[i]),
+            run_id=RUN,
             cpi=9,
             pulse=int(pulses[i]),
             n_pulses=L,
@@ -390,17 +420,22 @@ def test_peek_design_reads_id_and_valid_from(design_id, scheme):
 
     msg = design_to_msg(initial_design(load_config(), 0.2, 42), valid_from_cpi=77, stamp_s=0.5, design_id=design_id)
     msg.scheme = scheme
-    assert wire.peek_design(serialize_message(msg)) == (design_id, 77)
+    assert wire.peek_design(serialize_message(msg)) == (design_id, 77, '')
+    msg.run_id = scheme + '-run'
+    assert wire.peek_design(serialize_message(msg)) == (design_id, 77, scheme + '-run')
     assert wire.peek_design(b'\x00\x01\x00\x00') is None
 
 
 @pytest.mark.parametrize('node', ['', '/a', '/channel', '/eve_paper', '/bs_sensing_2'])
 @pytest.mark.parametrize('complete', [True, False])
-def test_cpi_status_bytes_equal_rclpy(node, complete):
+@pytest.mark.parametrize('run_id', ['', '20261215-004312-3fa2c1'])
+def test_cpi_status_bytes_equal_rclpy(node, complete, run_id):
     from maisac_msgs.msg import CpiStatus
 
     msg = CpiStatus(
         header=convert.header(0.0032),
+        run_id=run_id,
+        foreign_messages=9,
         cpi=77,
         node=node,
         pulses_expected=L,
@@ -419,9 +454,11 @@ def test_cpi_status_bytes_equal_rclpy(node, complete):
         pulses_dropped_malformed=1,
         pulses_out_of_order=2,
         complete=complete,
+        run_id=run_id,
+        foreign_messages=9,
     )
     assert deserialize_message(data, CpiStatus) == msg
-    assert wire.decode_cpi_status(serialize_message(msg)) == (77, node, L, 14, 1, 2, complete)
+    assert wire.decode_cpi_status(serialize_message(msg)) == (77, node, L, 14, 1, 2, complete, run_id, 9)
     for bad in (data[:20], data[:-3], b'', bytes(60)):
         with pytest.raises(MalformedMessage):
             wire.decode_cpi_status(bad)
@@ -439,5 +476,7 @@ def test_peek_reference_reads_design_and_cpi(design_id):
         sensing_norm=0.4,
         pri_s=1e-4,
     )
-    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123)
+    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123, '')
+    msg.run_id = 'r' + design_id
+    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123, 'r' + design_id)
     assert wire.peek_reference(b'\x00\x01\x00\x00') is None
