@@ -102,7 +102,7 @@ class RunGate:
 
 
 def _label(run_id: str) -> str:
-    return repr(run_id) if not run_id else run_id
+    return run_id or repr(run_id)
 
 
 @dataclass

@@ -164,7 +164,7 @@ def test_ma_state_bytes_equal_rclpy():
 
 def test_batch_encoders_equal_rclpy_message_by_message():
     """One call encodes a CPI's messages of one kind; each equals rclpy's message for its pulse."""
-    RUN = '20261215-004312-3fa2c1'  # noqa: N806
+    RUN = '20261215-004312-3fa2c1'
     rng = np.random.default_rng(4)
     n, t = 5, 0.25 + 1e-4 * np.arange(5)
     stamps, pulses = wire.sim_stamps(t), np.arange(3, 3 + n)
