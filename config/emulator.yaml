@@ -12,6 +12,8 @@
     config_overrides: ''          # YAML mapping of dotted keys, e.g. '{scenario.p_sen: 0.3}'
     timing: lockstep              # lockstep | free
     seed: 2026                    # run seed: DL symbols (bs_tx), UL symbols and noise (channel)
+    run_id: ''                    # '' = the launchers give each run a fresh id (a node started by hand
+                                  # with '' joins the first run it hears); nodes use only their run's messages
 
 bs_tx:
   ros__parameters:

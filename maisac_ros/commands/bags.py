@@ -216,6 +216,10 @@ def cmd_view(args: argparse.Namespace) -> int:
         f'{shown(bag)}: logged {s["messages"]} messages ({s["ignored"]} not shown) over {s["cpis"]} '
         f'CPIs; maps {s["maps"]}, decisions {s["detections"]}'
     )
+    if stats.other_runs:
+        from maisac_ros.storage.runs import RunSelection
+
+        print(RunSelection(stats.run_id, 0, stats.other_runs).describe())
     if args.output:
         print(f'wrote {shown(args.output)}')
     if args.serve:

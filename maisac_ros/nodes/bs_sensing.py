@@ -55,7 +55,16 @@ class BsSensing(SampledMapNode):
             detected=cells,
         )
         self.pub_det.publish(
-            detection_to_msg(dec, power, self.config, cpi=c.cpi, detector='paper', observer='bs', complete=c.complete)
+            detection_to_msg(
+                dec,
+                power,
+                self.config,
+                cpi=c.cpi,
+                detector='paper',
+                observer='bs',
+                complete=c.complete,
+                run_id=self.run_gate.run_id,
+            )
         )
 
 

@@ -40,6 +40,7 @@ from std_msgs.msg import String
 
 from maisac_ros.ros import topics
 from maisac_ros.ros.codec import (
+    CPI_STATUS_TYPE,
     MalformedMessage,
     decode_cpi_status,
     encode_ma_states,
@@ -172,6 +173,8 @@ class BsTx(EmulatorNode):
     # --- inputs ----------------------------------------------------------------------
     def on_design(self, buf: bytes) -> None:
         peek = peek_design(buf)
+        if peek is not None and not self.admit(peek[2], topics.DESIGN):
+            return
         if peek is not None and self.latest is not None and peek[0] == self.latest[1]:
             entry, valid = self.latest, peek[1]  # the same design again (lockstep)
         else:
@@ -192,7 +195,10 @@ class BsTx(EmulatorNode):
         try:
             msg = decode_cpi_status(buf)
         except MalformedMessage as err:
-            self.dropped('CpiStatus', err)
+            if self.admit_bytes(buf, CPI_STATUS_TYPE, topics.CPI_STATUS):
+                self.dropped('CpiStatus', err)
+            return
+        if not self.admit(msg.run_id, topics.CPI_STATUS):
             return
         node = _name(msg.node)
         if node not in self.consumers:
@@ -204,8 +210,10 @@ class BsTx(EmulatorNode):
         self.try_send()
 
     def on_ready(self, msg: String) -> None:
-        self.ready_seen.add(_name(msg.data))
-        self.try_send()
+        node = self.admit_ready(msg.data)
+        if node is not None:
+            self.ready_seen.add(node)
+            self.try_send()
 
     # --- sending ---------------------------------------------------------------------
     def _started(self) -> bool:
@@ -263,9 +271,11 @@ class BsTx(EmulatorNode):
         L = sc.n_pulses
         s_dl, x = transmit_cpi(design, self.config, self.params.seed, k)
         start = header(k * L * sc.pri_s)
+        run_id = self.run_gate.run_id
         self.pub_ref.publish(
             ProbingReference(
                 header=start,
+                run_id=run_id,
                 design_id=design_id,
                 cpi=k,
                 code=complex_to_msg(design.code),
@@ -274,7 +284,8 @@ class BsTx(EmulatorNode):
             )
         )
         self._publish(
-            self.pub_dl_ref, DlReference(header=start, design_id=design_id, cpi=k, symbols=complex_to_msg(s_dl))
+            self.pub_dl_ref,
+            DlReference(header=start, run_id=run_id, design_id=design_id, cpi=k, symbols=complex_to_msg(s_dl)),
         )
         pulses = np.arange(L)
         common = dict(
@@ -285,6 +296,7 @@ class BsTx(EmulatorNode):
             design_id=design_id,
             tx=design.p_tx,
             rx=design.p_rx,
+            run_id=run_id,
         )
         if self.pub_state.get_subscription_count():  # the states first: then bs_tx is idle
             for data in encode_ma_states(**common):

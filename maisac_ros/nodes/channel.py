@@ -95,10 +95,12 @@ class Channel(EmulatorNode):
         try:
             p = decode_pulse(buf, **self.sizes)
         except MalformedMessage as err:
-            self.dropped('Pulse', err)
-            self._handle(self.assembler.malformed(peek_cpi(buf, PULSE_TYPE)))
+            if self.admit_bytes(buf, PULSE_TYPE, topics.PULSE):
+                self.dropped('Pulse', err)
+                self._handle(self.assembler.malformed(peek_cpi(buf, PULSE_TYPE)))
             return
-        self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
+        if self.admit(p.run_id, topics.PULSE):
+            self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
 
     def on_reference(self, buf: bytes) -> None:
         """bs_tx started a CPI: expect it (so one whose every pulse is lost is still reported)."""
@@ -106,7 +108,8 @@ class Channel(EmulatorNode):
         if peek is None:
             self.dropped('ProbingReference', MalformedMessage('ProbingReference', 'unreadable'))
             return
-        self.assembler.started(peek[1])
+        if self.admit(peek[2], topics.PROBING_REFERENCE):
+            self.assembler.started(peek[1])
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())
@@ -151,6 +154,7 @@ class Channel(EmulatorNode):
             pulses=pulses,
             n_pulses=L,
             design_id=design_id,
+            run_id=self.run_gate.run_id,
         )
         for data in encode_observations(
             observer='eve',

@@ -121,6 +121,7 @@ class EveDetector(SampledMapNode):
                 observer='eve',
                 complete=c.complete,
                 reference=self.reference,
+                run_id=self.run_gate.run_id,
             )
         )  # the latency path
         index = next(o.observer_index for o in c.parts['obs'] if o is not None)

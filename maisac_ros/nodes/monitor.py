@@ -5,7 +5,18 @@ statuses; keeps per CPI the Eve outcome of each detector, whether the BS detecte
 the measured DL SINR, each consumer's pulse accounting and the wall-clock (CLOCK_MONOTONIC)
 arrival of the Eve detections. With ``n_cpis`` > 0 it exits 0 once every result of CPIs
 0 .. n_cpis-1 is in (or ``timeout_s`` after the last one arrived). The summary JSON
-(``summary_file``) is rewritten every ``summary_period_s`` and at the end.
+(``summary_file``) is rewritten every ``summary_period_s``, at the end and when the node is
+stopped (Ctrl-C, the launcher stopping a failed run).
+
+Runs (storage/runs.py): only this run's messages are used; the others are counted. The summary
+says, per node, how many messages of other runs it dropped (the consumers' CpiStatus
+``foreign_messages``, the monitor's own) and which other runs announced nodes on the domain
+(their latched /maisac/ready).
+
+Progress (``progress_file``, for `maisac launch`'s progress line and stall watch,
+`maisac_ros.ros.watch`): a small JSON rewritten every ``progress_period_s`` with what each node
+last did and when (CLOCK_MONOTONIC): each consumer's last CpiStatus, the ready announcements,
+in lockstep the last CPI bs_tx started and the last design; the latest decisions; the losses.
 """
 
 from __future__ import annotations
@@ -15,13 +26,17 @@ import time
 from pathlib import Path
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, Detection, LinkReport
+from maisac_msgs.msg import CpiStatus, Detection, LinkReport, ProbingReference
+from maisac_msgs.msg import Design as DesignMsg
+from std_msgs.msg import String
 
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.ros import topics
+from maisac_ros.ros.codec import peek_design, peek_reference
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import COLLECTOR_QOS
+from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, READY_QOS
+from maisac_ros.storage.runs import parse_ready
 
 PARAMS = (
     Param('detectors', ['paper'], 'Eve detectors whose /maisac/eve/<detector>/detection to collect'),
@@ -37,11 +52,20 @@ PARAMS = (
     Param(
         'timeout_s', 10.0, 'with n_cpis: stop waiting this long after the last result arrived [s]', lo=0.1, hi=3600.0
     ),
+    Param('consumers', [''], 'node names that report a CpiStatus per CPI (the launchers set them); [] = those heard'),
+    Param('progress_file', '', "write the progress JSON here (maisac launch's progress line); '' = none"),
+    Param('progress_period_s', 0.5, 'rewrite progress_file this often [s]', lo=0.05, hi=3600.0),
 )
 
 
-def summarise(per_cpi: dict[int, dict], statuses: dict[str, dict[int, dict]], detectors: list[str]) -> dict:
-    """The summary table: Eve outcome counts per detector, BS P_D, UE SINR, pulse accounting."""
+def summarise(
+    per_cpi: dict[int, dict],
+    statuses: dict[str, dict[int, dict]],
+    detectors: list[str],
+    runs: dict | None = None,
+) -> dict:
+    """The summary table: Eve outcome counts per detector, BS P_D, UE SINR, pulse accounting;
+    ``runs`` (the run id, foreign messages per node, other runs seen) is added as it is."""
     cpis = sorted(per_cpi)
     eve = {}
     for d in detectors:
@@ -79,6 +103,7 @@ def summarise(per_cpi: dict[int, dict], statuses: dict[str, dict[int, dict]], de
             'sinr_dl_design_min': np.min(design, axis=0).tolist() if design else [],
         },
         'nodes': nodes,
+        **({'runs': runs} if runs is not None else {}),
         'per_cpi': [{'cpi': k, **per_cpi[k]} for k in cpis],
     }
 
@@ -92,6 +117,17 @@ class Monitor(EmulatorNode):
         self.results_through = 0  # CPIs 0 .. results_through-1 have every result
         self.last_arrival = time.monotonic()
         self.dirty = False
+        self.finished = False
+        # progress: what each node last did, CLOCK_MONOTONIC
+        self.consumers = sorted({c.lstrip('/') for c in self.params.consumers if c})
+        self.reported: dict[str, dict] = {}  # consumer -> last CpiStatus: cpi, t, totals
+        self.ready_seen: dict[str, float] = {}  # node of this run -> when it announced
+        self.other_runs: dict[str, set[str]] = {}  # run id -> its nodes that announced
+        self.foreign_reported: dict[str, int] = {}  # consumer -> foreign_messages of its last status
+        self.started: dict | None = None  # lockstep: last CPI bs_tx started {'cpi', 't'}
+        self.design: dict | None = None  # lockstep: last design {'valid_from', 't'}
+        self.latest_eve = -1  # the latest CPI with an Eve decision
+        self.started_at = time.monotonic()
         subs = [
             self.create_subscription(
                 Detection, topics.eve_detection(d), lambda m, d=d: self.on_eve(d, m), COLLECTOR_QOS
@@ -101,8 +137,18 @@ class Monitor(EmulatorNode):
         subs.append(self.create_subscription(Detection, topics.BS_DETECTION, self.on_bs, COLLECTOR_QOS))
         subs.append(self.create_subscription(LinkReport, topics.LINK_REPORT, self.on_link, COLLECTOR_QOS))
         subs.append(self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS))
+        self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
+        if self.params.progress_file and self.params.timing == 'lockstep':
+            # which of bs_tx and the optimizer a lockstep stall waits for: one lone message per CPI
+            # each (not in free timing, where they would cost throughput and the consumers'
+            # statuses say who is behind)
+            self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS, raw=True)
+            self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
         self.last_write = time.monotonic()
+        self.last_progress = 0.0
         self.create_timer(0.5, self.on_timer)
+        if self.params.progress_file:
+            self.create_timer(self.params.progress_period_s, self.write_progress)
         self.announce_ready_when(subs)
 
     def _row(self, cpi: int) -> dict:
@@ -111,6 +157,9 @@ class Monitor(EmulatorNode):
         return self.per_cpi.setdefault(int(cpi), {'eve': {}})
 
     def on_eve(self, detector: str, m: Detection) -> None:
+        if not self.admit(m.run_id, topics.eve_detection(detector)):
+            return
+        self.latest_eve = max(self.latest_eve, int(m.cpi))
         row = self._row(m.cpi)
         row['eve'][detector] = {
             'outcome': m.outcome,
@@ -122,10 +171,14 @@ class Monitor(EmulatorNode):
         self.check_done()
 
     def on_bs(self, m: Detection) -> None:
+        if not self.admit(m.run_id, topics.BS_DETECTION):
+            return
         self._row(m.cpi)['bs'] = {'detected': m.outcome == 'true', 'threshold': m.threshold, 'complete': m.complete}
         self.check_done()
 
     def on_link(self, m: LinkReport) -> None:
+        if not self.admit(m.run_id, topics.LINK_REPORT):
+            return
         row = self._row(m.cpi)
         row['sinr_dl'] = list(m.sinr_dl_measured)
         row['sinr_dl_design'] = list(m.sinr_dl_design)
@@ -134,14 +187,101 @@ class Monitor(EmulatorNode):
         self.check_done()
 
     def on_status(self, m: CpiStatus) -> None:
-        self.statuses.setdefault(m.node.lstrip('/'), {})[int(m.cpi)] = {
+        if not self.admit(m.run_id, topics.CPI_STATUS):
+            return
+        node, cpi = m.node.lstrip('/'), int(m.cpi)
+        per = self.statuses.setdefault(node, {})
+        row = {
             'expected': m.pulses_expected,
             'received': m.pulses_received,
             'malformed': m.pulses_dropped_malformed,
             'out_of_order': m.pulses_out_of_order,
             'complete': m.complete,
         }
+        old = per.get(cpi)
+        per[cpi] = row
+        last = self.reported.setdefault(node, {'cpi': -1, 't': 0.0, 'cpis': 0, 'lost': 0, 'malformed': 0})
+        if old is not None:  # a CPI reported again: its counts replace the first report's
+            last['lost'] -= old['expected'] - old['received']
+            last['malformed'] -= old['malformed']
+            last['cpis'] -= 1
+        last['cpis'] += 1
+        last['lost'] += row['expected'] - row['received']
+        last['malformed'] += row['malformed']
+        last['cpi'], last['t'] = max(last['cpi'], cpi), time.monotonic()
+        self.foreign_reported[node] = max(self.foreign_reported.get(node, 0), int(m.foreign_messages))
         self.dirty = True
+
+    def on_ready(self, m: String) -> None:
+        node, run_id = parse_ready(m.data)
+        if self.run_gate.admits_ready(run_id):
+            self.ready_seen.setdefault(node, time.monotonic())
+            return
+        if run_id not in self.other_runs:
+            self.get_logger().warning(
+                f'another maisac run ({run_id}) is on this ROS domain: its messages are counted and dropped'
+            )
+        self.other_runs.setdefault(run_id, set()).add(node)
+        self.admit(run_id, topics.READY)  # counted
+
+    def on_ref(self, buf: bytes) -> None:
+        peek = peek_reference(buf)
+        if peek is not None and self.admit(peek[2], topics.PROBING_REFERENCE):
+            self.started = {'cpi': peek[1], 't': time.monotonic()}
+
+    def on_design(self, buf: bytes) -> None:
+        peek = peek_design(buf)
+        if peek is not None and self.admit(peek[2], topics.DESIGN):
+            self.design = {'valid_from': peek[1], 't': time.monotonic()}
+
+    # --- runs and progress ---------------------------------------------------------------
+    def runs(self) -> dict:
+        """This run's id, the messages of other runs each node dropped, the other runs seen."""
+        foreign = dict(self.foreign_reported)
+        if self.run_gate.foreign:
+            foreign[self.get_name()] = self.run_gate.foreign
+        return {
+            'run_id': self.run_gate.run_id,
+            'foreign': dict(sorted(foreign.items())),
+            'foreign_total': sum(foreign.values()),
+            'other_runs': {r: sorted(n) for r, n in sorted(self.other_runs.items())},
+        }
+
+    def progress(self) -> dict:
+        """What `maisac launch` shows and watches (`maisac_ros.ros.watch`)."""
+        now = time.monotonic()
+        consumers = self.consumers or sorted(self.reported)
+        done = min((self.reported.get(c, {'cpi': -1})['cpi'] for c in consumers), default=-1) + 1
+        latest = self.per_cpi.get(self.latest_eve, {})
+        return {
+            'run_id': self.run_gate.run_id,
+            'written': now,
+            'monitor_started': self.started_at,
+            'n_cpis': self.params.n_cpis,
+            'timing': self.params.timing,
+            'detectors': self.detectors,
+            'consumers': consumers,
+            'cpis_done': done,
+            'results_through': self.results_through,
+            'last_result': self.last_arrival if self.per_cpi else None,
+            'reported': self.reported,
+            'ready': self.ready_seen,
+            'started': self.started,
+            'design': self.design,
+            'latest': {
+                'cpi': self.latest_eve,
+                'eve': {d: r['outcome'] for d, r in latest.get('eve', {}).items()},
+                'bs': latest['bs']['detected'] if 'bs' in latest else None,
+                'sinr_dl': latest.get('sinr_dl', []),
+            }
+            if latest
+            else None,
+            **self.runs(),
+            'finished': self.finished,
+        }
+
+    def write_progress(self) -> None:
+        _write_json(Path(self.params.progress_file), self.progress())
 
     def _complete(self, k: int) -> bool:
         row = self.per_cpi.get(k)
@@ -155,25 +295,24 @@ class Monitor(EmulatorNode):
 
     def check_done(self) -> None:
         n = self.params.n_cpis
-        while self.results_through < n and self._complete(self.results_through):
+        while (not n or self.results_through < n) and self._complete(self.results_through):
             self.results_through += 1  # a watermark: each CPI is checked once it is in
         if n and self.exit_code is None and self.results_through == n:
             self.finish('all results in')
 
     def summary(self) -> dict:
-        return summarise(self.per_cpi, self.statuses, self.detectors)
+        return summarise(self.per_cpi, self.statuses, self.detectors, self.runs())
 
     def write(self) -> None:
         if self.params.summary_file:
-            path = Path(self.params.summary_file)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_name(path.name + '.part')
-            tmp.write_text(json.dumps(self.summary()))  # no indent: the C encoder, ~10x faster
-            tmp.replace(path)
+            _write_json(Path(self.params.summary_file), self.summary())
         self.dirty = False
 
     def finish(self, why: str) -> None:
+        self.finished = True
         self.write()
+        if self.params.progress_file:
+            self.write_progress()
         s = self.summary()
         eve = ', '.join(f'{d}: ' + '/'.join(f'{o} {s["eve"][d][o]}' for o in OUTCOMES) for d in self.detectors)
         self.get_logger().info(
@@ -188,6 +327,22 @@ class Monitor(EmulatorNode):
             self.last_write = now
         if self.params.n_cpis and self.per_cpi and time.monotonic() - self.last_arrival > self.params.timeout_s:
             self.finish(f'no result for {self.params.timeout_s:g} s')
+
+    def shutdown(self) -> None:
+        """Stopped before the end (Ctrl-C, a failed run): the summary of what came in."""
+        if not self.finished:
+            self.write()
+            if self.params.progress_file:
+                self.write_progress()
+        super().shutdown()
+
+
+def _write_json(path: Path, data: dict) -> None:
+    """Replace ``path`` with ``data`` as JSON (written beside it and renamed: readers never see half)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + '.part')
+    tmp.write_text(json.dumps(data))  # no indent: the C encoder, ~10x faster
+    tmp.replace(path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -215,6 +215,8 @@ class Optimizer(EmulatorNode):
 
     # --- executor thread -------------------------------------------------------------
     def on_ref(self, msg: ProbingReference) -> None:
+        if not self.admit(msg.run_id, topics.PROBING_REFERENCE):
+            return
         self.latest_ref = max(self.latest_ref, int(msg.cpi))
         self.on_timer()
 
@@ -275,9 +277,16 @@ class Optimizer(EmulatorNode):
             assert self._msg_cache is not None  # set with self.current
             msg = self._msg_cache[1]
             msg.valid_from_cpi = k
+            msg.run_id = self.run_gate.run_id  # an unbound optimizer may have joined a run since
             msg.header.stamp = stamp_from_seconds(k * sc.n_pulses * sc.pri_s)
         else:
-            msg = design_to_msg(design, valid_from_cpi=k, stamp_s=k * sc.n_pulses * sc.pri_s, design_id=design_id)
+            msg = design_to_msg(
+                design,
+                valid_from_cpi=k,
+                stamp_s=k * sc.n_pulses * sc.pri_s,
+                design_id=design_id,
+                run_id=self.run_gate.run_id,
+            )
             self._msg_cache = (design_id, msg)
         self.pub.publish(msg)
 
@@ -291,6 +300,7 @@ class Optimizer(EmulatorNode):
                 f'started; replan median {np.median(ms):.2f} ms, p90 {np.percentile(ms, 90):.2f} ms, '
                 f'max {ms.max():.2f} ms'
             )
+        super().shutdown()
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -17,6 +17,12 @@ then lockstep is switched off with a warning and the rest is played flat out). T
 CpiStatus topic itself is not replayed in this mode. A bag without CpiStatus is played flat out.
 (DDS acknowledgements are no substitute: Fast DDS acknowledges on its heartbeat period, ~3 s.)
 
+Messages of a bag recorded with other .msg definitions than the installed ones (e.g. before
+the messages carried a ``run_id``, issue 11) are re-encoded for the installed ones
+(`maisac_ros.ros.bag_schemas.Reencoder`: missing fields take their defaults, so such messages
+are of run '' and unbound nodes join them); messages of the installed definitions go out as
+recorded.
+
 Before starting, the player waits (up to ``wait_timeout_s``) until every topic in ``wait_for``
 has at least ``min_subscribers`` subscriptions (default: until any played topic has) and every
 node in ``ready_nodes`` has announced itself on /maisac/ready (the emulator's handshake: a node
@@ -42,6 +48,7 @@ from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReli
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.ros import topics
+from maisac_ros.ros.bag_schemas import Reencoder
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
@@ -121,6 +128,7 @@ class _Out:
     publisher: Any
     reliable: bool
     published: int = 0
+    convert: Any = None  # Reencoder of a recorded schema that differs from the installed one
 
 
 def cpi_status_marks(bag: str | Path, topic: str) -> list[tuple[int, int]]:
@@ -198,6 +206,7 @@ class PlayerNode(ParamNode):
                 CpiStatus, remaps.get(self.lockstep_topic, self.lockstep_topic), self._on_status, REPORT_QOS
             )
         self.outs: dict[str, _Out] = {}
+        self._reencoders: dict[tuple[str, str], Reencoder | None] = {}  # by (type, recorded schema)
         known = known_topics()
         for topic in chosen:
             fallback = QOS_CLASSES[known[topic][1]] if topic in known else None
@@ -205,6 +214,7 @@ class PlayerNode(ParamNode):
             name = remaps.get(topic, topic)
             pub: Publisher = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
             self.outs[topic] = _Out(topic, pub.topic_name, pub, qos.reliability == QoSReliabilityPolicy.RELIABLE)
+            self.outs[topic].convert = self._reencoder(info[topic])
         self.wait_for = [remaps.get(t, t) for t in params.wait_for if t]
         self.ready_nodes = {n.rsplit('/', 1)[-1] for n in params.ready_nodes if n}
         self._ready_seen: set[str] = set()
@@ -227,6 +237,20 @@ class PlayerNode(ParamNode):
             )
             + (', looping' if self.loop else '')
         )
+
+    def _reencoder(self, topic_info: dict) -> Reencoder | None:
+        """A Reencoder if the topic's recorded schema differs from the installed definition."""
+        msg_type, schema = topic_info['msg_type'], topic_info.get('schema', '')
+        if not schema or not msg_type.startswith('maisac_msgs/'):
+            return None
+        key = (msg_type, schema)
+        cache = self._reencoders
+        if key not in cache:
+            conv = Reencoder(msg_type, schema)
+            cache[key] = conv if conv.needed else None
+            if conv.needed:
+                self.get_logger().info(f'recorded with other message definitions, re-encoded: {conv.describe()}')
+        return cache[key]
 
     # --- waiting --------------------------------------------------------------------------
 
@@ -328,7 +352,7 @@ class PlayerNode(ParamNode):
                 delay = due - time.monotonic()
                 if delay > 0:
                     time.sleep(delay)
-            out.publisher.publish(m.data)
+            out.publisher.publish(m.data if out.convert is None else out.convert(m.data))
             out.published += 1
 
     def _drain(self, timeout_s: float = 5.0) -> None:

@@ -28,6 +28,11 @@ detection}`` for every registered detector) are subscribed at start with the pro
 nothing published after the recorder is up is missed; other topics under ``prefix`` are found by
 polling the graph and subscribed with the offered QoS (rosbag2's adaptive rule).
 
+Runs (storage/runs.py): with ``run_id`` set (`maisac launch --record` sets the run's) only that
+run's messages are written; another run's (its ``run_id`` read at its offset after the header,
+~0.3 µs, `codec.run_id_reader`; its /maisac/ready by the announcement's run) are counted per
+topic (``foreign`` in the report) and dropped. ``run_id: ''`` records every run.
+
 Executors: ``executor:=events`` (default, rclpy's EventsExecutor, ~5x faster) cannot pass
 MessageInfo to a callback in rclpy 9.1 (SystemError), so publish time = log time = reception
 time; ``executor:=single`` records the DDS source timestamp as publish time, at lower rates.
@@ -49,6 +54,7 @@ from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import String
 
 from maisac_ros.ros import topics
+from maisac_ros.ros.codec import run_id_reader
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
@@ -60,6 +66,7 @@ from maisac_ros.ros.qos import (
     subscription_qos,
 )
 from maisac_ros.storage.ledger import CountLedger, ledger_path, report_path
+from maisac_ros.storage.runs import parse_ready, ready_text
 from maisac_ros.storage.writer import COMPRESSIONS, BagWriter
 
 
@@ -75,6 +82,17 @@ class _Topic:
     registered: bool = False
     offered: list[dict] = field(default_factory=list)
     n_publishers: int = -1
+    foreign: int = 0  # messages of other runs dropped (with run_id set)
+
+
+def _ready_run_id(data: bytes) -> bytes | None:
+    """The run id of a /maisac/ready announcement's CDR (std_msgs/String), b'' for an unbound
+    node's; None if unreadable."""
+    if len(data) < 9:
+        return None
+    n = int.from_bytes(data[4:8], 'little')
+    text = bytes(data[8 : 7 + n])
+    return parse_ready(text.decode('utf-8', errors='replace'))[1].encode()
 
 
 def parse_ready_publishers(entries: Sequence[str]) -> dict[str, list[str]]:
@@ -125,6 +143,11 @@ def unmatched_publishers(
 
 PARAMS = (
     Param('output_file', '', 'MCAP file to write (default bags/maisac_<UTC time>.mcap)', path='out'),
+    Param(
+        'run_id',
+        '',
+        "record only this run's messages and count the others (maisac launch --record sets the run's); '' = every run",
+    ),
     Param('topics', [''], 'topics to record; empty = every topic under prefix'),
     Param('prefix', '/maisac', 'namespace recorded by default'),
     Param('compression', 'zstd', 'chunk compression', choices=tuple(COMPRESSIONS)),
@@ -173,6 +196,8 @@ class RecorderNode(ParamNode):
         self.keep_all = params.history == 'keep_all'
         self.explicit = [t for t in params.topics if t]
         self.ready_publishers = parse_ready_publishers(params.ready_publishers)
+        self.run_id = params.run_id
+        self._run_raw = params.run_id.encode()
         period = params.flush_period_s
         self._topics: dict[str, _Topic] = {}
         self._closed = False
@@ -239,6 +264,18 @@ class RecorderNode(ParamNode):
         counters, i = self.ledger.counters, self.ledger.received_index(st.slot)
         time_ns = time.time_ns
         write = self.writer.message_writer(st.name) if st.registered else None
+        run = self._run_raw
+        read_run = None
+        if run:
+            read_run = _ready_run_id if st.msg_type == 'std_msgs/msg/String' else run_id_reader(st.msg_type)
+
+        def foreign(data: bytes) -> bool:
+            """Another run's message (not one of this run, an unbound node's ready or unreadable)."""
+            found = read_run(data)  # type: ignore[misc]
+            if found is None or found == run or (not found and st.msg_type == 'std_msgs/msg/String'):
+                return False
+            st.foreign += 1
+            return True
 
         def first_message() -> Any:
             if self._closed:
@@ -249,6 +286,8 @@ class RecorderNode(ParamNode):
         def on_message(data: bytes) -> None:
             nonlocal write
             t = time_ns()
+            if read_run is not None and foreign(data):
+                return
             counters[i] += 1
             if write is None:
                 write = first_message()
@@ -259,6 +298,8 @@ class RecorderNode(ParamNode):
 
         def on_message_info(data: bytes, info: Mapping[str, Any]) -> None:
             nonlocal write
+            if read_run is not None and foreign(data):
+                return
             counters[i] += 1
             if write is None:
                 write = first_message()
@@ -360,7 +401,7 @@ class RecorderNode(ParamNode):
                 self._ready_logged = now
                 self.get_logger().info(f'not ready after {now - self._ready_since:.0f} s: ' + '; '.join(missing))
             return
-        self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
+        self._ready_pub.publish(String(data=ready_text(self.get_fully_qualified_name(), self.run_id)))
         self._ready_sent = True
         self._ready_timer.cancel()
         n = sum(len(v) for v in self.ready_publishers.values())
@@ -385,12 +426,15 @@ class RecorderNode(ParamNode):
                 'received': received,
                 'written': written.get(t, 0),
                 'dropped': received - written.get(t, 0),
+                'foreign': st.foreign,
                 'qos': st.offered,
             }
         return {
             'bag': str(self.output),
+            'run_id': self.run_id,
             'received': sum(v['received'] for v in topics.values()),
             'written': sum(v['written'] for v in topics.values()),
+            'foreign': sum(v['foreign'] for v in topics.values()),
             'chunks': self.writer.chunks_written,
             'topics': topics,
         }
@@ -412,6 +456,11 @@ class RecorderNode(ParamNode):
         # after SIGINT/SIGTERM the context is already shut down: log without /rosout
         log = self.get_logger() if self.context.ok() else rclpy.logging.get_logger(self.get_name() + '.report')
         log.info(f'closed {self.output}: {rep["written"]}/{rep["received"]} messages written in {rep["chunks"]} chunks')
+        if rep['foreign']:
+            log.warning(
+                f'dropped {rep["foreign"]} messages of other runs (this is run {self.run_id!r}): '
+                + ', '.join(f'{t} {v["foreign"]}' for t, v in rep['topics'].items() if v['foreign'])
+            )
         for t, v in rep['topics'].items():
             if v['received']:
                 log.info(f'  {t}: received {v["received"]}, written {v["written"]}')

@@ -20,7 +20,7 @@ from maisac_msgs.msg import DlReference, LinkReport, Observation
 from rclpy.serialization import deserialize_message
 
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import MalformedMessage, decode_observation_scalar, peek_cpi, peek_design
+from maisac_ros.ros.codec import OBSERVATION_TYPE, MalformedMessage, decode_observation_scalar, peek_cpi, peek_design
 from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
@@ -47,6 +47,8 @@ class UeRx(EmulatorNode):
 
     def on_design(self, buf: bytes) -> None:
         peek = peek_design(buf)
+        if peek is not None and not self.admit(peek[2], topics.DESIGN):
+            return
         if peek is not None and peek[0] in self.design_sinr:
             return  # the same design again (lockstep)
         try:
@@ -54,12 +56,16 @@ class UeRx(EmulatorNode):
             sinr = np.asarray(json.loads(msg.metrics_json).get('sinr_dl', []), float)
         except (ValueError, TypeError):
             return
+        if peek is None and not self.admit(msg.run_id, topics.DESIGN):
+            return
         if sinr.ndim == 2 and sinr.shape[1] == self.config.scenario.k_dl:
             self.design_sinr[msg.design_id] = sinr.min(axis=0).tolist()
             if len(self.design_sinr) > 64:
                 self.design_sinr.pop(next(iter(self.design_sinr)))
 
     def on_reference(self, msg: DlReference) -> None:
+        if not self.admit(msg.run_id, topics.DL_REFERENCE):
+            return
         sc = self.config.scenario
         try:
             s = msg_to_complex(msg.symbols, (sc.n_pulses, sc.k_dl), 'DlReference.symbols')
@@ -80,8 +86,11 @@ class UeRx(EmulatorNode):
                     'Observation.observer_index', f'{o.observer_index} is not a DL user (K_dl = {sc.k_dl})'
                 )
         except MalformedMessage as err:
-            self.dropped('Observation', err)
-            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            if self.admit_bytes(buf, OBSERVATION_TYPE, topics.OBS_UE):
+                self.dropped('Observation', err)
+                self._handle(self.assembler.malformed(peek_cpi(buf)))
+            return
+        if not self.admit(o.run_id, topics.OBS_UE):
             return
         self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
 
@@ -101,6 +110,7 @@ class UeRx(EmulatorNode):
             self.pub.publish(
                 LinkReport(
                     header=header(cpi_end_stamp(self.config, c.cpi)),
+                    run_id=self.run_gate.run_id,
                     cpi=c.cpi,
                     design_id=design_id,
                     sinr_dl_measured=measured,

@@ -1135,7 +1135,7 @@ class Codec:
         values: dict[str, Any] = {}
         sizes: dict[str, int] = {}
         _flatten(value, '', values, sizes)
-        c = _Compiled(_Builder(defs, msg_type, sizes, {}))
+        c = _compile(defs, msg_type, _spec(sizes), ())  # one layout per set of sizes (the player's re-encoding)
         return c.encode_rows(1, values)[0]
 
     def decode_message(self, buf: bytes, msg_type: str) -> dict[str, Any]:

@@ -215,8 +215,9 @@ def ddmap_to_msg(
     pulses_used: int = 0,
     stamp_s: float = 0.0,
     reference: str = 'code',
+    run_id: str = '',
 ) -> DDMap:
-    """DD map ``power`` (n_delay, n_doppler), linear, with its axes -> DDMap message.
+    """DD map ``power`` (n_delay, n_doppler), linear, with its axes -> DDMap message of run ``run_id``.
 
     reference: what the matched filter correlated with - 'code' (s_ref) or 'direct' (Eve's
     direct-path samples, docs/model.md §9)."""
@@ -227,6 +228,7 @@ def ddmap_to_msg(
         raise ValueError(f'power shape {p.shape} != (len(delays), len(dopplers)) = ({d.size}, {f.size})')
     return DDMap(
         header=header(stamp_s),
+        run_id=run_id,
         cpi=int(cpi),
         observer=observer,
         observer_index=int(observer_index),
@@ -286,11 +288,14 @@ def _violations(metrics: dict) -> list[str]:
     return out
 
 
-def design_to_msg(design: Design, *, valid_from_cpi: int, stamp_s: float, design_id: str | None = None):
-    """Design -> maisac_msgs/Design (metrics without the optimisation history)."""
+def design_to_msg(
+    design: Design, *, valid_from_cpi: int, stamp_s: float, design_id: str | None = None, run_id: str = ''
+):
+    """Design -> maisac_msgs/Design of run ``run_id`` (metrics without the optimisation history)."""
     metrics = {k: v for k, v in design.metrics.items() if k != 'history'}
     return DesignMsg(
         header=header(stamp_s),
+        run_id=run_id,
         design_id=design_id or design.content_id,
         scheme=design.scheme,
         rho=float(design.rho),
@@ -348,15 +353,17 @@ def detection_to_msg(
     observer: str,
     complete: bool,
     reference: str = 'code',
+    run_id: str = '',
 ):
-    """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection (``reference``
-    as `ddmap_to_msg`'s)."""
+    """One map's decision (``decide`` on a (D, F) map) -> maisac_msgs/Detection of run ``run_id``
+    (``reference`` as `ddmap_to_msg`'s)."""
     sc = config.scenario
     n_f = sc.doppler_bins_hz.size
     cell = int(dec.cell)
     cells = array.array('I', np.argwhere(dec.detected).astype(np.uint32).ravel().tobytes())
     msg = Detection(
         header=header(cpi_end_stamp(config, cpi)),
+        run_id=run_id,
         cpi=int(cpi),
         detector=detector,
         observer=observer,

@@ -42,6 +42,7 @@ from maisac_ros.ros import topics
 from maisac_ros.ros.environment import ros_environment
 from maisac_ros.ros.graph import EVE_OUTPUTS, GRAPH_NODES, node_spec
 from maisac_ros.yamlio import load_yaml
+from maisac_ros.storage.runs import new_run_id
 
 __all__ = [
     'STOP_TIMEOUT_S',
@@ -125,6 +126,10 @@ class GraphOptions:
     record: Path | None = None
     extra_ready: list[str] = field(default_factory=list)  # more /maisac/ready names bs_tx waits for
     cpu_affinity: str | dict[str, list[int]] | None = None  # 'auto' | 'none' | {node: [cpu, ...]}
+    #: the run's id (storage/runs.py); None = the params file's ``run_id``, or a fresh one if that
+    #: is '' (the default); '' = unbound nodes (each joins the first run it hears)
+    run_id: str | None = None
+    progress_file: Path | None = None  # the monitor's progress JSON (`maisac_ros.ros.watch`)
 
 
 #: ``cpu_affinity: auto`` in free timing: these nodes share the first half of the CPUs, every other
@@ -250,9 +255,12 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
         ('seed', options.seed),
         ('config_file', options.config_file),
         ('config_overrides', options.config_overrides),
+        ('run_id', options.run_id),
     ):
         if value is not None:
             common[key] = value
+    if options.run_id is None and not common.get('run_id'):
+        common['run_id'] = new_run_id()
     requested = list(options.detectors if options.detectors is not None else launch.get('detectors', ['paper']))
     # Eve labels: 'paper' is the paper rule on the config's Eve (sensing.eve_reference), 'paper_direct'
     # the paper rule of the reference-channel Eve whatever the config says (docs/model.md §9)
@@ -309,11 +317,14 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
             if options.rate_factor is not None:
                 params['rate_factor'] = float(options.rate_factor)
         if s.name == 'monitor':
-            params['detectors'] = detectors
+            params['detectors'] = list(detectors)
+            params['consumers'] = list(consumers)  # copies: a shared list is a YAML alias rcl refuses
             if options.n_cpis is not None:
                 params['n_cpis'] = options.n_cpis
             if options.summary_file is not None:
                 params['summary_file'] = str(options.summary_file)
+            if options.progress_file is not None:
+                params['progress_file'] = str(options.progress_file)
         params.update(options.set_params.get(s.name, {}))
         out[s.name] = {ROS_PARAMS: params}
     for s in specs:  # the recorder waits for every publisher of the graph it records

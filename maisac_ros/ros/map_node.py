@@ -12,7 +12,13 @@ from rclpy.serialization import deserialize_message
 
 from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import MalformedMessage, decode_observation_scalar, peek_cpi, peek_reference
+from maisac_ros.ros.codec import (
+    OBSERVATION_TYPE,
+    MalformedMessage,
+    decode_observation_scalar,
+    peek_cpi,
+    peek_reference,
+)
 from maisac_ros.ros.convert import cpi_end_stamp, ddmap_to_msg, msg_to_complex
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode
@@ -49,6 +55,8 @@ class SampledMapNode(EmulatorNode):
         # one per CPI, but the code changes only with the design (design ids are content hashes):
         # deserialise only a design's first reference
         peek = peek_reference(buf)
+        if peek is not None and not self.admit(peek[2], topics.PROBING_REFERENCE):
+            return
         if peek is None or peek[0] not in self.codes:
             try:
                 msg = deserialize_message(buf, ProbingReference)
@@ -56,8 +64,10 @@ class SampledMapNode(EmulatorNode):
             except (MalformedMessage, RuntimeError, ValueError) as err:
                 self.dropped('ProbingReference', err)
                 return
+            if peek is None and not self.admit(msg.run_id, topics.PROBING_REFERENCE):
+                return
             self.codes[msg.design_id] = _Reference(code, SampledMapReference.build(code, self.config.scenario))
-            peek = (msg.design_id, int(msg.cpi))
+            peek = (msg.design_id, int(msg.cpi), msg.run_id)
         self.assembler.started(peek[1])
         if len(self.codes) > 64:
             self.codes.pop(next(iter(self.codes)))
@@ -77,8 +87,11 @@ class SampledMapNode(EmulatorNode):
                 buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples, observer=self.observer
             )
         except MalformedMessage as err:
-            self.dropped('Observation', err)
-            self._handle(self.assembler.malformed(peek_cpi(buf)))
+            if self.admit_bytes(buf, OBSERVATION_TYPE, self.obs_topic):
+                self.dropped('Observation', err)
+                self._handle(self.assembler.malformed(peek_cpi(buf)))
+            return
+        if not self.admit(o.run_id, self.obs_topic):
             return
         problem = self.reject(o)
         if problem is not None:
@@ -134,6 +147,7 @@ class SampledMapNode(EmulatorNode):
                 pulses_used=c.received,
                 stamp_s=cpi_end_stamp(self.config, c.cpi),
                 reference=reference,
+                run_id=self.run_gate.run_id,
             )
         )
 

@@ -33,13 +33,14 @@ from std_msgs.msg import String
 from maisac_ros.config import Config, load_config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import encode_cpi_status, sim_stamp
+from maisac_ros.ros.codec import encode_cpi_status, run_id_reader, sim_stamp
 from maisac_ros.ros.convert import FRAME_ID, cpi_end_stamp
 from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.params import COMMON_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
 from maisac_ros.yamlio import load_yaml
+from maisac_ros.storage.runs import RunGate, parse_ready, ready_text
 
 #: Overrides a node may get without declaring them: rclpy's own, and the graph's shared ``/**``
 #: block (`COMMON_PARAMS`), which a params file hands to every node, tool nodes included.
@@ -156,10 +157,13 @@ class ParamNode(Node):
 
 class EmulatorNode(ParamNode):
     """A node of the emulator graph: `ParamNode` with `COMMON_PARAMS`, the validated scenario
-    (``self.config``), the /maisac/ready handshake and the per-CPI CpiStatus."""
+    (``self.config``), the /maisac/ready handshake, the per-CPI CpiStatus and the run it belongs
+    to (``self.run_gate``, a `RunGate`: every input callback calls `admit` before using a message;
+    every message it publishes carries ``self.run_gate.run_id``)."""
 
     def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
         super().__init__(name, (*COMMON_PARAMS, *params), **node_kwargs)
+        self.run_gate = RunGate(self.params.run_id)
         self.config = self._load_config()
         self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
         self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
@@ -190,7 +194,7 @@ class EmulatorNode(ParamNode):
             if self._ready_sent:
                 return
             if all(s.get_publisher_count() > 0 for s in inputs) and (also is None or also()):
-                self._ready_pub.publish(String(data=self.get_fully_qualified_name()))
+                self._ready_pub.publish(String(data=ready_text(self.get_fully_qualified_name(), self.run_gate.run_id)))
                 self._ready_sent = True
                 if self._ready_timer is not None:
                     self._ready_timer.cancel()
@@ -210,6 +214,8 @@ class EmulatorNode(ParamNode):
                 pulses_dropped_malformed=closed.malformed,
                 pulses_out_of_order=closed.out_of_order,
                 complete=closed.complete,
+                run_id=self.run_gate.run_id,
+                foreign_messages=self.run_gate.foreign,
             )
         )
         if not closed.complete:
@@ -222,6 +228,58 @@ class EmulatorNode(ParamNode):
 
     def dropped(self, what: str, err: Exception) -> None:
         self.warn_throttled('malformed ' + what, f'dropped malformed {what}: {err}')
+
+    # --- runs ----------------------------------------------------------------------
+    def admit(self, run_id: str, topic: str) -> bool:
+        """True if a message of run ``run_id`` (received on ``topic``) belongs to this node's run;
+        else it is counted (`RunGate`, reported in every CpiStatus) and a throttled warning says so.
+        An unbound node joins the run of its first message."""
+        gate = self.run_gate
+        if gate.bound and run_id == gate.run_id:
+            return True
+        if gate.admit(run_id, topic):
+            self.get_logger().info(f'joined run {run_id!r} (its first message, on {topic})')
+            return True
+        self.warn_throttled(
+            'foreign',
+            f'dropped a message of run {run_id!r} on {topic} (this node is in run {gate.run_id!r}; another run '
+            f'shares the ROS domain); {gate.foreign} so far',
+            period_s=5.0,
+        )
+        return False
+
+    def admit_bytes(self, buf: bytes, msg_type: str, topic: str) -> bool:
+        """`admit` for a message that failed to decode: False (and counted as foreign) if its run id
+        is readable and another run's; True otherwise (then it is this run's malformed message)."""
+        read = run_id_reader(msg_type)
+        found = None if read is None else read(buf)
+        return found is None or self.admit(found.decode('utf-8', errors='replace'), topic)
+
+    def admit_ready(self, text: str) -> str | None:
+        """The node name of a /maisac/ready announcement of this run (or of an unbound node), else
+        None (another run's: counted as foreign)."""
+        node, run_id = parse_ready(text)
+        if self.run_gate.admits_ready(run_id):
+            return node
+        self.admit(run_id, topics.READY)
+        return None
+
+    def report_foreign(self) -> None:
+        """Log what this node dropped of other runs (at exit)."""
+        text = self.run_gate.describe_foreign()
+        if text:
+            log = self.get_logger() if self.context.ok() else _plain_logger(self.get_name())
+            log.warning(f'run {self.run_gate.run_id!r}: dropped {text}')
+
+    def shutdown(self) -> None:
+        self.report_foreign()
+
+
+def _plain_logger(name: str):
+    """A logger that works once the context is shut down (after SIGINT/SIGTERM: no /rosout)."""
+    import rclpy.logging
+
+    return rclpy.logging.get_logger(name + '.report')
 
 
 def _first_line(exc: BaseException) -> str:

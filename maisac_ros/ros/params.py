@@ -150,6 +150,12 @@ COMMON_PARAMS = (
         choices=TIMING_MODES,
     ),
     Param('seed', 2026, 'run seed of the per-CPI DL/UL symbol and noise streams (bs_tx, channel)', lo=0, hi=2**63 - 1),
+    Param(
+        'run_id',
+        '',
+        "the run this node belongs to: it uses only that run's messages and counts the others (storage/runs.py); "
+        "'' = join the run of the first message heard. The launchers give every run a fresh one",
+    ),
 )
 
 

@@ -222,6 +222,31 @@ class MsgDefinitions:
         self._search_paths = None if search_paths is None else list(search_paths)
         self._parsed: dict[str, MsgDefinition] = {}
 
+    @classmethod
+    def from_schema(
+        cls, msg_type: str, schema_text: str, search_paths: Sequence[str | Path] | None = None
+    ) -> MsgDefinitions:
+        """The definitions a ``ros2msg`` schema holds (a bag's: the .msg text of ``msg_type``, then
+        each dependency after a line of '=' as ``MSG: pkg/Type`` and its text; see
+        `maisac_ros.storage.schemas`); a type it does not hold is read from ``search_paths``."""
+        out = cls(search_paths)
+        current, lines = f'{split_type(msg_type)[0]}/msg/{split_type(msg_type)[1]}', []
+        sections: list[tuple[str, list[str]]] = []
+        for line in schema_text.splitlines():
+            if line.startswith('=' * 10) and set(line.strip()) == {'='}:
+                sections.append((current, lines))
+                current, lines = '', []
+            elif not current and line.startswith('MSG: '):
+                pkg, name = split_type(line[5:].strip())
+                current = f'{pkg}/msg/{name}'
+            else:
+                lines.append(line)
+        sections.append((current, lines))
+        for key, text in sections:
+            if key:
+                out._parsed[key] = parse_msg('\n'.join(text), key)
+        return out
+
     @property
     def search_paths(self) -> list[str | Path]:
         if self._search_paths is None:

@@ -131,7 +131,7 @@ def decode_bag(path: str | Path) -> Iterator[BagMessage]:
 
 
 def bag_topics(path: str | Path) -> dict[str, dict[str, Any]]:
-    """Per topic of a finalised bag: msg_type, message count, channel metadata."""
+    """Per topic of a finalised bag: msg_type, message count, channel metadata, schema text."""
     check_bag(path)
     with open(path, 'rb') as f:
         summary = make_reader(f).get_summary()
@@ -142,6 +142,7 @@ def bag_topics(path: str | Path) -> dict[str, dict[str, Any]]:
             'msg_type': summary.schemas[ch.schema_id].name if ch.schema_id else '',
             'count': counts.get(cid, 0),
             'metadata': dict(ch.metadata),
+            'schema': summary.schemas[ch.schema_id].data.decode('utf-8', errors='replace') if ch.schema_id else '',
         }
         for cid, ch in summary.channels.items()
     }

@@ -73,6 +73,8 @@ class EveMaps:
     live: dict[tuple[str, str], dict[tuple[int, int], int]] = field(default_factory=dict)
     """Live Eve decisions in the bag: (detector, reference) -> {(cpi, eve_index): flat cell or -1}."""
     config_sha256: set[str] = field(default_factory=set)  # of the bag's designs
+    run_id: str | None = None  # the run used (storage/runs.py; '' = a bag from before run ids)
+    other_runs: dict[str, int] = field(default_factory=dict)  # runs skipped -> messages
     # the reference-channel Eve's maps: complete groups whose every pulse carries her reference
     direct_maps: np.ndarray | None = None  # (M', D, F) linear power
     direct_cpis: np.ndarray | None = None  # (M',) int
@@ -212,20 +214,31 @@ def eve_maps_from_messages(
 
 
 def eve_maps_from_bag(bag: str | Path, config: Config, eve_index: int | None = None, recover: bool = False) -> EveMaps:
-    """`eve_maps_from_messages` over a bag (``recover=True`` reads an unfinalised one)."""
+    """`eve_maps_from_messages` over one run of a bag (the first run in it: a bag recorded with
+    every run, by a recorder started by hand, may hold several; the others are skipped and
+    counted in ``other_runs``). ``recover=True`` reads an unfinalised bag."""
     from maisac_ros.storage.reader import decode_bag
     from maisac_ros.storage.recovery import recover_bag
+    from maisac_ros.storage.runs import RunSelection, one_run
 
     if not Path(bag).is_file():
         raise MaisacInputError('bag', 'an existing .mcap file', str(bag))
+    selection = RunSelection()
+
+    def maps_of(path: str | Path) -> EveMaps:
+        messages = one_run(((m.topic, m.msg_type, m.data) for m in decode_bag(path)), selection)
+        maps = eve_maps_from_messages(messages, config, eve_index)
+        maps.run_id, maps.other_runs = selection.run_id, dict(selection.skipped)
+        return maps
+
     if recover:
         import tempfile
 
         with tempfile.TemporaryDirectory() as tmp:
             fixed = Path(tmp) / 'recovered.mcap'
             recover_bag(bag, out_path=fixed)
-            return eve_maps_from_messages(((m.topic, m.msg_type, m.data) for m in decode_bag(fixed)), config, eve_index)
-    return eve_maps_from_messages(((m.topic, m.msg_type, m.data) for m in decode_bag(bag)), config, eve_index)
+            return maps_of(fixed)
+    return maps_of(bag)
 
 
 @dataclass
@@ -276,10 +289,14 @@ class LeagueResult:
     bag: str = ''
     trials_direct: int = 0  # the reference-channel Eve's maps (0: the bag has no reference samples)
     skipped_no_reference: int = 0
+    run_id: str | None = None  # the bag's run the maps come from
+    other_runs: dict[str, int] = field(default_factory=dict)  # runs of the bag skipped -> messages
 
     def to_json(self) -> dict[str, Any]:
         return {
             'bag': self.bag,
+            'run_id': self.run_id,
+            'other_runs': self.other_runs,
             'trials': self.trials,
             'trials_direct': self.trials_direct,
             'cpis': self.cpis,
@@ -358,6 +375,8 @@ def run_league(
         maps.skipped_no_code,
         trials_direct=int(eves['direct'][0].shape[0]) if 'direct' in eves else 0,
         skipped_no_reference=maps.skipped_no_reference,
+        run_id=maps.run_id,
+        other_runs=dict(maps.other_runs),
     )
 
 
@@ -382,6 +401,10 @@ def league_table(result: LeagueResult) -> str:
         + f'; skipped: {result.skipped_incomplete} incomplete, '
         f'{result.skipped_no_code} without a code, {result.skipped_no_reference} without reference samples'
     )
+    if result.other_runs:
+        from maisac_ros.storage.runs import RunSelection
+
+        lines.append(RunSelection(result.run_id, 0, result.other_runs).describe())
     return '\n'.join(lines)
 
 

@@ -199,9 +199,13 @@ class VizStats:
     cpis: set[int] = field(default_factory=set)
     maps: dict[str, set[int]] = field(default_factory=dict)  # 'bs' / 'eve' -> CPIs
     detections: dict[str, set[int]] = field(default_factory=dict)  # detector -> CPIs
+    run_id: str | None = None  # the bag's run shown (storage/runs.py)
+    other_runs: dict[str, int] = field(default_factory=dict)  # runs of the bag not shown -> messages
 
     def summary(self) -> dict[str, Any]:
         return {
+            'run_id': self.run_id,
+            'other_runs': dict(self.other_runs),
             'messages': self.messages,
             'ignored': self.ignored,
             'per_type': dict(self.per_type),
@@ -549,12 +553,14 @@ def view_bag(
     recover: bool = False,
     progress: Any = None,
 ) -> tuple[VizStats, Any]:
-    """Log every message of an MCAP bag to rerun; save to `output` (.rrd) and/or spawn/serve.
+    """Log every message of one run of an MCAP bag to rerun (the first run in it; messages of
+    other runs are counted in ``stats.other_runs``); save to `output` (.rrd) and/or spawn/serve.
 
     With ``recover=True`` an unfinalised bag (killed recorder) is read with `recover_bag`.
     Returns (stats, recording).
     """
     from maisac_ros.storage.reader import decode_bag
+    from maisac_ros.storage.runs import RunSelection, one_run
 
     rec = make_recording(recording_id=Path(bag).stem)
     blueprint = default_blueprint()
@@ -570,16 +576,24 @@ def view_bag(
         _log.info('serving the recording at %s', url)
     logger = RerunLogger(config, rec)
     messages: Iterable = decode_bag(bag) if not recover else _decoded_recovered(bag)
-    try:
-        for m in messages:
-            logger.log_message(m.msg_type, m.data)
+    selection = RunSelection()
+
+    def counted(items: Iterable) -> Iterable[tuple[str, str, Any]]:
+        for m in items:
             if progress is not None:
                 progress(1)
+            yield m.topic, m.msg_type, m.data
+
+    try:
+        for _topic, msg_type, msg in one_run(counted(messages), selection):
+            logger.log_message(msg_type, msg)
     except BaseException:
         rec.disconnect()
         if partial is not None:
             partial.unlink(missing_ok=True)
         raise
+    finally:
+        logger.stats.run_id, logger.stats.other_runs = selection.run_id, dict(selection.skipped)
     rec.flush()
     if not (spawn or serve):
         rec.disconnect()  # writes the .rrd footer (rerun.chunk.RrdReader.store needs it)
