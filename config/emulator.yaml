@@ -92,3 +92,6 @@ maisac_launch:
     cpu_affinity: auto            # auto: in free timing, channel + ue_rx on the first half of the CPUs,
                                   # the other nodes on the second (tuned on 2 cores); lockstep: none;
                                   # none; or {node: [cpu, ...]}
+    stall_timeout_s: 5.0          # stop the run, naming the node, when a node is stopped (SIGSTOP) or
+                                  # nothing progresses this long; 0 = never (--stall-timeout)
+    progress_every: 10            # without a terminal: a progress line every this many CPIs

@@ -2,7 +2,12 @@
 
 * ``launch``  the whole graph (optimizer, bs_tx, channel, one eve_<detector> per detector,
   bs_sensing, ue_rx, monitor; the recorder with ``--record``) until ``--cpis`` CPIs are done or
-  Ctrl-C. Node output is shown prefixed with the node name and kept in the run directory.
+  Ctrl-C. Node output is shown prefixed with the node name and kept in the run directory; a
+  progress line (a log line every ``--progress-every`` CPIs without a terminal) shows the CPIs
+  done, the rate, the pulses lost and the latest decisions, a node stopped or a run without
+  progress for ``--stall-timeout`` s stops the run naming the node (`maisac_ros.ros.watch`), and
+  the end prints the demo's summary table (also after a failure: what came in) and what the
+  bag holds.
 * ``demo``  the main job: the graph for 20 CPIs with the optimiser's design (full AO, then one
   warm-start step per CPI), then a summary table — Eve's outcome counts per detector, the BS's
   P_D, the UE SINRs — and ``summary.json`` / ``summary.txt`` in ``--output``.
@@ -37,6 +42,7 @@ from maisac_ros.commands.options import (
     output_file,
     parse_overrides,
     positive_float,
+    positive_int,
     seed_int,
     shown,
     warn,
@@ -46,8 +52,10 @@ from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.paths import absolute_path
 from maisac_ros.resources import project_root
-from maisac_ros.ros.launcher import ROS_PARAMS, GraphOptions, Launcher, ProcessSpec, build_graph
+from maisac_ros.ros.launcher import ROS_PARAMS, GraphOptions, Launcher, ProcessSpec, build_graph, launch_section
+from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings
 from maisac_ros.storage.atomic import write_text_atomic
+from maisac_ros.storage.ledger import ledger_path, report_path
 
 
 def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> None:
@@ -109,6 +117,19 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
     )
     g.add_argument('--output', type=output_dir, metavar='DIR', help='run directory: params.yaml and one log per node')
     g.add_argument('--timeout', type=positive_float, metavar='S', help='stop (status 1) if the run takes longer')
+    g.add_argument(
+        '--stall-timeout',
+        type=non_negative_float,
+        metavar='S',
+        help='stop (status 1), naming the node, when a node is stopped or nothing progresses for S s; '
+        '0 = never (default: maisac_launch.stall_timeout_s of the params file, 5)',
+    )
+    g.add_argument(
+        '--progress-every',
+        type=positive_int,
+        metavar='N',
+        help='without a terminal: a progress line every N CPIs (default: maisac_launch.progress_every, 10)',
+    )
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -188,7 +209,11 @@ def graph_options(
 
 
 def checked_graph(
-    args: argparse.Namespace, monitor: bool | None = None, summary_file: Path | None = None
+    args: argparse.Namespace,
+    monitor: bool | None = None,
+    summary_file: Path | None = None,
+    progress_file: Path | None = None,
+    summary_at_end: bool = False,
 ) -> tuple[list[ProcessSpec], dict]:
     """The run's processes and effective params, checked before anything starts (exit 2 else):
 
@@ -197,10 +222,16 @@ def checked_graph(
     config (made with another config: refused unless ``--force``), gives its rho to the
     optimiser (another ``--rho`` is refused), and a first design that needs no AO (design file,
     ``--budget init``, scheme b1) is checked against ``require_feasible`` here.
+
+    ``progress_file``: the monitor's progress JSON (the launcher's progress line and stall watch);
+    ``summary_at_end``: the monitor writes its summary only at the end and when stopped.
     """
     from maisac_ros.commands.preflight import check_graph
 
     options, config, typed = graph_options(args, monitor, summary_file)
+    options.progress_file = progress_file
+    if summary_at_end:
+        options.set_params.setdefault('monitor', {}).setdefault('summary_period_s', 0.0)
     specs, params = build_graph(options)
     common = params['/**'][ROS_PARAMS]
     if args.rate_factor is not None and common.get('timing', 'lockstep') != 'free':
@@ -263,17 +294,116 @@ def _run_dir(args: argparse.Namespace, default: Path) -> Path:
 
 def cmd_launch(args: argparse.Namespace) -> int:
     run_dir = _run_dir(args, project_root() / '.ros' / 'launch' / time.strftime('%Y%m%d_%H%M%S'))
-    specs, params = checked_graph(args)
-    launcher = Launcher(specs, params, run_dir, echo=not args.quiet)
+    specs, params = checked_graph(
+        args, summary_file=run_dir / 'summary.json', progress_file=run_dir / 'progress.json', summary_at_end=True
+    )
+    for path in (run_dir / 'summary.json', run_dir / 'progress.json'):
+        path.unlink(missing_ok=True)  # only now: a run with bad input leaves the last ones
+    status = StatusLine()
+    launcher = Launcher(specs, params, run_dir, echo=not args.quiet, status=status)
+    run_id = params['/**'][ROS_PARAMS].get('run_id', '')
     launcher.message(
-        f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); params and logs in {run_dir}'
+        f'{len(specs)} nodes ({", ".join(s.name for s in specs)}), run {run_id}; params and logs in {run_dir}'
         + (f'; recording to {args.record}' if args.record else '')
         + '; Ctrl-C stops'
     )
-    code = launcher.run(timeout_s=args.timeout)
+    code = run_watched(launcher, args, params, status, run_dir / 'summary.json', run_dir / 'progress.json')
     if code == 0:
         launcher.message('run complete')
     return code
+
+
+def watch_settings(args: argparse.Namespace, params: dict) -> WatchSettings:
+    """--stall-timeout / --progress-every over the params file's maisac_launch section; the
+    longest legitimate quiet time is a paced free run's CPI period."""
+    section = launch_section(GraphOptions(params_file=args.params))
+    stall = args.stall_timeout if args.stall_timeout is not None else section.get('stall_timeout_s', 5.0)
+    every = args.progress_every if args.progress_every is not None else section.get('progress_every', 10)
+    if isinstance(stall, bool) or not isinstance(stall, int | float) or not stall >= 0:
+        raise MaisacInputError('maisac_launch.stall_timeout_s', 'a number of seconds >= 0 (0 = never)', stall)
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise MaisacInputError('maisac_launch.progress_every', 'an integer >= 1', every)
+    quiet = 0.0
+    common = params['/**'][ROS_PARAMS]
+    rate = params.get('bs_tx', {}).get(ROS_PARAMS, {}).get('rate_factor', 0.0)
+    if common.get('timing') == 'free' and rate:
+        sc = load_config(args.config, parse_overrides(args.set or [])).scenario
+        quiet = 2 * sc.n_pulses * sc.pri_s / rate
+    return WatchSettings(float(stall), int(every), quiet)
+
+
+def run_watched(
+    launcher: Launcher,
+    args: argparse.Namespace,
+    params: dict,
+    status: StatusLine,
+    summary_file: Path | None,
+    progress_file: Path | None,
+) -> int:
+    """Run with the progress line and the stall watch, then the summary table and the bag's
+    account; the launcher's exit status."""
+    import os
+
+    watch = RunWatch(
+        progress_file,
+        watch_settings(args, params),
+        status,
+        launcher.message,
+        domain=os.environ.get('ROS_DOMAIN_ID', '0'),
+    )
+    code = launcher.run(timeout_s=args.timeout, on_tick=lambda: watch.tick(launcher.processes()))
+    status.clear()
+    report_run(launcher, params, code, summary_file)
+    return code
+
+
+def report_run(launcher: Launcher, params: dict, code: int, summary_file: Path | None) -> None:
+    """After the run: the summary table (a partial one if the run stopped early, written to
+    summary.txt beside the summary), the messages of other runs dropped, and what the bag holds
+    (or that it needs `maisac recover`)."""
+    summary = None
+    if summary_file is not None and summary_file.is_file():
+        try:
+            summary = json.loads(summary_file.read_text())
+        except ValueError:
+            summary = None
+    if summary_file is not None and summary is not None and summary.get('cpis'):
+        table = summary_table(summary, params)
+        write_text_atomic(summary_file.with_suffix('.txt'), table + '\n')
+        if code != 0:
+            print('\nthe run stopped early; what came in:')
+        print(table)
+    elif 'monitor' in params and code != 0:
+        launcher.message('no summary: the monitor had no result yet or did not stop cleanly')
+    if 'recorder' not in params:
+        return
+    bag = Path(params['recorder'][ROS_PARAMS]['output_file'])
+    bag = bag if bag.is_absolute() else project_root() / bag  # where the recorder (cwd: the project) wrote it
+    for line in bag_account(bag, summary):
+        launcher.message(line)
+
+
+def bag_account(bag: Path, summary: dict | None) -> list[str]:
+    """What the recorder says of ``bag``: written vs received, other runs' messages dropped, and
+    pulses missing against what the channel accounted for; or that the bag is not finalised."""
+    report, counts = report_path(bag), ledger_path(bag)
+    if not report.is_file():
+        if counts.is_file() or bag.is_file():
+            return [
+                f'the bag {bag} is not finalised (the recorder did not stop cleanly): `maisac recover {bag}` '
+                'keeps its complete chunks and says how many messages were lost'
+            ]
+        return [f'no bag at {bag}: the recorder wrote nothing']
+    rep = json.loads(report.read_text())
+    lines = [
+        f'bag {bag}: {rep["written"]} messages of run {rep.get("run_id") or "(any)"} written of {rep["received"]} '
+        f'received' + (f'; {rep["foreign"]} of other runs dropped' if rep.get('foreign') else '')
+    ]
+    sent = ((summary or {}).get('nodes') or {}).get('channel', {}).get('pulses_expected')
+    pulses = rep['topics'].get('/maisac/pulse', {}).get('written')
+    if sent is not None and pulses is not None and pulses < sent:
+        lines.append(f'the bag holds {pulses} of the {sent} pulses the channel accounted for: {sent - pulses} missing')
+    return lines
 
 
 # ------------------------------------------------------------------------------------ demo
@@ -329,6 +459,14 @@ def summary_table(summary: dict, params: dict) -> str:
         + ', '.join(f'{n} {v}' for n, v in lost.items())
         + (f'; malformed: {bad}' if bad else '')
     )
+    runs = summary.get('runs') or {}
+    if runs.get('foreign_total'):
+        lines.append(
+            f'run {runs.get("run_id")}: messages of other runs dropped (not used): '
+            + ', '.join(f'{n} {v}' for n, v in runs['foreign'].items())
+        )
+    for other, nodes in (runs.get('other_runs') or {}).items():
+        lines.append(f'another run on this ROS domain: {other} ({", ".join(nodes)})')
     rows = summary['per_cpi']
     if rows and len(rows) <= 50:
         lines += [
@@ -348,13 +486,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise MaisacInputError('--cpis', 'an integer >= 1 for the demo', 0)
     out = _run_dir(args, Path('out') / 'demo')
     summary_path = out / 'summary.json'
-    specs, params = checked_graph(args, monitor=True, summary_file=summary_path)
+    progress_path = out / 'progress.json'
+    specs, params = checked_graph(args, monitor=True, summary_file=summary_path, progress_file=progress_path)
     n = params['monitor'][ROS_PARAMS]['n_cpis']
     if n == 0:
         raise MaisacInputError('--cpis', 'an integer >= 1 for the demo (the params file says n_cpis: 0)', 0)
     summary_path.unlink(missing_ok=True)  # only now: a run with bad input leaves the last summary
+    progress_path.unlink(missing_ok=True)
     opt = params['optimizer'][ROS_PARAMS]
-    launcher = Launcher(specs, params, out / 'logs', echo=args.echo)
+    status = StatusLine()
+    launcher = Launcher(specs, params, out / 'logs', echo=args.echo, status=status)
     first = (
         'design file ' + opt['design_file']
         if opt.get('design_file')
@@ -366,30 +507,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f'{len(specs)} nodes, {n} CPIs; first design: {first}; logs in {out / "logs"}'
         + (f'; recording to {args.record}' if args.record else '')
     )
-    seen = {'cpis': -1, 't': 0.0}
-
-    def progress() -> None:
-        now = time.monotonic()
-        if now - seen['t'] < 1.0 or not summary_path.is_file():
-            return
-        seen['t'] = now
-        try:
-            cpis = json.loads(summary_path.read_text())['cpis']
-        except (OSError, ValueError, KeyError):
-            return
-        if cpis != seen['cpis']:
-            seen['cpis'] = cpis
-            launcher.message(f'{cpis}/{n} CPIs')
-
-    code = launcher.run(timeout_s=args.timeout, on_tick=progress)
+    code = run_watched(launcher, args, params, status, summary_path, progress_path)
     if code != 0:
         return code
     if not summary_path.is_file():
         launcher.message(f'the monitor wrote no summary ({summary_path})')
         return 1
-    summary = json.loads(summary_path.read_text())
-    table = summary_table(summary, params)
-    write_text_atomic(out / 'summary.txt', table + '\n')
-    print(table)
     print(f'\nwrote {shown(summary_path)} and {shown(out / "summary.txt")}')
     return 0

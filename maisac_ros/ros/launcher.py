@@ -7,11 +7,14 @@ environment (``ros.environment.ros_environment()``: LOCALHOST discovery, project
 * writes one effective params file per run (config/emulator.yaml + options; one section per
   actual node name — rcl params files have no partial-name wildcards);
 * forwards Ctrl-C / SIGTERM to every group, then SIGTERM, then SIGKILL: all gone within
-  ``STOP_TIMEOUT_S`` (5 s); children also get SIGKILL if the launcher itself dies
-  (``PR_SET_PDEATHSIG``), so no orphan survives;
+  ``STOP_TIMEOUT_S`` (5 s); every signal comes with a SIGCONT, so a stopped (SIGSTOP) node
+  shuts down cleanly too (a stopped recorder still finalises its bag); children also get
+  SIGKILL if the launcher itself dies (``PR_SET_PDEATHSIG``), so no orphan survives;
 * stops the whole run, naming the node and its exit status, when any node exits non-zero (or
   a node that should keep running exits at all);
-* finishes when the nodes marked ``completes`` (bs_tx, the monitor) exit 0.
+* finishes when the nodes marked ``completes`` (bs_tx, the monitor) exit 0;
+* calls ``on_tick`` every 0.1 s (`maisac_ros.ros.watch.RunWatch`: the progress line and the stall
+  watch); a reason it returns stops the run like a failed node.
 
 Other processes join through ``extra`` specs (e.g. the recorder for ``--record``).
 """
@@ -41,8 +44,8 @@ from maisac_ros.resources import project_root, require_shipped_config
 from maisac_ros.ros import topics
 from maisac_ros.ros.environment import ros_environment
 from maisac_ros.ros.graph import EVE_OUTPUTS, GRAPH_NODES, node_spec
-from maisac_ros.yamlio import load_yaml
 from maisac_ros.storage.runs import new_run_id
+from maisac_ros.yamlio import load_yaml
 
 __all__ = [
     'STOP_TIMEOUT_S',
@@ -52,6 +55,7 @@ __all__ = [
     'build_graph',
     'default_params_path',
     'graph_publishers',
+    'launch_section',
     'ready_publishers_param',
     'recorder_spec',
     'run_graph',
@@ -230,8 +234,8 @@ def _config_of(common: dict):
     return load_config(common.get('config_file') or None, overrides)
 
 
-def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tuple[list[ProcessSpec], dict]:
-    """The processes of one run and the effective params file (as a dict, one section per node)."""
+def _params_file(options: GraphOptions) -> tuple[Path, dict]:
+    """(path, contents) of the run's params file (config/emulator.yaml unless given)."""
     path = Path(options.params_file) if options.params_file else default_params_path()
     try:
         data = load_yaml(path.read_text()) or {}
@@ -241,6 +245,21 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
         raise MaisacInputError('--params', 'valid YAML', f'{path}: {str(exc).splitlines()[0]}') from None
     if not isinstance(data, dict):
         raise MaisacInputError('--params', 'a mapping of node names to ros__parameters', path)
+    return path, data
+
+
+def launch_section(options: GraphOptions) -> dict:
+    """The params file's ``maisac_launch`` settings (what the launchers read, no node does)."""
+    path, data = _params_file(options)
+    sec = (data.get(LAUNCH_SECTION) or {}).get(ROS_PARAMS, {}) if isinstance(data.get(LAUNCH_SECTION), dict) else {}
+    if not isinstance(sec, dict):
+        raise MaisacInputError(f'--params {path}: {LAUNCH_SECTION}', 'a mapping with ros__parameters', sec)
+    return dict(sec)
+
+
+def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tuple[list[ProcessSpec], dict]:
+    """The processes of one run and the effective params file (as a dict, one section per node)."""
+    path, data = _params_file(options)
 
     def section(name: str) -> dict:
         sec = data.get(name) or {}
@@ -366,10 +385,13 @@ def _describe(code: int) -> str:
 
 
 class _Child:
-    def __init__(self, spec: ProcessSpec, proc: subprocess.Popen, log: TextIO, echo: TextIO | None) -> None:
+    def __init__(
+        self, spec: ProcessSpec, proc: subprocess.Popen, log: TextIO, echo: TextIO | None, status: Any = None
+    ) -> None:
         self.spec = spec
         self.proc = proc
         self.tail: deque[str] = deque(maxlen=12)
+        self.status = status  # a watch.StatusLine: echoed lines go above the progress line
         self.thread = threading.Thread(target=self._pump, args=(log, echo), daemon=True)
         self.thread.start()
 
@@ -380,8 +402,11 @@ class _Child:
             log.flush()
             self.tail.append(line.rstrip())
             if echo is not None:
-                echo.write(f'[{self.spec.name}] {line}')
-                echo.flush()
+                if self.status is not None:
+                    self.status.write(f'[{self.spec.name}] {line}', echo)
+                else:
+                    echo.write(f'[{self.spec.name}] {line}')
+                    echo.flush()
         log.close()
 
 
@@ -399,8 +424,10 @@ class Launcher:
         echo: bool = False,
         env: dict[str, str] | None = None,
         out: TextIO = sys.stderr,
+        status: Any = None,
     ) -> None:
         self.specs = list(specs)
+        self.status = status  # a watch.StatusLine (the progress line), or None
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.params_file = self.run_dir / 'params.yaml'
@@ -414,8 +441,15 @@ class Launcher:
         self._interrupted = False
 
     def message(self, text: str) -> None:
+        if self.status is not None:
+            self.status.write(f'maisac launch: {text}\n', self.out)
+            return
         self.out.write(f'maisac launch: {text}\n')
         self.out.flush()
+
+    def processes(self) -> list[tuple[str, int]]:
+        """(node name, pid) of every process started."""
+        return [(c.spec.name, c.proc.pid) for c in self.children]
 
     def start(self) -> None:
         layout: dict[tuple[int, ...], list[str]] = {}
@@ -440,7 +474,7 @@ class Launcher:
                 start_new_session=True,
                 preexec_fn=_child_setup(spec.cpus),  # noqa: PLW1509 - prctl + affinity only, no locks taken
             )
-            self.children.append(_Child(spec, proc, log, sys.stdout if self.echo else None))
+            self.children.append(_Child(spec, proc, log, sys.stdout if self.echo else None, self.status))
 
     def poll(self) -> str | None:
         """'done', 'failed' or None (still running); sets ``failure`` with the reason."""
@@ -473,6 +507,8 @@ class Launcher:
             for c in alive:
                 with contextlib.suppress(ProcessLookupError):
                     os.killpg(c.proc.pid, sig)
+                    if sig != signal.SIGKILL:
+                        os.killpg(c.proc.pid, signal.SIGCONT)  # a stopped node gets it too
             deadline = time.monotonic() + grace
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in alive):
                 time.sleep(0.02)
@@ -488,7 +524,7 @@ class Launcher:
     def _on_signal(self, signum, frame) -> None:
         self._interrupted = True
 
-    def run(self, timeout_s: float | None = None, on_tick: Callable[[], None] | None = None) -> int:
+    def run(self, timeout_s: float | None = None, on_tick: Callable[[], str | None] | None = None) -> int:
         main_thread = threading.current_thread() is threading.main_thread()
         saved = {}
         if main_thread:
@@ -504,9 +540,14 @@ class Launcher:
                     self.failure = f'the run did not finish within {timeout_s:g} s'
                     state = 'failed'
                 if state is None:
-                    if on_tick is not None:
-                        on_tick()
+                    problem = on_tick() if on_tick is not None else None
+                    if problem:
+                        self.failure = problem
+                        state = 'failed'
+                        break
                     time.sleep(0.1)
+            if self.status is not None:
+                self.status.clear()
             if self._interrupted:
                 self.message('interrupted: stopping every node')
                 took = self.stop()
@@ -539,7 +580,7 @@ def run_graph(
     extra: Sequence[ProcessSpec] = (),
     echo: bool = False,
     timeout_s: float | None = None,
-    on_tick: Callable[[], None] | None = None,
+    on_tick: Callable[[], str | None] | None = None,
     out: TextIO = sys.stderr,
 ) -> int:
     """Build and run the graph; the exit status of `maisac launch`."""

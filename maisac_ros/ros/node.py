@@ -39,8 +39,8 @@ from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.environment import prepare_node_process
 from maisac_ros.ros.params import COMMON_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
-from maisac_ros.yamlio import load_yaml
 from maisac_ros.storage.runs import RunGate, parse_ready, ready_text
+from maisac_ros.yamlio import load_yaml
 
 #: Overrides a node may get without declaring them: rclpy's own, and the graph's shared ``/**``
 #: block (`COMMON_PARAMS`), which a params file hands to every node, tool nodes included.
