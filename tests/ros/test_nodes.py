@@ -42,6 +42,7 @@ from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import measured_dl_sinr, simulate_cpi, transmit_cpi
 from maisac_ros.storage.design_file import save_design
+from maisac_ros.storage.runs import parse_ready
 
 pytestmark = pytest.mark.ros
 
@@ -98,7 +99,9 @@ class Probe:
         n.create_subscription(
             DesignMsg, topics.DESIGN, lambda m: self.got['design'].append((time.monotonic(), m)), DESIGN_LOG_QOS
         )
-        n.create_subscription(String, topics.READY, lambda m: self.got['ready'].append(m.data), READY_QOS)
+        n.create_subscription(  # node names ('/channel'), without the run id of the announcement
+            String, topics.READY, lambda m: self.got['ready'].append('/' + parse_ready(m.data)[0]), READY_QOS
+        )
         if pulses:
             subs.append(
                 n.create_subscription(
@@ -481,7 +484,8 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
     """The test plays bs_tx for channel + eve_paper and slips in bad pulses and a bad observation."""
     design, _ = fixed_design
     seed, design_id = 11, 'test-design'
-    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False, seed=seed))
+    # run_id '': the nodes join the run of the first message, the test's (tests/ros/test_runs.py: runs)
+    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False, seed=seed, run_id=''))
     specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
     launcher = Launcher(specs, params, tmp_path / 'run')
     probe = Probe(rclpy_context, ['paper'])
@@ -553,7 +557,7 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     counted and dropped, the good one follows and the CPI completes. CPI 1: the reference comes
     after all the observations. CPI 2: one user's observation of pulse 5 never comes. The measured
     SINRs equal `simulation.cpi.measured_dl_sinr` on the same arrays."""
-    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False))
+    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False, run_id=''))  # joins the test's run
     launcher = Launcher([s for s in specs if s.name == 'ue_rx'], params, tmp_path / 'run')
     probe = Probe(rclpy_context, [])
     pub_ref = probe.node.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)

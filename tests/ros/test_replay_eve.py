@@ -190,12 +190,17 @@ def test_bag_holds_exactly_what_the_graph_published(fresh_live):
 
     valid = [deserialize_message(d, Design).valid_from_cpi for d in recorded['/maisac/design']]
     assert sorted(valid) == list(range(N_CPIS + 1))
-    # the ready announcements bs_tx waited for, the recorder's and the listener's included
+    # the ready announcements bs_tx waited for, the recorder's and the listener's included: the
+    # graph's nodes announce in the run (node@run, storage/runs.py), the listener unbound
+    from maisac_ros.storage.runs import parse_ready
+
     ready = {
-        t: sorted(deserialize_message(d, String).data.lstrip('/') for d in v)
+        t: sorted(parse_ready(deserialize_message(d, String).data) for d in v)
         for t, v in (('bag', recorded['/maisac/ready']), ('listener', heard['/maisac/ready']))
     }
-    assert ready['bag'] == ready['listener'] == sorted(ready_nodes)
+    run_id = deserialize_message(recorded['/maisac/design'][0], Design).run_id
+    assert run_id
+    assert ready['bag'] == ready['listener'] == sorted((n, '' if n == LISTENER else run_id) for n in ready_nodes)
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
