@@ -1,0 +1,207 @@
+"""The launcher's watch on a run (maisac_ros/ros/watch.py) without ROS: which node a stall names
+and why, the progress line, /proc states of real processes (one stopped with SIGSTOP), the
+refreshing terminal line, and the bag's account after a run."""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from maisac_ros.commands.emulator import bag_account
+from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings, progress_text, read_process, stall_reason
+
+S = WatchSettings(stall_timeout_s=5.0)
+NOW = 1000.0
+CONSUMERS = ['bs_sensing', 'channel', 'eve_paper', 'ue_rx']
+
+
+def _progress(last: dict[str, int], timing='lockstep', started=None, design=None, **extra) -> dict:
+    """A progress file: each consumer's last reported CPI, 6 s ago."""
+    return {
+        'run_id': 'R',
+        'timing': timing,
+        'n_cpis': 20,
+        'consumers': CONSUMERS,
+        'cpis_done': min(last.values()) + 1,
+        'reported': {c: {'cpi': k, 't': NOW - 6.0, 'lost': 0} for c, k in last.items()},
+        'ready': {c: NOW - 30.0 for c in CONSUMERS},
+        'started': None if started is None else {'cpi': started, 't': NOW - 6.0},
+        'design': None if design is None else {'valid_from': design, 't': NOW - 6.5},
+        'written': NOW - 0.2,
+        **extra,
+    }
+
+
+def test_a_stopped_node_is_named_once_the_timeout_has_passed():
+    p = _progress({c: 11 for c in CONSUMERS}, started=12, design=12)
+    assert stall_reason(p, NOW, {'channel': 4.9}, {}, 0.0, S) is None
+    why = stall_reason(p, NOW, {'channel': 5.2, 'ue_rx': 1.0}, {}, 0.0, S)
+    assert why == (
+        "node 'channel' has been stopped (SIGSTOP or SIGTSTP: process state T) for 5.2 s; "
+        'it last reported CPI 11 (6.0 s ago)'
+    )
+    # before any CPI, too (a stopped node keeps the graph from starting), and the monitor itself
+    assert "node 'monitor' has been stopped" in stall_reason(None, NOW, {'monitor': 9.0}, {}, 0.0, S)
+    assert 'announced ready 30.0 s ago, nothing since' in stall_reason(
+        _progress({c: -1 for c in CONSUMERS}), NOW, {'eve_paper': 6.0}, {}, 0.0, S
+    )
+    assert stall_reason(p, NOW, {'channel': 60.0}, {}, 60.0, WatchSettings(stall_timeout_s=0)) is None  # off
+
+
+def test_lockstep_stall_names_the_node_the_run_waits_for():
+    # CPI 12 started; the channel finished CPI 11 only: it is the one (upstream of the others)
+    p = _progress({'channel': 11, 'eve_paper': 11, 'bs_sensing': 11, 'ue_rx': 11}, started=12, design=12)
+    assert stall_reason(p, NOW, {}, {}, 4.0, S) is None  # quiet, but not for long enough
+    why = stall_reason(p, NOW, {}, {'optimizer': 0.01}, 6.0, S)
+    assert why.startswith("no progress for 6.0 s: waiting for 'channel' (CPI 12 not finished)")
+    assert 'every node idle' in why
+    # the channel is done, eve_paper is not
+    p = _progress({'channel': 12, 'eve_paper': 11, 'bs_sensing': 12, 'ue_rx': 12}, started=12, design=12)
+    why = stall_reason(p, NOW, {}, {'eve_paper': 0.97}, 6.0, S)
+    assert "waiting for 'eve_paper' (CPI 12 not finished); it last reported CPI 11" in why
+    assert 'CPU use over the last seconds: eve_paper 97 %' in why
+    # everyone finished CPI 11, CPI 12 never started: no design 12 -> the optimizer
+    p = _progress({c: 11 for c in CONSUMERS}, started=11, design=11)
+    why = stall_reason(p, NOW, {}, {}, 6.0, S)
+    assert "waiting for 'optimizer' (no design for CPI 12 (lockstep waits for it)); it last sent the design" in why
+    assert stall_reason(p, NOW, {}, {'optimizer': 0.95}, 60.0, S) is None  # computing: slow, not stalled
+    # design 12 is in but bs_tx did not start CPI 12
+    p = _progress({c: 11 for c in CONSUMERS}, started=11, design=12)
+    assert "waiting for 'bs_tx' (CPI 12 not started though its design is in); it last started CPI 11" in (
+        stall_reason(p, NOW, {}, {}, 6.0, S)
+    )
+
+
+def test_free_mode_stall_names_the_consumer_behind():
+    p = _progress({'channel': 40, 'eve_paper': 36, 'bs_sensing': 40, 'ue_rx': 40}, timing='free')
+    assert "waiting for 'eve_paper' (behind the others at CPI 36)" in stall_reason(p, NOW, {}, {}, 6.0, S)
+    p = _progress({c: 40 for c in CONSUMERS}, timing='free')
+    assert "waiting for 'bs_tx' (no new CPI after CPI 40)" in stall_reason(p, NOW, {}, {}, 6.0, S)
+    # a paced run's CPI period is added to the timeout
+    assert stall_reason(p, NOW, {}, {}, 6.0, WatchSettings(5.0, quiet_s=3.0)) is None
+
+
+def test_no_stall_before_cpis_flow_or_once_finished():
+    waiting = {**_progress({c: -1 for c in CONSUMERS}), 'reported': {}, 'cpis_done': 0}
+    assert stall_reason(waiting, NOW, {}, {}, 100.0, S) is None  # design 0 may take a full AO
+    done = _progress({c: 19 for c in CONSUMERS}, started=19, design=20, finished=True)
+    assert stall_reason(done, NOW, {}, {}, 100.0, S) is None
+
+
+def test_progress_line():
+    p = _progress({'channel': 11, 'eve_paper': 11, 'bs_sensing': 11, 'ue_rx': 10})
+    p['reported']['ue_rx']['lost'] = 3
+    p['latest'] = {'cpi': 11, 'eve': {'paper': 'dummy', 'ca_cfar': 'none'}, 'bs': True, 'sinr_dl': [0.31, 0.11]}
+    p['foreign_total'] = 640
+    assert progress_text(p, 8.04) == (
+        'CPI 11/20 | 8.0 CPI/s | lost ue_rx 3 pulses | CPI 11: Eve ca_cfar=none paper=dummy, BS det, '
+        'SINR 0.31 0.11 | 640 msgs of other runs dropped'
+    )
+    p.update(n_cpis=0, latest=None, foreign_total=0)
+    p['reported']['ue_rx']['lost'] = 0
+    assert progress_text(p, None) == 'CPI 11 | lost 0 pulses'
+
+
+@pytest.fixture
+def stopped_child():
+    proc = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])
+    try:
+        yield proc
+    finally:
+        proc.kill()
+        proc.wait()
+
+
+def _state(pid: int, want: str, timeout_s: float = 5.0) -> str:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        sample = read_process(pid)
+        if sample is not None and sample.state == want:
+            return want
+        time.sleep(0.02)
+    return read_process(pid).state
+
+
+def test_watch_reads_proc_states_and_names_a_stopped_process(tmp_path, stopped_child):
+    progress = tmp_path / 'progress.json'
+    progress.write_text(json.dumps(_progress({c: 3 for c in CONSUMERS}, started=4, design=4)))
+    messages: list[str] = []
+    line = StatusLine(io.StringIO(), tty=False)
+    watch = RunWatch(progress, WatchSettings(stall_timeout_s=0.5), line, messages.append)
+    processes = [('channel', stopped_child.pid), ('bs_tx', os.getpid())]
+    t0 = time.monotonic()
+    assert watch.tick(processes, t0) is None
+    os.kill(stopped_child.pid, signal.SIGSTOP)
+    assert _state(stopped_child.pid, 'T') == 'T'
+    assert watch.tick(processes, t0 + 0.1) is None  # stopped just now
+    why = watch.tick(processes, t0 + 0.7)
+    assert why is not None and why.startswith("node 'channel' has been stopped (SIGSTOP or SIGTSTP") and '0.6 s' in why
+    os.kill(stopped_child.pid, signal.SIGCONT)
+    assert _state(stopped_child.pid, 'S') == 'S'
+    progress.write_text(json.dumps(_progress({c: 4 for c in CONSUMERS}, started=5, design=5)))  # it moves on
+    assert watch.tick(processes, t0 + 0.8) is None  # running again: the clock starts over
+    assert 'no progress for 0.6 s' in watch.tick(processes, t0 + 1.4)  # and then nothing more happens
+    assert read_process(2**22 + 12345) is None  # no such process
+
+
+def test_watch_logs_progress_every_n_cpis_and_tells_of_another_run(tmp_path):
+    progress = tmp_path / 'progress.json'
+    messages: list[str] = []
+    watch = RunWatch(progress, WatchSettings(progress_every=5), StatusLine(io.StringIO(), tty=False), messages.append)
+    watch.domain = '95'
+    for done in range(13):
+        p = _progress({c: done - 1 for c in CONSUMERS})
+        if done == 7:
+            p['other_runs'] = {'OTHER': ['channel', 'eve_paper']}
+        progress.write_text(json.dumps(p))
+        watch.tick([], 100.0 + done)
+    lines = [m for m in messages if m.startswith('CPI')]
+    assert [m.split(' |')[0] for m in lines] == ['CPI 5/20', 'CPI 10/20']
+    assert '1.0 CPI/s' in lines[-1]
+    told = [m for m in messages if 'another maisac run' in m]
+    assert len(told) == 1 and 'ROS_DOMAIN_ID 95 (run OTHER: channel, eve_paper)' in told[0]
+
+
+def test_status_line_keeps_other_output_above_it():
+    out = io.StringIO()
+    line = StatusLine(out, tty=True)
+    line.show('CPI 3/20')
+    line.write('[channel] hello\n')
+    line.clear()
+    line.write('after\n')
+    assert out.getvalue() == '\r\x1b[KCPI 3/20' + '\r\x1b[K[channel] hello\nCPI 3/20' + '\r\x1b[K' + 'after\n'
+    plain = io.StringIO()
+    quiet = StatusLine(plain, tty=False)
+    quiet.show('CPI 3/20')
+    quiet.write('a line\n')
+    assert plain.getvalue() == 'a line\n'
+
+
+def test_bag_account(tmp_path):
+    bag = tmp_path / 'run.mcap'
+    assert bag_account(bag, None) == [f'no bag at {bag}: the recorder wrote nothing']
+    bag.write_bytes(b'x')
+    (tmp_path / 'run.mcap.counts').write_bytes(b'x')
+    assert 'is not finalised' in bag_account(bag, None)[0] and f'maisac recover {bag}' in bag_account(bag, None)[0]
+    report = {
+        'run_id': 'R',
+        'received': 300,
+        'written': 300,
+        'foreign': 25,
+        'topics': {'/maisac/pulse': {'written': 150}},
+    }
+    (tmp_path / 'run.mcap.report.json').write_text(json.dumps(report))
+    summary = {'nodes': {'channel': {'pulses_expected': 160}}}
+    assert bag_account(bag, summary) == [
+        f'bag {bag}: 300 messages of run R written of 300 received; 25 of other runs dropped',
+        'the bag holds 150 of the 160 pulses the channel accounted for: 10 missing',
+    ]
+    summary['nodes']['channel']['pulses_expected'] = 150
+    assert len(bag_account(bag, summary)) == 1
