@@ -51,7 +51,7 @@ from maisac_ros.ros.codec import (
 from maisac_ros.ros.convert import FRAME_ID, complex_to_msg, header, msg_to_design
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
+from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, LATCHED_READER_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import transmit_cpi
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
@@ -142,7 +142,7 @@ class BsTx(EmulatorNode):
         self.pub_dl_ref = self.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)
         self.pub_pulse = self.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
         self.pub_state = self.create_publisher(MAState, topics.MA_STATE, PULSE_QOS)
-        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
+        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
         self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS, raw=True)
         self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer)

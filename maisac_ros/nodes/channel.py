@@ -36,7 +36,7 @@ from maisac_ros.ros.convert import FRAME_ID
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params, motion_params
-from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
 from maisac_ros.simulation.cpi import channel_cpi
 
 PARAMS = (
@@ -82,7 +82,9 @@ class Channel(EmulatorNode):
         self.pub_eve = self.create_publisher(Observation, topics.OBS_EVE, PULSE_QOS)
         self.pub_ue = self.create_publisher(Observation, topics.OBS_UE, PULSE_QOS)
         sub = self.create_subscription(Pulse, topics.PULSE, self.on_pulse, PULSE_QOS, raw=True)
-        self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_reference, DESIGN_QOS, raw=True)
+        self.create_subscription(
+            ProbingReference, topics.PROBING_REFERENCE, self.on_reference, LATCHED_READER_QOS, raw=True
+        )
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub])
         self.origin = np.zeros(3)

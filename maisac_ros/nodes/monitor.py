@@ -35,7 +35,7 @@ from maisac_ros.ros import topics
 from maisac_ros.ros.codec import peek_design, peek_reference
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, READY_QOS
+from maisac_ros.ros.qos import COLLECTOR_QOS, LATCHED_READER_QOS, READY_QOS
 from maisac_ros.storage.runs import parse_ready
 
 PARAMS = (
@@ -142,8 +142,10 @@ class Monitor(EmulatorNode):
             # which of bs_tx and the optimizer a lockstep stall waits for: one lone message per CPI
             # each (not in free timing, where they would cost throughput and the consumers'
             # statuses say who is behind)
-            self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS, raw=True)
-            self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
+            self.create_subscription(
+                ProbingReference, topics.PROBING_REFERENCE, self.on_ref, LATCHED_READER_QOS, raw=True
+            )
+            self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
         self.last_write = time.monotonic()
         self.last_progress = 0.0
         self.create_timer(0.5, self.on_timer)

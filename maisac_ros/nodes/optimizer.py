@@ -40,7 +40,7 @@ from maisac_ros.ros import topics
 from maisac_ros.ros.convert import design_to_msg, stamp_from_seconds
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param, motion_params
-from maisac_ros.ros.qos import DESIGN_QOS
+from maisac_ros.ros.qos import DESIGN_QOS, LATCHED_READER_QOS
 from maisac_ros.storage.design_file import load_design
 
 PARAMS = (
@@ -142,7 +142,7 @@ class Optimizer(EmulatorNode):
             and self.motion.static
         )
         if not self.fixed:
-            self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS)
+            self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, LATCHED_READER_QOS)
         self.current: Design | None = None  # the design last published
         self.last_valid = -1  # its valid_from_cpi
         self.latest_ref = -1  # the last CPI bs_tx started

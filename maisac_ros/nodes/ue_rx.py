@@ -25,7 +25,7 @@ from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import cpi_assembly_params
-from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_WRITER_QOS
+from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from maisac_ros.simulation.cpi import measured_dl_sinr
 
 PARAMS = (*cpi_assembly_params('a message'),)
@@ -41,7 +41,7 @@ class UeRx(EmulatorNode):
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
         sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
-        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, DESIGN_QOS, raw=True)
+        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub_ref, sub_o])
 

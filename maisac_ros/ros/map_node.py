@@ -22,7 +22,7 @@ from maisac_ros.ros.codec import (
 from maisac_ros.ros.convert import cpi_end_stamp, ddmap_to_msg, msg_to_complex
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode
-from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
 
 
 class _Reference(NamedTuple):
@@ -46,7 +46,7 @@ class SampledMapNode(EmulatorNode):
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.params.max_open_cpis, self.params.cpi_timeout_s)
         self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
         self.sub_ref = self.create_subscription(
-            ProbingReference, topics.PROBING_REFERENCE, self.on_ref, DESIGN_QOS, raw=True
+            ProbingReference, topics.PROBING_REFERENCE, self.on_ref, LATCHED_READER_QOS, raw=True
         )
         self.create_timer(0.1, self.on_timer)
         self.n_samples = sc.n_rx if self.observer == 'bs' else 1

@@ -42,6 +42,20 @@ DESIGN_QOS = QoSProfile(
     liveliness=QoSLivelinessPolicy.AUTOMATIC,
 )
 
+#: Reader side of DESIGN_QOS (the nodes' subscriptions to the design and the probing reference):
+#: its policies, a deeper queue. A depth-1 reader keeps one sample over *all* writers: with a
+#: second run on the domain (or a replay beside a graph) another run's latched sample could
+#: overwrite this run's before the node took it (seen: a reference lost that way), and within one
+#: run two designs in quick succession would coalesce. Late joiners still get each writer's last
+#: sample (the writers keep depth 1).
+LATCHED_READER_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=64,
+    reliability=QoSReliabilityPolicy.RELIABLE,
+    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
+    liveliness=QoSLivelinessPolicy.AUTOMATIC,
+)
+
 #: Per-CPI reports (DD maps, detections, link reports, CPI status). One message per CPI per
 #: producer; reliable depth 100 covers a long burst of CPIs without loss for evaluation.
 REPORT_QOS = QoSProfile(
