@@ -63,3 +63,22 @@ def test_search_paths_first_match_wins(tmp_path):
         (prefix / 'share' / 'p' / 'msg' / 'T.msg').write_text(body)
     assert [f.name for f in MsgDefinitions([first, second]).get('p/msg/T').fields] == ['a']
     assert [f.name for f in MsgDefinitions([second, first]).get('p/msg/T').fields] == ['b']
+
+
+def test_definitions_from_a_bags_schema_text(tmp_path):
+    """A ros2msg schema (a bag's: the type's text, then each dependency after a line of '=' and
+    'MSG: pkg/Type') gives the definitions it holds, the installed ones for what it lacks."""
+    from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text
+
+    installed = MsgDefinitions()
+    for name in ('Pulse', 'Observation', 'CpiStatus', 'Design'):
+        text = ros2msg_schema_text(f'maisac_msgs/msg/{name}')
+        defs = MsgDefinitions.from_schema(f'maisac_msgs/msg/{name}', text, search_paths=[tmp_path])
+        for dep in [f'maisac_msgs/msg/{name}', 'std_msgs/msg/Header', 'builtin_interfaces/msg/Time']:
+            assert defs.get(dep) == installed.get(dep), dep
+    old = 'uint32 cpi\n' + SEPARATOR + '\nMSG: std_msgs/Header\nbuiltin_interfaces/Time stamp\nstring frame_id\n'
+    defs = MsgDefinitions.from_schema('maisac_msgs/msg/Old', 'std_msgs/Header header\n' + old)
+    assert [f.name for f in defs.get('maisac_msgs/msg/Old').fields] == ['header', 'cpi']
+    assert defs.get('builtin_interfaces/msg/Time') == installed.get('builtin_interfaces/msg/Time')  # not in it
+    with pytest.raises(MaisacInputError):
+        MsgDefinitions.from_schema('maisac_msgs/msg/Old', old, search_paths=[tmp_path]).get('pkg/msg/Missing')

@@ -230,7 +230,9 @@ class MsgDefinitions:
         each dependency after a line of '=' as ``MSG: pkg/Type`` and its text; see
         `maisac_ros.storage.schemas`); a type it does not hold is read from ``search_paths``."""
         out = cls(search_paths)
-        current, lines = f'{split_type(msg_type)[0]}/msg/{split_type(msg_type)[1]}', []
+        pkg, name = split_type(msg_type)
+        current = f'{pkg}/msg/{name}'  # the root's text comes first, without a MSG: line
+        lines: list[str] = []
         sections: list[tuple[str, list[str]]] = []
         for line in schema_text.splitlines():
             if line.startswith('=' * 10) and set(line.strip()) == {'='}:
