@@ -44,10 +44,15 @@ with tempfile.TemporaryDirectory(prefix='bench_ab_') as tmp:
     work = Path(tmp)
     design = work / 'design.npz'
     save_design(design, initial_design(config, 0.2, 42))
+    try:
+        r = bg.graph_run(work, design, n, kind, 0.0)
+    except RuntimeError:
+        for f in sorted(work.rglob('*.txt')) + sorted(work.rglob('*.log')):
+            sys.stderr.write(f'--- {f.name}\n' + ''.join(f.read_text().splitlines(True)[-8:]))
+        raise
     if kind == 'free':
-        out = bg.throughput(bg.graph_run(work, design, n, 'free', 0.0), L)
+        out = bg.throughput(r, L)
     else:
-        r = bg.graph_run(work, design, n, 'lockstep', 0.0)
         lat = [(r['arrivals'][k]['received_monotonic'] - s['last_sent']) * 1e3
                for k, s in r['sends'].items() if k in r['arrivals']]
         out = {'latency_median_ms': float(np.median(lat)), 'latency_p95_ms': float(np.percentile(lat, 95)),
@@ -56,22 +61,30 @@ print('RESULT ' + json.dumps(out), flush=True)
 """
 
 
-def measure(checkout: Path, kind: str, n: int, domain: int) -> dict:
+def measure(checkout: Path, kind: str, n: int, domain: int, attempts: int = 2) -> dict:
+    """One run in ``checkout``'s own venv; a failed run (a start-up race on a loaded machine) is
+    said and run again, up to ``attempts`` times."""
     python = checkout / '.venv' / 'bin' / 'python'
-    env = {k: v for k, v in os.environ.items() if not k.startswith(('AMENT_', 'PYTHONPATH'))}
+    # this venv's ROS wheels put their libraries on LD_LIBRARY_PATH (and mark it done): the other
+    # checkout's interpreter must find its own (its maisac_msgs typesupport differs)
+    drop = ('AMENT_', 'PYTHONPATH', 'LD_LIBRARY_PATH', '_ROS_WHEELS_BOOTSTRAP')
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop)}
     env['ROS_DOMAIN_ID'] = str(domain)
-    proc = subprocess.run(
-        [str(python), '-c', RUNNER, str(checkout), kind, str(n)],
-        env=env,
-        cwd=str(checkout),
-        capture_output=True,
-        text=True,
-        timeout=900,
-    )
-    line = next((x for x in proc.stdout.splitlines() if x.startswith('RESULT ')), None)
-    if proc.returncode != 0 or line is None:
-        raise RuntimeError(f'{checkout}: {kind} run failed ({proc.returncode}):\n{proc.stderr[-3000:]}')
-    return json.loads(line[len('RESULT ') :])
+    for attempt in range(attempts):
+        proc = subprocess.run(
+            [str(python), '-c', RUNNER, str(checkout), kind, str(n)],
+            env=env,
+            cwd=str(checkout),
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
+        line = next((x for x in proc.stdout.splitlines() if x.startswith('RESULT ')), None)
+        if proc.returncode == 0 and line is not None:
+            return json.loads(line[len('RESULT ') :])
+        tail = proc.stderr.strip().splitlines()[-1:] or ['?']
+        print(f'   {checkout.name}: {kind} run failed ({proc.returncode}: {tail[0]}); attempt {attempt + 1}')
+    raise RuntimeError(f'{checkout}: {kind} run failed {attempts} times:\n{proc.stderr[-3000:]}')
 
 
 def main() -> int:
@@ -81,7 +94,7 @@ def main() -> int:
     ap.add_argument('--rounds', type=int, default=5)
     ap.add_argument('--cpis', type=int, default=1000, help='CPIs per free-mode run')
     ap.add_argument('--latency-cpis', type=int, default=0, help='also a lockstep latency run per round (0 = none)')
-    ap.add_argument('--domain', type=int, default=int(os.environ.get('MAISAC_BENCH_DOMAIN_ID', '93')))
+    ap.add_argument('--domain', type=int, default=int(os.environ.get('MAISAC_BENCH_DOMAIN_ID', '97')))
     ap.add_argument('--json', default=str(ROOT / 'out' / 'bench_ab.json'))
     args = ap.parse_args()
     trees = {'before': args.before.resolve(), 'after': args.after.resolve()}
