@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -137,8 +138,14 @@ def _kill_all(proc: subprocess.Popen, run_dir: Path) -> None:
         os.kill(pid, signal.SIGKILL)
 
 
+_RUN_ID = re.compile(r'\b\d{8}-\d{6}-[0-9a-f]{6}\b')
+_TMP = re.compile(r'/\S*/(run\.mcap|[ab]\.mcap)')
+
+
 def _short(text: str, limit: int = 150) -> str:
-    text = ' '.join(text.split()).replace('|', '/')
+    """One table cell: bag paths by their file name, run ids as <run>, no '|', at most ``limit``."""
+    text = _RUN_ID.sub('<run>', _TMP.sub(r'\1', ' '.join(text.split()))).replace('|', '/')
+    text = text.replace('pulses lost per consumer: bs_sensing 0, channel 0, eve_paper 0, ue_rx 0', 'no pulse lost')
     return text if len(text) <= limit else text[: limit - 1] + '…'
 
 
