@@ -107,6 +107,10 @@ def test_progress_line():
     p.update(n_cpis=0, latest=None, foreign_total=0)
     p['reported']['ue_rx']['lost'] = 0
     assert progress_text(p, None) == 'CPI 11 | lost 0 pulses'
+    starting = {**p, 'cpis_done': 0, 'reported': {}, 'ready': {'channel': 1.0, 'ue_rx': 2.0}}
+    assert progress_text(starting, None) == (
+        'starting: 2 nodes ready (channel, ue_rx); CPI 0 waits for them and design 0'
+    )
 
 
 @pytest.fixture

@@ -168,6 +168,9 @@ def progress_text(progress: Mapping[str, Any], rate: float | None) -> str:
     """The compact progress line: CPIs, rate, losses, latest decisions, other runs."""
     n = progress.get('n_cpis') or 0
     done = progress.get('cpis_done', 0)
+    if not done and not progress.get('reported'):
+        ready = sorted(progress.get('ready') or {})
+        return f'starting: {len(ready)} nodes ready ({", ".join(ready)}); CPI 0 waits for them and design 0'
     parts = [f'CPI {done}/{n}' if n else f'CPI {done}']
     if rate is not None:
         parts.append(f'{rate:.1f} CPI/s')
@@ -229,10 +232,12 @@ class StatusLine:
 
 
 def _columns() -> int:
+    """The terminal's width (a pseudo-terminal may report 0: then COLUMNS, else 120)."""
     try:
-        return os.get_terminal_size(sys.stderr.fileno()).columns
+        columns = os.get_terminal_size(sys.stderr.fileno()).columns
     except OSError:
-        return 120
+        columns = 0
+    return columns or int(os.environ.get('COLUMNS', '0') or 0) or 120
 
 
 @dataclass
@@ -252,6 +257,7 @@ class RunWatch:
     _told_runs: set[str] = field(default_factory=set)
     _rate: deque = field(default_factory=lambda: deque(maxlen=50))  # (t, cpis_done)
     _logged_cpis: int = 0
+    _shown: str = ''
     _shown_at: float = 0.0
 
     def read(self) -> dict | None:
@@ -297,8 +303,8 @@ class RunWatch:
                 )
         text = progress_text(progress, self.rate())
         if self.status.tty:
-            if now - self._shown_at >= 0.25:
-                self._shown_at = now
+            if text != self._shown or now - self._shown_at >= 1.0:  # a changed line at once
+                self._shown, self._shown_at = text, now
                 self.status.show(text)
         elif done >= self._logged_cpis + max(1, self.settings.progress_every) or (
             done and done == progress.get('n_cpis') and done != self._logged_cpis
