@@ -306,11 +306,13 @@ class RunWatch:
             if text != self._shown or now - self._shown_at >= 1.0:  # a changed line at once
                 self._shown, self._shown_at = text, now
                 self.status.show(text)
-        elif done >= self._logged_cpis + max(1, self.settings.progress_every) or (
-            done and done == progress.get('n_cpis') and done != self._logged_cpis
-        ):
-            self._logged_cpis = done
-            self.message(text)
+        else:
+            every = max(1, self.settings.progress_every)
+            if done >= self._logged_cpis + every or (done and done == progress.get('n_cpis') != self._logged_cpis):
+                self._logged_cpis = done - done % every  # the next line at the next multiple of N
+                if done == progress.get('n_cpis'):
+                    self._logged_cpis = done
+                self.message(text)
 
     def rate(self) -> float | None:
         """CPIs per second over the last ~10 s of progress."""
