@@ -131,17 +131,22 @@ class _Out:
     convert: Any = None  # Reencoder of a recorded schema that differs from the installed one
 
 
-def cpi_status_marks(bag: str | Path, topic: str) -> list[tuple[int, int]]:
-    """(log time of the first recorded CpiStatus of CPI k, k), by log time, once per CPI."""
+def cpi_status_marks(bag: str | Path, topic: str) -> tuple[list[tuple[int, int]], str]:
+    """(log time of the first recorded CpiStatus of CPI k, k), by log time, once per CPI; and the
+    run of those statuses (the first one's; '' for a bag from before run ids)."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
     first: dict[int, int] = {}
+    run_id = None
     with open(bag, 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
-            first.setdefault(int(msg.cpi), message.log_time)
-    return sorted((t, k) for k, t in first.items())
+            status_run = str(getattr(msg, 'run_id', ''))
+            run_id = status_run if run_id is None else run_id
+            if status_run == run_id:
+                first.setdefault(int(msg.cpi), message.log_time)
+    return sorted((t, k) for k, t in first.items()), run_id or ''
 
 
 PARAMS = (
@@ -195,8 +200,10 @@ class PlayerNode(ParamNode):
         chosen = select_topics(sorted(info), params.topics, params.exclude)
         self._barriers: list[tuple[int, int]] = []  # (log time of the mark, cpi)
         self._live: dict[int, int] = {}  # cpi -> live CpiStatus received
+        self._status_run = ''  # the bag's run: live statuses of others do not pace the replay
+        self.foreign_statuses = 0
         if self.rate == 0 and self.lockstep_topic in info:
-            self._barriers = cpi_status_marks(self._source, self.lockstep_topic)
+            self._barriers, self._status_run = cpi_status_marks(self._source, self.lockstep_topic)
             chosen = [t for t in chosen if t != self.lockstep_topic]
             from maisac_msgs.msg import CpiStatus
 
@@ -311,9 +318,18 @@ class PlayerNode(ParamNode):
         self._drain()
         counts = {o.topic: o.published for o in self.outs.values()}
         self.get_logger().info(f'published {sum(counts.values())} messages in {passes} pass(es)')
+        if self.foreign_statuses:
+            self.get_logger().warning(
+                f"ignored {self.foreign_statuses} live CpiStatus of other runs than the bag's ({self._status_run!r})"
+            )
         return counts
 
     def _on_status(self, msg: Any) -> None:
+        """A live CpiStatus: counts for CPI k if it is of the bag's run (the nodes fed by the replay
+        join it; another run on the domain reports CPIs of its own)."""
+        if msg.run_id != self._status_run:
+            self.foreign_statuses += 1
+            return
         self._live[int(msg.cpi)] = self._live.get(int(msg.cpi), 0) + 1
 
     def _await_cpi(self, cpi: int) -> None:

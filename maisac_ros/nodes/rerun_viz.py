@@ -4,7 +4,9 @@
 
 Subscribes to every known maisac topic (and any other under ``prefix`` found on the graph) and
 hands each message to `maisac_ros.viz.rerun.RerunLogger`, the same code ``maisac view BAG`` runs on a
-recorded bag, so the live and the offline views are identical. The recording is saved to
+recorded bag, so the live and the offline views are identical. It shows one run (storage/runs.py):
+``run_id``, or the run of the first message it gets; another run's messages are counted and
+not shown (logged at exit). The recording is saved to
 ``output`` (.rrd) and/or sent to a spawned viewer or served over gRPC; SIGINT/SIGTERM flush it
 and write the .rrd footer.
 """
@@ -21,6 +23,7 @@ from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import QOS_CLASSES, subscription_qos
+from maisac_ros.storage.runs import RunGate, message_run_id
 from maisac_ros.viz.rerun import RerunLogger, default_blueprint, make_recording, rerun_cli_environment
 
 __all__ = ['RerunVizNode', 'main']
@@ -33,6 +36,7 @@ PARAMS = (
     Param('config_file', '', "scenario YAML; '' = config/paper.yaml"),
     Param('prefix', '/maisac', 'namespace to show'),
     Param('discovery_period_s', 0.5, 'graph polling period [s]', lo=0.01, hi=3600.0),
+    Param('run_id', '', "show only this run's messages; '' = the run of the first message"),
 )
 
 
@@ -55,6 +59,7 @@ class RerunVizNode(ParamNode):
             url = self.rec.serve_grpc(default_blueprint=blueprint)
             self.get_logger().info(f'serving the recording at {url}')
         self.viz = RerunLogger(self.config, self.rec)
+        self.run_gate = RunGate(params.run_id)
         self._subs: dict[str, Any] = {}
         for topic, (msg_type, cls) in known_topics().items():
             if self._under_prefix(topic):
@@ -69,6 +74,9 @@ class RerunVizNode(ParamNode):
 
     def _subscribe(self, topic: str, msg_type: str, qos) -> None:
         def on_message(msg: Any, msg_type: str = msg_type) -> None:
+            run_id = message_run_id(topic, msg)
+            if run_id is not None and not self.run_gate.admit(run_id, topic):
+                return  # another run's: counted
             try:
                 self.viz.log_message(msg_type, msg)
             except (ValueError, TypeError) as err:  # malformed message: count and go on
@@ -92,6 +100,9 @@ class RerunVizNode(ParamNode):
     def close(self) -> None:
         self.rec.flush()
         self.rec.disconnect()
+        text = self.run_gate.describe_foreign()
+        if text:
+            print(f'rerun_viz: run {self.run_gate.run_id!r} shown; not shown: {text}', file=sys.stderr)
 
 
 def main(argv: list[str] | None = None) -> int:
