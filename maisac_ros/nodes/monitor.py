@@ -53,7 +53,7 @@ PARAMS = (
         'timeout_s', 10.0, 'with n_cpis: stop waiting this long after the last result arrived [s]', lo=0.1, hi=3600.0
     ),
     Param('consumers', [''], 'node names that report a CpiStatus per CPI (the launchers set them); [] = those heard'),
-    Param('progress_file', '', "write the progress JSON here (maisac launch's progress line); '' = none"),
+    Param('progress_file', '', "write the progress JSON here (maisac launch's progress line); '' = none", path='out'),
     Param('progress_period_s', 0.5, 'rewrite progress_file this often [s]', lo=0.05, hi=3600.0),
 )
 

@@ -320,11 +320,6 @@ def test_two_runs_on_one_domain(tmp_path, ros_env):
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
-@pytest.mark.xfail(
-    reason='issue 11 item 1 (relative paths mean what the user typed) is fixed on branch hardening-inputs, '
-    'not yet on main: the nodes get params.yaml relative to the caller and run in the project root',
-    strict=False,
-)
 def test_relative_paths_from_another_folder(tmp_path, ros_env):
     """`cd /tmp/x && maisac launch --cpis 2 --output out --record run.mcap`: out/ and run.mcap in /tmp/x."""
     here = tmp_path / 'x'
