@@ -1,6 +1,6 @@
 """A bag recorded before the messages carried a run id (tests/data/bag_before_run_id.mcap, main at
 95bfb68) still views and leagues: both decode with the bag's own schemas and read it as run ''.
-(Its replay into today's nodes: tests/ros/test_old_bags.py.)"""
+(Its replay into today's nodes: tests/ros/test_old_bag_replay.py.)"""
 
 from __future__ import annotations
 
