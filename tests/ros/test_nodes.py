@@ -484,7 +484,7 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
     """The test plays bs_tx for channel + eve_paper and slips in bad pulses and a bad observation."""
     design, _ = fixed_design
     seed, design_id = 11, 'test-design'
-    # run_id '': the nodes join the run of the first message, the test's (tests/ros/test_runs.py: runs)
+    # run_id '': the nodes join the run of the first message, the test's (tests/ros/test_run_isolation.py: runs)
     specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False, seed=seed, run_id=''))
     specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
     launcher = Launcher(specs, params, tmp_path / 'run')
