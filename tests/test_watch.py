@@ -53,6 +53,11 @@ def test_a_stopped_node_is_named_once_the_timeout_has_passed():
         _progress({c: -1 for c in CONSUMERS}), NOW, {'eve_paper': 6.0}, {}, 0.0, S
     )
     assert stall_reason(p, NOW, {'channel': 60.0}, {}, 60.0, WatchSettings(stall_timeout_s=0)) is None  # off
+    # quiet for the timeout while a node has been stopped for less (the last progress came before
+    # the stop): the stopped node is named, not the node the graph waits for
+    lockstep = _progress({c: 11 for c in CONSUMERS}, started=11, design=11)
+    why = stall_reason(lockstep, NOW, {'optimizer': 4.6}, {}, 5.1, S)
+    assert why.startswith("node 'optimizer' has been stopped (SIGSTOP or SIGTSTP: process state T) for 4.6 s")
 
 
 def test_lockstep_stall_names_the_node_the_run_waits_for():

@@ -143,17 +143,25 @@ def stall_reason(
     timeout = settings.stall_timeout_s
     if timeout <= 0:
         return None
-    for node, seconds in sorted(stopped_for.items(), key=lambda kv: -kv[1]):
-        if seconds >= timeout:
-            what = _last_action(progress or {}, node, now)
-            return (
-                f"node '{node}' has been stopped (SIGSTOP or SIGTSTP: process state T) for {seconds:.1f} s; it {what}"
-            )
+    longest_stopped = max(stopped_for.items(), key=lambda kv: kv[1], default=None)
+
+    def stopped_node() -> str:
+        assert longest_stopped is not None
+        node, seconds = longest_stopped
+        what = _last_action(progress or {}, node, now)
+        return f"node '{node}' has been stopped (SIGSTOP or SIGTSTP: process state T) for {seconds:.1f} s; it {what}"
+
+    if longest_stopped is not None and longest_stopped[1] >= timeout:
+        return stopped_node()
     if progress is None or progress.get('finished'):
         return None
     flowing = progress.get('cpis_done', 0) > 0 or bool(progress.get('started')) or bool(progress.get('reported'))
     if not flowing or quiet_for < timeout + settings.quiet_s:
         return None
+    if longest_stopped is not None:
+        # quiet for the timeout (counted from the last progress, which can precede the stop by a
+        # CPI) with a node stopped: that node is the reason, whatever the graph waits for
+        return stopped_node()
     node, why = _waiting_for(progress, now)
     if node == 'optimizer' and cpu_busy.get('optimizer', 0.0) > 0.5:
         return None  # computing a design: slow, not stalled

@@ -183,7 +183,8 @@ def test_fault(node, sig, tmp_path, ros_env):
             assert took < 12, (took, err[-2000:])
         else:
             told = f"node '{node}' has been stopped (SIGSTOP or SIGTSTP: process state T) for "
-            assert STALL_S <= took < STALL_S + 15, (took, err[-2000:])
+            # the stall clock runs from the run's last progress, which can come up to a CPI before the stop
+            assert STALL_S - 1.0 <= took < STALL_S + 15, (took, err[-2000:])
         assert told in err, err[-3000:]
         message = next(line for line in err.splitlines() if told in line).removeprefix('maisac launch: ')
         time.sleep(0.3)
