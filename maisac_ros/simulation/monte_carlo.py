@@ -27,9 +27,23 @@ from maisac_ros.model.signals import eve_reference, synthesize_cpi
 from maisac_ros.model.surrogates import map_regions
 from maisac_ros.simulation.cpi import eve_map
 
-__all__ = ['EVE_REFERENCE_STREAM', 'MonteCarloResult', 'mean_eve_maps', 'monte_carlo']
+__all__ = [
+    'EVE_REFERENCE_STREAM',
+    'PROBABILITIES',
+    'PROBABILITY_KEYS',
+    'MonteCarloResult',
+    'mean_eve_maps',
+    'monte_carlo',
+]
 
 EVE_REFERENCE_STREAM = 1  # default_rng([seed, EVE_REFERENCE_STREAM]) draws the direct-path reference noise
+
+
+#: The probabilities a Monte Carlo estimates: Eve's outcome shares, the BS's P_D and how often its
+#: strongest detected cell is the true bin.
+PROBABILITIES = (*(f'p_eve_{name}' for name in OUTCOMES), 'p_bs_detect', 'p_bs_strongest_true')
+#: The keys of `MonteCarloResult.probabilities()`: each probability and its standard error, and 'trials'.
+PROBABILITY_KEYS = (*(key for p in PROBABILITIES for key in (p, p + '_se')), 'trials')
 
 
 @dataclass(frozen=True)
@@ -46,15 +60,12 @@ class MonteCarloResult:
         return self.trials_per_point * self.n_points
 
     def probabilities(self) -> dict[str, float]:
-        """P(true|dummy|other|none) for Eve, P_D for the BS, each with its standard error."""
+        """P(true|dummy|other|none) for Eve, P_D and P(strongest = true) for the BS, each with its
+        standard error (``<key>_se``), and ``trials``: the keys of `PROBABILITY_KEYS`, in order."""
         n = self.n_trials
+        counts = (*self.eve_counts.sum(axis=0), self.bs_detected, self.bs_strongest_true)
         out: dict[str, float] = {}
-        totals = self.eve_counts.sum(axis=0)
-        for name, count in zip(OUTCOMES, totals, strict=True):
-            p = count / n
-            out[f'p_eve_{name}'] = float(p)
-            out[f'p_eve_{name}_se'] = float(np.sqrt(p * (1 - p) / n))
-        for key, count in (('p_bs_detect', self.bs_detected), ('p_bs_strongest_true', self.bs_strongest_true)):
+        for key, count in zip(PROBABILITIES, counts, strict=True):
             p = count / n
             out[key] = float(p)
             out[key + '_se'] = float(np.sqrt(p * (1 - p) / n))

@@ -57,7 +57,7 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import SCHEMES, Design
 from maisac_ros.optim.evaluator import single_threaded_blas
 from maisac_ros.optim.optimizer import optimize
-from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.simulation.monte_carlo import PROBABILITY_KEYS, monte_carlo
 from maisac_ros.storage.atomic import write_text_atomic
 from maisac_ros.storage.design_file import load_design, save_design
 from maisac_ros.studies.executor import ExecutionSpec, TaskRunner
@@ -88,21 +88,6 @@ RHO_KEY = 'rho'
 RHO_ALIASES = (RHO_KEY, 'optimizer.rho_list')
 # keys a grid may not sweep: the seed axis is --seeds (optimize takes the seed, not optimizer.seed)
 NOT_GRID_KEYS = {'optimizer.seed': 'use --seeds (the optimiser seed is the seed axis)'}
-PROBABILITY_KEYS = (
-    'p_eve_true',
-    'p_eve_true_se',
-    'p_eve_dummy',
-    'p_eve_dummy_se',
-    'p_eve_other',
-    'p_eve_other_se',
-    'p_eve_none',
-    'p_eve_none_se',
-    'p_bs_detect',
-    'p_bs_detect_se',
-    'p_bs_strongest_true',
-    'p_bs_strongest_true_se',
-    'trials',
-)
 # every scalar of the design's metrics (design.design_report) plus the worst DL SINR and the
 # optimiser's evaluation count; per-grid-point and per-pulse arrays stay in the design file
 METRIC_KEYS = (
