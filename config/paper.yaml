@@ -50,6 +50,8 @@ sensing:
   ring: [2, 2]                  # ring depth outside the guard
   omega: 0.7                    # local/global interference weight
   epsilon: 1.0e-12
+  bs_receiver: matched          # BS matched filter: matched (paper, s_ref = ||s_sen|| c) | aware (the per-pulse
+                                # reference g[l] c[l - l_tau], g[l] ~ a_t^H(P_t[l]) s_sen; docs/model.md §9)
   eve_reference: code           # Eve's reference: code (paper: she knows c) | direct (her direct-path channel, docs/model.md §9)
 
 evaluation:

@@ -13,7 +13,7 @@ import json
 import math
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import Field, dataclass, field, fields
 from functools import cached_property
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,12 @@ from maisac_ros.paths import shown
 from maisac_ros.resources import require_shipped_config
 from maisac_ros.yamlio import load_yaml
 
+#: The BS's DD matched filter (docs/model.md §9): the paper's code reference, or the per-pulse
+#: reference its own echo carries (it knows its antenna trajectories).
+BS_RECEIVERS = ('matched', 'aware')
+
 __all__ = [
+    'BS_RECEIVERS',
     'Config',
     'EvaluationConfig',
     'GeometryConfig',
@@ -130,6 +135,10 @@ class SensingConfig:
     ring: tuple[int, int]  # depth of the sidelobe ring outside the guard
     omega: float
     epsilon: float
+    # The BS's matched filter (docs/model.md §9): 'matched' (the paper: s_ref = ||s_sen|| c) or
+    # 'aware' (the per-pulse reference of its own trajectory). It changes the designs, so it is
+    # hashed - except at the paper's default, so the designs made before the option keep their hash.
+    bs_receiver: str = field(default='matched', metadata={'unhashed_value': 'matched'})
     # Eve's matched-filter reference (docs/model.md §9): 'code' (the paper: she knows c) or
     # 'direct' (her own direct-path channel). Changes no design, so it stays out of the hash.
     eve_reference: str = field(default='code', metadata={'hashed': False})
@@ -178,9 +187,17 @@ class Config:
         return hashlib.sha256(text.encode()).hexdigest()
 
 
+def _hashed(f: Field, owner: Any) -> bool:
+    """Whether field f of a config dataclass enters the hash: not with metadata hashed=False, nor
+    while it holds its metadata 'unhashed_value' (a new key's default: older hashes stay valid)."""
+    if not f.metadata.get('hashed', True):
+        return False
+    return 'unhashed_value' not in f.metadata or getattr(owner, f.name) != f.metadata['unhashed_value']
+
+
 def _canonical(value: Any) -> Any:
     if hasattr(value, '__dataclass_fields__'):
-        return {f.name: _canonical(getattr(value, f.name)) for f in fields(value) if f.metadata.get('hashed', True)}
+        return {f.name: _canonical(getattr(value, f.name)) for f in fields(value) if _hashed(f, value)}
     if isinstance(value, np.ndarray):
         return value.tolist()
     if isinstance(value, Mapping):
@@ -396,6 +413,7 @@ def _sensing(s: _Section, k_dl: int) -> SensingConfig:
         ring=_half_widths(s, 'ring', 1),
         omega=s.number('omega', 0, 1),
         epsilon=s.number('epsilon', 0, 1, lo_open=True),
+        bs_receiver=s.choice('bs_receiver', BS_RECEIVERS),
         eve_reference=s.choice('eve_reference', ('code', 'direct')),
     )
     s.finish()

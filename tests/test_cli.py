@@ -215,3 +215,44 @@ def test_console_script(tmp_path):
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1 and 'Traceback' not in done.stderr
     assert 'corrupt.npz' in done.stderr
+
+
+def test_bad_bs_receiver_exits_2(capsys, design_file):
+    code, _, err = run(capsys, '--set', 'sensing.bs_receiver=smart', 'evaluate', str(design_file))
+    assert_one_line_error(code, err, 'sensing.bs_receiver', 'matched|aware')
+
+
+def test_evaluate_with_the_aware_receiver_keeps_its_keys(tmp_path, capsys, design_file):
+    """`--set sensing.bs_receiver=aware`: the same JSON keys, describing that receiver."""
+    cfg = load_config(overrides={'sensing.bs_receiver': 'aware'})
+    d = load_design(design_file, cfg)
+    rng = np.random.default_rng(4)  # a moving Tx array, so the two receivers differ
+    moving = save_design(
+        tmp_path / 'moving.npz', replace(d, p_tx=d.p_tx + rng.uniform(-1e-3, 1e-3, d.p_tx.shape) * [1, 1, 0])
+    )
+    reports = {}
+    for receiver in ('matched', 'aware'):
+        out_json = tmp_path / f'{receiver}.json'
+        code, _out, err = run(
+            capsys,
+            '--set',
+            f'sensing.bs_receiver={receiver}',
+            'evaluate',
+            str(moving),
+            '--trials',
+            '5',
+            '--json',
+            str(out_json),
+        )
+        assert code == 0 and err == ''
+        reports[receiver] = json.loads(out_json.read_text())
+    assert reports['matched'].keys() == reports['aware'].keys()
+    r = reports['aware']
+    expected = monte_carlo(load_design(moving, cfg), cfg, trials_per_point=5).probabilities()
+    for key, value in expected.items():
+        assert r[key] == value, key
+    a = analyse(d.w, load_design(moving, cfg).p_tx, d.p_rx, cfg, DDKernel.build(d.code, cfg.scenario))
+    np.testing.assert_allclose(r['expected_map_bs'], a.bs_map, rtol=1e-12)
+    np.testing.assert_allclose(r['sinr_bs_true'], a.surrogates.sinr_bs_true, rtol=1e-12)
+    assert r['sinr_bs_true'] != reports['matched']['sinr_bs_true']
+    assert r['psi_eve'] == reports['matched']['psi_eve']  # Eve is the same

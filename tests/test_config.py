@@ -56,6 +56,7 @@ def test_other_sections_have_the_papers_values(cfg):
     assert sen.sinr_bs_min == 4.0
     np.testing.assert_array_equal(sen.sinr_dl_min, [0.1, 0.1])
     assert (sen.beta_th, sen.guard, sen.ring, sen.omega, sen.epsilon) == (2.0, (1, 1), (2, 2), 0.7, 1e-12)
+    assert sen.bs_receiver == 'matched'  # the paper's receiver is the default (docs/model.md §9)
     assert cfg.evaluation.trials_per_point == 50
     assert opt.seed == 42 and opt.random_starts == 2 and opt.n_b == 5 and opt.powell_maxiter == 60
     assert dict(opt.stage_iterations) == {'mws': 4, 'hc': 4, 'edd': 3, 'bcp': 3}
@@ -91,6 +92,8 @@ BAD_FIELDS = [
     ({'scenario.eve_grid.nz': 1}, 'scenario.eve_grid.nz'),
     ({'scenario.signals_before_cpi': 'wrap'}, 'scenario.signals_before_cpi'),
     ({'scenario.echo_tx_state': 'both'}, 'scenario.echo_tx_state'),
+    ({'sensing.bs_receiver': 'smart'}, 'sensing.bs_receiver'),
+    ({'sensing.bs_receiver': 1}, 'sensing.bs_receiver'),
     ({'sensing.beta_th': 0.0}, 'sensing.beta_th'),
     ({'sensing.beta_th': -2.0}, 'sensing.beta_th'),
     ({'sensing.omega': 1.5}, 'sensing.omega'),

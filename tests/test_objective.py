@@ -52,9 +52,10 @@ def assert_surrogates_close(got, want, index=None):
         np.testing.assert_allclose(g, getattr(want, f.name), rtol=1e-8, atol=1e-12, err_msg=f.name)
 
 
+@pytest.mark.parametrize('receiver', ['matched', 'aware'])
 @pytest.mark.parametrize('overrides', MODES)
-def test_incremental_sweep_equals_full_recomputation_per_candidate(overrides):
-    cfg, code, w, p_tx, p_rx = dynamic_design(overrides)
+def test_incremental_sweep_equals_full_recomputation_per_candidate(overrides, receiver):
+    cfg, code, w, p_tx, p_rx = dynamic_design({**overrides, 'sensing.bs_receiver': receiver})
     ev = Evaluator(cfg, code, 0.5)
     state = make_state(ev, stage_spec('hc'), w, p_tx, p_rx)
     moves = all_moves(state, 0.004)
@@ -70,8 +71,9 @@ def test_incremental_sweep_equals_full_recomputation_per_candidate(overrides):
         assert_surrogates_close(full, ref, i)
 
 
-def test_single_design_surrogates_equal_analyse():
-    cfg, code, w, p_tx, p_rx = dynamic_design({})
+@pytest.mark.parametrize('receiver', ['matched', 'aware'])
+def test_single_design_surrogates_equal_analyse(receiver):
+    cfg, code, w, p_tx, p_rx = dynamic_design({'sensing.bs_receiver': receiver})
     ev = Evaluator(cfg, code, 0.5)
     ref = analyse(w, p_tx, p_rx, cfg, DDKernel.build(code, cfg.scenario))
     assert_surrogates_close(ev.surrogates(ev.channels(p_tx, p_rx), w), ref.surrogates)

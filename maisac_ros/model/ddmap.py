@@ -1,7 +1,8 @@
 """Delay-Doppler matched filtering (paper §III, docs/model.md §5).
 
 A(l_tau, f) = sum_l r[l] exp(-j 2pi f l T_r) conj(s_ref[l - l_tau]),  D = |A|^2,
-with s_ref = ||s_sen|| c and s_ref before the CPI its cyclic extension (or zero).
+with s_ref = ||s_sen|| c and s_ref before the CPI its cyclic extension (or zero). (The BS's
+trajectory-aware receiver is this statistic of a per-pulse reweighted observation: `bs_receiver`.)
 
 * `dd_map` forms D from sampled observations (BS after combining, Eve) - what nodes and the
   Monte-Carlo evaluation call.
@@ -106,10 +107,15 @@ class SampledMapReference:
     shape: tuple[int, int]  # (D, F)
 
     @classmethod
-    def build(cls, code: np.ndarray, sc: Scenario) -> SampledMapReference:
+    def build(cls, code: np.ndarray, sc: Scenario, pulse_weights: np.ndarray | None = None) -> SampledMapReference:
+        """pulse_weights : (L,) complex or None   v[l] multiplying sample l before the correlation
+        (the BS's trajectory-aware receiver, `bs_receiver`); None = 1 (the paper's matched filter)."""
         phi = _reference_matrix(code, sc)  # (D, F, L)
         n_d, n_f, L = phi.shape
-        return cls(phi=np.sqrt(sc.p_sen) * phi.reshape(n_d * n_f, L).T, shape=(n_d, n_f))
+        flat = np.sqrt(sc.p_sen) * phi.reshape(n_d * n_f, L).T
+        if pulse_weights is not None:
+            flat = np.asarray(pulse_weights)[:, None] * flat
+        return cls(phi=flat, shape=(n_d, n_f))
 
     def map(self, samples: np.ndarray) -> np.ndarray:
         """(..., L) complex samples -> (..., D, F) linear power, as `dd_map`."""
@@ -217,8 +223,10 @@ def expected_map(model: ObservationModel, kernel: DDKernel, noise: bool = False)
     var_pulse = np.sum(abs2(model.sym_echo), axis=-2) + np.sum(abs2(model.ul), axis=-2)
     if model.sym_direct is not None:
         var_pulse = var_pulse + np.sum(abs2(model.sym_direct), axis=-2)
+    if noise and np.ndim(model.noise_power):  # per-pulse noise (a reweighted observation, `bs_receiver`)
+        var_pulse = var_pulse + model.noise_power
     var_delay = var_pulse @ kernel.ref_power  # (..., D)
-    if noise:
+    if noise and not np.ndim(model.noise_power):
         var_delay = var_delay + model.noise_power * kernel.ref_energy
     out = power.reshape(power.shape[:-1] + (n_d, n_f)) + p * var_delay[..., :, None]
     if model.sym_direct is not None:

@@ -13,12 +13,12 @@ import numpy as np
 
 from maisac_ros.config import Config
 from maisac_ros.model import channels as ch
+from maisac_ros.model.bs_receiver import bs_map_model
 from maisac_ros.model.ddmap import DDKernel, expected_map
 from maisac_ros.model.geometry import Regions, check_constraints, random_static_layout, regions_for
 from maisac_ros.model.signals import (
     EveChannels,
     PulseChannels,
-    bs_model,
     eve_channels,
     eve_model,
     probing_code,
@@ -78,7 +78,7 @@ def analyse_channels(
     """Maps and surrogates from per-pulse channel vectors; pc and w broadcast over batch axes."""
     sc = config.scenario
     eve = eve_channels(sc.eve_grid_m, sc) if eve is None else eve
-    bs = expected_map(bs_model(pc, w, sc), kernel)
+    bs = expected_map(bs_map_model(pc, w, sc, config.sensing.bs_receiver), kernel)
     eve_maps = expected_map(eve_model(pc, w, eve, sc), kernel)
     sur = surrogates(bs, eve_maps, dl_sinr_from_channels(pc.dl_h, w, sc), config, regions)
     return Analysis(bs, eve_maps, sur)

@@ -115,7 +115,7 @@ class ObservationModel:
     sym_echo : (..., K, L)   coefficient of s_k[(l - l0) mod L]
     sym_direct : (..., K, L) coefficient of s_k[l] (BS residual SI)
     ul : (..., J, L)         coefficient of x_ul,j[l]
-    noise_power : float      per-pulse noise variance of r[l]
+    noise_power : float or (..., L)   noise variance of r[l] (every pulse, or per pulse)
     observer_gain : (N_E,) or None
         Several observers that see the same echo up to a complex gain (Eve at each grid point:
         h_tar,E(p_E)). Then code_echo / sym_echo are for unit gain (no N_E axis) and the batch
@@ -127,7 +127,7 @@ class ObservationModel:
     sym_echo: np.ndarray
     sym_direct: np.ndarray | None
     ul: np.ndarray
-    noise_power: float
+    noise_power: float | np.ndarray
     observer_gain: np.ndarray | None = None
 
 

@@ -19,6 +19,7 @@ from threadpoolctl import threadpool_limits
 
 from maisac_ros.config import Config
 from maisac_ros.model.arrays import abs2, matmul
+from maisac_ros.model.bs_receiver import bs_map_model, echo_array_factor, weight_scale
 from maisac_ros.model.channels import dl_channels, si_channel, steering, ul_channels, unit_vector
 from maisac_ros.model.ddmap import DDKernel, SharedEchoMaps, expected_map, expected_map_parts
 from maisac_ros.model.design import Analysis, analyse_channels
@@ -147,9 +148,10 @@ class Evaluator:
         """Surrogates of every candidate move from the base design, as one batch.
 
         incremental=True updates the base maps by the moved pulse's contribution only (a move
-        of one antenna at pulse p changes the echo row of the receive pulse that uses that state,
-        and the residual-SI / UL rows and DL SINR of pulse p); False recomputes every candidate's
-        full per-pulse model (same numbers to rounding, for benchmarks and tests).
+        of one antenna at pulse p changes the echo row of the receive pulse that uses that state -
+        and with ``sensing.bs_receiver: aware`` the BS's reference there - and the residual-SI / UL
+        rows and DL SINR of pulse p); False recomputes every candidate's full per-pulse model
+        (same numbers to rounding, for benchmarks and tests).
         """
         if not incremental:
             return self._sweep_full(pc, w, p_tx, p_rx, moves)
@@ -159,47 +161,10 @@ class Evaluator:
         fresh = self._fresh(pc, p_tx, p_rx, moves)
         p = moves.pulse
         r = self._echo_pulse_of_state[p]  # receive pulse whose echo uses pulse p's Tx state
-        n1 = (r - sc.true_bin[0]) % sc.n_pulses  # symbol index whose echo arrives at pulse r
         s_sen = sensing_vector(sc)
-        bsm = bs_model(pc, w, sc)
-        assert bsm.code_direct is not None and bsm.sym_direct is not None  # the BS sees its residual SI
-        a_s = fresh.a_t_h @ s_sen  # (B,)   a_t^H s_sen at the new state
+        a_s = fresh.a_t_h @ s_sen  # (B,)   a_t^H s_sen at the new state: the echo's array factor at pulse r
         a_w = matmul(fresh.a_t_h, w)  # (B, K) a_t^H W
-        scale = bs_echo_scale(sc)[r]
-        e_sym = scale[:, None] * a_w  # new BS echo row at receive pulse r
-        d_sym = matmul(fresh.si, w)  # new BS direct (SI) row at pulse p
-        # |E A|^2: the code part changes at pulse r (echo) and pulse p (SI)
-        det = bsm.code_echo * k.echo_code + bsm.code_direct * k.code
-        mean = (det @ k.phi)[None, :] + (
-            ((scale * a_s - bsm.code_echo[r]) * k.echo_code[r])[:, None] * k.phi[r]
-            + ((fresh.si @ s_sen - bsm.code_direct[p]) * k.code[p])[:, None] * k.phi[p]
-        )
-        var_pulse = np.sum(abs2(bsm.sym_echo) + abs2(bsm.sym_direct), axis=0) + np.sum(abs2(bsm.ul), axis=0)
-        d_var_r = np.sum(abs2(e_sym), axis=-1) - np.sum(abs2(bsm.sym_echo[:, r]), axis=0)
-        d_var_p = (
-            np.sum(abs2(d_sym), axis=-1)
-            - np.sum(abs2(bsm.sym_direct[:, p]), axis=0)
-            + np.sum(abs2(fresh.ul_bs), axis=-1)
-            - np.sum(abs2(bsm.ul[:, p]), axis=0)
-        )
-        var_delay = (
-            (var_pulse @ k.ref_power)[None, :] + d_var_r[:, None] * k.ref_power[r] + d_var_p[:, None] * k.ref_power[p]
-        )
-        # echo x SI cross term: pair[n] = sum_k E_k[n + l0] conj(S_k[n]) changes at n1 and at p
-        pair = np.sum(bsm.sym_echo[:, k.shift] * np.conj(bsm.sym_direct), axis=0)  # (L,)
-        s_at_n1 = np.where((n1 == p)[:, None], d_sym, bsm.sym_direct[:, n1].T)
-        new_n1 = np.sum(e_sym * np.conj(s_at_n1), axis=-1)
-        e_at_p = np.where((k.shift[p] == r)[:, None], e_sym, bsm.sym_echo[:, k.shift[p]].T)
-        new_p = np.sum(e_at_p * np.conj(d_sym), axis=-1)
-        cross = (
-            (pair @ k.cross)[None, :]
-            + (new_n1 - pair[n1])[:, None] * k.cross[n1]
-            + np.where((p != n1)[:, None], (new_p - pair[p])[:, None] * k.cross[p], 0.0)
-        )
-        n_d, n_f = k.shape
-        bs = (k.p_sen * (abs2(mean) + 2 * np.real(cross))).reshape(batch_size, n_d, n_f) + k.p_sen * var_delay[
-            :, :, None
-        ]
+        bs = self._sweep_bs(pc, w, fresh, p, r, a_s, a_w)
         # Eve: only the echo (unit observer gain) changes, at receive pulse r
         evm = eve_model(pc, w, self.eve, sc)
         base = eve_echo_scale(sc)[r]
@@ -209,6 +174,7 @@ class Evaluator:
         echo_var = np.sum(abs2(evm.sym_echo), axis=0)  # (L,)
         d_echo_var = np.sum(abs2(base[:, None] * a_w), axis=-1) - echo_var[r]
         echo_delay = (echo_var @ k.ref_power)[None, :] + d_echo_var[:, None] * k.ref_power[r]
+        n_d, n_f = k.shape
         echo = k.p_sen * (abs2(mean_e).reshape(batch_size, n_d, n_f) + echo_delay[:, :, None])
         shared = expected_map_parts(evm, k)
         eve = SharedEchoMaps(
@@ -218,19 +184,109 @@ class Evaluator:
         sinr_dl[b, p] = dl_sinr_from_channels(fresh.dl_h, w, sc)
         return surrogates(bs, eve, sinr_dl, self.config, self.map_regions)
 
+    def _sweep_bs(
+        self,
+        pc: PulseChannels,
+        w: np.ndarray,
+        fresh: PulseChannels,
+        p: np.ndarray,
+        r: np.ndarray,
+        a_s: np.ndarray,
+        a_w: np.ndarray,
+    ) -> np.ndarray:
+        """The BS's expected (noise-free) map of every candidate, (B, D, F), updated from the base map.
+
+        A move at pulse p changes the observation's rows at two pulses: the echo at receive pulse r
+        (the one using pulse p's Tx state; r = p in the paper's 'rx' mode) and the residual SI /
+        UL at pulse p. With ``sensing.bs_receiver: aware`` the BS's reference weight v[r] =
+        conj(a_t^H s_sen) at r changes with the echo (and its normalisation with it: the map is
+        formed with the raw weights and scaled by L / sum_l |v[l]|^2 per candidate at the end,
+        `bs_receiver.weight_scale`); with 'matched' v = 1. Every weighted row at r and p is
+        rebuilt whole, so r = p and r != p are the same computation.
+        """
+        sc, k = self.sc, self.kernel
+        L, l0 = sc.n_pulses, sc.true_bin[0]
+        aware = self.config.sensing.bs_receiver == 'aware'
+        s_sen = sensing_vector(sc)
+        bsm = bs_model(pc, w, sc)
+        assert bsm.code_direct is not None and bsm.sym_direct is not None  # the BS sees its residual SI
+        if aware:
+            af = echo_array_factor(pc.a_t_h, sc)  # (L,)
+            v, v_r = np.conj(af), np.conj(a_s)
+        else:
+            v, v_r = np.ones(L), np.ones(a_s.shape)
+        # the base observation, weighted: code part, per-pulse variance, symbol rows (K, L)
+        det = v * (bsm.code_echo * k.echo_code + bsm.code_direct * k.code)
+        var = abs2(v) * (
+            np.sum(abs2(bsm.sym_echo), axis=0) + np.sum(abs2(bsm.sym_direct), axis=0) + np.sum(abs2(bsm.ul), axis=0)
+        )
+        e_rows, s_rows = v * bsm.sym_echo, v * bsm.sym_direct
+        scale = bs_echo_scale(sc)[r]
+        e_sym = scale[:, None] * a_w  # new echo symbol row at r (unweighted), (B, K)
+        d_sym = matmul(fresh.si, w)  # new SI symbol row at p, (B, K)
+        d_code = fresh.si @ s_sen  # new SI code coefficient at p, (B,)
+        same = r == p
+        # pulse r, whole: the new echo, and the SI / UL of pulse p if r = p
+        cd_r = np.where(same, d_code, bsm.code_direct[r])
+        sd_r = np.where(same[:, None], d_sym, bsm.sym_direct[:, r].T)
+        ul_r = np.where(same[:, None], fresh.ul_bs, bsm.ul[:, r].T)
+        det_r = v_r * (scale * a_s * k.echo_code[r] + cd_r * k.code[r])
+        var_r = abs2(v_r) * (np.sum(abs2(e_sym), -1) + np.sum(abs2(sd_r), -1) + np.sum(abs2(ul_r), -1))
+        e_new_r, s_new_r = v_r[:, None] * e_sym, v_r[:, None] * sd_r
+        # pulse p when r != p: its echo and weight as before, the new SI / UL
+        v_p = v[p]
+        det_p = v_p * (bsm.code_echo[p] * k.echo_code[p] + d_code * k.code[p])
+        var_p = abs2(v_p) * (
+            np.sum(abs2(bsm.sym_echo[:, p]), axis=0) + np.sum(abs2(d_sym), -1) + np.sum(abs2(fresh.ul_bs), -1)
+        )
+        s_new_p = v_p[:, None] * d_sym
+        at_p = ~same
+        mean = (
+            (det @ k.phi)[None, :]
+            + (det_r - det[r])[:, None] * k.phi[r]
+            + np.where(at_p, det_p - det[p], 0.0)[:, None] * k.phi[p]
+        )
+        var_delay = (
+            (var @ k.ref_power)[None, :]
+            + (var_r - var[r])[:, None] * k.ref_power[r]
+            + np.where(at_p, var_p - var[p], 0.0)[:, None] * k.ref_power[p]
+        )
+        # echo x SI cross term: pair[n] = sum_k E_k[n + l0] conj(S_k[n]) changes where the weighted echo
+        # row changed (n + l0 = r) or the weighted SI row did (n = p; and n = r when v[r] changed)
+        pair = np.sum(e_rows[:, k.shift] * np.conj(s_rows), axis=0)  # (L,)
+        n_ch = np.stack([(r - l0) % L, p, r] if aware else [(r - l0) % L, p], axis=1)  # (B, 2|3), may repeat
+        first = np.ones(n_ch.shape, bool)
+        for j in range(1, n_ch.shape[1]):
+            first[:, j] = np.all(n_ch[:, j : j + 1] != n_ch[:, :j], axis=1)
+        m_ch = k.shift[n_ch]  # the echo pulse n + l0 paired with each
+        e_at = np.where((m_ch == r[:, None])[..., None], e_new_r[:, None, :], np.moveaxis(e_rows[:, m_ch], 0, -1))
+        s_at = np.where(
+            (n_ch == r[:, None])[..., None],
+            s_new_r[:, None, :],
+            np.where((n_ch == p[:, None])[..., None], s_new_p[:, None, :], np.moveaxis(s_rows[:, n_ch], 0, -1)),
+        )
+        d_pair = np.where(first, np.sum(e_at * np.conj(s_at), axis=-1) - pair[n_ch], 0.0)  # (B, 4)
+        cross = (pair @ k.cross)[None, :] + np.einsum('bj,bjc->bc', d_pair, k.cross[n_ch])
+        n_d, n_f = k.shape
+        out = (k.p_sen * (abs2(mean) + 2 * np.real(cross))).reshape(-1, n_d, n_f) + k.p_sen * var_delay[:, :, None]
+        if aware:
+            energy = np.sum(abs2(af)) - abs2(af[r]) + abs2(a_s)
+            out = out * (weight_scale(energy, sc) ** 2)[:, None, None]
+        return out
+
     def _sweep_full(
         self, pc: PulseChannels, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, moves: Moves
     ) -> Surrogates:
         sc = self.sc
         batch = self.moved_channels(pc, p_tx, p_rx, moves)
-        bs = expected_map(bs_model(batch, w, sc), self.kernel)
+        bs = expected_map(bs_map_model(batch, w, sc, self.config.sensing.bs_receiver), self.kernel)
         eve = expected_map_parts(eve_model(batch, w, self.eve, sc), self.kernel)
         return surrogates(bs, eve, dl_sinr_from_channels(batch.dl_h, w, sc), self.config, self.map_regions)
 
     def surrogates(self, pc: PulseChannels, w: np.ndarray) -> Surrogates:
         """Surrogates only: Eve's maps stay in their shared-echo form (no (B, N_E, D, F) array)."""
         sc = self.sc
-        bs = expected_map(bs_model(pc, w, sc), self.kernel)
+        bs = expected_map(bs_map_model(pc, w, sc, self.config.sensing.bs_receiver), self.kernel)
         eve = expected_map_parts(eve_model(pc, w, self.eve, sc), self.kernel)
         return surrogates(bs, eve, dl_sinr_from_channels(pc.dl_h, w, sc), self.config, self.map_regions)
 

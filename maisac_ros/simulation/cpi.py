@@ -18,6 +18,7 @@ import numpy as np
 from maisac_ros.config import Config
 from maisac_ros.detectors.base import Decisions, Detector, decide
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.model.bs_receiver import bs_sampled_reference
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import Design
 from maisac_ros.model.signals import eve_reference, propagate, qpsk, transmit
@@ -126,7 +127,7 @@ def simulate_cpi(
     rx = channel_cpi(x, design, config, eve_m, seed, cpi)
     eve_power = eve_map(rx['z_eve'], rx['r_eve'], design.code, config)
     detector = eve_detector or PaperDetector.for_eve(regions, sen.beta_th)
-    bs_map = dd_map(rx['y_bs_comb'], design.code, sc)
+    bs_map = bs_sampled_reference(design.code, design.p_tx, config).map(rx['y_bs_comb'])  # sensing.bs_receiver
     detected, eta = bs_detection(bs_map, regions, sen.beta_th, sc.true_index)
     return CpiResult(
         eve_power,

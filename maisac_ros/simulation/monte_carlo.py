@@ -1,7 +1,8 @@
 """Monte-Carlo evaluation of a design over Eve's grid (docs/model.md §6).
 
 Each trial is one CPI realisation (fresh DL/UL symbols and noise, the design's code) observed
-by Eve at one grid point and by the BS; `trials` realisations per grid point, seeded.
+by Eve at one grid point and by the BS (its matched filter per ``sensing.bs_receiver``);
+`trials` realisations per grid point, seeded.
 
 Eve's reference follows ``sensing.eve_reference`` (docs/model.md §9): ``code`` - the paper's
 Eve, who correlates with s_ref = sqrt(P_sen) c; ``direct`` - a passive radar that correlates
@@ -21,7 +22,7 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES, TRUE, Detector, decide
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.model.ddmap import dd_map
+from maisac_ros.model.bs_receiver import bs_sampled_reference
 from maisac_ros.model.design import Design
 from maisac_ros.model.signals import eve_reference, synthesize_cpi
 from maisac_ros.model.surrogates import map_regions
@@ -111,6 +112,7 @@ def monte_carlo(
     counts = np.zeros((n_e, len(OUTCOMES)), dtype=int)
     bs_det = bs_true = 0
     bs_detector = PaperDetector.for_bs(regions, sen.beta_th)
+    bs_reference = bs_sampled_reference(design.code, design.p_tx, config)  # sensing.bs_receiver
     for start in range(0, total, batch):
         idx = np.arange(start, min(start + batch, total))
         point = idx // trials
@@ -119,7 +121,7 @@ def monte_carlo(
         r_e = eve_reference(sig.x, design.p_tx, eve[point], sc, reference_rng) if direct else None
         eve_dec = decide(detector, eve_map(z, r_e, design.code, config), sc)
         np.add.at(counts, (point, eve_dec.outcome), 1)
-        bs_maps = dd_map(sig.y_bs_comb, design.code, sc)
+        bs_maps = bs_reference.map(sig.y_bs_comb)
         det, _ = bs_detection(bs_maps, regions, sen.beta_th, sc.true_index)
         bs_det += int(det.sum())
         bs_true += int(np.sum(decide(bs_detector, bs_maps, sc).outcome == TRUE))
