@@ -1,9 +1,16 @@
 """bs_sensing: the BS's DD map per CPI (after the target-matched combiner) and its true-bin test.
 
-Per CPI: ``model.ddmap.dd_map(combined, code, scenario)`` and ``detectors.bs_detection`` — the BS tests
-its own hypothesis, D_BS(true bin) > mean + beta_th std over Omega \\ (G_true u G_dum) (the
-paper's §V rule; docs/model.md §5-§6). The Detection's outcome is ``true`` (detected) or ``none``;
-``detected_cells`` lists every bin above the threshold outside the dummy's guard.
+Per CPI: ``model.bs_receiver.bs_sampled_reference(code, P_t, config).map(combined)`` and
+``detectors.bs_detection`` — the BS tests its own hypothesis, D_BS(true bin) > mean + beta_th std
+over Omega \\ (G_true u G_dum) (the paper's §V rule; docs/model.md §5-§6). The Detection's outcome
+is ``true`` (detected) or ``none``; ``detected_cells`` lists every bin above the threshold outside
+the dummy's guard.
+
+The receiver is the config's ``sensing.bs_receiver`` (like every node's scenario: ``config_file``
+/ ``config_overrides``, so it is the one the optimizer designed for and `simulate_cpi` uses):
+``matched`` correlates with the probing code (``model.ddmap.dd_map``; the ProbingReference suffices),
+``aware`` with the per-pulse reference of the design's Tx trajectory (docs/model.md §9), which it
+takes from the design's message on /maisac/design (latched).
 """
 
 from __future__ import annotations
@@ -13,7 +20,9 @@ from maisac_msgs.msg import DDMap, Detection
 
 from maisac_ros.detectors.base import NONE, TRUE, Decisions
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.model.bs_receiver import bs_sampled_reference
 from maisac_ros.model.ddmap import SampledMapReference
+from maisac_ros.model.design import Design
 from maisac_ros.model.surrogates import map_regions
 from maisac_ros.nodes.eve_detector import PARAMS as EVE_PARAMS
 from maisac_ros.ros import topics
@@ -37,11 +46,19 @@ class BsSensing(SampledMapNode):
         self.cells = PaperDetector.for_bs(self.regions, sen.beta_th)
         self.pub_map = self.create_publisher(DDMap, topics.BS_DD_MAP, REPORT_WRITER_QOS)
         self.pub_det = self.create_publisher(Detection, topics.BS_DETECTION, REPORT_WRITER_QOS)
-        self.announce_ready_when([self.sub_obs, self.sub_ref])
+        inputs = [self.sub_obs, self.sub_ref]
+        if sen.bs_receiver == 'aware':
+            inputs.append(self.references_from_designs(self.aware_reference))
+        self.announce_ready_when(inputs)
+        self.get_logger().info(f'receiver {sen.bs_receiver}')
+
+    def aware_reference(self, design: Design) -> SampledMapReference:
+        """The trajectory-aware map reference of one design (its code and Tx trajectory)."""
+        return bs_sampled_reference(design.code, design.p_tx, self.config)
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc, sen = self.config.scenario, self.config.sensing
-        power = reference.map(samples)  # = ddmap.dd_map(samples, code, sc)
+        power = reference.map(samples)  # = bs_sampled_reference(code, P_t, config).map(samples)
         self.publish_map(c, power, design_id, 0)
         detected, eta = bs_detection(power, self.regions, sen.beta_th, sc.true_index)
         ti = sc.true_index

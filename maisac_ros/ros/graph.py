@@ -135,7 +135,8 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
         'bs_sensing',
         'graph',
         publishes=(topics.BS_DD_MAP, topics.BS_DETECTION, *_EVERY_NODE),
-        subscribes=(topics.OBS_BS, topics.PROBING_REFERENCE),
+        # /maisac/design only with sensing.bs_receiver: aware (the Tx trajectory of each design)
+        subscribes=(topics.OBS_BS, topics.PROBING_REFERENCE, topics.DESIGN),
         consumer=True,
         ready=True,
     ),

@@ -1,25 +1,32 @@
-"""Base node of eve_detector and bs_sensing: collect one observer's L samples and the probing code
-(a reference-channel Eve, docs/model.md §9, needs no code: her reference rides in her Observations)."""
+"""Base node of eve_detector and bs_sensing: collect one observer's L samples and the map reference
+of their design: from the probing code, or - `references_from_designs` - from the Design (the
+BS's trajectory-aware receiver). A reference-channel Eve (docs/model.md §9) needs no code: her
+reference rides in her Observations."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
+from maisac_msgs.msg import Design as DesignMsg
 from maisac_msgs.msg import Observation, ProbingReference
 from rclpy.publisher import Publisher
 from rclpy.serialization import deserialize_message
+from rclpy.subscription import Subscription
 
 from maisac_ros.model.ddmap import SampledMapReference
+from maisac_ros.model.design import Design
 from maisac_ros.ros import topics
 from maisac_ros.ros.codec import (
     OBSERVATION_TYPE,
     MalformedMessage,
     decode_observation_scalar,
     peek_cpi,
+    peek_design,
     peek_reference,
 )
-from maisac_ros.ros.convert import cpi_end_stamp, ddmap_to_msg, msg_to_complex
+from maisac_ros.ros.convert import cpi_end_stamp, ddmap_to_msg, msg_to_complex, msg_to_design
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode
 from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
@@ -42,6 +49,7 @@ class SampledMapNode(EmulatorNode):
         super().__init__(name, params, **node_kwargs)
         sc = self.config.scenario
         self.codes: dict[str, _Reference] = {}  # design_id -> probing code and its reference
+        self.design_reference: Callable[[Design], SampledMapReference] | None = None  # references_from_designs
         self.waiting: list[ClosedCpi] = []  # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.params.max_open_cpis, self.params.cpi_timeout_s)
         self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
@@ -57,7 +65,8 @@ class SampledMapNode(EmulatorNode):
         peek = peek_reference(buf)
         if peek is not None and not self.admit(peek[2], topics.PROBING_REFERENCE):
             return
-        if peek is None or peek[0] not in self.codes:
+        build = self.design_reference is None  # else the reference comes from the Design (on_design)
+        if peek is None or (build and peek[0] not in self.codes):
             try:
                 msg = deserialize_message(buf, ProbingReference)
                 code = msg_to_complex(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
@@ -66,9 +75,39 @@ class SampledMapNode(EmulatorNode):
                 return
             if peek is None and not self.admit(msg.run_id, topics.PROBING_REFERENCE):
                 return
-            self.codes[msg.design_id] = _Reference(code, SampledMapReference.build(code, self.config.scenario))
+            if build:
+                self.codes[msg.design_id] = _Reference(code, SampledMapReference.build(code, self.config.scenario))
             peek = (msg.design_id, int(msg.cpi), msg.run_id)
         self.assembler.started(peek[1])
+        self._retry_waiting()
+
+    def references_from_designs(self, build: Callable[[Design], SampledMapReference]) -> Subscription:
+        """Take each design's map reference from its Design message (/maisac/design, latched) instead
+        of the probing code alone: ``build(design)`` (the BS's trajectory-aware receiver needs the
+        Tx trajectory). The ProbingReference still opens each CPI. Returns the subscription."""
+        self.design_reference = build
+        return self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
+
+    def on_design(self, buf: bytes) -> None:
+        # the optimizer re-sends an unchanged design every CPI in lockstep: deserialise a new id only
+        peek = peek_design(buf)
+        if peek is not None and not self.admit(peek[2], topics.DESIGN):
+            return
+        if peek is not None and peek[0] in self.codes:
+            return
+        assert self.design_reference is not None
+        try:
+            msg = deserialize_message(buf, DesignMsg)
+            design = msg_to_design(msg, self.config)
+        except (MalformedMessage, RuntimeError, ValueError) as err:
+            self.dropped('Design', err)
+            return
+        if peek is None and not self.admit(msg.run_id, topics.DESIGN):
+            return
+        self.codes[msg.design_id] = _Reference(design.code, self.design_reference(design))
+        self._retry_waiting()
+
+    def _retry_waiting(self) -> None:
         if len(self.codes) > 64:
             self.codes.pop(next(iter(self.codes)))
         waiting, self.waiting = self.waiting, []
@@ -116,7 +155,7 @@ class SampledMapNode(EmulatorNode):
                 self.waiting.append(c)  # the reference is on its way
                 if len(self.waiting) > 8:
                     lost = self.waiting.pop(0)
-                    self.get_logger().warning(f'CPI {lost.cpi}: no probing reference for its design; skipped')
+                    self.get_logger().warning(f'CPI {lost.cpi}: no map reference for its design; skipped')
                     self.publish_status(lost)
                 continue
             samples = np.array([0j if o is None else o.combined for o in c.parts['obs']])

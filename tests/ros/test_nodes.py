@@ -18,6 +18,7 @@ import os
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -32,7 +33,8 @@ from std_msgs.msg import String
 from maisac_ros.config import load_config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.detectors.registry import make_detector
-from maisac_ros.model.design import design_report, initial_design
+from maisac_ros.model.design import design_report, initial_design, matched_beamformer
+from maisac_ros.model.geometry import feasible, regions_for
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.resources import project_root
 from maisac_ros.ros import codec as wire
@@ -263,6 +265,73 @@ def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
                 link = {m.cpi: m for m in probe.got['link']}[k]
                 np.testing.assert_allclose(link.sinr_dl_measured, ref.sinr_dl_measured, rtol=1e-9)
                 np.testing.assert_allclose(link.sinr_dl_design, np.min(design.metrics['sinr_dl'], axis=0), rtol=1e-9)
+
+
+def moving_design(config, rho=0.2, seed=42, step_m=0.7e-3):
+    """B1's layout with the Tx antennas on a seeded random walk (every step inside C_t, d_min kept) and
+    W matched to its mean DL channels: a trajectory, so the trajectory-aware BS differs from the matched one."""
+    d = initial_design(config, rho, seed)
+    regions = regions_for(rho, config.geometry)
+    rng = np.random.default_rng(seed)
+    p_tx = d.p_tx.copy()
+    for l in range(1, L):
+        p_tx[l] = p_tx[l - 1]
+        for n in range(SC.n_tx):
+            trial = p_tx.copy()
+            trial[l, n, :2] += rng.uniform(-step_m, step_m, 2)
+            if feasible(trial[: l + 1], d.p_rx[: l + 1], regions, config.geometry):
+                p_tx = trial
+    moving = replace(d, p_tx=p_tx, w=matched_beamformer(p_tx, config))
+    return moving.with_metrics(design_report(moving, config))
+
+
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
+def test_lockstep_graph_equals_core_with_the_aware_bs_receiver(tmp_path, rclpy_context):
+    """``sensing.bs_receiver: aware`` for every node: bs_sensing takes each design's Tx trajectory
+    from /maisac/design and its BS map and detection equal `simulate_cpi`'s (1e-9); Eve's too."""
+    aware = load_config(overrides={'sensing.bs_receiver': 'aware'})
+    design = moving_design(aware)
+    path = save_design(tmp_path / 'moving.npz', design)
+    n_cpis, seed, eve_index = 3, 11, 2
+    probe = Probe(rclpy_context, ['paper'])
+    launcher, _ = _graph(
+        tmp_path,
+        n_cpis=n_cpis,
+        seed=seed,
+        detectors=['paper'],
+        config_overrides='{sensing.bs_receiver: aware}',
+        set_params={
+            # its SINR_BS is below Gamma_BS: irrelevant here, the graph must reproduce the core either way
+            'optimizer': {'design_file': str(path), 'reoptimize': False, 'require_feasible': False},
+            'channel': {'eve_grid_index': eve_index},
+        },
+    )
+    try:
+        launcher.start()
+        probe.spin(
+            lambda: all(len(probe.got[k]) >= n_cpis for k in ('map/paper', 'det/paper', 'bs_map', 'bs_det')),
+            60,
+            launcher,
+        )
+        probe.spin(lambda: launcher.poll() == 'done', 20, launcher)
+    finally:
+        launcher.stop()
+        probe.close()
+    eve_m = SC.eve_grid_m[eve_index]
+    matched = load_config()
+    bs_maps = {m.cpi: m for m in probe.got['bs_map']}
+    bs_dets = {m.cpi: m for m in probe.got['bs_det']}
+    eve_maps = {m.cpi: m for m in probe.got['map/paper']}
+    for k in range(n_cpis):
+        ref = simulate_cpi(design, aware, eve_m, seed, k)
+        got = convert.msg_to_ddmap(bs_maps[k]).power
+        np.testing.assert_allclose(got, ref.bs_map, rtol=1e-9, atol=0)
+        assert bs_maps[k].complete and bs_maps[k].pulses_used == L
+        assert (bs_dets[k].outcome == 'true') == ref.bs_detected
+        np.testing.assert_allclose(bs_dets[k].threshold, ref.bs_threshold, rtol=1e-9)
+        np.testing.assert_allclose(convert.msg_to_ddmap(eve_maps[k]).power, ref.eve_map[0], rtol=1e-9, atol=0)
+        # the test has power: the matched receiver's map of the same CPI is another map
+        assert not np.allclose(got, simulate_cpi(design, matched, eve_m, seed, k).bs_map, rtol=1e-3)
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
@@ -671,6 +740,11 @@ def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:
         ('player', ['-p', 'bag:=/nonexistent.mcap'], 'player.bag: must be an existing .mcap file'),
         ('player', ['-p', 'rate:=-2.0'], 'player.rate: must be a number >= 0'),
         ('rerun_viz', ['-p', 'discovery_period_s:=0.0'], 'rerun_viz.discovery_period_s: must be a number in'),
+        (
+            'bs_sensing',
+            ['-p', "config_overrides:='{sensing.bs_receiver: smart}'"],
+            'sensing.bs_receiver: must be one of matched|aware',
+        ),
     ],
 )
 def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):
