@@ -124,7 +124,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         f'design {shown(args.design)}: scheme {r["scheme"]}, rho={r["rho"]:g}, seed={r["seed"]}'
         + ('' if r['config_matches'] else '  (made with a different config)')
     )
-    print(f'  SINR_BS (true bin)   {r["sinr_bs_true"]:9.4f}   (>= {config.sensing.sinr_bs_min:g})')
+    print(
+        f'  SINR_BS (true bin)   {r["sinr_bs_true"]:9.4f}   (>= {config.sensing.sinr_bs_min:g}; '
+        f'{config.sensing.bs_receiver} BS receiver)'
+    )
     print(f'  min SINR_DL          {r["min_sinr_dl"]:9.4f}   (>= {np.min(config.sensing.sinr_dl_min):g})')
     print(f'  ||W||^2 + P_sen      {r["power"]:9.4f}   (<= {config.scenario.p_max:g})')
     print(f'  Psi_E (worst margin) {r["psi_eve"]:9.4f}')
