@@ -50,8 +50,8 @@ def main() -> None:
     )
     print(text)
     print(
-        f'reproduce all: {seconds["matched"]:.0f} s (matched), {seconds["aware"]:.0f} s (aware; 0 if reused); '
-        f'study Monte Carlo {seconds["evaluation"]:.0f} s; tables in {args.out / "aware_receiver.md"}'
+        f'reproduce all: {seconds["matched"]:.0f} s (matched), {seconds["aware"]:.0f} s (aware) - designs on disk '
+        f'reused; study Monte Carlo {seconds["evaluation"]:.0f} s; tables in {args.out / "aware_receiver.md"}'
     )
 
 

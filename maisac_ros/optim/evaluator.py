@@ -215,32 +215,25 @@ class Evaluator:
             v, v_r = np.conj(af), np.conj(a_s)
         else:
             v, v_r = np.ones(L), np.ones(a_s.shape)
-        # the base observation, weighted: code part, per-pulse variance, symbol rows (K, L)
+        # the base observation per pulse (unweighted): symbol powers; weighted: code part, variance, rows
+        e_pow, s_pow, u_pow = (np.sum(abs2(x), axis=0) for x in (bsm.sym_echo, bsm.sym_direct, bsm.ul))
         det = v * (bsm.code_echo * k.echo_code + bsm.code_direct * k.code)
-        var = abs2(v) * (
-            np.sum(abs2(bsm.sym_echo), axis=0) + np.sum(abs2(bsm.sym_direct), axis=0) + np.sum(abs2(bsm.ul), axis=0)
-        )
-        e_rows, s_rows = v * bsm.sym_echo, v * bsm.sym_direct
+        var = abs2(v) * (e_pow + s_pow + u_pow)
+        e_rows, s_rows = v * bsm.sym_echo, v * bsm.sym_direct  # (K, L)
         scale = bs_echo_scale(sc)[r]
         e_sym = scale[:, None] * a_w  # new echo symbol row at r (unweighted), (B, K)
         d_sym = matmul(fresh.si, w)  # new SI symbol row at p, (B, K)
         d_code = fresh.si @ s_sen  # new SI code coefficient at p, (B,)
-        same = r == p
+        d_pow = np.sum(abs2(d_sym), -1) + np.sum(abs2(fresh.ul_bs), -1)  # new SI + UL power at p
+        same = r == p  # always in the paper's 'rx' mode, never in 'tx' mode
         # pulse r, whole: the new echo, and the SI / UL of pulse p if r = p
-        cd_r = np.where(same, d_code, bsm.code_direct[r])
-        sd_r = np.where(same[:, None], d_sym, bsm.sym_direct[:, r].T)
-        ul_r = np.where(same[:, None], fresh.ul_bs, bsm.ul[:, r].T)
-        det_r = v_r * (scale * a_s * k.echo_code[r] + cd_r * k.code[r])
-        var_r = abs2(v_r) * (np.sum(abs2(e_sym), -1) + np.sum(abs2(sd_r), -1) + np.sum(abs2(ul_r), -1))
-        e_new_r, s_new_r = v_r[:, None] * e_sym, v_r[:, None] * sd_r
+        det_r = v_r * (scale * a_s * k.echo_code[r] + np.where(same, d_code, bsm.code_direct[r]) * k.code[r])
+        var_r = abs2(v_r) * (np.sum(abs2(e_sym), -1) + np.where(same, d_pow, s_pow[r] + u_pow[r]))
         # pulse p when r != p: its echo and weight as before, the new SI / UL
-        v_p = v[p]
-        det_p = v_p * (bsm.code_echo[p] * k.echo_code[p] + d_code * k.code[p])
-        var_p = abs2(v_p) * (
-            np.sum(abs2(bsm.sym_echo[:, p]), axis=0) + np.sum(abs2(d_sym), -1) + np.sum(abs2(fresh.ul_bs), -1)
-        )
-        s_new_p = v_p[:, None] * d_sym
         at_p = ~same
+        v_p = np.where(same, v_r, v[p])  # the weight at pulse p after the move
+        det_p = v_p * (bsm.code_echo[p] * k.echo_code[p] + d_code * k.code[p])
+        var_p = abs2(v_p) * (e_pow[p] + d_pow)
         mean = (
             (det @ k.phi)[None, :]
             + (det_r - det[r])[:, None] * k.phi[r]
@@ -251,22 +244,28 @@ class Evaluator:
             + (var_r - var[r])[:, None] * k.ref_power[r]
             + np.where(at_p, var_p - var[p], 0.0)[:, None] * k.ref_power[p]
         )
-        # echo x SI cross term: pair[n] = sum_k E_k[n + l0] conj(S_k[n]) changes where the weighted echo
-        # row changed (n + l0 = r) or the weighted SI row did (n = p; and n = r when v[r] changed)
+        # echo x SI cross term: pair[n] = sum_k E_k[n + l0] conj(S_k[n]) (weighted rows) changes where the
+        # echo row changed (n + l0 = r), where the SI row did (n = p) and, aware, where v changed (n = r)
         pair = np.sum(e_rows[:, k.shift] * np.conj(s_rows), axis=0)  # (L,)
-        n_ch = np.stack([(r - l0) % L, p, r] if aware else [(r - l0) % L, p], axis=1)  # (B, 2|3), may repeat
-        first = np.ones(n_ch.shape, bool)
-        for j in range(1, n_ch.shape[1]):
-            first[:, j] = np.all(n_ch[:, j : j + 1] != n_ch[:, :j], axis=1)
-        m_ch = k.shift[n_ch]  # the echo pulse n + l0 paired with each
-        e_at = np.where((m_ch == r[:, None])[..., None], e_new_r[:, None, :], np.moveaxis(e_rows[:, m_ch], 0, -1))
-        s_at = np.where(
-            (n_ch == r[:, None])[..., None],
-            s_new_r[:, None, :],
-            np.where((n_ch == p[:, None])[..., None], s_new_p[:, None, :], np.moveaxis(s_rows[:, n_ch], 0, -1)),
-        )
-        d_pair = np.where(first, np.sum(e_at * np.conj(s_at), axis=-1) - pair[n_ch], 0.0)  # (B, 4)
-        cross = (pair @ k.cross)[None, :] + np.einsum('bj,bjc->bc', d_pair, k.cross[n_ch])
+        e_new_r = v_r[:, None] * e_sym
+        s_new_p = v_p[:, None] * d_sym
+        s_base: np.ndarray = bsm.sym_direct  # unweighted, (K, L)
+
+        def new_pair(n: np.ndarray) -> np.ndarray:
+            """pair[n] after each candidate's move, n (B,)."""
+            m = k.shift[n]
+            e = np.where((m == r)[:, None], e_new_r, e_rows[:, m].T)
+            s_at: np.ndarray = np.where((n == r)[:, None], v_r[:, None] * s_base[:, n].T, s_rows[:, n].T)
+            s_at = np.where((n == p)[:, None], s_new_p, s_at)
+            return np.sum(e * np.conj(s_at), axis=-1)
+
+        changed = [(r - l0) % L, p] + ([r] if aware and not np.all(same) else [])  # r = p: nothing more
+        cross = (pair @ k.cross)[None, :]
+        for j, n in enumerate(changed):
+            delta = new_pair(n) - pair[n]
+            for earlier in changed[:j]:  # each changed index counts once
+                delta = np.where(n == earlier, 0.0, delta)
+            cross = cross + delta[:, None] * k.cross[n]
         n_d, n_f = k.shape
         out = (k.p_sen * (abs2(mean) + 2 * np.real(cross))).reshape(-1, n_d, n_f) + k.p_sen * var_delay[:, :, None]
         if aware:

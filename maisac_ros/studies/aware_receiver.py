@@ -150,8 +150,8 @@ def markdown_tables(same_designs: list[dict], designed: list[dict]) -> str:
         '### Same designs, two BS receivers',
         '',
         '| scheme | rho | BS P_D matched | BS P_D aware | P(BS strongest = true) matched | ... aware | '
-        'SINR_BS matched | SINR_BS aware | Eve P(true) | Eve P(dummy) |',
-        '|---|---|---|---|---|---|---|---|---|---|',
+        'SINR_BS matched / aware | Xi_BS matched / aware | Theta_BS matched / aware | Eve P(true) | Eve P(dummy) |',
+        '|---|---|---|---|---|---|---|---|---|---|---|',
     ]
     by = {(r['scheme'], r['rho'], r['receiver']): r for r in same_designs}
     for m in _order(r for r in same_designs if r['receiver'] == 'matched'):
@@ -159,8 +159,9 @@ def markdown_tables(same_designs: list[dict], designed: list[dict]) -> str:
         assert (a['p_eve_true'], a['p_eve_dummy']) == (m['p_eve_true'], m['p_eve_dummy'])  # the same trials
         out.append(
             f'| {m["scheme"]} | {m["rho"]:.1f} | {_pm(m, "p_bs_detect")} | {_pm(a, "p_bs_detect")} | '
-            f'{_pm(m, "p_bs_strongest_true")} | {_pm(a, "p_bs_strongest_true")} | {m["sinr_bs_true"]:.2f} | '
-            f'{a["sinr_bs_true"]:.2f} | {_pm(m, "p_eve_true")} | {_pm(m, "p_eve_dummy")} |'
+            f'{_pm(m, "p_bs_strongest_true")} | {_pm(a, "p_bs_strongest_true")} | '
+            f'{m["sinr_bs_true"]:.2f} / {a["sinr_bs_true"]:.2f} | {m["xi_bs"]:.2f} / {a["xi_bs"]:.2f} | '
+            f'{m["theta_bs"]:.2f} / {a["theta_bs"]:.2f} | {_pm(m, "p_eve_true")} | {_pm(m, "p_eve_dummy")} |'
         )
     out += [
         '',
