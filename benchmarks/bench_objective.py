@@ -8,8 +8,7 @@
             and passed to `design.analyse` one at a time
 * batch   : `optim.evaluator.Evaluator.sweep` - the whole sweep as one batch, only the moved pulse's
             channel vectors recomputed, Eve's 16 maps kept in shared-echo form
-Targets (issue 2): batch >= 50x loop and >= 20 000 candidate evaluations/s. Also: the sweep with
-the trajectory-aware BS receiver (`sensing.bs_receiver: aware`) against the matched one.
+Targets (issue 2): batch >= 50x loop and >= 20 000 candidate evaluations/s.
 Run: .venv/bin/python benchmarks/bench_objective.py
 """
 
@@ -82,19 +81,6 @@ def main() -> None:
     print(
         f'  batch / loop = {batch_rate / loop_rate:.1f}x   (target >= 50x; batch target >= 20000/s: '
         f'{"met" if batch_rate >= 20000 else "NOT met"})'
-    )
-    # the same sweep with the trajectory-aware BS receiver (its reference changes with each Tx move)
-    aware = load_config(overrides={'sensing.bs_receiver': 'aware'})
-    ev_a = Evaluator(aware, design.code, 0.5)
-    state_a = make_state(ev_a, stage_spec('hc'), design.w, design.p_tx, design.p_rx)
-    rates: dict[str, list[float]] = {'matched': [], 'aware': []}
-    for _ in range(5):  # interleaved: the host's load moves both alike
-        for name, e, st in (('matched', ev, state), ('aware', ev_a, state_a)):
-            rates[name].append(best_rate(lambda e=e, st=st: e.sweep(st.pc, st.w, st.p_tx, st.p_rx, moves), n, 1))
-    med = {k: float(np.median(v)) for k, v in rates.items()}
-    print(
-        f'  sweep, sensing.bs_receiver matched {med["matched"]:.0f}/s, aware {med["aware"]:.0f}/s '
-        f'(medians of 5 interleaved; aware / matched = {med["aware"] / med["matched"]:.2f})'
     )
 
 
