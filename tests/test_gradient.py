@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from maisac_ros.config import load_config
+from maisac_ros.model.bs_receiver import reference_gain, reference_gain_vjp
 from maisac_ros.model.design import initial_design
 from maisac_ros.optim.evaluator import Evaluator
 from maisac_ros.optim.smooth_surrogates import DIFFERENTIABLE, EXACT, Smoothing, SurrogateModel, backward, forward
@@ -113,3 +114,36 @@ def test_each_surrogate_gradient_matches_finite_differences(overrides, term):
         # roundoff of the difference scales with the size of the terms, not with their sum
         size = sum(float(np.sum(np.abs(np.conj(g) * d))) for g, d in zip(analytic, direction, strict=True))
         assert an == pytest.approx(fd, rel=1e-6, abs=1e-6 * size + 1e-12), (term, group, an, fd)
+
+
+@pytest.mark.parametrize('overrides', [{}, {'scenario.echo_tx_state': 'tx', 'scenario.signals_before_cpi': 'zero'}])
+def test_aware_bs_reference_forward_and_its_chain_rule(overrides):
+    """sensing.bs_receiver: aware in the gradient method: forward with q = reference_gain(P_t) is the
+    batched evaluator's aware map; the gradient through q(P_t) (reference_gain_vjp) matches finite
+    differences of the surrogates with q recomputed from the moved trajectory."""
+    cfg, code, w, p_tx, p_rx = moving_design({**overrides, 'sensing.bs_receiver': 'aware'})
+    sc = cfg.scenario
+    m = SurrogateModel.build(cfg, code)
+    ev = Evaluator(cfg, code, 0.5)
+    want = ev.surrogates(ev.channels(p_tx, p_rx), w)
+    got = forward(m, w, p_tx, p_rx, EXACT, reference_gain(p_tx, sc)).surrogates
+    for f in fields(want):
+        np.testing.assert_allclose(
+            np.asarray(getattr(got, f.name)), np.asarray(getattr(want, f.name)), rtol=1e-9, atol=1e-12, err_msg=f.name
+        )
+    adjoint = {'sinr_bs_true': 0.7, 'xi_bs': 2.0, 'theta_bs': -0.3, 'pi_bs': 1.1}
+
+    def value(p_tx_):
+        s = forward(m, w, p_tx_, p_rx, SMOOTH, reference_gain(p_tx_, sc)).surrogates
+        return float(sum(c * float(getattr(s, k)) for k, c in adjoint.items()))
+
+    grad = backward(m, forward(m, w, p_tx, p_rx, SMOOTH, reference_gain(p_tx, sc)), adjoint)
+    total = grad.p_tx + reference_gain_vjp(grad.reference, p_tx, sc)
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        d = rng.standard_normal(p_tx.shape) * 2e-4
+        fd = _directional_fd(value, (p_tx,), (d,), 1e-4)
+        an = float(np.sum(total * d))
+        assert an == pytest.approx(fd, rel=1e-6, abs=1e-9), (an, fd)
+        # the reference's share is not negligible: without it the gradient is wrong
+        assert abs(float(np.sum(grad.p_tx * d)) - fd) > 1e-3 * abs(fd)

@@ -66,13 +66,23 @@ def moving_start(config, seed=3, power=1.3):
 
 
 @pytest.mark.parametrize(
-    'stage, move, power', [('mws', True, 1.3), ('bcp', True, 0.7), ('b3', False, 1.3), ('b2', True, 0.7)]
+    'stage, move, power, receiver',
+    [
+        ('mws', True, 1.3, 'matched'),
+        ('bcp', True, 0.7, 'matched'),
+        ('b3', False, 1.3, 'matched'),
+        ('b2', True, 0.7, 'matched'),
+        ('hc', True, 1.3, 'aware'),  # the BS's reference moves with P_t (sensing.bs_receiver: aware)
+        ('b2', True, 0.7, 'aware'),
+    ],
 )
-def test_stage_objective_gradient_matches_finite_differences(stage, move, power):
-    config = load_config(overrides=GRADIENT)
+def test_stage_objective_gradient_matches_finite_differences(stage, move, power, receiver):
+    config = load_config(overrides={**GRADIENT, 'sensing.bs_receiver': receiver})
     w, p_tx, p_rx = moving_start(config, power=power)
     problem = DesignProblem(config, initial_design(config, 0.5, 3).code, 0.5)
     start = problem.point(stage_spec(stage), w, p_tx, p_rx)
+    want = analyse(w, p_tx, p_rx, config, DDKernel.build(problem.code, config.scenario)).surrogates
+    np.testing.assert_allclose(start.surrogates.sinr_bs_true, want.sinr_bs_true, rtol=1e-9)  # the receiver's map
     spec = (
         stage_spec('bcp', {k: v * 1.1 for k, v in preserve_floors(start.surrogates, config).items()})
         if stage == 'bcp'

@@ -43,6 +43,8 @@ __all__ = [
     'bs_map_model',
     'bs_sampled_reference',
     'echo_array_factor',
+    'reference_gain',
+    'reference_gain_vjp',
     'reference_weights',
     'weight_scale',
     'weighted_observation',
@@ -58,7 +60,7 @@ def echo_array_factor(a_t_h: np.ndarray, sc: Scenario) -> np.ndarray:
     return a_t_h[..., echo_indices(sc)[2], :] @ sensing_vector(sc)
 
 
-def weight_scale(energy: np.ndarray, sc: Scenario) -> np.ndarray:
+def weight_scale(energy: np.ndarray | float, sc: Scenario) -> np.ndarray:
     """sqrt(L / energy), the factor of v = conj(a_t^H s_sen) * factor; energy = sum_l |a_t^H s_sen|^2.
 
     A reference of zero energy (no sensing power toward the target at any pulse) gives v = 0 and
@@ -96,6 +98,39 @@ def weighted_observation(model: ObservationModel, weights: np.ndarray) -> Observ
     )
 
 
+def reference_gain(p_tx: np.ndarray, sc: Scenario) -> np.ndarray:
+    """The aware BS's per-pulse reference g[l] (= ||s_sen|| conj(v[l])): p_tx (L, N_tx, 3) [m] -> (L,).
+
+    What `optim.smooth_surrogates.forward` takes as ``reference`` (its q[l]; the matched receiver's
+    is ||s_sen|| at every pulse).
+    """
+    a_t_h = np.conj(ch.steering(np.asarray(p_tx, float), ch.unit_vector(sc.target_m), sc.wavelength_m))
+    return np.sqrt(sc.p_sen) * np.conj(reference_weights(a_t_h, sc))
+
+
+def reference_gain_vjp(grad_g: np.ndarray, p_tx: np.ndarray, sc: Scenario) -> np.ndarray:
+    """dJ/dP_t through `reference_gain`: grad_g (L,) = dJ/dRe g + j dJ/dIm g -> (L, N_tx, 3) [1/m].
+
+    g = kappa F with F[l] = a_t^H(P_t[s(l)]) s_sen (s: the echo's state pulse) and
+    kappa = ||s_sen|| sqrt(L / E), E = sum_l |F[l]|^2. Then dJ/dF = kappa G - (kappa S / E) F with
+    S = sum_l Re(conj(G[l]) F[l]), and with a = exp(j 2pi/lambda u.p) (the elements of a_t^H),
+    dJ/dp[s(l), n] = -(2pi/lambda) sqrt(P_sen / N_tx) Im(conj(dJ/dF[l]) a[s(l), n]) u.
+    """
+    u = ch.unit_vector(sc.target_m)
+    k0 = 2 * np.pi / sc.wavelength_m
+    a_t_h = np.exp(1j * k0 * (np.asarray(p_tx, float) @ u))  # (L, N)
+    state = echo_indices(sc)[2]
+    f = a_t_h[state] @ sensing_vector(sc)  # (L,)
+    energy = float(np.sum(abs2(f)))
+    kappa = float(np.sqrt(sc.p_sen) * weight_scale(energy, sc))
+    g = np.asarray(grad_g)
+    grad_f = kappa * g - (kappa * float(np.sum(np.real(np.conj(g) * f))) / max(energy, np.finfo(float).tiny)) * f
+    by_state = np.empty_like(grad_f)
+    by_state[state] = grad_f  # the echo at receive pulse l uses state s(l): a permutation
+    amp = np.sqrt(sc.p_sen / sc.n_tx)
+    return (-k0 * amp * np.imag(np.conj(by_state)[:, None] * a_t_h))[..., None] * u
+
+
 def bs_map_model(pc: PulseChannels, w: np.ndarray, sc: Scenario, receiver: str) -> ObservationModel:
     """The model whose matched (code) map is the BS's map under `receiver`.
 
@@ -110,14 +145,17 @@ def bs_map_model(pc: PulseChannels, w: np.ndarray, sc: Scenario, receiver: str) 
     return weighted_observation(model, reference_weights(pc.a_t_h, sc))
 
 
-def bs_sampled_reference(code: np.ndarray, p_tx: np.ndarray, config: Config) -> SampledMapReference:
+def bs_sampled_reference(
+    code: np.ndarray, p_tx: np.ndarray, config: Config, receiver: str | None = None
+) -> SampledMapReference:
     """`ddmap.SampledMapReference` of the BS for one design: code (L,), p_tx (L, N_tx, 3) [m].
 
-    'matched' ignores p_tx (the paper's reference); 'aware' folds v[l] into the reference, so
-    ``.map(ybar)`` is A_BS of the module docstring for the combined BS samples ybar (..., L).
+    receiver : 'matched' | 'aware' | None (= config.sensing.bs_receiver). 'matched' ignores p_tx
+    (the paper's reference); 'aware' folds v[l] into the reference, so ``.map(ybar)`` is A_BS of
+    the module docstring for the combined BS samples ybar (..., L).
     """
     sc = config.scenario
-    receiver = config.sensing.bs_receiver
+    receiver = config.sensing.bs_receiver if receiver is None else receiver
     if receiver == 'matched':
         return SampledMapReference.build(code, sc)
     if receiver != 'aware':

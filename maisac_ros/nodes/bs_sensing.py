@@ -6,11 +6,13 @@ over Omega \\ (G_true u G_dum) (the paper's §V rule; docs/model.md §5-§6). Th
 is ``true`` (detected) or ``none``; ``detected_cells`` lists every bin above the threshold outside
 the dummy's guard.
 
-The receiver is the config's ``sensing.bs_receiver`` (like every node's scenario: ``config_file``
-/ ``config_overrides``, so it is the one the optimizer designed for and `simulate_cpi` uses):
-``matched`` correlates with the probing code (``model.ddmap.dd_map``; the ProbingReference suffices),
-``aware`` with the per-pulse reference of the design's Tx trajectory (docs/model.md §9), which it
-takes from the design's message on /maisac/design (latched).
+The receiver (parameter ``bs_receiver``; ``config``, the default, is the config's
+``sensing.bs_receiver`` - the one the optimizer designed for and `simulate_cpi` uses; ``matched``
+or ``aware`` override it, e.g. to watch a design made for one receiver with the other):
+``matched`` correlates with the probing code (``model.ddmap.dd_map``; the ProbingReference
+suffices), ``aware`` with the per-pulse reference of the design's Tx trajectory (docs/model.md
+§9), which it takes from the design's message on /maisac/design (latched). Its DDMap and
+Detection say which: ``reference`` is ``code`` or ``aware``.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from maisac_msgs.msg import DDMap, Detection
 
+from maisac_ros.config import BS_RECEIVERS
 from maisac_ros.detectors.base import NONE, TRUE, Decisions
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
 from maisac_ros.model.bs_receiver import bs_sampled_reference
@@ -30,9 +33,19 @@ from maisac_ros.ros.convert import detection_to_msg
 from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.map_node import SampledMapNode
 from maisac_ros.ros.node import run_node
+from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import REPORT_WRITER_QOS
 
-PARAMS = tuple(p for p in EVE_PARAMS if p.name in ('cpi_timeout_s', 'max_open_cpis'))
+PARAMS = (
+    Param(
+        'bs_receiver',
+        'config',
+        "the BS's matched filter: matched (the probing code), aware (the per-pulse reference of the "
+        "design's Tx trajectory, docs/model.md §9), config (sensing.bs_receiver)",
+        choices=('config', *BS_RECEIVERS),
+    ),
+    *(p for p in EVE_PARAMS if p.name in ('cpi_timeout_s', 'max_open_cpis')),
+)
 
 
 class BsSensing(SampledMapNode):
@@ -46,20 +59,23 @@ class BsSensing(SampledMapNode):
         self.cells = PaperDetector.for_bs(self.regions, sen.beta_th)
         self.pub_map = self.create_publisher(DDMap, topics.BS_DD_MAP, REPORT_WRITER_QOS)
         self.pub_det = self.create_publisher(Detection, topics.BS_DETECTION, REPORT_WRITER_QOS)
+        choice = self.params.bs_receiver
+        self.receiver = sen.bs_receiver if choice == 'config' else choice
+        self.reference_label = 'aware' if self.receiver == 'aware' else 'code'  # DDMap/Detection.reference
         inputs = [self.sub_obs, self.sub_ref]
-        if sen.bs_receiver == 'aware':
+        if self.receiver == 'aware':
             inputs.append(self.references_from_designs(self.aware_reference))
         self.announce_ready_when(inputs)
-        self.get_logger().info(f'receiver {sen.bs_receiver}')
+        self.get_logger().info(f'{self.receiver} receiver')
 
     def aware_reference(self, design: Design) -> SampledMapReference:
         """The trajectory-aware map reference of one design (its code and Tx trajectory)."""
-        return bs_sampled_reference(design.code, design.p_tx, self.config)
+        return bs_sampled_reference(design.code, design.p_tx, self.config, 'aware')
 
     def process(self, c: ClosedCpi, samples: np.ndarray, reference: SampledMapReference, design_id: str) -> None:
         sc, sen = self.config.scenario, self.config.sensing
-        power = reference.map(samples)  # = bs_sampled_reference(code, P_t, config).map(samples)
-        self.publish_map(c, power, design_id, 0)
+        power = reference.map(samples)  # = bs_sampled_reference(code, P_t, config, receiver).map(samples)
+        self.publish_map(c, power, design_id, 0, reference=self.reference_label)
         detected, eta = bs_detection(power, self.regions, sen.beta_th, sc.true_index)
         ti = sc.true_index
         n_f = sc.doppler_bins_hz.size
@@ -81,6 +97,7 @@ class BsSensing(SampledMapNode):
                 observer='bs',
                 complete=c.complete,
                 run_id=self.run_gate.run_id,
+                reference=self.reference_label,
             )
         )
 

@@ -35,6 +35,7 @@ import numpy as np
 from scipy.optimize import Bounds
 
 from maisac_ros.config import AO_STAGES, Config
+from maisac_ros.model.bs_receiver import reference_gain, reference_gain_vjp
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import Design
 from maisac_ros.model.geometry import regions_for
@@ -136,6 +137,11 @@ class DesignProblem:
         self.tol = geo.tolerance_m
         self.pairs_tx = np.triu_indices(sc.n_tx, 1)
         self.pairs_rx = np.triu_indices(sc.n_rx, 1)
+        self.aware_bs = config.sensing.bs_receiver == 'aware'  # the BS's reference follows P_t
+
+    def bs_reference(self, p_tx: np.ndarray) -> np.ndarray | None:
+        """The BS's per-pulse reference for `forward` (None: the paper's matched one)."""
+        return reference_gain(p_tx, self.config.scenario) if self.aware_bs else None
 
     # --- variables -------------------------------------------------------------------
     def pack(self, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, move_positions: bool) -> np.ndarray:
@@ -225,7 +231,11 @@ class DesignProblem:
     def point(
         self, spec: StageSpec, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, surrogates: Surrogates | None = None
     ) -> Point:
-        sur = forward(self.model, w, p_tx, p_rx).surrogates if surrogates is None else surrogates
+        sur = (
+            forward(self.model, w, p_tx, p_rx, reference=self.bs_reference(p_tx)).surrogates
+            if surrogates is None
+            else surrogates
+        )
         phi, search, viol = score(spec, sur, self.config)
         return Point(w, p_tx, p_rx, sur, float(phi), float(search), float(viol))
 
@@ -311,7 +321,7 @@ class StageObjective:
         self.stats.evaluations += 1
         v, p_tx, p_rx = problem.unpack(x, self.start, self.move_positions)
         w, factor = problem.power_limit(v)
-        tape = forward(problem.model, w, p_tx, p_rx, self.smoothing)
+        tape = forward(problem.model, w, p_tx, p_rx, self.smoothing, problem.bs_reference(p_tx))
         s = tape.surrogates
         value = 0.0
         adjoint: dict[str, Any] = {}
@@ -348,7 +358,10 @@ class StageObjective:
         parts = [g_v.real.ravel(), g_v.imag.ravel()]
         geometry_ok = True
         if self.move_positions:
-            g_tx, g_rx = grad.p_tx[..., :2].copy(), grad.p_rx[..., :2].copy()
+            g_p_tx = grad.p_tx
+            if problem.aware_bs:  # the aware BS's reference moves with P_t too
+                g_p_tx = g_p_tx + reference_gain_vjp(grad.reference, p_tx, problem.config.scenario)
+            g_tx, g_rx = g_p_tx[..., :2].copy(), grad.p_rx[..., :2].copy()
             geo_terms, geometry_ok = problem.geometry_terms(p_tx, p_rx, margin)
             for kind, idx, g, d, inv in geo_terms:
                 pen, dpen = self._penalty(f'{kind}{idx}', g)

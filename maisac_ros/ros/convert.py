@@ -219,8 +219,8 @@ def ddmap_to_msg(
 ) -> DDMap:
     """DD map ``power`` (n_delay, n_doppler), linear, with its axes -> DDMap message of run ``run_id``.
 
-    reference: what the matched filter correlated with - 'code' (s_ref) or 'direct' (Eve's
-    direct-path samples, docs/model.md §9)."""
+    reference: what the matched filter correlated with - 'code' (s_ref), 'direct' (Eve's
+    direct-path samples) or 'aware' (the BS's trajectory-aware reference; docs/model.md §9)."""
     p = np.asarray(power, dtype=np.float64)
     d = np.asarray(delays)
     f = np.asarray(dopplers_hz, dtype=np.float64)

@@ -11,4 +11,4 @@ float64[] dopplers_hz       # Doppler axis [Hz], length n_doppler
 float64[] power             # D [W, linear], n_delay x n_doppler row-major
 bool complete               # false if pulses of the CPI were lost (map formed from fewer)
 uint32 pulses_used          # number of pulses that entered the map
-string reference            # the matched filter's reference: "code" (s_ref = sqrt(P_sen) c) | "direct" (Eve's direct-path samples)
+string reference            # the matched filter's reference: "code" (s_ref = sqrt(P_sen) c) | "direct" (Eve's direct-path samples) | "aware" (the BS's trajectory-aware g[l] c)

@@ -14,4 +14,4 @@ float64 threshold           # detection threshold [W, linear]; for CFAR the one 
 float64 peak                # map power at the decided bin [W, linear] (map maximum when "none")
 uint32[] detected_cells     # every detected bin, flattened pairs (delay_index, doppler_index, ...)
 bool complete               # false if the map was formed from an incomplete CPI
-string reference            # reference of the map decided on: "code" | "direct" (as DDMap.reference)
+string reference            # reference of the map decided on: "code" | "direct" | "aware" (as DDMap.reference)

@@ -327,6 +327,7 @@ def test_lockstep_graph_equals_core_with_the_aware_bs_receiver(tmp_path, rclpy_c
         got = convert.msg_to_ddmap(bs_maps[k]).power
         np.testing.assert_allclose(got, ref.bs_map, rtol=1e-9, atol=0)
         assert bs_maps[k].complete and bs_maps[k].pulses_used == L
+        assert bs_maps[k].reference == bs_dets[k].reference == 'aware'
         assert (bs_dets[k].outcome == 'true') == ref.bs_detected
         np.testing.assert_allclose(bs_dets[k].threshold, ref.bs_threshold, rtol=1e-9)
         np.testing.assert_allclose(convert.msg_to_ddmap(eve_maps[k]).power, ref.eve_map[0], rtol=1e-9, atol=0)
@@ -745,6 +746,7 @@ def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:
             ['-p', "config_overrides:='{sensing.bs_receiver: smart}'"],
             'sensing.bs_receiver: must be one of matched|aware',
         ),
+        ('bs_sensing', ['-p', 'bs_receiver:=smart'], 'bs_sensing.bs_receiver: must be one of config|matched|aware'),
     ],
 )
 def test_invalid_parameter_refused_at_start(ros_env, module, args, needle):
@@ -766,6 +768,33 @@ def test_infeasible_first_design_says_how_to_run_it_anyway(ros_env, tmp_path):
     assert r.returncode == 1, r.stderr[-2000:]
     assert 'breaks constraints' in r.stderr and 'SINR_BS 3.559 < 4' in r.stderr
     assert '--allow-infeasible' in r.stderr and 'require_feasible:=false' in r.stderr
+
+
+def test_bs_sensing_receiver_parameter_overrides_the_config(rclpy_context):
+    """bs_receiver: config (default) = sensing.bs_receiver; matched / aware override it; only the
+    aware receiver takes the designs (their Tx trajectories) from /maisac/design."""
+    from maisac_ros.nodes.bs_sensing import BsSensing
+
+    cases = [
+        ([], 'matched'),
+        ([Parameter('bs_receiver', value='aware')], 'aware'),
+        ([Parameter('config_overrides', value='{sensing.bs_receiver: aware}')], 'aware'),
+        (
+            [
+                Parameter('config_overrides', value='{sensing.bs_receiver: aware}'),
+                Parameter('bs_receiver', value='matched'),
+            ],
+            'matched',
+        ),
+    ]
+    for overrides, want in cases:
+        node = BsSensing(context=rclpy_context, parameter_overrides=overrides)
+        try:
+            assert node.receiver == want and (node.design_reference is not None) == (want == 'aware')
+            subscribed = {name for name, _ in node.get_subscriber_names_and_types_by_node(node.get_name(), '/')}
+            assert (topics.DESIGN in subscribed) == (want == 'aware'), subscribed
+        finally:
+            node.destroy_node()
 
 
 def test_set_parameter_rejects_invalid(rclpy_context):
