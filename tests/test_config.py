@@ -152,6 +152,24 @@ def test_sha256_changes_with_an_override_and_is_stable_otherwise(cfg):
     assert cfg.sha256 not in changed and len(changed) == 4
 
 
+def test_bs_receiver_is_hashed_except_at_its_default(cfg):
+    """sensing.bs_receiver changes designs, so 'aware' changes the hash; 'matched' (the default)
+    hashes as if the key did not exist, so designs made before the option keep their hash."""
+    import hashlib
+    import json
+    from dataclasses import fields
+
+    from maisac_ros.config import _canonical
+
+    aware = load_config(overrides={'sensing.bs_receiver': 'aware'})
+    assert aware.sha256 != cfg.sha256
+    sections = {f.name: _canonical(getattr(cfg, f.name)) for f in fields(cfg) if f.name != 'raw'}
+    assert 'bs_receiver' not in sections['sensing'] and 'omega' in sections['sensing']
+    text = json.dumps(sections, sort_keys=True, separators=(',', ':'))
+    assert hashlib.sha256(text.encode()).hexdigest() == cfg.sha256
+    assert _canonical(aware.sensing)['bs_receiver'] == 'aware'
+
+
 def test_extends_merges_a_partial_file_over_its_base(tmp_path):
     from maisac_ros.config import default_config_path
 
