@@ -244,7 +244,10 @@ def test_evaluate_with_the_aware_receiver_keeps_its_keys(tmp_path, capsys, desig
             '--json',
             str(out_json),
         )
-        assert code == 0 and err == ''
+        assert code == 0, err
+        # the design was made under the default (matched) config: under the aware one it is
+        # evaluated with a one-line warning that its config differs
+        assert (err == '') == (receiver == 'matched') and err.count('\n') <= 1, err
         reports[receiver] = json.loads(out_json.read_text())
     assert reports['matched'].keys() == reports['aware'].keys()
     r = reports['aware']
