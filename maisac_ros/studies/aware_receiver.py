@@ -24,7 +24,7 @@ from tqdm import tqdm
 from maisac_ros.config import BS_RECEIVERS, Config, config_from_dict
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import SCHEMES, Design, design_report
-from maisac_ros.simulation.monte_carlo import monte_carlo
+from maisac_ros.simulation.monte_carlo import PROBABILITIES, monte_carlo
 from maisac_ros.storage.design_file import load_design
 from maisac_ros.studies.reproduce import FIG2_RHO, design_path
 
@@ -38,15 +38,6 @@ __all__ = [
 
 #: What each record keeps of a design's surrogates (design_report under the record's receiver).
 SURROGATE_KEYS = ('sinr_bs_true', 'xi_bs', 'pi_bs', 'theta_bs', 'psi_eve', 'delta_dom', 'delta_thr', 'delta_pk')
-#: ... and of its Monte Carlo (monte_carlo(...).probabilities()).
-PROBABILITY_KEYS = (
-    'p_bs_detect',
-    'p_bs_strongest_true',
-    'p_eve_true',
-    'p_eve_dummy',
-    'p_eve_other',
-    'p_eve_none',
-)
 
 
 def with_bs_receiver(config: Config, receiver: str) -> Config:
@@ -70,7 +61,7 @@ def _record(design: Design, config: Config, trials: int | None, seed: int | None
     metrics = design_report(design, config)
     p = monte_carlo(design, config, trials_per_point=trials, seed=seed).probabilities()
     rec: dict = {k: float(metrics[k]) for k in SURROGATE_KEYS}
-    for key in PROBABILITY_KEYS:
+    for key in PROBABILITIES:  # each with its standard error
         rec[key], rec[key + '_se'] = p[key], p[key + '_se']
     rec['trials'] = p['trials']
     rec['feasible'] = bool(metrics['feasible'])
