@@ -1,4 +1,5 @@
-"""Bags recorded before the messages carried a run id (tests/data/bag_before_run_id.mcap, main at
+"""Bags recorded before the layout change (tests/data/bag_before_layout.mcap, the nodes of main at
+50b1d19) and before the messages carried a run id (tests/data/bag_before_run_id.mcap, main at
 95bfb68) replay into today's nodes.
 
 * `bag_schemas.Reencoder`: every message of the old bag, re-encoded for the installed
@@ -29,8 +30,9 @@ from maisac_ros.storage.schemas import ros2msg_schema_text
 
 pytestmark = pytest.mark.ros
 
-OLD_BAG = project_root() / 'tests' / 'data' / 'bag_before_run_id.mcap'
+OLD_BAGS = [project_root() / 'tests' / 'data' / name for name in ('bag_before_layout.mcap', 'bag_before_run_id.mcap')]
 N_CPIS = 3
+old_bags = pytest.mark.parametrize('old_bag', OLD_BAGS, ids=lambda p: p.stem)
 STARTS_NODES = (
     'starts nodes and a player as separate processes: discovery of late joiners on a loaded 2-core machine can '
     "exceed the test's wait"
@@ -55,12 +57,13 @@ def _assert_fields_equal(old, new, defs: MsgDefinitions, msg_type: str, path: st
             assert a == b, where
 
 
-def test_every_old_message_reencodes_to_rclpys_bytes_with_an_empty_run_id():
-    info = bag_topics(OLD_BAG)
-    decoded = {m.log_time_ns: m.data for m in decode_bag(OLD_BAG)}  # with the bag's schemas
+@old_bags
+def test_every_old_message_reencodes_to_rclpys_bytes_with_an_empty_run_id(old_bag):
+    info = bag_topics(old_bag)
+    decoded = {m.log_time_ns: m.data for m in decode_bag(old_bag)}  # with the bag's schemas
     converters: dict[str, Reencoder] = {}
     seen: dict[str, int] = {}
-    for m in read_bag(OLD_BAG):
+    for m in read_bag(old_bag):
         if not m.msg_type.startswith('maisac_msgs/'):
             continue
         conv = converters.setdefault(m.msg_type, Reencoder(m.msg_type, info[m.topic]['schema']))
@@ -105,7 +108,8 @@ def _detections(messages) -> dict[tuple[str, str], dict[int, tuple]]:
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_NODES)
-def test_an_old_bag_replays_into_todays_nodes(ros_env, rclpy_context, tmp_path):
+@old_bags
+def test_an_old_bag_replays_into_todays_nodes(old_bag, ros_env, rclpy_context, tmp_path):
     import os
 
     import rclpy
@@ -114,7 +118,7 @@ def test_an_old_bag_replays_into_todays_nodes(ros_env, rclpy_context, tmp_path):
 
     from maisac_ros.ros.qos import REPORT_QOS
 
-    live = _detections(m.data for m in decode_bag(OLD_BAG) if m.msg_type.endswith('/Detection'))
+    live = _detections(m.data for m in decode_bag(old_bag) if m.msg_type.endswith('/Detection'))
     assert sorted(live) == [('bs', 'paper'), ('eve', 'paper')]
     rp = f'/old{os.getpid()}'  # topics of the test's own: nothing else on the domain reaches these nodes
     inputs = ('/maisac/obs/eve', '/maisac/obs/bs', '/maisac/probing_reference', '/maisac/cpi_status', '/maisac/ready')
@@ -172,7 +176,7 @@ def test_an_old_bag_replays_into_todays_nodes(ros_env, rclpy_context, tmp_path):
                 'maisac_ros.nodes.player',
                 '--ros-args',
                 '-p',
-                f'bag:={OLD_BAG}',
+                f'bag:={old_bag}',
                 '-p',
                 'rate:=0.0',
                 '-p',
