@@ -358,19 +358,19 @@ class RecorderNode(ParamNode):
             if not infos:
                 continue
             offered = [i.qos_profile for i in infos]
-            need = subscription_qos(offered, None, self.keep_all)
+            matching_qos = subscription_qos(offered, None, self.keep_all)
             too_strict = (
                 st.qos.reliability == QoSReliabilityPolicy.RELIABLE
-                and need.reliability != QoSReliabilityPolicy.RELIABLE
+                and matching_qos.reliability != QoSReliabilityPolicy.RELIABLE
             ) or (
                 st.qos.durability == QoSDurabilityPolicy.TRANSIENT_LOCAL
-                and need.durability != QoSDurabilityPolicy.TRANSIENT_LOCAL
+                and matching_qos.durability != QoSDurabilityPolicy.TRANSIENT_LOCAL
             )
             if too_strict:
                 self.get_logger().warning(
                     f'{topic}: publishers offer less than the subscribed QoS; resubscribing with the offered one'
                 )
-                self._subscribe(topic, st.msg_type, need)
+                self._subscribe(topic, st.msg_type, matching_qos)
 
     def not_ready(self) -> list[str]:
         """Why the recorder may not announce ready yet ([] = it hears every publisher)."""

@@ -20,7 +20,7 @@ seed and the scheme are the task's key (``<sha256[:16]>-<scheme>-s<seed>``).
 Files under the output directory:
 
 * ``tasks/<key>.json``: the finished task (its result, wall and CPU time, worker), written atomically
-  when it finishes; ``designs/<key>.npz``: its design (SPEC §8 file). A task is done when both read
+  when it finishes; ``designs/<key>.npz``: its design (docs/model.md §8 file). A task is done when both read
   back; a re-run computes only the others. Writing a key again replaces its files (the same result;
   the timing of the last run), so a task that ran twice still leaves one record.
 * ``results.json`` (a list, one record per task of this sweep in plan order: scheme, seed, rho,
