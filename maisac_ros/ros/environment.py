@@ -6,18 +6,24 @@ every network interface (``ROS_LOCALHOST_ONLY`` is ignored by Kilted). ``ROS_LOG
 per-process log files inside the project instead of ``~/.ros/log``. The Fast DDS profile shortens
 discovery of late joiners (≈ 3 s → < 1 s).
 
-Values already set by the user always win. Call :func:`apply_ros_environment` before
-``rclpy.init()`` in-process, or pass ``env=ros_environment()`` to a subprocess.
+Values already set by the user always win, except the two discovery variables when
+``maisac launch --peers`` names peers (:func:`peers_environment`: loopback plus exactly those
+hosts). Call :func:`apply_ros_environment` before ``rclpy.init()`` in-process, or pass
+``env=ros_environment()`` to a subprocess.
 """
 
 from __future__ import annotations
 
 import contextlib
+import ipaddress
 import os
+import re
+import socket
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
+from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import project_root, shipped_config
 
 FASTDDS_PROFILE_NAME = 'fastdds_fast_discovery.xml'
@@ -44,15 +50,90 @@ def ros_defaults() -> dict[str, str]:
     return defaults
 
 
-def ros_environment(env: Mapping[str, str] | None = None) -> dict[str, str]:
+def ros_environment(env: Mapping[str, str] | None = None, peers: Sequence[str] = ()) -> dict[str, str]:
     """Return a copy of ``env`` (default ``os.environ``) with the project's ROS defaults added.
 
-    Values already present in ``env`` are kept (user overrides win).
+    Values already present in ``env`` are kept (user overrides win); with ``peers`` (checked
+    addresses, `parse_static_peers`) the discovery variables are `peers_environment`'s, whatever
+    ``env`` says: the user asked for exactly those hosts.
     """
     out = dict(os.environ if env is None else env)
     for key, value in ros_defaults().items():
         out.setdefault(key, value)
+    if peers:
+        out.update(peers_environment(peers))
     return out
+
+
+def peers_environment(peers: Sequence[str]) -> dict[str, str]:
+    """The discovery variables of a graph split over hosts: loopback plus exactly ``peers``.
+
+    ``LOCALHOST`` with ``ROS_STATIC_PEERS`` (rmw_fastrtps, Kilted): the participant listens on no
+    multicast locator and announces itself by unicast to 127.0.0.1 and to each peer (every
+    participant port of the domain, 32 per host), never to the multicast group; ``SUBNET`` would add
+    the multicast group 239.255.0.1 to those announcements, and ``OFF`` ignores the peers and
+    discovers nothing at all. Measured in tests/ros/test_multihost.py; docs/multihost.md.
+    """
+    return {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST', 'ROS_STATIC_PEERS': ';'.join(peers)}
+
+
+#: A host name as RFC 1123 spells one: dot-separated labels of letters, digits and inner hyphens.
+_HOST_LABEL = re.compile(r'(?!-)[A-Za-z0-9-]{1,63}(?<!-)')
+#: rmw's limit on one ROS_STATIC_PEERS entry (RMW_DISCOVERY_OPTIONS_STATIC_PEERS_MAX_LENGTH - 1).
+PEER_MAX_LENGTH = 255
+
+
+def parse_static_peers(text: str, field: str = '--peers') -> list[str]:
+    """``ADDR,ADDR,...`` -> the peers, each an IPv4 address of a host or a host name that resolves
+    to one (as rmw_fastrtps takes them: the first IPv4 address of the name).
+
+    Refused, with MaisacInputError naming ``field``: an empty list or entry, the same peer twice,
+    an entry that is neither (``10.0.0.300``, ``a;b``), an IPv6 address (rmw_fastrtps resolves
+    peers to IPv4 only), an address that is no single host (``0.0.0.0``, multicast, broadcast:
+    discovery would leave for every host they reach), a name that does not resolve (a node would
+    fail to start). A name is looked up here, once, as each node would look it up.
+    """
+    allowed = 'a comma-separated list of IPv4 addresses or host names of the other hosts'
+    peers = [p.strip() for p in str(text).split(',')]
+    if not any(peers):
+        raise MaisacInputError(field, allowed, text)
+    seen: set[str] = set()
+    for peer in peers:
+        if not peer:
+            raise MaisacInputError(field, allowed + ' (an empty entry)', text)
+        if peer in seen:
+            raise MaisacInputError(field, 'each peer once', peer)
+        seen.add(peer)
+        if re.fullmatch(r'[0-9.]+', peer):  # looks like a dotted quad: must be one, no DNS lookup
+            try:
+                address = ipaddress.IPv4Address(peer)
+            except ValueError:
+                raise MaisacInputError(field, 'IPv4 addresses a.b.c.d with each part in 0..255', peer) from None
+            _check_single_host(address, field)
+            continue
+        if ':' in peer:
+            try:
+                ipaddress.IPv6Address(peer)
+            except ValueError:
+                pass
+            else:
+                raise MaisacInputError(field, 'IPv4 addresses (rmw_fastrtps resolves peers to IPv4 only)', peer)
+        labels = peer.rstrip('.').split('.')
+        if len(peer) > PEER_MAX_LENGTH or not all(_HOST_LABEL.fullmatch(label) for label in labels):
+            raise MaisacInputError(field, 'IPv4 addresses or host names (letters, digits, hyphens, dots)', peer)
+        try:
+            resolved = socket.getaddrinfo(peer, None, socket.AF_INET)
+        except (socket.gaierror, UnicodeError) as exc:
+            raise MaisacInputError(field, 'host names that resolve to an IPv4 address', f'{peer}: {exc}') from None
+        _check_single_host(ipaddress.IPv4Address(resolved[0][4][0]), field, peer)
+    return peers
+
+
+def _check_single_host(address: ipaddress.IPv4Address, field: str, name: str | None = None) -> None:
+    if address.is_unspecified or address.is_multicast or address == ipaddress.IPv4Address('255.255.255.255'):
+        kind = 'unspecified' if address.is_unspecified else 'multicast' if address.is_multicast else 'broadcast'
+        shown = str(address) if name is None else f'{name} = {address}'
+        raise MaisacInputError(field, f'the address of one host, not {kind}', shown)
 
 
 def apply_ros_environment() -> dict[str, str]:
