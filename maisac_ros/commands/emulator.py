@@ -8,6 +8,9 @@
   progress for ``--stall-timeout`` s stops the run naming the node (`maisac_ros.ros.watch`), and
   the end prints the demo's summary table (also after a failure: what came in) and what the
   bag holds.
+  ``--nodes`` starts only some of them (one part of a graph split over hosts, each part launched
+  with the same settings and ``--run-id`` on its host) and ``--peers`` names the other hosts DDS
+  discovers (docs/multihost.md).
 * ``demo``  the main job: the graph for 20 CPIs with the optimiser's design (full AO, then one
   warm-start step per CPI), then a summary table — Eve's outcome counts per detector, the BS's
   P_D, the UE SINRs — and ``summary.json`` / ``summary.txt`` in ``--output``.
@@ -52,6 +55,7 @@ from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.paths import absolute_path
 from maisac_ros.resources import project_root
+from maisac_ros.ros.environment import parse_static_peers
 from maisac_ros.ros.launcher import ROS_PARAMS, GraphOptions, Launcher, ProcessSpec, build_graph, launch_section
 from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings
 from maisac_ros.storage.atomic import write_text_atomic
@@ -135,6 +139,19 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('launch', help='run the ROS 2 emulator graph (separate processes) until done or Ctrl-C')
     _add_graph_args(p, None)
+    hosts = p.add_argument_group('a graph over several hosts (docs/multihost.md)')
+    hosts.add_argument(
+        '--nodes',
+        metavar='NAME,...',
+        help='start only these nodes of the graph (optimizer, bs_tx, channel, eve_<detector>, bs_sensing, '
+        'ue_rx, monitor, recorder); the other hosts start the rest with the same settings',
+    )
+    hosts.add_argument(
+        '--peers',
+        metavar='ADDR,...',
+        help='IPv4 addresses or host names of the other hosts: DDS discovery reaches loopback and exactly '
+        'these (ROS_STATIC_PEERS, no multicast); default: loopback only',
+    )
     p.add_argument('--quiet', action='store_true', help="do not echo the nodes' output (logs are kept)")
     p.set_defaults(func=cmd_launch)
 
@@ -191,7 +208,9 @@ def graph_options(
         set_params.setdefault('channel', {})['eve_grid_index'] = args.eve_index
     if not opt:
         del set_params['optimizer']
+    nodes = getattr(args, 'nodes', None)  # launch only
     options = GraphOptions(
+        nodes=None if nodes is None else [n.strip() for n in nodes.split(',')],
         params_file=args.params,
         n_cpis=args.cpis,
         timing=args.timing,
@@ -294,19 +313,24 @@ def _run_dir(args: argparse.Namespace, default: Path) -> Path:
 
 def cmd_launch(args: argparse.Namespace) -> int:
     run_dir = _run_dir(args, project_root() / '.ros' / 'launch' / time.strftime('%Y%m%d_%H%M%S'))
+    peers = [] if args.peers is None else parse_static_peers(args.peers)
     specs, params = checked_graph(
         args, summary_file=run_dir / 'summary.json', progress_file=run_dir / 'progress.json', summary_at_end=True
     )
     for path in (run_dir / 'summary.json', run_dir / 'progress.json'):
         path.unlink(missing_ok=True)  # only now: a run with bad input leaves the last ones
     status = StatusLine()
-    launcher = Launcher(specs, params, run_dir, echo=not args.quiet, status=status)
+    launcher = Launcher(specs, params, run_dir, echo=not args.quiet, status=status, peers=peers)
     run_id = params['/**'][ROS_PARAMS].get('run_id', '')
     launcher.message(
         f'{len(specs)} nodes ({", ".join(s.name for s in specs)}), run {run_id}; params and logs in {run_dir}'
         + (f'; recording to {args.record}' if args.record else '')
         + '; Ctrl-C stops'
     )
+    if peers:
+        launcher.message(f'DDS discovery: loopback and the peers {", ".join(peers)} only (no multicast)')
+    if args.nodes is not None and not any(s.completes for s in specs):
+        launcher.message('this part runs neither bs_tx nor the monitor: it runs until Ctrl-C (or --timeout)')
     code = run_watched(launcher, args, params, status, run_dir / 'summary.json', run_dir / 'progress.json')
     if code == 0:
         launcher.message('run complete')

@@ -17,6 +17,13 @@ environment (``ros.environment.ros_environment()``: LOCALHOST discovery, project
   watch); a reason it returns stops the run like a failed node.
 
 Other processes join through ``extra`` specs (e.g. the recorder for ``--record``).
+
+A graph split over hosts (``maisac launch --nodes``, docs/multihost.md): every host builds the
+whole graph from the same settings, so bs_tx's ``consumers`` / ``ready_nodes`` and the recorder's
+``ready_publishers`` name the nodes of every host, and starts only its own part of it
+(`select_nodes`); ``--peers`` gives its processes the discovery environment of
+`maisac_ros.ros.environment.peers_environment`. A part finishes when the ``completes`` nodes it
+runs exit 0; a part that runs neither bs_tx nor the monitor runs until it is stopped.
 """
 
 from __future__ import annotations
@@ -59,6 +66,7 @@ __all__ = [
     'ready_publishers_param',
     'recorder_spec',
     'run_graph',
+    'select_nodes',
 ]
 
 STOP_TIMEOUT_S = 5.0
@@ -134,6 +142,11 @@ class GraphOptions:
     #: is '' (the default); '' = unbound nodes (each joins the first run it hears)
     run_id: str | None = None
     progress_file: Path | None = None  # the monitor's progress JSON (`maisac_ros.ros.watch`)
+    #: the part of the graph this host runs (node names as `build_graph` names them); None = all
+    nodes: list[str] | None = None
+    #: DDS static peers of this host's processes (checked: `environment.parse_static_peers`);
+    #: empty = loopback only
+    peers: list[str] = field(default_factory=list)
 
 
 #: ``cpu_affinity: auto`` in free timing: these nodes share the first half of the CPUs, every other
@@ -355,7 +368,34 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     unknown = sorted(set(options.set_params) - set(names))
     if unknown:
         raise MaisacInputError('-p NODE.PARAM=VALUE', 'a node of the graph: ' + ', '.join(names), ', '.join(unknown))
+    if options.nodes is not None:  # last: the wiring above is the whole graph's, on every host
+        specs, out = select_nodes(specs, out, options.nodes)
     return specs, out
+
+
+def select_nodes(specs: Sequence[ProcessSpec], params: dict, names: Sequence[str]) -> tuple[list[ProcessSpec], dict]:
+    """The part of a graph one host runs (``maisac launch --nodes``): the specs named, in the
+    graph's start order, and the params file cut to their sections and the shared ``/**``.
+
+    The params are the whole graph's (`build_graph`), so bs_tx still waits for the consumers and
+    ready nodes of every host. Raises MaisacInputError for no name, a name that is not a node of
+    the graph (the recorder is one with ``--record``), or a name given twice.
+    """
+    known = [s.name for s in specs]
+    hint = '' if 'recorder' in known else ' (recorder: with --record)'
+    allowed = 'a comma-separated list of nodes of this graph: ' + ', '.join(known) + hint
+    if not names:
+        raise MaisacInputError('--nodes', allowed, '')
+    seen: set[str] = set()
+    for name in names:
+        if name not in known:
+            raise MaisacInputError('--nodes', allowed, name)
+        if name in seen:
+            raise MaisacInputError('--nodes', 'each node once', name)
+        seen.add(name)
+    chosen = [s for s in specs if s.name in seen]
+    cut = {key: section for key, section in params.items() if key == '/**' or key in seen}
+    return chosen, cut
 
 
 # ------------------------------------------------------------------------------------ processes
@@ -425,6 +465,7 @@ class Launcher:
         env: dict[str, str] | None = None,
         out: TextIO = sys.stderr,
         status: Any = None,
+        peers: Sequence[str] = (),
     ) -> None:
         self.specs = list(specs)
         self.status = status  # a watch.StatusLine (the progress line), or None
@@ -432,7 +473,7 @@ class Launcher:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.params_file = self.run_dir / 'params.yaml'
         self.params_file.write_text(yaml.safe_dump(params, sort_keys=False))
-        self.env = ros_environment(env)
+        self.env = ros_environment(env, peers)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
         self.echo = echo
         self.out = out
@@ -585,6 +626,6 @@ def run_graph(
 ) -> int:
     """Build and run the graph; the exit status of `maisac launch`."""
     specs, params = build_graph(options, extra)
-    launcher = Launcher(specs, params, run_dir, echo=echo, out=out)
+    launcher = Launcher(specs, params, run_dir, echo=echo, out=out, peers=options.peers)
     launcher.message(f'{len(specs)} nodes ({", ".join(s.name for s in specs)}); logs in {run_dir}')
     return launcher.run(timeout_s=timeout_s, on_tick=on_tick)
