@@ -34,7 +34,6 @@ import numpy as np
 from maisac_msgs.msg import CpiStatus, DlReference, MAState, ProbingReference, Pulse
 from maisac_msgs.msg import Design as DesignMsg
 from rclpy._rclpy_pybind11 import RCLError
-from rclpy.duration import Duration
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
@@ -409,12 +408,8 @@ class BsTx(EmulatorNode):
         """Before exiting: every reader (a recorder that is behind, too) has acknowledged every
         pulse, state and reference. The consumers' statuses prove only that *they* are done; a
         writer that exits takes its unacknowledged samples with it (seen: a bag 16 pulses short
-        under load). At most ACK_TIMEOUT_S per publisher; Fast DDS answers within a heartbeat."""
-        for pub in (self.pub_pulse, self.pub_state, self.pub_ref, self.pub_dl_ref):
-            if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S)):
-                self.get_logger().warning(
-                    f'{pub.topic_name}: not every reader acknowledged the last samples within {ACK_TIMEOUT_S:g} s'
-                )
+        under load). At most ACK_TIMEOUT_S; Fast DDS answers within a heartbeat."""
+        self.wait_for_acks(ACK_TIMEOUT_S)
 
     def destroy_node(self) -> None:
         if self.timing_file is not None:

@@ -24,6 +24,7 @@ from typing import Any
 import yaml
 from maisac_msgs.msg import CpiStatus
 from rcl_interfaces.msg import SetParametersResult
+from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -45,6 +46,9 @@ from maisac_ros.yamlio import load_yaml
 #: Overrides a node may get without declaring them: rclpy's own, and the graph's shared ``/**``
 #: block (`COMMON_PARAMS`), which a params file hands to every node, tool nodes included.
 IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service', *(p.name for p in COMMON_PARAMS))
+#: At exit, an emulator node waits at most this long for its readers' acknowledgements
+#: (`EmulatorNode.wait_for_acks`): within the launcher's SIGINT grace (3 s, ros.launcher).
+EXIT_ACK_TIMEOUT_S = 1.5
 
 
 # ---------------------------------------------------------------------------------------- node
@@ -274,6 +278,27 @@ class EmulatorNode(ParamNode):
     def shutdown(self) -> None:
         self.report_foreign()
 
+    def wait_for_acks(self, timeout_s: float) -> bool:
+        """Wait until every reader of every publisher of this node has acknowledged every sample,
+        at most ``timeout_s`` in all; warn naming the topics that were not; True if all were.
+
+        A writer that exits takes its unacknowledged samples with it: a reader on another host
+        that lost a datagram (its socket buffer full) gets the repair only from a live writer
+        (seen in tests/ros/test_multihost.py: a recorder short of the last CPIs' reports). On one
+        host (shared memory) the acknowledgements are in at once.
+        """
+        deadline = time.monotonic() + timeout_s
+        late = []
+        for pub in self.publishers:
+            left = max(0.0, deadline - time.monotonic())
+            if pub.get_subscription_count() and not pub.wait_for_all_acked(Duration(seconds=left)):
+                late.append(pub.topic_name)
+        if late:
+            self.get_logger().warning(
+                f'not every reader acknowledged the last samples of {", ".join(late)} within {timeout_s:g} s'
+            )
+        return not late
+
 
 def _plain_logger(name: str):
     """A logger that works once the context is shut down (after SIGINT/SIGTERM: no /rosout)."""
@@ -380,6 +405,8 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
                 if profile is not None:
                     profile()
             code = int(node.exit_code or 0)
+            if isinstance(node, EmulatorNode):
+                node.wait_for_acks(EXIT_ACK_TIMEOUT_S)
             node.get_logger().info(
                 f'exiting ({"signal" if holder["signals"] else "done"}); CPU time {time.process_time():.2f} s'
             )
