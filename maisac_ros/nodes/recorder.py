@@ -6,7 +6,8 @@ The file follows rosbag2's MCAP ``ros2`` profile (schema ``ros2msg`` with depend
 messages, log and publish times, channel metadata ``offered_qos_profiles``), so ``ros2 bag
 play``, rerun and Foxglove open it. Chunks are zstd- (or lz4-) compressed and written when full
 and at least every ``flush_period_s`` (flushed to the kernel at once, fsynced by a background
-thread); SIGINT/SIGTERM finalise the file (summary, statistics, footer). After a SIGKILL every
+thread); SIGINT/SIGTERM finalise the file (summary, statistics, footer), once no message has
+come for ``drain_s`` (the repairs of writers on another host). After a SIGKILL every
 complete chunk is still readable with ``maisac_ros.storage.recovery.recover_bag``; the side file
 ``<output_file>.counts`` (updated in place for every message, so it survives the kill in the page
 cache) tells how many messages were received,
@@ -172,6 +173,14 @@ PARAMS = (
         "subscriber history: 'keep_last' (depth 1024; never slows a publisher) or 'keep_all' (a burst is "
         "buffered; but a full reader stops acknowledging and a reliable publisher's publish() can then fail)",
         choices=('keep_last', 'keep_all'),
+    ),
+    Param(
+        'drain_s',
+        0.5,
+        'when stopped: keep recording until no message has come for this long (at most 4 times it) [s], '
+        'for the repairs a writer on another host still sends; 0 = close at once',
+        lo=0.0,
+        hi=0.7,
     ),
     Param(
         'executor',
@@ -440,7 +449,27 @@ class RecorderNode(ParamNode):
         }
 
     def shutdown(self) -> None:
+        self.drain(self.params.drain_s)
         self.close()
+
+    def drain(self, quiet_s: float) -> None:
+        """Before closing: take messages until none has come for ``quiet_s`` (at most 4 ``quiet_s``).
+
+        The launcher stops the recorder once its own part of the graph is done; a reliable writer
+        on another host may still be repairing a datagram the recorder's socket dropped (its
+        heartbeat, 50 ms in config/fastdds_multihost.xml, triggers the resend), and the samples
+        behind the gap wait for it. On one host nothing comes and this costs ``quiet_s``. The
+        bound (4 x 0.7 s at most) stays within the launcher's 3 s between SIGINT and SIGTERM.
+        """
+        if quiet_s <= 0 or self._closed or not self.context.ok():
+            return
+        start = last_change = time.monotonic()
+        seen = sum(self.ledger.received(st.slot) for st in self._topics.values())
+        while (now := time.monotonic()) - last_change < quiet_s and now - start < 4 * quiet_s:
+            self.spin_once(timeout_sec=0.05)
+            count = sum(self.ledger.received(st.slot) for st in self._topics.values())
+            if count != seen:
+                seen, last_change = count, time.monotonic()
 
     def close(self) -> dict[str, Any]:
         """Finalise the bag, write the report, remove the counts side file; idempotent."""
