@@ -27,6 +27,12 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import project_root, shipped_config
 
 FASTDDS_PROFILE_NAME = 'fastdds_fast_discovery.xml'
+#: The Fast DDS profile of a graph over several hosts (`ros_environment` with peers): the fast
+#: discovery of FASTDDS_PROFILE_NAME plus a 50 ms writer heartbeat (default 3 s), so a datagram a
+#: busy reader's socket dropped is resent within a heartbeat instead of holding up the samples
+#: behind it for seconds (measured: docs/multihost.md).
+FASTDDS_MULTIHOST_PROFILE_NAME = 'fastdds_multihost.xml'
+PROFILE_VARIABLE = 'FASTDDS_DEFAULT_PROFILES_FILE'
 
 #: ROS_DOMAIN_ID values handed out by :func:`domain_id_for` (0 is the ROS default: avoided).
 DOMAIN_ID_MIN = 1
@@ -46,7 +52,7 @@ def ros_defaults() -> dict[str, str]:
     }
     profile = fastdds_profile_path()
     if profile is not None:
-        defaults['FASTDDS_DEFAULT_PROFILES_FILE'] = str(profile)
+        defaults[PROFILE_VARIABLE] = str(profile)
     return defaults
 
 
@@ -55,13 +61,19 @@ def ros_environment(env: Mapping[str, str] | None = None, peers: Sequence[str] =
 
     Values already present in ``env`` are kept (user overrides win); with ``peers`` (checked
     addresses, `parse_static_peers`) the discovery variables are `peers_environment`'s, whatever
-    ``env`` says: the user asked for exactly those hosts.
+    ``env`` says (the user asked for exactly those hosts), and the Fast DDS profile is the
+    multi-host one unless ``env`` names a profile of the user's own.
     """
     out = dict(os.environ if env is None else env)
-    for key, value in ros_defaults().items():
+    defaults = ros_defaults()
+    own_profile = out.get(PROFILE_VARIABLE) not in (None, defaults.get(PROFILE_VARIABLE))
+    for key, value in defaults.items():
         out.setdefault(key, value)
     if peers:
         out.update(peers_environment(peers))
+        profile = shipped_config(FASTDDS_MULTIHOST_PROFILE_NAME)
+        if profile is not None and not own_profile:
+            out[PROFILE_VARIABLE] = str(profile)
     return out
 
 
