@@ -8,7 +8,7 @@ frame seen on IFACE, both directions, is classified by its IPv4 destination: mul
 counted per destination (``a.b.c.d:port`` for UDP, the port read from a datagram's first
 fragment; IGMP and later fragments by address only); the IP payload bytes are summed per
 direction. Writes ``{"multicast": {dst: n}, "broadcast": {dst: n}, "unicast": {dst: n},
-"ip_payload_bytes": {"sent": n, "received": n}}`` to OUT.json when stopped, and
+"ip_payload_bytes": {"sent": n, "received": n}, "bytes": {dst: n}}`` to OUT.json when stopped, and
 ``OUT.json.ready`` once the socket is bound (so the caller knows counting has begun). The
 multi-host test uses it to see what DDS discovery and the graph put
 on the wire between two namespaces (tests/ros/test_multihost.py).
@@ -62,6 +62,7 @@ def main(argv: list[str]) -> int:
     signal.signal(signal.SIGINT, lambda *a: stop.append(1))
     packets: dict[str, Counter] = {'multicast': Counter(), 'broadcast': Counter(), 'unicast': Counter()}
     payload = {'sent': 0, 'received': 0}
+    per_destination: Counter = Counter()
     Path(str(out) + '.ready').write_text('')
     while not stop:
         try:
@@ -75,8 +76,10 @@ def main(argv: list[str]) -> int:
             continue
         kind, dst, size = seen
         packets[kind][dst] += 1
+        per_destination[dst] += size
         payload['sent' if addr[2] == PACKET_OUTGOING else 'received'] += size
-    out.write_text(json.dumps({**{k: dict(v) for k, v in packets.items()}, 'ip_payload_bytes': payload}))
+    counts = {k: dict(v) for k, v in packets.items()}
+    out.write_text(json.dumps({**counts, 'ip_payload_bytes': payload, 'bytes': dict(per_destination)}))
     return 0
 
 

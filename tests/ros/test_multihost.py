@@ -169,6 +169,13 @@ def user_data_ports(domain: int) -> set[int]:
     return {port + 1 for port in metatraffic_ports(domain)}
 
 
+def graph_info_ports() -> set[int]:
+    """Where the participants' ROS graph information (/ros_discovery_info: node names and GIDs, the
+    first writer of every participant) is sent, observed with Kilted's Fast DDS 3.2: UDP 7000 + i,
+    whatever the domain (docs/multihost.md, Firewall)."""
+    return set(range(7000, 7032))
+
+
 def udp_ports(seen: dict[str, int]) -> set[int]:
     """The UDP destination ports of a packet counter's ``unicast`` entries (``a.b.c.d:port``)."""
     return {int(d.split(':')[1]) for d in seen if ':' in d}
@@ -352,4 +359,5 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
     assert wire['ip_payload_bytes']['sent'] > map_bytes, (wire['ip_payload_bytes'], map_bytes)
     assert all(d.split(':')[0] in ADDRESSES for d in wire['unicast']), wire['unicast']
     domain = int(ros_env['ROS_DOMAIN_ID'])  # the ports docs/multihost.md tells a firewall to open
-    assert udp_ports(wire['unicast']) <= metatraffic_ports(domain) | user_data_ports(domain), wire['unicast']
+    allowed = metatraffic_ports(domain) | user_data_ports(domain) | graph_info_ports()
+    assert udp_ports(wire['unicast']) <= allowed, wire['unicast']
