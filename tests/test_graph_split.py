@@ -79,6 +79,13 @@ def test_peers_environment_is_loopback_plus_exactly_the_peers(tmp_path):
     env = ros_environment(exported, ['10.1.0.2'])
     assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST' and env['ROS_STATIC_PEERS'] == '10.1.0.2'
     assert env['ROS_DOMAIN_ID'] == '7'
+    # the multi-host Fast DDS profile replaces the project's default one, not a profile of the user's own
+    default = ros_environment({})['FASTDDS_DEFAULT_PROFILES_FILE']
+    assert default.endswith('config/fastdds_fast_discovery.xml')
+    multihost = ros_environment({'FASTDDS_DEFAULT_PROFILES_FILE': default}, ['10.1.0.2'])
+    assert multihost['FASTDDS_DEFAULT_PROFILES_FILE'].endswith('config/fastdds_multihost.xml')
+    own = ros_environment({'FASTDDS_DEFAULT_PROFILES_FILE': '/etc/my_dds.xml'}, ['10.1.0.2'])
+    assert own['FASTDDS_DEFAULT_PROFILES_FILE'] == '/etc/my_dds.xml'
     # no peers: the project's defaults under what the user exported, as before
     assert ros_environment({})['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert 'ROS_STATIC_PEERS' not in ros_environment({})
