@@ -3,8 +3,8 @@ private addresses inside them only, removed at the end even on failure), one par
 launched in each (`maisac launch --nodes ... --peers ...`), recorded on one side.
 
 * The split run equals the single-host run of the same settings and seed: the same messages on
-  every recorded topic (byte for byte, so the same designs, decisions, maps, link reports and
-  pulse accounting), the same monitor summary, nothing lost.
+  every recorded topic (every field equal: the same designs, decisions, maps, link reports and
+  pulse accounting), the same monitor results, nothing lost.
 * The graph's traffic really crossed the veth (at least every Pulse's bytes from the bs_tx side,
   every DD map's bytes back) and not one multicast packet did.
 * The discovery environments as Kilted's Fast DDS applies them, seen on the wire: the project's
@@ -20,10 +20,12 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+import uuid
 from collections import defaultdict
 from pathlib import Path
 
@@ -78,14 +80,27 @@ class NamespacesRefused(Exception):
 
 
 class VethPair:
-    """Two network namespaces joined by a veth pair, ``ADDRESSES`` on its ends, loopback up in both
-    and IPv6 off on the link (so the only packets on it are the ones the test's processes send).
-    ``close`` deletes both namespaces (and with them the veth) and kills what still runs in them."""
+    """Two emulated hosts: two network namespaces joined by a veth pair, ``ADDRESSES`` on its ends,
+    loopback up in both and IPv6 off on the link (so the only packets on it are the ones the
+    test's processes send).
+
+    Every command runs in its namespace with a machine id of its own (``/etc/netns/NAME/machine-id``,
+    which ``ip netns exec`` mounts over /etc/machine-id) and a private /dev/shm: Fast DDS takes a
+    host's identity from /etc/machine-id and uses shared memory between participants of one host,
+    so without both the two namespaces would be one host to it, and the graph's data could pass
+    through the shared /dev/shm instead of the veth. ``close`` kills what still runs in them and
+    deletes both namespaces (and with them the veth) and their /etc/netns entries.
+    """
+
+    ETC = Path('/etc/netns')
+    #: ``ip netns exec NAME`` runs COMMAND in a mount namespace of its own: a tmpfs there is private
+    PRIVATE_SHM = ('sh', '-c', 'mount -t tmpfs -o size=512m,mode=1777 maisac_test_shm /dev/shm && exec "$0" "$@"')
 
     def __init__(self, tag: str) -> None:
         self.names = (f'{tag}a', f'{tag}b')
         self.links = (f'{tag}a0', f'{tag}b0')
         self.made: list[str] = []
+        self.made_etc = False
 
     @staticmethod
     def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
@@ -101,6 +116,10 @@ class VethPair:
             if done.returncode != 0:
                 raise NamespacesRefused(done.stderr.strip())
             self.made.append(name)
+        self.made_etc = not self.ETC.exists()
+        for name in self.names:
+            (self.ETC / name).mkdir(parents=True, exist_ok=True)
+            (self.ETC / name / 'machine-id').write_text(uuid.uuid4().hex + '\n')
         a, b = self.names
         self._ip('link', 'add', self.links[0], 'netns', a, 'type', 'veth', 'peer', 'name', self.links[1], 'netns', b)
         for name, link, address in zip(self.names, self.links, ADDRESSES, strict=True):
@@ -110,12 +129,15 @@ class VethPair:
             self._ip('-n', name, 'link', 'set', 'lo', 'up')
             self._ip('-n', name, 'link', 'set', link, 'up')
 
+    def command(self, name: str, command: list[str]) -> list[str]:
+        return ['ip', 'netns', 'exec', name, *self.PRIVATE_SHM, *command]
+
     def exec(self, name: str, command: list[str], check: bool = True, **kwargs) -> subprocess.CompletedProcess:
         kwargs.setdefault('capture_output', True)
-        return subprocess.run(['ip', 'netns', 'exec', name, *command], check=check, text=True, **kwargs)
+        return subprocess.run(self.command(name, command), check=check, text=True, **kwargs)
 
     def popen(self, name: str, command: list[str], **kwargs) -> subprocess.Popen:
-        return subprocess.Popen(['ip', 'netns', 'exec', name, *command], **kwargs)
+        return subprocess.Popen(self.command(name, command), **kwargs)
 
     def close(self) -> None:
         for name in self.made:
@@ -123,6 +145,10 @@ class VethPair:
                 with contextlib.suppress(ProcessLookupError):  # only this test's processes live in them
                     os.kill(int(pid), signal.SIGKILL)
             self._ip('netns', 'del', name, check=False)
+            shutil.rmtree(self.ETC / name, ignore_errors=True)
+        if self.made_etc:
+            with contextlib.suppress(OSError):
+                self.ETC.rmdir()
         self.made = []
 
 
@@ -139,6 +165,7 @@ def veth():
         pair.close()
     leftover = subprocess.run(['ip', 'netns', 'list'], capture_output=True, text=True).stdout
     assert not any(name in leftover.split() for name in pair.names), leftover
+    assert not any((VethPair.ETC / name).exists() for name in pair.names)
 
 
 class Capture:
@@ -253,12 +280,28 @@ def _wait(procs: dict[str, subprocess.Popen], logs: dict[str, Path], timeout: fl
         assert code == 0, f'{name}: {code}\n' + logs[name].read_text()[-4000:]
 
 
-def _by_topic(bag: Path) -> dict[str, list[bytes]]:
-    """{topic: sorted CDR messages}: the order across publishers on a topic is not the graph's."""
-    out: dict[str, list[bytes]] = defaultdict(list)
-    for m in read_bag(bag):
-        out[m.topic].append(bytes(m.data))
-    return {topic: sorted(data) for topic, data in out.items()}
+def _fields(value):
+    """A decoded message as nested tuples of (field, value), lists as tuples: compared by value.
+    (Not the CDR bytes: rclpy's serialiser leaves alignment padding uninitialised, so two equal
+    typed messages can differ in their padding bytes.)"""
+    if hasattr(value, '__slots__'):
+        return tuple((name, _fields(getattr(value, name))) for name in value.__slots__)
+    if isinstance(value, (list, tuple)):
+        return tuple(_fields(v) for v in value)
+    return value
+
+
+def _by_topic(bag: Path) -> dict[str, list[tuple]]:
+    """{topic: the decoded messages, sorted}: the order across publishers on a topic is not the graph's."""
+    out: dict[str, list[tuple]] = defaultdict(list)
+    for m in decode_bag(bag):
+        out[m.topic].append(_fields(m.data))
+    return {topic: sorted(data, key=repr) for topic, data in out.items()}
+
+
+def _payload_bytes(bag: Path, topic_ends: tuple[str, ...]) -> int:
+    """The CDR bytes of every message of the topics ending in one of ``topic_ends``."""
+    return sum(len(m.data) for m in read_bag(bag) if m.topic.endswith(topic_ends))
 
 
 def _comparable(summary: dict) -> dict:
@@ -276,12 +319,14 @@ def _comparable(summary: dict) -> dict:
 @pytest.mark.timing_sensitive(reason=DISCOVERY_TIMING)
 def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
     cwd = str(project_root())
-    # the single-host run: the whole graph on this host's loopback
+    # the single-host run: the whole graph on one host's loopback - namespace a's, where no other
+    # process on this machine (another test session on the same domain) can reach it
     single = tmp_path / 'single'
     single.mkdir()
     log = single / 'launch.out'
     with open(log, 'w') as out:
-        proc = subprocess.Popen(
+        proc = veth.popen(
+            veth.names[0],
             _launch(SETTINGS, single / 'run', single / 'run.mcap', single / 'summary.json'),
             env=ros_env,
             cwd=cwd,
@@ -329,7 +374,7 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
     consumers = ['channel', *(f'eve_{d}' for d in DETECTORS), 'bs_sensing', 'ue_rx']
     assert tx['consumers'] == consumers and tx['ready_nodes'] == [*consumers, 'monitor', 'recorder']
 
-    # the same messages on every topic, nothing lost
+    # the same messages on every topic (every field equal), nothing lost
     reference, got = _by_topic(single / 'run.mcap'), _by_topic(bag)
     assert sorted(got) == sorted(reference)
     for topic in reference:
@@ -351,13 +396,23 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
             statuses[m.data.node.lstrip('/')].add(m.data.cpi)
     assert statuses == {c: set(range(N_CPIS)) for c in consumers}
 
-    # the traffic crossed the veth, unicast only
+    # the graph's data crossed the veth (not a shared memory of one host), unicast only: every
+    # message one part publishes and the other subscribes to, counted on the RTPS user-data ports
+    assert wire['capture_drops'] == 0, 'the packet counter lost frames: its counts are not exact'
     assert wire['multicast'] == {} and wire['broadcast'] == {}, wire
-    pulse_bytes = sum(len(d) for d in reference['/maisac/pulse'])
-    map_bytes = sum(len(d) for t, data in reference.items() if t.endswith('/dd_map') for d in data)
-    assert wire['ip_payload_bytes']['received'] > pulse_bytes, (wire['ip_payload_bytes'], pulse_bytes)
-    assert wire['ip_payload_bytes']['sent'] > map_bytes, (wire['ip_payload_bytes'], map_bytes)
     assert all(d.split(':')[0] in ADDRESSES for d in wire['unicast']), wire['unicast']
     domain = int(ros_env['ROS_DOMAIN_ID'])  # the ports docs/multihost.md tells a firewall to open
+
+    def user_data_towards(address: str) -> int:
+        return sum(
+            n
+            for dst, n in wire['bytes'].items()
+            if dst.startswith(address + ':') and int(dst.split(':')[1]) in user_data_ports(domain)
+        )
+
+    to_sensing = _payload_bytes(bag, ('/maisac/pulse', '/maisac/dl_reference'))
+    to_tx = _payload_bytes(bag, ('/maisac/obs/eve', '/maisac/obs/bs', '/maisac/obs/ue', '/dd_map', '/detection'))
+    assert user_data_towards(ADDRESSES[1]) >= to_sensing, (wire['bytes'], to_sensing)
+    assert user_data_towards(ADDRESSES[0]) >= to_tx, (wire['bytes'], to_tx)
     allowed = metatraffic_ports(domain) | user_data_ports(domain) | graph_info_ports()
     assert udp_ports(wire['unicast']) <= allowed, wire['unicast']
