@@ -9,7 +9,9 @@ import socket
 
 import pytest
 
+from maisac_ros.commands.emulator import graph_options, part_notes
 from maisac_ros.commands.main import main
+from maisac_ros.config import load_config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.ros.environment import parse_static_peers, peers_environment, ros_environment
 from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
@@ -20,13 +22,11 @@ CONSUMERS = ['channel', 'eve_paper', 'eve_ca_cfar', 'bs_sensing', 'ue_rx']
 
 def test_a_part_keeps_the_whole_graphs_wiring(tmp_path):
     bag = tmp_path / 'run.mcap'
-    whole_specs, whole = build_graph(GraphOptions(detectors=DETECTORS, record=bag, n_cpis=5, seed=3))
-    tx_specs, tx = build_graph(
-        GraphOptions(detectors=DETECTORS, record=bag, n_cpis=5, seed=3, nodes=['recorder', 'bs_tx', 'optimizer'])
-    )
-    rx_specs, rx = build_graph(
-        GraphOptions(detectors=DETECTORS, record=bag, n_cpis=5, seed=3, nodes=[*CONSUMERS, 'monitor'])
-    )
+    same = {'detectors': DETECTORS, 'record': bag, 'n_cpis': 5, 'seed': 3, 'run_id': 'split-1'}
+    whole_specs, whole = build_graph(GraphOptions(**same))
+    tx_specs, tx = build_graph(GraphOptions(**same, nodes=['recorder', 'bs_tx', 'optimizer']))
+    rx_specs, rx = build_graph(GraphOptions(**same, nodes=[*CONSUMERS, 'monitor']))
+    assert tx['/**']['ros__parameters']['run_id'] == rx['/**']['ros__parameters']['run_id'] == 'split-1'
     # the graph's start order, whatever order --nodes gave
     assert [s.name for s in tx_specs] == ['optimizer', 'bs_tx', 'recorder']
     assert [s.name for s in rx_specs] == [*CONSUMERS, 'monitor']
@@ -46,6 +46,49 @@ def test_a_part_keeps_the_whole_graphs_wiring(tmp_path):
     assert [s.name for s in tx_specs if s.completes] == ['bs_tx']
     assert [s.name for s in rx_specs if s.completes] == ['monitor']
     assert {s.name for s in whole_specs} == {s.name for s in tx_specs} | {s.name for s in rx_specs}
+
+
+def test_parts_without_a_run_id_are_two_runs():
+    """Without --run-id each part gets a fresh run id of its own: the parts differ in it (so their
+    nodes keep each other's messages apart, tests/ros/test_multihost.py), and in nothing else."""
+    _, tx = build_graph(GraphOptions(seed=3, nodes=['bs_tx']))
+    _, rx = build_graph(GraphOptions(seed=3, nodes=['channel']))
+    tx_common, rx_common = tx['/**']['ros__parameters'], rx['/**']['ros__parameters']
+    assert tx_common['run_id'] and rx_common['run_id'] and tx_common['run_id'] != rx_common['run_id']
+    assert {**tx_common, 'run_id': ''} == {**rx_common, 'run_id': ''}
+
+
+def test_part_notes():
+    specs, _ = build_graph(GraphOptions(nodes=['optimizer', 'bs_tx']))
+    notes = part_notes(specs, 'R7', given_run_id=False)
+    assert notes[0].startswith('start every other part of this graph with --run-id R7: ')
+    assert notes[1].startswith('no monitor in this part: the progress line')
+    assert len(notes) == 2  # bs_tx ends this part
+    specs, _ = build_graph(GraphOptions(nodes=['channel', 'ue_rx']))
+    assert part_notes(specs, 'R7', given_run_id=True) == [
+        'this part runs neither bs_tx nor the monitor: it runs until Ctrl-C (or --timeout)',
+        notes[1],
+    ]
+    specs, _ = build_graph(GraphOptions(nodes=['channel', 'monitor']))
+    assert part_notes(specs, 'R7', given_run_id=True) == []
+
+
+def test_a_part_with_the_monitor_knows_bs_txs_pace():
+    """The stall watch of the monitor's part allows a paced free CPI's period, though bs_tx (whose
+    rate_factor sets it) runs on another host: the watch reads the whole graph's params."""
+    from maisac_ros.commands.emulator import watch_settings, whole_graph_params
+    from maisac_ros.commands.main import build_parser
+
+    config = load_config()
+    args = build_parser().parse_args(
+        ['launch', '--timing', 'free', '--rate-factor', '0.5', '--nodes', 'channel,monitor']
+    )
+    part = build_graph(graph_options(args)[0])[1]
+    assert 'bs_tx' not in part and watch_settings(args, part).quiet_s == 0  # the part alone cannot know it
+    whole = whole_graph_params(args)
+    assert whole['bs_tx']['ros__parameters']['rate_factor'] == 0.5
+    quiet = watch_settings(args, whole).quiet_s
+    assert quiet == pytest.approx(2 * config.scenario.n_pulses * config.scenario.pri_s / 0.5)
 
 
 def test_nodes_of_the_other_part_take_parameters():
@@ -147,6 +190,11 @@ def test_a_peer_name_that_resolves_to_multicast(monkeypatch):
         (['--nodes', 'bs_tx,channel,bs_tx'], "--nodes: must be each node once (got 'bs_tx')"),
         (['--nodes', 'bs_tx', '--peers', '10.213.0.300'], '--peers: must be IPv4 addresses a.b.c.d'),
         (['--peers', 'a;b'], '--peers: must be IPv4 addresses or host names'),
+        (['--nodes', 'bs_tx', '--run-id', 'a b'], '--run-id: must be 1 to 64 letters, digits, dots, dashes or'),
+        (['--run-id', ''], '--run-id: must be 1 to 64 letters'),
+        (['--run-id=-x'], '--run-id: must be 1 to 64 letters'),
+        (['--run-id', 'r@1'], "(got 'r@1')"),
+        (['--run-id', 'r' * 65], '--run-id: must be 1 to 64 letters'),
     ],
 )
 def test_launch_refuses_bad_input_before_anything_starts(tmp_path, capsys, argv, needle):

@@ -93,6 +93,27 @@ def test_free_mode_stall_names_the_consumer_behind():
     assert stall_reason(p, NOW, {}, {}, 6.0, WatchSettings(5.0, quiet_s=3.0)) is None
 
 
+def test_a_part_of_a_split_graph_judges_the_nodes_of_other_hosts_by_the_progress_only():
+    """The monitor's host of a graph split over hosts (maisac launch --nodes) cannot see the
+    optimizer's CPU on the other host: waiting for it is a stall only after remote_optimizer_s;
+    a node of another host the run waits for is named as such."""
+    here = [*CONSUMERS, 'monitor']
+    p = _progress({c: 11 for c in CONSUMERS}, started=11, design=11)
+    assert stall_reason(p, NOW, {}, {}, 6.0, S, local=here) is None  # maybe computing over there
+    assert stall_reason(p, NOW, {}, {}, 59.0, S, local=here) is None
+    why = stall_reason(p, NOW, {}, {}, 61.0, S, local=here)
+    assert why.startswith("no progress for 61.0 s: waiting for 'optimizer' on another host (no design for CPI 12")
+    assert why.endswith('; every node of this host idle')
+    assert stall_reason(p, NOW, {}, {}, 6.0, S, local=[*here, 'optimizer']) is not None  # here: idle = stuck
+    p = _progress({c: 11 for c in CONSUMERS}, started=11, design=12)
+    why = stall_reason(p, NOW, {}, {'channel': 0.2}, 6.0, S, local=here)
+    assert "waiting for 'bs_tx' on another host (CPI 12 not started though its design is in)" in why
+    assert 'CPU use over the last seconds: channel 20 %' in why
+    # the other part (no monitor): no progress file, only its own stopped nodes
+    assert stall_reason(None, NOW, {}, {}, 600.0, S, local=['optimizer', 'bs_tx']) is None
+    assert "node 'bs_tx' has been stopped" in stall_reason(None, NOW, {'bs_tx': 6.0}, {}, 6.0, S, local=['bs_tx'])
+
+
 def test_no_stall_before_cpis_flow_or_once_finished():
     waiting = {**_progress({c: -1 for c in CONSUMERS}), 'reported': {}, 'cpis_done': 0}
     assert stall_reason(waiting, NOW, {}, {}, 100.0, S) is None  # design 0 may take a full AO

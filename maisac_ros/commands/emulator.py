@@ -28,9 +28,11 @@ nothing started and nothing written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +48,7 @@ from maisac_ros.commands.options import (
     parse_overrides,
     positive_float,
     positive_int,
+    run_id,
     seed_int,
     shown,
     warn,
@@ -152,6 +155,13 @@ def register(sub: argparse._SubParsersAction) -> None:
         help='IPv4 addresses or host names of the other hosts: DDS discovery reaches loopback and exactly '
         'these (ROS_STATIC_PEERS, no multicast); default: loopback only',
     )
+    hosts.add_argument(
+        '--run-id',
+        type=run_id,
+        metavar='ID',
+        help="the run's id (default: a fresh one); every part of a split graph must have the same, or its "
+        "nodes drop the other parts' messages as another run's",
+    )
     p.add_argument('--quiet', action='store_true', help="do not echo the nodes' output (logs are kept)")
     p.set_defaults(func=cmd_launch)
 
@@ -211,6 +221,7 @@ def graph_options(
     nodes = getattr(args, 'nodes', None)  # launch only
     options = GraphOptions(
         nodes=None if nodes is None else [n.strip() for n in nodes.split(',')],
+        run_id=getattr(args, 'run_id', None),
         params_file=args.params,
         n_cpis=args.cpis,
         timing=args.timing,
@@ -324,17 +335,45 @@ def cmd_launch(args: argparse.Namespace) -> int:
     run_id = params['/**'][ROS_PARAMS].get('run_id', '')
     launcher.message(
         f'{len(specs)} nodes ({", ".join(s.name for s in specs)}), run {run_id}; params and logs in {run_dir}'
-        + (f'; recording to {args.record}' if args.record else '')
+        + (f'; recording to {args.record}' if args.record and 'recorder' in params else '')
         + '; Ctrl-C stops'
     )
     if peers:
         launcher.message(f'DDS discovery: loopback and the peers {", ".join(peers)} only (no multicast)')
-    if args.nodes is not None and not any(s.completes for s in specs):
-        launcher.message('this part runs neither bs_tx nor the monitor: it runs until Ctrl-C (or --timeout)')
+    if args.nodes is not None:
+        for line in part_notes(specs, run_id, given_run_id=args.run_id is not None):
+            launcher.message(line)
     code = run_watched(launcher, args, params, status, run_dir / 'summary.json', run_dir / 'progress.json')
     if code == 0:
         launcher.message('run complete')
     return code
+
+
+def part_notes(specs: Sequence[ProcessSpec], run_id: str, given_run_id: bool) -> list[str]:
+    """What `maisac launch --nodes` says of the part it starts (docs/multihost.md): the run id
+    the other parts need, what ends this part, and where the progress is shown."""
+    names = {s.name for s in specs}
+    notes = []
+    if not given_run_id:
+        notes.append(
+            f'start every other part of this graph with --run-id {run_id}: a part of another run id is '
+            "another run (its nodes drop this part's messages, bs_tx waits for their ready in vain)"
+        )
+    if not any(s.completes for s in specs):
+        notes.append('this part runs neither bs_tx nor the monitor: it runs until Ctrl-C (or --timeout)')
+    if 'monitor' not in names:
+        notes.append(
+            'no monitor in this part: the progress line, the stall watch over the whole graph and the summary '
+            "are on the monitor's host; here the stall watch notices only a node of this host stopped"
+        )
+    return notes
+
+
+def whole_graph_params(args: argparse.Namespace) -> dict:
+    """The params of the whole graph a part (``--nodes``) belongs to, as every host builds it from
+    the same settings: what the stall watch (bs_tx's pace) and the summary table (the design, Eve's
+    location) read of the nodes other hosts run."""
+    return build_graph(dataclasses.replace(graph_options(args)[0], nodes=None))[1]
 
 
 def watch_settings(args: argparse.Namespace, params: dict) -> WatchSettings:
@@ -368,23 +407,29 @@ def run_watched(
     account; the launcher's exit status."""
     import os
 
+    graph = params if getattr(args, 'nodes', None) is None else whole_graph_params(args)
+
     watch = RunWatch(
         progress_file,
-        watch_settings(args, params),
+        watch_settings(args, graph),
         status,
         launcher.message,
         domain=os.environ.get('ROS_DOMAIN_ID', '0'),
+        local=None if getattr(args, 'nodes', None) is None else [s.name for s in launcher.specs],
     )
     code = launcher.run(timeout_s=args.timeout, on_tick=lambda: watch.tick(launcher.processes()))
     status.clear()
-    report_run(launcher, params, code, summary_file)
+    report_run(launcher, params, code, summary_file, graph)
     return code
 
 
-def report_run(launcher: Launcher, params: dict, code: int, summary_file: Path | None) -> None:
+def report_run(
+    launcher: Launcher, params: dict, code: int, summary_file: Path | None, graph: dict | None = None
+) -> None:
     """After the run: the summary table (a partial one if the run stopped early, written to
     summary.txt beside the summary), the messages of other runs dropped, and what the bag holds
-    (or that it needs `maisac recover`)."""
+    (or that it needs `maisac recover`). ``params``: the nodes this launcher ran; ``graph``: the
+    whole graph's (a part of a split graph: `whole_graph_params`), for the table."""
     summary = None
     if summary_file is not None and summary_file.is_file():
         try:
@@ -392,7 +437,7 @@ def report_run(launcher: Launcher, params: dict, code: int, summary_file: Path |
         except ValueError:
             summary = None
     if summary_file is not None and summary is not None and summary.get('cpis'):
-        table = summary_table(summary, params)
+        table = summary_table(summary, params if graph is None else graph)
         write_text_atomic(summary_file.with_suffix('.txt'), table + '\n')
         if code != 0:
             print('\nthe run stopped early; what came in:')
@@ -529,7 +574,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     )
     launcher.message(
         f'{len(specs)} nodes, {n} CPIs; first design: {first}; logs in {out / "logs"}'
-        + (f'; recording to {args.record}' if args.record else '')
+        + (f'; recording to {args.record}' if args.record and 'recorder' in params else '')
     )
     code = run_watched(launcher, args, params, status, summary_path, progress_path)
     if code != 0:

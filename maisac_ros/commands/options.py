@@ -261,6 +261,15 @@ def image_file(text: str) -> Path:
 
 
 # ------------------------------------------------------------------------------ YAML values
+def run_id(text: str) -> str:
+    """``--run-id``: the id of a run, as `maisac_ros.storage.runs.RUN_ID_FORM` says."""
+    from maisac_ros.storage.runs import RUN_ID_FORM, is_run_id
+
+    if not is_run_id(text):
+        raise _invalid(RUN_ID_FORM, text)
+    return text
+
+
 def yaml_value(text: str, field: str) -> Any:
     """A value typed on the command line, parsed as YAML (``1e-3`` a number: `load_yaml`)."""
     try:

@@ -52,6 +52,7 @@ from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, LATCHED_READER_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import transmit_cpi
+from maisac_ros.storage.runs import parse_ready
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
 FULL_SPEED_SLICE_S = 0.005
@@ -123,6 +124,9 @@ class BsTx(EmulatorNode):
             ready.extend(self.consumers if n == '*consumers' else [_name(n)])
         self.ready_nodes = sorted(set(r for r in ready if r))
         self.ready_seen: set[str] = set()
+        #: ready nodes heard announcing in another run only (a part of a split graph launched
+        #: with another --run-id): node -> that run
+        self.ready_elsewhere: dict[str, str] = {}
         self.designs: dict[int, tuple[object, str]] = {}  # valid_from_cpi -> (Design, design_id)
         self.latest: tuple[object, str] | None = None
         self.done: dict[int, set[str]] = {}  # cpi -> consumers that reported it
@@ -213,6 +217,14 @@ class BsTx(EmulatorNode):
         if node is not None:
             self.ready_seen.add(node)
             self.try_send()
+            return
+        name, run_id = parse_ready(msg.data)
+        if name in self.ready_nodes and name not in self.ready_seen and name not in self.ready_elsewhere:
+            self.ready_elsewhere[name] = run_id
+            self.get_logger().warning(
+                f"'{name}' announced ready in run {run_id!r}, not in this run {self.run_gate.run_id!r}: its "
+                'messages are not used (a part of the graph started with another --run-id?)'
+            )
 
     # --- sending ---------------------------------------------------------------------
     def _started(self) -> bool:
@@ -348,6 +360,10 @@ class BsTx(EmulatorNode):
             if now - self.waiting_since > self.params.ready_timeout_s:
                 missing = sorted(set(self.ready_nodes) - self.ready_seen)
                 what = f'nodes {missing} never announced ready' if missing else 'no design arrived'
+                elsewhere = {n: r for n, r in self.ready_elsewhere.items() if n in missing}
+                if elsewhere:
+                    runs = ', '.join(f'{n} in run {r!r}' for n, r in sorted(elsewhere.items()))
+                    what += f' in this run {self.run_gate.run_id!r} ({runs} instead)'
                 self.get_logger().error(f'giving up after {self.params.ready_timeout_s:g} s: {what}')
                 self.exit_code = 1
             return

@@ -24,7 +24,7 @@ import sys
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
@@ -67,11 +67,15 @@ class WatchSettings:
     """stall_timeout_s: stop the run after this long without progress or with a stopped node
     (0 = never); progress_every: without a terminal, a log line every this many CPIs; quiet_s:
     the longest a CPI may legitimately take (a paced free run's CPI period), added to the
-    timeout."""
+    timeout; remote_optimizer_s: in a part of a graph split over hosts (``maisac launch
+    --nodes``), how long the run may wait for an optimizer on another host before it counts as
+    stalled (its CPU use, which tells computing from stuck, is not visible here; a warm-start
+    step takes well under this)."""
 
     stall_timeout_s: float = 5.0
     progress_every: int = 10
     quiet_s: float = 0.0
+    remote_optimizer_s: float = 60.0
 
 
 def _ago(now: float, t: float | None) -> str:
@@ -132,6 +136,7 @@ def stall_reason(
     cpu_busy: Mapping[str, float],
     quiet_for: float,
     settings: WatchSettings,
+    local: Collection[str] | None = None,
 ) -> str | None:
     """Why the run counts as stalled, or None.
 
@@ -139,6 +144,8 @@ def stall_reason(
     stopped_for : node -> seconds its process has been stopped (state T)
     cpu_busy : node -> share of one CPU its process used over the last few seconds
     quiet_for : seconds since the progress last changed (anything: a status, a CPI, a design)
+    local : the nodes this launcher runs (None: the whole graph); the others run on other hosts,
+        where neither their process state nor their CPU use can be seen
     """
     timeout = settings.stall_timeout_s
     if timeout <= 0:
@@ -163,12 +170,17 @@ def stall_reason(
         # CPI) with a node stopped: that node is the reason, whatever the graph waits for
         return stopped_node()
     node, why = _waiting_for(progress, now)
+    remote = local is not None and node not in local
     if node == 'optimizer' and cpu_busy.get('optimizer', 0.0) > 0.5:
         return None  # computing a design: slow, not stalled
+    if node == 'optimizer' and remote and quiet_for < max(timeout, settings.remote_optimizer_s) + settings.quiet_s:
+        return None  # it may be computing: its CPU use is not visible from here
     busy = ', '.join(f'{n} {100 * c:.0f} %' for n, c in sorted(cpu_busy.items()) if c >= 0.05)
+    where, nodes = (' on another host', 'every node of this host') if remote else ('', 'every node')
     return (
-        f"no progress for {quiet_for:.1f} s: waiting for '{node}' ({why}); it {_last_action(progress, node, now)}"
-        + (f'; CPU use over the last seconds: {busy}' if busy else '; every node idle')
+        f"no progress for {quiet_for:.1f} s: waiting for '{node}'{where} ({why}); it "
+        f'{_last_action(progress, node, now)}'
+        + (f'; CPU use over the last seconds: {busy}' if busy else f'; {nodes} idle')
     )
 
 
@@ -257,6 +269,8 @@ class RunWatch:
     status: StatusLine
     message: Any  # callable(str): the launcher's one-line messages
     domain: str = ''
+    #: the nodes this launcher runs (a part of a graph split over hosts), None = the whole graph
+    local: Collection[str] | None = None
     last: dict | None = None
     _signature: Any = None
     _changed_at: float = field(default_factory=time.monotonic)
@@ -283,7 +297,7 @@ class RunWatch:
         if progress is not None:
             self._follow(progress, now)
         stopped, busy = self._processes(processes, now)
-        return stall_reason(progress, now, stopped, busy, now - self._changed_at, self.settings)
+        return stall_reason(progress, now, stopped, busy, now - self._changed_at, self.settings, self.local)
 
     def _follow(self, progress: dict, now: float) -> None:
         self.last = progress
@@ -308,6 +322,12 @@ class RunWatch:
                     f'another maisac run is on {where} (run {run_id}: {", ".join(nodes)}); this run '
                     f'({progress.get("run_id")}) uses only its own messages and counts the others, but both '
                     'share the bandwidth: give each run its own ROS_DOMAIN_ID to keep them apart entirely'
+                    + (
+                        ''
+                        if self.local is None
+                        else f'; if it is a part of this graph on another host, launch it with --run-id '
+                        f'{progress.get("run_id")}'
+                    )
                 )
         text = progress_text(progress, self.rate())
         if self.status.tty:

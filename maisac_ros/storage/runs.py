@@ -22,12 +22,23 @@ Pure Python (no rclpy): nodes, the recorder, the bag readers and the launcher sh
 from __future__ import annotations
 
 import os
+import re
 import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-__all__ = ['READY_SEPARATOR', 'RunGate', 'RunSelection', 'new_run_id', 'one_run', 'parse_ready', 'ready_text']
+__all__ = [
+    'READY_SEPARATOR',
+    'RUN_ID_FORM',
+    'RunGate',
+    'RunSelection',
+    'is_run_id',
+    'new_run_id',
+    'one_run',
+    'parse_ready',
+    'ready_text',
+]
 
 #: Separates the node name from the run id in a /maisac/ready announcement ('@' is not valid in
 #: a ROS name, so the split is unambiguous).
@@ -42,6 +53,17 @@ def new_run_id(now: float | None = None) -> str:
     """
     stamp = time.strftime('%Y%m%d-%H%M%S', time.gmtime(time.time() if now is None else now))
     return f'{stamp}-{os.urandom(3).hex()}'
+
+
+#: What a run id given by hand (``maisac launch --run-id``) may be: what `new_run_id` makes, or
+#: any other short word a host's shell, a file name and a /maisac/ready text carry unchanged.
+RUN_ID_FORM = '1 to 64 letters, digits, dots, dashes or underscores, starting with a letter or digit'
+_RUN_ID = re.compile(r'[A-Za-z0-9][A-Za-z0-9._-]{0,63}')
+
+
+def is_run_id(text: str) -> bool:
+    """True if ``text`` has the form of `RUN_ID_FORM`."""
+    return _RUN_ID.fullmatch(text) is not None
 
 
 def ready_text(node: str, run_id: str) -> str:

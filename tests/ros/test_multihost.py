@@ -34,6 +34,7 @@ import yaml
 
 from maisac_ros.resources import project_root
 from maisac_ros.ros.environment import ros_environment
+from maisac_ros.storage.ledger import report_path
 from maisac_ros.storage.reader import decode_bag, read_bag
 
 pytestmark = pytest.mark.ros
@@ -43,6 +44,9 @@ MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 COUNTER = [sys.executable, str(HERE / 'packet_counter.py')]
 ADDRESSES = ('10.213.0.1', '10.213.0.2')
 N_CPIS = 6
+#: the run id every part of the split run is launched with (and the single-host run, so that the
+#: messages compare field by field: each carries its run id)
+RUN_ID = 'multihost-test'
 SEED = 7
 DETECTORS = ('paper', 'ca_cfar')
 #: the two parts: the BS transmitter side records, the other side senses and monitors
@@ -327,7 +331,7 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
     with open(log, 'w') as out:
         proc = veth.popen(
             veth.names[0],
-            _launch(SETTINGS, single / 'run', single / 'run.mcap', single / 'summary.json'),
+            _launch(SETTINGS, single / 'run', single / 'run.mcap', single / 'summary.json', '--run-id', RUN_ID),
             env=ros_env,
             cwd=cwd,
             stdout=out,
@@ -346,7 +350,7 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
             name = veth.names[side]
             logs[name] = split / f'{name}.out'
             files.append(open(logs[name], 'w'))
-            host = ('--nodes', ','.join(part), '--peers', ADDRESSES[1 - side])
+            host = ('--nodes', ','.join(part), '--peers', ADDRESSES[1 - side], '--run-id', RUN_ID)
             procs[name] = veth.popen(
                 name,
                 _launch(SETTINGS, split / f'run_{name}', bag, summary, *host),
@@ -373,6 +377,16 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
     tx = yaml.safe_load((split / f'run_{veth.names[0]}' / 'params.yaml').read_text())['bs_tx']['ros__parameters']
     consumers = ['channel', *(f'eve_{d}' for d in DETECTORS), 'bs_sensing', 'ue_rx']
     assert tx['consumers'] == consumers and tx['ready_nodes'] == [*consumers, 'monitor', 'recorder']
+
+    # what each part said: the run, where the progress is, the summary on the monitor's host
+    tx_out, rx_out = logs[veth.names[0]].read_text(), logs[veth.names[1]].read_text()
+    for out in (tx_out, rx_out):
+        assert f'run {RUN_ID};' in out and 'start every other part' not in out, out
+    assert 'no monitor in this part' in tx_out and 'no monitor in this part' not in rx_out
+    assert 'no progress' not in tx_out + rx_out and 'another maisac run' not in tx_out + rx_out
+    assert f'bag {bag}: ' in tx_out and f'messages of run {RUN_ID} written' in tx_out, tx_out
+    # the summary table, of the whole graph's settings (the optimizer's are the other host's)
+    assert 'design: the B1 initialisation, then kept for every CPI' in rx_out and 'run complete' in rx_out, rx_out
 
     # the same messages on every topic (every field equal), nothing lost
     reference, got = _by_topic(single / 'run.mcap'), _by_topic(bag)
@@ -416,3 +430,52 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
     assert user_data_towards(ADDRESSES[0]) >= to_tx, (wire['bytes'], to_tx)
     allowed = metatraffic_ports(domain) | user_data_ports(domain) | graph_info_ports()
     assert udp_ports(wire['unicast']) <= allowed, wire['unicast']
+
+
+@pytest.mark.timing_sensitive(reason=DISCOVERY_TIMING)
+def test_parts_of_different_run_ids_do_not_mix(veth, tmp_path, ros_env):
+    """The two parts launched with different run ids are two runs: bs_tx hears the other part's
+    nodes announce ready in another run, names them and gives up (exit 1) instead of starting;
+    the monitor's part tells of the other run and is stopped by its --timeout; the bag holds
+    only its run's messages and counts the other run's."""
+    cwd = str(project_root())
+    bag, summary = tmp_path / 'run.mcap', tmp_path / 'summary.json'
+    procs, logs, files = {}, {}, []
+    settings = [*SETTINGS[:-1], '25', '-p', 'bs_tx.ready_timeout_s=12']  # --timeout 25 (last of SETTINGS)
+    try:
+        for side, part, run_id in ((1, PART_RX, 'part-b'), (0, PART_TX, 'part-a')):
+            name = veth.names[side]
+            logs[name] = tmp_path / f'{name}.out'
+            files.append(open(logs[name], 'w'))
+            host = ('--nodes', ','.join(part), '--peers', ADDRESSES[1 - side], '--run-id', run_id)
+            procs[name] = veth.popen(
+                name,
+                _launch(settings, tmp_path / f'run_{name}', bag, summary, *host),
+                env=ros_env,
+                cwd=cwd,
+                stdout=files[-1],
+                stderr=subprocess.STDOUT,
+            )
+        codes = {name: proc.wait(120) for name, proc in procs.items()}
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+        for f in files:
+            f.close()
+    tx_name, rx_name = veth.names
+    tx_out, rx_out = logs[tx_name].read_text(), logs[rx_name].read_text()
+    assert codes == {rx_name: 1, tx_name: 1}, (tx_out[-3000:], rx_out[-3000:])
+    assert "'channel' announced ready in run 'part-b', not in this run 'part-a'" in tx_out, tx_out
+    assert "never announced ready in this run 'part-a' (" in tx_out and "channel in run 'part-b'" in tx_out
+    assert 'run part-b' in rx_out and 'another maisac run is on ROS_DOMAIN_ID' in rx_out, rx_out
+    told = rx_out.split('another maisac run', 1)[1].splitlines()[0]
+    assert '(run part-a: ' in told and told.endswith(
+        'a part of this graph on another host, launch it with --run-id part-b'
+    )
+    assert 'recording to' not in rx_out.splitlines()[0] and 'recording to' in tx_out.splitlines()[0]
+    report = json.loads(report_path(bag).read_text())
+    assert report['run_id'] == 'part-a' and report['foreign'] > 0, report
+    runs = {m.data.run_id if hasattr(m.data, 'run_id') else m.data.data.partition('@')[2] for m in decode_bag(bag)}
+    assert runs == {'part-a'}  # maisac messages and /maisac/ready announcements (node@run)
