@@ -343,7 +343,10 @@ def cmd_launch(args: argparse.Namespace) -> int:
     if args.nodes is not None:
         for line in part_notes(specs, run_id, given_run_id=args.run_id is not None):
             launcher.message(line)
-    code = run_watched(launcher, args, params, status, run_dir / 'summary.json', run_dir / 'progress.json')
+    # the summary where the monitor writes it (a -p monitor.summary_file replaces the run directory's)
+    monitor = params.get('monitor', {}).get(ROS_PARAMS, {})
+    summary_file = Path(monitor['summary_file']) if monitor.get('summary_file') else run_dir / 'summary.json'
+    code = run_watched(launcher, args, params, status, summary_file, run_dir / 'progress.json')
     if code == 0:
         launcher.message('run complete')
     return code
