@@ -235,3 +235,11 @@ def test_bag_account(tmp_path):
     ]
     summary['nodes']['channel']['pulses_expected'] = 150
     assert len(bag_account(bag, summary)) == 1
+    # a recorder that never matched a publisher: the monitor received what the bag lacks
+    summary.update(eve={'paper': {'cpis': 6}}, bs={'cpis': 6})
+    summary['nodes']['channel']['cpis'] = 6
+    report['topics'].update({'/maisac/bs/detection': {'written': 6}, '/maisac/cpi_status': {'written': 6}})
+    (tmp_path / 'run.mcap.report.json').write_text(json.dumps(report))
+    assert bag_account(bag, summary)[1:] == [
+        'the bag holds 0 of the 6 /maisac/eve/paper/detection messages the monitor received: 6 missing'
+    ]

@@ -422,17 +422,21 @@ def run_watched(
     )
     code = launcher.run(timeout_s=args.timeout, on_tick=lambda: watch.tick(launcher.processes()))
     status.clear()
-    report_run(launcher, params, code, summary_file, graph)
+    bag_complete = report_run(launcher, params, code, summary_file, graph)
+    if code == 0 and not bag_complete:
+        launcher.message('the run finished, but its bag lacks messages the graph delivered (above): exit status 1')
+        return 1
     return code
 
 
 def report_run(
     launcher: Launcher, params: dict, code: int, summary_file: Path | None, graph: dict | None = None
-) -> None:
+) -> bool:
     """After the run: the summary table (a partial one if the run stopped early, written to
     summary.txt beside the summary), the messages of other runs dropped, and what the bag holds
     (or that it needs `maisac recover`). ``params``: the nodes this launcher ran; ``graph``: the
-    whole graph's (a part of a split graph: `whole_graph_params`), for the table."""
+    whole graph's (a part of a split graph: `whole_graph_params`), for the table. Returns False
+    when the bag lacks messages that the channel or the monitor accounted for."""
     summary = None
     if summary_file is not None and summary_file.is_file():
         try:
@@ -448,16 +452,24 @@ def report_run(
     elif 'monitor' in params and code != 0:
         launcher.message('no summary: the monitor had no result yet or did not stop cleanly')
     if 'recorder' not in params:
-        return
+        return True
     bag = Path(params['recorder'][ROS_PARAMS]['output_file'])
     bag = bag if bag.is_absolute() else project_root() / bag  # where the recorder (cwd: the project) wrote it
-    for line in bag_account(bag, summary):
+    lines = bag_account(bag, summary)
+    for line in lines:
         launcher.message(line)
+    return not any(line.startswith(BAG_MISSING) for line in lines)
+
+
+BAG_MISSING = 'the bag holds '  # how bag_account's lines about missing messages begin
 
 
 def bag_account(bag: Path, summary: dict | None) -> list[str]:
     """What the recorder says of ``bag``: written vs received, other runs' messages dropped, and
-    pulses missing against what the channel accounted for; or that the bag is not finalised."""
+    what is missing against the run's own accounting — pulses against the channel's, each Eve
+    detector's and the BS's detections and the CPI statuses against what the monitor received
+    (a recorder that never matched a publisher has nothing to report of it); or that the bag is
+    not finalised."""
     report, counts = report_path(bag), ledger_path(bag)
     if not report.is_file():
         if counts.is_file() or bag.is_file():
@@ -474,7 +486,17 @@ def bag_account(bag: Path, summary: dict | None) -> list[str]:
     sent = ((summary or {}).get('nodes') or {}).get('channel', {}).get('pulses_expected')
     pulses = rep['topics'].get('/maisac/pulse', {}).get('written')
     if sent is not None and pulses is not None and pulses < sent:
-        lines.append(f'the bag holds {pulses} of the {sent} pulses the channel accounted for: {sent - pulses} missing')
+        lines.append(f'{BAG_MISSING}{pulses} of the {sent} pulses the channel accounted for: {sent - pulses} missing')
+    if summary:
+        delivered = {f'/maisac/eve/{d}/detection': e.get('cpis', 0) for d, e in (summary.get('eve') or {}).items()}
+        delivered['/maisac/bs/detection'] = (summary.get('bs') or {}).get('cpis', 0)
+        delivered['/maisac/cpi_status'] = sum(n.get('cpis', 0) for n in (summary.get('nodes') or {}).values())
+        for topic, n in delivered.items():
+            written = rep['topics'].get(topic, {}).get('written', 0)
+            if written < n:
+                lines.append(
+                    f'{BAG_MISSING}{written} of the {n} {topic} messages the monitor received: {n - written} missing'
+                )
     return lines
 
 

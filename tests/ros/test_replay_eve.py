@@ -59,6 +59,7 @@ def _record_live_run(run_dir):
     from maisac_ros.ros.launcher import GraphOptions, build_graph, graph_publishers, run_graph
     from maisac_ros.ros.qos import QOS_CLASSES, READY_QOS, subscription_qos
 
+    run_dir.mkdir(parents=True, exist_ok=True)
     bag = run_dir / 'run.mcap'
     opts = GraphOptions(
         n_cpis=N_CPIS,
@@ -125,15 +126,10 @@ def _record_live_run(run_dir):
     return bag, heard, {t: sorted(v) for t, v in expected.items()}, seen['graph'], ready_nodes
 
 
-@pytest.fixture(scope='module')
-def live(tmp_path_factory, ros_env):
-    return _record_live_run(tmp_path_factory.mktemp('live'))
-
-
 @pytest.fixture
 def fresh_live(tmp_path, ros_env):
     """A run of the test's own, so a retry after a start-up race records a new run."""
-    return _record_live_run(tmp_path)
+    return _record_live_run(tmp_path / 'live')
 
 
 def _detections(messages):
@@ -204,14 +200,14 @@ def test_bag_holds_exactly_what_the_graph_published(fresh_live):
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
-def test_replayed_eve_decisions_equal_live(live, ros_env, rclpy_context, tmp_path):
+def test_replayed_eve_decisions_equal_live(fresh_live, ros_env, rclpy_context, tmp_path):
     from maisac_msgs.msg import Detection
     from rclpy.executors import SingleThreadedExecutor
 
     from maisac_ros.ros.qos import REPORT_QOS
     from maisac_ros.storage.reader import decode_bag
 
-    bag = live[0]
+    bag = fresh_live[0]
     live_dec = _detections(
         m.data for m in decode_bag(bag) if m.msg_type.endswith('/Detection') and m.data.observer == 'eve'
     )
