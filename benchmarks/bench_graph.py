@@ -110,6 +110,8 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
     )
     out, _ = sub.communicate(timeout=180)
     res = json.loads(out.strip().splitlines()[-1])
+    if pub.returncode != 0 or len(pub.stdout.split()) != 4:
+        raise RuntimeError(f'the raw publisher failed (exit {pub.returncode}): {pub.stderr.strip()[-800:]}')
     _, sent, pub_s, size = pub.stdout.split()
     rate = (res['received'] - 1) / (res['last'] - res['first']) if res['received'] > 1 else 0.0
     return {

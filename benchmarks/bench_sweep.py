@@ -7,6 +7,9 @@ overhead per task.
   task does the same design work (no tail from unequal tasks). The figure of merit is the
   parallel efficiency: (serial wall / min(workers, cores)) / wall, after the cluster is up.
   Target (issue 13): the Dask paths within 10 % of ideal core scaling, i.e. efficiency >= 0.90.
+  The same tasks also run on 2 plain processes (``concurrent.futures.ProcessPoolExecutor``, no
+  Dask): what two concurrent tasks get from this host's two cores, so that what the host costs
+  (two CPU-bound processes run slower than one) and what Dask costs can be told apart.
 * tiny tasks (default 200, a few ms each: benchmark-1 designs with one Monte-Carlo trial per
   point): wall per task, i.e. what the executor costs per task beyond the work.
 
@@ -19,10 +22,12 @@ Run: .venv/bin/python benchmarks/bench_sweep.py [--tasks 8] [--tiny 200] [--roun
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import statistics
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from maisac_ros.config import load_config
@@ -44,6 +49,26 @@ def timed_run(spec: ExecutionSpec, plan, out: Path) -> dict:
             run_task, [(t.key, t) for t in plan.tasks], priority=lambda t: SCHEME_PRIORITY[t.scheme]
         ):
             store.save(by_key[key], outcome)
+            work += outcome.seconds
+            cpu += outcome.cpu_seconds
+        t2 = time.perf_counter()
+    return {'startup': t1 - t0, 'wall': t2 - t1, 'work': work, 'cpu': cpu, 'n': len(plan.tasks)}
+
+
+def _warm_up(_: int) -> int:
+    return os.getpid()
+
+
+def pool_run(plan, out: Path) -> dict:
+    """`timed_run` on WORKERS plain processes (no Dask): the host's own 2-process baseline."""
+    store = SweepStore(out)
+    t0 = time.perf_counter()
+    with ProcessPoolExecutor(WORKERS, mp_context=multiprocessing.get_context('spawn')) as pool:
+        list(pool.map(_warm_up, range(WORKERS)))  # the processes are up (as a cluster's start-up)
+        t1 = time.perf_counter()
+        work = cpu = 0.0
+        for task, outcome in zip(plan.tasks, pool.map(run_task, plan.tasks), strict=True):
+            store.save(task, outcome)
             work += outcome.seconds
             cpu += outcome.cpu_seconds
         t2 = time.perf_counter()
@@ -94,6 +119,7 @@ def main() -> None:
     ):
         modes = [
             ('serial', ExecutionSpec(workers=1)),
+            ('2 plain processes', None),
             ('local cluster', ExecutionSpec(workers=WORKERS)),
             ('external + 2 workers', ExecutionSpec(scheduler=cluster.address)),
         ]
@@ -103,7 +129,7 @@ def main() -> None:
                     if plan is None:
                         continue
                     out = Path(tmp) / f'r{r}-{name.split()[0]}-{kind}'
-                    res = timed_run(spec, plan, out)
+                    res = pool_run(plan, out) if spec is None else timed_run(spec, plan, out)
                     results.setdefault((name, kind), []).append(res)
                     print(
                         f'  round {r + 1} {name:<22} {kind:<4} {res["n"]:4d} tasks  wall {res["wall"]:7.2f} s  '
@@ -137,14 +163,17 @@ def main() -> None:
             f'{name:<22} {median_range(walls):>20} {args.tasks / wall:8.3f} {serial_wall / wall:8.2f}x '
             f'{efficiency:10.2f} {busy:6.2f} {cpu:5.2f} {statistics.median(r["startup"] for r in runs):10.2f}'
         )
-    for name, _ in modes[1:]:
+    plain_wall = statistics.median(r['wall'] for r in results[('2 plain processes', 'long')])
+    for name, _ in modes[2:]:
         runs = results[(name, 'long')]
-        efficiency = (serial_wall / ideal_workers) / statistics.median(r['wall'] for r in runs)
+        wall = statistics.median(r['wall'] for r in runs)
+        efficiency = (serial_wall / ideal_workers) / wall
         busy = statistics.median(r['work'] / (ideal_workers * r['wall']) for r in runs)
         print(
             f'target (within 10 % of ideal {ideal_workers}-core scaling), {name}: efficiency {efficiency:.2f} '
             f"{'met' if efficiency >= 0.9 else 'NOT met'}; executor cost {1 - busy:.1%} of the workers' time "
-            f'{"(<= 10 %)" if busy >= 0.9 else "(> 10 %)"}'
+            f'{"(<= 10 %)" if busy >= 0.9 else "(> 10 %)"}; against {ideal_workers} plain processes on this '
+            f'host: {plain_wall / wall:.2f} ({"within" if plain_wall / wall >= 0.9 else "NOT within"} 10 %)'
         )
     if tiny_plan is not None:
         print(f'\ntiny tasks ({args.tiny} benchmark-1 designs, 1 trial per point): overhead per task')

@@ -102,6 +102,10 @@ def check_graph(
             if isinstance(param.default, str) and not isinstance(value, str) and (spec.name, name) in typed:
                 value = section[name] = typed[(spec.name, name)]
             value = param.validate(value, field)
+            if param.is_float:
+                # rcl parses the params file by the YAML types: [0, 2, 0] would be an integer
+                # array (or a mixed one, refused) for a float-array parameter, 1 an integer
+                section[name] = value
             if param.path and isinstance(value, str):
                 value = _path_value(param, value, field)
                 section[name] = value

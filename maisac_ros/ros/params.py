@@ -37,7 +37,7 @@ class Param:
 
     def descriptor(self) -> ParameterDescriptor:
         d = ParameterDescriptor(description=self.description, read_only=not self.dynamic)
-        if isinstance(self.default, float) or self._float_list:
+        if self.is_float:
             d.dynamic_typing = True  # accept `-p x:=1` / `[0, 1, 0]` (integers) for floats; coerced
         if self.choices:
             d.additional_constraints = 'one of: ' + ', '.join(self.choices)
@@ -65,6 +65,11 @@ class Param:
     @property
     def _float_list(self) -> bool:
         return isinstance(self.default, list) and bool(self.default) and isinstance(self.default[0], float)
+
+    @property
+    def is_float(self) -> bool:
+        """A float or a float-array parameter (integers given for it are coerced to floats)."""
+        return isinstance(self.default, float) or self._float_list
 
     def allowed(self) -> str:
         if self.choices:

@@ -300,3 +300,26 @@ def test_good_input_passes_the_checks(tmp_path, monkeypatch, files):
     opt = params['optimizer']['ros__parameters']
     assert opt['design_file'] == str(files['other']) and opt['rho'] == 0.2 and opt['require_feasible'] is False
     assert not (tmp_path / 'run').exists()  # nothing written by the checks
+
+
+def test_integers_for_float_parameters_reach_the_nodes_as_floats(tmp_path, monkeypatch, ros_env):
+    """`-p channel.target_velocity_mps=[0,2,0]` (integers, or mixed with floats) for a float-array
+    parameter: rcl parses the params file by its YAML types and refused a mixed list before the
+    node started (seen: the channel exited 2 after the launch's checks had passed). The checks
+    write the coerced floats, and the run goes through."""
+    from maisac_ros.commands.emulator import checked_graph
+    from maisac_ros.commands.main import build_parser
+
+    monkeypatch.chdir(tmp_path)
+    motion = ['-p', 'channel.target_velocity_mps=[0,2,0]', '-p', 'channel.dl_users_velocity_mps=[0.5,0,0]']
+    _, params = checked_graph(build_parser().parse_args(['launch', *motion, '--output', 'run']))
+    ch = params['channel']['ros__parameters']
+    assert ch['target_velocity_mps'] == [0.0, 2.0, 0.0] and all(type(v) is float for v in ch['target_velocity_mps'])
+    assert ch['dl_users_velocity_mps'] == [0.5, 0.0, 0.0]
+    r = _maisac(
+        ['launch', '--cpis', '2', '--budget', 'init', '--rho', '0.2', '--quiet', *motion, '--output', 'run'],
+        tmp_path,
+        ros_env,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert 'run complete' in r.stderr
