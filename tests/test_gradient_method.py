@@ -126,6 +126,10 @@ def test_minimize_box_finds_the_bounded_minimum_scipy_finds():
     np.testing.assert_allclose(ours.x, ref.x, atol=1e-6)
     assert np.any(ours.x == hi) and np.any(ours.x == lo)  # bounds active at the solution
     assert np.all((ours.x >= lo) & (ours.x <= hi))
+    # the warm replan's line search (first trial from the last accepted step): the same minimum
+    adaptive = minimize_box(fun, np.zeros(n), lo, hi, maxiter=500, gtol=1e-7, first_trial=0.05)
+    assert adaptive.converged and 0 < adaptive.step <= 1
+    np.testing.assert_allclose(adaptive.x, ref.x, atol=1e-6)
 
 
 @pytest.mark.parametrize('scheme', ['proposed', 'b2', 'b3'])
@@ -201,6 +205,7 @@ def test_replan_is_feasible_in_each_moved_scene_and_carries_its_state(designed):
         np.testing.assert_allclose(fast['psi_eve'], report['psi_eve'], rtol=1e-9)
         np.testing.assert_allclose(fast['sinr_dl'], report['sinr_dl'], rtol=1e-9)
         assert r.state.pairs[0] and set(r.state.multipliers) >= {'scalar', 'dl', 'step0', 'space1'}
+        assert 0 < r.state.step <= 1  # the last accepted line-search step, for the next CPI's first trial
         changed += not np.array_equal(r.design.p_tx, previous.p_tx)
         previous, state = r.design, r.state
     assert changed == 5

@@ -392,13 +392,16 @@ def solve_stage(
     move_positions: bool = True,
     stats: StageStats | None = None,
     warm: SolverState | None = None,
+    carry_step: bool = False,
 ) -> tuple[Point, SolverState]:
     """One stage: maximise the smoothed Phi_s under the constraints from `start` in `settings.rounds`
     augmented-Lagrangian rounds (sharpening the smoothing each round).
 
     Returns the best point under the paper's accept rule (exact surrogates and constraints)
     among all evaluated ones, and the solver's state at the end (multipliers, L-BFGS pairs) -
-    `warm`, a previous solve's state of the same problem shape, starts from there.
+    `warm`, a previous solve's state of the same problem shape, starts from there; with
+    `carry_step` also its last accepted line-search step (the first trial is 3x it, at most 1:
+    a replan whose scene moved otherwise backtracks from the full step every CPI).
     """
     start = problem.point(spec, start.w, start.p_tx, start.p_rx, start.surrogates)
     psi_scale = max(abs(float(start.surrogates.psi_eve)), 1.0)
@@ -406,9 +409,11 @@ def solve_stage(
         problem, spec, start, settings.smoothing(0, psi_scale), settings.margin, settings.penalty, move_positions, stats
     )
     pairs: tuple = ((), ())
+    step = 1.0
     if warm is not None:
         objective.lam = {k: v.copy() for k, v in warm.multipliers.items()}
         pairs = warm.pairs
+        step = warm.step
     x = problem.pack(start.w, start.p_tx, start.p_rx, move_positions)
     bounds = problem.bounds(move_positions)
     lower, upper = (bounds.lb, bounds.ub) if move_positions else (None, None)
@@ -419,8 +424,11 @@ def solve_stage(
         if budget <= 0:
             break
         objective.smoothing = settings.smoothing(round_, psi_scale)
-        res = minimize_box(objective, x, lower, upper, budget, memory=settings.memory, pairs=pairs)
-        pairs = res.pairs
+        first_trial = min(1.0, 3.0 * step) if carry_step else None
+        res = minimize_box(
+            objective, x, lower, upper, budget, memory=settings.memory, pairs=pairs, first_trial=first_trial
+        )
+        pairs, step = res.pairs, res.step
         done += res.nit
         objective.stats.iterations += res.nit
         x = res.x
@@ -430,7 +438,7 @@ def solve_stage(
             pairs = ((), ())  # a new objective: curvature from scratch
     # multipliers for a warm start of a similar solve, at the last evaluated point (the last step's)
     objective.update_multipliers()
-    return objective.best, SolverState(dict(objective.lam), pairs)
+    return objective.best, SolverState(dict(objective.lam), pairs, step)
 
 
 @dataclass(frozen=True)
@@ -440,6 +448,7 @@ class SolverState:
 
     multipliers: dict
     pairs: tuple
+    step: float = 1.0  # the last accepted line-search step (`LbfgsResult.step`)
 
 
 # ----------------------------------------------------------------------------- schemes
@@ -554,7 +563,8 @@ def replan(
 
     As the paper method's warm start (`optimize(..., init=previous)` with only `stage` budgeted),
     BCP's preserve floors are the previous design's metrics in the new scene. `state` (the last
-    replan's) carries the multipliers and the L-BFGS curvature from CPI to CPI: the scene moves
+    replan's) carries the multipliers, the L-BFGS curvature and the last line-search step from CPI
+    to CPI: the scene moves
     little, so the previous curvature is a good first guess and steps are rarely backtracked.
     The returned design meets every constraint of the new scene ((1a)-(1e), power, SINR_BS,
     SINR_DL, the floors; exact accept rule). When no point of the first `iterations` is
@@ -570,7 +580,15 @@ def replan(
     spec = stage_spec(stage, preserve_floors(start.surrogates, config)) if stage == 'bcp' else stage_spec(stage)
     stats = StageStats()
     point, state = solve_stage(
-        problem, spec, start, settings, iterations, move_positions=move_positions, stats=stats, warm=state
+        problem,
+        spec,
+        start,
+        settings,
+        iterations,
+        move_positions=move_positions,
+        stats=stats,
+        warm=state,
+        carry_step=True,
     )
     # restoration: a start the scene's motion pushed out of the feasible set gets up to
     # `restore_rounds` more chunks of `iterations`, each from the least infeasible point so far
@@ -578,7 +596,15 @@ def replan(
         if point.violation <= 0:
             break
         point, state = solve_stage(
-            problem, spec, point, settings, iterations, move_positions=move_positions, stats=stats, warm=state
+            problem,
+            spec,
+            point,
+            settings,
+            iterations,
+            move_positions=move_positions,
+            stats=stats,
+            warm=state,
+            carry_step=True,
         )
     design = None
     if point.violation <= 0 and problem.geometry_terms(point.p_tx, point.p_rx, 0.0)[1]:

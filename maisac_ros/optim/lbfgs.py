@@ -29,6 +29,7 @@ class LbfgsResult:
     nfev: int
     converged: bool
     pairs: tuple = ((), ())
+    step: float = 1.0  # the last accepted step, as a fraction of its L-BFGS step
 
 
 def minimize_box(
@@ -42,6 +43,7 @@ def minimize_box(
     gtol: float = 1e-9,
     max_backtracks: int = 20,
     pairs: tuple = ((), ()),
+    first_trial: float | None = None,
 ) -> LbfgsResult:
     """Minimise fun (value, gradient) over lower <= x <= upper from x0.
 
@@ -55,6 +57,10 @@ def minimize_box(
     first_step : float         max-norm of the first step (no curvature known yet)
     gtol : float               stop when the projected gradient's max-norm is below it
     pairs : (s list, y list)   correction pairs to start from (`LbfgsResult.pairs` of a similar problem)
+    first_trial : float | None None: every line search starts from the full L-BFGS step (1); a
+                               float: the first one starts there and each later one from 3x the
+                               last accepted step (at most 1) - a warm replan passes 3x the last
+                               accepted step of the previous, similar problem (`LbfgsResult.step`)
     """
     lo = np.full(x0.size, -np.inf) if lower is None else lower
     hi = np.full(x0.size, np.inf) if upper is None else upper
@@ -66,6 +72,7 @@ def minimize_box(
     rho_hist: list[float] = [1.0 / float(s @ y) for s, y in zip(s_hist, y_hist, strict=True)]
     nit = 0
     converged = False
+    accepted_step = 1.0 if first_trial is None else first_trial / 3.0
     for nit in range(1, maxiter + 1):
         at_lo, at_hi = x <= lo, x >= hi
         fixed = (at_lo & (g > 0)) | (at_hi & (g < 0))
@@ -96,7 +103,7 @@ def minimize_box(
             rho_hist.clear()
             d = -pg * (first_step / max(float(np.max(np.abs(pg))), 1e-300))
             slope = float(g @ d)
-        step = 1.0
+        step = 1.0 if first_trial is None else min(1.0, 3.0 * accepted_step)
         for _ in range(max_backtracks):
             x_new = np.clip(x + step * d, lo, hi)
             f_new, g_new = fun(x_new)
@@ -106,6 +113,7 @@ def minimize_box(
             step *= 0.3
         else:
             break  # no decrease along d: a (local) minimum to tolerance
+        accepted_step = step
         s_vec, y_vec = x_new - x, g_new - g
         sy = float(s_vec @ y_vec)
         if sy > 1e-12 * float(np.sqrt((s_vec @ s_vec) * (y_vec @ y_vec))):
@@ -117,4 +125,4 @@ def minimize_box(
                 y_hist.pop(0)
                 rho_hist.pop(0)
         x, f, g = x_new, f_new, g_new
-    return LbfgsResult(x, float(f), nit, nfev, converged, (tuple(s_hist), tuple(y_hist)))
+    return LbfgsResult(x, float(f), nit, nfev, converged, (tuple(s_hist), tuple(y_hist)), accepted_step)
