@@ -579,21 +579,11 @@ def replan(
     start = problem.point(stage_spec(stage), previous.w, previous.p_tx, previous.p_rx)
     spec = stage_spec(stage, preserve_floors(start.surrogates, config)) if stage == 'bcp' else stage_spec(stage)
     stats = StageStats()
-    point, state = solve_stage(
-        problem,
-        spec,
-        start,
-        settings,
-        iterations,
-        move_positions=move_positions,
-        stats=stats,
-        warm=state,
-        carry_step=True,
-    )
-    # restoration: a start the scene's motion pushed out of the feasible set gets up to
-    # `restore_rounds` more chunks of `iterations`, each from the least infeasible point so far
-    for _ in range(restore_rounds):
-        if point.violation <= 0:
+    point = start
+    # the first chunk from the previous design; restoration: a start the scene's motion pushed out
+    # of the feasible set gets up to `restore_rounds` more, each from the least infeasible point so far
+    for chunk in range(1 + restore_rounds):
+        if chunk and point.violation <= 0:
             break
         point, state = solve_stage(
             problem,
@@ -606,6 +596,7 @@ def replan(
             warm=state,
             carry_step=True,
         )
+    assert state is not None  # the first chunk always runs
     design = None
     if point.violation <= 0 and problem.geometry_terms(point.p_tx, point.p_rx, 0.0)[1]:
         design = replace(
