@@ -183,6 +183,24 @@ def _wait_for_type(node: Any, topic: str, timeout_s: float | None) -> str | None
     return found[0] if found else None
 
 
+def _topic_class(node: Any, topic: str, timeout_s: float | None, verb: str) -> Any:
+    """The message class of ``topic`` (`_wait_for_type`), or None after saying on stderr that no
+    publisher came within ``timeout_s``; a type not installed here is a MaisacInputError."""
+    from maisac_ros.ros.convert import msg_class
+
+    msg_type = _wait_for_type(node, topic, timeout_s)
+    if msg_type is None:
+        print(
+            f'maisac topic {verb}: no publisher of {topic} within {timeout_s:g} s (ROS_DOMAIN_ID={_domain()})',
+            file=sys.stderr,
+        )
+        return None
+    try:
+        return msg_class(msg_type)
+    except (ImportError, AttributeError, ValueError):
+        raise MaisacInputError('TOPIC', 'a topic of a message type installed here', f'{topic}: {msg_type}') from None
+
+
 def _subscription_qos(node: Any, topic: str, settle_s: float = 1.0) -> Any:
     """Match the publishers' QoS (waiting up to ``settle_s`` for one), else the topic's class."""
     from maisac_ros.ros.graph import known_topics
@@ -196,7 +214,6 @@ def _subscription_qos(node: Any, topic: str, settle_s: float = 1.0) -> Any:
 
 
 def cmd_topic_echo(args: argparse.Namespace) -> int:
-    from maisac_ros.ros.convert import msg_class
     from maisac_ros.ros.introspection import message_text
 
     topic = topic_name(args.topic)
@@ -204,19 +221,9 @@ def cmd_topic_echo(args: argparse.Namespace) -> int:
         raise MaisacInputError('--once', 'left out with --count N (it means --count 1)', args.count)
     wanted = 1 if args.once else args.count
     with ros_node('maisac_topic_echo') as node:
-        msg_type = _wait_for_type(node, topic, args.timeout)
-        if msg_type is None:
-            print(
-                f'maisac topic echo: no publisher of {topic} within {args.timeout:g} s (ROS_DOMAIN_ID={_domain()})',
-                file=sys.stderr,
-            )
+        cls = _topic_class(node, topic, args.timeout, 'echo')
+        if cls is None:
             return 1
-        try:
-            cls = msg_class(msg_type)
-        except (ImportError, AttributeError, ValueError):
-            raise MaisacInputError(
-                'TOPIC', 'a topic of a message type installed here', f'{topic}: {msg_type}'
-            ) from None
         received: list[int] = []
 
         def on_message(msg: Any) -> None:
@@ -245,21 +252,16 @@ def cmd_topic_echo(args: argparse.Namespace) -> int:
 
 
 def cmd_topic_hz(args: argparse.Namespace) -> int:
-    from maisac_ros.ros.convert import msg_class
     from maisac_ros.ros.introspection import RateMeter, format_rate
 
     topic = topic_name(args.topic)
     meter = RateMeter(args.window)
     with ros_node('maisac_topic_hz') as node:
-        msg_type = _wait_for_type(node, topic, args.duration)
-        if msg_type is None:
-            print(
-                f'maisac topic hz: no publisher of {topic} within {args.duration:g} s (ROS_DOMAIN_ID={_domain()})',
-                file=sys.stderr,
-            )
+        cls = _topic_class(node, topic, args.duration, 'hz')
+        if cls is None:
             return 1
         node.create_subscription(
-            msg_class(msg_type), topic, lambda _: meter.add(time.monotonic()), _subscription_qos(node, topic), raw=True
+            cls, topic, lambda _: meter.add(time.monotonic()), _subscription_qos(node, topic), raw=True
         )
         started = time.monotonic()
         last_print = started
