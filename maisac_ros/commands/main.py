@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from maisac_ros.commands.options import CommandLineParser, config_override, existing_file
@@ -59,6 +60,11 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f'maisac {command}: interrupted', file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # the reader of stdout went away (`maisac bag info B | head`): no traceback; stdout goes to
+        # devnull so that the interpreter's final flush does not raise again (Python's signal docs)
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
 
 
 if __name__ == '__main__':
