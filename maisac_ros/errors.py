@@ -1,4 +1,4 @@
-"""The one error type for bad user input (config values, CLI arguments, design files)."""
+"""The one error type for bad user input (config values, CLI arguments, design files, node parameters)."""
 
 
 class MaisacInputError(ValueError):
@@ -14,3 +14,7 @@ class MaisacInputError(ValueError):
         self.got = got
         got_txt = '' if got is None else f' (got {got!r})'
         super().__init__(f'{field}: must be {allowed}{got_txt}')
+
+
+class ParameterError(MaisacInputError):
+    """An invalid node parameter (wrong type, out of range, unknown name)."""

@@ -15,7 +15,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ['YamlLoader', 'load_yaml']
+__all__ = ['YamlLoader', 'dump_ros_params', 'load_yaml']
 
 
 class YamlLoader(yaml.SafeLoader):
@@ -32,3 +32,16 @@ YamlLoader.add_implicit_resolver('tag:yaml.org,2002:float', _FLOAT_WITH_EXPONENT
 def load_yaml(text: str) -> Any:
     """Parse YAML text with `YamlLoader` (raises `yaml.YAMLError` as `yaml.safe_load` does)."""
     return yaml.load(text, Loader=YamlLoader)  # YamlLoader is a SafeLoader: no arbitrary objects
+
+
+class _NoAliasDumper(yaml.SafeDumper):
+    """`yaml.SafeDumper` that writes a value met twice in full, not as ``&id001`` / ``*id001``."""
+
+    def ignore_aliases(self, data: Any) -> bool:
+        return True
+
+
+def dump_ros_params(params: dict) -> str:
+    """A ROS 2 params file's text: keys in their order and no YAML aliases, which rcl's parser
+    refuses ("Will not support aliasing"): one list given to two nodes is written twice."""
+    return yaml.dump(params, Dumper=_NoAliasDumper, sort_keys=False)

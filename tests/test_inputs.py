@@ -13,7 +13,7 @@ from maisac_ros.commands import options
 from maisac_ros.config import default_config_path, load_config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.storage.atomic import atomic_output, write_text_atomic
-from maisac_ros.yamlio import load_yaml
+from maisac_ros.yamlio import dump_ros_params, load_yaml
 
 
 # ------------------------------------------------------------------------------------ YAML
@@ -51,6 +51,17 @@ def test_exponent_floats_are_numbers(text, value):
 def test_everything_else_loads_as_pyyaml_does(text, value):
     got = load_yaml(text)
     assert got == value and type(got) is type(value) and got == yaml.safe_load(text)
+
+
+def test_ros_params_text_has_no_aliases():
+    """A list handed to two nodes is written out twice: rcl refuses a params file with YAML
+    aliases ("Will not support aliasing"), which yaml.safe_dump writes for a shared object."""
+    shared = ['']
+    params = {'channel': {'ros__parameters': {'x': shared}}, 'eve_paper': {'ros__parameters': {'x': shared}}}
+    assert '*id' in yaml.safe_dump(params)  # what PyYAML writes by default
+    text = dump_ros_params(params)
+    assert '&' not in text and '*' not in text
+    assert load_yaml(text) == params and list(load_yaml(text)) == ['channel', 'eve_paper']
 
 
 def test_nested_values_and_config_overrides():

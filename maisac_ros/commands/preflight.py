@@ -30,7 +30,7 @@ from maisac_ros.paths import absolute_path
 from maisac_ros.ros.graph import node_spec
 from maisac_ros.ros.launcher import ROS_PARAMS, ProcessSpec
 from maisac_ros.ros.node import IGNORED_OVERRIDES
-from maisac_ros.ros.params import COMMON_PARAMS, Param, ParameterError
+from maisac_ros.ros.params import EMULATOR_PARAMS, Param, ParameterError
 
 __all__ = ['check_graph']
 
@@ -45,7 +45,7 @@ def _declared(spec: ProcessSpec) -> tuple[Any, dict[str, Param], bool]:
     except KeyError:
         emulator = False
     if emulator:
-        declared = {**{p.name: p for p in COMMON_PARAMS}, **declared}
+        declared = {**{p.name: p for p in EMULATOR_PARAMS}, **declared}
     return module, declared, emulator
 
 

@@ -21,7 +21,8 @@ The MAState topic repeats the state carried inside every Pulse, for tools that w
 antenna positions (rerun, bags); it is published only while it has a subscriber.
 
 Before CPI 0 it waits until every node in ``ready_nodes`` has announced itself on
-/maisac/ready (its inputs are matched), then ``settle_s``. After ``n_cpis`` CPIs (0 = forever)
+/maisac/ready (its inputs and outputs are matched) and its own writers reach the subscribers
+of ``ready_subscribers`` (`maisac_ros.ros.matching`), then ``settle_s``. After ``n_cpis`` CPIs (0 = forever)
 it waits for the consumers' last statuses (at most ``drain_timeout_s``) and exits 0.
 """
 
@@ -230,7 +231,7 @@ class BsTx(EmulatorNode):
     def _started(self) -> bool:
         if self.started_at is not None:
             return time.monotonic() >= self.started_at
-        if not set(self.ready_nodes) <= self.ready_seen or self.latest is None:
+        if not set(self.ready_nodes) <= self.ready_seen or self.latest is None or self.unmatched_readers():
             return False
         self.started_at = time.monotonic() + self.params.settle_s
         self.get_logger().info(f'all ready; starting in {self.params.settle_s:g} s')
@@ -359,7 +360,14 @@ class BsTx(EmulatorNode):
         if not self._started():
             if now - self.waiting_since > self.params.ready_timeout_s:
                 missing = sorted(set(self.ready_nodes) - self.ready_seen)
-                what = f'nodes {missing} never announced ready' if missing else 'no design arrived'
+                unreached = self.unmatched_readers()
+                what = (
+                    f'nodes {missing} never announced ready'
+                    if missing
+                    else f'its writers never reached every subscriber ({"; ".join(unreached)})'
+                    if unreached
+                    else 'no design arrived'
+                )
                 elsewhere = {n: r for n, r in self.ready_elsewhere.items() if n in missing}
                 if elsewhere:
                     runs = ', '.join(f'{n} in run {r!r}' for n, r in sorted(elsewhere.items()))

@@ -44,13 +44,12 @@ from __future__ import annotations
 import json
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import rclpy
-from rclpy.node import Node
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import String
 
@@ -58,8 +57,9 @@ from maisac_ros.ros import topics
 from maisac_ros.ros.codec import run_id_reader
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.graph import known_topics
+from maisac_ros.ros.matching import parse_endpoints, unmatched_publishers
 from maisac_ros.ros.node import ParamNode, run_node
-from maisac_ros.ros.params import Param, ParameterError
+from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import (
     QOS_CLASSES,
     READY_QOS,
@@ -94,52 +94,6 @@ def _ready_run_id(data: bytes) -> bytes | None:
     n = int.from_bytes(data[4:8], 'little')
     text = bytes(data[8 : 7 + n])
     return parse_ready(text.decode('utf-8', errors='replace'))[1].encode()
-
-
-def parse_ready_publishers(entries: Sequence[str]) -> dict[str, list[str]]:
-    """``['TOPIC=NODE[,NODE...]', ...]`` (the ``ready_publishers`` parameter) -> {topic: nodes}."""
-    out: dict[str, list[str]] = {}
-    for entry in entries:
-        if not entry:
-            continue
-        topic, sep, nodes = entry.partition('=')
-        names = [n.strip().lstrip('/') for n in nodes.split(',') if n.strip()]
-        if not sep or not topic.startswith('/') or not names:
-            raise ParameterError('recorder.ready_publishers', "'TOPIC=NODE[,NODE...]' entries", entry)
-        out.setdefault(topic.strip(), []).extend(n for n in names if n not in out.get(topic, []))
-    return out
-
-
-def unmatched_publishers(
-    node: Node, subscriptions: Mapping[str, Any], expected: Mapping[str, Sequence[str]]
-) -> list[str]:
-    """What keeps `node` from hearing every publisher it expects; [] once it hears them all.
-
-    For each topic: every node in ``expected[topic]`` has a publisher on it in the graph, and
-    the topic's subscription is matched to as many publishers as the graph shows on the topic
-    (so to the expected ones too). A publisher the graph does not show yet cannot be counted,
-    which is why the expected nodes are named: counting what the graph shows is not enough
-    while the graph is still being discovered.
-    """
-    missing = []
-    for topic, nodes in expected.items():
-        sub = subscriptions.get(topic)
-        if sub is None:
-            missing.append(f'{topic}: not subscribed yet')
-            continue
-        infos = node.get_publishers_info_by_topic(topic)
-        present = set()
-        for i in infos:
-            present.add(i.node_name)
-            present.add(f'{i.node_namespace.rstrip("/")}/{i.node_name}'.lstrip('/'))
-        absent = [n for n in nodes if n not in present]
-        if absent:
-            missing.append(f'{topic}: no publisher of {", ".join(absent)} discovered yet')
-            continue
-        matched = sub.get_publisher_count()
-        if matched < len(infos):
-            missing.append(f'{topic}: matched {matched} of {len(infos)} publishers')
-    return missing
 
 
 PARAMS = (
@@ -204,7 +158,7 @@ class RecorderNode(ParamNode):
         self.prefix = params.prefix.rstrip('/') or '/'
         self.keep_all = params.history == 'keep_all'
         self.explicit = [t for t in params.topics if t]
-        self.ready_publishers = parse_ready_publishers(params.ready_publishers)
+        self.ready_publishers = parse_endpoints(params.ready_publishers, 'recorder.ready_publishers')
         self.run_id = params.run_id
         self._run_raw = params.run_id.encode()
         period = params.flush_period_s

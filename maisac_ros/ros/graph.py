@@ -4,7 +4,8 @@ what each publishes and subscribes).
 Everything else is derived from these two tables: the console scripts (`setup.py`), the
 processes and parameters `maisac launch` starts (`maisac_ros.ros.launcher.build_graph`), the
 launch file (`launch/emulator.launch.py` calls `build_graph`), the publishers the recorder waits
-for (`ros.launcher.graph_publishers`), and the topics the recorder, the player and the rerun view
+for (`ros.launcher.graph_publishers`), the subscribers each node's writers wait for
+(`ros.launcher.graph_subscribers`), and the topics the recorder, the player and the rerun view
 know (`known_topics`). Pure Python (no rclpy): `setup.py` imports it.
 
 Topic names are the constants of `maisac_ros.ros.topics`; an Eve detector's outputs live under
@@ -72,7 +73,9 @@ class NodeSpec:
 
     name : console script, module under ``maisac_ros.nodes`` and default node name
     role : ``graph`` (an emulator node) or ``tool`` (recorder, player, rerun view)
-    publishes, subscribes : maisac topics (an Eve detector also publishes `EVE_OUTPUTS`)
+    publishes, subscribes : maisac topics (an Eve detector also publishes `EVE_OUTPUTS`); the
+        volatile ones must be exact: a writer waits for each subscriber named here before its
+        node announces ready (tests/ros/test_replay_eve.py checks them against a live graph)
     consumer : reports a CpiStatus per CPI (bs_tx's lockstep and flow control wait for it)
     ready : bs_tx waits for its /maisac/ready before CPI 0
     completes : the run is done when every such node has exited 0

@@ -19,9 +19,9 @@ environment (``ros.environment.ros_environment()``: LOCALHOST discovery, project
 Other processes join through ``extra`` specs (e.g. the recorder for ``--record``).
 
 A graph split over hosts (``maisac launch --nodes``, docs/multihost.md): every host builds the
-whole graph from the same settings, so bs_tx's ``consumers`` / ``ready_nodes`` and the recorder's
-``ready_publishers`` name the nodes of every host, and starts only its own part of it
-(`select_nodes`); ``--peers`` gives its processes the discovery environment of
+whole graph from the same settings, so bs_tx's ``consumers`` / ``ready_nodes``, the recorder's
+``ready_publishers`` and every node's ``ready_subscribers`` name the nodes of every host, and
+starts only its own part of it (`select_nodes`); ``--peers`` gives its processes the discovery environment of
 `maisac_ros.ros.environment.peers_environment`. A part finishes when the ``completes`` nodes it
 runs exit 0; a part that runs neither bs_tx nor the monitor runs until it is stopped.
 """
@@ -50,9 +50,10 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import project_root, require_shipped_config
 from maisac_ros.ros import topics
 from maisac_ros.ros.environment import ros_environment
-from maisac_ros.ros.graph import EVE_OUTPUTS, GRAPH_NODES, node_spec
+from maisac_ros.ros.graph import EVE_OUTPUTS, GRAPH_NODES, TOPICS, node_spec
+from maisac_ros.ros.matching import endpoints_param
 from maisac_ros.storage.runs import new_run_id
-from maisac_ros.yamlio import load_yaml
+from maisac_ros.yamlio import dump_ros_params, load_yaml
 
 __all__ = [
     'STOP_TIMEOUT_S',
@@ -62,8 +63,8 @@ __all__ = [
     'build_graph',
     'default_params_path',
     'graph_publishers',
+    'graph_subscribers',
     'launch_section',
-    'ready_publishers_param',
     'recorder_spec',
     'run_graph',
     'select_nodes',
@@ -205,6 +206,18 @@ def recorder_spec(path: Path) -> ProcessSpec:
     return ProcessSpec('recorder', 'recorder', params={'output_file': str(path)}, ready=True)
 
 
+def _published(spec: ProcessSpec, params: dict | None) -> list[str]:
+    """The topics an emulator node of ``spec`` publishes (an Eve detector: its own outputs too)."""
+    node = node_spec(spec.module)
+    published = list(node.publishes)
+    if node.per_detector:
+        node_params = (params or {}).get(spec.name, {}).get(ROS_PARAMS) or spec.params
+        label = topics.eve_label(str(node_params.get('detector', 'paper')), str(node_params.get('eve_reference')))
+        namespace = topics.eve_namespace(label)
+        published += [f'{namespace}/{leaf}' for leaf in EVE_OUTPUTS]
+    return published
+
+
 def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -> dict[str, list[str]]:
     """{topic: [node names]}: who publishes what in a graph of emulator nodes (`graph.GRAPH_NODES`).
 
@@ -214,23 +227,42 @@ def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -
     """
     out: dict[str, list[str]] = {}
     for s in specs:
-        if s.module not in _GRAPH_MODULES:
-            continue
-        node = node_spec(s.module)
-        published = list(node.publishes)
-        if node.per_detector:
-            node_params = (params or {}).get(s.name, {}).get(ROS_PARAMS) or s.params
-            label = topics.eve_label(str(node_params.get('detector', 'paper')), str(node_params.get('eve_reference')))
-            namespace = topics.eve_namespace(label)
-            published += [f'{namespace}/{leaf}' for leaf in EVE_OUTPUTS]
-        for topic in published:
-            out.setdefault(topic, []).append(s.name)
+        if s.module in _GRAPH_MODULES:
+            for topic in _published(s, params):
+                out.setdefault(topic, []).append(s.name)
     return out
 
 
-def ready_publishers_param(publishers: dict[str, list[str]]) -> list[str]:
-    """The recorder's ``ready_publishers`` parameter: ``['TOPIC=NODE,NODE', ...]``."""
-    return [f'{topic}={",".join(nodes)}' for topic, nodes in sorted(publishers.items())]
+def _volatile(topic: str) -> bool:
+    """A topic whose writers keep nothing for a reader matched late (QoS class pulse / report)."""
+    spec = TOPICS.get(topic) or EVE_OUTPUTS.get(topic.rsplit('/', 1)[-1])
+    return spec is not None and spec.qos != 'design'
+
+
+def graph_subscribers(specs: Sequence[ProcessSpec], params: dict) -> dict[str, list[str]]:
+    """{topic: [node names]}: who subscribes to the volatile topics the graph publishes — the
+    emulator nodes (`graph.GRAPH_NODES`; the monitor: each of its ``detectors``' detections)
+    and the recorder (its ``topics``, else every one under its ``prefix``). ``params``: the
+    effective params of `build_graph`. Latched topics (QoS class ``design``) are left out: a
+    reader matched late still gets their last sample."""
+    published = graph_publishers(specs, params)
+    out: dict[str, list[str]] = {}
+    for s in specs:
+        node_params = params.get(s.name, {}).get(ROS_PARAMS, {})
+        if s.module in _GRAPH_MODULES:
+            subscribed = list(node_spec(s.module).subscribes)
+            if s.module == 'monitor':
+                subscribed += [topics.eve_detection(str(d)) for d in node_params.get('detectors', [])]
+        elif s.module == 'recorder':
+            only = [t for t in node_params.get('topics', []) if t]
+            prefix = str(node_params.get('prefix', topics.PREFIX)).rstrip('/')
+            subscribed = only or [t for t in published if not prefix or t.startswith(prefix + '/')]
+        else:
+            continue
+        for topic in subscribed:
+            if topic in published and _volatile(topic):
+                out.setdefault(topic, []).append(s.name)
+    return out
 
 
 def _config_of(common: dict):
@@ -350,7 +382,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
                 params['rate_factor'] = float(options.rate_factor)
         if s.name == 'monitor':
             params['detectors'] = list(detectors)
-            params['consumers'] = list(consumers)  # copies: a shared list is a YAML alias rcl refuses
+            params['consumers'] = list(consumers)
             if options.n_cpis is not None:
                 params['n_cpis'] = options.n_cpis
             if options.summary_file is not None:
@@ -359,12 +391,19 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
                 params['progress_file'] = str(options.progress_file)
         params.update(options.set_params.get(s.name, {}))
         out[s.name] = {ROS_PARAMS: params}
-    for s in specs:  # the recorder waits for every publisher of the graph it records
-        rec = out[s.name][ROS_PARAMS]
-        if s.module == 'recorder' and 'ready_publishers' not in rec:
-            pubs = graph_publishers(specs, out)
-            only = [t for t in rec.get('topics', []) if t]
-            rec['ready_publishers'] = ready_publishers_param({t: n for t, n in pubs.items() if not only or t in only})
+    pubs, subs = graph_publishers(specs, out), graph_subscribers(specs, out)
+    for s in specs:
+        node_params = out[s.name][ROS_PARAMS]
+        if s.module == 'recorder' and 'ready_publishers' not in node_params:  # every publisher it records
+            only = [t for t in node_params.get('topics', []) if t]
+            node_params['ready_publishers'] = endpoints_param({t: n for t, n in pubs.items() if not only or t in only})
+        if (
+            s.module in _GRAPH_MODULES
+            and (node_spec(s.module).ready or s.module == 'bs_tx')  # bs_tx starts CPI 0 itself
+            and 'ready_subscribers' not in node_params
+        ):  # before it announces ready, its writers reach every subscriber of the graph
+            reached = {t: [n for n in subs.get(t, []) if n != s.name] for t in _published(s, out)}
+            node_params['ready_subscribers'] = endpoints_param(reached) or ['']
     unknown = sorted(set(options.set_params) - set(names))
     if unknown:
         raise MaisacInputError('-p NODE.PARAM=VALUE', 'a node of the graph: ' + ', '.join(names), ', '.join(unknown))
@@ -472,7 +511,7 @@ class Launcher:
         self.run_dir = Path(run_dir)
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.params_file = self.run_dir / 'params.yaml'
-        self.params_file.write_text(yaml.safe_dump(params, sort_keys=False))
+        self.params_file.write_text(dump_ros_params(params))
         self.env = ros_environment(env, peers)
         self.env.setdefault('PYTHONUNBUFFERED', '1')
         self.echo = echo

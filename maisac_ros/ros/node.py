@@ -38,7 +38,8 @@ from maisac_ros.ros.codec import encode_cpi_status, run_id_reader, sim_stamp
 from maisac_ros.ros.convert import FRAME_ID, cpi_end_stamp
 from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.environment import prepare_node_process
-from maisac_ros.ros.params import COMMON_PARAMS, Param, ParameterError
+from maisac_ros.ros.matching import parse_endpoints, unmatched_subscribers
+from maisac_ros.ros.params import COMMON_PARAMS, EMULATOR_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
 from maisac_ros.storage.runs import RunGate, parse_ready, ready_text
 from maisac_ros.yamlio import load_yaml
@@ -160,14 +161,15 @@ class ParamNode(Node):
 
 
 class EmulatorNode(ParamNode):
-    """A node of the emulator graph: `ParamNode` with `COMMON_PARAMS`, the validated scenario
+    """A node of the emulator graph: `ParamNode` with `EMULATOR_PARAMS`, the validated scenario
     (``self.config``), the /maisac/ready handshake, the per-CPI CpiStatus and the run it belongs
     to (``self.run_gate``, a `RunGate`: every input callback calls `admit` before using a message;
     every message it publishes carries ``self.run_gate.run_id``)."""
 
     def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
-        super().__init__(name, (*COMMON_PARAMS, *params), **node_kwargs)
+        super().__init__(name, (*EMULATOR_PARAMS, *params), **node_kwargs)
         self.run_gate = RunGate(self.params.run_id)
+        self.ready_subscribers = parse_endpoints(self.params.ready_subscribers, f'{name}.ready_subscribers')
         self.config = self._load_config()
         self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
         self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
@@ -190,19 +192,38 @@ class EmulatorNode(ParamNode):
         return load_config(self.params.config_file or None, overrides)
 
     # --- ready handshake and status ----------------------------------------------
+    def unmatched_readers(self) -> list[str]:
+        """What keeps this node's writers from reaching the subscribers it expects
+        (``ready_subscribers``, `ros.matching.unmatched_subscribers`); [] once they all do."""
+        if not self.ready_subscribers:
+            return []
+        return unmatched_subscribers(self, {p.topic_name: p for p in self.publishers}, self.ready_subscribers)
+
     def announce_ready_when(self, inputs: Iterable[Any], also: Callable[[], bool] | None = None) -> None:
-        """Publish this node's name on /maisac/ready once every input subscription has a publisher."""
+        """Publish this node's name on /maisac/ready once every input subscription has a publisher
+        and every writer has matched the subscribers it expects (`unmatched_readers`); until
+        then say every 5 s what it waits for."""
         inputs = list(inputs)
+        since = time.monotonic()
+        logged = [since]
 
         def check() -> None:
             if self._ready_sent:
                 return
-            if all(s.get_publisher_count() > 0 for s in inputs) and (also is None or also()):
+            waiting = [f'{s.topic_name}: no matched publisher' for s in inputs if s.get_publisher_count() == 0]
+            waiting += self.unmatched_readers()
+            if not waiting and (also is None or also()):
                 self._ready_pub.publish(String(data=ready_text(self.get_fully_qualified_name(), self.run_gate.run_id)))
                 self._ready_sent = True
                 if self._ready_timer is not None:
                     self._ready_timer.cancel()
-                self.get_logger().info(f'ready (inputs matched); CPU time {time.process_time():.2f} s')
+                self.get_logger().info(
+                    f'ready (inputs and outputs matched) after {time.monotonic() - since:.2f} s; '
+                    f'CPU time {time.process_time():.2f} s'
+                )
+            elif waiting and time.monotonic() - logged[0] >= 5.0:
+                logged[0] = time.monotonic()
+                self.get_logger().info(f'not ready after {logged[0] - since:.0f} s: ' + '; '.join(waiting))
 
         self._ready_timer = self.create_timer(0.05, check)
 

@@ -8,13 +8,9 @@ from typing import Any
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 
-from maisac_ros.errors import MaisacInputError
+from maisac_ros.errors import ParameterError
 
 TIMING_MODES = ('lockstep', 'free')
-
-
-class ParameterError(MaisacInputError):
-    """An invalid node parameter (wrong type, out of range, unknown name)."""
 
 
 @dataclass(frozen=True)
@@ -162,6 +158,20 @@ COMMON_PARAMS = (
         "'' = join the run of the first message heard. The launchers give every run a fresh one",
     ),
 )
+
+
+#: The subscribers each writer of an emulator node must have matched before the node announces
+#: ready (bs_tx: before CPI 0); the launcher fills it from the graph (`ros.matching`).
+READY_SUBSCRIBERS = Param(
+    'ready_subscribers',
+    [''],
+    "'TOPIC=NODE[,NODE...]' entries: before announcing ready, this node's publisher on TOPIC waits until "
+    "it reaches every subscriber the graph shows there, these nodes' included (maisac launch sets it); "
+    "[''] = no wait",
+)
+
+#: What every emulator node declares besides its own parameters.
+EMULATOR_PARAMS = (*COMMON_PARAMS, READY_SUBSCRIBERS)
 
 
 def cpi_assembly_params(what: str) -> tuple[Param, Param]:

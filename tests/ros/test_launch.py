@@ -266,9 +266,9 @@ def test_record_adds_the_recorder(tmp_path):
     assert 'recorder' in params['bs_tx']['ros__parameters']['ready_nodes']
     # the recorder waits for every publisher of the graph (tests/ros/test_replay_eve.py checks
     # the table against a live graph)
-    from maisac_ros.nodes.recorder import parse_ready_publishers
+    from maisac_ros.ros.matching import parse_endpoints
 
-    wait = parse_ready_publishers(params['recorder']['ros__parameters']['ready_publishers'])
+    wait = parse_endpoints(params['recorder']['ros__parameters']['ready_publishers'], 'recorder.ready_publishers')
     nodes = [s.name for s in specs if s.name != 'recorder']
     assert sorted(wait['/maisac/ready']) == sorted(wait['/maisac/cpi_status']) == sorted(nodes)
     assert wait['/maisac/pulse'] == wait['/maisac/ma_state'] == wait['/maisac/probing_reference'] == ['bs_tx']
@@ -280,6 +280,56 @@ def test_record_adds_the_recorder(tmp_path):
         GraphOptions(record=tmp_path / 'o.mcap', set_params={'recorder': {'topics': ['/maisac/pulse']}})
     )
     assert only['recorder']['ros__parameters']['ready_publishers'] == ['/maisac/pulse=bs_tx']
+
+
+def test_every_writer_waits_for_the_subscribers_of_its_volatile_topics(tmp_path):
+    """Each ready-gated node (and bs_tx) is told the subscribers its writers of volatile topics
+    must reach before it announces ready: the graph's readers and the recorder's (CI once saw a
+    recorder matched to Eve's writer that Eve's writer never matched). Latched topics and
+    topics nobody reads are left out; a node without such readers gets [''] (no wait)."""
+    from maisac_ros.ros.matching import parse_endpoints
+
+    def waits(params):
+        return {
+            n: parse_endpoints(v['ros__parameters']['ready_subscribers'], n)
+            for n, v in params.items()
+            if 'ready_subscribers' in v['ros__parameters']
+        }
+
+    _, params = build_graph(GraphOptions(record=tmp_path / 'o.mcap', detectors=['paper', 'ca_cfar']))
+    w = waits(params)
+    assert sorted(w) == ['bs_sensing', 'bs_tx', 'channel', 'eve_ca_cfar', 'eve_paper', 'monitor', 'ue_rx']
+    assert w['bs_tx'] == {
+        '/maisac/cpi_status': ['monitor', 'recorder'],  # its own reader is counted, not named
+        '/maisac/dl_reference': ['ue_rx', 'recorder'],
+        '/maisac/ma_state': ['recorder'],
+        '/maisac/pulse': ['channel', 'recorder'],
+    }
+    assert w['channel']['/maisac/obs/eve'] == ['eve_paper', 'eve_ca_cfar', 'recorder']
+    assert w['eve_paper'] == {
+        '/maisac/cpi_status': ['bs_tx', 'monitor', 'recorder'],
+        '/maisac/eve/paper/dd_map': ['recorder'],
+        '/maisac/eve/paper/detection': ['monitor', 'recorder'],
+    }
+    assert w['bs_sensing']['/maisac/bs/detection'] == ['monitor', 'recorder']
+    assert w['ue_rx']['/maisac/link_report'] == ['monitor', 'recorder']
+    assert all('/maisac/design' not in v and '/maisac/probing_reference' not in v for v in w.values())
+
+    _, bare = build_graph(GraphOptions(detectors=['paper'], monitor=False))  # no recorder, no monitor
+    w = waits(bare)
+    assert w['eve_paper'] == {'/maisac/cpi_status': ['bs_tx']}  # nobody reads its maps or detections
+    assert w['bs_tx'] == {'/maisac/dl_reference': ['ue_rx'], '/maisac/pulse': ['channel']}
+    # a recorder of some topics only; a value given by hand is kept
+    _, some = build_graph(
+        GraphOptions(
+            record=tmp_path / 'p.mcap',
+            detectors=['paper'],
+            set_params={'recorder': {'topics': ['/maisac/pulse']}, 'channel': {'ready_subscribers': ['']}},
+        )
+    )
+    w = waits(some)
+    assert w['bs_tx']['/maisac/pulse'] == ['channel', 'recorder'] and '/maisac/ma_state' not in w['bs_tx']
+    assert w['channel'] == {} and w['eve_paper']['/maisac/eve/paper/detection'] == ['monitor']
 
 
 # ------------------------------------------------------------------------------ ros2 launch file

@@ -555,7 +555,12 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
     design, _ = fixed_design
     seed, design_id = 11, 'test-design'
     # run_id '': the nodes join the run of the first message, the test's (tests/ros/test_run_isolation.py: runs)
-    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False, seed=seed, run_id=''))
+    # ready_subscribers ['']: the nodes the graph would have around them are the test's probe
+    alone = {'ready_subscribers': ['']}
+    options = GraphOptions(
+        detectors=['paper'], monitor=False, seed=seed, run_id='', set_params={'channel': alone, 'eve_paper': alone}
+    )
+    specs, params = build_graph(options)
     specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
     launcher = Launcher(specs, params, tmp_path / 'run')
     probe = Probe(rclpy_context, ['paper'])
@@ -627,7 +632,11 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     counted and dropped, the good one follows and the CPI completes. CPI 1: the reference comes
     after all the observations. CPI 2: one user's observation of pulse 5 never comes. The measured
     SINRs equal `simulation.cpi.measured_dl_sinr` on the same arrays."""
-    specs, params = build_graph(GraphOptions(detectors=['paper'], monitor=False, run_id=''))  # joins the test's run
+    # run_id '': ue_rx joins the test's run; ready_subscribers ['']: its readers are the test's probe
+    options = GraphOptions(
+        detectors=['paper'], monitor=False, run_id='', set_params={'ue_rx': {'ready_subscribers': ['']}}
+    )
+    specs, params = build_graph(options)
     launcher = Launcher([s for s in specs if s.name == 'ue_rx'], params, tmp_path / 'run')
     probe = Probe(rclpy_context, [])
     pub_ref = probe.node.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)
@@ -693,6 +702,46 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     for k, rows in ((0, slice(None)), (1, slice(None)), (2, present)):
         assert link[k].design_id == f'd{k}' and link[k].complete == (k < 2)
         np.testing.assert_allclose(link[k].sinr_dl_measured, measured_dl_sinr(y[k][rows], s[k][rows]), rtol=1e-12)
+
+
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
+def test_a_node_announces_ready_only_once_its_writers_reach_the_expected_subscribers(tmp_path, rclpy_context):
+    """ue_rx with its inputs matched but a named subscriber of its link reports (``late_reader``)
+    absent does not announce ready, and its log says what it waits for; once that node
+    subscribes, ue_rx's writer matches it and the announcement follows (`ros.matching`)."""
+    options = GraphOptions(
+        detectors=['paper'],
+        monitor=False,
+        run_id='',
+        set_params={'ue_rx': {'ready_subscribers': [f'{topics.LINK_REPORT}=late_reader']}},
+    )
+    specs, params = build_graph(options)
+    launcher = Launcher([s for s in specs if s.name == 'ue_rx'], params, tmp_path / 'run')
+    probe = Probe(rclpy_context, [])
+    inputs = [  # ue_rx's inputs, so only the writer's side is missing
+        probe.node.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS),
+        probe.node.create_publisher(Observation, topics.OBS_UE, PULSE_QOS),
+    ]
+    late = rclpy.create_node('late_reader', context=rclpy_context)
+    try:
+        launcher.start()
+        probe.pump(6.0)  # > the 5 s after which a waiting node says why
+        assert launcher.poll() is None, launcher.failure
+        assert all(p.get_subscription_count() == 1 for p in inputs), 'ue_rx never subscribed'
+        assert '/ue_rx' not in probe.got['ready']
+        log = (tmp_path / 'run' / 'ue_rx.log').read_text()
+        assert f'{topics.LINK_REPORT}: no subscriber of late_reader discovered yet' in log, log
+        late.create_subscription(LinkReport, topics.LINK_REPORT, lambda m: None, COLLECTOR_QOS)
+        probe.executor.add_node(late)
+        t0 = time.monotonic()
+        probe.spin(lambda: '/ue_rx' in probe.got['ready'], 30, launcher)
+        assert '/ue_rx' in probe.got['ready'], (tmp_path / 'run' / 'ue_rx.log').read_text()
+        assert time.monotonic() - t0 < 10
+    finally:
+        launcher.stop()
+        probe.close()
+        late.destroy_node()
+    assert 'ready (inputs and outputs matched)' in (tmp_path / 'run' / 'ue_rx.log').read_text()
 
 
 def _node(module: str, *ros_args: str, env) -> subprocess.CompletedProcess:

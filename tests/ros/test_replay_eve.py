@@ -53,10 +53,10 @@ def _record_live_run(run_dir):
     from rclpy.experimental import EventsExecutor
     from std_msgs.msg import String
 
-    from maisac_ros.nodes.recorder import unmatched_publishers
     from maisac_ros.ros.convert import msg_class
     from maisac_ros.ros.graph import known_topics
-    from maisac_ros.ros.launcher import GraphOptions, build_graph, graph_publishers, run_graph
+    from maisac_ros.ros.launcher import GraphOptions, build_graph, graph_publishers, graph_subscribers, run_graph
+    from maisac_ros.ros.matching import unmatched_publishers
     from maisac_ros.ros.qos import QOS_CLASSES, READY_QOS, subscription_qos
 
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -70,6 +70,7 @@ def _record_live_run(run_dir):
     )
     specs, params = build_graph(opts)
     expected = graph_publishers(specs, params)
+    expected_readers = graph_subscribers(specs, params)  # the readers of the volatile topics
     ready_nodes = params['bs_tx']['ros__parameters']['ready_nodes']  # what bs_tx waits for
     # an independent listener: raw subscriptions to the same topics, in this process
     context = Context()
@@ -90,7 +91,7 @@ def _record_live_run(run_dir):
     executor = EventsExecutor(context=context)
     executor.add_node(node)
     stop = threading.Event()
-    seen = {'ready_after_s': None, 'graph': None}
+    seen = {'ready_after_s': None, 'graph': None, 'readers': None}
 
     def spin():
         t0 = time.monotonic()
@@ -109,6 +110,10 @@ def _record_live_run(run_dir):
                     for t, _ in node.get_topic_names_and_types()
                     if t.startswith('/maisac/')
                 }
+                seen['readers'] = {
+                    t: sorted(i.node_name for i in node.get_subscriptions_info_by_topic(t) if i.node_name != LISTENER)
+                    for t in expected_readers
+                }
 
     thread = threading.Thread(target=spin, daemon=True)
     thread.start()
@@ -123,6 +128,9 @@ def _record_live_run(run_dir):
         node.destroy_node()
         context.try_shutdown()
     assert seen['ready_after_s'] is not None
+    # the readers every writer waited for (`graph_subscribers`) are the graph's, node by node:
+    # a reader named there that a node does not create would keep that node from ever being ready
+    assert seen['readers'] == {t: sorted(v) for t, v in expected_readers.items()}
     return bag, heard, {t: sorted(v) for t, v in expected.items()}, seen['graph'], ready_nodes
 
 

@@ -103,7 +103,12 @@ def test_two_runs_interleaved_on_one_domain_do_not_mix(tmp_path, rclpy_context):
             record=bag,
             run_id=a.run_id,
             seed=a.seed,  # the channel's noise stream: simulate_cpi uses one seed for both
-            set_params={'recorder': {'topics': recorded, 'ready_publishers': [''], 'ready_topics': ['/maisac/pulse']}},
+            set_params={
+                'recorder': {'topics': recorded, 'ready_publishers': [''], 'ready_topics': ['/maisac/pulse']},
+                # the rest of the graph is the test's two bs_tx: no wait for bs_sensing, ue_rx, ...
+                'channel': {'ready_subscribers': ['']},
+                'eve_paper': {'ready_subscribers': ['']},
+            },
         )
     )
     specs = [s for s in specs if s.name in ('channel', 'eve_paper', 'recorder')]

@@ -1,0 +1,106 @@
+"""Is every expected endpoint matched? Both sides of a DDS match, for the ready handshake.
+
+A reliable sample reaches a reader only if the *writer* has matched it when it publishes: a
+volatile writer keeps nothing for a reader it matches later. Discovery is asymmetric, though.
+The reader matches when the writer's announcement (SEDP) reaches its participant, the writer
+when the reader's reaches its own; either may come seconds after the other (a lost
+announcement waits for the next heartbeat). So a node that only checks its subscriptions
+(`unmatched_publishers`) can announce ready to a graph whose writers do not know it yet: CI saw
+a recorder matched to every publisher, and Eve's and the BS's writers never sent it a
+detection. `unmatched_subscribers` is the writer's side of the same check; the launcher gives
+each node both lists (`ros.launcher.build_graph`), and a node announces ready only once both
+are empty.
+
+Each check is by name, then by count: every expected node has an endpoint on the topic in the
+ROS graph, and the local endpoint is matched to as many remote endpoints as the graph shows (so
+to the expected ones too). Counting what the graph shows is not enough alone while the graph
+is still being discovered; names alone would not count a second instance.
+
+The expected endpoints are a parameter of ``['TOPIC=NODE[,NODE...]', ...]`` entries
+(`endpoints_param` writes it, `parse_endpoints` reads it).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+from maisac_ros.errors import ParameterError
+
+__all__ = ['endpoints_param', 'parse_endpoints', 'unmatched_publishers', 'unmatched_subscribers']
+
+
+def endpoints_param(endpoints: Mapping[str, Sequence[str]]) -> list[str]:
+    """{topic: [node names]} -> ``['TOPIC=NODE,NODE', ...]`` (sorted by topic)."""
+    return [f'{topic}={",".join(nodes)}' for topic, nodes in sorted(endpoints.items()) if nodes]
+
+
+def parse_endpoints(entries: Sequence[str], field: str) -> dict[str, list[str]]:
+    """``['TOPIC=NODE[,NODE...]', ...]`` -> {topic: nodes}; ``field`` (``node.parameter``) names
+    the parameter in the error of a malformed entry. Empty entries are skipped (a ROS string
+    array parameter cannot be empty, so its default is ``['']``)."""
+    out: dict[str, list[str]] = {}
+    for entry in entries:
+        if not entry:
+            continue
+        topic, sep, nodes = entry.partition('=')
+        names = [n.strip().lstrip('/') for n in nodes.split(',') if n.strip()]
+        if not sep or not topic.startswith('/') or not names:
+            raise ParameterError(field, "'TOPIC=NODE[,NODE...]' entries", entry)
+        known = out.setdefault(topic.strip(), [])
+        known.extend(n for n in names if n not in known)
+    return out
+
+
+def _names(infos) -> set[str]:
+    """Node names of a topic's endpoints, bare and with their namespace."""
+    present = set()
+    for i in infos:
+        present.add(i.node_name)
+        present.add(f'{i.node_namespace.rstrip("/")}/{i.node_name}'.lstrip('/'))
+    return present
+
+
+def unmatched_publishers(
+    node: Any, subscriptions: Mapping[str, Any], expected: Mapping[str, Sequence[str]]
+) -> list[str]:
+    """What keeps ``node``'s subscriptions from hearing every publisher they expect; [] once
+    they hear them all. ``subscriptions``: {topic: rclpy Subscription}; ``expected``: {topic:
+    publishing node names}."""
+    missing = []
+    for topic, nodes in expected.items():
+        sub = subscriptions.get(topic)
+        if sub is None:
+            missing.append(f'{topic}: not subscribed yet')
+            continue
+        infos = node.get_publishers_info_by_topic(topic)
+        absent = [n for n in nodes if n not in _names(infos)]
+        if absent:
+            missing.append(f'{topic}: no publisher of {", ".join(absent)} discovered yet')
+            continue
+        matched = sub.get_publisher_count()
+        if matched < len(infos):
+            missing.append(f'{topic}: matched {matched} of {len(infos)} publishers')
+    return missing
+
+
+def unmatched_subscribers(node: Any, publishers: Mapping[str, Any], expected: Mapping[str, Sequence[str]]) -> list[str]:
+    """What keeps ``node``'s publishers from reaching every subscriber they expect; [] once
+    each publisher's writer has matched them all. ``publishers``: {topic: rclpy Publisher};
+    ``expected``: {topic: subscribing node names}. The node's own subscription on a topic it
+    also publishes (bs_tx reads the CpiStatus topic) counts like any other."""
+    missing = []
+    for topic, nodes in expected.items():
+        pub = publishers.get(topic)
+        if pub is None:
+            missing.append(f'{topic}: no publisher here')
+            continue
+        infos = node.get_subscriptions_info_by_topic(topic)
+        absent = [n for n in nodes if n not in _names(infos)]
+        if absent:
+            missing.append(f'{topic}: no subscriber of {", ".join(absent)} discovered yet')
+            continue
+        matched = pub.get_subscription_count()
+        if matched < len(infos):
+            missing.append(f'{topic}: reaches {matched} of {len(infos)} subscribers')
+    return missing
