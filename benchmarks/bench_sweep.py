@@ -10,6 +10,8 @@ overhead per task.
   The same tasks also run on 2 plain processes (``concurrent.futures.ProcessPoolExecutor``, no
   Dask): what two concurrent tasks get from this host's two cores, so that what the host costs
   (two CPU-bound processes run slower than one) and what Dask costs can be told apart.
+* "local, Dask defaults": the local cluster with Dask's own worker settings, i.e. its statistical
+  profiler on (`maisac_ros.studies.executor.WORKER_CONFIG` turns it off): what that costs.
 * tiny tasks (default 200, a few ms each: benchmark-1 designs with one Monte-Carlo trial per
   point): wall per task, i.e. what the executor costs per task beyond the work.
 
@@ -37,11 +39,12 @@ from maisac_ros.studies.sweep import SCHEME_PRIORITY, GridAxis, SweepStore, plan
 WORKERS = 2
 
 
-def timed_run(spec: ExecutionSpec, plan, out: Path) -> dict:
-    """Start-up, wall time of the tasks and the sum of the tasks' own seconds for one executor."""
+def timed_run(spec: ExecutionSpec, plan, out: Path, worker_config: dict | None = None) -> dict:
+    """Start-up, wall time of the tasks and the sum of the tasks' own seconds for one executor
+    (``worker_config``: the local cluster's Dask settings, default the project's `WORKER_CONFIG`)."""
     store = SweepStore(out)
     t0 = time.perf_counter()
-    with TaskRunner(spec, name=f'bench-{out.name}') as runner:
+    with TaskRunner(spec, name=f'bench-{out.name}', worker_config=worker_config) as runner:
         t1 = time.perf_counter()
         work = cpu = 0.0
         by_key = {t.key: t for t in plan.tasks}
@@ -117,19 +120,21 @@ def main() -> None:
         tempfile.TemporaryDirectory(prefix='bench_sweep_') as tmp,
         SubprocessCluster(WORKERS, Path(tmp) / 'dask') as cluster,
     ):
+        # (name, executor, local workers' Dask settings: None = the project's WORKER_CONFIG, {} = Dask's)
         modes = [
-            ('serial', ExecutionSpec(workers=1)),
-            ('2 plain processes', None),
-            ('local cluster', ExecutionSpec(workers=WORKERS)),
-            ('external + 2 workers', ExecutionSpec(scheduler=cluster.address)),
+            ('serial', ExecutionSpec(workers=1), None),
+            ('2 plain processes', None, None),
+            ('local cluster', ExecutionSpec(workers=WORKERS), None),
+            ('local, Dask defaults', ExecutionSpec(workers=WORKERS), {}),
+            ('external + 2 workers', ExecutionSpec(scheduler=cluster.address), None),
         ]
         for r in range(args.rounds):
-            for name, spec in modes:
+            for name, spec, worker_config in modes:
                 for kind, plan in (('long', long_plan), ('tiny', tiny_plan)):
                     if plan is None:
                         continue
-                    out = Path(tmp) / f'r{r}-{name.split()[0]}-{kind}'
-                    res = pool_run(plan, out) if spec is None else timed_run(spec, plan, out)
+                    out = Path(tmp) / f'r{r}-{name.split()[0]}-{name.split()[-1]}-{kind}'
+                    res = pool_run(plan, out) if spec is None else timed_run(spec, plan, out, worker_config)
                     results.setdefault((name, kind), []).append(res)
                     print(
                         f'  round {r + 1} {name:<22} {kind:<4} {res["n"]:4d} tasks  wall {res["wall"]:7.2f} s  '
@@ -151,7 +156,7 @@ def main() -> None:
         f'{"executor":<22} {"wall s":>20} {"tasks/s":>8} {"speed-up":>9} {"efficiency":>11} {"busy":>6} '
         f'{"cpu":>5} {"start-up s":>11}'
     )
-    for name, _ in modes:
+    for name, _, _ in modes:
         runs = results[(name, 'long')]
         walls = [r['wall'] for r in runs]
         wall = statistics.median(walls)
@@ -164,7 +169,7 @@ def main() -> None:
             f'{efficiency:10.2f} {busy:6.2f} {cpu:5.2f} {statistics.median(r["startup"] for r in runs):10.2f}'
         )
     plain_wall = statistics.median(r['wall'] for r in results[('2 plain processes', 'long')])
-    for name, _ in modes[2:]:
+    for name, _, _ in modes[2:]:
         runs = results[(name, 'long')]
         wall = statistics.median(r['wall'] for r in runs)
         efficiency = (serial_wall / ideal_workers) / wall
@@ -178,7 +183,7 @@ def main() -> None:
     if tiny_plan is not None:
         print(f'\ntiny tasks ({args.tiny} benchmark-1 designs, 1 trial per point): overhead per task')
         print(f'{"executor":<22} {"wall per task ms":>18} {"own work ms":>12} {"overhead per task ms":>21}')
-        for name, _ in modes:
+        for name, _, _ in modes:
             runs = results[(name, 'tiny')]
             per_task = statistics.median(r['wall'] / r['n'] for r in runs) * 1e3
             work = statistics.median(r['work'] / r['n'] for r in runs) * 1e3

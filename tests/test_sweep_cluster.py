@@ -116,3 +116,52 @@ def test_reproduce_runs_on_the_external_scheduler(cluster, tmp_path):
         {k: v for k, v in r.items() if k not in drop} for r in local
     ]
     assert json.loads((tmp_path / 'remote' / 'run.json').read_text())['executor'] == f'{cluster.address}, 2 workers'
+
+
+#: Run on a worker: (is its statistical profiler scheduled, its event loop's health-check period
+#: [s]), read off the worker's periodic callbacks. Lambdas: cloudpickle sends them by value (the
+#: workers cannot import this test module).
+_settings = lambda dask_worker: (  # noqa: E731
+    'profile' in dask_worker.periodic_callbacks,
+    dask_worker.periodic_callbacks['tick'].callback_time / 1000,
+)
+
+
+def test_the_workers_this_project_starts_skip_the_frequent_bookkeeping(cluster, tmp_path):
+    """`WORKER_CONFIG` reaches the worker processes: the local cluster's (through the nannies) and
+    the `dask worker` subprocesses' (environment): no statistical profiler, a 1 s loop check. With
+    ``worker_config={}`` Dask's defaults are back (profiler on, 20 ms), so the check tells them apart."""
+    from maisac_ros.studies.executor import TaskRunner, dask_environment
+
+    assert dask_environment({'distributed.worker.profile.enabled': False, 'distributed.admin.tick.interval': '1s'}) == {
+        'DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED': 'False',
+        'DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL': "'1s'",
+    }
+    assert set(cluster.client.run(_settings).values()) == {(False, 1.0)}
+    for config, settings in ((None, (False, 1.0)), ({}, (True, 0.02))):
+        with TaskRunner(ExecutionSpec(workers=2), worker_config=config) as runner:
+            assert runner._client is not None
+            assert set(runner._client.run(_settings).values()) == {settings}, config
+
+
+def test_an_external_cluster_with_dask_defaults_gets_a_hint(tmp_path, caplog):
+    """Workers started with Dask's defaults are used as they are, with one warning that says how
+    to start them without the profiler."""
+    import logging
+
+    from maisac_ros.studies.executor import TaskRunner
+
+    with SubprocessCluster(1, tmp_path / 'dask', worker_config={}) as defaults:
+        assert set(defaults.client.run(_settings).values()) == {(True, 0.02)}
+        with (
+            caplog.at_level(logging.WARNING, logger='maisac_ros.studies.executor'),
+            TaskRunner(ExecutionSpec(scheduler=defaults.address)) as runner,
+        ):
+            assert [r for _, r in runner.run(abs, [('a', -3)])] == [3]
+    hints = [r.getMessage() for r in caplog.records if 'bookkeeping' in r.getMessage()]
+    assert hints == [
+        "1 of 1 workers run Dask's default bookkeeping (a stack sample every 10 ms, a loop check every 20 ms), "
+        'which slows CPU-bound tasks by up to ~25 % on a host whose cores are all busy: start them as '
+        "`DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL='1s' "
+        'dask worker ...`'
+    ], hints

@@ -36,9 +36,29 @@ from maisac_ros.errors import MaisacInputError
 if TYPE_CHECKING:  # distributed is imported only where a cluster is used
     from distributed import Client, LocalCluster
 
-__all__ = ['ExecutionSpec', 'SubprocessCluster', 'TaskRunner', 'execution_spec', 'parse_scheduler_address']
+__all__ = [
+    'WORKER_CONFIG',
+    'ExecutionSpec',
+    'SubprocessCluster',
+    'TaskRunner',
+    'dask_environment',
+    'execution_spec',
+    'parse_scheduler_address',
+]
 
 _log = logging.getLogger(__name__)
+
+#: Dask settings of the workers this project starts (the local cluster, `SubprocessCluster`).
+#: A worker's event loop wakes up often for bookkeeping: every 10 ms for its statistical profiler
+#: (the dashboard's Profile page: it walks the running task's stack) and every 20 ms for its
+#: health check ("tick"). Each time, the loop's thread takes the GIL from the task's, and on a
+#: host whose cores all run tasks it first waits for a core while the task waits for the GIL.
+#: Measured here (2 cores, 2 workers, ~5 s sweep tasks, interleaved runs, docs/sweep.md): the
+#: tasks ran 1.2-1.3x longer with the profiler on, and another 4-20 % with the 20 ms tick.
+WORKER_CONFIG: dict[str, Any] = {
+    'distributed.worker.profile.enabled': False,
+    'distributed.admin.tick.interval': '1s',  # still warns of a loop blocked for > tick.limit (3 s)
+}
 
 _ADDRESS = re.compile(r'^(?:(tcp|tls)://)?([A-Za-z0-9_.\-]+|\[[0-9A-Fa-f:]+\]):(\d{1,5})$')
 CONNECT_TIMEOUT_S = 10.0
@@ -91,6 +111,19 @@ def execution_spec(scheduler: str | None, workers: int | None, workers_option: s
     return ExecutionSpec(scheduler, workers)
 
 
+def dask_environment(config: dict[str, Any]) -> dict[str, str]:
+    """Dask settings as the environment variables a `dask worker` command reads
+    (``distributed.worker.profile.enabled: False`` -> ``DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False``)."""
+    return {'DASK_' + key.upper().replace('.', '__').replace('-', '_'): repr(value) for key, value in config.items()}
+
+
+def _worker_settings() -> dict[str, Any]:
+    """Run on each worker of an external cluster: its values of `WORKER_CONFIG`'s settings."""
+    import dask
+
+    return {key: dask.config.get(key) for key in WORKER_CONFIG}
+
+
 def _worker_versions() -> dict[str, str]:
     """Run on each worker of an external cluster: what it computes with."""
     import numpy
@@ -108,14 +141,18 @@ class TaskRunner:
     ----------
     spec : ExecutionSpec    serial, local cluster or external scheduler
     name : str              prefix of the Dask task keys (``name-<key>``), shown on a dashboard
+    worker_config : dict    Dask settings of the local cluster's workers (default `WORKER_CONFIG`;
+                            {} = Dask's defaults). An external cluster's workers keep theirs: a
+                            warning says how to start them when they differ from `WORKER_CONFIG`
 
     Entering starts the local cluster or connects to the external scheduler (an unreachable one
     raises `MaisacInputError` naming ``--scheduler``); leaving closes what was started.
     """
 
-    def __init__(self, spec: ExecutionSpec, name: str = 'maisac'):
+    def __init__(self, spec: ExecutionSpec, name: str = 'maisac', worker_config: dict[str, Any] | None = None):
         self.spec = spec
         self.name = name
+        self.worker_config = WORKER_CONFIG if worker_config is None else worker_config  # local cluster only
         self._client: Client | None = None
         self._cluster: LocalCluster | None = None
 
@@ -123,19 +160,22 @@ class TaskRunner:
     def __enter__(self) -> TaskRunner:
         if self.spec.serial:
             return self
+        import dask
         from distributed import Client, LocalCluster
 
         if self.spec.scheduler is None:
             # one single-threaded worker process per core: the tasks are CPU-bound numpy and the
             # optimiser keeps BLAS single-threaded; the scheduler's HTTP endpoint on a free loopback
-            # port (its default, 8787, may belong to another user's cluster)
-            self._cluster = LocalCluster(
-                n_workers=self.spec.local_workers(),
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address='127.0.0.1:0',
-                silence_logs=logging.ERROR,
-            )
+            # port (its default, 8787, may belong to another user's cluster). The nannies hand
+            # the configuration of their creation to the worker processes they spawn.
+            with dask.config.set(self.worker_config):
+                self._cluster = LocalCluster(
+                    n_workers=self.spec.local_workers(),
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address='127.0.0.1:0',
+                    silence_logs=logging.ERROR,
+                )
             self._client = Client(self._cluster, set_as_default=False)
             return self
         try:
@@ -175,6 +215,18 @@ class TaskRunner:
                 'a cluster whose workers can import maisac_ros (install the project in their Python)',
                 f'{type(exc).__name__}: {exc}',
             ) from None
+        settings = self._client.run(_worker_settings)
+        slow = sorted(w for w, values in settings.items() if any(values[k] != v for k, v in WORKER_CONFIG.items()))
+        if slow:
+            env = ' '.join(f'{k}={v}' for k, v in dask_environment(WORKER_CONFIG).items())
+            _log.warning(
+                "%d of %d workers run Dask's default bookkeeping (a stack sample every 10 ms, a loop check every "
+                '20 ms), which slows CPU-bound tasks by up to ~25 %% on a host whose cores are all busy: start '
+                'them as `%s dask worker ...`',
+                len(slow),
+                len(settings),
+                env,
+            )
         mine = _worker_versions()
         for worker, theirs in versions.items():
             if theirs != mine:
@@ -243,14 +295,16 @@ class SubprocessCluster:
     ----------
     n_workers : int     worker processes (`dask worker --nworkers`, one nanny each, 1 thread each)
     log_dir : path      where scheduler.log and worker.log go (also the processes' working directory)
+    worker_config : dict   Dask settings of the workers (default `WORKER_CONFIG`; {} = Dask's defaults)
 
     ``with SubprocessCluster(2, tmp) as c:`` gives `c.address` and `c.client` (a connected
     `distributed.Client`); leaving stops exactly the processes it started.
     """
 
-    def __init__(self, n_workers: int, log_dir: str | Path):
+    def __init__(self, n_workers: int, log_dir: str | Path, worker_config: dict[str, Any] | None = None):
         self.n_workers = n_workers
         self.log_dir = Path(log_dir)
+        self.worker_config = WORKER_CONFIG if worker_config is None else worker_config
         self.address = ''
         self.client: Client | None = None
         self._procs: list[subprocess.Popen] = []
@@ -285,7 +339,12 @@ class SubprocessCluster:
                     # own session: stopping it stops its children (the worker processes of the nannies)
                     self._procs.append(
                         subprocess.Popen(
-                            cmd, stdout=log, stderr=subprocess.STDOUT, cwd=self.log_dir, start_new_session=True
+                            cmd,
+                            stdout=log,
+                            stderr=subprocess.STDOUT,
+                            cwd=self.log_dir,
+                            start_new_session=True,
+                            env={**os.environ, **dask_environment(self.worker_config)},
                         )
                     )
             deadline = time.monotonic() + 60
