@@ -61,27 +61,35 @@ def _names(infos) -> set[str]:
     return present
 
 
+def _unmatched(node: Any, local: Mapping[str, Any], expected: Mapping[str, Sequence[str]], remote: str) -> list[str]:
+    """The common check: ``local`` {topic: this node's endpoint}, ``expected`` {topic: node
+    names}; ``remote``: ``'publisher'`` (the endpoints are subscriptions) or ``'subscriber'``."""
+    graph = node.get_publishers_info_by_topic if remote == 'publisher' else node.get_subscriptions_info_by_topic
+    missing = []
+    for topic, nodes in expected.items():
+        endpoint = local.get(topic)
+        if endpoint is None:
+            missing.append(f'{topic}: not subscribed yet' if remote == 'publisher' else f'{topic}: no publisher here')
+            continue
+        infos = graph(topic)
+        absent = [n for n in nodes if n not in _names(infos)]
+        if absent:
+            missing.append(f'{topic}: no {remote} of {", ".join(absent)} discovered yet')
+            continue
+        matched = endpoint.get_publisher_count() if remote == 'publisher' else endpoint.get_subscription_count()
+        if matched < len(infos):
+            verb = 'matched' if remote == 'publisher' else 'reaches'
+            missing.append(f'{topic}: {verb} {matched} of {len(infos)} {remote}s')
+    return missing
+
+
 def unmatched_publishers(
     node: Any, subscriptions: Mapping[str, Any], expected: Mapping[str, Sequence[str]]
 ) -> list[str]:
     """What keeps ``node``'s subscriptions from hearing every publisher they expect; [] once
     they hear them all. ``subscriptions``: {topic: rclpy Subscription}; ``expected``: {topic:
     publishing node names}."""
-    missing = []
-    for topic, nodes in expected.items():
-        sub = subscriptions.get(topic)
-        if sub is None:
-            missing.append(f'{topic}: not subscribed yet')
-            continue
-        infos = node.get_publishers_info_by_topic(topic)
-        absent = [n for n in nodes if n not in _names(infos)]
-        if absent:
-            missing.append(f'{topic}: no publisher of {", ".join(absent)} discovered yet')
-            continue
-        matched = sub.get_publisher_count()
-        if matched < len(infos):
-            missing.append(f'{topic}: matched {matched} of {len(infos)} publishers')
-    return missing
+    return _unmatched(node, subscriptions, expected, 'publisher')
 
 
 def unmatched_subscribers(node: Any, publishers: Mapping[str, Any], expected: Mapping[str, Sequence[str]]) -> list[str]:
@@ -89,18 +97,4 @@ def unmatched_subscribers(node: Any, publishers: Mapping[str, Any], expected: Ma
     each publisher's writer has matched them all. ``publishers``: {topic: rclpy Publisher};
     ``expected``: {topic: subscribing node names}. The node's own subscription on a topic it
     also publishes (bs_tx reads the CpiStatus topic) counts like any other."""
-    missing = []
-    for topic, nodes in expected.items():
-        pub = publishers.get(topic)
-        if pub is None:
-            missing.append(f'{topic}: no publisher here')
-            continue
-        infos = node.get_subscriptions_info_by_topic(topic)
-        absent = [n for n in nodes if n not in _names(infos)]
-        if absent:
-            missing.append(f'{topic}: no subscriber of {", ".join(absent)} discovered yet')
-            continue
-        matched = pub.get_subscription_count()
-        if matched < len(infos):
-            missing.append(f'{topic}: reaches {matched} of {len(infos)} subscribers')
-    return missing
+    return _unmatched(node, publishers, expected, 'subscriber')
