@@ -22,7 +22,7 @@ bs_tx:
     max_cpis_in_flight: 4         # free mode flow control (CPIs ahead of the slowest consumer); 0 = flood
     consumers: [channel, eve_detector, bs_sensing, ue_rx]   # the launchers set the actual names
     ready_nodes: ['*consumers']   # must announce /maisac/ready before CPI 0
-    ready_timeout_s: 120.0        # covers the first design's full AO (~15 s)
+    ready_timeout_s: 120.0        # not counting the time the optimizer computes design 0 (its heartbeats)
     lockstep_timeout_s: 60.0
     settle_s: 0.25
     drain_timeout_s: 5.0
@@ -65,12 +65,14 @@ optimizer:
     design_seed: -1               # -1 = optimizer.seed of the scenario config
     design_file: ''               # first design from this .npz instead of computing it
     initial_budget: full          # full AO | init (seeded initialisation, instant)
-    reoptimize: true              # warm start every CPI with the budget below
+    reoptimize: true              # warm replan every CPI with the budget below
+    replan_method: gradient       # gradient (L-BFGS, milliseconds) | paper (the AO with the warm_* budget, ~0.3-3 s)
+    replan_deadline_s: 1.0        # a replan this late goes out as the design in force, held and counted; 0 = wait
     warm_stage: bcp
     warm_iterations: 1
     warm_powell_maxiter: 10
     warm_max_sweeps: 1
-    warm_gradient_iterations: 3   # L-BFGS iterations per CPI when optimizer.method is gradient
+    warm_gradient_iterations: 3   # L-BFGS iterations per CPI (replan_method gradient)
     require_feasible: true
     target_velocity_mps: [0.0, 0.0, 0.0]   # the scene the BS knows: keep equal to channel's
     dl_users_velocity_mps: [0.0, 0.0, 0.0]

@@ -18,6 +18,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Design.msg"
   "msg/LinkReport.msg"
   "msg/CpiStatus.msg"
+  "msg/NodeActivity.msg"
   DEPENDENCIES std_msgs builtin_interfaces
 )
 

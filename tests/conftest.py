@@ -3,9 +3,14 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import pytest
+
+# The tests' own cache folder (design times the optimizer records, maisac_ros.storage.design_times):
+# a test run neither reads nor writes the user's ~/.cache, and every process it starts inherits this.
+os.environ['XDG_CACHE_HOME'] = tempfile.mkdtemp(prefix='maisac-test-cache-')
 
 
 def _can_create_in(folder: Path) -> bool:

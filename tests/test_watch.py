@@ -76,12 +76,52 @@ def test_lockstep_stall_names_the_node_the_run_waits_for():
     p = _progress({c: 11 for c in CONSUMERS}, started=11, design=11)
     why = stall_reason(p, NOW, {}, {}, 6.0, S)
     assert "waiting for 'optimizer' (no design for CPI 12 (lockstep waits for it)); it last sent the design" in why
-    assert stall_reason(p, NOW, {}, {'optimizer': 0.95}, 60.0, S) is None  # computing: slow, not stalled
+    assert why.endswith(' (--stall-timeout S waits longer, 0 never stops a run)')
+    # a busy process is no proof of work (a spinning wait would be busy too): its heartbeats are
+    assert stall_reason(p, NOW, {}, {'optimizer': 0.95}, 60.0, S) is not None
     # design 12 is in but bs_tx did not start CPI 12
     p = _progress({c: 11 for c in CONSUMERS}, started=11, design=12)
     assert "waiting for 'bs_tx' (CPI 12 not started though its design is in); it last started CPI 11" in (
         stall_reason(p, NOW, {}, {}, 6.0, S)
     )
+
+
+def _beat(what: str, advanced_ago: float, elapsed_s: float = 30.0, done: bool = False, detail: str = '') -> dict:
+    """A heartbeat of a long computation in the monitor's progress file, its CPU time last
+    advancing ``advanced_ago`` s ago."""
+    return {
+        'what': what,
+        'detail': detail,
+        'cpi': 12,
+        'elapsed_s': elapsed_s,
+        'cpu_s': elapsed_s * 0.4,
+        'done': done,
+        't': NOW - min(advanced_ago, 0.4),
+        'advanced': NOW - advanced_ago,
+    }
+
+
+def test_a_node_whose_heartbeats_advance_is_busy_not_stalled():
+    """The optimizer in a replan far longer than the timeout, at 40 % of a CPU (a busy host): not a
+    stall while its heartbeats' CPU time advances; once it stops advancing for the timeout (stuck,
+    or its thread waits), the stall names it with what it last did."""
+    p = _progress({c: 11 for c in CONSUMERS}, started=11, design=11)
+    p['activity'] = {'optimizer': _beat('replan of the design for CPI 12 (paper)', 0.6, detail='stage bcp 1')}
+    assert stall_reason(p, NOW, {}, {'optimizer': 0.4}, 60.0, S) is None
+    p['activity'] = {'optimizer': _beat('replan of the design for CPI 12 (paper)', 5.5, detail='stage bcp 1')}
+    why = stall_reason(p, NOW, {}, {}, 60.0, S)
+    assert "waiting for 'optimizer' (no design for CPI 12 (lockstep waits for it))" in why
+    last = 'its last heartbeat (0.4 s ago): replan of the design for CPI 12 (paper), stage bcp 1 (30 s, CPU 12 s)'
+    assert last in why
+    # an activity that ended is not a computation; another node's beats do not excuse the optimizer
+    p['activity'] = {'optimizer': _beat('replan', 0.5, done=True), 'eve_paper': _beat('map of CPI 12', 0.3)}
+    assert stall_reason(p, NOW, {}, {}, 60.0, S) is not None
+    # a consumer behind that is computing (a slow plug-in detector) is busy too
+    p = _progress({'channel': 12, 'eve_paper': 11, 'bs_sensing': 12, 'ue_rx': 12}, started=12, design=12)
+    p['activity'] = {'eve_paper': _beat('map and detection of CPI 12', 0.2)}
+    assert stall_reason(p, NOW, {}, {}, 60.0, S) is None
+    # a stopped node is named whatever its last beat said
+    assert "node 'eve_paper' has been stopped" in stall_reason(p, NOW, {'eve_paper': 5.5}, {}, 60.0, S)
 
 
 def test_free_mode_stall_names_the_consumer_behind():
@@ -95,15 +135,17 @@ def test_free_mode_stall_names_the_consumer_behind():
 
 def test_a_part_of_a_split_graph_judges_the_nodes_of_other_hosts_by_the_progress_only():
     """The monitor's host of a graph split over hosts (maisac launch --nodes) cannot see the
-    optimizer's CPU on the other host: waiting for it is a stall only after remote_optimizer_s;
-    a node of another host the run waits for is named as such."""
+    processes of the other host, but their heartbeats cross: an optimizer computing over there is
+    busy; one that sends no advancing beat is a stall after the timeout; a node of another host the
+    run waits for is named as such."""
     here = [*CONSUMERS, 'monitor']
     p = _progress({c: 11 for c in CONSUMERS}, started=11, design=11)
-    assert stall_reason(p, NOW, {}, {}, 6.0, S, local=here) is None  # maybe computing over there
-    assert stall_reason(p, NOW, {}, {}, 59.0, S, local=here) is None
-    why = stall_reason(p, NOW, {}, {}, 61.0, S, local=here)
-    assert why.startswith("no progress for 61.0 s: waiting for 'optimizer' on another host (no design for CPI 12")
-    assert why.endswith('; every node of this host idle')
+    p['activity'] = {'optimizer': _beat('replan of the design for CPI 12 (gradient)', 0.5)}
+    assert stall_reason(p, NOW, {}, {}, 61.0, S, local=here) is None  # computing over there
+    del p['activity']
+    why = stall_reason(p, NOW, {}, {}, 6.0, S, local=here)
+    assert why.startswith("no progress for 6.0 s: waiting for 'optimizer' on another host (no design for CPI 12")
+    assert '; every node of this host idle' in why
     assert stall_reason(p, NOW, {}, {}, 6.0, S, local=[*here, 'optimizer']) is not None  # here: idle = stuck
     p = _progress({c: 11 for c in CONSUMERS}, started=11, design=12)
     why = stall_reason(p, NOW, {}, {'channel': 0.2}, 6.0, S, local=here)
@@ -137,6 +179,17 @@ def test_progress_line():
     assert progress_text(starting, None) == (
         'starting: 2 nodes ready (channel, ue_rx); CPI 0 waits for them and design 0'
     )
+    # the first design's full AO, while its heartbeats advance (not once they stopped, nor a short one)
+    ao = _beat('first design: full AO of proposed at rho=0.5', 0.3, 41.6, detail='AO iteration 7 of at most 18')
+    starting['activity'] = {'optimizer': ao, 'eve_paper': _beat('map', 0.2, elapsed_s=0.6)}
+    assert progress_text(starting, None) == (
+        'starting: 2 nodes ready (channel, ue_rx); CPI 0 waits for them and design 0 | optimizer: first design: '
+        'full AO of proposed at rho=0.5, AO iteration 7 of at most 18 (42 s, CPU 17 s)'
+    )
+    starting['activity'] = {'optimizer': {**ao, 'advanced': NOW - 3.0}}
+    assert progress_text(starting, None).endswith('waits for them and design 0')
+    # held designs are counted in the line
+    assert progress_text({**p, 'held': 3}, None) == 'CPI 11 | lost 0 pulses | 3 CPIs with a held design (late replans)'
 
 
 @pytest.fixture

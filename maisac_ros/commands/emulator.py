@@ -59,7 +59,15 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.paths import absolute_path
 from maisac_ros.resources import project_root
 from maisac_ros.ros.environment import parse_static_peers
-from maisac_ros.ros.launcher import ROS_PARAMS, GraphOptions, Launcher, ProcessSpec, build_graph, launch_section
+from maisac_ros.ros.launcher import (
+    ROS_PARAMS,
+    GraphOptions,
+    Launcher,
+    ProcessSpec,
+    build_graph,
+    graph_config,
+    launch_section,
+)
 from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings
 from maisac_ros.storage.atomic import write_text_atomic
 from maisac_ros.storage.ledger import ledger_path, report_path
@@ -307,6 +315,30 @@ def _check_first_design(args: argparse.Namespace, opt, opt_params: dict, config:
             )
 
 
+def first_design_text(params: dict) -> str:
+    """What the graph's first design will be and, for a full AO, how long the last one of the same
+    kind took on this machine (`maisac_ros.storage.design_times`; a full AO takes ~15 s on a quiet
+    2-core host, minutes on a slow one: no constant is right everywhere)."""
+    from maisac_ros.optim.optimizer import ao_iterations
+    from maisac_ros.storage.design_times import design_time_key, last_design_time
+
+    opt = params['optimizer'][ROS_PARAMS]
+    scheme = opt.get('scheme', 'proposed')
+    if opt.get('design_file'):
+        return 'design file ' + opt['design_file']
+    if opt.get('initial_budget') == 'init' or scheme == 'b1':
+        return 'the B1 initialisation (instant)'
+    config = graph_config(params['/**'][ROS_PARAMS])
+    seconds = last_design_time(design_time_key(scheme, float(opt.get('rho', 0.5)), config))
+    when = (
+        f'the last one on this machine took {seconds:.0f} s'
+        if seconds is not None
+        else 'no earlier one measured on this machine'
+    )
+    total = ao_iterations(config, scheme)
+    return f'the full AO of {scheme} ({when}; progress shown as it runs: at most {total} AO iterations)'
+
+
 def _explicit(pairs: list[str], key: str):
     """The value of ``-p key=VALUE`` if given (the last one), else None."""
     found = None
@@ -338,6 +370,8 @@ def cmd_launch(args: argparse.Namespace) -> int:
         + (f'; recording to {args.record}' if args.record and 'recorder' in params else '')
         + '; Ctrl-C stops'
     )
+    if 'optimizer' in params:
+        launcher.message(f'first design: {first_design_text(params)}')
     if peers:
         launcher.message(f'DDS discovery: loopback and the peers {", ".join(peers)} only (no multicast)')
     if args.nodes is not None:
@@ -514,7 +548,13 @@ def summary_table(summary: dict, params: dict) -> str:
     first = opt.get('design_file') or (
         'the B1 initialisation' if opt.get('initial_budget') == 'init' else f'the full AO of {scheme}'
     )
-    then = f'a warm start of {scheme} every CPI' if opt.get('reoptimize', True) else 'kept for every CPI'
+    deadline = float(opt.get('replan_deadline_s', 1.0))
+    then = (
+        f'a {opt.get("replan_method", "gradient")} replan of {scheme} every CPI (deadline '
+        + (f'{deadline:g} s)' if deadline else 'none)')
+        if opt.get('reoptimize', True)
+        else 'kept for every CPI'
+    )
     lines = [
         f'{summary["cpis"]} CPIs, {common.get("timing", "lockstep")}, seed {common.get("seed")}, rho '
         f'{opt.get("rho", 0.5)}, Eve at grid point {ch.get("eve_grid_index", 0)}',
@@ -533,11 +573,14 @@ def summary_table(summary: dict, params: dict) -> str:
             + f'{e["true"] / n:>10.3f}{e["dummy"] / n:>10.3f}'
         )
     bs = summary['bs']
+    held = summary.get('designs', {}).get('held_cpis', [])
     lines += [
         '',
         f'BS  P_D = {bs["p_d"]:.3f} ({bs["detected"]}/{bs["cpis"]} CPIs: D_BS(true bin) above eta_BS)'
         if bs['p_d'] is not None
         else 'BS  no detections received',
+        f'replans late (missed their deadline): {len(held)} CPIs went out with the design in force'
+        + (f' (CPIs {", ".join(map(str, held[:20]))}{" ..." if len(held) > 20 else ""})' if held else ''),
         '',
     ]
     ue = summary['ue']
@@ -571,7 +614,8 @@ def summary_table(summary: dict, params: dict) -> str:
             eve = ''.join(f'{r["eve"].get(d, {}).get("outcome", "-"):>10}' for d in summary['detectors'])
             bs_txt = 'det' if r.get('bs', {}).get('detected') else '-'
             sinr = ' '.join(f'{s:.2f}' for s in r.get('sinr_dl', []))
-            lines.append(f'{r["cpi"]:>4}  {r.get("design_id", "")[:20]:<20}{eve}{bs_txt:>6}  {sinr}')
+            design = r.get('design_id', '')[:20] if r['cpi'] not in held else r.get('design_id', '')[:13] + ' (held)'
+            lines.append(f'{r["cpi"]:>4}  {design:<20}{eve}{bs_txt:>6}  {sinr}')
     return '\n'.join(lines)
 
 
@@ -587,18 +631,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
         raise MaisacInputError('--cpis', 'an integer >= 1 for the demo (the params file says n_cpis: 0)', 0)
     summary_path.unlink(missing_ok=True)  # only now: a run with bad input leaves the last summary
     progress_path.unlink(missing_ok=True)
-    opt = params['optimizer'][ROS_PARAMS]
     status = StatusLine()
     launcher = Launcher(specs, params, out / 'logs', echo=args.echo, status=status)
-    first = (
-        'design file ' + opt['design_file']
-        if opt.get('design_file')
-        else 'the B1 initialisation'
-        if opt.get('initial_budget') == 'init'
-        else f'the full AO of {opt.get("scheme", "proposed")} (~15 s)'
-    )
     launcher.message(
-        f'{len(specs)} nodes, {n} CPIs; first design: {first}; logs in {out / "logs"}'
+        f'{len(specs)} nodes, {n} CPIs; first design: {first_design_text(params)}; logs in {out / "logs"}'
         + (f'; recording to {args.record}' if args.record and 'recorder' in params else '')
     )
     code = run_watched(launcher, args, params, status, summary_path, progress_path)

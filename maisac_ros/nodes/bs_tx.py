@@ -32,13 +32,14 @@ import json
 import time
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, DlReference, MAState, ProbingReference, Pulse
+from maisac_msgs.msg import CpiStatus, DlReference, MAState, NodeActivity, ProbingReference, Pulse
 from maisac_msgs.msg import Design as DesignMsg
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
 from maisac_ros.ros import topics
+from maisac_ros.ros.activity import BEAT_PERIOD_S
 from maisac_ros.ros.codec import (
     CPI_STATUS_TYPE,
     MalformedMessage,
@@ -51,7 +52,14 @@ from maisac_ros.ros.codec import (
 from maisac_ros.ros.convert import FRAME_ID, complex_to_msg, header, msg_to_design
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, LATCHED_READER_QOS, PULSE_QOS, READY_QOS
+from maisac_ros.ros.qos import (
+    COLLECTOR_QOS,
+    DESIGN_QOS,
+    HEARTBEAT_QOS,
+    LATCHED_READER_QOS,
+    PULSE_QOS,
+    READY_QOS,
+)
 from maisac_ros.simulation.cpi import transmit_cpi
 from maisac_ros.storage.runs import parse_ready
 
@@ -59,6 +67,9 @@ from maisac_ros.storage.runs import parse_ready
 FULL_SPEED_SLICE_S = 0.005
 #: At the end: how long to wait for the readers' acknowledgements, per publisher.
 ACK_TIMEOUT_S = 3.0
+#: A node whose heartbeat showed its CPU time advancing this recently is computing: bs_tx's
+#: timeouts do not count the time in which what they wait for is being computed (4 beats).
+WORKING_FRESH_S = 4 * BEAT_PERIOD_S
 
 DEFAULT_CONSUMERS = ['channel', 'eve_detector', 'bs_sensing', 'ue_rx']
 
@@ -81,7 +92,8 @@ PARAMS = (
     Param(
         'ready_timeout_s',
         60.0,
-        'give up (exit 1) if the ready nodes or design 0 do not appear in time',
+        'give up (exit 1) if the ready nodes or design 0 do not appear in time (the time in which the optimizer '
+        'computes design 0, its heartbeats advancing, is not counted)',
         lo=0.1,
         hi=3600.0,
     ),
@@ -89,7 +101,8 @@ PARAMS = (
         'lockstep_timeout_s',
         60.0,
         'lockstep: give up (exit 1) if CPI k-1 or design k does not come in time; '
-        'free with flow control: if no consumer status opens the window in time',
+        'free with flow control: if no consumer status opens the window in time '
+        '(time in which what it waits for computes, its heartbeats advancing, is not counted)',
         lo=0.1,
         hi=3600.0,
     ),
@@ -128,8 +141,10 @@ class BsTx(EmulatorNode):
         #: ready nodes heard announcing in another run only (a part of a split graph launched
         #: with another --run-id): node -> that run
         self.ready_elsewhere: dict[str, str] = {}
-        self.designs: dict[int, tuple[object, str]] = {}  # valid_from_cpi -> (Design, design_id)
-        self.latest: tuple[object, str] | None = None
+        #: valid_from_cpi -> (Design, design_id, held: the design in force re-sent for a late replan)
+        self.designs: dict[int, tuple[object, str, bool]] = {}
+        self.latest: tuple[object, str, bool] | None = None
+        self.busy_seen: dict[str, tuple[float, float]] = {}  # node -> (last beat's cpu_s, when it advanced)
         self.done: dict[int, set[str]] = {}  # cpi -> consumers that reported it
         self.reported = {c: -1 for c in self.consumers}  # consumer -> highest CPI it reported
         self.incomplete: list[tuple[int, str]] = []
@@ -149,6 +164,7 @@ class BsTx(EmulatorNode):
         self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
         self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS, raw=True)
         self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
+        self.create_subscription(NodeActivity, topics.ACTIVITY, self.on_activity, HEARTBEAT_QOS)
         self.timer = self.create_timer(self._period(), self.on_timer)
         self.get_logger().info(
             f'{self.params.timing} mode, {self.params.n_cpis or "unbounded"} CPIs; consumers '
@@ -180,7 +196,7 @@ class BsTx(EmulatorNode):
         if peek is not None and not self.admit(peek[2], topics.DESIGN):
             return
         if peek is not None and self.latest is not None and peek[0] == self.latest[1]:
-            entry, valid = self.latest, peek[1]  # the same design again (lockstep)
+            entry, valid = (*self.latest[:2], peek[3]), peek[1]  # the same design again (lockstep, held)
         else:
             try:
                 msg = deserialize_message(buf, DesignMsg)
@@ -188,7 +204,7 @@ class BsTx(EmulatorNode):
             except MalformedMessage as err:
                 self.dropped('Design', err)
                 return
-            entry, valid = (design, msg.design_id), int(msg.valid_from_cpi)
+            entry, valid = (design, msg.design_id, bool(msg.held)), int(msg.valid_from_cpi)
         self.designs[valid] = entry
         self.latest = entry
         for k in [k for k in self.designs if k < self.next_cpi - 1]:
@@ -226,6 +242,29 @@ class BsTx(EmulatorNode):
                 f"'{name}' announced ready in run {run_id!r}, not in this run {self.run_gate.run_id!r}: its "
                 'messages are not used (a part of the graph started with another --run-id?)'
             )
+
+    def on_activity(self, msg: NodeActivity) -> None:
+        """A heartbeat of a node's long computation (`maisac_ros.ros.activity`): note when its CPU
+        time last advanced (the waits below do not count time in which what they wait for computes)."""
+        if not self.admit(msg.run_id, topics.ACTIVITY):
+            return
+        node = _name(msg.node)
+        if msg.done:
+            self.busy_seen.pop(node, None)
+            return
+        last = self.busy_seen.get(node)
+        if last is None or msg.cpu_s > last[0]:
+            self.busy_seen[node] = (msg.cpu_s, time.monotonic())
+
+    def _working(self, nodes: set[str] | None) -> bool:
+        """Whether one of ``nodes`` (None: any node of the run) computed within the last
+        `WORKING_FRESH_S` (its heartbeats' CPU time advanced)."""
+        now = time.monotonic()
+        return any(
+            now - advanced < WORKING_FRESH_S
+            for node, (_, advanced) in self.busy_seen.items()
+            if nodes is None or node in nodes
+        )
 
     # --- sending ---------------------------------------------------------------------
     def _started(self) -> bool:
@@ -278,7 +317,7 @@ class BsTx(EmulatorNode):
                 f'pulse not sent ({err}); {self.publish_failures} so far', throttle_duration_sec=2.0
             )
 
-    def send_cpi(self, k: int, design, design_id: str) -> None:
+    def send_cpi(self, k: int, design, design_id: str, held: bool = False) -> None:
         sc = self.config.scenario
         L = sc.n_pulses
         s_dl, x = transmit_cpi(design, self.config, self.params.seed, k)
@@ -290,6 +329,7 @@ class BsTx(EmulatorNode):
                 run_id=run_id,
                 design_id=design_id,
                 cpi=k,
+                design_held=held,
                 code=complex_to_msg(design.code),
                 sensing_norm=self.sqrt_p_sen,
                 pri_s=sc.pri_s,
@@ -297,7 +337,14 @@ class BsTx(EmulatorNode):
         )
         self._publish(
             self.pub_dl_ref,
-            DlReference(header=start, run_id=run_id, design_id=design_id, cpi=k, symbols=complex_to_msg(s_dl)),
+            DlReference(
+                header=start,
+                run_id=run_id,
+                design_id=design_id,
+                cpi=k,
+                design_held=held,
+                symbols=complex_to_msg(s_dl),
+            ),
         )
         pulses = np.arange(L)
         common = dict(
@@ -358,8 +405,10 @@ class BsTx(EmulatorNode):
                 self.exit_code = 0
             return
         if not self._started():
+            missing = sorted(set(self.ready_nodes) - self.ready_seen)
+            if self.started_at is None and not missing and self.latest is None and self._working(None):
+                self.waiting_since = now  # design 0 is being computed (a full AO): busy, not stalled
             if now - self.waiting_since > self.params.ready_timeout_s:
-                missing = sorted(set(self.ready_nodes) - self.ready_seen)
                 unreached = self.unmatched_readers()
                 what = (
                     f'nodes {missing} never announced ready'
@@ -377,13 +426,15 @@ class BsTx(EmulatorNode):
             return
         if self.params.timing == 'lockstep':
             self.try_send()
+            k = self.next_cpi
+            missing = sorted(set(self.consumers) - self.done.get(k - 1, set())) if k else []
+            if self._working(set(missing) if missing else None):
+                self.waiting_since = now  # the node it waits for is computing (a replan, a slow map)
             if (
                 self.exit_code is None
                 and self.finished_sending_at is None
                 and now - self.waiting_since > self.params.lockstep_timeout_s
             ):
-                k = self.next_cpi
-                missing = sorted(set(self.consumers) - self.done.get(k - 1, set())) if k else []
                 what = (
                     f'no CpiStatus for CPI {k - 1} from {missing}' if missing else f'no design with valid_from_cpi={k}'
                 )
@@ -404,12 +455,15 @@ class BsTx(EmulatorNode):
                 if due > now:
                     break
                 self.send_cpi(self.next_cpi, *self.latest)
+        if self.finished_sending_at is None and not self._window_open(self.next_cpi):
+            behind = sorted(c for c, k in self.reported.items() if k < self.next_cpi - self.params.max_cpis_in_flight)
+            if self._working(set(behind)):
+                self.waiting_since = now
         if (
             self.finished_sending_at is None
             and not self._window_open(self.next_cpi)
             and now - self.waiting_since > self.params.lockstep_timeout_s
         ):
-            behind = sorted(c for c, k in self.reported.items() if k < self.next_cpi - self.params.max_cpis_in_flight)
             self.get_logger().error(
                 f'flow control stalled for {self.params.lockstep_timeout_s:g} s: no CpiStatus for '
                 f'CPI {self.next_cpi - self.params.max_cpis_in_flight} or later from {behind}'

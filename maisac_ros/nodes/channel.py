@@ -111,7 +111,7 @@ class Channel(EmulatorNode):
             self.dropped('ProbingReference', MalformedMessage('ProbingReference', 'unreadable'))
             return
         if self.admit(peek[2], topics.PROBING_REFERENCE):
-            self.assembler.started(peek[1])
+            self.assembler.started(peek[1], peek[3])
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())

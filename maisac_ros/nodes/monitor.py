@@ -16,7 +16,8 @@ says, per node, how many messages of other runs it dropped (the consumers' CpiSt
 Progress (``progress_file``, for `maisac launch`'s progress line and stall watch,
 `maisac_ros.ros.watch`): a small JSON rewritten every ``progress_period_s`` with what each node
 last did and when (CLOCK_MONOTONIC): each consumer's last CpiStatus, the ready announcements,
-in lockstep the last CPI bs_tx started and the last design; the latest decisions; the losses.
+each node's last heartbeat of a long computation (/maisac/activity: busy, not stalled), in
+lockstep the last CPI bs_tx started and the last design; the latest decisions; the losses.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, Detection, LinkReport, ProbingReference
+from maisac_msgs.msg import CpiStatus, Detection, LinkReport, NodeActivity, ProbingReference
 from maisac_msgs.msg import Design as DesignMsg
 from std_msgs.msg import String
 
@@ -35,7 +36,7 @@ from maisac_ros.ros import topics
 from maisac_ros.ros.codec import peek_design, peek_reference
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import COLLECTOR_QOS, LATCHED_READER_QOS, READY_QOS
+from maisac_ros.ros.qos import COLLECTOR_QOS, HEARTBEAT_QOS, LATCHED_READER_QOS, READY_QOS
 from maisac_ros.storage.runs import parse_ready
 
 PARAMS = (
@@ -64,7 +65,8 @@ def summarise(
     detectors: list[str],
     runs: dict | None = None,
 ) -> dict:
-    """The summary table: Eve outcome counts per detector, BS P_D, UE SINR, pulse accounting;
+    """The summary table: Eve outcome counts per detector, BS P_D, UE SINR, pulse accounting, the
+    CPIs that went out with a held design (a late replan: any consumer's CpiStatus ``design_held``);
     ``runs`` (the run id, foreign messages per node, other runs seen) is added as it is."""
     cpis = sorted(per_cpi)
     eve = {}
@@ -87,8 +89,10 @@ def summarise(
             'malformed': sum(r['malformed'] for r in rows),
             'out_of_order': sum(r['out_of_order'] for r in rows),
         }
+    held = sorted({k for per in statuses.values() for k, r in per.items() if r.get('design_held')})
     return {
         'cpis': len(cpis),
+        'designs': {'held': len(held), 'held_cpis': held},
         'detectors': detectors,
         'eve': eve,
         'bs': {
@@ -127,6 +131,10 @@ class Monitor(EmulatorNode):
         self.started: dict | None = None  # lockstep: last CPI bs_tx started {'cpi', 't'}
         self.design: dict | None = None  # lockstep: last design {'valid_from', 't'}
         self.latest_eve = -1  # the latest CPI with an Eve decision
+        #: node -> its last heartbeat (/maisac/activity): what it computes, cpu_s, and when (monotonic)
+        #: the beat arrived and its CPU time last advanced (the stall watch's "busy")
+        self.beats: dict[str, dict] = {}
+        self.held: set[int] = set()  # CPIs a consumer reported as sent with a held design
         self.started_at = time.monotonic()
         subs = [
             self.create_subscription(
@@ -138,6 +146,7 @@ class Monitor(EmulatorNode):
         subs.append(self.create_subscription(LinkReport, topics.LINK_REPORT, self.on_link, COLLECTOR_QOS))
         subs.append(self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS))
         self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
+        self.create_subscription(NodeActivity, topics.ACTIVITY, self.on_activity, HEARTBEAT_QOS)
         if self.params.progress_file and self.params.timing == 'lockstep':
             # which of bs_tx and the optimizer a lockstep stall waits for: one lone message per CPI
             # each (not in free timing, where they would cost throughput and the consumers'
@@ -199,6 +208,7 @@ class Monitor(EmulatorNode):
             'malformed': m.pulses_dropped_malformed,
             'out_of_order': m.pulses_out_of_order,
             'complete': m.complete,
+            'design_held': m.design_held,
         }
         old = per.get(cpi)
         per[cpi] = row
@@ -212,6 +222,8 @@ class Monitor(EmulatorNode):
         last['malformed'] += row['malformed']
         last['cpi'], last['t'] = max(last['cpi'], cpi), time.monotonic()
         self.foreign_reported[node] = max(self.foreign_reported.get(node, 0), int(m.foreign_messages))
+        if m.design_held:
+            self.held.add(cpi)
         self.dirty = True
 
     def on_ready(self, m: String) -> None:
@@ -225,6 +237,23 @@ class Monitor(EmulatorNode):
             )
         self.other_runs.setdefault(run_id, set()).add(node)
         self.admit(run_id, topics.READY)  # counted
+
+    def on_activity(self, m: NodeActivity) -> None:
+        if not self.admit(m.run_id, topics.ACTIVITY):
+            return
+        node, now = m.node.lstrip('/'), time.monotonic()
+        last = self.beats.get(node)
+        advanced = now if last is None or last['done'] or m.cpu_s > last['cpu_s'] else last['advanced']
+        self.beats[node] = {
+            'what': m.activity,
+            'detail': m.detail,
+            'cpi': m.cpi,
+            'elapsed_s': m.elapsed_s,
+            'cpu_s': m.cpu_s,
+            'done': m.done,
+            't': now,
+            'advanced': advanced,
+        }
 
     def on_ref(self, buf: bytes) -> None:
         peek = peek_reference(buf)
@@ -270,6 +299,8 @@ class Monitor(EmulatorNode):
             'ready': self.ready_seen,
             'started': self.started,
             'design': self.design,
+            'activity': self.beats,
+            'held': len(self.held),
             'latest': {
                 'cpi': self.latest_eve,
                 'eve': {d: r['outcome'] for d, r in latest.get('eve', {}).items()},

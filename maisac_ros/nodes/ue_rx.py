@@ -74,6 +74,7 @@ class UeRx(EmulatorNode):
             self._handle(self.assembler.malformed(int(msg.cpi)))
             return
         k, design_id = int(msg.cpi), msg.design_id
+        self.assembler.started(k, msg.design_held)
         for l in range(sc.n_pulses):
             self._handle(self.assembler.add(k, l, 'symbols', (s[l], design_id)))
 

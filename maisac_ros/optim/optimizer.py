@@ -226,6 +226,17 @@ def _optimize(
     return _finish(config, scheme, rho, seed, init, state, runlog)
 
 
+def ao_iterations(config: Config, scheme: str) -> int:
+    """The most AO iterations (progress callbacks) a full design of ``scheme`` makes with the
+    paper's method (a stage stops early when it converges): R starts of MWS, then HC, EDD and BCP
+    (B2: its own stage with their budget; B3: W only, no MWS); B1: none."""
+    if scheme == 'b1':
+        return 0
+    it = config.optimizer.stage_iterations
+    later = it['hc'] + it['edd'] + it['bcp']
+    return later if scheme == 'b3' else config.optimizer.random_starts * it['mws'] + later
+
+
 def _starts(config: Config, scheme: str, rho: float, seed: int, init: Design) -> list[Design]:
     """The R warm starts of MWS (B2's soft stage): the shared initialisation and R - 1 seeded layouts."""
     if scheme == 'b3':

@@ -1,7 +1,8 @@
 """Warm replans per CPI: the next design of a chain from the previous one, in the new scene.
 
 The optimizer node and `benchmarks/bench_replan.py` both call `WarmReplanner.next`, so the
-latency the benchmark prints is the node's. Two methods (``optimizer.method``):
+latency the benchmark prints is the node's. Two methods (`WarmReplanner.method`, default the
+config's ``optimizer.method``; the optimizer node's ``replan_method``, default gradient):
 
 * paper: ``optim.optimizer.optimize(config_k, scheme, rho, seed, init=previous)`` with the small
   per-CPI stage budget of `WarmBudget` (one AO iteration of the warm stage, Powell maxiter 10,
@@ -26,7 +27,10 @@ from maisac_ros.model.design import Design, design_report
 from maisac_ros.optim.gradient_method import SolverState, replan
 from maisac_ros.optim.optimizer import OptimizerOptions, optimize
 
-__all__ = ['WarmBudget', 'WarmReplanner', 'WarmStep']
+__all__ = ['REPLAN_METHODS', 'WarmBudget', 'WarmReplanner', 'WarmStep']
+
+#: The methods of a warm replan (`WarmReplanner.method`).
+REPLAN_METHODS = ('gradient', 'paper')
 
 
 @dataclass(frozen=True)
@@ -67,10 +71,14 @@ class WarmReplanner:
     rho: float
     seed: int
     budget: WarmBudget = field(default_factory=WarmBudget)
+    method: str = ''  # one of REPLAN_METHODS; '' = the config's optimizer.method
     state: SolverState | None = None  # gradient: carried from CPI to CPI
     kernel: DDKernel | None = None  # the chain's probing code's DD kernel, built once
     replans: int = 0
     fallbacks: int = 0
+
+    def __post_init__(self) -> None:
+        self.method = self.method or self.config.optimizer.method
 
     def warm_config(self, config_k: Config) -> Config:
         """config_k with the paper method's per-CPI stage budget (R = 1, only `stage` iterated)."""
@@ -91,7 +99,7 @@ class WarmReplanner:
             self.kernel = DDKernel.build(previous.code, config_k.scenario)
         b = self.budget
         candidate = None
-        if self.config.optimizer.method == 'gradient':
+        if self.method == 'gradient':
             stage = {'proposed': b.stage, 'b2': 'b2', 'b3': 'b3'}[self.scheme]
             result = replan(
                 previous,

@@ -762,7 +762,7 @@ _STATUS_ENCODED = (
 )
 #: Filled in by encode_cpi_status when the .msg has them (a Codec over older .msg files, e.g.
 #: a bag's schemas, has neither; their values must then be the defaults).
-_STATUS_EXTRA = ('run_id', 'foreign_messages')
+_STATUS_EXTRA = ('run_id', 'foreign_messages', 'design_held')
 
 
 def _has_field(defs: MsgDefinitions, msg_type: str, path: str) -> bool:
@@ -876,12 +876,12 @@ def _observation_layout(
 @lru_cache(maxsize=256)
 def _cpi_status_packer(
     defs: MsgDefinitions, frame_n: int, node_n: int, run_n: int = 0
-) -> tuple[Callable[..., bytes], bool]:
-    """(packer of `_STATUS_ENCODED` [+ `_STATUS_EXTRA`], whether the .msg has the extra fields)."""
+) -> tuple[Callable[..., bytes], tuple[str, ...]]:
+    """(packer of `_STATUS_ENCODED` + the fields of `_STATUS_EXTRA` the .msg has, those fields)."""
     sizes = _strings(header__frame_id=frame_n, node=node_n) | _run_sizes(defs, CPI_STATUS_TYPE, ('',), run_n)
     c = _compile(defs, CPI_STATUS_TYPE, _spec(sizes), ())
-    extended = all(f in c.index for f in _STATUS_EXTRA)
-    return c.packer(_STATUS_ENCODED + (_STATUS_EXTRA if extended else ())), extended
+    extra = tuple(f for f in _STATUS_EXTRA if f in c.index)
+    return c.packer(_STATUS_ENCODED + extra), extra
 
 
 @lru_cache(maxsize=64)
@@ -1098,6 +1098,7 @@ class CpiStatusData(NamedTuple):
     complete: bool
     run_id: str = ''
     foreign_messages: int = 0  # messages of other runs the node dropped so far
+    design_held: bool = False  # the CPI went out with the design in force (its replan was late)
 
 
 _STATUS_DECODED = ('cpi', 'node', *_STATUS_COUNTS, 'complete')
@@ -1273,12 +1274,13 @@ class Codec:
         complete: bool,
         run_id: str = '',
         foreign_messages: int = 0,
+        design_held: bool = False,
     ) -> bytes:
         """CpiStatus CDR bytes (every consumer sends one per CPI; rclpy's typed path costs ~20 µs more).
-        ``run_id`` and ``foreign_messages`` are written if the .msg has them (else they must be
-        '' and 0)."""
+        ``run_id``, ``foreign_messages`` and ``design_held`` are written if the .msg has them (else
+        they must be '', 0 and False)."""
         fb, nb, rb = frame_id.encode(), node.encode(), run_id.encode()
-        pack, extended = _cpi_status_packer(self.definitions, len(fb), len(nb), len(rb))
+        pack, extra = _cpi_status_packer(self.definitions, len(fb), len(nb), len(rb))
         values = (
             stamp[0],
             stamp[1],
@@ -1291,11 +1293,11 @@ class Codec:
             pulses_out_of_order,
             int(complete),
         )
-        if extended:
-            return pack(*values, rb, foreign_messages)
-        if foreign_messages:  # a .msg without the run fields
-            raise KeyError(f'{CPI_STATUS_TYPE} has no field foreign_messages (a count was given)')
-        return pack(*values)
+        given = {'run_id': rb, 'foreign_messages': foreign_messages, 'design_held': int(design_held)}
+        missing = [f for f in ('foreign_messages', 'design_held') if given[f] and f not in extra]
+        if missing:  # an older .msg without these fields
+            raise KeyError(f'{CPI_STATUS_TYPE} has no field {", ".join(missing)} (a value was given)')
+        return pack(*values, *(given[f] for f in extra))
 
     def encode_observation(
         self,
@@ -1408,7 +1410,7 @@ class Codec:
         if fast is None:
             m = _Reader(buf, 'CpiStatus').message(defs, CPI_STATUS_TYPE, '')  # names what is wrong
             values = tuple(m[name] for name in _STATUS_DECODED)
-            run_id, foreign = m.get('run_id', ''), m.get('foreign_messages', 0)
+            run_id, foreign, held = m.get('run_id', ''), m.get('foreign_messages', 0), m.get('design_held', False)
         else:
             c, t = fast
             cpi, node, *counts, complete = c.getter(_STATUS_DECODED)(t)
@@ -1418,8 +1420,12 @@ class Codec:
             run_id = _run_of(c, t)
             i = c.index.get('foreign_messages')
             foreign = 0 if i is None else t[i]
+            i = c.index.get('design_held')
+            held = False if i is None else t[i]
         cpi, node, expected, received, malformed, out_of_order, complete = values
-        return CpiStatusData(cpi, node, expected, received, malformed, out_of_order, bool(complete), run_id, foreign)
+        return CpiStatusData(
+            cpi, node, expected, received, malformed, out_of_order, bool(complete), run_id, foreign, bool(held)
+        )
 
     def peek_cpi(self, buf: bytes, msg_type: str = OBSERVATION_TYPE) -> int | None:
         """The ``cpi`` field of a message's CDR bytes (default an Observation's), or None if
@@ -1427,18 +1433,31 @@ class Codec:
         found = self._peeker(msg_type, ('cpi',))(buf)
         return None if found is None else found[0]
 
-    def peek_reference(self, buf: bytes) -> tuple[str, int, str] | None:
-        """(design_id, cpi, run_id) of a ProbingReference's CDR bytes without deserialising its code
-        (it comes every CPI; the code changes only with the design), or None if unreadable."""
-        found = self._peeker(PROBING_REFERENCE_TYPE, ('design_id', 'cpi'), with_run=True)(buf)
-        return None if found is None else (_text(found[0]), found[1], _text(found[2]) if len(found) > 2 else '')
+    def peek_reference(self, buf: bytes) -> tuple[str, int, str, bool] | None:
+        """(design_id, cpi, run_id, design_held) of a ProbingReference's CDR bytes without
+        deserialising its code (it comes every CPI; the code changes only with the design), or None
+        if unreadable. A reference recorded before ``design_held`` existed reads False."""
+        return self._peek_with_flag(PROBING_REFERENCE_TYPE, ('design_id', 'cpi'), 'design_held', buf)
 
-    def peek_design(self, buf: bytes) -> tuple[str, int, str] | None:
-        """(design_id, valid_from_cpi, run_id) of a Design message's CDR bytes without deserialising
-        it (the optimizer re-sends an unchanged design every CPI in lockstep; receivers skip those),
-        or None."""
-        found = self._peeker(DESIGN_TYPE, ('design_id', 'valid_from_cpi'), with_run=True)(buf)
-        return None if found is None else (_text(found[0]), found[1], _text(found[2]) if len(found) > 2 else '')
+    def peek_design(self, buf: bytes) -> tuple[str, int, str, bool] | None:
+        """(design_id, valid_from_cpi, run_id, held) of a Design message's CDR bytes without
+        deserialising it (the optimizer re-sends an unchanged design every CPI in lockstep, and at a
+        missed replan deadline; receivers skip those), or None. A design recorded before ``held``
+        existed reads False."""
+        return self._peek_with_flag(DESIGN_TYPE, ('design_id', 'valid_from_cpi'), 'held', buf)
+
+    def _peek_with_flag(
+        self, msg_type: str, targets: tuple[str, str], flag: str, buf: bytes
+    ) -> tuple[str, int, str, bool] | None:
+        """(the two ``targets`` (a string, an integer), run_id, the bool ``flag``) of a message, the
+        flag False (and run_id '') where the .msg has no such field."""
+        has_flag = _has_field(self.definitions, msg_type, flag)
+        fields = (*targets, flag) if has_flag else targets
+        found = self._peeker(msg_type, fields, with_run=True)(buf)
+        if found is None:
+            return None
+        run_id = _text(found[len(fields)]) if len(found) > len(fields) else ''
+        return _text(found[0]), found[1], run_id, bool(found[2]) if has_flag else False
 
     def run_id_reader(self, msg_type: str) -> Callable[[bytes], bytes | None] | None:
         """A function: CDR bytes of ``msg_type`` -> its ``run_id`` (raw bytes, no NUL; None if

@@ -32,6 +32,7 @@ class ClosedCpi:
     received: int  # pulses with every part present
     malformed: int
     out_of_order: int
+    design_held: bool = False  # the CPI went out with the design in force (its replan missed the deadline)
 
     @property
     def complete(self) -> bool:
@@ -74,6 +75,7 @@ class CpiAssembler:
         self.next_new = 0  # every CPI below this was opened (or skipped) already
         self.highest = {p: -1 for p in self.part_names}
         self.closed: set[int] = set()
+        self.held: set[int] = set()  # CPIs announced with design_held (`started`)
         self._pending_malformed = 0
         self._pending_late = 0
 
@@ -89,7 +91,9 @@ class CpiAssembler:
         received = sum(1 for i in range(self.n_pulses) if all(s[i] is not None for s in slots))
         malformed, late = oc.malformed + self._pending_malformed, oc.out_of_order + self._pending_late
         self._pending_malformed = self._pending_late = 0
-        return ClosedCpi(oc.cpi, oc.parts, self.n_pulses, received, malformed, late)
+        held = oc.cpi in self.held
+        self.held.discard(oc.cpi)
+        return ClosedCpi(oc.cpi, oc.parts, self.n_pulses, received, malformed, late, held)
 
     def _open_through(self, cpi: int) -> _OpenCpi | None:
         if cpi in self.closed or (cpi < self.next_new and cpi not in self.open):
@@ -138,11 +142,12 @@ class CpiAssembler:
             self._moved_on(out)
         return out
 
-    def started(self, cpi: int) -> list[ClosedCpi]:
-        """bs_tx announced CPI ``cpi`` (its probing reference): CPIs up to it are expected, so
-        one whose every message was lost is still reported (closed by the timeout)."""
-        if cpi < self.next_new + 2 * self.max_held:
-            self._open_through(cpi)
+    def started(self, cpi: int, design_held: bool = False) -> list[ClosedCpi]:
+        """bs_tx announced CPI ``cpi`` (its probing or DL reference): CPIs up to it are expected,
+        so one whose every message was lost is still reported (closed by the timeout);
+        ``design_held`` (the reference's flag) goes into its `ClosedCpi`."""
+        if cpi < self.next_new + 2 * self.max_held and self._open_through(cpi) is not None and design_held:
+            self.held.add(cpi)
         return []
 
     def malformed(self, cpi: int | None) -> list[ClosedCpi]:

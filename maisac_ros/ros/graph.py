@@ -37,7 +37,8 @@ __all__ = [
 class TopicSpec:
     """msg_type: ``pkg/msg/Type``; qos: the QoS class of `maisac_ros.ros.qos.QOS_CLASSES`
     (``design`` = reliable transient-local depth 1, ``pulse`` = reliable deep keep-last,
-    ``report`` = reliable volatile)."""
+    ``report`` = reliable volatile, ``heartbeat`` = best-effort volatile: left out of the ready
+    handshake, a lost sample matters to nobody)."""
 
     msg_type: str
     qos: str
@@ -58,6 +59,7 @@ TOPICS: dict[str, TopicSpec] = {
     topics.LINK_REPORT: TopicSpec('maisac_msgs/msg/LinkReport', 'report'),
     topics.CPI_STATUS: TopicSpec('maisac_msgs/msg/CpiStatus', 'report'),
     topics.READY: TopicSpec('std_msgs/msg/String', 'design'),
+    topics.ACTIVITY: TopicSpec('maisac_msgs/msg/NodeActivity', 'heartbeat'),
 }
 
 #: What one Eve detector node publishes, by the topic's leaf under its namespace.
@@ -98,9 +100,10 @@ class NodeSpec:
         return f'maisac_ros.nodes.{self.name}'
 
 
-#: Every emulator node (`maisac_ros.ros.node.EmulatorNode`) has a /maisac/ready (latched) and a
-#: /maisac/cpi_status publisher; the consumers are the ones that report on every CPI.
-_EVERY_NODE = (topics.READY, topics.CPI_STATUS)
+#: Every emulator node (`maisac_ros.ros.node.EmulatorNode`) has a /maisac/ready (latched), a
+#: /maisac/cpi_status and a /maisac/activity (heartbeats of long work) publisher; the consumers are
+#: the ones that report on every CPI.
+_EVERY_NODE = (topics.READY, topics.CPI_STATUS, topics.ACTIVITY)
 
 #: The emulator graph, in start order.
 GRAPH_NODES: tuple[NodeSpec, ...] = (
@@ -114,7 +117,7 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
         'bs_tx',
         'graph',
         publishes=(topics.PROBING_REFERENCE, topics.DL_REFERENCE, topics.PULSE, topics.MA_STATE, *_EVERY_NODE),
-        subscribes=(topics.DESIGN, topics.CPI_STATUS, topics.READY),
+        subscribes=(topics.DESIGN, topics.CPI_STATUS, topics.READY, topics.ACTIVITY),
         completes=True,
     ),
     NodeSpec(
@@ -155,7 +158,7 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
         'monitor',
         'graph',
         publishes=_EVERY_NODE,
-        subscribes=(topics.BS_DETECTION, topics.LINK_REPORT, topics.CPI_STATUS),
+        subscribes=(topics.BS_DETECTION, topics.LINK_REPORT, topics.CPI_STATUS, topics.ACTIVITY),
         ready=True,
         completes=True,
         optional=True,

@@ -52,6 +52,7 @@ from maisac_ros.ros import topics
 from maisac_ros.ros.environment import ros_environment
 from maisac_ros.ros.graph import EVE_OUTPUTS, GRAPH_NODES, TOPICS, node_spec
 from maisac_ros.ros.matching import endpoints_param
+from maisac_ros.ros.watch import read_process
 from maisac_ros.storage.runs import new_run_id
 from maisac_ros.yamlio import dump_ros_params, load_yaml
 
@@ -73,6 +74,10 @@ __all__ = [
 STOP_TIMEOUT_S = 5.0
 _SIGINT_GRACE_S = 3.0  # SIGINT -> SIGTERM
 _SIGTERM_GRACE_S = 1.5  # SIGTERM -> SIGKILL
+_REAP_TIMEOUT_S = 10.0  # after SIGKILL: the longest the launcher waits for every process to be gone
+#: A process that finalises its output (ProcessSpec.finalises) and still works may take this long
+#: from SIGINT on (then SIGTERM, SIGKILL as for the others).
+FINALISE_LIMIT_S = 30.0
 LAUNCH_SECTION = 'maisac_launch'
 ROS_PARAMS = 'ros__parameters'
 
@@ -94,7 +99,9 @@ class ProcessSpec:
     dotted module if it contains a dot); params: this node's parameters (merged over the params
     file's section ``section`` or ``name``); ready: bs_tx waits for its /maisac/ready before CPI 0;
     completes: the run is done when every such process has exited 0; cpus: the CPUs the
-    process may run on (None = any; set by `build_graph` from ``maisac_launch.cpu_affinity``).
+    process may run on (None = any; set by `build_graph` from ``maisac_launch.cpu_affinity``);
+    finalises: it writes a file when it stops (the recorder's bag): after SIGINT it gets more
+    time while it still works (its CPU time advances), up to `FINALISE_LIMIT_S`.
     """
 
     name: str
@@ -105,6 +112,7 @@ class ProcessSpec:
     completes: bool = False
     args: list[str] = field(default_factory=list)
     cpus: tuple[int, ...] | None = None
+    finalises: bool = False
 
     def command(self, params_file: Path) -> list[str]:
         module = self.module if '.' in self.module else f'maisac_ros.nodes.{self.module}'
@@ -203,7 +211,7 @@ def recorder_spec(path: Path) -> ProcessSpec:
         raise MaisacInputError(
             '--record', 'available once the recorder node (maisac_ros.nodes.recorder) is installed', str(path)
         )
-    return ProcessSpec('recorder', 'recorder', params={'output_file': str(path)}, ready=True)
+    return ProcessSpec('recorder', 'recorder', params={'output_file': str(path)}, ready=True, finalises=True)
 
 
 def _published(spec: ProcessSpec, params: dict | None) -> list[str]:
@@ -233,10 +241,16 @@ def graph_publishers(specs: Sequence[ProcessSpec], params: dict | None = None) -
     return out
 
 
-def _volatile(topic: str) -> bool:
-    """A topic whose writers keep nothing for a reader matched late (QoS class pulse / report)."""
+def _qos_class(topic: str) -> str | None:
     spec = TOPICS.get(topic) or EVE_OUTPUTS.get(topic.rsplit('/', 1)[-1])
-    return spec is not None and spec.qos != 'design'
+    return None if spec is None else spec.qos
+
+
+def _volatile(topic: str) -> bool:
+    """A topic whose reliable writers keep nothing for a reader matched late (QoS class pulse /
+    report): its writers must reach their readers before CPI 0. Heartbeats (best effort) are not:
+    a beat lost before the match matters to nobody."""
+    return _qos_class(topic) in ('pulse', 'report')
 
 
 def graph_subscribers(specs: Sequence[ProcessSpec], params: dict) -> dict[str, list[str]]:
@@ -265,7 +279,7 @@ def graph_subscribers(specs: Sequence[ProcessSpec], params: dict) -> dict[str, l
     return out
 
 
-def _config_of(common: dict):
+def graph_config(common: dict):
     """The scenario config the graph's nodes will load (their shared config_file / config_overrides)."""
     from maisac_ros.config import load_config
 
@@ -328,7 +342,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     requested = list(options.detectors if options.detectors is not None else launch.get('detectors', ['paper']))
     # Eve labels: 'paper' is the paper rule on the config's Eve (sensing.eve_reference), 'paper_direct'
     # the paper rule of the reference-channel Eve whatever the config says (docs/model.md §9)
-    default_reference = _config_of(common).sensing.eve_reference
+    default_reference = graph_config(common).sensing.eve_reference
     eves = []
     for label in requested:
         detector, reference = topics.split_eve_label(str(label))
@@ -396,7 +410,9 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
         node_params = out[s.name][ROS_PARAMS]
         if s.module == 'recorder' and 'ready_publishers' not in node_params:  # every publisher it records
             only = [t for t in node_params.get('topics', []) if t]
-            node_params['ready_publishers'] = endpoints_param({t: n for t, n in pubs.items() if not only or t in only})
+            node_params['ready_publishers'] = endpoints_param(
+                {t: n for t, n in pubs.items() if (not only or t in only) and _qos_class(t) != 'heartbeat'}
+            )
         if (
             s.module in _GRAPH_MODULES
             and (node_spec(s.module).ready or s.module == 'bs_tx')  # bs_tx starts CPI 0 itself
@@ -592,14 +608,75 @@ class Launcher:
             deadline = time.monotonic() + grace
             while time.monotonic() < deadline and any(c.proc.poll() is None for c in alive):
                 time.sleep(0.02)
+            if sig == signal.SIGINT:
+                self._let_finish(alive, t0)
             if sig != signal.SIGKILL and any(c.proc.poll() is None for c in alive):
                 names = [c.spec.name for c in alive if c.proc.poll() is None]
                 self.message(f'{names} still running after {signal.Signals(sig).name}: escalating')
+        # Nothing of the run outlives the launcher: every process group gets a SIGKILL (a node's
+        # leader may have exited while a process it started lives on), and the launcher returns
+        # only once each group is empty - a SIGKILLed process of a throttled or busy host can take
+        # longer than the grace to be gone.
+        alive_groups = {c.spec.name: c.proc.pid for c in self.children}
+        for name in self.survivors():
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(alive_groups[name], signal.SIGKILL)
+        deadline = time.monotonic() + _REAP_TIMEOUT_S
         for c in self.children:
             with contextlib.suppress(subprocess.TimeoutExpired):
-                c.proc.wait(timeout=0.5)
+                c.proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        while time.monotonic() < deadline and self.survivors():
+            time.sleep(0.02)
+        left = self.survivors()
+        if left:
+            self.message(f'processes of the run still alive after SIGKILL: {left}')
+        for c in self.children:
             c.thread.join(timeout=0.5)
         return time.monotonic() - t0
+
+    def _let_finish(self, alive: Sequence[_Child], t0: float) -> None:
+        """After SIGINT's grace: a process that finalises a file (the recorder's bag: its index and
+        summary, which a slow disk or host can stretch over seconds) and still works - its CPU time
+        advanced in the last half second - gets more time, up to FINALISE_LIMIT_S since the stop
+        began. Cutting it short would leave the user an unfinalised bag (`maisac recover`)."""
+        finishing = [c for c in alive if c.spec.finalises and c.proc.poll() is None]
+        if not finishing:
+            return
+        told = False
+        last = {c.spec.name: read_process(c.proc.pid) for c in finishing}
+        while time.monotonic() - t0 < FINALISE_LIMIT_S:
+            time.sleep(0.5)
+            working = []
+            for c in finishing:
+                if c.proc.poll() is not None:
+                    continue
+                now, before = read_process(c.proc.pid), last.get(c.spec.name)
+                if now is not None and before is not None and now.cpu_s > before.cpu_s:
+                    working.append(c.spec.name)
+                last[c.spec.name] = now
+            if not working:
+                return
+            if not told:
+                self.message(
+                    f'{", ".join(working)} still finalising its output: waiting (at most {FINALISE_LIMIT_S:g} s)'
+                )
+                told = True
+
+    def survivors(self) -> dict[str, list[int]]:
+        """{node: pids} of the processes still alive in each node's process group (not zombies)."""
+        groups = {c.proc.pid: c.spec.name for c in self.children}
+        found: dict[str, list[int]] = {}
+        for entry in Path('/proc').iterdir():
+            if not entry.name.isdigit():
+                continue
+            try:
+                fields = (entry / 'stat').read_text().rsplit(')', 1)[1].split()
+            except OSError:
+                continue
+            state, pgid = fields[0], int(fields[2])
+            if pgid in groups and state not in ('Z', 'X'):
+                found.setdefault(groups[pgid], []).append(int(entry.name))
+        return found
 
     def _on_signal(self, signum, frame) -> None:
         self._interrupted = True

@@ -77,8 +77,8 @@ class SampledMapNode(EmulatorNode):
                 return
             if build:
                 self.codes[msg.design_id] = _Reference(code, SampledMapReference.build(code, self.config.scenario))
-            peek = (msg.design_id, int(msg.cpi), msg.run_id)
-        self.assembler.started(peek[1])
+            peek = (msg.design_id, int(msg.cpi), msg.run_id, bool(getattr(msg, 'design_held', False)))
+        self.assembler.started(peek[1], peek[3])
         self._retry_waiting()
 
     def references_from_designs(self, build: Callable[[Design], SampledMapReference]) -> Subscription:

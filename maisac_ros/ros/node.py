@@ -34,6 +34,7 @@ from std_msgs.msg import String
 from maisac_ros.config import Config, load_config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.ros import topics
+from maisac_ros.ros.activity import ActivityBeat
 from maisac_ros.ros.codec import encode_cpi_status, run_id_reader, sim_stamp
 from maisac_ros.ros.convert import FRAME_ID, cpi_end_stamp
 from maisac_ros.ros.cpi_assembly import ClosedCpi
@@ -175,6 +176,8 @@ class EmulatorNode(ParamNode):
         self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
         self._ready_timer: Timer | None = None
         self._ready_sent = False
+        #: heartbeats of long work (`maisac_ros.ros.activity`): ``with self.activity.busy(what): ...``
+        self.activity = ActivityBeat(self, lambda: self.run_gate.run_id)
 
     def _load_config(self) -> Config:
         overrides = {}
@@ -241,6 +244,7 @@ class EmulatorNode(ParamNode):
                 complete=closed.complete,
                 run_id=self.run_gate.run_id,
                 foreign_messages=self.run_gate.foreign,
+                design_held=closed.design_held,
             )
         )
         if not closed.complete:
@@ -297,6 +301,7 @@ class EmulatorNode(ParamNode):
             log.warning(f'run {self.run_gate.run_id!r}: dropped {text}')
 
     def shutdown(self) -> None:
+        self.activity.close()
         self.report_foreign()
 
     def wait_for_acks(self, timeout_s: float) -> bool:

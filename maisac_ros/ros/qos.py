@@ -98,6 +98,17 @@ REPORT_WRITER_QOS = QoSProfile(
 )
 
 
+#: /maisac/activity, the heartbeats of long computations (`maisac_ros.ros.activity`). Best effort:
+#: a lost beat is replaced by the next one half a second later, so nobody needs a repair, a writer
+#: never waits for a slow reader, and nothing of it enters the ready handshake.
+HEARTBEAT_QOS = QoSProfile(
+    history=QoSHistoryPolicy.KEEP_LAST,
+    depth=10,
+    reliability=QoSReliabilityPolicy.BEST_EFFORT,
+    durability=QoSDurabilityPolicy.VOLATILE,
+)
+
+
 def _duration_dict(duration: Duration) -> dict[str, int]:
     sec, nsec = divmod(int(duration.nanoseconds), 1_000_000_000)
     return {'sec': sec, 'nsec': nsec}
@@ -123,7 +134,7 @@ def qos_to_dict(profile: QoSProfile) -> dict[str, Any]:
 
 
 #: The QoS class of each topic of the graph (`maisac_ros.ros.graph.TOPICS`).
-QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS}
+QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS, 'heartbeat': HEARTBEAT_QOS}
 
 #: Subscriber history depth for every recorded topic: ≥ the deepest publisher (PULSE_QOS).
 RECORD_DEPTH = max(PULSE_QOS.depth, 1024)

@@ -22,6 +22,7 @@ BS_DETECTION = PREFIX + '/bs/detection'  # Detection         REPORT_QOS
 LINK_REPORT = PREFIX + '/link_report'  # LinkReport        REPORT_QOS
 CPI_STATUS = PREFIX + '/cpi_status'  # CpiStatus         REPORT_QOS, one per consumer per CPI
 READY = PREFIX + '/ready'  # std_msgs/String   DESIGN_QOS (latched), one per node
+ACTIVITY = PREFIX + '/activity'  # NodeActivity      HEARTBEAT_QOS, ~2/s per node while it computes
 
 PER_PULSE = (PULSE, MA_STATE, OBS_BS, OBS_EVE, OBS_UE)
 PER_CPI = (BS_DD_MAP, BS_DETECTION, LINK_REPORT, CPI_STATUS)

@@ -10,8 +10,10 @@ it and the node processes' state in ``/proc``, and
 * says so once when another maisac run announces itself on the same ROS domain;
 * notices a stall within ``stall_timeout_s`` (`stall_reason`): a node process stopped
   (SIGSTOP/SIGTSTP: state T) that long, or no progress at all that long once CPIs flow, with
-  the node the run waits for and what it last did (and each busy node's CPU use). The
-  optimizer computing a design (its process busy) is not a stall.
+  the node the run waits for and what it last did (and each busy node's CPU use). Busy is not
+  stalled: a node whose heartbeats (/maisac/activity, `maisac_ros.ros.activity`, collected by the
+  monitor) show its computing thread's CPU time advancing within the timeout - the optimizer in a
+  full AO or a replan, a slow detector - is computing, and the progress line says what it does.
 
 No rclpy: only files and /proc.
 """
@@ -19,6 +21,7 @@ No rclpy: only files and /proc.
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 import threading
@@ -40,6 +43,12 @@ __all__ = [
 ]
 
 _CLK_TCK = os.sysconf('SC_CLK_TCK') if hasattr(os, 'sysconf') else 100
+#: A node whose heartbeat showed its CPU time advancing this recently is computing (at least: a beat
+#: every 0.5 s reaches the progress file, rewritten every 0.5 s, within a second on a quiet host;
+#: several on a busy one), whatever the stall timeout.
+BUSY_WINDOW_S = 4.0
+#: The progress line shows a node's long computation while its beats advanced this recently.
+_SHOWN_BUSY_S = 2.0
 #: Process states of a stopped process (job control stop / tracing stop).
 _STOPPED = ('T', 't')
 
@@ -65,17 +74,13 @@ def read_process(pid: int) -> ProcessSample | None:
 @dataclass
 class WatchSettings:
     """stall_timeout_s: stop the run after this long without progress or with a stopped node
-    (0 = never); progress_every: without a terminal, a log line every this many CPIs; quiet_s:
-    the longest a CPI may legitimately take (a paced free run's CPI period), added to the
-    timeout; remote_optimizer_s: in a part of a graph split over hosts (``maisac launch
-    --nodes``), how long the run may wait for an optimizer on another host before it counts as
-    stalled (its CPU use, which tells computing from stuck, is not visible here; a warm-start
-    step takes well under this)."""
+    (0 = never); a node that is computing (its heartbeats advance) is not stalled however long it
+    takes; progress_every: without a terminal, a log line every this many CPIs; quiet_s: the
+    longest a CPI may legitimately take (a paced free run's CPI period), added to the timeout."""
 
     stall_timeout_s: float = 5.0
     progress_every: int = 10
     quiet_s: float = 0.0
-    remote_optimizer_s: float = 60.0
 
 
 def _ago(now: float, t: float | None) -> str:
@@ -124,6 +129,20 @@ def _waiting_for(progress: Mapping[str, Any], now: float) -> tuple[str, str]:
     return 'bs_tx', f'no new CPI after CPI {done - 1}'
 
 
+def computing(progress: Mapping[str, Any], node: str, now: float, within_s: float) -> dict | None:
+    """The heartbeat of ``node``'s long computation if its CPU time advanced within ``within_s``
+    (it is busy, not stalled), else None."""
+    beat = (progress.get('activity') or {}).get(node)
+    if beat is None or beat.get('done') or now - float(beat.get('advanced', -math.inf)) > within_s:
+        return None
+    return beat
+
+
+def _busy_text(beat: Mapping[str, Any]) -> str:
+    detail = f', {beat["detail"]}' if beat.get('detail') else ''
+    return f'{beat["what"]}{detail} ({beat["elapsed_s"]:.0f} s, CPU {beat["cpu_s"]:.0f} s)'
+
+
 def _upstream_first(node: str) -> tuple[int, str]:
     """Order for naming the node a stall waits for: the channel feeds every other consumer."""
     return (0 if node == 'channel' else 1, node)
@@ -170,17 +189,22 @@ def stall_reason(
         # CPI) with a node stopped: that node is the reason, whatever the graph waits for
         return stopped_node()
     node, why = _waiting_for(progress, now)
+    if computing(progress, node, now, max(timeout + settings.quiet_s, BUSY_WINDOW_S)) is not None:
+        return None  # busy (its heartbeats' CPU time advances), not stalled: wherever it runs
     remote = local is not None and node not in local
-    if node == 'optimizer' and cpu_busy.get('optimizer', 0.0) > 0.5:
-        return None  # computing a design: slow, not stalled
-    if node == 'optimizer' and remote and quiet_for < max(timeout, settings.remote_optimizer_s) + settings.quiet_s:
-        return None  # it may be computing: its CPU use is not visible from here
     busy = ', '.join(f'{n} {100 * c:.0f} %' for n, c in sorted(cpu_busy.items()) if c >= 0.05)
     where, nodes = (' on another host', 'every node of this host') if remote else ('', 'every node')
+    beat = (progress.get('activity') or {}).get(node)
+    last_beat = (
+        f'; its last heartbeat ({_ago(now, beat["t"])}): {_busy_text(beat)}'
+        if beat is not None and not beat.get('done')
+        else ''
+    )
     return (
         f"no progress for {quiet_for:.1f} s: waiting for '{node}'{where} ({why}); it "
-        f'{_last_action(progress, node, now)}'
+        f'{_last_action(progress, node, now)}{last_beat}'
         + (f'; CPU use over the last seconds: {busy}' if busy else f'; {nodes} idle')
+        + ' (--stall-timeout S waits longer, 0 never stops a run)'
     )
 
 
@@ -188,9 +212,17 @@ def progress_text(progress: Mapping[str, Any], rate: float | None) -> str:
     """The compact progress line: CPIs, rate, losses, latest decisions, other runs."""
     n = progress.get('n_cpis') or 0
     done = progress.get('cpis_done', 0)
+    now = float(progress.get('written') or 0.0)
+    busy = [
+        f'{node}: {_busy_text(beat)}'
+        for node, beat in sorted((progress.get('activity') or {}).items())
+        if computing(progress, node, now, _SHOWN_BUSY_S) is not None and beat['elapsed_s'] >= 1.0
+    ]
     if not done and not progress.get('reported'):
         ready = sorted(progress.get('ready') or {})
-        return f'starting: {len(ready)} nodes ready ({", ".join(ready)}); CPI 0 waits for them and design 0'
+        return f'starting: {len(ready)} nodes ready ({", ".join(ready)}); CPI 0 waits for them and design 0' + (
+            ' | ' + ' | '.join(busy) if busy else ''
+        )
     parts = [f'CPI {done}/{n}' if n else f'CPI {done}']
     if rate is not None:
         parts.append(f'{rate:.1f} CPI/s')
@@ -207,7 +239,10 @@ def progress_text(progress: Mapping[str, Any], rate: float | None) -> str:
     foreign = progress.get('foreign_total', 0)
     if foreign:
         parts.append(f'{foreign} msgs of other runs dropped')
-    return ' | '.join(parts)
+    held = progress.get('held', 0)
+    if held:
+        parts.append(f'{held} CPIs with a held design (late replans)')
+    return ' | '.join(parts + busy)
 
 
 class StatusLine:

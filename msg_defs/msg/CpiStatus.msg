@@ -11,3 +11,5 @@ uint32 pulses_dropped_malformed     # messages rejected by validation (shape, no
 uint32 pulses_out_of_order          # messages that arrived for a CPI already closed or out of order
 uint32 foreign_messages             # messages of other runs this node dropped so far (cumulative)
 bool complete                       # true if pulses_received == pulses_expected
+bool design_held                    # the CPI went out with the design in force: its replan missed
+                                    # optimizer.replan_deadline_s (from the CPI's ProbingReference / DlReference)

@@ -7,6 +7,8 @@ string design_id            # unique id of the design
 string scheme               # "B1" | "B2" | "B3" | "proposed" | ...
 float64 rho                 # receive/transmit area split rho (A_r = 0.08 rho/(1+rho)) [-]
 uint32 valid_from_cpi       # first CPI this design applies to
+bool held                   # true: the replan for valid_from_cpi missed optimizer.replan_deadline_s, so this
+                            # is the design in force, re-sent for that CPI (docs/ros.md, replan deadline)
 ComplexArray w              # DL beamformer W, shape [N_tx, K_dl], [sqrt(W)]
 float64[] tx_trajectory_m   # [m] transmit positions, L x N_tx x 3 row-major
 float64[] rx_trajectory_m   # [m] receive positions, L x N_rx x 3 row-major

@@ -7,4 +7,6 @@ std_msgs/Header header      # stamp = simulated start time of the CPI
 string run_id               # the run that published it (storage/runs.py); '' = an unbound node's
 string design_id            # design in force during the CPI
 uint32 cpi                  # coherent processing interval index, 0-based
+bool design_held            # true: the CPI goes out with the design in force because its replan missed
+                            # optimizer.replan_deadline_s (Design.held)
 ComplexArray symbols        # DL symbols s_k[l], shape [L, K_dl] (row l = pulse l), unit-power QPSK

@@ -302,8 +302,9 @@ def test_fast_paths_taken_for_any_strings(frame, design, observer, node, run, se
             complete=True,
             run_id=run,
             foreign_messages=11,
+            design_held=True,
         )
-        assert codec.decode_cpi_status(status) == (8, node, L, 3, 2, 1, True, run, 11)
+        assert codec.decode_cpi_status(status) == (8, node, L, 3, 2, 1, True, run, 11, True)
         assert codec.run_id_reader(codec.CPI_STATUS_TYPE)(status) == run.encode()
 
 
@@ -349,7 +350,7 @@ def test_fast_decoders_with_rclpy_bytes(no_exact_path):
         foreign_messages=5,
         complete=True,
     )
-    assert codec.decode_cpi_status(serialize_message(status)) == (2, '/n', L, L, 0, 0, True, 'r-2', 5)
+    assert codec.decode_cpi_status(serialize_message(status)) == (2, '/n', L, L, 0, 0, True, 'r-2', 5, False)
 
 
 # ------------------------------------------------------------------------------ modified .msg
@@ -597,6 +598,7 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         'pulses_out_of_order': 2,
         'foreign_messages': 0,
         'complete': False,
+        'design_held': False,
     }
     status = mc.encode_cpi_status(
         stamp=(0, 3200000),
@@ -640,7 +642,7 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
     assert (p.cpi, p.pulse, p.design_id) == (4, 9, 'd-7')
     assert p.x.tolist() == x.tolist() and p.tx.tolist() == tx.tolist() and p.ul_symbols.shape == (0,)
     carried = cdr_write(prefixes, codec.CPI_STATUS_TYPE, {**status_value, 'run_id': 'r-8', 'session': 'run-7'})
-    assert mc.decode_cpi_status(carried) == (77, '/eve_paper', L, 14, 1, 2, False, 'r-8', 0)
+    assert mc.decode_cpi_status(carried) == (77, '/eve_paper', L, 14, 1, 2, False, 'r-8', 0, False)
     code = np.exp(1j * np.arange(L))
     reference = {
         'header': _header(1, 0),
@@ -648,11 +650,17 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         'session': 'run-7',
         'design_id': 'proposed-3',
         'cpi': 123,
+        'design_held': True,
         'code': _complex(code),
         'sensing_norm': 0.4,
         'pri_s': 1e-4,
     }
-    assert mc.peek_reference(cdr_write(prefixes, codec.PROBING_REFERENCE_TYPE, reference)) == ('proposed-3', 123, 'r-9')
+    assert mc.peek_reference(cdr_write(prefixes, codec.PROBING_REFERENCE_TYPE, reference)) == (
+        'proposed-3',
+        123,
+        'r-9',
+        True,
+    )
     design = {
         'header': _header(1, 0),
         'run_id': 'r-10',
@@ -661,6 +669,7 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         'scheme': 'proposed',
         'rho': 0.5,
         'valid_from_cpi': 77,
+        'held': False,
         'w': _complex(np.ones((N_TX, K_DL))),
         'tx_trajectory_m': [0.0] * 3,
         'rx_trajectory_m': [],
@@ -674,7 +683,7 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
         'config_sha256': 'ab',
         'seed': 42,
     }
-    assert mc.peek_design(cdr_write(prefixes, codec.DESIGN_TYPE, design)) == ('proposed-3', 77, 'r-10')
+    assert mc.peek_design(cdr_write(prefixes, codec.DESIGN_TYPE, design)) == ('proposed-3', 77, 'r-10', False)
     monkeypatch.undo()  # the generic decoder is the field-by-field reader
     assert _plain(mc.decode_message(cdr_write(prefixes, codec.DESIGN_TYPE, design), codec.DESIGN_TYPE)) == {
         **design,

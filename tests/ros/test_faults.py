@@ -266,11 +266,15 @@ def _eve_maps_equal_core(bag: Path, seed: int) -> int:
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_two_runs_on_one_domain(tmp_path, ros_env):
     n = 20
+    # paced at one CPI a second (free timing, the first design kept), so the runs overlap for
+    # ~20 s however long the second takes to start on a busy host (at full speed the first was
+    # done before the second's nodes were up)
+    paced = ['--timing', 'free', '--rate-factor', str(L * 1e-4), '--no-reoptimize']
     procs = {}
     try:
         for name, seed in (('a', 2026), ('b', 7)):
             procs[name] = _launch(
-                ['--cpis', str(n), *FAST, '--seed', str(seed), '--record', str(tmp_path / f'{name}.mcap')],
+                ['--cpis', str(n), *FAST, *paced, '--seed', str(seed), '--record', str(tmp_path / f'{name}.mcap')],
                 tmp_path / name,
                 ros_env,
             )
@@ -304,7 +308,7 @@ def test_two_runs_on_one_domain(tmp_path, ros_env):
     assert set(foreign['a'][2]) == {json.loads((tmp_path / 'b.mcap.report.json').read_text())['run_id']}
     RESULTS.append(
         {
-            'fault': 'two runs on one ROS domain (lockstep, 20 CPIs each, different seeds)',
+            'fault': 'two runs on one ROS domain (free timing at 1 CPI/s, 20 CPIs each, different seeds)',
             'exit': '0 and 0',
             'stop_s': f'{took:.1f} (both)',
             'message': _short(told, 260),

@@ -73,12 +73,15 @@ def build(name: str, rng: np.random.Generator):
             header=hdr,
             design_id='d-1',
             cpi=2,
+            design_held=True,
             code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
             sensing_norm=np.sqrt(0.2),
             pri_s=1e-4,
         )
     if name == 'DlReference':
-        return M.DlReference(header=hdr, design_id='d-1', cpi=2, symbols=convert.complex_to_msg(_c(rng, L, K_DL)))
+        return M.DlReference(
+            header=hdr, design_id='d-1', cpi=2, design_held=True, symbols=convert.complex_to_msg(_c(rng, L, K_DL))
+        )
     if name == 'Observation':
         return M.Observation(
             header=hdr,
@@ -131,6 +134,7 @@ def build(name: str, rng: np.random.Generator):
             scheme='proposed',
             rho=0.5,
             valid_from_cpi=4,
+            held=True,
             w=convert.complex_to_msg(_c(rng, N_TX, K_DL)),
             tx_trajectory_m=convert.positions_to_seq(rng.random((L, N_TX, 3))),
             rx_trajectory_m=convert.positions_to_seq(rng.random((L, N_RX, 3))),
@@ -164,6 +168,19 @@ def build(name: str, rng: np.random.Generator):
             pulses_dropped_malformed=1,
             pulses_out_of_order=1,
             complete=False,
+            design_held=True,
+        )
+    if name == 'NodeActivity':
+        return M.NodeActivity(
+            header=hdr,
+            run_id='20261215-004312-3fa2c1',
+            node='/optimizer',
+            activity='replan of the design for CPI 4 (paper)',
+            detail='AO iteration 1 of at most 1 (stage bcp 1, objective 8.1)',
+            cpi=4,
+            elapsed_s=2.5,
+            cpu_s=1.25,
+            done=True,
         )
     raise KeyError(name)
 
@@ -180,6 +197,7 @@ MESSAGE_TYPES = [
     'Design',
     'LinkReport',
     'CpiStatus',
+    'NodeActivity',
 ]
 
 

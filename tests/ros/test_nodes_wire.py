@@ -420,16 +420,19 @@ def test_peek_design_reads_id_and_valid_from(design_id, scheme):
 
     msg = design_to_msg(initial_design(load_config(), 0.2, 42), valid_from_cpi=77, stamp_s=0.5, design_id=design_id)
     msg.scheme = scheme
-    assert wire.peek_design(serialize_message(msg)) == (design_id, 77, '')
+    assert wire.peek_design(serialize_message(msg)) == (design_id, 77, '', False)
     msg.run_id = scheme + '-run'
-    assert wire.peek_design(serialize_message(msg)) == (design_id, 77, scheme + '-run')
+    assert wire.peek_design(serialize_message(msg)) == (design_id, 77, scheme + '-run', False)
+    msg.held = True  # the design in force, re-sent for a late replan
+    assert wire.peek_design(serialize_message(msg)) == (design_id, 77, scheme + '-run', True)
     assert wire.peek_design(b'\x00\x01\x00\x00') is None
 
 
 @pytest.mark.parametrize('node', ['', '/a', '/channel', '/eve_paper', '/bs_sensing_2'])
 @pytest.mark.parametrize('complete', [True, False])
 @pytest.mark.parametrize('run_id', ['', '20261215-004312-3fa2c1'])
-def test_cpi_status_bytes_equal_rclpy(node, complete, run_id):
+@pytest.mark.parametrize('held', [False, True])
+def test_cpi_status_bytes_equal_rclpy(node, complete, run_id, held):
     from maisac_msgs.msg import CpiStatus
 
     msg = CpiStatus(
@@ -443,6 +446,7 @@ def test_cpi_status_bytes_equal_rclpy(node, complete, run_id):
         pulses_dropped_malformed=1,
         pulses_out_of_order=2,
         complete=complete,
+        design_held=held,
     )
     data = wire.encode_cpi_status(
         stamp=(msg.header.stamp.sec, msg.header.stamp.nanosec),
@@ -456,9 +460,10 @@ def test_cpi_status_bytes_equal_rclpy(node, complete, run_id):
         complete=complete,
         run_id=run_id,
         foreign_messages=9,
+        design_held=held,
     )
     assert deserialize_message(data, CpiStatus) == msg
-    assert wire.decode_cpi_status(serialize_message(msg)) == (77, node, L, 14, 1, 2, complete, run_id, 9)
+    assert wire.decode_cpi_status(serialize_message(msg)) == (77, node, L, 14, 1, 2, complete, run_id, 9, held)
     for bad in (data[:20], data[:-3], b'', bytes(60)):
         with pytest.raises(MalformedMessage):
             wire.decode_cpi_status(bad)
@@ -476,7 +481,9 @@ def test_peek_reference_reads_design_and_cpi(design_id):
         sensing_norm=0.4,
         pri_s=1e-4,
     )
-    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123, '')
+    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123, '', False)
     msg.run_id = 'r' + design_id
-    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123, 'r' + design_id)
+    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123, 'r' + design_id, False)
+    msg.design_held = True
+    assert wire.peek_reference(serialize_message(msg)) == (design_id, 123, 'r' + design_id, True)
     assert wire.peek_reference(b'\x00\x01\x00\x00') is None

@@ -78,7 +78,12 @@ def test_every_old_message_reencodes_to_rclpys_bytes_with_an_empty_run_id(old_ba
     assert seen['maisac_msgs/msg/Pulse'] == 48 and seen['maisac_msgs/msg/CpiStatus'] == 12
     assert len(seen) == 10  # every maisac type the graph publishes
     assert converters['maisac_msgs/msg/Pulse'].added == ['run_id', 'state.run_id']
-    assert converters['maisac_msgs/msg/CpiStatus'].added == ['run_id', 'foreign_messages']
+    assert converters['maisac_msgs/msg/CpiStatus'].added == ['run_id', 'foreign_messages', 'design_held']
+    old_status = next(m.data for m in read_bag(old_bag) if m.msg_type.endswith('/CpiStatus'))
+    status = deserialize_message(
+        converters['maisac_msgs/msg/CpiStatus'](old_status), msg_class('maisac_msgs/msg/CpiStatus')
+    )
+    assert not status.design_held  # an old status: its CPI had no held design
 
 
 def test_a_bag_of_the_installed_definitions_passes_as_recorded():
