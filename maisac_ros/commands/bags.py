@@ -71,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help='start anyway after this long [s]; 0 = do not wait',
     )
     p.add_argument('--recover', action='store_true', help='the bag is unfinalised (killed recorder)')
-    p.set_defaults(func=cmd_replay)
+    p.set_defaults(func=cmd_replay, starts_ros=True)
 
     p = sub.add_parser('view', help='rerun view of a bag: DD maps, antennas, decisions, SINRs')
     p.add_argument('bag', type=existing_file, metavar='BAG.mcap')

@@ -163,12 +163,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "nodes drop the other parts' messages as another run's",
     )
     p.add_argument('--quiet', action='store_true', help="do not echo the nodes' output (logs are kept)")
-    p.set_defaults(func=cmd_launch)
+    p.set_defaults(func=cmd_launch, starts_ros=True)
 
     p = sub.add_parser('demo', help='the graph for 20 CPIs with the optimised design, then a summary table')
     _add_graph_args(p, 20)
     p.add_argument('--echo', action='store_true', help="echo the nodes' output")
-    p.set_defaults(func=cmd_demo)
+    p.set_defaults(func=cmd_demo, starts_ros=True)
 
 
 def graph_options(

@@ -39,6 +39,9 @@ from maisac_ros.storage.atomic import write_json_atomic
 #: How often `topic hz` prints its line [s] (as ros2 topic hz).
 HZ_PRINT_PERIOD_S = 1.0
 
+#: `topic echo` / `topic hz`: after this long without a message, one line says they wait [s].
+WAITING_NOTE_AFTER_S = 1.0
+
 #: `topic hz --window`: at least 2 messages (one period).
 window_size = integer(2)
 
@@ -57,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         '--wait', type=positive_float, default=2.0, metavar='S', help='discovery time before listing [s] (default 2)'
     )
-    p.set_defaults(func=cmd_topic_list)
+    p.set_defaults(func=cmd_topic_list, starts_ros=True)
 
     p = verbs.add_parser('echo', help='print the messages of a topic as text')
     p.add_argument('topic', metavar='TOPIC')
@@ -73,7 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         '--timeout', type=positive_float, metavar='S', help='exit 1 if no message came within S seconds (default: wait)'
     )
-    p.set_defaults(func=cmd_topic_echo)
+    p.set_defaults(func=cmd_topic_echo, starts_ros=True)
 
     p = verbs.add_parser('hz', help='message rate of a topic, min / max / std of the period')
     p.add_argument('topic', metavar='TOPIC')
@@ -81,7 +84,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         '--window', type=window_size, default=10000, metavar='N', help='messages in the window (default 10000)'
     )
     p.add_argument('--duration', type=positive_float, metavar='S', help='stop after S seconds (default: Ctrl-C)')
-    p.set_defaults(func=cmd_topic_hz)
+    p.add_argument(
+        '--timeout', type=positive_float, metavar='S', help='exit 1 if no message came within S seconds (default: wait)'
+    )
+    p.set_defaults(func=cmd_topic_hz, starts_ros=True)
 
 
 # ------------------------------------------------------------------------------------ bag info
@@ -163,13 +169,21 @@ def cmd_topic_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _wait_for_type(node: Any, topic: str, timeout_s: float | None) -> str | None:
-    """The topic's type: from the graph's catalogue, else from its discovered publishers."""
+def waiting_note(verb: str, topic: str, publishers: int, timeout_s: float | None) -> str:
+    """The one line `topic echo` / `topic hz` print while nothing has come yet."""
+    who = 'no publisher yet' if publishers == 0 else f'{publishers} publisher(s), no message yet'
+    end = f'giving up after {timeout_s:g} s' if timeout_s is not None else '--timeout S gives up, Ctrl-C stops'
+    return f'maisac topic {verb}: waiting for messages on {topic} ({who} on ROS_DOMAIN_ID={_domain()}); {end}'
+
+
+def _wait_for_type(node: Any, topic: str, timeout_s: float | None, verb: str) -> tuple[str | None, bool]:
+    """The topic's type: from the graph's catalogue, else from its discovered publishers (after
+    `WAITING_NOTE_AFTER_S` without one, the waiting line on stderr); and whether it was printed."""
     from maisac_ros.ros.graph import known_topics
 
     known = known_topics().get(topic)
     if known is not None:
-        return known[0]
+        return known[0], False
     found: list[str] = []
 
     def discovered() -> bool:
@@ -179,24 +193,31 @@ def _wait_for_type(node: Any, topic: str, timeout_s: float | None) -> str | None
                 return True
         return False
 
-    _spin_until(node, discovered, timeout_s)
-    return found[0] if found else None
+    first = WAITING_NOTE_AFTER_S if timeout_s is None else min(WAITING_NOTE_AFTER_S, timeout_s)
+    if _spin_until(node, discovered, first):
+        return found[0], False
+    noted = timeout_s is None or timeout_s > first
+    if noted:
+        print(waiting_note(verb, topic, 0, timeout_s), file=sys.stderr, flush=True)
+        _spin_until(node, discovered, None if timeout_s is None else timeout_s - first)
+    return (found[0] if found else None), noted
 
 
-def _topic_class(node: Any, topic: str, timeout_s: float | None, verb: str) -> Any:
+def _topic_class(node: Any, topic: str, timeout_s: float | None, verb: str) -> tuple[Any, bool]:
     """The message class of ``topic`` (`_wait_for_type`), or None after saying on stderr that no
-    publisher came within ``timeout_s``; a type not installed here is a MaisacInputError."""
+    publisher came within ``timeout_s``; a type not installed here is a MaisacInputError. And
+    whether the waiting line was printed."""
     from maisac_ros.ros.convert import msg_class
 
-    msg_type = _wait_for_type(node, topic, timeout_s)
+    msg_type, noted = _wait_for_type(node, topic, timeout_s, verb)
     if msg_type is None:
         print(
             f'maisac topic {verb}: no publisher of {topic} within {timeout_s:g} s (ROS_DOMAIN_ID={_domain()})',
             file=sys.stderr,
         )
-        return None
+        return None, noted
     try:
-        return msg_class(msg_type)
+        return msg_class(msg_type), noted
     except (ImportError, AttributeError, ValueError):
         raise MaisacInputError('TOPIC', 'a topic of a message type installed here', f'{topic}: {msg_type}') from None
 
@@ -221,7 +242,7 @@ def cmd_topic_echo(args: argparse.Namespace) -> int:
         raise MaisacInputError('--once', 'left out with --count N (it means --count 1)', args.count)
     wanted = 1 if args.once else args.count
     with ros_node('maisac_topic_echo') as node:
-        cls = _topic_class(node, topic, args.timeout, 'echo')
+        cls, noted = _topic_class(node, topic, args.timeout, 'echo')
         if cls is None:
             return 1
         received: list[int] = []
@@ -237,6 +258,9 @@ def cmd_topic_echo(args: argparse.Namespace) -> int:
         started = time.monotonic()
         try:
             while wanted is None or len(received) < wanted:
+                if not received and not noted and time.monotonic() - started >= WAITING_NOTE_AFTER_S:
+                    print(waiting_note('echo', topic, node.count_publishers(topic), args.timeout), file=sys.stderr)
+                    noted = True
                 timeout = None if args.timeout is None else args.timeout - (time.monotonic() - started)
                 if timeout is not None and timeout <= 0 and not received:
                     print(
@@ -252,12 +276,16 @@ def cmd_topic_echo(args: argparse.Namespace) -> int:
 
 
 def cmd_topic_hz(args: argparse.Namespace) -> int:
+    """The rate line every `HZ_PRINT_PERIOD_S` while messages come; one waiting line before the
+    first; one line when the stream stops (`RateMeter.stopped`: the rate over its messages, not
+    the silence), then nothing until it starts again."""
     from maisac_ros.ros.introspection import RateMeter, format_rate
 
     topic = topic_name(args.topic)
     meter = RateMeter(args.window)
+    limit = args.timeout if args.timeout is not None else args.duration
     with ros_node('maisac_topic_hz') as node:
-        cls = _topic_class(node, topic, args.duration, 'hz')
+        cls, noted = _topic_class(node, topic, limit, 'hz')
         if cls is None:
             return 1
         node.create_subscription(
@@ -265,14 +293,45 @@ def cmd_topic_hz(args: argparse.Namespace) -> int:
         )
         started = time.monotonic()
         last_print = started
+        stopped_streams = 0  # streams whose stop was reported
         try:
             while args.duration is None or time.monotonic() - started < args.duration:
                 _spin_until(node, lambda: False, 0.1, period_s=0.02)
-                if time.monotonic() - last_print >= HZ_PRINT_PERIOD_S:
-                    last_print = time.monotonic()
+                now = time.monotonic()
+                if meter.total == 0:
+                    if args.timeout is not None and now - started >= args.timeout:
+                        print(
+                            f'maisac topic hz: no message on {topic} within {args.timeout:g} s '
+                            f'(ROS_DOMAIN_ID={_domain()})',
+                            file=sys.stderr,
+                        )
+                        return 1
+                    if not noted and now - started >= WAITING_NOTE_AFTER_S:
+                        print(waiting_note('hz', topic, node.count_publishers(topic), args.timeout), file=sys.stderr)
+                        noted = True
+                    continue
+                if meter.stopped(now):
+                    if stopped_streams < meter.streams:
+                        stopped_streams = meter.streams
+                        print(stopped_line(meter, topic, now), flush=True)
+                    continue
+                if now - last_print >= HZ_PRINT_PERIOD_S:
+                    last_print = now
                     print(format_rate(meter.stats(), topic), flush=True)
         except KeyboardInterrupt:
             pass
     stats = meter.stats()
+    if meter.total == 0:
+        print(f'maisac topic hz: no message on {topic} (ROS_DOMAIN_ID={_domain()})', file=sys.stderr)
+        return 1
     print(format_rate(stats, topic), flush=True)
     return 0 if stats is not None else 1
+
+
+def stopped_line(meter: Any, topic: str, now: float) -> str:
+    """``TOPIC: no message for 6.2 s: the stream stopped; over its N messages: <rate line>``."""
+    from maisac_ros.ros.introspection import format_rate
+
+    stats = meter.stats()
+    over = format_rate(stats, topic).removeprefix(f'{topic}: ') if stats else 'a single message'
+    return f'{topic}: no message for {meter.silent_s(now):.1f} s: the stream stopped; over its messages: {over}'

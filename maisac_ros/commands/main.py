@@ -3,7 +3,9 @@
 Sub-commands live in `maisac_ros.commands.*`; each module has `register(subparsers)` that adds
 its parsers and sets `func(args) -> int`. Bad input prints one line and exits with status 2:
 an argument that fails its type (`maisac_ros.commands.options`) while the command line is
-parsed, before anything runs, or a MaisacInputError raised by the command.
+parsed, before anything runs, or a MaisacInputError raised by the command. A command that
+starts rclpy processes (``set_defaults(starts_ros=True)``) checks ROS_DOMAIN_ID first
+(`maisac_ros.ros.environment.check_domain_id`).
 """
 
 from __future__ import annotations
@@ -53,6 +55,10 @@ def main(argv: list[str] | None = None) -> int:
         return done.code if isinstance(done.code, int) else int(done.code is not None) * 2
     command = ' '.join(filter(None, (args.command, getattr(args, 'verb', None))))
     try:
+        if getattr(args, 'starts_ros', False):  # launch, demo, replay, topic: before any rclpy process
+            from maisac_ros.ros.environment import check_domain_id
+
+            check_domain_id()
         return int(args.func(args) or 0)
     except MaisacInputError as err:
         print(f'maisac {command}: error: {err}', file=sys.stderr)

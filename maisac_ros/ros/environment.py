@@ -38,6 +38,11 @@ PROFILE_VARIABLE = 'FASTDDS_DEFAULT_PROFILES_FILE'
 DOMAIN_ID_MIN = 1
 DOMAIN_ID_MAX = 101
 
+#: The largest ROS_DOMAIN_ID DDS can use: Fast DDS's ports are 7400 + 250 * id + offsets (up to
+#: 11 + 2 per participant), and a UDP port is below 65536 (docs.ros.org, Concepts, "About Domain
+#: ID"). At 233 Fast DDS logs "Calculated port number is too high" and every participant fails.
+DOMAIN_ID_LIMIT = 232
+
 
 def fastdds_profile_path() -> Path | None:
     """Path of the project's Fast DDS profile (checkout or installed share), or None."""
@@ -188,6 +193,28 @@ def prepare_node_process() -> dict[str, str]:
             with contextlib.suppress(OSError):  # e.g. a sandbox without the syscall: run as is
                 os.sched_setscheduler(tid, os.SCHED_BATCH, os.sched_param(0))
     return env
+
+
+def check_domain_id(env: Mapping[str, str] | None = None) -> int:
+    """The ROS_DOMAIN_ID of ``env`` (default ``os.environ``) as DDS will use it; unset or empty = 0.
+
+    MaisacInputError (one line: every command that starts rclpy processes checks it before the
+    first one starts) unless it is a decimal integer in 0..DOMAIN_ID_LIMIT: rcl reads it with
+    ``strtoul(text, NULL, 0)``, so ``-1`` silently becomes the default domain 0, ``010`` is
+    octal 8 and ``12abc`` is 12, and above 232 every participant fails in Fast DDS (~190 lines
+    from a launch).
+    """
+    text = (os.environ if env is None else env).get('ROS_DOMAIN_ID', '')
+    if text == '':
+        return 0
+    if not re.fullmatch(r'0|[1-9][0-9]{0,5}', text) or int(text) > DOMAIN_ID_LIMIT:
+        raise MaisacInputError(
+            'ROS_DOMAIN_ID',
+            f'a decimal integer in 0..{DOMAIN_ID_LIMIT} (DDS derives its UDP ports from it: 7400 + 250 * id + '
+            'offsets must stay below 65536), or unset for 0',
+            text,
+        )
+    return int(text)
 
 
 def domain_id_for(token: int) -> int:

@@ -16,7 +16,17 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ['RateMeter', 'RateStats', 'TopicEntry', 'echo_qos', 'format_rate', 'graph_topics', 'message_text']
+__all__ = [
+    'STREAM_STOP_FACTOR',
+    'STREAM_STOP_MIN_S',
+    'RateMeter',
+    'RateStats',
+    'TopicEntry',
+    'echo_qos',
+    'format_rate',
+    'graph_topics',
+    'message_text',
+]
 
 
 @dataclass(frozen=True)
@@ -115,25 +125,61 @@ class RateStats:
     total: int  # messages seen since the start
 
 
+#: `RateMeter`: a silence longer than max(STREAM_STOP_MIN_S, STREAM_STOP_FACTOR x the longest
+#: period seen within a stream) ends a stream: it is reported as stopped, and the next message
+#: starts a new one (the silence is no period of either). The factor keeps the bursts of a lockstep
+#: graph (one CPI, then the wait for the next design) one stream once one such wait was seen.
+STREAM_STOP_MIN_S = 3.0
+STREAM_STOP_FACTOR = 3.0
+
+
 class RateMeter:
     """Arrival times in a sliding window of ``window`` messages (``ros2 topic hz --window``).
 
     rate = 1 / mean(period) over the window's ``window - 1`` periods; min, max and the
-    (population) standard deviation of the periods. ``window=None`` keeps every arrival.
+    (population) standard deviation of the periods. ``window=None`` keeps every arrival. Only
+    periods between messages of one stream count: a silence longer than `stop_threshold_s`
+    ends the stream (`stopped`), and a message after it starts a new one.
     """
 
-    def __init__(self, window: int | None = 10000) -> None:
+    def __init__(
+        self, window: int | None = 10000, stop_min_s: float = STREAM_STOP_MIN_S, stop_factor: float = STREAM_STOP_FACTOR
+    ) -> None:
         if window is not None and window < 2:
             raise ValueError('a window needs at least 2 messages')
         self.times: deque[float] = deque(maxlen=window)
         self.total = 0
+        self.stop_min_s = float(stop_min_s)
+        self.stop_factor = float(stop_factor)
+        self.longest_s = 0.0  # the longest period within a stream so far (stops excluded)
+        self.streams = 0  # streams begun (a new one after each stop)
+
+    def stop_threshold_s(self) -> float:
+        """A silence longer than this ends the current stream [s]."""
+        return max(self.stop_min_s, self.stop_factor * self.longest_s)
 
     def add(self, t: float) -> None:
-        self.times.append(float(t))
+        t = float(t)
+        if self.times and t - self.times[-1] > self.stop_threshold_s():
+            self.times.clear()  # the stream had stopped: this message starts a new one
+        if not self.times:
+            self.streams += 1
+        else:
+            self.longest_s = max(self.longest_s, t - self.times[-1])
+        self.times.append(t)
         self.total += 1
 
+    def silent_s(self, now: float) -> float | None:
+        """Time since the last message [s] (None before the first)."""
+        return now - self.times[-1] if self.times else None
+
+    def stopped(self, now: float) -> bool:
+        """The current stream has been silent longer than `stop_threshold_s`."""
+        silent = self.silent_s(now)
+        return silent is not None and silent > self.stop_threshold_s()
+
     def stats(self) -> RateStats | None:
-        """None until two messages arrived."""
+        """Of the current stream's window; None until it holds two messages."""
         if len(self.times) < 2:
             return None
         periods = np.diff(np.asarray(self.times))

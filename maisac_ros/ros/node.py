@@ -37,7 +37,7 @@ from maisac_ros.ros import topics
 from maisac_ros.ros.codec import encode_cpi_status, run_id_reader, sim_stamp
 from maisac_ros.ros.convert import FRAME_ID, cpi_end_stamp
 from maisac_ros.ros.cpi_assembly import ClosedCpi
-from maisac_ros.ros.environment import prepare_node_process
+from maisac_ros.ros.environment import check_domain_id, prepare_node_process
 from maisac_ros.ros.matching import parse_endpoints, unmatched_subscribers
 from maisac_ros.ros.params import COMMON_PARAMS, EMULATOR_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
@@ -370,6 +370,11 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
     or input (one line on stderr), or the node's own ``exit_code``.
     """
     prepare_node_process()  # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
+    try:
+        check_domain_id()  # one line, not Fast DDS's port errors
+    except MaisacInputError as err:
+        print(f'{name}: error: {err}', file=sys.stderr)
+        return 2
     import signal
 
     import rclpy

@@ -127,7 +127,91 @@ def test_topic_hz(publisher, ros_env):
     assert 2 <= window <= 50
 
 
+def test_topic_echo_and_hz_say_they_wait_and_time_out_on_a_known_silent_topic(publisher, ros_env):
+    """/maisac/pulse is in the graph's catalogue (its type is known without a publisher): before,
+    echo waited in silence and hz printed 'fewer than 2 messages so far' every second, forever."""
+    for verb in ('echo', 'hz'):
+        r = _maisac(['topic', verb, '/maisac/pulse', '--timeout', '2'], ros_env)
+        assert r.returncode == 1, (verb, r.stderr)
+        lines = r.stderr.strip().splitlines()
+        assert len(lines) == 2, (verb, lines)
+        assert lines[0].startswith(f'maisac topic {verb}: waiting for messages on /maisac/pulse (no publisher yet')
+        assert lines[0].endswith('giving up after 2 s')
+        assert lines[1].startswith(f'maisac topic {verb}: no message on /maisac/pulse within 2 s'), lines
+        assert r.stdout == ''
+
+
+#: A publisher of /t/burst: BURST messages at RATE_HZ, then silence.
+BURST = 60
+BURST_PUBLISHER = textwrap.dedent(
+    f"""
+    import time
+    from maisac_ros.ros.environment import apply_ros_environment
+    apply_ros_environment()
+    import rclpy
+    from std_msgs.msg import String
+
+    rclpy.init()
+    node = rclpy.create_node('topic_test_burst')
+    pub = node.create_publisher(String, '/t/burst', 10)
+    deadline = time.monotonic() + 20
+    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    for i in range({BURST}):
+        pub.publish(String(data=str(i)))
+        time.sleep({1 / RATE_HZ})
+    print('done', flush=True)
+    time.sleep(30)
+    """
+)
+
+
+@pytest.mark.timing_sensitive(reason='a 40 Hz burst of another process on a shared 2-core machine')
+def test_topic_hz_says_once_that_the_stream_stopped(ros_env):
+    """Before: after the stream ended, hz printed the same rate line every second until Ctrl-C."""
+    pub = subprocess.Popen([sys.executable, '-c', BURST_PUBLISHER], env=ros_env, stdout=subprocess.PIPE, text=True)
+    try:
+        r = _maisac(['topic', 'hz', '/t/burst', '--duration', '12'], ros_env)
+    finally:
+        pub.kill()
+        pub.wait()
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    stops = [i for i, line in enumerate(lines) if 'the stream stopped' in line]
+    assert len(stops) == 1, lines
+    # after the stop line only the final summary (the rate over the stream's messages)
+    assert len(lines) - 1 - stops[0] <= 1, lines
+    rate = float(lines[stops[0]].split('average rate ')[1].split(' Hz')[0])
+    assert rate == pytest.approx(RATE_HZ, rel=0.3), lines[stops[0]]
+    assert f'(messages {BURST})' in lines[stops[0]]
+
+
 # ---------------------------------------------------------------------------- pure pieces
+def test_rate_meter_counts_only_periods_within_a_stream():
+    """A silence longer than the stop threshold ends a stream: the next message starts a new
+    one and the silence is no period (before, it entered the rate)."""
+    rng = np.random.default_rng(5)
+    first = np.cumsum(rng.uniform(0.01, 0.05, size=30))
+    second = first[-1] + 10.0 + np.cumsum(rng.uniform(0.2, 0.3, size=20))
+    meter = RateMeter(window=None, stop_min_s=3.0, stop_factor=3.0)
+    for t in first:
+        meter.add(t)
+    assert not meter.stopped(first[-1] + 2.9) and meter.stopped(first[-1] + 3.1)
+    for t in second:
+        meter.add(t)
+    s = meter.stats()
+    assert meter.streams == 2 and s.total == 50 and s.window == 20
+    assert s.rate_hz == pytest.approx(19 / (second[-1] - second[0]), rel=1e-12)
+    assert s.max_s == max(second[i + 1] - second[i] for i in range(19))
+    # the longest period seen within a stream (0.3 s) raises the threshold only above the floor
+    assert meter.stop_threshold_s() == 3.0
+    bursty = RateMeter(window=None, stop_min_s=3.0, stop_factor=3.0)
+    for t in (0.0, 0.01, 2.0, 2.01):  # a 2 s wait inside a stream
+        bursty.add(t)
+    assert bursty.streams == 1 and bursty.stop_threshold_s() == pytest.approx(3 * 1.99)
+
+
 def test_rate_meter_against_the_formulas():
     rng = np.random.default_rng(3)
     times = np.cumsum(rng.uniform(0.01, 0.05, size=40))
