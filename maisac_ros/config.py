@@ -23,7 +23,7 @@ import yaml
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.paths import shown
-from maisac_ros.resources import require_shipped_config
+from maisac_ros.resources import require_shipped_config, shipped_config
 from maisac_ros.yamlio import load_yaml
 
 #: The BS's DD matched filter (docs/model.md §9): the paper's code reference, or the per-pulse
@@ -223,7 +223,12 @@ class _Section:
 
     def get(self, name: str) -> Any:
         if name not in self.data:
-            raise MaisacInputError(self.key(name), 'present', 'missing')
+            raise MaisacInputError(
+                self.key(name),
+                'present (a config file needs only the keys it changes: `maisac --config FILE` lays it over '
+                'config/paper.yaml)',
+                'missing',
+            )
         self.used.add(name)
         return self.data[name]
 
@@ -542,32 +547,56 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
 
 
 def _read_yaml(path: Path, chain: tuple[Path, ...] = ()) -> dict:
-    """Parse a config file; `extends: other.yaml` (relative to the file) deep-merges it over another."""
+    """Parse a config file; `extends: other.yaml` deep-merges it over another: ``other.yaml``
+    beside the file, else the shipped ``config/other.yaml`` (so ``extends: paper.yaml`` works
+    from any folder)."""
     try:
         data = load_yaml(path.read_text())
     except OSError as exc:
         raise MaisacInputError('config', 'a readable YAML file', f'{shown(path)}: {exc.strerror}') from None
     except yaml.YAMLError as exc:
         raise MaisacInputError('config', 'valid YAML', f'{shown(path)}: {str(exc).splitlines()[0]}') from None
+    if data is None:  # an empty file: no change to the defaults
+        data = {}
     if not isinstance(data, dict):
         raise MaisacInputError('config', 'a YAML mapping', shown(path))
     base = data.pop('extends', None)
     if base is None:
         return data
     base_path = (path.parent / str(base)).resolve()
+    if not base_path.is_file():
+        shipped = shipped_config(str(base)) if '/' not in str(base) else None
+        if shipped is None:
+            raise MaisacInputError(
+                f'{shown(path)}: extends',
+                f'a config file beside it or a shipped one ({", ".join(shipped_config_names())})',
+                str(base),
+            )
+        base_path = shipped.resolve()
     if base_path in chain or base_path == path.resolve():
         raise MaisacInputError('extends', 'a chain of config files without a cycle', str(base))
     return _merge(_read_yaml(base_path, chain + (path.resolve(),)), data)
 
 
-def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
-    """Load and validate a YAML config (default `config/paper.yaml`), with optional overrides.
+def shipped_config_names() -> list[str]:
+    """The scenario files shipped in config/ (every ``*.yaml`` but the ROS params file)."""
+    folder = default_config_path().parent
+    return sorted(p.name for p in folder.glob('*.yaml') if p.name != 'emulator.yaml')
 
-    A file may start from another with `extends: paper.yaml` and give only what differs.
-    Overrides use dotted keys, e.g. ``{'scenario.p_sen': 0.3}``.
+
+def load_config(path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> Config:
+    """Load and validate a YAML config, with optional overrides.
+
+    A config file holds only the keys it changes: it is laid over the shipped
+    `config/paper.yaml` (every value of the paper's §V / Table I), as ``--set`` is. It may start
+    from another file instead with ``extends: other.yaml`` (beside it, or a shipped one). A full
+    file gives the same config as before; the config hash is of the validated settings, so a
+    file that sets one key and ``--set`` of that key are the same config. Overrides use dotted
+    keys, e.g. ``{'scenario.p_sen': 0.3}``.
     """
-    path = Path(path) if path is not None else default_config_path()
-    data = _read_yaml(path)
+    data = _read_yaml(default_config_path())
+    if path is not None:
+        data = _merge(data, _read_yaml(Path(path)))
     if overrides:
         data = _merge(data, overrides)
     return config_from_dict(data)

@@ -191,3 +191,53 @@ def test_extends_cycle_is_a_clear_error(tmp_path):
     b.write_text('extends: a.yaml\n')
     with pytest.raises(MaisacInputError, match='extends'):
         load_config(a)
+
+
+def test_a_config_file_holds_only_the_keys_it_changes(tmp_path):
+    """Issue 18: a file with one key, used from a folder outside the project, is laid over the
+    shipped config/paper.yaml (before: `scenario.wavelength_m: must be present`); `extends:
+    paper.yaml` finds the shipped file from any folder (before: `paper.yaml: No such file or
+    directory`). Both are the same config, with the hash of `--set` of that key."""
+    import subprocess
+    import sys
+
+    only = tmp_path / 'only.yaml'
+    only.write_text('scenario:\n  p_sen: 0.3\n')
+    extends = tmp_path / 'extends.yaml'
+    extends.write_text('extends: paper.yaml\nscenario:\n  p_sen: 0.3\n')
+    margin = tmp_path / 'margin.yaml'
+    margin.write_text('extends: bs_margin.yaml\n')
+    want = load_config(overrides={'scenario.p_sen': 0.3})
+    assert load_config(only).sha256 == load_config(extends).sha256 == want.sha256
+    assert load_config(only).scenario.n_tx == 6
+    assert load_config(margin).sha256 == load_config(default_config_path().parent / 'bs_margin.yaml').sha256
+    empty = tmp_path / 'empty.yaml'
+    empty.write_text('# nothing changed\n')
+    assert load_config(empty).sha256 == load_config().sha256
+    # the CLI, from that folder, with the path as typed
+    for name in ('only.yaml', 'extends.yaml'):
+        r = subprocess.run(
+            [sys.executable, '-m', 'maisac_ros.commands.main', '--config', name, 'init-design', '--rho', '0.5',
+             '-o', 'd.npz'],
+            cwd=tmp_path, capture_output=True, text=True, timeout=120,
+        )  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        from maisac_ros.storage.design_file import load_design
+
+        assert load_design(tmp_path / 'd.npz').config_sha256 == want.sha256
+    # a base that is neither beside the file nor shipped, and a typo: one line naming it
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('extends: nope.yaml\n')
+    with pytest.raises(MaisacInputError, match=r'extends: must be a config file beside it or a shipped one'):
+        load_config(bad)
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('scenario:\n  p_senn: 0.3\n')
+    with pytest.raises(MaisacInputError, match=r'scenario.p_senn: must be a known key of scenario'):
+        load_config(typo)
+
+
+def test_a_missing_key_says_how_to_write_a_partial_file():
+    data = yaml.safe_load(default_config_path().read_text())
+    del data['scenario']['wavelength_m']
+    with pytest.raises(MaisacInputError, match='a config file needs only the keys it changes'):
+        config_from_dict(data)
