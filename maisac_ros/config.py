@@ -32,6 +32,7 @@ BS_RECEIVERS = ('matched', 'aware')
 
 __all__ = [
     'BS_RECEIVERS',
+    'PROBLEM_SECTIONS',
     'Config',
     'EvaluationConfig',
     'GeometryConfig',
@@ -181,10 +182,28 @@ class Config:
     @cached_property
     def sha256(self) -> str:
         """Hash of the validated settings (typed values, so `1` and `1.0` for a float agree):
-        identifies the designs made from them."""
-        sections = {f.name: _canonical(getattr(self, f.name)) for f in fields(self) if f.name != 'raw'}
-        text = json.dumps(sections, sort_keys=True, separators=(',', ':'))
-        return hashlib.sha256(text.encode()).hexdigest()
+        identifies the designs made from them, and how they were found (`reproduce` and `sweep`
+        reuse a design on disk only if it matches)."""
+        return _sections_sha256(self, [f.name for f in fields(self) if f.name != 'raw'])
+
+    @cached_property
+    def problem_sha256(self) -> str:
+        """Hash of what a design means: the settings of its problem (`PROBLEM_SECTIONS`: the
+        scenario, the array geometry and the sensing constraints and detectors), not how it was
+        found (the optimiser's method, budgets and weights) nor how it is evaluated (Monte-Carlo
+        trials and seed). A design made with ``optimizer.method: gradient`` has the paper
+        config's problem hash; `design_matches` compares it."""
+        return _sections_sha256(self, list(PROBLEM_SECTIONS))
+
+
+#: The config sections that define a design's problem (`Config.problem_sha256`).
+PROBLEM_SECTIONS = ('scenario', 'geometry', 'sensing')
+
+
+def _sections_sha256(config: Config, names: list[str]) -> str:
+    sections = {name: _canonical(getattr(config, name)) for name in names}
+    text = json.dumps(sections, sort_keys=True, separators=(',', ':'))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _hashed(f: Field, owner: Any) -> bool:

@@ -20,7 +20,14 @@ from maisac_ros.commands.options import (
 from maisac_ros.config import Config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import DDKernel
-from maisac_ros.model.design import Design, analyse, design_report, initial_design
+from maisac_ros.model.design import (
+    Design,
+    analyse,
+    design_matches,
+    design_mismatch,
+    design_report,
+    initial_design,
+)
 from maisac_ros.simulation.monte_carlo import monte_carlo
 from maisac_ros.storage.atomic import write_json_atomic
 from maisac_ros.storage.design_file import load_design, save_design
@@ -74,7 +81,9 @@ def evaluation_report(design: Design, config: Config, trials: int | None = None,
         'rho': design.rho,
         'seed': design.seed,
         'config_sha256': design.config_sha256,
-        'config_matches': design.config_sha256 == config.sha256,
+        'config_matches': design.config_sha256 == config.sha256,  # every setting, the optimiser's too
+        'problem_sha256': design.problem_sha256,
+        'problem_matches': design_matches(design, config),  # what the design means (docs/model.md §8)
         'delays': config.scenario.delay_bins.tolist(),
         'dopplers_hz': config.scenario.doppler_bins_hz.tolist(),
         'expected_map_bs': a.bs_map.tolist(),
@@ -116,13 +125,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         raise MaisacInputError('--seed', 'given with --trials (it seeds the Monte Carlo)', args.seed)
     config = config_from_args(args)
     design = load_design(args.design, config)
-    if design.config_sha256 != config.sha256:
+    if not design_matches(design, config):
         warn('evaluate', config_mismatch(args.design, design, config) + '; evaluating it under the loaded config')
     r = evaluation_report(design, config, args.trials, args.seed)
     n_bad = {k: len(v) for k, v in r['violations'].items() if v}
     print(
         f'design {shown(args.design)}: scheme {r["scheme"]}, rho={r["rho"]:g}, seed={r["seed"]}'
-        + ('' if r['config_matches'] else '  (made with a different config)')
+        + ('' if r['problem_matches'] else '  (made with a different config)')
     )
     print(
         f'  SINR_BS (true bin)   {r["sinr_bs_true"]:9.4f}   (>= {config.sensing.sinr_bs_min:g}; '
@@ -151,11 +160,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def config_mismatch(path, design: Design, config: Config) -> str:
-    """The warning/error text of a design made with another config than the loaded one."""
-    return (
-        f'design {shown(path)} was made with another config (config_sha256 {design.config_sha256[:12]}, '
-        f'the loaded config is {config.sha256[:12]})'
-    )
+    """The warning/error text of a design made for another problem than the loaded config's."""
+    return design_mismatch(f'design {shown(path)}', design, config)
 
 
 # how `evaluate` names the Monte-Carlo Eve (the paper's needs no label)
@@ -171,7 +177,7 @@ def worst_eve_point(design: Design, config: Config) -> int:
 def cmd_plot_maps(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     design = load_design(args.design, config)
-    if design.config_sha256 != config.sha256:
+    if not design_matches(design, config):
         warn('plot-maps', config_mismatch(args.design, design, config) + '; its maps under the loaded config')
     kernel = DDKernel.build(design.code, config.scenario)
     a = analyse(design.w, design.p_tx, design.p_rx, config, kernel)

@@ -100,7 +100,7 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
     g.add_argument(
         '--force',
         action='store_true',
-        help='accept a --design made with another config (config_sha256 differs from the loaded config)',
+        help='accept a --design made for another problem (its problem_sha256: scenario, geometry, sensing differ)',
     )
     g.add_argument('--scheme', choices=('proposed', 'b1', 'b2', 'b3'), help='design scheme (default proposed)')
     g.add_argument('--rho', type=positive_float, help='area ratio A_r / A_t (default 0.5)')
@@ -275,6 +275,7 @@ def checked_graph(
 
 def _check_first_design(args: argparse.Namespace, opt, opt_params: dict, config: Config) -> None:
     """The optimiser's first design, as far as it can be known without running the AO."""
+    from maisac_ros.model.design import design_matches, design_mismatch
     from maisac_ros.nodes.optimizer import REQUIRE_FEASIBLE_HINT, broken_constraints, instant_first_design
     from maisac_ros.storage.design_file import load_design
 
@@ -282,13 +283,12 @@ def _check_first_design(args: argparse.Namespace, opt, opt_params: dict, config:
     if opt.design_file:
         field = '--design' if args.design else 'optimizer.design_file'
         design = load_design(opt.design_file, config)
-        if design.config_sha256 != config.sha256:
-            text = (
-                f'{shown(opt.design_file)} was made with another config (config_sha256 {design.config_sha256[:12]}, '
-                f'the loaded config is {config.sha256[:12]})'
-            )
+        if not design_matches(design, config):  # its problem (scenario, geometry, sensing), however found
+            text = design_mismatch(shown(opt.design_file), design, config)
             if not args.force:
-                raise MaisacInputError(field, 'a design made with the loaded config (--force: use it anyway)', text)
+                raise MaisacInputError(
+                    field, "a design made for the loaded config's problem (--force: use it anyway)", text
+                )
             warn(args.command, text + '; used anyway (--force)')
         given_rho = args.rho if args.rho is not None else _explicit(args.param, 'optimizer.rho')
         if given_rho is not None and not math.isclose(float(given_rho), design.rho, rel_tol=1e-12):

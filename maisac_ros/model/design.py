@@ -42,6 +42,9 @@ class Design:
     seed: int
     config_sha256: str
     metrics: dict = field(default_factory=dict, compare=False)
+    #: `Config.problem_sha256` of the config it was made with ('' = unknown: a design file from
+    #: before the field, a design received over ROS)
+    problem_sha256: str = ''
 
     def with_metrics(self, metrics: dict) -> Design:
         return replace(self, metrics=metrics)
@@ -112,6 +115,30 @@ def matched_beamformer(p_tx: np.ndarray, config: Config) -> np.ndarray:
     return w * np.sqrt(sc.beam_budget) / norm
 
 
+def design_matches(design: Design, config: Config) -> bool:
+    """Whether ``design`` means the same under ``config`` as under the config it was made with:
+    the same problem (`Config.problem_sha256`: scenario, geometry, sensing), however it was found.
+    A design without a problem hash (a file from before it) is judged as before: by the full
+    `Config.sha256`."""
+    if design.problem_sha256:
+        return design.problem_sha256 == config.problem_sha256
+    return design.config_sha256 == config.sha256
+
+
+def design_mismatch(what: str, design: Design, config: Config) -> str:
+    """The warning / error text when not `design_matches`: ``what`` (e.g. 'design d.npz') was made
+    for another problem, with the hashes compared."""
+    if design.problem_sha256:
+        return (
+            f'{what} was made with another config (its scenario, geometry or sensing settings differ: '
+            f'problem_sha256 {design.problem_sha256[:12]}, the loaded config has {config.problem_sha256[:12]})'
+        )
+    return (  # a file from before problem_sha256: every setting counts, as it always did
+        f'{what} was made with another config (config_sha256 {design.config_sha256[:12]}, the loaded config '
+        f'is {config.sha256[:12]})'
+    )
+
+
 def initial_design(config: Config, rho: float, seed: int, scheme: str = 'b1') -> Design:
     """Benchmark 1 / every scheme's start: seeded random static feasible layout, matched W."""
     regions = regions_for(rho, config.geometry)
@@ -125,6 +152,7 @@ def initial_design(config: Config, rho: float, seed: int, scheme: str = 'b1') ->
         scheme=scheme,
         seed=int(seed),
         config_sha256=config.sha256,
+        problem_sha256=config.problem_sha256,
     )
     return design.with_metrics(design_report(design, config))
 

@@ -32,7 +32,7 @@ from maisac_msgs.msg import Design as DesignMsg
 from maisac_msgs.msg import ProbingReference
 
 from maisac_ros.config import AO_STAGES, Config
-from maisac_ros.model.design import SCHEMES, Design, design_report, initial_design
+from maisac_ros.model.design import SCHEMES, Design, design_matches, design_mismatch, design_report, initial_design
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.optim.optimizer import optimize
 from maisac_ros.optim.warm import WarmBudget, WarmReplanner
@@ -128,11 +128,8 @@ class Optimizer(EmulatorNode):
         self.design_file = None
         if self.params.design_file:
             self.design_file = load_design(self.params.design_file, self.config)  # bad file: exit 2
-            if self.design_file.config_sha256 != self.config.sha256:
-                self.get_logger().warning(
-                    f'{self.params.design_file} was made with another config (config_sha256 '
-                    f'{self.design_file.config_sha256[:12]}, this config {self.config.sha256[:12]})'
-                )
+            if not design_matches(self.design_file, self.config):
+                self.get_logger().warning(design_mismatch(self.params.design_file, self.design_file, self.config))
         self.pub = self.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
         # Free timing with a design that cannot change (no re-optimisation, or B1, in a static
         # scene): design 0 is all there is to publish, so the node need not follow the CPIs.

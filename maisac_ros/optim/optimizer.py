@@ -247,6 +247,7 @@ def _finish(
         scheme=scheme,
         seed=seed,
         config_sha256=config.sha256,
+        problem_sha256=config.problem_sha256,
     )
     metrics = design_report(design, config)
     metrics['history'] = runlog.history

@@ -15,6 +15,8 @@ from maisac_ros.paths import shown
 from maisac_ros.storage.atomic import atomic_output
 
 # ----------------------------------------------------------------------------- files
+#: Every design file has these; ``problem_sha256`` (Config.problem_sha256) was added later and
+#: is optional on reading.
 _FIELDS = ('W_re', 'W_im', 'P_tx', 'P_rx', 'code_re', 'code_im', 'rho', 'scheme', 'seed', 'config_sha256', 'metrics')
 
 
@@ -34,6 +36,7 @@ def save_design(path: str | Path, design: Design) -> Path:
             scheme=np.str_(design.scheme),
             seed=np.int64(design.seed),
             config_sha256=np.str_(design.config_sha256),
+            problem_sha256=np.str_(design.problem_sha256),
             metrics=np.str_(json.dumps(design.metrics)),
         )
     return path
@@ -53,6 +56,8 @@ def load_design(path: str | Path, config: Config | None = None) -> Design:
                     f'missing {", ".join(missing)}',
                 )
             arrays = {k: data[k] for k in _FIELDS}
+            # files from before it have none: `design_matches` then compares config_sha256
+            problem = str(data['problem_sha256']) if 'problem_sha256' in data.files else ''
     except MaisacInputError:
         raise
     except FileNotFoundError:
@@ -74,6 +79,7 @@ def load_design(path: str | Path, config: Config | None = None) -> Design:
             seed=int(arrays['seed']),
             config_sha256=str(arrays['config_sha256']),
             metrics=metrics,
+            problem_sha256=problem,
         )
     except (ValueError, TypeError) as exc:
         raise MaisacInputError(name, 'fields of the docs/model.md §8 types', str(exc)) from None
