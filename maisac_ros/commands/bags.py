@@ -17,6 +17,7 @@ from pathlib import Path
 from maisac_ros.commands.options import (
     check_output_dir,
     config_from_args,
+    existing_bag,
     existing_file,
     key_value,
     non_negative_float,
@@ -33,7 +34,7 @@ from maisac_ros.storage.reader import check_bag
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('replay', help='republish a recorded bag with its timing (player node)')
-    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_bag, metavar='BAG', help='an MCAP file or a rosbag2 bag folder')
     p.add_argument(
         '--rate',
         type=non_negative_float,
@@ -74,7 +75,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_replay, starts_ros=True)
 
     p = sub.add_parser('view', help='rerun view of a bag: DD maps, antennas, decisions, SINRs')
-    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_bag, metavar='BAG', help='an MCAP file or a rosbag2 bag folder')
     p.add_argument('-o', '--output', type=output_file('.rrd'), metavar='RUN.rrd', help='save the recording (.rrd)')
     p.add_argument('--spawn', action='store_true', help='open a rerun viewer')
     p.add_argument('--serve', action='store_true', help='serve the recording over gRPC for a viewer (until Ctrl-C)')
@@ -83,7 +84,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser('league', help="every registered detector on one bag's Eve observations")
-    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_bag, metavar='BAG', help='an MCAP file or a rosbag2 bag folder')
     p.add_argument(
         '-o',
         '--output',
@@ -116,8 +117,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _bag(args: argparse.Namespace) -> Path:
-    """The bag argument, checked: an MCAP file, finalised unless ``--recover`` is given."""
-    return check_bag(args.bag, finalised=not getattr(args, 'recover', False))
+    """The bag argument, checked: an MCAP file or a rosbag2 bag folder, finalised unless
+    ``--recover`` is given (which reads one unfinalised MCAP file)."""
+    recover = getattr(args, 'recover', False)
+    if recover and Path(args.bag).is_dir():
+        raise MaisacInputError('--recover', 'given with one MCAP file (a killed recorder leaves one)', shown(args.bag))
+    return check_bag(args.bag, finalised=not recover)
 
 
 # --- replay -----------------------------------------------------------------------------------

@@ -25,7 +25,7 @@ from contextlib import contextmanager
 from typing import Any
 
 from maisac_ros.commands.options import (
-    existing_file,
+    existing_bag,
     integer,
     non_negative_int,
     output_file,
@@ -50,7 +50,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     bag = sub.add_parser('bag', help='inspect a recorded bag (bag info)')
     verbs = bag.add_subparsers(dest='verb', required=True, metavar='VERB')
     p = verbs.add_parser('info', help='topics, types, counts, duration, compression, chunks (like ros2 bag info)')
-    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_bag, metavar='BAG', help='an MCAP file or a rosbag2 bag folder')
     p.add_argument('--json', type=output_file('.json'), metavar='OUT.json', help='also write the figures as JSON')
     p.set_defaults(func=cmd_bag_info)
 

@@ -40,6 +40,7 @@ __all__ = [
     'choice',
     'config_from_args',
     'config_override',
+    'existing_bag',
     'existing_file',
     'integer',
     'non_negative_float',
@@ -158,6 +159,18 @@ def existing_file(text: str) -> Path:
         raise _invalid('an existing file', text)
     if not os.access(path, os.R_OK):
         raise _invalid('a readable file', text)
+    return path
+
+
+def existing_bag(text: str) -> Path:
+    """An argument type: an existing bag, an MCAP file or a rosbag2 bag folder (metadata.yaml +
+    .mcap files, as ``ros2 bag`` takes it; checked by `maisac_ros.storage.reader.check_bag`);
+    its absolute path."""
+    path = absolute_path(text)
+    if not path.exists():
+        raise _invalid('an existing MCAP file or rosbag2 bag folder', text)
+    if not os.access(path, os.R_OK):
+        raise _invalid('a readable file or folder', text)
     return path
 
 

@@ -54,7 +54,7 @@ from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import QOS_CLASSES
-from maisac_ros.storage.reader import BagMessage, bag_topics, read_bag
+from maisac_ros.storage.reader import BagMessage, bag_files, bag_topics, read_bag
 from maisac_ros.storage.recovery import recover_bag
 
 __all__ = ['PlayerNode', 'main', 'parse_remaps', 'qos_from_metadata', 'select_topics']
@@ -139,18 +139,19 @@ def cpi_status_marks(bag: str | Path, topic: str) -> tuple[list[tuple[int, int]]
 
     first: dict[int, int] = {}
     run_id = None
-    with open(bag, 'rb') as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
-            status_run = str(getattr(msg, 'run_id', ''))
-            run_id = status_run if run_id is None else run_id
-            if status_run == run_id:
-                first.setdefault(int(msg.cpi), message.log_time)
+    for file in bag_files(bag):  # a rosbag2 bag folder: its files in order
+        with open(file, 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
+                status_run = str(getattr(msg, 'run_id', ''))
+                run_id = status_run if run_id is None else run_id
+                if status_run == run_id:
+                    first.setdefault(int(msg.cpi), message.log_time)
     return sorted((t, k) for k, t in first.items()), run_id or ''
 
 
 PARAMS = (
-    Param('bag', '', 'MCAP file to play', path='in'),
+    Param('bag', '', 'MCAP file or rosbag2 bag folder (metadata.yaml + .mcap files) to play', path='in'),
     Param('rate', 1.0, 'time factor (2 = twice as fast); 0 = as fast as consumers acknowledge', lo=0.0),
     Param('topics', [''], 'topics/patterns to play (all if empty)'),
     Param('exclude', [''], 'topics/patterns not to play'),
@@ -175,8 +176,10 @@ class PlayerNode(ParamNode):
         super().__init__('player', PARAMS, **kwargs)
         params = self.params
         self.bag = Path(params.bag)
-        if not self.bag.is_file():
-            raise self.invalid('bag', 'an existing .mcap file', params.bag)
+        if not (self.bag.is_file() or self.bag.is_dir()):
+            raise self.invalid('bag', 'an existing .mcap file or rosbag2 bag folder', params.bag)
+        if params.recover and self.bag.is_dir():
+            raise self.invalid('recover', 'false for a rosbag2 bag folder (recover reads one MCAP file)', True)
         self.rate = params.rate
         self.loop = params.loop
         self.min_subscribers = params.min_subscribers

@@ -1,5 +1,8 @@
 """What is in an MCAP bag, as ``ros2 bag info`` says it (no rclpy): `bag_info`, `format_bag_info`.
 
+A rosbag2 bag folder (metadata.yaml + .mcap files) is described as the sum of its files
+(`maisac_ros.storage.reader.bag_files`), each named.
+
 A finalised bag is described from its summary section alone (statistics, chunk indexes,
 channels, schemas): nothing is decompressed. An unfinalised bag (a killed recorder: no summary,
 maybe a torn last chunk) is scanned with `maisac_ros.storage.recovery.recover_bag`, so the figures
@@ -17,7 +20,7 @@ from mcap.records import Header
 from mcap.stream_reader import StreamReader
 
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.storage.reader import check_bag, recover_hint
+from maisac_ros.storage.reader import bag_files, check_bag, recover_hint
 
 __all__ = ['BagInfo', 'TopicInfo', 'bag_info', 'format_bag_info']
 
@@ -49,6 +52,7 @@ class BagInfo:
     topics: list[TopicInfo] = field(default_factory=list)  # sorted by topic
     stop_reason: str = ''  # unfinalised bags: where the scan stopped (`RecoveryReport.stop_reason`)
     lost_bytes: int = 0  # unfinalised bags: bytes after the last complete record
+    files: list[str] = field(default_factory=list)  # the MCAP files (a rosbag2 bag folder: in its order)
 
     @property
     def duration_s(self) -> float:
@@ -69,8 +73,11 @@ def _header(path: Path) -> Header | None:
 def bag_info(path: str | Path) -> BagInfo:
     """Describe a bag (finalised: its summary; unfinalised: a scan of its complete chunks).
 
-    Raises MaisacInputError for a file that is not MCAP at all (`check_bag`).
+    Raises MaisacInputError for a file that is not MCAP at all (`check_bag`). A rosbag2 bag
+    folder: the sum of its files.
     """
+    if Path(path).is_dir():
+        return _folder_info(Path(path), [bag_info(f) for f in bag_files(path)])
     path = check_bag(path, finalised=False)
     size = path.stat().st_size
     try:
@@ -85,6 +92,7 @@ def bag_info(path: str | Path) -> BagInfo:
         finalised,
         profile=header.profile if header else '',
         library=header.library if header else '',
+        files=[str(path)],
     )
     if finalised:
         with open(path, 'rb') as f:
@@ -130,6 +138,40 @@ def bag_info(path: str | Path) -> BagInfo:
     return info
 
 
+def _folder_info(folder: Path, parts: list[BagInfo]) -> BagInfo:
+    """A rosbag2 bag folder's figures: those of its files added up (times: the outer ones)."""
+    info = BagInfo(
+        str(folder),
+        sum(p.size_bytes for p in parts),
+        all(p.finalised for p in parts),
+        profile=parts[0].profile,
+        library=parts[0].library,
+        files=[f for p in parts for f in p.files],
+    )
+    info.messages = sum(p.messages for p in parts)
+    starts = [p.start_ns for p in parts if p.start_ns is not None]
+    ends = [p.end_ns for p in parts if p.end_ns is not None]
+    info.start_ns, info.end_ns = (min(starts), max(ends)) if starts and ends else (None, None)
+    info.chunks = sum(p.chunks for p in parts)
+    for p in parts:
+        for kind, n in p.compression.items():
+            info.compression[kind] = info.compression.get(kind, 0) + n
+    if all(p.compressed_bytes is not None for p in parts):
+        info.compressed_bytes = sum(p.compressed_bytes or 0 for p in parts)
+        info.uncompressed_bytes = sum(p.uncompressed_bytes or 0 for p in parts)
+    topics: dict[str, TopicInfo] = {}
+    for p in parts:
+        for t in p.topics:
+            old = topics.get(t.topic)
+            topics[t.topic] = (
+                t if old is None else TopicInfo(t.topic, old.msg_type, old.count + t.count, old.serialization)
+            )
+    info.topics = [topics[t] for t in sorted(topics)]
+    info.stop_reason = '; '.join(f'{Path(p.path).name}: {p.stop_reason}' for p in parts if not p.finalised)
+    info.lost_bytes = sum(p.lost_bytes for p in parts)
+    return info
+
+
 def _size(n: int) -> str:
     value = float(n)
     for unit in ('B', 'KiB', 'MiB', 'GiB'):
@@ -148,7 +190,12 @@ def format_bag_info(info: BagInfo, shown_path: str | None = None) -> str:
     """The ``ros2 bag info`` style text of a `BagInfo` (``shown_path``: the name to print)."""
     name = shown_path or info.path
     label = 19
-    lines = [f'{"Files:":<{label}}{name}', f'{"Bag size:":<{label}}{_size(info.size_bytes)}']
+    if len(info.files) > 1 or (info.files and Path(info.files[0]) != Path(info.path)):  # a bag folder
+        lines = [f'{"Bag folder:":<{label}}{name}']
+        lines += [f'{"Files:" if i == 0 else "":<{label}}{Path(f).name}' for i, f in enumerate(info.files)]
+    else:
+        lines = [f'{"Files:":<{label}}{name}']
+    lines.append(f'{"Bag size:":<{label}}{_size(info.size_bytes)}')
     storage = 'mcap'
     if info.profile or info.library:
         storage += f' (profile {info.profile or "-"}, library {info.library or "-"})'

@@ -1,5 +1,10 @@
 """Reading MCAP bags without rclpy: raw records, decoded messages, per-topic counts.
 
+A bag is an MCAP file or a rosbag2 bag folder (``metadata.yaml`` + its ``.mcap`` files, as
+``ros2 bag record -s mcap`` writes it): `bag_files` lists the files of either, a folder's in the
+order of its ``relative_file_paths``, and every reader here takes both (a folder's messages are
+those of its files, merged by log time).
+
 A file that is not a finalised MCAP bag (empty, truncated by a killed recorder, another format,
 a corrupt chunk) raises `MaisacInputError` naming the file, never mcap's own exception: an
 unfinalised bag's message says that ``maisac recover`` reads its complete chunks.
@@ -7,6 +12,7 @@ unfinalised bag's message says that ``maisac recover`` reads its complete chunks
 
 from __future__ import annotations
 
+import heapq
 import struct
 import zlib
 from collections.abc import Iterator
@@ -21,7 +27,19 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.paths import shown
 from maisac_ros.storage.writer import MCAP_MAGIC
 
-__all__ = ['BagMessage', 'bag_topics', 'check_bag', 'decode_bag', 'read_bag', 'recover_hint']
+__all__ = [
+    'ROSBAG2_METADATA',
+    'BagMessage',
+    'bag_files',
+    'bag_topics',
+    'check_bag',
+    'decode_bag',
+    'read_bag',
+    'recover_hint',
+]
+
+#: The file that makes a folder a rosbag2 bag.
+ROSBAG2_METADATA = 'metadata.yaml'
 
 #: What mcap and its decompressors raise on a file that is not what it should be (a bad record,
 #: a CRC mismatch, a torn or corrupt chunk: zstandard.ZstdError, lz4's RuntimeError).
@@ -55,17 +73,73 @@ def _first_line(exc: BaseException) -> str:
     return text[0] if text else type(exc).__name__
 
 
-def check_bag(path: str | Path, field: str = 'BAG', finalised: bool = True) -> Path:
-    """``path`` if it is an MCAP file (and, with ``finalised``, has its summary and footer).
+def bag_files(path: str | Path, field: str = 'BAG') -> list[Path]:
+    """The MCAP files of a bag: ``[path]`` for a file; for a rosbag2 bag folder the files its
+    ``metadata.yaml`` lists (``relative_file_paths``, else ``files[].path``), in that order.
 
-    Raises MaisacInputError naming ``field`` otherwise: missing, a folder, empty, another format,
-    or (``finalised``) an unfinalised bag, with the hint to ``maisac recover`` it. Reads only the
+    MaisacInputError naming ``field``: a folder without metadata.yaml (and what it holds), a
+    metadata.yaml that is not rosbag2's, a storage other than mcap, a listed file that is missing.
+    """
+    path = Path(path)
+    if not path.is_dir():
+        return [path]
+    name = f'{field} {shown(path)}'
+    meta_path = path / ROSBAG2_METADATA
+    if not meta_path.is_file():
+        mcaps = sorted(p.name for p in path.glob('*.mcap'))
+        if mcaps:
+            got = (
+                f'a folder with {len(mcaps)} .mcap file{"s" * (len(mcaps) > 1)} ({", ".join(mcaps[:3])}'
+                f'{", ..." if len(mcaps) > 3 else ""}) but no {ROSBAG2_METADATA}: pass one file, e.g. '
+                f'{shown(path / mcaps[0])}, or restore the metadata (`ros2 bag reindex`)'
+            )
+        else:
+            got = 'a folder without metadata.yaml or .mcap files'
+        raise MaisacInputError(name, 'an MCAP file or a rosbag2 bag folder (metadata.yaml + .mcap files)', got)
+    import yaml
+
+    try:
+        meta = yaml.safe_load(meta_path.read_text())
+        info = meta['rosbag2_bagfile_information']
+    except (OSError, yaml.YAMLError, TypeError, KeyError) as exc:
+        raise MaisacInputError(
+            f'{name}: {ROSBAG2_METADATA}',
+            "rosbag2's bag metadata (a rosbag2_bagfile_information mapping)",
+            _first_line(exc),
+        ) from None
+    storage = str(info.get('storage_identifier', ''))
+    if storage != 'mcap':
+        raise MaisacInputError(
+            name, 'a rosbag2 bag of MCAP files (storage_identifier: mcap)', f'{storage or "no"} storage'
+        )
+    relative = info.get('relative_file_paths') or [f.get('path') for f in info.get('files') or []]
+    if not relative or not all(isinstance(r, str) and r for r in relative):
+        raise MaisacInputError(f'{name}: {ROSBAG2_METADATA}', 'a list of its files (relative_file_paths)', relative)
+    files = []
+    for rel in relative:
+        file = path / rel
+        if not file.is_file():  # rosbag2 lists them relative to the bag folder (older ones with it)
+            file = path.parent / rel
+        if not file.is_file():
+            raise MaisacInputError(name, f'a bag whose files are all there ({ROSBAG2_METADATA} lists them)', rel)
+        files.append(file)
+    return files
+
+
+def check_bag(path: str | Path, field: str = 'BAG', finalised: bool = True) -> Path:
+    """``path`` if it is an MCAP file (and, with ``finalised``, has its summary and footer) or a
+    rosbag2 bag folder whose every file is (`bag_files`).
+
+    Raises MaisacInputError naming ``field`` otherwise: missing, empty, another format, or
+    (``finalised``) an unfinalised bag, with the hint to ``maisac recover`` it. Reads only the
     first and last bytes and the summary section.
     """
     path = Path(path)
-    name = f'{field} {shown(path)}'
     if path.is_dir():
-        raise MaisacInputError(name, 'an MCAP file, not a folder')
+        for file in bag_files(path, field):
+            check_bag(file, field, finalised)
+        return path
+    name = f'{field} {shown(path)}'
     if not path.is_file():
         raise MaisacInputError(name, 'an existing MCAP file', 'not found')
     size = path.stat().st_size
@@ -101,9 +175,22 @@ def _corrupt(path: str | Path, exc: BaseException) -> MaisacInputError:
     )
 
 
+def _merged(path: Path, one_file) -> Iterator[BagMessage]:
+    """The messages of every file of a bag (`bag_files`), merged by log time."""
+    files = bag_files(path)
+    if len(files) == 1:
+        yield from one_file(files[0])
+        return
+    yield from heapq.merge(*(one_file(f) for f in files), key=lambda m: m.log_time_ns)
+
+
 def read_bag(path: str | Path) -> Iterator[BagMessage]:
     """Messages of a finalised bag, log-time order: (topic, msg_type, cdr, log_ns, publish_ns)."""
     check_bag(path)
+    yield from _merged(Path(path), _read_file)
+
+
+def _read_file(path: Path) -> Iterator[BagMessage]:
     with open(path, 'rb') as f:
         try:
             for schema, channel, message in make_reader(f).iter_messages():
@@ -116,9 +203,13 @@ def read_bag(path: str | Path) -> Iterator[BagMessage]:
 
 def decode_bag(path: str | Path) -> Iterator[BagMessage]:
     """Like `read_bag` with ``data`` decoded by mcap-ros2-support (attribute access by field)."""
+    check_bag(path)
+    yield from _merged(Path(path), _decode_file)
+
+
+def _decode_file(path: Path) -> Iterator[BagMessage]:
     from mcap_ros2.decoder import DecoderFactory
 
-    check_bag(path)
     with open(path, 'rb') as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         try:
@@ -131,18 +222,26 @@ def decode_bag(path: str | Path) -> Iterator[BagMessage]:
 
 
 def bag_topics(path: str | Path) -> dict[str, dict[str, Any]]:
-    """Per topic of a finalised bag: msg_type, message count, channel metadata, schema text."""
+    """Per topic of a finalised bag: msg_type, message count, channel metadata, schema text (of a
+    bag folder: counts summed over its files, the rest from the first file that has the topic)."""
     check_bag(path)
-    with open(path, 'rb') as f:
-        summary = make_reader(f).get_summary()
-    assert summary is not None  # check_bag read it
-    counts = summary.statistics.channel_message_counts if summary.statistics else {}
-    return {
-        ch.topic: {
-            'msg_type': summary.schemas[ch.schema_id].name if ch.schema_id else '',
-            'count': counts.get(cid, 0),
-            'metadata': dict(ch.metadata),
-            'schema': summary.schemas[ch.schema_id].data.decode('utf-8', errors='replace') if ch.schema_id else '',
-        }
-        for cid, ch in summary.channels.items()
-    }
+    out: dict[str, dict[str, Any]] = {}
+    for file in bag_files(path):
+        with open(file, 'rb') as f:
+            summary = make_reader(f).get_summary()
+        assert summary is not None  # check_bag read it
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+        for cid, ch in summary.channels.items():
+            entry = out.setdefault(
+                ch.topic,
+                {
+                    'msg_type': summary.schemas[ch.schema_id].name if ch.schema_id else '',
+                    'count': 0,
+                    'metadata': dict(ch.metadata),
+                    'schema': summary.schemas[ch.schema_id].data.decode('utf-8', errors='replace')
+                    if ch.schema_id
+                    else '',
+                },
+            )
+            entry['count'] += counts.get(cid, 0)
+    return out

@@ -221,8 +221,8 @@ def eve_maps_from_bag(bag: str | Path, config: Config, eve_index: int | None = N
     from maisac_ros.storage.recovery import recover_bag
     from maisac_ros.storage.runs import RunSelection, one_run
 
-    if not Path(bag).is_file():
-        raise MaisacInputError('bag', 'an existing .mcap file', str(bag))
+    if not (Path(bag).is_file() or (Path(bag).is_dir() and not recover)):
+        raise MaisacInputError('bag', 'an existing .mcap file or rosbag2 bag folder', str(bag))
     selection = RunSelection()
 
     def maps_of(path: str | Path) -> EveMaps:
