@@ -69,7 +69,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=non_negative_float,
         default=10.0,
         metavar='S',
-        help='start anyway after this long [s]; 0 = do not wait',
+        help='wait at most this long for the subscribers (said once when it waits), then play anyway [s]; '
+        '0 = play at once (default 10)',
     )
     p.add_argument('--recover', action='store_true', help='the bag is unfinalised (killed recorder)')
     p.set_defaults(func=cmd_replay, starts_ros=True)

@@ -61,6 +61,8 @@ __all__ = ['PlayerNode', 'main', 'parse_remaps', 'qos_from_metadata', 'select_to
 
 #: Depth of replay publishers on volatile topics (= PULSE_QOS, ≥ any recorded publisher).
 PLAY_DEPTH = 1024
+#: Without its subscribers after this long, the player says once what it waits for [s].
+WAIT_NOTE_AFTER_S = 0.5
 
 
 def parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
@@ -273,7 +275,9 @@ class PlayerNode(ParamNode):
         missing = [t for t in self.wait_for if t not in by_name]
         if missing:
             self.get_logger().warning(f'wait_for topics not played: {missing}')
-        deadline = time.monotonic() + self.wait_timeout_s
+        started = time.monotonic()
+        deadline = started + self.wait_timeout_s
+        said = False
         while self.running:
             counts = [o.publisher.get_subscription_count() for o in (targets or self.outs.values())]
             ok = (
@@ -285,6 +289,9 @@ class PlayerNode(ParamNode):
             if ok:
                 time.sleep(self.settle_s)
                 return True
+            if not said and time.monotonic() - started >= WAIT_NOTE_AFTER_S:
+                said = True
+                self.get_logger().warning(self.waiting_note(targets))
             if time.monotonic() > deadline:
                 missing = sorted(self.ready_nodes - self._ready_seen)
                 self.get_logger().warning(
@@ -298,6 +305,22 @@ class PlayerNode(ParamNode):
             else:
                 time.sleep(0.02)
         return False
+
+    def waiting_note(self, targets: Sequence[_Out]) -> str:
+        """The one line that says what the player waits for, and how long at most."""
+        if targets:
+            what = f'{self.min_subscribers} subscriber(s) on each of {", ".join(o.name for o in targets)}'
+        elif self.min_subscribers > 0:
+            what = f'a subscriber of any of the {len(self.outs)} played topics'
+        else:
+            what = ''
+        if self.ready_nodes:
+            nodes = f'the ready announcement of {", ".join(sorted(self.ready_nodes))}'
+            what = f'{what} and {nodes}' if what else nodes
+        return (
+            f'waiting up to {self.wait_timeout_s:g} s for {what} before playing, then playing anyway '
+            '(wait_timeout_s; maisac replay --wait-timeout S, 0 = play at once)'
+        )
 
     # --- playing --------------------------------------------------------------------------
 

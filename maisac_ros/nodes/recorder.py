@@ -14,6 +14,13 @@ cache) tells how many messages were received,
 so `recovery_report` says how many were lost. On a clean stop the counts go to
 ``<output_file>.report.json`` (received vs written per topic) and the side file is removed.
 
+A write that fails (the disk is full: ENOSPC, a quota, a file size limit) stops the recording at
+once: one error line names the file and the filesystem (its mount point, type, size and free
+space, `maisac_ros.storage.disk`), the bag is left unfinalised with its complete chunks readable
+by ``maisac recover`` (and the side file kept, so it can say how many messages were lost), no
+report is written, and the node exits with status 1, so `maisac launch` stops the run with
+status 1 and shows that line.
+
 Ready handshake (``maisac launch --record``): the recorder publishes its name on /maisac/ready
 once (1) each ``ready_publishers`` entry ``TOPIC=NODE,...`` is met: the named nodes' publishers
 on TOPIC are discovered and the subscription is matched to every publisher the graph shows on
@@ -164,18 +171,24 @@ class RecorderNode(ParamNode):
         period = params.flush_period_s
         self._topics: dict[str, _Topic] = {}
         self._closed = False
+        self.write_error: str | None = None  # why the recording stopped (`_write_failed`)
         # every chunk flushed to the kernel when complete (survives a SIGKILL), fsynced by a
         # background thread, so the callbacks never sleep in fsync (under SCHED_BATCH a thread
         # that sleeps waits for its next slice: ~8 ms per chunk lost in a flood)
-        self.writer = BagWriter(
-            self.output,
-            compression=params.compression,
-            chunk_size=params.chunk_size,
-            sync_chunks=True,
-            sync_thread=True,
-            on_chunk=self._chunk_done,
-        )
-        self.ledger = CountLedger(ledger_path(self.output))
+        try:
+            self.writer = BagWriter(
+                self.output,
+                compression=params.compression,
+                chunk_size=params.chunk_size,
+                sync_chunks=True,
+                sync_thread=True,
+                on_chunk=self._chunk_done,
+            )
+            self.ledger = CountLedger(ledger_path(self.output))
+        except OSError as err:  # e.g. a disk already full: one line, exit 2
+            from maisac_ros.storage.disk import write_failure
+
+            raise self.invalid('output_file', 'a file that can be written', write_failure(self.output, err)) from None
         self._last_flush = time.monotonic()
 
         known = known_topics()
@@ -243,7 +256,11 @@ class RecorderNode(ParamNode):
         def first_message() -> Any:
             if self._closed:
                 return None
-            self._register(st)
+            try:
+                self._register(st)
+            except OSError as err:
+                self._write_failed(err)
+                return None
             return self.writer.message_writer(st.name)
 
         def on_message(data: bytes) -> None:
@@ -257,7 +274,10 @@ class RecorderNode(ParamNode):
                 if write is None:
                     return
             if not self._closed:
-                write(data, t, t)
+                try:
+                    write(data, t, t)
+                except OSError as err:
+                    self._write_failed(err)
 
         def on_message_info(data: bytes, info: Mapping[str, Any]) -> None:
             nonlocal write
@@ -270,7 +290,10 @@ class RecorderNode(ParamNode):
                     return
             if not self._closed:
                 t = int(info.get('received_timestamp') or time_ns())
-                write(data, t, int(info.get('source_timestamp') or 0) or t)
+                try:
+                    write(data, t, int(info.get('source_timestamp') or 0) or t)
+                except OSError as err:
+                    self._write_failed(err)
 
         return on_message if self.executor_kind == 'events' else on_message_info
 
@@ -296,8 +319,30 @@ class RecorderNode(ParamNode):
     def _maybe_flush(self, period_s: float) -> None:
         if time.monotonic() - self._last_flush >= period_s:
             if not self._closed and self.writer.pending_messages:
-                self.writer.flush()
+                try:
+                    self.writer.flush()
+                except OSError as err:
+                    self._write_failed(err)
             self._last_flush = time.monotonic()
+
+    def _write_failed(self, err: OSError) -> None:
+        """A write of the bag failed (a full disk): stop recording, say why in one line, leave the
+        bag unfinalised (its complete chunks: `maisac recover`) and exit with status 1."""
+        if self.write_error is not None:
+            return
+        from maisac_ros.storage.disk import write_failure
+
+        self._closed = True
+        for st in self._topics.values():
+            st.received = self.ledger.received(st.slot)
+        self.writer.abandon()
+        self.write_error = write_failure(self.output, err)
+        complete = self.writer.messages_written
+        self.get_logger().error(
+            f'recording stopped: {self.write_error}; the bag is not finalised: its complete chunks '
+            f'({complete} messages) are readable with `maisac recover {self.output} -o FIXED.mcap`'
+        )
+        self.exit_code = 1
 
     def _discover(self) -> None:
         """Subscribe to new topics; adapt a subscription whose QoS the publishers cannot serve."""
@@ -403,7 +448,8 @@ class RecorderNode(ParamNode):
         }
 
     def shutdown(self) -> None:
-        self.drain(self.params.drain_s)
+        if self.write_error is None:
+            self.drain(self.params.drain_s)
         self.close()
 
     def drain(self, quiet_s: float) -> None:
@@ -426,13 +472,23 @@ class RecorderNode(ParamNode):
                 seen, last_change = count, time.monotonic()
 
     def close(self) -> dict[str, Any]:
-        """Finalise the bag, write the report, remove the counts side file; idempotent."""
+        """Finalise the bag, write the report, remove the counts side file; idempotent. After a
+        failed write (`_write_failed`) the bag stays unfinalised and the side file stays."""
+        if self.write_error is not None:
+            self.ledger.close(remove=False)
+            return self.report()
         if self._closed:
             return self.report()
         for st in self._topics.values():
             st.received = self.ledger.received(st.slot)
         self._closed = True
-        self.writer.close()
+        try:
+            self.writer.close()
+        except OSError as err:
+            self._closed = False
+            self._write_failed(err)
+            self.ledger.close(remove=False)
+            return self.report()
         rep = self.report()
         report_path(self.output).write_text(json.dumps(rep, indent=1))
         self.ledger.close(remove=True)

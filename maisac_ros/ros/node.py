@@ -430,13 +430,13 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
             finally:
                 if profile is not None:
                     profile()
-            code = int(node.exit_code or 0)
             if isinstance(node, EmulatorNode):
                 node.wait_for_acks(EXIT_ACK_TIMEOUT_S)
             node.get_logger().info(
                 f'exiting ({"signal" if holder["signals"] else "done"}); CPU time {time.process_time():.2f} s'
             )
-            node.shutdown()
+            node.shutdown()  # may still fail (the recorder's last chunk on a full disk: exit_code 1)
+            code = int(node.exit_code or 0)
             executor.remove_node(node)
             node.destroy_node()
             return code

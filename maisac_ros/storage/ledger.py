@@ -32,7 +32,9 @@ class CountLedger:
         self.path = Path(path)
         size = self.HEADER + self.SLOT * self.SLOTS
         with open(self.path, 'wb') as f:
-            f.truncate(size)
+            # real zeros, not a sparse file: a page of the mapping first touched on a full disk
+            # would kill the process with SIGBUS; this way a full disk fails here, with ENOSPC
+            f.write(bytes(size))
         self._f = open(self.path, 'r+b')
         self._mm = mmap.mmap(self._f.fileno(), size)
         self._closed = False

@@ -18,6 +18,7 @@ complete chunks.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import struct
@@ -410,9 +411,12 @@ class BagWriter:
             self.on_chunk()
 
     def _sync(self) -> None:
-        """Flush to the kernel, then fsync (here, or by the background thread)."""
+        """Flush to the kernel, then fsync (here, or by the background thread; an error of its
+        last fsync is raised here)."""
         self._file.flush()
         if self._syncer is not None:
+            if self._syncer.error is not None:
+                raise self._syncer.error
             self._syncer.request()
         else:
             os.fsync(self._file.fileno())
@@ -446,6 +450,16 @@ class BagWriter:
             self.closed = True
             if self._syncer is not None:
                 self._syncer.close(raise_error=False)
+            self._file.close()
+
+    def abandon(self) -> None:
+        """After a write error (a full disk): close the file without finalising it. What it
+        holds up to its last complete chunk stays readable (`maisac_ros.storage.recovery`)."""
+        self.closed = True
+        if self._syncer is not None:
+            self._syncer.close(raise_error=False)
+            self._syncer = None
+        with contextlib.suppress(OSError):  # the buffered rest cannot be written either
             self._file.close()
 
     def _summary_and_footer(self, summary_start: int) -> bytes:
