@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shutil
 import sys
 import tomllib
@@ -150,3 +151,27 @@ def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):
     with pytest.raises(ModuleNotFoundError):
         make_detector('missing', config)
     assert type(make_detector('ca_cfar', config)) is CACFAR  # others unaffected
+
+
+def test_example_readme_commands_are_true(plugin_path):
+    """Issue 18: the README's check command imported maisac_ros.detector_registry (gone) and it
+    did not say that `maisac launch --detectors paper <yours>` runs the plug-in. Its `python -c`
+    commands run here (with the example 'installed' as above) and print what the README says."""
+    import re
+    import subprocess
+
+    readme = (EXAMPLE / 'README.md').read_text()
+    commands = re.findall(r'^\.venv/bin/python -c "(.*)"\n# (.*)$', readme, flags=re.M)
+    assert commands, 'no python -c command with its expected output in the README'
+    for code, expected in commands:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(plugin_path), *sys.path]))
+        r = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=60)
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.strip() == expected.strip()
+    assert (
+        '.venv/bin/maisac launch --cpis 5 --detectors paper peak_to_median -p eve_peak_to_median.ratio_db=8' in readme
+    )
+    assert '--param peak_to_median.ratio_db=8' in readme and '-p ratio_db:=8.0' in readme
+    # the values the README shows are checked against the example's declaration
+    with pytest.raises(MaisacInputError, match=r'peak_to_median.ratio_db: must be a number >= 0 \(got -1\)'):
+        make_detector('peak_to_median', load_config(), ratio_db=-1)

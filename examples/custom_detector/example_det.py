@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from maisac_ros.detectors import Detector
+from maisac_ros.detectors import Detector, DetectorParam
 from maisac_ros.errors import MaisacInputError
 
 
@@ -16,6 +16,11 @@ class PeakToMedianDetector(Detector):
     """Detect cells with power > ratio · median(map); `ratio_db` in dB (power)."""
 
     name = 'peak_to_median'
+    #: checked wherever it is given: `maisac launch -p eve_peak_to_median.ratio_db=8`, `maisac
+    #: league --param peak_to_median.ratio_db=8`, `eve_detector ... -p ratio_db:=8.0`
+    parameters = (
+        DetectorParam('ratio_db', 'number', 10.0, 'detect cells above the median by this ratio [dB]', lo=0.0),
+    )
 
     def __init__(self, ratio_db: float = 10.0):
         ratio_db = float(ratio_db)

@@ -279,6 +279,10 @@ def cmd_league(args: argparse.Namespace) -> int:
     result = run_league(maps, config, args.detectors, params)
     result.bag = str(bag)
     print(league_table(result))
+    for entry in result.entries:
+        note = entry.settings_note()
+        if note:
+            warn('league', note)
     paths = save_league(result, out_dir)
     print('wrote ' + ', '.join(shown(p) for p in paths.values()))
     return 0

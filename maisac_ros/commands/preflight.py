@@ -82,12 +82,16 @@ def check_graph(
         module, declared, emulator = _declared(spec)
         own = params.get(spec.name, {}).get(ROS_PARAMS, {})
         given = set(own) | (set(common) if emulator else set())  # rcl hands '/**' to every node
+        # parameters that depend on others' values (an Eve node's detector's: eve_detector.extra_params)
+        more: dict[str, Any] = getattr(module, 'extra_params', lambda _: {})({**(common if emulator else {}), **own})
         unknown = sorted(
-            k for k in given if k not in declared and k not in IGNORED_OVERRIDES and not k.startswith('qos_overrides.')
+            k
+            for k in given
+            if k not in declared and k not in more and k not in IGNORED_OVERRIDES and not k.startswith('qos_overrides.')
         )
         if unknown:
             raise MaisacInputError(
-                f'{spec.name}: unknown parameter {", ".join(unknown)}', 'one of: ' + ', '.join(declared)
+                f'{spec.name}: unknown parameter {", ".join(unknown)}', 'one of: ' + ', '.join([*declared, *more])
             )
         values = {}
         for name, param in declared.items():
@@ -109,6 +113,14 @@ def check_graph(
             if param.path and isinstance(value, str):
                 value = _path_value(param, value, field)
                 section[name] = value
+            values[name] = value
+        for name, extra in more.items():
+            value = own.get(name)
+            if value is not None:
+                if (spec.name, name) in typed and isinstance(value, str) and extra.kind != 'text':
+                    value = typed[(spec.name, name)]
+                value = extra.validate(value, f'{spec.name}.{name}')
+                own[name] = list(value) if isinstance(value, tuple) else value  # as rcl reads YAML
             values[name] = value
         namespace = SimpleNamespace(**values)
         check = getattr(module, 'check_params', None)

@@ -9,6 +9,7 @@ the true/dummy bins (its threshold excludes their guards); every other detector 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -21,9 +22,14 @@ TRUE, DUMMY, OTHER, NONE = range(4)
 
 
 class Detector:
-    """Interface: subclasses set `name` and implement `detect`. Must be stateless between maps."""
+    """Interface: subclasses set `name` and implement `detect`. Must be stateless between maps.
+
+    ``parameters``: the constructor's keyword parameters as `maisac_ros.detectors.params.DetectorParam`
+    (name, default, range), checked wherever they are given; None = read from the signature.
+    """
 
     name = 'detector'
+    parameters: ClassVar[tuple | None] = None
 
     def detect(self, maps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """maps (..., D, F) linear power -> (detected (..., D, F) bool, threshold (..., D, F) float)."""

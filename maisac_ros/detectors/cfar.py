@@ -51,6 +51,7 @@ from scipy import ndimage
 from scipy.optimize import brentq
 
 from maisac_ros.detectors.base import Detector
+from maisac_ros.detectors.params import DetectorParam
 from maisac_ros.errors import MaisacInputError
 
 __all__ = ['CACFAR', 'GOCFAR', 'OSCFAR', 'ArgmaxDetector', 'ca_alpha', 'os_alpha', 'os_pfa', 'os_rank']
@@ -156,10 +157,20 @@ def _as_maps(maps: np.ndarray) -> np.ndarray:
     return maps
 
 
+#: The parameters every window CFAR declares (`maisac_ros.detectors.params`).
+WINDOW_PARAMS = (
+    DetectorParam('guard', 'pair', DEFAULT_GUARD, 'guard half-widths (delay, Doppler bins) around the CUT', lo=0),
+    DetectorParam('training', 'pair', DEFAULT_TRAINING, 'training half-widths outside the guard', lo=0),
+    DetectorParam('pfa', 'number', DEFAULT_PFA, 'design false-alarm probability', lo=0.0, hi=1.0, lo_open=True,
+                  hi_open=True),
+)  # fmt: skip
+
+
 class _WindowCFAR(Detector):
     """Shared parameters and validation of the sliding-window CFAR detectors."""
 
     name = 'cfar'
+    parameters: ClassVar[tuple[DetectorParam, ...]] = WINDOW_PARAMS
 
     def __init__(
         self,
@@ -200,6 +211,12 @@ class GOCFAR(_WindowCFAR):
 
     name = 'go_cfar'
     SPLITS: ClassVar[dict[str, tuple[str, ...]]] = {'delay': ('d-', 'd+'), 'both': ('d-', 'd+', 'f-', 'f+')}
+    parameters = (
+        *WINDOW_PARAMS,
+        DetectorParam(
+            'split', 'choice', 'delay', 'window halves: leading/lagging delay, or all four', choices=('delay', 'both')
+        ),
+    )
 
     def __init__(
         self,
@@ -235,6 +252,18 @@ class OSCFAR(_WindowCFAR):
     """Ordered-statistic CFAR: threshold = α(N, k)·(k-th smallest training cell)."""
 
     name = 'os_cfar'
+    parameters = (
+        *WINDOW_PARAMS,
+        DetectorParam(
+            'rank_fraction',
+            'number',
+            0.75,
+            'rank k = ceil(fraction N) of the training cells',
+            lo=0.0,
+            hi=1.0,
+            lo_open=True,
+        ),
+    )
 
     def __init__(
         self,
@@ -285,6 +314,7 @@ class ArgmaxDetector(Detector):
     """Detects only the global maximum of each map; threshold = that maximum (one detection)."""
 
     name = 'argmax'
+    parameters = ()
 
     def __repr__(self) -> str:
         return 'ArgmaxDetector()'

@@ -30,6 +30,7 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import Detector
 from maisac_ros.detectors.cfar import CACFAR, GOCFAR, OSCFAR, ArgmaxDetector
 from maisac_ros.detectors.paper import PaperDetector
+from maisac_ros.detectors.params import DetectorParam, check_detector_params, signature_params
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.surrogates import map_regions
 
@@ -38,6 +39,8 @@ __all__ = [
     'DetectorFactory',
     'available_detectors',
     'builtin_detectors',
+    'class_parameters',
+    'detector_parameters',
     'make_detector',
     'paper_factory',
 ]
@@ -49,23 +52,17 @@ DetectorFactory = Callable[..., Detector]
 _log = logging.getLogger(__name__)
 
 
-def _check_params(name: str, target: Callable, params: dict[str, Any], skip: int = 0) -> None:
-    """Unknown keyword -> MaisacInputError naming the allowed ones (skip: leading positionals)."""
-    sig = inspect.signature(target)
-    if any(p.kind is p.VAR_KEYWORD for p in sig.parameters.values()):
-        return
-    allowed = [
-        p.name for p in list(sig.parameters.values())[skip:] if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)
-    ]
-    for key in params:
-        if key not in allowed:
-            txt = ', '.join(allowed) if allowed else 'none'
-            raise MaisacInputError(f'{name} parameter', f'one of: {txt}', key)
+#: The paper rule's parameter (docs/model.md §6); its default is the config's sensing.beta_th.
+PAPER_PARAMS = (
+    DetectorParam(
+        'beta_th', 'number', None, 'threshold = mean + beta_th std (default: sensing.beta_th)', lo=0.0, lo_open=True
+    ),
+)
 
 
 def paper_factory(config: Config, **params: Any) -> Detector:
     """The paper's rule for `config`'s scenario; params: beta_th (default sensing.beta_th)."""
-    _check_params('paper', lambda beta_th=None: None, params)
+    params = check_detector_params('paper', PAPER_PARAMS, params)
     beta_th = params.get('beta_th', config.sensing.beta_th)
     regions = map_regions(config.scenario, config.sensing)
     return PaperDetector.for_eve(regions, beta_th)
@@ -76,8 +73,10 @@ def _class_factory(cls: type[Detector], name: str | None = None) -> DetectorFact
     label = name or cls.name
 
     def factory(config: Config | None = None, **params: Any) -> Detector:
-        _check_params(label, cls, params)
-        return cls(**params)
+        open_ended = getattr(cls, 'parameters', None) is None and any(
+            p.kind is p.VAR_KEYWORD for p in inspect.signature(cls.__init__).parameters.values()
+        )  # a plug-in taking **kwargs without declarations: it checks them itself
+        return cls(**(params if open_ended else check_detector_params(label, class_parameters(cls), params)))
 
     factory.__name__ = f'make_{label}'
     factory.__doc__ = f'{cls.__name__}(**params); the config is not used.'
@@ -92,6 +91,9 @@ def _entry_point_factory(ep: EntryPoint) -> DetectorFactory:
         if isinstance(obj, type) and issubclass(obj, Detector):
             det = _class_factory(obj, ep.name)(config, **params)
         elif callable(obj):
+            declared = getattr(obj, 'parameters', None)
+            if declared is not None:
+                params = check_detector_params(ep.name, tuple(declared), params)
             det = obj(config, **params)
         else:
             raise TypeError(f'entry point {ep.name} = {ep.value} is not callable')
@@ -104,6 +106,31 @@ def _entry_point_factory(ep: EntryPoint) -> DetectorFactory:
     factory.__name__ = f'make_{ep.name}'
     factory.__doc__ = f'third-party detector from entry point {ep.value}'
     return factory
+
+
+def class_parameters(cls: type[Detector]) -> tuple[DetectorParam, ...]:
+    """A Detector class's declared ``parameters``, else those of its constructor's signature."""
+    declared = getattr(cls, 'parameters', None)
+    return tuple(declared) if declared is not None else signature_params(cls.__init__, skip=1)
+
+
+def detector_parameters(name: str) -> tuple[DetectorParam, ...]:
+    """The declared parameters of detector ``name`` (a plug-in's entry point is loaded: a class's
+    ``parameters`` or signature, a factory's ``parameters`` attribute or signature after the
+    config). MaisacInputError for an unknown name."""
+    if name == 'paper':
+        return PAPER_PARAMS
+    builtins = {cls.name: cls for cls in (CACFAR, OSCFAR, GOCFAR, ArgmaxDetector)}
+    if name in builtins:
+        return class_parameters(builtins[name])
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == name:
+            obj = ep.load()
+            if isinstance(obj, type) and issubclass(obj, Detector):
+                return class_parameters(obj)
+            declared = getattr(obj, 'parameters', None)
+            return tuple(declared) if declared is not None else signature_params(obj, skip=1)
+    raise MaisacInputError('detector', 'one of ' + ', '.join(sorted(available_detectors())), name)
 
 
 def builtin_detectors() -> dict[str, DetectorFactory]:

@@ -16,6 +16,7 @@ e.g. ``-r __node:=eve_ca_cfar -p detector:=ca_cfar``) run side by side on one st
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -23,15 +24,16 @@ from maisac_msgs.msg import DDMap, Detection
 
 from maisac_ros.config import Config
 from maisac_ros.detectors.base import Detector, decide
-from maisac_ros.detectors.registry import available_detectors, make_detector
+from maisac_ros.detectors.params import DetectorParam, check_detector_params
+from maisac_ros.detectors.registry import available_detectors, detector_parameters, make_detector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import SampledMapReference, dd_map_with_reference
 from maisac_ros.ros import topics
 from maisac_ros.ros.convert import detection_to_msg
 from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.map_node import SampledMapNode
-from maisac_ros.ros.node import run_node
-from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params
+from maisac_ros.ros.node import IGNORED_OVERRIDES, run_node
+from maisac_ros.ros.params import EMULATOR_PARAMS, Param, ParameterError, cpi_assembly_params
 from maisac_ros.ros.qos import REPORT_WRITER_QOS
 
 PARAMS = (
@@ -51,9 +53,22 @@ PARAMS = (
 )
 
 
+def extra_params(given: Mapping[str, Any]) -> dict[str, DetectorParam]:
+    """The parameters of the node's detector (``given['detector']``, default paper) that the node
+    takes as its own (``-p pfa:=1e-3``; `maisac launch -p eve_ca_cfar.pfa=1e-3`), by name; {} for
+    an unknown detector (`build_detector` names it). A detector parameter with the name of one of
+    the node's own is reachable through ``detector_params`` only."""
+    name = given.get('detector', 'paper')
+    if not isinstance(name, str) or name not in available_detectors():
+        return {}
+    own = {p.name for p in (*PARAMS, *EMULATOR_PARAMS)} | set(IGNORED_OVERRIDES)
+    return {p.name: p for p in detector_parameters(name) if p.name not in own}
+
+
 def build_detector(values: Any, config: Config, node: str) -> tuple[Detector, dict[str, Any]]:
-    """The node's detector from its ``detector`` and ``detector_params`` (JSON) parameters, and
-    those parameters; ParameterError naming ``node.param`` (the node's and `maisac launch`'s check)."""
+    """The node's detector from its ``detector`` parameter and its detector's parameters (given as
+    the node's own, `extra_params`, or in ``detector_params`` JSON; each once), and those
+    parameters; ParameterError naming ``node.param`` (the node's and `maisac launch`'s check)."""
     name = values.detector
     if name not in available_detectors():
         raise ParameterError(f'{node}.detector', 'one of ' + ', '.join(sorted(available_detectors())), name)
@@ -63,6 +78,18 @@ def build_detector(values: Any, config: Config, node: str) -> tuple[Detector, di
         raise ParameterError(f'{node}.detector_params', 'a JSON object', str(exc)) from None
     if not isinstance(params, dict):
         raise ParameterError(f'{node}.detector_params', 'a JSON object', values.detector_params)
+    declared = detector_parameters(name)
+    try:
+        params = check_detector_params(name, declared, params, prefix=f'{node}.detector_params')
+    except MaisacInputError as err:
+        raise ParameterError(err.field, err.allowed, err.got) from None
+    for key in extra_params({'detector': name}):
+        value = getattr(values, key, None)
+        if value is None:
+            continue
+        if key in params:
+            raise ParameterError(f'{node}.{key}', f'given once (as {key} or in detector_params)', value)
+        params[key] = value
     try:
         return make_detector(name, config, **params), params
     except (MaisacInputError, TypeError, ValueError) as exc:
@@ -78,6 +105,24 @@ class EveDetector(SampledMapNode):
     #: the Eve this node is, from ``eve_reference`` in __init__ ('code' for a subclass that sets
     #: itself up without it, as examples/custom_detector's node)
     reference = 'code'
+
+    def declare_extra(self, values: Any) -> dict[str, Any]:
+        """Its detector's parameters as its own (read-only; None = not given: the detector's default)."""
+        from rcl_interfaces.msg import ParameterDescriptor
+
+        out = {}
+        for name, p in extra_params(vars(values)).items():
+            d = ParameterDescriptor(
+                description=f'{values.detector}: {p.description}; {p.allowed()}', read_only=True, dynamic_typing=True
+            )
+            value = self.declare_parameter(name, None, d).value
+            if value is not None and (isinstance(value, tuple | list) or type(value).__name__ == 'array'):
+                value = list(value)
+            try:
+                out[name] = None if value is None else p.validate(value, f'{self.get_name()}.{name}')
+            except MaisacInputError as err:
+                raise ParameterError(err.field, err.allowed, err.got) from None
+        return out
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__('eve_detector', PARAMS, **node_kwargs)

@@ -72,6 +72,8 @@ class ParamNode(Node):
         values = {}
         for spec in self._specs.values():
             values[spec.name] = self._declare(spec)
+        self._extra = self.declare_extra(SimpleNamespace(**values))  # parameters known only now
+        values.update(self._extra)
         self._check_unknown_overrides()
         self.params = SimpleNamespace(**values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -115,6 +117,11 @@ class ParamNode(Node):
             raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
         return value
 
+    def declare_extra(self, values: SimpleNamespace) -> dict[str, Any]:
+        """Hook: declare parameters that depend on the declared ones' values (an Eve node: its
+        detector's), read-only; returns {name: value} (they join ``self.params``)."""
+        return {}
+
     def coerce(self, spec: Param, value: Any) -> Any:
         """rclpy value -> the spec's Python type (`Param.coerce`)."""
         return spec.coerce(value, f'{self.get_name()}.{spec.name}')
@@ -124,11 +131,15 @@ class ParamNode(Node):
         unknown = sorted(
             k
             for k in overrides
-            if k not in self._specs and k not in IGNORED_OVERRIDES and not k.startswith('qos_overrides.')
+            if k not in self._specs
+            and k not in self._extra
+            and k not in IGNORED_OVERRIDES
+            and not k.startswith('qos_overrides.')
         )
         if unknown:
             raise ParameterError(
-                f'{self.get_name()}: unknown parameter {", ".join(unknown)}', 'one of: ' + ', '.join(self._specs)
+                f'{self.get_name()}: unknown parameter {", ".join(unknown)}',
+                'one of: ' + ', '.join([*self._specs, *self._extra]),
             )
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:

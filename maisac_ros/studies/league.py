@@ -80,6 +80,8 @@ class EveMaps:
     direct_cpis: np.ndarray | None = None  # (M',) int
     direct_eve_index: np.ndarray | None = None  # (M',) int
     skipped_no_reference: int = 0  # complete groups with a pulse without a reference sample
+    #: the live decisions' thresholds at their decided cells (at the map maximum for none), as `live`
+    live_threshold: dict[tuple[str, str], dict[tuple[int, int], float]] = field(default_factory=dict)
 
     def by_reference(self) -> dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]]:
         """{'code': (maps, cpis, eve_index), 'direct': ... when the bag has the reference samples}."""
@@ -113,7 +115,7 @@ def eve_maps_from_messages(
     duplicates: set[tuple[int, int]] = set()
     codes: dict[int, np.ndarray] = {}
     designs: list[tuple[int, np.ndarray]] = []
-    live_raw: list[tuple[tuple[str, str], str, int, int]] = []  # (detector, reference), namespace, cpi, cell
+    live_raw: list[tuple[tuple[str, str], str, int, int, float]] = []  # (detector, ref), namespace, cpi, cell, eta
     map_index: dict[tuple[str, int], int] = {}  # (namespace, cpi) -> Eve index
     shas: set[str] = set()
     n_f = sc.doppler_bins_hz.size
@@ -146,7 +148,7 @@ def eve_maps_from_messages(
             di, fi = int(msg.delay_index), int(msg.doppler_index)
             cell = di * n_f + fi if di >= 0 and fi >= 0 else -1
             eve = (str(msg.detector), 'direct' if str(getattr(msg, 'reference', '')) == 'direct' else 'code')
-            live_raw.append((eve, topic.rsplit('/', 1)[0], int(msg.cpi), cell))
+            live_raw.append((eve, topic.rsplit('/', 1)[0], int(msg.cpi), cell, float(msg.threshold)))
         elif name == 'DDMap' and str(msg.observer) == 'eve':
             map_index[(topic.rsplit('/', 1)[0], int(msg.cpi))] = int(msg.observer_index)
     designs.sort(key=lambda d: d[0])
@@ -192,12 +194,14 @@ def eve_maps_from_messages(
     for c, k in sorted(set(keys) | set(direct_keys)):
         per_cpi.setdefault(c, []).append(k)
     live: dict[tuple[str, str], dict[tuple[int, int], int]] = {}
-    for det, ns, c, cell in live_raw:
+    live_threshold: dict[tuple[str, str], dict[tuple[int, int], float]] = {}
+    for det, ns, c, cell, eta in live_raw:
         found = map_index.get((ns, c))
         if found is None and len(per_cpi.get(c, [])) == 1:
             found = per_cpi[c][0]
         if found is not None:
             live.setdefault(det, {})[(c, found)] = cell
+            live_threshold.setdefault(det, {})[(c, found)] = eta
     return EveMaps(
         maps,
         cpis,
@@ -210,6 +214,7 @@ def eve_maps_from_messages(
         direct_cpis=np.array([k[0] for k in direct_keys], int),
         direct_eve_index=np.array([k[1] for k in direct_keys], int),
         skipped_no_reference=skipped_no_reference,
+        live_threshold=live_threshold,
     )
 
 
@@ -249,6 +254,10 @@ class LeagueEntry:
     live_compared: int = 0  # maps that also have a live decision in the bag
     live_agree: int = 0  # ... with the same decided cell
     reference: str = 'code'  # the Eve: 'code' (knows the probing code) | 'direct' (reference channel)
+    #: of the live_compared maps: those whose live threshold (at the live decided cell) is not the
+    #: league's there - the live node ran with other settings than the league's
+    live_threshold_differs: int = 0
+    params: dict[str, Any] = field(default_factory=dict)  # the league's parameters of this detector
 
     @property
     def label(self) -> str:
@@ -275,7 +284,20 @@ class LeagueEntry:
         out.update({f'p_{o}': p[o] for o in OUTCOMES})
         out.update({f'p_{o}_se': se[o] for o in OUTCOMES})
         out['live_compared'], out['live_agree'] = self.live_compared, self.live_agree
+        out['live_threshold_differs'] = self.live_threshold_differs
+        out['params'] = {k: list(v) if isinstance(v, tuple) else v for k, v in self.params.items()}
         return out
+
+    def settings_note(self) -> str | None:
+        """The one line that says the live run used other settings than the league's, or None."""
+        if not self.live_threshold_differs:
+            return None
+        given = ', '.join(f'{k}={v}' for k, v in self.params.items()) or 'its defaults'
+        return (
+            f"the live {self.label} ran with other settings than the league's ({given}): its threshold differs "
+            f"in {self.live_threshold_differs} of the {self.live_compared} CPIs compared; give the live run's "
+            f'with --param {self.detector}.<param>=VALUE (its params.yaml, node eve_{self.detector})'
+        )
 
 
 @dataclass
@@ -353,16 +375,29 @@ def run_league(
     for reference, (eve_maps, cpis, eve_index) in eves.items():
         for name, det in built.items():
             counts = {o: 0 for o in OUTCOMES}
-            entry = LeagueEntry(name, counts, int(eve_maps.shape[0]), reference=reference)
+            entry = LeagueEntry(
+                name, counts, int(eve_maps.shape[0]), reference=reference, params=dict((params or {}).get(name, {}))
+            )
             if eve_maps.shape[0]:
                 dec = decide(det, eve_maps, config.scenario)
                 for code in np.asarray(dec.outcome).ravel():
                     counts[OUTCOMES[int(code)]] += 1
                 live = maps.live.get((name, reference), {})
+                live_eta = maps.live_threshold.get((name, reference), {})
+                eta = None
                 for k, (c, i) in enumerate(zip(cpis, eve_index, strict=True)):
-                    if (int(c), int(i)) in live:
+                    key = (int(c), int(i))
+                    if key in live:
                         entry.live_compared += 1
-                        entry.live_agree += int(live[(int(c), int(i))] == int(dec.cell[k]))
+                        entry.live_agree += int(live[key] == int(dec.cell[k]))
+                        if key in live_eta:
+                            if eta is None:
+                                eta = det.detect(eve_maps)[1].reshape(eve_maps.shape[0], -1)
+                            # the node's threshold at its decided cell (at the map maximum for none)
+                            cell = live[key] if live[key] >= 0 else int(np.argmax(eve_maps[k]))
+                            ours = float(eta[k, cell])
+                            if not math.isclose(ours, live_eta[key], rel_tol=1e-6, abs_tol=1e-300):
+                                entry.live_threshold_differs += 1
             entries.append(entry)
     all_cpis = np.concatenate([c for _, c, _ in eves.values()])
     all_points = np.concatenate([i for _, _, i in eves.values()])
