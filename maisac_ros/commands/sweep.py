@@ -80,5 +80,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         f'seeds x {len(schemes)} schemes): {summary.computed} computed, {summary.reused} already in {out}; '
         f'{summary.seconds:.1f} s' + (f' on {summary.executor}' if summary.computed else '')
     )
+    infeasible = [r for r in summary.rows if not r['feasible']]
+    if infeasible:
+        shown = ', '.join(
+            ' '.join([f'{r["scheme"]} rho={r["rho"]:g} seed={r["seed"]}', *(f'{k}={r[k]}' for k in plan.override_keys)])
+            for r in infeasible[:5]
+        )
+        print(
+            f'{len(infeasible)} of {len(summary.rows)} designs are infeasible (feasible=False in the table): {shown}'
+            + (', ...' if len(infeasible) > 5 else '')
+        )
     print(f'results: {out / "results.json"}, {out / "results.csv"}')
     return 0

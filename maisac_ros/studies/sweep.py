@@ -40,6 +40,7 @@ import itertools
 import json
 import os
 import socket
+import sys
 import time
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import ExitStack
@@ -442,6 +443,20 @@ class SweepStore:
         return stored
 
 
+def task_label(task: SweepTask) -> str:
+    """The task as the progress line shows it: scheme, rho, seed and the grid point's values."""
+    point = ''.join(f' {k}={v!r}' if isinstance(v, str) else f' {k}={v:g}' if isinstance(v, float) else f' {k}={v}'
+                    for k, v in task.overrides)  # fmt: skip
+    return f'{task.scheme} rho={task.rho:g} seed={task.seed}{point}'
+
+
+def infeasible_note(task: SweepTask, design: Design) -> str:
+    """One line for a task whose design breaks a constraint (its row has ``feasible: false``)."""
+    broken = [text for items in design.metrics.get('violations', {}).values() for text in items]
+    shown = '; '.join(broken[:3]) + (f' (and {len(broken) - 3} more)' if len(broken) > 3 else '')
+    return f'infeasible design ({task_label(task)}): {shown or "a constraint is broken"}; its row has feasible=False'
+
+
 def table_row(plan: SweepPlan, task: SweepTask, result: Mapping[str, Any], out: Path) -> dict:
     row = {
         'scheme': task.scheme,
@@ -543,7 +558,13 @@ def run_sweep(
                 computed += 1
                 if on_outcome is not None:
                     on_outcome(task, outcome)
-                bar.set_postfix_str(f'{task.scheme} rho={task.rho:g} seed={task.seed} {outcome.seconds:.1f}s')
+                bar.set_postfix_str(f'{task_label(task)} {outcome.seconds:.1f}s')
+                if not outcome.result['feasible']:
+                    warn_line = f'maisac sweep: warning: {infeasible_note(task, outcome.design)}'
+                    if quiet:
+                        print(warn_line, file=sys.stderr)
+                    else:
+                        bar.write(warn_line, file=sys.stderr)
                 bar.update(1)
                 if time.perf_counter() - last_table >= TABLE_REFRESH_S:
                     write_table(out, plan.columns, rows())
