@@ -306,7 +306,8 @@ def test_evaluate_keeps_its_keys_and_the_same_keys_describe_the_reference_channe
         assert main([*argv, '--seed', '3', '--json', str(out)]) == 0
         reports[reference] = json.loads(out.read_text())
     text = capsys.readouterr().out
-    assert 'Monte Carlo (80 trials): Eve' in text and 'Monte Carlo (80 trials, reference-channel Eve): Eve' in text
+    assert 'Monte Carlo (80 trials = 5 x 16 Eve grid points): Eve' in text
+    assert 'Monte Carlo (80 trials = 5 x 16 Eve grid points, reference-channel Eve): Eve' in text
     code, direct = reports['code'], reports['direct']
     assert set(code) == set(direct) and (code['eve_reference'], direct['eve_reference']) == ('code', 'direct')
     cfg = _config()

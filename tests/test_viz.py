@@ -229,3 +229,28 @@ def test_objective_recomputed_from_design_surrogates():
     msg.scheme = 'b1'  # no AO: no objective
     viz.log_message('maisac_msgs/msg/Design', msg)
     assert 'objective' not in viz._design_metrics
+
+
+def test_view_prints_a_readable_summary_and_how_to_open_the_rrd(tmp_path, capsys, monkeypatch):
+    """Issue 18: `view` printed Python dicts (`maps {'bs': 3, ...}`) and did not say how to open
+    the .rrd. Now: words, and the viewer command (this venv's rerun, which rerun-sdk installs)."""
+    import sys
+    from pathlib import Path
+
+    from maisac_ros.commands.main import main
+    from maisac_ros.resources import project_root
+    from maisac_ros.storage.reader import bag_topics
+
+    bag = project_root() / 'tests' / 'data' / 'bag_before_run_id.mcap'
+    monkeypatch.chdir(tmp_path)
+    assert main(['view', str(bag), '-o', 'run.rrd', '--quiet']) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert not any('{' in line or '}' in line for line in lines), lines
+    counts = bag_topics(bag)
+    n_eve = counts['/maisac/eve/paper/dd_map']['count']
+    assert lines[1] == f'  DD maps: BS {counts["/maisac/bs/dd_map"]["count"]}, Eve {n_eve}; decisions: ' + (
+        f'BS {counts["/maisac/bs/detection"]["count"]}, Eve paper {counts["/maisac/eve/paper/detection"]["count"]}'
+    )
+    viewer = Path(sys.executable).parent / 'rerun'
+    assert viewer.is_file()
+    assert lines[-1] == f'wrote run.rrd; open it with: {viewer} run.rrd'

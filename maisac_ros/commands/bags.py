@@ -217,17 +217,13 @@ def cmd_view(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    s = stats.summary()
-    print(
-        f'{shown(bag)}: logged {s["messages"]} messages ({s["ignored"]} not shown) over {s["cpis"]} '
-        f'CPIs; maps {s["maps"]}, decisions {s["detections"]}'
-    )
+    print(view_summary(stats.summary(), shown(bag)))
     if stats.other_runs:
         from maisac_ros.storage.runs import RunSelection
 
         print(RunSelection(stats.run_id, 0, stats.other_runs).describe())
     if args.output:
-        print(f'wrote {shown(args.output)}')
+        print(f'wrote {shown(args.output)}; open it with: {rerun_command()} {shown(args.output)}')
     if args.serve:
         print('serving; Ctrl-C to stop')
         try:
@@ -237,6 +233,29 @@ def cmd_view(args: argparse.Namespace) -> int:
             pass
         rec.disconnect()
     return 0
+
+
+def _names(counts: dict[str, int], labels: dict[str, str]) -> str:
+    return ', '.join(f'{labels.get(k, "Eve " + k)} {n}' for k, n in sorted(counts.items())) or 'none'
+
+
+def view_summary(s: dict, bag: str) -> str:
+    """What `view` logged, in words (`viz.rerun.ViewStats.summary`)."""
+    lines = [
+        f'{bag}: logged {s["messages"]} messages over {s["cpis"]} CPIs'
+        + (f' ({s["ignored"]} more of topics the view does not show)' if s['ignored'] else ''),
+        f'  DD maps: {_names(s["maps"], {"bs": "BS", "eve": "Eve"})}; '
+        f'decisions: {_names(s["detections"], {"bs": "BS"})}',
+    ]
+    return '\n'.join(lines)
+
+
+def rerun_command() -> str:
+    """How to open a .rrd: the rerun viewer of this venv (rerun-sdk ships it), else ``rerun``."""
+    import sys
+
+    viewer = Path(sys.executable).parent / 'rerun'
+    return shown(viewer) if viewer.is_file() else 'rerun'
 
 
 # --- league -----------------------------------------------------------------------------------

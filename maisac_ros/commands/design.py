@@ -148,7 +148,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     )
     if args.trials is not None:
         print(
-            f'  Monte Carlo ({r["trials"]} trials{EVE_LABELS[r["eve_reference"]]}): '
+            f'  Monte Carlo ({r["trials"]} trials = {args.trials} x {config.scenario.n_eve} Eve grid points'
+            f'{EVE_LABELS[r["eve_reference"]]}): '
             f'Eve P(true)={r["p_eve_true"]:.3f}±{r["p_eve_true_se"]:.3f} '
             f'P(dummy)={r["p_eve_dummy"]:.3f}±{r["p_eve_dummy_se"]:.3f} P(other)={r["p_eve_other"]:.3f} '
             f'P(none)={r["p_eve_none"]:.3f}; BS P_D={r["p_bs_detect"]:.3f}±{r["p_bs_detect_se"]:.3f}'
