@@ -287,3 +287,28 @@ def test_replay_qos_from_metadata_and_fallback():
     assert mixed.reliability == R.BEST_EFFORT and mixed.durability == D.VOLATILE
     assert qos_from_metadata({}, DESIGN_QOS).durability == D.TRANSIENT_LOCAL  # no metadata
     assert qos_from_metadata({}).reliability == R.RELIABLE
+
+
+def test_replay_says_at_once_what_it_waits_for_and_how_long(ros_env):
+    """Issue 18: with nobody listening, `maisac replay` waited 10 s in silence before it sent
+    (about 15 s in all). Now it says within a second what it waits for, for how long and the
+    option; `--wait-timeout 0` plays at once."""
+    bag = project_root() / 'tests' / 'data' / 'bag_before_run_id.mcap'
+    cmd = [sys.executable, '-m', 'maisac_ros.commands.main', 'replay', str(bag), '--rate', '20']
+    proc = subprocess.Popen(cmd + ['--wait-timeout', '4'], env=ros_env, stderr=subprocess.PIPE, text=True)
+    t0 = time.monotonic()
+    try:
+        said = None
+        for line in proc.stderr:
+            if 'waiting up to' in line:
+                said = line
+                break
+        took = time.monotonic() - t0
+        proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert said is not None and 'waiting up to 4 s for a subscriber of any of the ' in said, said
+    assert '(wait_timeout_s; maisac replay --wait-timeout S, 0 = play at once)' in said
+    assert took < 4.0, took  # said before the wait ended (start-up included)
+    r = subprocess.run(cmd + ['--wait-timeout', '0'], env=ros_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and 'waiting up to' not in r.stderr and 'replayed ' in r.stdout, r.stderr
