@@ -100,3 +100,22 @@ def test_a_folder_without_metadata_is_one_line(folder, tmp_path, capsys):
     assert "metadata.yaml lists them) (got 'run_bag_0.mcap')" in capsys.readouterr().err
     assert main(['view', str(folder), '--recover', '-o', str(tmp_path / 'v.rrd')]) == 2
     assert '--recover: must be given with one MCAP file' in capsys.readouterr().err
+
+
+def test_a_sqlite3_rosbag2_folder_is_one_line(tmp_path, capsys):
+    """rosbag2's other storage (rosbags writes it too): named, with what is allowed."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_KILTED)
+    String = store.types['std_msgs/msg/String']
+    bag = tmp_path / 'sqlite_bag'
+    with Writer(bag, version=9) as writer:
+        conn = writer.add_connection('/chatter', 'std_msgs/msg/String', typestore=store)
+        writer.write(conn, 1, store.serialize_cdr(String(data='x'), 'std_msgs/msg/String'))
+    assert main(['bag', 'info', str(bag)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line == (
+        f'maisac bag info: error: BAG {bag}: must be a rosbag2 bag of MCAP files (storage_identifier: mcap) '
+        "(got 'sqlite3 storage')"
+    )
