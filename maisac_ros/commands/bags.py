@@ -17,6 +17,7 @@ from pathlib import Path
 from maisac_ros.commands.options import (
     check_output_dir,
     config_from_args,
+    existing_bag,
     existing_file,
     key_value,
     non_negative_float,
@@ -33,7 +34,7 @@ from maisac_ros.storage.reader import check_bag
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser('replay', help='republish a recorded bag with its timing (player node)')
-    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_bag, metavar='BAG', help='an MCAP file or a rosbag2 bag folder')
     p.add_argument(
         '--rate',
         type=non_negative_float,
@@ -68,13 +69,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         type=non_negative_float,
         default=10.0,
         metavar='S',
-        help='start anyway after this long [s]; 0 = do not wait',
+        help='wait at most this long for the subscribers (said once when it waits), then play anyway [s]; '
+        '0 = play at once (default 10)',
     )
     p.add_argument('--recover', action='store_true', help='the bag is unfinalised (killed recorder)')
-    p.set_defaults(func=cmd_replay)
+    p.set_defaults(func=cmd_replay, starts_ros=True)
 
     p = sub.add_parser('view', help='rerun view of a bag: DD maps, antennas, decisions, SINRs')
-    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_bag, metavar='BAG', help='an MCAP file or a rosbag2 bag folder')
     p.add_argument('-o', '--output', type=output_file('.rrd'), metavar='RUN.rrd', help='save the recording (.rrd)')
     p.add_argument('--spawn', action='store_true', help='open a rerun viewer')
     p.add_argument('--serve', action='store_true', help='serve the recording over gRPC for a viewer (until Ctrl-C)')
@@ -83,7 +85,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_view)
 
     p = sub.add_parser('league', help="every registered detector on one bag's Eve observations")
-    p.add_argument('bag', type=existing_file, metavar='BAG.mcap')
+    p.add_argument('bag', type=existing_bag, metavar='BAG', help='an MCAP file or a rosbag2 bag folder')
     p.add_argument(
         '-o',
         '--output',
@@ -116,8 +118,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _bag(args: argparse.Namespace) -> Path:
-    """The bag argument, checked: an MCAP file, finalised unless ``--recover`` is given."""
-    return check_bag(args.bag, finalised=not getattr(args, 'recover', False))
+    """The bag argument, checked: an MCAP file or a rosbag2 bag folder, finalised unless
+    ``--recover`` is given (which reads one unfinalised MCAP file)."""
+    recover = getattr(args, 'recover', False)
+    if recover and Path(args.bag).is_dir():
+        raise MaisacInputError('--recover', 'given with one MCAP file (a killed recorder leaves one)', shown(args.bag))
+    return check_bag(args.bag, finalised=not recover)
 
 
 # --- replay -----------------------------------------------------------------------------------
@@ -211,17 +217,13 @@ def cmd_view(args: argparse.Namespace) -> int:
     finally:
         if bar is not None:
             bar.close()
-    s = stats.summary()
-    print(
-        f'{shown(bag)}: logged {s["messages"]} messages ({s["ignored"]} not shown) over {s["cpis"]} '
-        f'CPIs; maps {s["maps"]}, decisions {s["detections"]}'
-    )
+    print(view_summary(stats.summary(), shown(bag)))
     if stats.other_runs:
         from maisac_ros.storage.runs import RunSelection
 
         print(RunSelection(stats.run_id, 0, stats.other_runs).describe())
     if args.output:
-        print(f'wrote {shown(args.output)}')
+        print(f'wrote {shown(args.output)}; open it with: {rerun_command()} {shown(args.output)}')
     if args.serve:
         print('serving; Ctrl-C to stop')
         try:
@@ -231,6 +233,29 @@ def cmd_view(args: argparse.Namespace) -> int:
             pass
         rec.disconnect()
     return 0
+
+
+def _names(counts: dict[str, int], labels: dict[str, str]) -> str:
+    return ', '.join(f'{labels.get(k, "Eve " + k)} {n}' for k, n in sorted(counts.items())) or 'none'
+
+
+def view_summary(s: dict, bag: str) -> str:
+    """What `view` logged, in words (`viz.rerun.ViewStats.summary`)."""
+    lines = [
+        f'{bag}: logged {s["messages"]} messages over {s["cpis"]} CPIs'
+        + (f' ({s["ignored"]} more of topics the view does not show)' if s['ignored'] else ''),
+        f'  DD maps: {_names(s["maps"], {"bs": "BS", "eve": "Eve"})}; '
+        f'decisions: {_names(s["detections"], {"bs": "BS"})}',
+    ]
+    return '\n'.join(lines)
+
+
+def rerun_command() -> str:
+    """How to open a .rrd: the rerun viewer of this venv (rerun-sdk ships it), else ``rerun``."""
+    import sys
+
+    viewer = Path(sys.executable).parent / 'rerun'
+    return shown(viewer) if viewer.is_file() else 'rerun'
 
 
 # --- league -----------------------------------------------------------------------------------
@@ -273,6 +298,10 @@ def cmd_league(args: argparse.Namespace) -> int:
     result = run_league(maps, config, args.detectors, params)
     result.bag = str(bag)
     print(league_table(result))
+    for entry in result.entries:
+        note = entry.settings_note()
+        if note:
+            warn('league', note)
     paths = save_league(result, out_dir)
     print('wrote ' + ', '.join(shown(p) for p in paths.values()))
     return 0

@@ -54,13 +54,15 @@ from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import QOS_CLASSES
-from maisac_ros.storage.reader import BagMessage, bag_topics, read_bag
+from maisac_ros.storage.reader import BagMessage, bag_files, bag_topics, read_bag
 from maisac_ros.storage.recovery import recover_bag
 
 __all__ = ['PlayerNode', 'main', 'parse_remaps', 'qos_from_metadata', 'select_topics']
 
 #: Depth of replay publishers on volatile topics (= PULSE_QOS, ≥ any recorded publisher).
 PLAY_DEPTH = 1024
+#: Without its subscribers after this long, the player says once what it waits for [s].
+WAIT_NOTE_AFTER_S = 0.5
 
 
 def parse_remaps(pairs: Sequence[str]) -> dict[str, str]:
@@ -139,18 +141,19 @@ def cpi_status_marks(bag: str | Path, topic: str) -> tuple[list[tuple[int, int]]
 
     first: dict[int, int] = {}
     run_id = None
-    with open(bag, 'rb') as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
-            status_run = str(getattr(msg, 'run_id', ''))
-            run_id = status_run if run_id is None else run_id
-            if status_run == run_id:
-                first.setdefault(int(msg.cpi), message.log_time)
+    for file in bag_files(bag):  # a rosbag2 bag folder: its files in order
+        with open(file, 'rb') as f:
+            reader = make_reader(f, decoder_factories=[DecoderFactory()])
+            for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
+                status_run = str(getattr(msg, 'run_id', ''))
+                run_id = status_run if run_id is None else run_id
+                if status_run == run_id:
+                    first.setdefault(int(msg.cpi), message.log_time)
     return sorted((t, k) for k, t in first.items()), run_id or ''
 
 
 PARAMS = (
-    Param('bag', '', 'MCAP file to play', path='in'),
+    Param('bag', '', 'MCAP file or rosbag2 bag folder (metadata.yaml + .mcap files) to play', path='in'),
     Param('rate', 1.0, 'time factor (2 = twice as fast); 0 = as fast as consumers acknowledge', lo=0.0),
     Param('topics', [''], 'topics/patterns to play (all if empty)'),
     Param('exclude', [''], 'topics/patterns not to play'),
@@ -175,8 +178,10 @@ class PlayerNode(ParamNode):
         super().__init__('player', PARAMS, **kwargs)
         params = self.params
         self.bag = Path(params.bag)
-        if not self.bag.is_file():
-            raise self.invalid('bag', 'an existing .mcap file', params.bag)
+        if not (self.bag.is_file() or self.bag.is_dir()):
+            raise self.invalid('bag', 'an existing .mcap file or rosbag2 bag folder', params.bag)
+        if params.recover and self.bag.is_dir():
+            raise self.invalid('recover', 'false for a rosbag2 bag folder (recover reads one MCAP file)', True)
         self.rate = params.rate
         self.loop = params.loop
         self.min_subscribers = params.min_subscribers
@@ -270,7 +275,9 @@ class PlayerNode(ParamNode):
         missing = [t for t in self.wait_for if t not in by_name]
         if missing:
             self.get_logger().warning(f'wait_for topics not played: {missing}')
-        deadline = time.monotonic() + self.wait_timeout_s
+        started = time.monotonic()
+        deadline = started + self.wait_timeout_s
+        said = False
         while self.running:
             counts = [o.publisher.get_subscription_count() for o in (targets or self.outs.values())]
             ok = (
@@ -282,6 +289,9 @@ class PlayerNode(ParamNode):
             if ok:
                 time.sleep(self.settle_s)
                 return True
+            if not said and time.monotonic() - started >= WAIT_NOTE_AFTER_S:
+                said = True
+                self.get_logger().warning(self.waiting_note(targets))
             if time.monotonic() > deadline:
                 missing = sorted(self.ready_nodes - self._ready_seen)
                 self.get_logger().warning(
@@ -295,6 +305,22 @@ class PlayerNode(ParamNode):
             else:
                 time.sleep(0.02)
         return False
+
+    def waiting_note(self, targets: Sequence[_Out]) -> str:
+        """The one line that says what the player waits for, and how long at most."""
+        if targets:
+            what = f'{self.min_subscribers} subscriber(s) on each of {", ".join(o.name for o in targets)}'
+        elif self.min_subscribers > 0:
+            what = f'a subscriber of any of the {len(self.outs)} played topics'
+        else:
+            what = ''
+        if self.ready_nodes:
+            nodes = f'the ready announcement of {", ".join(sorted(self.ready_nodes))}'
+            what = f'{what} and {nodes}' if what else nodes
+        return (
+            f'waiting up to {self.wait_timeout_s:g} s for {what} before playing, then playing anyway '
+            '(wait_timeout_s; maisac replay --wait-timeout S, 0 = play at once)'
+        )
 
     # --- playing --------------------------------------------------------------------------
 

@@ -38,7 +38,7 @@ from maisac_ros.ros.activity import ActivityBeat
 from maisac_ros.ros.codec import encode_cpi_status, run_id_reader, sim_stamp
 from maisac_ros.ros.convert import FRAME_ID, cpi_end_stamp
 from maisac_ros.ros.cpi_assembly import ClosedCpi
-from maisac_ros.ros.environment import prepare_node_process
+from maisac_ros.ros.environment import check_domain_id, prepare_node_process
 from maisac_ros.ros.matching import parse_endpoints, unmatched_subscribers
 from maisac_ros.ros.params import COMMON_PARAMS, EMULATOR_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
@@ -73,6 +73,8 @@ class ParamNode(Node):
         values = {}
         for spec in self._specs.values():
             values[spec.name] = self._declare(spec)
+        self._extra = self.declare_extra(SimpleNamespace(**values))  # parameters known only now
+        values.update(self._extra)
         self._check_unknown_overrides()
         self.params = SimpleNamespace(**values)
         self.add_on_set_parameters_callback(self._on_set_parameters)
@@ -116,6 +118,11 @@ class ParamNode(Node):
             raise ParameterError(f'{self.get_name()}.{spec.name}', spec.allowed(), value)
         return value
 
+    def declare_extra(self, values: SimpleNamespace) -> dict[str, Any]:
+        """Hook: declare parameters that depend on the declared ones' values (an Eve node: its
+        detector's), read-only; returns {name: value} (they join ``self.params``)."""
+        return {}
+
     def coerce(self, spec: Param, value: Any) -> Any:
         """rclpy value -> the spec's Python type (`Param.coerce`)."""
         return spec.coerce(value, f'{self.get_name()}.{spec.name}')
@@ -125,11 +132,15 @@ class ParamNode(Node):
         unknown = sorted(
             k
             for k in overrides
-            if k not in self._specs and k not in IGNORED_OVERRIDES and not k.startswith('qos_overrides.')
+            if k not in self._specs
+            and k not in self._extra
+            and k not in IGNORED_OVERRIDES
+            and not k.startswith('qos_overrides.')
         )
         if unknown:
             raise ParameterError(
-                f'{self.get_name()}: unknown parameter {", ".join(unknown)}', 'one of: ' + ', '.join(self._specs)
+                f'{self.get_name()}: unknown parameter {", ".join(unknown)}',
+                'one of: ' + ', '.join([*self._specs, *self._extra]),
             )
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -375,6 +386,11 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
     or input (one line on stderr), or the node's own ``exit_code``.
     """
     prepare_node_process()  # LOCALHOST discovery, log dir, SCHED_BATCH: before rclpy
+    try:
+        check_domain_id()  # one line, not Fast DDS's port errors
+    except MaisacInputError as err:
+        print(f'{name}: error: {err}', file=sys.stderr)
+        return 2
     import signal
 
     import rclpy
@@ -430,13 +446,13 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
             finally:
                 if profile is not None:
                     profile()
-            code = int(node.exit_code or 0)
             if isinstance(node, EmulatorNode):
                 node.wait_for_acks(EXIT_ACK_TIMEOUT_S)
             node.get_logger().info(
                 f'exiting ({"signal" if holder["signals"] else "done"}); CPU time {time.process_time():.2f} s'
             )
-            node.shutdown()
+            node.shutdown()  # may still fail (the recorder's last chunk on a full disk: exit_code 1)
+            code = int(node.exit_code or 0)
             executor.remove_node(node)
             node.destroy_node()
             return code
