@@ -22,7 +22,8 @@ from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import initial_design
 from maisac_ros.model.surrogates import map_regions
-from maisac_ros.simulation.cpi import channel_cpi, measured_dl_sinr, simulate_cpi, transmit_cpi
+from maisac_ros.simulation.cpi import channel_cpi, simulate_cpi, transmit_cpi
+from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 
 EVE_ACTUAL = 5  # grid index of "the" Eve in the synthetic run
 LIVE_DETECTORS = ('paper', 'ca_cfar')
@@ -274,7 +275,8 @@ def synthetic_run(
                 t_end,
             )
         )
-        sinr = measured_dl_sinr(rx['y_ue'], s_dl)
+        link = measured_dl_sinr(rx['y_ue'], s_dl, design.code, dl_stream_gains(design.w, design.p_tx, sc))
+        design_sinr = np.asarray(design.metrics['sinr_dl'])
         out.append(
             (
                 '/maisac/link_report',
@@ -283,10 +285,13 @@ def synthetic_run(
                     header=header(t_end),
                     cpi=cpi,
                     design_id='d0',
-                    sinr_dl_measured=float64_to_seq(sinr),
-                    sinr_dl_min_pulse=float64_to_seq(sinr),
-                    sinr_dl_design=float64_to_seq(np.min(np.asarray(design.metrics['sinr_dl']), axis=0)),
+                    sinr_dl_measured=float64_to_seq(link.sinr),
+                    sinr_dl_min_pulse=float64_to_seq(link.sinr_min_pulse),
+                    sinr_dl_design=float64_to_seq(design_sinr.min(axis=0)),
                     complete=True,
+                    sinr_dl_measured_se=float64_to_seq(link.sinr_se),
+                    sinr_dl_design_mean=float64_to_seq(design_sinr.mean(axis=0)),
+                    floor_dl_measured_w=float64_to_seq(link.floor_w),
                 ),
                 t_end,
             )

@@ -23,6 +23,7 @@ from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import Design
 from maisac_ros.model.signals import eve_reference, propagate, qpsk, transmit
 from maisac_ros.model.surrogates import map_regions
+from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 
 __all__ = [
     'STREAM_CHANNEL',
@@ -31,7 +32,6 @@ __all__ = [
     'channel_cpi',
     'cpi_rng',
     'eve_map',
-    'measured_dl_sinr',
     'simulate_cpi',
     'transmit_cpi',
 ]
@@ -96,17 +96,6 @@ def eve_map(z_eve: np.ndarray, r_eve: np.ndarray | None, code: np.ndarray, confi
     return dd_map(z_eve, code, config.scenario)
 
 
-def measured_dl_sinr(y_ue: np.ndarray, s_dl: np.ndarray) -> np.ndarray:
-    """Per-user SINR estimated from one CPI of received samples and the user's own symbols.
-
-    y_ue, s_dl : (L, K). The wanted gain is the least-squares fit of y_k onto s_k; the rest of
-    y_k is interference plus noise.
-    """
-    gain = np.sum(y_ue * np.conj(s_dl), axis=0) / np.sum(np.abs(s_dl) ** 2, axis=0)
-    residual = y_ue - gain * s_dl
-    return np.abs(gain) ** 2 * np.mean(np.abs(s_dl) ** 2, axis=0) / np.mean(np.abs(residual) ** 2, axis=0)
-
-
 @dataclass(frozen=True)
 class CpiResult:
     eve_map: np.ndarray  # (N_E, D, F)
@@ -114,7 +103,10 @@ class CpiResult:
     bs_map: np.ndarray  # (D, F)
     bs_detected: bool
     bs_threshold: float
-    sinr_dl_measured: np.ndarray  # (K_dl,)
+    sinr_dl_measured: np.ndarray  # (K_dl,) the UE's estimate (simulation.dl_sinr, docs/model.md §10)
+    sinr_dl_measured_se: np.ndarray  # (K_dl,)
+    sinr_dl_min_pulse: np.ndarray  # (K_dl,)
+    dl_floor_w: np.ndarray  # (K_dl,) measured UL interference + noise [W]
 
 
 def simulate_cpi(
@@ -129,11 +121,15 @@ def simulate_cpi(
     detector = eve_detector or PaperDetector.for_eve(regions, sen.beta_th)
     bs_map = bs_sampled_reference(design.code, design.p_tx, config).map(rx['y_bs_comb'])  # sensing.bs_receiver
     detected, eta = bs_detection(bs_map, regions, sen.beta_th, sc.true_index)
+    link = measured_dl_sinr(rx['y_ue'], s_dl, design.code, dl_stream_gains(design.w, design.p_tx, sc))
     return CpiResult(
         eve_power,
         decide(detector, eve_power, sc),
         bs_map,
         bool(detected),
         float(eta),
-        measured_dl_sinr(rx['y_ue'], s_dl),
+        link.sinr,
+        link.sinr_se,
+        link.sinr_min_pulse,
+        link.floor_w,
     )
