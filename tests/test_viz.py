@@ -108,6 +108,7 @@ def test_scalars_every_cpi(viewed):
         '/link/sinr_db/measured/k0',
         '/link/sinr_db/measured/k1',
         '/link/sinr_db/design/k0',
+        '/link/sinr_db/design_mean/k1',
         '/optimizer/psi_eve',
         '/optimizer/sinr_bs',
         '/optimizer/objective',

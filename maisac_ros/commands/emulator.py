@@ -502,7 +502,33 @@ def bag_account(bag: Path, summary: dict | None) -> list[str]:
 
 # ------------------------------------------------------------------------------------ demo
 def _db(x: float) -> str:
+    if np.isnan(x):
+        return '       n/a'
     return f'{10 * np.log10(x):6.2f} dB' if x > 0 else '   -inf dB'
+
+
+def ue_table(ue: dict) -> list[str]:
+    """The DL users' lines of the summary: the measured SINR (mean over CPIs ± its standard error)
+    beside the design's closed form of the same quantity, the mean per-pulse SINR
+    (docs/model.md §10), their gap in standard errors, and the minimum over pulses."""
+    n, measured = ue.get('cpis', 0), ue.get('sinr_dl_mean') or []
+    if not measured:
+        return ['DL users: no measured SINR received']
+    nan = [float('nan')] * len(measured)
+    design, se, z = ue.get('sinr_dl_design_mean') or nan, ue.get('sinr_dl_se') or nan, ue.get('sinr_dl_z') or nan
+    min_measured, min_design = ue.get('sinr_dl_min_pulse_mean') or nan, ue.get('sinr_dl_design_min') or nan
+    lines = [
+        f"DL SINR over {n} CPI{'s' if n != 1 else ''}: measured = the UEs' estimate of the per-pulse SINR averaged "
+        'over the CPI (mean ± standard error), design = its closed form (docs/model.md §10)',
+        f'{"DL user":<9}{"measured (mean ± se)":>33}{"design (mean)":>23}{"gap / se":>10}'
+        f'{"min over pulses: measured":>28}{"design":>9}',
+    ]
+    for k, m in enumerate(measured):
+        lines.append(
+            f'{k:<9}{f"{m:.3f} ± {se[k]:.2g}":>20} ({_db(m)}){design[k]:>10.3f} ({_db(design[k])})'
+            f'{z[k]:>+10.1f}{min_measured[k]:>28.3f}{min_design[k]:>9.3f}'
+        )
+    return lines
 
 
 def summary_table(summary: dict, params: dict) -> str:
@@ -521,14 +547,17 @@ def summary_table(summary: dict, params: dict) -> str:
         f'design: {first}, then {then}',
         '',
     ]
+    name_w = max(14, max((len(d) for d in summary['detectors']), default=0) + 2)  # a long name never glues
     lines.append(
-        f'{"Eve detector":<14}{"CPIs":>6}' + ''.join(f'{o:>8}' for o in OUTCOMES) + f'{"P(true)":>10}{"P(dummy)":>10}'
+        f'{"Eve detector":<{name_w}}{"CPIs":>6}'
+        + ''.join(f'{o:>8}' for o in OUTCOMES)
+        + f'{"P(true)":>10}{"P(dummy)":>10}'
     )
     for d in summary['detectors']:
         e = summary['eve'][d]
         n = max(e['cpis'], 1)
         lines.append(
-            f'{d:<14}{e["cpis"]:>6}'
+            f'{d:<{name_w}}{e["cpis"]:>6}'
             + ''.join(f'{e[o]:>8}' for o in OUTCOMES)
             + f'{e["true"] / n:>10.3f}{e["dummy"] / n:>10.3f}'
         )
@@ -540,11 +569,7 @@ def summary_table(summary: dict, params: dict) -> str:
         else 'BS  no detections received',
         '',
     ]
-    ue = summary['ue']
-    lines.append(f'{"DL user":<9}{"measured SINR (mean)":>26}{"design SINR (min over pulses)":>34}')
-    design_sinr = ue['sinr_dl_design_min'] or [float('nan')] * len(ue['sinr_dl_mean'])
-    for k, (m, d) in enumerate(zip(ue['sinr_dl_mean'], design_sinr, strict=True)):
-        lines.append(f'{k:<9}{m:>14.3f} ({_db(m)}){d:>20.3f} ({_db(d)})')
+    lines += ue_table(summary['ue'])
     lines.append('')
     lost = {n: v['pulses_lost'] for n, v in summary['nodes'].items()}
     bad = {n: v['malformed'] for n, v in summary['nodes'].items() if v['malformed']}
@@ -563,12 +588,18 @@ def summary_table(summary: dict, params: dict) -> str:
         lines.append(f'another run on this ROS domain: {other} ({", ".join(nodes)})')
     rows = summary['per_cpi']
     if rows and len(rows) <= 50:
+        widths = [max(10, len(d) + 2) for d in summary['detectors']]
         lines += [
             '',
-            f'{"CPI":>4}  {"design":<20}' + ''.join(f'{d:>10}' for d in summary['detectors']) + f'{"BS":>6}  SINR_DL',
+            f'{"CPI":>4}  {"design":<20}'
+            + ''.join(f'{d:>{w}}' for d, w in zip(summary['detectors'], widths, strict=True))
+            + f'{"BS":>6}  SINR_DL',
         ]
         for r in rows:
-            eve = ''.join(f'{r["eve"].get(d, {}).get("outcome", "-"):>10}' for d in summary['detectors'])
+            eve = ''.join(
+                f'{r["eve"].get(d, {}).get("outcome", "-"):>{w}}'
+                for d, w in zip(summary['detectors'], widths, strict=True)
+            )
             bs_txt = 'det' if r.get('bs', {}).get('detected') else '-'
             sinr = ' '.join(f'{s:.2f}' for s in r.get('sinr_dl', []))
             lines.append(f'{r["cpi"]:>4}  {r.get("design_id", "")[:20]:<20}{eve}{bs_txt:>6}  {sinr}')

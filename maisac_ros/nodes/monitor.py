@@ -2,7 +2,8 @@
 
 Subscribes to every Eve detector's detections, the BS detection, the link reports and the CPI
 statuses; keeps per CPI the Eve outcome of each detector, whether the BS detected the target,
-the measured DL SINR, each consumer's pulse accounting and the wall-clock (CLOCK_MONOTONIC)
+the measured DL SINR (with its standard error, and the design's closed form of the same
+quantity: docs/model.md §10), each consumer's pulse accounting and the wall-clock (CLOCK_MONOTONIC)
 arrival of the Eve detections. With ``n_cpis`` > 0 it exits 0 once every result of CPIs
 0 .. n_cpis-1 is in (or ``timeout_s`` after the last one arrived). The summary JSON
 (``summary_file``) is rewritten every ``summary_period_s``, at the end and when the node is
@@ -36,6 +37,7 @@ from maisac_ros.ros.codec import peek_design, peek_reference
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import COLLECTOR_QOS, LATCHED_READER_QOS, READY_QOS
+from maisac_ros.simulation.dl_sinr import link_summary
 from maisac_ros.storage.runs import parse_ready
 
 PARAMS = (
@@ -73,7 +75,6 @@ def summarise(
         counts = {o: sum(1 for r in outs if r['outcome'] == o) for o in OUTCOMES}
         eve[d] = {'cpis': len(outs), **counts, 'incomplete': sum(1 for r in outs if not r['complete'])}
     bs = [per_cpi[k]['bs'] for k in cpis if 'bs' in per_cpi[k]]
-    sinr = np.array([per_cpi[k]['sinr_dl'] for k in cpis if per_cpi[k].get('sinr_dl')], float)
     design = [per_cpi[k]['sinr_dl_design'] for k in cpis if per_cpi[k].get('sinr_dl_design')]
     nodes = {}
     for node, per in sorted(statuses.items()):
@@ -97,14 +98,38 @@ def summarise(
             'p_d': float(np.mean([b['detected'] for b in bs])) if bs else None,
         },
         'ue': {
-            'cpis': int(sinr.shape[0]) if sinr.size else 0,
-            'sinr_dl_mean': sinr.mean(axis=0).tolist() if sinr.size else [],
-            'sinr_dl_mean_db': (10 * np.log10(sinr.mean(axis=0))).tolist() if sinr.size else [],
+            **_ue_summary([per_cpi[k] for k in cpis]),
             'sinr_dl_design_min': np.min(design, axis=0).tolist() if design else [],
         },
         'nodes': nodes,
         **({'runs': runs} if runs is not None else {}),
         'per_cpi': [{'cpi': k, **per_cpi[k]} for k in cpis],
+    }
+
+
+def _ue_summary(rows: list[dict]) -> dict:
+    """The DL users' measured SINR over the CPIs that have one, beside the design's closed form of
+    the same quantity (`simulation.dl_sinr.link_summary`; without it in every CPI - reports of
+    older nodes - the measured figures alone)."""
+    rows = [r for r in rows if r.get('sinr_dl')]
+    if not rows:
+        keys = ('sinr_dl_mean', 'sinr_dl_mean_db', 'sinr_dl_se', 'sinr_dl_design_mean', 'sinr_dl_z')
+        return {'cpis': 0, **{key: [] for key in keys}, 'sinr_dl_min_pulse_mean': []}
+    k = len(rows[0]['sinr_dl'])
+    measured = np.array([r['sinr_dl'] for r in rows], float)
+    se = np.array([r.get('sinr_dl_se') or [np.nan] * k for r in rows], float)
+    paired = all(len(r.get('sinr_dl_design_mean') or []) == k for r in rows)
+    design = np.array([r['sinr_dl_design_mean'] for r in rows], float) if paired else None
+    s = link_summary(measured, se, design)
+    min_pulse = [r['sinr_dl_min_pulse'] for r in rows if len(r.get('sinr_dl_min_pulse') or []) == k]
+    return {
+        'cpis': len(rows),
+        'sinr_dl_mean': s['measured'],
+        'sinr_dl_mean_db': (10 * np.log10(s['measured'])).tolist(),
+        'sinr_dl_se': s['se'],
+        'sinr_dl_design_mean': s['design'],
+        'sinr_dl_z': s['z'],
+        'sinr_dl_min_pulse_mean': np.mean(min_pulse, axis=0).tolist() if min_pulse else [],
     }
 
 
@@ -183,7 +208,11 @@ class Monitor(EmulatorNode):
             return
         row = self._row(m.cpi)
         row['sinr_dl'] = list(m.sinr_dl_measured)
+        row['sinr_dl_se'] = list(m.sinr_dl_measured_se)
+        row['sinr_dl_min_pulse'] = list(m.sinr_dl_min_pulse)
         row['sinr_dl_design'] = list(m.sinr_dl_design)
+        row['sinr_dl_design_mean'] = list(m.sinr_dl_design_mean)
+        row['floor_dl_w'] = list(m.floor_dl_measured_w)
         row['design_id'] = m.design_id
         row['link_complete'] = m.complete
         self.check_done()

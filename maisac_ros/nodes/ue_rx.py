@@ -1,34 +1,47 @@
-"""ue_rx: the DL users' receivers — measured SINR per user per CPI.
+"""ue_rx: the DL users' receivers — measured SINR per user per CPI (docs/model.md §10).
 
 Per CPI it pairs each user's L observations y_k[l] with the DL symbols s_k[l] of the CPI's
-DlReference (bs_tx publishes it once per CPI: the known reference of a data-aided measurement)
-and calls ``simulation.cpi.measured_dl_sinr(y, s)`` on the pulses that are complete; the LinkReport
-also carries the design's closed-form SINR (min over pulses, from the design's metrics). The
+DlReference (bs_tx publishes it once per CPI: the known reference of a data-aided measurement),
+takes the per-pulse effective channels of every stream at the user from the design in force
+(its W and trajectory, /maisac/design) and the user's position (its observations'), and calls
+``simulation.dl_sinr.measured_dl_sinr`` on the pulses that are complete: the per-pulse SINR averaged
+over the CPI, its standard error, the smallest per-pulse estimate and the measured UL
+interference + noise floor. The LinkReport also carries the design's closed-form SINR (min and
+mean over pulses, from the design's metrics): the mean is what the measurement estimates. The
 reference fills the ``symbols`` part of all L pulses at once, so a lost or malformed one leaves
 the CPI incomplete, like a lost observation; it also announces the CPI (a CPI whose every
-observation was lost is still reported), so ue_rx needs no probing reference.
-``sinr_dl_min_pulse`` is left empty: one pulse gives no SINR estimate.
+observation was lost is still reported), so ue_rx needs no probing reference. A CPI with fewer
+than 2 complete pulses, or whose design ue_rx has not received, is reported without a
+measurement (empty lists).
 """
 
 from __future__ import annotations
 
-import json
+from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import Design as DesignMsg
 from maisac_msgs.msg import DlReference, LinkReport, Observation
 from rclpy.serialization import deserialize_message
 
+from maisac_ros.model.design import Design
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import OBSERVATION_TYPE, MalformedMessage, decode_observation_scalar, peek_cpi, peek_design
-from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex
+from maisac_ros.ros.codec import OBSERVATION_TYPE, MalformedMessage, decode_observation, peek_cpi, peek_design
+from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex, msg_to_design
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import cpi_assembly_params
 from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS, REPORT_WRITER_QOS
-from maisac_ros.simulation.cpi import measured_dl_sinr
+from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 
 PARAMS = (*cpi_assembly_params('a message'),)
+KEPT_DESIGNS = 64  # designs remembered by id (free timing: CPIs in flight use older ones)
+
+
+class KnownDesign(NamedTuple):
+    design: Design
+    sinr_min: list[float]  # the design's closed-form per-pulse SINR: min over pulses, per user
+    sinr_mean: list[float]  # ... and its mean over pulses (what the measurement estimates)
 
 
 class UeRx(EmulatorNode):
@@ -37,7 +50,7 @@ class UeRx(EmulatorNode):
         sc = self.config.scenario
         self.parts = ('symbols',) + tuple(f'ue{k}' for k in range(sc.k_dl))
         self.assembler = CpiAssembler(sc.n_pulses, self.parts, self.params.max_open_cpis, self.params.cpi_timeout_s)
-        self.design_sinr: dict[str, list[float]] = {}  # design_id -> min over pulses, per user
+        self.designs: dict[str, KnownDesign] = {}  # by design_id, the last KEPT_DESIGNS
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
         sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
@@ -49,19 +62,23 @@ class UeRx(EmulatorNode):
         peek = peek_design(buf)
         if peek is not None and not self.admit(peek[2], topics.DESIGN):
             return
-        if peek is not None and peek[0] in self.design_sinr:
+        if peek is not None and peek[0] in self.designs:
             return  # the same design again (lockstep)
         try:
             msg = deserialize_message(buf, DesignMsg)
-            sinr = np.asarray(json.loads(msg.metrics_json).get('sinr_dl', []), float)
-        except (ValueError, TypeError):
+            design = msg_to_design(msg, self.config)
+            sinr = np.asarray(design.metrics.get('sinr_dl', []), float)
+        except (ValueError, TypeError) as err:
+            self.dropped('Design', err)
             return
         if peek is None and not self.admit(msg.run_id, topics.DESIGN):
             return
-        if sinr.ndim == 2 and sinr.shape[1] == self.config.scenario.k_dl:
-            self.design_sinr[msg.design_id] = sinr.min(axis=0).tolist()
-            if len(self.design_sinr) > 64:
-                self.design_sinr.pop(next(iter(self.design_sinr)))
+        ok = sinr.ndim == 2 and sinr.shape[1] == self.config.scenario.k_dl
+        self.designs[msg.design_id] = KnownDesign(
+            design, sinr.min(axis=0).tolist() if ok else [], sinr.mean(axis=0).tolist() if ok else []
+        )
+        if len(self.designs) > KEPT_DESIGNS:
+            self.designs.pop(next(iter(self.designs)))
 
     def on_reference(self, msg: DlReference) -> None:
         if not self.admit(msg.run_id, topics.DL_REFERENCE):
@@ -80,7 +97,7 @@ class UeRx(EmulatorNode):
     def on_obs(self, buf: bytes) -> None:
         sc = self.config.scenario
         try:
-            o = decode_observation_scalar(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            o = decode_observation(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
             if o.observer_index >= sc.k_dl:
                 raise MalformedMessage(
                     'Observation.observer_index', f'{o.observer_index} is not a DL user (K_dl = {sc.k_dl})'
@@ -92,34 +109,51 @@ class UeRx(EmulatorNode):
             return
         if not self.admit(o.run_id, topics.OBS_UE):
             return
-        self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
+        self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', (o.combined, o.position_m)))
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())
 
     def _handle(self, closed: list[ClosedCpi]) -> None:
-        sc = self.config.scenario
         for c in closed:
-            rows = np.flatnonzero(c.present())
             design_id = next((s[1] for s in c.parts['symbols'] if s is not None), '')
-            measured: list[float] = []
-            if rows.size:
-                s = np.array([c.parts['symbols'][l][0] for l in rows])  # (n, K)
-                y = np.array([[c.parts[f'ue{k}'][l] for k in range(sc.k_dl)] for l in rows])
-                measured = measured_dl_sinr(y, s).tolist()
+            known = self.designs.get(design_id)
+            est = self._measure(c, known)
             self.pub.publish(
                 LinkReport(
                     header=header(cpi_end_stamp(self.config, c.cpi)),
                     run_id=self.run_gate.run_id,
                     cpi=c.cpi,
                     design_id=design_id,
-                    sinr_dl_measured=measured,
-                    sinr_dl_min_pulse=[],
-                    sinr_dl_design=self.design_sinr.get(design_id, []),
+                    sinr_dl_measured=[] if est is None else est.sinr.tolist(),
+                    sinr_dl_min_pulse=[] if est is None else est.sinr_min_pulse.tolist(),
+                    sinr_dl_design=known.sinr_min if known else [],
                     complete=c.complete,
+                    sinr_dl_measured_se=[] if est is None else est.sinr_se.tolist(),
+                    sinr_dl_design_mean=known.sinr_mean if known else [],
+                    floor_dl_measured_w=[] if est is None else est.floor_w.tolist(),
                 )
             )
             self.publish_status(c)
+
+    def _measure(self, c: ClosedCpi, known: KnownDesign | None):
+        """The CPI's `DlSinrEstimate` on its complete pulses; None without 2 of them or the design."""
+        sc = self.config.scenario
+        present = c.present()
+        if present.sum() < 2:
+            return None
+        if known is None:
+            self.warn_throttled('no design', f'CPI {c.cpi}: design not received, no SINR measured')
+            return None
+        users = [c.parts[f'ue{k}'] for k in range(sc.k_dl)]
+        positions = np.array([next(o[1] for o in obs if o is not None) for obs in users])  # (K, 3): where each is
+        y = np.zeros((sc.n_pulses, sc.k_dl), complex)
+        s = np.zeros((sc.n_pulses, sc.k_dl), complex)
+        for l in np.flatnonzero(present):
+            s[l] = c.parts['symbols'][l][0]
+            y[l] = [obs[l][0] for obs in users]
+        d = known.design
+        return measured_dl_sinr(y, s, d.code, dl_stream_gains(d.w, d.p_tx, sc, positions), present)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -23,7 +23,9 @@ Entities (the default blueprint `default_blueprint` lays them out in four column
                     3 none); ``decisions/bs_detected`` 1/0.
 * ``observations/eve/reference_db/<index>``  Eve's direct-path reference power |r_E[l]|^2 [dB]
                     per pulse (Observation.reference), per Eve grid index.
-* ``link/sinr_db/{measured,design}/k<k>``  per-user DL SINR [dB] per CPI (LinkReport).
+* ``link/sinr_db/{measured,design_mean,design}/k<k>``  per-user DL SINR [dB] per CPI (LinkReport):
+                    the measured per-pulse SINR averaged over the CPI, the design's closed form of
+                    the same and the design's minimum over pulses (docs/model.md §10).
 * ``optimizer/{objective,psi_eve,sinr_bs}``  metrics of the design in force, logged at every
                     CPI (Design.metrics_json; the objective is Phi of the scheme's last AO stage,
                     recomputed from the design's surrogates when the JSON has none).
@@ -526,7 +528,12 @@ class RerunLogger:
 
     def _on_LinkReport(self, msg: Any) -> None:
         self._time(int(msg.cpi), _stamp_s(msg))
-        for kind, values in (('measured', msg.sinr_dl_measured), ('design', msg.sinr_dl_design)):
+        series = (
+            ('measured', msg.sinr_dl_measured),
+            ('design_mean', getattr(msg, 'sinr_dl_design_mean', [])),  # [] in bags from before it
+            ('design', msg.sinr_dl_design),
+        )
+        for kind, values in series:
             for k, v in enumerate(_arr(values)):
                 if v > 0:
                     self._scalar(f'link/sinr_db/{kind}/k{k}', 10 * math.log10(v))

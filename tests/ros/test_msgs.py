@@ -153,6 +153,9 @@ def build(name: str, rng: np.random.Generator):
             sinr_dl_min_pulse=[0.1, 0.05],
             sinr_dl_design=[0.31, 0.19],
             complete=True,
+            sinr_dl_measured_se=[0.01, 0.004],
+            sinr_dl_design_mean=[0.32, 0.21],
+            floor_dl_measured_w=[1.0e-3, 1.1e-3],
         )
     if name == 'CpiStatus':
         return M.CpiStatus(

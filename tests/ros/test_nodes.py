@@ -2,7 +2,8 @@
 
 * lockstep with a fixed design: every pulse arrives; Eve's DD maps and decisions (two
   detectors, and the paper rule of the reference-channel Eve), the BS map/detection and the UE
-  SINRs equal `simulation.cpi.simulate_cpi` (1e-9) with the matching `sensing.eve_reference`;
+  SINRs (estimate, se, per-pulse minimum, floor; a static and a moving design) equal
+  `simulation.cpi.simulate_cpi` (1e-9) with the matching `sensing.eve_reference`;
 * the optimizer's design arrives before CPI 0 and every later one satisfies the constraints;
 * free mode at full speed reports its lost pulses (per CPI, per consumer) and never passes an
   incomplete CPI off as complete;
@@ -42,7 +43,8 @@ from maisac_ros.ros import convert, topics
 from maisac_ros.ros.convert import msg_to_design
 from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
-from maisac_ros.simulation.cpi import measured_dl_sinr, simulate_cpi, transmit_cpi
+from maisac_ros.simulation.cpi import simulate_cpi, transmit_cpi
+from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 from maisac_ros.storage.design_file import save_design
 from maisac_ros.storage.runs import parse_ready
 
@@ -262,9 +264,18 @@ def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
                 bs = {m.cpi: m for m in probe.got['bs_det']}[k]
                 assert (bs.outcome == 'true') == ref.bs_detected
                 np.testing.assert_allclose(bs.threshold, ref.bs_threshold, rtol=1e-9)
-                link = {m.cpi: m for m in probe.got['link']}[k]
-                np.testing.assert_allclose(link.sinr_dl_measured, ref.sinr_dl_measured, rtol=1e-9)
-                np.testing.assert_allclose(link.sinr_dl_design, np.min(design.metrics['sinr_dl'], axis=0), rtol=1e-9)
+                assert_link_equals_core({m.cpi: m for m in probe.got['link']}[k], ref, design)
+
+
+def assert_link_equals_core(link, ref, design) -> None:
+    """ue_rx's LinkReport of a CPI equals `simulate_cpi`'s estimate (1e-9) and the design's closed form."""
+    assert link.complete
+    np.testing.assert_allclose(link.sinr_dl_measured, ref.sinr_dl_measured, rtol=1e-9)
+    np.testing.assert_allclose(link.sinr_dl_measured_se, ref.sinr_dl_measured_se, rtol=1e-9)
+    np.testing.assert_allclose(link.sinr_dl_min_pulse, ref.sinr_dl_min_pulse, rtol=1e-9)
+    np.testing.assert_allclose(link.floor_dl_measured_w, ref.dl_floor_w, rtol=1e-9)
+    np.testing.assert_allclose(link.sinr_dl_design, np.min(design.metrics['sinr_dl'], axis=0), rtol=1e-9)
+    np.testing.assert_allclose(link.sinr_dl_design_mean, np.mean(design.metrics['sinr_dl'], axis=0), rtol=1e-9)
 
 
 def moving_design(config, rho=0.2, seed=42, step_m=0.7e-3):
@@ -288,7 +299,8 @@ def moving_design(config, rho=0.2, seed=42, step_m=0.7e-3):
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_lockstep_graph_equals_core_with_the_aware_bs_receiver(tmp_path, rclpy_context):
     """``sensing.bs_receiver: aware`` for every node: bs_sensing takes each design's Tx trajectory
-    from /maisac/design and its BS map and detection equal `simulate_cpi`'s (1e-9); Eve's too."""
+    from /maisac/design and its BS map and detection equal `simulate_cpi`'s (1e-9); Eve's too, and
+    ue_rx's link reports of this moving design."""
     aware = load_config(overrides={'sensing.bs_receiver': 'aware'})
     design = moving_design(aware)
     path = save_design(tmp_path / 'moving.npz', design)
@@ -309,7 +321,7 @@ def test_lockstep_graph_equals_core_with_the_aware_bs_receiver(tmp_path, rclpy_c
     try:
         launcher.start()
         probe.spin(
-            lambda: all(len(probe.got[k]) >= n_cpis for k in ('map/paper', 'det/paper', 'bs_map', 'bs_det')),
+            lambda: all(len(probe.got[k]) >= n_cpis for k in ('map/paper', 'det/paper', 'bs_map', 'bs_det', 'link')),
             60,
             launcher,
         )
@@ -322,8 +334,10 @@ def test_lockstep_graph_equals_core_with_the_aware_bs_receiver(tmp_path, rclpy_c
     bs_maps = {m.cpi: m for m in probe.got['bs_map']}
     bs_dets = {m.cpi: m for m in probe.got['bs_det']}
     eve_maps = {m.cpi: m for m in probe.got['map/paper']}
+    links = {m.cpi: m for m in probe.got['link']}
     for k in range(n_cpis):
         ref = simulate_cpi(design, aware, eve_m, seed, k)
+        assert_link_equals_core(links[k], ref, design)
         got = convert.msg_to_ddmap(bs_maps[k]).power
         np.testing.assert_allclose(got, ref.bs_map, rtol=1e-9, atol=0)
         assert bs_maps[k].complete and bs_maps[k].pulses_used == L
@@ -628,10 +642,12 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_context):
-    """ue_rx alone; the test plays bs_tx and the channel. CPI 0: a malformed DlReference (NaN) is
-    counted and dropped, the good one follows and the CPI completes. CPI 1: the reference comes
-    after all the observations. CPI 2: one user's observation of pulse 5 never comes. The measured
-    SINRs equal `simulation.cpi.measured_dl_sinr` on the same arrays."""
+    """ue_rx alone; the test plays the optimizer, bs_tx and the channel. CPI 0: a malformed
+    DlReference (NaN) is counted and dropped, the good one follows and the CPI completes. CPI 1:
+    the reference comes after all the observations. CPI 2: one user's observation of pulse 5 never
+    comes. CPI 3: its design was never published: reported, without a measurement. The measured
+    SINRs equal `simulation.dl_sinr.measured_dl_sinr` on the same arrays, with each CPI's design
+    (its own, a static and a moving one) and the users where their observations say they are."""
     # run_id '': ue_rx joins the test's run; ready_subscribers ['']: its readers are the test's probe
     options = GraphOptions(
         detectors=['paper'], monitor=False, run_id='', set_params={'ue_rx': {'ready_subscribers': ['']}}
@@ -641,10 +657,13 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     probe = Probe(rclpy_context, [])
     pub_ref = probe.node.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)
     pub_obs = probe.node.create_publisher(Observation, topics.OBS_UE, PULSE_QOS)
+    pub_design = probe.node.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
     rng = np.random.default_rng(5)
     K = SC.k_dl
-    s = {k: np.exp(0.5j * np.pi * rng.integers(0, 4, (L, K))) for k in range(3)}
-    y = {k: 0.7 * s[k] + 0.05 * (rng.normal(size=(L, K)) + 1j * rng.normal(size=(L, K))) for k in range(3)}
+    designs = {0: initial_design(CONFIG, 0.2, 42), 1: moving_design(CONFIG), 2: initial_design(CONFIG, 0.5, 7)}
+    where = {k: SC.dl_users_m + (0.3 * k) * np.array([1.0, -0.5, 0.0]) for k in range(4)}  # the users move
+    s = {k: np.exp(0.5j * np.pi * rng.integers(0, 4, (L, K))) for k in range(4)}
+    y = {k: 0.2 * s[k] + 0.05 * (rng.normal(size=(L, K)) + 1j * rng.normal(size=(L, K))) for k in range(4)}
 
     def reference(k, symbols):
         return DlReference(
@@ -664,7 +683,7 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
                             n_pulses=L,
                             observer='ue',
                             observer_index=u,
-                            position_m=SC.dl_users_m[u],
+                            position_m=where[k][u],
                             samples=y[k][l, u : u + 1],
                             combined=y[k][l, u],
                             design_id=f'd{k}',
@@ -674,7 +693,9 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     try:
         launcher.start()
         probe.spin(lambda: '/ue_rx' in probe.got['ready'], 60, launcher)
-        time.sleep(0.3)
+        for k, d in designs.items():  # one at a time: the writer keeps only the last
+            pub_design.publish(convert.design_to_msg(d, valid_from_cpi=k, stamp_s=0.0, design_id=f'd{k}'))
+            probe.pump(0.3)
         bad = s[0].copy()
         bad[4, 1] = np.nan
         pub_ref.publish(reference(0, bad))
@@ -686,22 +707,36 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
         pub_ref.publish(reference(1, s[1]))
         pub_ref.publish(reference(2, s[2]))
         observations(2, skip={(5, 1)})
-        probe.spin(lambda: len(probe.got['link']) >= 3 and len(probe.got['status']) >= 3, 30, launcher)
+        pub_ref.publish(reference(3, s[3]))
+        observations(3)
+        probe.spin(lambda: len(probe.got['link']) >= 4 and len(probe.got['status']) >= 4, 30, launcher)
         assert launcher.children[0].proc.poll() is None, 'ue_rx died'
     finally:
         launcher.stop()
         probe.close()
     st = probe.statuses()['ue_rx']
-    assert [(st[k].pulses_received, st[k].pulses_dropped_malformed, st[k].complete) for k in range(3)] == [
+    assert [(st[k].pulses_received, st[k].pulses_dropped_malformed, st[k].complete) for k in range(4)] == [
         (L, 1, True),
         (L, 0, True),
         (L - 1, 0, False),
+        (L, 0, True),
     ]
     link = {m.cpi: m for m in probe.got['link']}
-    present = np.arange(L) != 5
-    for k, rows in ((0, slice(None)), (1, slice(None)), (2, present)):
+    for k, present in ((0, None), (1, None), (2, np.arange(L) != 5)):
+        d = designs[k]
         assert link[k].design_id == f'd{k}' and link[k].complete == (k < 2)
-        np.testing.assert_allclose(link[k].sinr_dl_measured, measured_dl_sinr(y[k][rows], s[k][rows]), rtol=1e-12)
+        est = measured_dl_sinr(y[k], s[k], d.code, dl_stream_gains(d.w, d.p_tx, SC, where[k]), present)
+        np.testing.assert_allclose(link[k].sinr_dl_measured, est.sinr, rtol=1e-12)
+        np.testing.assert_allclose(link[k].sinr_dl_measured_se, est.sinr_se, rtol=1e-12)
+        np.testing.assert_allclose(link[k].sinr_dl_min_pulse, est.sinr_min_pulse, rtol=1e-12)
+        np.testing.assert_allclose(link[k].floor_dl_measured_w, est.floor_w, rtol=1e-12)
+        np.testing.assert_allclose(link[k].sinr_dl_design_mean, np.mean(d.metrics['sinr_dl'], axis=0), rtol=1e-12)
+    # the users' positions matter: where the config has them, the estimate is another one
+    d = designs[1]
+    at_config = measured_dl_sinr(y[1], s[1], d.code, dl_stream_gains(d.w, d.p_tx, SC))
+    assert not np.allclose(link[1].sinr_dl_measured, at_config.sinr, rtol=1e-3)
+    assert link[3].design_id == 'd3' and link[3].complete
+    assert list(link[3].sinr_dl_measured) == [] and list(link[3].sinr_dl_design_mean) == []
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
