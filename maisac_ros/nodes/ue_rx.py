@@ -26,7 +26,14 @@ from rclpy.serialization import deserialize_message
 
 from maisac_ros.model.design import Design
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import OBSERVATION_TYPE, MalformedMessage, decode_observation, peek_cpi, peek_design
+from maisac_ros.ros.codec import (
+    OBSERVATION_TYPE,
+    MalformedMessage,
+    decode_observation,
+    decode_observation_scalar,
+    peek_cpi,
+    peek_design,
+)
 from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex, msg_to_design
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
@@ -51,6 +58,8 @@ class UeRx(EmulatorNode):
         self.parts = ('symbols',) + tuple(f'ue{k}' for k in range(sc.k_dl))
         self.assembler = CpiAssembler(sc.n_pulses, self.parts, self.params.max_open_cpis, self.params.cpi_timeout_s)
         self.designs: dict[str, KnownDesign] = {}  # by design_id, the last KEPT_DESIGNS
+        self.positions: dict[tuple[int, int], np.ndarray] = {}  # (cpi, user) -> where its observations say it is
+        self.kept_positions = 4 * sc.k_dl * (self.params.max_open_cpis + 1)
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
         sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
@@ -97,7 +106,7 @@ class UeRx(EmulatorNode):
     def on_obs(self, buf: bytes) -> None:
         sc = self.config.scenario
         try:
-            o = decode_observation(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            o = decode_observation_scalar(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
             if o.observer_index >= sc.k_dl:
                 raise MalformedMessage(
                     'Observation.observer_index', f'{o.observer_index} is not a DL user (K_dl = {sc.k_dl})'
@@ -109,16 +118,24 @@ class UeRx(EmulatorNode):
             return
         if not self.admit(o.run_id, topics.OBS_UE):
             return
-        self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', (o.combined, o.position_m)))
+        where = (o.cpi, o.observer_index)
+        if where not in self.positions:  # once per CPI and user: the hot path decodes no arrays
+            self.positions[where] = decode_observation(buf, n_pulses=sc.n_pulses, n_samples=1).position_m
+            if len(self.positions) > self.kept_positions:
+                self.positions.pop(next(iter(self.positions)))
+        self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())
 
     def _handle(self, closed: list[ClosedCpi]) -> None:
+        sc = self.config.scenario
         for c in closed:
             design_id = next((s[1] for s in c.parts['symbols'] if s is not None), '')
             known = self.designs.get(design_id)
             est = self._measure(c, known)
+            for k in range(sc.k_dl):
+                self.positions.pop((c.cpi, k), None)
             self.pub.publish(
                 LinkReport(
                     header=header(cpi_end_stamp(self.config, c.cpi)),
@@ -145,15 +162,17 @@ class UeRx(EmulatorNode):
         if known is None:
             self.warn_throttled('no design', f'CPI {c.cpi}: design not received, no SINR measured')
             return None
-        users = [c.parts[f'ue{k}'] for k in range(sc.k_dl)]
-        positions = np.array([next(o[1] for o in obs if o is not None) for obs in users])  # (K, 3): where each is
+        where = [self.positions.get((c.cpi, k)) for k in range(sc.k_dl)]
+        if any(p is None for p in where):  # forgotten: a CPI that stayed open very long
+            self.warn_throttled('no position', f"CPI {c.cpi}: a DL user's position is unknown, no SINR measured")
+            return None
         y = np.zeros((sc.n_pulses, sc.k_dl), complex)
         s = np.zeros((sc.n_pulses, sc.k_dl), complex)
         for l in np.flatnonzero(present):
             s[l] = c.parts['symbols'][l][0]
-            y[l] = [obs[l][0] for obs in users]
+            y[l] = [c.parts[f'ue{k}'][l] for k in range(sc.k_dl)]
         d = known.design
-        return measured_dl_sinr(y, s, d.code, dl_stream_gains(d.w, d.p_tx, sc, positions), present)
+        return measured_dl_sinr(y, s, d.code, dl_stream_gains(d.w, d.p_tx, sc, np.array(where)), present)
 
 
 def main(argv: list[str] | None = None) -> int:
