@@ -24,6 +24,7 @@ from maisac_ros.model.design import Design, analyse, design_report, initial_desi
 from maisac_ros.simulation.monte_carlo import monte_carlo
 from maisac_ros.storage.atomic import write_json_atomic
 from maisac_ros.storage.design_file import load_design, save_design
+from maisac_ros.storage.host_facts import host_facts
 from maisac_ros.viz.figures import plot_map_panels
 
 
@@ -75,6 +76,8 @@ def evaluation_report(design: Design, config: Config, trials: int | None = None,
         'seed': design.seed,
         'config_sha256': design.config_sha256,
         'config_matches': design.config_sha256 == config.sha256,
+        'host': host_facts(),  # the facts that change the last digits (storage.host_facts)
+        'design_host': design.metrics.get('host', ''),  # the fingerprint of the host that computed the design
         'delays': config.scenario.delay_bins.tolist(),
         'dopplers_hz': config.scenario.doppler_bins_hz.tolist(),
         'expected_map_bs': a.bs_map.tolist(),

@@ -31,6 +31,7 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import SCHEMES
 from maisac_ros.storage.atomic import atomic_output, write_text_atomic
 from maisac_ros.storage.design_file import load_design
+from maisac_ros.storage.host_facts import host_facts
 from maisac_ros.studies.executor import ExecutionSpec
 from maisac_ros.studies.sweep import RHO_KEY, GridAxis, SweepStore, plan_sweep, prepare_out_dir, run_sweep
 
@@ -297,6 +298,7 @@ def reproduce_over_seeds(
                 'seeds': list(seeds),
                 'rho_list': rhos,
                 'config_sha256': config.sha256,
+                'host': host_facts(),  # the client's; each task's own: the sweep's sweep.json and tasks/
                 'executor': summary.executor,
                 'tasks': len(plan.tasks),
                 'computed': summary.computed,

@@ -29,6 +29,7 @@ from maisac_ros.optim.optimizer import optimize
 from maisac_ros.simulation.monte_carlo import mean_eve_maps, monte_carlo
 from maisac_ros.storage.atomic import atomic_output, write_json_atomic, write_text_atomic
 from maisac_ros.storage.design_file import load_design, save_design
+from maisac_ros.storage.host_facts import host_facts, with_host
 from maisac_ros.studies.executor import ExecutionSpec, TaskRunner
 
 __all__ = ['RESULT_KEYS', 'design_path', 'markdown_table', 'output_suffix', 'reproduce']
@@ -57,6 +58,7 @@ RESULT_KEYS = (
     'min_sinr_dl',
     'feasible',
     'design',
+    'host',
     'seconds',
     'reused',
 )
@@ -72,13 +74,16 @@ def design_path(out: Path, scheme: str, rho: float) -> Path:
     return out / 'designs' / f'{scheme}_rho{rho:.3f}.npz'
 
 
-def _design_job(job: tuple[Config, str, float, int]) -> tuple[str, float, object, float]:
-    """Task: optimise one design (config, scheme, rho, seed); returns (scheme, rho, design, seconds).
-    The client saves it: a worker on another host need not see the output directory."""
+def _design_job(job: tuple[Config, str, float, int]) -> tuple[str, float, object, float, dict]:
+    """Task: optimise one design (config, scheme, rho, seed); returns (scheme, rho, design, seconds,
+    the facts of the host that computed it - also the design's ``metrics['host']``). The client
+    saves it: a worker on another host need not see the output directory."""
     config, scheme, rho, seed = job
     started = time.perf_counter()
     design = optimize(config, scheme, rho, seed)
-    return scheme, rho, design, time.perf_counter() - started
+    seconds = time.perf_counter() - started
+    facts = host_facts()
+    return scheme, rho, with_host(design, facts), seconds, facts
 
 
 def _reusable(path: Path, config: Config, seed: int) -> bool:
@@ -134,6 +139,7 @@ def reproduce(
     started = time.perf_counter()
     seconds: dict[tuple[str, float], float] = {}
     reused: set[tuple[str, float]] = set()
+    hosts: dict[str, dict] = {}  # fingerprint -> facts of every host that computed a design of this run
     todo = []
     for scheme, rho in tasks:
         path = design_path(out, scheme, rho)
@@ -152,10 +158,11 @@ def reproduce(
             executor = runner.description
             # the key names the config too: two runs on one shared scheduler never share a task by mistake
             jobs_list = [(f'{config.sha256[:16]}-{s}-rho{r:.6g}-s{seed}', (config, s, r, seed)) for s, r in todo]
-            for _, (scheme, rho, design, sec) in runner.run(
+            for _, (scheme, rho, design, sec, facts) in runner.run(
                 _design_job, jobs_list, priority=lambda job: -SCHEMES_BY_COST.index(job[1])
             ):
                 save_design(design_path(out, scheme, rho), design)
+                hosts[facts['fingerprint']] = facts
                 seconds[(scheme, rho)] = sec
                 bar.set_postfix_str(f'{scheme} rho={rho:g} {sec:.1f}s')
                 bar.update(1)
@@ -181,6 +188,7 @@ def reproduce(
                 'min_sinr_dl': float(np.min(m['sinr_dl'])),
                 'feasible': bool(m['feasible']),
                 'design': str(path.relative_to(out)),
+                'host': m.get('host', ''),  # fingerprint of the host that computed it ('' if not recorded)
                 'seconds': round(seconds[(scheme, rho)], 3),
                 'reused': (scheme, rho) in reused,
             }
@@ -200,6 +208,8 @@ def reproduce(
         'executor': executor,
         'eve_reference': config.sensing.eve_reference,
         'config_sha256': config.sha256,
+        'host': host_facts(),  # where the Monte Carlo and the tables ran (storage.host_facts)
+        'design_hosts': hosts,  # where this run's designs were computed, by fingerprint (records' 'host')
         'design_seconds': round(design_seconds, 2),
         'total_seconds': round(total, 2),
         'designs_reused': len(reused),

@@ -19,7 +19,8 @@ seed and the scheme are the task's key (``<sha256[:16]>-<scheme>-s<seed>``).
 
 Files under the output directory:
 
-* ``tasks/<key>.json``: the finished task (its result, wall and CPU time, worker), written atomically
+* ``tasks/<key>.json``: the finished task (its result, wall and CPU time, worker, the fingerprint
+  of the worker's host facts, `storage.host_facts`; the design file carries it too), written atomically
   when it finishes; ``designs/<key>.npz``: its design (docs/model.md §8 file). A task is done when both read
   back; a re-run computes only the others. Writing a key again replaces its files (the same result;
   the timing of the last run), so a task that ran twice still leaves one record.
@@ -29,7 +30,8 @@ Files under the output directory:
   as tasks finish (at most once a second, and at the end). They hold no timing, so they are
   identical to the byte whether the sweep ran serially, on a local or on an external cluster.
 * ``sweep.json``: the plan (axes, seeds, schemes, base config hash) and one entry per run (where
-  it ran, tasks computed/reused, seconds).
+  it ran, tasks computed/reused, seconds, and ``hosts``: the host facts of every process that
+  computed a task of that run, by fingerprint).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import ExitStack
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -60,6 +62,7 @@ from maisac_ros.optim.optimizer import optimize
 from maisac_ros.simulation.monte_carlo import PROBABILITY_KEYS, monte_carlo
 from maisac_ros.storage.atomic import write_text_atomic
 from maisac_ros.storage.design_file import load_design, save_design
+from maisac_ros.storage.host_facts import host_facts, with_host
 from maisac_ros.studies.executor import ExecutionSpec, TaskRunner
 from maisac_ros.yamlio import load_yaml
 
@@ -327,6 +330,7 @@ class TaskOutcome:
     seconds: float  # wall time of the task
     cpu_seconds: float  # CPU time of its process meanwhile (less than `seconds` on a busy host)
     worker: str  # host:pid that computed it
+    host: dict = field(default_factory=dict)  # its host facts (storage.host_facts)
 
 
 def task_result(design: Design, probabilities: Mapping[str, float]) -> dict:
@@ -355,13 +359,15 @@ def run_task(task: SweepTask) -> TaskOutcome:
     with single_threaded_blas():
         design = optimize(task.config, task.scheme, task.rho, task.seed)
         probabilities = monte_carlo(design, task.config).probabilities()
+        facts = host_facts()  # with the thread counts the task ran with
     return TaskOutcome(
         task.key,
         task_result(design, probabilities),
-        design,
+        with_host(design, facts),
         time.perf_counter() - started,
         time.process_time() - cpu_started,
         f'{socket.gethostname()}:{os.getpid()}',
+        facts,
     )
 
 
@@ -437,6 +443,7 @@ class SweepStore:
             'seconds': round(outcome.seconds, 3),
             'cpu_seconds': round(outcome.cpu_seconds, 3),
             'worker': outcome.worker,
+            'host': outcome.host.get('fingerprint', ''),
         }
         write_text_atomic(self.record_path(task.key), json.dumps(stored, indent=1))
         return stored
@@ -524,6 +531,7 @@ def run_sweep(
 
     last_table = 0.0
     computed = 0
+    hosts: dict[str, dict] = {}  # fingerprint -> facts of the processes that computed this run's tasks
     with ExitStack() as stack:
         # connect (or start the local cluster) first: an unreachable scheduler leaves no files
         runner = stack.enter_context(TaskRunner(spec.for_tasks(len(todo)), name='maisac-sweep')) if todo else None
@@ -539,6 +547,8 @@ def run_sweep(
             ):
                 task = by_key[key]
                 store.save(task, outcome)
+                if outcome.host:
+                    hosts[outcome.host['fingerprint']] = outcome.host
                 results[key] = outcome.result
                 computed += 1
                 if on_outcome is not None:
@@ -559,6 +569,7 @@ def run_sweep(
                 'computed': computed,
                 'reused': reused,
                 'seconds': round(seconds, 2),
+                'hosts': hosts,
             }
             manifest = {
                 **plan.manifest(),
