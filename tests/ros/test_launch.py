@@ -195,9 +195,12 @@ def test_demo_prints_summary(tmp_path, ros_env):
         timeout=120,
     )
     assert r.returncode == 0, r.stderr[-3000:]
-    for needle in ('Eve detector', 'paper', 'ca_cfar', 'BS  P_D =', 'measured SINR', 'pulses lost per consumer'):
+    needles = ('Eve detector', 'paper', 'ca_cfar', 'BS  P_D =', 'DL SINR over 3 CPIs', 'measured (mean ± se)')
+    for needle in (*needles, 'design (mean)', 'pulses lost per consumer'):
         assert needle in r.stdout, (needle, r.stdout)
     summary = json.loads((out / 'summary.json').read_text())
+    ue = summary['ue']  # measured beside the design's mean per-pulse SINR (docs/model.md §10)
+    assert ue['cpis'] == 3 and len(ue['sinr_dl_mean']) == len(ue['sinr_dl_se']) == len(ue['sinr_dl_design_mean']) == 2
     assert summary['cpis'] == 3 and summary['eve']['paper']['cpis'] == 3
     assert sum(summary['eve']['paper'][o] for o in ('true', 'dummy', 'other', 'none')) == 3
     assert all(v['pulses_lost'] == 0 for v in summary['nodes'].values())
