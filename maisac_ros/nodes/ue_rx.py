@@ -60,6 +60,7 @@ class UeRx(EmulatorNode):
         self.designs: dict[str, KnownDesign] = {}  # by design_id, the last KEPT_DESIGNS
         self.positions: dict[tuple[int, int], np.ndarray] = {}  # (cpi, user) -> where its observations say it is
         self.kept_positions = 4 * sc.k_dl * (self.params.max_open_cpis + 1)
+        self.gains: dict[tuple[str, bytes], np.ndarray] = {}  # (design_id, positions) -> dl_stream_gains
         self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
         sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
         sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
@@ -133,7 +134,7 @@ class UeRx(EmulatorNode):
         for c in closed:
             design_id = next((s[1] for s in c.parts['symbols'] if s is not None), '')
             known = self.designs.get(design_id)
-            est = self._measure(c, known)
+            est = self._measure(c, design_id, known)
             for k in range(sc.k_dl):
                 self.positions.pop((c.cpi, k), None)
             self.pub.publish(
@@ -153,7 +154,7 @@ class UeRx(EmulatorNode):
             )
             self.publish_status(c)
 
-    def _measure(self, c: ClosedCpi, known: KnownDesign | None):
+    def _measure(self, c: ClosedCpi, design_id: str, known: KnownDesign | None):
         """The CPI's `DlSinrEstimate` on its complete pulses; None without 2 of them or the design."""
         sc = self.config.scenario
         present = c.present()
@@ -171,8 +172,13 @@ class UeRx(EmulatorNode):
         for l in np.flatnonzero(present):
             s[l] = c.parts['symbols'][l][0]
             y[l] = [c.parts[f'ue{k}'][l] for k in range(sc.k_dl)]
-        d = known.design
-        return measured_dl_sinr(y, s, d.code, dl_stream_gains(d.w, d.p_tx, sc, np.array(where)), present)
+        d, positions = known.design, np.array(where)
+        key = (design_id, positions.tobytes())
+        if key not in self.gains:  # the same design and places CPI after CPI (a static scene): computed once
+            self.gains[key] = dl_stream_gains(d.w, d.p_tx, sc, positions)
+            if len(self.gains) > 8:
+                self.gains.pop(next(iter(self.gains)))
+        return measured_dl_sinr(y, s, d.code, self.gains[key], present)
 
 
 def main(argv: list[str] | None = None) -> int:
