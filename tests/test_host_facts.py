@@ -1,8 +1,8 @@
 """Host facts (`storage.host_facts`): what they say is this process's (NumPy's version and SIMD
-targets, the loaded BLAS, the steering environment), the fingerprint follows the arithmetic (a
-process with NumPy's top SIMD target disabled or another OpenBLAS core gets another one, a
-different thread count the same), and `evaluate --json`, `reproduce` and `sweep` record them
-next to the config hash."""
+targets, the loaded BLAS, the C library, the steering environment), the fingerprint follows the
+arithmetic (a process with NumPy's top SIMD target disabled, another OpenBLAS core or glibc's libm
+without FMA gets another one, a different thread count the same), and `evaluate --json`,
+`reproduce` and `sweep` record them next to the config hash."""
 
 from __future__ import annotations
 
@@ -46,8 +46,13 @@ def test_the_facts_are_this_process():
     assert f['numpy']['version'] == np.__version__ and len(f['fingerprint']) == 12
     assert f['numpy']['simd_dispatch_in_use'] == [t for t in __cpu_dispatch__ if __cpu_features__.get(t)]
     assert f['python'].endswith(platform.python_version()) and f['cpu']['cores'] == os.cpu_count()
+    assert f['libc'] == ' '.join(platform.libc_ver()).strip()
     assert any(lib.get('internal_api') == 'openblas' and lib.get('architecture') for lib in f['blas'])
-    steering = {k: v for k, v in os.environ.items() if k.startswith('OPENBLAS_') or k == 'NPY_DISABLE_CPU_FEATURES'}
+    steering = {
+        k: v
+        for k, v in os.environ.items()
+        if k.startswith('OPENBLAS_') or k in ('NPY_DISABLE_CPU_FEATURES', 'GLIBC_TUNABLES')
+    }
     assert steering.items() <= f['environment'].items()
     json.dumps(f)  # JSON-able
     assert host_facts()['fingerprint'] == f['fingerprint']  # stable in one process
@@ -65,6 +70,8 @@ def test_the_fingerprint_follows_the_arithmetic_not_the_thread_count():
     in_use = here['numpy']['simd_dispatch_in_use']
     if not in_use:
         pytest.skip('NumPy runs its baseline only on this CPU: nothing to disable')
+    no_fma = facts_in({'GLIBC_TUNABLES': 'glibc.cpu.hwcaps=-AVX2,-FMA,-FMA4'})  # glibc's libm variants
+    assert no_fma['environment']['GLIBC_TUNABLES'].endswith('-FMA4') and no_fma['fingerprint'] != here['fingerprint']
     fewer = facts_in({'NPY_DISABLE_CPU_FEATURES': in_use[-1]})
     assert in_use[-1] not in fewer['numpy']['simd_dispatch_in_use']
     assert fewer['fingerprint'] != here['fingerprint']

@@ -3,13 +3,15 @@
 The same seed and config give the same design to the last digit only with the same
 floating-point code: NumPy picks its SIMD loops at import from the CPU's instruction sets
 (``NPY_DISABLE_CPU_FEATURES`` removes some), OpenBLAS its kernels (``OPENBLAS_CORETYPE`` forces one),
-and a last-digit difference is amplified by the optimiser's path (`benchmarks/bench_pinning.py`:
+glibc's libm - which NumPy's float64 exp, log, sin, cos outside its AVX-512 loops and complex exp
+call - its FMA or plain variants (``GLIBC_TUNABLES=glibc.cpu.hwcaps=...``), and a last-digit
+difference is amplified by the optimiser's path (`benchmarks/bench_pinning.py`:
 Psi_E 8.62 .. 9.41 at rho = 0.5 on one machine, by instruction set alone). `host_facts` is what
 `reproduce`, `sweep` and `evaluate --json` write beside their results: the CPU (model, SIMD
 flags, cores), the NumPy SIMD targets in use, the BLAS libraries loaded (version, kernel
-architecture, threads), NumPy / SciPy / Python versions and the environment variables that
-steer them. ``fingerprint`` hashes the parts that decide the arithmetic (not the CPU model or
-the core count), so two results with one fingerprint were computed with the same code.
+architecture, threads), NumPy / SciPy / Python / C library versions and the environment variables
+that steer them. ``fingerprint`` hashes the parts that decide the arithmetic (not the CPU model,
+the thread or core counts), so two results with one fingerprint were computed with the same code.
 """
 
 from __future__ import annotations
@@ -34,7 +36,10 @@ STEERING_VARIABLES = (
     'OMP_NUM_THREADS',
     'MKL_NUM_THREADS',
     'MKL_CBWR',
+    'GLIBC_TUNABLES',
 )
+#: CPU flags by which glibc's libm picks its variants (FMA / FMA4 / plain SSE2).
+_LIBM_FLAGS = ('avx2', 'fma', 'fma4')
 _SIMD_FLAG = re.compile(r'^(sse|ssse|avx|fma|f16c|amx|neon|asimd|sve)')
 
 
@@ -102,6 +107,7 @@ def _static_facts() -> dict[str, Any]:
     return {
         'python': f'{platform.python_implementation()} {platform.python_version()}',
         'platform': platform.platform(),
+        'libc': ' '.join(platform.libc_ver()).strip(),
         'cpu': _cpu(),
         'numpy': _numpy(),
         'scipy': {'version': scipy.__version__},
@@ -113,11 +119,11 @@ def host_facts() -> dict[str, Any]:
 
     Returns
     -------
-    dict with ``fingerprint`` (12 hex digits), ``python``, ``platform``, ``cpu`` (model, machine,
+    dict with ``fingerprint`` (12 hex digits), ``python``, ``platform``, ``libc``, ``cpu`` (model, machine,
     cores, usable_cores, simd_flags), ``numpy`` (version, simd_baseline, simd_dispatch_in_use /
     _not_in_use, blas_build), ``scipy`` (version), ``blas`` (per library: internal_api, version,
     architecture, threading_layer, num_threads, prefix) and ``environment`` (the steering
-    variables that are set: OPENBLAS_*, NPY_*_CPU_FEATURES, OMP/MKL threads).
+    variables that are set: OPENBLAS_*, NPY_*_CPU_FEATURES, GLIBC_TUNABLES, OMP/MKL threads).
     """
     facts = dict(_static_facts())
     facts['blas'] = _blas()  # thread counts can change at run time (threadpoolctl)
@@ -126,6 +132,9 @@ def host_facts() -> dict[str, Any]:
     }
     arithmetic = {
         'python': facts['python'],
+        'libc': facts['libc'],
+        'libm_flags': [f for f in _LIBM_FLAGS if f in facts['cpu']['simd_flags']],
+        'glibc_tunables': facts['environment'].get('GLIBC_TUNABLES', ''),
         'machine': facts['cpu']['machine'],
         'numpy': facts['numpy'],
         'scipy': facts['scipy'],
