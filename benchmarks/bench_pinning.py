@@ -15,10 +15,14 @@ levels on this one - each a child process with NumPy's higher targets disabled
    --trials 50`), single-threaded BLAS, per CPU second of the process (best of 5: on a shared
    host wall time measures the neighbours).
 
-A *pin* forces one level on every host that has it: ``v3`` = NumPy at most X86_V3 (AVX2) +
-OpenBLAS Haswell, ``v2`` = NumPy at its X86_V2 baseline + OpenBLAS Nehalem. The script says, per
-pin, whether the results are identical across the emulated hosts that support it, and its cost.
-The machine's own ``OPENBLAS_CORETYPE`` / ``NPY_DISABLE_CPU_FEATURES`` are removed first ("auto").
+NumPy's float64 exp, log, sin, cos (outside its AVX-512 loops) and complex exp call glibc's libm,
+which picks its own variants by CPU too (FMA or not: ``GLIBC_TUNABLES=glibc.cpu.hwcaps=-AVX2,-FMA,-FMA4``
+emulates a CPU without FMA). A *pin* forces one level on every host that has it: ``v3`` = NumPy at
+most X86_V3 (AVX2) + OpenBLAS Haswell (every AVX2 host has FMA, so libm agrees by itself),
+``v2`` = NumPy at its X86_V2 baseline + OpenBLAS Nehalem + libm without FMA; ``v2 without the
+libm pin`` shows what the last part is for. The script says, per pin, whether the results are
+identical across the emulated hosts that support it, and its cost. The machine's own
+``OPENBLAS_CORETYPE`` / ``NPY_DISABLE_CPU_FEATURES`` / ``GLIBC_TUNABLES`` are removed first ("auto").
 Run: .venv/bin/python benchmarks/bench_pinning.py [--rounds 7]
 """
 
@@ -33,31 +37,51 @@ import subprocess
 import sys
 import time
 
-HOSTS = {  # what each kind of host would pick on its own
+NO_FMA = 'glibc.cpu.hwcaps=-AVX2,-FMA,-FMA4'  # glibc's libm without its FMA variants (exp, log, sin, ...)
+HOSTS = {  # what each kind of host would pick on its own: NumPy's targets, OpenBLAS's core, glibc's libm
     'this host (AVX512_ICL, OpenBLAS auto)': {},
     'Intel AVX-512 (AVX512_SKX, SkylakeX)': {'NPY_DISABLE_CPU_FEATURES': 'AVX512_ICL', 'OPENBLAS_CORETYPE': 'SkylakeX'},
-    'AVX2 (X86_V3, Haswell)': {'NPY_DISABLE_CPU_FEATURES': 'X86_V4 AVX512_ICL', 'OPENBLAS_CORETYPE': 'Haswell'},
-    'SSE4.2 (X86_V2, Nehalem)': {
+    'AVX2 + FMA (X86_V3, Haswell)': {'NPY_DISABLE_CPU_FEATURES': 'X86_V4 AVX512_ICL', 'OPENBLAS_CORETYPE': 'Haswell'},
+    'SSE4.2 (X86_V2, Nehalem, no FMA)': {
         'NPY_DISABLE_CPU_FEATURES': 'X86_V3 X86_V4 AVX512_ICL',
         'OPENBLAS_CORETYPE': 'Nehalem',
+        'GLIBC_TUNABLES': NO_FMA,
     },
 }
-PINS = {  # (NumPy features disabled, BLAS core, the host levels that can run it)
-    'none': ('', '', tuple(HOSTS)),
-    'v3': ('X86_V4 AVX512_ICL AVX512_SPR', 'Haswell', tuple(HOSTS)[:3]),
-    'v2': ('X86_V3 X86_V4 AVX512_ICL AVX512_SPR', 'Nehalem', tuple(HOSTS)),
+PINS = {  # the variables a pin sets, and the host levels that can run it
+    'none': ({}, tuple(HOSTS)),
+    'v3': (
+        {'NPY_DISABLE_CPU_FEATURES': 'X86_V4 AVX512_ICL AVX512_SPR', 'OPENBLAS_CORETYPE': 'Haswell'},
+        tuple(HOSTS)[:3],
+    ),
+    'v2': (
+        {
+            'NPY_DISABLE_CPU_FEATURES': 'X86_V3 X86_V4 AVX512_ICL AVX512_SPR',
+            'OPENBLAS_CORETYPE': 'Nehalem',
+            'GLIBC_TUNABLES': NO_FMA,
+        },
+        tuple(HOSTS),
+    ),
+    'v2 without the libm pin': (
+        {'NPY_DISABLE_CPU_FEATURES': 'X86_V3 X86_V4 AVX512_ICL AVX512_SPR', 'OPENBLAS_CORETYPE': 'Nehalem'},
+        tuple(HOSTS),
+    ),
 }
+STEERING = ('NPY_DISABLE_CPU_FEATURES', 'OPENBLAS_CORETYPE', 'GLIBC_TUNABLES')
 
 
 def environment(host: str, pin: str) -> dict[str, str]:
-    env = {k: v for k, v in os.environ.items() if k not in ('NPY_DISABLE_CPU_FEATURES', 'OPENBLAS_CORETYPE')}
+    """The child's environment: this one without its own steering variables ("auto"), then the
+    host's, then the pin's (NumPy's disabled features are the union of both)."""
+    env = {k: v for k, v in os.environ.items() if k not in STEERING}
     env.update(HOSTS[host])
-    disable, core, _ = PINS[pin]
-    if disable:
-        features = set(env.get('NPY_DISABLE_CPU_FEATURES', '').split()) | set(disable.split())
+    forced = PINS[pin][0]
+    features = set(env.get('NPY_DISABLE_CPU_FEATURES', '').split()) | set(
+        forced.get('NPY_DISABLE_CPU_FEATURES', '').split()
+    )
+    env.update(forced)
+    if features:
         env['NPY_DISABLE_CPU_FEATURES'] = ' '.join(sorted(features))
-    if core:
-        env['OPENBLAS_CORETYPE'] = core
     return env
 
 
@@ -139,13 +163,13 @@ def main() -> None:
     if args.child:
         child(args.child)
         return
-    cases = [(pin, host) for pin, (_, _, hosts) in PINS.items() for host in hosts]
+    cases = [(pin, host) for pin, (_, hosts) in PINS.items() for host in hosts]
     ident: dict[tuple[str, str], dict] = {}
     for pin, host in [] if args.cost_only else cases:
         started = time.perf_counter()
         ident[(pin, host)] = res = run_child('identity', environment(host, pin))
         print(
-            f'identity: pin {pin:<4} host {host:<38} Psi_E {res["psi"]!r:<20} design {res["design"]} '
+            f'identity: pin {pin:<24} host {host:<38} Psi_E {res["psi"]!r:<20} design {res["design"]} '
             f'({time.perf_counter() - started:.0f} s)',
             flush=True,
         )
@@ -163,18 +187,18 @@ def main() -> None:
     print()
     if not args.cost_only:
         print(
-            f'{"pin":<5}{"emulated host":<40}{"BLAS":<10}{"Psi_E":<21}{"design":<14}{"B1 analysis":<14}'
+            f'{"pin":<24}{"emulated host":<40}{"BLAS":<10}{"Psi_E":<21}{"design":<14}{"B1 analysis":<14}'
             f'{"evaluations":>12}{"P(dummy)":>10}'
         )
         for pin, host in cases:
             x = ident[(pin, host)]
             print(
-                f'{pin:<5}{host:<40}{",".join(x["blas"]):<10}{x["psi"]!r:<21}{x["design"]:<14}'
+                f'{pin:<24}{host:<40}{",".join(x["blas"]):<10}{x["psi"]!r:<21}{x["design"]:<14}'
                 f'{x["b1_analysis"]:<14}{x["evaluations"]:>12}{x["p_dummy"]:>10.4f}'
             )
         print()
     base = cost['none']
-    for pin, (_, _, hosts) in PINS.items():
+    for pin, (_, hosts) in PINS.items():
         ratios = {k: [p[k] / b[k] for p, b in zip(cost[pin], base, strict=True)] for k in RATES}
         speed = ', '.join(
             f'{name} {statistics.median(ratios[k]):.2f}x ({min(ratios[k]):.2f}-{max(ratios[k]):.2f})'
