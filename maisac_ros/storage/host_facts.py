@@ -6,7 +6,7 @@ floating-point code: NumPy picks its SIMD loops at import from the CPU's instruc
 glibc's libm - which NumPy's float64 exp, log, sin, cos outside its AVX-512 loops and complex exp
 call - its FMA or plain variants (``GLIBC_TUNABLES=glibc.cpu.hwcaps=...``), and a last-digit
 difference is amplified by the optimiser's path (`benchmarks/bench_pinning.py`:
-Psi_E 8.62 .. 9.41 at rho = 0.5 on one machine, by instruction set alone). `host_facts` is what
+Psi_E 8.62 .. 9.48 at rho = 0.5 on one machine, by instruction set alone). `host_facts` is what
 `reproduce`, `sweep` and `evaluate --json` write beside their results: the CPU (model, SIMD
 flags, cores), the NumPy SIMD targets in use, the BLAS libraries loaded (version, kernel
 architecture, threads), NumPy / SciPy / Python / C library versions and the environment variables
