@@ -104,7 +104,7 @@ def reference_gain(p_tx: np.ndarray, sc: Scenario) -> np.ndarray:
     What `optim.smooth_surrogates.forward` takes as ``reference`` (its q[l]; the matched receiver's
     is ||s_sen|| at every pulse).
     """
-    a_t_h = np.conj(ch.steering(np.asarray(p_tx, float), ch.unit_vector(sc.target_m), sc.wavelength_m))
+    a_t_h = ch.steering_h(np.asarray(p_tx, float), ch.target_direction(sc), ch.wavenumber(sc.wavelength_m))
     return np.sqrt(sc.p_sen) * np.conj(reference_weights(a_t_h, sc))
 
 
@@ -116,9 +116,8 @@ def reference_gain_vjp(grad_g: np.ndarray, p_tx: np.ndarray, sc: Scenario) -> np
     S = sum_l Re(conj(G[l]) F[l]), and with a = exp(j 2pi/lambda u.p) (the elements of a_t^H),
     dJ/dp[s(l), n] = -(2pi/lambda) sqrt(P_sen / N_tx) Im(conj(dJ/dF[l]) a[s(l), n]) u.
     """
-    u = ch.unit_vector(sc.target_m)
-    k0 = 2 * np.pi / sc.wavelength_m
-    a_t_h = np.exp(1j * k0 * (np.asarray(p_tx, float) @ u))  # (L, N)
+    u, k0 = ch.target_direction(sc), ch.wavenumber(sc.wavelength_m)
+    a_t_h = ch.steering_h(np.asarray(p_tx, float), u, k0)  # (L, N)
     state = echo_indices(sc)[2]
     f = a_t_h[state] @ sensing_vector(sc)  # (L,)
     energy = float(np.sum(abs2(f)))
@@ -160,5 +159,5 @@ def bs_sampled_reference(
         return SampledMapReference.build(code, sc)
     if receiver != 'aware':
         raise ValueError(f'unknown BS receiver {receiver!r} (one of {BS_RECEIVERS})')
-    a_t_h = np.conj(ch.steering(np.asarray(p_tx, float), ch.unit_vector(sc.target_m), sc.wavelength_m))
+    a_t_h = ch.steering_h(np.asarray(p_tx, float), ch.target_direction(sc), ch.wavenumber(sc.wavelength_m))
     return SampledMapReference.build(code, sc, pulse_weights=reference_weights(a_t_h, sc))

@@ -21,40 +21,38 @@ import numpy as np
 from maisac_ros.config import Scenario
 from maisac_ros.model import channels as ch
 from maisac_ros.model.arrays import matmul
+from maisac_ros.model.channels import memo
 
 __all__ = [
     'CpiSignals',
+    'EchoPath',
     'EveChannels',
+    'Links',
     'ObservationModel',
     'PulseChannels',
     'bs_echo_scale',
     'bs_model',
     'bs_observation',
     'complex_normal',
+    'design_links',
+    'doppler_phase',
     'echo_indices',
     'eve_channels',
     'eve_echo_scale',
     'eve_model',
     'eve_observation',
     'eve_reference',
+    'lag_indices',
     'memo',
     'probing_code',
     'propagate',
+    'propagate_links',
     'pulse_channels',
     'qpsk',
     'sensing_vector',
     'synthesize_cpi',
     'transmit',
 ]
-
-
-def memo(sc: Scenario, key: str, make):
-    """Per-scenario memo of derived constants (a Scenario is immutable; the optimiser evaluates
-    the model hundreds of thousands of times, so these small arrays are built once)."""
-    cache = sc.__dict__.setdefault('_derived', {})
-    if key not in cache:
-        cache[key] = make()
-    return cache[key]
 
 
 def probing_code(sc: Scenario) -> np.ndarray:
@@ -68,31 +66,33 @@ def sensing_vector(sc: Scenario) -> np.ndarray:
     return memo(sc, 'sensing_vector', lambda: np.full(sc.n_tx, np.sqrt(sc.p_sen / sc.n_tx), dtype=complex))
 
 
-def echo_indices(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per receive pulse l: transmit pulse (l - l0) mod L, whether the echo exists, steering state.
+def lag_indices(sc: Scenario, lag: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per receive pulse l of an echo with pulse lag `lag`: transmit pulse (l - lag) mod L, whether the
+    echo exists, steering state.
 
     Returns (tx_pulse, echo_valid, state_pulse), each (L,). echo_valid is all True for
-    'cyclic' (signals before the CPI are its cyclic extension) and l >= l0 for 'zero'.
+    'cyclic' (signals before the CPI are its cyclic extension) and l >= lag for 'zero'.
     state_pulse is l ('rx', the paper) or the transmit pulse ('tx').
     """
+    L = sc.n_pulses
+    pulses = np.arange(L)
+    tx_pulse = (pulses - lag) % L
+    valid = np.ones(L, bool) if sc.signals_before_cpi == 'cyclic' else pulses >= lag
+    state = pulses if sc.echo_tx_state == 'rx' else tx_pulse
+    return tx_pulse, valid, state
 
-    def make():
-        L, l0 = sc.n_pulses, sc.true_bin[0]
-        pulses = np.arange(L)
-        tx_pulse = (pulses - l0) % L
-        valid = np.ones(L, bool) if sc.signals_before_cpi == 'cyclic' else pulses >= l0
-        state = pulses if sc.echo_tx_state == 'rx' else tx_pulse
-        return tx_pulse, valid, state
 
-    return memo(sc, 'echo_indices', make)
+def echo_indices(sc: Scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """`lag_indices` of the target's echo (lag l0 of the true bin)."""
+    return memo(sc, 'echo_indices', lambda: lag_indices(sc, sc.true_bin[0]))
 
 
 def eve_echo_scale(sc: Scenario) -> np.ndarray:
     """e^{j2pi f_D l T} per receive pulse, 0 where the echo does not exist (Eve's unit-gain echo)."""
-    return memo(sc, 'eve_echo_scale', lambda: _doppler_phase(sc) * echo_indices(sc)[1])
+    return memo(sc, 'eve_echo_scale', lambda: doppler_phase(sc) * echo_indices(sc)[1])
 
 
-def _doppler_phase(sc: Scenario) -> np.ndarray:
+def doppler_phase(sc: Scenario) -> np.ndarray:
     """exp(j 2pi f_D l T_r) of the target's Doppler, (L,)."""
     return memo(sc, 'doppler_phase', lambda: np.exp(2j * np.pi * sc.true_bin[1] * np.arange(sc.n_pulses) * sc.pri_s))
 
@@ -102,7 +102,7 @@ def bs_echo_scale(sc: Scenario) -> np.ndarray:
     return memo(
         sc,
         'bs_echo_scale',
-        lambda: ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * _doppler_phase(sc) * echo_indices(sc)[1],
+        lambda: ch.bs_round_trip_gain(sc) * np.sqrt(sc.n_rx) * doppler_phase(sc) * echo_indices(sc)[1],
     )
 
 
@@ -151,9 +151,9 @@ class PulseChannels:
 
 def pulse_channels(p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> PulseChannels:
     """Per-pulse channel vectors of (..., N_tx, 3) / (..., N_rx, 3) positions (any leading axes)."""
-    u = ch.unit_vector(sc.target_m)
-    a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m))
-    comb_h = np.conj(ch.steering(p_rx, u, sc.wavelength_m)) / np.sqrt(sc.n_rx)  # u_BS^H, ||a_r|| = sqrt(N_rx)
+    u, k0 = ch.target_direction(sc), ch.wavenumber(sc.wavelength_m)
+    a_t_h = ch.steering_h(p_tx, u, k0)
+    comb_h = ch.steering_h(p_rx, u, k0) / np.sqrt(sc.n_rx)  # u_BS^H, ||a_r|| = sqrt(N_rx)
     si = np.einsum('...i,...in->...n', comb_h, ch.si_channel(p_tx, p_rx, sc))
     ul_bs = np.sqrt(sc.ul_power) * np.einsum('...i,...ji->...j', comb_h, ch.ul_channels(p_rx, sc))
     return PulseChannels(a_t_h, si, ul_bs, np.conj(ch.dl_channels(p_tx, sc)))
@@ -190,8 +190,8 @@ class EveChannels:
 
 
 def eve_channels(eve_m: np.ndarray, sc: Scenario) -> EveChannels:
-    h_je = ch.point_gain(sc.ul_users_m[None, :, :], eve_m[:, None, :], sc)
-    return EveChannels(ch.target_to_eve_gain(eve_m, sc), np.sqrt(sc.ul_power) * h_je)
+    """The design model's Eve channels at points eve_m (N_E, 3)."""
+    return EveChannels(ch.target_to_eve_gain(eve_m, sc), np.sqrt(sc.ul_power) * ch.ul_to_eve_gains(eve_m, sc))
 
 
 def eve_model(pc: PulseChannels, w: np.ndarray, eve: EveChannels, sc: Scenario) -> ObservationModel:
@@ -216,8 +216,7 @@ def bs_observation(w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenar
 
 def eve_observation(w: np.ndarray, p_tx: np.ndarray, eve_m: np.ndarray, sc: Scenario) -> ObservationModel:
     """Eve's observation model at eve_m (N_E, 3): batch shape (..., N_E). The Rx array plays no part."""
-    u = ch.unit_vector(sc.target_m)
-    a_t_h = np.conj(ch.steering(p_tx, u, sc.wavelength_m))
+    a_t_h = ch.steering_h(p_tx, ch.target_direction(sc), ch.wavenumber(sc.wavelength_m))
     pc = PulseChannels(
         a_t_h,
         np.zeros_like(a_t_h),
@@ -265,6 +264,161 @@ def transmit(w: np.ndarray, code: np.ndarray, s_dl: np.ndarray, sc: Scenario) ->
     return s_dl @ w.T + code[:, None] * sensing_vector(sc)
 
 
+@dataclass(frozen=True)
+class EchoPath:
+    """One reflection as the arrays and Eve see it: the target, or a static scatterer (the world's clutter).
+
+    Arrays may carry leading trial axes ``T`` (every trial its own world); without them they are
+    shared by every realisation.
+
+    a_t : ([T,] L, N_tx)      a_t(P_t[l]) toward the reflector at every pulse of the Tx trajectory
+    a_r : ([T,] L, N_rx)      a_r(P_r[l]) likewise
+    bs_gain : complex         the BS round trip (alpha for the target)
+    eve_gain : ([T,] N_E)     BS -> reflector -> Eve at each of her points (h_tar,E for the target)
+    bs_lag : int              pulse lag of the echo at the BS (l0 for the target)
+    eve_lag : (N_E,) int or None   pulse lag at each Eve point (None: bs_lag)
+    doppler : bool            the target's Doppler (True) or none (a static scatterer)
+    amplitude : ([T,] L) or None   a multiplier of the whole reflection per pulse (Swerling), None = 1
+    bs_error : ([T,] N_rx, N_tx) or None    added to the round-trip matrix bs_gain a_r a_t^H (CSI error)
+    eve_error : ([T,] N_E, N_tx) or None    added to Eve's echo row eve_gain a_t^H (CSI error)
+    """
+
+    a_t: np.ndarray
+    a_r: np.ndarray
+    bs_gain: complex
+    eve_gain: np.ndarray
+    bs_lag: int
+    eve_lag: np.ndarray | None = None
+    doppler: bool = True
+    amplitude: np.ndarray | None = None
+    bs_error: np.ndarray | None = None
+    eve_error: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class Links:
+    """The channels one CPI's signals go through - the design model's (`design_links`: what the BS
+    believes) or the world's (`model.world`: the same kernels fed with the world's inputs).
+
+    Leading trial axes ``T`` optional on every array, as in `EchoPath`.
+
+    echoes : tuple[EchoPath, ...]   the target's echo first, then any clutter
+    h_ul : ([T,] L, K_ul, N_rx)      UL array channels h_ul,j(P_r[l])
+    h_si : ([T,] L, N_rx, N_tx)      residual SI H_SI(P_t[l], P_r[l])
+    h_dl : ([T,] L, K_dl, N_tx)      DL array channels h_dl,k(P_t[l])
+    h_jk : ([T,] K_dl, K_ul)         UL user j -> DL user k
+    h_je : ([T,] N_E, K_ul)          UL user j -> Eve at each point
+    combiner_h : (L, N_rx)           the BS's target-matched combiner u_BS[l]^H = a_r^H / sqrt(N_rx) at
+                                     its designed positions toward the believed target (its processing,
+                                     not a channel: the same in the world)
+    """
+
+    echoes: tuple[EchoPath, ...]
+    h_ul: np.ndarray
+    h_si: np.ndarray
+    h_dl: np.ndarray
+    h_jk: np.ndarray
+    h_je: np.ndarray
+    combiner_h: np.ndarray
+
+
+def design_links(p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario, eve_m: np.ndarray) -> Links:
+    """The design model's channels of a trajectory (the paper's ideal world): p_tx (L, N_tx, 3),
+    p_rx (L, N_rx, 3), eve_m (N_E, 3) [m]."""
+    u = ch.target_direction(sc)
+    a_t = ch.steering(p_tx, u, sc.wavelength_m)  # (L, N_tx)
+    a_r = ch.steering(p_rx, u, sc.wavelength_m)  # (L, N_rx)
+    target = EchoPath(a_t, a_r, ch.bs_round_trip_gain(sc), ch.target_to_eve_gain(eve_m, sc), sc.true_bin[0])
+    return Links(
+        echoes=(target,),
+        h_ul=ch.ul_channels(p_rx, sc),
+        h_si=ch.si_channel(p_tx, p_rx, sc),
+        h_dl=ch.dl_channels(p_tx, sc),
+        h_jk=ch.ul_to_dl_user_gains(sc),
+        h_je=ch.ul_to_eve_gains(eve_m, sc),
+        combiner_h=np.conj(a_r) / np.sqrt(sc.n_rx),
+    )
+
+
+def _per_trial(spec: str, array: np.ndarray, shared_ndim: int) -> str:
+    """einsum subscripts of an operand with a leading trial axis 't' when it has one."""
+    return spec if array.ndim == shared_ndim else 't' + spec
+
+
+def _delayed_tx(x: np.ndarray, a_t: np.ndarray, lag: int, sc: Scenario) -> np.ndarray:
+    """a_t^H(P_t[state]) x[l - lag] per receive pulse: x (T, L, N_tx), a_t ([T,] L, N_tx) -> (T, L)
+    (0 where the echo does not exist), with the state of docs/model.md §4."""
+    tx_pulse, valid, state = echo_indices(sc) if lag == sc.true_bin[0] else lag_indices(sc, lag)
+    x_echo = x[:, tx_pulse, :] * valid[:, None]  # x[l - lag]
+    return np.einsum(_per_trial('ln,tln->tl', a_t, 2), np.conj(a_t[..., state, :]), x_echo)
+
+
+def _echo_error(error: np.ndarray, x: np.ndarray, lag: int, spec: str, sc: Scenario) -> np.ndarray:
+    """E x[l - lag] of an additive error matrix E ([T,] A, N_tx): -> (T, L, A) with spec 'an,tln->tla'
+    (BS) or (T, A, L) with 'an,tln->tal' (Eve)."""
+    tx_pulse, valid, _ = lag_indices(sc, lag)
+    return np.einsum(_per_trial(spec, error, 2), error, x[:, tx_pulse, :] * valid[:, None])
+
+
+def _eve_echo(path: EchoPath, x: np.ndarray, dd: np.ndarray, sc: Scenario) -> np.ndarray:
+    """Eve's samples of one echo at each point, (T, N_E, L); dd (T, L) its scaled BS-lag factor."""
+    if path.eve_lag is None:
+        return path.eve_gain[..., None] * dd[:, None, :]
+    lags, which = np.unique(path.eve_lag, return_inverse=True)
+    per_lag = np.stack([_delayed_tx(x, path.a_t, int(lag), sc) for lag in lags], axis=1)  # (T, n_lags, L)
+    if path.amplitude is not None:
+        per_lag = per_lag * path.amplitude[..., None, :]
+    if path.doppler:
+        per_lag = doppler_phase(sc) * per_lag
+    return path.eve_gain[..., None] * per_lag[:, which, :]
+
+
+def propagate_links(
+    x: np.ndarray, x_ul: np.ndarray, links: Links, sc: Scenario, rng: np.random.Generator | None
+) -> tuple[np.ndarray, ...]:
+    """Channel: transmitted x (T, L, N_tx) and UL symbols (T, L, K_ul) through `links` -> every
+    receiver's samples.
+
+    rng draws the noise in the order BS, Eve, UE; None gives the noise-free signals. Returns
+    (y_bs, y_bs_comb, z_eve, y_ue) as in `CpiSignals`.
+    """
+    dop = doppler_phase(sc)
+    ul_amp = np.sqrt(sc.ul_power)
+    bs_echo, eve_echo = None, None
+    for path in links.echoes:
+        dd = _delayed_tx(x, path.a_t, path.bs_lag, sc)  # a_t^H(P_t) x[l - lag]
+        if path.amplitude is not None:
+            dd = path.amplitude * dd
+        if path.doppler:
+            dd = dop * dd
+        bs = path.bs_gain * dd[..., None] * path.a_r
+        eve = _eve_echo(path, x, dd, sc)
+        if path.bs_error is not None or path.eve_error is not None:
+            scale = np.ones(sc.n_pulses) if path.amplitude is None else path.amplitude
+            scale = dop * scale if path.doppler else scale
+            if path.bs_error is not None:
+                bs = bs + scale[..., :, None] * _echo_error(path.bs_error, x, path.bs_lag, 'an,tln->tla', sc)
+            if path.eve_error is not None:  # the target's: the same lag at every Eve point
+                eve = eve + scale[..., None, :] * _echo_error(path.eve_error, x, path.bs_lag, 'an,tln->tal', sc)
+        bs_echo = bs if bs_echo is None else bs_echo + bs
+        eve_echo = eve if eve_echo is None else eve_echo + eve
+    y_bs = (
+        np.einsum(_per_trial('lji,tlj->tli', links.h_ul, 3), links.h_ul, ul_amp * x_ul)
+        + bs_echo
+        + np.einsum(_per_trial('lin,tln->tli', links.h_si, 3), links.h_si, x)
+    )
+    z_eve = eve_echo + np.einsum(_per_trial('ej,tlj->tel', links.h_je, 2), links.h_je * ul_amp, x_ul)
+    y_ue = np.einsum(_per_trial('lkn,tln->tlk', links.h_dl, 3), np.conj(links.h_dl), x) + np.einsum(
+        _per_trial('kj,tlj->tlk', links.h_jk, 2), links.h_jk * ul_amp, x_ul
+    )
+    if rng is not None:
+        y_bs = y_bs + complex_normal(rng, y_bs.shape, sc.noise_power)
+        z_eve = z_eve + complex_normal(rng, z_eve.shape, sc.noise_power)
+        y_ue = y_ue + complex_normal(rng, y_ue.shape, sc.noise_power)
+    y_bs_comb = np.einsum('li,tli->tl', links.combiner_h, y_bs)
+    return y_bs, y_bs_comb, z_eve, y_ue
+
+
 def propagate(
     x: np.ndarray,
     x_ul: np.ndarray,
@@ -274,38 +428,11 @@ def propagate(
     eve_m: np.ndarray,
     rng: np.random.Generator | None,
 ) -> tuple[np.ndarray, ...]:
-    """Channel: transmitted x (T, L, N_tx) and UL symbols (T, L, K_ul) -> every receiver's samples.
+    """`propagate_links` through the design model's channels (`design_links`) of a trajectory.
 
-    p_tx : (L, N_tx, 3); p_rx : (L, N_rx, 3); eve_m : (N_E, 3). rng draws the noise in the order
-    BS, Eve, UE; None gives the noise-free signals. Returns (y_bs, y_bs_comb, z_eve, y_ue) as in
-    `CpiSignals`.
+    x (T, L, N_tx); x_ul (T, L, K_ul); p_tx : (L, N_tx, 3); p_rx : (L, N_rx, 3); eve_m : (N_E, 3).
     """
-    u = ch.unit_vector(sc.target_m)
-    tx_pulse, valid, state = echo_indices(sc)
-    x_echo = x[:, tx_pulse, :] * valid[:, None]  # x[l - l0]
-    a_t = ch.steering(p_tx, u, sc.wavelength_m)  # (L, N_tx)
-    a_r = ch.steering(p_rx, u, sc.wavelength_m)  # (L, N_rx)
-    delayed_tx = np.einsum('ln,tln->tl', np.conj(a_t[state]), x_echo)  # a_t^H(P_t) x[l - l0]
-    dop = _doppler_phase(sc)
-    ul_amp = np.sqrt(sc.ul_power)
-    h_ul = ch.ul_channels(p_rx, sc)  # (L, J, N_rx)
-    y_bs = (
-        np.einsum('lji,tlj->tli', h_ul, ul_amp * x_ul)
-        + ch.bs_round_trip_gain(sc) * (dop * delayed_tx)[..., None] * a_r
-        + np.einsum('lin,tln->tli', ch.si_channel(p_tx, p_rx, sc), x)
-    )
-    h_te = ch.target_to_eve_gain(eve_m, sc)  # (N_E,)
-    h_je = ch.point_gain(sc.ul_users_m[None, :, :], eve_m[:, None, :], sc)  # (N_E, J)
-    z_eve = h_te[None, :, None] * (dop * delayed_tx)[:, None, :] + np.einsum('ej,tlj->tel', h_je * ul_amp, x_ul)
-    h_dl = ch.dl_channels(p_tx, sc)  # (L, K, N_tx)
-    h_jk = ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)  # (K, J)
-    y_ue = np.einsum('lkn,tln->tlk', np.conj(h_dl), x) + np.einsum('kj,tlj->tlk', h_jk * ul_amp, x_ul)
-    if rng is not None:
-        y_bs = y_bs + complex_normal(rng, y_bs.shape, sc.noise_power)
-        z_eve = z_eve + complex_normal(rng, z_eve.shape, sc.noise_power)
-        y_ue = y_ue + complex_normal(rng, y_ue.shape, sc.noise_power)
-    y_bs_comb = np.einsum('li,tli->tl', np.conj(a_r) / np.sqrt(sc.n_rx), y_bs)
-    return y_bs, y_bs_comb, z_eve, y_ue
+    return propagate_links(x, x_ul, design_links(p_tx, p_rx, sc, eve_m), sc, rng)
 
 
 def synthesize_cpi(
@@ -318,16 +445,20 @@ def synthesize_cpi(
     rng: np.random.Generator,
     n_real: int = 1,
     noise: bool = True,
+    links: Links | None = None,
 ) -> CpiSignals:
     """Draw `n_real` realisations of one CPI from the full per-pulse model (fresh symbols and noise).
 
     w : (N_tx, K_dl); p_tx : (L, N_tx, 3); p_rx : (L, N_rx, 3); code : (L,); eve_m : (N_E, 3).
+    links : the channels to use (the world's, `model.world`; their trial axis, if any, of length
+    n_real); None = the design model's of (p_tx, p_rx, eve_m).
     Draw order (for reproducibility): DL symbols, UL symbols, then the noise of `propagate`.
     """
     s_dl = qpsk(rng, (n_real, sc.n_pulses, sc.k_dl))
     x_ul = qpsk(rng, (n_real, sc.n_pulses, sc.k_ul))
     x = transmit(w, code, s_dl, sc)
-    y_bs, y_bs_comb, z_eve, y_ue = propagate(x, x_ul, p_tx, p_rx, sc, eve_m, rng if noise else None)
+    links = design_links(p_tx, p_rx, sc, eve_m) if links is None else links
+    y_bs, y_bs_comb, z_eve, y_ue = propagate_links(x, x_ul, links, sc, rng if noise else None)
     return CpiSignals(x, s_dl, x_ul, y_bs, y_bs_comb, z_eve, y_ue)
 
 
@@ -345,7 +476,8 @@ def eve_reference(
     Parameters
     ----------
     x : (..., L, N_tx) complex      transmitted x[l], sqrt(W)
-    p_tx : (L, N_tx, 3)             transmit antenna positions per pulse [m]
+    p_tx : ([T,] L, N_tx, 3)        transmit antenna positions per pulse [m]; with a leading trial
+                                    axis (the world's per-trial positions) it broadcasts like x's
     eve_m : (..., 3)                Eve's positions [m]; their leading axes broadcast against x's
                                     (x[:, None] with eve_m (N_E, 3) gives every grid point per
                                     realisation, x (T, ...) with eve_m (T, 3) one point per realisation)
@@ -355,13 +487,10 @@ def eve_reference(
     (broadcast leading axes..., L) complex, sqrt(W)
     """
     eve_m = np.asarray(eve_m, dtype=float)
-    d_be = np.sqrt(np.sum(eve_m**2, axis=-1))  # ||p_E|| (...,)
+    d_be = ch.range_from_origin(eve_m)  # ||p_E|| (...,)
     u_e = eve_m / d_be[..., None]
-    # a_t^H(P_t[l]; u_E) = exp(+j 2pi/lambda u_E^T p_t,n[l]); one GEMM for every pulse, antenna, point
-    phase = p_tx.reshape(-1, 3) @ u_e.reshape(-1, 3).T  # (L N_tx, P)
-    a_t_h = np.exp((2j * np.pi / sc.wavelength_m) * phase).T.reshape(u_e.shape[:-1] + p_tx.shape[:2])
-    g_be = np.sqrt(sc.beta0) * d_be ** (-sc.path_loss_exponent / 2) * np.exp(-2j * np.pi * d_be / sc.wavelength_m)
-    r = g_be[..., None] * np.sum(a_t_h * x, axis=-1)
+    a_t_h = ch.direct_steering_h(p_tx, u_e, ch.wavenumber(sc.wavelength_m))
+    r = ch.gain_at_distance(d_be, sc)[..., None] * np.sum(a_t_h * x, axis=-1)
     if rng is not None:
         r = r + complex_normal(rng, r.shape, sc.noise_power)
     return r

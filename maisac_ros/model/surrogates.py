@@ -14,7 +14,7 @@ from maisac_ros.config import Config, Scenario, SensingConfig
 from maisac_ros.model import channels as ch
 from maisac_ros.model.arrays import abs2, matmul
 from maisac_ros.model.ddmap import SharedEchoMaps, region_masks
-from maisac_ros.model.signals import memo, sensing_vector
+from maisac_ros.model.signals import sensing_vector
 
 __all__ = ['MapRegions', 'Surrogates', 'dl_sinr', 'dl_sinr_from_channels', 'map_regions', 'surrogates', 'threshold']
 
@@ -132,13 +132,7 @@ def dl_sinr_from_channels(dl_h: np.ndarray, w: np.ndarray, sc: Scenario) -> np.n
     """Eq. (5) from h_dl,k^H per pulse: dl_h (..., L, K, N_tx), w (..., N_tx, K) -> (..., L, K)."""
     gain = abs2(matmul(dl_h, w) if w.ndim == 2 else dl_h @ w[..., None, :, :])  # (..., L, K, M): |h_k^H w_m|^2
     wanted = np.diagonal(gain, axis1=-2, axis2=-1)
-    ul_interf = memo(
-        sc,
-        'dl_ul_interference',
-        lambda: np.sum(
-            sc.ul_power * np.abs(ch.point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)) ** 2, axis=-1
-        ),
-    )  # (K,) sum_j p_j |h_jk|^2
+    ul_interf = ch.ul_interference_at_dl_users(sc)  # (K,) sum_j p_j |h_jk|^2
     sens = abs2(dl_h @ sensing_vector(sc))  # |h^H s_sen c[l]|^2, |c| = 1
     return wanted / (gain.sum(axis=-1) - wanted + ul_interf + sens + sc.noise_power)
 

@@ -18,7 +18,7 @@ def beamspace(p_tx: np.ndarray, config: Config, rng: np.random.Generator) -> np.
     sc, n_b = config.scenario, config.optimizer.n_b
     mean_pos = p_tx.mean(axis=0)
     cols = [
-        ch.steering(mean_pos, ch.unit_vector(sc.target_m), sc.wavelength_m),
+        ch.steering(mean_pos, ch.target_direction(sc), sc.wavelength_m),
         np.full(sc.n_tx, 1 / np.sqrt(sc.n_tx), dtype=complex),
     ]
     cols += list(ch.dl_channels(mean_pos, sc))

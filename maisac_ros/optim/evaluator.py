@@ -18,9 +18,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from maisac_ros.config import Config
+from maisac_ros.model import channels as ch
 from maisac_ros.model.arrays import abs2, matmul
 from maisac_ros.model.bs_receiver import bs_map_model, echo_array_factor, weight_scale
-from maisac_ros.model.channels import dl_channels, si_channel, steering, ul_channels, unit_vector
 from maisac_ros.model.ddmap import DDKernel, SharedEchoMaps, expected_map, expected_map_parts
 from maisac_ros.model.design import Analysis, analyse_channels
 from maisac_ros.model.geometry import Regions, regions_for
@@ -104,25 +104,25 @@ class Evaluator:
         p_tx (L, N_tx, 3), p_rx (L, N_rx, 3): the base trajectory.
         """
         sc = self.sc
-        u = unit_vector(sc.target_m)
+        u, k0 = ch.target_direction(sc), ch.wavenumber(sc.wavelength_m)
         p, n, pos = moves.pulse, moves.antenna, moves.position
         a_t_h, si, ul_bs, dl_h = (x[p].copy() for x in (pc.a_t_h, pc.si, pc.ul_bs, pc.dl_h))
-        comb_h = np.conj(steering(p_rx[p], u, sc.wavelength_m)) / np.sqrt(sc.n_rx)  # (B, N_rx)
+        comb_h = ch.steering_h(p_rx[p], u, k0) / np.sqrt(sc.n_rx)  # (B, N_rx)
         t = np.flatnonzero(moves.array == TX)
         if t.size:
             nt, new = n[t], pos[t][:, None, :]  # (b, 1, 3)
-            a_t_h[t, nt] = np.conj(steering(new, u, sc.wavelength_m))[:, 0]
-            dl_h[t, :, nt] = np.conj(dl_channels(new, sc))[:, :, 0]
-            si[t, nt] = np.einsum('bi,bi->b', comb_h[t], si_channel(new, p_rx[p[t]], sc)[:, :, 0])
+            a_t_h[t, nt] = ch.steering_h(new, u, k0)[:, 0]
+            dl_h[t, :, nt] = np.conj(ch.dl_channels(new, sc))[:, :, 0]
+            si[t, nt] = np.einsum('bi,bi->b', comb_h[t], ch.si_channel(new, p_rx[p[t]], sc)[:, :, 0])
         r = np.flatnonzero(moves.array == RX)
         if r.size:
             ir, old_pos, new = n[r], p_rx[p[r], n[r]][:, None, :], pos[r][:, None, :]
             old_c = comb_h[r, ir][:, None]
-            new_c = np.conj(steering(new, u, sc.wavelength_m)) / np.sqrt(sc.n_rx)  # (b, 1)
+            new_c = ch.steering_h(new, u, k0) / np.sqrt(sc.n_rx)  # (b, 1)
             tx_at = p_tx[p[r]]
-            si[r] += new_c * si_channel(tx_at, new, sc)[:, 0, :] - old_c * si_channel(tx_at, old_pos, sc)[:, 0, :]
+            si[r] += new_c * ch.si_channel(tx_at, new, sc)[:, 0, :] - old_c * ch.si_channel(tx_at, old_pos, sc)[:, 0, :]
             amp = np.sqrt(sc.ul_power)
-            ul_bs[r] += amp * (new_c * ul_channels(new, sc)[:, :, 0] - old_c * ul_channels(old_pos, sc)[:, :, 0])
+            ul_bs[r] += amp * (new_c * ch.ul_channels(new, sc)[:, :, 0] - old_c * ch.ul_channels(old_pos, sc)[:, :, 0])
         return PulseChannels(a_t_h, si, ul_bs, dl_h)
 
     def moved_channels(self, pc: PulseChannels, p_tx: np.ndarray, p_rx: np.ndarray, moves: Moves) -> PulseChannels:

@@ -36,6 +36,7 @@ from scipy.optimize import Bounds
 
 from maisac_ros.config import AO_STAGES, Config
 from maisac_ros.model.bs_receiver import reference_gain, reference_gain_vjp
+from maisac_ros.model.channels import wavenumber
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import Design
 from maisac_ros.model.geometry import regions_for
@@ -130,7 +131,7 @@ class DesignProblem:
         self.code = np.asarray(code)
         self.budget = sc.beam_budget
         self.w_scale = math.sqrt(self.budget)
-        self.k0 = 2 * math.pi / sc.wavelength_m
+        self.k0 = wavenumber(sc.wavelength_m)  # the position variables are steering phases
         self.shape_w = (sc.n_tx, sc.k_dl)
         self.L, self.n_tx, self.n_rx = sc.n_pulses, sc.n_tx, sc.n_rx
         self.n_w = sc.n_tx * sc.k_dl

@@ -32,10 +32,10 @@ from typing import Any, cast
 import numpy as np
 
 from maisac_ros.config import Config
+from maisac_ros.model import channels as ch
 from maisac_ros.model.arrays import abs2
-from maisac_ros.model.channels import point_gain, target_to_eve_gain, unit_vector
 from maisac_ros.model.ddmap import DDKernel
-from maisac_ros.model.signals import bs_echo_scale, echo_indices, eve_echo_scale
+from maisac_ros.model.signals import bs_echo_scale, echo_indices, eve_channels, eve_echo_scale, sensing_vector
 from maisac_ros.model.surrogates import Surrogates, map_regions
 
 __all__ = ['DIFFERENTIABLE', 'EXACT', 'Gradient', 'Smoothing', 'SurrogateModel', 'Tape', 'backward', 'forward']
@@ -125,13 +125,11 @@ class SurrogateModel:
         reg = map_regions(sc, sen)
         n_f = sc.doppler_bins_hz.size
         _, _, state = echo_indices(sc)
-        h_te = target_to_eve_gain(sc.eve_grid_m, sc)
-        ul_eve = np.sqrt(sc.ul_power) * point_gain(sc.ul_users_m[None, :, :], sc.eve_grid_m[:, None, :], sc)
-        h_jk = point_gain(sc.ul_users_m[None, :, :], sc.dl_users_m[:, None, :], sc)  # (K, J)
+        eve = eve_channels(sc.eve_grid_m, sc)  # h_tar,E and sqrt(p_j) h_jE at the grid points
         return cls(
-            k0=2 * np.pi / sc.wavelength_m,
-            u=unit_vector(sc.target_m),
-            amp=float(np.sqrt(sc.p_sen / sc.n_tx)),
+            k0=ch.wavenumber(sc.wavelength_m),
+            u=ch.target_direction(sc),
+            amp=float(sensing_vector(sc)[0].real),
             p_sen=sc.p_sen,
             noise=sc.noise_power,
             state=np.asarray(state),
@@ -151,10 +149,10 @@ class SurrogateModel:
             ul_users=sc.ul_users_m,
             alpha_ul=sc.alpha_ul,
             ul_amp=np.sqrt(sc.ul_power),
-            dl_ul_interference=np.sum(sc.ul_power * abs2(h_jk), axis=-1),
+            dl_ul_interference=ch.ul_interference_at_dl_users(sc),
             rho_si=sc.rho_si,
-            eve_gain=abs2(h_te),
-            eve_floor=sc.p_sen * np.sum(abs2(ul_eve), axis=-1)[:, None] * kernel.ref_power.sum(axis=0)[None, :],
+            eve_gain=abs2(eve.target),
+            eve_floor=sc.p_sen * np.sum(abs2(eve.ul), axis=-1)[:, None] * kernel.ref_power.sum(axis=0)[None, :],
             uniform_floor=kernel.uniform_reference,
             t_cell=sc.true_index[0] * n_f + sc.true_index[1],
             d_cell=sc.dummy_index[0] * n_f + sc.dummy_index[1],
@@ -314,10 +312,6 @@ def _threshold_rows(x: np.ndarray, beta: float) -> tuple[np.ndarray, np.ndarray]
     return (mean + beta * std)[..., 0], weights
 
 
-def _norm(v: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.einsum('...i,...i->...', v, v))
-
-
 def forward(
     m: SurrogateModel,
     w: np.ndarray,
@@ -344,21 +338,21 @@ def forward(
     q = m.default_reference if reference is None else np.asarray(reference, dtype=complex)
     n_rx = p_rx.shape[-2]
     k0, n_f = m.k0, m.n_doppler
-    # channels (the same expressions as model/channels.py / model.signals.pulse_channels)
-    a = np.exp(1j * k0 * (p_tx @ m.u))  # (L, N)    a_t^H
+    # channels: the kernels of model/channels.py (with the paths kept for the position derivatives)
+    a = ch.steering_h(p_tx, m.u, k0)  # (L, N)    a_t^H
     # the DL users and the Rx antennas seen from each Tx antenna: one distance array, one phase
     n_dl = m.dl_users.shape[0]
     points = np.concatenate([np.broadcast_to(m.dl_users, (p_tx.shape[0],) + m.dl_users.shape), p_rx], axis=1)
-    dv_tx = p_tx[:, None, :, :] - points[:, :, None, :]  # (L, K + M, N, 3)
-    d_tx = _norm(dv_tx)
-    phase_tx = np.exp(-1j * k0 * d_tx)
+    tx_paths = ch.array_paths(p_tx, points)  # (L, K + M, N): p_t,n - q
+    dv_tx, d_tx = tx_paths.delta, tx_paths.length
+    phase_tx = ch.spherical_wave(d_tx, k0)
     dlh = m.alpha_dl[:, None] * phase_tx[:, :n_dl]  # (L, K, N)  h_dl,k^H
-    cb = np.exp(1j * k0 * (p_rx @ m.u)) / np.sqrt(n_rx)  # (L, M)    u_BS^H
+    cb = ch.steering_h(p_rx, m.u, k0) / np.sqrt(n_rx)  # (L, M)    u_BS^H
     h_si = m.rho_si * phase_tx[:, n_dl:]  # (L, M, N)  H_SI
     si = (cb[:, None, :] @ h_si)[:, 0, :]  # (L, N)
-    dv_ul = p_rx[:, None, :, :] - m.ul_users[None, :, None, :]  # (L, J, M, 3)
-    d_ul = _norm(dv_ul)
-    h_ul = m.alpha_ul[:, None] * np.exp(1j * k0 * d_ul)  # (L, J, M)
+    ul_paths = ch.array_paths(p_rx, m.ul_users)  # (L, J, M): p_r,i - q_j
+    dv_ul, d_ul = ul_paths.delta, ul_paths.length
+    h_ul = ch.array_channels_of(ul_paths, m.alpha_ul, k0)  # (L, J, M)
     ulb = m.ul_amp * (h_ul @ cb[:, :, None])[..., 0]  # (L, J)
     # BS observation (signals.bs_model) and its map in the reference q
     a_st = a[m.state]
