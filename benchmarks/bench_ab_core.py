@@ -12,8 +12,9 @@ which goes first, the same measurements with the default config (the paper's ide
 * monte_carlo : `monte_carlo` of one design, 800 trials [s]
 * cpi       : `simulate_cpi` and `channel_cpi` of one CPI [ms]
 
-Every figure is the best of a few timed windows or repeats inside the run. Prints each run, the medians per checkout and the ratio after / before (> 1 = after is faster for
-rates, slower for times: both are printed as "after takes X of before's time"). On a shared
+Every figure is the best of a few timed windows or repeats inside the run. Prints each run, the
+medians per checkout and, for rates and times alike, "after takes X of before's time" (< 1: after
+is faster). On a shared
 machine the host's speed drifts, so only interleaved runs compare.
 
 Run: .venv/bin/python benchmarks/bench_ab_core.py --before /path/to/other/checkout [--after .]
@@ -52,7 +53,7 @@ budget = sys.argv[1]
 
 
 def per_second(fn, items=1, seconds=0.3, windows=3):
-    """Best of `windows` timed windows: the host's other load only ever slows a window down."""
+    # best of `windows` timed windows: the host's other load only ever slows a window down
     fn()
     best = 0.0
     for _ in range(windows):
@@ -131,7 +132,7 @@ def main() -> int:
             result = measure(getattr(args, side).resolve(), args.paper_budget)
             runs[side].append(result)
             print(f'round {r + 1} {side:6s} ' + '  '.join(f'{k}={v:.4g}' for k, v in result.items()), flush=True)
-    print(f'\nmedians over {args.rounds} interleaved rounds (after takes X of before\'s time):')
+    print(f"\nmedians over {args.rounds} interleaved rounds (after takes X of before's time):")
     summary = {}
     for key in runs['before'][0]:
         b = float(np.median([run[key] for run in runs['before']]))

@@ -54,6 +54,23 @@ sensing:
                                 # reference g[l] c[l - l_tau], g[l] ~ a_t^H(P_t[l]) s_sen; docs/model.md §9)
   eve_reference: code           # Eve's reference: code (paper: she knows c) | direct (her direct-path channel, docs/model.md §9)
 
+world:                          # the world the signals really go through (docs/model.md §10); these defaults
+                                # are the paper's ideal world - exactly the design's model. Changes no design
+                                # (not in config_sha256): evaluate, reproduce, sweep, launch honour it.
+  csi_error: 0.0                # eps: each believed channel h is h + eps |h| n in the world, n ~ CN(0, 1)
+                                # per element, drawn per trial / CPI (DL, UL, SI, BS round trip, Eve's echo)
+  target_offset_m: [0.0, 0.0, 0.0]  # the world's target is at target_m + this (direction and range differ)
+  position_jitter_m: 0.0        # sigma of N(0, sigma^2) on x and y of every antenna, pulse and trial
+  position_bias_m: 0.0          # the same, drawn once per trial / CPI and held (calibration error)
+  port_pitch_m: 0.0             # world positions snapped to a port grid of this pitch; 0 = continuous
+  eve_positions: grid           # grid | uniform:N | dense:AxB | distance:D1,D2,... (Monte Carlo's Eve points)
+  clutter: []                   # static scatterers [{position_m: [x, y, z], reflectivity: a or [re, im]}, ...]
+  rician_k_db: .inf             # Rician K factor [dB] of the user links; .inf = pure LoS
+  swerling: 0                   # 0 steady target | 1 amplitude ~ CN(0, 1) per CPI / trial | 2 per pulse
+  eve_cfo_hz: 0.0               # Eve's carrier frequency offset
+  eve_phase_noise_rad: 0.0      # std of one step of Eve's per-pulse phase random walk
+  rho_si: null                  # the world's residual-SI factor; null = scenario.rho_si
+
 evaluation:
   trials_per_point: 50
   seed: 2026

@@ -32,12 +32,17 @@ BS_RECEIVERS = ('matched', 'aware')
 
 __all__ = [
     'BS_RECEIVERS',
+    'EVE_POSITION_FORMS',
+    'SWERLING_MODELS',
     'Config',
     'EvaluationConfig',
+    'EvePositions',
     'GeometryConfig',
     'OptimizerConfig',
+    'Scatterer',
     'Scenario',
     'SensingConfig',
+    'WorldConfig',
     'config_from_dict',
     'default_config_path',
     'load_config',
@@ -169,6 +174,138 @@ class OptimizerConfig:
     gradient: Mapping[str, Any] = field(default_factory=dict)  # the gradient method's settings
 
 
+#: world.swerling: 0 a steady target (the paper's), 1 its amplitude drawn per CPI / trial, 2 per pulse.
+SWERLING_MODELS = (0, 1, 2)
+#: The forms of world.eve_positions (docs/model.md §10).
+EVE_POSITION_FORMS = 'grid | uniform:N | dense:AxB | distance:D1,D2,...'
+
+
+@dataclass(frozen=True)
+class Scatterer:
+    """A static point scatterer of the world's clutter: where it is and its amplitude (in place of xi)."""
+
+    position_m: np.ndarray  # (3,)
+    reflectivity: complex
+
+
+@dataclass(frozen=True)
+class EvePositions:
+    """world.eve_positions, parsed: where the Monte Carlo puts Eve (docs/model.md §10).
+
+    kind : 'grid' (the scenario's uncertainty grid) | 'uniform' (count points uniform in R_E) |
+           'dense' (shape[0] x shape[1] points over R_E's box, x-major) | 'distance' (points beyond
+           R_E at these distances [m] from its centre, along the BS -> region-centre axis)
+    """
+
+    kind: str = 'grid'
+    count: int = 0
+    shape: tuple[int, int] = (0, 0)
+    distances_m: tuple[float, ...] = ()
+    text: str = 'grid'
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The world the signals really go through (docs/model.md §10). The default is the paper's
+    ideal world - exactly the design's model - and changes nothing. It changes no design either,
+    so it stays out of `Config.sha256`.
+
+    csi_error : float               eps: every believed channel h is h + eps |h| n in the world
+    target_offset_m : (3,)          the world's target is at target_m + this
+    position_jitter_m : float       sigma of an independent N(0, sigma^2) x/y offset per antenna, pulse, trial
+    position_bias_m : float         the same, drawn once per trial / CPI (calibration error)
+    port_pitch_m : float            world positions snapped to a port grid of this pitch; 0 = continuous
+    eve_positions : EvePositions    where the Monte Carlo puts Eve
+    clutter : tuple[Scatterer, ...] static point scatterers (zero-Doppler echoes at the BS and Eve)
+    rician_k_db : float             Rician K factor [dB] of the user links; inf = pure LoS
+    swerling : int                  0 | 1 | 2 (SWERLING_MODELS)
+    eve_cfo_hz : float              Eve's carrier frequency offset [Hz]
+    eve_phase_noise_rad : float     std of one step of Eve's per-pulse phase random walk [rad]
+    rho_si : float | None           the world's residual-SI factor (None: the scenario's)
+    """
+
+    csi_error: float = 0.0
+    target_offset_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    position_jitter_m: float = 0.0
+    position_bias_m: float = 0.0
+    port_pitch_m: float = 0.0
+    eve_positions: EvePositions = field(default_factory=EvePositions)
+    clutter: tuple[Scatterer, ...] = ()
+    rician_k_db: float = math.inf
+    swerling: int = 0
+    eve_cfo_hz: float = 0.0
+    eve_phase_noise_rad: float = 0.0
+    rho_si: float | None = None
+
+    @property
+    def impairments(self) -> tuple[str, ...]:
+        """The keys whose value differs from the ideal world's (eve_positions aside: it changes where
+        Eve is evaluated, not what the signals go through)."""
+        on = (
+            ('csi_error', self.csi_error > 0),
+            ('target_offset_m', bool(np.any(self.target_offset_m != 0))),
+            ('position_jitter_m', self.position_jitter_m > 0),
+            ('position_bias_m', self.position_bias_m > 0),
+            ('port_pitch_m', self.port_pitch_m > 0),
+            ('clutter', bool(self.clutter)),
+            ('rician_k_db', not math.isinf(self.rician_k_db)),
+            ('swerling', self.swerling != 0),
+            ('eve_cfo_hz', self.eve_cfo_hz != 0),
+            ('eve_phase_noise_rad', self.eve_phase_noise_rad > 0),
+            ('rho_si', self.rho_si is not None),
+        )
+        return tuple(name for name, active in on if active)
+
+    @property
+    def ideal(self) -> bool:
+        """True when the signals go through exactly the design's model (every impairment off)."""
+        return not self.impairments
+
+    @property
+    def moves_antennas(self) -> bool:
+        """True when the world's antenna positions differ from the design's."""
+        return self.position_jitter_m > 0 or self.position_bias_m > 0 or self.port_pitch_m > 0
+
+    def describe(self) -> str:
+        """One line: 'ideal' or each impairment's value (logs, reports)."""
+        parts = []
+        for name in self.impairments:
+            value = getattr(self, name)
+            if name == 'clutter':
+                parts.append(f'clutter: {len(value)} scatterer{"s" if len(value) != 1 else ""}')
+            elif name == 'target_offset_m':
+                parts.append(f'target_offset_m={np.asarray(value).tolist()}')
+            else:
+                parts.append(f'{name}={value:g}')
+        text = ', '.join(parts) if parts else 'ideal (the design model)'
+        if self.eve_positions.kind != 'grid':
+            text += f'; Eve at {self.eve_positions.text}'
+        return text
+
+    def to_json(self) -> dict:
+        """The settings as plain values (reports)."""
+        return {
+            'csi_error': self.csi_error,
+            'target_offset_m': np.asarray(self.target_offset_m).tolist(),
+            'position_jitter_m': self.position_jitter_m,
+            'position_bias_m': self.position_bias_m,
+            'port_pitch_m': self.port_pitch_m,
+            'eve_positions': self.eve_positions.text,
+            'clutter': [
+                {
+                    'position_m': np.asarray(c.position_m).tolist(),
+                    'reflectivity': [c.reflectivity.real, c.reflectivity.imag],
+                }
+                for c in self.clutter
+            ],
+            'rician_k_db': self.rician_k_db if math.isfinite(self.rician_k_db) else 'inf',
+            'swerling': self.swerling,
+            'eve_cfo_hz': self.eve_cfo_hz,
+            'eve_phase_noise_rad': self.eve_phase_noise_rad,
+            'rho_si': self.rho_si,
+        }
+
+
 @dataclass(frozen=True)
 class Config:
     scenario: Scenario
@@ -177,13 +314,24 @@ class Config:
     evaluation: EvaluationConfig
     optimizer: OptimizerConfig
     raw: Mapping[str, Any] = field(repr=False, compare=False, default_factory=dict)
+    # The world changes no design (docs/model.md §10): it stays out of the hash that names one.
+    world: WorldConfig = field(default_factory=WorldConfig, metadata={'hashed': False})
 
     @cached_property
     def sha256(self) -> str:
         """Hash of the validated settings (typed values, so `1` and `1.0` for a float agree):
-        identifies the designs made from them."""
-        sections = {f.name: _canonical(getattr(self, f.name)) for f in fields(self) if f.name != 'raw'}
+        identifies the designs made from them (the world is not part of it)."""
+        sections = {
+            f.name: _canonical(getattr(self, f.name)) for f in fields(self) if f.name != 'raw' and _hashed(f, self)
+        }
         text = json.dumps(sections, sort_keys=True, separators=(',', ':'))
+        return hashlib.sha256(text.encode()).hexdigest()
+
+    @cached_property
+    def world_sha256(self) -> str:
+        """Hash of the world section alone (what a study over worlds keys its results by, next to
+        `sha256`)."""
+        text = json.dumps(self.world.to_json(), sort_keys=True, separators=(',', ':'))
         return hashlib.sha256(text.encode()).hexdigest()
 
 
@@ -504,6 +652,119 @@ def _gradient(g: _Section) -> dict[str, Any]:
     return out
 
 
+def _eve_positions(value: Any, key: str) -> EvePositions:
+    """Parse world.eve_positions (EVE_POSITION_FORMS)."""
+    bad = MaisacInputError(key, EVE_POSITION_FORMS + ' (N, A, B integers >= 1; D > 0 metres)', value)
+    if not isinstance(value, str):
+        raise bad
+    text = value.strip()
+    kind, _, arg = text.partition(':')
+    try:
+        if text == 'grid':
+            return EvePositions()
+        if kind == 'uniform' and arg:
+            count = int(arg)
+            if 1 <= count <= 10**6:
+                return EvePositions('uniform', count=count, text=text)
+        elif kind == 'dense' and arg:
+            a, b = (int(v) for v in arg.lower().split('x'))
+            if 1 <= a <= 1000 and 1 <= b <= 1000:
+                return EvePositions('dense', shape=(a, b), text=text)
+        elif kind == 'distance' and arg:
+            distances = tuple(float(v) for v in arg.split(','))
+            if all(math.isfinite(d) and 0 < d <= 1e6 for d in distances):
+                return EvePositions('distance', distances_m=distances, text=text)
+    except ValueError:
+        pass
+    raise bad
+
+
+def _reflectivity(value: Any, key: str) -> complex:
+    """A scatterer's amplitude: a real number or [re, im]."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value):
+        return complex(value)
+    if (
+        isinstance(value, (list, tuple))
+        and len(value) == 2
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in value)
+    ):
+        return complex(value[0], value[1])
+    raise MaisacInputError(key, 'a finite number or [re, im]', value)
+
+
+def _clutter(value: Any, sc: Scenario, key: str) -> tuple[Scatterer, ...]:
+    if not isinstance(value, (list, tuple)):
+        raise MaisacInputError(key, 'a list of {position_m: [x, y, z], reflectivity: a}', value)
+    out = []
+    for i, item in enumerate(value):
+        c = _Section(item, f'{key}[{i}]')
+        position = c.array('position_m', (3,))
+        if np.linalg.norm(position) == 0:
+            raise MaisacInputError(c.key('position_m'), 'away from the BS at the origin', position.tolist())
+        if np.any(np.linalg.norm(sc.eve_grid_m - position, axis=1) == 0):
+            raise MaisacInputError(c.key('position_m'), 'distinct from every Eve grid point', position.tolist())
+        out.append(Scatterer(position, _reflectivity(c.get('reflectivity'), c.key('reflectivity'))))
+        c.finish()
+    return tuple(out)
+
+
+def _world(data: Any, sc: Scenario) -> WorldConfig:
+    """world: every key optional (its default is the ideal world's); each validated."""
+    w = _Section(data if data is not None else {}, 'world')
+    default = WorldConfig()
+
+    def has(name: str) -> bool:
+        return name in w.data
+
+    kwargs: dict[str, Any] = {}
+    for name, hi in (('csi_error', 10.0), ('position_jitter_m', 1.0), ('position_bias_m', 1.0), ('port_pitch_m', 1.0)):
+        if has(name):
+            kwargs[name] = w.number(name, 0, hi)
+    if has('eve_phase_noise_rad'):
+        kwargs['eve_phase_noise_rad'] = w.number('eve_phase_noise_rad', 0, 10)
+    if has('eve_cfo_hz'):
+        kwargs['eve_cfo_hz'] = w.number('eve_cfo_hz', -1e9, 1e9)
+    if has('target_offset_m'):
+        offset = w.array('target_offset_m', (3,), lo=-1e3, hi=1e3)
+        target = sc.target_m + offset
+        if np.linalg.norm(target) == 0:
+            raise MaisacInputError(
+                w.key('target_offset_m'), 'a world target away from the BS at the origin', offset.tolist()
+            )
+        if np.any(np.linalg.norm(sc.eve_grid_m - target, axis=1) == 0):
+            raise MaisacInputError(w.key('target_offset_m'), 'a world target off every Eve grid point', offset.tolist())
+        kwargs['target_offset_m'] = offset
+    if has('rician_k_db'):
+        value = w.get('rician_k_db')
+        if isinstance(value, str) and value.strip().lower() in ('inf', '+inf', '.inf', 'infinity'):
+            value = math.inf
+        ok = (
+            isinstance(value, (int, float))
+            and not isinstance(value, bool)
+            and (value == math.inf or -100 <= value <= 100)
+        )
+        if not ok:
+            raise MaisacInputError(
+                w.key('rician_k_db'), 'a K factor in dB in [-100, 100] (K = 10^(k/10) > 0), or inf for pure LoS', value
+            )
+        kwargs['rician_k_db'] = float(value)
+    if has('swerling'):
+        value = w.get('swerling')
+        if isinstance(value, bool) or value not in SWERLING_MODELS:
+            raise MaisacInputError(w.key('swerling'), 'one of ' + '|'.join(map(str, SWERLING_MODELS)), value)
+        kwargs['swerling'] = int(value)
+    if has('rho_si') and w.get('rho_si') is not None:
+        kwargs['rho_si'] = w.number('rho_si', 0, 1)
+    else:
+        w.used.add('rho_si')
+    if has('eve_positions'):
+        kwargs['eve_positions'] = _eve_positions(w.get('eve_positions'), w.key('eve_positions'))
+    if has('clutter'):
+        kwargs['clutter'] = _clutter(w.get('clutter') or [], sc, w.key('clutter'))
+    w.finish()
+    return WorldConfig(**{**{f.name: getattr(default, f.name) for f in fields(default)}, **kwargs})
+
+
 def _merge(base: dict, overrides: Mapping[str, Any]) -> dict:
     """Apply {'scenario.p_sen': 0.3} style (dotted) or nested overrides to a copy of base."""
     out = copy.deepcopy(base)
@@ -537,8 +798,10 @@ def config_from_dict(data: Mapping[str, Any]) -> Config:
         raise MaisacInputError(
             'optimizer.beam.n_b', f'in [K_dl + 2, N_tx] = [{scenario.k_dl + 2}, {scenario.n_tx}]', optimizer.n_b
         )
+    world = _world(data.get('world'), scenario) if 'world' in data else WorldConfig()
+    root.used.add('world')
     root.finish()
-    return Config(scenario, geometry, sensing, evaluation, optimizer, raw=json.loads(json.dumps(data)))
+    return Config(scenario, geometry, sensing, evaluation, optimizer, raw=json.loads(json.dumps(data)), world=world)
 
 
 def _read_yaml(path: Path, chain: tuple[Path, ...] = ()) -> dict:

@@ -74,6 +74,21 @@ BAD = [
     (['--config', 'bad.yaml', 'evaluate', 'd.npz'], ['config', 'valid YAML']),
     (['nope'], ['invalid choice']),
     ([], ['required']),
+    # the world (docs/model.md §10): checked before the Monte Carlo starts
+    (
+        ['--set', 'world.position_jitter_m=-0.001', 'evaluate', 'd.npz', '--trials', '2'],
+        ['world.position_jitter_m', '[0, 1]'],
+    ),
+    (['--set', 'world.port_pitch_m=-1e-3', 'evaluate', 'd.npz', '--trials', '2'], ['world.port_pitch_m']),
+    (['--set', 'world.rician_k_db=K', 'evaluate', 'd.npz', '--trials', '2'], ['world.rician_k_db', 'inf']),
+    (['--set', 'world.swerling=3', 'evaluate', 'd.npz', '--trials', '2'], ['world.swerling', '0|1|2']),
+    (['--set', 'world.multipath=1', 'evaluate', 'd.npz', '--trials', '2'], ['world.multipath', 'known key']),
+    (['--set', 'world.eve_positions=dense:0x4', 'evaluate', 'd.npz', '--trials', '2'], ['world.eve_positions']),
+    (
+        ['--set', 'world.clutter=[{position_m: [1, 2, 0], reflectivity: x}]', 'evaluate', 'd.npz', '--trials', '2'],
+        ['world.clutter[0].reflectivity'],
+    ),
+    ([*QUICK, '--set', 'world.csi_error=-1', 'reproduce', 'fig3', '--out', 'r'], ['world.csi_error']),
     # init-design
     (['init-design', '-o', 'x.npz'], ['--rho']),
     (['init-design', '--rho', '0', '-o', 'x.npz'], ['--rho', '(0, 100]']),

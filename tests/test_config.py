@@ -163,7 +163,8 @@ def test_bs_receiver_is_hashed_except_at_its_default(cfg):
 
     aware = load_config(overrides={'sensing.bs_receiver': 'aware'})
     assert aware.sha256 != cfg.sha256
-    sections = {f.name: _canonical(getattr(cfg, f.name)) for f in fields(cfg) if f.name != 'raw'}
+    # the world changes no design: not hashed either (docs/model.md §10)
+    sections = {f.name: _canonical(getattr(cfg, f.name)) for f in fields(cfg) if f.name not in ('raw', 'world')}
     assert 'bs_receiver' not in sections['sensing'] and 'omega' in sections['sensing']
     text = json.dumps(sections, sort_keys=True, separators=(',', ':'))
     assert hashlib.sha256(text.encode()).hexdigest() == cfg.sha256

@@ -108,6 +108,11 @@ def evaluation_report(design: Design, config: Config, trials: int | None = None,
         mc = monte_carlo(design, config, trials_per_point=trials, seed=seed)
         report.update(mc.probabilities())
         report['per_point'] = mc.per_point()
+        world = config.world
+        if not world.ideal or world.eve_positions.kind != 'grid':  # the paper's world: the report as before
+            report['world'] = world.to_json()
+            if mc.world_violations is not None:
+                report['world_violations'] = mc.world_violations
     return report
 
 
@@ -138,6 +143,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         + ('all satisfied' if not n_bad else 'VIOLATED ' + ', '.join(f'{k}: {v}' for k, v in n_bad.items()))
     )
     if args.trials is not None:
+        if 'world' in r:
+            print(f'  world                {config.world.describe()}')
+            if 'world_violations' in r:
+                v = r['world_violations']
+                print(
+                    '  world positions      '
+                    + ', '.join(f'({k}) {v[k]}/{n}' for k, n in v['checked'].items())
+                    + ' break'
+                )
         print(
             f'  Monte Carlo ({r["trials"]} trials{EVE_LABELS[r["eve_reference"]]}): '
             f'Eve P(true)={r["p_eve_true"]:.3f}±{r["p_eve_true_se"]:.3f} '

@@ -276,7 +276,7 @@ class EchoPath:
     bs_gain : complex         the BS round trip (alpha for the target)
     eve_gain : ([T,] N_E)     BS -> reflector -> Eve at each of her points (h_tar,E for the target)
     bs_lag : int              pulse lag of the echo at the BS (l0 for the target)
-    eve_lag : (N_E,) int or None   pulse lag at each Eve point (None: bs_lag)
+    eve_lag : ([T,] N_E) int or None   pulse lag at each Eve point, shaped as eve_gain (None: bs_lag)
     doppler : bool            the target's Doppler (True) or none (a static scatterer)
     amplitude : ([T,] L) or None   a multiplier of the whole reflection per pulse (Swerling), None = 1
     bs_error : ([T,] N_rx, N_tx) or None    added to the round-trip matrix bs_gain a_r a_t^H (CSI error)
@@ -365,12 +365,15 @@ def _eve_echo(path: EchoPath, x: np.ndarray, dd: np.ndarray, sc: Scenario) -> np
     if path.eve_lag is None:
         return path.eve_gain[..., None] * dd[:, None, :]
     lags, which = np.unique(path.eve_lag, return_inverse=True)
+    which = which.reshape(np.shape(path.eve_lag))
     per_lag = np.stack([_delayed_tx(x, path.a_t, int(lag), sc) for lag in lags], axis=1)  # (T, n_lags, L)
     if path.amplitude is not None:
         per_lag = per_lag * path.amplitude[..., None, :]
     if path.doppler:
         per_lag = doppler_phase(sc) * per_lag
-    return path.eve_gain[..., None] * per_lag[:, which, :]
+    # each point's lag: shared points (N_E,), or one set per trial (T, N_E)
+    at_points = per_lag[:, which, :] if which.ndim == 1 else per_lag[np.arange(x.shape[0])[:, None], which, :]
+    return path.eve_gain[..., None] * at_points
 
 
 def propagate_links(

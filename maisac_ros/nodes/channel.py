@@ -8,6 +8,12 @@ by default point ``eve_grid_index`` of the uncertainty grid). It publishes per p
 BS's and each DL user's Observation; Eve's carries her direct-path reference sample r_E[l] too
 (``reference``, docs/model.md §9), for an Eve that correlates with it instead of the code.
 
+The signals go through the world of its config (``world:``, docs/model.md §10; the same config
+as every node's): the paper's ideal world by default. Its settings are logged at the start; with a
+world that moves the antennas (port grid, bias, jitter) the world's positions that break
+(1b)-(1e) are counted and logged (the first CPI and every `WORLD_LOG_EVERY`-th); (1a) is not
+counted here (the node knows the trajectories, not the design's area ratio).
+
 A CPI with lost or malformed pulses cannot be propagated faithfully: it is not processed, its
 CpiStatus says ``complete: false`` and how many pulses were missing.
 """
@@ -38,6 +44,9 @@ from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params, motion_params
 from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
 from maisac_ros.simulation.cpi import channel_cpi
+
+#: With a world that moves the antennas, the counts of (1b)-(1e) breaks are logged every this many CPIs.
+WORLD_LOG_EVERY = 100
 
 PARAMS = (
     Param(
@@ -92,6 +101,9 @@ class Channel(EmulatorNode):
             f'Eve at {self.eve0.tolist()} (grid index {self.eve_index}), '
             f'motion {"off" if self.motion.static and not self.motion.eve_mps.any() else "on"}'
         )
+        self.get_logger().info(f'world: {self.config.world.describe()}')
+        self.world_counts: dict | None = None  # world positions breaking (1b)-(1e), summed over CPIs
+        self.world_cpis = 0
 
     def on_pulse(self, buf: bytes) -> None:
         try:
@@ -139,12 +151,14 @@ class Channel(EmulatorNode):
             p_tx=p_tx,
             p_rx=p_rx,
             code=np.ones(L, complex),
-            rho=0.0,
+            rho=0.0,  # unknown here: channel_cpi counts no (1a) breaks of the world's positions
             scheme='received',
             seed=0,
             config_sha256='',
         )
         rx = channel_cpi(x, states, config_k, eve_k, self.params.seed, k)
+        if rx.get('world_violations') is not None:
+            self.count_world(k, rx['world_violations'])
         z_eve, y_bs, y_comb, y_ue = rx['z_eve'][0], rx['y_bs'], rx['y_bs_comb'], rx['y_ue']
         r_eve = rx['r_eve'][0]
         ue_pos = config_k.scenario.dl_users_m
@@ -186,6 +200,25 @@ class Channel(EmulatorNode):
         for l in range(L):
             for u in range(sc.k_dl):
                 self.pub_ue.publish(per_user[u][l])
+
+    def count_world(self, cpi: int, counts: dict) -> None:
+        """Add one CPI's world-position constraint breaks; log the totals now and then."""
+        if self.world_counts is None:
+            self.world_counts = {k: (dict(v) if isinstance(v, dict) else v) for k, v in counts.items()}
+        else:
+            for key, value in counts.items():
+                if isinstance(value, dict):
+                    for k, v in value.items():
+                        self.world_counts[key][k] += v
+                else:
+                    self.world_counts[key] += value
+        self.world_cpis += 1
+        if self.world_cpis == 1 or self.world_cpis % WORLD_LOG_EVERY == 0:
+            checked = self.world_counts['checked']
+            parts = ', '.join(f'({key}) {self.world_counts[key]}/{checked[key]}' for key in checked)
+            self.get_logger().info(
+                f'world positions breaking the constraints, {self.world_cpis} CPIs to CPI {cpi}: {parts}'
+            )
 
 
 def main(argv: list[str] | None = None) -> int:

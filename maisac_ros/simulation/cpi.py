@@ -7,11 +7,17 @@ library's reference for the same seed) produce identical numbers. The channel al
 direct-path reference samples r_E[l] (docs/model.md §9), their noise drawn after every other draw
 of its stream, so every other number is the same with or without them;
 ``sensing.eve_reference`` chooses which reference Eve's map is formed with.
+
+The channel's signals go through ``config.world`` (docs/model.md §10): the paper's ideal world by
+default, else the world's channels of the CPI, drawn from streams of their own
+(``cpi_rng``-like ``default_rng([seed, cpi, STREAM_WORLD, impairment])``), so every other draw is
+the same in every world.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -21,27 +27,42 @@ from maisac_ros.detectors.paper import PaperDetector, bs_detection
 from maisac_ros.model.bs_receiver import bs_sampled_reference
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import Design
-from maisac_ros.model.signals import eve_reference, propagate, qpsk, transmit
+from maisac_ros.model.signals import eve_reference, propagate_links, qpsk, transmit
 from maisac_ros.model.surrogates import map_regions
+from maisac_ros.model.world import WorldRealisation, realise
 
 __all__ = [
     'STREAM_CHANNEL',
     'STREAM_TX',
+    'STREAM_WORLD',
     'CpiResult',
     'channel_cpi',
     'cpi_rng',
+    'cpi_world',
     'eve_map',
     'measured_dl_sinr',
     'simulate_cpi',
     'transmit_cpi',
 ]
 
-STREAM_TX, STREAM_CHANNEL = 1, 2
+STREAM_TX, STREAM_CHANNEL, STREAM_WORLD = 1, 2, 3
 
 
 def cpi_rng(seed: int, cpi: int, stream: int) -> np.random.Generator:
     """The generator of one part (STREAM_TX | STREAM_CHANNEL) for one CPI of a seeded run."""
     return np.random.default_rng([int(seed), int(cpi), int(stream)])
+
+
+def cpi_world(
+    p_tx: np.ndarray, p_rx: np.ndarray, config: Config, eve_m: np.ndarray, seed: int, cpi: int, rho: float | None = None
+) -> WorldRealisation:
+    """The world of one CPI (`model.world.realise`, one trial): p_tx, p_rx (L, N, 3) the trajectories
+    the BS sent, eve_m (N_E, 3); each impairment from default_rng([seed, cpi, STREAM_WORLD, id])."""
+
+    def streams(impairment: int) -> np.random.Generator:
+        return np.random.default_rng([int(seed), int(cpi), STREAM_WORLD, int(impairment)])
+
+    return realise(p_tx, p_rx, config, eve_m, streams, 1, rho=rho)
 
 
 def transmit_cpi(design: Design, config: Config, seed: int, cpi: int) -> tuple[np.ndarray, np.ndarray]:
@@ -53,27 +74,39 @@ def transmit_cpi(design: Design, config: Config, seed: int, cpi: int) -> tuple[n
 
 def channel_cpi(
     x: np.ndarray, design: Design, config: Config, eve_m: np.ndarray, seed: int, cpi: int
-) -> dict[str, np.ndarray]:
+) -> dict[str, Any]:
     """channel's CPI: x (L, N_tx) -> UL symbols and the samples of BS, Eve (each row of eve_m) and UEs.
 
     Returns x_ul (L, K_ul), y_bs (L, N_rx), y_bs_comb (L,), z_eve (N_E, L), y_ue (L, K_dl) and
     r_eve (N_E, L), Eve's direct-path reference samples (docs/model.md §9). Draw order of the
     channel's stream: UL symbols, the noise of `propagate` (BS, Eve, UE), then the reference noise.
+    With a world that moves the antennas also world_p_tx (L, N_tx, 3), world_p_rx (L, N_rx, 3)
+    and world_violations (`model.world.count_violations` of this CPI's world positions).
     """
     sc = config.scenario
     rng = cpi_rng(seed, cpi, STREAM_CHANNEL)
     x_ul = qpsk(rng, (sc.n_pulses, sc.k_ul))
     eve_m = np.atleast_2d(eve_m)
-    y_bs, y_bs_comb, z_eve, y_ue = propagate(x[None], x_ul[None], design.p_tx, design.p_rx, sc, eve_m, rng)
-    r_eve = eve_reference(x, design.p_tx, eve_m, sc, rng)  # after every other draw: nothing else moves
-    return {
+    rho = design.rho if design.rho > 0 else None  # the channel node knows only the trajectories
+    world = cpi_world(design.p_tx, design.p_rx, config, eve_m, seed, cpi, rho=rho)
+    y_bs, y_bs_comb, z_eve, y_ue = propagate_links(x[None], x_ul[None], world.links, sc, rng)
+    p_tx = world.p_tx if world.p_tx.ndim == 3 else world.p_tx[0]  # the world's Tx positions (the direct path)
+    r_eve = eve_reference(x, p_tx, eve_m, sc, rng)  # after every other draw: nothing else moves
+    z = z_eve[0]
+    if world.eve is not None:  # Eve's receiver (CFO, phase noise) on her surveillance and reference samples
+        z, r_eve = world.eve.apply(z[None])[0], world.eve.apply(r_eve[None])[0]
+    out = {
         'x_ul': x_ul,
         'y_bs': y_bs[0],
         'y_bs_comb': y_bs_comb[0],
-        'z_eve': z_eve[0],
+        'z_eve': z,
         'y_ue': y_ue[0],
         'r_eve': r_eve,
     }
+    if config.world.moves_antennas:
+        out['world_p_tx'], out['world_p_rx'] = p_tx, world.p_rx if world.p_rx.ndim == 3 else world.p_rx[0]
+        out['world_violations'] = world.violations
+    return out
 
 
 def eve_map(z_eve: np.ndarray, r_eve: np.ndarray | None, code: np.ndarray, config: Config) -> np.ndarray:

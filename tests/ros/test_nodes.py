@@ -45,6 +45,7 @@ from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import measured_dl_sinr, simulate_cpi, transmit_cpi
 from maisac_ros.storage.design_file import save_design
 from maisac_ros.storage.runs import parse_ready
+from maisac_ros.yamlio import load_yaml
 
 pytestmark = pytest.mark.ros
 
@@ -333,6 +334,79 @@ def test_lockstep_graph_equals_core_with_the_aware_bs_receiver(tmp_path, rclpy_c
         np.testing.assert_allclose(convert.msg_to_ddmap(eve_maps[k]).power, ref.eve_map[0], rtol=1e-9, atol=0)
         # the test has power: the matched receiver's map of the same CPI is another map
         assert not np.allclose(got, simulate_cpi(design, matched, eve_m, seed, k).bs_map, rtol=1e-3)
+
+
+#: A world far from the design's (docs/model.md §10): every kind of draw the channel makes.
+WORLD = (
+    '{world: {position_jitter_m: 0.001, position_bias_m: 0.0005, csi_error: 0.2, rician_k_db: 6, swerling: 2,'
+    ' eve_cfo_hz: 150.0, eve_phase_noise_rad: 0.1, target_offset_m: [0.2, -0.1, 0.0], rho_si: 0.003,'
+    ' clutter: [{position_m: [10.0, -3.0, 0.0], reflectivity: 0.5},'
+    ' {position_m: [6.0, 3.5, 0.0], reflectivity: [0.1, 0.3]}]}}'
+)
+
+
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
+def test_lockstep_graph_equals_core_in_an_impaired_world(tmp_path, rclpy_context):
+    """The channel node reads the world from the same config: with jitter, bias, CSI error, Rician
+    links, Swerling 2, clutter, a target offset, the world's rho_SI and Eve's CFO and phase noise
+    on, every node's maps and decisions equal `simulate_cpi`'s (1e-9) - the code Eve's, the
+    reference-channel Eve's (her direct path through the world's jittered Tx array) and the BS's."""
+    world = load_config(overrides=load_yaml(WORLD))
+    assert len(world.world.impairments) >= 10 and world.sha256 == CONFIG.sha256
+    design = moving_design(CONFIG)
+    path = save_design(tmp_path / 'moving.npz', design)
+    n_cpis, seed, eve_index, detectors = 3, 5, 9, ['paper', 'paper_direct']
+    probe = Probe(rclpy_context, detectors)
+    launcher, _ = _graph(
+        tmp_path,
+        n_cpis=n_cpis,
+        seed=seed,
+        detectors=detectors,
+        config_overrides=WORLD,
+        set_params={
+            'optimizer': {'design_file': str(path), 'reoptimize': False, 'require_feasible': False},
+            'channel': {'eve_grid_index': eve_index},
+        },
+    )
+    try:
+        launcher.start()
+        probe.spin(
+            lambda: all(
+                len(probe.got[k]) >= n_cpis for k in ('map/paper', 'det/paper', 'map/paper_direct', 'bs_map', 'bs_det')
+            ),
+            60,
+            launcher,
+        )
+        probe.spin(lambda: launcher.poll() == 'done', 20, launcher)
+    finally:
+        launcher.stop()
+        probe.close()
+    eve_m = SC.eve_grid_m[eve_index]
+    direct = load_config(overrides={**load_yaml(WORLD), 'sensing.eve_reference': 'direct'})
+    bs_maps = {m.cpi: m for m in probe.got['bs_map']}
+    bs_dets = {m.cpi: m for m in probe.got['bs_det']}
+    for name, config in (('paper', world), ('paper_direct', direct)):
+        maps = {m.cpi: m for m in probe.got[f'map/{name}']}
+        decisions = {d.cpi: d for d in probe.got[f'det/{name}']}
+        for k in range(n_cpis):
+            ref = simulate_cpi(design, config, eve_m, seed, k)
+            got = convert.msg_to_ddmap(maps[k]).power
+            np.testing.assert_allclose(got, ref.eve_map[0], rtol=1e-9, atol=0, err_msg=f'{name} CPI {k}')
+            assert decisions[k].outcome == OUTCOMES[int(ref.eve.outcome[0])], (name, k)
+            # the test has power: the ideal world's map of the same CPI is another map
+            ideal = simulate_cpi(design, load_config(overrides={'sensing.eve_reference': config.sensing.eve_reference}),
+                                 eve_m, seed, k)  # fmt: skip
+            assert not np.allclose(got, ideal.eve_map[0], rtol=1e-3)
+            if name == 'paper':
+                bs = convert.msg_to_ddmap(bs_maps[k]).power
+                np.testing.assert_allclose(bs, ref.bs_map, rtol=1e-9, atol=0)
+                assert (bs_dets[k].outcome == 'true') == ref.bs_detected
+                np.testing.assert_allclose(bs_dets[k].threshold, ref.bs_threshold, rtol=1e-9)
+                assert not np.allclose(bs, ideal.bs_map, rtol=1e-3)
+    log = (tmp_path / 'run').rglob('channel*')
+    text = ''.join(p.read_text(errors='replace') for p in log if p.is_file())
+    assert 'world: ' in text and 'position_jitter_m=0.001' in text, text[-2000:]
+    assert 'world positions breaking the constraints' in text
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
