@@ -392,3 +392,26 @@ def test_cli_grid_is_checked_before_the_scheduler_and_an_unreachable_scheduler_i
     )
     assert_one_line_error(code, err, '--scheduler', address)
     assert not (tmp_path / 'o' / 'results.json').exists()
+
+
+def test_a_world_key_is_a_sweep_axis(tmp_path):
+    """world.* changes the Monte Carlo, not the design (docs/model.md §10): its values are distinct
+    tasks (their own keys and records) with the same design hash; each row is the Monte Carlo in
+    its world; the paper's world keeps the key it always had."""
+    base = load_config(overrides=SMALL)
+    axes = parse_grid(['world.position_jitter_m=0,0.002', 'rho=0.5'], base)
+    plan = plan_sweep(base, axes, (0,), ('b1',))
+    ideal, jittered = plan.tasks
+    assert ideal.config.sha256 == jittered.config.sha256
+    assert ideal.key == f'{ideal.config.sha256[:16]}-b1-s0' and jittered.key.startswith(ideal.key + '-w')
+    summary = run_sweep(plan, tmp_path, SERIAL, quiet=True)
+    assert summary.computed == 2
+    rows = json.loads((tmp_path / 'results.json').read_text())
+    for row, jitter in zip(rows, (0.0, 0.002), strict=True):
+        cfg = load_config(overrides={**SMALL, 'world.position_jitter_m': jitter, 'optimizer.rho_list': [0.5]})
+        mc = monte_carlo(optimize(cfg, 'b1', 0.5, 0), cfg).probabilities()
+        assert row['world.position_jitter_m'] == jitter
+        assert all(row[k] == mc[k] for k in PROBABILITY_KEYS)
+    assert rows[0]['p_bs_detect'] != rows[1]['p_bs_detect']
+    again = run_sweep(plan, tmp_path, SERIAL, quiet=True)
+    assert (again.computed, again.reused) == (0, 2)

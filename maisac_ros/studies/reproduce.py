@@ -204,6 +204,11 @@ def reproduce(
         'total_seconds': round(total, 2),
         'designs_reused': len(reused),
         'designs_computed': len(todo),
+        **(
+            {}
+            if config.world.ideal and config.world.eve_positions.kind == 'grid'
+            else {'world': config.world.to_json()}
+        ),
     }
     write_json_atomic(out / f'run{suffix}.json', summary)
     _print_table(records)

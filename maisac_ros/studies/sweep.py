@@ -235,8 +235,16 @@ class SweepTask:
     overrides: tuple[tuple[str, Any], ...]  # the point's grid values (rho excluded), for the table
 
     @property
+    def world_sha256(self) -> str | None:
+        """The world's hash when it is not the paper's (grid Eve, no impairment): a task's Monte
+        Carlo depends on it, its design does not (docs/model.md §10)."""
+        w = self.config.world
+        return None if w.ideal and w.eve_positions.kind == 'grid' else self.config.world_sha256
+
+    @property
     def key(self) -> str:
-        return f'{self.config.sha256[:16]}-{self.scheme}-s{self.seed}'
+        world = self.world_sha256
+        return f'{self.config.sha256[:16]}-{self.scheme}-s{self.seed}' + (f'-w{world[:8]}' if world else '')
 
 
 @dataclass(frozen=True)
@@ -305,13 +313,14 @@ def plan_sweep(
         rho = values.pop(RHO_KEY)
         config = _point_config(base, values, rho, option)
         point = tuple(values.items())
-        if config.sha256 in seen:
+        identity = f'{config.sha256}/{config.world_sha256}'  # a world changes the Monte Carlo, not the design
+        if identity in seen:
             raise MaisacInputError(
                 option,
                 'values that make distinct configs',
-                f'{dict(seen[config.sha256])} and {dict(point)} (rho={rho:g}) are the same config',
+                f'{dict(seen[identity])} and {dict(point)} (rho={rho:g}) are the same config',
             )
-        seen[config.sha256] = point
+        seen[identity] = point
         for seed in seeds:
             for scheme in schemes:
                 tasks.append(SweepTask(config, scheme, float(rho), int(seed), point))
@@ -408,6 +417,7 @@ class SweepStore:
         same = (
             isinstance(stored, dict)
             and stored.get('config_sha256') == task.config.sha256
+            and stored.get('world_sha256') == task.world_sha256
             and stored.get('scheme') == task.scheme
             and stored.get('seed') == task.seed
             and isinstance(stored.get('result'), dict)
@@ -430,6 +440,7 @@ class SweepStore:
         stored = {
             'key': task.key,
             'config_sha256': task.config.sha256,
+            **({'world_sha256': task.world_sha256} if task.world_sha256 else {}),
             'scheme': task.scheme,
             'seed': task.seed,
             'rho': task.rho,
