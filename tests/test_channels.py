@@ -124,3 +124,57 @@ def test_papers_path_loss_coefficients_match_beta0():
     )
     np.testing.assert_allclose(implied, [2.106, 1.894, 2.25, 1.763], atol=2e-3)
     assert abs(implied.mean() - 2.0) < 0.01
+
+
+# ----------------------------------------------------------------------------- the kernels' derivatives
+def test_steering_phase_and_path_length_derivatives_by_finite_differences(sc, pos):
+    """What the gradient method takes from the kernels: d(k0 u.p)/dp = k0 u, d|a - b|/da = delta / length."""
+    u, k0 = ch.target_direction(sc), ch.wavenumber(sc.wavelength_m)
+    h = 1e-7
+    p = pos[0, 0]  # (N, 3)
+    q = np.array([[4.0, 7.0, 0.0], [5.0, -7.0, 0.5]])
+    paths = ch.array_paths(p, q)  # (P, N)
+    grad = paths.length_gradient()  # (P, N, 3)
+    for c in range(3):
+        step = np.zeros(3)
+        step[c] = h
+        d_phase = (ch.steering_phase(p + step, u, k0) - ch.steering_phase(p - step, u, k0)) / (2 * h)
+        np.testing.assert_allclose(d_phase, k0 * u[c], rtol=1e-6)
+        d_len = (ch.array_paths(p + step, q).length - ch.array_paths(p - step, q).length) / (2 * h)
+        np.testing.assert_allclose(d_len, grad[..., c], rtol=1e-5, atol=1e-9)
+    # the phases the channels are made of
+    np.testing.assert_allclose(ch.steering_h(p, u, k0), np.conj(ch.steering(p, u, sc.wavelength_m)), atol=1e-15)
+    np.testing.assert_allclose(
+        ch.spherical_wave(paths.length, k0), np.exp(-2j * math.pi * paths.length / sc.wavelength_m)
+    )
+
+
+def test_direct_steering_toward_several_directions(sc, pos):
+    """Eve's direct path: a^H(P_t[l]; u_p) for many directions, one trajectory or one per trial."""
+    rng = np.random.default_rng(9)
+    k0 = ch.wavenumber(sc.wavelength_m)
+    dirs = rng.normal(size=(5, 3))
+    dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+    traj = pos[0]  # (L, N, 3)
+    a = ch.direct_steering_h(traj, dirs, k0)  # (5, L, N)
+    for p in range(5):
+        np.testing.assert_allclose(a[p], ch.steering_h(traj, dirs[p], k0), atol=1e-12)
+    per_trial = ch.direct_steering_h(pos, dirs[:3], k0)  # pos (3, L, N, 3): trajectory t toward direction t
+    for t in range(3):
+        np.testing.assert_allclose(per_trial[t], ch.steering_h(pos[t], dirs[t], k0), atol=1e-12)
+
+
+def test_point_reflector_gains_are_the_targets_formulas(sc):
+    """round_trip_gain / bistatic_gain of any point reflector: the target's alpha and h_tar,E with xi -> a."""
+    assert ch.round_trip_gain(sc.target_m, sc.target_reflection, sc) == ch.bs_round_trip_gain(sc)
+    c, a = np.array([3.0, -1.0, 0.4]), 0.3 - 0.2j
+    d = math.dist(c, (0, 0, 0))
+    assert (
+        abs(ch.round_trip_gain(c, a, sc) - a * sc.beta0 * d**-2 * cmath.exp(-4j * math.pi * d / sc.wavelength_m))
+        < 1e-14
+    )
+    eve = sc.eve_grid_m[:3]
+    for e, g in zip(eve, ch.bistatic_gain(c, a, eve, sc), strict=True):
+        d_ce = math.dist(c, e)
+        want = a * sc.beta0 / (d * d_ce) * cmath.exp(-2j * math.pi * (d + d_ce) / sc.wavelength_m)
+        assert abs(g - want) < 1e-10 * abs(want)
