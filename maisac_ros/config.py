@@ -202,6 +202,7 @@ class EvePositions:
     shape: tuple[int, int] = (0, 0)
     distances_m: tuple[float, ...] = ()
     text: str = 'grid'
+    points_m: np.ndarray | None = field(default=None, compare=False)  # (P, 3) of 'dense' / 'distance'
 
 
 @dataclass(frozen=True)
@@ -652,8 +653,25 @@ def _gradient(g: _Section) -> dict[str, Any]:
     return out
 
 
-def _eve_positions(value: Any, key: str) -> EvePositions:
-    """Parse world.eve_positions (EVE_POSITION_FORMS)."""
+def _eve_positions(value: Any, key: str, sc: Scenario) -> EvePositions:
+    """Parse world.eve_positions (EVE_POSITION_FORMS); the points of 'dense' and 'distance' (R_E is
+    the box of the scenario's Eve grid: x and y between its extreme points, its z)."""
+    spec = _eve_position_form(value, key)
+    if spec.kind not in ('dense', 'distance'):
+        return spec
+    grid = sc.eve_grid_m
+    lo, hi, z = grid.min(axis=0), grid.max(axis=0), float(grid[0, 2])
+    if spec.kind == 'dense':
+        xs, ys = np.linspace(lo[0], hi[0], spec.shape[0]), np.linspace(lo[1], hi[1], spec.shape[1])
+        points = np.array([[x, y, z] for x in xs for y in ys])
+    else:  # beyond R_E along the BS -> region-centre axis
+        centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, z])
+        points = centre + np.asarray(spec.distances_m)[:, None] * (centre / np.linalg.norm(centre))
+    points.setflags(write=False)
+    return EvePositions(spec.kind, spec.count, spec.shape, spec.distances_m, spec.text, points)
+
+
+def _eve_position_form(value: Any, key: str) -> EvePositions:
     bad = MaisacInputError(key, EVE_POSITION_FORMS + ' (N, A, B integers >= 1; D > 0 metres)', value)
     if not isinstance(value, str):
         raise bad
@@ -758,9 +776,20 @@ def _world(data: Any, sc: Scenario) -> WorldConfig:
     else:
         w.used.add('rho_si')
     if has('eve_positions'):
-        kwargs['eve_positions'] = _eve_positions(w.get('eve_positions'), w.key('eve_positions'))
+        kwargs['eve_positions'] = _eve_positions(w.get('eve_positions'), w.key('eve_positions'), sc)
     if has('clutter'):
         kwargs['clutter'] = _clutter(w.get('clutter') or [], sc, w.key('clutter'))
+    points = kwargs.get('eve_positions', default.eve_positions).points_m
+    if points is not None:  # Eve's points off the target and the scatterers (their gains are 1/d)
+        target = sc.target_m + kwargs.get('target_offset_m', default.target_offset_m)
+        others = [('the (world) target', target)] + [
+            (f'clutter[{i}]', c.position_m) for i, c in enumerate(kwargs.get('clutter', ()))
+        ]
+        for name, where in others + [('the BS at the origin', np.zeros(3))]:
+            if np.any(np.linalg.norm(points - where, axis=1) == 0):
+                raise MaisacInputError(
+                    w.key('eve_positions'), f'points distinct from {name}', kwargs['eve_positions'].text
+                )
     w.finish()
     return WorldConfig(**{**{f.name: getattr(default, f.name) for f in fields(default)}, **kwargs})
 

@@ -540,3 +540,13 @@ def test_direct_reference_eve_uses_the_world_tx_positions(design):
 
     counts = channel_cpi(x, replace(design, rho=0.0), cfg, SC.eve_grid_m[2], 3, 0)['world_violations']
     assert '1a_tx' not in counts and counts['checked']['1b'] == (L - 1) * SC.n_tx
+
+
+def test_eve_points_on_a_scatterer_or_the_target_are_refused_at_load():
+    """Checked with the config (before any design or Monte Carlo starts), not at the Monte Carlo."""
+    pole = [{'position_m': [16.0, 0.0, 0.0], 'reflectivity': 1.0}]
+    with pytest.raises(MaisacInputError, match=r'world.eve_positions: must be points distinct from clutter\[0\]'):
+        load_config(overrides={'world.eve_positions': 'distance:2', 'world.clutter': pole})
+    # the world's target on a point of the dense grid
+    with pytest.raises(MaisacInputError, match='distinct from the \\(world\\) target'):
+        load_config(overrides={'world.eve_positions': 'dense:5x5', 'world.target_offset_m': [4.0, -2.0, 0.0]})

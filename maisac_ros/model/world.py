@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from maisac_ros.config import Config, Scenario, WorldConfig
-from maisac_ros.errors import MaisacInputError
 from maisac_ros.model import channels as ch
 from maisac_ros.model.geometry import constraint_violations, regions_for
 from maisac_ros.model.signals import EchoPath, Links, complex_normal, design_links
@@ -289,34 +288,18 @@ def count_violations(p_tx: np.ndarray, p_rx: np.ndarray, config: Config, rho: fl
 def eve_points(config: Config, seed: int | None = None) -> np.ndarray:
     """The Monte Carlo's Eve points of world.eve_positions: (P, 3) [m] (docs/model.md §10).
 
-    R_E is the box of the scenario's Eve grid (x and y between its extreme points, its z).
-    uniform:N draws from default_rng([seed, EVE_POINTS_STREAM]) (seed default evaluation.seed).
+    'grid' and the points of 'dense' / 'distance' come from the config (validated there);
+    'uniform:N' draws N points uniform in R_E (the box of the Eve grid: x and y between its extreme
+    points, its z) from default_rng([seed, EVE_POINTS_STREAM]) (seed: the Monte Carlo's, default
+    evaluation.seed).
     """
     sc, spec = config.scenario, config.world.eve_positions
-    grid = sc.eve_grid_m
     if spec.kind == 'grid':
-        return grid
+        return sc.eve_grid_m
+    if spec.points_m is not None:
+        return spec.points_m
+    grid = sc.eve_grid_m
     lo, hi = grid.min(axis=0), grid.max(axis=0)
-    z = float(grid[0, 2])
-    if spec.kind == 'uniform':
-        rng = np.random.default_rng([config.evaluation.seed if seed is None else seed, EVE_POINTS_STREAM])
-        xy = rng.uniform(lo[:2], hi[:2], (spec.count, 2))
-        points = np.column_stack([xy, np.full(spec.count, z)])
-    elif spec.kind == 'dense':
-        xs, ys = np.linspace(lo[0], hi[0], spec.shape[0]), np.linspace(lo[1], hi[1], spec.shape[1])
-        points = np.array([[x, y, z] for x in xs for y in ys])
-    else:  # distance: beyond R_E along the BS -> region-centre axis
-        centre = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, z])
-        axis = centre / np.linalg.norm(centre)
-        points = centre + np.asarray(spec.distances_m)[:, None] * axis
-    world = config.world
-    target = sc.target_m + world.target_offset_m
-    for name, where in (
-        ('the target', target),
-        *((f'clutter[{i}]', c.position_m) for i, c in enumerate(world.clutter)),
-    ):
-        if np.any(np.linalg.norm(points - where, axis=1) == 0):
-            raise MaisacInputError('world.eve_positions', f'points distinct from {name}', spec.text)
-    if np.any(np.linalg.norm(points, axis=1) == 0):
-        raise MaisacInputError('world.eve_positions', 'points away from the BS at the origin', spec.text)
-    return points
+    rng = np.random.default_rng([config.evaluation.seed if seed is None else seed, EVE_POINTS_STREAM])
+    xy = rng.uniform(lo[:2], hi[:2], (spec.count, 2))
+    return np.column_stack([xy, np.full(spec.count, float(grid[0, 2]))])
