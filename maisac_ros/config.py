@@ -238,7 +238,7 @@ class WorldConfig:
     eve_phase_noise_rad: float = 0.0
     rho_si: float | None = None
 
-    @property
+    @cached_property
     def impairments(self) -> tuple[str, ...]:
         """The keys whose value differs from the ideal world's (eve_positions aside: it changes where
         Eve is evaluated, not what the signals go through)."""
@@ -257,12 +257,12 @@ class WorldConfig:
         )
         return tuple(name for name, active in on if active)
 
-    @property
+    @cached_property
     def ideal(self) -> bool:
         """True when the signals go through exactly the design's model (every impairment off)."""
         return not self.impairments
 
-    @property
+    @cached_property
     def moves_antennas(self) -> bool:
         """True when the world's antenna positions differ from the design's."""
         return self.position_jitter_m > 0 or self.position_bias_m > 0 or self.port_pitch_m > 0
