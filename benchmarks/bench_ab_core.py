@@ -11,8 +11,11 @@ which goes first, the same measurements with the default config (the paper's ide
               1 AO iteration a stage, or full: Table I) and gradient method (full budget) [s]
 * monte_carlo : `monte_carlo` of one design, 800 trials [s]
 * cpi       : `simulate_cpi` and `channel_cpi` of one CPI [ms]
+All with BLAS single-threaded (as the optimiser's hot loops and every sweep task run).
 
-Every figure is the best of a few timed windows or repeats inside the run. Prints each run, the
+Every figure is this process's CPU time (`time.process_time`: what the host's other load does
+not add - on a shared 2-core host wall times of the same code spread by 2x), the best of a few
+timed windows or repeats inside the run. Prints each run, the
 medians per checkout and, for rates and times alike, "after takes X of before's time" (< 1: after
 is faster). On a shared
 machine the host's speed drifts, so only interleaved runs compare.
@@ -57,20 +60,20 @@ def per_second(fn, items=1, seconds=0.3, windows=3):
     fn()
     best = 0.0
     for _ in range(windows):
-        count, start = 0, time.perf_counter()
-        while time.perf_counter() - start < seconds:
+        count, start = 0, time.process_time()
+        while time.process_time() - start < seconds:
             fn()
             count += 1
-        best = max(best, count * items / (time.perf_counter() - start))
+        best = max(best, count * items / (time.process_time() - start))
     return best
 
 
 def seconds_of(fn, repeats=1):
     best = np.inf
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t)
+        best = min(best, time.process_time() - t)
     return best
 
 
@@ -89,16 +92,17 @@ with single_threaded_blas():
     adjoint = {'psi_eve': 1.0, 'delta_dom': 0.1, 'sinr_bs_true': 0.5, 'theta_bs': 0.1}
     out['gradient_per_s'] = per_second(
         lambda: backward(model, forward(model, design.w, design.p_tx, design.p_rx), adjoint))
-paper = load_config(overrides={} if budget == 'full' else
-                    {'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1}})
-out['paper_design_s'] = seconds_of(lambda: optimize(paper, 'proposed', 0.5), repeats=2 if budget == 'small' else 1)
-gradient = load_config(overrides={'optimizer.method': 'gradient'})
-out['gradient_design_s'] = seconds_of(lambda: optimize(gradient, 'proposed', 0.5), repeats=5)
-out['monte_carlo_800_s'] = seconds_of(lambda: monte_carlo(design, config, trials_per_point=50), repeats=7)
-eve = config.scenario.eve_grid_m[5]
-out['simulate_cpi_ms'] = 1e3 / per_second(lambda: simulate_cpi(design, config, eve, 7, 3))
-_, x = transmit_cpi(design, config, 7, 3)
-out['channel_cpi_ms'] = 1e3 / per_second(lambda: channel_cpi(x, design, config, eve, 7, 3))
+with single_threaded_blas():  # as a sweep task runs: BLAS threads only add noise here
+    paper = load_config(overrides={} if budget == 'full' else
+                        {'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1}})
+    out['paper_design_s'] = seconds_of(lambda: optimize(paper, 'proposed', 0.5), repeats=2 if budget == 'small' else 1)
+    gradient = load_config(overrides={'optimizer.method': 'gradient'})
+    out['gradient_design_s'] = seconds_of(lambda: optimize(gradient, 'proposed', 0.5), repeats=5)
+    out['monte_carlo_800_s'] = seconds_of(lambda: monte_carlo(design, config, trials_per_point=50), repeats=7)
+    eve = config.scenario.eve_grid_m[5]
+    out['simulate_cpi_ms'] = 1e3 / per_second(lambda: simulate_cpi(design, config, eve, 7, 3))
+    _, x = transmit_cpi(design, config, 7, 3)
+    out['channel_cpi_ms'] = 1e3 / per_second(lambda: channel_cpi(x, design, config, eve, 7, 3))
 print('RESULT ' + json.dumps(out), flush=True)
 """
 

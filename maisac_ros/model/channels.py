@@ -30,6 +30,7 @@ __all__ = [
     'Paths',
     'array_channels',
     'array_channels_of',
+    'array_distances',
     'array_paths',
     'bistatic_gain',
     'bs_round_trip_gain',
@@ -89,10 +90,15 @@ class Paths:
         return self.delta / self.length[..., None]
 
 
+def _length(delta: np.ndarray) -> np.ndarray:
+    """sqrt(delta . delta) over the last axis (3x faster than np.linalg.norm here)."""
+    return np.sqrt(np.einsum('...i,...i->...', delta, delta))
+
+
 def paths(a_m: np.ndarray, b_m: np.ndarray) -> Paths:
-    """`Paths` from a to b, broadcasting (the length as sqrt(delta . delta), 3x faster than np.linalg.norm)."""
+    """`Paths` from a to b, broadcasting."""
     delta = np.asarray(a_m) - np.asarray(b_m)
-    return Paths(delta, np.sqrt(np.einsum('...i,...i->...', delta, delta)))
+    return Paths(delta, _length(delta))
 
 
 def array_paths(positions_m: np.ndarray, points_m: np.ndarray) -> Paths:
@@ -101,9 +107,14 @@ def array_paths(positions_m: np.ndarray, points_m: np.ndarray) -> Paths:
     return paths(positions_m[..., None, :, :], points_m[..., :, None, :])
 
 
+def array_distances(positions_m: np.ndarray, points_m: np.ndarray) -> np.ndarray:
+    """`array_paths(...).length` alone (the channels' hot path: no difference vectors kept)."""
+    return _length(positions_m[..., None, :, :] - points_m[..., :, None, :])
+
+
 def distance(a_m: np.ndarray, b_m: np.ndarray) -> np.ndarray:
     """Euclidean distance over the last axis, broadcasting."""
-    return paths(a_m, b_m).length
+    return _length(np.asarray(a_m) - np.asarray(b_m))
 
 
 def range_from_origin(points_m: np.ndarray) -> np.ndarray:
@@ -134,12 +145,12 @@ def steering_phase(positions_m: np.ndarray, direction: np.ndarray, k0: float) ->
 
 def steering(positions_m: np.ndarray, direction: np.ndarray, wavelength_m: float) -> np.ndarray:
     """Far-field steering vector [a]_n = exp(-j k0 u^T p_n): (..., N, 3), (3,) -> (..., N) complex."""
-    return np.exp(-1j * steering_phase(positions_m, direction, wavenumber(wavelength_m)))
+    return np.exp(-1j * (wavenumber(wavelength_m) * (positions_m @ direction)))  # steering_phase, inlined
 
 
 def steering_h(positions_m: np.ndarray, direction: np.ndarray, k0: float) -> np.ndarray:
     """The elements of a^H (the conjugate steering vector), exp(+j k0 u^T p_n): (..., N) complex."""
-    return np.exp(1j * steering_phase(positions_m, direction, k0))
+    return np.exp(1j * (k0 * (positions_m @ direction)))  # steering_phase, inlined (a hot path)
 
 
 def direct_steering_h(p_tx_m: np.ndarray, directions: np.ndarray, k0: float) -> np.ndarray:
@@ -169,7 +180,7 @@ def array_channels(positions_m: np.ndarray, points_m: np.ndarray, gains: np.ndar
 
     positions (..., N, 3), points (P, 3), gains (P,) -> (..., P, N) complex.
     """
-    return array_channels_of(array_paths(positions_m, points_m), gains, k0)
+    return gains[:, None] * np.exp(1j * (k0 * array_distances(positions_m, points_m)))
 
 
 def array_channels_of(p: Paths, gains: np.ndarray, k0: float) -> np.ndarray:
@@ -192,8 +203,8 @@ def si_channel(p_tx_m: np.ndarray, p_rx_m: np.ndarray, sc: Scenario, rho_si: flo
 
     rho_si : the residual-SI factor (default the scenario's; the world may have its own).
     """
-    length = array_paths(p_tx_m, p_rx_m).length
-    return (sc.rho_si if rho_si is None else rho_si) * spherical_wave(length, wavenumber(sc.wavelength_m))
+    length = array_distances(p_tx_m, p_rx_m)
+    return (sc.rho_si if rho_si is None else rho_si) * np.exp(-1j * (wavenumber(sc.wavelength_m) * length))
 
 
 # ----------------------------------------------------------------------------- point-to-point gains
