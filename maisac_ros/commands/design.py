@@ -120,6 +120,11 @@ def evaluation_report(design: Design, config: Config, trials: int | None = None,
         mc = monte_carlo(design, config, trials_per_point=trials, seed=seed)
         report.update(mc.probabilities())
         report['per_point'] = mc.per_point()
+        world = config.world
+        if not world.ideal or world.eve_positions.kind != 'grid':  # the paper's world: the report as before
+            report['world'] = world.to_json()
+            if mc.world_violations is not None:
+                report['world_violations'] = mc.world_violations
     return report
 
 
@@ -150,6 +155,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         + ('all satisfied' if not n_bad else 'VIOLATED ' + ', '.join(f'{k}: {v}' for k, v in n_bad.items()))
     )
     if args.trials is not None:
+        if 'world' in r:
+            print(f'  world                {config.world.describe()}')
+            if 'world_violations' in r:
+                v = r['world_violations']
+                print(
+                    '  world positions      '
+                    + ', '.join(f'({k}) {v[k]}/{n}' for k, n in v['checked'].items())
+                    + ' break'
+                )
         print(
             f'  Monte Carlo ({r["trials"]} trials = {args.trials} x {config.scenario.n_eve} Eve grid points'
             f'{EVE_LABELS[r["eve_reference"]]}): '
