@@ -51,6 +51,19 @@ HEAVY_REPLAN = [
     'optimizer.warm_powell_maxiter=200',
 ]
 _REPLANS = re.compile(r'replan median ([\d.]+) ms, p90 [\d.]+ ms, max ([\d.]+) ms')
+#: the measured outcome of each case, for docs/faults.md (MAISAC_BUSY_TABLE=<file> writes it)
+RESULTS: list[dict] = []
+
+
+@pytest.fixture(scope='module', autouse=True)
+def busy_table():
+    yield
+    target = os.environ.get('MAISAC_BUSY_TABLE')
+    if target and RESULTS:
+        head = '| case | exit | took [s] | what happened |\n|---|---|---|---|\n'
+        Path(target).write_text(
+            head + ''.join(f'| {r["case"]} | {r["exit"]} | {r["took"]} | {r["what"]} |\n' for r in RESULTS)
+        )
 
 
 def _run(args: list[str], run_dir: Path, env, timeout_s: float = 600, preexec=None) -> subprocess.CompletedProcess:
@@ -126,6 +139,7 @@ def test_a_replan_longer_than_the_stall_timeout_does_not_stop_the_run(tmp_path, 
     run_dir = tmp_path / 'run'
     stall_s = 1.0
     args = ['launch', '--cpis', '3', *FAST, *HEAVY_REPLAN, '-p', 'optimizer.replan_deadline_s=0', '--quiet']
+    t0 = time.monotonic()
     proc = subprocess.Popen(
         MAISAC + [*args, '--stall-timeout', str(stall_s), '--output', str(run_dir)],
         env=ros_env,
@@ -152,6 +166,16 @@ def test_a_replan_longer_than_the_stall_timeout_does_not_stop_the_run(tmp_path, 
     assert max_ms > 2000 * stall_s, (median_ms, max_ms)
     assert 'no progress for' not in err
     assert len(seen_busy) >= 2 and max(seen_busy) > min(seen_busy), seen_busy
+    RESULTS.append(
+        {
+            'case': f'paper replans with a heavy budget, no deadline, `--stall-timeout {stall_s:g}`, 3 CPIs',
+            'exit': proc.returncode,
+            'took': f'{time.monotonic() - t0:.1f}',
+            'what': f'run complete; replans median {median_ms / 1e3:.1f} s, max {max_ms / 1e3:.1f} s '
+            f'({max_ms / 1e3 / stall_s:.0f}x the stall timeout); the progress file showed the optimizer '
+            f'busy in {len(seen_busy)} reads, its CPU time rising to {max(seen_busy):.1f} s',
+        }
+    )
 
 
 def _bag_messages(bag: Path) -> dict[str, list]:
@@ -176,7 +200,9 @@ def test_a_late_replan_holds_the_design_in_force_and_is_counted(timing, tmp_path
     # every replan is late, and each is in a few CPIs later
     late = ['-p', 'optimizer.replan_method=paper', '-p', 'optimizer.replan_deadline_s=0.1']
     args = ['demo', '--cpis', str(n), *FAST, *pace, *late]
+    t0 = time.monotonic()
     done = _run([*args, '--record', str(bag)], run_dir, ros_env)
+    took = time.monotonic() - t0
     assert done.returncode == 0, done.stderr[-3000:]
     summary = json.loads((run_dir / 'summary.json').read_text())
     held = summary['designs']['held_cpis']
@@ -197,7 +223,18 @@ def test_a_late_replan_holds_the_design_in_force_and_is_counted(timing, tmp_path
         assert k == 0 or refs[k].design_id == refs[k - 1].design_id
     assert any(m.held for m in msgs['/maisac/design'])
     # the late designs were used: the chain of designs went on
-    assert len({m.design_id for m in refs.values()}) >= 2
+    designs = len({m.design_id for m in refs.values()})
+    assert designs >= 2
+    RESULTS.append(
+        {
+            'case': f'{timing}: paper replans against `replan_deadline_s` 0.1 s, {n} CPIs, recorded',
+            'exit': done.returncode,
+            'took': f'{took:.1f}',
+            'what': f'run complete; {len(held)} of {n} CPIs held (ProbingReference, DlReference and the 4 '
+            f"consumers' CpiStatus `design_held` agree, the demo says `replans late ...: {len(held)} CPIs`); "
+            f'{designs} designs in force over the run',
+        }
+    )
 
 
 @pytest.fixture
@@ -238,8 +275,19 @@ def test_the_default_demo_completes_on_a_five_times_slower_host(tmp_path, ros_en
     summary = json.loads((run_dir / 'summary.json').read_text())
     assert summary['cpis'] == 10 and all(v['pulses_lost'] == 0 for v in summary['nodes'].values())
     assert 'replans late (missed their deadline):' in done.stdout
-    ao = re.search(r'design 0 \S+: full AO of proposed, ([\d.]+) s', (run_dir / 'logs' / 'optimizer.log').read_text())
+    log = (run_dir / 'logs' / 'optimizer.log').read_text()
+    ao = re.search(r'design 0 \S+: full AO of proposed, ([\d.]+) s', log)
     assert ao and float(ao.group(1)) > 5.0  # the host was slow: the full AO took many stall timeouts
+    median_ms, max_ms = _replan_ms(run_dir / 'logs' / 'optimizer.log')
+    RESULTS.append(
+        {
+            'case': 'the default `maisac demo --cpis 10` in a cgroup of 0.4 CPU (5x less than 2 cores)',
+            'exit': done.returncode,
+            'took': '-',
+            'what': f'run complete, nothing lost; full AO {float(ao.group(1)):.0f} s, gradient replans median '
+            f'{median_ms:.0f} ms, max {max_ms:.0f} ms; {summary["designs"]["held"]} CPIs held',
+        }
+    )
 
 
 # ------------------------------------------------------------------------------------ nothing outlives it
@@ -306,6 +354,15 @@ def test_no_process_of_the_run_outlives_the_launcher(how, tmp_path, ros_env):
         assert proc.returncode == (1 if how == 'timeout' else 130), err[-2000:]
         left = [pid for pid in nodes if _alive(pid)] + _processes_of(run_dir)
         assert not left, f'alive after the launcher returned: {sorted(set(left))}'
+        RESULTS.append(
+            {
+                'case': f'{"`--timeout 25`" if how == "timeout" else how + " to the launcher"} with channel and '
+                'monitor stopped (SIGSTOP)',
+                'exit': proc.returncode,
+                'took': '-',
+                'what': f'no process of the {len(nodes)} left when the launcher returned',
+            }
+        )
     finally:
         for pid in _processes_of(run_dir):
             os.kill(pid, signal.SIGKILL)
