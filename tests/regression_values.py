@@ -47,16 +47,26 @@ MC_SEED = 2026
 OFF_GRID_EVE = np.array([14.3, 0.7, 0.0])
 
 
+#: Report keys that are not the model's numbers: timings, and where a result came from (the host's
+#: facts, storage.host_facts) - they differ from host to host by design.
+_NOT_NUMBERS = ('seconds', 'host', 'design_host')
+#: Hashes (compared in a test of their own: another branch may change one on purpose), and the
+#: comparisons that depend on them.
+_HASHES = ('config_sha256', 'problem_sha256')
+_HASH_MATCHES = ('config_matches', 'problem_matches')
+
+
 def _flatten(prefix: str, value: Any) -> Iterator[tuple[str, np.ndarray]]:
-    """(key, array) pairs of a nested dict/list report; timings dropped, hashes under 'hash.'."""
+    """(key, array) pairs of a nested dict/list report; timings and host facts dropped, hashes
+    under 'hash.'."""
     if isinstance(value, dict):
         for k, v in value.items():
-            if k == 'seconds':
+            if k in _NOT_NUMBERS or k in _HASH_MATCHES:
                 continue
             key = f'{prefix}.{k}'
-            if k == 'config_sha256':
+            if k in _HASHES:
                 yield 'hash.' + key, np.asarray(v)
-            elif k != 'config_matches':  # depends on the hash too
+            else:
                 yield from _flatten(key, v)
         return
     if isinstance(value, (list, tuple)) and value and isinstance(value[0], dict):

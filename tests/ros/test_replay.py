@@ -242,13 +242,11 @@ def test_rate0_lockstep_on_cpi_status(ros_env, rclpy_context, tmp_path):
         'lockstep_timeout_s:=10.0',
     )
     try:
-        t_start = time.monotonic()
         assert lst.spin_until(consume, timeout=30)
         assert player.wait() == 0, player.output()
     finally:
         player.close()
         lst.close()
-    elapsed = time.monotonic() - t_start
     assert 'lockstep on 5 CpiStatus marks' in player.output()
     arrivals = lst.got['/maisac/obs/eve']
     assert [(m.cpi, m.pulse) for _, m in arrivals] == [(c, p) for c in range(n_cpi) for p in range(L)]
@@ -256,7 +254,11 @@ def test_rate0_lockstep_on_cpi_status(ros_env, rclpy_context, tmp_path):
     for t, m in arrivals:  # nothing of CPI k+1 before CPI k was reported
         if m.cpi > 0:
             assert t > done[m.cpi - 1]
-    assert elapsed < 4.0 + 3.0  # faster than the recorded 4 s + startup: not timed
+    # not timed: a CPI's 16 pulses, recorded 50 ms apart (0.75 s from first to last), come in a burst
+    spans = [
+        max(t for t, m in arrivals if m.cpi == c) - min(t for t, m in arrivals if m.cpi == c) for c in range(n_cpi)
+    ]
+    assert sorted(spans)[n_cpi // 2] < 0.75 / 2, spans
 
 
 def test_cli_replay_rejects_bad_input(tmp_path, capsys):
@@ -296,19 +298,21 @@ def test_replay_says_at_once_what_it_waits_for_and_how_long(ros_env):
     bag = project_root() / 'tests' / 'data' / 'bag_before_run_id.mcap'
     cmd = [sys.executable, '-m', 'maisac_ros.commands.main', 'replay', str(bag), '--rate', '20']
     proc = subprocess.Popen(cmd + ['--wait-timeout', '4'], env=ros_env, stderr=subprocess.PIPE, text=True)
-    t0 = time.monotonic()
     try:
         said = None
         for line in proc.stderr:
             if 'waiting up to' in line:
                 said = line
                 break
-        took = time.monotonic() - t0
+        said_at = time.monotonic()
         proc.communicate(timeout=60)
+        ended_at = time.monotonic()
     finally:
         proc.kill()
     assert said is not None and 'waiting up to 4 s for a subscriber of any of the ' in said, said
     assert '(wait_timeout_s; maisac replay --wait-timeout S, 0 = play at once)' in said
-    assert took < 4.0, took  # said before the wait ended (start-up included)
+    # said early in the wait (after ~0.5 s of it), not after it: most of the 4 s were still ahead
+    # (measured from the line on, so a slow start-up of the process does not count)
+    assert ended_at - said_at > 2.5, ended_at - said_at
     r = subprocess.run(cmd + ['--wait-timeout', '0'], env=ros_env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and 'waiting up to' not in r.stderr and 'replayed ' in r.stdout, r.stderr
