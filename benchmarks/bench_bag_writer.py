@@ -43,8 +43,8 @@ def run(kind: str, messages: list[tuple[str, bytes]], path: Path, compression: s
     """Seconds to register the topics, write every message and close the file."""
     from bench_record import TOPICS
 
-    from maisac_ros.storage.schemas import ros2msg_schema_text
     from maisac_ros.storage.writer import BagWriter
+    from maisac_ros.wire.definitions import ros2msg_schema_text
 
     t0 = time.perf_counter()
     if kind == 'mcap':

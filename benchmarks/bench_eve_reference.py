@@ -26,8 +26,8 @@ from maisac_ros.config import load_config
 from maisac_ros.model.ddmap import SampledMapReference, dd_map_with_reference
 from maisac_ros.model.design import initial_design
 from maisac_ros.model.signals import propagate, qpsk
-from maisac_ros.ros.codec import decode_observation_scalar, encode_observations, sim_stamps
 from maisac_ros.simulation.cpi import STREAM_CHANNEL, channel_cpi, cpi_rng, transmit_cpi
+from maisac_ros.wire.messages import decode_observation_scalar, encode_observations, sim_stamps
 
 
 def _time(fn, n: int) -> float:

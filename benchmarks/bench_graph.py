@@ -68,7 +68,7 @@ import sys, time
 from maisac_ros.ros.environment import apply_ros_environment; apply_ros_environment()
 import numpy as np, rclpy
 from rclpy.serialization import serialize_message
-from maisac_msgs.msg import Pulse
+from maisac_msgs.msg import MAState, Pulse
 from maisac_ros.ros import convert
 from maisac_ros.ros.qos import PULSE_QOS
 n, raw = int(sys.argv[1]), sys.argv[2] == 'bytes'
@@ -77,8 +77,9 @@ c = lambda k: rng.normal(size=k) + 1j * rng.normal(size=k)
 msg = Pulse(header=convert.header(1e-3), cpi=0, pulse=0, n_pulses=16, design_id='proposed-0123456789ab',
             x=convert.complex_to_msg(c(6)), dl_symbols=convert.complex_to_msg(c(2)),
             ul_symbols=convert.complex_to_msg(np.zeros(0, complex)),
-            state=convert.ma_state_to_msg(rng.normal(size=(6, 3)), rng.normal(size=(6, 3)), cpi=0, pulse=0,
-                                          design_id='proposed-0123456789ab', stamp_s=1e-3))
+            state=MAState(header=convert.header(1e-3), cpi=0, pulse=0, design_id='proposed-0123456789ab',
+                          tx_positions_m=convert.positions_to_seq(rng.normal(size=(6, 3))),
+                          rx_positions_m=convert.positions_to_seq(rng.normal(size=(6, 3))), n_tx=6, n_rx=6))
 data = serialize_message(msg)
 rclpy.init()
 node = rclpy.create_node('bench_raw_pub')

@@ -53,21 +53,23 @@ HISTORY = ['keep_last']  # set by --history
 def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
     """One pulse's messages as CDR (real maisac_msgs with the paper's sizes)."""
     import numpy as np
-    from maisac_msgs.msg import Observation, Pulse
+    from maisac_msgs.msg import MAState, Observation, Pulse
     from rclpy.serialization import serialize_message
 
-    from maisac_ros.ros.convert import complex_to_msg, float64_to_seq, header, ma_state_to_msg
+    from maisac_ros.ros.convert import complex_to_msg, float64_to_seq, header, positions_to_seq
 
     rng = np.random.default_rng([cpi, pulse])
     c = lambda *s: rng.normal(size=s) + 1j * rng.normal(size=s)  # noqa: E731
     t = (cpi * 16 + pulse) * 1e-4
-    st = ma_state_to_msg(
-        rng.normal(size=(6, 3)) * 0.05,
-        rng.normal(size=(6, 3)) * 0.05,
+    st = MAState(
+        header=header(t),
         cpi=cpi,
         pulse=pulse,
         design_id='bench',
-        stamp_s=t,
+        tx_positions_m=positions_to_seq(rng.normal(size=(6, 3)) * 0.05),
+        rx_positions_m=positions_to_seq(rng.normal(size=(6, 3)) * 0.05),
+        n_tx=6,
+        n_rx=6,
     )
     out = [
         (

@@ -26,8 +26,8 @@ from maisac_ros.errors import MaisacInputError  # noqa: E402
 from maisac_ros.storage.qos_metadata import qos_profiles_yaml  # noqa: E402
 from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag  # noqa: E402
 from maisac_ros.storage.recovery import recover_bag  # noqa: E402
-from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text  # noqa: E402
 from maisac_ros.storage.writer import BagWriter  # noqa: E402
+from maisac_ros.wire.definitions import SEPARATOR, ros2msg_schema_text  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 

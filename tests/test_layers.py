@@ -21,6 +21,7 @@ LAYERS = (
     ('detectors',),
     ('simulation',),
     ('optim',),
+    ('wire',),
     ('storage',),
     ('viz',),
     ('studies',),

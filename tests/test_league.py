@@ -86,11 +86,11 @@ def synthetic_run(
     the BS map and decision; UE link reports; CPI status. `drop=(cpi, eve_index, pulse)` leaves
     out one Eve observation (an incomplete CPI).
     """
-    from maisac_msgs.msg import CpiStatus, LinkReport, Observation, ProbingReference
+    from maisac_msgs.msg import CpiStatus, LinkReport, MAState, Observation, ProbingReference
     from maisac_msgs.msg import Design as DesignMsg
     from rclpy.serialization import serialize_message
 
-    from maisac_ros.ros.convert import complex_to_msg, ddmap_to_msg, float64_to_seq, header, ma_state_to_msg
+    from maisac_ros.ros.convert import complex_to_msg, ddmap_to_msg, float64_to_seq, header, positions_to_seq
     from maisac_ros.storage.writer import BagWriter
 
     config = load_config()
@@ -158,7 +158,16 @@ def synthetic_run(
                 (
                     '/maisac/ma_state',
                     ty + 'MAState',
-                    ma_state_to_msg(design.p_tx[l], design.p_rx[l], cpi=cpi, pulse=l, design_id='d0', stamp_s=t),
+                    MAState(
+                        header=header(t),
+                        cpi=cpi,
+                        pulse=l,
+                        design_id='d0',
+                        tx_positions_m=positions_to_seq(design.p_tx[l]),
+                        rx_positions_m=positions_to_seq(design.p_rx[l]),
+                        n_tx=sc.n_tx,
+                        n_rx=sc.n_rx,
+                    ),
                     t,
                 )
             )

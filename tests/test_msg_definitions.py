@@ -7,7 +7,7 @@ import pytest
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import project_root
-from maisac_ros.storage.msg_definitions import MsgConstant, MsgDefinitions, MsgField, msg_dependencies, parse_msg
+from maisac_ros.wire.definitions import MsgConstant, MsgDefinitions, MsgField, msg_dependencies, parse_msg
 
 
 def test_parse_fields_arrays_defaults_constants():
@@ -68,7 +68,7 @@ def test_search_paths_first_match_wins(tmp_path):
 def test_definitions_from_a_bags_schema_text(tmp_path):
     """A ros2msg schema (a bag's: the type's text, then each dependency after a line of '=' and
     'MSG: pkg/Type') gives the definitions it holds, the installed ones for what it lacks."""
-    from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text
+    from maisac_ros.wire.definitions import SEPARATOR, ros2msg_schema_text
 
     installed = MsgDefinitions()
     for name in ('Pulse', 'Observation', 'CpiStatus', 'Design'):

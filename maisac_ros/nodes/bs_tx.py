@@ -40,16 +40,7 @@ from std_msgs.msg import String
 
 from maisac_ros.ros import topics
 from maisac_ros.ros.activity import BEAT_PERIOD_S
-from maisac_ros.ros.codec import (
-    CPI_STATUS_TYPE,
-    MalformedMessage,
-    decode_cpi_status,
-    encode_ma_states,
-    encode_pulses,
-    peek_design,
-    sim_stamps,
-)
-from maisac_ros.ros.convert import FRAME_ID, complex_to_msg, header, msg_to_design
+from maisac_ros.ros.convert import complex_to_msg, header
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import (
@@ -62,6 +53,16 @@ from maisac_ros.ros.qos import (
 )
 from maisac_ros.simulation.cpi import transmit_cpi
 from maisac_ros.storage.runs import parse_ready
+from maisac_ros.wire.messages import (
+    CPI_STATUS_TYPE,
+    FRAME_ID,
+    decode_cpi_status,
+    encode_ma_states,
+    encode_pulses,
+    peek_design,
+    sim_stamps,
+)
+from maisac_ros.wire.values import MalformedMessage, design_from_msg
 
 #: Free mode at full speed: CPIs are sent back to back for this long per executor turn.
 FULL_SPEED_SLICE_S = 0.005
@@ -200,7 +201,7 @@ class BsTx(EmulatorNode):
         else:
             try:
                 msg = deserialize_message(buf, DesignMsg)
-                design = msg_to_design(msg, self.config)
+                design = design_from_msg(msg, self.config)
             except MalformedMessage as err:
                 self.dropped('Design', err)
                 return

@@ -23,21 +23,21 @@ from maisac_ros.config import Config
 from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import (
+from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.ros.node import EmulatorNode, run_node
+from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params, motion_params
+from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
+from maisac_ros.simulation.cpi import channel_cpi
+from maisac_ros.wire.messages import (
+    FRAME_ID,
     PULSE_TYPE,
-    MalformedMessage,
     decode_pulse,
     encode_observations,
     peek_cpi,
     peek_reference,
     sim_stamps,
 )
-from maisac_ros.ros.convert import FRAME_ID
-from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
-from maisac_ros.ros.node import EmulatorNode, run_node
-from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params, motion_params
-from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
-from maisac_ros.simulation.cpi import channel_cpi
+from maisac_ros.wire.values import MalformedMessage
 
 PARAMS = (
     Param(

@@ -34,12 +34,12 @@ from std_msgs.msg import String
 
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import peek_design, peek_reference
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import COLLECTOR_QOS, HEARTBEAT_QOS, LATCHED_READER_QOS, READY_QOS
 from maisac_ros.simulation.dl_sinr import link_summary
 from maisac_ros.storage.runs import parse_ready
+from maisac_ros.wire.messages import peek_design, peek_reference
 
 PARAMS = (
     Param('detectors', ['paper'], 'Eve detectors whose /maisac/eve/<detector>/detection to collect'),

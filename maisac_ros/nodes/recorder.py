@@ -61,7 +61,6 @@ from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import String
 
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import run_id_reader
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.matching import parse_endpoints, unmatched_publishers
@@ -76,6 +75,7 @@ from maisac_ros.ros.qos import (
 from maisac_ros.storage.ledger import CountLedger, ledger_path, report_path
 from maisac_ros.storage.runs import parse_ready, ready_text
 from maisac_ros.storage.writer import COMPRESSIONS, BagWriter
+from maisac_ros.wire.messages import run_id_reader
 
 
 @dataclass

@@ -26,20 +26,21 @@ from rclpy.serialization import deserialize_message
 
 from maisac_ros.model.design import Design
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import (
-    OBSERVATION_TYPE,
-    MalformedMessage,
-    decode_observation,
-    decode_observation_scalar,
-    peek_cpi,
-    peek_design,
-)
-from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex, msg_to_design
+from maisac_ros.ros.convert import header
 from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.ros.params import cpi_assembly_params
 from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
+from maisac_ros.wire.messages import (
+    OBSERVATION_TYPE,
+    cpi_end_stamp,
+    decode_observation,
+    decode_observation_scalar,
+    peek_cpi,
+    peek_design,
+)
+from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg
 
 PARAMS = (*cpi_assembly_params('a message'),)
 KEPT_DESIGNS = 64  # designs remembered by id (free timing: CPIs in flight use older ones)
@@ -76,7 +77,7 @@ class UeRx(EmulatorNode):
             return  # the same design again (lockstep)
         try:
             msg = deserialize_message(buf, DesignMsg)
-            design = msg_to_design(msg, self.config)
+            design = design_from_msg(msg, self.config)
             sinr = np.asarray(design.metrics.get('sinr_dl', []), float)
         except (ValueError, TypeError) as err:
             self.dropped('Design', err)
@@ -95,7 +96,7 @@ class UeRx(EmulatorNode):
             return
         sc = self.config.scenario
         try:
-            s = msg_to_complex(msg.symbols, (sc.n_pulses, sc.k_dl), 'DlReference.symbols')
+            s = complex_from_msg(msg.symbols, (sc.n_pulses, sc.k_dl), 'DlReference.symbols')
         except MalformedMessage as err:
             self.dropped('DlReference', err)
             self._handle(self.assembler.malformed(int(msg.cpi)))

@@ -27,8 +27,8 @@ from maisac_msgs.msg import NodeActivity
 from std_msgs.msg import Header
 
 from maisac_ros.ros import topics
-from maisac_ros.ros.convert import FRAME_ID
 from maisac_ros.ros.qos import HEARTBEAT_QOS
+from maisac_ros.wire.messages import FRAME_ID
 
 __all__ = ['BEAT_PERIOD_S', 'Activity', 'ActivityBeat']
 

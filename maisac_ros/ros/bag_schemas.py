@@ -19,8 +19,8 @@ from collections.abc import Mapping
 from typing import Any
 
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.ros.codec import Codec, installed
-from maisac_ros.storage.msg_definitions import MsgDefinition, MsgDefinitions, MsgField
+from maisac_ros.wire.definitions import MsgDefinition, MsgDefinitions, MsgField
+from maisac_ros.wire.messages import Codec, installed
 
 __all__ = ['Reencoder']
 

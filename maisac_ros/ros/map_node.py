@@ -18,18 +18,19 @@ from rclpy.subscription import Subscription
 from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.model.design import Design
 from maisac_ros.ros import topics
-from maisac_ros.ros.codec import (
+from maisac_ros.ros.convert import ddmap_to_msg
+from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.ros.node import EmulatorNode
+from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
+from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
-    MalformedMessage,
+    cpi_end_stamp,
     decode_observation_scalar,
     peek_cpi,
     peek_design,
     peek_reference,
 )
-from maisac_ros.ros.convert import cpi_end_stamp, ddmap_to_msg, msg_to_complex, msg_to_design
-from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
-from maisac_ros.ros.node import EmulatorNode
-from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
+from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg
 
 
 class _Reference(NamedTuple):
@@ -69,7 +70,7 @@ class SampledMapNode(EmulatorNode):
         if peek is None or (build and peek[0] not in self.codes):
             try:
                 msg = deserialize_message(buf, ProbingReference)
-                code = msg_to_complex(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
+                code = complex_from_msg(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
             except (MalformedMessage, RuntimeError, ValueError) as err:
                 self.dropped('ProbingReference', err)
                 return
@@ -98,7 +99,7 @@ class SampledMapNode(EmulatorNode):
         assert self.design_reference is not None
         try:
             msg = deserialize_message(buf, DesignMsg)
-            design = msg_to_design(msg, self.config)
+            design = design_from_msg(msg, self.config)
         except (MalformedMessage, RuntimeError, ValueError) as err:
             self.dropped('Design', err)
             return

@@ -35,14 +35,13 @@ from maisac_ros.config import Config, load_config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.ros import topics
 from maisac_ros.ros.activity import ActivityBeat
-from maisac_ros.ros.codec import encode_cpi_status, run_id_reader, sim_stamp
-from maisac_ros.ros.convert import FRAME_ID, cpi_end_stamp
 from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.environment import check_domain_id, prepare_node_process
 from maisac_ros.ros.matching import parse_endpoints, unmatched_subscribers
 from maisac_ros.ros.params import COMMON_PARAMS, EMULATOR_PARAMS, Param, ParameterError
 from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
 from maisac_ros.storage.runs import RunGate, parse_ready, ready_text
+from maisac_ros.wire.messages import FRAME_ID, cpi_end_stamp, encode_cpi_status, run_id_reader, sim_stamp
 from maisac_ros.yamlio import load_yaml
 
 #: Overrides a node may get without declaring them: rclpy's own, and the graph's shared ``/**``

@@ -36,7 +36,7 @@ from mcap.records import Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, Sc
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.storage.qos_metadata import qos_profiles_yaml
-from maisac_ros.storage.schemas import ros2msg_schema_text, split_type
+from maisac_ros.wire.definitions import ros2msg_schema_text, split_type
 
 _log = logging.getLogger(__name__)
 

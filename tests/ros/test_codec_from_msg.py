@@ -29,8 +29,9 @@ from rosidl_adapter.parser import parse_message_string
 from rosidl_parser import definition as idl
 
 from maisac_ros.resources import project_root
-from maisac_ros.ros import codec
-from maisac_ros.storage.msg_definitions import MsgDefinitions, parse_msg
+from maisac_ros.wire import messages as codec
+from maisac_ros.wire.definitions import MsgDefinitions, parse_msg
+from maisac_ros.wire.layout import default_value
 
 MSG_DEFS = project_root() / 'msg_defs' / 'msg'
 MAISAC_MSGS = sorted(p.stem for p in MSG_DEFS.glob('*.msg'))
@@ -71,7 +72,7 @@ def test_parser_reads_every_msg_as_rosidl(path):
         assert f.string_bound == r.type.string_upper_bound
         assert (f.default is None) == (r.default_value is None)
         if f.type != 'string' or f.array is None:
-            assert codec._default_value(f) == _rosidl_default(f, r.default_value)
+            assert default_value(f) == _rosidl_default(f, r.default_value)
 
 
 def test_parser_rejects_a_line_that_is_no_field():
@@ -200,7 +201,7 @@ def no_exact_path(monkeypatch):
 
     for name in ('_decode_pulse_exact', '_decode_observation_exact'):
         monkeypatch.setattr(codec, name, refuse)
-    monkeypatch.setattr(codec._Reader, 'message', refuse)
+    monkeypatch.setattr(codec.FieldReader, 'message', refuse)
 
 
 _NAMES = st.text(st.characters(blacklist_categories=('Cs',), blacklist_characters='\x00'), max_size=24)
@@ -217,7 +218,7 @@ def test_fast_paths_taken_for_any_strings(frame, design, observer, node, run, se
         def refuse(*args, **kwargs):
             raise AssertionError('the exact reader was used for a well-formed message')
 
-        mp.setattr(codec._Reader, 'message', refuse)
+        mp.setattr(codec.FieldReader, 'message', refuse)
         c = lambda *shape: rng.standard_normal(shape) + 1j * rng.standard_normal(shape)  # noqa: E731
         stamps = (np.array([3]), np.array([7]))
         x, dl, ul = c(1, N_TX), c(1, K_DL), c(1, K_UL)
@@ -621,7 +622,7 @@ def test_node_codec_follows_new_fields_without_edits(modified, monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError('the exact reader was used for a well-formed message')
 
-    monkeypatch.setattr(codec._Reader, 'message', refuse)
+    monkeypatch.setattr(codec.FieldReader, 'message', refuse)
     carried = cdr_write(
         prefixes,
         codec.OBSERVATION_TYPE,

@@ -216,8 +216,8 @@ def test_fault(node, sig, tmp_path, ros_env):
         rep = json.loads(report.read_text())
         assert rep['written'] == rep['received'] > 0 and rep['foreign'] == 0
         assert f'bag {bag}: {rep["written"]} messages of run {rep["run_id"]} written' in err
-        from maisac_ros.ros.codec import run_id_reader
         from maisac_ros.storage.reader import read_bag
+        from maisac_ros.wire.messages import run_id_reader
 
         runs = {run_id_reader(m.msg_type)(m.data) for m in read_bag(bag) if m.msg_type.startswith('maisac_msgs')}
         assert runs == {rep['run_id'].encode()}  # this run's messages only
@@ -245,9 +245,9 @@ def _eve_maps_equal_core(bag: Path, seed: int) -> int:
     """Every Eve map in ``bag`` equals simulate_cpi of the bag's own design for its CPI; returns
     how many were checked."""
     from maisac_ros.config import load_config
-    from maisac_ros.ros.convert import msg_to_design
     from maisac_ros.simulation.cpi import simulate_cpi
     from maisac_ros.storage.reader import decode_bag
+    from maisac_ros.wire.values import design_from_msg
 
     config = load_config()
     designs, maps = {}, {}
@@ -257,7 +257,7 @@ def _eve_maps_equal_core(bag: Path, seed: int) -> int:
         elif m.topic == '/maisac/eve/paper/dd_map':
             maps[int(m.data.cpi)] = np.asarray(m.data.power).reshape(len(m.data.delays), len(m.data.dopplers_hz))
     for k, power in maps.items():
-        design = msg_to_design(designs[max(v for v in designs if v <= k)], config)
+        design = design_from_msg(designs[max(v for v in designs if v <= k)], config)
         ref = simulate_cpi(design, config, config.scenario.eve_grid_m[0], seed, k)
         np.testing.assert_allclose(power, ref.eve_map[0], rtol=1e-9, atol=0)
     return len(maps)

@@ -145,9 +145,9 @@ def test_a_config_file_with_one_key_reaches_every_node(ros_env, tmp_path):
         cwd=tmp_path,
     )
     assert r.returncode == 0, r.stderr[-3000:]
-    from maisac_ros.ros.convert import msg_to_design
     from maisac_ros.simulation.cpi import simulate_cpi
     from maisac_ros.storage.reader import decode_bag
+    from maisac_ros.wire.values import design_from_msg
 
     want = load_config(overrides={'scenario.p_sen': 0.25})
     designs, maps = {}, {}
@@ -159,7 +159,7 @@ def test_a_config_file_with_one_key_reaches_every_node(ros_env, tmp_path):
     assert str(designs[0].config_sha256) == want.sha256  # the optimizer node read it
     assert sorted(maps) == [0, 1]
     for k, power in maps.items():  # bs_tx, the channel and Eve read it: the maps of p_sen = 0.25
-        design = msg_to_design(designs[max(v for v in designs if v <= k)], want)
+        design = design_from_msg(designs[max(v for v in designs if v <= k)], want)
         ref = simulate_cpi(design, want, want.scenario.eve_grid_m[0], 2026, k)
         np.testing.assert_allclose(power, ref.eve_map[0], rtol=1e-9, atol=0)
     params = (tmp_path / 'out' / 'params.yaml').read_text()

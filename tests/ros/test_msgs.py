@@ -1,4 +1,4 @@
-"""maisac_msgs: every message type round-trips through CDR; convert.py validates; two processes
+"""maisac_msgs: every message type round-trips through CDR; wire/values.py validates; two processes
 exchange Pulse messages over loopback; the project's ROS environment is applied."""
 
 from __future__ import annotations
@@ -19,9 +19,10 @@ from rclpy.serialization import deserialize_message, serialize_message
 
 from maisac_ros.resources import project_root
 from maisac_ros.ros import convert
-from maisac_ros.ros.codec import MalformedMessage
 from maisac_ros.ros.environment import ros_environment
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict
+from maisac_ros.wire import values
+from maisac_ros.wire.values import MalformedMessage
 
 N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
 RNG_SEED = 7
@@ -39,13 +40,15 @@ def _c(rng: np.random.Generator, *shape: int) -> np.ndarray:
 
 
 def _state(rng: np.random.Generator) -> M.MAState:
-    return convert.ma_state_to_msg(
-        rng.uniform(-0.1, 0.1, (N_TX, 3)),
-        rng.uniform(-0.1, 0.1, (N_RX, 3)),
+    return M.MAState(
+        header=convert.header(0.0123),
         cpi=3,
         pulse=5,
         design_id='d-1',
-        stamp_s=0.0123,
+        tx_positions_m=convert.positions_to_seq(rng.uniform(-0.1, 0.1, (N_TX, 3))),
+        rx_positions_m=convert.positions_to_seq(rng.uniform(-0.1, 0.1, (N_RX, 3))),
+        n_tx=N_TX,
+        n_rx=N_RX,
     )
 
 
@@ -229,7 +232,7 @@ def test_roundtrip_cdr(name):
     assert back == msg
     for path, ca in _complex_fields(msg):
         got = dict(_complex_fields(back))[path]
-        a, b = convert.msg_to_complex(ca), convert.msg_to_complex(got)
+        a, b = values.complex_from_msg(ca), values.complex_from_msg(got)
         assert a.shape == b.shape
         # bit-exact, including -0.0 and subnormals
         assert a.tobytes() == b.tobytes(), path
@@ -240,7 +243,7 @@ def test_complex_roundtrip_shape_and_order():
     msg = convert.complex_to_msg(z)
     assert list(msg.shape) == [2, 3, 4]
     assert list(msg.re) == z.real.ravel().tolist()  # row-major
-    back = convert.msg_to_complex(msg, expected_shape=(2, None, 4))
+    back = values.complex_from_msg(msg, expected_shape=(2, None, 4))
     np.testing.assert_array_equal(back, z)
     assert list(convert.complex_to_msg(1 + 2j).shape) == [1]
 
@@ -249,49 +252,50 @@ def test_convert_rejects_nan():
     msg = convert.complex_to_msg(np.ones(4, complex))
     msg.im[2] = float('nan')
     with pytest.raises(MalformedMessage, match='non-finite'):
-        convert.msg_to_complex(msg)
+        values.complex_from_msg(msg)
     msg = convert.complex_to_msg(np.ones(4, complex))
     msg.re[0] = float('inf')
     with pytest.raises(MalformedMessage):
-        convert.msg_to_complex(msg)
+        values.complex_from_msg(msg)
 
 
 def test_convert_rejects_wrong_length_and_shape():
     msg = convert.complex_to_msg(np.ones(4, complex))
     msg.re.append(1.0)
     with pytest.raises(MalformedMessage, match='prod'):
-        convert.msg_to_complex(msg)
+        values.complex_from_msg(msg)
     with pytest.raises(MalformedMessage, match='shape'):
-        convert.msg_to_complex(convert.complex_to_msg(np.ones(4, complex)), expected_shape=(6,))
+        values.complex_from_msg(convert.complex_to_msg(np.ones(4, complex)), expected_shape=(6,))
     with pytest.raises(MalformedMessage):
-        convert.msg_to_complex(M.ComplexArray())  # unset field: empty shape
+        values.complex_from_msg(M.ComplexArray())  # unset field: empty shape
     with pytest.raises(MalformedMessage, match='MAState.tx_positions_m'):
         state = _state(np.random.default_rng(0))
         state.tx_positions_m.pop()
-        convert.msg_to_ma_state(state)
+        values.positions(state.tx_positions_m, (state.n_tx,), 'MAState.tx_positions_m')
     dd = build('DDMap', np.random.default_rng(0))
     dd.power.pop()
     with pytest.raises(MalformedMessage, match='DDMap.power'):
-        convert.msg_to_ddmap(dd)
+        values.ddmap_arrays(dd)
 
 
 def test_ddmap_and_positions_roundtrip():
     rng = np.random.default_rng(1)
     power = rng.random((7, 7))
     msg = convert.ddmap_to_msg(power, range(7), 625.0 * np.arange(-3, 4), cpi=0, observer='bs')
-    back = convert.msg_to_ddmap(deserialize_message(serialize_message(msg), M.DDMap), (7, 7))
+    back = values.ddmap_arrays(deserialize_message(serialize_message(msg), M.DDMap), (7, 7))
     np.testing.assert_array_equal(back.power, power)
     np.testing.assert_array_equal(back.delays, np.arange(7))
     traj = rng.random((L, N_TX, 3))
-    np.testing.assert_array_equal(convert.seq_to_positions(convert.positions_to_seq(traj), (L, N_TX)), traj)
-    tx, rx = convert.msg_to_ma_state(_state(rng), n_tx=N_TX, n_rx=N_RX)
-    assert tx.shape == (N_TX, 3) and rx.shape == (N_RX, 3)
+    np.testing.assert_array_equal(values.positions(convert.positions_to_seq(traj), (L, N_TX)), traj)
+    state = _state(rng)
+    tx = values.positions(state.tx_positions_m, (N_TX,), 'MAState.tx_positions_m')
+    assert tx.shape == (N_TX, 3) and tx.tobytes() == np.asarray(state.tx_positions_m).tobytes()
 
 
 def test_stamp_from_seconds():
     t = convert.stamp_from_seconds(12.3456789012)
     assert (t.sec, t.nanosec) == (12, 345678901)
-    assert convert.seconds_from_stamp(convert.stamp_from_seconds(1.5e-4)) == pytest.approx(1.5e-4)
+    assert values.seconds(convert.stamp_from_seconds(1.5e-4)) == pytest.approx(1.5e-4)
     with pytest.raises(ValueError):
         convert.stamp_from_seconds(-1.0)
 
@@ -357,7 +361,7 @@ SUBSCRIBER = r"""
 import json, os, sys, time
 import rclpy
 from maisac_msgs.msg import Pulse
-from maisac_ros.ros.convert import msg_to_complex
+from maisac_ros.wire.values import complex_from_msg
 from maisac_ros.ros.qos import PULSE_QOS
 
 n_expected, topic, timeout_s = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
@@ -366,7 +370,7 @@ node = rclpy.create_node('pulse_listener')
 got = []
 
 def on_pulse(msg):
-    x = msg_to_complex(msg.x, (None,), 'Pulse.x')
+    x = complex_from_msg(msg.x, (None,), 'Pulse.x')
     got.append({'pulse': msg.pulse, 're': x.real.tolist(), 'im': x.imag.tolist()})
 
 sub = node.create_subscription(Pulse, topic, on_pulse, PULSE_QOS)
@@ -435,7 +439,7 @@ def test_two_process_pulses_arrive(ros_env, rclpy_context):
             msg = build('Pulse', rng)
             msg.pulse = pulse
             msg.x = convert.complex_to_msg(_c(rng, N_TX) * (pulse + 1))
-            sent.append(convert.msg_to_complex(msg.x))
+            sent.append(values.complex_from_msg(msg.x))
             pub.publish(msg)
         got = json.loads(_wait_line(lines, 'RESULT', timeout_s + 5))
         proc.wait(timeout=10)

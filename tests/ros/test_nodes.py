@@ -24,7 +24,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import rclpy
-from maisac_msgs.msg import CpiStatus, DDMap, Detection, DlReference, LinkReport, Observation, ProbingReference, Pulse
+from maisac_msgs.msg import (
+    CpiStatus,
+    DDMap,
+    Detection,
+    DlReference,
+    LinkReport,
+    MAState,
+    Observation,
+    ProbingReference,
+    Pulse,
+)
 from maisac_msgs.msg import Design as DesignMsg
 from rclpy.experimental import EventsExecutor
 from rclpy.parameter import Parameter
@@ -38,15 +48,15 @@ from maisac_ros.model.design import design_report, initial_design, matched_beamf
 from maisac_ros.model.geometry import feasible, regions_for
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.resources import project_root
-from maisac_ros.ros import codec as wire
 from maisac_ros.ros import convert, topics
-from maisac_ros.ros.convert import msg_to_design
 from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import simulate_cpi, transmit_cpi
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 from maisac_ros.storage.design_file import save_design
 from maisac_ros.storage.runs import parse_ready
+from maisac_ros.wire import messages as wire
+from maisac_ros.wire.values import ddmap_arrays, design_from_msg
 
 pytestmark = pytest.mark.ros
 
@@ -246,12 +256,12 @@ def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
         decisions = {d.cpi: d for d in probe.got[f'det/{name}']}
         for k in range(n_cpis):
             ref = simulate_cpi(design, config, eve_m, seed, k, eve_detector=det)
-            got = convert.msg_to_ddmap(maps[k], (SC.delay_bins.size, n_f))
+            got = ddmap_arrays(maps[k], (SC.delay_bins.size, n_f))
             np.testing.assert_allclose(got.power, ref.eve_map[0], rtol=1e-9, atol=0, err_msg=f'{name} CPI {k}')
             assert maps[k].complete and maps[k].pulses_used == L and maps[k].observer_index == eve_index
             assert maps[k].reference == decisions[k].reference == config.sensing.eve_reference
             if name == 'paper_direct':  # her own map, not the code-aware Eve's
-                assert not np.allclose(got.power, convert.msg_to_ddmap(code_maps[k]).power)
+                assert not np.allclose(got.power, ddmap_arrays(code_maps[k]).power)
             d = decisions[k]
             assert d.outcome == OUTCOMES[int(ref.eve.outcome[0])], (name, k)
             cell = int(ref.eve.cell[0])
@@ -260,7 +270,7 @@ def test_lockstep_graph_equals_core(tmp_path, rclpy_context, fixed_design):
             np.testing.assert_allclose(d.threshold, ref.eve.threshold[0], rtol=1e-9)
             if name == 'paper':
                 bs_map = {m.cpi: m for m in probe.got['bs_map']}[k]
-                np.testing.assert_allclose(convert.msg_to_ddmap(bs_map).power, ref.bs_map, rtol=1e-9, atol=0)
+                np.testing.assert_allclose(ddmap_arrays(bs_map).power, ref.bs_map, rtol=1e-9, atol=0)
                 bs = {m.cpi: m for m in probe.got['bs_det']}[k]
                 assert (bs.outcome == 'true') == ref.bs_detected
                 np.testing.assert_allclose(bs.threshold, ref.bs_threshold, rtol=1e-9)
@@ -338,13 +348,13 @@ def test_lockstep_graph_equals_core_with_the_aware_bs_receiver(tmp_path, rclpy_c
     for k in range(n_cpis):
         ref = simulate_cpi(design, aware, eve_m, seed, k)
         assert_link_equals_core(links[k], ref, design)
-        got = convert.msg_to_ddmap(bs_maps[k]).power
+        got = ddmap_arrays(bs_maps[k]).power
         np.testing.assert_allclose(got, ref.bs_map, rtol=1e-9, atol=0)
         assert bs_maps[k].complete and bs_maps[k].pulses_used == L
         assert bs_maps[k].reference == bs_dets[k].reference == 'aware'
         assert (bs_dets[k].outcome == 'true') == ref.bs_detected
         np.testing.assert_allclose(bs_dets[k].threshold, ref.bs_threshold, rtol=1e-9)
-        np.testing.assert_allclose(convert.msg_to_ddmap(eve_maps[k]).power, ref.eve_map[0], rtol=1e-9, atol=0)
+        np.testing.assert_allclose(ddmap_arrays(eve_maps[k]).power, ref.eve_map[0], rtol=1e-9, atol=0)
         # the test has power: the matched receiver's map of the same CPI is another map
         assert not np.allclose(got, simulate_cpi(design, matched, eve_m, seed, k).bs_map, rtol=1e-3)
 
@@ -375,7 +385,7 @@ def test_optimizer_design_before_cpi0_and_feasible(tmp_path, rclpy_context):
     for k in range(n_cpis):
         t, msg = designs[k]
         assert msg.feasible and not list(msg.violations), (k, list(msg.violations))
-        report = design_report(msg_to_design(msg, CONFIG), CONFIG)  # checked independently here
+        report = design_report(design_from_msg(msg, CONFIG), CONFIG)  # checked independently here
         assert report['feasible'], (k, {c: v for c, v in report['violations'].items() if v})
         if k:
             assert t < first_pulse[k]
@@ -418,7 +428,7 @@ def test_gradient_optimizer_replans_every_cpi_feasibly(tmp_path, rclpy_context):
             np.zeros(3),
             L * SC.pri_s,
         ).config_at(CONFIG, k)
-        report = design_report(msg_to_design(msg, CONFIG), scene)  # in CPI k's scene, checked here
+        report = design_report(design_from_msg(msg, CONFIG), scene)  # in CPI k's scene, checked here
         assert report['feasible'], (k, {c: v for c, v in report['violations'].items() if v})
 
 
@@ -437,7 +447,7 @@ def test_optimizer_full_ao_first_design(tmp_path, rclpy_context):
     t, msg = probe.got['design'][0]
     assert msg.valid_from_cpi == 0 and msg.scheme == 'proposed' and msg.feasible
     assert t < probe.got['pulse'][0][0]
-    assert design_report(msg_to_design(msg, CONFIG), CONFIG)['feasible']
+    assert design_report(design_from_msg(msg, CONFIG), CONFIG)['feasible']
 
 
 @pytest.mark.timing_sensitive(
@@ -547,8 +557,15 @@ def test_free_full_speed_with_flow_control_loses_nothing(tmp_path, rclpy_context
 
 
 def _typed_pulse(design, x, s_dl, k, l, design_id):
-    state = convert.ma_state_to_msg(
-        design.p_tx[l], design.p_rx[l], cpi=k, pulse=l, design_id=design_id, stamp_s=(k * L + l) * SC.pri_s
+    state = MAState(
+        header=convert.header((k * L + l) * SC.pri_s),
+        cpi=k,
+        pulse=l,
+        design_id=design_id,
+        tx_positions_m=convert.positions_to_seq(design.p_tx[l]),
+        rx_positions_m=convert.positions_to_seq(design.p_rx[l]),
+        n_tx=SC.n_tx,
+        n_rx=SC.n_rx,
     )
     return Pulse(
         header=convert.header((k * L + l) * SC.pri_s),
@@ -637,7 +654,7 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
     eve_m = SC.eve_grid_m[0]
     for m in probe.got['map/paper']:
         ref = simulate_cpi(design, CONFIG, eve_m, seed, m.cpi)
-        np.testing.assert_allclose(convert.msg_to_ddmap(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
+        np.testing.assert_allclose(ddmap_arrays(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)

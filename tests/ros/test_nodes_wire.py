@@ -1,8 +1,8 @@
 """The nodes' fast CDR path and per-CPI assembly, without processes.
 
-wire.py must produce what rclpy produces and read what rclpy writes (checked through
+wire/messages.py must produce what rclpy produces and read what rclpy writes (checked through
 rclpy.serialization both ways, with string lengths that exercise every alignment), and reject
-what convert.py rejects. CpiAssembler's accounting is checked on hand-made streams.
+what the rules of wire/values.py reject. CpiAssembler's accounting is checked on hand-made streams.
 """
 
 from __future__ import annotations
@@ -12,10 +12,10 @@ import pytest
 from maisac_msgs.msg import ComplexArray, MAState, Observation, Pulse
 from rclpy.serialization import deserialize_message, serialize_message
 
-from maisac_ros.ros import codec as wire
 from maisac_ros.ros import convert
-from maisac_ros.ros.codec import MalformedMessage
 from maisac_ros.ros.cpi_assembly import CpiAssembler
+from maisac_ros.wire import messages as wire
+from maisac_ros.wire.values import MalformedMessage
 
 N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
 SIZES = dict(n_pulses=L, n_tx=N_TX, n_rx=N_RX, k_dl=K_DL, k_ul=K_UL)
@@ -25,10 +25,24 @@ def _c(rng, shape):
     return rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
 
 
+def _typed_state(tx, rx, *, cpi, pulse, design_id, t):
+    """rclpy's MAState of antenna positions tx (N_tx, 3), rx (N_rx, 3) [m] at simulated time t [s]."""
+    return MAState(
+        header=convert.header(t),
+        cpi=cpi,
+        pulse=pulse,
+        design_id=design_id,
+        tx_positions_m=convert.positions_to_seq(tx),
+        rx_positions_m=convert.positions_to_seq(rx),
+        n_tx=len(tx),
+        n_rx=len(rx),
+    )
+
+
 def _typed_pulse(rng, design_id='d', frame='bs', ul=0, cpi=3, pulse=5, t=0.0123, run_id=''):
     x, dl, uls = _c(rng, N_TX), _c(rng, K_DL), _c(rng, ul)
     tx, rx = rng.uniform(-0.1, 0.1, (N_TX, 3)), rng.uniform(-0.1, 0.1, (N_RX, 3))
-    state = convert.ma_state_to_msg(tx, rx, cpi=cpi, pulse=pulse, design_id=design_id, stamp_s=t)
+    state = _typed_state(tx, rx, cpi=cpi, pulse=pulse, design_id=design_id, t=t)
     state.header.frame_id = frame
     state.run_id = run_id
     msg = Pulse(
@@ -147,7 +161,7 @@ def test_observation_bytes_equal_rclpy(observer, n, design_id, run_id):
 def test_ma_state_bytes_equal_rclpy():
     rng = np.random.default_rng(2)
     tx, rx = rng.random((N_TX, 3)), rng.random((N_RX, 3))
-    msg = convert.ma_state_to_msg(tx, rx, cpi=1, pulse=2, design_id='d-1', stamp_s=0.5)
+    msg = _typed_state(tx, rx, cpi=1, pulse=2, design_id='d-1', t=0.5)
     msg.run_id = 'run-x'
     (data,) = wire.encode_ma_states(
         run_id='run-x',
@@ -205,7 +219,7 @@ def test_batch_encoders_equal_rclpy_message_by_message():
     assert len(got_pulses) == len(got_states) == len(got_obs) == n
     for i in range(n):
         assert wire.sim_stamp(t[i]) == (stamps[0][i], stamps[1][i])
-        state = convert.ma_state_to_msg(tx[i], rx[i], cpi=9, pulse=int(pulses[i]), design_id='d-7', stamp_s=t[i])
+        state = _typed_state(tx[i], rx[i], cpi=9, pulse=int(pulses[i]), design_id='d-7', t=t[i])
         state.run_id = RUN
         assert deserialize_message(got_states[i], MAState) == state
         assert deserialize_message(got_pulses[i], Pulse) == Pulse(

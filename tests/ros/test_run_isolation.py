@@ -28,12 +28,14 @@ from std_msgs.msg import String
 
 from maisac_ros.config import load_config
 from maisac_ros.model.design import initial_design
-from maisac_ros.ros import codec, convert, topics
+from maisac_ros.ros import convert, topics
 from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import simulate_cpi, transmit_cpi
 from maisac_ros.storage.reader import read_bag
 from maisac_ros.storage.runs import parse_ready
+from maisac_ros.wire import messages as codec
+from maisac_ros.wire.values import ddmap_arrays
 
 pytestmark = pytest.mark.ros
 
@@ -71,7 +73,7 @@ class _Run:
         pulses = np.arange(L)
         return codec.encode_pulses(
             stamps=codec.sim_stamps((k * L + pulses) * SC.pri_s),
-            frame_id=convert.FRAME_ID,
+            frame_id=codec.FRAME_ID,
             cpi=k,
             pulses=pulses,
             n_pulses=L,
@@ -200,7 +202,7 @@ def test_two_runs_interleaved_on_one_domain_do_not_mix(tmp_path, rclpy_context):
     for m in maps:
         assert m.run_id == a.run_id and m.design_id == a.design_id
         ref = simulate_cpi(a.design, CONFIG, SC.eve_grid_m[0], a.seed, m.cpi)
-        np.testing.assert_allclose(convert.msg_to_ddmap(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
+        np.testing.assert_allclose(ddmap_arrays(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
     # the recorder of run A: only A's messages in the bag, B's counted per topic
     # (read raw: the bag holds A's truncated pulse, which no decoder reads)
     runs_in_bag = {codec.run_id_reader(m.msg_type)(m.data) for m in read_bag(bag) if m.msg_type.startswith('maisac')}

@@ -1,10 +1,11 @@
-"""ROS 2 ``.msg`` files: where they are and what fields they declare.
+"""ROS 2 ``.msg`` files: where they are, what fields they declare, and their ``ros2msg`` schema text.
 
 A ``.msg`` file is read from ``<prefix>/share/<pkg>/msg/<Type>.msg`` for a prefix of the search
 paths (default: this Python's ``sys.prefix``, then ``AMENT_PREFIX_PATH``) and, for the
 project's own ``maisac_msgs``, from ``msg_defs/msg/`` of the source checkout when it is not
-installed. The bag writer stores the text (:mod:`maisac_ros.storage.schemas`); the CDR codec
-(:mod:`maisac_ros.ros.codec`) builds its byte layouts from the parsed fields.
+installed. The bag writer stores the text (`ros2msg_schema_text`); the layout compiler
+(:mod:`maisac_ros.wire.layout`) builds its byte layouts from the parsed fields; a bag's schema
+text reads back as definitions (`MsgDefinitions.from_schema`).
 
 Parsed here: one field per line, ``type name [default]``; the type is a primitive
 (`PRIMITIVE_TYPES`), ``string`` / ``wstring`` (optionally bounded, ``string<=N``), or another
@@ -227,8 +228,8 @@ class MsgDefinitions:
         cls, msg_type: str, schema_text: str, search_paths: Sequence[str | Path] | None = None
     ) -> MsgDefinitions:
         """The definitions a ``ros2msg`` schema holds (a bag's: the .msg text of ``msg_type``, then
-        each dependency after a line of '=' as ``MSG: pkg/Type`` and its text; see
-        `maisac_ros.storage.schemas`); a type it does not hold is read from ``search_paths``."""
+        each dependency after a line of '=' as ``MSG: pkg/Type`` and its text, as
+        `ros2msg_schema_text` writes it); a type it does not hold is read from ``search_paths``."""
         out = cls(search_paths)
         pkg, name = split_type(msg_type)
         current = f'{pkg}/msg/{name}'  # the root's text comes first, without a MSG: line
@@ -266,5 +267,50 @@ class MsgDefinitions:
             found = self._parsed[key] = parse_msg(text, key)
         return found
 
+    def has_field(self, msg_type: str, path: str) -> bool:
+        """True if ``msg_type`` has the (dotted, nested) field ``path``, e.g. ``state.run_id``."""
+        *parents, leaf = path.split('.')
+        for name in parents:
+            try:
+                msg_type = self.get(msg_type).field(name).type
+            except KeyError:
+                return False
+        return any(f.name == leaf for f in self.get(msg_type).fields)
+
     def __repr__(self) -> str:
         return f'MsgDefinitions({self._search_paths!r})'
+
+
+#: The line between a ``ros2msg`` schema's sections (rosbag2's).
+SEPARATOR = '=' * 80
+
+
+def ros2msg_schema_text(msg_type: str, search_paths: Sequence[str | Path] | None = None) -> str:
+    """The ``ros2msg`` schema of `msg_type`: its .msg text, then each dependency (recursive,
+    once each, depth-first in order of use) as a line of 80 '=', ``MSG: pkg/Type`` and its text.
+
+    Raises MaisacInputError if a .msg file is not found under the search paths (default
+    `default_search_paths()`).
+    """
+    paths = default_search_paths() if search_paths is None else list(search_paths)
+    pkg, name = split_type(msg_type)
+    texts: dict[str, str] = {}
+    order: list[str] = []
+
+    def visit(p: str, n: str, root: bool) -> None:
+        key = f'{p}/{n}'
+        if key in texts:
+            return
+        text = find_msg_file(p, n, paths).read_text(encoding='utf-8')
+        texts[key] = text
+        if not root:
+            order.append(key)
+        for dep in msg_dependencies(text, p):
+            dep_pkg, dep_name = dep.split('/')
+            visit(dep_pkg, dep_name, root=False)
+
+    visit(pkg, name, root=True)
+    parts = [texts[f'{pkg}/{name}'].rstrip('\n') + '\n']
+    for key in order:
+        parts.append(f'{SEPARATOR}\nMSG: {key}\n{texts[key].rstrip(chr(10))}\n')
+    return ''.join(parts)
