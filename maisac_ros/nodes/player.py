@@ -19,7 +19,7 @@ CpiStatus topic itself is not replayed in this mode. A bag without CpiStatus is 
 
 Messages of a bag recorded with other .msg definitions than the installed ones (e.g. before
 the messages carried a ``run_id``, issue 11) are re-encoded for the installed ones
-(`maisac_ros.ros.bag_schemas.Reencoder`: missing fields take their defaults, so such messages
+(`maisac_ros.wire.reencode.Reencoder`: missing fields take their defaults, so such messages
 are of run '' and unbound nodes join them); messages of the installed definitions go out as
 recorded.
 
@@ -48,14 +48,14 @@ from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReli
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.ros import topics
-from maisac_ros.ros.bag_schemas import Reencoder
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
 from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import QOS_CLASSES
-from maisac_ros.storage.reader import BagMessage, bag_files, bag_topics, read_bag
+from maisac_ros.storage.reader import BagMessage, bag_topics, decode_bag, read_bag
 from maisac_ros.storage.recovery import recover_bag
+from maisac_ros.wire.reencode import Reencoder
 
 __all__ = ['PlayerNode', 'main', 'parse_remaps', 'qos_from_metadata', 'select_topics']
 
@@ -136,19 +136,13 @@ class _Out:
 def cpi_status_marks(bag: str | Path, topic: str) -> tuple[list[tuple[int, int]], str]:
     """(log time of the first recorded CpiStatus of CPI k, k), by log time, once per CPI; and the
     run of those statuses (the first one's; '' for a bag from before run ids)."""
-    from mcap.reader import make_reader
-    from mcap_ros2.decoder import DecoderFactory
-
     first: dict[int, int] = {}
     run_id = None
-    for file in bag_files(bag):  # a rosbag2 bag folder: its files in order
-        with open(file, 'rb') as f:
-            reader = make_reader(f, decoder_factories=[DecoderFactory()])
-            for _, _, message, msg in reader.iter_decoded_messages(topics=[topic]):
-                status_run = str(getattr(msg, 'run_id', ''))
-                run_id = status_run if run_id is None else run_id
-                if status_run == run_id:
-                    first.setdefault(int(msg.cpi), message.log_time)
+    for m in decode_bag(bag, topics=[topic]):  # with the bag's own schema
+        status_run = str(getattr(m.data, 'run_id', ''))
+        run_id = status_run if run_id is None else run_id
+        if status_run == run_id:
+            first.setdefault(int(m.data.cpi), m.log_time_ns)
     return sorted((t, k) for k, t in first.items()), run_id or ''
 
 

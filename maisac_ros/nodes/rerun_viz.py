@@ -3,8 +3,9 @@
     rerun_viz --ros-args -p output_file:=run.rrd [-p spawn:=true] [-p serve:=true] [-p config_file:=paper.yaml]
 
 Subscribes to every known maisac topic (and any other under ``prefix`` found on the graph) and
-hands each message to `maisac_ros.viz.rerun.RerunLogger`, the same code ``maisac view BAG`` runs on a
-recorded bag, so the live and the offline views are identical. It shows one run (storage/runs.py):
+hands each message, as raw bytes decoded by `maisac_ros.wire.dynamic` like a bag's, to
+`maisac_ros.viz.rerun.RerunLogger`, the same code ``maisac view BAG`` runs on a recorded bag, so
+the live and the offline views are identical. It shows one run (storage/runs.py):
 ``run_id``, or the run of the first message it gets; another run's messages are counted and
 not shown (logged at exit). The recording is saved to
 ``output`` (.rrd) and/or sent to a spawned viewer or served over gRPC; SIGINT/SIGTERM flush it
@@ -14,6 +15,7 @@ and write the .rrd footer.
 from __future__ import annotations
 
 import os
+import struct
 import sys
 from typing import Any
 
@@ -25,6 +27,7 @@ from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import QOS_CLASSES, subscription_qos
 from maisac_ros.storage.runs import RunGate, message_run_id
 from maisac_ros.viz.rerun import RerunLogger, default_blueprint, make_recording, rerun_cli_environment
+from maisac_ros.wire.dynamic import installed_types
 
 __all__ = ['RerunVizNode', 'main']
 
@@ -73,7 +76,12 @@ class RerunVizNode(ParamNode):
         return self.prefix == '/' or topic.startswith(self.prefix + '/')
 
     def _subscribe(self, topic: str, msg_type: str, qos) -> None:
-        def on_message(msg: Any, msg_type: str = msg_type) -> None:
+        def on_message(data: bytes, msg_type: str = msg_type) -> None:
+            try:  # decoded as `maisac view` decodes a bag's messages: one shape for the logger
+                msg = installed_types.decode(data, msg_type)
+            except (ValueError, IndexError, struct.error) as err:
+                self.get_logger().warning(f'{topic}: not shown (undecodable: {err})')
+                return
             run_id = message_run_id(topic, msg)
             if run_id is not None and not self.run_gate.admit(run_id, topic):
                 return  # another run's: counted
@@ -82,7 +90,7 @@ class RerunVizNode(ParamNode):
             except (ValueError, TypeError) as err:  # malformed message: count and go on
                 self.get_logger().warning(f'{topic}: not shown ({err})')
 
-        self._subs[topic] = self.create_subscription(msg_class(msg_type), topic, on_message, qos)
+        self._subs[topic] = self.create_subscription(msg_class(msg_type), topic, on_message, qos, raw=True)
 
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():

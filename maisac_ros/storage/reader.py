@@ -15,7 +15,7 @@ from __future__ import annotations
 import heapq
 import struct
 import zlib
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -58,7 +58,7 @@ _READ_ERRORS: tuple[type[BaseException], ...] = (
 class BagMessage(NamedTuple):
     topic: str
     msg_type: str  # 'pkg/msg/Type'
-    data: bytes  # CDR, or the decoded message in `decode_bag`
+    data: Any  # CDR bytes (`read_bag`), or the decoded message (`decode_bag`)
     log_time_ns: int
     publish_time_ns: int
 
@@ -201,22 +201,36 @@ def _read_file(path: Path) -> Iterator[BagMessage]:
             raise _corrupt(path, exc) from None
 
 
-def decode_bag(path: str | Path) -> Iterator[BagMessage]:
-    """Like `read_bag` with ``data`` decoded by mcap-ros2-support (attribute access by field)."""
+def decode_bag(path: str | Path, topics: Sequence[str] | None = None) -> Iterator[BagMessage]:
+    """Like `read_bag` with ``data`` decoded with each channel's own schema (the bag's .msg
+    definitions, `maisac_ros.wire.dynamic.schema_types`: fields as attributes, arrays as
+    lists); ``topics``: only these."""
     check_bag(path)
-    yield from _merged(Path(path), _decode_file)
+    yield from _merged(Path(path), lambda file: _decode_file(file, topics))
 
 
-def _decode_file(path: Path) -> Iterator[BagMessage]:
-    from mcap_ros2.decoder import DecoderFactory
+def _decode_file(path: Path, topics: Sequence[str] | None) -> Iterator[BagMessage]:
+    from maisac_ros.wire.dynamic import schema_types
 
     with open(path, 'rb') as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
         try:
-            for schema, channel, message, decoded in reader.iter_decoded_messages():
+            for schema, channel, message in make_reader(f).iter_messages(topics=topics):
+                if schema is None or schema.encoding != 'ros2msg':
+                    raise MaisacInputError(
+                        f'BAG {shown(path)}: {channel.topic}',
+                        'a channel with a ros2msg schema',
+                        'no schema' if schema is None else f'schema encoding {schema.encoding!r}',
+                    )
+                types = schema_types(schema.name, schema.data.decode('utf-8', errors='replace'))
                 yield BagMessage(
-                    channel.topic, schema.name if schema else '', decoded, message.log_time, message.publish_time
+                    channel.topic,
+                    schema.name,
+                    types.decode(message.data, schema.name),
+                    message.log_time,
+                    message.publish_time,
                 )
+        except MaisacInputError:
+            raise
         except _READ_ERRORS as exc:
             raise _corrupt(path, exc) from None
 

@@ -1,9 +1,9 @@
 """rerun logging of the emulator's messages (no rclpy here): one core for the `rerun_viz` node
 and for ``maisac view BAG`` (offline, from a recorded MCAP).
 
-`RerunLogger.log_message(msg_type, msg)` takes a maisac_msgs message either as rclpy builds it
-or as mcap-ros2-support decodes it (both expose the fields as attributes; arrays may be lists,
-``array.array`` or numpy arrays) and logs it on two timelines: ``cpi`` (sequence) and ``sim``
+`RerunLogger.log_message(msg_type, msg)` takes a maisac_msgs message as `maisac_ros.wire.dynamic`
+decodes it - from a bag (`maisac view`) or from the live graph's bytes (the `rerun_viz` node):
+fields as attributes, arrays as lists - and logs it on two timelines: ``cpi`` (sequence) and ``sim``
 (simulated time from the header stamp, seconds).
 
 Entities (the default blueprint `default_blueprint` lays them out in four columns):

@@ -11,7 +11,7 @@ The rules are written once and serve every decoder: the fast path's exact reader
 (:mod:`maisac_ros.wire.messages`, on the values of :mod:`maisac_ros.wire.cdr`) and the readers
 of a decoded message (`complex_from_msg`, `ddmap_arrays`, `design_from_msg`), which take any
 object with the message's fields as attributes - as rclpy builds it, or as a bag's decoder
-(:mod:`maisac_ros.wire.typestore`) returns it.
+(:mod:`maisac_ros.wire.dynamic`) returns it.
 """
 
 from __future__ import annotations

@@ -22,10 +22,10 @@ from rclpy.serialization import deserialize_message
 
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import project_root
-from maisac_ros.ros.bag_schemas import Reencoder
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag
 from maisac_ros.wire.definitions import MsgDefinitions, ros2msg_schema_text
+from maisac_ros.wire.reencode import Reencoder
 
 pytestmark = pytest.mark.ros
 
