@@ -9,9 +9,9 @@ from setuptools import find_packages, setup
 PACKAGE = 'maisac_ros'
 
 # ROS 2 nodes: `ros2 run maisac_ros <name>` finds these in lib/maisac_ros. The graph is described
-# once, in maisac_ros/ros/graph.py (pure Python: importable before the package is installed).
+# once, in maisac_ros/graph/description.py (pure Python: importable before the package is installed).
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from maisac_ros.ros.graph import console_scripts  # noqa: E402
+from maisac_ros.graph.description import console_scripts  # noqa: E402
 
 setup(
     name=PACKAGE,

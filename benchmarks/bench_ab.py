@@ -34,7 +34,7 @@ import numpy as np
 import bench_graph as bg
 from maisac_ros.config import load_config
 from maisac_ros.model.design import initial_design
-from maisac_ros.ros.environment import ros_environment
+from maisac_ros.graph.environment import ros_environment
 from maisac_ros.storage.design_file import save_design
 env = ros_environment()
 os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR')})

@@ -27,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from maisac_ros.ros.environment import apply_ros_environment
+from maisac_ros.graph.environment import apply_ros_environment
 
 apply_ros_environment()  # before rclpy (serialisation of the sample messages) is imported
 

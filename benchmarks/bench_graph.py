@@ -5,7 +5,7 @@
    Pulse) and serialised bytes (``raw=True``, what the nodes' per-pulse subscriptions use).
    Throughput = messages received / (last arrival - first arrival). Repeated ``--repeats`` times
    (the host's speed drifts): the figure is the median.
-2. the graph (`maisac_ros.ros.launcher`, separate processes: optimizer with a fixed design, bs_tx,
+2. the graph (`maisac_ros.graph.build`, `graph.supervisor`, separate processes: optimizer with a fixed design, bs_tx,
    channel, eve_paper, bs_sensing, ue_rx, monitor) in free mode: at full speed with the default
    flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer) and
    the default ``cpu_affinity: auto``, the same without CPU pinning, at full speed without flow
@@ -39,11 +39,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from maisac_ros.ros.environment import SCHED_POLICY_ENV, domain_id_for, ros_environment  # noqa: E402
+from maisac_ros.graph.environment import SCHED_POLICY_ENV, domain_id_for, ros_environment  # noqa: E402
 
 RAW_SUB = r"""
 import json, sys, time
-from maisac_ros.ros.environment import apply_ros_environment; apply_ros_environment()
+from maisac_ros.graph.environment import apply_ros_environment; apply_ros_environment()
 import rclpy
 from rclpy.experimental import EventsExecutor
 from maisac_msgs.msg import Pulse
@@ -65,7 +65,7 @@ print(json.dumps({'received': len(t), 'first': t[0] if t else 0, 'last': t[-1] i
 
 RAW_PUB = r"""
 import sys, time
-from maisac_ros.ros.environment import apply_ros_environment; apply_ros_environment()
+from maisac_ros.graph.environment import apply_ros_environment; apply_ros_environment()
 import numpy as np, rclpy
 from rclpy.serialization import serialize_message
 from maisac_msgs.msg import MAState, Pulse
@@ -137,7 +137,8 @@ def graph_run(
 ) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
     window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
-    from maisac_ros.ros.launcher import GraphOptions, run_graph
+    from maisac_ros.graph.build import GraphOptions
+    from maisac_ros.graph.supervisor import run_graph
 
     layout = 'map' if isinstance(affinity, dict) else affinity
     tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}{tag}'.replace(' ', '')
@@ -190,7 +191,7 @@ def throughput(r: dict, L: int) -> dict:
 
 def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
     """Lockstep CPI latency with the default CPU affinity (lockstep: none), and pinned as free mode is."""
-    from maisac_ros.ros.launcher import GraphOptions, build_graph
+    from maisac_ros.graph.build import GraphOptions, build_graph
 
     print(f'\n3. CPI latency, lockstep, fixed design ({n_cpis} CPIs): last pulse sent -> Eve detection received')
     free_specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper']))  # the layout auto gives free mode

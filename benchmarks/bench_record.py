@@ -19,7 +19,7 @@ chunk). Phases, each with a fresh publisher:
 
 Throughput = messages received / (last arrival - first arrival); the recorder's from the log
 times in its bag. Target: recorder >= 80 % of the raw subscription, 0 messages lost paced.
-Every process starts like a node process (`ros.environment.prepare_node_process`: SCHED_BATCH unless
+Every process starts like a node process (`graph.environment.prepare_node_process`: SCHED_BATCH unless
 MAISAC_SCHED_POLICY=other), the publisher and the raw subscription too.
 Run: .venv/bin/python benchmarks/bench_record.py [--messages 60000] [--pulse-rate 1000]
      [--graph-cpis 20] [--repeats 1] [--phases all|flood] [--json benchmarks/results/bench_record.json]
@@ -123,7 +123,7 @@ def pulse_messages(cpi: int, pulse: int) -> list[tuple[str, bytes]]:
 
 
 def role_publisher(args) -> None:
-    from maisac_ros.ros.environment import prepare_node_process
+    from maisac_ros.graph.environment import prepare_node_process
 
     prepare_node_process()
     import rclpy
@@ -170,7 +170,7 @@ def role_publisher(args) -> None:
 
 
 def role_raw(args) -> None:
-    from maisac_ros.ros.environment import prepare_node_process
+    from maisac_ros.graph.environment import prepare_node_process
 
     prepare_node_process()
     import rclpy
@@ -213,7 +213,7 @@ def role_raw(args) -> None:
 
 
 def _env() -> dict[str, str]:
-    from maisac_ros.ros.environment import domain_id_for, ros_environment
+    from maisac_ros.graph.environment import domain_id_for, ros_environment
 
     env = ros_environment()
     env['ROS_DOMAIN_ID'] = str(domain_id_for(os.getpid() + 7))
@@ -470,7 +470,8 @@ def run_graph_phase(timing: str, n_cpis: int, tmp: Path) -> dict:
     the consumers themselves drop pulses, so only bs_tx's two topics are counted.
     """
     from maisac_ros.config import load_config
-    from maisac_ros.ros.launcher import GraphOptions, run_graph
+    from maisac_ros.graph.build import GraphOptions
+    from maisac_ros.graph.supervisor import run_graph
     from maisac_ros.storage.reader import read_bag
 
     sc = load_config().scenario

@@ -1,6 +1,6 @@
 <?xml version="1.0" encoding="UTF-8" ?>
 <!-- The Fast DDS profile of a graph split over hosts (maisac launch with peers; set by
-     maisac_ros/ros/environment.py unless FASTDDS_DEFAULT_PROFILES_FILE names your own).
+     maisac_ros/graph/environment.py unless FASTDDS_DEFAULT_PROFILES_FILE names your own).
      The participant part is fastdds_fast_discovery.xml. The writers' heartbeat is 50 ms instead of
      Fast DDS's 3 s: over UDP a busy reader's socket drops datagrams (its receive buffer full), a
      reliable reader delivers in order, so every sample behind a lost one waits for the repair, and

@@ -1,14 +1,15 @@
 """`ros2 launch maisac_ros emulator.launch.py` — the emulator graph on a full ROS 2 install.
 
 The same graph as `maisac launch`: the processes and parameters of
-`maisac_ros.ros.launcher.build_graph` (optimizer, bs_tx, channel, one eve_<detector> node per
-detector, bs_sensing, ue_rx and, optionally, the monitor; described in maisac_ros/ros/graph.py),
-configured from config/emulator.yaml (or ``params_file:=...``). The run ends when bs_tx (and the monitor) finish
-after ``n_cpis`` CPIs, on Ctrl-C, or — with a message naming it — when any node exits non-zero.
+`maisac_ros.graph.build.build_graph` (optimizer, bs_tx, channel, one eve_<detector> node per
+detector, bs_sensing, ue_rx and, optionally, the monitor; described in
+maisac_ros/graph/description.py), configured from config/emulator.yaml (or
+``params_file:=...``). The run ends when bs_tx (and the monitor) finish after ``n_cpis`` CPIs, on
+Ctrl-C, or — with a message naming it — when any node exits non-zero.
 
 Arguments: params_file, n_cpis, timing (lockstep|free), detectors (comma-separated), monitor
 (true|false). ``maisac_launch.cpu_affinity`` pins the nodes as `maisac launch` does (``taskset``
-prefixes; `maisac_ros.ros.launcher.plan_cpu_affinity`). Discovery stays on loopback
+prefixes; `maisac_ros.graph.build.plan_cpu_affinity`). Discovery stays on loopback
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the environment already says otherwise.
 """
 
@@ -31,8 +32,8 @@ from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-from maisac_ros.ros.environment import ros_defaults
-from maisac_ros.ros.launcher import ROS_PARAMS, GraphOptions, build_graph
+from maisac_ros.graph.build import ROS_PARAMS, GraphOptions, build_graph
+from maisac_ros.graph.environment import ros_defaults
 
 PACKAGE = 'maisac_ros'
 

@@ -11,7 +11,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from maisac_ros.ros.environment import apply_ros_environment
+from maisac_ros.graph.environment import apply_ros_environment
 
 apply_ros_environment()  # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before any rclpy import
 

@@ -13,8 +13,9 @@ from maisac_ros.commands.emulator import graph_options, part_notes
 from maisac_ros.commands.main import main
 from maisac_ros.config import load_config
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.ros.environment import parse_static_peers, peers_environment, ros_environment
-from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
+from maisac_ros.graph.build import GraphOptions, build_graph
+from maisac_ros.graph.environment import parse_static_peers, peers_environment, ros_environment
+from maisac_ros.graph.supervisor import Launcher
 
 DETECTORS = ['paper', 'ca_cfar']
 CONSUMERS = ['channel', 'eve_paper', 'eve_ca_cfar', 'bs_sensing', 'ue_rx']

@@ -1,5 +1,6 @@
-"""The layout: no module imports from a layer above its own, and every command that runs no
-node works with rclpy (and the ROS message packages) not importable."""
+"""The layout: no module imports from a layer above its own; no module below `ros` (the graph's
+description and building, the messages on the wire, the core) imports rclpy or a ROS message
+package, and each imports with them unimportable; every command that runs no node works so too."""
 
 from __future__ import annotations
 
@@ -25,6 +26,7 @@ LAYERS = (
     ('storage',),
     ('viz',),
     ('studies',),
+    ('graph',),
     ('ros',),
     ('nodes',),
     ('commands',),
@@ -66,15 +68,53 @@ def test_no_import_from_a_higher_layer():
     assert not upward, '\n'.join(upward)
 
 
+#: rclpy and the ROS 2 message packages the project uses (the wheels of the ROS install).
+ROS_PACKAGES = frozenset(
+    {'rclpy', 'rcl_interfaces', 'std_msgs', 'builtin_interfaces', 'maisac_msgs', 'rosidl_runtime_py', 'rmw_dds_common'}
+)
+
+#: The layers that must work without rclpy: every one below `ros`.
+RCLPY_FREE = tuple(name for names in LAYERS[: RANK['ros']] for name in names)
+
+
+def _rclpy_free_modules() -> list[Path]:
+    out = []
+    for path in sorted(PACKAGE.rglob('*.py')):
+        rel = path.relative_to(PACKAGE)
+        if rel.parts[0] in RCLPY_FREE or (len(rel.parts) == 1 and path.stem in RCLPY_FREE):
+            out.append(path)
+    return out
+
+
+def test_the_rclpy_free_layers_are_the_lower_ones():
+    assert {'wire', 'graph', 'storage', 'config'} <= set(RCLPY_FREE)
+    assert not {'ros', 'nodes', 'commands'} & set(RCLPY_FREE)
+    assert len(_rclpy_free_modules()) > 60  # every module of those folders, not an empty glob
+
+
+def test_no_rclpy_below_ros():
+    """No import of rclpy or a ROS message package (lazy ones inside functions included)."""
+    found = []
+    for path in _rclpy_free_modules():
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [node.module] if isinstance(node, ast.ImportFrom) and node.module else []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            found += [
+                f'{path.relative_to(REPO)}:{node.lineno} imports {n}' for n in names if n.split('.')[0] in ROS_PACKAGES
+            ]
+    assert not found, '\n'.join(found)
+
+
 #: Run `maisac` with rclpy and every ROS message package made unimportable.
 BLOCKED = textwrap.dedent(
     """
     import sys
+    BLOCKED_PACKAGES = {blocked}
 
     class Blocker:
         def find_spec(self, name, path=None, target=None):
-            if name.split('.')[0] in {'rclpy', 'rcl_interfaces', 'std_msgs', 'builtin_interfaces', 'maisac_msgs',
-                                      'rosidl_runtime_py', 'rmw_dds_common'}:
+            if name.split('.')[0] in BLOCKED_PACKAGES:
                 raise ImportError(f'{name} is blocked in this test')
             return None
 
@@ -82,7 +122,7 @@ BLOCKED = textwrap.dedent(
     from maisac_ros.commands.main import main
     sys.exit(main(sys.argv[1:]))
     """
-)
+).replace('{blocked}', repr(sorted(ROS_PACKAGES)))
 
 #: Small budgets so that each optimisation takes a moment.
 QUICK = [
@@ -141,3 +181,15 @@ def test_the_blocker_blocks(tmp_path):
         timeout=120,
     )
     assert r.returncode != 0 and 'blocked in this test' in r.stderr
+
+
+def test_every_rclpy_free_module_imports_without_rclpy():
+    modules = ['.'.join(p.relative_to(REPO).with_suffix('').parts) for p in _rclpy_free_modules()]
+    modules = [m.removesuffix('.__init__') for m in modules]
+    code = BLOCKED.replace(
+        'from maisac_ros.commands.main import main\nsys.exit(main(sys.argv[1:]))',
+        'import importlib\nfor m in sys.argv[1:]:\n    importlib.import_module(m)\nprint(len(sys.argv) - 1)',
+    )
+    r = subprocess.run([sys.executable, '-c', code, *modules], capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip() == str(len(modules))

@@ -323,13 +323,13 @@ def synthetic_run(
     published = []
     counts: dict[str, int] = {}
     base_ns = 1_700_000_000_000_000_000
-    from maisac_ros.ros.graph import known_topics
-    from maisac_ros.ros.qos import QOS_CLASSES, qos_to_dict
+    from maisac_ros.graph.description import known_topics
+    from maisac_ros.ros.qos import profile, qos_to_dict
 
     known = known_topics()
     with BagWriter(path, chunk_size=64 * 1024) as w:
         for i, (topic, msg_type, msg, _) in enumerate(out):
-            w.register_topic(topic, msg_type, qos_profiles=[qos_to_dict(QOS_CLASSES[known[topic][1]])])
+            w.register_topic(topic, msg_type, qos_profiles=[qos_to_dict(profile(known[topic].qos('writer')))])
             cdr = serialize_message(msg)
             w.write(topic, cdr, base_ns + i * 100_000)  # 0.1 ms apart, in order
             published.append((topic, msg_type, cdr))

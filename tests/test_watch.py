@@ -1,4 +1,4 @@
-"""The launcher's watch on a run (maisac_ros/ros/watch.py) without ROS: which node a stall names
+"""The launcher's watch on a run (maisac_ros/graph/watch.py) without ROS: which node a stall names
 and why, the progress line, /proc states of real processes (one stopped with SIGSTOP), the
 refreshing terminal line, and the bag's account after a run."""
 
@@ -15,7 +15,7 @@ import time
 import pytest
 
 from maisac_ros.commands.emulator import bag_account
-from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings, progress_text, read_process, stall_reason
+from maisac_ros.graph.watch import RunWatch, StatusLine, WatchSettings, progress_text, read_process, stall_reason
 
 S = WatchSettings(stall_timeout_s=5.0)
 NOW = 1000.0

@@ -12,11 +12,11 @@ import sys
 from example_det import PeakToMedianDetector
 from maisac_msgs.msg import DDMap, Detection
 
+from maisac_ros.graph import topics
+from maisac_ros.graph.params import Param
 from maisac_ros.nodes.eve_detector import PARAMS, EveDetector
-from maisac_ros.ros import topics
 from maisac_ros.ros.map_node import SampledMapNode
 from maisac_ros.ros.node import run_node
-from maisac_ros.ros.params import Param
 from maisac_ros.ros.qos import REPORT_QOS
 
 NAME = 'peak_to_median'

@@ -130,7 +130,7 @@ def _bag(args: argparse.Namespace) -> Path:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
-    from maisac_ros.ros.environment import apply_ros_environment
+    from maisac_ros.graph.environment import apply_ros_environment
 
     bag = _bag(args)
     apply_ros_environment()

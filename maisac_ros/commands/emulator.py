@@ -5,7 +5,7 @@
   Ctrl-C. Node output is shown prefixed with the node name and kept in the run directory; a
   progress line (a log line every ``--progress-every`` CPIs without a terminal) shows the CPIs
   done, the rate, the pulses lost and the latest decisions, a node stopped or a run without
-  progress for ``--stall-timeout`` s stops the run naming the node (`maisac_ros.ros.watch`), and
+  progress for ``--stall-timeout`` s stops the run naming the node (`maisac_ros.graph.watch`), and
   the end prints the demo's summary table (also after a failure: what came in) and what the
   bag holds.
   ``--nodes`` starts only some of them (one part of a graph split over hosts, each part launched
@@ -56,19 +56,13 @@ from maisac_ros.commands.options import (
 from maisac_ros.config import Config, load_config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.graph.build import ROS_PARAMS, GraphOptions, ProcessSpec, build_graph, graph_config, launch_section
+from maisac_ros.graph.description import DESIGNER, PACER, PROPAGATOR, RECORDER, REPORTER
+from maisac_ros.graph.environment import parse_static_peers
+from maisac_ros.graph.supervisor import Launcher
+from maisac_ros.graph.watch import RunWatch, StatusLine, WatchSettings
 from maisac_ros.paths import absolute_path
 from maisac_ros.resources import project_root
-from maisac_ros.ros.environment import parse_static_peers
-from maisac_ros.ros.launcher import (
-    ROS_PARAMS,
-    GraphOptions,
-    Launcher,
-    ProcessSpec,
-    build_graph,
-    graph_config,
-    launch_section,
-)
-from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings
 from maisac_ros.storage.atomic import write_text_atomic
 from maisac_ros.storage.ledger import ledger_path, report_path
 
@@ -189,7 +183,7 @@ def graph_options(
     config = load_config(args.config, overrides)  # validate here: one clear error, not 8
     if args.detectors:
         from maisac_ros.detectors.registry import available_detectors
-        from maisac_ros.ros.topics import DIRECT_SUFFIX, split_eve_label
+        from maisac_ros.graph.topics import DIRECT_SUFFIX, split_eve_label
 
         known = sorted(available_detectors())
         for name in args.detectors:
@@ -208,7 +202,7 @@ def graph_options(
         node, _, name = key.partition('.')
         set_params.setdefault(node.strip(), {})[name.strip()] = value
         typed[(node.strip(), name.strip())] = item.partition('=')[2]
-    opt = set_params.setdefault('optimizer', {})
+    opt = set_params.setdefault(DESIGNER, {})
     for key, value in (('scheme', args.scheme), ('rho', args.rho), ('initial_budget', args.budget)):
         if value is not None:
             opt[key] = value
@@ -223,9 +217,9 @@ def graph_options(
     if args.allow_infeasible:
         opt['require_feasible'] = False
     if args.eve_index is not None:
-        set_params.setdefault('channel', {})['eve_grid_index'] = args.eve_index
+        set_params.setdefault(PROPAGATOR, {})['eve_grid_index'] = args.eve_index
     if not opt:
-        del set_params['optimizer']
+        del set_params[DESIGNER]
     nodes = getattr(args, 'nodes', None)  # launch only
     options = GraphOptions(
         nodes=None if nodes is None else [n.strip() for n in nodes.split(',')],
@@ -269,15 +263,15 @@ def checked_graph(
     options, config, typed = graph_options(args, monitor, summary_file)
     options.progress_file = progress_file
     if summary_at_end:
-        options.set_params.setdefault('monitor', {}).setdefault('summary_period_s', 0.0)
+        options.set_params.setdefault(REPORTER, {}).setdefault('summary_period_s', 0.0)
     specs, params = build_graph(options)
     common = params['/**'][ROS_PARAMS]
     if args.rate_factor is not None and common.get('timing', 'lockstep') != 'free':
         raise MaisacInputError('--rate-factor', 'given with --timing free (lockstep paces itself)', args.rate_factor)
     values = check_graph(specs, params, config, typed)
-    opt = values.get('optimizer')
+    opt = values.get(DESIGNER)
     if opt is not None:
-        _check_first_design(args, opt, params['optimizer'][ROS_PARAMS], config)
+        _check_first_design(args, opt, params[DESIGNER][ROS_PARAMS], config)
     return specs, params
 
 
@@ -322,7 +316,7 @@ def first_design_text(params: dict) -> str:
     from maisac_ros.optim.optimizer import ao_iterations
     from maisac_ros.storage.design_times import design_time_key, last_design_time
 
-    opt = params['optimizer'][ROS_PARAMS]
+    opt = params[DESIGNER][ROS_PARAMS]
     scheme = opt.get('scheme', 'proposed')
     if opt.get('design_file'):
         return 'design file ' + opt['design_file']
@@ -367,10 +361,10 @@ def cmd_launch(args: argparse.Namespace) -> int:
     run_id = params['/**'][ROS_PARAMS].get('run_id', '')
     launcher.message(
         f'{len(specs)} nodes ({", ".join(s.name for s in specs)}), run {run_id}; params and logs in {run_dir}'
-        + (f'; recording to {args.record}' if args.record and 'recorder' in params else '')
+        + (f'; recording to {args.record}' if args.record and RECORDER in params else '')
         + '; Ctrl-C stops'
     )
-    if 'optimizer' in params:
+    if DESIGNER in params:
         launcher.message(f'first design: {first_design_text(params)}')
     if peers:
         launcher.message(f'DDS discovery: loopback and the peers {", ".join(peers)} only (no multicast)')
@@ -378,7 +372,7 @@ def cmd_launch(args: argparse.Namespace) -> int:
         for line in part_notes(specs, run_id, given_run_id=args.run_id is not None):
             launcher.message(line)
     # the summary where the monitor writes it (a -p monitor.summary_file replaces the run directory's)
-    monitor = params.get('monitor', {}).get(ROS_PARAMS, {})
+    monitor = params.get(REPORTER, {}).get(ROS_PARAMS, {})
     summary_file = Path(monitor['summary_file']) if monitor.get('summary_file') else run_dir / 'summary.json'
     code = run_watched(launcher, args, params, status, summary_file, run_dir / 'progress.json')
     if code == 0:
@@ -398,7 +392,7 @@ def part_notes(specs: Sequence[ProcessSpec], run_id: str, given_run_id: bool) ->
         )
     if not any(s.completes for s in specs):
         notes.append('this part runs neither bs_tx nor the monitor: it runs until Ctrl-C (or --timeout)')
-    if 'monitor' not in names:
+    if REPORTER not in names:
         notes.append(
             'no monitor in this part: the progress line, the stall watch over the whole graph and the summary '
             "are on the monitor's host; here the stall watch notices only a node of this host stopped"
@@ -425,7 +419,7 @@ def watch_settings(args: argparse.Namespace, params: dict) -> WatchSettings:
         raise MaisacInputError('maisac_launch.progress_every', 'an integer >= 1', every)
     quiet = 0.0
     common = params['/**'][ROS_PARAMS]
-    rate = params.get('bs_tx', {}).get(ROS_PARAMS, {}).get('rate_factor', 0.0)
+    rate = params.get(PACER, {}).get(ROS_PARAMS, {}).get('rate_factor', 0.0)
     if common.get('timing') == 'free' and rate:
         sc = load_config(args.config, parse_overrides(args.set or [])).scenario
         quiet = 2 * sc.n_pulses * sc.pri_s / rate
@@ -483,11 +477,11 @@ def report_run(
         if code != 0:
             print('\nthe run stopped early; what came in:')
         print(table)
-    elif 'monitor' in params and code != 0:
+    elif REPORTER in params and code != 0:
         launcher.message('no summary: the monitor had no result yet or did not stop cleanly')
-    if 'recorder' not in params:
+    if RECORDER not in params:
         return True
-    bag = Path(params['recorder'][ROS_PARAMS]['output_file'])
+    bag = Path(params[RECORDER][ROS_PARAMS]['output_file'])
     bag = bag if bag.is_absolute() else project_root() / bag  # where the recorder (cwd: the project) wrote it
     lines = bag_account(bag, summary)
     for line in lines:
@@ -517,7 +511,7 @@ def bag_account(bag: Path, summary: dict | None) -> list[str]:
         f'bag {bag}: {rep["written"]} messages of run {rep.get("run_id") or "(any)"} written of {rep["received"]} '
         f'received' + (f'; {rep["foreign"]} of other runs dropped' if rep.get('foreign') else '')
     ]
-    sent = ((summary or {}).get('nodes') or {}).get('channel', {}).get('pulses_expected')
+    sent = ((summary or {}).get('nodes') or {}).get(PROPAGATOR, {}).get('pulses_expected')
     pulses = rep['topics'].get('/maisac/pulse', {}).get('written')
     if sent is not None and pulses is not None and pulses < sent:
         lines.append(f'{BAG_MISSING}{pulses} of the {sent} pulses the channel accounted for: {sent - pulses} missing')
@@ -567,9 +561,9 @@ def ue_table(ue: dict) -> list[str]:
 
 def summary_table(summary: dict, params: dict) -> str:
     """The demo's text table (per detector, BS, UE, pulse accounting, then per CPI)."""
-    opt = params.get('optimizer', {}).get('ros__parameters', {})
-    ch = params.get('channel', {}).get('ros__parameters', {})
-    common = params.get('/**', {}).get('ros__parameters', {})
+    opt = params.get(DESIGNER, {}).get(ROS_PARAMS, {})
+    ch = params.get(PROPAGATOR, {}).get(ROS_PARAMS, {})
+    common = params.get('/**', {}).get(ROS_PARAMS, {})
     scheme = opt.get('scheme', 'proposed')
     first = opt.get('design_file') or (
         'the B1 initialisation' if opt.get('initial_budget') == 'init' else f'the full AO of {scheme}'
@@ -657,7 +651,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     summary_path = out / 'summary.json'
     progress_path = out / 'progress.json'
     specs, params = checked_graph(args, monitor=True, summary_file=summary_path, progress_file=progress_path)
-    n = params['monitor'][ROS_PARAMS]['n_cpis']
+    n = params[REPORTER][ROS_PARAMS]['n_cpis']
     if n == 0:
         raise MaisacInputError('--cpis', 'an integer >= 1 for the demo (the params file says n_cpis: 0)', 0)
     summary_path.unlink(missing_ok=True)  # only now: a run with bad input leaves the last summary
@@ -666,7 +660,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     launcher = Launcher(specs, params, out / 'logs', echo=args.echo, status=status)
     launcher.message(
         f'{len(specs)} nodes, {n} CPIs; first design: {first_design_text(params)}; logs in {out / "logs"}'
-        + (f'; recording to {args.record}' if args.record and 'recorder' in params else '')
+        + (f'; recording to {args.record}' if args.record and RECORDER in params else '')
     )
     code = run_watched(launcher, args, params, status, summary_path, progress_path)
     if code != 0:

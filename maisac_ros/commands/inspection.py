@@ -10,7 +10,7 @@
 * ``topic hz TOPIC``  its rate and the min / max / std of the period over a window.
 
 The topic verbs run in this process with the project's ROS environment
-(`maisac_ros.ros.environment.apply_ros_environment`): ROS_DOMAIN_ID as exported, LOCALHOST
+(`maisac_ros.graph.environment.apply_ros_environment`): ROS_DOMAIN_ID as exported, LOCALHOST
 discovery.
 """
 
@@ -121,7 +121,7 @@ def topic_name(text: str) -> str:
 @contextmanager
 def ros_node(name: str) -> Iterator[Any]:
     """rclpy in this process with the project's ROS environment, and one node; Ctrl-C ends it."""
-    from maisac_ros.ros.environment import apply_ros_environment
+    from maisac_ros.graph.environment import apply_ros_environment
 
     apply_ros_environment()
     import rclpy
@@ -179,11 +179,11 @@ def waiting_note(verb: str, topic: str, publishers: int, timeout_s: float | None
 def _wait_for_type(node: Any, topic: str, timeout_s: float | None, verb: str) -> tuple[str | None, bool]:
     """The topic's type: from the graph's catalogue, else from its discovered publishers (after
     `WAITING_NOTE_AFTER_S` without one, the waiting line on stderr); and whether it was printed."""
-    from maisac_ros.ros.graph import known_topics
+    from maisac_ros.graph.description import known_topics
 
     known = known_topics().get(topic)
     if known is not None:
-        return known[0], False
+        return known.msg_type, False
     found: list[str] = []
 
     def discovered() -> bool:
@@ -223,15 +223,16 @@ def _topic_class(node: Any, topic: str, timeout_s: float | None, verb: str) -> t
 
 
 def _subscription_qos(node: Any, topic: str, settle_s: float = 1.0) -> Any:
-    """Match the publishers' QoS (waiting up to ``settle_s`` for one), else the topic's class."""
-    from maisac_ros.ros.graph import known_topics
+    """Match the publishers' QoS (waiting up to ``settle_s`` for one), else what the graph's table
+    says its writers offer."""
+    from maisac_ros.graph.description import known_topics
     from maisac_ros.ros.introspection import echo_qos
-    from maisac_ros.ros.qos import QOS_CLASSES, subscription_qos
+    from maisac_ros.ros.qos import profile, subscription_qos
 
     if _spin_until(node, lambda: node.count_publishers(topic) > 0, settle_s):
         return echo_qos(node, topic)
     known = known_topics().get(topic)
-    return subscription_qos(None, QOS_CLASSES[known[1]] if known else None)
+    return subscription_qos(None, profile(known.qos('writer')) if known else None)
 
 
 def cmd_topic_echo(args: argparse.Namespace) -> int:

@@ -5,7 +5,7 @@ its parsers and sets `func(args) -> int`. Bad input prints one line and exits wi
 an argument that fails its type (`maisac_ros.commands.options`) while the command line is
 parsed, before anything runs, or a MaisacInputError raised by the command. A command that
 starts rclpy processes (``set_defaults(starts_ros=True)``) checks ROS_DOMAIN_ID first
-(`maisac_ros.ros.environment.check_domain_id`).
+(`maisac_ros.graph.environment.check_domain_id`).
 """
 
 from __future__ import annotations
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     command = ' '.join(filter(None, (args.command, getattr(args, 'verb', None))))
     try:
         if getattr(args, 'starts_ros', False):  # launch, demo, replay, topic: before any rclpy process
-            from maisac_ros.ros.environment import check_domain_id
+            from maisac_ros.graph.environment import check_domain_id
 
             check_domain_id()
         return int(args.func(args) or 0)

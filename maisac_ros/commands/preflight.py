@@ -4,7 +4,7 @@ error only once the whole graph is up, and stop it with exit status 1).
 For every process of the run, the parameters it will get (the params file's ``/**`` block and
 its own section, after the command line's options) are checked as the node checks them:
 
-* each name is declared by the node (`maisac_ros.ros.params.Param`), each value has the type
+* each name is declared by the node (`maisac_ros.graph.params.Param`), each value has the type
   rclpy would accept and is in the declared range or choices (`Param.validate`);
 * a node module's own checks beyond single parameters (``check_params(values, config, name)``:
   channel's Eve grid index, an Eve detector's name and parameters) run on the same values;
@@ -25,12 +25,12 @@ from typing import Any
 
 from maisac_ros.commands.options import check_output_file
 from maisac_ros.config import Config
-from maisac_ros.errors import MaisacInputError
+from maisac_ros.errors import MaisacInputError, ParameterError
+from maisac_ros.graph.build import ROS_PARAMS, ProcessSpec
+from maisac_ros.graph.description import node_spec
+from maisac_ros.graph.params import EMULATOR_PARAMS, Param
 from maisac_ros.paths import absolute_path
-from maisac_ros.ros.graph import node_spec
-from maisac_ros.ros.launcher import ROS_PARAMS, ProcessSpec
 from maisac_ros.ros.node import IGNORED_OVERRIDES
-from maisac_ros.ros.params import EMULATOR_PARAMS, Param, ParameterError
 
 __all__ = ['check_graph']
 
@@ -69,7 +69,7 @@ def check_graph(
 ) -> dict[str, SimpleNamespace]:
     """Check every process's effective parameters; make path parameters absolute in ``params``.
 
-    params : the effective params dict of `maisac_ros.ros.launcher.build_graph` (changed in place:
+    params : the effective params dict of `maisac_ros.graph.build.build_graph` (changed in place:
              relative paths become absolute, in the section they came from)
     typed : {(node, param): text} of ``-p node.param=text``: a string parameter takes the text as
             typed (``-p eve_paper.detector_params={"pfa": 1e-3}`` is JSON, not a YAML mapping)

@@ -18,23 +18,21 @@ Detection say which: ``reference`` is ``code`` or ``aware``.
 from __future__ import annotations
 
 import numpy as np
-from maisac_msgs.msg import DDMap, Detection
 
 from maisac_ros.config import BS_RECEIVERS
 from maisac_ros.detectors.base import NONE, TRUE, Decisions
 from maisac_ros.detectors.paper import PaperDetector, bs_detection
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi
+from maisac_ros.graph.params import Param
 from maisac_ros.model.bs_receiver import bs_sampled_reference
 from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.model.design import Design
 from maisac_ros.model.surrogates import map_regions
 from maisac_ros.nodes.eve_detector import PARAMS as EVE_PARAMS
-from maisac_ros.ros import topics
 from maisac_ros.ros.convert import detection_to_msg
-from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.map_node import SampledMapNode
 from maisac_ros.ros.node import run_node
-from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import REPORT_WRITER_QOS
 
 PARAMS = (
     Param(
@@ -57,8 +55,8 @@ class BsSensing(SampledMapNode):
         sc, sen = self.config.scenario, self.config.sensing
         self.regions = map_regions(sc, sen)
         self.cells = PaperDetector.for_bs(self.regions, sen.beta_th)
-        self.pub_map = self.create_publisher(DDMap, topics.BS_DD_MAP, REPORT_WRITER_QOS)
-        self.pub_det = self.create_publisher(Detection, topics.BS_DETECTION, REPORT_WRITER_QOS)
+        self.pub_map = self.publisher(topics.BS_DD_MAP)
+        self.pub_det = self.publisher(topics.BS_DETECTION)
         choice = self.params.bs_receiver
         self.receiver = sen.bs_receiver if choice == 'config' else choice
         self.reference_label = 'aware' if self.receiver == 'aware' else 'code'  # DDMap/Detection.reference

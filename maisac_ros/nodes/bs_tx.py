@@ -32,25 +32,18 @@ import json
 import time
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, DlReference, MAState, NodeActivity, ProbingReference, Pulse
 from maisac_msgs.msg import Design as DesignMsg
+from maisac_msgs.msg import DlReference, NodeActivity, ProbingReference
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from maisac_ros.ros import topics
+from maisac_ros.graph import topics
+from maisac_ros.graph.description import consumers
+from maisac_ros.graph.params import Param
 from maisac_ros.ros.activity import BEAT_PERIOD_S
 from maisac_ros.ros.convert import complex_to_msg, header
 from maisac_ros.ros.node import EmulatorNode, run_node
-from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import (
-    COLLECTOR_QOS,
-    DESIGN_QOS,
-    HEARTBEAT_QOS,
-    LATCHED_READER_QOS,
-    PULSE_QOS,
-    READY_QOS,
-)
 from maisac_ros.simulation.cpi import transmit_cpi
 from maisac_ros.storage.runs import parse_ready
 from maisac_ros.wire.messages import (
@@ -72,7 +65,8 @@ ACK_TIMEOUT_S = 3.0
 #: timeouts do not count the time in which what they wait for is being computed (4 beats).
 WORKING_FRESH_S = 4 * BEAT_PERIOD_S
 
-DEFAULT_CONSUMERS = ['channel', 'eve_detector', 'bs_sensing', 'ue_rx']
+#: The consumers of a graph started by hand (`maisac launch` names the actual instances).
+DEFAULT_CONSUMERS = consumers()
 
 PARAMS = (
     Param('n_cpis', 20, 'CPIs to send, then exit 0; 0 = until stopped', lo=0, hi=2**31 - 1),
@@ -158,14 +152,14 @@ class BsTx(EmulatorNode):
         self.empty_ul = np.zeros((sc.n_pulses, 0), complex)
         self.timing_file = open(self.params.timing_log, 'a') if self.params.timing_log else None
         self.publish_failures = 0
-        self.pub_ref = self.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
-        self.pub_dl_ref = self.create_publisher(DlReference, topics.DL_REFERENCE, PULSE_QOS)
-        self.pub_pulse = self.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
-        self.pub_state = self.create_publisher(MAState, topics.MA_STATE, PULSE_QOS)
-        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
-        self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS, raw=True)
-        self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
-        self.create_subscription(NodeActivity, topics.ACTIVITY, self.on_activity, HEARTBEAT_QOS)
+        self.pub_ref = self.publisher(topics.PROBING_REFERENCE)
+        self.pub_dl_ref = self.publisher(topics.DL_REFERENCE)
+        self.pub_pulse = self.publisher(topics.PULSE)
+        self.pub_state = self.publisher(topics.MA_STATE)
+        self.subscription(topics.DESIGN, self.on_design, raw=True)
+        self.subscription(topics.CPI_STATUS, self.on_status, side='collector', raw=True)
+        self.subscription(topics.READY, self.on_ready)
+        self.subscription(topics.ACTIVITY, self.on_activity)
         self.timer = self.create_timer(self._period(), self.on_timer)
         self.get_logger().info(
             f'{self.params.timing} mode, {self.params.n_cpis or "unbounded"} CPIs; consumers '

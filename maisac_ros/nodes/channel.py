@@ -17,16 +17,15 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from maisac_msgs.msg import Observation, ProbingReference, Pulse
 
 from maisac_ros.config import Config
+from maisac_ros.errors import ParameterError
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.graph.params import Param, cpi_assembly_params, motion_params
 from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion
-from maisac_ros.ros import topics
-from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
-from maisac_ros.ros.params import Param, ParameterError, cpi_assembly_params, motion_params
-from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
 from maisac_ros.simulation.cpi import channel_cpi
 from maisac_ros.wire.messages import (
     FRAME_ID,
@@ -78,13 +77,11 @@ class Channel(EmulatorNode):
         self.motion = SceneMotion.from_params(self.config, self.params, 'channel')
         self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
         self.assembler = CpiAssembler(sc.n_pulses, ('pulse',), self.params.max_open_cpis, self.params.cpi_timeout_s)
-        self.pub_bs = self.create_publisher(Observation, topics.OBS_BS, PULSE_QOS)
-        self.pub_eve = self.create_publisher(Observation, topics.OBS_EVE, PULSE_QOS)
-        self.pub_ue = self.create_publisher(Observation, topics.OBS_UE, PULSE_QOS)
-        sub = self.create_subscription(Pulse, topics.PULSE, self.on_pulse, PULSE_QOS, raw=True)
-        self.create_subscription(
-            ProbingReference, topics.PROBING_REFERENCE, self.on_reference, LATCHED_READER_QOS, raw=True
-        )
+        self.pub_bs = self.publisher(topics.OBS_BS)
+        self.pub_eve = self.publisher(topics.OBS_EVE)
+        self.pub_ue = self.publisher(topics.OBS_UE)
+        sub = self.subscription(topics.PULSE, self.on_pulse, raw=True)
+        self.subscription(topics.PROBING_REFERENCE, self.on_reference, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub])
         self.origin = np.zeros(3)

@@ -20,21 +20,19 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from maisac_msgs.msg import DDMap, Detection
 
 from maisac_ros.config import Config
 from maisac_ros.detectors.base import Detector, decide
 from maisac_ros.detectors.params import DetectorParam, check_detector_params
 from maisac_ros.detectors.registry import available_detectors, detector_parameters, make_detector
-from maisac_ros.errors import MaisacInputError
+from maisac_ros.errors import MaisacInputError, ParameterError
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi
+from maisac_ros.graph.params import EMULATOR_PARAMS, Param, cpi_assembly_params
 from maisac_ros.model.ddmap import SampledMapReference, dd_map_with_reference
-from maisac_ros.ros import topics
 from maisac_ros.ros.convert import detection_to_msg
-from maisac_ros.ros.cpi_assembly import ClosedCpi
 from maisac_ros.ros.map_node import SampledMapNode
 from maisac_ros.ros.node import IGNORED_OVERRIDES, run_node
-from maisac_ros.ros.params import EMULATOR_PARAMS, Param, ParameterError, cpi_assembly_params
-from maisac_ros.ros.qos import REPORT_WRITER_QOS
 
 PARAMS = (
     Param(
@@ -132,8 +130,8 @@ class EveDetector(SampledMapNode):
         self.reference = self.config.sensing.eve_reference if choice == 'config' else choice
         self.uses_code = self.reference == 'code'
         label = topics.eve_label(name, self.reference)
-        self.pub_map = self.create_publisher(DDMap, topics.eve_dd_map(label), REPORT_WRITER_QOS)
-        self.pub_det = self.create_publisher(Detection, topics.eve_detection(label), REPORT_WRITER_QOS)
+        self.pub_map = self.publisher(topics.eve_dd_map(label))
+        self.pub_det = self.publisher(topics.eve_detection(label))
         self.announce_ready_when([self.sub_obs, self.sub_ref])
         self.get_logger().info(
             f'detector {name} {params or ""}, {self.reference} reference -> {topics.eve_namespace(label)}'

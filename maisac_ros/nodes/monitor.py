@@ -15,7 +15,7 @@ says, per node, how many messages of other runs it dropped (the consumers' CpiSt
 (their latched /maisac/ready).
 
 Progress (``progress_file``, for `maisac launch`'s progress line and stall watch,
-`maisac_ros.ros.watch`): a small JSON rewritten every ``progress_period_s`` with what each node
+`maisac_ros.graph.watch`): a small JSON rewritten every ``progress_period_s`` with what each node
 last did and when (CLOCK_MONOTONIC): each consumer's last CpiStatus, the ready announcements,
 each node's last heartbeat of a long computation (/maisac/activity: busy, not stalled), in
 lockstep the last CPI bs_tx started and the last design; the latest decisions; the losses.
@@ -23,20 +23,19 @@ lockstep the last CPI bs_tx started and the last design; the latest decisions; t
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 from pathlib import Path
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, Detection, LinkReport, NodeActivity, ProbingReference
-from maisac_msgs.msg import Design as DesignMsg
+from maisac_msgs.msg import CpiStatus, Detection, LinkReport, NodeActivity
 from std_msgs.msg import String
 
 from maisac_ros.detectors.base import OUTCOMES
-from maisac_ros.ros import topics
+from maisac_ros.graph import topics
+from maisac_ros.graph.params import Param
 from maisac_ros.ros.node import EmulatorNode, run_node
-from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import COLLECTOR_QOS, HEARTBEAT_QOS, LATCHED_READER_QOS, READY_QOS
 from maisac_ros.simulation.dl_sinr import link_summary
 from maisac_ros.storage.runs import parse_ready
 from maisac_ros.wire.messages import peek_design, peek_reference
@@ -162,24 +161,20 @@ class Monitor(EmulatorNode):
         self.held: set[int] = set()  # CPIs a consumer reported as sent with a held design
         self.started_at = time.monotonic()
         subs = [
-            self.create_subscription(
-                Detection, topics.eve_detection(d), lambda m, d=d: self.on_eve(d, m), COLLECTOR_QOS
-            )
+            self.subscription(topics.eve_detection(d), functools.partial(self.on_eve, d), side='collector')
             for d in self.detectors
         ]
-        subs.append(self.create_subscription(Detection, topics.BS_DETECTION, self.on_bs, COLLECTOR_QOS))
-        subs.append(self.create_subscription(LinkReport, topics.LINK_REPORT, self.on_link, COLLECTOR_QOS))
-        subs.append(self.create_subscription(CpiStatus, topics.CPI_STATUS, self.on_status, COLLECTOR_QOS))
-        self.create_subscription(String, topics.READY, self.on_ready, READY_QOS)
-        self.create_subscription(NodeActivity, topics.ACTIVITY, self.on_activity, HEARTBEAT_QOS)
+        subs.append(self.subscription(topics.BS_DETECTION, self.on_bs, side='collector'))
+        subs.append(self.subscription(topics.LINK_REPORT, self.on_link, side='collector'))
+        subs.append(self.subscription(topics.CPI_STATUS, self.on_status, side='collector'))
+        self.subscription(topics.READY, self.on_ready)
+        self.subscription(topics.ACTIVITY, self.on_activity)
         if self.params.progress_file and self.params.timing == 'lockstep':
             # which of bs_tx and the optimizer a lockstep stall waits for: one lone message per CPI
             # each (not in free timing, where they would cost throughput and the consumers'
             # statuses say who is behind)
-            self.create_subscription(
-                ProbingReference, topics.PROBING_REFERENCE, self.on_ref, LATCHED_READER_QOS, raw=True
-            )
-            self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
+            self.subscription(topics.PROBING_REFERENCE, self.on_ref, raw=True)
+            self.subscription(topics.DESIGN, self.on_design, raw=True)
         self.last_write = time.monotonic()
         self.last_progress = 0.0
         self.create_timer(0.5, self.on_timer)
@@ -308,7 +303,7 @@ class Monitor(EmulatorNode):
         }
 
     def progress(self) -> dict:
-        """What `maisac launch` shows and watches (`maisac_ros.ros.watch`)."""
+        """What `maisac launch` shows and watches (`maisac_ros.graph.watch`)."""
         now = time.monotonic()
         consumers = self.consumers or sorted(self.reported)
         done = min((self.reported.get(c, {'cpi': -1})['cpi'] for c in consumers), default=-1) + 1

@@ -44,16 +44,15 @@ from maisac_msgs.msg import Design as DesignMsg
 from maisac_msgs.msg import ProbingReference
 
 from maisac_ros.config import AO_STAGES, Config
+from maisac_ros.graph import topics
+from maisac_ros.graph.params import Param, motion_params
 from maisac_ros.model.design import SCHEMES, Design, design_matches, design_mismatch, design_report, initial_design
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.optim.optimizer import ao_iterations, optimize
 from maisac_ros.optim.warm import REPLAN_METHODS, WarmBudget, WarmReplanner
-from maisac_ros.ros import topics
 from maisac_ros.ros.activity import Activity
 from maisac_ros.ros.convert import design_to_msg, stamp_from_seconds
 from maisac_ros.ros.node import EmulatorNode, run_node
-from maisac_ros.ros.params import Param, motion_params
-from maisac_ros.ros.qos import DESIGN_QOS, LATCHED_READER_QOS
 from maisac_ros.storage.design_file import load_design
 from maisac_ros.storage.design_times import design_time_key, record_design_time
 
@@ -160,7 +159,7 @@ class Optimizer(EmulatorNode):
             self.design_file = load_design(self.params.design_file, self.config)  # bad file: exit 2
             if not design_matches(self.design_file, self.config):
                 self.get_logger().warning(design_mismatch(self.params.design_file, self.design_file, self.config))
-        self.pub = self.create_publisher(DesignMsg, topics.DESIGN, DESIGN_QOS)
+        self.pub = self.publisher(topics.DESIGN)
         # Free timing with a design that cannot change (no re-optimisation, or B1, in a static
         # scene): design 0 is all there is to publish, so the node need not follow the CPIs.
         self.fixed = (
@@ -169,7 +168,7 @@ class Optimizer(EmulatorNode):
             and self.motion.static
         )
         if not self.fixed:
-            self.create_subscription(ProbingReference, topics.PROBING_REFERENCE, self.on_ref, LATCHED_READER_QOS)
+            self.subscription(topics.PROBING_REFERENCE, self.on_ref)
         self.current: Design | None = None  # the design last published
         self.last_valid = -1  # its valid_from_cpi
         self.latest_ref = -1  # the last CPI bs_tx started

@@ -47,12 +47,12 @@ from rclpy.publisher import Publisher
 from rclpy.qos import QoSDurabilityPolicy, QoSHistoryPolicy, QoSProfile, QoSReliabilityPolicy
 
 from maisac_ros.errors import MaisacInputError
-from maisac_ros.ros import topics
+from maisac_ros.graph import topics
+from maisac_ros.graph.description import known_topics
+from maisac_ros.graph.params import Param
 from maisac_ros.ros.convert import msg_class
-from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
-from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import QOS_CLASSES
+from maisac_ros.ros.qos import profile
 from maisac_ros.storage.reader import BagMessage, bag_topics, decode_bag, read_bag
 from maisac_ros.storage.recovery import recover_bag
 from maisac_ros.wire.reencode import Reencoder
@@ -204,18 +204,15 @@ class PlayerNode(ParamNode):
         if self.rate == 0 and self.lockstep_topic in info:
             self._barriers, self._status_run = cpi_status_marks(self._source, self.lockstep_topic)
             chosen = [t for t in chosen if t != self.lockstep_topic]
-            from maisac_msgs.msg import CpiStatus
-
-            from maisac_ros.ros.qos import REPORT_QOS
-
-            self.create_subscription(
-                CpiStatus, remaps.get(self.lockstep_topic, self.lockstep_topic), self._on_status, REPORT_QOS
+            # the graph's CpiStatus (type, reader QoS), under the lockstep topic's name (remapped)
+            self.subscription(
+                topics.CPI_STATUS, self._on_status, name=remaps.get(self.lockstep_topic, self.lockstep_topic)
             )
         self.outs: dict[str, _Out] = {}
         self._reencoders: dict[tuple[str, str], Reencoder | None] = {}  # by (type, recorded schema)
         known = known_topics()
         for topic in chosen:
-            fallback = QOS_CLASSES[known[topic][1]] if topic in known else None
+            fallback = profile(known[topic].qos('writer')) if topic in known else None
             qos = qos_from_metadata(info[topic]['metadata'], fallback)
             name = remaps.get(topic, topic)
             pub: Publisher = self.create_publisher(msg_class(info[topic]['msg_type']), name, qos)
@@ -225,13 +222,7 @@ class PlayerNode(ParamNode):
         self.ready_nodes = {n.rsplit('/', 1)[-1] for n in params.ready_nodes if n}
         self._ready_seen: set[str] = set()
         if self.ready_nodes:
-            from std_msgs.msg import String
-
-            from maisac_ros.ros.qos import READY_QOS
-
-            self.create_subscription(
-                String, topics.READY, lambda m: self._ready_seen.add(m.data.rsplit('/', 1)[-1]), READY_QOS
-            )
+            self.subscription(topics.READY, lambda m: self._ready_seen.add(m.data.rsplit('/', 1)[-1]))
         self.get_logger().info(
             f'playing {len(self.outs)} topics of {self.bag} at rate '
             + (

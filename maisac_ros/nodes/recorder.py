@@ -26,12 +26,12 @@ once (1) each ``ready_publishers`` entry ``TOPIC=NODE,...`` is met: the named no
 on TOPIC are discovered and the subscription is matched to every publisher the graph shows on
 it, (2) every publisher the graph shows on any recorded topic is matched, and (3) each of
 ``ready_topics`` has a matched publisher. The launcher lists every publisher of its graph in
-``ready_publishers`` (`maisac_ros.ros.launcher.graph_publishers`: per-pulse, latched and per-CPI
+``ready_publishers`` (`maisac_ros.graph.build.graph_publishers`: per-pulse, latched and per-CPI
 topics) and puts the recorder into bs_tx's ready_nodes, so CPI 0 starts only once the recorder
 is matched to all of them: (2) alone is not enough, as a publisher the recorder has not
 discovered yet is not counted. Until ready it logs every 5 s what it still waits for.
 
-Topics: the known maisac topics (`maisac_ros.ros.graph.TOPICS`, plus ``/maisac/eve/<detector>/{dd_map,
+Topics: the known maisac topics (`maisac_ros.graph.description.TOPICS`, plus ``/maisac/eve/<detector>/{dd_map,
 detection}`` for every registered detector) are subscribed at start with the project's QoS, so
 nothing published after the recorder is up is missed; other topics under ``prefix`` are found by
 polling the graph and subscribed with the offered QoS (rosbag2's adaptive rule).
@@ -60,18 +60,14 @@ import rclpy
 from rclpy.qos import QoSDurabilityPolicy, QoSProfile, QoSReliabilityPolicy
 from std_msgs.msg import String
 
-from maisac_ros.ros import topics
+from maisac_ros.graph import topics
+from maisac_ros.graph.description import known_topics
+from maisac_ros.graph.endpoints import parse_endpoints
+from maisac_ros.graph.params import Param
 from maisac_ros.ros.convert import msg_class
-from maisac_ros.ros.graph import known_topics
-from maisac_ros.ros.matching import parse_endpoints, unmatched_publishers
+from maisac_ros.ros.matching import unmatched_publishers
 from maisac_ros.ros.node import ParamNode, run_node
-from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import (
-    QOS_CLASSES,
-    READY_QOS,
-    qos_to_dict,
-    subscription_qos,
-)
+from maisac_ros.ros.qos import profile, qos_to_dict, subscription_qos
 from maisac_ros.storage.ledger import CountLedger, ledger_path, report_path
 from maisac_ros.storage.runs import parse_ready, ready_text
 from maisac_ros.storage.writer import COMPRESSIONS, BagWriter
@@ -195,8 +191,10 @@ class RecorderNode(ParamNode):
         wanted = self.explicit or [t for t in known if self._under_prefix(t)]
         for topic in wanted:
             if topic in known:
-                msg_type, cls = known[topic]
-                self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls], self.keep_all))
+                spec = known[topic]
+                self._subscribe(
+                    topic, spec.msg_type, subscription_qos(None, profile(spec.qos('writer')), self.keep_all)
+                )
         unrecorded = sorted(t for t in self.ready_publishers if not self._wanted(t))
         if unrecorded:
             raise self.invalid('ready_publishers', 'topics that are recorded', unrecorded)
@@ -204,7 +202,7 @@ class RecorderNode(ParamNode):
         if period > 0:
             self.create_timer(min(period, 0.25), lambda: self._maybe_flush(period))
         self.ready_topics = [t for t in params.ready_topics if t]
-        self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
+        self._ready_pub = self.publisher(topics.READY)
         self._ready_sent = False
         self._ready_since = time.monotonic()
         self._ready_logged = self._ready_since

@@ -20,11 +20,11 @@ import sys
 from typing import Any
 
 from maisac_ros.config import load_config
+from maisac_ros.graph.description import known_topics
+from maisac_ros.graph.params import Param
 from maisac_ros.ros.convert import msg_class
-from maisac_ros.ros.graph import known_topics
 from maisac_ros.ros.node import ParamNode, run_node
-from maisac_ros.ros.params import Param
-from maisac_ros.ros.qos import QOS_CLASSES, subscription_qos
+from maisac_ros.ros.qos import profile, subscription_qos
 from maisac_ros.storage.runs import RunGate, message_run_id
 from maisac_ros.viz.rerun import RerunLogger, default_blueprint, make_recording, rerun_cli_environment
 from maisac_ros.wire.dynamic import installed_types
@@ -64,9 +64,9 @@ class RerunVizNode(ParamNode):
         self.viz = RerunLogger(self.config, self.rec)
         self.run_gate = RunGate(params.run_id)
         self._subs: dict[str, Any] = {}
-        for topic, (msg_type, cls) in known_topics().items():
+        for topic, spec in known_topics().items():
             if self._under_prefix(topic):
-                self._subscribe(topic, msg_type, subscription_qos(None, QOS_CLASSES[cls]))
+                self._subscribe(topic, spec.msg_type, subscription_qos(None, profile(spec.qos('writer'))))
         self.create_timer(params.discovery_period_s, self._discover)
         self.get_logger().info(
             f'showing {len(self._subs)} topics' + (f', saving {params.output_file}' if params.output_file else '')

@@ -21,16 +21,15 @@ from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import Design as DesignMsg
-from maisac_msgs.msg import DlReference, LinkReport, Observation
+from maisac_msgs.msg import DlReference, LinkReport
 from rclpy.serialization import deserialize_message
 
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.graph.params import cpi_assembly_params
 from maisac_ros.model.design import Design
-from maisac_ros.ros import topics
 from maisac_ros.ros.convert import header
-from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode, run_node
-from maisac_ros.ros.params import cpi_assembly_params
-from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS, REPORT_WRITER_QOS
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
@@ -62,10 +61,10 @@ class UeRx(EmulatorNode):
         self.positions: dict[tuple[int, int], np.ndarray] = {}  # (cpi, user) -> where its observations say it is
         self.kept_positions = 4 * sc.k_dl * (self.params.max_open_cpis + 1)
         self.gains: dict[tuple[str, bytes], np.ndarray] = {}  # (design_id, positions) -> dl_stream_gains
-        self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
-        sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
-        sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
-        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
+        self.pub = self.publisher(topics.LINK_REPORT)
+        sub_ref = self.subscription(topics.DL_REFERENCE, self.on_reference)
+        sub_o = self.subscription(topics.OBS_UE, self.on_obs, raw=True)
+        self.subscription(topics.DESIGN, self.on_design, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub_ref, sub_o])
 

@@ -1,7 +1,10 @@
-"""ROS 2 plumbing of the emulator: the graph's description (`graph`, `topics`), QoS (`qos`), the CDR
-codec (`codec`), message <-> array conversion (`convert`), the base nodes and their entry point
-(`node`, `params`, `map_node`, `cpi_assembly`), the process environment and the launcher.
+"""The rclpy side of the graph: the base nodes and their entry point (`node`: a node asks for
+``self.publisher(topic)`` / ``self.subscription(topic, callback)`` and gets the type and QoS of
+the graph's table), `map_node` (the DD-map consumers), rclpy's QoS profiles built from the
+graph's data (`qos`), parameter descriptors (`params`), the typed messages the nodes publish
+(`convert`), the heartbeats of long work (`activity`), both sides of the ready handshake against
+the live graph (`matching`) and looking at a running graph (`introspection`).
 
-`qos`, `convert`, `node`, `params` and `map_node` import rclpy and the built ``maisac_msgs``;
-`graph`, `topics`, `codec`, `cpi_assembly`, `environment` and `launcher` do not.
+Everything that needs no rclpy lives below: the graph's description, building and running
+(`maisac_ros.graph`), the messages on the wire (`maisac_ros.wire`).
 """

@@ -4,7 +4,7 @@ Busy is not stalled. A node that computes for longer than a beat period - the op
 design (a full AO: seconds to minutes on a slow host) and its replans, a slow detector's map -
 says so every ``period_s`` (`NodeActivity`): what it computes, its latest progress and the CPU
 time its computing thread has used since the work began. `maisac launch`'s stall watch
-(`maisac_ros.ros.watch`, through the monitor's progress file) and bs_tx's waits count a node whose
+(`maisac_ros.graph.watch`, through the monitor's progress file) and bs_tx's waits count a node whose
 beats show that CPU time advancing as busy; a node that is stopped (SIGSTOP) or stuck waiting
 sends no advancing beat, and is reported as before.
 
@@ -26,8 +26,7 @@ from builtin_interfaces.msg import Time
 from maisac_msgs.msg import NodeActivity
 from std_msgs.msg import Header
 
-from maisac_ros.ros import topics
-from maisac_ros.ros.qos import HEARTBEAT_QOS
+from maisac_ros.graph import topics
 from maisac_ros.wire.messages import FRAME_ID
 
 __all__ = ['BEAT_PERIOD_S', 'Activity', 'ActivityBeat']
@@ -75,7 +74,7 @@ class ActivityBeat:
     def __init__(self, node, run_id: Callable[[], str], period_s: float = BEAT_PERIOD_S) -> None:
         self._run_id = run_id  # read at each beat: an unbound node joins a run later
         self.period_s = float(period_s)
-        self._pub = node.create_publisher(NodeActivity, topics.ACTIVITY, HEARTBEAT_QOS)
+        self._pub = node.publisher(topics.ACTIVITY)
         self._name = node.get_fully_qualified_name()
         self._current: Activity | None = None
         self._lock = threading.Lock()  # one publish at a time (beat thread vs. the last beat)

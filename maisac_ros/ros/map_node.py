@@ -10,18 +10,17 @@ from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import Design as DesignMsg
-from maisac_msgs.msg import Observation, ProbingReference
+from maisac_msgs.msg import ProbingReference
 from rclpy.publisher import Publisher
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.model.design import Design
-from maisac_ros.ros import topics
 from maisac_ros.ros.convert import ddmap_to_msg
-from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.ros.node import EmulatorNode
-from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
 from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
     cpi_end_stamp,
@@ -53,10 +52,8 @@ class SampledMapNode(EmulatorNode):
         self.design_reference: Callable[[Design], SampledMapReference] | None = None  # references_from_designs
         self.waiting: list[ClosedCpi] = []  # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.params.max_open_cpis, self.params.cpi_timeout_s)
-        self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
-        self.sub_ref = self.create_subscription(
-            ProbingReference, topics.PROBING_REFERENCE, self.on_ref, LATCHED_READER_QOS, raw=True
-        )
+        self.sub_obs = self.subscription(self.obs_topic, self.on_obs, raw=True)
+        self.sub_ref = self.subscription(topics.PROBING_REFERENCE, self.on_ref, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.n_samples = sc.n_rx if self.observer == 'bs' else 1
 
@@ -87,7 +84,7 @@ class SampledMapNode(EmulatorNode):
         of the probing code alone: ``build(design)`` (the BS's trajectory-aware receiver needs the
         Tx trajectory). The ProbingReference still opens each CPI. Returns the subscription."""
         self.design_reference = build
-        return self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
+        return self.subscription(topics.DESIGN, self.on_design, raw=True)
 
     def on_design(self, buf: bytes) -> None:
         # the optimizer re-sends an unchanged design every CPI in lockstep: deserialise a new id only

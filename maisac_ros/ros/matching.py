@@ -8,7 +8,7 @@ announcement waits for the next heartbeat). So a node that only checks its subsc
 (`unmatched_publishers`) can announce ready to a graph whose writers do not know it yet: CI saw
 a recorder matched to every publisher, and Eve's and the BS's writers never sent it a
 detection. `unmatched_subscribers` is the writer's side of the same check; the launcher gives
-each node both lists (`ros.launcher.build_graph`), and a node announces ready only once both
+each node both lists (`maisac_ros.graph.build.build_graph`), and a node announces ready only once both
 are empty.
 
 Each check is by name, then by count: every expected node has an endpoint on the topic in the
@@ -17,7 +17,7 @@ to the expected ones too). Counting what the graph shows is not enough alone whi
 is still being discovered; names alone would not count a second instance.
 
 The expected endpoints are a parameter of ``['TOPIC=NODE[,NODE...]', ...]`` entries
-(`endpoints_param` writes it, `parse_endpoints` reads it).
+(`maisac_ros.graph.endpoints`: the launcher writes them, the node reads them).
 """
 
 from __future__ import annotations
@@ -25,31 +25,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-from maisac_ros.errors import ParameterError
-
-__all__ = ['endpoints_param', 'parse_endpoints', 'unmatched_publishers', 'unmatched_subscribers']
-
-
-def endpoints_param(endpoints: Mapping[str, Sequence[str]]) -> list[str]:
-    """{topic: [node names]} -> ``['TOPIC=NODE,NODE', ...]`` (sorted by topic)."""
-    return [f'{topic}={",".join(nodes)}' for topic, nodes in sorted(endpoints.items()) if nodes]
-
-
-def parse_endpoints(entries: Sequence[str], field: str) -> dict[str, list[str]]:
-    """``['TOPIC=NODE[,NODE...]', ...]`` -> {topic: nodes}; ``field`` (``node.parameter``) names
-    the parameter in the error of a malformed entry. Empty entries are skipped (a ROS string
-    array parameter cannot be empty, so its default is ``['']``)."""
-    out: dict[str, list[str]] = {}
-    for entry in entries:
-        if not entry:
-            continue
-        topic, sep, nodes = entry.partition('=')
-        names = [n.strip().lstrip('/') for n in nodes.split(',') if n.strip()]
-        if not sep or not topic.startswith('/') or not names:
-            raise ParameterError(field, "'TOPIC=NODE[,NODE...]' entries", entry)
-        known = out.setdefault(topic.strip(), [])
-        known.extend(n for n in names if n not in known)
-    return out
+__all__ = ['unmatched_publishers', 'unmatched_subscribers']
 
 
 def _names(infos) -> set[str]:

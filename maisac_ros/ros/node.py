@@ -1,14 +1,16 @@
 """The base nodes and their entry point.
 
-* `ParamNode`: declared, validated parameters (`maisac_ros.ros.params.Param`), a one-line error
-  for a bad one, ``exit_code`` to leave the spin loop and a ``shutdown`` hook. The tool nodes
-  (recorder, player, rerun view) are ParamNodes.
+* `ParamNode`: declared, validated parameters (`maisac_ros.graph.params.Param`), a one-line error
+  for a bad one, ``exit_code`` to leave the spin loop and a ``shutdown`` hook; its publishers and
+  subscriptions of the graph's topics (`publisher`, `subscription`) get their message type and
+  QoS from the graph's table (`maisac_ros.graph.description.TOPICS`). The tool nodes (recorder,
+  player, rerun view) are ParamNodes.
 * `EmulatorNode`: a ParamNode of the graph: the shared parameters (`COMMON_PARAMS`), the
   validated scenario, the ready handshake and the per-CPI status.
 * `run_node`: the ``main`` of every node: ROS environment, init, build, spin, clean exit.
 
 No physics here: nodes call the core (`maisac_ros.simulation.cpi`, `model.ddmap`, `detectors`)
-on arrays assembled by `maisac_ros.ros.cpi_assembly.CpiAssembler`.
+on arrays assembled by `maisac_ros.graph.cpi_assembly.CpiAssembler`.
 """
 
 from __future__ import annotations
@@ -22,24 +24,29 @@ from types import SimpleNamespace
 from typing import Any
 
 import yaml
-from maisac_msgs.msg import CpiStatus
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 from std_msgs.msg import String
 
 from maisac_ros.config import Config, load_config
-from maisac_ros.errors import MaisacInputError
-from maisac_ros.ros import topics
+from maisac_ros.errors import MaisacInputError, ParameterError
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi
+from maisac_ros.graph.description import topic_spec
+from maisac_ros.graph.endpoints import parse_endpoints
+from maisac_ros.graph.environment import check_domain_id, prepare_node_process
+from maisac_ros.graph.params import COMMON_PARAMS, EMULATOR_PARAMS, Param
 from maisac_ros.ros.activity import ActivityBeat
-from maisac_ros.ros.cpi_assembly import ClosedCpi
-from maisac_ros.ros.environment import check_domain_id, prepare_node_process
-from maisac_ros.ros.matching import parse_endpoints, unmatched_subscribers
-from maisac_ros.ros.params import COMMON_PARAMS, EMULATOR_PARAMS, Param, ParameterError
-from maisac_ros.ros.qos import READY_QOS, REPORT_WRITER_QOS
+from maisac_ros.ros.convert import msg_class
+from maisac_ros.ros.matching import unmatched_subscribers
+from maisac_ros.ros.params import descriptor
+from maisac_ros.ros.qos import profile
 from maisac_ros.storage.runs import RunGate, parse_ready, ready_text
 from maisac_ros.wire.messages import FRAME_ID, cpi_end_stamp, encode_cpi_status, run_id_reader, sim_stamp
 from maisac_ros.yamlio import load_yaml
@@ -48,7 +55,7 @@ from maisac_ros.yamlio import load_yaml
 #: block (`COMMON_PARAMS`), which a params file hands to every node, tool nodes included.
 IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service', *(p.name for p in COMMON_PARAMS))
 #: At exit, an emulator node waits at most this long for its readers' acknowledgements
-#: (`EmulatorNode.wait_for_acks`): within the launcher's SIGINT grace (3 s, ros.launcher).
+#: (`EmulatorNode.wait_for_acks`): within the launcher's SIGINT grace (3 s, graph.supervisor).
 EXIT_ACK_TIMEOUT_S = 1.5
 
 
@@ -89,6 +96,31 @@ class ParamNode(Node):
             raise RuntimeError(f'{self.get_name()}: not added to an executor (start it with run_node)')
         self.executor.spin_once(timeout_sec=timeout_sec)
 
+    # --- the graph's topics -------------------------------------------------------
+    def publisher(self, topic: str) -> Publisher:
+        """A publisher of the graph's ``topic``: its type and writer QoS from the graph's table
+        (`maisac_ros.graph.description.topic_spec`). It publishes typed messages or their CDR bytes."""
+        spec = topic_spec(topic)
+        return self.create_publisher(msg_class(spec.msg_type), topic, profile(spec.qos('writer')))
+
+    def subscription(
+        self,
+        topic: str,
+        callback: Callable[[Any], None],
+        *,
+        side: str = 'reader',
+        raw: bool = False,
+        name: str | None = None,
+    ) -> Subscription:
+        """A subscription to the graph's ``topic``: its type and the QoS of ``side`` from the graph's
+        table (``reader``, or ``collector``: a deep queue for a burst of reports); ``raw``: the
+        callback gets the CDR bytes (the fast path, `maisac_ros.wire.messages`); ``name``: subscribe
+        under another name (a remapped topic of the same kind)."""
+        spec = topic_spec(topic)
+        return self.create_subscription(
+            msg_class(spec.msg_type), name or topic, callback, profile(spec.qos(side)), raw=raw
+        )
+
     def invalid(self, param: str, allowed: str, got: Any) -> ParameterError:
         """The one-line error of a parameter whose value fails a check beyond its `Param` range."""
         return ParameterError(f'{self.get_name()}.{param}', allowed, got)
@@ -104,7 +136,7 @@ class ParamNode(Node):
     # --- parameters --------------------------------------------------------------
     def _declare(self, spec: Param) -> Any:
         try:
-            value = self.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+            value = self.declare_parameter(spec.name, spec.default, descriptor(spec)).value
         except ParameterException as exc:
             override = (getattr(self, '_parameter_overrides', {}) or {}).get(spec.name)
             got = override.value if override is not None else _first_line(exc)
@@ -182,8 +214,8 @@ class EmulatorNode(ParamNode):
         self.run_gate = RunGate(self.params.run_id)
         self.ready_subscribers = parse_endpoints(self.params.ready_subscribers, f'{name}.ready_subscribers')
         self.config = self._load_config()
-        self._ready_pub = self.create_publisher(String, topics.READY, READY_QOS)
-        self._status_pub = self.create_publisher(CpiStatus, topics.CPI_STATUS, REPORT_WRITER_QOS)
+        self._ready_pub = self.publisher(topics.READY)
+        self._status_pub = self.publisher(topics.CPI_STATUS)
         self._ready_timer: Timer | None = None
         self._ready_sent = False
         #: heartbeats of long work (`maisac_ros.ros.activity`): ``with self.activity.busy(what): ...``

@@ -1,13 +1,16 @@
-"""Named QoS profiles of the project — every publisher and subscriber uses one of these.
+"""rclpy's QoS profiles of the graph, built from the data of `maisac_ros.graph.qos` (what each
+profile is and why: there), and the rules that need rclpy's objects: a recorder's subscription
+matching whatever publishers it finds (`subscription_qos`) and a bag's record of the QoS they
+offered (`qos_to_dict`).
 
-Publishers and subscribers of one topic must use the same constant: a reliable subscriber does
-not match a best-effort publisher, and a transient-local subscriber gets no latched sample from a
-volatile publisher.
+A node does not pick a profile: ``self.publisher(topic)`` / ``self.subscription(topic, ...)``
+(`maisac_ros.ros.node.ParamNode`) take the topic's from the graph's table (`profile_for`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import cache
 from typing import Any
 
 from rclpy.duration import Duration
@@ -19,94 +22,55 @@ from rclpy.qos import (
     QoSReliabilityPolicy,
 )
 
-#: Per-pulse streams (pulses, antenna states, observations) and the per-CPI DL reference, whose
-#: every sample is needed too. Reliable, because a lost pulse corrupts the whole CPI's DD map;
-#: KEEP_LAST 1024 ≥ pulses per CPI times a few CPIs (paper: L = 16, so 64 CPIs; still several
-#: CPIs for L up to a few hundred), so a subscriber that falls behind during a full-speed burst
-#: keeps every pulse (RECIPES: depth 100 lost ~30 of 140 messages played at full speed).
-PULSE_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=1024,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.VOLATILE,
-    liveliness=QoSLivelinessPolicy.AUTOMATIC,
-)
+from maisac_ros.graph import qos as spec
+from maisac_ros.graph.description import topic_spec
+from maisac_ros.graph.qos import RECORD_DEPTH, QosSpec
 
-#: The current design and the probing reference. Transient-local depth 1, latched: a node that
-#: starts (or restarts) after the design was published still receives the one in force.
-DESIGN_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=1,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-    liveliness=QoSLivelinessPolicy.AUTOMATIC,
-)
-
-#: Reader side of DESIGN_QOS (the nodes' subscriptions to the design and the probing reference):
-#: its policies, a deeper queue. A depth-1 reader keeps one sample over *all* writers: with a
-#: second run on the domain (or a replay beside a graph) another run's latched sample could
-#: overwrite this run's before the node took it (seen: a reference lost that way), and within one
-#: run two designs in quick succession would coalesce. Late joiners still get each writer's last
-#: sample (the writers keep depth 1).
-LATCHED_READER_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=64,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-    liveliness=QoSLivelinessPolicy.AUTOMATIC,
-)
-
-#: Per-CPI reports (DD maps, detections, link reports, CPI status). One message per CPI per
-#: producer; reliable depth 100 covers a long burst of CPIs without loss for evaluation.
-REPORT_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.VOLATILE,
-    liveliness=QoSLivelinessPolicy.AUTOMATIC,
-)
+__all__ = [
+    'COLLECTOR_QOS',
+    'DESIGN_QOS',
+    'HEARTBEAT_QOS',
+    'LATCHED_READER_QOS',
+    'PULSE_QOS',
+    'READY_QOS',
+    'RECORD_DEPTH',
+    'REPORT_QOS',
+    'REPORT_WRITER_QOS',
+    'profile',
+    'profile_for',
+    'qos_to_dict',
+    'subscription_qos',
+]
 
 
-#: /maisac/ready: every node publishes one latched message; a reader must keep one per node, so
-#: its depth covers every node of a graph (a depth-1 reader would keep only the latest writer's).
-READY_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=100,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.TRANSIENT_LOCAL,
-)
-
-#: Reader side of a collector of per-CPI reports (monitor, tests, benchmarks): REPORT_QOS's
-#: policies (compatible with its writers) but a deep queue, so that a burst of CPIs in free mode
-#: (5+ reports per CPI) is queued rather than overwritten while the collector catches up.
-COLLECTOR_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=100_000,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.VOLATILE,
-)
-
-#: Writer side of the per-CPI reports (CpiStatus, DDMap, Detection, LinkReport) in the nodes:
-#: REPORT_QOS's policies with a deeper history. A consumer that falls behind in free mode closes
-#: many CPIs at once (timeouts); a reliable writer keeps only ``depth`` samples for repair, so
-#: with depth 100 a burst lost reports on the way (seen: 626 of 800 statuses arrived).
-REPORT_WRITER_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=5000,
-    reliability=QoSReliabilityPolicy.RELIABLE,
-    durability=QoSDurabilityPolicy.VOLATILE,
-)
+@cache
+def profile(q: QosSpec) -> QoSProfile:
+    """rclpy's QoSProfile of ``q``."""
+    return QoSProfile(
+        history=QoSHistoryPolicy.KEEP_ALL if q.history == 'keep_all' else QoSHistoryPolicy.KEEP_LAST,
+        depth=q.depth,
+        reliability=QoSReliabilityPolicy.RELIABLE if q.reliable else QoSReliabilityPolicy.BEST_EFFORT,
+        durability=QoSDurabilityPolicy.TRANSIENT_LOCAL if q.latched else QoSDurabilityPolicy.VOLATILE,
+        liveliness=(
+            QoSLivelinessPolicy.AUTOMATIC if q.liveliness == 'automatic' else QoSLivelinessPolicy.SYSTEM_DEFAULT
+        ),
+    )
 
 
-#: /maisac/activity, the heartbeats of long computations (`maisac_ros.ros.activity`). Best effort:
-#: a lost beat is replaced by the next one half a second later, so nobody needs a repair, a writer
-#: never waits for a slow reader, and nothing of it enters the ready handshake.
-HEARTBEAT_QOS = QoSProfile(
-    history=QoSHistoryPolicy.KEEP_LAST,
-    depth=10,
-    reliability=QoSReliabilityPolicy.BEST_EFFORT,
-    durability=QoSDurabilityPolicy.VOLATILE,
-)
+def profile_for(topic: str, side: str) -> QoSProfile:
+    """The QoS of one side of a topic of the graph (`maisac_ros.graph.description.TopicSpec.qos`)."""
+    return profile(topic_spec(topic).qos(side))
+
+
+# The named profiles, for code that is no node of the graph (tests, benchmarks, tools).
+PULSE_QOS = profile(spec.PULSE)
+DESIGN_QOS = profile(spec.DESIGN)
+LATCHED_READER_QOS = profile(spec.LATCHED_READER)
+REPORT_QOS = profile(spec.REPORT)
+REPORT_WRITER_QOS = profile(spec.REPORT_WRITER)
+COLLECTOR_QOS = profile(spec.COLLECTOR)
+READY_QOS = profile(spec.READY)
+HEARTBEAT_QOS = profile(spec.HEARTBEAT)
 
 
 def _duration_dict(duration: Duration) -> dict[str, int]:
@@ -131,13 +95,6 @@ def qos_to_dict(profile: QoSProfile) -> dict[str, Any]:
         'liveliness_lease_duration': _duration_dict(profile.liveliness_lease_duration),
         'avoid_ros_namespace_conventions': bool(profile.avoid_ros_namespace_conventions),
     }
-
-
-#: The QoS class of each topic of the graph (`maisac_ros.ros.graph.TOPICS`).
-QOS_CLASSES = {'design': DESIGN_QOS, 'pulse': PULSE_QOS, 'report': REPORT_QOS, 'heartbeat': HEARTBEAT_QOS}
-
-#: Subscriber history depth for every recorded topic: ≥ the deepest publisher (PULSE_QOS).
-RECORD_DEPTH = max(PULSE_QOS.depth, 1024)
 
 
 def subscription_qos(

@@ -10,7 +10,7 @@ import os
 
 import pytest
 
-from maisac_ros.ros.environment import apply_ros_environment, domain_id_for, ros_environment
+from maisac_ros.graph.environment import apply_ros_environment, domain_id_for, ros_environment
 
 #: Set MAISAC_TEST_DOMAIN_ID to pin the domain (e.g. in CI); else one derived from the pid,
 #: so parallel test runs on one machine stay apart.

@@ -77,7 +77,7 @@ def test_a_long_computation_beats_with_advancing_cpu_and_a_short_one_not(rclpy_c
     from maisac_msgs.msg import NodeActivity
     from rclpy.executors import SingleThreadedExecutor
 
-    from maisac_ros.ros import topics
+    from maisac_ros.graph import topics
     from maisac_ros.ros.activity import BEAT_PERIOD_S
     from maisac_ros.ros.node import EmulatorNode
     from maisac_ros.ros.qos import HEARTBEAT_QOS

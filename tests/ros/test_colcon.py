@@ -11,12 +11,12 @@ from pathlib import Path
 
 import pytest
 
+from maisac_ros.graph.description import GRAPH_NODES, TOOL_NODES
 from maisac_ros.resources import project_root
-from maisac_ros.ros.graph import GRAPH_NODES, TOOL_NODES
 
 pytestmark = pytest.mark.ros
 
-NODES = [node.name for node in GRAPH_NODES + TOOL_NODES]  # every node of maisac_ros/ros/graph.py
+NODES = [node.name for node in GRAPH_NODES + TOOL_NODES]  # every node of maisac_ros/graph/description.py
 COLCON = Path(sys.executable).parent / 'colcon'
 
 
@@ -65,7 +65,7 @@ def test_colcon_install_layout(install):
         assert (share / f).is_file(), f
     site = next((install / 'lib').glob('python3*/site-packages'))
     assert (site / 'maisac_ros' / 'nodes' / 'bs_tx.py').is_file()
-    for module in ('ros/launcher.py', 'model/signals.py', 'storage/writer.py', 'commands/main.py'):
+    for module in ('graph/build.py', 'model/signals.py', 'storage/writer.py', 'commands/main.py'):
         assert (site / 'maisac_ros' / module).is_file(), module
 
 

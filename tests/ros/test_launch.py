@@ -24,8 +24,9 @@ from typing import ClassVar
 import pytest
 
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.graph.build import GraphOptions, ProcessSpec, build_graph, plan_cpu_affinity
+from maisac_ros.graph.supervisor import STOP_TIMEOUT_S
 from maisac_ros.resources import project_root
-from maisac_ros.ros.launcher import STOP_TIMEOUT_S, GraphOptions, ProcessSpec, build_graph, plan_cpu_affinity
 
 pytestmark = pytest.mark.ros
 
@@ -140,7 +141,7 @@ def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
 def test_node_failing_at_start_stops_the_run(tmp_path, ros_env):
     """The launcher (not the CLI, which refuses this parameter before starting anything:
     test_launch_refuses_bad_input_before_any_node_starts) stops the run when a node fails."""
-    from maisac_ros.ros.launcher import run_graph
+    from maisac_ros.graph.supervisor import run_graph
 
     run_dir = tmp_path / 'run'
     options = GraphOptions(
@@ -269,7 +270,7 @@ def test_record_adds_the_recorder(tmp_path):
     assert 'recorder' in params['bs_tx']['ros__parameters']['ready_nodes']
     # the recorder waits for every publisher of the graph (tests/ros/test_replay_eve.py checks
     # the table against a live graph)
-    from maisac_ros.ros.matching import parse_endpoints
+    from maisac_ros.graph.endpoints import parse_endpoints
 
     wait = parse_endpoints(params['recorder']['ros__parameters']['ready_publishers'], 'recorder.ready_publishers')
     nodes = [s.name for s in specs if s.name != 'recorder']
@@ -290,7 +291,7 @@ def test_every_writer_waits_for_the_subscribers_of_its_volatile_topics(tmp_path)
     must reach before it announces ready: the graph's readers and the recorder's (CI once saw a
     recorder matched to Eve's writer that Eve's writer never matched). Latched topics and
     topics nobody reads are left out; a node without such readers gets [''] (no wait)."""
-    from maisac_ros.ros.matching import parse_endpoints
+    from maisac_ros.graph.endpoints import parse_endpoints
 
     def waits(params):
         return {

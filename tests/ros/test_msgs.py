@@ -17,9 +17,9 @@ import pytest
 from maisac_msgs import msg as M
 from rclpy.serialization import deserialize_message, serialize_message
 
+from maisac_ros.graph.environment import ros_environment
 from maisac_ros.resources import project_root
 from maisac_ros.ros import convert
-from maisac_ros.ros.environment import ros_environment
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS, REPORT_QOS, qos_to_dict
 from maisac_ros.wire import values
 from maisac_ros.wire.values import MalformedMessage

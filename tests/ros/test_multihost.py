@@ -32,8 +32,8 @@ from pathlib import Path
 import pytest
 import yaml
 
+from maisac_ros.graph.environment import ros_environment
 from maisac_ros.resources import project_root
-from maisac_ros.ros.environment import ros_environment
 from maisac_ros.storage.ledger import report_path
 from maisac_ros.storage.reader import decode_bag, read_bag
 

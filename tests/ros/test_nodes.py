@@ -44,12 +44,14 @@ from std_msgs.msg import String
 from maisac_ros.config import load_config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.detectors.registry import make_detector
+from maisac_ros.graph import topics
+from maisac_ros.graph.build import GraphOptions, build_graph
+from maisac_ros.graph.supervisor import Launcher
 from maisac_ros.model.design import design_report, initial_design, matched_beamformer
 from maisac_ros.model.geometry import feasible, regions_for
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.resources import project_root
-from maisac_ros.ros import convert, topics
-from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
+from maisac_ros.ros import convert
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import simulate_cpi, transmit_cpi
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr

@@ -12,8 +12,8 @@ import pytest
 from maisac_msgs.msg import ComplexArray, MAState, Observation, Pulse
 from rclpy.serialization import deserialize_message, serialize_message
 
+from maisac_ros.graph.cpi_assembly import CpiAssembler
 from maisac_ros.ros import convert
-from maisac_ros.ros.cpi_assembly import CpiAssembler
 from maisac_ros.wire import messages as wire
 from maisac_ros.wire.values import MalformedMessage
 

@@ -2,7 +2,7 @@
 50b1d19) and before the messages carried a run id (tests/data/bag_before_run_id.mcap, main at
 95bfb68) replay into today's nodes.
 
-* `bag_schemas.Reencoder`: every message of the old bag, re-encoded for the installed
+* `wire.reencode.Reencoder`: every message of the old bag, re-encoded for the installed
   definitions, is read by rclpy as the installed type with every field equal to
   mcap-ros2-support's decoding of the old bytes with the bag's own schema, and run_id ''; a
   schema equal to the installed one passes through; a field whose type changed is refused.

@@ -72,16 +72,16 @@ class Publishers:
     def __init__(self, context, topics):
         import rclpy
 
+        from maisac_ros.graph.description import known_topics
         from maisac_ros.ros.convert import msg_class
-        from maisac_ros.ros.graph import known_topics
-        from maisac_ros.ros.qos import QOS_CLASSES
+        from maisac_ros.ros.qos import REPORT_QOS, profile
 
         known = known_topics()
         self.node = rclpy.create_node('record_test_pub', context=context)
         self.pubs = {}
         for topic, msg_type in topics.items():
-            cls = known.get(topic, (msg_type, 'report'))[1]
-            self.pubs[topic] = self.node.create_publisher(msg_class(msg_type), topic, QOS_CLASSES[cls])
+            qos = profile(known[topic].qos('writer')) if topic in known else REPORT_QOS
+            self.pubs[topic] = self.node.create_publisher(msg_class(msg_type), topic, qos)
 
     def wait_matched(self, timeout=15.0):
         deadline = time.monotonic() + timeout

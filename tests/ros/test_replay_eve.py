@@ -44,7 +44,7 @@ def _record_live_run(run_dir):
 
     Neither may miss a first message: bs_tx starts CPI 0 only after both the recorder and the
     listener have announced on /maisac/ready, and each announces only once it is matched to
-    every publisher of the graph (`ros.launcher.graph_publishers`), latched, per-pulse and per-CPI.
+    every publisher of the graph (`graph.build.graph_publishers`), latched, per-pulse and per-CPI.
     """
     import threading
 
@@ -53,11 +53,12 @@ def _record_live_run(run_dir):
     from rclpy.experimental import EventsExecutor
     from std_msgs.msg import String
 
+    from maisac_ros.graph.build import GraphOptions, build_graph, graph_publishers, graph_subscribers
+    from maisac_ros.graph.description import known_topics
+    from maisac_ros.graph.supervisor import run_graph
     from maisac_ros.ros.convert import msg_class
-    from maisac_ros.ros.graph import known_topics
-    from maisac_ros.ros.launcher import GraphOptions, build_graph, graph_publishers, graph_subscribers, run_graph
     from maisac_ros.ros.matching import unmatched_publishers
-    from maisac_ros.ros.qos import QOS_CLASSES, READY_QOS, subscription_qos
+    from maisac_ros.ros.qos import READY_QOS, profile, subscription_qos
 
     run_dir.mkdir(parents=True, exist_ok=True)
     bag = run_dir / 'run.mcap'
@@ -79,13 +80,13 @@ def _record_live_run(run_dir):
     heard: dict[str, list[bytes]] = {}
     subs = {
         topic: node.create_subscription(
-            msg_class(msg_type),
+            msg_class(spec.msg_type),
             topic,
             lambda data, t=topic: heard.setdefault(t, []).append(data),
-            subscription_qos(None, QOS_CLASSES[cls]),
+            subscription_qos(None, profile(spec.qos('writer'))),
             raw=True,
         )
-        for topic, (msg_type, cls) in known_topics(DETECTORS).items()
+        for topic, spec in known_topics(DETECTORS).items()
     }
     ready_pub = node.create_publisher(String, '/maisac/ready', READY_QOS)
     executor = EventsExecutor(context=context)

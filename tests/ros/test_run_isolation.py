@@ -27,9 +27,11 @@ from rclpy.experimental import EventsExecutor
 from std_msgs.msg import String
 
 from maisac_ros.config import load_config
+from maisac_ros.graph import topics
+from maisac_ros.graph.build import GraphOptions, build_graph
+from maisac_ros.graph.supervisor import Launcher
 from maisac_ros.model.design import initial_design
-from maisac_ros.ros import convert, topics
-from maisac_ros.ros.launcher import GraphOptions, Launcher, build_graph
+from maisac_ros.ros import convert
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
 from maisac_ros.simulation.cpi import simulate_cpi, transmit_cpi
 from maisac_ros.storage.reader import read_bag

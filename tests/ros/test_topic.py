@@ -24,7 +24,7 @@ RATE_HZ = 40.0
 #: transient-local, once), /t/status (maisac_msgs/CpiStatus, 5 Hz).
 PUBLISHER = textwrap.dedent(
     f"""
-    from maisac_ros.ros.environment import apply_ros_environment
+    from maisac_ros.graph.environment import apply_ros_environment
     apply_ros_environment()
     import rclpy
     from rclpy.qos import QoSProfile, QoSDurabilityPolicy, QoSReliabilityPolicy
@@ -146,7 +146,7 @@ BURST = 60
 BURST_PUBLISHER = textwrap.dedent(
     f"""
     import time
-    from maisac_ros.ros.environment import apply_ros_environment
+    from maisac_ros.graph.environment import apply_ros_environment
     apply_ros_environment()
     import rclpy
     from std_msgs.msg import String

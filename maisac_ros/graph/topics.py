@@ -1,28 +1,28 @@
 """Topic names of the emulator graph — every node and test uses these constants.
 
 All names are absolute (``/maisac/...``) so that nodes can be renamed or namespaced without
-breaking the graph; remap them with ``--ros-args -r /maisac/pulse:=/other`` if needed. The QoS
-of each topic is the constant of :mod:`maisac_ros.ros.qos` named beside it.
+breaking the graph; remap them with ``--ros-args -r /maisac/pulse:=/other`` if needed. Each
+topic's type and QoS are in the graph's table (`maisac_ros.graph.description.TOPICS`).
 """
 
 from __future__ import annotations
 
 PREFIX = '/maisac'
 
-DESIGN = PREFIX + '/design'  # Design            DESIGN_QOS (latched)
-PROBING_REFERENCE = PREFIX + '/probing_reference'  # ProbingReference  DESIGN_QOS (latched), one per CPI
-DL_REFERENCE = PREFIX + '/dl_reference'  # DlReference       PULSE_QOS, one per CPI
-PULSE = PREFIX + '/pulse'  # Pulse             PULSE_QOS
-MA_STATE = PREFIX + '/ma_state'  # MAState           PULSE_QOS
-OBS_BS = PREFIX + '/obs/bs'  # Observation       PULSE_QOS
-OBS_EVE = PREFIX + '/obs/eve'  # Observation       PULSE_QOS
-OBS_UE = PREFIX + '/obs/ue'  # Observation       PULSE_QOS (observer_index = k)
-BS_DD_MAP = PREFIX + '/bs/dd_map'  # DDMap             REPORT_QOS
-BS_DETECTION = PREFIX + '/bs/detection'  # Detection         REPORT_QOS
-LINK_REPORT = PREFIX + '/link_report'  # LinkReport        REPORT_QOS
-CPI_STATUS = PREFIX + '/cpi_status'  # CpiStatus         REPORT_QOS, one per consumer per CPI
-READY = PREFIX + '/ready'  # std_msgs/String   DESIGN_QOS (latched), one per node
-ACTIVITY = PREFIX + '/activity'  # NodeActivity      HEARTBEAT_QOS, ~2/s per node while it computes
+DESIGN = PREFIX + '/design'
+PROBING_REFERENCE = PREFIX + '/probing_reference'
+DL_REFERENCE = PREFIX + '/dl_reference'
+PULSE = PREFIX + '/pulse'
+MA_STATE = PREFIX + '/ma_state'
+OBS_BS = PREFIX + '/obs/bs'
+OBS_EVE = PREFIX + '/obs/eve'
+OBS_UE = PREFIX + '/obs/ue'
+BS_DD_MAP = PREFIX + '/bs/dd_map'
+BS_DETECTION = PREFIX + '/bs/detection'
+LINK_REPORT = PREFIX + '/link_report'
+CPI_STATUS = PREFIX + '/cpi_status'
+READY = PREFIX + '/ready'
+ACTIVITY = PREFIX + '/activity'
 
 PER_PULSE = (PULSE, MA_STATE, OBS_BS, OBS_EVE, OBS_UE)
 PER_CPI = (BS_DD_MAP, BS_DETECTION, LINK_REPORT, CPI_STATUS)
@@ -56,10 +56,10 @@ def eve_namespace(detector: str) -> str:
 
 
 def eve_dd_map(detector: str) -> str:
-    """``/maisac/eve/<detector>/dd_map`` (DDMap, REPORT_QOS)."""
+    """``/maisac/eve/<detector>/dd_map`` (DDMap)."""
     return eve_namespace(detector) + '/dd_map'
 
 
 def eve_detection(detector: str) -> str:
-    """``/maisac/eve/<detector>/detection`` (Detection, REPORT_QOS)."""
+    """``/maisac/eve/<detector>/detection`` (Detection)."""
     return eve_namespace(detector) + '/detection'

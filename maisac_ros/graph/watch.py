@@ -32,6 +32,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
+from maisac_ros.graph.description import DESIGNER, PACER, REPORTER, feeds_consumers
+
 __all__ = [
     'ProcessSample',
     'RunWatch',
@@ -92,13 +94,13 @@ def _last_action(progress: Mapping[str, Any], node: str, now: float) -> str:
     rep = (progress.get('reported') or {}).get(node)
     if rep is not None and rep.get('cpi', -1) >= 0:
         return f'last reported CPI {rep["cpi"]} ({_ago(now, rep["t"])})'
-    if node == 'bs_tx' and progress.get('started'):
+    if node == PACER and progress.get('started'):
         s = progress['started']
         return f'last started CPI {s["cpi"]} ({_ago(now, s["t"])})'
-    if node == 'optimizer' and progress.get('design'):
+    if node == DESIGNER and progress.get('design'):
         d = progress['design']
         return f'last sent the design for CPI {d["valid_from"]} ({_ago(now, d["t"])})'
-    if node == 'monitor':
+    if node == REPORTER:
         return f'last wrote its progress {_ago(now, progress.get("written"))}'
     ready = (progress.get('ready') or {}).get(node)
     if ready is not None:
@@ -117,8 +119,8 @@ def _waiting_for(progress: Mapping[str, Any], now: float) -> tuple[str, str]:
         if started.get('cpi', -1) < done:
             design = progress.get('design') or {}
             if design.get('valid_from', -1) < done:
-                return 'optimizer', f'no design for CPI {done} (lockstep waits for it)'
-            return 'bs_tx', f'CPI {done} not started though its design is in'
+                return DESIGNER, f'no design for CPI {done} (lockstep waits for it)'
+            return PACER, f'CPI {done} not started though its design is in'
         behind = sorted((c for c in consumers if last[c] < done), key=_upstream_first)
         if behind:
             return behind[0], f'CPI {done} not finished'
@@ -126,7 +128,7 @@ def _waiting_for(progress: Mapping[str, Any], now: float) -> tuple[str, str]:
     behind = sorted((c for c in consumers if last[c] == low), key=_upstream_first)
     if behind and low < max(last.values(), default=-1):
         return behind[0], f'behind the others at CPI {low}'
-    return 'bs_tx', f'no new CPI after CPI {done - 1}'
+    return PACER, f'no new CPI after CPI {done - 1}'
 
 
 def computing(progress: Mapping[str, Any], node: str, now: float, within_s: float) -> dict | None:
@@ -144,8 +146,9 @@ def _busy_text(beat: Mapping[str, Any]) -> str:
 
 
 def _upstream_first(node: str) -> tuple[int, str]:
-    """Order for naming the node a stall waits for: the channel feeds every other consumer."""
-    return (0 if node == 'channel' else 1, node)
+    """Order for naming the node a stall waits for: one that feeds the other consumers (the
+    channel) first - they wait for it."""
+    return (0 if feeds_consumers(node) else 1, node)
 
 
 def stall_reason(
