@@ -10,14 +10,12 @@ Same inputs as eve_detector (/maisac/obs/eve, /maisac/probing_reference); output
 import sys
 
 from example_det import PeakToMedianDetector
-from maisac_msgs.msg import DDMap, Detection
 
 from maisac_ros.graph import topics
 from maisac_ros.graph.params import Param
 from maisac_ros.nodes.eve_detector import PARAMS, EveDetector
 from maisac_ros.ros.map_node import SampledMapNode
 from maisac_ros.ros.node import run_node
-from maisac_ros.ros.qos import REPORT_QOS
 
 NAME = 'peak_to_median'
 
@@ -33,8 +31,8 @@ class PeakToMedianNode(EveDetector):
         )
         self.params.detector = NAME  # the name on its Detection messages
         self.detector = PeakToMedianDetector(self.params.ratio_db)
-        self.pub_map = self.create_publisher(DDMap, topics.eve_dd_map(NAME), REPORT_QOS)
-        self.pub_det = self.create_publisher(Detection, topics.eve_detection(NAME), REPORT_QOS)
+        self.pub_map = self.publisher(topics.eve_dd_map(NAME))  # type and QoS from the graph's table
+        self.pub_det = self.publisher(topics.eve_detection(NAME))
         self.announce_ready_when([self.sub_obs, self.sub_ref])
 
 
