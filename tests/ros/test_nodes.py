@@ -416,7 +416,7 @@ def test_lockstep_graph_equals_core_in_an_impaired_world(tmp_path, rclpy_context
         decisions = {d.cpi: d for d in probe.got[f'det/{name}']}
         for k in range(n_cpis):
             ref = simulate_cpi(design, config, eve_m, seed, k)
-            got = convert.msg_to_ddmap(maps[k]).power
+            got = ddmap_arrays(maps[k]).power
             np.testing.assert_allclose(got, ref.eve_map[0], rtol=1e-9, atol=0, err_msg=f'{name} CPI {k}')
             assert decisions[k].outcome == OUTCOMES[int(ref.eve.outcome[0])], (name, k)
             # the test has power: the ideal world's map of the same CPI is another map
@@ -424,7 +424,7 @@ def test_lockstep_graph_equals_core_in_an_impaired_world(tmp_path, rclpy_context
                                  eve_m, seed, k)  # fmt: skip
             assert not np.allclose(got, ideal.eve_map[0], rtol=1e-3)
             if name == 'paper':
-                bs = convert.msg_to_ddmap(bs_maps[k]).power
+                bs = ddmap_arrays(bs_maps[k]).power
                 np.testing.assert_allclose(bs, ref.bs_map, rtol=1e-9, atol=0)
                 assert (bs_dets[k].outcome == 'true') == ref.bs_detected
                 np.testing.assert_allclose(bs_dets[k].threshold, ref.bs_threshold, rtol=1e-9)
