@@ -115,3 +115,11 @@ optimizer:
     margin: 1.0e-3              # constraints enforced with this relative margin on the safe side
     memory: 10                  # L-BFGS correction pairs
     replan_penalty: 1.0e+4      # mu of a warm replan (optimizer node, one round from the previous design)
+  robust:                       # a design that expects the world (docs/model.md §12): off while every strength is 0
+    position_jitter_m: 0.0      # sigma of the sampled worlds' per-pulse x/y antenna jitter (as world.position_jitter_m)
+    csi_error: 0.0              # eps of their CSI error (as world.csi_error)
+    samples: 16                 # S worlds, drawn once per design (common random numbers: a deterministic objective)
+    aggregate: mean             # mean | cvar: each surrogate's mean over the S worlds, or the mean of its
+                                # ceil(cvar_alpha S) worst
+    cvar_alpha: 0.25
+    seed: 0                     # the worlds' generators default_rng([seed, 12, impairment]); the Monte Carlo's are others

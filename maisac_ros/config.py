@@ -34,12 +34,14 @@ __all__ = [
     'BS_RECEIVERS',
     'EVE_POSITION_FORMS',
     'PROBLEM_SECTIONS',
+    'ROBUST_AGGREGATES',
     'SWERLING_MODELS',
     'Config',
     'EvaluationConfig',
     'EvePositions',
     'GeometryConfig',
     'OptimizerConfig',
+    'RobustConfig',
     'Scatterer',
     'Scenario',
     'SensingConfig',
@@ -173,6 +175,46 @@ class OptimizerConfig:
     rho_list: tuple[float, ...]
     method: str = 'paper'  # 'paper' | 'gradient' (optim/gradient_method.py)
     gradient: Mapping[str, Any] = field(default_factory=dict)  # the gradient method's settings
+    # A design that expects the world (docs/model.md §12), None while off (every strength 0). It
+    # changes how a design is found, not what it means: in `Config.sha256` when on, never in
+    # `Config.problem_sha256`; off it is not hashed, so the designs made before it keep their hash.
+    robust: RobustConfig | None = field(default=None, metadata={'unhashed_value': None})
+
+
+#: optimizer.robust.aggregate: each surrogate's mean over the sampled worlds, or its CVaR (the mean
+#: of the ceil(cvar_alpha S) worst).
+ROBUST_AGGREGATES = ('mean', 'cvar')
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """optimizer.robust: the optimiser designs against S sampled worlds (docs/model.md §12,
+    `optim.robust`); on while a strength is > 0.
+
+    position_jitter_m : float   sigma of the worlds' per-pulse x/y antenna jitter (as world.position_jitter_m)
+    csi_error : float           eps of their CSI error (as world.csi_error)
+    samples : int               S, the worlds, drawn once per design (common random numbers)
+    aggregate : str             'mean' | 'cvar' (ROBUST_AGGREGATES)
+    cvar_alpha : float          in (0, 1]: 'cvar' averages the ceil(cvar_alpha S) worst worlds of each surrogate
+    seed : int                  the worlds' generators: default_rng([seed, ROBUST_STREAM, impairment])
+    """
+
+    position_jitter_m: float = 0.0
+    csi_error: float = 0.0
+    samples: int = 16
+    aggregate: str = 'mean'
+    cvar_alpha: float = 0.25
+    seed: int = 0
+
+    @property
+    def enabled(self) -> bool:
+        return self.position_jitter_m > 0 or self.csi_error > 0
+
+    def describe(self) -> str:
+        """One line for logs and reports."""
+        strengths = [f'{k}={getattr(self, k):g}' for k in ('position_jitter_m', 'csi_error') if getattr(self, k) > 0]
+        how = 'mean' if self.aggregate == 'mean' else f'CVaR {self.cvar_alpha:g}'
+        return f'robust: {", ".join(strengths)}; {self.samples} worlds, {how}, seed {self.seed}'
 
 
 #: world.swerling: 0 a steady target (the paper's), 1 its amplitude drawn per CPI / trial, 2 per pulse.
@@ -645,9 +687,30 @@ def _optimizer(s: _Section) -> OptimizerConfig:
         rho_list=tuple(float(r) for r in rho_list),
         method=method,
         gradient=gradient,
+        robust=_robust(s.section('robust')) if 'robust' in s.data else None,
     )
     s.finish()
     return cfg
+
+
+def _robust(r: _Section) -> RobustConfig | None:
+    """optimizer.robust: every key optional (its RobustConfig default); None while every strength is 0."""
+    default = RobustConfig()
+    kwargs: dict[str, Any] = {}
+    for name, hi in (('position_jitter_m', 1.0), ('csi_error', 10.0)):
+        if name in r.data:
+            kwargs[name] = r.number(name, 0, hi)
+    if 'samples' in r.data:
+        kwargs['samples'] = r.integer('samples', 1, 1000)
+    if 'aggregate' in r.data:
+        kwargs['aggregate'] = r.choice('aggregate', ROBUST_AGGREGATES)
+    if 'cvar_alpha' in r.data:
+        kwargs['cvar_alpha'] = r.number('cvar_alpha', 0, 1, lo_open=True)
+    if 'seed' in r.data:
+        kwargs['seed'] = r.integer('seed', 0, 2**63 - 1)
+    r.finish()
+    robust = RobustConfig(**{**{f.name: getattr(default, f.name) for f in fields(default)}, **kwargs})
+    return robust if robust.enabled else None
 
 
 #: optimizer.method: the paper's AO (Powell beam block + coordinate moves) or the same stages by

@@ -141,7 +141,8 @@ def bs_map_model(pc: PulseChannels, w: np.ndarray, sc: Scenario, receiver: str) 
         return model
     if receiver != 'aware':
         raise ValueError(f'unknown BS receiver {receiver!r} (one of {BS_RECEIVERS})')
-    return weighted_observation(model, reference_weights(pc.a_t_h, sc))
+    believed = pc.a_t_h if pc.reference_a_t_h is None else pc.reference_a_t_h  # what the BS knows
+    return weighted_observation(model, reference_weights(believed, sc))
 
 
 def bs_sampled_reference(

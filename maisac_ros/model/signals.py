@@ -141,12 +141,28 @@ class PulseChannels:
     dl_h : (..., L, K_dl, N_tx) h_dl,k^H(P_t[l])
     Changing one antenna at one pulse changes only that pulse's entries (the optimiser's
     incremental candidate evaluation relies on this).
+
+    A sampled world of the design model (`model.sampled_worlds`: the antennas not where the BS
+    believes, its channels off by a CSI error) also sets - None in the design model itself:
+
+    bs_echo_h : (..., L, N_tx)        the BS's combined echo row per *receive* pulse, in units of
+                                      alpha sqrt(N_rx) e^{j2pi f_D l T}: its combiner's gain on the
+                                      world's echo over sqrt(N_rx) times a_t^H of the echo's state,
+                                      plus its CSI error (None: a_t_h at the echo's state, the
+                                      matched combiner on the design model's echo)
+    eve_echo_error : (..., N_E, N_tx) added to Eve's unit-gain echo row a_t^H at every pulse, per
+                                      Eve point (her CSI error over h_tar,E; None: none)
+    reference_a_t_h : (..., L, N_tx)  the a_t^H the BS believes, which its aware reference uses
+                                      (None: a_t_h)
     """
 
     a_t_h: np.ndarray
     si: np.ndarray
     ul_bs: np.ndarray
     dl_h: np.ndarray
+    bs_echo_h: np.ndarray | None = None
+    eve_echo_error: np.ndarray | None = None
+    reference_a_t_h: np.ndarray | None = None
 
 
 def pulse_channels(p_tx: np.ndarray, p_rx: np.ndarray, sc: Scenario) -> PulseChannels:
@@ -165,8 +181,9 @@ def bs_model(pc: PulseChannels, w: np.ndarray, sc: Scenario) -> ObservationModel
     pc : PulseChannels with batch shape (...); w : (..., N_tx, K_dl) (broadcasts).
     """
     _, _, state = echo_indices(sc)
-    a_t_h = pc.a_t_h[..., state, :]  # echo steering state per receive pulse
-    # echo: alpha e^{j2pi f_D l T} (u^H a_r) a_t^H x[l - l0], u^H a_r = ||a_r|| = sqrt(N_rx)
+    # echo: alpha e^{j2pi f_D l T} (u^H a_r) a_t^H x[l - l0], u^H a_r = ||a_r|| = sqrt(N_rx); a sampled
+    # world's row per receive pulse is its own (its combiner's gain, its CSI error: `PulseChannels`)
+    a_t_h = pc.a_t_h[..., state, :] if pc.bs_echo_h is None else pc.bs_echo_h
     scale = bs_echo_scale(sc)
     s_sen = sensing_vector(sc)
     code_echo = scale * (a_t_h @ s_sen)
@@ -198,14 +215,23 @@ def eve_model(pc: PulseChannels, w: np.ndarray, eve: EveChannels, sc: Scenario) 
     """Eve's scalar observation at each location (batch shape (..., N_E) via observer_gain).
 
     Eve sees the echo through h_tar,E(p_E) a_t^H(P_t) x[l - l0] plus the UL users; nothing of
-    the Rx array.
+    the Rx array. With `PulseChannels.eve_echo_error` (a sampled world's CSI error) every Eve point
+    has a row of its own, a_t^H + e_r: the model is then one observer per point (batch (..., N_E),
+    no observer_gain), for `ddmap.expected_map`.
     """
     _, _, state = echo_indices(sc)
     a_t_h = pc.a_t_h[..., state, :]
     base = eve_echo_scale(sc)  # (L,)
+    ul = np.broadcast_to(eve.ul[..., None], eve.ul.shape + (sc.n_pulses,))  # (N_E, J, L)
+    if pc.eve_echo_error is not None:
+        rows = a_t_h[..., None, :, :] + pc.eve_echo_error[..., :, None, :]  # (..., N_E, L, N_tx)
+        gain = eve.target[:, None]
+        g_code = gain * base * (rows @ sensing_vector(sc))  # (..., N_E, L)
+        rows_w = matmul(rows, w) if w.ndim == 2 else rows @ w[..., None, :, :]  # (..., N_E, L, K)
+        g_sym = np.swapaxes((gain * base)[..., None] * rows_w, -1, -2)  # (..., N_E, K, L)
+        return ObservationModel(g_code, None, g_sym, None, ul, sc.noise_power)
     g_code = base * (a_t_h @ sensing_vector(sc))  # (..., L)
     g_sym = np.swapaxes(base[:, None] * matmul(a_t_h, w), -1, -2)  # (..., K, L)
-    ul = np.broadcast_to(eve.ul[..., None], eve.ul.shape + (sc.n_pulses,))  # (N_E, J, L)
     return ObservationModel(g_code, None, g_sym, None, ul, sc.noise_power, observer_gain=eve.target)
 
 

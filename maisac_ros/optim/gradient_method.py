@@ -40,9 +40,11 @@ from maisac_ros.model.channels import wavenumber
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import Design
 from maisac_ros.model.geometry import regions_for
+from maisac_ros.model.sampled_worlds import WorldSamples
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.lbfgs import minimize_box
-from maisac_ros.optim.smooth_surrogates import Smoothing, SurrogateModel, backward, forward
+from maisac_ros.optim.robust import RobustTape, design_worlds, robust_backward, robust_forward
+from maisac_ros.optim.smooth_surrogates import EXACT, Gradient, Smoothing, SurrogateModel, Tape, backward, forward
 from maisac_ros.optim.stages import StageSpec, better, preserve_floors, score, stage_spec, stage_weights
 
 __all__ = [
@@ -120,10 +122,21 @@ class DesignProblem:
     The variable vector x is [Re W, Im W] / sqrt(P_max - P_sen) followed by the x/y coordinates
     of P_t and P_r times 2 pi / lambda (radians of steering phase: the objective's natural
     scale); z stays where the start has it.
+
+    worlds : the sampled worlds of a robust design (``optimizer.robust``, `optim.robust.design_worlds`):
+    its surrogates are then their aggregate (`evaluate`); None = the design model's.
     """
 
-    def __init__(self, config: Config, code: np.ndarray, rho: float, model: SurrogateModel | None = None):
+    def __init__(
+        self,
+        config: Config,
+        code: np.ndarray,
+        rho: float,
+        model: SurrogateModel | None = None,
+        worlds: WorldSamples | None = None,
+    ):
         self.config = config
+        self.worlds = worlds
         sc, geo = config.scenario, config.geometry
         self.model = SurrogateModel.build(config, code) if model is None else model
         self.regions = regions_for(rho, geo)
@@ -143,6 +156,22 @@ class DesignProblem:
     def bs_reference(self, p_tx: np.ndarray) -> np.ndarray | None:
         """The BS's per-pulse reference for `forward` (None: the paper's matched one)."""
         return reference_gain(p_tx, self.config.scenario) if self.aware_bs else None
+
+    def evaluate(
+        self, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, smoothing: Smoothing = EXACT
+    ) -> Tape | RobustTape:
+        """The surrogates of a design (smoothed as asked), remembered for `gradient`: `forward` in
+        the design model, or its aggregate over the sampled worlds (`optim.robust.robust_forward`)."""
+        reference = self.bs_reference(p_tx)  # the BS's, of the design's positions (what it believes)
+        if self.worlds is None:
+            return forward(self.model, w, p_tx, p_rx, smoothing, reference)
+        return robust_forward(self.model, w, p_tx, p_rx, self.worlds, self.config, smoothing, reference)
+
+    def gradient(self, tape: Tape | RobustTape, adjoint: dict) -> Gradient:
+        """`backward` of an `evaluate` pass."""
+        if isinstance(tape, RobustTape):
+            return robust_backward(self.model, tape, adjoint)
+        return backward(self.model, tape, adjoint)
 
     # --- variables -------------------------------------------------------------------
     def pack(self, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, move_positions: bool) -> np.ndarray:
@@ -232,11 +261,7 @@ class DesignProblem:
     def point(
         self, spec: StageSpec, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, surrogates: Surrogates | None = None
     ) -> Point:
-        sur = (
-            forward(self.model, w, p_tx, p_rx, reference=self.bs_reference(p_tx)).surrogates
-            if surrogates is None
-            else surrogates
-        )
+        sur = self.evaluate(w, p_tx, p_rx).surrogates if surrogates is None else surrogates
         phi, search, viol = score(spec, sur, self.config)
         return Point(w, p_tx, p_rx, sur, float(phi), float(search), float(viol))
 
@@ -322,7 +347,7 @@ class StageObjective:
         self.stats.evaluations += 1
         v, p_tx, p_rx = problem.unpack(x, self.start, self.move_positions)
         w, factor = problem.power_limit(v)
-        tape = forward(problem.model, w, p_tx, p_rx, self.smoothing, problem.bs_reference(p_tx))
+        tape = problem.evaluate(w, p_tx, p_rx, self.smoothing)
         s = tape.surrogates
         value = 0.0
         adjoint: dict[str, Any] = {}
@@ -354,7 +379,7 @@ class StageObjective:
             g_dl = np.zeros_like(s.sinr_dl)
             g_dl[:, self.dl_on] = dpen.reshape(-1, gamma.size) / gamma
             adjoint['sinr_dl'] = g_dl
-        grad = backward(problem.model, tape, adjoint)
+        grad = problem.gradient(tape, adjoint)
         g_v = problem.power_limit_grad(v, factor, grad.w) * problem.w_scale
         parts = [g_v.real.ravel(), g_v.imag.ravel()]
         geometry_ok = True
@@ -465,7 +490,7 @@ def optimize_gradient(
     Returns the final point, the history (one row per stage solve) and the evaluation count.
     """
     settings = GradientSettings.from_config(config)
-    problem = DesignProblem(config, init.code, rho)
+    problem = DesignProblem(config, init.code, rho, worlds=design_worlds(config))  # optimizer.robust's worlds
     ao = config.optimizer.stage_iterations
     it = {s: (settings.iterations[s] if ao[s] > 0 else 0) for s in AO_STAGES}
     history: list = []

@@ -33,6 +33,7 @@ from maisac_ros.optim.beam import beam_update
 from maisac_ros.optim.evaluator import Evaluator, single_threaded_blas
 from maisac_ros.optim.gradient_method import Point, optimize_gradient
 from maisac_ros.optim.positions import position_update
+from maisac_ros.optim.robust import evaluator_for, robust_report
 from maisac_ros.optim.stages import (
     SCHEME_STAGES,
     StageSpec,
@@ -116,7 +117,7 @@ def _warm_start(job: tuple, progress: ProgressFn | None = None) -> tuple[State, 
     """One MWS start (its own seeded stream, so the result does not depend on how starts are run)."""
     config, stage, rho, seed, start, design, opts = job
     with single_threaded_blas():
-        ev = Evaluator(config, design.code, rho)
+        ev = evaluator_for(config, design.code, rho)
         spec = stage_spec(stage)
         runlog = RunLog()
         state = make_state(ev, spec, design.w, design.p_tx, design.p_rx)
@@ -177,7 +178,7 @@ def _optimize(
         )
         return _finish(config, scheme, rho, seed, init, point, runlog)
     rng = np.random.default_rng([seed, 7919])  # stages after the warm starts
-    ev = Evaluator(config, init.code, rho)
+    ev = evaluator_for(config, init.code, rho)  # the sampled worlds' with optimizer.robust
     iters = opt.stage_iterations
     if scheme == 'b3':
         spec = stage_spec('b3')
@@ -265,4 +266,6 @@ def _finish(
     metrics['evaluations'] = runlog.evaluations
     metrics['method'] = config.optimizer.method
     metrics['seconds'] = time.perf_counter() - runlog.started
+    if config.optimizer.robust is not None:  # what it reaches in the worlds it was made against
+        metrics['robust'] = robust_report(design, config)
     return design.with_metrics(metrics)

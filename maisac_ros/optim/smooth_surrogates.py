@@ -19,6 +19,13 @@ A(tau, f) = sum_l r[l] conj(q[l]) phi0[l, (tau, f)], phi0 = exp(-j2pi f l T) con
 the paper's receiver has q = sqrt(P_sen) at every pulse; a receiver that knows its trajectory
 (q[l] = a_t^H(P_t[l]) s_sen) passes its own q and chains the returned dJ/dq into dJ/dP_t.
 
+A sampled world (`model.sampled_worlds.WorldSamples.take(s)`, a robust design's: docs/model.md §12)
+puts the antennas at the design's positions plus its offsets and adds its CSI errors to the
+channels; the BS's combiner stays at the design's Rx positions (it combines with what it believes),
+its echo has its own row (the combiner's gain on the world's echo, its round-trip error) and each
+Eve point its own echo row. The derivatives are with respect to the design's positions (the
+offsets are fixed): the same numbers as with respect to the world's.
+
 Shapes: L pulses, N_tx = N, N_rx = M, K DL and J UL users, C = D F map cells, R Eve points.
 """
 
@@ -35,6 +42,7 @@ from maisac_ros.config import Config
 from maisac_ros.model import channels as ch
 from maisac_ros.model.arrays import abs2
 from maisac_ros.model.ddmap import DDKernel
+from maisac_ros.model.sampled_worlds import WorldSamples
 from maisac_ros.model.signals import bs_echo_scale, echo_indices, eve_channels, eve_echo_scale, sensing_vector
 from maisac_ros.model.surrogates import Surrogates, map_regions
 
@@ -205,12 +213,20 @@ class Tape:
     d_tx: np.ndarray
     n_dl: int
     dlh: np.ndarray
+    dlh_los: np.ndarray  # the position-dependent part of dlh (dlh without a world's CSI error)
     cb: np.ndarray
     h_si: np.ndarray
+    h_si_los: np.ndarray
     si: np.ndarray
     dv_ul: np.ndarray
     d_ul: np.ndarray
     h_ul: np.ndarray
+    h_ul_los: np.ndarray
+    world: WorldSamples | None  # the sampled world of the pass (None: the design model)
+    bs_row: np.ndarray  # (L, N) a world's BS echo row per receive pulse (bs_aw = bs_row @ W)
+    bs_aw: np.ndarray  # the BS's echo symbols: aw in the design model
+    amp_eve_r: np.ndarray  # (R, C) a world's per-point Eve echo amplitudes
+    aw_r: np.ndarray  # (R, L, K) a world's per-point Eve echo symbol rows
     ulb: np.ndarray
     aw: np.ndarray
     sw: np.ndarray
@@ -319,6 +335,7 @@ def forward(
     p_rx: np.ndarray,
     smoothing: Smoothing = EXACT,
     reference: np.ndarray | None = None,
+    world: WorldSamples | None = None,
 ) -> Tape:
     """Expected maps and surrogates of one design, remembered for `backward`.
 
@@ -328,6 +345,9 @@ def forward(
     p_tx : (L, N, 3), p_rx : (L, M, 3)   trajectories [m]
     smoothing : Smoothing         EXACT gives the numbers of `Evaluator.surrogates`
     reference : (L,) complex      the BS's per-pulse reference gain q[l]; None = sqrt(P_sen)
+    world : WorldSamples          one sampled world (no leading axis): the design in that world
+                                  (the numbers of `optim.robust.RobustEvaluator`'s world); None =
+                                  the design model
 
     Returns
     -------
@@ -338,31 +358,45 @@ def forward(
     q = m.default_reference if reference is None else np.asarray(reference, dtype=complex)
     n_rx = p_rx.shape[-2]
     k0, n_f = m.k0, m.n_doppler
+    # where the antennas are: the design's, or a sampled world's (the design's plus its offsets)
+    wp_tx, wp_rx = (p_tx, p_rx) if world is None else (p_tx + world.tx_offset, p_rx + world.rx_offset)
     # channels: the kernels of model/channels.py (with the paths kept for the position derivatives)
-    a = ch.steering_h(p_tx, m.u, k0)  # (L, N)    a_t^H
+    a = ch.steering_h(wp_tx, m.u, k0)  # (L, N)    a_t^H
     # the DL users and the Rx antennas seen from each Tx antenna: one distance array, one phase
     n_dl = m.dl_users.shape[0]
-    points = np.concatenate([np.broadcast_to(m.dl_users, (p_tx.shape[0],) + m.dl_users.shape), p_rx], axis=1)
-    tx_paths = ch.array_paths(p_tx, points)  # (L, K + M, N): p_t,n - q
+    points = np.concatenate([np.broadcast_to(m.dl_users, (p_tx.shape[0],) + m.dl_users.shape), wp_rx], axis=1)
+    tx_paths = ch.array_paths(wp_tx, points)  # (L, K + M, N): p_t,n - q
     dv_tx, d_tx = tx_paths.delta, tx_paths.length
     phase_tx = ch.spherical_wave(d_tx, k0)
-    dlh = m.alpha_dl[:, None] * phase_tx[:, :n_dl]  # (L, K, N)  h_dl,k^H
-    cb = ch.steering_h(p_rx, m.u, k0) / np.sqrt(n_rx)  # (L, M)    u_BS^H
-    h_si = m.rho_si * phase_tx[:, n_dl:]  # (L, M, N)  H_SI
+    dlh = dlh_los = m.alpha_dl[:, None] * phase_tx[:, :n_dl]  # (L, K, N)  h_dl,k^H
+    cb = ch.steering_h(p_rx, m.u, k0) / np.sqrt(n_rx)  # (L, M)    u_BS^H (at the design's positions)
+    h_si = h_si_los = m.rho_si * phase_tx[:, n_dl:]  # (L, M, N)  H_SI
+    if world is not None and world.has_csi_error:  # a world's CSI errors, the same at every pulse
+        assert world.dl_error is not None and world.si_error is not None
+        dlh = dlh_los + np.conj(world.dl_error)
+        h_si = h_si_los + world.si_error
     si = (cb[:, None, :] @ h_si)[:, 0, :]  # (L, N)
-    ul_paths = ch.array_paths(p_rx, m.ul_users)  # (L, J, M): p_r,i - q_j
+    ul_paths = ch.array_paths(wp_rx, m.ul_users)  # (L, J, M): p_r,i - q_j
     dv_ul, d_ul = ul_paths.delta, ul_paths.length
-    h_ul = ch.array_channels_of(ul_paths, m.alpha_ul, k0)  # (L, J, M)
+    h_ul = h_ul_los = ch.array_channels_of(ul_paths, m.alpha_ul, k0)  # (L, J, M)
+    if world is not None and world.ul_error is not None:
+        h_ul = h_ul_los + world.ul_error
     ulb = m.ul_amp * (h_ul @ cb[:, :, None])[..., 0]  # (L, J)
     # BS observation (signals.bs_model) and its map in the reference q
     a_st = a[m.state]
     a_s = m.amp * a_st.sum(axis=-1)  # a_t^H s_sen
     aw = a_st @ w  # (L, K)
+    bs_row, bs_a_s, bs_aw = a_st, a_s, aw
+    if world is not None:  # the world's echo row at the BS: its combiner's gain, its round-trip error
+        bs_row = (world.echo_gain / np.sqrt(n_rx))[:, None] * a_st
+        if world.bs_echo_error is not None:
+            bs_row = bs_row + cb @ world.bs_echo_error
+        bs_a_s, bs_aw = m.amp * bs_row.sum(axis=-1), bs_row @ w
     si_s = m.amp * si.sum(axis=-1)
     sw = si @ w
-    det = m.bs_scale * a_s * m.echo_code + si_s * m.code
-    var = abs2(m.bs_scale) * abs2(aw).sum(axis=-1) + abs2(sw).sum(axis=-1) + abs2(ulb).sum(axis=-1)
-    e_sh = m.bs_scale[m.shift, None] * aw[m.shift]  # echo of symbol n (at n + l0)
+    det = m.bs_scale * bs_a_s * m.echo_code + si_s * m.code
+    var = abs2(m.bs_scale) * abs2(bs_aw).sum(axis=-1) + abs2(sw).sum(axis=-1) + abs2(ulb).sum(axis=-1)
+    e_sh = m.bs_scale[m.shift, None] * bs_aw[m.shift]  # echo of symbol n (at n + l0)
     pair = (e_sh * np.conj(sw)).sum(axis=-1)
     q_pair = np.conj(q[m.shift]) * q
     det_q, var_q, pair_q = det * np.conj(q), var * abs2(q), pair * q_pair
@@ -371,10 +405,23 @@ def forward(
     # Eve: one echo map E, the grid's maps g_r E + f_r (ddmap.SharedEchoMaps)
     e_code = m.eve_scale * a_s * m.echo_code
     amp_eve = e_code @ m.phi
-    e_var = abs2(m.eve_scale) * abs2(aw).sum(axis=-1)
-    echo = m.p_sen * (abs2(amp_eve) + np.repeat(e_var @ m.ref_power, n_f))
     floor = m.eve_floor[:, :1] if m.uniform_floor else np.repeat(m.eve_floor, n_f, axis=1)  # (R, 1|C)
-    maps = m.eve_gain[:, None] * echo[None, :] + floor  # (R, C)
+    err = None if world is None else world.eve_echo_error
+    per_point = err is not None
+    if err is not None:
+        # a world's CSI error gives every Eve point a row of its own, a_t^H + e_r (constant over pulses):
+        # amplitudes amp_eve + (e_r s_sen) kappa, kappa the code part of a unit static echo; symbols aw + e_r W
+        kappa = (m.eve_scale * m.echo_code) @ m.phi  # (C,)
+        amp_eve_r = amp_eve[None, :] + (m.amp * err.sum(axis=-1))[:, None] * kappa[None, :]  # (R, C)
+        aw_r = aw[None, :, :] + (err @ w)[:, None, :]  # (R, L, K)
+        e_var_r = abs2(m.eve_scale) * abs2(aw_r).sum(axis=-1)  # (R, L)
+        echo = m.p_sen * (abs2(amp_eve_r) + np.repeat(e_var_r @ m.ref_power, n_f, axis=-1))  # (R, C)
+        maps = m.eve_gain[:, None] * echo + floor  # (R, C)
+        t.amp_eve_r, t.aw_r = amp_eve_r, aw_r
+    else:
+        e_var = abs2(m.eve_scale) * abs2(aw).sum(axis=-1)
+        echo = m.p_sen * (abs2(amp_eve) + np.repeat(e_var @ m.ref_power, n_f))
+        maps = m.eve_gain[:, None] * echo[None, :] + floor  # (R, C)
     # BS surrogates
     sig2, eps = m.noise, m.epsilon
     s_bs, i_bs = bs[m.t_cell], bs @ m.int_true
@@ -387,7 +434,7 @@ def forward(
     # Eve surrogates
     s_et, s_ed = maps[:, m.t_cell], maps[:, m.d_cell]
     i_et, i_ed = maps @ m.int_true, maps @ m.int_dum
-    if m.uniform_floor:
+    if m.uniform_floor and not per_point:
         # map_r = g_r E + f_r: the threshold and the soft-max follow from E's (metrics._eve_stats)
         eta_echo, w_eta_e = _threshold(echo[m.off_both], m.beta_th)
         off_echo, w_eoff = _soft_max(echo[m.off_both], smoothing.peak_order)
@@ -421,7 +468,7 @@ def forward(
         off_max = float(bs[m.off_true].max())
         eoff_max = (
             m.eve_gain * float(echo[m.off_both].max()) + floor[:, 0]
-            if m.uniform_floor
+            if m.uniform_floor and not per_point
             else maps[:, m.off_both].max(axis=-1)
         )
         t.exact = {
@@ -468,12 +515,18 @@ def forward(
         d_tx=d_tx,
         n_dl=n_dl,
         dlh=dlh,
+        dlh_los=dlh_los,
         cb=cb,
         h_si=h_si,
+        h_si_los=h_si_los,
         si=si,
         dv_ul=dv_ul,
         d_ul=d_ul,
         h_ul=h_ul,
+        h_ul_los=h_ul_los,
+        world=world,
+        bs_row=bs_row,
+        bs_aw=bs_aw,
         ulb=ulb,
         aw=aw,
         sw=sw,
@@ -555,16 +608,28 @@ def backward(m: SurrogateModel, t: Tape, adjoint: dict) -> Gradient:
     g_maps = g_i_et[:, None] * m.int_true + g_i_ed[:, None] * m.int_dum
     g_maps[:, m.t_cell] += g_s_et
     g_maps[:, m.d_cell] += g_s_ed
-    if m.uniform_floor:
+    world = t.world
+    per_point = world is not None and world.eve_echo_error is not None
+    g_w_eve = None
+    if m.uniform_floor and not per_point:
         g_echo = m.eve_gain @ g_maps  # (C,)
         g_echo[m.off_both] += (m.eve_gain @ g_eta) * t.w_eta_e + (m.eve_gain @ g_s_eoff) * t.w_eoff
     else:
         g_maps[:, m.off_both] += g_eta[:, None] * t.w_eta_e + g_s_eoff[:, None] * t.w_eoff
         g_echo = m.eve_gain @ g_maps
-    g_amp_eve = 2 * m.p_sen * t.amp_eve * g_echo
-    g_e_var = m.ref_power @ (m.p_sen * g_echo.reshape(n_delay, n_f).sum(axis=-1))  # (L,)
+    if per_point:  # every point's own echo map (forward's per-point rows)
+        assert world is not None and world.eve_echo_error is not None
+        g_echo_r = m.eve_gain[:, None] * g_maps  # (R, C)
+        g_amp_eve = (2 * m.p_sen * t.amp_eve_r * g_echo_r).sum(axis=0)  # amp_eve_r = amp_eve + a constant
+        g_e_var_r = (m.p_sen * g_echo_r.reshape(n_eve, n_delay, n_f).sum(axis=-1)) @ m.ref_power.T  # (R, L)
+        g_aw_r = 2 * t.aw_r * (abs2(m.eve_scale) * g_e_var_r)[..., None]  # (R, L, K)
+        g_aw = g_aw_r.sum(axis=0)
+        g_w_eve = np.conj(world.eve_echo_error).T @ g_aw_r.sum(axis=1)  # aw_r = aw + e_r W
+    else:
+        g_amp_eve = 2 * m.p_sen * t.amp_eve * g_echo
+        g_e_var = m.ref_power @ (m.p_sen * g_echo.reshape(n_delay, n_f).sum(axis=-1))  # (L,)
+        g_aw = 2 * t.aw * (abs2(m.eve_scale) * g_e_var)[:, None]
     g_a_s = np.conj(m.eve_scale * m.echo_code) * (g_amp_eve @ m.phi_h)
-    g_aw = 2 * t.aw * (abs2(m.eve_scale) * g_e_var)[:, None]
     # --- BS surrogates -> BS map (C,)
     s, den = t.s_bs, t.i_bs + sig2
     g_sinr = adj('sinr_bs_true')
@@ -598,17 +663,29 @@ def backward(m: SurrogateModel, t: Tape, adjoint: dict) -> Gradient:
     g_pair = np.conj(t.q_pair) * g_pair_q
     g_q = np.conj(g_det_q) * t.det + 2 * q * t.var * g_var_q + np.conj(t.pair * np.conj(q[m.shift])) * g_pair_q
     g_q[m.shift] += np.conj(g_pair_q) * t.pair * q
-    g_a_s = g_a_s + np.conj(m.bs_scale * m.echo_code) * g_det
+    if world is None:  # the BS's echo is Eve's row a_t^H: one gradient for both
+        g_a_s = g_a_s + np.conj(m.bs_scale * m.echo_code) * g_det
+        g_aw = g_aw + 2 * t.aw * (abs2(m.bs_scale) * g_var)[:, None]
+        g_aw[m.shift] += np.conj(m.bs_scale[m.shift])[:, None] * (t.sw * g_pair[:, None])
+    else:  # a world's BS echo row bs_row (bs_aw = bs_row W)
+        g_bs_a_s = np.conj(m.bs_scale * m.echo_code) * g_det
+        g_bs_aw = 2 * t.bs_aw * (abs2(m.bs_scale) * g_var)[:, None]
+        g_bs_aw[m.shift] += np.conj(m.bs_scale[m.shift])[:, None] * (t.sw * g_pair[:, None])
     g_si_s = np.conj(m.code) * g_det
-    g_aw = g_aw + 2 * t.aw * (abs2(m.bs_scale) * g_var)[:, None]
     g_sw = 2 * t.sw * g_var[:, None] + np.conj(g_pair)[:, None] * t.e_sh
     g_ulb = 2 * t.ulb * g_var[:, None]
-    g_aw[m.shift] += np.conj(m.bs_scale[m.shift])[:, None] * (t.sw * g_pair[:, None])
     # --- W and the per-pulse channel vectors
     w_h = np.conj(t.w).T
     g_w = np.conj(t.a_st).T @ g_aw + np.conj(t.si).T @ g_sw
     g_a = np.empty_like(t.a)
     g_a[m.state] = g_aw @ w_h + m.amp * g_a_s[:, None]
+    g_row = None
+    if world is not None:  # bs_row = (echo gain / sqrt(M)) a_st (+ u_BS^H E: below, through the combiner)
+        g_row = g_bs_aw @ w_h + m.amp * g_bs_a_s[:, None]  # (L, N)
+        g_w = g_w + np.conj(t.bs_row).T @ g_bs_aw
+        g_a[m.state] += np.conj(world.echo_gain / np.sqrt(t.cb.shape[-1]))[:, None] * g_row
+        if g_w_eve is not None:
+            g_w = g_w + g_w_eve
     g_si = g_sw @ w_h + m.amp * g_si_s[:, None]
     k0 = m.k0
     g_ptx = (k0 * -np.imag(np.conj(g_a) * t.a))[..., None] * m.u
@@ -626,18 +703,21 @@ def backward(m: SurrogateModel, t: Tape, adjoint: dict) -> Gradient:
         g_dlh = g_hw @ w_h + (m.amp * 2 * t.s_dl * g_den)[:, :, None]  # (L, K, N)
     # Rx side: SI row and UL coefficients through the combiner and the distances
     g_cb = (np.conj(t.h_si) @ g_si[:, :, None])[..., 0]  # (L, M)
+    if world is not None and world.bs_echo_error is not None:  # bs_row's u_BS^H E
+        assert g_row is not None
+        g_cb = g_cb + g_row @ np.conj(world.bs_echo_error).T
     g_h_si = np.conj(t.cb)[:, :, None] * g_si[:, None, :]
     n_dl = t.n_dl
     g_d_tx = np.empty(t.d_tx.shape)  # dJ/d|p_t,n - point| [1/m]
-    g_d_tx[:, :n_dl] = k0 * np.imag(np.conj(g_dlh) * t.dlh) if g_sinr_dl is not None else 0.0
-    g_d_tx[:, n_dl:] = k0 * np.imag(np.conj(g_h_si) * t.h_si)
+    g_d_tx[:, :n_dl] = k0 * np.imag(np.conj(g_dlh) * t.dlh_los) if g_sinr_dl is not None else 0.0
+    g_d_tx[:, n_dl:] = k0 * np.imag(np.conj(g_h_si) * t.h_si_los)
     g_d_tx /= t.d_tx
     g_ptx = g_ptx + np.einsum('lpn,lpni->lni', g_d_tx, t.dv_tx)
     g_prx = -np.einsum('lmn,lmni->lmi', g_d_tx[:, n_dl:], t.dv_tx[:, n_dl:])
     amp_ul = m.ul_amp[None, :, None]
     g_h_ul = amp_ul * np.conj(t.cb)[:, None, :] * g_ulb[:, :, None]  # (L, J, M)
     g_cb = g_cb + (amp_ul * np.conj(t.h_ul) * g_ulb[:, :, None]).sum(axis=1)
-    g_d_ul = -k0 * np.imag(np.conj(g_h_ul) * t.h_ul) / t.d_ul
+    g_d_ul = -k0 * np.imag(np.conj(g_h_ul) * t.h_ul_los) / t.d_ul
     g_prx = g_prx + (g_d_ul[..., None] * t.dv_ul).sum(axis=1)
     g_prx = g_prx + (k0 * -np.imag(np.conj(g_cb) * t.cb))[..., None] * m.u
     return Gradient(g_w, g_ptx, g_prx, g_q)
