@@ -204,11 +204,14 @@ def test_design_model_of_a_world_is_the_worlds_synthesis_expected_over_the_symbo
     bs, eve, sinr = _synthesis_expected(real.links, w, code, p_tx, config, worlds.count)
     want = surrogates(bs, eve, sinr, config)
     ev = RobustEvaluator(config, code, 0.5, worlds)
-    got = ev.world_surrogates(ev.channels(p_tx, p_rx), w)
+    with_model = ev.world_surrogates(ev.channels(p_tx, p_rx), w)
+    got = with_model.take(slice(1, None))
     _fields_close(got, want, rtol=1e-9)
-    # the world is not the design model: its numbers moved (the BS's most: the combiner's mismatch)
+    # world 0 of the evaluator is the design model itself (what the constraints also read)
     nominal = Evaluator(config, code, 0.5)
     s0 = nominal.surrogates(nominal.channels(p_tx, p_rx), w)
+    _fields_close(with_model.take(0), s0, rtol=1e-10)
+    # the world is not the design model: its numbers moved (the BS's most: the combiner's mismatch)
     assert np.all(np.abs(got.sinr_bs_true - s0.sinr_bs_true) > 1e-3 * abs(float(s0.sinr_bs_true)))
 
 
@@ -221,7 +224,7 @@ def test_eve_in_a_jittered_world_is_the_design_model_at_the_jittered_positions()
     code = probing_code(config.scenario)
     worlds = design_worlds(config)
     ev = RobustEvaluator(config, code, 0.5, worlds)
-    got = ev.world_surrogates(ev.channels(p_tx, p_rx), w)
+    got = ev.world_surrogates(ev.channels(p_tx, p_rx), w).take(slice(1, None))  # world 0: the design model
     kernel = DDKernel.build(code, config.scenario)
     for s in range(worlds.count):
         nominal = analyse(w, p_tx + worlds.tx_offset[s], p_rx + worlds.rx_offset[s], config, kernel).surrogates
@@ -245,7 +248,7 @@ def test_forward_in_a_world_equals_the_evaluator_in_that_world(overrides):
     code = probing_code(config.scenario)
     worlds = design_worlds(config)
     ev = RobustEvaluator(config, code, 0.5, worlds)
-    want = ev.world_surrogates(ev.channels(p_tx, p_rx), w)
+    want = ev.world_surrogates(ev.channels(p_tx, p_rx), w).take(slice(1, None))  # world 0: the design model
     m = SurrogateModel.build(config, code)
     reference = reference_gain(p_tx, config.scenario) if config.sensing.bs_receiver == 'aware' else None
     for s in range(worlds.count):
@@ -348,8 +351,11 @@ def test_robust_objective_is_the_aggregate_of_separate_evaluations(aggregate):
     separate = _separate_evaluations(config, w, p_tx, p_rx, code)
     ev = RobustEvaluator(config, code, 0.5, design_worlds(config))
     got = ev.surrogates(ev.channels(p_tx, p_rx), w)
+    design_model = analyse(w, p_tx, p_rx, config, DDKernel.build(code, config.scenario)).surrogates
     for name in HIGHER_IS_BETTER:
         want = _plain_aggregate([getattr(s, name) for s in separate], name, config)
+        if name in ('sinr_bs_true', 'sinr_dl'):  # what the constraints read: the design model's too
+            want = np.minimum(want, getattr(design_model, name))
         np.testing.assert_allclose(np.asarray(getattr(got, name)), want, rtol=1e-9, atol=1e-12, err_msg=name)
     sen = config.sensing
     assert float(got.v_bs) == pytest.approx(max(sen.sinr_bs_min - float(got.sinr_bs_true), 0.0))
@@ -405,7 +411,9 @@ def test_robust_gradient_matches_finite_differences(aggregate):
         s = problem.evaluate(w_, p_tx_, p_rx_, SMOOTH).surrogates
         return float(sum(np.sum(c * np.asarray(getattr(s, k))) for k, c in adjoint.items()))
 
-    grad = problem.gradient(problem.evaluate(w, p_tx, p_rx, SMOOTH), adjoint)
+    tape = problem.evaluate(w, p_tx, p_rx, SMOOTH)
+    assert np.any(tape.nominal_weights['sinr_dl'] > 0)  # the design model's SINR_DL is read here and there
+    grad = problem.gradient(tape, adjoint)
     analytic = (grad.w, grad.p_tx, grad.p_rx)
     for direction in _random_directions((w, p_tx, p_rx), rng):
         fd = _directional_fd(value, (w, p_tx, p_rx), direction, h=1e-5)

@@ -73,6 +73,21 @@ class WorldSamples:
     def has_csi_error(self) -> bool:
         return self.dl_error is not None
 
+    def with_design_model(self) -> WorldSamples:
+        """These worlds after a world 0 that is the design model itself (no offsets, no errors)."""
+
+        def first(a: np.ndarray, value: complex = 0.0) -> np.ndarray:
+            return np.concatenate([np.full((1,) + a.shape[1:], value, dtype=a.dtype), a])
+
+        rx = self.rx_offset.shape[-2]
+        return WorldSamples(
+            first(self.tx_offset),
+            first(self.rx_offset),
+            first(self.echo_gain, np.sqrt(rx)),
+            *(None if a is None else first(a) for a in (self.dl_error, self.ul_error, self.si_error)),
+            *(None if a is None else first(a) for a in (self.bs_echo_error, self.eve_echo_error)),
+        )
+
     def take(self, s: int) -> WorldSamples:
         """World s alone (the arrays without the leading S axis)."""
         return WorldSamples(

@@ -5,8 +5,10 @@ The optimiser scores a candidate not on the design model alone but on S sampled 
 design - common random numbers, so the objective is a deterministic function of the design), and
 its surrogates are their aggregate over the worlds: per surrogate, the mean, or the CVaR - the mean
 of the ceil(cvar_alpha S) worlds worst for that surrogate (lowest for a margin, SINR or contrast,
-highest for a leak or a threshold: `HIGHER_IS_BETTER`). The constraint terms follow from the
-aggregated SINRs (V_BS = [Gamma - SINR_BS]_+, V_DL likewise). Everything downstream - the stage
+highest for a leak or a threshold: `HIGHER_IS_BETTER`). A robust design is still a design of the
+problem: the SINRs the constraints read (SINR_BS, each SINR_DL) are the smaller of the design
+model's and the worlds' aggregate, so it meets Gamma_BS and gamma_k in the design model and in the
+aggregate (V_BS = [Gamma - SINR_BS]_+, V_DL likewise, from these). Everything downstream - the stage
 objectives, the accept rule, the BCP floors, the gradient method's augmented Lagrangian - is the
 nominal design's, run on these surrogates:
 
@@ -107,38 +109,68 @@ def aggregate_weights(values: np.ndarray, higher_is_better: bool, robust: Robust
     return weights
 
 
+#: The surrogates the constraints read: in a robust design the smaller of the design model's and the
+#: worlds' aggregate (module docstring).
+CONSTRAINED = ('sinr_bs_true', 'sinr_dl')
+
+
+@dataclass(frozen=True)
+class Aggregated:
+    """`robust_surrogates`' result: the robust surrogates, and how each depends on its inputs.
+
+    weights : {field: (S, ...)}   each world's weight in the field (with `with_weights`; the
+                                  constrained SINRs' are 0 where the design model's value is the smaller)
+    nominal : {field: (...)}      the design model's weight (1 where its SINR is the smaller, else 0)
+    """
+
+    surrogates: Surrogates
+    weights: dict[str, np.ndarray]
+    nominal: dict[str, np.ndarray]
+
+
 def robust_surrogates(
-    per_world: Surrogates, config: Config, with_weights: bool = False
-) -> tuple[Surrogates, dict[str, np.ndarray]]:
-    """The aggregate over the worlds (leading axis S of every field of `per_world`) of each surrogate
-    (`HIGHER_IS_BETTER`), with V_BS and V_DL from the aggregated SINRs; and, with `with_weights`, each
-    field's weights (`aggregate_weights`; always for 'cvar', else empty for 'mean': 1/S)."""
+    per_world: Surrogates, nominal: Surrogates, config: Config, with_weights: bool = False
+) -> Aggregated:
+    """The robust surrogates of designs: `per_world` their surrogates in each world (leading axis S of
+    every field), `nominal` in the design model (without the axis). Each surrogate is its aggregate
+    over the worlds (`HIGHER_IS_BETTER`), but SINR_BS and SINR_DL the smaller of it and the design
+    model's (`CONSTRAINED`); V_BS and V_DL follow from those. `with_weights`: keep each field's weights
+    (always for 'cvar'; for 'mean' 1/S, kept only when asked)."""
     robust = config.optimizer.robust
     assert robust is not None
     out: dict[str, np.ndarray] = {}
     weights: dict[str, np.ndarray] = {}
+    nominal_weights: dict[str, np.ndarray] = {}
     for f in fields(Surrogates):
         if f.name in ('v_bs', 'v_dl'):
             continue
         values = np.asarray(getattr(per_world, f.name))
         if robust.aggregate == 'mean' and not with_weights:
             out[f.name] = values.mean(axis=0)
-            continue
-        wgt = aggregate_weights(values, HIGHER_IS_BETTER[f.name], robust)
-        out[f.name] = np.sum(wgt * values, axis=0)
-        weights[f.name] = wgt
+        else:
+            wgt = aggregate_weights(values, HIGHER_IS_BETTER[f.name], robust)
+            out[f.name] = np.sum(wgt * values, axis=0)
+            weights[f.name] = wgt
+        if f.name in CONSTRAINED:  # also what the design model promises: the problem's own constraints
+            own = np.asarray(getattr(nominal, f.name))
+            smaller = own < out[f.name]
+            out[f.name] = np.where(smaller, own, out[f.name])
+            if f.name in weights:
+                weights[f.name] = np.where(smaller, 0.0, weights[f.name])
+                nominal_weights[f.name] = smaller.astype(float)
     sen = config.sensing
     out['v_bs'] = np.maximum(sen.sinr_bs_min - out['sinr_bs_true'], 0.0)
     out['v_dl'] = np.sum(np.maximum(sen.sinr_dl_min - out['sinr_dl'], 0.0), axis=(-2, -1))
-    return Surrogates(**out), weights
+    return Aggregated(Surrogates(**out), weights, nominal_weights)
 
 
 # ----------------------------------------------------------------------------- the paper's AO
 class RobustEvaluator(Evaluator):
     """An `Evaluator` whose surrogates are the aggregate over sampled worlds (module docstring).
 
-    `channels` gives the S worlds' per-pulse channels (a `PulseChannels` with a leading S axis);
-    `surrogates` their aggregate; `sweep` scores every candidate move in every world (each
+    `channels` gives the per-pulse channels of the design model and the S worlds (a `PulseChannels`
+    with a leading axis of S + 1: the design model first, as a world without offsets or errors);
+    `surrogates` their robust surrogates; `sweep` scores every candidate move in every world (each
     candidate's channels recomputed from its moved trajectories: no incremental update). The
     position constraints (`move_feasible`) are the design's own.
     """
@@ -146,9 +178,10 @@ class RobustEvaluator(Evaluator):
     def __init__(self, config: Config, code: np.ndarray, rho: float, worlds: WorldSamples):
         super().__init__(config, code, rho)
         self.worlds = worlds
+        self.with_design_model = worlds.with_design_model()  # world 0: the design model
 
     def channels(self, p_tx: np.ndarray, p_rx: np.ndarray) -> PulseChannels:
-        return sampled_pulse_channels(p_tx, p_rx, self.sc, self.worlds)
+        return sampled_pulse_channels(p_tx, p_rx, self.sc, self.with_design_model)
 
     def world_surrogates(self, pc: PulseChannels, w: np.ndarray) -> Surrogates:
         """The surrogates in each world of `pc` (its leading axes: worlds, candidates), not aggregated."""
@@ -164,7 +197,7 @@ class RobustEvaluator(Evaluator):
         return surrogates(bs, eve, dl_sinr_from_channels(pc.dl_h, w, sc), self.config, self.map_regions)
 
     def surrogates(self, pc: PulseChannels, w: np.ndarray) -> Surrogates:
-        return robust_surrogates(self.world_surrogates(pc, w), self.config)[0]
+        return _robust_of(self.world_surrogates(pc, w), self.config)
 
     def sweep(
         self,
@@ -178,12 +211,19 @@ class RobustEvaluator(Evaluator):
         """The aggregated surrogates of every candidate move (B,), world by world (`incremental` is
         ignored: a world's echo row and Eve's per-point rows make every candidate a full recomputation)."""
         moved_tx, moved_rx = _moved_trajectories(p_tx, p_rx, moves)
+        worlds = self.with_design_model
         per_world = [
-            self.world_surrogates(sampled_pulse_channels(moved_tx, moved_rx, self.sc, self.worlds.take(s)), w)
-            for s in range(self.worlds.count)
+            self.world_surrogates(sampled_pulse_channels(moved_tx, moved_rx, self.sc, worlds.take(s)), w)
+            for s in range(worlds.count)
         ]
         stacked = Surrogates(**{f.name: np.stack([getattr(s, f.name) for s in per_world]) for f in fields(Surrogates)})
-        return robust_surrogates(stacked, self.config)[0]
+        return _robust_of(stacked, self.config)
+
+
+def _robust_of(with_design_model: Surrogates, config: Config) -> Surrogates:
+    """Robust surrogates from the surrogates of (design model, world 1, ..., world S) on the leading axis."""
+    rest = Surrogates(**{f.name: np.asarray(getattr(with_design_model, f.name))[1:] for f in fields(Surrogates)})
+    return robust_surrogates(rest, with_design_model.take(0), config).surrogates
 
 
 def _moved_trajectories(p_tx: np.ndarray, p_rx: np.ndarray, moves: Moves) -> tuple[np.ndarray, np.ndarray]:
@@ -227,13 +267,16 @@ def robust_report(design: Design, config: Config) -> dict:
 # ----------------------------------------------------------------------------- the gradient method
 @dataclass(frozen=True)
 class RobustTape:
-    """`robust_forward`'s pass: the aggregated surrogates (and exact values of the smoothed terms,
-    as `Tape.exact`), each world's tape and each aggregated field's weights over the worlds."""
+    """`robust_forward`'s pass: the robust surrogates (and exact values of the smoothed terms, as
+    `Tape.exact`), the design model's tape, each world's, and how the surrogates weigh them
+    (`Aggregated`)."""
 
     surrogates: Surrogates
     exact: dict
+    nominal: Tape
     tapes: tuple[Tape, ...]
     weights: dict[str, np.ndarray]
+    nominal_weights: dict[str, np.ndarray]
 
 
 def robust_forward(
@@ -246,29 +289,35 @@ def robust_forward(
     smoothing: Smoothing = EXACT,
     reference: np.ndarray | None = None,
 ) -> RobustTape:
-    """`smooth_surrogates.forward` in each world, aggregated as `robust_surrogates` (shapes as forward's)."""
+    """`smooth_surrogates.forward` in the design model and in each world, as `robust_surrogates`
+    (shapes as forward's)."""
     robust = config.optimizer.robust
     assert robust is not None
+    nominal = forward(m, w, p_tx, p_rx, smoothing, reference)
     tapes = tuple(forward(m, w, p_tx, p_rx, smoothing, reference, world=worlds.take(s)) for s in range(worlds.count))
     per_world = Surrogates(
         **{f.name: np.stack([np.asarray(getattr(t.surrogates, f.name)) for t in tapes]) for f in fields(Surrogates)}
     )
-    sur, weights = robust_surrogates(per_world, config, with_weights=True)
+    agg = robust_surrogates(per_world, nominal.surrogates, config, with_weights=True)
     exact = {}
     for key in tapes[0].exact:  # the exact worst-case terms, aggregated the same way
         values = np.stack([np.asarray(t.exact[key], dtype=float) for t in tapes])
         exact[key] = np.sum(aggregate_weights(values, HIGHER_IS_BETTER[key], robust) * values, axis=0)
-    return RobustTape(sur, exact, tapes, weights)
+    return RobustTape(agg.surrogates, exact, nominal, tapes, agg.weights, agg.nominal)
 
 
 def robust_backward(m: SurrogateModel, tape: RobustTape, adjoint: dict) -> Gradient:
-    """The gradient of J = sum_s adjoint[s] * aggregate(s): each world's `backward` with the adjoints
-    times that world's aggregation weights, summed (CVaR: a subgradient, its worst set held)."""
+    """The gradient of J = sum_s adjoint[s] * (robust surrogate s): each world's `backward` with the
+    adjoints times that world's weights, and the design model's where its SINR is the one the
+    constraints read, summed (CVaR and the smaller SINR: a subgradient, the selection held)."""
     total: Gradient | None = None
     for s, t in enumerate(tape.tapes):
         g = backward(m, t, {key: value * tape.weights[key][s] for key, value in adjoint.items()})
         total = g if total is None else _add(total, g)
     assert total is not None
+    own = {key: adjoint[key] * tape.nominal_weights[key] for key in adjoint if key in tape.nominal_weights}
+    if any(np.any(value != 0) for value in own.values()):
+        total = _add(total, backward(m, tape.nominal, own))
     return total
 
 
