@@ -11,7 +11,7 @@ import sys
 import textwrap
 from pathlib import Path
 
-from maisac_ros.ros.environment import apply_ros_environment
+from maisac_ros.graph.environment import apply_ros_environment
 
 apply_ros_environment()  # ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST before any rclpy import
 
@@ -26,8 +26,8 @@ from maisac_ros.errors import MaisacInputError  # noqa: E402
 from maisac_ros.storage.qos_metadata import qos_profiles_yaml  # noqa: E402
 from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag  # noqa: E402
 from maisac_ros.storage.recovery import recover_bag  # noqa: E402
-from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text  # noqa: E402
 from maisac_ros.storage.writer import BagWriter  # noqa: E402
+from maisac_ros.wire.definitions import SEPARATOR, ros2msg_schema_text  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -36,7 +36,7 @@ class SceneMotion:
 
     @classmethod
     def from_params(cls, config: Config, params: Any, node: str) -> SceneMotion:
-        """From a node's motion parameters (`maisac_ros.ros.params.motion_params`); node names errors."""
+        """From a node's motion parameters (`maisac_ros.graph.params.motion_params`); node names errors."""
         sc = config.scenario
         period = params.cpi_period_s if params.cpi_period_s > 0 else sc.n_pulses * sc.pri_s
         return cls(
