@@ -122,4 +122,6 @@ optimizer:
     aggregate: mean             # mean | cvar: each surrogate's mean over the S worlds, or the mean of its
                                 # ceil(cvar_alpha S) worst
     cvar_alpha: 0.25
+    constraints: both           # both | model: SINR_BS, SINR_DL meet their floors in the design model and on
+                                # the worlds' aggregate (the smaller of the two), or in the design model alone
     seed: 0                     # the worlds' generators default_rng([seed, 12, impairment]); the Monte Carlo's are others

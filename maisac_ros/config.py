@@ -35,6 +35,7 @@ __all__ = [
     'EVE_POSITION_FORMS',
     'PROBLEM_SECTIONS',
     'ROBUST_AGGREGATES',
+    'ROBUST_CONSTRAINTS',
     'SWERLING_MODELS',
     'Config',
     'EvaluationConfig',
@@ -184,6 +185,10 @@ class OptimizerConfig:
 #: optimizer.robust.aggregate: each surrogate's mean over the sampled worlds, or its CVaR (the mean
 #: of the ceil(cvar_alpha S) worst).
 ROBUST_AGGREGATES = ('mean', 'cvar')
+#: optimizer.robust.constraints: where SINR_BS and SINR_DL must meet Gamma_BS and gamma_k - in the
+#: design model and on the worlds' aggregate ('both': the smaller of the two), or in the design
+#: model alone ('model': the worlds shape only the objective terms).
+ROBUST_CONSTRAINTS = ('both', 'model')
 
 
 @dataclass(frozen=True)
@@ -196,6 +201,7 @@ class RobustConfig:
     samples : int               S, the worlds, drawn once per design (common random numbers)
     aggregate : str             'mean' | 'cvar' (ROBUST_AGGREGATES)
     cvar_alpha : float          in (0, 1]: 'cvar' averages the ceil(cvar_alpha S) worst worlds of each surrogate
+    constraints : str           'both' | 'model' (ROBUST_CONSTRAINTS): where the SINR constraints are met
     seed : int                  the worlds' generators: default_rng([seed, ROBUST_STREAM, impairment])
     """
 
@@ -204,6 +210,7 @@ class RobustConfig:
     samples: int = 16
     aggregate: str = 'mean'
     cvar_alpha: float = 0.25
+    constraints: str = 'both'
     seed: int = 0
 
     @property
@@ -214,7 +221,10 @@ class RobustConfig:
         """One line for logs and reports."""
         strengths = [f'{k}={getattr(self, k):g}' for k in ('position_jitter_m', 'csi_error') if getattr(self, k) > 0]
         how = 'mean' if self.aggregate == 'mean' else f'CVaR {self.cvar_alpha:g}'
-        return f'robust: {", ".join(strengths)}; {self.samples} worlds, {how}, seed {self.seed}'
+        return (
+            f'robust: {", ".join(strengths)}; {self.samples} worlds, {how}, '
+            f'constraints: {self.constraints}, seed {self.seed}'
+        )
 
 
 #: world.swerling: 0 a steady target (the paper's), 1 its amplitude drawn per CPI / trial, 2 per pulse.
@@ -706,6 +716,8 @@ def _robust(r: _Section) -> RobustConfig | None:
         kwargs['aggregate'] = r.choice('aggregate', ROBUST_AGGREGATES)
     if 'cvar_alpha' in r.data:
         kwargs['cvar_alpha'] = r.number('cvar_alpha', 0, 1, lo_open=True)
+    if 'constraints' in r.data:
+        kwargs['constraints'] = r.choice('constraints', ROBUST_CONSTRAINTS)
     if 'seed' in r.data:
         kwargs['seed'] = r.integer('seed', 0, 2**63 - 1)
     r.finish()

@@ -83,6 +83,19 @@ BAD = [
     (['--set', 'world.rician_k_db=K', 'evaluate', 'd.npz', '--trials', '2'], ['world.rician_k_db', 'inf']),
     (['--set', 'world.swerling=3', 'evaluate', 'd.npz', '--trials', '2'], ['world.swerling', '0|1|2']),
     (['--set', 'world.multipath=1', 'evaluate', 'd.npz', '--trials', '2'], ['world.multipath', 'known key']),
+    # a design that expects the world (docs/model.md §12): checked before the design starts
+    (
+        ['--set', 'optimizer.robust.position_jitter_m=-0.001', 'optimize', '--rho', '0.5', '-o', 'r.npz'],
+        ['optimizer.robust.position_jitter_m', '[0, 1]'],
+    ),
+    (
+        ['--set', 'optimizer.robust.aggregate=median', 'optimize', '--rho', '0.5', '-o', 'r.npz'],
+        ['optimizer.robust.aggregate', 'mean|cvar'],
+    ),
+    (
+        ['--set', 'optimizer.robust.cvar_alpha=0', 'optimize', '--rho', '0.5', '-o', 'r.npz'],
+        ['optimizer.robust.cvar_alpha', '(0, 1]'],
+    ),
     (['--set', 'world.eve_positions=dense:0x4', 'evaluate', 'd.npz', '--trials', '2'], ['world.eve_positions']),
     (
         ['--set', 'world.clutter=[{position_m: [1, 2, 0], reflectivity: x}]', 'evaluate', 'd.npz', '--trials', '2'],

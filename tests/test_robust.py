@@ -81,6 +81,7 @@ def test_robust_is_off_by_default_and_out_of_every_hash():
                 'samples': 5,
                 'aggregate': 'cvar',
                 'cvar_alpha': 0.5,
+                'constraints': 'model',
                 'seed': 9,
             }
         }
@@ -91,6 +92,9 @@ def test_robust_is_off_by_default_and_out_of_every_hash():
     # how a design is found (config_sha256), not what it means (problem_sha256)
     assert on.sha256 != base.sha256 and on.problem_sha256 == base.problem_sha256
     assert load_config(overrides={**ROBUST, 'optimizer.robust.seed': 1}).sha256 != load_config(overrides=ROBUST).sha256
+    model_only = load_config(overrides={**ROBUST, 'optimizer.robust.constraints': 'model'})
+    assert model_only.sha256 != load_config(overrides=ROBUST).sha256
+    assert model_only.problem_sha256 == base.problem_sha256
 
 
 @pytest.mark.parametrize(
@@ -101,6 +105,7 @@ def test_robust_is_off_by_default_and_out_of_every_hash():
         ('samples', 0, '[1, 1000]'),
         ('aggregate', 'median', 'mean|cvar'),
         ('cvar_alpha', 0, '(0, 1]'),
+        ('constraints', 'worlds', 'both|model'),
         ('seed', -1, 'integer'),
         ('nope', 1, 'known key'),
     ],
@@ -342,6 +347,7 @@ def _plain_aggregate(values: list, name: str, config) -> np.ndarray:
     [
         {'optimizer.robust.aggregate': 'mean'},
         {'optimizer.robust.aggregate': 'cvar', 'optimizer.robust.cvar_alpha': 0.5},
+        {'optimizer.robust.aggregate': 'mean', 'optimizer.robust.constraints': 'model'},
     ],
 )
 def test_robust_objective_is_the_aggregate_of_separate_evaluations(aggregate):
@@ -354,8 +360,9 @@ def test_robust_objective_is_the_aggregate_of_separate_evaluations(aggregate):
     design_model = analyse(w, p_tx, p_rx, config, DDKernel.build(code, config.scenario)).surrogates
     for name in HIGHER_IS_BETTER:
         want = _plain_aggregate([getattr(s, name) for s in separate], name, config)
-        if name in ('sinr_bs_true', 'sinr_dl'):  # what the constraints read: the design model's too
-            want = np.minimum(want, getattr(design_model, name))
+        if name in ('sinr_bs_true', 'sinr_dl'):  # what the constraints read: the design model's too, or alone
+            own = np.asarray(getattr(design_model, name))
+            want = np.minimum(want, own) if config.optimizer.robust.constraints == 'both' else own
         np.testing.assert_allclose(np.asarray(getattr(got, name)), want, rtol=1e-9, atol=1e-12, err_msg=name)
     sen = config.sensing
     assert float(got.v_bs) == pytest.approx(max(sen.sinr_bs_min - float(got.sinr_bs_true), 0.0))
@@ -395,11 +402,18 @@ def test_robust_sweep_is_the_robust_surrogates_of_each_moved_design():
         _fields_close(got.take(i), ev.surrogates(ev.channels(m_tx, m_rx), w))
 
 
-@pytest.mark.parametrize('aggregate', ['mean', 'cvar'])
-def test_robust_gradient_matches_finite_differences(aggregate):
+@pytest.mark.parametrize('aggregate,constraints', [('mean', 'both'), ('cvar', 'both'), ('mean', 'model')])
+def test_robust_gradient_matches_finite_differences(aggregate, constraints):
     """The gradient of a stage-like objective of the aggregated smoothed surrogates (every
     differentiable term, random weights) through `DesignProblem.evaluate` / `gradient`."""
-    config = load_config(overrides={**ROBUST, 'optimizer.robust.aggregate': aggregate, 'optimizer.robust.samples': 5})
+    config = load_config(
+        overrides={
+            **ROBUST,
+            'optimizer.robust.aggregate': aggregate,
+            'optimizer.robust.constraints': constraints,
+            'optimizer.robust.samples': 5,
+        }
+    )
     w, p_tx, p_rx = moving(config)
     code = probing_code(config.scenario)
     problem = DesignProblem(config, code, 0.5, worlds=design_worlds(config))
@@ -412,7 +426,8 @@ def test_robust_gradient_matches_finite_differences(aggregate):
         return float(sum(np.sum(c * np.asarray(getattr(s, k))) for k, c in adjoint.items()))
 
     tape = problem.evaluate(w, p_tx, p_rx, SMOOTH)
-    assert np.any(tape.nominal_weights['sinr_dl'] > 0)  # the design model's SINR_DL is read here and there
+    read = tape.nominal_weights['sinr_dl']  # where the design model's SINR_DL is the one read
+    assert np.any(read > 0) and (np.any(read == 0) if constraints == 'both' else np.all(read == 1))
     grad = problem.gradient(tape, adjoint)
     analytic = (grad.w, grad.p_tx, grad.p_rx)
     for direction in _random_directions((w, p_tx, p_rx), rng):

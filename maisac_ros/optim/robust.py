@@ -8,7 +8,8 @@ of the ceil(cvar_alpha S) worlds worst for that surrogate (lowest for a margin, 
 highest for a leak or a threshold: `HIGHER_IS_BETTER`). A robust design is still a design of the
 problem: the SINRs the constraints read (SINR_BS, each SINR_DL) are the smaller of the design
 model's and the worlds' aggregate, so it meets Gamma_BS and gamma_k in the design model and in the
-aggregate (V_BS = [Gamma - SINR_BS]_+, V_DL likewise, from these). Everything downstream - the stage
+aggregate (V_BS = [Gamma - SINR_BS]_+, V_DL likewise, from these); with `constraints: model` they
+are the design model's alone (the worlds shape only the objective terms). Everything downstream - the stage
 objectives, the accept rule, the BCP floors, the gradient method's augmented Lagrangian - is the
 nominal design's, run on these surrogates:
 
@@ -119,8 +120,8 @@ class Aggregated:
     """`robust_surrogates`' result: the robust surrogates, and how each depends on its inputs.
 
     weights : {field: (S, ...)}   each world's weight in the field (with `with_weights`; the
-                                  constrained SINRs' are 0 where the design model's value is the smaller)
-    nominal : {field: (...)}      the design model's weight (1 where its SINR is the smaller, else 0)
+                                  constrained SINRs' are 0 where the design model's value is the one read)
+    nominal : {field: (...)}      the design model's weight (1 where its SINR is the one read, else 0)
     """
 
     surrogates: Surrogates
@@ -134,8 +135,9 @@ def robust_surrogates(
     """The robust surrogates of designs: `per_world` their surrogates in each world (leading axis S of
     every field), `nominal` in the design model (without the axis). Each surrogate is its aggregate
     over the worlds (`HIGHER_IS_BETTER`), but SINR_BS and SINR_DL the smaller of it and the design
-    model's (`CONSTRAINED`); V_BS and V_DL follow from those. `with_weights`: keep each field's weights
-    (always for 'cvar'; for 'mean' 1/S, kept only when asked)."""
+    model's (`CONSTRAINED`; the design model's alone with `constraints: model`); V_BS and V_DL
+    follow from those. `with_weights`: keep each field's weights (always for 'cvar'; for 'mean' 1/S,
+    kept only when asked)."""
     robust = config.optimizer.robust
     assert robust is not None
     out: dict[str, np.ndarray] = {}
@@ -153,7 +155,8 @@ def robust_surrogates(
             weights[f.name] = wgt
         if f.name in CONSTRAINED:  # also what the design model promises: the problem's own constraints
             own = np.asarray(getattr(nominal, f.name))
-            smaller = own < out[f.name]
+            # the design model's value where it is the smaller ('both'), or everywhere ('model')
+            smaller = own < out[f.name] if robust.constraints == 'both' else np.ones(own.shape, dtype=bool)
             out[f.name] = np.where(smaller, own, out[f.name])
             if f.name in weights:
                 weights[f.name] = np.where(smaller, 0.0, weights[f.name])
