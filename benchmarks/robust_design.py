@@ -19,8 +19,8 @@ strength, both impairments, and each alone), and prints markdown tables:
   averaged over the S worlds the robust design was made against and over 32 fresh ones (another
   seed): how much of a robust design's gain is fitted to its samples.
 
-Run: .venv/bin/python benchmarks/robust_design.py [--jitter 0.002] [--csi 0.1] [--samples 8]
-     [--aggregate mean|cvar] [--constraints both|model] [--method gradient|paper] [--seeds 42 1 2]
+Run: .venv/bin/python benchmarks/robust_design.py [--jitter 0.0015] [--csi 0.1] [--samples 32]
+     [--aggregate mean|cvar] [--constraints model|both] [--method gradient|paper] [--seeds 42 1 2]
      [--trials 50] [--json out.json]
 """
 
@@ -107,11 +107,11 @@ def _difference(robust: list[dict], nominal: list[dict], key: str) -> tuple[floa
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--jitter', type=float, default=0.002, help='design strength: position jitter sigma [m]')
+    parser.add_argument('--jitter', type=float, default=0.0015, help='design strength: position jitter sigma [m]')
     parser.add_argument('--csi', type=float, default=0.1, help='design strength: CSI error eps')
-    parser.add_argument('--samples', type=int, default=8, help='optimizer.robust.samples (S)')
+    parser.add_argument('--samples', type=int, default=32, help='optimizer.robust.samples (S)')
     parser.add_argument('--aggregate', default='mean', choices=('mean', 'cvar'))
-    parser.add_argument('--constraints', default='both', choices=('both', 'model'))
+    parser.add_argument('--constraints', default='model', choices=('model', 'both'))
     parser.add_argument('--method', default='gradient', choices=('gradient', 'paper'))
     parser.add_argument('--seeds', type=int, nargs='+', default=[42, 1, 2], help='design seeds')
     parser.add_argument('--trials', type=int, default=50, help='Monte Carlo trials per Eve grid point')

@@ -118,10 +118,11 @@ optimizer:
   robust:                       # a design that expects the world (docs/model.md §12): off while every strength is 0
     position_jitter_m: 0.0      # sigma of the sampled worlds' per-pulse x/y antenna jitter (as world.position_jitter_m)
     csi_error: 0.0              # eps of their CSI error (as world.csi_error)
-    samples: 16                 # S worlds, drawn once per design (common random numbers: a deterministic objective)
+    samples: 32                 # S worlds, drawn once per design (common random numbers: a deterministic objective;
+                                # fewer fit the design to its samples: README "A design that expects the world")
     aggregate: mean             # mean | cvar: each surrogate's mean over the S worlds, or the mean of its
                                 # ceil(cvar_alpha S) worst
     cvar_alpha: 0.25
-    constraints: both           # both | model: SINR_BS, SINR_DL meet their floors in the design model and on
-                                # the worlds' aggregate (the smaller of the two), or in the design model alone
+    constraints: model          # model | both: SINR_BS, SINR_DL meet their floors in the design model alone, or
+                                # there and on the worlds' aggregate (the smaller of the two)
     seed: 0                     # the worlds' generators default_rng([seed, 12, impairment]); the Monte Carlo's are others

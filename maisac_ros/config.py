@@ -186,9 +186,10 @@ class OptimizerConfig:
 #: of the ceil(cvar_alpha S) worst).
 ROBUST_AGGREGATES = ('mean', 'cvar')
 #: optimizer.robust.constraints: where SINR_BS and SINR_DL must meet Gamma_BS and gamma_k - in the
-#: design model and on the worlds' aggregate ('both': the smaller of the two), or in the design
-#: model alone ('model': the worlds shape only the objective terms).
-ROBUST_CONSTRAINTS = ('both', 'model')
+#: design model alone ('model', the default: the worlds shape only the objective terms), or in the
+#: design model and on the worlds' aggregate ('both': the smaller of the two; it buys the BS's
+#: detection with the deception, README "A design that expects the world").
+ROBUST_CONSTRAINTS = ('model', 'both')
 
 
 @dataclass(frozen=True)
@@ -201,16 +202,16 @@ class RobustConfig:
     samples : int               S, the worlds, drawn once per design (common random numbers)
     aggregate : str             'mean' | 'cvar' (ROBUST_AGGREGATES)
     cvar_alpha : float          in (0, 1]: 'cvar' averages the ceil(cvar_alpha S) worst worlds of each surrogate
-    constraints : str           'both' | 'model' (ROBUST_CONSTRAINTS): where the SINR constraints are met
+    constraints : str           'model' | 'both' (ROBUST_CONSTRAINTS): where the SINR constraints are met
     seed : int                  the worlds' generators: default_rng([seed, ROBUST_STREAM, impairment])
     """
 
     position_jitter_m: float = 0.0
     csi_error: float = 0.0
-    samples: int = 16
+    samples: int = 32
     aggregate: str = 'mean'
     cvar_alpha: float = 0.25
-    constraints: str = 'both'
+    constraints: str = 'model'
     seed: int = 0
 
     @property

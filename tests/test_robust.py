@@ -81,20 +81,20 @@ def test_robust_is_off_by_default_and_out_of_every_hash():
                 'samples': 5,
                 'aggregate': 'cvar',
                 'cvar_alpha': 0.5,
-                'constraints': 'model',
+                'constraints': 'both',
                 'seed': 9,
             }
         }
     )
     assert zero.optimizer.robust is None and zero.sha256 == base.sha256
     on = load_config(overrides={'optimizer.robust.position_jitter_m': JITTER})
-    assert on.optimizer.robust is not None and on.optimizer.robust.samples == 16
+    assert on.optimizer.robust is not None
+    assert on.optimizer.robust.samples == 32 and on.optimizer.robust.constraints == 'model'
     # how a design is found (config_sha256), not what it means (problem_sha256)
     assert on.sha256 != base.sha256 and on.problem_sha256 == base.problem_sha256
     assert load_config(overrides={**ROBUST, 'optimizer.robust.seed': 1}).sha256 != load_config(overrides=ROBUST).sha256
-    model_only = load_config(overrides={**ROBUST, 'optimizer.robust.constraints': 'model'})
-    assert model_only.sha256 != load_config(overrides=ROBUST).sha256
-    assert model_only.problem_sha256 == base.problem_sha256
+    both = load_config(overrides={**ROBUST, 'optimizer.robust.constraints': 'both'})
+    assert both.sha256 != load_config(overrides=ROBUST).sha256 and both.problem_sha256 == base.problem_sha256
 
 
 @pytest.mark.parametrize(
@@ -105,7 +105,7 @@ def test_robust_is_off_by_default_and_out_of_every_hash():
         ('samples', 0, '[1, 1000]'),
         ('aggregate', 'median', 'mean|cvar'),
         ('cvar_alpha', 0, '(0, 1]'),
-        ('constraints', 'worlds', 'both|model'),
+        ('constraints', 'worlds', 'model|both'),
         ('seed', -1, 'integer'),
         ('nope', 1, 'known key'),
     ],
@@ -345,9 +345,13 @@ def _plain_aggregate(values: list, name: str, config) -> np.ndarray:
 @pytest.mark.parametrize(
     'aggregate',
     [
-        {'optimizer.robust.aggregate': 'mean'},
-        {'optimizer.robust.aggregate': 'cvar', 'optimizer.robust.cvar_alpha': 0.5},
-        {'optimizer.robust.aggregate': 'mean', 'optimizer.robust.constraints': 'model'},
+        {'optimizer.robust.aggregate': 'mean', 'optimizer.robust.constraints': 'both'},
+        {
+            'optimizer.robust.aggregate': 'cvar',
+            'optimizer.robust.cvar_alpha': 0.5,
+            'optimizer.robust.constraints': 'both',
+        },
+        {'optimizer.robust.aggregate': 'mean'},  # constraints: model (the default)
     ],
 )
 def test_robust_objective_is_the_aggregate_of_separate_evaluations(aggregate):

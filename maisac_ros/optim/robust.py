@@ -6,12 +6,12 @@ design - common random numbers, so the objective is a deterministic function of 
 its surrogates are their aggregate over the worlds: per surrogate, the mean, or the CVaR - the mean
 of the ceil(cvar_alpha S) worlds worst for that surrogate (lowest for a margin, SINR or contrast,
 highest for a leak or a threshold: `HIGHER_IS_BETTER`). A robust design is still a design of the
-problem: the SINRs the constraints read (SINR_BS, each SINR_DL) are the smaller of the design
-model's and the worlds' aggregate, so it meets Gamma_BS and gamma_k in the design model and in the
-aggregate (V_BS = [Gamma - SINR_BS]_+, V_DL likewise, from these); with `constraints: model` they
-are the design model's alone (the worlds shape only the objective terms). Everything downstream - the stage
-objectives, the accept rule, the BCP floors, the gradient method's augmented Lagrangian - is the
-nominal design's, run on these surrogates:
+problem: the SINRs the constraints read (SINR_BS, each SINR_DL) are the design model's
+(`constraints: model`, the default: the worlds shape only the objective terms) or the smaller of
+the design model's and the worlds' aggregate (`constraints: both`: it meets Gamma_BS and gamma_k in
+the design model and on the aggregate); V_BS = [Gamma - SINR_BS]_+ and V_DL follow from these.
+Everything downstream - the stage objectives, the accept rule, the BCP floors, the gradient method's
+augmented Lagrangian - is the nominal design's, run on these surrogates:
 
 * the paper's AO through `RobustEvaluator` (an `optim.evaluator.Evaluator` whose channels are the S
   worlds' and whose position sweeps recompute every candidate's channels in each world);
@@ -110,8 +110,8 @@ def aggregate_weights(values: np.ndarray, higher_is_better: bool, robust: Robust
     return weights
 
 
-#: The surrogates the constraints read: in a robust design the smaller of the design model's and the
-#: worlds' aggregate (module docstring).
+#: The surrogates the constraints read: in a robust design the design model's, or the smaller of it
+#: and the worlds' aggregate (`constraints`, module docstring).
 CONSTRAINED = ('sinr_bs_true', 'sinr_dl')
 
 
