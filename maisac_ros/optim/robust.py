@@ -248,8 +248,8 @@ def evaluator_for(config: Config, code: np.ndarray, rho: float) -> Evaluator:
 
 def robust_report(design: Design, config: Config) -> dict:
     """What a robust design reaches in its own sampled worlds (design-file metrics ``robust``): the
-    settings, the aggregated surrogates the objective and constraints use, and whether the
-    aggregated SINRs meet the constraints."""
+    settings, the robust surrogates the objective and constraints use, and whether the SINRs the
+    constraints read (`optimizer.robust.constraints`) meet them."""
     robust = config.optimizer.robust
     worlds = design_worlds(config)
     assert robust is not None and worlds is not None
