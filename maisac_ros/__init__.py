@@ -11,10 +11,10 @@ Layers, lowest first (a module imports only from its own layer or lower ones):
 * `wire` — messages on the wire: the .msg definitions, the layouts compiled from them, the
   nodes' fast path, the checks on a received message, any message of any schema (bags);
 * `storage` — files: design `.npz`, MCAP bags (writer, reader, recovery, the recorder's ledger);
-* `viz` — static figures and rerun views;
-* `studies` — multi-design studies: the paper's figures, the detector league;
 * `graph` — the ROS 2 graph without rclpy: its description (topics, QoS, nodes, parameters),
   a run's processes and parameters, the process supervisor and the stall watch;
+* `viz` — static figures and rerun views (of the graph's topics);
+* `studies` — multi-design studies: the paper's figures, the detector league;
 * `ros` — the rclpy side: base nodes, rclpy's QoS profiles, the typed messages nodes publish;
 * `nodes` — one ROS 2 node per module, each a thin adapter over the layers below;
 * `commands` — the `maisac` command line.

@@ -255,3 +255,47 @@ def test_view_prints_a_readable_summary_and_how_to_open_the_rrd(tmp_path, capsys
     viewer = Path(sys.executable).parent / 'rerun'
     assert viewer.is_file()
     assert lines[-1] == f'wrote run.rrd; open it with: {viewer} run.rrd'
+
+
+def test_world_beside_the_design_in_the_view(tmp_path):
+    """Issue 19: the view shows the world next to the design's model - a table key by key (the
+    impaired keys marked), the world's target where it really is, and the world's antenna
+    positions (/maisac/world/ma_state) apart from the design's (/maisac/ma_state)."""
+    from maisac_ros.config import load_config
+    from maisac_ros.graph import topics
+    from maisac_ros.viz.rerun import RerunLogger, make_recording, world_table
+
+    ideal = world_table(load_config())
+    assert 'is the design model' in ideal and '**' not in ideal.split('\n', 1)[1]
+    config = load_config(overrides={'world.position_jitter_m': 0.001, 'world.target_offset_m': [0.2, -0.1, 0.0]})
+    table = world_table(config)
+    assert 'differs in: target_offset_m, position_jitter_m' in table
+    assert "| **antenna positions** | the design's | jitter σ 1 mm per pulse |" in table
+    sc = config.scenario
+    target = ', '.join(f'{v:g}' for v in sc.target_m + [0.2, -0.1, 0.0])
+    assert f'| **target [m]** | [{", ".join(f"{v:g}" for v in sc.target_m)}] | [{target}] |' in table
+    assert '| channels (CSI) | as believed | as believed |' in table  # not impaired: not marked
+
+    rec = make_recording(recording_id='world')
+    rec.save(str(tmp_path / 'world.rrd'))
+    viz = RerunLogger(config, rec)
+    design_tx, world_tx = np.zeros((sc.n_tx, 3)), np.full((sc.n_tx, 3), 0.001)
+    rx = np.zeros((sc.n_rx, 3))
+
+    def state(tx):
+        return NS(header=NS(stamp=NS(sec=0, nanosec=0)), cpi=0, pulse=0, tx_positions_m=tx.ravel().tolist(),
+                  rx_positions_m=rx.ravel().tolist())  # fmt: skip
+
+    assert viz.log_message('maisac_msgs/msg/MAState', state(design_tx), topics.MA_STATE)
+    assert viz.log_message('maisac_msgs/msg/MAState', state(world_tx), topics.WORLD_MA_STATE)
+    rec.flush()
+    rec.disconnect()
+    rrd = read_rrd(tmp_path / 'world.rrd')
+    [(_, doc)] = rrd['/world']
+    assert doc['TextDocument:text'] == [table]
+    [(_, tgt)] = [r for r in rrd['/scene/target_world'] if 'Points2D:positions' in r[1]]
+    np.testing.assert_allclose(tgt['Points2D:positions'], [(sc.target_m + [0.2, -0.1, 0.0])[:2]], rtol=1e-6)
+    for path, want in (('/antennas/tx', design_tx), ('/antennas/world_tx', world_tx)):
+        [(cpi, cols)] = [r for r in rrd[path] if 'Points2D:positions' in r[1]]
+        assert cpi == 0
+        np.testing.assert_allclose(cols['Points2D:positions'], want[:, :2], rtol=1e-6)

@@ -117,6 +117,7 @@ TOPICS: dict[str, TopicSpec] = {
     topics.DL_REFERENCE: TopicSpec('maisac_msgs/msg/DlReference', 'pulse'),  # one per CPI
     topics.PULSE: TopicSpec('maisac_msgs/msg/Pulse', 'pulse'),
     topics.MA_STATE: TopicSpec('maisac_msgs/msg/MAState', 'pulse'),
+    topics.WORLD_MA_STATE: TopicSpec('maisac_msgs/msg/MAState', 'pulse'),  # only with a world that moves them
     topics.OBS_BS: TopicSpec('maisac_msgs/msg/Observation', 'pulse'),
     topics.OBS_EVE: TopicSpec('maisac_msgs/msg/Observation', 'pulse'),
     topics.OBS_UE: TopicSpec('maisac_msgs/msg/Observation', 'pulse'),  # observer_index = k
@@ -234,7 +235,7 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
     NodeSpec(
         'channel',
         'graph',
-        publishes=(topics.OBS_BS, topics.OBS_EVE, topics.OBS_UE, *_EVERY_NODE),
+        publishes=(topics.OBS_BS, topics.OBS_EVE, topics.OBS_UE, topics.WORLD_MA_STATE, *_EVERY_NODE),
         subscribes=(topics.PULSE, topics.PROBING_REFERENCE),
         consumer=True,
         ready=True,

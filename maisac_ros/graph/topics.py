@@ -14,6 +14,9 @@ PROBING_REFERENCE = PREFIX + '/probing_reference'
 DL_REFERENCE = PREFIX + '/dl_reference'
 PULSE = PREFIX + '/pulse'
 MA_STATE = PREFIX + '/ma_state'
+#: The world's antenna positions per pulse (docs/model.md §11), beside the design's on MA_STATE: the
+#: channel publishes them only when the world moves the antennas (port grid, bias, jitter).
+WORLD_MA_STATE = PREFIX + '/world/ma_state'
 OBS_BS = PREFIX + '/obs/bs'
 OBS_EVE = PREFIX + '/obs/eve'
 OBS_UE = PREFIX + '/obs/ue'

@@ -12,7 +12,9 @@ The signals go through the world of its config (``world:``, docs/model.md §11; 
 as every node's): the paper's ideal world by default. Its settings are logged at the start; with a
 world that moves the antennas (port grid, bias, jitter) the world's positions that break
 (1b)-(1e) are counted and logged (the first CPI and every `WORLD_LOG_EVERY`-th); (1a) is not
-counted here (the node knows the trajectories, not the design's area ratio).
+counted here (the node knows the trajectories, not the design's area ratio); and the world's
+positions go out per pulse on /maisac/world/ma_state (an MAState each, when anyone listens: the
+recorder, the rerun view), so a bag and the view show where the antennas really were.
 
 A CPI with lost or malformed pulses cannot be propagated faithfully: it is not processed, its
 CpiStatus says ``complete: false`` and how many pulses were missing.
@@ -37,6 +39,7 @@ from maisac_ros.wire.messages import (
     FRAME_ID,
     PULSE_TYPE,
     decode_pulse,
+    encode_ma_states,
     encode_observations,
     peek_cpi,
     peek_reference,
@@ -89,6 +92,7 @@ class Channel(EmulatorNode):
         self.pub_bs = self.publisher(topics.OBS_BS)
         self.pub_eve = self.publisher(topics.OBS_EVE)
         self.pub_ue = self.publisher(topics.OBS_UE)
+        self.pub_world_state = self.publisher(topics.WORLD_MA_STATE)
         sub = self.subscription(topics.PULSE, self.on_pulse, raw=True)
         self.subscription(topics.PROBING_REFERENCE, self.on_reference, raw=True)
         self.create_timer(0.1, self.on_timer)
@@ -197,6 +201,10 @@ class Channel(EmulatorNode):
         for l in range(L):
             for u in range(sc.k_dl):
                 self.pub_ue.publish(per_user[u][l])
+        if 'world_p_tx' in rx and self.pub_world_state.get_subscription_count():
+            world_common = {key: common[key] for key in ('stamps', 'frame_id', 'cpi', 'pulses', 'design_id', 'run_id')}
+            for data in encode_ma_states(tx=rx['world_p_tx'], rx=rx['world_p_rx'], **world_common):
+                self.pub_world_state.publish(data)
 
     def count_world(self, cpi: int, counts: dict) -> None:
         """Add one CPI's world-position constraint breaks; log the totals now and then."""

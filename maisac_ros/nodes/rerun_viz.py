@@ -86,7 +86,7 @@ class RerunVizNode(ParamNode):
             if run_id is not None and not self.run_gate.admit(run_id, topic):
                 return  # another run's: counted
             try:
-                self.viz.log_message(msg_type, msg)
+                self.viz.log_message(msg_type, msg, topic)
             except (ValueError, TypeError) as err:  # malformed message: count and go on
                 self.get_logger().warning(f'{topic}: not shown ({err})')
 

@@ -1,7 +1,7 @@
 """rerun logging of the emulator's messages (no rclpy here): one core for the `rerun_viz` node
 and for ``maisac view BAG`` (offline, from a recorded MCAP).
 
-`RerunLogger.log_message(msg_type, msg)` takes a maisac_msgs message as `maisac_ros.wire.dynamic`
+`RerunLogger.log_message(msg_type, msg, topic)` takes a maisac_msgs message as `maisac_ros.wire.dynamic`
 decodes it - from a bag (`maisac view`) or from the live graph's bytes (the `rerun_viz` node):
 fields as attributes, arrays as lists - and logs it on two timelines: ``cpi`` (sequence) and ``sim``
 (simulated time from the header stamp, seconds).
@@ -11,7 +11,12 @@ Entities (the default blueprint `default_blueprint` lays them out in four column
 * ``scene/*``      BS, target, DL/UL users, Eve grid (static, from the config), actual Eve
                     (the grid index of Eve's DD map; its Observation position), metres, x-y.
 * ``antennas/*``   Tx/Rx regions C_t, C_r of the design in force (Boxes2D), Tx/Rx antenna
-                    positions per pulse (MAState), the design's trajectories (LineStrips2D).
+                    positions per pulse (MAState), the design's trajectories (LineStrips2D); with a
+                    world that moves the antennas (docs/model.md §11) ``antennas/world_{tx,rx}``:
+                    where they really were, per pulse (/maisac/world/ma_state), beside the design's.
+* ``world``        the world the signals go through next to the design's model, key by key
+                    (TextDocument, markdown; static, from the config); ``scene/target_world`` and
+                    ``scene/clutter`` where the world's target and scatterers are, when they differ.
 * ``maps/bs``, ``maps/eve``, ``maps/eve_direct``  DD map per CPI (``eve_direct``: the
                     reference-channel Eve's, DDMap.reference 'direct', docs/model.md §9):
                     ``power_db`` (Tensor, 10 log10 of the linear power, delay x Doppler) and
@@ -46,6 +51,7 @@ import numpy as np
 
 from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES
+from maisac_ros.graph import topics
 from maisac_ros.model.geometry import regions_for
 from maisac_ros.resources import project_root
 from maisac_ros.storage.atomic import temporary_sibling
@@ -59,6 +65,7 @@ __all__ = [
     'map_image',
     'outcome_code',
     'view_bag',
+    'world_table',
 ]
 
 _log = logging.getLogger(__name__)
@@ -70,6 +77,7 @@ APP_ID = 'maisac_ros'
 C_BS, C_TARGET, C_DL, C_UL = (80, 160, 255), (255, 80, 80), (80, 220, 120), (230, 200, 60)
 C_GRID, C_EVE, C_TX, C_RX = (170, 170, 170), (200, 60, 220), (255, 140, 0), (0, 190, 255)
 C_TRUE, C_DUMMY = (255, 60, 60), (255, 255, 255)
+C_WORLD_TX, C_WORLD_RX, C_CLUTTER = (150, 75, 0), (0, 95, 140), (140, 140, 100)  # the world's: darker
 DETECTOR_COLOURS = [
     (255, 255, 0),
     (255, 120, 0),
@@ -105,6 +113,43 @@ def map_image(power: np.ndarray) -> np.ndarray:
     return _viridis((np.maximum(db, DB_FLOOR) - DB_FLOOR) / -DB_FLOOR)[::-1]
 
 
+def world_table(config: Config) -> str:
+    """Markdown: each key of the world (docs/model.md §11) as the design's model has it and as the
+    world has it, the impaired keys in bold. The world's Eve points (``eve_positions``) move only
+    the Monte Carlo's Eve; the graph's Eve is the channel node's parameter."""
+    w, sc = config.world, config.scenario
+    on = set(w.impairments)
+
+    def vec(v: np.ndarray) -> str:
+        return '[' + ', '.join(f'{x:g}' for x in np.asarray(v, float)) + ']'
+
+    moved = [
+        f'port grid {w.port_pitch_m * 1e3:g} mm' if w.port_pitch_m > 0 else '',
+        f'bias σ {w.position_bias_m * 1e3:g} mm per CPI' if w.position_bias_m > 0 else '',
+        f'jitter σ {w.position_jitter_m * 1e3:g} mm per pulse' if w.position_jitter_m > 0 else '',
+    ]
+    amplitude = {0: 'steady', 1: 'Swerling 1 (per CPI)', 2: 'Swerling 2 (per pulse)'}
+    rician = not math.isinf(w.rician_k_db)
+    rows = [  # (key, the design's model, the world, impaired)
+        ('antenna positions', "the design's", ', '.join(m for m in moved if m) or "the design's", w.moves_antennas),
+        ('channels (CSI)', 'as believed', f'h + {w.csi_error:g} |h| n' if w.csi_error > 0 else 'as believed',
+         'csi_error' in on),
+        ('target [m]', vec(sc.target_m), vec(sc.target_m + w.target_offset_m), 'target_offset_m' in on),
+        ('target amplitude', 'steady', amplitude[w.swerling], 'swerling' in on),
+        ('clutter', 'none', f'{len(w.clutter)} scatterers' if w.clutter else 'none', 'clutter' in on),
+        ('user links', 'LoS', f'Rician K = {w.rician_k_db:g} dB' if rician else 'LoS', rician),
+        ('residual SI factor', f'{sc.rho_si:g}', f'{sc.rho_si if w.rho_si is None else w.rho_si:g}', 'rho_si' in on),
+        ("Eve's carrier offset [Hz]", '0', f'{w.eve_cfo_hz:g}', 'eve_cfo_hz' in on),
+        ("Eve's phase noise [rad/pulse]", '0', f'{w.eve_phase_noise_rad:g}', 'eve_phase_noise_rad' in on),
+        ("Monte Carlo's Eve points", 'the grid', 'the grid' if w.eve_positions.kind == 'grid' else w.eve_positions.text,
+         w.eve_positions.kind != 'grid'),
+    ]  # fmt: skip
+    head = "is the design model (the paper's ideal world)" if w.ideal else 'differs in: ' + ', '.join(w.impairments)
+    lines = ['**The world** ' + head, '', '| | design model | world |', '|---|---|---|']
+    lines += [f'| {f"**{key}**" if impaired else key} | {design} | {world} |' for key, design, world, impaired in rows]
+    return '\n'.join(lines) + '\n'
+
+
 def _arr(values: Any, dtype=float) -> np.ndarray:
     return np.asarray(list(values) if isinstance(values, (list, tuple)) else values, dtype=dtype)
 
@@ -138,7 +183,8 @@ def make_recording(application_id: str = APP_ID, recording_id: str | None = None
 
 
 def default_blueprint():
-    """Four columns: scene + antennas | BS map + Eve map | decisions | link + optimiser."""
+    """Four columns: scene + antennas + the world | BS map + Eve maps | decisions | link + optimiser;
+    the time panel on the ``cpi`` timeline, following the latest CPI."""
     import rerun.blueprint as rrb
 
     return rrb.Blueprint(
@@ -146,6 +192,8 @@ def default_blueprint():
             rrb.Vertical(
                 rrb.Spatial2DView(name='Scene (BS, target, users, Eve) [m]', origin='/scene'),
                 rrb.Spatial2DView(name='Movable antennas per pulse [m]', origin='/antennas'),
+                rrb.TextDocumentView(name='World vs design model', origin='/world'),
+                row_shares=[1.0, 1.0, 0.45],
             ),
             rrb.Vertical(
                 rrb.Spatial2DView(
@@ -187,6 +235,9 @@ def default_blueprint():
             ),
             column_shares=[1.0, 1.0, 1.0, 1.0],
         ),
+        # the data is on the cpi and sim timelines: open on cpi at its latest CPI (the viewer's own
+        # default, log_time, would show the scene and the maps empty until one picks a timeline)
+        rrb.TimePanel(timeline='cpi', play_state='following', state='collapsed'),
         collapse_panels=True,
     )
 
@@ -311,6 +362,31 @@ class RerunLogger:
             static=True,
         )
         self._spatial('scene/eve_grid', rr.Points2D(sc.eve_grid_m[:, :2], radii=0.12, colors=C_GRID), static=True)
+        world = self.config.world
+        log('world', rr.TextDocument(world_table(self.config), media_type=rr.MediaType.MARKDOWN), static=True)
+        if 'target_offset_m' in world.impairments:
+            self._spatial(
+                'scene/target_world',
+                rr.Points2D(
+                    (sc.target_m + world.target_offset_m)[None, :2],
+                    radii=0.25,
+                    colors=C_TARGET,
+                    labels='target (world)',
+                    show_labels=True,
+                ),
+                static=True,
+            )
+        if world.clutter:
+            self._spatial(
+                'scene/clutter',
+                rr.Points2D(
+                    np.array([s.position_m[:2] for s in world.clutter]),
+                    radii=0.2,
+                    colors=C_CLUTTER,
+                    labels=[f'clutter {i}' for i in range(len(world.clutter))],
+                ),
+                static=True,
+            )
         n_d, n_f = sc.delay_bins.size, sc.doppler_bins_hz.size
         tick = (200, 200, 200)
         for observer in ('bs', 'eve', 'eve_direct'):
@@ -345,9 +421,12 @@ class RerunLogger:
 
     # --- dispatch -------------------------------------------------------------------------
 
-    def log_message(self, msg_type: str, msg: Any) -> bool:
-        """Log one message; returns False (and counts it as ignored) for types not shown."""
+    def log_message(self, msg_type: str, msg: Any, topic: str = '') -> bool:
+        """Log one message (``topic`` where it came from: the world's MAStates are shown apart from
+        the design's); returns False (and counts it as ignored) for types not shown."""
         name = _type_name(msg_type)
+        if name == 'MAState' and topic == topics.WORLD_MA_STATE:
+            name = 'world_MAState'
         handler = getattr(self, f'_on_{name}', None)
         if handler is None:
             self.stats.ignored += 1
@@ -436,6 +515,17 @@ class RerunLogger:
         tx = _arr(msg.tx_positions_m).reshape(-1, 3)
         rx = _arr(msg.rx_positions_m).reshape(-1, 3)
         self._log_antennas(tx, rx)
+
+    def _on_world_MAState(self, msg: Any) -> None:
+        """The world's antenna positions of a pulse (docs/model.md §11), beside the design's."""
+        self._time(int(msg.cpi), _stamp_s(msg))
+        rr = self.rr
+        for key, values, colour in (('tx', msg.tx_positions_m, C_WORLD_TX), ('rx', msg.rx_positions_m, C_WORLD_RX)):
+            xy = _arr(values).reshape(-1, 3)[:, :2]
+            self._spatial(
+                f'antennas/world_{key}',
+                rr.Points2D(xy, radii=0.0009, colors=colour, labels=[f'{key[0]}{i} (world)' for i in range(len(xy))]),
+            )
 
     def _log_antennas(self, tx: np.ndarray, rx: np.ndarray) -> None:
         rr = self.rr
@@ -592,8 +682,8 @@ def view_bag(
             yield m.topic, m.msg_type, m.data
 
     try:
-        for _topic, msg_type, msg in one_run(counted(messages), selection):
-            logger.log_message(msg_type, msg)
+        for topic, msg_type, msg in one_run(counted(messages), selection):
+            logger.log_message(msg_type, msg, topic)
     except BaseException:
         rec.disconnect()
         if partial is not None:

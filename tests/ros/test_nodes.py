@@ -53,7 +53,7 @@ from maisac_ros.model.scene import SceneMotion
 from maisac_ros.resources import project_root
 from maisac_ros.ros import convert
 from maisac_ros.ros.qos import COLLECTOR_QOS, DESIGN_QOS, PULSE_QOS, READY_QOS
-from maisac_ros.simulation.cpi import simulate_cpi, transmit_cpi
+from maisac_ros.simulation.cpi import cpi_world, simulate_cpi, transmit_cpi
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 from maisac_ros.storage.design_file import save_design
 from maisac_ros.storage.runs import parse_ready
@@ -96,11 +96,13 @@ def fixed_design(tmp_path_factory):
 class Probe:
     """The test's own node: collects the graph's outputs; announces itself on /maisac/ready."""
 
-    def __init__(self, context, detectors=('paper',), pulses: bool = False):
+    def __init__(self, context, detectors=('paper',), pulses: bool = False, world_states: bool = False):
         self.node = rclpy.create_node(PROBE, context=context)
         self.executor = EventsExecutor(context=context)
         self.executor.add_node(self.node)
-        self.got: dict[str, list] = {k: [] for k in ('status', 'bs_map', 'bs_det', 'link', 'design', 'pulse', 'ready')}
+        self.got: dict[str, list] = {
+            k: [] for k in ('status', 'bs_map', 'bs_det', 'link', 'design', 'pulse', 'ready', 'world_state')
+        }
         n = self.node
         subs = []
         for d in detectors:
@@ -133,6 +135,10 @@ class Probe:
                     COLLECTOR_QOS,
                     raw=True,
                 )
+            )
+        if world_states:  # the world's antenna positions (a world that moves them: the channel publishes)
+            subs.append(
+                n.create_subscription(MAState, topics.WORLD_MA_STATE, self.got['world_state'].append, COLLECTOR_QOS)
             )
         self.subs = subs
         self.ready_pub = n.create_publisher(String, topics.READY, READY_QOS)
@@ -376,13 +382,14 @@ def test_lockstep_graph_equals_core_in_an_impaired_world(tmp_path, rclpy_context
     """The channel node reads the world from the same config: with jitter, bias, CSI error, Rician
     links, Swerling 2, clutter, a target offset, the world's rho_SI and Eve's CFO and phase noise
     on, every node's maps and decisions equal `simulate_cpi`'s (1e-9) - the code Eve's, the
-    reference-channel Eve's (her direct path through the world's jittered Tx array) and the BS's."""
+    reference-channel Eve's (her direct path through the world's jittered Tx array) and the BS's;
+    and the world's antenna positions it publishes per pulse are the world's of `cpi_world` (1e-12)."""
     world = load_config(overrides=load_yaml(WORLD))
     assert len(world.world.impairments) >= 10 and world.sha256 == CONFIG.sha256
     design = moving_design(CONFIG)
     path = save_design(tmp_path / 'moving.npz', design)
     n_cpis, seed, eve_index, detectors = 3, 5, 9, ['paper', 'paper_direct']
-    probe = Probe(rclpy_context, detectors)
+    probe = Probe(rclpy_context, detectors, world_states=True)
     launcher, _ = _graph(
         tmp_path,
         n_cpis=n_cpis,
@@ -397,8 +404,12 @@ def test_lockstep_graph_equals_core_in_an_impaired_world(tmp_path, rclpy_context
     try:
         launcher.start()
         probe.spin(
-            lambda: all(
-                len(probe.got[k]) >= n_cpis for k in ('map/paper', 'det/paper', 'map/paper_direct', 'bs_map', 'bs_det')
+            lambda: (
+                all(
+                    len(probe.got[k]) >= n_cpis
+                    for k in ('map/paper', 'det/paper', 'map/paper_direct', 'bs_map', 'bs_det')
+                )
+                and len(probe.got['world_state']) >= n_cpis * L
             ),
             60,
             launcher,
@@ -429,6 +440,16 @@ def test_lockstep_graph_equals_core_in_an_impaired_world(tmp_path, rclpy_context
                 assert (bs_dets[k].outcome == 'true') == ref.bs_detected
                 np.testing.assert_allclose(bs_dets[k].threshold, ref.bs_threshold, rtol=1e-9)
                 assert not np.allclose(bs, ideal.bs_map, rtol=1e-3)
+    states = {(m.cpi, m.pulse): m for m in probe.got['world_state']}
+    assert sorted(states) == [(k, l) for k in range(n_cpis) for l in range(L)]
+    for k in range(n_cpis):
+        real = cpi_world(design.p_tx, design.p_rx, world, eve_m[None], seed, k)
+        for l in range(L):
+            m = states[(k, l)]
+            np.testing.assert_allclose(np.reshape(m.tx_positions_m, (-1, 3)), real.p_tx[0, l], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(np.reshape(m.rx_positions_m, (-1, 3)), real.p_rx[0, l], rtol=0, atol=1e-12)
+            assert m.design_id == probe.got['design'][-1][1].design_id
+        assert np.abs(real.p_tx[0] - design.p_tx).max() > 1e-4  # the world's, not the design's
     log = (tmp_path / 'run').rglob('channel*')
     text = ''.join(p.read_text(errors='replace') for p in log if p.is_file())
     assert 'world: ' in text and 'position_jitter_m=0.001' in text, text[-2000:]
