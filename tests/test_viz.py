@@ -269,7 +269,7 @@ def test_world_beside_the_design_in_the_view(tmp_path):
     assert 'is the design model' in ideal and '**' not in ideal.split('\n', 1)[1]
     config = load_config(overrides={'world.position_jitter_m': 0.001, 'world.target_offset_m': [0.2, -0.1, 0.0]})
     table = world_table(config)
-    assert 'differs in: target_offset_m, position_jitter_m' in table
+    assert '(of the config this view loaded) differs in: target_offset_m, position_jitter_m' in table
     assert "| **antenna positions** | the design's | jitter σ 1 mm per pulse |" in table
     sc = config.scenario
     target = ', '.join(f'{v:g}' for v in sc.target_m + [0.2, -0.1, 0.0])
@@ -299,3 +299,33 @@ def test_world_beside_the_design_in_the_view(tmp_path):
         [(cpi, cols)] = [r for r in rrd[path] if 'Points2D:positions' in r[1]]
         assert cpi == 0
         np.testing.assert_allclose(cols['Points2D:positions'], want[:, :2], rtol=1e-6)
+
+
+def test_view_warns_when_the_bag_has_a_world_its_config_does_not(tmp_path, capsys):
+    """A bag with the world's antenna states viewed with a config whose world does not move the
+    antennas: one warning line (its world panel is not the run's); with the run's world: none."""
+    from maisac_msgs.msg import MAState
+    from rclpy.serialization import serialize_message
+
+    from maisac_ros.commands.main import main
+    from maisac_ros.config import load_config
+    from maisac_ros.graph import topics
+    from maisac_ros.ros.convert import header, positions_to_seq
+    from maisac_ros.storage.writer import BagWriter
+
+    sc = load_config().scenario
+    bag = tmp_path / 'world.mcap'
+    with BagWriter(bag) as w:
+        w.register_topic(topics.WORLD_MA_STATE, 'maisac_msgs/msg/MAState')
+        for l in range(3):
+            tx, rx = positions_to_seq(np.zeros((sc.n_tx, 3))), positions_to_seq(np.zeros((sc.n_rx, 3)))
+            msg = MAState(header=header(l * sc.pri_s), cpi=0, pulse=l, tx_positions_m=tx, rx_positions_m=rx)
+            w.write(topics.WORLD_MA_STATE, serialize_message(msg), 1_000_000 * (l + 1))
+    assert main(['view', str(bag), '-o', str(tmp_path / 'a.rrd'), '--quiet']) == 0
+    out = capsys.readouterr().out
+    assert "warning: the bag holds the world's antenna positions (3 states on /maisac/world/ma_state)" in out
+    args = ['--set', 'world.position_jitter_m=0.001', 'view', str(bag), '-o', str(tmp_path / 'b.rrd'), '--quiet']
+    assert main(args) == 0
+    assert 'warning' not in capsys.readouterr().out
+    rows = read_rrd(tmp_path / 'b.rrd')['/antennas/world_tx']
+    assert sorted(c for c, cols in rows if 'Points2D:positions' in cols) == [0, 0, 0]

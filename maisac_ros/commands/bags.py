@@ -218,6 +218,12 @@ def cmd_view(args: argparse.Namespace) -> int:
         if bar is not None:
             bar.close()
     print(view_summary(stats.summary(), shown(bag)))
+    if stats.world_states and not config.world.moves_antennas:
+        print(
+            f"maisac view: warning: the bag holds the world's antenna positions ({stats.world_states} states on "
+            "/maisac/world/ma_state) but the loaded config's world does not move the antennas: its 'World vs "
+            "design model' panel is not the run's; give view the run's --config / --set world.KEY=VALUE"
+        )
     if stats.other_runs:
         from maisac_ros.storage.runs import RunSelection
 

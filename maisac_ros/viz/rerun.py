@@ -145,7 +145,12 @@ def world_table(config: Config) -> str:
          w.eve_positions.kind != 'grid'),
     ]  # fmt: skip
     head = "is the design model (the paper's ideal world)" if w.ideal else 'differs in: ' + ', '.join(w.impairments)
-    lines = ['**The world** ' + head, '', '| | design model | world |', '|---|---|---|']
+    lines = [
+        '**The world** (of the config this view loaded) ' + head,
+        '',
+        '| | design model | world |',
+        '|---|---|---|',
+    ]
     lines += [f'| {f"**{key}**" if impaired else key} | {design} | {world} |' for key, design, world, impaired in rows]
     return '\n'.join(lines) + '\n'
 
@@ -252,6 +257,7 @@ class VizStats:
     cpis: set[int] = field(default_factory=set)
     maps: dict[str, set[int]] = field(default_factory=dict)  # 'bs' / 'eve' -> CPIs
     detections: dict[str, set[int]] = field(default_factory=dict)  # detector -> CPIs
+    world_states: int = 0  # the world's antenna states shown (/maisac/world/ma_state)
     run_id: str | None = None  # the bag's run shown (storage/runs.py)
     other_runs: dict[str, int] = field(default_factory=dict)  # runs of the bag not shown -> messages
 
@@ -264,6 +270,7 @@ class VizStats:
             'per_type': dict(self.per_type),
             'cpis': len(self.cpis),
             'maps': {k: len(v) for k, v in self.maps.items()},
+            'world_states': self.world_states,
             'detections': {k: len(v) for k, v in self.detections.items()},
         }
 
@@ -519,13 +526,10 @@ class RerunLogger:
     def _on_world_MAState(self, msg: Any) -> None:
         """The world's antenna positions of a pulse (docs/model.md §11), beside the design's."""
         self._time(int(msg.cpi), _stamp_s(msg))
-        rr = self.rr
+        self.stats.world_states += 1
         for key, values, colour in (('tx', msg.tx_positions_m, C_WORLD_TX), ('rx', msg.rx_positions_m, C_WORLD_RX)):
-            xy = _arr(values).reshape(-1, 3)[:, :2]
-            self._spatial(
-                f'antennas/world_{key}',
-                rr.Points2D(xy, radii=0.0009, colors=colour, labels=[f'{key[0]}{i} (world)' for i in range(len(xy))]),
-            )
+            xy = _arr(values).reshape(-1, 3)[:, :2]  # no labels: the design's antennas beside them have them
+            self._spatial(f'antennas/world_{key}', self.rr.Points2D(xy, radii=0.0009, colors=colour))
 
     def _log_antennas(self, tx: np.ndarray, rx: np.ndarray) -> None:
         rr = self.rr
