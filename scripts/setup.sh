@@ -24,4 +24,5 @@ if ! "$venv/bin/python" -c 'import maisac_ros' 2>/dev/null || [ ! -x "$venv/bin/
   echo "[setup] installing maisac_ros (editable)"
   "$venv/bin/python" -m pip install -q --disable-pip-version-check --no-deps --no-build-isolation -e "$root"
 fi
+bash "$root/scripts/setup_browser.sh"
 echo "[setup] ready: $venv"
