@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -32,6 +33,14 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(('127.0.0.1', 0))
         return int(s.getsockname()[1])
+
+
+def _group_alive(pgid: int) -> bool:
+    try:
+        os.killpg(pgid, 0)
+    except ProcessLookupError:
+        return False
+    return True
 
 
 def colourful_share(image: np.ndarray) -> float:
@@ -67,6 +76,7 @@ def test_the_web_viewer_shows_the_maps_of_a_recorded_run(tmp_path):
         + [str(rrd)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
+        start_new_session=True,  # the `rerun` script starts the viewer binary: stop them as a group
     )
     shot = tmp_path / 'view.png'
     shares: list[tuple[float, float]] = []
@@ -101,8 +111,17 @@ def test_the_web_viewer_shows_the_maps_of_a_recorded_run(tmp_path):
                     break
             browser.close()
     finally:
-        server.terminate()
-        server.wait(10)
+        os.killpg(server.pid, signal.SIGTERM)
+        try:
+            server.wait(10)
+        except subprocess.TimeoutExpired:
+            os.killpg(server.pid, signal.SIGKILL)
+            server.wait(10)
+        # nothing of the server outlives the test (its binary is a child of the script)
+        deadline = time.monotonic() + 10
+        while _group_alive(server.pid) and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert not _group_alive(server.pid), 'the rerun web viewer outlived the test'
     assert shares, f'the page gave no screenshot within {PAINT_TIMEOUT_S:g} s'
     assert min(shares[-1]) > 0.1, f'map panels not drawn (colourful share BS, Eve per look): {shares}'
     # the rest of the window is not all colour (the test can fail the other way: a map is a few
