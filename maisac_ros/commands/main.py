@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     'maisac_ros.commands.bags',
     'maisac_ros.commands.emulator',
     'maisac_ros.commands.sweep',
+    'maisac_ros.commands.robustness',
     'maisac_ros.commands.inspection',
 )
 

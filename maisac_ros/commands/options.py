@@ -162,6 +162,16 @@ def existing_file(text: str) -> Path:
     return path
 
 
+def existing_dir(text: str) -> Path:
+    """An argument type: an existing, readable folder; its absolute path."""
+    path = absolute_path(text)
+    if not path.is_dir():
+        raise _invalid('an existing folder', text)
+    if not os.access(path, os.R_OK | os.X_OK):
+        raise _invalid('a readable folder', text)
+    return path
+
+
 def existing_bag(text: str) -> Path:
     """An argument type: an existing bag, an MCAP file or a rosbag2 bag folder (metadata.yaml +
     .mcap files, as ``ros2 bag`` takes it; checked by `maisac_ros.storage.reader.check_bag`);

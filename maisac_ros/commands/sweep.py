@@ -5,7 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 
-from maisac_ros.commands.options import config_from_args, output_dir, parse_overrides, positive_int
+from maisac_ros.commands.options import (
+    check_output_file,
+    config_from_args,
+    existing_dir,
+    image_file,
+    output_dir,
+    parse_overrides,
+    positive_int,
+)
 from maisac_ros.model.design import SCHEMES
 from maisac_ros.studies.executor import execution_spec
 from maisac_ros.studies.sweep import parse_grid, parse_schemes, parse_seeds, plan_sweep, prepare_out_dir, run_sweep
@@ -52,6 +60,33 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_sweep)
 
+    p = sub.add_parser(
+        'plot-sweep',
+        help="a sweep's (or robustness study's) table as a figure: mean ± se over seeds",
+        description='Each --y quantity against the --x column, one line per value of --hue, averaged over '
+        "the seeds (mean ± se: their spread, at least the trials' noise). Every other swept column must take "
+        'one value: choose it with --where. Writes the figure and, beside it, a CSV of what it draws.',
+    )
+    p.add_argument('folder', type=existing_dir, metavar='DIR', help='a sweep or robustness output folder')
+    p.add_argument('--x', required=True, metavar='KEY', help='the column on the x axis (e.g. rho, strength)')
+    p.add_argument(
+        '--y',
+        required=True,
+        metavar='KEY,...',
+        help='the quantities, comma-separated (e.g. p_eve_dummy,p_eve_true,p_bs_detect); one panel each',
+    )
+    p.add_argument('--hue', default='scheme', metavar='KEY', help='one line per value of this column (none: one)')
+    p.add_argument(
+        '--where',
+        action='append',
+        metavar='KEY=VALUE',
+        help='keep the rows with this value (e.g. impairment=csi_error); repeatable',
+    )
+    p.add_argument(
+        '-o', '--output', type=image_file, default=None, metavar='FILE', help='the figure (default DIR/plot_<x>.png)'
+    )
+    p.set_defaults(func=cmd_plot_sweep)
+
 
 def cmd_sweep(args: argparse.Namespace) -> int:
     config = config_from_args(args)
@@ -91,4 +126,17 @@ def cmd_sweep(args: argparse.Namespace) -> int:
             + (', ...' if len(infeasible) > 5 else '')
         )
     print(f'results: {out / "results.json"}, {out / "results.csv"}')
+    return 0
+
+
+def cmd_plot_sweep(args: argparse.Namespace) -> int:
+    from maisac_ros.studies.sweep_plot import load_sweep_table, parse_where, plot_sweep, sweep_curves
+
+    ys = [y.strip() for y in args.y.split(',') if y.strip()]
+    hue = None if args.hue == 'none' else args.hue
+    where = parse_where(args.where or [])
+    out = args.output or check_output_file(args.folder / f'plot_{args.x.replace("/", "_")}.png', '--output')
+    sweep_curves(load_sweep_table(args.folder), args.x, ys, hue, where)  # every name checked before a file is written
+    image, table, curves = plot_sweep(args.folder, args.x, ys, out, hue, where)
+    print(f'{len(curves)} points ({len({r["hue"] for r in curves})} lines): {image}, {table}')
     return 0
