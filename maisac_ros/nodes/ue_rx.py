@@ -21,25 +21,25 @@ from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import Design as DesignMsg
-from maisac_msgs.msg import DlReference, LinkReport, Observation
+from maisac_msgs.msg import DlReference, LinkReport
 from rclpy.serialization import deserialize_message
 
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
+from maisac_ros.graph.params import cpi_assembly_params
 from maisac_ros.model.design import Design
-from maisac_ros.ros import topics
-from maisac_ros.ros.codec import (
+from maisac_ros.ros.convert import header
+from maisac_ros.ros.node import EmulatorNode, run_node
+from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
+from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
-    MalformedMessage,
+    cpi_end_stamp,
     decode_observation,
     decode_observation_scalar,
     peek_cpi,
     peek_design,
 )
-from maisac_ros.ros.convert import cpi_end_stamp, header, msg_to_complex, msg_to_design
-from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
-from maisac_ros.ros.node import EmulatorNode, run_node
-from maisac_ros.ros.params import cpi_assembly_params
-from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS, REPORT_WRITER_QOS
-from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
+from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg
 
 PARAMS = (*cpi_assembly_params('a message'),)
 KEPT_DESIGNS = 64  # designs remembered by id (free timing: CPIs in flight use older ones)
@@ -61,10 +61,10 @@ class UeRx(EmulatorNode):
         self.positions: dict[tuple[int, int], np.ndarray] = {}  # (cpi, user) -> where its observations say it is
         self.kept_positions = 4 * sc.k_dl * (self.params.max_open_cpis + 1)
         self.gains: dict[tuple[str, bytes], np.ndarray] = {}  # (design_id, positions) -> dl_stream_gains
-        self.pub = self.create_publisher(LinkReport, topics.LINK_REPORT, REPORT_WRITER_QOS)
-        sub_ref = self.create_subscription(DlReference, topics.DL_REFERENCE, self.on_reference, PULSE_QOS)
-        sub_o = self.create_subscription(Observation, topics.OBS_UE, self.on_obs, PULSE_QOS, raw=True)
-        self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
+        self.pub = self.publisher(topics.LINK_REPORT)
+        sub_ref = self.subscription(topics.DL_REFERENCE, self.on_reference)
+        sub_o = self.subscription(topics.OBS_UE, self.on_obs, raw=True)
+        self.subscription(topics.DESIGN, self.on_design, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub_ref, sub_o])
 
@@ -76,7 +76,7 @@ class UeRx(EmulatorNode):
             return  # the same design again (lockstep)
         try:
             msg = deserialize_message(buf, DesignMsg)
-            design = msg_to_design(msg, self.config)
+            design = design_from_msg(msg, self.config)
             sinr = np.asarray(design.metrics.get('sinr_dl', []), float)
         except (ValueError, TypeError) as err:
             self.dropped('Design', err)
@@ -95,7 +95,7 @@ class UeRx(EmulatorNode):
             return
         sc = self.config.scenario
         try:
-            s = msg_to_complex(msg.symbols, (sc.n_pulses, sc.k_dl), 'DlReference.symbols')
+            s = complex_from_msg(msg.symbols, (sc.n_pulses, sc.k_dl), 'DlReference.symbols')
         except MalformedMessage as err:
             self.dropped('DlReference', err)
             self._handle(self.assembler.malformed(int(msg.cpi)))
