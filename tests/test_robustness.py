@@ -199,6 +199,8 @@ def test_impairment_worlds_and_their_ideal_points():
     for imp in IMPAIRMENTS.values():
         assert imp.grid[0] == imp.ideal and list(imp.grid) == sorted(set(imp.grid))
         assert world_config(cfg, imp, imp.ideal).world.ideal, imp.name
+        # one ideal world, computed once per design: its hash is the config's own
+        assert world_config(cfg, imp, imp.ideal).world_sha256 == cfg.world_sha256, imp.name
         assert not world_config(cfg, imp, imp.grid[1]).world.ideal, imp.name
     across = world_config(cfg, IMPAIRMENTS['target_cross'], 0.2).world.target_offset_m
     along = world_config(cfg, IMPAIRMENTS['target_range'], 2.0).world.target_offset_m
@@ -267,6 +269,10 @@ def test_cli_runs_resumes_and_prints_the_time(tmp_path, capsys):
         (['--strengths', 'position_jitter=-0.001'], ['--strengths position_jitter', '[0, 0.05] m']),
         (['--strengths', 'swerling=3'], ['--strengths swerling', '0,1,2', "'3'"]),
         (['--strengths', 'rician=1'], ['--strengths rician', '[0, 0.99]']),
+        # K < 0: a scattered share f = 1 / (K + 1) above 1
+        (['--strengths', 'rician=1.5'], ['--strengths rician', '[0, 0.99]', "'1.5'"]),
+        (['--strengths', 'port_pitch=-0.001'], ['--strengths port_pitch', '[0, 0.05] m']),
+        (['--impairments', 'csi_error,nosuch'], ['--impairments', 'distinct names out of', "'csi_error,nosuch'"]),
         (['--strengths', 'csi_error=0.1,0.1'], ['distinct']),
         (['--impairments', 'csi_error', '--strengths', 'clutter=1'], ['an impairment of --impairments']),
         (['--schemes', 'b1,b2'], ['--schemes', 'proposed']),
@@ -283,6 +289,27 @@ def test_cli_bad_input_is_one_line_before_any_work(tmp_path, capsys, args, needl
     lines = err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith('maisac robustness: error:'), err
     assert 'Traceback' not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    'setting,needles',
+    [
+        ('world.position_jitter_m=-0.001', ['world.position_jitter_m', '[0, 1]', '-0.001']),
+        ('world.port_pitch_m=-0.002', ['world.port_pitch_m', '[0, 1]']),
+        ('world.swerling=3', ['world.swerling', '0|1|2', '3']),
+        ('world.rician_k_db=high', ['world.rician_k_db', 'inf']),
+    ],
+)
+def test_cli_bad_background_world_is_one_line_before_any_work(tmp_path, capsys, setting, needles):
+    """The config's own world (``--set`` before the verb) is checked before the designs start."""
+    out = tmp_path / 'never'
+    code, _stdout, err = run(capsys, '--set', setting, 'robustness', '--out', str(out))
+    assert code == 2
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith('maisac robustness: error:'), err
     for needle in needles:
         assert needle in lines[0], lines[0]
     assert not out.exists()

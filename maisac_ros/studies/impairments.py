@@ -126,7 +126,8 @@ def _target_offset(along: bool) -> Callable[[float, Config], dict[str, Any]]:
         target = np.asarray(config.scenario.target_m, dtype=float)
         u = np.array([target[0], target[1], 0.0]) / math.hypot(target[0], target[1])
         direction = u if along else np.array([-u[1], u[0], 0.0])
-        return {'world.target_offset_m': (s * direction).tolist()}
+        # + 0.0: no -0.0 at s = 0 (it would hash as another world than the ideal one)
+        return {'world.target_offset_m': (s * direction + 0.0).tolist()}
 
     return to_world
 
