@@ -1,1 +1,1 @@
-"""Pictures: static matplotlib figures (`figures`) and rerun recordings (`rerun`)."""
+"""Pictures: static matplotlib figures (`figures`, `curves`) and rerun recordings (`rerun`)."""
