@@ -1,10 +1,12 @@
-"""`maisac reproduce` on a reduced budget: files, record keys, parallel jobs, reuse on re-run."""
+"""`maisac reproduce` on a reduced budget, its designs on a local Dask cluster (2 jobs): files, record
+keys, each record's probabilities against the Monte Carlo of its design, reuse on re-run."""
 
 import json
 
 import pytest
 
 from maisac_ros.config import load_config
+from maisac_ros.simulation.monte_carlo import monte_carlo
 from maisac_ros.storage.design_file import load_design
 from maisac_ros.studies.reproduce import RESULT_KEYS, reproduce
 
@@ -34,11 +36,13 @@ def test_outputs_and_records(run):
     header = (out / 'results.csv').read_text().splitlines()[0].split(',')
     assert header == list(RESULT_KEYS)
     for rec in records:
-        for key in ('p_eve_true', 'p_eve_dummy', 'p_eve_other', 'p_eve_none'):
-            assert 0 <= rec[key] <= 1 and rec[key + '_se'] >= 0
-        assert abs(sum(rec[k] for k in ('p_eve_true', 'p_eve_dummy', 'p_eve_other', 'p_eve_none')) - 1) < 1e-12
         d = load_design(out / rec['design'], config)
         assert d.scheme == rec['scheme'] and d.rho == rec['rho'] and d.config_sha256 == config.sha256
+        # the record's probabilities and standard errors are the Monte Carlo of its design, here
+        want = monte_carlo(d, config, trials_per_point=4).probabilities()
+        for key in ('p_eve_true', 'p_eve_dummy', 'p_eve_other', 'p_eve_none', 'p_bs_detect'):
+            assert (rec[key], rec[key + '_se']) == (want[key], want[key + '_se']), (rec['scheme'], rec['rho'], key)
+        assert abs(sum(rec[k] for k in ('p_eve_true', 'p_eve_dummy', 'p_eve_other', 'p_eve_none')) - 1) < 1e-12
     for name in ('fig2.png', 'fig3a.png', 'fig3b.png'):
         assert (out / name).read_bytes()[:8] == b'\x89PNG\r\n\x1a\n'
 

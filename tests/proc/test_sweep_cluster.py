@@ -1,5 +1,7 @@
 """Sweeps on Dask: serial == local cluster == external scheduler + 2 workers, byte for byte; a worker
-killed mid-task loses and duplicates nothing; `reproduce` on the external scheduler.
+killed mid-task loses and duplicates nothing; `reproduce` on the external scheduler; `maisac sweep`
+as a user types it (a local cluster) shows each task's grid values and says which designs are
+infeasible.
 
 The external cluster is the venv's own `dask scheduler` and `dask worker` commands, started here as
 subprocesses on 127.0.0.1 and torn down after.
@@ -17,8 +19,6 @@ import pytest
 from maisac_ros.config import load_config
 from maisac_ros.studies.executor import ExecutionSpec, SubprocessCluster
 from maisac_ros.studies.sweep import SweepStore, parse_grid, plan_sweep, run_sweep
-
-pytestmark = pytest.mark.slow
 
 SMALL = {
     'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 1, 'bcp': 1},
@@ -165,3 +165,31 @@ def test_an_external_cluster_with_dask_defaults_gets_a_hint(tmp_path, caplog):
         "`DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False DASK_DISTRIBUTED__ADMIN__TICK__INTERVAL='1s' "
         'dask worker ...`'
     ], hints
+
+
+def test_progress_shows_the_grid_values_and_infeasible_designs_are_said(tmp_path, capsys):
+    """Issue 18: the progress showed scheme, rho and seed but not the grid point's values, and an
+    infeasible design passed without a word. B1 at rho = 0.5 (seed 42) has SINR_BS 3.56 < 4."""
+    from maisac_ros.commands.main import main
+    from maisac_ros.studies.sweep import task_label
+
+    code = main(
+        ['--set', 'evaluation.trials_per_point=2', 'sweep', '--out', str(tmp_path / 'sw'), '--grid',
+         'scenario.p_sen=0.2,0.25', '--grid', 'rho=0.2,0.5', '--schemes', 'b1', '--quiet']
+    )  # fmt: skip
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    rows = json.loads((tmp_path / 'sw' / 'results.json').read_text())
+    bad = [r for r in rows if not r['feasible']]
+    assert bad and len(bad) < len(rows)
+    warnings = [line for line in err.splitlines() if line.startswith('maisac sweep: warning: infeasible design')]
+    assert len(warnings) == len(bad)
+    for r in bad:
+        label = f'b1 rho={r["rho"]:g} seed=42 scenario.p_sen={r["scenario.p_sen"]:g}'
+        assert any(f'({label}): SINR_BS ' in w and w.endswith('its row has feasible=False') for w in warnings), warnings
+    assert f'{len(bad)} of {len(rows)} designs are infeasible (feasible=False in the table): b1 rho=0.5' in out
+    cfg = load_config(overrides={'scenario.p_sen': 0.25})
+    from maisac_ros.studies.sweep import GridAxis, plan_sweep
+
+    plan = plan_sweep(cfg, [GridAxis('scenario.p_sen', (0.25,)), GridAxis('rho', (0.5,))], (7,), ('b2',))
+    assert task_label(plan.tasks[0]) == 'b2 rho=0.5 seed=7 scenario.p_sen=0.25'

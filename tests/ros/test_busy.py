@@ -30,8 +30,6 @@ import pytest
 
 from maisac_ros.resources import project_root
 
-pytestmark = pytest.mark.ros
-
 STARTS_GRAPH = (
     'starts the graph as separate processes: start-up and CPI rate depend on the load of a shared 2-core machine'
 )

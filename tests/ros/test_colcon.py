@@ -14,8 +14,6 @@ import pytest
 from maisac_ros.resources import project_root
 from maisac_ros.ros.graph import GRAPH_NODES, TOOL_NODES
 
-pytestmark = pytest.mark.ros
-
 NODES = [node.name for node in GRAPH_NODES + TOOL_NODES]  # every node of maisac_ros/ros/graph.py
 COLCON = Path(sys.executable).parent / 'colcon'
 

@@ -12,8 +12,6 @@ import pytest
 
 from maisac_ros.commands.main import main
 
-pytestmark = pytest.mark.ros
-
 MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 
 

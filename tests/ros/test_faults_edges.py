@@ -37,8 +37,6 @@ import pytest
 from maisac_ros.config import load_config
 from maisac_ros.resources import project_root
 
-pytestmark = pytest.mark.ros
-
 MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
 STARTS_GRAPH = (
@@ -175,7 +173,7 @@ def test_a_config_file_with_one_key_reaches_every_node(ros_env, tmp_path):
 @pytest.mark.timing_sensitive(reason='discovery of the replaying process by the listener on a shared 2-core machine')
 def test_replay_of_a_rosbag2_bag_folder(ros_env, tmp_path):
     from maisac_ros.storage.reader import bag_topics
-    from tests.rosbag2_folders import write_rosbag2_folder
+    from tests.helpers.rosbag2_folders import write_rosbag2_folder
 
     folder = tmp_path / 'bag'
     write_rosbag2_folder(OLD_BAG, folder, parts=2)

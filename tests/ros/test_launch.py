@@ -27,8 +27,6 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.resources import project_root
 from maisac_ros.ros.launcher import STOP_TIMEOUT_S, GraphOptions, ProcessSpec, build_graph, plan_cpu_affinity
 
-pytestmark = pytest.mark.ros
-
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '

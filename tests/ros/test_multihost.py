@@ -37,8 +37,6 @@ from maisac_ros.ros.environment import ros_environment
 from maisac_ros.storage.ledger import report_path
 from maisac_ros.storage.reader import decode_bag, read_bag
 
-pytestmark = pytest.mark.ros
-
 HERE = Path(__file__).resolve().parent
 MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 COUNTER = [sys.executable, str(HERE / 'packet_counter.py')]

@@ -48,8 +48,6 @@ from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
 from maisac_ros.storage.design_file import save_design
 from maisac_ros.storage.runs import parse_ready
 
-pytestmark = pytest.mark.ros
-
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
@@ -422,7 +420,6 @@ def test_gradient_optimizer_replans_every_cpi_feasibly(tmp_path, rclpy_context):
         assert report['feasible'], (k, {c: v for c, v in report['violations'].items() if v})
 
 
-@pytest.mark.slow
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_optimizer_full_ao_first_design(tmp_path, rclpy_context):
     """The default first design: the full AO of the proposed scheme, published before CPI 0."""

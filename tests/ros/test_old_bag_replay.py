@@ -28,8 +28,6 @@ from maisac_ros.storage.msg_definitions import MsgDefinitions
 from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag
 from maisac_ros.storage.schemas import ros2msg_schema_text
 
-pytestmark = pytest.mark.ros
-
 OLD_BAGS = [project_root() / 'tests' / 'data' / name for name in ('bag_before_layout.mcap', 'bag_before_run_id.mcap')]
 N_CPIS = 3
 old_bags = pytest.mark.parametrize('old_bag', OLD_BAGS, ids=lambda p: p.stem)

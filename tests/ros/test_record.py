@@ -15,12 +15,9 @@ import numpy as np
 import pytest
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: synthetic_run
-from test_league import EVE_ACTUAL, synthetic_run
-
 from maisac_ros.resources import project_root
+from tests.helpers.synthetic_run import EVE_ACTUAL, synthetic_run
 
-pytestmark = pytest.mark.ros
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '

@@ -13,8 +13,6 @@ import pytest
 
 from maisac_ros.resources import project_root
 
-pytestmark = pytest.mark.ros
-
 T0 = 1_700_000_000_000_000_000
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (

@@ -15,8 +15,6 @@ import pytest
 
 from maisac_ros.resources import project_root
 
-pytestmark = pytest.mark.ros
-
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '

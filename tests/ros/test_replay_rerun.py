@@ -7,18 +7,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # tests/: synthetic_run, read_rrd
-from test_league import EVE_ACTUAL, synthetic_run
-from test_viz import read_rrd
-
 from maisac_ros.resources import project_root
-
-pytestmark = pytest.mark.ros
-
+from tests.helpers.rrd import read_rrd
+from tests.helpers.synthetic_run import EVE_ACTUAL, synthetic_run
 
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (

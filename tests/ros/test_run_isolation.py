@@ -35,8 +35,6 @@ from maisac_ros.simulation.cpi import simulate_cpi, transmit_cpi
 from maisac_ros.storage.reader import read_bag
 from maisac_ros.storage.runs import parse_ready
 
-pytestmark = pytest.mark.ros
-
 STARTS_NODES = (
     'starts nodes as separate processes: discovery of late joiners on a loaded 2-core machine can '
     "exceed the test's wait"

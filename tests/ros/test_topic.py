@@ -15,8 +15,6 @@ import pytest
 
 from maisac_ros.ros.introspection import RateMeter, message_text
 
-pytestmark = pytest.mark.ros
-
 MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 RATE_HZ = 40.0
 

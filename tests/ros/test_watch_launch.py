@@ -1,7 +1,7 @@
 """`maisac launch` you can watch (real processes): on a terminal one refreshing progress line
 (CPIs, rate, losses, the latest decisions) that ends before the summary table; without one a
 log line every ``--progress-every`` CPIs. (Stalls: tests/ros/test_faults.py; the logic:
-tests/test_watch.py.)"""
+tests/unit/test_watch.py.)"""
 
 from __future__ import annotations
 
@@ -14,8 +14,6 @@ import sys
 import pytest
 
 from maisac_ros.resources import project_root
-
-pytestmark = pytest.mark.ros
 
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '

@@ -1,6 +1,6 @@
 """`maisac bag info | view | league` take a rosbag2 bag folder (metadata.yaml + .mcap files, in
 the order of its relative_file_paths), as ``ros2 bag`` does (issue 18; before: 'must be an
-existing file'). The folder is written by the `rosbags` library (tests/rosbag2_folders.py), and
+existing file'). The folder is written by the `rosbags` library (tests/helpers/rosbag2_folders.py), and
 read back by rosbags' own reader as a check of the folder; every figure equals the one of the
 single MCAP file it was made from. A folder of .mcap files without metadata.yaml is one line."""
 
@@ -14,7 +14,7 @@ from maisac_ros.commands.main import main
 from maisac_ros.resources import project_root
 from maisac_ros.storage.bag_info import bag_info
 from maisac_ros.storage.reader import bag_files, bag_topics, read_bag
-from tests.rosbag2_folders import write_rosbag2_folder
+from tests.helpers.rosbag2_folders import write_rosbag2_folder
 
 SOURCE = project_root() / 'tests' / 'data' / 'bag_before_run_id.mcap'
 

@@ -87,16 +87,6 @@ def test_unfinalised_bag_is_described_from_its_complete_chunks(tmp_path):
     assert 'NOT finalised' in text and 'maisac recover killed.mcap -o FIXED.mcap' in text
 
 
-def test_a_maisac_run(tmp_path):
-    from test_league import synthetic_run
-
-    run = synthetic_run(tmp_path / 'run.mcap', n_cpi=2)
-    info = bag_info(run.bag)
-    assert {t.topic: t.count for t in info.topics} == run.counts
-    assert all(t.msg_type.startswith(('maisac_msgs/msg/', 'std_msgs/msg/')) for t in info.topics)
-    assert info.profile == 'ros2' and info.compression == {'zstd': info.chunks}
-
-
 def test_not_a_bag(tmp_path):
     for name, data in (('empty.mcap', b''), ('other.mcap', b'PK\x03\x04 a zip file')):
         (tmp_path / name).write_bytes(data)

@@ -16,14 +16,6 @@ import math
 
 import numpy as np
 import pytest
-from test_ddmap import (
-    STRESSED,
-    _paper_signals,
-    _translated_design,
-    _z_scores,
-    random_dynamic_design,
-)
-from test_metrics import FIELDS_SCALAR, reference_surrogates
 
 from maisac_ros.config import load_config
 from maisac_ros.model import channels as ch
@@ -33,6 +25,9 @@ from maisac_ros.model.design import Design, analyse, initial_design
 from maisac_ros.model.signals import probing_code, pulse_channels, synthesize_cpi
 from maisac_ros.model.surrogates import dl_sinr
 from maisac_ros.simulation.monte_carlo import monte_carlo
+from tests.helpers.designs import STRESSED, random_dynamic_design, translated_design
+from tests.helpers.paper_loops import FIELDS_SCALAR, paper_signals, reference_surrogates
+from tests.helpers.stats import z_scores
 
 
 def _config(mode='cyclic', state='rx', receiver='aware', **extra):
@@ -122,13 +117,13 @@ def test_aware_expected_map_matches_mean_of_noisy_maps(mode, state, extra):
     expected = expected_map(model, kernel, noise=True)
     sig = synthesize_cpi(w, p_tx, p_rx, code, sc, sc.eve_grid_m[:1], np.random.default_rng(2024), n_real=N_REAL)
     maps = bs_sampled_reference(code, p_tx, cfg).map(sig.y_bs_comb)  # (T, 7, 7)
-    z = _z_scores(maps, expected)
+    z = z_scores(maps, expected)
     assert np.all(np.abs(z) <= 4.0), np.abs(z).max()  # as test_ddmap's BS check: each of the 49 bins within 4 SE
     # power of the test: the noise-free map is rejected on every bin (beyond the 4 SE accepted above,
     # with a margin; the true bin, the least noisy, sits near 6 SE), the matched receiver's map by far
-    assert np.abs(_z_scores(maps, expected_map(model, kernel, noise=False))).min() > 5
+    assert np.abs(z_scores(maps, expected_map(model, kernel, noise=False))).min() > 5
     matched = expected_map(bs_map_model(pulse_channels(p_tx, p_rx, sc), w, sc, 'matched'), kernel, noise=True)
-    assert np.abs(_z_scores(maps, matched)).max() > 8
+    assert np.abs(z_scores(maps, matched)).max() > 8
 
 
 def _impulse_expected_map(w, p_tx, p_rx, code, sc, noise):
@@ -147,7 +142,7 @@ def _impulse_expected_map(w, p_tx, p_rx, code, sc, noise):
         for j in range(J):
             x_ul[t, l, j] = 1.0
             t += 1
-    y, _, _ = _paper_signals(w, p_tx, p_rx, code, s_dl, x_ul, sc, sc.eve_grid_m[:1])
+    y, _, _ = paper_signals(w, p_tx, p_rx, code, s_dl, x_ul, sc, sc.eve_grid_m[:1])
     ybar = _combine(y, p_rx, sc)
     g = loop_reference(p_tx, sc)
     a = np.stack([loop_map(ybar[i], g, code, sc) for i in range(T)])
@@ -223,7 +218,7 @@ def test_aware_receiver_undoes_a_translation_along_u(mode):
     1250 Hz (test_ddmap), the aware BS removes the phase and, without SI, sees the static map."""
     cfg = _config(mode, **{'scenario.rho_si': 0.0})
     sc = cfg.scenario
-    w, p_tx, static_tx, p_rx = _translated_design(cfg)
+    w, p_tx, static_tx, p_rx = translated_design(cfg)
     kernel = DDKernel.build(probing_code(sc), sc)
     matched_cfg = _config(mode, receiver='matched', **{'scenario.rho_si': 0.0})
     moving = analyse(w, p_tx, p_rx, cfg, kernel).bs_map

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 from pathlib import Path
 
@@ -195,26 +193,6 @@ def test_design_breaking_1a_is_evaluated_and_reported(tmp_path, capsys, design_f
     r = json.loads(out_json.read_text())
     assert len(r['violations']['1a']) == 16 and r['feasible'] is False
     assert all('tx antenna(s) (0,)' in v for v in r['violations']['1a'])
-
-
-def test_console_script(tmp_path):
-    exe = Path(sys.executable).parent / 'maisac'
-    if not exe.is_file():
-        pytest.skip('console script not installed in this environment')
-    path = tmp_path / 'cs.npz'
-    done = subprocess.run(
-        [str(exe), 'init-design', '--rho', '0.3', '-o', str(path)], capture_output=True, text=True, timeout=120
-    )
-    assert done.returncode == 0, done.stderr
-    assert path.is_file()
-    done = subprocess.run([str(exe), 'evaluate', str(path)], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 0 and 'SINR_BS' in done.stdout
-    corrupt = tmp_path / 'corrupt.npz'
-    corrupt.write_bytes(b'\x00' * 64)
-    done = subprocess.run([str(exe), 'evaluate', str(corrupt)], capture_output=True, text=True, timeout=120)
-    assert done.returncode == 2
-    assert len(done.stderr.strip().splitlines()) == 1 and 'Traceback' not in done.stderr
-    assert 'corrupt.npz' in done.stderr
 
 
 def test_bad_bs_receiver_exits_2(capsys, design_file):

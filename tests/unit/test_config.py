@@ -193,13 +193,12 @@ def test_extends_cycle_is_a_clear_error(tmp_path):
         load_config(a)
 
 
-def test_a_config_file_holds_only_the_keys_it_changes(tmp_path):
+def test_a_config_file_holds_only_the_keys_it_changes(tmp_path, monkeypatch, capsys):
     """Issue 18: a file with one key, used from a folder outside the project, is laid over the
     shipped config/paper.yaml (before: `scenario.wavelength_m: must be present`); `extends:
     paper.yaml` finds the shipped file from any folder (before: `paper.yaml: No such file or
     directory`). Both are the same config, with the hash of `--set` of that key."""
-    import subprocess
-    import sys
+    from maisac_ros.commands.main import main
 
     only = tmp_path / 'only.yaml'
     only.write_text('scenario:\n  p_sen: 0.3\n')
@@ -215,15 +214,12 @@ def test_a_config_file_holds_only_the_keys_it_changes(tmp_path):
     empty.write_text('# nothing changed\n')
     assert load_config(empty).sha256 == load_config().sha256
     # the CLI, from that folder, with the path as typed
-    for name in ('only.yaml', 'extends.yaml'):
-        r = subprocess.run(
-            [sys.executable, '-m', 'maisac_ros.commands.main', '--config', name, 'init-design', '--rho', '0.5',
-             '-o', 'd.npz'],
-            cwd=tmp_path, capture_output=True, text=True, timeout=120,
-        )  # fmt: skip
-        assert r.returncode == 0, r.stderr
-        from maisac_ros.storage.design_file import load_design
+    from maisac_ros.storage.design_file import load_design
 
+    monkeypatch.chdir(tmp_path)
+    for name in ('only.yaml', 'extends.yaml'):
+        (tmp_path / 'd.npz').unlink(missing_ok=True)
+        assert main(['--config', name, 'init-design', '--rho', '0.5', '-o', 'd.npz']) == 0, capsys.readouterr().err
         assert load_design(tmp_path / 'd.npz').config_sha256 == want.sha256
     # a base that is neither beside the file nor shipped, and a typo: one line naming it
     bad = tmp_path / 'bad.yaml'

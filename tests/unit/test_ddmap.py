@@ -14,38 +14,19 @@ import pytest
 from maisac_ros.config import load_config
 from maisac_ros.model import channels as ch
 from maisac_ros.model.ddmap import DDKernel, SampledMapReference, dd_map, expected_map, region_masks
-from maisac_ros.model.design import initial_design, matched_beamformer
-from maisac_ros.model.geometry import check_constraints, random_static_layout, regions_for
+from maisac_ros.model.design import initial_design
+from maisac_ros.model.geometry import random_static_layout, regions_for
 from maisac_ros.model.signals import bs_observation, eve_observation, probing_code, propagate, synthesize_cpi
-
-STRESSED = {'scenario.rho_si': 0.2, 'scenario.ul_power': [2e-3, 1e-3], 'scenario.noise_power': 1e-2}
+from tests.helpers.designs import STRESSED, random_dynamic_design, translated_design
+from tests.helpers.paper_loops import paper_signals
+from tests.helpers.stats import z_scores
 
 
 def _config(mode='cyclic', state='rx', **extra):
     return load_config(overrides={'scenario.signals_before_cpi': mode, 'scenario.echo_tx_state': state, **extra})
 
 
-def random_dynamic_design(cfg, seed, rho=0.5, step_m=2e-3):
-    """Random W at full power and a random walk of small per-pulse moves from a feasible static layout."""
-    sc = cfg.scenario
-    rng = np.random.default_rng(seed)
-    p_tx, p_rx = random_static_layout(cfg, regions_for(rho, cfg.geometry), rng)
-    walks = []
-    for p in (p_tx, p_rx):
-        steps = rng.uniform(-step_m, step_m, p.shape)
-        steps[..., 2] = 0.0
-        steps[0] = 0.0
-        walks.append(p + np.cumsum(steps, axis=0))
-    w = rng.standard_normal((sc.n_tx, sc.k_dl)) + 1j * rng.standard_normal((sc.n_tx, sc.k_dl))
-    w *= np.sqrt(sc.p_max - sc.p_sen) / np.linalg.norm(w)
-    return w, walks[0], walks[1]
-
-
 # ----------------------------------------------------------------------------- (a) closed form vs Monte Carlo
-def _z_scores(samples, expected):
-    n = samples.shape[0]
-    se = samples.std(axis=0, ddof=1) / np.sqrt(n)
-    return (samples.mean(axis=0) - expected) / se
 
 
 def _agrees(z):
@@ -90,89 +71,21 @@ def test_expected_map_matches_mean_of_noisy_maps(mode, state, extra):
     sig = synthesize_cpi(w, p_tx, p_rx, code, sc, eve, np.random.default_rng(2024), n_real=N_REAL)
     maps_bs = dd_map(sig.y_bs_comb, code, sc)  # (T, 7, 7)
     maps_eve = dd_map(sig.z_eve, code, sc)  # (T, 16, 7, 7)
-    z_bs, z_eve = _z_scores(maps_bs, exp_bs), _z_scores(maps_eve, exp_eve)
+    z_bs, z_eve = z_scores(maps_bs, exp_bs), z_scores(maps_eve, exp_eve)
     assert _agrees([z_bs, z_eve]), (np.abs(z_bs).max(), np.abs(z_eve).max(), np.mean(np.abs(z_eve) > 3))
     assert np.all(np.abs(z_bs) <= 4.0), np.abs(z_bs).max()  # the BS's 49 bins: every one within 4 SE
 
     # power of the test: dropping the sigma^2 term is rejected on every bin of every map
-    assert np.abs(_z_scores(maps_eve, expected_map(eve_model, kernel, noise=False))).min() > 6
-    assert np.abs(_z_scores(maps_bs, expected_map(bs_model, kernel, noise=False))).min() > 6
+    assert np.abs(z_scores(maps_eve, expected_map(eve_model, kernel, noise=False))).min() > 6
+    assert np.abs(z_scores(maps_bs, expected_map(bs_model, kernel, noise=False))).min() > 6
     if extra:
         # ... and so is treating the echo and SI copies of a DL symbol as independent (no coherent cross term)
         no_cross = expected_map(replace(bs_model, sym_direct=None), kernel, noise=True)
         no_cross = no_cross + sc.p_sen * (np.sum(np.abs(bs_model.sym_direct) ** 2, axis=-2) @ kernel.ref_power)[:, None]
-        assert np.abs(_z_scores(maps_bs, no_cross)).max() > 8
+        assert np.abs(z_scores(maps_bs, no_cross)).max() > 8
 
 
 # ----------------------------------------------------------------------------- synthesis vs the paper's equations
-def _paper_signals(w, p_tx, p_rx, code, s_dl, x_ul, sc, eve):
-    """Noise-free y[l] (BS), z_E[l] and y_k[l] by scalar loops over eqs. (1), (4), the BS and Eve models."""
-    L, N, M = sc.n_pulses, sc.n_tx, sc.n_rx
-    lam, l0, f_d = sc.wavelength_m, sc.true_bin[0], sc.true_bin[1]
-    u = np.asarray(sc.target_m) / math.dist(sc.target_m, (0, 0, 0))
-    s_sen = [math.sqrt(sc.p_sen / N)] * N
-
-    def x_at(t, m):
-        if m < 0:
-            if sc.signals_before_cpi == 'zero':
-                return [0j] * N
-            m %= L
-        return [sum(w[n, k] * s_dl[t, m, k] for k in range(sc.k_dl)) + s_sen[n] * code[m] for n in range(N)]
-
-    def a(p):
-        return [cmath.exp(-2j * math.pi / lam * float(u @ p[n])) for n in range(p.shape[0])]
-
-    def pg(a_, b_):
-        d = math.dist(a_, b_)
-        return math.sqrt(sc.beta0) * d ** (-sc.path_loss_exponent / 2) * cmath.exp(-2j * math.pi * d / lam)
-
-    d_bt = math.dist(sc.target_m, (0, 0, 0))
-    alpha = sc.target_reflection * sc.beta0 * d_bt**-sc.path_loss_exponent * cmath.exp(-4j * math.pi * d_bt / lam)
-    T = s_dl.shape[0]
-    y = np.zeros((T, L, M), complex)
-    z = np.zeros((T, eve.shape[0], L), complex)
-    y_ue = np.zeros((T, L, sc.k_dl), complex)
-    for t in range(T):
-        for l in range(L):
-            x_now, x_del = x_at(t, l), x_at(t, l - l0)
-            st = l if sc.echo_tx_state == 'rx' else (l - l0) % L
-            a_t, a_r = a(p_tx[st]), a(p_rx[l])
-            at_h_x = sum(a_t[n].conjugate() * x_del[n] for n in range(N))
-            dop = cmath.exp(2j * math.pi * f_d * l * sc.pri_s)
-            for i in range(M):
-                ul = sum(
-                    math.sqrt(sc.ul_power[j])
-                    * sc.alpha_ul[j]
-                    * cmath.exp(2j * math.pi / lam * math.dist(p_rx[l, i], sc.ul_users_m[j]))
-                    * x_ul[t, l, j]
-                    for j in range(sc.k_ul)
-                )
-                si = sum(
-                    sc.rho_si * cmath.exp(-2j * math.pi / lam * math.dist(p_tx[l, n], p_rx[l, i])) * x_now[n]
-                    for n in range(N)
-                )
-                y[t, l, i] = ul + alpha * dop * a_r[i] * at_h_x + si
-            for r in range(eve.shape[0]):
-                d_te = math.dist(eve[r], sc.target_m)
-                h_te = (
-                    sc.target_reflection
-                    * sc.beta0
-                    * (d_bt * d_te) ** (-sc.path_loss_exponent / 2)
-                    * cmath.exp(-2j * math.pi * (d_bt + d_te) / lam)
-                )
-                z[t, r, l] = dop * h_te * at_h_x + sum(
-                    math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], eve[r]) * x_ul[t, l, j] for j in range(sc.k_ul)
-                )
-            for k in range(sc.k_dl):
-                h = [
-                    sc.alpha_dl[k] * cmath.exp(2j * math.pi / lam * math.dist(p_tx[l, n], sc.dl_users_m[k]))
-                    for n in range(N)
-                ]
-                y_ue[t, l, k] = sum(h[n].conjugate() * x_now[n] for n in range(N)) + sum(
-                    math.sqrt(sc.ul_power[j]) * pg(sc.ul_users_m[j], sc.dl_users_m[k]) * x_ul[t, l, j]
-                    for j in range(sc.k_ul)
-                )
-    return y, z, y_ue
 
 
 @pytest.mark.parametrize('mode, state', [('cyclic', 'rx'), ('zero', 'rx'), ('cyclic', 'tx'), ('zero', 'tx')])
@@ -183,7 +96,7 @@ def test_synthesis_follows_the_papers_per_pulse_equations(mode, state):
     code = probing_code(sc)
     eve = sc.eve_grid_m[[0, 7, 15]]
     sig = synthesize_cpi(w, p_tx, p_rx, code, sc, eve, np.random.default_rng(1), n_real=2, noise=False)
-    y, z, y_ue = _paper_signals(w, p_tx, p_rx, code, sig.s_dl, sig.x_ul, sc, eve)
+    y, z, y_ue = paper_signals(w, p_tx, p_rx, code, sig.s_dl, sig.x_ul, sc, eve)
     np.testing.assert_allclose(sig.y_bs, y, rtol=0, atol=1e-12)
     np.testing.assert_allclose(sig.z_eve, z, rtol=0, atol=1e-13)
     np.testing.assert_allclose(sig.y_ue, y_ue, rtol=0, atol=1e-12)
@@ -286,28 +199,13 @@ def test_static_sensing_only_peaks_on_the_true_bin(seed):
 
 
 # ----------------------------------------------------------------------------- (d) motion along u -> Doppler
-def _translated_design(cfg):
-    """Tx on a 3x2 grid (30 mm) in the middle of C_t translated along u by lambda * 1250 Hz * T_r per
-    pulse; Rx static on a grid in C_r; W matched to the mean DL channels."""
-    sc = cfg.scenario
-    reg = regions_for(0.5, cfg.geometry)
-    u = ch.unit_vector(sc.target_m)
-    step = sc.wavelength_m * 1250.0 * sc.pri_s  # 1.25 mm per pulse
-    grid = np.array([[x, y, 0.0] for x in (-0.03, 0.0, 0.03) for y in (-0.015, 0.015)])
-    start_tx = reg.tx.center_m + grid - 7.5 * step * u
-    l = np.arange(sc.n_pulses)[:, None, None]
-    p_tx = start_tx[None] + l * step * u
-    p_rx = np.repeat((reg.rx.center_m + grid)[None], sc.n_pulses, axis=0)
-    static_tx = np.repeat(start_tx[None], sc.n_pulses, axis=0)
-    assert check_constraints(p_tx, p_rx, reg, cfg.geometry) == []
-    return matched_beamformer(p_tx, cfg), p_tx, static_tx, p_rx
 
 
 @pytest.mark.parametrize('mode', ['cyclic', 'zero'])
 def test_translation_along_u_moves_the_peak_to_1250_hz(mode):
     cfg = _config(mode)
     sc = cfg.scenario
-    w, p_tx, _, p_rx = _translated_design(cfg)
+    w, p_tx, _, p_rx = translated_design(cfg)
     kernel = DDKernel.build(probing_code(sc), sc)
     target = (list(sc.delay_bins).index(5), list(sc.doppler_bins_hz).index(1250.0))
     eve = expected_map(eve_observation(w, p_tx, sc.eve_grid_m, sc), kernel)
@@ -322,7 +220,7 @@ def test_translation_is_an_exact_doppler_shift_of_the_static_map(mode):
     (which the motion changes too) the BS map is shifted exactly as well."""
     cfg = _config(mode, **{'scenario.rho_si': 0.0})
     sc = cfg.scenario
-    w, p_tx, static_tx, p_rx = _translated_design(cfg)
+    w, p_tx, static_tx, p_rx = translated_design(cfg)
     kernel = DDKernel.build(probing_code(sc), sc)
     for f_map in (
         lambda p: expected_map(eve_observation(w, p, sc.eve_grid_m, sc), kernel, noise=True),
@@ -415,10 +313,10 @@ def test_every_bin_within_3_se_on_the_shipped_scenario():
     kernel = DDKernel.build(d.code, sc)
     eve = sc.eve_grid_m[:1]
     sig = synthesize_cpi(d.w, d.p_tx, d.p_rx, d.code, sc, eve, np.random.default_rng(cfg.evaluation.seed), n_real=2000)
-    z_bs = _z_scores(
+    z_bs = z_scores(
         dd_map(sig.y_bs_comb, d.code, sc), expected_map(bs_observation(d.w, d.p_tx, d.p_rx, sc), kernel, noise=True)
     )
-    z_eve = _z_scores(
+    z_eve = z_scores(
         dd_map(sig.z_eve, d.code, sc), expected_map(eve_observation(d.w, d.p_tx, eve, sc), kernel, noise=True)
     )
     assert np.all(np.abs(z_bs) < 3) and np.all(np.abs(z_eve) < 3), (np.abs(z_bs).max(), np.abs(z_eve).max())

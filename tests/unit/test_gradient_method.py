@@ -12,9 +12,8 @@ from maisac_ros.commands.main import main
 from maisac_ros.config import load_config
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import analyse, design_report, initial_design
-from maisac_ros.model.geometry import check_constraints, regions_for
+from maisac_ros.model.geometry import regions_for
 from maisac_ros.model.scene import SceneMotion
-from maisac_ros.model.surrogates import dl_sinr
 from maisac_ros.optim.gradient_method import DesignProblem, GradientSettings, StageObjective, replan, solve_stage
 from maisac_ros.optim.lbfgs import minimize_box
 from maisac_ros.optim.optimizer import optimize
@@ -23,6 +22,7 @@ from maisac_ros.optim.stages import better, preserve_floors, stage_spec
 from maisac_ros.optim.warm import WarmBudget, WarmReplanner
 from maisac_ros.resources import project_root
 from maisac_ros.storage.design_file import load_design
+from tests.helpers.feasible import assert_feasible
 
 GRADIENT = {'optimizer.method': 'gradient'}
 # reduced budgets keep the suite fast; the stage logic is the same as with the shipped ones
@@ -38,16 +38,6 @@ def designed():
     """A gradient design (shipped budgets) - the start of the replan tests."""
     config = load_config(overrides=GRADIENT)
     return config, optimize(config, 'proposed', 0.5)
-
-
-def assert_feasible(d, config):
-    """Every constraint from scratch: geometry, power, SINR_BS, every SINR_DL."""
-    sc, sen = config.scenario, config.sensing
-    assert check_constraints(d.p_tx, d.p_rx, regions_for(d.rho, config.geometry), config.geometry) == []
-    assert np.sum(np.abs(d.w) ** 2) + sc.p_sen <= sc.p_max * (1 + 1e-9)
-    sur = analyse(d.w, d.p_tx, d.p_rx, config, DDKernel.build(d.code, sc)).surrogates
-    assert sur.sinr_bs_true >= sen.sinr_bs_min
-    assert np.all(dl_sinr(d.w, d.p_tx, sc) >= sen.sinr_dl_min)
 
 
 def moving_start(config, seed=3, power=1.3):
@@ -154,7 +144,10 @@ def test_gradient_cli_writes_feasible_designs(tmp_path, scheme):
         assert not np.array_equal(d.p_tx, init.p_tx)
 
 
-def test_each_stage_returns_a_point_no_worse_than_its_start_under_the_accept_rule():
+def test_each_stage_returns_a_better_point_than_its_start_under_the_accept_rule():
+    """From benchmark 1 (infeasible), each stage's 15 iterations find a point the accept rule
+    prefers to the stage's start (strictly: a solver that returned its start fails), and what the
+    stage reports of it is what the stage's objective gives that point afresh."""
     config = load_config(overrides=SMALL)
     init = initial_design(config, 0.5, 42)  # infeasible: SINR_BS 3.56 < 4
     problem = DesignProblem(config, init.code, 0.5)

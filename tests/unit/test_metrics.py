@@ -10,116 +10,7 @@ import pytest
 
 from maisac_ros.config import load_config
 from maisac_ros.model.surrogates import dl_sinr, map_regions, surrogates, threshold
-
-FIELDS_SCALAR = (
-    's_bs_true',
-    'i_bs_true',
-    'sinr_bs_true',
-    'eta_bs',
-    's_bs_off',
-    'xi_bs',
-    'pi_bs',
-    'theta_bs',
-    'psi_eve',
-    'delta_dom',
-    'delta_thr',
-    'delta_pk',
-    'true_crossing',
-    'v_bs',
-    'v_dl',
-)
-FIELDS_EVE = ('s_eve_true', 's_eve_dummy', 'sinr_eve_true', 'sinr_eve_dummy', 'eta_eve', 's_eve_off')
-
-
-def _cells(center, guard, ring, n_d=7, n_f=7):
-    """Guard / ring / remainder cell lists around a centre, by the docs/model.md §5 rule (no wrap)."""
-    g, r, q = [], [], []
-    for a in range(n_d):
-        for b in range(n_f):
-            da, db = abs(a - center[0]), abs(b - center[1])
-            if da <= guard[0] and db <= guard[1]:
-                g.append((a, b))
-            elif da <= guard[0] + ring[0] and db <= guard[1] + ring[1]:
-                r.append((a, b))
-            else:
-                q.append((a, b))
-    return g, r, q
-
-
-def _mean(values):
-    return sum(values) / len(values)
-
-
-def _pop_std(values):
-    m = _mean(values)
-    return math.sqrt(sum((v - m) ** 2 for v in values) / len(values))
-
-
-def reference_surrogates(bs, eve, sinr_dl, cfg):
-    """Loop implementation of every surrogate from the paper's definitions (one design)."""
-    sc, sen = cfg.scenario, cfg.sensing
-    eps, omega, sigma2, beta = sen.epsilon, sen.omega, sc.noise_power, sen.beta_th
-    t = (list(sc.delay_bins).index(sc.true_bin[0]), list(sc.doppler_bins_hz).index(sc.true_bin[1]))
-    d = (list(sc.delay_bins).index(sc.dummy_bin[0]), list(sc.doppler_bins_hz).index(sc.dummy_bin[1]))
-    gt, lt, qt = _cells(t, sen.guard, sen.ring)
-    gd, ld, qd = _cells(d, sen.guard, sen.ring)
-    every = [(a, b) for a in range(7) for b in range(7)]
-    bs_off = [c for c in every if c not in gt]
-    eve_off = [c for c in every if c not in gt and c not in gd]
-
-    out = {}
-    s_bs = bs[t]
-    i_bs = omega * _mean([bs[c] for c in lt]) + (1 - omega) * _mean([bs[c] for c in qt])
-    out['s_bs_true'], out['i_bs_true'] = s_bs, i_bs
-    out['sinr_bs_true'] = s_bs / (i_bs + sigma2)
-    vals = [bs[c] for c in bs_off]
-    out['eta_bs'] = eta_bs = _mean(vals) + beta * _pop_std(vals)
-    out['s_bs_off'] = s_off = max(vals)
-    out['xi_bs'] = (s_bs - s_off) / (s_bs + s_off + eps)
-    out['pi_bs'] = s_off / (s_bs + eps)
-    out['theta_bs'] = (s_bs - eta_bs) / (eta_bs + eps)
-
-    per = {k: [] for k in FIELDS_EVE}
-    for r in range(eve.shape[0]):
-        m = eve[r]
-        st, sd = m[t], m[d]
-        it = omega * _mean([m[c] for c in lt]) + (1 - omega) * _mean([m[c] for c in qt])
-        idum = omega * _mean([m[c] for c in ld]) + (1 - omega) * _mean([m[c] for c in qd])
-        vals = [m[c] for c in eve_off]
-        per['s_eve_true'].append(st)
-        per['s_eve_dummy'].append(sd)
-        per['sinr_eve_true'].append(st / (it + sigma2))
-        per['sinr_eve_dummy'].append(sd / (idum + sigma2))
-        per['eta_eve'].append(_mean(vals) + beta * _pop_std(vals))
-        per['s_eve_off'].append(max(vals))
-    out.update({k: np.array(v) for k, v in per.items()})
-    n_e = eve.shape[0]
-    out['psi_eve'] = min(per['sinr_eve_dummy'][r] - per['sinr_eve_true'][r] for r in range(n_e))
-    out['delta_dom'] = (
-        sum(
-            (per['s_eve_dummy'][r] - per['s_eve_true'][r]) / (per['s_eve_dummy'][r] + per['s_eve_true'][r] + eps)
-            for r in range(n_e)
-        )
-        / n_e
-    )
-    out['delta_thr'] = (
-        sum((per['s_eve_dummy'][r] - per['eta_eve'][r]) / (per['eta_eve'][r] + eps) for r in range(n_e)) / n_e
-    )
-    out['delta_pk'] = (
-        sum(
-            (per['s_eve_dummy'][r] - per['s_eve_off'][r]) / (per['s_eve_dummy'][r] + per['s_eve_off'][r] + eps)
-            for r in range(n_e)
-        )
-        / n_e
-    )
-    out['true_crossing'] = (
-        sum(max((per['s_eve_true'][r] - per['eta_eve'][r]) / (per['eta_eve'][r] + eps), 0.0) for r in range(n_e)) / n_e
-    )
-    out['v_bs'] = max(sen.sinr_bs_min - out['sinr_bs_true'], 0.0)
-    out['v_dl'] = sum(
-        max(sen.sinr_dl_min[k] - sinr_dl[l, k], 0.0) for l in range(sinr_dl.shape[0]) for k in range(sinr_dl.shape[1])
-    )
-    return out
+from tests.helpers.paper_loops import FIELDS_EVE, FIELDS_SCALAR, mean_of, population_std, reference_surrogates
 
 
 def _random_inputs(rng, batch=()):
@@ -182,7 +73,9 @@ def test_threshold_uses_the_population_std():
     mask = rng.random((7, 7)) < 0.6
     for b in range(4):
         vals = list(maps[b][mask])
-        np.testing.assert_allclose(threshold(maps, mask, 2.0)[b], _mean(vals) + 2.0 * _pop_std(vals), rtol=1e-12)
+        np.testing.assert_allclose(
+            threshold(maps, mask, 2.0)[b], mean_of(vals) + 2.0 * population_std(vals), rtol=1e-12
+        )
         assert not np.isclose(threshold(maps, mask, 2.0)[b], np.mean(vals) + 2.0 * np.std(vals, ddof=1))
 
 

@@ -1,5 +1,5 @@
 """Finding and parsing .msg files (no ROS needed; the comparison with rosidl on every installed
-.msg is in tests/ros/test_codec_from_msg.py)."""
+.msg is in tests/wire/test_codec_from_msg.py)."""
 
 from __future__ import annotations
 

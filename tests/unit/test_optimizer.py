@@ -7,14 +7,11 @@ import pytest
 
 from maisac_ros.commands.main import main
 from maisac_ros.config import load_config
-from maisac_ros.model.ddmap import DDKernel
-from maisac_ros.model.design import analyse, initial_design
-from maisac_ros.model.geometry import check_constraints, regions_for
-from maisac_ros.model.surrogates import dl_sinr
+from maisac_ros.model.design import initial_design
 from maisac_ros.optim.beam import beamspace
 from maisac_ros.optim.optimizer import optimize
 from maisac_ros.optim.stages import better
-from maisac_ros.storage.design_file import load_design
+from tests.helpers.feasible import assert_feasible_from_file
 
 # a reduced budget keeps the suite fast; the stage logic is the same as with Table I's budgets
 SMALL = {
@@ -26,20 +23,6 @@ SMALL = {
 
 def small_config(**extra):
     return load_config(overrides={**SMALL, **extra})
-
-
-def assert_feasible_from_file(path, config):
-    """Check a saved design from scratch: geometry, power, SINR_BS and every SINR_DL."""
-    d = load_design(path, config)
-    sc, sen = config.scenario, config.sensing
-    assert check_constraints(d.p_tx, d.p_rx, regions_for(d.rho, config.geometry), config.geometry) == []
-    assert np.sum(np.abs(d.w) ** 2) + sc.p_sen <= sc.p_max * (1 + 1e-9)
-    sur = analyse(d.w, d.p_tx, d.p_rx, config, DDKernel.build(d.code, sc)).surrogates
-    assert sur.sinr_bs_true >= sen.sinr_bs_min
-    sinr = dl_sinr(d.w, d.p_tx, sc)
-    assert sinr.shape == (sc.n_pulses, sc.k_dl)
-    assert np.all(sinr >= sen.sinr_dl_min)
-    return d
 
 
 @pytest.mark.parametrize('scheme', ['proposed', 'b2', 'b3'])
@@ -58,15 +41,6 @@ def test_optimize_writes_feasible_designs(tmp_path, scheme):
         init = initial_design(config, 0.5, config.optimizer.seed)
         np.testing.assert_array_equal(d.p_tx, init.p_tx)
         np.testing.assert_array_equal(d.p_rx, init.p_rx)
-
-
-@pytest.mark.slow
-def test_full_budget_proposed_design_is_feasible_and_deceives(tmp_path):
-    config = load_config()
-    out = tmp_path / 'proposed.npz'
-    assert main(['optimize', '--rho', '0.5', '-o', str(out), '--quiet']) == 0
-    d = assert_feasible_from_file(out, config)
-    assert d.metrics['psi_eve'] > 0 and d.metrics['delta_dom'] > 0  # Eve's dummy beats her true bin
 
 
 def test_each_stage_never_lowers_its_objective_and_hard_stages_stay_feasible():

@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import shutil
 import sys
-import tomllib
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,11 +11,11 @@ from maisac_ros.config import load_config
 from maisac_ros.detectors.base import OUTCOMES, decide
 from maisac_ros.detectors.cfar import CACFAR, GOCFAR, OSCFAR, ArgmaxDetector
 from maisac_ros.detectors.paper import PaperDetector
-from maisac_ros.detectors.registry import ENTRY_POINT_GROUP, available_detectors, make_detector
+from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.surrogates import map_regions
+from tests.helpers.plugins import EXAMPLE, fake_dist, install_example
 
-EXAMPLE = Path(__file__).resolve().parent.parent / 'examples' / 'custom_detector'
 BUILTINS = {'paper', 'ca_cfar', 'os_cfar', 'go_cfar', 'argmax'}
 
 
@@ -76,21 +72,10 @@ def test_unknown_parameter(config):
 # --- third-party entry points ---------------------------------------------------------------
 
 
-def _fake_dist(root: Path, dist: str, entry_points: dict[str, str]) -> None:
-    info = root / f'{dist}-0.0.dist-info'
-    info.mkdir()
-    (info / 'METADATA').write_text(f'Metadata-Version: 2.1\nName: {dist}\nVersion: 0.0\n')
-    lines = [f'[{ENTRY_POINT_GROUP}]'] + [f'{k} = {v}' for k, v in entry_points.items()]
-    (info / 'entry_points.txt').write_text('\n'.join(lines) + '\n')
-
-
 @pytest.fixture
 def plugin_path(tmp_path, monkeypatch):
     """The example package 'installed' into tmp_path (module + dist-info from its pyproject)."""
-    project = tomllib.loads((EXAMPLE / 'pyproject.toml').read_text())['project']
-    eps = project['entry-points'][ENTRY_POINT_GROUP]
-    shutil.copy(EXAMPLE / 'example_det.py', tmp_path / 'example_det.py')
-    _fake_dist(tmp_path, project['name'].replace('-', '_'), eps)
+    install_example(tmp_path)
     monkeypatch.syspath_prepend(str(tmp_path))
     yield tmp_path
     for mod in [m for m in sys.modules if m.startswith(('example_det', 'other_plugins'))]:
@@ -127,7 +112,7 @@ def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):
         'def broken(config):\n'
         '    return 42\n'
     )
-    _fake_dist(
+    fake_dist(
         plugin_path,
         'other_plugins',
         {
@@ -151,27 +136,3 @@ def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):
     with pytest.raises(ModuleNotFoundError):
         make_detector('missing', config)
     assert type(make_detector('ca_cfar', config)) is CACFAR  # others unaffected
-
-
-def test_example_readme_commands_are_true(plugin_path):
-    """Issue 18: the README's check command imported maisac_ros.detector_registry (gone) and it
-    did not say that `maisac launch --detectors paper <yours>` runs the plug-in. Its `python -c`
-    commands run here (with the example 'installed' as above) and print what the README says."""
-    import re
-    import subprocess
-
-    readme = (EXAMPLE / 'README.md').read_text()
-    commands = re.findall(r'^\.venv/bin/python -c "(.*)"\n# (.*)$', readme, flags=re.M)
-    assert commands, 'no python -c command with its expected output in the README'
-    for code, expected in commands:
-        env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(plugin_path), *sys.path]))
-        r = subprocess.run([sys.executable, '-c', code], env=env, capture_output=True, text=True, timeout=60)
-        assert r.returncode == 0, r.stderr
-        assert r.stdout.strip() == expected.strip()
-    assert (
-        '.venv/bin/maisac launch --cpis 5 --detectors paper peak_to_median -p eve_peak_to_median.ratio_db=8' in readme
-    )
-    assert '--param peak_to_median.ratio_db=8' in readme and '-p ratio_db:=8.0' in readme
-    # the values the README shows are checked against the example's declaration
-    with pytest.raises(MaisacInputError, match=r'peak_to_median.ratio_db: must be a number >= 0 \(got -1\)'):
-        make_detector('peak_to_median', load_config(), ratio_db=-1)

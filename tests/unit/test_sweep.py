@@ -392,31 +392,3 @@ def test_cli_grid_is_checked_before_the_scheduler_and_an_unreachable_scheduler_i
     )
     assert_one_line_error(code, err, '--scheduler', address)
     assert not (tmp_path / 'o' / 'results.json').exists()
-
-
-def test_progress_shows_the_grid_values_and_infeasible_designs_are_said(tmp_path, capsys):
-    """Issue 18: the progress showed scheme, rho and seed but not the grid point's values, and an
-    infeasible design passed without a word. B1 at rho = 0.5 (seed 42) has SINR_BS 3.56 < 4."""
-    from maisac_ros.commands.main import main
-    from maisac_ros.studies.sweep import task_label
-
-    code = main(
-        ['--set', 'evaluation.trials_per_point=2', 'sweep', '--out', str(tmp_path / 'sw'), '--grid',
-         'scenario.p_sen=0.2,0.25', '--grid', 'rho=0.2,0.5', '--schemes', 'b1', '--quiet']
-    )  # fmt: skip
-    out, err = capsys.readouterr()
-    assert code == 0, err
-    rows = json.loads((tmp_path / 'sw' / 'results.json').read_text())
-    bad = [r for r in rows if not r['feasible']]
-    assert bad and len(bad) < len(rows)
-    warnings = [line for line in err.splitlines() if line.startswith('maisac sweep: warning: infeasible design')]
-    assert len(warnings) == len(bad)
-    for r in bad:
-        label = f'b1 rho={r["rho"]:g} seed=42 scenario.p_sen={r["scenario.p_sen"]:g}'
-        assert any(f'({label}): SINR_BS ' in w and w.endswith('its row has feasible=False') for w in warnings), warnings
-    assert f'{len(bad)} of {len(rows)} designs are infeasible (feasible=False in the table): b1 rho=0.5' in out
-    cfg = load_config(overrides={'scenario.p_sen': 0.25})
-    from maisac_ros.studies.sweep import GridAxis, plan_sweep
-
-    plan = plan_sweep(cfg, [GridAxis('scenario.p_sen', (0.25,)), GridAxis('rho', (0.5,))], (7,), ('b2',))
-    assert task_label(plan.tasks[0]) == 'b2 rho=0.5 seed=7 scenario.p_sen=0.25'

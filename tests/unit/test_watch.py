@@ -1,42 +1,18 @@
 """The launcher's watch on a run (maisac_ros/ros/watch.py) without ROS: which node a stall names
-and why, the progress line, /proc states of real processes (one stopped with SIGSTOP), the
-refreshing terminal line, and the bag's account after a run."""
+and why, the progress line, the refreshing terminal line, and the bag's account after a run. (The
+/proc states of a real process stopped with SIGSTOP: tests/proc/test_watch_processes.py.)"""
 
 from __future__ import annotations
 
 import io
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
-
-import pytest
 
 from maisac_ros.commands.emulator import bag_account
-from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings, progress_text, read_process, stall_reason
+from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings, progress_text, stall_reason
+from tests.helpers.progress import CONSUMERS, NOW
+from tests.helpers.progress import progress as _progress
 
 S = WatchSettings(stall_timeout_s=5.0)
-NOW = 1000.0
-CONSUMERS = ['bs_sensing', 'channel', 'eve_paper', 'ue_rx']
-
-
-def _progress(last: dict[str, int], timing='lockstep', started=None, design=None, **extra) -> dict:
-    """A progress file: each consumer's last reported CPI, 6 s ago."""
-    return {
-        'run_id': 'R',
-        'timing': timing,
-        'n_cpis': 20,
-        'consumers': CONSUMERS,
-        'cpis_done': min(last.values()) + 1,
-        'reported': {c: {'cpi': k, 't': NOW - 6.0, 'lost': 0} for c, k in last.items()},
-        'ready': {c: NOW - 30.0 for c in CONSUMERS},
-        'started': None if started is None else {'cpi': started, 't': NOW - 6.0},
-        'design': None if design is None else {'valid_from': design, 't': NOW - 6.5},
-        'written': NOW - 0.2,
-        **extra,
-    }
 
 
 def test_a_stopped_node_is_named_once_the_timeout_has_passed():
@@ -190,48 +166,6 @@ def test_progress_line():
     assert progress_text(starting, None).endswith('waits for them and design 0')
     # held designs are counted in the line
     assert progress_text({**p, 'held': 3}, None) == 'CPI 11 | lost 0 pulses | 3 CPIs with a held design (late replans)'
-
-
-@pytest.fixture
-def stopped_child():
-    proc = subprocess.Popen([sys.executable, '-c', 'import time; time.sleep(60)'])
-    try:
-        yield proc
-    finally:
-        proc.kill()
-        proc.wait()
-
-
-def _state(pid: int, want: str, timeout_s: float = 5.0) -> str:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        sample = read_process(pid)
-        if sample is not None and sample.state == want:
-            return want
-        time.sleep(0.02)
-    return read_process(pid).state
-
-
-def test_watch_reads_proc_states_and_names_a_stopped_process(tmp_path, stopped_child):
-    progress = tmp_path / 'progress.json'
-    progress.write_text(json.dumps(_progress({c: 3 for c in CONSUMERS}, started=4, design=4)))
-    messages: list[str] = []
-    line = StatusLine(io.StringIO(), tty=False)
-    watch = RunWatch(progress, WatchSettings(stall_timeout_s=0.5), line, messages.append)
-    processes = [('channel', stopped_child.pid), ('bs_tx', os.getpid())]
-    t0 = time.monotonic()
-    assert watch.tick(processes, t0) is None
-    os.kill(stopped_child.pid, signal.SIGSTOP)
-    assert _state(stopped_child.pid, 'T') == 'T'
-    assert watch.tick(processes, t0 + 0.1) is None  # stopped just now
-    why = watch.tick(processes, t0 + 0.7)
-    assert why is not None and why.startswith("node 'channel' has been stopped (SIGSTOP or SIGTSTP") and '0.6 s' in why
-    os.kill(stopped_child.pid, signal.SIGCONT)
-    assert _state(stopped_child.pid, 'S') == 'S'
-    progress.write_text(json.dumps(_progress({c: 4 for c in CONSUMERS}, started=5, design=5)))  # it moves on
-    assert watch.tick(processes, t0 + 0.8) is None  # running again: the clock starts over
-    assert 'no progress for 0.6 s' in watch.tick(processes, t0 + 1.4)  # and then nothing more happens
-    assert read_process(2**22 + 12345) is None  # no such process
 
 
 def test_watch_logs_progress_every_n_cpis_and_tells_of_another_run(tmp_path):

@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import os
-import pickle
-import signal
 import struct
-import subprocess
 import sys
 import textwrap
 from pathlib import Path
@@ -23,13 +20,14 @@ from sensor_msgs.msg import Imu  # noqa: E402
 from std_msgs.msg import String  # noqa: E402
 
 from maisac_ros.errors import MaisacInputError  # noqa: E402
+from maisac_ros.resources import project_root  # noqa: E402
 from maisac_ros.storage.qos_metadata import qos_profiles_yaml  # noqa: E402
 from maisac_ros.storage.reader import bag_topics, decode_bag, read_bag  # noqa: E402
 from maisac_ros.storage.recovery import recover_bag  # noqa: E402
 from maisac_ros.storage.schemas import SEPARATOR, ros2msg_schema_text  # noqa: E402
 from maisac_ros.storage.writer import BagWriter  # noqa: E402
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = project_root()
 
 
 def imu(i: int) -> Imu:
@@ -580,62 +578,3 @@ def test_recover_corrupt_chunk_and_rewrite(tmp_path):
     assert [(m.topic, m.data, m.log_time_ns) for m in read_bag(fixed)] == keep
     assert {m.msg_type for m in read_bag(fixed)} == {'std_msgs/msg/String', 'sensor_msgs/msg/Imu'}
     assert bag_topics(fixed)['/chat']['metadata'] == bag_topics(full)['/chat']['metadata']
-
-
-CHILD = """
-import pickle, sys, time
-from maisac_ros.storage.writer import BagWriter
-out, payloads, fast = sys.argv[1], pickle.load(open(sys.argv[2], 'rb')), sys.argv[3] == 'fast'
-w = BagWriter(out, compression='zstd', chunk_size=600, sync_chunks=True, sync_thread=fast)
-w.register_topic('/chat', 'std_msgs/msg/String')
-write = w.message_writer('/chat') if fast else lambda data, t, _: w.write('/chat', data, t)
-i = 0
-while w.chunks_written < 3:
-    write(payloads[i], i, i); i += 1
-for _ in range(2):                        # these stay in the chunk in memory
-    write(payloads[i], i, i); i += 1
-assert w.chunks_written == 3 and w.pending_messages >= 2
-print('READY', w.messages_written, w.chunks_written, i, flush=True)
-time.sleep(60)
-"""
-
-
-@pytest.mark.parametrize('path', ['write', 'fast'])
-def test_recover_after_sigkill(tmp_path, path):
-    payloads = [serialize_message(String(data=f'message number {i:04d} ' + 'x' * 40)) for i in range(200)]
-    pfile = tmp_path / 'payloads.pkl'
-    pfile.write_bytes(pickle.dumps(payloads))
-    out = tmp_path / 'killed.mcap'
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get('PYTHONPATH', '')]))
-    proc = subprocess.Popen(
-        [sys.executable, '-c', CHILD, str(out), str(pfile), path],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    try:
-        line = proc.stdout.readline()
-        if not line.startswith('READY'):
-            proc.wait(timeout=30)
-            pytest.fail(f'writer child failed ({proc.returncode}): {proc.stderr.read()}')
-        _, synced, chunks, written = line.split()
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=10)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-        proc.stdout.close()
-        proc.stderr.close()
-    assert proc.returncode == -signal.SIGKILL
-    synced, chunks, written = int(synced), int(chunks), int(written)
-    assert 0 < synced < written
-    msgs, report = recover_bag(out)
-    assert [m.data for m in msgs] == payloads[:synced]
-    assert [m.log_time_ns for m in msgs] == list(range(synced))
-    assert {(m.topic, m.msg_type) for m in msgs} == {('/chat', 'std_msgs/msg/String')}
-    assert report.complete_chunks == chunks and report.messages == synced
-    assert not report.finalised and report.stop_reason == 'end of file'
-    with pytest.raises(MaisacInputError, match='not finalised.*maisac recover'):
-        list(read_bag(out))  # not finalised: the ordinary reader refuses it, and says what to do

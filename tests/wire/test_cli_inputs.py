@@ -2,7 +2,7 @@
 'error'), before any work, and nothing written: every file of the working folder - good outputs
 of earlier runs among them - is byte for byte what it was, and no file is added.
 
-(`launch` / `demo`: tests/ros/test_launch_inputs.py; the shared argument types: test_inputs.py.)
+(`launch` / `demo`: tests/wire/test_launch_inputs.py; the shared argument types: test_inputs.py.)
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ QUICK = [
 @pytest.fixture(scope='module')
 def workspace(tmp_path_factory) -> Path:
     """A folder with the good outputs of earlier runs, and bad inputs beside them."""
-    from test_league import synthetic_run
+    from tests.helpers.synthetic_run import synthetic_run
 
     root = tmp_path_factory.mktemp('work')
     config = load_config()
@@ -247,25 +247,3 @@ def test_relative_outputs_land_in_the_working_folder(workspace, tmp_path, monkey
     code = main(['evaluate', '../made/d.npz', '--json', 'e.json'])
     out, _ = capsys.readouterr()
     assert code == 0 and (tmp_path / 'sub' / 'e.json').is_file() and 'wrote e.json' in out
-
-
-def test_a_reader_that_goes_away_is_no_traceback():
-    """`maisac bag info B | head -1`: the pipe closes while the command prints; exit 1, nothing on
-    stderr (the write is made to fail for certain: a real pipe fails only when its buffer fills)."""
-    import subprocess
-    import sys
-
-    from maisac_ros.resources import project_root
-
-    code = (
-        'import sys\n'
-        'import maisac_ros.storage.bag_info as bag_info\n'
-        'from maisac_ros.commands.main import main\n'
-        'def closed(*_):\n'
-        '    raise BrokenPipeError(32, "Broken pipe")\n'
-        'bag_info.format_bag_info = closed\n'
-        "sys.exit(main(['bag', 'info', sys.argv[1]]))\n"
-    )
-    bag = project_root() / 'tests' / 'data' / 'bag_before_layout.mcap'
-    r = subprocess.run([sys.executable, '-c', code, str(bag)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 1 and r.stderr == '', r.stderr

@@ -6,12 +6,9 @@ LinkReports without the design's mean (older nodes, old bags) give the measured 
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from maisac_ros.commands.emulator import summary_table
 from maisac_ros.nodes.monitor import summarise
-
-pytestmark = pytest.mark.ros
 
 DETECTORS = ['paper', 'peak_to_median', 'a_very_long_detector_name']
 

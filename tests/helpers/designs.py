@@ -1,0 +1,45 @@
+"""Designs the model tests are built on: a random W on a random walk of small per-pulse moves, a
+translation along the target direction, and a stressed scenario."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from maisac_ros.model import channels as ch
+from maisac_ros.model.design import matched_beamformer
+from maisac_ros.model.geometry import check_constraints, random_static_layout, regions_for
+
+STRESSED = {'scenario.rho_si': 0.2, 'scenario.ul_power': [2e-3, 1e-3], 'scenario.noise_power': 1e-2}
+
+
+def random_dynamic_design(cfg, seed, rho=0.5, step_m=2e-3):
+    """Random W at full power and a random walk of small per-pulse moves from a feasible static layout."""
+    sc = cfg.scenario
+    rng = np.random.default_rng(seed)
+    p_tx, p_rx = random_static_layout(cfg, regions_for(rho, cfg.geometry), rng)
+    walks = []
+    for p in (p_tx, p_rx):
+        steps = rng.uniform(-step_m, step_m, p.shape)
+        steps[..., 2] = 0.0
+        steps[0] = 0.0
+        walks.append(p + np.cumsum(steps, axis=0))
+    w = rng.standard_normal((sc.n_tx, sc.k_dl)) + 1j * rng.standard_normal((sc.n_tx, sc.k_dl))
+    w *= np.sqrt(sc.p_max - sc.p_sen) / np.linalg.norm(w)
+    return w, walks[0], walks[1]
+
+
+def translated_design(cfg):
+    """Tx on a 3x2 grid (30 mm) in the middle of C_t translated along u by lambda * 1250 Hz * T_r per
+    pulse; Rx static on a grid in C_r; W matched to the mean DL channels."""
+    sc = cfg.scenario
+    reg = regions_for(0.5, cfg.geometry)
+    u = ch.unit_vector(sc.target_m)
+    step = sc.wavelength_m * 1250.0 * sc.pri_s  # 1.25 mm per pulse
+    grid = np.array([[x, y, 0.0] for x in (-0.03, 0.0, 0.03) for y in (-0.015, 0.015)])
+    start_tx = reg.tx.center_m + grid - 7.5 * step * u
+    l = np.arange(sc.n_pulses)[:, None, None]
+    p_tx = start_tx[None] + l * step * u
+    p_rx = np.repeat((reg.rx.center_m + grid)[None], sc.n_pulses, axis=0)
+    static_tx = np.repeat(start_tx[None], sc.n_pulses, axis=0)
+    assert check_constraints(p_tx, p_rx, reg, cfg.geometry) == []
+    return matched_beamformer(p_tx, cfg), p_tx, static_tx, p_rx

@@ -1,0 +1,198 @@
+"""Messages of every maisac_msgs type with every field set to a non-default value (and values a
+lossy text or float32 path would change): what the round-trip and pub/sub tests send."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from maisac_msgs import msg as M
+
+from maisac_ros.ros import convert
+
+N_TX, N_RX, K_DL, K_UL, L = 6, 6, 2, 2, 16
+RNG_SEED = 7
+
+
+# Values that a lossy text or float32 path would change.
+AWKWARD = np.array([0.0, -0.0, 1e-300, -1e300, 5e-324, np.pi, -1 / 3, 2.0**52 + 1])
+
+
+def complex_values(rng: np.random.Generator, *shape: int) -> np.ndarray:
+    """Complex normal values of ``shape``, the first few replaced by AWKWARD ones."""
+    z = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
+    flat = z.ravel()
+    k = min(flat.size, AWKWARD.size)
+    flat[:k] = AWKWARD[:k] + 1j * AWKWARD[::-1][:k]
+    return flat.reshape(shape)
+
+
+def ma_state(rng: np.random.Generator) -> M.MAState:
+    """A seeded MAState of N_TX and N_RX antennas."""
+    return convert.ma_state_to_msg(
+        rng.uniform(-0.1, 0.1, (N_TX, 3)),
+        rng.uniform(-0.1, 0.1, (N_RX, 3)),
+        cpi=3,
+        pulse=5,
+        design_id='d-1',
+        stamp_s=0.0123,
+    )
+
+
+def build(name: str, rng: np.random.Generator):
+    """A message of type ``name`` with every field set to a non-default value."""
+    hdr = convert.header(1.25e-3)
+    if name == 'ComplexArray':
+        return convert.complex_to_msg(complex_values(rng, 3, 4))
+    if name == 'MAState':
+        return ma_state(rng)
+    if name == 'Pulse':
+        return M.Pulse(
+            header=hdr,
+            cpi=2,
+            pulse=7,
+            n_pulses=L,
+            design_id='d-1',
+            x=convert.complex_to_msg(complex_values(rng, N_TX)),
+            dl_symbols=convert.complex_to_msg(complex_values(rng, K_DL)),
+            ul_symbols=convert.complex_to_msg(complex_values(rng, K_UL)),
+            state=ma_state(rng),
+        )
+    if name == 'ProbingReference':
+        return M.ProbingReference(
+            header=hdr,
+            design_id='d-1',
+            cpi=2,
+            design_held=True,
+            code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
+            sensing_norm=np.sqrt(0.2),
+            pri_s=1e-4,
+        )
+    if name == 'DlReference':
+        return M.DlReference(
+            header=hdr,
+            design_id='d-1',
+            cpi=2,
+            design_held=True,
+            symbols=convert.complex_to_msg(complex_values(rng, L, K_DL)),
+        )
+    if name == 'Observation':
+        return M.Observation(
+            header=hdr,
+            cpi=2,
+            pulse=7,
+            n_pulses=L,
+            observer='bs',
+            observer_index=0,
+            observer_position_m=[0.0, 0.0, 0.0],
+            samples=convert.complex_to_msg(complex_values(rng, N_RX)),
+            combined=convert.complex_to_msg(complex_values(rng, 1)),
+            design_id='d-1',
+            reference=convert.complex_to_msg(np.zeros(0, complex)),  # the BS has no reference channel
+        )
+    if name == 'DDMap':
+        return convert.ddmap_to_msg(
+            rng.random((7, 7)),
+            np.arange(7),
+            625.0 * np.arange(-3, 4),
+            cpi=2,
+            observer='eve',
+            observer_index=11,
+            design_id='d-1',
+            complete=False,
+            pulses_used=15,
+            stamp_s=1.6e-3,
+            reference='direct',  # the reference-channel Eve's map
+        )
+    if name == 'Detection':
+        return M.Detection(
+            header=hdr,
+            cpi=2,
+            detector='paper',
+            observer='eve',
+            outcome='dummy',
+            delay_index=1,
+            doppler_index=5,
+            delay_lag=1,
+            doppler_hz=1250.0,
+            threshold=0.25,
+            peak=1.5,
+            detected_cells=[1, 5, 5, 3],
+            complete=True,
+            reference='direct',
+        )
+    if name == 'Design':
+        return M.Design(
+            header=hdr,
+            design_id='d-1',
+            scheme='proposed',
+            rho=0.5,
+            valid_from_cpi=4,
+            held=True,
+            w=convert.complex_to_msg(complex_values(rng, N_TX, K_DL)),
+            tx_trajectory_m=convert.positions_to_seq(rng.random((L, N_TX, 3))),
+            rx_trajectory_m=convert.positions_to_seq(rng.random((L, N_RX, 3))),
+            n_pulses=L,
+            n_tx=N_TX,
+            n_rx=N_RX,
+            code=convert.complex_to_msg(np.exp(2j * np.pi * rng.random(L))),
+            metrics_json=json.dumps({'sinr_bs': 5.1}),
+            feasible=False,
+            violations=['V_DL k=1', 'd_min tx'],
+            config_sha256='ab' * 32,
+            seed=42,
+        )
+    if name == 'LinkReport':
+        return M.LinkReport(
+            header=hdr,
+            cpi=2,
+            design_id='d-1',
+            sinr_dl_measured=[0.3, 0.2],
+            sinr_dl_min_pulse=[0.1, 0.05],
+            sinr_dl_design=[0.31, 0.19],
+            complete=True,
+            sinr_dl_measured_se=[0.01, 0.004],
+            sinr_dl_design_mean=[0.32, 0.21],
+            floor_dl_measured_w=[1.0e-3, 1.1e-3],
+        )
+    if name == 'CpiStatus':
+        return M.CpiStatus(
+            header=hdr,
+            cpi=2,
+            node='/bs_rx',
+            pulses_expected=L,
+            pulses_received=14,
+            pulses_dropped_malformed=1,
+            pulses_out_of_order=1,
+            complete=False,
+            design_held=True,
+        )
+    if name == 'NodeActivity':
+        return M.NodeActivity(
+            header=hdr,
+            run_id='20261215-004312-3fa2c1',
+            node='/optimizer',
+            activity='replan of the design for CPI 4 (paper)',
+            detail='AO iteration 1 of at most 1 (stage bcp 1, objective 8.1)',
+            cpi=4,
+            elapsed_s=2.5,
+            cpu_s=1.25,
+            done=True,
+        )
+    raise KeyError(name)
+
+
+MESSAGE_TYPES = [
+    'ComplexArray',
+    'MAState',
+    'Pulse',
+    'ProbingReference',
+    'DlReference',
+    'Observation',
+    'DDMap',
+    'Detection',
+    'Design',
+    'LinkReport',
+    'CpiStatus',
+    'NodeActivity',
+]
