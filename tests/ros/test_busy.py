@@ -191,8 +191,9 @@ def test_a_late_replan_holds_the_design_in_force_and_is_counted(timing, tmp_path
     for node in ('channel', 'eve_paper', 'bs_sensing', 'ue_rx'):
         flagged = sorted(m.cpi for m in msgs['/maisac/cpi_status'] if m.node == f'/{node}' and m.design_held)
         assert flagged == held, node
+    assert 0 not in held  # CPI 0 waits for the first design: there is none in force to hold
     for k in held:  # a held CPI goes out with the design of the CPI before
-        assert k == 0 or refs[k].design_id == refs[k - 1].design_id
+        assert refs[k].design_id == refs[k - 1].design_id, k
     assert any(m.held for m in msgs['/maisac/design'])
     # the late designs were used: the chain of designs went on
     assert len({m.design_id for m in refs.values()}) >= 2

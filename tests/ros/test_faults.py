@@ -209,7 +209,11 @@ def test_fault(node, sig, tmp_path, ros_env):
             f'not finalised; `maisac recover`: {rec["recovered"]} of the {rec["received"]} messages received are '
             f'in complete chunks, {rec["lost"]} lost'
         )
-        assert rec['received'] > 0 and rec['recovered'] > 0 and rec['lost'] >= 0
+        # what `recover` kept is in the recovered bag; what it says was lost is the rest of the received
+        from maisac_ros.storage.reader import read_bag
+
+        assert 0 < rec['recovered'] == sum(1 for _ in read_bag(tmp_path / 'recovered.mcap')) <= rec['received']
+        assert rec['lost'] == rec['received'] - rec['recovered']
     else:
         rep = json.loads(report.read_text())
         assert rep['written'] == rep['received'] > 0 and rep['foreign'] == 0
@@ -298,12 +302,19 @@ def test_two_runs_on_one_domain(tmp_path, ros_env):
             assert rep['topics'][topic]['written'] == count, (name, topic)
         assert _eve_maps_equal_core(tmp_path / f'{name}.mcap', seed) == n
         foreign[name] = (summary['runs']['foreign_total'], rep['foreign'], summary['runs']['other_runs'])
-        assert 'another maisac run is on ROS_DOMAIN_ID' in err or summary['runs']['other_runs'], err[-2000:]
-    # they overlapped: each dropped messages of the other, and says so
-    told = next((ln for ln in outs['b'][1].splitlines() if 'another maisac run' in ln), '')
-    told = told.removeprefix('maisac launch: ')
+    # they overlapped: each dropped messages of the other, knows the other's run and says so
+    run_ids = {n: json.loads((tmp_path / f'{n}.mcap.report.json').read_text())['run_id'] for n in ('a', 'b')}
     assert all(f[0] > 0 and f[1] > 0 for f in foreign.values()), foreign
-    assert set(foreign['a'][2]) == {json.loads((tmp_path / 'b.mcap.report.json').read_text())['run_id']}
+    for name, other in (('a', 'b'), ('b', 'a')):
+        assert set(foreign[name][2]) == {run_ids[other]}, (name, foreign[name][2])
+        said = (
+            f'maisac launch: another maisac run is on ROS_DOMAIN_ID {ros_env["ROS_DOMAIN_ID"]} (run {run_ids[other]}: '
+        )
+        assert [ln for ln in outs[name][1].splitlines() if 'another maisac run' in ln and ln.startswith(said)], (
+            name,
+            outs[name][1][-2000:],
+        )
+    told = next(ln for ln in outs['b'][1].splitlines() if 'another maisac run' in ln).removeprefix('maisac launch: ')
     RESULTS.append(
         {
             'fault': 'two runs on one ROS domain (free timing at 1 CPI/s, 20 CPIs each, different seeds)',

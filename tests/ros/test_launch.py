@@ -438,7 +438,14 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     assert handlers[1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None) is None
     done = handlers[-1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None)
     assert any(type(a).__name__ == 'Shutdown' for a in done)
-    env = {a.args[0]: a.args[1] for a in actions if type(a).__name__ == 'SetEnvironmentVariable'}
-    if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in os.environ:
-        assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert mods['launch'].LaunchDescription is type(ld)
+    # the project's discovery range unless the environment already says otherwise (the session's
+    # ROS environment sets it: taken away here, then set to another value)
+    for exported, want in ((None, 'LOCALHOST'), ('SUBNET', None)):
+        if exported is None:
+            monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE', raising=False)
+        else:
+            monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', exported)
+        actions = module.generate_launch_description().args[0]
+        env = {a.args[0]: a.args[1] for a in actions if type(a).__name__ == 'SetEnvironmentVariable'}
+        assert env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == want, exported

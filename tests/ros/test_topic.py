@@ -85,8 +85,13 @@ def test_topic_list_honours_the_domain(publisher, ros_env):
     other = dict(ros_env, ROS_DOMAIN_ID=str((int(ros_env['ROS_DOMAIN_ID']) + 57) % 101 + 1))
     r = _maisac(['topic', 'list', '--wait', '2'], other)
     assert '/t/chatter' not in r.stdout
-    if r.returncode == 1:
-        assert f'ROS_DOMAIN_ID={other["ROS_DOMAIN_ID"]}' in r.stderr
+    if r.returncode == 1:  # the other domain is empty: one line naming it
+        assert (r.stdout, r.stderr) == (
+            '',
+            f'no topics on ROS_DOMAIN_ID={other["ROS_DOMAIN_ID"]} (is a graph running on this domain?)\n',
+        )
+    else:  # another session's graph on this host uses that domain: its topics are listed, not ours
+        assert r.returncode == 0 and r.stdout.strip(), r.stderr
 
 
 @pytest.mark.timing_sensitive(reason='discovery of the publisher process before the echo timeout')

@@ -53,8 +53,8 @@ def test_progress_line_on_a_terminal(tmp_path, ros_env):
         assert re.match(r'CPI [0-4]/4( \| [\d.]+ CPI/s)? \| lost 0 pulses( \| CPI \d+: Eve paper=\w+)?', line), line
     assert any('Eve paper=' in line and 'SINR' in line for line in progress)
     assert any(r.startswith('starting: ') for r in redraws)  # before CPI 0: who is ready
-    # the line is cleared before the table: the table starts on a line of its own
-    assert '\r\x1b[K4 CPIs, lockstep' in shown or '\r\x1b[K\r\n' in shown or '\n4 CPIs, lockstep' in shown
+    # the line is cleared before the table: the table starts where the line was, at the line's start
+    assert '\r\x1b[K4 CPIs, lockstep, seed ' in shown, shown[-3000:]
     assert 'pulses lost per consumer: bs_sensing 0, channel 0, eve_paper 0, ue_rx 0' in shown
     assert 'maisac launch: run complete' in shown
 

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 
 import pytest
+from mcap.records import Chunk
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from maisac_ros.commands.main import main
@@ -64,7 +66,12 @@ def test_finalised_bag_figures_are_what_was_written(tmp_path):
     assert info.start_ns == min(times) and info.end_ns == max(times)
     assert info.duration_s == pytest.approx((max(times) - min(times)) / 1e9, abs=1e-12)
     assert info.chunks > 3 and info.compression == {'lz4': info.chunks}  # 200-byte chunks: many
-    assert info.compressed_bytes > 0 and info.uncompressed_bytes >= len(written) * 44
+    # the chunk records of the file itself (mcap's stream reader, not the summary's indexes)
+    with open(path, 'rb') as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) == info.chunks
+    assert info.compressed_bytes == sum(len(c.data) for c in chunks)
+    assert info.uncompressed_bytes == sum(c.uncompressed_size for c in chunks)
 
 
 def test_unfinalised_bag_is_described_from_its_complete_chunks(tmp_path):

@@ -41,7 +41,19 @@ def design_file(tmp_path, capsys):
     path = tmp_path / 'b1.npz'
     code, out, err = run(capsys, 'init-design', '--rho', '0.5', '--seed', '7', '-o', str(path))
     assert code == 0 and err == '' and path.is_file()
-    assert 'wrote' in out
+    # the line names the file and the design's figures, as a fresh analysis of the file gives them
+    config = load_config()
+    d = load_design(path, config)
+    s = analyse(d.w, d.p_tx, d.p_rx, config, DDKernel.build(d.code, config.scenario)).surrogates
+    feasible = (
+        not check_constraints(d.p_tx, d.p_rx, regions_for(0.5, config.geometry), config.geometry)
+        and bool(s.sinr_bs_true >= config.sensing.sinr_bs_min)
+        and bool(np.all(dl_sinr(d.w, d.p_tx, config.scenario) >= config.sensing.sinr_dl_min))
+    )
+    assert out == (
+        f'wrote {path}: scheme b1, rho=0.5, seed=7, SINR_BS={float(s.sinr_bs_true):.3f}, '
+        f'Psi_E={float(s.psi_eve):.3f}, feasible={feasible}\n'
+    )
     return path
 
 
@@ -225,7 +237,12 @@ def test_evaluate_with_the_aware_receiver_keeps_its_keys(tmp_path, capsys, desig
         assert code == 0, err
         # the design was made under the default (matched) config: under the aware one it is
         # evaluated with a one-line warning that its config differs
-        assert (err == '') == (receiver == 'matched') and err.count('\n') <= 1, err
+        warning = (
+            f'maisac evaluate: warning: design {moving} was made with another config (its scenario, geometry or '
+            f'sensing settings differ: problem_sha256 {load_design(moving).problem_sha256[:12]}, the loaded config '
+            f'has {cfg.problem_sha256[:12]}); evaluating it under the loaded config\n'
+        )
+        assert err == ('' if receiver == 'matched' else warning), err
         reports[receiver] = json.loads(out_json.read_text())
     assert reports['matched'].keys() == reports['aware'].keys()
     r = reports['aware']

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -143,7 +144,7 @@ def test_valid_overrides_are_applied():
 def test_sha256_changes_with_an_override_and_is_stable_otherwise(cfg):
     again = load_config()
     assert again.sha256 == cfg.sha256
-    assert len(cfg.sha256) == 64 and int(cfg.sha256, 16) >= 0
+    assert re.fullmatch('[0-9a-f]{64}', cfg.sha256), cfg.sha256  # a SHA-256 in hex, as the files show it
     assert load_config(overrides={'scenario.p_sen': 0.2}).sha256 == cfg.sha256  # same value, same hash
     changed = {
         load_config(overrides=o).sha256

@@ -158,7 +158,11 @@ def test_each_stage_returns_a_better_point_than_its_start_under_the_accept_rule(
         spec = stage_spec('bcp', preserve_floors(point.surrogates, config)) if name == 'bcp' else stage_spec(name)
         start = problem.point(spec, point.w, point.p_tx, point.p_rx)
         point, _ = solve_stage(problem, spec, start, settings, 15)
-        assert point is start or better(point.search, point.violation, start.search, start.violation), name
+        assert better(point.search, point.violation, start.search, start.violation), (name, start.search, point.search)
+        again = problem.point(spec, point.w, point.p_tx, point.p_rx)
+        assert (float(again.search), float(again.violation)) == pytest.approx(
+            (float(point.search), float(point.violation)), rel=1e-12, abs=1e-15
+        ), name
         if name != 'mws':
             assert point.violation <= 0, name  # feasible from HC on (the start was)
     # the exact surrogates of the returned point are the evaluator's

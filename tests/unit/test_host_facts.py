@@ -43,7 +43,7 @@ def test_the_facts_are_this_process():
         if k.startswith('OPENBLAS_') or k in ('NPY_DISABLE_CPU_FEATURES', 'GLIBC_TUNABLES')
     }
     assert steering.items() <= f['environment'].items()
-    json.dumps(f)  # JSON-able
+    assert json.loads(json.dumps(f)) == f  # what the JSON reports hold: all of it, unchanged
     assert host_facts()['fingerprint'] == f['fingerprint']  # stable in one process
 
 

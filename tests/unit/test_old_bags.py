@@ -5,11 +5,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from maisac_ros.config import load_config
 from maisac_ros.resources import project_root
 from maisac_ros.storage.reader import bag_topics, decode_bag
+from tests.helpers.rrd import read_rrd
 
 OLD_BAGS = [project_root() / 'tests' / 'data' / name for name in ('bag_before_layout.mcap', 'bag_before_run_id.mcap')]
 N_CPIS = 3
@@ -50,4 +52,17 @@ def test_view_of_an_old_bag(old_bag, tmp_path):
     assert s['run_id'] == '' and s['other_runs'] == {}
     assert s['cpis'] >= N_CPIS and s['maps'] == {'bs': N_CPIS, 'eve': N_CPIS}
     assert s['detections'] == {'bs': N_CPIS, 'paper': N_CPIS}
-    assert (tmp_path / 'old.rrd').stat().st_size > 0
+    # the recording read back: each CPI's BS and Eve map, in dB, as the bag holds it
+    sent = {
+        (m.data.observer, int(m.data.cpi)): np.asarray(m.data.power).reshape(7, 7)
+        for m in decode_bag(old_bag)
+        if m.msg_type == 'maisac_msgs/msg/DDMap'
+    }
+    rrd = read_rrd(tmp_path / 'old.rrd')
+    for observer in ('bs', 'eve'):
+        tensors = {c: cols['Tensor:data'][0] for c, cols in rrd[f'/maps/{observer}/power_db'] if c is not None}
+        assert sorted(tensors) == list(range(N_CPIS)), observer
+        for cpi, t in tensors.items():
+            np.testing.assert_allclose(
+                np.reshape(t['buffer'], (7, 7)), 10 * np.log10(sent[observer, cpi]), rtol=1e-12, err_msg=observer
+            )

@@ -44,15 +44,18 @@ def test_optimize_writes_feasible_designs(tmp_path, scheme):
 
 
 def test_each_stage_never_lowers_its_objective_and_hard_stages_stay_feasible():
-    config = small_config()
+    # two iterations of every stage, so that each stage's history has a step to compare
+    config = small_config(**{'optimizer.stage_iterations': {'mws': 2, 'hc': 2, 'edd': 2, 'bcp': 2}})
     d = optimize(config, 'proposed', 0.5)
     history = d.metrics['history']
-    assert next(h['stage'] for h in history) == 'mws' and history[-1]['stage'] == 'bcp'
+    stages = [stage for stage, _ in itertools.groupby(history, key=lambda h: h['stage'])]
+    assert stages == ['mws', 'hc', 'edd', 'bcp'], stages
     for (stage, _start), rows in itertools.groupby(history, key=lambda h: (h['stage'], h['start'])):
         rows = list(rows)
+        assert len(rows) == 2, (stage, rows)
         search = [h['search'] for h in rows]
         assert all(b >= a - 1e-12 for a, b in itertools.pairwise(search)), (stage, search)
-        if stage != 'mws' and rows[0]['feasible']:
+        if stage != 'mws':  # the hard stages start feasible (MWS made it so) and stay feasible
             assert all(h['feasible'] for h in rows), stage
             phi = [h['objective'] for h in rows]
             assert all(b >= a - 1e-12 for a, b in itertools.pairwise(phi)), (stage, phi)

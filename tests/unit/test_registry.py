@@ -14,6 +14,7 @@ from maisac_ros.detectors.paper import PaperDetector
 from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.surrogates import map_regions
+from maisac_ros.resources import project_root
 from tests.helpers.plugins import EXAMPLE, fake_dist, install_example
 
 BUILTINS = {'paper', 'ca_cfar', 'os_cfar', 'go_cfar', 'argmax'}
@@ -98,9 +99,24 @@ def test_example_plugin_found_and_runs(config, plugin_path):
     assert [OUTCOMES[o] for o in decide(det, maps, sc).outcome] == ['true'] * 3
 
 
-def test_example_is_small():
-    lines = (EXAMPLE / 'example_det.py').read_text().splitlines()
-    assert len(lines) <= 40
+def test_the_example_is_what_its_readme_says(plugin_path):
+    """The example's README: a plug-in detector must not use the scenario's true or dummy bins,
+    its `parameters` declare what it takes; the project README counts its node's lines."""
+    import inspect
+    import re
+
+    from example_det import PeakToMedianDetector
+
+    from maisac_ros.detectors.base import Detector
+
+    assert issubclass(PeakToMedianDetector, Detector)
+    taken = list(inspect.signature(PeakToMedianDetector.__init__).parameters)[1:]
+    assert taken == [p.name for p in PeakToMedianDetector.parameters] == ['ratio_db']
+    source = (EXAMPLE / 'example_det.py').read_text()
+    assert not re.search(r'true_(bin|index)|dummy_(bin|index)|scenario', source)  # knows no bin
+    said = re.search(r'with a (\d+)-line node', (project_root() / 'README.md').read_text())
+    node = (EXAMPLE / 'peak_to_median_node.py').read_text().splitlines()
+    assert said and int(said.group(1)) == len(node)
 
 
 def test_factory_entry_points_and_shadowing(config, plugin_path, caplog):

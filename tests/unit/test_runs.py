@@ -4,6 +4,7 @@ node puts in front of its inputs, and the bag readers' choice of one run."""
 from __future__ import annotations
 
 import re
+import time
 from types import SimpleNamespace
 
 from maisac_ros.storage.runs import RunGate, RunSelection, new_run_id, one_run, parse_ready, ready_text
@@ -13,7 +14,11 @@ def test_run_ids_are_fresh_and_say_when():
     a, b = new_run_id(0.0), new_run_id(0.0)
     assert re.fullmatch(r'19700101-000000-[0-9a-f]{6}', a), a
     assert a != b  # the same second: the random part tells them apart
-    assert new_run_id().split('-')[0].isdigit()
+    before = time.time()
+    now = new_run_id()
+    after = time.time()
+    # its date and time are now's (UTC, to the second)
+    assert now[:15] in {time.strftime('%Y%m%d-%H%M%S', time.gmtime(t)) for t in (before, after)}, now
 
 
 def test_ready_text_round_trip():

@@ -54,7 +54,11 @@ def test_lockstep_stall_names_the_node_the_run_waits_for():
     assert "waiting for 'optimizer' (no design for CPI 12 (lockstep waits for it)); it last sent the design" in why
     assert why.endswith(' (--stall-timeout S waits longer, 0 never stops a run)')
     # a busy process is no proof of work (a spinning wait would be busy too): its heartbeats are
-    assert stall_reason(p, NOW, {}, {'optimizer': 0.95}, 60.0, S) is not None
+    assert stall_reason(p, NOW, {}, {'optimizer': 0.95}, 60.0, S) == (
+        "no progress for 60.0 s: waiting for 'optimizer' (no design for CPI 12 (lockstep waits for it)); it last sent "
+        'the design for CPI 11 (6.5 s ago); CPU use over the last seconds: optimizer 95 % '
+        '(--stall-timeout S waits longer, 0 never stops a run)'
+    )
     # design 12 is in but bs_tx did not start CPI 12
     p = _progress({c: 11 for c in CONSUMERS}, started=11, design=12)
     assert "waiting for 'bs_tx' (CPI 12 not started though its design is in); it last started CPI 11" in (
@@ -91,7 +95,10 @@ def test_a_node_whose_heartbeats_advance_is_busy_not_stalled():
     assert last in why
     # an activity that ended is not a computation; another node's beats do not excuse the optimizer
     p['activity'] = {'optimizer': _beat('replan', 0.5, done=True), 'eve_paper': _beat('map of CPI 12', 0.3)}
-    assert stall_reason(p, NOW, {}, {}, 60.0, S) is not None
+    assert stall_reason(p, NOW, {}, {}, 60.0, S) == (
+        "no progress for 60.0 s: waiting for 'optimizer' (no design for CPI 12 (lockstep waits for it)); it last sent "
+        'the design for CPI 11 (6.5 s ago); every node idle (--stall-timeout S waits longer, 0 never stops a run)'
+    )
     # a consumer behind that is computing (a slow plug-in detector) is busy too
     p = _progress({'channel': 12, 'eve_paper': 11, 'bs_sensing': 12, 'ue_rx': 12}, started=12, design=12)
     p['activity'] = {'eve_paper': _beat('map and detection of CPI 12', 0.2)}
@@ -122,7 +129,10 @@ def test_a_part_of_a_split_graph_judges_the_nodes_of_other_hosts_by_the_progress
     why = stall_reason(p, NOW, {}, {}, 6.0, S, local=here)
     assert why.startswith("no progress for 6.0 s: waiting for 'optimizer' on another host (no design for CPI 12")
     assert '; every node of this host idle' in why
-    assert stall_reason(p, NOW, {}, {}, 6.0, S, local=[*here, 'optimizer']) is not None  # here: idle = stuck
+    assert stall_reason(p, NOW, {}, {}, 6.0, S, local=[*here, 'optimizer']) == (  # here: idle = stuck
+        "no progress for 6.0 s: waiting for 'optimizer' (no design for CPI 12 (lockstep waits for it)); it last sent "
+        'the design for CPI 11 (6.5 s ago); every node idle (--stall-timeout S waits longer, 0 never stops a run)'
+    )
     p = _progress({c: 11 for c in CONSUMERS}, started=11, design=12)
     why = stall_reason(p, NOW, {}, {'channel': 0.2}, 6.0, S, local=here)
     assert "waiting for 'bs_tx' on another host (CPI 12 not started though its design is in)" in why
