@@ -368,7 +368,11 @@ def test_cli_unwritable_out(tmp_path, capsys):
     assert_one_line_error(code, err, '--out', str(blocker / 'sub'))
 
 
-def test_cli_grid_is_checked_before_the_scheduler_and_an_unreachable_scheduler_is_one_line(tmp_path, capsys):
+def test_cli_grid_is_checked_before_the_scheduler_and_an_unreachable_scheduler_is_one_line(
+    tmp_path, capsys, monkeypatch
+):
+    # the connection is refused at once: a 1 s wait for it says the same as the 10 s one, sooner
+    monkeypatch.setattr('maisac_ros.studies.executor.CONNECT_TIMEOUT_S', 1.0)
     address = f'tcp://127.0.0.1:{closed_port()}'
     started = time.perf_counter()
     code, _, err = run(
