@@ -232,7 +232,7 @@ class Guard:
         self.tier: str | None = None
         self.nodeid = ''
         self.violations: list[str] = []
-        self._real_fork_exec = None
+        self._refused_names: dict[str, bool] = {}  # module name -> refused in a unit test
         sys.addaudithook(self._audit)
 
     # a process ------------------------------------------------------------------------
@@ -288,7 +288,15 @@ class Guard:
         """ROS packages (and project modules that load one) out of sys.modules, and refused."""
         tops = ros_packages()
         names = ros_loading_project_modules()
-        hidden = {n: m for n, m in list(sys.modules.items()) if n.split('.')[0] in tops or n in names}
+        memo = self._refused_names
+
+        def refused(name: str) -> bool:
+            known = memo.get(name)
+            if known is None:
+                known = memo[name] = name in names or name.partition('.')[0] in tops
+            return known
+
+        hidden = {n: m for n, m in list(sys.modules.items()) if refused(n)}
         for n in hidden:
             del sys.modules[n]
         # `from package import module` reads the package's attribute: hide those too
@@ -305,7 +313,7 @@ class Guard:
             yield
         finally:
             sys.meta_path.remove(finder)
-            for n in [n for n in sys.modules if n.split('.')[0] in tops or n in names]:
+            for n in [n for n in sys.modules if refused(n)]:
                 del sys.modules[n]  # a module half-imported while refused
             sys.modules.update(hidden)
             for owner, child, module in attributes:
