@@ -1,6 +1,6 @@
 """The README's layout table, made from the code: each layer's row is its package's docstring (the
 first sentence) and every module in it (a link whose title is the module docstring's first line),
-in the order tests/unit/test_layers.py enforces; the tests/ row is the tiers of
+in the order of tests/helpers/layers.py (which tests/unit/test_layers.py enforces); the tests/ row is the tiers of
 tests/helpers/tiers.py. tests/unit/test_docs.py fails when README.md's table is not this one.
 
     .venv/bin/python scripts/layout_table.py            # print the table
@@ -53,8 +53,8 @@ def docstring(path: Path) -> str:
 
 
 def layers() -> list[tuple[str, ...]]:
-    """LAYERS of tests/unit/test_layers.py (lowest first), read without importing it."""
-    tree = ast.parse((REPO / 'tests' / 'unit' / 'test_layers.py').read_text())
+    """LAYERS of tests/helpers/layers.py (lowest first), read without importing it."""
+    tree = ast.parse((REPO / 'tests' / 'helpers' / 'layers.py').read_text())
     for node in tree.body:
         target = (
             node.target
@@ -63,7 +63,7 @@ def layers() -> list[tuple[str, ...]]:
         )
         if isinstance(target, ast.Name) and target.id == 'LAYERS':
             return [tuple(names) for names in ast.literal_eval(node.value)]
-    raise SystemExit('tests/unit/test_layers.py: no LAYERS')
+    raise SystemExit('tests/helpers/layers.py: no LAYERS')
 
 
 def _cell(text: str) -> str:
@@ -109,7 +109,8 @@ def rows() -> list[tuple[str, str, str]]:
         (
             '`tests/`',
             f'pytest in four tiers, a folder each (its mark, [Tests](#tests)) - {tiers}',
-            '`helpers/` (what several test modules share), `data/` (bags recorded by earlier versions)',
+            '`helpers/` (what several test modules share), '
+            '`data/` (bags recorded by earlier versions, the stored regression values)',
         )
     )
     out += [(f'`{folder}/`', text, '') for folder, text in OTHER_FOLDERS.items()]

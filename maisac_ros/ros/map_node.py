@@ -10,26 +10,26 @@ from typing import NamedTuple
 
 import numpy as np
 from maisac_msgs.msg import Design as DesignMsg
-from maisac_msgs.msg import Observation, ProbingReference
+from maisac_msgs.msg import ProbingReference
 from rclpy.publisher import Publisher
 from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 
+from maisac_ros.graph import topics
+from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.model.design import Design
-from maisac_ros.ros import topics
-from maisac_ros.ros.codec import (
+from maisac_ros.ros.convert import ddmap_to_msg
+from maisac_ros.ros.node import EmulatorNode
+from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
-    MalformedMessage,
+    cpi_end_stamp,
     decode_observation_scalar,
     peek_cpi,
     peek_design,
     peek_reference,
 )
-from maisac_ros.ros.convert import cpi_end_stamp, ddmap_to_msg, msg_to_complex, msg_to_design
-from maisac_ros.ros.cpi_assembly import ClosedCpi, CpiAssembler
-from maisac_ros.ros.node import EmulatorNode
-from maisac_ros.ros.qos import LATCHED_READER_QOS, PULSE_QOS
+from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg
 
 
 class _Reference(NamedTuple):
@@ -52,10 +52,8 @@ class SampledMapNode(EmulatorNode):
         self.design_reference: Callable[[Design], SampledMapReference] | None = None  # references_from_designs
         self.waiting: list[ClosedCpi] = []  # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.params.max_open_cpis, self.params.cpi_timeout_s)
-        self.sub_obs = self.create_subscription(Observation, self.obs_topic, self.on_obs, PULSE_QOS, raw=True)
-        self.sub_ref = self.create_subscription(
-            ProbingReference, topics.PROBING_REFERENCE, self.on_ref, LATCHED_READER_QOS, raw=True
-        )
+        self.sub_obs = self.subscription(self.obs_topic, self.on_obs, raw=True)
+        self.sub_ref = self.subscription(topics.PROBING_REFERENCE, self.on_ref, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.n_samples = sc.n_rx if self.observer == 'bs' else 1
 
@@ -69,7 +67,7 @@ class SampledMapNode(EmulatorNode):
         if peek is None or (build and peek[0] not in self.codes):
             try:
                 msg = deserialize_message(buf, ProbingReference)
-                code = msg_to_complex(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
+                code = complex_from_msg(msg.code, (self.config.scenario.n_pulses,), 'ProbingReference.code')
             except (MalformedMessage, RuntimeError, ValueError) as err:
                 self.dropped('ProbingReference', err)
                 return
@@ -86,7 +84,7 @@ class SampledMapNode(EmulatorNode):
         of the probing code alone: ``build(design)`` (the BS's trajectory-aware receiver needs the
         Tx trajectory). The ProbingReference still opens each CPI. Returns the subscription."""
         self.design_reference = build
-        return self.create_subscription(DesignMsg, topics.DESIGN, self.on_design, LATCHED_READER_QOS, raw=True)
+        return self.subscription(topics.DESIGN, self.on_design, raw=True)
 
     def on_design(self, buf: bytes) -> None:
         # the optimizer re-sends an unchanged design every CPI in lockstep: deserialise a new id only
@@ -98,7 +96,7 @@ class SampledMapNode(EmulatorNode):
         assert self.design_reference is not None
         try:
             msg = deserialize_message(buf, DesignMsg)
-            design = msg_to_design(msg, self.config)
+            design = design_from_msg(msg, self.config)
         except (MalformedMessage, RuntimeError, ValueError) as err:
             self.dropped('Design', err)
             return

@@ -29,13 +29,15 @@ def complex_values(rng: np.random.Generator, *shape: int) -> np.ndarray:
 
 def ma_state(rng: np.random.Generator) -> M.MAState:
     """A seeded MAState of N_TX and N_RX antennas."""
-    return convert.ma_state_to_msg(
-        rng.uniform(-0.1, 0.1, (N_TX, 3)),
-        rng.uniform(-0.1, 0.1, (N_RX, 3)),
+    return M.MAState(
+        header=convert.header(0.0123),
         cpi=3,
         pulse=5,
         design_id='d-1',
-        stamp_s=0.0123,
+        tx_positions_m=convert.positions_to_seq(rng.uniform(-0.1, 0.1, (N_TX, 3))),
+        rx_positions_m=convert.positions_to_seq(rng.uniform(-0.1, 0.1, (N_RX, 3))),
+        n_tx=N_TX,
+        n_rx=N_RX,
     )
 
 

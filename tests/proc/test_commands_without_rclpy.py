@@ -1,5 +1,6 @@
-"""Every command that runs no node works, as a user runs it, with rclpy and the ROS message
-packages not importable (the layers: tests/unit/test_layers.py)."""
+"""Every command that runs no node works, as a user runs it, and every module below `ros` (wire/,
+graph/, the core) imports, with rclpy and the ROS packages not importable (the layers, and no
+import of ROS below `ros`: tests/unit/test_layers.py)."""
 
 from __future__ import annotations
 
@@ -10,15 +11,17 @@ from pathlib import Path
 
 import pytest
 
+from tests.helpers.layers import REPO, rclpy_free_modules, ros_package_names
+
 #: Run `maisac` with rclpy and every ROS message package made unimportable.
 BLOCKED = textwrap.dedent(
     """
     import sys
+    BLOCKED_PACKAGES = {blocked}
 
     class Blocker:
         def find_spec(self, name, path=None, target=None):
-            if name.split('.')[0] in {'rclpy', 'rcl_interfaces', 'std_msgs', 'builtin_interfaces', 'maisac_msgs',
-                                      'rosidl_runtime_py', 'rmw_dds_common'}:
+            if name.split('.')[0] in BLOCKED_PACKAGES:
                 raise ImportError(f'{name} is blocked in this test')
             return None
 
@@ -26,7 +29,7 @@ BLOCKED = textwrap.dedent(
     from maisac_ros.commands.main import main
     sys.exit(main(sys.argv[1:]))
     """
-)
+).replace('{blocked}', repr(ros_package_names()))
 
 #: Small budgets so that each optimisation takes a moment.
 QUICK = [
@@ -85,3 +88,15 @@ def test_the_blocker_blocks(tmp_path):
         timeout=120,
     )
     assert r.returncode != 0 and 'blocked in this test' in r.stderr
+
+
+def test_every_rclpy_free_module_imports_without_rclpy():
+    modules = ['.'.join(p.relative_to(REPO).with_suffix('').parts) for p in rclpy_free_modules()]
+    modules = [m.removesuffix('.__init__') for m in modules]
+    code = BLOCKED.replace(
+        'from maisac_ros.commands.main import main\nsys.exit(main(sys.argv[1:]))',
+        'import importlib\nfor m in sys.argv[1:]:\n    importlib.import_module(m)\nprint(len(sys.argv) - 1)',
+    )
+    r = subprocess.run([sys.executable, '-c', code, *modules], capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert r.stdout.strip() == str(len(modules))

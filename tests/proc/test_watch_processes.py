@@ -1,4 +1,4 @@
-"""The launcher's watch on real processes (maisac_ros/ros/watch.py): /proc states of a child stopped
+"""The launcher's watch on real processes (maisac_ros/graph/watch.py): /proc states of a child stopped
 with SIGSTOP, the stall it names and the clock that starts over when it runs again. (The logic on
 hand-made progress: tests/unit/test_watch.py.)"""
 
@@ -14,7 +14,7 @@ import time
 
 import pytest
 
-from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings, read_process
+from maisac_ros.graph.watch import RunWatch, StatusLine, WatchSettings, read_process
 from tests.helpers.progress import CONSUMERS
 from tests.helpers.progress import progress as _progress
 

@@ -1,6 +1,6 @@
 """maisac_msgs over DDS: two processes exchange Pulse messages over loopback, a latched Design
 reaches a late subscriber, and the project's ROS environment is the session's. (The messages' CDR
-round trips and convert.py's checks: tests/wire/test_msgs.py.)"""
+round trips and wire/values.py's checks: tests/wire/test_msgs.py.)"""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from maisac_msgs import msg as M
 from maisac_ros.resources import project_root
 from maisac_ros.ros import convert
 from maisac_ros.ros.qos import DESIGN_QOS, PULSE_QOS
+from maisac_ros.wire import values
 from tests.helpers.messages import N_TX, RNG_SEED, build, complex_values
 
 
@@ -57,7 +58,7 @@ SUBSCRIBER = r"""
 import json, os, sys, time
 import rclpy
 from maisac_msgs.msg import Pulse
-from maisac_ros.ros.convert import msg_to_complex
+from maisac_ros.wire.values import complex_from_msg
 from maisac_ros.ros.qos import PULSE_QOS
 
 n_expected, topic, timeout_s = int(sys.argv[1]), sys.argv[2], float(sys.argv[3])
@@ -66,7 +67,7 @@ node = rclpy.create_node('pulse_listener')
 got = []
 
 def on_pulse(msg):
-    x = msg_to_complex(msg.x, (None,), 'Pulse.x')
+    x = complex_from_msg(msg.x, (None,), 'Pulse.x')
     got.append({'pulse': msg.pulse, 're': x.real.tolist(), 'im': x.imag.tolist()})
 
 sub = node.create_subscription(Pulse, topic, on_pulse, PULSE_QOS)
@@ -134,7 +135,7 @@ def test_two_process_pulses_arrive(ros_env, rclpy_context):
             msg = build('Pulse', rng)
             msg.pulse = pulse
             msg.x = convert.complex_to_msg(complex_values(rng, N_TX) * (pulse + 1))
-            sent.append(convert.msg_to_complex(msg.x))
+            sent.append(values.complex_from_msg(msg.x))
             pub.publish(msg)
         got = json.loads(_wait_line(lines, 'RESULT', timeout_s + 5))
         proc.wait(timeout=10)

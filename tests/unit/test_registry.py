@@ -101,7 +101,8 @@ def test_example_plugin_found_and_runs(config, plugin_path):
 
 def test_the_example_is_what_its_readme_says(plugin_path):
     """The example's README: a plug-in detector must not use the scenario's true or dummy bins,
-    its `parameters` declare what it takes; the project README counts its node's lines."""
+    its `parameters` declare what it takes; the project README and docs/record_replay.md count its
+    node's lines."""
     import inspect
     import re
 
@@ -114,8 +115,12 @@ def test_the_example_is_what_its_readme_says(plugin_path):
     assert taken == [p.name for p in PeakToMedianDetector.parameters] == ['ratio_db']
     source = (EXAMPLE / 'example_det.py').read_text()
     assert not re.search(r'true_(bin|index)|dummy_(bin|index)|scenario', source)  # knows no bin
-    said = re.search(r'with a (\d+)-line node', (project_root() / 'README.md').read_text())
     node = (EXAMPLE / 'peak_to_median_node.py').read_text().splitlines()
+    said = re.search(r'with a (\d+)-line node', (project_root() / 'README.md').read_text())
+    assert said and int(said.group(1)) == len(node)
+    said = re.search(
+        r'peak_to_median_node.py` \((\d+) lines\)', (project_root() / 'docs' / 'record_replay.md').read_text()
+    )
     assert said and int(said.group(1)) == len(node)
 
 

@@ -66,7 +66,7 @@ def test_nor_a_project_module_that_loads_one():
         importlib.import_module('maisac_ros.nodes.monitor')
     with pytest.raises(ImportError):  # `from maisac_ros.ros import qos`: the package's attribute is hidden too
         exec('from maisac_ros.ros import qos', {})
-    importlib.import_module('maisac_ros.ros.launcher')  # one that loads none: as usual
+    importlib.import_module('maisac_ros.graph.supervisor')  # one that loads none: as usual
 
 
 def test_a_unit_test_file_that_imports_one_is_named_with_the_chain(tmp_path):

@@ -1,4 +1,4 @@
-"""The launcher's watch on a run (maisac_ros/ros/watch.py) without ROS: which node a stall names
+"""The launcher's watch on a run (maisac_ros/graph/watch.py) without ROS: which node a stall names
 and why, the progress line, the refreshing terminal line, and the bag's account after a run. (The
 /proc states of a real process stopped with SIGSTOP: tests/proc/test_watch_processes.py.)"""
 
@@ -8,7 +8,7 @@ import io
 import json
 
 from maisac_ros.commands.emulator import bag_account
-from maisac_ros.ros.watch import RunWatch, StatusLine, WatchSettings, progress_text, stall_reason
+from maisac_ros.graph.watch import RunWatch, StatusLine, WatchSettings, progress_text, stall_reason
 from tests.helpers.progress import CONSUMERS, NOW
 from tests.helpers.progress import progress as _progress
 
