@@ -25,6 +25,7 @@ from __future__ import annotations
 import ast
 import contextlib
 import importlib.abc
+import importlib.machinery
 import importlib.metadata
 import os
 import sys
@@ -207,21 +208,39 @@ def ros_loading_project_modules() -> frozenset[str]:
 
 
 # ------------------------------------------------------------------------------ the guards
+def _refusal(name: str) -> ModuleNotFoundError:
+    chain = ' -> '.join(ros_import_chain(name) or (name,))
+    return ModuleNotFoundError(
+        f'{name}: not importable in a unit test ({chain}: a ROS package); a test that needs it '
+        f'belongs in {where_it_belongs("a ROS package")}',
+        name=name,
+    )
+
+
+class _RefusingLoader(importlib.abc.Loader):
+    """The loader of a project module that loads a ROS package: the module is there (its file is),
+    but loading it fails as it would without ROS installed."""
+
+    def create_module(self, spec):
+        raise _refusal(spec.name)
+
+    def exec_module(self, module) -> None:  # never reached: create_module refuses
+        raise _refusal(module.__name__)
+
+
 class _Refuse(importlib.abc.MetaPathFinder):
-    """Refuses the import of ROS packages and of project modules that load one, as if they were
-    not installed (ModuleNotFoundError: code that does without them goes on as it would)."""
+    """Refuses the import of ROS packages, as if they were not installed, and of project modules
+    that load one, as if ROS were not (ModuleNotFoundError either way: code that does without them
+    goes on as it would; `importlib.util.find_spec` still finds a project module's file)."""
 
     def __init__(self, names: frozenset[str], tops: frozenset[str]) -> None:
         self.names, self.tops = names, tops
 
     def find_spec(self, name, path=None, target=None):
-        if name.split('.')[0] in self.tops or name in self.names:
-            chain = ' -> '.join(ros_import_chain(name) or (name,))
-            raise ModuleNotFoundError(
-                f'{name}: not importable in a unit test ({chain}: a ROS package); a test that needs it '
-                f'belongs in {where_it_belongs("a ROS package")}',
-                name=name,
-            )
+        if name.split('.')[0] in self.tops:
+            raise _refusal(name)
+        if name in self.names:
+            return importlib.machinery.ModuleSpec(name, _RefusingLoader())
         return None
 
 

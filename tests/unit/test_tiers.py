@@ -6,6 +6,7 @@ are the ones pyproject registers; and a unit test can import no ROS package and 
 from __future__ import annotations
 
 import importlib
+import importlib.util
 import multiprocessing
 import os
 import subprocess
@@ -66,6 +67,9 @@ def test_nor_a_project_module_that_loads_one():
         importlib.import_module('maisac_ros.nodes.monitor')
     with pytest.raises(ImportError):  # `from maisac_ros.ros import qos`: the package's attribute is hidden too
         exec('from maisac_ros.ros import qos', {})
+    assert importlib.util.find_spec('maisac_ros.nodes.monitor') is not None  # its file is there
+    with pytest.raises(ModuleNotFoundError, match='not importable in a unit test'):
+        importlib.import_module('maisac_ros.nodes.monitor')  # and a second try fails the same way
     importlib.import_module('maisac_ros.graph.supervisor')  # one that loads none: as usual
 
 

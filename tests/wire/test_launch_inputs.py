@@ -1,7 +1,8 @@
 """`maisac launch` / `demo` with bad input, in this process: the checks read the nodes' declared
 parameters (their modules import rclpy) and start nothing.
 
-Bad input (any argument, any node parameter, the first design) is refused by the CLI before any
+Bad input (any argument - the split graph's --nodes, --peers and --run-id too -, any node
+parameter, the first design) is refused by the CLI before any
 node starts: exit status 2, exactly one stderr line (with 'error'), no node log in the run
 directory, and the good files that were there before (params.yaml of an earlier run, a bag, the
 demo's summary.json) unchanged. (A run from another folder with relative paths, real processes:
@@ -219,3 +220,27 @@ def test_good_input_passes_the_checks(tmp_path, monkeypatch, files):
     opt = params['optimizer']['ros__parameters']
     assert opt['design_file'] == str(files['other']) and opt['rho'] == 0.2 and opt['require_feasible'] is False
     assert not (tmp_path / 'run').exists()  # nothing written by the checks
+
+
+@pytest.mark.parametrize(
+    ('argv', 'needle'),
+    [
+        (['--nodes', 'chanel'], '--nodes: must be a comma-separated list of nodes of this graph: optimizer, bs_tx'),
+        (['--nodes', 'bs_tx,channel,bs_tx'], "--nodes: must be each node once (got 'bs_tx')"),
+        (['--nodes', 'bs_tx', '--peers', '10.213.0.300'], '--peers: must be IPv4 addresses a.b.c.d'),
+        (['--peers', 'a;b'], '--peers: must be IPv4 addresses or host names'),
+        (['--nodes', 'bs_tx', '--run-id', 'a b'], '--run-id: must be 1 to 64 letters, digits, dots, dashes or'),
+        (['--run-id', ''], '--run-id: must be 1 to 64 letters'),
+        (['--run-id=-x'], '--run-id: must be 1 to 64 letters'),
+        (['--run-id', 'r@1'], "(got 'r@1')"),
+        (['--run-id', 'r' * 65], '--run-id: must be 1 to 64 letters'),
+    ],
+)
+def test_launch_refuses_bad_nodes_peers_and_run_id_before_anything_starts(tmp_path, capsys, argv, needle):
+    run_dir = tmp_path / 'run'
+    code = main(['launch', *argv, '--output', str(run_dir)])
+    err = capsys.readouterr().err
+    assert code == 2
+    assert err.count('\n') == 1 and err.startswith('maisac launch: error: ') and 'Traceback' not in err
+    assert needle in err, err
+    assert not run_dir.exists()  # nothing written, so nothing started (the launcher makes it first)

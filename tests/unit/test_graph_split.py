@@ -1,7 +1,8 @@
 """`maisac launch --nodes / --peers` without starting a node: one part of a graph keeps the whole
 graph's wiring, the discovery environment of ``--peers``, and bad input refused on one line with
-exit status 2 before anything is started or written. (The split graph itself runs over two
-network namespaces in tests/ros/test_multihost.py.)"""
+exit status 2 before anything is started or written. (`maisac launch` refusing bad --nodes,
+--peers and --run-id, which reads the nodes' parameters: tests/wire/test_launch_inputs.py; the
+split graph itself runs over two network namespaces in tests/ros/test_multihost.py.)"""
 
 from __future__ import annotations
 
@@ -10,7 +11,6 @@ import socket
 import pytest
 
 from maisac_ros.commands.emulator import graph_options, part_notes
-from maisac_ros.commands.main import main
 from maisac_ros.config import load_config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.graph.build import GraphOptions, build_graph
@@ -182,27 +182,3 @@ def test_a_peer_name_that_resolves_to_multicast(monkeypatch):
     monkeypatch.setattr(socket, 'getaddrinfo', lambda *a, **k: [(2, 1, 6, '', ('239.1.2.3', 0))])
     with pytest.raises(MaisacInputError, match="not multicast .got 'group = 239.1.2.3'"):
         parse_static_peers('group')
-
-
-@pytest.mark.parametrize(
-    ('argv', 'needle'),
-    [
-        (['--nodes', 'chanel'], '--nodes: must be a comma-separated list of nodes of this graph: optimizer, bs_tx'),
-        (['--nodes', 'bs_tx,channel,bs_tx'], "--nodes: must be each node once (got 'bs_tx')"),
-        (['--nodes', 'bs_tx', '--peers', '10.213.0.300'], '--peers: must be IPv4 addresses a.b.c.d'),
-        (['--peers', 'a;b'], '--peers: must be IPv4 addresses or host names'),
-        (['--nodes', 'bs_tx', '--run-id', 'a b'], '--run-id: must be 1 to 64 letters, digits, dots, dashes or'),
-        (['--run-id', ''], '--run-id: must be 1 to 64 letters'),
-        (['--run-id=-x'], '--run-id: must be 1 to 64 letters'),
-        (['--run-id', 'r@1'], "(got 'r@1')"),
-        (['--run-id', 'r' * 65], '--run-id: must be 1 to 64 letters'),
-    ],
-)
-def test_launch_refuses_bad_input_before_anything_starts(tmp_path, capsys, argv, needle):
-    run_dir = tmp_path / 'run'
-    code = main(['launch', *argv, '--output', str(run_dir)])
-    err = capsys.readouterr().err
-    assert code == 2
-    assert err.count('\n') == 1 and err.startswith('maisac launch: error: ') and 'Traceback' not in err
-    assert needle in err, err
-    assert not run_dir.exists()  # nothing written, so nothing started (the launcher makes it first)
