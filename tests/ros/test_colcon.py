@@ -14,8 +14,6 @@ import pytest
 from maisac_ros.graph.description import GRAPH_NODES, TOOL_NODES
 from maisac_ros.resources import project_root
 
-pytestmark = pytest.mark.ros
-
 NODES = [node.name for node in GRAPH_NODES + TOOL_NODES]  # every node of maisac_ros/graph/description.py
 COLCON = Path(sys.executable).parent / 'colcon'
 

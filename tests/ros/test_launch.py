@@ -28,8 +28,6 @@ from maisac_ros.graph.build import GraphOptions, ProcessSpec, build_graph, plan_
 from maisac_ros.graph.supervisor import STOP_TIMEOUT_S
 from maisac_ros.resources import project_root
 
-pytestmark = pytest.mark.ros
-
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
@@ -441,7 +439,14 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     assert handlers[1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None) is None
     done = handlers[-1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None)
     assert any(type(a).__name__ == 'Shutdown' for a in done)
-    env = {a.args[0]: a.args[1] for a in actions if type(a).__name__ == 'SetEnvironmentVariable'}
-    if 'ROS_AUTOMATIC_DISCOVERY_RANGE' not in os.environ:
-        assert env['ROS_AUTOMATIC_DISCOVERY_RANGE'] == 'LOCALHOST'
     assert mods['launch'].LaunchDescription is type(ld)
+    # the project's discovery range unless the environment already says otherwise (the session's
+    # ROS environment sets it: taken away here, then set to another value)
+    for exported, want in ((None, 'LOCALHOST'), ('SUBNET', None)):
+        if exported is None:
+            monkeypatch.delenv('ROS_AUTOMATIC_DISCOVERY_RANGE', raising=False)
+        else:
+            monkeypatch.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', exported)
+        actions = module.generate_launch_description().args[0]
+        env = {a.args[0]: a.args[1] for a in actions if type(a).__name__ == 'SetEnvironmentVariable'}
+        assert env.get('ROS_AUTOMATIC_DISCOVERY_RANGE') == want, exported

@@ -61,8 +61,6 @@ from maisac_ros.wire import messages as wire
 from maisac_ros.wire.values import ddmap_arrays, design_from_msg
 from maisac_ros.yamlio import load_yaml
 
-pytestmark = pytest.mark.ros
-
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
@@ -529,7 +527,6 @@ def test_gradient_optimizer_replans_every_cpi_feasibly(tmp_path, rclpy_context):
         assert report['feasible'], (k, {c: v for c, v in report['violations'].items() if v})
 
 
-@pytest.mark.slow
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_optimizer_full_ao_first_design(tmp_path, rclpy_context):
     """The default first design: the full AO of the proposed scheme, published before CPI 0."""

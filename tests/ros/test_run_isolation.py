@@ -39,8 +39,6 @@ from maisac_ros.storage.runs import parse_ready
 from maisac_ros.wire import messages as codec
 from maisac_ros.wire.values import ddmap_arrays
 
-pytestmark = pytest.mark.ros
-
 STARTS_NODES = (
     'starts nodes as separate processes: discovery of late joiners on a loaded 2-core machine can '
     "exceed the test's wait"
