@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from tests.helpers.synthetic_run import synthetic_run
 
 CHROMIUM = shutil.which('chromium') or shutil.which('chromium-browser')
