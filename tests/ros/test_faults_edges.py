@@ -222,7 +222,10 @@ def test_recording_stops_when_the_disk_fills(ros_env, tmp_path, small_disk):
     bag = small_disk / 'run.mcap'
     r, took = _maisac(
         ['launch', '--cpis', '0', *FAST, '--record', str(bag), '--output', str(tmp_path / 'run'), '--quiet',
-         '--stall-timeout', '5', '--timeout', '200'],
+         '--stall-timeout', '5', '--timeout', '200',
+         # chunks of 64 KiB (not 1 MiB): complete chunks before the disk fills on a fast host too - with
+         # 1 MiB a host that records 190 KiB within the first 1 s flush period kept no complete chunk
+         '-p', 'recorder.chunk_size=65536'],
         ros_env,
     )  # fmt: skip
     assert r.returncode == 1, r.stderr[-3000:]

@@ -277,7 +277,8 @@ def test_record_adds_the_recorder(tmp_path):
     assert wait['/maisac/dl_reference'] == ['bs_tx']
     assert wait['/maisac/obs/eve'] == ['channel'] and wait['/maisac/design'] == ['optimizer']
     assert wait['/maisac/eve/ca_cfar/detection'] == ['eve_ca_cfar'] and wait['/maisac/link_report'] == ['ue_rx']
-    assert len(wait) == 17  # 13 graph topics + 2 x 2 detector topics (paper, ca_cfar)
+    assert wait['/maisac/world/ma_state'] == ['channel']  # the world's antenna states (when it moves them)
+    assert len(wait) == 18  # 14 graph topics + 2 x 2 detector topics (paper, ca_cfar)
     _, only = build_graph(
         GraphOptions(record=tmp_path / 'o.mcap', set_params={'recorder': {'topics': ['/maisac/pulse']}})
     )
