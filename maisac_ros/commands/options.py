@@ -339,6 +339,23 @@ def parse_overrides(pairs: Iterable[str | tuple[str, Any]]) -> dict:
     return out
 
 
+def add_executor_options(p: argparse.ArgumentParser) -> None:
+    """Where a study's tasks run (`studies.executor.execution_spec`): ``--scheduler`` (an external
+    Dask scheduler) or ``--workers`` (a local cluster; 1 = serial) - `sweep` and `robustness`."""
+    p.add_argument(
+        '--scheduler',
+        metavar='tcp://HOST:PORT',
+        default=None,
+        help='run on the workers of this Dask scheduler (started with `dask scheduler`)',
+    )
+    p.add_argument(
+        '--workers',
+        type=positive_int,
+        default=None,
+        help='local cluster size (default: the cores of this machine); 1 = serial, no cluster',
+    )
+
+
 def config_from_args(args: argparse.Namespace) -> Config:
     return load_config(args.config, parse_overrides(args.set or []))
 

@@ -8,6 +8,7 @@ import sys
 import time
 
 from maisac_ros.commands.options import (
+    add_executor_options,
     config_from_args,
     output_dir,
     parse_overrides,
@@ -53,18 +54,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=DEFAULT_TRIALS,
         help=f'Monte-Carlo trials per Eve point, per design and world (default {DEFAULT_TRIALS})',
     )
-    p.add_argument(
-        '--scheduler',
-        metavar='tcp://HOST:PORT',
-        default=None,
-        help='run on the workers of this Dask scheduler (started with `dask scheduler`)',
-    )
-    p.add_argument(
-        '--workers',
-        type=positive_int,
-        default=None,
-        help='local cluster size (default: the cores of this machine); 1 = serial, no cluster',
-    )
+    add_executor_options(p)
     p.add_argument('--quiet', action='store_true', help='no progress bars')
     p.set_defaults(func=cmd_robustness)
 

@@ -6,13 +6,13 @@ import argparse
 import sys
 
 from maisac_ros.commands.options import (
+    add_executor_options,
     check_output_file,
     config_from_args,
     existing_dir,
     image_file,
     output_dir,
     parse_overrides,
-    positive_int,
 )
 from maisac_ros.model.design import SCHEMES
 from maisac_ros.studies.executor import execution_spec
@@ -45,18 +45,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         '--out', type=output_dir, required=True, metavar='DIR', help='sweep directory (created; re-use it to resume)'
     )
-    p.add_argument(
-        '--scheduler',
-        metavar='tcp://HOST:PORT',
-        default=None,
-        help='run on the workers of this Dask scheduler (started with `dask scheduler`)',
-    )
-    p.add_argument(
-        '--workers',
-        type=positive_int,
-        default=None,
-        help='local cluster size (default: the cores of this machine); 1 = serial, no cluster',
-    )
+    add_executor_options(p)
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     p.set_defaults(func=cmd_sweep)
 
