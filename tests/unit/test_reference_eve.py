@@ -18,10 +18,10 @@ from maisac_ros.detectors.cfar import CACFAR
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.model.design import Design, initial_design
-from maisac_ros.model.geometry import random_static_layout, regions_for
 from maisac_ros.model.signals import complex_normal, eve_reference, probing_code, qpsk, synthesize_cpi
 from maisac_ros.simulation.cpi import STREAM_CHANNEL, channel_cpi, cpi_rng, simulate_cpi, transmit_cpi
 from maisac_ros.simulation.monte_carlo import monte_carlo
+from tests.helpers.designs import random_dynamic_design
 
 OUTCOMES = ('true', 'dummy', 'other', 'none')
 
@@ -32,18 +32,8 @@ def _config(mode='cyclic', reference='direct', **extra):
 
 def _walk_design(cfg, seed, rho=0.5, step_m=1e-3) -> Design:
     """A random W at full power and a random walk of per-pulse moves from a feasible static layout."""
-    sc = cfg.scenario
-    rng = np.random.default_rng(seed)
-    p_tx, p_rx = random_static_layout(cfg, regions_for(rho, cfg.geometry), rng)
-    walks = []
-    for p in (p_tx, p_rx):
-        steps = rng.uniform(-step_m, step_m, p.shape)
-        steps[..., 2] = 0.0
-        steps[0] = 0.0
-        walks.append(p + np.cumsum(steps, axis=0))
-    w = rng.standard_normal((sc.n_tx, sc.k_dl)) + 1j * rng.standard_normal((sc.n_tx, sc.k_dl))
-    w *= np.sqrt(sc.p_max - sc.p_sen) / np.linalg.norm(w)
-    return Design(w, walks[0], walks[1], probing_code(sc), rho, 'walk', seed, cfg.sha256)
+    w, p_tx, p_rx = random_dynamic_design(cfg, seed, rho=rho, step_m=step_m)
+    return Design(w, p_tx, p_rx, probing_code(cfg.scenario), rho, 'walk', seed, cfg.sha256)
 
 
 def _loop_reference(x, p_tx, eve, sc):
