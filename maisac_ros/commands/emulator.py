@@ -314,7 +314,7 @@ def first_design_text(params: dict) -> str:
     kind took on this machine (`maisac_ros.storage.design_times`; a full AO takes ~15 s on a quiet
     2-core host, minutes on a slow one: no constant is right everywhere)."""
     from maisac_ros.optim.optimizer import ao_iterations
-    from maisac_ros.storage.design_times import design_time_key, last_design_time
+    from maisac_ros.storage.design_times import design_time_key, design_time_text, last_design_time
 
     opt = params[DESIGNER][ROS_PARAMS]
     scheme = opt.get('scheme', 'proposed')
@@ -323,12 +323,7 @@ def first_design_text(params: dict) -> str:
     if opt.get('initial_budget') == 'init' or scheme == 'b1':
         return 'the B1 initialisation (instant)'
     config = graph_config(params['/**'][ROS_PARAMS])
-    seconds = last_design_time(design_time_key(scheme, float(opt.get('rho', 0.5)), config))
-    when = (
-        f'the last one on this machine took {seconds:.0f} s'
-        if seconds is not None
-        else 'no earlier one measured on this machine'
-    )
+    when = design_time_text(last_design_time(design_time_key(scheme, float(opt.get('rho', 0.5)), config)))
     total = ao_iterations(config, scheme)
     return f'the full AO of {scheme} ({when}; progress shown as it runs: at most {total} AO iterations)'
 

@@ -207,7 +207,7 @@ class Optimizer(EmulatorNode):
             self._results.put((k, result))
 
     def first_design(self) -> Design | str:
-        t = time.monotonic()
+        t, cpu = time.monotonic(), time.process_time()
         instant = instant_first_design(self.params, self.config, self.design_file)
         if instant is not None:
             design, how = instant
@@ -225,7 +225,8 @@ class Optimizer(EmulatorNode):
                     self.seed,
                     progress=_progress_to(activity, ao_iterations(self.config, self.params.scheme)),
                 )
-            record_design_time(design_time_key(self.params.scheme, self.params.rho, self.config), time.monotonic() - t)
+            key = design_time_key(self.params.scheme, self.params.rho, self.config)
+            record_design_time(key, time.monotonic() - t, time.process_time() - cpu)
             how = f'full AO of {self.params.scheme}'
         design = design.with_metrics({**design.metrics, **design_report(design, self.config)})
         if not design.metrics['feasible']:
