@@ -1,11 +1,12 @@
 """How long a full design took on this machine: the launchers' estimate of the first design.
 
-The optimizer node records the wall time of each full AO it runs as the graph's first design
+The optimizer node records each full AO it runs as the graph's first design
 (`record_design_time`): its wall time and the CPU time the design used. `maisac launch` /
 `maisac demo` print the last one measured for the same design (`last_design_time`) instead of a
 constant: a full AO takes ~15 s on a quiet 2-core host and minutes on a slow or busy one. The CPU
 time is what makes the estimate honest across loads: a design measured while the host was busy
-(or in a small cgroup) took long in wall time but the same CPU time, and the text says which. The file is one small JSON per user and machine,
+(or in a small cgroup) took long in wall time but the same CPU time, and the text says which.
+The file is one small JSON per user and machine,
 ``$XDG_CACHE_HOME/maisac_ros/design_times.json`` (default ``~/.cache``), keyed by what makes the
 work (scheme, rho, method, the config hash) and the host's CPU model; it is replaced atomically,
 and a damaged or unreadable one counts as empty (it is only an estimate).
