@@ -21,6 +21,12 @@ os.environ.setdefault('MPLCONFIGDIR', str(Path(__file__).resolve().parents[1] / 
 
 _TIER = pytest.StashKey[str]()
 
+#: The tiers whose tests run one after another on one xdist worker when the suite runs on both
+#: cores (``-n 2``, pyproject's ``--dist loadgroup``): the live graphs time themselves against the
+#: wall clock and the Dask clusters start workers of their own, so each tier keeps one worker, and
+#: the other worker runs the unit and wire tests beside them. Without ``-n`` the mark does nothing.
+_ONE_WORKER_TIERS = ('proc', 'ros')
+
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(session, config, items):
@@ -33,6 +39,8 @@ def pytest_collection_modifyitems(session, config, items):
         by_hand = tuple(m.name for m in item.iter_markers() if m.name in TIERS)
         item.stash[_TIER] = tier
         item.add_marker(getattr(pytest.mark, tier))
+        if tier in _ONE_WORKER_TIERS:
+            item.add_marker(pytest.mark.xdist_group(tier))
         collected[item.nodeid] = (item, by_hand)
 
 
