@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+from typing import cast
+
 import numpy as np
 from scipy.optimize import minimize
 
 from maisac_ros.config import Config
 from maisac_ros.model import channels as ch
+from maisac_ros.model.surrogates import Surrogates
+from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
 from maisac_ros.optim.stages import StageSpec, State, better, score
 
@@ -36,14 +40,23 @@ def _power_limit(w: np.ndarray, config: Config) -> np.ndarray:
 
 
 def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Generator) -> tuple[State, int]:
-    """Powell over C (W = B C); returns the best accepted iterate and the evaluation count."""
+    """Powell over C (W = B C); returns the best accepted iterate and the evaluation count.
+
+    The evaluation count is Powell's objective calls. Each point is scored by `BeamObjective` (the
+    same numbers as `Evaluator.surrogates`, to the last bit) when it applies, else by
+    `Evaluator.surrogates`; a point Powell asks for again (every line search starts with its
+    origin) is not recomputed - the same x gives the same value and the accept rule does not take
+    it twice. The best point's full surrogates are computed once, at the end.
+    """
     config = ev.config
     sc = config.scenario
     basis = beamspace(state.p_tx, config, rng)
     k = sc.k_dl
     c0 = basis.conj().T @ state.w
     x0 = np.concatenate([c0.real.ravel(), c0.imag.ravel()])
-    best = state
+    objective = BeamObjective(ev, state.pc) if BeamObjective.applies(ev, state.pc) else None
+    best_w, best_phi, best_search, best_viol = None, state.phi, state.search, state.violation
+    seen: dict[bytes, float] = {}
     n_eval = 0
 
     def to_w(x: np.ndarray) -> np.ndarray:
@@ -52,16 +65,23 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
         return _power_limit(basis @ c, config)
 
     def f(x: np.ndarray) -> float:
-        nonlocal best, n_eval
+        nonlocal best_w, best_phi, best_search, best_viol, n_eval
         n_eval += 1
+        key = x.tobytes()
+        if key in seen:
+            return seen[key]
         w = to_w(x)
-        sur = ev.surrogates(state.pc, w)
-        phi, search, viol = score(spec, sur, config)
-        if better(search, viol, best.search, best.violation):
-            best = State(w, state.p_tx, state.p_rx, state.pc, sur, float(phi), float(search), float(viol))
-        return -float(search)
+        sur = objective.point(w) if objective is not None else ev.surrogates(state.pc, w)
+        phi, search, viol = score(spec, cast(Surrogates, sur), config)  # a BeamPoint has every field score reads
+        if better(search, viol, best_search, best_viol):
+            best_w, best_phi, best_search, best_viol = w, float(phi), float(search), float(viol)
+        seen[key] = -float(search)
+        return seen[key]
 
     # the paper's 60 Powell iterations per update; xtol = 1e-3 on C (|C| ~ 0.1-1) is 10x scipy's
     # default: as good a design at ~15 % fewer evaluations (measured at rho = 0.5)
     minimize(f, x0, method='Powell', options={'maxiter': config.optimizer.powell_maxiter, 'xtol': 1e-3})
+    if best_w is None:
+        return state, n_eval
+    best = State(best_w, state.p_tx, state.p_rx, state.pc, ev.surrogates(state.pc, best_w), best_phi, best_search, best_viol)
     return best, n_eval

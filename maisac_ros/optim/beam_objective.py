@@ -1,0 +1,261 @@
+"""The beam block's objective at fixed positions: `Evaluator.surrogates`'s numbers, to the last bit, faster.
+
+In the beam block only W changes (the positions, hence the per-pulse channels, are fixed for the
+whole Powell run), and Powell evaluates one W at a time, each point depending on the values
+before it, so its candidates cannot be evaluated together without changing its path. What one
+evaluation spends instead is mostly the fixed cost of ~150 small numpy calls, and much of it on
+parts that do not depend on W. `BeamObjective` computes those once per beam block: the
+probing-code part of the BS's and Eve's maps (``|(coefficients * c) @ phi|^2``), the UL powers
+per pulse, Eve's UL floor, the DL users' sensing leak and UL interference, the products shared by
+the BS's and Eve's echo (``a_t^H(state) W`` once for both). `BeamObjective.point` then evaluates a
+W lazily: a surrogate is computed only when the stage's score reads it (HC reads Psi_E and the
+constraints, not the Delta metrics; no stage reads every field).
+
+Every W-dependent operation is the one `Evaluator.surrogates` performs (`signals.bs_model`,
+`signals.eve_model`, `ddmap.expected_map[_parts]`, `surrogates.surrogates`), in the same order,
+on arrays of the same shapes and layouts, so the values are equal to the last bit
+(`tests/unit/test_beam_objective.py` checks every field and every stage's score with ``==``) and
+Powell takes the same path with the same decisions. It applies to the design model itself (no
+sampled world in the channels, `optim.robust` keeps its own surrogates), the 'matched' and the
+'aware' BS receiver, and the 'cyclic' signals before the CPI (Eve's floor the same in every cell);
+`BeamObjective.applies` says when, and the beam block falls back to `Evaluator.surrogates` otherwise.
+"""
+
+from __future__ import annotations
+
+from functools import cached_property
+
+import numpy as np
+
+from maisac_ros.model import channels as ch
+from maisac_ros.model.arrays import abs2, matmul
+from maisac_ros.model.bs_receiver import reference_weights
+from maisac_ros.model.signals import PulseChannels, bs_echo_scale, echo_indices, eve_echo_scale, sensing_vector
+from maisac_ros.model.surrogates import threshold
+from maisac_ros.optim.evaluator import Evaluator
+
+__all__ = ['BeamObjective', 'BeamPoint']
+
+
+class BeamObjective:
+    """The W-independent parts of one design's maps and surrogates at fixed per-pulse channels `pc`."""
+
+    @staticmethod
+    def applies(ev: Evaluator, pc: PulseChannels) -> bool:
+        """True when `point` gives `ev.surrogates(pc, w)`'s numbers: ev's surrogates are the
+        design model's own (not a subclass's), pc is one design's channels without a sampled
+        world, and Eve's floor is flat over the map ('cyclic' mode)."""
+        return (
+            type(ev).surrogates is Evaluator.surrogates
+            and pc.a_t_h.ndim == 2
+            and pc.bs_echo_h is None
+            and pc.eve_echo_error is None
+            and pc.reference_a_t_h is None
+            and ev.kernel.uniform_reference
+            and ev.config.sensing.bs_receiver in ('matched', 'aware')
+        )
+
+    def __init__(self, ev: Evaluator, pc: PulseChannels):
+        if not self.applies(ev, pc):
+            raise ValueError('BeamObjective: needs the design model, one design and cyclic signals (see applies)')
+        sc, k = ev.sc, ev.kernel
+        self.ev, self.pc, self.config = ev, pc, ev.config
+        n_d, n_f = k.shape
+        p = k.p_sen
+        s_sen = sensing_vector(sc)
+        state = echo_indices(sc)[2]
+        # the echo's Tx state per receive pulse: the BS's and Eve's echo rows are both a_t^H there
+        self.a_echo = pc.a_t_h[..., state, :]  # (L, N_tx)
+        self.bs_scale = bs_echo_scale(sc)[:, None]
+        self.eve_scale = eve_echo_scale(sc)[:, None]
+        # BS (signals.bs_model; with 'aware', bs_receiver.weighted_observation by the weights v)
+        code_echo = bs_echo_scale(sc) * (self.a_echo @ s_sen)
+        code_direct = pc.si @ s_sen
+        ul = np.swapaxes(pc.ul_bs, -1, -2)
+        self.weights: np.ndarray | None = None
+        if ev.config.sensing.bs_receiver == 'aware':
+            v = np.asarray(reference_weights(pc.a_t_h, sc))
+            self.weights = v[..., None, :]
+            code_echo, code_direct, ul = code_echo * v, code_direct * v, ul * self.weights
+        det = code_echo * k.echo_code + code_direct * k.code
+        self.bs_code_power = (p * abs2(det @ k.phi)).reshape((n_d, n_f))
+        self.bs_ul_power = np.sum(abs2(ul), axis=-2)
+        # Eve (signals.eve_model, ddmap.expected_map_parts): the unit-gain echo and her UL floor
+        g_code = eve_echo_scale(sc) * (self.a_echo @ s_sen)
+        self.eve_code_power = (p * abs2((g_code * k.echo_code) @ k.phi)).reshape((n_d, n_f))
+        eve_ul = np.broadcast_to(ev.eve.ul[..., None], ev.eve.ul.shape + (sc.n_pulses,))
+        self.eve_floor = (p * (np.sum(abs2(eve_ul), axis=-2) @ k.ref_power))[..., 0]  # (N_E,) flat over the map
+        self.eve_gain = abs2(ev.eve.target)
+        # DL (surrogates.dl_sinr_from_channels): the sensing leak and the UL users' interference
+        self.dl_ul_interference = ch.ul_interference_at_dl_users(sc)
+        self.dl_sensing = abs2(pc.dl_h @ s_sen)
+        # the cells and weights of surrogates.surrogates
+        self.t_cell = sc.true_index[0] * n_f + sc.true_index[1]
+        self.d_cell = sc.dummy_index[0] * n_f + sc.dummy_index[1]
+        self.off_true = ev.map_regions.off_true.ravel()
+        self.off_both = ev.map_regions.off_both.ravel()
+
+    def point(self, w: np.ndarray) -> BeamPoint:
+        """The surrogates of beamformer w (N_tx, K_dl), each computed when first read."""
+        return BeamPoint(self, w)
+
+
+class BeamPoint:
+    """One W's surrogates, lazily: the fields of `model.surrogates.Surrogates` that a stage's
+    score reads (`optim.stages.score` reads them by name), each as `surrogates.surrogates`
+    computes it."""
+
+    def __init__(self, objective: BeamObjective, w: np.ndarray):
+        self._o = objective
+        self.w = w
+
+    # ---------------------------------------------------------------- maps
+    @cached_property
+    def _a_w(self) -> np.ndarray:
+        return self._o.a_echo @ self.w  # (L, K): a_t^H(state) W, the BS's and Eve's echo
+
+    @cached_property
+    def _bs_flat(self) -> np.ndarray:
+        """The BS's expected map (ddmap.expected_map of bs_map_model), flattened (D*F,)."""
+        o, k = self._o, self._o.ev.kernel
+        n_d, n_f = k.shape
+        p = k.p_sen
+        sym_echo = np.swapaxes(o.bs_scale * self._a_w, -1, -2)
+        sym_direct = np.swapaxes(matmul(o.pc.si, self.w), -1, -2)
+        if o.weights is not None:
+            sym_echo, sym_direct = sym_echo * o.weights, sym_direct * o.weights
+        var_pulse = np.sum(abs2(sym_echo), axis=-2) + o.bs_ul_power
+        var_pulse = var_pulse + np.sum(abs2(sym_direct), axis=-2)
+        var_delay = var_pulse @ k.ref_power
+        out = o.bs_code_power + p * var_delay[..., :, None]
+        pair = np.sum(sym_echo[..., k.shift] * np.conj(sym_direct), axis=-2)
+        out = out + 2 * p * np.real(pair @ k.cross).reshape(pair.shape[:-1] + (n_d, n_f))
+        return out.reshape(-1)
+
+    @cached_property
+    def _eve_echo(self) -> np.ndarray:
+        """Eve's unit-gain echo map (ddmap.expected_map_parts), as surrogates._eve_stats shapes it: (1, D*F)."""
+        o, k = self._o, self._o.ev.kernel
+        g_sym = np.swapaxes(o.eve_scale * self._a_w, -1, -2)
+        echo_var = np.sum(abs2(g_sym), axis=-2)
+        echo = o.eve_code_power + k.p_sen * (echo_var @ k.ref_power)[..., :, None]
+        return echo.reshape(echo.shape[:-2] + (-1,))[..., None, :]
+
+    # ---------------------------------------------------------------- BS
+    @cached_property
+    def s_bs_true(self) -> np.ndarray:
+        return self._bs_flat[..., self._o.t_cell]
+
+    @cached_property
+    def i_bs_true(self) -> np.ndarray:
+        return self._bs_flat @ self._o.ev.map_regions.interference_true
+
+    @cached_property
+    def sinr_bs_true(self) -> np.ndarray:
+        return self.s_bs_true / (self.i_bs_true + self._o.ev.sc.noise_power)
+
+    @cached_property
+    def eta_bs(self) -> np.ndarray:
+        o = self._o
+        n_d, n_f = o.ev.kernel.shape
+        reg = o.ev.map_regions
+        return threshold(self._bs_flat.reshape((n_d, n_f)), reg.off_true, o.config.sensing.beta_th, reg.off_true_weights)
+
+    @cached_property
+    def s_bs_off(self) -> np.ndarray:
+        return self._bs_flat[..., self._o.off_true].max(axis=-1)
+
+    @cached_property
+    def xi_bs(self) -> np.ndarray:
+        s, off, eps = self.s_bs_true, self.s_bs_off, self._o.config.sensing.epsilon
+        return (s - off) / (s + off + eps)
+
+    @cached_property
+    def pi_bs(self) -> np.ndarray:
+        return self.s_bs_off / (self.s_bs_true + self._o.config.sensing.epsilon)
+
+    @cached_property
+    def theta_bs(self) -> np.ndarray:
+        eta, eps = self.eta_bs, self._o.config.sensing.epsilon
+        return (self.s_bs_true - eta) / (eta + eps)
+
+    # ---------------------------------------------------------------- Eve
+    @cached_property
+    def s_eve_true(self) -> np.ndarray:
+        o = self._o
+        return o.eve_gain * self._eve_echo[..., o.t_cell] + o.eve_floor
+
+    @cached_property
+    def s_eve_dummy(self) -> np.ndarray:
+        o = self._o
+        return o.eve_gain * self._eve_echo[..., o.d_cell] + o.eve_floor
+
+    def _interference(self, weights: np.ndarray) -> np.ndarray:
+        o = self._o
+        return o.eve_gain * (self._eve_echo @ weights) + o.eve_floor * weights.sum()
+
+    @cached_property
+    def sinr_eve_true(self) -> np.ndarray:
+        i_et = self._interference(self._o.ev.map_regions.interference_true)
+        return self.s_eve_true / (i_et + self._o.ev.sc.noise_power)
+
+    @cached_property
+    def sinr_eve_dummy(self) -> np.ndarray:
+        i_ed = self._interference(self._o.ev.map_regions.interference_dum)
+        return self.s_eve_dummy / (i_ed + self._o.ev.sc.noise_power)
+
+    @cached_property
+    def eta_eve(self) -> np.ndarray:
+        o = self._o
+        echo, w_off = self._eve_echo, o.ev.map_regions.off_both_weights
+        mean = echo @ w_off
+        std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, 0.0))
+        return o.eve_gain * (mean + o.config.sensing.beta_th * std) + o.eve_floor
+
+    @cached_property
+    def s_eve_off(self) -> np.ndarray:
+        o = self._o
+        return o.eve_gain * self._eve_echo[..., o.off_both].max(axis=-1) + o.eve_floor
+
+    @cached_property
+    def psi_eve(self) -> np.ndarray:
+        return np.min(self.sinr_eve_dummy - self.sinr_eve_true, axis=-1)
+
+    def _grid_mean(self, x: np.ndarray) -> np.ndarray:
+        return x.sum(axis=-1) * (1.0 / self.s_eve_true.shape[-1])
+
+    @cached_property
+    def delta_dom(self) -> np.ndarray:
+        s_ed, s_et = self.s_eve_dummy, self.s_eve_true
+        return self._grid_mean((s_ed - s_et) / (s_ed + s_et + self._o.config.sensing.epsilon))
+
+    @cached_property
+    def delta_thr(self) -> np.ndarray:
+        eta = self.eta_eve
+        return self._grid_mean((self.s_eve_dummy - eta) / (eta + self._o.config.sensing.epsilon))
+
+    @cached_property
+    def delta_pk(self) -> np.ndarray:
+        s_ed, off = self.s_eve_dummy, self.s_eve_off
+        return self._grid_mean((s_ed - off) / (s_ed + off + self._o.config.sensing.epsilon))
+
+    @cached_property
+    def true_crossing(self) -> np.ndarray:
+        eta = self.eta_eve
+        return self._grid_mean(np.maximum((self.s_eve_true - eta) / (eta + self._o.config.sensing.epsilon), 0.0))
+
+    # ---------------------------------------------------------------- DL and the constraints
+    @cached_property
+    def sinr_dl(self) -> np.ndarray:
+        o = self._o
+        gain = abs2(matmul(o.pc.dl_h, self.w))  # (L, K, M): |h_k^H w_m|^2
+        wanted = np.diagonal(gain, axis1=-2, axis2=-1)
+        return wanted / (gain.sum(axis=-1) - wanted + o.dl_ul_interference + o.dl_sensing + o.ev.sc.noise_power)
+
+    @cached_property
+    def v_bs(self) -> np.ndarray:
+        return np.maximum(self._o.config.sensing.sinr_bs_min - self.sinr_bs_true, 0.0)
+
+    @cached_property
+    def v_dl(self) -> np.ndarray:
+        return np.sum(np.maximum(self._o.config.sensing.sinr_dl_min - self.sinr_dl, 0.0), axis=(-2, -1))
