@@ -1,5 +1,12 @@
 """Wall time and quality of proposed designs: the paper's method and the gradient method side by side.
 
+Part 0 (issue 21 §2, --before OTHER_CHECKOUT): one paper-method design at rho = 0.5 (Table I
+budgets, one process) in another checkout (the code before a change) and in this one,
+interleaved round by round, each in a child process of this interpreter with ``PYTHONPATH`` = the
+checkout (as `bench_ab_core.py` runs them): wall and CPU time per run, their medians, new / old,
+and whether the two designs are the same to the last bit (W, the trajectories, the evaluation
+count, Psi_E). Target (issue 21): new <= 1/3 of old, the same design.
+
 Part 1 (issue 3): one paper-method design at rho = 0.5 (Table I budgets) with and without fast
 evaluation:
 * incremental : position sweeps as one batch, only the moved pulse's contribution recomputed
@@ -17,7 +24,7 @@ Delta_pk the gradient design matches or beats. Target: a gradient design at rho 
 
 Times are wall time and this process's CPU time (the part the host's other load does not add),
 medians over --repeats identical runs.
-Run: .venv/bin/python benchmarks/bench_design.py [--skip-modes] [--skip-loop] [--sweep] [--seeds 42 1 2]
+Run: .venv/bin/python benchmarks/bench_design.py [--before /path/to/main --ab-rounds 3 [--ab-only]] [--skip-modes] [--skip-loop] [--sweep] [--seeds 42 1 2]
      [--repeats 3] [--json rows.json] [--gradient-config config/gradient_balanced.yaml] [--paper-rows rows.json]
 """
 
@@ -25,7 +32,12 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -34,6 +46,82 @@ from maisac_ros.config import load_config
 from maisac_ros.optim.optimizer import OptimizerOptions, optimize
 
 QUALITY = ('psi_eve', 'delta_dom', 'delta_thr', 'delta_pk')
+ROOT = Path(__file__).resolve().parents[1]
+
+#: One paper-method design in a checkout's interpreter: its times as JSON, the design to an .npz.
+AB_RUNNER = r"""
+import json, sys, time
+import numpy as np
+import maisac_ros
+from maisac_ros.config import load_config
+from maisac_ros.optim.optimizer import OptimizerOptions, optimize
+
+rho, out = float(sys.argv[1]), sys.argv[2]
+config = load_config()
+started, cpu0 = time.perf_counter(), time.process_time()
+d = optimize(config, 'proposed', rho, opts=OptimizerOptions(workers=1))
+wall, cpu = time.perf_counter() - started, time.process_time() - cpu0
+np.savez(out, w=d.w, p_tx=d.p_tx, p_rx=d.p_rx)
+m = d.metrics
+print(json.dumps({'seconds': wall, 'cpu_seconds': cpu, 'evaluations': m['evaluations'], 'psi_eve': m['psi_eve'],
+                  'feasible': bool(m['feasible']), 'package': maisac_ros.__file__}))
+"""
+
+
+def ab_design(checkout: Path, rho: float, out: Path) -> dict:
+    """One paper-method design in `checkout` (a child process, PYTHONPATH = the checkout)."""
+    env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
+    env['PYTHONPATH'] = str(checkout)
+    proc = subprocess.run(
+        [sys.executable, '-c', AB_RUNNER, str(rho), str(out)],
+        env=env,
+        cwd=str(checkout),
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if proc.returncode != 0:
+        raise SystemExit(f'bench_design: the design in {checkout} failed:\n{proc.stderr[-2000:]}')
+    row = json.loads(proc.stdout.strip().splitlines()[-1])
+    if not Path(row['package']).resolve().is_relative_to(checkout.resolve()):
+        raise SystemExit(f'bench_design: {checkout} ran maisac_ros from {row["package"]}, not its own')
+    return row
+
+
+def before_after(before: Path, rho: float, rounds: int) -> None:
+    """Part 0: the paper-method design in `before` and in this checkout, interleaved."""
+    print(f'paper method, one proposed design at rho={rho:g} (Table I budgets, one process): {before} vs {ROOT}')
+    times: dict[str, list[tuple[float, float]]] = {'old': [], 'new': []}
+    same = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(rounds):
+            order = [('old', before), ('new', ROOT)] if i % 2 == 0 else [('new', ROOT), ('old', before)]
+            rows = {}
+            for label, checkout in order:
+                rows[label] = ab_design(checkout, rho, Path(tmp) / f'{label}.npz')
+                r = rows[label]
+                times[label].append((r['seconds'], r['cpu_seconds']))
+                print(
+                    f'  round {i + 1} {label}: {r["seconds"]:6.2f} s (CPU {r["cpu_seconds"]:6.2f} s)  '
+                    f'{r["evaluations"]} evaluations  Psi_E={r["psi_eve"]!r}  feasible={r["feasible"]}',
+                    flush=True,
+                )
+            a, b = (np.load(Path(tmp) / f'{label}.npz') for label in ('old', 'new'))
+            same.append(
+                all(np.array_equal(a[k], b[k]) for k in ('w', 'p_tx', 'p_rx'))
+                and rows['old']['evaluations'] == rows['new']['evaluations']
+                and rows['old']['psi_eve'] == rows['new']['psi_eve']
+            )
+    wall = {k: float(np.median([t[0] for t in v])) for k, v in times.items()}
+    cpu = {k: float(np.median([t[1] for t in v])) for k, v in times.items()}
+    per_round = [n[1] / o[1] for o, n in zip(times['old'], times['new'], strict=True)]
+    print(
+        f'  medians: old {wall["old"]:.2f} s (CPU {cpu["old"]:.2f} s), new {wall["new"]:.2f} s (CPU {cpu["new"]:.2f} s)\n'
+        f'  new / old: wall {wall["new"] / wall["old"]:.3f}, CPU {cpu["new"] / cpu["old"]:.3f} '
+        f'(per round, CPU: {", ".join(f"{x:.3f}" for x in per_round)}; {cpu["old"] / cpu["new"]:.2f}x faster)\n'
+        f'  the same design to the last bit in every round: {all(same)}; '
+        f'target (new <= 1/3 of old, CPU): {"met" if cpu["new"] <= cpu["old"] / 3 else "NOT met"}'
+    )
 
 
 def evaluation_modes(config, rho: float, skip_loop: bool) -> None:
@@ -183,7 +271,14 @@ def main() -> None:
     parser.add_argument(
         '--paper-rows', default=None, metavar='JSON', help="reuse the paper method's rows of an earlier --json output"
     )
+    parser.add_argument('--before', type=Path, default=None, metavar='CHECKOUT', help='part 0: the checkout to compare against')
+    parser.add_argument('--ab-rounds', type=int, default=3, help='part 0: interleaved rounds')
+    parser.add_argument('--ab-only', action='store_true', help='part 0 alone')
     args = parser.parse_args()
+    if args.before is not None:
+        before_after(args.before, args.rho, args.ab_rounds)
+        if args.ab_only:
+            return
     config = load_config()
     if not args.skip_modes:
         evaluation_modes(config, args.rho, args.skip_loop)

@@ -54,7 +54,11 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
     k = sc.k_dl
     c0 = basis.conj().T @ state.w
     x0 = np.concatenate([c0.real.ravel(), c0.imag.ravel()])
-    objective = BeamObjective(ev, state.pc) if BeamObjective.applies(ev, state.pc) else None
+    if BeamObjective.applies(ev, state.pc):
+        # a BeamPoint has every field score reads
+        scored = BeamObjective(ev, state.pc).scorer(lambda point: score(spec, cast(Surrogates, point), config))
+    else:
+        scored = lambda w: score(spec, ev.surrogates(state.pc, w), config)  # noqa: E731
     best_w, best_phi, best_search, best_viol = None, state.phi, state.search, state.violation
     seen: dict[bytes, float] = {}
     n_eval = 0
@@ -71,8 +75,7 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
         if key in seen:
             return seen[key]
         w = to_w(x)
-        sur = objective.point(w) if objective is not None else ev.surrogates(state.pc, w)
-        phi, search, viol = score(spec, cast(Surrogates, sur), config)  # a BeamPoint has every field score reads
+        phi, search, viol = scored(w)
         if better(search, viol, best_search, best_viol):
             best_w, best_phi, best_search, best_viol = w, float(phi), float(search), float(viol)
         seen[key] = -float(search)

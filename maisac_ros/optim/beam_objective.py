@@ -23,7 +23,8 @@ sampled world in the channels, `optim.robust` keeps its own surrogates), the 'ma
 
 from __future__ import annotations
 
-from functools import cached_property
+from collections.abc import Callable
+from typing import TypeVar
 
 import numpy as np
 
@@ -35,6 +36,8 @@ from maisac_ros.model.surrogates import threshold
 from maisac_ros.optim.evaluator import Evaluator
 
 __all__ = ['BeamObjective', 'BeamPoint']
+
+T = TypeVar('T')
 
 
 class BeamObjective:
@@ -94,10 +97,39 @@ class BeamObjective:
         self.d_cell = sc.dummy_index[0] * n_f + sc.dummy_index[1]
         self.off_true = ev.map_regions.off_true.ravel()
         self.off_both = ev.map_regions.off_both.ravel()
+        reg, sen = ev.map_regions, ev.config.sensing
+        self.interference_true, self.interference_dum = reg.interference_true, reg.interference_dum
+        self.eve_floor_true = self.eve_floor * reg.interference_true.sum()  # f_r * sum of the weights
+        self.eve_floor_dum = self.eve_floor * reg.interference_dum.sum()
+        self.eps, self.beta_th, self.noise_power = sen.epsilon, sen.beta_th, sc.noise_power
+        self.sinr_bs_min, self.sinr_dl_min = sen.sinr_bs_min, sen.sinr_dl_min
+        self.inv_n_eve = 1.0 / self.eve_gain.shape[-1]
 
     def point(self, w: np.ndarray) -> BeamPoint:
         """The surrogates of beamformer w (N_tx, K_dl), each computed when first read."""
         return BeamPoint(self, w)
+
+    def scorer(self, read: Callable[[BeamPoint], T]) -> Callable[[np.ndarray], T]:
+        """``read(point(w))`` as a function of w, for a `read` that reads the same fields at every
+        point (a stage's score): the first call records which fields it reads, in the order
+        their computations finish (a field after the fields it is computed from); every later
+        call computes exactly those, in that order, before `read` runs (no lazy look-ups)."""
+        order: list[str] = []
+
+        def first(w: np.ndarray) -> T:
+            point = BeamPoint(self, w, record=order)
+            out = read(point)
+            calls[0] = later
+            return out
+
+        def later(w: np.ndarray) -> T:
+            point = BeamPoint(self, w)
+            for name in order:
+                setattr(point, name, getattr(point, '_calc_' + name)())
+            return read(point)
+
+        calls = [first]
+        return lambda w: calls[0](w)
 
 
 class BeamPoint:
@@ -105,157 +137,146 @@ class BeamPoint:
     score reads (`optim.stages.score` reads them by name), each as `surrogates.surrogates`
     computes it."""
 
-    def __init__(self, objective: BeamObjective, w: np.ndarray):
+    def __init__(self, objective: BeamObjective, w: np.ndarray, record: list[str] | None = None):
         self._o = objective
         self.w = w
+        self._record = record  # names of the fields computed, in the order they finish
+
+    def __getattr__(self, name: str) -> np.ndarray:
+        """A field not read before: computed by its ``_calc_<name>`` and kept (plain attributes
+        after the first read: cheaper than functools.cached_property, which takes a lock)."""
+        if name.startswith('_calc_'):
+            raise AttributeError(name)
+        try:
+            calc = getattr(self, '_calc_' + name)
+        except AttributeError:
+            raise AttributeError(f'{type(self).__name__} has no field {name!r}') from None
+        value = calc()
+        setattr(self, name, value)
+        if self._record is not None:
+            self._record.append(name)
+        return value
 
     # ---------------------------------------------------------------- maps
-    @cached_property
-    def _a_w(self) -> np.ndarray:
+    def _calc__a_w(self) -> np.ndarray:
         return self._o.a_echo @ self.w  # (L, K): a_t^H(state) W, the BS's and Eve's echo
 
-    @cached_property
-    def _bs_flat(self) -> np.ndarray:
+    def _calc__bs_flat(self) -> np.ndarray:
         """The BS's expected map (ddmap.expected_map of bs_map_model), flattened (D*F,)."""
         o, k = self._o, self._o.ev.kernel
         n_d, n_f = k.shape
         p = k.p_sen
-        sym_echo = np.swapaxes(o.bs_scale * self._a_w, -1, -2)
-        sym_direct = np.swapaxes(matmul(o.pc.si, self.w), -1, -2)
+        sym_echo = (o.bs_scale * self._a_w).swapaxes(-1, -2)
+        sym_direct = (matmul(o.pc.si, self.w)).swapaxes(-1, -2)
         if o.weights is not None:
             sym_echo, sym_direct = sym_echo * o.weights, sym_direct * o.weights
-        var_pulse = np.sum(abs2(sym_echo), axis=-2) + o.bs_ul_power
-        var_pulse = var_pulse + np.sum(abs2(sym_direct), axis=-2)
+        var_pulse = np.add.reduce(abs2(sym_echo), axis=-2) + o.bs_ul_power
+        var_pulse = var_pulse + np.add.reduce(abs2(sym_direct), axis=-2)
         var_delay = var_pulse @ k.ref_power
         out = o.bs_code_power + p * var_delay[..., :, None]
-        pair = np.sum(sym_echo[..., k.shift] * np.conj(sym_direct), axis=-2)
-        out = out + 2 * p * np.real(pair @ k.cross).reshape(pair.shape[:-1] + (n_d, n_f))
+        pair = np.add.reduce(sym_echo[..., k.shift] * sym_direct.conj(), axis=-2)
+        out = out + 2 * p * (pair @ k.cross).real.reshape(pair.shape[:-1] + (n_d, n_f))
         return out.reshape(-1)
 
-    @cached_property
-    def _eve_echo(self) -> np.ndarray:
+    def _calc__eve_echo(self) -> np.ndarray:
         """Eve's unit-gain echo map (ddmap.expected_map_parts), as surrogates._eve_stats shapes it: (1, D*F)."""
         o, k = self._o, self._o.ev.kernel
-        g_sym = np.swapaxes(o.eve_scale * self._a_w, -1, -2)
-        echo_var = np.sum(abs2(g_sym), axis=-2)
+        g_sym = (o.eve_scale * self._a_w).swapaxes(-1, -2)
+        echo_var = np.add.reduce(abs2(g_sym), axis=-2)
         echo = o.eve_code_power + k.p_sen * (echo_var @ k.ref_power)[..., :, None]
         return echo.reshape(echo.shape[:-2] + (-1,))[..., None, :]
 
     # ---------------------------------------------------------------- BS
-    @cached_property
-    def s_bs_true(self) -> np.ndarray:
+    def _calc_s_bs_true(self) -> np.ndarray:
         return self._bs_flat[..., self._o.t_cell]
 
-    @cached_property
-    def i_bs_true(self) -> np.ndarray:
-        return self._bs_flat @ self._o.ev.map_regions.interference_true
+    def _calc_i_bs_true(self) -> np.ndarray:
+        return self._bs_flat @ self._o.interference_true
 
-    @cached_property
-    def sinr_bs_true(self) -> np.ndarray:
-        return self.s_bs_true / (self.i_bs_true + self._o.ev.sc.noise_power)
+    def _calc_sinr_bs_true(self) -> np.ndarray:
+        return self.s_bs_true / (self.i_bs_true + self._o.noise_power)
 
-    @cached_property
-    def eta_bs(self) -> np.ndarray:
+    def _calc_eta_bs(self) -> np.ndarray:
         o = self._o
         n_d, n_f = o.ev.kernel.shape
         reg = o.ev.map_regions
-        return threshold(self._bs_flat.reshape((n_d, n_f)), reg.off_true, o.config.sensing.beta_th, reg.off_true_weights)
+        return threshold(self._bs_flat.reshape((n_d, n_f)), reg.off_true, o.beta_th, reg.off_true_weights)
 
-    @cached_property
-    def s_bs_off(self) -> np.ndarray:
+    def _calc_s_bs_off(self) -> np.ndarray:
         return self._bs_flat[..., self._o.off_true].max(axis=-1)
 
-    @cached_property
-    def xi_bs(self) -> np.ndarray:
-        s, off, eps = self.s_bs_true, self.s_bs_off, self._o.config.sensing.epsilon
+    def _calc_xi_bs(self) -> np.ndarray:
+        s, off, eps = self.s_bs_true, self.s_bs_off, self._o.eps
         return (s - off) / (s + off + eps)
 
-    @cached_property
-    def pi_bs(self) -> np.ndarray:
-        return self.s_bs_off / (self.s_bs_true + self._o.config.sensing.epsilon)
+    def _calc_pi_bs(self) -> np.ndarray:
+        return self.s_bs_off / (self.s_bs_true + self._o.eps)
 
-    @cached_property
-    def theta_bs(self) -> np.ndarray:
-        eta, eps = self.eta_bs, self._o.config.sensing.epsilon
+    def _calc_theta_bs(self) -> np.ndarray:
+        eta, eps = self.eta_bs, self._o.eps
         return (self.s_bs_true - eta) / (eta + eps)
 
     # ---------------------------------------------------------------- Eve
-    @cached_property
-    def s_eve_true(self) -> np.ndarray:
+    def _calc_s_eve_true(self) -> np.ndarray:
         o = self._o
         return o.eve_gain * self._eve_echo[..., o.t_cell] + o.eve_floor
 
-    @cached_property
-    def s_eve_dummy(self) -> np.ndarray:
+    def _calc_s_eve_dummy(self) -> np.ndarray:
         o = self._o
         return o.eve_gain * self._eve_echo[..., o.d_cell] + o.eve_floor
 
-    def _interference(self, weights: np.ndarray) -> np.ndarray:
+    def _calc_sinr_eve_true(self) -> np.ndarray:
         o = self._o
-        return o.eve_gain * (self._eve_echo @ weights) + o.eve_floor * weights.sum()
+        i_et = o.eve_gain * (self._eve_echo @ o.interference_true) + o.eve_floor_true
+        return self.s_eve_true / (i_et + o.noise_power)
 
-    @cached_property
-    def sinr_eve_true(self) -> np.ndarray:
-        i_et = self._interference(self._o.ev.map_regions.interference_true)
-        return self.s_eve_true / (i_et + self._o.ev.sc.noise_power)
+    def _calc_sinr_eve_dummy(self) -> np.ndarray:
+        o = self._o
+        i_ed = o.eve_gain * (self._eve_echo @ o.interference_dum) + o.eve_floor_dum
+        return self.s_eve_dummy / (i_ed + o.noise_power)
 
-    @cached_property
-    def sinr_eve_dummy(self) -> np.ndarray:
-        i_ed = self._interference(self._o.ev.map_regions.interference_dum)
-        return self.s_eve_dummy / (i_ed + self._o.ev.sc.noise_power)
-
-    @cached_property
-    def eta_eve(self) -> np.ndarray:
+    def _calc_eta_eve(self) -> np.ndarray:
         o = self._o
         echo, w_off = self._eve_echo, o.ev.map_regions.off_both_weights
         mean = echo @ w_off
         std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, 0.0))
-        return o.eve_gain * (mean + o.config.sensing.beta_th * std) + o.eve_floor
+        return o.eve_gain * (mean + o.beta_th * std) + o.eve_floor
 
-    @cached_property
-    def s_eve_off(self) -> np.ndarray:
+    def _calc_s_eve_off(self) -> np.ndarray:
         o = self._o
         return o.eve_gain * self._eve_echo[..., o.off_both].max(axis=-1) + o.eve_floor
 
-    @cached_property
-    def psi_eve(self) -> np.ndarray:
-        return np.min(self.sinr_eve_dummy - self.sinr_eve_true, axis=-1)
+    def _calc_psi_eve(self) -> np.ndarray:
+        return np.minimum.reduce(self.sinr_eve_dummy - self.sinr_eve_true, axis=-1)
 
     def _grid_mean(self, x: np.ndarray) -> np.ndarray:
-        return x.sum(axis=-1) * (1.0 / self.s_eve_true.shape[-1])
+        return np.add.reduce(x, axis=-1) * self._o.inv_n_eve
 
-    @cached_property
-    def delta_dom(self) -> np.ndarray:
+    def _calc_delta_dom(self) -> np.ndarray:
         s_ed, s_et = self.s_eve_dummy, self.s_eve_true
-        return self._grid_mean((s_ed - s_et) / (s_ed + s_et + self._o.config.sensing.epsilon))
+        return self._grid_mean((s_ed - s_et) / (s_ed + s_et + self._o.eps))
 
-    @cached_property
-    def delta_thr(self) -> np.ndarray:
+    def _calc_delta_thr(self) -> np.ndarray:
         eta = self.eta_eve
-        return self._grid_mean((self.s_eve_dummy - eta) / (eta + self._o.config.sensing.epsilon))
+        return self._grid_mean((self.s_eve_dummy - eta) / (eta + self._o.eps))
 
-    @cached_property
-    def delta_pk(self) -> np.ndarray:
+    def _calc_delta_pk(self) -> np.ndarray:
         s_ed, off = self.s_eve_dummy, self.s_eve_off
-        return self._grid_mean((s_ed - off) / (s_ed + off + self._o.config.sensing.epsilon))
+        return self._grid_mean((s_ed - off) / (s_ed + off + self._o.eps))
 
-    @cached_property
-    def true_crossing(self) -> np.ndarray:
+    def _calc_true_crossing(self) -> np.ndarray:
         eta = self.eta_eve
-        return self._grid_mean(np.maximum((self.s_eve_true - eta) / (eta + self._o.config.sensing.epsilon), 0.0))
+        return self._grid_mean(np.maximum((self.s_eve_true - eta) / (eta + self._o.eps), 0.0))
 
     # ---------------------------------------------------------------- DL and the constraints
-    @cached_property
-    def sinr_dl(self) -> np.ndarray:
+    def _calc_sinr_dl(self) -> np.ndarray:
         o = self._o
         gain = abs2(matmul(o.pc.dl_h, self.w))  # (L, K, M): |h_k^H w_m|^2
         wanted = np.diagonal(gain, axis1=-2, axis2=-1)
-        return wanted / (gain.sum(axis=-1) - wanted + o.dl_ul_interference + o.dl_sensing + o.ev.sc.noise_power)
+        return wanted / (gain.sum(axis=-1) - wanted + o.dl_ul_interference + o.dl_sensing + o.noise_power)
 
-    @cached_property
-    def v_bs(self) -> np.ndarray:
-        return np.maximum(self._o.config.sensing.sinr_bs_min - self.sinr_bs_true, 0.0)
+    def _calc_v_bs(self) -> np.ndarray:
+        return np.maximum(self._o.sinr_bs_min - self.sinr_bs_true, 0.0)
 
-    @cached_property
-    def v_dl(self) -> np.ndarray:
-        return np.sum(np.maximum(self._o.config.sensing.sinr_dl_min - self.sinr_dl, 0.0), axis=(-2, -1))
+    def _calc_v_dl(self) -> np.ndarray:
+        return np.add.reduce(np.maximum(self._o.sinr_dl_min - self.sinr_dl, 0.0), axis=(-2, -1))
