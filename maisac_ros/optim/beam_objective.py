@@ -29,7 +29,7 @@ from typing import TypeVar
 import numpy as np
 
 from maisac_ros.model import channels as ch
-from maisac_ros.model.arrays import abs2, matmul
+from maisac_ros.model.arrays import abs2
 from maisac_ros.model.bs_receiver import reference_weights
 from maisac_ros.model.signals import PulseChannels, bs_echo_scale, echo_indices, eve_echo_scale, sensing_vector
 from maisac_ros.model.surrogates import threshold
@@ -71,6 +71,7 @@ class BeamObjective:
         self.a_echo = pc.a_t_h[..., state, :]  # (L, N_tx)
         self.bs_scale = bs_echo_scale(sc)[:, None]
         self.eve_scale = eve_echo_scale(sc)[:, None]
+        self.echo_scales = np.stack([self.bs_scale, self.eve_scale])  # (2, L, 1): the BS's, Eve's
         # BS (signals.bs_model; with 'aware', bs_receiver.weighted_observation by the weights v)
         code_echo = bs_echo_scale(sc) * (self.a_echo @ s_sen)
         code_direct = pc.si @ s_sen
@@ -95,8 +96,9 @@ class BeamObjective:
         # the cells and weights of surrogates.surrogates
         self.t_cell = sc.true_index[0] * n_f + sc.true_index[1]
         self.d_cell = sc.dummy_index[0] * n_f + sc.dummy_index[1]
-        self.off_true = ev.map_regions.off_true.ravel()
-        self.off_both = ev.map_regions.off_both.ravel()
+        # the masks as indices: the same cells in the same order, a faster gather
+        self.off_true = np.flatnonzero(ev.map_regions.off_true.ravel())
+        self.off_both = np.flatnonzero(ev.map_regions.off_both.ravel())
         reg, sen = ev.map_regions, ev.config.sensing
         self.interference_true, self.interference_dum = reg.interference_true, reg.interference_dum
         self.eve_floor_true = self.eve_floor * reg.interference_true.sum()  # f_r * sum of the weights
@@ -119,14 +121,18 @@ class BeamObjective:
         def first(w: np.ndarray) -> T:
             point = BeamPoint(self, w, record=order)
             out = read(point)
+            steps.extend((name, getattr(BeamPoint, '_calc_' + name)) for name in order)
             calls[0] = later
             return out
 
         def later(w: np.ndarray) -> T:
             point = BeamPoint(self, w)
-            for name in order:
-                setattr(point, name, getattr(point, '_calc_' + name)())
+            fields = point.__dict__
+            for name, calc in steps:
+                fields[name] = calc(point)
             return read(point)
+
+        steps: list[tuple[str, Callable[[BeamPoint], np.ndarray]]] = []
 
         calls = [first]
         return lambda w: calls[0](w)
@@ -158,19 +164,27 @@ class BeamPoint:
         return value
 
     # ---------------------------------------------------------------- maps
-    def _calc__a_w(self) -> np.ndarray:
-        return self._o.a_echo @ self.w  # (L, K): a_t^H(state) W, the BS's and Eve's echo
+    def _calc__echo_rows(self) -> np.ndarray:
+        """(2, L, K): the BS's and Eve's echo symbol rows (unweighted), scale[l] * a_t^H(state) W,
+        elementwise as bs_model and eve_model form them, in one product."""
+        return self._o.echo_scales * (self._o.a_echo @ self.w)
+
+    def _calc__echo_power(self) -> np.ndarray:
+        """(2, L): sum_k |row|^2 of both (the sum over the same contiguous K axis as theirs)."""
+        return np.add.reduce(abs2(self._echo_rows), axis=-1)
 
     def _calc__bs_flat(self) -> np.ndarray:
         """The BS's expected map (ddmap.expected_map of bs_map_model), flattened (D*F,)."""
         o, k = self._o, self._o.ev.kernel
         n_d, n_f = k.shape
         p = k.p_sen
-        sym_echo = (o.bs_scale * self._a_w).swapaxes(-1, -2)
-        sym_direct = (matmul(o.pc.si, self.w)).swapaxes(-1, -2)
+        sym_echo = self._echo_rows[0].swapaxes(-1, -2)
+        sym_direct = (o.pc.si @ self.w).swapaxes(-1, -2)
         if o.weights is not None:
             sym_echo, sym_direct = sym_echo * o.weights, sym_direct * o.weights
-        var_pulse = np.add.reduce(abs2(sym_echo), axis=-2) + o.bs_ul_power
+            var_pulse = np.add.reduce(abs2(sym_echo), axis=-2) + o.bs_ul_power
+        else:
+            var_pulse = self._echo_power[0] + o.bs_ul_power
         var_pulse = var_pulse + np.add.reduce(abs2(sym_direct), axis=-2)
         var_delay = var_pulse @ k.ref_power
         out = o.bs_code_power + p * var_delay[..., :, None]
@@ -181,8 +195,7 @@ class BeamPoint:
     def _calc__eve_echo(self) -> np.ndarray:
         """Eve's unit-gain echo map (ddmap.expected_map_parts), as surrogates._eve_stats shapes it: (1, D*F)."""
         o, k = self._o, self._o.ev.kernel
-        g_sym = (o.eve_scale * self._a_w).swapaxes(-1, -2)
-        echo_var = np.add.reduce(abs2(g_sym), axis=-2)
+        echo_var = self._echo_power[1]
         echo = o.eve_code_power + k.p_sen * (echo_var @ k.ref_power)[..., :, None]
         return echo.reshape(echo.shape[:-2] + (-1,))[..., None, :]
 
@@ -203,7 +216,7 @@ class BeamPoint:
         return threshold(self._bs_flat.reshape((n_d, n_f)), reg.off_true, o.beta_th, reg.off_true_weights)
 
     def _calc_s_bs_off(self) -> np.ndarray:
-        return self._bs_flat[..., self._o.off_true].max(axis=-1)
+        return np.maximum.reduce(self._bs_flat[..., self._o.off_true], axis=-1)
 
     def _calc_xi_bs(self) -> np.ndarray:
         s, off, eps = self.s_bs_true, self.s_bs_off, self._o.eps
@@ -244,7 +257,7 @@ class BeamPoint:
 
     def _calc_s_eve_off(self) -> np.ndarray:
         o = self._o
-        return o.eve_gain * self._eve_echo[..., o.off_both].max(axis=-1) + o.eve_floor
+        return o.eve_gain * np.maximum.reduce(self._eve_echo[..., o.off_both], axis=-1) + o.eve_floor
 
     def _calc_psi_eve(self) -> np.ndarray:
         return np.minimum.reduce(self.sinr_eve_dummy - self.sinr_eve_true, axis=-1)
@@ -271,9 +284,11 @@ class BeamPoint:
     # ---------------------------------------------------------------- DL and the constraints
     def _calc_sinr_dl(self) -> np.ndarray:
         o = self._o
-        gain = abs2(matmul(o.pc.dl_h, self.w))  # (L, K, M): |h_k^H w_m|^2
-        wanted = np.diagonal(gain, axis1=-2, axis2=-1)
-        return wanted / (gain.sum(axis=-1) - wanted + o.dl_ul_interference + o.dl_sensing + o.noise_power)
+        dl_h = o.pc.dl_h
+        # (L, K, M): |h_k^H w_m|^2, as arrays.matmul forms it (one GEMM over the stacked pulses)
+        gain = abs2((dl_h.reshape(-1, dl_h.shape[-1]) @ self.w).reshape(dl_h.shape[:-1] + (self.w.shape[-1],)))
+        wanted = gain.diagonal(axis1=-2, axis2=-1)
+        return wanted / (np.add.reduce(gain, axis=-1) - wanted + o.dl_ul_interference + o.dl_sensing + o.noise_power)
 
     def _calc_v_bs(self) -> np.ndarray:
         return np.maximum(self._o.sinr_bs_min - self.sinr_bs_true, 0.0)
