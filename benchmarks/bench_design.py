@@ -24,8 +24,9 @@ Delta_pk the gradient design matches or beats. Target: a gradient design at rho 
 
 Times are wall time and this process's CPU time (the part the host's other load does not add),
 medians over --repeats identical runs.
-Run: .venv/bin/python benchmarks/bench_design.py [--before /path/to/main --ab-rounds 3 [--ab-only]] [--skip-modes] [--skip-loop] [--sweep] [--seeds 42 1 2]
-     [--repeats 3] [--json rows.json] [--gradient-config config/gradient_balanced.yaml] [--paper-rows rows.json]
+Run: .venv/bin/python benchmarks/bench_design.py [--before /path/to/main --ab-rounds 3 [--ab-only]]
+     [--skip-modes] [--skip-loop] [--sweep] [--seeds 42 1 2] [--repeats 3] [--json rows.json]
+     [--gradient-config config/gradient_balanced.yaml] [--paper-rows rows.json]
 """
 
 from __future__ import annotations
@@ -116,7 +117,8 @@ def before_after(before: Path, rho: float, rounds: int) -> None:
     cpu = {k: float(np.median([t[1] for t in v])) for k, v in times.items()}
     per_round = [n[1] / o[1] for o, n in zip(times['old'], times['new'], strict=True)]
     print(
-        f'  medians: old {wall["old"]:.2f} s (CPU {cpu["old"]:.2f} s), new {wall["new"]:.2f} s (CPU {cpu["new"]:.2f} s)\n'
+        f'  medians: old {wall["old"]:.2f} s (CPU {cpu["old"]:.2f} s), '
+        f'new {wall["new"]:.2f} s (CPU {cpu["new"]:.2f} s)\n'
         f'  new / old: wall {wall["new"] / wall["old"]:.3f}, CPU {cpu["new"] / cpu["old"]:.3f} '
         f'(per round, CPU: {", ".join(f"{x:.3f}" for x in per_round)}; {cpu["old"] / cpu["new"]:.2f}x faster)\n'
         f'  the same design to the last bit in every round: {all(same)}; '
@@ -271,7 +273,9 @@ def main() -> None:
     parser.add_argument(
         '--paper-rows', default=None, metavar='JSON', help="reuse the paper method's rows of an earlier --json output"
     )
-    parser.add_argument('--before', type=Path, default=None, metavar='CHECKOUT', help='part 0: the checkout to compare against')
+    parser.add_argument(
+        '--before', type=Path, default=None, metavar='CHECKOUT', help='part 0: the checkout to compare against'
+    )
     parser.add_argument('--ab-rounds', type=int, default=3, help='part 0: interleaved rounds')
     parser.add_argument('--ab-only', action='store_true', help='part 0 alone')
     args = parser.parse_args()

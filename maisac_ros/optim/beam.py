@@ -86,5 +86,5 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
     minimize(f, x0, method='Powell', options={'maxiter': config.optimizer.powell_maxiter, 'xtol': 1e-3})
     if best_w is None:
         return state, n_eval
-    best = State(best_w, state.p_tx, state.p_rx, state.pc, ev.surrogates(state.pc, best_w), best_phi, best_search, best_viol)
-    return best, n_eval
+    sur = ev.surrogates(state.pc, best_w)
+    return State(best_w, state.p_tx, state.p_rx, state.pc, sur, best_phi, best_search, best_viol), n_eval

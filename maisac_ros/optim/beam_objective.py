@@ -24,7 +24,7 @@ sampled world in the channels, `optim.robust` keeps its own surrogates), the 'ma
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TypeVar
+from typing import Generic, TypeVar
 
 import numpy as np
 
@@ -115,27 +115,29 @@ class BeamObjective:
         """``read(point(w))`` as a function of w, for a `read` that reads the same fields at every
         point (a stage's score): the first call records which fields it reads, in the order
         their computations finish (a field after the fields it is computed from); every later
-        call computes exactly those, in that order, before `read` runs (no lazy look-ups)."""
-        order: list[str] = []
+        call computes exactly those, in that order, before `read` runs (no lazy look-ups; a
+        field read that was not recorded is still computed when read)."""
+        return _RecordedScorer(self, read)
 
-        def first(w: np.ndarray) -> T:
-            point = BeamPoint(self, w, record=order)
-            out = read(point)
-            steps.extend((name, getattr(BeamPoint, '_calc_' + name)) for name in order)
-            calls[0] = later
+
+class _RecordedScorer(Generic[T]):
+    """`BeamObjective.scorer`'s function: lazy at the first point, the recorded fields after it."""
+
+    def __init__(self, objective: BeamObjective, read: Callable[[BeamPoint], T]):
+        self.objective, self.read = objective, read
+        self.steps: list[tuple[str, Callable[[BeamPoint], np.ndarray]]] | None = None
+
+    def __call__(self, w: np.ndarray) -> T:
+        if self.steps is None:
+            order: list[str] = []
+            out = self.read(BeamPoint(self.objective, w, record=order))
+            self.steps = [(name, getattr(BeamPoint, '_calc_' + name)) for name in order]
             return out
-
-        def later(w: np.ndarray) -> T:
-            point = BeamPoint(self, w)
-            fields = point.__dict__
-            for name, calc in steps:
-                fields[name] = calc(point)
-            return read(point)
-
-        steps: list[tuple[str, Callable[[BeamPoint], np.ndarray]]] = []
-
-        calls = [first]
-        return lambda w: calls[0](w)
+        point = BeamPoint(self.objective, w)
+        fields = point.__dict__
+        for name, calc in self.steps:
+            fields[name] = calc(point)
+        return self.read(point)
 
 
 class BeamPoint:

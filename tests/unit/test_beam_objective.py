@@ -39,7 +39,7 @@ def _random_beams(design, rng, n: int) -> list[np.ndarray]:
 
 @pytest.mark.parametrize('receiver', ['matched', 'aware'])
 def test_every_surrogate_equals_the_evaluators_to_the_last_bit(receiver):
-    config, design, ev, pc = _setup(receiver)
+    _, design, ev, pc = _setup(receiver)
     objective = BeamObjective(ev, pc)
     for w in _random_beams(design, np.random.default_rng(5), 12):
         want = ev.surrogates(pc, w)
@@ -97,7 +97,7 @@ def _straightforward_beam_update(ev, spec, state, rng):
 
 @pytest.mark.parametrize(('stage', 'receiver'), [('mws', 'matched'), ('edd', 'matched'), ('hc', 'aware')])
 def test_the_beam_block_finds_the_design_scipys_powell_finds_on_the_evaluator(stage, receiver):
-    config, design, ev, pc = _setup(receiver, **{'optimizer.beam.powell_maxiter': 3})
+    _, design, ev, pc = _setup(receiver, **{'optimizer.beam.powell_maxiter': 3})
     spec = stage_spec(stage)
     state = make_state(ev, spec, design.w, design.p_tx, design.p_rx, pc)
     new, n_new = beam_update(ev, spec, state, np.random.default_rng(11))
