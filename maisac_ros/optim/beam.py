@@ -35,7 +35,7 @@ def beamspace(p_tx: np.ndarray, config: Config, rng: np.random.Generator) -> np.
 
 def _power_limit(w: np.ndarray, config: Config) -> np.ndarray:
     budget = config.scenario.beam_budget
-    power = float(np.sum(np.abs(w) ** 2))
+    power = float(np.add.reduce(np.abs(w) ** 2, axis=None))  # np.sum's own reduction, without its wrapper
     return w * np.sqrt(budget / power) if power > budget else w
 
 

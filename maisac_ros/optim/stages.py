@@ -99,8 +99,19 @@ def score(spec: StageSpec, s: Surrogates, config: Config) -> tuple[np.ndarray, n
     return phi, phi - penalty, violation
 
 
-def better(search_c: np.ndarray | float, viol_c: np.ndarray | float, search_0: float, viol_0: float) -> np.ndarray:
-    """Accept rule: feasibility first, then a strictly larger search value (1e-12 relative)."""
+def better(
+    search_c: np.ndarray | float, viol_c: np.ndarray | float, search_0: float, viol_0: float
+) -> np.ndarray | np.bool_:
+    """Accept rule: feasibility first, then a strictly larger search value (1e-12 relative).
+
+    A batch gives a bool array; one candidate (scalars or 0-d arrays) a numpy bool, decided
+    with plain floats (the same comparisons: the beam block asks once per Powell point).
+    """
+    if not isinstance(search_c, np.ndarray) or search_c.ndim == 0:
+        s, v = float(search_c), float(viol_c)
+        if viol_0 <= 0:
+            return np.bool_(v <= 0 and s > search_0 + 1e-12 * max(abs(search_0), 1e-12))
+        return np.bool_(v <= 0 or v < viol_0 * (1 - 1e-12))
     feas_c, feas_0 = viol_c <= 0, viol_0 <= 0
     gain = search_c > search_0 + 1e-12 * max(abs(search_0), 1e-12)
     return np.where(feas_0, feas_c & gain, feas_c | (viol_c < viol_0 * (1 - 1e-12)))

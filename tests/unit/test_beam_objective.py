@@ -107,3 +107,20 @@ def test_the_beam_block_finds_the_design_scipys_powell_finds_on_the_evaluator(st
     assert (new.phi, new.search, new.violation) == (old.phi, old.search, old.violation)
     for name in LAZY:
         np.testing.assert_array_equal(getattr(new.surrogates, name), getattr(old.surrogates, name), err_msg=name)
+
+
+def test_the_accept_rule_decides_one_candidate_as_it_decides_a_batch():
+    """`better`'s scalar path (the beam block's) against its array path, on ties and near-ties too."""
+    rng = np.random.default_rng(3)
+    base = [(1.0, 0.0), (-2.5, 0.0), (0.0, 0.0), (3.0, 0.7), (-1.0, 1e-9)]
+    for search_0, viol_0 in base:
+        tie = search_0 + 1e-12 * max(abs(search_0), 1e-12)
+        search = np.concatenate([rng.normal(search_0, 1.0, 200), [search_0, tie, np.nextafter(tie, np.inf)]])
+        viol = np.concatenate([np.where(rng.random(200) < 0.5, 0.0, rng.random(200)), [0.0, 0.0, 0.0]])
+        viol[-6:-3] = [viol_0, viol_0 * (1 - 1e-12), np.nextafter(viol_0 * (1 - 1e-12), 0)]
+        batch = better(search, viol, search_0, viol_0)
+        one = [better(s, v, search_0, viol_0) for s, v in zip(search, viol, strict=True)]
+        one_0d = [better(np.asarray(s), np.asarray(v), search_0, viol_0) for s, v in zip(search, viol, strict=True)]
+        np.testing.assert_array_equal(batch, one)
+        np.testing.assert_array_equal(batch, one_0d)
+        assert batch.any() and not batch.all()
