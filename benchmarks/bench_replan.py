@@ -15,13 +15,31 @@ the host's other load does not add), fallbacks (previous design kept), and Psi_E
 the last design. Target (issue 14): gradient replan <= 10 ms median, feasible.
 Then the gradient replan with fewer iterations (--also-iterations, default 1 2): how close to
 one CPI it gets, and what it costs in fallbacks and Psi_E.
+
+With --before CHECKOUT (issue 21 §3): only the gradient replan, this checkout's code against
+CHECKOUT's (e.g. ``git worktree add --detach /tmp/replan_old main``), interleaved in one run:
+--rounds subprocesses each, alternating which goes first (the host's speed drifts by tens of per
+cent within minutes, so only interleaved runs compare), each the full design and --cpis replans of
+every scene under its own code (``sys.path`` puts the checkout first; this interpreter and its
+packages). Printed per scene: the medians over rounds of the per-round median / p90 latency, the
+ratio before / after, the share within one CPI, fallbacks, and the last design's Psi_E, SINR_BS and
+min SINR_DL (margins over Gamma and gamma_k) and Eve's P(dummy) / P(true) in the last scene
+(`simulation.monte_carlo`, --trials per grid point; both designs evaluated by this checkout's code).
+Target (issue 21): gradient replan median <= 1.6 ms (one CPI) in the moving scene, Psi_E after 60
+moving CPIs not below before's.
 Run: .venv/bin/python benchmarks/bench_replan.py [--cpis 60] [--paper-cpis 15] [--also-iterations 1 2]
+     .venv/bin/python benchmarks/bench_replan.py --before /tmp/replan_old [--rounds 3] [--trials 200]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
+import tempfile
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -67,7 +85,121 @@ def run(config, design, kind: str, n: int, iterations: int | None = None) -> dic
         'psi': previous.metrics['psi_eve'],
         'sinr_bs': previous.metrics['sinr_bs_true'],
         'feasible': previous.metrics['feasible'],
+        'design': previous,
     }
+
+
+KINDS = ('static', 'moving', 'eve_grid')
+
+#: One measurement under a checkout's code: the gradient replans of every scene, as JSON; the last
+#: designs go to files in the directory of argv[3] (so both are evaluated by this checkout's code).
+RUNNER = r"""
+import json, sys
+root, bench, out, n = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+sys.path[:0] = [root, bench]
+import numpy as np
+import maisac_ros
+assert maisac_ros.__file__.startswith(root), maisac_ros.__file__
+from bench_replan import KINDS, run
+from maisac_ros.config import load_config
+from maisac_ros.optim.optimizer import optimize
+from maisac_ros.storage.design_file import save_design
+config = load_config(overrides={'optimizer.method': 'gradient'})
+design = optimize(config, 'proposed', 0.5, 42)
+result = {}
+for kind in KINDS:
+    r = run(config, design, kind, n)
+    save_design(f'{out}.{kind}.npz', r.pop('design'))
+    result[kind] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+print('RESULT ' + json.dumps(result), flush=True)
+"""
+
+
+def measure(checkout: Path, out: Path, n: int) -> dict:
+    """One round of the gradient replans under ``checkout``'s code (a subprocess of this interpreter)."""
+    proc = subprocess.run(
+        [sys.executable, '-c', RUNNER, str(checkout), str(Path(__file__).resolve().parent), str(out), str(n)],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    lines = [line for line in proc.stdout.splitlines() if line.startswith('RESULT ')]
+    if proc.returncode != 0 or not lines:
+        sys.stderr.write(proc.stderr[-3000:])
+        raise SystemExit(f'bench_replan: the run under {checkout} failed (exit {proc.returncode})')
+    return json.loads(lines[-1][len('RESULT ') :])
+
+
+def last_scene_metrics(config, path: Path, kind: str, n: int, trials: int) -> dict:
+    """The last design of a scene in that scene: SINR margins and Eve's outcome probabilities."""
+    from maisac_ros.model.design import design_report
+    from maisac_ros.simulation.monte_carlo import monte_carlo
+    from maisac_ros.storage.design_file import load_design
+
+    scene = scenes(config, kind, n)[-1]
+    design = load_design(path, scene)
+    report = design_report(design, scene)
+    sen = scene.sensing
+    sinr_dl = np.asarray(report['sinr_dl'])
+    probabilities = monte_carlo(design, scene, trials_per_point=trials, seed=7).probabilities()
+    return {
+        'psi': report['psi_eve'],
+        'sinr_bs_margin': report['sinr_bs_true'] / sen.sinr_bs_min - 1,
+        'sinr_dl_margin': float(np.min(sinr_dl / sen.sinr_dl_min[None, :])) - 1,
+        'feasible': report['feasible'],
+        'p_dummy': probabilities['p_eve_dummy'],
+        'p_true': probabilities['p_eve_true'],
+    }
+
+
+def compare(before: Path, rounds: int, n: int, trials: int) -> None:
+    """This checkout's gradient replan against ``before``'s, interleaved (see the module docstring)."""
+    after = Path(__file__).resolve().parents[1]
+    checkouts = {'before': before.resolve(), 'after': after}
+    runs: dict[str, list[dict]] = {'before': [], 'after': []}
+    config = load_config(overrides={'optimizer.method': 'gradient'})
+    with tempfile.TemporaryDirectory(prefix='bench_replan_') as tmp:
+        for r in range(rounds):
+            order = ('before', 'after') if r % 2 == 0 else ('after', 'before')
+            for label in order:
+                res = measure(checkouts[label], Path(tmp) / f'{label}{r}', n)
+                runs[label].append(res)
+                moving = np.median(res['moving']['ms'])
+                print(f'round {r + 1}/{rounds} {label:<6} ({checkouts[label]}): moving median {moving:.2f} ms', flush=True)
+        quality = {
+            (label, kind): last_scene_metrics(config, Path(tmp) / f'{label}0.{kind}.npz', kind, n, trials)
+            for label in runs
+            for kind in KINDS
+        }
+    print(f'\ngradient warm replan, {n} CPIs per scene, medians over {rounds} interleaved rounds per checkout:')
+    print(
+        f'{"scene":<9} {"":<6} {"median ms":>9} {"p90 ms":>7} {"<=1.6ms":>7} {"CPU ms":>7} {"fallb.":>6} '
+        f'{"Psi_E":>7} {"SINR_BS":>8} {"SINR_DL":>8} {"P(dum)":>7} {"P(true)":>7}'
+    )
+    for kind in KINDS:
+        medians = {}
+        for label in ('before', 'after'):
+            rs = [res[kind] for res in runs[label]]
+            med = float(np.median([np.median(x['ms']) for x in rs]))
+            medians[label] = med
+            q = quality[label, kind]
+            print(
+                f'{kind:<9} {label:<6} {med:9.2f} {np.median([np.percentile(x["ms"], 90) for x in rs]):7.2f} '
+                f'{np.median([np.mean(np.asarray(x["ms"]) <= 1.6) for x in rs]):7.0%} '
+                f'{np.median([np.median(x["cpu_ms"]) for x in rs]):7.2f} {rs[0]["fallbacks"]:6d} '
+                f'{q["psi"]:7.3f} {q["sinr_bs_margin"]:+8.4f} {q["sinr_dl_margin"]:+8.4f} '
+                f'{q["p_dummy"]:7.3f} {q["p_true"]:7.3f}'
+            )
+        print(f'{kind:<9} ratio before / after: {medians["before"] / medians["after"]:.2f}x')
+    moving = float(np.median([np.median(res['moving']['ms']) for res in runs['after']]))
+    kept = quality['after', 'moving']['psi'] >= quality['before', 'moving']['psi']
+    print(
+        f'(SINR margins: SINR_BS / Gamma - 1 and min over pulses and users of SINR_DL / gamma_k - 1; '
+        f'P(dummy), P(true): Eve\'s outcomes over the grid, {trials} trials per point, seed 7)\n'
+        f'target (moving median <= 1.6 ms, Psi_E after {n} moving CPIs not below before\'s): '
+        f'{"met" if moving <= 1.6 and kept else "NOT met"} (median {moving:.2f} ms; Psi_E '
+        f'{quality["after", "moving"]["psi"]:.3f} vs {quality["before", "moving"]["psi"]:.3f})'
+    )
 
 
 def main() -> None:
@@ -81,7 +213,13 @@ def main() -> None:
         default=[1, 2],
         help='gradient: also these warm_gradient_iterations (how close to one CPI it gets)',
     )
+    parser.add_argument('--before', type=Path, help='compare the gradient replan with this checkout\'s code')
+    parser.add_argument('--rounds', type=int, default=3, help='--before: interleaved rounds per checkout')
+    parser.add_argument('--trials', type=int, default=200, help='--before: Monte-Carlo trials per Eve grid point')
     args = parser.parse_args()
+    if args.before is not None:
+        compare(args.before, args.rounds, args.cpis, args.trials)
+        return
     results = {}
     for method, n in (('paper', args.paper_cpis), ('gradient', args.cpis)):
         config = load_config(overrides={'optimizer.method': method})
