@@ -95,7 +95,7 @@ KINDS = ('static', 'moving', 'eve_grid')
 #: designs go to files in the directory of argv[3] (so both are evaluated by this checkout's code).
 RUNNER = r"""
 import json, sys
-root, bench, out, n = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4])
+root, bench, out, n, repeats = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
 sys.path[:0] = [root, bench]
 import numpy as np
 import maisac_ros
@@ -108,17 +108,19 @@ config = load_config(overrides={'optimizer.method': 'gradient'})
 design = optimize(config, 'proposed', 0.5, 42)
 result = {}
 for kind in KINDS:
-    r = run(config, design, kind, n)
-    save_design(f'{out}.{kind}.npz', r.pop('design'))
-    result[kind] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in r.items()}
+    rs = [run(config, design, kind, n) for _ in range(repeats)]  # the same chain each time
+    save_design(f'{out}.{kind}.npz', rs[0]['design'])
+    result[kind] = {'ms': [r['ms'].tolist() for r in rs], 'cpu_ms': [r['cpu_ms'].tolist() for r in rs],
+                    'fallbacks': rs[0]['fallbacks']}
 print('RESULT ' + json.dumps(result), flush=True)
 """
 
 
-def measure(checkout: Path, out: Path, n: int) -> dict:
+def measure(checkout: Path, out: Path, n: int, repeats: int) -> dict:
     """One round of the gradient replans under ``checkout``'s code (a subprocess of this interpreter)."""
+    bench = str(Path(__file__).resolve().parent)
     proc = subprocess.run(
-        [sys.executable, '-c', RUNNER, str(checkout), str(Path(__file__).resolve().parent), str(out), str(n)],
+        [sys.executable, '-c', RUNNER, str(checkout), bench, str(out), str(n), str(repeats)],
         capture_output=True,
         text=True,
         timeout=900,
@@ -152,7 +154,19 @@ def last_scene_metrics(config, path: Path, kind: str, n: int, trials: int) -> di
     }
 
 
-def compare(before: Path, rounds: int, n: int, trials: int) -> None:
+def _stats(rs: list[dict], key: str) -> dict:
+    """Medians over rounds of: the median over all replans, the median over CPIs of each CPI's best
+    of the repeats (a replan the host's other load delayed counts at its undelayed time), the p90."""
+    runs = [np.asarray(r[key]) for r in rs]  # each (repeats, n)
+    return {
+        'median': float(np.median([np.median(x) for x in runs])),
+        'best': float(np.median([np.median(x.min(axis=0)) for x in runs])),
+        'p90': float(np.median([np.percentile(x, 90) for x in runs])),
+        'cpi': float(np.median([np.mean(x <= 1.6) for x in runs])),
+    }
+
+
+def compare(before: Path, rounds: int, repeats: int, n: int, trials: int) -> None:
     """This checkout's gradient replan against ``before``'s, interleaved (see the module docstring)."""
     after = Path(__file__).resolve().parents[1]
     checkouts = {'before': before.resolve(), 'after': after}
@@ -162,43 +176,56 @@ def compare(before: Path, rounds: int, n: int, trials: int) -> None:
         for r in range(rounds):
             order = ('before', 'after') if r % 2 == 0 else ('after', 'before')
             for label in order:
-                res = measure(checkouts[label], Path(tmp) / f'{label}{r}', n)
+                res = measure(checkouts[label], Path(tmp) / f'{label}{r}', n, repeats)
                 runs[label].append(res)
                 moving = np.median(res['moving']['ms'])
-                print(f'round {r + 1}/{rounds} {label:<6} ({checkouts[label]}): moving median {moving:.2f} ms', flush=True)
+                print(
+                    f'round {r + 1}/{rounds} {label:<6} ({checkouts[label]}): moving median {moving:.2f} ms', flush=True
+                )
         quality = {
             (label, kind): last_scene_metrics(config, Path(tmp) / f'{label}0.{kind}.npz', kind, n, trials)
             for label in runs
             for kind in KINDS
         }
-    print(f'\ngradient warm replan, {n} CPIs per scene, medians over {rounds} interleaved rounds per checkout:')
     print(
-        f'{"scene":<9} {"":<6} {"median ms":>9} {"p90 ms":>7} {"<=1.6ms":>7} {"CPU ms":>7} {"fallb.":>6} '
-        f'{"Psi_E":>7} {"SINR_BS":>8} {"SINR_DL":>8} {"P(dum)":>7} {"P(true)":>7}'
+        f'\ngradient warm replan, {n} CPIs per scene x {repeats} repeats of the chain per round, '
+        f'medians over {rounds} interleaved rounds per checkout [ms]; "best": median over CPIs of each '
+        f"CPI's fastest repeat"
     )
+    print(
+        f'{"scene":<9} {"":<6} {"median":>7} {"best":>6} {"p90":>6} {"<=1CPI":>6} {"CPU":>6} {"CPUbest":>7} '
+        f'{"fallb":>5} {"Psi_E":>7} {"SINR_BS":>8} {"SINR_DL":>8} {"P(dum)":>7} {"P(true)":>7}'
+    )
+    ratios = {}
     for kind in KINDS:
-        medians = {}
+        stats = {}
         for label in ('before', 'after'):
             rs = [res[kind] for res in runs[label]]
-            med = float(np.median([np.median(x['ms']) for x in rs]))
-            medians[label] = med
+            wall, cpu = _stats(rs, 'ms'), _stats(rs, 'cpu_ms')
+            stats[label] = (wall, cpu)
             q = quality[label, kind]
             print(
-                f'{kind:<9} {label:<6} {med:9.2f} {np.median([np.percentile(x["ms"], 90) for x in rs]):7.2f} '
-                f'{np.median([np.mean(np.asarray(x["ms"]) <= 1.6) for x in rs]):7.0%} '
-                f'{np.median([np.median(x["cpu_ms"]) for x in rs]):7.2f} {rs[0]["fallbacks"]:6d} '
+                f'{kind:<9} {label:<6} {wall["median"]:7.2f} {wall["best"]:6.2f} {wall["p90"]:6.2f} '
+                f'{wall["cpi"]:6.0%} {cpu["median"]:6.2f} {cpu["best"]:7.2f} {rs[0]["fallbacks"]:5d} '
                 f'{q["psi"]:7.3f} {q["sinr_bs_margin"]:+8.4f} {q["sinr_dl_margin"]:+8.4f} '
                 f'{q["p_dummy"]:7.3f} {q["p_true"]:7.3f}'
             )
-        print(f'{kind:<9} ratio before / after: {medians["before"] / medians["after"]:.2f}x')
-    moving = float(np.median([np.median(res['moving']['ms']) for res in runs['after']]))
+        (wb, cb), (wa, ca) = stats['before'], stats['after']
+        ratios[kind] = wb['best'] / wa['best']
+        print(
+            f'{kind:<9} before / after: wall median {wb["median"] / wa["median"]:.2f}x, best '
+            f'{wb["best"] / wa["best"]:.2f}x; CPU median {cb["median"] / ca["median"]:.2f}x, best '
+            f'{cb["best"] / ca["best"]:.2f}x'
+        )
+    moving = _stats([res['moving'] for res in runs['after']], 'ms')
     kept = quality['after', 'moving']['psi'] >= quality['before', 'moving']['psi']
     print(
         f'(SINR margins: SINR_BS / Gamma - 1 and min over pulses and users of SINR_DL / gamma_k - 1; '
-        f'P(dummy), P(true): Eve\'s outcomes over the grid, {trials} trials per point, seed 7)\n'
-        f'target (moving median <= 1.6 ms, Psi_E after {n} moving CPIs not below before\'s): '
-        f'{"met" if moving <= 1.6 and kept else "NOT met"} (median {moving:.2f} ms; Psi_E '
-        f'{quality["after", "moving"]["psi"]:.3f} vs {quality["before", "moving"]["psi"]:.3f})'
+        f"P(dummy), P(true): Eve's outcomes over the grid, {trials} trials per point, seed 7)\n"
+        f"target (moving median <= 1.6 ms, Psi_E after {n} moving CPIs not below before's): "
+        f'{"met" if moving["median"] <= 1.6 and kept else "NOT met"} (median {moving["median"]:.2f} ms, '
+        f'best {moving["best"]:.2f} ms; Psi_E {quality["after", "moving"]["psi"]:.3f} vs '
+        f'{quality["before", "moving"]["psi"]:.3f})'
     )
 
 
@@ -213,12 +240,13 @@ def main() -> None:
         default=[1, 2],
         help='gradient: also these warm_gradient_iterations (how close to one CPI it gets)',
     )
-    parser.add_argument('--before', type=Path, help='compare the gradient replan with this checkout\'s code')
+    parser.add_argument('--before', type=Path, help="compare the gradient replan with this checkout's code")
     parser.add_argument('--rounds', type=int, default=3, help='--before: interleaved rounds per checkout')
+    parser.add_argument('--repeats', type=int, default=3, help='--before: runs of each chain per round')
     parser.add_argument('--trials', type=int, default=200, help='--before: Monte-Carlo trials per Eve grid point')
     args = parser.parse_args()
     if args.before is not None:
-        compare(args.before, args.rounds, args.cpis, args.trials)
+        compare(args.before, args.rounds, args.repeats, args.cpis, args.trials)
         return
     results = {}
     for method, n in (('paper', args.paper_cpis), ('gradient', args.cpis)):

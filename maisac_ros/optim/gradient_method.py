@@ -125,6 +125,9 @@ class DesignProblem:
 
     worlds : the sampled worlds of a robust design (``optimizer.robust``, `optim.robust.design_worlds`):
     its surrogates are then their aggregate (`evaluate`); None = the design model's.
+    previous : the problem of the last CPI of a replan loop: its regions, bounds and pair
+    incidences are reused when rho, the geometry and the shapes are the same (the scene's motion
+    changes none of them).
     """
 
     def __init__(
@@ -134,13 +137,24 @@ class DesignProblem:
         rho: float,
         model: SurrogateModel | None = None,
         worlds: WorldSamples | None = None,
+        previous: DesignProblem | None = None,
     ):
         self.config = config
         self.worlds = worlds
         sc, geo = config.scenario, config.geometry
         self.model = SurrogateModel.build(config, code) if model is None else model
-        self.regions = regions_for(rho, geo)
         self.rho = float(rho)
+        same = (
+            previous is not None
+            and previous.rho == self.rho
+            and previous.config.geometry == geo
+            and previous.config.scenario.wavelength_m == sc.wavelength_m
+            and (previous.L, previous.n_tx, previous.n_rx, previous.shape_w)
+            == (sc.n_pulses, sc.n_tx, sc.n_rx, (sc.n_tx, sc.k_dl))
+        )
+        self._bounds: dict[bool, Bounds] = previous._bounds if same and previous is not None else {}
+        self._incidence: dict[int, np.ndarray] = previous._incidence if same and previous is not None else {}
+        self.regions = previous.regions if same and previous is not None else regions_for(rho, geo)
         self.code = np.asarray(code)
         self.budget = sc.beam_budget
         self.w_scale = math.sqrt(self.budget)
@@ -194,13 +208,22 @@ class DesignProblem:
         return v, p_tx, p_rx
 
     def bounds(self, move_positions: bool) -> Bounds:
+        """The box of the packed variables (made once per problem; read-only)."""
+        if move_positions not in self._bounds:
+            self._bounds[move_positions] = self._make_bounds(move_positions)
+        return self._bounds[move_positions]
+
+    def _make_bounds(self, move_positions: bool) -> Bounds:
         n = 2 * self.n_w
         lo, hi = [np.full(n, -np.inf)], [np.full(n, np.inf)]
         if move_positions:
             for region, count in ((self.regions.tx, self.L * self.n_tx), (self.regions.rx, self.L * self.n_rx)):
                 lo.append(np.tile([region.x_lo, region.y_lo], count) * self.k0)
                 hi.append(np.tile([region.x_hi, region.y_hi], count) * self.k0)
-        return Bounds(np.concatenate(lo), np.concatenate(hi))
+        lower, upper = np.concatenate(lo), np.concatenate(hi)
+        lower.setflags(write=False)
+        upper.setflags(write=False)
+        return Bounds(lower, upper)
 
     def power_limit(self, v: np.ndarray) -> tuple[np.ndarray, float]:
         """W = V rescaled to ||W||^2 = P_max - P_sen when it exceeds it (the paper's rule); the factor."""
@@ -250,6 +273,11 @@ class DesignProblem:
 
     def pair_incidence(self, idx: int) -> np.ndarray:
         """(N, P) +1 / -1 where antenna n is the first / second of pair p (spacing gradients)."""
+        if idx not in self._incidence:
+            self._incidence[idx] = self._make_incidence(idx)
+        return self._incidence[idx]
+
+    def _make_incidence(self, idx: int) -> np.ndarray:
         pairs = self.pairs_tx if idx == 0 else self.pairs_rx
         n = self.n_tx if idx == 0 else self.n_rx
         inc = np.zeros((n, pairs[0].size))
@@ -324,8 +352,11 @@ class StageObjective:
         self.lam: dict[str, np.ndarray] = {}  # multipliers by constraint group
         self.terms: dict[str, np.ndarray] = {}  # g of each group at the last evaluated point
         self.best = start
+        self.primed: tuple | None = None  # (x, v, factor, w, p_tx, p_rx, tape): `first_pass`'s, for the first call
         sen = problem.config.sensing
         self.dl_on = sen.sinr_dl_min > 0
+        self.any_dl = bool(self.dl_on.any())
+        self.gamma_dl = sen.sinr_dl_min[self.dl_on]  # the DL floors that are on
         self.incidence = (problem.pair_incidence(0), problem.pair_incidence(1))
         # (surrogate, floor, 1 / scale): g = (s - floor) / scale - margin >= 0
         self.scalar_terms = (
@@ -343,11 +374,14 @@ class StageObjective:
 
     def __call__(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         problem, margin = self.problem, self.margin
-        sen = problem.config.sensing
         self.stats.evaluations += 1
-        v, p_tx, p_rx = problem.unpack(x, self.start, self.move_positions)
-        w, factor = problem.power_limit(v)
-        tape = problem.evaluate(w, p_tx, p_rx, self.smoothing)
+        primed, self.primed = self.primed, None
+        if primed is not None and np.array_equal(primed[0], x):  # the pass `first_pass` made at x
+            v, factor, w, p_tx, p_rx, tape = primed[1:]
+        else:
+            v, p_tx, p_rx = problem.unpack(x, self.start, self.move_positions)
+            w, factor = problem.power_limit(v)
+            tape = problem.evaluate(w, p_tx, p_rx, self.smoothing)
         s = tape.surrogates
         value = 0.0
         adjoint: dict[str, Any] = {}
@@ -372,8 +406,8 @@ class StageObjective:
             total += pen
             for (term, _, scale), dp in zip(self.scalar_terms, dpen.tolist(), strict=True):
                 adjoint[term] = adjoint.get(term, 0.0) + dp * scale
-        if self.dl_on.any():
-            gamma = sen.sinr_dl_min[self.dl_on]
+        if self.any_dl:
+            gamma = self.gamma_dl
             pen, dpen = self._penalty('dl', (s.sinr_dl[:, self.dl_on] / gamma - 1 - margin).ravel())
             total += pen
             g_dl = np.zeros_like(s.sinr_dl)
@@ -409,6 +443,43 @@ class StageObjective:
         return total, np.concatenate(parts)
 
 
+@dataclass(frozen=True)
+class FirstPass:
+    """The smoothed pass at a replan's start, made before the stage's floors are known: its exact
+    surrogates give the start point (and BCP's floors), and the stage's first evaluation reuses it."""
+
+    x: np.ndarray  # the packed start, projected onto the box (what minimize_box evaluates first)
+    v: np.ndarray  # the unscaled beamformer of x
+    factor: float  # its power-limit factor
+    psi_scale: float  # the smoothing's Psi_E scale the pass was made with
+    tape: Tape | RobustTape
+    point: Point  # the start: x's design with the pass's exact surrogates, scored for `spec_name`
+
+
+def first_pass(
+    problem: DesignProblem,
+    spec_name: str,
+    design: Design,
+    settings: GradientSettings,
+    psi_scale: float,
+    move_positions: bool,
+) -> FirstPass:
+    """One smoothed `evaluate` at `design` (packed and projected as `solve_stage` would) with the
+    Psi_E scale `psi_scale` (a warm chain's last one: a stage's own is |Psi_E| at its start, which
+    needs an exact pass first). Its exact surrogates (`Tape.exact`) are the start's."""
+    bounds = problem.bounds(move_positions)
+    x = problem.pack(design.w, design.p_tx, design.p_rx, move_positions)
+    if move_positions:
+        x = np.clip(x, bounds.lb, bounds.ub)
+    template = Point(design.w, design.p_tx, design.p_rx, cast(Surrogates, None), 0.0, 0.0, 0.0)
+    v, p_tx, p_rx = problem.unpack(x, template, move_positions)
+    w, factor = problem.power_limit(v)
+    tape = problem.evaluate(w, p_tx, p_rx, settings.smoothing(0, psi_scale))
+    exact = replace(tape.surrogates, **tape.exact) if tape.exact else tape.surrogates
+    point = problem.point(stage_spec(spec_name), w, p_tx, p_rx, exact)
+    return FirstPass(x, v, factor, psi_scale, tape, point)
+
+
 def solve_stage(
     problem: DesignProblem,
     spec: StageSpec,
@@ -419,6 +490,7 @@ def solve_stage(
     stats: StageStats | None = None,
     warm: SolverState | None = None,
     carry_step: bool = False,
+    first: FirstPass | None = None,
 ) -> tuple[Point, SolverState]:
     """One stage: maximise the smoothed Phi_s under the constraints from `start` in `settings.rounds`
     augmented-Lagrangian rounds (sharpening the smoothing each round).
@@ -427,10 +499,12 @@ def solve_stage(
     among all evaluated ones, and the solver's state at the end (multipliers, L-BFGS pairs) -
     `warm`, a previous solve's state of the same problem shape, starts from there; with
     `carry_step` also its last accepted line-search step (the first trial is 3x it, at most 1:
-    a replan whose scene moved otherwise backtracks from the full step every CPI).
+    a replan whose scene moved otherwise backtracks from the full step every CPI). `first`: the
+    pass `first_pass` made at `start` (then the solve starts from its x, with its smoothing scale, and
+    the first L-BFGS evaluation reuses it).
     """
     start = problem.point(spec, start.w, start.p_tx, start.p_rx, start.surrogates)
-    psi_scale = max(abs(float(start.surrogates.psi_eve)), 1.0)
+    psi_scale = max(abs(float(start.surrogates.psi_eve)), 1.0) if first is None else first.psi_scale
     objective = StageObjective(
         problem, spec, start, settings.smoothing(0, psi_scale), settings.margin, settings.penalty, move_positions, stats
     )
@@ -440,9 +514,11 @@ def solve_stage(
         objective.lam = {k: v.copy() for k, v in warm.multipliers.items()}
         pairs = warm.pairs
         step = warm.step
-    x = problem.pack(start.w, start.p_tx, start.p_rx, move_positions)
+    x = problem.pack(start.w, start.p_tx, start.p_rx, move_positions) if first is None else first.x
     bounds = problem.bounds(move_positions)
     lower, upper = (bounds.lb, bounds.ub) if move_positions else (None, None)
+    if first is not None:
+        objective.primed = (first.x, first.v, first.factor, start.w, start.p_tx, start.p_rx, first.tape)
     per_round = max(1, math.ceil(iterations / settings.rounds))
     done = 0
     for round_ in range(settings.rounds):
@@ -475,6 +551,7 @@ class SolverState:
     multipliers: dict
     pairs: tuple
     step: float = 1.0  # the last accepted line-search step (`LbfgsResult.step`)
+    psi_scale: float | None = None  # a replan's: max(|Psi_E|, 1) of the design it leaves (`replan`)
 
 
 # ----------------------------------------------------------------------------- schemes
@@ -560,6 +637,7 @@ class ReplanResult:
     state : SolverState       multipliers and L-BFGS pairs: pass it to the next replan
     evaluations : int         objective + gradient evaluations
     seconds : float           wall time of the replan (model build, solve, exact check)
+    problem : DesignProblem   the scene's problem: pass it to the next replan (constants reused)
     """
 
     design: Design | None
@@ -567,6 +645,7 @@ class ReplanResult:
     state: SolverState
     evaluations: int
     seconds: float
+    problem: DesignProblem | None = None
 
 
 def replan(
@@ -580,18 +659,23 @@ def replan(
     scheme: str | None = None,
     restore_rounds: int = 2,
     kernel: DDKernel | None = None,
+    problem: DesignProblem | None = None,
 ) -> ReplanResult:
     """Warm replan for a new scene (moved target/users, a new Eve grid): `iterations` L-BFGS
     iterations of `stage` from `previous`, in one augmented-Lagrangian round at `replan_penalty`
     (`move_positions` False: W only, as B3 or the paper method's ``warm_max_sweeps: 0``); the
     design is labelled `scheme` (default: the previous design's); `kernel` is the code's DD
-    kernel if the caller keeps one (the code does not change from CPI to CPI).
+    kernel if the caller keeps one (the code does not change from CPI to CPI); `problem` the last
+    replan's (`ReplanResult.problem`): what of its constants the scene's motion does not change is
+    reused (`SurrogateModel.build`'s and `DesignProblem`'s ``previous``; the same numbers).
 
     As the paper method's warm start (`optimize(..., init=previous)` with only `stage` budgeted),
     BCP's preserve floors are the previous design's metrics in the new scene. `state` (the last
-    replan's) carries the multipliers, the L-BFGS curvature and the last line-search step from CPI
-    to CPI: the scene moves
-    little, so the previous curvature is a good first guess and steps are rarely backtracked.
+    replan's) carries the multipliers, the L-BFGS curvature, the last line-search step and the
+    smoothing's Psi_E scale from CPI to CPI: the scene moves little, so the previous curvature is a
+    good first guess and steps are rarely backtracked; with the scale known before the start is
+    evaluated, one smoothed pass gives both the start's exact surrogates (`Tape.exact`) and the
+    solve's first evaluation (`first_pass`; without `state`, an exact pass comes first as in a stage).
     The returned design meets every constraint of the new scene ((1a)-(1e), power, SINR_BS,
     SINR_DL, the floors; exact accept rule). When no point of the first `iterations` is
     feasible (the motion pushed `previous` out of the feasible set), up to `restore_rounds` more
@@ -601,8 +685,16 @@ def replan(
     started = time.perf_counter()
     base = GradientSettings.from_config(config)
     settings = replace(base, rounds=1, penalty=base.replan_penalty)
-    problem = DesignProblem(config, previous.code, previous.rho, SurrogateModel.build(config, previous.code, kernel))
-    start = problem.point(stage_spec(stage), previous.w, previous.p_tx, previous.p_rx)
+    last_model = None if problem is None else problem.model
+    model = SurrogateModel.build(config, previous.code, kernel, previous=last_model)
+    problem = DesignProblem(config, previous.code, previous.rho, model, previous=problem)
+    first = None
+    if state is not None and state.psi_scale is not None:
+        # a warm chain: the start's exact surrogates come from the first smoothed pass (one pass, not two)
+        first = first_pass(problem, stage, previous, settings, state.psi_scale, move_positions)
+        start = first.point
+    else:
+        start = problem.point(stage_spec(stage), previous.w, previous.p_tx, previous.p_rx)
     spec = stage_spec(stage, preserve_floors(start.surrogates, config)) if stage == 'bcp' else stage_spec(stage)
     stats = StageStats()
     point = start
@@ -621,6 +713,7 @@ def replan(
             stats=stats,
             warm=state,
             carry_step=True,
+            first=first if chunk == 0 else None,
         )
     assert state is not None  # the first chunk always runs
     design = None
@@ -634,4 +727,7 @@ def replan(
             config_sha256=previous.config_sha256 if config_sha256 is None else config_sha256,
             metrics={},
         )
-    return ReplanResult(design, point, state, stats.evaluations, time.perf_counter() - started)
+    # the next replan's start is this one's design (or, when none, the previous one) in the next scene
+    left = point if design is not None else start
+    state = replace(state, psi_scale=max(abs(float(left.surrogates.psi_eve)), 1.0))
+    return ReplanResult(design, point, state, stats.evaluations, time.perf_counter() - started, problem)

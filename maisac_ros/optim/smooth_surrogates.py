@@ -124,16 +124,64 @@ class SurrogateModel:
     epsilon: float
     sinr_bs_min: float
     sinr_dl_min: np.ndarray  # (K,)
+    # products of the constants above that `forward` / `backward` would otherwise form every call
+    reference: np.ndarray  # (L,) complex, the paper's BS reference sqrt(P_sen) (`default_reference`)
+    bs_power: np.ndarray  # (L,) |bs_scale|^2
+    eve_power: np.ndarray  # (L,) |eve_scale|^2
+    bs_shifted: np.ndarray  # (L, 1) bs_scale[shift]
+    bs_shifted_h: np.ndarray  # (L, 1) conj(bs_scale[shift])
+    reference_h: np.ndarray  # (L,) conj(reference)
+    reference_power: np.ndarray  # (L,) |reference|^2
+    reference_pair: np.ndarray  # (L,) conj(reference[shift]) reference
+    reference_pair_h: np.ndarray  # (L,) conj(reference_pair)
+    eve_echo_h: np.ndarray  # (L,) conj(eve_scale echo_code)
+    bs_echo_h: np.ndarray  # (L,) conj(bs_scale echo_code)
+    code_h: np.ndarray  # (L,) conj(code)
+    regions_key: tuple  # what the map regions (t_cell ... off_both) were made from
 
     @classmethod
-    def build(cls, config: Config, code: np.ndarray, kernel: DDKernel | None = None) -> SurrogateModel:
-        """Constants for `config`'s scenario and the probing `code` (kernel: the code's, if built)."""
+    def build(
+        cls, config: Config, code: np.ndarray, kernel: DDKernel | None = None, previous: SurrogateModel | None = None
+    ) -> SurrogateModel:
+        """Constants for `config`'s scenario and the probing `code` (kernel: the code's, if built).
+
+        previous : a model built from the same `kernel` object (a replan loop's last CPI): its
+        kernel-derived arrays and, when the map regions' inputs are the same, its region arrays are
+        reused instead of made again (the same numbers; the scene's motion changes neither).
+        """
         sc, sen = config.scenario, config.sensing
         kernel = DDKernel.build(code, sc) if kernel is None else kernel
-        reg = map_regions(sc, sen)
         n_f = sc.doppler_bins_hz.size
+        key = (
+            tuple(sc.true_index),
+            tuple(sc.dummy_index),
+            sc.delay_bins.size,
+            n_f,
+            tuple(sen.guard),
+            tuple(sen.ring),
+            sen.omega,
+        )
+        same_kernel = previous is not None and previous.phi is kernel.phi and previous.cross is kernel.cross
+        if same_kernel and previous is not None and previous.regions_key == key:
+            t_cell, d_cell = previous.t_cell, previous.d_cell
+            int_true, int_dum = previous.int_true, previous.int_dum
+            off_true, off_both = previous.off_true, previous.off_both
+        else:
+            reg = map_regions(sc, sen)
+            t_cell = sc.true_index[0] * n_f + sc.true_index[1]
+            d_cell = sc.dummy_index[0] * n_f + sc.dummy_index[1]
+            int_true, int_dum = reg.interference_true, reg.interference_dum
+            off_true, off_both = np.flatnonzero(reg.off_true.ravel()), np.flatnonzero(reg.off_both.ravel())
+        if same_kernel and previous is not None:
+            phi_h, cross_h = previous.phi_h, previous.cross_h
+        else:
+            phi_h = np.ascontiguousarray(np.conj(kernel.phi).T)
+            cross_h = np.ascontiguousarray(np.conj(kernel.cross).T)
         _, _, state = echo_indices(sc)
         eve = eve_channels(sc.eve_grid_m, sc)  # h_tar,E and sqrt(p_j) h_jE at the grid points
+        bs_scale, eve_scale = bs_echo_scale(sc), eve_echo_scale(sc)
+        reference = np.full(kernel.phi.shape[0], np.sqrt(sc.p_sen), dtype=complex)
+        reference_pair = np.conj(reference[kernel.shift]) * reference
         return cls(
             k0=ch.wavenumber(sc.wavelength_m),
             u=ch.target_direction(sc),
@@ -142,14 +190,14 @@ class SurrogateModel:
             noise=sc.noise_power,
             state=np.asarray(state),
             shift=kernel.shift,
-            bs_scale=bs_echo_scale(sc),
-            eve_scale=eve_echo_scale(sc),
+            bs_scale=bs_scale,
+            eve_scale=eve_scale,
             code=np.asarray(code),
             echo_code=kernel.echo_code,
             phi=kernel.phi,
-            phi_h=np.ascontiguousarray(np.conj(kernel.phi).T),
+            phi_h=phi_h,
             cross=kernel.cross,
-            cross_h=np.ascontiguousarray(np.conj(kernel.cross).T),
+            cross_h=cross_h,
             ref_power=kernel.ref_power,
             n_doppler=n_f,
             dl_users=sc.dl_users_m,
@@ -162,22 +210,35 @@ class SurrogateModel:
             eve_gain=abs2(eve.target),
             eve_floor=sc.p_sen * np.sum(abs2(eve.ul), axis=-1)[:, None] * kernel.ref_power.sum(axis=0)[None, :],
             uniform_floor=kernel.uniform_reference,
-            t_cell=sc.true_index[0] * n_f + sc.true_index[1],
-            d_cell=sc.dummy_index[0] * n_f + sc.dummy_index[1],
-            int_true=reg.interference_true,
-            int_dum=reg.interference_dum,
-            off_true=np.flatnonzero(reg.off_true.ravel()),
-            off_both=np.flatnonzero(reg.off_both.ravel()),
+            t_cell=t_cell,
+            d_cell=d_cell,
+            int_true=int_true,
+            int_dum=int_dum,
+            off_true=off_true,
+            off_both=off_both,
             beta_th=sen.beta_th,
             epsilon=sen.epsilon,
             sinr_bs_min=sen.sinr_bs_min,
             sinr_dl_min=sen.sinr_dl_min,
+            reference=reference,
+            reference_h=np.conj(reference),
+            reference_power=abs2(reference),
+            reference_pair=reference_pair,
+            reference_pair_h=np.conj(reference_pair),
+            bs_shifted_h=np.conj(bs_scale[kernel.shift])[:, None],
+            bs_power=abs2(bs_scale),
+            eve_power=abs2(eve_scale),
+            bs_shifted=bs_scale[kernel.shift, None],
+            eve_echo_h=np.conj(eve_scale * kernel.echo_code),
+            bs_echo_h=np.conj(bs_scale * kernel.echo_code),
+            code_h=np.conj(np.asarray(code)),
+            regions_key=key,
         )
 
     @property
     def default_reference(self) -> np.ndarray:
-        """(L,) the paper's BS reference gain sqrt(P_sen) at every pulse."""
-        return np.full(self.phi.shape[0], np.sqrt(self.p_sen), dtype=complex)
+        """(L,) the paper's BS reference gain sqrt(P_sen) at every pulse (a copy)."""
+        return self.reference.copy()
 
 
 @dataclass(frozen=True)
@@ -355,7 +416,7 @@ def forward(
     crossing smoothed as asked, everything derived from them accordingly).
     """
     t = Tape()
-    q = m.default_reference if reference is None else np.asarray(reference, dtype=complex)
+    q = m.reference if reference is None else np.asarray(reference, dtype=complex)
     n_rx = p_rx.shape[-2]
     k0, n_f = m.k0, m.n_doppler
     # where the antennas are: the design's, or a sampled world's (the design's plus its offsets)
@@ -395,11 +456,14 @@ def forward(
     si_s = m.amp * si.sum(axis=-1)
     sw = si @ w
     det = m.bs_scale * bs_a_s * m.echo_code + si_s * m.code
-    var = abs2(m.bs_scale) * abs2(bs_aw).sum(axis=-1) + abs2(sw).sum(axis=-1) + abs2(ulb).sum(axis=-1)
-    e_sh = m.bs_scale[m.shift, None] * bs_aw[m.shift]  # echo of symbol n (at n + l0)
+    var = m.bs_power * abs2(bs_aw).sum(axis=-1) + abs2(sw).sum(axis=-1) + abs2(ulb).sum(axis=-1)
+    e_sh = m.bs_shifted * bs_aw[m.shift]  # echo of symbol n (at n + l0)
     pair = (e_sh * np.conj(sw)).sum(axis=-1)
-    q_pair = np.conj(q[m.shift]) * q
-    det_q, var_q, pair_q = det * np.conj(q), var * abs2(q), pair * q_pair
+    if reference is None:  # the paper's reference: its products are the model's constants
+        q_pair, q_h, q_power = m.reference_pair, m.reference_h, m.reference_power
+    else:
+        q_pair, q_h, q_power = np.conj(q[m.shift]) * q, np.conj(q), abs2(q)
+    det_q, var_q, pair_q = det * q_h, var * q_power, pair * q_pair
     amp_bs = det_q @ m.phi  # (C,)
     bs = abs2(amp_bs) + np.repeat(var_q @ m.ref_power, n_f) + 2 * np.real(pair_q @ m.cross)
     # Eve: one echo map E, the grid's maps g_r E + f_r (ddmap.SharedEchoMaps)
@@ -414,12 +478,12 @@ def forward(
         kappa = (m.eve_scale * m.echo_code) @ m.phi  # (C,)
         amp_eve_r = amp_eve[None, :] + (m.amp * err.sum(axis=-1))[:, None] * kappa[None, :]  # (R, C)
         aw_r = aw[None, :, :] + (err @ w)[:, None, :]  # (R, L, K)
-        e_var_r = abs2(m.eve_scale) * abs2(aw_r).sum(axis=-1)  # (R, L)
+        e_var_r = m.eve_power * abs2(aw_r).sum(axis=-1)  # (R, L)
         echo = m.p_sen * (abs2(amp_eve_r) + np.repeat(e_var_r @ m.ref_power, n_f, axis=-1))  # (R, C)
         maps = m.eve_gain[:, None] * echo + floor  # (R, C)
         t.amp_eve_r, t.aw_r = amp_eve_r, aw_r
     else:
-        e_var = abs2(m.eve_scale) * abs2(aw).sum(axis=-1)
+        e_var = m.eve_power * abs2(aw).sum(axis=-1)
         echo = m.p_sen * (abs2(amp_eve) + np.repeat(e_var @ m.ref_power, n_f))
         maps = m.eve_gain[:, None] * echo[None, :] + floor  # (R, C)
     # BS surrogates
@@ -622,14 +686,14 @@ def backward(m: SurrogateModel, t: Tape, adjoint: dict) -> Gradient:
         g_echo_r = m.eve_gain[:, None] * g_maps  # (R, C)
         g_amp_eve = (2 * m.p_sen * t.amp_eve_r * g_echo_r).sum(axis=0)  # amp_eve_r = amp_eve + a constant
         g_e_var_r = (m.p_sen * g_echo_r.reshape(n_eve, n_delay, n_f).sum(axis=-1)) @ m.ref_power.T  # (R, L)
-        g_aw_r = 2 * t.aw_r * (abs2(m.eve_scale) * g_e_var_r)[..., None]  # (R, L, K)
+        g_aw_r = 2 * t.aw_r * (m.eve_power * g_e_var_r)[..., None]  # (R, L, K)
         g_aw = g_aw_r.sum(axis=0)
         g_w_eve = np.conj(world.eve_echo_error).T @ g_aw_r.sum(axis=1)  # aw_r = aw + e_r W
     else:
         g_amp_eve = 2 * m.p_sen * t.amp_eve * g_echo
         g_e_var = m.ref_power @ (m.p_sen * g_echo.reshape(n_delay, n_f).sum(axis=-1))  # (L,)
-        g_aw = 2 * t.aw * (abs2(m.eve_scale) * g_e_var)[:, None]
-    g_a_s = np.conj(m.eve_scale * m.echo_code) * (g_amp_eve @ m.phi_h)
+        g_aw = 2 * t.aw * (m.eve_power * g_e_var)[:, None]
+    g_a_s = m.eve_echo_h * (g_amp_eve @ m.phi_h)
     # --- BS surrogates -> BS map (C,)
     s, den = t.s_bs, t.i_bs + sig2
     g_sinr = adj('sinr_bs_true')
@@ -659,19 +723,23 @@ def backward(m: SurrogateModel, t: Tape, adjoint: dict) -> Gradient:
     g_pair_q = 2 * (g_bs @ m.cross_h)
     q = t.q
     g_det = q * g_det_q
-    g_var = abs2(q) * g_var_q
-    g_pair = np.conj(t.q_pair) * g_pair_q
+    if t.q is m.reference:
+        g_var = m.reference_power * g_var_q
+        g_pair = m.reference_pair_h * g_pair_q
+    else:
+        g_var = abs2(q) * g_var_q
+        g_pair = np.conj(t.q_pair) * g_pair_q
     g_q = np.conj(g_det_q) * t.det + 2 * q * t.var * g_var_q + np.conj(t.pair * np.conj(q[m.shift])) * g_pair_q
     g_q[m.shift] += np.conj(g_pair_q) * t.pair * q
     if world is None:  # the BS's echo is Eve's row a_t^H: one gradient for both
-        g_a_s = g_a_s + np.conj(m.bs_scale * m.echo_code) * g_det
-        g_aw = g_aw + 2 * t.aw * (abs2(m.bs_scale) * g_var)[:, None]
-        g_aw[m.shift] += np.conj(m.bs_scale[m.shift])[:, None] * (t.sw * g_pair[:, None])
+        g_a_s = g_a_s + m.bs_echo_h * g_det
+        g_aw = g_aw + 2 * t.aw * (m.bs_power * g_var)[:, None]
+        g_aw[m.shift] += m.bs_shifted_h * (t.sw * g_pair[:, None])
     else:  # a world's BS echo row bs_row (bs_aw = bs_row W)
-        g_bs_a_s = np.conj(m.bs_scale * m.echo_code) * g_det
-        g_bs_aw = 2 * t.bs_aw * (abs2(m.bs_scale) * g_var)[:, None]
-        g_bs_aw[m.shift] += np.conj(m.bs_scale[m.shift])[:, None] * (t.sw * g_pair[:, None])
-    g_si_s = np.conj(m.code) * g_det
+        g_bs_a_s = m.bs_echo_h * g_det
+        g_bs_aw = 2 * t.bs_aw * (m.bs_power * g_var)[:, None]
+        g_bs_aw[m.shift] += m.bs_shifted_h * (t.sw * g_pair[:, None])
+    g_si_s = m.code_h * g_det
     g_sw = 2 * t.sw * g_var[:, None] + np.conj(g_pair)[:, None] * t.e_sh
     g_ulb = 2 * t.ulb * g_var[:, None]
     # --- W and the per-pulse channel vectors

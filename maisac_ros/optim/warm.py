@@ -24,7 +24,7 @@ import numpy as np
 from maisac_ros.config import AO_STAGES, Config
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import Design, design_report
-from maisac_ros.optim.gradient_method import SolverState, replan
+from maisac_ros.optim.gradient_method import DesignProblem, SolverState, replan
 from maisac_ros.optim.optimizer import OptimizerOptions, optimize
 
 __all__ = ['REPLAN_METHODS', 'WarmBudget', 'WarmReplanner', 'WarmStep']
@@ -74,6 +74,7 @@ class WarmReplanner:
     method: str = ''  # one of REPLAN_METHODS; '' = the config's optimizer.method
     state: SolverState | None = None  # gradient: carried from CPI to CPI
     kernel: DDKernel | None = None  # the chain's probing code's DD kernel, built once
+    problem: DesignProblem | None = None  # gradient: the last replan's problem (its constants reused)
     replans: int = 0
     fallbacks: int = 0
 
@@ -97,6 +98,7 @@ class WarmReplanner:
         self.replans += 1
         if self.kernel is None or not np.array_equal(self.kernel.code, previous.code):
             self.kernel = DDKernel.build(previous.code, config_k.scenario)
+            self.problem = None
         b = self.budget
         candidate = None
         if self.method == 'gradient':
@@ -111,8 +113,9 @@ class WarmReplanner:
                 move_positions=self.scheme != 'b3' and b.max_sweeps > 0,
                 scheme=self.scheme,
                 kernel=self.kernel,
+                problem=self.problem,
             )
-            self.state = result.state
+            self.state, self.problem = result.state, result.problem
             candidate = result.design
             exact = result.point.surrogates  # the candidate's exact surrogates in config_k
             reason = 'no feasible point in the warm iterations'
