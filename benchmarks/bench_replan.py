@@ -96,6 +96,7 @@ KINDS = ('static', 'moving', 'eve_grid')
 RUNNER = r"""
 import json, sys
 root, bench, out, n, repeats = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+iterations = int(sys.argv[6]) if sys.argv[6] else None  # None: the checkout's own default
 sys.path[:0] = [root, bench]
 import numpy as np
 import maisac_ros
@@ -108,7 +109,7 @@ config = load_config(overrides={'optimizer.method': 'gradient'})
 design = optimize(config, 'proposed', 0.5, 42)
 result = {}
 for kind in KINDS:
-    rs = [run(config, design, kind, n) for _ in range(repeats)]  # the same chain each time
+    rs = [run(config, design, kind, n, iterations) for _ in range(repeats)]  # the same chain each time
     save_design(f'{out}.{kind}.npz', rs[0]['design'])
     result[kind] = {'ms': [r['ms'].tolist() for r in rs], 'cpu_ms': [r['cpu_ms'].tolist() for r in rs],
                     'fallbacks': rs[0]['fallbacks']}
@@ -116,11 +117,11 @@ print('RESULT ' + json.dumps(result), flush=True)
 """
 
 
-def measure(checkout: Path, out: Path, n: int, repeats: int) -> dict:
+def measure(checkout: Path, out: Path, n: int, repeats: int, iterations: int | None) -> dict:
     """One round of the gradient replans under ``checkout``'s code (a subprocess of this interpreter)."""
     bench = str(Path(__file__).resolve().parent)
     proc = subprocess.run(
-        [sys.executable, '-c', RUNNER, str(checkout), bench, str(out), str(n), str(repeats)],
+        [sys.executable, '-c', RUNNER, str(checkout), bench, str(out), str(n), str(repeats), str(iterations or '')],
         capture_output=True,
         text=True,
         timeout=900,
@@ -166,7 +167,7 @@ def _stats(rs: list[dict], key: str) -> dict:
     }
 
 
-def compare(before: Path, rounds: int, repeats: int, n: int, trials: int) -> None:
+def compare(before: Path, rounds: int, repeats: int, n: int, trials: int, iterations: int | None = None) -> None:
     """This checkout's gradient replan against ``before``'s, interleaved (see the module docstring)."""
     after = Path(__file__).resolve().parents[1]
     checkouts = {'before': before.resolve(), 'after': after}
@@ -176,7 +177,7 @@ def compare(before: Path, rounds: int, repeats: int, n: int, trials: int) -> Non
         for r in range(rounds):
             order = ('before', 'after') if r % 2 == 0 else ('after', 'before')
             for label in order:
-                res = measure(checkouts[label], Path(tmp) / f'{label}{r}', n, repeats)
+                res = measure(checkouts[label], Path(tmp) / f'{label}{r}', n, repeats, iterations)
                 runs[label].append(res)
                 moving = np.median(res['moving']['ms'])
                 print(
@@ -243,10 +244,13 @@ def main() -> None:
     parser.add_argument('--before', type=Path, help="compare the gradient replan with this checkout's code")
     parser.add_argument('--rounds', type=int, default=3, help='--before: interleaved rounds per checkout')
     parser.add_argument('--repeats', type=int, default=3, help='--before: runs of each chain per round')
+    parser.add_argument(
+        '--iterations', type=int, help='--before: this warm_gradient_iterations in both (default: each its own default)'
+    )
     parser.add_argument('--trials', type=int, default=200, help='--before: Monte-Carlo trials per Eve grid point')
     args = parser.parse_args()
     if args.before is not None:
-        compare(args.before, args.rounds, args.repeats, args.cpis, args.trials)
+        compare(args.before, args.rounds, args.repeats, args.cpis, args.trials, args.iterations)
         return
     results = {}
     for method, n in (('paper', args.paper_cpis), ('gradient', args.cpis)):

@@ -258,13 +258,14 @@ class DesignProblem:
                 (p_rx, geo.max_step_rx_m, geo.d_min_rx_m, self.pairs_rx),
             )
         ):
-            d = p[1:, :, :2] - p[:-1, :, :2]  # (L-1, N, 2)
+            xy = p[..., :2]
+            d = xy[1:] - xy[:-1]  # (L-1, N, 2)
             d2 = np.einsum('lni,lni->ln', d, d)
             inv = 1 / max(step, 1e-3) ** 2
             out.append(('step', idx, ((step * (1 - margin)) ** 2 - d2) * inv, d, inv))
             exact &= bool(d2.max(initial=0.0) <= (step + tol) ** 2)
             if pairs[0].size:
-                e = p[:, pairs[0], :2] - p[:, pairs[1], :2]  # (L, P, 2)
+                e = np.take(xy, pairs[0], axis=1) - np.take(xy, pairs[1], axis=1)  # (L, P, 2)
                 e2 = np.einsum('lpi,lpi->lp', e, e)
                 inv = 1 / max(d_min, 1e-3) ** 2
                 out.append(('space', idx, (e2 - (d_min * (1 + margin)) ** 2) * inv, e, inv))
@@ -297,7 +298,7 @@ class DesignProblem:
 def _constraint_penalty(g: np.ndarray, lam: np.ndarray, mu: float) -> tuple[float, np.ndarray]:
     """PHR augmented-Lagrangian term of g >= 0: (max(0, lam - mu g)^2 - lam^2) / (2 mu), and d/dg."""
     active = np.maximum(lam - mu * g, 0.0)
-    return float(np.sum(active * active - lam * lam)) / (2 * mu), -active
+    return float(np.add.reduce((active * active - lam * lam).ravel())) / (2 * mu), -active
 
 
 @dataclass
