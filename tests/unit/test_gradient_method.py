@@ -2,7 +2,7 @@
 projected L-BFGS against scipy's L-BFGS-B, feasible designs from the CLI, the accept rule, the
 warm replan and its fallback, and the config keys."""
 
-from dataclasses import replace
+from dataclasses import fields, replace
 
 import numpy as np
 import pytest
@@ -14,10 +14,17 @@ from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import analyse, design_report, initial_design
 from maisac_ros.model.geometry import regions_for
 from maisac_ros.model.scene import SceneMotion
-from maisac_ros.optim.gradient_method import DesignProblem, GradientSettings, StageObjective, replan, solve_stage
+from maisac_ros.optim.gradient_method import (
+    DesignProblem,
+    GradientSettings,
+    StageObjective,
+    first_pass,
+    replan,
+    solve_stage,
+)
 from maisac_ros.optim.lbfgs import minimize_box
 from maisac_ros.optim.optimizer import optimize
-from maisac_ros.optim.smooth_surrogates import Smoothing
+from maisac_ros.optim.smooth_surrogates import Smoothing, SurrogateModel
 from maisac_ros.optim.stages import better, preserve_floors, stage_spec
 from maisac_ros.optim.warm import WarmBudget, WarmReplanner
 from maisac_ros.resources import project_root
@@ -290,3 +297,71 @@ def test_balanced_config_is_the_paper_scenario_with_the_gradient_method_and_edd_
     assert changed == {'lambda_e_dom', 'lambda_e_thr', 'lambda_e_pk'}
     # everything else is paper.yaml's: with the optimizer section swapped back, the same config hash
     assert replace(balanced, optimizer=paper.optimizer).sha256 == paper.sha256
+
+
+def _moved(config, k):
+    sc = config.scenario
+    motion = SceneMotion(
+        np.array([0.0, 2.0, 0.0]), np.array([[0.5, 0.0, 0.0]] * sc.k_dl), np.zeros((sc.k_ul, 3)), np.zeros(3), 1.6e-3
+    )
+    return motion.config_at(config, k)
+
+
+def test_constants_reused_from_the_last_cpi_are_a_fresh_builds(designed):
+    """SurrogateModel.build(previous=) and DesignProblem(previous=) in a moved scene: every field as
+    a build from nothing; with other map regions (another dummy bin) nothing of them is reused."""
+    config, design = designed
+    kernel = DDKernel.build(design.code, config.scenario)
+    last = SurrogateModel.build(config, design.code, kernel)
+    moved = _moved(config, 7)
+    other = load_config(overrides={**GRADIENT, 'scenario.dummy_bin': [2, 1250.0]})
+    for scene in (moved, other):
+        reused = SurrogateModel.build(scene, design.code, kernel, previous=last)
+        fresh = SurrogateModel.build(scene, design.code, kernel)
+        assert reused.regions_key == fresh.regions_key
+        for f in fields(SurrogateModel):
+            if f.name != 'regions_key':
+                np.testing.assert_array_equal(getattr(reused, f.name), getattr(fresh, f.name), err_msg=f.name)
+    assert not np.array_equal(SurrogateModel.build(other, design.code, kernel, previous=last).int_dum, last.int_dum)
+    problem = DesignProblem(config, design.code, 0.5, last)
+    again = DesignProblem(moved, design.code, 0.5, SurrogateModel.build(moved, design.code, kernel), previous=problem)
+    for move in (True, False):
+        np.testing.assert_array_equal(again.bounds(move).lb, DesignProblem(moved, design.code, 0.5).bounds(move).lb)
+    elsewhere = DesignProblem(config, design.code, 0.3, last, previous=problem)  # another rho: its own regions
+    assert elsewhere.regions == regions_for(0.3, config.geometry) != problem.regions
+
+
+def test_a_warm_chains_first_pass_is_the_exact_start_and_the_first_evaluation(designed):
+    """first_pass: its exact surrogates are an exact forward's at the same point, and the stage's
+    first evaluation that reuses it returns what evaluating from nothing returns."""
+    config, design = designed
+    moved = _moved(config, 3)
+    problem = DesignProblem(moved, design.code, 0.5)
+    settings = GradientSettings.from_config(moved)
+    first = first_pass(problem, 'bcp', design, settings, 10.0, True)
+    start = first.point
+    exact = problem.evaluate(start.w, start.p_tx, start.p_rx).surrogates
+    for f in fields(exact):
+        np.testing.assert_array_equal(getattr(start.surrogates, f.name), getattr(exact, f.name), err_msg=f.name)
+    np.testing.assert_allclose(start.w, design.w, rtol=1e-12, atol=1e-15)  # the packed start: the design
+    spec = stage_spec('bcp', preserve_floors(start.surrogates, moved))
+    args = (problem, spec, start, settings.smoothing(0, 10.0), settings.margin, settings.replan_penalty, True)
+    primed, plain = StageObjective(*args), StageObjective(*args)
+    primed.primed = (first.x, first.v, first.factor, start.w, start.p_tx, start.p_rx, first.tape)
+    (f1, g1), (f0, g0) = primed(first.x.copy()), plain(first.x.copy())
+    assert f1 == f0
+    np.testing.assert_array_equal(g1, g0)
+    assert primed.primed is None  # used once
+
+
+def test_a_replan_with_the_last_cpis_problem_is_the_same_replan(designed):
+    config, design = designed
+    first = replan(design, _moved(config, 1), iterations=2)
+    assert first.state.psi_scale == max(abs(float(first.point.surrogates.psi_eve)), 1.0)
+    assert first.design is not None
+    moved = _moved(config, 2)
+    a = replan(first.design, moved, iterations=2, state=first.state, problem=first.problem)
+    b = replan(first.design, moved, iterations=2, state=first.state)
+    assert a.design is not None and b.design is not None and a.evaluations == b.evaluations
+    for key in ('w', 'p_tx', 'p_rx'):
+        np.testing.assert_array_equal(getattr(a.design, key), getattr(b.design, key))
