@@ -39,7 +39,7 @@ from maisac_ros.model.bs_receiver import reference_gain, reference_gain_vjp
 from maisac_ros.model.channels import wavenumber
 from maisac_ros.model.ddmap import DDKernel
 from maisac_ros.model.design import Design
-from maisac_ros.model.geometry import regions_for
+from maisac_ros.model.geometry import Regions, regions_for
 from maisac_ros.model.sampled_worlds import WorldSamples
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.lbfgs import minimize_box
@@ -144,17 +144,6 @@ class DesignProblem:
         sc, geo = config.scenario, config.geometry
         self.model = SurrogateModel.build(config, code) if model is None else model
         self.rho = float(rho)
-        same = (
-            previous is not None
-            and previous.rho == self.rho
-            and previous.config.geometry == geo
-            and previous.config.scenario.wavelength_m == sc.wavelength_m
-            and (previous.L, previous.n_tx, previous.n_rx, previous.shape_w)
-            == (sc.n_pulses, sc.n_tx, sc.n_rx, (sc.n_tx, sc.k_dl))
-        )
-        self._bounds: dict[bool, Bounds] = previous._bounds if same and previous is not None else {}
-        self._incidence: dict[int, np.ndarray] = previous._incidence if same and previous is not None else {}
-        self.regions = previous.regions if same and previous is not None else regions_for(rho, geo)
         self.code = np.asarray(code)
         self.budget = sc.beam_budget
         self.w_scale = math.sqrt(self.budget)
@@ -165,6 +154,20 @@ class DesignProblem:
         self.tol = geo.tolerance_m
         self.pairs_tx = np.triu_indices(sc.n_tx, 1)
         self.pairs_rx = np.triu_indices(sc.n_rx, 1)
+        self.regions: Regions
+        self._bounds: dict[bool, Bounds]
+        self._incidence: dict[int, np.ndarray]
+        if (
+            previous is not None
+            and previous.rho == self.rho
+            and previous.config.geometry == geo
+            and previous.k0 == self.k0
+            and (previous.L, previous.n_tx, previous.n_rx, previous.shape_w)
+            == (self.L, self.n_tx, self.n_rx, self.shape_w)
+        ):
+            self.regions, self._bounds, self._incidence = previous.regions, previous._bounds, previous._incidence
+        else:
+            self.regions, self._bounds, self._incidence = regions_for(rho, geo), {}, {}
         self.aware_bs = config.sensing.bs_receiver == 'aware'  # the BS's reference follows P_t
 
     def bs_reference(self, p_tx: np.ndarray) -> np.ndarray | None:
