@@ -44,7 +44,16 @@ from maisac_ros.model.sampled_worlds import WorldSamples
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.lbfgs import minimize_box
 from maisac_ros.optim.robust import RobustTape, design_worlds, robust_backward, robust_forward
-from maisac_ros.optim.smooth_surrogates import EXACT, Gradient, Smoothing, SurrogateModel, Tape, backward, forward
+from maisac_ros.optim.smooth_surrogates import (
+    EXACT,
+    Gradient,
+    Smoothing,
+    SurrogateModel,
+    Tape,
+    backward,
+    forward,
+    resmooth,
+)
 from maisac_ros.optim.stages import StageSpec, better, preserve_floors, score, stage_spec, stage_weights
 
 __all__ = [
@@ -449,28 +458,26 @@ class StageObjective:
 
 @dataclass(frozen=True)
 class FirstPass:
-    """The smoothed pass at a replan's start, made before the stage's floors are known: its exact
-    surrogates give the start point (and BCP's floors), and the stage's first evaluation reuses it."""
+    """A replan's start evaluated once for two uses: its exact surrogates (the start point, BCP's
+    floors, the smoothing's Psi_E scale) and, re-smoothed from the same maps, the stage's first
+    L-BFGS evaluation."""
 
     x: np.ndarray  # the packed start, projected onto the box (what minimize_box evaluates first)
     v: np.ndarray  # the unscaled beamformer of x
     factor: float  # its power-limit factor
-    psi_scale: float  # the smoothing's Psi_E scale the pass was made with
-    tape: Tape | RobustTape
-    point: Point  # the start: x's design with the pass's exact surrogates, scored for `spec_name`
+    psi_scale: float  # max(|Psi_E|, 1) at the start: the stage's smoothing scale (`solve_stage`)
+    tape: Tape  # the smoothed pass at x (the stage's first round's smoothing)
+    point: Point  # the start: x's design with its exact surrogates, scored for `spec_name`
 
 
 def first_pass(
-    problem: DesignProblem,
-    spec_name: str,
-    design: Design,
-    settings: GradientSettings,
-    psi_scale: float,
-    move_positions: bool,
-) -> FirstPass:
-    """One smoothed `evaluate` at `design` (packed and projected as `solve_stage` would) with the
-    Psi_E scale `psi_scale` (a warm chain's last one: a stage's own is |Psi_E| at its start, which
-    needs an exact pass first). Its exact surrogates (`Tape.exact`) are the start's."""
+    problem: DesignProblem, spec_name: str, design: Design, settings: GradientSettings, move_positions: bool
+) -> FirstPass | None:
+    """The start of a stage from `design` as `solve_stage` evaluates it (packed and projected onto
+    the box): one exact `forward`, and its smoothed twin by `resmooth` (the maps computed once).
+    None for a robust problem (its surrogates aggregate many worlds' passes)."""
+    if problem.worlds is not None:
+        return None
     bounds = problem.bounds(move_positions)
     x = problem.pack(design.w, design.p_tx, design.p_rx, move_positions)
     if move_positions:
@@ -478,9 +485,10 @@ def first_pass(
     template = Point(design.w, design.p_tx, design.p_rx, cast(Surrogates, None), 0.0, 0.0, 0.0)
     v, p_tx, p_rx = problem.unpack(x, template, move_positions)
     w, factor = problem.power_limit(v)
-    tape = problem.evaluate(w, p_tx, p_rx, settings.smoothing(0, psi_scale))
-    exact = replace(tape.surrogates, **tape.exact) if tape.exact else tape.surrogates
-    point = problem.point(stage_spec(spec_name), w, p_tx, p_rx, exact)
+    exact = cast(Tape, problem.evaluate(w, p_tx, p_rx))
+    point = problem.point(stage_spec(spec_name), w, p_tx, p_rx, exact.surrogates)
+    psi_scale = max(abs(float(point.surrogates.psi_eve)), 1.0)
+    tape = resmooth(problem.model, exact, settings.smoothing(0, psi_scale))
     return FirstPass(x, v, factor, psi_scale, tape, point)
 
 
@@ -508,7 +516,7 @@ def solve_stage(
     the first L-BFGS evaluation reuses it).
     """
     start = problem.point(spec, start.w, start.p_tx, start.p_rx, start.surrogates)
-    psi_scale = max(abs(float(start.surrogates.psi_eve)), 1.0) if first is None else first.psi_scale
+    psi_scale = max(abs(float(start.surrogates.psi_eve)), 1.0)
     objective = StageObjective(
         problem, spec, start, settings.smoothing(0, psi_scale), settings.margin, settings.penalty, move_positions, stats
     )
@@ -555,7 +563,6 @@ class SolverState:
     multipliers: dict
     pairs: tuple
     step: float = 1.0  # the last accepted line-search step (`LbfgsResult.step`)
-    psi_scale: float | None = None  # a replan's: max(|Psi_E|, 1) of the design it leaves (`replan`)
 
 
 # ----------------------------------------------------------------------------- schemes
@@ -675,11 +682,11 @@ def replan(
 
     As the paper method's warm start (`optimize(..., init=previous)` with only `stage` budgeted),
     BCP's preserve floors are the previous design's metrics in the new scene. `state` (the last
-    replan's) carries the multipliers, the L-BFGS curvature, the last line-search step and the
-    smoothing's Psi_E scale from CPI to CPI: the scene moves little, so the previous curvature is a
-    good first guess and steps are rarely backtracked; with the scale known before the start is
-    evaluated, one smoothed pass gives both the start's exact surrogates (`Tape.exact`) and the
-    solve's first evaluation (`first_pass`; without `state`, an exact pass comes first as in a stage).
+    replan's) carries the multipliers, the L-BFGS curvature and the last line-search step from CPI
+    to CPI: the scene moves little, so the previous curvature is a good first guess and steps are
+    rarely backtracked. With `state` the start is the previous design as the solver packs it, and
+    its maps are computed once for its exact surrogates and the solve's first evaluation
+    (`first_pass`); without, the previous design's own exact pass comes first, as in a stage.
     The returned design meets every constraint of the new scene ((1a)-(1e), power, SINR_BS,
     SINR_DL, the floors; exact accept rule). When no point of the first `iterations` is
     feasible (the motion pushed `previous` out of the feasible set), up to `restore_rounds` more
@@ -692,10 +699,10 @@ def replan(
     last_model = None if problem is None else problem.model
     model = SurrogateModel.build(config, previous.code, kernel, previous=last_model)
     problem = DesignProblem(config, previous.code, previous.rho, model, previous=problem)
-    first = None
-    if state is not None and state.psi_scale is not None:
-        # a warm chain: the start's exact surrogates come from the first smoothed pass (one pass, not two)
-        first = first_pass(problem, stage, previous, settings, state.psi_scale, move_positions)
+    # a warm chain (a state from the last CPI): the start evaluated once for the start point and the
+    # first L-BFGS evaluation; without one, the previous design's own exact pass first, as in a stage
+    first = first_pass(problem, stage, previous, settings, move_positions) if state is not None else None
+    if first is not None:
         start = first.point
     else:
         start = problem.point(stage_spec(stage), previous.w, previous.p_tx, previous.p_rx)
@@ -731,7 +738,4 @@ def replan(
             config_sha256=previous.config_sha256 if config_sha256 is None else config_sha256,
             metrics={},
         )
-    # the next replan's start is this one's design (or, when none, the previous one) in the next scene
-    left = point if design is not None else start
-    state = replace(state, psi_scale=max(abs(float(left.surrogates.psi_eve)), 1.0))
     return ReplanResult(design, point, state, stats.evaluations, time.perf_counter() - started, problem)

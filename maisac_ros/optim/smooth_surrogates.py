@@ -46,7 +46,17 @@ from maisac_ros.model.sampled_worlds import WorldSamples
 from maisac_ros.model.signals import bs_echo_scale, echo_indices, eve_channels, eve_echo_scale, sensing_vector
 from maisac_ros.model.surrogates import Surrogates, map_regions
 
-__all__ = ['DIFFERENTIABLE', 'EXACT', 'Gradient', 'Smoothing', 'SurrogateModel', 'Tape', 'backward', 'forward']
+__all__ = [
+    'DIFFERENTIABLE',
+    'EXACT',
+    'Gradient',
+    'Smoothing',
+    'SurrogateModel',
+    'Tape',
+    'backward',
+    'forward',
+    'resmooth',
+]
 
 #: Surrogates `backward` takes adjoints for (scalars, and sinr_dl (L, K)).
 DIFFERENTIABLE = (
@@ -318,6 +328,22 @@ class Tape:
     wanted: np.ndarray
     s_dl: np.ndarray
     den_dl: np.ndarray
+    # the maps and the terms the smoothing does not touch (`resmooth` reuses them)
+    bs: np.ndarray  # (C,) the BS map
+    maps: np.ndarray  # (R, C) Eve's maps
+    echo: np.ndarray  # (C,) | (R, C) Eve's echo map(s)
+    floor: np.ndarray  # (R, 1 | C) Eve's UL floor
+    per_point: bool
+    sinr_bs: float
+    theta: float
+    sinr_et: np.ndarray
+    sinr_ed: np.ndarray
+    dom: float
+    thr: float
+    cross_z: np.ndarray
+    sinr_dl: np.ndarray
+    v_bs: float
+    v_dl: float
 
 
 def _soft_min(x: np.ndarray, temperature: float) -> tuple[float, np.ndarray]:
@@ -491,9 +517,6 @@ def forward(
     s_bs, i_bs = bs[m.t_cell], bs @ m.int_true
     sinr_bs = s_bs / (i_bs + sig2)
     eta_bs, w_eta_bs = _threshold(bs[m.off_true], m.beta_th)
-    s_off, w_off = _soft_max(bs[m.off_true], smoothing.peak_order)
-    xi = (s_bs - s_off) / (s_bs + s_off + eps)
-    pi = s_off / (s_bs + eps)
     theta = (s_bs - eta_bs) / (eta_bs + eps)
     # Eve surrogates
     s_et, s_ed = maps[:, m.t_cell], maps[:, m.d_cell]
@@ -501,20 +524,14 @@ def forward(
     if m.uniform_floor and not per_point:
         # map_r = g_r E + f_r: the threshold and the soft-max follow from E's (metrics._eve_stats)
         eta_echo, w_eta_e = _threshold(echo[m.off_both], m.beta_th)
-        off_echo, w_eoff = _soft_max(echo[m.off_both], smoothing.peak_order)
-        f_r = floor[:, 0]
-        eta_e, s_eoff = m.eve_gain * eta_echo + f_r, m.eve_gain * off_echo + f_r
+        eta_e = m.eve_gain * eta_echo + floor[:, 0]
     else:
         eta_e, w_eta_e = _threshold_rows(maps[:, m.off_both], m.beta_th)
-        s_eoff, w_eoff = _soft_max_rows(maps[:, m.off_both], smoothing.peak_order)
     sinr_et, sinr_ed = s_et / (i_et + sig2), s_ed / (i_ed + sig2)
-    psi, w_psi = _soft_min(sinr_ed - sinr_et, smoothing.psi_temperature)
     inv_r = 1.0 / s_et.size  # grid means as sum * 1/R (np.mean costs more here)
     dom = float(((s_ed - s_et) / (s_ed + s_et + eps)).sum()) * inv_r
     thr = float(((s_ed - eta_e) / (eta_e + eps)).sum()) * inv_r
-    pk = float(((s_ed - s_eoff) / (s_ed + s_eoff + eps)).sum()) * inv_r
     cross_z = (s_et - eta_e) / (eta_e + eps)
-    crossing_r, w_cross = _soft_plus(cross_z, smoothing.hinge_temperature)
     # DL SINR, eq. (5)
     hw = dlh @ w  # (L, K, K) h_k^H w_m
     gain = abs2(hw)
@@ -524,52 +541,6 @@ def forward(
     sinr_dl = wanted / den_dl
     v_bs = max(m.sinr_bs_min - sinr_bs, 0.0)
     v_dl = float(np.maximum(m.sinr_dl_min - sinr_dl, 0.0).sum())
-    # one design's scalars as np.float64 where Surrogates holds a batch's arrays (a batch of none)
-    f = cast(Callable[[Any], np.ndarray], np.float64)
-    if smoothing != EXACT:
-        # the exact worst-case terms beside the smoothed ones (what the accept rule scores)
-        x_min = float(np.min(sinr_ed - sinr_et))
-        off_max = float(bs[m.off_true].max())
-        eoff_max = (
-            m.eve_gain * float(echo[m.off_both].max()) + floor[:, 0]
-            if m.uniform_floor and not per_point
-            else maps[:, m.off_both].max(axis=-1)
-        )
-        t.exact = {
-            'psi_eve': x_min,
-            's_bs_off': off_max,
-            's_eve_off': eoff_max,
-            'xi_bs': (s_bs - off_max) / (s_bs + off_max + eps),
-            'pi_bs': off_max / (s_bs + eps),
-            'delta_pk': float(((s_ed - eoff_max) / (s_ed + eoff_max + eps)).sum()) * inv_r,
-            'true_crossing': float(np.maximum(cross_z, 0.0).sum()) * inv_r,
-        }
-    else:
-        t.exact = {}
-    t.surrogates = Surrogates(
-        f(s_bs),
-        f(i_bs),
-        f(sinr_bs),
-        f(eta_bs),
-        f(s_off),
-        f(xi),
-        f(pi),
-        f(theta),
-        s_et,
-        s_ed,
-        sinr_et,
-        sinr_ed,
-        eta_e,
-        s_eoff,
-        f(psi),
-        f(dom),
-        f(thr),
-        f(pk),
-        f(float(crossing_r.sum()) * inv_r),
-        sinr_dl,
-        f(v_bs),
-        f(v_dl),
-    )
     t.__dict__.update(
         w=w,
         q=q,
@@ -605,23 +576,108 @@ def forward(
         i_bs=i_bs,
         eta_bs=eta_bs,
         w_eta_bs=w_eta_bs,
-        s_off=s_off,
-        w_off=w_off,
         s_et=s_et,
         s_ed=s_ed,
         i_et=i_et,
         i_ed=i_ed,
         eta_e=eta_e,
         w_eta_e=w_eta_e,
-        s_eoff=s_eoff,
-        w_eoff=w_eoff,
-        w_psi=w_psi,
-        w_cross=w_cross,
         hw=hw,
         wanted=wanted,
         s_dl=s_dl,
         den_dl=den_dl,
+        # what `_smooth` needs besides
+        bs=bs,
+        maps=maps,
+        echo=echo,
+        floor=floor,
+        per_point=per_point,
+        sinr_bs=sinr_bs,
+        theta=theta,
+        sinr_et=sinr_et,
+        sinr_ed=sinr_ed,
+        dom=dom,
+        thr=thr,
+        cross_z=cross_z,
+        sinr_dl=sinr_dl,
+        v_bs=v_bs,
+        v_dl=v_dl,
     )
+    return _smooth(m, t, smoothing)
+
+
+def resmooth(m: SurrogateModel, t: Tape, smoothing: Smoothing) -> Tape:
+    """`forward`'s pass `t` with other smoothing: the maps and every term the smoothing does not
+    touch are `t`'s (shared, not recomputed); the same numbers as `forward` with `smoothing`."""
+    out = Tape()
+    out.__dict__.update(t.__dict__)
+    return _smooth(m, out, smoothing)
+
+
+def _smooth(m: SurrogateModel, t: Tape, smoothing: Smoothing) -> Tape:
+    """The worst-case terms of `forward`'s maps as `smoothing` asks, and the surrogates from them."""
+    eps = m.epsilon
+    bs, maps, echo, floor, per_point = t.bs, t.maps, t.echo, t.floor, t.per_point
+    s_bs, s_ed, s_et, sinr_ed, sinr_et = t.s_bs, t.s_ed, t.s_et, t.sinr_ed, t.sinr_et
+    s_off, w_off = _soft_max(bs[m.off_true], smoothing.peak_order)
+    xi = (s_bs - s_off) / (s_bs + s_off + eps)
+    pi = s_off / (s_bs + eps)
+    if m.uniform_floor and not per_point:
+        off_echo, w_eoff = _soft_max(echo[m.off_both], smoothing.peak_order)
+        s_eoff = m.eve_gain * off_echo + floor[:, 0]
+    else:
+        s_eoff, w_eoff = _soft_max_rows(maps[:, m.off_both], smoothing.peak_order)
+    psi, w_psi = _soft_min(sinr_ed - sinr_et, smoothing.psi_temperature)
+    inv_r = 1.0 / s_et.size
+    pk = float(((s_ed - s_eoff) / (s_ed + s_eoff + eps)).sum()) * inv_r
+    crossing_r, w_cross = _soft_plus(t.cross_z, smoothing.hinge_temperature)
+    # one design's scalars as np.float64 where Surrogates holds a batch's arrays (a batch of none)
+    f = cast(Callable[[Any], np.ndarray], np.float64)
+    if smoothing != EXACT:
+        # the exact worst-case terms beside the smoothed ones (what the accept rule scores)
+        x_min = float(np.min(sinr_ed - sinr_et))
+        off_max = float(bs[m.off_true].max())
+        eoff_max = (
+            m.eve_gain * float(echo[m.off_both].max()) + floor[:, 0]
+            if m.uniform_floor and not per_point
+            else maps[:, m.off_both].max(axis=-1)
+        )
+        t.exact = {
+            'psi_eve': x_min,
+            's_bs_off': off_max,
+            's_eve_off': eoff_max,
+            'xi_bs': (s_bs - off_max) / (s_bs + off_max + eps),
+            'pi_bs': off_max / (s_bs + eps),
+            'delta_pk': float(((s_ed - eoff_max) / (s_ed + eoff_max + eps)).sum()) * inv_r,
+            'true_crossing': float(np.maximum(t.cross_z, 0.0).sum()) * inv_r,
+        }
+    else:
+        t.exact = {}
+    t.surrogates = Surrogates(
+        f(s_bs),
+        f(t.i_bs),
+        f(t.sinr_bs),
+        f(t.eta_bs),
+        f(s_off),
+        f(xi),
+        f(pi),
+        f(t.theta),
+        s_et,
+        s_ed,
+        sinr_et,
+        sinr_ed,
+        t.eta_e,
+        s_eoff,
+        f(psi),
+        f(t.dom),
+        f(t.thr),
+        f(pk),
+        f(float(crossing_r.sum()) * inv_r),
+        t.sinr_dl,
+        f(t.v_bs),
+        f(t.v_dl),
+    )
+    t.__dict__.update(s_off=s_off, w_off=w_off, s_eoff=s_eoff, w_eoff=w_eoff, w_psi=w_psi, w_cross=w_cross)
     return t
 
 

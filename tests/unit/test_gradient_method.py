@@ -338,14 +338,27 @@ def test_a_warm_chains_first_pass_is_the_exact_start_and_the_first_evaluation(de
     moved = _moved(config, 3)
     problem = DesignProblem(moved, design.code, 0.5)
     settings = GradientSettings.from_config(moved)
-    first = first_pass(problem, 'bcp', design, settings, 10.0, True)
+    first = first_pass(problem, 'bcp', design, settings, True)
+    assert first is not None
     start = first.point
+    assert first.psi_scale == max(abs(float(start.surrogates.psi_eve)), 1.0)
     exact = problem.evaluate(start.w, start.p_tx, start.p_rx).surrogates
     for f in fields(exact):
         np.testing.assert_array_equal(getattr(start.surrogates, f.name), getattr(exact, f.name), err_msg=f.name)
     np.testing.assert_allclose(start.w, design.w, rtol=1e-12, atol=1e-15)  # the packed start: the design
     spec = stage_spec('bcp', preserve_floors(start.surrogates, moved))
-    args = (problem, spec, start, settings.smoothing(0, 10.0), settings.margin, settings.replan_penalty, True)
+    smoothed = problem.evaluate(start.w, start.p_tx, start.p_rx, settings.smoothing(0, first.psi_scale))
+    for f in fields(exact):  # the re-smoothed twin: a smoothed forward's numbers
+        np.testing.assert_array_equal(getattr(first.tape.surrogates, f.name), getattr(smoothed.surrogates, f.name))
+    args = (
+        problem,
+        spec,
+        start,
+        settings.smoothing(0, first.psi_scale),
+        settings.margin,
+        settings.replan_penalty,
+        True,
+    )
     primed, plain = StageObjective(*args), StageObjective(*args)
     primed.primed = (first.x, first.v, first.factor, start.w, start.p_tx, start.p_rx, first.tape)
     (f1, g1), (f0, g0) = primed(first.x.copy()), plain(first.x.copy())
@@ -357,7 +370,6 @@ def test_a_warm_chains_first_pass_is_the_exact_start_and_the_first_evaluation(de
 def test_a_replan_with_the_last_cpis_problem_is_the_same_replan(designed):
     config, design = designed
     first = replan(design, _moved(config, 1), iterations=2)
-    assert first.state.psi_scale == max(abs(float(first.point.surrogates.psi_eve)), 1.0)
     assert first.design is not None
     moved = _moved(config, 2)
     a = replan(first.design, moved, iterations=2, state=first.state, problem=first.problem)
