@@ -27,8 +27,12 @@ min SINR_DL (margins over Gamma and gamma_k) and Eve's P(dummy) / P(true) in the
 (`simulation.monte_carlo`, --trials per grid point; both designs evaluated by this checkout's code).
 Target (issue 21): gradient replan median <= 1.6 ms (one CPI) in the moving scene, Psi_E after 60
 moving CPIs not below before's.
+With --where: where a moving-scene gradient replan's time goes (this checkout, cProfile over the
+60-CPI chain: per replan, the functions' cumulative time and share; the profiler adds its own
+overhead to every call, most to the small ones, so read the shares, not the absolute times).
 Run: .venv/bin/python benchmarks/bench_replan.py [--cpis 60] [--paper-cpis 15] [--also-iterations 1 2]
-     .venv/bin/python benchmarks/bench_replan.py --before /tmp/replan_old [--rounds 3] [--trials 200]
+     .venv/bin/python benchmarks/bench_replan.py --before /tmp/replan_old [--rounds 3] [--repeats 3] [--trials 200]
+     .venv/bin/python benchmarks/bench_replan.py --where
 """
 
 from __future__ import annotations
@@ -230,6 +234,50 @@ def compare(before: Path, rounds: int, repeats: int, n: int, trials: int, iterat
     )
 
 
+#: The parts of a replan `where` reports: (label, module path suffix, function name).
+PARTS = (
+    ('replan (WarmReplanner.next)', 'optim/warm.py', 'next'),
+    ('  model constants (SurrogateModel.build)', 'optim/smooth_surrogates.py', 'build'),
+    ('  start point (first_pass / point)', 'optim/gradient_method.py', 'first_pass'),
+    ('  L-BFGS (minimize_box, all its evaluations)', 'optim/lbfgs.py', 'minimize_box'),
+    ('    objective + gradient (StageObjective.__call__)', 'optim/gradient_method.py', '__call__'),
+    ('      forward (maps and surrogates)', 'optim/smooth_surrogates.py', 'forward'),
+    ('      backward (reverse mode)', 'optim/smooth_surrogates.py', 'backward'),
+    ('      geometry terms (1b)-(1e)', 'optim/gradient_method.py', 'geometry_terms'),
+    ('      PHR penalties', 'optim/gradient_method.py', '_constraint_penalty'),
+    ('      accept rule (stages.score)', 'optim/stages.py', 'score'),
+    ('  exact check (design_report)', 'model/design.py', 'design_report'),
+)
+
+
+def where(n: int) -> None:
+    """cProfile of the moving scene's chain: each part's time per replan and share of the replan."""
+    import cProfile
+    import pstats
+
+    config = load_config(overrides={'optimizer.method': 'gradient'})
+    design = optimize(config, 'proposed', 0.5, 42)
+    run(config, design, 'moving', n)  # warm-up: imports, first-call caches
+    profile = cProfile.Profile()
+    profile.enable()
+    r = run(config, design, 'moving', n)
+    profile.disable()
+    stats = pstats.Stats(profile).stats  # type: ignore[attr-defined]
+    calls = {}
+    for (path, _, name), (_, ncalls, _, cumulative, _) in stats.items():
+        for label, suffix, function in PARTS:
+            if name == function and path.replace('\\', '/').endswith(suffix):
+                calls[label] = (ncalls, cumulative)
+    total = calls[PARTS[0][0]][1]
+    print(
+        f'moving scene, {n} gradient replans under cProfile (median without it: '
+        f'{np.median(r["cpu_ms"]):.2f} ms CPU); per replan:'
+    )
+    for label, _, _ in PARTS:
+        ncalls, cumulative = calls.get(label, (0, 0.0))
+        print(f'  {label:<52} {cumulative / n * 1e3:7.3f} ms  {cumulative / total:6.1%}  ({ncalls / n:5.2f} calls)')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--cpis', type=int, default=60, help='replans per scenario, gradient method')
@@ -248,7 +296,11 @@ def main() -> None:
         '--iterations', type=int, help='--before: this warm_gradient_iterations in both (default: each its own default)'
     )
     parser.add_argument('--trials', type=int, default=200, help='--before: Monte-Carlo trials per Eve grid point')
+    parser.add_argument('--where', action='store_true', help="where a moving-scene replan's time goes (cProfile)")
     args = parser.parse_args()
+    if args.where:
+        where(args.cpis)
+        return
     if args.before is not None:
         compare(args.before, args.rounds, args.repeats, args.cpis, args.trials, args.iterations)
         return
