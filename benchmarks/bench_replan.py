@@ -30,9 +30,15 @@ moving CPIs not below before's.
 With --where: where a moving-scene gradient replan's time goes (this checkout, cProfile over the
 60-CPI chain: per replan, the functions' cumulative time and share; the profiler adds its own
 overhead to every call, most to the small ones, so read the shares, not the absolute times).
+With --quality: what a budget costs over design seeds (--seeds, default 42 1 2 3 4): for each
+warm_gradient_iterations of --budgets (default 1 2 3), the moving scene's chain of --cpis replans
+from each seed's design, Psi_E of the design in force after the last CPI and its mean over the
+CPIs, and the CPIs whose replan fell back (the previous design kept: infeasible in the new scene);
+with --before, under that checkout's code too (a subprocess).
 Run: .venv/bin/python benchmarks/bench_replan.py [--cpis 60] [--paper-cpis 15] [--also-iterations 1 2]
      .venv/bin/python benchmarks/bench_replan.py --before /tmp/replan_old [--rounds 3] [--repeats 3] [--trials 200]
      .venv/bin/python benchmarks/bench_replan.py --where
+     .venv/bin/python benchmarks/bench_replan.py --quality [--before /tmp/replan_old] [--seeds ...] [--budgets ...]
 """
 
 from __future__ import annotations
@@ -234,6 +240,62 @@ def compare(before: Path, rounds: int, repeats: int, n: int, trials: int, iterat
     )
 
 
+def quality(seeds: list[int], budgets: list[int], n: int) -> dict:
+    """{(budget, seed): (Psi_E after the last CPI, mean Psi_E over the CPIs, fallbacks)}, moving scene."""
+    config = load_config(overrides={'optimizer.method': 'gradient'})
+    out = {}
+    for seed in seeds:
+        design = optimize(config, 'proposed', 0.5, seed)
+        for budget in budgets:
+            warm = WarmReplanner(config, 'proposed', 0.5, seed, WarmBudget(gradient_iterations=budget))
+            previous, psi = design, []
+            for config_k in scenes(config, 'moving', n):
+                previous = warm.next(previous, config_k).design
+                psi.append(previous.metrics['psi_eve'])
+            out[budget, seed] = (psi[-1], float(np.mean(psi)), warm.fallbacks)
+    return out
+
+
+QUALITY_RUNNER = r"""
+import json, sys
+root, bench = sys.argv[1], sys.argv[2]
+sys.path[:0] = [root, bench]
+import maisac_ros
+assert maisac_ros.__file__.startswith(root), maisac_ros.__file__
+from bench_replan import quality
+seeds, budgets, n = json.loads(sys.argv[3]), json.loads(sys.argv[4]), int(sys.argv[5])
+result = quality(seeds, budgets, n)
+print('RESULT ' + json.dumps([[b, s, *v] for (b, s), v in result.items()]), flush=True)
+"""
+
+
+def print_quality(before: Path | None, seeds: list[int], budgets: list[int], n: int) -> None:
+    """`quality` here (and under ``before``'s code): per budget, per seed and the mean over seeds."""
+    results = {'after': quality(seeds, budgets, n)}
+    if before is not None:
+        bench = str(Path(__file__).resolve().parent)
+        args = [str(before.resolve()), bench, json.dumps(seeds), json.dumps(budgets), str(n)]
+        proc = subprocess.run([sys.executable, '-c', QUALITY_RUNNER, *args], capture_output=True, text=True)
+        lines = [line for line in proc.stdout.splitlines() if line.startswith('RESULT ')]
+        if proc.returncode != 0 or not lines:
+            sys.stderr.write(proc.stderr[-3000:])
+            raise SystemExit(f'bench_replan: the run under {before} failed (exit {proc.returncode})')
+        results['before'] = {
+            (b, s): (last, mean, fb) for b, s, last, mean, fb in json.loads(lines[-1][len('RESULT ') :])
+        }
+    print(f"moving scene, {n} CPIs from each seed's design: Psi_E after the last CPI / mean over the CPIs / fallbacks")
+    for label, res in results.items():
+        for budget in budgets:
+            rows = [res[budget, seed] for seed in seeds]
+            cells = '  '.join(
+                f'{seed}: {last:.3f}/{mean:.3f}/{fb}' for seed, (last, mean, fb) in zip(seeds, rows, strict=True)
+            )
+            print(
+                f'{label:<6} {budget} iterations  {cells}  | mean over seeds {np.mean([r[0] for r in rows]):.3f} / '
+                f'{np.mean([r[1] for r in rows]):.3f}, fallbacks {sum(r[2] for r in rows)} of {n * len(seeds)}'
+            )
+
+
 #: The parts of a replan `where` reports: (label, module path suffix, function name).
 PARTS = (
     ('replan (WarmReplanner.next)', 'optim/warm.py', 'next'),
@@ -296,10 +358,16 @@ def main() -> None:
         '--iterations', type=int, help='--before: this warm_gradient_iterations in both (default: each its own default)'
     )
     parser.add_argument('--trials', type=int, default=200, help='--before: Monte-Carlo trials per Eve grid point')
+    parser.add_argument('--quality', action='store_true', help='what a budget costs over design seeds')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[42, 1, 2, 3, 4], help='--quality: design seeds')
+    parser.add_argument('--budgets', type=int, nargs='+', default=[1, 2, 3], help='--quality: iterations')
     parser.add_argument('--where', action='store_true', help="where a moving-scene replan's time goes (cProfile)")
     args = parser.parse_args()
     if args.where:
         where(args.cpis)
+        return
+    if args.quality:
+        print_quality(args.before, args.seeds, args.budgets, args.cpis)
         return
     if args.before is not None:
         compare(args.before, args.rounds, args.repeats, args.cpis, args.trials, args.iterations)
