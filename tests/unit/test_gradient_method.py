@@ -331,14 +331,18 @@ def test_constants_reused_from_the_last_cpi_are_a_fresh_builds(designed):
     assert elsewhere.regions == regions_for(0.3, config.geometry) != problem.regions
 
 
-def test_a_warm_chains_first_pass_is_the_exact_start_and_the_first_evaluation(designed):
-    """first_pass: its exact surrogates are an exact forward's at the same point, and the stage's
-    first evaluation that reuses it returns what evaluating from nothing returns."""
+@pytest.mark.parametrize(
+    'stage, move, receiver', [('bcp', True, 'matched'), ('b3', False, 'matched'), ('bcp', True, 'aware')]
+)
+def test_a_warm_chains_first_pass_is_the_exact_start_and_the_first_evaluation(designed, stage, move, receiver):
+    """first_pass: its exact surrogates are an exact forward's at the same point, its re-smoothed
+    pass a smoothed forward's, and the stage's first evaluation that reuses it returns what
+    evaluating from nothing returns (positions moved or not, the paper's or the aware BS receiver)."""
     config, design = designed
-    moved = _moved(config, 3)
+    moved = _moved(replace(config, sensing=replace(config.sensing, bs_receiver=receiver)), 3)
     problem = DesignProblem(moved, design.code, 0.5)
     settings = GradientSettings.from_config(moved)
-    first = first_pass(problem, 'bcp', design, settings, True)
+    first = first_pass(problem, stage, design, settings, move)
     assert first is not None
     start = first.point
     assert first.psi_scale == max(abs(float(start.surrogates.psi_eve)), 1.0)
@@ -346,7 +350,7 @@ def test_a_warm_chains_first_pass_is_the_exact_start_and_the_first_evaluation(de
     for f in fields(exact):
         np.testing.assert_array_equal(getattr(start.surrogates, f.name), getattr(exact, f.name), err_msg=f.name)
     np.testing.assert_allclose(start.w, design.w, rtol=1e-12, atol=1e-15)  # the packed start: the design
-    spec = stage_spec('bcp', preserve_floors(start.surrogates, moved))
+    spec = stage_spec(stage, preserve_floors(start.surrogates, moved)) if stage == 'bcp' else stage_spec(stage)
     smoothed = problem.evaluate(start.w, start.p_tx, start.p_rx, settings.smoothing(0, first.psi_scale))
     for f in fields(exact):  # the re-smoothed twin: a smoothed forward's numbers
         np.testing.assert_array_equal(getattr(first.tape.surrogates, f.name), getattr(smoothed.surrogates, f.name))
@@ -357,7 +361,7 @@ def test_a_warm_chains_first_pass_is_the_exact_start_and_the_first_evaluation(de
         settings.smoothing(0, first.psi_scale),
         settings.margin,
         settings.replan_penalty,
-        True,
+        move,
     )
     primed, plain = StageObjective(*args), StageObjective(*args)
     primed.primed = (first.x, first.v, first.factor, start.w, start.p_tx, start.p_rx, first.tape)
