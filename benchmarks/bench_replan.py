@@ -15,13 +15,41 @@ the host's other load does not add), fallbacks (previous design kept), and Psi_E
 the last design. Target (issue 14): gradient replan <= 10 ms median, feasible.
 Then the gradient replan with fewer iterations (--also-iterations, default 1 2): how close to
 one CPI it gets, and what it costs in fallbacks and Psi_E.
+
+With --before CHECKOUT (issue 21 §3): only the gradient replan, this checkout's code against
+CHECKOUT's (e.g. ``git worktree add --detach /tmp/replan_old main``), interleaved in one run:
+--rounds subprocesses each, alternating which goes first (the host's speed drifts by tens of per
+cent within minutes, so only interleaved runs compare), each the full design and --cpis replans of
+every scene under its own code (``sys.path`` puts the checkout first; this interpreter and its
+packages). Printed per scene: the medians over rounds of the per-round median / p90 latency, the
+ratio before / after, the share within one CPI, fallbacks, and the last design's Psi_E, SINR_BS and
+min SINR_DL (margins over Gamma and gamma_k) and Eve's P(dummy) / P(true) in the last scene
+(`simulation.monte_carlo`, --trials per grid point; both designs evaluated by this checkout's code).
+Target (issue 21): gradient replan median <= 1.6 ms (one CPI) in the moving scene, Psi_E after 60
+moving CPIs not below before's.
+With --where: where a moving-scene gradient replan's time goes (this checkout, cProfile over the
+60-CPI chain: per replan, the functions' cumulative time and share; the profiler adds its own
+overhead to every call, most to the small ones, so read the shares, not the absolute times).
+With --quality: what a budget costs over design seeds (--seeds, default 42 1 2 3 4): for each
+warm_gradient_iterations of --budgets (default 1 2 3), the moving scene's chain of --cpis replans
+from each seed's design, Psi_E of the design in force after the last CPI and its mean over the
+CPIs, and the CPIs whose replan fell back (the previous design kept: infeasible in the new scene);
+with --before, under that checkout's code too (a subprocess).
 Run: .venv/bin/python benchmarks/bench_replan.py [--cpis 60] [--paper-cpis 15] [--also-iterations 1 2]
+     .venv/bin/python benchmarks/bench_replan.py --before /tmp/replan_old [--rounds 3] [--repeats 3] [--trials 200]
+     .venv/bin/python benchmarks/bench_replan.py --where
+     .venv/bin/python benchmarks/bench_replan.py --quality [--before /tmp/replan_old] [--seeds ...] [--budgets ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
+import sys
+import tempfile
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 
@@ -67,7 +95,249 @@ def run(config, design, kind: str, n: int, iterations: int | None = None) -> dic
         'psi': previous.metrics['psi_eve'],
         'sinr_bs': previous.metrics['sinr_bs_true'],
         'feasible': previous.metrics['feasible'],
+        'design': previous,
     }
+
+
+KINDS = ('static', 'moving', 'eve_grid')
+
+#: One measurement under a checkout's code: the gradient replans of every scene, as JSON; the last
+#: designs go to files in the directory of argv[3] (so both are evaluated by this checkout's code).
+RUNNER = r"""
+import json, sys
+root, bench, out, n, repeats = sys.argv[1], sys.argv[2], sys.argv[3], int(sys.argv[4]), int(sys.argv[5])
+iterations = int(sys.argv[6]) if sys.argv[6] else None  # None: the checkout's own default
+sys.path[:0] = [root, bench]
+import numpy as np
+import maisac_ros
+assert maisac_ros.__file__.startswith(root), maisac_ros.__file__
+from bench_replan import KINDS, run
+from maisac_ros.config import load_config
+from maisac_ros.optim.optimizer import optimize
+from maisac_ros.storage.design_file import save_design
+config = load_config(overrides={'optimizer.method': 'gradient'})
+design = optimize(config, 'proposed', 0.5, 42)
+result = {}
+for kind in KINDS:
+    rs = [run(config, design, kind, n, iterations) for _ in range(repeats)]  # the same chain each time
+    save_design(f'{out}.{kind}.npz', rs[0]['design'])
+    result[kind] = {'ms': [r['ms'].tolist() for r in rs], 'cpu_ms': [r['cpu_ms'].tolist() for r in rs],
+                    'fallbacks': rs[0]['fallbacks']}
+print('RESULT ' + json.dumps(result), flush=True)
+"""
+
+
+def measure(checkout: Path, out: Path, n: int, repeats: int, iterations: int | None) -> dict:
+    """One round of the gradient replans under ``checkout``'s code (a subprocess of this interpreter)."""
+    bench = str(Path(__file__).resolve().parent)
+    proc = subprocess.run(
+        [sys.executable, '-c', RUNNER, str(checkout), bench, str(out), str(n), str(repeats), str(iterations or '')],
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    lines = [line for line in proc.stdout.splitlines() if line.startswith('RESULT ')]
+    if proc.returncode != 0 or not lines:
+        sys.stderr.write(proc.stderr[-3000:])
+        raise SystemExit(f'bench_replan: the run under {checkout} failed (exit {proc.returncode})')
+    return json.loads(lines[-1][len('RESULT ') :])
+
+
+def last_scene_metrics(config, path: Path, kind: str, n: int, trials: int) -> dict:
+    """The last design of a scene in that scene: SINR margins and Eve's outcome probabilities."""
+    from maisac_ros.model.design import design_report
+    from maisac_ros.simulation.monte_carlo import monte_carlo
+    from maisac_ros.storage.design_file import load_design
+
+    scene = scenes(config, kind, n)[-1]
+    design = load_design(path, scene)
+    report = design_report(design, scene)
+    sen = scene.sensing
+    sinr_dl = np.asarray(report['sinr_dl'])
+    probabilities = monte_carlo(design, scene, trials_per_point=trials, seed=7).probabilities()
+    return {
+        'psi': report['psi_eve'],
+        'sinr_bs_margin': report['sinr_bs_true'] / sen.sinr_bs_min - 1,
+        'sinr_dl_margin': float(np.min(sinr_dl / sen.sinr_dl_min[None, :])) - 1,
+        'feasible': report['feasible'],
+        'p_dummy': probabilities['p_eve_dummy'],
+        'p_true': probabilities['p_eve_true'],
+    }
+
+
+def _stats(rs: list[dict], key: str) -> dict:
+    """Medians over rounds of: the median over all replans, the median over CPIs of each CPI's best
+    of the repeats (a replan the host's other load delayed counts at its undelayed time), the p90."""
+    runs = [np.asarray(r[key]) for r in rs]  # each (repeats, n)
+    return {
+        'median': float(np.median([np.median(x) for x in runs])),
+        'best': float(np.median([np.median(x.min(axis=0)) for x in runs])),
+        'p90': float(np.median([np.percentile(x, 90) for x in runs])),
+        'cpi': float(np.median([np.mean(x <= 1.6) for x in runs])),
+    }
+
+
+def compare(before: Path, rounds: int, repeats: int, n: int, trials: int, iterations: int | None = None) -> None:
+    """This checkout's gradient replan against ``before``'s, interleaved (see the module docstring)."""
+    after = Path(__file__).resolve().parents[1]
+    checkouts = {'before': before.resolve(), 'after': after}
+    runs: dict[str, list[dict]] = {'before': [], 'after': []}
+    config = load_config(overrides={'optimizer.method': 'gradient'})
+    with tempfile.TemporaryDirectory(prefix='bench_replan_') as tmp:
+        for r in range(rounds):
+            order = ('before', 'after') if r % 2 == 0 else ('after', 'before')
+            for label in order:
+                res = measure(checkouts[label], Path(tmp) / f'{label}{r}', n, repeats, iterations)
+                runs[label].append(res)
+                moving = np.median(res['moving']['ms'])
+                print(
+                    f'round {r + 1}/{rounds} {label:<6} ({checkouts[label]}): moving median {moving:.2f} ms', flush=True
+                )
+        quality = {
+            (label, kind): last_scene_metrics(config, Path(tmp) / f'{label}0.{kind}.npz', kind, n, trials)
+            for label in runs
+            for kind in KINDS
+        }
+    print(
+        f'\ngradient warm replan, {n} CPIs per scene x {repeats} repeats of the chain per round, '
+        f'medians over {rounds} interleaved rounds per checkout [ms]; "best": median over CPIs of each '
+        f"CPI's fastest repeat"
+    )
+    print(
+        f'{"scene":<9} {"":<6} {"median":>7} {"best":>6} {"p90":>6} {"<=1CPI":>6} {"CPU":>6} {"CPUbest":>7} '
+        f'{"fallb":>5} {"Psi_E":>7} {"SINR_BS":>8} {"SINR_DL":>8} {"P(dum)":>7} {"P(true)":>7}'
+    )
+    ratios = {}
+    for kind in KINDS:
+        stats = {}
+        for label in ('before', 'after'):
+            rs = [res[kind] for res in runs[label]]
+            wall, cpu = _stats(rs, 'ms'), _stats(rs, 'cpu_ms')
+            stats[label] = (wall, cpu)
+            q = quality[label, kind]
+            print(
+                f'{kind:<9} {label:<6} {wall["median"]:7.2f} {wall["best"]:6.2f} {wall["p90"]:6.2f} '
+                f'{wall["cpi"]:6.0%} {cpu["median"]:6.2f} {cpu["best"]:7.2f} {rs[0]["fallbacks"]:5d} '
+                f'{q["psi"]:7.3f} {q["sinr_bs_margin"]:+8.4f} {q["sinr_dl_margin"]:+8.4f} '
+                f'{q["p_dummy"]:7.3f} {q["p_true"]:7.3f}'
+            )
+        (wb, cb), (wa, ca) = stats['before'], stats['after']
+        ratios[kind] = wb['best'] / wa['best']
+        print(
+            f'{kind:<9} before / after: wall median {wb["median"] / wa["median"]:.2f}x, best '
+            f'{wb["best"] / wa["best"]:.2f}x; CPU median {cb["median"] / ca["median"]:.2f}x, best '
+            f'{cb["best"] / ca["best"]:.2f}x'
+        )
+    moving = _stats([res['moving'] for res in runs['after']], 'ms')
+    kept = quality['after', 'moving']['psi'] >= quality['before', 'moving']['psi']
+    print(
+        f'(SINR margins: SINR_BS / Gamma - 1 and min over pulses and users of SINR_DL / gamma_k - 1; '
+        f"P(dummy), P(true): Eve's outcomes over the grid, {trials} trials per point, seed 7)\n"
+        f"target (moving median <= 1.6 ms, Psi_E after {n} moving CPIs not below before's): "
+        f'{"met" if moving["median"] <= 1.6 and kept else "NOT met"} (median {moving["median"]:.2f} ms, '
+        f'best {moving["best"]:.2f} ms; Psi_E {quality["after", "moving"]["psi"]:.3f} vs '
+        f'{quality["before", "moving"]["psi"]:.3f})'
+    )
+
+
+def quality(seeds: list[int], budgets: list[int], n: int) -> dict:
+    """{(budget, seed): (Psi_E after the last CPI, mean Psi_E over the CPIs, fallbacks)}, moving scene."""
+    config = load_config(overrides={'optimizer.method': 'gradient'})
+    out = {}
+    for seed in seeds:
+        design = optimize(config, 'proposed', 0.5, seed)
+        for budget in budgets:
+            warm = WarmReplanner(config, 'proposed', 0.5, seed, WarmBudget(gradient_iterations=budget))
+            previous, psi = design, []
+            for config_k in scenes(config, 'moving', n):
+                previous = warm.next(previous, config_k).design
+                psi.append(previous.metrics['psi_eve'])
+            out[budget, seed] = (psi[-1], float(np.mean(psi)), warm.fallbacks)
+    return out
+
+
+QUALITY_RUNNER = r"""
+import json, sys
+root, bench = sys.argv[1], sys.argv[2]
+sys.path[:0] = [root, bench]
+import maisac_ros
+assert maisac_ros.__file__.startswith(root), maisac_ros.__file__
+from bench_replan import quality
+seeds, budgets, n = json.loads(sys.argv[3]), json.loads(sys.argv[4]), int(sys.argv[5])
+result = quality(seeds, budgets, n)
+print('RESULT ' + json.dumps([[b, s, *v] for (b, s), v in result.items()]), flush=True)
+"""
+
+
+def print_quality(before: Path | None, seeds: list[int], budgets: list[int], n: int) -> None:
+    """`quality` here (and under ``before``'s code): per budget, per seed and the mean over seeds."""
+    results = {'after': quality(seeds, budgets, n)}
+    if before is not None:
+        bench = str(Path(__file__).resolve().parent)
+        args = [str(before.resolve()), bench, json.dumps(seeds), json.dumps(budgets), str(n)]
+        proc = subprocess.run([sys.executable, '-c', QUALITY_RUNNER, *args], capture_output=True, text=True)
+        lines = [line for line in proc.stdout.splitlines() if line.startswith('RESULT ')]
+        if proc.returncode != 0 or not lines:
+            sys.stderr.write(proc.stderr[-3000:])
+            raise SystemExit(f'bench_replan: the run under {before} failed (exit {proc.returncode})')
+        results['before'] = {
+            (b, s): (last, mean, fb) for b, s, last, mean, fb in json.loads(lines[-1][len('RESULT ') :])
+        }
+    print(f"moving scene, {n} CPIs from each seed's design: Psi_E after the last CPI / mean over the CPIs / fallbacks")
+    for label, res in results.items():
+        for budget in budgets:
+            rows = [res[budget, seed] for seed in seeds]
+            cells = '  '.join(
+                f'{seed}: {last:.3f}/{mean:.3f}/{fb}' for seed, (last, mean, fb) in zip(seeds, rows, strict=True)
+            )
+            print(
+                f'{label:<6} {budget} iterations  {cells}  | mean over seeds {np.mean([r[0] for r in rows]):.3f} / '
+                f'{np.mean([r[1] for r in rows]):.3f}, fallbacks {sum(r[2] for r in rows)} of {n * len(seeds)}'
+            )
+
+
+#: The parts of a replan `where` reports: (label, module path suffix, function name).
+PARTS = (
+    ('replan (WarmReplanner.next)', 'optim/warm.py', 'next'),
+    ('  model constants (SurrogateModel.build)', 'optim/smooth_surrogates.py', 'build'),
+    ('  start point (first_pass / point)', 'optim/gradient_method.py', 'first_pass'),
+    ('  L-BFGS (minimize_box, all its evaluations)', 'optim/lbfgs.py', 'minimize_box'),
+    ('    objective + gradient (StageObjective.__call__)', 'optim/gradient_method.py', '__call__'),
+    ('      forward (maps and surrogates)', 'optim/smooth_surrogates.py', 'forward'),
+    ('      backward (reverse mode)', 'optim/smooth_surrogates.py', 'backward'),
+    ('      geometry terms (1b)-(1e)', 'optim/gradient_method.py', 'geometry_terms'),
+    ('      PHR penalties', 'optim/gradient_method.py', '_constraint_penalty'),
+    ('      accept rule (stages.score)', 'optim/stages.py', 'score'),
+    ('  exact check (design_report)', 'model/design.py', 'design_report'),
+)
+
+
+def where(n: int) -> None:
+    """cProfile of the moving scene's chain: each part's time per replan and share of the replan."""
+    import cProfile
+    import pstats
+
+    config = load_config(overrides={'optimizer.method': 'gradient'})
+    design = optimize(config, 'proposed', 0.5, 42)
+    run(config, design, 'moving', n)  # warm-up: imports, first-call caches
+    profile = cProfile.Profile()
+    profile.enable()
+    r = run(config, design, 'moving', n)
+    profile.disable()
+    stats = pstats.Stats(profile).stats  # type: ignore[attr-defined]
+    calls = {}
+    for (path, _, name), (_, ncalls, _, cumulative, _) in stats.items():
+        for label, suffix, function in PARTS:
+            if name == function and path.replace('\\', '/').endswith(suffix):
+                calls[label] = (ncalls, cumulative)
+    total = calls[PARTS[0][0]][1]
+    print(
+        f'moving scene, {n} gradient replans under cProfile (median without it: '
+        f'{np.median(r["cpu_ms"]):.2f} ms CPU); per replan:'
+    )
+    for label, _, _ in PARTS:
+        ncalls, cumulative = calls.get(label, (0, 0.0))
+        print(f'  {label:<52} {cumulative / n * 1e3:7.3f} ms  {cumulative / total:6.1%}  ({ncalls / n:5.2f} calls)')
 
 
 def main() -> None:
@@ -81,7 +351,27 @@ def main() -> None:
         default=[1, 2],
         help='gradient: also these warm_gradient_iterations (how close to one CPI it gets)',
     )
+    parser.add_argument('--before', type=Path, help="compare the gradient replan with this checkout's code")
+    parser.add_argument('--rounds', type=int, default=3, help='--before: interleaved rounds per checkout')
+    parser.add_argument('--repeats', type=int, default=3, help='--before: runs of each chain per round')
+    parser.add_argument(
+        '--iterations', type=int, help='--before: this warm_gradient_iterations in both (default: each its own default)'
+    )
+    parser.add_argument('--trials', type=int, default=200, help='--before: Monte-Carlo trials per Eve grid point')
+    parser.add_argument('--quality', action='store_true', help='what a budget costs over design seeds')
+    parser.add_argument('--seeds', type=int, nargs='+', default=[42, 1, 2, 3, 4], help='--quality: design seeds')
+    parser.add_argument('--budgets', type=int, nargs='+', default=[1, 2, 3], help='--quality: iterations')
+    parser.add_argument('--where', action='store_true', help="where a moving-scene replan's time goes (cProfile)")
     args = parser.parse_args()
+    if args.where:
+        where(args.cpis)
+        return
+    if args.quality:
+        print_quality(args.before, args.seeds, args.budgets, args.cpis)
+        return
+    if args.before is not None:
+        compare(args.before, args.rounds, args.repeats, args.cpis, args.trials, args.iterations)
+        return
     results = {}
     for method, n in (('paper', args.paper_cpis), ('gradient', args.cpis)):
         config = load_config(overrides={'optimizer.method': method})
