@@ -86,11 +86,19 @@ monitor:
     summary_file: ''
     timeout_s: 10.0
 
+viz:                              # standard topics for RViz, Foxglove, PlotJuggler (/maisac/viz/...)
+  ros__parameters:
+    detectors: [paper]            # the launchers set maisac_launch.detectors
+    n_cpis: 20
+    timeout_s: 10.0
+    # eve_position_m and the motion parameters: the launchers copy the channel's (the scene it moves)
+
 # Not a node: what the launchers start.
 maisac_launch:
   ros__parameters:
     detectors: [paper, ca_cfar]   # one eve_<detector> node each
     monitor: true                 # start the monitor (summary of the run)
+    viz: true                     # start the viz node (standard topics; --no-viz)
     cpu_affinity: auto            # auto: in free timing, channel + ue_rx on the first half of the CPUs,
                                   # the other nodes on the second (tuned on 2 cores); lockstep: none;
                                   # none; or {node: [cpu, ...]}

@@ -42,6 +42,7 @@ def _nodes(context, *args, **kwargs):
     """The processes `maisac launch` would start (`build_graph`), as launch_ros Nodes."""
     text = LaunchConfiguration('detectors').perform(context).strip()
     monitor_arg = LaunchConfiguration('monitor').perform(context).strip().lower()
+    viz_arg = LaunchConfiguration('viz').perform(context).strip().lower()
     n_text = LaunchConfiguration('n_cpis').perform(context).strip()
     timing = LaunchConfiguration('timing').perform(context).strip()
     options = GraphOptions(
@@ -50,6 +51,7 @@ def _nodes(context, *args, **kwargs):
         timing=timing or None,
         detectors=[d.strip() for d in text.split(',') if d.strip()] if text else None,
         monitor=monitor_arg in ('1', 'true', 'yes') if monitor_arg else None,
+        viz=viz_arg in ('1', 'true', 'yes') if viz_arg else None,
     )
     specs, params = build_graph(options)
     common = params['/**'][ROS_PARAMS]
@@ -118,6 +120,9 @@ def generate_launch_description() -> LaunchDescription:
                 'detectors', default_value='', description="comma-separated Eve detectors ('' = the params file)"
             ),
             DeclareLaunchArgument('monitor', default_value='', description="true | false ('' = the params file)"),
+            DeclareLaunchArgument(
+                'viz', default_value='', description="true | false: the viz node's standard topics ('' = the params file)"
+            ),
             OpaqueFunction(function=_nodes),
         ]
     )

@@ -28,6 +28,7 @@ from maisac_ros.commands.options import (
     warn,
 )
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.graph.topics import VIZ_PREFIX
 from maisac_ros.storage.atomic import write_json_atomic
 from maisac_ros.storage.reader import check_bag
 
@@ -46,6 +47,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         '--exclude', nargs='+', default=[], metavar='PATTERN', help="topics not to play, e.g. '/maisac/eve/*'"
+    )
+    p.add_argument(
+        '--no-viz', action='store_true', help="do not play the viz node's standard topics (/maisac/viz/*)"
     )
     p.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO', help='rename topics')
     p.add_argument('--loop', action='store_true', help='play again from the start, forever')
@@ -142,11 +146,12 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from maisac_ros.ros.node import make_executor
 
     remaps = parse_remaps(args.remap)  # bad pairs fail before ROS starts
+    exclude = [*args.exclude, *([VIZ_PREFIX + '/*'] if args.no_viz else [])]
     if not args.recover:  # (an unfinalised bag's topics are known only once it is recovered)
         from maisac_ros.storage.reader import bag_topics
 
         in_bag = sorted(bag_topics(bag))
-        if not select_topics(in_bag, args.topics, args.exclude):
+        if not select_topics(in_bag, args.topics, exclude):
             raise MaisacInputError(
                 '--topics/--exclude', 'a selection of at least one topic of the bag: ' + ', '.join(in_bag), str(bag)
             )
@@ -161,7 +166,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         Parameter('bag', value=str(bag)),
         Parameter('rate', value=float(args.rate)),
         Parameter('topics', value=strings(args.topics)),
-        Parameter('exclude', value=strings(args.exclude)),
+        Parameter('exclude', value=strings(exclude)),
         Parameter('remap', value=strings(args.remap)),
         Parameter('loop', value=bool(args.loop)),
         Parameter('wait_for', value=strings(args.wait_for)),

@@ -124,6 +124,11 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
     g.add_argument(
         '--record', type=output_file('.mcap'), metavar='OUT.mcap', help='also record the topics (recorder node)'
     )
+    g.add_argument(
+        '--no-viz',
+        action='store_true',
+        help='leave out the viz node (the standard topics /maisac/viz/...: Images, MarkerArray, numbers)',
+    )
     g.add_argument('--output', type=output_dir, metavar='DIR', help='run directory: params.yaml and one log per node')
     g.add_argument('--timeout', type=positive_float, metavar='S', help='stop (status 1) if the run takes longer')
     g.add_argument(
@@ -231,6 +236,7 @@ def graph_options(
         seed=args.seed,
         detectors=args.detectors,
         monitor=monitor,
+        viz=False if args.no_viz else None,
         summary_file=summary_file,
         set_params=set_params,
         record=args.record,

@@ -40,6 +40,7 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.graph import topics
 from maisac_ros.graph.description import (
     EVE_OUTPUTS,
+    VIZ_EVE_OUTPUTS,
     GRAPH_NODES,
     RECORDER,
     NodeSpec,
@@ -140,6 +141,8 @@ class GraphOptions:
     seed: int | None = None
     detectors: list[str] | None = None
     monitor: bool | None = None
+    #: start the viz node (standard topics; None = the params file's ``maisac_launch.viz``)
+    viz: bool | None = None
     summary_file: Path | None = None
     config_file: str | None = None
     config_overrides: str | None = None
@@ -223,6 +226,9 @@ def _published(spec: ProcessSpec, node: NodeSpec, params: dict | None) -> list[s
         label = topics.eve_label(str(node_params.get('detector', 'paper')), str(node_params.get('eve_reference')))
         namespace = topics.eve_namespace(label)
         published += [f'{namespace}/{leaf}' for leaf in EVE_OUTPUTS]
+    if node.shows:  # the viz node: its topics of each Eve it shows
+        for label in _params_of(spec, params).get('detectors', []):
+            published += [f'{topics.viz_eve_namespace(str(label))}/{leaf}' for leaf in VIZ_EVE_OUTPUTS]
     return published
 
 
@@ -265,6 +271,8 @@ def graph_subscribers(specs: Sequence[ProcessSpec], params: dict) -> dict[str, l
             subscribed = list(node.subscribes)
             if node.reports:
                 subscribed += [topics.eve_detection(str(d)) for d in node_params.get('detectors', [])]
+            for d in node_params.get('detectors', []) if node.eve_inputs else ():
+                subscribed += [f'{topics.eve_namespace(str(d))}/{leaf}' for leaf in node.eve_inputs]
         elif node.records:
             only = [t for t in node_params.get('topics', []) if t]
             prefix = str(node_params.get('prefix', topics.PREFIX)).rstrip('/')
@@ -349,10 +357,11 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     if not detectors or len(set(detectors)) != len(detectors):
         raise MaisacInputError('detectors', 'a non-empty list of distinct detector names', requested)
     with_optional = options.monitor if options.monitor is not None else bool(launch.get('monitor', True))
+    with_viz = options.viz if options.viz is not None else bool(launch.get('viz', True))
 
     specs: list[ProcessSpec] = []
     for node in GRAPH_NODES:
-        if node.optional and not with_optional:
+        if (node.optional and not with_optional) or (node.shows and not with_viz):
             continue
         if node.per_detector:
             specs += [
@@ -399,6 +408,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
                 params[key] = copy.copy(wiring[key])
         params.update(options.set_params.get(s.name, {}))
         out[s.name] = {ROS_PARAMS: params}
+    _wire_scene(specs, out, options)
     pubs, subs = graph_publishers(specs, out), graph_subscribers(specs, out)
     for s in specs:
         node_params, spec = out[s.name][ROS_PARAMS], s.node
@@ -421,6 +431,30 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     if options.nodes is not None:  # last: the wiring above is the whole graph's, on every host
         specs, out = select_nodes(specs, out, options.nodes)
     return specs, out
+
+
+#: The channel's parameters that say where the scene is (`NodeSpec.shows`: the viz node draws it).
+SCENE_PARAMS = (
+    'eve_position_m',
+    'target_velocity_mps',
+    'dl_users_velocity_mps',
+    'ul_users_velocity_mps',
+    'eve_velocity_mps',
+    'cpi_period_s',
+)
+
+
+def _wire_scene(specs: Sequence[ProcessSpec], out: dict, options: GraphOptions) -> None:
+    """The viz node draws the scene the channel moves: it gets the channel's `SCENE_PARAMS`
+    (unless ``-p viz.<param>`` sets one)."""
+    channel = next((out[s.name][ROS_PARAMS] for s in specs if (e := s.emulator) is not None and e.propagates), None)
+    for s in specs:
+        if channel is None or (e := s.emulator) is None or not e.shows:
+            continue
+        own = options.set_params.get(s.name, {})
+        for key in SCENE_PARAMS:
+            if key in channel and key not in own:
+                out[s.name][ROS_PARAMS][key] = copy.copy(channel[key])
 
 
 def _reliable(topic: str) -> bool:

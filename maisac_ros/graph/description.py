@@ -41,6 +41,7 @@ __all__ = [
     'SIDES',
     'TOOL_NODES',
     'TOPICS',
+    'VIZ_EVE_OUTPUTS',
     'NodeSpec',
     'TopicQos',
     'TopicSpec',
@@ -127,6 +128,12 @@ TOPICS: dict[str, TopicSpec] = {
     topics.CPI_STATUS: TopicSpec('maisac_msgs/msg/CpiStatus', 'report'),  # one per consumer per CPI
     topics.READY: TopicSpec('std_msgs/msg/String', 'ready'),  # one per node
     topics.ACTIVITY: TopicSpec('maisac_msgs/msg/NodeActivity', 'heartbeat'),  # ~2/s per computing node
+    # the viz node's standard topics, one per CPI each (maisac_ros.viz.standard_topics)
+    topics.VIZ_BS_MAP_DB: TopicSpec('sensor_msgs/msg/Image', 'report'),  # 32FC1
+    topics.VIZ_BS_MAP_RGB: TopicSpec('sensor_msgs/msg/Image', 'report'),  # rgb8
+    topics.VIZ_SCENE: TopicSpec('visualization_msgs/msg/MarkerArray', 'report'),
+    topics.VIZ_DL_SINR_DB: TopicSpec('std_msgs/msg/Float64MultiArray', 'report'),
+    topics.VIZ_PSI_E: TopicSpec('std_msgs/msg/Float64', 'report'),
 }
 
 #: What one Eve detector node publishes, by the topic's leaf under its namespace.
@@ -136,16 +143,27 @@ EVE_OUTPUTS: dict[str, TopicSpec] = {
 }
 
 
+#: What the viz node publishes of each Eve (`topics.viz_eve_namespace`), by the topic's leaf.
+VIZ_EVE_OUTPUTS: dict[str, TopicSpec] = {
+    'map_db': TopicSpec('sensor_msgs/msg/Image', 'report'),  # 32FC1
+    'map_rgb': TopicSpec('sensor_msgs/msg/Image', 'report'),  # rgb8
+    'decision': TopicSpec('std_msgs/msg/Int32', 'report'),
+}
+
+
 def topic_spec(topic: str) -> TopicSpec:
-    """The TopicSpec of a topic of the graph: `TOPICS`, or an Eve detector's output
-    (``/maisac/eve/<label>/<leaf>``, `EVE_OUTPUTS`); KeyError naming it otherwise."""
+    """The TopicSpec of a topic of the graph: `TOPICS`, an Eve detector's output
+    (``/maisac/eve/<label>/<leaf>``, `EVE_OUTPUTS`) or the viz node's of one Eve
+    (``/maisac/viz/eve/<label>/<leaf>``, `VIZ_EVE_OUTPUTS`); KeyError naming it otherwise."""
     found = TOPICS.get(topic)
     if found is None:
         namespace, _, leaf = topic.rpartition('/')
         if namespace.startswith(topics.PREFIX + '/eve/') and leaf in EVE_OUTPUTS:
             found = EVE_OUTPUTS[leaf]
+        elif namespace.startswith(topics.VIZ_PREFIX + '/eve/') and leaf in VIZ_EVE_OUTPUTS:
+            found = VIZ_EVE_OUTPUTS[leaf]
     if found is None:
-        raise KeyError(f'{topic} is no topic of the graph (graph.description.TOPICS, EVE_OUTPUTS)')
+        raise KeyError(f'{topic} is no topic of the graph (graph.description.TOPICS, EVE_OUTPUTS, VIZ_EVE_OUTPUTS)')
     return found
 
 
@@ -163,6 +181,10 @@ class NodeSpec:
     completes : the run is done when every such node has exited 0
     per_detector : one instance per Eve detector, named ``eve_<detector>`` (`instance`)
     optional : the launchers may leave it out (``monitor: false``)
+    shows : the viz node (standard topics for RViz, Foxglove, PlotJuggler): the launchers leave
+        it out with ``--no-viz`` / ``viz: false``; it subscribes the `eve_inputs` of each of its
+        ``detectors`` and publishes `VIZ_EVE_OUTPUTS` for each
+    eve_inputs : leaves of `EVE_OUTPUTS` it subscribes for each Eve of its ``detectors``
     paces : starts every CPI (`PACER`): its writers reach their subscribers before CPI 0 as a
         ready node's do
     designs : publishes the design (`DESIGNER`): the command line's design options are its
@@ -187,6 +209,8 @@ class NodeSpec:
     completes: bool = False
     per_detector: bool = False
     optional: bool = False
+    shows: bool = False
+    eve_inputs: tuple[str, ...] = ()
     paces: bool = False
     designs: bool = False
     propagates: bool = False
@@ -282,6 +306,24 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
         reports=True,
         wired=('detectors', 'consumers', 'n_cpis', 'summary_file', 'progress_file'),
     ),
+    NodeSpec(
+        'viz',
+        'graph',
+        publishes=(
+            topics.VIZ_BS_MAP_DB,
+            topics.VIZ_BS_MAP_RGB,
+            topics.VIZ_SCENE,
+            topics.VIZ_DL_SINR_DB,
+            topics.VIZ_PSI_E,
+            *_EVERY_NODE,
+        ),
+        subscribes=(topics.DESIGN, topics.BS_DD_MAP, topics.LINK_REPORT),
+        eve_inputs=('dd_map', 'detection'),
+        ready=True,  # the maps go out only while subscribed: it must be there before CPI 0
+        completes=True,  # done once it has shown every CPI (the recorder gets the last ones)
+        shows=True,
+        wired=('detectors', 'n_cpis'),
+    ),
 )
 
 #: Nodes beside the graph: they record, replay or show it.
@@ -343,7 +385,8 @@ def console_scripts() -> list[str]:
 
 
 def known_topics(detectors: Sequence[str] | None = None) -> dict[str, TopicSpec]:
-    """{topic: TopicSpec}: `TOPICS` plus each detector's ``/maisac/eve/<label>/...`` for both Eves
+    """{topic: TopicSpec}: `TOPICS` plus each detector's ``/maisac/eve/<label>/...`` and
+    ``/maisac/viz/eve/<label>/...`` for both Eves
     (labels ``<name>`` and ``<name>_direct``, `topics.eve_label`; default: every registered
     detector). A name that is already a ``_direct`` label stands for itself."""
     if detectors is None:
@@ -356,4 +399,6 @@ def known_topics(detectors: Sequence[str] | None = None) -> dict[str, TopicSpec]
         for label in labels:
             for leaf, t in EVE_OUTPUTS.items():
                 out[f'{topics.eve_namespace(label)}/{leaf}'] = t
+            for leaf, t in VIZ_EVE_OUTPUTS.items():
+                out[f'{topics.viz_eve_namespace(label)}/{leaf}'] = t
     return out

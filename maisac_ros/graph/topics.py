@@ -27,6 +27,15 @@ CPI_STATUS = PREFIX + '/cpi_status'
 READY = PREFIX + '/ready'
 ACTIVITY = PREFIX + '/activity'
 
+#: The viz node's standard topics (sensor_msgs, visualization_msgs, std_msgs: RViz, Foxglove,
+#: PlotJuggler); an Eve detector's under `viz_eve_namespace`.
+VIZ_PREFIX = PREFIX + '/viz'
+VIZ_BS_MAP_DB = VIZ_PREFIX + '/bs/map_db'
+VIZ_BS_MAP_RGB = VIZ_PREFIX + '/bs/map_rgb'
+VIZ_SCENE = VIZ_PREFIX + '/scene'
+VIZ_DL_SINR_DB = VIZ_PREFIX + '/dl_sinr_db'
+VIZ_PSI_E = VIZ_PREFIX + '/psi_e'
+
 PER_PULSE = (PULSE, MA_STATE, OBS_BS, OBS_EVE, OBS_UE)
 PER_CPI = (BS_DD_MAP, BS_DETECTION, LINK_REPORT, CPI_STATUS)
 
@@ -66,3 +75,9 @@ def eve_dd_map(detector: str) -> str:
 def eve_detection(detector: str) -> str:
     """``/maisac/eve/<detector>/detection`` (Detection)."""
     return eve_namespace(detector) + '/detection'
+
+
+def viz_eve_namespace(detector: str) -> str:
+    """Namespace of the viz node's topics of one Eve (``detector`` is an `eve_label`):
+    ``/maisac/viz/eve/<detector>`` (``map_db``, ``map_rgb``, ``decision``)."""
+    return VIZ_PREFIX + eve_namespace(detector)[len(PREFIX) :]

@@ -13,16 +13,9 @@ import numpy as np
 
 from maisac_ros.config import Scenario
 from maisac_ros.storage.atomic import atomic_output
+from maisac_ros.viz.colour_scale import COLOUR_MAP, DB_RANGE, to_db
 
-__all__ = ['draw_dd_map', 'plot_map_panels', 'to_db']
-
-DB_RANGE = (-30.0, 0.0)
-
-
-def to_db(power: np.ndarray, reference: float) -> np.ndarray:
-    """10 log10(power / reference), floored at the bottom of the common scale."""
-    with np.errstate(divide='ignore'):
-        return np.maximum(10 * np.log10(np.maximum(power, 0) / reference), DB_RANGE[0] - 1)
+__all__ = ['DB_RANGE', 'draw_dd_map', 'plot_map_panels', 'to_db']
 
 
 def draw_dd_map(ax, power: np.ndarray, sc: Scenario, reference: float, title: str):
@@ -31,7 +24,7 @@ def draw_dd_map(ax, power: np.ndarray, sc: Scenario, reference: float, title: st
         to_db(power, reference),
         origin='lower',
         aspect='auto',
-        cmap='viridis',
+        cmap=COLOUR_MAP,
         vmin=DB_RANGE[0],
         vmax=DB_RANGE[1],
         extent=(-0.5, sc.doppler_bins_hz.size - 0.5, -0.5, sc.delay_bins.size - 0.5),

@@ -55,6 +55,7 @@ from maisac_ros.graph import topics
 from maisac_ros.model.geometry import regions_for
 from maisac_ros.resources import project_root
 from maisac_ros.storage.atomic import temporary_sibling
+from maisac_ros.viz.colour_scale import DB_RANGE, colour_mapped
 
 __all__ = [
     'DB_FLOOR',
@@ -70,7 +71,7 @@ __all__ = [
 
 _log = logging.getLogger(__name__)
 
-DB_FLOOR = -30.0  # bottom of the normalised dB colour scale (as maisac_ros.viz.figures)
+DB_FLOOR = DB_RANGE[0]  # bottom of the normalised dB colour scale (as maisac_ros.viz.figures)
 APP_ID = 'maisac_ros'
 
 # colours (RGB)
@@ -97,20 +98,15 @@ def outcome_code(outcome: str) -> int:
         return OUTCOMES.index('other')
 
 
-def _viridis(x: np.ndarray) -> np.ndarray:
-    from matplotlib import colormaps
-
-    return (colormaps['viridis'](np.clip(x, 0.0, 1.0))[..., :3] * 255).astype(np.uint8)
-
-
 def map_image(power: np.ndarray) -> np.ndarray:
     """(D, F) linear power -> (D, F, 3) uint8 RGB: dB normalised to the peak on [-30, 0] dB,
-    viridis, rows flipped so delay index 0 is the bottom row."""
+    the maps' colour map (`maisac_ros.viz.colour_scale`), rows flipped so delay index 0 is the
+    bottom row."""
     p = np.asarray(power, float)
     peak = float(np.max(p)) if p.size else 0.0
     with np.errstate(divide='ignore'):
         db = 10 * np.log10(np.maximum(p, 0) / peak) if peak > 0 else np.full(p.shape, DB_FLOOR)
-    return _viridis((np.maximum(db, DB_FLOOR) - DB_FLOOR) / -DB_FLOOR)[::-1]
+    return colour_mapped(db)[::-1]
 
 
 def world_table(config: Config) -> str:

@@ -1,0 +1,206 @@
+"""What the `viz` node publishes, CPI by CPI, from what it receives (no rclpy here).
+
+`StandardFeed` takes the graph's per-CPI results as arrays - each design (`design`), the BS's and
+each Eve's DD map (`bs_map`, `eve_map`), each Eve detector's decision (`detection`), the DL users'
+link report (`link_report`) - and returns the standard messages they make, as
+``(topic, msg_type, CDR bytes)`` (`maisac_ros.viz.standard_topics`; topic names: `maisac_ros.graph.topics`,
+docs/ros.md):
+
+* per map: its ``map_db`` (32FC1) and ``map_rgb`` (rgb8) Images, at once;
+* per Eve detector's decision: ``decision`` (Int32), at once;
+* per link report: ``dl_sinr_db`` (Float64MultiArray, 10 log10 of the measured SINR per DL user);
+* once per CPI, when every Eve's map and decision of it are in and its design is known: the
+  ``scene`` (MarkerArray: the design's trajectories of the CPI, the scene as it has moved by then,
+  Eve where her map says, every decision as a colour on her) and ``psi_e`` (Float64, the
+  design's Psi_E from its metrics).
+
+The scene's markers carry stamp 0 (drawn at once in the fixed frame, no transform lookup at a
+time), so a CPI whose scene equals the previous one's (the same design, positions and decisions:
+the common case) reuses its bytes. `shown` counts what went out per topic; `complete_through(n)`
+says whether everything of CPIs 0 .. n-1 did.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from maisac_ros.config import Config
+from maisac_ros.graph import topics
+from maisac_ros.model.geometry import regions_for
+from maisac_ros.model.scene import SceneMotion
+from maisac_ros.viz import standard_topics as st
+
+__all__ = ['Outgoing', 'StandardFeed']
+
+#: (topic, msg_type, CDR bytes)
+Outgoing = tuple[str, str, bytes]
+
+FLOAT64 = 'std_msgs/msg/Float64'
+FLOAT64_ARRAY = 'std_msgs/msg/Float64MultiArray'
+INT32 = 'std_msgs/msg/Int32'
+
+
+@dataclass
+class _DesignView:
+    p_tx: np.ndarray  # (L, N_tx, 3)
+    p_rx: np.ndarray  # (L, N_rx, 3)
+    rho: float
+    psi_e: float
+
+
+@dataclass
+class _Cpi:
+    design_id: str = ''
+    eve_index: int | None = None
+    maps: set[str] = field(default_factory=set)  # labels whose map is in
+    outcomes: dict[str, str] = field(default_factory=dict)
+    scene_sent: bool = False
+
+
+class StandardFeed:
+    """The viz node's core (module docstring).
+
+    Parameters
+    ----------
+    config : the scenario (axes, true/dummy bins, the scene at CPI 0, Eve's grid)
+    labels : the Eve labels (`maisac_ros.graph.topics.eve_label`) whose maps and decisions it shows
+    motion : the scene's motion (the channel's: `maisac_ros.model.scene.SceneMotion`)
+    eve_off_grid_m : (3,) Eve at CPI 0 when her map's ``observer_index`` is off the grid
+    """
+
+    def __init__(
+        self, config: Config, labels: Sequence[str], motion: SceneMotion, eve_off_grid_m: Sequence[float]
+    ) -> None:
+        self.config = config
+        self.labels = list(labels)
+        self.motion = motion
+        self.eve_off_grid_m = np.asarray(eve_off_grid_m, float)
+        self.designs: dict[str, _DesignView] = {}
+        self.cpis: dict[int, _Cpi] = {}
+        self.shown: dict[str, int] = {}
+        self.shown_cpis: dict[str, set[int]] = {}
+        self._scene_cache: tuple[tuple, bytes] | None = None
+        self._eve_topics = {
+            label: {leaf: f'{topics.viz_eve_namespace(label)}/{leaf}' for leaf in ('map_db', 'map_rgb', 'decision')}
+            for label in self.labels
+        }
+
+    # --- inputs ---------------------------------------------------------------------------
+    def design(self, design_id: str, p_tx: np.ndarray, p_rx: np.ndarray, rho: float, metrics: Mapping) -> list[Outgoing]:
+        """A design (its trajectories (L, N, 3) [m], rho, its metrics with ``psi_eve``); the
+        scenes of CPIs that waited for it."""
+        if design_id in self.designs:
+            return []
+        psi = metrics.get('psi_eve')
+        self.designs[design_id] = _DesignView(
+            np.asarray(p_tx, float), np.asarray(p_rx, float), float(rho), float(psi) if psi is not None else np.nan
+        )
+        while len(self.designs) > 64:
+            self.designs.pop(next(iter(self.designs)))
+        out: list[Outgoing] = []
+        for cpi in sorted(self.cpis):
+            out += self._maybe_scene(cpi)
+        return out
+
+    def bs_map(self, cpi: int, power: np.ndarray, stamp_s: float, design_id: str) -> list[Outgoing]:
+        """The BS's DD map (D, F) [W] of a CPI: its two Images."""
+        row = self._row(cpi)
+        row.design_id = row.design_id or design_id
+        return self._images(topics.VIZ_BS_MAP_DB, topics.VIZ_BS_MAP_RGB, cpi, power, stamp_s)
+
+    def eve_map(
+        self, label: str, cpi: int, power: np.ndarray, stamp_s: float, observer_index: int, design_id: str
+    ) -> list[Outgoing]:
+        """One Eve's DD map of a CPI (``observer_index``: her grid point): its two Images, and the
+        CPI's scene if it was waiting for this."""
+        names = self._eve_topics[label]
+        row = self._row(cpi)
+        row.design_id = row.design_id or design_id
+        row.eve_index = int(observer_index)
+        row.maps.add(label)
+        out = self._images(names['map_db'], names['map_rgb'], cpi, power, stamp_s)
+        return out + self._maybe_scene(cpi)
+
+    def detection(self, label: str, cpi: int, outcome: str) -> list[Outgoing]:
+        """One Eve detector's decision of a CPI: its Int32, and the CPI's scene if it was waiting."""
+        self._row(cpi).outcomes[label] = str(outcome)
+        out = [self._out(self._eve_topics[label]['decision'], INT32, st.int32(st.decision_code(outcome)), cpi)]
+        return out + self._maybe_scene(cpi)
+
+    def link_report(self, cpi: int, sinr_dl_measured: np.ndarray) -> list[Outgoing]:
+        """The DL users' measured SINR (K_dl,) [linear] of a CPI: its dB per user."""
+        with np.errstate(divide='ignore', invalid='ignore'):
+            db = 10 * np.log10(np.asarray(sinr_dl_measured, float))
+        return [self._out(topics.VIZ_DL_SINR_DB, FLOAT64_ARRAY, st.float64_array(db, 'dl_user'), cpi)]
+
+    # --- bookkeeping ------------------------------------------------------------------------
+    def complete_through(self, n_cpis: int) -> bool:
+        """True once every message of CPIs 0 .. n_cpis-1 went out (its images, decisions, scene,
+        Psi_E, DL SINR)."""
+        need = [topics.VIZ_BS_MAP_DB, topics.VIZ_BS_MAP_RGB, topics.VIZ_SCENE, topics.VIZ_PSI_E, topics.VIZ_DL_SINR_DB]
+        need += [name for names in self._eve_topics.values() for name in names.values()]
+        wanted = set(range(n_cpis))
+        return all(wanted <= self.shown_cpis.get(topic, set()) for topic in need)
+
+    def _row(self, cpi: int) -> _Cpi:
+        row = self.cpis.get(cpi)
+        if row is None:
+            row = self.cpis[cpi] = _Cpi()
+            while len(self.cpis) > 256:  # a CPI that never completes does not stay forever
+                self.cpis.pop(min(self.cpis))
+        return row
+
+    def _out(self, topic: str, msg_type: str, value: Mapping, cpi: int) -> Outgoing:
+        return self._count(topic, cpi, (topic, msg_type, st.encode(msg_type, value)))
+
+    def _count(self, topic: str, cpi: int, item: Outgoing) -> Outgoing:
+        self.shown[topic] = self.shown.get(topic, 0) + 1
+        self.shown_cpis.setdefault(topic, set()).add(int(cpi))
+        return item
+
+    def _images(self, db_topic: str, rgb_topic: str, cpi: int, power: np.ndarray, stamp_s: float) -> list[Outgoing]:
+        image_db, image_rgb = st.map_images(power, self.config.scenario, stamp_s)
+        return [self._out(db_topic, st.IMAGE_TYPE, image_db, cpi), self._out(rgb_topic, st.IMAGE_TYPE, image_rgb, cpi)]
+
+    def _eve_position(self, index: int | None, cpi: int) -> np.ndarray | None:
+        if index is None:
+            return None
+        grid = self.config.scenario.eve_grid_m
+        start = grid[index] if 0 <= index < grid.shape[0] else self.eve_off_grid_m
+        return self.motion.eve_at(start, cpi)
+
+    def _maybe_scene(self, cpi: int) -> list[Outgoing]:
+        row = self.cpis.get(cpi)
+        if row is None or row.scene_sent or not set(self.labels) <= row.maps or not set(self.labels) <= set(row.outcomes):
+            return []
+        design = self.designs.get(row.design_id)
+        if design is None:
+            return []  # its design is on its way (`design` sends the scene)
+        row.scene_sent = True
+        sc = self.motion.config_at(self.config, cpi).scenario
+        eve = self._eve_position(row.eve_index, cpi)
+        decisions = tuple(sorted(row.outcomes.items()))
+        key = (row.design_id, tuple(np.round(eve, 9)) if eve is not None else None, decisions,
+               None if self.motion.static else cpi)  # fmt: skip
+        if self._scene_cache is None or self._scene_cache[0] != key:
+            frame = st.SceneFrame(
+                stamp_s=0.0,
+                target=sc.target_m,
+                dl_users=sc.dl_users_m,
+                ul_users=sc.ul_users_m,
+                eve_grid=sc.eve_grid_m,
+                eve=eve,
+                tx=design.p_tx,
+                rx=design.p_rx,
+                regions=regions_for(design.rho, self.config.geometry) if design.rho > 0 else None,
+                decisions=dict(decisions),
+            )
+            self._scene_cache = (key, st.encode(st.MARKER_ARRAY_TYPE, st.scene_markers(frame)))
+        scene = self._count(topics.VIZ_SCENE, cpi, (topics.VIZ_SCENE, st.MARKER_ARRAY_TYPE, self._scene_cache[1]))
+        psi = self._out(topics.VIZ_PSI_E, FLOAT64, st.float64(design.psi_e), cpi)
+        for old in [k for k in self.cpis if k < cpi - 64]:
+            del self.cpis[old]
+        return [scene, psi]
