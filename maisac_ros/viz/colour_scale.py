@@ -6,6 +6,8 @@ standard Image topics (`maisac_ros.viz.standard_topics`) all draw a map with the
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 __all__ = ['COLOUR_MAP', 'DB_RANGE', 'colour_mapped', 'to_db']
@@ -22,11 +24,21 @@ def to_db(power: np.ndarray, reference: float) -> np.ndarray:
         return np.maximum(10 * np.log10(np.maximum(power, 0) / reference), DB_RANGE[0] - 1)
 
 
-def colour_mapped(db: np.ndarray) -> np.ndarray:
-    """(...) dB -> (..., 3) uint8 RGB: `COLOUR_MAP` over `DB_RANGE` (below: its first colour,
-    above: its last), as matplotlib's ``imshow(db, cmap=COLOUR_MAP, vmin, vmax)`` colours them."""
+@lru_cache(maxsize=1)
+def _table() -> np.ndarray:
+    """(N, 3) uint8: the colour map's N colours, as matplotlib gives them in bytes."""
     from matplotlib import colormaps
 
+    cmap = colormaps[COLOUR_MAP]
+    return cmap(np.arange(cmap.N), bytes=True)[:, :3]
+
+
+def colour_mapped(db: np.ndarray) -> np.ndarray:
+    """(...) dB -> (..., 3) uint8 RGB: `COLOUR_MAP` over `DB_RANGE` (below: its first colour,
+    above: its last), as matplotlib's ``imshow(db, cmap=COLOUR_MAP, vmin, vmax)`` colours them
+    (its rule: colour index floor(x N) of the normalised value x, N - 1 at the top)."""
+    table = _table()
+    n = table.shape[0]
     lo, hi = DB_RANGE
     x = np.clip((np.asarray(db, float) - lo) / (hi - lo), 0.0, 1.0)
-    return colormaps[COLOUR_MAP](x, bytes=True)[..., :3]
+    return table[np.minimum((x * n).astype(np.int64), n - 1)]

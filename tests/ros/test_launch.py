@@ -206,17 +206,32 @@ def test_demo_prints_summary(tmp_path, ros_env):
     assert (out / 'summary.txt').read_text().strip() in r.stdout
 
 
-def test_build_graph_wiring():
+def test_build_graph_wiring(tmp_path):
     specs, params = build_graph(
         GraphOptions(
             detectors=['paper', 'os_cfar'], n_cpis=7, timing='free', set_params={'channel': {'eve_grid_index': 3}}
         )
     )
     names = [s.name for s in specs]
-    assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_os_cfar', 'bs_sensing', 'ue_rx', 'monitor']
+    assert names == [
+        'optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_os_cfar', 'bs_sensing', 'ue_rx', 'monitor', 'viz'
+    ]  # fmt: skip
     bs_tx = params['bs_tx']['ros__parameters']
     assert bs_tx['consumers'] == ['channel', 'eve_paper', 'eve_os_cfar', 'bs_sensing', 'ue_rx']
-    assert bs_tx['ready_nodes'] == bs_tx['consumers'] + ['monitor'] and bs_tx['n_cpis'] == 7
+    assert bs_tx['ready_nodes'] == bs_tx['consumers'] + ['monitor', 'viz'] and bs_tx['n_cpis'] == 7
+    viz = params['viz']['ros__parameters']  # the standard topics: every Eve's, the channel's scene
+    assert viz['detectors'] == ['paper', 'os_cfar'] and viz['n_cpis'] == 7
+    assert viz['eve_position_m'] == params['channel']['ros__parameters']['eve_position_m']
+    assert viz['target_velocity_mps'] == params['channel']['ros__parameters']['target_velocity_mps']
+    moving = build_graph(GraphOptions(set_params={'channel': {'eve_velocity_mps': [0.0, 1.0, 0.0]}}))[1]
+    assert moving['viz']['ros__parameters']['eve_velocity_mps'] == [0.0, 1.0, 0.0]
+    # --no-viz (GraphOptions.viz) and the params file's maisac_launch.viz leave it out
+    assert 'viz' not in [s.name for s in build_graph(GraphOptions(viz=False))[0]]
+    no_viz = tmp_path / 'no_viz.yaml'
+    text = (project_root() / 'config' / 'emulator.yaml').read_text()
+    no_viz.write_text(text.replace('    viz: true ', '    viz: false '))
+    assert 'viz' not in [s.name for s in build_graph(GraphOptions(params_file=no_viz))[0]]
+    assert 'viz' in [s.name for s in build_graph(GraphOptions(params_file=no_viz, viz=True))[0]]
     assert params['eve_os_cfar']['ros__parameters']['detector'] == 'os_cfar'
     assert params['monitor']['ros__parameters']['detectors'] == ['paper', 'os_cfar']
     assert params['/**']['ros__parameters']['timing'] == 'free'
@@ -278,7 +293,13 @@ def test_record_adds_the_recorder(tmp_path):
     assert wait['/maisac/obs/eve'] == ['channel'] and wait['/maisac/design'] == ['optimizer']
     assert wait['/maisac/eve/ca_cfar/detection'] == ['eve_ca_cfar'] and wait['/maisac/link_report'] == ['ue_rx']
     assert wait['/maisac/world/ma_state'] == ['channel']  # the world's antenna states (when it moves them)
-    assert len(wait) == 18  # 14 graph topics + 2 x 2 detector topics (paper, ca_cfar)
+    viz_topics = [
+        '/maisac/viz/bs/map_db', '/maisac/viz/bs/map_rgb', '/maisac/viz/scene', '/maisac/viz/dl_sinr_db',
+        '/maisac/viz/psi_e',
+        *(f'/maisac/viz/eve/{d}/{leaf}' for d in ('paper', 'ca_cfar') for leaf in ('map_db', 'map_rgb', 'decision')),
+    ]  # fmt: skip
+    assert all(wait[t] == ['viz'] for t in viz_topics)  # the standard topics are recorded too
+    assert len(wait) == 29  # 14 graph topics + 2 x 2 detector topics (paper, ca_cfar) + 5 + 2 x 3 viz topics
     _, only = build_graph(
         GraphOptions(record=tmp_path / 'o.mcap', set_params={'recorder': {'topics': ['/maisac/pulse']}})
     )
@@ -301,7 +322,7 @@ def test_every_writer_waits_for_the_subscribers_of_its_volatile_topics(tmp_path)
 
     _, params = build_graph(GraphOptions(record=tmp_path / 'o.mcap', detectors=['paper', 'ca_cfar']))
     w = waits(params)
-    assert sorted(w) == ['bs_sensing', 'bs_tx', 'channel', 'eve_ca_cfar', 'eve_paper', 'monitor', 'ue_rx']
+    assert sorted(w) == ['bs_sensing', 'bs_tx', 'channel', 'eve_ca_cfar', 'eve_paper', 'monitor', 'ue_rx', 'viz']
     assert w['bs_tx'] == {
         '/maisac/cpi_status': ['monitor', 'recorder'],  # its own reader is counted, not named
         '/maisac/dl_reference': ['ue_rx', 'recorder'],
@@ -311,14 +332,16 @@ def test_every_writer_waits_for_the_subscribers_of_its_volatile_topics(tmp_path)
     assert w['channel']['/maisac/obs/eve'] == ['eve_paper', 'eve_ca_cfar', 'recorder']
     assert w['eve_paper'] == {
         '/maisac/cpi_status': ['bs_tx', 'monitor', 'recorder'],
-        '/maisac/eve/paper/dd_map': ['recorder'],
-        '/maisac/eve/paper/detection': ['monitor', 'recorder'],
+        '/maisac/eve/paper/dd_map': ['viz', 'recorder'],
+        '/maisac/eve/paper/detection': ['monitor', 'viz', 'recorder'],
     }
     assert w['bs_sensing']['/maisac/bs/detection'] == ['monitor', 'recorder']
-    assert w['ue_rx']['/maisac/link_report'] == ['monitor', 'recorder']
+    assert w['bs_sensing']['/maisac/bs/dd_map'] == ['viz', 'recorder']
+    assert w['ue_rx']['/maisac/link_report'] == ['monitor', 'viz', 'recorder']
+    assert w['viz']['/maisac/viz/scene'] == ['recorder']
     assert all('/maisac/design' not in v and '/maisac/probing_reference' not in v for v in w.values())
 
-    _, bare = build_graph(GraphOptions(detectors=['paper'], monitor=False))  # no recorder, no monitor
+    _, bare = build_graph(GraphOptions(detectors=['paper'], monitor=False, viz=False))  # no recorder, monitor, viz
     w = waits(bare)
     assert w['eve_paper'] == {'/maisac/cpi_status': ['bs_tx']}  # nobody reads its maps or detections
     assert w['bs_tx'] == {'/maisac/dl_reference': ['ue_rx'], '/maisac/pulse': ['channel']}
@@ -327,6 +350,7 @@ def test_every_writer_waits_for_the_subscribers_of_its_volatile_topics(tmp_path)
         GraphOptions(
             record=tmp_path / 'p.mcap',
             detectors=['paper'],
+            viz=False,
             set_params={'recorder': {'topics': ['/maisac/pulse']}, 'channel': {'ready_subscribers': ['']}},
         )
     )
@@ -384,6 +408,10 @@ def _stub_launch_modules(monkeypatch, share: Path):
     return mods
 
 
+def by_name_of(nodes) -> dict:
+    return {n.kwargs['name']: n.kwargs['parameters'] for n in nodes}
+
+
 def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     mods = _stub_launch_modules(monkeypatch, project_root())
     spec = importlib.util.spec_from_file_location('emulator_launch', project_root() / 'launch' / 'emulator.launch.py')
@@ -400,12 +428,16 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
         'timing': 'free',
         'detectors': 'paper,argmax',
         'monitor': '',
+        'viz': '',
     }
     out = opaque.kwargs['function'](context)
     nodes = [a for a in out if type(a).__name__ == 'Node']
     names = [n.kwargs['name'] for n in nodes]
-    assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx', 'monitor']
+    assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx', 'monitor', 'viz']
     assert [n.kwargs['executable'] for n in nodes][3:5] == ['eve_detector', 'eve_detector']
+    assert by_name_of(nodes)['viz'][0]['detectors'] == ['paper', 'argmax']
+    without = opaque.kwargs['function']({**context, 'viz': 'false'})  # viz:=false leaves it out
+    assert [a.kwargs['name'] for a in without if type(a).__name__ == 'Node'] == names[:-1]
     by_name = {n.kwargs['name']: n.kwargs['parameters'] for n in nodes}
     bs_tx = by_name['bs_tx'][0]
     assert bs_tx['consumers'] == ['channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx']
@@ -418,7 +450,7 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
             ProcessSpec(n, m)
             for n, m in zip(
                 names,
-                ['optimizer', 'bs_tx', 'channel', 'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor'],
+                ['optimizer', 'bs_tx', 'channel', 'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor', 'viz'],
                 strict=True,
             )
         ],
@@ -436,8 +468,9 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     reply = on_exit(types.SimpleNamespace(returncode=3), None)
     assert any(type(a).__name__ == 'Shutdown' for a in reply)
     assert "'channel' exited with status 3" in reply[0].kwargs['msg']
-    # the run completes when bs_tx and the monitor have exited 0
+    # the run completes when bs_tx, the monitor and the viz node have exited 0
     assert handlers[1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None) is None
+    assert handlers[-2].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None) is None
     done = handlers[-1].args[0].kwargs['on_exit'](types.SimpleNamespace(returncode=0), None)
     assert any(type(a).__name__ == 'Shutdown' for a in done)
     assert mods['launch'].LaunchDescription is type(ld)
