@@ -10,15 +10,20 @@
    flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer) and
    the default ``cpu_affinity: auto``, the same without CPU pinning, at full speed without flow
    control (a flood, for information: consumers lose pulses), and paced at each
-   ``--rates`` factor (x real time, 1 = 10k pulses/s). End-to-end pulses/s = pulses of the CPIs
+   ``--rates`` factor (x real time, 1 = 10k pulses/s). Every graph run has the viz node (the
+   graph's default) but those of part 4. End-to-end pulses/s = pulses of the CPIs
    Eve detected complete / (last Eve detection - first pulse sent). Lost pulses are what the
    consumers report (CpiStatus). The default full-speed run is repeated ``--repeats`` times,
    interleaved with the raw runs; its median (runs without loss only) is the graph's figure.
 3. CPI latency in lockstep (fixed design, no optimisation): last pulse of CPI k sent (bs_tx's
    timing log) -> Eve's detection of CPI k received (the monitor), CLOCK_MONOTONIC.
 
+4. the viz node (issue 22: the standard topics): the default full-speed graph with the viz node and
+   without it (``--no-viz``), interleaved, ``--repeats`` rounds; pulses/s with / without (median
+   over median, and round by round), and the viz node's standard messages per CPI.
+
 Targets (issue 4): graph >= 50 % of the raw typed figure in free mode (median over median); CPI
-latency median <= 5 ms.
+latency median <= 5 ms. Issue 22: the graph with the viz node within 10 % of without it.
 Node processes run SCHED_BATCH (``MAISAC_SCHED_POLICY=other`` measures the normal policy).
 Run: .venv/bin/python benchmarks/bench_graph.py [--repeats 5] [--raw-messages 30000] [--free-cpis 1000]
      [--rates 0.1 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
@@ -134,14 +139,16 @@ def graph_run(
     window: int | None = None,
     affinity: str | dict | None = None,
     tag: str = '',
+    viz: bool | None = None,
 ) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
-    window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
+    window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's), viz: the
+    viz node (None = the params file's: on)."""
     from maisac_ros.graph.build import GraphOptions
     from maisac_ros.graph.supervisor import run_graph
 
     layout = 'map' if isinstance(affinity, dict) else affinity
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}{tag}'.replace(' ', '')
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}_{viz}{tag}'.replace(' ', '')
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
@@ -153,6 +160,7 @@ def graph_run(
         detectors=['paper'],
         summary_file=summary,
         cpu_affinity=affinity,
+        viz=viz,
         set_params={
             'optimizer': {'design_file': str(design), 'reoptimize': False},
             'bs_tx': {'timing_log': str(timing_log), **({} if window is None else {'max_cpis_in_flight': window})},
@@ -224,6 +232,30 @@ def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
     return {**out['default'], 'pinned': out['pinned']}
 
 
+def viz_part(free_run, repeats: int) -> dict:
+    """4.: the default full-speed graph with and without the viz node, interleaved."""
+    print(f'\n4. the viz node (standard topics): full speed with and without it, interleaved, {repeats} rounds')
+    runs: dict[str, list[dict]] = {'on': [], 'off': []}
+    for i in range(repeats):
+        for key, viz in (('on', True), ('off', False)) if i % 2 == 0 else (('off', False), ('on', True)):
+            runs[key].append(free_run(f'viz {key}', 0.0, None, None, f' (run {i + 1})', viz))
+    med = {key: float(np.median([r['end_to_end'] for r in rs])) for key, rs in runs.items()}
+    per_round = [on['end_to_end'] / off['end_to_end'] for on, off in zip(runs['on'], runs['off'], strict=True)]
+    out = {
+        'runs': runs,
+        'on': med['on'],
+        'off': med['off'],
+        'ratio': med['on'] / med['off'],
+        'round_ratios': per_round,
+        'lossless': all(not any(r['lost'].values()) for rs in runs.values() for r in rs),
+    }
+    print(
+        f'   medians: with the viz node {med["on"]:.0f} pulses/s, without {med["off"]:.0f} pulses/s: '
+        f'{100 * out["ratio"]:.0f} % (round by round ' + ', '.join(f'{100 * r:.0f} %' for r in per_round) + ')'
+    )
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--repeats', type=int, default=5, help='raw runs and default full-speed graph runs (medians)')
@@ -240,9 +272,9 @@ def main() -> int:
     ap.add_argument(
         '--parts',
         nargs='+',
-        choices=('raw', 'free', 'latency'),
-        default=['raw', 'free', 'latency'],
-        help='run only these parts (the targets need all three)',
+        choices=('raw', 'free', 'latency', 'viz'),
+        default=['raw', 'free', 'latency', 'viz'],
+        help='run only these parts (the targets need all four)',
     )
     ap.add_argument('--json', default=str(ROOT / 'out' / 'bench_graph.json'))
     args = ap.parse_args()
@@ -281,8 +313,10 @@ def main() -> int:
         design = work / 'design.npz'
         save_design(design, initial_design(config, 0.2, 42))  # feasible B1: no optimisation in the loop
 
-        def free_run(label: str, rate: float, window: int | None, affinity: str | None, tag: str = '') -> dict:
-            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag), L)
+        def free_run(
+            label: str, rate: float, window: int | None, affinity: str | None, tag: str = '', viz: bool | None = None
+        ) -> dict:
+            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag, viz), L)
             print(
                 f'   {label + tag:<26} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
                 f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
@@ -340,7 +374,10 @@ def main() -> int:
             lm = latency(work, design, args.latency_cpis, L)
             results['latency_ms'] = lm
 
-    if set(args.parts) != {'raw', 'free', 'latency'}:
+        if 'viz' in args.parts:
+            results['viz'] = viz_part(free_run, args.repeats)
+
+    if set(args.parts) != {'raw', 'free', 'latency', 'viz'}:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=1))
         print(f'\nwrote {args.json} (partial run: no targets)')
@@ -349,7 +386,10 @@ def main() -> int:
     ratio = graph / raw['typed']['rate']
     typed_runs = [r['rate'] for r in raw['typed']['runs']]
     graph_runs = [r['end_to_end'] for r in free['full speed']['runs']]
+    vz = results['viz']
     results['targets'] = {
+        'viz_on_over_off': vz['ratio'],
+        'viz_within_10pct': vz['ratio'] >= 0.9,
         'graph_over_raw_typed': ratio,
         'graph_over_raw_bytes': graph / raw['bytes']['rate'],
         'graph_full_speed_median': graph,
@@ -368,6 +408,9 @@ def main() -> int:
     )
     print(
         f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}'
+    )
+    print(
+        f'   viz node on within 10 % of off: {100 * vz["ratio"]:.0f} % -> {"PASS" if tg["viz_within_10pct"] else "FAIL"}'
     )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=1))

@@ -92,9 +92,6 @@ class Viz(EmulatorNode):
         for topic, _, data in items:
             self.pubs[topic].publish(data)
         self.last_input = time.monotonic()
-        if self.params.n_cpis and self.exit_code is None and self.feed.complete_through(self.params.n_cpis):
-            self.get_logger().info(f'shown every CPI 0 .. {self.params.n_cpis - 1}: {self._counts()}')
-            self.exit_code = 0
 
     def _decode(self, buf: bytes, cls: type, what: str) -> Any | None:
         try:
@@ -166,7 +163,10 @@ class Viz(EmulatorNode):
 
     def on_timer(self) -> None:
         n = self.params.n_cpis
-        if n and self.exit_code is None and self.feed.shown and time.monotonic() - self.last_input > self.params.timeout_s:
+        if n and self.exit_code is None and self.feed.complete_through(n):
+            self.get_logger().info(f'shown every CPI 0 .. {n - 1}: {self._counts()}')
+            self.exit_code = 0
+        elif n and self.exit_code is None and self.feed.shown and time.monotonic() - self.last_input > self.params.timeout_s:
             self.get_logger().warning(f'no input for {self.params.timeout_s:g} s; shown: {self._counts()}')
             self.exit_code = 0
 

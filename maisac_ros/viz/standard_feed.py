@@ -15,8 +15,8 @@ docs/ros.md):
   design's Psi_E from its metrics).
 
 The scene's markers carry stamp 0 (drawn at once in the fixed frame, no transform lookup at a
-time), so a CPI whose scene equals the previous one's (the same design, positions and decisions:
-the common case) reuses its bytes. `shown` counts what went out per topic; `complete_through(n)`
+time); the part of the scene before Eve is encoded once per design (`standard_topics.SceneEncoder`),
+while the scene does not move. `shown` counts what went out per topic; `complete_through(n)`
 says whether everything of CPIs 0 .. n-1 did.
 """
 
@@ -82,7 +82,7 @@ class StandardFeed:
         self.cpis: dict[int, _Cpi] = {}
         self.shown: dict[str, int] = {}
         self.shown_cpis: dict[str, set[int]] = {}
-        self._scene_cache: tuple[tuple, bytes] | None = None
+        self._scenes = st.SceneEncoder()
         self._eve_topics = {
             label: {leaf: f'{topics.viz_eve_namespace(label)}/{leaf}' for leaf in ('map_db', 'map_rgb', 'decision')}
             for label in self.labels
@@ -182,24 +182,21 @@ class StandardFeed:
         row.scene_sent = True
         sc = self.motion.config_at(self.config, cpi).scenario
         eve = self._eve_position(row.eve_index, cpi)
-        decisions = tuple(sorted(row.outcomes.items()))
-        key = (row.design_id, tuple(np.round(eve, 9)) if eve is not None else None, decisions,
-               None if self.motion.static else cpi)  # fmt: skip
-        if self._scene_cache is None or self._scene_cache[0] != key:
-            frame = st.SceneFrame(
-                stamp_s=0.0,
-                target=sc.target_m,
-                dl_users=sc.dl_users_m,
-                ul_users=sc.ul_users_m,
-                eve_grid=sc.eve_grid_m,
-                eve=eve,
-                tx=design.p_tx,
-                rx=design.p_rx,
-                regions=regions_for(design.rho, self.config.geometry) if design.rho > 0 else None,
-                decisions=dict(decisions),
-            )
-            self._scene_cache = (key, st.encode(st.MARKER_ARRAY_TYPE, st.scene_markers(frame)))
-        scene = self._count(topics.VIZ_SCENE, cpi, (topics.VIZ_SCENE, st.MARKER_ARRAY_TYPE, self._scene_cache[1]))
+        frame = st.SceneFrame(
+            stamp_s=0.0,
+            target=sc.target_m,
+            dl_users=sc.dl_users_m,
+            ul_users=sc.ul_users_m,
+            eve_grid=sc.eve_grid_m,
+            eve=eve,
+            tx=design.p_tx,
+            rx=design.p_rx,
+            regions=regions_for(design.rho, self.config.geometry) if design.rho > 0 else None,
+            decisions=dict(row.outcomes),
+        )
+        fixed = (row.design_id, None if self.motion.static else cpi)  # what the part before Eve depends on
+        data = self._scenes.encode(frame, fixed)
+        scene = self._count(topics.VIZ_SCENE, cpi, (topics.VIZ_SCENE, st.MARKER_ARRAY_TYPE, data))
         psi = self._out(topics.VIZ_PSI_E, FLOAT64, st.float64(design.psi_e), cpi)
         for old in [k for k in self.cpis if k < cpi - 64]:
             del self.cpis[old]

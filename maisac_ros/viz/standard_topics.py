@@ -24,6 +24,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -32,7 +33,7 @@ from maisac_ros.config import Scenario
 from maisac_ros.model.geometry import Regions
 from maisac_ros.viz.colour_scale import colour_mapped, to_db
 from maisac_ros.wire.messages import installed
-from maisac_ros.wire.tree_writer import encode_tree
+from maisac_ros.wire.tree_writer import TreeWriter, encode_tree
 
 __all__ = [
     'CELL_PX',
@@ -42,6 +43,7 @@ __all__ = [
     'FRAME_ID',
     'IMAGE_TYPE',
     'MARKER_ARRAY_TYPE',
+    'SceneEncoder',
     'SceneFrame',
     'TRUE_RGB',
     'decision_code',
@@ -62,7 +64,7 @@ FRAME_ID = 'map'
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
 MARKER_ARRAY_TYPE = 'visualization_msgs/msg/MarkerArray'
 #: Pixels per DD cell (each side) of the rgb8 image.
-CELL_PX = 16
+CELL_PX = 8
 #: The frame width of a marked bin [pixels].
 MARK_PX = 2
 #: plot-maps' marks (`maisac_ros.viz.figures.draw_dd_map`): the true bin red, the dummy bin white.
@@ -115,16 +117,31 @@ def map_db(power: np.ndarray) -> np.ndarray:
     return to_db(p, peak).astype(np.float32)
 
 
+@lru_cache(maxsize=8)
+def _pixel_plan(shape: tuple[int, int], true_index: tuple[int, int], dummy_index: tuple[int, int], cell_px: int):
+    """(H, W) cell of each pixel (row-major flat index), and the pixels of the two frames."""
+    n_d, n_f = shape
+    rows, cols = np.divmod(np.arange(n_d * cell_px * n_f * cell_px), n_f * cell_px)
+    cell = (rows // cell_px) * n_f + cols // cell_px
+    inner_r, inner_c = rows % cell_px, cols % cell_px
+    edge = (np.minimum(inner_r, cell_px - 1 - inner_r) < MARK_PX) | (np.minimum(inner_c, cell_px - 1 - inner_c) < MARK_PX)
+    frames = [
+        np.flatnonzero(edge & (cell == di * n_f + fi)) for di, fi in (true_index, dummy_index)
+    ]
+    return cell, frames
+
+
 def marked_rgb(
     db: np.ndarray, true_index: tuple[int, int], dummy_index: tuple[int, int], cell_px: int = CELL_PX
 ) -> np.ndarray:
     """(D, F) dB -> (D cell_px, F cell_px, 3) uint8: the maps' colour scale, each cell a block,
     a `MARK_PX` frame inside the true bin's block (`TRUE_RGB`) and the dummy bin's (`DUMMY_RGB`)."""
-    rgb = np.repeat(np.repeat(colour_mapped(db), cell_px, axis=0), cell_px, axis=1)
-    for (di, fi), colour in ((true_index, TRUE_RGB), (dummy_index, DUMMY_RGB)):
-        block = rgb[di * cell_px : (di + 1) * cell_px, fi * cell_px : (fi + 1) * cell_px]
-        block[:MARK_PX], block[-MARK_PX:], block[:, :MARK_PX], block[:, -MARK_PX:] = colour, colour, colour, colour
-    return rgb
+    db = np.asarray(db)
+    cell, frames = _pixel_plan(db.shape, tuple(true_index), tuple(dummy_index), cell_px)
+    rgb = colour_mapped(db).reshape(-1, 3)[cell]
+    for pixels, colour in zip(frames, (TRUE_RGB, DUMMY_RGB), strict=True):
+        rgb[pixels] = colour
+    return rgb.reshape(db.shape[0] * cell_px, db.shape[1] * cell_px, 3)
 
 
 def image_32fc1(values: np.ndarray, stamp_s: float, frame_id: str = FRAME_ID) -> dict[str, Any]:
@@ -258,35 +275,31 @@ def _rectangle(x_lo: float, x_hi: float, y_lo: float, y_hi: float) -> np.ndarray
 _SCENE_M, _GRID_M, _ANTENNA_M, _LINE_M, _TEXT_M = 0.5, 0.15, 0.006, 0.002, 0.4
 
 
-def scene_markers(frame: SceneFrame) -> dict[str, Any]:
-    """The scene of one CPI as a ``visualization_msgs/msg/MarkerArray`` (frame `FRAME_ID`, metres).
+def _eve_markers(frame: SceneFrame, h: dict) -> list[dict[str, Any]]:
+    """Eve where she is, and every detector's decision above her (the part that changes per CPI)."""
+    if frame.eve is None:
+        return []
+    eve = np.asarray(frame.eve, float)
+    out = [_marker(h, 'eve', 0, SPHERE, _EVE, _SCENE_M, position=eve)]
+    for i, (label, outcome) in enumerate(sorted(frame.decisions.items())):
+        above = eve + np.array([0.0, 0.0, (i + 1) * 0.6])
+        colour = DECISION_COLOURS.get(outcome, DECISION_COLOURS['other'])
+        out.append(_marker(h, 'eve_decision', i, SPHERE, colour, 0.4, position=above))
+        text_at = above + np.array([0.0, 0.0, 0.3])
+        out.append(_marker(h, 'eve_decision_label', i, TEXT_VIEW_FACING, _TEXT, _TEXT_M, position=text_at,
+                           text=f'{label}: {outcome}'))  # fmt: skip
+    return out
 
-    Markers by namespace (``ns``; ``id`` numbers the members): ``clear`` (DELETEALL first: the
-    previous CPI's markers go), ``bs``, ``target``, ``dl_users``, ``ul_users``, ``eve_grid``
-    (SPHERE_LIST), ``eve`` (her actual position), ``eve_decision`` (one sphere per Eve detector,
-    stacked above her, `DECISION_COLOURS`) with ``eve_decision_label`` (its label and outcome),
-    ``region_tx`` / ``region_rx`` (LINE_STRIP outlines of C_t, C_r), ``antenna_tx`` /
-    ``antenna_rx`` (id = antenna: a SPHERE_LIST of its L positions, one per pulse) and
-    ``trajectory_tx`` / ``trajectory_rx`` (id = antenna: a LINE_STRIP through them).
-    """
-    h = _header(frame.stamp_s)
-    markers: list[dict[str, Any]] = [{'header': h, 'ns': 'clear', 'id': 0, 'action': DELETEALL}]
-    add = markers.append
+
+def _fixed_markers(frame: SceneFrame, h: dict) -> list[dict[str, Any]]:
+    """Everything but Eve and the decisions: the scene, the regions and the antennas."""
+    out = [{'header': h, 'ns': 'clear', 'id': 0, 'action': DELETEALL}]
+    add = out.append
     add(_marker(h, 'bs', 0, SPHERE, _BS, _SCENE_M))
     add(_marker(h, 'target', 0, SPHERE, _TARGET, _SCENE_M, position=frame.target))
     add(_marker(h, 'dl_users', 0, SPHERE_LIST, _DL, _SCENE_M, points=frame.dl_users))
     add(_marker(h, 'ul_users', 0, SPHERE_LIST, _UL, _SCENE_M, points=frame.ul_users))
     add(_marker(h, 'eve_grid', 0, SPHERE_LIST, _GRID, _GRID_M, points=frame.eve_grid))
-    if frame.eve is not None:
-        eve = np.asarray(frame.eve, float)
-        add(_marker(h, 'eve', 0, SPHERE, _EVE, _SCENE_M, position=eve))
-        for i, (label, outcome) in enumerate(sorted(frame.decisions.items())):
-            above = eve + np.array([0.0, 0.0, (i + 1) * 0.6])
-            colour = DECISION_COLOURS.get(outcome, DECISION_COLOURS['other'])
-            add(_marker(h, 'eve_decision', i, SPHERE, colour, 0.4, position=above))
-            text_at = above + np.array([0.0, 0.0, 0.3])
-            add(_marker(h, 'eve_decision_label', i, TEXT_VIEW_FACING, _TEXT, _TEXT_M, position=text_at,
-                        text=f'{label}: {outcome}'))  # fmt: skip
     if frame.regions is not None:
         for key, reg, colour in (('tx', frame.regions.tx, _TX), ('rx', frame.regions.rx, _RX)):
             outline = _rectangle(reg.x_lo, reg.x_hi, reg.y_lo, reg.y_hi)
@@ -298,4 +311,59 @@ def scene_markers(frame: SceneFrame) -> dict[str, Any]:
         for n, path in enumerate(per_antenna):
             add(_marker(h, f'antenna_{key}', n, SPHERE_LIST, colour, _ANTENNA_M, points=path))
             add(_marker(h, f'trajectory_{key}', n, LINE_STRIP, colour, (_LINE_M / 2, 0.0, 0.0), points=path))
-    return {'markers': markers}
+    return out
+
+
+def scene_markers(frame: SceneFrame) -> dict[str, Any]:
+    """The scene of one CPI as a ``visualization_msgs/msg/MarkerArray`` (frame `FRAME_ID`, metres).
+
+    Markers by namespace (``ns``; ``id`` numbers the members), in this order: ``clear``
+    (DELETEALL first: the previous CPI's markers go), ``bs``, ``target``, ``dl_users``,
+    ``ul_users``, ``eve_grid`` (SPHERE_LIST), ``region_tx`` / ``region_rx`` (LINE_STRIP outlines
+    of C_t, C_r), ``antenna_tx`` / ``antenna_rx`` (id = antenna: a SPHERE_LIST of its L
+    positions, one per pulse) and ``trajectory_tx`` / ``trajectory_rx`` (id = antenna: a
+    LINE_STRIP through them); last ``eve`` (her actual position) and, per Eve detector (sorted by
+    label), ``eve_decision`` (a sphere stacked above her, `DECISION_COLOURS`) and
+    ``eve_decision_label`` (its label and outcome).
+    """
+    h = _header(frame.stamp_s)
+    return {'markers': _fixed_markers(frame, h) + _eve_markers(frame, h)}
+
+
+class SceneEncoder:
+    """`encode` of `scene_markers`, the same bytes, with the part before Eve written once per
+    ``fixed_key`` (the design and the scene's positions): a CPI then costs only Eve's markers, and
+    nothing when Eve and the decisions are those of an earlier CPI with the same key."""
+
+    def __init__(self) -> None:
+        self._key: Any = None
+        self._fixed: tuple[TreeWriter, int] | None = None
+        self._whole: dict[tuple, bytes] = {}  # (Eve, decisions) -> the message, for the current key
+
+    def encode(self, frame: SceneFrame, fixed_key: Any) -> bytes:
+        h = _header(frame.stamp_s)
+        marker = MARKER_ARRAY_TYPE.replace('MarkerArray', 'Marker')
+        if self._fixed is None or self._key != (fixed_key, frame.stamp_s):
+            writer = TreeWriter(installed.definitions)
+            fixed = _fixed_markers(frame, h)
+            writer.u32(0)  # the count, set below
+            for m in fixed:
+                writer.message(marker, m)
+            self._key, self._fixed = (fixed_key, frame.stamp_s), (writer, len(fixed))
+            self._whole.clear()
+        eve = None if frame.eve is None else tuple(np.asarray(frame.eve, float).tolist())
+        rest = (eve, tuple(sorted(frame.decisions.items())))
+        known = self._whole.get(rest)
+        if known is not None:  # the same Eve and decisions as an earlier CPI's (the common case)
+            return known
+        writer, n_fixed = self._fixed
+        writer = writer.copy()
+        tail = _eve_markers(frame, h)
+        for m in tail:
+            writer.message(marker, m)
+        data = bytearray(writer.data())
+        data[4:8] = (n_fixed + len(tail)).to_bytes(4, 'little')
+        if len(self._whole) >= 64:
+            self._whole.clear()
+        self._whole[rest] = whole = bytes(data)
+        return whole

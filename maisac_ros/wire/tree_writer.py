@@ -22,18 +22,31 @@ import numpy as np
 from maisac_ros.wire.definitions import MsgDefinitions, MsgField
 from maisac_ros.wire.layout import EMPTY_MESSAGE_MEMBER, PRIMITIVES
 
-__all__ = ['encode_tree']
+__all__ = ['TreeWriter', 'encode_tree']
 
 _STRUCTS = {name: np.dtype(code) for name, (_, code, _) in PRIMITIVES.items()}
 
 
-class _Writer:
+class TreeWriter:
+    """A CDR payload written field by field: `message` appends a message's fields, `u32` a count;
+    `copy` continues from what is written so far (a message whose first part is the same every
+    time is written once, then copied and finished)."""
+
     __slots__ = ('defs', 'out', 'pos')
 
     def __init__(self, defs: MsgDefinitions) -> None:
         self.defs = defs
         self.out = bytearray(b'\x00\x01\x00\x00')  # little-endian CDR encapsulation
         self.pos = 0  # offset in the payload (alignment counts from here)
+
+    def copy(self) -> TreeWriter:
+        other = TreeWriter(self.defs)
+        other.out, other.pos = bytearray(self.out), self.pos
+        return other
+
+    def data(self) -> bytes:
+        """The CDR bytes so far (with the encapsulation header)."""
+        return bytes(self.out)
 
     def _align(self, n: int) -> None:
         pad = -self.pos % n
@@ -61,7 +74,7 @@ class _Writer:
             self._raw(a.tobytes(), dtype.itemsize)
 
     def message(self, msg_type: str, value: Mapping[str, Any]) -> None:
-        for f in self.defs.get(msg_type).fields or (EMPTY_MESSAGE_MEMBER,):
+        for f in _fields(self.defs, msg_type):
             v = value.get(f.name)
             if f.array is None:
                 self.single(f, v)
@@ -97,6 +110,11 @@ class _Writer:
             self.message(f.type, v or {})
 
 
+@lru_cache(maxsize=256)
+def _fields(defs: MsgDefinitions, msg_type: str) -> tuple[MsgField, ...]:
+    return defs.get(msg_type).fields or (EMPTY_MESSAGE_MEMBER,)
+
+
 def _default(f: MsgField) -> Any:
     """A single field's .msg default (``float64 w 1.0``) as a value."""
     text = str(f.default).strip()
@@ -119,6 +137,6 @@ def _all_float64(defs: MsgDefinitions, msg_type: str) -> bool:
 
 def encode_tree(definitions: MsgDefinitions, msg_type: str, value: Mapping[str, Any]) -> bytes:
     """CDR bytes (with the encapsulation header) of ``value``, a ``msg_type`` of ``definitions``."""
-    writer = _Writer(definitions)
+    writer = TreeWriter(definitions)
     writer.message(msg_type, value)
-    return bytes(writer.out)
+    return writer.data()

@@ -191,15 +191,38 @@ def test_feed_sends_each_cpis_messages_once_and_the_scene_when_all_is_in():
     assert topics.VIZ_SCENE not in [t for t, _, _ in feed.detection('paper', 1, 'dummy')]
     assert topics.VIZ_SCENE not in [t for t, _, _ in feed.detection('paper_direct', 1, 'true')]
     again = feed.eve_map('paper_direct', 1, _power(5), 0.2, 4, 'd1')
-    scene_1 = next(data for t, _, data in again if t == topics.VIZ_SCENE)
-    assert scene_1 == out_scene_bytes(feed, 'd1') and feed.complete_through(2)
+    scene_1 = _decode(next(item for item in again if item[0] == topics.VIZ_SCENE))[1]
+    labels = sorted(m['text'] for m in scene_1['markers'] if m['ns'] == 'eve_decision_label')
+    assert labels == ['paper: dummy', 'paper_direct: true'] and feed.complete_through(2)
     assert feed.shown[topics.VIZ_SCENE] == 2 and feed.shown['/maisac/viz/eve/paper_direct/map_rgb'] == 2
 
 
-def out_scene_bytes(feed: StandardFeed, design_id: str) -> bytes:
-    """The bytes the feed keeps for its last scene (the CPI 0 scene of the same design and decisions)."""
-    assert feed._scene_cache is not None and feed._scene_cache[0][0] == design_id
-    return feed._scene_cache[1]
+def test_scene_encoder_gives_the_whole_messages_bytes():
+    """The part before Eve written once per key, Eve's markers after it: the bytes of the whole
+    MarkerArray encoded at once, for other decisions, another Eve and another design."""
+    tx, rx = _design_positions()
+    encoder = st.SceneEncoder()
+    base = dict(target=SC.target_m, dl_users=SC.dl_users_m, ul_users=SC.ul_users_m, eve_grid=SC.eve_grid_m)
+    regions = regions_for(0.5, CONFIG.geometry)
+    for key, eve, decisions, p_tx in (
+        ('a', SC.eve_grid_m[0], {'paper': 'dummy'}, tx),
+        ('a', SC.eve_grid_m[0], {'paper': 'true', 'x': 'none'}, tx),
+        ('a', SC.eve_grid_m[3], {}, tx),
+        ('b', None, {'paper': 'other'}, tx * 2),
+    ):
+        frame = st.SceneFrame(0.0, eve=eve, tx=p_tx, rx=rx, regions=regions, decisions=decisions, **base)
+        whole = cdr.encode(installed.definitions, st.MARKER_ARRAY_TYPE, _points_as_messages(st.scene_markers(frame)))
+        assert encoder.encode(frame, key) == whole, (key, decisions)
+
+
+def _points_as_messages(value: dict) -> dict:
+    markers = []
+    for m in value['markers']:
+        m = dict(m)
+        if 'points' in m:
+            m['points'] = [{'x': p[0], 'y': p[1], 'z': p[2]} for p in m['points'].tolist()]
+        markers.append(m)
+    return {'markers': markers}
 
 
 def test_feed_moves_eve_and_the_target_with_the_scene():
