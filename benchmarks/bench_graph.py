@@ -410,7 +410,8 @@ def main() -> int:
         f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}'
     )
     print(
-        f'   viz node on within 10 % of off: {100 * vz["ratio"]:.0f} % -> {"PASS" if tg["viz_within_10pct"] else "FAIL"}'
+        f'   viz node on within 10 % of off: {100 * vz["ratio"]:.0f} % -> '
+        + ('PASS' if tg['viz_within_10pct'] else 'FAIL')
     )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=1))

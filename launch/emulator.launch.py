@@ -121,7 +121,9 @@ def generate_launch_description() -> LaunchDescription:
             ),
             DeclareLaunchArgument('monitor', default_value='', description="true | false ('' = the params file)"),
             DeclareLaunchArgument(
-                'viz', default_value='', description="true | false: the viz node's standard topics ('' = the params file)"
+                'viz',
+                default_value='',
+                description="true | false: the viz node's standard topics ('' = the params file)",
             ),
             OpaqueFunction(function=_nodes),
         ]

@@ -48,9 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         '--exclude', nargs='+', default=[], metavar='PATTERN', help="topics not to play, e.g. '/maisac/eve/*'"
     )
-    p.add_argument(
-        '--no-viz', action='store_true', help="do not play the viz node's standard topics (/maisac/viz/*)"
-    )
+    p.add_argument('--no-viz', action='store_true', help="do not play the viz node's standard topics (/maisac/viz/*)")
     p.add_argument('--remap', nargs='+', default=[], metavar='FROM:=TO', help='rename topics')
     p.add_argument('--loop', action='store_true', help='play again from the start, forever')
     p.add_argument(

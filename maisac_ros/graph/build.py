@@ -40,9 +40,9 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.graph import topics
 from maisac_ros.graph.description import (
     EVE_OUTPUTS,
-    VIZ_EVE_OUTPUTS,
     GRAPH_NODES,
     RECORDER,
+    VIZ_EVE_OUTPUTS,
     NodeSpec,
     node_spec,
     topic_spec,

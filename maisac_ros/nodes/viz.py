@@ -95,7 +95,7 @@ class Viz(EmulatorNode):
 
     def _decode(self, buf: bytes, cls: type, what: str) -> Any | None:
         try:
-            msg = deserialize_message(buf, cls)
+            msg: Any = deserialize_message(buf, cls)
         except (RuntimeError, ValueError) as err:
             self.dropped(what, err)
             return None
@@ -166,7 +166,12 @@ class Viz(EmulatorNode):
         if n and self.exit_code is None and self.feed.complete_through(n):
             self.get_logger().info(f'shown every CPI 0 .. {n - 1}: {self._counts()}')
             self.exit_code = 0
-        elif n and self.exit_code is None and self.feed.shown and time.monotonic() - self.last_input > self.params.timeout_s:
+        elif (
+            n
+            and self.exit_code is None
+            and self.feed.shown
+            and time.monotonic() - self.last_input > self.params.timeout_s
+        ):
             self.get_logger().warning(f'no input for {self.params.timeout_s:g} s; shown: {self._counts()}')
             self.exit_code = 0
 

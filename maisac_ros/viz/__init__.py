@@ -1,1 +1,3 @@
-"""Pictures: static matplotlib figures (`figures`, `curves`) and rerun recordings (`rerun`)."""
+"""Pictures: static matplotlib figures (`figures`, `curves`), rerun recordings (`rerun`), the maps'
+one colour scale (`colour_scale`), and the run in standard ROS message types for RViz, Foxglove
+and PlotJuggler (`standard_topics`: the messages; `standard_feed`: what the viz node sends per CPI)."""

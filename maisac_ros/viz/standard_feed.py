@@ -89,7 +89,9 @@ class StandardFeed:
         }
 
     # --- inputs ---------------------------------------------------------------------------
-    def design(self, design_id: str, p_tx: np.ndarray, p_rx: np.ndarray, rho: float, metrics: Mapping) -> list[Outgoing]:
+    def design(
+        self, design_id: str, p_tx: np.ndarray, p_rx: np.ndarray, rho: float, metrics: Mapping
+    ) -> list[Outgoing]:
         """A design (its trajectories (L, N, 3) [m], rho, its metrics with ``psi_eve``); the
         scenes of CPIs that waited for it."""
         if design_id in self.designs:
@@ -174,7 +176,12 @@ class StandardFeed:
 
     def _maybe_scene(self, cpi: int) -> list[Outgoing]:
         row = self.cpis.get(cpi)
-        if row is None or row.scene_sent or not set(self.labels) <= row.maps or not set(self.labels) <= set(row.outcomes):
+        if (
+            row is None
+            or row.scene_sent
+            or not set(self.labels) <= row.maps
+            or not set(self.labels) <= set(row.outcomes)
+        ):
             return []
         design = self.designs.get(row.design_id)
         if design is None:

@@ -32,7 +32,7 @@ import numpy as np
 from maisac_ros.config import Scenario
 from maisac_ros.model.geometry import Regions
 from maisac_ros.viz.colour_scale import colour_mapped, to_db
-from maisac_ros.wire.messages import installed
+from maisac_ros.wire.messages import installed, sim_stamp
 from maisac_ros.wire.tree_writer import TreeWriter, encode_tree
 
 __all__ = [
@@ -43,9 +43,9 @@ __all__ = [
     'FRAME_ID',
     'IMAGE_TYPE',
     'MARKER_ARRAY_TYPE',
+    'TRUE_RGB',
     'SceneEncoder',
     'SceneFrame',
-    'TRUE_RGB',
     'decision_code',
     'encode',
     'float64',
@@ -100,8 +100,7 @@ def encode(msg_type: str, value: Mapping[str, Any]) -> bytes:
 
 
 def _header(stamp_s: float, frame_id: str = FRAME_ID) -> dict[str, Any]:
-    sec = int(np.floor(stamp_s))
-    nanosec = min(int(round((stamp_s - sec) * 1e9)), 999_999_999)
+    sec, nanosec = sim_stamp(stamp_s)  # as the maisac_msgs headers are stamped
     return {'stamp': {'sec': sec, 'nanosec': nanosec}, 'frame_id': frame_id}
 
 
@@ -124,10 +123,10 @@ def _pixel_plan(shape: tuple[int, int], true_index: tuple[int, int], dummy_index
     rows, cols = np.divmod(np.arange(n_d * cell_px * n_f * cell_px), n_f * cell_px)
     cell = (rows // cell_px) * n_f + cols // cell_px
     inner_r, inner_c = rows % cell_px, cols % cell_px
-    edge = (np.minimum(inner_r, cell_px - 1 - inner_r) < MARK_PX) | (np.minimum(inner_c, cell_px - 1 - inner_c) < MARK_PX)
-    frames = [
-        np.flatnonzero(edge & (cell == di * n_f + fi)) for di, fi in (true_index, dummy_index)
-    ]
+    edge = (np.minimum(inner_r, cell_px - 1 - inner_r) < MARK_PX) | (
+        np.minimum(inner_c, cell_px - 1 - inner_c) < MARK_PX
+    )
+    frames = [np.flatnonzero(edge & (cell == di * n_f + fi)) for di, fi in (true_index, dummy_index)]
     return cell, frames
 
 
@@ -229,7 +228,7 @@ class SceneFrame:
     decisions: Mapping[str, str] = field(default_factory=dict)
 
 
-def _point(p: Sequence[float]) -> dict[str, float]:
+def _point(p: Sequence[float] | np.ndarray) -> dict[str, float]:
     return {'x': float(p[0]), 'y': float(p[1]), 'z': float(p[2]) if len(p) > 2 else 0.0}
 
 
@@ -245,7 +244,7 @@ def _marker(
     colour: Sequence[float],
     scale: float | tuple[float, float, float],
     *,
-    position: Sequence[float] = (0.0, 0.0, 0.0),
+    position: Sequence[float] | np.ndarray = (0.0, 0.0, 0.0),
     points: np.ndarray | None = None,
     text: str = '',
 ) -> dict[str, Any]:

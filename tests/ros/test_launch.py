@@ -433,7 +433,17 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     out = opaque.kwargs['function'](context)
     nodes = [a for a in out if type(a).__name__ == 'Node']
     names = [n.kwargs['name'] for n in nodes]
-    assert names == ['optimizer', 'bs_tx', 'channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx', 'monitor', 'viz']
+    assert names == [
+        'optimizer',
+        'bs_tx',
+        'channel',
+        'eve_paper',
+        'eve_argmax',
+        'bs_sensing',
+        'ue_rx',
+        'monitor',
+        'viz',
+    ]
     assert [n.kwargs['executable'] for n in nodes][3:5] == ['eve_detector', 'eve_detector']
     assert by_name_of(nodes)['viz'][0]['detectors'] == ['paper', 'argmax']
     without = opaque.kwargs['function']({**context, 'viz': 'false'})  # viz:=false leaves it out
@@ -450,7 +460,17 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
             ProcessSpec(n, m)
             for n, m in zip(
                 names,
-                ['optimizer', 'bs_tx', 'channel', 'eve_detector', 'eve_detector', 'bs_sensing', 'ue_rx', 'monitor', 'viz'],
+                [
+                    'optimizer',
+                    'bs_tx',
+                    'channel',
+                    'eve_detector',
+                    'eve_detector',
+                    'bs_sensing',
+                    'ue_rx',
+                    'monitor',
+                    'viz',
+                ],
                 strict=True,
             )
         ],

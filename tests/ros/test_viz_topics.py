@@ -59,7 +59,9 @@ def _read(bag: Path):
     """{topic: [(schema name, raw CDR, mcap-ros2 decoded)]} in log-time order."""
     out = defaultdict(list)
     with open(bag, 'rb') as f:
-        for schema, channel, message, decoded in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        for schema, channel, message, decoded in make_reader(
+            f, decoder_factories=[DecoderFactory()]
+        ).iter_decoded_messages():
             out[channel.topic].append((schema.name, bytes(message.data), decoded))
     return out
 
@@ -89,7 +91,11 @@ def test_every_standard_topic_once_per_cpi_with_standard_types(recorded):
             assert schema == want_type
             theirs = kilted.deserialize_cdr(raw, want_type)
             if want_type == 'sensor_msgs/msg/Image':
-                assert (theirs.height, theirs.width, theirs.encoding) == (decoded.height, decoded.width, decoded.encoding)
+                assert (theirs.height, theirs.width, theirs.encoding) == (
+                    decoded.height,
+                    decoded.width,
+                    decoded.encoding,
+                )
                 assert bytes(theirs.data) == bytes(decoded.data) and theirs.header.frame_id == 'map'
             elif want_type == 'visualization_msgs/msg/MarkerArray':
                 assert [(m.ns, m.id) for m in theirs.markers] == [(m.ns, m.id) for m in decoded.markers]
@@ -119,7 +125,9 @@ def test_images_are_the_recorded_maps(recorded):
     maps = {'/maisac/bs/dd_map': '/maisac/viz/bs'}
     maps.update({f'/maisac/eve/{label}/dd_map': f'/maisac/viz/eve/{label}' for label in LABELS})
     for source, viz in maps.items():
-        by_stamp = {_stamp(d): np.asarray(d.power).reshape(len(d.delays), len(d.dopplers_hz)) for _, _, d in recorded[source]}
+        by_stamp = {
+            _stamp(d): np.asarray(d.power).reshape(len(d.delays), len(d.dopplers_hz)) for _, _, d in recorded[source]
+        }
         assert len(by_stamp) == N_CPIS
         images = {_stamp(d): d for _, _, d in recorded[viz + '/map_db']}
         colours = {_stamp(d): d for _, _, d in recorded[viz + '/map_rgb']}

@@ -86,6 +86,8 @@ def test_rclpy_reads_them_as_the_standard_types():
         assert got.text == want.get('text', '')
     # and rclpy's own bytes of a typed message read back through the project's reader
     typed = Float64MultiArray(data=[4.0, 2.0])
-    assert cdr.decode(installed.definitions, serialize_message(typed), 'std_msgs/msg/Float64MultiArray')['data'].tolist() == [4, 2]
+    assert cdr.decode(installed.definitions, serialize_message(typed), 'std_msgs/msg/Float64MultiArray')[
+        'data'
+    ].tolist() == [4, 2]
     assert deserialize_message(st.encode('std_msgs/msg/Float64', st.float64(-2.5)), Float64).data == -2.5
     assert deserialize_message(st.encode('std_msgs/msg/Int32', st.int32(2)), Int32).data == 2
