@@ -64,7 +64,7 @@ FRAME_ID = 'map'
 IMAGE_TYPE = 'sensor_msgs/msg/Image'
 MARKER_ARRAY_TYPE = 'visualization_msgs/msg/MarkerArray'
 #: Pixels per DD cell (each side) of the rgb8 image.
-CELL_PX = 8
+CELL_PX = 12
 #: The frame width of a marked bin [pixels].
 MARK_PX = 2
 #: plot-maps' marks (`maisac_ros.viz.figures.draw_dd_map`): the true bin red, the dummy bin white.
