@@ -154,7 +154,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         '--nodes',
         metavar='NAME,...',
         help='start only these nodes of the graph (optimizer, bs_tx, channel, eve_<detector>, bs_sensing, '
-        'ue_rx, monitor, recorder); the other hosts start the rest with the same settings',
+        'ue_rx, monitor, viz, recorder); the other hosts start the rest with the same settings',
     )
     hosts.add_argument(
         '--peers',

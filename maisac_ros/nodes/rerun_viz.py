@@ -22,6 +22,7 @@ from typing import Any
 from maisac_ros.config import load_config
 from maisac_ros.graph.description import known_topics
 from maisac_ros.graph.params import Param
+from maisac_ros.graph.topics import VIZ_PREFIX
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.node import ParamNode, run_node
 from maisac_ros.ros.qos import profile, subscription_qos
@@ -65,7 +66,8 @@ class RerunVizNode(ParamNode):
         self.run_gate = RunGate(params.run_id)
         self._subs: dict[str, Any] = {}
         for topic, spec in known_topics().items():
-            if self._under_prefix(topic):
+            # the viz node's standard topics show what this view shows already, from the same inputs
+            if self._under_prefix(topic) and not topic.startswith(VIZ_PREFIX + '/'):
                 self._subscribe(topic, spec.msg_type, subscription_qos(None, profile(spec.qos('writer'))))
         self.create_timer(params.discovery_period_s, self._discover)
         self.get_logger().info(

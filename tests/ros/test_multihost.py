@@ -49,7 +49,7 @@ SEED = 7
 DETECTORS = ('paper', 'ca_cfar')
 #: the two parts: the BS transmitter side records, the other side senses and monitors
 PART_TX = ('optimizer', 'bs_tx', 'recorder')
-PART_RX = ('channel', 'eve_paper', 'eve_ca_cfar', 'bs_sensing', 'ue_rx', 'monitor')
+PART_RX = ('channel', 'eve_paper', 'eve_ca_cfar', 'bs_sensing', 'ue_rx', 'monitor', 'viz')
 #: every setting both parts and the single-host run share (the same command line but --nodes,
 #: --peers, --output): an instant first design, kept, in lockstep
 SETTINGS = [
