@@ -5,7 +5,8 @@ Subscribes to the design, the BS's DD map, each Eve detector's DD map and decisi
 `maisac_ros.viz.standard_feed.StandardFeed` makes of them (one core, no rclpy there): per map a
 ``32FC1`` and an ``rgb8`` ``sensor_msgs/msg/Image``, the scene as a
 ``visualization_msgs/msg/MarkerArray`` (frame ``map``, metres), the DL SINR, Psi_E and each
-decision as ``std_msgs``. Topic names: `maisac_ros.graph.topics` (``/maisac/viz/...``).
+decision as ``std_msgs``. Topic names: `maisac_ros.graph.topics` (``/maisac/viz/...``). A message
+is built only while its topic has a subscriber (a viewer, the recorder), as the DD maps are.
 
 In the graph by default; ``maisac launch --no-viz`` (``maisac_launch.viz: false``, the launch
 file's ``viz:=false``) leaves it out. Its motion parameters and ``eve_position_m`` describe the
@@ -60,6 +61,7 @@ class Viz(EmulatorNode):
             labels,
             SceneMotion.from_params(self.config, self.params, 'viz'),
             self.params.eve_position_m,
+            watched=lambda topic: self.pubs[topic].get_subscription_count() > 0,
         )
         spec = node_spec('viz')
         self.pubs = {topic: self.publisher(topic) for topic in spec.publishes if topic.startswith(topics.VIZ_PREFIX)}

@@ -16,13 +16,15 @@ docs/ros.md):
 
 The scene's markers carry stamp 0 (drawn at once in the fixed frame, no transform lookup at a
 time); the part of the scene before Eve is encoded once per design (`standard_topics.SceneEncoder`),
-while the scene does not move. `shown` counts what went out per topic; `complete_through(n)`
+while the scene does not move. A topic nobody subscribes to gets nothing built (``watched``).
+`shown` counts what went out per topic (or would have, to a subscriber); `complete_through(n)`
+says whether everything of CPIs 0 .. n-1 did. `shown` counts what went out per topic; `complete_through(n)`
 says whether everything of CPIs 0 .. n-1 did.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,12 +71,21 @@ class StandardFeed:
     labels : the Eve labels (`maisac_ros.graph.topics.eve_label`) whose maps and decisions it shows
     motion : the scene's motion (the channel's: `maisac_ros.model.scene.SceneMotion`)
     eve_off_grid_m : (3,) Eve at CPI 0 when her map's ``observer_index`` is off the grid
+    watched : topic -> whether anyone subscribes to it now (the node's publishers); a message of
+        a topic nobody watches is not built (as the DD maps, the largest per-CPI messages, are
+        built only while subscribed), but counts as shown: nobody missed it. Default: all.
     """
 
     def __init__(
-        self, config: Config, labels: Sequence[str], motion: SceneMotion, eve_off_grid_m: Sequence[float]
+        self,
+        config: Config,
+        labels: Sequence[str],
+        motion: SceneMotion,
+        eve_off_grid_m: Sequence[float],
+        watched: Callable[[str], bool] | None = None,
     ) -> None:
         self.config = config
+        self.watched = watched or (lambda topic: True)
         self.labels = list(labels)
         self.motion = motion
         self.eve_off_grid_m = np.asarray(eve_off_grid_m, float)
@@ -129,14 +140,15 @@ class StandardFeed:
     def detection(self, label: str, cpi: int, outcome: str) -> list[Outgoing]:
         """One Eve detector's decision of a CPI: its Int32, and the CPI's scene if it was waiting."""
         self._row(cpi).outcomes[label] = str(outcome)
-        out = [self._out(self._eve_topics[label]['decision'], INT32, st.int32(st.decision_code(outcome)), cpi)]
+        code = st.decision_code(outcome)
+        out = self._out(self._eve_topics[label]['decision'], INT32, lambda: st.int32(code), cpi)
         return out + self._maybe_scene(cpi)
 
     def link_report(self, cpi: int, sinr_dl_measured: np.ndarray) -> list[Outgoing]:
         """The DL users' measured SINR (K_dl,) [linear] of a CPI: its dB per user."""
         with np.errstate(divide='ignore', invalid='ignore'):
             db = 10 * np.log10(np.asarray(sinr_dl_measured, float))
-        return [self._out(topics.VIZ_DL_SINR_DB, FLOAT64_ARRAY, st.float64_array(db, 'dl_user'), cpi)]
+        return self._out(topics.VIZ_DL_SINR_DB, FLOAT64_ARRAY, lambda: st.float64_array(db, 'dl_user'), cpi)
 
     # --- bookkeeping ------------------------------------------------------------------------
     def complete_through(self, n_cpis: int) -> bool:
@@ -155,17 +167,20 @@ class StandardFeed:
                 self.cpis.pop(min(self.cpis))
         return row
 
-    def _out(self, topic: str, msg_type: str, value: Mapping, cpi: int) -> Outgoing:
-        return self._count(topic, cpi, (topic, msg_type, st.encode(msg_type, value)))
+    def _out(self, topic: str, msg_type: str, value: Callable[[], Mapping], cpi: int) -> list[Outgoing]:
+        """[the message of ``value()``], or [] when nobody watches ``topic`` (counted either way)."""
+        self._count(topic, cpi)
+        return [(topic, msg_type, st.encode(msg_type, value()))] if self.watched(topic) else []
 
-    def _count(self, topic: str, cpi: int, item: Outgoing) -> Outgoing:
+    def _count(self, topic: str, cpi: int) -> None:
         self.shown[topic] = self.shown.get(topic, 0) + 1
         self.shown_cpis.setdefault(topic, set()).add(int(cpi))
-        return item
 
     def _images(self, db_topic: str, rgb_topic: str, cpi: int, power: np.ndarray, stamp_s: float) -> list[Outgoing]:
-        image_db, image_rgb = st.map_images(power, self.config.scenario, stamp_s)
-        return [self._out(db_topic, st.IMAGE_TYPE, image_db, cpi), self._out(rgb_topic, st.IMAGE_TYPE, image_rgb, cpi)]
+        sc = self.config.scenario
+        out = self._out(db_topic, st.IMAGE_TYPE, lambda: st.image_32fc1(st.map_db(power), stamp_s), cpi)
+        rgb = lambda: st.image_rgb8(st.marked_rgb(st.map_db(power), sc.true_index, sc.dummy_index), stamp_s)  # noqa: E731
+        return out + self._out(rgb_topic, st.IMAGE_TYPE, rgb, cpi)
 
     def _eve_position(self, index: int | None, cpi: int) -> np.ndarray | None:
         if index is None:
@@ -187,6 +202,12 @@ class StandardFeed:
         if design is None:
             return []  # its design is on its way (`design` sends the scene)
         row.scene_sent = True
+        for old in [k for k in self.cpis if k < cpi - 64]:
+            del self.cpis[old]
+        psi = self._out(topics.VIZ_PSI_E, FLOAT64, lambda: st.float64(design.psi_e), cpi)
+        self._count(topics.VIZ_SCENE, cpi)
+        if not self.watched(topics.VIZ_SCENE):
+            return psi
         sc = self.motion.config_at(self.config, cpi).scenario
         eve = self._eve_position(row.eve_index, cpi)
         frame = st.SceneFrame(
@@ -202,9 +223,4 @@ class StandardFeed:
             decisions=dict(row.outcomes),
         )
         fixed = (row.design_id, None if self.motion.static else cpi)  # what the part before Eve depends on
-        data = self._scenes.encode(frame, fixed)
-        scene = self._count(topics.VIZ_SCENE, cpi, (topics.VIZ_SCENE, st.MARKER_ARRAY_TYPE, data))
-        psi = self._out(topics.VIZ_PSI_E, FLOAT64, st.float64(design.psi_e), cpi)
-        for old in [k for k in self.cpis if k < cpi - 64]:
-            del self.cpis[old]
-        return [scene, psi]
+        return [(topics.VIZ_SCENE, st.MARKER_ARRAY_TYPE, self._scenes.encode(frame, fixed)), *psi]

@@ -246,3 +246,15 @@ def test_feed_moves_eve_and_the_target_with_the_scene():
     eve, target = by['eve', 0]['pose']['position'], by['target', 0]['pose']['position']
     assert [eve['x'], eve['y']] == pytest.approx([14.0, 2.0 * 4 * 0.5])
     assert [target['x'], target['y']] == pytest.approx([SC.target_m[0] + 4 * 0.5, SC.target_m[1]])
+
+
+def test_feed_builds_nothing_nobody_watches_and_counts_it():
+    """A topic without a subscriber gets nothing built (as the DD maps), and is not a CPI lost."""
+    watched = {'/maisac/viz/eve/paper/map_db', topics.VIZ_PSI_E}
+    feed = StandardFeed(CONFIG, ['paper'], _feed().motion, [14.0, 0.0, 0.0], watched=watched.__contains__)
+    tx, rx = _design_positions()
+    out = feed.design('d', tx, rx, 0.5, {'psi_eve': 2.0})
+    out += feed.bs_map(0, _power(), 0.1, 'd') + feed.link_report(0, np.array([1.0, 2.0]))
+    out += feed.eve_map('paper', 0, _power(1), 0.1, 0, 'd') + feed.detection('paper', 0, 'dummy')
+    assert sorted(t for t, _, _ in out) == sorted(watched)
+    assert feed.complete_through(1)
