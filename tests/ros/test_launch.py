@@ -114,7 +114,7 @@ def test_ctrl_c_stops_everything_within_5_s(tmp_path, ros_env):
     try:
         _wait_streaming(proc, run_dir)
         children = _children(proc.pid)
-        assert len(children) == 7, children  # optimizer bs_tx channel eve bs ue monitor
+        assert len(children) == 8, children  # optimizer bs_tx channel eve bs ue monitor viz
         # every node and its DDS threads run SCHED_BATCH (rosenv.prepare_node_process), and in
         # lockstep cpu_affinity: auto pins nothing
         for pid in children:
