@@ -18,9 +18,11 @@
 3. CPI latency in lockstep (fixed design, no optimisation): last pulse of CPI k sent (bs_tx's
    timing log) -> Eve's detection of CPI k received (the monitor), CLOCK_MONOTONIC.
 
-4. the viz node (issue 22: the standard topics): the default full-speed graph with the viz node and
-   without it (``--no-viz``), interleaved, ``--repeats`` rounds; pulses/s with / without (median
-   over median, and round by round), and the viz node's standard messages per CPI.
+4. the viz node (issue 22: the standard topics): the default full-speed graph with the viz node,
+   without it (``--no-viz``) and with it watched (the recorder records its topics: every message
+   is built; nobody watches in the other runs, and a message nobody subscribes to is not built),
+   interleaved, ``--repeats`` rounds; pulses/s with / without (median over median, and round by
+   round), and the CPU seconds of the node processes (each logs its own at exit).
 
 Targets (issue 4): graph >= 50 % of the raw typed figure in free mode (median over median); CPI
 latency median <= 5 ms. Issue 22: the graph with the viz node within 10 % of without it.
@@ -34,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -140,20 +143,27 @@ def graph_run(
     affinity: str | dict | None = None,
     tag: str = '',
     viz: bool | None = None,
+    record_viz: bool = False,
 ) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
     window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's), viz: the
-    viz node (None = the params file's: on)."""
+    viz node (None = the params file's: on); record_viz: the recorder records the viz node's
+    topics (someone watches them, so the viz node builds every message)."""
     from maisac_ros.graph.build import GraphOptions
     from maisac_ros.graph.supervisor import run_graph
 
     layout = 'map' if isinstance(affinity, dict) else affinity
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}_{viz}{tag}'.replace(' ', '')
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}_{viz}_{record_viz}{tag}'.replace(' ', '')
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
     run.mkdir(parents=True, exist_ok=True)
+    from maisac_ros.graph.description import known_topics
+    from maisac_ros.graph.topics import VIZ_PREFIX
+
+    viz_topics = [t for t in known_topics(['paper']) if t.startswith(VIZ_PREFIX + '/') and '/paper_direct/' not in t]
     opts = GraphOptions(
+        record=run / 'viz.mcap' if record_viz else None,
         n_cpis=n_cpis,
         timing=timing,
         rate_factor=rate,
@@ -165,6 +175,7 @@ def graph_run(
             'optimizer': {'design_file': str(design), 'reoptimize': False},
             'bs_tx': {'timing_log': str(timing_log), **({} if window is None else {'max_cpis_in_flight': window})},
             'monitor': {'timeout_s': 3.0, 'summary_period_s': 0.0},
+            **({'recorder': {'topics': viz_topics, 'ready_topics': viz_topics}} if record_viz else {}),
         },
     )
     with open(run / 'launcher.txt', 'w') as out:
@@ -179,7 +190,18 @@ def graph_run(
         'arrivals': arrivals,
         'summary': s,
         'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()},
+        'cpu_s': node_cpu_seconds(run / 'logs'),
     }
+
+
+def node_cpu_seconds(logs: Path) -> dict[str, float]:
+    """{node: CPU seconds of its process} from the line each node logs at exit (start-up included)."""
+    out = {}
+    for log in sorted(logs.glob('*.log')):
+        found = re.findall(r'exiting \((?:done|signal)\); CPU time ([0-9.]+) s', log.read_text(errors='replace'))
+        if found:
+            out[log.stem] = float(found[-1])
+    return out
 
 
 def throughput(r: dict, L: int) -> dict:
@@ -194,6 +216,7 @@ def throughput(r: dict, L: int) -> dict:
         'eve_complete_cpis': len(complete),
         'end_to_end': len(complete) * L / t_end if complete else 0.0,
         'lost': r['lost'],
+        'cpu_s': r.get('cpu_s', {}),
     }
 
 
@@ -235,13 +258,18 @@ def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
 def viz_part(free_run, repeats: int) -> dict:
     """4.: the default full-speed graph with and without the viz node, interleaved."""
     print(f'\n4. the viz node (standard topics): full speed with and without it, interleaved, {repeats} rounds')
-    runs: dict[str, list[dict]] = {'on': [], 'off': []}
+    runs: dict[str, list[dict]] = {'on': [], 'off': [], 'watched': []}
+    arms = [('on', True, False), ('off', False, False), ('watched', True, True)]
     for i in range(repeats):
-        for key, viz in (('on', True), ('off', False)) if i % 2 == 0 else (('off', False), ('on', True)):
-            runs[key].append(free_run(f'viz {key}', 0.0, None, None, f' (run {i + 1})', viz))
+        for key, viz, record_viz in arms[i % 3 :] + arms[: i % 3]:
+            runs[key].append(free_run(f'viz {key}', 0.0, None, None, f' (run {i + 1})', viz, record_viz))
     med = {key: float(np.median([r['end_to_end'] for r in rs])) for key, rs in runs.items()}
     per_round = [on['end_to_end'] / off['end_to_end'] for on, off in zip(runs['on'], runs['off'], strict=True)]
+    cpu = {key: float(np.median([sum(r['cpu_s'].values()) for r in rs])) for key, rs in runs.items()}
+    viz_cpu = float(np.median([r['cpu_s'].get('viz', np.nan) for r in runs['on']]))
     out = {
+        'cpu_s': cpu,
+        'viz_cpu_s': viz_cpu,
         'runs': runs,
         'on': med['on'],
         'off': med['off'],
@@ -252,6 +280,18 @@ def viz_part(free_run, repeats: int) -> dict:
     print(
         f'   medians: with the viz node {med["on"]:.0f} pulses/s, without {med["off"]:.0f} pulses/s: '
         f'{100 * out["ratio"]:.0f} % (round by round ' + ', '.join(f'{100 * r:.0f} %' for r in per_round) + ')'
+    )
+    watched_viz = float(np.median([r['cpu_s'].get('viz', np.nan) for r in runs['watched']]))
+    watched_rec = float(np.median([r['cpu_s'].get('recorder', np.nan) for r in runs['watched']]))
+    out.update(watched=med['watched'], watched_viz_cpu_s=watched_viz, watched_recorder_cpu_s=watched_rec)
+    print(
+        f'   CPU seconds of all node processes per run (start-up included), medians: with {cpu["on"]:.1f} s '
+        f'(the viz node {viz_cpu:.1f} s), without {cpu["off"]:.1f} s: {100 * cpu["on"] / cpu["off"]:.0f} %'
+    )
+    print(
+        f'   watched (the recorder records the viz topics, so every message is built): {med["watched"]:.0f} '
+        f'pulses/s = {100 * med["watched"] / med["off"]:.0f} % of without; the viz node {watched_viz:.1f} s CPU, '
+        f'the recorder {watched_rec:.1f} s, all nodes {cpu["watched"]:.1f} s'
     )
     return out
 
@@ -314,9 +354,16 @@ def main() -> int:
         save_design(design, initial_design(config, 0.2, 42))  # feasible B1: no optimisation in the loop
 
         def free_run(
-            label: str, rate: float, window: int | None, affinity: str | None, tag: str = '', viz: bool | None = None
+            label: str,
+            rate: float,
+            window: int | None,
+            affinity: str | None,
+            tag: str = '',
+            viz: bool | None = None,
+            record_viz: bool = False,
         ) -> dict:
-            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag, viz), L)
+            r = graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag, viz, record_viz)
+            t = throughput(r, L)
             print(
                 f'   {label + tag:<26} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
                 f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
