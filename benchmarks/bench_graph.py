@@ -181,7 +181,8 @@ def graph_run(
     with open(run / 'launcher.txt', 'w') as out:
         code = run_graph(opts, run / 'logs', timeout_s=600, out=out)
     if code != 0:
-        raise RuntimeError(f'graph run {tag} failed ({code}); see {run}')
+        tail = (run / 'launcher.txt').read_text(errors='replace').strip().splitlines()[-6:]
+        raise RuntimeError(f'graph run {tag} failed ({code}); see {run}:\n' + '\n'.join(tail))
     sends = {r['cpi']: r for r in map(json.loads, timing_log.read_text().splitlines())}
     s = json.loads(summary.read_text())
     arrivals = {r['cpi']: r['eve']['paper'] for r in s['per_cpi'] if 'paper' in r['eve']}
@@ -262,9 +263,13 @@ def viz_part(free_run, repeats: int) -> dict:
     arms = [('on', True, False), ('off', False, False), ('watched', True, True)]
     for i in range(repeats):
         for key, viz, record_viz in arms[i % 3 :] + arms[: i % 3]:
-            runs[key].append(free_run(f'viz {key}', 0.0, None, None, f' (run {i + 1})', viz, record_viz))
+            try:
+                runs[key].append(free_run(f'viz {key}', 0.0, None, None, f' (run {i + 1})', viz, record_viz))
+            except RuntimeError as err:  # said, and left out of the medians
+                print(f'   viz {key} (run {i + 1}) FAILED: {err}')
+    n = min(len(runs['on']), len(runs['off']))
     med = {key: float(np.median([r['end_to_end'] for r in rs])) for key, rs in runs.items()}
-    per_round = [on['end_to_end'] / off['end_to_end'] for on, off in zip(runs['on'], runs['off'], strict=True)]
+    per_round = [on['end_to_end'] / off['end_to_end'] for on, off in zip(runs['on'][:n], runs['off'][:n], strict=True)]
     cpu = {key: float(np.median([sum(r['cpu_s'].values()) for r in rs])) for key, rs in runs.items()}
     viz_cpu = float(np.median([r['cpu_s'].get('viz', np.nan) for r in runs['on']]))
     out = {

@@ -26,26 +26,26 @@ def test_a_part_keeps_the_whole_graphs_wiring(tmp_path):
     same = {'detectors': DETECTORS, 'record': bag, 'n_cpis': 5, 'seed': 3, 'run_id': 'split-1'}
     whole_specs, whole = build_graph(GraphOptions(**same))
     tx_specs, tx = build_graph(GraphOptions(**same, nodes=['recorder', 'bs_tx', 'optimizer']))
-    rx_specs, rx = build_graph(GraphOptions(**same, nodes=[*CONSUMERS, 'monitor']))
+    rx_specs, rx = build_graph(GraphOptions(**same, nodes=[*CONSUMERS, 'monitor', 'viz']))
     assert tx['/**']['ros__parameters']['run_id'] == rx['/**']['ros__parameters']['run_id'] == 'split-1'
     # the graph's start order, whatever order --nodes gave
     assert [s.name for s in tx_specs] == ['optimizer', 'bs_tx', 'recorder']
-    assert [s.name for s in rx_specs] == [*CONSUMERS, 'monitor']
+    assert [s.name for s in rx_specs] == [*CONSUMERS, 'monitor', 'viz']
     # each part's params file: the shared block and its own nodes' sections, as in the whole graph
     assert list(tx) == ['/**', 'optimizer', 'bs_tx', 'recorder']
-    assert list(rx) == ['/**', *CONSUMERS, 'monitor']
+    assert list(rx) == ['/**', *CONSUMERS, 'monitor', 'viz']
     for part in (tx, rx):
         for name, section in part.items():
             assert section == whole[name], name
     # bs_tx waits for the consumers and ready nodes of the other part; the recorder for its publishers
     bs_tx = tx['bs_tx']['ros__parameters']
     assert bs_tx['consumers'] == CONSUMERS
-    assert bs_tx['ready_nodes'] == [*CONSUMERS, 'monitor', 'recorder']
+    assert bs_tx['ready_nodes'] == [*CONSUMERS, 'monitor', 'viz', 'recorder']
     pubs = dict(e.split('=') for e in tx['recorder']['ros__parameters']['ready_publishers'])
     assert pubs['/maisac/obs/eve'] == 'channel' and pubs['/maisac/eve/ca_cfar/detection'] == 'eve_ca_cfar'
     # what ends each part: bs_tx on one side, the monitor on the other
     assert [s.name for s in tx_specs if s.completes] == ['bs_tx']
-    assert [s.name for s in rx_specs if s.completes] == ['monitor']
+    assert [s.name for s in rx_specs if s.completes] == ['monitor', 'viz']
     assert {s.name for s in whole_specs} == {s.name for s in tx_specs} | {s.name for s in rx_specs}
 
 
