@@ -10,15 +10,22 @@
    flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer) and
    the default ``cpu_affinity: auto``, the same without CPU pinning, at full speed without flow
    control (a flood, for information: consumers lose pulses), and paced at each
-   ``--rates`` factor (x real time, 1 = 10k pulses/s). End-to-end pulses/s = pulses of the CPIs
+   ``--rates`` factor (x real time, 1 = 10k pulses/s). Every graph run has the viz node (the
+   graph's default) but those of part 4. End-to-end pulses/s = pulses of the CPIs
    Eve detected complete / (last Eve detection - first pulse sent). Lost pulses are what the
    consumers report (CpiStatus). The default full-speed run is repeated ``--repeats`` times,
    interleaved with the raw runs; its median (runs without loss only) is the graph's figure.
 3. CPI latency in lockstep (fixed design, no optimisation): last pulse of CPI k sent (bs_tx's
    timing log) -> Eve's detection of CPI k received (the monitor), CLOCK_MONOTONIC.
 
+4. the viz node (issue 22: the standard topics): the default full-speed graph with the viz node,
+   without it (``--no-viz``) and with it watched (the recorder records its topics: every message
+   is built; nobody watches in the other runs, and a message nobody subscribes to is not built),
+   interleaved, ``--repeats`` rounds; pulses/s with / without (median over median, and round by
+   round), and the CPU seconds of the node processes (each logs its own at exit).
+
 Targets (issue 4): graph >= 50 % of the raw typed figure in free mode (median over median); CPI
-latency median <= 5 ms.
+latency median <= 5 ms. Issue 22: the graph with the viz node within 10 % of without it.
 Node processes run SCHED_BATCH (``MAISAC_SCHED_POLICY=other`` measures the normal policy).
 Run: .venv/bin/python benchmarks/bench_graph.py [--repeats 5] [--raw-messages 30000] [--free-cpis 1000]
      [--rates 0.1 0.3] [--latency-cpis 300] [--json out/bench_graph.json]
@@ -29,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import subprocess
 import sys
 import tempfile
@@ -134,35 +142,47 @@ def graph_run(
     window: int | None = None,
     affinity: str | dict | None = None,
     tag: str = '',
+    viz: bool | None = None,
+    record_viz: bool = False,
 ) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
-    window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's)."""
+    window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's), viz: the
+    viz node (None = the params file's: on); record_viz: the recorder records the viz node's
+    topics (someone watches them, so the viz node builds every message)."""
     from maisac_ros.graph.build import GraphOptions
     from maisac_ros.graph.supervisor import run_graph
 
     layout = 'map' if isinstance(affinity, dict) else affinity
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}{tag}'.replace(' ', '')
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}_{viz}_{record_viz}{tag}'.replace(' ', '')
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
     run.mkdir(parents=True, exist_ok=True)
+    from maisac_ros.graph.description import known_topics
+    from maisac_ros.graph.topics import VIZ_PREFIX
+
+    viz_topics = [t for t in known_topics(['paper']) if t.startswith(VIZ_PREFIX + '/') and '/paper_direct/' not in t]
     opts = GraphOptions(
+        record=run / 'viz.mcap' if record_viz else None,
         n_cpis=n_cpis,
         timing=timing,
         rate_factor=rate,
         detectors=['paper'],
         summary_file=summary,
         cpu_affinity=affinity,
+        viz=viz,
         set_params={
             'optimizer': {'design_file': str(design), 'reoptimize': False},
             'bs_tx': {'timing_log': str(timing_log), **({} if window is None else {'max_cpis_in_flight': window})},
             'monitor': {'timeout_s': 3.0, 'summary_period_s': 0.0},
+            **({'recorder': {'topics': viz_topics, 'ready_topics': viz_topics}} if record_viz else {}),
         },
     )
     with open(run / 'launcher.txt', 'w') as out:
         code = run_graph(opts, run / 'logs', timeout_s=600, out=out)
     if code != 0:
-        raise RuntimeError(f'graph run {tag} failed ({code}); see {run}')
+        tail = (run / 'launcher.txt').read_text(errors='replace').strip().splitlines()[-6:]
+        raise RuntimeError(f'graph run {tag} failed ({code}); see {run}:\n' + '\n'.join(tail))
     sends = {r['cpi']: r for r in map(json.loads, timing_log.read_text().splitlines())}
     s = json.loads(summary.read_text())
     arrivals = {r['cpi']: r['eve']['paper'] for r in s['per_cpi'] if 'paper' in r['eve']}
@@ -171,7 +191,18 @@ def graph_run(
         'arrivals': arrivals,
         'summary': s,
         'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()},
+        'cpu_s': node_cpu_seconds(run / 'logs'),
     }
+
+
+def node_cpu_seconds(logs: Path) -> dict[str, float]:
+    """{node: CPU seconds of its process} from the line each node logs at exit (start-up included)."""
+    out = {}
+    for log in sorted(logs.glob('*.log')):
+        found = re.findall(r'exiting \((?:done|signal)\); CPU time ([0-9.]+) s', log.read_text(errors='replace'))
+        if found:
+            out[log.stem] = float(found[-1])
+    return out
 
 
 def throughput(r: dict, L: int) -> dict:
@@ -186,6 +217,7 @@ def throughput(r: dict, L: int) -> dict:
         'eve_complete_cpis': len(complete),
         'end_to_end': len(complete) * L / t_end if complete else 0.0,
         'lost': r['lost'],
+        'cpu_s': r.get('cpu_s', {}),
     }
 
 
@@ -224,6 +256,51 @@ def latency(work: Path, design: Path, n_cpis: int, L: int) -> dict:
     return {**out['default'], 'pinned': out['pinned']}
 
 
+def viz_part(free_run, repeats: int) -> dict:
+    """4.: the default full-speed graph with and without the viz node, interleaved."""
+    print(f'\n4. the viz node (standard topics): full speed with and without it, interleaved, {repeats} rounds')
+    runs: dict[str, list[dict]] = {'on': [], 'off': [], 'watched': []}
+    arms = [('on', True, False), ('off', False, False), ('watched', True, True)]
+    for i in range(repeats):
+        for key, viz, record_viz in arms[i % 3 :] + arms[: i % 3]:
+            try:
+                runs[key].append(free_run(f'viz {key}', 0.0, None, None, f' (run {i + 1})', viz, record_viz))
+            except RuntimeError as err:  # said, and left out of the medians
+                print(f'   viz {key} (run {i + 1}) FAILED: {err}')
+    n = min(len(runs['on']), len(runs['off']))
+    med = {key: float(np.median([r['end_to_end'] for r in rs])) for key, rs in runs.items()}
+    per_round = [on['end_to_end'] / off['end_to_end'] for on, off in zip(runs['on'][:n], runs['off'][:n], strict=True)]
+    cpu = {key: float(np.median([sum(r['cpu_s'].values()) for r in rs])) for key, rs in runs.items()}
+    viz_cpu = float(np.median([r['cpu_s'].get('viz', np.nan) for r in runs['on']]))
+    out = {
+        'cpu_s': cpu,
+        'viz_cpu_s': viz_cpu,
+        'runs': runs,
+        'on': med['on'],
+        'off': med['off'],
+        'ratio': med['on'] / med['off'],
+        'round_ratios': per_round,
+        'lossless': all(not any(r['lost'].values()) for rs in runs.values() for r in rs),
+    }
+    print(
+        f'   medians: with the viz node {med["on"]:.0f} pulses/s, without {med["off"]:.0f} pulses/s: '
+        f'{100 * out["ratio"]:.0f} % (round by round ' + ', '.join(f'{100 * r:.0f} %' for r in per_round) + ')'
+    )
+    watched_viz = float(np.median([r['cpu_s'].get('viz', np.nan) for r in runs['watched']]))
+    watched_rec = float(np.median([r['cpu_s'].get('recorder', np.nan) for r in runs['watched']]))
+    out.update(watched=med['watched'], watched_viz_cpu_s=watched_viz, watched_recorder_cpu_s=watched_rec)
+    print(
+        f'   CPU seconds of all node processes per run (start-up included), medians: with {cpu["on"]:.1f} s '
+        f'(the viz node {viz_cpu:.1f} s), without {cpu["off"]:.1f} s: {100 * cpu["on"] / cpu["off"]:.0f} %'
+    )
+    print(
+        f'   watched (the recorder records the viz topics, so every message is built): {med["watched"]:.0f} '
+        f'pulses/s = {100 * med["watched"] / med["off"]:.0f} % of without; the viz node {watched_viz:.1f} s CPU, '
+        f'the recorder {watched_rec:.1f} s, all nodes {cpu["watched"]:.1f} s'
+    )
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--repeats', type=int, default=5, help='raw runs and default full-speed graph runs (medians)')
@@ -240,9 +317,9 @@ def main() -> int:
     ap.add_argument(
         '--parts',
         nargs='+',
-        choices=('raw', 'free', 'latency'),
-        default=['raw', 'free', 'latency'],
-        help='run only these parts (the targets need all three)',
+        choices=('raw', 'free', 'latency', 'viz'),
+        default=['raw', 'free', 'latency', 'viz'],
+        help='run only these parts (the targets need all four)',
     )
     ap.add_argument('--json', default=str(ROOT / 'out' / 'bench_graph.json'))
     args = ap.parse_args()
@@ -281,8 +358,17 @@ def main() -> int:
         design = work / 'design.npz'
         save_design(design, initial_design(config, 0.2, 42))  # feasible B1: no optimisation in the loop
 
-        def free_run(label: str, rate: float, window: int | None, affinity: str | None, tag: str = '') -> dict:
-            t = throughput(graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag), L)
+        def free_run(
+            label: str,
+            rate: float,
+            window: int | None,
+            affinity: str | None,
+            tag: str = '',
+            viz: bool | None = None,
+            record_viz: bool = False,
+        ) -> dict:
+            r = graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag, viz, record_viz)
+            t = throughput(r, L)
             print(
                 f'   {label + tag:<26} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
                 f'pulses/s ({t["eve_complete_cpis"]}/{t["cpis_sent"]} CPIs complete at Eve); lost per consumer '
@@ -340,7 +426,10 @@ def main() -> int:
             lm = latency(work, design, args.latency_cpis, L)
             results['latency_ms'] = lm
 
-    if set(args.parts) != {'raw', 'free', 'latency'}:
+        if 'viz' in args.parts:
+            results['viz'] = viz_part(free_run, args.repeats)
+
+    if set(args.parts) != {'raw', 'free', 'latency', 'viz'}:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=1))
         print(f'\nwrote {args.json} (partial run: no targets)')
@@ -349,7 +438,10 @@ def main() -> int:
     ratio = graph / raw['typed']['rate']
     typed_runs = [r['rate'] for r in raw['typed']['runs']]
     graph_runs = [r['end_to_end'] for r in free['full speed']['runs']]
+    vz = results['viz']
     results['targets'] = {
+        'viz_on_over_off': vz['ratio'],
+        'viz_within_10pct': vz['ratio'] >= 0.9,
         'graph_over_raw_typed': ratio,
         'graph_over_raw_bytes': graph / raw['bytes']['rate'],
         'graph_full_speed_median': graph,
@@ -368,6 +460,10 @@ def main() -> int:
     )
     print(
         f'   CPI latency median <= 5 ms: {lm["median"]:.2f} ms -> {"PASS" if tg["latency_median_le_5ms"] else "FAIL"}'
+    )
+    print(
+        f'   viz node on within 10 % of off: {100 * vz["ratio"]:.0f} % -> '
+        + ('PASS' if tg['viz_within_10pct'] else 'FAIL')
     )
     Path(args.json).parent.mkdir(parents=True, exist_ok=True)
     Path(args.json).write_text(json.dumps(results, indent=1))
