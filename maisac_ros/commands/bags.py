@@ -1,6 +1,8 @@
 """`maisac replay | view | league | recover`: work with recorded MCAP bags.
 
-* ``replay BAG``  republish a bag (the `player` node, in this process) at a rate factor.
+* ``replay BAG``  republish a bag (the `player` node, in this process) at a rate factor;
+  ``--foxglove [PORT]`` serves what it plays to Foxglove (the `foxglove_bridge` node, a process
+  of its own, started first and stopped after the last message).
 * ``view BAG -o run.rrd``  the rerun view of a bag (offline, no ROS), optionally spawned/served.
 * ``league BAG``  every registered Eve detector on the bag's Eve observations: P(true),
   P(dummy), P(other), P(none) per detector -> table, JSON, CSV and a bar chart PNG.
@@ -15,6 +17,7 @@ import time
 from pathlib import Path
 
 from maisac_ros.commands.options import (
+    add_foxglove_option,
     check_output_dir,
     config_from_args,
     existing_bag,
@@ -73,6 +76,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         '0 = play at once (default 10)',
     )
     p.add_argument('--recover', action='store_true', help='the bag is unfinalised (killed recorder)')
+    add_foxglove_option(p)
     p.set_defaults(func=cmd_replay, starts_ros=True)
 
     p = sub.add_parser('view', help='rerun view of a bag: DD maps, antennas, decisions, SINRs')
@@ -157,6 +161,19 @@ def cmd_replay(args: argparse.Namespace) -> int:
     def strings(values: list[str]) -> list[str]:
         return list(values) or ['']
 
+    bridge = None
+    wait_for = list(args.wait_for)
+    if args.foxglove is not None:
+        from maisac_ros.viz.foxglove import check_port_free
+
+        check_port_free(args.foxglove)
+        bridge = start_foxglove_bridge(args.foxglove)
+        if not wait_for and not args.recover:  # every played topic reaches the bridge from its first message
+            from maisac_ros.nodes.player import select_topics
+            from maisac_ros.storage.reader import bag_topics
+
+            wait_for = [remaps.get(t, t) for t in select_topics(sorted(bag_topics(bag)), args.topics, args.exclude)]
+
     overrides = [
         Parameter('bag', value=str(bag)),
         Parameter('rate', value=float(args.rate)),
@@ -164,7 +181,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         Parameter('exclude', value=strings(args.exclude)),
         Parameter('remap', value=strings(args.remap)),
         Parameter('loop', value=bool(args.loop)),
-        Parameter('wait_for', value=strings(args.wait_for)),
+        Parameter('wait_for', value=strings(wait_for)),
         Parameter('min_subscribers', value=int(args.min_subscribers)),
         Parameter('ready_nodes', value=strings(args.ready_nodes)),
         Parameter('wait_timeout_s', value=float(args.wait_timeout)),
@@ -180,8 +197,61 @@ def cmd_replay(args: argparse.Namespace) -> int:
             node.destroy_node()
     except ExternalShutdownException:
         return 130
+    finally:
+        if bridge is not None:
+            stop_foxglove_bridge(bridge)
     print(f'replayed {sum(counts.values())} messages on {len(counts)} topics from {shown(bag)}')
     return 0
+
+
+def start_foxglove_bridge(port: int, timeout_s: float = 60.0):
+    """The foxglove_bridge node as a process of its own (its server in its own GIL), once it says
+    it serves: it has subscribed every known topic by then. MaisacInputError with its last line
+    if it exits first (its port taken meanwhile: exit 2) or says nothing within ``timeout_s``."""
+    import subprocess
+    import sys
+    import tempfile
+
+    log = tempfile.TemporaryFile(mode='w+')  # its log lines (a pipe nobody reads could fill and block it)
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'maisac_ros.nodes.foxglove_bridge', '--ros-args', '-p', f'port:={port}'],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    deadline = time.monotonic() + timeout_s
+    while True:  # until it says it serves (after it has subscribed), exits, or the time is up
+        log.seek(0)
+        lines = [line for line in log.read().splitlines() if line.strip()]
+        if any(']: serving ' in line for line in lines):
+            break
+        if proc.poll() is not None or time.monotonic() > deadline:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            raise MaisacInputError(
+                '--foxglove',
+                f'a port the bridge can serve on (it exited {proc.returncode})',
+                lines[-1] if lines else '',
+            )
+        time.sleep(0.1)
+    print(f'serving the replay to Foxglove at ws://127.0.0.1:{port}', flush=True)
+    return proc
+
+
+def stop_foxglove_bridge(proc, timeout_s: float = 5.0) -> None:
+    """SIGINT (the node stops its server and exits 0), SIGKILL if it has not within ``timeout_s``."""
+    import signal
+    import subprocess
+
+    time.sleep(0.5)  # the last messages played reach the bridge's callbacks
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 # --- view -------------------------------------------------------------------------------------

@@ -39,6 +39,7 @@ import numpy as np
 import yaml
 
 from maisac_ros.commands.options import (
+    add_foxglove_option,
     existing_file,
     key_value,
     non_negative_float,
@@ -124,6 +125,7 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
     g.add_argument(
         '--record', type=output_file('.mcap'), metavar='OUT.mcap', help='also record the topics (recorder node)'
     )
+    add_foxglove_option(g)
     g.add_argument('--output', type=output_dir, metavar='DIR', help='run directory: params.yaml and one log per node')
     g.add_argument('--timeout', type=positive_float, metavar='S', help='stop (status 1) if the run takes longer')
     g.add_argument(
@@ -234,6 +236,7 @@ def graph_options(
         summary_file=summary_file,
         set_params=set_params,
         record=args.record,
+        foxglove=args.foxglove,
         config_file=str(args.config) if args.config else None,
         config_overrides=yaml.safe_dump(overrides, default_flow_style=True).strip() if overrides else None,
     )
@@ -269,6 +272,11 @@ def checked_graph(
     if args.rate_factor is not None and common.get('timing', 'lockstep') != 'free':
         raise MaisacInputError('--rate-factor', 'given with --timing free (lockstep paces itself)', args.rate_factor)
     values = check_graph(specs, params, config, typed)
+    bridge = values.get('foxglove_bridge')
+    if bridge is not None:  # the port free before anything starts (the node says so too, later)
+        from maisac_ros.viz.foxglove import check_port_free
+
+        check_port_free(bridge.port, bridge.host, '--foxglove' if args.foxglove is not None else 'foxglove_bridge.port')
     opt = values.get(DESIGNER)
     if opt is not None:
         _check_first_design(args, opt, params[DESIGNER][ROS_PARAMS], config)
@@ -366,6 +374,9 @@ def cmd_launch(args: argparse.Namespace) -> int:
     )
     if DESIGNER in params:
         launcher.message(f'first design: {first_design_text(params)}')
+    bridge = params.get('foxglove_bridge', {}).get(ROS_PARAMS)
+    if bridge is not None:
+        launcher.message(foxglove_text(bridge))
     if peers:
         launcher.message(f'DDS discovery: loopback and the peers {", ".join(peers)} only (no multicast)')
     if args.nodes is not None:
@@ -378,6 +389,15 @@ def cmd_launch(args: argparse.Namespace) -> int:
     if code == 0:
         launcher.message('run complete')
     return code
+
+
+def foxglove_text(bridge: dict) -> str:
+    """Where the Foxglove bridge serves the run and how to look at it."""
+    from maisac_ros.paths import shown as shown_path
+    from maisac_ros.viz.foxglove import DEFAULT_HOST, DEFAULT_PORT, layout_path
+
+    host, port = bridge.get('host', DEFAULT_HOST), bridge.get('port', DEFAULT_PORT)
+    return f'Foxglove: ws://{host}:{port} (Open connection -> Foxglove WebSocket; layout {shown_path(layout_path())})'
 
 
 def part_notes(specs: Sequence[ProcessSpec], run_id: str, given_run_id: bool) -> list[str]:

@@ -54,6 +54,7 @@ __all__ = [
     'rho_value',
     'seed_int',
     'shown',
+    'tcp_port',
     'yaml_value',
 ]
 
@@ -143,6 +144,7 @@ def choice(*options: str) -> Callable[[str], str]:
 positive_int = integer(1)
 non_negative_int = integer(0)
 seed_int = integer(0, SEED_MAX)
+tcp_port = integer(1, 65535)
 positive_float = number(0.0, lo_open=True)
 non_negative_float = number(0.0)
 #: The area ratio A_r / A_t (`maisac_ros.model.geometry.regions_for`).
@@ -363,3 +365,18 @@ def config_from_args(args: argparse.Namespace) -> Config:
 def warn(command: str, text: str) -> None:
     """One ``maisac CMD: warning: ...`` line on stderr (the run goes on)."""
     print(f'maisac {command}: warning: {text}', file=sys.stderr)
+
+
+def add_foxglove_option(p: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--foxglove [PORT]``: serve the topics to Foxglove (the foxglove_bridge node) on 127.0.0.1."""
+    from maisac_ros.viz.foxglove import DEFAULT_PORT
+
+    p.add_argument(
+        '--foxglove',
+        nargs='?',
+        const=DEFAULT_PORT,
+        type=tcp_port,
+        metavar='PORT',
+        help=f'serve every topic over the Foxglove WebSocket protocol on 127.0.0.1:PORT (default {DEFAULT_PORT}; '
+        'open it in Foxglove with config/foxglove/maisac_layout.json)',
+    )

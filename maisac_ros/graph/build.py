@@ -15,7 +15,7 @@ file); running them is `maisac_ros.graph.supervisor`.
 * pins processes to CPUs for ``maisac_launch.cpu_affinity`` (`plan_cpu_affinity`).
 
 Other processes join through ``extra`` specs (e.g. a player in the tests); ``--record`` adds the
-recorder (`recorder_spec`).
+recorder (`recorder_spec`), ``--foxglove`` the Foxglove bridge (`foxglove_spec`).
 
 A graph split over hosts (``maisac launch --nodes``, docs/multihost.md): every host builds the
 whole graph from the same settings, so the pacer's ``consumers`` / ``ready_nodes``, the recorder's
@@ -58,6 +58,7 @@ __all__ = [
     'ProcessSpec',
     'build_graph',
     'default_params_path',
+    'foxglove_spec',
     'graph_config',
     'graph_publishers',
     'graph_subscribers',
@@ -156,6 +157,8 @@ class GraphOptions:
     #: DDS static peers of this host's processes (checked: `environment.parse_static_peers`);
     #: empty = loopback only
     peers: list[str] = field(default_factory=list)
+    #: serve the graph's topics to Foxglove on this port (`foxglove_spec`); None = no bridge
+    foxglove: int | None = None
 
 
 def plan_cpu_affinity(
@@ -209,6 +212,13 @@ def recorder_spec(path: Path) -> ProcessSpec:
     return ProcessSpec(
         node.instance(), node.name, params={'output_file': str(path)}, ready=node.ready, finalises=node.finalises
     )
+
+
+def foxglove_spec(port: int) -> ProcessSpec:
+    """The Foxglove bridge (``maisac launch --foxglove PORT``): a tool node beside the graph, not
+    waited for (a live view never holds the emulator back), serving on 127.0.0.1:``port``."""
+    node = node_spec('foxglove_bridge')
+    return ProcessSpec(node.instance(), node.name, params={'port': int(port)})
 
 
 def _params_of(spec: ProcessSpec, params: dict | None) -> dict:
@@ -369,6 +379,8 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
             specs.append(ProcessSpec(node.instance(), node.name, ready=node.ready, completes=node.completes))
     if options.record is not None:
         specs.append(recorder_spec(Path(options.record)))
+    if options.foxglove is not None:
+        specs.append(foxglove_spec(options.foxglove))
     specs += list(extra)
     names = [s.name for s in specs]
     if len(set(names)) != len(names):

@@ -7,8 +7,8 @@ and parameters `maisac launch` starts (`maisac_ros.graph.build.build_graph`), th
 subscribers each node's writers wait for (`graph.build.graph_publishers`,
 `graph.build.graph_subscribers`), the type and QoS every publisher and subscription of a node
 gets (``self.publisher(topic)``, ``self.subscription(topic, ...)``: `maisac_ros.ros.node`), the
-node the stall watch names (`maisac_ros.graph.watch`), and the topics the recorder, the player
-and the rerun view know (`known_topics`). Pure Python (no rclpy): `setup.py` imports it.
+node the stall watch names (`maisac_ros.graph.watch`), and the topics the recorder, the player,
+the rerun view and the Foxglove bridge know (`known_topics`). Pure Python (no rclpy): `setup.py` imports it.
 
 Topic names are the constants of `maisac_ros.graph.topics`; an Eve detector's outputs live under
 ``/maisac/eve/<detector>/`` (`EVE_OUTPUTS`, one set per detector node). The QoS profiles are
@@ -284,11 +284,13 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
     ),
 )
 
-#: Nodes beside the graph: they record, replay or show it.
+#: Nodes beside the graph: they record, replay or show it (``foxglove_bridge``: every known topic
+#: over the Foxglove WebSocket protocol, ``maisac launch --foxglove``).
 TOOL_NODES: tuple[NodeSpec, ...] = (
     NodeSpec('recorder', 'tool', publishes=(topics.READY,), ready=True, records=True, finalises=True),
     NodeSpec('player', 'tool'),
     NodeSpec('rerun_viz', 'tool'),
+    NodeSpec('foxglove_bridge', 'tool'),
 )
 
 NODES: tuple[NodeSpec, ...] = GRAPH_NODES + TOOL_NODES
