@@ -12,6 +12,7 @@ tests/ros/test_launch_relative_paths.py.)
 from __future__ import annotations
 
 import re
+import socket
 import subprocess
 from pathlib import Path
 
@@ -140,6 +141,10 @@ BAD_LAUNCH = [
     ([], ['--timeout', '0'], ['--timeout', '> 0']),
     ([], ['--timeout', '-5'], ['--timeout']),
     ([], ['--bogus'], ['unrecognized arguments: --bogus']),
+    ([], ['--foxglove', '0'], ['--foxglove', '[1, 65535]']),
+    ([], ['--foxglove', 'x'], ['--foxglove', "'x'"]),
+    ([], ['--foxglove', '-p', 'foxglove_bridge.port=70000'], ['foxglove_bridge.port', '70000']),
+    ([], ['--foxglove', '-p', 'foxglove_bridge.nope=1'], ['foxglove_bridge: unknown parameter nope']),
 ]
 
 
@@ -244,3 +249,20 @@ def test_launch_refuses_bad_nodes_peers_and_run_id_before_anything_starts(tmp_pa
     assert err.count('\n') == 1 and err.startswith('maisac launch: error: ') and 'Traceback' not in err
     assert needle in err, err
     assert not run_dir.exists()  # nothing written, so nothing started (the launcher makes it first)
+
+
+def test_launch_and_replay_refuse_a_foxglove_port_in_use(tmp_path, capsys, files):
+    """A port something listens on (here a plain socket; a second --foxglove in
+    tests/ros/test_foxglove.py): one line naming --foxglove and the port, before anything starts."""
+    run_dir = tmp_path / 'run'
+    bag = Path(__file__).resolve().parents[1] / 'data' / 'bag_before_run_id.mcap'
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen(1)
+        port = taken.getsockname()[1]
+        argv = ['launch', *FAST, '--foxglove', str(port), '--output', str(run_dir), '--quiet']
+        line = assert_one_line_error(_in_process(capsys, argv), '--foxglove', f'port {port} is in use')
+        assert line.startswith('maisac launch: error: --foxglove: '), line
+        assert not list(run_dir.glob('*.log')), 'a node was started'
+        line = assert_one_line_error(_in_process(capsys, ['replay', str(bag), '--foxglove', str(port)]))
+        assert line.startswith('maisac replay: error: --foxglove: ') and f'port {port} is in use' in line, line
