@@ -1,1 +1,2 @@
-"""Pictures: static matplotlib figures (`figures`, `curves`), rerun recordings (`rerun`) and the Foxglove live view's channels and layout (`foxglove`)."""
+"""Pictures: static matplotlib figures (`figures`, `curves`), rerun recordings (`rerun`) and the
+Foxglove live view's channels and layout (`foxglove`)."""
