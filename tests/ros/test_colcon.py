@@ -58,6 +58,7 @@ def test_colcon_install_layout(install):
         'config/emulator.yaml',
         'config/paper.yaml',
         'config/fastdds_fast_discovery.xml',
+        'config/foxglove/maisac_layout.json',
         'launch/emulator.launch.py',
     ):
         assert (share / f).is_file(), f
