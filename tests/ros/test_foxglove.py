@@ -26,7 +26,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2._dynamic import generate_dynamic
 
-from maisac_ros.graph.description import known_topics
+from maisac_ros.graph.description import known_topics, topic_spec
 from maisac_ros.resources import project_root
 from tests.helpers.foxglove import free_port, read_client_output, start_client, ws_protocol_modules
 
@@ -93,8 +93,8 @@ def message_key(msg: Any) -> tuple | None:
     names = set(getattr(type(msg), '__slots__', ()))
     if not names & {'cpi', 'design_id'}:
         return None
-    if 'cpi' not in names:  # a design: its id names it
-        return (msg.run_id, msg.design_id)
+    if 'cpi' not in names:  # a design: its id and the CPI it is valid from (a replan may find the same design)
+        return (msg.run_id, msg.design_id, msg.valid_from_cpi)
     return tuple(getattr(msg, f) for f in KEY_FIELDS if f in names)
 
 
@@ -110,9 +110,17 @@ def read_bag_messages(path: Path) -> dict[str, list[tuple[bytes, Any]]]:
     return out
 
 
+def _reliable(topic: str) -> bool:
+    try:
+        return topic_spec(topic).qos('writer').reliable
+    except KeyError:  # a topic the description does not know: its writers' QoS is theirs
+        return True
+
+
 def compare_with_bag(channels: list[dict], received: list[tuple[str, int, bytes]], bag: Path) -> dict[str, int]:
-    """Every received message decoded with the advertised schema equals, field by field and byte
-    for byte (`same_cdr`), the bag's message of the same key; returns the matched count per topic."""
+    """Every received message of a reliable topic decoded with the advertised schema equals, field
+    by field and byte for byte (`same_cdr`), the bag's message of the same key; returns the
+    matched count per topic."""
     by_topic = {c['topic']: c for c in channels}
     decoders = {t: generate_dynamic(c['schemaName'], c['schema'])[c['schemaName']] for t, c in by_topic.items()}
     recorded = read_bag_messages(bag)
@@ -124,6 +132,8 @@ def compare_with_bag(channels: list[dict], received: list[tuple[str, int, bytes]
                 index.setdefault(topic, {}).setdefault(key, []).append((data, msg))
     matched: dict[str, int] = {}
     for topic, _, data in received:
+        if not _reliable(topic):
+            continue  # heartbeats: best effort, the recorder may not have had every one the client got
         assert topic in recorded, f'{topic}: served but not in the bag of the same run'
         msg = decoders[topic](data)
         key = message_key(msg)
@@ -131,6 +141,7 @@ def compare_with_bag(channels: list[dict], received: list[tuple[str, int, bytes]
             assert any(plain(msg) == plain(m) for _, m in recorded[topic]), topic
         else:
             candidates = index.get(topic, {}).get(key, [])
+            assert candidates, (topic, key, 'not in the bag')
             assert len(candidates) == 1, (topic, key, len(candidates))
             bag_data, bag_msg = candidates[0]
             assert plain(msg) == plain(bag_msg), (topic, key)
