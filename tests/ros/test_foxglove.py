@@ -203,7 +203,7 @@ def test_a_foxglove_client_gets_the_messages_the_bag_holds(tmp_path, ros_env, ws
     try:
         _wait_for_log(run_dir / 'foxglove_bridge.log', f'at ws://127.0.0.1:{port}', launch)
         out = tmp_path / 'client.jsonl'
-        client = start_client(ws_modules, port, out, '/maisac/bs/detection', 3, 150)
+        client = start_client(ws_modules, port, out, '/maisac/bs/detection', 6, 150)
 
         # a second --foxglove on the same port: one line, exit 2, no node started
         second = subprocess.run(
@@ -231,9 +231,11 @@ def test_a_foxglove_client_gets_the_messages_the_bag_holds(tmp_path, ros_env, ws
     channels, received = read_client_output(out)
     check_channels(channels, bag)
     matched = compare_with_bag(channels, received, bag)
+    # the bridge is no ready node: the graph does not wait for its subscriptions to match, and
+    # under load a late one may miss the first CPIs; by the sixth it has every topic
     for topic in MUST_SEE:
-        assert matched.get(topic, 0) >= 1, (topic, matched)
-    assert matched['/maisac/bs/detection'] >= 3
+        assert matched.get(topic, 0) >= 1, (topic, sorted(matched.items()))
+    assert matched['/maisac/bs/detection'] >= 6
     assert matched['/maisac/pulse'] >= 16, matched  # at least one whole CPI of pulses (L = 16)
 
 
