@@ -682,6 +682,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f'{len(specs)} nodes, {n} CPIs; first design: {first_design_text(params)}; logs in {out / "logs"}'
         + (f'; recording to {args.record}' if args.record and RECORDER in params else '')
     )
+    bridge = params.get('foxglove_bridge', {}).get(ROS_PARAMS)
+    if bridge is not None:
+        launcher.message(foxglove_text(bridge))
     code = run_watched(launcher, args, params, status, summary_path, progress_path)
     if code != 0:
         return code
