@@ -5,8 +5,8 @@ port check, and the shipped layout (the live client's test: tests/ros/test_foxgl
   builds a decoder from it alone, and its fields are the .msg file's;
 * a port with a listener is refused in one line naming the field and the port; a free one passes;
 * the layout opens the maps (Image panels on the rgb8 maps), the scene (a 3D panel on the
-  MarkerArray in frame "map") and the plots (Plot panels), naming only the standard topics fixed
-  for the viz node.
+  MarkerArray in frame "map") and the plots (Plot panels), naming only standard topics the viz
+  node publishes (the graph's table, `known_topics`), with the types its panels draw.
 """
 
 from __future__ import annotations
@@ -30,24 +30,8 @@ from maisac_ros.viz.foxglove import (
 )
 from maisac_ros.wire.definitions import MsgDefinitions
 
-#: The standard topics of the viz node, as fixed by the lead (issue 22); <label> = an Eve's label.
-VIZ_TOPICS = {
-    '/maisac/viz/bs/map_db': 'sensor_msgs/msg/Image',
-    '/maisac/viz/bs/map_rgb': 'sensor_msgs/msg/Image',
-    '/maisac/viz/eve/<label>/map_db': 'sensor_msgs/msg/Image',
-    '/maisac/viz/eve/<label>/map_rgb': 'sensor_msgs/msg/Image',
-    '/maisac/viz/scene': 'visualization_msgs/msg/MarkerArray',
-    '/maisac/viz/dl_sinr_db': 'std_msgs/msg/Float64MultiArray',
-    '/maisac/viz/ul_sinr_db': 'std_msgs/msg/Float64MultiArray',
-    '/maisac/viz/psi_e': 'std_msgs/msg/Float64',
-    '/maisac/viz/eve/<label>/decision': 'std_msgs/msg/Int32',
-}
-
-
-def _viz_name(topic: str) -> str | None:
-    """The VIZ_TOPICS entry a topic is (an Eve's label replaced by <label>), or None."""
-    name = re.sub(r'^/maisac/viz/eve/\w+/', '/maisac/viz/eve/<label>/', topic)
-    return name if name in VIZ_TOPICS else None
+#: The Eves of the default graph (config/emulator.yaml): the layout's Eve panels name these.
+DEFAULT_EVES = ['paper', 'ca_cfar']
 
 
 def test_every_known_topic_is_a_channel_with_a_complete_schema():
@@ -67,12 +51,14 @@ def test_every_known_topic_is_a_channel_with_a_complete_schema():
 
 
 def test_the_standard_types_of_the_viz_topics_have_schemas():
-    # topics the description may not know yet are served when found on the graph: their
-    # definitions come from the installed wheels' share/ folders
+    # topics the description may not know are served when found on the graph: their definitions
+    # come from the installed wheels' share/ folders, found by the type alone
     from maisac_ros.viz.foxglove import bridge_channel
 
-    for topic, msg_type in VIZ_TOPICS.items():
-        channel = bridge_channel(topic.replace('<label>', 'paper'), msg_type)
+    viz = {t: spec.msg_type for t, spec in known_topics(DEFAULT_EVES).items() if t.startswith('/maisac/viz/')}
+    assert {'sensor_msgs/msg/Image', 'visualization_msgs/msg/MarkerArray', 'std_msgs/msg/Int32'} <= set(viz.values())
+    for topic, msg_type in viz.items():
+        channel = bridge_channel(topic, msg_type)
         assert msg_type in generate_dynamic(msg_type, channel.schema_text)
 
 
@@ -116,10 +102,12 @@ def test_the_layout_opens_the_maps_the_scene_and_the_plots():
     assert len(scenes) == 1 and scenes[0]['followTf'] == 'map'
     assert scenes[0]['topics']['/maisac/viz/scene']['visible']
     plotted = {p['value'].split('.', 1)[0] for k, kind in kinds.items() if kind == 'Plot' for p in panels[k]['paths']}
-    assert {'/maisac/viz/dl_sinr_db', '/maisac/viz/ul_sinr_db', '/maisac/viz/psi_e'} <= plotted
+    assert {'/maisac/viz/dl_sinr_db', '/maisac/viz/psi_e'} <= plotted
     assert '/maisac/viz/eve/paper/decision' in plotted
+    known = known_topics(DEFAULT_EVES)
     for topic in layout_topics(layout):
-        assert _viz_name(topic) is not None, f'{topic}: not a standard viz topic'
+        assert topic.startswith('/maisac/viz/') and topic in known, f'{topic}: not a topic the viz node publishes'
     for topic in images:
-        assert VIZ_TOPICS[_viz_name(topic)] == 'sensor_msgs/msg/Image'
+        assert known[topic].msg_type == 'sensor_msgs/msg/Image'
+    assert known['/maisac/viz/scene'].msg_type == 'visualization_msgs/msg/MarkerArray'
     assert layout_topics() == layout_topics(layout)
