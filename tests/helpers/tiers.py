@@ -283,7 +283,12 @@ class Guard:
             if tier == 'unit':
                 stack.enter_context(self._no_ros())
             if tier in ('wire', 'proc'):
-                stack.enter_context(self._no_rclpy_init(import_it=tier == 'wire'))
+                # rclpy is imported before a proc test's RMW_IMPLEMENTATION names no middleware: rcl
+                # checks that name when it loads and ends the process (status 102) if no such
+                # middleware is installed - a proc test's fixture that builds a bag in this process
+                # (tests/proc/test_commands_without_rclpy.py) would end the whole run when its file
+                # runs alone (in the full suite another file's import had loaded it).
+                stack.enter_context(self._no_rclpy_init())
             if tier == 'proc':
                 stack.enter_context(_environ('RMW_IMPLEMENTATION', PROC_RMW))
             try:
@@ -339,13 +344,9 @@ class Guard:
                 setattr(owner, child, module)
 
     @contextlib.contextmanager
-    def _no_rclpy_init(self, import_it: bool) -> Iterator[None]:
-        if import_it:
-            import rclpy.context  # noqa: F401  (the wire tier may import it)
-        context = sys.modules.get('rclpy.context')
-        if context is None:
-            yield
-            return
+    def _no_rclpy_init(self) -> Iterator[None]:
+        import rclpy.context as context  # the wire and proc tiers may import it (not init it)
+
         real = context.Context.init
 
         def refuse(*args, **kwargs):
