@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
+import sys
 import time
 from pathlib import Path
 
@@ -143,6 +145,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
 
     from maisac_ros.nodes.player import PlayerNode, parse_remaps, select_topics
     from maisac_ros.ros.node import make_executor
@@ -172,10 +175,9 @@ def cmd_replay(args: argparse.Namespace) -> int:
         check_port_free(args.foxglove)
         bridge = start_foxglove_bridge(args.foxglove)
         if not wait_for and not args.recover:  # every played topic reaches the bridge from its first message
-            from maisac_ros.nodes.player import select_topics
             from maisac_ros.storage.reader import bag_topics
 
-            wait_for = [remaps.get(t, t) for t in select_topics(sorted(bag_topics(bag)), args.topics, args.exclude)]
+            wait_for = [remaps.get(t, t) for t in select_topics(sorted(bag_topics(bag)), args.topics, exclude)]
 
     overrides = [
         Parameter('bag', value=str(bag)),
@@ -190,20 +192,43 @@ def cmd_replay(args: argparse.Namespace) -> int:
         Parameter('wait_timeout_s', value=float(args.wait_timeout)),
         Parameter('recover', value=bool(args.recover)),
     ]
+    # Ctrl-C / SIGTERM stop the player between two messages (its `running` turns false) while the
+    # context is still valid, so what was published is drained and counted, and the command says it
+    # stopped; rclpy's own handler would invalidate the context under a publish (a traceback), and
+    # SIGTERM has none (the process died mid-write). A second signal interrupts whatever runs.
+    signals: list[int] = []
+    player: list[PlayerNode] = []
+
+    def on_signal(signum, frame) -> None:
+        signals.append(signum)
+        if len(signals) > 1 or not player:
+            raise KeyboardInterrupt
+        player[0].exit_code = 0
+
+    saved = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    counts: dict[str, int] = {}
     try:
-        with rclpy.init(args=['maisac-replay']):
+        with rclpy.init(args=['maisac-replay'], signal_handler_options=SignalHandlerOptions.NO):
             node = PlayerNode(parameter_overrides=overrides)
+            player.append(node)
             executor = make_executor(node.executor_kind)
             executor.add_node(node)
             counts = node.play()
             executor.remove_node(node)
             node.destroy_node()
-    except ExternalShutdownException:
-        return 130
+    except (KeyboardInterrupt, ExternalShutdownException):
+        counts = {o.topic: o.published for o in player[0].outs.values()} if player else {}
     finally:
+        for sig, handler in saved.items():
+            signal.signal(sig, handler)
         if bridge is not None:
             stop_foxglove_bridge(bridge)
-    print(f'replayed {sum(counts.values())} messages on {len(counts)} topics from {shown(bag)}')
+    what = f'{sum(counts.values())} messages on {len(counts)} topics from {shown(bag)}'
+    if signals:
+        name = signal.Signals(signals[0]).name
+        print(f'maisac replay: stopped by {name} after replaying {what}', file=sys.stderr)
+        return 128 + signals[0]
+    print(f'replayed {what}')
     return 0
 
 
@@ -212,7 +237,6 @@ def start_foxglove_bridge(port: int, timeout_s: float = 60.0):
     it serves: it has subscribed every known topic by then. MaisacInputError with its last line
     if it exits first (its port taken meanwhile: exit 2) or says nothing within ``timeout_s``."""
     import subprocess
-    import sys
     import tempfile
 
     log = tempfile.TemporaryFile(mode='w+')  # its log lines (a pipe nobody reads could fill and block it)
@@ -244,7 +268,6 @@ def start_foxglove_bridge(port: int, timeout_s: float = 60.0):
 
 def stop_foxglove_bridge(proc, timeout_s: float = 5.0) -> None:
     """SIGINT (the node stops its server and exits 0), SIGKILL if it has not within ``timeout_s``."""
-    import signal
     import subprocess
 
     time.sleep(0.5)  # the last messages played reach the bridge's callbacks
@@ -331,8 +354,6 @@ def view_summary(s: dict, bag: str) -> str:
 
 def rerun_command() -> str:
     """How to open a .rrd: the rerun viewer of this venv (rerun-sdk ships it), else ``rerun``."""
-    import sys
-
     viewer = Path(sys.executable).parent / 'rerun'
     return shown(viewer) if viewer.is_file() else 'rerun'
 

@@ -376,9 +376,11 @@ class PlayerNode(ParamNode):
                     t0_bag = m.log_time_ns
                     t0_wall = time.monotonic()
                 due = t0_wall + (m.log_time_ns - t0_bag) * 1e-9 / self.rate
-                delay = due - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
+                # in short sleeps: a stop (Ctrl-C, SIGTERM) between slow-rate messages is seen at once
+                while self.running and (delay := due - time.monotonic()) > 0:
+                    time.sleep(min(delay, 0.05))
+                if not self.running:
+                    return
             out.publisher.publish(m.data if out.convert is None else out.convert(m.data))
             out.published += 1
 

@@ -314,3 +314,33 @@ def test_replay_says_at_once_what_it_waits_for_and_how_long(ros_env):
     assert ended_at - said_at > 2.5, ended_at - said_at
     r = subprocess.run(cmd + ['--wait-timeout', '0'], env=ros_env, capture_output=True, text=True, timeout=60)
     assert r.returncode == 0 and 'waiting up to' not in r.stderr and 'replayed ' in r.stdout, r.stderr
+
+
+@pytest.mark.timing_sensitive(reason='asserts a wall-clock bound (stopped within 2.5 s of the signal)')
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_a_stopped_replay_says_what_it_replayed_and_exits_with_the_signal(ros_env, tmp_path, sig):
+    """Ctrl-C or SIGTERM mid-replay: no traceback (rclpy's handler invalidated the context under a
+    publish), no silent death (SIGTERM had no handler), no "replayed" success line; one line with
+    what was replayed, the exit status 128 + the signal, and at once, even between two messages
+    3 s apart at rate 1."""
+    bag = write_bag(tmp_path / 'slow.mcap', n_cpi=1, spacing_ns=3_000_000_000, with_status=False)
+    cmd = [sys.executable, '-m', 'maisac_ros.commands.main', 'replay', str(bag), '--wait-timeout', '0']
+    proc = subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        for line in proc.stderr:
+            if '[player]: playing ' in line:
+                break
+        time.sleep(1.0)  # the design is out; the first observation is 3 s after it
+        proc.send_signal(sig)
+        signalled = time.monotonic()
+        out, err = proc.communicate(timeout=60)
+        took = time.monotonic() - signalled
+    finally:
+        proc.kill()
+    assert proc.returncode == 128 + sig, err
+    assert 'Traceback' not in err and 'replayed' not in out, err
+    last = err.strip().splitlines()[-1]
+    name = signal.Signals(sig).name
+    # the design, of the bag's 3 topics
+    assert last == f'maisac replay: stopped by {name} after replaying 1 messages on 3 topics from {bag}', err
+    assert took < 2.5, took
