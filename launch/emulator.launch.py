@@ -8,8 +8,9 @@ maisac_ros/graph/description.py), configured from config/emulator.yaml (or
 Ctrl-C, or — with a message naming it — when any node exits non-zero.
 
 Arguments: params_file, n_cpis, timing (lockstep|free), detectors (comma-separated), monitor
-(true|false). ``maisac_launch.cpu_affinity`` pins the nodes as `maisac launch` does (``taskset``
-prefixes; `maisac_ros.graph.build.plan_cpu_affinity`). Discovery stays on loopback
+(true|false), viz (true|false), foxglove (a port: serve the topics to Foxglove, as
+``maisac launch --foxglove PORT``; '' = no bridge). ``maisac_launch.cpu_affinity`` pins the nodes
+as `maisac launch` does (``taskset`` prefixes; `maisac_ros.graph.build.plan_cpu_affinity`). Discovery stays on loopback
 (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST) unless the environment already says otherwise.
 """
 
@@ -45,6 +46,14 @@ def _nodes(context, *args, **kwargs):
     viz_arg = LaunchConfiguration('viz').perform(context).strip().lower()
     n_text = LaunchConfiguration('n_cpis').perform(context).strip()
     timing = LaunchConfiguration('timing').perform(context).strip()
+    foxglove = LaunchConfiguration('foxglove').perform(context).strip()
+    if foxglove:  # checked before anything starts, in one line, as by maisac launch --foxglove
+        from maisac_ros.errors import MaisacInputError
+        from maisac_ros.viz.foxglove import check_port_free
+
+        if not (foxglove.isdigit() and 1 <= int(foxglove) <= 65535):
+            raise MaisacInputError('foxglove', 'a TCP port 1..65535', foxglove)
+        check_port_free(int(foxglove), field='foxglove')
     options = GraphOptions(
         params_file=Path(LaunchConfiguration('params_file').perform(context)),
         n_cpis=int(n_text) if n_text else None,
@@ -52,6 +61,7 @@ def _nodes(context, *args, **kwargs):
         detectors=[d.strip() for d in text.split(',') if d.strip()] if text else None,
         monitor=monitor_arg in ('1', 'true', 'yes') if monitor_arg else None,
         viz=viz_arg in ('1', 'true', 'yes') if viz_arg else None,
+        foxglove=int(foxglove) if foxglove else None,
     )
     specs, params = build_graph(options)
     common = params['/**'][ROS_PARAMS]
@@ -124,6 +134,9 @@ def generate_launch_description() -> LaunchDescription:
                 'viz',
                 default_value='',
                 description="true | false: the viz node's standard topics ('' = the params file)",
+            ),
+            DeclareLaunchArgument(
+                'foxglove', default_value='', description="a TCP port: serve the topics to Foxglove ('' = none)"
             ),
             OpaqueFunction(function=_nodes),
         ]

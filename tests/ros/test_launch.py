@@ -14,6 +14,7 @@ import importlib.util
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -429,6 +430,7 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
         'detectors': 'paper,argmax',
         'monitor': '',
         'viz': '',
+        'foxglove': '',
     }
     out = opaque.kwargs['function'](context)
     nodes = [a for a in out if type(a).__name__ == 'Node']
@@ -448,6 +450,21 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     assert by_name_of(nodes)['viz'][0]['detectors'] == ['paper', 'argmax']
     without = opaque.kwargs['function']({**context, 'viz': 'false'})  # viz:=false leaves it out
     assert [a.kwargs['name'] for a in without if type(a).__name__ == 'Node'] == names[:-1]
+    with socket.socket() as free:  # foxglove:=PORT adds the bridge on that port; a taken one is refused
+        free.bind(('127.0.0.1', 0))
+        port = free.getsockname()[1]
+    served = opaque.kwargs['function']({**context, 'foxglove': str(port)})
+    served = [a for a in served if type(a).__name__ == 'Node']
+    assert [n.kwargs['name'] for n in served] == [*names, 'foxglove_bridge']
+    assert by_name_of(served)['foxglove_bridge'][0]['port'] == port
+    for bad in ('0', '70000', 'x'):
+        with pytest.raises(MaisacInputError, match=r'^foxglove: must be a TCP port 1\.\.65535 \(got '):
+            opaque.kwargs['function']({**context, 'foxglove': bad})
+    with socket.socket() as taken:
+        taken.bind(('127.0.0.1', 0))
+        taken.listen(1)
+        with pytest.raises(MaisacInputError, match=r'^foxglove: .*is in use on 127\.0\.0\.1'):
+            opaque.kwargs['function']({**context, 'foxglove': str(taken.getsockname()[1])})
     by_name = {n.kwargs['name']: n.kwargs['parameters'] for n in nodes}
     bs_tx = by_name['bs_tx'][0]
     assert bs_tx['consumers'] == ['channel', 'eve_paper', 'eve_argmax', 'bs_sensing', 'ue_rx']
