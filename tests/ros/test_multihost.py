@@ -374,7 +374,7 @@ def test_split_graph_equals_single_host_run(veth, tmp_path, ros_env):
         assert set(yaml.safe_load((run_dir / 'params.yaml').read_text())) == {'/**', *part}
     tx = yaml.safe_load((split / f'run_{veth.names[0]}' / 'params.yaml').read_text())['bs_tx']['ros__parameters']
     consumers = ['channel', *(f'eve_{d}' for d in DETECTORS), 'bs_sensing', 'ue_rx']
-    assert tx['consumers'] == consumers and tx['ready_nodes'] == [*consumers, 'monitor', 'recorder']
+    assert tx['consumers'] == consumers and tx['ready_nodes'] == [*consumers, 'monitor', 'viz', 'recorder']
 
     # what each part said: the run, where the progress is, the summary on the monitor's host
     tx_out, rx_out = logs[veth.names[0]].read_text(), logs[veth.names[1]].read_text()
