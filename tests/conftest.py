@@ -21,11 +21,22 @@ os.environ.setdefault('MPLCONFIGDIR', str(Path(__file__).resolve().parents[1] / 
 
 _TIER = pytest.StashKey[str]()
 
-#: The tiers whose tests run one after another on one xdist worker when the suite runs on both
-#: cores (``-n 2``, pyproject's ``--dist loadgroup``): the live graphs time themselves against the
-#: wall clock and the Dask clusters start workers of their own, so each tier keeps one worker, and
-#: the other worker runs the unit and wire tests beside them. Without ``-n`` the mark does nothing.
-_ONE_WORKER_TIERS = ('proc', 'ros')
+#: How the suite shares both cores (``-n 2``, pyproject's ``--dist loadgroup``): each group's
+#: tests run one after another on one xdist worker, in order, as when their tier runs alone - the
+#: Dask clusters of ``proc`` start workers of their own, and a ROS module's graphs are timed against
+#: the wall clock. The ROS tier is two groups, so that its two slowest modules (the faults injected
+#: into real runs, the slow-host runs: about 40 % of its time) run beside the other ROS modules on
+#: the other core, each module on its own ROS_DOMAIN_ID (tests/ros/conftest.py); the unit and wire
+#: tests fill whichever worker is free. Without ``-n`` the marks do nothing.
+_WORKER_GROUPS = {'proc': 'proc', 'ros': 'ros'}
+_SECOND_ROS_GROUP = frozenset({'test_faults.py', 'test_busy.py'})
+
+
+def _worker_group(tier: str, path: Path) -> str | None:
+    """The xdist group of a test of ``tier`` in file ``path`` (None = any worker)."""
+    if tier == 'ros' and path.name in _SECOND_ROS_GROUP:
+        return 'ros_faults'
+    return _WORKER_GROUPS.get(tier)
 
 
 @pytest.hookimpl(tryfirst=True)
@@ -39,8 +50,9 @@ def pytest_collection_modifyitems(session, config, items):
         by_hand = tuple(m.name for m in item.iter_markers() if m.name in TIERS)
         item.stash[_TIER] = tier
         item.add_marker(getattr(pytest.mark, tier))
-        if tier in _ONE_WORKER_TIERS:
-            item.add_marker(pytest.mark.xdist_group(tier))
+        group = _worker_group(tier, item.path)
+        if group is not None:
+            item.add_marker(pytest.mark.xdist_group(group))
         collected[item.nodeid] = (item, by_hand)
 
 

@@ -12,9 +12,22 @@ import pytest
 
 from maisac_ros.graph.environment import apply_ros_environment, domain_id_for, ros_environment
 
-#: Set MAISAC_TEST_DOMAIN_ID to pin the domain (e.g. in CI); else one derived from the pid,
-#: so parallel test runs on one machine stay apart.
-TEST_DOMAIN_ID = int(os.environ.get('MAISAC_TEST_DOMAIN_ID', domain_id_for(os.getpid())))
+
+def _session_domain_id() -> int:
+    """The first ROS_DOMAIN_ID of this pytest process: MAISAC_TEST_DOMAIN_ID if set (e.g. in CI),
+    else one derived from the pid, so parallel test runs on one machine stay apart. Under
+    pytest-xdist both workers run ROS tests at once (tests/conftest.py), so each starts from the
+    run's own (the controller's pid) plus half the domain range per worker: their modules' domains
+    (one each, `module_domain`) never meet."""
+    worker = os.environ.get('PYTEST_XDIST_WORKER', '')
+    base = int(os.environ.get('MAISAC_TEST_DOMAIN_ID', domain_id_for(os.getppid() if worker else os.getpid())))
+    index = int(worker[2:]) if worker.startswith('gw') and worker[2:].isdigit() else 0
+    return domain_id_for(base + index * DOMAINS_PER_WORKER)
+
+
+#: Domains a worker may use before it meets the next one's (more than the ROS test modules).
+DOMAINS_PER_WORKER = 50
+TEST_DOMAIN_ID = _session_domain_id()
 
 
 @pytest.fixture(scope='session', autouse=True)

@@ -36,13 +36,15 @@ STARTS_GRAPH = (
 MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
 #: a paper-method replan of several seconds on any host of today (~3-8 s on a 2-core one)
+#: Paper replans of several seconds each on a quiet 2-core host (6 AO iterations took ~1.8 s once
+#: the beam block was made 2.5x faster: no longer twice the stall timeout).
 HEAVY_REPLAN = [
     '-p',
     'optimizer.replan_method=paper',
     '-p',
     'optimizer.warm_stage=mws',
     '-p',
-    'optimizer.warm_iterations=6',
+    'optimizer.warm_iterations=16',
     '-p',
     'optimizer.warm_max_sweeps=8',
     '-p',
