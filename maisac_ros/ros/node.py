@@ -57,6 +57,11 @@ IGNORED_OVERRIDES = ('use_sim_time', 'start_type_description_service', *(p.name 
 #: At exit, an emulator node waits at most this long for its readers' acknowledgements
 #: (`EmulatorNode.wait_for_acks`): within the launcher's SIGINT grace (3 s, graph.supervisor).
 EXIT_ACK_TIMEOUT_S = 1.5
+#: The same wait when the node stops on a signal: the launcher signals every process of the run at
+#: once, so its readers are exiting too and most acknowledgements never come; waiting the full 1.5 s
+#: then (seen beside two busy loops) pushed a node past the SIGINT grace and the launcher escalated.
+#: A reader on this host acknowledges at once (shared memory), so a short wait still delivers to one.
+SIGNAL_ACK_TIMEOUT_S = 0.3
 
 
 # ---------------------------------------------------------------------------------------- node
@@ -478,7 +483,7 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
                 if profile is not None:
                     profile()
             if isinstance(node, EmulatorNode):
-                node.wait_for_acks(EXIT_ACK_TIMEOUT_S)
+                node.wait_for_acks(SIGNAL_ACK_TIMEOUT_S if holder['signals'] else EXIT_ACK_TIMEOUT_S)
             node.get_logger().info(
                 f'exiting ({"signal" if holder["signals"] else "done"}); CPU time {time.process_time():.2f} s'
             )
