@@ -22,6 +22,7 @@ from maisac_ros.viz.figures import draw_dd_map
 from maisac_ros.viz.standard_feed import StandardFeed
 from maisac_ros.wire import cdr
 from maisac_ros.wire.messages import installed
+from tests.helpers.markers import points_as_messages
 
 CONFIG = load_config()
 SC = CONFIG.scenario
@@ -211,18 +212,8 @@ def test_scene_encoder_gives_the_whole_messages_bytes():
         ('b', None, {'paper': 'other'}, tx * 2),
     ):
         frame = st.SceneFrame(0.0, eve=eve, tx=p_tx, rx=rx, regions=regions, decisions=decisions, **base)
-        whole = cdr.encode(installed.definitions, st.MARKER_ARRAY_TYPE, _points_as_messages(st.scene_markers(frame)))
+        whole = cdr.encode(installed.definitions, st.MARKER_ARRAY_TYPE, points_as_messages(st.scene_markers(frame)))
         assert encoder.encode(frame, key) == whole, (key, decisions)
-
-
-def _points_as_messages(value: dict) -> dict:
-    markers = []
-    for m in value['markers']:
-        m = dict(m)
-        if 'points' in m:
-            m['points'] = [{'x': p[0], 'y': p[1], 'z': p[2]} for p in m['points'].tolist()]
-        markers.append(m)
-    return {'markers': markers}
 
 
 def test_feed_moves_eve_and_the_target_with_the_scene():

@@ -16,6 +16,7 @@ from maisac_ros.viz import standard_topics as st
 from maisac_ros.wire import cdr
 from maisac_ros.wire.messages import installed
 from maisac_ros.wire.tree_writer import encode_tree
+from tests.helpers.markers import points_as_messages
 
 CONFIG = load_config()
 SC = CONFIG.scenario
@@ -38,17 +39,6 @@ def _scene() -> dict:
     return st.scene_markers(frame)
 
 
-def _points_as_messages(value: dict) -> dict:
-    """The same MarkerArray with every point a mapping (what `cdr.encode` takes)."""
-    markers = []
-    for m in value['markers']:
-        m = dict(m)
-        if 'points' in m:
-            m['points'] = [{'x': p[0], 'y': p[1], 'z': p[2]} for p in m['points'].tolist()]
-        markers.append(m)
-    return {'markers': markers}
-
-
 def test_tree_writer_gives_the_layout_encoders_bytes():
     defs = installed.definitions
     power = np.random.default_rng(1).exponential(size=(7, 7))
@@ -56,7 +46,7 @@ def test_tree_writer_gives_the_layout_encoders_bytes():
     for msg_type, value, as_layout in (
         (st.IMAGE_TYPE, image_db, image_db),
         (st.IMAGE_TYPE, image_rgb, image_rgb),
-        (st.MARKER_ARRAY_TYPE, _scene(), _points_as_messages(_scene())),
+        (st.MARKER_ARRAY_TYPE, _scene(), points_as_messages(_scene())),
         ('std_msgs/msg/Float64MultiArray', st.float64_array([1.0, -3.5], 'dl_user'), None),
         ('std_msgs/msg/Float64', st.float64(9.3), None),
         ('std_msgs/msg/Int32', st.int32(-1), None),
