@@ -152,11 +152,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     remaps = parse_remaps(args.remap)  # bad pairs fail before ROS starts
     exclude = [*args.exclude, *([VIZ_PREFIX + '/*'] if args.no_viz else [])]
+    played: list[str] = []  # the topics it will play, when known before it starts
     if not args.recover:  # (an unfinalised bag's topics are known only once it is recovered)
         from maisac_ros.storage.reader import bag_topics
 
         in_bag = sorted(bag_topics(bag))
-        if not select_topics(in_bag, args.topics, exclude):
+        played = select_topics(in_bag, args.topics, exclude)
+        if not played:
             raise MaisacInputError(
                 '--topics/--exclude', 'a selection of at least one topic of the bag: ' + ', '.join(in_bag), str(bag)
             )
@@ -174,10 +176,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
         check_port_free(args.foxglove)
         bridge = start_foxglove_bridge(args.foxglove)
-        if not wait_for and not args.recover:  # every played topic reaches the bridge from its first message
-            from maisac_ros.storage.reader import bag_topics
-
-            wait_for = [remaps.get(t, t) for t in select_topics(sorted(bag_topics(bag)), args.topics, exclude)]
+        if not wait_for:  # every played topic reaches the bridge from its first message
+            wait_for = [remaps.get(t, t) for t in played]
 
     overrides = [
         Parameter('bag', value=str(bag)),
