@@ -20,7 +20,6 @@ import os
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 import uuid
@@ -29,11 +28,11 @@ from pathlib import Path
 import pytest
 
 from maisac_ros.resources import project_root
+from tests.helpers.maisac_cli import MAISAC, start_maisac
 
 STARTS_GRAPH = (
     'starts the graph as separate processes: start-up and CPI rate depend on the load of a shared 2-core machine'
 )
-MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
 #: a paper-method replan of several seconds on any host of today (~3-8 s on a 2-core one)
 #: Paper replans of several seconds each on a quiet 2-core host (6 AO iterations took ~1.8 s once
@@ -140,14 +139,7 @@ def test_a_replan_longer_than_the_stall_timeout_does_not_stop_the_run(tmp_path, 
     stall_s = 1.0
     args = ['launch', '--cpis', '3', *FAST, *HEAVY_REPLAN, '-p', 'optimizer.replan_deadline_s=0', '--quiet']
     t0 = time.monotonic()
-    proc = subprocess.Popen(
-        MAISAC + [*args, '--stall-timeout', str(stall_s), '--output', str(run_dir)],
-        env=ros_env,
-        cwd=str(project_root()),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = start_maisac([*args, '--stall-timeout', str(stall_s), '--output', str(run_dir)], ros_env)
     seen_busy = []
     deadline = time.monotonic() + 300
     while proc.poll() is None and time.monotonic() < deadline:
@@ -326,14 +318,8 @@ def _node_pid(run_dir: Path, name: str) -> int:
 def test_no_process_of_the_run_outlives_the_launcher(how, tmp_path, ros_env):
     run_dir = tmp_path / 'run'
     extra = ['--timeout', '25'] if how == 'timeout' else []
-    proc = subprocess.Popen(
-        MAISAC + ['launch', '--cpis', '0', *FAST, '--quiet', '--stall-timeout', '0', *extra, '--output', str(run_dir)],
-        env=ros_env,
-        cwd=str(project_root()),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
+    proc = start_maisac(
+        ['launch', '--cpis', '0', *FAST, '--quiet', '--stall-timeout', '0', *extra, '--output', str(run_dir)], ros_env
     )
     try:
         deadline = time.monotonic() + 150

@@ -17,7 +17,6 @@ import os
 import signal
 import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -29,8 +28,8 @@ from mcap_ros2._dynamic import generate_dynamic
 from maisac_ros.graph.description import known_topics, topic_spec
 from maisac_ros.resources import project_root
 from tests.helpers.foxglove import free_port, read_client_output, start_client, ws_protocol_modules
+from tests.helpers.maisac_cli import MAISAC, start_maisac
 
-MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
 
 #: The fields that name one message of a run (the first of them a message has, in this order,
@@ -188,16 +187,10 @@ def _stop(proc: subprocess.Popen) -> None:
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_a_foxglove_client_gets_the_messages_the_bag_holds(tmp_path, ros_env, ws_modules):
     port, bag, run_dir = free_port(), tmp_path / 'run.mcap', tmp_path / 'run'
-    launch = subprocess.Popen(
-        MAISAC
-        + ['launch', *FAST, '--cpis', '0', '--foxglove', str(port), '--record', str(bag)]
+    launch = start_maisac(
+        ['launch', *FAST, '--cpis', '0', '--foxglove', str(port), '--record', str(bag)]
         + ['--quiet', '--output', str(run_dir)],
-        env=ros_env,
-        cwd=str(project_root()),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
+        ros_env,
     )
     client = None
     try:
@@ -252,15 +245,7 @@ def test_replay_serves_a_recorded_run_to_a_foxglove_client(tmp_path, ros_env, ws
     )
     assert r.returncode == 0, r.stderr[-3000:]
     port, out = free_port(), tmp_path / 'client.jsonl'
-    replay = subprocess.Popen(
-        MAISAC + ['replay', str(bag), '--rate', '1', '--foxglove', str(port), '--wait-timeout', '60'],
-        env=ros_env,
-        cwd=str(project_root()),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    replay = start_maisac(['replay', str(bag), '--rate', '1', '--foxglove', str(port), '--wait-timeout', '60'], ros_env)
     client = None
     try:
         # the player waits (up to --wait-timeout) for the bridge's subscriptions, the client

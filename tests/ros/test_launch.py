@@ -28,6 +28,7 @@ from maisac_ros.errors import MaisacInputError
 from maisac_ros.graph.build import GraphOptions, ProcessSpec, build_graph, plan_cpu_affinity
 from maisac_ros.graph.supervisor import STOP_TIMEOUT_S
 from maisac_ros.resources import project_root
+from tests.helpers.maisac_cli import MAISAC, start_maisac
 
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
 STARTS_GRAPH = (
@@ -36,7 +37,6 @@ STARTS_GRAPH = (
 )
 
 
-MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 FAST = ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper']
 
 
@@ -74,15 +74,7 @@ def _processes_mentioning(text: str) -> list[int]:
 
 
 def _start(args: list[str], run_dir: Path, env) -> subprocess.Popen:
-    return subprocess.Popen(
-        MAISAC + ['launch', *args, '--quiet', '--output', str(run_dir)],
-        env=env,
-        cwd=str(project_root()),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-    )
+    return start_maisac(['launch', *args, '--quiet', '--output', str(run_dir)], env)
 
 
 def _wait_streaming(proc: subprocess.Popen, run_dir: Path, timeout_s: float = 90) -> None:
