@@ -192,7 +192,17 @@ def graph_run(
         'summary': s,
         'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()},
         'cpu_s': node_cpu_seconds(run / 'logs'),
+        'viz_shown_all': viz_showed_every_cpi(run / 'logs', n_cpis),
     }
+
+
+def viz_showed_every_cpi(logs: Path, n_cpis: int) -> bool | None:
+    """Whether the viz node logged that it showed every CPI 0 .. n_cpis-1 (everything it must:
+    the scene, decisions and numbers; the images too when recorded); None without a viz node."""
+    log = logs / 'viz.log'
+    if not log.exists():
+        return None
+    return f'shown every CPI 0 .. {n_cpis - 1}:' in log.read_text(errors='replace')
 
 
 def node_cpu_seconds(logs: Path) -> dict[str, float]:
@@ -218,6 +228,7 @@ def throughput(r: dict, L: int) -> dict:
         'end_to_end': len(complete) * L / t_end if complete else 0.0,
         'lost': r['lost'],
         'cpu_s': r.get('cpu_s', {}),
+        'viz_shown_all': r.get('viz_shown_all'),
     }
 
 
@@ -281,6 +292,7 @@ def viz_part(free_run, repeats: int) -> dict:
         'ratio': med['on'] / med['off'],
         'round_ratios': per_round,
         'lossless': all(not any(r['lost'].values()) for rs in runs.values() for r in rs),
+        'viz_shown_all': all(r['viz_shown_all'] for key in ('on', 'watched') for r in runs[key]),
     }
     print(
         f'   medians: with the viz node {med["on"]:.0f} pulses/s, without {med["off"]:.0f} pulses/s: '
@@ -297,6 +309,11 @@ def viz_part(free_run, repeats: int) -> dict:
         f'   watched (the recorder records the viz topics, so every message is built): {med["watched"]:.0f} '
         f'pulses/s = {100 * med["watched"] / med["off"]:.0f} % of without; the viz node {watched_viz:.1f} s CPU, '
         f'the recorder {watched_rec:.1f} s, all nodes {cpu["watched"]:.1f} s'
+    )
+    shown = [r['viz_shown_all'] for key in ('on', 'watched') for r in runs[key]]
+    print(
+        f'   the viz node showed everything it must of every CPI (its log: the scene, decisions and numbers; '
+        f'watched, the images too) in {sum(shown)} of {len(shown)} runs'
     )
     return out
 

@@ -91,7 +91,8 @@ viz:                              # standard topics for RViz, Foxglove, PlotJugg
     detectors: [paper]            # the launchers set maisac_launch.detectors
     n_cpis: 20
     timeout_s: 10.0
-    # eve_position_m and the motion parameters: the launchers copy the channel's (the scene it moves)
+    # eve_grid_index, eve_position_m and the motion parameters: the launchers copy the channel's
+    # (the scene it moves); maps_from_start: they set it when the recorder records the images
 
 # Not a node: what the launchers start.
 maisac_launch:

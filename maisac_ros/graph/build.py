@@ -281,8 +281,12 @@ def graph_subscribers(specs: Sequence[ProcessSpec], params: dict) -> dict[str, l
             subscribed = list(node.subscribes)
             if node.reports:
                 subscribed += [topics.eve_detection(str(d)) for d in node_params.get('detectors', [])]
-            for d in node_params.get('detectors', []) if node.eve_inputs else ():
-                subscribed += [f'{topics.eve_namespace(str(d))}/{leaf}' for leaf in node.eve_inputs]
+            leaves = list(node.eve_inputs)
+            if node_params.get('maps_from_start'):  # else taken only while watched: nobody waits for it
+                subscribed += [t for t in node.on_demand if t.startswith('/')]
+                leaves += [leaf for leaf in node.on_demand if not leaf.startswith('/')]
+            for d in node_params.get('detectors', []) if leaves else ():
+                subscribed += [f'{topics.eve_namespace(str(d))}/{leaf}' for leaf in leaves]
         elif node.records:
             only = [t for t in node_params.get('topics', []) if t]
             prefix = str(node_params.get('prefix', topics.PREFIX)).rstrip('/')
@@ -421,6 +425,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
         params.update(options.set_params.get(s.name, {}))
         out[s.name] = {ROS_PARAMS: params}
     _wire_scene(specs, out, options)
+    _wire_maps(specs, out, options)
     pubs, subs = graph_publishers(specs, out), graph_subscribers(specs, out)
     for s in specs:
         node_params, spec = out[s.name][ROS_PARAMS], s.node
@@ -447,6 +452,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
 
 #: The channel's parameters that say where the scene is (`NodeSpec.shows`: the viz node draws it).
 SCENE_PARAMS = (
+    'eve_grid_index',
     'eve_position_m',
     'target_velocity_mps',
     'dl_users_velocity_mps',
@@ -467,6 +473,18 @@ def _wire_scene(specs: Sequence[ProcessSpec], out: dict, options: GraphOptions) 
         for key in SCENE_PARAMS:
             if key in channel and key not in own:
                 out[s.name][ROS_PARAMS][key] = copy.copy(channel[key])
+
+
+def _wire_maps(specs: Sequence[ProcessSpec], out: dict, options: GraphOptions) -> None:
+    """A node with `NodeSpec.on_demand` inputs (the viz node) takes them from the start when the
+    recorder records what it makes of them (`NodeSpec.on_demand_for`; unless ``-p
+    viz.maps_from_start`` says): so the bag has every CPI's images."""
+    subscribers = graph_subscribers(specs, out)
+    for s in specs:
+        if (e := s.emulator) is None or not e.on_demand or 'maps_from_start' in options.set_params.get(s.name, {}):
+            continue
+        made = [t for t in _published(s, e, out) if t.rsplit('/', 1)[-1] in e.on_demand_for]
+        out[s.name][ROS_PARAMS]['maps_from_start'] = any(t in subscribers for t in made)
 
 
 def _reliable(topic: str) -> bool:

@@ -185,6 +185,12 @@ class NodeSpec:
         it out with ``--no-viz`` / ``viz: false``; it subscribes the `eve_inputs` of each of its
         ``detectors`` and publishes `VIZ_EVE_OUTPUTS` for each
     eve_inputs : leaves of `EVE_OUTPUTS` it subscribes for each Eve of its ``detectors``
+    on_demand : inputs (topics, or `EVE_OUTPUTS` leaves for each of its ``detectors``) it subscribes
+        only while someone watches what it makes of them (the viz node: the DD maps, while their
+        Images are watched), unless its ``maps_from_start`` parameter is true (the launchers set it
+        when the recorder records one of its ``on_demand_for`` outputs): only then do their writers
+        wait for it
+    on_demand_for : the leaves of its published topics made of the ``on_demand`` inputs
     paces : starts every CPI (`PACER`): its writers reach their subscribers before CPI 0 as a
         ready node's do
     designs : publishes the design (`DESIGNER`): the command line's design options are its
@@ -211,6 +217,8 @@ class NodeSpec:
     optional: bool = False
     shows: bool = False
     eve_inputs: tuple[str, ...] = ()
+    on_demand: tuple[str, ...] = ()
+    on_demand_for: tuple[str, ...] = ()
     paces: bool = False
     designs: bool = False
     propagates: bool = False
@@ -317,8 +325,10 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
             topics.VIZ_PSI_E,
             *_EVERY_NODE,
         ),
-        subscribes=(topics.DESIGN, topics.BS_DD_MAP, topics.LINK_REPORT),
-        eve_inputs=('dd_map', 'detection'),
+        subscribes=(topics.DESIGN, topics.LINK_REPORT),
+        eve_inputs=('detection',),
+        on_demand=(topics.BS_DD_MAP, 'dd_map'),
+        on_demand_for=('map_db', 'map_rgb'),  # the maps' Images
         ready=True,  # the maps go out only while subscribed: it must be there before CPI 0
         completes=True,  # done once it has shown every CPI (the recorder gets the last ones)
         shows=True,

@@ -162,6 +162,21 @@ def cpi_assembly_params(what: str) -> tuple[Param, Param]:
     )
 
 
+def eve_position_params():
+    """Where Eve actually is at CPI 0 (the channel's; the viz node's, to draw her:
+    `maisac_ros.model.scene.eve_start`)."""
+    return [
+        Param(
+            'eve_grid_index',
+            0,
+            "Eve's actual location: this point of the uncertainty grid (x-major); -1 = use eve_position_m",
+            lo=-1,
+            hi=10**6,
+        ),
+        Param('eve_position_m', [14.0, 0.0, 0.0], "Eve's actual location (x, y, z) [m] when eve_grid_index = -1"),
+    ]
+
+
 def motion_params(with_eve: bool):
     """The motion parameters (channel: with Eve's velocity; optimizer: without - it does not know her)."""
     params = [

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from maisac_ros.config import Config
-from maisac_ros.errors import MaisacInputError
+from maisac_ros.errors import MaisacInputError, ParameterError
 
 
 def velocities(name: str, values: list[float], n: int) -> np.ndarray:
@@ -24,6 +24,24 @@ def velocities(name: str, values: list[float], n: int) -> np.ndarray:
     if v.size == 3 * n:
         return v.reshape(n, 3)
     raise MaisacInputError(name, '3 numbers [m/s]' if n == 1 else f'3 or {3 * n} numbers [m/s]', list(values))
+
+
+def eve_start(config: Config, grid_index: int, position_m: Any, node: str) -> tuple[np.ndarray, int]:
+    """Eve's actual position (3,) [m] at CPI 0 and her uncertainty-grid index, from a node's
+    ``eve_grid_index`` (a point of the grid, x-major; -1 = ``eve_position_m``) and ``eve_position_m``
+    (`maisac_ros.graph.params.eve_position_params`). The index is ``n_eve`` when she is off the
+    grid. A bad value raises the one-line `ParameterError` naming ``node.<param>``."""
+    grid = config.scenario.eve_grid_m
+    n_e = grid.shape[0]
+    if grid_index >= n_e:
+        raise ParameterError(f'{node}.eve_grid_index', f'-1 or an index in 0 .. {n_e - 1}', grid_index)
+    if grid_index >= 0:
+        return grid[grid_index].copy(), int(grid_index)
+    if len(position_m) != 3:
+        raise ParameterError(f'{node}.eve_position_m', '3 numbers (x, y, z) [m]', position_m)
+    eve0 = np.asarray(position_m, float)
+    hit = np.flatnonzero(np.all(np.isclose(grid, eve0, atol=1e-12), axis=1))
+    return eve0, int(hit[0]) if hit.size else n_e
 
 
 @dataclass(frozen=True)

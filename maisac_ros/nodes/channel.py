@@ -27,12 +27,11 @@ from typing import Any
 import numpy as np
 
 from maisac_ros.config import Config
-from maisac_ros.errors import ParameterError
 from maisac_ros.graph import topics
 from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
-from maisac_ros.graph.params import Param, cpi_assembly_params, motion_params
+from maisac_ros.graph.params import cpi_assembly_params, eve_position_params, motion_params
 from maisac_ros.model.design import Design
-from maisac_ros.model.scene import SceneMotion
+from maisac_ros.model.scene import SceneMotion, eve_start
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.cpi import channel_cpi
 from maisac_ros.wire.messages import (
@@ -51,14 +50,7 @@ from maisac_ros.wire.values import MalformedMessage
 WORLD_LOG_EVERY = 100
 
 PARAMS = (
-    Param(
-        'eve_grid_index',
-        0,
-        "Eve's actual location: this point of the uncertainty grid (x-major); -1 = use eve_position_m",
-        lo=-1,
-        hi=10**6,
-    ),
-    Param('eve_position_m', [14.0, 0.0, 0.0], "Eve's actual location (x, y, z) [m] when eve_grid_index = -1"),
+    *eve_position_params(),
     *motion_params(with_eve=True),
     *cpi_assembly_params('a pulse'),
 )
@@ -66,26 +58,16 @@ PARAMS = (
 
 def check_params(values: Any, config: Config, name: str = 'channel') -> None:
     """The checks beyond each Param's own range (the node's and `maisac launch`'s, before it starts)."""
-    n_e = config.scenario.n_eve
-    if values.eve_grid_index >= n_e:
-        raise ParameterError(f'{name}.eve_grid_index', f'-1 or an index in 0 .. {n_e - 1}', values.eve_grid_index)
-    if values.eve_grid_index < 0 and len(values.eve_position_m) != 3:
-        raise ParameterError(f'{name}.eve_position_m', '3 numbers (x, y, z) [m]', values.eve_position_m)
+    eve_start(config, values.eve_grid_index, values.eve_position_m, name)
 
 
 class Channel(EmulatorNode):
     def __init__(self, **node_kwargs) -> None:
         super().__init__('channel', PARAMS, **node_kwargs)
         sc = self.config.scenario
-        n_e = sc.n_eve
-        check_params(self.params, self.config, self.get_name())
-        if self.params.eve_grid_index >= 0:
-            self.eve0 = sc.eve_grid_m[self.params.eve_grid_index].copy()
-            self.eve_index = self.params.eve_grid_index
-        else:
-            self.eve0 = np.asarray(self.params.eve_position_m, float)
-            hit = np.flatnonzero(np.all(np.isclose(sc.eve_grid_m, self.eve0, atol=1e-12), axis=1))
-            self.eve_index = int(hit[0]) if hit.size else n_e  # n_e = off the grid
+        self.eve0, self.eve_index = eve_start(
+            self.config, self.params.eve_grid_index, self.params.eve_position_m, self.get_name()
+        )  # eve_index = n_eve: off the grid
         self.motion = SceneMotion.from_params(self.config, self.params, 'channel')
         self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
         self.assembler = CpiAssembler(sc.n_pulses, ('pulse',), self.params.max_open_cpis, self.params.cpi_timeout_s)

@@ -9,17 +9,17 @@ docs/ros.md):
 * per map: its ``map_db`` (32FC1) and ``map_rgb`` (rgb8) Images, at once;
 * per Eve detector's decision: ``decision`` (Int32), at once;
 * per link report: ``dl_sinr_db`` (Float64MultiArray, 10 log10 of the measured SINR per DL user);
-* once per CPI, when every Eve's map and decision of it are in and its design is known: the
-  ``scene`` (MarkerArray: the design's trajectories of the CPI, the scene as it has moved by then,
-  Eve where her map says, every decision as a colour on her) and ``psi_e`` (Float64, the
-  design's Psi_E from its metrics).
+* once per CPI, when every Eve detector's decision of it is in and its design is known (named by
+  the CPI's link report or maps): the ``scene`` (MarkerArray: the design's trajectories of the
+  CPI, the scene as it has moved by then, Eve where the channel put her, every decision as a
+  colour on her) and ``psi_e`` (Float64, the design's Psi_E from its metrics).
 
 The scene's markers carry stamp 0 (drawn at once in the fixed frame, no transform lookup at a
 time); the part of the scene before Eve is encoded once per design (`standard_topics.SceneEncoder`),
 while the scene does not move. A topic nobody subscribes to gets nothing built (``watched``).
 `shown` counts what went out per topic (or would have, to a subscriber); `complete_through(n)`
-says whether everything of CPIs 0 .. n-1 did. `shown` counts what went out per topic; `complete_through(n)`
-says whether everything of CPIs 0 .. n-1 did.
+says whether everything of CPIs 0 .. n-1 did. The scene needs no map: the node takes the DD maps
+(the largest messages, built only while subscribed) only while someone watches their images.
 """
 
 from __future__ import annotations
@@ -56,8 +56,6 @@ class _DesignView:
 @dataclass
 class _Cpi:
     design_id: str = ''
-    eve_index: int | None = None
-    maps: set[str] = field(default_factory=set)  # labels whose map is in
     outcomes: dict[str, str] = field(default_factory=dict)
     scene_sent: bool = False
 
@@ -70,7 +68,8 @@ class StandardFeed:
     config : the scenario (axes, true/dummy bins, the scene at CPI 0, Eve's grid)
     labels : the Eve labels (`maisac_ros.graph.topics.eve_label`) whose maps and decisions it shows
     motion : the scene's motion (the channel's: `maisac_ros.model.scene.SceneMotion`)
-    eve_off_grid_m : (3,) Eve at CPI 0 when her map's ``observer_index`` is off the grid
+    eve_start_m : (3,) Eve's actual position at CPI 0 [m] (the channel's:
+        `maisac_ros.model.scene.eve_start`)
     watched : topic -> whether anyone subscribes to it now (the node's publishers); a message of
         a topic nobody watches is not built (as the DD maps, the largest per-CPI messages, are
         built only while subscribed), but counts as shown: nobody missed it. Default: all.
@@ -81,14 +80,14 @@ class StandardFeed:
         config: Config,
         labels: Sequence[str],
         motion: SceneMotion,
-        eve_off_grid_m: Sequence[float],
+        eve_start_m: Sequence[float] | np.ndarray,
         watched: Callable[[str], bool] | None = None,
     ) -> None:
         self.config = config
         self.watched = watched or (lambda topic: True)
         self.labels = list(labels)
         self.motion = motion
-        self.eve_off_grid_m = np.asarray(eve_off_grid_m, float)
+        self.eve_start_m = np.asarray(eve_start_m, float)
         self.designs: dict[str, _DesignView] = {}
         self.cpis: dict[int, _Cpi] = {}
         self.shown: dict[str, int] = {}
@@ -124,16 +123,12 @@ class StandardFeed:
         row.design_id = row.design_id or design_id
         return self._images(topics.VIZ_BS_MAP_DB, topics.VIZ_BS_MAP_RGB, cpi, power, stamp_s)
 
-    def eve_map(
-        self, label: str, cpi: int, power: np.ndarray, stamp_s: float, observer_index: int, design_id: str
-    ) -> list[Outgoing]:
-        """One Eve's DD map of a CPI (``observer_index``: her grid point): its two Images, and the
-        CPI's scene if it was waiting for this."""
+    def eve_map(self, label: str, cpi: int, power: np.ndarray, stamp_s: float, design_id: str) -> list[Outgoing]:
+        """One Eve's DD map (D, F) [W] of a CPI: its two Images, and the CPI's scene if it was
+        waiting for its design's name."""
         names = self._eve_topics[label]
         row = self._row(cpi)
         row.design_id = row.design_id or design_id
-        row.eve_index = int(observer_index)
-        row.maps.add(label)
         out = self._images(names['map_db'], names['map_rgb'], cpi, power, stamp_s)
         return out + self._maybe_scene(cpi)
 
@@ -144,18 +139,25 @@ class StandardFeed:
         out = self._out(self._eve_topics[label]['decision'], INT32, lambda: st.int32(code), cpi)
         return out + self._maybe_scene(cpi)
 
-    def link_report(self, cpi: int, sinr_dl_measured: np.ndarray) -> list[Outgoing]:
-        """The DL users' measured SINR (K_dl,) [linear] of a CPI: its dB per user."""
+    def link_report(self, cpi: int, sinr_dl_measured: np.ndarray, design_id: str) -> list[Outgoing]:
+        """The DL users' measured SINR (K_dl,) [linear] of a CPI: its dB per user; and the CPI's
+        scene if it was waiting for its design's name."""
+        row = self._row(cpi)
+        row.design_id = row.design_id or design_id
         with np.errstate(divide='ignore', invalid='ignore'):
             db = 10 * np.log10(np.asarray(sinr_dl_measured, float))
-        return self._out(topics.VIZ_DL_SINR_DB, FLOAT64_ARRAY, lambda: st.float64_array(db, 'dl_user'), cpi)
+        out = self._out(topics.VIZ_DL_SINR_DB, FLOAT64_ARRAY, lambda: st.float64_array(db, 'dl_user'), cpi)
+        return out + self._maybe_scene(cpi)
 
     # --- bookkeeping ------------------------------------------------------------------------
-    def complete_through(self, n_cpis: int) -> bool:
-        """True once every message of CPIs 0 .. n_cpis-1 went out (its images, decisions, scene,
-        Psi_E, DL SINR)."""
-        need = [topics.VIZ_BS_MAP_DB, topics.VIZ_BS_MAP_RGB, topics.VIZ_SCENE, topics.VIZ_PSI_E, topics.VIZ_DL_SINR_DB]
-        need += [name for names in self._eve_topics.values() for name in names.values()]
+    def complete_through(self, n_cpis: int, images: bool = True) -> bool:
+        """True once every message of CPIs 0 .. n_cpis-1 went out (its decisions, scene, Psi_E,
+        DL SINR; with ``images`` its maps' images too)."""
+        need = [topics.VIZ_SCENE, topics.VIZ_PSI_E, topics.VIZ_DL_SINR_DB]
+        need += [names['decision'] for names in self._eve_topics.values()]
+        if images:
+            need += [topics.VIZ_BS_MAP_DB, topics.VIZ_BS_MAP_RGB]
+            need += [names[leaf] for names in self._eve_topics.values() for leaf in ('map_db', 'map_rgb')]
         wanted = set(range(n_cpis))
         return all(wanted <= self.shown_cpis.get(topic, set()) for topic in need)
 
@@ -182,25 +184,13 @@ class StandardFeed:
         rgb = lambda: st.image_rgb8(st.marked_rgb(st.map_db(power), sc.true_index, sc.dummy_index), stamp_s)  # noqa: E731
         return out + self._out(rgb_topic, st.IMAGE_TYPE, rgb, cpi)
 
-    def _eve_position(self, index: int | None, cpi: int) -> np.ndarray | None:
-        if index is None:
-            return None
-        grid = self.config.scenario.eve_grid_m
-        start = grid[index] if 0 <= index < grid.shape[0] else self.eve_off_grid_m
-        return self.motion.eve_at(start, cpi)
-
     def _maybe_scene(self, cpi: int) -> list[Outgoing]:
         row = self.cpis.get(cpi)
-        if (
-            row is None
-            or row.scene_sent
-            or not set(self.labels) <= row.maps
-            or not set(self.labels) <= set(row.outcomes)
-        ):
+        if row is None or row.scene_sent or not set(self.labels) <= set(row.outcomes):
             return []
         design = self.designs.get(row.design_id)
         if design is None:
-            return []  # its design is on its way (`design` sends the scene)
+            return []  # its design's name (link report, maps) or the design is on its way
         row.scene_sent = True
         for old in [k for k in self.cpis if k < cpi - 64]:
             del self.cpis[old]
@@ -209,7 +199,7 @@ class StandardFeed:
         if not self.watched(topics.VIZ_SCENE):
             return psi
         sc = self.motion.config_at(self.config, cpi).scenario
-        eve = self._eve_position(row.eve_index, cpi)
+        eve = self.motion.eve_at(self.eve_start_m, cpi)
         frame = st.SceneFrame(
             stamp_s=0.0,
             target=sc.target_m,

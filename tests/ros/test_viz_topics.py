@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import re
+import signal
 import subprocess
-import sys
 from collections import defaultdict
 from pathlib import Path
 
@@ -22,8 +24,8 @@ from rosbags.typesys import Stores, get_typestore
 
 from maisac_ros.config import load_config
 from maisac_ros.resources import project_root
+from tests.helpers.maisac_cli import MAISAC, start_maisac
 
-MAISAC = [sys.executable, '-m', 'maisac_ros.commands.main']
 STARTS_GRAPH = (
     'starts the graph as separate processes: discovery of late joiners on a loaded 2-core machine can '
     "exceed the test's wait"
@@ -175,6 +177,47 @@ def test_scene_and_numbers_are_the_runs(recorded):
     assert np.allclose(sorted(map(tuple, got)), sorted(tuple(10 * np.log10(s)) for s in sinr), rtol=0, atol=1e-12)
     psi = json.loads(design.metrics_json)['psi_eve']
     assert all(d.data == pytest.approx(psi) for _, _, d in recorded['/maisac/viz/psi_e'])
+
+
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
+def test_unrecorded_images_follow_a_viewer(tmp_path, ros_env):
+    """Nobody records the Images: the viz node takes the DD maps only while someone watches them.
+    A viewer joining the running graph (`maisac topic echo`) gets the BS map's 32FC1 Image, the
+    viz node leaves the maps again once it has gone, and the run still shows every CPI's scene,
+    decisions and numbers (its viz log counts them)."""
+    from maisac_ros.model.design import initial_design
+    from maisac_ros.storage.design_file import save_design
+
+    design, run_dir, n_cpis = tmp_path / 'd.npz', tmp_path / 'run', 100
+    save_design(design, initial_design(load_config(), 0.2, 42))
+    args = ['launch', '--cpis', str(n_cpis), '--design', str(design), '--no-reoptimize', '--detectors', 'paper']
+    args += ['--timing', 'free', '--rate-factor', '0.02', '--quiet', '--output', str(run_dir)]  # ~12 CPIs/s
+    launch = start_maisac(args, ros_env)
+    try:
+        echo = subprocess.run(
+            MAISAC + ['topic', 'echo', '/maisac/viz/bs/map_db', '--count', '2', '--timeout', '120'],
+            env=ros_env,
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
+        assert echo.returncode == 0, echo.stderr[-2000:]
+        images = echo.stdout.split('---')[:2]
+        sc = load_config().scenario
+        for image in images:
+            assert 'encoding: 32FC1' in image and f'height: {sc.delay_bins.size}' in image
+            assert f'width: {sc.doppler_bins_hz.size}' in image
+        out, err = launch.communicate(timeout=240)
+        assert launch.returncode == 0, out[-2000:] + err[-3000:]
+    finally:
+        if launch.poll() is None:
+            os.killpg(launch.pid, signal.SIGKILL)
+            launch.wait()
+    shown = (run_dir / 'viz.log').read_text()
+    counts = dict(re.findall(r'(/maisac/viz/\S+) (\d+)', shown.splitlines()[-1]))
+    for topic in ('scene', 'psi_e', 'dl_sinr_db', 'eve/paper/decision'):
+        assert int(counts[f'/maisac/viz/{topic}']) == n_cpis, topic
+    assert 2 <= int(counts['/maisac/viz/bs/map_db']) < n_cpis  # while the viewer was there
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)

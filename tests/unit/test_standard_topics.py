@@ -157,7 +157,7 @@ def _feed(labels=('paper', 'paper_direct'), motion=None):
         ),
         'viz',
     )
-    return StandardFeed(CONFIG, list(labels), motion, [14.0, 0.0, 0.0])
+    return StandardFeed(CONFIG, list(labels), motion, SC.eve_grid_m[4])
 
 
 def test_feed_sends_each_cpis_messages_once_and_the_scene_when_all_is_in():
@@ -165,36 +165,39 @@ def test_feed_sends_each_cpis_messages_once_and_the_scene_when_all_is_in():
     tx, rx = _design_positions()
     out = feed.bs_map(0, _power(0), 0.1, 'd1')
     assert [t for t, _, _ in out] == [topics.VIZ_BS_MAP_DB, topics.VIZ_BS_MAP_RGB]
-    out = feed.eve_map('paper', 0, _power(1), 0.1, 4, 'd1') + feed.detection('paper', 0, 'dummy')
+    out = feed.eve_map('paper', 0, _power(1), 0.1, 'd1') + feed.detection('paper', 0, 'dummy')
     assert [t for t, _, _ in out] == [
         '/maisac/viz/eve/paper/map_db', '/maisac/viz/eve/paper/map_rgb', '/maisac/viz/eve/paper/decision'
     ]  # fmt: skip
     assert _decode(out[2])[1] == {'data': 2}
-    out = feed.eve_map('paper_direct', 0, _power(2), 0.1, 4, 'd1') + feed.detection('paper_direct', 0, 'true')
+    out = feed.eve_map('paper_direct', 0, _power(2), 0.1, 'd1') + feed.detection('paper_direct', 0, 'true')
     assert topics.VIZ_SCENE not in [t for t, _, _ in out]  # the design is not in yet
     out = feed.design('d1', tx, rx, 0.5, {'psi_eve': 9.25})
     assert [t for t, _, _ in out] == [topics.VIZ_SCENE, topics.VIZ_PSI_E]
     _, scene = _decode(out[0])
     by = {(m['ns'], m['id']): m for m in scene['markers']}
     eve = by['eve', 0]['pose']['position']
-    assert [eve['x'], eve['y'], eve['z']] == SC.eve_grid_m[4].tolist()  # where her map says
+    assert [eve['x'], eve['y'], eve['z']] == SC.eve_grid_m[4].tolist()  # where the channel put her
     assert np.array_equal(np.array([[q['x'], q['y'], q['z']] for q in by['antenna_rx', 2]['points']]), rx[:, 2])
     assert _decode(out[1])[1] == {'data': 9.25}
     assert feed.design('d1', tx, rx, 0.5, {}) == []  # a design once
-    out = feed.link_report(0, np.array([4.0, 0.5]))
+    out = feed.link_report(0, np.array([4.0, 0.5]), 'd1')
     _, sinr = _decode(out[0])
     assert sinr['data'] == pytest.approx([10 * math.log10(4.0), 10 * math.log10(0.5)], abs=1e-12)
     assert feed.complete_through(1) and not feed.complete_through(2)
-    # CPI 1: the scene waits for every Eve's map and decision; the same scene reuses its bytes
-    feed.bs_map(1, _power(3), 0.2, 'd1')
-    feed.link_report(1, np.array([1.0, 1.0]))
-    assert topics.VIZ_SCENE not in [t for t, _, _ in feed.eve_map('paper', 1, _power(4), 0.2, 4, 'd1')]
+    # CPI 1: the scene waits for every Eve's decision and the design's name (no map needed)
     assert topics.VIZ_SCENE not in [t for t, _, _ in feed.detection('paper', 1, 'dummy')]
     assert topics.VIZ_SCENE not in [t for t, _, _ in feed.detection('paper_direct', 1, 'true')]
-    again = feed.eve_map('paper_direct', 1, _power(5), 0.2, 4, 'd1')
+    again = feed.link_report(1, np.array([1.0, 1.0]), 'd1')
     scene_1 = _decode(next(item for item in again if item[0] == topics.VIZ_SCENE))[1]
     labels = sorted(m['text'] for m in scene_1['markers'] if m['ns'] == 'eve_decision_label')
-    assert labels == ['paper: dummy', 'paper_direct: true'] and feed.complete_through(2)
+    assert labels == ['paper: dummy', 'paper_direct: true']
+    assert feed.complete_through(2, images=False) and not feed.complete_through(2)  # CPI 1 has no images
+    feed.bs_map(1, _power(3), 0.2, 'd1')
+    feed.eve_map('paper', 1, _power(4), 0.2, 'd1')
+    assert not feed.complete_through(2)
+    assert topics.VIZ_SCENE not in [t for t, _, _ in feed.eve_map('paper_direct', 1, _power(5), 0.2, 'd1')]
+    assert feed.complete_through(2)  # the scene once, the images when they came
     assert feed.shown[topics.VIZ_SCENE] == 2 and feed.shown['/maisac/viz/eve/paper_direct/map_rgb'] == 2
 
 
@@ -228,10 +231,11 @@ def test_feed_moves_eve_and_the_target_with_the_scene():
             cpi_period_s=0.5,
         ),
     )
-    feed = _feed(('paper',), SceneMotion.from_params(CONFIG, params, 'viz'))
+    motion = SceneMotion.from_params(CONFIG, params, 'viz')
+    feed = StandardFeed(CONFIG, ['paper'], motion, [14.0, 0.0, 0.0])  # off the grid
     tx, rx = _design_positions()
     feed.design('d', tx, rx, 0.5, {'psi_eve': 1.0})
-    feed.eve_map('paper', 4, _power(), 2.0, SC.n_eve, 'd')  # off the grid: eve_off_grid_m
+    feed.link_report(4, np.array([1.0, 1.0]), 'd')
     scene = next(item for item in feed.detection('paper', 4, 'other') if item[0] == topics.VIZ_SCENE)
     by = {(m['ns'], m['id']): m for m in _decode(scene)[1]['markers']}
     eve, target = by['eve', 0]['pose']['position'], by['target', 0]['pose']['position']
@@ -245,7 +249,7 @@ def test_feed_builds_nothing_nobody_watches_and_counts_it():
     feed = StandardFeed(CONFIG, ['paper'], _feed().motion, [14.0, 0.0, 0.0], watched=watched.__contains__)
     tx, rx = _design_positions()
     out = feed.design('d', tx, rx, 0.5, {'psi_eve': 2.0})
-    out += feed.bs_map(0, _power(), 0.1, 'd') + feed.link_report(0, np.array([1.0, 2.0]))
-    out += feed.eve_map('paper', 0, _power(1), 0.1, 0, 'd') + feed.detection('paper', 0, 'dummy')
+    out += feed.bs_map(0, _power(), 0.1, 'd') + feed.link_report(0, np.array([1.0, 2.0]), 'd')
+    out += feed.eve_map('paper', 0, _power(1), 0.1, 'd') + feed.detection('paper', 0, 'dummy')
     assert sorted(t for t, _, _ in out) == sorted(watched)
     assert feed.complete_through(1)
