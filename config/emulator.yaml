@@ -11,6 +11,7 @@
     config_file: ''               # scenario YAML; '' = config/paper.yaml
     config_overrides: ''          # YAML mapping of dotted keys, e.g. '{scenario.p_sen: 0.3}'
     timing: lockstep              # lockstep | free
+    transport: pulse              # pulse: a message per pulse per topic; cpi: one per CPI (/maisac/cpi/...)
     seed: 2026                    # run seed: DL symbols (bs_tx), UL symbols and noise (channel)
     run_id: ''                    # '' = the launchers give each run a fresh id (a node started by hand
                                   # with '' joins the first run it hears); nodes use only their run's messages

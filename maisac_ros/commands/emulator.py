@@ -57,6 +57,7 @@ from maisac_ros.commands.options import (
 from maisac_ros.config import Config, load_config
 from maisac_ros.detectors.base import OUTCOMES
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.graph import topics
 from maisac_ros.graph.build import ROS_PARAMS, GraphOptions, ProcessSpec, build_graph, graph_config, launch_section
 from maisac_ros.graph.description import DESIGNER, PACER, PROPAGATOR, RECORDER, REPORTER
 from maisac_ros.graph.environment import parse_static_peers
@@ -83,6 +84,11 @@ def _add_graph_args(p: argparse.ArgumentParser, cpis_default: int | None) -> Non
         + ')',
     )
     g.add_argument('--timing', choices=('lockstep', 'free'), help='lockstep (default) or free')
+    g.add_argument(
+        '--transport',
+        choices=('pulse', 'cpi'),
+        help='pulse (default): one message per pulse per topic; cpi: one per CPI per topic, the same values',
+    )
     g.add_argument(
         '--rate-factor',
         type=non_negative_float,
@@ -234,6 +240,7 @@ def graph_options(
         params_file=args.params,
         n_cpis=args.cpis,
         timing=args.timing,
+        transport=args.transport,
         rate_factor=args.rate_factor,
         seed=args.seed,
         detectors=args.detectors,
@@ -532,8 +539,12 @@ def bag_account(bag: Path, summary: dict | None) -> list[str]:
         f'bag {bag}: {rep["written"]} messages of run {rep.get("run_id") or "(any)"} written of {rep["received"]} '
         f'received' + (f'; {rep["foreign"]} of other runs dropped' if rep.get('foreign') else '')
     ]
-    sent = ((summary or {}).get('nodes') or {}).get(PROPAGATOR, {}).get('pulses_expected')
-    pulses = rep['topics'].get('/maisac/pulse', {}).get('written')
+    channel = ((summary or {}).get('nodes') or {}).get(PROPAGATOR, {})
+    sent = channel.get('pulses_expected')
+    pulses = rep['topics'].get(topics.PULSE, {}).get('written')
+    batches = rep['topics'].get(topics.CPI_TOPICS[topics.PULSE], {}).get('written')
+    if batches is not None and sent is not None and channel.get('cpis'):  # the CPI transport: L pulses each
+        pulses = (pulses or 0) + batches * (sent // channel['cpis'])
     if sent is not None and pulses is not None and pulses < sent:
         lines.append(f'{BAG_MISSING}{pulses} of the {sent} pulses the channel accounted for: {sent - pulses} missing')
     if summary:

@@ -138,6 +138,8 @@ class GraphOptions:
     params_file: Path | None = None
     n_cpis: int | None = None
     timing: str | None = None
+    #: ``pulse`` | ``cpi`` (`maisac_ros.graph.topics.transported`); None = the params file's
+    transport: str | None = None
     rate_factor: float | None = None
     seed: int | None = None
     detectors: list[str] | None = None
@@ -228,9 +230,16 @@ def _params_of(spec: ProcessSpec, params: dict | None) -> dict:
     return (params or {}).get(spec.name, {}).get(ROS_PARAMS) or spec.params
 
 
+def _transport(params: dict | None) -> str:
+    """The graph's transport (``pulse`` | ``cpi``) in its effective params."""
+    return str(((params or {}).get('/**') or {}).get(ROS_PARAMS, {}).get('transport', 'pulse'))
+
+
 def _published(spec: ProcessSpec, node: NodeSpec, params: dict | None) -> list[str]:
-    """The topics an emulator node of ``spec`` publishes (an Eve detector: its own outputs too)."""
-    published = list(node.publishes)
+    """The topics an emulator node of ``spec`` publishes (an Eve detector: its own outputs too;
+    the per-pulse streams on the topics of the graph's transport)."""
+    transport = _transport(params)
+    published = [topics.transported(t, transport) for t in node.publishes]
     if node.per_detector:
         node_params = _params_of(spec, params)
         label = topics.eve_label(str(node_params.get('detector', 'paper')), str(node_params.get('eve_reference')))
@@ -278,7 +287,7 @@ def graph_subscribers(specs: Sequence[ProcessSpec], params: dict) -> dict[str, l
         if node is None:
             continue
         if s.emulator is not None:
-            subscribed = list(node.subscribes)
+            subscribed = [topics.transported(t, _transport(params)) for t in node.subscribes]
             if node.reports:
                 subscribed += [topics.eve_detection(str(d)) for d in node_params.get('detectors', [])]
             leaves = list(node.eve_inputs)
@@ -350,6 +359,7 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     common = section('/**')
     for key, value in (
         ('timing', options.timing),
+        ('transport', options.transport),
         ('seed', options.seed),
         ('config_file', options.config_file),
         ('config_overrides', options.config_overrides),
@@ -429,6 +439,9 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     pubs, subs = graph_publishers(specs, out), graph_subscribers(specs, out)
     for s in specs:
         node_params, spec = out[s.name][ROS_PARAMS], s.node
+        if spec is not None and spec.records and _transport(out) == 'cpi':  # it waits for the CPI stream
+            waits = node_params.get('ready_topics', [topics.PULSE])
+            node_params['ready_topics'] = [topics.transported(t, 'cpi') for t in waits]
         if spec is not None and spec.records and 'ready_publishers' not in node_params:  # every publisher it records
             only = [t for t in node_params.get('topics', []) if t]
             node_params['ready_publishers'] = endpoints_param(

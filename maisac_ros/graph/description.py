@@ -122,6 +122,13 @@ TOPICS: dict[str, TopicSpec] = {
     topics.OBS_BS: TopicSpec('maisac_msgs/msg/Observation', 'pulse'),
     topics.OBS_EVE: TopicSpec('maisac_msgs/msg/Observation', 'pulse'),
     topics.OBS_UE: TopicSpec('maisac_msgs/msg/Observation', 'pulse'),  # observer_index = k
+    # the CPI transport's (transport: cpi): one message per CPI, the same values
+    topics.CPI_TOPICS[topics.PULSE]: TopicSpec('maisac_msgs/msg/PulseCpi', 'pulse'),
+    topics.CPI_TOPICS[topics.MA_STATE]: TopicSpec('maisac_msgs/msg/MAStateCpi', 'pulse'),
+    topics.CPI_TOPICS[topics.WORLD_MA_STATE]: TopicSpec('maisac_msgs/msg/MAStateCpi', 'pulse'),
+    topics.CPI_TOPICS[topics.OBS_BS]: TopicSpec('maisac_msgs/msg/ObservationCpi', 'pulse'),
+    topics.CPI_TOPICS[topics.OBS_EVE]: TopicSpec('maisac_msgs/msg/ObservationCpi', 'pulse'),
+    topics.CPI_TOPICS[topics.OBS_UE]: TopicSpec('maisac_msgs/msg/ObservationCpi', 'pulse'),
     topics.BS_DD_MAP: TopicSpec('maisac_msgs/msg/DDMap', 'report'),
     topics.BS_DETECTION: TopicSpec('maisac_msgs/msg/Detection', 'report'),
     topics.LINK_REPORT: TopicSpec('maisac_msgs/msg/LinkReport', 'report'),

@@ -12,6 +12,8 @@ from typing import Any
 from maisac_ros.errors import ParameterError
 
 TIMING_MODES = ('lockstep', 'free')
+#: How the per-pulse streams travel (docs/ros.md "Transports", `maisac_ros.graph.topics.transported`).
+TRANSPORTS = ('pulse', 'cpi')
 
 
 @dataclass(frozen=True)
@@ -123,6 +125,12 @@ COMMON_PARAMS = (
         'lockstep: CPI k starts after every consumer finished CPI k-1 and design k '
         'exists (deterministic); free: as fast as possible / at rate_factor, latest design',
         choices=TIMING_MODES,
+    ),
+    Param(
+        'transport',
+        'pulse',
+        'pulse: one message per pulse per topic; cpi: one per CPI per topic (/maisac/cpi/...), the same values',
+        choices=TRANSPORTS,
     ),
     Param('seed', 2026, 'run seed of the per-CPI DL/UL symbol and noise streams (bs_tx, channel)', lo=0, hi=2**63 - 1),
     Param(

@@ -37,6 +37,27 @@ VIZ_DL_SINR_DB = VIZ_PREFIX + '/dl_sinr_db'
 VIZ_PSI_E = VIZ_PREFIX + '/psi_e'
 
 PER_PULSE = (PULSE, MA_STATE, OBS_BS, OBS_EVE, OBS_UE)
+
+#: The CPI transport (``transport: cpi``, docs/ros.md "Transports"): each per-pulse stream as one
+#: message per CPI (PulseCpi, MAStateCpi, ObservationCpi) on a topic of its own.
+CPI_PREFIX = PREFIX + '/cpi'
+CPI_TOPICS = {
+    PULSE: CPI_PREFIX + '/pulse',
+    MA_STATE: CPI_PREFIX + '/ma_state',
+    WORLD_MA_STATE: CPI_PREFIX + '/world/ma_state',
+    OBS_BS: CPI_PREFIX + '/obs/bs',
+    OBS_EVE: CPI_PREFIX + '/obs/eve',
+    OBS_UE: CPI_PREFIX + '/obs/ue',
+}
+#: A CPI topic -> the per-pulse topic whose CPIs it carries.
+PULSE_TOPICS = {cpi: pulse for pulse, cpi in CPI_TOPICS.items()}
+
+
+def transported(topic: str, transport: str) -> str:
+    """The topic that carries ``topic``'s messages in ``transport`` (``pulse`` | ``cpi``)."""
+    return CPI_TOPICS.get(topic, topic) if transport == 'cpi' else topic
+
+
 PER_CPI = (BS_DD_MAP, BS_DETECTION, LINK_REPORT, CPI_STATUS)
 
 

@@ -18,7 +18,9 @@ Timing (parameter ``timing``):
   flood, in which consumers that fall behind lose pulses (and report them).
 
 The MAState topic repeats the state carried inside every Pulse, for tools that want only the
-antenna positions (rerun, bags); it is published only while it has a subscriber.
+antenna positions (rerun, bags); it is published only while it has a subscriber. With
+``transport: cpi`` the CPI's pulses go as one PulseCpi on /maisac/cpi/pulse and its states as one
+MAStateCpi on /maisac/cpi/ma_state: the same values (docs/ros.md "Transports").
 
 Before CPI 0 it waits until every node in ``ready_nodes`` has announced itself on
 /maisac/ready (its inputs and outputs are matched) and its own writers reach the subscribers
@@ -42,7 +44,7 @@ from maisac_ros.graph import topics
 from maisac_ros.graph.description import consumers
 from maisac_ros.graph.params import Param
 from maisac_ros.ros.activity import BEAT_PERIOD_S
-from maisac_ros.ros.convert import complex_to_msg, header
+from maisac_ros.ros.convert import complex_to_msg, header, ma_state_cpi_to_msg, pulse_cpi_to_msg
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.cpi import transmit_cpi
 from maisac_ros.storage.runs import parse_ready
@@ -154,8 +156,9 @@ class BsTx(EmulatorNode):
         self.publish_failures = 0
         self.pub_ref = self.publisher(topics.PROBING_REFERENCE)
         self.pub_dl_ref = self.publisher(topics.DL_REFERENCE)
-        self.pub_pulse = self.publisher(topics.PULSE)
-        self.pub_state = self.publisher(topics.MA_STATE)
+        self.per_cpi = self.params.transport == 'cpi'  # one PulseCpi (and MAStateCpi) per CPI
+        self.pub_pulse = self.publisher(topics.transported(topics.PULSE, self.params.transport))
+        self.pub_state = self.publisher(topics.transported(topics.MA_STATE, self.params.transport))
         self.subscription(topics.DESIGN, self.on_design, raw=True)
         self.subscription(topics.CPI_STATUS, self.on_status, side='collector', raw=True)
         self.subscription(topics.READY, self.on_ready)
@@ -312,6 +315,42 @@ class BsTx(EmulatorNode):
                 f'pulse not sent ({err}); {self.publish_failures} so far', throttle_duration_sec=2.0
             )
 
+    def _send_pulse_by_pulse(self, k: int, design, design_id: str, x, s_dl, run_id: str) -> float:
+        """The CPI's L Pulses (and MAStates while anyone listens), as CDR bytes; returns when the
+        first Pulse went out (monotonic [s])."""
+        sc = self.config.scenario
+        L = sc.n_pulses
+        pulses = np.arange(L)
+        common = dict(
+            stamps=sim_stamps((k * L + pulses) * sc.pri_s),
+            frame_id=FRAME_ID,
+            cpi=k,
+            pulses=pulses,
+            design_id=design_id,
+            tx=design.p_tx,
+            rx=design.p_rx,
+            run_id=run_id,
+        )
+        if self.pub_state.get_subscription_count():  # the states first: then bs_tx is idle
+            for data in encode_ma_states(**common):
+                self._publish(self.pub_state, data)
+        pulse_bytes = encode_pulses(n_pulses=L, x=x, dl_symbols=s_dl, ul_symbols=self.empty_ul, **common)
+        t_first = time.monotonic()
+        for data in pulse_bytes:
+            self._publish(self.pub_pulse, data)
+        return t_first
+
+    def _send_cpi_at_once(self, k: int, design, design_id: str, x, s_dl, run_id: str) -> float:
+        """The transport ``cpi``: the CPI's pulses as one PulseCpi (its states as one MAStateCpi
+        while anyone listens); returns when the PulseCpi went out (monotonic [s])."""
+        t0 = k * self.config.scenario.n_pulses * self.config.scenario.pri_s
+        if self.pub_state.get_subscription_count():
+            self._publish(self.pub_state, ma_state_cpi_to_msg(k, design_id, design.p_tx, design.p_rx, t0, run_id))
+        msg = pulse_cpi_to_msg(k, design_id, x, s_dl, self.empty_ul, design.p_tx, design.p_rx, t0, run_id)
+        t_first = time.monotonic()
+        self._publish(self.pub_pulse, msg)
+        return t_first
+
     def send_cpi(self, k: int, design, design_id: str, held: bool = False) -> None:
         sc = self.config.scenario
         L = sc.n_pulses
@@ -341,24 +380,8 @@ class BsTx(EmulatorNode):
                 symbols=complex_to_msg(s_dl),
             ),
         )
-        pulses = np.arange(L)
-        common = dict(
-            stamps=sim_stamps((k * L + pulses) * sc.pri_s),
-            frame_id=FRAME_ID,
-            cpi=k,
-            pulses=pulses,
-            design_id=design_id,
-            tx=design.p_tx,
-            rx=design.p_rx,
-            run_id=run_id,
-        )
-        if self.pub_state.get_subscription_count():  # the states first: then bs_tx is idle
-            for data in encode_ma_states(**common):
-                self._publish(self.pub_state, data)
-        pulse_bytes = encode_pulses(n_pulses=L, x=x, dl_symbols=s_dl, ul_symbols=self.empty_ul, **common)
-        t_first = time.monotonic()
-        for data in pulse_bytes:
-            self._publish(self.pub_pulse, data)
+        send = self._send_cpi_at_once if self.per_cpi else self._send_pulse_by_pulse
+        t_first = send(k, design, design_id, x, s_dl, run_id)
         t_last = time.monotonic()
         if self.timing_file is not None:
             self.timing_file.write(

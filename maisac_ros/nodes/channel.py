@@ -16,6 +16,10 @@ counted here (the node knows the trajectories, not the design's area ratio); and
 positions go out per pulse on /maisac/world/ma_state (an MAState each, when anyone listens: the
 recorder, the rerun view), so a bag and the view show where the antennas really were.
 
+With ``transport: cpi`` it takes each CPI's pulses as one PulseCpi and sends each receiver's L
+observations as one ObservationCpi (/maisac/cpi/obs/...; the world's positions as one MAStateCpi):
+the same values (docs/ros.md "Transports").
+
 A CPI with lost or malformed pulses cannot be propagated faithfully: it is not processed, its
 CpiStatus says ``complete: false`` and how many pulses were missing.
 """
@@ -32,8 +36,10 @@ from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.graph.params import cpi_assembly_params, eve_position_params, motion_params
 from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion, eve_start
+from maisac_ros.ros.convert import ma_state_cpi_to_msg, observation_cpi_to_msg
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.cpi import channel_cpi
+from maisac_ros.wire.cpi_batches import pulses_from_cpi
 from maisac_ros.wire.messages import (
     FRAME_ID,
     PULSE_TYPE,
@@ -71,11 +77,16 @@ class Channel(EmulatorNode):
         self.motion = SceneMotion.from_params(self.config, self.params, 'channel')
         self.sizes = dict(n_pulses=sc.n_pulses, n_tx=sc.n_tx, n_rx=sc.n_rx, k_dl=sc.k_dl, k_ul=sc.k_ul)
         self.assembler = CpiAssembler(sc.n_pulses, ('pulse',), self.params.max_open_cpis, self.params.cpi_timeout_s)
-        self.pub_bs = self.publisher(topics.OBS_BS)
-        self.pub_eve = self.publisher(topics.OBS_EVE)
-        self.pub_ue = self.publisher(topics.OBS_UE)
-        self.pub_world_state = self.publisher(topics.WORLD_MA_STATE)
-        sub = self.subscription(topics.PULSE, self.on_pulse, raw=True)
+        transport = self.params.transport
+        self.per_cpi = transport == 'cpi'  # one PulseCpi in, one ObservationCpi per receiver out
+        self.pub_bs = self.publisher(topics.transported(topics.OBS_BS, transport))
+        self.pub_eve = self.publisher(topics.transported(topics.OBS_EVE, transport))
+        self.pub_ue = self.publisher(topics.transported(topics.OBS_UE, transport))
+        self.pub_world_state = self.publisher(topics.transported(topics.WORLD_MA_STATE, transport))
+        if self.per_cpi:
+            sub = self.subscription(topics.CPI_TOPICS[topics.PULSE], self.on_pulse_cpi)
+        else:
+            sub = self.subscription(topics.PULSE, self.on_pulse, raw=True)
         self.subscription(topics.PROBING_REFERENCE, self.on_reference, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub])
@@ -97,6 +108,19 @@ class Channel(EmulatorNode):
                 self._handle(self.assembler.malformed(peek_cpi(buf, PULSE_TYPE)))
             return
         if self.admit(p.run_id, topics.PULSE):
+            self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
+
+    def on_pulse_cpi(self, msg: Any) -> None:
+        topic = topics.CPI_TOPICS[topics.PULSE]
+        if not self.admit(msg.run_id, topic):
+            return
+        try:
+            pulses = pulses_from_cpi(msg, **self.sizes)
+        except MalformedMessage as err:
+            self.dropped('PulseCpi', err)
+            self._handle(self.assembler.malformed(int(msg.cpi)))
+            return
+        for p in pulses:
             self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
 
     def on_reference(self, buf: bytes) -> None:
@@ -145,6 +169,9 @@ class Channel(EmulatorNode):
         z_eve, y_bs, y_comb, y_ue = rx['z_eve'][0], rx['y_bs'], rx['y_bs_comb'], rx['y_ue']
         r_eve = rx['r_eve'][0]
         ue_pos = config_k.scenario.dl_users_m
+        if self.per_cpi:
+            self._send_cpi_at_once(k, design_id, eve_k, z_eve, r_eve, y_bs, y_comb, y_ue, ue_pos, rx)
+            return
         pulses = np.arange(L)
         common = dict(
             stamps=sim_stamps((k * L + pulses) * sc.pri_s),
@@ -187,6 +214,26 @@ class Channel(EmulatorNode):
             world_common = {key: common[key] for key in ('stamps', 'frame_id', 'cpi', 'pulses', 'design_id', 'run_id')}
             for data in encode_ma_states(tx=rx['world_p_tx'], rx=rx['world_p_rx'], **world_common):
                 self.pub_world_state.publish(data)
+
+    def _send_cpi_at_once(self, k, design_id, eve_k, z_eve, r_eve, y_bs, y_comb, y_ue, ue_pos, rx) -> None:
+        """The transport ``cpi``: each receiver's L observations as one ObservationCpi (Eve first,
+        as pulse by pulse), the world's antenna positions as one MAStateCpi while anyone listens."""
+        sc = self.config.scenario
+        t0, run_id = k * sc.n_pulses * sc.pri_s, self.run_gate.run_id
+        self.pub_eve.publish(
+            observation_cpi_to_msg(
+                k, 'eve', self.eve_index, eve_k, z_eve[:, None], z_eve, design_id, t0, run_id, reference=r_eve
+            )
+        )
+        self.pub_bs.publish(observation_cpi_to_msg(k, 'bs', 0, self.origin, y_bs, y_comb, design_id, t0, run_id))
+        for u in range(sc.k_dl):
+            self.pub_ue.publish(
+                observation_cpi_to_msg(k, 'ue', u, ue_pos[u], y_ue[:, u : u + 1], y_ue[:, u], design_id, t0, run_id)
+            )
+        if 'world_p_tx' in rx and self.pub_world_state.get_subscription_count():
+            self.pub_world_state.publish(
+                ma_state_cpi_to_msg(k, design_id, rx['world_p_tx'], rx['world_p_rx'], t0, run_id)
+            )
 
     def count_world(self, cpi: int, counts: dict) -> None:
         """Add one CPI's world-position constraint breaks; log the totals now and then."""

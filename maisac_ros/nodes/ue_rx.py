@@ -31,6 +31,7 @@ from maisac_ros.model.design import Design
 from maisac_ros.ros.convert import header
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
+from maisac_ros.wire.cpi_batches import observation_data_from_cpi
 from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
     cpi_end_stamp,
@@ -63,7 +64,10 @@ class UeRx(EmulatorNode):
         self.gains: dict[tuple[str, bytes], np.ndarray] = {}  # (design_id, positions) -> dl_stream_gains
         self.pub = self.publisher(topics.LINK_REPORT)
         sub_ref = self.subscription(topics.DL_REFERENCE, self.on_reference)
-        sub_o = self.subscription(topics.OBS_UE, self.on_obs, raw=True)
+        if self.params.transport == 'cpi':  # one ObservationCpi per CPI and user (docs/ros.md "Transports")
+            sub_o = self.subscription(topics.CPI_TOPICS[topics.OBS_UE], self.on_obs_cpi)
+        else:
+            sub_o = self.subscription(topics.OBS_UE, self.on_obs, raw=True)
         self.subscription(topics.DESIGN, self.on_design, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.announce_ready_when([sub_ref, sub_o])
@@ -126,6 +130,28 @@ class UeRx(EmulatorNode):
             if len(self.positions) > self.kept_positions:
                 self.positions.pop(next(iter(self.positions)))
         self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
+
+    def on_obs_cpi(self, msg) -> None:
+        sc = self.config.scenario
+        topic = topics.CPI_TOPICS[topics.OBS_UE]
+        if not self.admit(msg.run_id, topic):
+            return
+        try:
+            if int(msg.observer_index) >= sc.k_dl:
+                raise MalformedMessage(
+                    'ObservationCpi.observer_index', f'{msg.observer_index} is not a DL user (K_dl = {sc.k_dl})'
+                )
+            observations = observation_data_from_cpi(msg, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+        except MalformedMessage as err:
+            self.dropped('ObservationCpi', err)
+            self._handle(self.assembler.malformed(int(msg.cpi)))
+            return
+        where = (int(msg.cpi), int(msg.observer_index))
+        self.positions[where] = observations[0].position_m
+        if len(self.positions) > self.kept_positions:
+            self.positions.pop(next(iter(self.positions)))
+        for o in observations:
+            self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())

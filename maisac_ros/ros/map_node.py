@@ -21,6 +21,7 @@ from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.model.design import Design
 from maisac_ros.ros.convert import ddmap_to_msg
 from maisac_ros.ros.node import EmulatorNode
+from maisac_ros.wire.cpi_batches import observations_from_cpi
 from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
     cpi_end_stamp,
@@ -52,7 +53,10 @@ class SampledMapNode(EmulatorNode):
         self.design_reference: Callable[[Design], SampledMapReference] | None = None  # references_from_designs
         self.waiting: list[ClosedCpi] = []  # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.params.max_open_cpis, self.params.cpi_timeout_s)
-        self.sub_obs = self.subscription(self.obs_topic, self.on_obs, raw=True)
+        if self.params.transport == 'cpi':  # one ObservationCpi per CPI (docs/ros.md "Transports")
+            self.sub_obs = self.subscription(topics.CPI_TOPICS[self.obs_topic], self.on_obs_cpi)
+        else:
+            self.sub_obs = self.subscription(self.obs_topic, self.on_obs, raw=True)
         self.sub_ref = self.subscription(topics.PROBING_REFERENCE, self.on_ref, raw=True)
         self.create_timer(0.1, self.on_timer)
         self.n_samples = sc.n_rx if self.observer == 'bs' else 1
@@ -128,8 +132,26 @@ class SampledMapNode(EmulatorNode):
                 self.dropped('Observation', err)
                 self._handle(self.assembler.malformed(peek_cpi(buf)))
             return
-        if not self.admit(o.run_id, self.obs_topic):
+        if self.admit(o.run_id, self.obs_topic):
+            self._take(o)
+
+    def on_obs_cpi(self, msg) -> None:
+        topic = topics.CPI_TOPICS[self.obs_topic]
+        if not self.admit(msg.run_id, topic):
             return
+        try:
+            observations = observations_from_cpi(
+                msg, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples, observer=self.observer
+            )
+        except MalformedMessage as err:
+            self.dropped('ObservationCpi', err)
+            self._handle(self.assembler.malformed(int(msg.cpi)))
+            return
+        for o in observations:
+            self._take(o)
+
+    def _take(self, o) -> None:
+        """One decoded observation of this run: checked (`reject`), filtered (`accept`), assembled."""
         problem = self.reject(o)
         if problem is not None:
             self.dropped('Observation', MalformedMessage('Observation', problem))

@@ -24,7 +24,7 @@ from __future__ import annotations
 import csv
 import logging
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,8 +35,10 @@ from maisac_ros.config import Config
 from maisac_ros.detectors.base import OUTCOMES, decide
 from maisac_ros.detectors.registry import available_detectors, make_detector
 from maisac_ros.errors import MaisacInputError
+from maisac_ros.graph import topics
 from maisac_ros.model.ddmap import dd_map, dd_map_with_reference
 from maisac_ros.storage.atomic import atomic_output, write_json_atomic
+from maisac_ros.wire.cpi_batches import per_pulse_messages
 
 __all__ = [
     'EveMaps',
@@ -119,7 +121,7 @@ def eve_maps_from_messages(
     map_index: dict[tuple[str, int], int] = {}  # (namespace, cpi) -> Eve index
     shas: set[str] = set()
     n_f = sc.doppler_bins_hz.size
-    for topic, msg_type, msg in messages:
+    for topic, msg_type, msg in _per_pulse(messages, sc.pri_s):
         name = msg_type.rsplit('/', 1)[-1]
         if name == 'Observation':
             if str(msg.observer) != 'eve':
@@ -216,6 +218,13 @@ def eve_maps_from_messages(
         skipped_no_reference=skipped_no_reference,
         live_threshold=live_threshold,
     )
+
+
+def _per_pulse(messages: Iterable[tuple[str, str, Any]], pri_s: float) -> Iterator[tuple[str, str, Any]]:
+    """The messages with a CPI transport's batches as the per-pulse messages they stand for."""
+    for topic, msg_type, msg in messages:
+        for name, m in per_pulse_messages(msg_type, msg, pri_s):
+            yield topics.PULSE_TOPICS.get(topic, topic), name, m
 
 
 def eve_maps_from_bag(bag: str | Path, config: Config, eve_index: int | None = None, recover: bool = False) -> EveMaps:

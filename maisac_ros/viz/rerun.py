@@ -56,6 +56,7 @@ from maisac_ros.model.geometry import regions_for
 from maisac_ros.resources import project_root
 from maisac_ros.storage.atomic import temporary_sibling
 from maisac_ros.viz.colour_scale import DB_RANGE, colour_mapped
+from maisac_ros.wire.cpi_batches import per_pulse_messages
 
 __all__ = [
     'DB_FLOOR',
@@ -73,6 +74,8 @@ _log = logging.getLogger(__name__)
 
 DB_FLOOR = DB_RANGE[0]  # bottom of the normalised dB colour scale (as maisac_ros.viz.figures)
 APP_ID = 'maisac_ros'
+#: The CPI transport's message types (docs/ros.md "Transports"): each is shown as its L per-pulse messages.
+CPI_BATCHES = ('PulseCpi', 'MAStateCpi', 'ObservationCpi')
 
 # colours (RGB)
 C_BS, C_TARGET, C_DL, C_UL = (80, 160, 255), (255, 80, 80), (80, 220, 120), (230, 200, 60)
@@ -428,6 +431,13 @@ class RerunLogger:
         """Log one message (``topic`` where it came from: the world's MAStates are shown apart from
         the design's); returns False (and counts it as ignored) for types not shown."""
         name = _type_name(msg_type)
+        if name in CPI_BATCHES:  # the CPI transport: shown as the per-pulse messages it carries
+            pulse_topic = topics.PULSE_TOPICS.get(topic, topic)
+            shown = [
+                self.log_message(t, m, pulse_topic)
+                for t, m in per_pulse_messages(msg_type, msg, self.config.scenario.pri_s)
+            ]
+            return any(shown)
         if name == 'MAState' and topic == topics.WORLD_MA_STATE:
             name = 'world_MAState'
         handler = getattr(self, f'_on_{name}', None)

@@ -92,6 +92,28 @@ def build(name: str, rng: np.random.Generator):
             design_id='d-1',
             reference=convert.complex_to_msg(np.zeros(0, complex)),  # the BS has no reference channel
         )
+    if name == 'MAStateCpi':
+        return convert.ma_state_cpi_to_msg(
+            3, 'd-1', rng.uniform(-0.1, 0.1, (L, N_TX, 3)), rng.uniform(-0.1, 0.1, (L, N_RX, 3)), 0.0032, 'run-1'
+        )
+    if name == 'PulseCpi':
+        return convert.pulse_cpi_to_msg(
+            2,
+            'd-1',
+            complex_values(rng, L, N_TX),
+            complex_values(rng, L, K_DL),
+            complex_values(rng, L, K_UL),
+            rng.uniform(-0.1, 0.1, (L, N_TX, 3)),
+            rng.uniform(-0.1, 0.1, (L, N_RX, 3)),
+            0.0032,
+            'run-1',
+        )
+    if name == 'ObservationCpi':
+        combined = complex_values(rng, L)
+        return convert.observation_cpi_to_msg(
+            2, 'eve', 5, [14.0, -2.5, 0.0], combined[:, None], combined, 'd-1', 0.0032, 'run-1',
+            reference=complex_values(rng, L),
+        )  # fmt: skip
     if name == 'DDMap':
         return convert.ddmap_to_msg(
             rng.random((7, 7)),
@@ -188,9 +210,12 @@ MESSAGE_TYPES = [
     'ComplexArray',
     'MAState',
     'Pulse',
+    'MAStateCpi',
+    'PulseCpi',
     'ProbingReference',
     'DlReference',
     'Observation',
+    'ObservationCpi',
     'DDMap',
     'Detection',
     'Design',

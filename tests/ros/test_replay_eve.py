@@ -2,7 +2,8 @@
 from the bag into fresh eve_detector nodes: their decisions equal the live run's, CPI by CPI.
 The example custom detector node (examples/custom_detector) runs side by side on the replayed
 stream. Also: the bag holds exactly what the graph published (an independent raw listener heard
-the same messages)."""
+the same messages). Both transports (docs/ros.md "Transports"): a message per pulse, and one
+per CPI (the replayed nodes with ``transport: cpi``; the league rebuilds Eve's maps from either)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import time
 
 import pytest
 
+from maisac_ros.graph import topics
 from maisac_ros.resources import project_root
 
 #: Why a test that starts the graph may be retried (tests/ros/conftest.py).
@@ -28,15 +30,24 @@ CUSTOM = 'peak_to_median'  # examples/custom_detector/peak_to_median_node.py
 #: The replay runs on topics of its own (inputs, CpiStatus, ready), so nothing else on the
 #: domain can reach the fresh detector nodes.
 RP = f'/replay{os.getpid()}'
-INPUTS = ('/maisac/obs/eve', '/maisac/probing_reference', '/maisac/cpi_status')
-ISOLATE = [a for t in INPUTS + ('/maisac/ready',) for a in ('-r', f'{t}:={RP}{t}')]
+TRANSPORTS = ('pulse', 'cpi')
+
+
+def _inputs(transport: str) -> tuple[str, ...]:
+    return (topics.transported(topics.OBS_EVE, transport), '/maisac/probing_reference', '/maisac/cpi_status')
+
+
+def _isolate(transport: str) -> list[str]:
+    return [a for t in (*_inputs(transport), '/maisac/ready') for a in ('-r', f'{t}:={RP}{t}')]
+
+
 FAST_DESIGN = {'initial_budget': 'init', 'reoptimize': False, 'require_feasible': False}
 
 
 LISTENER = 'independent_listener'
 
 
-def _record_live_run(run_dir):
+def _record_live_run(run_dir, transport: str):
     """A recorded live run, plus what an independent raw listener received during it and the
     publishers of the graph as the listener saw them once CPI 0 had started.
 
@@ -64,6 +75,7 @@ def _record_live_run(run_dir):
         n_cpis=N_CPIS,
         record=bag,
         detectors=list(DETECTORS),
+        transport=transport,
         set_params={'optimizer': dict(FAST_DESIGN)},
         extra_ready=[LISTENER],
     )
@@ -99,7 +111,7 @@ def _record_live_run(run_dir):
             if seen['ready_after_s'] is None and not unmatched_publishers(node, subs, expected):
                 ready_pub.publish(String(data=node.get_fully_qualified_name()))
                 seen['ready_after_s'] = time.monotonic() - t0
-            if seen['graph'] is None and heard.get('/maisac/pulse'):  # CPI 0 has started
+            if seen['graph'] is None and heard.get(topics.transported(topics.PULSE, transport)):  # CPI 0 started
                 seen['graph'] = {
                     t: sorted(
                         i.node_name
@@ -133,10 +145,10 @@ def _record_live_run(run_dir):
     return bag, heard, {t: sorted(v) for t, v in expected.items()}, seen['graph'], ready_nodes
 
 
-@pytest.fixture
-def fresh_live(tmp_path, ros_env):
+@pytest.fixture(params=TRANSPORTS)
+def fresh_live(request, tmp_path, ros_env):
     """A run of the test's own, so a retry after a start-up race records a new run."""
-    return _record_live_run(tmp_path / 'live')
+    return (*_record_live_run(tmp_path / 'live', request.param), request.param)
 
 
 def _detections(messages):
@@ -158,7 +170,7 @@ def _detections(messages):
 def test_bag_holds_exactly_what_the_graph_published(fresh_live):
     from maisac_ros.storage.reader import read_bag
 
-    bag, heard, expected_publishers, graph, ready_nodes = fresh_live
+    bag, heard, expected_publishers, graph, ready_nodes, transport = fresh_live
     assert 'recorder' in ready_nodes and LISTENER in ready_nodes
     # the publishers the recorder and the listener waited for are the graph's, node by node
     assert {t: v for t, v in graph.items() if v} == expected_publishers
@@ -171,10 +183,11 @@ def test_bag_holds_exactly_what_the_graph_published(fresh_live):
         if topic == '/maisac/ready':  # the recorder's own message: no wire padding in its copy
             continue
         assert sorted(recorded[topic]) == sorted(msgs), topic
-    L = 16
-    for topic in ('/maisac/pulse', '/maisac/ma_state', '/maisac/obs/bs', '/maisac/obs/eve'):
-        assert len(recorded[topic]) == N_CPIS * L, topic
-    assert len(recorded['/maisac/obs/ue']) == N_CPIS * L * 2
+    per_cpi = 1 if transport == 'cpi' else 16  # messages per CPI of a per-pulse stream
+    for topic in (topics.PULSE, topics.MA_STATE, topics.OBS_BS, topics.OBS_EVE):
+        assert len(recorded[topics.transported(topic, transport)]) == N_CPIS * per_cpi, topic
+        assert topics.transported(topic, 'cpi' if transport == 'pulse' else 'pulse') not in recorded, topic
+    assert len(recorded[topics.transported(topics.OBS_UE, transport)]) == N_CPIS * per_cpi * 2
     for topic in (
         '/maisac/bs/dd_map',
         '/maisac/bs/detection',
@@ -214,7 +227,8 @@ def test_replayed_eve_decisions_equal_live(fresh_live, ros_env, rclpy_context, t
     from maisac_ros.ros.qos import REPORT_QOS
     from maisac_ros.storage.reader import decode_bag
 
-    bag = fresh_live[0]
+    bag, transport = fresh_live[0], fresh_live[-1]
+    inputs, isolate = _inputs(transport), _isolate(transport)
     live_dec = _detections(
         m.data for m in decode_bag(bag) if m.msg_type.endswith('/Detection') and m.data.observer == 'eve'
     )
@@ -243,7 +257,9 @@ def test_replayed_eve_decisions_equal_live(fresh_live, ros_env, rclpy_context, t
                         f'__node:=replay_eve_{d}',
                         '-p',
                         f'detector:={d}',
-                        *ISOLATE,
+                        '-p',
+                        f'transport:={transport}',
+                        *isolate,
                         '-r',
                         f'/maisac/eve/{d}/detection:={RP}/{d}/detection',
                         '-r',
@@ -263,7 +279,9 @@ def test_replayed_eve_decisions_equal_live(fresh_live, ros_env, rclpy_context, t
                     sys.executable,
                     str(project_root() / 'examples' / 'custom_detector' / 'peak_to_median_node.py'),
                     '--ros-args',
-                    *ISOLATE,
+                    '-p',
+                    f'transport:={transport}',
+                    *isolate,
                     '-r',
                     f'/maisac/eve/{CUSTOM}/detection:={RP}/{CUSTOM}/detection',
                 ],
@@ -289,9 +307,9 @@ def test_replayed_eve_decisions_equal_live(fresh_live, ros_env, rclpy_context, t
                 '-p',
                 f'lockstep_count:={n_nodes}',
                 '-p',
-                "topics:=['/maisac/obs/eve', '/maisac/probing_reference', '/maisac/cpi_status']",
+                f'topics:={list(inputs)}',
                 '-p',
-                "wait_for:=['/maisac/obs/eve', '/maisac/probing_reference']",
+                f'wait_for:={list(inputs[:2])}',
                 '-p',
                 f'min_subscribers:={n_nodes}',
                 '-p',
@@ -299,7 +317,7 @@ def test_replayed_eve_decisions_equal_live(fresh_live, ros_env, rclpy_context, t
                 '-p',
                 'ready_nodes:=' + str([f'replay_eve_{d}' for d in DETECTORS] + [f'eve_{CUSTOM}']),
                 '-p',
-                "remap:=['" + "', '".join(f'{t}:={RP}{t}' for t in INPUTS) + "']",
+                "remap:=['" + "', '".join(f'{t}:={RP}{t}' for t in inputs) + "']",
                 '-r',
                 f'/maisac/ready:={RP}/maisac/ready',
             ],

@@ -1,0 +1,226 @@
+"""The CPI transport's messages read back as the per-pulse data the nodes use (no rclpy here).
+
+With ``transport: cpi`` (docs/ros.md "Transports") bs_tx sends a CPI's L pulses as one
+``PulseCpi`` (and its antenna states as one ``MAStateCpi``), the channel each receiver's L
+observations as one ``ObservationCpi``: the same values as the per-pulse messages, the pulse
+axis outermost. These readers turn one of them into the L `PulseData` / `ObservationScalar` /
+`ObservationData` the per-pulse decoders (`maisac_ros.wire.messages`) give for the CPI's L
+messages, with the same checks (`maisac_ros.wire.values`: shapes, finite values, L), so every
+consumer assembles and processes a CPI the same way whichever transport brought it. They take
+any object with the message's fields as attributes: an rclpy message, or a bag's decoded one.
+A malformed batch raises `MalformedMessage` naming the field: its whole CPI is lost.
+"""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+from typing import Any
+
+import numpy as np
+
+from maisac_ros.wire.messages import ObservationData, ObservationScalar, PulseData
+from maisac_ros.wire.values import MalformedMessage, complex_from_msg, positions
+
+__all__ = [
+    'MA_STATE_CPI_TYPE',
+    'OBSERVATION_CPI_TYPE',
+    'PULSE_CPI_TYPE',
+    'check_pulses',
+    'ma_states_from_cpi',
+    'observation_data_from_cpi',
+    'observations_from_cpi',
+    'per_pulse_messages',
+    'pulses_from_cpi',
+]
+
+PULSE_CPI_TYPE = 'maisac_msgs/msg/PulseCpi'
+MA_STATE_CPI_TYPE = 'maisac_msgs/msg/MAStateCpi'
+OBSERVATION_CPI_TYPE = 'maisac_msgs/msg/ObservationCpi'
+
+
+def check_pulses(what: str, n_pulses: int, expected_pulses: int) -> None:
+    """A batch's ``n_pulses`` against the scenario's L."""
+    if int(n_pulses) != expected_pulses:
+        raise MalformedMessage(f'{what}.n_pulses', f'{n_pulses} != L = {expected_pulses}')
+
+
+def ma_states_from_cpi(
+    msg: Any, *, n_pulses: int, n_tx: int, n_rx: int, what: str = 'MAStateCpi'
+) -> tuple[np.ndarray, np.ndarray]:
+    """An MAStateCpi -> (tx (L, N_tx, 3), rx (L, N_rx, 3)) [m], checked."""
+    check_pulses(what, msg.n_pulses, n_pulses)
+    if int(msg.n_tx) != n_tx or int(msg.n_rx) != n_rx:
+        raise MalformedMessage(f'{what}.n_tx/n_rx', f'{msg.n_tx}/{msg.n_rx} != {n_tx}/{n_rx}')
+    tx = positions(msg.tx_positions_m, (n_pulses, n_tx), f'{what}.tx_positions_m')
+    rx = positions(msg.rx_positions_m, (n_pulses, n_rx), f'{what}.rx_positions_m')
+    return tx, rx
+
+
+def pulses_from_cpi(msg: Any, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> list[PulseData]:
+    """A PulseCpi -> the CPI's L `PulseData` (as `Codec.decode_pulse` gives for its L Pulses):
+    ``x`` (L, N_tx), ``dl_symbols`` (L, K_dl), ``ul_symbols`` (L, K_ul) or (L, 0), the state of
+    the same CPI, design and run."""
+    check_pulses('PulseCpi', msg.n_pulses, n_pulses)
+    L = n_pulses
+    x = complex_from_msg(msg.x, (L, n_tx), 'PulseCpi.x')
+    dl = complex_from_msg(msg.dl_symbols, (L, k_dl), 'PulseCpi.dl_symbols')
+    ul_shape = tuple(int(s) for s in msg.ul_symbols.shape)
+    ul = complex_from_msg(msg.ul_symbols, (L, k_ul if ul_shape[1:] != (0,) else 0), 'PulseCpi.ul_symbols')
+    state = msg.state
+    if (int(state.cpi), state.run_id, state.design_id) != (int(msg.cpi), msg.run_id, msg.design_id):
+        raise MalformedMessage('PulseCpi.state', "another CPI's, run's or design's antenna states")
+    tx, rx = ma_states_from_cpi(state, n_pulses=L, n_tx=n_tx, n_rx=n_rx, what='PulseCpi.state')
+    cpi, design_id, run_id = int(msg.cpi), str(msg.design_id), str(msg.run_id)
+    return [PulseData(cpi, l, design_id, x[l], dl[l], ul[l], tx[l], rx[l], run_id) for l in range(L)]
+
+
+def _observation_arrays(
+    msg: Any, n_pulses: int, n_samples: int | None, observer: str | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    check_pulses('ObservationCpi', msg.n_pulses, n_pulses)
+    if observer is not None and msg.observer != observer:
+        raise MalformedMessage('ObservationCpi.observer', f'{msg.observer!r} != {observer!r}')
+    L = n_pulses
+    samples = complex_from_msg(msg.samples, (L, n_samples), 'ObservationCpi.samples')
+    combined = complex_from_msg(msg.combined, (L,), 'ObservationCpi.combined')
+    ref_shape = tuple(int(s) for s in msg.reference.shape)
+    reference = None if ref_shape in ((), (0,)) else complex_from_msg(msg.reference, (L,), 'ObservationCpi.reference')
+    return samples, combined, reference
+
+
+def observations_from_cpi(
+    msg: Any, *, n_pulses: int, n_samples: int | None = None, observer: str | None = None
+) -> list[ObservationScalar]:
+    """An ObservationCpi -> the CPI's L `ObservationScalar` (as `Codec.decode_observation_scalar`
+    gives for its L Observations; every check, ``samples`` (L, n_samples) included)."""
+    _, combined, reference = _observation_arrays(msg, n_pulses, n_samples, observer)
+    cpi, index, design_id, run_id = int(msg.cpi), int(msg.observer_index), str(msg.design_id), str(msg.run_id)
+    refs = [None] * n_pulses if reference is None else [complex(r) for r in reference]
+    return [ObservationScalar(cpi, l, index, complex(combined[l]), design_id, refs[l], run_id) for l in range(n_pulses)]
+
+
+def observation_data_from_cpi(
+    msg: Any, *, n_pulses: int, n_samples: int | None = None, observer: str | None = None
+) -> list[ObservationData]:
+    """An ObservationCpi -> the CPI's L `ObservationData` (`Codec.decode_observation`'s, with
+    the samples and the observer's position)."""
+    samples, combined, reference = _observation_arrays(msg, n_pulses, n_samples, observer)
+    position = positions(msg.observer_position_m, (), 'ObservationCpi.observer_position_m')
+    cpi, index, design_id, run_id = int(msg.cpi), int(msg.observer_index), str(msg.design_id), str(msg.run_id)
+    refs = [None] * n_pulses if reference is None else [complex(r) for r in reference]
+    return [
+        ObservationData(
+            cpi, l, str(msg.observer), index, position, samples[l], complex(combined[l]), design_id, refs[l], run_id
+        )
+        for l in range(n_pulses)
+    ]
+
+
+# ------------------------------------------------------------------ for readers of recorded runs
+def _stamp_plus(stamp: Any, dt_s: float) -> SimpleNamespace:
+    ns = int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec) + round(dt_s * 1e9)
+    return SimpleNamespace(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def _complex_rows(msg: Any) -> list[SimpleNamespace]:
+    """A ComplexArray of shape [L, ...] -> L ComplexArrays of shape [...] ([1] for [L])."""
+    shape = [int(s) for s in msg.shape]
+    re, im = np.asarray(msg.re, float), np.asarray(msg.im, float)
+    if not shape or shape[0] == 0:
+        return []
+    inner = shape[1:] or [1]
+    n = int(np.prod(inner)) if shape[1:] else 1
+    if len(shape) >= 2 and shape[1] == 0:  # [L, 0]: an empty array per pulse
+        return [SimpleNamespace(shape=[0], re=[], im=[]) for _ in range(shape[0])]
+    return [
+        SimpleNamespace(shape=list(inner), re=re[l * n : (l + 1) * n].tolist(), im=im[l * n : (l + 1) * n].tolist())
+        for l in range(shape[0])
+    ]
+
+
+def _ma_state_rows(msg: Any, pri_s: float, header: Any) -> list[SimpleNamespace]:
+    L, n_tx, n_rx = int(msg.n_pulses), int(msg.n_tx), int(msg.n_rx)
+    tx = np.asarray(msg.tx_positions_m, float).reshape(L, 3 * n_tx) if L else np.zeros((0, 3 * n_tx))
+    rx = np.asarray(msg.rx_positions_m, float).reshape(L, 3 * n_rx) if L else np.zeros((0, 3 * n_rx))
+    return [
+        SimpleNamespace(
+            header=SimpleNamespace(stamp=_stamp_plus(header.stamp, l * pri_s), frame_id=header.frame_id),
+            run_id=msg.run_id,
+            cpi=int(msg.cpi),
+            pulse=l,
+            design_id=msg.design_id,
+            tx_positions_m=tx[l].tolist(),
+            rx_positions_m=rx[l].tolist(),
+            n_tx=n_tx,
+            n_rx=n_rx,
+        )
+        for l in range(L)
+    ]
+
+
+def per_pulse_messages(msg_type: str, msg: Any, pri_s: float) -> list[tuple[str, Any]]:
+    """A recorded message as the per-pulse ``(msg_type, message)`` pairs it stands for: a
+    PulseCpi / MAStateCpi / ObservationCpi as its L Pulse / MAState / Observation messages (plain
+    objects with their fields; pulse l stamped ``l * pri_s`` after pulse 0), any other message as
+    itself. For the readers of a recorded run (`maisac view`, `maisac league`), which are written
+    for the per-pulse messages; nothing is checked here (the readers check what they use)."""
+    name = msg_type.rsplit('/', 1)[-1]
+    L = int(getattr(msg, 'n_pulses', 0) or 0)
+    if name == 'MAStateCpi':
+        return [('maisac_msgs/msg/MAState', m) for m in _ma_state_rows(msg, pri_s, msg.header)]
+    if name == 'PulseCpi':
+        rows = zip(
+            _complex_rows(msg.x),
+            _complex_rows(msg.dl_symbols),
+            _complex_rows(msg.ul_symbols),
+            _ma_state_rows(msg.state, pri_s, msg.state.header),
+            strict=False,
+        )
+        return [
+            (
+                'maisac_msgs/msg/Pulse',
+                SimpleNamespace(
+                    header=SimpleNamespace(
+                        stamp=_stamp_plus(msg.header.stamp, l * pri_s), frame_id=msg.header.frame_id
+                    ),
+                    run_id=msg.run_id,
+                    cpi=int(msg.cpi),
+                    pulse=l,
+                    n_pulses=L,
+                    design_id=msg.design_id,
+                    x=x,
+                    dl_symbols=dl,
+                    ul_symbols=ul,
+                    state=state,
+                ),
+            )
+            for l, (x, dl, ul, state) in enumerate(rows)
+        ]
+    if name == 'ObservationCpi':
+        refs = _complex_rows(msg.reference)
+        empty = SimpleNamespace(shape=[0], re=[], im=[])
+        return [
+            (
+                'maisac_msgs/msg/Observation',
+                SimpleNamespace(
+                    header=SimpleNamespace(
+                        stamp=_stamp_plus(msg.header.stamp, l * pri_s), frame_id=msg.header.frame_id
+                    ),
+                    run_id=msg.run_id,
+                    cpi=int(msg.cpi),
+                    pulse=l,
+                    n_pulses=L,
+                    observer=msg.observer,
+                    observer_index=int(msg.observer_index),
+                    observer_position_m=list(msg.observer_position_m),
+                    samples=samples,
+                    combined=combined,
+                    design_id=msg.design_id,
+                    reference=refs[l] if l < len(refs) else empty,
+                ),
+            )
+            for l, (samples, combined) in enumerate(
+                zip(_complex_rows(msg.samples), _complex_rows(msg.combined), strict=False)
+            )
+        ]
+    return [(msg_type, msg)]

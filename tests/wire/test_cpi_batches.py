@@ -1,0 +1,198 @@
+"""The CPI transport's messages (PulseCpi, MAStateCpi, ObservationCpi) against the per-pulse ones:
+a batch built from a CPI's arrays, sent through rclpy's CDR, reads back as exactly the L
+PulseData / ObservationScalar / ObservationData the fast per-pulse decoders give for the same
+CPI's L messages; a malformed batch is refused naming the field; a recorded batch stands for the
+per-pulse messages a bag of the per-pulse transport holds (`per_pulse_messages`)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from maisac_msgs.msg import MAStateCpi, Observation, ObservationCpi, Pulse, PulseCpi
+from rclpy.serialization import deserialize_message, serialize_message
+
+from maisac_ros.ros import convert
+from maisac_ros.wire import cpi_batches as batches
+from maisac_ros.wire import messages as wire
+from maisac_ros.wire.values import MalformedMessage
+
+N_TX, N_RX, K_DL, L = 6, 6, 2, 16
+PRI_S = 1e-4
+SIZES = dict(n_pulses=L, n_tx=N_TX, n_rx=N_RX, k_dl=K_DL, k_ul=2)
+CPI, T0 = 7, 7 * L * PRI_S
+
+
+def _c(rng, *shape):
+    return rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
+
+
+def _through_cdr(msg):
+    return deserialize_message(serialize_message(msg), type(msg))
+
+
+def _cpi_arrays(seed=3):
+    rng = np.random.default_rng(seed)
+    return dict(
+        x=_c(rng, L, N_TX),
+        dl=_c(rng, L, K_DL),
+        ul=np.zeros((L, 0), complex),  # bs_tx draws no UL symbols
+        tx=rng.uniform(-0.05, 0.05, (L, N_TX, 3)),
+        rx=rng.uniform(-0.05, 0.05, (L, N_RX, 3)),
+    )
+
+
+def _common():
+    pulses = np.arange(L)
+    return dict(
+        stamps=wire.sim_stamps((CPI * L + pulses) * PRI_S),
+        frame_id=wire.FRAME_ID,
+        cpi=CPI,
+        pulses=pulses,
+        design_id='d-7',
+        run_id='run-a',
+    )
+
+
+def test_a_pulse_cpi_reads_back_as_the_cpis_pulses():
+    a = _cpi_arrays()
+    msg = _through_cdr(convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a'))
+    got = batches.pulses_from_cpi(msg, **SIZES)
+    per_pulse = wire.encode_pulses(
+        n_pulses=L, x=a['x'], dl_symbols=a['dl'], ul_symbols=a['ul'], tx=a['tx'], rx=a['rx'], **_common()
+    )
+    want = [wire.decode_pulse(b, **SIZES) for b in per_pulse]
+    assert len(got) == L
+    for g, w in zip(got, want, strict=True):
+        for f in dataclasses.fields(w):
+            np.testing.assert_array_equal(getattr(g, f.name), getattr(w, f.name), err_msg=f.name)
+    tx, rx = batches.ma_states_from_cpi(msg.state, n_pulses=L, n_tx=N_TX, n_rx=N_RX)
+    assert np.array_equal(tx, a['tx']) and np.array_equal(rx, a['rx'])
+
+
+def _observation_cpi(seed=4, reference=True):
+    rng = np.random.default_rng(seed)
+    z, r = _c(rng, L), _c(rng, L)
+    msg = convert.observation_cpi_to_msg(
+        CPI, 'eve', 5, [14.0, -2.0, 0.0], z[:, None], z, 'd-7', T0, 'run-a', reference=r if reference else None
+    )
+    return _through_cdr(msg), z, r
+
+
+@pytest.mark.parametrize('reference', [True, False])
+def test_an_observation_cpi_reads_back_as_the_cpis_observations(reference):
+    msg, z, r = _observation_cpi(reference=reference)
+    per_pulse = wire.encode_observations(
+        n_pulses=L,
+        observer='eve',
+        observer_index=5,
+        position_m=np.array([14.0, -2.0, 0.0]),
+        samples=z[:, None],
+        combined=z,
+        **({'reference': r[:, None]} if reference else {}),
+        **_common(),
+    )
+    want = [wire.decode_observation_scalar(b, n_pulses=L, n_samples=1, observer='eve') for b in per_pulse]
+    assert batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer='eve') == want
+    full = batches.observation_data_from_cpi(msg, n_pulses=L, n_samples=1, observer='eve')
+    want_full = [wire.decode_observation(b, n_pulses=L, n_samples=1, observer='eve') for b in per_pulse]
+    for g, w in zip(full, want_full, strict=True):
+        for f in dataclasses.fields(w):
+            np.testing.assert_array_equal(getattr(g, f.name), getattr(w, f.name), err_msg=f.name)
+
+
+def _broken(field: str):
+    a = _cpi_arrays()
+    msg = convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a')
+    if field == 'n_pulses':
+        msg.n_pulses = L - 1
+    elif field == 'x':
+        msg.x = convert.complex_to_msg(a['x'][:, :-1])
+    elif field == 'nan':
+        x = a['x'].copy()
+        x[3, 2] = np.nan
+        msg.x = convert.complex_to_msg(x)
+    elif field == 'state':
+        msg.state.cpi = CPI + 1
+    elif field == 'positions':
+        msg.state.tx_positions_m = convert.positions_to_seq(a['tx'][:-1])
+    return msg
+
+
+@pytest.mark.parametrize(
+    ('field', 'named'),
+    [
+        ('n_pulses', 'PulseCpi.n_pulses'),
+        ('x', 'PulseCpi.x'),
+        ('nan', 'PulseCpi.x.re'),
+        ('state', 'PulseCpi.state'),
+        ('positions', 'PulseCpi.state.tx_positions_m'),
+    ],
+)
+def test_a_malformed_pulse_cpi_is_refused_naming_the_field(field, named):
+    with pytest.raises(MalformedMessage) as err:
+        batches.pulses_from_cpi(_broken(field), **SIZES)
+    assert str(err.value).startswith(named), str(err.value)
+
+
+def test_a_malformed_observation_cpi_is_refused_naming_the_field():
+    msg, z, _ = _observation_cpi()
+    with pytest.raises(MalformedMessage, match='ObservationCpi.observer'):
+        batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer='bs')
+    msg.combined = convert.complex_to_msg(z[:-1])
+    with pytest.raises(MalformedMessage, match='ObservationCpi.combined'):
+        batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer='eve')
+
+
+def _fields(msg) -> dict:
+    out = {}
+    for name in msg.get_fields_and_field_types() if hasattr(msg, 'get_fields_and_field_types') else vars(msg):
+        value = getattr(msg, name)
+        if hasattr(value, 'get_fields_and_field_types') or (hasattr(value, '__dict__') and not isinstance(value, type)):
+            out[name] = _fields(value)
+        elif isinstance(value, (str, int, float)):
+            out[name] = value
+        else:
+            out[name] = list(value)
+    return out
+
+
+def test_a_recorded_batch_stands_for_the_per_pulse_messages():
+    """`per_pulse_messages` of a PulseCpi / ObservationCpi: the per-pulse transport's Pulse and
+    Observation messages of the CPI, field by field (stamps included)."""
+    a = _cpi_arrays()
+    pulse_cpi = _through_cdr(
+        convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a')
+    )
+    pulse_bytes = wire.encode_pulses(
+        n_pulses=L, x=a['x'], dl_symbols=a['dl'], ul_symbols=a['ul'], tx=a['tx'], rx=a['rx'], **_common()
+    )
+    got = batches.per_pulse_messages(batches.PULSE_CPI_TYPE, pulse_cpi, PRI_S)
+    assert [t for t, _ in got] == [wire.PULSE_TYPE] * L
+    for (_, g), b in zip(got, pulse_bytes, strict=True):
+        assert _fields(g) == _fields(deserialize_message(b, Pulse))
+    msg, z, r = _observation_cpi()
+    per_pulse = wire.encode_observations(
+        n_pulses=L,
+        observer='eve',
+        observer_index=5,
+        position_m=np.array([14.0, -2.0, 0.0]),
+        samples=z[:, None],
+        combined=z,
+        reference=r[:, None],
+        **_common(),
+    )
+    got = batches.per_pulse_messages(batches.OBSERVATION_CPI_TYPE, msg, PRI_S)
+    for (_, g), b in zip(got, per_pulse, strict=True):
+        assert _fields(g) == _fields(deserialize_message(b, Observation))
+    states = batches.per_pulse_messages(batches.MA_STATE_CPI_TYPE, pulse_cpi.state, PRI_S)
+    assert [_fields(m) for _, m in states] == [_fields(deserialize_message(b, Pulse).state) for b in pulse_bytes]
+    ddmap = object()
+    assert batches.per_pulse_messages('maisac_msgs/msg/DDMap', ddmap, PRI_S) == [('maisac_msgs/msg/DDMap', ddmap)]
+
+
+def test_the_batch_types_are_the_messages_the_readers_name():
+    assert batches.PULSE_CPI_TYPE.endswith(PulseCpi.__name__)
+    assert batches.MA_STATE_CPI_TYPE.endswith(MAStateCpi.__name__)
+    assert batches.OBSERVATION_CPI_TYPE.endswith(ObservationCpi.__name__)
