@@ -144,6 +144,7 @@ def graph_run(
     tag: str = '',
     viz: bool | None = None,
     record_viz: bool = False,
+    transport: str = 'pulse',
 ) -> dict:
     """One graph run; returns send/arrival times, the monitor's summary and the lost pulses.
     window: bs_tx max_cpis_in_flight, affinity: cpu_affinity (None = the params file's), viz: the
@@ -153,7 +154,7 @@ def graph_run(
     from maisac_ros.graph.supervisor import run_graph
 
     layout = 'map' if isinstance(affinity, dict) else affinity
-    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}_{viz}_{record_viz}{tag}'.replace(' ', '')
+    tag = f'{timing}_{rate:g}_{n_cpis}_{window}_{layout}_{viz}_{record_viz}_{transport}{tag}'.replace(' ', '')
     run = work / tag
     timing_log = run / 'bs_tx_timing.jsonl'
     summary = run / 'summary.json'
@@ -166,6 +167,7 @@ def graph_run(
         record=run / 'viz.mcap' if record_viz else None,
         n_cpis=n_cpis,
         timing=timing,
+        transport=transport,
         rate_factor=rate,
         detectors=['paper'],
         summary_file=summary,
@@ -192,6 +194,7 @@ def graph_run(
         'summary': s,
         'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()},
         'cpu_s': node_cpu_seconds(run / 'logs'),
+        'cpu_after_ready_s': node_cpu_seconds(run / 'logs', after_ready=True),
         'viz_shown_all': viz_showed_every_cpi(run / 'logs', n_cpis),
     }
 
@@ -205,13 +208,18 @@ def viz_showed_every_cpi(logs: Path, n_cpis: int) -> bool | None:
     return f'shown every CPI 0 .. {n_cpis - 1}:' in log.read_text(errors='replace')
 
 
-def node_cpu_seconds(logs: Path) -> dict[str, float]:
-    """{node: CPU seconds of its process} from the line each node logs at exit (start-up included)."""
+def node_cpu_seconds(logs: Path, after_ready: bool = False) -> dict[str, float]:
+    """{node: CPU seconds of its process} from the line each node logs at exit (start-up included;
+    ``after_ready``: less the CPU time it logged when it announced ready, i.e. the run's own)."""
     out = {}
     for log in sorted(logs.glob('*.log')):
-        found = re.findall(r'exiting \((?:done|signal)\); CPU time ([0-9.]+) s', log.read_text(errors='replace'))
+        text = log.read_text(errors='replace')
+        found = re.findall(r'exiting \((?:done|signal)\); CPU time ([0-9.]+) s', text)
         if found:
             out[log.stem] = float(found[-1])
+            ready = re.findall(r'ready \(inputs and outputs matched\) after [0-9.]+ s; CPU time ([0-9.]+) s', text)
+            if after_ready and ready:
+                out[log.stem] -= float(ready[0])
     return out
 
 
@@ -228,7 +236,9 @@ def throughput(r: dict, L: int) -> dict:
         'end_to_end': len(complete) * L / t_end if complete else 0.0,
         'lost': r['lost'],
         'cpu_s': r.get('cpu_s', {}),
+        'cpu_after_ready_s': r.get('cpu_after_ready_s', {}),
         'viz_shown_all': r.get('viz_shown_all'),
+        'latency_ms': [(arr[k]['received_monotonic'] - s['last_sent']) * 1e3 for k, s in sends.items() if k in arr],
     }
 
 
@@ -318,6 +328,84 @@ def viz_part(free_run, repeats: int) -> dict:
     return out
 
 
+def transport_part(free_run, repeats: int, realtime_s: float, L: int, pri_s: float, cpu_plan: dict) -> dict:
+    """5. (issue 21 §1): both transports at full speed, interleaved; then each paced at real time."""
+    print(f'\n5. the transports (pulse: a message per pulse per topic; cpi: one per CPI), full speed, {repeats} rounds')
+    runs: dict[str, list[dict]] = {'pulse': [], 'cpi': []}
+    for i in range(repeats):
+        for transport in ('pulse', 'cpi')[i % 2 :] + ('pulse', 'cpi')[: i % 2]:
+            try:
+                runs[transport].append(
+                    free_run(f'{transport} transport', 0.0, None, None, f' (run {i + 1})', transport=transport)
+                )
+            except RuntimeError as err:
+                print(f'   {transport} (run {i + 1}) FAILED: {err}')
+    med = {t: float(np.median([r['end_to_end'] for r in rs])) for t, rs in runs.items()}
+    print(
+        f'   medians: cpi {med["cpi"]:.0f} pulses/s, pulse {med["pulse"]:.0f} pulses/s: '
+        f'{med["cpi"] / med["pulse"]:.2f}x'
+    )
+    n_cpis = round(realtime_s / (L * pri_s))
+    print(f'\n   paced at real time (--rate-factor 1: {1 / pri_s:.0f} pulses/s), {realtime_s:g} s = {n_cpis} CPIs each')
+    realtime = {}
+    for transport in ('cpi', 'pulse'):
+        try:
+            r = free_run(f'{transport} real time', 1.0, None, None, '', transport=transport, n_cpis=n_cpis)
+        except RuntimeError as err:
+            print(f'   {transport} real time FAILED: {err}')
+            continue
+        lat = np.asarray(r['latency_ms'])
+        lost = sum(r['lost'].values())
+        holds = r['end_to_end'] >= 0.99 / pri_s and lost == 0 and lat.size and np.percentile(lat, 99) <= 5.0
+        per_cpi = {n: 1e3 * s / max(r['eve_complete_cpis'], 1) for n, s in r['cpu_after_ready_s'].items()}
+        budget_ms = L * pri_s * 1e3  # one CPI of real time
+        groups: dict[str, float] = {}
+        for node, ms in per_cpi.items():
+            cpus = cpu_plan.get(node)
+            groups[f'CPU {",".join(map(str, cpus))}' if cpus else 'unpinned'] = (
+                groups.get(f'CPU {",".join(map(str, cpus))}' if cpus else 'unpinned', 0.0) + ms
+            )
+        in_group = {
+            g: [
+                n for n in per_cpi if (f'CPU {",".join(map(str, cpu_plan[n]))}' if cpu_plan.get(n) else 'unpinned') == g
+            ]
+            for g in groups
+        }
+        realtime[transport] = {
+            'end_to_end': r['end_to_end'],
+            'offered': r['offered'],
+            'lost': lost,
+            'latency_p50_ms': float(np.percentile(lat, 50)) if lat.size else float('nan'),
+            'latency_p99_ms': float(np.percentile(lat, 99)) if lat.size else float('nan'),
+            'cpu_ms_per_cpi': per_cpi,
+            'cpu_ms_per_cpi_by_cpus': groups,
+            'holds_real_time': bool(holds),
+        }
+        rt = realtime[transport]
+        print(
+            f'   {transport}: {rt["end_to_end"]:.0f} pulses/s end to end (offered {rt["offered"]:.0f}), lost {lost}, '
+            f'CPI latency p50 {rt["latency_p50_ms"]:.2f} ms, p99 {rt["latency_p99_ms"]:.2f} ms -> '
+            + ('holds real time' if holds else 'does not hold real time')
+        )
+        print(
+            '      CPU per CPI after start-up [ms] (real time allows '
+            f'{budget_ms:.1f} ms of each CPU per CPI): '
+            + ', '.join(f'{n} {v:.2f}' for n, v in sorted(per_cpi.items(), key=lambda kv: -kv[1]))
+        )
+        print(
+            '      by the CPUs the nodes are pinned to: '
+            + ', '.join(f'{g} {v:.2f} ms' for g, v in sorted(groups.items()))
+        )
+        if not holds and groups:
+            worst = max(groups, key=groups.get)
+            slowest = max(in_group[worst], key=per_cpi.get)
+            print(
+                f'      bottleneck: {worst} needs {groups[worst]:.2f} ms per CPI against {budget_ms:.1f} ms '
+                f'({groups[worst] / budget_ms:.1f}x real time); its slowest node {slowest} {per_cpi[slowest]:.2f} ms'
+            )
+    return {'full_speed': med, 'runs': runs, 'ratio': med['cpi'] / med['pulse'], 'real_time': realtime}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--repeats', type=int, default=5, help='raw runs and default full-speed graph runs (medians)')
@@ -334,9 +422,12 @@ def main() -> int:
     ap.add_argument(
         '--parts',
         nargs='+',
-        choices=('raw', 'free', 'latency', 'viz'),
-        default=['raw', 'free', 'latency', 'viz'],
-        help='run only these parts (the targets need all four)',
+        choices=('raw', 'free', 'latency', 'viz', 'transport'),
+        default=['raw', 'free', 'latency', 'viz', 'transport'],
+        help='run only these parts (the targets need all five)',
+    )
+    ap.add_argument(
+        '--realtime-s', type=float, default=60.0, help='5.: seconds of each paced real-time run (rate factor 1)'
     )
     ap.add_argument('--json', default=str(ROOT / 'out' / 'bench_graph.json'))
     args = ap.parse_args()
@@ -383,8 +474,12 @@ def main() -> int:
             tag: str = '',
             viz: bool | None = None,
             record_viz: bool = False,
+            transport: str = 'pulse',
+            n_cpis: int | None = None,
         ) -> dict:
-            r = graph_run(work, design, args.free_cpis, 'free', rate, window, affinity, tag, viz, record_viz)
+            r = graph_run(
+                work, design, n_cpis or args.free_cpis, 'free', rate, window, affinity, tag, viz, record_viz, transport
+            )
             t = throughput(r, L)
             print(
                 f'   {label + tag:<26} offered {t["offered"]:8.0f} pulses/s -> end to end {t["end_to_end"]:7.0f} '
@@ -446,7 +541,15 @@ def main() -> int:
         if 'viz' in args.parts:
             results['viz'] = viz_part(free_run, args.repeats)
 
-    if set(args.parts) != {'raw', 'free', 'latency', 'viz'}:
+        if 'transport' in args.parts:
+            from maisac_ros.graph.build import GraphOptions, build_graph
+
+            specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper']))  # cpu_affinity: auto
+            plan = {s.name: list(s.cpus) for s in specs if s.cpus}
+            sc = config.scenario
+            results['transport'] = transport_part(free_run, args.repeats, args.realtime_s, L, sc.pri_s, plan)
+
+    if set(args.parts) != {'raw', 'free', 'latency', 'viz', 'transport'}:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)
         Path(args.json).write_text(json.dumps(results, indent=1))
         print(f'\nwrote {args.json} (partial run: no targets)')

@@ -7,7 +7,7 @@ maisac_ros/graph/description.py), configured from config/emulator.yaml (or
 ``params_file:=...``). The run ends when bs_tx (and the monitor) finish after ``n_cpis`` CPIs, on
 Ctrl-C, or — with a message naming it — when any node exits non-zero.
 
-Arguments: params_file, n_cpis, timing (lockstep|free), detectors (comma-separated), monitor
+Arguments: params_file, n_cpis, timing (lockstep|free), transport (pulse|cpi), detectors (comma-separated), monitor
 (true|false), viz (true|false), foxglove (a port: serve the topics to Foxglove, as
 ``maisac launch --foxglove PORT``; '' = no bridge). ``maisac_launch.cpu_affinity`` pins the nodes
 as `maisac launch` does (``taskset`` prefixes; `maisac_ros.graph.build.plan_cpu_affinity`). Discovery stays on loopback
@@ -46,6 +46,7 @@ def _nodes(context, *args, **kwargs):
     viz_arg = LaunchConfiguration('viz').perform(context).strip().lower()
     n_text = LaunchConfiguration('n_cpis').perform(context).strip()
     timing = LaunchConfiguration('timing').perform(context).strip()
+    transport = LaunchConfiguration('transport').perform(context).strip()
     foxglove = LaunchConfiguration('foxglove').perform(context).strip()
     if foxglove:  # checked before anything starts, in one line, as by maisac launch --foxglove
         from maisac_ros.errors import MaisacInputError
@@ -58,6 +59,7 @@ def _nodes(context, *args, **kwargs):
         params_file=Path(LaunchConfiguration('params_file').perform(context)),
         n_cpis=int(n_text) if n_text else None,
         timing=timing or None,
+        transport=transport or None,
         detectors=[d.strip() for d in text.split(',') if d.strip()] if text else None,
         monitor=monitor_arg in ('1', 'true', 'yes') if monitor_arg else None,
         viz=viz_arg in ('1', 'true', 'yes') if viz_arg else None,
@@ -126,6 +128,9 @@ def generate_launch_description() -> LaunchDescription:
             ),
             DeclareLaunchArgument('n_cpis', default_value='', description="CPIs to run ('' = the params file)"),
             DeclareLaunchArgument('timing', default_value='', description="lockstep | free ('' = the params file)"),
+            DeclareLaunchArgument(
+                'transport', default_value='', description="pulse | cpi: a message per pulse or per CPI ('' = the file)"
+            ),
             DeclareLaunchArgument(
                 'detectors', default_value='', description="comma-separated Eve detectors ('' = the params file)"
             ),

@@ -293,6 +293,8 @@ class BsTx(EmulatorNode):
         if self.params.timing != 'lockstep':
             if self.params.rate_factor == 0 and self.params.max_cpis_in_flight:
                 self._send_free()  # a status opened the window
+            elif self.params.rate_factor > 0 and self.latest is not None:
+                self._send_due()  # a status opened the window on CPIs that are due (behind the pace)
             return  # else the timer paces free mode
         while self.exit_code is None and self.finished_sending_at is None:
             k = self.next_cpi
@@ -465,14 +467,7 @@ class BsTx(EmulatorNode):
         if self.params.rate_factor == 0:
             self._send_free()
         else:
-            sc = self.config.scenario
-            if self.t0 is None:
-                self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
-            while self.finished_sending_at is None and self._window_open(self.next_cpi):
-                due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
-                if due > now:
-                    break
-                self.send_cpi(self.next_cpi, *self.latest)
+            self._send_due()
         if self.finished_sending_at is None and not self._window_open(self.next_cpi):
             behind = sorted(c for c, k in self.reported.items() if k < self.next_cpi - self.params.max_cpis_in_flight)
             if self._working(set(behind)):
@@ -487,6 +482,19 @@ class BsTx(EmulatorNode):
                 f'CPI {self.next_cpi - self.params.max_cpis_in_flight} or later from {behind}'
             )
             self.exit_code = 1
+
+    def _send_due(self) -> None:
+        """Paced free mode: every CPI that is due (CPI k at t0 + k L T_r / rate_factor) while the
+        flow-control window is open."""
+        sc = self.config.scenario
+        now = time.monotonic()
+        if self.t0 is None:
+            self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
+        while self.finished_sending_at is None and self._window_open(self.next_cpi):
+            due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
+            if due > now:
+                break
+            self.send_cpi(self.next_cpi, *self.latest)
 
     def _send_free(self) -> None:
         """Full speed: CPIs back to back while the flow-control window is open, for at most

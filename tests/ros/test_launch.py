@@ -419,6 +419,7 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
         'params_file': declared['params_file'],
         'n_cpis': '5',
         'timing': 'free',
+        'transport': '',
         'detectors': 'paper,argmax',
         'monitor': '',
         'viz': '',
@@ -440,6 +441,11 @@ def test_launch_file_builds_the_graph(monkeypatch, tmp_path):
     ]
     assert [n.kwargs['executable'] for n in nodes][3:5] == ['eve_detector', 'eve_detector']
     assert by_name_of(nodes)['viz'][0]['detectors'] == ['paper', 'argmax']
+    assert by_name_of(nodes)['channel'][0]['transport'] == 'pulse'  # the params file's
+    per_cpi = by_name_of(
+        [a for a in opaque.kwargs['function']({**context, 'transport': 'cpi'}) if type(a).__name__ == 'Node']
+    )
+    assert {params[0]['transport'] for params in per_cpi.values()} == {'cpi'}  # transport:=cpi, every node
     without = opaque.kwargs['function']({**context, 'viz': 'false'})  # viz:=false leaves it out
     assert [a.kwargs['name'] for a in without if type(a).__name__ == 'Node'] == names[:-1]
     with socket.socket() as free:  # foxglove:=PORT adds the bridge on that port; a taken one is refused
