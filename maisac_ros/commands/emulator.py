@@ -636,6 +636,11 @@ def summary_table(summary: dict, params: dict) -> str:
         else 'BS  no detections received',
         f'replans late (missed their deadline): {len(held)} CPIs went out with the design in force'
         + (f' (CPIs {", ".join(map(str, held[:20]))}{" ..." if len(held) > 20 else ""})' if held else ''),
+        *(
+            [f'designs in force: {designs["in_force"]}, the design changed {designs["changes"]} times between CPIs']
+            if 'changes' in (designs := summary.get('designs', {}))
+            else []
+        ),
         '',
     ]
     lines += ue_table(summary['ue'])

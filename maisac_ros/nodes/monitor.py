@@ -67,7 +67,8 @@ def summarise(
     runs: dict | None = None,
 ) -> dict:
     """The summary table: Eve outcome counts per detector, BS P_D, UE SINR, pulse accounting, the
-    CPIs that went out with a held design (a late replan: any consumer's CpiStatus ``design_held``);
+    CPIs that went out with a held design (a late replan: any consumer's CpiStatus ``design_held``),
+    the designs in force (the link reports' design ids) and how often the design changed between CPIs;
     ``runs`` (the run id, foreign messages per node, other runs seen) is added as it is."""
     cpis = sorted(per_cpi)
     eve = {}
@@ -90,9 +91,11 @@ def summarise(
             'out_of_order': sum(r['out_of_order'] for r in rows),
         }
     held = sorted({k for per in statuses.values() for k, r in per.items() if r.get('design_held')})
+    in_force = [per_cpi[k]['design_id'] for k in cpis if per_cpi[k].get('design_id')]  # the link reports'
+    changes = sum(1 for a, b in zip(in_force, in_force[1:]) if a != b)
     return {
         'cpis': len(cpis),
-        'designs': {'held': len(held), 'held_cpis': held},
+        'designs': {'held': len(held), 'held_cpis': held, 'in_force': len(set(in_force)), 'changes': changes},
         'detectors': detectors,
         'eve': eve,
         'bs': {

@@ -8,6 +8,7 @@ bag of either transport into fresh Eve detector nodes: tests/ros/test_replay_eve
 
 from __future__ import annotations
 
+import json
 import subprocess
 from pathlib import Path
 
@@ -162,3 +163,19 @@ def test_bag_info_counts_the_cpi_streams(bags, ros_env):
     assert 'maisac_msgs/msg/PulseCpi' in rows['/maisac/cpi/pulse'] and 'Count:  4' in rows['/maisac/cpi/pulse']
     assert 'maisac_msgs/msg/ObservationCpi' in rows['/maisac/cpi/obs/ue'] and 'Count:  8' in rows['/maisac/cpi/obs/ue']
     assert '/maisac/pulse' not in rows
+
+
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
+def test_a_replan_runs_beside_the_cpi_stream_in_free_timing(tmp_path, ros_env):
+    """Free timing, the CPI transport, a moving target: the optimizer replans beside the stream and
+    the design in force changes whenever a replan is ready (the summary counts the changes from
+    the link reports' design ids), with nothing lost."""
+    moving = ['-p', 'channel.target_velocity_mps=[0,2,0]', '-p', 'optimizer.target_velocity_mps=[0,2,0]']
+    args = ['launch', '--cpis', '60', '--timing', 'free', '--rate-factor', '0.05', '--transport', 'cpi']
+    args += ['--budget', 'init', '--rho', '0.2', '--detectors', 'paper', *moving]
+    out = _maisac(*args, '--output', str(tmp_path / 'run'), '--quiet', '--no-viz', env=ros_env)
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    designs = summary['designs']
+    assert summary['cpis'] == 60 and all(v['pulses_lost'] == 0 for v in summary['nodes'].values())
+    assert designs['changes'] >= 10 and designs['in_force'] >= designs['changes'] // 2, designs
+    assert f'the design changed {designs["changes"]} times between CPIs' in out

@@ -68,3 +68,14 @@ def test_the_table_shows_measured_and_design_side_by_side_and_keeps_columns_apar
     assert eve_header.split()[:3] == ['Eve', 'detector', 'CPIs']
     cpi_header = next(line for line in lines if line.lstrip().startswith('CPI '))
     assert cpi_header.split()[2:6] == [*DETECTORS, 'BS']
+
+
+def test_the_summary_counts_the_designs_in_force_and_their_changes():
+    per_cpi = rows([[0.6, 0.3]] * 6, [[0.6, 0.3]] * 6)
+    for k, design in enumerate(['d0', 'd0', 'd1', 'd2', 'd2', 'd0']):
+        per_cpi[k]['design_id'] = design
+    per_cpi[6] = {**per_cpi[5], 'design_id': ''}  # a CPI without a link report: no design named
+    designs = summarise(per_cpi, {}, DETECTORS)['designs']
+    assert (designs['in_force'], designs['changes']) == (3, 3)
+    table = summary_table(summarise(per_cpi, {}, DETECTORS), {})
+    assert 'designs in force: 3, the design changed 3 times between CPIs' in table
