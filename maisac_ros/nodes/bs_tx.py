@@ -488,6 +488,8 @@ class BsTx(EmulatorNode):
         flow-control window is open."""
         sc = self.config.scenario
         now = time.monotonic()
+        if self.latest is None:
+            return
         if self.t0 is None:
             self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
         while self.finished_sending_at is None and self._window_open(self.next_cpi):

@@ -24,6 +24,7 @@ lockstep the last CPI bs_tx started and the last design; the latest decisions; t
 from __future__ import annotations
 
 import functools
+import itertools
 import json
 import time
 from pathlib import Path
@@ -92,7 +93,7 @@ def summarise(
         }
     held = sorted({k for per in statuses.values() for k, r in per.items() if r.get('design_held')})
     in_force = [per_cpi[k]['design_id'] for k in cpis if per_cpi[k].get('design_id')]  # the link reports'
-    changes = sum(1 for a, b in zip(in_force, in_force[1:]) if a != b)
+    changes = sum(1 for a, b in itertools.pairwise(in_force) if a != b)
     return {
         'cpis': len(cpis),
         'designs': {'held': len(held), 'held_cpis': held, 'in_force': len(set(in_force)), 'changes': changes},
