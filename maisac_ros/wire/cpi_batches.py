@@ -138,17 +138,26 @@ def _complex_rows(msg: Any) -> list[SimpleNamespace]:
     ]
 
 
-def _ma_state_rows(msg: Any, pri_s: float, header: Any) -> list[SimpleNamespace]:
+def _pulse_fields(msg: Any, l: int, pri_s: float) -> dict:
+    """What every per-pulse message of pulse ``l`` of a batch has: its header (stamped ``l * pri_s``
+    after the batch's), run, CPI, pulse index and design."""
+    header = msg.header
+    return dict(
+        header=SimpleNamespace(stamp=_stamp_plus(header.stamp, l * pri_s), frame_id=header.frame_id),
+        run_id=msg.run_id,
+        cpi=int(msg.cpi),
+        pulse=l,
+        design_id=msg.design_id,
+    )
+
+
+def _ma_state_rows(msg: Any, pri_s: float) -> list[SimpleNamespace]:
     L, n_tx, n_rx = int(msg.n_pulses), int(msg.n_tx), int(msg.n_rx)
     tx = np.asarray(msg.tx_positions_m, float).reshape(L, 3 * n_tx) if L else np.zeros((0, 3 * n_tx))
     rx = np.asarray(msg.rx_positions_m, float).reshape(L, 3 * n_rx) if L else np.zeros((0, 3 * n_rx))
     return [
         SimpleNamespace(
-            header=SimpleNamespace(stamp=_stamp_plus(header.stamp, l * pri_s), frame_id=header.frame_id),
-            run_id=msg.run_id,
-            cpi=int(msg.cpi),
-            pulse=l,
-            design_id=msg.design_id,
+            **_pulse_fields(msg, l, pri_s),
             tx_positions_m=tx[l].tolist(),
             rx_positions_m=rx[l].tolist(),
             n_tx=n_tx,
@@ -167,31 +176,20 @@ def per_pulse_messages(msg_type: str, msg: Any, pri_s: float) -> list[tuple[str,
     name = msg_type.rsplit('/', 1)[-1]
     L = int(getattr(msg, 'n_pulses', 0) or 0)
     if name == 'MAStateCpi':
-        return [('maisac_msgs/msg/MAState', m) for m in _ma_state_rows(msg, pri_s, msg.header)]
+        return [('maisac_msgs/msg/MAState', m) for m in _ma_state_rows(msg, pri_s)]
     if name == 'PulseCpi':
         rows = zip(
             _complex_rows(msg.x),
             _complex_rows(msg.dl_symbols),
             _complex_rows(msg.ul_symbols),
-            _ma_state_rows(msg.state, pri_s, msg.state.header),
+            _ma_state_rows(msg.state, pri_s),
             strict=False,
         )
         return [
             (
                 'maisac_msgs/msg/Pulse',
                 SimpleNamespace(
-                    header=SimpleNamespace(
-                        stamp=_stamp_plus(msg.header.stamp, l * pri_s), frame_id=msg.header.frame_id
-                    ),
-                    run_id=msg.run_id,
-                    cpi=int(msg.cpi),
-                    pulse=l,
-                    n_pulses=L,
-                    design_id=msg.design_id,
-                    x=x,
-                    dl_symbols=dl,
-                    ul_symbols=ul,
-                    state=state,
+                    **_pulse_fields(msg, l, pri_s), n_pulses=L, x=x, dl_symbols=dl, ul_symbols=ul, state=state
                 ),
             )
             for l, (x, dl, ul, state) in enumerate(rows)
@@ -203,19 +201,13 @@ def per_pulse_messages(msg_type: str, msg: Any, pri_s: float) -> list[tuple[str,
             (
                 'maisac_msgs/msg/Observation',
                 SimpleNamespace(
-                    header=SimpleNamespace(
-                        stamp=_stamp_plus(msg.header.stamp, l * pri_s), frame_id=msg.header.frame_id
-                    ),
-                    run_id=msg.run_id,
-                    cpi=int(msg.cpi),
-                    pulse=l,
+                    **_pulse_fields(msg, l, pri_s),
                     n_pulses=L,
                     observer=msg.observer,
                     observer_index=int(msg.observer_index),
                     observer_position_m=list(msg.observer_position_m),
                     samples=samples,
                     combined=combined,
-                    design_id=msg.design_id,
                     reference=refs[l] if l < len(refs) else empty,
                 ),
             )
