@@ -281,13 +281,14 @@ def graph_subscribers(specs: Sequence[ProcessSpec], params: dict) -> dict[str, l
     ``prefix``). ``params``: the effective params of `build_graph`. Latched topics are left out: a
     reader matched late still gets their last sample; best-effort ones too: nobody waits for them."""
     published = graph_publishers(specs, params)
+    transport = _transport(params)
     out: dict[str, list[str]] = {}
     for s in specs:
         node, node_params = s.node, params.get(s.name, {}).get(ROS_PARAMS, {})
         if node is None:
             continue
         if s.emulator is not None:
-            subscribed = [topics.transported(t, _transport(params)) for t in node.subscribes]
+            subscribed = [topics.transported(t, transport) for t in node.subscribes]
             if node.reports:
                 subscribed += [topics.eve_detection(str(d)) for d in node_params.get('detectors', [])]
             leaves = list(node.eve_inputs)

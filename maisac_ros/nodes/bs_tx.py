@@ -490,11 +490,11 @@ class BsTx(EmulatorNode):
         now = time.monotonic()
         if self.latest is None:
             return
+        period = sc.n_pulses * sc.pri_s / self.params.rate_factor  # between CPI starts [s]
         if self.t0 is None:
-            self.t0 = now - self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
+            self.t0 = now - self.next_cpi * period
         while self.finished_sending_at is None and self._window_open(self.next_cpi):
-            due = self.t0 + self.next_cpi * sc.n_pulses * sc.pri_s / self.params.rate_factor
-            if due > now:
+            if self.t0 + self.next_cpi * period > now:  # not due yet
                 break
             self.send_cpi(self.next_cpi, *self.latest)
 

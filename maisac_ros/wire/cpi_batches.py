@@ -19,13 +19,12 @@ from typing import Any
 import numpy as np
 
 from maisac_ros.wire.messages import ObservationData, ObservationScalar, PulseData
-from maisac_ros.wire.values import MalformedMessage, complex_from_msg, positions
+from maisac_ros.wire.values import MalformedMessage, check_pulses, complex_from_msg, positions
 
 __all__ = [
     'MA_STATE_CPI_TYPE',
     'OBSERVATION_CPI_TYPE',
     'PULSE_CPI_TYPE',
-    'check_pulses',
     'ma_states_from_cpi',
     'observation_data_from_cpi',
     'observations_from_cpi',
@@ -36,12 +35,6 @@ __all__ = [
 PULSE_CPI_TYPE = 'maisac_msgs/msg/PulseCpi'
 MA_STATE_CPI_TYPE = 'maisac_msgs/msg/MAStateCpi'
 OBSERVATION_CPI_TYPE = 'maisac_msgs/msg/ObservationCpi'
-
-
-def check_pulses(what: str, n_pulses: int, expected_pulses: int) -> None:
-    """A batch's ``n_pulses`` against the scenario's L."""
-    if int(n_pulses) != expected_pulses:
-        raise MalformedMessage(f'{what}.n_pulses', f'{n_pulses} != L = {expected_pulses}')
 
 
 def ma_states_from_cpi(

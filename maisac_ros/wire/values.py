@@ -30,6 +30,7 @@ __all__ = [
     'MalformedMessage',
     'ShapeSpec',
     'check_index',
+    'check_pulses',
     'complex_array',
     'complex_from_msg',
     'ddmap_arrays',
@@ -125,10 +126,15 @@ def positions(values: Sequence[float], leading_shape: ShapeSpec = (None,), field
     return float_array(values, (*tuple(leading_shape), 3), field)
 
 
+def check_pulses(what: str, n_pulses: int, expected_pulses: int) -> None:
+    """A message's ``n_pulses`` (a per-pulse one's, a CPI batch's) against the scenario's L."""
+    if int(n_pulses) != expected_pulses:
+        raise MalformedMessage(f'{what}.n_pulses', f'{n_pulses} != L = {expected_pulses}')
+
+
 def check_index(what: str, pulse: int, n_pulses: int, expected_pulses: int) -> None:
     """A per-pulse message's (pulse, n_pulses) against the scenario's L."""
-    if n_pulses != expected_pulses:
-        raise MalformedMessage(f'{what}.n_pulses', f'{n_pulses} != L = {expected_pulses}')
+    check_pulses(what, n_pulses, expected_pulses)
     if pulse >= n_pulses:
         raise MalformedMessage(f'{what}.pulse', f'{pulse} not in 0 .. {n_pulses - 1}')
 
