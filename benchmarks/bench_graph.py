@@ -4,7 +4,8 @@
    speed -> one subscriber process (EventsExecutor), typed messages (rclpy deserialises into a
    Pulse) and serialised bytes (``raw=True``, what the nodes' per-pulse subscriptions use).
    Throughput = messages received / (last arrival - first arrival). Repeated ``--repeats`` times
-   (the host's speed drifts): the figure is the median.
+   (the host's speed drifts): the figure is the median. Also rclpy's CPU per message on this host:
+   the publisher's per publish, the subscriber's per take (typed and bytes), which part 5 uses.
 2. the graph (`maisac_ros.graph.build`, `graph.supervisor`, separate processes: optimizer with a fixed design, bs_tx,
    channel, eve_paper, bs_sensing, ue_rx, monitor) in free mode: at full speed with the default
    flow control (bs_tx at most ``max_cpis_in_flight`` CPIs ahead of the slowest consumer) and
@@ -23,6 +24,11 @@
    is built; nobody watches in the other runs, and a message nobody subscribes to is not built),
    interleaved, ``--repeats`` rounds; pulses/s with / without (median over median, and round by
    round), and the CPU seconds of the node processes (each logs its own at exit).
+5. the transports (issue 21 §1): both at full speed, interleaved, then each paced at real time
+   (``--realtime-s``): pulses/s, loss, CPI latency, each node's CPU per CPI, its messages per
+   CPI (each node logs its counts at exit, `maisac_ros.ros.message_counts`) and, at part 1's
+   cost per message, the CPU its messages alone take: the real-time budget is 1.6 ms of each CPU
+   per CPI, and the bottleneck CPU is named with how much of it is messaging and how much work.
 
 Targets (issue 4): graph >= 50 % of the raw typed figure in free mode (median over median); CPI
 latency median <= 5 ms. Issue 22: the graph with the viz node within 10 % of without it.
@@ -48,6 +54,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from maisac_ros.graph.environment import SCHED_POLICY_ENV, domain_id_for, ros_environment  # noqa: E402
+from maisac_ros.ros.message_counts import parse_log_line  # noqa: E402
 
 RAW_SUB = r"""
 import json, sys, time
@@ -59,8 +66,12 @@ from maisac_ros.ros.qos import PULSE_QOS
 n, raw = int(sys.argv[1]), sys.argv[2] == 'bytes'
 rclpy.init()
 node = rclpy.create_node('bench_raw_sub')
-t = []
-node.create_subscription(Pulse, '/bench/pulse', lambda m: t.append(time.monotonic()), PULSE_QOS, raw=raw)
+t, cpu = [], []
+def on_pulse(m):
+    if not t:
+        cpu.append(time.process_time())
+    t.append(time.monotonic())
+node.create_subscription(Pulse, '/bench/pulse', on_pulse, PULSE_QOS, raw=raw)
 ex = EventsExecutor(); ex.add_node(node)
 print('READY', flush=True)
 deadline = time.monotonic() + 120
@@ -68,7 +79,9 @@ while len(t) < n and time.monotonic() < deadline:
     ex.spin_once(timeout_sec=0.1)
     if t and time.monotonic() - t[-1] > 2.0:
         break
-print(json.dumps({'received': len(t), 'first': t[0] if t else 0, 'last': t[-1] if t else 0}), flush=True)
+cpu_s = time.process_time() - cpu[0] if cpu else 0.0  # the takes after the first (idle waits cost ~nothing)
+print(json.dumps({'received': len(t), 'first': t[0] if t else 0, 'last': t[-1] if t else 0, 'cpu_s': cpu_s}),
+      flush=True)
 """
 
 RAW_PUB = r"""
@@ -96,10 +109,10 @@ deadline = time.monotonic() + 30
 while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
     time.sleep(0.01)
 time.sleep(0.5)
-t0 = time.monotonic()
+t0, c0 = time.monotonic(), time.process_time()
 for i in range(n):
     pub.publish(data if raw else msg)
-print(f'SENT {n} {time.monotonic() - t0:.4f} {len(data)}', flush=True)
+print(f'SENT {n} {time.monotonic() - t0:.4f} {len(data)} {time.process_time() - c0:.4f}', flush=True)
 time.sleep(3.0)
 """
 
@@ -119,9 +132,9 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
     )
     out, _ = sub.communicate(timeout=180)
     res = json.loads(out.strip().splitlines()[-1])
-    if pub.returncode != 0 or len(pub.stdout.split()) != 4:
+    if pub.returncode != 0 or len(pub.stdout.split()) != 5:
         raise RuntimeError(f'the raw publisher failed (exit {pub.returncode}): {pub.stderr.strip()[-800:]}')
-    _, sent, pub_s, size = pub.stdout.split()
+    _, sent, pub_s, size, pub_cpu_s = pub.stdout.split()
     rate = (res['received'] - 1) / (res['last'] - res['first']) if res['received'] > 1 else 0.0
     return {
         'kind': kind,
@@ -130,6 +143,9 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
         'bytes': int(size),
         'publish_rate': int(sent) / float(pub_s),
         'rate': rate,
+        # rclpy's CPU per message on this host: the publisher's per publish, the subscriber's per take
+        'publish_cpu_us': 1e6 * float(pub_cpu_s) / int(sent),
+        'take_cpu_us': 1e6 * res['cpu_s'] / (res['received'] - 1) if res['received'] > 1 else float('nan'),
     }
 
 
@@ -195,6 +211,7 @@ def graph_run(
         'lost': {n: v['pulses_lost'] for n, v in s['nodes'].items()},
         'cpu_s': node_cpu_seconds(run / 'logs'),
         'cpu_after_ready_s': node_cpu_seconds(run / 'logs', after_ready=True),
+        'message_counts': node_message_counts(run / 'logs'),
         'viz_shown_all': viz_showed_every_cpi(run / 'logs', n_cpis),
     }
 
@@ -223,6 +240,30 @@ def node_cpu_seconds(logs: Path, after_ready: bool = False) -> dict[str, float]:
     return out
 
 
+def node_message_counts(logs: Path) -> dict[str, dict]:
+    """{node: its message counts per topic} from the line each node logs at exit
+    (`maisac_ros.ros.message_counts`)."""
+    out = {}
+    for log in sorted(logs.glob('*.log')):
+        counts = parse_log_line(log.read_text(errors='replace'))
+        if counts is not None:
+            out[log.stem] = counts
+    return out
+
+
+def messaging_ms(counts: dict, costs_us: dict) -> float:
+    """The CPU [ms] rclpy alone spends on one node's messages (``counts``, `node_message_counts`)
+    at ``costs_us`` per operation ({'publish'|'take': {'typed'|'bytes': us}}, the raw runs)."""
+    raw_topics = set(counts['raw_topics'])
+    us = 0.0
+    for topic, n in counts['published'].items():
+        n_bytes = counts['published_bytes'].get(topic, 0)
+        us += (n - n_bytes) * costs_us['publish']['typed'] + n_bytes * costs_us['publish']['bytes']
+    for topic, n in counts['taken'].items():
+        us += n * costs_us['take']['bytes' if topic in raw_topics else 'typed']
+    return us * 1e-3
+
+
 def throughput(r: dict, L: int) -> dict:
     sends, arr = r['sends'], r['arrivals']
     complete = [k for k, a in arr.items() if a['complete']]
@@ -237,6 +278,7 @@ def throughput(r: dict, L: int) -> dict:
         'lost': r['lost'],
         'cpu_s': r.get('cpu_s', {}),
         'cpu_after_ready_s': r.get('cpu_after_ready_s', {}),
+        'message_counts': r.get('message_counts', {}),
         'viz_shown_all': r.get('viz_shown_all'),
         'latency_ms': [(arr[k]['received_monotonic'] - s['last_sent']) * 1e3 for k, s in sends.items() if k in arr],
     }
@@ -328,8 +370,12 @@ def viz_part(free_run, repeats: int) -> dict:
     return out
 
 
-def transport_part(free_run, repeats: int, realtime_s: float, L: int, pri_s: float, cpu_plan: dict) -> dict:
-    """5. (issue 21 §1): both transports at full speed, interleaved; then each paced at real time."""
+def transport_part(
+    free_run, repeats: int, realtime_s: float, L: int, pri_s: float, cpu_plan: dict, costs_us: dict | None
+) -> dict:
+    """5. (issue 21 §1): both transports at full speed, interleaved; then each paced at real time,
+    with each node's CPU per CPI and, given rclpy's cost per message on this host (``costs_us``,
+    the raw runs of part 1), how much of it the node's messages alone take."""
     print(f'\n5. the transports (pulse: a message per pulse per topic; cpi: one per CPI), full speed, {repeats} rounds')
     runs: dict[str, list[dict]] = {'pulse': [], 'cpi': []}
     for i in range(repeats):
@@ -357,20 +403,23 @@ def transport_part(free_run, repeats: int, realtime_s: float, L: int, pri_s: flo
         lat = np.asarray(r['latency_ms'])
         lost = sum(r['lost'].values())
         holds = r['end_to_end'] >= 0.99 / pri_s and lost == 0 and lat.size and np.percentile(lat, 99) <= 5.0
-        per_cpi = {n: 1e3 * s / max(r['eve_complete_cpis'], 1) for n, s in r['cpu_after_ready_s'].items()}
-        budget_ms = L * pri_s * 1e3  # one CPI of real time
-        groups: dict[str, float] = {}
-        for node, ms in per_cpi.items():
-            cpus = cpu_plan.get(node)
-            groups[f'CPU {",".join(map(str, cpus))}' if cpus else 'unpinned'] = (
-                groups.get(f'CPU {",".join(map(str, cpus))}' if cpus else 'unpinned', 0.0) + ms
-            )
-        in_group = {
-            g: [
-                n for n in per_cpi if (f'CPU {",".join(map(str, cpu_plan[n]))}' if cpu_plan.get(n) else 'unpinned') == g
-            ]
-            for g in groups
+        n_done = max(r['eve_complete_cpis'], 1)
+        per_cpi = {n: 1e3 * s / n_done for n, s in r['cpu_after_ready_s'].items()}
+        counts = r['message_counts']
+        messages = {
+            n: (sum(c['published'].values()) / n_done, sum(c['taken'].values()) / n_done) for n, c in counts.items()
         }
+        messaging = {n: messaging_ms(c, costs_us) / n_done for n, c in counts.items()} if costs_us else {}
+        budget_ms = L * pri_s * 1e3  # one CPI of real time
+
+        def cpus_of(node: str) -> str:
+            return f'CPU {",".join(map(str, cpu_plan[node]))}' if cpu_plan.get(node) else 'unpinned'
+
+        groups: dict[str, list[str]] = {}
+        for node in per_cpi:
+            groups.setdefault(cpus_of(node), []).append(node)
+        group_ms = {g: sum(per_cpi[n] for n in nodes) for g, nodes in groups.items()}
+        group_messaging_ms = {g: sum(messaging.get(n, 0.0) for n in nodes) for g, nodes in groups.items()}
         realtime[transport] = {
             'end_to_end': r['end_to_end'],
             'offered': r['offered'],
@@ -378,7 +427,10 @@ def transport_part(free_run, repeats: int, realtime_s: float, L: int, pri_s: flo
             'latency_p50_ms': float(np.percentile(lat, 50)) if lat.size else float('nan'),
             'latency_p99_ms': float(np.percentile(lat, 99)) if lat.size else float('nan'),
             'cpu_ms_per_cpi': per_cpi,
-            'cpu_ms_per_cpi_by_cpus': groups,
+            'cpu_ms_per_cpi_by_cpus': group_ms,
+            'messages_per_cpi': messages,  # {node: (published, taken)}
+            'messaging_ms_per_cpi': messaging,
+            'messaging_ms_per_cpi_by_cpus': group_messaging_ms,
             'holds_real_time': bool(holds),
         }
         rt = realtime[transport]
@@ -389,20 +441,37 @@ def transport_part(free_run, repeats: int, realtime_s: float, L: int, pri_s: flo
         )
         print(
             '      CPU per CPI after start-up [ms] (real time allows '
-            f'{budget_ms:.1f} ms of each CPU per CPI): '
-            + ', '.join(f'{n} {v:.2f}' for n, v in sorted(per_cpi.items(), key=lambda kv: -kv[1]))
+            f'{budget_ms:.1f} ms of each CPU per CPI)'
+            + (", of it rclpy's own for the messages" if messaging else '')
+            + ', messages published + taken per CPI:\n        '
+            + '\n        '.join(
+                f'{n:<12} {v:5.2f}'
+                + (f' (messaging {messaging[n]:.2f})' if n in messaging else '')
+                + (f', {messages[n][0]:.1f} + {messages[n][1]:.1f}' if n in messages else '')
+                for n, v in sorted(per_cpi.items(), key=lambda kv: -kv[1])
+            )
         )
         print(
             '      by the CPUs the nodes are pinned to: '
-            + ', '.join(f'{g} {v:.2f} ms' for g, v in sorted(groups.items()))
-        )
-        if not holds and groups:
-            worst = max(groups, key=groups.get)
-            slowest = max(in_group[worst], key=per_cpi.get)
-            print(
-                f'      bottleneck: {worst} needs {groups[worst]:.2f} ms per CPI against {budget_ms:.1f} ms '
-                f'({groups[worst] / budget_ms:.1f}x real time); its slowest node {slowest} {per_cpi[slowest]:.2f} ms'
+            + ', '.join(
+                f'{g} {v:.2f} ms' + (f' (messaging {group_messaging_ms[g]:.2f})' if messaging else '')
+                for g, v in sorted(group_ms.items())
             )
+        )
+        if not holds and group_ms:
+            worst = max(group_ms, key=group_ms.get)
+            slowest = max(groups[worst], key=per_cpi.get)
+            print(
+                f'      bottleneck: {worst} needs {group_ms[worst]:.2f} ms per CPI against {budget_ms:.1f} ms '
+                f'({group_ms[worst] / budget_ms:.1f}x real time); its slowest node {slowest} {per_cpi[slowest]:.2f} ms'
+            )
+            if messaging:
+                floor = group_messaging_ms[worst]
+                print(
+                    f'      of it the messages alone (rclpy on this host): {floor:.2f} ms = '
+                    f"{100 * floor / budget_ms:.0f} % of real time's {budget_ms:.1f} ms; the nodes' own work "
+                    f'{group_ms[worst] - floor:.2f} ms'
+                )
     return {'full_speed': med, 'runs': runs, 'ratio': med['cpi'] / med['pulse'], 'real_time': realtime}
 
 
@@ -502,7 +571,8 @@ def main() -> int:
                     free_run('full speed', 0.0, None, None, f' (run {i + 1})')
                 )
         for _kind, entry in raw.items():
-            entry['rate'] = float(np.median([r['rate'] for r in entry['runs']]))
+            for key in ('rate', 'publish_cpu_us', 'take_cpu_us'):
+                entry[key] = float(np.median([r[key] for r in entry['runs']]))
             entry['bytes'] = entry['runs'][0]['bytes']
         if 'full speed' in free:
             runs = free['full speed']['runs']
@@ -514,6 +584,12 @@ def main() -> int:
             print(
                 '   medians: raw typed {:.0f} msg/s, raw bytes {:.0f} msg/s'.format(
                     raw['typed']['rate'], raw['bytes']['rate']
+                )
+                + '; rclpy CPU per message: publish {:.1f} us typed / {:.1f} us bytes, take {:.1f} / {:.1f} us'.format(
+                    raw['typed']['publish_cpu_us'],
+                    raw['bytes']['publish_cpu_us'],
+                    raw['typed']['take_cpu_us'],
+                    raw['bytes']['take_cpu_us'],
                 )
                 + (
                     f'; graph full speed {free["full speed"]["end_to_end"]:.0f} pulses/s '
@@ -547,7 +623,12 @@ def main() -> int:
             specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper']))  # cpu_affinity: auto
             plan = {s.name: list(s.cpus) for s in specs if s.cpus}
             sc = config.scenario
-            results['transport'] = transport_part(free_run, args.repeats, args.realtime_s, L, sc.pri_s, plan)
+            costs = (
+                {op: {kind: raw[kind][f'{op}_cpu_us'] for kind in ('typed', 'bytes')} for op in ('publish', 'take')}
+                if raw
+                else None
+            )
+            results['transport'] = transport_part(free_run, args.repeats, args.realtime_s, L, sc.pri_s, plan, costs)
 
     if set(args.parts) != {'raw', 'free', 'latency', 'viz', 'transport'}:
         Path(args.json).parent.mkdir(parents=True, exist_ok=True)

@@ -3,7 +3,8 @@
 * `ParamNode`: declared, validated parameters (`maisac_ros.graph.params.Param`), a one-line error
   for a bad one, ``exit_code`` to leave the spin loop and a ``shutdown`` hook; its publishers and
   subscriptions of the graph's topics (`publisher`, `subscription`) get their message type and
-  QoS from the graph's table (`maisac_ros.graph.description.TOPICS`). The tool nodes (recorder,
+  QoS from the graph's table (`maisac_ros.graph.description.TOPICS`) and count their messages
+  (`maisac_ros.ros.message_counts`, logged at exit). The tool nodes (recorder,
   player, rerun view) are ParamNodes.
 * `EmulatorNode`: a ParamNode of the graph: the shared parameters (`COMMON_PARAMS`), the
   validated scenario, the ready handshake and the per-CPI status.
@@ -45,6 +46,7 @@ from maisac_ros.graph.params import COMMON_PARAMS, EMULATOR_PARAMS, Param
 from maisac_ros.ros.activity import ActivityBeat
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.matching import unmatched_subscribers
+from maisac_ros.ros.message_counts import MessageCounts, counting_publisher_class
 from maisac_ros.ros.params import descriptor
 from maisac_ros.ros.qos import profile
 from maisac_ros.storage.runs import RunGate, parse_ready, ready_text
@@ -80,6 +82,8 @@ class ParamNode(Node):
     def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
         super().__init__(name, **node_kwargs)
         self.exit_code: int | None = None
+        self.message_counts = MessageCounts()  # of the graph's topics; logged at exit (run_node)
+        self._publisher_class = counting_publisher_class(self.message_counts)
         self._specs = {p.name: p for p in params}
         values = {}
         for spec in self._specs.values():
@@ -106,7 +110,9 @@ class ParamNode(Node):
         """A publisher of the graph's ``topic``: its type and writer QoS from the graph's table
         (`maisac_ros.graph.description.topic_spec`). It publishes typed messages or their CDR bytes."""
         spec = topic_spec(topic)
-        return self.create_publisher(msg_class(spec.msg_type), topic, profile(spec.qos('writer')))
+        return self.create_publisher(
+            msg_class(spec.msg_type), topic, profile(spec.qos('writer')), publisher_class=self._publisher_class
+        )
 
     def subscription(
         self,
@@ -122,8 +128,9 @@ class ParamNode(Node):
         callback gets the CDR bytes (the fast path, `maisac_ros.wire.messages`); ``name``: subscribe
         under another name (a remapped topic of the same kind)."""
         spec = topic_spec(topic)
+        counted = self.message_counts.counting(name or topic, callback, raw)
         return self.create_subscription(
-            msg_class(spec.msg_type), name or topic, callback, profile(spec.qos(side)), raw=raw
+            msg_class(spec.msg_type), name or topic, counted, profile(spec.qos(side)), raw=raw
         )
 
     def invalid(self, param: str, allowed: str, got: Any) -> ParameterError:
@@ -484,6 +491,7 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
                     profile()
             if isinstance(node, EmulatorNode):
                 node.wait_for_acks(SIGNAL_ACK_TIMEOUT_S if holder['signals'] else EXIT_ACK_TIMEOUT_S)
+            node.get_logger().info(node.message_counts.log_line())
             node.get_logger().info(
                 f'exiting ({"signal" if holder["signals"] else "done"}); CPU time {time.process_time():.2f} s'
             )

@@ -165,6 +165,26 @@ def test_bag_info_counts_the_cpi_streams(bags, ros_env):
     assert '/maisac/pulse' not in rows
 
 
+def test_each_node_logs_the_messages_it_sent_and_took(bags):
+    """The exit line `benchmarks/bench_graph.py` reads (messages per CPI, messaging's CPU): in
+    either transport the counts are the streams' own, bytes where the node sends CDR bytes."""
+    from maisac_ros.ros.message_counts import parse_log_line
+
+    L = load_config().scenario.n_pulses
+    for transport, per_cpi in (('pulse', L), ('cpi', 1)):
+        logs = bags[transport].parent / transport
+        counts = {n: parse_log_line((logs / f'{n}.log').read_text()) for n in ('bs_tx', 'channel', 'ue_rx')}
+        pulse, obs_ue = topics.transported(topics.PULSE, transport), topics.transported(topics.OBS_UE, transport)
+        assert counts['bs_tx']['published'][pulse] == N_CPIS * per_cpi, transport
+        assert counts['channel']['taken'][pulse] == N_CPIS * per_cpi, transport
+        assert counts['channel']['published'][obs_ue] == 2 * N_CPIS * per_cpi, transport  # two DL users
+        assert counts['ue_rx']['taken'][obs_ue] == 2 * N_CPIS * per_cpi, transport
+        # per pulse the nodes send and take CDR bytes (wire.messages); per CPI, typed messages
+        assert counts['bs_tx']['published_bytes'].get(pulse, 0) == (N_CPIS * L if transport == 'pulse' else 0)
+        assert (pulse in counts['channel']['raw_topics']) == (transport == 'pulse')
+        assert counts['bs_tx']['published'][topics.PROBING_REFERENCE] == N_CPIS
+
+
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_a_replan_runs_beside_the_cpi_stream_in_free_timing(tmp_path, ros_env):
     """Free timing, the CPI transport, a moving target: the optimizer replans beside the stream and
