@@ -142,6 +142,24 @@ class CpiAssembler:
             self._moved_on(out)
         return out
 
+    def add_cpi(self, cpi: int, part: str, values: Sequence[Any]) -> list[ClosedCpi]:
+        """Store one part of a CPI's L pulses at once (``values[l]`` is pulse l's: a CPI batch, or
+        a reference that carries the CPI's L symbols): the same as L `add` calls in pulse order,
+        the usual case (none of them in yet) in one step."""
+        out = self.add(cpi, 0, part, values[0])  # opens CPIs, moves the stream on, or counts it late
+        oc = self.open.get(cpi)
+        if oc is None or any(slot is not None for slot in oc.parts[part][1:]):
+            for pulse in range(1, len(values)):  # closed already, or duplicates: pulse by pulse
+                out += self.add(cpi, pulse, part, values[pulse])
+            return out
+        oc.parts[part][1:] = values[1:]
+        oc.filled += len(values) - 1
+        oc.last_index[part] = len(values) - 1
+        oc.touched = time.monotonic()
+        if oc.filled == self.n_slots:
+            out.append(self._close(oc))
+        return out
+
     def started(self, cpi: int, design_held: bool = False) -> list[ClosedCpi]:
         """bs_tx announced CPI ``cpi`` (its probing or DL reference): CPIs up to it are expected,
         so one whose every message was lost is still reported (closed by the timeout);

@@ -44,7 +44,7 @@ from maisac_ros.graph import topics
 from maisac_ros.graph.description import consumers
 from maisac_ros.graph.params import Param
 from maisac_ros.ros.activity import BEAT_PERIOD_S
-from maisac_ros.ros.convert import complex_to_msg, header, ma_state_cpi_to_msg, pulse_cpi_to_msg
+from maisac_ros.ros.convert import complex_to_msg, header
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.cpi import transmit_cpi
 from maisac_ros.storage.runs import parse_ready
@@ -52,7 +52,9 @@ from maisac_ros.wire.messages import (
     CPI_STATUS_TYPE,
     FRAME_ID,
     decode_cpi_status,
+    encode_ma_state_cpi,
     encode_ma_states,
+    encode_pulse_cpi,
     encode_pulses,
     peek_design,
     sim_stamps,
@@ -347,8 +349,8 @@ class BsTx(EmulatorNode):
         while anyone listens); returns when the PulseCpi went out (monotonic [s])."""
         t0 = k * self.config.scenario.n_pulses * self.config.scenario.pri_s
         if self.pub_state.get_subscription_count():
-            self._publish(self.pub_state, ma_state_cpi_to_msg(k, design_id, design.p_tx, design.p_rx, t0, run_id))
-        msg = pulse_cpi_to_msg(k, design_id, x, s_dl, self.empty_ul, design.p_tx, design.p_rx, t0, run_id)
+            self._publish(self.pub_state, encode_ma_state_cpi(k, design_id, design.p_tx, design.p_rx, t0, run_id))
+        msg = encode_pulse_cpi(k, design_id, x, s_dl, self.empty_ul, design.p_tx, design.p_rx, t0, run_id)
         t_first = time.monotonic()
         self._publish(self.pub_pulse, msg)
         return t_first

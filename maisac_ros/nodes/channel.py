@@ -36,7 +36,6 @@ from maisac_ros.graph.cpi_assembly import ClosedCpi, CpiAssembler
 from maisac_ros.graph.params import cpi_assembly_params, eve_position_params, motion_params
 from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion, eve_start
-from maisac_ros.ros.convert import ma_state_cpi_to_msg, observation_cpi_to_msg
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.cpi import channel_cpi
 from maisac_ros.wire.cpi_batches import pulses_from_cpi
@@ -44,7 +43,9 @@ from maisac_ros.wire.messages import (
     FRAME_ID,
     PULSE_TYPE,
     decode_pulse,
+    encode_ma_state_cpi,
     encode_ma_states,
+    encode_observation_cpi,
     encode_observations,
     peek_cpi,
     peek_reference,
@@ -120,8 +121,7 @@ class Channel(EmulatorNode):
             self.dropped('PulseCpi', err)
             self._handle(self.assembler.malformed(int(msg.cpi)))
             return
-        for p in pulses:
-            self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
+        self._handle(self.assembler.add_cpi(int(msg.cpi), 'pulse', pulses))
 
     def on_reference(self, buf: bytes) -> None:
         """bs_tx started a CPI: expect it (so one whose every pulse is lost is still reported)."""
@@ -221,18 +221,18 @@ class Channel(EmulatorNode):
         sc = self.config.scenario
         t0, run_id = k * sc.n_pulses * sc.pri_s, self.run_gate.run_id
         self.pub_eve.publish(
-            observation_cpi_to_msg(
+            encode_observation_cpi(
                 k, 'eve', self.eve_index, eve_k, z_eve[:, None], z_eve, design_id, t0, run_id, reference=r_eve
             )
         )
-        self.pub_bs.publish(observation_cpi_to_msg(k, 'bs', 0, self.origin, y_bs, y_comb, design_id, t0, run_id))
+        self.pub_bs.publish(encode_observation_cpi(k, 'bs', 0, self.origin, y_bs, y_comb, design_id, t0, run_id))
         for u in range(sc.k_dl):
             self.pub_ue.publish(
-                observation_cpi_to_msg(k, 'ue', u, ue_pos[u], y_ue[:, u : u + 1], y_ue[:, u], design_id, t0, run_id)
+                encode_observation_cpi(k, 'ue', u, ue_pos[u], y_ue[:, u : u + 1], y_ue[:, u], design_id, t0, run_id)
             )
         if 'world_p_tx' in rx and self.pub_world_state.get_subscription_count():
             self.pub_world_state.publish(
-                ma_state_cpi_to_msg(k, design_id, rx['world_p_tx'], rx['world_p_rx'], t0, run_id)
+                encode_ma_state_cpi(k, design_id, rx['world_p_tx'], rx['world_p_rx'], t0, run_id)
             )
 
     def count_world(self, cpi: int, counts: dict) -> None:

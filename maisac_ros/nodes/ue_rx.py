@@ -31,7 +31,7 @@ from maisac_ros.model.design import Design
 from maisac_ros.ros.convert import header
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
-from maisac_ros.wire.cpi_batches import observation_data_from_cpi
+from maisac_ros.wire.cpi_batches import observations_from_cpi
 from maisac_ros.wire.messages import (
     OBSERVATION_TYPE,
     cpi_end_stamp,
@@ -40,7 +40,7 @@ from maisac_ros.wire.messages import (
     peek_cpi,
     peek_design,
 )
-from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg
+from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg, positions
 
 PARAMS = (*cpi_assembly_params('a message'),)
 KEPT_DESIGNS = 64  # designs remembered by id (free timing: CPIs in flight use older ones)
@@ -106,8 +106,7 @@ class UeRx(EmulatorNode):
             return
         k, design_id = int(msg.cpi), msg.design_id
         self.assembler.started(k, msg.design_held)
-        for l in range(sc.n_pulses):
-            self._handle(self.assembler.add(k, l, 'symbols', (s[l], design_id)))
+        self._handle(self.assembler.add_cpi(k, 'symbols', [(s[l], design_id) for l in range(sc.n_pulses)]))
 
     def on_obs(self, buf: bytes) -> None:
         sc = self.config.scenario
@@ -141,17 +140,17 @@ class UeRx(EmulatorNode):
                 raise MalformedMessage(
                     'ObservationCpi.observer_index', f'{msg.observer_index} is not a DL user (K_dl = {sc.k_dl})'
                 )
-            observations = observation_data_from_cpi(msg, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            observations = observations_from_cpi(msg, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            position = positions(msg.observer_position_m, (), 'ObservationCpi.observer_position_m')
         except MalformedMessage as err:
             self.dropped('ObservationCpi', err)
             self._handle(self.assembler.malformed(int(msg.cpi)))
             return
-        where = (int(msg.cpi), int(msg.observer_index))
-        self.positions[where] = observations[0].position_m
+        k, user = int(msg.cpi), int(msg.observer_index)
+        self.positions[(k, user)] = position
         if len(self.positions) > self.kept_positions:
             self.positions.pop(next(iter(self.positions)))
-        for o in observations:
-            self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
+        self._handle(self.assembler.add_cpi(k, f'ue{user}', [o.combined for o in observations]))
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())

@@ -147,8 +147,11 @@ class SampledMapNode(EmulatorNode):
             self.dropped('ObservationCpi', err)
             self._handle(self.assembler.malformed(int(msg.cpi)))
             return
-        for o in observations:
-            self._take(o)
+        if all(self.reject(o) is None and self.accept(o) for o in observations):  # the usual case: at once
+            self._handle(self.assembler.add_cpi(int(msg.cpi), 'obs', observations))
+        else:
+            for o in observations:
+                self._take(o)
 
     def _take(self, o) -> None:
         """One decoded observation of this run: checked (`reject`), filtered (`accept`), assembled."""

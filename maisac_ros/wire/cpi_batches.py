@@ -2,13 +2,14 @@
 
 With ``transport: cpi`` (docs/ros.md "Transports") bs_tx sends a CPI's L pulses as one
 ``PulseCpi`` (and its antenna states as one ``MAStateCpi``), the channel each receiver's L
-observations as one ``ObservationCpi``: the same values as the per-pulse messages, the pulse
-axis outermost. These readers turn one of them into the L `PulseData` / `ObservationScalar` /
-`ObservationData` the per-pulse decoders (`maisac_ros.wire.messages`) give for the CPI's L
-messages, with the same checks (`maisac_ros.wire.values`: shapes, finite values, L), so every
-consumer assembles and processes a CPI the same way whichever transport brought it. They take
-any object with the message's fields as attributes: an rclpy message, or a bag's decoded one.
-A malformed batch raises `MalformedMessage` naming the field: its whole CPI is lost.
+observations as one ``ObservationCpi``: the same values as the per-pulse messages, the pulse axis
+outermost (sent as CDR bytes by `maisac_ros.wire.messages`' ``encode_*_cpi``). These readers turn
+one of them into the L `PulseData` / `ObservationScalar` the per-pulse decoders
+(`maisac_ros.wire.messages`) give for the CPI's L messages, with the same checks
+(`maisac_ros.wire.values`: shapes, finite values, L), so every consumer assembles and processes a
+CPI the same way whichever transport brought it. They take any object with the message's fields
+as attributes: an rclpy message, or a bag's decoded one. A malformed batch raises
+`MalformedMessage` naming the field: its whole CPI is lost.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from maisac_ros.wire.messages import ObservationData, ObservationScalar, PulseData
+from maisac_ros.wire.messages import ObservationScalar, PulseData
 from maisac_ros.wire.values import MalformedMessage, check_pulses, complex_from_msg, positions
 
 __all__ = [
@@ -26,7 +27,6 @@ __all__ = [
     'OBSERVATION_CPI_TYPE',
     'PULSE_CPI_TYPE',
     'ma_states_from_cpi',
-    'observation_data_from_cpi',
     'observations_from_cpi',
     'per_pulse_messages',
     'pulses_from_cpi',
@@ -90,23 +90,6 @@ def observations_from_cpi(
     cpi, index, design_id, run_id = int(msg.cpi), int(msg.observer_index), str(msg.design_id), str(msg.run_id)
     refs = [None] * n_pulses if reference is None else [complex(r) for r in reference]
     return [ObservationScalar(cpi, l, index, complex(combined[l]), design_id, refs[l], run_id) for l in range(n_pulses)]
-
-
-def observation_data_from_cpi(
-    msg: Any, *, n_pulses: int, n_samples: int | None = None, observer: str | None = None
-) -> list[ObservationData]:
-    """An ObservationCpi -> the CPI's L `ObservationData` (`Codec.decode_observation`'s, with
-    the samples and the observer's position)."""
-    samples, combined, reference = _observation_arrays(msg, n_pulses, n_samples, observer)
-    position = positions(msg.observer_position_m, (), 'ObservationCpi.observer_position_m')
-    cpi, index, design_id, run_id = int(msg.cpi), int(msg.observer_index), str(msg.design_id), str(msg.run_id)
-    refs = [None] * n_pulses if reference is None else [complex(r) for r in reference]
-    return [
-        ObservationData(
-            cpi, l, str(msg.observer), index, position, samples[l], complex(combined[l]), design_id, refs[l], run_id
-        )
-        for l in range(n_pulses)
-    ]
 
 
 # ------------------------------------------------------------------ for readers of recorded runs

@@ -58,9 +58,12 @@ __all__ = [
     'CPI_STATUS_TYPE',
     'DESIGN_TYPE',
     'FRAME_ID',
+    'MA_STATE_CPI_TYPE',
     'MA_STATE_TYPE',
+    'OBSERVATION_CPI_TYPE',
     'OBSERVATION_TYPE',
     'PROBING_REFERENCE_TYPE',
+    'PULSE_CPI_TYPE',
     'PULSE_TYPE',
     'Codec',
     'CpiStatusData',
@@ -74,10 +77,13 @@ __all__ = [
     'decode_observation_scalar',
     'decode_pulse',
     'encode_cpi_status',
+    'encode_ma_state_cpi',
     'encode_ma_states',
     'encode_message',
     'encode_observation',
+    'encode_observation_cpi',
     'encode_observations',
+    'encode_pulse_cpi',
     'encode_pulses',
     'installed',
     'peek_cpi',
@@ -89,6 +95,9 @@ __all__ = [
 ]
 
 PULSE_TYPE = 'maisac_msgs/msg/Pulse'
+PULSE_CPI_TYPE = 'maisac_msgs/msg/PulseCpi'
+MA_STATE_CPI_TYPE = 'maisac_msgs/msg/MAStateCpi'
+OBSERVATION_CPI_TYPE = 'maisac_msgs/msg/ObservationCpi'
 MA_STATE_TYPE = 'maisac_msgs/msg/MAState'
 OBSERVATION_TYPE = 'maisac_msgs/msg/Observation'
 CPI_STATUS_TYPE = 'maisac_msgs/msg/CpiStatus'
@@ -184,6 +193,20 @@ def _observation_spec(n_samples: int, n_reference: int | None = None) -> tuple[d
     return sizes, fixed
 
 
+def _complex_nd(sizes: dict, fixed: dict, path: str, shape: tuple[int, ...]) -> None:
+    """A ComplexArray field of any shape (the CPI transport's: pulses outermost)."""
+    fixed[path + '.shape'] = shape
+    sizes[path + '.re'] = sizes[path + '.im'] = int(np.prod(shape))
+
+
+def _ma_state_cpi_spec(sizes: dict, fixed: dict, prefix: str, n_pulses: int, n_tx: int, n_rx: int) -> None:
+    sizes[prefix + 'tx_positions_m'] = 3 * n_pulses * n_tx
+    sizes[prefix + 'rx_positions_m'] = 3 * n_pulses * n_rx
+    fixed[prefix + 'n_pulses'] = n_pulses
+    fixed[prefix + 'n_tx'] = n_tx
+    fixed[prefix + 'n_rx'] = n_rx
+
+
 def _strings(**byte_counts: int) -> dict[str, int]:
     """String sizes by path; ``__`` in a keyword stands for the path's dot."""
     return {name.replace('__', '.'): n for name, n in byte_counts.items()}
@@ -224,6 +247,62 @@ def _observation_layout(
     sizes |= _strings(header__frame_id=frame_n, observer=observer_n, design_id=design_n)
     sizes |= _run_sizes(defs, OBSERVATION_TYPE, ('',), run_n)
     return compile_layout(defs, OBSERVATION_TYPE, spec_key(sizes), spec_key(fixed))
+
+
+@lru_cache(maxsize=256)
+def _pulse_cpi_layout(
+    defs: MsgDefinitions,
+    frame_n: int,
+    design_n: int,
+    run_n: int,
+    n_pulses: int,
+    n_tx: int,
+    n_rx: int,
+    k_dl: int,
+    k_ul: int,
+) -> Layout:
+    sizes: dict[str, int] = _strings(
+        header__frame_id=frame_n, design_id=design_n, state__header__frame_id=frame_n, state__design_id=design_n
+    )
+    sizes |= _run_sizes(defs, PULSE_CPI_TYPE, ('', 'state.'), run_n)
+    fixed: dict[str, Any] = {'n_pulses': n_pulses}
+    _complex_nd(sizes, fixed, 'x', (n_pulses, n_tx))
+    _complex_nd(sizes, fixed, 'dl_symbols', (n_pulses, k_dl))
+    _complex_nd(sizes, fixed, 'ul_symbols', (n_pulses, k_ul))
+    _ma_state_cpi_spec(sizes, fixed, 'state.', n_pulses, n_tx, n_rx)
+    return compile_layout(defs, PULSE_CPI_TYPE, spec_key(sizes), spec_key(fixed))
+
+
+@lru_cache(maxsize=256)
+def _ma_state_cpi_layout(
+    defs: MsgDefinitions, frame_n: int, design_n: int, run_n: int, n_pulses: int, n_tx: int, n_rx: int
+) -> Layout:
+    sizes: dict[str, int] = _strings(header__frame_id=frame_n, design_id=design_n)
+    sizes |= _run_sizes(defs, MA_STATE_CPI_TYPE, ('',), run_n)
+    fixed: dict[str, Any] = {}
+    _ma_state_cpi_spec(sizes, fixed, '', n_pulses, n_tx, n_rx)
+    return compile_layout(defs, MA_STATE_CPI_TYPE, spec_key(sizes), spec_key(fixed))
+
+
+@lru_cache(maxsize=256)
+def _observation_cpi_layout(
+    defs: MsgDefinitions,
+    frame_n: int,
+    observer_n: int,
+    design_n: int,
+    run_n: int,
+    n_pulses: int,
+    n_samples: int,
+    n_reference: int,
+) -> Layout:
+    sizes: dict[str, int] = {'observer_position_m': 3}
+    sizes |= _strings(header__frame_id=frame_n, observer=observer_n, design_id=design_n)
+    sizes |= _run_sizes(defs, OBSERVATION_CPI_TYPE, ('',), run_n)
+    fixed: dict[str, Any] = {'n_pulses': n_pulses}
+    _complex_nd(sizes, fixed, 'samples', (n_pulses, n_samples))
+    _complex_nd(sizes, fixed, 'combined', (n_pulses,))
+    _complex_nd(sizes, fixed, 'reference', (n_reference,))
+    return compile_layout(defs, OBSERVATION_CPI_TYPE, spec_key(sizes), spec_key(fixed))
 
 
 @lru_cache(maxsize=256)
@@ -284,6 +363,32 @@ def _ma_state_values(
         prefix + 'design_id': design_id,
         prefix + 'tx_positions_m': tx.reshape(n, -1),
         prefix + 'rx_positions_m': rx.reshape(n, -1),
+    }
+
+
+def _stamp_arrays(t_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """One message's stamp as the (sec, nanosec) arrays of `_stamp_values`."""
+    sec, nsec = sim_stamp(t_s)
+    return np.array([sec]), np.array([nsec])
+
+
+def _flat_complex_values(path: str, z: np.ndarray) -> dict:
+    """A complex array of any shape -> the re/im runs of its ComplexArray field (none if empty)."""
+    z = np.asarray(z, np.complex128)
+    return {path + '.re': z.real.ravel(), path + '.im': z.imag.ravel()} if z.size else {}
+
+
+def _ma_state_cpi_values(
+    prefix: str, t0_s: float, frame_id: bytes, cpi: int, design_id: bytes, tx, rx, run_id: bytes
+) -> dict:
+    return {
+        **_run_values(prefix, run_id),
+        **_stamp_values(prefix, _stamp_arrays(t0_s)),
+        prefix + 'header.frame_id': frame_id,
+        prefix + 'cpi': cpi,
+        prefix + 'design_id': design_id,
+        prefix + 'tx_positions_m': np.asarray(tx, np.float64).ravel(),
+        prefix + 'rx_positions_m': np.asarray(rx, np.float64).ravel(),
     }
 
 
@@ -596,6 +701,86 @@ class Codec:
             },
         )
 
+    # ------------------------------------------------- the CPI transport (one message per CPI)
+    # The same bytes as rclpy's for `maisac_ros.ros.convert`'s typed builders of these messages
+    # (tests/wire/test_cpi_batches.py); rclpy's typed path costs several times as much to build
+    # and send (benchmarks/bench_codec.py). Read back by `maisac_ros.wire.cpi_batches`.
+    def encode_ma_state_cpi(
+        self, cpi: int, design_id: str, tx_m: np.ndarray, rx_m: np.ndarray, t0_s: float, run_id: str = ''
+    ) -> bytes:
+        """MAStateCpi CDR bytes: the antenna positions of a CPI's L pulses, tx (L, N_tx, 3) and
+        rx (L, N_rx, 3) [m], stamped ``t0_s`` (pulse 0's simulated time [s])."""
+        fb, db, rb = FRAME_ID.encode(), design_id.encode(), run_id.encode()
+        (L, n_tx, _), n_rx = tx_m.shape, rx_m.shape[1]
+        c = _ma_state_cpi_layout(self.definitions, len(fb), len(db), len(rb), L, n_tx, n_rx)
+        return c.encode_rows(1, _ma_state_cpi_values('', t0_s, fb, cpi, db, tx_m, rx_m, rb))[0]
+
+    def encode_pulse_cpi(
+        self,
+        cpi: int,
+        design_id: str,
+        x: np.ndarray,
+        dl_symbols: np.ndarray,
+        ul_symbols: np.ndarray,
+        tx_m: np.ndarray,
+        rx_m: np.ndarray,
+        t0_s: float,
+        run_id: str = '',
+    ) -> bytes:
+        """PulseCpi CDR bytes: x (L, N_tx), DL symbols (L, K_dl), UL symbols (L, K_ul) or (L, 0)
+        complex, the antenna positions (L, N, 3) [m] (its MAStateCpi, the same stamp and run id)."""
+        fb, db, rb = FRAME_ID.encode(), design_id.encode(), run_id.encode()
+        (L, n_tx), n_rx = x.shape, rx_m.shape[1]
+        c = _pulse_cpi_layout(
+            self.definitions, len(fb), len(db), len(rb), L, n_tx, n_rx, dl_symbols.shape[1], ul_symbols.shape[1]
+        )
+        values = {
+            **_run_values('', rb),
+            **_stamp_values('', _stamp_arrays(t0_s)),
+            'header.frame_id': fb,
+            'cpi': cpi,
+            'design_id': db,
+            **_flat_complex_values('x', x),
+            **_flat_complex_values('dl_symbols', dl_symbols),
+            **_flat_complex_values('ul_symbols', ul_symbols),
+            **_ma_state_cpi_values('state.', t0_s, fb, cpi, db, tx_m, rx_m, rb),
+        }
+        return c.encode_rows(1, values)[0]
+
+    def encode_observation_cpi(
+        self,
+        cpi: int,
+        observer: str,
+        observer_index: int,
+        position_m: np.ndarray,
+        samples: np.ndarray,
+        combined: np.ndarray,
+        design_id: str,
+        t0_s: float,
+        run_id: str = '',
+        reference: np.ndarray | None = None,
+    ) -> bytes:
+        """ObservationCpi CDR bytes: one receiver's samples (L, N) and combined (L,) complex,
+        Eve's direct-path reference (L,) or none (shape [0]), the observer at ``position_m`` (3,) [m]."""
+        fb, ob, db, rb = FRAME_ID.encode(), observer.encode(), design_id.encode(), run_id.encode()
+        L, n_samples = samples.shape
+        reference = np.zeros(0, complex) if reference is None else np.ravel(reference)
+        c = _observation_cpi_layout(self.definitions, len(fb), len(ob), len(db), len(rb), L, n_samples, reference.size)
+        values = {
+            **_run_values('', rb),
+            **_stamp_values('', _stamp_arrays(t0_s)),
+            'header.frame_id': fb,
+            'cpi': cpi,
+            'observer': ob,
+            'observer_index': observer_index,
+            'observer_position_m': np.asarray(position_m, np.float64),
+            **_flat_complex_values('samples', samples),
+            **_flat_complex_values('combined', combined),
+            'design_id': db,
+            **_flat_complex_values('reference', reference),
+        }
+        return c.encode_rows(1, values)[0]
+
     def encode_cpi_status(
         self,
         *,
@@ -851,6 +1036,9 @@ encode_pulses = installed.encode_pulses
 encode_observations = installed.encode_observations
 encode_cpi_status = installed.encode_cpi_status
 encode_observation = installed.encode_observation
+encode_pulse_cpi = installed.encode_pulse_cpi
+encode_ma_state_cpi = installed.encode_ma_state_cpi
+encode_observation_cpi = installed.encode_observation_cpi
 decode_pulse = installed.decode_pulse
 decode_observation_scalar = installed.decode_observation_scalar
 decode_observation = installed.decode_observation

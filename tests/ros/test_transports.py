@@ -179,8 +179,10 @@ def test_each_node_logs_the_messages_it_sent_and_took(bags):
         assert counts['channel']['taken'][pulse] == N_CPIS * per_cpi, transport
         assert counts['channel']['published'][obs_ue] == 2 * N_CPIS * per_cpi, transport  # two DL users
         assert counts['ue_rx']['taken'][obs_ue] == 2 * N_CPIS * per_cpi, transport
-        # per pulse the nodes send and take CDR bytes (wire.messages); per CPI, typed messages
-        assert counts['bs_tx']['published_bytes'].get(pulse, 0) == (N_CPIS * L if transport == 'pulse' else 0)
+        # the nodes send CDR bytes (wire.messages) in either transport; per pulse they take bytes
+        # too, per CPI typed messages (rclpy's deserialisation of one message per CPI)
+        assert counts['bs_tx']['published_bytes'][pulse] == N_CPIS * per_cpi, transport
+        assert counts['channel']['published_bytes'][obs_ue] == 2 * N_CPIS * per_cpi, transport
         assert (pulse in counts['channel']['raw_topics']) == (transport == 'pulse')
         assert counts['bs_tx']['published'][topics.PROBING_REFERENCE] == N_CPIS
 

@@ -1,8 +1,9 @@
-"""The CPI transport's messages (PulseCpi, MAStateCpi, ObservationCpi) against the per-pulse ones:
-a batch built from a CPI's arrays, sent through rclpy's CDR, reads back as exactly the L
-PulseData / ObservationScalar / ObservationData the fast per-pulse decoders give for the same
-CPI's L messages; a malformed batch is refused naming the field; a recorded batch stands for the
-per-pulse messages a bag of the per-pulse transport holds (`per_pulse_messages`)."""
+"""The CPI transport's messages (PulseCpi, MAStateCpi, ObservationCpi) against the per-pulse ones: a
+batch built from a CPI's arrays, sent through rclpy's CDR, reads back as exactly the L PulseData
+/ ObservationScalar the fast per-pulse decoders give for the same CPI's L messages; what the
+nodes send (the fast encoders' bytes) is the typed builders' message; a malformed batch is
+refused naming the field; a recorded batch stands for the per-pulse messages a bag of the
+per-pulse transport holds (`per_pulse_messages`)."""
 
 from __future__ import annotations
 
@@ -95,11 +96,29 @@ def test_an_observation_cpi_reads_back_as_the_cpis_observations(reference):
     )
     want = [wire.decode_observation_scalar(b, n_pulses=L, n_samples=1, observer='eve') for b in per_pulse]
     assert batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer='eve') == want
-    full = batches.observation_data_from_cpi(msg, n_pulses=L, n_samples=1, observer='eve')
-    want_full = [wire.decode_observation(b, n_pulses=L, n_samples=1, observer='eve') for b in per_pulse]
-    for g, w in zip(full, want_full, strict=True):
-        for f in dataclasses.fields(w):
-            np.testing.assert_array_equal(getattr(g, f.name), getattr(w, f.name), err_msg=f.name)
+
+
+@pytest.mark.parametrize('run_id', ['', 'run-a'])
+def test_the_fast_encoders_send_the_typed_builders_messages(run_id):
+    """What the nodes send (`wire.messages.encode_*_cpi`, CDR bytes) is, read by rclpy, the message
+    `ros.convert`'s typed builders make: every field, UL symbols drawn or not, a reference or none."""
+    a = _cpi_arrays()
+    ul = _c(np.random.default_rng(5), L, 2)
+    for ul_symbols in (a['ul'], ul):
+        want = convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], ul_symbols, a['tx'], a['rx'], T0, run_id)
+        got = wire.encode_pulse_cpi(CPI, 'd-7', a['x'], a['dl'], ul_symbols, a['tx'], a['rx'], T0, run_id)
+        assert deserialize_message(got, PulseCpi) == want
+    want = convert.ma_state_cpi_to_msg(CPI, 'd-7', a['tx'], a['rx'], T0, run_id)
+    assert deserialize_message(wire.encode_ma_state_cpi(CPI, 'd-7', a['tx'], a['rx'], T0, run_id), MAStateCpi) == want
+    rng = np.random.default_rng(6)
+    for observer, samples, reference in (('eve', _c(rng, L, 1), _c(rng, L)), ('bs', _c(rng, L, N_RX), None)):
+        args = (CPI, observer, 3, np.array([14.0, -2.0, 0.0]), samples, samples[:, 0], 'd-7', T0, run_id)
+        want = convert.observation_cpi_to_msg(*args, reference=reference)
+        got = deserialize_message(wire.encode_observation_cpi(*args, reference=reference), ObservationCpi)
+        assert got == want, observer
+        assert batches.observations_from_cpi(got, n_pulses=L, n_samples=samples.shape[1], observer=observer) == (
+            batches.observations_from_cpi(want, n_pulses=L, n_samples=samples.shape[1], observer=observer)
+        )
 
 
 def _broken(field: str):

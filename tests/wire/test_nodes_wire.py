@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from maisac_msgs.msg import ComplexArray, MAState, Observation, Pulse
 from rclpy.serialization import deserialize_message, serialize_message
 
@@ -423,6 +425,28 @@ def test_assembler_two_streams_one_lagging():
         out += _feed(asm, k, [0, 1], 'obs')
     assert [(c.cpi, c.complete) for c in out] == [(k, True) for k in range(6)]
     assert all(c.present().all() for c in out)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 7), st.sampled_from(('sym', 'obs')), st.sampled_from(('batch', 'malformed'))),
+        max_size=40,
+    )
+)
+def test_assembler_a_batch_is_its_pulses_in_order(events):
+    """`add_cpi` (a CPI transport's batch, a reference's L symbols) closes the same CPIs with the
+    same counts as the batch's L pulses added one by one in order, whatever came before: CPIs
+    out of order, repeated (duplicates), too late, skipped, malformed messages between them."""
+    L = 4
+    batch, by_pulse = CpiAssembler(L, ('sym', 'obs'), max_open=2), CpiAssembler(L, ('sym', 'obs'), max_open=2)
+    for cpi, part, kind in events:
+        if kind == 'malformed':
+            assert batch.malformed(cpi) == by_pulse.malformed(cpi) == []
+            continue
+        values = [(cpi, l) for l in range(L)]
+        assert batch.add_cpi(cpi, part, values) == _feed(by_pulse, cpi, range(L), part), (cpi, part)
+    assert batch.expire(now=1e18) == by_pulse.expire(now=1e18)
 
 
 @pytest.mark.parametrize('design_id', ['x', 'b1-', 'proposed-0123456789ab'])
