@@ -38,9 +38,10 @@ from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion, eve_start
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.cpi import channel_cpi
-from maisac_ros.wire.cpi_batches import pulses_from_cpi
+from maisac_ros.wire.cpi_batches import pulses_from_cpi_bytes
 from maisac_ros.wire.messages import (
     FRAME_ID,
+    PULSE_CPI_TYPE,
     PULSE_TYPE,
     decode_pulse,
     encode_ma_state_cpi,
@@ -85,7 +86,7 @@ class Channel(EmulatorNode):
         self.pub_ue = self.publisher(topics.transported(topics.OBS_UE, transport))
         self.pub_world_state = self.publisher(topics.transported(topics.WORLD_MA_STATE, transport))
         if self.per_cpi:
-            sub = self.subscription(topics.CPI_TOPICS[topics.PULSE], self.on_pulse_cpi)
+            sub = self.subscription(topics.CPI_TOPICS[topics.PULSE], self.on_pulse_cpi, raw=True)
         else:
             sub = self.subscription(topics.PULSE, self.on_pulse, raw=True)
         self.subscription(topics.PROBING_REFERENCE, self.on_reference, raw=True)
@@ -111,17 +112,17 @@ class Channel(EmulatorNode):
         if self.admit(p.run_id, topics.PULSE):
             self._handle(self.assembler.add(p.cpi, p.pulse, 'pulse', p))
 
-    def on_pulse_cpi(self, msg: Any) -> None:
+    def on_pulse_cpi(self, buf: bytes) -> None:
         topic = topics.CPI_TOPICS[topics.PULSE]
-        if not self.admit(msg.run_id, topic):
-            return
         try:
-            pulses = pulses_from_cpi(msg, **self.sizes)
+            pulses = pulses_from_cpi_bytes(buf, **self.sizes)
         except MalformedMessage as err:
-            self.dropped('PulseCpi', err)
-            self._handle(self.assembler.malformed(int(msg.cpi)))
+            if self.admit_bytes(buf, PULSE_CPI_TYPE, topic):
+                self.dropped('PulseCpi', err)
+                self._handle(self.assembler.malformed(peek_cpi(buf, PULSE_CPI_TYPE)))
             return
-        self._handle(self.assembler.add_cpi(int(msg.cpi), 'pulse', pulses))
+        if self.admit(pulses[0].run_id, topic):
+            self._handle(self.assembler.add_cpi(pulses[0].cpi, 'pulse', pulses))
 
     def on_reference(self, buf: bytes) -> None:
         """bs_tx started a CPI: expect it (so one whose every pulse is lost is still reported)."""

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from maisac_msgs.msg import CpiStatus, Detection, LinkReport, NodeActivity
+from maisac_msgs.msg import Detection, LinkReport, NodeActivity
 from std_msgs.msg import String
 
 from maisac_ros.detectors.base import OUTCOMES
@@ -39,7 +39,8 @@ from maisac_ros.graph.params import Param
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.dl_sinr import link_summary
 from maisac_ros.storage.runs import parse_ready
-from maisac_ros.wire.messages import peek_design, peek_reference
+from maisac_ros.wire.messages import CPI_STATUS_TYPE, decode_cpi_status, peek_design, peek_reference
+from maisac_ros.wire.values import MalformedMessage
 
 PARAMS = (
     Param('detectors', ['paper'], 'Eve detectors whose /maisac/eve/<detector>/detection to collect'),
@@ -170,7 +171,8 @@ class Monitor(EmulatorNode):
         ]
         subs.append(self.subscription(topics.BS_DETECTION, self.on_bs, side='collector'))
         subs.append(self.subscription(topics.LINK_REPORT, self.on_link, side='collector'))
-        subs.append(self.subscription(topics.CPI_STATUS, self.on_status, side='collector'))
+        # CDR bytes, read by the fast decoder: every consumer sends one per CPI
+        subs.append(self.subscription(topics.CPI_STATUS, self.on_status, side='collector', raw=True))
         self.subscription(topics.READY, self.on_ready)
         self.subscription(topics.ACTIVITY, self.on_activity)
         if self.params.progress_file and self.params.timing == 'lockstep':
@@ -225,7 +227,13 @@ class Monitor(EmulatorNode):
         row['link_complete'] = m.complete
         self.check_done()
 
-    def on_status(self, m: CpiStatus) -> None:
+    def on_status(self, buf: bytes) -> None:
+        try:
+            m = decode_cpi_status(buf)
+        except MalformedMessage as err:
+            if self.admit_bytes(buf, CPI_STATUS_TYPE, topics.CPI_STATUS):
+                self.dropped('CpiStatus', err)
+            return
         if not self.admit(m.run_id, topics.CPI_STATUS):
             return
         node, cpi = m.node.lstrip('/'), int(m.cpi)

@@ -31,8 +31,9 @@ from maisac_ros.model.design import Design
 from maisac_ros.ros.convert import header
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
-from maisac_ros.wire.cpi_batches import observations_from_cpi
+from maisac_ros.wire.cpi_batches import observations_from_cpi_bytes
 from maisac_ros.wire.messages import (
+    OBSERVATION_CPI_TYPE,
     OBSERVATION_TYPE,
     cpi_end_stamp,
     decode_observation,
@@ -40,7 +41,7 @@ from maisac_ros.wire.messages import (
     peek_cpi,
     peek_design,
 )
-from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg, positions
+from maisac_ros.wire.values import MalformedMessage, complex_from_msg, design_from_msg
 
 PARAMS = (*cpi_assembly_params('a message'),)
 KEPT_DESIGNS = 64  # designs remembered by id (free timing: CPIs in flight use older ones)
@@ -65,7 +66,7 @@ class UeRx(EmulatorNode):
         self.pub = self.publisher(topics.LINK_REPORT)
         sub_ref = self.subscription(topics.DL_REFERENCE, self.on_reference)
         if self.params.transport == 'cpi':  # one ObservationCpi per CPI and user (docs/ros.md "Transports")
-            sub_o = self.subscription(topics.CPI_TOPICS[topics.OBS_UE], self.on_obs_cpi)
+            sub_o = self.subscription(topics.CPI_TOPICS[topics.OBS_UE], self.on_obs_cpi, raw=True)
         else:
             sub_o = self.subscription(topics.OBS_UE, self.on_obs, raw=True)
         self.subscription(topics.DESIGN, self.on_design, raw=True)
@@ -130,23 +131,22 @@ class UeRx(EmulatorNode):
                 self.positions.pop(next(iter(self.positions)))
         self._handle(self.assembler.add(o.cpi, o.pulse, f'ue{o.observer_index}', o.combined))
 
-    def on_obs_cpi(self, msg) -> None:
+    def on_obs_cpi(self, buf: bytes) -> None:
         sc = self.config.scenario
         topic = topics.CPI_TOPICS[topics.OBS_UE]
-        if not self.admit(msg.run_id, topic):
-            return
         try:
-            if int(msg.observer_index) >= sc.k_dl:
-                raise MalformedMessage(
-                    'ObservationCpi.observer_index', f'{msg.observer_index} is not a DL user (K_dl = {sc.k_dl})'
-                )
-            observations = observations_from_cpi(msg, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
-            position = positions(msg.observer_position_m, (), 'ObservationCpi.observer_position_m')
+            observations, position = observations_from_cpi_bytes(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            user = observations[0].observer_index
+            if user >= sc.k_dl:
+                raise MalformedMessage('ObservationCpi.observer_index', f'{user} is not a DL user (K_dl = {sc.k_dl})')
         except MalformedMessage as err:
-            self.dropped('ObservationCpi', err)
-            self._handle(self.assembler.malformed(int(msg.cpi)))
+            if self.admit_bytes(buf, OBSERVATION_CPI_TYPE, topic):
+                self.dropped('ObservationCpi', err)
+                self._handle(self.assembler.malformed(peek_cpi(buf, OBSERVATION_CPI_TYPE)))
             return
-        k, user = int(msg.cpi), int(msg.observer_index)
+        if not self.admit(observations[0].run_id, topic):
+            return
+        k = observations[0].cpi
         self.positions[(k, user)] = position
         if len(self.positions) > self.kept_positions:
             self.positions.pop(next(iter(self.positions)))

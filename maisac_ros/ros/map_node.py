@@ -21,8 +21,9 @@ from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.model.design import Design
 from maisac_ros.ros.convert import ddmap_to_msg
 from maisac_ros.ros.node import EmulatorNode
-from maisac_ros.wire.cpi_batches import observations_from_cpi
+from maisac_ros.wire.cpi_batches import observations_from_cpi_bytes
 from maisac_ros.wire.messages import (
+    OBSERVATION_CPI_TYPE,
     OBSERVATION_TYPE,
     cpi_end_stamp,
     decode_observation_scalar,
@@ -54,7 +55,7 @@ class SampledMapNode(EmulatorNode):
         self.waiting: list[ClosedCpi] = []  # closed CPIs whose code has not come yet
         self.assembler = CpiAssembler(sc.n_pulses, ('obs',), self.params.max_open_cpis, self.params.cpi_timeout_s)
         if self.params.transport == 'cpi':  # one ObservationCpi per CPI (docs/ros.md "Transports")
-            self.sub_obs = self.subscription(topics.CPI_TOPICS[self.obs_topic], self.on_obs_cpi)
+            self.sub_obs = self.subscription(topics.CPI_TOPICS[self.obs_topic], self.on_obs_cpi, raw=True)
         else:
             self.sub_obs = self.subscription(self.obs_topic, self.on_obs, raw=True)
         self.sub_ref = self.subscription(topics.PROBING_REFERENCE, self.on_ref, raw=True)
@@ -135,20 +136,21 @@ class SampledMapNode(EmulatorNode):
         if self.admit(o.run_id, self.obs_topic):
             self._take(o)
 
-    def on_obs_cpi(self, msg) -> None:
+    def on_obs_cpi(self, buf: bytes) -> None:
         topic = topics.CPI_TOPICS[self.obs_topic]
-        if not self.admit(msg.run_id, topic):
-            return
         try:
-            observations = observations_from_cpi(
-                msg, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples, observer=self.observer
+            observations, _ = observations_from_cpi_bytes(
+                buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples, observer=self.observer
             )
         except MalformedMessage as err:
-            self.dropped('ObservationCpi', err)
-            self._handle(self.assembler.malformed(int(msg.cpi)))
+            if self.admit_bytes(buf, OBSERVATION_CPI_TYPE, topic):
+                self.dropped('ObservationCpi', err)
+                self._handle(self.assembler.malformed(peek_cpi(buf, OBSERVATION_CPI_TYPE)))
+            return
+        if not self.admit(observations[0].run_id, topic):
             return
         if all(self.reject(o) is None and self.accept(o) for o in observations):  # the usual case: at once
-            self._handle(self.assembler.add_cpi(int(msg.cpi), 'obs', observations))
+            self._handle(self.assembler.add_cpi(observations[0].cpi, 'obs', observations))
         else:
             for o in observations:
                 self._take(o)

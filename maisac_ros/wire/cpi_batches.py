@@ -14,12 +14,25 @@ as attributes: an rclpy message, or a bag's decoded one. A malformed batch raise
 
 from __future__ import annotations
 
+from functools import lru_cache
 from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
 
-from maisac_ros.wire.messages import ObservationScalar, PulseData
+from maisac_ros.wire.cdr import FieldReader
+from maisac_ros.wire.definitions import MsgDefinitions
+from maisac_ros.wire.layout import FastReader, Layout
+from maisac_ros.wire.messages import (
+    MA_STATE_CPI_TYPE,
+    OBSERVATION_CPI_TYPE,
+    PULSE_CPI_TYPE,
+    ObservationScalar,
+    PulseData,
+    installed,
+    observation_cpi_spec,
+    pulse_cpi_spec,
+)
 from maisac_ros.wire.values import MalformedMessage, check_pulses, complex_from_msg, positions
 
 __all__ = [
@@ -28,13 +41,11 @@ __all__ = [
     'PULSE_CPI_TYPE',
     'ma_states_from_cpi',
     'observations_from_cpi',
+    'observations_from_cpi_bytes',
     'per_pulse_messages',
     'pulses_from_cpi',
+    'pulses_from_cpi_bytes',
 ]
-
-PULSE_CPI_TYPE = 'maisac_msgs/msg/PulseCpi'
-MA_STATE_CPI_TYPE = 'maisac_msgs/msg/MAStateCpi'
-OBSERVATION_CPI_TYPE = 'maisac_msgs/msg/ObservationCpi'
 
 
 def ma_states_from_cpi(
@@ -90,6 +101,82 @@ def observations_from_cpi(
     cpi, index, design_id, run_id = int(msg.cpi), int(msg.observer_index), str(msg.design_id), str(msg.run_id)
     refs = [None] * n_pulses if reference is None else [complex(r) for r in reference]
     return [ObservationScalar(cpi, l, index, complex(combined[l]), design_id, refs[l], run_id) for l in range(n_pulses)]
+
+
+# ------------------------------------------------------------------ from CDR bytes (the nodes)
+# What bs_tx and the channel send (`wire.messages` encode_*_cpi): one struct unpack of the
+# layout the bytes have when they are what they should be (every count, fixed shape and finite
+# value checked at once); anything else goes through the field-by-field reader and the checks
+# above, which name what is wrong.
+
+
+@lru_cache(maxsize=64)
+def _pulse_cpi_reader(defs: MsgDefinitions, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> FastReader:
+    """PulseCpis with no UL symbols (bs_tx draws none) or K_UL of them."""
+    specs = [pulse_cpi_spec(n_pulses, n_tx, n_rx, k_dl, ul) for ul in dict.fromkeys((0, k_ul))]
+    return FastReader(defs, PULSE_CPI_TYPE, specs)
+
+
+@lru_cache(maxsize=64)
+def _observation_cpi_reader(defs: MsgDefinitions, n_pulses: int, n_samples: int) -> FastReader:
+    """ObservationCpis with Eve's L direct-path samples or none."""
+    specs = [observation_cpi_spec(n_pulses, n_samples, n_ref) for n_ref in (n_pulses, 0)]
+    return FastReader(defs, OBSERVATION_CPI_TYPE, specs)
+
+
+def _run_id(c: Layout, t: tuple, prefix: str = '') -> str:
+    return c.text(t, prefix + 'run_id') if prefix + 'run_id' in c.index else ''
+
+
+def _exact(buf: bytes, defs: MsgDefinitions, msg_type: str) -> SimpleNamespace:
+    """Any message's bytes as an object with its fields as attributes (raises MalformedMessage)."""
+
+    def namespace(value: Any) -> Any:
+        return SimpleNamespace(**{k: namespace(v) for k, v in value.items()}) if isinstance(value, dict) else value
+
+    return namespace(FieldReader(buf, msg_type.rsplit('/', 1)[-1]).message(defs, msg_type, ''))
+
+
+def pulses_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> list[PulseData]:
+    """A PulseCpi's CDR bytes -> `pulses_from_cpi`'s L `PulseData` (the installed .msg files)."""
+    defs = installed.definitions
+    fast = _pulse_cpi_reader(defs, n_pulses, n_tx, n_rx, k_dl, k_ul).unpack(buf)
+    if fast is not None:
+        c, t = fast
+        cpi, state_cpi = c.getter(('cpi', 'state.cpi'))(t)
+        design_id, run_id = c.text(t, 'design_id'), _run_id(c, t)
+        if (state_cpi, c.text(t, 'state.design_id'), _run_id(c, t, 'state.')) == (cpi, design_id, run_id):
+            L = n_pulses
+            x = c.complex(t, 'x').reshape(L, n_tx)
+            dl = c.complex(t, 'dl_symbols').reshape(L, k_dl)
+            ul = c.complex(t, 'ul_symbols').reshape(L, -1)
+            tx = c.array(t, 'state.tx_positions_m').reshape(L, n_tx, 3)
+            rx = c.array(t, 'state.rx_positions_m').reshape(L, n_rx, 3)
+            return [PulseData(cpi, l, design_id, x[l], dl[l], ul[l], tx[l], rx[l], run_id) for l in range(L)]
+    msg = _exact(buf, defs, PULSE_CPI_TYPE)
+    return pulses_from_cpi(msg, n_pulses=n_pulses, n_tx=n_tx, n_rx=n_rx, k_dl=k_dl, k_ul=k_ul)
+
+
+def observations_from_cpi_bytes(
+    buf: bytes, *, n_pulses: int, n_samples: int, observer: str
+) -> tuple[list[ObservationScalar], np.ndarray]:
+    """An ObservationCpi's CDR bytes -> (`observations_from_cpi`'s L `ObservationScalar`, the
+    observer's position (3,) [m]; the installed .msg files)."""
+    defs = installed.definitions
+    fast = _observation_cpi_reader(defs, n_pulses, n_samples).unpack(buf)
+    if fast is not None and fast[0].text(fast[1], 'observer') == observer:
+        c, t = fast
+        cpi, index = c.getter(('cpi', 'observer_index'))(t)
+        design_id, run_id = c.text(t, 'design_id'), _run_id(c, t)
+        combined = c.complex(t, 'combined').tolist()
+        refs = c.complex(t, 'reference').tolist() if c.runs['reference.re'][1] else [None] * n_pulses
+        observations = [
+            ObservationScalar(cpi, l, index, combined[l], design_id, refs[l], run_id) for l in range(n_pulses)
+        ]
+        return observations, c.array(t, 'observer_position_m')
+    msg = _exact(buf, defs, OBSERVATION_CPI_TYPE)
+    observations = observations_from_cpi(msg, n_pulses=n_pulses, n_samples=n_samples, observer=observer)
+    return observations, positions(msg.observer_position_m, (), 'ObservationCpi.observer_position_m')
 
 
 # ------------------------------------------------------------------ for readers of recorded runs

@@ -86,9 +86,11 @@ __all__ = [
     'encode_pulse_cpi',
     'encode_pulses',
     'installed',
+    'observation_cpi_spec',
     'peek_cpi',
     'peek_design',
     'peek_reference',
+    'pulse_cpi_spec',
     'run_id_reader',
     'sim_stamp',
     'sim_stamps',
@@ -207,6 +209,28 @@ def _ma_state_cpi_spec(sizes: dict, fixed: dict, prefix: str, n_pulses: int, n_t
     fixed[prefix + 'n_rx'] = n_rx
 
 
+def pulse_cpi_spec(n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> tuple[dict, dict]:
+    """A PulseCpi's array sizes and fixed contents (shapes, counts) for these sizes."""
+    sizes: dict[str, int] = {}
+    fixed: dict[str, Any] = {'n_pulses': n_pulses}
+    _complex_nd(sizes, fixed, 'x', (n_pulses, n_tx))
+    _complex_nd(sizes, fixed, 'dl_symbols', (n_pulses, k_dl))
+    _complex_nd(sizes, fixed, 'ul_symbols', (n_pulses, k_ul))
+    _ma_state_cpi_spec(sizes, fixed, 'state.', n_pulses, n_tx, n_rx)
+    return sizes, fixed
+
+
+def observation_cpi_spec(n_pulses: int, n_samples: int, n_reference: int) -> tuple[dict, dict]:
+    """An ObservationCpi's array sizes and fixed contents; ``n_reference``: L (Eve's direct-path
+    samples) or 0 (the BS's and UEs')."""
+    sizes: dict[str, int] = {'observer_position_m': 3}
+    fixed: dict[str, Any] = {'n_pulses': n_pulses}
+    _complex_nd(sizes, fixed, 'samples', (n_pulses, n_samples))
+    _complex_nd(sizes, fixed, 'combined', (n_pulses,))
+    _complex_nd(sizes, fixed, 'reference', (n_reference,))
+    return sizes, fixed
+
+
 def _strings(**byte_counts: int) -> dict[str, int]:
     """String sizes by path; ``__`` in a keyword stands for the path's dot."""
     return {name.replace('__', '.'): n for name, n in byte_counts.items()}
@@ -261,15 +285,11 @@ def _pulse_cpi_layout(
     k_dl: int,
     k_ul: int,
 ) -> Layout:
-    sizes: dict[str, int] = _strings(
+    sizes, fixed = pulse_cpi_spec(n_pulses, n_tx, n_rx, k_dl, k_ul)
+    sizes |= _strings(
         header__frame_id=frame_n, design_id=design_n, state__header__frame_id=frame_n, state__design_id=design_n
     )
     sizes |= _run_sizes(defs, PULSE_CPI_TYPE, ('', 'state.'), run_n)
-    fixed: dict[str, Any] = {'n_pulses': n_pulses}
-    _complex_nd(sizes, fixed, 'x', (n_pulses, n_tx))
-    _complex_nd(sizes, fixed, 'dl_symbols', (n_pulses, k_dl))
-    _complex_nd(sizes, fixed, 'ul_symbols', (n_pulses, k_ul))
-    _ma_state_cpi_spec(sizes, fixed, 'state.', n_pulses, n_tx, n_rx)
     return compile_layout(defs, PULSE_CPI_TYPE, spec_key(sizes), spec_key(fixed))
 
 
@@ -295,13 +315,9 @@ def _observation_cpi_layout(
     n_samples: int,
     n_reference: int,
 ) -> Layout:
-    sizes: dict[str, int] = {'observer_position_m': 3}
+    sizes, fixed = observation_cpi_spec(n_pulses, n_samples, n_reference)
     sizes |= _strings(header__frame_id=frame_n, observer=observer_n, design_id=design_n)
     sizes |= _run_sizes(defs, OBSERVATION_CPI_TYPE, ('',), run_n)
-    fixed: dict[str, Any] = {'n_pulses': n_pulses}
-    _complex_nd(sizes, fixed, 'samples', (n_pulses, n_samples))
-    _complex_nd(sizes, fixed, 'combined', (n_pulses,))
-    _complex_nd(sizes, fixed, 'reference', (n_reference,))
     return compile_layout(defs, OBSERVATION_CPI_TYPE, spec_key(sizes), spec_key(fixed))
 
 

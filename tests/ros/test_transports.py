@@ -179,11 +179,10 @@ def test_each_node_logs_the_messages_it_sent_and_took(bags):
         assert counts['channel']['taken'][pulse] == N_CPIS * per_cpi, transport
         assert counts['channel']['published'][obs_ue] == 2 * N_CPIS * per_cpi, transport  # two DL users
         assert counts['ue_rx']['taken'][obs_ue] == 2 * N_CPIS * per_cpi, transport
-        # the nodes send CDR bytes (wire.messages) in either transport; per pulse they take bytes
-        # too, per CPI typed messages (rclpy's deserialisation of one message per CPI)
+        # in either transport the nodes send and take CDR bytes (the fast path, wire.messages)
         assert counts['bs_tx']['published_bytes'][pulse] == N_CPIS * per_cpi, transport
         assert counts['channel']['published_bytes'][obs_ue] == 2 * N_CPIS * per_cpi, transport
-        assert (pulse in counts['channel']['raw_topics']) == (transport == 'pulse')
+        assert pulse in counts['channel']['raw_topics'] and obs_ue in counts['ue_rx']['raw_topics'], transport
         assert counts['bs_tx']['published'][topics.PROBING_REFERENCE] == N_CPIS
 
 

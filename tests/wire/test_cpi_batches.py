@@ -149,19 +149,59 @@ def _broken(field: str):
         ('positions', 'PulseCpi.state.tx_positions_m'),
     ],
 )
-def test_a_malformed_pulse_cpi_is_refused_naming_the_field(field, named):
+@pytest.mark.parametrize('as_bytes', [False, True])
+def test_a_malformed_pulse_cpi_is_refused_naming_the_field(field, named, as_bytes):
+    msg = _broken(field)
     with pytest.raises(MalformedMessage) as err:
-        batches.pulses_from_cpi(_broken(field), **SIZES)
+        if as_bytes:  # what the channel reads: the bytes, past the fast reader to the exact one
+            batches.pulses_from_cpi_bytes(serialize_message(msg), **SIZES)
+        else:
+            batches.pulses_from_cpi(msg, **SIZES)
     assert str(err.value).startswith(named), str(err.value)
 
 
-def test_a_malformed_observation_cpi_is_refused_naming_the_field():
+@pytest.mark.parametrize('as_bytes', [False, True])
+def test_a_malformed_observation_cpi_is_refused_naming_the_field(as_bytes):
+    def read(msg, observer):
+        if as_bytes:
+            return batches.observations_from_cpi_bytes(
+                serialize_message(msg), n_pulses=L, n_samples=1, observer=observer
+            )
+        return batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer=observer)
+
     msg, z, _ = _observation_cpi()
     with pytest.raises(MalformedMessage, match='ObservationCpi.observer'):
-        batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer='bs')
+        read(msg, 'bs')
     msg.combined = convert.complex_to_msg(z[:-1])
     with pytest.raises(MalformedMessage, match='ObservationCpi.combined'):
-        batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer='eve')
+        read(msg, 'eve')
+    with pytest.raises(MalformedMessage):  # cut short
+        batches.observations_from_cpi_bytes(serialize_message(msg)[:60], n_pulses=L, n_samples=1, observer='eve')
+
+
+@pytest.mark.parametrize('run_id', ['', 'run-a'])
+@pytest.mark.parametrize('sender', ['nodes', 'rclpy'])
+def test_the_nodes_read_a_batchs_bytes_as_its_message(run_id, sender):
+    """`*_from_cpi_bytes` (the consumers' fast path) give what the readers of the typed message
+    give, for the bytes the nodes send and for rclpy's (other padding, trailing bytes)."""
+    a = _cpi_arrays()
+    args = (CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, run_id)
+    msg = convert.pulse_cpi_to_msg(*args)
+    buf = wire.encode_pulse_cpi(*args) if sender == 'nodes' else serialize_message(msg)
+    got, want = batches.pulses_from_cpi_bytes(buf, **SIZES), batches.pulses_from_cpi(msg, **SIZES)
+    assert len(got) == L
+    for g, w in zip(got, want, strict=True):
+        for f in dataclasses.fields(w):
+            np.testing.assert_array_equal(getattr(g, f.name), getattr(w, f.name), err_msg=f.name)
+    rng = np.random.default_rng(8)
+    for observer, samples, reference in (('eve', _c(rng, L, 1), _c(rng, L)), ('bs', _c(rng, L, N_RX), None)):
+        args = (CPI, observer, 3, np.array([14.0, -2.0, 0.5]), samples, samples[:, 0], 'd-7', T0, run_id)
+        msg = convert.observation_cpi_to_msg(*args, reference=reference)
+        buf = wire.encode_observation_cpi(*args, reference=reference) if sender == 'nodes' else serialize_message(msg)
+        n = samples.shape[1]
+        got, position = batches.observations_from_cpi_bytes(buf, n_pulses=L, n_samples=n, observer=observer)
+        assert got == batches.observations_from_cpi(msg, n_pulses=L, n_samples=n, observer=observer), observer
+        assert position.tolist() == [14.0, -2.0, 0.5]
 
 
 def _fields(msg) -> dict:
