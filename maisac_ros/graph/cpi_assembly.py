@@ -45,6 +45,8 @@ class ClosedCpi:
 
     def present(self) -> np.ndarray:
         """(L,) bool: pulses with every part."""
+        if self.complete:
+            return np.ones(self.expected, bool)
         slots = list(self.parts.values())
         return np.array([all(s[i] is not None for s in slots) for i in range(self.expected)], bool)
 
@@ -87,8 +89,11 @@ class CpiAssembler:
         self.closed.add(oc.cpi)
         if len(self.closed) > 4096:
             self.closed = {c for c in self.closed if c > oc.cpi - 1024}
-        slots = list(oc.parts.values())
-        received = sum(1 for i in range(self.n_pulses) if all(s[i] is not None for s in slots))
+        if oc.filled == self.n_slots:  # every slot in (the usual case): no pulse to look at
+            received = self.n_pulses
+        else:
+            slots = list(oc.parts.values())
+            received = sum(1 for i in range(self.n_pulses) if all(s[i] is not None for s in slots))
         malformed, late = oc.malformed + self._pending_malformed, oc.out_of_order + self._pending_late
         self._pending_malformed = self._pending_late = 0
         held = oc.cpi in self.held
