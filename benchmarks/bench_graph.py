@@ -109,10 +109,15 @@ deadline = time.monotonic() + 30
 while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
     time.sleep(0.01)
 time.sleep(0.5)
+from rclpy._rclpy_pybind11 import RCLError
+refused = 0
 t0, c0 = time.monotonic(), time.process_time()
 for i in range(n):
-    pub.publish(data if raw else msg)
-print(f'SENT {n} {time.monotonic() - t0:.4f} {len(data)} {time.process_time() - c0:.4f}', flush=True)
+    try:
+        pub.publish(data if raw else msg)
+    except RCLError:  # Fast DDS refuses a write while the reliable reader is far behind (a loaded host)
+        refused += 1
+print(f'SENT {n - refused} {time.monotonic() - t0:.4f} {len(data)} {time.process_time() - c0:.4f} {refused}', flush=True)
 time.sleep(3.0)
 """
 
@@ -132,9 +137,9 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
     )
     out, _ = sub.communicate(timeout=180)
     res = json.loads(out.strip().splitlines()[-1])
-    if pub.returncode != 0 or len(pub.stdout.split()) != 5:
+    if pub.returncode != 0 or len(pub.stdout.split()) != 6:
         raise RuntimeError(f'the raw publisher failed (exit {pub.returncode}): {pub.stderr.strip()[-800:]}')
-    _, sent, pub_s, size, pub_cpu_s = pub.stdout.split()
+    _, sent, pub_s, size, pub_cpu_s, refused = pub.stdout.split()
     rate = (res['received'] - 1) / (res['last'] - res['first']) if res['received'] > 1 else 0.0
     return {
         'kind': kind,
@@ -142,9 +147,10 @@ def raw_pubsub(n: int, kind: str, env: dict) -> dict:
         'received': res['received'],
         'bytes': int(size),
         'publish_rate': int(sent) / float(pub_s),
+        'refused': int(refused),  # writes Fast DDS refused (the reader far behind)
         'rate': rate,
         # rclpy's CPU per message on this host: the publisher's per publish, the subscriber's per take
-        'publish_cpu_us': 1e6 * float(pub_cpu_s) / int(sent),
+        'publish_cpu_us': 1e6 * float(pub_cpu_s) / (int(sent) + int(refused)),
         'take_cpu_us': 1e6 * res['cpu_s'] / (res['received'] - 1) if res['received'] > 1 else float('nan'),
     }
 
@@ -527,7 +533,8 @@ def main() -> int:
             raw.setdefault(kind, {'runs': []})['runs'].append(r)
             print(
                 f'   {kind:<6} {r["bytes"]} B, run {i + 1}: received {r["rate"]:8.0f} msg/s ({r["received"]}/'
-                f'{r["sent"]} arrived; publisher {r["publish_rate"]:.0f} msg/s)'
+                f'{r["sent"]} arrived; publisher {r["publish_rate"]:.0f} msg/s'
+                + (f', {r["refused"]} writes refused: the reader far behind)' if r['refused'] else ')')
             )
 
     with tempfile.TemporaryDirectory(prefix='bench_graph_') as tmp:
