@@ -117,7 +117,8 @@ for i in range(n):
         pub.publish(data if raw else msg)
     except RCLError:  # Fast DDS refuses a write while the reliable reader is far behind (a loaded host)
         refused += 1
-print(f'SENT {n - refused} {time.monotonic() - t0:.4f} {len(data)} {time.process_time() - c0:.4f} {refused}', flush=True)
+elapsed, cpu = time.monotonic() - t0, time.process_time() - c0
+print(f'SENT {n - refused} {elapsed:.4f} {len(data)} {cpu:.4f} {refused}', flush=True)
 time.sleep(3.0)
 """
 
