@@ -20,7 +20,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from maisac_msgs.msg import ComplexArray, DDMap, Detection, MAStateCpi, ObservationCpi, PulseCpi
+from maisac_msgs.msg import ComplexArray, DDMap, Detection
 from maisac_msgs.msg import Design as DesignMsg
 from std_msgs.msg import Header
 
@@ -127,86 +127,6 @@ def stamp_from_seconds(t_s: float) -> Time:
 def header(stamp_s: float, frame_id: str = FRAME_ID) -> Header:
     """std_msgs/Header stamped with simulated time [s]."""
     return Header(stamp=stamp_from_seconds(stamp_s), frame_id=frame_id)
-
-
-# ------------------------------------------------------------------ the CPI transport
-# One message per CPI per topic (docs/ros.md "Transports"; read back by `maisac_ros.wire.cpi_batches`).
-
-
-def ma_state_cpi_to_msg(
-    cpi: int, design_id: str, tx_m: np.ndarray, rx_m: np.ndarray, t0_s: float, run_id: str = ''
-) -> MAStateCpi:
-    """The antenna positions of a CPI's L pulses, tx (L, N_tx, 3) and rx (L, N_rx, 3) [m], as one
-    MAStateCpi stamped ``t0_s`` (pulse 0's simulated time [s])."""
-    tx, rx = np.asarray(tx_m, float), np.asarray(rx_m, float)
-    return MAStateCpi(
-        header=header(t0_s),
-        run_id=run_id,
-        cpi=int(cpi),
-        n_pulses=tx.shape[0],
-        design_id=design_id,
-        tx_positions_m=positions_to_seq(tx),
-        rx_positions_m=positions_to_seq(rx),
-        n_tx=tx.shape[1],
-        n_rx=rx.shape[1],
-    )
-
-
-def pulse_cpi_to_msg(
-    cpi: int,
-    design_id: str,
-    x: np.ndarray,
-    dl_symbols: np.ndarray,
-    ul_symbols: np.ndarray,
-    tx_m: np.ndarray,
-    rx_m: np.ndarray,
-    t0_s: float,
-    run_id: str = '',
-) -> PulseCpi:
-    """A CPI's L pulses as one PulseCpi: x (L, N_tx), DL symbols (L, K_dl), UL symbols (L, K_ul)
-    or (L, 0), the antenna positions (L, N, 3) [m]; stamped ``t0_s`` (pulse 0's time [s])."""
-    x = np.asarray(x)
-    return PulseCpi(
-        header=header(t0_s),
-        run_id=run_id,
-        cpi=int(cpi),
-        n_pulses=x.shape[0],
-        design_id=design_id,
-        x=complex_to_msg(x),
-        dl_symbols=complex_to_msg(dl_symbols),
-        ul_symbols=complex_to_msg(ul_symbols),
-        state=ma_state_cpi_to_msg(cpi, design_id, tx_m, rx_m, t0_s, run_id),
-    )
-
-
-def observation_cpi_to_msg(
-    cpi: int,
-    observer: str,
-    observer_index: int,
-    position_m: np.ndarray,
-    samples: np.ndarray,
-    combined: np.ndarray,
-    design_id: str,
-    t0_s: float,
-    run_id: str = '',
-    reference: np.ndarray | None = None,
-) -> ObservationCpi:
-    """One receiver's L observations of a CPI as one ObservationCpi: samples (L, N), combined
-    (L,), Eve's direct-path reference (L,) or none; the observer at ``position_m`` (3,) [m]."""
-    combined = np.asarray(combined)
-    return ObservationCpi(
-        header=header(t0_s),
-        run_id=run_id,
-        cpi=int(cpi),
-        n_pulses=combined.shape[0],
-        observer=observer,
-        observer_index=int(observer_index),
-        observer_position_m=positions_to_seq(np.asarray(position_m, float)),
-        samples=complex_to_msg(samples),
-        combined=complex_to_msg(combined),
-        design_id=design_id,
-        reference=complex_to_msg(np.zeros(0, complex) if reference is None else reference),
-    )
 
 
 # ------------------------------------------------------------------ designs and detections

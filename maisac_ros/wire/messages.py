@@ -1,5 +1,7 @@
 """The per-message fast path: CDR encode/decode of the per-pulse messages (Pulse, MAState,
-Observation) and of the per-CPI CpiStatus; header peeks of the ProbingReference and Design.
+Observation) and of the per-CPI CpiStatus, the CPI transport's batches (PulseCpi, MAStateCpi,
+ObservationCpi: encoded here, read by `maisac_ros.wire.cpi_batches`); header peeks of the
+ProbingReference and Design.
 
 The per-pulse topics carry five messages per pulse; through rclpy's typed path each costs
 25-55 µs to build or deserialise plus as much again to convert to numpy, which caps the graph
@@ -718,9 +720,9 @@ class Codec:
         )
 
     # ------------------------------------------------- the CPI transport (one message per CPI)
-    # The same bytes as rclpy's for `maisac_ros.ros.convert`'s typed builders of these messages
-    # (tests/wire/test_cpi_batches.py); rclpy's typed path costs several times as much to build
-    # and send (benchmarks/bench_codec.py). Read back by `maisac_ros.wire.cpi_batches`.
+    # What rclpy reads as the typed message of the same values (tests/wire/test_cpi_batches.py);
+    # one numpy record, where building the typed message converts every array field by field.
+    # Read back by `maisac_ros.wire.cpi_batches`.
     def encode_ma_state_cpi(
         self, cpi: int, design_id: str, tx_m: np.ndarray, rx_m: np.ndarray, t0_s: float, run_id: str = ''
     ) -> bytes:

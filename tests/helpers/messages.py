@@ -27,6 +27,86 @@ def complex_values(rng: np.random.Generator, *shape: int) -> np.ndarray:
     return flat.reshape(shape)
 
 
+# ------------------------------------------------------------------ the CPI transport, typed
+# rclpy's own messages for what the nodes send as CDR bytes (`wire.messages` encode_*_cpi).
+
+
+def ma_state_cpi_to_msg(
+    cpi: int, design_id: str, tx_m: np.ndarray, rx_m: np.ndarray, t0_s: float, run_id: str = ''
+) -> M.MAStateCpi:
+    """The antenna positions of a CPI's L pulses, tx (L, N_tx, 3) and rx (L, N_rx, 3) [m], as one
+    MAStateCpi stamped ``t0_s`` (pulse 0's simulated time [s])."""
+    tx, rx = np.asarray(tx_m, float), np.asarray(rx_m, float)
+    return M.MAStateCpi(
+        header=convert.header(t0_s),
+        run_id=run_id,
+        cpi=int(cpi),
+        n_pulses=tx.shape[0],
+        design_id=design_id,
+        tx_positions_m=convert.positions_to_seq(tx),
+        rx_positions_m=convert.positions_to_seq(rx),
+        n_tx=tx.shape[1],
+        n_rx=rx.shape[1],
+    )
+
+
+def pulse_cpi_to_msg(
+    cpi: int,
+    design_id: str,
+    x: np.ndarray,
+    dl_symbols: np.ndarray,
+    ul_symbols: np.ndarray,
+    tx_m: np.ndarray,
+    rx_m: np.ndarray,
+    t0_s: float,
+    run_id: str = '',
+) -> M.PulseCpi:
+    """A CPI's L pulses as one PulseCpi: x (L, N_tx), DL symbols (L, K_dl), UL symbols (L, K_ul)
+    or (L, 0), the antenna positions (L, N, 3) [m]; stamped ``t0_s`` (pulse 0's time [s])."""
+    x = np.asarray(x)
+    return M.PulseCpi(
+        header=convert.header(t0_s),
+        run_id=run_id,
+        cpi=int(cpi),
+        n_pulses=x.shape[0],
+        design_id=design_id,
+        x=convert.complex_to_msg(x),
+        dl_symbols=convert.complex_to_msg(dl_symbols),
+        ul_symbols=convert.complex_to_msg(ul_symbols),
+        state=ma_state_cpi_to_msg(cpi, design_id, tx_m, rx_m, t0_s, run_id),
+    )
+
+
+def observation_cpi_to_msg(
+    cpi: int,
+    observer: str,
+    observer_index: int,
+    position_m: np.ndarray,
+    samples: np.ndarray,
+    combined: np.ndarray,
+    design_id: str,
+    t0_s: float,
+    run_id: str = '',
+    reference: np.ndarray | None = None,
+) -> M.ObservationCpi:
+    """One receiver's L observations of a CPI as one ObservationCpi: samples (L, N), combined
+    (L,), Eve's direct-path reference (L,) or none; the observer at ``position_m`` (3,) [m]."""
+    combined = np.asarray(combined)
+    return M.ObservationCpi(
+        header=convert.header(t0_s),
+        run_id=run_id,
+        cpi=int(cpi),
+        n_pulses=combined.shape[0],
+        observer=observer,
+        observer_index=int(observer_index),
+        observer_position_m=convert.positions_to_seq(np.asarray(position_m, float)),
+        samples=convert.complex_to_msg(samples),
+        combined=convert.complex_to_msg(combined),
+        design_id=design_id,
+        reference=convert.complex_to_msg(np.zeros(0, complex) if reference is None else reference),
+    )
+
+
 def ma_state(rng: np.random.Generator) -> M.MAState:
     """A seeded MAState of N_TX and N_RX antennas."""
     return M.MAState(
@@ -93,11 +173,11 @@ def build(name: str, rng: np.random.Generator):
             reference=convert.complex_to_msg(np.zeros(0, complex)),  # the BS has no reference channel
         )
     if name == 'MAStateCpi':
-        return convert.ma_state_cpi_to_msg(
+        return ma_state_cpi_to_msg(
             3, 'd-1', rng.uniform(-0.1, 0.1, (L, N_TX, 3)), rng.uniform(-0.1, 0.1, (L, N_RX, 3)), 0.0032, 'run-1'
         )
     if name == 'PulseCpi':
-        return convert.pulse_cpi_to_msg(
+        return pulse_cpi_to_msg(
             2,
             'd-1',
             complex_values(rng, L, N_TX),
@@ -110,7 +190,7 @@ def build(name: str, rng: np.random.Generator):
         )
     if name == 'ObservationCpi':
         combined = complex_values(rng, L)
-        return convert.observation_cpi_to_msg(
+        return observation_cpi_to_msg(
             2, 'eve', 5, [14.0, -2.5, 0.0], combined[:, None], combined, 'd-1', 0.0032, 'run-1',
             reference=complex_values(rng, L),
         )  # fmt: skip

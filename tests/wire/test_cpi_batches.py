@@ -18,6 +18,7 @@ from maisac_ros.ros import convert
 from maisac_ros.wire import cpi_batches as batches
 from maisac_ros.wire import messages as wire
 from maisac_ros.wire.values import MalformedMessage
+from tests.helpers import messages
 
 N_TX, N_RX, K_DL, L = 6, 6, 2, 16
 PRI_S = 1e-4
@@ -58,7 +59,7 @@ def _common():
 
 def test_a_pulse_cpi_reads_back_as_the_cpis_pulses():
     a = _cpi_arrays()
-    msg = _through_cdr(convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a'))
+    msg = _through_cdr(messages.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a'))
     got = batches.pulses_from_cpi(msg, **SIZES)
     per_pulse = wire.encode_pulses(
         n_pulses=L, x=a['x'], dl_symbols=a['dl'], ul_symbols=a['ul'], tx=a['tx'], rx=a['rx'], **_common()
@@ -75,7 +76,7 @@ def test_a_pulse_cpi_reads_back_as_the_cpis_pulses():
 def _observation_cpi(seed=4, reference=True):
     rng = np.random.default_rng(seed)
     z, r = _c(rng, L), _c(rng, L)
-    msg = convert.observation_cpi_to_msg(
+    msg = messages.observation_cpi_to_msg(
         CPI, 'eve', 5, [14.0, -2.0, 0.0], z[:, None], z, 'd-7', T0, 'run-a', reference=r if reference else None
     )
     return _through_cdr(msg), z, r
@@ -101,19 +102,19 @@ def test_an_observation_cpi_reads_back_as_the_cpis_observations(reference):
 @pytest.mark.parametrize('run_id', ['', 'run-a'])
 def test_the_fast_encoders_send_the_typed_builders_messages(run_id):
     """What the nodes send (`wire.messages.encode_*_cpi`, CDR bytes) is, read by rclpy, the message
-    `ros.convert`'s typed builders make: every field, UL symbols drawn or not, a reference or none."""
+    the typed builders (tests/helpers/messages.py) make: every field, UL symbols drawn or not, a reference or none."""
     a = _cpi_arrays()
     ul = _c(np.random.default_rng(5), L, 2)
     for ul_symbols in (a['ul'], ul):
-        want = convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], ul_symbols, a['tx'], a['rx'], T0, run_id)
+        want = messages.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], ul_symbols, a['tx'], a['rx'], T0, run_id)
         got = wire.encode_pulse_cpi(CPI, 'd-7', a['x'], a['dl'], ul_symbols, a['tx'], a['rx'], T0, run_id)
         assert deserialize_message(got, PulseCpi) == want
-    want = convert.ma_state_cpi_to_msg(CPI, 'd-7', a['tx'], a['rx'], T0, run_id)
+    want = messages.ma_state_cpi_to_msg(CPI, 'd-7', a['tx'], a['rx'], T0, run_id)
     assert deserialize_message(wire.encode_ma_state_cpi(CPI, 'd-7', a['tx'], a['rx'], T0, run_id), MAStateCpi) == want
     rng = np.random.default_rng(6)
     for observer, samples, reference in (('eve', _c(rng, L, 1), _c(rng, L)), ('bs', _c(rng, L, N_RX), None)):
         args = (CPI, observer, 3, np.array([14.0, -2.0, 0.0]), samples, samples[:, 0], 'd-7', T0, run_id)
-        want = convert.observation_cpi_to_msg(*args, reference=reference)
+        want = messages.observation_cpi_to_msg(*args, reference=reference)
         got = deserialize_message(wire.encode_observation_cpi(*args, reference=reference), ObservationCpi)
         assert got == want, observer
         assert batches.observations_from_cpi(got, n_pulses=L, n_samples=samples.shape[1], observer=observer) == (
@@ -123,7 +124,7 @@ def test_the_fast_encoders_send_the_typed_builders_messages(run_id):
 
 def _broken(field: str):
     a = _cpi_arrays()
-    msg = convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a')
+    msg = messages.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a')
     if field == 'n_pulses':
         msg.n_pulses = L - 1
     elif field == 'x':
@@ -186,7 +187,7 @@ def test_the_nodes_read_a_batchs_bytes_as_its_message(run_id, sender):
     give, for the bytes the nodes send and for rclpy's (other padding, trailing bytes)."""
     a = _cpi_arrays()
     args = (CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, run_id)
-    msg = convert.pulse_cpi_to_msg(*args)
+    msg = messages.pulse_cpi_to_msg(*args)
     buf = wire.encode_pulse_cpi(*args) if sender == 'nodes' else serialize_message(msg)
     got, want = batches.pulses_from_cpi_bytes(buf, **SIZES), batches.pulses_from_cpi(msg, **SIZES)
     assert len(got) == L
@@ -196,7 +197,7 @@ def test_the_nodes_read_a_batchs_bytes_as_its_message(run_id, sender):
     rng = np.random.default_rng(8)
     for observer, samples, reference in (('eve', _c(rng, L, 1), _c(rng, L)), ('bs', _c(rng, L, N_RX), None)):
         args = (CPI, observer, 3, np.array([14.0, -2.0, 0.5]), samples, samples[:, 0], 'd-7', T0, run_id)
-        msg = convert.observation_cpi_to_msg(*args, reference=reference)
+        msg = messages.observation_cpi_to_msg(*args, reference=reference)
         buf = wire.encode_observation_cpi(*args, reference=reference) if sender == 'nodes' else serialize_message(msg)
         n = samples.shape[1]
         got, position = batches.observations_from_cpi_bytes(buf, n_pulses=L, n_samples=n, observer=observer)
@@ -222,7 +223,7 @@ def test_a_recorded_batch_stands_for_the_per_pulse_messages():
     Observation messages of the CPI, field by field (stamps included)."""
     a = _cpi_arrays()
     pulse_cpi = _through_cdr(
-        convert.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a')
+        messages.pulse_cpi_to_msg(CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, 'run-a')
     )
     pulse_bytes = wire.encode_pulses(
         n_pulses=L, x=a['x'], dl_symbols=a['dl'], ul_symbols=a['ul'], tx=a['tx'], rx=a['rx'], **_common()
