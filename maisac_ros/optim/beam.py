@@ -12,7 +12,7 @@ from maisac_ros.model import channels as ch
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
-from maisac_ros.optim.stages import StageSpec, State, better, score
+from maisac_ros.optim.stages import StageSpec, State, better, stage_scorer
 
 
 # ----------------------------------------------------------------------------- beam block
@@ -54,11 +54,12 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
     k = sc.k_dl
     c0 = basis.conj().T @ state.w
     x0 = np.concatenate([c0.real.ravel(), c0.imag.ravel()])
+    score = stage_scorer(spec, config)
     if BeamObjective.applies(ev, state.pc):
         # a BeamPoint has every field score reads
-        scored = BeamObjective(ev, state.pc).scorer(lambda point: score(spec, cast(Surrogates, point), config))
+        scored = BeamObjective(ev, state.pc).scorer(lambda point: score(cast(Surrogates, point)))
     else:
-        scored = lambda w: score(spec, ev.surrogates(state.pc, w), config)  # noqa: E731
+        scored = lambda w: score(ev.surrogates(state.pc, w))  # noqa: E731
     best_w, best_phi, best_search, best_viol = None, state.phi, state.search, state.violation
     seen: dict[bytes, float] = {}
     n_eval = 0

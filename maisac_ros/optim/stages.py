@@ -65,7 +65,15 @@ def stage_weights(name: str, config: Config) -> dict[str, float]:
 
 def stage_objective(name: str, s: Surrogates, config: Config) -> np.ndarray:
     """Phi_s of the paper (and B2's BS-only objective), vectorised over the batch."""
-    total = sum(weight * STAGE_TERMS[term](s) for term, weight in stage_weights(name, config).items())
+    return _objective(_weighted_terms(name, config), s)
+
+
+def _weighted_terms(name: str, config: Config) -> list[tuple[Callable[[Surrogates], np.ndarray], float]]:
+    return [(STAGE_TERMS[term], weight) for term, weight in stage_weights(name, config).items()]
+
+
+def _objective(terms: list[tuple[Callable[[Surrogates], np.ndarray], float]], s: Surrogates) -> np.ndarray:
+    total = sum(weight * term(s) for term, weight in terms)
     return cast(np.ndarray, total)  # a sum of arrays: never the empty sum 0 (every stage has terms)
 
 
@@ -86,17 +94,28 @@ def stage_spec(name: str, preserve_floor: dict | None = None) -> StageSpec:
 def score(spec: StageSpec, s: Surrogates, config: Config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(phi, search value, violation) for a batch. search = phi - soft penalties; hard stages also
     return the constraint violation that their accept rule tests (0 = feasible)."""
+    return stage_scorer(spec, config)(s)
+
+
+def stage_scorer(spec: StageSpec, config: Config) -> Callable[[Surrogates], tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """`score` as a function of the surrogates, the stage's weights and penalty factors looked up
+    once (the beam block scores every Powell point of a stage with it; the same numbers)."""
     opt = config.optimizer
-    phi = stage_objective(spec.name, s, config)
-    penalty = opt.mu_bs * s.v_bs + (0.0 if spec.soft_dl_in_objective else opt.mu_dl * s.v_dl)
-    violation = np.zeros_like(phi)
-    if spec.hard:
-        violation = s.v_bs + s.v_dl
-    if spec.preserve_floor:
-        short = sum(np.maximum(floor - getattr(s, key), 0.0) for key, floor in spec.preserve_floor.items())
-        violation = violation + short
-        penalty = penalty + opt.mu_bs * short
-    return phi, phi - penalty, violation
+    terms = _weighted_terms(spec.name, config)
+    mu_bs, mu_dl = opt.mu_bs, opt.mu_dl
+    floors = list(spec.preserve_floor.items()) if spec.preserve_floor else []
+
+    def scored(s: Surrogates) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        phi = _objective(terms, s)
+        penalty = mu_bs * s.v_bs + (0.0 if spec.soft_dl_in_objective else mu_dl * s.v_dl)
+        violation = s.v_bs + s.v_dl if spec.hard else np.zeros(phi.shape)
+        if floors:
+            short = sum(np.maximum(floor - getattr(s, key), 0.0) for key, floor in floors)
+            violation = violation + short
+            penalty = penalty + mu_bs * short
+        return phi, phi - penalty, violation
+
+    return scored
 
 
 def better(
