@@ -24,7 +24,7 @@ sampled world in the channels, `optim.robust` keeps its own surrogates), the 'ma
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Generic, TypeVar
+from typing import Any, Generic, NamedTuple, TypeVar
 
 import numpy as np
 
@@ -101,11 +101,26 @@ class BeamObjective:
         self.off_both = np.flatnonzero(ev.map_regions.off_both.ravel())
         reg, sen = ev.map_regions, ev.config.sensing
         self.interference_true, self.interference_dum = reg.interference_true, reg.interference_dum
-        self.eve_floor_true = self.eve_floor * reg.interference_true.sum()  # f_r * sum of the weights
-        self.eve_floor_dum = self.eve_floor * reg.interference_dum.sum()
+        self.cells = np.array([self.t_cell, self.d_cell])
+        # f_r * sum of the weights, of the true bin's and of the dummy bin's
+        self.eve_floors = self.eve_floor * np.stack([reg.interference_true.sum(), reg.interference_dum.sum()])[:, None]
         self.eps, self.beta_th, self.noise_power = sen.epsilon, sen.beta_th, sc.noise_power
         self.sinr_bs_min, self.sinr_dl_min = sen.sinr_bs_min, sen.sinr_dl_min
         self.inv_n_eve = 1.0 / self.eve_gain.shape[-1]
+        # the same scalars as numpy 0-d arrays, for the operations on Eve's (N_E,) and the DL's
+        # (L, K_dl) arrays: a numpy operand costs less there than converting a Python float
+        self.arrays = _Scalars(
+            p_sen=np.array(p),
+            two_p_sen=np.array(2 * p),
+            eps=np.array(self.eps),
+            beta_th=np.array(self.beta_th),
+            noise_power=np.array(self.noise_power),
+            sinr_dl_min=np.array(self.sinr_dl_min),
+            zero=np.array(0.0),
+        )
+        # the kernel's and the channels' arrays every point reads
+        self.si, self.shift, self.cross, self.ref_power = pc.si, k.shift, k.cross, k.ref_power
+        self.dl_rows = pc.dl_h.reshape(-1, pc.dl_h.shape[-1])  # (L K_dl, N_tx): the DL gains in one GEMM
 
     def point(self, w: np.ndarray) -> BeamPoint:
         """The surrogates of beamformer w (N_tx, K_dl), each computed when first read."""
@@ -150,7 +165,7 @@ class BeamPoint:
         self.w = w
         self._record = record  # names of the fields computed, in the order they finish
 
-    def __getattr__(self, name: str) -> np.ndarray:
+    def __getattr__(self, name: str) -> Any:  # an array, or a float (the BS's scalars)
         """A field not read before: computed by its ``_calc_<name>`` and kept (plain attributes
         after the first read: cheaper than functools.cached_property, which takes a lock)."""
         if name.startswith('_calc_'):
@@ -173,127 +188,160 @@ class BeamPoint:
 
     def _calc__echo_power(self) -> np.ndarray:
         """(2, L): sum_k |row|^2 of both (the sum over the same contiguous K axis as theirs)."""
-        return np.add.reduce(abs2(self._echo_rows), axis=-1)
+        return np.add.reduce(_abs2(self._echo_rows), axis=-1)
 
     def _calc__bs_flat(self) -> np.ndarray:
         """The BS's expected map (ddmap.expected_map of bs_map_model), flattened (D*F,)."""
-        o, k = self._o, self._o.ev.kernel
-        n_d, n_f = k.shape
-        p = k.p_sen
+        o = self._o
         sym_echo = self._echo_rows[0].swapaxes(-1, -2)
-        sym_direct = (o.pc.si @ self.w).swapaxes(-1, -2)
+        direct = o.si @ self.w  # (L, K)
+        sym_direct = direct.swapaxes(-1, -2)
         if o.weights is not None:
             sym_echo, sym_direct = sym_echo * o.weights, sym_direct * o.weights
             var_pulse = np.add.reduce(abs2(sym_echo), axis=-2) + o.bs_ul_power
+            var_pulse = var_pulse + np.add.reduce(abs2(sym_direct), axis=-2)
         else:
+            # the sum over K of the direct rows' (L, K) layout: the same cells in memory as the
+            # (K, L) view's, the same sums
             var_pulse = self._echo_power[0] + o.bs_ul_power
-        var_pulse = var_pulse + np.add.reduce(abs2(sym_direct), axis=-2)
-        var_delay = var_pulse @ k.ref_power
-        out = o.bs_code_power + p * var_delay[..., :, None]
-        pair = np.add.reduce(sym_echo[..., k.shift] * sym_direct.conj(), axis=-2)
-        out = out + 2 * p * (pair @ k.cross).real.reshape(pair.shape[:-1] + (n_d, n_f))
+            var_pulse = var_pulse + np.add.reduce(_abs2(direct), axis=-1)
+        var_delay = var_pulse @ o.ref_power
+        out = o.bs_code_power + o.arrays.p_sen * var_delay[:, None]
+        pair = np.add.reduce(sym_echo[..., o.shift] * sym_direct.conj(), axis=-2)
+        out = out + o.arrays.two_p_sen * (pair @ o.cross).real.reshape(o.bs_code_power.shape)
         return out.reshape(-1)
 
     def _calc__eve_echo(self) -> np.ndarray:
         """Eve's unit-gain echo map (ddmap.expected_map_parts), as surrogates._eve_stats shapes it: (1, D*F)."""
-        o, k = self._o, self._o.ev.kernel
-        echo_var = self._echo_power[1]
-        echo = o.eve_code_power + k.p_sen * (echo_var @ k.ref_power)[..., :, None]
-        return echo.reshape(echo.shape[:-2] + (-1,))[..., None, :]
+        o = self._o
+        echo = o.eve_code_power + o.arrays.p_sen * (self._echo_power[1] @ o.ref_power)[:, None]
+        return echo.reshape(-1)[None, :]
 
     # ---------------------------------------------------------------- BS
-    def _calc_s_bs_true(self) -> np.ndarray:
-        return self._bs_flat[..., self._o.t_cell]
+    # The BS's surrogates are scalars: Python floats (the same IEEE operations, without numpy's
+    # scalar overhead)
+    def _calc_s_bs_true(self) -> float:
+        return float(self._bs_flat[self._o.t_cell])
 
-    def _calc_i_bs_true(self) -> np.ndarray:
-        return self._bs_flat @ self._o.interference_true
+    def _calc_i_bs_true(self) -> float:
+        return float(self._bs_flat @ self._o.interference_true)
 
-    def _calc_sinr_bs_true(self) -> np.ndarray:
+    def _calc_sinr_bs_true(self) -> float:
         return self.s_bs_true / (self.i_bs_true + self._o.noise_power)
 
-    def _calc_eta_bs(self) -> np.ndarray:
+    def _calc_eta_bs(self) -> float:
         o = self._o
-        n_d, n_f = o.ev.kernel.shape
         reg = o.ev.map_regions
-        return threshold(self._bs_flat.reshape((n_d, n_f)), reg.off_true, o.beta_th, reg.off_true_weights)
+        return float(
+            threshold(self._bs_flat.reshape(o.bs_code_power.shape), reg.off_true, o.beta_th, reg.off_true_weights)
+        )
 
-    def _calc_s_bs_off(self) -> np.ndarray:
-        return np.maximum.reduce(self._bs_flat[..., self._o.off_true], axis=-1)
+    def _calc_s_bs_off(self) -> float:
+        return float(np.maximum.reduce(self._bs_flat[self._o.off_true]))
 
-    def _calc_xi_bs(self) -> np.ndarray:
+    def _calc_xi_bs(self) -> float:
         s, off, eps = self.s_bs_true, self.s_bs_off, self._o.eps
         return (s - off) / (s + off + eps)
 
-    def _calc_pi_bs(self) -> np.ndarray:
+    def _calc_pi_bs(self) -> float:
         return self.s_bs_off / (self.s_bs_true + self._o.eps)
 
-    def _calc_theta_bs(self) -> np.ndarray:
+    def _calc_theta_bs(self) -> float:
         eta, eps = self.eta_bs, self._o.eps
         return (self.s_bs_true - eta) / (eta + eps)
 
     # ---------------------------------------------------------------- Eve
-    def _calc_s_eve_true(self) -> np.ndarray:
+    def _calc__eve_pair(self) -> np.ndarray:
+        """(2, N_E): S_E^true and S_E^dummy, gain * echo[cell] + floor (the same products, both rows at once)."""
         o = self._o
-        return o.eve_gain * self._eve_echo[..., o.t_cell] + o.eve_floor
+        return o.eve_gain * self._eve_echo[0, o.cells][:, None] + o.eve_floor
+
+    def _calc_s_eve_true(self) -> np.ndarray:
+        return self._eve_pair[0]
 
     def _calc_s_eve_dummy(self) -> np.ndarray:
+        return self._eve_pair[1]
+
+    def _calc__sinr_eve_pair(self) -> np.ndarray:
+        """(2, N_E): Eve's SINR in the true and the dummy bin; each bin's interference its own product
+        with the echo (one GEMV each, as surrogates._eve_stats), the rest for both rows at once."""
         o = self._o
-        return o.eve_gain * self._eve_echo[..., o.d_cell] + o.eve_floor
+        echo = self._eve_echo
+        interference = np.concatenate((echo @ o.interference_true, echo @ o.interference_dum))[:, None]
+        return self._eve_pair / (o.eve_gain * interference + o.eve_floors + o.arrays.noise_power)
 
     def _calc_sinr_eve_true(self) -> np.ndarray:
-        o = self._o
-        i_et = o.eve_gain * (self._eve_echo @ o.interference_true) + o.eve_floor_true
-        return self.s_eve_true / (i_et + o.noise_power)
+        return self._sinr_eve_pair[0]
 
     def _calc_sinr_eve_dummy(self) -> np.ndarray:
-        o = self._o
-        i_ed = o.eve_gain * (self._eve_echo @ o.interference_dum) + o.eve_floor_dum
-        return self.s_eve_dummy / (i_ed + o.noise_power)
+        return self._sinr_eve_pair[1]
 
     def _calc_eta_eve(self) -> np.ndarray:
-        o = self._o
+        o, a = self._o, self._o.arrays
         echo, w_off = self._eve_echo, o.ev.map_regions.off_both_weights
         mean = echo @ w_off
-        std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, 0.0))
-        return o.eve_gain * (mean + o.beta_th * std) + o.eve_floor
+        std = np.sqrt(np.maximum((echo - mean[..., None]) ** 2 @ w_off, a.zero))
+        return o.eve_gain * (mean + a.beta_th * std) + o.eve_floor
 
     def _calc_s_eve_off(self) -> np.ndarray:
         o = self._o
         return o.eve_gain * np.maximum.reduce(self._eve_echo[..., o.off_both], axis=-1) + o.eve_floor
 
     def _calc_psi_eve(self) -> np.ndarray:
-        return np.minimum.reduce(self.sinr_eve_dummy - self.sinr_eve_true, axis=-1)
+        sinr = self._sinr_eve_pair
+        return np.minimum.reduce(sinr[1] - sinr[0], axis=-1)
 
     def _grid_mean(self, x: np.ndarray) -> np.ndarray:
         return np.add.reduce(x, axis=-1) * self._o.inv_n_eve
 
     def _calc_delta_dom(self) -> np.ndarray:
         s_ed, s_et = self.s_eve_dummy, self.s_eve_true
-        return self._grid_mean((s_ed - s_et) / (s_ed + s_et + self._o.eps))
+        return self._grid_mean((s_ed - s_et) / (s_ed + s_et + self._o.arrays.eps))
 
     def _calc_delta_thr(self) -> np.ndarray:
         eta = self.eta_eve
-        return self._grid_mean((self.s_eve_dummy - eta) / (eta + self._o.eps))
+        return self._grid_mean((self.s_eve_dummy - eta) / (eta + self._o.arrays.eps))
 
     def _calc_delta_pk(self) -> np.ndarray:
         s_ed, off = self.s_eve_dummy, self.s_eve_off
-        return self._grid_mean((s_ed - off) / (s_ed + off + self._o.eps))
+        return self._grid_mean((s_ed - off) / (s_ed + off + self._o.arrays.eps))
 
     def _calc_true_crossing(self) -> np.ndarray:
-        eta = self.eta_eve
-        return self._grid_mean(np.maximum((self.s_eve_true - eta) / (eta + self._o.eps), 0.0))
+        eta, a = self.eta_eve, self._o.arrays
+        return self._grid_mean(np.maximum((self.s_eve_true - eta) / (eta + a.eps), a.zero))
 
     # ---------------------------------------------------------------- DL and the constraints
     def _calc_sinr_dl(self) -> np.ndarray:
         o = self._o
-        dl_h = o.pc.dl_h
         # (L, K, M): |h_k^H w_m|^2, as arrays.matmul forms it (one GEMM over the stacked pulses)
-        gain = abs2((dl_h.reshape(-1, dl_h.shape[-1]) @ self.w).reshape(dl_h.shape[:-1] + (self.w.shape[-1],)))
+        gain = _abs2((o.dl_rows @ self.w).reshape(o.pc.dl_h.shape[:-1] + (self.w.shape[-1],)))
         wanted = gain.diagonal(axis1=-2, axis2=-1)
-        return wanted / (np.add.reduce(gain, axis=-1) - wanted + o.dl_ul_interference + o.dl_sensing + o.noise_power)
+        interference = np.add.reduce(gain, axis=-1) - wanted + o.dl_ul_interference + o.dl_sensing
+        return wanted / (interference + o.arrays.noise_power)
 
-    def _calc_v_bs(self) -> np.ndarray:
-        return np.maximum(self._o.sinr_bs_min - self.sinr_bs_true, 0.0)
+    def _calc_v_bs(self) -> float:
+        # np.maximum's value (x when x >= 0 or NaN, else 0) as a float's max
+        return max(self._o.sinr_bs_min - self.sinr_bs_true, 0.0)
 
     def _calc_v_dl(self) -> np.ndarray:
-        return np.add.reduce(np.maximum(self._o.sinr_dl_min - self.sinr_dl, 0.0), axis=(-2, -1))
+        a = self._o.arrays
+        return np.add.reduce(np.maximum(a.sinr_dl_min - self.sinr_dl, a.zero), axis=(-2, -1))
+
+
+class _Scalars(NamedTuple):
+    """`BeamObjective`'s scalars as numpy 0-d arrays."""
+
+    p_sen: np.ndarray
+    two_p_sen: np.ndarray
+    eps: np.ndarray
+    beta_th: np.ndarray
+    noise_power: np.ndarray
+    sinr_dl_min: np.ndarray
+    zero: np.ndarray
+
+
+def _abs2(z: np.ndarray) -> np.ndarray:
+    """`arrays.abs2` of a C-contiguous complex array: one square of its float view (re, im
+    interleaved), then re^2 + im^2 (the same numbers, the same layout)."""
+    squares = np.square(z.view(np.float64))
+    return squares[..., 0::2] + squares[..., 1::2]
