@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import cast
 
 import numpy as np
@@ -35,8 +36,10 @@ def beamspace(p_tx: np.ndarray, config: Config, rng: np.random.Generator) -> np.
 
 def _power_limit(w: np.ndarray, config: Config) -> np.ndarray:
     budget = config.scenario.beam_budget
-    power = float(np.add.reduce(np.abs(w) ** 2, axis=None))  # np.sum's own reduction, without its wrapper
-    return w * np.sqrt(budget / power) if power > budget else w
+    # np.sum(np.abs(w) ** 2)'s numbers: its own reduction, without its wrapper (** 2 is np.square);
+    # the square root of a float, correctly rounded like np.sqrt's
+    power = float(np.add.reduce(np.square(np.abs(w)), axis=None))
+    return w * math.sqrt(budget / power) if power > budget else w
 
 
 def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Generator) -> tuple[State, int]:

@@ -12,13 +12,16 @@ W lazily: a surrogate is computed only when the stage's score reads it (HC reads
 constraints, not the Delta metrics; no stage reads every field).
 
 Every W-dependent operation is the one `Evaluator.surrogates` performs (`signals.bs_model`,
-`signals.eve_model`, `ddmap.expected_map[_parts]`, `surrogates.surrogates`), in the same order,
-on arrays of the same shapes and layouts, so the values are equal to the last bit
-(`tests/unit/test_beam_objective.py` checks every field and every stage's score with ``==``) and
-Powell takes the same path with the same decisions. It applies to the design model itself (no
-sampled world in the channels, `optim.robust` keeps its own surrogates), the 'matched' and the
-'aware' BS receiver, and the 'cyclic' signals before the CPI (Eve's floor the same in every cell);
-`BeamObjective.applies` says when, and the beam block falls back to `Evaluator.surrogates` otherwise.
+`signals.eve_model`, `ddmap.expected_map[_parts]`, `surrogates.surrogates`), in the same order:
+every matrix product on operands of the same shapes and layouts, every sum over the same axis of
+the same layout, the elementwise operations on the same numbers (some of them stacked: Eve's true
+and dummy bin as the two rows of one array; the BS's scalars as Python floats), so the values are
+equal to the last bit (`tests/unit/test_beam_objective.py` checks every field and every stage's
+score with ``==``) and Powell takes the same path with the same decisions. It applies to the
+design model itself (no sampled world in the channels, `optim.robust` keeps its own surrogates),
+the 'matched' and the 'aware' BS receiver, and the 'cyclic' signals before the CPI (Eve's floor
+the same in every cell); `BeamObjective.applies` says when, and the beam block falls back to
+`Evaluator.surrogates` otherwise.
 """
 
 from __future__ import annotations
