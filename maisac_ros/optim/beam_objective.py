@@ -110,15 +110,16 @@ class BeamObjective:
         self.eps, self.beta_th, self.noise_power = sen.epsilon, sen.beta_th, sc.noise_power
         self.sinr_bs_min, self.sinr_dl_min = sen.sinr_bs_min, sen.sinr_dl_min
         self.inv_n_eve = 1.0 / self.eve_gain.shape[-1]
-        # the same scalars as numpy 0-d arrays, for the operations on Eve's (N_E,) and the DL's
-        # (L, K_dl) arrays: a numpy operand costs less there than converting a Python float
+        # the same constants as numpy arrays (0-d; the DL users' SINR floors (K_dl,)), for the
+        # operations on Eve's (N_E,) and the DL's (L, K_dl) arrays: a numpy operand costs less there
+        # than converting a Python float
         self.arrays = _Scalars(
             p_sen=np.array(p),
             two_p_sen=np.array(2 * p),
             eps=np.array(self.eps),
             beta_th=np.array(self.beta_th),
             noise_power=np.array(self.noise_power),
-            sinr_dl_min=np.array(self.sinr_dl_min),
+            sinr_dl_min=np.asarray(self.sinr_dl_min),
             zero=np.array(0.0),
         )
         # the kernel's and the channels' arrays every point reads
@@ -332,7 +333,7 @@ class BeamPoint:
 
 
 class _Scalars(NamedTuple):
-    """`BeamObjective`'s scalars as numpy 0-d arrays."""
+    """`BeamObjective`'s constants as numpy arrays (0-d but for the DL users' SINR floors)."""
 
     p_sen: np.ndarray
     two_p_sen: np.ndarray

@@ -48,6 +48,26 @@ def test_every_surrogate_equals_the_evaluators_to_the_last_bit(receiver):
             np.testing.assert_array_equal(np.asarray(getattr(got, name)), np.asarray(getattr(want, name)), err_msg=name)
 
 
+THREE_DL_USERS = {
+    'scenario.dl_users_m': [[4.0, 7.0, 0.0], [5.0, -7.0, 0.0], [6.0, 2.0, 0.0]],
+    'scenario.alpha_dl': [0.18, 0.16, 0.17],
+    'sensing.sinr_dl_min': [0.1, 0.1, 0.1],
+}
+
+
+@pytest.mark.parametrize('receiver', ['matched', 'aware'])
+def test_every_surrogate_equals_the_evaluators_with_three_dl_users(receiver):
+    """Sums over K_dl of three terms, where the order of the additions shows (in the DL SINR)."""
+    _, design, ev, pc = _setup(receiver, **THREE_DL_USERS)
+    assert design.w.shape[-1] == 3
+    objective = BeamObjective(ev, pc)
+    for w in _random_beams(design, np.random.default_rng(7), 12):
+        want = ev.surrogates(pc, w)
+        got = objective.point(w)
+        for name in LAZY:
+            np.testing.assert_array_equal(np.asarray(getattr(got, name)), np.asarray(getattr(want, name)), err_msg=name)
+
+
 def test_every_stages_score_equals_the_evaluators_in_any_order_of_reading():
     config, design, ev, pc = _setup()
     objective = BeamObjective(ev, pc)
