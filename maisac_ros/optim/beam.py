@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import cast
 
 import numpy as np
@@ -12,7 +13,7 @@ from maisac_ros.model import channels as ch
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
-from maisac_ros.optim.stages import StageSpec, State, better, score
+from maisac_ros.optim.stages import StageSpec, State, better, stage_scorer
 
 
 # ----------------------------------------------------------------------------- beam block
@@ -35,8 +36,10 @@ def beamspace(p_tx: np.ndarray, config: Config, rng: np.random.Generator) -> np.
 
 def _power_limit(w: np.ndarray, config: Config) -> np.ndarray:
     budget = config.scenario.beam_budget
-    power = float(np.add.reduce(np.abs(w) ** 2, axis=None))  # np.sum's own reduction, without its wrapper
-    return w * np.sqrt(budget / power) if power > budget else w
+    # np.sum(np.abs(w) ** 2)'s numbers: its own reduction, without its wrapper (** 2 is np.square);
+    # the square root of a float, correctly rounded like np.sqrt's
+    power = float(np.add.reduce(np.square(np.abs(w)), axis=None))
+    return w * math.sqrt(budget / power) if power > budget else w
 
 
 def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Generator) -> tuple[State, int]:
@@ -54,11 +57,12 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
     k = sc.k_dl
     c0 = basis.conj().T @ state.w
     x0 = np.concatenate([c0.real.ravel(), c0.imag.ravel()])
+    score = stage_scorer(spec, config)
     if BeamObjective.applies(ev, state.pc):
         # a BeamPoint has every field score reads
-        scored = BeamObjective(ev, state.pc).scorer(lambda point: score(spec, cast(Surrogates, point), config))
+        scored = BeamObjective(ev, state.pc).scorer(lambda point: score(cast(Surrogates, point)))
     else:
-        scored = lambda w: score(spec, ev.surrogates(state.pc, w), config)  # noqa: E731
+        scored = lambda w: score(ev.surrogates(state.pc, w))  # noqa: E731
     best_w, best_phi, best_search, best_viol = None, state.phi, state.search, state.violation
     seen: dict[bytes, float] = {}
     n_eval = 0
