@@ -752,6 +752,83 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
+def test_malformed_cpi_batches_counted_and_dropped(tmp_path, rclpy_context, fixed_design):
+    """The CPI transport: the test plays bs_tx for channel + eve_paper, a bad PulseCpi (a NaN) and a
+    bad ObservationCpi (too short) before the good ones of CPI 0: each is counted against its CPI
+    as one malformed message, the CPI still completes, and Eve's maps are the core's."""
+    from maisac_msgs.msg import ObservationCpi, PulseCpi
+
+    from tests.helpers import messages
+
+    design, _ = fixed_design
+    seed, design_id = 11, 'test-design'
+    alone = {'ready_subscribers': ['']}
+    options = GraphOptions(
+        detectors=['paper'],
+        monitor=False,
+        seed=seed,
+        run_id='',
+        transport='cpi',
+        set_params={'channel': alone, 'eve_paper': alone},
+    )
+    specs, params = build_graph(options)
+    specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
+    launcher = Launcher(specs, params, tmp_path / 'run')
+    probe = Probe(rclpy_context, ['paper'])
+    pub_pulse = probe.node.create_publisher(PulseCpi, topics.CPI_TOPICS[topics.PULSE], PULSE_QOS)
+    pub_obs = probe.node.create_publisher(ObservationCpi, topics.CPI_TOPICS[topics.OBS_EVE], PULSE_QOS)
+    pub_ref = probe.node.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
+    no_ul = np.zeros((L, 0), complex)
+    try:
+        launcher.start()
+        probe.spin(lambda: {'/channel', '/eve_paper'} <= set(probe.got['ready']), 60, launcher)
+        time.sleep(0.3)
+        for k in range(2):
+            t0 = k * L * SC.pri_s
+            pub_ref.publish(
+                ProbingReference(
+                    header=convert.header(t0),
+                    design_id=design_id,
+                    cpi=k,
+                    code=convert.complex_to_msg(design.code),
+                    sensing_norm=float(np.sqrt(SC.p_sen)),
+                    pri_s=SC.pri_s,
+                )
+            )
+            s_dl, x = transmit_cpi(design, CONFIG, seed, k)
+            if k == 0:
+                z = np.ones(L - 1, complex)  # one pulse short
+                pub_obs.publish(
+                    messages.observation_cpi_to_msg(0, 'eve', 0, SC.eve_grid_m[0], z[:, None], z, design_id, t0)
+                )
+                bad_x = x.copy()
+                bad_x[4, 1] = np.nan
+                pub_pulse.publish(
+                    messages.pulse_cpi_to_msg(0, design_id, bad_x, s_dl, no_ul, design.p_tx, design.p_rx, t0)
+                )
+                probe.pump(0.3)  # the bad batches are in before CPI 0's good ones
+            pub_pulse.publish(messages.pulse_cpi_to_msg(k, design_id, x, s_dl, no_ul, design.p_tx, design.p_rx, t0))
+        probe.spin(lambda: len(probe.got['map/paper']) >= 2 and len(probe.got['status']) >= 4, 30, launcher)
+        assert all(c.proc.poll() is None for c in launcher.children), 'a node died'
+    finally:
+        launcher.stop()
+        probe.close()
+    st = probe.statuses()
+    ch, eve = st['channel'], st['eve_paper']
+    assert [(c.pulses_received, c.pulses_dropped_malformed, c.complete) for c in (ch[0], ch[1])] == [
+        (L, 1, True),
+        (L, 0, True),
+    ]
+    assert [(c.pulses_received, c.pulses_dropped_malformed, c.complete) for c in (eve[0], eve[1])] == [
+        (L, 1, True),
+        (L, 0, True),
+    ]
+    for m in probe.got['map/paper']:
+        ref = simulate_cpi(design, CONFIG, SC.eve_grid_m[0], seed, m.cpi)
+        np.testing.assert_allclose(ddmap_arrays(m).power, ref.eve_map[0], rtol=1e-9, atol=0)
+
+
+@pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_context):
     """ue_rx alone; the test plays the optimizer, bs_tx and the channel. CPI 0: a malformed
     DlReference (NaN) is counted and dropped, the good one follows and the CPI completes. CPI 1:
