@@ -54,7 +54,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from maisac_ros.graph.environment import SCHED_POLICY_ENV, domain_id_for, ros_environment  # noqa: E402
-from maisac_ros.ros.message_counts import parse_log_line  # noqa: E402
+from maisac_ros.ros.message_counts import COUNTS_ENV, parse_log_line  # noqa: E402
 
 RAW_SUB = r"""
 import json, sys, time
@@ -511,6 +511,7 @@ def main() -> int:
     os.environ['ROS_DOMAIN_ID'] = os.environ.get('MAISAC_BENCH_DOMAIN_ID', str(domain_id_for(os.getpid() + 7)))
     env = ros_environment()
     env['PYTHONUNBUFFERED'] = '1'
+    os.environ[COUNTS_ENV] = '1'  # the nodes log their message counts (part 5; ~1 us a message)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_LOG_DIR')})
     from maisac_ros.config import load_config
     from maisac_ros.model.design import initial_design

@@ -2,13 +2,16 @@
 turns into messages per CPI and, with rclpy's own cost per message on this host, into the CPU a
 node spends on messaging alone (issue 21 §1: is it the messages or the work?).
 
-`ParamNode.publisher` / `ParamNode.subscription` count through these; `run_node` logs the
-totals in one line at exit (`log_line`, read back by `parse_log_line`).
+With ``MAISAC_MESSAGE_COUNTS=1`` in a node's environment (the benchmark sets it),
+`ParamNode.publisher` / `ParamNode.subscription` count through these and `run_node` logs the
+totals in one line at exit (`log_line`, read back by `parse_log_line`). Off by default: counting
+costs ~1 µs of Python per message, ~1 % of a per-pulse CPI.
 """
 
 from __future__ import annotations
 
 import json
+import os
 from collections import Counter
 from collections.abc import Callable
 from typing import Any
@@ -17,6 +20,13 @@ from rclpy.publisher import Publisher
 
 #: The exit log line's prefix; the rest of the line is JSON.
 LOG_PREFIX = 'message counts '
+#: The environment variable that switches counting on (``1``).
+COUNTS_ENV = 'MAISAC_MESSAGE_COUNTS'
+
+
+def counting_enabled() -> bool:
+    """Whether this process counts its messages (``MAISAC_MESSAGE_COUNTS=1``)."""
+    return os.environ.get(COUNTS_ENV) == '1'
 
 
 class MessageCounts:

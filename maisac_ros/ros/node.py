@@ -3,8 +3,9 @@
 * `ParamNode`: declared, validated parameters (`maisac_ros.graph.params.Param`), a one-line error
   for a bad one, ``exit_code`` to leave the spin loop and a ``shutdown`` hook; its publishers and
   subscriptions of the graph's topics (`publisher`, `subscription`) get their message type and
-  QoS from the graph's table (`maisac_ros.graph.description.TOPICS`) and count their messages
-  (`maisac_ros.ros.message_counts`, logged at exit). The tool nodes (recorder,
+  QoS from the graph's table (`maisac_ros.graph.description.TOPICS`) and, with
+  ``MAISAC_MESSAGE_COUNTS=1``, count their messages (`maisac_ros.ros.message_counts`, logged at
+  exit). The tool nodes (recorder,
   player, rerun view) are ParamNodes.
 * `EmulatorNode`: a ParamNode of the graph: the shared parameters (`COMMON_PARAMS`), the
   validated scenario, the ready handshake and the per-CPI status.
@@ -46,7 +47,7 @@ from maisac_ros.graph.params import COMMON_PARAMS, EMULATOR_PARAMS, Param
 from maisac_ros.ros.activity import ActivityBeat
 from maisac_ros.ros.convert import msg_class
 from maisac_ros.ros.matching import unmatched_subscribers
-from maisac_ros.ros.message_counts import MessageCounts, counting_publisher_class
+from maisac_ros.ros.message_counts import MessageCounts, counting_enabled, counting_publisher_class
 from maisac_ros.ros.params import descriptor
 from maisac_ros.ros.qos import profile
 from maisac_ros.storage.runs import RunGate, parse_ready, ready_text
@@ -82,8 +83,10 @@ class ParamNode(Node):
     def __init__(self, name: str, params: Sequence[Param] = (), **node_kwargs: Any) -> None:
         super().__init__(name, **node_kwargs)
         self.exit_code: int | None = None
-        self.message_counts = MessageCounts()  # of the graph's topics; logged at exit (run_node)
-        self._publisher_class = counting_publisher_class(self.message_counts)
+        # MAISAC_MESSAGE_COUNTS=1: the graph topics' messages counted, logged at exit (run_node)
+        self.message_counts = MessageCounts() if counting_enabled() else None
+        counts = self.message_counts
+        self._publisher_class = Publisher if counts is None else counting_publisher_class(counts)
         self._specs = {p.name: p for p in params}
         values = {}
         for spec in self._specs.values():
@@ -128,9 +131,10 @@ class ParamNode(Node):
         callback gets the CDR bytes (the fast path, `maisac_ros.wire.messages`); ``name``: subscribe
         under another name (a remapped topic of the same kind)."""
         spec = topic_spec(topic)
-        counted = self.message_counts.counting(name or topic, callback, raw)
+        if self.message_counts is not None:
+            callback = self.message_counts.counting(name or topic, callback, raw)
         return self.create_subscription(
-            msg_class(spec.msg_type), name or topic, counted, profile(spec.qos(side)), raw=raw
+            msg_class(spec.msg_type), name or topic, callback, profile(spec.qos(side)), raw=raw
         )
 
     def invalid(self, param: str, allowed: str, got: Any) -> ParameterError:
@@ -491,7 +495,8 @@ def run_node(factory: Callable[[], ParamNode], argv: Sequence[str] | None = None
                     profile()
             if isinstance(node, EmulatorNode):
                 node.wait_for_acks(SIGNAL_ACK_TIMEOUT_S if holder['signals'] else EXIT_ACK_TIMEOUT_S)
-            node.get_logger().info(node.message_counts.log_line())
+            if node.message_counts is not None:
+                node.get_logger().info(node.message_counts.log_line())
             node.get_logger().info(
                 f'exiting ({"signal" if holder["signals"] else "done"}); CPU time {time.process_time():.2f} s'
             )

@@ -20,6 +20,7 @@ from mcap_ros2.decoder import DecoderFactory
 from maisac_ros.config import load_config
 from maisac_ros.graph import topics
 from maisac_ros.resources import project_root
+from maisac_ros.ros.message_counts import COUNTS_ENV
 from tests.helpers.maisac_cli import MAISAC
 
 STARTS_GRAPH = 'starts the graph as separate processes: discovery on a loaded 2-core machine can exceed its waits'
@@ -33,6 +34,7 @@ def _run(tmp: Path, env, transport: str, design: Path) -> Path:
     args = ['launch', '--cpis', str(N_CPIS), '--design', str(design), '--no-reoptimize', '--seed', '11']
     args += ['--detectors', 'paper', 'paper_direct', '--transport', transport, '--record', str(bag)]
     args += ['--output', str(tmp / transport), '--quiet', '--no-viz']
+    env = {**env, COUNTS_ENV: '1'}  # the nodes log their message counts at exit
     r = subprocess.run(MAISAC + args, env=env, cwd=str(project_root()), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-3000:]
     return bag
