@@ -674,21 +674,41 @@ def _typed_pulse(design, x, s_dl, k, l, design_id):
     )
 
 
+def _channel_and_eve(tmp_path, rclpy_context, seed: int, transport: str = 'pulse') -> tuple[Launcher, Probe]:
+    """channel + eve_paper alone, and the probe with which the test plays bs_tx and the rest."""
+    # run_id '': the nodes join the run of the first message, the test's (tests/ros/test_run_isolation.py: runs)
+    # ready_subscribers ['']: the nodes the graph would have around them are the test's probe
+    alone = {'ready_subscribers': ['']}
+    options = GraphOptions(
+        detectors=['paper'],
+        monitor=False,
+        seed=seed,
+        run_id='',
+        transport=transport,
+        set_params={'channel': alone, 'eve_paper': alone},
+    )
+    specs, params = build_graph(options)
+    specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
+    return Launcher(specs, params, tmp_path / 'run'), Probe(rclpy_context, ['paper'])
+
+
+def _probing_reference(design, design_id: str, k: int) -> ProbingReference:
+    return ProbingReference(
+        header=convert.header(k * L * SC.pri_s),
+        design_id=design_id,
+        cpi=k,
+        code=convert.complex_to_msg(design.code),
+        sensing_norm=float(np.sqrt(SC.p_sen)),
+        pri_s=SC.pri_s,
+    )
+
+
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)
 def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_design):
     """The test plays bs_tx for channel + eve_paper and slips in bad pulses and a bad observation."""
     design, _ = fixed_design
     seed, design_id = 11, 'test-design'
-    # run_id '': the nodes join the run of the first message, the test's (tests/ros/test_run_isolation.py: runs)
-    # ready_subscribers ['']: the nodes the graph would have around them are the test's probe
-    alone = {'ready_subscribers': ['']}
-    options = GraphOptions(
-        detectors=['paper'], monitor=False, seed=seed, run_id='', set_params={'channel': alone, 'eve_paper': alone}
-    )
-    specs, params = build_graph(options)
-    specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
-    launcher = Launcher(specs, params, tmp_path / 'run')
-    probe = Probe(rclpy_context, ['paper'])
+    launcher, probe = _channel_and_eve(tmp_path, rclpy_context, seed)
     pub_pulse = probe.node.create_publisher(Pulse, topics.PULSE, PULSE_QOS)
     pub_obs = probe.node.create_publisher(Observation, topics.OBS_EVE, PULSE_QOS)
     pub_ref = probe.node.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
@@ -697,16 +717,7 @@ def test_malformed_messages_counted_and_dropped(tmp_path, rclpy_context, fixed_d
         probe.spin(lambda: {'/channel', '/eve_paper'} <= set(probe.got['ready']), 60, launcher)
         time.sleep(0.3)
         for k in range(2):
-            pub_ref.publish(
-                ProbingReference(
-                    header=convert.header(k * L * SC.pri_s),
-                    design_id=design_id,
-                    cpi=k,
-                    code=convert.complex_to_msg(design.code),
-                    sensing_norm=float(np.sqrt(SC.p_sen)),
-                    pri_s=SC.pri_s,
-                )
-            )
+            pub_ref.publish(_probing_reference(design, design_id, k))
             s_dl, x = transmit_cpi(design, CONFIG, seed, k)
             if k == 0:
                 bad_obs = Observation(
@@ -762,19 +773,7 @@ def test_malformed_cpi_batches_counted_and_dropped(tmp_path, rclpy_context, fixe
 
     design, _ = fixed_design
     seed, design_id = 11, 'test-design'
-    alone = {'ready_subscribers': ['']}
-    options = GraphOptions(
-        detectors=['paper'],
-        monitor=False,
-        seed=seed,
-        run_id='',
-        transport='cpi',
-        set_params={'channel': alone, 'eve_paper': alone},
-    )
-    specs, params = build_graph(options)
-    specs = [s for s in specs if s.name in ('channel', 'eve_paper')]
-    launcher = Launcher(specs, params, tmp_path / 'run')
-    probe = Probe(rclpy_context, ['paper'])
+    launcher, probe = _channel_and_eve(tmp_path, rclpy_context, seed, transport='cpi')
     pub_pulse = probe.node.create_publisher(PulseCpi, topics.CPI_TOPICS[topics.PULSE], PULSE_QOS)
     pub_obs = probe.node.create_publisher(ObservationCpi, topics.CPI_TOPICS[topics.OBS_EVE], PULSE_QOS)
     pub_ref = probe.node.create_publisher(ProbingReference, topics.PROBING_REFERENCE, DESIGN_QOS)
@@ -785,16 +784,7 @@ def test_malformed_cpi_batches_counted_and_dropped(tmp_path, rclpy_context, fixe
         time.sleep(0.3)
         for k in range(2):
             t0 = k * L * SC.pri_s
-            pub_ref.publish(
-                ProbingReference(
-                    header=convert.header(t0),
-                    design_id=design_id,
-                    cpi=k,
-                    code=convert.complex_to_msg(design.code),
-                    sensing_norm=float(np.sqrt(SC.p_sen)),
-                    pri_s=SC.pri_s,
-                )
-            )
+            pub_ref.publish(_probing_reference(design, design_id, k))
             s_dl, x = transmit_cpi(design, CONFIG, seed, k)
             if k == 0:
                 z = np.ones(L - 1, complex)  # one pulse short
