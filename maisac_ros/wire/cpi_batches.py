@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from maisac_ros.wire.cdr import FieldReader
+from maisac_ros.wire import cdr
 from maisac_ros.wire.definitions import MsgDefinitions
-from maisac_ros.wire.layout import FastReader, Layout
+from maisac_ros.wire.layout import FastReader
 from maisac_ros.wire.messages import (
     MA_STATE_CPI_TYPE,
     OBSERVATION_CPI_TYPE,
@@ -32,6 +32,7 @@ from maisac_ros.wire.messages import (
     installed,
     observation_cpi_spec,
     pulse_cpi_spec,
+    run_id_of,
 )
 from maisac_ros.wire.values import MalformedMessage, check_pulses, complex_from_msg, positions
 
@@ -124,17 +125,13 @@ def _observation_cpi_reader(defs: MsgDefinitions, n_pulses: int, n_samples: int)
     return FastReader(defs, OBSERVATION_CPI_TYPE, specs)
 
 
-def _run_id(c: Layout, t: tuple, prefix: str = '') -> str:
-    return c.text(t, prefix + 'run_id') if prefix + 'run_id' in c.index else ''
-
-
 def _exact(buf: bytes, defs: MsgDefinitions, msg_type: str) -> SimpleNamespace:
     """Any message's bytes as an object with its fields as attributes (raises MalformedMessage)."""
 
     def namespace(value: Any) -> Any:
         return SimpleNamespace(**{k: namespace(v) for k, v in value.items()}) if isinstance(value, dict) else value
 
-    return namespace(FieldReader(buf, msg_type.rsplit('/', 1)[-1]).message(defs, msg_type, ''))
+    return namespace(cdr.decode(defs, buf, msg_type))
 
 
 def pulses_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> list[PulseData]:
@@ -144,8 +141,8 @@ def pulses_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_
     if fast is not None:
         c, t = fast
         cpi, state_cpi = c.getter(('cpi', 'state.cpi'))(t)
-        design_id, run_id = c.text(t, 'design_id'), _run_id(c, t)
-        if (state_cpi, c.text(t, 'state.design_id'), _run_id(c, t, 'state.')) == (cpi, design_id, run_id):
+        design_id, run_id = c.text(t, 'design_id'), run_id_of(c, t)
+        if (state_cpi, c.text(t, 'state.design_id'), run_id_of(c, t, 'state.')) == (cpi, design_id, run_id):
             L = n_pulses
             x = c.complex(t, 'x').reshape(L, n_tx)
             dl = c.complex(t, 'dl_symbols').reshape(L, k_dl)
@@ -167,7 +164,7 @@ def observations_from_cpi_bytes(
     if fast is not None and fast[0].text(fast[1], 'observer') == observer:
         c, t = fast
         cpi, index = c.getter(('cpi', 'observer_index'))(t)
-        design_id, run_id = c.text(t, 'design_id'), _run_id(c, t)
+        design_id, run_id = c.text(t, 'design_id'), run_id_of(c, t)
         combined = c.complex(t, 'combined').tolist()
         refs = c.complex(t, 'reference').tolist() if c.runs['reference.re'][1] else [None] * n_pulses
         observations = [

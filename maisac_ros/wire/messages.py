@@ -93,6 +93,7 @@ __all__ = [
     'peek_design',
     'peek_reference',
     'pulse_cpi_spec',
+    'run_id_of',
     'run_id_reader',
     'sim_stamp',
     'sim_stamps',
@@ -384,24 +385,24 @@ def _ma_state_values(
     }
 
 
-def _stamp_arrays(t_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """One message's stamp as the (sec, nanosec) arrays of `_stamp_values`."""
-    sec, nsec = sim_stamp(t_s)
-    return np.array([sec]), np.array([nsec])
-
-
-def _flat_complex_values(path: str, z: np.ndarray) -> dict:
-    """A complex array of any shape -> the re/im runs of its ComplexArray field (none if empty)."""
-    z = np.asarray(z, np.complex128)
-    return {path + '.re': z.real.ravel(), path + '.im': z.imag.ravel()} if z.size else {}
+def _one_message(z: np.ndarray) -> np.ndarray:
+    """A CPI batch's array of any shape as the one row of `_complex_values` (one message)."""
+    return np.reshape(z, (1, -1))
 
 
 def _ma_state_cpi_values(
-    prefix: str, t0_s: float, frame_id: bytes, cpi: int, design_id: bytes, tx, rx, run_id: bytes
+    prefix: str,
+    stamps: tuple[np.ndarray, np.ndarray],
+    frame_id: bytes,
+    cpi: int,
+    design_id: bytes,
+    tx,
+    rx,
+    run_id: bytes,
 ) -> dict:
     return {
         **_run_values(prefix, run_id),
-        **_stamp_values(prefix, _stamp_arrays(t0_s)),
+        **_stamp_values(prefix, stamps),
         prefix + 'header.frame_id': frame_id,
         prefix + 'cpi': cpi,
         prefix + 'design_id': design_id,
@@ -457,7 +458,7 @@ class ObservationScalar(NamedTuple):
     run_id: str = ''
 
 
-def _run_of(c: Layout, t: tuple, prefix: str = '') -> str:
+def run_id_of(c: Layout, t: tuple, prefix: str = '') -> str:
     """The run id of a decoded tuple ('' if the layout's .msg has no run id)."""
     i = c.index.get(prefix + 'run_id')
     return '' if i is None else decode_text(t[i])
@@ -731,7 +732,8 @@ class Codec:
         fb, db, rb = FRAME_ID.encode(), design_id.encode(), run_id.encode()
         (L, n_tx, _), n_rx = tx_m.shape, rx_m.shape[1]
         c = _ma_state_cpi_layout(self.definitions, len(fb), len(db), len(rb), L, n_tx, n_rx)
-        return c.encode_rows(1, _ma_state_cpi_values('', t0_s, fb, cpi, db, tx_m, rx_m, rb))[0]
+        stamps = sim_stamps(np.array([t0_s]))
+        return c.encode_rows(1, _ma_state_cpi_values('', stamps, fb, cpi, db, tx_m, rx_m, rb))[0]
 
     def encode_pulse_cpi(
         self,
@@ -752,16 +754,17 @@ class Codec:
         c = _pulse_cpi_layout(
             self.definitions, len(fb), len(db), len(rb), L, n_tx, n_rx, dl_symbols.shape[1], ul_symbols.shape[1]
         )
+        stamps = sim_stamps(np.array([t0_s]))  # the pulses' and their states' header
         values = {
             **_run_values('', rb),
-            **_stamp_values('', _stamp_arrays(t0_s)),
+            **_stamp_values('', stamps),
             'header.frame_id': fb,
             'cpi': cpi,
             'design_id': db,
-            **_flat_complex_values('x', x),
-            **_flat_complex_values('dl_symbols', dl_symbols),
-            **_flat_complex_values('ul_symbols', ul_symbols),
-            **_ma_state_cpi_values('state.', t0_s, fb, cpi, db, tx_m, rx_m, rb),
+            **_complex_values('x', _one_message(x)),
+            **_complex_values('dl_symbols', _one_message(dl_symbols)),
+            **_complex_values('ul_symbols', _one_message(ul_symbols)),
+            **_ma_state_cpi_values('state.', stamps, fb, cpi, db, tx_m, rx_m, rb),
         }
         return c.encode_rows(1, values)[0]
 
@@ -786,16 +789,16 @@ class Codec:
         c = _observation_cpi_layout(self.definitions, len(fb), len(ob), len(db), len(rb), L, n_samples, reference.size)
         values = {
             **_run_values('', rb),
-            **_stamp_values('', _stamp_arrays(t0_s)),
+            **_stamp_values('', sim_stamps(np.array([t0_s]))),
             'header.frame_id': fb,
             'cpi': cpi,
             'observer': ob,
             'observer_index': observer_index,
             'observer_position_m': np.asarray(position_m, np.float64),
-            **_flat_complex_values('samples', samples),
-            **_flat_complex_values('combined', combined),
+            **_complex_values('samples', _one_message(samples)),
+            **_complex_values('combined', _one_message(combined)),
             'design_id': db,
-            **_flat_complex_values('reference', reference),
+            **_complex_values('reference', _one_message(reference)),
         }
         return c.encode_rows(1, values)[0]
 
@@ -882,8 +885,8 @@ class Codec:
             cpi, pulse, n, s_cpi, s_pulse = c.getter(_PULSE_INDEX)(t)
             if (s_cpi, s_pulse) == (cpi, pulse):
                 check_index('Pulse', pulse, n, n_pulses)
-                run_id = _run_of(c, t)
-                if _run_of(c, t, 'state.') == run_id:
+                run_id = run_id_of(c, t)
+                if run_id_of(c, t, 'state.') == run_id:
                     return PulseData(
                         cpi,
                         pulse,
@@ -910,7 +913,7 @@ class Codec:
         c, t = fast
         cpi, pulse, index, re, im, design_id = c.getter(_OBSERVATION_SCALAR)(t)
         return ObservationScalar(
-            cpi, pulse, index, complex(re, im), decode_text(design_id), _reference_value(c, t)[1], _run_of(c, t)
+            cpi, pulse, index, complex(re, im), decode_text(design_id), _reference_value(c, t)[1], run_id_of(c, t)
         )
 
     def decode_observation(
@@ -938,7 +941,7 @@ class Codec:
                 complex(t[i], t[j]),
                 c.text(t, 'design_id'),
                 _reference_value(c, t)[1],
-                _run_of(c, t),
+                run_id_of(c, t),
             )
         return _decode_observation_exact(buf, defs, n_pulses, n_samples, observer)
 
@@ -956,7 +959,7 @@ class Codec:
             if complete > 1:
                 raise MalformedMessage('CpiStatus.complete', f'{complete} is not a bool')
             values = (cpi, decode_text(node), *counts, complete)
-            run_id = _run_of(c, t)
+            run_id = run_id_of(c, t)
             i = c.index.get('foreign_messages')
             foreign = 0 if i is None else t[i]
             i = c.index.get('design_held')
