@@ -4,8 +4,8 @@ Part 0 (issue 21 §2, --before OTHER_CHECKOUT): one paper-method design at rho =
 budgets, one process) in another checkout (the code before a change) and in this one,
 interleaved round by round, each in a child process of this interpreter with ``PYTHONPATH`` = the
 checkout (as `bench_ab_core.py` runs them): wall and CPU time per run, their medians, new / old,
-and whether the two designs are the same to the last bit (W, the trajectories, the evaluation
-count, Psi_E). Target (issue 21): new <= 1/3 of old, the same design.
+and whether the two designs are the same (W and the trajectories to 1e-9 of their largest entry, the
+largest difference printed; the evaluation count; Psi_E to 1e-9). Target (issue 21): new <= 1/3 of old, the same design.
 
 Part 1 (issue 3): one paper-method design at rho = 0.5 (Table I budgets) with and without fast
 evaluation:
@@ -22,11 +22,16 @@ metrics, SINR_BS, min SINR_DL, feasibility, and how many of Psi_E / Delta_dom / 
 Delta_pk the gradient design matches or beats. Target: a gradient design at rho = 0.5 in
 <= 1 s with Psi_E, the Delta metrics and every constraint at least as good as the paper's.
 
+Part 3 (--evaluations; issue 21 §2): the paper method with the beam block's numpy and compiled
+evaluation (``optimizer.beam.evaluation``) over --rho or --sweep and --seeds: their CPU times and
+their designs' quality side by side (the compiled one is another design of the same method).
+
 Times are wall time and this process's CPU time (the part the host's other load does not add),
 medians over --repeats identical runs.
 Run: .venv/bin/python benchmarks/bench_design.py [--before /path/to/main --ab-rounds 3 [--ab-only]]
      [--skip-modes] [--skip-loop] [--sweep] [--seeds 42 1 2] [--repeats 3] [--json rows.json]
      [--gradient-config config/gradient_balanced.yaml] [--paper-rows rows.json]
+     [--before CHECKOUT --ab-only --new-evaluation compiled]  [--evaluations --sweep --seeds 42 1 2]
 """
 
 from __future__ import annotations
@@ -57,8 +62,8 @@ import maisac_ros
 from maisac_ros.config import load_config
 from maisac_ros.optim.optimizer import OptimizerOptions, optimize
 
-rho, out = float(sys.argv[1]), sys.argv[2]
-config = load_config()
+rho, out, overrides = float(sys.argv[1]), sys.argv[2], json.loads(sys.argv[3])
+config = load_config(overrides=overrides)
 started, cpu0 = time.perf_counter(), time.process_time()
 d = optimize(config, 'proposed', rho, opts=OptimizerOptions(workers=1))
 wall, cpu = time.perf_counter() - started, time.process_time() - cpu0
@@ -69,12 +74,13 @@ print(json.dumps({'seconds': wall, 'cpu_seconds': cpu, 'evaluations': m['evaluat
 """
 
 
-def ab_design(checkout: Path, rho: float, out: Path) -> dict:
-    """One paper-method design in `checkout` (a child process, PYTHONPATH = the checkout)."""
+def ab_design(checkout: Path, rho: float, out: Path, overrides: dict | None = None) -> dict:
+    """One paper-method design in `checkout` (a child process, PYTHONPATH = the checkout), its
+    config paper.yaml with `overrides`."""
     env = {k: v for k, v in os.environ.items() if k != 'PYTHONPATH'}
     env['PYTHONPATH'] = str(checkout)
     proc = subprocess.run(
-        [sys.executable, '-c', AB_RUNNER, str(rho), str(out)],
+        [sys.executable, '-c', AB_RUNNER, str(rho), str(out), json.dumps(overrides or {})],
         env=env,
         cwd=str(checkout),
         capture_output=True,
@@ -89,17 +95,22 @@ def ab_design(checkout: Path, rho: float, out: Path) -> dict:
     return row
 
 
-def before_after(before: Path, rho: float, rounds: int) -> None:
-    """Part 0: the paper-method design in `before` and in this checkout, interleaved."""
-    print(f'paper method, one proposed design at rho={rho:g} (Table I budgets, one process): {before} vs {ROOT}')
+def before_after(before: Path, rho: float, rounds: int, evaluation: str = 'numpy') -> None:
+    """Part 0: the paper-method design in `before` and in this checkout (its beam block's
+    `evaluation`), interleaved."""
+    new = {'optimizer.beam.evaluation': evaluation}
+    print(
+        f'paper method, one proposed design at rho={rho:g} (Table I budgets, one process): {before} vs {ROOT} '
+        f'(optimizer.beam.evaluation: {evaluation})'
+    )
     times: dict[str, list[tuple[float, float]]] = {'old': [], 'new': []}
-    same = []
+    same, worst = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for i in range(rounds):
             order = [('old', before), ('new', ROOT)] if i % 2 == 0 else [('new', ROOT), ('old', before)]
             rows = {}
             for label, checkout in order:
-                rows[label] = ab_design(checkout, rho, Path(tmp) / f'{label}.npz')
+                rows[label] = ab_design(checkout, rho, Path(tmp) / f'{label}.npz', new if label == 'new' else None)
                 r = rows[label]
                 times[label].append((r['seconds'], r['cpu_seconds']))
                 print(
@@ -108,10 +119,12 @@ def before_after(before: Path, rho: float, rounds: int) -> None:
                     flush=True,
                 )
             a, b = (np.load(Path(tmp) / f'{label}.npz') for label in ('old', 'new'))
+            difference = max(float(np.max(np.abs(b[k] - a[k])) / np.max(np.abs(a[k]))) for k in ('w', 'p_tx', 'p_rx'))
+            worst.append(difference)
             same.append(
-                all(np.array_equal(a[k], b[k]) for k in ('w', 'p_tx', 'p_rx'))
+                difference <= 1e-9
                 and rows['old']['evaluations'] == rows['new']['evaluations']
-                and rows['old']['psi_eve'] == rows['new']['psi_eve']
+                and abs(rows['new']['psi_eve'] - rows['old']['psi_eve']) <= 1e-9 * abs(rows['old']['psi_eve'])
             )
     wall = {k: float(np.median([t[0] for t in v])) for k, v in times.items()}
     cpu = {k: float(np.median([t[1] for t in v])) for k, v in times.items()}
@@ -121,7 +134,8 @@ def before_after(before: Path, rho: float, rounds: int) -> None:
         f'new {wall["new"]:.2f} s (CPU {cpu["new"]:.2f} s)\n'
         f'  new / old: wall {wall["new"] / wall["old"]:.3f}, CPU {cpu["new"] / cpu["old"]:.3f} '
         f'(per round, CPU: {", ".join(f"{x:.3f}" for x in per_round)}; {cpu["old"] / cpu["new"]:.2f}x faster)\n'
-        f'  the same design to the last bit in every round: {all(same)}; '
+        f'  the same design in every round (W and the trajectories to 1e-9 of their largest entry, the same evaluation '
+        f'count, Psi_E to 1e-9): {all(same)} (largest difference {max(worst):.2g}); '
         f'target (new <= 1/3 of old, CPU): {"met" if cpu["new"] <= cpu["old"] / 3 else "NOT met"}'
     )
 
@@ -255,6 +269,41 @@ def compare(
         )
 
 
+def evaluations(rhos: list[float], seeds: list[int], out: str | None) -> None:
+    """Part 3: the paper method with the beam block's numpy and compiled evaluation
+    (``optimizer.beam.evaluation``), one process each, interleaved: two designs of one method (Powell's
+    path is sensitive to the last bit), so their quality is compared over rho and the seeds."""
+    labels = ('numpy', 'compiled')
+    configs = {label: load_config(overrides={'optimizer.beam.evaluation': label}) for label in labels}
+    # the kernel compiled (a new machine) or loaded from numba's cache before the first timed design
+    brief = {'optimizer.stage_iterations': {'mws': 1, 'hc': 0, 'edd': 0, 'bcp': 0}, 'optimizer.beam.powell_maxiter': 1}
+    optimize(load_config(overrides={'optimizer.beam.evaluation': 'compiled', **brief}), 'proposed', rhos[0], seeds[0])
+    rows = []
+    for rho in rhos:
+        for seed in seeds:
+            row = {'rho': rho, 'seed': seed, **{label: design_row(configs[label], rho, seed) for label in labels}}
+            rows.append(row)
+            for label in labels:
+                tqdm.write(f'rho={rho:<4g} seed={seed:<3d} {label:<8s} {fmt(row[label])}')
+    if out:
+        with open(out, 'w') as fh:
+            json.dump(rows, fh, indent=1)
+    print('\nsummary (medians over the runs above; the compiled kernel compiled or loaded before the first):')
+    for label in labels:
+        cpu = np.median([r[label]['cpu_seconds'] for r in rows])
+        feas = sum(r[label]['feasible'] for r in rows)
+        qs = '  '.join(f'{k} {np.median([r[label][k] for r in rows]):7.3f}' for k in QUALITY)
+        print(f'  {label:<9} CPU {cpu:6.2f} s  {qs}  feasible {feas}/{len(rows)}')
+    for k in QUALITY:
+        diff = [r['compiled'][k] - r['numpy'][k] for r in rows]
+        print(
+            f'  {k:<10} compiled - numpy: median {np.median(diff):+.3f}, mean {np.mean(diff):+.3f}, '
+            f'compiled >= numpy in {sum(x >= 0 for x in diff)}/{len(rows)}'
+        )
+    ratio = [r['compiled']['cpu_seconds'] / r['numpy']['cpu_seconds'] for r in rows]
+    print(f'  CPU compiled / numpy: median {np.median(ratio):.3f} (range {min(ratio):.3f}-{max(ratio):.3f})')
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument('--skip-modes', action='store_true', help="leave out part 1 (the paper method's modes)")
@@ -278,9 +327,24 @@ def main() -> None:
     )
     parser.add_argument('--ab-rounds', type=int, default=3, help='part 0: interleaved rounds')
     parser.add_argument('--ab-only', action='store_true', help='part 0 alone')
+    parser.add_argument(
+        '--new-evaluation',
+        choices=('numpy', 'compiled'),
+        default='numpy',
+        help="part 0: this checkout's optimizer.beam.evaluation",
+    )
+    parser.add_argument(
+        '--evaluations',
+        action='store_true',
+        help='part 3 alone: numpy vs compiled beam evaluation over --rho (or --sweep) and --seeds',
+    )
     args = parser.parse_args()
+    if args.evaluations:
+        config = load_config()
+        evaluations(list(config.optimizer.rho_list) if args.sweep else [args.rho], args.seeds, args.json)
+        return
     if args.before is not None:
-        before_after(args.before, args.rho, args.ab_rounds)
+        before_after(args.before, args.rho, args.ab_rounds, args.new_evaluation)
         if args.ab_only:
             return
     config = load_config()

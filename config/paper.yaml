@@ -85,6 +85,8 @@ optimizer:
   beam:
     n_b: 5
     powell_maxiter: 60
+    evaluation: numpy           # numpy: Evaluator.surrogates to the last bit; compiled: the same to rounding,
+                                # ~2.5x faster a design, another design of the method (optim/beam_kernel.py)
   position:
     step_m: 0.006
     min_step_m: 0.001

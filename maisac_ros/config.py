@@ -180,6 +180,15 @@ class OptimizerConfig:
     # changes how a design is found, not what it means: in `Config.sha256` when on, never in
     # `Config.problem_sha256`; off it is not hashed, so the designs made before it keep their hash.
     robust: RobustConfig | None = field(default=None, metadata={'unhashed_value': None})
+    # How the beam block evaluates a Powell point (BEAM_EVALUATIONS); 'compiled' finds another design
+    # of the same method (optim/beam_kernel.py), so it is hashed, but not while it is the default.
+    beam_evaluation: str = field(default='numpy', metadata={'unhashed_value': 'numpy'})
+
+
+#: optimizer.beam.evaluation: 'numpy' (the default: `Evaluator.surrogates`'s numbers to the last bit,
+#: `optim.beam_objective`) or 'compiled' (the same surrogates to rounding, ~2.5x faster a design:
+#: `optim.beam_kernel`; Powell's path is sensitive to the last bit, so its design is another one).
+BEAM_EVALUATIONS = ('numpy', 'compiled')
 
 
 #: optimizer.robust.aggregate: each surrogate's mean over the sampled worlds, or its CVaR (the mean
@@ -652,6 +661,7 @@ def _optimizer(s: _Section) -> OptimizerConfig:
     beam = s.section('beam')
     n_b = beam.integer('n_b', 1, 64)
     powell = beam.integer('powell_maxiter', 1, 100000)
+    beam_evaluation = beam.choice('evaluation', BEAM_EVALUATIONS)
     beam.finish()
     pos = s.section('position')
     step = pos.number('step_m', 0, 1, lo_open=True)
@@ -689,6 +699,7 @@ def _optimizer(s: _Section) -> OptimizerConfig:
         convergence_rtol=s.number('convergence_rtol', 0, 1),
         n_b=n_b,
         powell_maxiter=powell,
+        beam_evaluation=beam_evaluation,
         step_m=step,
         min_step_m=min_step,
         mu_bs=mu_bs,

@@ -46,10 +46,11 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
     """Powell over C (W = B C); returns the best accepted iterate and the evaluation count.
 
     The evaluation count is Powell's objective calls. Each point is scored by `BeamObjective` (the
-    same numbers as `Evaluator.surrogates`, to the last bit) when it applies, else by
-    `Evaluator.surrogates`; a point Powell asks for again (every line search starts with its
-    origin) is not recomputed - the same x gives the same value and the accept rule does not take
-    it twice. The best point's full surrogates are computed once, at the end.
+    same numbers as `Evaluator.surrogates`, to the last bit) when it applies, or with
+    ``optimizer.beam.evaluation: compiled`` by its compiled twin (`optim.beam_kernel`: the same to
+    rounding), else by `Evaluator.surrogates`; a point Powell asks for again (every line search
+    starts with its origin) is not recomputed - the same x gives the same value and the accept
+    rule does not take it twice. The best point's full surrogates are computed once, at the end.
     """
     config = ev.config
     sc = config.scenario
@@ -58,19 +59,30 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
     c0 = basis.conj().T @ state.w
     x0 = np.concatenate([c0.real.ravel(), c0.imag.ravel()])
     score = stage_scorer(spec, config)
-    if BeamObjective.applies(ev, state.pc):
-        # a BeamPoint has every field score reads
-        scored = BeamObjective(ev, state.pc).scorer(lambda point: score(cast(Surrogates, point)))
+    if BeamObjective.applies(ev, state.pc) and config.optimizer.beam_evaluation == 'compiled':
+        from maisac_ros.optim.beam_kernel import CompiledBeamObjective  # numba: imported only when asked for
+
+        compiled = CompiledBeamObjective(BeamObjective(ev, state.pc))
+
+        def scored(x: np.ndarray) -> tuple[np.ndarray, tuple]:
+            w, point = compiled.beam_point(x, basis, sc.beam_budget)
+            return w, score(cast(Surrogates, point))  # a CompiledPoint has every field score reads
+
     else:
-        scored = lambda w: score(ev.surrogates(state.pc, w))  # noqa: E731
+        if BeamObjective.applies(ev, state.pc):
+            # a BeamPoint has every field score reads
+            by_w = BeamObjective(ev, state.pc).scorer(lambda point: score(cast(Surrogates, point)))
+        else:
+            by_w = lambda w: score(ev.surrogates(state.pc, w))  # noqa: E731
+
+        def scored(x: np.ndarray) -> tuple[np.ndarray, tuple]:
+            half = x.size // 2
+            w = _power_limit(basis @ (x[:half] + 1j * x[half:]).reshape(basis.shape[1], k), config)
+            return w, by_w(w)
+
     best_w, best_phi, best_search, best_viol = None, state.phi, state.search, state.violation
     seen: dict[bytes, float] = {}
     n_eval = 0
-
-    def to_w(x: np.ndarray) -> np.ndarray:
-        half = x.size // 2
-        c = (x[:half] + 1j * x[half:]).reshape(basis.shape[1], k)
-        return _power_limit(basis @ c, config)
 
     def f(x: np.ndarray) -> float:
         nonlocal best_w, best_phi, best_search, best_viol, n_eval
@@ -78,8 +90,7 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
         key = x.tobytes()
         if key in seen:
             return seen[key]
-        w = to_w(x)
-        phi, search, viol = scored(w)
+        w, (phi, search, viol) = scored(x)
         if better(search, viol, best_search, best_viol):
             best_w, best_phi, best_search, best_viol = w, float(phi), float(search), float(viol)
         seen[key] = -float(search)

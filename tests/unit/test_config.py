@@ -101,6 +101,7 @@ BAD_FIELDS = [
     ({'sensing.omega': -0.1}, 'sensing.omega'),
     ({'optimizer.beam.n_b': 3}, 'optimizer.beam.n_b'),  # < K_dl + 2
     ({'optimizer.beam.n_b': 7}, 'optimizer.beam.n_b'),  # > N_tx
+    ({'optimizer.beam.evaluation': 'fast'}, 'optimizer.beam.evaluation'),  # numpy | compiled
 ]
 
 
