@@ -35,7 +35,10 @@ warm_gradient_iterations of --budgets (default 1 2 3), the moving scene's chain 
 from each seed's design, Psi_E of the design in force after the last CPI and its mean over the
 CPIs, and the CPIs whose replan fell back (the previous design kept: infeasible in the new scene);
 with --before, under that checkout's code too (a subprocess).
+With --paper-evaluations numpy compiled: the paper method's rows once with each beam-block evaluation
+(``optimizer.beam.evaluation``; the compiled one finds other designs of the method).
 Run: .venv/bin/python benchmarks/bench_replan.py [--cpis 60] [--paper-cpis 15] [--also-iterations 1 2]
+     [--paper-evaluations numpy compiled]
      .venv/bin/python benchmarks/bench_replan.py --before /tmp/replan_old [--rounds 3] [--repeats 3] [--trials 200]
      .venv/bin/python benchmarks/bench_replan.py --where
      .venv/bin/python benchmarks/bench_replan.py --quality [--before /tmp/replan_old] [--seeds ...] [--budgets ...]
@@ -362,6 +365,13 @@ def main() -> None:
     parser.add_argument('--seeds', type=int, nargs='+', default=[42, 1, 2, 3, 4], help='--quality: design seeds')
     parser.add_argument('--budgets', type=int, nargs='+', default=[1, 2, 3], help='--quality: iterations')
     parser.add_argument('--where', action='store_true', help="where a moving-scene replan's time goes (cProfile)")
+    parser.add_argument(
+        '--paper-evaluations',
+        nargs='+',
+        choices=('numpy', 'compiled'),
+        default=['numpy'],
+        help="the paper method's rows with each of these optimizer.beam.evaluation (its beam block's points)",
+    )
     args = parser.parse_args()
     if args.where:
         where(args.cpis)
@@ -373,17 +383,19 @@ def main() -> None:
         compare(args.before, args.rounds, args.repeats, args.cpis, args.trials, args.iterations)
         return
     results = {}
-    for method, n in (('paper', args.paper_cpis), ('gradient', args.cpis)):
-        config = load_config(overrides={'optimizer.method': method})
+    runs = [('paper', evaluation, args.paper_cpis) for evaluation in args.paper_evaluations]
+    for method, evaluation, n in [*runs, ('gradient', 'numpy', args.cpis)]:
+        config = load_config(overrides={'optimizer.method': method, 'optimizer.beam.evaluation': evaluation})
         design = optimize(config, 'proposed', 0.5, 42)
+        label = method if method == 'gradient' or evaluation == 'numpy' else f'{method} ({evaluation} beam points)'
         print(
-            f'{method}: full design Psi_E {design.metrics["psi_eve"]:.3f}, SINR_BS '
+            f'{label}: full design Psi_E {design.metrics["psi_eve"]:.3f}, SINR_BS '
             f'{design.metrics["sinr_bs_true"]:.3f}; {n} warm replans per scenario',
             flush=True,
         )
         for kind in ('static', 'moving', 'eve_grid'):
             r = run(config, design, kind, n)
-            results[method, kind] = r
+            results.setdefault((method, kind), r)  # the paper method's first evaluation in the ratios below
             ms = r['ms']
             print(
                 f'  {kind:<9} median {np.median(ms):8.2f} ms  p10 {np.percentile(ms, 10):8.2f}  p90 '
