@@ -1,5 +1,6 @@
 """Designs the model tests are built on: a random W on a random walk of small per-pulse moves, a
-translation along the target direction, and a stressed scenario."""
+translation along the target direction, a stressed scenario, three DL users, and beamformers
+around a design's (the beam block's objective tests)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,22 @@ from maisac_ros.model.design import matched_beamformer
 from maisac_ros.model.geometry import check_constraints, random_static_layout, regions_for
 
 STRESSED = {'scenario.rho_si': 0.2, 'scenario.ul_power': [2e-3, 1e-3], 'scenario.noise_power': 1e-2}
+#: Three DL users: sums over K_dl of three terms, where the order of the additions shows
+THREE_DL_USERS = {
+    'scenario.dl_users_m': [[4.0, 7.0, 0.0], [5.0, -7.0, 0.0], [6.0, 2.0, 0.0]],
+    'scenario.alpha_dl': [0.18, 0.16, 0.17],
+    'sensing.sinr_dl_min': [0.1, 0.1, 0.1],
+}
+
+
+def beams_around(w, rng, n: int) -> list[np.ndarray]:
+    """n beamformers around w (N_tx, K_dl): scaled by 0.5 ... 1.5, small and large perturbations,
+    some above the power budget."""
+    beams = []
+    for i in range(n):
+        noise = rng.standard_normal(w.shape) + 1j * rng.standard_normal(w.shape)
+        beams.append(w * (0.5 + i / n) + (0.02 if i % 2 else 0.3) * noise)
+    return beams
 
 
 def random_dynamic_design(cfg, seed, rho=0.5, step_m=2e-3):

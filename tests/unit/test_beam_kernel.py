@@ -18,13 +18,9 @@ from maisac_ros.optim.beam_kernel import _EVE_ROWS, _SCALARS, CompiledBeamObject
 from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
 from maisac_ros.optim.stages import State, better, make_state, preserve_floors, score, stage_spec
+from tests.helpers.designs import THREE_DL_USERS, beams_around
 
 FIELDS = [f.name for f in fields(Surrogates)]
-THREE_DL_USERS = {
-    'scenario.dl_users_m': [[4.0, 7.0, 0.0], [5.0, -7.0, 0.0], [6.0, 2.0, 0.0]],
-    'scenario.alpha_dl': [0.18, 0.16, 0.17],
-    'sensing.sinr_dl_min': [0.1, 0.1, 0.1],
-}
 
 
 def _setup(receiver: str = 'matched', **overrides):
@@ -34,15 +30,6 @@ def _setup(receiver: str = 'matched', **overrides):
     ev = Evaluator(config, design.code, 0.5)
     pc = ev.channels(design.p_tx, design.p_rx)
     return config, design, ev, pc, CompiledBeamObjective(BeamObjective(ev, pc))
-
-
-def _random_beams(design, rng, n: int) -> list[np.ndarray]:
-    """Beamformers around the design's: small and large perturbations, some above the power budget."""
-    beams = []
-    for i in range(n):
-        noise = rng.standard_normal(design.w.shape) + 1j * rng.standard_normal(design.w.shape)
-        beams.append(design.w * (0.5 + i / n) + (0.02 if i % 2 else 0.3) * noise)
-    return beams
 
 
 def _assert_close(got, want, name: str) -> None:
@@ -58,7 +45,7 @@ def _assert_close(got, want, name: str) -> None:
 @pytest.mark.parametrize('receiver', ['matched', 'aware'])
 def test_every_surrogate_equals_the_evaluators_to_rounding(receiver, overrides):
     _, design, ev, pc, objective = _setup(receiver, **overrides)
-    for w in _random_beams(design, np.random.default_rng(5), 12):
+    for w in beams_around(design.w, np.random.default_rng(5), 12):
         want, got = ev.surrogates(pc, w), objective.point(w)
         for name in FIELDS:
             _assert_close(getattr(got, name), getattr(want, name), name)
@@ -80,7 +67,7 @@ def test_every_stages_score_equals_the_evaluators_to_rounding():
     floors = preserve_floors(ev.surrogates(pc, design.w), config)
     specs = [stage_spec(name) for name in ('mws', 'hc', 'edd', 'b2_mws', 'b2', 'b3')]
     specs.append(stage_spec('bcp', preserve_floor=floors))
-    for w in _random_beams(design, np.random.default_rng(6), 8):
+    for w in beams_around(design.w, np.random.default_rng(6), 8):
         want = ev.surrogates(pc, w)
         for spec in specs:
             got = score(spec, objective.point(w), config)  # type: ignore[arg-type]  # a CompiledPoint has every field

@@ -17,6 +17,7 @@ from maisac_ros.optim.beam import _power_limit, beam_update, beamspace
 from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
 from maisac_ros.optim.stages import State, better, make_state, preserve_floors, score, stage_spec
+from tests.helpers.designs import THREE_DL_USERS, beams_around
 
 LAZY = [f.name for f in fields(Surrogates)]
 
@@ -28,31 +29,15 @@ def _setup(receiver: str = 'matched', **overrides):
     return config, design, ev, ev.channels(design.p_tx, design.p_rx)
 
 
-def _random_beams(design, rng, n: int) -> list[np.ndarray]:
-    """Beamformers around the design's: small and large perturbations, some above the power budget."""
-    beams = []
-    for i in range(n):
-        noise = rng.standard_normal(design.w.shape) + 1j * rng.standard_normal(design.w.shape)
-        beams.append(design.w * (0.5 + i / n) + (0.02 if i % 2 else 0.3) * noise)
-    return beams
-
-
 @pytest.mark.parametrize('receiver', ['matched', 'aware'])
 def test_every_surrogate_equals_the_evaluators_to_the_last_bit(receiver):
     _, design, ev, pc = _setup(receiver)
     objective = BeamObjective(ev, pc)
-    for w in _random_beams(design, np.random.default_rng(5), 12):
+    for w in beams_around(design.w, np.random.default_rng(5), 12):
         want = ev.surrogates(pc, w)
         got = objective.point(w)
         for name in LAZY:
             np.testing.assert_array_equal(np.asarray(getattr(got, name)), np.asarray(getattr(want, name)), err_msg=name)
-
-
-THREE_DL_USERS = {
-    'scenario.dl_users_m': [[4.0, 7.0, 0.0], [5.0, -7.0, 0.0], [6.0, 2.0, 0.0]],
-    'scenario.alpha_dl': [0.18, 0.16, 0.17],
-    'sensing.sinr_dl_min': [0.1, 0.1, 0.1],
-}
 
 
 @pytest.mark.parametrize('receiver', ['matched', 'aware'])
@@ -61,7 +46,7 @@ def test_every_surrogate_equals_the_evaluators_with_three_dl_users(receiver):
     _, design, ev, pc = _setup(receiver, **THREE_DL_USERS)
     assert design.w.shape[-1] == 3
     objective = BeamObjective(ev, pc)
-    for w in _random_beams(design, np.random.default_rng(7), 12):
+    for w in beams_around(design.w, np.random.default_rng(7), 12):
         want = ev.surrogates(pc, w)
         got = objective.point(w)
         for name in LAZY:
@@ -74,7 +59,7 @@ def test_every_stages_score_equals_the_evaluators_in_any_order_of_reading():
     floors = preserve_floors(ev.surrogates(pc, design.w), config)
     specs = [stage_spec(name) for name in ('mws', 'hc', 'edd', 'b2_mws', 'b2', 'b3')]
     specs.append(stage_spec('bcp', preserve_floor=floors))
-    for w in _random_beams(design, np.random.default_rng(6), 8):
+    for w in beams_around(design.w, np.random.default_rng(6), 8):
         want = ev.surrogates(pc, w)
         for spec in specs:
             got = score(spec, objective.point(w), config)  # type: ignore[arg-type]  # a BeamPoint has every field score reads
