@@ -11,12 +11,13 @@ import pytest
 from scipy.optimize import minimize
 
 from maisac_ros.config import load_config
-from maisac_ros.model.design import initial_design
+from maisac_ros.model.design import design_report, initial_design
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.beam import _power_limit, beam_update, beamspace
 from maisac_ros.optim.beam_kernel import _EVE_ROWS, _SCALARS, CompiledBeamObjective, CompiledPoint
 from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
+from maisac_ros.optim.optimizer import optimize
 from maisac_ros.optim.stages import State, better, make_state, preserve_floors, score, stage_spec
 from tests.helpers.designs import THREE_DL_USERS, beams_around
 
@@ -138,3 +139,23 @@ def test_the_compiled_evaluation_is_hashed_only_when_chosen():
     compiled = load_config(overrides={'optimizer.beam.evaluation': 'compiled'})
     assert compiled.sha256 != default.sha256
     assert compiled.problem_sha256 == default.problem_sha256
+
+
+def test_a_compiled_design_carries_its_config_and_its_own_metrics():
+    """`optimize` end to end with the compiled beam points (short budgets): the design names the
+    compiled config, its metrics are `design_report`'s of its W and trajectories, and the beam
+    block improved on the initialisation's stage objective."""
+    short = {
+        'optimizer.beam.evaluation': 'compiled',
+        'optimizer.stage_iterations': {'mws': 1, 'hc': 1, 'edd': 0, 'bcp': 0},
+        'optimizer.beam.powell_maxiter': 4,
+        'optimizer.random_starts': 1,
+    }
+    config = load_config(overrides=short)
+    design = optimize(config, 'proposed', 0.5, 42)
+    assert design.config_sha256 == config.sha256 != load_config().sha256
+    report = design_report(design, config)
+    for key in ('psi_eve', 'sinr_bs_true', 'feasible', 'delta_dom'):
+        assert design.metrics[key] == report[key], key
+    init = initial_design(config, 0.5, 42)
+    assert design.metrics['psi_eve'] > design_report(init, config)['psi_eve']
