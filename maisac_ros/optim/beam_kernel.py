@@ -2,12 +2,12 @@
 surrogates to rounding, in one call of a numba function.
 
 `optim.beam_objective.BeamObjective` gives `Evaluator.surrogates`'s numbers to the last bit, at
-~150 numpy calls a point on arrays of at most a few hundred numbers (L = 16, N = 6, 49 cells):
+~50 numpy calls a point on arrays of at most a few hundred numbers (L = 16, N = 6, 49 cells):
 their fixed cost, not the arithmetic, is what a paper-method design spends (~70 % of it in the
 beam block's ~40k Powell points). `CompiledBeamObjective` takes that objective's W-independent
 parts as they are and evaluates a point's maps (``ddmap.expected_map[_parts]`` of
 `signals.bs_model` / `signals.eve_model`) and surrogates (`surrogates.surrogates`) as loops over
-those numbers, the point's W from Powell's x included: ~8 us a point against ~130 us.
+those numbers, the point's W from Powell's x included: ~8 us a point against ~70-130 us.
 
 Its sums run in another order than numpy's (BLAS products, pairwise reductions), so its numbers
 are the evaluator's to ~1e-13 relative, not to the last bit (`tests/unit/test_beam_kernel.py`),
