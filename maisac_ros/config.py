@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import importlib.util
 import json
 import math
 import sys
@@ -662,6 +663,11 @@ def _optimizer(s: _Section) -> OptimizerConfig:
     n_b = beam.integer('n_b', 1, 64)
     powell = beam.integer('powell_maxiter', 1, 100000)
     beam_evaluation = beam.choice('evaluation', BEAM_EVALUATIONS)
+    if beam_evaluation == 'compiled' and importlib.util.find_spec('numba') is None:
+        # numba is pinned in requirements.lock, but optional on a ROS install: said here, not mid-design
+        raise MaisacInputError(
+            beam.key('evaluation'), 'numpy, or compiled with numba installed (pip install numba)', 'compiled'
+        )
     beam.finish()
     pos = s.section('position')
     step = pos.number('step_m', 0, 1, lo_open=True)

@@ -11,6 +11,7 @@ import pytest
 from scipy.optimize import minimize
 
 from maisac_ros.config import load_config
+from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import design_report, initial_design
 from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.beam import _power_limit, beam_update, beamspace
@@ -159,3 +160,16 @@ def test_a_compiled_design_carries_its_config_and_its_own_metrics():
         assert design.metrics[key] == report[key], key
     init = initial_design(config, 0.5, 42)
     assert design.metrics['psi_eve'] > design_report(init, config)['psi_eve']
+
+
+def test_compiled_without_numba_is_refused_by_the_config(monkeypatch):
+    """A ROS install without numba hears it when the config is read, in one line, not mid-design."""
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, 'find_spec', lambda name, *a: None if name == 'numba' else find_spec(name, *a))
+    with pytest.raises(MaisacInputError) as info:
+        load_config(overrides={'optimizer.beam.evaluation': 'compiled'})
+    assert info.value.field == 'optimizer.beam.evaluation'
+    assert 'numba' in str(info.value) and '\n' not in str(info.value)
+    assert load_config().optimizer.beam_evaluation == 'numpy'  # the default needs no numba
