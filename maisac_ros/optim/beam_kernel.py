@@ -15,7 +15,9 @@ and that is enough to move Powell's path: the paper method's beam block is sensi
 bit (a first point 6e-16 apart after six evaluations, another local optimum after a few hundred;
 a BLAS of another CPU does the same), so a compiled design is another design of the same method,
 not the numpy one's (README, "The paper's method compiled": their quality over rho and seeds).
-Hence an option, not the default: the default keeps every stored number.
+Hence an option, not the default: the default keeps every stored number. Where `BeamObjective`
+does not apply (a robust design's sampled worlds, the 'zero' signals before the CPI) the beam
+block scores by `Evaluator.surrogates` under either option.
 
 The functions are cached on disk (numba's ``cache=True``, beside this file's bytecode, else in the
 user's cache folder): the first process on a machine compiles them (~5 s), later ones load them.
