@@ -1,6 +1,6 @@
 """Designs the model tests are built on: a random W on a random walk of small per-pulse moves, a
 translation along the target direction, a stressed scenario, three DL users, and beamformers
-around a design's (the beam block's objective tests)."""
+around a design's and the stages that score them (the beam block's objective tests)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,7 @@ import numpy as np
 from maisac_ros.model import channels as ch
 from maisac_ros.model.design import matched_beamformer
 from maisac_ros.model.geometry import check_constraints, random_static_layout, regions_for
+from maisac_ros.optim.stages import preserve_floors, stage_spec
 
 STRESSED = {'scenario.rho_si': 0.2, 'scenario.ul_power': [2e-3, 1e-3], 'scenario.noise_power': 1e-2}
 #: Three DL users: sums over K_dl of three terms, where the order of the additions shows
@@ -17,6 +18,13 @@ THREE_DL_USERS = {
     'scenario.alpha_dl': [0.18, 0.16, 0.17],
     'sensing.sinr_dl_min': [0.1, 0.1, 0.1],
 }
+
+
+def every_stage_spec(surrogates, config) -> list:
+    """The StageSpec of every stage a beam block scores: the AO's, the benchmarks' and the BCP's
+    with its preserve floors from ``surrogates`` (the design the block starts from)."""
+    specs = [stage_spec(name) for name in ('mws', 'hc', 'edd', 'b2_mws', 'b2', 'b3')]
+    return specs + [stage_spec('bcp', preserve_floor=preserve_floors(surrogates, config))]
 
 
 def beams_around(w, rng, n: int) -> list[np.ndarray]:

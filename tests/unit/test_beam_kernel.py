@@ -19,8 +19,8 @@ from maisac_ros.optim.beam_kernel import _EVE_ROWS, _SCALARS, CompiledBeamObject
 from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
 from maisac_ros.optim.optimizer import optimize
-from maisac_ros.optim.stages import State, better, make_state, preserve_floors, score, stage_spec
-from tests.helpers.designs import THREE_DL_USERS, beams_around
+from maisac_ros.optim.stages import State, better, make_state, score, stage_spec
+from tests.helpers.designs import THREE_DL_USERS, beams_around, every_stage_spec
 
 FIELDS = [f.name for f in fields(Surrogates)]
 
@@ -66,9 +66,7 @@ def test_a_point_carries_every_surrogate_in_its_layout():
 
 def test_every_stages_score_equals_the_evaluators_to_rounding():
     config, design, ev, pc, objective = _setup()
-    floors = preserve_floors(ev.surrogates(pc, design.w), config)
-    specs = [stage_spec(name) for name in ('mws', 'hc', 'edd', 'b2_mws', 'b2', 'b3')]
-    specs.append(stage_spec('bcp', preserve_floor=floors))
+    specs = every_stage_spec(ev.surrogates(pc, design.w), config)
     for w in beams_around(design.w, np.random.default_rng(6), 8):
         want = ev.surrogates(pc, w)
         for spec in specs:

@@ -16,8 +16,8 @@ from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.beam import _power_limit, beam_update, beamspace
 from maisac_ros.optim.beam_objective import BeamObjective
 from maisac_ros.optim.evaluator import Evaluator
-from maisac_ros.optim.stages import State, better, make_state, preserve_floors, score, stage_spec
-from tests.helpers.designs import THREE_DL_USERS, beams_around
+from maisac_ros.optim.stages import State, better, make_state, score, stage_spec
+from tests.helpers.designs import THREE_DL_USERS, beams_around, every_stage_spec
 
 LAZY = [f.name for f in fields(Surrogates)]
 
@@ -56,9 +56,7 @@ def test_every_surrogate_equals_the_evaluators_with_three_dl_users(receiver):
 def test_every_stages_score_equals_the_evaluators_in_any_order_of_reading():
     config, design, ev, pc = _setup()
     objective = BeamObjective(ev, pc)
-    floors = preserve_floors(ev.surrogates(pc, design.w), config)
-    specs = [stage_spec(name) for name in ('mws', 'hc', 'edd', 'b2_mws', 'b2', 'b3')]
-    specs.append(stage_spec('bcp', preserve_floor=floors))
+    specs = every_stage_spec(ev.surrogates(pc, design.w), config)
     for w in beams_around(design.w, np.random.default_rng(6), 8):
         want = ev.surrogates(pc, w)
         for spec in specs:
