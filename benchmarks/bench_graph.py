@@ -382,7 +382,8 @@ def transport_part(
 ) -> dict:
     """5. (issue 21 §1): both transports at full speed, interleaved; then each paced at real time,
     with each node's CPU per CPI and, given rclpy's cost per message on this host (``costs_us``,
-    the raw runs of part 1), how much of it the node's messages alone take."""
+    the raw runs of part 1), how much of it the node's messages alone take. ``cpu_plan``: per
+    transport, {node: CPUs} as ``cpu_affinity: auto`` pins them."""
     print(f'\n5. the transports (pulse: a message per pulse per topic; cpi: one per CPI), full speed, {repeats} rounds')
     runs: dict[str, list[dict]] = {'pulse': [], 'cpi': []}
     for i in range(repeats):
@@ -419,8 +420,9 @@ def transport_part(
         messaging = {n: messaging_ms(c, costs_us) / n_done for n, c in counts.items()} if costs_us else {}
         budget_ms = L * pri_s * 1e3  # one CPI of real time
 
-        def cpus_of(node: str) -> str:
-            return f'CPU {",".join(map(str, cpu_plan[node]))}' if cpu_plan.get(node) else 'unpinned'
+        def cpus_of(node: str, transport: str = transport) -> str:
+            cpus = cpu_plan[transport].get(node)
+            return f'CPU {",".join(map(str, cpus))}' if cpus else 'unpinned'
 
         groups: dict[str, list[str]] = {}
         for node in per_cpi:
@@ -629,8 +631,10 @@ def main() -> int:
         if 'transport' in args.parts:
             from maisac_ros.graph.build import GraphOptions, build_graph
 
-            specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper']))  # cpu_affinity: auto
-            plan = {s.name: list(s.cpus) for s in specs if s.cpus}
+            plan = {}  # per transport, the layout cpu_affinity: auto gives it
+            for transport in ('pulse', 'cpi'):
+                specs, _ = build_graph(GraphOptions(timing='free', detectors=['paper'], transport=transport))
+                plan[transport] = {s.name: list(s.cpus) for s in specs if s.cpus}
             sc = config.scenario
             costs = (
                 {op: {kind: raw[kind][f'{op}_cpu_us'] for kind in ('typed', 'bytes')} for op in ('publish', 'take')}

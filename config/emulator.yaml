@@ -102,7 +102,8 @@ maisac_launch:
     monitor: true                 # start the monitor (summary of the run)
     viz: true                     # start the viz node (standard topics; --no-viz)
     cpu_affinity: auto            # auto: in free timing, channel + ue_rx on the first half of the CPUs,
-                                  # the other nodes on the second (tuned on 2 cores); lockstep: none;
+                                  # the other nodes on the second (tuned on 2 cores; transport cpi:
+                                  # the monitor on the first too); lockstep: none;
                                   # none; or {node: [cpu, ...]}
     stall_timeout_s: 5.0          # stop the run, naming the node, when a node is stopped (SIGSTOP) or
                                   # nothing progresses this long; 0 = never (--stall-timeout)

@@ -167,13 +167,18 @@ class GraphOptions:
 
 
 def plan_cpu_affinity(
-    specs: Sequence[ProcessSpec], setting: Any, timing: str = 'free', available: Sequence[int] | None = None
+    specs: Sequence[ProcessSpec],
+    setting: Any,
+    timing: str = 'free',
+    available: Sequence[int] | None = None,
+    transport: str = 'pulse',
 ) -> dict[str, tuple[int, ...]]:
     """{node name: CPUs} for ``maisac_launch.cpu_affinity``.
 
     ``setting``: ``'auto'`` (pins in ``timing == 'free'`` only: each emulator node on the half of
     the CPUs its `NodeSpec.cpu_half` names - the channel and ue_rx exchange the most messages and
-    share the first half, the others the second; extra processes such as the recorder are not
+    share the first half, the others the second; with ``transport`` ``cpi`` its ``cpu_half_cpi``
+    where it has one - the monitor joins them, for the halves' work; extra processes such as the recorder are not
     pinned; in lockstep one node at a time is busy and runs best on whichever core is idle, so
     nothing is pinned there; the measurements behind the split: docs/ros.md, Performance),
     ``'none'`` (no pinning) or a mapping node name -> list of CPU ids (nodes not listed are not
@@ -186,7 +191,11 @@ def plan_cpu_affinity(
         if len(cpus) < 2 or timing != 'free':
             return {}
         halves = (tuple(cpus[: len(cpus) // 2]), tuple(cpus[len(cpus) // 2 :]))
-        return {s.name: halves[node.cpu_half] for s in specs if (node := s.emulator) is not None}
+
+        def half(node: NodeSpec) -> int:
+            return node.cpu_half if transport != 'cpi' or node.cpu_half_cpi is None else node.cpu_half_cpi
+
+        return {s.name: halves[half(node)] for s in specs if (node := s.emulator) is not None}
     if setting == 'none':
         return {}
     if not isinstance(setting, dict):
@@ -410,7 +419,9 @@ def build_graph(options: GraphOptions, extra: Sequence[ProcessSpec] = ()) -> tup
     if len(set(names)) != len(names):
         raise MaisacInputError('graph', 'distinct node names', names)
     affinity = options.cpu_affinity if options.cpu_affinity is not None else launch.get('cpu_affinity', 'auto')
-    plan = plan_cpu_affinity(specs, affinity, common.get('timing', 'lockstep'))
+    plan = plan_cpu_affinity(
+        specs, affinity, common.get('timing', 'lockstep'), transport=common.get('transport', 'pulse')
+    )
     for s in specs:
         if s.cpus is None and s.name in plan:
             s.cpus = plan[s.name]

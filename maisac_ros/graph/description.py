@@ -211,6 +211,8 @@ class NodeSpec:
         ``summary_file``, ``progress_file``; `maisac_ros.graph.build.build_graph`)
     cpu_half : ``cpu_affinity: auto`` in free timing runs it on the first (0) or the second (1)
         half of the CPUs (`maisac_ros.graph.build.plan_cpu_affinity`)
+    cpu_half_cpi : the same with ``transport: cpi``, where it differs (None = ``cpu_half``): a
+        CPI's few messages weigh less than each node's own work, so the halves balance that
     """
 
     name: str
@@ -234,6 +236,7 @@ class NodeSpec:
     finalises: bool = False
     wired: tuple[str, ...] = ()
     cpu_half: int = 1
+    cpu_half_cpi: int | None = None
 
     @property
     def module(self) -> str:
@@ -320,6 +323,7 @@ GRAPH_NODES: tuple[NodeSpec, ...] = (
         optional=True,
         reports=True,
         wired=('detectors', 'consumers', 'n_cpis', 'summary_file', 'progress_file'),
+        cpu_half_cpi=0,  # beside the channel and ue_rx (docs/ros.md, Performance: the CPI transport)
     ),
     NodeSpec(
         'viz',

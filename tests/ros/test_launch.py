@@ -250,6 +250,21 @@ def test_cpu_affinity_plan():
     plan = plan_cpu_affinity(specs, 'auto', 'free', available=[0, 1, 2, 3])
     assert plan == {'optimizer': (2, 3), 'bs_tx': (2, 3), 'channel': (0, 1), 'eve_paper': (2, 3), 'ue_rx': (0, 1)}
     assert plan_cpu_affinity(specs, 'auto', 'lockstep', available=[0, 1, 2, 3]) == {}  # one busy node at a time
+    # the CPI transport: the monitor joins the channel and ue_rx (the halves' work balanced), the rest stays
+    with_monitor = [*specs, ProcessSpec('monitor', 'monitor')]
+    assert plan_cpu_affinity(with_monitor, 'auto', 'free', available=[0, 1])['monitor'] == (1,)
+    assert plan_cpu_affinity(with_monitor, 'auto', 'free', available=[0, 1], transport='cpi') == {
+        'optimizer': (1,),
+        'bs_tx': (1,),
+        'channel': (0,),
+        'eve_paper': (1,),
+        'ue_rx': (0,),
+        'monitor': (0,),
+    }
+    if len(os.sched_getaffinity(0)) >= 2:  # build_graph plans with the graph's transport
+        for transport, beside_channel in (('pulse', False), ('cpi', True)):
+            graph = {s.name: s for s in build_graph(GraphOptions(timing='free', transport=transport))[0]}
+            assert (graph['monitor'].cpus == graph['channel'].cpus) is beside_channel, transport
     assert plan_cpu_affinity(specs, 'auto', 'free', available=[5]) == {}  # one CPU: nothing to split
     assert plan_cpu_affinity(specs, 'none', available=[0, 1]) == {}
     assert plan_cpu_affinity(specs, {'channel': [1], 'recorder': [0, 0]}, available=[0, 1]) == {
