@@ -20,6 +20,7 @@ class _OpenCpi:
     out_of_order: int = 0
     last_index: dict[str, int] = field(default_factory=dict)
     touched: float = field(default_factory=time.monotonic)
+    batches: dict[str, Any] = field(default_factory=dict)  # part -> its L values as one object (`add_cpi`)
 
 
 @dataclass(frozen=True)
@@ -33,6 +34,9 @@ class ClosedCpi:
     malformed: int
     out_of_order: int
     design_held: bool = False  # the CPI went out with the design in force (its replan missed the deadline)
+    #: part -> the object its L slots came from in one step (`CpiAssembler.add_cpi`'s ``batch``:
+    #: e.g. the CPI's arrays, so a consumer need not stack them again); absent if they came otherwise
+    batches: dict[str, Any] = field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
@@ -98,7 +102,7 @@ class CpiAssembler:
         self._pending_malformed = self._pending_late = 0
         held = oc.cpi in self.held
         self.held.discard(oc.cpi)
-        return ClosedCpi(oc.cpi, oc.parts, self.n_pulses, received, malformed, late, held)
+        return ClosedCpi(oc.cpi, oc.parts, self.n_pulses, received, malformed, late, held, oc.batches)
 
     def _open_through(self, cpi: int) -> _OpenCpi | None:
         if cpi in self.closed or (cpi < self.next_new and cpi not in self.open):
@@ -147,16 +151,20 @@ class CpiAssembler:
             self._moved_on(out)
         return out
 
-    def add_cpi(self, cpi: int, part: str, values: Sequence[Any]) -> list[ClosedCpi]:
+    def add_cpi(self, cpi: int, part: str, values: Sequence[Any], batch: Any = None) -> list[ClosedCpi]:
         """Store one part of a CPI's L pulses at once (``values[l]`` is pulse l's: a CPI batch, or
         a reference that carries the CPI's L symbols): the same as L `add` calls in pulse order,
-        the usual case (none of them in yet) in one step."""
+        the usual case (none of them in yet) in one step. ``batch``: the object the L values are
+        of (a decoded batch's arrays), kept in the closed CPI's ``batches[part]`` when every
+        slot of the part holds its value (not when a slot was filled before: a duplicate)."""
         out = self.add(cpi, 0, part, values[0])  # opens CPIs, moves the stream on, or counts it late
         oc = self.open.get(cpi)
         if oc is None or any(slot is not None for slot in oc.parts[part][1:]):
             for pulse in range(1, len(values)):  # closed already, or duplicates: pulse by pulse
                 out += self.add(cpi, pulse, part, values[pulse])
             return out
+        if batch is not None and oc.parts[part][0] is values[0]:
+            oc.batches[part] = batch
         oc.parts[part][1:] = values[1:]
         oc.filled += len(values) - 1
         oc.last_index[part] = len(values) - 1

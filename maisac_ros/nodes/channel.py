@@ -38,7 +38,7 @@ from maisac_ros.model.design import Design
 from maisac_ros.model.scene import SceneMotion, eve_start
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.cpi import channel_cpi
-from maisac_ros.wire.cpi_batches import pulses_from_cpi_bytes
+from maisac_ros.wire.cpi_batches import pulse_batch_from_cpi_bytes
 from maisac_ros.wire.messages import (
     FRAME_ID,
     PULSE_CPI_TYPE,
@@ -47,6 +47,7 @@ from maisac_ros.wire.messages import (
     encode_ma_state_cpi,
     encode_ma_states,
     encode_observation_cpi,
+    encode_observation_cpis,
     encode_observations,
     peek_cpi,
     peek_reference,
@@ -115,14 +116,14 @@ class Channel(EmulatorNode):
     def on_pulse_cpi(self, buf: bytes) -> None:
         topic = topics.CPI_TOPICS[topics.PULSE]
         try:
-            pulses = pulses_from_cpi_bytes(buf, **self.sizes)
+            batch = pulse_batch_from_cpi_bytes(buf, **self.sizes)
         except MalformedMessage as err:
             if self.admit_bytes(buf, PULSE_CPI_TYPE, topic):
                 self.dropped('PulseCpi', err)
                 self._handle(self.assembler.malformed(peek_cpi(buf, PULSE_CPI_TYPE)))
             return
-        if self.admit(pulses[0].run_id, topic):
-            self._handle(self.assembler.add_cpi(pulses[0].cpi, 'pulse', pulses))
+        if self.admit(batch.run_id, topic):
+            self._handle(self.assembler.add_cpi(batch.cpi, 'pulse', batch.pulses(), batch=batch))
 
     def on_reference(self, buf: bytes) -> None:
         """bs_tx started a CPI: expect it (so one whose every pulse is lost is still reported)."""
@@ -146,9 +147,13 @@ class Channel(EmulatorNode):
         sc = self.config.scenario
         L = sc.n_pulses
         received = c.parts['pulse']
-        x = np.stack([p.x for p in received])
-        p_tx = np.stack([p.tx for p in received])
-        p_rx = np.stack([p.rx for p in received])
+        batch = c.batches.get('pulse')  # the CPI transport's PulseBatch: its arrays as they came
+        if batch is not None:
+            x, p_tx, p_rx = batch.x, batch.tx, batch.rx
+        else:
+            x = np.stack([p.x for p in received])
+            p_tx = np.stack([p.tx for p in received])
+            p_rx = np.stack([p.rx for p in received])
         design_id = received[0].design_id
         k = c.cpi
         config_k = self.motion.config_at(self.config, k)
@@ -227,10 +232,12 @@ class Channel(EmulatorNode):
             )
         )
         self.pub_bs.publish(encode_observation_cpi(k, 'bs', 0, self.origin, y_bs, y_comb, design_id, t0, run_id))
-        for u in range(sc.k_dl):
-            self.pub_ue.publish(
-                encode_observation_cpi(k, 'ue', u, ue_pos[u], y_ue[:, u : u + 1], y_ue[:, u], design_id, t0, run_id)
-            )
+        per_user = y_ue.T  # (K_dl, L): user u's L samples
+        users = encode_observation_cpis(
+            k, 'ue', range(sc.k_dl), ue_pos, per_user[:, :, None], per_user, design_id, t0, run_id
+        )
+        for data in users:
+            self.pub_ue.publish(data)
         if 'world_p_tx' in rx and self.pub_world_state.get_subscription_count():
             self.pub_world_state.publish(
                 encode_ma_state_cpi(k, design_id, rx['world_p_tx'], rx['world_p_rx'], t0, run_id)

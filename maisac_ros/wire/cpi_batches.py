@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 from types import SimpleNamespace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -40,10 +40,13 @@ __all__ = [
     'MA_STATE_CPI_TYPE',
     'OBSERVATION_CPI_TYPE',
     'PULSE_CPI_TYPE',
+    'PulseBatch',
     'ma_states_from_cpi',
     'observations_from_cpi',
     'observations_from_cpi_bytes',
     'per_pulse_messages',
+    'pulse_batch_from_cpi',
+    'pulse_batch_from_cpi_bytes',
     'pulses_from_cpi',
     'pulses_from_cpi_bytes',
 ]
@@ -61,10 +64,34 @@ def ma_states_from_cpi(
     return tx, rx
 
 
+class PulseBatch(NamedTuple):
+    """A checked PulseCpi's arrays, the pulse axis first; `pulses` gives its L `PulseData`."""
+
+    cpi: int
+    design_id: str
+    run_id: str
+    x: np.ndarray  # (L, N_tx) complex
+    dl_symbols: np.ndarray  # (L, K_dl) complex
+    ul_symbols: np.ndarray  # (L, K_ul) or (L, 0) complex
+    tx: np.ndarray  # (L, N_tx, 3) [m]
+    rx: np.ndarray  # (L, N_rx, 3) [m]
+
+    def pulses(self) -> list[PulseData]:
+        """The L `PulseData` (as `Codec.decode_pulse` gives for the CPI's L Pulses; rows of the arrays)."""
+        x, dl, ul, tx, rx = self.x, self.dl_symbols, self.ul_symbols, self.tx, self.rx
+        cpi, design_id, run_id = self.cpi, self.design_id, self.run_id
+        return [PulseData(cpi, l, design_id, x[l], dl[l], ul[l], tx[l], rx[l], run_id) for l in range(x.shape[0])]
+
+
 def pulses_from_cpi(msg: Any, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> list[PulseData]:
     """A PulseCpi -> the CPI's L `PulseData` (as `Codec.decode_pulse` gives for its L Pulses):
     ``x`` (L, N_tx), ``dl_symbols`` (L, K_dl), ``ul_symbols`` (L, K_ul) or (L, 0), the state of
     the same CPI, design and run."""
+    return pulse_batch_from_cpi(msg, n_pulses=n_pulses, n_tx=n_tx, n_rx=n_rx, k_dl=k_dl, k_ul=k_ul).pulses()
+
+
+def pulse_batch_from_cpi(msg: Any, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseBatch:
+    """`pulses_from_cpi`'s checks, its arrays as one `PulseBatch`."""
     check_pulses('PulseCpi', msg.n_pulses, n_pulses)
     L = n_pulses
     x = complex_from_msg(msg.x, (L, n_tx), 'PulseCpi.x')
@@ -75,8 +102,7 @@ def pulses_from_cpi(msg: Any, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int,
     if (int(state.cpi), state.run_id, state.design_id) != (int(msg.cpi), msg.run_id, msg.design_id):
         raise MalformedMessage('PulseCpi.state', "another CPI's, run's or design's antenna states")
     tx, rx = ma_states_from_cpi(state, n_pulses=L, n_tx=n_tx, n_rx=n_rx, what='PulseCpi.state')
-    cpi, design_id, run_id = int(msg.cpi), str(msg.design_id), str(msg.run_id)
-    return [PulseData(cpi, l, design_id, x[l], dl[l], ul[l], tx[l], rx[l], run_id) for l in range(L)]
+    return PulseBatch(int(msg.cpi), str(msg.design_id), str(msg.run_id), x, dl, ul, tx, rx)
 
 
 def _observation_arrays(
@@ -136,6 +162,11 @@ def _exact(buf: bytes, defs: MsgDefinitions, msg_type: str) -> SimpleNamespace:
 
 def pulses_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> list[PulseData]:
     """A PulseCpi's CDR bytes -> `pulses_from_cpi`'s L `PulseData` (the installed .msg files)."""
+    return pulse_batch_from_cpi_bytes(buf, n_pulses=n_pulses, n_tx=n_tx, n_rx=n_rx, k_dl=k_dl, k_ul=k_ul).pulses()
+
+
+def pulse_batch_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseBatch:
+    """A PulseCpi's CDR bytes -> its checked `PulseBatch` (what the channel takes)."""
     defs = installed.definitions
     fast = _pulse_cpi_reader(defs, n_pulses, n_tx, n_rx, k_dl, k_ul).unpack(buf)
     if fast is not None:
@@ -149,9 +180,9 @@ def pulses_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_
             ul = c.complex(t, 'ul_symbols').reshape(L, -1)
             tx = c.array(t, 'state.tx_positions_m').reshape(L, n_tx, 3)
             rx = c.array(t, 'state.rx_positions_m').reshape(L, n_rx, 3)
-            return [PulseData(cpi, l, design_id, x[l], dl[l], ul[l], tx[l], rx[l], run_id) for l in range(L)]
+            return PulseBatch(cpi, design_id, run_id, x, dl, ul, tx, rx)
     msg = _exact(buf, defs, PULSE_CPI_TYPE)
-    return pulses_from_cpi(msg, n_pulses=n_pulses, n_tx=n_tx, n_rx=n_rx, k_dl=k_dl, k_ul=k_ul)
+    return pulse_batch_from_cpi(msg, n_pulses=n_pulses, n_tx=n_tx, n_rx=n_rx, k_dl=k_dl, k_ul=k_ul)
 
 
 def observations_from_cpi_bytes(

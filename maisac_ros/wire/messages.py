@@ -84,6 +84,7 @@ __all__ = [
     'encode_message',
     'encode_observation',
     'encode_observation_cpi',
+    'encode_observation_cpis',
     'encode_observations',
     'encode_pulse_cpi',
     'encode_pulses',
@@ -412,9 +413,11 @@ def _ma_state_cpi_values(
 
 
 # ------------------------------------------------------------------------- decoded data
-@dataclass(frozen=True)
-class PulseData:
-    """A decoded, validated Pulse (``ul_symbols`` may be empty: bs_tx does not draw them)."""
+class PulseData(NamedTuple):
+    """A decoded, validated Pulse (``ul_symbols`` may be empty: bs_tx does not draw them).
+
+    A NamedTuple, like `ObservationScalar`: the CPI transport's reader makes L of them a CPI, and a
+    frozen dataclass's construction cost three times as much."""
 
     cpi: int
     pulse: int
@@ -783,24 +786,55 @@ class Codec:
     ) -> bytes:
         """ObservationCpi CDR bytes: one receiver's samples (L, N) and combined (L,) complex,
         Eve's direct-path reference (L,) or none (shape [0]), the observer at ``position_m`` (3,) [m]."""
+        return self.encode_observation_cpis(
+            cpi,
+            observer,
+            [observer_index],
+            np.asarray(position_m)[None],
+            samples[None],
+            np.asarray(combined)[None],
+            design_id,
+            t0_s,
+            run_id,
+            None if reference is None else np.ravel(reference)[None],
+        )[0]
+
+    def encode_observation_cpis(
+        self,
+        cpi: int,
+        observer: str,
+        observer_index: Sequence[int] | np.ndarray,
+        position_m: np.ndarray,
+        samples: np.ndarray,
+        combined: np.ndarray,
+        design_id: str,
+        t0_s: float,
+        run_id: str = '',
+        reference: np.ndarray | None = None,
+    ) -> list[bytes]:
+        """`encode_observation_cpi` of n receivers of one kind in one numpy pass (the DL users):
+        observer_index (n,), position_m (n, 3) [m], samples (n, L, N), combined (n, L) complex,
+        reference (n, L) or None -> n ObservationCpi CDR bytes."""
         fb, ob, db, rb = FRAME_ID.encode(), observer.encode(), design_id.encode(), run_id.encode()
-        L, n_samples = samples.shape
-        reference = np.zeros(0, complex) if reference is None else np.ravel(reference)
-        c = _observation_cpi_layout(self.definitions, len(fb), len(ob), len(db), len(rb), L, n_samples, reference.size)
+        n, L, n_samples = samples.shape
+        reference = np.zeros((n, 0), complex) if reference is None else np.reshape(reference, (n, -1))
+        c = _observation_cpi_layout(
+            self.definitions, len(fb), len(ob), len(db), len(rb), L, n_samples, reference.shape[1]
+        )
         values = {
             **_run_values('', rb),
             **_stamp_values('', sim_stamps(np.array([t0_s]))),
             'header.frame_id': fb,
             'cpi': cpi,
             'observer': ob,
-            'observer_index': observer_index,
-            'observer_position_m': np.asarray(position_m, np.float64),
-            **_complex_values('samples', _one_message(samples)),
-            **_complex_values('combined', _one_message(combined)),
+            'observer_index': np.asarray(observer_index),
+            'observer_position_m': np.asarray(position_m, np.float64).reshape(n, 3),
+            **_complex_values('samples', np.reshape(samples, (n, -1))),
+            **_complex_values('combined', np.reshape(combined, (n, -1))),
             'design_id': db,
-            **_complex_values('reference', _one_message(reference)),
+            **_complex_values('reference', reference),
         }
-        return c.encode_rows(1, values)[0]
+        return c.encode_rows(n, values)
 
     def encode_cpi_status(
         self,
@@ -1060,6 +1094,7 @@ encode_observation = installed.encode_observation
 encode_pulse_cpi = installed.encode_pulse_cpi
 encode_ma_state_cpi = installed.encode_ma_state_cpi
 encode_observation_cpi = installed.encode_observation_cpi
+encode_observation_cpis = installed.encode_observation_cpis
 decode_pulse = installed.decode_pulse
 decode_observation_scalar = installed.decode_observation_scalar
 decode_observation = installed.decode_observation

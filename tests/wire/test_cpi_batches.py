@@ -7,8 +7,6 @@ per-pulse transport holds (`per_pulse_messages`)."""
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from maisac_msgs.msg import MAStateCpi, Observation, ObservationCpi, Pulse, PulseCpi
@@ -67,8 +65,8 @@ def test_a_pulse_cpi_reads_back_as_the_cpis_pulses():
     want = [wire.decode_pulse(b, **SIZES) for b in per_pulse]
     assert len(got) == L
     for g, w in zip(got, want, strict=True):
-        for f in dataclasses.fields(w):
-            np.testing.assert_array_equal(getattr(g, f.name), getattr(w, f.name), err_msg=f.name)
+        for name in w._fields:
+            np.testing.assert_array_equal(getattr(g, name), getattr(w, name), err_msg=name)
     tx, rx = batches.ma_states_from_cpi(msg.state, n_pulses=L, n_tx=N_TX, n_rx=N_RX)
     assert np.array_equal(tx, a['tx']) and np.array_equal(rx, a['rx'])
 
@@ -120,6 +118,25 @@ def test_the_fast_encoders_send_the_typed_builders_messages(run_id):
         assert batches.observations_from_cpi(got, n_pulses=L, n_samples=samples.shape[1], observer=observer) == (
             batches.observations_from_cpi(want, n_pulses=L, n_samples=samples.shape[1], observer=observer)
         )
+
+
+@pytest.mark.parametrize('reference', [False, True])
+def test_the_receivers_of_one_kind_encoded_together_are_each_ones_message(reference):
+    """`encode_observation_cpis` (the channel's DL users in one pass) sends, per receiver, the
+    typed builder's message of its own index, position and samples."""
+    rng = np.random.default_rng(8)
+    n = 3
+    samples, where = _c(rng, n, L, 1), rng.uniform(-20, 20, (n, 3))
+    refs = _c(rng, n, L) if reference else None
+    got = wire.encode_observation_cpis(
+        CPI, 'ue', [2, 0, 1], where, samples, samples[..., 0], 'd-7', T0, 'run-a', reference=refs
+    )
+    assert len(got) == n
+    for i, (index, buf) in enumerate(zip([2, 0, 1], got, strict=True)):
+        args = (CPI, 'ue', index, where[i], samples[i], samples[i, :, 0], 'd-7', T0, 'run-a')
+        want = messages.observation_cpi_to_msg(*args, reference=None if refs is None else refs[i])
+        assert deserialize_message(buf, ObservationCpi) == want, i
+        assert buf == wire.encode_observation_cpi(*args, reference=None if refs is None else refs[i])
 
 
 def _broken(field: str):
@@ -191,9 +208,19 @@ def test_the_nodes_read_a_batchs_bytes_as_its_message(run_id, sender):
     buf = wire.encode_pulse_cpi(*args) if sender == 'nodes' else serialize_message(msg)
     got, want = batches.pulses_from_cpi_bytes(buf, **SIZES), batches.pulses_from_cpi(msg, **SIZES)
     assert len(got) == L
+    batch = batches.pulse_batch_from_cpi_bytes(buf, **SIZES)  # what the channel takes: the same, as arrays
+    assert (batch.cpi, batch.design_id, batch.run_id) == (CPI, 'd-7', run_id)
+    for name, value in (
+        ('x', a['x']),
+        ('dl_symbols', a['dl']),
+        ('ul_symbols', a['ul']),
+        ('tx', a['tx']),
+        ('rx', a['rx']),
+    ):
+        np.testing.assert_array_equal(getattr(batch, name), value, err_msg=name)
     for g, w in zip(got, want, strict=True):
-        for f in dataclasses.fields(w):
-            np.testing.assert_array_equal(getattr(g, f.name), getattr(w, f.name), err_msg=f.name)
+        for name in w._fields:
+            np.testing.assert_array_equal(getattr(g, name), getattr(w, name), err_msg=name)
     rng = np.random.default_rng(8)
     for observer, samples, reference in (('eve', _c(rng, L, 1), _c(rng, L)), ('bs', _c(rng, L, N_RX), None)):
         args = (CPI, observer, 3, np.array([14.0, -2.0, 0.5]), samples, samples[:, 0], 'd-7', T0, run_id)

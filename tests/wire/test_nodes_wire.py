@@ -449,6 +449,24 @@ def test_assembler_a_batch_is_its_pulses_in_order(events):
     assert batch.expire(now=1e18) == by_pulse.expire(now=1e18)
 
 
+def test_assembler_keeps_a_batch_only_where_its_values_fill_the_part():
+    """`add_cpi`'s ``batch`` comes out in the closed CPI's ``batches`` when its L values are the
+    part's slots; not when a slot held another value first (a duplicate), nor for parts added
+    pulse by pulse (the consumer then stacks the slots)."""
+    L = 3
+    asm = CpiAssembler(L, ('pulse', 'obs'))
+    arrays = object()
+    values = [('a', l) for l in range(L)]
+    assert asm.add_cpi(0, 'pulse', values, batch=arrays) == []
+    [closed] = _feed(asm, 0, range(L), 'obs')
+    assert closed.complete and closed.batches == {'pulse': arrays}
+    assert closed.parts['pulse'] == values
+    asm.add(1, 0, 'pulse', 'first')  # pulse 0 of CPI 1 came alone before its batch
+    asm.add_cpi(1, 'pulse', values, batch=arrays)
+    [closed] = _feed(asm, 1, range(L), 'obs')
+    assert closed.batches == {} and closed.parts['pulse'] == ['first', *values[1:]] and closed.out_of_order == 1
+
+
 @pytest.mark.parametrize('design_id', ['x', 'b1-', 'proposed-0123456789ab'])
 @pytest.mark.parametrize('scheme', ['b1', 'proposed', 'abc'])
 def test_peek_design_reads_id_and_valid_from(design_id, scheme):
