@@ -31,7 +31,7 @@ from maisac_ros.model.design import Design
 from maisac_ros.ros.convert import header
 from maisac_ros.ros.node import EmulatorNode, run_node
 from maisac_ros.simulation.dl_sinr import dl_stream_gains, measured_dl_sinr
-from maisac_ros.wire.cpi_batches import observations_from_cpi_bytes
+from maisac_ros.wire.cpi_batches import observation_batch_from_cpi_bytes
 from maisac_ros.wire.messages import (
     OBSERVATION_CPI_TYPE,
     OBSERVATION_TYPE,
@@ -107,7 +107,7 @@ class UeRx(EmulatorNode):
             return
         k, design_id = int(msg.cpi), msg.design_id
         self.assembler.started(k, msg.design_held)
-        self._handle(self.assembler.add_cpi(k, 'symbols', [(s[l], design_id) for l in range(sc.n_pulses)]))
+        self._handle(self.assembler.add_cpi(k, 'symbols', [(s[l], design_id) for l in range(sc.n_pulses)], batch=s))
 
     def on_obs(self, buf: bytes) -> None:
         sc = self.config.scenario
@@ -135,8 +135,8 @@ class UeRx(EmulatorNode):
         sc = self.config.scenario
         topic = topics.CPI_TOPICS[topics.OBS_UE]
         try:
-            observations, position = observations_from_cpi_bytes(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
-            user = observations[0].observer_index
+            batch = observation_batch_from_cpi_bytes(buf, n_pulses=sc.n_pulses, n_samples=1, observer='ue')
+            user = batch.observer_index
             if user >= sc.k_dl:
                 raise MalformedMessage('ObservationCpi.observer_index', f'{user} is not a DL user (K_dl = {sc.k_dl})')
         except MalformedMessage as err:
@@ -144,13 +144,13 @@ class UeRx(EmulatorNode):
                 self.dropped('ObservationCpi', err)
                 self._handle(self.assembler.malformed(peek_cpi(buf, OBSERVATION_CPI_TYPE)))
             return
-        if not self.admit(observations[0].run_id, topic):
+        if not self.admit(batch.run_id, topic):
             return
-        k = observations[0].cpi
-        self.positions[(k, user)] = position
+        k = batch.cpi
+        self.positions[(k, user)] = batch.position_m
         if len(self.positions) > self.kept_positions:
             self.positions.pop(next(iter(self.positions)))
-        self._handle(self.assembler.add_cpi(k, f'ue{user}', [o.combined for o in observations]))
+        self._handle(self.assembler.add_cpi(k, f'ue{user}', batch.combined.tolist(), batch=batch.combined))
 
     def on_timer(self) -> None:
         self._handle(self.assembler.expire())
@@ -193,11 +193,16 @@ class UeRx(EmulatorNode):
         if any(p is None for p in where):  # forgotten: a CPI that stayed open very long
             self.warn_throttled('no position', f"CPI {c.cpi}: a DL user's position is unknown, no SINR measured")
             return None
-        y = np.zeros((sc.n_pulses, sc.k_dl), complex)
-        s = np.zeros((sc.n_pulses, sc.k_dl), complex)
-        for l in np.flatnonzero(present):
-            s[l] = c.parts['symbols'][l][0]
-            y[l] = [c.parts[f'ue{k}'][l] for k in range(sc.k_dl)]
+        s = c.batches.get('symbols')
+        users = [c.batches[f'ue{k}'] for k in range(sc.k_dl) if f'ue{k}' in c.batches]
+        if c.complete and s is not None and len(users) == sc.k_dl:  # every part as one array
+            y = np.stack(users, axis=1)
+        else:
+            y = np.zeros((sc.n_pulses, sc.k_dl), complex)
+            s = np.zeros((sc.n_pulses, sc.k_dl), complex)
+            for l in np.flatnonzero(present):
+                s[l] = c.parts['symbols'][l][0]
+                y[l] = [c.parts[f'ue{k}'][l] for k in range(sc.k_dl)]
         d, positions = known.design, np.array(where)
         key = (design_id, positions.tobytes())
         if key not in self.gains:  # the same design and places CPI after CPI (a static scene): computed once

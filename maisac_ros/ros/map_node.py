@@ -21,7 +21,7 @@ from maisac_ros.model.ddmap import SampledMapReference
 from maisac_ros.model.design import Design
 from maisac_ros.ros.convert import ddmap_to_msg
 from maisac_ros.ros.node import EmulatorNode
-from maisac_ros.wire.cpi_batches import observations_from_cpi_bytes
+from maisac_ros.wire.cpi_batches import observation_batch_from_cpi_bytes
 from maisac_ros.wire.messages import (
     OBSERVATION_CPI_TYPE,
     OBSERVATION_TYPE,
@@ -139,7 +139,7 @@ class SampledMapNode(EmulatorNode):
     def on_obs_cpi(self, buf: bytes) -> None:
         topic = topics.CPI_TOPICS[self.obs_topic]
         try:
-            observations, _ = observations_from_cpi_bytes(
+            batch = observation_batch_from_cpi_bytes(
                 buf, n_pulses=self.config.scenario.n_pulses, n_samples=self.n_samples, observer=self.observer
             )
         except MalformedMessage as err:
@@ -147,10 +147,11 @@ class SampledMapNode(EmulatorNode):
                 self.dropped('ObservationCpi', err)
                 self._handle(self.assembler.malformed(peek_cpi(buf, OBSERVATION_CPI_TYPE)))
             return
-        if not self.admit(observations[0].run_id, topic):
+        if not self.admit(batch.run_id, topic):
             return
+        observations = batch.observations()
         if all(self.reject(o) is None and self.accept(o) for o in observations):  # the usual case: at once
-            self._handle(self.assembler.add_cpi(observations[0].cpi, 'obs', observations))
+            self._handle(self.assembler.add_cpi(batch.cpi, 'obs', observations, batch=batch.combined))
         else:
             for o in observations:
                 self._take(o)
@@ -183,7 +184,9 @@ class SampledMapNode(EmulatorNode):
                     self.get_logger().warning(f'CPI {lost.cpi}: no map reference for its design; skipped')
                     self.publish_status(lost)
                 continue
-            samples = np.array([0j if o is None else o.combined for o in c.parts['obs']])
+            samples = c.batches.get('obs')  # the CPI transport's L samples as they came
+            if samples is None:
+                samples = np.array([0j if o is None else o.combined for o in c.parts['obs']])
             if ref is None:  # a node that does not use the code: its reference is in its observations
                 self.process_without_code(c, samples, design_id)
             else:

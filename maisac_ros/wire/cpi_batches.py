@@ -40,8 +40,11 @@ __all__ = [
     'MA_STATE_CPI_TYPE',
     'OBSERVATION_CPI_TYPE',
     'PULSE_CPI_TYPE',
+    'ObservationBatch',
     'PulseBatch',
     'ma_states_from_cpi',
+    'observation_batch_from_cpi',
+    'observation_batch_from_cpi_bytes',
     'observations_from_cpi',
     'observations_from_cpi_bytes',
     'per_pulse_messages',
@@ -119,15 +122,44 @@ def _observation_arrays(
     return samples, combined, reference
 
 
+class ObservationBatch(NamedTuple):
+    """What the consumers use of a checked ObservationCpi, as arrays; `observations` gives its L
+    `ObservationScalar`."""
+
+    cpi: int
+    observer_index: int
+    design_id: str
+    run_id: str
+    combined: np.ndarray  # (L,) complex
+    reference: np.ndarray | None  # (L,) complex, Eve's direct-path samples; None for BS, UE
+    position_m: np.ndarray  # (3,) [m] the observer's
+
+    def observations(self) -> list[ObservationScalar]:
+        """The L `ObservationScalar` (as `Codec.decode_observation_scalar` gives for the CPI's L Observations)."""
+        cpi, index, design_id, run_id = self.cpi, self.observer_index, self.design_id, self.run_id
+        combined = self.combined.tolist()
+        refs = [None] * len(combined) if self.reference is None else self.reference.tolist()
+        return [ObservationScalar(cpi, l, index, combined[l], design_id, refs[l], run_id) for l in range(len(combined))]
+
+
 def observations_from_cpi(
     msg: Any, *, n_pulses: int, n_samples: int | None = None, observer: str | None = None
 ) -> list[ObservationScalar]:
     """An ObservationCpi -> the CPI's L `ObservationScalar` (as `Codec.decode_observation_scalar`
-    gives for its L Observations; every check, ``samples`` (L, n_samples) included)."""
+    gives for its L Observations; every check, ``samples`` (L, n_samples) and the observer's
+    position included)."""
+    return observation_batch_from_cpi(msg, n_pulses=n_pulses, n_samples=n_samples, observer=observer).observations()
+
+
+def observation_batch_from_cpi(
+    msg: Any, *, n_pulses: int, n_samples: int | None = None, observer: str | None = None
+) -> ObservationBatch:
+    """`observations_from_cpi`'s checks, what it reads as one `ObservationBatch`."""
     _, combined, reference = _observation_arrays(msg, n_pulses, n_samples, observer)
-    cpi, index, design_id, run_id = int(msg.cpi), int(msg.observer_index), str(msg.design_id), str(msg.run_id)
-    refs = [None] * n_pulses if reference is None else [complex(r) for r in reference]
-    return [ObservationScalar(cpi, l, index, complex(combined[l]), design_id, refs[l], run_id) for l in range(n_pulses)]
+    position = positions(msg.observer_position_m, (), 'ObservationCpi.observer_position_m')
+    return ObservationBatch(
+        int(msg.cpi), int(msg.observer_index), str(msg.design_id), str(msg.run_id), combined, reference, position
+    )
 
 
 # ------------------------------------------------------------------ from CDR bytes (the nodes)
@@ -190,21 +222,23 @@ def observations_from_cpi_bytes(
 ) -> tuple[list[ObservationScalar], np.ndarray]:
     """An ObservationCpi's CDR bytes -> (`observations_from_cpi`'s L `ObservationScalar`, the
     observer's position (3,) [m]; the installed .msg files)."""
+    batch = observation_batch_from_cpi_bytes(buf, n_pulses=n_pulses, n_samples=n_samples, observer=observer)
+    return batch.observations(), batch.position_m
+
+
+def observation_batch_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_samples: int, observer: str) -> ObservationBatch:
+    """An ObservationCpi's CDR bytes -> its checked `ObservationBatch` (what ue_rx takes)."""
     defs = installed.definitions
     fast = _observation_cpi_reader(defs, n_pulses, n_samples).unpack(buf)
     if fast is not None and fast[0].text(fast[1], 'observer') == observer:
         c, t = fast
         cpi, index = c.getter(('cpi', 'observer_index'))(t)
         design_id, run_id = c.text(t, 'design_id'), run_id_of(c, t)
-        combined = c.complex(t, 'combined').tolist()
-        refs = c.complex(t, 'reference').tolist() if c.runs['reference.re'][1] else [None] * n_pulses
-        observations = [
-            ObservationScalar(cpi, l, index, combined[l], design_id, refs[l], run_id) for l in range(n_pulses)
-        ]
-        return observations, c.array(t, 'observer_position_m')
+        reference = c.complex(t, 'reference') if c.runs['reference.re'][1] else None
+        combined, position = c.complex(t, 'combined'), c.array(t, 'observer_position_m')
+        return ObservationBatch(cpi, index, design_id, run_id, combined, reference, position)
     msg = _exact(buf, defs, OBSERVATION_CPI_TYPE)
-    observations = observations_from_cpi(msg, n_pulses=n_pulses, n_samples=n_samples, observer=observer)
-    return observations, positions(msg.observer_position_m, (), 'ObservationCpi.observer_position_m')
+    return observation_batch_from_cpi(msg, n_pulses=n_pulses, n_samples=n_samples, observer=observer)
 
 
 # ------------------------------------------------------------------ for readers of recorded runs

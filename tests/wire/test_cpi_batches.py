@@ -230,6 +230,12 @@ def test_the_nodes_read_a_batchs_bytes_as_its_message(run_id, sender):
         got, position = batches.observations_from_cpi_bytes(buf, n_pulses=L, n_samples=n, observer=observer)
         assert got == batches.observations_from_cpi(msg, n_pulses=L, n_samples=n, observer=observer), observer
         assert position.tolist() == [14.0, -2.0, 0.5]
+        batch = batches.observation_batch_from_cpi_bytes(buf, n_pulses=L, n_samples=n, observer=observer)
+        assert (batch.cpi, batch.observer_index, batch.design_id, batch.run_id) == (CPI, 3, 'd-7', run_id)
+        np.testing.assert_array_equal(batch.combined, samples[:, 0])  # what ue_rx takes: the same, as arrays
+        assert (batch.reference is None) == (reference is None)
+        if reference is not None:
+            np.testing.assert_array_equal(batch.reference, reference)
 
 
 def _fields(msg) -> dict:
