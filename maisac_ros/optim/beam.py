@@ -59,7 +59,8 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
     c0 = basis.conj().T @ state.w
     x0 = np.concatenate([c0.real.ravel(), c0.imag.ravel()])
     score = stage_scorer(spec, config)
-    if BeamObjective.applies(ev, state.pc) and config.optimizer.beam_evaluation == 'compiled':
+    applies = BeamObjective.applies(ev, state.pc)
+    if applies and config.optimizer.beam_evaluation == 'compiled':
         from maisac_ros.optim.beam_kernel import CompiledBeamObjective  # numba: imported only when asked for
 
         compiled = CompiledBeamObjective(BeamObjective(ev, state.pc))
@@ -69,8 +70,7 @@ def beam_update(ev: Evaluator, spec: StageSpec, state: State, rng: np.random.Gen
             return w, score(cast(Surrogates, point))  # a CompiledPoint has every field score reads
 
     else:
-        if BeamObjective.applies(ev, state.pc):
-            # a BeamPoint has every field score reads
+        if applies:  # a BeamPoint has every field score reads
             by_w = BeamObjective(ev, state.pc).scorer(lambda point: score(cast(Surrogates, point)))
         else:
             by_w = lambda w: score(ev.surrogates(state.pc, w))  # noqa: E731
