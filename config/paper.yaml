@@ -117,6 +117,8 @@ optimizer:
     margin: 1.0e-3              # constraints enforced with this relative margin on the safe side
     memory: 10                  # L-BFGS correction pairs
     replan_penalty: 1.0e+4      # mu of a warm replan (optimizer node, one round from the previous design)
+    evaluation: numpy           # numpy: the stage objective to the last bit; compiled: the same to rounding
+                                # in one numba call, ~4x faster a replan (optim/gradient_kernel.py)
   robust:                       # a design that expects the world (docs/model.md §12): off while every strength is 0
     position_jitter_m: 0.0      # sigma of the sampled worlds' per-pulse x/y antenna jitter (as world.position_jitter_m)
     csi_error: 0.0              # eps of their CSI error (as world.csi_error)

@@ -184,12 +184,19 @@ class OptimizerConfig:
     # How the beam block evaluates a Powell point (BEAM_EVALUATIONS); 'compiled' finds another design
     # of the same method (optim/beam_kernel.py), so it is hashed, but not while it is the default.
     beam_evaluation: str = field(default='numpy', metadata={'unhashed_value': 'numpy'})
+    # How the gradient method evaluates its stage objective (GRADIENT_EVALUATIONS); 'compiled' gives
+    # its numbers to rounding (optim/gradient_kernel.py), so another path of L-BFGS: hashed likewise.
+    gradient_evaluation: str = field(default='numpy', metadata={'unhashed_value': 'numpy'})
 
 
 #: optimizer.beam.evaluation: 'numpy' (the default: `Evaluator.surrogates`'s numbers to the last bit,
 #: `optim.beam_objective`) or 'compiled' (the same surrogates to rounding, ~2.5x faster a design:
 #: `optim.beam_kernel`; Powell's path is sensitive to the last bit, so its design is another one).
 BEAM_EVALUATIONS = ('numpy', 'compiled')
+#: optimizer.gradient.evaluation: 'numpy' (the default: `StageObjective`, numpy to the last bit) or
+#: 'compiled' (the same value, gradient and accept rule to rounding in one numba call, several times
+#: faster a replan: `optim.gradient_kernel`; L-BFGS's path can then differ in the last digits).
+GRADIENT_EVALUATIONS = ('numpy', 'compiled')
 
 
 #: optimizer.robust.aggregate: each surrogate's mean over the sampled worlds, or its CVaR (the mean
@@ -662,12 +669,7 @@ def _optimizer(s: _Section) -> OptimizerConfig:
     beam = s.section('beam')
     n_b = beam.integer('n_b', 1, 64)
     powell = beam.integer('powell_maxiter', 1, 100000)
-    beam_evaluation = beam.choice('evaluation', BEAM_EVALUATIONS)
-    if beam_evaluation == 'compiled' and importlib.util.find_spec('numba') is None:
-        # numba is pinned in requirements.lock, but optional on a ROS install: said here, not mid-design
-        raise MaisacInputError(
-            beam.key('evaluation'), 'numpy, or compiled with numba installed (pip install numba)', 'compiled'
-        )
+    beam_evaluation = _evaluation(beam, BEAM_EVALUATIONS)
     beam.finish()
     pos = s.section('position')
     step = pos.number('step_m', 0, 1, lo_open=True)
@@ -697,7 +699,9 @@ def _optimizer(s: _Section) -> OptimizerConfig:
     p.finish()
     rho_list = s.array('rho_list', (None,), lo=0, hi=100, lo_open=True)
     method = s.choice('method', OPTIMIZER_METHODS)
-    gradient = _gradient(s.section('gradient'))
+    gradient_section = s.section('gradient')
+    gradient_evaluation = _evaluation(gradient_section, GRADIENT_EVALUATIONS)
+    gradient = _gradient(gradient_section)
     cfg = OptimizerConfig(
         seed=s.integer('seed', 0, 2**63 - 1),
         random_starts=s.integer('random_starts', 1, 100),
@@ -706,6 +710,7 @@ def _optimizer(s: _Section) -> OptimizerConfig:
         n_b=n_b,
         powell_maxiter=powell,
         beam_evaluation=beam_evaluation,
+        gradient_evaluation=gradient_evaluation,
         step_m=step,
         min_step_m=min_step,
         mu_bs=mu_bs,
@@ -746,6 +751,17 @@ def _robust(r: _Section) -> RobustConfig | None:
 #: optimizer.method: the paper's AO (Powell beam block + coordinate moves) or the same stages by
 #: L-BFGS on analytic gradients (maisac_ros/optim/gradient_method.py).
 OPTIMIZER_METHODS = ('paper', 'gradient')
+
+
+def _evaluation(section: _Section, choices: tuple[str, ...]) -> str:
+    """The section's `evaluation` key: numpy, or compiled when numba can be imported."""
+    evaluation = section.choice('evaluation', choices)
+    if evaluation == 'compiled' and importlib.util.find_spec('numba') is None:
+        # numba is pinned in requirements.lock, but optional on a ROS install: said here, not mid-design
+        raise MaisacInputError(
+            section.key('evaluation'), 'numpy, or compiled with numba installed (pip install numba)', 'compiled'
+        )
+    return evaluation
 
 
 def _gradient(g: _Section) -> dict[str, Any]:

@@ -178,6 +178,14 @@ class DesignProblem:
         else:
             self.regions, self._bounds, self._incidence = regions_for(rho, geo), {}, {}
         self.aware_bs = config.sensing.bs_receiver == 'aware'  # the BS's reference follows P_t
+        # optimizer.gradient.evaluation: compiled - the design model's objective in one numba call
+        # (a robust problem's worlds are StageObjective's under either option)
+        self.compiled = None
+        if config.optimizer.gradient_evaluation == 'compiled' and worlds is None:
+            from maisac_ros.optim.gradient_kernel import CompiledSurrogates  # numba: optional, imported on demand
+
+            last = None if previous is None else previous.compiled
+            self.compiled = last if last is not None and last.model is self.model else CompiledSurrogates(self.model)
 
     def bs_reference(self, p_tx: np.ndarray) -> np.ndarray | None:
         """The BS's per-pulse reference for `forward` (None: the paper's matched one)."""
@@ -299,10 +307,25 @@ class DesignProblem:
         return inc
 
     # --- exact scoring ---------------------------------------------------------------
+    def exact_surrogates(self, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray) -> Surrogates:
+        """The exact surrogates of a design (`evaluate`'s, or the compiled kernel's to rounding)."""
+        if self.compiled is not None:
+            reference = self.bs_reference(p_tx)
+            return self.compiled.exact(w, p_tx, p_rx, self.model.reference if reference is None else reference)
+        return self.evaluate(w, p_tx, p_rx).surrogates
+
+    def objective(self, *args, **kwargs) -> StageObjective:
+        """A stage's `StageObjective` (args as its), compiled under ``optimizer.gradient.evaluation: compiled``."""
+        if self.compiled is not None:
+            from maisac_ros.optim.gradient_kernel import CompiledStageObjective
+
+            return CompiledStageObjective(self, *args, **kwargs)
+        return StageObjective(self, *args, **kwargs)
+
     def point(
         self, spec: StageSpec, w: np.ndarray, p_tx: np.ndarray, p_rx: np.ndarray, surrogates: Surrogates | None = None
     ) -> Point:
-        sur = self.evaluate(w, p_tx, p_rx).surrogates if surrogates is None else surrogates
+        sur = self.exact_surrogates(w, p_tx, p_rx) if surrogates is None else surrogates
         phi, search, viol = score(spec, sur, self.config)
         return Point(w, p_tx, p_rx, sur, float(phi), float(search), float(viol))
 
@@ -466,7 +489,7 @@ class FirstPass:
     v: np.ndarray  # the unscaled beamformer of x
     factor: float  # its power-limit factor
     psi_scale: float  # max(|Psi_E|, 1) at the start: the stage's smoothing scale (`solve_stage`)
-    tape: Tape  # the smoothed pass at x (the stage's first round's smoothing)
+    tape: Tape | None  # the smoothed pass at x (the stage's first round's smoothing); None when compiled
     point: Point  # the start: x's design with its exact surrogates, scored for `spec_name`
 
 
@@ -485,6 +508,9 @@ def first_pass(
     template = Point(design.w, design.p_tx, design.p_rx, cast(Surrogates, None), 0.0, 0.0, 0.0)
     v, p_tx, p_rx = problem.unpack(x, template, move_positions)
     w, factor = problem.power_limit(v)
+    if problem.compiled is not None:  # an evaluation costs less than keeping one: no smoothed twin
+        point = problem.point(stage_spec(spec_name), w, p_tx, p_rx)
+        return FirstPass(x, v, factor, max(abs(float(point.surrogates.psi_eve)), 1.0), None, point)
     exact = cast(Tape, problem.evaluate(w, p_tx, p_rx))
     point = problem.point(stage_spec(spec_name), w, p_tx, p_rx, exact.surrogates)
     psi_scale = max(abs(float(point.surrogates.psi_eve)), 1.0)
@@ -517,8 +543,8 @@ def solve_stage(
     """
     start = problem.point(spec, start.w, start.p_tx, start.p_rx, start.surrogates)
     psi_scale = max(abs(float(start.surrogates.psi_eve)), 1.0)
-    objective = StageObjective(
-        problem, spec, start, settings.smoothing(0, psi_scale), settings.margin, settings.penalty, move_positions, stats
+    objective = problem.objective(
+        spec, start, settings.smoothing(0, psi_scale), settings.margin, settings.penalty, move_positions, stats
     )
     pairs: tuple = ((), ())
     step = 1.0
@@ -529,7 +555,7 @@ def solve_stage(
     x = problem.pack(start.w, start.p_tx, start.p_rx, move_positions) if first is None else first.x
     bounds = problem.bounds(move_positions)
     lower, upper = (bounds.lb, bounds.ub) if move_positions else (None, None)
-    if first is not None:
+    if first is not None and first.tape is not None:
         objective.primed = (first.x, first.v, first.factor, start.w, start.p_tx, start.p_rx, first.tape)
     per_round = max(1, math.ceil(iterations / settings.rounds))
     done = 0

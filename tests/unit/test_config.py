@@ -102,6 +102,7 @@ BAD_FIELDS = [
     ({'optimizer.beam.n_b': 3}, 'optimizer.beam.n_b'),  # < K_dl + 2
     ({'optimizer.beam.n_b': 7}, 'optimizer.beam.n_b'),  # > N_tx
     ({'optimizer.beam.evaluation': 'fast'}, 'optimizer.beam.evaluation'),  # numpy | compiled
+    ({'optimizer.gradient.evaluation': 'fast'}, 'optimizer.gradient.evaluation'),  # numpy | compiled
 ]
 
 
