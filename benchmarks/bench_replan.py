@@ -29,19 +29,27 @@ Target (issue 21): gradient replan median <= 1.6 ms (one CPI) in the moving scen
 moving CPIs not below before's.
 With --where: where a moving-scene gradient replan's time goes (this checkout, cProfile over the
 60-CPI chain: per replan, the functions' cumulative time and share; the profiler adds its own
-overhead to every call, most to the small ones, so read the shares, not the absolute times).
+overhead to every call, most to the small ones, so read the shares, not the absolute times); with
+--gradient-evaluations too, the replans of the compiled objective.
 With --quality: what a budget costs over design seeds (--seeds, default 42 1 2 3 4): for each
 warm_gradient_iterations of --budgets (default 1 2 3), the moving scene's chain of --cpis replans
 from each seed's design, Psi_E of the design in force after the last CPI and its mean over the
 CPIs, and the CPIs whose replan fell back (the previous design kept: infeasible in the new scene);
-with --before, under that checkout's code too (a subprocess).
+with --before, under that checkout's code too (a subprocess); with --gradient-evaluations, the
+replans with each ``optimizer.gradient.evaluation`` from the same designs.
+With --gradient-evaluations (issue 21 §3): the gradient replan with ``optimizer.gradient.evaluation``
+numpy and compiled (`optim.gradient_kernel`), this checkout, in one process: both from the same full
+design, --rounds rounds alternating which goes first, each chain run --repeats times; the same
+table and target as --before (numpy's row first).
 With --paper-evaluations numpy compiled: the paper method's rows once with each beam-block evaluation
 (``optimizer.beam.evaluation``; the compiled one finds other designs of the method).
 Run: .venv/bin/python benchmarks/bench_replan.py [--cpis 60] [--paper-cpis 15] [--also-iterations 1 2]
      [--paper-evaluations numpy compiled]
      .venv/bin/python benchmarks/bench_replan.py --before /tmp/replan_old [--rounds 3] [--repeats 3] [--trials 200]
+     .venv/bin/python benchmarks/bench_replan.py --gradient-evaluations [--rounds 3] [--repeats 3]
      .venv/bin/python benchmarks/bench_replan.py --where
-     .venv/bin/python benchmarks/bench_replan.py --quality [--before /tmp/replan_old] [--seeds ...] [--budgets ...]
+     .venv/bin/python benchmarks/bench_replan.py --quality [--before /tmp/replan_old | --gradient-evaluations]
+         [--seeds ...] [--budgets ...]
 """
 
 from __future__ import annotations
@@ -60,6 +68,7 @@ from maisac_ros.config import load_config
 from maisac_ros.model.scene import SceneMotion
 from maisac_ros.optim.optimizer import optimize
 from maisac_ros.optim.warm import WarmBudget, WarmReplanner
+from maisac_ros.storage.design_file import save_design
 
 
 def scenes(config, kind: str, n: int):
@@ -201,58 +210,105 @@ def compare(before: Path, rounds: int, repeats: int, n: int, trials: int, iterat
             for label in runs
             for kind in KINDS
         }
+    print_comparison(runs, quality, n, repeats, rounds, trials)
+
+
+def compare_evaluations(rounds: int, repeats: int, n: int, trials: int) -> None:
+    """The gradient replan with each ``optimizer.gradient.evaluation`` (numpy, compiled), this
+    checkout, one process: the same full design (numpy's), then per round each evaluation's chains of
+    every scene, alternating which goes first (the host's drift hits both alike)."""
+    configs = {
+        label: load_config(overrides={'optimizer.method': 'gradient', 'optimizer.gradient.evaluation': label})
+        for label in ('numpy', 'compiled')
+    }
+    design = optimize(configs['numpy'], 'proposed', 0.5, 42)
+    run(configs['compiled'], design, 'static', 2)  # the kernel compiled (or loaded from numba's cache) first
+    runs: dict[str, list[dict]] = {label: [] for label in configs}
+    with tempfile.TemporaryDirectory(prefix='bench_replan_') as tmp:
+        for r in range(rounds):
+            order = ('numpy', 'compiled') if r % 2 == 0 else ('compiled', 'numpy')
+            for label in order:
+                result = {}
+                for kind in KINDS:
+                    rs = [run(configs[label], design, kind, n) for _ in range(repeats)]
+                    if r == 0:
+                        save_design(Path(tmp) / f'{label}.{kind}.npz', rs[0]['design'])
+                    result[kind] = {
+                        'ms': [x['ms'].tolist() for x in rs],
+                        'cpu_ms': [x['cpu_ms'].tolist() for x in rs],
+                        'fallbacks': rs[0]['fallbacks'],
+                    }
+                runs[label].append(result)
+                moving = np.median(result['moving']['ms'])
+                print(f'round {r + 1}/{rounds} {label:<8}: moving median {moving:.2f} ms', flush=True)
+        quality = {
+            (label, kind): last_scene_metrics(configs['numpy'], Path(tmp) / f'{label}.{kind}.npz', kind, n, trials)
+            for label in runs
+            for kind in KINDS
+        }
+    print_comparison(runs, quality, n, repeats, rounds, trials)
+
+
+def print_comparison(runs: dict, quality: dict, n: int, repeats: int, rounds: int, trials: int) -> None:
+    """The table of `compare` / `compare_evaluations`: per scene and run, latency and quality; the
+    ratios first / second label; the issue's target for the second."""
+    first, second = runs
     print(
         f'\ngradient warm replan, {n} CPIs per scene x {repeats} repeats of the chain per round, '
-        f'medians over {rounds} interleaved rounds per checkout [ms]; "best": median over CPIs of each '
+        f'medians over {rounds} interleaved rounds per run [ms]; "best": median over CPIs of each '
         f"CPI's fastest repeat"
     )
     print(
-        f'{"scene":<9} {"":<6} {"median":>7} {"best":>6} {"p90":>6} {"<=1CPI":>6} {"CPU":>6} {"CPUbest":>7} '
+        f'{"scene":<9} {"":<8} {"median":>7} {"best":>6} {"p90":>6} {"<=1CPI":>6} {"CPU":>6} {"CPUbest":>7} '
         f'{"fallb":>5} {"Psi_E":>7} {"SINR_BS":>8} {"SINR_DL":>8} {"P(dum)":>7} {"P(true)":>7}'
     )
-    ratios = {}
     for kind in KINDS:
         stats = {}
-        for label in ('before', 'after'):
+        for label in runs:
             rs = [res[kind] for res in runs[label]]
             wall, cpu = _stats(rs, 'ms'), _stats(rs, 'cpu_ms')
             stats[label] = (wall, cpu)
             q = quality[label, kind]
             print(
-                f'{kind:<9} {label:<6} {wall["median"]:7.2f} {wall["best"]:6.2f} {wall["p90"]:6.2f} '
+                f'{kind:<9} {label:<8} {wall["median"]:7.2f} {wall["best"]:6.2f} {wall["p90"]:6.2f} '
                 f'{wall["cpi"]:6.0%} {cpu["median"]:6.2f} {cpu["best"]:7.2f} {rs[0]["fallbacks"]:5d} '
                 f'{q["psi"]:7.3f} {q["sinr_bs_margin"]:+8.4f} {q["sinr_dl_margin"]:+8.4f} '
                 f'{q["p_dummy"]:7.3f} {q["p_true"]:7.3f}'
             )
-        (wb, cb), (wa, ca) = stats['before'], stats['after']
-        ratios[kind] = wb['best'] / wa['best']
+        (wb, cb), (wa, ca) = stats[first], stats[second]
         print(
-            f'{kind:<9} before / after: wall median {wb["median"] / wa["median"]:.2f}x, best '
+            f'{kind:<9} {first} / {second}: wall median {wb["median"] / wa["median"]:.2f}x, best '
             f'{wb["best"] / wa["best"]:.2f}x; CPU median {cb["median"] / ca["median"]:.2f}x, best '
             f'{cb["best"] / ca["best"]:.2f}x'
         )
-    moving = _stats([res['moving'] for res in runs['after']], 'ms')
-    kept = quality['after', 'moving']['psi'] >= quality['before', 'moving']['psi']
+    moving = _stats([res['moving'] for res in runs[second]], 'ms')
+    kept = quality[second, 'moving']['psi'] >= quality[first, 'moving']['psi']
     print(
         f'(SINR margins: SINR_BS / Gamma - 1 and min over pulses and users of SINR_DL / gamma_k - 1; '
         f"P(dummy), P(true): Eve's outcomes over the grid, {trials} trials per point, seed 7)\n"
-        f"target (moving median <= 1.6 ms, Psi_E after {n} moving CPIs not below before's): "
+        f"target (moving median <= 1.6 ms, Psi_E after {n} moving CPIs not below {first}'s): "
         f'{"met" if moving["median"] <= 1.6 and kept else "NOT met"} (median {moving["median"]:.2f} ms, '
-        f'best {moving["best"]:.2f} ms; Psi_E {quality["after", "moving"]["psi"]:.3f} vs '
-        f'{quality["before", "moving"]["psi"]:.3f})'
+        f'best {moving["best"]:.2f} ms; Psi_E {quality[second, "moving"]["psi"]:.3f} vs '
+        f'{quality[first, "moving"]["psi"]:.3f})'
     )
 
 
-def quality(seeds: list[int], budgets: list[int], n: int) -> dict:
-    """{(budget, seed): (Psi_E after the last CPI, mean Psi_E over the CPIs, fallbacks)}, moving scene."""
+def quality(seeds: list[int], budgets: list[int], n: int, evaluation: str | None = None) -> dict:
+    """{(budget, seed): (Psi_E after the last CPI, mean Psi_E over the CPIs, fallbacks)}, moving scene;
+    `evaluation` the replans' ``optimizer.gradient.evaluation`` (None: the checkout's default; each
+    seed's full design is the default's)."""
     config = load_config(overrides={'optimizer.method': 'gradient'})
+    settings = {'optimizer.method': 'gradient'} if evaluation is None else {
+        'optimizer.method': 'gradient', 'optimizer.gradient.evaluation': evaluation
+    }  # fmt: skip
+    replans = load_config(overrides=settings)
     out = {}
     for seed in seeds:
         design = optimize(config, 'proposed', 0.5, seed)
         for budget in budgets:
-            warm = WarmReplanner(config, 'proposed', 0.5, seed, WarmBudget(gradient_iterations=budget))
+            warm = WarmReplanner(replans, 'proposed', 0.5, seed, WarmBudget(gradient_iterations=budget))
             previous, psi = design, []
-            for config_k in scenes(config, 'moving', n):
+            for config_k in scenes(replans, 'moving', n):
                 previous = warm.next(previous, config_k).design
                 psi.append(previous.metrics['psi_eve'])
             out[budget, seed] = (psi[-1], float(np.mean(psi)), warm.fallbacks)
@@ -272,9 +328,13 @@ print('RESULT ' + json.dumps([[b, s, *v] for (b, s), v in result.items()]), flus
 """
 
 
-def print_quality(before: Path | None, seeds: list[int], budgets: list[int], n: int) -> None:
-    """`quality` here (and under ``before``'s code): per budget, per seed and the mean over seeds."""
-    results = {'after': quality(seeds, budgets, n)}
+def print_quality(before: Path | None, seeds: list[int], budgets: list[int], n: int, evaluations: bool) -> None:
+    """`quality` here (and under ``before``'s code, or with each ``optimizer.gradient.evaluation``):
+    per budget, per seed and the mean over seeds."""
+    if evaluations:
+        results = {label: quality(seeds, budgets, n, label) for label in ('numpy', 'compiled')}
+    else:
+        results = {'after': quality(seeds, budgets, n)}
     if before is not None:
         bench = str(Path(__file__).resolve().parent)
         args = [str(before.resolve()), bench, json.dumps(seeds), json.dumps(budgets), str(n)]
@@ -294,7 +354,7 @@ def print_quality(before: Path | None, seeds: list[int], budgets: list[int], n: 
                 f'{seed}: {last:.3f}/{mean:.3f}/{fb}' for seed, (last, mean, fb) in zip(seeds, rows, strict=True)
             )
             print(
-                f'{label:<6} {budget} iterations  {cells}  | mean over seeds {np.mean([r[0] for r in rows]):.3f} / '
+                f'{label:<8} {budget} iterations  {cells}  | mean over seeds {np.mean([r[0] for r in rows]):.3f} / '
                 f'{np.mean([r[1] for r in rows]):.3f}, fallbacks {sum(r[2] for r in rows)} of {n * len(seeds)}'
             )
 
@@ -311,17 +371,21 @@ PARTS = (
     ('      geometry terms (1b)-(1e)', 'optim/gradient_method.py', 'geometry_terms'),
     ('      PHR penalties', 'optim/gradient_method.py', '_constraint_penalty'),
     ('      accept rule (stages.score)', 'optim/stages.py', 'score'),
+    ('    compiled objective + gradient (CompiledStageObjective.__call__)', 'optim/gradient_kernel.py', '__call__'),
+    ('      its kernel (forward, PHR, backward, geometry, score)', 'optim/gradient_kernel.py', '_stage'),
+    ('    compiled L-BFGS direction (two_loop_recursion)', 'optim/gradient_kernel.py', 'two_loop_recursion'),
     ('  exact check (design_report)', 'model/design.py', 'design_report'),
 )
 
 
-def where(n: int) -> None:
-    """cProfile of the moving scene's chain: each part's time per replan and share of the replan."""
+def where(n: int, evaluation: str = 'numpy') -> None:
+    """cProfile of the moving scene's chain: each part's time per replan and share of the replan
+    (`evaluation`: the replans' ``optimizer.gradient.evaluation``; the full design is numpy's)."""
     import cProfile
     import pstats
 
-    config = load_config(overrides={'optimizer.method': 'gradient'})
-    design = optimize(config, 'proposed', 0.5, 42)
+    design = optimize(load_config(overrides={'optimizer.method': 'gradient'}), 'proposed', 0.5, 42)
+    config = load_config(overrides={'optimizer.method': 'gradient', 'optimizer.gradient.evaluation': evaluation})
     run(config, design, 'moving', n)  # warm-up: imports, first-call caches
     profile = cProfile.Profile()
     profile.enable()
@@ -340,7 +404,10 @@ def where(n: int) -> None:
     )
     for label, _, _ in PARTS:
         ncalls, cumulative = calls.get(label, (0, 0.0))
-        print(f'  {label:<52} {cumulative / n * 1e3:7.3f} ms  {cumulative / total:6.1%}  ({ncalls / n:5.2f} calls)')
+        width = max(len(part[0]) for part in PARTS)
+        print(
+            f'  {label:<{width}} {cumulative / n * 1e3:7.3f} ms  {cumulative / total:6.1%}  ({ncalls / n:5.2f} calls)'
+        )
 
 
 def main() -> None:
@@ -361,6 +428,11 @@ def main() -> None:
         '--iterations', type=int, help='--before: this warm_gradient_iterations in both (default: each its own default)'
     )
     parser.add_argument('--trials', type=int, default=200, help='--before: Monte-Carlo trials per Eve grid point')
+    parser.add_argument(
+        '--gradient-evaluations',
+        action='store_true',
+        help='the gradient replan with optimizer.gradient.evaluation numpy and compiled, interleaved',
+    )
     parser.add_argument('--quality', action='store_true', help='what a budget costs over design seeds')
     parser.add_argument('--seeds', type=int, nargs='+', default=[42, 1, 2, 3, 4], help='--quality: design seeds')
     parser.add_argument('--budgets', type=int, nargs='+', default=[1, 2, 3], help='--quality: iterations')
@@ -374,10 +446,13 @@ def main() -> None:
     )
     args = parser.parse_args()
     if args.where:
-        where(args.cpis)
+        where(args.cpis, 'compiled' if args.gradient_evaluations else 'numpy')
         return
     if args.quality:
-        print_quality(args.before, args.seeds, args.budgets, args.cpis)
+        print_quality(args.before, args.seeds, args.budgets, args.cpis, args.gradient_evaluations)
+        return
+    if args.gradient_evaluations:
+        compare_evaluations(args.rounds, args.repeats, args.cpis, args.trials)
         return
     if args.before is not None:
         compare(args.before, args.rounds, args.repeats, args.cpis, args.trials, args.iterations)

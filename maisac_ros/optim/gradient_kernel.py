@@ -17,12 +17,11 @@ not the default: the default keeps every stored number. A robust design (sampled
 solved by `StageObjective` under either option.
 
 The functions are cached on disk (numba's ``cache=True``): the first process on a machine
-compiles them (~20 s), later ones load them.
+compiles them (~30 s), later ones load them (~0.6 s).
 """
 
 from __future__ import annotations
 
-import cmath
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -38,7 +37,7 @@ from maisac_ros.optim.stages import better, stage_weights
 if TYPE_CHECKING:
     from maisac_ros.optim.gradient_method import DesignProblem
 
-__all__ = ['CompiledStageObjective', 'CompiledSurrogates']
+__all__ = ['CompiledStageObjective', 'CompiledSurrogates', 'two_loop_recursion']
 
 #: the stage terms the kernel scores, in its order (`optim.stages.STAGE_TERMS`' names; the last is
 #: log1p(SINR_BS)); the first nine are the scalar surrogates `backward` takes adjoints for
@@ -243,10 +242,59 @@ class CompiledStageObjective(StageObjective):
         return total, grad
 
 
+def two_loop_recursion(pg: np.ndarray, s_hist: list, y_hist: list, rho_hist: list, first_step: float) -> np.ndarray:
+    """`optim.lbfgs.two_loop_recursion` compiled (the same direction to rounding): what L-BFGS spends
+    besides the objective is ~40 numpy calls of its pairs an iteration, as many as the kernel's."""
+    if not s_hist:
+        return _two_loop(pg, np.zeros((0, pg.size)), np.zeros((0, pg.size)), np.zeros(0), first_step)
+    return _two_loop(pg, np.array(s_hist), np.array(y_hist), np.array(rho_hist), first_step)
+
+
 # ----------------------------------------------------------------------------- the compiled kernel
+@numba.njit(cache=True)
+def _dot(a, b):
+    total = 0.0
+    for i in range(a.size):
+        total += a[i] * b[i]
+    return total
+
+
+@numba.njit(cache=True)
+def _two_loop(pg, s, y, rho, first_step):
+    """-H pg of the pairs s, y (m, n) (oldest first) with rho (m,) = 1 / (s . y)."""
+    m, n = s.shape
+    d = -pg
+    alphas = np.empty(m)
+    for k in range(m - 1, -1, -1):
+        a = rho[k] * _dot(s[k], d)
+        alphas[k] = a
+        for i in range(n):
+            d[i] -= a * y[k, i]
+    if m:
+        scale = _dot(s[m - 1], y[m - 1]) / _dot(y[m - 1], y[m - 1])
+    else:
+        top = 0.0
+        for i in range(n):
+            top = max(top, abs(d[i]))
+        scale = first_step / max(top, 1e-300)
+    for i in range(n):
+        d[i] *= scale
+    for k in range(m):
+        b = rho[k] * _dot(y[k], d)
+        for i in range(n):
+            d[i] += (alphas[k] - b) * s[k, i]
+    return d
+
+
 @numba.njit(cache=True)
 def _abs2(z):
     return z.real * z.real + z.imag * z.imag
+
+
+@numba.njit(cache=True)
+def _unit(phase):
+    """exp(j phase) of a real phase (numpy's exp of 1j * phase: cos + j sin, without exp(0))."""
+    return complex(math.cos(phase), math.sin(phase))
 
 
 @numba.njit(cache=True)
@@ -363,7 +411,7 @@ def _forward(model, w, p_tx, p_rx, q, psi_t, peak_order, hinge_t):
     h_ul = np.empty((n_pulses, n_ul, n_rx), dtype=np.complex128)
     for l in range(n_pulses):
         for n in range(n_tx):
-            a[l, n] = cmath.exp(1j * (k0 * (p_tx[l, n, 0] * u[0] + p_tx[l, n, 1] * u[1] + p_tx[l, n, 2] * u[2])))
+            a[l, n] = _unit(k0 * (p_tx[l, n, 0] * u[0] + p_tx[l, n, 1] * u[1] + p_tx[l, n, 2] * u[2]))
             for p in range(n_pts):
                 d2 = 0.0
                 for i in range(3):
@@ -373,13 +421,13 @@ def _forward(model, w, p_tx, p_rx, q, psi_t, peak_order, hinge_t):
                     d2 += dv * dv
                 d = math.sqrt(d2)
                 d_tx[l, p, n] = d
-                wave = cmath.exp(-1j * (k0 * d))
+                wave = _unit(-(k0 * d))
                 if p < k_dl:
                     dlh[l, p, n] = alpha_dl[p] * wave
                 else:
                     h_si[l, p - k_dl, n] = rho_si * wave
         for i in range(n_rx):
-            cb[l, i] = cmath.exp(1j * (k0 * (p_rx[l, i, 0] * u[0] + p_rx[l, i, 1] * u[1] + p_rx[l, i, 2] * u[2])))
+            cb[l, i] = _unit(k0 * (p_rx[l, i, 0] * u[0] + p_rx[l, i, 1] * u[1] + p_rx[l, i, 2] * u[2]))
             cb[l, i] *= inv_sqrt_m
             for j in range(n_ul):
                 d2 = 0.0
@@ -389,7 +437,7 @@ def _forward(model, w, p_tx, p_rx, q, psi_t, peak_order, hinge_t):
                     d2 += dv * dv
                 d = math.sqrt(d2)
                 d_ul[l, j, i] = d
-                h_ul[l, j, i] = alpha_ul[j] * cmath.exp(1j * (k0 * d))
+                h_ul[l, j, i] = alpha_ul[j] * _unit(k0 * d)
     # the per-pulse rows and symbols of the BS's observation
     si = np.zeros((n_pulses, n_tx), dtype=np.complex128)
     ulb = np.zeros((n_pulses, n_ul), dtype=np.complex128)

@@ -42,7 +42,7 @@ from maisac_ros.model.design import Design
 from maisac_ros.model.geometry import Regions, regions_for
 from maisac_ros.model.sampled_worlds import WorldSamples
 from maisac_ros.model.surrogates import Surrogates
-from maisac_ros.optim.lbfgs import minimize_box
+from maisac_ros.optim.lbfgs import TwoLoop, minimize_box
 from maisac_ros.optim.robust import RobustTape, design_worlds, robust_backward, robust_forward
 from maisac_ros.optim.smooth_surrogates import (
     EXACT,
@@ -557,6 +557,11 @@ def solve_stage(
     lower, upper = (bounds.lb, bounds.ub) if move_positions else (None, None)
     if first is not None and first.tape is not None:
         objective.primed = (first.x, first.v, first.factor, start.w, start.p_tx, start.p_rx, first.tape)
+    two_loop: TwoLoop | None = None  # numpy's (`lbfgs.two_loop_recursion`), or the compiled objective's twin
+    if problem.compiled is not None:
+        from maisac_ros.optim.gradient_kernel import two_loop_recursion
+
+        two_loop = two_loop_recursion
     per_round = max(1, math.ceil(iterations / settings.rounds))
     done = 0
     for round_ in range(settings.rounds):
@@ -566,7 +571,15 @@ def solve_stage(
         objective.smoothing = settings.smoothing(round_, psi_scale)
         first_trial = min(1.0, 3.0 * step) if carry_step else None
         res = minimize_box(
-            objective, x, lower, upper, budget, memory=settings.memory, pairs=pairs, first_trial=first_trial
+            objective,
+            x,
+            lower,
+            upper,
+            budget,
+            memory=settings.memory,
+            pairs=pairs,
+            first_trial=first_trial,
+            two_loop=two_loop,
         )
         pairs, step = res.pairs, res.step
         done += res.nit

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['LbfgsResult', 'minimize_box']
+__all__ = ['LbfgsResult', 'TwoLoop', 'minimize_box', 'two_loop_recursion']
 
 
 @dataclass(frozen=True)
@@ -32,6 +32,29 @@ class LbfgsResult:
     step: float = 1.0  # the last accepted step, as a fraction of its L-BFGS step
 
 
+#: (projected gradient (n,), s pairs, y pairs, 1 / (s . y) per pair, first_step) -> direction (n,)
+TwoLoop = Callable[[np.ndarray, list, list, list, float], np.ndarray]
+
+
+def two_loop_recursion(pg: np.ndarray, s_hist: list, y_hist: list, rho_hist: list, first_step: float) -> np.ndarray:
+    """L-BFGS's two-loop recursion: -H pg for the inverse-Hessian estimate H of the pairs (oldest
+    first), scaled by the last pair's s.y / y.y; without pairs -pg scaled to max-norm first_step."""
+    d = -pg
+    alphas = []
+    for s, y, r in zip(reversed(s_hist), reversed(y_hist), reversed(rho_hist), strict=True):
+        a = r * float(s @ d)
+        alphas.append(a)
+        d -= a * y
+    if s_hist:
+        d *= float(s_hist[-1] @ y_hist[-1]) / float(y_hist[-1] @ y_hist[-1])
+    else:
+        d *= first_step / max(float(np.max(np.abs(d))), 1e-300)
+    for (s, y, r), a in zip(zip(s_hist, y_hist, rho_hist, strict=True), reversed(alphas), strict=True):
+        b = r * float(y @ d)
+        d += (a - b) * s
+    return d
+
+
 def minimize_box(
     fun: Callable[[np.ndarray], tuple[float, np.ndarray]],
     x0: np.ndarray,
@@ -44,6 +67,7 @@ def minimize_box(
     max_backtracks: int = 20,
     pairs: tuple = ((), ()),
     first_trial: float | None = None,
+    two_loop: TwoLoop | None = None,
 ) -> LbfgsResult:
     """Minimise fun (value, gradient) over lower <= x <= upper from x0.
 
@@ -61,7 +85,11 @@ def minimize_box(
                                float: the first one starts there and each later one from 3x the
                                last accepted step (at most 1) - a warm replan passes 3x the last
                                accepted step of the previous, similar problem (`LbfgsResult.step`)
+    two_loop : TwoLoop | None  the search direction from the projected gradient and the pairs;
+                               None = `two_loop_recursion` (numpy; a compiled objective passes its
+                               compiled twin, `optim.gradient_kernel.two_loop_recursion`)
     """
+    two_loop = two_loop_recursion if two_loop is None else two_loop
     lo = np.full(x0.size, -np.inf) if lower is None else lower
     hi = np.full(x0.size, np.inf) if upper is None else upper
     x = np.clip(x0, lo, hi)
@@ -81,20 +109,7 @@ def minimize_box(
             converged = True
             nit -= 1
             break
-        # two-loop recursion on the free coordinates
-        d = -pg
-        alphas = []
-        for s, y, r in zip(reversed(s_hist), reversed(y_hist), reversed(rho_hist), strict=True):
-            a = r * float(s @ d)
-            alphas.append(a)
-            d -= a * y
-        if s_hist:
-            d *= float(s_hist[-1] @ y_hist[-1]) / float(y_hist[-1] @ y_hist[-1])
-        else:
-            d *= first_step / max(float(np.max(np.abs(d))), 1e-300)
-        for (s, y, r), a in zip(zip(s_hist, y_hist, rho_hist, strict=True), reversed(alphas), strict=True):
-            b = r * float(y @ d)
-            d += (a - b) * s
+        d = two_loop(pg, s_hist, y_hist, rho_hist, first_step)
         d[fixed] = 0.0
         slope = float(g @ d)
         if slope >= 0:  # not a descent direction: restart from steepest descent

@@ -10,8 +10,9 @@ from maisac_ros.config import load_config
 from maisac_ros.errors import MaisacInputError
 from maisac_ros.model.design import design_report, initial_design
 from maisac_ros.model.scene import SceneMotion
-from maisac_ros.optim.gradient_kernel import CompiledStageObjective
+from maisac_ros.optim.gradient_kernel import CompiledStageObjective, two_loop_recursion
 from maisac_ros.optim.gradient_method import DesignProblem, StageObjective, replan
+from maisac_ros.optim.lbfgs import two_loop_recursion as numpy_two_loop
 from maisac_ros.optim.optimizer import optimize
 from maisac_ros.optim.smooth_surrogates import EXACT, Smoothing
 from maisac_ros.optim.stages import preserve_floors, stage_spec
@@ -91,6 +92,32 @@ def test_the_compiled_objective_is_the_numpy_one_to_rounding(stage, move, power,
     ours.update_multipliers(), theirs.update_multipliers()
     for name, value in theirs.lam.items():
         np.testing.assert_allclose(ours.lam[name], value, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize('pairs', [0, 1, 4, 10])
+def test_the_compiled_two_loop_recursion_is_numpys(pairs):
+    """L-BFGS's direction from the same pairs: the compiled recursion against `lbfgs.two_loop_recursion`,
+    and both against the inverse-Hessian estimate built as a matrix (the BFGS update of each pair)."""
+    rng = np.random.default_rng(pairs)
+    n = 30
+    a = rng.standard_normal((n, n))
+    hess = a @ a.T / n + np.eye(n)
+    s_hist = [rng.standard_normal(n) for _ in range(pairs)]
+    y_hist = [hess @ s for s in s_hist]
+    rho = [1.0 / float(s @ y) for s, y in zip(s_hist, y_hist, strict=True)]
+    pg = rng.standard_normal(n)
+    want = numpy_two_loop(pg, s_hist, y_hist, rho, 0.1)
+    np.testing.assert_allclose(two_loop_recursion(pg, s_hist, y_hist, rho, 0.1), want, rtol=1e-12, atol=1e-14)
+    if pairs:
+        h = np.eye(n) * float(s_hist[-1] @ y_hist[-1]) / float(y_hist[-1] @ y_hist[-1])
+        for s, y, r in zip(s_hist, y_hist, rho, strict=True):
+            v = np.eye(n) - r * np.outer(y, s)
+            h = v.T @ h @ v + r * np.outer(s, s)
+        np.testing.assert_allclose(want, -h @ pg, rtol=1e-9, atol=1e-12)
+    else:
+        assert np.max(np.abs(want)) == pytest.approx(0.1) and np.allclose(
+            want / np.linalg.norm(want), -pg / np.linalg.norm(pg)
+        )
 
 
 def test_a_compiled_replan_chain_stays_feasible_and_near_the_numpy_one():
