@@ -50,6 +50,8 @@ def _close_surrogates(got, want, rtol=1e-11):
         ('b2', True, 0.7, {}),
         ('hc', True, 1.3, {'sensing.bs_receiver': 'aware'}),  # the reference follows P_t (its vjp)
         ('edd', True, 0.7, {'scenario.signals_before_cpi': 'zero'}),  # Eve's floor differs by delay
+        ('mws', True, 1.3, {'sensing.sinr_bs_min': 0.0, 'sensing.sinr_dl_min': [0.0, 0.1]}),  # one DL floor on
+        ('hc', True, 0.7, {'sensing.sinr_bs_min': 0.0, 'sensing.sinr_dl_min': [0.0, 0.0]}),  # no SINR group
     ],
 )
 @pytest.mark.parametrize('smoothing', [Smoothing(0.2, 12.0, 0.1), EXACT])
