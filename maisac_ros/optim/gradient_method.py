@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from scipy.optimize import Bounds
@@ -55,6 +55,9 @@ from maisac_ros.optim.smooth_surrogates import (
     resmooth,
 )
 from maisac_ros.optim.stages import StageSpec, better, preserve_floors, score, stage_spec, stage_weights
+
+if TYPE_CHECKING:
+    from maisac_ros.optim.gradient_kernel import CompiledSurrogates
 
 __all__ = [
     'DesignProblem',
@@ -180,7 +183,7 @@ class DesignProblem:
         self.aware_bs = config.sensing.bs_receiver == 'aware'  # the BS's reference follows P_t
         # optimizer.gradient.evaluation: compiled - the design model's objective in one numba call
         # (a robust problem's worlds are StageObjective's under either option)
-        self.compiled = None
+        self.compiled: CompiledSurrogates | None = None
         if config.optimizer.gradient_evaluation == 'compiled' and worlds is None:
             from maisac_ros.optim.gradient_kernel import CompiledSurrogates  # numba: optional, imported on demand
 
