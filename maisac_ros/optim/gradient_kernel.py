@@ -7,8 +7,10 @@ A `StageObjective` evaluation is ~600 numpy calls on arrays of at most a few hun
 replan inside a CPI"). `CompiledStageObjective` runs all of it as loops over those numbers - the
 unpacking of x, the power limit, `smooth_surrogates.forward` (the design model: no sampled
 world) with its smoothing and the exact worst-case terms, the stage's Phi_s and PHR terms, their
-adjoints, `smooth_surrogates.backward`, `DesignProblem.geometry_terms` and the packed gradient -
-and keeps the accept rule, the multipliers and the counts in Python, as `StageObjective` does.
+adjoints, `smooth_surrogates.backward`, `DesignProblem.geometry_terms`, the packed gradient and
+the accept rule's score (`stages.stage_scorer`) of the exact surrogates - and keeps the accept
+rule's decision (`stages.better`), the multipliers and the counts in Python, as `StageObjective`
+does. `two_loop_recursion` is L-BFGS's direction compiled likewise (`lbfgs.minimize_box(two_loop=)`).
 
 Its sums run in another order than numpy's, so its numbers are `StageObjective`'s to ~1e-12
 relative, not to the last bit (`tests/unit/test_gradient_kernel.py`); L-BFGS's path, and with it a
