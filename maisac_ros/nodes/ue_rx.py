@@ -12,11 +12,15 @@ reference fills the ``symbols`` part of all L pulses at once, so a lost or malfo
 the CPI incomplete, like a lost observation; it also announces the CPI (a CPI whose every
 observation was lost is still reported), so ue_rx needs no probing reference. A CPI with fewer
 than 2 complete pulses, or whose design ue_rx has not received, is reported without a
-measurement (empty lists).
+measurement (empty lists). A closed CPI whose design has not come yet waits for it, up to
+``cpi_timeout_s``, and the CPIs after it wait behind it (the reports go out in order): the design
+is latched, and on a busy host a subscription matched late gets it moments after CPI 0's data.
 """
 
 from __future__ import annotations
 
+import time
+from collections import deque
 from typing import NamedTuple
 
 import numpy as np
@@ -63,6 +67,7 @@ class UeRx(EmulatorNode):
         self.positions: dict[tuple[int, int], np.ndarray] = {}  # (cpi, user) -> where its observations say it is
         self.kept_positions = 4 * sc.k_dl * (self.params.max_open_cpis + 1)
         self.gains: dict[tuple[str, bytes], np.ndarray] = {}  # (design_id, positions) -> dl_stream_gains
+        self.waiting: deque[tuple[float, ClosedCpi]] = deque()  # closed CPIs, in order, with their deadline
         self.pub = self.publisher(topics.LINK_REPORT)
         sub_ref = self.subscription(topics.DL_REFERENCE, self.on_reference)
         if self.params.transport == 'cpi':  # one ObservationCpi per CPI and user (docs/ros.md "Transports")
@@ -94,6 +99,7 @@ class UeRx(EmulatorNode):
         )
         if len(self.designs) > KEPT_DESIGNS:
             self.designs.pop(next(iter(self.designs)))
+        self._report_waiting()
 
     def on_reference(self, msg: DlReference) -> None:
         if not self.admit(msg.run_id, topics.DL_REFERENCE):
@@ -156,29 +162,50 @@ class UeRx(EmulatorNode):
         self._handle(self.assembler.expire())
 
     def _handle(self, closed: list[ClosedCpi]) -> None:
+        deadline = time.monotonic() + self.params.cpi_timeout_s
+        self.waiting.extend((deadline, c) for c in closed)
+        self._report_waiting()
+
+    def _report_waiting(self, flush: bool = False) -> None:
+        """Report the closed CPIs in order, each once its design is known, it cannot be measured
+        anyway (fewer than 2 complete pulses), or it has waited ``cpi_timeout_s`` (or `flush`)."""
+        now = time.monotonic()
+        while self.waiting:
+            deadline, c = self.waiting[0]
+            design_id = _design_id(c)
+            if not flush and now < deadline and design_id not in self.designs and c.present().sum() >= 2:
+                return
+            self.waiting.popleft()
+            self._report(c, design_id)
+
+    def shutdown(self) -> None:
+        if self.context.ok():  # what still waits for its design goes out without a measurement
+            self._report_waiting(flush=True)
+        super().shutdown()
+
+    def _report(self, c: ClosedCpi, design_id: str) -> None:
+        """The CPI's LinkReport and CpiStatus."""
         sc = self.config.scenario
-        for c in closed:
-            design_id = next((s[1] for s in c.parts['symbols'] if s is not None), '')
-            known = self.designs.get(design_id)
-            est = self._measure(c, design_id, known)
-            for k in range(sc.k_dl):
-                self.positions.pop((c.cpi, k), None)
-            self.pub.publish(
-                LinkReport(
-                    header=header(cpi_end_stamp(self.config, c.cpi)),
-                    run_id=self.run_gate.run_id,
-                    cpi=c.cpi,
-                    design_id=design_id,
-                    sinr_dl_measured=[] if est is None else est.sinr.tolist(),
-                    sinr_dl_min_pulse=[] if est is None else est.sinr_min_pulse.tolist(),
-                    sinr_dl_design=known.sinr_min if known else [],
-                    complete=c.complete,
-                    sinr_dl_measured_se=[] if est is None else est.sinr_se.tolist(),
-                    sinr_dl_design_mean=known.sinr_mean if known else [],
-                    floor_dl_measured_w=[] if est is None else est.floor_w.tolist(),
-                )
+        known = self.designs.get(design_id)
+        est = self._measure(c, design_id, known)
+        for k in range(sc.k_dl):
+            self.positions.pop((c.cpi, k), None)
+        self.pub.publish(
+            LinkReport(
+                header=header(cpi_end_stamp(self.config, c.cpi)),
+                run_id=self.run_gate.run_id,
+                cpi=c.cpi,
+                design_id=design_id,
+                sinr_dl_measured=[] if est is None else est.sinr.tolist(),
+                sinr_dl_min_pulse=[] if est is None else est.sinr_min_pulse.tolist(),
+                sinr_dl_design=known.sinr_min if known else [],
+                complete=c.complete,
+                sinr_dl_measured_se=[] if est is None else est.sinr_se.tolist(),
+                sinr_dl_design_mean=known.sinr_mean if known else [],
+                floor_dl_measured_w=[] if est is None else est.floor_w.tolist(),
             )
-            self.publish_status(c)
+        )
+        self.publish_status(c)
 
     def _measure(self, c: ClosedCpi, design_id: str, known: KnownDesign | None):
         """The CPI's `DlSinrEstimate` on its complete pulses; None without 2 of them or the design."""
@@ -187,7 +214,11 @@ class UeRx(EmulatorNode):
         if present.sum() < 2:
             return None
         if known is None:
-            self.warn_throttled('no design', f'CPI {c.cpi}: design not received, no SINR measured')
+            self.warn_throttled(
+                'no design',
+                f'CPI {c.cpi}: design not received within cpi_timeout_s = {self.params.cpi_timeout_s:g} s, '
+                'no SINR measured',
+            )
             return None
         where = [self.positions.get((c.cpi, k)) for k in range(sc.k_dl)]
         if any(p is None for p in where):  # forgotten: a CPI that stayed open very long
@@ -210,6 +241,11 @@ class UeRx(EmulatorNode):
             if len(self.gains) > 8:
                 self.gains.pop(next(iter(self.gains)))
         return measured_dl_sinr(y, s, d.code, self.gains[key], present)
+
+
+def _design_id(c: ClosedCpi) -> str:
+    """The design a CPI's DlReference names ('' if it was lost)."""
+    return next((s[1] for s in c.parts['symbols'] if s is not None), '')
 
 
 def main(argv: list[str] | None = None) -> int:

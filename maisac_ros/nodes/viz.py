@@ -195,8 +195,10 @@ class Viz(EmulatorNode):
         msg = self._decode(buf, LinkReport, topics.LINK_REPORT)
         if msg is None:
             return
-        try:
-            sinr = float_array(msg.sinr_dl_measured, (self.config.scenario.k_dl,), 'LinkReport.sinr_dl_measured')
+        measured = msg.sinr_dl_measured
+        try:  # an empty list is no estimate (LinkReport.msg), not a malformed one
+            shape = (0,) if len(measured) == 0 else (self.config.scenario.k_dl,)
+            sinr = float_array(measured, shape, 'LinkReport.sinr_dl_measured')
         except MalformedMessage as err:
             self.dropped('LinkReport', err)
             return

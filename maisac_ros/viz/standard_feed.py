@@ -140,12 +140,16 @@ class StandardFeed:
         return out + self._maybe_scene(cpi)
 
     def link_report(self, cpi: int, sinr_dl_measured: np.ndarray, design_id: str) -> list[Outgoing]:
-        """The DL users' measured SINR (K_dl,) [linear] of a CPI: its dB per user; and the CPI's
-        scene if it was waiting for its design's name."""
+        """The DL users' measured SINR (K_dl,) [linear] of a CPI: its dB per user (NaN for every
+        user when it is empty: no estimate, a gap in a plot); and the CPI's scene if it was waiting
+        for its design's name."""
         row = self._row(cpi)
         row.design_id = row.design_id or design_id
+        sinr = np.asarray(sinr_dl_measured, float)
+        if sinr.size == 0:
+            sinr = np.full(self.config.scenario.k_dl, np.nan)
         with np.errstate(divide='ignore', invalid='ignore'):
-            db = 10 * np.log10(np.asarray(sinr_dl_measured, float))
+            db = 10 * np.log10(sinr)
         out = self._out(topics.VIZ_DL_SINR_DB, FLOAT64_ARRAY, lambda: st.float64_array(db, 'dl_user'), cpi)
         return out + self._maybe_scene(cpi)
 

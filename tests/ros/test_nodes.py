@@ -823,9 +823,11 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     """ue_rx alone; the test plays the optimizer, bs_tx and the channel. CPI 0: a malformed
     DlReference (NaN) is counted and dropped, the good one follows and the CPI completes. CPI 1:
     the reference comes after all the observations. CPI 2: one user's observation of pulse 5 never
-    comes. CPI 3: its design was never published: reported, without a measurement. The measured
-    SINRs equal `simulation.dl_sinr.measured_dl_sinr` on the same arrays, with each CPI's design
-    (its own, a static and a moving one) and the users where their observations say they are."""
+    comes. CPI 3: its design was never published: reported after cpi_timeout_s, without a
+    measurement. CPI 4: its design comes after its data (a late-matched latched design): it waits
+    behind CPI 3 and is measured. The measured SINRs equal
+    `simulation.dl_sinr.measured_dl_sinr` on the same arrays, with each CPI's design (its own, a
+    static and a moving one) and the users where their observations say they are."""
     # run_id '': ue_rx joins the test's run; ready_subscribers ['']: its readers are the test's probe
     options = GraphOptions(
         detectors=['paper'], monitor=False, run_id='', set_params={'ue_rx': {'ready_subscribers': ['']}}
@@ -839,9 +841,10 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     rng = np.random.default_rng(5)
     K = SC.k_dl
     designs = {0: initial_design(CONFIG, 0.2, 42), 1: moving_design(CONFIG), 2: initial_design(CONFIG, 0.5, 7)}
-    where = {k: SC.dl_users_m + (0.3 * k) * np.array([1.0, -0.5, 0.0]) for k in range(4)}  # the users move
-    s = {k: np.exp(0.5j * np.pi * rng.integers(0, 4, (L, K))) for k in range(4)}
-    y = {k: 0.2 * s[k] + 0.05 * (rng.normal(size=(L, K)) + 1j * rng.normal(size=(L, K))) for k in range(4)}
+    where = {k: SC.dl_users_m + (0.3 * k) * np.array([1.0, -0.5, 0.0]) for k in range(5)}  # the users move
+    s = {k: np.exp(0.5j * np.pi * rng.integers(0, 4, (L, K))) for k in range(5)}
+    y = {k: 0.2 * s[k] + 0.05 * (rng.normal(size=(L, K)) + 1j * rng.normal(size=(L, K))) for k in range(5)}
+    late = initial_design(CONFIG, 0.3, 11)  # CPI 4's, published after its data
 
     def reference(k, symbols):
         return DlReference(
@@ -887,7 +890,11 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
         observations(2, skip={(5, 1)})
         pub_ref.publish(reference(3, s[3]))
         observations(3)
-        probe.spin(lambda: len(probe.got['link']) >= 4 and len(probe.got['status']) >= 4, 30, launcher)
+        pub_ref.publish(reference(4, s[4]))
+        observations(4)
+        probe.pump(0.3)
+        pub_design.publish(convert.design_to_msg(late, valid_from_cpi=4, stamp_s=0.0, design_id='d4'))
+        probe.spin(lambda: len(probe.got['link']) >= 5 and len(probe.got['status']) >= 5, 30, launcher)
         assert launcher.children[0].proc.poll() is None, 'ue_rx died'
     finally:
         launcher.stop()
@@ -915,6 +922,10 @@ def test_ue_rx_pairs_observations_with_the_cpi_dl_reference(tmp_path, rclpy_cont
     assert not np.allclose(link[1].sinr_dl_measured, at_config.sinr, rtol=1e-3)
     assert link[3].design_id == 'd3' and link[3].complete
     assert list(link[3].sinr_dl_measured) == [] and list(link[3].sinr_dl_design_mean) == []
+    order = [m.cpi for m in probe.got['link']]  # as the CPIs closed (CPI 2 incomplete: late)
+    assert sorted(order) == [0, 1, 2, 3, 4] and order.index(4) == order.index(3) + 1  # 4 waited behind 3
+    est = measured_dl_sinr(y[4], s[4], late.code, dl_stream_gains(late.w, late.p_tx, SC, where[4]))
+    np.testing.assert_allclose(link[4].sinr_dl_measured, est.sinr, rtol=1e-12)
 
 
 @pytest.mark.timing_sensitive(reason=STARTS_GRAPH)

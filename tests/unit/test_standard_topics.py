@@ -160,6 +160,21 @@ def _feed(labels=('paper', 'paper_direct'), motion=None):
     return StandardFeed(CONFIG, list(labels), motion, SC.eve_grid_m[4])
 
 
+def test_a_cpi_without_a_dl_estimate_shows_nan_and_still_completes():
+    """An empty measured list is no estimate (LinkReport.msg), not a malformed report: the CPI's
+    dl_sinr_db goes out with NaN for every user (a gap in a plot), its design name still lets the
+    scene out, and the CPI counts as shown."""
+    feed = _feed(labels=('paper',))
+    tx, rx = _design_positions()
+    feed.design('d1', tx, rx, 0.5, {'psi_eve': 1.0})
+    feed.detection('paper', 0, 'dummy')
+    out = feed.link_report(0, np.zeros(0), 'd1')
+    assert {topics.VIZ_DL_SINR_DB, topics.VIZ_SCENE} <= {t for t, _, _ in out}
+    _, sinr = _decode(next(item for item in out if item[0] == topics.VIZ_DL_SINR_DB))
+    assert len(sinr['data']) == SC.k_dl and all(math.isnan(v) for v in sinr['data'])
+    assert feed.complete_through(1, images=False)
+
+
 def test_feed_sends_each_cpis_messages_once_and_the_scene_when_all_is_in():
     feed = _feed()
     tx, rx = _design_positions()
