@@ -32,8 +32,11 @@ import numba
 import numpy as np
 
 from maisac_ros.optim.beam_objective import BeamObjective
+from maisac_ros.optim.compile_notice import notify_compiling
 
 __all__ = ['CompiledBeamObjective', 'CompiledPoint']
+
+notify_compiling(__name__, "the compiled beam block's objective (optimizer.beam.evaluation: compiled)", '~5 s')
 
 
 class CompiledPoint(NamedTuple):

@@ -32,6 +32,7 @@ import numpy as np
 
 from maisac_ros.model.bs_receiver import reference_gain, reference_gain_vjp
 from maisac_ros.model.surrogates import Surrogates
+from maisac_ros.optim.compile_notice import notify_compiling
 from maisac_ros.optim.gradient_method import Point, StageObjective
 from maisac_ros.optim.smooth_surrogates import SurrogateModel
 from maisac_ros.optim.stages import better, stage_weights
@@ -40,6 +41,8 @@ if TYPE_CHECKING:
     from maisac_ros.optim.gradient_method import DesignProblem
 
 __all__ = ['CompiledStageObjective', 'CompiledSurrogates', 'two_loop_recursion']
+
+notify_compiling(__name__, 'the compiled gradient objective (optimizer.gradient.evaluation: compiled)', '~30 s')
 
 #: the stage terms the kernel scores, in its order (`optim.stages.STAGE_TERMS`' names; the last is
 #: log1p(SINR_BS)); the first nine are the scalar surrogates `backward` takes adjoints for
