@@ -35,7 +35,7 @@ from maisac_ros.model.surrogates import Surrogates
 from maisac_ros.optim.compile_notice import notify_compiling
 from maisac_ros.optim.gradient_method import Point, StageObjective
 from maisac_ros.optim.smooth_surrogates import SurrogateModel
-from maisac_ros.optim.stages import better, stage_weights
+from maisac_ros.optim.stages import better
 
 if TYPE_CHECKING:
     from maisac_ros.optim.gradient_method import DesignProblem
@@ -130,13 +130,15 @@ class CompiledStageObjective(StageObjective):
         super().__init__(problem, *args, **kwargs)
         assert problem.compiled is not None  # DesignProblem.objective chooses this class only then
         self._surrogates = problem.compiled
-        n_terms = len(_TERMS)
-        self._objective_terms = np.array([_TERMS.index(t) for t in self.weights if t != 'v_dl'], dtype=np.int64)
-        self._objective_weights = np.array([c for t, c in self.weights.items() if t != 'v_dl'], dtype=float)
-        assert self._objective_terms.size == 0 or self._objective_terms.max() < n_terms
-        self._scalar_terms = np.array([_TERMS.index(t) for t, _, _ in self.scalar_terms], dtype=np.int64)
-        self._scalar_floors = np.array([f for _, f, _ in self.scalar_terms], dtype=float)
-        self._scalar_scales = np.array([s for _, _, s in self.scalar_terms], dtype=float)
+        # Phi_s's terms (MWS's V_DL is a constraint here, as in StageObjective) and the scalar floors
+        objective = {t: c for t, c in self.weights.items() if t != 'v_dl'}
+        self._terms = (
+            np.array([_TERMS.index(t) for t in objective], dtype=np.int64),
+            np.array(list(objective.values()), dtype=float),
+            np.array([_TERMS.index(t) for t, _, _ in self.scalar_terms], dtype=np.int64),
+            np.array([f for _, f, _ in self.scalar_terms], dtype=float),
+            np.array([s for _, _, s in self.scalar_terms], dtype=float),
+        )
         geo = problem.config.geometry
         self._geometry = (
             float(geo.max_step_tx_m),
@@ -165,13 +167,12 @@ class CompiledStageObjective(StageObjective):
             self._groups += ['step0'] + (['space0'] if p.pairs_tx[0].size else [])
             self._groups += ['step1'] + (['space1'] if p.pairs_rx[0].size else [])
         self._reference = np.ascontiguousarray(p.model.reference)
-        # the accept rule's score (`optim.stages.stage_scorer`) on the kernel's exact surrogates
+        # the accept rule's score (`optim.stages.stage_scorer`: Phi_s with V_DL) on the exact surrogates
         opt, spec = p.config.optimizer, self.spec
-        scored = stage_weights(spec.name, p.config)
         floors = spec.preserve_floor or {}
         self._score = (
-            np.array([_SCORED.index(t) for t in scored], dtype=np.int64),
-            np.array(list(scored.values()), dtype=float),
+            np.array([_SCORED.index(t) for t in self.weights], dtype=np.int64),
+            np.array(list(self.weights.values()), dtype=float),
             float(opt.mu_bs),
             0.0 if spec.soft_dl_in_objective else float(opt.mu_dl),
             bool(spec.hard),
@@ -185,13 +186,6 @@ class CompiledStageObjective(StageObjective):
             float(p.budget),
             p.shape_w[1],
             bool(self.move_positions),
-        )
-        self._terms = (
-            self._objective_terms,
-            self._objective_weights,
-            self._scalar_terms,
-            self._scalar_floors,
-            self._scalar_scales,
         )
         self._dl = (np.ascontiguousarray(self.dl_on, dtype=np.bool_), np.ascontiguousarray(self.gamma_dl, dtype=float))
 
