@@ -46,12 +46,10 @@ __all__ = [
     'observation_batch_from_cpi',
     'observation_batch_from_cpi_bytes',
     'observations_from_cpi',
-    'observations_from_cpi_bytes',
     'per_pulse_messages',
     'pulse_batch_from_cpi',
     'pulse_batch_from_cpi_bytes',
     'pulses_from_cpi',
-    'pulses_from_cpi_bytes',
 ]
 
 
@@ -192,11 +190,6 @@ def _exact(buf: bytes, defs: MsgDefinitions, msg_type: str) -> SimpleNamespace:
     return namespace(cdr.decode(defs, buf, msg_type))
 
 
-def pulses_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> list[PulseData]:
-    """A PulseCpi's CDR bytes -> `pulses_from_cpi`'s L `PulseData` (the installed .msg files)."""
-    return pulse_batch_from_cpi_bytes(buf, n_pulses=n_pulses, n_tx=n_tx, n_rx=n_rx, k_dl=k_dl, k_ul=k_ul).pulses()
-
-
 def pulse_batch_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: int, k_dl: int, k_ul: int) -> PulseBatch:
     """A PulseCpi's CDR bytes -> its checked `PulseBatch` (what the channel takes)."""
     defs = installed.definitions
@@ -217,17 +210,9 @@ def pulse_batch_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_tx: int, n_rx: in
     return pulse_batch_from_cpi(msg, n_pulses=n_pulses, n_tx=n_tx, n_rx=n_rx, k_dl=k_dl, k_ul=k_ul)
 
 
-def observations_from_cpi_bytes(
-    buf: bytes, *, n_pulses: int, n_samples: int, observer: str
-) -> tuple[list[ObservationScalar], np.ndarray]:
-    """An ObservationCpi's CDR bytes -> (`observations_from_cpi`'s L `ObservationScalar`, the
-    observer's position (3,) [m]; the installed .msg files)."""
-    batch = observation_batch_from_cpi_bytes(buf, n_pulses=n_pulses, n_samples=n_samples, observer=observer)
-    return batch.observations(), batch.position_m
-
-
 def observation_batch_from_cpi_bytes(buf: bytes, *, n_pulses: int, n_samples: int, observer: str) -> ObservationBatch:
-    """An ObservationCpi's CDR bytes -> its checked `ObservationBatch` (what ue_rx takes)."""
+    """An ObservationCpi's CDR bytes -> its checked `ObservationBatch` (what ue_rx and the map nodes take;
+    the installed .msg files)."""
     defs = installed.definitions
     fast = _observation_cpi_reader(defs, n_pulses, n_samples).unpack(buf)
     if fast is not None and fast[0].text(fast[1], 'observer') == observer:

@@ -172,7 +172,7 @@ def test_a_malformed_pulse_cpi_is_refused_naming_the_field(field, named, as_byte
     msg = _broken(field)
     with pytest.raises(MalformedMessage) as err:
         if as_bytes:  # what the channel reads: the bytes, past the fast reader to the exact one
-            batches.pulses_from_cpi_bytes(serialize_message(msg), **SIZES)
+            batches.pulse_batch_from_cpi_bytes(serialize_message(msg), **SIZES)
         else:
             batches.pulses_from_cpi(msg, **SIZES)
     assert str(err.value).startswith(named), str(err.value)
@@ -182,9 +182,9 @@ def test_a_malformed_pulse_cpi_is_refused_naming_the_field(field, named, as_byte
 def test_a_malformed_observation_cpi_is_refused_naming_the_field(as_bytes):
     def read(msg, observer):
         if as_bytes:
-            return batches.observations_from_cpi_bytes(
+            return batches.observation_batch_from_cpi_bytes(
                 serialize_message(msg), n_pulses=L, n_samples=1, observer=observer
-            )
+            ).observations()
         return batches.observations_from_cpi(msg, n_pulses=L, n_samples=1, observer=observer)
 
     msg, z, _ = _observation_cpi()
@@ -194,7 +194,7 @@ def test_a_malformed_observation_cpi_is_refused_naming_the_field(as_bytes):
     with pytest.raises(MalformedMessage, match='ObservationCpi.combined'):
         read(msg, 'eve')
     with pytest.raises(MalformedMessage):  # cut short
-        batches.observations_from_cpi_bytes(serialize_message(msg)[:60], n_pulses=L, n_samples=1, observer='eve')
+        batches.observation_batch_from_cpi_bytes(serialize_message(msg)[:60], n_pulses=L, n_samples=1, observer='eve')
 
 
 @pytest.mark.parametrize('run_id', ['', 'run-a'])
@@ -206,7 +206,7 @@ def test_the_nodes_read_a_batchs_bytes_as_its_message(run_id, sender):
     args = (CPI, 'd-7', a['x'], a['dl'], a['ul'], a['tx'], a['rx'], T0, run_id)
     msg = messages.pulse_cpi_to_msg(*args)
     buf = wire.encode_pulse_cpi(*args) if sender == 'nodes' else serialize_message(msg)
-    got, want = batches.pulses_from_cpi_bytes(buf, **SIZES), batches.pulses_from_cpi(msg, **SIZES)
+    got, want = batches.pulse_batch_from_cpi_bytes(buf, **SIZES).pulses(), batches.pulses_from_cpi(msg, **SIZES)
     assert len(got) == L
     batch = batches.pulse_batch_from_cpi_bytes(buf, **SIZES)  # what the channel takes: the same, as arrays
     assert (batch.cpi, batch.design_id, batch.run_id) == (CPI, 'd-7', run_id)
@@ -227,10 +227,10 @@ def test_the_nodes_read_a_batchs_bytes_as_its_message(run_id, sender):
         msg = messages.observation_cpi_to_msg(*args, reference=reference)
         buf = wire.encode_observation_cpi(*args, reference=reference) if sender == 'nodes' else serialize_message(msg)
         n = samples.shape[1]
-        got, position = batches.observations_from_cpi_bytes(buf, n_pulses=L, n_samples=n, observer=observer)
-        assert got == batches.observations_from_cpi(msg, n_pulses=L, n_samples=n, observer=observer), observer
-        assert position.tolist() == [14.0, -2.0, 0.5]
         batch = batches.observation_batch_from_cpi_bytes(buf, n_pulses=L, n_samples=n, observer=observer)
+        got = batch.observations()
+        assert got == batches.observations_from_cpi(msg, n_pulses=L, n_samples=n, observer=observer), observer
+        assert batch.position_m.tolist() == [14.0, -2.0, 0.5]
         assert (batch.cpi, batch.observer_index, batch.design_id, batch.run_id) == (CPI, 3, 'd-7', run_id)
         np.testing.assert_array_equal(batch.combined, samples[:, 0])  # what ue_rx takes: the same, as arrays
         assert (batch.reference is None) == (reference is None)
